@@ -1,0 +1,195 @@
+"""Probabilistic flow tubes (Definition 6, Alg. 4.1 lines 4–6, Alg. 4.3).
+
+A flow tube of ``n_steps`` steps over a pose vector of ``n_channels``
+channels: the effector position (``n_dims`` = 2 or 3, metres or world units)
+followed, when the demonstrations carry orientation, by the effector
+quaternion [w, x, y, z] (4 channels). ``mean (n_steps, n_channels)``,
+``cov (n_steps, n_channels, n_channels)``, and per step the time since the
+start of the motion, ``time_mean`` and ``time_std`` (seconds).
+
+Regularization (the one place it is defined)
+--------------------------------------------
+After normalization every demonstration starts, and often ends, at the same
+point, so the raw covariance is singular there. Every covariance is
+eigen-clamped from below: position eigenvalues to
+``(POSITION_FLOOR · extent)²`` where ``extent`` is the largest side of the
+bounding box of the tube's mean positions (at least ``MIN_EXTENT``), and
+orientation eigenvalues to ``ORIENTATION_FLOOR²``. The clamp keeps the
+eigenvectors, so a wide direction stays as wide as the data says. Time
+standard deviations are floored the same way at ``TIME_FLOOR`` of the mean
+duration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._validate import as_float_array, check_finite, check_shape
+
+POSITION_FLOOR = 0.05     # std floor as a fraction of the motion's extent
+ORIENTATION_FLOOR = 0.02  # std floor of quaternion components (≈ 2.3°)
+TIME_FLOOR = 0.05         # std floor of time as a fraction of the mean duration
+MIN_EXTENT = 1e-3         # extent used for motions that barely move (same units as positions)
+MIN_DURATION = 1e-3       # seconds
+
+
+def regularize(cov: np.ndarray, n_dims: int, extent: float) -> np.ndarray:
+    """Eigen-clamp covariances ``(n_steps, n_channels, n_channels)`` to the documented floors."""
+    n_ch = cov.shape[-1]
+    floor = np.full(n_ch, ORIENTATION_FLOOR ** 2)
+    floor[:n_dims] = (POSITION_FLOOR * max(extent, MIN_EXTENT)) ** 2
+    sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    # Clamp in the basis of the scaled matrix so position and orientation floors both hold.
+    scale = np.sqrt(floor)
+    scaled = sym / scale[:, None] / scale[None, :]
+    w, v = np.linalg.eigh(scaled)
+    w = np.maximum(w, 1.0)
+    clamped = (v * w[..., None, :]) @ np.swapaxes(v, -1, -2)
+    return clamped * scale[:, None] * scale[None, :]
+
+
+def _precompute(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse ``I``, log-normalizer ``G`` (Alg. 4.1 lines 4–5) and whitening ``W`` (Wᵀ W = Σ⁻¹)."""
+    chol = np.linalg.cholesky(cov)
+    eye = np.broadcast_to(np.eye(cov.shape[-1]), cov.shape)
+    W = np.linalg.solve(chol, eye)  # L⁻¹, so that ‖L⁻¹ δ‖² = δᵀ Σ⁻¹ δ
+    inv = np.swapaxes(W, -1, -2) @ W
+    logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    G = -0.5 * (cov.shape[-1] * np.log(2.0 * np.pi) + logdet)
+    return inv, G, W
+
+
+@dataclass(frozen=True, eq=False)
+class FlowTube:
+    """A probabilistic flow tube ⟨T_eff, Σ_eff, I, G⟩ with time statistics.
+
+    Build with :meth:`from_moments` (which regularizes and precomputes) or
+    :func:`make_flow_tube` from demonstrations.
+
+    Attributes
+    ----------
+    mean : ndarray of shape (n_steps, n_channels)
+    cov : ndarray of shape (n_steps, n_channels, n_channels), regularized
+    inv : ndarray of shape (n_steps, n_channels, n_channels), ``cov⁻¹``
+    log_norm : ndarray of shape (n_steps,), ``G = −log((2π)^(d/2) |Σ|^(1/2))``
+    whiten : ndarray of shape (n_steps, n_channels, n_channels), ``W`` with ``Wᵀ W = cov⁻¹``
+    time_mean, time_std : ndarray of shape (n_steps,), seconds since the start
+    n_dims : int, position dimensions (2 or 3)
+    has_orientation : bool, whether channels ``n_dims:n_dims+4`` are a quaternion
+    n_demos : int, demonstrations the tube was built from
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    inv: np.ndarray
+    log_norm: np.ndarray
+    whiten: np.ndarray
+    time_mean: np.ndarray
+    time_std: np.ndarray
+    n_dims: int
+    has_orientation: bool
+    n_demos: int
+
+    @classmethod
+    def from_moments(cls, mean: Any, cov: Any, time_mean: Any, time_std: Any, *, n_dims: int,
+                     has_orientation: bool, n_demos: int = 1, regularized: bool = False) -> "FlowTube":
+        """Validate, regularize (unless ``regularized``) and precompute a tube.
+
+        Raises
+        ------
+        ValueError
+            On inconsistent shapes, non-finite values or a channel count that
+            does not match ``n_dims``/``has_orientation``.
+        """
+        mean = as_float_array(mean, "mean")
+        if mean.ndim != 2 or mean.shape[0] < 1:
+            raise ValueError(f"mean: expected shape (n_steps, n_channels), got {mean.shape}")
+        n, d = mean.shape
+        if n_dims not in (2, 3):
+            raise ValueError(f"n_dims: expected 2 or 3, got {n_dims}")
+        want = n_dims + (4 if has_orientation else 0)
+        if d != want:
+            raise ValueError(f"mean: expected {want} channels for n_dims={n_dims}, "
+                             f"has_orientation={has_orientation}, got {d}")
+        cov = as_float_array(cov, "cov")
+        check_shape(cov, (n, d, d), "cov")
+        time_mean = as_float_array(time_mean, "time_mean")
+        time_std = as_float_array(time_std, "time_std")
+        check_shape(time_mean, (n,), "time_mean")
+        check_shape(time_std, (n,), "time_std")
+        for arr, name in ((mean, "mean"), (cov, "cov"), (time_mean, "time_mean"), (time_std, "time_std")):
+            check_finite(arr, name)
+        if not regularized:
+            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]))
+            duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
+            time_std = np.maximum(time_std, TIME_FLOOR * duration)
+        if np.any(time_std <= 0):
+            raise ValueError("time_std: standard deviations must be positive")
+        try:
+            inv, G, W = _precompute(cov)
+        except np.linalg.LinAlgError:
+            raise ValueError("cov: covariances must be symmetric positive definite") from None
+        arrays = (mean, cov, inv, G, W, time_mean, time_std)
+        for arr in arrays:
+            arr.setflags(write=False)
+        return cls(*arrays, n_dims=int(n_dims), has_orientation=bool(has_orientation), n_demos=int(n_demos))
+
+    @property
+    def n_steps(self) -> int:
+        return self.mean.shape[0]
+
+    @property
+    def n_channels(self) -> int:
+        return self.mean.shape[1]
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Mean effector positions, shape (n_steps, n_dims)."""
+        return self.mean[:, : self.n_dims]
+
+    @property
+    def orientations(self) -> np.ndarray | None:
+        """Mean effector quaternions, shape (n_steps, 4), renormalized; None without orientation."""
+        if not self.has_orientation:
+            return None
+        q = self.mean[:, self.n_dims: self.n_dims + 4]
+        return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+    @property
+    def duration(self) -> float:
+        return float(self.time_mean[-1])
+
+    def log_density(self, x: np.ndarray) -> np.ndarray:
+        """Log density of pose vectors ``x (n_steps, n_channels)`` under each step's Gaussian."""
+        delta = np.asarray(x, dtype=float) - self.mean
+        z = np.einsum("nij,nj->ni", self.whiten, delta)
+        return self.log_norm - 0.5 * np.sum(z * z, axis=1)
+
+    def to_arrays(self) -> dict[str, Any]:
+        """The tube as plain arrays and scalars (for npz + JSON); inverse of :meth:`from_arrays`."""
+        return {
+            "mean": np.asarray(self.mean), "cov": np.asarray(self.cov),
+            "time_mean": np.asarray(self.time_mean), "time_std": np.asarray(self.time_std),
+            "n_dims": self.n_dims, "has_orientation": self.has_orientation, "n_demos": self.n_demos,
+        }
+
+    @classmethod
+    def from_arrays(cls, d: dict[str, Any]) -> "FlowTube":
+        """Rebuild a tube saved by :meth:`to_arrays` (the covariances are taken as already regularized)."""
+        missing = {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation"} - set(d)
+        if missing:
+            raise ValueError(f"flow tube: missing fields {sorted(missing)}")
+        return cls.from_moments(d["mean"], d["cov"], d["time_mean"], d["time_std"],
+                                n_dims=int(d["n_dims"]), has_orientation=bool(d["has_orientation"]),
+                                n_demos=int(d.get("n_demos", 1)), regularized=True)
+
+    def __repr__(self) -> str:
+        return (f"FlowTube(n_steps={self.n_steps}, n_channels={self.n_channels}, n_dims={self.n_dims}, "
+                f"has_orientation={self.has_orientation}, n_demos={self.n_demos}, duration={self.duration:.3g}s)")
+
+
+def _extent(positions: np.ndarray) -> float:
+    return float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0

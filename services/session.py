@@ -1,0 +1,68 @@
+"""Zenoh session set-up shared by every process: the connection flags and the config they build.
+
+The embedded default is peer mode listening on loopback with multicast
+scouting off, so nothing leaves the machine unless ``--connect`` says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import zenoh
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """Connection settings; ``mode`` is ``peer``, ``client`` or ``router``."""
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+    multicast: bool = False
+    extra: dict = field(default_factory=dict)
+
+    def to_config(self) -> zenoh.Config:
+        conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        listen = list(self.listen) or ([] if self.mode == "client" else [DEFAULT_LISTEN])
+        if listen and not self.config_file or self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
+        for key, value in self.extra.items():
+            conf.insert_json5(key, json.dumps(value))
+        return conf
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
+    """The shared connection flags: ``--mode --connect --listen --config --multicast``."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="zenoh mode (default peer)")
+    g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+                   help=f"endpoint to listen on (repeatable; default {DEFAULT_LISTEN} in peer mode)")
+    g.add_argument("--config", dest="zenoh_config", default=None, metavar="FILE", help="zenoh JSON5 config file")
+    g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
+
+
+def options_from_args(args: argparse.Namespace) -> ZenohOptions:
+    return ZenohOptions(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
+                        config_file=args.zenoh_config, multicast=args.multicast)
+
+
+def open_session(options: ZenohOptions | None = None, *, connect: Sequence[str] = (),
+                 listen: Sequence[str] = ()) -> zenoh.Session:
+    """Open a session; ``connect``/``listen`` override ``options`` when given."""
+    options = options or ZenohOptions()
+    if connect or listen:
+        options = ZenohOptions(options.mode, tuple(connect) or options.connect, tuple(listen) or options.listen,
+                               options.config_file, options.multicast, options.extra)
+    return zenoh.open(options.to_config())
