@@ -19,8 +19,14 @@ Manipulation Tasks in Variable Environments using Probabilistic Flow Tubes",
 MIT PhD thesis, 2012 (chapters 3–6).
 """
 
+from .features import MotionVariable, MotionVariables, identify_motion_variables
+from .library import TaskEntry, TaskLibrary
+from .recognize import RecognitionResult, Recognizer
 from .trajectory import State, Trajectory
 from .tube import FlowTube
 
-__all__ = ["State", "Trajectory", "FlowTube"]
+__all__ = [
+    "State", "Trajectory", "FlowTube", "MotionVariable", "MotionVariables", "identify_motion_variables",
+    "TaskEntry", "TaskLibrary", "Recognizer", "RecognitionResult",
+]
 __version__ = "0.1.0"

@@ -193,3 +193,87 @@ class FlowTube:
 
 def _extent(positions: np.ndarray) -> float:
     return float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
+
+
+# -- building tubes from demonstrations (Alg. 4.3) -------------------------
+
+def _resample(x: np.ndarray, length: int) -> np.ndarray:
+    """Linear resampling of ``x (p, ...)`` to ``length`` rows, end points kept."""
+    p = x.shape[0]
+    if p == length:
+        return x
+    pos = np.linspace(0.0, p - 1, length)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, p - 1)
+    w = (pos - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+    return (1.0 - w) * x[lo] + w * x[hi]
+
+
+def _group_mean(values: np.ndarray, index: np.ndarray, length: int) -> np.ndarray:
+    """Mean of ``values[k]`` over the path cells that share ``index[k]`` (0..length−1)."""
+    counts = np.bincount(index, minlength=length).astype(float)
+    flat = values.reshape(values.shape[0], -1)
+    sums = np.stack([np.bincount(index, weights=flat[:, j], minlength=length) for j in range(flat.shape[1])], 1)
+    return (sums / counts[:, None]).reshape((length,) + values.shape[1:])
+
+
+def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, method: str = "exact",
+             radius: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The DTW mean of sequences and every sequence aligned to it (Alg. 4.3 lines 4–12).
+
+    Parameters
+    ----------
+    seqs : list of ndarray of shape (n_k, n_channels)
+    times : list of ndarray of shape (n_k,), seconds since each sequence's start
+    length : int, steps of the mean (the running mean is resampled to it after every merge,
+        so it does not grow with the number of demonstrations)
+
+    Returns
+    -------
+    mean : ndarray of shape (length, n_channels)
+    aligned : ndarray of shape (K, length, n_channels)
+    aligned_t : ndarray of shape (K, length)
+    """
+    from .dtw import align
+
+    mean = _resample(seqs[0], length)
+    for k in range(1, len(seqs)):
+        _, path = align(mean, seqs[k], method=method, radius=radius)
+        merged = (k * mean[path[:, 0]] + seqs[k][path[:, 1]]) / (k + 1)
+        mean = _resample(merged, length)
+    aligned = np.empty((len(seqs), length, mean.shape[1]))
+    aligned_t = np.empty((len(seqs), length))
+    for k, (seq, t) in enumerate(zip(seqs, times)):
+        _, path = align(mean, seq, method=method, radius=radius)
+        both = np.column_stack([seq[path[:, 1]], t[path[:, 1]]])
+        grouped = _group_mean(both, path[:, 0], length)
+        aligned[k], aligned_t[k] = grouped[:, :-1], grouped[:, -1]
+    return mean, aligned, aligned_t
+
+
+def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int,
+                      has_orientation: bool) -> FlowTube:
+    """Per-step mean and covariance of aligned demonstrations (Alg. 4.3 lines 13–15).
+
+    ``aligned (K, n_steps, n_channels)``, ``aligned_t (K, n_steps)``.
+    """
+    K = aligned.shape[0]
+    mean = aligned.mean(axis=0)
+    centred = aligned - mean
+    cov = np.einsum("knd,kne->nde", centred, centred) / max(K - 1, 1)
+    t_mean = aligned_t.mean(axis=0)
+    t_std = aligned_t.std(axis=0, ddof=1 if K > 1 else 0)
+    return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=n_dims, has_orientation=has_orientation,
+                                 n_demos=K)
+
+
+def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
+    """The tube under per-step affine maps ``x' = A[n] x + b[n]`` (``A (n|1, d, d)``, ``b (n|1, d)``).
+
+    Means map affinely, covariances as ``A Σ Aᵀ``; no re-regularization, so
+    the floor scales with the motion.
+    """
+    mean = np.einsum("nij,nj->ni", np.broadcast_to(A, (tube.n_steps,) + A.shape[1:]), tube.mean) + b
+    cov = A @ tube.cov @ np.swapaxes(A, -1, -2)
+    return FlowTube.from_moments(mean, cov, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
+                                 has_orientation=tube.has_orientation, n_demos=tube.n_demos, regularized=True)

@@ -1,0 +1,298 @@
+"""The HMM recognizer of Martin et al. (thesis sec. 7.1): one GMM-emission HMM per label, scored online.
+
+Each label gets an ergodic :class:`hmmlearn.hmm.GMMHMM` (thesis settings:
+3 states, 6 diagonal Gaussians per state) trained with Baum–Welch on that
+label's demonstrations. Recognition runs the forward algorithm
+incrementally in log space: :meth:`OnlineHMM.update` advances ``log α`` of
+every label's model by one sample — all models stacked into padded arrays
+of shape (n_labels, n_states, ...) and updated in one vectorized step, so
+one update costs O(n_labels · n_states · (n_states + n_mix · n_features))
+whatever the elapsed length — and returns the log likelihood of the prefix,
+``log Σ_s α_n(s)``, per label.
+
+Features (:class:`FeatureSpec`)
+-------------------------------
+The thesis' HMM saw absolute positions and could not handle a changing
+environment. To make the baseline fair in variable environments the
+observation vector can hold, for the effector,
+
+* its absolute position (``absolute``);
+* its position relative to its own start (``start``);
+* its position relative to the *initial* positions of named objects
+  (``objects``, e.g. ``("bin", "x")``, the goals of the variable-env motions);
+* its velocity, a backward difference over the sample period (``velocity``;
+  zero at the first sample), which gives the model direction of travel.
+
+Features are standardized with one mean/std shared by all labels (so their
+likelihoods are comparable). The benchmarks use ``absolute + velocity`` in
+the static environment (everything else is a constant shift there) and
+``start + bin + x + velocity`` in variable environments.
+
+:func:`fit_cv` chooses the state count and covariance floor by
+cross-validation on the training demonstrations (method ``hmm_cv`` in the
+benchmarks).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..trajectory import State, Trajectory
+
+LOG_2PI = float(np.log(2 * np.pi))
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """Which effector features the observation vector holds (see the module docstring)."""
+
+    absolute: bool = True
+    start: bool = False
+    objects: tuple[str, ...] = ()
+    velocity: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.absolute or self.start or self.objects or self.velocity):
+            raise ValueError("FeatureSpec: at least one feature must be enabled")
+
+    def anchors(self, initial: State) -> np.ndarray:
+        """Reference points of shape (n_refs, n_dims) the relative features subtract from the effector."""
+        refs = ([np.zeros(initial.n_dims)] if self.absolute else []) + ([initial.P[0]] if self.start else [])
+        refs += [initial.position(name) for name in self.objects]
+        return np.array(refs).reshape(-1, initial.n_dims)
+
+    def of_positions(self, eff: np.ndarray, anchors: np.ndarray, prev: np.ndarray, dt: np.ndarray) -> np.ndarray:
+        """Features of shape (n, n_features) of effector positions ``eff (n, n_dims)``.
+
+        ``prev (n, n_dims)`` are the previous positions and ``dt (n,)`` the
+        sample periods (velocity is zero where ``dt`` is 0).
+        """
+        parts = [(eff[:, None, :] - anchors[None]).reshape(len(eff), -1)]
+        if self.velocity:
+            safe = np.where(dt > 0, dt, 1.0)
+            parts.append((eff - prev) / safe[:, None] * (dt > 0)[:, None])
+        return np.hstack(parts)
+
+    def of_trajectory(self, traj: Trajectory) -> np.ndarray:
+        """Features of shape (n_steps, n_features) of a whole trajectory."""
+        eff = np.asarray(traj.P[:, 0], float)
+        prev = np.vstack([eff[:1], eff[:-1]])
+        dt = np.concatenate([[0.0], np.diff(traj.t)])
+        return self.of_positions(eff, self.anchors(traj.initial_state()), prev, dt)
+
+
+class _Scaler:
+    """Shared standardization of features (mean 0, std 1 over all training samples)."""
+
+    def __init__(self, X: np.ndarray) -> None:
+        self.mean = X.mean(axis=0)
+        self.std = np.maximum(X.std(axis=0), 1e-9)
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.mean) / self.std
+
+
+def _check_demos(demos: Mapping[str, Sequence[Trajectory]]) -> dict[str, list[Trajectory]]:
+    if not isinstance(demos, Mapping) or not demos:
+        raise ValueError("demos: expected a non-empty mapping of label -> list of Trajectory")
+    out = {}
+    for label, trajs in demos.items():
+        trajs = list(trajs)
+        if not trajs or not all(isinstance(t, Trajectory) for t in trajs):
+            raise ValueError(f"demos[{label!r}]: expected a non-empty list of Trajectory")
+        out[str(label)] = trajs
+    return out
+
+
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    """log Σ exp along ``axis``; all ``-inf`` gives ``-inf`` without warnings (padded states)."""
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.squeeze(m, axis=axis) + np.log(np.sum(np.exp(a - m), axis=axis))
+
+
+class HMMRecognizer:
+    """One GMM-HMM per label (Martin et al.); :meth:`online` gives an incremental scorer.
+
+    Parameters
+    ----------
+    n_states, n_mix : int
+        States per model and diagonal Gaussians per state (thesis: 3 and 6).
+    min_covar : float
+        Variance floor in standardized feature units (hmmlearn's ``min_covar``).
+    features : FeatureSpec
+    n_iter : int
+        Baum–Welch iterations.
+    rng : numpy Generator, int or None
+    """
+
+    def __init__(self, *, n_states: int = 3, n_mix: int = 6, min_covar: float = 1e-3,
+                 features: FeatureSpec = FeatureSpec(), n_iter: int = 30,
+                 rng: np.random.Generator | int | None = None) -> None:
+        if int(n_states) < 1 or int(n_mix) < 1:
+            raise ValueError(f"n_states, n_mix: expected >= 1, got {n_states}, {n_mix}")
+        if not min_covar > 0:
+            raise ValueError(f"min_covar: expected > 0, got {min_covar}")
+        self.n_states, self.n_mix, self.min_covar = int(n_states), int(n_mix), float(min_covar)
+        self.features, self.n_iter, self.rng = features, int(n_iter), rng
+
+    def fit(self, demos: Mapping[str, Sequence[Trajectory]]) -> "HMMRecognizer":
+        """Train one model per label on ``demos`` (label → trajectories); returns ``self``."""
+        from hmmlearn.hmm import GMMHMM
+
+        demos = _check_demos(demos)
+        rng = np.random.default_rng(self.rng)
+        feats = {label: [self.features.of_trajectory(t) for t in trajs] for label, trajs in demos.items()}
+        self.scaler_ = _Scaler(np.vstack([X for Xs in feats.values() for X in Xs]))
+        self.labels_ = list(feats)
+        models = []
+        logging.getLogger("hmmlearn").setLevel(logging.ERROR)  # convergence chatter on tiny data sets
+        for label in self.labels_:
+            Xs = [self.scaler_(X) for X in feats[label]]
+            n_points = sum(len(X) for X in Xs)
+            n_mix = max(1, min(self.n_mix, n_points // (2 * self.n_states)))
+            model = GMMHMM(n_components=self.n_states, n_mix=n_mix, covariance_type="diag",
+                           min_covar=self.min_covar, n_iter=self.n_iter,
+                           random_state=int(rng.integers(2**31 - 1)))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                model.fit(np.vstack(Xs), [len(X) for X in Xs])
+            models.append(model)
+        self._stack(models)
+        return self
+
+    def _stack(self, models: list) -> None:
+        """Pad every model's parameters to (n_labels, n_states, n_mix, ...) arrays."""
+        L, S = len(models), self.n_states
+        M = max(m.n_mix for m in models)
+        D = models[0].means_.shape[-1]
+        self.log_start_ = np.full((L, S), -np.inf)
+        self.log_trans_ = np.full((L, S, S), -np.inf)
+        self.log_weight_ = np.full((L, S, M), -np.inf)
+        self.means_ = np.zeros((L, S, M, D))
+        self.inv_var_ = np.ones((L, S, M, D))
+        with np.errstate(divide="ignore"):
+            for i, m in enumerate(models):
+                k = m.n_mix
+                self.log_start_[i] = np.log(m.startprob_)
+                self.log_trans_[i] = np.log(m.transmat_)
+                self.log_weight_[i, :, :k] = np.log(m.weights_)
+                self.means_[i, :, :k] = m.means_
+                self.inv_var_[i, :, :k] = 1.0 / m.covars_
+        # log weight + Gaussian normalizer per mixture component, precomputed once
+        self.log_const_ = self.log_weight_ + 0.5 * np.sum(np.log(self.inv_var_), axis=-1) - 0.5 * D * LOG_2PI
+        self.models_ = models
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "labels_"):
+            raise RuntimeError("HMMRecognizer: call fit() first")
+
+    def log_emission(self, x: np.ndarray) -> np.ndarray:
+        """``log b_s(x)`` of shape (n_labels, n_states) for one standardized observation ``x``."""
+        diff = x - self.means_
+        quad = np.einsum("lsmd,lsmd->lsm", diff * self.inv_var_, diff)
+        return _logsumexp(self.log_const_ - 0.5 * quad, axis=-1)
+
+    def online(self, initial_state: State) -> "OnlineHMM":
+        """An incremental scorer for one execution starting in ``initial_state``."""
+        self._check_fitted()
+        return OnlineHMM(self, initial_state)
+
+    def score(self, traj: Trajectory) -> dict[str, float]:
+        """Log likelihood of the whole of ``traj`` under each label's model."""
+        scorer = self.online(traj.initial_state())
+        ll = None
+        for state in traj.states():
+            ll = scorer.update(state)
+        return dict(zip(self.labels_, map(float, ll)))
+
+
+class OnlineHMM:
+    """Forward algorithm over every label's HMM, one sample per :meth:`update`."""
+
+    def __init__(self, model: HMMRecognizer, initial_state: State) -> None:
+        self.model = model
+        self.labels = list(model.labels_)
+        self._anchors = model.features.anchors(initial_state)
+        self.reset()
+
+    def reset(self) -> None:
+        self._log_alpha = None
+        self._prev = None
+
+    def update(self, state: State) -> np.ndarray:
+        """Advance by one sample; returns log p(x_1..n | label) of shape (n_labels,), in ``labels`` order."""
+        m = self.model
+        eff = np.asarray(state.P[0], float)[None]
+        if self._prev is None:
+            prev, dt = eff, np.zeros(1)
+        else:
+            prev, dt = self._prev[1][None], np.array([state.t - self._prev[0]])
+        x = m.scaler_(m.features.of_positions(eff, self._anchors, prev, dt)[0])
+        self._prev = (state.t, eff[0])
+        log_b = m.log_emission(x)
+        if self._log_alpha is None:
+            self._log_alpha = m.log_start_ + log_b
+        else:
+            self._log_alpha = _logsumexp(self._log_alpha[:, :, None] + m.log_trans_, axis=1) + log_b
+        return _logsumexp(self._log_alpha, axis=1)
+
+    def best(self, loglik: np.ndarray) -> str:
+        return self.labels[int(np.argmax(loglik))]
+
+
+def _split(demos: dict[str, list[Trajectory]], folds: int) -> list[tuple[dict, dict]]:
+    """``folds`` (train, held-out) splits, each label's demos dealt round-robin."""
+    out = []
+    for k in range(folds):
+        train = {l: [t for i, t in enumerate(ts) if i % folds != k] for l, ts in demos.items()}
+        test = {l: [t for i, t in enumerate(ts) if i % folds == k] for l, ts in demos.items()}
+        out.append((train, test))
+    return out
+
+
+def fit_cv(demos: Mapping[str, Sequence[Trajectory]], *, n_states_grid: Sequence[int] = (2, 3, 5, 8),
+           min_covar_grid: Sequence[float] = (1e-3, 1e-2, 1e-1), folds: int = 3, n_mix: int = 6,
+           features: FeatureSpec = FeatureSpec(), n_iter: int = 30,
+           rng: np.random.Generator | int | None = None) -> HMMRecognizer:
+    """An :class:`HMMRecognizer` whose state count and covariance floor are chosen by cross-validation.
+
+    Each (n_states, min_covar) pair is trained on ``folds − 1`` parts of
+    every label's demos and scored on the held-out part: first by the
+    fraction of held-out demos whose whole-trajectory label is right, ties
+    broken by the mean per-sample held-out log likelihood under the true
+    label. The winner is refitted on all demos; ``cv_scores_`` maps each
+    pair to its (accuracy, loglik).
+    """
+    demos = _check_demos(demos)
+    folds = min(int(folds), min(len(ts) for ts in demos.values()))
+    if folds < 2:
+        raise ValueError("demos: cross-validation needs at least 2 demonstrations per label")
+    rng = np.random.default_rng(rng)
+    seed = int(rng.integers(2**31 - 1))
+    scores = {}
+    for n_states in n_states_grid:
+        for min_covar in min_covar_grid:
+            right, total, ll, n = 0, 0, 0.0, 0
+            for train, test in _split(demos, folds):
+                model = HMMRecognizer(n_states=n_states, n_mix=n_mix, min_covar=min_covar,
+                                      features=features, n_iter=n_iter, rng=seed).fit(train)
+                for label, trajs in test.items():
+                    for traj in trajs:
+                        s = model.score(traj)
+                        right += max(s, key=s.get) == label
+                        total += 1
+                        ll += s[label] / len(traj)
+                        n += 1
+            scores[(int(n_states), float(min_covar))] = (right / total, ll / n)
+    best = max(scores, key=lambda key: scores[key])
+    model = HMMRecognizer(n_states=best[0], n_mix=n_mix, min_covar=best[1], features=features,
+                          n_iter=n_iter, rng=seed).fit(demos)
+    model.cv_scores_ = scores
+    return model

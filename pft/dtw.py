@@ -1,0 +1,182 @@
+"""Dynamic time warping: exact (vectorized), banded, and the FastDTW of Salvador & Chan.
+
+Every function takes sequences ``x (m, n_channels)`` and ``y (n, n_channels)``
+(1-D inputs are taken as one channel) with the local cost
+``c[i, j] = ‖x[i] − y[j]‖`` (Euclidean) and returns ``(cost, path)``, in that
+order everywhere: ``cost`` is the minimal cumulative cost and ``path`` an int
+array of shape ``(p, 2)`` with ``x[path[k, 0]]`` matched to ``y[path[k, 1]]``,
+from ``(0, 0)`` to ``(m − 1, n − 1)``.
+
+Recurrence (thesis sec. 4.2)::
+
+    C[i, j] = c[i, j] + min(C[i−1, j−1], C[i−1, j], C[i, j−1])
+
+Each row is computed in one vectorized step: with ``a[j] = min(C[i−1, j],
+C[i−1, j−1])`` and ``S`` the running sum of row ``i``'s local costs,
+``C[i, j] = S[j] + min_{k ≤ j}(a[k] − S[k−1])``, a cumulative minimum.
+
+>>> cost, path = dtw([1, 2, 3], [1., 2., 2., 3.])
+>>> float(cost), path.tolist()
+(0.0, [[0, 0], [1, 1], [1, 2], [2, 3]])
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+from scipy.spatial.distance import cdist
+
+from ._validate import as_float_array, check_finite
+
+
+def _as_sequence(x: Any, name: str) -> np.ndarray:
+    arr = as_float_array(x, name)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[0] < 1:
+        raise ValueError(f"{name}: expected shape (n_steps, n_channels) with n_steps >= 1, got {arr.shape}")
+    check_finite(arr, name)
+    return arr
+
+
+def _check_pair(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+    x = _as_sequence(x, "x")
+    y = _as_sequence(y, "y")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"x and y must have the same number of channels, got {x.shape[1]} and {y.shape[1]}")
+    return x, y
+
+
+def accumulate(cost: np.ndarray, lo: np.ndarray | None = None, hi: np.ndarray | None = None) -> np.ndarray:
+    """Cumulative cost matrix of a local cost matrix ``(m, n)``; cells outside ``[lo[i], hi[i])`` are inf.
+
+    Kernel: trusts its inputs (``lo[0] == 0``, bands overlapping row to row).
+    """
+    m, n = cost.shape
+    if lo is None:
+        lo = np.zeros(m, dtype=np.int64)
+        hi = np.full(m, n, dtype=np.int64)
+    acc = np.full((m, n), np.inf)
+    acc[0, lo[0]:hi[0]] = np.cumsum(cost[0, lo[0]:hi[0]])
+    for i in range(1, m):
+        a_, b_ = lo[i], hi[i]
+        c = cost[i, a_:b_]
+        up = acc[i - 1, a_:b_]
+        diag = np.empty_like(up)
+        diag[1:] = acc[i - 1, a_:b_ - 1]
+        diag[0] = acc[i - 1, a_ - 1] if a_ > 0 else np.inf
+        a = np.minimum(up, diag)
+        s = np.cumsum(c)
+        acc[i, a_:b_] = s + np.minimum.accumulate(a - (s - c))
+    return acc
+
+
+def backtrack(acc: np.ndarray) -> np.ndarray:
+    """The optimal path through a cumulative cost matrix; ties prefer the diagonal, then ``(i, j−1)``."""
+    i, j = acc.shape[0] - 1, acc.shape[1] - 1
+    path = [(i, j)]
+    while i > 0 or j > 0:
+        if i == 0:
+            j -= 1
+        elif j == 0:
+            i -= 1
+        else:
+            d, left, up = acc[i - 1, j - 1], acc[i, j - 1], acc[i - 1, j]
+            if d <= left and d <= up:
+                i, j = i - 1, j - 1
+            elif left <= up:
+                j -= 1
+            else:
+                i -= 1
+        path.append((i, j))
+    return np.array(path[::-1], dtype=np.int64)
+
+
+def dtw(x: Any, y: Any, *, window: int | None = None) -> tuple[float, np.ndarray]:
+    """Exact DTW, optionally within a Sakoe–Chiba band of ``window`` cells around the diagonal.
+
+    Parameters
+    ----------
+    x : array_like of shape (m, n_channels) or (m,)
+    y : array_like of shape (n, n_channels) or (n,)
+    window : int, optional
+        Band half-width in cells (widened to at least ``|m − n|`` so a path exists).
+
+    Returns
+    -------
+    cost : float
+    path : ndarray of shape (p, 2), int
+    """
+    x, y = _check_pair(x, y)
+    cost = cdist(x, y)
+    if window is None:
+        acc = accumulate(cost)
+    else:
+        if window < 0:
+            raise ValueError(f"window: expected a non-negative band width, got {window}")
+        m, n = cost.shape
+        w = max(int(window), abs(m - n))
+        centre = np.round(np.arange(m) * (n - 1) / max(m - 1, 1)).astype(np.int64)
+        lo = np.clip(centre - w, 0, n - 1)
+        hi = np.clip(centre + w + 1, 1, n)
+        lo[0] = 0
+        hi[-1] = n
+        acc = accumulate(cost, lo, hi)
+    return float(acc[-1, -1]), backtrack(acc)
+
+
+def _coarsen(x: np.ndarray) -> np.ndarray:
+    n = x.shape[0] // 2 * 2
+    coarse = 0.5 * (x[:n:2] + x[1:n:2])
+    return np.vstack([coarse, x[n:]]) if x.shape[0] % 2 else coarse
+
+
+def _fast(x: np.ndarray, y: np.ndarray, radius: int) -> tuple[float, np.ndarray]:
+    min_size = radius + 2
+    if x.shape[0] <= min_size or y.shape[0] <= min_size:
+        acc = accumulate(cdist(x, y))
+        return float(acc[-1, -1]), backtrack(acc)
+    _, coarse_path = _fast(_coarsen(x), _coarsen(y), radius)
+    m, n = x.shape[0], y.shape[0]
+    mask = np.zeros((m, n), dtype=bool)
+    for di in (0, 1):
+        for dj in (0, 1):
+            mask[np.minimum(2 * coarse_path[:, 0] + di, m - 1), np.minimum(2 * coarse_path[:, 1] + dj, n - 1)] = True
+    if radius > 0:
+        mask = binary_dilation(mask, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool))
+    cols = np.arange(n)
+    lo = np.where(mask, cols, n).min(axis=1)
+    hi = np.where(mask, cols + 1, 0).max(axis=1)
+    # keep each row's band reachable from the previous one
+    lo = np.minimum(lo, np.maximum.accumulate(lo))
+    hi = np.maximum.accumulate(hi)
+    lo[0], hi[-1] = 0, n
+    cost = np.full((m, n), np.inf)
+    rows = np.repeat(np.arange(m), hi - lo)
+    cells = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi)])
+    cost[rows, cells] = np.linalg.norm(x[rows] - y[cells], axis=1)
+    acc = accumulate(np.where(np.isfinite(cost), cost, 0.0), lo, hi)
+    return float(acc[-1, -1]), backtrack(acc)
+
+
+def fastdtw(x: Any, y: Any, *, radius: int = 1) -> tuple[float, np.ndarray]:
+    """FastDTW (Salvador & Chan 2007): coarsen, solve, project, refine within ``radius`` cells.
+
+    Linear in time and space for a fixed radius; the cost is an upper bound
+    on the exact DTW cost. Same returns as :func:`dtw`.
+    """
+    x, y = _check_pair(x, y)
+    if radius < 0:
+        raise ValueError(f"radius: expected a non-negative integer, got {radius}")
+    return _fast(x, y, int(radius))
+
+
+def align(x: Any, y: Any, *, method: str = "exact", radius: int = 1) -> tuple[float, np.ndarray]:
+    """Dispatch to :func:`dtw` (``method="exact"``) or :func:`fastdtw` (``"fast"``)."""
+    if method == "exact":
+        return dtw(x, y)
+    if method == "fast":
+        return fastdtw(x, y, radius=radius)
+    raise ValueError(f"method: expected 'exact' or 'fast', got {method!r}")

@@ -1,0 +1,224 @@
+"""Motion variables (thesis sec. 4.1, Alg. 4.2): which features stay constant across demonstrations.
+
+For every channel kind X ∈ {C, D, P, Q} and mode
+
+- ``absStart``   X(0) of the effector (C, D: of the channel),
+- ``absEnd``     X(N),
+- ``relInit``    Δ(X(0), X(N)), the change from start to end,
+- ``relEffStart`` P: P^b(0) − P^eff(0); Q: (Q^b(0))⁻¹ q^{b→eff}(0), for every other point b,
+- ``relEffEnd``  the same at the last sample,
+
+a Gaussian ⟨μ, Σ⟩ is fitted over the K demonstrations, with Δ = X₂ − X₁
+(Q: X₁⁻¹ X₂) and q^{b→eff} the orientation of the ray from point b to the
+effector (:func:`pft.geometry.ray_quaternion`). C and D have no relEff modes.
+
+Relevance test (deviation from the thesis, documented): the thesis compares
+the largest covariance eigenvalue (units²) against ε·range (units); we
+compare the spread ``sqrt(max eig Σ)`` (a standard deviation, same units as
+the data) with ``ε · scale``, where ``scale`` is the extent of the effector's
+positions over all demonstrations for P, 2 for quaternion components, and
+the channel's range (at least 1) for C and D. ``EPSILON`` is the default ε.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from .geometry import qcanonical, qdiff, qinv, qmul, ray_quaternion
+from .trajectory import Trajectory
+
+EPSILON = 0.05
+MODES = ("absStart", "absEnd", "relInit", "relEffStart", "relEffEnd")
+KINDS = ("C", "D", "P", "Q")
+QUATERNION_SCALE = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class MotionVariable:
+    """One candidate motion variable ⟨μ, Σ, relevant⟩ of kind ``kind`` and ``mode``.
+
+    ``name`` is the channel name for C/D, the effector's name for P/Q in the
+    abs and relInit modes, and the other point's name in relEff modes.
+    ``mean (dim,)``, ``cov (dim, dim)``; ``spread`` and ``threshold`` are in
+    the units of the data.
+    """
+
+    kind: str
+    mode: str
+    name: str
+    mean: np.ndarray
+    cov: np.ndarray
+    spread: float
+    threshold: float
+    relevant: bool
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.kind, self.mode, self.name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "mode": self.mode, "name": self.name, "mean": self.mean.tolist(),
+                "cov": self.cov.tolist(), "spread": self.spread, "threshold": self.threshold,
+                "relevant": self.relevant}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "MotionVariable":
+        try:
+            return cls(str(d["kind"]), str(d["mode"]), str(d["name"]), np.asarray(d["mean"], dtype=float),
+                       np.asarray(d["cov"], dtype=float), float(d["spread"]), float(d["threshold"]),
+                       bool(d["relevant"]))
+        except KeyError as exc:
+            raise ValueError(f"motion variable: missing field {exc.args[0]!r}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class MotionVariables:
+    """The tuple of features 𝓕 of a task, plus which points stayed put in every demonstration."""
+
+    variables: tuple[MotionVariable, ...]
+    eps: float
+    point_names: tuple[str, ...]
+    static_points: tuple[str, ...]
+    n_dims: int
+    has_orientation: bool
+
+    def relevant(self) -> list[MotionVariable]:
+        return [v for v in self.variables if v.relevant]
+
+    def get(self, kind: str, mode: str, name: str) -> MotionVariable | None:
+        for v in self.variables:
+            if v.key == (kind, mode, name):
+                return v
+        return None
+
+    def best(self, kind: str, mode: str, names: Sequence[str] | None = None) -> MotionVariable | None:
+        """The relevant variable of ``kind``/``mode`` with the smallest spread/threshold ratio."""
+        cands = [v for v in self.variables if v.relevant and v.kind == kind and v.mode == mode
+                 and (names is None or v.name in names)]
+        return min(cands, key=lambda v: v.spread / v.threshold, default=None)
+
+    def __str__(self) -> str:
+        rows = [f"motion variables (ε = {self.eps}; relevant if spread < threshold)",
+                f"{'kind':4} {'mode':11} {'point/channel':14} {'relevant':8} {'spread':>9} {'threshold':>9}  mean"]
+        for v in self.variables:
+            mean = np.array2string(v.mean, precision=3, suppress_small=True, separator=", ")
+            rows.append(f"{v.kind:4} {v.mode:11} {v.name:14} {'yes' if v.relevant else 'no':8} "
+                        f"{v.spread:9.4g} {v.threshold:9.4g}  {mean}")
+        return "\n".join(rows)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"eps": self.eps, "point_names": list(self.point_names), "static_points": list(self.static_points),
+                "n_dims": self.n_dims, "has_orientation": self.has_orientation,
+                "variables": [v.to_dict() for v in self.variables]}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "MotionVariables":
+        try:
+            return cls(tuple(MotionVariable.from_dict(v) for v in d["variables"]), float(d["eps"]),
+                       tuple(d["point_names"]), tuple(d["static_points"]), int(d["n_dims"]),
+                       bool(d["has_orientation"]))
+        except KeyError as exc:
+            raise ValueError(f"motion variables: missing field {exc.args[0]!r}") from None
+
+
+def check_demos(demos: Sequence[Trajectory], name: str = "demos") -> list[Trajectory]:
+    """Validate that ``demos`` is a non-empty list of compatible trajectories."""
+    demos = list(demos)
+    if not demos:
+        raise ValueError(f"{name}: at least one demonstration is needed")
+    first = demos[0]
+    for k, d in enumerate(demos):
+        if not isinstance(d, Trajectory):
+            raise TypeError(f"{name}[{k}]: expected a Trajectory, got {type(d).__name__}")
+        if d.names != first.names:
+            raise ValueError(f"{name}[{k}]: points {list(d.names)} differ from {name}[0]'s {list(first.names)}")
+        if d.n_dims != first.n_dims:
+            raise ValueError(f"{name}[{k}]: n_dims {d.n_dims} differs from {name}[0]'s {first.n_dims}")
+        if set(d.C) != set(first.C) or set(d.D) != set(first.D):
+            raise ValueError(f"{name}[{k}]: channels C={sorted(d.C)} D={sorted(d.D)} differ from "
+                             f"{name}[0]'s C={sorted(first.C)} D={sorted(first.D)}")
+        if d.has_orientation != first.has_orientation:
+            raise ValueError(f"{name}[{k}]: orientation given in some demonstrations but not others")
+    return demos
+
+
+def _fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Mean, covariance (ddof 0 so one demo gives zero spread) and spread of samples (K, dim)."""
+    mean = samples.mean(axis=0)
+    centred = samples - mean
+    cov = centred.T @ centred / samples.shape[0]
+    spread = float(np.sqrt(max(np.linalg.eigvalsh(cov)[-1], 0.0)))
+    return mean, cov, spread
+
+
+def _variable(kind: str, mode: str, name: str, samples: np.ndarray, threshold: float) -> MotionVariable:
+    mean, cov, spread = _fit(samples)
+    return MotionVariable(kind, mode, name, mean, cov, spread, threshold, spread < threshold)
+
+
+def _channel_variables(kind: str, demos: list[Trajectory], eps: float) -> list[MotionVariable]:
+    out = []
+    channels = demos[0].C if kind == "C" else demos[0].D
+    for ch in channels:
+        series = [np.asarray((d.C if kind == "C" else d.D)[ch], dtype=float) for d in demos]
+        scale = max(float(np.ptp(np.concatenate(series))), 1.0 if kind == "D" else 0.0) or 1.0
+        start = np.array([[s[0]] for s in series])
+        end = np.array([[s[-1]] for s in series])
+        for mode, samples in (("absStart", start), ("absEnd", end), ("relInit", end - start)):
+            out.append(_variable(kind, mode, ch, samples, eps * scale))
+    return out
+
+
+def position_scale(demos: Sequence[Trajectory]) -> float:
+    """Extent of the effector's positions over all demonstrations (largest bounding-box side)."""
+    eff = np.concatenate([d.P[:, 0] for d in demos])
+    return float(np.max(np.ptp(eff, axis=0)))
+
+
+def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSILON) -> MotionVariables:
+    """IDENTIFYMOTIONVARS (Alg. 4.2) over demonstrations of one task.
+
+    Parameters
+    ----------
+    demos : sequence of Trajectory
+        K ≥ 1 demonstrations with the same points and channels.
+    eps : float
+        Relevance ratio ε (see the module docstring).
+
+    Returns
+    -------
+    MotionVariables
+    """
+    demos = check_demos(demos)
+    if not eps > 0:
+        raise ValueError(f"eps: expected a positive ratio, got {eps}")
+    first = demos[0]
+    names = first.names
+    p_scale = position_scale(demos)
+    p_thr = eps * p_scale
+    q_thr = eps * QUATERNION_SCALE
+    P0 = np.stack([d.P[0] for d in demos])   # (K, B, k)
+    PN = np.stack([d.P[-1] for d in demos])
+    out = _channel_variables("C", demos, eps) + _channel_variables("D", demos, eps)
+    eff = names[0]
+    out += [_variable("P", "absStart", eff, P0[:, 0], p_thr), _variable("P", "absEnd", eff, PN[:, 0], p_thr),
+            _variable("P", "relInit", eff, PN[:, 0] - P0[:, 0], p_thr)]
+    for b in range(1, len(names)):
+        out += [_variable("P", "relEffStart", names[b], P0[:, b] - P0[:, 0], p_thr),
+                _variable("P", "relEffEnd", names[b], PN[:, b] - PN[:, 0], p_thr)]
+    if first.has_orientation:
+        Q0 = np.stack([d.Q[0] for d in demos])
+        QN = np.stack([d.Q[-1] for d in demos])
+        out += [_variable("Q", "absStart", eff, qcanonical(Q0[:, 0]), q_thr),
+                _variable("Q", "absEnd", eff, qcanonical(QN[:, 0]), q_thr),
+                _variable("Q", "relInit", eff, qdiff(Q0[:, 0], QN[:, 0]), q_thr)]
+        for b in range(1, len(names)):
+            for mode, P, Q in (("relEffStart", P0, Q0), ("relEffEnd", PN, QN)):
+                ray = ray_quaternion(P[:, 0] - P[:, b])
+                out.append(_variable("Q", mode, names[b], qcanonical(qmul(qinv(Q[:, b]), ray)), q_thr))
+    moved = np.linalg.norm(PN[:, 1:] - P0[:, 1:], axis=-1).max(axis=0) if len(names) > 1 else np.zeros(0)
+    static = tuple(n for n, m in zip(names[1:], moved) if m < p_thr)
+    return MotionVariables(tuple(out), float(eps), names, static, first.n_dims, first.has_orientation)

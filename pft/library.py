@@ -1,0 +1,391 @@
+"""The task library (Definitions 7–8): pre-learning (Alg. 4.4) and tubes from here (Alg. 4.5).
+
+An entry holds the motion variables 𝓕 of a task, the environment states E
+it was pre-learned in, and the flow tubes of those environments. Two
+environments that select the same similarly initialized demonstrations give
+the same tube up to normalization (thesis Fig. 4-6), so an entry stores one
+tube per distinct selection and, per environment, which tube it uses.
+
+Files: one ``.npz`` (numpy arrays, no pickle) with a JSON header array
+``header`` = ``{"format": "pft-library", "version": 1, "entries": [...]}``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import zipfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
+from .geometry import qcanonical
+from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
+from .trajectory import State, Trajectory
+from .tube import FlowTube, dtw_mean, transform, tube_from_aligned
+
+FORMAT = "pft-library"
+VERSION = 1
+UNKNOWN = "unknown"
+DEFAULT_ENVIRONMENTS = 100
+DEFAULT_SIMILAR = 10
+_FORBIDDEN = set("/*?#$ \t\n")
+
+Progress = Callable[[int, int], None]
+
+
+def check_label(label: Any) -> str:
+    """A task label: a non-empty string, usable in a Zenoh key (no ``/ * ? # $`` or spaces), not ``unknown``."""
+    if not isinstance(label, str) or not label:
+        raise ValueError(f"label: expected a non-empty string, got {label!r}")
+    bad = sorted(set(label) & _FORBIDDEN)
+    if bad:
+        raise ValueError(f"label: {label!r} contains characters not allowed in a task label: {bad}")
+    if label == UNKNOWN:
+        raise ValueError(f"label: {UNKNOWN!r} is reserved for the unknown class")
+    return label
+
+
+@dataclass(frozen=True, eq=False)
+class TaskEntry:
+    """A task library entry ⟨PFT^E, E, 𝓕, q⟩ (Definition 7).
+
+    Attributes
+    ----------
+    label : str
+    features : MotionVariables
+    tubes : tuple of FlowTube, one per distinct selection of similar demonstrations
+    env_keys : ndarray of shape (n_envs, key_dim), each pre-learned environment's similarity key
+    env_tube : ndarray of shape (n_envs,), the tube each environment uses
+    env_P : ndarray of shape (n_envs, n_points, n_dims), the pre-learned environment states' positions
+    n_demos : int, demonstrations learned from (the prior counts of sec. 5.3)
+    subtasks : tuple of str, empty for an activity, the activity sequence of a plan
+    extra : dict, JSON-serializable data of plans (plan-level motion variables and the like)
+    """
+
+    label: str
+    features: MotionVariables
+    tubes: tuple[FlowTube, ...]
+    env_keys: np.ndarray
+    env_tube: np.ndarray
+    env_P: np.ndarray
+    n_demos: int
+    subtasks: tuple[str, ...] = ()
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_plan(self) -> bool:
+        return bool(self.subtasks)
+
+    def tube_for(self, state: State) -> FlowTube:
+        """GETPFTSFROMHERE for this activity: the nearest pre-learned tube, normalized to ``state``."""
+        if not self.tubes:
+            raise ValueError(f"task {self.label!r} has no pre-learned tubes")
+        target = anchors(self.features, state)
+        key = target.key()
+        i = int(np.argmin(np.sum((self.env_keys - key) ** 2, axis=1))) if key.size else 0
+        tube = self.tubes[int(self.env_tube[i])]
+        A, b = channel_maps(tube.positions[0], tube.positions[-1], tube.orientations, target)
+        return transform(tube, A, b)
+
+    # -- serialization ---------------------------------------------------
+    def _to_parts(self, prefix: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        arrays = {f"{prefix}env_keys": self.env_keys, f"{prefix}env_tube": self.env_tube,
+                  f"{prefix}env_P": self.env_P}
+        for j, tube in enumerate(self.tubes):
+            for name, value in tube.to_arrays().items():
+                if isinstance(value, np.ndarray):
+                    arrays[f"{prefix}tube{j}/{name}"] = value
+        meta = {"label": self.label, "n_demos": self.n_demos, "subtasks": list(self.subtasks),
+                "extra": dict(self.extra), "features": self.features.to_dict(), "n_tubes": len(self.tubes)}
+        return meta, arrays
+
+    @classmethod
+    def _from_parts(cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray], prefix: str) -> "TaskEntry":
+        features = MotionVariables.from_dict(meta["features"])
+        tubes = []
+        for j in range(int(meta["n_tubes"])):
+            p = f"{prefix}tube{j}/"
+            tubes.append(FlowTube.from_arrays({
+                "mean": arrays[p + "mean"], "cov": arrays[p + "cov"], "time_mean": arrays[p + "time_mean"],
+                "time_std": arrays[p + "time_std"], "n_dims": features.n_dims,
+                "has_orientation": features.has_orientation, "n_demos": meta["n_demos"]}))
+        return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
+                   np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
+                   int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})))
+
+    def to_bytes(self) -> bytes:
+        """This entry as the bytes of an npz file (the library file format with one entry)."""
+        return _write_npz([self])
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "TaskEntry":
+        entries = _read_npz(io.BytesIO(data), "entry bytes")
+        if len(entries) != 1:
+            raise ValueError(f"entry bytes: expected exactly one entry, got {len(entries)}")
+        return entries[0]
+
+
+def _write_npz(entries: Sequence[TaskEntry]) -> bytes:
+    metas, arrays = [], {}
+    for i, entry in enumerate(entries):
+        meta, arr = entry._to_parts(f"e{i}/")
+        metas.append(meta)
+        arrays.update(arr)
+    header = json.dumps({"format": FORMAT, "version": VERSION, "entries": metas})
+    arrays["header"] = np.frombuffer(header.encode("utf-8"), dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def _read_npz(source: Any, where: str) -> list[TaskEntry]:
+    try:
+        with np.load(source, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ValueError(f"{where}: not a pft library file ({exc})") from None
+    if "header" not in arrays:
+        raise ValueError(f"{where}: not a pft library file (no header)")
+    try:
+        header = json.loads(arrays["header"].tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{where}: corrupt header ({exc})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise ValueError(f"{where}: not a pft library file (format {header.get('format') if isinstance(header, dict) else None!r})")
+    if header.get("version") != VERSION:
+        raise ValueError(f"{where}: library format version {header.get('version')!r}, this pft reads version {VERSION}")
+    try:
+        return [TaskEntry._from_parts(meta, arrays, f"e{i}/") for i, meta in enumerate(header["entries"])]
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{where}: corrupt library entry (missing {exc})") from None
+
+
+# -- pre-learning -----------------------------------------------------------
+
+def random_environments(demos: Sequence[Trajectory], n: int, rng: np.random.Generator | int | None = None
+                        ) -> list[State]:
+    """RANDOMENVIRONMENTSTATES: ``n`` states with every point drawn uniformly in the box its
+    initial positions span over the demonstrations (orientations and channels of a random demo)."""
+    rng = np.random.default_rng(rng)
+    P0 = np.stack([d.P[0] for d in demos])            # (K, B, k)
+    lo, hi = P0.min(axis=0), P0.max(axis=0)
+    P = rng.uniform(lo, hi, size=(n,) + lo.shape)
+    picks = rng.integers(len(demos), size=n)
+    out = []
+    for i in range(n):
+        base = demos[int(picks[i])].initial_state()
+        out.append(State(0.0, P[i], base.Q, base.names, base.C, base.D))
+    return out
+
+
+def _similar(keys: np.ndarray, key: np.ndarray, n_similar: int) -> tuple[int, ...]:
+    """SIMILARINITCONDSEQS: indexes of the demos nearest in key (all ties at the cut included)."""
+    if key.size == 0:
+        return tuple(range(keys.shape[0]))
+    dist = np.sqrt(np.sum((keys - key) ** 2, axis=1))
+    cut = np.sort(dist)[min(n_similar, len(dist)) - 1]
+    return tuple(int(i) for i in np.flatnonzero(dist <= cut))
+
+
+def _sign_continuous(Q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Quaternions ``Q (n, 4)`` with signs flipped so each is in the hemisphere of its predecessor,
+    the first in that of ``ref``."""
+    flips = np.sign(np.sum(Q[1:] * Q[:-1], axis=1))
+    flips[flips == 0] = 1
+    sign = np.concatenate([[1.0 if Q[0] @ ref >= 0 else -1.0], flips])
+    return Q * np.cumprod(sign)[:, None]
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    demos: list[Trajectory]
+    keys: np.ndarray      # (K, key_dim)
+    times: list[np.ndarray]
+
+
+def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features: MotionVariables,
+               method: str, radius: int) -> FlowTube:
+    seqs, times = [], []
+    for k in subset:
+        d = prep.demos[k]
+        parts = [normalize_positions(d.P[:, 0], target)]
+        if features.has_orientation:
+            q = normalize_orientations(_sign_continuous(d.Q[:, 0], target.q_start), target)
+            parts.append(_sign_continuous(q, target.q_start))
+        seqs.append(np.hstack(parts))
+        times.append(prep.times[k])
+    length = int(np.median([len(s) for s in seqs]))
+    _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius)
+    return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation)
+
+
+def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, eps: float = EPSILON,
+             n_similar: int = DEFAULT_SIMILAR, method: str = "exact", radius: int = 1,
+             progress: Progress | None = None) -> TaskEntry:
+    """PRELEARNPFTS (Alg. 4.4): motion variables and one tube per environment of ``envs``."""
+    label = check_label(label)
+    demos = check_demos(demos)
+    if n_similar < 1:
+        raise ValueError(f"n_similar: expected at least 1, got {n_similar}")
+    if not envs:
+        raise ValueError("envs: at least one environment state is needed")
+    features = identify_motion_variables(demos, eps=eps)
+    prep = _Prepared(demos, np.stack([anchors(features, d.initial_state()).key() for d in demos]),
+                     [np.asarray(d.t - d.t[0]) for d in demos])
+    tubes: list[FlowTube] = []
+    by_subset: dict[tuple[int, ...], int] = {}
+    env_keys, env_tube = [], []
+    for i, env in enumerate(envs):
+        target = anchors(features, env)
+        subset = _similar(prep.keys, target.key(), n_similar)
+        if subset not in by_subset:
+            by_subset[subset] = len(tubes)
+            tubes.append(_make_tube(prep, subset, target, features, method, radius))
+        env_keys.append(target.key())
+        env_tube.append(by_subset[subset])
+        if progress is not None:
+            progress(i + 1, len(envs))
+    env_P = np.stack([np.asarray(e.P, dtype=float) for e in envs])
+    return TaskEntry(label, features, tuple(tubes), np.stack(env_keys).reshape(len(envs), -1),
+                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos))
+
+
+# -- the library --------------------------------------------------------------
+
+class TaskLibrary:
+    """The task library 𝓛 (Definition 8): entries by label.
+
+    >>> lib = TaskLibrary()
+    >>> len(lib), lib.labels
+    (0, [])
+    """
+
+    def __init__(self, entries: Sequence[TaskEntry] = ()) -> None:
+        self._entries: dict[str, TaskEntry] = {}
+        for entry in entries:
+            self.add(entry)
+
+    # -- container -------------------------------------------------------
+    @property
+    def labels(self) -> list[str]:
+        return list(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __contains__(self, label: object) -> bool:
+        return label in self._entries
+
+    def __iter__(self) -> Iterator[TaskEntry]:
+        return iter(self._entries.values())
+
+    def __getitem__(self, label: str) -> TaskEntry:
+        try:
+            return self._entries[label]
+        except KeyError:
+            raise KeyError(f"no task {label!r} in the library; known: {self.labels}") from None
+
+    def add(self, entry: TaskEntry) -> None:
+        """Add or replace an entry."""
+        if not isinstance(entry, TaskEntry):
+            raise TypeError(f"entry: expected a TaskEntry, got {type(entry).__name__}")
+        self._entries[check_label(entry.label)] = entry
+
+    def remove(self, label: str) -> TaskEntry:
+        entry = self[label]
+        del self._entries[label]
+        return entry
+
+    def activities(self) -> list[TaskEntry]:
+        return [e for e in self._entries.values() if not e.is_plan]
+
+    # -- learning ----------------------------------------------------------
+    def learn_activity(self, label: str, demos: Sequence[Trajectory], *, n_envs: int = DEFAULT_ENVIRONMENTS,
+                       envs: Sequence[State] | None = None, rng: np.random.Generator | int | None = None,
+                       n_similar: int = DEFAULT_SIMILAR, eps: float = EPSILON, method: str = "exact",
+                       radius: int = 1, progress: Progress | None = None) -> TaskEntry:
+        """Learn (or re-learn, replacing) activity ``label`` from demonstrations, with pre-learning.
+
+        Parameters
+        ----------
+        label : str
+        demos : sequence of Trajectory, compatible demonstrations of the activity
+        n_envs : int, pre-learned environments drawn at random (ignored when ``envs`` is given)
+        envs : sequence of State, optional, the environments to pre-learn in
+        rng : random generator or seed for the environments
+        n_similar : int, demonstrations selected per environment (SIMILARINITCONDSEQS)
+        eps : float, motion-variable relevance ratio
+        method : ``"exact"`` or ``"fast"`` (FastDTW with ``radius``)
+        progress : callable ``(done, total)``, called after each environment
+
+        Returns
+        -------
+        TaskEntry, also stored in the library
+        """
+        demos = check_demos(demos)
+        if envs is None:
+            if int(n_envs) < 1:
+                raise ValueError(f"n_envs: expected at least 1, got {n_envs}")
+            envs = random_environments(demos, int(n_envs), rng)
+        entry = prelearn(label, demos, list(envs), eps=eps, n_similar=n_similar, method=method, radius=radius,
+                         progress=progress)
+        existing = self._entries.get(label)
+        if existing is not None and existing.is_plan:
+            raise ValueError(f"label: {label!r} is a plan in this library; choose another activity label")
+        self.add(entry)
+        return entry
+
+    # -- generation ----------------------------------------------------------
+    def tubes_from_here(self, state: State, labels: Sequence[str] | None = None) -> dict[str, FlowTube]:
+        """GETPFTSFROMHERE (Alg. 4.5): one tube per label for the environment ``state``."""
+        if not isinstance(state, State):
+            raise TypeError(f"state: expected a pft.State, got {type(state).__name__}")
+        out = {}
+        for label in (self.labels if labels is None else labels):
+            entry = self[label]
+            if entry.is_plan:
+                from .plan import plan_tube  # plans build on activities; imported on first use
+                out[label] = plan_tube(self, entry, state)
+            else:
+                out[label] = entry.tube_for(state)
+        return out
+
+    def counts(self) -> dict[str, int]:
+        """Training counts #ℓ of every label (for the priors of sec. 5.3)."""
+        return {e.label: e.n_demos for e in self._entries.values()}
+
+    # -- files -------------------------------------------------------------------
+    def to_bytes(self) -> bytes:
+        return _write_npz(list(self._entries.values()))
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "TaskLibrary":
+        return cls(_read_npz(io.BytesIO(data), "library bytes"))
+
+    def save(self, path: str | Path) -> None:
+        """Write the library to ``path`` (npz), atomically: a crash leaves the old file intact."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            fh.write(self.to_bytes())
+            fh.flush()
+            import os
+            os.fsync(fh.fileno())
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TaskLibrary":
+        """Read a library written by :meth:`save`; ``ValueError`` on a corrupt or foreign file."""
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such library file")
+        with open(path, "rb") as fh:
+            return cls(_read_npz(io.BytesIO(fh.read()), str(path)))
+
+    def __repr__(self) -> str:
+        return f"TaskLibrary({self.labels})"

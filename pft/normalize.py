@@ -1,0 +1,167 @@
+"""Normalization to a new environment (thesis Fig. 4-5, NORMALIZESCALEROTATE).
+
+Positions: scale a motion so its start-to-end distance matches the desired
+one, translate its start onto the desired start, rotate so its end lands on
+the desired end (2-D: a planar rotation; 3-D: the minimal rotation between
+the two start→end vectors). Orientations: rotate every quaternion by the
+offset between the motion's start and the desired start, then apply a
+growing fraction (slerp, by sample index) of the remaining offset at the end.
+
+Where the motion variables fix neither an end position nor an end
+orientation, the motion is only translated (and offset-rotated).
+
+Anchors (where a motion must start and end in an environment) come from the
+relevant motion variables, in this priority order:
+
+- start position: relEffStart to a point b (P^b(0) − μ), absStart (μ), else
+  the effector's current position;
+- end position: relEffEnd to a point that stays put in every demonstration
+  (P^b(0) − μ), absEnd (μ), relInit (start + μ), else none;
+- start orientation: absStart (μ), else the effector's current orientation;
+- end orientation: absEnd (μ), relInit (start ⊗ μ), else none.
+
+A point that moves during the demonstrations (a carried box) says nothing
+about where the motion ends in a new environment, so relEffEnd to it is not
+an anchor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .features import MotionVariables
+from .geometry import left_matrix, qcanonical, qinv, qmul, quat_to_matrix, rotation_2d, rotation_between, slerp
+from .trajectory import State
+
+MIN_SPAN = 1e-9  # start→end distances below this are treated as zero (translate only)
+
+
+@dataclass(frozen=True, eq=False)
+class Anchors:
+    """Where a motion starts and ends: positions ``(n_dims,)``, quaternions ``(4,)``; ends may be None."""
+
+    start: np.ndarray
+    end: np.ndarray | None
+    q_start: np.ndarray
+    q_end: np.ndarray | None
+
+    def key(self) -> np.ndarray:
+        """The similarity key of SIMILARINITCONDSEQS: the start→end displacement (empty without an end)."""
+        if self.end is None:
+            return np.zeros(0)
+        return self.end - self.start
+
+
+def anchors(features: MotionVariables, state: State) -> Anchors:
+    """Anchors of a task with motion variables ``features`` in environment ``state``."""
+    names = list(state.names)
+    missing = [n for n in features.point_names if n not in names]
+    if missing:
+        raise ValueError(f"state: the task needs points {missing}, the environment has {names}")
+    others = features.point_names[1:]
+    v = features.best("P", "relEffStart", others)
+    if v is not None:
+        start = state.P[names.index(v.name)] - v.mean
+    elif (v := features.best("P", "absStart")) is not None:
+        start = v.mean.copy()
+    else:
+        start = state.P[0].copy()
+    end = None
+    if (v := features.best("P", "relEffEnd", features.static_points)) is not None:
+        end = state.P[names.index(v.name)] - v.mean
+    elif (v := features.best("P", "absEnd")) is not None:
+        end = v.mean.copy()
+    elif (v := features.best("P", "relInit")) is not None:
+        end = start + v.mean
+    q_start = state.Q[0].copy()
+    q_end = None
+    if features.has_orientation:
+        if (v := features.best("Q", "absStart")) is not None:
+            q_start = v.mean / np.linalg.norm(v.mean)
+        if (v := features.best("Q", "absEnd")) is not None:
+            q_end = v.mean / np.linalg.norm(v.mean)
+        elif (v := features.best("Q", "relInit")) is not None:
+            q_end = qmul(q_start, v.mean / np.linalg.norm(v.mean))
+    return Anchors(start, end, q_start, q_end)
+
+
+@dataclass(frozen=True, eq=False)
+class Similarity:
+    """The map of positions ``p ↦ offset + scale · R (p − origin)`` found by :func:`position_map`."""
+
+    origin: np.ndarray
+    offset: np.ndarray
+    scale: float
+    R: np.ndarray
+
+    def apply(self, p: np.ndarray) -> np.ndarray:
+        return self.offset + self.scale * (np.asarray(p) - self.origin) @ self.R.T
+
+    @property
+    def linear(self) -> np.ndarray:
+        return self.scale * self.R
+
+
+def position_map(start: np.ndarray, end: np.ndarray, target: Anchors) -> Similarity:
+    """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors."""
+    k = start.shape[0]
+    span = end - start
+    if target.end is None or np.linalg.norm(span) < MIN_SPAN:
+        return Similarity(start, target.start, 1.0, np.eye(k))
+    want = target.end - target.start
+    scale = float(np.linalg.norm(want) / np.linalg.norm(span))
+    if k == 2:
+        angle = np.arctan2(want[1], want[0]) - np.arctan2(span[1], span[0])
+        R = rotation_2d(angle)
+    else:
+        R = quat_to_matrix(rotation_between(span, want))
+    return Similarity(start, target.start, scale, R)
+
+
+def orientation_map(Q: np.ndarray, target: Anchors) -> np.ndarray:
+    """Per-step rotations ``r (n_steps, 4)`` with ``r[n] ⊗ Q[n]`` the normalized orientations.
+
+    ``Q (n_steps, 4)``: the motion's orientations.
+    """
+    n = Q.shape[0]
+    offset = qmul(target.q_start, qinv(Q[0]))
+    if target.q_end is None:
+        return np.broadcast_to(offset, (n, 4)).copy()
+    end_now = qmul(offset, Q[-1])
+    correction = qcanonical(qmul(target.q_end, qinv(end_now)))
+    frac = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
+    steps = slerp(np.broadcast_to(np.array([1.0, 0, 0, 0]), (n, 4)), np.broadcast_to(correction, (n, 4)), frac)
+    return qmul(steps, offset)
+
+
+def normalize_positions(P: np.ndarray, target: Anchors) -> np.ndarray:
+    """Effector positions ``P (n_steps, n_dims)`` normalized onto ``target`` (Fig. 4-5 left)."""
+    return position_map(P[0], P[-1], target).apply(P)
+
+
+def normalize_orientations(Q: np.ndarray, target: Anchors) -> np.ndarray:
+    """Effector quaternions ``Q (n_steps, 4)`` normalized onto ``target`` (Fig. 4-5 right)."""
+    return qmul(orientation_map(Q, target), Q)
+
+
+def channel_maps(start: np.ndarray, end: np.ndarray, Q: np.ndarray | None, target: Anchors
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step affine maps of tube pose vectors: ``x' = A[n] @ x + b[n]``.
+
+    ``start, end (n_dims,)`` are the motion's start and end positions, ``Q
+    (n_steps, 4)`` its orientations or None. Returns ``A (n_steps, d, d)`` and
+    ``b (n_steps, d)``; covariances map as ``A Σ Aᵀ``.
+    """
+    sim = position_map(start, end, target)
+    k = start.shape[0]
+    n = 1 if Q is None else Q.shape[0]
+    d = k + (0 if Q is None else 4)
+    A = np.zeros((n, d, d))
+    A[:, :k, :k] = sim.linear
+    b = np.zeros((n, d))
+    b[:, :k] = sim.offset - sim.linear @ sim.origin
+    if Q is not None:
+        A[:, k:, k:] = left_matrix(orientation_map(Q, target))
+    return A, b
