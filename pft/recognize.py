@@ -61,62 +61,94 @@ class RecognitionResult:
     matched: dict[str, int]
 
 
+def _packed_outer(x: np.ndarray, iu: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    return np.outer(x, x)[iu]
+
+
 class _Stack:
-    """All tubes of a recognizer in padded arrays (labels × n_max × channels)."""
+    """All tubes of a recognizer in padded arrays (labels × n_max × channels), ready for one update.
+
+    δᵀIδ and ‖δ‖² are expanded as xᵀIx − 2xᵀIμ + μᵀIμ and ‖x‖² − 2x·μ + ‖μ‖², so an
+    update is one or two matrix–vector products over all cells instead of a batched
+    solve. The quaternion of an observation enters with a sign s per cell (the
+    hemisphere of μ), so the terms odd in q are kept apart and multiplied by s.
+    Positions are taken relative to ``origin`` (the centroid of the tubes) to keep the
+    expansion's cancellation small.
+    """
 
     def __init__(self, tubes: list[FlowTube]) -> None:
+        T = len(tubes)
         n_max = max(t.n_steps for t in tubes)
         d = tubes[0].n_channels
-        T = len(tubes)
+        k = self.k = tubes[0].n_dims
+        self.orientation = tubes[0].has_orientation
         self.lengths = np.array([t.n_steps for t in tubes])
-        self.valid = np.arange(n_max)[None, :] < self.lengths[:, None]
-        self.mean = np.zeros((T, n_max, d))
-        inv = np.tile(np.eye(d), (T, n_max, 1, 1))
-        self.log_norm = np.zeros((T, n_max))
+        self.origin = np.zeros(d)
+        self.origin[:k] = np.mean(np.concatenate([t.positions for t in tubes]), axis=0)
+        mean = np.empty((T, n_max, d))
+        inv = np.empty((T, n_max, d, d))
+        log_norm = np.zeros((T, n_max))
         self.t_mean = np.zeros((T, n_max))
-        self.t_std = np.ones((T, n_max))
+        self.inv_t_std = np.ones((T, n_max))
+        self.log_t_std = np.full((T, n_max), np.inf)   # +inf masks the padding out of argmin
         for i, tube in enumerate(tubes):
             n = tube.n_steps
-            self.mean[i, :n] = tube.mean
-            inv[i, :n] = tube.inv
-            self.log_norm[i, :n] = tube.log_norm
+            mean[i, :n], mean[i, n:] = tube.mean - self.origin, tube.mean[-1] - self.origin
+            inv[i, :n], inv[i, n:] = tube.inv, tube.inv[-1]
+            log_norm[i, :n], log_norm[i, n:] = tube.log_norm, tube.log_norm[-1]
             self.t_mean[i, :n] = tube.time_mean
-            self.t_std[i, :n] = tube.time_std
-        self.k = tubes[0].n_dims
-        self.orientation = tubes[0].has_orientation
-        # δᵀIδ = xᵀIx − 2 xᵀ(Iμ) + μᵀIμ: two matrix–vector products per update instead of a
-        # batched solve. With a quaternion sign s per cell, x = [p, s q] splits into parts.
-        k = self.k
-        flat = inv.reshape(T * n_max, d, d)
-        self.I_flat = flat.reshape(T * n_max, d * d)
-        Imu = np.einsum("nij,nj->ni", flat, self.mean.reshape(T * n_max, d))
-        self.Imu = Imu
-        self.muImu = np.einsum("ni,ni->n", self.mean.reshape(T * n_max, d), Imu).reshape(T, n_max)
-        self.mu_sq = np.sum(self.mean ** 2, axis=2)
+            self.inv_t_std[i, :n] = 1.0 / tube.time_std
+            self.log_t_std[i, :n] = np.log(tube.time_std)
+        cells = T * n_max
+        mean = mean.reshape(cells, d)
+        inv = inv.reshape(cells, d, d)
+        Imu = np.einsum("nij,nj->ni", inv, mean)
+        even = np.arange(k) if self.orientation else np.arange(d)
+        odd = np.arange(k, d)
+        # packed quadratic coefficients: off-diagonal pairs counted twice
+        def packed(rows: np.ndarray, cols: np.ndarray, same: bool) -> np.ndarray:
+            if same:
+                iu = np.triu_indices(len(rows))
+                block = inv[:, rows[:, None], rows[None, :]]
+                return (block * (2.0 - np.eye(len(rows))))[:, iu[0], iu[1]]
+            return 2.0 * inv[:, rows[:, None], cols[None, :]].reshape(cells, -1)
+        self.iu_even = np.triu_indices(len(even))
+        m1 = [packed(even, even, True)]
         if self.orientation:
-            self.I_pp = flat[:, :k, :k].reshape(T * n_max, k * k)
-            self.I_qq = flat[:, k:, k:].reshape(T * n_max, 16)
-            self.I_pq = flat[:, :k, k:].reshape(T * n_max, k * 4)
-            self.mu_q = self.mean[:, :, k:].reshape(T * n_max, 4)
+            self.iu_odd = np.triu_indices(4)
+            m1.append(packed(odd, odd, True))
+        # rows of M1 @ v1: the even part of δᵀIδ − μᵀIμ, and −2 x_even·μ_even
+        lin_maha = -2.0 * Imu[:, even]
+        lin_sq = -2.0 * mean[:, even]
+        quad = np.hstack(m1)
+        zeros = np.zeros_like(quad)
+        self.M1 = np.vstack([np.hstack([quad, lin_maha]), np.hstack([zeros, lin_sq])])
+        self.base_maha = (np.einsum("ni,ni->n", mean, Imu)).reshape(T, n_max)
+        self.base_sq = np.sum(mean ** 2, axis=1).reshape(T, n_max)
+        self.log_norm = log_norm
+        if self.orientation:
+            # rows of M2 @ v2: the odd part of δᵀIδ (to be multiplied by s), and μ_q·q
+            cross = packed(even, odd, False)
+            self.M2 = np.vstack([np.hstack([cross, -2.0 * Imu[:, odd]]),
+                                 np.hstack([np.zeros_like(cross), mean[:, odd]])])
+        self.shape = (T, n_max)
 
     def local_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Euclidean distance ``c`` and log density ``g`` of observation ``x (d,)``, both (T, n_max)."""
-        shape = self.mean.shape[:2]
+        x = x - self.origin
+        T, n = self.shape
         if not self.orientation:
-            quad = (self.I_flat @ np.outer(x, x).ravel()).reshape(shape)
-            cross = (self.Imu @ x).reshape(shape)
-            sq = x @ x - 2.0 * (self.mean @ x) + self.mu_sq
+            r = (self.M1 @ np.concatenate([_packed_outer(x, self.iu_even), x])).reshape(2, T, n)
+            maha, sq = r[0] + self.base_maha, r[1] + self.base_sq + x @ x
         else:
-            k = self.k
-            p, q = x[:k], x[k:]
-            s = np.where(self.mu_q @ q < 0, -1.0, 1.0)
-            quad = (self.I_pp @ np.outer(p, p).ravel() + self.I_qq @ np.outer(q, q).ravel()
-                    + 2.0 * s * (self.I_pq @ np.outer(p, q).ravel())).reshape(shape)
-            cross = (self.Imu[:, :k] @ p + s * (self.Imu[:, k:] @ q)).reshape(shape)
-            sq = (x @ x - 2.0 * (self.mean[:, :, :k] @ p) - 2.0 * s.reshape(shape) * (self.mean[:, :, k:] @ q)
-                  + self.mu_sq)
-        maha = np.maximum(quad - 2.0 * cross + self.muImu, 0.0)
-        return np.sqrt(np.maximum(sq, 0.0)), self.log_norm - 0.5 * maha
+            p, q = x[:self.k], x[self.k:]
+            v1 = np.concatenate([_packed_outer(p, self.iu_even), _packed_outer(q, self.iu_odd), p])
+            r1 = (self.M1 @ v1).reshape(2, T, n)
+            r2 = (self.M2 @ np.concatenate([np.outer(p, q).ravel(), q])).reshape(2, T, n)
+            s = np.where(r2[1] < 0, -1.0, 1.0)
+            maha = r1[0] + s * r2[0] + self.base_maha
+            sq = r1[1] - 2.0 * s * r2[1] + self.base_sq + x @ x
+        return np.sqrt(np.maximum(sq, 0.0)), self.log_norm - 0.5 * np.maximum(maha, 0.0)
 
 
 class Recognizer:
@@ -205,19 +237,18 @@ class Recognizer:
         st = self._stack
         c, g = st.local_terms(x)
         if self._acc is None:
-            D, S = np.cumsum(c, axis=1), np.cumsum(g, axis=1)
-            L = np.broadcast_to(np.arange(1, c.shape[1] + 1, dtype=float), c.shape).copy()
+            self._acc = _first_column(c, g)
         else:
-            D, S, L = _advance(*self._acc, c, g)
-        self._acc = (D, S, L)
+            self._acc = _advance(*self._acc, c, g)
+        D, SL = self._acc
         self._steps += 1
-        # n*: smallest distance weighted by the elapsed time's density (log domain, p/max(p) cancels)
-        z = (elapsed - st.t_mean) / st.t_std
-        score = np.log(c + 1e-300) + 0.5 * z * z + np.log(st.t_std)
-        score[~st.valid] = np.inf
+        # n*: smallest distance weighted by the elapsed time's density (log domain; p/max(p) cancels)
+        z = (elapsed - st.t_mean) * st.inv_t_std
+        score = np.log(c + 1e-300) + 0.5 * z * z + st.log_t_std
         n_star = np.argmin(score, axis=1)
         rows = np.arange(len(self.labels))
-        ll = (S[rows, n_star] / L[rows, n_star] + self._log_count + np.log((n_star + 1) / st.lengths))
+        S, L = SL[0, rows, n_star + 1], SL[1, rows, n_star + 1]
+        ll = S / L + self._log_count + np.log((n_star + 1) / st.lengths)
         return self._result(elapsed, ll, n_star)
 
     def _result(self, elapsed: float, ll: np.ndarray, n_star: np.ndarray) -> RecognitionResult:
@@ -236,30 +267,48 @@ class Recognizer:
             yield self.update(state)
 
 
-def _advance(D_old: np.ndarray, S_old: np.ndarray, L_old: np.ndarray, c: np.ndarray, g: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One DTW column for every tube: arrays (T, n_max); returns the new (D, S, L).
+def _first_column(c: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Accumulators after the first observation: only moves along the tube from cell 0.
 
-    Predecessors of cell (n, j): diagonal (n−1, j−1), then (n, j−1), then
-    (n−1, j) — ties resolved in that order, as :func:`pft.dtw.backtrack` does.
+    ``D (T, n_max + 1)`` cumulative costs and ``SL (2, T, n_max + 1)`` the sum of log
+    densities and the length of each cell's best path; column 0 is a sentinel
+    (D = inf, S = L = 0) so the diagonal predecessor needs no shifted copy.
     """
-    T, n = D_old.shape
-    diag = np.full_like(D_old, np.inf)
-    diag[:, 1:] = D_old[:, :-1]
-    use_diag = diag <= D_old
-    a = np.where(use_diag, diag, D_old)
-    S_a = np.where(use_diag, np.pad(S_old, ((0, 0), (1, 0)))[:, :-1], S_old)
-    L_a = np.where(use_diag, np.pad(L_old, ((0, 0), (1, 0)))[:, :-1], L_old)
+    T, n = c.shape
+    D = np.empty((T, n + 1))
+    SL = np.zeros((2, T, n + 1))
+    D[:, 0] = np.inf
+    D[:, 1:] = np.cumsum(c, axis=1)
+    SL[0, :, 1:] = np.cumsum(g, axis=1)
+    SL[1, :, 1:] = np.arange(1, n + 1)
+    return D, SL
+
+
+def _advance(D_old: np.ndarray, SL_old: np.ndarray, c: np.ndarray, g: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """One DTW column for every tube (arrays as in :func:`_first_column`).
+
+    Predecessors of cell (n, j): the diagonal (n−1, j−1), then (n, j−1), then
+    (n−1, j); ties resolve in that order, as :func:`pft.dtw.backtrack` does.
+    """
+    T, n = c.shape
+    diag, same = D_old[:, :-1], D_old[:, 1:]
+    use_diag = diag <= same
+    a = np.minimum(diag, same)
+    SL_a = np.where(use_diag, SL_old[:, :, :-1], SL_old[:, :, 1:])
     cs = np.cumsum(c, axis=1)
-    v = a - (cs - c)
+    v = a - cs + c
     cm = np.minimum.accumulate(v, axis=1)
     idx = np.arange(n)
-    src = np.maximum.accumulate(np.where(v <= cm, idx, 0), axis=1)   # last m ≤ n entered from a[m]
-    D = cs + cm
+    # the last m <= n entered from a[m]; cells m+1..n follow the tube within this column
+    src = np.maximum.accumulate(np.where(v <= cm, idx, 0), axis=1)
+    flat = (src + (np.arange(T) * n)[:, None]).ravel()
     gs = np.cumsum(g, axis=1)
-    rows = np.arange(T)[:, None]
-    g_before = np.take_along_axis(gs - g, src, axis=1)
-    S = np.take_along_axis(S_a, src, axis=1) + gs - g_before
-    L = np.take_along_axis(L_a, src, axis=1) + (idx - src + 1)
-    del rows
-    return D, S, L
+    D = np.empty_like(D_old)
+    D[:, 0] = np.inf
+    D[:, 1:] = cs + cm
+    SL = np.empty_like(SL_old)
+    SL[:, :, 0] = 0.0
+    SL[0, :, 1:] = SL_a[0].ravel()[flat].reshape(T, n) + gs - (gs - g).ravel()[flat].reshape(T, n)
+    SL[1, :, 1:] = SL_a[1].ravel()[flat].reshape(T, n) + (idx - src + 1)
+    return D, SL

@@ -84,7 +84,8 @@ class State:
     Attributes
     ----------
     t : float
-        Time in seconds since the start of the trajectory.
+        Time in seconds on the trajectory's clock (the recognizer measures
+        elapsed time from the first state of an episode).
     P : ndarray of shape (n_points, n_dims)
         Positions; row 0 is the effector.
     Q : ndarray of shape (n_points, 4)
@@ -246,7 +247,7 @@ class Trajectory:
         if not -self.n_steps <= i < self.n_steps:
             raise IndexError(f"state index {i} out of range for {self.n_steps} samples")
         return State(
-            t=float(self.t[i] - self.t[0]),
+            t=float(self.t[i]),
             P=self.P[i],
             Q=self.Q[i],
             names=self.names,

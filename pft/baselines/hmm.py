@@ -86,6 +86,25 @@ class FeatureSpec:
         return self.of_positions(eff, self.anchors(traj.initial_state()), prev, dt)
 
 
+class OnlineFeatures:
+    """Features of one sample at a time for an execution starting in ``initial_state``."""
+
+    def __init__(self, spec: FeatureSpec, initial_state: State) -> None:
+        self.spec = spec
+        self._anchors = spec.anchors(initial_state)
+        self._prev: tuple[float, np.ndarray] | None = None
+
+    def __call__(self, state: State) -> np.ndarray:
+        """Feature vector of shape (n_features,) of ``state``; remembers it for the next velocity."""
+        eff = np.asarray(state.P[0], float)[None]
+        if self._prev is None:
+            prev, dt = eff, np.zeros(1)
+        else:
+            prev, dt = self._prev[1][None], np.array([state.t - self._prev[0]])
+        self._prev = (state.t, eff[0])
+        return self.spec.of_positions(eff, self._anchors, prev, dt)[0]
+
+
 class _Scaler:
     """Shared standardization of features (mean 0, std 1 over all training samples)."""
 
@@ -145,6 +164,7 @@ class HMMRecognizer:
     def fit(self, demos: Mapping[str, Sequence[Trajectory]]) -> "HMMRecognizer":
         """Train one model per label on ``demos`` (label → trajectories); returns ``self``."""
         from hmmlearn.hmm import GMMHMM
+        from threadpoolctl import threadpool_limits
 
         demos = _check_demos(demos)
         rng = np.random.default_rng(self.rng)
@@ -157,12 +177,15 @@ class HMMRecognizer:
             Xs = [self.scaler_(X) for X in feats[label]]
             n_points = sum(len(X) for X in Xs)
             n_mix = max(1, min(self.n_mix, n_points // (2 * self.n_states)))
+            # the covariance prior keeps components that lose all their points finite (hmmlearn
+            # divides 0/0 otherwise); the floor min_covar is enforced after training
             model = GMMHMM(n_components=self.n_states, n_mix=n_mix, covariance_type="diag",
-                           min_covar=self.min_covar, n_iter=self.n_iter,
-                           random_state=int(rng.integers(2**31 - 1)))
-            with warnings.catch_warnings():
+                           min_covar=self.min_covar, n_iter=self.n_iter, covars_prior=-1.0,
+                           covars_weight=self.min_covar, random_state=int(rng.integers(2**31 - 1)))
+            with warnings.catch_warnings(), threadpool_limits(1):  # k-means init is slower threaded on tiny data
                 warnings.simplefilter("ignore")
                 model.fit(np.vstack(Xs), [len(X) for X in Xs])
+            model.covars_ = np.maximum(np.nan_to_num(model.covars_, nan=1.0), self.min_covar)
             models.append(model)
         self._stack(models)
         return self
@@ -219,24 +242,17 @@ class OnlineHMM:
     def __init__(self, model: HMMRecognizer, initial_state: State) -> None:
         self.model = model
         self.labels = list(model.labels_)
-        self._anchors = model.features.anchors(initial_state)
+        self._initial = initial_state
         self.reset()
 
     def reset(self) -> None:
         self._log_alpha = None
-        self._prev = None
+        self._features = OnlineFeatures(self.model.features, self._initial)
 
     def update(self, state: State) -> np.ndarray:
         """Advance by one sample; returns log p(x_1..n | label) of shape (n_labels,), in ``labels`` order."""
         m = self.model
-        eff = np.asarray(state.P[0], float)[None]
-        if self._prev is None:
-            prev, dt = eff, np.zeros(1)
-        else:
-            prev, dt = self._prev[1][None], np.array([state.t - self._prev[0]])
-        x = m.scaler_(m.features.of_positions(eff, self._anchors, prev, dt)[0])
-        self._prev = (state.t, eff[0])
-        log_b = m.log_emission(x)
+        log_b = m.log_emission(m.scaler_(self._features(state)))
         if self._log_alpha is None:
             self._log_alpha = m.log_start_ + log_b
         else:

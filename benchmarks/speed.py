@@ -1,0 +1,154 @@
+"""`pft bench recognition-speed` and `pft bench learning-speed`: how long the hot paths take.
+
+recognition-speed times one ``Recognizer.update`` against the number of
+labels, the tube length and the elapsed execution length (20 vs 2000
+observations into the episode), on synthetic 7-D pose tubes (3-D position +
+quaternion). learning-speed times ``learn_activity`` (30 demos × 100
+samples, 100 pre-learned environments) and ``tubes_from_here`` on a 10-task
+library, each beside a baseline measured in the same run (one exact DTW of
+two 100-sample sequences) so the ratio survives a noisy machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+
+
+def synthetic_tube(n_steps: int, rng: np.random.Generator, *, orientation: bool = True):
+    """A smooth random 3-D tube of ``n_steps`` steps (7-D pose with orientation)."""
+    from pft import FlowTube
+    from pft.geometry import axis_angle, qmul
+
+    pos = np.cumsum(rng.normal(0, 0.01, (n_steps, 3)), axis=0)
+    chans = [pos]
+    if orientation:
+        turn = axis_angle(rng.normal(size=3), 0.002 * np.arange(n_steps))
+        chans.append(qmul(turn, np.array([1.0, 0, 0, 0])))
+    mean = np.hstack(chans)
+    d = mean.shape[1]
+    A = rng.normal(0, 0.01, (n_steps, d, d))
+    cov = A @ np.swapaxes(A, 1, 2) + 1e-4 * np.eye(d)
+    t = np.arange(n_steps) * 0.01
+    return FlowTube.from_moments(mean, cov, t, np.full(n_steps, 0.05), n_dims=3, has_orientation=orientation)
+
+
+def _observations(tube, n: int, rng: np.random.Generator):
+    from pft import State
+    idx = np.minimum((np.arange(n) * tube.n_steps) // max(n, 1), tube.n_steps - 1)
+    q = tube.orientations[idx]
+    for i in range(n):
+        p = tube.positions[idx[i]] + rng.normal(0, 0.005, 3)
+        yield State(i * 0.01, p[None], q[i][None], ("effector",))
+
+
+def time_updates(n_labels: int, tube_len: int, elapsed: int, rng: np.random.Generator, n_timed: int):
+    """Median and p99 seconds of one update after ``elapsed`` observations."""
+    from pft import Recognizer
+    tubes = {f"task{i}": synthetic_tube(tube_len, rng) for i in range(n_labels)}
+    rec = Recognizer.from_tubes(tubes)
+    probe = next(iter(tubes.values()))
+    warm = list(_observations(probe, elapsed, rng))
+    timed = list(_observations(probe, n_timed, rng))
+    for s in warm:
+        rec.update(s)
+    out = np.empty(n_timed)
+    clock = time.perf_counter
+    for i, s in enumerate(timed):
+        t0 = clock()
+        rec.update(s)
+        out[i] = clock() - t0
+    return float(np.median(out)), float(np.percentile(out, 99))
+
+
+def run_recognition(args: argparse.Namespace) -> Report:
+    rng = np.random.default_rng(args.seed)
+    labels = (1, 3, 10) if args.quick else (1, 3, 10, 30)
+    lengths = (50, 200) if args.quick else (50, 200, 1000)
+    elapsed_list = (20, 200) if args.quick else (20, 2000)
+    n_timed = 100 if args.quick else 300
+    table = Table("Recognizer.update: seconds per observation (7-D pose tubes)",
+                  ["labels", "tube_len", "elapsed", "median_s", "p99_s"])
+    cases = []
+    for n_labels in labels:
+        for tube_len in lengths:
+            for elapsed in elapsed_list:
+                med, p99 = time_updates(n_labels, tube_len, elapsed, rng, n_timed)
+                cases.append({"labels": n_labels, "tube_len": tube_len, "elapsed": elapsed, "dim": 7,
+                              "median_s": med, "p99_s": p99})
+                table.add(n_labels, tube_len, elapsed, med, p99)
+                print(f"  labels={n_labels} tube_len={tube_len} elapsed={elapsed}: {med * 1e6:.0f} µs",
+                      file=sys.stderr, flush=True)
+    by = {(c["labels"], c["tube_len"], c["elapsed"]): c["median_s"] for c in cases}
+    long_e = max(elapsed_list)
+    ratio = Table(f"Growth with elapsed length: median at {long_e} / median at 20",
+                  ["labels", "tube_len", "ratio"])
+    for n_labels in labels:
+        for tube_len in lengths:
+            ratio.add(n_labels, tube_len, by[(n_labels, tube_len, long_e)] / by[(n_labels, tube_len, 20)])
+    return Report("recognition-speed", {"cases": cases}, [table, ratio])
+
+
+def _dtw_baseline(rng: np.random.Generator, repeats: int) -> float:
+    from pft.dtw import dtw
+    x, y = rng.normal(size=(100, 2)), rng.normal(size=(100, 2))
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        dtw(x, y)
+    return (time.perf_counter() - t0) / repeats
+
+
+def run_learning(args: argparse.Namespace) -> Report:
+    from pft import TaskLibrary
+    from pft.datasets import world2d
+
+    rng = np.random.default_rng(args.seed)
+    n_envs = 20 if args.quick else 100
+    demos = world2d.generate("to_bin", 30, environment="variable", rng=args.seed)
+    demos = [_resample_demo(d, 100) for d in demos]
+    base = _dtw_baseline(rng, 20)
+    lib = TaskLibrary()
+    t0 = time.perf_counter()
+    lib.learn_activity("to_bin", demos, n_envs=n_envs, rng=args.seed)
+    learn_s = time.perf_counter() - t0
+    motions = list(world2d.MOTIONS)
+    for i in range(10 - len(lib)):
+        m = motions[i % len(motions)]
+        lib.learn_activity(f"{m}{i}", world2d.generate(m, 10, environment="variable", rng=i), n_envs=10, rng=i)
+    env = world2d.generate("to_bin", 1, environment="variable", rng=args.seed + 1)[0].initial_state()
+    times = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        lib.tubes_from_here(env)
+        times.append(time.perf_counter() - t0)
+    here_s = float(np.median(times))
+    table = Table("Learning and tube generation", ["what", "seconds", "ratio to one 100×100 DTW"])
+    table.add(f"learn_activity: 30 demos × 100 samples, {n_envs} environments", learn_s, learn_s / base)
+    table.add("tubes_from_here: 10-task library (median of 20)", here_s, here_s / base)
+    table.add("baseline: one exact DTW 100×100", base, 1.0)
+    data = {"learn_activity_s": learn_s, "n_envs": n_envs, "tubes_from_here_s": here_s, "dtw_100_s": base}
+    return Report("learning-speed", data, [table])
+
+
+def _resample_demo(traj, n: int):
+    from pft import Trajectory
+    src = np.linspace(0, 1, traj.n_steps)
+    dst = np.linspace(0, 1, n)
+    P = np.stack([[np.interp(dst, src, traj.P[:, b, k]) for k in range(traj.n_dims)] for b in range(traj.n_points)])
+    D = {k: np.round(np.interp(dst, src, v)) for k, v in traj.D.items()}
+    t = np.interp(dst, src, traj.t)
+    return Trajectory.from_arrays(t, np.transpose(P, (2, 0, 1)), None, traj.names, None, D)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("recognition-speed", help="time per Recognizer.update vs labels, tube length, elapsed length")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(bench=run_recognition)
+    p = sub.add_parser("learning-speed", help="time of learn_activity and tubes_from_here")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(bench=run_learning)

@@ -1,0 +1,160 @@
+"""The online recognizer: equal to a from-scratch DTW + likelihood at every step, constant cost, API."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory
+from pft.dtw import accumulate, backtrack
+from pft.geometry import axis_angle, qmul
+
+
+def _tube(rng, n, orientation):
+    pos = np.cumsum(rng.normal(0, 0.1, (n, 3)), axis=0)
+    chans = [pos]
+    if orientation:
+        chans.append(qmul(axis_angle(rng.normal(size=3), 0.05 * np.arange(n)), np.array([1.0, 0, 0, 0])))
+    mean = np.hstack(chans)
+    d = mean.shape[1]
+    A = rng.normal(0, 0.1, (n, d, d))
+    cov = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(d)
+    t = np.arange(n) * 0.1 + rng.uniform(0, 0.05, n).cumsum()
+    return FlowTube.from_moments(mean, cov, t, rng.uniform(0.05, 0.5, n), n_dims=3, has_orientation=orientation)
+
+
+def _reference(tubes, counts, xs, times, tau):
+    """From scratch at every step: n* by Alg. 5.1 lines 2–6, full DTW, mean log density on the path."""
+    labels = list(tubes)
+    total = sum(counts.values())
+    out = []
+    for j in range(len(xs)):
+        ll = {}
+        for lb in labels:
+            tube = tubes[lb]
+            obs = xs[: j + 1]
+            delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j+1, d)
+            if tube.has_orientation:
+                flip = np.sum(obs[None, :, 3:] * tube.mean[:, None, 3:], axis=2) < 0
+                delta[..., 3:] = np.where(flip[..., None], -obs[None, :, 3:], obs[None, :, 3:]) - tube.mean[:, None, 3:]
+            c = np.linalg.norm(delta, axis=2)
+            g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
+            p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
+            p = p / p.max()
+            n_star = int(np.argmin(c[:, j] / p))
+            path = backtrack(accumulate(c[: n_star + 1]))
+            mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
+            ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
+        ll["unknown"] = tau - max(ll.values())
+        out.append(ll)
+    return out
+
+
+@pytest.mark.parametrize("orientation", [False, True])
+def test_online_equals_from_scratch(orientation):
+    rng = np.random.default_rng(3)
+    tubes = {"a": _tube(rng, 17, orientation), "b": _tube(rng, 9, orientation), "c": _tube(rng, 23, orientation)}
+    counts = {"a": 3, "b": 1, "c": 2}
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0)
+    ref_tube = tubes["a"]
+    n_obs = 30
+    idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
+    xs = ref_tube.mean[idx] + rng.normal(0, 0.05, (n_obs, ref_tube.n_channels))
+    if orientation:
+        xs[:, 3:] /= np.linalg.norm(xs[:, 3:], axis=1, keepdims=True)
+        xs[::4, 3:] *= -1  # the same orientations with the other sign
+    times = np.arange(n_obs) * 0.07 + 2.0
+    expected = _reference(tubes, counts, xs, times - times[0], -50.0)
+    for j in range(n_obs):
+        q = xs[j, 3:][None] if orientation else None
+        res = rec.update(State.from_arrays(times[j], xs[j, :3][None], q))
+        assert res.step == j + 1
+        assert set(res.loglik) == {"a", "b", "c", "unknown"}
+        for lb, value in expected[j].items():
+            assert res.loglik[lb] == pytest.approx(value, rel=1e-9, abs=1e-9), (j, lb)
+        assert res.best == max(expected[j], key=expected[j].get)
+
+
+def test_update_cost_does_not_grow_with_elapsed_length():
+    """Operation count is fixed per update: the accumulators keep their shape however long the episode."""
+    rng = np.random.default_rng(0)
+    rec = Recognizer.from_tubes({"a": _tube(rng, 20, False)})
+    shapes = set()
+    for i in range(300):
+        rec.update(State.from_arrays(0.1 * i, rng.normal(size=(1, 3))))
+        shapes.add(tuple(a.shape for a in rec._acc))
+    assert len(shapes) == 1
+
+
+def _line_demos(direction, n_demos, rng):
+    demos = []
+    for _ in range(n_demos):
+        n = int(rng.integers(20, 30))
+        s = np.linspace(0, 1, n)[:, None]
+        p = np.array([1.0, 1.0]) + s * direction + rng.normal(0, 0.02, (n, 2))
+        demos.append(Trajectory.from_arrays(np.arange(n) * 0.1, p[:, None, :]))
+    return demos
+
+
+def test_recognizes_the_right_label_and_progress():
+    rng = np.random.default_rng(1)
+    lib = TaskLibrary()
+    lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 5, rng), n_envs=3, rng=0)
+    lib.learn_activity("up", _line_demos(np.array([0.0, 2.0]), 5, rng), n_envs=3, rng=0)
+    test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
+    results = list(Recognizer(lib, test.initial_state()).run(test))
+    assert len(results) == test.n_steps
+    assert results[-1].best == "up"
+    assert results[-1].progress["up"] > 0.8
+    assert 0 <= results[-1].matched["up"] < lib.tubes_from_here(test.initial_state())["up"].n_steps
+    assert all(np.isfinite(v) for r in results for v in r.loglik.values())
+
+
+def test_save_load_gives_identical_recognition(tmp_path):
+    rng = np.random.default_rng(2)
+    lib = TaskLibrary()
+    lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 4, rng), n_envs=4, rng=0)
+    lib.learn_activity("up", _line_demos(np.array([0.0, 2.0]), 4, rng), n_envs=4, rng=0)
+    lib.save(tmp_path / "lib.npz")
+    loaded = TaskLibrary.load(tmp_path / "lib.npz")
+    test = _line_demos(np.array([1.0, 1.0]), 1, rng)[0]
+    a = [r.loglik for r in Recognizer(lib, test.initial_state()).run(test)]
+    b = [r.loglik for r in Recognizer(loaded, test.initial_state()).run(test)]
+    assert a == b
+
+
+def test_unknown_wins_far_from_every_tube():
+    rng = np.random.default_rng(4)
+    lib = TaskLibrary()
+    lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 4, rng), n_envs=2, rng=0)
+    rec = Recognizer(lib, State.from_arrays(0.0, [[1.0, 1.0]]))
+    res = None
+    for i in range(10):
+        res = rec.update(State.from_arrays(0.1 * i, [[1.0 + 500.0, 1.0 - 500.0 * i]]))
+    assert res.best == "unknown"
+    assert res.loglik["unknown"] == pytest.approx(-1000.0 - res.loglik["right"])
+
+
+def test_bad_input_is_rejected():
+    rng = np.random.default_rng(5)
+    rec = Recognizer.from_tubes({"a": _tube(rng, 5, False)})
+    with pytest.raises(TypeError, match="state"):
+        rec.update(np.zeros(3))
+    with pytest.raises(ValueError, match="dimensions"):
+        rec.update(State.from_arrays(0.0, [[1.0, 2.0]]))
+    with pytest.raises(ValueError, match="tubes"):
+        Recognizer.from_tubes({})
+    with pytest.raises(ValueError, match="layout"):
+        Recognizer.from_tubes({"a": _tube(rng, 5, False), "b": _tube(rng, 5, True)})
+    with pytest.raises(ValueError, match="no tasks"):
+        Recognizer(TaskLibrary(), State.from_arrays(0.0, [[0.0, 0.0]]))
+
+
+def test_reset_starts_a_new_episode():
+    rng = np.random.default_rng(6)
+    rec = Recognizer.from_tubes({"a": _tube(rng, 8, False)})
+    states = [State.from_arrays(0.1 * i, rng.normal(size=(1, 3))) for i in range(5)]
+    first = [rec.update(s).loglik for s in states]
+    rec.reset()
+    again = [rec.update(s).loglik for s in states]
+    assert first == again
