@@ -89,7 +89,7 @@ class TaskEntry:
         key = target.key()
         i = int(np.argmin(np.sum((self.env_keys - key) ** 2, axis=1))) if key.size else 0
         tube = self.tubes[int(self.env_tube[i])]
-        A, b = channel_maps(tube.positions[0], tube.positions[-1], tube.orientations, target)
+        A, b = channel_maps(tube.positions, tube.orientations, target)
         return transform(tube, A, b)
 
     # -- serialization ---------------------------------------------------

@@ -8,7 +8,11 @@ offset between the motion's start and the desired start, then apply a
 growing fraction (slerp, by sample index) of the remaining offset at the end.
 
 Where the motion variables fix neither an end position nor an end
-orientation, the motion is only translated (and offset-rotated).
+orientation, the motion is only translated (and offset-rotated). A motion
+that ends near where it started (a loop: start→end distance under
+``MIN_SPAN_RATIO`` of its extent) is also only translated: its start→end
+vector is mostly noise, and scaling or rotating by it would distort the loop
+at random.
 
 Anchors (where a motion must start and end in an environment) come from the
 relevant motion variables, in this priority order:
@@ -35,7 +39,7 @@ from .features import MotionVariables
 from .geometry import left_matrix, qcanonical, qinv, qmul, quat_to_matrix, rotation_2d, rotation_between, slerp
 from .trajectory import State
 
-MIN_SPAN = 1e-9  # start→end distances below this are treated as zero (translate only)
+MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,11 +108,14 @@ class Similarity:
         return self.scale * self.R
 
 
-def position_map(start: np.ndarray, end: np.ndarray, target: Anchors) -> Similarity:
-    """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors."""
+def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: float) -> Similarity:
+    """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors.
+
+    ``extent`` is the largest side of the motion's bounding box (same units).
+    """
     k = start.shape[0]
     span = end - start
-    if target.end is None or np.linalg.norm(span) < MIN_SPAN:
+    if target.end is None or np.linalg.norm(span) <= MIN_SPAN_RATIO * extent or not np.any(span):
         return Similarity(start, target.start, 1.0, np.eye(k))
     want = target.end - target.start
     scale = float(np.linalg.norm(want) / np.linalg.norm(span))
@@ -138,7 +145,7 @@ def orientation_map(Q: np.ndarray, target: Anchors) -> np.ndarray:
 
 def normalize_positions(P: np.ndarray, target: Anchors) -> np.ndarray:
     """Effector positions ``P (n_steps, n_dims)`` normalized onto ``target`` (Fig. 4-5 left)."""
-    return position_map(P[0], P[-1], target).apply(P)
+    return position_map(P[0], P[-1], target, float(np.max(np.ptp(P, axis=0)))).apply(P)
 
 
 def normalize_orientations(Q: np.ndarray, target: Anchors) -> np.ndarray:
@@ -146,16 +153,15 @@ def normalize_orientations(Q: np.ndarray, target: Anchors) -> np.ndarray:
     return qmul(orientation_map(Q, target), Q)
 
 
-def channel_maps(start: np.ndarray, end: np.ndarray, Q: np.ndarray | None, target: Anchors
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def channel_maps(P: np.ndarray, Q: np.ndarray | None, target: Anchors) -> tuple[np.ndarray, np.ndarray]:
     """Per-step affine maps of tube pose vectors: ``x' = A[n] @ x + b[n]``.
 
-    ``start, end (n_dims,)`` are the motion's start and end positions, ``Q
-    (n_steps, 4)`` its orientations or None. Returns ``A (n_steps, d, d)`` and
-    ``b (n_steps, d)``; covariances map as ``A Σ Aᵀ``.
+    ``P (n_steps, n_dims)`` are the motion's positions, ``Q (n_steps, 4)`` its
+    orientations or None. Returns ``A (n_steps | 1, d, d)`` and ``b (n_steps | 1,
+    d)``; covariances map as ``A Σ Aᵀ``.
     """
-    sim = position_map(start, end, target)
-    k = start.shape[0]
+    sim = position_map(P[0], P[-1], target, float(np.max(np.ptp(P, axis=0))))
+    k = P.shape[1]
     n = 1 if Q is None else Q.shape[0]
     d = k + (0 if Q is None else 4)
     A = np.zeros((n, d, d))

@@ -52,6 +52,7 @@ class GMMRecognizer:
     def fit(self, demos: Mapping[str, Sequence[Trajectory]]) -> "GMMRecognizer":
         """Fit one mixture per label (label → trajectories); returns ``self``."""
         from sklearn.mixture import GaussianMixture
+        from threadpoolctl import threadpool_limits
 
         demos = _check_demos(demos)
         rng = np.random.default_rng(self.rng)
@@ -67,7 +68,7 @@ class GMMRecognizer:
             for k in range(1, min(self.max_components, len(Z) // 4) + 1):
                 gm = GaussianMixture(k, covariance_type="full", reg_covar=self.reg_covar,
                                      random_state=int(rng.integers(2**31 - 1)))
-                with warnings.catch_warnings():
+                with warnings.catch_warnings(), threadpool_limits(1):  # threads only slow down tiny fits
                     warnings.simplefilter("ignore")
                     gm.fit(Z)
                 bic = gm.bic(Z)
