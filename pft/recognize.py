@@ -28,37 +28,70 @@ Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``. Unknown:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterator, Mapping
 
 import numpy as np
 
+from . import _kernels
 from .library import UNKNOWN, TaskLibrary
 from .trajectory import State, Trajectory
 from .tube import FlowTube
 
 TAU = -1000.0
+BACKENDS = ("auto", "numba", "numpy")
 
 
-@dataclass(frozen=True)
+def _check_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+    if backend == "numba" and not _kernels.AVAILABLE:
+        raise ValueError("backend: 'numba' requested but numba is not installed")
+    if backend == "auto":
+        return "numba" if _kernels.AVAILABLE else "numpy"
+    return backend
+
+
+@dataclass(frozen=True, eq=False)
 class RecognitionResult:
     """What the recognizer believes after one observation.
+
+    The per-label values are kept as arrays (``labels``, ``ll``, ``n_star``,
+    ``lengths``, in one order) and offered as dicts on first access, so an
+    update does not pay for dicts nobody reads.
 
     Attributes
     ----------
     t : float, elapsed time of the episode, seconds
     step : int, observations so far in the episode (1 after the first)
-    loglik : dict, log likelihood of every label and of ``"unknown"``
     best : str, the most likely label (possibly ``"unknown"``)
-    progress : dict, matched progress ``n*/N`` in 0..1 of every label's tube
+    loglik : dict, log likelihood of every label and of ``"unknown"``
+    progress : dict, matched progress ``(n* + 1)/N`` in 0..1 of every label's tube
     matched : dict, the matched tube step ``n*`` (0-based) of every label
     """
 
     t: float
     step: int
-    loglik: dict[str, float]
     best: str
-    progress: dict[str, float]
-    matched: dict[str, int]
+    labels: tuple[str, ...]
+    ll: np.ndarray          # (n_labels,) log likelihoods
+    unknown: float          # log likelihood of "unknown"
+    n_star: np.ndarray      # (n_labels,) matched steps
+    lengths: np.ndarray     # (n_labels,) tube lengths
+
+    @cached_property
+    def loglik(self) -> dict[str, float]:
+        out = dict(zip(self.labels, self.ll.tolist()))
+        out[UNKNOWN] = self.unknown
+        return out
+
+    @cached_property
+    def progress(self) -> dict[str, float]:
+        return dict(zip(self.labels, ((self.n_star + 1) / self.lengths).tolist()))
+
+    @cached_property
+    def matched(self) -> dict[str, int]:
+        return dict(zip(self.labels, self.n_star.tolist()))
 
 
 def _packed_outer(x: np.ndarray, iu: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -87,18 +120,24 @@ class _Stack:
         self.origin[:k] = np.mean(np.concatenate([t.positions for t in tubes]), axis=0)
         mean = np.empty((T, n_max, d))
         inv = np.empty((T, n_max, d, d))
-        log_norm = np.zeros((T, n_max))
-        self.t_mean = np.zeros((T, n_max))
-        self.inv_t_std = np.ones((T, n_max))
+        log_norm = np.empty((T, n_max))
+        # n* score terms: ½((t − μ_t)/σ_t)² = (t·a − b)² with a = √½/σ_t, b = a·μ_t
+        self.time_a = np.zeros((T, n_max))
+        self.time_b = np.zeros((T, n_max))
         self.log_t_std = np.full((T, n_max), np.inf)   # +inf masks the padding out of argmin
         for i, tube in enumerate(tubes):
             n = tube.n_steps
             mean[i, :n], mean[i, n:] = tube.mean - self.origin, tube.mean[-1] - self.origin
             inv[i, :n], inv[i, n:] = tube.inv, tube.inv[-1]
             log_norm[i, :n], log_norm[i, n:] = tube.log_norm, tube.log_norm[-1]
-            self.t_mean[i, :n] = tube.time_mean
-            self.inv_t_std[i, :n] = 1.0 / tube.time_std
+            self.time_a[i, :n] = np.sqrt(0.5) / tube.time_std
+            self.time_b[i, :n] = self.time_a[i, :n] * tube.time_mean
             self.log_t_std[i, :n] = np.log(tube.time_std)
+        whiten = np.zeros((T, n_max, d, d))
+        for i, tube in enumerate(tubes):
+            whiten[i, :tube.n_steps] = tube.whiten
+            whiten[i, tube.n_steps:] = tube.whiten[-1]
+        self.mean3, self.whiten, self.log_norm = mean, whiten, log_norm   # for the compiled kernel
         cells = T * n_max
         mean = mean.reshape(cells, d)
         inv = inv.reshape(cells, d, d)
@@ -115,22 +154,22 @@ class _Stack:
         self.iu_even = np.triu_indices(len(even))
         m1 = [packed(even, even, True)]
         if self.orientation:
-            self.iu_odd = np.triu_indices(4)
             m1.append(packed(odd, odd, True))
-        # rows of M1 @ v1: the even part of δᵀIδ − μᵀIμ, and −2 x_even·μ_even
-        lin_maha = -2.0 * Imu[:, even]
-        lin_sq = -2.0 * mean[:, even]
+        # M1 @ [v1, 1, ‖x‖²] = [the even part of g, the even part of ‖δ‖²]; the constant
+        # column carries G − ½μᵀIμ and ‖μ‖².
         quad = np.hstack(m1)
-        zeros = np.zeros_like(quad)
-        self.M1 = np.vstack([np.hstack([quad, lin_maha]), np.hstack([zeros, lin_sq])])
-        self.base_maha = (np.einsum("ni,ni->n", mean, Imu)).reshape(T, n_max)
-        self.base_sq = np.sum(mean ** 2, axis=1).reshape(T, n_max)
-        self.log_norm = log_norm
+        const_g = log_norm.reshape(cells) - 0.5 * np.einsum("ni,ni->n", mean, Imu)
+        const_sq = np.sum(mean ** 2, axis=1)
+        # one more column multiplies ‖x‖², which only the ‖δ‖² rows need
+        g_rows = np.hstack([-0.5 * quad, Imu[:, even], const_g[:, None], np.zeros((cells, 1))])
+        sq_rows = np.hstack([np.zeros_like(quad), -2.0 * mean[:, even], const_sq[:, None], np.ones((cells, 1))])
+        self.M1 = np.vstack([g_rows, sq_rows])
         if self.orientation:
-            # rows of M2 @ v2: the odd part of δᵀIδ (to be multiplied by s), and μ_q·q
+            # M2 @ v2 = [the odd part of g (times s), 2 μ_q·q]; s = sign(μ_q·q)
             cross = packed(even, odd, False)
-            self.M2 = np.vstack([np.hstack([cross, -2.0 * Imu[:, odd]]),
-                                 np.hstack([np.zeros_like(cross), mean[:, odd]])])
+            self.M2 = np.vstack([np.hstack([-0.5 * cross, Imu[:, odd]]),
+                                 np.hstack([np.zeros_like(cross), 2.0 * mean[:, odd]])])
+            self.iu_odd = np.triu_indices(4)
         self.shape = (T, n_max)
 
     def local_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,17 +177,15 @@ class _Stack:
         x = x - self.origin
         T, n = self.shape
         if not self.orientation:
-            r = (self.M1 @ np.concatenate([_packed_outer(x, self.iu_even), x])).reshape(2, T, n)
-            maha, sq = r[0] + self.base_maha, r[1] + self.base_sq + x @ x
+            g, sq = (self.M1 @ np.concatenate([_packed_outer(x, self.iu_even), x, [1.0, x @ x]])).reshape(2, T, n)
         else:
             p, q = x[:self.k], x[self.k:]
-            v1 = np.concatenate([_packed_outer(p, self.iu_even), _packed_outer(q, self.iu_odd), p])
-            r1 = (self.M1 @ v1).reshape(2, T, n)
-            r2 = (self.M2 @ np.concatenate([np.outer(p, q).ravel(), q])).reshape(2, T, n)
-            s = np.where(r2[1] < 0, -1.0, 1.0)
-            maha = r1[0] + s * r2[0] + self.base_maha
-            sq = r1[1] - 2.0 * s * r2[1] + self.base_sq + x @ x
-        return np.sqrt(np.maximum(sq, 0.0)), self.log_norm - 0.5 * np.maximum(maha, 0.0)
+            v1 = np.concatenate([_packed_outer(p, self.iu_even), _packed_outer(q, self.iu_odd), p, [1.0, x @ x]])
+            g, sq = (self.M1 @ v1).reshape(2, T, n)
+            h, dot2 = (self.M2 @ np.concatenate([np.outer(p, q).ravel(), q])).reshape(2, T, n)
+            g = g + np.where(dot2 < 0, -h, h)
+            sq = sq - np.abs(dot2)
+        return np.sqrt(np.abs(sq)), g
 
 
 class Recognizer:
@@ -160,27 +197,30 @@ class Recognizer:
     initial_state : State, the environment ``T(0)`` of the episode
     tau : float, threshold τ of the unknown class
     labels : sequence of str, optional subset of the library's labels
+    backend : ``"auto"`` (the compiled kernel where numba is installed), ``"numba"`` or ``"numpy"``
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, tau: float = TAU,
-                 labels: list[str] | None = None) -> None:
+                 labels: list[str] | None = None, backend: str = "auto") -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
         if len(library) == 0:
             raise ValueError("library: the library has no tasks to recognize")
         self._library = library
+        self._backend = _check_backend(backend)
         tubes = library.tubes_from_here(initial_state, labels)
         counts = library.counts()
         self._setup(tubes, {lb: counts[lb] for lb in tubes}, tau)
 
     @classmethod
     def from_tubes(cls, tubes: Mapping[str, FlowTube], counts: Mapping[str, int] | None = None, *,
-                   tau: float = TAU) -> "Recognizer":
+                   tau: float = TAU, backend: str = "auto") -> "Recognizer":
         """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default)."""
         if not tubes:
             raise ValueError("tubes: at least one tube is needed")
         self = cls.__new__(cls)
         self._library = None
+        self._backend = _check_backend(backend)
         counts = dict(counts) if counts is not None else {lb: 1 for lb in tubes}
         missing = set(tubes) - set(counts)
         if missing:
@@ -196,6 +236,7 @@ class Recognizer:
             raise ValueError(f"tau: expected a finite threshold, got {tau}")
         self.tubes = tubes
         self.labels = list(tubes)
+        self._label_tuple = tuple(self.labels)
         self.tau = float(tau)
         self._stack = _Stack(list(tubes.values()))
         total = float(sum(counts[lb] for lb in self.labels))
@@ -212,6 +253,8 @@ class Recognizer:
             self._setup(tubes, {lb: counts[lb] for lb in tubes}, self.tau)
             return
         self._acc = None
+        # the compiled kernel writes each column into the buffer the previous one is not in
+        self._buffers = tuple(tuple(np.zeros(self._stack.shape) for _ in range(3)) for _ in range(2))
         self._t0 = None
         self._steps = 0
 
@@ -234,37 +277,60 @@ class Recognizer:
         if self._t0 is None:
             self._t0 = state.t
         elapsed = state.t - self._t0
-        st = self._stack
-        c, g = st.local_terms(x)
-        if self._acc is None:
-            self._acc = _first_column(c, g)
+        if self._backend == "numba":
+            n_star, S, L = self._kernel_step(x, elapsed)
         else:
-            self._acc = _advance(*self._acc, c, g)
-        D, SL = self._acc
+            n_star, S, L = self._numpy_step(x, elapsed)
         self._steps += 1
-        # n*: smallest distance weighted by the elapsed time's density (log domain; p/max(p) cancels)
-        z = (elapsed - st.t_mean) * st.inv_t_std
-        score = np.log(c + 1e-300) + 0.5 * z * z + st.log_t_std
-        n_star = np.argmin(score, axis=1)
-        rows = np.arange(len(self.labels))
-        S, L = SL[0, rows, n_star + 1], SL[1, rows, n_star + 1]
-        ll = S / L + self._log_count + np.log((n_star + 1) / st.lengths)
+        ll = S / L + self._log_count + np.log((n_star + 1) / self._stack.lengths)
         return self._result(elapsed, ll, n_star)
 
+    def _numpy_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n*, and the path sum and length at n*, of every tube (the reference path)."""
+        st = self._stack
+        c, g = st.local_terms(x)
+        self._acc = _first_column(c, g) if self._acc is None else _advance(*self._acc, c, g)
+        D, SL = self._acc
+        # n*: smallest distance weighted by the elapsed time's density (log domain; p/max(p) cancels)
+        w = elapsed * st.time_a - st.time_b
+        score = np.log(c + 1e-300) + w * w + st.log_t_std
+        n_star = np.argmin(score, axis=1)
+        rows = np.arange(len(self.labels))
+        return n_star, SL[0, rows, n_star + 1], SL[1, rows, n_star + 1]
+
+    def _kernel_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The same as :meth:`_numpy_step` in one compiled pass (:mod:`pft._kernels`)."""
+        st = self._stack
+        first = self._acc is None
+        new = self._buffers[1] if self._acc is self._buffers[0] else self._buffers[0]
+        old = new if first else self._acc   # not read on the first column
+        T = len(self.labels)
+        n_star, S_star, L_star = np.empty(T, dtype=np.int64), np.empty(T), np.empty(T)
+        _kernels.advance(x - st.origin, st.mean3, st.whiten, st.log_norm, st.lengths, st.k, st.orientation,
+                         old[0], old[1], old[2], first, float(elapsed), st.time_a, st.time_b, st.log_t_std,
+                         new[0], new[1], new[2], n_star, S_star, L_star)
+        self._acc = new
+        return n_star, S_star, L_star
+
     def _result(self, elapsed: float, ll: np.ndarray, n_star: np.ndarray) -> RecognitionResult:
-        loglik = dict(zip(self.labels, ll.tolist()))
-        loglik[UNKNOWN] = self.tau - float(ll.max())
-        best = max(loglik, key=loglik.__getitem__)
-        lengths = self._stack.lengths
-        progress = {lb: float((n + 1) / N) for lb, n, N in zip(self.labels, n_star.tolist(), lengths.tolist())}
-        matched = dict(zip(self.labels, n_star.tolist()))
-        return RecognitionResult(float(elapsed), self._steps, loglik, best, progress, matched)
+        i = int(np.argmax(ll))
+        unknown = self.tau - float(ll[i])
+        best = UNKNOWN if unknown > ll[i] else self.labels[i]
+        return RecognitionResult(float(elapsed), self._steps, best, self._label_tuple, ll, unknown, n_star,
+                                 self._stack.lengths)
 
     def run(self, traj: Trajectory) -> Iterator[RecognitionResult]:
         """Reset, then yield one result per sample of ``traj``."""
         self.reset()
         for state in traj.states():
             yield self.update(state)
+
+
+def _row_cumsum(x: np.ndarray) -> np.ndarray:
+    """Cumulative sums along axis 1 of ``x (T, n)``, via one flat cumsum (faster than axis=1)."""
+    flat = np.cumsum(x.ravel()).reshape(x.shape)
+    flat[1:] -= flat[:-1, -1:]
+    return flat
 
 
 def _first_column(c: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -278,8 +344,8 @@ def _first_column(c: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     D = np.empty((T, n + 1))
     SL = np.zeros((2, T, n + 1))
     D[:, 0] = np.inf
-    D[:, 1:] = np.cumsum(c, axis=1)
-    SL[0, :, 1:] = np.cumsum(g, axis=1)
+    D[:, 1:] = _row_cumsum(c)
+    SL[0, :, 1:] = _row_cumsum(g)
     SL[1, :, 1:] = np.arange(1, n + 1)
     return D, SL
 
@@ -290,25 +356,33 @@ def _advance(D_old: np.ndarray, SL_old: np.ndarray, c: np.ndarray, g: np.ndarray
 
     Predecessors of cell (n, j): the diagonal (n−1, j−1), then (n, j−1), then
     (n−1, j); ties resolve in that order, as :func:`pft.dtw.backtrack` does.
+    A cell n entered from a[m] and then along the tube to n has
+    ``S = S_a[m] + Σ_{m..n} g = (S_a − G + g)[m] + G[n]`` with ``G`` the prefix
+    sums of g, and ``L = (L_a − m)[m] + n + 1``.
     """
     T, n = c.shape
     diag, same = D_old[:, :-1], D_old[:, 1:]
-    use_diag = diag <= same
-    a = np.minimum(diag, same)
-    SL_a = np.where(use_diag, SL_old[:, :, :-1], SL_old[:, :, 1:])
-    cs = np.cumsum(c, axis=1)
-    v = a - cs + c
-    cm = np.minimum.accumulate(v, axis=1)
+    cs = _row_cumsum(c)
+    gs = _row_cumsum(g)
     idx = np.arange(n)
+    use_diag = diag <= same
+    S = np.where(use_diag, SL_old[0, :, :-1], SL_old[0, :, 1:])   # path stats of a[m]
+    S += g
+    S -= gs
+    L = np.where(use_diag, SL_old[1, :, :-1], SL_old[1, :, 1:])
+    L -= idx
+    v = np.minimum(diag, same)
+    v -= cs
+    v += c
+    cm = np.minimum.accumulate(v, axis=1)
     # the last m <= n entered from a[m]; cells m+1..n follow the tube within this column
     src = np.maximum.accumulate(np.where(v <= cm, idx, 0), axis=1)
-    flat = (src + (np.arange(T) * n)[:, None]).ravel()
-    gs = np.cumsum(g, axis=1)
-    D = np.empty_like(D_old)
-    D[:, 0] = np.inf
-    D[:, 1:] = cs + cm
+    src += (np.arange(T) * n)[:, None]
     SL = np.empty_like(SL_old)
     SL[:, :, 0] = 0.0
-    SL[0, :, 1:] = SL_a[0].ravel()[flat].reshape(T, n) + gs - (gs - g).ravel()[flat].reshape(T, n)
-    SL[1, :, 1:] = SL_a[1].ravel()[flat].reshape(T, n) + (idx - src + 1)
+    np.add(S.ravel().take(src), gs, out=SL[0, :, 1:])
+    np.add(L.ravel().take(src), idx + 1, out=SL[1, :, 1:])
+    D = np.empty_like(D_old)
+    D[:, 0] = np.inf
+    np.add(cs, cm, out=D[:, 1:])
     return D, SL

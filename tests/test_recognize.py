@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory
+from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
 
@@ -50,12 +50,16 @@ def _reference(tubes, counts, xs, times, tau):
     return out
 
 
+BACKENDS = ["numpy"] + (["numba"] if _kernels.AVAILABLE else [])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("orientation", [False, True])
-def test_online_equals_from_scratch(orientation):
+def test_online_equals_from_scratch(orientation, backend):
     rng = np.random.default_rng(3)
     tubes = {"a": _tube(rng, 17, orientation), "b": _tube(rng, 9, orientation), "c": _tube(rng, 23, orientation)}
     counts = {"a": 3, "b": 1, "c": 2}
-    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0)
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, backend=backend)
     ref_tube = tubes["a"]
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
@@ -75,10 +79,33 @@ def test_online_equals_from_scratch(orientation):
         assert res.best == max(expected[j], key=expected[j].get)
 
 
-def test_update_cost_does_not_grow_with_elapsed_length():
+@pytest.mark.parametrize("orientation", [False, True])
+def test_compiled_kernel_equals_numpy_path(orientation):
+    if not _kernels.AVAILABLE:
+        pytest.skip("numba is not installed: only the numpy path exists")
+    rng = np.random.default_rng(8)
+    tubes = {f"t{i}": _tube(rng, int(rng.integers(5, 40)), orientation) for i in range(6)}
+    fast = Recognizer.from_tubes(tubes, backend="numba")
+    ref = Recognizer.from_tubes(tubes, backend="numpy")
+    for i in range(60):
+        p = rng.normal(size=(1, 3))
+        q = None
+        if orientation:
+            q = rng.normal(size=(1, 4))
+            q /= np.linalg.norm(q)
+        state = State.from_arrays(0.05 * i, p, q)
+        a, b = fast.update(state), ref.update(state)
+        assert a.matched == b.matched
+        assert a.best == b.best
+        for lb in a.loglik:
+            assert a.loglik[lb] == pytest.approx(b.loglik[lb], rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_update_cost_does_not_grow_with_elapsed_length(backend):
     """Operation count is fixed per update: the accumulators keep their shape however long the episode."""
     rng = np.random.default_rng(0)
-    rec = Recognizer.from_tubes({"a": _tube(rng, 20, False)})
+    rec = Recognizer.from_tubes({"a": _tube(rng, 20, False)}, backend=backend)
     shapes = set()
     for i in range(300):
         rec.update(State.from_arrays(0.1 * i, rng.normal(size=(1, 3))))
@@ -146,6 +173,8 @@ def test_bad_input_is_rejected():
         Recognizer.from_tubes({})
     with pytest.raises(ValueError, match="layout"):
         Recognizer.from_tubes({"a": _tube(rng, 5, False), "b": _tube(rng, 5, True)})
+    with pytest.raises(ValueError, match="backend"):
+        Recognizer.from_tubes({"a": _tube(rng, 5, False)}, backend="gpu")
     with pytest.raises(ValueError, match="no tasks"):
         Recognizer(TaskLibrary(), State.from_arrays(0.0, [[0.0, 0.0]]))
 

@@ -19,14 +19,21 @@ observation vector can hold, for the effector,
 * its absolute position (``absolute``);
 * its position relative to its own start (``start``);
 * its position relative to the *initial* positions of named objects
-  (``objects``, e.g. ``("bin", "x")``, the goals of the variable-env motions);
+  (``objects``);
+* its displacement from its start expressed in the frame of a named object
+  (``frames``): translated to the start, rotated and scaled so that the
+  object's initial position is (1, 0) — the scale–translate–rotate
+  normalization the thesis applies before its own models, so e.g. every
+  "move to bin" runs from (0, 0) to (1, 0) whatever the environment;
 * its velocity, a backward difference over the sample period (``velocity``;
   zero at the first sample), which gives the model direction of travel.
 
 Features are standardized with one mean/std shared by all labels (so their
 likelihoods are comparable). The benchmarks use ``absolute + velocity`` in
 the static environment (everything else is a constant shift there) and
-``start + bin + x + velocity`` in variable environments.
+displacement from the start + the bin and x frames + velocity in variable
+environments (plain positions relative to the objects let the models
+memorize the few training environments instead of the motion).
 
 :func:`fit_cv` chooses the state count and covariance floor by
 cross-validation on the training demonstrations (method ``hmm_cv`` in the
@@ -54,25 +61,40 @@ class FeatureSpec:
     absolute: bool = True
     start: bool = False
     objects: tuple[str, ...] = ()
+    frames: tuple[str, ...] = ()
     velocity: bool = True
 
     def __post_init__(self) -> None:
-        if not (self.absolute or self.start or self.objects or self.velocity):
+        if not (self.absolute or self.start or self.objects or self.frames or self.velocity):
             raise ValueError("FeatureSpec: at least one feature must be enabled")
 
-    def anchors(self, initial: State) -> np.ndarray:
-        """Reference points of shape (n_refs, n_dims) the relative features subtract from the effector."""
-        refs = ([np.zeros(initial.n_dims)] if self.absolute else []) + ([initial.P[0]] if self.start else [])
-        refs += [initial.position(name) for name in self.objects]
-        return np.array(refs).reshape(-1, initial.n_dims)
+    def transforms(self, initial: State) -> tuple[np.ndarray, np.ndarray]:
+        """Maps ``f_r = A_r (x − b_r)`` of the position features: ``A (n_refs, n_dims, n_dims)``, ``b (n_refs, n_dims)``."""
+        k = initial.n_dims
+        start = initial.P[0]
+        eye = np.eye(k)
+        A = ([eye] if self.absolute else []) + ([eye] if self.start else []) + [eye for _ in self.objects]
+        b = ([np.zeros(k)] if self.absolute else []) + ([start] if self.start else [])
+        b += [initial.position(name) for name in self.objects]
+        for name in self.frames:
+            if k != 2:
+                raise ValueError(f"FeatureSpec.frames: only defined for 2-D positions, got n_dims={k}")
+            v = initial.position(name) - start
+            # rotate and scale so the object sits at (1, 0): the thesis' start/end normalization
+            A.append(np.array([[v[0], v[1]], [-v[1], v[0]]]) / max(float(v @ v), 1e-12))
+            b.append(start)
+        return np.array(A).reshape(-1, k, k), np.array(b).reshape(-1, k)
 
-    def of_positions(self, eff: np.ndarray, anchors: np.ndarray, prev: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    def of_positions(self, eff: np.ndarray, maps: tuple[np.ndarray, np.ndarray], prev: np.ndarray,
+                     dt: np.ndarray) -> np.ndarray:
         """Features of shape (n, n_features) of effector positions ``eff (n, n_dims)``.
 
-        ``prev (n, n_dims)`` are the previous positions and ``dt (n,)`` the
-        sample periods (velocity is zero where ``dt`` is 0).
+        ``maps`` comes from :meth:`transforms`, ``prev (n, n_dims)`` are the
+        previous positions and ``dt (n,)`` the sample periods (velocity is
+        zero where ``dt`` is 0).
         """
-        parts = [(eff[:, None, :] - anchors[None]).reshape(len(eff), -1)]
+        A, b = maps
+        parts = [np.einsum("rij,nrj->nri", A, eff[:, None, :] - b[None]).reshape(len(eff), -1)]
         if self.velocity:
             safe = np.where(dt > 0, dt, 1.0)
             parts.append((eff - prev) / safe[:, None] * (dt > 0)[:, None])
@@ -83,7 +105,7 @@ class FeatureSpec:
         eff = np.asarray(traj.P[:, 0], float)
         prev = np.vstack([eff[:1], eff[:-1]])
         dt = np.concatenate([[0.0], np.diff(traj.t)])
-        return self.of_positions(eff, self.anchors(traj.initial_state()), prev, dt)
+        return self.of_positions(eff, self.transforms(traj.initial_state()), prev, dt)
 
 
 class OnlineFeatures:
@@ -91,7 +113,7 @@ class OnlineFeatures:
 
     def __init__(self, spec: FeatureSpec, initial_state: State) -> None:
         self.spec = spec
-        self._anchors = spec.anchors(initial_state)
+        self._maps = spec.transforms(initial_state)
         self._prev: tuple[float, np.ndarray] | None = None
 
     def __call__(self, state: State) -> np.ndarray:
@@ -102,7 +124,7 @@ class OnlineFeatures:
         else:
             prev, dt = self._prev[1][None], np.array([state.t - self._prev[0]])
         self._prev = (state.t, eff[0])
-        return self.spec.of_positions(eff, self._anchors, prev, dt)[0]
+        return self.spec.of_positions(eff, self._maps, prev, dt)[0]
 
 
 class _Scaler:
@@ -273,7 +295,7 @@ def _split(demos: dict[str, list[Trajectory]], folds: int) -> list[tuple[dict, d
     return out
 
 
-def fit_cv(demos: Mapping[str, Sequence[Trajectory]], *, n_states_grid: Sequence[int] = (2, 3, 5, 8),
+def fit_cv(demos: Mapping[str, Sequence[Trajectory]], *, n_states_grid: Sequence[int] = (3, 5, 8),
            min_covar_grid: Sequence[float] = (1e-3, 1e-2, 1e-1), folds: int = 3, n_mix: int = 6,
            features: FeatureSpec = FeatureSpec(), n_iter: int = 30,
            rng: np.random.Generator | int | None = None) -> HMMRecognizer:

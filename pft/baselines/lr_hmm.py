@@ -70,7 +70,7 @@ class LeftRightHMM:
         Seeds hmmlearn.
     """
 
-    def __init__(self, *, n_states: int = 10, velocity: bool = False, n_iter: int = 20,
+    def __init__(self, *, n_states: int = 10, velocity: bool = False, n_iter: int = 10,
                  rng: np.random.Generator | int | None = None) -> None:
         if n_states < 1:
             raise ValueError(f"n_states: expected ≥ 1, got {n_states}")

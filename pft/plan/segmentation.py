@@ -1,0 +1,259 @@
+"""Auto-segmentation by motion variables (thesis sec. 6.3, Alg. 6.4 and 6.5, UPDATEUSINGMOTIONVARS).
+
+Candidate keyframes ``K`` (from :func:`~pft.plan.keyframes.proportional_keyframes`)
+are moved one at a time, in order. Keyframe ``K_i`` (the end of activity
+``q_i``, the start of ``q_{i+1}``) is searched strictly between ``K_{i−1}``
+(already updated) and ``K_{i+1}`` (``K_0`` = first sample, ``K_M`` = last)
+and placed at the sample where the effector comes closest to the target
+the most important relevant motion variable sets, in the priority order of
+sec. 6.3:
+
+1. ``relEffEnd`` of ``q_i``   target ``avg_b(P^b(t) − μ_b)``
+2. ``relInit`` of ``q_i``     ``P^eff(K_{i−1}) + μ``
+3. ``absEnd`` of ``q_i``      ``μ``
+4. ``relEffStart`` of ``q_{i+1}``  ``avg_b(P^b(t) − μ_b)``
+5. ``absStart`` of ``q_{i+1}``     ``μ``
+
+Positions (Alg. 6.4) are tried first; a keyframe with no relevant position
+variable is tried with the orientation variables (Alg. 6.5; distances are
+rotation angles; targets ``Q^eff(K_{i−1}) ⊗ μ`` for relInit and ``μ`` for the
+abs modes). A keyframe with neither is *free*: it keeps its candidate and is
+left to the recognition optimization (:mod:`pft.plan.optimize`).
+
+Choices the thesis leaves open (documented deviations):
+
+- relEffEnd variables use only points that stay put during ``q_i``
+  (``features.static_points``): the offset to a carried object is constant
+  through the whole carry and marks no instant (the same rule as the
+  anchors of :mod:`pft.normalize`). The point is taken where it is in the
+  middle of the candidate segment of ``q_i`` and held there: it is still
+  during ``q_i`` but may be picked up right after, and a target that
+  followed it would be met all along the carry. Likewise for
+  ``relEffStart`` the point is taken in the middle of the candidate segment
+  of ``q_{i+1}`` when it stays put then, else in the middle of ``q_i``
+  (before ``q_{i+1}`` picks it up).
+- Orientation relEff variables are the ray from ``b`` to the effector in
+  ``b``'s frame, ``(Q^b)⁻¹ q^{b→eff}`` (as :mod:`pft.features` defines
+  them); the distance is the angle between that observed rotation and ``μ``.
+- Keyframe goodness ``α N(0, Σ)(δ) = exp(−½ δᵀ Σ'⁻¹ δ)`` with ``δ`` the
+  residual at the chosen sample and ``Σ' = Σ + thr² I``: the covariance of
+  the variable floored by its relevance threshold, so that a few keyframe
+  trials with nearly equal ends do not make every small deviation
+  improbable. ``γ`` is the product over the keyframes placed here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..features import MotionVariable, MotionVariables
+from ..geometry import qangle, qinv, qmul, ray_quaternion
+from ..trajectory import Trajectory
+from .keyframes import check_keyframes
+
+PRIORITY = ("relEffEnd", "relInit", "absEnd", "relEffStart", "absStart")
+
+
+@dataclass(frozen=True, eq=False)
+class _Match:
+    """What a motion variable asks of the window: ``observed`` should equal ``target`` (both (n_w, d))."""
+
+    observed: np.ndarray
+    target: np.ndarray
+    cov: np.ndarray
+    spread: float
+    quaternion: bool
+    source: str
+
+    def distance(self) -> np.ndarray:
+        if self.quaternion:
+            return qangle(self.observed, self.target)
+        return np.linalg.norm(self.observed - self.target, axis=1)
+
+    @property
+    def tolerance(self) -> float:
+        """Distances within this of the closest approach count as reaching the target (the variable's spread)."""
+        if self.quaternion:
+            return float(self.spread) * 2.0   # quaternion-component spread to angle (≈ 2 sin(θ/2) ↔ θ)
+        return float(self.spread)
+
+    def goodness(self, j: int) -> float:
+        delta = self.observed[j] - self.target[j]
+        if self.quaternion and np.dot(self.observed[j], self.target[j]) < 0:
+            delta = self.observed[j] + self.target[j]
+        return float(np.exp(-0.5 * delta @ np.linalg.solve(self.cov, delta)))
+
+
+@dataclass(frozen=True)
+class MotionVariableUpdate:
+    """Result of :func:`update_using_motion_variables`.
+
+    Attributes
+    ----------
+    keyframes : ndarray of shape (M − 1,), updated keyframes
+    confidence : float, γ, product of the goodness of the keyframes placed by a motion variable
+    free : ndarray of bool, shape (M − 1,), keyframes no motion variable applies to
+    sources : tuple of str, the variable that placed each keyframe ("" when free)
+    """
+
+    keyframes: np.ndarray
+    confidence: float
+    free: np.ndarray
+    sources: tuple[str, ...]
+
+    @property
+    def complete(self) -> bool:
+        """``u`` of Alg. 6.4: every keyframe was placed by a motion variable."""
+        return not bool(self.free.any())
+
+
+def _relevant(features: MotionVariables, kind: str, mode: str, names: Sequence[str] | None = None
+              ) -> list[MotionVariable]:
+    return [v for v in features.variables if v.relevant and v.kind == kind and v.mode == mode
+            and (names is None or v.name in names)]
+
+
+def _floored(variables: Sequence[MotionVariable]) -> np.ndarray:
+    cov = np.mean([v.cov for v in variables], axis=0)
+    thr = max(v.threshold for v in variables)
+    return cov + thr ** 2 * np.eye(cov.shape[0])
+
+
+def _spread(variables: Sequence[MotionVariable]) -> float:
+    return float(np.mean([v.spread for v in variables]))
+
+
+def _closest(distance: np.ndarray, tolerance: float) -> int:
+    """The middle of the stretch around the closest approach where ``distance`` stays within
+    ``tolerance`` of its minimum: the hand slows down into a target and out of it, so the samples
+    near the minimum are equally close and the boundary lies in their middle, not at the noisiest one."""
+    j = int(np.argmin(distance))
+    near = distance <= distance[j] + tolerance
+    lo = j - int(np.argmin(near[j::-1])) + 1 if not near[: j + 1].all() else 0
+    hi = j + int(np.argmin(near[j:])) - 1 if not near[j:].all() else len(distance) - 1
+    return (lo + hi) // 2
+
+
+def _hold_at(name: str, mode: str, owner: MotionVariables, lo: int, mid: int, hi: int) -> int:
+    """The sample at which point ``name`` is taken for a relEff target (see the module docstring)."""
+    if mode == "relEffStart" and name in owner.static_points:
+        return (mid + hi) // 2
+    return (lo + mid) // 2
+
+
+def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables | None,
+                    labels: tuple[str, str | None]) -> _Match | None:
+    w = slice(lo + 1, hi)
+    eff = traj.P[w, 0]
+    n = eff.shape[0]
+    for mode in PRIORITY:
+        owner, label = (cur, labels[0]) if mode in ("relEffEnd", "relInit", "absEnd") else (nxt, labels[1])
+        if owner is None:
+            continue
+        if mode in ("relEffEnd", "relEffStart"):
+            names = [b for b in owner.point_names[1:] if b in traj.names]
+            if mode == "relEffEnd":
+                names = [b for b in names if b in owner.static_points]
+            vs = _relevant(owner, "P", mode, names)
+            if not vs:
+                continue
+            at = [_hold_at(v.name, mode, owner, lo, mid, hi) for v in vs]
+            target = np.broadcast_to(np.mean([traj.P[j, traj.index(v.name)] - v.mean for v, j in zip(vs, at)],
+                                             axis=0), eff.shape)
+            src = f"P {mode} {','.join(v.name for v in vs)} of {label}"
+        else:
+            vs = _relevant(owner, "P", mode)
+            if not vs:
+                continue
+            base = traj.P[lo, 0] if mode == "relInit" else 0.0
+            target = np.broadcast_to(base + vs[0].mean, eff.shape)
+            src = f"P {mode} of {label}"
+        return _Match(eff, target, _floored(vs), _spread(vs), False, src)
+    return None
+
+
+def _orientation_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables | None,
+                       labels: tuple[str, str | None]) -> _Match | None:
+    if not (traj.has_orientation and cur.has_orientation):
+        return None
+    w = slice(lo + 1, hi)
+    q_eff = traj.Q[w, 0]
+    n = q_eff.shape[0]
+    for mode in PRIORITY:
+        owner, label = (cur, labels[0]) if mode in ("relEffEnd", "relInit", "absEnd") else (nxt, labels[1])
+        if owner is None:
+            continue
+        if mode in ("relEffEnd", "relEffStart"):
+            names = [b for b in owner.point_names[1:] if b in traj.names]
+            if mode == "relEffEnd":
+                names = [b for b in names if b in owner.static_points]
+            vs = _relevant(owner, "Q", mode, names)
+            if not vs:
+                continue
+            v = min(vs, key=lambda x: x.spread / x.threshold)   # rotations do not average; take the tightest
+            b, j = traj.index(v.name), _hold_at(v.name, mode, owner, lo, mid, hi)
+            observed = qmul(qinv(traj.Q[j, b]), ray_quaternion(traj.P[w, 0] - traj.P[j, b]))
+            target = np.broadcast_to(v.mean / np.linalg.norm(v.mean), observed.shape)
+            return _Match(observed, target, _floored([v]), v.spread, True, f"Q {mode} {v.name} of {label}")
+        vs = _relevant(owner, "Q", mode)
+        if not vs:
+            continue
+        mu = vs[0].mean / np.linalg.norm(vs[0].mean)
+        target = qmul(traj.Q[lo, 0], mu) if mode == "relInit" else mu
+        return _Match(q_eff, np.broadcast_to(target, q_eff.shape), _floored(vs), _spread(vs), True,
+                      f"Q {mode} of {label}")
+    return None
+
+
+def update_using_motion_variables(traj: Trajectory, sequence: Sequence[str],
+                                  features: Mapping[str, MotionVariables], keyframes: Sequence[int] | np.ndarray,
+                                  *, kinds: Sequence[str] = ("P", "Q")) -> MotionVariableUpdate:
+    """UPDATEUSINGMOTIONVARS (Alg. 6.4 positions, then 6.5 orientations) for one trial.
+
+    Parameters
+    ----------
+    traj : Trajectory, the unsegmented plan trial (n_steps samples)
+    sequence : sequence of str, the M activity labels of the plan
+    features : mapping label -> MotionVariables, for every label of ``sequence``
+    keyframes : sequence of int, shape (M − 1,), candidate keyframes
+    kinds : which of ``"P"``, ``"Q"`` to use (both by default)
+
+    Returns
+    -------
+    MotionVariableUpdate
+    """
+    n = traj.n_steps
+    K = check_keyframes(keyframes, n).copy()
+    if len(K) != len(sequence) - 1:
+        raise ValueError(f"keyframes: a plan of {len(sequence)} activities needs {len(sequence) - 1} keyframes, "
+                         f"got {len(K)}")
+    missing = [lb for lb in sequence if lb not in features]
+    if missing:
+        raise ValueError(f"features: no motion variables for {missing}")
+    free = np.zeros(len(K), dtype=bool)
+    sources = []
+    gamma = 1.0
+    for i in range(len(K)):
+        lo = int(K[i - 1]) if i else 0
+        hi = int(K[i + 1]) if i + 1 < len(K) else n - 1
+        if hi - lo < 2:
+            free[i] = True
+            sources.append("")
+            continue
+        cur, nxt = features[sequence[i]], features[sequence[i + 1]]
+        labels = (sequence[i], sequence[i + 1])
+        match = _position_match(traj, lo, int(K[i]), hi, cur, nxt, labels) if "P" in kinds else None
+        if match is None and "Q" in kinds:
+            match = _orientation_match(traj, lo, int(K[i]), hi, cur, nxt, labels)
+        if match is None:
+            free[i] = True
+            sources.append("")
+            continue
+        j = _closest(match.distance(), match.tolerance)
+        K[i] = lo + 1 + j
+        gamma *= match.goodness(j)
+        sources.append(match.source)
+    return MotionVariableUpdate(K, float(gamma), free, tuple(sources))
