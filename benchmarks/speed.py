@@ -97,6 +97,7 @@ def run_recognition(args: argparse.Namespace) -> Report:
 def _dtw_baseline(rng: np.random.Generator, repeats: int) -> float:
     from pft.dtw import dtw
     x, y = rng.normal(size=(100, 2)), rng.normal(size=(100, 2))
+    dtw(x, y)  # compile or load the kernel before timing
     t0 = time.perf_counter()
     for _ in range(repeats):
         dtw(x, y)

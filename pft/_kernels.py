@@ -60,7 +60,7 @@ def advance(x, mean, whiten, log_norm, lengths, k, orientation, D_old, S_old, L_
             maha = 0.0
             for i in range(d):
                 z = 0.0
-                for j in range(i + 1):
+                for j in range(d):
                     z += whiten[t, n, i, j] * delta[j]
                 maha += z * z
             c = math.sqrt(sq)
@@ -93,3 +93,61 @@ def advance(x, mean, whiten, log_norm, lengths, k, orientation, D_old, S_old, L_
         n_star[t] = arg
         S_star[t] = S[t, arg]
         L_star[t] = L[t, arg]
+
+
+@njit(cache=True, nogil=True)
+def dtw_accumulate(x, y, lo, hi, acc):  # pragma: no cover
+    """Cumulative DTW cost of ``x (m, d)`` against ``y (n, d)`` within bands ``[lo[i], hi[i])``.
+
+    Writes ``acc (m, n)`` (inf outside the bands); the recurrence of :mod:`pft.dtw`.
+    """
+    m, d = x.shape
+    n = y.shape[0]
+    for i in range(m):
+        for j in range(n):
+            acc[i, j] = np.inf
+    for i in range(m):
+        for j in range(lo[i], hi[i]):
+            s = 0.0
+            for k in range(d):
+                v = x[i, k] - y[j, k]
+                s += v * v
+            c = math.sqrt(s)
+            if i == 0 and j == 0:
+                acc[i, j] = c
+                continue
+            best = np.inf
+            if i > 0 and j > 0:
+                best = acc[i - 1, j - 1]
+            if i > 0 and acc[i - 1, j] < best:
+                best = acc[i - 1, j]
+            if j > 0 and acc[i, j - 1] < best:
+                best = acc[i, j - 1]
+            acc[i, j] = c + best
+
+
+@njit(cache=True, nogil=True)
+def dtw_backtrack(acc):  # pragma: no cover
+    """The optimal path through ``acc``; ties prefer the diagonal, then (i, j−1), as in :mod:`pft.dtw`."""
+    m, n = acc.shape
+    path = np.empty((m + n, 2), dtype=np.int64)
+    i, j = m - 1, n - 1
+    p = 0
+    path[p, 0], path[p, 1] = i, j
+    while i > 0 or j > 0:
+        if i == 0:
+            j -= 1
+        elif j == 0:
+            i -= 1
+        else:
+            dg, left, up = acc[i - 1, j - 1], acc[i, j - 1], acc[i - 1, j]
+            if dg <= left and dg <= up:
+                i -= 1
+                j -= 1
+            elif left <= up:
+                j -= 1
+            else:
+                i -= 1
+        p += 1
+        path[p, 0], path[p, 1] = i, j
+    return path[: p + 1][::-1].copy()

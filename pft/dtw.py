@@ -28,6 +28,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 from scipy.spatial.distance import cdist
 
+from . import _kernels
 from ._validate import as_float_array, check_finite
 
 
@@ -94,7 +95,7 @@ def backtrack(acc: np.ndarray) -> np.ndarray:
     return np.array(path[::-1], dtype=np.int64)
 
 
-def dtw(x: Any, y: Any, *, window: int | None = None) -> tuple[float, np.ndarray]:
+def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True) -> tuple[float, np.ndarray]:
     """Exact DTW, optionally within a Sakoe–Chiba band of ``window`` cells around the diagonal.
 
     Parameters
@@ -103,6 +104,9 @@ def dtw(x: Any, y: Any, *, window: int | None = None) -> tuple[float, np.ndarray
     y : array_like of shape (n, n_channels) or (n,)
     window : int, optional
         Band half-width in cells (widened to at least ``|m − n|`` so a path exists).
+    compiled : bool
+        Use the numba kernel where numba is installed (the numpy kernels
+        :func:`accumulate` and :func:`backtrack` are the reference).
 
     Returns
     -------
@@ -110,20 +114,31 @@ def dtw(x: Any, y: Any, *, window: int | None = None) -> tuple[float, np.ndarray
     path : ndarray of shape (p, 2), int
     """
     x, y = _check_pair(x, y)
-    cost = cdist(x, y)
+    m, n = x.shape[0], y.shape[0]
     if window is None:
-        acc = accumulate(cost)
+        lo, hi = np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64)
     else:
         if window < 0:
             raise ValueError(f"window: expected a non-negative band width, got {window}")
-        m, n = cost.shape
         w = max(int(window), abs(m - n))
         centre = np.round(np.arange(m) * (n - 1) / max(m - 1, 1)).astype(np.int64)
         lo = np.clip(centre - w, 0, n - 1)
         hi = np.clip(centre + w + 1, 1, n)
         lo[0] = 0
         hi[-1] = n
-        acc = accumulate(cost, lo, hi)
+    return _banded(x, y, lo, hi, compiled)
+
+
+def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool
+            ) -> tuple[float, np.ndarray]:
+    """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
+    if compiled and _kernels.AVAILABLE:
+        acc = np.empty((x.shape[0], y.shape[0]))
+        _kernels.dtw_accumulate(x, y, lo, hi, acc)
+        return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
+    cost = cdist(x, y)
+    full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
+    acc = accumulate(cost) if full else accumulate(cost, lo, hi)
     return float(acc[-1, -1]), backtrack(acc)
 
 
@@ -133,13 +148,12 @@ def _coarsen(x: np.ndarray) -> np.ndarray:
     return np.vstack([coarse, x[n:]]) if x.shape[0] % 2 else coarse
 
 
-def _fast(x: np.ndarray, y: np.ndarray, radius: int) -> tuple[float, np.ndarray]:
-    min_size = radius + 2
-    if x.shape[0] <= min_size or y.shape[0] <= min_size:
-        acc = accumulate(cdist(x, y))
-        return float(acc[-1, -1]), backtrack(acc)
-    _, coarse_path = _fast(_coarsen(x), _coarsen(y), radius)
+def _fast(x: np.ndarray, y: np.ndarray, radius: int, compiled: bool) -> tuple[float, np.ndarray]:
     m, n = x.shape[0], y.shape[0]
+    min_size = radius + 2
+    if m <= min_size or n <= min_size:
+        return _banded(x, y, np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), compiled)
+    _, coarse_path = _fast(_coarsen(x), _coarsen(y), radius, compiled)
     mask = np.zeros((m, n), dtype=bool)
     for di in (0, 1):
         for dj in (0, 1):
@@ -153,15 +167,10 @@ def _fast(x: np.ndarray, y: np.ndarray, radius: int) -> tuple[float, np.ndarray]
     lo = np.minimum(lo, np.maximum.accumulate(lo))
     hi = np.maximum.accumulate(hi)
     lo[0], hi[-1] = 0, n
-    cost = np.full((m, n), np.inf)
-    rows = np.repeat(np.arange(m), hi - lo)
-    cells = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi)])
-    cost[rows, cells] = np.linalg.norm(x[rows] - y[cells], axis=1)
-    acc = accumulate(np.where(np.isfinite(cost), cost, 0.0), lo, hi)
-    return float(acc[-1, -1]), backtrack(acc)
+    return _banded(x, y, lo.astype(np.int64), hi.astype(np.int64), compiled)
 
 
-def fastdtw(x: Any, y: Any, *, radius: int = 1) -> tuple[float, np.ndarray]:
+def fastdtw(x: Any, y: Any, *, radius: int = 1, compiled: bool = True) -> tuple[float, np.ndarray]:
     """FastDTW (Salvador & Chan 2007): coarsen, solve, project, refine within ``radius`` cells.
 
     Linear in time and space for a fixed radius; the cost is an upper bound
@@ -170,7 +179,7 @@ def fastdtw(x: Any, y: Any, *, radius: int = 1) -> tuple[float, np.ndarray]:
     x, y = _check_pair(x, y)
     if radius < 0:
         raise ValueError(f"radius: expected a non-negative integer, got {radius}")
-    return _fast(x, y, int(radius))
+    return _fast(x, y, int(radius), compiled)
 
 
 def align(x: Any, y: Any, *, method: str = "exact", radius: int = 1) -> tuple[float, np.ndarray]:

@@ -76,6 +76,7 @@ class FlowTube:
     inv : ndarray of shape (n_steps, n_channels, n_channels), ``cov⁻¹``
     log_norm : ndarray of shape (n_steps,), ``G = −log((2π)^(d/2) |Σ|^(1/2))``
     whiten : ndarray of shape (n_steps, n_channels, n_channels), ``W`` with ``Wᵀ W = cov⁻¹``
+        (lower triangular as built; any square root after :func:`transform`)
     time_mean, time_std : ndarray of shape (n_steps,), seconds since the start
     n_dims : int, position dimensions (2 or 3)
     has_orientation : bool, whether channels ``n_dims:n_dims+4`` are a quaternion
@@ -270,10 +271,17 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
 def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
     """The tube under per-step affine maps ``x' = A[n] x + b[n]`` (``A (n|1, d, d)``, ``b (n|1, d)``).
 
-    Means map affinely, covariances as ``A Σ Aᵀ``; no re-regularization, so
-    the floor scales with the motion.
+    Means map affinely, covariances as ``A Σ Aᵀ``, and the precomputed terms
+    follow without a new factorization: ``Σ'⁻¹ = A⁻ᵀ Σ⁻¹ A⁻¹``, ``W' = W A⁻¹``
+    (a whitening matrix, no longer triangular), ``G' = G − log|det A|``. No
+    re-regularization, so the floor scales with the motion.
     """
+    A_inv = np.linalg.inv(A)
+    _, logdet = np.linalg.slogdet(A)
     mean = np.einsum("nij,nj->ni", np.broadcast_to(A, (tube.n_steps,) + A.shape[1:]), tube.mean) + b
-    cov = A @ tube.cov @ np.swapaxes(A, -1, -2)
-    return FlowTube.from_moments(mean, cov, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
-                                 has_orientation=tube.has_orientation, n_demos=tube.n_demos, regularized=True)
+    arrays = (mean, A @ tube.cov @ np.swapaxes(A, -1, -2), np.swapaxes(A_inv, -1, -2) @ tube.inv @ A_inv,
+              tube.log_norm - logdet, tube.whiten @ A_inv)
+    for arr in arrays:
+        arr.setflags(write=False)
+    return FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
+                    has_orientation=tube.has_orientation, n_demos=tube.n_demos)

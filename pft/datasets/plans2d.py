@@ -114,9 +114,12 @@ def perform(activities: Sequence[str], env: Environment, start: np.ndarray, *,
         held, target = ACTIVITIES[a]
         goal = _target(target, objects, rng)
         if held is None:
-            # reaching: the hand goes to the object at a small grasp offset (or to the done button)
-            grasp = rng.normal(0.0, variability.grasp, size=2) if target != "done" else np.zeros(2)
-        path = move_along(eff, [((goal + grasp)[None], 0.0)], variability=pause, rng=rng)
+            # reaching: the hand aims at the object at a small grasp offset (or at the done button)
+            aim = rng.normal(0.0, variability.grasp, size=2) if target != "done" else np.zeros(2)
+        else:
+            # carrying: the object keeps the offset at which the hand actually closed on it
+            aim = grasp = eff - objects[held]
+        path = move_along(eff, [((goal + aim)[None], 0.0)], variability=pause, rng=rng)
         block = np.empty((len(path), len(names), 2))
         for b, name in enumerate(names[1:], start=1):
             block[:, b] = objects[name]

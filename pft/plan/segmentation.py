@@ -55,6 +55,7 @@ from ..trajectory import Trajectory
 from .keyframes import check_keyframes
 
 PRIORITY = ("relEffEnd", "relInit", "absEnd", "relEffStart", "absStart")
+STILL_FRACTION = 0.1   # "still" = slower than this fraction of the window's peak speed
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +66,7 @@ class _Match:
     target: np.ndarray
     cov: np.ndarray
     spread: float
+    threshold: float
     quaternion: bool
     source: str
 
@@ -75,10 +77,9 @@ class _Match:
 
     @property
     def tolerance(self) -> float:
-        """Distances within this of the closest approach count as reaching the target (the variable's spread)."""
-        if self.quaternion:
-            return float(self.spread) * 2.0   # quaternion-component spread to angle (≈ 2 sin(θ/2) ↔ θ)
-        return float(self.spread)
+        """Distances within this of the closest approach count as reaching the target: the
+        variable's standard deviation floored by its threshold (quaternion components ≈ half angles)."""
+        return float(np.sqrt(self.spread ** 2 + self.threshold ** 2)) * (2.0 if self.quaternion else 1.0)
 
     def goodness(self, j: int) -> float:
         delta = self.observed[j] - self.target[j]
@@ -126,15 +127,39 @@ def _spread(variables: Sequence[MotionVariable]) -> float:
     return float(np.mean([v.spread for v in variables]))
 
 
-def _closest(distance: np.ndarray, tolerance: float) -> int:
-    """The middle of the stretch around the closest approach where ``distance`` stays within
-    ``tolerance`` of its minimum: the hand slows down into a target and out of it, so the samples
-    near the minimum are equally close and the boundary lies in their middle, not at the noisiest one."""
+def _threshold(variables: Sequence[MotionVariable]) -> float:
+    return float(max(v.threshold for v in variables))
+
+
+def _closest(distance: np.ndarray, tolerance: float, speed: np.ndarray) -> int:
+    """Where in the window the activity ends: the pause at the closest approach to the target.
+
+    Samples around the closest approach whose distance stays within
+    ``tolerance`` (the variable's spread, floored by its threshold) of the
+    minimum are all consistent with the motion variable; the hand slows into
+    the target and out of it again, so the boundary is the centre of the
+    still part of that stretch — the mean index weighted by
+    ``exp(−(speed / v)²)``, ``v`` a tenth of the window's peak speed — rather
+    than whichever near sample the noise made closest.
+    """
     j = int(np.argmin(distance))
     near = distance <= distance[j] + tolerance
-    lo = j - int(np.argmin(near[j::-1])) + 1 if not near[: j + 1].all() else 0
-    hi = j + int(np.argmin(near[j:])) - 1 if not near[j:].all() else len(distance) - 1
-    return (lo + hi) // 2
+    lo = 0 if near[: j + 1].all() else j - int(np.argmin(near[j::-1])) + 1
+    hi = len(distance) - 1 if near[j:].all() else j + int(np.argmin(near[j:])) - 1
+    ref = STILL_FRACTION * max(float(speed.max()), 1e-12)
+    w = np.exp(-(speed[lo:hi + 1] / ref) ** 2)
+    if w.sum() < 1e-9:
+        return j
+    return int(np.rint(np.sum(np.arange(lo, hi + 1) * w) / w.sum()))
+
+
+def _speed(x: np.ndarray, quaternion: bool) -> np.ndarray:
+    """Per-sample speed (central differences, per sample) of positions or quaternions ``x (n, d)``."""
+    if len(x) < 2:
+        return np.zeros(len(x))
+    step = qangle(x[1:], x[:-1]) if quaternion else np.linalg.norm(np.diff(x, axis=0), axis=1)
+    padded = np.concatenate([step[:1], step, step[-1:]])
+    return 0.5 * (padded[:-1] + padded[1:])
 
 
 def _hold_at(name: str, mode: str, owner: MotionVariables, lo: int, mid: int, hi: int) -> int:
@@ -171,7 +196,7 @@ def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVar
             base = traj.P[lo, 0] if mode == "relInit" else 0.0
             target = np.broadcast_to(base + vs[0].mean, eff.shape)
             src = f"P {mode} of {label}"
-        return _Match(eff, target, _floored(vs), _spread(vs), False, src)
+        return _Match(eff, target, _floored(vs), _spread(vs), _threshold(vs), False, src)
     return None
 
 
@@ -197,13 +222,13 @@ def _orientation_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: Motion
             b, j = traj.index(v.name), _hold_at(v.name, mode, owner, lo, mid, hi)
             observed = qmul(qinv(traj.Q[j, b]), ray_quaternion(traj.P[w, 0] - traj.P[j, b]))
             target = np.broadcast_to(v.mean / np.linalg.norm(v.mean), observed.shape)
-            return _Match(observed, target, _floored([v]), v.spread, True, f"Q {mode} {v.name} of {label}")
+            return _Match(observed, target, _floored([v]), v.spread, v.threshold, True, f"Q {mode} {v.name} of {label}")
         vs = _relevant(owner, "Q", mode)
         if not vs:
             continue
         mu = vs[0].mean / np.linalg.norm(vs[0].mean)
         target = qmul(traj.Q[lo, 0], mu) if mode == "relInit" else mu
-        return _Match(q_eff, np.broadcast_to(target, q_eff.shape), _floored(vs), _spread(vs), True,
+        return _Match(q_eff, np.broadcast_to(target, q_eff.shape), _floored(vs), _spread(vs), _threshold(vs), True,
                       f"Q {mode} of {label}")
     return None
 
@@ -252,7 +277,8 @@ def update_using_motion_variables(traj: Trajectory, sequence: Sequence[str],
             free[i] = True
             sources.append("")
             continue
-        j = _closest(match.distance(), match.tolerance)
+        moving = traj.Q[lo + 1:hi, 0] if match.quaternion else traj.P[lo + 1:hi, 0]
+        j = _closest(match.distance(), match.tolerance, _speed(moving, match.quaternion))
         K[i] = lo + 1 + j
         gamma *= match.goodness(j)
         sources.append(match.source)
