@@ -23,6 +23,7 @@ the channel's range (at least 1) for C and D. ``EPSILON`` is the default ε.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
@@ -94,11 +95,19 @@ class MotionVariables:
                 return v
         return None
 
+    @cached_property
+    def _ranked(self) -> dict[tuple[str, str], list[MotionVariable]]:
+        ranked: dict[tuple[str, str], list[MotionVariable]] = {}
+        for v in sorted(self.relevant(), key=lambda v: v.spread / v.threshold):
+            ranked.setdefault((v.kind, v.mode), []).append(v)
+        return ranked
+
     def best(self, kind: str, mode: str, names: Sequence[str] | None = None) -> MotionVariable | None:
         """The relevant variable of ``kind``/``mode`` with the smallest spread/threshold ratio."""
-        cands = [v for v in self.variables if v.relevant and v.kind == kind and v.mode == mode
-                 and (names is None or v.name in names)]
-        return min(cands, key=lambda v: v.spread / v.threshold, default=None)
+        for v in self._ranked.get((kind, mode), ()):
+            if names is None or v.name in names:
+                return v
+        return None
 
     def __str__(self) -> str:
         rows = [f"motion variables (ε = {self.eps}; relevant if spread < threshold)",

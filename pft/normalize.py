@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .features import MotionVariables
-from .geometry import left_matrix, qcanonical, qinv, qmul, quat_to_matrix, rotation_2d, rotation_between, slerp
+from .geometry import left_matrix, qcanonical, qinv, qmul, quat_to_matrix, rotation_between, slerp
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
@@ -115,13 +115,15 @@ def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: fl
     """
     k = start.shape[0]
     span = end - start
-    if target.end is None or np.linalg.norm(span) <= MIN_SPAN_RATIO * extent or not np.any(span):
+    span_len = float(np.sqrt(span @ span))
+    if target.end is None or span_len <= MIN_SPAN_RATIO * extent or span_len == 0.0:
         return Similarity(start, target.start, 1.0, np.eye(k))
     want = target.end - target.start
-    scale = float(np.linalg.norm(want) / np.linalg.norm(span))
+    scale = float(np.sqrt(want @ want)) / span_len
     if k == 2:
         angle = np.arctan2(want[1], want[0]) - np.arctan2(span[1], span[0])
-        R = rotation_2d(angle)
+        c, s = np.cos(angle), np.sin(angle)
+        R = np.array([[c, -s], [s, c]])
     else:
         R = quat_to_matrix(rotation_between(span, want))
     return Similarity(start, target.start, scale, R)

@@ -66,3 +66,42 @@ def open_session(options: ZenohOptions | None = None, *, connect: Sequence[str] 
         options = ZenohOptions(options.mode, tuple(connect) or options.connect, tuple(listen) or options.listen,
                                options.config_file, options.multicast, options.extra)
     return zenoh.open(options.to_config())
+
+
+# -- finding each other without multicast -------------------------------------------------
+HUB = "tcp/127.0.0.1:7447"
+
+
+def _port_free(endpoint: str) -> bool:
+    """Whether the TCP port of ``tcp/host:port`` can be bound right now."""
+    import socket
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        try:
+            s.bind((host.strip("[]"), int(port)))
+        except OSError:
+            return False
+    return True
+
+
+def with_hub(options: ZenohOptions, hub: str = HUB, *, client: bool = False) -> ZenohOptions:
+    """Options that find the other pft processes on this machine through ``hub``.
+
+    With no ``--connect``/``--listen``/``--config`` given, a peer listens on
+    ``hub`` itself when that port is free (it becomes the hub) and otherwise
+    connects to it; a client connects to it. Gossip then links the peers
+    directly. Explicit endpoints are left alone. ``pft up`` runs a router on
+    ``hub`` so that every later process finds it.
+
+    ``client=True`` is for short-lived tools (``pft status``, ``pft watch``):
+    a peer without ``--listen`` becomes a client of the hub (or of its
+    ``--connect`` endpoints), since a fresh peer may miss replies while its
+    routes are still forming, whereas a client's first query is routed.
+    """
+    if client and options.mode == "peer" and not options.listen and not options.config_file:
+        return ZenohOptions("client", options.connect or (hub,), (), None, options.multicast, options.extra)
+    if options.connect or options.listen or options.config_file or options.mode == "router":
+        return options
+    if options.mode == "peer" and _port_free(hub):
+        return ZenohOptions(options.mode, (), (hub,), None, options.multicast, options.extra)
+    return ZenohOptions(options.mode, (hub,), (), None, options.multicast, options.extra)

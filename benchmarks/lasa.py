@@ -1,0 +1,235 @@
+"""`pft bench lasa`: online recognition of the LASA handwriting shapes, leave one demonstration out.
+
+Protocol. For fold ``k`` (0..6) every shape is learned from its other six
+demonstrations and demonstration ``k`` of every shape is recognized online,
+one sample at a time; each method predicts a label after every sample. All
+methods see the same splits and the same resampled demonstrations (pen
+positions in mm, ``--n-samples`` samples per demonstration).
+
+Methods: ``pft`` (one activity per shape, ``TaskLibrary.learn_activity``, then
+``Recognizer(lib, held_out.initial_state())`` updated per sample), ``dtw``
+(open-end DTW 1-NN), ``euclid`` (Euclidean 1-NN on index-aligned prefixes),
+``hmm`` and ``hmm_vel`` (left-to-right Gaussian HMM per shape on positions,
+and on positions + per-step differences); see :mod:`pft.baselines`.
+
+Figures: accuracy of the top label after 25/50/75/100 % of the samples, the
+mean over runs of the fraction of samples (from 5 % on) whose top label is
+right, the worst shapes with what they are taken for, and the median wall
+time of one update (all shapes scored), seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+
+METHODS = ("pft", "dtw", "euclid", "hmm", "hmm_vel")
+FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
+QUICK_SHAPES = ("Angle", "CShape", "Sine", "WShape")
+QUICK_FOLDS = 2
+N_ENVS = 6                 # LASA has one static goal: a handful of pre-learned environments is enough
+N_WORST = 6
+
+
+@dataclass
+class Run:
+    """One held-out demonstration recognized by one method."""
+
+    shape: str
+    fold: int
+    predicted: list[str]       # top label after each sample
+    update_s: list[float]      # wall time of each update
+
+
+class PftMethod:
+    """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer`."""
+
+    def __init__(self, *, n_envs: int, tau: float | None = None) -> None:
+        self.n_envs = n_envs
+        self.tau = tau
+
+    def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
+        from pft import TaskLibrary
+        self.lib = TaskLibrary()
+        for shape, demos in train.items():
+            self.lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng)
+
+    def run(self, traj) -> tuple[list[str], list[float]]:
+        from pft import Recognizer
+        kwargs = {} if self.tau is None else {"tau": self.tau}
+        rec = Recognizer(self.lib, traj.initial_state(), **kwargs)
+        labels, times = [], []
+        for state in list(traj.states()):
+            t0 = time.perf_counter()
+            res = rec.update(state)
+            times.append(time.perf_counter() - t0)
+            labels.append(res.best)
+        return labels, times
+
+
+class BaselineMethod:
+    """A :mod:`pft.baselines` classifier on pen positions: ``fit(dict)``, ``start()``, ``update(x)``."""
+
+    def __init__(self, make: Callable[[np.random.Generator], object]) -> None:
+        self.make = make
+
+    def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
+        self.model = self.make(rng)
+        self.model.fit({shape: [d.P[:, 0] for d in demos] for shape, demos in train.items()})
+
+    def run(self, traj) -> tuple[list[str], list[float]]:
+        self.model.start()
+        labels, times = [], []
+        for x in np.asarray(traj.P[:, 0]):
+            t0 = time.perf_counter()
+            scores = self.model.update(x)
+            times.append(time.perf_counter() - t0)
+            labels.append(self.model.labels_[int(np.argmax(scores))])
+        return labels, times
+
+
+def make_method(name: str, *, n_envs: int = N_ENVS):
+    """The method called ``name`` (one of :data:`METHODS`)."""
+    from pft.baselines.lr_hmm import LeftRightHMM
+    from pft.baselines.nearest import DTWNearest, EuclideanNearest
+    makers = {
+        "pft": lambda: PftMethod(n_envs=n_envs),
+        "dtw": lambda: BaselineMethod(lambda rng: DTWNearest()),
+        "euclid": lambda: BaselineMethod(lambda rng: EuclideanNearest()),
+        "hmm": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=False, rng=rng)),
+        "hmm_vel": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=True, rng=rng)),
+    }
+    if name not in makers:
+        raise ValueError(f"method: unknown method {name!r}; known: {list(makers)}")
+    return makers[name]()
+
+
+def splits(data: Mapping[str, Sequence], folds: Sequence[int]) -> Iterator[tuple[int, dict, dict]]:
+    """``(fold, train, test)``: train holds every demo but number ``fold`` of each shape, test that one."""
+    for k in folds:
+        train = {s: [d for i, d in enumerate(demos) if i != k] for s, demos in data.items()}
+        test = {s: demos[k] for s, demos in data.items()}
+        yield k, train, test
+
+
+def evaluate(methods: Mapping[str, object], data: Mapping[str, Sequence], folds: Sequence[int], *,
+             seed: int = 0, log: Callable[[str], None] | None = None) -> tuple[dict[str, list[Run]], dict[str, float]]:
+    """Run every method on every split; returns the runs and the learning time (s) per method."""
+    runs = {name: [] for name in methods}
+    learn_s = {name: 0.0 for name in methods}
+    for k, train, test in splits(data, folds):
+        for name, method in methods.items():
+            t0 = time.perf_counter()
+            method.fit(train, np.random.default_rng([seed, k]))
+            learn_s[name] += time.perf_counter() - t0
+            for shape, traj in test.items():
+                predicted, times = method.run(traj)
+                runs[name].append(Run(shape, k, predicted, times))
+        if log is not None:
+            log(f"fold {k} done")
+    return runs, learn_s
+
+
+def _step(fraction: float, n_steps: int) -> int:
+    """Index of the sample at which ``fraction`` of the motion has been seen."""
+    return max(1, math.ceil(fraction * n_steps - 1e-9)) - 1
+
+
+def _correct(run: Run) -> np.ndarray:
+    return np.array([p == run.shape for p in run.predicted])
+
+
+def summarize(runs: Sequence[Run]) -> dict[str, float]:
+    """The JSON figures of one method: ``acc@25 .. acc@100``, ``mean_frac_correct``, ``t_update_s``."""
+    out = {}
+    for f in FRACTIONS:
+        out[f"acc@{round(100 * f)}"] = float(np.mean([_correct(r)[_step(f, len(r.predicted))] for r in runs]))
+    out["mean_frac_correct"] = float(np.mean([_correct(r)[_step(FROM_FRACTION, len(r.predicted)):].mean()
+                                              for r in runs]))
+    times = np.concatenate([r.update_s for r in runs])
+    out["t_update_s"] = float(np.median(times))
+    out["t_update_p99_s"] = float(np.percentile(times, 99))
+    return out
+
+
+def per_shape(runs: Sequence[Run]) -> dict[str, dict]:
+    """Per shape: ``mean_frac_correct``, ``acc@25``, ``acc@100`` and the most frequent wrong labels."""
+    out = {}
+    for shape in dict.fromkeys(r.shape for r in runs):
+        mine = [r for r in runs if r.shape == shape]
+        wrong: dict[str, int] = {}
+        n_counted = 0
+        for r in mine:
+            tail = r.predicted[_step(FROM_FRACTION, len(r.predicted)):]
+            n_counted += len(tail)
+            for p in tail:
+                if p != shape:
+                    wrong[p] = wrong.get(p, 0) + 1
+        summary = summarize(mine)
+        out[shape] = {
+            "mean_frac_correct": summary["mean_frac_correct"],
+            "acc@25": summary["acc@25"], "acc@100": summary["acc@100"],
+            "confused_with": {p: c / n_counted for p, c in sorted(wrong.items(), key=lambda kv: -kv[1])},
+        }
+    return out
+
+
+def _confusion_text(confused: Mapping[str, float], n: int = 2) -> str:
+    return ", ".join(f"{p} {100 * v:.0f}%" for p, v in list(confused.items())[:n]) or "-"
+
+
+def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float], config: dict) -> Report:
+    """Tables and JSON document of one run of the benchmark."""
+    results = {name: summarize(rs) for name, rs in runs.items()}
+    shapes = {name: per_shape(rs) for name, rs in runs.items()}
+    main = Table(f"LASA online recognition, leave one demo out ({config['n_shapes']} shapes × "
+                 f"{len(config['folds'])} folds, {config['n_samples']} samples per demo)",
+                 ["method", "acc@25", "acc@50", "acc@75", "acc@100", "frac correct", "update µs", "learn s"])
+    for name, r in results.items():
+        main.add(name, 100 * r["acc@25"], 100 * r["acc@50"], 100 * r["acc@75"], 100 * r["acc@100"],
+                 100 * r["mean_frac_correct"], 1e6 * r["t_update_s"], learn_s[name])
+    ref = "pft" if "pft" in shapes else next(iter(shapes))
+    worst = sorted(shapes[ref], key=lambda s: shapes[ref][s]["mean_frac_correct"])[:N_WORST]
+    table = Table(f"Worst shapes for {ref}: % of samples (from 5 %) with the right top label",
+                  ["shape"] + list(shapes) + [f"{ref} takes it for"])
+    for s in worst:
+        table.add(s, *[100 * shapes[m][s]["mean_frac_correct"] for m in shapes],
+                  _confusion_text(shapes[ref][s]["confused_with"]))
+    notes = [f"accuracies and fractions in %; update = median wall time of one update scoring all "
+             f"{config['n_shapes']} shapes; pft pre-learns n_envs={config['n_envs']} environments per shape"]
+    data = {"results": results, "per_shape": shapes, "learn_s": dict(learn_s), "config": config}
+    return Report("lasa", data, [main, table], notes)
+
+
+def run(args: argparse.Namespace) -> Report:
+    from pft.datasets import lasa
+    shapes = list(QUICK_SHAPES if args.quick else lasa.SHAPES + (lasa.MULTI_SHAPES if args.all else ()))
+    if args.shapes:
+        shapes = args.shapes.split(",")
+    folds = list(range(QUICK_FOLDS if args.quick else lasa.N_DEMOS))
+    names = args.methods.split(",")
+    data = lasa.load(shapes, n_samples=args.n_samples)
+    methods = {name: make_method(name, n_envs=args.n_envs) for name in names}
+    runs, learn_s = evaluate(methods, data, folds, seed=args.seed)
+    config = {"shapes": shapes, "n_shapes": len(shapes), "folds": folds, "n_samples": args.n_samples,
+              "n_envs": args.n_envs, "seed": args.seed}
+    return build_report(runs, learn_s, config)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("lasa", help="LASA handwriting: online recognition vs DTW, Euclidean and HMM baselines")
+    p.add_argument("--all", action="store_true", help="add the four Multi_Models shapes to the 26 single patterns")
+    p.add_argument("--shapes", default="", help="comma-separated shapes instead of the default set")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
+    p.add_argument("--n-samples", type=int, default=100, help="samples per demonstration after resampling")
+    p.add_argument("--n-envs", type=int, default=N_ENVS, help="environments pft pre-learns per shape")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(bench=run)

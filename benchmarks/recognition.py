@@ -1,0 +1,275 @@
+"""Tables 7.1 and 7.2: online recognition in the 2-D world, PFT against the HMM and GMM baselines.
+
+``pft bench variable-env``
+    3 motions (to_bin, left, to_x), 30 training / 20 test trials each, every
+    trial in a new random environment (box and bin placed at random).
+``pft bench static-env``
+    7 motions in one fixed environment, 25 trials each, 5-fold
+    cross-validation with 5 training / 20 test trials per fold (100 tests per
+    motion).
+
+Per motion and method: ``correct`` (top label at the last sample is the
+truth; PFT's "unknown" counts as wrong), ``pct_time`` (mean over tests of
+the percentage of samples whose top label is the truth), ``t_update_s``
+(mean wall time of one online update, seconds). Methods: ``pft`` (TaskLibrary
++ Recognizer), ``hmm`` (Martin et al., thesis settings 3 states × 6
+mixtures), ``hmm_cv`` (state count and covariance floor chosen by
+cross-validation on the training trials), ``gmm`` (Mühlig et al., BIC).
+Baseline features: see :mod:`pft.baselines.hmm` (absolute position +
+velocity in the static world; displacement from the start, plain and in the
+frames of the bin and of x, + velocity in variable environments; the GMM
+drops velocity).
+
+``--noise F`` scales every variability parameter of the generator
+(:class:`pft.datasets.world2d.Variability`) by F.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+
+METHODS = ("pft", "hmm", "hmm_cv", "gmm")
+VARIABLE_MOTIONS = ("to_bin", "left", "to_x")
+N_PHASES = 5  # execution split into quintiles for the where-does-it-fail table
+
+
+@dataclass
+class Outcome:
+    """What one method did on one test trial."""
+
+    truth: str
+    labels: list[str]
+    times: list[float]
+
+    @property
+    def correct(self) -> bool:
+        return self.labels[-1] == self.truth
+
+    @property
+    def pct(self) -> float:
+        return 100.0 * float(np.mean([l == self.truth for l in self.labels]))
+
+
+@dataclass
+class Tally:
+    outcomes: dict[str, dict[str, list[Outcome]]] = field(default_factory=dict)  # method -> motion -> tests
+    notes: list[str] = field(default_factory=list)
+
+    def add(self, method: str, outcome: Outcome) -> None:
+        self.outcomes.setdefault(method, {}).setdefault(outcome.truth, []).append(outcome)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# -- methods: each turns training demos into a factory of online scorers ------
+# A scorer is a callable state -> top label, created per test trial from its initial state.
+
+Scorer = Callable[[object], str]
+
+
+def _fit_pft(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
+    from pft import Recognizer, TaskLibrary
+
+    lib = TaskLibrary()
+    kwargs = {"n_envs": 30} if quick else {}
+    for motion, demos in train.items():
+        lib.learn_activity(motion, demos, rng=seed, **kwargs)
+
+    def factory(initial_state) -> Scorer:
+        rec = Recognizer(lib, initial_state)
+        return lambda state: rec.update(state).best
+    return factory
+
+
+def _features(env: str, velocity: bool):
+    from pft.baselines.hmm import FeatureSpec
+    if env == "static":
+        return FeatureSpec(velocity=velocity)
+    return FeatureSpec(absolute=False, start=True, frames=("bin", "x"), velocity=velocity)
+
+
+def _online(model) -> Callable[[object], Scorer]:
+    def factory(initial_state) -> Scorer:
+        scorer = model.online(initial_state)
+        return lambda state: scorer.best(scorer.update(state))
+    return factory
+
+
+def _fit_hmm(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
+    from pft.baselines.hmm import HMMRecognizer
+    n_iter = 10 if quick else 30
+    return _online(HMMRecognizer(n_states=3, n_mix=6, features=_features(env, True), n_iter=n_iter,
+                                 rng=seed).fit(train))
+
+
+def _fit_hmm_cv(train: dict, seed: int, quick: bool, env: str, notes: list[str]) -> Callable[[object], Scorer]:
+    from pft.baselines.hmm import fit_cv
+    grid = dict(n_states_grid=(3,), min_covar_grid=(1e-2, 1e-1), folds=2, n_iter=10) if quick else {}
+    model = fit_cv(train, features=_features(env, True), rng=seed, **grid)
+    notes.append(f"{model.n_states} states, min_covar {model.min_covar:g}")
+    return _online(model)
+
+
+def _fit_gmm(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
+    from pft.baselines.gmm import GMMRecognizer
+    return _online(GMMRecognizer(features=_features(env, False), rng=seed).fit(train))
+
+
+def _evaluate(method: str, factory: Callable[[object], Scorer], tests: dict, tally: Tally) -> None:
+    for motion, trials in tests.items():
+        for traj in trials:
+            states = list(traj.states())
+            step = factory(traj.initial_state())
+            labels, times = [], []
+            for state in states:
+                t0 = time.perf_counter()
+                labels.append(step(state))
+                times.append(time.perf_counter() - t0)
+            tally.add(method, Outcome(motion, labels, times))
+
+
+def _run_split(train: dict, tests: dict, methods: Iterable[str], seed: int, quick: bool, env: str,
+               tally: Tally, cv_choices: list[str]) -> None:
+    for method in methods:
+        t0 = time.perf_counter()
+        if method == "pft":
+            factory = _fit_pft(train, seed, quick, env)
+        elif method == "hmm":
+            factory = _fit_hmm(train, seed, quick, env)
+        elif method == "hmm_cv":
+            factory = _fit_hmm_cv(train, seed, quick, env, cv_choices)
+        else:
+            factory = _fit_gmm(train, seed, quick, env)
+        t1 = time.perf_counter()
+        _evaluate(method, factory, tests, tally)
+        _log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
+
+
+# -- the two benchmarks --------------------------------------------------------
+
+def _methods(args: argparse.Namespace) -> list[str]:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown or not methods:
+        raise SystemExit(f"--methods: expected a comma-separated subset of {','.join(METHODS)}, got {args.methods!r}")
+    return methods
+
+
+def run_variable(args: argparse.Namespace) -> Report:
+    from pft.datasets.world2d import generate
+
+    methods = _methods(args)
+    n_train, n_test = (8, 4) if args.quick else (30, 20)
+    seeds = np.random.SeedSequence(args.seed).spawn(len(VARIABLE_MOTIONS))
+    train, tests = {}, {}
+    for motion, ss in zip(VARIABLE_MOTIONS, seeds):
+        trials = generate(motion, n_train + n_test, environment="variable", noise=args.noise, rng=np.random.default_rng(ss))
+        train[motion], tests[motion] = trials[:n_train], trials[n_train:]
+    _log(f"variable-env: {len(VARIABLE_MOTIONS)} motions, {n_train} train / {n_test} test each, noise {args.noise:g}")
+    tally, cv_choices = Tally(), []
+    _run_split(train, tests, methods, args.seed, args.quick, "variable", tally, cv_choices)
+    if cv_choices:
+        tally.notes.append("hmm_cv chose: " + "; ".join(cv_choices))
+    return _report("variable-env", args, methods, list(VARIABLE_MOTIONS), tally,
+                   f"{n_train} training / {n_test} test trials per motion, random box and bin")
+
+
+def run_static(args: argparse.Namespace) -> Report:
+    from pft.datasets.world2d import MOTIONS, generate
+
+    methods = _methods(args)
+    n_per_fold, n_folds_used, n_test = (5, 1, 5) if args.quick else (5, 5, 20)
+    n_trials = 5 * n_per_fold
+    seeds = np.random.SeedSequence(args.seed).spawn(len(MOTIONS))
+    trials = {m: generate(m, n_trials, environment="static", noise=args.noise, rng=np.random.default_rng(ss))
+              for m, ss in zip(MOTIONS, seeds)}
+    tally, cv_choices = Tally(), []
+    for fold in range(n_folds_used):
+        held = range(fold * n_per_fold, (fold + 1) * n_per_fold)
+        train = {m: [ts[i] for i in held] for m, ts in trials.items()}
+        tests = {m: [t for i, t in enumerate(ts) if i not in held][:n_test] for m, ts in trials.items()}
+        _log(f"static-env fold {fold + 1}/{n_folds_used}: {n_per_fold} train / {n_test} test per motion, "
+             f"noise {args.noise:g}")
+        _run_split(train, tests, methods, args.seed + fold, args.quick, "static", tally, cv_choices)
+    if cv_choices:
+        tally.notes.append("hmm_cv chose per fold: " + "; ".join(cv_choices))
+    return _report("static-env", args, methods, list(MOTIONS), tally,
+                   f"5-fold cross-validation, {n_per_fold} training / {n_test} test trials per fold"
+                   + (" (quick: 1 fold)" if args.quick else ""))
+
+
+# -- reporting -----------------------------------------------------------------
+
+def _summary(outcomes: list[Outcome]) -> dict:
+    times = [t for o in outcomes for t in o.times]
+    return {"correct": int(sum(o.correct for o in outcomes)), "n": len(outcomes),
+            "pct_time": float(np.mean([o.pct for o in outcomes])), "t_update_s": float(np.mean(times))}
+
+
+def _phases(outcomes: list[Outcome]) -> list[float]:
+    """Percentage of samples correctly labelled in each quintile of execution, over all tests."""
+    hits = np.zeros(N_PHASES)
+    counts = np.zeros(N_PHASES)
+    for o in outcomes:
+        phase = np.minimum((np.arange(len(o.labels)) * N_PHASES) // len(o.labels), N_PHASES - 1)
+        ok = np.array([l == o.truth for l in o.labels], float)
+        np.add.at(hits, phase, ok)
+        np.add.at(counts, phase, 1)
+    return list(100.0 * hits / np.maximum(counts, 1))
+
+
+def _report(name: str, args: argparse.Namespace, methods: list[str], motions: list[str], tally: Tally,
+            setup: str) -> Report:
+    results = {}
+    for method in methods:
+        per = tally.outcomes.get(method, {})
+        results[method] = {m: _summary(per[m]) for m in motions}
+        results[method]["total"] = _summary([o for m in motions for o in per[m]])
+    table = Table(f"{name}: {setup}, noise x{args.noise:g}, seed {args.seed}",
+                  ["motion", "n"] + [f"N_{m}" for m in methods] + [f"%_{m}" for m in methods]
+                  + [f"t_{m} (s)" for m in methods])
+    for motion in motions + ["total"]:
+        r = {m: results[m][motion] for m in methods}
+        table.add(motion, r[methods[0]]["n"], *[r[m]["correct"] for m in methods],
+                  *[r[m]["pct_time"] for m in methods], *[r[m]["t_update_s"] for m in methods])
+    confusion = Table(f"{name}: wrong labels at the end (truth -> predicted: count)", ["method", "truth", "errors"])
+    for method in methods:
+        for motion in motions:
+            wrong: dict[str, int] = {}
+            for o in tally.outcomes[method][motion]:
+                if not o.correct:
+                    wrong[o.labels[-1]] = wrong.get(o.labels[-1], 0) + 1
+            if wrong:
+                confusion.add(method, motion, ", ".join(f"{k}: {v}" for k, v in sorted(wrong.items())))
+    phases = Table(f"{name}: % of samples correctly labelled per fifth of the execution",
+                   ["method", "motion"] + [f"{20 * i}-{20 * (i + 1)}%" for i in range(N_PHASES)])
+    for method in methods:
+        for motion in motions:
+            phases.add(method, motion, *_phases(tally.outcomes[method][motion]))
+    tables = [table] + ([confusion] if confusion.rows else []) + [phases]
+    return Report(name, {"results": results}, tables, tally.notes)
+
+
+def _add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--noise", type=float, default=1.0, help="variability factor of the generator (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of data generation and training (default 0)")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("variable-env", help="Table 7.1: 3 motions in random environments, PFT vs HMM/GMM")
+    _add_args(p)
+    p.set_defaults(bench=run_variable)
+    p = sub.add_parser("static-env", help="Table 7.2: 7 motions in one environment, 5-fold CV, PFT vs HMM/GMM")
+    _add_args(p)
+    p.set_defaults(bench=run_static)

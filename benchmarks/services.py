@@ -1,0 +1,210 @@
+"""`pft bench services`: state → likelihoods latency through the real services, and a learn request.
+
+Set-up: a :class:`services.harness.LocalCluster` (Zenoh router on a free
+loopback port, library + learner + recognizer as separate processes, the
+recognizer with explicit episodes only) and, in this process, a client
+session that publishes simulated robots and subscribes their likelihoods.
+The library holds ``--tasks`` (10) activities of the 2-D world, learned
+through the learner service (the seven motions, then re-learned copies with
+other seeds under new labels).
+
+single
+    one robot publishing state at ``--rate`` (500 Hz) for ``--duration`` s
+    (60; 10 with ``--quick``): the samples of a world demonstration
+    interpolated to the rate and looped, one episode. Latency is wall time
+    from ``put`` of a state to arrival of its likelihoods (same clock, same
+    process), p50 and p99 over all samples; ``dropped`` = sent − received.
+multi
+    ``--robots`` (10) such robots at once, one recognizer process; each
+    500 Hz tick publishes one sample per robot.
+max_robots_500hz
+    the largest robot count of the ramp 1, 2, 4, 6, 8, 10, 12, 16, 20 (stopping
+    at the first failure) that one recognizer sustains for ``--ramp-duration`` s
+    with p99 ≤ 20 ms and nothing dropped.
+learn_request_s
+    one ``pft/learn/activity`` request of 30 demonstrations × 100 samples
+    (n_envs 100), answered after the library stored it.
+
+On a 2-core machine the publisher, the router and the recognizer share the
+cores, so the multi-robot figures are lower bounds of the recognizer alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+
+RAMP = (1, 2, 4, 6, 8, 10, 12, 16, 20)
+P99_LIMIT_S = 0.020
+
+
+def resample(traj, n: int | None = None, rate: float | None = None):
+    """``traj`` linearly interpolated to ``n`` samples or to a fixed ``rate`` (Hz)."""
+    from pft import Trajectory
+    t = np.asarray(traj.t)
+    new_t = np.linspace(t[0], t[-1], n) if n else np.arange(t[0], t[-1], 1.0 / rate)
+    P = np.stack([np.stack([np.interp(new_t, t, traj.P[:, b, d]) for d in range(traj.n_dims)], -1)
+                  for b in range(traj.n_points)], 1)
+    D = {k: np.round(np.interp(new_t, t, v)) for k, v in traj.D.items()}
+    C = {k: np.interp(new_t, t, v) for k, v in traj.C.items()}
+    return Trajectory.from_arrays(new_t, P, None, traj.names, C, D)
+
+
+def learn_library(session, n_tasks: int, *, n_demos: int = 8, n_envs: int = 20) -> list[str]:
+    from pft.datasets import world2d
+    from services import client, schema
+    labels = []
+    for i in range(n_tasks):
+        motion = world2d.MOTIONS[i % len(world2d.MOTIONS)]
+        label = motion if i < len(world2d.MOTIONS) else f"{motion}_{i // len(world2d.MOTIONS)}"
+        demos = world2d.generate(motion, n_demos, rng=100 + i)
+        client.learn_activity(session, schema.LearnRequest(label, tuple(demos), n_envs=n_envs, seed=i), timeout=120)
+        labels.append(label)
+    return labels
+
+
+def _templates(traj) -> list[str]:
+    """One state JSON per sample with ``%s`` (robot), ``%d`` (seq), ``%.6f`` (t) left open."""
+    from services import schema
+    out = []
+    for i in range(traj.n_steps):
+        doc = schema.StateMessage.from_state("R", 0, traj.state(i)).to_dict()
+        body = schema.dumps({k: v for k, v in doc.items() if k not in ("v", "robot", "seq", "t")}).decode()
+        out.append('{"v":1,"robot":"%s","seq":%d,"t":%.6f,' + body[1:].replace("%", "%%"))
+    return out
+
+
+class _Receiver:
+    """Arrival time of every (robot, seq) likelihoods message, parsed without a full decode."""
+
+    def __init__(self, session, robots: list[str], n: int) -> None:
+        from services import schema
+        self.index = {r: i for i, r in enumerate(robots)}
+        self.recv = np.full((len(robots), n), np.nan)
+        self._sub = session.declare_subscriber(schema.LIKELIHOODS_ALL, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        now = time.perf_counter()
+        data = sample.payload.to_bytes()
+        robot = str(sample.key_expr).split("/")[2]
+        i = data.find(b'"seq":') + 6
+        seq = int(data[i:data.find(b",", i)])
+        row = self.index.get(robot)
+        if row is not None and seq < self.recv.shape[1]:
+            self.recv[row, seq] = now
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) -> dict:
+    """Publish ``robots`` at ``rate`` Hz for ``duration`` s; latency statistics of their likelihoods."""
+    from services import schema
+    from services.harness import wait_matching
+    templates = _templates(traj)
+    n = int(duration * rate)
+    pubs = [cluster.session.declare_publisher(schema.state_key(r)) for r in robots]
+    for pub in pubs:
+        wait_matching(pub)
+    receiver = _Receiver(cluster.session, robots, n)
+    for r in robots:
+        cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
+    time.sleep(0.3)
+    sent = np.full((len(robots), n), np.nan)
+    period = 1.0 / rate
+    start = time.perf_counter()
+    for k in range(n):
+        target = start + k * period
+        delay = target - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        body = templates[k % len(templates)]
+        t = k * period
+        for j, (robot, pub) in enumerate(zip(robots, pubs)):
+            payload = (body % (robot, k, t)).encode()
+            sent[j, k] = time.perf_counter()
+            pub.put(payload)
+    elapsed = time.perf_counter() - start
+    time.sleep(1.0)
+    receiver.close()
+    for pub in pubs:
+        pub.undeclare()
+    lat = (receiver.recv - sent).ravel()
+    got = lat[np.isfinite(lat)]
+    return {"sent": int(sent.size), "dropped": int(sent.size - got.size),
+            "p50_s": float(np.percentile(got, 50)) if got.size else float("nan"),
+            "p99_s": float(np.percentile(got, 99)) if got.size else float("nan"),
+            "achieved_hz": float(n / elapsed)}
+
+
+def learn_request(session, *, n_demos: int = 30, n_samples: int = 100, n_envs: int = 100) -> float:
+    from pft.datasets import world2d
+    from services import client, schema
+    demos = [resample(d, n=n_samples) for d in world2d.generate("to_bin", n_demos, rng=7)]
+    request = schema.LearnRequest("bench_learn", tuple(demos), n_envs=n_envs, seed=0)
+    start = time.perf_counter()
+    client.learn_activity(session, request, timeout=120)
+    elapsed = time.perf_counter() - start
+    client.delete_task(session, "bench_learn")
+    return elapsed
+
+
+def run(args: argparse.Namespace) -> Report:
+    from pft.datasets import world2d
+    from services.harness import LocalCluster
+    duration = args.duration if args.duration else (10.0 if args.quick else 60.0)
+    ramp_duration = args.ramp_duration if args.ramp_duration else (3.0 if args.quick else 10.0)
+    traj = resample(world2d.generate("to_bin", 1, rng=999)[0], rate=args.rate)
+    with tempfile.TemporaryDirectory() as tmp, LocalCluster(tmp) as cluster:
+        labels = learn_library(cluster.session, args.tasks)
+        learn_s = learn_request(cluster.session)
+        cluster.wait_tasks(len(labels))
+        single = stream(cluster, ["bench0"], traj, duration=duration, rate=args.rate)
+        multi = stream(cluster, [f"multi{i}" for i in range(args.robots)], traj, duration=duration, rate=args.rate)
+        ramp = []
+        for n in RAMP:
+            r = stream(cluster, [f"ramp{n}_{i}" for i in range(n)], traj, duration=ramp_duration, rate=args.rate)
+            ok = r["p99_s"] <= P99_LIMIT_S and r["dropped"] == 0
+            ramp.append((n, r, ok))
+            if not ok:
+                break
+    max_robots = max([n for n, _, ok in ramp if ok], default=0)
+    data = {"single": {k: single[k] for k in ("p50_s", "p99_s", "dropped", "sent")},
+            "multi": {"robots": args.robots, "p99_s": multi["p99_s"], "dropped": multi["dropped"]},
+            "max_robots_500hz": max_robots, "learn_request_s": learn_s,
+            "config": {"tasks": len(labels), "rate_hz": args.rate, "duration_s": duration,
+                       "ramp_duration_s": ramp_duration, "multi_sent": multi["sent"], "multi_p50_s": multi["p50_s"]}}
+    t1 = Table("state → likelihoods through the recognizer service", ["run", "robots", "sent", "dropped",
+                                                                      "p50 ms", "p99 ms", "achieved Hz"])
+    t1.add("single", 1, single["sent"], single["dropped"], single["p50_s"] * 1e3, single["p99_s"] * 1e3,
+           single["achieved_hz"])
+    t1.add("multi", args.robots, multi["sent"], multi["dropped"], multi["p50_s"] * 1e3, multi["p99_s"] * 1e3,
+           multi["achieved_hz"])
+    for n, r, ok in ramp:
+        t1.add(f"ramp{' ok' if ok else ' FAIL'}", n, r["sent"], r["dropped"], r["p50_s"] * 1e3, r["p99_s"] * 1e3,
+               r["achieved_hz"])
+    t2 = Table("summary", ["figure", "value", "target"])
+    t2.add("single p50 ms", single["p50_s"] * 1e3, "≤ 2")
+    t2.add("single p99 ms", single["p99_s"] * 1e3, "≤ 5")
+    t2.add(f"multi ({args.robots} robots) p99 ms", multi["p99_s"] * 1e3, "≤ 20")
+    t2.add("max robots at 500 Hz", max_robots, "≥ 10")
+    t2.add("learn request s (30 demos × 100 samples)", learn_s, "≤ 10")
+    notes = [f"library: {len(labels)} tasks ({', '.join(labels)}); rate {args.rate:g} Hz; "
+             f"{duration:g} s per run, {ramp_duration:g} s per ramp step"]
+    return Report("services", data, [t1, t2], notes)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("services", help="latency and throughput of the Zenoh services (real processes)")
+    p.add_argument("--rate", type=float, default=500.0, help="state rate per robot, Hz (default 500)")
+    p.add_argument("--robots", type=int, default=10, help="robots of the multi run (default 10)")
+    p.add_argument("--tasks", type=int, default=10, help="tasks in the library (default 10)")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds per run (default 60, --quick 10)")
+    p.add_argument("--ramp-duration", type=float, default=0.0, help="seconds per ramp step (default 10, --quick 3)")
+    p.set_defaults(bench=run)

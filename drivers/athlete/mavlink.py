@@ -1,0 +1,100 @@
+"""MAVLink 2 for the limb: connections with optional signing and the joint / mocap message codec.
+
+Wire layout (common dialect, MAVLink 2 only — ``MAVLINK20=1`` is set before
+pymavlink is imported):
+
+* ``HEARTBEAT`` at 1 Hz from the limb; the bridge calls the link down after
+  ``heartbeat_timeout`` seconds without a valid one.
+* ``DEBUG_FLOAT_ARRAY``: ``name = "limb"``, ``array_id`` = limb number,
+  ``time_usec`` = sample time (µs, Unix epoch), ``data[0:6]`` = joint angles
+  in radians (the remaining 52 floats are zero).
+* ``ATT_POS_MOCAP``: an object pose from a motion-capture source; ``x, y, z``
+  metres in the limb base frame, ``q`` = [w, x, y, z]. The bridge names the
+  object after the sending ``(system, component)``.
+
+Signing: with a 32-byte key every outgoing frame is signed and incoming
+frames must carry a valid signature. pymavlink consults
+``allow_unsigned_callback`` for unsigned *and* badly signed frames alike, so
+the callback here lets through nothing, or HEARTBEAT only when
+``allow_unsigned_heartbeat`` is set. Rejected frames come back from the
+parser as ``BAD_DATA`` and are counted by the bridge.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Sequence
+
+os.environ["MAVLINK20"] = "1"  # must precede the first import of mavutil in this process
+from pymavlink import mavutil  # noqa: E402
+
+mavlink = mavutil.mavlink
+ARRAY_NAME = "limb"
+N_JOINTS = 6
+DATA_LENGTH = 58
+LIMB_SYSTEM = 1             # default system id of the limb
+BRIDGE_SYSTEM = 254         # default system id of the bridge (a ground-station-like peer)
+MOCAP_COMPONENT = 197       # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, used for mocap senders by default
+QUATERNION_TOLERANCE = 1e-2
+
+
+class MessageError(ValueError):
+    """A MAVLink message whose content does not follow the limb layout."""
+
+
+def connect(url: str, *, system: int, component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,
+            key: bytes | None = None, allow_unsigned_heartbeat: bool = False) -> Any:
+    """A pymavlink connection (``udpin:127.0.0.1:14560``, ``udpout:…``) speaking MAVLink 2, signed when ``key``."""
+    conn = mavutil.mavlink_connection(url, source_system=system, source_component=component, dialect="common")
+    conn.WIRE_PROTOCOL_VERSION = "2.0"
+    if key is not None:
+        if len(key) != 32:
+            raise ValueError(f"key: a MAVLink 2 signing key is 32 bytes, got {len(key)}")
+        heartbeat = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+
+        def allow(_mav: Any, msg_id: int) -> bool:
+            return allow_unsigned_heartbeat and msg_id == heartbeat
+
+        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=allow)
+    return conn
+
+
+def joints_message(mav: Any, limb: int, q: Sequence[float], time_usec: int) -> Any:
+    """The DEBUG_FLOAT_ARRAY carrying joint angles ``q`` (radians) of ``limb``."""
+    data = [float(v) for v in q] + [0.0] * (DATA_LENGTH - len(q))
+    return mav.debug_float_array_encode(int(time_usec), ARRAY_NAME.encode(), int(limb), data)
+
+
+def decode_joints(msg: Any, n_joints: int = N_JOINTS) -> tuple[int, list[float], float]:
+    """``(limb, q, time_s)`` of a DEBUG_FLOAT_ARRAY; :class:`MessageError` if it is not a limb array."""
+    name = msg.name.decode(errors="replace") if isinstance(msg.name, bytes) else str(msg.name)
+    if name.rstrip("\x00") != ARRAY_NAME:
+        raise MessageError(f"DEBUG_FLOAT_ARRAY.name: expected {ARRAY_NAME!r}, got {name!r}")
+    q = [float(v) for v in list(msg.data)[:n_joints]]
+    if len(q) != n_joints:
+        raise MessageError(f"DEBUG_FLOAT_ARRAY.data: expected {n_joints} joint angles, got {len(q)}")
+    if not all(math.isfinite(v) for v in q):
+        raise MessageError(f"DEBUG_FLOAT_ARRAY.data: joint angles must be finite, got {q}")
+    return int(msg.array_id), q, msg.time_usec * 1e-6
+
+
+def mocap_message(mav: Any, p: Sequence[float], q: Sequence[float], time_usec: int) -> Any:
+    """ATT_POS_MOCAP for a pose: ``p`` metres, ``q`` [w, x, y, z]."""
+    return mav.att_pos_mocap_encode(int(time_usec), [float(v) for v in q], float(p[0]), float(p[1]), float(p[2]))
+
+
+def decode_mocap(msg: Any) -> tuple[list[float], list[float]]:
+    """``(p, q)`` of an ATT_POS_MOCAP, the quaternion renormalized; :class:`MessageError` when unusable."""
+    p = [float(msg.x), float(msg.y), float(msg.z)]
+    q = [float(v) for v in msg.q]
+    if not all(math.isfinite(v) for v in p + q):
+        raise MessageError(f"ATT_POS_MOCAP: values must be finite, got p={p} q={q}")
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise MessageError(f"ATT_POS_MOCAP.q: expected a unit quaternion, got norm {norm:.4g}")
+    return p, [v / norm for v in q]
+
+
+def heartbeat(conn: Any) -> None:
+    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)

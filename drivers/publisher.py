@@ -1,0 +1,59 @@
+"""Publishing driver output on Zenoh: ``state`` samples and ``status`` reports of one robot.
+
+:class:`ZenohSink` is the one place drivers touch the transport; adapters
+call ``sink.state(...)`` and ``sink.status(...)``, and tests pass a recording
+sink instead. State goes out on an *express* publisher (no batching), since
+each sample is latency-bound.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any, Mapping
+
+import numpy as np
+import zenoh
+
+from services import schema
+
+log = logging.getLogger(__name__)
+
+
+class ZenohSink:
+    """Puts :class:`~services.schema.StateMessage` and :class:`~services.schema.StatusMessage` for ``robot``.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    robot : str
+        Robot name in the keys ``pft/robots/{robot}/state`` and ``.../status``.
+    source : str
+        Which driver this is (``"wam"``, ``"athlete"``, ``"replay"``), reported in the status.
+    """
+
+    def __init__(self, session: zenoh.Session, robot: str, source: str):
+        self.robot = schema.check_name(robot, "robot")
+        self.source = source
+        self._state = session.declare_publisher(schema.state_key(robot), express=True)
+        self._status = session.declare_publisher(schema.status_key(robot))
+        self.seq = 0
+        self.last_status: tuple[bool, dict[str, Any]] | None = None
+
+    def state(self, t: float, P: np.ndarray, Q: np.ndarray, names: tuple[str, ...],
+              C: Mapping[str, float], D: Mapping[str, int]) -> None:
+        """Publish one sample; ``P (n_points, 3)`` metres, ``Q (n_points, 4)`` [w, x, y, z], row 0 the effector."""
+        msg = schema.StateMessage(self.robot, self.seq, float(t), P, Q, tuple(names), dict(C), dict(D))
+        self._state.put(msg.to_json())
+        self.seq += 1
+
+    def status(self, ok: bool, detail: Mapping[str, Any]) -> None:
+        if self.last_status is None or self.last_status[0] != ok:
+            (log.info if ok else log.warning)("%s %s status: %s", self.source, self.robot, "ok" if ok else "NOT ok")
+        self.last_status = (ok, dict(detail))
+        msg = schema.StatusMessage(self.robot, self.source, time.time(), bool(ok), dict(detail))
+        self._status.put(msg.to_json())
+
+    def close(self) -> None:
+        self._state.undeclare()
+        self._status.undeclare()

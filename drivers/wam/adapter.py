@@ -1,0 +1,334 @@
+"""The WAM adapter: wake and identify the pucks, poll positions at a fixed rate, publish the effector state.
+
+One cycle (500 Hz by default): send ``GET P`` to the WAM group, collect one
+position frame per puck until every puck has answered or ``reply_timeout``
+passes, convert counts → motor angles → joint angles (``inv(j2mp)``), run
+forward kinematics and hand the effector pose to the sink. Every
+``hand_every``-th cycle also polls the hand group; the hand is ``closed``
+(discrete channel ``hand_closed`` = 1) when its fingers average more than
+``hand_threshold`` of the closed count.
+
+Faults never stop the loop. Error frames, frames of the wrong length,
+unknown pucks and joint angles outside the limits are counted (``counters``)
+and logged at most once a second per kind. A puck that has not answered for
+``max_stale`` cycles is *missing*: no state is published until it answers
+again (its last reading is used for up to ``max_stale`` cycles), and the
+status says which pucks are missing. Missing pucks are probed every
+``probe_interval`` seconds and woken again if they report STAT 0.
+
+The sink is any object with ``state(t, P, Q, names, C, D)`` and
+``status(ok, detail)`` (:class:`drivers.publisher.ZenohSink` on Zenoh).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter, deque
+from typing import Any, Callable, Iterable
+
+import can
+import numpy as np
+
+from drivers.sink import RateLimitedLog, Sink
+
+from . import codec
+from .kinematics import WamModel
+from .simulator import HAND_CLOSED_COUNTS
+
+log = logging.getLogger(__name__)
+
+OUT_OF_RANGE_MARGIN = 0.2  # radians beyond the joint limits before a reading is rejected
+
+
+class WamAdapter:
+    """Polls a WAM's pucks over ``bus`` and publishes its effector pose to ``sink``.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+    model : WamModel
+    sink : Sink
+    rate : float
+        Poll rate, Hz (libbarrett's control loop runs at 500 Hz).
+    hand_pucks : iterable of int
+        Hand pucks to look for; those that do not answer at start are ignored.
+    reply_timeout : float, optional
+        Seconds to wait for the position replies of one cycle; default 60 % of the period.
+    """
+
+    def __init__(self, bus: can.BusABC, model: WamModel, sink: Sink, *, rate: float = 500.0,
+                 hand_pucks: Iterable[int] = (11, 12, 13), hand_every: int = 10, hand_threshold: float = 0.5,
+                 reply_timeout: float | None = None, max_stale: int = 10, probe_interval: float = 0.5,
+                 status_interval: float = 1.0, wake_timeout: float = 2.0, latency_window: int = 100_000,
+                 clock: Callable[[], float] = time.perf_counter):
+        if rate <= 0:
+            raise ValueError(f"rate: expected a positive poll rate in Hz, got {rate}")
+        self.bus, self.model, self.sink = bus, model, sink
+        self.rate, self.period = rate, 1.0 / rate
+        self.reply_timeout = 0.6 * self.period if reply_timeout is None else reply_timeout
+        self.hand_candidates = tuple(hand_pucks)
+        self.hand_every, self.hand_threshold = max(1, hand_every), hand_threshold
+        self.max_stale, self.probe_interval, self.status_interval = max_stale, probe_interval, status_interval
+        self.wake_timeout, self.clock = wake_timeout, clock
+        self.info: dict[int, dict[str, int]] = {}     # puck -> {"vers", "cts", "ipnm"}
+        self.hand: tuple[int, ...] = ()
+        self.counts: dict[int, int] = {}
+        self.last_seen: dict[int, int] = {}         # puck -> cycle of its last position reply
+        self.counters: Counter[str] = Counter()
+        self.latencies: deque[float] = deque(maxlen=latency_window)
+        self.cycle = 0
+        self.published = 0
+        self._pending: dict[tuple[int, int], int] = {}
+        self._this_cycle: set[int] = set()
+        self._missing: tuple[int, ...] = ()
+        self._t0 = clock()
+        self._last_status = -np.inf
+        self._last_probe = -np.inf
+        self._log = RateLimitedLog(log)
+        self._pucks = model.pucks
+        self._known = set(self._pucks) | set(self.hand_candidates)
+        self._cts = np.ones(model.dof)
+
+    # -- frames in --------------------------------------------------------------
+    def handle(self, msg: can.Message) -> None:
+        """Account for one received frame: store positions and property replies, count the rest."""
+        if msg.is_error_frame:
+            self.counters["error_frames"] += 1
+            self._log.warning("error_frame", "CAN error frame received")
+            return
+        try:
+            sender, to = codec.decode_bus_id(msg.arbitration_id)
+        except codec.CodecError as exc:
+            self.counters["malformed"] += 1
+            self._log.warning("malformed", "unparseable frame: %s", exc)
+            return
+        if sender == codec.HOST_ID or to not in (codec.GROUP_POSITION, codec.GROUP_PROPERTY, codec.HOST_ID):
+            return  # requests on the bus (ours or another host's), not replies to us
+        if sender not in self._known:
+            self.counters["unknown_puck"] += 1
+            self._log.warning("unknown_puck", "frame from unknown puck %d (id 0x%03x)", sender, msg.arbitration_id)
+            return
+        try:
+            if to == codec.GROUP_POSITION:
+                counts, _ = codec.decode_position(msg.data)
+                self.counts[sender] = counts
+                self.last_seen[sender] = self.cycle
+                self._this_cycle.add(sender)
+            else:
+                prop, value = codec.decode_property(msg.data)
+                self._pending[(sender, prop)] = value
+        except codec.CodecError as exc:
+            self.counters["malformed"] += 1
+            self._log.warning("malformed", "malformed frame from puck %d: %s", sender, exc)
+
+    def _recv(self, timeout: float) -> None:
+        try:
+            msg = self.bus.recv(max(timeout, 0.0))
+        except can.CanError as exc:
+            self.counters["bus_errors"] += 1
+            self._log.warning("bus_error", "CAN receive failed: %s", exc)
+            time.sleep(min(max(timeout, 0.0), 0.01))
+            return
+        if msg is not None:
+            self.handle(msg)
+
+    def _send(self, to: int, data: bytes) -> bool:
+        try:
+            self.bus.send(can.Message(arbitration_id=codec.encode_bus_id(codec.HOST_ID, to), data=data,
+                                      is_extended_id=False))
+            return True
+        except can.CanError as exc:
+            self.counters["bus_errors"] += 1
+            self._log.warning("bus_error", "CAN send failed: %s", exc)
+            return False
+
+    # -- properties -------------------------------------------------------------
+    def get_property(self, puck: int, prop: int, timeout: float = 0.05, retries: int = 2) -> int | None:
+        """``GET prop`` from ``puck``; ``None`` when no reply came within ``timeout`` on any try."""
+        for _ in range(retries + 1):
+            self._pending.pop((puck, prop), None)
+            self._send(puck, codec.encode_get(prop))
+            deadline = self.clock() + timeout
+            while (puck, prop) not in self._pending and self.clock() < deadline:
+                self._recv(deadline - self.clock())
+            if (puck, prop) in self._pending:
+                return self._pending.pop((puck, prop))
+        return None
+
+    def set_property(self, puck: int, prop: int, value: int) -> None:
+        self._send(puck, codec.encode_set(prop, value))
+
+    def identify(self, pucks: Iterable[int] | None = None, timeout: float = 0.05) -> dict[int, dict[str, int]]:
+        """Wake ``pucks`` (default: the WAM's and the hand candidates) and read VERS, CTS and IPNM.
+
+        Pucks that do not answer are left out of :attr:`info` (and so count as missing).
+        """
+        pucks = list(self.model.pucks + self.hand_candidates if pucks is None else pucks)
+        stat_id = codec.property_id("STAT", None)
+        stats = {p: self.get_property(p, stat_id, timeout) for p in pucks}
+        asleep = [p for p, s in stats.items() if s == codec.STATUS_RESET]
+        for p in asleep:
+            self.set_property(p, stat_id, codec.STATUS_READY)
+        deadline = self.clock() + self.wake_timeout
+        while asleep and self.clock() < deadline:
+            asleep = [p for p in asleep if self.get_property(p, stat_id, timeout, retries=0) != codec.STATUS_READY]
+        for p, s in stats.items():
+            if s is None or p in asleep:
+                log.warning("puck %d: %s", p, "no reply" if s is None else "did not wake")
+                continue
+            vers = self.get_property(p, codec.property_id("VERS", None), timeout)
+            if vers is None or vers < codec.MIN_FIRMWARE:
+                log.warning("puck %d: firmware %s is not supported (need >= %d)", p, vers, codec.MIN_FIRMWARE)
+                continue
+            cts = self.get_property(p, codec.property_id("CTS", vers), timeout)
+            ipnm = self.get_property(p, codec.property_id("IPNM", vers), timeout)
+            if cts is None or cts <= 0:
+                log.warning("puck %d: no usable CTS (%s)", p, cts)
+                continue
+            self.info[p] = {"vers": vers, "cts": cts, "ipnm": ipnm or 0}
+        self.hand = tuple(p for p in self.hand_candidates if p in self.info)
+        self._cts = np.array([self.info.get(p, {"cts": 1})["cts"] for p in self._pucks], dtype=float)
+        log.info("identified pucks %s (hand %s)", sorted(self.info), self.hand or "none")
+        self._publish_status(force=True)
+        return self.info
+
+    # -- the cycle ---------------------------------------------------------------
+    def step(self) -> bool:
+        """One poll cycle; returns whether a state was published."""
+        self.cycle += 1
+        self._this_cycle = set()
+        t_poll = self.clock()
+        p_id = codec.MOTOR_PROPERTIES_V68["P"]
+        self._send(codec.GROUP_WAM, codec.encode_get(p_id))
+        if self.hand and self.cycle % self.hand_every == 0:
+            self._send(codec.GROUP_HAND, codec.encode_get(p_id))
+        wanted = self._known.intersection(self._pucks)
+        deadline = t_poll + self.reply_timeout
+        while not wanted <= self._this_cycle:
+            remaining = deadline - self.clock()
+            if remaining <= 0:
+                break
+            self._recv(remaining)
+        published = self._publish(t_poll)
+        self._publish_status()
+        return published
+
+    def _publish(self, t_poll: float) -> bool:
+        stale = [p for p in self._pucks
+                 if p not in self.info or self.cycle - self.last_seen.get(p, -10**9) > self.max_stale]
+        if tuple(stale) != self._missing:
+            if stale:
+                log.warning("pucks %s missing", stale)
+            else:
+                log.info("all pucks answering again")
+            self._missing = tuple(stale)
+            self._publish_status(force=True)
+        if stale:
+            self.counters["cycles_missing_pucks"] += 1
+            return False
+        if len(self._this_cycle) < len(self._pucks):
+            self.counters["stale_cycles"] += 1  # published with some readings from an earlier cycle
+        counts = np.array([self.counts[p] for p in self._pucks], dtype=float)
+        q = self.model.joint_from_counts(counts, self._cts)
+        if not self.model.chain.within_limits(q, OUT_OF_RANGE_MARGIN).all():
+            self.counters["out_of_range"] += 1
+            self._log.warning("out_of_range", "joint angles out of range: %s", np.round(q, 3).tolist())
+            return False
+        P, Q = self.model.chain.pose(q)
+        D = {}
+        if self.hand:
+            fingers = [self.counts[p] for p in self.hand if p in self.counts]
+            if fingers:
+                D["hand_closed"] = int(np.mean(fingers) > self.hand_threshold * HAND_CLOSED_COUNTS)
+        self.sink.state(t_poll - self._t0, P[None], Q[None], ("effector",), {}, D)
+        self.published += 1
+        self.latencies.append(self.clock() - t_poll)
+        return True
+
+    # -- status ------------------------------------------------------------------
+    def status_detail(self) -> dict[str, Any]:
+        lat = np.array(self.latencies) if self.latencies else np.zeros(1)
+        return {
+            "model": self.model.name, "rate_hz": self.rate, "cycles": self.cycle, "published": self.published,
+            "missing_pucks": list(self._missing), "pucks": {str(p): v for p, v in sorted(self.info.items())},
+            "hand": list(self.hand), "counters": dict(self.counters),
+            "latency_p99_s": float(np.percentile(lat, 99)),
+        }
+
+    def _publish_status(self, force: bool = False) -> None:
+        now = self.clock()
+        if not force and now - self._last_status < self.status_interval:
+            return
+        self._last_status = now
+        ok = not self._missing and bool(self.info)
+        self.sink.status(ok, self.status_detail())
+
+    def _probe_missing(self) -> None:
+        now = self.clock()
+        if not self._missing or now - self._last_probe < self.probe_interval:
+            return
+        self._last_probe = now
+        self.identify(self._missing, timeout=0.005)
+
+    # -- the loop ----------------------------------------------------------------
+    def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
+        """Poll at :attr:`rate` until ``stop`` is set or ``duration`` seconds pass.
+
+        Cycles are scheduled on a fixed grid; when the loop falls behind, the
+        cycles it missed are counted (``counters["overruns"]``) so that
+        ``published / cycles`` is the true published fraction.
+        """
+        stop = stop or threading.Event()
+        start = self.clock()
+        k = 0
+        while not stop.is_set() and (duration is None or self.clock() - start < duration):
+            self.step()
+            self._probe_missing()
+            k += 1
+            next_t = start + k * self.period
+            late = self.clock() - next_t
+            if late > self.period:
+                skipped = int(late // self.period)
+                self.counters["overruns"] += skipped
+                self.cycle += skipped
+                k += skipped
+                next_t = start + k * self.period
+            _sleep_until(next_t, self.clock)
+        self._publish_status(force=True)
+
+
+def _sleep_until(t: float, clock: Callable[[], float]) -> None:
+    # time.sleep overshoots by ~50-100 µs on Linux; sleep short of the target and spin the rest.
+    remaining = t - clock()
+    if remaining > 3e-4:
+        time.sleep(remaining - 2e-4)
+    while clock() < t:
+        pass
+
+
+def main(interface: str, channel: str, *, port: int, options: Any = None, robot: str = "wam1", dof: int = 7,
+         rate: float = 500.0, duration: float | None = None, identify_timeout: float = 0.05,
+         stop: threading.Event | None = None) -> int:
+    """The adapter process: open the bus and a Zenoh session, identify the pucks, poll until Ctrl-C."""
+    from drivers.bus import open_bus
+    from drivers.publisher import ZenohSink
+    from services.session import open_session
+    from .kinematics import model as wam_model
+
+    arm = wam_model(dof)
+    with open_bus(interface, channel, port=port) as bus, open_session(options) as session:
+        sink = ZenohSink(session, robot, "wam")
+        adapter = WamAdapter(bus, arm, sink, rate=rate)
+        adapter.identify(timeout=identify_timeout)
+        log.info("polling %s at %.0f Hz on %s %s as robot %r", arm.name, rate, interface, channel, robot)
+        try:
+            adapter.run(stop, duration)
+        except KeyboardInterrupt:
+            pass
+        detail = adapter.status_detail()
+        log.info("published %d of %d cycles; p99 latency %.3g ms", detail["published"], detail["cycles"],
+                 1e3 * detail["latency_p99_s"])
+        sink.close()
+    return 0

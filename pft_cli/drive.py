@@ -1,0 +1,181 @@
+"""`pft drive …`: the driver processes and device simulators.
+
+``pft drive wam-sim``        simulated WAM pucks on a CAN bus
+``pft drive wam``            the WAM adapter: CAN bus → ``pft/robots/{robot}/state``
+``pft drive athlete-sim``    a simulated ATHLETE limb streaming MAVLink 2 over UDP
+``pft drive athlete-bridge`` MAVLink 2 → ``state`` (joints → tool pose, ATT_POS_MOCAP → objects)
+``pft drive replay FILE``    a recorded demonstration published as ``state`` at its own rate
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from drivers.bus import add_bus_args
+    from services.session import add_zenoh_args
+
+    parser = subparsers.add_parser("drive", help="robot drivers and device simulators (WAM, ATHLETE, replay)")
+    sub = parser.add_subparsers(dest="driver", required=True, metavar="DRIVER")
+
+    p = sub.add_parser("wam-sim", help="simulate WAM pucks (and a hand) on a CAN bus")
+    add_bus_args(p)
+    p.add_argument("--dof", type=int, choices=(4, 7), default=7)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--joints", metavar="NPZ", help="joint motion file (arrays t, q, optional hand)")
+    src.add_argument("--demo", metavar="FILE", help="recorded demonstration: its effector path is followed by IK")
+    p.add_argument("--loop", action="store_true", help="repeat the motion (the built-in demo always loops)")
+    p.add_argument("--cts", type=int, default=4096, help="encoder counts per revolution (4096 magnetic, 40960 optical)")
+    p.add_argument("--hand", type=int, nargs="*", default=[11, 12, 13], metavar="PUCK", help="hand pucks (none: no hand)")
+    p.add_argument("--awake", action="store_true", help="start the pucks awake (STAT 2)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="COUNTS", help="std of count noise")
+    p.add_argument("--drop-rate", type=float, default=0.0, help="probability a reply frame is lost")
+    p.add_argument("--error-rate", type=float, default=0.0, help="probability of an error frame after a request")
+    p.add_argument("--drop-puck", action="append", default=[], metavar="PUCK:START:END",
+                   help="take a puck off the bus from START to END seconds (repeatable)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--seed", type=int, default=None)
+    _add_realtime(p)
+    p.set_defaults(func=_wam_sim)
+
+    p = sub.add_parser("wam", help="WAM adapter: poll pucks over CAN, publish the effector state")
+    add_bus_args(p)
+    add_zenoh_args(p)
+    p.add_argument("--robot", default="wam1", help="robot name in pft/robots/{robot}/... (default wam1)")
+    p.add_argument("--dof", type=int, choices=(4, 7), default=7)
+    p.add_argument("--rate", type=float, default=500.0, help="poll rate, Hz (default 500)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
+    _add_realtime(p)
+    p.set_defaults(func=_wam)
+
+    p = sub.add_parser("athlete-sim", help="simulate an ATHLETE limb streaming joints over MAVLink 2 (UDP)")
+    _add_mavlink_args(p, "udpout:127.0.0.1:14560")
+    p.add_argument("--rate", type=float, default=100.0, help="joint messages per second (default 100)")
+    p.add_argument("--joints", metavar="NPZ", help="joint motion file (arrays t, q (n, 6)); default a built-in motion")
+    p.add_argument("--object", action="append", default=[], metavar="NAME=X,Y,Z",
+                   help="also stream ATT_POS_MOCAP for a fixed object (repeatable)")
+    p.add_argument("--silent", action="append", default=[], metavar="START:END",
+                   help="send nothing from START to END seconds: a link loss (repeatable)")
+    p.add_argument("--duration", type=float, default=None)
+    _add_realtime(p)
+    p.set_defaults(func=_athlete_sim)
+
+    p = sub.add_parser("athlete-bridge", help="MAVLink 2 limb joints and mocap → pft state on Zenoh")
+    _add_mavlink_args(p, "udpin:127.0.0.1:14560")
+    add_zenoh_args(p)
+    p.add_argument("--robot", default="athlete1")
+    p.add_argument("--object", action="append", default=[], metavar="NAME=SYSID:COMPID",
+                   help="name the object whose ATT_POS_MOCAP comes from this system/component (repeatable)")
+    p.add_argument("--heartbeat-timeout", type=float, default=3.0, help="seconds without HEARTBEAT → link down")
+    p.add_argument("--duration", type=float, default=None)
+    _add_realtime(p)
+    p.set_defaults(func=_athlete_bridge)
+
+    p = sub.add_parser("replay", help="publish a recorded demonstration as state at its own rate")
+    add_zenoh_args(p)
+    p.add_argument("file", help="a .jsonl or .npz demonstration (pft/recording.py format)")
+    p.add_argument("--robot", default=None, help="robot name (default: the file's, else replay1)")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale: 2 plays twice as fast")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--episodes", action="store_true", help="send episode start/stop around each pass")
+    p.set_defaults(func=_replay)
+
+
+def _add_realtime(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--realtime", action="store_true",
+                   help="run with SCHED_FIFO (else nice -10) like a control host's real-time loop")
+
+
+def _maybe_realtime(args: argparse.Namespace) -> None:
+    if getattr(args, "realtime", False):
+        from drivers.realtime import raise_priority
+        raise_priority()
+
+
+def _add_mavlink_args(p: argparse.ArgumentParser, default_url: str) -> None:
+    g = p.add_argument_group("MAVLink")
+    g.add_argument("--url", default=default_url, help=f"pymavlink connection string (default {default_url})")
+    g.add_argument("--limb", type=int, default=1, help="limb number: DEBUG_FLOAT_ARRAY array_id (default 1)")
+    g.add_argument("--system", type=int, default=None, help="our MAVLink system id")
+    g.add_argument("--key", default=None, metavar="HEX",
+                   help="MAVLink 2 signing key, 64 hex digits (32 bytes); unsigned traffic is then rejected")
+    g.add_argument("--key-file", default=None, metavar="FILE", help="read the signing key (hex) from a file")
+    g.add_argument("--chain", default=None, metavar="JSON", help="limb chain file (default drivers/athlete/limb.json)")
+
+
+def _signing_key(args: argparse.Namespace) -> bytes | None:
+    from pathlib import Path
+    text = args.key if args.key else (Path(args.key_file).read_text().strip() if args.key_file else None)
+    if text is None:
+        return None
+    key = bytes.fromhex(text)
+    if len(key) != 32:
+        raise SystemExit(f"--key: a MAVLink 2 signing key is 32 bytes (64 hex digits), got {len(key)} bytes")
+    return key
+
+
+def _wam_sim(args: argparse.Namespace) -> int:
+    from drivers.wam import simulator
+    from drivers.motion import JointMotion, from_trajectory
+    from drivers.wam.kinematics import model
+
+    _maybe_realtime(args)
+    motion = None
+    if args.joints:
+        motion = JointMotion.load(args.joints, loop=args.loop)
+    elif args.demo:
+        from pft.recording import load_demo
+        traj, _ = load_demo(args.demo)
+        arm = model(args.dof)
+        motion = from_trajectory(arm.chain, traj, arm.home, loop=args.loop)
+    faults = []
+    for spec in args.drop_puck:
+        puck, start, end = spec.split(":")
+        faults.append((int(puck), float(start), float(end)))
+    return simulator.main(args.interface, args.channel, port=args.port, dof=args.dof, motion=motion,
+                          duration=args.duration, faults=faults, cts=args.cts, hand_pucks=tuple(args.hand),
+                          awake=args.awake, noise_counts=args.noise, drop_rate=args.drop_rate,
+                          error_rate=args.error_rate, rng=args.seed)
+
+
+def _wam(args: argparse.Namespace) -> int:
+    from drivers.wam import adapter
+    from services.session import options_from_args
+    _maybe_realtime(args)
+    return adapter.main(args.interface, args.channel, port=args.port, options=options_from_args(args),
+                        robot=args.robot, dof=args.dof, rate=args.rate, duration=args.duration)
+
+
+def _athlete_sim(args: argparse.Namespace) -> int:
+    from drivers.athlete import simulator
+    _maybe_realtime(args)
+    objects = {}
+    for spec in args.object:
+        name, xyz = spec.split("=")
+        objects[name] = tuple(float(v) for v in xyz.split(","))
+    silent = [tuple(float(v) for v in spec.split(":")) for spec in args.silent]
+    return simulator.main(args.url, limb=args.limb, rate=args.rate, key=_signing_key(args), joints=args.joints,
+                          objects=objects, silent=silent, duration=args.duration, system=args.system,
+                          chain_path=args.chain)
+
+
+def _athlete_bridge(args: argparse.Namespace) -> int:
+    from drivers.athlete import bridge
+    from services.session import options_from_args
+    _maybe_realtime(args)
+    objects = {}
+    for spec in args.object:
+        name, ids = spec.split("=")
+        sysid, compid = ids.split(":")
+        objects[(int(sysid), int(compid))] = name
+    return bridge.main(args.url, options=options_from_args(args), robot=args.robot, limb=args.limb,
+                       key=_signing_key(args), objects=objects, heartbeat_timeout=args.heartbeat_timeout,
+                       duration=args.duration, chain_path=args.chain)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from drivers import replay
+    from services.session import options_from_args
+    return replay.main(args.file, options=options_from_args(args), robot=args.robot, speed=args.speed,
+                       loop=args.loop, episodes=args.episodes)

@@ -1,0 +1,335 @@
+"""Service commands: `pft up`, `pft library|learner|recognizer|router`, and the clients
+`pft learn activity`, `pft watch`, `pft status`, `pft tasks`, `pft record`.
+
+Without ``--connect``/``--listen`` every command finds the others through the
+hub endpoint ``tcp/127.0.0.1:7447`` (``pft up`` runs a router there; a lone
+service becomes the hub itself when the port is free, see
+``services.session.with_hub``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from services.session import HUB, add_zenoh_args
+
+    p = subparsers.add_parser("up", help="start library + learner + recognizer (Ctrl-C stops them all)")
+    p.add_argument("--hub", default=HUB, help=f"endpoint of the embedded router the services meet on (default {HUB})")
+    p.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+                   help="further endpoints for the router to listen on (e.g. tcp/0.0.0.0:7447 for other machines)")
+    p.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+                   help="remote routers to bridge to (repeatable)")
+    p.add_argument("--data", default="pft-data", help="directory of the SQLite library (default ./pft-data)")
+    p.add_argument("--logs", default=None, metavar="DIR", help="write each service's log to DIR/<service>.log")
+    _add_episode_args(p)
+    p.set_defaults(func=_up)
+
+    for name, help_text in (("library", "run the library service (SQLite)"), ("learner", "run the learner service"),
+                            ("recognizer", "run the recognizer service")):
+        import importlib
+        module = importlib.import_module(f"services.{name}")
+        sp = subparsers.add_parser(name, help=help_text)
+        module.add_args(sp)
+        sp.set_defaults(func=_service, service=name)
+
+    p = subparsers.add_parser("router", help="run a Zenoh router (for scale-out across machines)")
+    p.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+                   help=f"endpoint to listen on (default {HUB}; tcp/0.0.0.0:7447 for other machines)")
+    p.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT", help="other routers")
+    p.add_argument("--config", dest="zenoh_config", default=None, metavar="FILE",
+                   help="zenoh JSON5 config (TLS, access control: see docs/security.md)")
+    p.set_defaults(func=_router)
+
+    learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
+    lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
+    p = lsub.add_parser("activity", help="learn one activity from a directory of demonstration files")
+    p.add_argument("--label", required=True, help="task label")
+    p.add_argument("--demos", required=True, type=Path, help="directory of *.jsonl / *.npz demonstrations")
+    p.add_argument("--n-envs", type=int, default=100, help="pre-learned environments (default 100)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the pre-learned environments")
+    p.add_argument("--append", action="store_true", help="learn together with the demos already stored")
+    p.add_argument("--timeout", type=float, default=300.0, help="seconds to wait for the learner (default 300)")
+    add_zenoh_args(p)
+    p.set_defaults(func=_learn_activity)
+
+    p = subparsers.add_parser("watch", help="print a robot's live likelihoods (top labels as bars)")
+    p.add_argument("robot")
+    p.add_argument("--top", type=int, default=5, help="labels shown (default 5)")
+    p.add_argument("--count", type=int, default=0, help="exit after this many messages (default: run until Ctrl-C)")
+    p.add_argument("--rate", type=float, default=10.0, help="screen refreshes per second (default 10)")
+    add_zenoh_args(p)
+    p.set_defaults(func=_watch)
+
+    p = subparsers.add_parser("status", help="list the pft services that are alive, with their counters")
+    p.add_argument("--timeout", type=float, default=2.0)
+    add_zenoh_args(p)
+    p.set_defaults(func=_status)
+
+    p = subparsers.add_parser("tasks", help="list the task library (or one task's motion variables)")
+    p.add_argument("label", nargs="?", default=None)
+    p.add_argument("--delete", action="store_true", help="remove LABEL from the library")
+    add_zenoh_args(p)
+    p.set_defaults(func=_tasks)
+
+    p = subparsers.add_parser("record", help="record demonstrations of a robot, one file per episode")
+    p.add_argument("robot")
+    p.add_argument("--label", required=True, help="label written in each file's header")
+    p.add_argument("--out", type=Path, default=None, help="directory (default ./demos/<label>)")
+    p.add_argument("--trials", type=int, default=0, help="stop after this many trials (default: until Ctrl-C)")
+    p.add_argument("--format", choices=("jsonl", "npz"), default="jsonl")
+    _add_episode_args(p)
+    add_zenoh_args(p)
+    p.set_defaults(func=_record)
+
+
+def _add_episode_args(p: argparse.ArgumentParser) -> None:
+    from services.episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S
+    g = p.add_argument_group("episodes")
+    g.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
+    g.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
+                   help=f"effector displacement that starts an episode (default {DEFAULT_MOVE_THRESHOLD})")
+    g.add_argument("--rest", type=float, default=DEFAULT_REST_S,
+                   help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
+
+
+def _options(args: argparse.Namespace, *, client: bool = True):
+    from services.session import options_from_args, with_hub
+    return with_hub(options_from_args(args), client=client)
+
+
+def _stop_on_signals(event: threading.Event) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: event.set())
+
+
+# -- services -----------------------------------------------------------------------------
+def _up(args: argparse.Namespace) -> int:
+    from services.supervisor import Supervisor, default_children
+
+    rec_args = ["--move-threshold", str(args.move_threshold), "--rest", str(args.rest)]
+    if args.no_auto:
+        rec_args.append("--no-auto")
+    data = Path(args.data)
+    logs = Path(args.logs) if args.logs else None
+    if logs is not None:
+        logs.mkdir(parents=True, exist_ok=True)
+    sup = Supervisor(default_children(args.hub, data, recognizer_args=rec_args, log_dir=logs),
+                     listen=(args.hub, *args.listen), connect=tuple(args.connect))
+    _stop_on_signals(sup.stop)
+    try:
+        sup.start()
+    except Exception as exc:
+        print(f"pft up: cannot start the router on {args.hub}: {exc}", file=sys.stderr)
+        return 1
+    print(f"pft up: router on {', '.join((args.hub, *args.listen))}"
+          + (f", bridged to {', '.join(args.connect)}" if args.connect else ""))
+    for child in sup.children:
+        where = f" (SQLite {data / 'library.sqlite'})" if child.name == "library" else ""
+        print(f"  {child.name:10} pid {child.pid}{where}")
+    print(f"clients: --connect {args.hub}   (pft status, pft watch ROBOT, drivers, viewer)   Ctrl-C stops all",
+          flush=True)
+    try:
+        sup.run()
+    finally:
+        sup.shutdown()
+    print("pft up: stopped")
+    return 0
+
+
+def _service(args: argparse.Namespace) -> int:
+    import importlib
+    if args.verbose == 0:
+        logging.getLogger("services").setLevel(logging.INFO)
+    module = importlib.import_module(f"services.{args.service}")
+    options = _options(args, client=False)
+    print(f"pft {args.service}: " + (f"listening on {', '.join(options.listen)}" if options.listen else "")
+          + (f" connecting to {', '.join(options.connect)}" if options.connect else ""), flush=True)
+    if args.service == "library":
+        return module.main(options, args.db, id=args.id)
+    if args.service == "learner":
+        return module.main(options, workers=args.workers, id=args.id)
+    return module.main(options, robots=args.robots, rule=module.rule_from_args(args), tau=args.tau, id=args.id)
+
+
+def _router(args: argparse.Namespace) -> int:
+    from services.session import HUB, ZenohOptions, open_session
+    listen = tuple(args.listen) or ((HUB,) if not args.zenoh_config else ())
+    stop = threading.Event()
+    _stop_on_signals(stop)
+    with open_session(ZenohOptions(mode="router", listen=listen, connect=tuple(args.connect),
+                                   config_file=args.zenoh_config)) as session:
+        print(f"pft router {session.zid()}: listening on {', '.join(listen) or '(config file)'}; Ctrl-C stops",
+              flush=True)
+        stop.wait()
+    return 0
+
+
+# -- clients ------------------------------------------------------------------------------
+def _learn_activity(args: argparse.Namespace) -> int:
+    import uuid
+
+    from pft.recording import load_demos
+    from services import client, schema
+    from services.session import open_session
+
+    demos = load_demos(args.demos)
+    labels = {m["label"] for _, m in demos if m.get("label")}
+    if labels - {args.label}:
+        print(f"note: files in {args.demos} are labelled {sorted(labels)}; learning them as {args.label!r}")
+    request = schema.LearnRequest(args.label, tuple(t for t, _ in demos), n_envs=args.n_envs, seed=args.seed,
+                                  request=uuid.uuid4().hex[:12], append=args.append)
+
+    def progress(p: schema.ProgressMessage) -> None:
+        width = 30
+        filled = int(width * p.done / max(p.total, 1))
+        print(f"\r  learning {p.label}: [{'#' * filled}{'.' * (width - filled)}] {p.done}/{p.total}", end="",
+              flush=True)
+
+    with open_session(_options(args)) as session:
+        client.wait_for(session, "learner", timeout=10.0)
+        start = time.perf_counter()
+        try:
+            reply = client.learn_activity(session, request, timeout=args.timeout, on_progress=progress)
+        except client.ServiceError as exc:
+            print(f"\npft learn: {exc}", file=sys.stderr)
+            return 1
+    print(f"\nlearned {reply.label!r} from {reply.n_demos} demonstrations in {time.perf_counter() - start:.2f} s "
+          f"(library revision {reply.revision})")
+    print("relevant motion variables: " + (", ".join(reply.relevant) or "none"))
+    print(reply.features)
+    return 0
+
+
+def posterior(loglik: dict[str, float]) -> dict[str, float]:
+    """Normalized probabilities of log likelihoods (softmax; -inf → 0)."""
+    finite = [v for v in loglik.values() if math.isfinite(v)]
+    if not finite:
+        return {k: 0.0 for k in loglik}
+    top = max(finite)
+    w = {k: (math.exp(v - top) if math.isfinite(v) else 0.0) for k, v in loglik.items()}
+    total = sum(w.values())
+    return {k: v / total for k, v in w.items()}
+
+
+def render_likelihoods(msg, top: int = 5, width: int = 30) -> str:
+    """The ``pft watch`` screen for one likelihoods message."""
+    prob = posterior(dict(msg.loglik))
+    lines = [f"{msg.robot}  episode {msg.episode}  seq {msg.seq}  t {msg.t:.2f}  best: {msg.best}"
+             f"  (recognizer {msg.latency_s * 1e3:.2f} ms)"]
+    for label in sorted(prob, key=prob.__getitem__, reverse=True)[:top]:
+        bar = "█" * int(round(width * prob[label]))
+        ll = msg.loglik[label]
+        pr = msg.progress.get(label)
+        lines.append(f"  {label:14} {bar:{width}} {ll:10.2f}" + (f"  {pr * 100:3.0f}%" if pr is not None else ""))
+    return "\n".join(lines)
+
+
+def _watch(args: argparse.Namespace) -> int:
+    from services import schema
+    from services.session import open_session
+
+    stop = threading.Event()
+    _stop_on_signals(stop)
+    latest: list = []
+    seen = [0]
+    tty = sys.stdout.isatty()
+
+    def on_sample(sample) -> None:
+        try:
+            latest[:] = [schema.LikelihoodsMessage.from_json(sample.payload.to_bytes())]
+        except schema.PayloadError as exc:
+            logging.getLogger(__name__).warning("bad likelihoods message: %s", exc)
+            return
+        seen[0] += 1
+        if args.count and seen[0] >= args.count:
+            stop.set()
+
+    with open_session(_options(args)) as session:
+        sub = session.declare_subscriber(schema.likelihoods_key(args.robot), on_sample)
+        print(f"watching {schema.likelihoods_key(args.robot)} (Ctrl-C to stop)", flush=True)
+        shown = None
+        while not stop.wait(1.0 / args.rate):
+            if latest and latest[0] is not shown:
+                shown = latest[0]
+                text = render_likelihoods(shown, args.top)
+                print(("\x1b[H\x1b[J" if tty else "") + text, flush=True)
+        if latest and latest[0] is not shown:
+            print(render_likelihoods(latest[0], args.top), flush=True)
+        sub.undeclare()
+    return 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    from services import client
+    from services.session import open_session
+
+    with open_session(_options(args)) as session:
+        alive = client.alive(session, timeout=args.timeout)
+        stats = {(d.get("service"), d.get("id")): d for d in client.stats(session, timeout=args.timeout)}
+    if not alive:
+        print("no pft service is alive (is `pft up` running?)")
+        return 1
+    for service, id in alive:
+        d = stats.get((service, id), {})
+        counters = ", ".join(f"{k}={v}" for k, v in sorted(d.get("counters", {}).items()))
+        extra = f" pid {d['pid']} up {d['uptime_s']:.0f} s" if d else ""
+        print(f"{service:10} {id}{extra}" + (f"  [{counters}]" if counters else ""))
+    return 0
+
+
+def _tasks(args: argparse.Namespace) -> int:
+    from services import client
+    from services.session import open_session
+
+    with open_session(_options(args)) as session:
+        if args.delete:
+            if not args.label:
+                print("pft tasks --delete needs a LABEL", file=sys.stderr)
+                return 2
+            ack = client.delete_task(session, args.label)
+            print(f"deleted {args.label!r} (revision {ack.revision})" if ack.ok else ack.error)
+            return 0 if ack.ok else 1
+        if args.label:
+            try:
+                task = client.get_task(session, args.label)
+            except client.ServiceError as exc:
+                print(exc, file=sys.stderr)
+                return 1
+            print(f"{task.label}: {task.n_demos} demos, revision {task.revision}")
+            print(task.features)
+            return 0
+        tasks = client.list_tasks(session)
+    if not tasks:
+        print("the library is empty")
+    for task in tasks:
+        print(f"{task.label:16} {task.n_demos:4d} demos  rev {task.revision:<5d} relevant: {', '.join(task.relevant)}")
+    return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+    from services.recorder import Recorder
+    from services.episodes import EpisodeRule
+    from services.session import open_session
+
+    out = args.out or Path("demos") / args.label
+    rule = EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
+    stop = threading.Event()
+    _stop_on_signals(stop)
+    with open_session(_options(args)) as session:
+        rec = Recorder(session, args.robot, args.label, out, rule=rule, suffix="." + args.format,
+                       on_saved=lambda path, n: print(f"saved {path} ({n} samples)", flush=True))
+        print(f"recording {args.robot} as {args.label!r} into {out} (one file per episode; Ctrl-C stops)", flush=True)
+        while not stop.wait(0.2):
+            if args.trials and rec.saved >= args.trials:
+                break
+        rec.close()
+    return 0

@@ -1,0 +1,151 @@
+"""Client calls of the pft services, shared by the CLI, the services themselves and the tests.
+
+Each function takes an open :class:`zenoh.Session` and speaks the payloads
+of :mod:`services.schema`.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any, Callable
+
+import zenoh
+
+from . import schema
+
+log = logging.getLogger(__name__)
+
+
+class ServiceError(RuntimeError):
+    """A service answered with an error, or nobody answered in time."""
+
+
+def _error_text(reply: zenoh.Reply) -> str:
+    raw = reply.err.payload.to_bytes()
+    try:
+        return str(schema.loads(raw, "error").get("error", raw.decode(errors="replace")))
+    except schema.PayloadError:
+        return raw.decode(errors="replace")
+
+
+def query(session: zenoh.Session, selector: str, payload: bytes | None = None, *,
+          timeout: float = 10.0) -> list[tuple[str, bytes]]:
+    """All ``(key, payload)`` replies to ``selector``; :class:`ServiceError` on an error reply."""
+    replies = session.get(selector, payload=payload, timeout=timeout,
+                          consolidation=zenoh.ConsolidationMode.NONE)
+    out = []
+    for reply in replies:
+        if reply.ok is not None:
+            out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        else:
+            raise ServiceError(f"{selector}: {_error_text(reply)}")
+    return out
+
+
+def query_one(session: zenoh.Session, selector: str, payload: bytes | None = None, *,
+              timeout: float = 10.0) -> bytes:
+    """The first reply to ``selector``; :class:`ServiceError` when none comes within ``timeout``."""
+    replies = query(session, selector, payload, timeout=timeout)
+    if not replies:
+        raise ServiceError(f"{selector}: no reply within {timeout:g} s (is the service running?)")
+    return replies[0][1]
+
+
+def list_tasks(session: zenoh.Session, *, summary: bool = True, timeout: float = 10.0) -> list[schema.TaskMessage]:
+    """Every library entry, sorted by label; ``summary`` leaves the entry blobs out."""
+    selector = f"{schema.TASKS}/*" + ("?summary=true" if summary else "")
+    tasks = {}
+    for _, data in query(session, selector, timeout=timeout):
+        task = schema.TaskMessage.from_json(data)
+        # Several library replicas may answer; keep the newest revision of each label.
+        if task.label not in tasks or task.revision > tasks[task.label].revision:
+            tasks[task.label] = task
+    return [tasks[k] for k in sorted(tasks)]
+
+
+def get_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.TaskMessage:
+    return schema.TaskMessage.from_json(query_one(session, schema.task_key(label), timeout=timeout))
+
+
+def get_demos(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.DemosMessage:
+    return schema.DemosMessage.from_json(query_one(session, schema.demos_key(label), timeout=timeout))
+
+
+def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: float = 10.0) -> schema.Ack:
+    """Write ``task`` through the library and wait for its acknowledgement (sent after the commit)."""
+    ack = schema.Ack.from_json(query_one(session, schema.task_key(task.label), task.to_json(), timeout=timeout))
+    if not ack.ok:
+        raise ServiceError(f"library refused {task.label!r}: {ack.error}")
+    return ack
+
+
+def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.Ack:
+    """Remove ``label`` from the library (acknowledged)."""
+    data = query_one(session, f"{schema.task_key(label)}?delete=true", b"{}", timeout=timeout)
+    return schema.Ack.from_json(data)
+
+
+def learn_activity(session: zenoh.Session, request: schema.LearnRequest, *, timeout: float = 120.0,
+                   on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.LearnReply:
+    """Ask the learner to learn one activity; ``on_progress`` sees its progress messages."""
+    sub = None
+    if on_progress is not None and request.request is not None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                on_progress(schema.ProgressMessage.from_json(sample.payload.to_bytes()))
+            except schema.PayloadError as exc:
+                log.warning("bad progress message: %s", exc)
+        sub = session.declare_subscriber(schema.progress_key(request.request), on_sample)
+    try:
+        reply = schema.LearnReply.from_json(query_one(session, schema.LEARN_ACTIVITY, request.to_json(),
+                                                      timeout=timeout))
+    finally:
+        if sub is not None:
+            sub.undeclare()
+    if not reply.ok:
+        raise ServiceError(f"learner failed on {request.label!r}: {reply.error}")
+    return reply
+
+
+def alive(session: zenoh.Session, *, timeout: float = 2.0) -> list[tuple[str, str]]:
+    """``(service, id)`` of every liveliness token under ``pft/alive``, sorted."""
+    out = set()
+    for reply in session.liveliness().get(schema.ALIVE_ALL, timeout=timeout):
+        if reply.ok is not None:
+            try:
+                out.add(schema.alive_from_key(reply.ok.key_expr))
+            except schema.PayloadError:
+                continue
+    return sorted(out)
+
+
+def stats(session: zenoh.Session, service: str = "*", id: str = "*", *, timeout: float = 2.0) -> list[dict]:
+    """The counters of every matching service instance."""
+    selector = f"pft/stats/{service}/{id}"
+    docs = []
+    for _, data in query(session, selector, timeout=timeout):
+        try:
+            docs.append(schema.loads(data, "stats"))
+        except schema.PayloadError as exc:
+            log.warning("bad stats reply: %s", exc)
+    return docs
+
+
+def wait_for(session: zenoh.Session, service: str, *, timeout: float = 10.0) -> str:
+    """Block until a ``service`` liveliness token appears; returns its id."""
+    found = threading.Event()
+    ids: list[str] = []
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            ids.append(schema.alive_from_key(sample.key_expr)[1])
+            found.set()
+
+    sub = session.liveliness().declare_subscriber(f"pft/alive/{service}/*", on_token, history=True)
+    try:
+        if not found.wait(timeout):
+            raise ServiceError(f"no {service} service came up within {timeout:g} s")
+        return ids[0]
+    finally:
+        sub.undeclare()

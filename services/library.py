@@ -1,0 +1,184 @@
+"""The library service: task entries in SQLite, served on ``pft/library/tasks/**``.
+
+Reads (a get without payload)
+    ``pft/library/tasks/{label}``        → :class:`~services.schema.TaskMessage` with the entry blob
+    ``pft/library/tasks/*?summary=true`` → one summary per entry (no blob), each on its own key
+    ``pft/library/tasks/{label}/demos``  → :class:`~services.schema.DemosMessage`
+    Any selector is answered for every stored key it intersects; an exact
+    label that is not stored gets an error reply.
+Writes
+    a get *with* a TaskMessage payload on ``pft/library/tasks/{label}`` stores it and
+    replies :class:`~services.schema.Ack` only after the SQLite commit (an
+    acknowledged write survives SIGKILL); ``?delete=true`` removes the label.
+    A plain put on the key stores too (no acknowledgement); a Zenoh delete removes.
+Every committed write publishes a :class:`~services.schema.ChangeNotice` on
+``pft/library/changed``. Bad payloads are logged, counted (``bad_task``) and
+answered with an error; the service carries on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+from typing import Sequence
+
+import zenoh
+
+from pft import TaskEntry
+
+from . import schema
+from .node import Node, reply, reply_error
+from .session import ZenohOptions, add_zenoh_args, options_from_args
+from .store import TaskStore
+
+log = logging.getLogger(__name__)
+
+DEFAULT_DB = Path("pft-data") / "library.sqlite"
+
+
+def relevant_names(entry: TaskEntry) -> list[str]:
+    """The relevant motion variables of ``entry`` as ``kind.mode.name`` strings (e.g. ``P.relEffEnd.bin``)."""
+    return [f"{v.kind}.{v.mode}.{v.name}" for v in entry.features.relevant()]
+
+
+def task_message(entry: TaskEntry, demos: Sequence[dict] = ()) -> schema.TaskMessage:
+    """The wire form of ``entry`` (metadata read off the entry itself)."""
+    return schema.TaskMessage(entry.label, entry.to_bytes(), entry.n_demos, tuple(entry.subtasks),
+                              tuple(relevant_names(entry)), str(entry.features), demos=tuple(demos))
+
+
+def checked_task(task: schema.TaskMessage, label: str) -> schema.TaskMessage:
+    """Validate a written task: its blob must decode to an entry of ``label``; metadata comes from the blob."""
+    if task.label != label:
+        raise schema.PayloadError(f"task.label: {task.label!r} does not match the key's label {label!r}")
+    if task.entry is None:
+        raise schema.PayloadError("task.entry_npz_b64: missing")
+    try:
+        entry = TaskEntry.from_bytes(task.entry)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise schema.PayloadError(f"task.entry_npz_b64: not a task entry ({exc})") from None
+    if entry.label != label:
+        raise schema.PayloadError(f"task.entry_npz_b64: entry is labelled {entry.label!r}, not {label!r}")
+    if task.demos:
+        schema.decode_demos(task.demos, "task.demos")
+    return schema.TaskMessage(label, task.entry, entry.n_demos, tuple(entry.subtasks), tuple(relevant_names(entry)),
+                              str(entry.features), demos=task.demos)
+
+
+class LibraryService:
+    """The queryable, subscriber and change publisher around one :class:`TaskStore`."""
+
+    def __init__(self, node: Node, store: TaskStore) -> None:
+        self.node, self.store = node, store
+        s = node.session
+        self._changed = s.declare_publisher(schema.LIBRARY_CHANGED)
+        self._queryable = s.declare_queryable(schema.TASKS_ALL, self._on_query)
+        self._subscriber = s.declare_subscriber(schema.TASKS_ALL, self._on_sample)
+
+    # -- writes --------------------------------------------------------------------------
+    def write(self, task: schema.TaskMessage, label: str) -> int:
+        task = checked_task(task, label)
+        revision = self.store.put(task, list(task.demos) if task.demos else None)
+        self.node.count("writes")
+        log.info("stored %r (revision %d, %d demos)", label, revision, len(task.demos))
+        self._changed.put(schema.ChangeNotice(label, "put", revision).to_json())
+        return revision
+
+    def delete(self, label: str) -> int | None:
+        revision = self.store.delete(label)
+        if revision is not None:
+            self.node.count("deletes")
+            log.info("deleted %r (revision %d)", label, revision)
+            self._changed.put(schema.ChangeNotice(label, "delete", revision).to_json())
+        return revision
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            label, kind = schema.parse_task_key(sample.key_expr)
+            if kind != "entry":
+                raise schema.PayloadError(f"key: demonstrations are stored with their entry, not on {sample.key_expr}")
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.delete(label)
+            else:
+                self.write(schema.TaskMessage.from_json(sample.payload.to_bytes()), label)
+        except schema.PayloadError as exc:
+            self.node.bad_input("task", exc)
+
+    # -- queries -------------------------------------------------------------------------
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            if query.payload is not None:
+                self._answer_write(query)
+            else:
+                self._answer_read(query)
+        except schema.PayloadError as exc:
+            self.node.bad_input("task", exc)
+            reply_error(query, str(exc))
+        except Exception as exc:  # a failing query must not take the service down
+            log.exception("query %s failed", query.selector)
+            reply_error(query, f"internal error: {exc!r}")
+
+    def _answer_write(self, query: zenoh.Query) -> None:
+        label, kind = schema.parse_task_key(query.key_expr)
+        if kind != "entry":
+            raise schema.PayloadError(f"key: write to {schema.TASKS}/{{label}}, not {query.key_expr}")
+        if "delete" in query.parameters:
+            revision = self.delete(label)
+            ack = schema.Ack(revision is not None, label, revision or self.store.revision,
+                             "" if revision is not None else f"no task {label!r}")
+        else:
+            ack = schema.Ack(True, label, self.write(schema.TaskMessage.from_json(query.payload.to_bytes()), label))
+        reply(query, query.key_expr, ack.to_json())
+
+    def _answer_read(self, query: zenoh.Query) -> None:
+        self.node.count("reads")
+        wanted = zenoh.KeyExpr(str(query.key_expr))
+        summary = query.parameters.get("summary") not in (None, "false", "0")
+        exact = "*" not in str(wanted)
+        labels = [schema.parse_task_key(wanted)[0]] if exact else self.store.labels()
+        answered = False
+        for label in labels:
+            if wanted.intersects(zenoh.KeyExpr(schema.task_key(label))):
+                task = self.store.get(label, with_entry=not summary)
+                if task is not None:
+                    reply(query, schema.task_key(label), task.to_json())
+                    answered = True
+            if wanted.intersects(zenoh.KeyExpr(schema.demos_key(label))) and label in self.store.labels():
+                reply(query, schema.demos_key(label), schema.DemosMessage(label, tuple(self.store.demos(label))).to_json())
+                answered = True
+        if exact and not answered:
+            reply_error(query, f"no task {labels[0]!r} in the library", label=labels[0])
+
+    def close(self) -> None:
+        for entity in (self._subscriber, self._queryable, self._changed):
+            entity.undeclare()
+
+
+def main(options: ZenohOptions | None = None, db: str | Path = DEFAULT_DB, *, id: str | None = None) -> int:
+    """Run the library service until SIGINT/SIGTERM."""
+    store = TaskStore(db)
+    with Node("library", options, id=id) as node:
+        node.install_signal_handlers()
+        service = LibraryService(node, store)
+        node.announce()
+        log.info("library %s serving %s from %s (%d tasks, revision %d)", node.id, schema.TASKS_ALL, db,
+                 len(store.labels()), store.revision)
+        node.wait()
+        service.close()
+    store.close()
+    return 0
+
+
+def add_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db", default=str(DEFAULT_DB), help=f"SQLite file (default {DEFAULT_DB})")
+    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
+    add_zenoh_args(parser)
+
+
+if __name__ == "__main__":
+    _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_args(_p)
+    _a = _p.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    raise SystemExit(main(options_from_args(_a), _a.db, id=_a.id))

@@ -1,0 +1,122 @@
+"""What every service process shares: its Zenoh session, liveliness token, counters and shutdown.
+
+A :class:`Node` opens the session, declares ``pft/alive/{service}/{id}``
+(``id`` defaults to the session's Zenoh id) once :meth:`Node.announce` says
+the service is ready, and a queryable
+``pft/stats/{service}/{id}`` that answers ``{"v":1,"service","id","pid","counters":{...}}``
+(what ``pft status`` shows and the tests read to check bad input is counted).
+SIGINT/SIGTERM set :attr:`Node.stop`; :meth:`Node.wait` blocks until then.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import zenoh
+
+from . import schema
+from .session import ZenohOptions, open_session
+
+log = logging.getLogger(__name__)
+
+PARENT_ENV = "PFT_SUPERVISOR_PID"  # set by ``pft up`` for its children
+
+
+class Node:
+    """One service's session and bookkeeping.
+
+    Parameters
+    ----------
+    service : str
+        ``library``, ``learner``, ``recognizer`` …
+    options : ZenohOptions
+        Connection settings.
+    id : str, optional
+        Instance id of the liveliness token; default the Zenoh session id.
+    """
+
+    def __init__(self, service: str, options: ZenohOptions | None = None, *, id: str | None = None) -> None:
+        self.service = schema.check_name(service, "service")
+        self.session = open_session(options)
+        self.id = schema.check_name(id or str(self.session.zid()), "id")
+        self.counters: Counter[str] = Counter()
+        self.stop = threading.Event()
+        self.started = time.time()
+        self._stats = self.session.declare_queryable(schema.stats_key(self.service, self.id), self._on_stats)
+        self._token = None
+
+    def announce(self) -> None:
+        """Declare the liveliness token; call it once the service's subscriptions are in place."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(schema.alive_key(self.service, self.id))
+
+    def count(self, what: str, n: int = 1) -> None:
+        self.counters[what] += n
+
+    def bad_input(self, what: str, error: Exception | str) -> None:
+        """Log and count a payload that failed validation; the service carries on."""
+        self.counters[f"bad_{what}"] += 1
+        log.warning("%s: rejected %s payload: %s", self.service, what, error)
+
+    def stats(self) -> dict[str, Any]:
+        return {"v": schema.VERSION, "service": self.service, "id": self.id, "pid": os.getpid(),
+                "uptime_s": time.time() - self.started, "counters": dict(self.counters)}
+
+    def _on_stats(self, query: zenoh.Query) -> None:
+        query.reply(query.key_expr, schema.dumps(self.stats()))
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT and SIGTERM stop the node (main thread only)."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.stop.set())
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until stopped (or ``timeout``); a child of ``pft up`` also stops when its supervisor dies."""
+        parent = os.environ.get(PARENT_ENV)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self.stop.wait(0.5 if deadline is None else max(0.0, min(0.5, deadline - time.monotonic()))):
+            if parent and os.getppid() != int(parent):
+                log.warning("%s: supervisor %s is gone; stopping", self.service, parent)
+                self.stop.set()
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+        return self.stop.is_set()
+
+    def close(self) -> None:
+        self.stop.set()
+        for entity in (self._token, self._stats):
+            if entity is None:
+                continue
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        self.session.close()
+
+    def __enter__(self) -> "Node":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def reply(query: zenoh.Query, key: Any, payload: bytes) -> None:
+    """Reply to ``query``; a requester that already went away is not an error."""
+    try:
+        query.reply(key, payload)
+    except zenoh.ZError as exc:
+        log.info("reply to %s dropped: %s", query.key_expr, exc)
+
+
+def reply_error(query: zenoh.Query, message: str, **fields: Any) -> None:
+    """An error reply ``{"v":1,"ok":false,"error":message,...}``."""
+    try:
+        query.reply_err(schema.dumps({"v": schema.VERSION, "ok": False, "error": message, **fields}))
+    except zenoh.ZError as exc:
+        log.info("error reply to %s dropped: %s", query.key_expr, exc)

@@ -1,0 +1,331 @@
+"""The recognizer service: live state in, likelihoods out, for many robots at once.
+
+Subscribes ``pft/robots/*/state`` (or the slice given by ``--robots``) and
+``pft/robots/*/episode``. Each robot has its own episode (the rule is in
+:mod:`services.episodes`: explicit ``start``/``stop``/``reset`` messages, or
+automatically when the effector starts moving after rest or a discrete
+channel changes). At episode start the service builds
+``pft.Recognizer(library, T(0))`` — the tubes of every task for that initial
+environment — publishes them once on ``pft/robots/{robot}/tubes`` (and
+answers gets there with the latest ones), and then publishes one
+:class:`~services.schema.LikelihoodsMessage` on
+``pft/robots/{robot}/likelihoods`` for every state sample of the episode.
+Outside an episode nothing is published. With an empty library every
+sample's likelihoods are ``{"unknown": 0.0}`` (everything is unknown).
+
+The library is fetched from the library service at start-up, again whenever a
+``pft/library/changed`` notice arrives or a library service comes alive.
+Running episodes are switched to the new library without dropping a sample:
+a new recognizer is built for the episode's T(0) and fed the episode's
+samples so far off the hot path; only the few samples that arrived meanwhile
+are replayed under the robot's lock before the swap.
+
+Per sample the work is: decode and validate the JSON, one
+``Recognizer.update``, encode, put — in the Zenoh callback thread, with no
+queue hop. A bad sample (invalid JSON, missing field, NaN, wrong quaternion
+size, wrong dimension) is logged, counted (``bad_state``) and dropped; the
+next good sample is processed normally.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from typing import Callable
+
+import zenoh
+
+from pft import Recognizer, State, TaskEntry, TaskLibrary
+from pft.recognize import TAU
+
+from . import client, schema
+from .episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S, EpisodeRule, EpisodeTracker
+from .node import Node, reply
+from .session import ZenohOptions, add_zenoh_args, options_from_args
+
+log = logging.getLogger(__name__)
+
+MAX_REPLAY = 50_000        # samples of a running episode kept for replay after a library change
+RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
+WARN_PERIOD_S = 5.0        # at most one warning per robot and reason in this period
+UNKNOWN = "unknown"
+
+
+class RobotStream:
+    """Episode, recognizer and publishers of one robot; every method runs under :attr:`lock`."""
+
+    def __init__(self, robot: str, session: zenoh.Session, rule: EpisodeRule) -> None:
+        self.robot = robot
+        self.lock = threading.Lock()
+        self.tracker = EpisodeTracker(rule)
+        self.episode = 0
+        self.recognizer: Recognizer | None = None
+        self.environment: State | None = None
+        self.library_revision = -1
+        self.history: list[State] = []
+        self.tubes_json: bytes | None = None
+        self.likelihoods = session.declare_publisher(schema.likelihoods_key(robot))
+        self.tubes = session.declare_publisher(schema.tubes_key(robot))
+        self._warned: dict[str, float] = {}
+
+    def warn(self, reason: str, message: str, *args) -> None:
+        now = time.monotonic()
+        if now - self._warned.get(reason, -WARN_PERIOD_S) >= WARN_PERIOD_S:
+            self._warned[reason] = now
+            log.warning("robot %s: " + message, self.robot, *args)
+
+    def close(self) -> None:
+        self.likelihoods.undeclare()
+        self.tubes.undeclare()
+
+
+def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Recognizer | None:
+    """``Recognizer(library, T(0))``, or None for an empty library."""
+    return Recognizer(library, environment, tau=tau) if len(library) else None
+
+
+class RecognizerService:
+    """Subscriptions, per-robot streams and library reloads of one recognizer process."""
+
+    def __init__(self, node: Node, *, robots: str = schema.STATE_ALL, rule: EpisodeRule = EpisodeRule(),
+                 tau: float = TAU) -> None:
+        if not robots.endswith("/state"):
+            raise ValueError(f"robots: expected a key expression ending in /state, got {robots!r}")
+        self.node, self.rule, self.tau = node, rule, float(tau)
+        self.library = TaskLibrary()
+        self.revision = -1                       # bumped on every local reload
+        self.loaded = threading.Event()          # set after the first successful fetch
+        self.streams: dict[str, RobotStream] = {}
+        self._streams_lock = threading.Lock()
+        self._reload = threading.Event()
+        self._worker = threading.Thread(target=self._reload_loop, name="library-reload", daemon=True)
+        s = node.session
+        self._subs = [
+            s.declare_subscriber(robots, self._on_state),
+            s.declare_subscriber(robots[: -len("/state")] + "/episode", self._on_episode),
+            s.declare_subscriber(schema.LIBRARY_CHANGED, self._on_change),
+            s.liveliness().declare_subscriber("pft/alive/library/*", self._on_library_alive, history=True),
+        ]
+        self._tubes_q = s.declare_queryable(robots[: -len("/state")] + "/tubes", self._on_tubes_query)
+        self._reload.set()
+        self._worker.start()
+
+    # -- streams -----------------------------------------------------------------------
+    def stream(self, robot: str) -> RobotStream:
+        stream = self.streams.get(robot)
+        if stream is None:
+            with self._streams_lock:
+                stream = self.streams.get(robot)
+                if stream is None:
+                    stream = RobotStream(robot, self.node.session, self.rule)
+                    self.streams[robot] = stream
+                    self.node.count("robots")
+                    log.info("new robot %s", robot)
+        return stream
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        received = time.perf_counter()
+        key = str(sample.key_expr)
+        robot = key.split("/", 3)[2]
+        try:
+            msg = schema.StateMessage.from_json(sample.payload.to_bytes(), robot=robot)
+            if msg.robot != robot:
+                raise schema.PayloadError(f"state.robot: {msg.robot!r} does not match the key's robot {robot!r}")
+        except schema.PayloadError as exc:
+            self.node.bad_input("state", f"{key}: {exc}")
+            return
+        self.node.count("states")
+        stream = self.stream(robot)
+        try:
+            with stream.lock:
+                self._handle(stream, msg, received)
+        except Exception as exc:  # one bad sample or one broken tube must not stop the stream
+            self.node.count("bad_state")
+            stream.warn("update", "sample %d not recognized: %s", msg.seq, exc)
+
+    def _handle(self, stream: RobotStream, msg: schema.StateMessage, received: float) -> None:
+        state = msg.to_state()
+        decision = stream.tracker.observe(state)
+        if decision.action == "idle":
+            return
+        if decision.action == "stop":
+            self._end(stream)
+            return
+        if decision.action == "start":
+            self._start(stream, decision.environment)
+        result = None
+        for s in decision.feed:
+            result = stream.recognizer.update(s) if stream.recognizer is not None else None
+            if len(stream.history) < MAX_REPLAY:
+                stream.history.append(s)
+        self._publish(stream, msg, result, received)
+
+    def _start(self, stream: RobotStream, environment: State) -> None:
+        stream.episode += 1
+        stream.environment = environment
+        stream.history, stream.recognizer = [], None
+        library, stream.library_revision = self.library, self.revision
+        self.node.count("episodes")
+        stream.recognizer = build_recognizer(library, environment, self.tau)
+        log.info("robot %s: episode %d started (%d tasks)", stream.robot, stream.episode, len(library))
+        self._publish_tubes(stream)
+
+    def _end(self, stream: RobotStream) -> None:
+        log.info("robot %s: episode %d ended after %d samples", stream.robot, stream.episode, len(stream.history))
+        stream.recognizer, stream.history = None, []
+
+    def _publish(self, stream: RobotStream, msg: schema.StateMessage, result, received: float) -> None:
+        if result is None:
+            loglik, best, progress, matched = {UNKNOWN: 0.0}, UNKNOWN, {}, {}
+        else:
+            loglik, best, progress, matched = result.loglik, result.best, result.progress, result.matched
+        out = schema.LikelihoodsMessage(stream.robot, stream.episode, msg.seq, msg.t, loglik, best, progress,
+                                        matched, time.perf_counter() - received)
+        stream.likelihoods.put(out.to_json())
+        self.node.count("likelihoods")
+
+    def _publish_tubes(self, stream: RobotStream) -> None:
+        tubes = stream.recognizer.tubes if stream.recognizer is not None else {}
+        stream.tubes_json = schema.TubesMessage(stream.robot, stream.episode, tubes, stream.environment).to_json()
+        stream.tubes.put(stream.tubes_json)
+
+    def _on_episode(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        robot = key.split("/", 3)[2]
+        try:
+            msg = schema.EpisodeMessage.from_json(sample.payload.to_bytes(), robot=robot)
+        except schema.PayloadError as exc:
+            self.node.bad_input("episode", f"{key}: {exc}")
+            return
+        stream = self.stream(robot)
+        with stream.lock:
+            if stream.tracker.command(msg.command):
+                self._end(stream)
+        log.info("robot %s: episode command %s", robot, msg.command)
+
+    def _on_tubes_query(self, query: zenoh.Query) -> None:
+        wanted = zenoh.KeyExpr(str(query.key_expr))
+        for robot, stream in list(self.streams.items()):
+            if stream.tubes_json is not None and wanted.intersects(zenoh.KeyExpr(schema.tubes_key(robot))):
+                reply(query, schema.tubes_key(robot), stream.tubes_json)
+
+    # -- library reloads -------------------------------------------------------------------
+    def _on_change(self, sample: zenoh.Sample) -> None:
+        try:
+            notice = schema.ChangeNotice.from_json(sample.payload.to_bytes())
+        except schema.PayloadError as exc:
+            self.node.bad_input("changed", exc)
+            return
+        log.info("library changed: %s %r (revision %d)", notice.action, notice.label, notice.revision)
+        self._reload.set()
+
+    def _on_library_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._reload.set()
+
+    def _reload_loop(self) -> None:
+        while not self.node.stop.is_set():
+            if not self._reload.wait(1.0):
+                continue
+            time.sleep(RELOAD_DEBOUNCE_S)
+            self._reload.clear()
+            try:
+                self.reload()
+            except client.ServiceError as exc:
+                log.info("library not reachable yet: %s", exc)
+            except Exception:
+                log.exception("library reload failed")
+
+    def reload(self) -> None:
+        """Fetch the whole library and switch every stream to it."""
+        tasks = client.list_tasks(self.node.session, summary=False, timeout=5.0)
+        entries = []
+        for task in tasks:
+            try:
+                entries.append(TaskEntry.from_bytes(task.entry))
+            except (ValueError, TypeError, KeyError) as exc:
+                self.node.bad_input("task", f"{task.label}: {exc}")
+        self.library = TaskLibrary(entries)
+        self.revision += 1
+        self.loaded.set()
+        self.node.count("reloads")
+        self.node.counters["tasks"] = len(entries)
+        log.info("library loaded: %d tasks %s", len(entries), self.library.labels)
+        for stream in list(self.streams.values()):
+            self._switch(stream, self.library, self.revision)
+
+    def _switch(self, stream: RobotStream, library: TaskLibrary, revision: int) -> None:
+        with stream.lock:
+            if stream.recognizer is None and stream.environment is None:
+                return
+            active = stream.tracker.active
+            environment, episode, done = stream.environment, stream.episode, len(stream.history)
+            history = list(stream.history)
+        if not active:
+            return
+        rec = build_recognizer(library, environment, self.tau)
+        _feed(rec, history)
+        with stream.lock:
+            if stream.episode != episode or not stream.tracker.active:
+                return  # the episode ended meanwhile; the next one uses the new library anyway
+            _feed(rec, stream.history[done:])
+            stream.recognizer, stream.library_revision = rec, revision
+            self._publish_tubes(stream)
+        log.info("robot %s: episode %d switched to the new library after %d samples", stream.robot, episode,
+                 len(history))
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._tubes_q.undeclare()
+        for stream in self.streams.values():
+            stream.close()
+
+
+def _feed(rec: Recognizer | None, states: list[State]) -> None:
+    if rec is not None:
+        for s in states:
+            rec.update(s)
+
+
+def main(options: ZenohOptions | None = None, *, robots: str = schema.STATE_ALL, rule: EpisodeRule = EpisodeRule(),
+         tau: float = TAU, id: str | None = None, ready: Callable[[RecognizerService], None] | None = None) -> int:
+    """Run the recognizer service until SIGINT/SIGTERM."""
+    with Node("recognizer", options, id=id) as node:
+        node.install_signal_handlers()
+        service = RecognizerService(node, robots=robots, rule=rule, tau=tau)
+        node.announce()
+        log.info("recognizer %s on %s (auto episodes: %s)", node.id, robots, rule.auto)
+        if ready is not None:
+            ready(service)
+        node.wait()
+        service.close()
+    return 0
+
+
+def add_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robots", default=schema.STATE_ALL,
+                        help=f"key expression of the state topics to serve (default {schema.STATE_ALL}); "
+                             "e.g. 'pft/robots/wam*/state' for a slice")
+    parser.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
+    parser.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
+                        help=f"effector displacement that starts an automatic episode (default {DEFAULT_MOVE_THRESHOLD})")
+    parser.add_argument("--rest", type=float, default=DEFAULT_REST_S,
+                        help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
+    parser.add_argument("--tau", type=float, default=TAU, help=f"threshold of the unknown class (default {TAU})")
+    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
+    add_zenoh_args(parser)
+
+
+def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
+    return EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
+
+
+if __name__ == "__main__":
+    _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_args(_p)
+    _a = _p.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    raise SystemExit(main(options_from_args(_a), robots=_a.robots, rule=rule_from_args(_a), tau=_a.tau, id=_a.id))

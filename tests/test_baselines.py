@@ -1,0 +1,106 @@
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from pft import Trajectory
+from pft.baselines import FeatureSpec, GMMRecognizer, HMMRecognizer, fit_cv
+from pft.datasets.world2d import generate
+
+
+@pytest.fixture(scope="module")
+def static_demos():
+    rng = np.random.default_rng(0)
+    return {m: generate(m, 4, environment="static", noise=0.5, rng=rng) for m in ("left", "to_x", "cw")}
+
+
+@pytest.fixture(scope="module")
+def hmm(static_demos):
+    train = {m: ts[:3] for m, ts in static_demos.items()}
+    return HMMRecognizer(n_states=3, n_mix=2, rng=0).fit(train)
+
+
+def _traj(eff, objects):
+    """Effector path (n, 2) among fixed objects (name -> (2,))."""
+    eff = np.asarray(eff, float)
+    P = np.concatenate([eff[:, None], np.repeat(np.array(list(objects.values()))[None], len(eff), axis=0)], axis=1)
+    return Trajectory.from_arrays(np.arange(len(eff)) * 0.5, P, names=["effector", *objects])
+
+
+def test_features_by_hand():
+    traj = _traj([[1.0, 1.0], [2.0, 1.0], [1.0, 2.0]], {"bin": [3.0, 1.0], "x": [1.0, 3.0]})
+    spec = FeatureSpec(absolute=True, start=True, objects=("x",), frames=("bin",), velocity=True)
+    F = spec.of_trajectory(traj)
+    assert F.shape == (3, 10)
+    # absolute, minus start, minus x, bin frame (start at origin, bin at (1, 0)), velocity (dt 0.5 s)
+    np.testing.assert_allclose(F[1], [2, 1, 1, 0, 1, -2, 0.5, 0, 2, 0])
+    np.testing.assert_allclose(F[2], [1, 2, 0, 1, 0, -1, 0, 0.5, -2, 2])
+    np.testing.assert_allclose(F[0, -2:], [0, 0])
+
+
+def test_online_forward_equals_hmmlearn_score(hmm, static_demos):
+    traj = static_demos["cw"][3]
+    X = hmm.scaler_(hmm.features.of_trajectory(traj))
+    scorer = hmm.online(traj.initial_state())
+    for n, state in enumerate(traj.states(), start=1):
+        ll = scorer.update(state)
+        assert scorer._log_alpha.shape == (3, 3)  # constant-size state: cost does not grow with n
+        if n in (1, 7, len(traj)):
+            expected = [m.score(X[:n]) for m in hmm.models_]
+            np.testing.assert_allclose(ll, expected, rtol=1e-8)
+
+
+def test_hmm_recognizes_held_out_demos(hmm, static_demos):
+    for label, ts in static_demos.items():
+        s = hmm.score(ts[3])
+        assert max(s, key=s.get) == label
+
+
+def test_fit_cv_picks_from_the_grid(static_demos):
+    train = {m: static_demos[m][:3] for m in ("left", "to_x")}
+    model = fit_cv(train, n_states_grid=(2, 3), min_covar_grid=(1e-2, 1e-1), folds=3, n_mix=2, rng=0)
+    assert set(model.cv_scores_) == {(2, 0.01), (2, 0.1), (3, 0.01), (3, 0.1)}
+    best = max(model.cv_scores_, key=model.cv_scores_.get)
+    assert (model.n_states, model.min_covar) == best
+    assert model.labels_ == ["left", "to_x"]
+
+
+def test_gmm_conditional_by_hand(static_demos):
+    model = GMMRecognizer(max_components=3, rng=0).fit({m: ts[:3] for m, ts in static_demos.items()})
+    assert all(1 <= k <= 3 for k in model.n_components_.values())
+    gm_i = 0
+    tau, x = np.full(3, 0.4), np.array([0.1, -0.2])
+    got = model.log_conditional(tau, x)[gm_i]
+    # rebuild p(tau, x) and p(tau) of label 0 from its (unpadded) parameters
+    k = model.n_components_[model.labels_[gm_i]]
+    w, mu, P = np.exp(model.log_w_[gm_i, :k]), model.means_[gm_i, :k], model.prec_chol_[gm_i, :k]
+    z = np.array([0.4, 0.1, -0.2])
+    joint = sum(wj * np.linalg.det(Pj) * np.exp(-0.5 * np.sum(((z - mj) @ Pj) ** 2)) / (2 * np.pi) ** 1.5
+                for wj, mj, Pj in zip(w, mu, P))
+    marginal = sum(wj * norm.pdf(0.4, mj[0], np.sqrt(vj)) for wj, mj, vj in zip(w, mu, model.t_var_[gm_i, :k]))
+    assert got == pytest.approx(np.log(joint) - np.log(marginal), rel=1e-9)
+
+
+def test_gmm_online_sum_and_recognition(static_demos):
+    model = GMMRecognizer(max_components=4, rng=0).fit({m: ts[:3] for m, ts in static_demos.items()})
+    traj = static_demos["to_x"][3]
+    scorer = model.online(traj.initial_state())
+    lls = [scorer.update(s).copy() for s in traj.states()]
+    x0 = model.scaler_(model.features.of_trajectory(traj))[0]
+    np.testing.assert_allclose(lls[0], model.log_conditional(np.zeros(3), x0))
+    assert scorer.best(lls[-1]) == "to_x"
+
+
+def test_validation():
+    with pytest.raises(ValueError, match="demos"):
+        HMMRecognizer().fit({})
+    with pytest.raises(ValueError, match=r"demos\['a'\]"):
+        GMMRecognizer().fit({"a": []})
+    with pytest.raises(RuntimeError, match="fit"):
+        HMMRecognizer().online(None)
+    with pytest.raises(ValueError, match="at least one feature"):
+        FeatureSpec(absolute=False, velocity=False)
+    with pytest.raises(ValueError, match="min_covar"):
+        HMMRecognizer(min_covar=0.0)
+    one = {"a": generate("left", 1, rng=0)}
+    with pytest.raises(ValueError, match="at least 2 demonstrations"):
+        fit_cv(one)

@@ -1,0 +1,170 @@
+"""LASA benchmark: the loader, the online baselines it compares with, the metrics, and `pft bench lasa --quick`."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks.lasa import METHODS, Run, per_shape, summarize
+from pft.baselines.lr_hmm import LeftRightHMM, observations
+from pft.baselines.nearest import DTWNearest, EuclideanNearest, dtw_open_end
+from pft.datasets import lasa
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# -- loader -------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def two_shapes():
+    return lasa.load(["Angle", "Sine"])
+
+
+def test_loader_shapes_and_points(two_shapes):
+    assert list(two_shapes) == ["Angle", "Sine"]
+    for demos in two_shapes.values():
+        assert len(demos) == lasa.N_DEMOS
+        for d in demos:
+            assert d.P.shape == (100, 2, 2)
+            assert d.t.shape == (100,)
+            assert d.names == ("pen", "goal")
+            assert not d.has_orientation
+
+
+def test_loader_goal_at_origin_and_pen_ends_there(two_shapes):
+    for demos in two_shapes.values():
+        for d in demos:
+            np.testing.assert_array_equal(d.P[:, d.index("goal")], 0.0)
+            np.testing.assert_allclose(d.P[-1, 0], 0.0, atol=1e-9)
+
+
+def test_loader_units_millimetres_and_seconds(two_shapes):
+    angle = two_shapes["Angle"][0]
+    # the raw file: Angle demo 0 starts at (-43.79, -3.10) mm and lasts 2.4515 s
+    np.testing.assert_allclose(angle.P[0, 0], [-43.793103, -3.103448], atol=1e-5)
+    assert angle.t[0] == 0.0
+    assert angle.duration == pytest.approx(2.45147, abs=1e-4)
+    for demos in two_shapes.values():
+        extent = np.ptp(np.concatenate([d.P[:, 0] for d in demos]), axis=0).max()
+        assert 40.0 < extent < 60.0          # the tablet drawings span about 50 mm
+
+
+def test_loader_resamples_uniformly_in_time():
+    demos = lasa.load_shape("Sine", n_samples=30)
+    assert demos[0].n_steps == 30
+    steps = np.diff(demos[0].t)
+    np.testing.assert_allclose(steps, steps[0])
+
+
+def test_resample_interpolates_linearly():
+    t, X = lasa.resample(np.array([0.0, 1.0, 3.0]), np.array([[0.0, 0.0], [1.0, 2.0], [3.0, 2.0]]), 4)
+    np.testing.assert_allclose(t, [0.0, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(X, [[0.0, 0.0], [1.0, 2.0], [2.0, 2.0], [3.0, 2.0]])
+
+
+def test_loader_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="unknown LASA shape 'Circle'"):
+        lasa.load_shape("Circle")
+    with pytest.raises(ValueError, match="n_samples"):
+        lasa.load_shape("Angle", n_samples=1)
+
+
+def test_shape_lists():
+    assert len(lasa.SHAPES) == 26 and len(lasa.MULTI_SHAPES) == 4
+    assert set(lasa.SHAPES).isdisjoint(lasa.MULTI_SHAPES)
+
+
+# -- baselines ------------------------------------------------------------------
+
+def test_dtw_open_end_hand_computed():
+    q = np.array([[0.0], [2.0]])
+    r = np.array([[0.0], [1.0], [2.0], [9.0]])
+    # best path (0,0) (1,1) (1,2): costs 0 + 1 + 0 over 3 cells
+    assert dtw_open_end(q, r) == pytest.approx(1.0 / 3.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dtw_nearest_online_equals_reference(seed):
+    rng = np.random.default_rng(seed)
+    refs = {"a": [rng.normal(size=(n, 2)) for n in (4, 9)], "b": [rng.integers(0, 3, size=(6, 2)).astype(float)]}
+    query = rng.integers(0, 3, size=(8, 2)).astype(float)   # integer data exercises ties
+    model = DTWNearest().fit(refs)
+    for n in range(1, len(query) + 1):
+        scores = model.update(query[n - 1])
+        want = [-min(dtw_open_end(query[:n], r) for r in refs[label]) for label in ("a", "b")]
+        np.testing.assert_allclose(scores, want)
+    assert model.labels_ == ["a", "b"]
+
+
+def test_euclidean_nearest_hand_computed():
+    model = EuclideanNearest().fit({"a": [np.array([[0.0, 0.0], [1.0, 0.0]])], "b": [np.array([[3.0, 4.0]])]})
+    np.testing.assert_allclose(model.update(np.array([0.0, 0.0])), [0.0, -5.0])
+    # second sample: a's distance 1, b past its end keeps its last sample: distance 5
+    np.testing.assert_allclose(model.update(np.array([1.0, 1.0])), [-0.5, -(5.0 + 5.0 ** 0.5) / 2])
+    model.start()
+    np.testing.assert_allclose(model.update(np.array([3.0, 4.0])), [-5.0, 0.0])
+
+
+def test_nearest_validates():
+    with pytest.raises(RuntimeError, match="call fit"):
+        DTWNearest().update(np.zeros(2))
+    model = DTWNearest().fit({"a": [np.zeros((3, 2))]})
+    with pytest.raises(ValueError, match=r"x: expected shape \(2,\)"):
+        model.update(np.zeros(3))
+    with pytest.raises(ValueError, match="same n_dims"):
+        EuclideanNearest().fit({"a": [np.zeros((3, 2))], "b": [np.zeros((3, 3))]})
+
+
+def test_observations_with_velocity():
+    X = np.array([[0.0, 1.0], [2.0, 1.0], [3.0, 0.0]])
+    np.testing.assert_array_equal(observations(X, velocity=False), X)
+    np.testing.assert_array_equal(observations(X, velocity=True)[:, 2:], [[0.0, 0.0], [2.0, 0.0], [1.0, -1.0]])
+
+
+@pytest.mark.parametrize("velocity", [False, True])
+def test_hmm_online_forward_equals_hmmlearn_score(two_shapes, velocity):
+    train = {s: [d.P[:, 0] for d in demos[1:]] for s, demos in two_shapes.items()}
+    model = LeftRightHMM(n_states=10, velocity=velocity, n_iter=5, rng=0).fit(train)
+    X = two_shapes["Sine"][0].P[:, 0]
+    for x in X:
+        scores = model.update(x)
+    want = [m.score(observations(X, velocity)) for m in model.models_]
+    np.testing.assert_allclose(scores, want, rtol=1e-9)
+    assert model.labels_[int(np.argmax(scores))] == "Sine"
+    # left to right: the chain starts in state 0 and never moves back
+    trans = model.models_[0].transmat_
+    np.testing.assert_array_equal(np.tril(trans, -1), 0.0)
+    assert model.models_[0].startprob_[0] == 1.0
+
+
+# -- metrics and the benchmark command ------------------------------------------
+
+def test_summarize_hand_computed():
+    # 20 samples: 25 % → sample 5 (index 4), 50 % → index 9; "from 5 %" starts at index 0
+    right = ["A"] * 20
+    late = ["B"] * 10 + ["A"] * 10
+    runs = [Run("A", 0, right, [1e-5] * 20), Run("A", 1, late, [3e-5] * 20)]
+    r = summarize(runs)
+    assert r["acc@25"] == 0.5 and r["acc@50"] == 0.5 and r["acc@75"] == 1.0 and r["acc@100"] == 1.0
+    assert r["mean_frac_correct"] == pytest.approx((1.0 + 0.5) / 2)
+    assert r["t_update_s"] == pytest.approx(2e-5)
+    assert per_shape(runs)["A"]["confused_with"] == {"B": 0.25}
+
+
+def test_bench_quick_writes_every_field(tmp_path):
+    out = tmp_path / "lasa.json"
+    proc = subprocess.run([sys.executable, "-m", "pft_cli.main", "bench", "lasa", "--quick", "--json", str(out),
+                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "acc@25" in proc.stdout
+    results = json.loads(out.read_text())["results"]
+    assert set(results) == set(METHODS)
+    for method, r in results.items():
+        for key in ("acc@25", "acc@50", "acc@75", "acc@100", "mean_frac_correct"):
+            assert 0.0 <= r[key] <= 1.0, (method, key)
+        assert r["t_update_s"] > 0.0

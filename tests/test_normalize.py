@@ -1,0 +1,191 @@
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from pft import State, Trajectory, identify_motion_variables
+from pft.geometry import IDENTITY, axis_angle, qmul, qnormalize, rotation_2d
+from pft.normalize import (MIN_SPAN_RATIO, Anchors, anchors, channel_maps, normalize_orientations, normalize_positions,
+                           orientation_map, position_map)
+
+Z = [0.0, 0.0, 1.0]
+
+
+def target(start, end=None, q_start=IDENTITY, q_end=None):
+    return Anchors(np.asarray(start, float), None if end is None else np.asarray(end, float),
+                   np.asarray(q_start, float), None if q_end is None else np.asarray(q_end, float))
+
+
+def same_rotations(p, q, atol=1e-9):
+    """Rows of p and q are the same rotations (equal up to sign)."""
+    p, q = np.atleast_2d(p), np.atleast_2d(q)
+    err = np.minimum(np.linalg.norm(p - q, axis=-1), np.linalg.norm(p + q, axis=-1))
+    assert np.all(err < atol), (p, q)
+
+
+# -- positions: hand-computed ---------------------------------------------------------------------
+
+def test_2d_scale_translate_rotate_onto_new_start_and_end():
+    # (0,0) → (1,0) with a detour through (0.5, 0.5), onto A = (2,3), B = (2,5):
+    # scale 2, rotate +90°, translate to A; the detour point lands at A + 2·R90·(0.5, 0.5) = (1, 4)
+    P = np.array([[0.0, 0.0], [0.5, 0.5], [1.0, 0.0]])
+    out = normalize_positions(P, target([2.0, 3.0], [2.0, 5.0]))
+    assert out.shape == (3, 2)
+    np.testing.assert_allclose(out, [[2.0, 3.0], [1.0, 4.0], [2.0, 5.0]], atol=1e-12)
+    sim = position_map(P[0], P[-1], target([2.0, 3.0], [2.0, 5.0]), extent=1.0)
+    assert sim.scale == pytest.approx(2.0)
+    np.testing.assert_allclose(sim.R, rotation_2d(np.pi / 2), atol=1e-12)
+    np.testing.assert_allclose(sim.linear, 2.0 * rotation_2d(np.pi / 2), atol=1e-12)
+
+
+def test_3d_scale_translate_rotate_onto_new_start_and_end():
+    # (0,0,0) → (1,0,0) via (0.5, 0.5, 0), onto (1,1,1) → (1,1,3): scale 2 and the minimal
+    # rotation x → z (a quarter turn about −y), which keeps y and sends x to z: via → (1, 2, 2)
+    P = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
+    out = normalize_positions(P, target([1.0, 1.0, 1.0], [1.0, 1.0, 3.0]))
+    assert out.shape == (3, 3)
+    np.testing.assert_allclose(out, [[1.0, 1.0, 1.0], [1.0, 2.0, 2.0], [1.0, 1.0, 3.0]], atol=1e-12)
+
+
+def test_translate_only_without_an_end_or_for_a_loop():
+    P = np.array([[1.0, 1.0], [2.0, 3.0], [4.0, 1.0]])
+    np.testing.assert_allclose(normalize_positions(P, target([0.0, 0.0])), P - [1.0, 1.0])
+    loop = np.array([[1.0, 1.0], [2.0, 3.0], [1.0, 1.0]])  # ends where it started
+    np.testing.assert_allclose(normalize_positions(loop, target([0.0, 0.0], [5.0, 5.0])), loop - [1.0, 1.0])
+    # extent 4 (the x side), span 0.5 <= MIN_SPAN_RATIO · 4: a loop, so only translated
+    assert 0.5 <= MIN_SPAN_RATIO * 4.0
+    near_loop = np.array([[0.0, 0.0], [4.0, 1.0], [0.5, 0.0]])
+    np.testing.assert_allclose(normalize_positions(near_loop, target([1.0, 1.0], [9.0, 9.0])), near_loop + 1.0)
+
+
+finite = st.floats(-10, 10, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 3).flatmap(lambda k: st.tuples(
+    arrays(np.float64, st.tuples(st.integers(2, 8), st.just(k)), elements=finite),
+    arrays(np.float64, k, elements=finite), arrays(np.float64, k, elements=finite))))
+def test_normalized_positions_start_and_end_at_the_anchors(case):
+    P, start, end = case
+    extent = np.max(np.ptp(P, axis=0))
+    assume(np.linalg.norm(P[-1] - P[0]) > MIN_SPAN_RATIO * extent + 0.1 and np.linalg.norm(end - start) > 0.1)
+    out = normalize_positions(P, target(start, end))
+    assert out.shape == P.shape
+    np.testing.assert_allclose(out[0], start, atol=1e-9)
+    np.testing.assert_allclose(out[-1], end, atol=1e-9)
+    # a similarity: distance ratios are kept
+    ratio = np.linalg.norm(end - start) / np.linalg.norm(P[-1] - P[0])
+    np.testing.assert_allclose(np.linalg.norm(out[1:] - out[0], axis=1),
+                               ratio * np.linalg.norm(P[1:] - P[0], axis=1), rtol=1e-9, atol=1e-9)
+
+
+# -- orientations --------------------------------------------------------------------------------
+
+def test_orientation_offset_then_slerp_hand_case():
+    # a constant identity orientation, desired start 90° about x, desired end a further 90° about the
+    # world z: the offset is q_start, and the remaining 90° about z is applied 0, ½ and all of the way
+    q_start = axis_angle([1.0, 0, 0], np.pi / 2)
+    q_end = qmul(axis_angle(Z, np.pi / 2), q_start)
+    Q = np.tile(IDENTITY, (3, 1))
+    out = normalize_orientations(Q, target([0, 0], q_start=q_start, q_end=q_end))
+    assert out.shape == (3, 4)
+    same_rotations(out, [q_start, qmul(axis_angle(Z, np.pi / 4), q_start), q_end], atol=1e-12)
+
+
+def test_orientation_offset_only_without_an_end():
+    Q = axis_angle(np.tile(Z, (4, 1)), np.array([0.0, 0.1, 0.2, 0.3]))
+    q_start = axis_angle([0.0, 1.0, 0.0], 0.5)
+    out = normalize_orientations(Q, target([0, 0], q_start=q_start))
+    offset = qmul(q_start, [Q[0, 0], -Q[0, 1], -Q[0, 2], -Q[0, 3]])
+    same_rotations(out, qmul(offset, Q), atol=1e-12)
+    r = orientation_map(Q, target([0, 0], q_start=q_start))
+    assert r.shape == (4, 4)
+    same_rotations(r, np.tile(offset, (4, 1)), atol=1e-12)
+
+
+quats = arrays(np.float64, 4, elements=st.floats(-1, 1, allow_nan=False)).filter(
+    lambda q: np.linalg.norm(q) > 0.1).map(qnormalize)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(quats, min_size=2, max_size=8), quats, quats)
+def test_normalized_orientations_start_and_end_at_the_desired_quaternions(seq, q_start, q_end):
+    Q = np.array(seq)
+    out = normalize_orientations(Q, target([0.0, 0.0], q_start=q_start, q_end=q_end))
+    assert out.shape == Q.shape
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-12)
+    same_rotations(out[0], q_start, atol=1e-9)
+    same_rotations(out[-1], q_end, atol=1e-9)
+
+
+# -- channel maps: the same normalization as affine maps of pose vectors ---------------------------
+
+def test_channel_maps_reproduce_position_and_orientation_normalization():
+    rng = np.random.default_rng(0)
+    P = np.cumsum(rng.normal(size=(6, 3)), axis=0)
+    Q = qnormalize(IDENTITY + 0.2 * rng.normal(size=(6, 4)))
+    tgt = target([1.0, 2.0, 3.0], [4.0, 2.0, 0.0], axis_angle(Z, 0.3), axis_angle([1.0, 0, 0], 1.0))
+    A, b = channel_maps(P, Q, tgt)
+    assert A.shape == (6, 7, 7) and b.shape == (6, 7)
+    assert not np.allclose(A[0, :3, :3], np.eye(3))  # a real scale-rotate, not the loop fallback
+    x = np.hstack([P, Q])
+    mapped = np.einsum("nij,nj->ni", A, x) + b
+    np.testing.assert_allclose(mapped[:, :3], normalize_positions(P, tgt), atol=1e-12)
+    np.testing.assert_allclose(mapped[:, 3:], normalize_orientations(Q, tgt), atol=1e-12)
+    A2, b2 = channel_maps(P[:, :2], None, target([0.0, 0.0], [1.0, 1.0]))
+    assert A2.shape == (1, 2, 2) and b2.shape == (1, 2)
+    np.testing.assert_allclose(P[:, :2] @ A2[0].T + b2[0],
+                               normalize_positions(P[:, :2], target([0.0, 0.0], [1.0, 1.0])), atol=1e-12)
+
+
+# -- anchors from motion variables ---------------------------------------------------------------
+
+def test_anchors_of_move_box_to_bin_are_the_box_and_the_bin(carry):
+    features = identify_motion_variables(carry)
+    P = np.array([[9.0, 9.0], [1.0, 2.0], [5.0, 1.0], [3.0, 5.0]])
+    state = State.from_arrays(0.0, P, names=["effector", "box", "bin", "ball"])
+    a = anchors(features, state)
+    box_off = features.get("P", "relEffStart", "box").mean
+    bin_off = features.get("P", "relEffEnd", "bin").mean
+    np.testing.assert_allclose(a.start, [1.0, 2.0] - box_off)
+    np.testing.assert_allclose(a.end, [5.0, 1.0] - bin_off)
+    np.testing.assert_array_equal(a.q_start, IDENTITY)
+    assert a.q_end is None
+    np.testing.assert_allclose(a.key(), a.end - a.start)
+    assert a.key().shape == (2,)
+    # the points may come in any order; extra points are ignored
+    shuffled = State.from_arrays(0.0, np.vstack([P[[0, 3, 2, 1]], [[0.0, 0.0]]]),
+                                 names=["effector", "ball", "bin", "box", "lamp"])
+    np.testing.assert_allclose(anchors(features, shuffled).start, a.start)
+    with pytest.raises(ValueError, match=r"state: the task needs points \['bin', 'ball'\]"):
+        anchors(features, State.from_arrays(0.0, P[:2], names=["effector", "box"]))
+
+
+def test_anchors_from_abs_start_and_rel_init():
+    a = Trajectory.from_arrays([0.0, 1.0, 2.0], [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    b = Trajectory.from_arrays([0.0, 1.0], [[2.0, 0.0], [3.0, 3.0]])
+    features = identify_motion_variables([a, b], eps=0.4)  # absStart (1, 0) and relInit (1, 2) relevant
+    got = anchors(features, State.from_arrays(0.0, [[7.0, 7.0]]))
+    np.testing.assert_allclose(got.start, [1.0, 0.0])
+    np.testing.assert_allclose(got.end, [2.0, 2.0])
+    free = identify_motion_variables([a, b], eps=0.01)  # nothing relevant: start where the effector is
+    got = anchors(free, State.from_arrays(0.0, [[7.0, 7.0]]))
+    np.testing.assert_allclose(got.start, [7.0, 7.0])
+    assert got.end is None and got.key().shape == (0,)
+
+
+def test_orientation_anchors_from_rel_init():
+    rng = np.random.default_rng(1)
+    r = axis_angle([1.0, 0.0, 0.0], 0.7)
+    demos = []
+    for _ in range(5):
+        q0 = qnormalize(rng.normal(size=4))
+        s = np.linspace(0.0, 1.0, 6)
+        Q = qmul(q0, axis_angle(np.tile([1.0, 0, 0], (6, 1)), 0.7 * s))
+        demos.append(Trajectory.from_arrays(s, s[:, None] * [1.0, 0.0, 0.0], Q))
+    features = identify_motion_variables(demos)
+    here = axis_angle([0.0, 1.0, 0.0], 0.4)
+    got = anchors(features, State.from_arrays(0.0, [[0.0, 0.0, 0.0]], Q=[here]))
+    same_rotations(got.q_start, here, atol=1e-12)
+    same_rotations(got.q_end, qmul(here, r), atol=1e-9)

@@ -1,0 +1,218 @@
+import numpy as np
+import pytest
+
+from pft import FlowTube
+from pft.geometry import axis_angle
+from pft.tube import (MIN_EXTENT, ORIENTATION_FLOOR, POSITION_FLOOR, TIME_FLOOR, dtw_mean, regularize, transform,
+                      tube_from_aligned)
+
+
+def line_tube(n=3, cov=None, time_std=None, **kw):
+    """A 2-D tube along x from 0 to n−1 (extent n−1), one step per second."""
+    mean = np.zeros((n, 2))
+    mean[:, 0] = np.arange(n)
+    cov = np.zeros((n, 2, 2)) if cov is None else cov
+    time_std = np.zeros(n) if time_std is None else time_std
+    return FlowTube.from_moments(mean, cov, np.arange(n, dtype=float), time_std, n_dims=2,
+                                 has_orientation=False, **kw)
+
+
+def pose_tube(n=4):
+    """A 3-D tube with orientation (7 channels): along z, turning about z."""
+    q = axis_angle(np.tile([0.0, 0.0, 1.0], (n, 1)), np.linspace(0.0, 1.0, n))
+    mean = np.hstack([np.column_stack([np.zeros(n), np.zeros(n), np.linspace(0, 2, n)]), q])
+    return FlowTube.from_moments(mean, np.zeros((n, 7, 7)), np.linspace(0, 3, n), np.zeros(n), n_dims=3,
+                                 has_orientation=True, n_demos=3)
+
+
+# -- regularization floor ---------------------------------------------------------------------------
+
+def test_zero_covariance_is_clamped_to_the_documented_floor():
+    tube = line_tube(n=3)  # extent 2 → position std floor 0.05 · 2 = 0.1
+    floor = (POSITION_FLOOR * 2.0) ** 2
+    np.testing.assert_allclose(tube.cov, np.broadcast_to(np.eye(2) * floor, (3, 2, 2)), rtol=1e-12)
+    np.testing.assert_allclose(tube.time_std, TIME_FLOOR * 2.0)  # duration 2 s
+    # G = −log(2π) − log σ² for a 2-D isotropic Gaussian, the peak log density
+    np.testing.assert_allclose(tube.log_norm, -np.log(2 * np.pi) - np.log(floor), rtol=1e-12)
+    np.testing.assert_allclose(tube.log_density(tube.mean), tube.log_norm, rtol=1e-12)
+
+
+def test_orientation_channels_get_their_own_floor():
+    tube = pose_tube()
+    diag = np.diagonal(tube.cov, axis1=1, axis2=2)
+    np.testing.assert_allclose(diag[:, :3], (POSITION_FLOOR * 2.0) ** 2, rtol=1e-12)
+    np.testing.assert_allclose(diag[:, 3:], ORIENTATION_FLOOR ** 2, rtol=1e-12)
+    np.testing.assert_allclose(tube.cov - np.diag(diag[0])[None], 0.0, atol=1e-15)
+
+
+def test_a_motion_that_does_not_move_uses_the_minimum_extent():
+    tube = FlowTube.from_moments(np.ones((2, 2)), np.zeros((2, 2, 2)), [0.0, 0.0], [0.0, 0.0],
+                                 n_dims=2, has_orientation=False)
+    np.testing.assert_allclose(tube.cov[0], np.eye(2) * (POSITION_FLOOR * MIN_EXTENT) ** 2)
+    assert np.all(np.isfinite(tube.log_norm)) and np.all(tube.time_std > 0)
+
+
+def test_clamp_keeps_wide_directions_and_large_covariances():
+    u = np.array([1.0, 1.0]) / np.sqrt(2)
+    wide = 4.0 * np.outer(u, u)  # variance 4 along the diagonal, 0 across
+    out = regularize(wide[None], 2, extent=2.0)[0]
+    floor = (POSITION_FLOOR * 2.0) ** 2
+    assert u @ out @ u == pytest.approx(4.0)
+    v = np.array([1.0, -1.0]) / np.sqrt(2)
+    assert v @ out @ v == pytest.approx(floor)
+    big = np.array([[[2.0, 0.3], [0.3, 1.0]]])
+    np.testing.assert_allclose(regularize(big, 2, extent=2.0), big, rtol=1e-12)
+    cov7 = np.diag([1.0, 2.0, 3.0, 0.1, 0.2, 0.3, 0.4])[None]
+    np.testing.assert_allclose(regularize(cov7, 3, extent=1.0), cov7, rtol=1e-12)
+    asym = np.array([[[1.0, 0.2], [0.0, 1.0]]])
+    np.testing.assert_allclose(regularize(asym, 2, extent=1.0), [[[1.0, 0.1], [0.1, 1.0]]], rtol=1e-12)
+
+
+def test_precomputed_inverse_normalizer_and_whitening():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(5, 7, 7))
+    cov = A @ np.swapaxes(A, 1, 2) + np.eye(7)
+    mean = np.hstack([rng.normal(size=(5, 3)), np.tile([1.0, 0, 0, 0], (5, 1))])
+    tube = FlowTube.from_moments(mean, cov, np.arange(5.0), np.ones(5), n_dims=3, has_orientation=True)
+    assert tube.inv.shape == tube.whiten.shape == tube.cov.shape == (5, 7, 7)
+    assert tube.log_norm.shape == tube.time_mean.shape == tube.time_std.shape == (5,)
+    np.testing.assert_allclose(tube.inv @ tube.cov, np.broadcast_to(np.eye(7), (5, 7, 7)), atol=1e-9)
+    np.testing.assert_allclose(np.swapaxes(tube.whiten, 1, 2) @ tube.whiten, tube.inv, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tube.log_norm,
+                               -0.5 * (7 * np.log(2 * np.pi) + np.linalg.slogdet(tube.cov)[1]), rtol=1e-12)
+    x = mean + rng.normal(size=(5, 7))
+    delta = x - mean
+    want = tube.log_norm - 0.5 * np.einsum("ni,nij,nj->n", delta, tube.inv, delta)
+    np.testing.assert_allclose(tube.log_density(x), want, rtol=1e-12)
+    assert tube.log_density(x).shape == (5,)
+
+
+def test_properties_shapes_and_read_only():
+    tube = pose_tube(n=4)
+    assert (tube.n_steps, tube.n_channels, tube.n_dims, tube.has_orientation, tube.n_demos) == (4, 7, 3, True, 3)
+    assert tube.mean.shape == (4, 7) and tube.positions.shape == (4, 3)
+    assert tube.orientations.shape == (4, 4)
+    np.testing.assert_allclose(np.linalg.norm(tube.orientations, axis=1), 1.0)
+    assert tube.duration == 3.0
+    assert line_tube().orientations is None
+    assert repr(line_tube()).startswith("FlowTube(n_steps=3, n_channels=2, n_dims=2, has_orientation=False")
+    for arr in (tube.mean, tube.cov, tube.inv, tube.log_norm, tube.whiten, tube.time_mean, tube.time_std):
+        assert not arr.flags.writeable
+
+
+def test_array_round_trip_is_exact():
+    rng = np.random.default_rng(1)
+    cov = np.einsum("nij,nkj->nik", *(2 * [rng.normal(size=(4, 2, 2))]))
+    tube = line_tube(n=4, cov=cov, time_std=rng.uniform(0.5, 1.0, 4), n_demos=5)
+    d = tube.to_arrays()
+    assert set(d) == {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation", "n_demos"}
+    back = FlowTube.from_arrays(d)
+    for name in ("mean", "cov", "inv", "log_norm", "whiten", "time_mean", "time_std"):
+        assert np.array_equal(getattr(back, name), getattr(tube, name)), name
+    assert (back.n_dims, back.has_orientation, back.n_demos) == (2, False, 5)
+    with pytest.raises(ValueError, match=r"flow tube: missing fields \['cov', 'time_std'\]"):
+        FlowTube.from_arrays({k: v for k, v in d.items() if k not in ("cov", "time_std")})
+
+
+# -- validation ---------------------------------------------------------------------------------
+
+def _args(n=3, d=2):
+    return dict(mean=np.zeros((n, d)), cov=np.broadcast_to(np.eye(d), (n, d, d)), time_mean=np.arange(n, dtype=float),
+                time_std=np.ones(n))
+
+
+@pytest.mark.parametrize("change, kw, match", [
+    (dict(mean=np.zeros(3)), {}, r"mean: expected shape \(n_steps, n_channels\), got \(3,\)"),
+    (dict(mean=np.zeros((0, 2)), cov=np.zeros((0, 2, 2)), time_mean=[], time_std=[]), {},
+     r"mean: expected shape \(n_steps, n_channels\), got \(0, 2\)"),
+    ({}, dict(n_dims=4), r"n_dims: expected 2 or 3, got 4"),
+    (dict(mean=np.zeros((3, 3))), {}, r"mean: expected 2 channels for n_dims=2, has_orientation=False, got 3"),
+    ({}, dict(has_orientation=True), r"mean: expected 6 channels for n_dims=2, has_orientation=True, got 2"),
+    (dict(cov=np.zeros((3, 2))), {}, r"cov: expected shape \(3, 2, 2\), got \(3, 2\)"),
+    (dict(cov=np.zeros((2, 2, 2))), {}, r"cov: expected shape \(3, 2, 2\), got \(2, 2, 2\)"),
+    (dict(time_mean=np.zeros(2)), {}, r"time_mean: expected shape \(3,\), got \(2,\)"),
+    (dict(time_std=np.zeros((3, 1))), {}, r"time_std: expected shape \(3,\), got \(3, 1\)"),
+    (dict(mean=np.full((3, 2), np.nan)), {}, r"mean: values must be finite; entry \(0, 0\)"),
+    (dict(cov=np.full((3, 2, 2), np.inf)), {}, r"cov: values must be finite"),
+    (dict(time_mean=[0.0, np.nan, 1.0]), {}, r"time_mean: values must be finite"),
+    (dict(time_std=[0.0, 1.0, np.inf]), {}, r"time_std: values must be finite"),
+    # already-regularized input is taken as is, so it must be usable
+    (dict(time_std=[1.0, 0.0, 1.0]), dict(regularized=True), r"time_std: standard deviations must be positive"),
+    (dict(cov=np.broadcast_to([[1.0, 2.0], [2.0, 1.0]], (3, 2, 2))), dict(regularized=True),
+     r"cov: covariances must be symmetric positive definite"),
+    (dict(cov=np.zeros((3, 2, 2))), dict(regularized=True), r"cov: covariances must be symmetric positive definite"),
+])
+def test_from_moments_rejects_bad_input_naming_the_field(change, kw, match):
+    args = _args() | change
+    with pytest.raises(ValueError, match=match):
+        FlowTube.from_moments(**args, **({"n_dims": 2, "has_orientation": False} | kw))
+
+
+def test_from_moments_rejects_non_numeric_input():
+    with pytest.raises(TypeError, match="cov: expected a numeric array"):
+        FlowTube.from_moments(np.zeros((3, 2)), "cov", np.arange(3.0), np.ones(3), n_dims=2, has_orientation=False)
+
+
+# -- building tubes from demonstrations (Alg. 4.3) ---------------------------------------------------
+
+def test_identical_demos_give_the_demo_as_mean_and_finite_log_densities():
+    seq = np.column_stack([np.linspace(0, 4, 12), np.sin(np.linspace(0, 3, 12))])
+    t = np.linspace(0.0, 1.1, 12)
+    mean, aligned, aligned_t = dtw_mean([seq] * 4, [t] * 4, length=12)
+    assert mean.shape == (12, 2) and aligned.shape == (4, 12, 2) and aligned_t.shape == (4, 12)
+    np.testing.assert_allclose(mean, seq, atol=1e-12)
+    np.testing.assert_allclose(aligned, np.broadcast_to(seq, (4, 12, 2)), atol=1e-12)
+    np.testing.assert_allclose(aligned_t, np.broadcast_to(t, (4, 12)), atol=1e-12)
+    tube = tube_from_aligned(aligned, aligned_t, n_dims=2, has_orientation=False)
+    assert tube.n_demos == 4 and tube.n_steps == 12
+    # the raw covariance is exactly zero: only the floor makes the tube usable
+    floor = (POSITION_FLOOR * 4.0) ** 2
+    np.testing.assert_allclose(tube.cov, np.broadcast_to(np.eye(2) * floor, (12, 2, 2)), rtol=1e-9)
+    np.testing.assert_allclose(tube.time_std, TIME_FLOOR * 1.1)
+    for x in (seq, seq + 1.0, seq + 100.0):
+        ll = tube.log_density(x)
+        assert ll.shape == (12,) and np.all(np.isfinite(ll))
+    assert np.all(tube.log_density(seq) > tube.log_density(seq + 1.0))
+
+
+def test_dtw_mean_of_time_warped_copies():
+    # the same path sampled at different speeds: the mean stays on the path, every step gets a sample
+    base = lambda s: np.column_stack([s, s**2])  # noqa: E731
+    seqs = [base(np.linspace(0, 1, n) ** p) for n, p in ((10, 1.0), (14, 1.5), (8, 0.7))]
+    times = [np.linspace(0, 1, len(s)) for s in seqs]
+    mean, aligned, aligned_t = dtw_mean(seqs, times, length=11)
+    assert mean.shape == (11, 2) and aligned.shape == (3, 11, 2) and aligned_t.shape == (3, 11)
+    np.testing.assert_allclose(mean[:, 1], mean[:, 0] ** 2, atol=0.06)
+    np.testing.assert_allclose(mean[[0, -1]], [[0.0, 0.0], [1.0, 1.0]], atol=1e-12)
+    assert np.all(np.diff(aligned_t, axis=1) >= 0)  # aligned times stay ordered
+    np.testing.assert_allclose(aligned_t[:, [0, -1]], [[0.0, 1.0]] * 3)
+    fast_mean, _, _ = dtw_mean(seqs, times, length=11, method="fast", radius=1)
+    assert fast_mean.shape == (11, 2)
+
+
+def test_tube_from_aligned_covariance_by_hand():
+    # three demos, two steps; at step 1 the x values are 0, 1, 2 → mean 1, sample variance 1
+    aligned = np.array([[[0.0, 0.0], [0.0, 5.0]], [[0.0, 0.0], [1.0, 5.0]], [[0.0, 0.0], [2.0, 5.0]]])
+    aligned_t = np.array([[0.0, 1.0], [0.0, 2.0], [0.0, 3.0]])
+    tube = tube_from_aligned(aligned, aligned_t, n_dims=2, has_orientation=False)
+    np.testing.assert_allclose(tube.mean, [[0.0, 0.0], [1.0, 5.0]])
+    floor = (POSITION_FLOOR * 5.0) ** 2  # extent of the mean positions: the y side, 5
+    np.testing.assert_allclose(tube.cov[1], [[1.0, 0.0], [0.0, floor]], rtol=1e-12)
+    np.testing.assert_allclose(tube.time_mean, [0.0, 2.0])
+    np.testing.assert_allclose(tube.time_std, [TIME_FLOOR * 2.0, 1.0])
+
+
+def test_transform_maps_means_affinely_and_covariances_as_a_sandwich():
+    tube = line_tube(n=3)
+    b = np.array([[10.0, -1.0]])
+    shifted = transform(tube, np.eye(2)[None], b)
+    np.testing.assert_allclose(shifted.mean, tube.mean + b)
+    np.testing.assert_array_equal(shifted.cov, tube.cov)
+    np.testing.assert_array_equal(shifted.time_mean, tube.time_mean)
+    R = np.array([[0.0, -2.0], [2.0, 0.0]])  # rotate 90° and scale 2
+    turned = transform(tube, R[None], np.zeros((1, 2)))
+    np.testing.assert_allclose(turned.positions, tube.mean @ R.T, atol=1e-15)
+    np.testing.assert_allclose(turned.cov, R @ tube.cov @ R.T, rtol=1e-12)  # the floor scales with the motion
+    assert turned.n_demos == tube.n_demos and turned.n_steps == 3
+    per_step = transform(tube, np.broadcast_to(np.eye(2), (3, 2, 2)), np.arange(6.0).reshape(3, 2))
+    np.testing.assert_allclose(per_step.mean, tube.mean + np.arange(6.0).reshape(3, 2))

@@ -1,0 +1,150 @@
+"""The WAM adapter against the simulator on a python-can virtual bus: identify, poll, faults, recovery."""
+
+import threading
+import time
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from drivers.bus import open_bus
+from drivers.motion import JointMotion
+from drivers.sink import MemorySink
+from drivers.wam import codec
+from drivers.wam.adapter import WamAdapter
+from drivers.wam.kinematics import demo_motion, wam7
+from drivers.wam.simulator import WamSimulator
+
+
+@pytest.fixture
+def rig():
+    """A simulator serving on its own thread and an adapter, sharing a fresh virtual bus."""
+    channel = f"wam-test-{uuid.uuid4().hex}"
+    sim_bus, host_bus = open_bus("virtual", channel), open_bus("virtual", channel)
+    arm = wam7()
+    sim = WamSimulator(sim_bus, arm, demo_motion(arm), wake_time=0.02)
+    sink = MemorySink()
+    adapter = WamAdapter(host_bus, arm, sink, rate=200.0, reply_timeout=0.004, probe_interval=0.05)
+    stop = threading.Event()
+    thread = threading.Thread(target=sim.serve, args=(stop,), kwargs={"poll": 0.01}, daemon=True)
+    thread.start()
+    try:
+        yield sim, adapter, sink
+    finally:
+        stop.set()
+        thread.join(2.0)
+        sim_bus.shutdown()
+        host_bus.shutdown()
+
+
+def test_identify_wakes_and_reads_firmware(rig):
+    sim, adapter, sink = rig
+    info = adapter.identify()
+    assert sorted(info) == [1, 2, 3, 4, 5, 6, 7, 11, 12, 13]
+    assert all(v["cts"] == 4096 and v["vers"] >= codec.MIN_FIRMWARE for v in info.values())
+    assert all(p.stat == codec.STATUS_READY for p in sim.pucks.values())
+    assert adapter.hand == (11, 12, 13)
+    ok, detail = sink.statuses[-1]
+    assert ok and detail["missing_pucks"] == []
+
+
+def test_published_pose_is_forward_kinematics_of_the_simulated_joints(rig):
+    sim, adapter, sink = rig
+    adapter.identify()
+    adapter.run(duration=0.5)
+    assert adapter.published >= 0.5 * adapter.cycle > 0
+    t, P, Q, names, C, D = sink.states[-1]
+    assert names == ("effector",) and P.shape == (1, 3) and Q.shape == (1, 4)
+    assert D["hand_closed"] in (0, 1)
+    # compare with FK of the joints the simulator had when it answered (within ~a cycle of motion)
+    q_now, _ = sim.motion.at(time.monotonic() - sim.t0)
+    p_now, _ = adapter.model.chain.pose(q_now)
+    assert np.linalg.norm(P[0] - p_now) < 0.02
+    assert 0 <= adapter.status_detail()["latency_p99_s"] < 0.1
+
+
+def test_malformed_frames_are_counted_and_never_crash(rig):
+    _, adapter, sink = rig
+    adapter.identify()
+    bad = [
+        can.Message(arbitration_id=codec.encode_bus_id(3, codec.GROUP_POSITION), data=bytes(2), is_extended_id=False),
+        can.Message(arbitration_id=codec.encode_bus_id(20, codec.GROUP_POSITION), data=bytes(3), is_extended_id=False),
+        can.Message(arbitration_id=codec.encode_bus_id(3, codec.GROUP_PROPERTY), data=bytes([5, 0, 0, 0]),
+                    is_extended_id=False),
+        can.Message(arbitration_id=0, is_error_frame=True, data=bytes(8), is_extended_id=False),
+    ]
+    for msg in bad:
+        adapter.handle(msg)
+    assert adapter.counters["malformed"] == 2
+    assert adapter.counters["unknown_puck"] == 1
+    assert adapter.counters["error_frames"] == 1
+    assert adapter.step() in (True, False)  # the loop carries on
+
+
+def test_out_of_range_counts_are_rejected():
+    arm = wam7()
+    sink = MemorySink()
+    adapter = WamAdapter(None, arm, sink)
+    adapter.info = {p: {"vers": 200, "cts": 4096, "ipnm": 2700} for p in arm.pucks}
+    adapter.cycle = 1
+    # puck 1 at the largest 22-bit count: base yaw far beyond its ±2.6 rad range
+    for p in arm.pucks:
+        counts = codec.POSITION_MAX if p == 1 else 0
+        adapter.handle(can.Message(arbitration_id=codec.encode_bus_id(p, codec.GROUP_POSITION),
+                                   data=codec.encode_position(counts), is_extended_id=False))
+    assert adapter._publish(0.0) is False
+    assert adapter.counters["out_of_range"] == 1
+    assert sink.states == []
+
+
+def test_dropped_puck_shows_in_status_and_recovers(rig):
+    sim, adapter, sink = rig
+    adapter.identify()
+    stop = threading.Event()
+    thread = threading.Thread(target=adapter.run, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        time.sleep(0.3)
+        sim.drop_puck(4)
+        _wait_for(lambda: not sink.statuses[-1][0] and sink.statuses[-1][1]["missing_pucks"] == [4])
+        n = adapter.published
+        time.sleep(0.2)
+        assert adapter.published == n          # no pose while a joint is unknown
+        sim.restore_puck(4, reset=True)        # power-cycled: the adapter must wake it again
+        _wait_for(lambda: sink.statuses[-1][0] and sink.statuses[-1][1]["missing_pucks"] == [])
+        _wait_for(lambda: adapter.published > n + 10)
+        assert sim.pucks[4].stat == codec.STATUS_READY
+    finally:
+        stop.set()
+        thread.join(2.0)
+
+
+def test_missing_puck_at_start_is_reported():
+    channel = f"wam-test-{uuid.uuid4().hex}"
+    arm = wam7()
+    with open_bus("virtual", channel) as sim_bus, open_bus("virtual", channel) as host_bus:
+        sim = WamSimulator(sim_bus, arm, JointMotion.from_arrays([0, 1], np.zeros((2, 7))), awake=True, hand_pucks=())
+        sim.drop_puck(7)
+        stop = threading.Event()
+        thread = threading.Thread(target=sim.serve, args=(stop,), kwargs={"poll": 0.01}, daemon=True)
+        thread.start()
+        sink = MemorySink()
+        adapter = WamAdapter(host_bus, arm, sink, rate=100.0, reply_timeout=0.004)
+        info = adapter.identify(timeout=0.01)
+        adapter.run(duration=0.1)
+        stop.set()
+        thread.join(2.0)
+    assert 7 not in info and adapter.hand == ()
+    ok, detail = sink.statuses[-1]
+    assert not ok and detail["missing_pucks"] == [7]
+    assert adapter.published == 0
+
+
+def _wait_for(cond, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.01)
+    raise AssertionError("condition not met within timeout")

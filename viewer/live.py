@@ -1,0 +1,290 @@
+"""The live viewer process: subscribe to a robot's topics, render into meshcat at a bounded rate.
+
+Zenoh callbacks only store the newest payload of each topic (no decoding),
+so a 500 Hz stream costs the callbacks almost nothing. A render loop wakes
+``rate_hz`` times a second, decodes the newest tubes, episode, state and
+likelihoods payloads, asks :class:`~viewer.view.SceneView` what changed and
+sends it. Samples that arrive between two frames are dropped on purpose: the
+viewer shows the present and can never fall behind. Bad payloads are logged
+and skipped; the previous scene stays.
+
+Render statistics (frames, render rate, lag from a state's arrival to the
+end of the frame that drew it) are logged (debug) every ``stats_every`` seconds and
+served as the counters of ``pft/stats/viewer/{id}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from services import schema
+from services.session import ZenohOptions, add_zenoh_args, options_from_args
+
+from .scene import send
+from .view import SceneView
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RATE_HZ = 30.0
+TEXT_EVERY = 6          # redraw the numbers on the bars every 6th frame (5 Hz at 30 Hz)
+LAG_WINDOW = 4096       # recent frames kept for the lag percentiles
+
+
+class Latest:
+    """The newest payload of one topic, with its arrival time; older ones are overwritten."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._payload: bytes | None = None
+        self._arrived = 0.0
+        self.received = 0
+
+    def put(self, payload: bytes) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._payload, self._arrived = payload, now
+            self.received += 1
+
+    def take(self) -> tuple[bytes, float] | None:
+        """``(payload, arrival time)`` if something arrived since the last take, else None."""
+        with self._lock:
+            if self._payload is None:
+                return None
+            out = (self._payload, self._arrived)
+            self._payload = None
+            return out
+
+
+@dataclass
+class RenderStats:
+    """Counts and timings of the render loop (seconds, ``time.monotonic``)."""
+
+    started: float = field(default_factory=time.monotonic)
+    frames: int = 0
+    commands: int = 0
+    states_rendered: int = 0
+    last_seq: int = -1
+    bad: dict = field(default_factory=dict)
+    lags: list = field(default_factory=list)
+    frame_times: list = field(default_factory=list)
+
+    def record(self, frame_s: float, lag_s: float | None) -> None:
+        self.frames += 1
+        self.frame_times.append(frame_s)
+        if lag_s is not None:
+            self.lags.append(lag_s)
+        for lst in (self.lags, self.frame_times):
+            if len(lst) > LAG_WINDOW:
+                del lst[: len(lst) - LAG_WINDOW]
+
+    def summary(self, received: dict[str, int]) -> dict[str, Any]:
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        lags = np.array(self.lags) * 1e3
+        frames = np.array(self.frame_times) * 1e3
+
+        def pct(a: np.ndarray, q: float) -> float:
+            return round(float(np.percentile(a, q)), 3) if a.size else 0.0
+
+        return {"elapsed_s": round(elapsed, 3), "frames": self.frames, "render_hz": round(self.frames / elapsed, 2),
+                "commands": self.commands, "states_received": received.get("state", 0),
+                "states_rendered": self.states_rendered, "input_hz": round(received.get("state", 0) / elapsed, 1),
+                "last_seq": self.last_seq, "lag_ms_p50": pct(lags, 50), "lag_ms_p95": pct(lags, 95),
+                "lag_ms_max": round(float(lags.max()), 3) if lags.size else 0.0,
+                "frame_ms_p50": pct(frames, 50), "frame_ms_max": round(float(frames.max()), 3) if frames.size else 0.0,
+                **{f"bad_{k}": v for k, v in self.bad.items()}}
+
+
+class LiveViewer:
+    """Slots for each topic plus the render step; no threads or sockets of its own.
+
+    Parameters
+    ----------
+    robot : str
+    transport : object with ``send(command)``
+        A meshcat ``ViewerWindow`` or a recorder in tests.
+    """
+
+    TOPICS = ("tubes", "episode", "state", "likelihoods")
+
+    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 60) -> None:
+        self.robot = schema.check_name(robot, "robot")
+        self.transport = transport
+        self.view = SceneView(max_ellipsoids=max_ellipsoids)
+        self.slots = {topic: Latest() for topic in self.TOPICS}
+        self.stats = RenderStats()
+
+    def keys(self) -> dict[str, str]:
+        return {"tubes": schema.tubes_key(self.robot), "episode": schema.episode_key(self.robot),
+                "state": schema.state_key(self.robot), "likelihoods": schema.likelihoods_key(self.robot)}
+
+    def _decode(self, topic: str, decode: Callable[[bytes], Any]) -> tuple[Any, float] | None:
+        got = self.slots[topic].take()
+        if got is None:
+            return None
+        try:
+            return decode(got[0]), got[1]
+        except schema.PayloadError as exc:
+            self.stats.bad[topic] = self.stats.bad.get(topic, 0) + 1
+            log.warning("skipping bad %s payload: %s", topic, exc)
+            return None
+
+    def frame(self) -> int:
+        """Render the newest samples once; returns how many commands were sent."""
+        start = time.monotonic()
+        cmds = []
+        got = self._decode("tubes", schema.TubesMessage.from_json)
+        if got is not None:
+            msg = got[0]
+            log.info("tubes for episode %d: %s", msg.episode, ", ".join(sorted(msg.tubes)) or "none")
+            cmds += self.view.set_tubes(msg.tubes, msg.environment)
+        got = self._decode("episode", lambda b: schema.EpisodeMessage.from_json(b, robot=self.robot))
+        if got is not None and got[0].command in ("start", "reset"):
+            cmds += self.view.reset_trail()
+        state = self._decode("state", lambda b: schema.StateMessage.from_json(b, robot=self.robot))
+        if state is not None:
+            cmds += self.view.set_state(state[0].to_state())
+            self.stats.states_rendered += 1
+            self.stats.last_seq = state[0].seq
+        got = self._decode("likelihoods", schema.LikelihoodsMessage.from_json)
+        if got is not None:
+            msg = got[0]
+            cmds += self.view.set_likelihoods(msg.loglik, msg.best, msg.matched,
+                                              update_text=self.stats.frames % TEXT_EVERY == 0)
+        n = send(cmds, self.transport)
+        end = time.monotonic()
+        self.stats.commands += n
+        self.stats.record(end - start, end - state[1] if state is not None else None)
+        return n
+
+    def received(self) -> dict[str, int]:
+        return {topic: slot.received for topic, slot in self.slots.items()}
+
+    def summary(self) -> dict[str, Any]:
+        return self.stats.summary(self.received())
+
+
+def render_loop(viewer: LiveViewer, stop: threading.Event, *, rate_hz: float = DEFAULT_RATE_HZ,
+                stats_every: float = 1.0, on_stats: Callable[[dict], None] | None = None) -> None:
+    """Call ``viewer.frame()`` at ``rate_hz`` until ``stop`` is set.
+
+    A late frame moves the schedule rather than being made up for, so a slow
+    browser or a burst of tubes never queues frames.
+    """
+    period = 1.0 / rate_hz
+    viewer.stats.started = time.monotonic()
+    next_frame = next_stats = time.monotonic()
+    while not stop.is_set():
+        try:
+            viewer.frame()
+        except Exception:  # a rendering bug must not kill the viewer; the next frame retries
+            log.exception("frame failed")
+        now = time.monotonic()
+        if now >= next_stats:
+            summary = viewer.summary()
+            log.debug("render %(render_hz).1f Hz, input %(input_hz).1f Hz, lag p50 %(lag_ms_p50).1f ms "
+                     "p95 %(lag_ms_p95).1f ms max %(lag_ms_max).1f ms", summary)
+            if on_stats is not None:
+                on_stats(summary)
+            next_stats = now + stats_every
+        next_frame += period
+        if next_frame < now:
+            next_frame = now
+        stop.wait(next_frame - now)
+
+
+def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DEFAULT_RATE_HZ,
+         zmq_url: str | None = None, duration: float | None = None, stats_path: str | None = None,
+         open_browser: bool = False, id: str | None = None) -> int:
+    """Run the viewer of ``robot`` until Ctrl-C / SIGTERM (or ``duration`` seconds).
+
+    Starts a meshcat server (or connects to ``zmq_url``), prints its URL,
+    subscribes to the robot's tubes, episode, state and likelihoods and asks
+    the tubes queryable once for the current tubes.
+    """
+    import meshcat  # noqa: PLC0415 - starting the server is this function's job, not the import's
+
+    from services.node import Node  # noqa: PLC0415
+
+    if rate_hz <= 0:
+        raise ValueError(f"rate_hz: expected a positive rate, got {rate_hz}")
+    vis = meshcat.Visualizer(zmq_url=zmq_url)
+    log.info("meshcat viewer of %s at %s", robot, vis.url())
+    if open_browser:
+        vis.open()
+    viewer = LiveViewer(robot, vis.window)
+    node = Node("viewer", options, id=id)
+    node.install_signal_handlers()
+    keys = viewer.keys()
+    subs = [node.session.declare_subscriber(keys[topic], _store(viewer.slots[topic])) for topic in viewer.TOPICS]
+    node.session.get(keys["tubes"], _reply_into(viewer.slots["tubes"]), timeout=2.0)
+    if duration is not None:
+        threading.Timer(duration, node.stop.set).start()
+
+    def publish(summary: dict) -> None:
+        # Served by the node's stats queryable (`pft status`, tests).
+        for k, v in summary.items():
+            node.counters[k] = v
+
+    try:
+        render_loop(viewer, node.stop, rate_hz=rate_hz, on_stats=publish)
+    finally:
+        summary = viewer.summary()
+        publish(summary)
+        log.info("viewer stopped: %s", json.dumps(summary))
+        if stats_path:
+            Path(stats_path).write_text(json.dumps(summary, indent=1))
+        for sub in subs:
+            sub.undeclare()
+        node.close()
+    return 0
+
+
+def _store(slot: Latest):
+    def on_sample(sample) -> None:
+        slot.put(sample.payload.to_bytes())
+    return on_sample
+
+
+def _reply_into(slot: Latest):
+    def on_reply(reply) -> None:
+        if reply.ok is not None:
+            slot.put(reply.ok.payload.to_bytes())
+    return on_reply
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of the live viewer (shared by ``pft view`` and ``python -m viewer.live``)."""
+    parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="render rate, Hz (default 30)")
+    parser.add_argument("--zmq-url", default=None, help="an already running meshcat server (default: start one)")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--stats", default=None, metavar="FILE", help="write render statistics as JSON on exit")
+    parser.add_argument("--open", action="store_true", help="open the viewer in a web browser")
+    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
+    add_zenoh_args(parser)
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    return main(args.robot, options_from_args(args), rate_hz=args.rate, zmq_url=args.zmq_url,
+                duration=args.duration, stats_path=args.stats, open_browser=args.open, id=args.id)
+
+
+if __name__ == "__main__":
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m viewer.live", description=__doc__.splitlines()[0])
+    p.add_argument("robot")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    add_arguments(p)
+    a = p.parse_args()
+    logging.basicConfig(level=logging.WARNING - 10 * min(a.verbose, 2),
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    sys.exit(run_from_args(a))

@@ -1,0 +1,171 @@
+"""Load test of the live viewer: a real viewer process fed a 500 Hz stream over Zenoh on 127.0.0.1.
+
+:func:`run_load` starts ``python -m viewer.live`` (with its own meshcat
+server), publishes one bad and then one good tubes payload, then ``seconds``
+of state + likelihoods messages at ``rate_hz``, stops the viewer with SIGTERM
+and returns its render statistics. It is what ``tests/test_viewer_live.py``
+runs, and ``python -m viewer.loadtest`` (or ``pft bench viewer`` once
+``benchmarks/viewer.py`` imports :func:`register`) prints it as a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pft import FlowTube, State
+from services import schema
+from services.session import ZenohOptions, open_session
+
+ROBOT = "loadtest"
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def demo_tubes(n_steps: int = 50) -> tuple[dict[str, FlowTube], State]:
+    """Three straight planar tubes from the origin and their environment (box at the origin)."""
+    u = np.linspace(0.0, 1.0, n_steps)[:, None]
+    ends = {"left": [-3.0, 0.0], "to_bin": [4.0, 3.0], "to_x": [0.0, 4.0]}
+    cov = np.tile(np.eye(2) * 0.3 ** 2, (n_steps, 1, 1))
+    tubes = {label: FlowTube.from_moments(u * np.array(end), cov, 3.0 * u[:, 0], np.full(n_steps, 0.2), n_dims=2,
+                                          has_orientation=False) for label, end in ends.items()}
+    env = State.from_arrays(0.0, [[0.0, 0.0], [0.0, 0.0], [4.0, 3.0]], names=["effector", "box", "bin"])
+    return tubes, env
+
+
+def stream_payloads(robot: str, n: int, rate_hz: float, tubes: dict[str, FlowTube]) -> list[tuple[bytes, bytes]]:
+    """``n`` pre-encoded (state, likelihoods) pairs of an effector moving along ``to_bin``."""
+    path = tubes["to_bin"].positions
+    out = []
+    for i in range(n):
+        t = i / rate_hz
+        k = min(int(i / n * len(path)), len(path) - 1)
+        p = path[k] + [0.01 * np.sin(i / 7.0), 0.0]
+        state = State.from_arrays(t, [p, [0.0, 0.0], [4.0, 3.0]], names=["effector", "box", "bin"])
+        ll = {"to_bin": -2.0 - 0.001 * i, "left": -5.0 - 0.05 * i, "to_x": -3.0 - 0.02 * i, "unknown": -998.0}
+        like = schema.LikelihoodsMessage(robot, 0, i, t, ll, max(ll, key=ll.get), {lb: k / len(path) for lb in tubes},
+                                         {lb: k for lb in tubes}, 1e-4)
+        out.append((schema.StateMessage.from_state(robot, i, state).to_json(), like.to_json()))
+    return out
+
+
+BAD_TUBES = b'{"v":1,"robot":"loadtest","episode":0,"environment":{"t":0,"effector":{"p":[0,0]}},' \
+            b'"tubes":{"broken":{"npz_b64":"not base64!"}}}'
+
+
+def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float = 30.0,
+             robot: str = ROBOT, startup_timeout: float = 10.0) -> dict[str, Any]:
+    """Run the load test; returns the viewer's statistics plus what was sent.
+
+    Keys: those of :meth:`viewer.live.RenderStats.summary` and ``sent``,
+    ``publish_hz``, ``last_seq_sent``, ``log`` (the viewer's stderr).
+    """
+    from services.client import wait_for  # noqa: PLC0415
+
+    n = int(round(rate_hz * seconds))
+    tubes, env = demo_tubes()
+    payloads = stream_payloads(robot, n, rate_hz, tubes)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = open_session(ZenohOptions(listen=(endpoint,)))
+    with tempfile.TemporaryDirectory(prefix="pft-viewer-load-") as tmp:
+        stats_path, log_path = Path(tmp) / "stats.json", Path(tmp) / "viewer.log"
+        cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
+               "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v"]
+        repo = Path(__file__).resolve().parent.parent
+        with open(log_path, "w") as log_file:
+            proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=log_file,
+                                    env={**os.environ, "PYTHONPATH": str(repo)})
+        try:
+            try:
+                wait_for(session, "viewer", timeout=startup_timeout)
+            except Exception as exc:
+                raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
+            pubs = {topic: session.declare_publisher(key) for topic, key in
+                    (("tubes", schema.tubes_key(robot)), ("state", schema.state_key(robot)),
+                     ("likelihoods", schema.likelihoods_key(robot)))}
+            deadline = time.monotonic() + startup_timeout
+            while not all(p.matching_status.matching for p in pubs.values()):
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise RuntimeError(f"viewer never subscribed; its log:\n{log_path.read_text()}")
+                time.sleep(0.02)
+            pubs["tubes"].put(BAD_TUBES)
+            time.sleep(0.3)   # > one frame, so the bad payload is decoded before the good one replaces it
+            pubs["tubes"].put(schema.TubesMessage(robot, 0, tubes, env).to_json())
+            time.sleep(0.3)
+            start = time.monotonic()
+            for i, (state, like) in enumerate(payloads):
+                pubs["state"].put(state)
+                pubs["likelihoods"].put(like)
+                delay = start + (i + 1) / rate_hz - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            publish_s = time.monotonic() - start
+            time.sleep(0.3)
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(timeout=20)
+            if not stats_path.exists():
+                raise RuntimeError(f"viewer wrote no statistics; its log:\n{log_path.read_text()}")
+            stats = json.loads(stats_path.read_text())
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            session.close()
+        stats.update(sent=n, publish_hz=round(n / publish_s, 1), last_seq_sent=n - 1, log=log_path.read_text())
+    return stats
+
+
+def report(stats: dict[str, Any]):
+    """The statistics as a :class:`benchmarks.report.Report`."""
+    from benchmarks.report import Report, Table  # noqa: PLC0415
+
+    table = Table("viewer under a live stream (state + likelihoods per sample, Zenoh on 127.0.0.1)",
+                  ["input Hz", "sent", "received", "rendered", "render Hz", "lag p50 ms", "lag p95 ms",
+                   "lag max ms", "frame p50 ms", "frame max ms", "last seq sent", "last seq rendered"])
+    table.add(stats["publish_hz"], stats["sent"], stats["states_received"], stats["states_rendered"],
+              stats["render_hz"], stats["lag_ms_p50"], stats["lag_ms_p95"], stats["lag_ms_max"],
+              stats["frame_ms_p50"], stats["frame_ms_max"], stats["last_seq_sent"], stats["last_seq"])
+    data = {k: v for k, v in stats.items() if k != "log"}
+    return Report("viewer", data, [table], ["lag: from a state's arrival in the viewer to the end of the frame "
+                                             "that drew it; samples between frames are dropped by design"])
+
+
+def _bench(args: argparse.Namespace):
+    seconds = 2.0 if args.quick else args.seconds
+    return report(run_load(rate_hz=args.rate, seconds=seconds, render_hz=args.render_rate))
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """``pft bench viewer`` (for ``benchmarks/viewer.py``: ``from viewer.loadtest import register``)."""
+    p = sub.add_parser("viewer", help="live viewer render rate and lag under a 500 Hz stream")
+    p.add_argument("--rate", type=float, default=500.0, help="input rate, Hz (default 500)")
+    p.add_argument("--seconds", type=float, default=5.0, help="stream length (default 5 s)")
+    p.add_argument("--render-rate", type=float, default=30.0, help="viewer render rate, Hz (default 30)")
+    p.set_defaults(bench=_bench)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m viewer.loadtest", description=__doc__.splitlines()[0])
+    parser.add_argument("--rate", type=float, default=500.0)
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--render-rate", type=float, default=30.0)
+    a = parser.parse_args()
+    result = report(run_load(rate_hz=a.rate, seconds=a.seconds, render_hz=a.render_rate))
+    for t in result.tables:
+        print(t.to_text())
+    print(json.dumps(result.data, indent=1))
