@@ -165,7 +165,8 @@ def _fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 def _variable(kind: str, mode: str, name: str, samples: np.ndarray, threshold: float) -> MotionVariable:
     mean, cov, spread = _fit(samples)
-    return MotionVariable(kind, mode, name, mean, cov, spread, threshold, spread < threshold)
+    # zero spread: the same in every demonstration, relevant even where the scale is 0
+    return MotionVariable(kind, mode, name, mean, cov, spread, threshold, spread < threshold or spread == 0.0)
 
 
 def _channel_variables(kind: str, demos: list[Trajectory], eps: float) -> list[MotionVariable]:

@@ -14,16 +14,15 @@ from __future__ import annotations
 
 import io
 import json
-import math
+import os
 import zipfile
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
-from .geometry import qcanonical
 from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
 from .trajectory import State, Trajectory
 from .tube import FlowTube, dtw_mean, transform, tube_from_aligned
@@ -101,19 +100,21 @@ class TaskEntry:
                 if isinstance(value, np.ndarray):
                     arrays[f"{prefix}tube{j}/{name}"] = value
         meta = {"label": self.label, "n_demos": self.n_demos, "subtasks": list(self.subtasks),
-                "extra": dict(self.extra), "features": self.features.to_dict(), "n_tubes": len(self.tubes)}
+                "extra": dict(self.extra), "features": self.features.to_dict(), "n_tubes": len(self.tubes),
+                "tube_n_demos": [t.n_demos for t in self.tubes]}
         return meta, arrays
 
     @classmethod
     def _from_parts(cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray], prefix: str) -> "TaskEntry":
         features = MotionVariables.from_dict(meta["features"])
+        counts = meta.get("tube_n_demos", [meta["n_demos"]] * int(meta["n_tubes"]))
         tubes = []
         for j in range(int(meta["n_tubes"])):
             p = f"{prefix}tube{j}/"
             tubes.append(FlowTube.from_arrays({
                 "mean": arrays[p + "mean"], "cov": arrays[p + "cov"], "time_mean": arrays[p + "time_mean"],
                 "time_std": arrays[p + "time_std"], "n_dims": features.n_dims,
-                "has_orientation": features.has_orientation, "n_demos": meta["n_demos"]}))
+                "has_orientation": features.has_orientation, "n_demos": counts[j]}))
         return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
                    int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})))
@@ -374,7 +375,6 @@ class TaskLibrary:
         with open(tmp, "wb") as fh:
             fh.write(self.to_bytes())
             fh.flush()
-            import os
             os.fsync(fh.fileno())
         tmp.replace(path)
 

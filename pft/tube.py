@@ -11,10 +11,12 @@ Regularization (the one place it is defined)
 --------------------------------------------
 After normalization every demonstration starts, and often ends, at the same
 point, so the raw covariance is singular there. Every covariance is
-eigen-clamped from below: position eigenvalues to
-``(POSITION_FLOOR · extent)²`` where ``extent`` is the largest side of the
-bounding box of the tube's mean positions (at least ``MIN_EXTENT``), and
-orientation eigenvalues to ``ORIENTATION_FLOOR²``. The clamp keeps the
+eigen-clamped from below in the basis scaled by the floors: with
+``f = (POSITION_FLOOR · extent)`` for the position channels (``extent`` the
+largest side of the bounding box of the tube's mean positions, at least
+``MIN_EXTENT``) and ``f = ORIENTATION_FLOOR`` for the quaternion channels,
+``Σ ← F · max(eig(F⁻¹ Σ F⁻¹), 1) · F`` with ``F = diag(f)``. For a
+position-only tube that is a clamp of Σ's own eigenvalues at f², keeping its
 eigenvectors, so a wide direction stays as wide as the data says. Time
 standard deviations are floored the same way at ``TIME_FLOOR`` of the mean
 duration.
@@ -66,8 +68,9 @@ def _precompute(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class FlowTube:
     """A probabilistic flow tube ⟨T_eff, Σ_eff, I, G⟩ with time statistics.
 
-    Build with :meth:`from_moments` (which regularizes and precomputes) or
-    :func:`make_flow_tube` from demonstrations.
+    Build with :meth:`from_moments` (which regularizes and precomputes), from
+    aligned demonstrations with :func:`tube_from_aligned`, or through
+    :meth:`pft.TaskLibrary.learn_activity`.
 
     Attributes
     ----------

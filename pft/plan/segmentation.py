@@ -22,16 +22,15 @@ left to the recognition optimization (:mod:`pft.plan.optimize`).
 
 Choices the thesis leaves open (documented deviations):
 
-- relEffEnd variables use only points that stay put during ``q_i``
+- relEff variables use only points that stay put during their activity
   (``features.static_points``): the offset to a carried object is constant
   through the whole carry and marks no instant (the same rule as the
   anchors of :mod:`pft.normalize`). The point is taken where it is in the
-  middle of the candidate segment of ``q_i`` and held there: it is still
-  during ``q_i`` but may be picked up right after, and a target that
-  followed it would be met all along the carry. Likewise for
-  ``relEffStart`` the point is taken in the middle of the candidate segment
-  of ``q_{i+1}`` when it stays put then, else in the middle of ``q_i``
-  (before ``q_{i+1}`` picks it up).
+  middle of the candidate segment of that activity and held there: it is
+  still then but may be picked up right after, and a target that followed
+  it would be met all along the carry.
+- The keyframe is the centre of the pause at the closest approach (see
+  :func:`_closest`), not the single closest sample.
 - Orientation relEff variables are the ray from ``b`` to the effector in
   ``b``'s frame, ``(Q^b)⁻¹ q^{b→eff}`` (as :mod:`pft.features` defines
   them); the distance is the angle between that observed rotation and ``μ``.
@@ -119,8 +118,7 @@ def _relevant(features: MotionVariables, kind: str, mode: str, names: Sequence[s
 
 def _floored(variables: Sequence[MotionVariable]) -> np.ndarray:
     cov = np.mean([v.cov for v in variables], axis=0)
-    thr = max(v.threshold for v in variables)
-    return cov + thr ** 2 * np.eye(cov.shape[0])
+    return cov + _threshold(variables) ** 2 * np.eye(cov.shape[0])
 
 
 def _spread(variables: Sequence[MotionVariable]) -> float:
@@ -162,11 +160,9 @@ def _speed(x: np.ndarray, quaternion: bool) -> np.ndarray:
     return 0.5 * (padded[:-1] + padded[1:])
 
 
-def _hold_at(name: str, mode: str, owner: MotionVariables, lo: int, mid: int, hi: int) -> int:
-    """The sample at which point ``name`` is taken for a relEff target (see the module docstring)."""
-    if mode == "relEffStart" and name in owner.static_points:
-        return (mid + hi) // 2
-    return (lo + mid) // 2
+def _hold_at(mode: str, lo: int, mid: int, hi: int) -> int:
+    """The sample at which a point is taken for a relEff target (see the module docstring)."""
+    return (mid + hi) // 2 if mode == "relEffStart" else (lo + mid) // 2
 
 
 def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables | None,
@@ -179,13 +175,11 @@ def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVar
         if owner is None:
             continue
         if mode in ("relEffEnd", "relEffStart"):
-            names = [b for b in owner.point_names[1:] if b in traj.names]
-            if mode == "relEffEnd":
-                names = [b for b in names if b in owner.static_points]
+            names = [b for b in owner.point_names[1:] if b in traj.names and b in owner.static_points]
             vs = _relevant(owner, "P", mode, names)
             if not vs:
                 continue
-            at = [_hold_at(v.name, mode, owner, lo, mid, hi) for v in vs]
+            at = [_hold_at(mode, lo, mid, hi) for v in vs]
             target = np.broadcast_to(np.mean([traj.P[j, traj.index(v.name)] - v.mean for v, j in zip(vs, at)],
                                              axis=0), eff.shape)
             src = f"P {mode} {','.join(v.name for v in vs)} of {label}"
@@ -212,14 +206,12 @@ def _orientation_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: Motion
         if owner is None:
             continue
         if mode in ("relEffEnd", "relEffStart"):
-            names = [b for b in owner.point_names[1:] if b in traj.names]
-            if mode == "relEffEnd":
-                names = [b for b in names if b in owner.static_points]
+            names = [b for b in owner.point_names[1:] if b in traj.names and b in owner.static_points]
             vs = _relevant(owner, "Q", mode, names)
             if not vs:
                 continue
             v = min(vs, key=lambda x: x.spread / x.threshold)   # rotations do not average; take the tightest
-            b, j = traj.index(v.name), _hold_at(v.name, mode, owner, lo, mid, hi)
+            b, j = traj.index(v.name), _hold_at(mode, lo, mid, hi)
             observed = qmul(qinv(traj.Q[j, b]), ray_quaternion(traj.P[w, 0] - traj.P[j, b]))
             target = np.broadcast_to(v.mean / np.linalg.norm(v.mean), observed.shape)
             return _Match(observed, target, _floored([v]), v.spread, v.threshold, True, f"Q {mode} {v.name} of {label}")

@@ -1,0 +1,111 @@
+"""Determining a plan's activity sequence from its keyframe trials (thesis sec. 6.1, Alg. 6.2, Fig. 6-3).
+
+RECOGNIZETASKSUSINGKEYFRAMETRIALS runs the online recognizer on every
+segment of every keyframe trial, with tubes generated in the state at the
+segment's start (:class:`~pft.plan.optimize.SegmentScorer`), giving
+``LL_ℓ(t)`` for every library activity and for ``"unknown"``
+(``τ − max_ℓ LL_ℓ``, as in :class:`pft.Recognizer`). VOTEACTIVITYSEQUENCE:
+in each segment, the fraction of samples at which each label has the
+highest log likelihood; the fractions are averaged over the trials and the
+label with the most votes is the segment's activity.
+
+τ for plans (:data:`PLAN_TAU`): the recognizer's τ = −1000 makes a segment
+"unknown" only when every activity's log likelihood is below −500, i.e.
+when the motion is many tube widths away from everything known; a wrong
+but nearby activity would then always win. Here a segment is unknown when
+the best activity's mean log density is below ``PLAN_TAU / 2`` — calibrated
+on the 2-D plan world, where right activities score about −5 to +2 and
+wrong ones below −40.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from ..library import UNKNOWN
+from ..trajectory import Trajectory
+from .keyframes import bounds, keyframes_of
+from .optimize import SegmentScorer, compatible_labels
+
+if TYPE_CHECKING:
+    from ..library import TaskLibrary
+
+PLAN_TAU = -40.0
+
+
+@dataclass(frozen=True)
+class Vote:
+    """The voted activity sequence.
+
+    Attributes
+    ----------
+    sequence : tuple of str, one label (or ``"unknown"``) per segment
+    labels : tuple of str, the candidate labels, ``"unknown"`` last
+    fractions : ndarray of shape (n_segments, n_labels + 1), mean fraction of each segment's
+        samples at which each label was the most likely (rows sum to 1)
+    """
+
+    sequence: tuple[str, ...]
+    labels: tuple[str, ...]
+    fractions: np.ndarray
+
+    def table(self) -> str:
+        """The votes as text, one row per segment (Fig. 6-3)."""
+        head = f"{'segment':8} " + " ".join(f"{lb[:12]:>12}" for lb in self.labels) + "  -> voted"
+        rows = [head]
+        for i, (row, q) in enumerate(zip(self.fractions, self.sequence)):
+            rows.append(f"{i:<8} " + " ".join(f"{100 * f:11.0f}%" for f in row) + f"  -> {q}")
+        return "\n".join(rows)
+
+
+def segment_logliks(library: "TaskLibrary", traj: Trajectory, keyframes: np.ndarray, labels: Sequence[str],
+                    *, tau: float = PLAN_TAU) -> list[np.ndarray]:
+    """RECOGNIZETASKSUSINGKEYFRAMETRIALS for one trial: per segment ``LL (n_samples, n_labels + 1)``,
+    the last column ``"unknown"``. A segment covers ``k_i .. k_{i+1} − 1`` (the last one the final sample too)."""
+    b = bounds(keyframes, traj.n_steps)
+    b[-1] += 1
+    out = []
+    if not labels:
+        return [np.full((int(b[i + 1] - b[i]), 1), tau) for i in range(len(b) - 1)]
+    scorer = SegmentScorer(library, traj, labels)
+    for i in range(len(b) - 1):
+        LL = scorer.segment_logliks(int(b[i]), int(b[i + 1]))
+        out.append(np.column_stack([LL, tau - LL.max(axis=1)]))
+    return out
+
+
+def vote_sequence(library: "TaskLibrary", trials: Sequence[Trajectory], *, tau: float = PLAN_TAU,
+                  keyframes: Sequence[np.ndarray] | None = None) -> Vote:
+    """Alg. 6.2 + VOTEACTIVITYSEQUENCE over keyframe trials.
+
+    Parameters
+    ----------
+    library : TaskLibrary, its activities are the candidates
+    trials : sequence of Trajectory, keyframe trials with the same number of segments
+    tau : float, threshold of the unknown class
+    keyframes : optional per-trial keyframes (default: each trial's ``D["key"]``)
+
+    Raises
+    ------
+    ValueError
+        If ``trials`` is empty or the trials have different numbers of segments.
+    """
+    if not trials:
+        raise ValueError("trials: at least one keyframe trial is needed to vote an activity sequence")
+    ks = [keyframes_of(t) for t in trials] if keyframes is None else [np.asarray(k) for k in keyframes]
+    n_seg = {len(k) + 1 for k in ks}
+    if len(n_seg) != 1:
+        counts = [len(k) + 1 for k in ks]
+        raise ValueError(f"trials: keyframe trials must have the same number of segments, got {counts}")
+    labels = compatible_labels(library, trials[0])
+    fractions = np.zeros((n_seg.pop(), len(labels) + 1))
+    for traj, k in zip(trials, ks):
+        for i, LL in enumerate(segment_logliks(library, traj, k, labels, tau=tau)):
+            best = np.argmax(LL, axis=1)
+            fractions[i] += np.bincount(best, minlength=LL.shape[1]) / LL.shape[0]
+    fractions /= len(trials)
+    names = tuple(labels) + (UNKNOWN,)
+    return Vote(tuple(names[j] for j in np.argmax(fractions, axis=1)), names, fractions)
