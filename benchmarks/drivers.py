@@ -98,11 +98,6 @@ def _session(listen: str):
     return open_session(ZenohOptions(listen=(listen,)))
 
 
-def _wait_matching(publisher, timeout: float = 10.0) -> None:
-    from services.harness import wait_matching
-    wait_matching(publisher, timeout)
-
-
 def bench_wam(seconds: float, realtime: bool = False) -> dict[str, Any]:
     from drivers.bus import open_bus
     from drivers.publisher import ZenohSink
@@ -119,7 +114,7 @@ def bench_wam(seconds: float, realtime: bool = False) -> dict[str, Any]:
         with open_bus("udp_multicast", port=port) as bus, _session(endpoint) as session:
             subscriber = _Subscriber(endpoint, "pft/robots/wambench/state")
             sink = ZenohSink(session, "wambench", "wam")
-            _wait_matching(sink._state)
+            sink.wait_for_subscribers(10.0)
             adapter = WamAdapter(bus, wam7(), sink, rate=500.0)
             deadline = time.monotonic() + 20.0
             while len(adapter.identify(timeout=0.1)) < 7 and time.monotonic() < deadline:
@@ -176,7 +171,7 @@ def bench_athlete(seconds: float, rate: float, realtime: bool = False) -> dict[s
     with _session(endpoint) as session:
         subscriber = _Subscriber(endpoint, "pft/robots/athletebench/state")
         sink = ZenohSink(session, "athletebench", "athlete")
-        _wait_matching(sink._state)
+        sink.wait_for_subscribers(10.0)
         bridge = LimbBridge(conn, load_chain(), sink)
         sim = subprocess.Popen(_pft("-v", "drive", "athlete-sim", "--url", f"udpout:127.0.0.1:{port}",
                                     "--rate", str(rate), "--duration", str(seconds),

@@ -131,7 +131,9 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
             sent[j, k] = time.perf_counter()
             pub.put(payload)
     elapsed = time.perf_counter() - start
-    time.sleep(1.0)
+    for r in robots:
+        cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "stop").to_json())
+    _drain(cluster)
     receiver.close()
     for pub in pubs:
         pub.undeclare()
@@ -141,6 +143,18 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
             "p50_s": float(np.percentile(got, 50)) if got.size else float("nan"),
             "p99_s": float(np.percentile(got, 99)) if got.size else float("nan"),
             "achieved_hz": float(n / elapsed)}
+
+
+def _drain(cluster, quiet_s: float = 0.5, timeout: float = 120.0) -> None:
+    """Wait until the recognizer has stopped taking in samples (its backlog is worked off)."""
+    deadline = time.monotonic() + timeout
+    last = -1
+    while time.monotonic() < deadline:
+        time.sleep(quiet_s)
+        states = cluster.stats("recognizer").get("states")
+        if states is not None and states == last:
+            return
+        last = states
 
 
 def learn_request(session, *, n_demos: int = 30, n_samples: int = 100, n_envs: int = 100) -> float:

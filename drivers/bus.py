@@ -10,9 +10,10 @@ it on a network interface).
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
+if TYPE_CHECKING:
+    import can
 
 DEFAULT_INTERFACE = "udp_multicast"
 DEFAULT_CHANNEL = "239.74.163.2"  # python-can's IPv4 default group for udp_multicast
@@ -21,8 +22,10 @@ BITRATE = 1_000_000  # the WAM bus runs at 1 Mbit/s
 
 
 def open_bus(interface: str = DEFAULT_INTERFACE, channel: str = DEFAULT_CHANNEL, *, port: int = DEFAULT_PORT,
-             **kwargs: Any) -> can.BusABC:
+             **kwargs: Any) -> "can.BusABC":
     """A python-can bus; ``port`` and a hop limit of 0 apply to ``udp_multicast`` only."""
+    import can  # here, not at module level: `pft --help` builds this module's flags without python-can
+
     options: dict[str, Any] = dict(kwargs)
     if interface == "udp_multicast":
         options.setdefault("hop_limit", 0)
@@ -41,5 +44,5 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"UDP port for udp_multicast (default {DEFAULT_PORT})")
 
 
-def bus_from_args(args: argparse.Namespace) -> can.BusABC:
+def bus_from_args(args: argparse.Namespace) -> "can.BusABC":
     return open_bus(args.interface, args.channel, port=args.port)

@@ -54,6 +54,15 @@ class ZenohSink:
         msg = schema.StatusMessage(self.robot, self.source, time.time(), bool(ok), dict(detail))
         self._status.put(msg.to_json())
 
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        """Block until someone subscribes to our state (or ``timeout`` seconds pass); returns whether they did."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self._state.matching_status.matching:  # (a MatchingStatus object itself is always truthy)
+                return True
+            time.sleep(0.02)
+        return False
+
     def close(self) -> None:
         self._state.undeclare()
         self._status.undeclare()

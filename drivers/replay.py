@@ -57,8 +57,9 @@ def play(traj: Trajectory, sink: Sink, *, speed: float = 1.0, loop: bool = False
 
 
 def main(path: str | Path, *, options: Any = None, robot: str | None = None, speed: float = 1.0,
-         loop: bool = False, episodes: bool = False, stop: threading.Event | None = None) -> int:
-    """The replay process."""
+         loop: bool = False, episodes: bool = False, stop: threading.Event | None = None,
+         wait_subscriber: float = 5.0) -> int:
+    """The replay process; it waits up to ``wait_subscriber`` seconds for a state subscriber before playing."""
     from pft.recording import load_demo
     from services import schema
     from services.session import open_session
@@ -75,6 +76,9 @@ def main(path: str | Path, *, options: Any = None, robot: str | None = None, spe
             if episodes:
                 episode.put(schema.EpisodeMessage(robot, command, t).to_json())
 
+        if not sink.wait_for_subscribers(wait_subscriber):
+            log.warning("no subscriber to %s after %.1f s; replaying anyway", schema.state_key(robot), wait_subscriber)
+        time.sleep(0.05)  # let the episode publisher's routes settle too
         log.info("replaying %s (%s, label %r) as robot %r at x%.3g", path, traj, meta.get("label"), robot, speed)
         try:
             sent = play(traj, sink, speed=speed, loop=loop, stop=stop, on_pass=on_pass, source=str(path))

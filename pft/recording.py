@@ -30,7 +30,7 @@ increasing::
     ...
 
 ``names`` fixes the order of the points (the effector first) and every
-sample must carry exactly these objects. ``n_samples`` is optional and, when
+sample must carry exactly these objects (by name, in any order). ``n_samples`` is optional and, when
 present, checked. ``meta`` is free JSON (trial number, operator, source).
 
 npz form (``.npz``)
@@ -68,31 +68,33 @@ _IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 # -- one sample ---------------------------------------------------------------
 def _numbers(value: Any, where: str, sizes: tuple[int, ...]) -> list[float]:
-    if not isinstance(value, (list, tuple)):
+    # Runs for every point of every live sample: exact type checks (bool is its own type) and one
+    # isfinite on the sum, with the per-element search only to name the culprit.
+    if type(value) is not list and type(value) is not tuple:
         raise ValueError(f"{where}: expected a list of {' or '.join(map(str, sizes))} numbers, "
                          f"got {type(value).__name__}")
     if len(value) not in sizes:
         raise ValueError(f"{where}: expected {' or '.join(map(str, sizes))} numbers, got {len(value)}")
-    out = []
     for i, x in enumerate(value):
-        if isinstance(x, bool) or not isinstance(x, (int, float)):
+        if type(x) is not float and type(x) is not int:
             raise ValueError(f"{where}[{i}]: expected a number, got {type(x).__name__}")
-        if not math.isfinite(x):
-            raise ValueError(f"{where}[{i}]: expected a finite number, got {x}")
-        out.append(float(x))
-    return out
+    if not math.isfinite(math.fsum(value)):
+        for i, x in enumerate(value):
+            if not math.isfinite(x):
+                raise ValueError(f"{where}[{i}]: expected a finite number, got {x}")
+    return value
 
 
 def _quaternion(value: Any, where: str) -> list[float]:
-    q = _numbers(value, where, (4,))
-    norm = math.sqrt(sum(x * x for x in q))
+    w, x, y, z = _numbers(value, where, (4,))
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
     if abs(norm - 1.0) > QUATERNION_TOLERANCE:
         raise ValueError(f"{where}: expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
-    return [x / norm for x in q]
+    return [w / norm, x / norm, y / norm, z / norm]
 
 
 def _point(value: Any, where: str, n_dims: int | None) -> tuple[list[float], list[float] | None]:
-    if not isinstance(value, Mapping):
+    if not isinstance(value, dict):
         raise ValueError(f"{where}: expected an object with \"p\" (and optional \"q\"), got {type(value).__name__}")
     if "p" not in value:
         raise ValueError(f"{where}.p: missing")
@@ -103,7 +105,7 @@ def _point(value: Any, where: str, n_dims: int | None) -> tuple[list[float], lis
 
 def finite_number(value: Any, where: str) -> float:
     """``value`` as a finite float; ``ValueError`` naming ``where`` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if type(value) is not float and type(value) is not int:
         raise ValueError(f"{where}: expected a number, got {type(value).__name__}")
     if not math.isfinite(value):
         raise ValueError(f"{where}: expected a finite number, got {value}")
@@ -113,7 +115,7 @@ def finite_number(value: Any, where: str) -> float:
 def _channels(value: Any, where: str, discrete: bool) -> dict:
     if value is None:
         return {}
-    if not isinstance(value, Mapping):
+    if not isinstance(value, dict):
         raise ValueError(f"{where}: expected an object of name -> number, got {type(value).__name__}")
     out = {}
     for name, x in value.items():
@@ -131,8 +133,8 @@ def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = 
 
     Parameters
     ----------
-    d : mapping
-        A sample in the schema above.
+    d : dict
+        A sample in the schema above (parsed JSON; plain dicts, for speed).
     where : str
         Prefix of error messages (``"state"`` for the live topic).
     names : tuple of str, optional
@@ -151,7 +153,7 @@ def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = 
     ValueError
         Naming the offending field.
     """
-    if not isinstance(d, Mapping):
+    if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
     if "t" not in d:
         raise ValueError(f"{where}.t: missing")
@@ -165,12 +167,14 @@ def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = 
     if not isinstance(eff_name, str) or not eff_name:
         raise ValueError(f"{where}.effector.name: expected a non-empty string, got {eff_name!r}")
     objects = d.get("objects") or {}
-    if not isinstance(objects, Mapping):
+    if not isinstance(objects, dict):
         raise ValueError(f"{where}.objects: expected an object of name -> pose, got {type(objects).__name__}")
     if names is not None:
         missing = [n for n in names[1:] if n not in objects]
-        if missing:
-            raise ValueError(f"{where}.objects: missing {missing} (header names {list(names)})")
+        extra = [n for n in objects if n not in names[1:]]
+        if missing or extra:
+            raise ValueError(f"{where}.objects: points {list(objects)} differ from {list(names[1:])} "
+                             f"(missing {missing}, unexpected {extra})")
         order = list(names[1:])
     else:
         order = list(objects)

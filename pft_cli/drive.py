@@ -88,6 +88,13 @@ def _add_realtime(p: argparse.ArgumentParser) -> None:
 
 
 def _maybe_realtime(args: argparse.Namespace) -> None:
+    """Also turns SIGTERM into KeyboardInterrupt, so a terminated driver closes its bus and session."""
+    import signal
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
     if getattr(args, "realtime", False):
         from drivers.realtime import raise_priority
         raise_priority()
@@ -171,11 +178,12 @@ def _athlete_bridge(args: argparse.Namespace) -> int:
         objects[(int(sysid), int(compid))] = name
     return bridge.main(args.url, options=options_from_args(args), robot=args.robot, limb=args.limb,
                        key=_signing_key(args), objects=objects, heartbeat_timeout=args.heartbeat_timeout,
-                       duration=args.duration, chain_path=args.chain)
+                       duration=args.duration, chain_path=args.chain, system=args.system)
 
 
 def _replay(args: argparse.Namespace) -> int:
     from drivers import replay
     from services.session import options_from_args
+    _maybe_realtime(args)
     return replay.main(args.file, options=options_from_args(args), robot=args.robot, speed=args.speed,
                        loop=args.loop, episodes=args.episodes)

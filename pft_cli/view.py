@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from viewer.live import add_arguments  # noqa: PLC0415 - light module, heavy imports are inside main()
+    from viewer.options import add_arguments  # noqa: PLC0415 - flags only; the viewer is imported when run
 
     p = subparsers.add_parser("view", help="live meshcat viewer of a robot, or a static HTML page of a library's tubes",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

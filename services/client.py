@@ -74,7 +74,7 @@ def get_demos(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> s
 
 def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: float = 10.0) -> schema.Ack:
     """Write ``task`` through the library and wait for its acknowledgement (sent after the commit)."""
-    ack = schema.Ack.from_json(query_one(session, schema.task_key(task.label), task.to_json(), timeout=timeout))
+    ack = schema.Ack.from_json(query_one(session, schema.write_key(task.label), task.to_json(), timeout=timeout))
     if not ack.ok:
         raise ServiceError(f"library refused {task.label!r}: {ack.error}")
     return ack
@@ -82,7 +82,7 @@ def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: flo
 
 def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.Ack:
     """Remove ``label`` from the library (acknowledged)."""
-    data = query_one(session, f"{schema.task_key(label)}?delete=true", b"{}", timeout=timeout)
+    data = query_one(session, f"{schema.write_key(label)}?delete=true", b"{}", timeout=timeout)
     return schema.Ack.from_json(data)
 
 

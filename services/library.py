@@ -7,10 +7,12 @@ Reads (a get without payload)
     Any selector is answered for every stored key it intersects; an exact
     label that is not stored gets an error reply.
 Writes
-    a get *with* a TaskMessage payload on ``pft/library/tasks/{label}`` stores it and
+    a get with a TaskMessage payload on ``pft/library/write/{label}`` stores it and
     replies :class:`~services.schema.Ack` only after the SQLite commit (an
     acknowledged write survives SIGKILL); ``?delete=true`` removes the label.
-    A plain put on the key stores too (no acknowledgement); a Zenoh delete removes.
+    A plain put on ``pft/library/tasks/{label}`` stores too (no acknowledgement);
+    a Zenoh delete there removes. Writes have keys of their own so that access
+    control can leave them to the learner (``docs/security.md``).
 Every committed write publishes a :class:`~services.schema.ChangeNotice` on
 ``pft/library/changed``. Bad payloads are logged, counted (``bad_task``) and
 answered with an error; the service carries on.
@@ -74,6 +76,7 @@ class LibraryService:
         s = node.session
         self._changed = s.declare_publisher(schema.LIBRARY_CHANGED)
         self._queryable = s.declare_queryable(schema.TASKS_ALL, self._on_query)
+        self._writes = s.declare_queryable(schema.WRITE_ALL, self._on_query)
         self._subscriber = s.declare_subscriber(schema.TASKS_ALL, self._on_sample)
 
     # -- writes --------------------------------------------------------------------------
@@ -108,8 +111,10 @@ class LibraryService:
     # -- queries -------------------------------------------------------------------------
     def _on_query(self, query: zenoh.Query) -> None:
         try:
-            if query.payload is not None:
+            if str(query.key_expr).startswith(schema.WRITE + "/"):
                 self._answer_write(query)
+            elif query.payload is not None:
+                raise schema.PayloadError(f"key: reads only here; write through {schema.WRITE}/{{label}}")
             else:
                 self._answer_read(query)
         except schema.PayloadError as exc:
@@ -121,15 +126,15 @@ class LibraryService:
 
     def _answer_write(self, query: zenoh.Query) -> None:
         label, kind = schema.parse_task_key(query.key_expr)
-        if kind != "entry":
-            raise schema.PayloadError(f"key: write to {schema.TASKS}/{{label}}, not {query.key_expr}")
+        if kind != "write" or query.payload is None:
+            raise schema.PayloadError(f"key: a write is a get with a task payload on {schema.WRITE}/{{label}}")
         if "delete" in query.parameters:
             revision = self.delete(label)
             ack = schema.Ack(revision is not None, label, revision or self.store.revision,
                              "" if revision is not None else f"no task {label!r}")
         else:
             ack = schema.Ack(True, label, self.write(schema.TaskMessage.from_json(query.payload.to_bytes()), label))
-        reply(query, query.key_expr, ack.to_json())
+        reply(query, schema.write_key(label), ack.to_json())
 
     def _answer_read(self, query: zenoh.Query) -> None:
         self.node.count("reads")
@@ -151,7 +156,7 @@ class LibraryService:
             reply_error(query, f"no task {labels[0]!r} in the library", label=labels[0])
 
     def close(self) -> None:
-        for entity in (self._subscriber, self._queryable, self._changed):
+        for entity in (self._subscriber, self._queryable, self._writes, self._changed):
             entity.undeclare()
 
 

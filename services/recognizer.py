@@ -18,7 +18,9 @@ The library is fetched from the library service at start-up, again whenever a
 Running episodes are switched to the new library without dropping a sample:
 a new recognizer is built for the episode's T(0) and fed the episode's
 samples so far off the hot path; only the few samples that arrived meanwhile
-are replayed under the robot's lock before the swap.
+are replayed under the robot's lock before the swap. An episode longer than
+``MAX_REPLAY`` samples keeps its tubes until it ends (the next one uses the
+new library).
 
 Per sample the work is: decode and validate the JSON, one
 ``Recognizer.update``, encode, put — in the Zenoh callback thread, with no
@@ -33,11 +35,12 @@ import argparse
 import logging
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import zenoh
 
-from pft import Recognizer, State, TaskEntry, TaskLibrary
+from pft import FlowTube, Recognizer, State, TaskEntry, TaskLibrary
 from pft.recognize import TAU
 
 from . import client, schema
@@ -47,7 +50,7 @@ from .session import ZenohOptions, add_zenoh_args, options_from_args
 
 log = logging.getLogger(__name__)
 
-MAX_REPLAY = 50_000        # samples of a running episode kept for replay after a library change
+MAX_REPLAY = 10_000        # samples of a running episode kept for replay after a library change (20 s at 500 Hz)
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
 WARN_PERIOD_S = 5.0        # at most one warning per robot and reason in this period
 UNKNOWN = "unknown"
@@ -81,6 +84,23 @@ class RobotStream:
         self.tubes.undeclare()
 
 
+def warm_up() -> None:
+    """Run one tiny recognition per channel layout so the compiled kernel (numba) is loaded before
+    the first live sample; otherwise that sample waits ~1 s for compilation and a 500 Hz stream backs up."""
+    import numpy as np
+    for n_dims, orientation in ((2, False), (3, False), (3, True)):
+        d = n_dims + (4 if orientation else 0)
+        mean = np.zeros((3, d))
+        if orientation:
+            mean[:, n_dims] = 1.0
+        tube = FlowTube.from_moments(mean, np.broadcast_to(np.eye(d), (3, d, d)), np.arange(3.0), np.ones(3),
+                                     n_dims=n_dims, has_orientation=orientation)
+        rec = Recognizer.from_tubes({"warm": tube})
+        state = State(t=0.0, P=np.zeros((1, n_dims)), Q=np.array([[1.0, 0.0, 0.0, 0.0]]), names=("effector",))
+        rec.update(state)
+        rec.update(State(t=0.1, P=state.P, Q=state.Q, names=state.names))
+
+
 def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Recognizer | None:
     """``Recognizer(library, T(0))``, or None for an empty library."""
     return Recognizer(library, environment, tau=tau) if len(library) else None
@@ -94,12 +114,14 @@ class RecognizerService:
         if not robots.endswith("/state"):
             raise ValueError(f"robots: expected a key expression ending in /state, got {robots!r}")
         self.node, self.rule, self.tau = node, rule, float(tau)
+        warm_up()
         self.library = TaskLibrary()
         self.revision = -1                       # bumped on every local reload
         self.loaded = threading.Event()          # set after the first successful fetch
         self.streams: dict[str, RobotStream] = {}
         self._streams_lock = threading.Lock()
         self._reload = threading.Event()
+        self._side = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tubes")
         self._worker = threading.Thread(target=self._reload_loop, name="library-reload", daemon=True)
         s = node.session
         self._subs = [
@@ -168,9 +190,12 @@ class RecognizerService:
         stream.history, stream.recognizer = [], None
         library, stream.library_revision = self.library, self.revision
         self.node.count("episodes")
+        t0 = time.perf_counter()
         stream.recognizer = build_recognizer(library, environment, self.tau)
-        log.info("robot %s: episode %d started (%d tasks)", stream.robot, stream.episode, len(library))
+        t1 = time.perf_counter()
         self._publish_tubes(stream)
+        log.info("robot %s: episode %d started (%d tasks; tubes built in %.1f ms, published in %.1f ms)",
+                 stream.robot, stream.episode, len(library), (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
 
     def _end(self, stream: RobotStream) -> None:
         log.info("robot %s: episode %d ended after %d samples", stream.robot, stream.episode, len(stream.history))
@@ -187,9 +212,18 @@ class RecognizerService:
         self.node.count("likelihoods")
 
     def _publish_tubes(self, stream: RobotStream) -> None:
+        """Encode and publish the episode's tubes on the side thread (a few ms the hot path need not wait)."""
         tubes = stream.recognizer.tubes if stream.recognizer is not None else {}
-        stream.tubes_json = schema.TubesMessage(stream.robot, stream.episode, tubes, stream.environment).to_json()
-        stream.tubes.put(stream.tubes_json)
+        message = schema.TubesMessage(stream.robot, stream.episode, tubes, stream.environment)
+        self._side.submit(self._send_tubes, stream, message)
+
+    def _send_tubes(self, stream: RobotStream, message: schema.TubesMessage) -> None:
+        data = message.to_json()
+        with stream.lock:
+            if stream.episode != message.episode:
+                return  # a newer episode started meanwhile
+            stream.tubes_json = data
+        stream.tubes.put(data)
 
     def _on_episode(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -265,6 +299,10 @@ class RecognizerService:
             history = list(stream.history)
         if not active:
             return
+        if done >= MAX_REPLAY:
+            log.info("robot %s: episode %d is too long to replay; the new library applies from the next episode",
+                     stream.robot, episode)
+            return
         rec = build_recognizer(library, environment, self.tau)
         _feed(rec, history)
         with stream.lock:
@@ -280,6 +318,7 @@ class RecognizerService:
         for sub in self._subs:
             sub.undeclare()
         self._tubes_q.undeclare()
+        self._side.shutdown(wait=True)
         for stream in self.streams.values():
             stream.close()
 

@@ -17,6 +17,7 @@ Keys
 ``pft/robots/{robot}/tubes``        recognizer → viewer (+ query) :class:`TubesMessage`
 ``pft/library/tasks/{label}``       library queryable + put       :class:`TaskMessage`
 ``pft/library/tasks/{label}/demos`` library queryable             :class:`DemosMessage`
+``pft/library/write/{label}``       library queryable: acknowledged write of a :class:`TaskMessage` → :class:`Ack`
 ``pft/library/changed``             library → recognizers         :class:`ChangeNotice`
 ``pft/learn/activity``, ``pft/learn/plan``  learner queryables    :class:`LearnRequest` → :class:`LearnReply`
 ``pft/learn/progress/{request}``    learner → requester           :class:`ProgressMessage`
@@ -49,6 +50,8 @@ TUBES_ALL = "pft/robots/*/tubes"
 STATUS_ALL = "pft/robots/*/status"
 TASKS = "pft/library/tasks"
 TASKS_ALL = "pft/library/tasks/**"
+WRITE = "pft/library/write"
+WRITE_ALL = "pft/library/write/*"
 LIBRARY_CHANGED = "pft/library/changed"
 LEARN_ACTIVITY = "pft/learn/activity"
 LEARN_PLAN = "pft/learn/plan"
@@ -101,6 +104,11 @@ def demos_key(label: str) -> str:
     return f"{TASKS}/{check_name(label, 'label')}/demos"
 
 
+def write_key(label: str) -> str:
+    """Where acknowledged writes go (a key of its own so access control can allow it to the learner only)."""
+    return f"{WRITE}/{check_name(label, 'label')}"
+
+
 def progress_key(request: str) -> str:
     return f"pft/learn/progress/{check_name(request, 'request')}"
 
@@ -122,8 +130,11 @@ def robot_from_key(key: Any) -> str:
 
 
 def parse_task_key(key: Any) -> tuple[str, str]:
-    """``(label, kind)`` of ``pft/library/tasks/{label}`` (kind ``"entry"``) or ``.../{label}/demos``."""
+    """``(label, kind)`` of ``pft/library/tasks/{label}`` (kind ``"entry"``), ``.../{label}/demos``
+    or ``pft/library/write/{label}`` (kind ``"write"``)."""
     parts = str(key).split("/")
+    if len(parts) == 4 and parts[:3] == ["pft", "library", "write"]:
+        return check_name(parts[3], "label"), "write"
     if len(parts) == 4 and parts[:3] == ["pft", "library", "tasks"]:
         return check_name(parts[3], "label"), "entry"
     if len(parts) == 5 and parts[:3] == ["pft", "library", "tasks"] and parts[4] == "demos":
@@ -167,8 +178,13 @@ def loads(data: Any, what: str) -> dict[str, Any]:
     return doc
 
 
+# One encoder for every message: json.dumps with options would build a new encoder per call.
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
 def dumps(doc: Mapping[str, Any]) -> bytes:
-    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+    """Compact JSON bytes; ``ValueError`` on NaN or infinity (never valid in a payload)."""
+    return _ENCODER.encode(doc).encode()
 
 
 def _get(doc: Mapping[str, Any], key: str, what: str) -> Any:
@@ -330,7 +346,7 @@ class StateMessage:
         return cls.from_dict(loads(data, "state"), robot=robot)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True)
 class StatusMessage:
     """Driver health on ``pft/robots/{robot}/status``: ``{"v":1,"robot","source","t","ok","detail":{...}}``."""
 
@@ -404,10 +420,13 @@ class LikelihoodsMessage:
     latency_s: float
 
     def to_json(self) -> bytes:
-        return dumps({"v": VERSION, "robot": self.robot, "episode": int(self.episode), "seq": int(self.seq),
-                      "t": float(self.t), "loglik": {k: _loglik_out(v) for k, v in self.loglik.items()},
-                      "best": self.best, "progress": {k: float(v) for k, v in self.progress.items()},
-                      "matched": {k: int(v) for k, v in self.matched.items()}, "latency_s": float(self.latency_s)})
+        loglik = self.loglik
+        if not all(map(math.isfinite, loglik.values())):
+            loglik = {k: _loglik_out(v) for k, v in loglik.items()}
+        # The recognizer hands over plain floats and ints (RecognitionResult), so no per-value conversion.
+        return dumps({"v": VERSION, "robot": self.robot, "episode": self.episode, "seq": self.seq, "t": self.t,
+                      "loglik": loglik, "best": self.best, "progress": self.progress, "matched": self.matched,
+                      "latency_s": self.latency_s})
 
     @classmethod
     def from_json(cls, data: Any) -> "LikelihoodsMessage":

@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 BACKOFF_S = 0.5
 MAX_BACKOFF_S = 30.0
 STABLE_S = 60.0
+BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass
@@ -95,6 +96,10 @@ class Supervisor:
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env[PARENT_ENV] = str(os.getpid())
+        # The services do small matrix work per message; BLAS thread pools only spin and steal the cores
+        # the other processes need (measured: p50 latency 0.9 s → ms on 2 cores).
+        for var in BLAS_THREAD_VARS:
+            env.setdefault(var, "1")
         out = child.log_file
         # A session of its own: Ctrl-C reaches only the supervisor, which stops the children in order.
         child.process = subprocess.Popen(child.argv, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,

@@ -94,6 +94,12 @@ def test_mocap_objects_join_the_state():
     np.testing.assert_allclose(P[1], [1.0, 2.0, 0.1], atol=1e-6)
     np.testing.assert_allclose(Q[1], [1, 0, 0, 0], atol=1e-6)
     assert bridge.counters["unknown_mocap"] > 0   # the cup's source is not configured
+    assert all(s[3] == ("effector", "box") for s in sink.states)  # held back until the box was seen
+
+
+def test_states_wait_for_configured_objects():
+    bridge, _, sink = _run(0.4, bridge_objects={(mav.LIMB_SYSTEM, 250): "never"})
+    assert bridge.published == 0 and bridge.counters["waiting_for_objects"] > 10
 
 
 def test_other_limbs_and_bad_arrays_are_counted():
@@ -102,6 +108,7 @@ def test_other_limbs_and_bad_arrays_are_counted():
         conn.mav.send(mav.joints_message(conn.mav, 2, [0.0] * 6, now))               # another limb
         conn.mav.send(mav.joints_message(conn.mav, 1, [9.0] + [0.0] * 5, now))        # hip yaw beyond limits
         conn.mav.send(conn.mav.debug_float_array_encode(now, b"other", 1, [0.0] * 58))  # not a limb array
+        conn.mav.send(mav.mocap_message(conn.mav, (0, 0, 0), (1.0, 0, 0, 0), now))  # the object "x"
         conn.mav.send(mav.mocap_message(conn.mav, (0, 0, 0), (2.0, 0, 0, 0), now))  # not a unit quaternion
     source = (mav.LIMB_SYSTEM, mav.mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
     bridge, _, _ = _run(0.5, extra=extra, bridge_objects={source: "x"})

@@ -4,6 +4,7 @@ from scipy.stats import norm
 
 from pft import Trajectory
 from pft.baselines import FeatureSpec, GMMRecognizer, HMMRecognizer, fit_cv
+from pft.baselines.hmm import baum_welch
 from pft.datasets.world2d import generate
 
 
@@ -37,16 +38,44 @@ def test_features_by_hand():
     np.testing.assert_allclose(F[0, -2:], [0, 0])
 
 
+def _hmmlearn(params):
+    """The same model as an hmmlearn GMMHMM, the reference implementation."""
+    from hmmlearn.hmm import GMMHMM
+    S, M, D = params.means.shape
+    ref = GMMHMM(n_components=S, n_mix=M, covariance_type="diag")
+    ref.n_features = D
+    ref.startprob_, ref.transmat_, ref.weights_ = params.start, params.trans, params.weights
+    ref.means_, ref.covars_ = params.means, params.covars
+    return ref
+
+
 def test_online_forward_equals_hmmlearn_score(hmm, static_demos):
     traj = static_demos["cw"][3]
     X = hmm.scaler_(hmm.features.of_trajectory(traj))
+    refs = [_hmmlearn(p) for p in hmm.models_]
     scorer = hmm.online(traj.initial_state())
     for n, state in enumerate(traj.states(), start=1):
         ll = scorer.update(state)
         assert scorer._log_alpha.shape == (3, 3)  # constant-size state: cost does not grow with n
         if n in (1, 7, len(traj)):
-            expected = [m.score(X[:n]) for m in hmm.models_]
-            np.testing.assert_allclose(ll, expected, rtol=1e-8)
+            np.testing.assert_allclose(ll, [r.score(X[:n]) for r in refs], rtol=1e-8)
+
+
+def test_baum_welch_improves_likelihood_and_matches_hmmlearn(static_demos):
+    rng = np.random.default_rng(1)
+    Xs = [FeatureSpec().of_trajectory(t) for t in static_demos["cw"]]
+    Xs = [(X - 5.0) / 3.0 for X in Xs] + [rng.normal(size=(7, 4))]  # sequences of unequal length
+    params = baum_welch(Xs, 3, 2, min_covar=1e-2, n_iter=15, tol=0.0, rng=0)
+    assert params.means.shape == (3, 2, 4) and params.trans.shape == (3, 3)
+    np.testing.assert_allclose(params.trans.sum(axis=1), 1.0)
+    np.testing.assert_allclose(params.weights.sum(axis=1), 1.0)
+    assert params.covars.min() >= 1e-2
+    assert np.all(np.diff(params.loglik) > -1e-6)  # EM never decreases the likelihood
+    # the E step's likelihood of the final iteration's parameters agrees with hmmlearn's forward pass
+    ref = _hmmlearn(params)
+    total = sum(ref.score(X) for X in Xs)
+    again = baum_welch(Xs, 3, 2, min_covar=1e-2, n_iter=16, tol=0.0, rng=0)
+    assert again.loglik[-1] == pytest.approx(total, rel=1e-9)
 
 
 def test_hmm_recognizes_held_out_demos(hmm, static_demos):

@@ -176,7 +176,8 @@ def _demo(names=("effector",), n_dims=2, Q=False, C=None):
 
 
 @pytest.mark.parametrize("other, match", [
-    (_demo(names=("effector", "box")), r"demos\[1\]: points \['effector', 'box'\] differ from demos\[0\]'s \['effector'\]"),
+    (_demo(names=("effector", "box")),
+     r"demos\[1\]: points \['effector', 'box'\] differ from demos\[0\]'s \['effector'\]"),
     (_demo(n_dims=3), r"demos\[1\]: n_dims 3 differs from demos\[0\]'s 2"),
     (_demo(C={"f": [0.0, 1.0, 2.0]}), r"demos\[1\]: channels C=\['f'\] D=\[\] differ"),
     (_demo(Q=True), r"demos\[1\]: orientation given in some demonstrations but not others"),

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pft import FlowTube, State, TaskEntry, TaskLibrary, Trajectory
+from pft.geometry import axis_angle, qangle, qmul, qnormalize
 from pft.library import FORMAT, VERSION, check_label, random_environments
 from pft.normalize import anchors
 from pft.tube import POSITION_FLOOR
@@ -236,6 +237,45 @@ def test_identical_demos_still_give_finite_log_densities(carry):
     span = lambda p: np.linalg.norm(p[-1] - p[0])  # noqa: E731
     scale = span(tube.positions) / span(learned.positions)
     np.testing.assert_allclose(np.linalg.eigvalsh(tube.cov), (scale * POSITION_FLOOR * extent) ** 2, rtol=1e-9)
+
+
+def _turn_demos(rng):
+    """3-D with orientation: the hand starts 0.3 above a cup, moves (1, 0.5, 0) while turning 0.8 rad
+    about its own z; cup place and hand start orientation are random."""
+    demos = []
+    for _ in range(6):
+        n = int(rng.integers(15, 20))
+        s = np.linspace(0.0, 1.0, n)
+        cup = rng.uniform(-1.0, 1.0, 3)
+        Q = np.empty((n, 2, 4))
+        Q[:, 0] = qmul(qnormalize(rng.normal(size=4)), axis_angle(np.tile([0.0, 0, 1], (n, 1)), 0.8 * s))
+        Q[:, 1] = [1.0, 0.0, 0.0, 0.0]
+        P = np.empty((n, 2, 3))
+        P[:, 0] = cup + [0.0, 0.0, 0.3] + s[:, None] * [1.0, 0.5, 0.0] + 0.05 * np.sin(np.pi * s)[:, None] * [0, 0, 1]
+        P[:, 1] = cup
+        demos.append(Trajectory.from_arrays(2.0 * s, P, Q, names=["hand", "cup"]))
+    return demos
+
+
+def test_pose_tubes_start_and_end_at_the_desired_positions_and_orientations(tmp_path):
+    lib = TaskLibrary()
+    entry = lib.learn_activity("turn", _turn_demos(np.random.default_rng(0)), n_envs=4, rng=0)
+    assert entry.env_P.shape == (4, 2, 3) and entry.env_keys.shape == (4, 3)
+    here = axis_angle([1.0, 0.0, 0.0], 0.3)
+    state = State.from_arrays(0.0, [[0.0, 0.0, 0.0], [2.0, 1.0, 0.0]], Q=[here, [1.0, 0, 0, 0]], names=["hand", "cup"])
+    tube = lib.tubes_from_here(state)["turn"]
+    assert tube.n_dims == 3 and tube.has_orientation and tube.mean.shape == (tube.n_steps, 7)
+    assert tube.cov.shape == (tube.n_steps, 7, 7)
+    # relEffStart cup fixes the start, relInit the end; relInit of Q turns the current orientation by r
+    np.testing.assert_allclose(tube.positions[[0, -1]], [[2.0, 1.0, 0.3], [3.0, 1.5, 0.3]], atol=1e-9)
+    r = axis_angle([0.0, 0.0, 1.0], 0.8)
+    assert qangle(tube.orientations[0], here) == pytest.approx(0.0, abs=1e-6)
+    assert qangle(tube.orientations[-1], qmul(here, r)) == pytest.approx(0.0, abs=1e-6)
+    assert np.all(np.isfinite(tube.log_density(tube.mean)))
+    lib.save(tmp_path / "pose.npz")
+    back = TaskLibrary.load(tmp_path / "pose.npz")
+    assert_same_entry(back["turn"], entry)
+    assert_same_tube(back.tubes_from_here(state)["turn"], tube)
 
 
 # -- files --------------------------------------------------------------------------------------------

@@ -137,12 +137,14 @@ Q3 = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (3, 2, 4))
     (dict(P=np.zeros((3, 2, 4)), Q=None), r"P: expected shape \(3, n_points, 2 or 3\), got \(3, 2, 4\)"),
     (dict(P=np.zeros((3, 2, 1)), Q=None), r"P: expected shape"),
     (dict(P=np.zeros(3), Q=None), r"P: expected shape"),
-    (dict(P=np.where(np.arange(12).reshape(3, 2, 2) == 7, np.nan, 0.0)), r"P: values must be finite; entry \(1, 1, 1\)"),
+    (dict(P=np.where(np.arange(12).reshape(3, 2, 2) == 7, np.nan, 0.0)),
+     r"P: values must be finite; entry \(1, 1, 1\)"),
     # orientations
     (dict(Q=np.ones((3, 2, 3))), r"Q: expected shape \(3, 2, 4\), got \(3, 2, 3\)"),
     (dict(Q=np.ones((3, 1, 4))), r"Q: expected shape \(3, 2, 4\), got \(3, 1, 4\)"),
     (dict(Q=np.where(np.arange(24).reshape(3, 2, 4) == 0, np.inf, Q3)), r"Q: values must be finite"),
-    (dict(Q=np.broadcast_to([1.0, 1.0, 0.0, 0.0], (3, 2, 4))), r"Q: quaternions must have unit norm; entry \(0, 0\) has norm 1.41421"),
+    (dict(Q=np.broadcast_to([1.0, 1.0, 0.0, 0.0], (3, 2, 4))),
+     r"Q: quaternions must have unit norm; entry \(0, 0\) has norm 1.41421"),
     (dict(Q=np.zeros((3, 2, 4))), r"Q: quaternions must have unit norm; entry \(0, 0\) has norm 0"),
     (dict(Q=np.concatenate([Q3[:2], [[[1.0, 0, 0, 0], [0.99, 0, 0, 0]]]])), r"Q: .*entry \(2, 1\) has norm 0.99\b"),
     # names

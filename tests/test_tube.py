@@ -102,7 +102,8 @@ def test_properties_shapes_and_read_only():
 
 def test_array_round_trip_is_exact():
     rng = np.random.default_rng(1)
-    cov = np.einsum("nij,nkj->nik", *(2 * [rng.normal(size=(4, 2, 2))]))
+    A = rng.normal(size=(4, 2, 2))
+    cov = A @ np.swapaxes(A, 1, 2)
     tube = line_tube(n=4, cov=cov, time_std=rng.uniform(0.5, 1.0, 4), n_demos=5)
     d = tube.to_arrays()
     assert set(d) == {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation", "n_demos"}

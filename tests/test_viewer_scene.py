@@ -71,9 +71,10 @@ def test_task_colors_are_sorted_palette_with_grey_unknown():
     assert colors == {"left": s.PALETTE[0], "to_bin": s.PALETTE[1], "to_x": s.PALETTE[2], "unknown": s.UNKNOWN_COLOR}
 
 
-def test_bar_lengths_scale_between_lowest_and_highest_finite_value():
-    lengths = s.bar_lengths({"a": -5.0, "b": -25.0, "unknown": -float("inf")}, ["a", "b", "unknown", "c"])
-    assert np.allclose(lengths, [1.0, s.BAR_MIN, s.BAR_MIN, s.BAR_MIN])
+def test_bar_lengths_show_the_distance_to_the_leader():
+    lengths = s.bar_lengths({"a": -5.0, "b": -25.0, "unknown": -float("inf"), "d": -500.0},
+                            ["a", "b", "unknown", "c", "d"], span=40.0)
+    assert np.allclose(lengths, [1.0, 0.5, s.BAR_MIN, s.BAR_MIN, s.BAR_MIN])
     assert np.allclose(s.bar_lengths({"a": -3.0, "b": -3.0}, ["a", "b"]), [1.0, 1.0])
     assert np.allclose(s.bar_lengths({}, ["a"]), [s.BAR_MIN])
 
@@ -122,7 +123,7 @@ def test_set_tubes_draws_mean_ellipsoids_marker_and_name_per_tube():
     objs = paths(cmds, "set_object")
     for label, n in (("to_bin", 20), ("left", 30)):
         assert f"/meshcat/pft/scene/tubes/{label}/mean" in objs
-        assert f"/meshcat/pft/scene/tubes/{label}/matched" in objs
+        assert f"/meshcat/pft/scene/tubes/{label}/matched" not in objs    # drawn with the first n*
         assert f"/meshcat/pft/scene/tubes/{label}/name" in objs
         assert sum(p.startswith(f"/meshcat/pft/scene/tubes/{label}/sigma/") for p in objs) == n
     assert "/meshcat/pft/scene/objects/bin/body" in objs
@@ -143,6 +144,10 @@ def test_set_state_sends_only_what_moved():
     cmds = view.set_state(moved)
     assert paths(cmds, "set_transform") == ["/meshcat/pft/scene/effector"]
     assert "/meshcat/pft/scene/trail/0" in paths(cmds, "set_object")
+    carried = State.from_arrays(0.2, [[2.0, 1.0], [2.0, 1.0], [4.0, 3.0]], names=["effector", "box", "bin"])
+    cmds = view.set_state(carried)            # the box moved: its cube and name follow, nothing is rebuilt
+    assert paths(cmds) == ["/meshcat/pft/scene/objects/box/body", "/meshcat/pft/scene/objects/box/name"]
+    assert np.allclose(cmds[0].matrix[:3, 3], [2.0, 1.0, 0.0])
 
 
 def test_trail_is_chunked_and_old_chunks_are_deleted():
@@ -168,6 +173,7 @@ def test_likelihoods_update_bars_highlight_and_matched_points_only_on_change():
     cmds = view.set_likelihoods(ll, "a", {"a": 3, "b": 0})
     objs = paths(cmds, "set_object")
     assert "/meshcat/pft/scene/highlight" in objs
+    assert {"/meshcat/pft/scene/tubes/a/matched", "/meshcat/pft/scene/tubes/b/matched"} <= set(objs)
     assert {"/meshcat/pft/bars/a/bar", "/meshcat/pft/bars/b/bar", "/meshcat/pft/bars/unknown/bar"} <= set(objs)
     marker = next(c for c in cmds if isinstance(c, SetTransform) and c.path.lower().endswith("/a/matched"))
     assert np.allclose(marker.matrix[:2, 3], tubes["a"].positions[3])

@@ -69,7 +69,7 @@ def test_static_transport_keeps_the_last_object_and_transform_per_path():
     objects = [d["path"] for d in docs if d["type"] == "set_object"]
     assert len(objects) == len(set(objects))
     assert "/meshcat/pft/scene/tubes/a/mean" in objects
-    t.send(s.Delete(s._path("scene", "tubes", "a")))
+    t.send(s.Delete(s.node_path("scene", "tubes", "a")))
     assert not [d for d in decoded_commands(t.html()) if "/tubes/a" in d["path"]]
 
 

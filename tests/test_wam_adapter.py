@@ -64,9 +64,10 @@ def test_published_pose_is_forward_kinematics_of_the_simulated_joints(rig):
     assert 0 <= adapter.status_detail()["latency_p99_s"] < 0.1
 
 
-def test_malformed_frames_are_counted_and_never_crash(rig):
+def test_malformed_frames_are_counted_and_never_crash(rig, caplog):
     _, adapter, sink = rig
     adapter.identify()
+    caplog.set_level("WARNING", logger="drivers.wam.adapter")
     bad = [
         can.Message(arbitration_id=codec.encode_bus_id(3, codec.GROUP_POSITION), data=bytes(2), is_extended_id=False),
         can.Message(arbitration_id=codec.encode_bus_id(20, codec.GROUP_POSITION), data=bytes(3), is_extended_id=False),
@@ -79,6 +80,8 @@ def test_malformed_frames_are_counted_and_never_crash(rig):
     assert adapter.counters["malformed"] == 2
     assert adapter.counters["unknown_puck"] == 1
     assert adapter.counters["error_frames"] == 1
+    logged = caplog.text
+    assert "malformed frame from puck 3" in logged and "unknown puck 20" in logged and "error frame" in logged
     assert adapter.step() in (True, False)  # the loop carries on
 
 

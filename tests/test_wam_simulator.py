@@ -135,3 +135,30 @@ def test_invalid_settings_are_rejected():
         WamSimulator(None, arm, motion)
     with pytest.raises(ValueError, match="drop_rate"):
         WamSimulator(None, arm, JointMotion.from_arrays([0, 1], np.zeros((2, 7))), drop_rate=2.0)
+
+
+def test_cartesian_path_is_followed_through_ik(tmp_path):
+    from pft import Trajectory
+    from drivers.motion import from_trajectory
+    arm = wam7()
+    t = np.linspace(0.0, 2.0, 30)
+    q = np.array([0, 0.6, 0, 1.2, 0, 0, 0]) + np.outer(t / 2, [0.3, 0.2, 0, -0.2, 0, 0, 0])
+    P = arm.chain.transform(q)[:, :3, 3]
+    traj = Trajectory.from_arrays(t, P, D={"hand_closed": (t > 1).astype(int)})
+    motion = from_trajectory(arm.chain, traj, arm.home)
+    np.testing.assert_allclose(arm.chain.transform(motion.q)[:, :3, 3], P, atol=1e-5)
+    assert motion.hand[0] == 0 and motion.hand[-1] == 1
+    motion.save(tmp_path / "m.npz")
+    again = JointMotion.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(again.q, motion.q)
+
+
+def test_motion_interpolates_holds_and_loops():
+    motion = JointMotion.from_arrays([0.0, 1.0, 2.0], [[0.0], [1.0], [3.0]])
+    assert motion.at(0.5)[0][0] == 0.5
+    assert motion.at(1.5)[0][0] == 2.0
+    assert motion.at(9.0)[0][0] == 3.0                      # holds the end
+    looped = JointMotion.from_arrays([0.0, 1.0, 2.0], [[0.0], [1.0], [3.0]], loop=True)
+    assert looped.at(2.5)[0][0] == 0.5
+    with pytest.raises(ValueError, match="t: expected at least 2 strictly increasing times"):
+        JointMotion.from_arrays([0.0, 0.0], [[0.0], [1.0]])

@@ -20,6 +20,7 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -27,14 +28,14 @@ from typing import Any, Callable
 import numpy as np
 
 from services import schema
-from services.session import ZenohOptions, add_zenoh_args, options_from_args
+from services.session import ZenohOptions, options_from_args
 
+from .options import DEFAULT_RATE_HZ, add_arguments
 from .scene import send
 from .view import SceneView
 
 log = logging.getLogger(__name__)
 
-DEFAULT_RATE_HZ = 30.0
 TEXT_EVERY = 6          # redraw the numbers on the bars every 6th frame (5 Hz at 30 Hz)
 LAG_WINDOW = 4096       # recent frames kept for the lag percentiles
 
@@ -47,12 +48,20 @@ class Latest:
         self._payload: bytes | None = None
         self._arrived = 0.0
         self.received = 0
+        self.first = self.last = 0.0     # arrival times of the first and the newest payload
 
     def put(self, payload: bytes) -> None:
         now = time.monotonic()
         with self._lock:
             self._payload, self._arrived = payload, now
+            if not self.received:
+                self.first = now
+            self.last = now
             self.received += 1
+
+    def rate(self) -> float:
+        """Mean arrival rate between the first and the newest payload, Hz (0 before two arrived)."""
+        return (self.received - 1) / (self.last - self.first) if self.received > 1 and self.last > self.first else 0.0
 
     def take(self) -> tuple[bytes, float] | None:
         """``(payload, arrival time)`` if something arrived since the last take, else None."""
@@ -86,7 +95,7 @@ class RenderStats:
             if len(lst) > LAG_WINDOW:
                 del lst[: len(lst) - LAG_WINDOW]
 
-    def summary(self, received: dict[str, int]) -> dict[str, Any]:
+    def summary(self, received: dict[str, int], input_hz: float = 0.0) -> dict[str, Any]:
         elapsed = max(time.monotonic() - self.started, 1e-9)
         lags = np.array(self.lags) * 1e3
         frames = np.array(self.frame_times) * 1e3
@@ -96,7 +105,7 @@ class RenderStats:
 
         return {"elapsed_s": round(elapsed, 3), "frames": self.frames, "render_hz": round(self.frames / elapsed, 2),
                 "commands": self.commands, "states_received": received.get("state", 0),
-                "states_rendered": self.states_rendered, "input_hz": round(received.get("state", 0) / elapsed, 1),
+                "states_rendered": self.states_rendered, "input_hz": round(input_hz, 1),
                 "last_seq": self.last_seq, "lag_ms_p50": pct(lags, 50), "lag_ms_p95": pct(lags, 95),
                 "lag_ms_max": round(float(lags.max()), 3) if lags.size else 0.0,
                 "frame_ms_p50": pct(frames, 50), "frame_ms_max": round(float(frames.max()), 3) if frames.size else 0.0,
@@ -115,12 +124,17 @@ class LiveViewer:
 
     TOPICS = ("tubes", "episode", "state", "likelihoods")
 
-    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 60) -> None:
+    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015) -> None:
         self.robot = schema.check_name(robot, "robot")
         self.transport = transport
         self.view = SceneView(max_ellipsoids=max_ellipsoids)
         self.slots = {topic: Latest() for topic in self.TOPICS}
         self.stats = RenderStats()
+        self.budget_s = float(budget_s)
+        # New tubes are hundreds of commands; they go out over several frames so the
+        # effector and the bars keep moving meanwhile.
+        self.backlog: deque = deque()
+        self.episode: int | None = None
 
     def keys(self) -> dict[str, str]:
         return {"tubes": schema.tubes_key(self.robot), "episode": schema.episode_key(self.robot),
@@ -145,7 +159,12 @@ class LiveViewer:
         if got is not None:
             msg = got[0]
             log.info("tubes for episode %d: %s", msg.episode, ", ".join(sorted(msg.tubes)) or "none")
-            cmds += self.view.set_tubes(msg.tubes, msg.environment)
+            cmds_tubes = self.view.set_tubes(msg.tubes, msg.environment)
+            if msg.episode != self.episode:     # tubes of a new episode: its trail starts afresh
+                cmds_tubes += self.view.reset_trail()
+                self.episode = msg.episode
+            self.backlog = deque(cmds_tubes)
+        n = self._send_backlog(start + self.budget_s)
         got = self._decode("episode", lambda b: schema.EpisodeMessage.from_json(b, robot=self.robot))
         if got is not None and got[0].command in ("start", "reset"):
             cmds += self.view.reset_trail()
@@ -159,17 +178,54 @@ class LiveViewer:
             msg = got[0]
             cmds += self.view.set_likelihoods(msg.loglik, msg.best, msg.matched,
                                               update_text=self.stats.frames % TEXT_EVERY == 0)
-        n = send(cmds, self.transport)
+        n += send(cmds, self.transport)
         end = time.monotonic()
         self.stats.commands += n
         self.stats.record(end - start, end - state[1] if state is not None else None)
+        return n
+
+    def _send_backlog(self, deadline: float, at_least: int = 8) -> int:
+        """Send backlog commands until ``deadline`` (but at least ``at_least`` of them)."""
+        n = 0
+        while self.backlog and (n < at_least or time.monotonic() < deadline):
+            self.transport.send(self.backlog.popleft())
+            n += 1
         return n
 
     def received(self) -> dict[str, int]:
         return {topic: slot.received for topic, slot in self.slots.items()}
 
     def summary(self) -> dict[str, Any]:
-        return self.stats.summary(self.received())
+        return self.stats.summary(self.received(), self.slots["state"].rate())
+
+
+class MeshcatTransport:
+    """A meshcat window whose ``send`` gives up after ``timeout`` seconds instead of hanging.
+
+    meshcat talks to its server over a ZeroMQ request socket that waits
+    forever for each answer; if the server is gone the viewer would never
+    see Ctrl-C. After a timeout the socket is rebuilt and ``ConnectionError``
+    raised (the render loop logs it and carries on).
+    """
+
+    def __init__(self, window, *, timeout: float = 5.0) -> None:
+        self.window, self.timeout = window, float(timeout)
+        self._configure()
+
+    def _configure(self) -> None:
+        import zmq  # noqa: PLC0415
+        self.window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(self.timeout * 1000))
+        self.window.zmq_socket.setsockopt(zmq.LINGER, 0)
+
+    def send(self, command) -> None:
+        import zmq  # noqa: PLC0415
+        try:
+            self.window.send(command)
+        except zmq.Again:
+            self.window.zmq_socket.close()
+            self.window.connect_zmq()
+            self._configure()
+            raise ConnectionError(f"meshcat server did not answer within {self.timeout:g} s") from None
 
 
 def render_loop(viewer: LiveViewer, stop: threading.Event, *, rate_hz: float = DEFAULT_RATE_HZ,
@@ -220,14 +276,17 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
     log.info("meshcat viewer of %s at %s", robot, vis.url())
     if open_browser:
         vis.open()
-    viewer = LiveViewer(robot, vis.window)
+    viewer = LiveViewer(robot, MeshcatTransport(vis.window), budget_s=0.5 / rate_hz)
     node = Node("viewer", options, id=id)
     node.install_signal_handlers()
     keys = viewer.keys()
     subs = [node.session.declare_subscriber(keys[topic], _store(viewer.slots[topic])) for topic in viewer.TOPICS]
     node.session.get(keys["tubes"], _reply_into(viewer.slots["tubes"]), timeout=2.0)
-    if duration is not None:
-        threading.Timer(duration, node.stop.set).start()
+    node.announce()   # the liveliness token says the subscriptions are in place
+    timer = threading.Timer(duration, node.stop.set) if duration is not None else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
 
     def publish(summary: dict) -> None:
         # Served by the node's stats queryable (`pft status`, tests).
@@ -242,6 +301,8 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
         log.info("viewer stopped: %s", json.dumps(summary))
         if stats_path:
             Path(stats_path).write_text(json.dumps(summary, indent=1))
+        if timer is not None:
+            timer.cancel()
         for sub in subs:
             sub.undeclare()
         node.close()
@@ -259,17 +320,6 @@ def _reply_into(slot: Latest):
         if reply.ok is not None:
             slot.put(reply.ok.payload.to_bytes())
     return on_reply
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of the live viewer (shared by ``pft view`` and ``python -m viewer.live``)."""
-    parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="render rate, Hz (default 30)")
-    parser.add_argument("--zmq-url", default=None, help="an already running meshcat server (default: start one)")
-    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    parser.add_argument("--stats", default=None, metavar="FILE", help="write render statistics as JSON on exit")
-    parser.add_argument("--open", action="store_true", help="open the viewer in a web browser")
-    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
-    add_zenoh_args(parser)
 
 
 def run_from_args(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -69,11 +70,15 @@ BAD_TUBES = b'{"v":1,"robot":"loadtest","episode":0,"environment":{"t":0,"effect
 
 
 def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float = 30.0,
-             robot: str = ROBOT, startup_timeout: float = 10.0) -> dict[str, Any]:
+             robot: str = ROBOT, startup_timeout: float = 10.0, capture_after: float | None = None) -> dict[str, Any]:
     """Run the load test; returns the viewer's statistics plus what was sent.
 
     Keys: those of :meth:`viewer.live.RenderStats.summary` and ``sent``,
-    ``publish_hz``, ``last_seq_sent``, ``log`` (the viewer's stderr).
+    ``publish_hz``, ``last_seq_sent``, ``log`` (the viewer's stderr). With
+    ``capture_after`` (seconds into the stream) a headless Chromium shows the
+    viewer and ``image`` holds what it drew (see
+    :func:`viewer.screenshot.capture_live`); the capture stalls the meshcat
+    server, so timings of such a run are not representative.
     """
     from services.client import wait_for  # noqa: PLC0415
 
@@ -86,6 +91,11 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
         stats_path, log_path = Path(tmp) / "stats.json", Path(tmp) / "viewer.log"
         cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
                "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v"]
+        # The meshcat server is ours, not the viewer's, so it is stopped even if the viewer has to be killed.
+        from meshcat.servers.zmqserver import start_zmq_server_as_subprocess  # noqa: PLC0415
+        server, zmq_url, web_url = start_zmq_server_as_subprocess()
+        cmd += ["--zmq-url", zmq_url]
+        capture = _Capture(zmq_url, web_url, capture_after) if capture_after is not None else None
         repo = Path(__file__).resolve().parent.parent
         with open(log_path, "w") as log_file:
             proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=log_file,
@@ -108,6 +118,8 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
             pubs["tubes"].put(schema.TubesMessage(robot, 0, tubes, env).to_json())
             time.sleep(0.3)
             start = time.monotonic()
+            if capture is not None:
+                capture.start()
             for i, (state, like) in enumerate(payloads):
                 pubs["state"].put(state)
                 pubs["likelihoods"].put(like)
@@ -121,13 +133,41 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
             if not stats_path.exists():
                 raise RuntimeError(f"viewer wrote no statistics; its log:\n{log_path.read_text()}")
             stats = json.loads(stats_path.read_text())
+            if capture is not None:
+                stats["image"] = capture.result()
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            for p in (proc, server):
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
             session.close()
         stats.update(sent=n, publish_hz=round(n / publish_s, 1), last_seq_sent=n - 1, log=log_path.read_text())
     return stats
+
+
+class _Capture(threading.Thread):
+    """Captures the live page ``delay`` seconds after :meth:`start`, beside the stream."""
+
+    def __init__(self, zmq_url: str, web_url: str, delay: float) -> None:
+        super().__init__(daemon=True)
+        self.args, self.delay = (zmq_url, web_url), delay
+        self.image, self.error = None, None
+
+    def run(self) -> None:
+        from .screenshot import capture_live  # noqa: PLC0415
+        time.sleep(self.delay)
+        try:
+            self.image = capture_live(*self.args)
+        except Exception as exc:  # handed to the caller by result()
+            self.error = exc
+
+    def result(self) -> np.ndarray:
+        self.join(timeout=60)
+        if self.error is not None:
+            raise self.error
+        if self.image is None:
+            raise TimeoutError("the live capture did not finish")
+        return self.image
 
 
 def report(stats: dict[str, Any]):
@@ -140,7 +180,7 @@ def report(stats: dict[str, Any]):
     table.add(stats["publish_hz"], stats["sent"], stats["states_received"], stats["states_rendered"],
               stats["render_hz"], stats["lag_ms_p50"], stats["lag_ms_p95"], stats["lag_ms_max"],
               stats["frame_ms_p50"], stats["frame_ms_max"], stats["last_seq_sent"], stats["last_seq"])
-    data = {k: v for k, v in stats.items() if k != "log"}
+    data = {k: v for k, v in stats.items() if k not in ("log", "image")}
     return Report("viewer", data, [table], ["lag: from a state's arrival in the viewer to the end of the frame "
                                              "that drew it; samples between frames are dropped by design"])
 

@@ -1,8 +1,8 @@
 """The viewer's scene: flow tubes, world state and likelihoods as meshcat commands.
 
-Everything here is pure: functions and :class:`SceneView` turn pft values
-(:class:`~pft.FlowTube`, :class:`~pft.State`, per-task log likelihoods) into
-lists of meshcat command objects (``SetObject``, ``SetTransform``,
+Everything here is pure: functions turn pft values (:class:`~pft.FlowTube`,
+:class:`~pft.State`, per-task log likelihoods) into lists of meshcat command
+objects (``SetObject``, ``SetTransform``,
 ``SetProperty``, ``Delete``) that lower to plain dicts. :func:`send` is the one
 function that touches a transport: anything with ``send(command)``, such as a
 meshcat ``ViewerWindow`` or :class:`viewer.static.StaticTransport`.
@@ -16,7 +16,9 @@ unit box centred at ``SCENE_CENTRE``. ``/meshcat/pft/bars`` holds one
 likelihood bar per task plus "unknown", in normalized coordinates to the right
 of the scene. In 2-D mode the layout lies in the x–y plane under a top-view
 camera and tubes are drawn as flat ellipses; in 3-D mode it lies in the
-y–z plane facing a camera on the +x axis and tubes are 1σ ellipsoids.
+plane facing a camera at the front-right, above (``VIEW_3D``), and tubes are
+1σ ellipsoids. :class:`viewer.view.SceneView` decides which commands a
+frame needs.
 
 Colours are 24-bit RGB integers, one per task in sorted label order.
 """
@@ -32,6 +34,7 @@ from meshcat.commands import Delete, SetObject, SetProperty, SetTransform
 from meshcat.path import Path
 
 from pft import FlowTube, State
+from pft.geometry import quat_to_matrix
 
 # The thesis' Fig. 7-2 draws blue, red and green tubes; the rest follow matplotlib's tab10.
 PALETTE = (0x1F77B4, 0xD62728, 0x2CA02C, 0xFF7F0E, 0x9467BD, 0x8C564B, 0xE377C2, 0xBCBD22, 0x17BECF)
@@ -48,6 +51,7 @@ BAR_ORIGIN = np.array([0.25, 0.42])     # left end of the first bar, normalized 
 BAR_LENGTH = 0.75
 BAR_ROW = 0.11
 BAR_MIN = 0.03                          # a bar never vanishes, so every label stays visible
+BAR_SPAN = 50.0                         # nats below the leader at which a bar is empty
 
 ROOT = Path(("meshcat", "pft"))
 
@@ -65,8 +69,8 @@ VIEW_3D = _view_basis(np.array([1.0, -0.8, 0.6]))
 CAMERA_DISTANCE = {"2d": 1.2, "3d": 1.3}
 
 
-def _path(*parts: str) -> Path:
-    # meshcat splits paths on "/", so a label must not contain one.
+def node_path(*parts: str) -> Path:
+    """``/meshcat/pft/<parts…>``; meshcat splits paths on "/", so a part must not contain one."""
     return Path(ROOT.entries + tuple(str(p).replace("/", "_") for p in parts))
 
 
@@ -208,7 +212,7 @@ class Frame:
 
 
 def camera_commands(mode: str) -> list:
-    """Camera, grid and background for a mode: top view in 2-D, side view from +x in 3-D.
+    """Camera, grid and background for a mode: top view in 2-D, the ``VIEW_3D`` direction in 3-D.
 
     The camera position is in three.js coordinates (y up) of ``/Cameras/default/rotated``.
     """
@@ -224,7 +228,8 @@ def camera_commands(mode: str) -> list:
 
 
 def _text(text: str, width: float, *, font_size: int = 44) -> g.Mesh:
-    material = g.MeshBasicMaterial(map=TextTexture(text, font_size), transparent=True)
+    # Text planes overlap their neighbours; writing depth would let one plane's clear pixels hide the next.
+    material = g.MeshBasicMaterial(map=TextTexture(text, font_size), transparent=True, depthWrite=False)
     return g.Mesh(Plane(width, width), material)
 
 
@@ -238,28 +243,31 @@ def _facing(frame: Frame, position: np.ndarray) -> np.ndarray:
 
 def tube_commands(label: str, tube: FlowTube, color: int, frame: Frame, *, layer: int = 0,
                   max_ellipsoids: int = MAX_ELLIPSOIDS) -> list:
-    """Mean line, 1σ ellipsoids, matched-point marker and name of one tube.
+    """Mean line, 1σ ellipsoids and name of one tube (the matched-point marker comes with the first n*).
 
     ``layer`` lifts planar tubes by a hair each so coplanar ellipses do not z-fight.
     """
     lift = np.array([0.0, 0.0, 2e-3 * frame.size * layer]) if tube.n_dims == 2 else np.zeros(3)
     mean = to3(tube.positions) + lift
-    cmds = [Delete(_path("scene", "tubes", label)),
+    cmds = [Delete(node_path("scene", "tubes", label)),
             SetObject(g.Line(g.PointsGeometry(mean.T.astype(np.float32)),
-                             g.LineBasicMaterial(color=color)), path=_path("scene", "tubes", label, "mean"))]
+                             g.LineBasicMaterial(color=color)), path=node_path("scene", "tubes", label, "mean"))]
     material = (g.MeshBasicMaterial if tube.n_dims == 2 else g.MeshLambertMaterial)(
         color=color, opacity=TUBE_OPACITY, depthWrite=False)
     for i, T in enumerate(ellipsoid_transforms(tube, max_count=max_ellipsoids, flat=1e-3 * frame.size)):
         T[:3, 3] += lift
-        p = _path("scene", "tubes", label, "sigma", str(i))
+        p = node_path("scene", "tubes", label, "sigma", str(i))
         cmds += [SetObject(g.Sphere(1.0), material, p), SetTransform(T, p)]
-    p = _path("scene", "tubes", label, "matched")
-    cmds += [SetObject(g.Sphere(1.6 * frame.marker), g.MeshLambertMaterial(color=color), p),
-             SetTransform(translation(mean[0]), p)]
-    p = _path("scene", "tubes", label, "name")
+    p = node_path("scene", "tubes", label, "name")
     cmds += [SetObject(_text(label, 0.3 * frame.size, font_size=36), path=p),
              SetTransform(_facing(frame, mean[-1] + frame.layout_point([0.0, 0.05 * frame.size])), p)]
     return cmds
+
+
+def matched_marker_commands(label: str, color: int, frame: Frame) -> list:
+    """The sphere marking the matched point n* of ``label``'s tube (placed by :func:`matched_commands`)."""
+    return [SetObject(g.Sphere(1.6 * frame.marker), g.MeshLambertMaterial(color=color),
+                      node_path("scene", "tubes", label, "matched"))]
 
 
 def matched_commands(label: str, tube: FlowTube, n_star: int, *, layer: int = 0, size: float = 1.0) -> list:
@@ -268,12 +276,12 @@ def matched_commands(label: str, tube: FlowTube, n_star: int, *, layer: int = 0,
     p = to3(tube.positions[n])
     if tube.n_dims == 2:
         p = p + np.array([0.0, 0.0, 2e-3 * size * layer])
-    return [SetTransform(translation(p), _path("scene", "tubes", label, "matched"))]
+    return [SetTransform(translation(p), node_path("scene", "tubes", label, "matched"))]
 
 
 def highlight_commands(label: str | None, tube: FlowTube | None, color: int, frame: Frame) -> list:
     """An opaque core along the leader's mean (replaces the previous highlight)."""
-    p = _path("scene", "highlight")
+    p = node_path("scene", "highlight")
     if label is None or tube is None:
         return [Delete(p)]
     vertices, faces = tube_mesh(to3(tube.positions), 0.6 * frame.marker,
@@ -311,31 +319,30 @@ def tube_mesh(points: np.ndarray, radius: float, *, sides: int = 8,
 
 
 def objects_commands(state: State, frame: Frame) -> list:
-    """A cube and a name per object of ``state`` (points 1 … n_points − 1)."""
-    cmds = [Delete(_path("scene", "objects"))]
+    """A cube and a name per object of ``state`` (points 1 … n_points − 1), replacing the previous ones."""
+    cmds = [Delete(node_path("scene", "objects"))]
     side = 4 * frame.marker
     for b in range(1, state.n_points):
         name = state.names[b]
-        p = _path("scene", "objects", name, "body")
-        T = object_transform(state, b)
-        cmds += [SetObject(g.Box([side, side, side]), g.MeshLambertMaterial(color=OBJECT_COLOR), p),
-                 SetTransform(T, p)]
-        p = _path("scene", "objects", name, "name")
-        cmds += [SetObject(_text(name, 0.25 * frame.size, font_size=34), path=p),
-                 SetTransform(_facing(frame, to3(state.P[b]) + frame.layout_point([0.0, -4 * frame.marker])), p)]
+        cmds += [SetObject(g.Box([side, side, side]), g.MeshLambertMaterial(color=OBJECT_COLOR),
+                           node_path("scene", "objects", name, "body")),
+                 SetObject(_text(name, 0.25 * frame.size, font_size=34), path=node_path("scene", "objects", name, "name"))]
+        cmds += object_pose_commands(state, b, frame)
     return cmds
 
 
-def object_transform(state: State, b: int) -> np.ndarray:
-    """Pose of point ``b`` as a 4×4 matrix (planar points get z = 0)."""
-    from pft.geometry import quat_to_matrix  # noqa: PLC0415 - keep the import next to its one use
+def object_pose_commands(state: State, b: int, frame: Frame) -> list:
+    """Move object ``b``'s cube to its pose (planar points get z = 0) and its name just below it."""
     T = translation(state.P[b])
     T[:3, :3] = quat_to_matrix(state.Q[b])
-    return T
+    name = state.names[b]
+    below = to3(state.P[b]) + frame.layout_point([0.0, -4 * frame.marker])
+    return [SetTransform(T, node_path("scene", "objects", name, "body")),
+            SetTransform(_facing(frame, below), node_path("scene", "objects", name, "name"))]
 
 
 def effector_commands(frame: Frame) -> list:
-    p = _path("scene", "effector")
+    p = node_path("scene", "effector")
     return [SetObject(g.Sphere(1.3 * frame.marker), g.MeshLambertMaterial(color=EFFECTOR_COLOR), p)]
 
 
@@ -345,39 +352,39 @@ def trail_commands(points: np.ndarray, first_chunk: int) -> list:
     for k in range(0, max(len(points) - 1, 0), TRAIL_CHUNK):
         # Each chunk repeats the next one's first point so the line has no gaps.
         seg = points[k: k + TRAIL_CHUNK + 1]
-        p = _path("scene", "trail", str(first_chunk + k // TRAIL_CHUNK))
+        p = node_path("scene", "trail", str(first_chunk + k // TRAIL_CHUNK))
         cmds.append(SetObject(g.Line(g.PointsGeometry(seg.T.astype(np.float32)),
                                      g.LineBasicMaterial(color=EFFECTOR_COLOR)), path=p))
     return cmds
 
 
-def bar_lengths(loglik: Mapping[str, float], labels: Sequence[str]) -> np.ndarray:
-    """Normalized bar lengths in [BAR_MIN, 1]: the leader is 1, the least likely BAR_MIN.
+def bar_lengths(loglik: Mapping[str, float], labels: Sequence[str], *, span: float = BAR_SPAN) -> np.ndarray:
+    """Normalized bar lengths in [BAR_MIN, 1]: the leader is 1, ``span`` nats below it is empty.
 
-    Log likelihoods are mapped linearly between the lowest and highest finite
-    value; non-finite or missing values get BAR_MIN.
+    ``length = max(BAR_MIN, 1 − (ll_max − ll) / span)``, so the bars show how
+    far each task trails the leader (the numbers on the labels give the log
+    likelihoods themselves). Non-finite or missing values get BAR_MIN.
 
-    >>> bar_lengths({"a": -10.0, "b": -20.0, "unknown": -15.0}, ["a", "b", "unknown"]).tolist()
-    [1.0, 0.03, 0.515]
+    >>> bar_lengths({"a": -10.0, "b": -20.0, "unknown": -1000.0}, ["a", "b", "unknown"]).tolist()
+    [1.0, 0.8, 0.03]
     """
     v = np.array([float(loglik.get(label, -np.inf)) for label in labels])
     finite = np.isfinite(v)
     if not finite.any():
         return np.full(len(labels), BAR_MIN)
-    lo, hi = v[finite].min(), v[finite].max()
-    rel = np.where(finite, (v - lo) / (hi - lo) if hi > lo else 1.0, 0.0)
-    return BAR_MIN + (1.0 - BAR_MIN) * rel
+    rel = np.where(finite, 1.0 - (v[finite].max() - np.where(finite, v, 0.0)) / span, 0.0)
+    return np.maximum(rel, BAR_MIN)
 
 
 def bar_layout_commands(labels: Sequence[str], colors: Mapping[str, int], leader: str | None,
                         frame: Frame) -> list:
     """Bar objects (unit boxes, scaled by :func:`bar_commands`); the leader's is opaque, others faint."""
-    cmds = [SetTransform(frame.bars_matrix(), _path("bars"))]
+    cmds = [SetTransform(frame.bars_matrix(), node_path("bars"))]
     for label in labels:
         opacity = 1.0 if label == leader or leader is None else 0.35
         cmds.append(SetObject(g.Box([1.0, 1.0, 1.0]),
                               g.MeshBasicMaterial(color=colors.get(label, UNKNOWN_COLOR), opacity=opacity),
-                              _path("bars", label, "bar")))
+                              node_path("bars", label, "bar")))
     return cmds
 
 
@@ -388,7 +395,7 @@ def bar_commands(labels: Sequence[str], lengths: np.ndarray) -> list:
         L = BAR_LENGTH * float(length)
         T = np.diag([L, 0.7 * BAR_ROW, 0.01, 1.0])
         T[:3, 3] = [BAR_ORIGIN[0] + L / 2, BAR_ORIGIN[1] - i * BAR_ROW, 0.0]
-        cmds.append(SetTransform(T, _path("bars", label, "bar")))
+        cmds.append(SetTransform(T, node_path("bars", label, "bar")))
     return cmds
 
 
@@ -408,10 +415,10 @@ def bar_label_commands(labels: Sequence[str], texts: Sequence[str]) -> list:
     """Text planes to the left of the bars, one per row."""
     cmds = []
     for i, (label, text) in enumerate(zip(labels, texts)):
-        p = _path("bars", label, "text")
+        p = node_path("bars", label, "text")
         T = np.eye(4)
         T[:3, 3] = [BAR_ORIGIN[0] - 0.13, BAR_ORIGIN[1] - i * BAR_ROW, 0.0]
-        cmds += [SetObject(_text(text, 0.26, font_size=30), path=p), SetTransform(T, p)]
+        cmds += [SetObject(_text(text, 0.26, font_size=38), path=p), SetTransform(T, p)]
     return cmds
 
 

@@ -55,6 +55,55 @@ def screenshot(html: str | Path, png: str | Path, *, size: tuple[int, int] = (10
     return png
 
 
+def capture_live(zmq_url: str, web_url: str, *, size: tuple[int, int] = (1000, 700), timeout: float = 30.0,
+                 chromium: str | None = None) -> np.ndarray:
+    """Open ``web_url`` (a running meshcat server) in headless Chromium and capture what it draws.
+
+    Uses meshcat's own ``get_image`` (no ``wait()`` first: it would hang the
+    server); it returns once the browser has connected and answered. The
+    meshcat server answers nobody else meanwhile.
+
+    Returns
+    -------
+    ndarray of shape (height, width, 3), uint8
+
+    Raises
+    ------
+    FileNotFoundError
+        If no Chromium is installed.
+    TimeoutError
+        If the browser does not answer within ``timeout`` seconds.
+    """
+    import meshcat  # noqa: PLC0415
+    import zmq  # noqa: PLC0415
+
+    chromium = chromium or find_chromium()
+    if chromium is None:
+        raise FileNotFoundError("no Chromium found on PATH (apt-get install chromium)")
+    with tempfile.TemporaryDirectory(prefix="pft-chromium-") as profile:
+        browser = subprocess.Popen([chromium, *FLAGS, f"--user-data-dir={profile}", "--remote-debugging-port=0",
+                                    f"--window-size={size[0]},{size[1]}", web_url],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            window = meshcat.visualizer.ViewerWindow(zmq_url, False, [])
+            window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(timeout * 1000))
+            window.zmq_socket.setsockopt(zmq.LINGER, 0)
+            try:
+                image = window.get_image()
+            except zmq.Again:
+                raise TimeoutError(f"no image from the browser at {web_url} within {timeout:g} s") from None
+            finally:
+                window.zmq_socket.close()
+            return np.asarray(image.convert("RGB"))
+        finally:
+            browser.terminate()
+            try:
+                browser.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                browser.kill()
+                browser.wait()
+
+
 def read_png(path: str | Path) -> np.ndarray:
     """RGB pixels, shape (height, width, 3), uint8."""
     from PIL import Image  # noqa: PLC0415 - Pillow comes with meshcat

@@ -19,7 +19,7 @@ from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
 
 from pft import FlowTube, State
 
-from .scene import send
+from .scene import MAX_ELLIPSOIDS, send
 from .view import SceneView
 
 # The page template of meshcat 0.3.2's server (ZMQWebSocketBridge.handle_zmq, "get_scene").
@@ -88,7 +88,7 @@ class StaticTransport:
 
 
 def tubes_html(tubes: Mapping[str, FlowTube], environment: State | None, *, title: str = "pft tubes",
-               max_ellipsoids: int = 60) -> str:
+               max_ellipsoids: int = MAX_ELLIPSOIDS) -> str:
     """The page showing ``tubes`` in ``environment`` with a legend of task colours."""
     if not tubes:
         raise ValueError("tubes: expected at least one tube, got none")

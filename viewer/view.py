@@ -47,7 +47,7 @@ class SceneView:
         self._labels: list[str] = []
         self._lengths: np.ndarray | None = None
         self._texts: list[str] = []
-        self._matched: dict[str, int] = {}
+        self._matched: dict[str, int] = {}   # n* drawn per label; a label here has its marker
         self._objects: tuple[str, ...] | None = None
         self._object_poses: np.ndarray | None = None
         self._effector: np.ndarray | None = None
@@ -65,7 +65,7 @@ class SceneView:
         points = [s.to3(t.positions) for t in self.tubes.values()]
         if self.environment is not None:
             points.append(s.to3(self.environment.P))
-        cmds = [Delete(s._path("scene", "tubes")), Delete(s._path("scene", "highlight"))]
+        cmds = [Delete(s.node_path("scene", "tubes")), Delete(s.node_path("scene", "highlight"))]
         cmds += self._set_frame(s.Frame.around(np.vstack(points), mode) if points else None)
         for layer, (label, tube) in enumerate(sorted(self.tubes.items())):
             cmds += s.tube_commands(label, tube, self.colors[label], self.frame, layer=layer,
@@ -82,10 +82,10 @@ class SceneView:
             return []
         self.frame = frame
         cmds = s.camera_commands(frame.mode)
-        cmds.append(s.SetTransform(frame.scene_matrix(), s._path("scene")))
+        cmds.append(s.SetTransform(frame.scene_matrix(), s.node_path("scene")))
         cmds += s.effector_commands(frame)
         if self._effector is not None:
-            cmds.append(s.SetTransform(s.translation(self._effector), s._path("scene", "effector")))
+            cmds.append(s.SetTransform(s.translation(self._effector), s.node_path("scene", "effector")))
         return cmds
 
     # -- world state ------------------------------------------------------------
@@ -97,7 +97,7 @@ class SceneView:
             cmds += self._set_frame(s.Frame(s.to3(state.P[0]), max(extent * 1.5, 1.0), mode_of({}, state)))
         effector = s.to3(state.P[0])
         if self._effector is None or not np.array_equal(effector, self._effector):
-            cmds.append(s.SetTransform(s.translation(effector), s._path("scene", "effector")))
+            cmds.append(s.SetTransform(s.translation(effector), s.node_path("scene", "effector")))
         self._effector = effector
         cmds += self._objects_commands(state)
         cmds += self._extend_trail(effector)
@@ -109,10 +109,9 @@ class SceneView:
         if names != self._objects:
             self._objects, self._object_poses = names, poses
             return s.objects_commands(state, self.frame)
-        if np.array_equal(poses, self._object_poses):
-            return []
+        moved = np.flatnonzero(np.any(poses != self._object_poses, axis=1))
         self._object_poses = poses
-        return s.objects_commands(state, self.frame)
+        return [c for i in moved for c in s.object_pose_commands(state, int(i) + 1, self.frame)]
 
     def _extend_trail(self, p: np.ndarray) -> list:
         if self._trail and np.linalg.norm(p - self._trail[-1]) < MIN_STEP * self.frame.size:
@@ -121,7 +120,7 @@ class SceneView:
         cmds = []
         C = s.TRAIL_CHUNK
         if len(self._trail) > s.MAX_TRAIL_CHUNKS * C:
-            cmds.append(Delete(s._path("scene", "trail", str(self._trail_chunk0))))
+            cmds.append(Delete(s.node_path("scene", "trail", str(self._trail_chunk0))))
             del self._trail[:C]
             self._trail_chunk0 += 1
         n = len(self._trail)
@@ -135,7 +134,7 @@ class SceneView:
     def reset_trail(self) -> list:
         """Forget the trail (a new episode starts)."""
         self._trail, self._trail_chunk0 = [], 0
-        return [Delete(s._path("scene", "trail"))]
+        return [Delete(s.node_path("scene", "trail"))]
 
     # -- likelihoods ------------------------------------------------------------
     def set_likelihoods(self, loglik: Mapping[str, float], best: str, matched: Mapping[str, int] | None = None,
@@ -173,6 +172,8 @@ class SceneView:
         for label, n in (matched or {}).items():
             tube = self.tubes.get(label)
             if tube is not None and self._matched.get(label) != n:
+                if label not in self._matched:
+                    cmds += s.matched_marker_commands(label, self.colors[label], self.frame)
                 layer = sorted(self.tubes).index(label)
                 cmds += s.matched_commands(label, tube, n, layer=layer, size=self.frame.size)
                 self._matched[label] = n

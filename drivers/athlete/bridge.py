@@ -2,8 +2,9 @@
 
 Each accepted DEBUG_FLOAT_ARRAY of our limb becomes one state sample: the
 tool pose from the chain's forward kinematics, plus the latest pose of every
-configured mocap object that has been seen (objects keep the order of the
-configuration, so the point set only grows). The link is *up* while a valid
+configured mocap object, in the order of the configuration. Until every
+configured object has been seen once, states are held back (counted as
+``waiting_for_objects``), so all samples of a stream have the same points. The link is *up* while a valid
 HEARTBEAT arrived within ``heartbeat_timeout`` seconds; the status reports
 ``link`` up/down on every change and once a second.
 
@@ -119,8 +120,15 @@ class LimbBridge:
             self._log.warning("out_of_range", "limb joints out of range: %s", np.round(q, 3).tolist())
             return False
         self.counters["joints"] += 1
+        order = self._object_order()
+        if len(self.poses) < len(order):
+            # every sample of a stream carries the same points: hold off until each configured object was seen
+            self.counters["waiting_for_objects"] += 1
+            self._log.warning("waiting", "no pose yet for objects %s; state held back",
+                              [n for n in order if n not in self.poses])
+            return False
         p, quat = self.chain.pose(q)
-        names = ["effector"] + [n for n in self._object_order() if n in self.poses]
+        names = ["effector"] + order
         P = np.array([p] + [self.poses[n][0] for n in names[1:]])
         Q = np.array([quat] + [self.poses[n][1] for n in names[1:]])
         self.sink.state(self.clock() - self._t0, P, Q, tuple(names), {}, {})
@@ -176,7 +184,8 @@ class LimbBridge:
 
 def main(url: str, *, options: Any = None, robot: str = "athlete1", limb: int = 1, key: bytes | None = None,
          objects: Mapping[tuple[int, int], str] | None = None, heartbeat_timeout: float = 3.0,
-         duration: float | None = None, chain_path: str | None = None, stop: threading.Event | None = None) -> int:
+         duration: float | None = None, chain_path: str | None = None, stop: threading.Event | None = None,
+         system: int | None = None) -> int:
     """The bridge process: MAVLink on ``url`` → ``pft/robots/{robot}/state`` and ``.../status``."""
     from drivers.publisher import ZenohSink
     from services.session import open_session
@@ -184,7 +193,7 @@ def main(url: str, *, options: Any = None, robot: str = "athlete1", limb: int = 
     from .kinematics import load_chain
 
     chain = load_chain(chain_path)
-    conn = mav.connect(url, system=mav.BRIDGE_SYSTEM, key=key)
+    conn = mav.connect(url, system=system or mav.BRIDGE_SYSTEM, key=key)
     with open_session(options) as session:
         sink = ZenohSink(session, robot, "athlete")
         bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, heartbeat_timeout=heartbeat_timeout)

@@ -88,7 +88,8 @@ class WamAdapter:
         self._last_probe = -np.inf
         self._log = RateLimitedLog(log)
         self._pucks = model.pucks
-        self._known = set(self._pucks) | set(self.hand_candidates)
+        self._wanted = set(self._pucks)
+        self._known = self._wanted | set(self.hand_candidates)
         self._cts = np.ones(model.dof)
 
     # -- frames in --------------------------------------------------------------
@@ -107,6 +108,9 @@ class WamAdapter:
         if sender == codec.HOST_ID or to not in (codec.GROUP_POSITION, codec.GROUP_PROPERTY, codec.HOST_ID):
             return  # requests on the bus (ours or another host's), not replies to us
         if sender not in self._known:
+            if sender in (codec.FT_SENSOR, codec.SAFETY_MODULE):
+                self.counters["other_nodes"] += 1  # real nodes on a WAM bus that this adapter does not use
+                return
             self.counters["unknown_puck"] += 1
             self._log.warning("unknown_puck", "frame from unknown puck %d (id 0x%03x)", sender, msg.arbitration_id)
             return
@@ -160,11 +164,14 @@ class WamAdapter:
     def set_property(self, puck: int, prop: int, value: int) -> None:
         self._send(puck, codec.encode_set(prop, value))
 
-    def identify(self, pucks: Iterable[int] | None = None, timeout: float = 0.05) -> dict[int, dict[str, int]]:
+    def identify(self, pucks: Iterable[int] | None = None, timeout: float = 0.05, *,
+                 quiet: bool = False) -> dict[int, dict[str, int]]:
         """Wake ``pucks`` (default: the WAM's and the hand candidates) and read VERS, CTS and IPNM.
 
-        Pucks that do not answer are left out of :attr:`info` (and so count as missing).
+        Pucks that do not answer are left out of :attr:`info` (and so count as missing);
+        ``quiet`` logs them at debug level only (the periodic probe of missing pucks).
         """
+        say = log.debug if quiet else log.warning
         pucks = list(self.model.pucks + self.hand_candidates if pucks is None else pucks)
         stat_id = codec.property_id("STAT", None)
         stats = {p: self.get_property(p, stat_id, timeout) for p in pucks}
@@ -176,7 +183,7 @@ class WamAdapter:
             asleep = [p for p in asleep if self.get_property(p, stat_id, timeout, retries=0) != codec.STATUS_READY]
         for p, s in stats.items():
             if s is None or p in asleep:
-                log.warning("puck %d: %s", p, "no reply" if s is None else "did not wake")
+                say("puck %d: %s", p, "no reply" if s is None else "did not wake")
                 continue
             vers = self.get_property(p, codec.property_id("VERS", None), timeout)
             if vers is None or vers < codec.MIN_FIRMWARE:
@@ -188,9 +195,10 @@ class WamAdapter:
                 log.warning("puck %d: no usable CTS (%s)", p, cts)
                 continue
             self.info[p] = {"vers": vers, "cts": cts, "ipnm": ipnm or 0}
+            self.last_seen.setdefault(p, self.cycle)  # give a newly found puck max_stale cycles to start answering
         self.hand = tuple(p for p in self.hand_candidates if p in self.info)
         self._cts = np.array([self.info.get(p, {"cts": 1})["cts"] for p in self._pucks], dtype=float)
-        log.info("identified pucks %s (hand %s)", sorted(self.info), self.hand or "none")
+        (log.debug if quiet else log.info)("identified pucks %s (hand %s)", sorted(self.info), self.hand or "none")
         self._publish_status(force=True)
         return self.info
 
@@ -204,9 +212,8 @@ class WamAdapter:
         self._send(codec.GROUP_WAM, codec.encode_get(p_id))
         if self.hand and self.cycle % self.hand_every == 0:
             self._send(codec.GROUP_HAND, codec.encode_get(p_id))
-        wanted = self._known.intersection(self._pucks)
         deadline = t_poll + self.reply_timeout
-        while not wanted <= self._this_cycle:
+        while not self._wanted <= self._this_cycle:
             remaining = deadline - self.clock()
             if remaining <= 0:
                 break
@@ -228,6 +235,8 @@ class WamAdapter:
         if stale:
             self.counters["cycles_missing_pucks"] += 1
             return False
+        if any(p not in self.counts for p in self._pucks):
+            return False  # identified but no reading yet: nothing to publish, not missing either
         if len(self._this_cycle) < len(self._pucks):
             self.counters["stale_cycles"] += 1  # published with some readings from an earlier cycle
         counts = np.array([self.counts[p] for p in self._pucks], dtype=float)
@@ -239,9 +248,10 @@ class WamAdapter:
         P, Q = self.model.chain.pose(q)
         D = {}
         if self.hand:
+            # the channel is there from the first sample on (0 until the hand has answered), so every
+            # sample of a stream has the same channels
             fingers = [self.counts[p] for p in self.hand if p in self.counts]
-            if fingers:
-                D["hand_closed"] = int(np.mean(fingers) > self.hand_threshold * HAND_CLOSED_COUNTS)
+            D["hand_closed"] = int(bool(fingers) and np.mean(fingers) > self.hand_threshold * HAND_CLOSED_COUNTS)
         self.sink.state(t_poll - self._t0, P[None], Q[None], ("effector",), {}, D)
         self.published += 1
         self.latencies.append(self.clock() - t_poll)
@@ -270,7 +280,7 @@ class WamAdapter:
         if not self._missing or now - self._last_probe < self.probe_interval:
             return
         self._last_probe = now
-        self.identify(self._missing, timeout=0.005)
+        self.identify(self._missing, timeout=0.005, quiet=True)
 
     # -- the loop ----------------------------------------------------------------
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:

@@ -14,6 +14,9 @@ Activities (:data:`ACTIVITIES`) and the two plans (:data:`PLANS`):
 ``box_bin_ball_x``  "box to bin, ball to x" = reach_box, box_to_bin, reach_ball, ball_to_x, done_ball
 ``box_x_bin``       "box to x, then bin"   = reach_box, box_to_x, box_to_bin, done_box
 
+Environments (:func:`plan_environment`) are those of world2d with the bin and
+the ball also kept :data:`MIN_CARRY` units away from x.
+
 Trials carry the discrete channel ``D["key"]`` (:mod:`pft.plan.keyframes`):
 all zeros, except in the first ``n_keyed`` trials of :func:`generate_plan`,
 where it marks the true activity boundaries. The true boundaries of every
@@ -33,7 +36,7 @@ import numpy as np
 
 from ..plan.keyframes import KEY
 from ..trajectory import Trajectory
-from .world2d import SAMPLE_PERIOD, WORKSPACE, Environment, Variability, move_along, random_environment
+from .world2d import SAMPLE_PERIOD, WORKSPACE, X_POINT, Environment, Variability, move_along, random_environment
 
 PLANS: dict[str, tuple[str, ...]] = {
     "box_bin_ball_x": ("reach_box", "box_to_bin", "reach_ball", "ball_to_x", "done_ball"),
@@ -49,6 +52,7 @@ DONE_POINT = np.array([9.3, 7.3])   # the "save" button, upper right of the 10 Ã
 DONE_SPREAD = 0.25                  # Ïƒ of where the done motion ends, units
 BOUNDARY_DWELL = 1                  # pause samples at each end of an activity, at most
 _START_CLEARANCE = 2.0              # effector start to box, units
+MIN_CARRY = 2.0                     # bin and ball to x, units
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,6 +79,17 @@ def check_plan(plan: str) -> tuple[str, ...]:
     if plan not in PLANS:
         raise ValueError(f"plan: expected one of {sorted(PLANS)}, got {plan!r}")
     return PLANS[plan]
+
+
+def plan_environment(rng: np.random.Generator | int | None = None) -> Environment:
+    """A :func:`~pft.datasets.world2d.random_environment` whose bin and ball are also at least
+    :data:`MIN_CARRY` units from x, so that every carry of the plans is a real move (a bin next to x
+    makes "box to x" and "box to bin" the same motion, thesis sec. 7.1.1)."""
+    rng = np.random.default_rng(rng)
+    while True:
+        env = random_environment(rng)
+        if min(np.linalg.norm(env.bin - X_POINT), np.linalg.norm(env.ball - X_POINT)) >= MIN_CARRY:
+            return env
 
 
 def random_start(env: Environment, rng: np.random.Generator) -> np.ndarray:
@@ -166,7 +181,7 @@ def generate_plan(plan: str, n: int = 50, *, n_keyed: int = 3, noise: float = 1.
         raise ValueError(f"n_keyed: expected an integer in 0..{n}, got {n_keyed!r}")
     variability = Variability().scaled(noise)
     rng = np.random.default_rng(rng)
-    return [demonstrate_plan(plan, random_environment(rng), keyed=i < n_keyed, variability=variability, rng=rng)
+    return [demonstrate_plan(plan, plan_environment(rng), keyed=i < n_keyed, variability=variability, rng=rng)
             for i in range(int(n))]
 
 
@@ -187,7 +202,7 @@ def generate_activity(activity: str, n: int, *, noise: float = 1.0,
     rng = np.random.default_rng(rng)
     out = []
     for _ in range(int(n)):
-        env = random_environment(rng)
+        env = plan_environment(rng)
         traj, k = perform(plan[:i + 1], env, random_start(env, rng), variability=variability, rng=rng)
         out.append(traj.slice(int(k[-1]) if i else 0, traj.n_steps))
     return out

@@ -10,8 +10,11 @@ UPDATEUSINGRECOGOPTIMIZATION minimizes ``J(K) = −Σ_t LL_q(t)``, the log
 likelihoods of the plan's activity sequence ``q`` over the segments ``K``
 cuts the trial into, with Nelder–Mead (``scipy.optimize.minimize``) over the
 free keyframes (keyframes are rounded to samples; orderings that are not
-strictly increasing cost a penalty). Confidence (line 7), documented
-deviation: ``γ = exp(mean_t(LL_q(t) − max_ℓ LL_ℓ(t)))``, the per-sample
+strictly increasing cost a penalty). Documented deviations: J sums the
+mean log densities without the priors of sec. 5.3 — the progress prior
+``log(n*/N)`` charges the first samples of every segment (n* ≈ 0) and so
+pushes every keyframe late into the next activity — and the confidence
+(line 7) is ``γ = exp(mean_t(LL_q(t) − max_ℓ LL_ℓ(t)))``, the per-sample
 geometric mean of the thesis' ratio ``exp Σ LL_q / exp Σ max_ℓ LL``, so the
 same threshold serves trials of any length.
 """
@@ -64,7 +67,7 @@ class SegmentScorer:
         total = float(sum(counts[lb] for lb in self.labels)) or 1.0
         self._log_prior = {lb: float(np.log(counts[lb] / total)) for lb in self.labels}
         self._states: dict[int, State] = {}
-        self._cache: dict[tuple[int, str], np.ndarray] = {}
+        self._cache: dict[tuple[int, str], np.ndarray] = {}   # (start, label) -> (2, n) LL with/without priors
 
     def _state(self, i: int) -> State:
         s = self._states.get(i)
@@ -72,33 +75,44 @@ class SegmentScorer:
             s = self._states[i] = self.traj.state(i)
         return s
 
-    def loglik(self, start: int, label: str, stop: int | None = None) -> np.ndarray:
-        """``LL_label(t)`` for ``t = start .. stop − 1`` (default: to the end of the trial), shape (stop − start,)."""
-        stop = self.traj.n_steps if stop is None else stop
+    def _run(self, start: int, label: str, stop: int) -> np.ndarray:
+        """Cached ``(2, n)`` array: the full ``LL_label(t)`` and the same without the priors."""
         have = self._cache.get((start, label))
-        if have is not None and len(have) >= stop - start:
-            return have[: stop - start]
+        if have is not None and have.shape[1] >= stop - start:
+            return have[:, : stop - start]
         try:
             tube = self.library[label].tube_for(self._state(start))
         except ValueError:   # a degenerate environment for this task: it cannot be what happens here
-            out = np.full(stop - start, NO_TUBE)
-            self._cache[(start, label)] = out
-            return out
-        rec = Recognizer.from_tubes({label: tube})
-        prior = self._log_prior[label]
-        out = np.array([rec.update(self._state(t)).loglik[label] for t in range(start, stop)]) + prior
+            out = np.full((2, stop - start), NO_TUBE)
+        else:
+            rec = Recognizer.from_tubes({label: tube})
+            out = np.empty((2, stop - start))
+            for j, t in enumerate(range(start, stop)):
+                res = rec.update(self._state(t))
+                out[0, j] = res.loglik[label]
+                out[1, j] = res.loglik[label] - np.log(res.progress[label])  # one tube: no count prior
+            out[0] += self._log_prior[label]
         self._cache[(start, label)] = out
         return out
+
+    def loglik(self, start: int, label: str, stop: int | None = None, *, priors: bool = True) -> np.ndarray:
+        """``LL_label(t)`` for ``t = start .. stop − 1`` (default: to the end of the trial), shape (stop − start,).
+
+        ``priors=False`` leaves out the count and progress priors of sec. 5.3 (the mean log density alone).
+        """
+        stop = self.traj.n_steps if stop is None else stop
+        return self._run(start, label, stop)[0 if priors else 1]
 
     def segment_logliks(self, start: int, stop: int) -> np.ndarray:
         """``LL (stop − start, n_labels)`` of every label on the segment ``start .. stop − 1``."""
         return np.stack([self.loglik(start, lb, stop) for lb in self.labels], axis=1)
 
-    def sequence_loglik(self, keyframes: np.ndarray, sequence: Sequence[str]) -> np.ndarray:
+    def sequence_loglik(self, keyframes: np.ndarray, sequence: Sequence[str], *, priors: bool = True) -> np.ndarray:
         """``LL_q(t)`` for every sample, the segments cut at ``keyframes`` labelled by ``sequence``."""
         b = bounds(keyframes, self.traj.n_steps)
         b[-1] += 1   # the last segment takes the last sample
-        return np.concatenate([self.loglik(int(b[i]), sequence[i], int(b[i + 1])) for i in range(len(sequence))])
+        return np.concatenate([self.loglik(int(b[i]), sequence[i], int(b[i + 1]), priors=priors)
+                               for i in range(len(sequence))])
 
     def best_loglik(self, keyframes: np.ndarray) -> np.ndarray:
         """``max_ℓ LL_ℓ(t)`` for every sample, each segment's tubes generated at its start."""
@@ -163,7 +177,7 @@ def update_using_recognition_optimization(scorer: SegmentScorer, sequence: Seque
         gaps = np.diff(b)
         if np.any(gaps[:-1] < 1) or gaps[-1] < 1:
             return PENALTY * (1.0 + float(np.sum(np.maximum(1 - gaps, 0))))
-        return -float(np.sum(scorer.sequence_loglik(K, sequence)))
+        return -float(np.sum(scorer.sequence_loglik(K, sequence, priors=False)))
 
     step = max(2.0, SIMPLEX_FRACTION * n / len(sequence))
     x0 = K0[idx].astype(float)

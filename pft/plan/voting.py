@@ -9,13 +9,19 @@ in each segment, the fraction of samples at which each label has the
 highest log likelihood; the fractions are averaged over the trials and the
 label with the most votes is the segment's activity.
 
-τ for plans (:data:`PLAN_TAU`): the recognizer's τ = −1000 makes a segment
-"unknown" only when every activity's log likelihood is below −500, i.e.
-when the motion is many tube widths away from everything known; a wrong
-but nearby activity would then always win. Here a segment is unknown when
-the best activity's mean log density is below ``PLAN_TAU / 2`` — calibrated
-on the 2-D plan world, where right activities score about −5 to +2 and
-wrong ones below −40.
+Two documented deviations, both calibrated on the 2-D plan world:
+
+- Only the last :data:`VOTE_TAIL` of each segment's samples vote. The
+  recognizer's log likelihood is a mean along the DTW path, and every
+  activity's tube starts at the effector, so early in a segment all
+  activities fit about equally and their votes are noise; the evidence is
+  complete at the segment's end.
+- τ for plans is :data:`PLAN_TAU` (= −6): a segment sample is "unknown"
+  when the best activity's log likelihood is below τ/2 = −3, i.e. the
+  motion stayed about two tube standard deviations off every known
+  activity. The recognizer's τ = −1000 would let any wrong but nearby
+  activity win. Right activities end their segments at about −0.5 to +1.5,
+  wrong ones below −5.
 """
 
 from __future__ import annotations
@@ -33,7 +39,8 @@ from .optimize import SegmentScorer, compatible_labels
 if TYPE_CHECKING:
     from ..library import TaskLibrary
 
-PLAN_TAU = -40.0
+PLAN_TAU = -6.0
+VOTE_TAIL = 0.1
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,7 @@ def vote_sequence(library: "TaskLibrary", trials: Sequence[Trajectory], *, tau: 
     fractions = np.zeros((n_seg.pop(), len(labels) + 1))
     for traj, k in zip(trials, ks):
         for i, LL in enumerate(segment_logliks(library, traj, k, labels, tau=tau)):
+            LL = LL[int(np.floor((1.0 - VOTE_TAIL) * LL.shape[0])):]
             best = np.argmax(LL, axis=1)
             fractions[i] += np.bincount(best, minlength=LL.shape[1]) / LL.shape[0]
     fractions /= len(trials)

@@ -1,0 +1,71 @@
+"""The client commands (`pft learn activity`, `pft status`, `pft tasks`, `pft watch`, `pft record`)
+as subprocesses against a real local deployment."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pft.datasets import world2d
+from pft.recording import load_demos, save_demo
+from services.harness import LocalCluster
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def pft(*args: str, timeout: float = 60.0, background: bool = False):
+    cmd = [sys.executable, "-m", "pft_cli.main", *args]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if background:
+        return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    with LocalCluster(tmp_path_factory.mktemp("cli")) as c:
+        yield c
+
+
+def test_learn_status_tasks(cluster, tmp_path):
+    for i, traj in enumerate(world2d.generate("to_x", 5, rng=4)):
+        save_demo(tmp_path / f"to_x-{i}.jsonl", traj, label="to_x")
+    out = pft("learn", "activity", "--label", "to_x", "--demos", str(tmp_path), "--n-envs", "10", "-e", cluster.hub)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "learned 'to_x' from 5 demonstrations" in out.stdout and "relevant motion variables:" in out.stdout
+    status = pft("status", "-e", cluster.hub)
+    assert status.returncode == 0
+    assert {line.split()[0] for line in status.stdout.splitlines()} == {"library", "learner", "recognizer"}
+    tasks = pft("tasks", "-e", cluster.hub)
+    assert tasks.stdout.split()[:2] == ["to_x", "5"]
+
+
+def test_watch_and_record(cluster, tmp_path):
+    cluster.wait_tasks(1)
+    watch = pft("watch", "r9", "--count", "5", "-e", cluster.hub, background=True)
+    record = pft("record", "r9", "--label", "to_x", "--out", str(tmp_path), "--no-auto", "--trials", "1",
+                 "-e", cluster.hub, background=True)
+    try:
+        assert watch.stdout.readline().startswith("watching")     # printed once subscribed
+        assert record.stdout.readline().startswith("recording")
+        time.sleep(0.5)  # subscriptions propagated through the router
+        traj = world2d.generate("to_x", 1, rng=6)[0]
+        cluster.episode("r9", "start")
+        time.sleep(0.1)
+        cluster.publish_states("r9", traj, period_s=0.002)
+        cluster.episode("r9", "stop")
+        watch_out, _ = watch.communicate(timeout=20)
+        record_out, _ = record.communicate(timeout=20)
+    finally:
+        for p in (watch, record):
+            if p.poll() is None:
+                p.kill()
+    assert "best: to_x" in watch_out and "█" in watch_out
+    assert "saved" in record_out
+    (demo, meta), = load_demos(tmp_path)
+    assert meta["label"] == "to_x" and meta["robot"] == "r9" and demo.n_steps == traj.n_steps
