@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from dataclasses import dataclass
 from typing import Callable, Iterator, Mapping, Sequence
@@ -33,7 +34,7 @@ from benchmarks.report import Report, Table
 METHODS = ("pft", "dtw", "euclid", "hmm", "hmm_vel")
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
-QUICK_SHAPES = ("Angle", "CShape", "Sine", "WShape")
+QUICK_SHAPES = ("Angle", "CShape", "Sine")
 QUICK_FOLDS = 2
 N_ENVS = 6                 # LASA has one static goal: a handful of pre-learned environments is enough
 N_WORST = 6
@@ -134,7 +135,7 @@ def evaluate(methods: Mapping[str, object], data: Mapping[str, Sequence], folds:
                 predicted, times = method.run(traj)
                 runs[name].append(Run(shape, k, predicted, times))
         if log is not None:
-            log(f"fold {k} done")
+            log(f"fold {k} done ({', '.join(f'{n} {learn_s[n]:.1f} s' for n in methods)} learning so far)")
     return runs, learn_s
 
 
@@ -204,7 +205,8 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
         table.add(s, *[100 * shapes[m][s]["mean_frac_correct"] for m in shapes],
                   _confusion_text(shapes[ref][s]["confused_with"]))
     notes = [f"accuracies and fractions in %; update = median wall time of one update scoring all "
-             f"{config['n_shapes']} shapes; pft pre-learns n_envs={config['n_envs']} environments per shape"]
+             f"{config['n_shapes']} shapes (one BLAS thread); learn = total over folds; pft pre-learns "
+             f"n_envs={config['n_envs']} environments per shape"]
     data = {"results": results, "per_shape": shapes, "learn_s": dict(learn_s), "config": config}
     return Report("lasa", data, [main, table], notes)
 
@@ -218,7 +220,11 @@ def run(args: argparse.Namespace) -> Report:
     names = args.methods.split(",")
     data = lasa.load(shapes, n_samples=args.n_samples)
     methods = {name: make_method(name, n_envs=args.n_envs) for name in names}
-    runs, learn_s = evaluate(methods, data, folds, seed=args.seed)
+    from threadpoolctl import threadpool_limits  # a dependency of hmmlearn's scikit-learn
+    # One BLAS thread: updates are timed single-threaded, and the HMM fits do not oversubscribe the cores.
+    with threadpool_limits(limits=1):
+        runs, learn_s = evaluate(methods, data, folds, seed=args.seed,
+                                 log=lambda msg: print(f"lasa: {msg}", file=sys.stderr, flush=True))
     config = {"shapes": shapes, "n_shapes": len(shapes), "folds": folds, "n_samples": args.n_samples,
               "n_envs": args.n_envs, "seed": args.seed}
     return build_report(runs, learn_s, config)

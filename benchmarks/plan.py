@@ -11,8 +11,10 @@ alone (Alg. 6.4–6.5; keyframes without a variable stay at their
 proportional place) and by recognition optimization alone (Alg. 6.6 on
 every keyframe, from the proportional start).
 
-Figures per plan and method: mean and std of the wall time of segmenting
-one trial (seconds; the proportional start included), mean and std of the
+Figures per plan and method: mean and std of the time of segmenting one
+trial (seconds of CPU time of this process, ``time.process_time``, so that
+other load on a shared machine does not count; the proportional start
+included), mean and std of the
 error rate (fraction of samples with the wrong activity label against the
 ground truth), and whether the voted sequence equals the truth (known
 activities by label, new ones as "unknown"). Thesis (MATLAB, Core i7):
@@ -75,9 +77,9 @@ def run_plan(plan: str, *, n_trials: int, n_optimized: int, seed: int) -> dict:
             todo = todo[:n_optimized]
         times, errors = [], []
         for t in todo:
-            start = time.perf_counter()
+            start = time.process_time()
             p = auto_segment(t.traj, seq, provisional, shape, method=method)
-            times.append(time.perf_counter() - start)
+            times.append(time.process_time() - start)
             errors.append(segmentation_error(p.keyframes, t.truth, t.traj.n_steps))
         out[method] = {"time_mean_s": float(np.mean(times)), "time_std_s": float(np.std(times)),
                        "error_mean": float(np.mean(errors)), "error_std": float(np.std(errors)),

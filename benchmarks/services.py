@@ -74,7 +74,7 @@ def _templates(traj) -> list[str]:
     from services import schema
     out = []
     for i in range(traj.n_steps):
-        doc = schema.StateMessage.from_state("R", 0, traj.state(i)).to_dict()
+        doc = schema.StateMessage.from_state("R", 0, traj.state(i)).to_dict(orientation=traj.has_orientation)
         body = schema.dumps({k: v for k, v in doc.items() if k not in ("v", "robot", "seq", "t")}).decode()
         out.append('{"v":1,"robot":"%s","seq":%d,"t":%.6f,' + body[1:].replace("%", "%%"))
     return out

@@ -17,6 +17,9 @@ from . import schema
 log = logging.getLogger(__name__)
 
 
+ZENOH_TIMEOUT = "Timeout"  # payload of the error reply zenoh itself sends when a get times out
+
+
 class ServiceError(RuntimeError):
     """A service answered with an error, or nobody answered in time."""
 
@@ -38,8 +41,11 @@ def query(session: zenoh.Session, selector: str, payload: bytes | None = None, *
     for reply in replies:
         if reply.ok is not None:
             out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
-        else:
-            raise ServiceError(f"{selector}: {_error_text(reply)}")
+            continue
+        text = _error_text(reply)
+        if text == ZENOH_TIMEOUT:
+            break  # zenoh's own "no (more) replies in time": the caller decides whether that is an error
+        raise ServiceError(f"{selector}: {text}")
     return out
 
 

@@ -129,7 +129,7 @@ class LocalCluster:
         pub = publisher or self.publisher(robot)
         for i in range(traj.n_steps):
             state = traj.state(i)
-            pub.put(schema.StateMessage.from_state(robot, seq0 + i, state).to_json())
+            pub.put(schema.StateMessage.from_state(robot, seq0 + i, state).to_json(orientation=traj.has_orientation))
             if period_s:
                 time.sleep(period_s)
         if publisher is None:

@@ -141,16 +141,18 @@ class LibraryService:
         wanted = zenoh.KeyExpr(str(query.key_expr))
         summary = query.parameters.get("summary") not in (None, "false", "0")
         exact = "*" not in str(wanted)
-        labels = [schema.parse_task_key(wanted)[0]] if exact else self.store.labels()
+        stored = set(self.store.labels())
+        labels = [schema.parse_task_key(wanted)[0]] if exact else sorted(stored)
         answered = False
-        for label in labels:
+        for label in (lb for lb in labels if lb in stored):
             if wanted.intersects(zenoh.KeyExpr(schema.task_key(label))):
                 task = self.store.get(label, with_entry=not summary)
                 if task is not None:
                     reply(query, schema.task_key(label), task.to_json())
                     answered = True
-            if wanted.intersects(zenoh.KeyExpr(schema.demos_key(label))) and label in self.store.labels():
-                reply(query, schema.demos_key(label), schema.DemosMessage(label, tuple(self.store.demos(label))).to_json())
+            if wanted.intersects(zenoh.KeyExpr(schema.demos_key(label))):
+                demos = schema.DemosMessage(label, tuple(self.store.demos(label)))
+                reply(query, schema.demos_key(label), demos.to_json())
                 answered = True
         if exact and not answered:
             reply_error(query, f"no task {labels[0]!r} in the library", label=labels[0])

@@ -166,6 +166,8 @@ class RecognizerService:
         except Exception as exc:  # one bad sample or one broken tube must not stop the stream
             self.node.count("bad_state")
             stream.warn("update", "sample %d not recognized: %s", msg.seq, exc)
+        # Time spent in this callback, so `pft status` shows how loaded the recognizer is.
+        self.node.count("busy_us", int((time.perf_counter() - received) * 1e6))
 
     def _handle(self, stream: RobotStream, msg: schema.StateMessage, received: float) -> None:
         state = msg.to_state()
@@ -192,10 +194,9 @@ class RecognizerService:
         self.node.count("episodes")
         t0 = time.perf_counter()
         stream.recognizer = build_recognizer(library, environment, self.tau)
-        t1 = time.perf_counter()
         self._publish_tubes(stream)
-        log.info("robot %s: episode %d started (%d tasks; tubes built in %.1f ms, published in %.1f ms)",
-                 stream.robot, stream.episode, len(library), (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
+        log.info("robot %s: episode %d started (%d tasks; tubes built in %.1f ms)", stream.robot, stream.episode,
+                 len(library), (time.perf_counter() - t0) * 1e3)
 
     def _end(self, stream: RobotStream) -> None:
         log.info("robot %s: episode %d ended after %d samples", stream.robot, stream.episode, len(stream.history))

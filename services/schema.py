@@ -323,12 +323,13 @@ class StateMessage:
         return cls(check_name(robot, "state.robot"), int(seq), float(state.t), state.P, state.Q,
                    tuple(state.names), dict(state.C), dict(state.D))
 
-    def to_dict(self) -> dict[str, Any]:
-        d = sample_to_dict(self.to_state())
+    def to_dict(self, *, orientation: bool = True) -> dict[str, Any]:
+        """The JSON document; ``orientation=False`` leaves out every ``"q"`` (planar worlds)."""
+        d = sample_to_dict(self.to_state(), orientation=orientation)
         return {"v": VERSION, "robot": self.robot, "seq": self.seq, **d}
 
-    def to_json(self) -> bytes:
-        return dumps(self.to_dict())
+    def to_json(self, *, orientation: bool = True) -> bytes:
+        return dumps(self.to_dict(orientation=orientation))
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any], *, robot: str | None = None) -> "StateMessage":

@@ -104,8 +104,8 @@ def test_dtw_nearest_online_equals_reference(seed):
 def test_euclidean_nearest_hand_computed():
     model = EuclideanNearest().fit({"a": [np.array([[0.0, 0.0], [1.0, 0.0]])], "b": [np.array([[3.0, 4.0]])]})
     np.testing.assert_allclose(model.update(np.array([0.0, 0.0])), [0.0, -5.0])
-    # second sample: a's distance 1, b past its end keeps its last sample: distance 5
-    np.testing.assert_allclose(model.update(np.array([1.0, 1.0])), [-0.5, -(5.0 + 5.0 ** 0.5) / 2])
+    # second sample: a's distance 1, b past its end keeps its last sample (3, 4): distance √13
+    np.testing.assert_allclose(model.update(np.array([1.0, 1.0])), [-0.5, -(5.0 + 13.0 ** 0.5) / 2])
     model.start()
     np.testing.assert_allclose(model.update(np.array([3.0, 4.0])), [-5.0, 0.0])
 

@@ -79,6 +79,10 @@ def test_plan_with_unknown_activities_learned_under_new_labels(known):
     lib2 = _subset(known, ["reach_box", "box_to_bin"])
     res2 = learn_plan(lib2, "bbbx", [t.traj for t in trials], n_envs=3, rng=0)
     assert res2.new_activities == ("bbbx.3", "bbbx.4", "bbbx.5")
+    # learning the plan again replaces it; the activities it learned before are now known
+    res3 = learn_plan(lib2, "bbbx", [t.traj for t in trials[:4]], n_envs=3, rng=0)
+    assert res3.vote.sequence == res2.sequence and res3.new_activities == ()
+    assert lib2["bbbx"].n_demos == 4 - len(res3.pending)
 
 
 def _smooth(u):

@@ -168,3 +168,37 @@ def test_empty_library_publishes_unknown(tmp_path):
         assert all(m.best == "unknown" and m.loglik == {"unknown": 0.0} for m in msgs)
         assert c.child("recognizer").process.poll() is None
         assert not math.isnan(msgs[-1].latency_s)
+
+
+def test_long_learning_reports_progress_and_does_not_block(cluster):
+    import threading
+    big = schema.LearnRequest("big", tuple(world2d.generate("cw", 20, rng=21)), n_envs=100, seed=0, request="bigreq")
+    small = schema.LearnRequest("small", tuple(world2d.generate("left", 3, rng=22)), n_envs=2, seed=0)
+    progress, finished = [], []
+
+    def run_big() -> None:
+        client.learn_activity(cluster.session, big, timeout=120, on_progress=progress.append)
+        finished.append("big")
+
+    thread = threading.Thread(target=run_big)
+    thread.start()
+    time.sleep(0.3)
+    client.learn_activity(cluster.session, small, timeout=60)
+    finished.append("small")
+    thread.join(120)
+    assert finished == ["small", "big"]
+    assert progress and progress[-1].done == progress[-1].total == 100
+    assert all(p.label == "big" and p.request == "bigreq" for p in progress)
+    for label in ("big", "small"):
+        assert client.delete_task(cluster.session, label).ok
+
+
+def test_bad_learn_request_names_the_field_and_append_adds_demos(cluster):
+    doc = json.loads(schema.LearnRequest("x", tuple(world2d.generate("left", 2, rng=1)), n_envs=2).to_json())
+    doc["demos"][1]["samples"][0]["t"] = "soon"
+    with pytest.raises(client.ServiceError, match=r"learn\.demos\[1\]\.samples\[0\]\.t: expected a number"):
+        client.query_one(cluster.session, schema.LEARN_ACTIVITY, json.dumps(doc).encode(), timeout=10)
+    assert cluster.stats("learner")["bad_learn"] >= 1
+    more = schema.LearnRequest("left", tuple(world2d.generate("left", 2, rng=30)), n_envs=20, seed=0, append=True)
+    reply = client.learn_activity(cluster.session, more, timeout=60)
+    assert reply.n_demos == 8 and len(client.get_demos(cluster.session, "left").demos) == 8

@@ -4,7 +4,7 @@ Each label gets an ergodic HMM with Gaussian-mixture emissions (thesis
 settings: 3 states, 6 diagonal Gaussians per state) trained with Baum–Welch
 (:func:`baum_welch`, vectorized over sequences; equivalent to hmmlearn's
 ``GMMHMM`` with diagonal covariances, which the tests check it against, but
-~20× faster, which matters for the cross-validated variant) on that label's
+~10× faster, which matters for the cross-validated variant) on that label's
 demonstrations. Recognition runs the forward algorithm
 incrementally in log space: :meth:`OnlineHMM.update` advances ``log α`` of
 every label's model by one sample — all models stacked into padded arrays
@@ -279,7 +279,8 @@ class HMMRecognizer:
     Parameters
     ----------
     n_states, n_mix : int
-        States per model and diagonal Gaussians per state (thesis: 3 and 6).
+        States per model and diagonal Gaussians per state (thesis: 3 and 6;
+        ``n_mix`` is lowered for a label with fewer than 2·n_states·n_mix samples).
     min_covar : float
         Variance floor in standardized feature units, enforced at every EM step.
     features : FeatureSpec

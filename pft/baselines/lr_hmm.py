@@ -20,7 +20,6 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 
 MIN_COVAR = 1e-3  # hmmlearn's covariance floor, in squared units of the observations
 
@@ -105,7 +104,7 @@ class LeftRightHMM:
         """Per-state whitening and log normalizers of all models, ``(n_labels, n_states, ...)``."""
         with np.errstate(divide="ignore"):
             self._log_start = np.log(np.array([m.startprob_ for m in self.models_]))
-            self._log_trans = np.log(np.array([m.transmat_ for m in self.models_]))
+        self._trans = np.array([m.transmat_ for m in self.models_])
         means = np.array([m.means_ for m in self.models_])
         covars = np.array([m.covars_ for m in self.models_])
         chol = np.linalg.cholesky(covars)
@@ -137,5 +136,10 @@ class LeftRightHMM:
         if self._log_alpha is None:
             self._log_alpha = self._log_start + log_b
         else:
-            self._log_alpha = logsumexp(self._log_alpha[:, :, None] + self._log_trans, axis=1) + log_b
-        return logsumexp(self._log_alpha, axis=1)
+            # log Σ_i α(i) A(i, j), shifted by each model's max so the exp cannot underflow everywhere
+            top = np.max(self._log_alpha, axis=1, keepdims=True)
+            with np.errstate(divide="ignore"):
+                pred = np.log(np.einsum("li,lij->lj", np.exp(self._log_alpha - top), self._trans)) + top
+            self._log_alpha = pred + log_b
+        top = np.max(self._log_alpha, axis=1)
+        return top + np.log(np.sum(np.exp(self._log_alpha - top[:, None]), axis=1))

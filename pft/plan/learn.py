@@ -216,11 +216,13 @@ def _check_trials(demos: Sequence[Trajectory]) -> tuple[dict[int, np.ndarray], l
 def _new_labels(library: "TaskLibrary", sequence: Sequence[str], plan: str, new_label: NewLabel,
                 segments: Sequence[Sequence[Trajectory]]) -> dict[int, str]:
     out: dict[int, str] = {}
+    # re-learning a plan may re-learn the activities it introduced before
+    reusable = set(library[plan].subtasks) if plan in library else set()
     for i, lb in enumerate(sequence):
         if lb != UNKNOWN:
             continue
         name = check_label(new_label(i, [segs[i] for segs in segments]))
-        if name in library or name in out.values() or name == plan:
+        if (name in library and name not in reusable) or name in out.values() or name == plan:
             raise ValueError(f"new_label: {name!r} for activity {i + 1} is already taken")
         out[i] = name
     return out

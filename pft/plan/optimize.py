@@ -13,7 +13,10 @@ free keyframes (keyframes are rounded to samples; orderings that are not
 strictly increasing cost a penalty). Documented deviations: J sums the
 mean log densities without the priors of sec. 5.3 — the progress prior
 ``log(n*/N)`` charges the first samples of every segment (n* ≈ 0) and so
-pushes every keyframe late into the next activity — and the confidence
+pushes every keyframe late into the next activity — and relative to each
+tube's mean log-normalizer ``G`` — else the still samples at a boundary go
+to whichever adjacent tube is narrower, because it is narrower (on the 2-D
+plan world this cut the error from about 10 % to 8 %) — and the confidence
 (line 7) is ``γ = exp(mean_t(LL_q(t) − max_ℓ LL_ℓ(t)))``, the per-sample
 geometric mean of the thesis' ratio ``exp Σ LL_q / exp Σ max_ℓ LL``, so the
 same threshold serves trials of any length.
@@ -76,7 +79,8 @@ class SegmentScorer:
         return s
 
     def _run(self, start: int, label: str, stop: int) -> np.ndarray:
-        """Cached ``(2, n)`` array: the full ``LL_label(t)`` and the same without the priors."""
+        """Cached ``(2, n)`` array: the full ``LL_label(t)``, and the same without the priors and
+        relative to the tube's mean log-normalizer (the term J sums, see the module docstring)."""
         have = self._cache.get((start, label))
         if have is not None and have.shape[1] >= stop - start:
             return have[:, : stop - start]
@@ -92,13 +96,15 @@ class SegmentScorer:
                 out[0, j] = res.loglik[label]
                 out[1, j] = res.loglik[label] - np.log(res.progress[label])  # one tube: no count prior
             out[0] += self._log_prior[label]
+            out[1] -= tube.log_norm.mean()
         self._cache[(start, label)] = out
         return out
 
     def loglik(self, start: int, label: str, stop: int | None = None, *, priors: bool = True) -> np.ndarray:
         """``LL_label(t)`` for ``t = start .. stop − 1`` (default: to the end of the trial), shape (stop − start,).
 
-        ``priors=False`` leaves out the count and progress priors of sec. 5.3 (the mean log density alone).
+        ``priors=False``: the mean log density alone (no count and progress priors of sec. 5.3), less the
+        mean log-normalizer ``G`` of the label's tube.
         """
         stop = self.traj.n_steps if stop is None else stop
         return self._run(start, label, stop)[0 if priors else 1]

@@ -44,7 +44,7 @@ Choices the thesis leaves open (documented deviations):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -63,9 +63,7 @@ class _Match:
 
     observed: np.ndarray
     target: np.ndarray
-    cov: np.ndarray
-    spread: float
-    threshold: float
+    variables: tuple[MotionVariable, ...]
     quaternion: bool
     source: str
 
@@ -78,13 +76,14 @@ class _Match:
     def tolerance(self) -> float:
         """Distances within this of the closest approach count as reaching the target: the
         variable's standard deviation floored by its threshold (quaternion components ≈ half angles)."""
-        return float(np.sqrt(self.spread ** 2 + self.threshold ** 2)) * (2.0 if self.quaternion else 1.0)
+        spread = float(np.mean([v.spread for v in self.variables]))
+        return float(np.hypot(spread, _threshold(self.variables))) * (2.0 if self.quaternion else 1.0)
 
     def goodness(self, j: int) -> float:
         delta = self.observed[j] - self.target[j]
         if self.quaternion and np.dot(self.observed[j], self.target[j]) < 0:
             delta = self.observed[j] + self.target[j]
-        return float(np.exp(-0.5 * delta @ np.linalg.solve(self.cov, delta)))
+        return float(np.exp(-0.5 * delta @ np.linalg.solve(_floored(self.variables), delta)))
 
 
 @dataclass(frozen=True)
@@ -121,10 +120,6 @@ def _floored(variables: Sequence[MotionVariable]) -> np.ndarray:
     return cov + _threshold(variables) ** 2 * np.eye(cov.shape[0])
 
 
-def _spread(variables: Sequence[MotionVariable]) -> float:
-    return float(np.mean([v.spread for v in variables]))
-
-
 def _threshold(variables: Sequence[MotionVariable]) -> float:
     return float(max(v.threshold for v in variables))
 
@@ -152,7 +147,7 @@ def _closest(distance: np.ndarray, tolerance: float, speed: np.ndarray) -> int:
 
 
 def _speed(x: np.ndarray, quaternion: bool) -> np.ndarray:
-    """Per-sample speed (central differences, per sample) of positions or quaternions ``x (n, d)``."""
+    """Per-sample rate of change (central differences) of the observed positions or rotations ``x (n, d)``."""
     if len(x) < 2:
         return np.zeros(len(x))
     step = qangle(x[1:], x[:-1]) if quaternion else np.linalg.norm(np.diff(x, axis=0), axis=1)
@@ -165,63 +160,49 @@ def _hold_at(mode: str, lo: int, mid: int, hi: int) -> int:
     return (mid + hi) // 2 if mode == "relEffStart" else (lo + mid) // 2
 
 
-def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables | None,
-                    labels: tuple[str, str | None]) -> _Match | None:
-    w = slice(lo + 1, hi)
-    eff = traj.P[w, 0]
-    n = eff.shape[0]
+def _candidates(kind: str, traj: Trajectory, cur: MotionVariables, nxt: MotionVariables,
+                labels: tuple[str, str]) -> Iterator[tuple[str, str, list[MotionVariable]]]:
+    """(mode, activity label, relevant variables) in priority order; relEff only to points that stay put."""
     for mode in PRIORITY:
         owner, label = (cur, labels[0]) if mode in ("relEffEnd", "relInit", "absEnd") else (nxt, labels[1])
-        if owner is None:
-            continue
+        names = None
         if mode in ("relEffEnd", "relEffStart"):
             names = [b for b in owner.point_names[1:] if b in traj.names and b in owner.static_points]
-            vs = _relevant(owner, "P", mode, names)
-            if not vs:
-                continue
-            at = [_hold_at(mode, lo, mid, hi) for v in vs]
-            target = np.broadcast_to(np.mean([traj.P[j, traj.index(v.name)] - v.mean for v, j in zip(vs, at)],
-                                             axis=0), eff.shape)
-            src = f"P {mode} {','.join(v.name for v in vs)} of {label}"
-        else:
-            vs = _relevant(owner, "P", mode)
-            if not vs:
-                continue
-            base = traj.P[lo, 0] if mode == "relInit" else 0.0
-            target = np.broadcast_to(base + vs[0].mean, eff.shape)
-            src = f"P {mode} of {label}"
-        return _Match(eff, target, _floored(vs), _spread(vs), _threshold(vs), False, src)
+        vs = _relevant(owner, kind, mode, names)
+        if vs:
+            yield mode, label, vs
+
+
+def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables,
+                    labels: tuple[str, str]) -> _Match | None:
+    eff = traj.P[lo + 1:hi, 0]
+    for mode, label, vs in _candidates("P", traj, cur, nxt, labels):
+        if mode in ("relEffEnd", "relEffStart"):
+            j = _hold_at(mode, lo, mid, hi)
+            target = np.mean([traj.P[j, traj.index(v.name)] - v.mean for v in vs], axis=0)
+            return _Match(eff, np.broadcast_to(target, eff.shape), tuple(vs), False,
+                          f"P {mode} {','.join(v.name for v in vs)} of {label}")
+        base = traj.P[lo, 0] if mode == "relInit" else 0.0
+        return _Match(eff, np.broadcast_to(base + vs[0].mean, eff.shape), tuple(vs), False, f"P {mode} of {label}")
     return None
 
 
-def _orientation_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables | None,
-                       labels: tuple[str, str | None]) -> _Match | None:
+def _orientation_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVariables, nxt: MotionVariables,
+                       labels: tuple[str, str]) -> _Match | None:
     if not (traj.has_orientation and cur.has_orientation):
         return None
     w = slice(lo + 1, hi)
-    q_eff = traj.Q[w, 0]
-    n = q_eff.shape[0]
-    for mode in PRIORITY:
-        owner, label = (cur, labels[0]) if mode in ("relEffEnd", "relInit", "absEnd") else (nxt, labels[1])
-        if owner is None:
-            continue
+    for mode, label, vs in _candidates("Q", traj, cur, nxt, labels):
         if mode in ("relEffEnd", "relEffStart"):
-            names = [b for b in owner.point_names[1:] if b in traj.names and b in owner.static_points]
-            vs = _relevant(owner, "Q", mode, names)
-            if not vs:
-                continue
             v = min(vs, key=lambda x: x.spread / x.threshold)   # rotations do not average; take the tightest
             b, j = traj.index(v.name), _hold_at(mode, lo, mid, hi)
             observed = qmul(qinv(traj.Q[j, b]), ray_quaternion(traj.P[w, 0] - traj.P[j, b]))
             target = np.broadcast_to(v.mean / np.linalg.norm(v.mean), observed.shape)
-            return _Match(observed, target, _floored([v]), v.spread, v.threshold, True, f"Q {mode} {v.name} of {label}")
-        vs = _relevant(owner, "Q", mode)
-        if not vs:
-            continue
+            return _Match(observed, target, (v,), True, f"Q {mode} {v.name} of {label}")
         mu = vs[0].mean / np.linalg.norm(vs[0].mean)
         target = qmul(traj.Q[lo, 0], mu) if mode == "relInit" else mu
-        return _Match(q_eff, np.broadcast_to(target, q_eff.shape), _floored(vs), _spread(vs), _threshold(vs), True,
-                      f"Q {mode} of {label}")
+        q_eff = traj.Q[w, 0]
+        return _Match(q_eff, np.broadcast_to(target, q_eff.shape), tuple(vs), True, f"Q {mode} of {label}")
     return None
 
 
@@ -269,8 +250,7 @@ def update_using_motion_variables(traj: Trajectory, sequence: Sequence[str],
             free[i] = True
             sources.append("")
             continue
-        moving = traj.Q[lo + 1:hi, 0] if match.quaternion else traj.P[lo + 1:hi, 0]
-        j = _closest(match.distance(), match.tolerance, _speed(moving, match.quaternion))
+        j = _closest(match.distance(), match.tolerance, _speed(match.observed, match.quaternion))
         K[i] = lo + 1 + j
         gamma *= match.goodness(j)
         sources.append(match.source)

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+
+from pft import MotionVariable, MotionVariables, Trajectory
+from pft.geometry import qmul, ray_quaternion
+from pft.plan.segmentation import update_using_motion_variables
+
+NAMES = ("effector", "bin", "x")
+
+
+def _var(kind, mode, name, mean, relevant=True, spread=0.0, threshold=0.2):
+    mean = np.asarray(mean, float)
+    return MotionVariable(kind, mode, name, mean, np.zeros((len(mean), len(mean))), spread, threshold, relevant)
+
+
+def _features(*variables, orientation=False):
+    return MotionVariables(tuple(variables), 0.05, NAMES, ("bin", "x"), 2, orientation)
+
+
+def _trial(orientation=None):
+    # effector: 0 -> (4, 0) in samples 0..8, still at (4, 0) for samples 8..12, then to (8, 4) by sample 20
+    a = np.linspace(0, 4, 9)
+    path = np.vstack([np.c_[a, np.zeros(9)], np.tile([4.0, 0.0], (4, 1)), np.c_[4.0 + a[1:], a[1:]]])
+    n = len(path)
+    P = np.stack([path, np.tile([4.0, -1.0], (n, 1)), np.tile([9.0, 9.0], (n, 1))], axis=1)
+    return Trajectory.from_arrays(np.arange(n) * 0.1, P, orientation, NAMES)
+
+
+def test_relEffEnd_beats_absEnd_and_the_pause_centre_is_chosen():
+    traj = _trial()
+    # "reach": ends 1 unit above the bin (relEffEnd: bin − eff = (0, −1)); absEnd points elsewhere on purpose
+    reach = _features(_var("P", "relEffEnd", "bin", [0.0, -1.0]), _var("P", "absEnd", "effector", [0.0, 0.0]))
+    lift = _features()
+    up = update_using_motion_variables(traj, ["reach", "lift"], {"reach": reach, "lift": lift}, [5])
+    assert up.sources == ("P relEffEnd bin of reach",)
+    assert up.keyframes.tolist() == [10]          # the still samples 8..12: their centre
+    assert up.confidence == pytest.approx(1.0)    # residual 0 at the chosen sample
+    assert up.complete and not up.free.any()
+
+
+def test_absStart_of_the_next_activity_and_goodness():
+    traj = _trial()
+    reach, lift = _features(), _features(_var("P", "absStart", "effector", [4.0, -0.2]))
+    up = update_using_motion_variables(traj, ["reach", "lift"], {"reach": reach, "lift": lift}, [5])
+    assert up.sources == ("P absStart of lift",)
+    assert 8 <= up.keyframes[0] <= 12
+    # γ = exp(−½ δᵀ (Σ + thr² I)⁻¹ δ) with δ = (0, 0.2), Σ = 0, thr = 0.2
+    assert up.confidence == pytest.approx(np.exp(-0.5))
+
+
+def test_keyframe_without_variables_is_free():
+    traj = _trial()
+    irrelevant = _features(_var("P", "absEnd", "effector", [4.0, 0.0], relevant=False))
+    up = update_using_motion_variables(traj, ["a", "b"], {"a": irrelevant, "b": irrelevant}, [6])
+    assert up.keyframes.tolist() == [6] and up.free.tolist() == [True] and up.sources == ("",)
+    assert not up.complete and up.confidence == 1.0
+    with pytest.raises(ValueError, match="needs 1 keyframes, got 2"):
+        update_using_motion_variables(traj, ["a", "b"], {"a": irrelevant, "b": irrelevant}, [4, 6])
+    with pytest.raises(ValueError, match=r"no motion variables for \['b'\]"):
+        update_using_motion_variables(traj, ["a", "b"], {"a": irrelevant}, [6])
+
+
+def test_orientation_relEffEnd_ray_to_a_point():
+    # no position variable; "face": ends with the ray bin -> effector pointing along +y in the bin's frame
+    n = _trial().n_steps
+    Q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 3, 1))
+    traj = _trial(Q)
+    mu = ray_quaternion(np.array([0.0, 1.0]))
+    face = _features(_var("Q", "relEffEnd", "bin", mu, threshold=0.1), orientation=True)
+    up = update_using_motion_variables(traj, ["face", "go"], {"face": face, "go": _features(orientation=True)}, [5])
+    assert up.sources == ("Q relEffEnd bin of face",)
+    assert up.keyframes.tolist() == [10]               # right above the bin: the still samples 8..12
+    observed = ray_quaternion(traj.P[10, 0] - traj.P[10, 1])
+    np.testing.assert_allclose(np.abs(qmul(observed, [1, 0, 0, 0]) @ mu), 1.0, atol=1e-9)
+    assert up.confidence == pytest.approx(1.0)
