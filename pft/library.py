@@ -341,6 +341,15 @@ class TaskLibrary:
         self.add(entry)
         return entry
 
+    def learn_plan(self, label: str, demos: Sequence[Trajectory], *, validate: Callable | None = None,
+                   threshold: float = 0.5, new_label: Callable | None = None, method: str = "auto",
+                   n_envs: int = DEFAULT_ENVIRONMENTS, loop_envs: int = 10, tau: float = -6.0,
+                   rng: np.random.Generator | int | None = None):
+        """OFFLINEPLANLEARNING (Alg. 6.1): see :func:`pft.plan.learn_plan`; returns its ``PlanLearning``."""
+        from .plan import learn_plan
+        return learn_plan(self, label, demos, validate=validate, threshold=threshold, new_label=new_label,
+                          method=method, n_envs=n_envs, loop_envs=loop_envs, tau=tau, rng=rng)
+
     # -- generation ----------------------------------------------------------
     def tubes_from_here(self, state: State, labels: Sequence[str] | None = None) -> dict[str, FlowTube]:
         """GETPFTSFROMHERE (Alg. 4.5): one tube per label for the environment ``state``."""

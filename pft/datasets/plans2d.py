@@ -29,7 +29,7 @@ where the next motion begins.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -122,8 +122,8 @@ def perform(activities: Sequence[str], env: Environment, start: np.ndarray, *,
             raise ValueError(f"activities: unknown activity {a!r}; expected one of {sorted(ACTIVITIES)}")
     objects = {k: np.asarray(v, float).copy() for k, v in env.objects().items()}
     names = ("effector",) + tuple(objects)
-    pause = Variability(**{**variability.__dict__, "dwell": min(variability.dwell, BOUNDARY_DWELL)})
-    eff, grasp = np.asarray(start, float), np.zeros(2)
+    pause = replace(variability, dwell=min(variability.dwell, BOUNDARY_DWELL))
+    eff = np.asarray(start, float)
     frames: list[np.ndarray] = []   # (n_i, B, 2) per activity
     for a in activities:
         held, target = ACTIVITIES[a]
@@ -133,7 +133,7 @@ def perform(activities: Sequence[str], env: Environment, start: np.ndarray, *,
             aim = rng.normal(0.0, variability.grasp, size=2) if target != "done" else np.zeros(2)
         else:
             # carrying: the object keeps the offset at which the hand actually closed on it
-            aim = grasp = eff - objects[held]
+            aim = eff - objects[held]
         path = move_along(eff, [((goal + aim)[None], 0.0)], variability=pause, rng=rng)
         block = np.empty((len(path), len(names), 2))
         for b, name in enumerate(names[1:], start=1):
@@ -141,7 +141,7 @@ def perform(activities: Sequence[str], env: Environment, start: np.ndarray, *,
         block[:, 0] = path
         if held is not None:
             b = names.index(held)
-            block[:, b] = path - grasp
+            block[:, b] = path - aim
             objects[held] = block[-1, b].copy()
         eff = path[-1]
         frames.append(block if not frames else block[1:])   # the first sample repeats the last one
