@@ -36,7 +36,9 @@ FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
 QUICK_FOLDS = 2
-N_ENVS = 6                 # LASA has one static goal: a handful of pre-learned environments is enough
+# LASA has one static goal, and every environment selects all six training demos (n_similar ≥ 6), so
+# each shape gets one tube whatever n_envs is; a handful of environments only keeps learning cheap.
+N_ENVS = 6
 N_WORST = 6
 
 
@@ -53,9 +55,8 @@ class Run:
 class PftMethod:
     """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer`."""
 
-    def __init__(self, *, n_envs: int, tau: float | None = None) -> None:
+    def __init__(self, *, n_envs: int) -> None:
         self.n_envs = n_envs
-        self.tau = tau
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
         from pft import TaskLibrary
@@ -65,8 +66,7 @@ class PftMethod:
 
     def run(self, traj) -> tuple[list[str], list[float]]:
         from pft import Recognizer
-        kwargs = {} if self.tau is None else {"tau": self.tau}
-        rec = Recognizer(self.lib, traj.initial_state(), **kwargs)
+        rec = Recognizer(self.lib, traj.initial_state())
         labels, times = [], []
         for state in list(traj.states()):
             t0 = time.perf_counter()

@@ -30,69 +30,97 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 
 
 @njit(cache=True, nogil=True)
-def advance(x, mean, whiten, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
-            elapsed, time_a, time_b, log_t_std, D, S, L, n_star, S_star, L_star):  # pragma: no cover
-    """Advance all tubes by one observation ``x (d,)``, writing D/S/L (T, n_max) and n*, S, L at n*.
+def advance(x, mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
+            elapsed, time_a, time_b, log_t_std, log_count, D, S, L, n_star, ll, scratch):  # pragma: no cover
+    """Advance all tubes by one observation ``x (d,)``: writes D/S/L (T, n_max), n* (T,) and
+    ``ll (T,) = S/L + log_count + log((n* + 1)/N)`` at n*; returns the index of the largest ll.
 
-    Predecessor order on ties: diagonal, then (n, j−1), then (n−1, j), as in
-    :func:`pft.dtw.backtrack`.
+    Channel-major layout so the loops over tube steps are contiguous (and vectorize):
+    ``mean (T, d, n_max)``, ``inv_packed (T, d(d+1)/2, n_max)`` the upper triangle of each
+    inverse covariance row by row with off-diagonal entries doubled; ``scratch (d + 5, n_max)``.
+    n* minimizes ``log c + r`` with ``r`` the time term; ``log c_min + r`` bounds it from
+    below, so the log is taken only where that bound can still beat the best so far.
     """
     T = mean.shape[0]
-    d = mean.shape[2]
-    delta = np.empty(d)
+    d = mean.shape[1]
+    delta = scratch[:d]
+    sq, maha, cost, r, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 3], scratch[d + 4]
     for t in range(T):
         N = lengths[t]
-        best = np.inf
-        arg = 0
         for n in range(N):
-            sign = 1.0
-            if orientation:
+            sgn[n] = 1.0
+        if orientation:
+            for n in range(N):
                 dot = 0.0
                 for i in range(k, d):
-                    dot += x[i] * mean[t, n, i]
+                    dot += x[i] * mean[t, i, n]
                 if dot < 0.0:
-                    sign = -1.0
-            sq = 0.0
-            for i in range(d):
-                v = x[i] * (sign if i >= k else 1.0) - mean[t, n, i]
-                delta[i] = v
-                sq += v * v
-            maha = 0.0
-            for i in range(d):
-                z = 0.0
-                for j in range(d):
-                    z += whiten[t, n, i, j] * delta[j]
-                maha += z * z
-            c = math.sqrt(sq)
-            g = log_norm[t, n] - 0.5 * maha
+                    sgn[n] = -1.0
+        for n in range(N):
+            sq[n] = 0.0
+            maha[n] = 0.0
+        for i in range(d):
+            xi = x[i]
+            if i >= k:
+                for n in range(N):
+                    v = xi * sgn[n] - mean[t, i, n]
+                    delta[i, n] = v
+                    sq[n] += v * v
+            else:
+                for n in range(N):
+                    v = xi - mean[t, i, n]
+                    delta[i, n] = v
+                    sq[n] += v * v
+        p = 0
+        for i in range(d):
+            for j in range(i, d):
+                for n in range(N):
+                    maha[n] += inv_packed[t, p, n] * delta[i, n] * delta[j, n]
+                p += 1
+        for n in range(N):
+            cost[n] = math.sqrt(sq[n])
+            w = elapsed * time_a[t, n] - time_b[t, n]
+            r[n] = w * w + log_t_std[t, n]
+        # the DTW column; predecessor order on ties: diagonal, (n, j−1), (n−1, j)
+        for n in range(N):
+            c = cost[n]
+            g = log_norm[t, n] - 0.5 * maha[n]
             if first:
                 if n == 0:
-                    D[t, n] = c
-                    S[t, n] = g
-                    L[t, n] = 1.0
+                    D[t, 0], S[t, 0], L[t, 0] = c, g, 1.0
                 else:
-                    D[t, n] = D[t, n - 1] + c
-                    S[t, n] = S[t, n - 1] + g
-                    L[t, n] = L[t, n - 1] + 1.0
+                    D[t, n], S[t, n], L[t, n] = D[t, n - 1] + c, S[t, n - 1] + g, L[t, n - 1] + 1.0
             else:
-                # diagonal, then same tube step at the previous observation
                 if n > 0 and D_old[t, n - 1] <= D_old[t, n]:
                     a, sa, la = D_old[t, n - 1], S_old[t, n - 1], L_old[t, n - 1]
                 else:
                     a, sa, la = D_old[t, n], S_old[t, n], L_old[t, n]
                 if n > 0 and D[t, n - 1] < a:
                     a, sa, la = D[t, n - 1], S[t, n - 1], L[t, n - 1]
-                D[t, n] = a + c
-                S[t, n] = sa + g
-                L[t, n] = la + 1.0
-            w = elapsed * time_a[t, n] - time_b[t, n]
-            score = math.log(c + 1e-300) + w * w + log_t_std[t, n]
-            if score < best:
-                best = score
+                D[t, n], S[t, n], L[t, n] = a + c, sa + g, la + 1.0
+        # n*: start from the most time-consistent step, then only steps whose bound can win
+        arg = 0
+        c_min = cost[0]
+        for n in range(1, N):
+            if r[n] < r[arg]:
                 arg = n
+            if cost[n] < c_min:
+                c_min = cost[n]
+        best = math.log(cost[arg] + 1e-300) + r[arg]
+        bound = math.log(c_min + 1e-300)
+        for n in range(N):
+            if bound + r[n] <= best:
+                sc = math.log(cost[n] + 1e-300) + r[n]
+                if sc < best or (sc == best and n < arg):
+                    best = sc
+                    arg = n
         n_star[t] = arg
-        S_star[t] = S[t, arg]
-        L_star[t] = L[t, arg]
+        ll[t] = S[t, arg] / L[t, arg] + log_count[t] + math.log((arg + 1.0) / N)
+    top = 0
+    for t in range(1, T):
+        if ll[t] > ll[top]:
+            top = t
+    return top
 
 
 @njit(cache=True, nogil=True)

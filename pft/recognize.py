@@ -27,6 +27,7 @@ Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``. Unknown:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Iterator, Mapping
@@ -133,11 +134,12 @@ class _Stack:
             self.time_a[i, :n] = np.sqrt(0.5) / tube.time_std
             self.time_b[i, :n] = self.time_a[i, :n] * tube.time_mean
             self.log_t_std[i, :n] = np.log(tube.time_std)
-        whiten = np.zeros((T, n_max, d, d))
-        for i, tube in enumerate(tubes):
-            whiten[i, :tube.n_steps] = tube.whiten
-            whiten[i, tube.n_steps:] = tube.whiten[-1]
-        self.mean3, self.whiten, self.log_norm = mean, whiten, log_norm   # for the compiled kernel
+        # channel-major copies for the compiled kernel
+        iu = np.triu_indices(d)
+        self.inv_packed = np.ascontiguousarray(np.moveaxis((inv * (2.0 - np.eye(d)))[:, :, iu[0], iu[1]], 2, 1))
+        self.mean_cm = np.ascontiguousarray(np.moveaxis(mean, 2, 1))
+        self.log_norm = log_norm
+        self.scratch = np.empty((d + 5, n_max))
         cells = T * n_max
         mean = mean.reshape(cells, d)
         inv = inv.reshape(cells, d, d)
@@ -272,18 +274,22 @@ class Recognizer:
         if not isinstance(state, State):
             raise TypeError(f"state: expected a pft.State, got {type(state).__name__}")
         x = self.observation(state)
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(float(x.sum())):   # NaN and ±inf survive a sum
             raise ValueError("state: the effector pose has non-finite values")
         if self._t0 is None:
             self._t0 = state.t
         elapsed = state.t - self._t0
         if self._backend == "numba":
-            n_star, S, L = self._kernel_step(x, elapsed)
+            n_star, ll, top = self._kernel_step(x, elapsed)
         else:
             n_star, S, L = self._numpy_step(x, elapsed)
+            ll = S / L + self._log_count + np.log((n_star + 1) / self._stack.lengths)
+            top = int(np.argmax(ll))
         self._steps += 1
-        ll = S / L + self._log_count + np.log((n_star + 1) / self._stack.lengths)
-        return self._result(elapsed, ll, n_star)
+        unknown = self.tau - float(ll[top])
+        best = UNKNOWN if unknown > ll[top] else self.labels[top]
+        return RecognitionResult(float(elapsed), self._steps, best, self._label_tuple, ll, unknown, n_star,
+                                 self._stack.lengths)
 
     def _numpy_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """n*, and the path sum and length at n*, of every tube (the reference path)."""
@@ -298,26 +304,19 @@ class Recognizer:
         rows = np.arange(len(self.labels))
         return n_star, SL[0, rows, n_star + 1], SL[1, rows, n_star + 1]
 
-    def _kernel_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The same as :meth:`_numpy_step` in one compiled pass (:mod:`pft._kernels`)."""
+    def _kernel_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """n*, the log likelihoods and the index of the largest, in one compiled pass (:mod:`pft._kernels`)."""
         st = self._stack
         first = self._acc is None
         new = self._buffers[1] if self._acc is self._buffers[0] else self._buffers[0]
         old = new if first else self._acc   # not read on the first column
         T = len(self.labels)
-        n_star, S_star, L_star = np.empty(T, dtype=np.int64), np.empty(T), np.empty(T)
-        _kernels.advance(x - st.origin, st.mean3, st.whiten, st.log_norm, st.lengths, st.k, st.orientation,
-                         old[0], old[1], old[2], first, float(elapsed), st.time_a, st.time_b, st.log_t_std,
-                         new[0], new[1], new[2], n_star, S_star, L_star)
+        n_star, ll = np.empty(T, dtype=np.int64), np.empty(T)
+        top = _kernels.advance(x - st.origin, st.mean_cm, st.inv_packed, st.log_norm, st.lengths, st.k,
+                               st.orientation, old[0], old[1], old[2], first, float(elapsed), st.time_a, st.time_b,
+                               st.log_t_std, self._log_count, new[0], new[1], new[2], n_star, ll, st.scratch)
         self._acc = new
-        return n_star, S_star, L_star
-
-    def _result(self, elapsed: float, ll: np.ndarray, n_star: np.ndarray) -> RecognitionResult:
-        i = int(np.argmax(ll))
-        unknown = self.tau - float(ll[i])
-        best = UNKNOWN if unknown > ll[i] else self.labels[i]
-        return RecognitionResult(float(elapsed), self._steps, best, self._label_tuple, ll, unknown, n_star,
-                                 self._stack.lengths)
+        return n_star, ll, top
 
     def run(self, traj: Trajectory) -> Iterator[RecognitionResult]:
         """Reset, then yield one result per sample of ``traj``."""

@@ -20,6 +20,7 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from services.args import ADD_ARGS, add_episode_args
     from services.session import HUB, add_zenoh_args
 
     p = subparsers.add_parser("up", help="start library + learner + recognizer (Ctrl-C stops them all)")
@@ -30,15 +31,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="remote routers to bridge to (repeatable)")
     p.add_argument("--data", default="pft-data", help="directory of the SQLite library (default ./pft-data)")
     p.add_argument("--logs", default=None, metavar="DIR", help="write each service's log to DIR/<service>.log")
-    _add_episode_args(p)
+    add_episode_args(p)
     p.set_defaults(func=_up)
 
     for name, help_text in (("library", "run the library service (SQLite)"), ("learner", "run the learner service"),
                             ("recognizer", "run the recognizer service")):
-        import importlib
-        module = importlib.import_module(f"services.{name}")
         sp = subparsers.add_parser(name, help=help_text)
-        module.add_args(sp)
+        ADD_ARGS[name](sp)
         sp.set_defaults(func=_service, service=name)
 
     p = subparsers.add_parser("router", help="run a Zenoh router (for scale-out across machines)")
@@ -86,19 +85,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory (default ./demos/<label>)")
     p.add_argument("--trials", type=int, default=0, help="stop after this many trials (default: until Ctrl-C)")
     p.add_argument("--format", choices=("jsonl", "npz"), default="jsonl")
-    _add_episode_args(p)
+    add_episode_args(p)
     add_zenoh_args(p)
     p.set_defaults(func=_record)
-
-
-def _add_episode_args(p: argparse.ArgumentParser) -> None:
-    from services.episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S
-    g = p.add_argument_group("episodes")
-    g.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
-    g.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
-                   help=f"effector displacement that starts an episode (default {DEFAULT_MOVE_THRESHOLD})")
-    g.add_argument("--rest", type=float, default=DEFAULT_REST_S,
-                   help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
 
 
 def _options(args: argparse.Namespace, *, client: bool = True):
@@ -157,7 +146,8 @@ def _service(args: argparse.Namespace) -> int:
         return module.main(options, args.db, id=args.id)
     if args.service == "learner":
         return module.main(options, workers=args.workers, id=args.id)
-    return module.main(options, robots=args.robots, rule=module.rule_from_args(args), tau=args.tau, id=args.id)
+    from services.args import rule_from_args
+    return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau, id=args.id)
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -316,12 +306,12 @@ def _tasks(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
+    from services.args import rule_from_args
     from services.recorder import Recorder
-    from services.episodes import EpisodeRule
     from services.session import open_session
 
     out = args.out or Path("demos") / args.label
-    rule = EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
+    rule = rule_from_args(args)
     stop = threading.Event()
     _stop_on_signals(stop)
     with open_session(_options(args)) as session:

@@ -20,10 +20,12 @@ rest again for ``rest_s`` seconds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-import numpy as np
+from typing import TYPE_CHECKING
 
-from pft import State
+if TYPE_CHECKING:  # annotations only: this module stays importable without numpy/pft (CLI start-up)
+    from pft import State
 
 DEFAULT_MOVE_THRESHOLD = 0.01
 DEFAULT_REST_S = 0.5
@@ -111,5 +113,5 @@ class EpisodeTracker:
 
 def _distance(a: State, b: State) -> float:
     if a.P.shape != b.P.shape:
-        return np.inf
-    return float(np.linalg.norm(b.P[0] - a.P[0]))
+        return math.inf
+    return math.dist(a.P[0], b.P[0])

@@ -39,8 +39,8 @@ def wait_matching(publisher: zenoh.Publisher, timeout: float = 5.0) -> bool:
     """Wait until ``publisher`` has a matching subscriber (routes are in place)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        status = publisher.matching_status
-        if (status() if callable(status) else status):
+        # A MatchingStatus object itself is always truthy; its .matching field is the answer.
+        if publisher.matching_status.matching:
             return True
         time.sleep(0.02)
     return False

@@ -31,8 +31,9 @@ from pft import TaskLibrary
 
 from . import client, schema
 from .library import relevant_names, task_message
+from .args import add_learner_args
 from .node import Node, reply, reply_error
-from .session import ZenohOptions, add_zenoh_args, options_from_args
+from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
 
@@ -127,15 +128,9 @@ def main(options: ZenohOptions | None = None, *, workers: int = 2, id: str | Non
     return 0
 
 
-def add_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=2, help="learning requests run at once (default 2)")
-    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
-    add_zenoh_args(parser)
-
-
 if __name__ == "__main__":
     _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_args(_p)
+    add_learner_args(_p)
     _a = _p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     raise SystemExit(main(options_from_args(_a), workers=_a.workers, id=_a.id))

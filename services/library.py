@@ -30,13 +30,12 @@ import zenoh
 from pft import TaskEntry
 
 from . import schema
+from .args import DEFAULT_DB, add_library_args
 from .node import Node, reply, reply_error
-from .session import ZenohOptions, add_zenoh_args, options_from_args
+from .session import ZenohOptions, options_from_args
 from .store import TaskStore
 
 log = logging.getLogger(__name__)
-
-DEFAULT_DB = Path("pft-data") / "library.sqlite"
 
 
 def relevant_names(entry: TaskEntry) -> list[str]:
@@ -177,15 +176,9 @@ def main(options: ZenohOptions | None = None, db: str | Path = DEFAULT_DB, *, id
     return 0
 
 
-def add_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--db", default=str(DEFAULT_DB), help=f"SQLite file (default {DEFAULT_DB})")
-    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
-    add_zenoh_args(parser)
-
-
 if __name__ == "__main__":
     _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_args(_p)
+    add_library_args(_p)
     _a = _p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     raise SystemExit(main(options_from_args(_a), _a.db, id=_a.id))

@@ -27,6 +27,12 @@ Per sample the work is: decode and validate the JSON, one
 queue hop. A bad sample (invalid JSON, missing field, NaN, wrong quaternion
 size, wrong dimension) is logged, counted (``bad_state``) and dropped; the
 next good sample is processed normally.
+
+Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
+``likelihoods``, ``bad_state``, ``missed_states`` (gaps in a robot's
+``seq``: samples Zenoh dropped because this process fell behind),
+``episodes``, ``robots``, ``reloads``, ``tasks`` and ``busy_us`` (time spent
+in the state callback).
 """
 
 from __future__ import annotations
@@ -44,9 +50,10 @@ from pft import FlowTube, Recognizer, State, TaskEntry, TaskLibrary
 from pft.recognize import TAU
 
 from . import client, schema
-from .episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S, EpisodeRule, EpisodeTracker
+from .args import add_recognizer_args, rule_from_args
+from .episodes import EpisodeRule, EpisodeTracker
 from .node import Node, reply
-from .session import ZenohOptions, add_zenoh_args, options_from_args
+from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +75,7 @@ class RobotStream:
         self.environment: State | None = None
         self.library_revision = -1
         self.history: list[State] = []
+        self.last_seq = -1
         self.tubes_json: bytes | None = None
         self.likelihoods = session.declare_publisher(schema.likelihoods_key(robot))
         self.tubes = session.declare_publisher(schema.tubes_key(robot))
@@ -170,6 +178,10 @@ class RecognizerService:
         self.node.count("busy_us", int((time.perf_counter() - received) * 1e6))
 
     def _handle(self, stream: RobotStream, msg: schema.StateMessage, received: float) -> None:
+        if stream.last_seq >= 0 and msg.seq > stream.last_seq + 1:
+            # Zenoh drops samples when this process falls behind; seq gaps make that visible in `pft status`.
+            self.node.count("missed_states", msg.seq - stream.last_seq - 1)
+        stream.last_seq = msg.seq
         state = msg.to_state()
         decision = stream.tracker.observe(state)
         if decision.action == "idle":
@@ -330,9 +342,12 @@ def _feed(rec: Recognizer | None, states: list[State]) -> None:
             rec.update(s)
 
 
-def main(options: ZenohOptions | None = None, *, robots: str = schema.STATE_ALL, rule: EpisodeRule = EpisodeRule(),
-         tau: float = TAU, id: str | None = None, ready: Callable[[RecognizerService], None] | None = None) -> int:
-    """Run the recognizer service until SIGINT/SIGTERM."""
+def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule: EpisodeRule = EpisodeRule(),
+         tau: float | None = None, id: str | None = None,
+         ready: Callable[[RecognizerService], None] | None = None) -> int:
+    """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau`` None: every robot, pft's τ)."""
+    robots = robots or schema.STATE_ALL
+    tau = TAU if tau is None else tau
     with Node("recognizer", options, id=id) as node:
         node.install_signal_handlers()
         service = RecognizerService(node, robots=robots, rule=rule, tau=tau)
@@ -345,27 +360,9 @@ def main(options: ZenohOptions | None = None, *, robots: str = schema.STATE_ALL,
     return 0
 
 
-def add_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robots", default=schema.STATE_ALL,
-                        help=f"key expression of the state topics to serve (default {schema.STATE_ALL}); "
-                             "e.g. 'pft/robots/wam*/state' for a slice")
-    parser.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
-    parser.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
-                        help=f"effector displacement that starts an automatic episode (default {DEFAULT_MOVE_THRESHOLD})")
-    parser.add_argument("--rest", type=float, default=DEFAULT_REST_S,
-                        help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
-    parser.add_argument("--tau", type=float, default=TAU, help=f"threshold of the unknown class (default {TAU})")
-    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
-    add_zenoh_args(parser)
-
-
-def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
-    return EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
-
-
 if __name__ == "__main__":
     _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_args(_p)
+    add_recognizer_args(_p)
     _a = _p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     raise SystemExit(main(options_from_args(_a), robots=_a.robots, rule=rule_from_args(_a), tau=_a.tau, id=_a.id))

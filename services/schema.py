@@ -32,12 +32,17 @@ import io
 import json
 import math
 from dataclasses import dataclass, field
+from itertools import chain
 from typing import Any, Mapping
 
 import numpy as np
+import orjson
 
 from pft import FlowTube, State, Trajectory
 from pft.recording import demo_from_dict, demo_to_dict, finite_number, parse_sample, sample_to_dict
+from pft.trajectory import QUATERNION_TOLERANCE
+
+_IDENTITY = [1.0, 0.0, 0.0, 0.0]
 
 VERSION = 1
 
@@ -166,9 +171,14 @@ def loads(data: Any, what: str) -> dict[str, Any]:
     if hasattr(data, "to_bytes"):
         data = data.to_bytes()
     try:
-        doc = json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
-        raise PayloadError(f"{what}: invalid JSON ({exc})") from None
+        doc = orjson.loads(data)  # ~5x faster than json.loads on a state sample
+    except orjson.JSONDecodeError:
+        # orjson is strict JSON; the stdlib also reads NaN/Infinity (what Python clients write by default),
+        # so those reach the field checks and get an error naming the field instead of "invalid JSON".
+        try:
+            doc = json.loads(data)
+        except (json.JSONDecodeError, UnicodeDecodeError, TypeError, RecursionError) as exc:
+            raise PayloadError(f"{what}: invalid JSON ({exc})") from None
     if not isinstance(doc, dict):
         raise PayloadError(f"{what}: expected a JSON object, got {type(doc).__name__}")
     if "v" not in doc:
@@ -344,7 +354,109 @@ class StateMessage:
     @classmethod
     def from_json(cls, data: Any, *, robot: str | None = None) -> "StateMessage":
         """Decode and validate; ``robot`` (from the key) is used when the payload has none."""
-        return cls.from_dict(loads(data, "state"), robot=robot)
+        name, seq, state = decode_state(data, robot=robot)
+        return cls(name, seq, state.t, state.P, state.Q, state.names, state.C, state.D)
+
+
+def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
+    """``(robot, seq, State)`` of a state payload: :meth:`StateMessage.from_json` without the message object.
+
+    The recognizer calls this for every sample. A well-formed sample is validated by
+    :func:`_fast_state` (whole-point type checks and one numpy finiteness/norm check instead of
+    per-number Python loops); anything it does not accept goes through the field-by-field
+    :meth:`StateMessage.from_dict`, which either raises the :class:`PayloadError` naming the field
+    or accepts the few valid corner cases the fast path leaves to it (e.g. ``"D": {"grip": 1.0}``).
+    """
+    doc = loads(data, "state")
+    try:
+        fast = _fast_state(doc, robot)
+        if fast is not None:
+            return fast
+        msg = StateMessage.from_dict(doc, robot=robot)
+    except OverflowError as exc:  # an integer beyond any float, e.g. "t": 1e400 written as digits
+        raise PayloadError(f"state: number out of range ({exc})") from None
+    return msg.robot, msg.seq, msg.to_state()
+
+
+_NUMBER = frozenset((float, int))   # exact types: bool is an int subclass but not a number here
+_IDENTITY_Q: dict[int, np.ndarray] = {}
+
+
+def _identity_q(n_points: int) -> np.ndarray:
+    """Read-only ``(n_points, 4)`` identity quaternions, shared by every planar sample of that size."""
+    q = _IDENTITY_Q.get(n_points)
+    if q is None:
+        q = np.zeros((n_points, 4))
+        q[:, 0] = 1.0
+        q.setflags(write=False)
+        q = _IDENTITY_Q.setdefault(n_points, q)
+    return q
+
+
+def _fast_state(doc: dict[str, Any], robot: str | None) -> tuple[str, int, State] | None:
+    """The checks of :func:`pft.recording.parse_sample` on whole points at once; None = not sure, ask
+    the field-by-field path. It never accepts what that path rejects (``tests/test_schema.py`` compares
+    the two on mutated payloads)."""
+    name = doc.get("robot", robot)
+    seq = doc.get("seq", 0)
+    t = doc.get("t")
+    eff = doc.get("effector")
+    objects = doc.get("objects") or {}
+    if (type(name) is not str or type(seq) is not int or seq < 0 or type(t) not in _NUMBER
+            or not math.isfinite(t) or type(eff) is not dict or type(objects) is not dict):
+        return None
+    check_name(name, "state.robot")
+    eff_name = eff.get("name", "effector")
+    if type(eff_name) is not str or not eff_name or eff_name in objects:
+        return None
+    points = [eff, *objects.values()]
+    rows, quats = [], []
+    for point in points:
+        if type(point) is not dict:
+            return None
+        rows.append(point.get("p"))
+        q = point.get("q")
+        if q is not None:
+            quats.append(q)
+    n_dims = len(rows[0]) if type(rows[0]) is list else 0
+    if n_dims not in (2, 3) or any(type(r) is not list or len(r) != n_dims for r in rows):
+        return None
+    if not _NUMBER.issuperset(map(type, chain.from_iterable(rows))):
+        return None
+    P = np.array(rows, dtype=float)
+    if not math.isfinite(P.sum()):   # also false for finite values whose sum overflows: the slow path decides
+        return None
+    if quats:
+        Q = _fast_quaternions(points, quats)
+        if Q is None:
+            return None
+    else:
+        Q = _identity_q(len(points))
+    C, D = doc.get("C"), doc.get("D")
+    C = {} if C is None else C
+    D = {} if D is None else D
+    if (type(C) is not dict or type(D) is not dict or not _NUMBER.issuperset(map(type, C.values()))
+            or not all(type(x) is int for x in D.values())):
+        return None
+    C = {k: float(x) for k, x in C.items()}
+    if not math.isfinite(sum(C.values())):
+        return None
+    P.setflags(write=False)
+    return name, seq, State(t=float(t), P=P, Q=Q, names=(eff_name, *objects), C=C, D=dict(D))
+
+
+def _fast_quaternions(points: list[dict], quats: list[Any]) -> np.ndarray | None:
+    """``(n_points, 4)`` unit quaternions (identity where a point has none), renormalized; None if unsure."""
+    if any(type(q) is not list or len(q) != 4 for q in quats) or not _NUMBER.issuperset(
+            map(type, chain.from_iterable(quats))):
+        return None
+    Q = np.array([p.get("q") or _IDENTITY for p in points], dtype=float)
+    norm = np.sqrt(np.einsum("ij,ij->i", Q, Q))
+    if not np.all(np.abs(norm - 1.0) <= QUATERNION_TOLERANCE):   # NaN/inf fail this too
+        return None
+    Q /= norm[:, None]
+    Q.setflags(write=False)
+    return Q
 
 
 @dataclass(frozen=True)

@@ -172,7 +172,8 @@ def test_empty_library_publishes_unknown(tmp_path):
 
 def test_long_learning_reports_progress_and_does_not_block(cluster):
     import threading
-    big = schema.LearnRequest("big", tuple(world2d.generate("cw", 20, rng=21)), n_envs=100, seed=0, request="bigreq")
+    # ~2 ms per pre-learned environment: the big request runs for seconds, the small one for milliseconds.
+    big = schema.LearnRequest("big", tuple(world2d.generate("cw", 30, rng=21)), n_envs=1000, seed=0, request="bigreq")
     small = schema.LearnRequest("small", tuple(world2d.generate("left", 3, rng=22)), n_envs=2, seed=0)
     progress, finished = [], []
 
@@ -182,12 +183,14 @@ def test_long_learning_reports_progress_and_does_not_block(cluster):
 
     thread = threading.Thread(target=run_big)
     thread.start()
-    time.sleep(0.3)
+    deadline = time.monotonic() + 30
+    while not progress and time.monotonic() < deadline:  # the big request is being learned
+        time.sleep(0.01)
     client.learn_activity(cluster.session, small, timeout=60)
     finished.append("small")
     thread.join(120)
     assert finished == ["small", "big"]
-    assert progress and progress[-1].done == progress[-1].total == 100
+    assert progress and progress[-1].done == progress[-1].total == 1000
     assert all(p.label == "big" and p.request == "bigreq" for p in progress)
     for label in ("big", "small"):
         assert client.delete_task(cluster.session, label).ok

@@ -1,0 +1,59 @@
+"""Command-line flags of the service processes, in a module light enough for ``pft --help``.
+
+Importing this pulls in neither numpy nor ``pft`` (the service modules do),
+so the CLI can build every parser without loading the algorithms.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S, EpisodeRule
+from .session import add_zenoh_args
+
+DEFAULT_DB = Path("pft-data") / "library.sqlite"
+
+
+def _add_id(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
+
+
+def add_library_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db", default=str(DEFAULT_DB), help=f"SQLite file (default {DEFAULT_DB})")
+    _add_id(parser)
+    add_zenoh_args(parser)
+
+
+def add_learner_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, default=2, help="learning requests run at once (default 2)")
+    _add_id(parser)
+    add_zenoh_args(parser)
+
+
+def add_episode_args(parser: argparse.ArgumentParser) -> None:
+    """``--no-auto --move-threshold --rest``: the episode rule of :mod:`services.episodes`."""
+    g = parser.add_argument_group("episodes")
+    g.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
+    g.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
+                   help=f"effector displacement that starts an episode (default {DEFAULT_MOVE_THRESHOLD})")
+    g.add_argument("--rest", type=float, default=DEFAULT_REST_S,
+                   help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
+
+
+def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
+    return EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
+
+
+def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robots", default=None,
+                        help="key expression of the state topics to serve (default: every robot's state); "
+                             "e.g. 'pft/robots/wam$*/state' for a slice")
+    add_episode_args(parser)
+    parser.add_argument("--tau", type=float, default=None,
+                        help="threshold τ of the unknown class (default: pft's, −1000)")
+    _add_id(parser)
+    add_zenoh_args(parser)
+
+
+ADD_ARGS = {"library": add_library_args, "learner": add_learner_args, "recognizer": add_recognizer_args}
