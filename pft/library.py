@@ -25,13 +25,14 @@ import numpy as np
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
 from .trajectory import State, Trajectory
-from .tube import FlowTube, dtw_mean, transform, tube_from_aligned
+from .tube import FlowTube, backward_velocity, dtw_mean, transform, tube_from_aligned
 
 FORMAT = "pft-library"
 VERSION = 1
 UNKNOWN = "unknown"
 DEFAULT_ENVIRONMENTS = 100
 DEFAULT_SIMILAR = 10
+DEFAULT_VELOCITY = False
 _FORBIDDEN = set("/*?#$ \t\n")
 
 Progress = Callable[[int, int], None]
@@ -64,6 +65,9 @@ class TaskEntry:
     n_demos : int, demonstrations learned from (the prior counts of sec. 5.3)
     subtasks : tuple of str, empty for an activity, the activity sequence of a plan
     extra : dict, JSON-serializable data of plans (plan-level motion variables and the like)
+    tube_anchors : tuple of Anchors, the anchors each tube was built for (it is normalized from
+        them to a new environment's); empty for tubes from elsewhere, which are normalized from
+        their own first and last steps
     """
 
     label: str
@@ -75,6 +79,7 @@ class TaskEntry:
     n_demos: int
     subtasks: tuple[str, ...] = ()
     extra: Mapping[str, Any] = field(default_factory=dict)
+    tube_anchors: tuple[Anchors, ...] = ()
 
     @property
     def is_plan(self) -> bool:
@@ -87,8 +92,10 @@ class TaskEntry:
         target = anchors(self.features, state)
         key = target.key()
         i = int(np.argmin(np.sum((self.env_keys - key) ** 2, axis=1))) if key.size else 0
-        tube = self.tubes[int(self.env_tube[i])]
-        A, b = channel_maps(tube.positions, tube.orientations, target)
+        j = int(self.env_tube[i])
+        tube = self.tubes[j]
+        source = self.tube_anchors[j] if self.tube_anchors else None
+        A, b = channel_maps(tube.positions, tube.orientations, target, source, tube.has_velocity)
         return transform(tube, A, b)
 
     # -- serialization ---------------------------------------------------
@@ -99,9 +106,12 @@ class TaskEntry:
             for name, value in tube.to_arrays().items():
                 if isinstance(value, np.ndarray):
                     arrays[f"{prefix}tube{j}/{name}"] = value
+        if self.tube_anchors:
+            arrays.update(_anchor_arrays(self.tube_anchors, prefix))
         meta = {"label": self.label, "n_demos": self.n_demos, "subtasks": list(self.subtasks),
                 "extra": dict(self.extra), "features": self.features.to_dict(), "n_tubes": len(self.tubes),
-                "tube_n_demos": [t.n_demos for t in self.tubes]}
+                "tube_n_demos": [t.n_demos for t in self.tubes],
+                "velocity": bool(self.tubes and self.tubes[0].has_velocity)}
         return meta, arrays
 
     @classmethod
@@ -114,10 +124,12 @@ class TaskEntry:
             tubes.append(FlowTube.from_arrays({
                 "mean": arrays[p + "mean"], "cov": arrays[p + "cov"], "time_mean": arrays[p + "time_mean"],
                 "time_std": arrays[p + "time_std"], "n_dims": features.n_dims,
-                "has_orientation": features.has_orientation, "n_demos": counts[j]}))
+                "has_orientation": features.has_orientation, "n_demos": counts[j],
+                "has_velocity": bool(meta.get("velocity", False))}))
         return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
-                   int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})))
+                   int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})),
+                   _anchors_from(arrays, prefix, len(tubes)))
 
     def to_bytes(self) -> bytes:
         """This entry as the bytes of an npz file (the library file format with one entry)."""
@@ -129,6 +141,33 @@ class TaskEntry:
         if len(entries) != 1:
             raise ValueError(f"entry bytes: expected exactly one entry, got {len(entries)}")
         return entries[0]
+
+
+_ANCHOR_FIELDS = ("start", "end", "q_start", "q_end")
+
+
+def _anchor_arrays(anchor_list: Sequence[Anchors], prefix: str) -> dict[str, np.ndarray]:
+    """Anchors as arrays (n_tubes, ...); a missing end is stored as NaN."""
+    out = {}
+    for name in _ANCHOR_FIELDS:
+        ref = next(getattr(a, name) for a in anchor_list if getattr(a, name) is not None) \
+            if any(getattr(a, name) is not None for a in anchor_list) else np.zeros(4 if "q" in name else 0)
+        out[f"{prefix}anchors/{name}"] = np.stack([np.full_like(ref, np.nan) if getattr(a, name) is None
+                                                   else getattr(a, name) for a in anchor_list])
+    return out
+
+
+def _anchors_from(arrays: Mapping[str, np.ndarray], prefix: str, n: int) -> tuple[Anchors, ...]:
+    if f"{prefix}anchors/start" not in arrays:
+        return ()
+    cols = [arrays[f"{prefix}anchors/{name}"] for name in _ANCHOR_FIELDS]
+    if any(c.shape[0] != n for c in cols):
+        raise ValueError(f"corrupt library entry: {n} tubes but anchors for {[c.shape[0] for c in cols]}")
+
+    def opt(v: np.ndarray) -> np.ndarray | None:
+        return None if v.size == 0 or np.isnan(v).any() else np.asarray(v, dtype=float)
+    return tuple(Anchors(np.asarray(cols[0][j], float), opt(cols[1][j]), np.asarray(cols[2][j], float), opt(cols[3][j]))
+                 for j in range(n))
 
 
 def _write_npz(entries: Sequence[TaskEntry]) -> bytes:
@@ -205,29 +244,34 @@ def _sign_continuous(Q: np.ndarray, ref: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class _Prepared:
     demos: list[Trajectory]
-    keys: np.ndarray      # (K, key_dim)
+    anchors: list[Anchors]   # each demonstration's anchors in its own environment
+    keys: np.ndarray         # (K, key_dim)
     times: list[np.ndarray]
 
 
 def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features: MotionVariables,
-               method: str, radius: int) -> FlowTube:
+               method: str, radius: int, velocity: bool) -> FlowTube:
     seqs, times = [], []
     for k in subset:
         d = prep.demos[k]
-        parts = [normalize_positions(d.P[:, 0], target)]
+        source = prep.anchors[k]
+        parts = [normalize_positions(d.P[:, 0], target, source)]
+        if velocity:
+            parts.append(backward_velocity(parts[0], d.t))
         if features.has_orientation:
-            q = normalize_orientations(_sign_continuous(d.Q[:, 0], target.q_start), target)
+            q = normalize_orientations(_sign_continuous(d.Q[:, 0], target.q_start), target, source)
             parts.append(_sign_continuous(q, target.q_start))
         seqs.append(np.hstack(parts))
         times.append(prep.times[k])
     length = int(np.median([len(s) for s in seqs]))
     _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius)
-    return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation)
+    return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation,
+                             has_velocity=velocity)
 
 
 def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, eps: float = EPSILON,
              n_similar: int = DEFAULT_SIMILAR, method: str = "exact", radius: int = 1,
-             progress: Progress | None = None) -> TaskEntry:
+             velocity: bool = False, progress: Progress | None = None) -> TaskEntry:
     """PRELEARNPFTS (Alg. 4.4): motion variables and one tube per environment of ``envs``."""
     label = check_label(label)
     demos = check_demos(demos)
@@ -236,9 +280,10 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
     if not envs:
         raise ValueError("envs: at least one environment state is needed")
     features = identify_motion_variables(demos, eps=eps)
-    prep = _Prepared(demos, np.stack([anchors(features, d.initial_state()).key() for d in demos]),
-                     [np.asarray(d.t - d.t[0]) for d in demos])
+    own = [anchors(features, d.initial_state()) for d in demos]
+    prep = _Prepared(demos, own, np.stack([a.key() for a in own]), [np.asarray(d.t - d.t[0]) for d in demos])
     tubes: list[FlowTube] = []
+    built_for: list[Anchors] = []
     by_subset: dict[tuple[int, ...], int] = {}
     env_keys, env_tube = [], []
     for i, env in enumerate(envs):
@@ -246,14 +291,15 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         subset = _similar(prep.keys, target.key(), n_similar)
         if subset not in by_subset:
             by_subset[subset] = len(tubes)
-            tubes.append(_make_tube(prep, subset, target, features, method, radius))
+            tubes.append(_make_tube(prep, subset, target, features, method, radius, velocity))
+            built_for.append(target)
         env_keys.append(target.key())
         env_tube.append(by_subset[subset])
         if progress is not None:
             progress(i + 1, len(envs))
     env_P = np.stack([np.asarray(e.P, dtype=float) for e in envs])
     return TaskEntry(label, features, tuple(tubes), np.stack(env_keys).reshape(len(envs), -1),
-                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos))
+                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for))
 
 
 # -- the library --------------------------------------------------------------
@@ -309,7 +355,8 @@ class TaskLibrary:
     def learn_activity(self, label: str, demos: Sequence[Trajectory], *, n_envs: int = DEFAULT_ENVIRONMENTS,
                        envs: Sequence[State] | None = None, rng: np.random.Generator | int | None = None,
                        n_similar: int = DEFAULT_SIMILAR, eps: float = EPSILON, method: str = "exact",
-                       radius: int = 1, progress: Progress | None = None) -> TaskEntry:
+                       radius: int = 1, velocity: bool = DEFAULT_VELOCITY,
+                       progress: Progress | None = None) -> TaskEntry:
         """Learn (or re-learn, replacing) activity ``label`` from demonstrations, with pre-learning.
 
         Parameters
@@ -322,6 +369,7 @@ class TaskLibrary:
         n_similar : int, demonstrations selected per environment (SIMILARINITCONDSEQS)
         eps : float, motion-variable relevance ratio
         method : ``"exact"`` or ``"fast"`` (FastDTW with ``radius``)
+        velocity : bool, tubes carry velocity channels (sec. 3.1's extension; see :mod:`pft.tube`)
         progress : callable ``(done, total)``, called after each environment
 
         Returns
@@ -334,7 +382,7 @@ class TaskLibrary:
                 raise ValueError(f"n_envs: expected at least 1, got {n_envs}")
             envs = random_environments(demos, int(n_envs), rng)
         entry = prelearn(label, demos, list(envs), eps=eps, n_similar=n_similar, method=method, radius=radius,
-                         progress=progress)
+                         velocity=velocity, progress=progress)
         existing = self._entries.get(label)
         if existing is not None and existing.is_plan:
             raise ValueError(f"label: {label!r} is a plan in this library; choose another activity label")

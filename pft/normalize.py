@@ -17,8 +17,13 @@ at random.
 Anchors (where a motion must start and end in an environment) come from the
 relevant motion variables, in this priority order:
 
-- start position: relEffStart to a point b (P^b(0) − μ), absStart (μ), else
-  the effector's current position;
+- start position: relEffStart to a point b (P^b(0) − μ), absStart (μ); else,
+  where the end is fixed by a point or absEnd and the start→end shift is at
+  least weakly consistent (relInit spread under ``WEAK_FACTOR`` thresholds),
+  the end minus that shift (demonstrations that start a few millimetres
+  apart still say where a motion starts: anchoring such a tube at the
+  effector would make its start fit any start); else the effector's current
+  position;
 - end position: relEffEnd to a point that stays put in every demonstration
   (P^b(0) − μ), absEnd (μ), relInit (start + μ), else none;
 - start orientation: absStart (μ), else the effector's current orientation;
@@ -40,6 +45,7 @@ from .geometry import left_matrix, qcanonical, qinv, qmul, quat_to_matrix, rotat
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
+WEAK_FACTOR = 3.0     # relInit this many thresholds wide still places an unanchored start
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,19 +71,24 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
     if missing:
         raise ValueError(f"state: the task needs points {missing}, the environment has {names}")
     others = features.point_names[1:]
+    end = None
+    fixed_end = True
+    if (v := features.best("P", "relEffEnd", features.static_points)) is not None:
+        end = state.P[names.index(v.name)] - v.mean
+    elif (v := features.best("P", "absEnd")) is not None:
+        end = v.mean.copy()
+    else:
+        fixed_end = False
     v = features.best("P", "relEffStart", others)
     if v is not None:
         start = state.P[names.index(v.name)] - v.mean
     elif (v := features.best("P", "absStart")) is not None:
         start = v.mean.copy()
+    elif end is not None and (ri := _weak_relinit(features)) is not None:
+        start = end - ri.mean
     else:
         start = state.P[0].copy()
-    end = None
-    if (v := features.best("P", "relEffEnd", features.static_points)) is not None:
-        end = state.P[names.index(v.name)] - v.mean
-    elif (v := features.best("P", "absEnd")) is not None:
-        end = v.mean.copy()
-    elif (v := features.best("P", "relInit")) is not None:
+    if not fixed_end and (v := features.best("P", "relInit")) is not None:
         end = start + v.mean
     q_start = state.Q[0].copy()
     q_end = None
@@ -89,6 +100,12 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
         elif (v := features.best("Q", "relInit")) is not None:
             q_end = qmul(q_start, v.mean / np.linalg.norm(v.mean))
     return Anchors(start, end, q_start, q_end)
+
+
+def _weak_relinit(features: MotionVariables):
+    """relInit of P if it is at least weakly consistent (spread under ``WEAK_FACTOR`` thresholds)."""
+    v = features.get("P", "relInit", features.point_names[0])
+    return v if v is not None and v.spread < WEAK_FACTOR * v.threshold else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,47 +146,70 @@ def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: fl
     return Similarity(start, target.start, scale, R)
 
 
-def orientation_map(Q: np.ndarray, target: Anchors) -> np.ndarray:
+def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
     """Per-step rotations ``r (n_steps, 4)`` with ``r[n] ⊗ Q[n]`` the normalized orientations.
 
-    ``Q (n_steps, 4)``: the motion's orientations.
+    ``Q (n_steps, 4)``: the motion's orientations; ``source``: the anchors of the
+    motion's own environment (default: its first and last orientation).
     """
     n = Q.shape[0]
-    offset = qmul(target.q_start, qinv(Q[0]))
+    q0 = Q[0] if source is None else source.q_start
+    qN = Q[-1] if source is None or source.q_end is None else source.q_end
+    offset = qmul(target.q_start, qinv(q0))
     if target.q_end is None:
         return np.broadcast_to(offset, (n, 4)).copy()
-    end_now = qmul(offset, Q[-1])
+    end_now = qmul(offset, qN)
     correction = qcanonical(qmul(target.q_end, qinv(end_now)))
     frac = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
     steps = slerp(np.broadcast_to(np.array([1.0, 0, 0, 0]), (n, 4)), np.broadcast_to(correction, (n, 4)), frac)
     return qmul(steps, offset)
 
 
-def normalize_positions(P: np.ndarray, target: Anchors) -> np.ndarray:
-    """Effector positions ``P (n_steps, n_dims)`` normalized onto ``target`` (Fig. 4-5 left)."""
-    return position_map(P[0], P[-1], target, float(np.max(np.ptp(P, axis=0)))).apply(P)
+def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None) -> Similarity:
+    start = P[0] if source is None else source.start
+    end = P[-1] if source is None or source.end is None else source.end
+    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))))
 
 
-def normalize_orientations(Q: np.ndarray, target: Anchors) -> np.ndarray:
+def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
+    """Effector positions ``P (n_steps, n_dims)`` normalized onto ``target`` (Fig. 4-5 left).
+
+    The map takes ``source``'s anchors (those of the motion's own environment)
+    onto ``target``'s; without ``source``, the motion's first and last
+    positions, which is the thesis' normalization. With the source anchors a
+    demonstration keeps how far it started and ended from where its
+    environment said it should, so a tube's ends are as wide as the
+    demonstrations' ends really were instead of collapsing to a point.
+    """
+    return _source_map(P, target, source).apply(P)
+
+
+def normalize_orientations(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
     """Effector quaternions ``Q (n_steps, 4)`` normalized onto ``target`` (Fig. 4-5 right)."""
-    return qmul(orientation_map(Q, target), Q)
+    return qmul(orientation_map(Q, target, source), Q)
 
 
-def channel_maps(P: np.ndarray, Q: np.ndarray | None, target: Anchors) -> tuple[np.ndarray, np.ndarray]:
+def channel_maps(P: np.ndarray, Q: np.ndarray | None, target: Anchors, source: Anchors | None = None,
+                 has_velocity: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per-step affine maps of tube pose vectors: ``x' = A[n] @ x + b[n]``.
 
     ``P (n_steps, n_dims)`` are the motion's positions, ``Q (n_steps, 4)`` its
-    orientations or None. Returns ``A (n_steps | 1, d, d)`` and ``b (n_steps | 1,
-    d)``; covariances map as ``A Σ Aᵀ``.
+    orientations or None, ``source`` the anchors it was built for; velocity
+    channels (after the positions) map by the linear part alone. Returns
+    ``A (n_steps | 1, d, d)`` and ``b (n_steps | 1, d)``; covariances map as
+    ``A Σ Aᵀ``.
     """
-    sim = position_map(P[0], P[-1], target, float(np.max(np.ptp(P, axis=0))))
+    sim = _source_map(P, target, source)
     k = P.shape[1]
+    q0 = k * (2 if has_velocity else 1)
     n = 1 if Q is None else Q.shape[0]
-    d = k + (0 if Q is None else 4)
+    d = q0 + (0 if Q is None else 4)
     A = np.zeros((n, d, d))
     A[:, :k, :k] = sim.linear
+    if has_velocity:
+        A[:, k:q0, k:q0] = sim.linear
     b = np.zeros((n, d))
     b[:, :k] = sim.offset - sim.linear @ sim.origin
     if Q is not None:
-        A[:, k:, k:] = left_matrix(orientation_map(Q, target))
+        A[:, q0:, q0:] = left_matrix(orientation_map(Q, target, source))
     return A, b

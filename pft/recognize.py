@@ -28,6 +28,7 @@ Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``. Unknown:
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Iterator, Mapping
@@ -37,7 +38,7 @@ import numpy as np
 from . import _kernels
 from .library import UNKNOWN, TaskLibrary
 from .trajectory import State, Trajectory
-from .tube import FlowTube
+from .tube import VELOCITY_TIME, FlowTube, layout
 
 TAU = -1000.0
 BACKENDS = ("auto", "numba", "numpy")
@@ -114,11 +115,16 @@ class _Stack:
         T = len(tubes)
         n_max = max(t.n_steps for t in tubes)
         d = tubes[0].n_channels
-        k = self.k = tubes[0].n_dims
+        self.n_dims = tubes[0].n_dims
+        self.velocity = tubes[0].has_velocity
         self.orientation = tubes[0].has_orientation
+        k = self.k = layout(self.n_dims, self.velocity, self.orientation)[1]   # the first quaternion channel
+        # velocity of an observation: against the newest earlier sample at least half a tube step back
+        periods = [t.duration / max(t.n_steps - 1, 1) for t in tubes]
+        self.min_dt = 0.5 * float(np.median(periods))
         self.lengths = np.array([t.n_steps for t in tubes])
         self.origin = np.zeros(d)
-        self.origin[:k] = np.mean(np.concatenate([t.positions for t in tubes]), axis=0)
+        self.origin[:self.n_dims] = np.mean(np.concatenate([t.positions for t in tubes]), axis=0)
         mean = np.empty((T, n_max, d))
         inv = np.empty((T, n_max, d, d))
         log_norm = np.empty((T, n_max))
@@ -231,7 +237,7 @@ class Recognizer:
         return self
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
-        layouts = {(t.n_dims, t.has_orientation) for t in tubes.values()}
+        layouts = {(t.n_dims, t.has_velocity, t.has_orientation) for t in tubes.values()}
         if len(layouts) != 1:
             raise ValueError(f"tubes: all tubes must share one channel layout, got {sorted(layouts)}")
         if not np.isfinite(tau):
@@ -259,15 +265,35 @@ class Recognizer:
         self._buffers = tuple(tuple(np.zeros(self._stack.shape) for _ in range(3)) for _ in range(2))
         self._t0 = None
         self._steps = 0
+        self._history: deque[tuple[float, np.ndarray]] = deque()
 
     def observation(self, state: State) -> np.ndarray:
-        """The pose vector (n_channels,) of ``state``'s effector."""
+        """The pose vector (n_channels,) of ``state``'s effector; with velocity channels this also
+        records the sample for the next one's velocity."""
         st = self._stack
-        if state.P.shape[-1] != st.k:
-            raise ValueError(f"state: positions have {state.P.shape[-1]} dimensions, the tubes {st.k}")
+        if state.P.shape[-1] != st.n_dims:
+            raise ValueError(f"state: positions have {state.P.shape[-1]} dimensions, the tubes {st.n_dims}")
+        p = np.asarray(state.P[0], dtype=float)
+        parts = [p]
+        if st.velocity:
+            parts.append(self._velocity(state.t, p))
         if st.orientation:
-            return np.concatenate([state.P[0], state.Q[0]])
-        return np.asarray(state.P[0], dtype=float)
+            parts.append(state.Q[0])
+        return np.concatenate(parts) if len(parts) > 1 else p
+
+    def _velocity(self, t: float, p: np.ndarray) -> np.ndarray:
+        """Backward difference × VELOCITY_TIME against the newest sample ≥ ``min_dt`` earlier (0 if none),
+        so a stream faster than the demonstrations is differenced over about a tube step."""
+        hist, min_dt = self._history, self._stack.min_dt
+        v = np.zeros_like(p)
+        for te, pe in reversed(hist):
+            if t - te >= min_dt:
+                v = (p - pe) / (t - te) * VELOCITY_TIME
+                break
+        hist.append((t, p))
+        while len(hist) > 1 and t - hist[1][0] >= min_dt:
+            hist.popleft()
+        return v
 
     def update(self, state: State) -> RecognitionResult:
         """Take one observation and return the posterior log likelihoods."""

@@ -1,9 +1,11 @@
 """Probabilistic flow tubes (Definition 6, Alg. 4.1 lines 4–6, Alg. 4.3).
 
 A flow tube of ``n_steps`` steps over a pose vector of ``n_channels``
-channels: the effector position (``n_dims`` = 2 or 3, metres or world units)
-followed, when the demonstrations carry orientation, by the effector
-quaternion [w, x, y, z] (4 channels). ``mean (n_steps, n_channels)``,
+channels: the effector position (``n_dims`` = 2 or 3, metres or world units),
+then, for tubes with velocity, the effector velocity times ``VELOCITY_TIME``
+(``n_dims`` channels, position units: the backward difference of successive
+samples, 0 at the first), then, when the demonstrations carry orientation,
+the effector quaternion [w, x, y, z] (4 channels). ``mean (n_steps, n_channels)``,
 ``cov (n_steps, n_channels, n_channels)``, and per step the time since the
 start of the motion, ``time_mean`` and ``time_std`` (seconds).
 
@@ -19,7 +21,8 @@ largest side of the bounding box of the tube's mean positions, at least
 position-only tube that is a clamp of Σ's own eigenvalues at f², keeping its
 eigenvectors, so a wide direction stays as wide as the data says. Time
 standard deviations are floored the same way at ``TIME_FLOOR`` of the mean
-duration.
+duration. Velocity channels (already in position units through
+``VELOCITY_TIME``) share the position floor.
 """
 
 from __future__ import annotations
@@ -36,13 +39,20 @@ ORIENTATION_FLOOR = 0.02  # std floor of quaternion components (≈ 2.3°)
 TIME_FLOOR = 0.05         # std floor of time as a fraction of the mean duration
 MIN_EXTENT = 1e-3         # extent used for motions that barely move (same units as positions)
 MIN_DURATION = 1e-3       # seconds
+VELOCITY_TIME = 1.0       # seconds: velocity channels are v · VELOCITY_TIME, in position units
 
 
-def regularize(cov: np.ndarray, n_dims: int, extent: float) -> np.ndarray:
+def layout(n_dims: int, has_velocity: bool, has_orientation: bool) -> tuple[int, int]:
+    """(n_channels, first quaternion channel) of a pose vector."""
+    q0 = n_dims * (2 if has_velocity else 1)
+    return q0 + (4 if has_orientation else 0), q0
+
+
+def regularize(cov: np.ndarray, n_dims: int, extent: float, has_velocity: bool = False) -> np.ndarray:
     """Eigen-clamp covariances ``(n_steps, n_channels, n_channels)`` to the documented floors."""
     n_ch = cov.shape[-1]
     floor = np.full(n_ch, ORIENTATION_FLOOR ** 2)
-    floor[:n_dims] = (POSITION_FLOOR * max(extent, MIN_EXTENT)) ** 2
+    floor[:n_dims * (2 if has_velocity else 1)] = (POSITION_FLOOR * max(extent, MIN_EXTENT)) ** 2
     sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
     # Clamp in the basis of the scaled matrix so position and orientation floors both hold.
     scale = np.sqrt(floor)
@@ -82,8 +92,9 @@ class FlowTube:
         (lower triangular as built; any square root after :func:`transform`)
     time_mean, time_std : ndarray of shape (n_steps,), seconds since the start
     n_dims : int, position dimensions (2 or 3)
-    has_orientation : bool, whether channels ``n_dims:n_dims+4`` are a quaternion
+    has_orientation : bool, whether the last 4 channels are a quaternion
     n_demos : int, demonstrations the tube was built from
+    has_velocity : bool, whether channels ``n_dims:2·n_dims`` are velocity (× VELOCITY_TIME)
     """
 
     mean: np.ndarray
@@ -96,10 +107,12 @@ class FlowTube:
     n_dims: int
     has_orientation: bool
     n_demos: int
+    has_velocity: bool = False
 
     @classmethod
     def from_moments(cls, mean: Any, cov: Any, time_mean: Any, time_std: Any, *, n_dims: int,
-                     has_orientation: bool, n_demos: int = 1, regularized: bool = False) -> "FlowTube":
+                     has_orientation: bool, n_demos: int = 1, regularized: bool = False,
+                     has_velocity: bool = False) -> "FlowTube":
         """Validate, regularize (unless ``regularized``) and precompute a tube.
 
         Raises
@@ -114,9 +127,9 @@ class FlowTube:
         n, d = mean.shape
         if n_dims not in (2, 3):
             raise ValueError(f"n_dims: expected 2 or 3, got {n_dims}")
-        want = n_dims + (4 if has_orientation else 0)
+        want, _ = layout(n_dims, has_velocity, has_orientation)
         if d != want:
-            raise ValueError(f"mean: expected {want} channels for n_dims={n_dims}, "
+            raise ValueError(f"mean: expected {want} channels for n_dims={n_dims}, has_velocity={has_velocity}, "
                              f"has_orientation={has_orientation}, got {d}")
         cov = as_float_array(cov, "cov")
         check_shape(cov, (n, d, d), "cov")
@@ -127,7 +140,7 @@ class FlowTube:
         for arr, name in ((mean, "mean"), (cov, "cov"), (time_mean, "time_mean"), (time_std, "time_std")):
             check_finite(arr, name)
         if not regularized:
-            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]))
+            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity)
             duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
             time_std = np.maximum(time_std, TIME_FLOOR * duration)
         if np.any(time_std <= 0):
@@ -139,7 +152,8 @@ class FlowTube:
         arrays = (mean, cov, inv, G, W, time_mean, time_std)
         for arr in arrays:
             arr.setflags(write=False)
-        return cls(*arrays, n_dims=int(n_dims), has_orientation=bool(has_orientation), n_demos=int(n_demos))
+        return cls(*arrays, n_dims=int(n_dims), has_orientation=bool(has_orientation), n_demos=int(n_demos),
+                   has_velocity=bool(has_velocity))
 
     @property
     def n_steps(self) -> int:
@@ -148,6 +162,11 @@ class FlowTube:
     @property
     def n_channels(self) -> int:
         return self.mean.shape[1]
+
+    @property
+    def velocities(self) -> np.ndarray | None:
+        """Mean effector velocities × VELOCITY_TIME, shape (n_steps, n_dims); None without velocity."""
+        return self.mean[:, self.n_dims: 2 * self.n_dims] if self.has_velocity else None
 
     @property
     def positions(self) -> np.ndarray:
@@ -159,7 +178,7 @@ class FlowTube:
         """Mean effector quaternions, shape (n_steps, 4), renormalized; None without orientation."""
         if not self.has_orientation:
             return None
-        q = self.mean[:, self.n_dims: self.n_dims + 4]
+        q = self.mean[:, -4:]
         return q / np.linalg.norm(q, axis=1, keepdims=True)
 
     @property
@@ -178,6 +197,7 @@ class FlowTube:
             "mean": np.asarray(self.mean), "cov": np.asarray(self.cov),
             "time_mean": np.asarray(self.time_mean), "time_std": np.asarray(self.time_std),
             "n_dims": self.n_dims, "has_orientation": self.has_orientation, "n_demos": self.n_demos,
+            "has_velocity": self.has_velocity,
         }
 
     @classmethod
@@ -188,11 +208,13 @@ class FlowTube:
             raise ValueError(f"flow tube: missing fields {sorted(missing)}")
         return cls.from_moments(d["mean"], d["cov"], d["time_mean"], d["time_std"],
                                 n_dims=int(d["n_dims"]), has_orientation=bool(d["has_orientation"]),
+                                has_velocity=bool(d.get("has_velocity", False)),
                                 n_demos=int(d.get("n_demos", 1)), regularized=True)
 
     def __repr__(self) -> str:
         return (f"FlowTube(n_steps={self.n_steps}, n_channels={self.n_channels}, n_dims={self.n_dims}, "
-                f"has_orientation={self.has_orientation}, n_demos={self.n_demos}, duration={self.duration:.3g}s)")
+                f"has_orientation={self.has_orientation}, has_velocity={self.has_velocity}, n_demos={self.n_demos}, "
+                f"duration={self.duration:.3g}s)")
 
 
 def _extent(positions: np.ndarray) -> float:
@@ -255,8 +277,16 @@ def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, me
     return mean, aligned, aligned_t
 
 
+def backward_velocity(P: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Velocity channels of positions ``P (n, n_dims)`` at times ``t (n,)``: backward
+    differences × VELOCITY_TIME, 0 at the first sample (as online, where no earlier one exists)."""
+    v = np.zeros_like(P)
+    v[1:] = np.diff(P, axis=0) / np.diff(t)[:, None] * VELOCITY_TIME
+    return v
+
+
 def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int,
-                      has_orientation: bool) -> FlowTube:
+                      has_orientation: bool, has_velocity: bool = False) -> FlowTube:
     """Per-step mean and covariance of aligned demonstrations (Alg. 4.3 lines 13–15).
 
     ``aligned (K, n_steps, n_channels)``, ``aligned_t (K, n_steps)``.
@@ -268,6 +298,7 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
     t_mean = aligned_t.mean(axis=0)
     t_std = aligned_t.std(axis=0, ddof=1 if K > 1 else 0)
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=n_dims, has_orientation=has_orientation,
+                                 has_velocity=has_velocity,
                                  n_demos=K)
 
 
@@ -287,4 +318,4 @@ def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
     for arr in arrays:
         arr.setflags(write=False)
     return FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
-                    has_orientation=tube.has_orientation, n_demos=tube.n_demos)
+                    has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity)

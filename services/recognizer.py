@@ -46,7 +46,7 @@ from typing import Callable
 
 import zenoh
 
-from pft import FlowTube, Recognizer, State, TaskEntry, TaskLibrary
+from pft import FlowTube, RecognitionResult, Recognizer, State, TaskEntry, TaskLibrary
 from pft.recognize import TAU
 
 from . import client, schema
@@ -77,6 +77,7 @@ class RobotStream:
         self.history: list[State] = []
         self.last_seq = -1
         self.tubes_json: bytes | None = None
+        self.encoder: schema.LikelihoodsEncoder | None = None
         self.likelihoods = session.declare_publisher(schema.likelihoods_key(robot))
         self.tubes = session.declare_publisher(schema.tubes_key(robot))
         self._warned: dict[str, float] = {}
@@ -160,29 +161,29 @@ class RecognizerService:
         key = str(sample.key_expr)
         robot = key.split("/", 3)[2]
         try:
-            msg = schema.StateMessage.from_json(sample.payload.to_bytes(), robot=robot)
-            if msg.robot != robot:
-                raise schema.PayloadError(f"state.robot: {msg.robot!r} does not match the key's robot {robot!r}")
+            name, seq, state = schema.decode_state(sample.payload.to_bytes(), robot=robot)
+            if name != robot:
+                raise schema.PayloadError(f"state.robot: {name!r} does not match the key's robot {robot!r}")
         except schema.PayloadError as exc:
             self.node.bad_input("state", f"{key}: {exc}")
             return
-        self.node.count("states")
-        stream = self.stream(robot)
+        counters = self.node.counters
+        counters["states"] += 1
+        stream = self.streams.get(robot) or self.stream(robot)
         try:
             with stream.lock:
-                self._handle(stream, msg, received)
+                self._handle(stream, seq, state, received)
         except Exception as exc:  # one bad sample or one broken tube must not stop the stream
-            self.node.count("bad_state")
-            stream.warn("update", "sample %d not recognized: %s", msg.seq, exc)
+            counters["bad_state"] += 1
+            stream.warn("update", "sample %d not recognized: %s", seq, exc)
         # Time spent in this callback, so `pft status` shows how loaded the recognizer is.
-        self.node.count("busy_us", int((time.perf_counter() - received) * 1e6))
+        counters["busy_us"] += int((time.perf_counter() - received) * 1e6)
 
-    def _handle(self, stream: RobotStream, msg: schema.StateMessage, received: float) -> None:
-        if stream.last_seq >= 0 and msg.seq > stream.last_seq + 1:
+    def _handle(self, stream: RobotStream, seq: int, state: State, received: float) -> None:
+        if stream.last_seq >= 0 and seq > stream.last_seq + 1:
             # Zenoh drops samples when this process falls behind; seq gaps make that visible in `pft status`.
-            self.node.count("missed_states", msg.seq - stream.last_seq - 1)
-        stream.last_seq = msg.seq
-        state = msg.to_state()
+            self.node.count("missed_states", seq - stream.last_seq - 1)
+        stream.last_seq = seq
         decision = stream.tracker.observe(state)
         if decision.action == "idle":
             return
@@ -196,7 +197,7 @@ class RecognizerService:
             result = stream.recognizer.update(s) if stream.recognizer is not None else None
             if len(stream.history) < MAX_REPLAY:
                 stream.history.append(s)
-        self._publish(stream, msg, result, received)
+        self._publish(stream, seq, state.t, result, received)
 
     def _start(self, stream: RobotStream, environment: State) -> None:
         stream.episode += 1
@@ -214,15 +215,19 @@ class RecognizerService:
         log.info("robot %s: episode %d ended after %d samples", stream.robot, stream.episode, len(stream.history))
         stream.recognizer, stream.history = None, []
 
-    def _publish(self, stream: RobotStream, msg: schema.StateMessage, result, received: float) -> None:
+    def _publish(self, stream: RobotStream, seq: int, t: float, result: RecognitionResult | None,
+                 received: float) -> None:
         if result is None:
-            loglik, best, progress, matched = {UNKNOWN: 0.0}, UNKNOWN, {}, {}
+            data = schema.likelihoods_json(stream.robot, stream.episode, seq, t, {UNKNOWN: 0.0}, UNKNOWN, {}, {},
+                                           time.perf_counter() - received)
         else:
-            loglik, best, progress, matched = result.loglik, result.best, result.progress, result.matched
-        out = schema.LikelihoodsMessage(stream.robot, stream.episode, msg.seq, msg.t, loglik, best, progress,
-                                        matched, time.perf_counter() - received)
-        stream.likelihoods.put(out.to_json())
-        self.node.count("likelihoods")
+            encoder = stream.encoder
+            if encoder is None or encoder.labels is not result.labels:   # a new recognizer (library reload)
+                encoder = stream.encoder = schema.LikelihoodsEncoder(result.labels)
+            data = encoder.encode(stream.robot, stream.episode, seq, t, result.ll, result.unknown, result.best,
+                                  result.n_star, result.lengths, time.perf_counter() - received)
+        stream.likelihoods.put(data)
+        self.node.counters["likelihoods"] += 1
 
     def _publish_tubes(self, stream: RobotStream) -> None:
         """Encode and publish the episode's tubes on the side thread (a few ms the hot path need not wait)."""

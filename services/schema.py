@@ -40,6 +40,7 @@ import orjson
 
 from pft import FlowTube, State, Trajectory
 from pft.recording import demo_from_dict, demo_to_dict, finite_number, parse_sample, sample_to_dict
+from pft.library import UNKNOWN
 from pft.trajectory import QUATERNION_TOLERANCE
 
 _IDENTITY = [1.0, 0.0, 0.0, 0.0]
@@ -254,10 +255,6 @@ def _numbers_by_name(value: Any, what: str, *, allow_null: bool = False, integer
     return out
 
 
-def _loglik_out(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
-
-
 # -- arrays as base64 npz --------------------------------------------------------------
 def encode_npz(arrays: Mapping[str, Any]) -> str:
     """base64 text of ``np.savez(**arrays)``."""
@@ -423,9 +420,12 @@ def _fast_state(doc: dict[str, Any], robot: str | None) -> tuple[str, int, State
         return None
     if not _NUMBER.issuperset(map(type, chain.from_iterable(rows))):
         return None
-    P = np.array(rows, dtype=float)
-    if not math.isfinite(P.sum()):   # also false for finite values whose sum overflows: the slow path decides
+    try:
+        if not math.isfinite(math.fsum(chain.from_iterable(rows))):
+            return None
+    except OverflowError:  # finite values whose sum overflows: the field-by-field path decides
         return None
+    P = np.array(rows, dtype=float)
     if quats:
         Q = _fast_quaternions(points, quats)
         if Q is None:
@@ -533,13 +533,8 @@ class LikelihoodsMessage:
     latency_s: float
 
     def to_json(self) -> bytes:
-        loglik = self.loglik
-        if not all(map(math.isfinite, loglik.values())):
-            loglik = {k: _loglik_out(v) for k, v in loglik.items()}
-        # The recognizer hands over plain floats and ints (RecognitionResult), so no per-value conversion.
-        return dumps({"v": VERSION, "robot": self.robot, "episode": self.episode, "seq": self.seq, "t": self.t,
-                      "loglik": loglik, "best": self.best, "progress": self.progress, "matched": self.matched,
-                      "latency_s": self.latency_s})
+        return likelihoods_json(self.robot, self.episode, self.seq, self.t, self.loglik, self.best, self.progress,
+                                self.matched, self.latency_s)
 
     @classmethod
     def from_json(cls, data: Any) -> "LikelihoodsMessage":
@@ -550,6 +545,40 @@ class LikelihoodsMessage:
                    _str(doc, "best", w), _numbers_by_name(_get(doc, "progress", w), f"{w}.progress"),
                    _numbers_by_name(_get(doc, "matched", w), f"{w}.matched", integer=True),
                    _float(doc, "latency_s", w))
+
+
+def likelihoods_json(robot: str, episode: int, seq: int, t: float, loglik: Mapping[str, float], best: str,
+                     progress: Mapping[str, float], matched: Mapping[str, int], latency_s: float) -> bytes:
+    """The :class:`LikelihoodsMessage` payload without the message object (the recognizer's per-sample path).
+
+    orjson writes every non-finite float as ``null``: exactly the protocol's ``-inf`` in ``loglik``;
+    the other fields are finite by construction (validated ``t``, ``progress`` in 0..1, a measured latency).
+    """
+    return orjson.dumps({"v": VERSION, "robot": robot, "episode": episode, "seq": seq, "t": t, "loglik": loglik,
+                         "best": best, "progress": progress, "matched": matched, "latency_s": latency_s},
+                        option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+class LikelihoodsEncoder:
+    """Likelihoods payloads of one label order, straight from a recognizer's arrays (no per-label dicts).
+
+    Parameters
+    ----------
+    labels : the recognizer's labels, in the order of its arrays
+    """
+
+    def __init__(self, labels: tuple[str, ...] | list[str]) -> None:
+        self.labels = tuple(labels)
+        self._loglik_keys = (*self.labels, UNKNOWN)
+
+    def encode(self, robot: str, episode: int, seq: int, t: float, ll: np.ndarray, unknown: float, best: str,
+               n_star: np.ndarray, lengths: np.ndarray, latency_s: float) -> bytes:
+        """Payload of ``ll (n_labels,)`` log likelihoods, matched steps ``n_star (n_labels,)`` of tubes of
+        ``lengths (n_labels,)`` steps (progress = (n* + 1) / length)."""
+        labels = self.labels
+        return likelihoods_json(robot, episode, seq, t, dict(zip(self._loglik_keys, [*ll.tolist(), unknown])), best,
+                                dict(zip(labels, ((n_star + 1) / lengths).tolist())),
+                                dict(zip(labels, n_star.tolist())), latency_s)
 
 
 @dataclass(frozen=True, eq=False)

@@ -190,9 +190,10 @@ def test_tubes_from_here_gives_one_normalized_tube_per_label(lib):
     assert all(isinstance(t, FlowTube) for t in tubes.values())
     to_bin = tubes["to_bin"]
     target = anchors(lib["to_bin"].features, NEW_ENV)
-    # the tube starts at the box and ends at the bin of the new environment
-    np.testing.assert_allclose(to_bin.positions[0], target.start, atol=1e-9)
-    np.testing.assert_allclose(to_bin.positions[-1], target.end, atol=1e-9)
+    # the tube starts at the box and ends at the bin of the new environment, up to the mean of
+    # how far the demonstrations' own ends were from their anchors (kept, not snapped away)
+    np.testing.assert_allclose(to_bin.positions[0], target.start, atol=0.01)
+    np.testing.assert_allclose(to_bin.positions[-1], target.end, atol=0.01)
     np.testing.assert_allclose(target.start, NEW_ENV.position("box"), atol=0.05)
     np.testing.assert_allclose(target.end, NEW_ENV.position("bin"), atol=0.05)
     np.testing.assert_allclose(tubes["from_bin"].positions[0], NEW_ENV.position("bin"), atol=0.05)

@@ -10,9 +10,11 @@ from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
 
 
-def _tube(rng, n, orientation):
+def _tube(rng, n, orientation, velocity=False):
     pos = np.cumsum(rng.normal(0, 0.1, (n, 3)), axis=0)
     chans = [pos]
+    if velocity:
+        chans.append(rng.normal(0, 0.5, (n, 3)))
     if orientation:
         chans.append(qmul(axis_angle(rng.normal(size=3), 0.05 * np.arange(n)), np.array([1.0, 0, 0, 0])))
     mean = np.hstack(chans)
@@ -20,7 +22,8 @@ def _tube(rng, n, orientation):
     A = rng.normal(0, 0.1, (n, d, d))
     cov = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(d)
     t = np.arange(n) * 0.1 + rng.uniform(0, 0.05, n).cumsum()
-    return FlowTube.from_moments(mean, cov, t, rng.uniform(0.05, 0.5, n), n_dims=3, has_orientation=orientation)
+    return FlowTube.from_moments(mean, cov, t, rng.uniform(0.05, 0.5, n), n_dims=3, has_orientation=orientation,
+                                 has_velocity=velocity)
 
 
 def _reference(tubes, counts, xs, times, tau):
@@ -35,8 +38,8 @@ def _reference(tubes, counts, xs, times, tau):
             obs = xs[: j + 1]
             delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j+1, d)
             if tube.has_orientation:
-                flip = np.sum(obs[None, :, 3:] * tube.mean[:, None, 3:], axis=2) < 0
-                delta[..., 3:] = np.where(flip[..., None], -obs[None, :, 3:], obs[None, :, 3:]) - tube.mean[:, None, 3:]
+                flip = np.sum(obs[None, :, -4:] * tube.mean[:, None, -4:], axis=2) < 0
+                delta[..., -4:] = np.where(flip[..., None], -obs[None, :, -4:], obs[None, :, -4:]) - tube.mean[:, None, -4:]
             c = np.linalg.norm(delta, axis=2)
             g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
@@ -54,23 +57,26 @@ BACKENDS = ["numpy"] + (["numba"] if _kernels.AVAILABLE else [])
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("orientation", [False, True])
-def test_online_equals_from_scratch(orientation, backend):
+@pytest.mark.parametrize("orientation, velocity", [(False, False), (True, False), (False, True), (True, True)])
+def test_online_equals_from_scratch(orientation, velocity, backend):
     rng = np.random.default_rng(3)
-    tubes = {"a": _tube(rng, 17, orientation), "b": _tube(rng, 9, orientation), "c": _tube(rng, 23, orientation)}
+    tubes = {lb: _tube(rng, n, orientation, velocity) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
     rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, backend=backend)
     ref_tube = tubes["a"]
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
     xs = ref_tube.mean[idx] + rng.normal(0, 0.05, (n_obs, ref_tube.n_channels))
-    if orientation:
-        xs[:, 3:] /= np.linalg.norm(xs[:, 3:], axis=1, keepdims=True)
-        xs[::4, 3:] *= -1  # the same orientations with the other sign
     times = np.arange(n_obs) * 0.07 + 2.0
+    if velocity:  # what the recognizer derives: backward differences, 0 at the first sample
+        xs[0, 3:6] = 0.0
+        xs[1:, 3:6] = np.diff(xs[:, :3], axis=0) / np.diff(times)[:, None]
+    if orientation:
+        xs[:, -4:] /= np.linalg.norm(xs[:, -4:], axis=1, keepdims=True)
+        xs[::4, -4:] *= -1  # the same orientations with the other sign
     expected = _reference(tubes, counts, xs, times - times[0], -50.0)
     for j in range(n_obs):
-        q = xs[j, 3:][None] if orientation else None
+        q = xs[j, -4:][None] if orientation else None
         res = rec.update(State.from_arrays(times[j], xs[j, :3][None], q))
         assert res.step == j + 1
         assert set(res.loglik) == {"a", "b", "c", "unknown"}
