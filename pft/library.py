@@ -32,7 +32,7 @@ VERSION = 1
 UNKNOWN = "unknown"
 DEFAULT_ENVIRONMENTS = 100
 DEFAULT_SIMILAR = 10
-DEFAULT_VELOCITY = False
+DEFAULT_VELOCITY = True   # measured: wins on LASA (README), ties on the 2-D world at default variability
 _FORBIDDEN = set("/*?#$ \t\n")
 
 Progress = Callable[[int, int], None]

@@ -41,6 +41,7 @@ from .trajectory import State, Trajectory
 from .tube import VELOCITY_TIME, FlowTube, layout
 
 TAU = -1000.0
+VELOCITY_CLIP = 3.0   # observed speed at most this many times the fastest tube's mean speed
 BACKENDS = ("auto", "numba", "numpy")
 
 
@@ -119,9 +120,14 @@ class _Stack:
         self.velocity = tubes[0].has_velocity
         self.orientation = tubes[0].has_orientation
         k = self.k = layout(self.n_dims, self.velocity, self.orientation)[1]   # the first quaternion channel
-        # velocity of an observation: against the newest earlier sample at least half a tube step back
+        # velocity of an observation: against the newest earlier sample at least 0.9 tube steps back
+        # (the previous one at the demonstrations' rate, despite jitter; several back on faster streams)
         periods = [t.duration / max(t.n_steps - 1, 1) for t in tubes]
-        self.min_dt = 0.5 * float(np.median(periods))
+        self.min_dt = 0.9 * float(np.median(periods))
+        # a glitch (a jump in position) must not weigh more than the position error it comes from:
+        # observed speeds are clipped to VELOCITY_CLIP times the fastest mean speed of any tube
+        self.max_speed = VELOCITY_CLIP * max((float(np.max(np.linalg.norm(t.velocities, axis=1)))
+                                              for t in tubes if t.has_velocity), default=np.inf)
         self.lengths = np.array([t.n_steps for t in tubes])
         self.origin = np.zeros(d)
         self.origin[:self.n_dims] = np.mean(np.concatenate([t.positions for t in tubes]), axis=0)
@@ -283,12 +289,16 @@ class Recognizer:
 
     def _velocity(self, t: float, p: np.ndarray) -> np.ndarray:
         """Backward difference × VELOCITY_TIME against the newest sample ≥ ``min_dt`` earlier (0 if none),
-        so a stream faster than the demonstrations is differenced over about a tube step."""
+        so a stream faster than the demonstrations is differenced over about a tube step; the speed
+        is clipped at ``VELOCITY_CLIP`` times the fastest tube's."""
         hist, min_dt = self._history, self._stack.min_dt
         v = np.zeros_like(p)
         for te, pe in reversed(hist):
             if t - te >= min_dt:
                 v = (p - pe) / (t - te) * VELOCITY_TIME
+                speed = float(np.sqrt(v @ v))
+                if speed > self._stack.max_speed:
+                    v *= self._stack.max_speed / speed
                 break
         hist.append((t, p))
         while len(hist) > 1 and t - hist[1][0] >= min_dt:

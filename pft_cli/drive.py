@@ -148,9 +148,9 @@ def _wam_sim(args: argparse.Namespace) -> int:
 
 def _wam(args: argparse.Namespace) -> int:
     from drivers.wam import adapter
-    from services.session import options_from_args
+    from services.session import options_from_args, with_hub
     _maybe_realtime(args)
-    return adapter.main(args.interface, args.channel, port=args.port, options=options_from_args(args),
+    return adapter.main(args.interface, args.channel, port=args.port, options=with_hub(options_from_args(args)),
                         robot=args.robot, dof=args.dof, rate=args.rate, duration=args.duration)
 
 
@@ -169,21 +169,21 @@ def _athlete_sim(args: argparse.Namespace) -> int:
 
 def _athlete_bridge(args: argparse.Namespace) -> int:
     from drivers.athlete import bridge
-    from services.session import options_from_args
+    from services.session import options_from_args, with_hub
     _maybe_realtime(args)
     objects = {}
     for spec in args.object:
         name, ids = spec.split("=")
         sysid, compid = ids.split(":")
         objects[(int(sysid), int(compid))] = name
-    return bridge.main(args.url, options=options_from_args(args), robot=args.robot, limb=args.limb,
+    return bridge.main(args.url, options=with_hub(options_from_args(args)), robot=args.robot, limb=args.limb,
                        key=_signing_key(args), objects=objects, heartbeat_timeout=args.heartbeat_timeout,
                        duration=args.duration, chain_path=args.chain, system=args.system)
 
 
 def _replay(args: argparse.Namespace) -> int:
     from drivers import replay
-    from services.session import options_from_args
+    from services.session import options_from_args, with_hub
     _maybe_realtime(args)
-    return replay.main(args.file, options=options_from_args(args), robot=args.robot, speed=args.speed,
+    return replay.main(args.file, options=with_hub(options_from_args(args)), robot=args.robot, speed=args.speed,
                        loop=args.loop, episodes=args.episodes)

@@ -50,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
+    from pft_cli.plan import add_learn_plan
+    add_learn_plan(lsub, "plan")
     p = lsub.add_parser("activity", help="learn one activity from a directory of demonstration files")
     p.add_argument("--label", required=True, help="task label")
     p.add_argument("--demos", required=True, type=Path, help="directory of *.jsonl / *.npz demonstrations")

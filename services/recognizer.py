@@ -22,9 +22,13 @@ are replayed under the robot's lock before the swap. An episode longer than
 ``MAX_REPLAY`` samples keeps its tubes until it ends (the next one uses the
 new library).
 
-Per sample the work is: decode and validate the JSON, one
-``Recognizer.update``, encode, put — in the Zenoh callback thread, with no
-queue hop. A bad sample (invalid JSON, missing field, NaN, wrong quaternion
+Per sample the work is: decode and validate the JSON
+(:func:`services.schema.decode_state`: orjson plus whole-point checks, the
+field-by-field validator only for payloads it does not accept outright), one
+``Recognizer.update``, encode straight from the result's arrays
+(:class:`services.schema.LikelihoodsEncoder`, orjson), put — in the Zenoh
+callback thread, with no queue hop (a hand-off to a worker thread costs more
+than the part of ``update`` that runs without the GIL). A bad sample (invalid JSON, missing field, NaN, wrong quaternion
 size, wrong dimension) is logged, counted (``bad_state``) and dropped; the
 next good sample is processed normally.
 

@@ -67,7 +67,7 @@ def test_online_equals_from_scratch(orientation, velocity, backend):
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
     xs = ref_tube.mean[idx] + rng.normal(0, 0.05, (n_obs, ref_tube.n_channels))
-    times = np.arange(n_obs) * 0.07 + 2.0
+    times = np.arange(n_obs) * 0.13 + 2.0   # at least a tube step apart: velocity against the previous sample
     if velocity:  # what the recognizer derives: backward differences, 0 at the first sample
         xs[0, 3:6] = 0.0
         xs[1:, 3:6] = np.diff(xs[:, :3], axis=0) / np.diff(times)[:, None]
@@ -193,3 +193,20 @@ def test_reset_starts_a_new_episode():
     rec.reset()
     again = [rec.update(s).loglik for s in states]
     assert first == again
+
+
+def test_a_position_glitch_does_not_swamp_velocity_channels():
+    rng = np.random.default_rng(9)
+    lib = TaskLibrary()
+    lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 5, rng), n_envs=3, rng=0, velocity=True)
+    lib.learn_activity("up", _line_demos(np.array([0.0, 2.0]), 5, rng), n_envs=3, rng=0, velocity=True)
+    test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
+    P = np.array(test.P)
+    P[test.n_steps // 2, 0] += 50.0            # one sample teleports 50 units away
+    glitched = Trajectory.from_arrays(test.t, P)
+    clean = list(Recognizer(lib, test.initial_state()).run(test))[-1]
+    hit = list(Recognizer(lib, test.initial_state()).run(glitched))[-1]
+    assert lib["up"].tubes[0].has_velocity
+    assert hit.best == clean.best == "up"
+    # without the clip the 500-units/s spike would cost thousands of nats
+    assert hit.loglik["up"] > clean.loglik["up"] - 100

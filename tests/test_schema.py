@@ -160,3 +160,89 @@ def test_task_and_learn_messages():
 def test_dumps_rejects_nan():
     with pytest.raises(ValueError):
         schema.dumps({"x": float("nan")})
+
+
+# -- the recognizer's fast state decode --------------------------------------------------
+_BASE_DOCS = [
+    {"v": 1, "robot": "r1", "seq": 3, "t": 0.5, "effector": {"p": [1.0, 2.0]},
+     "objects": {"box": {"p": [3, 4.5]}, "bin": {"p": [0.0, -1.0]}}, "D": {"grip": 1}},
+    {"v": 1, "seq": 0, "t": 2, "effector": {"p": [0.1, 0.2, 0.3], "q": [0.0, 1.0, 0.0, 0.0], "name": "hand"},
+     "objects": {"cup": {"p": [1.0, 2.0, 3.0], "q": [0.7071, 0.7071, 0.0, 0.0]}}, "C": {"force": 2.5}},
+]
+_BAD_LEAVES = [None, True, "1", float("nan"), float("inf"), [], {}, [1.0, 2.0], [1, 0, 0, 0], 0, -1, 2.0, 1.5, 10**400]
+
+
+def _leaves(doc, path=()):
+    """Every (path, value) of a nested dict/list document, containers included."""
+    yield path, doc
+    items = doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) else ()
+    for k, v in items:
+        yield from _leaves(v, path + (k,))
+
+
+def _mutated(doc, path, value):
+    out = json.loads(json.dumps(doc))
+    *head, last = path
+    target = out
+    for k in head:
+        target = target[k]
+    if value is _DELETE:
+        del target[last]
+    else:
+        target[last] = value
+    return out
+
+
+_DELETE = object()
+
+
+def _decode_both(doc):
+    """(fast result or None, slow result or the PayloadError it raised)."""
+    fast = schema._fast_state(doc, "r1")
+    try:
+        slow = schema.StateMessage.from_dict(doc, robot="r1")
+    except schema.PayloadError as exc:
+        slow = exc
+    return fast, slow
+
+
+def test_fast_state_accepts_exactly_what_the_field_by_field_path_accepts():
+    checked = 0
+    for base in _BASE_DOCS:
+        docs = [base]
+        for path, _ in _leaves(base):
+            if path:
+                docs += [_mutated(base, path, v) for v in (*_BAD_LEAVES, _DELETE)]
+        for doc in docs:
+            try:
+                fast, slow = _decode_both(doc)
+            except OverflowError:
+                continue  # 10**400 as a float: decode_state turns this into a PayloadError (test below)
+            if fast is None:
+                continue  # the fast path is allowed to defer to the slow one
+            assert not isinstance(slow, Exception), (doc, slow)
+            name, seq, state = fast
+            assert (name, seq, state.t, state.names) == (slow.robot, slow.seq, slow.t, slow.names)
+            np.testing.assert_allclose(state.P, slow.P)
+            np.testing.assert_allclose(state.Q, slow.Q)
+            assert state.C == slow.C and state.D == slow.D
+            assert not state.P.flags.writeable and not state.Q.flags.writeable
+            checked += 1
+        assert schema._fast_state(base, "r1") is not None  # the common case really takes the fast path
+    assert checked > 20
+
+
+def test_state_number_out_of_range_is_a_payload_error():
+    with pytest.raises(schema.PayloadError, match=r"state: number out of range"):
+        schema.decode_state(b'{"v":1,"t":1' + b"0" * 400 + b',"effector":{"p":[1,2]}}', robot="r1")
+
+
+def test_likelihoods_encoder_from_arrays():
+    enc = schema.LikelihoodsEncoder(("pour", "stir"))
+    data = enc.encode("wam1", 3, 17, 12.5, np.array([-12.0, -np.inf]), -30.0, "pour", np.array([9, 0]),
+                      np.array([20, 10]), 0.0004)
+    doc = json.loads(data)
+    assert doc["loglik"] == {"pour": -12.0, "stir": None, "unknown": -30.0}
+    assert doc["progress"] == {"pour": 0.5, "stir": 0.1} and doc["matched"] == {"pour": 9, "stir": 0}
+    back = schema.LikelihoodsMessage.from_json(data)
+    assert back.loglik["stir"] == -math.inf and back.best == "pour" and back.seq == 17 and back.episode == 3

@@ -28,7 +28,7 @@ from typing import Any, Callable
 import numpy as np
 
 from services import schema
-from services.session import ZenohOptions, options_from_args
+from services.session import ZenohOptions, options_from_args, with_hub
 
 from .options import DEFAULT_RATE_HZ, add_arguments
 from .scene import send
@@ -323,7 +323,7 @@ def _reply_into(slot: Latest):
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    return main(args.robot, options_from_args(args), rate_hz=args.rate, zmq_url=args.zmq_url,
+    return main(args.robot, with_hub(options_from_args(args), client=True), rate_hz=args.rate, zmq_url=args.zmq_url,
                 duration=args.duration, stats_path=args.stats, open_browser=args.open, id=args.id)
 
 

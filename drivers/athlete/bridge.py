@@ -64,6 +64,7 @@ class LimbBridge:
         self._last_heartbeat = -np.inf
         self._last_status = -np.inf
         self._t0 = clock()
+        self._t_sample0: float | None = None
         self._log = RateLimitedLog(log)
 
     # -- messages ----------------------------------------------------------------
@@ -131,7 +132,11 @@ class LimbBridge:
         names = ["effector"] + order
         P = np.array([p] + [self.poses[n][0] for n in names[1:]])
         Q = np.array([quat] + [self.poses[n][1] for n in names[1:]])
-        self.sink.state(self.clock() - self._t0, P, Q, tuple(names), {}, {})
+        # stamp with the sender's sample time: arrival times bunch up under load, and the
+        # recognizer differences successive stamps for velocity
+        if self._t_sample0 is None:
+            self._t_sample0 = t_sample
+        self.sink.state(t_sample - self._t_sample0, P, Q, tuple(names), {}, {})
         self.published += 1
         self.latencies.append(time.time() - t_sample)
         return True
