@@ -202,11 +202,11 @@ def test_a_position_glitch_does_not_swamp_velocity_channels():
     lib.learn_activity("up", _line_demos(np.array([0.0, 2.0]), 5, rng), n_envs=3, rng=0, velocity=True)
     test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
     P = np.array(test.P)
-    P[test.n_steps // 2, 0] += 50.0            # one sample teleports 50 units away
+    P[test.n_steps // 2, 0] += 1.0             # one sample jumps 1 unit: 10 units/s for one step
     glitched = Trajectory.from_arrays(test.t, P)
     clean = list(Recognizer(lib, test.initial_state()).run(test))[-1]
     hit = list(Recognizer(lib, test.initial_state()).run(glitched))[-1]
     assert lib["up"].tubes[0].has_velocity
     assert hit.best == clean.best == "up"
-    # without the clip the 500-units/s spike would cost thousands of nats
-    assert hit.loglik["up"] > clean.loglik["up"] - 100
+    # unclipped, the two 10-units/s spikes would cost about 250 nats (100 σ of the velocity floor)
+    assert hit.loglik["up"] > clean.loglik["up"] - 20
