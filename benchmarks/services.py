@@ -21,6 +21,9 @@ max_robots_500hz
     the largest robot count of the ramp 1, 2, 4, 6, 8, 10, 12, 16, 20 (stopping
     at the first failure) that one recognizer sustains for ``--ramp-duration`` s
     with p99 ≤ 20 ms and nothing dropped.
+callback µs/state
+    the recognizer's own ``busy_us`` counter over its ``states`` counter for a run: wall time of
+    its state callback (decode, validate, update, encode, put) per sample, CPU contention included.
 learn_request_s
     one ``pft/learn/activity`` request of 30 demonstrations × 100 samples
     (n_envs 100), answered after the library stored it.
@@ -32,6 +35,7 @@ cores, so the multi-robot figures are lower bounds of the recognizer alone.
 from __future__ import annotations
 
 import argparse
+import gc
 import tempfile
 import time
 
@@ -108,10 +112,15 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
     from services.harness import wait_matching
     templates = _templates(traj)
     n = int(duration * rate)
+    # A full collection in this process (router, publisher and receiver) would stall the clock of
+    # every sample in flight by tens of ms; freezing the heap keeps the measurement on the services.
+    gc.collect()
+    gc.freeze()
     pubs = [cluster.session.declare_publisher(schema.state_key(r)) for r in robots]
     for pub in pubs:
         wait_matching(pub)
     receiver = _Receiver(cluster.session, robots, n)
+    before = cluster.stats("recognizer")
     for r in robots:
         cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
     time.sleep(0.3)
@@ -133,6 +142,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
     for r in robots:
         cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "stop").to_json())
     _drain(cluster)
+    after = cluster.stats("recognizer")
     receiver.close()
     for pub in pubs:
         pub.undeclare()
@@ -141,7 +151,13 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
     return {"sent": int(sent.size), "dropped": int(sent.size - got.size),
             "p50_s": float(np.percentile(got, 50)) if got.size else float("nan"),
             "p99_s": float(np.percentile(got, 99)) if got.size else float("nan"),
-            "achieved_hz": float(n / elapsed)}
+            "achieved_hz": float(n / elapsed), "callback_us": _per_state(before, after, "busy_us")}
+
+
+def _per_state(before: dict, after: dict, counter: str) -> float:
+    """Increase of a recognizer counter per state sample it took in between two stats snapshots."""
+    states = after.get("states", 0) - before.get("states", 0)
+    return (after.get(counter, 0) - before.get(counter, 0)) / states if states else float("nan")
 
 
 def _drain(cluster, quiet_s: float = 0.5, timeout: float = 120.0) -> None:
@@ -192,16 +208,15 @@ def run(args: argparse.Namespace) -> Report:
             "multi": {"robots": args.robots, "p99_s": multi["p99_s"], "dropped": multi["dropped"]},
             "max_robots_500hz": max_robots, "learn_request_s": learn_s,
             "config": {"tasks": len(labels), "rate_hz": args.rate, "duration_s": duration,
-                       "ramp_duration_s": ramp_duration, "multi_sent": multi["sent"], "multi_p50_s": multi["p50_s"]}}
-    t1 = Table("state → likelihoods through the recognizer service", ["run", "robots", "sent", "dropped",
-                                                                      "p50 ms", "p99 ms", "achieved Hz"])
-    t1.add("single", 1, single["sent"], single["dropped"], single["p50_s"] * 1e3, single["p99_s"] * 1e3,
-           single["achieved_hz"])
-    t1.add("multi", args.robots, multi["sent"], multi["dropped"], multi["p50_s"] * 1e3, multi["p99_s"] * 1e3,
-           multi["achieved_hz"])
-    for n, r, ok in ramp:
-        t1.add(f"ramp{' ok' if ok else ' FAIL'}", n, r["sent"], r["dropped"], r["p50_s"] * 1e3, r["p99_s"] * 1e3,
-               r["achieved_hz"])
+                       "ramp_duration_s": ramp_duration, "multi_sent": multi["sent"], "multi_p50_s": multi["p50_s"],
+                       "single_callback_us": single["callback_us"], "multi_callback_us": multi["callback_us"]}}
+    t1 = Table("state → likelihoods through the recognizer service",
+               ["run", "robots", "sent", "dropped", "p50 ms", "p99 ms", "achieved Hz", "callback µs/state"])
+    rows = [("single", 1, single), ("multi", args.robots, multi)]
+    rows += [(f"ramp{' ok' if ok else ' FAIL'}", n, r) for n, r, ok in ramp]
+    for name, n, r in rows:
+        t1.add(name, n, r["sent"], r["dropped"], r["p50_s"] * 1e3, r["p99_s"] * 1e3, r["achieved_hz"],
+               r["callback_us"])
     t2 = Table("summary", ["figure", "value", "target"])
     t2.add("single p50 ms", single["p50_s"] * 1e3, "≤ 2")
     t2.add("single p99 ms", single["p99_s"] * 1e3, "≤ 5")

@@ -2,9 +2,12 @@
 
 ``--interface socketcan --channel can0`` on a robot's host; in these
 sandboxes ``virtual`` (one process) or ``udp_multicast`` (several processes
-on this machine). For ``udp_multicast`` the hop limit defaults to 0, which
-keeps every datagram on this host (the kernel loops it back and never sends
-it on a network interface).
+on this machine). ``udp_multicast`` here is :class:`LoopbackUdpMulticastBus`:
+python-can's bus with its socket bound to the group address, the group
+joined on the loopback interface only and multicast sent out of loopback
+with a hop limit of 0, so no datagram or IGMP report leaves this host and
+no other host can inject frames. (python-can's own bus binds every
+interface and joins the group on the default one.)
 """
 
 from __future__ import annotations
@@ -21,15 +24,58 @@ DEFAULT_PORT = 43113
 BITRATE = 1_000_000  # the WAM bus runs at 1 Mbit/s
 
 
+def _loopback_bus_class():
+    """python-can's UdpMulticastBus, kept on the loopback interface (IPv4 groups only)."""
+    import socket
+    import struct
+
+    from can.interfaces.udp_multicast import bus as udp
+
+    class _LoopbackSocket(udp.GeneralPurposeUdpMulticastBus):
+        def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+            if address_family != socket.AF_INET:
+                raise udp.can.CanInitializationError("udp_multicast here takes IPv4 groups only (loopback)")
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                loopback = socket.inet_aton("127.0.0.1")
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", self.hop_limit))
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, loopback)
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                if hasattr(socket, "SO_REUSEPORT"):
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, udp.SO_TIMESTAMPNS, 1)
+                    self.timestamp_nanosecond = True
+                except OSError:
+                    self.timestamp_nanosecond = False
+                sock.bind((self.group, self.port))
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                                socket.inet_aton(self.group) + loopback)
+                return sock
+            except BaseException:
+                sock.close()
+                raise
+
+    class LoopbackUdpMulticastBus(udp.UdpMulticastBus):
+        def __init__(self, channel: str = DEFAULT_CHANNEL, port: int = DEFAULT_PORT, hop_limit: int = 0,
+                     fd: bool = True, **kwargs: Any) -> None:
+            udp.is_msgpack_installed()
+            udp.BusABC.__init__(self, channel, **kwargs)
+            self._multicast = _LoopbackSocket(channel, port, hop_limit)
+            self._can_protocol = udp.CanProtocol.CAN_FD if fd else udp.CanProtocol.CAN_20
+
+    return LoopbackUdpMulticastBus
+
+
 def open_bus(interface: str = DEFAULT_INTERFACE, channel: str = DEFAULT_CHANNEL, *, port: int = DEFAULT_PORT,
              **kwargs: Any) -> "can.BusABC":
-    """A python-can bus; ``port`` and a hop limit of 0 apply to ``udp_multicast`` only."""
+    """A python-can bus; ``udp_multicast`` is kept on loopback (see the module docstring)."""
     import can  # here, not at module level: `pft --help` builds this module's flags without python-can
 
     options: dict[str, Any] = dict(kwargs)
     if interface == "udp_multicast":
-        options.setdefault("hop_limit", 0)
-        options["port"] = port
+        return _loopback_bus_class()(channel, port, options.pop("hop_limit", 0), **options)
     elif interface in ("pcan", "kvaser", "ixxat", "vector"):  # socketcan takes its bitrate from `ip link`
         options.setdefault("bitrate", BITRATE)
     return can.Bus(interface=interface, channel=channel, **options)

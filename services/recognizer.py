@@ -6,8 +6,9 @@ Subscribes ``pft/robots/*/state`` (or the slice given by ``--robots``) and
 automatically when the effector starts moving after rest or a discrete
 channel changes). At episode start the service builds
 ``pft.Recognizer(library, T(0))`` — the tubes of every task for that initial
-environment — publishes them once on ``pft/robots/{robot}/tubes`` (and
-answers gets there with the latest ones), and then publishes one
+environment — publishes them once on ``pft/robots/{robot}/tubes`` if that
+key has a subscriber (answering gets there with the latest ones in any
+case, encoded on first demand), and then publishes one
 :class:`~services.schema.LikelihoodsMessage` on
 ``pft/robots/{robot}/likelihoods`` for every state sample of the episode.
 Outside an episode nothing is published. With an empty library every
@@ -42,6 +43,7 @@ in the state callback).
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import threading
 import time
@@ -78,9 +80,10 @@ class RobotStream:
         self.recognizer: Recognizer | None = None
         self.environment: State | None = None
         self.library_revision = -1
-        self.history: list[State] = []
+        self.history: list[tuple] = []     # State fields (t, P, Q, names, C, D) of the episode so far
         self.last_seq = -1
-        self.tubes_json: bytes | None = None
+        self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
+        self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
         self.encoder: schema.LikelihoodsEncoder | None = None
         self.likelihoods = session.declare_publisher(schema.likelihoods_key(robot))
         self.tubes = session.declare_publisher(schema.tubes_key(robot))
@@ -128,6 +131,7 @@ class RecognizerService:
             raise ValueError(f"robots: expected a key expression ending in /state, got {robots!r}")
         self.node, self.rule, self.tau = node, rule, float(tau)
         warm_up()
+        freeze_heap()
         self.library = TaskLibrary()
         self.revision = -1                       # bumped on every local reload
         self.loaded = threading.Event()          # set after the first successful fetch
@@ -200,7 +204,9 @@ class RecognizerService:
         for s in decision.feed:
             result = stream.recognizer.update(s) if stream.recognizer is not None else None
             if len(stream.history) < MAX_REPLAY:
-                stream.history.append(s)
+                # A plain tuple, not the State: the cycle collector stops tracking it after one pass,
+                # so 10 robots' replay buffers do not make every full collection scan ~100k objects.
+                stream.history.append((s.t, s.P, s.Q, s.names, s.C, s.D))
         self._publish(stream, seq, state.t, result, received)
 
     def _start(self, stream: RobotStream, environment: State) -> None:
@@ -234,18 +240,32 @@ class RecognizerService:
         self.node.counters["likelihoods"] += 1
 
     def _publish_tubes(self, stream: RobotStream) -> None:
-        """Encode and publish the episode's tubes on the side thread (a few ms the hot path need not wait)."""
+        """Publish the episode's tubes, encoded on the side thread, if anyone subscribes to them.
+
+        Encoding ten tubes holds the GIL for ~5 ms; when many robots start at once that is latency
+        for every stream, so without a subscriber (no viewer) the tubes are encoded only when a
+        get on ``pft/robots/{robot}/tubes`` asks for them.
+        """
         tubes = stream.recognizer.tubes if stream.recognizer is not None else {}
         message = schema.TubesMessage(stream.robot, stream.episode, tubes, stream.environment)
-        self._side.submit(self._send_tubes, stream, message)
+        stream.tubes_message, stream.tubes_json = message, None
+        if stream.tubes.matching_status.matching:
+            self._side.submit(self._send_tubes, stream, message)
 
     def _send_tubes(self, stream: RobotStream, message: schema.TubesMessage) -> None:
-        data = message.to_json()
+        data = self._tubes_json(stream, message)
+        if data is not None:
+            stream.tubes.put(data)
+
+    @staticmethod
+    def _tubes_json(stream: RobotStream, message: schema.TubesMessage) -> bytes | None:
+        """The JSON of ``message``, kept for later gets; None if newer tubes replaced it meanwhile."""
+        data = message.to_json()  # outside the lock: the hot path need not wait for it
         with stream.lock:
-            if stream.episode != message.episode:
-                return  # a newer episode started meanwhile
+            if stream.tubes_message is not message:
+                return None
             stream.tubes_json = data
-        stream.tubes.put(data)
+        return data
 
     def _on_episode(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -264,8 +284,13 @@ class RecognizerService:
     def _on_tubes_query(self, query: zenoh.Query) -> None:
         wanted = zenoh.KeyExpr(str(query.key_expr))
         for robot, stream in list(self.streams.items()):
-            if stream.tubes_json is not None and wanted.intersects(zenoh.KeyExpr(schema.tubes_key(robot))):
-                reply(query, schema.tubes_key(robot), stream.tubes_json)
+            if not wanted.intersects(zenoh.KeyExpr(schema.tubes_key(robot))):
+                continue
+            data, message = stream.tubes_json, stream.tubes_message
+            if data is None and message is not None:
+                data = self._tubes_json(stream, message)
+            if data is not None:
+                reply(query, schema.tubes_key(robot), data)
 
     # -- library reloads -------------------------------------------------------------------
     def _on_change(self, sample: zenoh.Sample) -> None:
@@ -304,6 +329,7 @@ class RecognizerService:
             except (ValueError, TypeError, KeyError) as exc:
                 self.node.bad_input("task", f"{task.label}: {exc}")
         self.library = TaskLibrary(entries)
+        freeze_heap()   # the library lives until the next reload
         self.revision += 1
         self.loaded.set()
         self.node.count("reloads")
@@ -345,10 +371,21 @@ class RecognizerService:
             stream.close()
 
 
-def _feed(rec: Recognizer | None, states: list[State]) -> None:
+def _feed(rec: Recognizer | None, history: list[tuple]) -> None:
     if rec is not None:
-        for s in states:
-            rec.update(s)
+        for fields in history:
+            rec.update(State(*fields))
+
+
+def freeze_heap() -> None:
+    """Move every object alive now (modules, numba, the library) out of the cycle collector's view.
+
+    A full collection over a fresh recognizer's ~110k tracked objects takes ~30 ms (measured on
+    this machine): one of them mid-stream is a p99 of 30 ms for every robot. Frozen objects are
+    still freed by reference counting; only cycles among them would never be collected.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule: EpisodeRule = EpisodeRule(),

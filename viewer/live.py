@@ -270,8 +270,13 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
 
     from services.node import Node  # noqa: PLC0415
 
+    from .meshcat_server import start_server  # noqa: PLC0415
+
     if rate_hz <= 0:
         raise ValueError(f"rate_hz: expected a positive rate, got {rate_hz}")
+    server = None
+    if zmq_url is None:   # our own server: meshcat's would serve the page on every interface
+        server, zmq_url, _ = start_server()
     vis = meshcat.Visualizer(zmq_url=zmq_url)
     log.info("meshcat viewer of %s at %s", robot, vis.url())
     if open_browser:
@@ -306,6 +311,9 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
         for sub in subs:
             sub.undeclare()
         node.close()
+        if server is not None:
+            server.terminate()
+            server.wait(timeout=5)
     return 0
 
 

@@ -92,8 +92,8 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
         cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
                "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v"]
         # The meshcat server is ours, not the viewer's, so it is stopped even if the viewer has to be killed.
-        from meshcat.servers.zmqserver import start_zmq_server_as_subprocess  # noqa: PLC0415
-        server, zmq_url, web_url = start_zmq_server_as_subprocess()
+        from .meshcat_server import start_server  # noqa: PLC0415
+        server, zmq_url, web_url = start_server()
         cmd += ["--zmq-url", zmq_url]
         capture = _Capture(zmq_url, web_url, capture_after) if capture_after is not None else None
         repo = Path(__file__).resolve().parent.parent
