@@ -39,6 +39,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # noqa: BLE001 - the user gets one line; -v shows the traceback
+        expected = isinstance(exc, (ValueError, OSError, RuntimeError, LookupError)) or type(exc).__name__ == "ZError"
+        if not expected or args.verbose:
+            raise
+        print(f"pft {args.command}: error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -18,9 +18,9 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
 @dataclass(frozen=True)
 class ZenohOptions:
-    """Connection settings; ``mode`` is ``peer``, ``client`` or ``router``."""
+    """Connection settings; ``mode`` is ``peer``, ``client`` or ``router`` (None: the config file's)."""
 
-    mode: str = "peer"
+    mode: str | None = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: str | None = None
@@ -29,22 +29,34 @@ class ZenohOptions:
 
     def to_config(self) -> zenoh.Config:
         conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
-        conf.insert_json5("mode", json.dumps(self.mode))
+        if self.mode is not None:
+            conf.insert_json5("mode", json.dumps(self.mode))
+        mode = json.loads(conf.get_json("mode")) or "peer"
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        listen = list(self.listen) or ([] if self.mode == "client" else [DEFAULT_LISTEN])
-        if listen and not self.config_file or self.listen:
-            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        elif mode != "client" and not (self.config_file and _file_listens(self.config_file)):
+            # zenoh's own default listens on every interface ([::]): loopback unless told otherwise
+            conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN]))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         for key, value in self.extra.items():
             conf.insert_json5(key, json.dumps(value))
         return conf
 
 
+def _file_listens(path: str) -> bool:
+    """Whether the config file sets listen endpoints (they differ from zenoh's defaults)."""
+    def endpoints(conf: zenoh.Config):
+        return json.loads(conf.get_json("listen/endpoints"))
+    return endpoints(zenoh.Config.from_file(path)) != endpoints(zenoh.Config())
+
+
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     """The shared connection flags: ``--mode --connect --listen --config --multicast``."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="zenoh mode (default peer)")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default=None,
+                   help="zenoh mode (default peer, or the --config file's)")
     g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
@@ -54,7 +66,8 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
-    return ZenohOptions(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
+    mode = args.mode or (None if args.zenoh_config else "peer")
+    return ZenohOptions(mode=mode, connect=tuple(args.connect), listen=tuple(args.listen),
                         config_file=args.zenoh_config, multicast=args.multicast)
 
 

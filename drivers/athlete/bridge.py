@@ -65,6 +65,7 @@ class LimbBridge:
         self._last_status = -np.inf
         self._t0 = clock()
         self._t_sample0: float | None = None
+        self._t_last: float | None = None
         self._log = RateLimitedLog(log)
 
     # -- messages ----------------------------------------------------------------
@@ -136,6 +137,12 @@ class LimbBridge:
         # recognizer differences successive stamps for velocity
         if self._t_sample0 is None:
             self._t_sample0 = t_sample
+        if self._t_last is not None and t_sample <= self._t_last:
+            # reordered UDP or a device clock that went back: a state must not go back in time
+            self.counters["stale_time"] += 1
+            self._log.warning("stale_time", "joint sample at %.6f s not after the last one; dropped", t_sample)
+            return False
+        self._t_last = t_sample
         self.sink.state(t_sample - self._t_sample0, P, Q, tuple(names), {}, {})
         self.published += 1
         self.latencies.append(time.time() - t_sample)
