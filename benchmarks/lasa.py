@@ -31,7 +31,7 @@ import numpy as np
 
 from benchmarks.report import Report, Table
 
-METHODS = ("pft", "dtw", "euclid", "hmm", "hmm_vel")
+METHODS = ("pft", "dtw", "euclid", "hmm", "hmm_vel")   # also "pft_novel": pft without velocity channels
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
@@ -55,14 +55,14 @@ class Run:
 class PftMethod:
     """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer`."""
 
-    def __init__(self, *, n_envs: int) -> None:
-        self.n_envs = n_envs
+    def __init__(self, *, n_envs: int, velocity: bool = True) -> None:
+        self.n_envs, self.velocity = n_envs, velocity
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
         from pft import TaskLibrary
         self.lib = TaskLibrary()
         for shape, demos in train.items():
-            self.lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng)
+            self.lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng, velocity=self.velocity)
 
     def run(self, traj) -> tuple[list[str], list[float]]:
         from pft import Recognizer
@@ -103,6 +103,7 @@ def make_method(name: str, *, n_envs: int = N_ENVS):
     from pft.baselines.nearest import DTWNearest, EuclideanNearest
     makers = {
         "pft": lambda: PftMethod(n_envs=n_envs),
+        "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
         "dtw": lambda: BaselineMethod(lambda rng: DTWNearest()),
         "euclid": lambda: BaselineMethod(lambda rng: EuclideanNearest()),
         "hmm": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=False, rng=rng)),

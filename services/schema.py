@@ -6,7 +6,7 @@ message names the field (``state.effector.q: expected 4 numbers, got 3``).
 Arrays (tubes, library entries) travel as base64 of an ``np.savez`` archive
 inside the JSON, read back with ``allow_pickle=False``. Log likelihoods of
 ``-inf`` are sent as ``null`` (JSON has no infinities) and read back as
-``-inf``. ``docs/protocol.md`` lists every topic with an example.
+``-inf``. The README (section "Topics and payloads") lists every topic with an example.
 
 Keys
 ----
