@@ -53,7 +53,7 @@ def _reference(tubes, counts, xs, times, tau):
     return out
 
 
-BACKENDS = ["numpy"] + (["numba"] if _kernels.AVAILABLE else [])
+BACKENDS = ["numpy", "numba"]
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -87,8 +87,7 @@ def test_online_equals_from_scratch(orientation, velocity, backend):
 
 @pytest.mark.parametrize("orientation", [False, True])
 def test_compiled_kernel_equals_numpy_path(orientation):
-    if not _kernels.AVAILABLE:
-        pytest.skip("numba is not installed: only the numpy path exists")
+    assert _kernels.AVAILABLE, "numba is a dependency; the compiled kernel must be importable"
     rng = np.random.default_rng(8)
     tubes = {f"t{i}": _tube(rng, int(rng.integers(5, 40)), orientation) for i in range(6)}
     fast = Recognizer.from_tubes(tubes, backend="numba")
