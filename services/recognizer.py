@@ -28,10 +28,12 @@ Per sample the work is: decode and validate the JSON
 field-by-field validator only for payloads it does not accept outright), one
 ``Recognizer.update``, encode straight from the result's arrays
 (:class:`services.schema.LikelihoodsEncoder`, orjson), put — in the Zenoh
-callback thread, with no queue hop (a hand-off to a worker thread costs more
-than the part of ``update`` that runs without the GIL). A bad sample (invalid JSON, missing field, NaN, wrong quaternion
-size, wrong dimension) is logged, counted (``bad_state``) and dropped; the
-next good sample is processed normally.
+callback thread, with no queue hop (only the compiled kernel inside
+``update`` runs without the GIL, a small part of the per-sample work, so a
+worker thread would mostly add a hand-off). A bad sample (invalid JSON,
+missing field, NaN, wrong quaternion size, wrong dimension) is logged,
+counted (``bad_state``) and dropped; the next good sample is processed
+normally.
 
 Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``likelihoods``, ``bad_state``, ``missed_states`` (gaps in a robot's

@@ -26,8 +26,9 @@ def reverse(demo: Trajectory) -> Trajectory:
 @pytest.fixture(scope="module")
 def lib(carry):
     lib = TaskLibrary()
-    lib.learn_activity("to_bin", carry, n_envs=5, rng=0, n_similar=4)
-    lib.learn_activity("from_bin", [reverse(d) for d in carry], n_envs=5, rng=1, n_similar=4)
+    # position-only tubes (the thesis' model): these tests pin its layout and values by hand
+    lib.learn_activity("to_bin", carry, n_envs=5, rng=0, n_similar=4, velocity=False)
+    lib.learn_activity("from_bin", [reverse(d) for d in carry], n_envs=5, rng=1, n_similar=4, velocity=False)
     return lib
 
 
@@ -225,7 +226,7 @@ def test_tubes_from_here_needs_the_task_points(lib):
 
 
 def test_identical_demos_still_give_finite_log_densities(carry):
-    entry = TaskLibrary().learn_activity("to_bin", [carry[0]] * 4, n_envs=3, rng=0)
+    entry = TaskLibrary().learn_activity("to_bin", [carry[0]] * 4, n_envs=3, rng=0, velocity=False)
     tube = entry.tube_for(NEW_ENV)
     for x in (tube.mean, tube.mean + 0.5, tube.mean - 20.0):
         ll = tube.log_density(x)
@@ -260,7 +261,7 @@ def _turn_demos(rng):
 
 def test_pose_tubes_start_and_end_at_the_desired_positions_and_orientations(tmp_path):
     lib = TaskLibrary()
-    entry = lib.learn_activity("turn", _turn_demos(np.random.default_rng(0)), n_envs=4, rng=0)
+    entry = lib.learn_activity("turn", _turn_demos(np.random.default_rng(0)), n_envs=4, rng=0, velocity=False)
     assert entry.env_P.shape == (4, 2, 3) and entry.env_keys.shape == (4, 3)
     here = axis_angle([1.0, 0.0, 0.0], 0.3)
     state = State.from_arrays(0.0, [[0.0, 0.0, 0.0], [2.0, 1.0, 0.0]], Q=[here, [1.0, 0, 0, 0]], names=["hand", "cup"])
@@ -387,3 +388,13 @@ def test_a_reserved_label_in_a_file_is_rejected(lib):
 def test_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="no such library file"):
         TaskLibrary.load(tmp_path / "missing.npz")
+
+
+def test_velocity_tubes_carry_position_velocity_and_orientation_channels(tmp_path):
+    entry = TaskLibrary().learn_activity("turn", _turn_demos(np.random.default_rng(0)), n_envs=3, rng=0)
+    tube = entry.tubes[0]
+    assert tube.has_velocity and tube.n_channels == 3 + 3 + 4
+    assert tube.velocities.shape == (tube.n_steps, 3)
+    np.testing.assert_allclose(tube.velocities[0], 0.0, atol=1e-9)   # no earlier sample at the start
+    back = TaskEntry.from_bytes(entry.to_bytes())
+    assert_same_entry(back, entry)

@@ -106,7 +106,7 @@ def test_array_round_trip_is_exact():
     cov = A @ np.swapaxes(A, 1, 2)
     tube = line_tube(n=4, cov=cov, time_std=rng.uniform(0.5, 1.0, 4), n_demos=5)
     d = tube.to_arrays()
-    assert set(d) == {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation", "n_demos"}
+    assert set(d) == {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation", "n_demos", "has_velocity"}
     back = FlowTube.from_arrays(d)
     for name in ("mean", "cov", "inv", "log_norm", "whiten", "time_mean", "time_std"):
         assert np.array_equal(getattr(back, name), getattr(tube, name)), name
@@ -127,8 +127,8 @@ def _args(n=3, d=2):
     (dict(mean=np.zeros((0, 2)), cov=np.zeros((0, 2, 2)), time_mean=[], time_std=[]), {},
      r"mean: expected shape \(n_steps, n_channels\), got \(0, 2\)"),
     ({}, dict(n_dims=4), r"n_dims: expected 2 or 3, got 4"),
-    (dict(mean=np.zeros((3, 3))), {}, r"mean: expected 2 channels for n_dims=2, has_orientation=False, got 3"),
-    ({}, dict(has_orientation=True), r"mean: expected 6 channels for n_dims=2, has_orientation=True, got 2"),
+    (dict(mean=np.zeros((3, 3))), {}, r"mean: expected 2 channels for n_dims=2, has_velocity=False, has_orientation=False, got 3"),
+    ({}, dict(has_orientation=True), r"mean: expected 6 channels for n_dims=2, has_velocity=False, has_orientation=True, got 2"),
     (dict(cov=np.zeros((3, 2))), {}, r"cov: expected shape \(3, 2, 2\), got \(3, 2\)"),
     (dict(cov=np.zeros((2, 2, 2))), {}, r"cov: expected shape \(3, 2, 2\), got \(2, 2, 2\)"),
     (dict(time_mean=np.zeros(2)), {}, r"time_mean: expected shape \(3,\), got \(2,\)"),

@@ -153,5 +153,6 @@ def test_pft_view_needs_a_robot_or_static(capsys, library):
     assert pft_main(["view"]) == 2
     assert pft_main(["view", "--static", "x.html"]) == 2
     assert "--library" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="--environment: expected world2d:static or world2d:SEED"):
-        pft_main(["view", "--static", "x.html", "--library", str(library), "--environment", "world2d:nope"])
+    # the CLI reports a bad argument in one line (pft_cli.main), without a traceback
+    assert pft_main(["view", "--static", "x.html", "--library", str(library), "--environment", "world2d:nope"]) == 1
+    assert "--environment: expected world2d:static or world2d:SEED" in capsys.readouterr().err

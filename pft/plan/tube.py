@@ -90,7 +90,7 @@ def concatenate(tubes: Sequence[FlowTube]) -> FlowTube:
     t_std = np.concatenate([np.sqrt(t.time_std ** 2 + v) for t, v in zip(tubes, end_var)])
     first = tubes[0]
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=first.n_dims,
-                                 has_orientation=first.has_orientation,
+                                 has_orientation=first.has_orientation, has_velocity=first.has_velocity,
                                  n_demos=min(t.n_demos for t in tubes), regularized=True)
 
 

@@ -21,7 +21,9 @@ Two documented deviations, both calibrated on the 2-D plan world:
   motion stayed about two tube standard deviations off every known
   activity. The recognizer's τ = −1000 would let any wrong but nearby
   activity win. Right activities end their segments at about −0.5 to +1.5,
-  wrong ones below −5.
+  wrong ones below −5. These figures are for planar position tubes (2
+  channels); τ is scaled by ``n_channels / 2`` for other layouts (velocity
+  channels: 4 in the plane).
 """
 
 from __future__ import annotations
@@ -68,6 +70,15 @@ class Vote:
         return "\n".join(rows)
 
 
+def _channels(library: "TaskLibrary", labels: Sequence[str]) -> int:
+    """Channels of the activities' tubes (all tubes of a recognizer share one layout)."""
+    for lb in labels:
+        entry = library[lb]
+        if entry.tubes:
+            return entry.tubes[0].n_channels
+    return 2
+
+
 def segment_logliks(library: "TaskLibrary", traj: Trajectory, keyframes: np.ndarray, labels: Sequence[str],
                     *, tau: float = PLAN_TAU) -> list[np.ndarray]:
     """RECOGNIZETASKSUSINGKEYFRAMETRIALS for one trial: per segment ``LL (n_samples, n_labels + 1)``,
@@ -78,6 +89,9 @@ def segment_logliks(library: "TaskLibrary", traj: Trajectory, keyframes: np.ndar
     if not labels:
         return [np.full((int(b[i + 1] - b[i]), 1), tau) for i in range(len(b) - 1)]
     scorer = SegmentScorer(library, traj, labels)
+    # τ is calibrated on 2-channel (planar position) tubes; a log density over d channels is
+    # about d/2 times as large, so the threshold scales with it (velocity channels double d)
+    tau = tau * _channels(library, labels) / 2.0
     for i in range(len(b) - 1):
         LL = scorer.segment_logliks(int(b[i]), int(b[i + 1]))
         out.append(np.column_stack([LL, tau - LL.max(axis=1)]))
