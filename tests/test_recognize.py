@@ -44,7 +44,8 @@ def _reference(tubes, counts, xs, times, tau):
             g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
-            n_star = int(np.argmin(c[:, j] / p))
+            with np.errstate(divide="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
+                n_star = int(np.argmin(c[:, j] / p))
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
