@@ -143,9 +143,13 @@ class RecognizerService:
         self._side = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tubes")
         self._worker = threading.Thread(target=self._reload_loop, name="library-reload", daemon=True)
         s = node.session
+        # State and episode callbacks run on Zenoh's receiving thread (indirect=False): by default each
+        # subscriber gets a Python thread of its own, and a "stop" could then overtake the last state
+        # samples still queued for the state thread (the bench lost one likelihood per run that way).
         self._subs = [
-            s.declare_subscriber(robots, self._on_state),
-            s.declare_subscriber(robots[: -len("/state")] + "/episode", self._on_episode),
+            s.declare_subscriber(robots, zenoh.handlers.Callback(self._on_state, indirect=False)),
+            s.declare_subscriber(robots[: -len("/state")] + "/episode",
+                                 zenoh.handlers.Callback(self._on_episode, indirect=False)),
             s.declare_subscriber(schema.LIBRARY_CHANGED, self._on_change),
             s.liveliness().declare_subscriber("pft/alive/library/*", self._on_library_alive, history=True),
         ]
