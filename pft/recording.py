@@ -107,9 +107,13 @@ def finite_number(value: Any, where: str) -> float:
     """``value`` as a finite float; ``ValueError`` naming ``where`` otherwise."""
     if type(value) is not float and type(value) is not int:
         raise ValueError(f"{where}: expected a number, got {type(value).__name__}")
-    if not math.isfinite(value):
+    try:
+        out = float(value)          # an int too large for a float overflows here
+    except OverflowError:
+        raise ValueError(f"{where}: number out of range") from None
+    if not math.isfinite(out):
         raise ValueError(f"{where}: expected a finite number, got {value}")
-    return float(value)
+    return out
 
 
 def _channels(value: Any, where: str, discrete: bool) -> dict:

@@ -328,6 +328,12 @@ class RecognizerService:
     def reload(self) -> None:
         """Fetch the whole library and switch every stream to it."""
         tasks = client.list_tasks(self.node.session, summary=False, timeout=5.0)
+        # An empty library answers nothing, and so does a library that is down or slow: only the
+        # first is a reason to drop every task.
+        if not tasks and not any(service == "library" for service, _ in client.alive(self.node.session)):
+            log.warning("no library service answered; keeping the %d tasks loaded", len(self.library))
+            self.node.count("reload_no_library")
+            return
         entries = []
         for task in tasks:
             try:
@@ -342,7 +348,11 @@ class RecognizerService:
         self.node.counters["tasks"] = len(entries)
         log.info("library loaded: %d tasks %s", len(entries), self.library.labels)
         for stream in list(self.streams.values()):
-            self._switch(stream, self.library, self.revision)
+            try:
+                self._switch(stream, self.library, self.revision)
+            except Exception as exc:  # noqa: BLE001 - one robot's environment must not stop the others' switch
+                self.node.count("bad_switch")
+                log.warning("robot %s: could not switch to the new library: %s", stream.robot, exc)
 
     def _switch(self, stream: RobotStream, library: TaskLibrary, revision: int) -> None:
         with stream.lock:
@@ -388,8 +398,10 @@ def freeze_heap() -> None:
 
     A full collection over a fresh recognizer's ~110k tracked objects takes ~30 ms (measured on
     this machine): one of them mid-stream is a p99 of 30 ms for every robot. Frozen objects are
-    still freed by reference counting; only cycles among them would never be collected.
+    still freed by reference counting. Unfreezing first lets this collection reclaim cycles left
+    by the library and recognizers a reload replaced, so reloads do not accumulate memory.
     """
+    gc.unfreeze()
     gc.collect()
     gc.freeze()
 

@@ -111,3 +111,9 @@ def test_demo_documents_and_sample_parser():
     with pytest.raises(ValueError, match=r"samples\[1\]\.objects: points"):
         demo_from_dict({"samples": [{"t": 0, "effector": {"p": [0, 0]}},
                                     {"t": 1, "effector": {"p": [0, 0]}, "objects": {"box": {"p": [1, 1]}}}]})
+
+
+def test_a_number_too_large_for_a_float_is_a_named_error():
+    from pft.recording import finite_number
+    with pytest.raises(ValueError, match="sample.t: number out of range"):
+        finite_number(10 ** 400, "sample.t")
