@@ -8,7 +8,10 @@ statistics, and the matched step n*. It fuses what the numpy path does in
 update of 10 tasks × 200 steps × 7-D cost tens of microseconds.
 
 ``AVAILABLE`` is False where numba cannot be imported; the recognizer then
-uses the numpy path.
+uses the numpy path. ``cache=True`` lets numba keep the compiled machine code
+in ``__pycache__`` beside this file, so a new process loads it in
+milliseconds instead of compiling for about a second (the one file numba
+writes; it holds no data).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Online recognition (thesis Alg. 5.1, sec. 5.1–5.3) with incremental DTW.
 
-For every tube ℓ and every new observation x (the effector pose, ``d`` =
-n_dims [+ 4] channels), one update
+For every tube ℓ and every new observation x (the effector pose in the
+tube's layout, :func:`pft.tube.layout`: position, velocity for tubes with
+velocity channels, quaternion for tubes with orientation), one update
 
 1. computes the distance ``d_n = ‖x − μ_ℓ(n)‖`` and the log density
    ``g_n = G_ℓ(n) − ½ δᵀ I_ℓ(n) δ`` at every tube step n (δ = x − μ_ℓ(n),

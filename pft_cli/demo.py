@@ -88,9 +88,11 @@ def _replay(cluster, collector, motion: str, path: Path, n_steps: int, speed: fl
     """Run the simulated robot (the replay driver) through one trial and print the live likelihoods."""
     start = len(collector.messages)
     print(f"\nsimulated robot {ROBOT!r} performs {motion!r} ({n_steps} samples):", flush=True)
-    proc = subprocess.Popen([sys.executable, "-m", "pft_cli.main", "drive", "replay", str(path), "--robot", ROBOT,
-                             "--episodes", "--speed", str(speed), "--mode", "client", "--connect", cluster.hub],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    err_path = path.with_suffix(".log")
+    with open(err_path, "wb") as err:   # a file, not a pipe: a chatty driver must never block on it
+        proc = subprocess.Popen([sys.executable, "-m", "pft_cli.main", "drive", "replay", str(path), "--robot", ROBOT,
+                                 "--episodes", "--speed", str(speed), "--mode", "client", "--connect", cluster.hub],
+                                stdout=subprocess.DEVNULL, stderr=err)
     shown = 0
     try:
         while proc.poll() is None:
@@ -104,7 +106,7 @@ def _replay(cluster, collector, motion: str, path: Path, n_steps: int, speed: fl
         proc.wait(timeout=10)
     msgs = collector.messages[start:]
     if proc.returncode != 0 or not msgs:
-        err = proc.stderr.read().decode(errors="replace").strip().splitlines()[-3:] if proc.stderr else []
+        err = err_path.read_text(errors="replace").strip().splitlines()[-3:]
         print(f"  -> no likelihoods received (replay exit code {proc.returncode}) {' '.join(err)}")
         return False
     best = msgs[-1].best

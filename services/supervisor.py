@@ -84,6 +84,7 @@ class Supervisor:
 
     def __post_init__(self) -> None:
         self._router = None
+        self._lock = threading.Lock()
 
     def start(self) -> None:
         self._router = open_session(ZenohOptions(mode="router", listen=self.listen, connect=self.connect))
@@ -108,7 +109,12 @@ class Supervisor:
         log.info("started %s (pid %d)", child.name, child.process.pid)
 
     def poll(self) -> None:
-        """Restart children that exited (after their backoff)."""
+        """Restart children that exited (after their backoff); nothing once shutdown has begun."""
+        with self._lock:
+            if not self.stop.is_set():
+                self._poll()
+
+    def _poll(self) -> None:
         now = time.monotonic()
         for child in self.children:
             proc = child.process
@@ -132,8 +138,9 @@ class Supervisor:
 
     def shutdown(self) -> None:
         """Stop every child (SIGTERM, then SIGKILL after the grace period), then the router."""
-        self.stop.set()
-        live = [c.process for c in self.children if c.process is not None and c.process.poll() is None]
+        with self._lock:   # a poll in the run thread cannot spawn a child after this point
+            self.stop.set()
+            live = [c.process for c in self.children if c.process is not None and c.process.poll() is None]
         for proc in live:
             proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + self.grace_s

@@ -21,6 +21,8 @@ negated distance to the label's nearest demonstration).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -57,7 +59,7 @@ def _per_label_max(scores: np.ndarray, owner: np.ndarray, n_labels: int) -> np.n
     return out
 
 
-class _Nearest:
+class _Nearest(ABC):
     """Shared fit/validation of the two 1-NN classifiers."""
 
     def fit(self, demos: Mapping[str, Sequence[np.ndarray]]) -> "_Nearest":
@@ -74,8 +76,9 @@ class _Nearest:
             raise ValueError(f"x: expected shape ({self.refs_.shape[2]},), got {x.shape}")
         return x
 
-    def start(self) -> None:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abstractmethod
+    def start(self) -> None:
+        """Begin a new prefix (an episode)."""
 
 
 class DTWNearest(_Nearest):
