@@ -390,6 +390,9 @@ def _identity_q(n_points: int) -> np.ndarray:
     return q
 
 
+_MAX_EXACT = 2 ** 53   # integers beyond this are not exact as floats (the slow path rejects them)
+
+
 def _fast_state(doc: dict[str, Any], robot: str | None) -> tuple[str, int, State] | None:
     """The checks of :func:`pft.recording.parse_sample` on whole points at once; None = not sure, ask
     the field-by-field path. It never accepts what that path rejects (``tests/test_schema.py`` compares
@@ -436,8 +439,8 @@ def _fast_state(doc: dict[str, Any], robot: str | None) -> tuple[str, int, State
     C = {} if C is None else C
     D = {} if D is None else D
     if (type(C) is not dict or type(D) is not dict or not _NUMBER.issuperset(map(type, C.values()))
-            or not all(type(x) is int for x in D.values())):
-        return None
+            or not all(type(x) is int and -_MAX_EXACT <= x <= _MAX_EXACT for x in D.values())):
+        return None   # (a huge integer is an error of the field-by-field path: "number out of range")
     C = {k: float(x) for k, x in C.items()}
     if not math.isfinite(sum(C.values())):
         return None
