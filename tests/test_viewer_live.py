@@ -179,3 +179,20 @@ def test_meshcat_transport_times_out_and_reconnects_when_the_server_is_gone():
         with pytest.raises(ConnectionError, match="did not answer within 0.2 s"):
             transport.send(camera_commands("2d")[0])
     window.zmq_socket.close()
+
+
+def test_meshcat_server_listens_on_loopback_only():
+    from viewer.meshcat_server import start_server
+
+    proc, zmq_url, web_url = start_server()
+    try:
+        assert zmq_url.startswith("tcp://127.0.0.1:") and web_url.startswith("http://127.0.0.1:")
+        port = int(web_url.split(":")[2].split("/")[0])
+        listening = [ln.split()[1] for ln in open("/proc/net/tcp").read().splitlines()[1:]
+                     if ln.split()[3] == "0A" and ln.split()[1].endswith(f":{port:04X}")]
+        assert listening == [f"0100007F:{port:04X}"]          # 127.0.0.1, not 0.0.0.0
+        assert not any(ln.split()[1].endswith(f":{port:04X}") and ln.split()[3] == "0A"
+                       for ln in open("/proc/net/tcp6").read().splitlines()[1:])
+    finally:
+        proc.kill()
+        proc.wait()

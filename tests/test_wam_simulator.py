@@ -162,3 +162,34 @@ def test_motion_interpolates_holds_and_loops():
     assert looped.at(2.5)[0][0] == 0.5
     with pytest.raises(ValueError, match="t: expected at least 2 strictly increasing times"):
         JointMotion.from_arrays([0.0, 0.0], [[0.0], [1.0]])
+
+
+def test_udp_multicast_bus_stays_on_loopback():
+    """The group is joined on lo only and the socket is bound to the group, not to every interface."""
+    import socket as _socket
+
+    from drivers.bus import open_bus
+
+    with _socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    a, b = open_bus(port=port), open_bus(port=port)
+    try:
+        import can
+        a.send(can.Message(arbitration_id=0x123, data=[1, 2, 3], is_extended_id=False))
+        got = b.recv(2.0)
+        assert got is not None and got.arbitration_id == 0x123
+        group = "".join(f"{int(x):02X}" for x in reversed("239.74.163.2".split(".")))
+        devices, current = {}, None
+        for line in open("/proc/net/igmp").read().splitlines()[1:]:
+            if not line.startswith("\t"):
+                current = line.split()[1]
+            elif line.split()[0] == group:
+                devices[current] = True
+        assert list(devices) == ["lo"]
+        bound = [ln.split()[1] for ln in open("/proc/net/udp").read().splitlines()[1:]
+                 if ln.split()[1].endswith(f":{port:04X}")]
+        assert bound and all(addr.startswith(group) for addr in bound)
+    finally:
+        a.shutdown()
+        b.shutdown()
