@@ -125,6 +125,8 @@ class _Stack:
         # (the previous one at the demonstrations' rate, despite jitter; several back on faster streams)
         periods = [t.duration / max(t.n_steps - 1, 1) for t in tubes]
         self.min_dt = 0.9 * float(np.median(periods))
+        self.zero_velocity = np.zeros(self.n_dims)
+        self.zero_velocity.setflags(write=False)
         # a glitch (a jump in position) must not weigh more than the position error it comes from:
         # observed speeds are clipped to VELOCITY_CLIP times the fastest mean speed of any tube
         self.max_speed = VELOCITY_CLIP * max((float(np.max(np.linalg.norm(t.velocities, axis=1)))
@@ -293,17 +295,17 @@ class Recognizer:
         so a stream faster than the demonstrations is differenced over about a tube step; the speed
         is clipped at ``VELOCITY_CLIP`` times the fastest tube's."""
         hist, min_dt = self._history, self._stack.min_dt
-        v = np.zeros_like(p)
-        for te, pe in reversed(hist):
-            if t - te >= min_dt:
-                v = (p - pe) / (t - te) * VELOCITY_TIME
-                speed = float(np.sqrt(v @ v))
-                if speed > self._stack.max_speed:
-                    v *= self._stack.max_speed / speed
-                break
-        hist.append((t, p))
+        # keep hist[0] the newest sample at least min_dt old: amortized O(1) however fast the stream
         while len(hist) > 1 and t - hist[1][0] >= min_dt:
             hist.popleft()
+        v = self._stack.zero_velocity   # read-only; the caller concatenates it into a new array
+        if hist and t - hist[0][0] >= min_dt:
+            te, pe = hist[0]
+            v = (p - pe) / (t - te) * VELOCITY_TIME
+            speed = float(np.sqrt(v @ v))
+            if speed > self._stack.max_speed:
+                v *= self._stack.max_speed / speed
+        hist.append((t, p))
         return v
 
     def update(self, state: State) -> RecognitionResult:

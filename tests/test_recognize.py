@@ -210,3 +210,21 @@ def test_a_position_glitch_does_not_swamp_velocity_channels():
     assert hit.best == clean.best == "up"
     # unclipped, the two 10-units/s spikes would cost about 250 nats (100 σ of the velocity floor)
     assert hit.loglik["up"] > clean.loglik["up"] - 20
+
+
+def test_velocity_of_a_fast_stream_is_differenced_over_a_tube_step():
+    rng = np.random.default_rng(11)
+    tube = _tube(rng, 20, False, velocity=True)        # steps about 0.125 s apart
+    rec = Recognizer.from_tubes({"a": tube})
+    min_dt = rec._stack.min_dt
+    t = np.arange(200) * 0.005                          # a 200 Hz stream
+    P = np.cumsum(rng.normal(0, 0.001, (200, 3)), axis=0)
+    for j in range(200):
+        x = rec.observation(State.from_arrays(t[j], P[j][None]))
+        older = np.flatnonzero(t[j] - t[:j] >= min_dt)
+        want = np.zeros(3) if older.size == 0 else (P[j] - P[older[-1]]) / (t[j] - t[older[-1]])
+        speed = np.linalg.norm(want)
+        if speed > rec._stack.max_speed:
+            want *= rec._stack.max_speed / speed
+        np.testing.assert_allclose(x[3:6], want, atol=1e-12)
+    assert len(rec._history) <= min_dt / 0.005 + 2       # bounded by the rate ratio, not the stream length
