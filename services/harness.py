@@ -12,6 +12,7 @@ client-mode session for the caller. Logs go to ``{tmp}/logs/<service>.log``.
 from __future__ import annotations
 
 import socket
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -33,6 +34,19 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def stop_processes(procs: Sequence["subprocess.Popen"], grace_s: float = 5.0) -> None:
+    """SIGTERM every process, then SIGKILL those still running after ``grace_s`` seconds."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
 
 
 def wait_matching(publisher: zenoh.Publisher, timeout: float = 5.0) -> bool:

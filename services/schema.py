@@ -82,24 +82,28 @@ def check_name(name: Any, what: str) -> str:
     return name
 
 
+def _robot_key(robot: str, topic: str) -> str:
+    return f"{ROBOTS}/{check_name(robot, 'robot')}/{topic}"
+
+
 def state_key(robot: str) -> str:
-    return f"{ROBOTS}/{check_name(robot, 'robot')}/state"
+    return _robot_key(robot, "state")
 
 
 def status_key(robot: str) -> str:
-    return f"{ROBOTS}/{check_name(robot, 'robot')}/status"
+    return _robot_key(robot, "status")
 
 
 def episode_key(robot: str) -> str:
-    return f"{ROBOTS}/{check_name(robot, 'robot')}/episode"
+    return _robot_key(robot, "episode")
 
 
 def likelihoods_key(robot: str) -> str:
-    return f"{ROBOTS}/{check_name(robot, 'robot')}/likelihoods"
+    return _robot_key(robot, "likelihoods")
 
 
 def tubes_key(robot: str) -> str:
-    return f"{ROBOTS}/{check_name(robot, 'robot')}/tubes"
+    return _robot_key(robot, "tubes")
 
 
 def task_key(label: str) -> str:

@@ -23,7 +23,7 @@ from drivers.motion import JointMotion
 from drivers.wam.kinematics import wam7
 from pft import TaskLibrary, Trajectory
 from services import client, schema
-from services.harness import Collector, LocalCluster
+from services.harness import Collector, LocalCluster, stop_processes
 
 HOLD_S = 2.0
 REACH_S = 3.0
@@ -146,10 +146,4 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
             for c in collectors.values():
                 c.close()
         finally:
-            for p in procs:
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            stop_processes(procs)

@@ -20,7 +20,7 @@ import zenoh
 from pft import TaskLibrary
 from pft.datasets import world2d
 from services import client, schema
-from services.harness import free_port
+from services.harness import free_port, stop_processes
 from services.library import task_message
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -96,14 +96,7 @@ def secure(certs, tmp_path_factory):
     finally:
         for s in sessions.values():
             s.close()
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(list(reversed(procs)))
 
 
 @pytest.fixture(scope="module")
