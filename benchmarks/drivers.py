@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.report import Report, Table
+from services.harness import free_port
 
 _SUBSCRIBER = r"""
 import signal, sys, threading, zenoh, json
@@ -55,12 +56,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=None, help="run time per driver (default 10, quick 3)")
     p.add_argument("--athlete-rate", type=float, default=100.0, help="limb joint messages per second (default 100)")
     p.set_defaults(bench=run)
-
-
-def _free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _pft(*args: str) -> list[str]:
@@ -104,12 +99,12 @@ def bench_wam(seconds: float, realtime: bool = False) -> dict[str, Any]:
     from drivers.wam.adapter import WamAdapter
     from drivers.wam.kinematics import wam7
 
-    port = _free_port(socket.SOCK_DGRAM)
+    port = free_port(socket.SOCK_DGRAM)
     sim = subprocess.Popen(_pft("drive", "wam-sim", "--awake", "--port", str(port), "--duration", str(seconds + 30),
                                 *(["--realtime"] if realtime else [])),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     policy = _enter_priority(realtime)
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     try:
         with open_bus("udp_multicast", port=port) as bus, _session(endpoint) as session:
             subscriber = _Subscriber(endpoint, "pft/robots/wambench/state")
@@ -164,8 +159,8 @@ def bench_athlete(seconds: float, rate: float, realtime: bool = False) -> dict[s
     from drivers.athlete.kinematics import load_chain
     from drivers.publisher import ZenohSink
 
-    port = _free_port(socket.SOCK_DGRAM)
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    port = free_port(socket.SOCK_DGRAM)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     policy = _enter_priority(realtime)
     conn = mav.connect(f"udpin:127.0.0.1:{port}", system=mav.BRIDGE_SYSTEM)
     with _session(endpoint) as session:

@@ -29,9 +29,9 @@ from .supervisor import Child, Supervisor, service_argv
 SERVICES = ("library", "learner", "recognizer")
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as s:
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A TCP (or, with ``kind=socket.SOCK_DGRAM``, UDP) port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 

@@ -12,19 +12,14 @@ from drivers.athlete.bridge import LimbBridge
 from drivers.athlete.kinematics import demo_motion, load_chain
 from drivers.athlete.simulator import LimbSimulator
 from drivers.sink import MemorySink
+from services.harness import free_port
 
 KEY = bytes(range(32))
 
 
-def _free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _run(duration, *, bridge_key=None, sim_key=None, silent=(), objects=None, bridge_objects=None,
          heartbeat_timeout=3.0, extra=None):
-    port = _free_udp_port()
+    port = free_port(socket.SOCK_DGRAM)
     bridge_conn = mav.connect(f"udpin:127.0.0.1:{port}", system=mav.BRIDGE_SYSTEM, key=bridge_key)
     sim_conn = mav.connect(f"udpout:127.0.0.1:{port}", system=mav.LIMB_SYSTEM, key=sim_key)
     sink = MemorySink()

@@ -23,7 +23,7 @@ from drivers.motion import JointMotion
 from drivers.wam.kinematics import wam7
 from pft import TaskLibrary, Trajectory
 from services import client, schema
-from services.harness import Collector, LocalCluster, stop_processes
+from services.harness import Collector, LocalCluster, free_port, stop_processes
 
 HOLD_S = 2.0
 REACH_S = 3.0
@@ -48,12 +48,6 @@ def _learn(lib, prefix, chain, ready, swing, rng):
             t, q = _reach(ready, swing, sign * rng.uniform(0.9, 1.1), rng.uniform(0.9, 1.1) * REACH_S, 50.0)
             demos.append(Trajectory.from_arrays(t, chain.transform(q)[:, :3, 3]))
         lib.learn_activity(f"{prefix}_{label}", demos, n_envs=20, rng=0)
-
-
-def _free(kind=socket.SOCK_STREAM):
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _spawn(tmp_path, name, *args):
@@ -84,7 +78,7 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
         t, q = _reach(ready, swing, 1.0, REACH_S, 100.0, hold=HOLD_S)
         JointMotion.from_arrays(t, q).save(tmp_path / f"{name}.npz")
 
-    can_port, mav_port = _free(socket.SOCK_DGRAM), _free(socket.SOCK_DGRAM)
+    can_port, mav_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     procs = []
     with LocalCluster(tmp_path, services=("library", "recognizer")) as cluster:
         try:

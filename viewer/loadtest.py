@@ -14,7 +14,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,15 +26,10 @@ import numpy as np
 
 from pft import FlowTube, State
 from services import schema
+from services.harness import free_port
 from services.session import ZenohOptions, open_session
 
 ROBOT = "loadtest"
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def demo_tubes(n_steps: int = 50) -> tuple[dict[str, FlowTube], State]:
