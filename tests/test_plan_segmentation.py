@@ -26,14 +26,14 @@ def _trial(orientation=None):
     return Trajectory.from_arrays(np.arange(n) * 0.1, P, orientation, NAMES)
 
 
-def test_relEffEnd_beats_absEnd_and_the_pause_centre_is_chosen():
+def test_relEffEnd_beats_absEnd_and_a_still_sample_is_chosen():
     traj = _trial()
     # "reach": ends 1 unit above the bin (relEffEnd: bin − eff = (0, −1)); absEnd points elsewhere on purpose
     reach = _features(_var("P", "relEffEnd", "bin", [0.0, -1.0]), _var("P", "absEnd", "effector", [0.0, 0.0]))
     lift = _features()
     up = update_using_motion_variables(traj, ["reach", "lift"], {"reach": reach, "lift": lift}, [5])
     assert up.sources == ("P relEffEnd bin of reach",)
-    assert up.keyframes.tolist() == [10]          # the still samples 8..12: their centre
+    assert 8 <= up.keyframes[0] <= 12             # the still samples 8..12: any of them is the stop
     assert up.confidence == pytest.approx(1.0)    # residual 0 at the chosen sample
     assert up.complete and not up.free.any()
 
@@ -69,7 +69,25 @@ def test_orientation_relEffEnd_ray_to_a_point():
     face = _features(_var("Q", "relEffEnd", "bin", mu, threshold=0.1), orientation=True)
     up = update_using_motion_variables(traj, ["face", "go"], {"face": face, "go": _features(orientation=True)}, [5])
     assert up.sources == ("Q relEffEnd bin of face",)
-    assert up.keyframes.tolist() == [10]               # right above the bin: the still samples 8..12
-    observed = ray_quaternion(traj.P[10, 0] - traj.P[10, 1])
+    k = int(up.keyframes[0])
+    assert 8 <= k <= 12                                # right above the bin: the still samples 8..12
+    observed = ray_quaternion(traj.P[k, 0] - traj.P[k, 1])
     np.testing.assert_allclose(np.abs(qmul(observed, [1, 0, 0, 0]) @ mu), 1.0, atol=1e-9)
     assert up.confidence == pytest.approx(1.0)
+
+
+def test_stop_between_two_minimum_jerk_movements_is_found_within_a_sample():
+    from pft.plan.segmentation import _stop
+
+    def quintic(u):
+        return 10 * u ** 3 - 15 * u ** 4 + 6 * u ** 5
+
+    rng = np.random.default_rng(3)
+    errors = []
+    for _ in range(20):
+        n1, n2 = rng.integers(30, 50, size=2)           # a slow reach, then a departure of another speed
+        reach = np.outer(quintic(np.linspace(0, 1, n1 + 1)), [4.0, 1.0])
+        leave = reach[-1] + np.outer(quintic(np.linspace(0, 1, n2 + 1))[1:], [-1.0, 3.0])
+        x = np.vstack([reach, leave]) + rng.normal(0.0, 0.015, size=(n1 + n2 + 1, 2))
+        errors.append(_stop(x, int(n1) - 8, int(n1) + 8, 7) - int(n1))
+    assert np.mean(np.abs(errors)) <= 1.0 and max(np.abs(errors)) <= 3

@@ -29,8 +29,12 @@ Choices the thesis leaves open (documented deviations):
   middle of the candidate segment of that activity and held there: it is
   still then but may be picked up right after, and a target that followed
   it would be met all along the carry.
-- The keyframe is the centre of the pause at the closest approach (see
-  :func:`_closest`), not the single closest sample.
+- The keyframe is not the single closest sample: among the samples within
+  the variable's tolerance of the closest approach (:func:`_stretch`) it is
+  where the motion stops, found by fitting a minimum-jerk stop to
+  :data:`STOP_HALF_WIDTH` seconds either side (:func:`_stop`). Near a stop the
+  distance and the speed are flat within the sensor noise for several
+  samples; the fit uses the whole slow-down and speed-up.
 - Orientation relEff variables are the ray from ``b`` to the effector in
   ``b``'s frame, ``(Q^b)⁻¹ q^{b→eff}`` (as :mod:`pft.features` defines
   them); the distance is the angle between that observed rotation and ``μ``.
@@ -54,7 +58,8 @@ from ..trajectory import Trajectory
 from .keyframes import check_keyframes
 
 PRIORITY = ("relEffEnd", "relInit", "absEnd", "relEffStart", "absStart")
-STILL_FRACTION = 0.1   # "still" = slower than this fraction of the window's peak speed
+STOP_HALF_WIDTH = 0.7    # seconds each side of a candidate stop that its fit uses (the slow-down of a reach)
+MIN_STOP_HALF_WIDTH = 3   # samples
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,6 +76,13 @@ class _Match:
         if self.quaternion:
             return qangle(self.observed, self.target)
         return np.linalg.norm(self.observed - self.target, axis=1)
+
+    def aligned(self) -> np.ndarray:
+        """``observed`` with quaternions on the target's hemisphere, so that their components vary smoothly."""
+        if not self.quaternion:
+            return self.observed
+        flip = np.einsum("nd,nd->n", self.observed, self.target) < 0
+        return np.where(flip[:, None], -self.observed, self.observed)
 
     @property
     def tolerance(self) -> float:
@@ -124,35 +136,47 @@ def _threshold(variables: Sequence[MotionVariable]) -> float:
     return float(max(v.threshold for v in variables))
 
 
-def _closest(distance: np.ndarray, tolerance: float, speed: np.ndarray) -> int:
-    """Where in the window the activity ends: the pause at the closest approach to the target.
-
-    Samples around the closest approach whose distance stays within
-    ``tolerance`` (the variable's spread, floored by its threshold) of the
-    minimum are all consistent with the motion variable; the hand slows into
-    the target and out of it again, so the boundary is the centre of the
-    still part of that stretch — the mean index weighted by
-    ``exp(−(speed / v)²)``, ``v`` a tenth of the window's peak speed — rather
-    than whichever near sample the noise made closest.
-    """
+def _stretch(distance: np.ndarray, tolerance: float) -> tuple[int, int]:
+    """The samples ``lo..hi`` (inclusive) around the closest approach whose distance stays within
+    ``tolerance`` of the minimum: all of them are consistent with the motion variable."""
     j = int(np.argmin(distance))
     near = distance <= distance[j] + tolerance
     lo = 0 if near[: j + 1].all() else j - int(np.argmin(near[j::-1])) + 1
     hi = len(distance) - 1 if near[j:].all() else j + int(np.argmin(near[j:])) - 1
-    ref = STILL_FRACTION * max(float(speed.max()), 1e-12)
-    w = np.exp(-(speed[lo:hi + 1] / ref) ** 2)
-    if w.sum() < 1e-9:
-        return j
-    return int(np.rint(np.sum(np.arange(lo, hi + 1) * w) / w.sum()))
+    return lo, hi
 
 
-def _speed(x: np.ndarray, quaternion: bool) -> np.ndarray:
-    """Per-sample rate of change (central differences) of the observed positions or rotations ``x (n, d)``."""
-    if len(x) < 2:
-        return np.zeros(len(x))
-    step = qangle(x[1:], x[:-1]) if quaternion else np.linalg.norm(np.diff(x, axis=0), axis=1)
-    padded = np.concatenate([step[:1], step, step[-1:]])
-    return 0.5 * (padded[:-1] + padded[1:])
+def _stop(x: np.ndarray, lo: int, hi: int, half_width: int) -> int:
+    """The sample in ``lo..hi`` where the motion ``x (n, d)`` comes to a stop between two movements.
+
+    A reach ends and the next one begins with zero velocity and acceleration;
+    a minimum-jerk movement (Flash & Hogan 1985) leaves and enters a stop as a
+    cubic in time. Each candidate ``b`` is scored by the least-squares residual of
+    ``x(t) = p + a·max(b − t, 0)³ + c·max(t − b, 0)³`` over ``|t − b| ≤ half_width``
+    (``p, a, c`` fitted per candidate, so approach and departure may differ in
+    speed and direction); the best-fitting ``b`` is the stop. This uses the whole
+    slow-down and speed-up around the boundary, where the distance to the target
+    and the speed alone are flat within the sensor noise for several samples.
+    """
+    b = np.arange(lo, hi + 1)
+    t = b[:, None] + np.arange(-half_width, half_width + 1)[None, :]     # (n_b, m)
+    inside = (t >= 0) & (t < len(x))
+    tau = (t - b[:, None]) / half_width
+    A = np.stack([np.ones_like(tau), np.maximum(-tau, 0.0) ** 3, np.maximum(tau, 0.0) ** 3], axis=-1)
+    A = A * inside[..., None]
+    y = x[np.clip(t, 0, len(x) - 1)] * inside[..., None]              # (n_b, m, d)
+    gram = np.einsum("bmi,bmj->bij", A, A) + 1e-9 * np.eye(3)
+    coef = np.linalg.solve(gram, np.einsum("bmi,bmd->bid", A, y))
+    residual = np.sum((np.einsum("bmi,bid->bmd", A, coef) - y) ** 2, axis=(1, 2)) / inside.sum(axis=1)
+    return int(b[np.argmin(residual)])
+
+
+def _half_width(t: np.ndarray, before: int, after: int) -> int:
+    """Samples each side of a candidate stop that :func:`_stop` fits: :data:`STOP_HALF_WIDTH` seconds at
+    the trial's median sample period ``t (n,)``, but no more than the shorter of the two neighbouring
+    candidate activities (``before``, ``after`` samples)."""
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    return max(MIN_STOP_HALF_WIDTH, min(int(round(STOP_HALF_WIDTH / dt)), before, after))
 
 
 def _hold_at(mode: str, lo: int, mid: int, hi: int) -> int:
@@ -250,7 +274,8 @@ def update_using_motion_variables(traj: Trajectory, sequence: Sequence[str],
             free[i] = True
             sources.append("")
             continue
-        j = _closest(match.distance(), match.tolerance, _speed(match.observed, match.quaternion))
+        lo_j, hi_j = _stretch(match.distance(), match.tolerance)
+        j = _stop(match.aligned(), lo_j, hi_j, _half_width(traj.t, int(K[i]) - lo, hi - int(K[i])))
         K[i] = lo + 1 + j
         gamma *= match.goodness(j)
         sources.append(match.source)
