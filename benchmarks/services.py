@@ -9,14 +9,22 @@ through the learner service (the seven motions, then re-learned copies with
 other seeds under new labels).
 
 single
-    one robot publishing state at ``--rate`` (500 Hz) for ``--duration`` s
-    (60; 10 with ``--quick``): the samples of a world demonstration
-    interpolated to the rate and looped, one episode. Latency is wall time
-    from ``put`` of a state to arrival of its likelihoods (same clock, same
-    process), p50 and p99 over all samples; ``dropped`` = sent − received.
+    one robot publishing state at ``--rate`` (500 Hz): at rest in its first
+    pose for ``IDLE_S`` (0.5 s), as a driver streams from the moment it is
+    up, then an explicit episode of ``--duration`` s (60; 10 with
+    ``--quick``) over the samples of a world demonstration interpolated to
+    the rate and looped. Latency is wall time from ``put`` of a state to
+    arrival of its likelihoods (same clock, same process), p50 and p99 over
+    the episode's samples; ``dropped`` = sent − received. The recognizer
+    builds the episode's tubes while the robot rests.
 multi
     ``--robots`` (10) such robots at once, one recognizer process; each
-    500 Hz tick publishes one sample per robot.
+    500 Hz tick publishes one sample per robot; all start their episodes in
+    the same tick.
+cold start
+    the ``--robots`` robots again, for ``--ramp-duration`` s, but with the
+    episode starting at each robot's first sample, so that all the tubes
+    are built at once while the streams run (reported, not a target).
 max_robots_500hz
     the largest robot count of the ramp 1, 2, 4, 6, 8, 10, 12, 16, 20 (stopping
     at the first failure) that one recognizer sustains for ``--ramp-duration`` s
@@ -44,6 +52,7 @@ import numpy as np
 from benchmarks.report import Report, Table
 
 RAMP = (1, 2, 4, 6, 8, 10, 12, 16, 20)
+IDLE_S = 0.5   # each robot streams at rest this long before its episode starts
 P99_LIMIT_S = 0.020
 
 
@@ -106,12 +115,14 @@ class _Receiver:
         self._sub.undeclare()
 
 
-def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) -> dict:
-    """Publish ``robots`` at ``rate`` Hz for ``duration`` s; latency statistics of their likelihoods."""
+def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, idle_s: float = IDLE_S) -> dict:
+    """Publish ``robots`` at ``rate`` Hz, at rest for ``idle_s`` s and then through an episode of
+    ``duration`` s; latency statistics of the episode's likelihoods (``idle_s`` 0: a cold start, the
+    episode begins with the first sample)."""
     from services import schema
     from services.harness import wait_matching
     templates = _templates(traj)
-    n = int(duration * rate)
+    n_idle, n = int(idle_s * rate), int(duration * rate)
     # A full collection in this process (router, publisher and receiver) would stall the clock of
     # every sample in flight by tens of ms; freezing the heap keeps the measurement on the services.
     gc.collect()
@@ -119,20 +130,27 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
     pubs = [cluster.session.declare_publisher(schema.state_key(r)) for r in robots]
     for pub in pubs:
         wait_matching(pub)
-    receiver = _Receiver(cluster.session, robots, n)
+    receiver = _Receiver(cluster.session, robots, n_idle + n)
     before = cluster.stats("recognizer")
-    for r in robots:
-        cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
-    time.sleep(0.3)
-    sent = np.full((len(robots), n), np.nan)
+
+    def start_episodes() -> None:
+        for r in robots:
+            cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
+
+    if not n_idle:
+        start_episodes()
+        time.sleep(0.3)
+    sent = np.full((len(robots), n_idle + n), np.nan)
     period = 1.0 / rate
     start = time.perf_counter()
-    for k in range(n):
+    for k in range(n_idle + n):
         target = start + k * period
         delay = target - time.perf_counter()
         if delay > 0:
             time.sleep(delay)
-        body = templates[k % len(templates)]
+        if n_idle and k == n_idle:
+            start_episodes()   # the next sample of each robot is its episode's T(0)
+        body = templates[max(k - n_idle, 0) % len(templates)]   # at rest in the first pose, then moving
         t = k * period
         for j, (robot, pub) in enumerate(zip(robots, pubs)):
             payload = (body % (robot, k, t)).encode()
@@ -146,12 +164,12 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float) ->
     receiver.close()
     for pub in pubs:
         pub.undeclare()
-    lat = (receiver.recv - sent).ravel()
+    lat = (receiver.recv - sent)[:, n_idle:].ravel()
     got = lat[np.isfinite(lat)]
-    return {"sent": int(sent.size), "dropped": int(sent.size - got.size),
+    return {"sent": int(lat.size), "dropped": int(lat.size - got.size),
             "p50_s": float(np.percentile(got, 50)) if got.size else float("nan"),
             "p99_s": float(np.percentile(got, 99)) if got.size else float("nan"),
-            "achieved_hz": float(n / elapsed), "callback_us": _per_state(before, after, "busy_us")}
+            "achieved_hz": float((n_idle + n) / elapsed), "callback_us": _per_state(before, after, "busy_us")}
 
 
 def _per_state(before: dict, after: dict, counter: str) -> float:
@@ -196,6 +214,8 @@ def run(args: argparse.Namespace) -> Report:
         cluster.wait_tasks(len(labels))
         single = stream(cluster, ["bench0"], traj, duration=duration, rate=args.rate)
         multi = stream(cluster, [f"multi{i}" for i in range(args.robots)], traj, duration=duration, rate=args.rate)
+        cold = stream(cluster, [f"cold{i}" for i in range(args.robots)], traj, duration=ramp_duration,
+                      rate=args.rate, idle_s=0.0)
         ramp = []
         for n in RAMP:
             r = stream(cluster, [f"ramp{n}_{i}" for i in range(n)], traj, duration=ramp_duration, rate=args.rate)
@@ -209,10 +229,11 @@ def run(args: argparse.Namespace) -> Report:
             "max_robots_500hz": max_robots, "learn_request_s": learn_s,
             "config": {"tasks": len(labels), "rate_hz": args.rate, "duration_s": duration,
                        "ramp_duration_s": ramp_duration, "multi_sent": multi["sent"], "multi_p50_s": multi["p50_s"],
-                       "single_callback_us": single["callback_us"], "multi_callback_us": multi["callback_us"]}}
+                       "single_callback_us": single["callback_us"], "multi_callback_us": multi["callback_us"],
+                       "idle_s": IDLE_S, "cold_start_p99_s": cold["p99_s"], "cold_start_dropped": cold["dropped"]}}
     t1 = Table("state → likelihoods through the recognizer service",
                ["run", "robots", "sent", "dropped", "p50 ms", "p99 ms", "achieved Hz", "callback µs/state"])
-    rows = [("single", 1, single), ("multi", args.robots, multi)]
+    rows = [("single", 1, single), ("multi", args.robots, multi), ("cold start", args.robots, cold)]
     rows += [(f"ramp{' ok' if ok else ' FAIL'}", n, r) for n, r, ok in ramp]
     for name, n, r in rows:
         t1.add(name, n, r["sent"], r["dropped"], r["p50_s"] * 1e3, r["p99_s"] * 1e3, r["achieved_hz"],

@@ -127,6 +127,82 @@ def advance(x, mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old
 
 
 @njit(cache=True, nogil=True)
+def observe(pose, n_dims, t, velocity, orientation, hist_t, hist_p, ring, min_dt, max_speed, velocity_time,
+            origin, x):  # pragma: no cover
+    """The observation ``x (d,)`` (minus ``origin``) of ``pose = [p (n_dims,), q (4,)]`` at time ``t``;
+    returns False, recording nothing, if the pose is not finite.
+
+    With velocity channels the velocity is the backward difference × ``velocity_time`` against
+    the newest recorded sample at least ``min_dt`` older (0 if none), its norm clipped at
+    ``max_speed``, as :meth:`pft.recognize.Recognizer._velocity` computes it. The samples are
+    kept in a ring, ``hist_t (cap,)``, ``hist_p (cap, n_dims)``, ``ring = [head, count]``;
+    the caller grows it before it is full.
+    """
+    for i in range(n_dims + (4 if orientation else 0)):
+        if not math.isfinite(pose[i]):
+            return False
+    for i in range(n_dims):
+        x[i] = pose[i] - origin[i]
+    j = n_dims
+    if velocity:
+        cap = hist_t.shape[0]
+        head, count = ring[0], ring[1]
+        while count > 1 and t - hist_t[(head + 1) % cap] >= min_dt:
+            head = (head + 1) % cap
+            count -= 1
+        speed2 = 0.0
+        old = count > 0 and t - hist_t[head] >= min_dt
+        for i in range(n_dims):
+            v = (pose[i] - hist_p[head, i]) / (t - hist_t[head]) * velocity_time if old else 0.0
+            x[n_dims + i] = v
+            speed2 += v * v
+        speed = math.sqrt(speed2)
+        if speed > max_speed:
+            for i in range(n_dims):
+                x[n_dims + i] *= max_speed / speed
+        for i in range(n_dims):
+            x[n_dims + i] -= origin[n_dims + i]
+        tail = (head + count) % cap
+        hist_t[tail] = t
+        for i in range(n_dims):
+            hist_p[tail, i] = pose[i]
+        ring[0], ring[1] = head, count + 1
+        j = 2 * n_dims
+    if orientation:
+        for i in range(4):
+            x[j + i] = pose[n_dims + i] - origin[j + i]
+    return True
+
+
+@njit(cache=True)
+def step(pose, n_dims, t, velocity, hist_t, hist_p, ring, min_dt, max_speed, velocity_time, origin, x,
+         mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
+         elapsed, time_a, time_b, log_t_std, log_count, D, S, L, n_star, ll, scratch):  # pragma: no cover
+    """:func:`observe` then :func:`advance` in one call; returns the index of the largest ll, or −1
+    (nothing changed) if the pose is not finite.
+
+    Without ``nogil``: a call takes microseconds, and releasing the GIL for it lets another thread
+    take it, after which this one waits a whole switch interval to get it back (the recognizer
+    service measured higher latency with ``nogil=True``)."""
+    if not observe(pose, n_dims, t, velocity, orientation, hist_t, hist_p, ring, min_dt, max_speed,
+                   velocity_time, origin, x):
+        return -1
+    return advance(x, mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
+                   elapsed, time_a, time_b, log_t_std, log_count, D, S, L, n_star, ll, scratch)
+
+
+def bind(dispatcher, args: tuple):
+    """The compiled entry point of ``dispatcher`` for exactly the types of ``args``.
+
+    Calling it skips numba's per-call type dispatch (about 0.5 µs per argument, 15 µs for
+    :func:`step`'s 33). It does not check types: every later call must pass arguments of
+    the same types as ``args`` (the recognizer builds all of them itself).
+    """
+    from numba import typeof
+    return dispatcher.compile(tuple(typeof(a) for a in args))
+
+
+@njit(cache=True, nogil=True)
 def dtw_accumulate(x, y, lo, hi, acc):  # pragma: no cover
     """Cumulative DTW cost of ``x (m, d)`` against ``y (n, d)`` within bands ``[lo[i], hi[i])``.
 

@@ -43,6 +43,7 @@ from .tube import VELOCITY_TIME, FlowTube, layout
 
 TAU = -1000.0
 VELOCITY_CLIP = 3.0   # observed speed at most this many times the fastest tube's mean speed
+HISTORY_CAPACITY = 64   # initial samples of the velocity ring (doubled when a stream needs more)
 BACKENDS = ("auto", "numba", "numpy")
 
 
@@ -96,6 +97,16 @@ class RecognitionResult:
     @cached_property
     def matched(self) -> dict[str, int]:
         return dict(zip(self.labels, self.n_star.tolist()))
+
+
+def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndarray, unknown: float,
+            n_star: np.ndarray, lengths: np.ndarray) -> RecognitionResult:
+    """``RecognitionResult(...)`` for the hot path: filled in one dict update, not the six-times
+    slower per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``."""
+    result = object.__new__(RecognitionResult)
+    result.__dict__.update(t=t, step=step, best=best, labels=labels, ll=ll, unknown=unknown, n_star=n_star,
+                           lengths=lengths)
+    return result
 
 
 def _packed_outer(x: np.ndarray, iu: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -155,6 +166,15 @@ class _Stack:
         self.mean_cm = np.ascontiguousarray(np.moveaxis(mean, 2, 1))
         self.log_norm = log_norm
         self.scratch = np.empty((d + 5, n_max))
+        self.shape = (T, n_max)
+        self._padded = (mean, inv)   # for the numpy path's expansion, built on its first use
+        self.M1 = self.M2 = None
+
+    def _expand(self) -> None:
+        """The numpy path's matrices ``M1``, ``M2`` (the compiled kernel does not need them)."""
+        mean, inv = self._padded
+        log_norm, k = self.log_norm, self.k
+        T, n_max, d = mean.shape
         cells = T * n_max
         mean = mean.reshape(cells, d)
         inv = inv.reshape(cells, d, d)
@@ -187,10 +207,11 @@ class _Stack:
             self.M2 = np.vstack([np.hstack([-0.5 * cross, Imu[:, odd]]),
                                  np.hstack([np.zeros_like(cross), 2.0 * mean[:, odd]])])
             self.iu_odd = np.triu_indices(4)
-        self.shape = (T, n_max)
 
     def local_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Euclidean distance ``c`` and log density ``g`` of observation ``x (d,)``, both (T, n_max)."""
+        if self.M1 is None:
+            self._expand()
         x = x - self.origin
         T, n = self.shape
         if not self.orientation:
@@ -275,6 +296,14 @@ class Recognizer:
         self._t0 = None
         self._steps = 0
         self._history: deque[tuple[float, np.ndarray]] = deque()
+        # the compiled path's copy of that history: a ring grown on demand, and its [head, count]
+        self._ring_t = np.empty(HISTORY_CAPACITY)
+        self._ring_p = np.empty((HISTORY_CAPACITY, self._stack.n_dims))
+        self._ring = np.zeros(2, dtype=np.int64)
+        self._x = np.empty(self._stack.mean_cm.shape[1])
+        self._pose = np.empty(self._stack.n_dims + 4)
+        self._entry = None
+        self._arg_lists: dict[tuple[int, bool], list] = {}
 
     def observation(self, state: State) -> np.ndarray:
         """The pose vector (n_channels,) of ``state``'s effector; with velocity channels this also
@@ -283,6 +312,8 @@ class Recognizer:
         if state.P.shape[-1] != st.n_dims:
             raise ValueError(f"state: positions have {state.P.shape[-1]} dimensions, the tubes {st.n_dims}")
         p = np.asarray(state.P[0], dtype=float)
+        if not (math.isfinite(float(p.sum())) and (not st.orientation or math.isfinite(float(state.Q[0].sum())))):
+            raise ValueError("state: the effector pose has non-finite values")   # NaN and ±inf survive a sum
         parts = [p]
         if st.velocity:
             parts.append(self._velocity(state.t, p))
@@ -312,23 +343,24 @@ class Recognizer:
         """Take one observation and return the posterior log likelihoods."""
         if not isinstance(state, State):
             raise TypeError(f"state: expected a pft.State, got {type(state).__name__}")
-        x = self.observation(state)
-        if not math.isfinite(float(x.sum())):   # NaN and ±inf survive a sum
-            raise ValueError("state: the effector pose has non-finite values")
         if self._t0 is None:
-            self._t0 = state.t
-        elapsed = state.t - self._t0
-        if self._backend == "numba":
-            n_star, ll, top = self._kernel_step(x, elapsed)
+            t0 = state.t
         else:
+            t0 = self._t0
+        elapsed = state.t - t0
+        if self._backend == "numba":
+            n_star, ll, top = self._kernel_step(state, elapsed)
+        else:
+            x = self.observation(state)
             n_star, S, L = self._numpy_step(x, elapsed)
             ll = S / L + self._log_count + np.log((n_star + 1) / self._stack.lengths)
             top = int(np.argmax(ll))
+        self._t0 = t0
         self._steps += 1
         unknown = self.tau - float(ll[top])
         best = UNKNOWN if unknown > ll[top] else self.labels[top]
-        return RecognitionResult(float(elapsed), self._steps, best, self._label_tuple, ll, unknown, n_star,
-                                 self._stack.lengths)
+        return _result(float(elapsed), self._steps, best, self._label_tuple, ll, unknown, n_star,
+                       self._stack.lengths)
 
     def _numpy_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """n*, and the path sum and length at n*, of every tube (the reference path)."""
@@ -343,19 +375,57 @@ class Recognizer:
         rows = np.arange(len(self.labels))
         return n_star, SL[0, rows, n_star + 1], SL[1, rows, n_star + 1]
 
-    def _kernel_step(self, x: np.ndarray, elapsed: float) -> tuple[np.ndarray, np.ndarray, int]:
-        """n*, the log likelihoods and the index of the largest, in one compiled pass (:mod:`pft._kernels`)."""
+    def _kernel_step(self, state: State, elapsed: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """n*, the log likelihoods and the index of the largest, in one compiled call
+        (:func:`pft._kernels.step`: the observation, its velocity and the DTW column of every tube)."""
         st = self._stack
+        if state.P.shape[-1] != st.n_dims:
+            raise ValueError(f"state: positions have {state.P.shape[-1]} dimensions, the tubes {st.n_dims}")
+        if self._ring[1] == len(self._ring_t):
+            self._grow_ring()
         first = self._acc is None
-        new = self._buffers[1] if self._acc is self._buffers[0] else self._buffers[0]
-        old = new if first else self._acc   # not read on the first column
-        T = len(self.labels)
-        n_star, ll = np.empty(T, dtype=np.int64), np.empty(T)
-        top = _kernels.advance(x - st.origin, st.mean_cm, st.inv_packed, st.log_norm, st.lengths, st.k,
-                               st.orientation, old[0], old[1], old[2], first, float(elapsed), st.time_a, st.time_b,
-                               st.log_t_std, self._log_count, new[0], new[1], new[2], n_star, ll, st.scratch)
-        self._acc = new
+        new = 1 if self._acc is self._buffers[0] else 0
+        args = self._args(new, first)
+        # copied into our own float64 vector whatever the caller's dtypes: the bound entry point does
+        # not check types
+        pose, n = self._pose, st.n_dims
+        pose[:n] = state.P[0]
+        pose[n:] = state.Q[0]
+        args[2], args[22] = float(state.t), float(elapsed)
+        n_star = args[30] = np.empty(len(self.labels), dtype=np.int64)
+        ll = args[31] = np.empty(len(self.labels))
+        if self._entry is None:
+            self._entry = _kernels.bind(_kernels.step, tuple(args))
+        top = self._entry(*args)
+        if top < 0:
+            raise ValueError("state: the effector pose has non-finite values")
+        self._acc = self._buffers[new]
         return n_star, ll, top
+
+    def _args(self, new: int, first: bool) -> list:
+        """The argument list of :func:`pft._kernels.step` writing into buffer set ``new``; only the
+        pose, times and outputs change between calls, so the two lists are built once per episode."""
+        key = (new, first)
+        args = self._arg_lists.get(key)
+        if args is None:
+            st = self._stack
+            out = self._buffers[new]
+            old = out if first else self._buffers[1 - new]   # not read on the first column
+            args = [self._pose, st.n_dims, 0.0, st.velocity, self._ring_t, self._ring_p, self._ring, st.min_dt,
+                    st.max_speed, VELOCITY_TIME, st.origin, self._x, st.mean_cm, st.inv_packed, st.log_norm,
+                    st.lengths, st.k, st.orientation, old[0], old[1], old[2], first, 0.0, st.time_a,
+                    st.time_b, st.log_t_std, self._log_count, out[0], out[1], out[2], None, None, st.scratch]
+            self._arg_lists[key] = args
+        return args
+
+    def _grow_ring(self) -> None:
+        """Double the velocity ring, oldest sample first (same dtypes, so the bound kernel still fits)."""
+        head, count = self._ring
+        order = (head + np.arange(count)) % len(self._ring_t)
+        self._ring_t = np.concatenate([self._ring_t[order], np.empty(count)])
+        self._ring_p = np.concatenate([self._ring_p[order], np.empty((count, self._stack.n_dims))])
+        self._ring[:] = (0, count)
+        self._arg_lists.clear()
 
     def run(self, traj: Trajectory) -> Iterator[RecognitionResult]:
         """Reset, then yield one result per sample of ``traj``."""

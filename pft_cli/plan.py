@@ -1,14 +1,25 @@
 """`pft learn plan` (and its alias `pft learn-plan`): learn a plan from recorded demonstration files.
 
-    pft learn-plan --label box_bin_ball_x --demos DIR --library lib.npz [--interactive]
+    pft learn plan --label box_bin_ball_x --demos DIR [--library lib.npz] [--interactive]
 
 Reads every ``*.jsonl``/``*.npz`` trial in ``DIR`` (:func:`pft.recording.load_demos`;
-keyframed trials carry the discrete channel ``key``), learns the plan into
-the library file (created when missing) and prints the voted activity
-sequence, each trial's keyframes and confidence, and which trials still need
-validation. With ``--interactive`` low-confidence segmentations are shown on
-the terminal to accept or reject, and when none is right the keyframes of
-one trial can be typed in.
+keyframed trials carry the discrete channel ``key``) and prints the voted
+activity sequence, each trial's keyframes and confidence, and which trials
+still need validation.
+
+With ``--library FILE`` the plan is learned offline into that library file
+(created when missing; trials left pending are not used). Without it the
+command is a client of the learner service (``pft/learn/plan``, connection
+flags as for the other clients): the learner learns against the library
+service and stores the plan there only once every trial is segmented (exit
+status 0 when stored, 3 when trials are left pending, 1 on a service error).
+
+With ``--interactive`` low-confidence segmentations are shown on the
+terminal to accept or reject, and when none is right the keyframes of one
+trial can be typed in. Offline that is the ``validate`` callback of
+:func:`pft.plan.learn_plan`; against the services the answers are sent back
+to the learner as corrections (the accepted proposals' keyframes and the
+typed ones, with the seed of the reply) until no trial is pending.
 
 Registration: ``learn-plan`` is always added at the top level; ``plan`` is
 also added under an existing ``learn`` command group (the services CLI owns
@@ -25,18 +36,24 @@ from typing import Callable, Sequence
 
 def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -> argparse.ArgumentParser:
     """Add the plan-learning command called ``name`` to ``subparsers``."""
+    from services.session import add_zenoh_args   # light: zenoh only, already loaded by the services CLI
+
     p = subparsers.add_parser(name, help="learn a plan (a sequence of activities) from demonstration files")
     p.add_argument("--label", required=True, help="the plan's label")
     p.add_argument("--demos", required=True, type=Path, metavar="DIR",
                    help="directory of demonstration files (*.jsonl, *.npz); keyframed trials carry D['key']")
-    p.add_argument("--library", required=True, type=Path, metavar="FILE",
-                   help="task library file (.npz), read if it exists and written back")
+    p.add_argument("--library", type=Path, metavar="FILE", default=None,
+                   help="learn offline into this task library file (.npz), read if it exists and written back; "
+                        "without it the learner service learns the plan into the library service")
     p.add_argument("--interactive", action="store_true",
                    help="ask on the terminal about low-confidence segmentations")
     p.add_argument("--threshold", type=float, default=None,
                    help="confidence at or above which a segmentation is accepted (default 0.5)")
     p.add_argument("--n-envs", type=int, default=100, help="environments new activities are pre-learned in")
     p.add_argument("--seed", type=int, default=None, help="seed of the pre-learned environments")
+    p.add_argument("--timeout", type=float, default=300.0,
+                   help="seconds to wait for each answer of the learner service (default 300)")
+    add_zenoh_args(p)
     p.set_defaults(func=_run)
     return p
 
@@ -85,6 +102,10 @@ def terminal_validator(ask: Callable[[str], str] = input, out: Callable[[str], N
 
 
 def _run(args: argparse.Namespace) -> int:
+    return _run_offline(args) if args.library is not None else _run_services(args)
+
+
+def _run_offline(args: argparse.Namespace) -> int:
     from pft import TaskLibrary
     from pft.plan import learn_plan
     from pft.plan.learn import CONFIDENCE_THRESHOLD
@@ -108,3 +129,78 @@ def _run(args: argparse.Namespace) -> int:
     if result.pending:
         print("the pending trials were not used; run with --interactive to validate them")
     return 0
+
+
+def corrected_request(request, reply, verdict):
+    """``request`` re-sent with the corrections of ``verdict`` on ``reply``'s pending trials.
+
+    An accepted proposal is sent as the keyframes the reply showed (so the learner uses exactly
+    those), together with the reply's seed (so its other proposals come out the same).
+    """
+    from dataclasses import replace
+
+    shown = {t.trial: t.keyframes for t in reply.trials}
+    keyframes = dict(request.keyframes)
+    keyframes.update({j: tuple(shown[j]) for j in verdict.accepted})
+    keyframes.update({j: tuple(int(x) for x in k) for j, k in verdict.keyframes.items()})
+    return replace(request, seed=reply.seed, keyframes=keyframes)
+
+
+def render_plan_reply(reply) -> str:
+    """The vote table, sequence and per-trial segmentation of a :class:`~services.schema.LearnPlanReply`."""
+    import numpy as np
+
+    from pft.plan import Vote
+
+    lines = [Vote(reply.voted, reply.vote_labels, np.array(reply.vote_fractions)).table(), "",
+             f"plan {reply.label!r}: {' -> '.join(reply.sequence)}"]
+    if reply.new_activities:
+        lines.append(f"new activities: {', '.join(reply.new_activities)}")
+    lines.append(f"{'trial':>5}  {'status':10} {'confidence':>10}  keyframes")
+    lines += [f"{t.trial:>5}  {t.status:10} {t.confidence:10.3f}  {list(t.keyframes)}"
+              + (f"  ({t.method})" if t.method else "") for t in reply.trials]
+    if reply.pending:
+        lines.append(f"need validation: trials {reply.pending}")
+    return "\n".join(lines)
+
+
+def _run_services(args: argparse.Namespace) -> int:
+    import uuid
+
+    import numpy as np
+
+    from pft.plan import Proposal
+    from pft.recording import load_demos
+    from services import client, schema
+    from services.session import open_session, options_from_args, with_hub
+
+    demos = tuple(traj for traj, _ in load_demos(args.demos))
+    request = schema.LearnPlanRequest(args.label, demos, n_envs=args.n_envs, seed=args.seed,
+                                      request=uuid.uuid4().hex[:12], threshold=args.threshold)
+    validate = terminal_validator() if args.interactive else None
+
+    def progress(p: schema.ProgressMessage) -> None:
+        print(f"\r  learning plan {p.label}: {p.stage} {p.done}/{p.total}    ", end="", flush=True)
+
+    with open_session(with_hub(options_from_args(args), client=True)) as session:
+        try:
+            client.wait_for(session, "learner", timeout=10.0)
+            for _ in range(len(demos) + 1):   # every round segments at least one more trial, or stops
+                reply = client.learn_plan(session, request, timeout=args.timeout, on_progress=progress)
+                print("\n" + render_plan_reply(reply))
+                pending = [Proposal(t.trial, np.array(t.keyframes), t.confidence, t.method)
+                           for t in reply.trials if t.status == "pending"]
+                verdict = validate(pending) if pending and validate is not None else None
+                if verdict is None:
+                    break
+                request = corrected_request(request, reply, verdict)
+        except client.ServiceError as exc:
+            print(f"\npft learn plan: {exc}", file=sys.stderr)
+            return 1
+    if reply.stored:
+        print(f"\nstored {reply.label!r} and {len(reply.new_activities)} new activities in the library "
+              f"(revision {reply.revision}, seed {reply.seed})")
+        return 0
+    print(f"\nnothing stored: trials {reply.pending} need validation"
+          + ("" if args.interactive else "; run with --interactive to validate them"))
+    return 3

@@ -12,6 +12,8 @@ from typing import Any, Callable
 
 import zenoh
 
+from pft import TaskEntry
+
 from . import schema
 
 log = logging.getLogger(__name__)
@@ -95,23 +97,7 @@ def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) ->
 def learn_activity(session: zenoh.Session, request: schema.LearnRequest, *, timeout: float = 120.0,
                    on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.LearnReply:
     """Ask the learner to learn one activity; ``on_progress`` sees its progress messages."""
-    sub = None
-    if on_progress is not None and request.request is not None:
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                on_progress(schema.ProgressMessage.from_json(sample.payload.to_bytes()))
-            except schema.PayloadError as exc:
-                log.warning("bad progress message: %s", exc)
-        sub = session.declare_subscriber(schema.progress_key(request.request), on_sample)
-    try:
-        reply = schema.LearnReply.from_json(query_one(session, schema.LEARN_ACTIVITY, request.to_json(),
-                                                      timeout=timeout))
-    finally:
-        if sub is not None:
-            sub.undeclare()
-    if not reply.ok:
-        raise ServiceError(f"learner failed on {request.label!r}: {reply.error}")
-    return reply
+    return _ask_learner(session, schema.LEARN_ACTIVITY, request, schema.LearnReply, timeout, on_progress)
 
 
 def alive(session: zenoh.Session, *, timeout: float = 2.0) -> list[tuple[str, str]]:
@@ -155,3 +141,49 @@ def wait_for(session: zenoh.Session, service: str, *, timeout: float = 10.0) -> 
         return ids[0]
     finally:
         sub.undeclare()
+
+
+def learn_plan(session: zenoh.Session, request: schema.LearnPlanRequest, *, timeout: float = 300.0,
+               on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.LearnPlanReply:
+    """Ask the learner to learn a plan; the reply's ``pending`` trials need validation (nothing is stored
+    then: re-send with ``keyframes``/``accept`` corrections and the reply's ``seed``)."""
+    return _ask_learner(session, schema.LEARN_PLAN, request, schema.LearnPlanReply, timeout, on_progress)
+
+
+def _ask_learner(session: zenoh.Session, key: str, request, answer: type, timeout: float,
+                 on_progress: Callable[[schema.ProgressMessage], Any] | None):
+    """Send ``request`` on ``key`` and decode the ``answer``; progress of ``request.request`` to ``on_progress``."""
+    sub = None
+    if on_progress is not None and request.request is not None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                on_progress(schema.ProgressMessage.from_json(sample.payload.to_bytes()))
+            except schema.PayloadError as exc:
+                log.warning("bad progress message: %s", exc)
+        sub = session.declare_subscriber(schema.progress_key(request.request), on_sample)
+    try:
+        reply = answer.from_json(query_one(session, key, request.to_json(), timeout=timeout))
+    finally:
+        if sub is not None:
+            sub.undeclare()
+    if not reply.ok:
+        raise ServiceError(f"learner failed on {request.label!r}: {reply.error}")
+    return reply
+
+
+def get_entries(session: zenoh.Session, *, timeout: float = 10.0,
+                on_bad: Callable[[str, Exception], Any] | None = None) -> list[TaskEntry]:
+    """Every library entry decoded as a :class:`pft.TaskEntry`; ``on_bad(label, error)`` sees those that
+    do not decode (left out). :class:`ServiceError` when nothing answered and no library is alive (an
+    empty library answers nothing too, but then its liveliness token is there)."""
+    tasks = list_tasks(session, summary=False, timeout=timeout)
+    if not tasks and not any(service == "library" for service, _ in alive(session)):
+        raise ServiceError("no library service answered")
+    entries = []
+    for task in tasks:
+        try:
+            entries.append(TaskEntry.from_bytes(task.entry))
+        except (ValueError, TypeError, KeyError) as exc:
+            if on_bad is not None:
+                on_bad(task.label, exc)
+    return entries

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:  # annotations only: this module stays importable without numpy/pft (CLI start-up)
     from pft import State
@@ -40,14 +40,17 @@ class EpisodeRule:
     rest_s: float = DEFAULT_REST_S
 
 
-@dataclass(frozen=True)
-class Decision:
+class Decision(NamedTuple):
     """What to do with one sample: ``start`` (with ``environment`` = T(0) and ``feed`` the samples to give
-    the new recognizer), ``continue`` (update the running one), ``stop`` or ``idle`` (nothing to do)."""
+    the new recognizer), ``continue`` (update the running one), ``stop`` or ``idle`` (nothing to do).
+    A named tuple: one is made per sample, and a frozen dataclass costs twice as much to build."""
 
     action: str
     environment: State | None = None
     feed: tuple[State, ...] = ()
+
+
+_IDLE, _STOP = Decision("idle"), Decision("stop")
 
 
 class EpisodeTracker:
@@ -84,19 +87,19 @@ class EpisodeTracker:
             return Decision("start", state, (state,))
         if self.active:
             if self.explicit or not self._still(state):
-                return Decision("continue", feed=(state,))
+                return Decision("continue", None, (state,))
             self.active = False
-            return Decision("stop")
+            return _STOP
         if not self.rule.auto:
-            return Decision("idle")
+            return _IDLE
         if self._anchor is None or previous is None:
             self._anchor, self._anchor_t = state, state.t
-            return Decision("idle")
+            return _IDLE
         if self._moved(self._anchor, state):
             self.active, self.explicit = True, False
             self._anchor, self._anchor_t = state, state.t
             return Decision("start", previous, (previous, state))
-        return Decision("idle")
+        return _IDLE
 
     def _moved(self, anchor: State, state: State) -> bool:
         if _distance(anchor, state) > self.rule.move_threshold:

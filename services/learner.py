@@ -1,33 +1,61 @@
-"""The learner service: demonstrations in on ``pft/learn/activity``, learned entries stored in the library.
+"""The learner service: demonstrations in on ``pft/learn/activity`` and ``pft/learn/plan``, entries out to the library.
 
-A request (:class:`~services.schema.LearnRequest`) is a get with a JSON
-payload holding the label and the demonstrations in the recording format's
-per-sample schema. The query callback only decodes and queues it: learning
-runs in a worker pool (``--workers``, default 2), so a long request never
-blocks another. The worker calls ``TaskLibrary().learn_activity`` (with
-``progress`` reported as :class:`~services.schema.ProgressMessage` on
-``pft/learn/progress/{request}``, at most every 0.1 s), writes the entry and
-its demonstrations through the library service (waiting for the library's
-acknowledgement, i.e. the SQLite commit) and then replies
-:class:`~services.schema.LearnReply` with the relevant motion variables.
-With ``"append": true`` in the request the stored demonstrations of the label
-are fetched from the library and learned together with the new ones.
+A request is a get with a JSON payload holding the label and the
+demonstrations in the recording format's per-sample schema. The query
+callback only decodes and queues it: learning runs in a worker pool
+(``--workers``, default 2), so a long request never blocks another. A
+payload that does not decode gets an error reply naming the field.
+
+``pft/learn/activity`` (:class:`~services.schema.LearnRequest`): the worker
+calls ``TaskLibrary().learn_activity`` (with ``progress`` reported as
+:class:`~services.schema.ProgressMessage` on ``pft/learn/progress/{request}``,
+at most every 0.1 s), writes the entry and its demonstrations through the
+library service (waiting for the library's acknowledgement, i.e. the SQLite
+commit) and then replies :class:`~services.schema.LearnReply` with the
+relevant motion variables. With ``"append": true`` in the request the
+stored demonstrations of the label are fetched from the library and learned
+together with the new ones.
+
+``pft/learn/plan`` (:class:`~services.schema.LearnPlanRequest`): the worker
+fetches the whole library from the library service and runs
+:func:`pft.plan.learn_plan` on the trials (Alg. 6.1). Auto-segmentations
+below the request's ``threshold`` are never accepted silently: without
+corrections they come back as ``pending`` in the
+:class:`~services.schema.LearnPlanReply` and **nothing is stored**. A plan is
+stored only when every trial is segmented, so that the library never holds
+a plan learned from part of its trials. The caller re-sends the request with
+``keyframes`` (trial → keyframes it vouches for) and/or ``accept`` (trials
+whose proposal it takes as it comes) and the reply's ``seed``; the service
+turns them into a deterministic ``validate`` callback (a vouched-for
+keyframe list equal to the proposal counts as validated, another one as a
+correction). Storing writes the new activities first (each with its
+segments of the trials as demonstrations), then the plan entry (with the
+whole trials), each write acknowledged, so a recognizer reloading in
+between never sees a plan whose activities are missing. ``pft.plan`` has no
+progress hook, so progress comes in coarse stages: ``fetch`` (the
+library), ``learn`` (0/1, 1/1) and ``store`` (one step per write).
 
 The requester must give the get a timeout long enough for the learning
-(``pft learn activity`` uses 300 s).
+(``pft learn activity`` and ``pft learn plan`` use 300 s).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import secrets
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Callable, Sequence
 
+import numpy as np
 import zenoh
 
-from pft import TaskLibrary
+from pft import TaskEntry, TaskLibrary
+from pft.plan import PlanLearning, Proposal, Verdict, learn_plan, split
+from pft.plan.learn import CONFIDENCE_THRESHOLD
 
 from . import client, schema
 from .library import relevant_names, task_message
@@ -41,22 +69,69 @@ PROGRESS_PERIOD_S = 0.1
 STORE_TIMEOUT_S = 30.0
 
 
+def corrections_validator(request: schema.LearnPlanRequest) -> Callable[[Sequence[Proposal]], Verdict | None] | None:
+    """The ``validate`` callback of a plan request's corrections (None when it has none).
+
+    A trial with vouched-for ``keyframes`` is validated if its proposal has exactly those
+    keyframes and corrected to them otherwise; a trial in ``accept`` is validated as proposed.
+    """
+    if not request.keyframes and not request.accept:
+        return None
+
+    def validate(proposals: Sequence[Proposal]) -> Verdict | None:
+        accepted, keyframes = [], {}
+        for p in proposals:
+            k = request.keyframes.get(p.trial)
+            if k is not None and not np.array_equal(p.keyframes, k):
+                keyframes[p.trial] = list(k)
+            elif k is not None or p.trial in request.accept:
+                accepted.append(p.trial)
+        return Verdict(accepted, keyframes) if accepted or keyframes else None
+    return validate
+
+
+def plan_reply(result: PlanLearning, *, stored: bool, seed: int, revision: int,
+               elapsed_s: float) -> schema.LearnPlanReply:
+    """The wire form of a :class:`~pft.plan.PlanLearning`."""
+    trials = tuple(schema.PlanTrialMessage(t.trial, tuple(int(k) for k in t.keyframes), float(t.confidence),
+                                           t.status, t.method) for t in result.trials)
+    fractions = tuple(tuple(float(x) for x in row) for row in result.vote.fractions)
+    return schema.LearnPlanReply(True, result.entry.label, stored, result.vote.sequence, result.sequence,
+                                 result.new_activities, result.vote.labels, fractions, trials, seed, revision,
+                                 elapsed_s)
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One learner queryable: its key, the payload name in errors and counters, its message classes."""
+
+    key: str
+    what: str
+    request: type
+    reply: type
+
+
+ACTIVITY = Endpoint(schema.LEARN_ACTIVITY, "learn", schema.LearnRequest, schema.LearnReply)
+PLAN = Endpoint(schema.LEARN_PLAN, "learn_plan", schema.LearnPlanRequest, schema.LearnPlanReply)
+
+
 class LearnerService:
-    """The ``pft/learn/activity`` queryable and its worker pool."""
+    """The ``pft/learn/activity`` and ``pft/learn/plan`` queryables and their worker pool."""
 
     def __init__(self, node: Node, *, workers: int = 2) -> None:
         self.node = node
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="learn")
-        self._queryable = node.session.declare_queryable(schema.LEARN_ACTIVITY, self._on_query)
         self._busy = threading.Semaphore(workers * 4)  # bound the queue of waiting requests
+        self._queryables = [node.session.declare_queryable(e.key, lambda q, e=e, w=work: self._on_query(q, e, w))
+                            for e, work in ((ACTIVITY, self._learn), (PLAN, self._learn_plan))]
 
-    def _on_query(self, query: zenoh.Query) -> None:
+    def _on_query(self, query: zenoh.Query, endpoint: Endpoint, work: Callable) -> None:
         try:
             if query.payload is None:
-                raise schema.PayloadError("learn: a learn request needs a JSON payload")
-            request = schema.LearnRequest.from_json(query.payload.to_bytes())
+                raise schema.PayloadError(f"{endpoint.what}: a learn request needs a JSON payload")
+            request = endpoint.request.from_json(query.payload.to_bytes())
         except schema.PayloadError as exc:
-            self.node.bad_input("learn", exc)
+            self.node.bad_input(endpoint.what, exc)
             reply_error(query, str(exc))
             return
         if not self._busy.acquire(blocking=False):
@@ -64,32 +139,18 @@ class LearnerService:
             return
         self.node.count("requests")
         # The query object stays alive in the worker, which answers and then drops it.
-        self._pool.submit(self._learn, query, request)
+        self._pool.submit(self._serve, query, endpoint, request, work)
 
-    def _learn(self, query: zenoh.Query, request: schema.LearnRequest) -> None:
+    def _serve(self, query: zenoh.Query, endpoint: Endpoint, request, work: Callable) -> None:
+        """Answer ``work(request, start)``; a failure becomes an ``ok: false`` reply naming the problem."""
         start = time.perf_counter()
         try:
-            demos = list(request.demos)
-            docs = schema.encode_demos(demos, request.label)
-            if request.append:
-                stored = client.get_demos(self.node.session, request.label).demos
-                demos = schema.decode_demos(list(stored), "library.demos") + demos
-                docs = list(stored) + docs
-            entry = TaskLibrary().learn_activity(request.label, demos, n_envs=request.n_envs, rng=request.seed,
-                                                 progress=self._progress(request))
-            ack = client.store_task(self.node.session, task_message(entry, docs), timeout=STORE_TIMEOUT_S)
-            out = schema.LearnReply(True, request.label, entry.n_demos, tuple(relevant_names(entry)),
-                                    str(entry.features), ack.revision, time.perf_counter() - start)
-            self.node.count("learned")
-            log.info("learned %r from %d demos in %.2f s (revision %d)", request.label, len(demos),
-                     out.elapsed_s, ack.revision)
-            reply(query, schema.LEARN_ACTIVITY, out.to_json())
+            reply(query, endpoint.key, work(request, start).to_json())
         except (ValueError, TypeError, KeyError, client.ServiceError) as exc:
             self.node.count("failed")
             log.warning("learning %r failed: %s", request.label, exc)
-            reply(query, schema.LEARN_ACTIVITY,
-                  schema.LearnReply(False, request.label, error=str(exc),
-                                    elapsed_s=time.perf_counter() - start).to_json())
+            reply(query, endpoint.key, endpoint.reply(False, request.label, error=str(exc),
+                                                      elapsed_s=time.perf_counter() - start).to_json())
         except Exception as exc:
             self.node.count("failed")
             log.exception("learning %r crashed", request.label)
@@ -98,21 +159,97 @@ class LearnerService:
             query.drop()  # sends the final response now rather than when the object is collected
             self._busy.release()
 
+    # -- activities ----------------------------------------------------------------------
+    def _learn(self, request: schema.LearnRequest, start: float) -> schema.LearnReply:
+        demos = list(request.demos)
+        docs = schema.encode_demos(demos, request.label)
+        if request.append:
+            stored = client.get_demos(self.node.session, request.label).demos
+            demos = schema.decode_demos(list(stored), "library.demos") + demos
+            docs = list(stored) + docs
+        entry = TaskLibrary().learn_activity(request.label, demos, n_envs=request.n_envs, rng=request.seed,
+                                             progress=self._progress(request))
+        ack = self._store(entry, docs)
+        out = schema.LearnReply(True, request.label, entry.n_demos, tuple(relevant_names(entry)),
+                                str(entry.features), ack.revision, time.perf_counter() - start)
+        self.node.count("learned")
+        log.info("learned %r from %d demos in %.2f s (revision %d)", request.label, len(demos),
+                 out.elapsed_s, ack.revision)
+        return out
+
+    # -- plans ---------------------------------------------------------------------------
+    def _learn_plan(self, request: schema.LearnPlanRequest, start: float) -> schema.LearnPlanReply:
+        seed = secrets.randbelow(2 ** 31) if request.seed is None else request.seed
+        self._stage(request, "fetch", 0, 1)
+        library = self._library()
+        self._stage(request, "fetch", 1, 1)
+        self._stage(request, "learn", 0, 1)
+        threshold = CONFIDENCE_THRESHOLD if request.threshold is None else request.threshold
+        result = learn_plan(library, request.label, list(request.demos), validate=corrections_validator(request),
+                            threshold=threshold, n_envs=request.n_envs, rng=seed)
+        self._stage(request, "learn", 1, 1)
+        for j in sorted(set(request.keyframes) | set(request.accept)):
+            if result.trials[j].status == "accepted":
+                log.info("plan %r: trial %d was above the threshold this time; its correction was not needed",
+                         request.label, j)
+        if result.pending:
+            self.node.count("plans_pending")
+            log.info("plan %r: trials %s need validation; nothing stored", request.label,
+                     [t.trial for t in result.pending])
+            return plan_reply(result, stored=False, seed=seed, revision=0, elapsed_s=time.perf_counter() - start)
+        revision = self._store_plan(request, result, library)
+        self.node.count("learned_plans")
+        log.info("learned plan %r = %s from %d trials in %.2f s (revision %d)", request.label,
+                 " -> ".join(result.sequence), len(request.demos), time.perf_counter() - start, revision)
+        return plan_reply(result, stored=True, seed=seed, revision=revision, elapsed_s=time.perf_counter() - start)
+
+    def _library(self) -> TaskLibrary:
+        """The library service's entries (an unreadable one is counted and left out)."""
+        try:
+            entries = client.get_entries(self.node.session, timeout=STORE_TIMEOUT_S,
+                                         on_bad=lambda label, exc: self.node.bad_input("task", f"{label}: {exc}"))
+        except client.ServiceError as exc:
+            raise client.ServiceError(f"{exc}; a plan is learned against the stored activities") from None
+        return TaskLibrary(entries)
+
+    def _store_plan(self, request: schema.LearnPlanRequest, result: PlanLearning, library: TaskLibrary) -> int:
+        """Write the new activities (with their segments), then the plan (with its trials); the last revision."""
+        demos = list(request.demos)
+        segments = [split(demos[t.trial], t.keyframes) for t in result.trials]
+        writes = [(lb, [segs[i] for segs in segments]) for i, lb in enumerate(result.sequence)
+                  if lb in result.new_activities]
+        writes.append((request.label, demos))
+        revision = 0
+        for n, (label, trajs) in enumerate(writes):
+            self._stage(request, "store", n, len(writes))
+            revision = self._store(library[label], schema.encode_demos(trajs, label)).revision
+        self._stage(request, "store", len(writes), len(writes))
+        return revision
+
+    # -- shared --------------------------------------------------------------------------
+    def _store(self, entry: TaskEntry, docs: list[dict]) -> schema.Ack:
+        return client.store_task(self.node.session, task_message(entry, docs), timeout=STORE_TIMEOUT_S)
+
+    def _stage(self, request: schema.LearnPlanRequest, stage: str, done: int, total: int) -> None:
+        if request.request is not None:
+            self.node.session.put(schema.progress_key(request.request),
+                                  schema.ProgressMessage(request.request, request.label, done, total, stage).to_json())
+
     def _progress(self, request: schema.LearnRequest):
         if request.request is None:
             return None
-        key, session = schema.progress_key(request.request), self.node.session
         last = [0.0]
 
         def report(done: int, total: int) -> None:
             now = time.perf_counter()
             if done == total or now - last[0] >= PROGRESS_PERIOD_S:
                 last[0] = now
-                session.put(key, schema.ProgressMessage(request.request, request.label, int(done), int(total)).to_json())
+                self._stage(request, "learn", int(done), int(total))
         return report
 
     def close(self) -> None:
-        self._queryable.undeclare()
+        for queryable in self._queryables:
+            queryable.undeclare()
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
@@ -122,7 +259,8 @@ def main(options: ZenohOptions | None = None, *, workers: int = 2, id: str | Non
         node.install_signal_handlers()
         service = LearnerService(node, workers=workers)
         node.announce()
-        log.info("learner %s serving %s with %d workers", node.id, schema.LEARN_ACTIVITY, workers)
+        log.info("learner %s serving %s and %s with %d workers", node.id, schema.LEARN_ACTIVITY,
+                 schema.LEARN_PLAN, workers)
         node.wait()
         service.close()
     return 0

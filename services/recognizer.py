@@ -6,8 +6,14 @@ Subscribes ``pft/robots/*/state`` (or the slice given by ``--robots``) and
 automatically when the effector starts moving after rest or a discrete
 channel changes). At episode start the service builds
 ``pft.Recognizer(library, T(0))`` — the tubes of every task for that initial
-environment — publishes them once on ``pft/robots/{robot}/tubes`` if that
-key has a subscriber (answering gets there with the latest ones in any
+environment. While a robot is idle the service builds them ahead for the
+pose it rests in (on its episode-start thread, at most every
+``READY_PERIOD_S``), and an episode starting where no point moved more than
+the episode rule's ``move_threshold`` (nor turned more than
+``READY_ROTATION_RAD``) uses them at once; otherwise they are built at the
+start on that thread (the robot's samples arriving meanwhile wait and are
+then answered in order; other robots are not held up). It publishes them
+once on ``pft/robots/{robot}/tubes`` if that key has a subscriber (answering gets there with the latest ones in any
 case, encoded on first demand), and then publishes one
 :class:`~services.schema.LikelihoodsMessage` on
 ``pft/robots/{robot}/likelihoods`` for every state sample of the episode.
@@ -24,22 +30,25 @@ are replayed under the robot's lock before the swap. An episode longer than
 new library).
 
 Per sample the work is: decode and validate the JSON
-(:func:`services.schema.decode_state`: orjson plus whole-point checks, the
+(:func:`services.schema.decode_state`: one typed msgspec decode, the
 field-by-field validator only for payloads it does not accept outright), one
 ``Recognizer.update``, encode straight from the result's arrays
-(:class:`services.schema.LikelihoodsEncoder`, orjson), put — in the Zenoh
-callback thread, with no queue hop (only the compiled kernel inside
-``update`` runs without the GIL, a small part of the per-sample work, so a
-worker thread would mostly add a hand-off). A bad sample (invalid JSON,
-missing field, NaN, wrong quaternion size, wrong dimension) is logged,
-counted (``bad_state``) and dropped; the next good sample is processed
-normally.
+(:class:`services.schema.LikelihoodsEncoder`, msgspec), put. Zenoh's
+receiving thread only queues the samples (a FIFO channel, no GIL); all the
+Python work runs on one "states" thread, so Zenoh's own work on the next
+samples overlaps it (with the work in Zenoh's callback, one thread carried
+both and ten robots at 500 Hz were out of reach). ``latency_s`` in the
+likelihoods counts from when that thread takes the sample off the queue.
+A bad sample (invalid JSON, missing field, NaN, wrong quaternion size, wrong
+dimension) is logged, counted (``bad_state``) and dropped; the next good
+sample is processed normally.
 
 Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``likelihoods``, ``bad_state``, ``missed_states`` (gaps in a robot's
 ``seq``: samples Zenoh dropped because this process fell behind),
-``episodes``, ``robots``, ``reloads``, ``tasks`` and ``busy_us`` (time spent
-in the state callback).
+``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
+``bad_episode``: no tubes for their environment), ``robots``, ``reloads``,
+``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
 from __future__ import annotations
@@ -47,14 +56,17 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
+import math
+import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
+import numpy as np
 import zenoh
 
-from pft import FlowTube, RecognitionResult, Recognizer, State, TaskEntry, TaskLibrary
+from pft import FlowTube, RecognitionResult, Recognizer, State, TaskLibrary
 from pft.recognize import TAU
 
 from . import client, schema
@@ -65,6 +77,9 @@ from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
 
+QUEUE = 1 << 16             # samples queued for the states thread at most (13 s of ten robots at 500 Hz)
+READY_ROTATION_RAD = 0.02   # tubes built ahead serve an episode whose points turned at most this much
+READY_PERIOD_S = 0.5        # at most one build ahead per robot in this period
 MAX_REPLAY = 10_000        # samples of a running episode kept for replay after a library change (20 s at 500 Hz)
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
 WARN_PERIOD_S = 5.0        # at most one warning per robot and reason in this period
@@ -83,6 +98,13 @@ class RobotStream:
         self.environment: State | None = None
         self.library_revision = -1
         self.history: list[tuple] = []     # State fields (t, P, Q, names, C, D) of the episode so far
+        # samples (seq, t, states fed, received) waiting for the episode's recognizer, being built off
+        # the hot path; None once it is there
+        self.pending: list[tuple[int, float, tuple[State, ...], float]] | None = None
+        # tubes built ahead, while the robot is idle, for where it rests: (environment, revision, recognizer)
+        self.ready: tuple[State, int, Recognizer | None] | None = None
+        self.preparing = False
+        self.prepared_at = -math.inf   # time.monotonic() of the last build ahead
         self.last_seq = -1
         self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
         self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
@@ -141,21 +163,36 @@ class RecognizerService:
         self._streams_lock = threading.Lock()
         self._reload = threading.Event()
         self._side = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tubes")
+        self._builder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="episode-start")
         self._worker = threading.Thread(target=self._reload_loop, name="library-reload", daemon=True)
         s = node.session
-        # State and episode callbacks run on Zenoh's receiving thread (indirect=False): by default each
-        # subscriber gets a Python thread of its own, and a "stop" could then overtake the last state
-        # samples still queued for the state thread (the bench lost one likelihood per run that way).
+        # States and episode commands come through one subscription and one queue, in the order they
+        # arrived: with two, a "stop" could overtake the last states queued before it (the bench lost
+        # one likelihood per run that way). "$*e" is the chunk of both names, and of no other topic
+        # (tests/test_schema.py holds the topics to that). Zenoh's receiving thread only queues
+        # (no GIL); this process' Python work runs on the "states" thread, alongside it.
+        self._samples = s.declare_subscriber(robots[: -len("/state")] + "/$*e", zenoh.handlers.FifoChannel(QUEUE))
+        self._states = threading.Thread(target=self._drain, name="states", daemon=True)
         self._subs = [
-            s.declare_subscriber(robots, zenoh.handlers.Callback(self._on_state, indirect=False)),
-            s.declare_subscriber(robots[: -len("/state")] + "/episode",
-                                 zenoh.handlers.Callback(self._on_episode, indirect=False)),
             s.declare_subscriber(schema.LIBRARY_CHANGED, self._on_change),
             s.liveliness().declare_subscriber("pft/alive/library/*", self._on_library_alive, history=True),
         ]
         self._tubes_q = s.declare_queryable(robots[: -len("/state")] + "/tubes", self._on_tubes_query)
         self._reload.set()
         self._worker.start()
+        self._states.start()
+
+    def _drain(self) -> None:
+        """Take the queued state and episode samples in order until the subscription is undeclared."""
+        for sample in self._samples:
+            key = str(sample.key_expr)
+            try:
+                if key.endswith("/state"):
+                    self._on_state(key, sample)
+                elif key.endswith("/episode"):
+                    self._on_episode(key, sample)
+            except Exception:  # noqa: BLE001 - nothing may stop the stream of every robot
+                log.exception("unexpected error on %s", sample.key_expr)
 
     # -- streams -----------------------------------------------------------------------
     def stream(self, robot: str) -> RobotStream:
@@ -170,9 +207,8 @@ class RecognizerService:
                     log.info("new robot %s", robot)
         return stream
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
+    def _on_state(self, key: str, sample: zenoh.Sample) -> None:
         received = time.perf_counter()
-        key = str(sample.key_expr)
         robot = key.split("/", 3)[2]
         try:
             name, seq, state = schema.decode_state(sample.payload.to_bytes(), robot=robot)
@@ -200,36 +236,107 @@ class RecognizerService:
         stream.last_seq = seq
         decision = stream.tracker.observe(state)
         if decision.action == "idle":
+            self._prepare(stream, state)
             return
         if decision.action == "stop":
             self._end(stream)
             return
         if decision.action == "start":
             self._start(stream, decision.environment)
-        result = None
         for s in decision.feed:
-            result = stream.recognizer.update(s) if stream.recognizer is not None else None
             if len(stream.history) < MAX_REPLAY:
                 # A plain tuple, not the State: the cycle collector stops tracking it after one pass,
                 # so 10 robots' replay buffers do not make every full collection scan ~100k objects.
                 stream.history.append((s.t, s.P, s.Q, s.names, s.C, s.D))
-        self._publish(stream, seq, state.t, result, received)
+        if stream.pending is not None:
+            stream.pending.append((seq, state.t, decision.feed, received))
+            return
+        self._recognize(stream, seq, state.t, decision.feed, received)
+
+    def _recognize(self, stream: RobotStream, seq: int, t: float, feed: tuple[State, ...], received: float) -> None:
+        result = None
+        if stream.recognizer is not None:
+            for s in feed:
+                result = stream.recognizer.update(s)
+        self._publish(stream, seq, t, result, received)
 
     def _start(self, stream: RobotStream, environment: State) -> None:
+        """Begin an episode with the tubes built ahead for this rest pose if they fit (:meth:`_prepare`);
+        otherwise they are built on the episode-start thread, so that ten robots starting together do not
+        stall every stream for the ~4 ms each build takes (the robot's samples wait in ``pending``)."""
         stream.episode += 1
         stream.environment = environment
-        stream.history, stream.recognizer = [], None
-        library, stream.library_revision = self.library, self.revision
+        stream.history, stream.recognizer, stream.pending = [], None, None
         self.node.count("episodes")
+        ready, stream.ready = stream.ready, None
+        if ready is not None and ready[1] == self.revision and self._fits(ready[0], environment):
+            stream.recognizer, stream.library_revision = ready[2], ready[1]
+            self.node.count("episodes_ready")
+            self._publish_tubes(stream)
+            return
+        stream.pending = []
+        self._builder.submit(self._build, stream, stream.episode, self.library, self.revision, environment)
+
+    def _fits(self, built_for: State, environment: State) -> bool:
+        """Whether tubes built for ``built_for`` serve an episode starting in ``environment``: the same
+        points, none moved more than the episode rule's ``move_threshold`` (what the rule calls rest)
+        nor turned more than READY_ROTATION_RAD."""
+        if built_for.names != environment.names or built_for.P.shape != environment.P.shape:
+            return False
+        if float(np.max(np.abs(built_for.P - environment.P))) > self.rule.move_threshold:
+            return False
+        dots = np.abs(np.einsum("ij,ij->i", built_for.Q, environment.Q))
+        return bool(np.all(dots >= math.cos(READY_ROTATION_RAD / 2)))
+
+    def _prepare(self, stream: RobotStream, state: State) -> None:
+        """While the robot is idle, keep tubes built for where it rests, so an episode starting from
+        there needs no build (one build per rest pose and library revision, on the episode-start thread)."""
+        ready = stream.ready
+        if stream.preparing or (ready is not None and ready[1] == self.revision and self._fits(ready[0], state)):
+            return
+        now = time.monotonic()
+        if now - stream.prepared_at < READY_PERIOD_S:   # things keep moving: do not build on every sample
+            return
+        stream.preparing, stream.prepared_at = True, now
+        self._builder.submit(self._build_ready, stream, self.library, self.revision, state)
+
+    def _build_ready(self, stream: RobotStream, library: TaskLibrary, revision: int, environment: State) -> None:
+        try:
+            rec = build_recognizer(library, environment, self.tau)
+        except Exception:  # noqa: BLE001 - the episode start will build again and report it
+            rec = None
+            revision = -1
+        with stream.lock:
+            stream.ready, stream.preparing = (environment, revision, rec), False
+
+    def _build(self, stream: RobotStream, episode: int, library: TaskLibrary, revision: int,
+               environment: State) -> None:
         t0 = time.perf_counter()
-        stream.recognizer = build_recognizer(library, environment, self.tau)
-        self._publish_tubes(stream)
-        log.info("robot %s: episode %d started (%d tasks; tubes built in %.1f ms)", stream.robot, stream.episode,
-                 len(library), (time.perf_counter() - t0) * 1e3)
+        try:
+            rec = build_recognizer(library, environment, self.tau)
+        except Exception as exc:  # noqa: BLE001 - e.g. an environment without a task's objects
+            self.node.count("bad_episode")
+            stream.warn("build", "episode %d: no tubes for this environment (%s); its samples are unknown",
+                        episode, exc)
+            rec = None
+        built_ms = (time.perf_counter() - t0) * 1e3
+        with stream.lock:
+            if stream.episode != episode or stream.pending is None:
+                return   # ended or restarted meanwhile
+            stream.recognizer, stream.library_revision = rec, revision
+            waited = len(stream.pending)
+            for seq, t, feed, received in stream.pending:
+                self._recognize(stream, seq, t, feed, received)
+            stream.pending = None
+            self._publish_tubes(stream)
+        log.info("robot %s: episode %d started (%d tasks; tubes built in %.1f ms, %d samples waited)",
+                 stream.robot, episode, len(library), built_ms, waited)
+        if revision != self.revision:   # the library changed while the tubes were built
+            self._switch(stream, self.library, self.revision)
 
     def _end(self, stream: RobotStream) -> None:
         log.info("robot %s: episode %d ended after %d samples", stream.robot, stream.episode, len(stream.history))
-        stream.recognizer, stream.history = None, []
+        stream.recognizer, stream.history, stream.pending = None, [], None
 
     def _publish(self, stream: RobotStream, seq: int, t: float, result: RecognitionResult | None,
                  received: float) -> None:
@@ -273,8 +380,7 @@ class RecognizerService:
             stream.tubes_json = data
         return data
 
-    def _on_episode(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
+    def _on_episode(self, key: str, sample: zenoh.Sample) -> None:
         robot = key.split("/", 3)[2]
         try:
             msg = schema.EpisodeMessage.from_json(sample.payload.to_bytes(), robot=robot)
@@ -327,19 +433,15 @@ class RecognizerService:
 
     def reload(self) -> None:
         """Fetch the whole library and switch every stream to it."""
-        tasks = client.list_tasks(self.node.session, summary=False, timeout=5.0)
-        # An empty library answers nothing, and so does a library that is down or slow: only the
-        # first is a reason to drop every task.
-        if not tasks and not any(service == "library" for service, _ in client.alive(self.node.session)):
-            log.warning("no library service answered; keeping the %d tasks loaded", len(self.library))
+        try:
+            entries = client.get_entries(self.node.session, timeout=5.0,
+                                         on_bad=lambda label, exc: self.node.bad_input("task", f"{label}: {exc}"))
+        except client.ServiceError as exc:
+            # An empty library answers nothing, and so does a library that is down or slow: only the
+            # first is a reason to drop every task.
+            log.warning("%s; keeping the %d tasks loaded", exc, len(self.library))
             self.node.count("reload_no_library")
             return
-        entries = []
-        for task in tasks:
-            try:
-                entries.append(TaskEntry.from_bytes(task.entry))
-            except (ValueError, TypeError, KeyError) as exc:
-                self.node.bad_input("task", f"{task.label}: {exc}")
         self.library = TaskLibrary(entries)
         freeze_heap()   # the library lives until the next reload
         self.revision += 1
@@ -358,6 +460,8 @@ class RecognizerService:
         with stream.lock:
             if stream.recognizer is None and stream.environment is None:
                 return
+            if stream.pending is not None:
+                return   # its tubes are being built; the build switches to the newest library when done
             active = stream.tracker.active
             environment, episode, done = stream.environment, stream.episode, len(stream.history)
             history = list(stream.history)
@@ -379,9 +483,12 @@ class RecognizerService:
                  len(history))
 
     def close(self) -> None:
+        self._samples.undeclare()   # ends _drain
+        self._states.join(timeout=5.0)
         for sub in self._subs:
             sub.undeclare()
         self._tubes_q.undeclare()
+        self._builder.shutdown(wait=True)
         self._side.shutdown(wait=True)
         for stream in self.streams.values():
             stream.close()
@@ -410,6 +517,9 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
          tau: float | None = None, id: str | None = None,
          ready: Callable[[RecognizerService], None] | None = None) -> int:
     """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau`` None: every robot, pft's τ)."""
+    # A thread building tubes holds the GIL for up to the switch interval (5 ms by default) before
+    # the states thread gets it back; 1 ms keeps that out of the p99 of every other stream.
+    sys.setswitchinterval(0.001)
     robots = robots or schema.STATE_ALL
     tau = TAU if tau is None else tau
     with Node("recognizer", options, id=id) as node:

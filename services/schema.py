@@ -19,7 +19,8 @@ Keys
 ``pft/library/tasks/{label}/demos`` library queryable             :class:`DemosMessage`
 ``pft/library/write/{label}``       library queryable: acknowledged write of a :class:`TaskMessage` → :class:`Ack`
 ``pft/library/changed``             library → recognizers         :class:`ChangeNotice`
-``pft/learn/activity``, ``pft/learn/plan``  learner queryables    :class:`LearnRequest` → :class:`LearnReply`
+``pft/learn/activity``              learner queryable             :class:`LearnRequest` → :class:`LearnReply`
+``pft/learn/plan``                  learner queryable             :class:`LearnPlanRequest` → :class:`LearnPlanReply`
 ``pft/learn/progress/{request}``    learner → requester           :class:`ProgressMessage`
 ``pft/alive/{service}/{id}``        liveliness tokens
 ``pft/stats/{service}/{id}``        queryable: counters of one service instance
@@ -32,11 +33,10 @@ import io
 import json
 import math
 from dataclasses import dataclass, field
-from itertools import chain
-from typing import Any, Mapping
+from typing import Annotated, Any, Mapping
 
+import msgspec
 import numpy as np
-import orjson
 
 from pft import FlowTube, State, Trajectory
 from pft.recording import demo_from_dict, demo_to_dict, finite_number, parse_sample, sample_to_dict
@@ -176,9 +176,9 @@ def loads(data: Any, what: str) -> dict[str, Any]:
     if hasattr(data, "to_bytes"):
         data = data.to_bytes()
     try:
-        doc = orjson.loads(data)  # ~5x faster than json.loads on a state sample
-    except orjson.JSONDecodeError:
-        # orjson is strict JSON; the stdlib also reads NaN/Infinity (what Python clients write by default),
+        doc = msgspec.json.decode(data)  # ~5x faster than json.loads on a state sample
+    except msgspec.DecodeError:
+        # msgspec reads strict JSON; the stdlib also reads NaN/Infinity (what Python clients write by default),
         # so those reach the field checks and get an error naming the field instead of "invalid JSON".
         try:
             doc = json.loads(data)
@@ -362,24 +362,50 @@ class StateMessage:
 def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
     """``(robot, seq, State)`` of a state payload: :meth:`StateMessage.from_json` without the message object.
 
-    The recognizer calls this for every sample. A well-formed sample is validated by
-    :func:`_fast_state` (whole-point type checks and one numpy finiteness/norm check instead of
-    per-number Python loops); anything it does not accept goes through the field-by-field
-    :meth:`StateMessage.from_dict`, which either raises the :class:`PayloadError` naming the field
-    or accepts the few valid corner cases the fast path leaves to it (e.g. ``"D": {"grip": 1.0}``).
+    The recognizer calls this for every sample. A well-formed sample is parsed and type-checked in
+    one pass by msgspec against :class:`_StateDoc` (:func:`_fast_state`); anything that does not
+    fit it goes through the field-by-field :meth:`StateMessage.from_dict`, which either raises the
+    :class:`PayloadError` naming the field or accepts the few valid corner cases the fast path
+    leaves to it (e.g. ``"D": {"grip": 1.0}``, ``"objects": null``).
     """
-    doc = loads(data, "state")
+    raw = data.to_bytes() if hasattr(data, "to_bytes") else data
+    fast = _fast_state(raw, robot)
+    if fast is not None:
+        return fast
+    doc = loads(raw, "state")
     try:
-        fast = _fast_state(doc, robot)
-        if fast is not None:
-            return fast
         msg = StateMessage.from_dict(doc, robot=robot)
     except OverflowError as exc:  # an integer beyond any float, e.g. "t": 1e400 written as digits
         raise PayloadError(f"state: number out of range ({exc})") from None
     return msg.robot, msg.seq, msg.to_state()
 
 
-_NUMBER = frozenset((float, int))   # exact types: bool is an int subclass but not a number here
+_MAX_EXACT = 2 ** 53   # integers beyond this are not exact as floats (the slow path rejects them)
+_Position = Annotated[list[float], msgspec.Meta(min_length=2, max_length=3)]
+_Quaternion = Annotated[list[float], msgspec.Meta(min_length=4, max_length=4)]
+
+
+class _Point(msgspec.Struct, gc=False):
+    p: _Position
+    q: _Quaternion | None = None
+    name: str | msgspec.UnsetType = msgspec.UNSET   # UNSET, not None: an explicit null is the slow path's to judge
+
+
+class _StateDoc(msgspec.Struct, gc=False):
+    """A state payload as msgspec checks it: JSON numbers only where numbers belong (no bools,
+    no strings), and finite, since strict JSON has no NaN and msgspec refuses out-of-range values."""
+
+    v: int
+    t: float
+    effector: _Point
+    robot: str | msgspec.UnsetType = msgspec.UNSET
+    seq: Annotated[int, msgspec.Meta(ge=0)] = 0
+    objects: dict[str, _Point] = {}
+    C: dict[str, float] = {}
+    D: dict[str, Annotated[int, msgspec.Meta(ge=-_MAX_EXACT, le=_MAX_EXACT)]] = {}
+
+
+_STATE_DECODER = msgspec.json.Decoder(_StateDoc)
 _IDENTITY_Q: dict[int, np.ndarray] = {}
 
 
@@ -394,72 +420,49 @@ def _identity_q(n_points: int) -> np.ndarray:
     return q
 
 
-_MAX_EXACT = 2 ** 53   # integers beyond this are not exact as floats (the slow path rejects them)
-
-
-def _fast_state(doc: dict[str, Any], robot: str | None) -> tuple[str, int, State] | None:
-    """The checks of :func:`pft.recording.parse_sample` on whole points at once; None = not sure, ask
+def _fast_state(data: bytes | str, robot: str | None) -> tuple[str, int, State] | None:
+    """The checks of :func:`pft.recording.parse_sample` by msgspec's typed decode; None = not sure, ask
     the field-by-field path. It never accepts what that path rejects (``tests/test_schema.py`` compares
-    the two on mutated payloads)."""
-    name = doc.get("robot", robot)
-    seq = doc.get("seq", 0)
-    t = doc.get("t")
-    eff = doc.get("effector")
-    objects = doc.get("objects") or {}
-    if (type(name) is not str or type(seq) is not int or seq < 0 or type(t) not in _NUMBER
-            or not math.isfinite(t) or type(eff) is not dict or type(objects) is not dict):
-        return None
-    check_name(name, "state.robot")
-    eff_name = eff.get("name", "effector")
-    if type(eff_name) is not str or not eff_name or eff_name in objects:
-        return None
-    points = [eff, *objects.values()]
-    rows, quats = [], []
-    for point in points:
-        if type(point) is not dict:
-            return None
-        rows.append(point.get("p"))
-        q = point.get("q")
-        if q is not None:
-            quats.append(q)
-    n_dims = len(rows[0]) if type(rows[0]) is list else 0
-    if n_dims not in (2, 3) or any(type(r) is not list or len(r) != n_dims for r in rows):
-        return None
-    if not _NUMBER.issuperset(map(type, chain.from_iterable(rows))):
-        return None
+    the two on mutated payloads). Every number msgspec accepts is finite, so no finiteness check is left."""
     try:
-        if not math.isfinite(math.fsum(chain.from_iterable(rows))):
-            return None
-    except OverflowError:  # finite values whose sum overflows: the field-by-field path decides
+        doc = _STATE_DECODER.decode(data)
+    except (msgspec.DecodeError, msgspec.ValidationError):
         return None
-    P = np.array(rows, dtype=float)
-    if quats:
-        Q = _fast_quaternions(points, quats)
+    name = robot if doc.robot is msgspec.UNSET else doc.robot
+    eff, objects = doc.effector, doc.objects
+    eff_name = "effector" if eff.name is msgspec.UNSET else eff.name
+    if doc.v != VERSION or name is None or not eff_name or eff_name in objects:
+        return None
+    if name not in _GOOD_NAMES:
+        check_name(name, "state.robot")
+        if len(_GOOD_NAMES) < 10_000:
+            _GOOD_NAMES.add(name)
+    points = [eff, *objects.values()]
+    try:
+        P = np.array([pt.p for pt in points])
+    except ValueError:   # points of different dimensions
+        return None
+    if P.ndim != 2:
+        return None
+    quats = [pt.q for pt in points]
+    if quats.count(None) == len(quats):
+        Q = _identity_q(len(points))
+    else:
+        Q = _fast_quaternions(quats)
         if Q is None:
             return None
-    else:
-        Q = _identity_q(len(points))
-    C, D = doc.get("C"), doc.get("D")
-    C = {} if C is None else C
-    D = {} if D is None else D
-    if (type(C) is not dict or type(D) is not dict or not _NUMBER.issuperset(map(type, C.values()))
-            or not all(type(x) is int and -_MAX_EXACT <= x <= _MAX_EXACT for x in D.values())):
-        return None   # (a huge integer is an error of the field-by-field path: "number out of range")
-    C = {k: float(x) for k, x in C.items()}
-    if not math.isfinite(sum(C.values())):
-        return None
     P.setflags(write=False)
-    return name, seq, State(t=float(t), P=P, Q=Q, names=(eff_name, *objects), C=C, D=dict(D))
+    return name, doc.seq, State(t=doc.t, P=P, Q=Q, names=(eff_name, *objects), C=doc.C, D=doc.D)
 
 
-def _fast_quaternions(points: list[dict], quats: list[Any]) -> np.ndarray | None:
+_GOOD_NAMES: set[str] = set()   # robot names check_name accepted (the same few on every sample)
+
+
+def _fast_quaternions(quats: list[list[float] | None]) -> np.ndarray | None:
     """``(n_points, 4)`` unit quaternions (identity where a point has none), renormalized; None if unsure."""
-    if any(type(q) is not list or len(q) != 4 for q in quats) or not _NUMBER.issuperset(
-            map(type, chain.from_iterable(quats))):
-        return None
-    Q = np.array([p.get("q") or _IDENTITY for p in points], dtype=float)
+    Q = np.array([_IDENTITY if q is None else q for q in quats])
     norm = np.sqrt(np.einsum("ij,ij->i", Q, Q))
-    if not np.all(np.abs(norm - 1.0) <= QUATERNION_TOLERANCE):   # NaN/inf fail this too
+    if not np.all(np.abs(norm - 1.0) <= QUATERNION_TOLERANCE):
         return None
     Q /= norm[:, None]
     Q.setflags(write=False)
@@ -558,12 +561,20 @@ def likelihoods_json(robot: str, episode: int, seq: int, t: float, loglik: Mappi
                      progress: Mapping[str, float], matched: Mapping[str, int], latency_s: float) -> bytes:
     """The :class:`LikelihoodsMessage` payload without the message object (the recognizer's per-sample path).
 
-    orjson writes every non-finite float as ``null``: exactly the protocol's ``-inf`` in ``loglik``;
+    msgspec writes every non-finite float as ``null``: exactly the protocol's ``-inf`` in ``loglik``;
     the other fields are finite by construction (validated ``t``, ``progress`` in 0..1, a measured latency).
     """
-    return orjson.dumps({"v": VERSION, "robot": robot, "episode": episode, "seq": seq, "t": t, "loglik": loglik,
-                         "best": best, "progress": progress, "matched": matched, "latency_s": latency_s},
-                        option=orjson.OPT_SERIALIZE_NUMPY)
+    return _ENCODE({"v": VERSION, "robot": robot, "episode": episode, "seq": seq, "t": t, "loglik": loglik,
+                    "best": best, "progress": progress, "matched": matched, "latency_s": latency_s})
+
+
+def _numpy_to_list(obj: Any) -> Any:
+    if isinstance(obj, (np.ndarray, np.generic)):
+        return obj.tolist()
+    raise TypeError(f"cannot encode {type(obj).__name__} as JSON")
+
+
+_ENCODE = msgspec.json.Encoder(enc_hook=_numpy_to_list).encode
 
 
 class LikelihoodsEncoder:
@@ -583,9 +594,11 @@ class LikelihoodsEncoder:
         """Payload of ``ll (n_labels,)`` log likelihoods, matched steps ``n_star (n_labels,)`` of tubes of
         ``lengths (n_labels,)`` steps (progress = (n* + 1) / length)."""
         labels = self.labels
+        matched = n_star.tolist()
+        # in Python: numpy's per-call overhead on ten numbers costs more than the arithmetic
+        progress = [(m + 1) / n for m, n in zip(matched, lengths.tolist())]
         return likelihoods_json(robot, episode, seq, t, dict(zip(self._loglik_keys, [*ll.tolist(), unknown])), best,
-                                dict(zip(labels, ((n_star + 1) / lengths).tolist())),
-                                dict(zip(labels, n_star.tolist())), latency_s)
+                                dict(zip(labels, progress)), dict(zip(labels, matched)), latency_s)
 
 
 @dataclass(frozen=True, eq=False)
@@ -852,3 +865,236 @@ class ProgressMessage:
         doc = loads(data, w)
         return cls(_str(doc, "request", w), _str(doc, "label", w), _int(doc, "done", w), _int(doc, "total", w),
                    _str(doc, "stage", w, "learn"))
+
+
+# -- plan learner ----------------------------------------------------------------------------
+PLAN_STATUSES = ("keyframed", "accepted", "validated", "corrected", "pending")
+
+
+def _index_list(value: Any, what: str, n: int) -> list[int]:
+    """Trial indexes ``0 .. n − 1``, each at most once."""
+    if not isinstance(value, list):
+        raise PayloadError(f"{what}: expected a list of trial indexes, got {type(value).__name__}")
+    for x in value:
+        if isinstance(x, bool) or not isinstance(x, int) or not 0 <= x < n:
+            raise PayloadError(f"{what}: {x!r} is not a trial index (0..{n - 1})")
+    if len(set(value)) != len(value):
+        raise PayloadError(f"{what}: a trial is listed twice in {value}")
+    return value
+
+
+def _int_list(value: Any, what: str) -> list[int]:
+    if not isinstance(value, list) or any(isinstance(x, bool) or not isinstance(x, int) for x in value):
+        raise PayloadError(f"{what}: expected a list of integers")
+    return value
+
+
+def _plan_corrections(doc: Mapping[str, Any], w: str, demos: list[Trajectory]
+                      ) -> tuple[dict[int, tuple[int, ...]], tuple[int, ...]]:
+    """``keyframes`` (trial → keyframes) and ``accept`` (trials) of a plan request, checked against ``demos``:
+    trials without keyframes of their own, keyframes inside the trial, as many as the keyframed trials have."""
+    from pft.plan.keyframes import check_keyframes, keyframes_of   # pft.plan: only the learner needs it
+
+    own = []
+    for i, d in enumerate(demos):
+        try:
+            own.append(keyframes_of(d))
+        except ValueError as exc:
+            raise PayloadError(f"{w}.demos[{i}].D.key: {exc}") from None
+    counts = {len(k) for k in own if k.size}
+    raw = _obj(doc, "keyframes", w, {})
+    keyframes: dict[int, tuple[int, ...]] = {}
+    for key, value in raw.items():
+        what = f"{w}.keyframes.{key}"
+        if not (key.isascii() and key.isdigit()) or int(key) >= len(demos):
+            raise PayloadError(f"{what}: {key!r} is not a trial index (0..{len(demos) - 1})")
+        j = int(key)
+        if own[j].size:
+            raise PayloadError(f"{what}: trial {j} carries keyframes of its own (D['key'])")
+        k = _wrap(check_keyframes, _int_list(value, what), demos[j].n_steps, what)
+        if len(counts) == 1 and len(k) not in counts:
+            raise PayloadError(f"{what}: expected {min(counts)} keyframes (as the keyframed trials), got {len(k)}")
+        keyframes[j] = tuple(int(x) for x in k)
+    accept = _index_list(doc.get("accept", []), f"{w}.accept", len(demos))
+    for j in accept:
+        if own[j].size:
+            raise PayloadError(f"{w}.accept: trial {j} carries keyframes of its own (D['key'])")
+        if j in keyframes:
+            raise PayloadError(f"{w}.accept: trial {j} is in keyframes too; give one or the other")
+    return keyframes, tuple(accept)
+
+
+@dataclass(frozen=True, eq=False)
+class LearnPlanRequest:
+    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1).
+
+    JSON::
+
+        {"v": 1, "label": "box_x_bin", "demos": [demo document, ...], "n_envs": 100, "seed": 0,
+         "request": "abc123", "threshold": 0.5, "keyframes": {"5": [38, 74, 113]}, "accept": [6]}
+
+    ``demos`` are demo documents as in :class:`LearnRequest`; the keyframed trials
+    carry the discrete channel ``key`` (1 at each keyframe, 0 elsewhere), at least one
+    of them. Optional: ``n_envs`` (100, environments the new activities are pre-learned
+    in), ``seed`` (drawn by the learner when missing and sent back in the reply),
+    ``request`` (progress on ``pft/learn/progress/{request}``), ``threshold``
+    (confidence γ at or above which an auto-segmentation is accepted; default
+    pft's, 0.5) and the corrections of trials a previous reply listed as pending:
+    ``keyframes`` maps a trial index to the keyframes the caller vouches for
+    (typed in, or a proposal it accepts), ``accept`` lists trials whose proposal
+    in this request is accepted as it comes. Both are applied where a trial's
+    segmentation falls below the threshold; re-sent with the reply's ``seed``,
+    that is every pending trial of that reply.
+    """
+
+    label: str
+    demos: tuple[Trajectory, ...]
+    n_envs: int = 100
+    seed: int | None = None
+    request: str | None = None
+    threshold: float | None = None
+    keyframes: Mapping[int, tuple[int, ...]] = field(default_factory=dict)
+    accept: tuple[int, ...] = ()
+
+    def to_json(self) -> bytes:
+        doc: dict[str, Any] = {"v": VERSION, "label": self.label, "demos": encode_demos(list(self.demos), self.label),
+                               "n_envs": self.n_envs}
+        for key in ("seed", "request", "threshold"):
+            if getattr(self, key) is not None:
+                doc[key] = getattr(self, key)
+        if self.keyframes:
+            doc["keyframes"] = {str(j): [int(x) for x in k] for j, k in sorted(self.keyframes.items())}
+        if self.accept:
+            doc["accept"] = [int(j) for j in self.accept]
+        return dumps(doc)
+
+    @classmethod
+    def from_json(cls, data: Any) -> "LearnPlanRequest":
+        w = "learn_plan"
+        doc = loads(data, w)
+        label = check_name(_str(doc, "label", w), f"{w}.label")
+        demos = decode_demos(_get(doc, "demos", w), f"{w}.demos")
+        seed = None if doc.get("seed") is None else _int(doc, "seed", w)
+        request = None if doc.get("request") is None else check_name(doc["request"], f"{w}.request")
+        threshold = None if doc.get("threshold") is None else _float(doc, "threshold", w)
+        if threshold is not None and not 0.0 <= threshold <= 1.0:
+            raise PayloadError(f"{w}.threshold: expected a confidence in [0, 1], got {threshold}")
+        keyframes, accept = _plan_corrections(doc, w, demos)
+        return cls(label, tuple(demos), _int(doc, "n_envs", w, 100, minimum=1), seed, request, threshold,
+                   keyframes, accept)
+
+
+@dataclass(frozen=True)
+class PlanTrialMessage:
+    """How one trial of a plan was segmented: ``{"trial","keyframes":[...],"confidence","status","method"}``.
+
+    ``status`` is ``keyframed`` (given), ``accepted`` (γ at or above the threshold),
+    ``validated`` (accepted by the caller), ``corrected`` (keyframes from the caller) or
+    ``pending`` (below the threshold, not validated: ``keyframes`` are the proposal).
+    """
+
+    trial: int
+    keyframes: tuple[int, ...]
+    confidence: float
+    status: str
+    method: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"trial": self.trial, "keyframes": list(self.keyframes), "confidence": self.confidence,
+                "status": self.status, "method": self.method}
+
+    @classmethod
+    def from_dict(cls, doc: Any, what: str) -> "PlanTrialMessage":
+        if not isinstance(doc, dict):
+            raise PayloadError(f"{what}: expected an object, got {type(doc).__name__}")
+        status = _str(doc, "status", what)
+        if status not in PLAN_STATUSES:
+            raise PayloadError(f"{what}.status: expected one of {list(PLAN_STATUSES)}, got {status!r}")
+        confidence = _float(doc, "confidence", what)
+        if not 0.0 <= confidence <= 1.0:
+            raise PayloadError(f"{what}.confidence: expected a value in [0, 1], got {confidence}")
+        return cls(_int(doc, "trial", what), tuple(_int_list(_get(doc, "keyframes", what), f"{what}.keyframes")),
+                   confidence, status, _str(doc, "method", what, ""))
+
+
+@dataclass(frozen=True, eq=False)
+class LearnPlanReply:
+    """Reply of the learner on ``pft/learn/plan``.
+
+    JSON::
+
+        {"v": 1, "ok": true, "label": "box_x_bin", "stored": true,
+         "voted": ["reach_box", "unknown", "box_to_bin", "unknown"],
+         "sequence": ["reach_box", "box_x_bin.2", "box_to_bin", "box_x_bin.4"],
+         "new_activities": ["box_x_bin.2", "box_x_bin.4"],
+         "votes": {"labels": ["reach_box", "box_to_bin", "unknown"], "fractions": [[0.9, 0.0, 0.1], ...]},
+         "trials": [{"trial": 0, "keyframes": [36, 74, 126], "confidence": 1.0, "status": "keyframed",
+                     "method": ""}, ...],
+         "pending": [], "seed": 0, "revision": 17, "elapsed_s": 0.4}
+
+    or ``{"v":1,"ok":false,"label","error"}``. ``voted`` is the vote of the keyframed
+    trials (``unknown`` where no known activity fits), ``sequence`` the plan's
+    subtasks with the new activities' labels, ``votes.fractions`` the vote (one row
+    per segment, one column per label). ``pending`` lists the trials below the
+    threshold that nobody validated; while there are any, ``stored`` is false and
+    nothing was written. ``revision`` is the library's after the plan was stored.
+    """
+
+    ok: bool
+    label: str
+    stored: bool = False
+    voted: tuple[str, ...] = ()
+    sequence: tuple[str, ...] = ()
+    new_activities: tuple[str, ...] = ()
+    vote_labels: tuple[str, ...] = ()
+    vote_fractions: tuple[tuple[float, ...], ...] = ()
+    trials: tuple[PlanTrialMessage, ...] = ()
+    seed: int | None = None
+    revision: int = 0
+    elapsed_s: float = 0.0
+    error: str = ""
+
+    @property
+    def pending(self) -> list[int]:
+        """The trials that need validation."""
+        return [t.trial for t in self.trials if t.status == "pending"]
+
+    def to_json(self) -> bytes:
+        doc: dict[str, Any] = {
+            "v": VERSION, "ok": self.ok, "label": self.label, "stored": self.stored, "voted": list(self.voted),
+            "sequence": list(self.sequence), "new_activities": list(self.new_activities),
+            "votes": {"labels": list(self.vote_labels), "fractions": [list(r) for r in self.vote_fractions]},
+            "trials": [t.to_dict() for t in self.trials], "pending": self.pending, "revision": self.revision,
+            "elapsed_s": self.elapsed_s}
+        if self.seed is not None:
+            doc["seed"] = self.seed
+        if self.error:
+            doc["error"] = self.error
+        return dumps(doc)
+
+    @classmethod
+    def from_json(cls, data: Any) -> "LearnPlanReply":
+        w = "learned_plan"
+        doc = loads(data, w)
+        votes = _obj(doc, "votes", w, {})
+        labels = tuple(_str_list(votes, "labels", f"{w}.votes"))
+        rows = votes.get("fractions", [])
+        if not isinstance(rows, list) or not all(isinstance(r, list) and len(r) == len(labels) for r in rows):
+            raise PayloadError(f"{w}.votes.fractions: expected one row of {len(labels)} numbers per segment")
+        fractions = tuple(tuple(_wrap(finite_number, x, f"{w}.votes.fractions[{i}]") for x in r)
+                          for i, r in enumerate(rows))
+        trials = doc.get("trials", [])
+        if not isinstance(trials, list):
+            raise PayloadError(f"{w}.trials: expected a list of trial objects")
+        stored = doc.get("stored", False)
+        if not isinstance(stored, bool):
+            raise PayloadError(f"{w}.stored: expected true or false, got {type(stored).__name__}")
+        out = cls(_bool(doc, "ok", w), _str(doc, "label", w, ""), stored,
+                  tuple(_str_list(doc, "voted", w)), tuple(_str_list(doc, "sequence", w)),
+                  tuple(_str_list(doc, "new_activities", w)), labels, fractions,
+                  tuple(PlanTrialMessage.from_dict(t, f"{w}.trials[{i}]") for i, t in enumerate(trials)),
+                  None if doc.get("seed") is None else _int(doc, "seed", w), _int(doc, "revision", w, 0),
+                  _float(doc, "elapsed_s", w, 0.0), _str(doc, "error", w, ""))
+        if "pending" in doc and doc["pending"] != out.pending:
+            raise PayloadError(f"{w}.pending: {doc['pending']!r} disagrees with the trials' status ({out.pending})")
+        return out

@@ -86,20 +86,28 @@ def test_online_equals_from_scratch(orientation, velocity, backend):
         assert res.best == max(expected[j], key=expected[j].get)
 
 
-@pytest.mark.parametrize("orientation", [False, True])
-def test_compiled_kernel_equals_numpy_path(orientation):
+@pytest.mark.parametrize("orientation,velocity,dt", [(False, False, 0.05), (True, False, 0.05),
+                                                      (False, True, 0.05), (True, True, 0.05),
+                                                      (False, True, 0.0005)])
+def test_compiled_kernel_equals_numpy_path(orientation, velocity, dt):
+    # dt 0.5 ms: ~200 samples within a tube step, so the compiled path's velocity ring must grow
     assert _kernels.AVAILABLE, "numba is a dependency; the compiled kernel must be importable"
     rng = np.random.default_rng(8)
-    tubes = {f"t{i}": _tube(rng, int(rng.integers(5, 40)), orientation) for i in range(6)}
+    tubes = {f"t{i}": _tube(rng, int(rng.integers(5, 40)), orientation, velocity) for i in range(6)}
     fast = Recognizer.from_tubes(tubes, backend="numba")
     ref = Recognizer.from_tubes(tubes, backend="numpy")
-    for i in range(60):
-        p = rng.normal(size=(1, 3))
+    for i in range(300 if dt < 0.01 else 60):
+        p = rng.normal(size=(1, 3)) if dt >= 0.01 else np.full((1, 3), 0.01 * i)
         q = None
         if orientation:
             q = rng.normal(size=(1, 4))
             q /= np.linalg.norm(q)
-        state = State.from_arrays(0.05 * i, p, q)
+        state = State.from_arrays(dt * i, p, q)
+        if i == 7:   # a non-finite pose is refused by both and leaves no trace in either
+            bad = State(t=dt * i, P=np.full((1, 3), np.nan), Q=state.Q, names=state.names)   # unvalidated
+            for rec in (fast, ref):
+                with pytest.raises(ValueError, match="non-finite"):
+                    rec.update(bad)
         a, b = fast.update(state), ref.update(state)
         assert a.matched == b.matched
         assert a.best == b.best

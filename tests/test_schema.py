@@ -198,7 +198,7 @@ _DELETE = object()
 
 def _decode_both(doc):
     """(fast result or None, slow result or the PayloadError it raised)."""
-    fast = schema._fast_state(doc, "r1")
+    fast = schema._fast_state(json.dumps(doc).encode(), "r1")
     try:
         slow = schema.StateMessage.from_dict(doc, robot="r1")
     except schema.PayloadError as exc:
@@ -228,12 +228,12 @@ def test_fast_state_accepts_exactly_what_the_field_by_field_path_accepts():
             assert state.C == slow.C and state.D == slow.D
             assert not state.P.flags.writeable and not state.Q.flags.writeable
             checked += 1
-        assert schema._fast_state(base, "r1") is not None  # the common case really takes the fast path
+        assert schema._fast_state(json.dumps(base).encode(), "r1") is not None  # the common case is fast
     assert checked > 20
 
 
 def test_state_number_out_of_range_is_a_payload_error():
-    with pytest.raises(schema.PayloadError, match=r"state: number out of range"):
+    with pytest.raises(schema.PayloadError, match=r"state.t: number out of range"):
         schema.decode_state(b'{"v":1,"t":1' + b"0" * 400 + b',"effector":{"p":[1,2]}}', robot="r1")
 
 
@@ -246,3 +246,13 @@ def test_likelihoods_encoder_from_arrays():
     assert doc["progress"] == {"pour": 0.5, "stir": 0.1} and doc["matched"] == {"pour": 9, "stir": 0}
     back = schema.LikelihoodsMessage.from_json(data)
     assert back.loglik["stir"] == -math.inf and back.best == "pour" and back.seq == 17 and back.episode == 3
+
+
+def test_only_state_and_episode_match_the_recognizers_one_subscription():
+    # the recognizer takes both through "pft/robots/*/$*e" (one queue keeps their order)
+    import zenoh
+
+    sub = zenoh.KeyExpr("pft/robots/*/$*e")
+    topics = (schema.state_key, schema.episode_key, schema.likelihoods_key, schema.tubes_key, schema.status_key)
+    matched = [key("r1") for key in topics if sub.intersects(zenoh.KeyExpr(key("r1")))]
+    assert matched == [schema.state_key("r1"), schema.episode_key("r1")]
