@@ -2,8 +2,11 @@
 
 Set-up: a :class:`services.harness.LocalCluster` (Zenoh router on a free
 loopback port, library + learner + recognizer as separate processes, the
-recognizer with explicit episodes only) and, in this process, a client
-session that publishes simulated robots and subscribes their likelihoods.
+recognizer with explicit episodes only) and, in this process, a peer
+session connected to the router, as the drivers' sessions are, that
+publishes simulated robots and subscribes their likelihoods (gossip links
+it to the recognizer directly, so the samples need not pass through the
+router).
 The library holds ``--tasks`` (10) activities of the 2-D world, learned
 through the learner service (the seven motions, then re-learned copies with
 other seeds under new labels).
@@ -115,10 +118,12 @@ class _Receiver:
         self._sub.undeclare()
 
 
-def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, idle_s: float = IDLE_S) -> dict:
+def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, idle_s: float = IDLE_S,
+           session=None) -> dict:
     """Publish ``robots`` at ``rate`` Hz, at rest for ``idle_s`` s and then through an episode of
     ``duration`` s; latency statistics of the episode's likelihoods (``idle_s`` 0: a cold start, the
-    episode begins with the first sample)."""
+    episode begins with the first sample). The robots publish from ``session`` (the cluster's
+    client session by default)."""
     from services import schema
     from services.harness import wait_matching
     templates = _templates(traj)
@@ -127,15 +132,16 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     # every sample in flight by tens of ms; freezing the heap keeps the measurement on the services.
     gc.collect()
     gc.freeze()
-    pubs = [cluster.session.declare_publisher(schema.state_key(r)) for r in robots]
+    session = session or cluster.session
+    pubs = [session.declare_publisher(schema.state_key(r)) for r in robots]
     for pub in pubs:
         wait_matching(pub)
-    receiver = _Receiver(cluster.session, robots, n_idle + n)
+    receiver = _Receiver(session, robots, n_idle + n)
     before = cluster.stats("recognizer")
 
     def start_episodes() -> None:
         for r in robots:
-            cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
+            session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
 
     if not n_idle:
         start_episodes()
@@ -158,7 +164,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
             pub.put(payload)
     elapsed = time.perf_counter() - start
     for r in robots:
-        cluster.session.put(schema.episode_key(r), schema.EpisodeMessage(r, "stop").to_json())
+        session.put(schema.episode_key(r), schema.EpisodeMessage(r, "stop").to_json())
     _drain(cluster)
     after = cluster.stats("recognizer")
     receiver.close()
@@ -205,6 +211,7 @@ def learn_request(session, *, n_demos: int = 30, n_samples: int = 100, n_envs: i
 def run(args: argparse.Namespace) -> Report:
     from pft.datasets import world2d
     from services.harness import LocalCluster
+    from services.session import ZenohOptions, open_session
     duration = args.duration if args.duration else (10.0 if args.quick else 60.0)
     ramp_duration = args.ramp_duration if args.ramp_duration else (3.0 if args.quick else 10.0)
     traj = resample(world2d.generate("to_bin", 1, rng=999)[0], rate=args.rate)
@@ -212,17 +219,22 @@ def run(args: argparse.Namespace) -> Report:
         labels = learn_library(cluster.session, args.tasks)
         learn_s = learn_request(cluster.session)
         cluster.wait_tasks(len(labels))
-        single = stream(cluster, ["bench0"], traj, duration=duration, rate=args.rate)
-        multi = stream(cluster, [f"multi{i}" for i in range(args.robots)], traj, duration=duration, rate=args.rate)
+        # the robots publish from a peer session, as the drivers do: gossip links it to the recognizer
+        robots = open_session(ZenohOptions(mode="peer", connect=(cluster.hub,)))
+        single = stream(cluster, ["bench0"], traj, duration=duration, rate=args.rate, session=robots)
+        multi = stream(cluster, [f"multi{i}" for i in range(args.robots)], traj, duration=duration, rate=args.rate,
+                       session=robots)
         cold = stream(cluster, [f"cold{i}" for i in range(args.robots)], traj, duration=ramp_duration,
-                      rate=args.rate, idle_s=0.0)
+                      rate=args.rate, idle_s=0.0, session=robots)
         ramp = []
         for n in RAMP:
-            r = stream(cluster, [f"ramp{n}_{i}" for i in range(n)], traj, duration=ramp_duration, rate=args.rate)
+            r = stream(cluster, [f"ramp{n}_{i}" for i in range(n)], traj, duration=ramp_duration, rate=args.rate,
+                       session=robots)
             ok = r["p99_s"] <= P99_LIMIT_S and r["dropped"] == 0
             ramp.append((n, r, ok))
             if not ok:
                 break
+        robots.close()
     max_robots = max([n for n, _, ok in ramp if ok], default=0)
     data = {"single": {k: single[k] for k in ("p50_s", "p99_s", "dropped", "sent")},
             "multi": {"robots": args.robots, "p99_s": multi["p99_s"], "dropped": multi["dropped"]},

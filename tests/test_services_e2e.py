@@ -8,8 +8,10 @@ import os
 import signal
 import time
 
+import numpy as np
 import pytest
 
+from pft import Trajectory
 from pft.datasets import world2d
 from pft.recording import load_demo, save_demo
 from services import client, schema
@@ -119,6 +121,30 @@ def test_unknown_robot_gets_its_own_episode(cluster):
     assert len(msgs) == traj.n_steps and msgs[0].episode == 1
     assert a.messages == []  # nothing leaks to other robots
     a.close()
+
+
+def test_tubes_built_while_the_robot_rests_serve_its_episode(cluster):
+    traj = world2d.generate("left", 1, rng=21)[0]
+    cold = run_episode(cluster, "cold-starter", traj)          # tubes built when the episode starts
+    robot = "rester"
+    collector = Collector(cluster.session, robot)
+    pub = cluster.publisher(robot)
+    rest = Trajectory.from_arrays(traj.t[0] - 0.1 * np.arange(20, 0, -1), np.repeat(traj.P[:1], 20, axis=0),
+                                  names=traj.names)
+    ready = cluster.stats("recognizer").get("episodes_ready", 0)
+    cluster.publish_states(robot, rest, publisher=pub)          # idle: no episode yet
+    time.sleep(0.3)                                             # the build ahead, on the side thread
+    cluster.episode(robot, "start")
+    time.sleep(0.1)
+    cluster.publish_states(robot, traj, publisher=pub, seq0=rest.n_steps)
+    msgs = collector.wait(traj.n_steps)
+    collector.close()
+    pub.undeclare()
+    assert cluster.stats("recognizer").get("episodes_ready", 0) == ready + 1
+    assert [m.seq for m in msgs] == list(range(rest.n_steps, rest.n_steps + traj.n_steps))
+    for a, b in zip(msgs, cold):                                # the same tubes: the same likelihoods
+        assert a.best == b.best
+        assert a.loglik == pytest.approx(b.loglik, rel=1e-12, abs=1e-12)
 
 
 def test_library_change_during_episode_keeps_stream(cluster):
