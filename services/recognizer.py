@@ -12,7 +12,8 @@ pose it rests in (on its episode-start thread, at most every
 the episode rule's ``move_threshold`` (nor turned more than
 ``READY_ROTATION_RAD``) uses them at once; otherwise they are built at the
 start on that thread (the robot's samples arriving meanwhile wait and are
-then answered in order; other robots are not held up). It publishes them
+then answered in order; other robots are not held up; an episode stopped
+before they arrive builds them at the stop, so every sample is answered). It publishes them
 once on ``pft/robots/{robot}/tubes`` if that key has a subscriber (answering gets there with the latest ones in any
 case, encoded on first demand), and then publishes one
 :class:`~services.schema.LikelihoodsMessage` on
@@ -312,29 +313,42 @@ class RecognizerService:
     def _build(self, stream: RobotStream, episode: int, library: TaskLibrary, revision: int,
                environment: State) -> None:
         t0 = time.perf_counter()
-        try:
-            rec = build_recognizer(library, environment, self.tau)
-        except Exception as exc:  # noqa: BLE001 - e.g. an environment without a task's objects
-            self.node.count("bad_episode")
-            stream.warn("build", "episode %d: no tubes for this environment (%s); its samples are unknown",
-                        episode, exc)
-            rec = None
+        rec = self._tubes_for(stream, episode, library, environment)
         built_ms = (time.perf_counter() - t0) * 1e3
         with stream.lock:
             if stream.episode != episode or stream.pending is None:
-                return   # ended or restarted meanwhile
-            stream.recognizer, stream.library_revision = rec, revision
-            waited = len(stream.pending)
-            for seq, t, feed, received in stream.pending:
-                self._recognize(stream, seq, t, feed, received)
-            stream.pending = None
-            self._publish_tubes(stream)
+                return   # ended (its samples answered by _end) or restarted meanwhile
+            waited = self._attach(stream, rec, revision)
         log.info("robot %s: episode %d started (%d tasks; tubes built in %.1f ms, %d samples waited)",
                  stream.robot, episode, len(library), built_ms, waited)
         if revision != self.revision:   # the library changed while the tubes were built
             self._switch(stream, self.library, self.revision)
 
+    def _tubes_for(self, stream: RobotStream, episode: int, library: TaskLibrary,
+                   environment: State) -> Recognizer | None:
+        try:
+            return build_recognizer(library, environment, self.tau)
+        except Exception as exc:  # noqa: BLE001 - e.g. an environment without a task's objects
+            self.node.count("bad_episode")
+            stream.warn("build", "episode %d: no tubes for this environment (%s); its samples are unknown",
+                        episode, exc)
+            return None
+
+    def _attach(self, stream: RobotStream, rec: Recognizer | None, revision: int) -> int:
+        """Give the episode its recognizer and answer the samples that waited for it (under the lock)."""
+        stream.recognizer, stream.library_revision = rec, revision
+        pending, stream.pending = stream.pending or [], None
+        for seq, t, feed, received in pending:
+            self._recognize(stream, seq, t, feed, received)
+        self._publish_tubes(stream)
+        return len(pending)
+
     def _end(self, stream: RobotStream) -> None:
+        if stream.pending is not None:
+            # it ends before its tubes came from the episode-start thread: build them here, so that
+            # every sample of the episode is still answered
+            self._attach(stream, self._tubes_for(stream, stream.episode, self.library, stream.environment),
+                         self.revision)
         log.info("robot %s: episode %d ended after %d samples", stream.robot, stream.episode, len(stream.history))
         stream.recognizer, stream.history, stream.pending = None, [], None
 

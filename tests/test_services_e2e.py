@@ -147,6 +147,23 @@ def test_tubes_built_while_the_robot_rests_serve_its_episode(cluster):
         assert a.loglik == pytest.approx(b.loglik, rel=1e-12, abs=1e-12)
 
 
+def test_a_stop_right_after_the_states_does_not_overtake_them(cluster):
+    robot = "hasty"
+    traj = world2d.generate("to_x", 1, rng=23)[0]
+    collector = Collector(cluster.session, robot)
+    pub = cluster.publisher(robot)
+    stop = cluster.session.declare_publisher(schema.episode_key(robot))
+    cluster.episode(robot, "start")
+    time.sleep(0.1)
+    cluster.publish_states(robot, traj, publisher=pub)          # as fast as the session sends
+    stop.put(schema.EpisodeMessage(robot, "stop").to_json())
+    msgs = collector.wait(traj.n_steps)
+    collector.close()
+    pub.undeclare()
+    stop.undeclare()
+    assert [m.seq for m in msgs] == list(range(traj.n_steps))
+
+
 def test_library_change_during_episode_keeps_stream(cluster):
     robot = "switcher"
     traj = world2d.generate("to_bin", 1, rng=11)[0]
