@@ -44,6 +44,7 @@ from .tube import VELOCITY_TIME, FlowTube, layout
 TAU = -1000.0
 VELOCITY_CLIP = 3.0   # observed speed at most this many times the fastest tube's mean speed
 HISTORY_CAPACITY = 64   # initial samples of the velocity ring (doubled when a stream needs more)
+_T, _ELAPSED, _N_STAR, _LL = 2, 22, 30, 31   # the per-call arguments' places in pft._kernels.step
 BACKENDS = ("auto", "numba", "numpy")
 
 
@@ -391,9 +392,9 @@ class Recognizer:
         pose, n = self._pose, st.n_dims
         pose[:n] = state.P[0]
         pose[n:] = state.Q[0]
-        args[2], args[22] = float(state.t), float(elapsed)
-        n_star = args[30] = np.empty(len(self.labels), dtype=np.int64)
-        ll = args[31] = np.empty(len(self.labels))
+        args[_T], args[_ELAPSED] = float(state.t), float(elapsed)
+        n_star = args[_N_STAR] = np.empty(len(self.labels), dtype=np.int64)
+        ll = args[_LL] = np.empty(len(self.labels))
         if self._entry is None:
             self._entry = _kernels.bind(_kernels.step, tuple(args))
         top = self._entry(*args)
