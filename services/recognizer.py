@@ -35,7 +35,7 @@ Per sample the work is: decode and validate the JSON
 field-by-field validator only for payloads it does not accept outright), one
 ``Recognizer.update``, encode straight from the result's arrays
 (:class:`services.schema.LikelihoodsEncoder`, msgspec), put. Zenoh's
-receiving thread only queues the samples (a FIFO channel, no GIL); all the
+receiving thread only queues the samples (a ring channel, no GIL); all the
 Python work runs on one "states" thread, so Zenoh's own work on the next
 samples overlaps it (with the work in Zenoh's callback, one thread carried
 both and ten robots at 500 Hz were out of reach). ``latency_s`` in the
@@ -171,8 +171,10 @@ class RecognizerService:
         # arrived: with two, a "stop" could overtake the last states queued before it (the bench lost
         # one likelihood per run that way). "$*e" is the chunk of both names, and of no other topic
         # (tests/test_schema.py holds the topics to that). Zenoh's receiving thread only queues
-        # (no GIL); this process' Python work runs on the "states" thread, alongside it.
-        self._samples = s.declare_subscriber(robots[: -len("/state")] + "/$*e", zenoh.handlers.FifoChannel(QUEUE))
+        # (no GIL); this process' Python work runs on the "states" thread, alongside it. A ring, not a
+        # FIFO: when full it drops the oldest (missed_states counts them) rather than block Zenoh's
+        # receiving thread, which would stall library notices and queries too.
+        self._samples = s.declare_subscriber(robots[: -len("/state")] + "/$*e", zenoh.handlers.RingChannel(QUEUE))
         self._states = threading.Thread(target=self._drain, name="states", daemon=True)
         self._subs = [
             s.declare_subscriber(schema.LIBRARY_CHANGED, self._on_change),
