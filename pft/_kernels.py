@@ -194,8 +194,8 @@ def step(pose, n_dims, t, velocity, hist_t, hist_p, ring, min_dt, max_speed, vel
 def bind(dispatcher, args: tuple):
     """The compiled entry point of ``dispatcher`` for exactly the types of ``args``.
 
-    Calling it skips numba's per-call type dispatch (about 0.5 µs per argument, 15 µs for
-    :func:`step`'s 33). It does not check types: every later call must pass arguments of
+    Calling it skips numba's per-call type dispatch, which costs about half a microsecond per
+    argument (:func:`step` has 33). It does not check types: every later call must pass arguments of
     the same types as ``args`` (the recognizer builds all of them itself).
     """
     from numba import typeof

@@ -102,8 +102,8 @@ class RecognitionResult:
 
 def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndarray, unknown: float,
             n_star: np.ndarray, lengths: np.ndarray) -> RecognitionResult:
-    """``RecognitionResult(...)`` for the hot path: filled in one dict update, not the six-times
-    slower per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``."""
+    """``RecognitionResult(...)`` for the hot path: filled in one dict update, about twice as fast as
+    the per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``."""
     result = object.__new__(RecognitionResult)
     result.__dict__.update(t=t, step=step, best=best, labels=labels, ll=ll, unknown=unknown, n_star=n_star,
                            lengths=lengths)
