@@ -33,7 +33,7 @@ import io
 import json
 import math
 from dataclasses import dataclass, field
-from typing import Annotated, Any, Mapping
+from typing import Annotated, Any, Mapping, Sequence
 
 import msgspec
 import numpy as np
@@ -786,12 +786,7 @@ class LearnRequest:
     append: bool = False
 
     def to_json(self) -> bytes:
-        doc: dict[str, Any] = {"v": VERSION, "label": self.label, "demos": encode_demos(list(self.demos), self.label),
-                               "n_envs": self.n_envs}
-        if self.seed is not None:
-            doc["seed"] = self.seed
-        if self.request is not None:
-            doc["request"] = self.request
+        doc = _learn_doc(self)
         if self.append:
             doc["append"] = True
         return dumps(doc)
@@ -800,18 +795,30 @@ class LearnRequest:
     def from_json(cls, data: Any) -> "LearnRequest":
         w = "learn"
         doc = loads(data, w)
-        label = check_name(_str(doc, "label", w), f"{w}.label")
-        demos = decode_demos(_get(doc, "demos", w), f"{w}.demos")
-        seed = doc.get("seed")
-        if seed is not None:
-            seed = _int(doc, "seed", w)
-        request = doc.get("request")
-        if request is not None:
-            request = check_name(request, f"{w}.request")
+        label, demos, n_envs, seed, request = _learn_fields(doc, w)
         append = doc.get("append", False)
         if not isinstance(append, bool):
             raise PayloadError(f"{w}.append: expected true or false, got {type(append).__name__}")
-        return cls(label, tuple(demos), _int(doc, "n_envs", w, 100, minimum=1), seed, request, append)
+        return cls(label, demos, n_envs, seed, request, append)
+
+
+def _learn_doc(request: "LearnRequest | LearnPlanRequest") -> dict[str, Any]:
+    """The fields every learn request has: ``label``, ``demos``, ``n_envs`` and, when set, ``seed``, ``request``."""
+    doc: dict[str, Any] = {"v": VERSION, "label": request.label,
+                           "demos": encode_demos(list(request.demos), request.label), "n_envs": request.n_envs}
+    for key in ("seed", "request"):
+        if getattr(request, key) is not None:
+            doc[key] = getattr(request, key)
+    return doc
+
+
+def _learn_fields(doc: Mapping[str, Any], w: str) -> tuple[str, tuple[Trajectory, ...], int, int | None, str | None]:
+    """``(label, demos, n_envs, seed, request)`` of a learn request, each validated."""
+    label = check_name(_str(doc, "label", w), f"{w}.label")
+    demos = decode_demos(_get(doc, "demos", w), f"{w}.demos")
+    seed = None if doc.get("seed") is None else _int(doc, "seed", w)
+    request = None if doc.get("request") is None else check_name(doc["request"], f"{w}.request")
+    return label, tuple(demos), _int(doc, "n_envs", w, 100, minimum=1), seed, request
 
 
 @dataclass(frozen=True)
@@ -889,7 +896,7 @@ def _int_list(value: Any, what: str) -> list[int]:
     return value
 
 
-def _plan_corrections(doc: Mapping[str, Any], w: str, demos: list[Trajectory]
+def _plan_corrections(doc: Mapping[str, Any], w: str, demos: Sequence[Trajectory]
                       ) -> tuple[dict[int, tuple[int, ...]], tuple[int, ...]]:
     """``keyframes`` (trial → keyframes) and ``accept`` (trials) of a plan request, checked against ``demos``:
     trials without keyframes of their own, keyframes inside the trial, as many as the keyframed trials have."""
@@ -957,11 +964,9 @@ class LearnPlanRequest:
     accept: tuple[int, ...] = ()
 
     def to_json(self) -> bytes:
-        doc: dict[str, Any] = {"v": VERSION, "label": self.label, "demos": encode_demos(list(self.demos), self.label),
-                               "n_envs": self.n_envs}
-        for key in ("seed", "request", "threshold"):
-            if getattr(self, key) is not None:
-                doc[key] = getattr(self, key)
+        doc = _learn_doc(self)
+        if self.threshold is not None:
+            doc["threshold"] = self.threshold
         if self.keyframes:
             doc["keyframes"] = {str(j): [int(x) for x in k] for j, k in sorted(self.keyframes.items())}
         if self.accept:
@@ -972,16 +977,12 @@ class LearnPlanRequest:
     def from_json(cls, data: Any) -> "LearnPlanRequest":
         w = "learn_plan"
         doc = loads(data, w)
-        label = check_name(_str(doc, "label", w), f"{w}.label")
-        demos = decode_demos(_get(doc, "demos", w), f"{w}.demos")
-        seed = None if doc.get("seed") is None else _int(doc, "seed", w)
-        request = None if doc.get("request") is None else check_name(doc["request"], f"{w}.request")
+        label, demos, n_envs, seed, request = _learn_fields(doc, w)
         threshold = None if doc.get("threshold") is None else _float(doc, "threshold", w)
         if threshold is not None and not 0.0 <= threshold <= 1.0:
             raise PayloadError(f"{w}.threshold: expected a confidence in [0, 1], got {threshold}")
         keyframes, accept = _plan_corrections(doc, w, demos)
-        return cls(label, tuple(demos), _int(doc, "n_envs", w, 100, minimum=1), seed, request, threshold,
-                   keyframes, accept)
+        return cls(label, demos, n_envs, seed, request, threshold, keyframes, accept)
 
 
 @dataclass(frozen=True)
