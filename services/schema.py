@@ -440,9 +440,7 @@ def _fast_state(data: bytes | str, robot: str | None) -> tuple[str, int, State] 
     points = [eff, *objects.values()]
     try:
         P = np.array([pt.p for pt in points])
-    except ValueError:   # points of different dimensions
-        return None
-    if P.ndim != 2:
+    except ValueError:   # points of different dimensions (numpy >= 1.24 refuses ragged lists)
         return None
     quats = [pt.q for pt in points]
     if quats.count(None) == len(quats):
