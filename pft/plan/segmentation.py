@@ -171,11 +171,10 @@ def _stop(x: np.ndarray, lo: int, hi: int, half_width: int) -> int:
     return int(b[np.argmin(residual)])
 
 
-def _half_width(t: np.ndarray, before: int, after: int) -> int:
+def _half_width(dt: float, before: int, after: int) -> int:
     """Samples each side of a candidate stop that :func:`_stop` fits: :data:`STOP_HALF_WIDTH` seconds at
-    the trial's median sample period ``t (n,)``, but no more than the shorter of the two neighbouring
-    candidate activities (``before``, ``after`` samples)."""
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    the trial's sample period ``dt``, but no more than the shorter of the two neighbouring candidate
+    activities (``before``, ``after`` samples)."""
     return max(MIN_STOP_HALF_WIDTH, min(int(round(STOP_HALF_WIDTH / dt)), before, after))
 
 
@@ -255,6 +254,7 @@ def update_using_motion_variables(traj: Trajectory, sequence: Sequence[str],
     missing = [lb for lb in sequence if lb not in features]
     if missing:
         raise ValueError(f"features: no motion variables for {missing}")
+    dt = float(np.median(np.diff(traj.t))) if n > 1 else 1.0   # the median sample period, seconds
     free = np.zeros(len(K), dtype=bool)
     sources = []
     gamma = 1.0
@@ -275,7 +275,7 @@ def update_using_motion_variables(traj: Trajectory, sequence: Sequence[str],
             sources.append("")
             continue
         lo_j, hi_j = _stretch(match.distance(), match.tolerance)
-        j = _stop(match.aligned(), lo_j, hi_j, _half_width(traj.t, int(K[i]) - lo, hi - int(K[i])))
+        j = _stop(match.aligned(), lo_j, hi_j, _half_width(dt, int(K[i]) - lo, hi - int(K[i])))
         K[i] = lo + 1 + j
         gamma *= match.goodness(j)
         sources.append(match.source)
