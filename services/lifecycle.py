@@ -81,6 +81,9 @@ class Ahead(enum.Enum):
     READY = "ready"         # built for :attr:`Lifecycle.ready`'s environment and the current revision
 
 
+# Enum member lookup is a descriptor call in Python 3.11, so the per-sample path compares with these.
+_STARTING, _BUILDING, _READY = Phase.STARTING, Ahead.BUILDING, Ahead.READY
+
 _PHASES = {
     (Phase.IDLE, "start_ready"): Phase.RUNNING,
     (Phase.IDLE, "start"): Phase.STARTING,
@@ -216,7 +219,7 @@ class Lifecycle:
             if len(history) < MAX_REPLAY:
                 # a plain tuple, not the State: the cycle collector stops tracking it after one pass
                 history.append((s.t, s.P, s.Q, s.names, s.C, s.D))
-        if self.phase is Phase.STARTING:
+        if self.phase is _STARTING:
             self._pending.append((seq, state.t, feed, received))
             return
         self._recognize(seq, state.t, feed, received)
@@ -363,9 +366,9 @@ class Lifecycle:
         """While the robot is idle, keep tubes built for where it rests (objects included, not only the
         effector), so an episode starting from there needs no build."""
         ahead = self.ahead
-        if ahead is Ahead.BUILDING:
+        if ahead is _BUILDING:
             return
-        if ahead is Ahead.READY:
+        if ahead is _READY:
             if fits(self.ready.environment, state, self.rule.move_threshold):
                 return
             self._drop_ready()   # the rest pose moved beyond tolerance

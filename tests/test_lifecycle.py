@@ -76,14 +76,15 @@ def state(t: float, x: float = 0.0, *, obj: float = 5.0, angle: float = 0.0) -> 
     return State(t=t, P=np.array([[x, 0.0], [obj, 0.0]]), Q=q, names=("effector", "box"))
 
 
-def make(rule: EpisodeRule = RULE, fail: bool = False):
+def make(rule: EpisodeRule = RULE, fail: bool = False, empty: bool = False):
+    """A lifecycle whose builder makes FakeRecognizers (None with ``empty``, raising with ``fail``)."""
     effects, clock = Effects(), Clock()
     built = []
 
     def build(library, environment):
         if fail:
             raise ValueError("no box in this environment")
-        built.append(FakeRecognizer(library, environment))
+        built.append(None if empty else FakeRecognizer(library, environment))
         return built[-1]
 
     life = Lifecycle("r1", rule, effects, build=build, library=Library("v0"), revision=0, clock=clock)
@@ -239,8 +240,7 @@ def test_gaps_in_seq_are_counted_as_missed_states():
 
 
 def test_empty_library_answers_every_sample_unknown():
-    life, effects, clock, _ = make(EpisodeRule(auto=False))
-    life._builder = lambda library, environment: None
+    life, effects, clock, _ = make(EpisodeRule(auto=False), empty=True)
     life.on_command("start")
     feed(life, [state(0.0), state(0.1)])
     run(life, effects)
