@@ -177,10 +177,6 @@ def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Re
     """``Recognizer(library, T(0))``, or None for an empty library."""
     return Recognizer(library, environment, tau=tau) if len(library) else None
 
-def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Recognizer | None:
-    """``Recognizer(library, T(0))``, or None for an empty library."""
-    return Recognizer(library, environment, tau=tau) if len(library) else None
-
 
 class RecognizerService:
     """Subscriptions, threads and library reloads of one recognizer process, driving one
