@@ -14,20 +14,18 @@ When episodes start and stop is the :class:`~services.episodes.EpisodeTracker`'s
 rule. The lifecycle has two state variables, the episode's :class:`Phase`
 and the slot of tubes built ahead (:class:`Ahead`)::
 
-                      start, tubes built ahead fit T(0)
-         ┌──────────────────────────────────────────────────┐
-         │                                                  ▼
-       IDLE ──start──► STARTING ──tubes ready (BuildStart)─► RUNNING ◄─┐ library reload:
-         ▲  (BuildStart     │  samples wait in order              │    │ Switch built,
-         │   submitted)     │                                     │    │ swapped in
-         │                  │ stop: tubes built at the stop, ─────┼────┘
-         └──────────────────┘ every waiting sample answered       │
-         └────────────────────────────── stop ────────────────────┘
+        ┌───────────── start, tubes built ahead fit T(0) ─────────────┐
+        │                                                             ▼
+      IDLE ── start ──► STARTING ── tubes ready (BuildStart) ──► RUNNING ──┐ library reload:
+       ▲ ▲                 │                                     │  ▲      │ Switch built,
+       │ └───── stop ──────┘ tubes built at the stop,            │  └──────┘ then swapped in
+       │                     every waiting sample answered       │
+       └─────────────────────────── stop ────────────────────────┘
 
-       NONE ──idle sample, READY_PERIOD_S since the last build──► BUILDING (BuildAhead submitted)
-       BUILDING ──tubes ready, still the library's revision──► READY
-       BUILDING ──build failed, or the library changed──► NONE
-       READY ──episode start (used or not) / rest pose moved / library reload──► NONE
+      NONE ── idle sample, READY_PERIOD_S after the last build ──► BUILDING (BuildAhead submitted)
+      BUILDING ── tubes ready, the library unchanged ──► READY
+      BUILDING ── build failed, or the library changed ──► NONE
+      READY ── episode start (used or not), rest pose moved, library reload ──► NONE
 
 In IDLE no sample is answered; in STARTING each is kept until the tubes come
 (or the episode stops) and then answered in order; in RUNNING each is
