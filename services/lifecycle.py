@@ -280,7 +280,7 @@ class Lifecycle:
         self.environment, self.recognizer, self.history = environment, None, []
         self._count("episodes")
         ready = self.ready
-        if ready is not None:
+        if self.ahead is Ahead.READY:
             self._drop_ready()
             if fits(ready.environment, environment, self.rule.move_threshold):
                 self._go("start_ready")
