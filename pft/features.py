@@ -5,19 +5,32 @@ For every channel kind X ∈ {C, D, P, Q} and mode
 - ``absStart``   X(0) of the effector (C, D: of the channel),
 - ``absEnd``     X(N),
 - ``relInit``    Δ(X(0), X(N)), the change from start to end,
-- ``relEffStart`` P: P^b(0) − P^eff(0); Q: (Q^b(0))⁻¹ q^{b→eff}(0), for every other point b,
+- ``relEffStart`` P: P^b(0) − P^eff(0); Q: the direction from b to the effector in b's frame,
+  ``(Q^b)⁻¹ (P^eff − P^b) Q^b / ‖P^eff − P^b‖`` at the first sample, for every other point b,
 - ``relEffEnd``  the same at the last sample,
 
 a Gaussian ⟨μ, Σ⟩ is fitted over the K demonstrations, with Δ = X₂ − X₁
-(Q: X₁⁻¹ X₂) and q^{b→eff} the orientation of the ray from point b to the
-effector (:func:`pft.geometry.ray_quaternion`). C and D have no relEff modes.
+(Q: X₁⁻¹ X₂). C and D have no relEff modes.
 
-Relevance test (deviation from the thesis, documented): the thesis compares
-the largest covariance eigenvalue (units²) against ε·range (units); we
-compare the spread ``sqrt(max eig Σ)`` (a standard deviation, same units as
-the data) with ``ε · scale``, where ``scale`` is the extent of the effector's
-positions over all demonstrations for P, 2 for quaternion components, and
-the channel's range (at least 1) for C and D. ``EPSILON`` is the default ε.
+Quaternion modes (absStart, absEnd, relInit) are fitted sign-invariantly: μ
+is the eigenvector mean of the samples (:func:`pft.geometry.qmean`) and Σ the
+covariance about μ of the samples taken in μ's hemisphere, so a tool pointing
+down (w ≈ 0, where a w ≥ 0 sign convention flips) has a tight spread.
+
+Deviations from the thesis (documented):
+
+- Relevance: the thesis compares the largest covariance eigenvalue (units²)
+  against ε·range (units); we compare the spread ``sqrt(max eig Σ)`` (a
+  standard deviation, same units as the data) with ``ε · scale``, where
+  ``scale`` is the extent of the effector's positions over all demonstrations
+  (:func:`position_scale`, the largest side of their bounding box) for P, 2 for quaternion components and unit
+  directions, and the channel's range (at least 1) for C and D. ``EPSILON`` is
+  the default ε.
+- Q relEff: the thesis takes ``(Q^b)⁻¹ TOQUATERNION(P^eff − P^b)``, whose roll
+  about the ray is arbitrary (the minimal rotation of +x onto the ray), so the
+  same direction in b's frame gives quaternions far apart once the scene is
+  rotated. We keep what it means, the direction of the ray in b's frame, as a
+  unit 3-vector; it is invariant under any rotation of the whole scene.
 """
 
 from __future__ import annotations
@@ -28,7 +41,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .geometry import qcanonical, qdiff, qinv, qmul, ray_quaternion
+from .geometry import body_direction, qdiff, qmean_aligned
 from .trajectory import Trajectory
 
 EPSILON = 0.05
@@ -163,8 +176,17 @@ def _fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return mean, cov, spread
 
 
-def _variable(kind: str, mode: str, name: str, samples: np.ndarray, threshold: float) -> MotionVariable:
-    mean, cov, spread = _fit(samples)
+def _fit_quaternions(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Sign-invariant mean, covariance about it (ddof 0) and spread of quaternions (K, 4)."""
+    mean, aligned = qmean_aligned(samples)
+    centred = aligned - mean
+    cov = centred.T @ centred / samples.shape[0]
+    return mean, cov, float(np.sqrt(max(np.linalg.eigvalsh(cov)[-1], 0.0)))
+
+
+def _variable(kind: str, mode: str, name: str, samples: np.ndarray, threshold: float,
+              quaternion: bool = False) -> MotionVariable:
+    mean, cov, spread = _fit_quaternions(samples) if quaternion else _fit(samples)
     # zero spread: the same in every demonstration, relevant even where the scale is 0
     return MotionVariable(kind, mode, name, mean, cov, spread, threshold, spread < threshold or spread == 0.0)
 
@@ -222,13 +244,12 @@ def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSIL
     if first.has_orientation:
         Q0 = np.stack([d.Q[0] for d in demos])
         QN = np.stack([d.Q[-1] for d in demos])
-        out += [_variable("Q", "absStart", eff, qcanonical(Q0[:, 0]), q_thr),
-                _variable("Q", "absEnd", eff, qcanonical(QN[:, 0]), q_thr),
-                _variable("Q", "relInit", eff, qdiff(Q0[:, 0], QN[:, 0]), q_thr)]
+        out += [_variable("Q", "absStart", eff, Q0[:, 0], q_thr, quaternion=True),
+                _variable("Q", "absEnd", eff, QN[:, 0], q_thr, quaternion=True),
+                _variable("Q", "relInit", eff, qdiff(Q0[:, 0], QN[:, 0]), q_thr, quaternion=True)]
         for b in range(1, len(names)):
             for mode, P, Q in (("relEffStart", P0, Q0), ("relEffEnd", PN, QN)):
-                ray = ray_quaternion(P[:, 0] - P[:, b])
-                out.append(_variable("Q", mode, names[b], qcanonical(qmul(qinv(Q[:, b]), ray)), q_thr))
+                out.append(_variable("Q", mode, names[b], body_direction(Q[:, b], P[:, 0] - P[:, b]), q_thr))
     moved = np.linalg.norm(PN[:, 1:] - P0[:, 1:], axis=-1).max(axis=0) if len(names) > 1 else np.zeros(0)
     static = tuple(n for n, m in zip(names[1:], moved) if m < p_thr)
     return MotionVariables(tuple(out), float(eps), names, static, first.n_dims, first.has_orientation)

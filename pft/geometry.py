@@ -1,15 +1,18 @@
 """Quaternions ([w, x, y, z], unit) and rotations, vectorized over leading axes.
 
 Every function accepts arrays of shape ``(..., 4)`` (quaternions) or
-``(..., 3)`` (vectors) and broadcasts over the leading axes.
+``(..., 3)`` (vectors) and broadcasts over the leading axes. ``q`` and ``−q``
+are the same rotation: everything that averages, compares or interpolates
+here is sign-invariant (:func:`qalign`, :func:`qmean`, :func:`qangle`,
+:func:`slerp`); :func:`qcanonical` is for output only.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-_X_AXIS = np.array([1.0, 0.0, 0.0])
 
 
 def qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -42,14 +45,54 @@ def qnormalize(q: np.ndarray) -> np.ndarray:
 
 
 def qcanonical(q: np.ndarray) -> np.ndarray:
-    """The sign of ``q`` with ``w >= 0`` (q and −q are the same rotation)."""
+    """The sign of ``q`` with ``w >= 0`` (q and −q are the same rotation), for output only.
+
+    It flips at ``w ≈ 0`` (half turns), so never average or compare canonical
+    quaternions; use :func:`qalign` and :func:`qmean`.
+    """
     q = np.asarray(q, dtype=float)
     return np.where(q[..., :1] < 0, -q, q)
 
 
 def qdiff(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """The thesis' quaternion difference ``Δ(q1, q2) = q1⁻¹ q2`` (Alg. 4.2), canonical sign."""
-    return qcanonical(qmul(qinv(q1), q2))
+    """The thesis' quaternion difference ``Δ(q1, q2) = q1⁻¹ q2`` (Alg. 4.2); its sign follows the inputs'."""
+    return qmul(qinv(q1), q2)
+
+
+def qalign(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``q (..., 4)`` with each sign chosen in the hemisphere of ``ref`` (broadcast): ``q · ref >= 0``."""
+    q = np.asarray(q, dtype=float)
+    return np.where(np.sum(q * np.asarray(ref, dtype=float), axis=-1, keepdims=True) < 0, -q, q)
+
+
+def qcontinuous(Q: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+    """A sequence ``Q (n, 4)`` with signs flipped so each sample is in the hemisphere of its predecessor,
+    the first in that of ``ref`` (default: its own sign), so the components vary smoothly."""
+    Q = np.asarray(Q, dtype=float)
+    flips = np.where(np.sum(Q[1:] * Q[:-1], axis=-1) < 0, -1.0, 1.0)
+    first = 1.0 if ref is None or Q[0] @ np.asarray(ref, dtype=float) >= 0 else -1.0
+    return Q * np.cumprod(np.concatenate([[first], flips]))[:, None]
+
+
+def qmean(q: np.ndarray, weights: np.ndarray | None = None, ref: np.ndarray | None = None) -> np.ndarray:
+    """Sign-invariant mean of quaternions ``q (..., K, 4)`` over the ``K`` axis, shape ``(..., 4)``.
+
+    The eigenvector of the largest eigenvalue of ``Σ_k w_k q_k q_kᵀ`` (Markley
+    et al. 2007, "Averaging quaternions"), which ``−q_k`` leaves unchanged; its
+    sign is the hemisphere of ``ref (..., 4)`` (default: the first sample).
+    ``weights (..., K)`` default to equal.
+    """
+    q = np.asarray(q, dtype=float)
+    w = np.ones(q.shape[:-1]) if weights is None else np.broadcast_to(np.asarray(weights, dtype=float), q.shape[:-1])
+    M = np.einsum("...k,...ki,...kj->...ij", w, q, q)
+    mean = np.linalg.eigh(M)[1][..., -1]
+    return qalign(mean, q[..., 0, :] if ref is None else ref)
+
+
+def qmean_aligned(q: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (:func:`qmean`) and the samples of ``q (..., K, 4)`` aligned to the mean's hemisphere."""
+    mean = qmean(q, ref=ref)
+    return mean, qalign(q, mean[..., None, :])
 
 
 def slerp(q1: np.ndarray, q2: np.ndarray, s: np.ndarray | float) -> np.ndarray:
@@ -111,15 +154,25 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.where(zero[..., None], IDENTITY, q)
 
 
-def ray_quaternion(v: np.ndarray) -> np.ndarray:
-    """TOQUATERNION of Alg. 4.2: the orientation of the ray ``v`` as the rotation of +x onto it.
+def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v (..., 3)`` rotated by quaternions ``q (..., 4)``: ``q v q⁻¹``; sign-invariant."""
+    v = np.asarray(v, dtype=float)
+    pure = np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], axis=-1)
+    return qmul(qmul(q, pure), qinv(q))[..., 1:]
 
-    2-D vectors are embedded in the z = 0 plane.
+
+def body_direction(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The unit direction of world vectors ``v (..., 2 | 3)`` in the frame of a body with orientation
+    ``q (..., 4)``: ``q⁻¹ v q / ‖v‖``, shape ``(..., 3)``; a zero vector gives a zero direction.
+
+    2-D vectors are embedded in the z = 0 plane. Rotating the world (body and
+    vector together) leaves it unchanged, and it is the same for ``q`` and ``−q``.
     """
     v = np.asarray(v, dtype=float)
     if v.shape[-1] == 2:
         v = np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], axis=-1)
-    return rotation_between(np.broadcast_to(_X_AXIS, v.shape), v)
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return qrotate(qinv(q), v / np.where(n < 1e-12, np.inf, n))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -133,24 +186,10 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (canonical sign) from rotation matrices of shape ``(..., 3, 3)``."""
+    """Unit quaternions of rotation matrices ``(..., 3, 3)``, canonical sign (``w >= 0``, for publishing)."""
     R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    # Shepperd's method: pick the largest of four candidates for numerical stability
-    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    k = np.argmax(cand, axis=-1)
-    s = np.sqrt(np.maximum(np.take_along_axis(cand, k[..., None], -1)[..., 0], 1e-300)) * 2
-    r = R
-    q = np.empty(R.shape[:-2] + (4,))
-    qs = [
-        np.stack([s / 4, (r[..., 2, 1] - r[..., 1, 2]) / s, (r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 1, 0] - r[..., 0, 1]) / s], -1),
-        np.stack([(r[..., 2, 1] - r[..., 1, 2]) / s, s / 4, (r[..., 0, 1] + r[..., 1, 0]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s], -1),
-        np.stack([(r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 0, 1] + r[..., 1, 0]) / s, s / 4, (r[..., 1, 2] + r[..., 2, 1]) / s], -1),
-        np.stack([(r[..., 1, 0] - r[..., 0, 1]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s, (r[..., 1, 2] + r[..., 2, 1]) / s, s / 4], -1),
-    ]
-    for i in range(4):
-        q = np.where((k == i)[..., None], qs[i], q)
-    return qcanonical(qnormalize(q))
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=True)
+    return xyzw[:, [3, 0, 1, 2]].reshape(R.shape[:-2] + (4,))
 
 
 def left_matrix(q: np.ndarray) -> np.ndarray:

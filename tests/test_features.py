@@ -114,7 +114,7 @@ def test_quaternion_rel_init_is_relevant_and_abs_modes_are_not():
     assert mv.has_orientation
     rel_init = mv.get("Q", "relInit", "effector")
     assert rel_init.relevant
-    np.testing.assert_allclose(rel_init.mean, qcanonical(r), atol=1e-9)
+    assert min(np.linalg.norm(rel_init.mean - r), np.linalg.norm(rel_init.mean + r)) < 1e-9
     assert rel_init.mean.shape == (4,) and rel_init.cov.shape == (4, 4)
     assert rel_init.spread < 1e-9
     assert rel_init.threshold == pytest.approx(EPSILON * QUATERNION_SCALE)
@@ -122,20 +122,45 @@ def test_quaternion_rel_init_is_relevant_and_abs_modes_are_not():
     assert not mv.get("Q", "absEnd", "effector").relevant
 
 
-def test_quaternion_rel_eff_uses_the_ray_from_the_point_to_the_effector():
+def test_quaternion_rel_eff_is_the_direction_to_the_effector_in_the_points_frame():
     # a cup at the origin; the effector starts on the cup's +y side and ends on its +x side
     P = np.array([[[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]], [[2.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
     Q_cup_identity = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (2, 2, 4))
     demo = Trajectory.from_arrays([0.0, 1.0], P, Q_cup_identity, names=["effector", "cup"])
     mv = identify_motion_variables([demo])
-    np.testing.assert_allclose(mv.get("Q", "relEffStart", "cup").mean, [H, 0.0, 0.0, H], atol=1e-15)  # +x → +y
-    np.testing.assert_allclose(mv.get("Q", "relEffEnd", "cup").mean, [1.0, 0.0, 0.0, 0.0], atol=1e-15)
-    # a cup turned 90° about z sees the +y ray straight ahead: (Q^cup)⁻¹ q^ray = identity
+    np.testing.assert_allclose(mv.get("Q", "relEffStart", "cup").mean, [0.0, 1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(mv.get("Q", "relEffEnd", "cup").mean, [1.0, 0.0, 0.0], atol=1e-15)
+    # a cup turned 90° about z sees the +y ray straight ahead, along its own +x
     Q = np.array(Q_cup_identity)
     Q[:, 1] = [H, 0.0, 0.0, H]
     turned = Trajectory.from_arrays([0.0, 1.0], P, Q, names=["effector", "cup"])
     np.testing.assert_allclose(identify_motion_variables([turned]).get("Q", "relEffStart", "cup").mean,
-                               [1.0, 0.0, 0.0, 0.0], atol=1e-15)
+                               [1.0, 0.0, 0.0], atol=1e-15)
+
+
+def _tool_down_demos(rng, n_demos=8, noise_deg=0.6):
+    """Reaches with the tool pointing down (half turn about x) and 0.6° of noise, published with w ≥ 0."""
+    demos = []
+    for _ in range(n_demos):
+        s = np.linspace(0.0, 1.0, 12)[:, None]
+        noise = axis_angle(rng.normal(size=(12, 3)), np.deg2rad(noise_deg) * rng.standard_normal(12))
+        Q = qcanonical(qmul(noise, [0.0, 1.0, 0.0, 0.0]))
+        P = rng.uniform(0, 1, (1, 3)) + s * [1.0, 0.5, 0.0]
+        demos.append(Trajectory.from_arrays(np.arange(12) * 0.1, P, Q))
+    return demos
+
+
+def test_tool_down_orientation_is_relevant_although_its_canonical_sign_flips():
+    demos = _tool_down_demos(np.random.default_rng(3))
+    starts = np.stack([d.Q[0, 0] for d in demos])
+    assert (starts[:, 1] > 0).any() and (starts[:, 1] < 0).any()
+    mv = identify_motion_variables(demos)
+    for mode in ("absStart", "absEnd", "relInit"):
+        v = mv.get("Q", mode, "effector")
+        assert v.relevant and v.spread < 0.01, (mode, v.spread)
+    mean = mv.get("Q", "absStart", "effector").mean
+    assert min(np.linalg.norm(mean - [0, 1, 0, 0]), np.linalg.norm(mean + [0, 1, 0, 0])) < 0.01
+    assert np.linalg.norm(mean) == pytest.approx(1.0)
 
 
 def test_printable_table_and_round_trip(carry):
