@@ -7,6 +7,11 @@ order everywhere: ``cost`` is the minimal cumulative cost and ``path`` an int
 array of shape ``(p, 2)`` with ``x[path[k, 0]]`` matched to ``y[path[k, 1]]``,
 from ``(0, 0)`` to ``(m − 1, n − 1)``.
 
+Sequences whose channels ``quaternion:quaternion + 4`` are a quaternion pass
+``quaternion``: those channels then cost ``min(‖q_x − q_y‖, ‖q_x + q_y‖)``
+inside the Euclidean norm (q and −q are the same rotation), computed with the
+numpy kernels (the compiled one knows only the plain Euclidean cost).
+
 Recurrence (thesis sec. 4.2)::
 
     C[i, j] = c[i, j] + min(C[i−1, j−1], C[i−1, j], C[i, j−1])
@@ -30,6 +35,7 @@ from scipy.spatial.distance import cdist
 
 from . import _kernels
 from ._validate import as_float_array, check_finite
+from .geometry import qalign
 
 
 def _as_sequence(x: Any, name: str) -> np.ndarray:
@@ -42,12 +48,25 @@ def _as_sequence(x: Any, name: str) -> np.ndarray:
     return arr
 
 
-def _check_pair(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+def _check_pair(x: Any, y: Any, quaternion: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     x = _as_sequence(x, "x")
     y = _as_sequence(y, "y")
     if x.shape[1] != y.shape[1]:
         raise ValueError(f"x and y must have the same number of channels, got {x.shape[1]} and {y.shape[1]}")
+    if quaternion is not None and not 0 <= quaternion <= x.shape[1] - 4:
+        raise ValueError(f"quaternion: channels {quaternion}..{quaternion + 3} do not fit in {x.shape[1]} channels")
     return x, y
+
+
+def local_cost(x: np.ndarray, y: np.ndarray, quaternion: int | None = None) -> np.ndarray:
+    """The local cost matrix ``(m, n)``: Euclidean, sign-invariant on the quaternion channels if given."""
+    if quaternion is None:
+        return cdist(x, y)
+    q = slice(quaternion, quaternion + 4)
+    rest = np.delete(np.arange(x.shape[1]), np.arange(quaternion, quaternion + 4))
+    sq = cdist(x[:, rest], y[:, rest], "sqeuclidean")
+    sq_q = np.minimum(cdist(x[:, q], y[:, q], "sqeuclidean"), cdist(x[:, q], -y[:, q], "sqeuclidean"))
+    return np.sqrt(sq + sq_q)
 
 
 def accumulate(cost: np.ndarray, lo: np.ndarray | None = None, hi: np.ndarray | None = None) -> np.ndarray:
@@ -95,7 +114,8 @@ def backtrack(acc: np.ndarray) -> np.ndarray:
     return np.array(path[::-1], dtype=np.int64)
 
 
-def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True) -> tuple[float, np.ndarray]:
+def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
+        quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """Exact DTW, optionally within a Sakoe–Chiba band of ``window`` cells around the diagonal.
 
     Parameters
@@ -107,13 +127,15 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True) -> 
     compiled : bool
         Use the numba kernel where numba is installed (the numpy kernels
         :func:`accumulate` and :func:`backtrack` are the reference).
+    quaternion : int, optional
+        First of 4 quaternion channels, compared sign-invariantly (module docstring).
 
     Returns
     -------
     cost : float
     path : ndarray of shape (p, 2), int
     """
-    x, y = _check_pair(x, y)
+    x, y = _check_pair(x, y, quaternion)
     m, n = x.shape[0], y.shape[0]
     if window is None:
         lo, hi = np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64)
@@ -126,34 +148,39 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True) -> 
         hi = np.clip(centre + w + 1, 1, n)
         lo[0] = 0
         hi[-1] = n
-    return _banded(x, y, lo, hi, compiled)
+    return _banded(x, y, lo, hi, compiled, quaternion)
 
 
-def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool
-            ) -> tuple[float, np.ndarray]:
+def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool,
+            quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
-    if compiled and _kernels.AVAILABLE:
+    if compiled and _kernels.AVAILABLE and quaternion is None:
         acc = np.empty((x.shape[0], y.shape[0]))
         _kernels.dtw_accumulate(x, y, lo, hi, acc)
         return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
-    cost = cdist(x, y)
+    cost = local_cost(x, y, quaternion)
     full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
     acc = accumulate(cost) if full else accumulate(cost, lo, hi)
     return float(acc[-1, -1]), backtrack(acc)
 
 
-def _coarsen(x: np.ndarray) -> np.ndarray:
+def _coarsen(x: np.ndarray, quaternion: int | None = None) -> np.ndarray:
     n = x.shape[0] // 2 * 2
-    coarse = 0.5 * (x[:n:2] + x[1:n:2])
+    second = x[1:n:2].copy()
+    if quaternion is not None:   # average the pair's quaternions in one hemisphere
+        q = slice(quaternion, quaternion + 4)
+        second[:, q] = qalign(second[:, q], x[:n:2, q])
+    coarse = 0.5 * (x[:n:2] + second)
     return np.vstack([coarse, x[n:]]) if x.shape[0] % 2 else coarse
 
 
-def _fast(x: np.ndarray, y: np.ndarray, radius: int, compiled: bool) -> tuple[float, np.ndarray]:
+def _fast(x: np.ndarray, y: np.ndarray, radius: int, compiled: bool,
+          quaternion: int | None = None) -> tuple[float, np.ndarray]:
     m, n = x.shape[0], y.shape[0]
     min_size = radius + 2
     if m <= min_size or n <= min_size:
-        return _banded(x, y, np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), compiled)
-    _, coarse_path = _fast(_coarsen(x), _coarsen(y), radius, compiled)
+        return _banded(x, y, np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), compiled, quaternion)
+    _, coarse_path = _fast(_coarsen(x, quaternion), _coarsen(y, quaternion), radius, compiled, quaternion)
     mask = np.zeros((m, n), dtype=bool)
     for di in (0, 1):
         for dj in (0, 1):
@@ -167,25 +194,28 @@ def _fast(x: np.ndarray, y: np.ndarray, radius: int, compiled: bool) -> tuple[fl
     lo = np.minimum(lo, np.maximum.accumulate(lo))
     hi = np.maximum.accumulate(hi)
     lo[0], hi[-1] = 0, n
-    return _banded(x, y, lo.astype(np.int64), hi.astype(np.int64), compiled)
+    return _banded(x, y, lo.astype(np.int64), hi.astype(np.int64), compiled, quaternion)
 
 
-def fastdtw(x: Any, y: Any, *, radius: int = 1, compiled: bool = True) -> tuple[float, np.ndarray]:
+def fastdtw(x: Any, y: Any, *, radius: int = 1, compiled: bool = True,
+            quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """FastDTW (Salvador & Chan 2007): coarsen, solve, project, refine within ``radius`` cells.
 
-    Linear in time and space for a fixed radius; the cost is an upper bound
-    on the exact DTW cost. Same returns as :func:`dtw`.
+    Linear in time for a fixed radius (and in space with the compiled kernel,
+    which sequences without ``quaternion`` use); the cost is an upper bound on
+    the exact DTW cost. Same parameters and returns as :func:`dtw`.
     """
-    x, y = _check_pair(x, y)
+    x, y = _check_pair(x, y, quaternion)
     if radius < 0:
         raise ValueError(f"radius: expected a non-negative integer, got {radius}")
-    return _fast(x, y, int(radius), compiled)
+    return _fast(x, y, int(radius), compiled, quaternion)
 
 
-def align(x: Any, y: Any, *, method: str = "exact", radius: int = 1) -> tuple[float, np.ndarray]:
+def align(x: Any, y: Any, *, method: str = "exact", radius: int = 1,
+          quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """Dispatch to :func:`dtw` (``method="exact"``) or :func:`fastdtw` (``"fast"``)."""
     if method == "exact":
-        return dtw(x, y)
+        return dtw(x, y, quaternion=quaternion)
     if method == "fast":
-        return fastdtw(x, y, radius=radius)
+        return fastdtw(x, y, radius=radius, quaternion=quaternion)
     raise ValueError(f"method: expected 'exact' or 'fast', got {method!r}")

@@ -8,6 +8,13 @@ tube per distinct selection and, per environment, which tube it uses.
 
 Files: one ``.npz`` (numpy arrays, no pickle) with a JSON header array
 ``header`` = ``{"format": "pft-library", "version": 1, "entries": [...]}``.
+
+Each entry saves the ``gravity`` axis its tubes were pre-learned with
+(:mod:`pft.normalize`; ``null`` for the thesis' minimal rotation) and
+normalizes with it from then on. Entries saved before that field existed
+were pre-learned with the thesis' rotation, so they load with
+``gravity = None`` and generate the tubes they always did (2-D motions
+ignore gravity either way); learn them again for the gravity-aware default.
 """
 
 from __future__ import annotations
@@ -23,9 +30,11 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 import numpy as np
 
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
-from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
+from .geometry import qcontinuous
+from .normalize import (GRAVITY, Anchors, anchors, channel_maps, check_gravity, normalize_orientations,
+                        normalize_positions)
 from .trajectory import State, Trajectory
-from .tube import FlowTube, backward_velocity, dtw_mean, transform, tube_from_aligned
+from .tube import FlowTube, backward_velocity, dtw_mean, layout, transform, tube_from_aligned
 
 FORMAT = "pft-library"
 VERSION = 1
@@ -68,6 +77,8 @@ class TaskEntry:
     tube_anchors : tuple of Anchors, the anchors each tube was built for (it is normalized from
         them to a new environment's); empty for tubes from elsewhere, which are normalized from
         their own first and last steps
+    gravity : tuple of 3 floats or None, the vertical axis 3-D tubes are normalized about
+        (:func:`pft.normalize.position_map`); None: the thesis' minimal rotation
     """
 
     label: str
@@ -80,6 +91,7 @@ class TaskEntry:
     subtasks: tuple[str, ...] = ()
     extra: Mapping[str, Any] = field(default_factory=dict)
     tube_anchors: tuple[Anchors, ...] = ()
+    gravity: tuple[float, ...] | None = GRAVITY
 
     @property
     def is_plan(self) -> bool:
@@ -95,7 +107,7 @@ class TaskEntry:
         j = int(self.env_tube[i])
         tube = self.tubes[j]
         source = self.tube_anchors[j] if self.tube_anchors else None
-        A, b = channel_maps(tube.positions, tube.orientations, target, source, tube.has_velocity)
+        A, b = channel_maps(tube.positions, tube.orientations, target, source, tube.has_velocity, self.gravity)
         return transform(tube, A, b)
 
     # -- serialization ---------------------------------------------------
@@ -111,7 +123,8 @@ class TaskEntry:
         meta = {"label": self.label, "n_demos": self.n_demos, "subtasks": list(self.subtasks),
                 "extra": dict(self.extra), "features": self.features.to_dict(), "n_tubes": len(self.tubes),
                 "tube_n_demos": [t.n_demos for t in self.tubes],
-                "velocity": bool(self.tubes and self.tubes[0].has_velocity)}
+                "velocity": bool(self.tubes and self.tubes[0].has_velocity),
+                "gravity": None if self.gravity is None else list(self.gravity)}
         return meta, arrays
 
     @classmethod
@@ -129,7 +142,7 @@ class TaskEntry:
         return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
                    int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})),
-                   _anchors_from(arrays, prefix, len(tubes)))
+                   _anchors_from(arrays, prefix, len(tubes)), _gravity_tuple(meta.get("gravity")))
 
     def to_bytes(self) -> bytes:
         """This entry as the bytes of an npz file (the library file format with one entry)."""
@@ -144,6 +157,12 @@ class TaskEntry:
 
 
 _ANCHOR_FIELDS = ("start", "end", "q_start", "q_end")
+
+
+def _gravity_tuple(gravity: Any) -> tuple[float, ...] | None:
+    """A validated gravity axis as a tuple (what an entry stores), or None."""
+    g = check_gravity(gravity)
+    return None if g is None else tuple(float(x) for x in g)
 
 
 def _anchor_arrays(anchor_list: Sequence[Anchors], prefix: str) -> dict[str, np.ndarray]:
@@ -232,15 +251,6 @@ def _similar(keys: np.ndarray, key: np.ndarray, n_similar: int) -> tuple[int, ..
     return tuple(int(i) for i in np.flatnonzero(dist <= cut))
 
 
-def _sign_continuous(Q: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """Quaternions ``Q (n, 4)`` with signs flipped so each is in the hemisphere of its predecessor,
-    the first in that of ``ref``."""
-    flips = np.sign(np.sum(Q[1:] * Q[:-1], axis=1))
-    flips[flips == 0] = 1
-    sign = np.concatenate([[1.0 if Q[0] @ ref >= 0 else -1.0], flips])
-    return Q * np.cumprod(sign)[:, None]
-
-
 @dataclass(frozen=True)
 class _Prepared:
     demos: list[Trajectory]
@@ -250,30 +260,32 @@ class _Prepared:
 
 
 def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features: MotionVariables,
-               method: str, radius: int, velocity: bool) -> FlowTube:
+               method: str, radius: int, velocity: bool, gravity: tuple[float, ...] | None) -> FlowTube:
     seqs, times = [], []
     for k in subset:
         d = prep.demos[k]
         source = prep.anchors[k]
-        parts = [normalize_positions(d.P[:, 0], target, source)]
+        parts = [normalize_positions(d.P[:, 0], target, source, gravity)]
         if velocity:
             parts.append(backward_velocity(parts[0], d.t))
         if features.has_orientation:
-            q = normalize_orientations(_sign_continuous(d.Q[:, 0], target.q_start), target, source)
-            parts.append(_sign_continuous(q, target.q_start))
+            q = normalize_orientations(qcontinuous(d.Q[:, 0], target.q_start), target, source)
+            parts.append(qcontinuous(q, target.q_start))
         seqs.append(np.hstack(parts))
         times.append(prep.times[k])
     length = int(np.median([len(s) for s in seqs]))
-    _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius)
+    q0 = layout(features.n_dims, velocity, True)[1] if features.has_orientation else None
+    _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius, quaternion=q0)
     return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation,
                              has_velocity=velocity)
 
 
 def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, eps: float = EPSILON,
              n_similar: int = DEFAULT_SIMILAR, method: str = "exact", radius: int = 1,
-             velocity: bool = False, progress: Progress | None = None) -> TaskEntry:
+             velocity: bool = False, gravity: Any = GRAVITY, progress: Progress | None = None) -> TaskEntry:
     """PRELEARNPFTS (Alg. 4.4): motion variables and one tube per environment of ``envs``."""
     label = check_label(label)
+    gravity = _gravity_tuple(gravity)
     demos = check_demos(demos)
     if n_similar < 1:
         raise ValueError(f"n_similar: expected at least 1, got {n_similar}")
@@ -291,7 +303,7 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         subset = _similar(prep.keys, target.key(), n_similar)
         if subset not in by_subset:
             by_subset[subset] = len(tubes)
-            tubes.append(_make_tube(prep, subset, target, features, method, radius, velocity))
+            tubes.append(_make_tube(prep, subset, target, features, method, radius, velocity, gravity))
             built_for.append(target)
         env_keys.append(target.key())
         env_tube.append(by_subset[subset])
@@ -299,7 +311,8 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
             progress(i + 1, len(envs))
     env_P = np.stack([np.asarray(e.P, dtype=float) for e in envs])
     return TaskEntry(label, features, tuple(tubes), np.stack(env_keys).reshape(len(envs), -1),
-                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for))
+                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for),
+                     gravity=gravity)
 
 
 # -- the library --------------------------------------------------------------
@@ -355,7 +368,7 @@ class TaskLibrary:
     def learn_activity(self, label: str, demos: Sequence[Trajectory], *, n_envs: int = DEFAULT_ENVIRONMENTS,
                        envs: Sequence[State] | None = None, rng: np.random.Generator | int | None = None,
                        n_similar: int = DEFAULT_SIMILAR, eps: float = EPSILON, method: str = "exact",
-                       radius: int = 1, velocity: bool = DEFAULT_VELOCITY,
+                       radius: int = 1, velocity: bool = DEFAULT_VELOCITY, gravity: Any = GRAVITY,
                        progress: Progress | None = None) -> TaskEntry:
         """Learn (or re-learn, replacing) activity ``label`` from demonstrations, with pre-learning.
 
@@ -370,6 +383,8 @@ class TaskLibrary:
         eps : float, motion-variable relevance ratio
         method : ``"exact"`` or ``"fast"`` (FastDTW with ``radius``)
         velocity : bool, tubes carry velocity channels (sec. 3.1's extension; see :mod:`pft.tube`)
+        gravity : 3-vector or None, the vertical axis 3-D motions are normalized about (default +z);
+            None for the thesis' minimal rotation (see :mod:`pft.normalize`)
         progress : callable ``(done, total)``, called after each environment
 
         Returns
@@ -382,7 +397,7 @@ class TaskLibrary:
                 raise ValueError(f"n_envs: expected at least 1, got {n_envs}")
             envs = random_environments(demos, int(n_envs), rng)
         entry = prelearn(label, demos, list(envs), eps=eps, n_similar=n_similar, method=method, radius=radius,
-                         velocity=velocity, progress=progress)
+                         velocity=velocity, gravity=gravity, progress=progress)
         existing = self._entries.get(label)
         if existing is not None and existing.is_plan:
             raise ValueError(f"label: {label!r} is a plan in this library; choose another activity label")

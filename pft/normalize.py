@@ -2,10 +2,26 @@
 
 Positions: scale a motion so its start-to-end distance matches the desired
 one, translate its start onto the desired start, rotate so its end lands on
-the desired end (2-D: a planar rotation; 3-D: the minimal rotation between
-the two start→end vectors). Orientations: rotate every quaternion by the
-offset between the motion's start and the desired start, then apply a
-growing fraction (slerp, by sample index) of the remaining offset at the end.
+the desired end (2-D: a planar rotation). Orientations: rotate every
+quaternion by the offset between the motion's start and the desired start,
+then apply a growing fraction (slerp, shortest arc, by sample index) of the
+remaining offset at the end; both are the same for q and −q.
+
+3-D rotation under gravity (deviation from the thesis, documented): the
+thesis rotates by the minimal rotation between the two start→end vectors,
+which tilts a motion and can turn it upside down (a clockwise circle seen
+from above becomes counter-clockwise); a manipulation under gravity is never
+right tilted. With a ``gravity`` axis (:data:`GRAVITY`, world +z, by
+default) the rotation is a yaw about that axis only: the one taking the
+horizontal part of the motion's start→end vector onto that of the desired
+one. The end then lands on the desired end up to the difference in height
+of the two (scaled) vectors. A start→end vector that is vertical (horizontal
+part under ``VERTICAL_RATIO`` of its length, on either side) has no heading
+to follow, and the motion keeps the heading it was demonstrated with (no
+rotation). ``gravity=None`` is the thesis' minimal rotation. 2-D motions
+ignore ``gravity``. The orientation map needs no yaw of its own: it takes
+the source start orientation onto the desired one, which in a scene turned
+about the vertical is that same yaw.
 
 Where the motion variables fix neither an end position nor an end
 orientation, the motion is only translated (and offset-rotated). A motion
@@ -37,15 +53,33 @@ an anchor.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .features import MotionVariables
-from .geometry import left_matrix, qcanonical, qinv, qmul, quat_to_matrix, rotation_between, slerp
+from scipy.spatial.transform import Rotation
+
+from .geometry import left_matrix, qinv, qmul, quat_to_matrix, rotation_between, slerp
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
 WEAK_FACTOR = 3.0     # relInit this many thresholds wide still places an unanchored start
+GRAVITY = (0.0, 0.0, 1.0)  # the default vertical of 3-D motions; None: the thesis' minimal rotation
+VERTICAL_RATIO = 0.05  # horizontal part of a start→end vector below this fraction of its length: vertical
+
+
+def check_gravity(gravity: Any) -> np.ndarray | None:
+    """``gravity`` as a unit 3-vector (the vertical axis, either sign), or None for the thesis' rotation."""
+    if gravity is None:
+        return None
+    try:
+        g = np.asarray(gravity, dtype=float)
+    except (TypeError, ValueError):
+        g = np.zeros(0)
+    if g.shape != (3,) or not np.all(np.isfinite(g)) or not np.linalg.norm(g) > 0:
+        raise ValueError(f"gravity: expected None or a finite non-zero 3-vector, got {gravity!r}")
+    return g / np.linalg.norm(g)
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,10 +159,12 @@ class Similarity:
         return self.scale * self.R
 
 
-def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: float) -> Similarity:
+def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: float,
+                 gravity: Any = GRAVITY) -> Similarity:
     """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors.
 
-    ``extent`` is the largest side of the motion's bounding box (same units).
+    ``extent`` is the largest side of the motion's bounding box (same units);
+    ``gravity`` the vertical axis of a 3-D motion, or None (see the module docstring).
     """
     k = start.shape[0]
     span = end - start
@@ -141,9 +177,23 @@ def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: fl
         angle = np.arctan2(want[1], want[0]) - np.arctan2(span[1], span[0])
         c, s = np.cos(angle), np.sin(angle)
         R = np.array([[c, -s], [s, c]])
-    else:
+    elif (g := check_gravity(gravity)) is None:
         R = quat_to_matrix(rotation_between(span, want))
+    else:
+        R = _yaw(span, want, g)
     return Similarity(start, target.start, scale, R)
+
+
+def _yaw(span: np.ndarray, want: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The rotation matrix about unit axis ``g`` taking the horizontal part of ``span`` onto that of
+    ``want``; the identity when either is vertical."""
+    h_span = span - (span @ g) * g
+    h_want = want - (want @ g) * g
+    if (np.linalg.norm(h_span) <= VERTICAL_RATIO * np.linalg.norm(span)
+            or np.linalg.norm(h_want) <= VERTICAL_RATIO * np.linalg.norm(want)):
+        return np.eye(3)
+    angle = np.arctan2(g @ np.cross(h_span, h_want), h_span @ h_want)
+    return Rotation.from_rotvec(angle * g).as_matrix()
 
 
 def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
@@ -159,29 +209,31 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
     if target.q_end is None:
         return np.broadcast_to(offset, (n, 4)).copy()
     end_now = qmul(offset, qN)
-    correction = qcanonical(qmul(target.q_end, qinv(end_now)))
+    correction = qmul(target.q_end, qinv(end_now))   # either sign: slerp takes the shortest arc
     frac = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
     steps = slerp(np.broadcast_to(np.array([1.0, 0, 0, 0]), (n, 4)), np.broadcast_to(correction, (n, 4)), frac)
     return qmul(steps, offset)
 
 
-def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None) -> Similarity:
+def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any) -> Similarity:
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
-    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))))
+    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))), gravity)
 
 
-def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
+def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None,
+                        gravity: Any = GRAVITY) -> np.ndarray:
     """Effector positions ``P (n_steps, n_dims)`` normalized onto ``target`` (Fig. 4-5 left).
 
     The map takes ``source``'s anchors (those of the motion's own environment)
     onto ``target``'s; without ``source``, the motion's first and last
-    positions, which is the thesis' normalization. With the source anchors a
+    positions, which is the thesis' normalization; ``gravity`` as in
+    :func:`position_map`. With the source anchors a
     demonstration keeps how far it started and ended from where its
     environment said it should, so a tube's ends are as wide as the
     demonstrations' ends really were instead of collapsing to a point.
     """
-    return _source_map(P, target, source).apply(P)
+    return _source_map(P, target, source, gravity).apply(P)
 
 
 def normalize_orientations(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
@@ -190,7 +242,7 @@ def normalize_orientations(Q: np.ndarray, target: Anchors, source: Anchors | Non
 
 
 def channel_maps(P: np.ndarray, Q: np.ndarray | None, target: Anchors, source: Anchors | None = None,
-                 has_velocity: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                 has_velocity: bool = False, gravity: Any = GRAVITY) -> tuple[np.ndarray, np.ndarray]:
     """Per-step affine maps of tube pose vectors: ``x' = A[n] @ x + b[n]``.
 
     ``P (n_steps, n_dims)`` are the motion's positions, ``Q (n_steps, 4)`` its
@@ -199,7 +251,7 @@ def channel_maps(P: np.ndarray, Q: np.ndarray | None, target: Anchors, source: A
     ``A (n_steps | 1, d, d)`` and ``b (n_steps | 1, d)``; covariances map as
     ``A Σ Aᵀ``.
     """
-    sim = _source_map(P, target, source)
+    sim = _source_map(P, target, source, gravity)
     k = P.shape[1]
     q0 = k * (2 if has_velocity else 1)
     n = 1 if Q is None else Q.shape[0]

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_float_array, check_finite, check_shape
+from .geometry import qalign, qcontinuous, qmean, qnormalize
 
 POSITION_FLOOR = 0.05     # std floor as a fraction of the motion's extent
 ORIENTATION_FLOOR = 0.02  # std floor of quaternion components (≈ 2.3°)
@@ -243,8 +244,28 @@ def _group_mean(values: np.ndarray, index: np.ndarray, length: int) -> np.ndarra
     return (sums / counts[:, None]).reshape((length,) + values.shape[1:])
 
 
+def _in_hemisphere(values: np.ndarray, ref: np.ndarray, quaternion: int | None) -> np.ndarray:
+    """``values (p, n_channels)`` with their quaternion channels in the hemisphere of ``ref``'s."""
+    if quaternion is None:
+        return values
+    out = values.copy()
+    q = slice(quaternion, quaternion + 4)
+    out[:, q] = qalign(values[:, q], ref[:, q])
+    return out
+
+
+def _renormalized(values: np.ndarray, quaternion: int | None) -> np.ndarray:
+    """``values (p, n_channels)`` with unit quaternion channels (averages of unit quaternions are shorter)."""
+    if quaternion is None:
+        return values
+    out = values.copy()
+    q = slice(quaternion, quaternion + 4)
+    out[:, q] = qnormalize(values[:, q])
+    return out
+
+
 def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, method: str = "exact",
-             radius: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             radius: int = 1, quaternion: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The DTW mean of sequences and every sequence aligned to it (Alg. 4.3 lines 4–12).
 
     Parameters
@@ -253,6 +274,9 @@ def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, me
     times : list of ndarray of shape (n_k,), seconds since each sequence's start
     length : int, steps of the mean (the running mean is resampled to it after every merge,
         so it does not grow with the number of demonstrations)
+    quaternion : int, optional, the first of 4 quaternion channels: they are warped with the
+        sign-invariant cost of :mod:`pft.dtw`, taken in the running mean's hemisphere before every
+        average and renormalized after it, so ``aligned`` holds them in the mean's hemisphere
 
     Returns
     -------
@@ -262,18 +286,23 @@ def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, me
     """
     from .dtw import align
 
-    mean = _resample(seqs[0], length)
+    first = seqs[0]
+    if quaternion is not None:
+        first = first.copy()
+        first[:, quaternion:quaternion + 4] = qcontinuous(first[:, quaternion:quaternion + 4])
+    mean = _renormalized(_resample(first, length), quaternion)
     for k in range(1, len(seqs)):
-        _, path = align(mean, seqs[k], method=method, radius=radius)
-        merged = (k * mean[path[:, 0]] + seqs[k][path[:, 1]]) / (k + 1)
-        mean = _resample(merged, length)
+        _, path = align(mean, seqs[k], method=method, radius=radius, quaternion=quaternion)
+        matched = _in_hemisphere(seqs[k][path[:, 1]], mean[path[:, 0]], quaternion)
+        merged = (k * mean[path[:, 0]] + matched) / (k + 1)
+        mean = _renormalized(_resample(merged, length), quaternion)
     aligned = np.empty((len(seqs), length, mean.shape[1]))
     aligned_t = np.empty((len(seqs), length))
     for k, (seq, t) in enumerate(zip(seqs, times)):
-        _, path = align(mean, seq, method=method, radius=radius)
-        both = np.column_stack([seq[path[:, 1]], t[path[:, 1]]])
-        grouped = _group_mean(both, path[:, 0], length)
-        aligned[k], aligned_t[k] = grouped[:, :-1], grouped[:, -1]
+        _, path = align(mean, seq, method=method, radius=radius, quaternion=quaternion)
+        matched = _in_hemisphere(seq[path[:, 1]], mean[path[:, 0]], quaternion)
+        grouped = _group_mean(np.column_stack([matched, t[path[:, 1]]]), path[:, 0], length)
+        aligned[k], aligned_t[k] = _renormalized(grouped[:, :-1], quaternion), grouped[:, -1]
     return mean, aligned, aligned_t
 
 
@@ -289,10 +318,19 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
                       has_orientation: bool, has_velocity: bool = False) -> FlowTube:
     """Per-step mean and covariance of aligned demonstrations (Alg. 4.3 lines 13–15).
 
-    ``aligned (K, n_steps, n_channels)``, ``aligned_t (K, n_steps)``.
+    ``aligned (K, n_steps, n_channels)``, ``aligned_t (K, n_steps)``. The
+    quaternion channels' mean is the eigenvector mean of each step's samples
+    (sign-invariant, kept sign-continuous along the tube) and their covariance
+    is about it, with the samples taken in its hemisphere.
     """
     K = aligned.shape[0]
     mean = aligned.mean(axis=0)
+    if has_orientation:
+        aligned = aligned.copy()
+        q0 = layout(n_dims, has_velocity, True)[1]
+        q = slice(q0, q0 + 4)
+        mean[:, q] = qcontinuous(qmean(np.swapaxes(aligned[:, :, q], 0, 1), ref=mean[:, q]))
+        aligned[:, :, q] = qalign(aligned[:, :, q], mean[None, :, q])
     centred = aligned - mean
     cov = np.einsum("knd,kne->nde", centred, centred) / max(K - 1, 1)
     t_mean = aligned_t.mean(axis=0)

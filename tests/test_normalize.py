@@ -6,8 +6,8 @@ from hypothesis.extra.numpy import arrays
 
 from pft import State, Trajectory, identify_motion_variables
 from pft.geometry import IDENTITY, axis_angle, qmul, qnormalize, rotation_2d
-from pft.normalize import (MIN_SPAN_RATIO, Anchors, anchors, channel_maps, normalize_orientations, normalize_positions,
-                           orientation_map, position_map)
+from pft.normalize import (GRAVITY, MIN_SPAN_RATIO, Anchors, anchors, channel_maps, check_gravity, normalize_orientations,
+                           normalize_positions, orientation_map, position_map)
 
 Z = [0.0, 0.0, 1.0]
 
@@ -39,13 +39,80 @@ def test_2d_scale_translate_rotate_onto_new_start_and_end():
     np.testing.assert_allclose(sim.linear, 2.0 * rotation_2d(np.pi / 2), atol=1e-12)
 
 
-def test_3d_scale_translate_rotate_onto_new_start_and_end():
+def test_3d_scale_translate_rotate_onto_new_start_and_end_without_gravity():
     # (0,0,0) → (1,0,0) via (0.5, 0.5, 0), onto (1,1,1) → (1,1,3): scale 2 and the minimal
     # rotation x → z (a quarter turn about −y), which keeps y and sends x to z: via → (1, 2, 2)
     P = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
-    out = normalize_positions(P, target([1.0, 1.0, 1.0], [1.0, 1.0, 3.0]))
+    out = normalize_positions(P, target([1.0, 1.0, 1.0], [1.0, 1.0, 3.0]), gravity=None)
     assert out.shape == (3, 3)
     np.testing.assert_allclose(out, [[1.0, 1.0, 1.0], [1.0, 2.0, 2.0], [1.0, 1.0, 3.0]], atol=1e-12)
+
+
+def test_3d_under_gravity_rotates_about_the_vertical_only():
+    # (0,0,0) → (1,0,0) via (0.5, 0.5, 0.2), onto (1,1,1) → (1,3,1.5): a quarter turn about +z and
+    # scale |(0, 2, 0.5)|; the end keeps its height (it misses the target by the height difference)
+    P = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.2], [1.0, 0.0, 0.0]])
+    tgt = target([1.0, 1.0, 1.0], [1.0, 3.0, 1.5])
+    sim = position_map(P[0], P[-1], tgt, extent=1.0)
+    s = np.sqrt(4.25)
+    assert sim.scale == pytest.approx(s)
+    np.testing.assert_allclose(sim.R, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+    out = normalize_positions(P, tgt)
+    np.testing.assert_allclose(out, [[1.0, 1.0, 1.0], [1.0 - 0.5 * s, 1.0 + 0.5 * s, 1.0 + 0.2 * s],
+                                     [1.0, 1.0 + s, 1.0]], atol=1e-12)
+    # another vertical axis (gravity along y, either sign): x turns onto the horizontal part −z, about y
+    np.testing.assert_allclose(position_map(P[0], P[-1], target([0, 0, 0], [0.0, 0.3, -1.0]), 1.0,
+                                            gravity=[0.0, -2.0, 0.0]).R, [[0, 0, 1], [0, 1, 0], [-1, 0, 0]],
+                               atol=1e-12)
+
+
+def test_a_vertical_motion_keeps_its_heading_under_gravity():
+    P = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.5], [0.0, 0.0, 1.0]])      # a lift with a bulge along +x
+    for want in ([0.5, 0.5, 2.0], [0.0, 0.0, 2.0]):
+        sim = position_map(P[0], P[-1], target([0, 0, 0], want), extent=1.0)
+        np.testing.assert_array_equal(sim.R, np.eye(3))
+    sideways = position_map(P[0], P[-1], target([0, 0, 0], [2.0, 0.0, 0.0]), extent=1.0)
+    np.testing.assert_array_equal(sideways.R, np.eye(3))   # no heading to turn from: not tipped over
+    tipped = position_map(P[0], P[-1], target([0, 0, 0], [2.0, 0.0, 0.0]), extent=1.0, gravity=None)
+    np.testing.assert_allclose(tipped.R @ [0, 0, 1.0], [1.0, 0, 0], atol=1e-12)
+
+
+def _sense(P):
+    """+1 for a counter-clockwise path seen from above (+z), −1 for clockwise: the sign of the area its
+    horizontal projection encloses with the chord back to the start."""
+    x, y = P[:, 0], P[:, 1]
+    return np.sign(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def test_a_clockwise_arc_stays_clockwise_under_gravity_and_the_thesis_rotation_can_flip_it():
+    # a clockwise half circle over a bowl, from its west rim over the north to its east rim, lifting
+    # 0.1 in the middle
+    a = np.linspace(np.pi, 0.0, 25)
+    arc = np.column_stack([0.2 * np.cos(a), 0.2 * np.sin(a), 0.1 * np.sin(a)])
+    assert _sense(arc) == -1
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        yaw = rng.uniform(-np.pi, np.pi)
+        want = 0.4 * np.array([np.cos(yaw), np.sin(yaw), rng.uniform(-0.05, 0.05)])
+        start = rng.uniform(-1, 1, 3)
+        out = normalize_positions(arc, target(start, start + want))
+        assert _sense(out) == -1
+        assert np.all(out[1:-1, 2] > np.minimum(out[0, 2], out[-1, 2]))   # still arching upwards
+    # the new environment wants the reverse heading and a slightly lower end: the minimal rotation is a
+    # half turn about a horizontal axis, which turns the arc upside down and counter-clockwise
+    want = np.array([-0.4, 0.0, -0.01])
+    thesis = normalize_positions(arc, target([0, 0, 0], want), gravity=None)
+    assert _sense(thesis) == 1 and np.all(thesis[1:-1, 2] < 0.0)
+    assert _sense(normalize_positions(arc, target([0, 0, 0], want))) == -1
+    assert GRAVITY == (0.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("bad", [[0.0, 0.0, 0.0], [1.0, 0.0], [np.nan, 0.0, 1.0], "up"])
+def test_bad_gravity_is_rejected_naming_the_field(bad):
+    with pytest.raises(ValueError, match="gravity"):
+        check_gravity(bad)
+    np.testing.assert_allclose(check_gravity([0.0, 0.0, -3.0]), [0.0, 0.0, -1.0])
+    assert check_gravity(None) is None
 
 
 def test_translate_only_without_an_end_or_for_a_loop():
@@ -70,7 +137,7 @@ def test_normalized_positions_start_and_end_at_the_anchors(case):
     P, start, end = case
     extent = np.max(np.ptp(P, axis=0))
     assume(np.linalg.norm(P[-1] - P[0]) > MIN_SPAN_RATIO * extent + 0.1 and np.linalg.norm(end - start) > 0.1)
-    out = normalize_positions(P, target(start, end))
+    out = normalize_positions(P, target(start, end), gravity=None)
     assert out.shape == P.shape
     np.testing.assert_allclose(out[0], start, atol=1e-9)
     np.testing.assert_allclose(out[-1], end, atol=1e-9)
