@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pft import MotionVariable, MotionVariables, Trajectory
-from pft.geometry import qmul, ray_quaternion
+from pft.geometry import body_direction
 from pft.plan.segmentation import update_using_motion_variables
 
 NAMES = ("effector", "bin", "x")
@@ -64,15 +64,16 @@ def test_orientation_relEffEnd_ray_to_a_point():
     # no position variable; "face": ends with the ray bin -> effector pointing along +y in the bin's frame
     n = _trial().n_steps
     Q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 3, 1))
+    Q[::2, 1] *= -1                                     # the bin's published sign may flip: no matter
     traj = _trial(Q)
-    mu = ray_quaternion(np.array([0.0, 1.0]))
+    mu = np.array([0.0, 1.0, 0.0])
     face = _features(_var("Q", "relEffEnd", "bin", mu, threshold=0.1), orientation=True)
     up = update_using_motion_variables(traj, ["face", "go"], {"face": face, "go": _features(orientation=True)}, [5])
     assert up.sources == ("Q relEffEnd bin of face",)
     k = int(up.keyframes[0])
     assert 8 <= k <= 12                                # right above the bin: the still samples 8..12
-    observed = ray_quaternion(traj.P[k, 0] - traj.P[k, 1])
-    np.testing.assert_allclose(np.abs(qmul(observed, [1, 0, 0, 0]) @ mu), 1.0, atol=1e-9)
+    observed = body_direction(traj.Q[k, 1], traj.P[k, 0] - traj.P[k, 1])
+    np.testing.assert_allclose(observed, mu, atol=1e-9)
     assert up.confidence == pytest.approx(1.0)
 
 

@@ -35,9 +35,10 @@ Choices the thesis leaves open (documented deviations):
   :data:`STOP_HALF_WIDTH` seconds either side (:func:`_stop`). Near a stop the
   distance and the speed are flat within the sensor noise for several
   samples; the fit uses the whole slow-down and speed-up.
-- Orientation relEff variables are the ray from ``b`` to the effector in
-  ``b``'s frame, ``(Q^b)⁻¹ q^{b→eff}`` (as :mod:`pft.features` defines
-  them); the distance is the angle between that observed rotation and ``μ``.
+- Orientation relEff variables are the direction of the ray from ``b`` to the
+  effector in ``b``'s frame, a unit 3-vector (as :mod:`pft.features` defines
+  them); the distance is the angle between the observed direction and ``μ``.
+  Quaternion distances (abs and relInit modes) are the same for q and −q.
 - Keyframe goodness ``α N(0, Σ)(δ) = exp(−½ δᵀ Σ'⁻¹ δ)`` with ``δ`` the
   residual at the chosen sample and ``Σ' = Σ + thr² I``: the covariance of
   the variable floored by its relevance threshold, so that a few keyframe
@@ -53,7 +54,7 @@ from typing import Iterator, Mapping, Sequence
 import numpy as np
 
 from ..features import MotionVariable, MotionVariables
-from ..geometry import qangle, qinv, qmul, ray_quaternion
+from ..geometry import body_direction, qangle, qmul
 from ..trajectory import Trajectory
 from .keyframes import check_keyframes
 
@@ -64,17 +65,23 @@ MIN_STOP_HALF_WIDTH = 3   # samples
 
 @dataclass(frozen=True, eq=False)
 class _Match:
-    """What a motion variable asks of the window: ``observed`` should equal ``target`` (both (n_w, d))."""
+    """What a motion variable asks of the window: ``observed`` should equal ``target`` (both (n_w, d)).
+
+    ``quaternion``: rows are quaternions (compared up to sign); ``direction``: unit vectors (compared
+    by angle)."""
 
     observed: np.ndarray
     target: np.ndarray
     variables: tuple[MotionVariable, ...]
     quaternion: bool
     source: str
+    direction: bool = False
 
     def distance(self) -> np.ndarray:
         if self.quaternion:
             return qangle(self.observed, self.target)
+        if self.direction:
+            return np.arccos(np.clip(np.einsum("nd,nd->n", self.observed, self.target), -1.0, 1.0))
         return np.linalg.norm(self.observed - self.target, axis=1)
 
     def aligned(self) -> np.ndarray:
@@ -217,11 +224,11 @@ def _orientation_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: Motion
     w = slice(lo + 1, hi)
     for mode, label, vs in _candidates("Q", traj, cur, nxt, labels):
         if mode in ("relEffEnd", "relEffStart"):
-            v = min(vs, key=lambda x: x.spread / x.threshold)   # rotations do not average; take the tightest
+            v = min(vs, key=lambda x: x.spread / x.threshold)   # frames of different points: take the tightest
             b, j = traj.index(v.name), _hold_at(mode, lo, mid, hi)
-            observed = qmul(qinv(traj.Q[j, b]), ray_quaternion(traj.P[w, 0] - traj.P[j, b]))
+            observed = body_direction(traj.Q[j, b], traj.P[w, 0] - traj.P[j, b])
             target = np.broadcast_to(v.mean / np.linalg.norm(v.mean), observed.shape)
-            return _Match(observed, target, (v,), True, f"Q {mode} {v.name} of {label}")
+            return _Match(observed, target, (v,), False, f"Q {mode} {v.name} of {label}", direction=True)
         mu = vs[0].mean / np.linalg.norm(vs[0].mean)
         target = qmul(traj.Q[lo, 0], mu) if mode == "relInit" else mu
         q_eff = traj.Q[w, 0]
