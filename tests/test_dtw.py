@@ -220,3 +220,40 @@ def test_bad_parameters_are_rejected():
         align([1.0], [1.0], method="slow")
     with pytest.raises(TypeError, match="x: expected a numeric array"):
         dtw(["a"], [1.0])
+
+
+# -- quaternion channels: q and −q are the same rotation ---------------------------------------------
+
+def _pose_sequence(rng, n):
+    """Positions (2 channels) then a quaternion turning through a half turn about x (w crosses 0)."""
+    from pft.geometry import axis_angle
+    q = axis_angle(np.tile([1.0, 0.0, 0.0], (n, 1)), np.linspace(2.6, 3.6, n))
+    return np.hstack([np.cumsum(rng.normal(size=(n, 2)), axis=0), q])
+
+
+@pytest.mark.parametrize("method", ["exact", "fast"])
+def test_quaternion_channels_cost_the_same_whatever_their_signs(method):
+    from pft.dtw import local_cost
+    rng = np.random.default_rng(4)
+    x = _pose_sequence(rng, 30)
+    flipped = x.copy()
+    flipped[rng.random(30) < 0.5, 2:] *= -1
+    cost, path = align(x, flipped, method=method, quaternion=2)
+    assert cost == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_array_equal(path, np.column_stack([np.arange(30), np.arange(30)]))
+    assert align(x, flipped, method=method)[0] > 1.0                 # the plain Euclidean cost is not
+    y = _pose_sequence(rng, 25)
+    c = local_cost(x, y, quaternion=2)
+    brute = np.sqrt(np.sum((x[:, None, :2] - y[None, :, :2]) ** 2, -1)
+                    + np.minimum(np.sum((x[:, None, 2:] - y[None, :, 2:]) ** 2, -1),
+                                 np.sum((x[:, None, 2:] + y[None, :, 2:]) ** 2, -1)))
+    np.testing.assert_allclose(c, brute, atol=1e-12)
+    y_flipped = y.copy()
+    y_flipped[rng.random(25) < 0.5, 2:] *= -1
+    assert align(x, y_flipped, method=method, quaternion=2)[0] == pytest.approx(
+        align(x, y, method=method, quaternion=2)[0], rel=1e-12)
+
+
+def test_quaternion_channels_must_fit():
+    with pytest.raises(ValueError, match="quaternion: channels 2..5 do not fit in 5 channels"):
+        dtw(np.zeros((3, 5)), np.zeros((3, 5)), quaternion=2)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pft import FlowTube
-from pft.geometry import axis_angle
+from pft.geometry import axis_angle, qcanonical, qcontinuous, qmul
 from pft.tube import (MIN_EXTENT, ORIENTATION_FLOOR, POSITION_FLOOR, TIME_FLOOR, dtw_mean, regularize, transform,
                       tube_from_aligned)
 
@@ -217,3 +217,33 @@ def test_transform_maps_means_affinely_and_covariances_as_a_sandwich():
     assert turned.n_demos == tube.n_demos and turned.n_steps == 3
     per_step = transform(tube, np.broadcast_to(np.eye(2), (3, 2, 2)), np.arange(6.0).reshape(3, 2))
     np.testing.assert_allclose(per_step.mean, tube.mean + np.arange(6.0).reshape(3, 2))
+
+
+def test_quaternion_tube_moments_are_sign_invariant():
+    # four noisy copies of a reach with the tool down (a half turn about x, where w crosses 0), with
+    # each sample's sign flipped at random as canonical (w ≥ 0) publishing does
+    rng = np.random.default_rng(2)
+    n = 15
+    s = np.linspace(0.0, 1.0, n)
+    base_q = axis_angle(np.tile([1.0, 0.0, 0.0], (n, 1)), np.pi + 0.3 * (s - 0.5))
+    seqs, flipped = [], []
+    for _ in range(4):
+        noise = axis_angle(rng.normal(size=(n, 3)), np.deg2rad(0.5) * rng.standard_normal(n))
+        q = qmul(noise, base_q)
+        pos = np.column_stack([s, 0.5 * s, np.zeros(n)]) + 0.002 * rng.normal(size=(n, 3))
+        seqs.append(np.hstack([pos, qcontinuous(q)]))
+        flipped.append(np.hstack([pos, qcanonical(q)]))
+    assert any(np.any(np.sum(f[1:, 3:] * f[:-1, 3:], axis=1) < 0) for f in flipped)   # signs do jump
+    times = [np.linspace(0.0, 1.4, n)] * 4
+    tubes = []
+    for group in (seqs, flipped):
+        _, aligned, aligned_t = dtw_mean(group, times, length=n, quaternion=3)
+        tubes.append(tube_from_aligned(aligned, aligned_t, n_dims=3, has_orientation=True))
+    ref, got = tubes
+    q_ref, q_got = ref.orientations, got.orientations
+    np.testing.assert_allclose(np.abs(np.sum(q_ref * q_got, axis=1)), 1.0, atol=1e-9)
+    assert np.all(np.sum(q_got[1:] * q_got[:-1], axis=1) > 0)          # the tube's mean is sign-continuous
+    sign = np.sign(np.sum(q_ref * q_got, axis=1))
+    np.testing.assert_allclose(got.cov[:, 3:, 3:], ref.cov[:, 3:, 3:], atol=1e-12)
+    np.testing.assert_allclose(got.cov[:, :3, 3:], ref.cov[:, :3, 3:] * sign[:, None, None], atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(got.cov[:, 3:, 3:])[:, -1] < 2 * ORIENTATION_FLOOR ** 2)  # tight
