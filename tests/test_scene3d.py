@@ -1,0 +1,157 @@
+"""A 3-D scene under gravity: reach from above a cup to above a bin with the tool pointing down.
+
+The tool-down orientation is a half turn about x, where w ≈ 0 and the canonical (w ≥ 0) sign that
+drivers publish flips from sample to sample. Rotating the whole scene about the vertical must change
+no motion variable and no recognition; a clockwise arc must stay clockwise in a new environment.
+"""
+
+import numpy as np
+import pytest
+
+from pft import Recognizer, State, TaskLibrary, Trajectory, identify_motion_variables
+from pft.geometry import axis_angle, qcanonical, qmul, qrotate
+from pft.library import random_environments
+
+DOWN = np.array([0.0, 1.0, 0.0, 0.0])   # the tool pointing down
+UP = np.array([0.0, 0.0, 1.0])
+NAMES = ("effector", "cup", "bin")
+
+
+def _min_jerk(u):
+    return 10 * u ** 3 - 15 * u ** 4 + 6 * u ** 5
+
+
+def reach(rng, sense, heading=None, drop=0.0):
+    """One reach from 0.12 above a cup to 0.15 above a bin about 0.5 away, along an arc that bulges
+    0.15 to the right of the travel direction and so turns counter-clockwise seen from above
+    (``sense`` +1) or to the left, turning clockwise (−1), lifting 0.08 in the middle; the bin sits ``drop`` below the cup. Cup and bin
+    stand upright at random yaws; the tool points down with 0.6° of noise; quaternions published w ≥ 0."""
+    n = int(rng.integers(36, 44))
+    heading = rng.uniform(-0.5, 0.5) if heading is None else heading
+    cup = np.r_[rng.uniform(-0.2, 0.2, 2), 0.0]
+    bin_ = cup + rng.uniform(0.45, 0.55) * np.array([np.cos(heading), np.sin(heading), 0.0]) - [0, 0, drop]
+    start, end = cup + 0.12 * UP, bin_ + 0.15 * UP
+    u = np.linspace(0.0, 1.0, n)
+    s = _min_jerk(u)[:, None]
+    chord = end - start
+    left = np.cross(UP, chord) / np.linalg.norm(np.cross(UP, chord))
+    bulge = np.sin(np.pi * s)
+    eff = start + s * chord - sense * 0.15 * bulge * left + 0.08 * bulge * UP + rng.normal(0, 0.002, (n, 3))
+    P = np.stack([eff, np.broadcast_to(cup, (n, 3)), np.broadcast_to(bin_, (n, 3))], axis=1)
+    noise = axis_angle(rng.normal(size=(n, 3)), np.deg2rad(0.6) * rng.standard_normal(n))
+    yaws = axis_angle(np.tile(UP, (2, 1)), rng.uniform(-np.pi, np.pi, 2))
+    Q = np.stack([qmul(noise, DOWN), np.broadcast_to(yaws[0], (n, 4)), np.broadcast_to(yaws[1], (n, 4))], axis=1)
+    return Trajectory.from_arrays(np.arange(n) * 0.05, P, qcanonical(Q), NAMES)
+
+
+def rotated(traj, angle):
+    """``traj`` with the whole scene turned by ``angle`` about the vertical through the origin,
+    republished with w ≥ 0."""
+    r = axis_angle(UP, angle)
+    return Trajectory.from_arrays(traj.t, qrotate(r, traj.P), qcanonical(qmul(r, traj.Q)), traj.names)
+
+
+def rotated_state(state, angle):
+    r = axis_angle(UP, angle)
+    return State.from_arrays(state.t, qrotate(r, state.P), qcanonical(qmul(r, state.Q)), state.names)
+
+
+def _sense(P):
+    """+1 counter-clockwise seen from above, −1 clockwise (signed area with the chord back to the start)."""
+    x, y = P[:, 0], P[:, 1]
+    return np.sign(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+@pytest.fixture(scope="module")
+def demos():
+    rng = np.random.default_rng(11)
+    return {"cw": [reach(rng, -1) for _ in range(8)], "ccw": [reach(rng, +1) for _ in range(8)]}
+
+
+def test_tool_down_and_upright_points_make_orientation_variables_relevant(demos):
+    mv = identify_motion_variables(demos["cw"])
+    for key in (("Q", "absStart", "effector"), ("Q", "absEnd", "effector"), ("Q", "relInit", "effector"),
+                ("Q", "relEffStart", "cup"), ("Q", "relEffEnd", "bin")):
+        v = mv.get(*key)
+        assert v.relevant and v.spread < 0.3 * v.threshold, (key, v.spread)
+    mean = mv.get("Q", "absStart", "effector").mean
+    assert abs(mean @ DOWN) == pytest.approx(1.0, abs=1e-4)
+    np.testing.assert_allclose(mv.get("Q", "relEffStart", "cup").mean, UP, atol=0.02)   # cup below the tool
+    assert not mv.get("Q", "relEffStart", "bin").relevant   # the bin's yaw is random
+
+
+def test_rotating_the_scene_about_the_vertical_changes_no_motion_variable(demos):
+    base = identify_motion_variables(demos["cw"])
+    for angle in np.random.default_rng(0).uniform(-np.pi, np.pi, 6):
+        mv = identify_motion_variables([rotated(d, angle) for d in demos["cw"]])
+        assert [v.key for v in mv.variables] == [v.key for v in base.variables]
+        assert [v.relevant for v in mv.variables] == [v.relevant for v in base.variables]
+        # spreads are rotation invariant (the P thresholds follow the bounding box, so only spreads are compared)
+        np.testing.assert_allclose([v.spread for v in mv.variables], [v.spread for v in base.variables],
+                                   rtol=1e-6, atol=1e-12)
+        for v in mv.variables:
+            if v.kind == "Q" and v.mode.startswith("relEff"):
+                np.testing.assert_allclose(v.mean, base.get(*v.key).mean, atol=1e-9)
+
+
+def _library(demos, angle, **kwargs):
+    envs = random_environments(demos["cw"], 4, rng=0)
+    lib = TaskLibrary()
+    for label, group in demos.items():
+        lib.learn_activity(label, [rotated(d, angle) for d in group],
+                           envs=[rotated_state(e, angle) for e in envs], **kwargs)
+    return lib
+
+
+def _recognize(lib, trial):
+    return list(Recognizer(lib, trial.initial_state()).run(trial))[-1]
+
+
+def test_rotating_the_scene_about_the_vertical_changes_no_recognition(demos):
+    rng = np.random.default_rng(12)
+    trials = [("cw", reach(rng, -1)), ("ccw", reach(rng, +1)), ("cw", reach(rng, -1)), ("ccw", reach(rng, +1))]
+    base = _library(demos, 0.0)
+    for angle in (0.0, *np.random.default_rng(1).uniform(-np.pi, np.pi, 2)):
+        lib = base if angle == 0.0 else _library(demos, angle)
+        for label, trial in trials:
+            result = _recognize(lib, rotated(trial, angle))
+            assert result.best == label, (angle, label, result.loglik)
+            assert result.progress[label] > 0.8
+
+
+def test_clockwise_and_counter_clockwise_stay_apart_in_new_headings_under_gravity(demos):
+    lib = _library(demos, 0.0)
+    rng = np.random.default_rng(13)
+    for heading in (np.pi, np.pi / 2, -2.5):        # far outside the demonstrated headings (±0.5 rad)
+        for label, sense in (("cw", -1), ("ccw", +1)):
+            trial = reach(rng, sense, heading=heading, drop=0.01)
+            tubes = lib.tubes_from_here(trial.initial_state())
+            assert _sense(tubes[label].positions) == sense
+            assert _recognize(lib, trial).best == label
+
+
+def test_the_thesis_minimal_rotation_turns_a_reversed_arc_upside_down(demos):
+    lib = _library(demos, 0.0, gravity=None)
+    built = lib["cw"].tube_anchors[0]
+    assert len(lib["cw"].tubes) == 1 and built.end[2] > built.start[2]    # the tube's reach rises
+    span = built.end - built.start
+    # the reverse heading, the bin 15 cm lower so that the reach descends: the minimal rotation is a
+    # near half turn about a horizontal axis
+    rng = np.random.default_rng(14)
+    trial = reach(rng, -1, heading=np.arctan2(span[1], span[0]) + np.pi, drop=0.15)
+    tube = lib.tubes_from_here(trial.initial_state())["cw"]
+    P = tube.positions
+    assert _sense(P) == +1                              # the clockwise tube now turns counter-clockwise
+    assert _lift(P) < -0.02                            # and dips where the motion lifts
+    upright = _library(demos, 0.0)
+    assert lib["cw"].gravity is None and upright["cw"].gravity == (0.0, 0.0, 1.0)
+    P = upright.tubes_from_here(trial.initial_state())["cw"].positions
+    assert _sense(P) == -1 and _lift(P) > 0.02
+
+
+def _lift(P):
+    """Mean height of a path above the straight line from its start to its end, at the same progress
+    along that line."""
+    chord = P[-1] - P[0]
+    along = np.clip((P - P[0]) @ chord / (chord @ chord), 0.0, 1.0)
+    return float(np.mean(P[:, 2] - (P[0, 2] + along * chord[2])))
