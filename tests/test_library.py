@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pft import FlowTube, State, TaskEntry, TaskLibrary, Trajectory
-from pft.geometry import axis_angle, qangle, qmul, qnormalize
+from pft.geometry import IDENTITY, axis_angle, qangle, qmul, qnormalize
 from pft.library import FORMAT, VERSION, check_label, random_environments
 from pft.normalize import anchors
 from pft.tube import POSITION_FLOOR
@@ -46,6 +46,7 @@ def assert_same_entry(a: TaskEntry, b: TaskEntry) -> None:
     for name in ("env_keys", "env_tube", "env_P"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert a.features.to_dict() == b.features.to_dict()
+    assert a.gravity == b.gravity
 
 
 # -- labels ---------------------------------------------------------------------------------------
@@ -398,3 +399,28 @@ def test_velocity_tubes_carry_position_velocity_and_orientation_channels(tmp_pat
     np.testing.assert_allclose(tube.velocities[0], 0.0, atol=1e-9)   # no earlier sample at the start
     back = TaskEntry.from_bytes(entry.to_bytes())
     assert_same_entry(back, entry)
+
+
+def test_gravity_is_saved_with_the_entry_and_old_files_load_with_the_thesis_rotation():
+    demos = _turn_demos(np.random.default_rng(0))
+    lib = TaskLibrary()
+    default = lib.learn_activity("turn", demos, n_envs=3, rng=0, velocity=False)
+    tilted = lib.learn_activity("turn_y", demos, n_envs=3, rng=0, velocity=False, gravity=[0.0, 2.0, 0.0])
+    thesis = lib.learn_activity("turn_thesis", demos, n_envs=3, rng=0, velocity=False, gravity=None)
+    assert (default.gravity, tilted.gravity, thesis.gravity) == ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0), None)
+    back = TaskLibrary.from_bytes(lib.to_bytes())
+    for label in lib.labels:
+        assert_same_entry(back[label], lib[label])
+    # a file written before entries carried gravity: its tubes were pre-learned with the minimal rotation
+    header = _header(lib)
+    for meta in header["entries"]:
+        del meta["gravity"]
+    old = TaskLibrary.from_bytes(_with_header(lib.to_bytes(), header))
+    assert all(old[label].gravity is None for label in old.labels)
+    state = State.from_arrays(0.0, [[0.0, 0.0, 0.0], [-2.0, 1.0, -0.5]], Q=[IDENTITY, IDENTITY], names=["hand", "cup"])
+    assert_same_tube(old["turn_thesis"].tube_for(state), thesis.tube_for(state))
+    header["entries"][0]["gravity"] = [0.0, 0.0]
+    with pytest.raises(ValueError, match="gravity"):
+        TaskLibrary.from_bytes(_with_header(lib.to_bytes(), header))
+    with pytest.raises(ValueError, match="gravity"):
+        TaskLibrary().learn_activity("turn", demos, n_envs=1, rng=0, gravity=[0.0, 0.0, 0.0])
