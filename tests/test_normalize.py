@@ -186,6 +186,18 @@ def test_normalized_orientations_start_and_end_at_the_desired_quaternions(seq, q
     same_rotations(out[-1], q_end, atol=1e-9)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.lists(quats, min_size=2, max_size=8), quats, quats, st.lists(st.booleans(), min_size=10, max_size=10))
+def test_normalized_orientations_do_not_depend_on_quaternion_signs(seq, q_start, q_end, flips):
+    Q = np.array(seq)
+    sign = np.where(flips, -1.0, 1.0)
+    flipped = Q * sign[:len(Q), None]
+    out = normalize_orientations(Q, target([0.0, 0.0], q_start=q_start, q_end=q_end))
+    got = normalize_orientations(flipped, target([0.0, 0.0], q_start=sign[-1] * q_start, q_end=sign[-2] * q_end),
+                                 source=target([0.0, 0.0], q_start=sign[-3] * Q[0], q_end=sign[-4] * Q[-1]))
+    same_rotations(got, out, atol=1e-9)
+
+
 # -- channel maps: the same normalization as affine maps of pose vectors ---------------------------
 
 def test_channel_maps_reproduce_position_and_orientation_normalization():
