@@ -6,8 +6,8 @@ from hypothesis.extra.numpy import arrays
 
 from pft import State, Trajectory, identify_motion_variables
 from pft.geometry import IDENTITY, axis_angle, qmul, qnormalize, rotation_2d
-from pft.normalize import (GRAVITY, MIN_SPAN_RATIO, Anchors, anchors, channel_maps, check_gravity, normalize_orientations,
-                           normalize_positions, orientation_map, position_map)
+from pft.normalize import (GRAVITY, MIN_SPAN_RATIO, Anchors, anchors, channel_maps, check_gravity,
+                           normalize_orientations, normalize_positions, orientation_map, position_map)
 
 Z = [0.0, 0.0, 1.0]
 

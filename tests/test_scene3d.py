@@ -22,10 +22,11 @@ def _min_jerk(u):
 
 
 def reach(rng, sense, heading=None, drop=0.0):
-    """One reach from 0.12 above a cup to 0.15 above a bin about 0.5 away, along an arc that bulges
-    0.15 to the right of the travel direction and so turns counter-clockwise seen from above
-    (``sense`` +1) or to the left, turning clockwise (−1), lifting 0.08 in the middle; the bin sits ``drop`` below the cup. Cup and bin
-    stand upright at random yaws; the tool points down with 0.6° of noise; quaternions published w ≥ 0."""
+    """One reach from 0.12 above a cup to 0.15 above a bin about 0.5 away, lifting 0.08 in the middle,
+    along an arc that bulges 0.15 to the right of the travel direction and so turns counter-clockwise
+    seen from above (``sense`` +1), or to the left, turning clockwise (−1). The bin sits ``drop``
+    below the cup; cup and bin stand upright at random yaws; the tool points down with 0.6° of noise;
+    quaternions are published with w ≥ 0."""
     n = int(rng.integers(36, 44))
     heading = rng.uniform(-0.5, 0.5) if heading is None else heading
     cup = np.r_[rng.uniform(-0.2, 0.2, 2), 0.0]
