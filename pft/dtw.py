@@ -9,8 +9,10 @@ from ``(0, 0)`` to ``(m − 1, n − 1)``.
 
 Sequences whose channels ``quaternion:quaternion + 4`` are a quaternion pass
 ``quaternion``: those channels then cost ``min(‖q_x − q_y‖, ‖q_x + q_y‖)``
-inside the Euclidean norm (q and −q are the same rotation), computed with the
-numpy kernels (the compiled one knows only the plain Euclidean cost).
+inside the Euclidean norm (q and −q are the same rotation). Where every
+quaternion of both sequences lies within 45° (in 4-D) of their common mean,
+every pair has a positive dot product and the plain Euclidean cost is that
+one, so the compiled kernel is used; otherwise the numpy kernels.
 
 Recurrence (thesis sec. 4.2)::
 
@@ -35,7 +37,7 @@ from scipy.spatial.distance import cdist
 
 from . import _kernels
 from ._validate import as_float_array, check_finite
-from .geometry import qalign
+from .geometry import qalign, qmean
 
 
 def _as_sequence(x: Any, name: str) -> np.ndarray:
@@ -154,7 +156,7 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
 def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
-    if compiled and _kernels.AVAILABLE and quaternion is None:
+    if compiled and _kernels.AVAILABLE and (quaternion is None or _one_hemisphere(x, y, quaternion)):
         acc = np.empty((x.shape[0], y.shape[0]))
         _kernels.dtw_accumulate(x, y, lo, hi, acc)
         return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
@@ -162,6 +164,14 @@ def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compil
     full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
     acc = accumulate(cost) if full else accumulate(cost, lo, hi)
     return float(acc[-1, -1]), backtrack(acc)
+
+
+def _one_hemisphere(x: np.ndarray, y: np.ndarray, quaternion: int) -> bool:
+    """Whether every quaternion of ``x`` and ``y`` is within 45° (4-D) of their mean, so that any two
+    have a positive dot product and the Euclidean cost needs no sign choice."""
+    q = np.vstack([x[:, quaternion:quaternion + 4], y[:, quaternion:quaternion + 4]])
+    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)
+    return bool(np.all(q @ qmean(q) > np.sqrt(0.5)))
 
 
 def _coarsen(x: np.ndarray, quaternion: int | None = None) -> np.ndarray:

@@ -254,6 +254,22 @@ def test_quaternion_channels_cost_the_same_whatever_their_signs(method):
         align(x, y, method=method, quaternion=2)[0], rel=1e-12)
 
 
+@pytest.mark.parametrize("method", ["exact", "fast"])
+def test_quaternions_in_one_hemisphere_give_the_plain_cost_compiled_or_not(method):
+    from pft.geometry import axis_angle
+    rng = np.random.default_rng(6)
+    x, y = (np.hstack([rng.normal(size=(n, 2)), axis_angle(rng.normal(size=(n, 3)), rng.uniform(0, 1.4, n))])
+            for n in (20, 27))
+    from pft.dtw import _one_hemisphere
+    assert _one_hemisphere(x, y, 2)                     # the compiled kernel's case
+    plain = align(x, y, method=method)
+    for compiled in (True, False):
+        f = dtw if method == "exact" else fastdtw
+        cost, path = f(x, y, compiled=compiled, quaternion=2)
+        assert cost == pytest.approx(plain[0], rel=1e-12)
+        np.testing.assert_array_equal(path, plain[1])
+
+
 def test_quaternion_channels_must_fit():
     with pytest.raises(ValueError, match="quaternion: channels 2..5 do not fit in 5 channels"):
         dtw(np.zeros((3, 5)), np.zeros((3, 5)), quaternion=2)
