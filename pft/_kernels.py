@@ -1,124 +1,196 @@
-"""Compiled kernel of the recognizer's update (numba), equal to the numpy path of
-:mod:`pft.recognize` up to rounding; a test asserts they agree.
+"""The recognizer's compiled update (numba): the one implementation of Alg. 5.1's step.
 
-One call advances every tube of a recognizer by one observation: local
-distance and log density at every tube step, the DTW column with its path
-statistics, and the matched step n*. It fuses what the numpy path does in
-~40 array operations into one pass over the cells, which is what makes one
-update of 10 tasks × 200 steps × 7-D cost tens of microseconds.
+One call of :func:`step` advances every tube of a recognizer by one observation:
+the observation vector (with its velocity), local distance and log density at
+every tube step, the DTW column with its path statistics, and the matched step
+n*. ``tests/test_recognize.py`` holds it equal to a from-scratch reference.
 
-``AVAILABLE`` is False where numba cannot be imported; the recognizer then
-uses the numpy path. ``cache=True`` lets numba keep the compiled machine code
-in ``__pycache__`` beside this file, so a new process loads it in
-milliseconds instead of compiling for about a second (the one file numba
-writes; it holds no data).
+Its arguments are grouped: :class:`TubeStack` (the tubes, fixed for an episode),
+:class:`Episode` (the state one call leaves for the next), then the per-call
+input (pose, time, elapsed time) and output (n*, ll) arrays. ``cache=True``
+lets numba keep the compiled machine code in ``__pycache__`` beside this file,
+so a new process loads it instead of compiling (the one file numba writes; it
+holds no data).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-try:
-    from numba import njit
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    AVAILABLE = False
+# places in Episode.counters
+HEAD, COUNT, COLUMNS = 0, 1, 2   # velocity ring head, samples in it, DTW columns so far
 
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        def wrap(f):
-            return f
-        return wrap
+
+class TubeStack(NamedTuple):
+    """The tubes of a recognizer, padded to ``n_max`` steps, channel-major so the loops over tube
+    steps are contiguous. ``T`` tubes, ``d`` channels (:func:`pft.tube.layout`)."""
+
+    mean: np.ndarray         # (T, d, n_max) tube means minus ``origin``
+    inv_packed: np.ndarray   # (T, d(d+1)/2, n_max) upper triangle of Σ⁻¹ row by row, off-diagonals doubled
+    log_norm: np.ndarray     # (T, n_max) G
+    time_a: np.ndarray       # (T, n_max) n* time term ½((t − μ_t)/σ_t)² = (t·a − b)²: a = √½/σ_t
+    time_b: np.ndarray       # (T, n_max) b = a·μ_t
+    log_t_std: np.ndarray    # (T, n_max) log σ_t, +inf on the padding
+    lengths: np.ndarray      # (T,) int64 tube steps N
+    log_count: np.ndarray    # (T,) log(#ℓ / #all)
+    origin: np.ndarray       # (d,) subtracted from observations (the centroid of the tubes' positions)
+    n_dims: int              # position dimensions
+    k: int                   # first quaternion channel
+    velocity: bool
+    orientation: bool
+    min_dt: float            # seconds: velocity against the newest sample at least this old
+    max_speed: float         # observed speeds clipped to this (position units)
+    velocity_time: float     # seconds: velocity channels are v · velocity_time
+
+
+class Episode(NamedTuple):
+    """What one :func:`step` leaves for the next; :func:`new_episode` builds it."""
+
+    acc: np.ndarray        # (2, 3, T, n_max) two sets of DTW columns [D, S, L]; column c writes set c % 2
+    counters: np.ndarray   # (3,) int64 at HEAD, COUNT, COLUMNS
+    hist_t: np.ndarray     # (cap,) velocity ring: sample times, seconds
+    hist_p: np.ndarray     # (cap, n_dims) velocity ring: sample positions
+    x: np.ndarray          # (d,) the last observation minus origin
+    scratch: np.ndarray    # (d + 5, n_max) work space
+
+
+def new_episode(tubes: TubeStack, capacity: int) -> Episode:
+    """An empty episode for ``tubes`` with a velocity ring of ``capacity`` samples."""
+    T, d, n_max = tubes.mean.shape
+    return Episode(np.zeros((2, 3, T, n_max)), np.zeros(3, dtype=np.int64), np.empty(capacity),
+                   np.empty((capacity, tubes.n_dims)), np.empty(d), np.empty((d + 5, n_max)))
+
+
+def grow_ring(ep: Episode) -> Episode:
+    """``ep`` with its velocity ring doubled, oldest sample first (same dtypes: a bound entry point
+    still fits)."""
+    head, count = int(ep.counters[HEAD]), int(ep.counters[COUNT])
+    order = (head + np.arange(count)) % len(ep.hist_t)
+    counters = ep.counters.copy()
+    counters[HEAD], counters[COUNT] = 0, count
+    return ep._replace(counters=counters, hist_t=np.concatenate([ep.hist_t[order], np.empty(count)]),
+                       hist_p=np.concatenate([ep.hist_p[order], np.empty_like(ep.hist_p)]))
+
+
+def columns(ep: Episode) -> np.ndarray:
+    """The DTW columns ``[D, S, L] (3, T, n_max)`` of the last observation (zeros before the first)."""
+    return ep.acc[(int(ep.counters[COLUMNS]) + 1) % 2]
 
 
 @njit(cache=True, nogil=True)
-def advance(x, mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
-            elapsed, time_a, time_b, log_t_std, log_count, D, S, L, n_star, ll, scratch):  # pragma: no cover
-    """Advance all tubes by one observation ``x (d,)``: writes D/S/L (T, n_max), n* (T,) and
-    ``ll (T,) = S/L + log_count + log((n* + 1)/N)`` at n*; returns the index of the largest ll.
-
-    Channel-major layout so the loops over tube steps are contiguous (and vectorize):
-    ``mean (T, d, n_max)``, ``inv_packed (T, d(d+1)/2, n_max)`` the upper triangle of each
-    inverse covariance row by row with off-diagonal entries doubled; ``scratch (d + 5, n_max)``.
-    n* minimizes ``log c + r`` with ``r`` the time term; ``log c_min + r`` bounds it from
-    below, so the log is taken only where that bound can still beat the best so far.
-    """
-    T = mean.shape[0]
+def _local_terms(tubes, t, x, scratch):  # pragma: no cover
+    """Distance ``cost = ‖x − μ(n)‖`` into ``scratch[d + 2]`` and ``maha = δᵀ I δ`` into
+    ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n))."""
+    mean, inv_packed, k = tubes.mean, tubes.inv_packed, tubes.k
     d = mean.shape[1]
+    N = tubes.lengths[t]
     delta = scratch[:d]
-    sq, maha, cost, r, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 3], scratch[d + 4]
-    for t in range(T):
-        N = lengths[t]
+    sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
+    for n in range(N):
+        sgn[n] = 1.0
+        sq[n] = 0.0
+        maha[n] = 0.0
+    if tubes.orientation:
         for n in range(N):
-            sgn[n] = 1.0
-        if orientation:
+            dot = 0.0
+            for i in range(k, k + 4):
+                dot += x[i] * mean[t, i, n]
+            if dot < 0.0:
+                sgn[n] = -1.0
+    for i in range(d):
+        xi = x[i]
+        if tubes.orientation and k <= i < k + 4:
             for n in range(N):
-                dot = 0.0
-                for i in range(k, d):
-                    dot += x[i] * mean[t, i, n]
-                if dot < 0.0:
-                    sgn[n] = -1.0
-        for n in range(N):
-            sq[n] = 0.0
-            maha[n] = 0.0
-        for i in range(d):
-            xi = x[i]
-            if i >= k:
-                for n in range(N):
-                    v = xi * sgn[n] - mean[t, i, n]
-                    delta[i, n] = v
-                    sq[n] += v * v
+                v = xi * sgn[n] - mean[t, i, n]
+                delta[i, n] = v
+                sq[n] += v * v
+        else:
+            for n in range(N):
+                v = xi - mean[t, i, n]
+                delta[i, n] = v
+                sq[n] += v * v
+    p = 0
+    for i in range(d):
+        for j in range(i, d):
+            for n in range(N):
+                maha[n] += inv_packed[t, p, n] * delta[i, n] * delta[j, n]
+            p += 1
+    for n in range(N):
+        cost[n] = math.sqrt(sq[n])
+
+
+@njit(cache=True, nogil=True)
+def _column(tubes, t, elapsed, first, old, new, scratch):  # pragma: no cover
+    """The DTW column ``new = [D, S, L] (3, T, n_max)`` of tube ``t`` from ``old`` and the local terms
+    in ``scratch``; writes the n* time term into ``scratch[d + 3]``.
+
+    Predecessor order on ties: diagonal, (n, j−1), (n−1, j), as :func:`pft.dtw.backtrack`."""
+    d = tubes.mean.shape[1]
+    maha, cost, r = scratch[d + 1], scratch[d + 2], scratch[d + 3]
+    D, S, L = new[0], new[1], new[2]
+    D_old, S_old, L_old = old[0], old[1], old[2]
+    for n in range(tubes.lengths[t]):
+        c = cost[n]
+        g = tubes.log_norm[t, n] - 0.5 * maha[n]
+        w = elapsed * tubes.time_a[t, n] - tubes.time_b[t, n]
+        r[n] = w * w + tubes.log_t_std[t, n]
+        if first:
+            if n == 0:
+                D[t, 0], S[t, 0], L[t, 0] = c, g, 1.0
             else:
-                for n in range(N):
-                    v = xi - mean[t, i, n]
-                    delta[i, n] = v
-                    sq[n] += v * v
-        p = 0
-        for i in range(d):
-            for j in range(i, d):
-                for n in range(N):
-                    maha[n] += inv_packed[t, p, n] * delta[i, n] * delta[j, n]
-                p += 1
-        for n in range(N):
-            cost[n] = math.sqrt(sq[n])
-            w = elapsed * time_a[t, n] - time_b[t, n]
-            r[n] = w * w + log_t_std[t, n]
-        # the DTW column; predecessor order on ties: diagonal, (n, j−1), (n−1, j)
-        for n in range(N):
-            c = cost[n]
-            g = log_norm[t, n] - 0.5 * maha[n]
-            if first:
-                if n == 0:
-                    D[t, 0], S[t, 0], L[t, 0] = c, g, 1.0
-                else:
-                    D[t, n], S[t, n], L[t, n] = D[t, n - 1] + c, S[t, n - 1] + g, L[t, n - 1] + 1.0
+                D[t, n], S[t, n], L[t, n] = D[t, n - 1] + c, S[t, n - 1] + g, L[t, n - 1] + 1.0
+        else:
+            if n > 0 and D_old[t, n - 1] <= D_old[t, n]:
+                a, sa, la = D_old[t, n - 1], S_old[t, n - 1], L_old[t, n - 1]
             else:
-                if n > 0 and D_old[t, n - 1] <= D_old[t, n]:
-                    a, sa, la = D_old[t, n - 1], S_old[t, n - 1], L_old[t, n - 1]
-                else:
-                    a, sa, la = D_old[t, n], S_old[t, n], L_old[t, n]
-                if n > 0 and D[t, n - 1] < a:
-                    a, sa, la = D[t, n - 1], S[t, n - 1], L[t, n - 1]
-                D[t, n], S[t, n], L[t, n] = a + c, sa + g, la + 1.0
-        # n*: start from the most time-consistent step, then only steps whose bound can win
-        arg = 0
-        c_min = cost[0]
-        for n in range(1, N):
-            if r[n] < r[arg]:
+                a, sa, la = D_old[t, n], S_old[t, n], L_old[t, n]
+            if n > 0 and D[t, n - 1] < a:
+                a, sa, la = D[t, n - 1], S[t, n - 1], L[t, n - 1]
+            D[t, n], S[t, n], L[t, n] = a + c, sa + g, la + 1.0
+
+
+@njit(cache=True, nogil=True)
+def _matched_step(N, cost, r):  # pragma: no cover
+    """n* = argmin over the first ``N`` steps of ``log cost + r``; ``log c_min + r`` bounds it from
+    below, so the log is taken only where that bound can still beat the best so far."""
+    arg = 0
+    c_min = cost[0]
+    for n in range(1, N):
+        if r[n] < r[arg]:
+            arg = n
+        if cost[n] < c_min:
+            c_min = cost[n]
+    best = math.log(cost[arg] + 1e-300) + r[arg]
+    bound = math.log(c_min + 1e-300)
+    for n in range(N):
+        if bound + r[n] <= best:
+            sc = math.log(cost[n] + 1e-300) + r[n]
+            if sc < best or (sc == best and n < arg):
+                best = sc
                 arg = n
-            if cost[n] < c_min:
-                c_min = cost[n]
-        best = math.log(cost[arg] + 1e-300) + r[arg]
-        bound = math.log(c_min + 1e-300)
-        for n in range(N):
-            if bound + r[n] <= best:
-                sc = math.log(cost[n] + 1e-300) + r[n]
-                if sc < best or (sc == best and n < arg):
-                    best = sc
-                    arg = n
+    return arg
+
+
+@njit(cache=True, nogil=True)
+def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
+    """Advance all tubes by the observation ``ep.x``: writes the next DTW column, n* (T,) and
+    ``ll (T,) = S/L + log_count + log((n* + 1)/N)`` at n*; returns the index of the largest ll."""
+    col = ep.counters[COLUMNS]
+    old, new = ep.acc[(col + 1) % 2], ep.acc[col % 2]
+    d = tubes.mean.shape[1]
+    T = tubes.mean.shape[0]
+    for t in range(T):
+        N = tubes.lengths[t]
+        _local_terms(tubes, t, ep.x, ep.scratch)
+        _column(tubes, t, elapsed, col == 0, old, new, ep.scratch)
+        arg = _matched_step(N, ep.scratch[d + 2], ep.scratch[d + 3])
         n_star[t] = arg
-        ll[t] = S[t, arg] / L[t, arg] + log_count[t] + math.log((arg + 1.0) / N)
+        ll[t] = new[1, t, arg] / new[2, t, arg] + tubes.log_count[t] + math.log((arg + 1.0) / N)
+    ep.counters[COLUMNS] = col + 1
     top = 0
     for t in range(1, T):
         if ll[t] > ll[top]:
@@ -127,76 +199,74 @@ def advance(x, mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old
 
 
 @njit(cache=True, nogil=True)
-def observe(pose, n_dims, t, velocity, orientation, hist_t, hist_p, ring, min_dt, max_speed, velocity_time,
-            origin, x):  # pragma: no cover
-    """The observation ``x (d,)`` (minus ``origin``) of ``pose = [p (n_dims,), q (4,)]`` at time ``t``;
-    returns False, recording nothing, if the pose is not finite.
+def observe(tubes, ep, pose, t):  # pragma: no cover
+    """The observation ``ep.x (d,)`` (minus ``origin``) of ``pose = [p (n_dims,), q (4,)]`` at time
+    ``t`` seconds; returns False, recording nothing, if the pose is not finite.
 
     With velocity channels the velocity is the backward difference × ``velocity_time`` against
     the newest recorded sample at least ``min_dt`` older (0 if none), its norm clipped at
-    ``max_speed``, as :meth:`pft.recognize.Recognizer._velocity` computes it. The samples are
-    kept in a ring, ``hist_t (cap,)``, ``hist_p (cap, n_dims)``, ``ring = [head, count]``;
-    the caller grows it before it is full.
+    ``max_speed``. The samples are kept in the episode's ring; the caller grows it before it is full.
     """
-    for i in range(n_dims + (4 if orientation else 0)):
+    n_dims, x, origin = tubes.n_dims, ep.x, tubes.origin
+    for i in range(n_dims + (4 if tubes.orientation else 0)):
         if not math.isfinite(pose[i]):
             return False
     for i in range(n_dims):
         x[i] = pose[i] - origin[i]
-    j = n_dims
-    if velocity:
-        cap = hist_t.shape[0]
-        head, count = ring[0], ring[1]
-        while count > 1 and t - hist_t[(head + 1) % cap] >= min_dt:
-            head = (head + 1) % cap
-            count -= 1
-        speed2 = 0.0
-        old = count > 0 and t - hist_t[head] >= min_dt
-        for i in range(n_dims):
-            v = (pose[i] - hist_p[head, i]) / (t - hist_t[head]) * velocity_time if old else 0.0
-            x[n_dims + i] = v
-            speed2 += v * v
-        speed = math.sqrt(speed2)
-        if speed > max_speed:
-            for i in range(n_dims):
-                x[n_dims + i] *= max_speed / speed
-        for i in range(n_dims):
-            x[n_dims + i] -= origin[n_dims + i]
-        tail = (head + count) % cap
-        hist_t[tail] = t
-        for i in range(n_dims):
-            hist_p[tail, i] = pose[i]
-        ring[0], ring[1] = head, count + 1
-        j = 2 * n_dims
-    if orientation:
+    if tubes.velocity:
+        _velocity(tubes, ep, pose, t)
+    if tubes.orientation:
         for i in range(4):
-            x[j + i] = pose[n_dims + i] - origin[j + i]
+            x[tubes.k + i] = pose[n_dims + i] - origin[tubes.k + i]
     return True
 
 
+@njit(cache=True, nogil=True)
+def _velocity(tubes, ep, pose, t):  # pragma: no cover
+    """Velocity channels of ``ep.x`` (see :func:`observe`); records the sample in the ring."""
+    n_dims, x, hist_t, hist_p = tubes.n_dims, ep.x, ep.hist_t, ep.hist_p
+    cap = hist_t.shape[0]
+    head, count = ep.counters[HEAD], ep.counters[COUNT]
+    # keep the head the newest sample at least min_dt old: amortized O(1) however fast the stream
+    while count > 1 and t - hist_t[(head + 1) % cap] >= tubes.min_dt:
+        head = (head + 1) % cap
+        count -= 1
+    speed2 = 0.0
+    old = count > 0 and t - hist_t[head] >= tubes.min_dt
+    for i in range(n_dims):
+        v = (pose[i] - hist_p[head, i]) / (t - hist_t[head]) * tubes.velocity_time if old else 0.0
+        x[n_dims + i] = v
+        speed2 += v * v
+    speed = math.sqrt(speed2)
+    if speed > tubes.max_speed:
+        for i in range(n_dims):
+            x[n_dims + i] *= tubes.max_speed / speed
+    for i in range(n_dims):
+        x[n_dims + i] -= tubes.origin[n_dims + i]
+    tail = (head + count) % cap
+    hist_t[tail] = t
+    for i in range(n_dims):
+        hist_p[tail, i] = pose[i]
+    ep.counters[HEAD], ep.counters[COUNT] = head, count + 1
+
+
 @njit(cache=True)
-def step(pose, n_dims, t, velocity, hist_t, hist_p, ring, min_dt, max_speed, velocity_time, origin, x,
-         mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
-         elapsed, time_a, time_b, log_t_std, log_count, D, S, L, n_star, ll, scratch):  # pragma: no cover
+def step(tubes, ep, pose, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`observe` then :func:`advance` in one call; returns the index of the largest ll, or −1
     (nothing changed) if the pose is not finite.
 
     Without ``nogil``: a call takes microseconds, and releasing the GIL for it lets another thread
-    take it, after which this one waits a whole switch interval to get it back (the recognizer
-    service measured higher latency with ``nogil=True``)."""
-    if not observe(pose, n_dims, t, velocity, orientation, hist_t, hist_p, ring, min_dt, max_speed,
-                   velocity_time, origin, x):
+    take it, after which this one waits a whole switch interval to get it back."""
+    if not observe(tubes, ep, pose, t):
         return -1
-    return advance(x, mean, inv_packed, log_norm, lengths, k, orientation, D_old, S_old, L_old, first,
-                   elapsed, time_a, time_b, log_t_std, log_count, D, S, L, n_star, ll, scratch)
+    return advance(tubes, ep, elapsed, n_star, ll)
 
 
 def bind(dispatcher, args: tuple):
     """The compiled entry point of ``dispatcher`` for exactly the types of ``args``.
 
-    Calling it skips numba's per-call type dispatch, which costs about half a microsecond per
-    argument (:func:`step` has 33). It does not check types: every later call must pass arguments of
-    the same types as ``args`` (the recognizer builds all of them itself).
+    Calling it skips numba's per-call type dispatch. It does not check types: every later call
+    must pass arguments of the same types as ``args`` (the recognizer builds all of them itself).
     """
     from numba import typeof
     return dispatcher.compile(tuple(typeof(a) for a in args))

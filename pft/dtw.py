@@ -132,7 +132,7 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True) -> 
 def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool
             ) -> tuple[float, np.ndarray]:
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
-    if compiled and _kernels.AVAILABLE:
+    if compiled:
         acc = np.empty((x.shape[0], y.shape[0]))
         _kernels.dtw_accumulate(x, y, lo, hi, acc)
         return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)

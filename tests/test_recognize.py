@@ -44,7 +44,7 @@ def _reference(tubes, counts, xs, times, tau):
             g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
-            with np.errstate(divide="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
+            with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
                 n_star = int(np.argmin(c[:, j] / p))
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
@@ -54,16 +54,12 @@ def _reference(tubes, counts, xs, times, tau):
     return out
 
 
-BACKENDS = ["numpy", "numba"]
-
-
-@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("orientation, velocity", [(False, False), (True, False), (False, True), (True, True)])
-def test_online_equals_from_scratch(orientation, velocity, backend):
+def test_online_equals_from_scratch(orientation, velocity):
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
-    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, backend=backend)
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0)
     ref_tube = tubes["a"]
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
@@ -78,7 +74,12 @@ def test_online_equals_from_scratch(orientation, velocity, backend):
     expected = _reference(tubes, counts, xs, times - times[0], -50.0)
     for j in range(n_obs):
         q = xs[j, -4:][None] if orientation else None
-        res = rec.update(State.from_arrays(times[j], xs[j, :3][None], q))
+        state = State.from_arrays(times[j], xs[j, :3][None], q)
+        if j == 7:   # a non-finite pose is refused and leaves no trace
+            bad = State(t=state.t, P=np.full((1, 3), np.nan), Q=state.Q, names=state.names)   # unvalidated
+            with pytest.raises(ValueError, match="non-finite"):
+                rec.update(bad)
+        res = rec.update(state)
         assert res.step == j + 1
         assert set(res.loglik) == {"a", "b", "c", "unknown"}
         for lb, value in expected[j].items():
@@ -86,45 +87,15 @@ def test_online_equals_from_scratch(orientation, velocity, backend):
         assert res.best == max(expected[j], key=expected[j].get)
 
 
-@pytest.mark.parametrize("orientation,velocity,dt", [(False, False, 0.05), (True, False, 0.05),
-                                                      (False, True, 0.05), (True, True, 0.05),
-                                                      (False, True, 0.0005)])
-def test_compiled_kernel_equals_numpy_path(orientation, velocity, dt):
-    # dt 0.5 ms: ~200 samples within a tube step, so the compiled path's velocity ring must grow
-    assert _kernels.AVAILABLE, "numba is a dependency; the compiled kernel must be importable"
-    rng = np.random.default_rng(8)
-    tubes = {f"t{i}": _tube(rng, int(rng.integers(5, 40)), orientation, velocity) for i in range(6)}
-    fast = Recognizer.from_tubes(tubes, backend="numba")
-    ref = Recognizer.from_tubes(tubes, backend="numpy")
-    for i in range(300 if dt < 0.01 else 60):
-        p = rng.normal(size=(1, 3)) if dt >= 0.01 else np.full((1, 3), 0.01 * i)
-        q = None
-        if orientation:
-            q = rng.normal(size=(1, 4))
-            q /= np.linalg.norm(q)
-        state = State.from_arrays(dt * i, p, q)
-        if i == 7:   # a non-finite pose is refused by both and leaves no trace in either
-            bad = State(t=dt * i, P=np.full((1, 3), np.nan), Q=state.Q, names=state.names)   # unvalidated
-            for rec in (fast, ref):
-                with pytest.raises(ValueError, match="non-finite"):
-                    rec.update(bad)
-        a, b = fast.update(state), ref.update(state)
-        assert a.matched == b.matched
-        assert a.best == b.best
-        for lb in a.loglik:
-            assert a.loglik[lb] == pytest.approx(b.loglik[lb], rel=1e-9, abs=1e-9)
-
-
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_update_cost_does_not_grow_with_elapsed_length(backend):
+def test_update_cost_does_not_grow_with_elapsed_length():
     """Operation count is fixed per update: the accumulators keep their shape however long the episode."""
     rng = np.random.default_rng(0)
-    rec = Recognizer.from_tubes({"a": _tube(rng, 20, False)}, backend=backend)
+    rec = Recognizer.from_tubes({"a": _tube(rng, 20, False)})
     shapes = set()
     for i in range(300):
         rec.update(State.from_arrays(0.1 * i, rng.normal(size=(1, 3))))
-        shapes.add(tuple(a.shape for a in rec._acc))
-    assert len(shapes) == 1
+        shapes.add(rec.columns.shape)
+    assert shapes == {(3, 1, 20)}
 
 
 def _line_demos(direction, n_demos, rng):
@@ -187,8 +158,6 @@ def test_bad_input_is_rejected():
         Recognizer.from_tubes({})
     with pytest.raises(ValueError, match="layout"):
         Recognizer.from_tubes({"a": _tube(rng, 5, False), "b": _tube(rng, 5, True)})
-    with pytest.raises(ValueError, match="backend"):
-        Recognizer.from_tubes({"a": _tube(rng, 5, False)}, backend="gpu")
     with pytest.raises(ValueError, match="no tasks"):
         Recognizer(TaskLibrary(), State.from_arrays(0.0, [[0.0, 0.0]]))
 
@@ -220,14 +189,16 @@ def test_a_position_glitch_does_not_swamp_velocity_channels():
     assert hit.loglik["up"] > clean.loglik["up"] - 20
 
 
-def test_velocity_of_a_fast_stream_is_differenced_over_a_tube_step():
+@pytest.mark.parametrize("dt, n", [(0.005, 200), (0.0005, 600)])
+def test_velocity_of_a_fast_stream_is_differenced_over_a_tube_step(dt, n):
+    # dt 0.5 ms: ~200 samples within a tube step, more than the velocity ring starts with
     rng = np.random.default_rng(11)
     tube = _tube(rng, 20, False, velocity=True)        # steps about 0.125 s apart
     rec = Recognizer.from_tubes({"a": tube})
     min_dt = rec._stack.min_dt
-    t = np.arange(200) * 0.005                          # a 200 Hz stream
-    P = np.cumsum(rng.normal(0, 0.001, (200, 3)), axis=0)
-    for j in range(200):
+    t = np.arange(n) * dt
+    P = np.cumsum(rng.normal(0, 0.001, (n, 3)), axis=0)
+    for j in range(n):
         x = rec.observation(State.from_arrays(t[j], P[j][None]))
         older = np.flatnonzero(t[j] - t[:j] >= min_dt)
         want = np.zeros(3) if older.size == 0 else (P[j] - P[older[-1]]) / (t[j] - t[older[-1]])
@@ -235,4 +206,7 @@ def test_velocity_of_a_fast_stream_is_differenced_over_a_tube_step():
         if speed > rec._stack.max_speed:
             want *= rec._stack.max_speed / speed
         np.testing.assert_allclose(x[3:6], want, atol=1e-12)
-    assert len(rec._history) <= min_dt / 0.005 + 2       # bounded by the rate ratio, not the stream length
+        np.testing.assert_allclose(x[:3], P[j], atol=1e-12)
+    count = rec._episode.counters[_kernels.COUNT]
+    assert count <= min_dt / dt + 2       # bounded by the rate ratio, not the stream length
+    assert len(rec._episode.hist_t) >= count
