@@ -38,8 +38,14 @@ class TubeStack(NamedTuple):
     lengths: np.ndarray      # (T,) int64 tube steps N
     log_count: np.ndarray    # (T,) log(#ℓ / #all)
     origin: np.ndarray       # (d,) subtracted from observations (the centroid of the tubes' positions)
+    d_values: np.ndarray     # (n_discrete, V_max) values of each discrete channel over all tubes, NaN padded
+    d_count: np.ndarray      # (n_discrete,) int64 values of each channel; slot d_offset + d_count is "other"
+    d_offset: np.ndarray     # (n_discrete,) int64 first slot of each channel
+    d_logp: np.ndarray       # (T, n_slots, n_max) log p_n(v) of each slot (pft.channels)
+    d_sq: np.ndarray         # (T, n_slots, n_max) w² ‖e_v − p_n‖², the slot's share of ‖δ‖²
     n_dims: int              # position dimensions
     k: int                   # first quaternion channel
+    n_continuous: int        # continuous channels, the last of the d
     velocity: bool
     orientation: bool
     min_dt: float            # seconds: velocity against the newest sample at least this old
@@ -55,6 +61,7 @@ class Episode(NamedTuple):
     hist_t: np.ndarray     # (cap,) velocity ring: sample times, seconds
     hist_p: np.ndarray     # (cap, n_dims) velocity ring: sample positions
     x: np.ndarray          # (d,) the last observation minus origin
+    slots: np.ndarray      # (n_discrete,) int64 the last observation's discrete slots
     scratch: np.ndarray    # (d + 5, n_max) work space
 
 
@@ -62,7 +69,8 @@ def new_episode(tubes: TubeStack, capacity: int) -> Episode:
     """An empty episode for ``tubes`` with a velocity ring of ``capacity`` samples."""
     T, d, n_max = tubes.mean.shape
     return Episode(np.zeros((2, 3, T, n_max)), np.zeros(3, dtype=np.int64), np.empty(capacity),
-                   np.empty((capacity, tubes.n_dims)), np.empty(d), np.empty((d + 5, n_max)))
+                   np.empty((capacity, tubes.n_dims)), np.empty(d), np.zeros(len(tubes.d_count), dtype=np.int64),
+                   np.empty((d + 5, n_max)))
 
 
 def grow_ring(ep: Episode) -> Episode:
@@ -82,9 +90,10 @@ def columns(ep: Episode) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _local_terms(tubes, t, x, scratch):  # pragma: no cover
-    """Distance ``cost = ‖x − μ(n)‖`` into ``scratch[d + 2]`` and ``maha = δᵀ I δ`` into
-    ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n))."""
+def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
+    """Distance ``cost = ‖x − μ(n)‖`` into ``scratch[d + 2]`` and ``maha = δᵀ I δ − 2 log p_n`` into
+    ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n); the
+    discrete channels' ``slots`` add their distance and log-probability terms)."""
     mean, inv_packed, k = tubes.mean, tubes.inv_packed, tubes.k
     d = mean.shape[1]
     N = tubes.lengths[t]
@@ -119,6 +128,10 @@ def _local_terms(tubes, t, x, scratch):  # pragma: no cover
             for n in range(N):
                 maha[n] += inv_packed[t, p, n] * delta[i, n] * delta[j, n]
             p += 1
+    for s in slots:
+        for n in range(N):
+            sq[n] += tubes.d_sq[t, s, n]
+            maha[n] -= 2.0 * tubes.d_logp[t, s, n]   # g = G − ½ maha then adds log p_n(v)
     for n in range(N):
         cost[n] = math.sqrt(sq[n])
 
@@ -185,7 +198,7 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
     T = tubes.mean.shape[0]
     for t in range(T):
         N = tubes.lengths[t]
-        _local_terms(tubes, t, ep.x, ep.scratch)
+        _local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
         _column(tubes, t, elapsed, col == 0, old, new, ep.scratch)
         arg = _matched_step(N, ep.scratch[d + 2], ep.scratch[d + 3])
         n_star[t] = arg
@@ -200,19 +213,33 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def observe(tubes, ep, pose, t):  # pragma: no cover
-    """The observation ``ep.x (d,)`` (minus ``origin``) of ``pose = [p (n_dims,), q (4,)]`` at time
-    ``t`` seconds; returns False, recording nothing, if the pose is not finite.
+    """The observation ``ep.x (d,)`` (minus ``origin``) and ``ep.slots`` of ``pose = [p (n_dims,),
+    q (4,), C (n_continuous,), D (n_discrete,)]`` at time ``t`` seconds; returns False, recording
+    nothing, if the pose or a continuous channel is not finite.
 
     With velocity channels the velocity is the backward difference × ``velocity_time`` against
     the newest recorded sample at least ``min_dt`` older (0 if none), its norm clipped at
     ``max_speed``. The samples are kept in the episode's ring; the caller grows it before it is full.
     """
     n_dims, x, origin = tubes.n_dims, ep.x, tubes.origin
+    c_in, n_c = n_dims + 4, tubes.n_continuous
     for i in range(n_dims + (4 if tubes.orientation else 0)):
+        if not math.isfinite(pose[i]):
+            return False
+    for i in range(c_in, c_in + n_c):
         if not math.isfinite(pose[i]):
             return False
     for i in range(n_dims):
         x[i] = pose[i] - origin[i]
+    c0 = x.shape[0] - n_c
+    for i in range(n_c):
+        x[c0 + i] = pose[c_in + i] - origin[c0 + i]
+    for j in range(tubes.d_count.shape[0]):
+        v = pose[c_in + n_c + j]
+        ep.slots[j] = tubes.d_offset[j] + tubes.d_count[j]
+        for u in range(tubes.d_count[j]):
+            if tubes.d_values[j, u] == v:
+                ep.slots[j] = tubes.d_offset[j] + u
     if tubes.velocity:
         _velocity(tubes, ep, pose, t)
     if tubes.orientation:

@@ -22,6 +22,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from . import channels
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
 from .trajectory import State, Trajectory
@@ -111,7 +112,9 @@ class TaskEntry:
         meta = {"label": self.label, "n_demos": self.n_demos, "subtasks": list(self.subtasks),
                 "extra": dict(self.extra), "features": self.features.to_dict(), "n_tubes": len(self.tubes),
                 "tube_n_demos": [t.n_demos for t in self.tubes],
-                "velocity": bool(self.tubes and self.tubes[0].has_velocity)}
+                "velocity": bool(self.tubes and self.tubes[0].has_velocity),
+                "continuous": list(self.tubes[0].continuous) if self.tubes else [],
+                "discrete": [c.name for c in self.tubes[0].discrete] if self.tubes else []}
         return meta, arrays
 
     @classmethod
@@ -121,11 +124,13 @@ class TaskEntry:
         tubes = []
         for j in range(int(meta["n_tubes"])):
             p = f"{prefix}tube{j}/"
+            fields = {"mean", "cov", "time_mean", "time_std"}
+            fields |= {f"discrete_{kind}/{c}" for c in meta.get("discrete", ()) for kind in ("values", "log_prob")}
             tubes.append(FlowTube.from_arrays({
-                "mean": arrays[p + "mean"], "cov": arrays[p + "cov"], "time_mean": arrays[p + "time_mean"],
-                "time_std": arrays[p + "time_std"], "n_dims": features.n_dims,
+                **{f: arrays[p + f] for f in fields}, "n_dims": features.n_dims,
                 "has_orientation": features.has_orientation, "n_demos": counts[j],
-                "has_velocity": bool(meta.get("velocity", False))}))
+                "has_velocity": bool(meta.get("velocity", False)), "continuous": tuple(meta.get("continuous", ())),
+                "discrete": tuple(meta.get("discrete", ()))}))
         return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
                    int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})),
@@ -247,10 +252,14 @@ class _Prepared:
     anchors: list[Anchors]   # each demonstration's anchors in its own environment
     keys: np.ndarray         # (K, key_dim)
     times: list[np.ndarray]
+    discrete: dict[str, np.ndarray]   # the values of each D channel over all demonstrations
 
 
 def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features: MotionVariables,
                method: str, radius: int, velocity: bool) -> FlowTube:
+    """One tube from demonstrations ``subset`` normalized to ``target``: pose, C and D channels
+    aligned together (see :mod:`pft.channels` for why D is in the alignment)."""
+    continuous = tuple(sorted(prep.demos[0].C))
     seqs, times = [], []
     for k in subset:
         d = prep.demos[k]
@@ -261,12 +270,16 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
         if features.has_orientation:
             q = normalize_orientations(_sign_continuous(d.Q[:, 0], target.q_start), target, source)
             parts.append(_sign_continuous(q, target.q_start))
+        parts.extend(np.asarray(d.C[c], dtype=float)[:, None] for c in continuous)
         seqs.append(np.hstack(parts))
         times.append(prep.times[k])
+    w = channels.weight(np.concatenate([s[:, :features.n_dims] for s in seqs]))
+    seqs = [np.hstack([s, channels.encode(prep.demos[k].D, prep.discrete, w, len(s))]) for s, k in zip(seqs, subset)]
     length = int(np.median([len(s) for s in seqs]))
     _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius)
     return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation,
-                             has_velocity=velocity)
+                             has_velocity=velocity, continuous=continuous, discrete_values=prep.discrete,
+                             discrete_weight=w)
 
 
 def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, eps: float = EPSILON,
@@ -281,7 +294,8 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         raise ValueError("envs: at least one environment state is needed")
     features = identify_motion_variables(demos, eps=eps)
     own = [anchors(features, d.initial_state()) for d in demos]
-    prep = _Prepared(demos, own, np.stack([a.key() for a in own]), [np.asarray(d.t - d.t[0]) for d in demos])
+    prep = _Prepared(demos, own, np.stack([a.key() for a in own]), [np.asarray(d.t - d.t[0]) for d in demos],
+                     channels.seen_values([d.D for d in demos], sorted(demos[0].D)))
     tubes: list[FlowTube] = []
     built_for: list[Anchors] = []
     by_subset: dict[tuple[int, ...], int] = {}

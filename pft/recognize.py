@@ -2,11 +2,14 @@
 
 For every tube ℓ and every new observation x (the effector pose in the
 tube's layout, :func:`pft.tube.layout`: position, velocity for tubes with
-velocity channels, quaternion for tubes with orientation), one update
+velocity channels, quaternion for tubes with orientation, the continuous
+channels C; and the values of the discrete channels D), one update
 
 1. computes the distance ``d_n = ‖x − μ_ℓ(n)‖`` and the log density
    ``g_n = G_ℓ(n) − ½ δᵀ I_ℓ(n) δ`` at every tube step n (δ = x − μ_ℓ(n),
-   quaternions taken in the hemisphere of μ);
+   quaternions taken in the hemisphere of μ); each discrete channel adds
+   ``w² ‖e_v − p_n‖²`` to ``d_n²`` and ``log p_n(v)`` to ``g_n`` for its
+   observed value v (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6);
 3. advances the DTW between the whole tube and the execution by one column
@@ -108,6 +111,28 @@ def _max_speed(tubes: list[FlowTube]) -> float:
                                 for t in tubes if t.has_velocity), default=np.inf)
 
 
+def _discrete_stack(tubes: list[FlowTube], n_max: int) -> dict[str, np.ndarray]:
+    """The TubeStack fields of the discrete channels: every channel's values united over the tubes,
+    a value a tube never saw taking that tube's "other" slot; padding repeats the last step."""
+    names = [c.name for c in tubes[0].discrete]
+    united = [np.unique(np.concatenate([t.discrete[j].values for t in tubes])) for j in range(len(names))]
+    count = np.array([len(v) for v in united], dtype=np.int64)
+    offset = np.concatenate([[0], np.cumsum(count + 1)[:-1]]).astype(np.int64)
+    values = np.full((len(names), max(count, default=0)), np.nan)
+    logp = np.empty((len(tubes), int(np.sum(count + 1)), n_max))
+    sq = np.empty_like(logp)
+    for j, vals in enumerate(united):
+        values[j, :len(vals)] = vals
+        for i, tube in enumerate(tubes):
+            ch = tube.discrete[j]
+            cols = [ch.slot(v) for v in vals] + [len(ch.values)]
+            rows = np.minimum(np.arange(n_max), tube.n_steps - 1)
+            slots = slice(offset[j], offset[j] + len(cols))
+            logp[i, slots] = ch.log_prob[rows][:, cols].T
+            sq[i, slots] = tube.discrete_weight ** 2 * ch.sq_distance()[rows][:, cols].T
+    return dict(d_values=values, d_count=count, d_offset=offset, d_logp=logp, d_sq=sq)
+
+
 def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeStack:
     """The tubes padded to the longest (the padding repeats the last step and is masked out of n*)
     with their log priors ``log_count (T,)``, as the compiled kernel takes them."""
@@ -137,7 +162,8 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeSt
         log_count=np.ascontiguousarray(log_count, dtype=float), origin=origin, n_dims=int(first.n_dims),
         k=int(layout(first.n_dims, first.has_velocity, first.has_orientation)[1]),
         velocity=bool(first.has_velocity), orientation=bool(first.has_orientation), min_dt=_min_dt(tubes),
-        max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME))
+        max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME),
+        n_continuous=len(first.continuous), **_discrete_stack(tubes, n_max))
 
 
 class Recognizer:
@@ -180,7 +206,8 @@ class Recognizer:
         return self
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
-        layouts = {(t.n_dims, t.has_velocity, t.has_orientation) for t in tubes.values()}
+        layouts = {(t.n_dims, t.has_velocity, t.has_orientation, t.continuous, tuple(c.name for c in t.discrete))
+                   for t in tubes.values()}
         if len(layouts) != 1:
             raise ValueError(f"tubes: all tubes must share one channel layout, got {sorted(layouts)}")
         if not np.isfinite(tau):
@@ -192,6 +219,8 @@ class Recognizer:
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
         self._stack = stack_tubes(list(tubes.values()), log_count)
+        first = next(iter(tubes.values()))
+        self._channels = (first.continuous, tuple(c.name for c in first.discrete))
         self.reset()
 
     def reset(self, initial_state: State | None = None) -> None:
@@ -204,7 +233,7 @@ class Recognizer:
             self._setup(tubes, {lb: counts[lb] for lb in tubes}, self.tau)
             return
         self._episode = _kernels.new_episode(self._stack, HISTORY_CAPACITY)
-        self._pose = np.empty(self._stack.n_dims + 4)
+        self._pose = np.zeros(self._stack.n_dims + 4 + sum(len(names) for names in self._channels))
         self._t0 = None
         self._steps = 0
 
@@ -215,8 +244,8 @@ class Recognizer:
         return _kernels.columns(self._episode)
 
     def observation(self, state: State) -> np.ndarray:
-        """The observation vector (n_channels,) of ``state``'s effector as the kernel sees it; with
-        velocity channels this also records the sample for the next one's velocity."""
+        """The observation vector (n_channels,) of ``state``'s effector and C channels as the kernel
+        sees it; with velocity channels this also records the sample for the next one's velocity."""
         self._load_pose(state)
         if not _kernels.observe(self._stack, self._episode, self._pose, float(state.t)):
             raise ValueError("state: the effector pose has non-finite values")
@@ -234,7 +263,21 @@ class Recognizer:
             self._episode = _kernels.grow_ring(self._episode)
         pose, n = self._pose, st.n_dims
         pose[:n] = state.P[0]
-        pose[n:] = state.Q[0]
+        pose[n:n + 4] = state.Q[0]
+        if len(pose) > n + 4:
+            self._load_channels(state, n + 4)
+
+    def _load_channels(self, state: State, at: int) -> None:
+        """``state``'s C then D values of the tubes' channels into the pose vector from ``at``."""
+        names = self._channels
+        for kind, values, want in (("C", state.C, names[0]), ("D", state.D, names[1])):
+            for name in want:
+                try:
+                    self._pose[at] = values[name]
+                except KeyError:
+                    raise ValueError(f"state: no {kind} channel {name!r}; the tubes have C={list(names[0])}, "
+                                     f"D={list(names[1])}") from None
+                at += 1
 
     def update(self, state: State) -> RecognitionResult:
         """Take one observation and return the posterior log likelihoods."""

@@ -5,9 +5,13 @@ channels: the effector position (``n_dims`` = 2 or 3, metres or world units),
 then, for tubes with velocity, the effector velocity times ``VELOCITY_TIME``
 (``n_dims`` channels, position units: the backward difference of successive
 samples, 0 at the first), then, when the demonstrations carry orientation,
-the effector quaternion [w, x, y, z] (4 channels). ``mean (n_steps, n_channels)``,
+the effector quaternion [w, x, y, z] (4 channels), then the continuous channels
+C of the demonstrations (one each, by name, in their own units; they enter the
+DTW distance as they are). ``mean (n_steps, n_channels)``,
 ``cov (n_steps, n_channels, n_channels)``, and per step the time since the
-start of the motion, ``time_mean`` and ``time_std`` (seconds).
+start of the motion, ``time_mean`` and ``time_std`` (seconds). The discrete
+channels D are per-step categoricals aligned by the same DTW, outside the
+Gaussian (:mod:`pft.channels`).
 
 Regularization (the one place it is defined)
 --------------------------------------------
@@ -22,17 +26,21 @@ position-only tube that is a clamp of Σ's own eigenvalues at f², keeping its
 eigenvectors, so a wide direction stays as wide as the data says. Time
 standard deviations are floored the same way at ``TIME_FLOOR`` of the mean
 duration. Velocity channels (already in position units through
-``VELOCITY_TIME``) share the position floor.
+``VELOCITY_TIME``) share the position floor. A continuous channel's floor is
+``CHANNEL_FLOOR`` of its range over the tube's mean steps (at least
+``MIN_CHANNEL_RANGE``, in the channel's units).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
+from . import channels as _channels
 from ._validate import as_float_array, check_finite, check_shape
+from .channels import DiscreteChannel
 
 POSITION_FLOOR = 0.05     # std floor as a fraction of the motion's extent
 ORIENTATION_FLOOR = 0.02  # std floor of quaternion components (≈ 2.3°)
@@ -40,19 +48,26 @@ TIME_FLOOR = 0.05         # std floor of time as a fraction of the mean duration
 MIN_EXTENT = 1e-3         # extent used for motions that barely move (same units as positions)
 MIN_DURATION = 1e-3       # seconds
 VELOCITY_TIME = 1.0       # seconds: velocity channels are v · VELOCITY_TIME, in position units
+CHANNEL_FLOOR = 0.05      # std floor of a continuous channel as a fraction of its range
+MIN_CHANNEL_RANGE = 1e-3  # range used for continuous channels that barely vary (their units)
 
 
-def layout(n_dims: int, has_velocity: bool, has_orientation: bool) -> tuple[int, int]:
-    """(n_channels, first quaternion channel) of a pose vector."""
+def layout(n_dims: int, has_velocity: bool, has_orientation: bool, n_continuous: int = 0) -> tuple[int, int]:
+    """(n_channels, first quaternion channel) of a pose vector; the ``n_continuous`` C channels
+    are its last ones."""
     q0 = n_dims * (2 if has_velocity else 1)
-    return q0 + (4 if has_orientation else 0), q0
+    return q0 + (4 if has_orientation else 0) + n_continuous, q0
 
 
-def regularize(cov: np.ndarray, n_dims: int, extent: float, has_velocity: bool = False) -> np.ndarray:
-    """Eigen-clamp covariances ``(n_steps, n_channels, n_channels)`` to the documented floors."""
+def regularize(cov: np.ndarray, n_dims: int, extent: float, has_velocity: bool = False,
+               channel_range: np.ndarray | None = None) -> np.ndarray:
+    """Eigen-clamp covariances ``(n_steps, n_channels, n_channels)`` to the documented floors;
+    ``channel_range (n_continuous,)`` the ranges of the last channels, the continuous ones."""
     n_ch = cov.shape[-1]
     floor = np.full(n_ch, ORIENTATION_FLOOR ** 2)
     floor[:n_dims * (2 if has_velocity else 1)] = (POSITION_FLOOR * max(extent, MIN_EXTENT)) ** 2
+    if channel_range is not None and len(channel_range):
+        floor[n_ch - len(channel_range):] = (CHANNEL_FLOOR * np.maximum(channel_range, MIN_CHANNEL_RANGE)) ** 2
     sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
     # Clamp in the basis of the scaled matrix so position and orientation floors both hold.
     scale = np.sqrt(floor)
@@ -95,6 +110,8 @@ class FlowTube:
     has_orientation : bool, whether the last 4 channels are a quaternion
     n_demos : int, demonstrations the tube was built from
     has_velocity : bool, whether channels ``n_dims:2·n_dims`` are velocity (× VELOCITY_TIME)
+    continuous : tuple of str, names of the C channels, the last ``len(continuous)`` channels
+    discrete : tuple of DiscreteChannel, the D channels' per-step categoricals
     """
 
     mean: np.ndarray
@@ -108,11 +125,14 @@ class FlowTube:
     has_orientation: bool
     n_demos: int
     has_velocity: bool = False
+    continuous: tuple[str, ...] = ()
+    discrete: tuple[DiscreteChannel, ...] = ()
 
     @classmethod
     def from_moments(cls, mean: Any, cov: Any, time_mean: Any, time_std: Any, *, n_dims: int,
                      has_orientation: bool, n_demos: int = 1, regularized: bool = False,
-                     has_velocity: bool = False) -> "FlowTube":
+                     has_velocity: bool = False, continuous: tuple[str, ...] = (),
+                     discrete: tuple[DiscreteChannel, ...] = ()) -> "FlowTube":
         """Validate, regularize (unless ``regularized``) and precompute a tube.
 
         Raises
@@ -127,10 +147,15 @@ class FlowTube:
         n, d = mean.shape
         if n_dims not in (2, 3):
             raise ValueError(f"n_dims: expected 2 or 3, got {n_dims}")
-        want, _ = layout(n_dims, has_velocity, has_orientation)
+        continuous = tuple(str(c) for c in continuous)
+        want, _ = layout(n_dims, has_velocity, has_orientation, len(continuous))
         if d != want:
             raise ValueError(f"mean: expected {want} channels for n_dims={n_dims}, has_velocity={has_velocity}, "
-                             f"has_orientation={has_orientation}, got {d}")
+                             f"has_orientation={has_orientation}, got {d}"
+                             + (f" (continuous channels {list(continuous)} last)" if continuous else ""))
+        for ch in discrete:
+            if not isinstance(ch, DiscreteChannel) or ch.log_prob.shape[0] != n:
+                raise ValueError(f"discrete: expected DiscreteChannel entries of {n} steps, got {ch!r}")
         cov = as_float_array(cov, "cov")
         check_shape(cov, (n, d, d), "cov")
         time_mean = as_float_array(time_mean, "time_mean")
@@ -140,7 +165,8 @@ class FlowTube:
         for arr, name in ((mean, "mean"), (cov, "cov"), (time_mean, "time_mean"), (time_std, "time_std")):
             check_finite(arr, name)
         if not regularized:
-            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity)
+            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity,
+                             np.ptp(mean[:, d - len(continuous):], axis=0))
             duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
             time_std = np.maximum(time_std, TIME_FLOOR * duration)
         if np.any(time_std <= 0):
@@ -153,7 +179,7 @@ class FlowTube:
         for arr in arrays:
             arr.setflags(write=False)
         return cls(*arrays, n_dims=int(n_dims), has_orientation=bool(has_orientation), n_demos=int(n_demos),
-                   has_velocity=bool(has_velocity))
+                   has_velocity=bool(has_velocity), continuous=continuous, discrete=tuple(discrete))
 
     @property
     def n_steps(self) -> int:
@@ -178,15 +204,27 @@ class FlowTube:
         """Mean effector quaternions, shape (n_steps, 4), renormalized; None without orientation."""
         if not self.has_orientation:
             return None
-        q = self.mean[:, -4:]
+        q0 = layout(self.n_dims, self.has_velocity, False)[1]
+        q = self.mean[:, q0:q0 + 4]
         return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+    @property
+    def channels(self) -> np.ndarray:
+        """Mean continuous channels, shape (n_steps, len(continuous))."""
+        return self.mean[:, self.n_channels - len(self.continuous):]
+
+    @property
+    def discrete_weight(self) -> float:
+        """``w`` of :mod:`pft.channels`: the DTW weight of a discrete mismatch on this tube."""
+        return _channels.weight(self.positions)
 
     @property
     def duration(self) -> float:
         return float(self.time_mean[-1])
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
-        """Log density of pose vectors ``x (n_steps, n_channels)`` under each step's Gaussian."""
+        """Log density of pose vectors ``x (n_steps, n_channels)`` under each step's Gaussian (the
+        discrete channels are not in it)."""
         delta = np.asarray(x, dtype=float) - self.mean
         z = np.einsum("nij,nj->ni", self.whiten, delta)
         return self.log_norm - 0.5 * np.sum(z * z, axis=1)
@@ -197,23 +235,33 @@ class FlowTube:
             "mean": np.asarray(self.mean), "cov": np.asarray(self.cov),
             "time_mean": np.asarray(self.time_mean), "time_std": np.asarray(self.time_std),
             "n_dims": self.n_dims, "has_orientation": self.has_orientation, "n_demos": self.n_demos,
-            "has_velocity": self.has_velocity,
+            "has_velocity": self.has_velocity, "continuous": self.continuous,
+            "discrete": tuple(c.name for c in self.discrete),
+            **{f"discrete_values/{c.name}": np.asarray(c.values) for c in self.discrete},
+            **{f"discrete_log_prob/{c.name}": np.asarray(c.log_prob) for c in self.discrete},
         }
 
     @classmethod
     def from_arrays(cls, d: dict[str, Any]) -> "FlowTube":
         """Rebuild a tube saved by :meth:`to_arrays` (the covariances are taken as already regularized)."""
         missing = {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation"} - set(d)
+        names = [str(c) for c in np.asarray(d.get("discrete", ()), dtype=str).ravel()]
+        missing |= {f"discrete_{kind}/{c}" for c in names for kind in ("values", "log_prob")} - set(d)
         if missing:
             raise ValueError(f"flow tube: missing fields {sorted(missing)}")
+        n_steps = np.shape(d["mean"])[0]
+        discrete = tuple(DiscreteChannel.checked(c, d[f"discrete_values/{c}"], d[f"discrete_log_prob/{c}"], n_steps)
+                         for c in names)
         return cls.from_moments(d["mean"], d["cov"], d["time_mean"], d["time_std"],
                                 n_dims=int(d["n_dims"]), has_orientation=bool(d["has_orientation"]),
                                 has_velocity=bool(d.get("has_velocity", False)),
-                                n_demos=int(d.get("n_demos", 1)), regularized=True)
+                                continuous=tuple(str(c) for c in np.asarray(d.get("continuous", ()), dtype=str).ravel()),
+                                discrete=discrete, n_demos=int(d.get("n_demos", 1)), regularized=True)
 
     def __repr__(self) -> str:
         return (f"FlowTube(n_steps={self.n_steps}, n_channels={self.n_channels}, n_dims={self.n_dims}, "
                 f"has_orientation={self.has_orientation}, has_velocity={self.has_velocity}, n_demos={self.n_demos}, "
+                f"continuous={list(self.continuous)}, discrete={[c.name for c in self.discrete]}, "
                 f"duration={self.duration:.3g}s)")
 
 
@@ -285,31 +333,43 @@ def backward_velocity(P: np.ndarray, t: np.ndarray) -> np.ndarray:
     return v
 
 
-def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int,
-                      has_orientation: bool, has_velocity: bool = False) -> FlowTube:
+def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int, has_orientation: bool,
+                      has_velocity: bool = False, continuous: tuple[str, ...] = (),
+                      discrete_values: Mapping[str, np.ndarray] | None = None,
+                      discrete_weight: float = 1.0) -> FlowTube:
     """Per-step mean and covariance of aligned demonstrations (Alg. 4.3 lines 13–15).
 
-    ``aligned (K, n_steps, n_channels)``, ``aligned_t (K, n_steps)``.
+    ``aligned (K, n_steps, n_channels + Σ V)``, ``aligned_t (K, n_steps)``: the pose channels
+    (:func:`layout`, with ``continuous`` last), then the discrete channels' encodings
+    (:func:`pft.channels.encode` of ``discrete_values`` with weight ``discrete_weight``).
     """
     K = aligned.shape[0]
-    mean = aligned.mean(axis=0)
-    centred = aligned - mean
+    d, _ = layout(n_dims, has_velocity, has_orientation, len(continuous))
+    pose = aligned[..., :d]
+    mean = pose.mean(axis=0)
+    centred = pose - mean
     cov = np.einsum("knd,kne->nde", centred, centred) / max(K - 1, 1)
     t_mean = aligned_t.mean(axis=0)
     t_std = aligned_t.std(axis=0, ddof=1 if K > 1 else 0)
+    discrete = _channels.fit(aligned[..., d:], discrete_values or {}, discrete_weight)
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=n_dims, has_orientation=has_orientation,
-                                 has_velocity=has_velocity,
-                                 n_demos=K)
+                                 has_velocity=has_velocity, continuous=continuous, discrete=discrete, n_demos=K)
 
 
 def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
-    """The tube under per-step affine maps ``x' = A[n] x + b[n]`` (``A (n|1, d, d)``, ``b (n|1, d)``).
+    """The tube under per-step affine maps ``x' = A[n] x + b[n]`` (``A (n|1, d, d)``, ``b (n|1, d)``);
+    channels past ``d`` (the continuous ones) map by identity, the discrete ones are unchanged.
 
     Means map affinely, covariances as ``A Σ Aᵀ``, and the precomputed terms
     follow without a new factorization: ``Σ'⁻¹ = A⁻ᵀ Σ⁻¹ A⁻¹``, ``W' = W A⁻¹``
     (a whitening matrix, no longer triangular), ``G' = G − log|det A|``. No
     re-regularization, so the floor scales with the motion.
     """
+    d, full = A.shape[-1], tube.n_channels
+    if d < full:
+        A = np.concatenate([np.concatenate([A, np.zeros(A.shape[:-1] + (full - d,))], -1),
+                            np.broadcast_to(np.eye(full)[d:], A.shape[:1] + (full - d, full))], -2)
+        b = np.concatenate([b, np.zeros(b.shape[:-1] + (full - d,))], -1)
     A_inv = np.linalg.inv(A)
     _, logdet = np.linalg.slogdet(A)
     mean = np.einsum("nij,nj->ni", np.broadcast_to(A, (tube.n_steps,) + A.shape[1:]), tube.mean) + b
@@ -318,4 +378,5 @@ def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
     for arr in arrays:
         arr.setflags(write=False)
     return FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
-                    has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity)
+                    has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity,
+                    continuous=tube.continuous, discrete=tube.discrete)

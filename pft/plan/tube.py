@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from ..channels import concatenate as concatenate_discrete
 from ..features import MotionVariable, MotionVariables
 from ..geometry import qinv, qmul
 from ..trajectory import State
@@ -79,7 +80,7 @@ def concatenate(tubes: Sequence[FlowTube]) -> FlowTube:
     """One tube following ``tubes`` one after the other (time offsets and variances accumulate)."""
     if not tubes:
         raise ValueError("tubes: at least one tube is needed")
-    layouts = {(t.n_dims, t.has_orientation) for t in tubes}
+    layouts = {(t.n_dims, t.has_orientation, t.continuous, tuple(c.name for c in t.discrete)) for t in tubes}
     if len(layouts) != 1:
         raise ValueError(f"tubes: all tubes must share one channel layout, got {sorted(layouts)}")
     offsets = np.concatenate([[0.0], np.cumsum([t.time_mean[-1] for t in tubes])[:-1]])
@@ -91,6 +92,7 @@ def concatenate(tubes: Sequence[FlowTube]) -> FlowTube:
     first = tubes[0]
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=first.n_dims,
                                  has_orientation=first.has_orientation, has_velocity=first.has_velocity,
+                                 continuous=first.continuous, discrete=concatenate_discrete([t.discrete for t in tubes]),
                                  n_demos=min(t.n_demos for t in tubes), regularized=True)
 
 

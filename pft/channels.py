@@ -1,0 +1,122 @@
+"""Discrete channels D of a flow tube (Definition 6's σ_D): a per-step categorical.
+
+A discrete channel (a gripper closed or open, a tool on or off) takes a few
+integer values, so a Gaussian on them would be a model of nothing. The tube
+keeps, per step n and per value v seen in the demonstrations, the
+probability ``p_n(v)``, plus one "other" value for anything never seen:
+
+    p_n(v) = (Σ_k f_k(n, v) + α) / (K + α (V + 1))
+
+with ``f_k(n, v)`` the fraction of demonstration k's DTW-path cells at step n
+where the channel equals v (the aligned mean of its indicator), K the
+demonstrations, V the values seen and α = ``PSEUDOCOUNT`` (Dirichlet
+smoothing: no value ever gets probability 0, so the log-likelihood of a
+mismatch is finite and a tube built from one or identical demos still works).
+
+Alignment: the thesis aligns on the whole hybrid state, and a gripper change
+is the hybrid event that matters most, so D enters the DTW distance. Value v
+is encoded as ``w · e_v`` (``e_v`` the indicator vector of v, ``w`` =
+``DISTANCE`` × the motion's extent, so a mismatch weighs like a fixed
+fraction of the motion); building a tube aligns those encodings, and the
+recognizer's local distance adds ``w² ‖e_v − p_n‖²`` for an observed value v
+against the step's probability vector (the same term, with the mean replaced
+by the smoothed probabilities). The log density adds ``log p_n(v)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+PSEUDOCOUNT = 0.5   # α of the Dirichlet smoothing, in demonstrations
+DISTANCE = 0.25     # DTW weight of a value mismatch, as a fraction of the motion's extent
+MIN_EXTENT = 1e-3   # extent used for motions that barely move (position units)
+
+
+def weight(positions: np.ndarray) -> float:
+    """``w``: the distance weight of a discrete mismatch for a motion over ``positions (n, n_dims)``."""
+    extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
+    return DISTANCE * max(extent, MIN_EXTENT)
+
+
+@dataclass(frozen=True, eq=False)
+class DiscreteChannel:
+    """One discrete channel of a tube.
+
+    Attributes
+    ----------
+    name : str
+    values : ndarray of shape (V,), int64, sorted: the values seen in the demonstrations
+    log_prob : ndarray of shape (n_steps, V + 1): ``log p_n(v)`` of each value, last column "other"
+    """
+
+    name: str
+    values: np.ndarray
+    log_prob: np.ndarray
+
+    @classmethod
+    def checked(cls, name: Any, values: Any, log_prob: Any, n_steps: int) -> "DiscreteChannel":
+        """Validated constructor: ValueError naming the field on bad shapes or probabilities."""
+        values = np.asarray(values)
+        if values.ndim != 1 or not np.all(values == np.round(values)) or np.any(np.diff(values) <= 0):
+            raise ValueError(f"discrete[{name!r}].values: expected sorted distinct integers, got {values}")
+        log_prob = np.array(log_prob, dtype=float)
+        if log_prob.shape != (n_steps, len(values) + 1):
+            raise ValueError(f"discrete[{name!r}].log_prob: expected shape {(n_steps, len(values) + 1)}, "
+                             f"got {log_prob.shape}")
+        if not np.all(np.isfinite(log_prob)) or np.any(np.abs(np.exp(log_prob).sum(axis=1) - 1.0) > 1e-6):
+            raise ValueError(f"discrete[{name!r}].log_prob: expected finite log-probabilities summing to 1")
+        values = values.astype(np.int64)
+        for arr in (values, log_prob):
+            arr.setflags(write=False)
+        return cls(str(name), values, log_prob)
+
+    def slot(self, value: float) -> int:
+        """Column of ``log_prob`` for an observed ``value`` (the last, "other", if never seen)."""
+        hit = np.flatnonzero(self.values == value)
+        return int(hit[0]) if hit.size else len(self.values)
+
+    def sq_distance(self) -> np.ndarray:
+        """``‖e_v − p_n‖²`` (n_steps, V + 1) for every step and observable slot (times w² in the DTW)."""
+        p = np.exp(self.log_prob)
+        return 1.0 - 2.0 * p + np.sum(p * p, axis=1, keepdims=True)
+
+
+def seen_values(demos_D: Sequence[Mapping[str, np.ndarray]], names: Sequence[str]) -> dict[str, np.ndarray]:
+    """Sorted distinct values of each channel ``names`` over the demonstrations' ``D`` mappings."""
+    return {name: np.unique(np.concatenate([np.asarray(D[name]) for D in demos_D])).astype(np.int64)
+            for name in names}
+
+
+def encode(D: Mapping[str, np.ndarray], values: Mapping[str, np.ndarray], w: float, n: int) -> np.ndarray:
+    """``w · e_v`` of each of ``n`` samples: ``(n, Σ V)``, channels in the order of ``values``."""
+    cols = [w * (np.asarray(D[name])[:, None] == vals[None, :]) for name, vals in values.items()]
+    return np.hstack(cols).astype(float) if cols else np.zeros((n, 0))
+
+
+def fit(aligned: np.ndarray, values: Mapping[str, np.ndarray], w: float) -> tuple[DiscreteChannel, ...]:
+    """The categoricals of aligned encodings ``aligned (K, n_steps, Σ V)`` (from :func:`encode`)."""
+    K, n_steps = aligned.shape[:2]
+    out, j = [], 0
+    for name, vals in values.items():
+        counts = aligned[:, :, j:j + len(vals)].sum(axis=0) / w   # Σ_k f_k(n, v)
+        counts = np.hstack([counts, np.zeros((n_steps, 1))])
+        p = (counts + PSEUDOCOUNT) / (K + PSEUDOCOUNT * (len(vals) + 1))
+        p /= p.sum(axis=1, keepdims=True)   # the fractions of one demo sum to 1 only up to rounding
+        out.append(DiscreteChannel.checked(name, vals, np.log(p), n_steps))
+        j += len(vals)
+    return tuple(out)
+
+
+def concatenate(channels: Sequence[tuple[DiscreteChannel, ...]]) -> tuple[DiscreteChannel, ...]:
+    """The discrete channels of tubes followed one after the other: values united, a value a tube
+    never saw taking that tube's "other" probability, each step renormalized."""
+    out = []
+    for parts in zip(*channels):
+        vals = np.unique(np.concatenate([c.values for c in parts]))
+        lp = np.vstack([c.log_prob[:, [c.slot(v) for v in vals] + [len(c.values)]] for c in parts])
+        lp -= np.log(np.exp(lp).sum(axis=1, keepdims=True))
+        out.append(DiscreteChannel.checked(parts[0].name, vals, lp, len(lp)))
+    return tuple(out)
