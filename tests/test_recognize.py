@@ -6,27 +6,55 @@ import numpy as np
 import pytest
 
 from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
+from pft.channels import DiscreteChannel
 from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
+from pft.tube import layout
 
 
-def _tube(rng, n, orientation, velocity=False):
+def _tube(rng, n, orientation, velocity=False, channels=False):
+    """A random tube; with ``channels`` one continuous ("force") and one discrete ("grip") channel."""
     pos = np.cumsum(rng.normal(0, 0.1, (n, 3)), axis=0)
     chans = [pos]
     if velocity:
         chans.append(rng.normal(0, 0.5, (n, 3)))
     if orientation:
         chans.append(qmul(axis_angle(rng.normal(size=3), 0.05 * np.arange(n)), np.array([1.0, 0, 0, 0])))
+    discrete = ()
+    if channels:
+        chans.append(rng.normal(0, 1.0, (n, 1)))
+        values = np.sort(rng.choice(3, size=int(rng.integers(1, 3)), replace=False))
+        log_prob = np.log(rng.dirichlet(np.ones(len(values) + 1), n))
+        discrete = (DiscreteChannel.checked("grip", values, log_prob, n),)
     mean = np.hstack(chans)
     d = mean.shape[1]
     A = rng.normal(0, 0.1, (n, d, d))
     cov = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(d)
     t = np.arange(n) * 0.1 + rng.uniform(0, 0.05, n).cumsum()
     return FlowTube.from_moments(mean, cov, t, rng.uniform(0.05, 0.5, n), n_dims=3, has_orientation=orientation,
-                                 has_velocity=velocity)
+                                 has_velocity=velocity, continuous=("force",) if channels else (), discrete=discrete)
 
 
-def _reference(tubes, counts, xs, times, tau):
+def _local(tube, obs, grips):
+    """Distance (N, j) and log density (N, j) of observations ``obs (j, d)`` with discrete values
+    ``grips (j,)`` at every tube step, written out from the definitions."""
+    delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j, d)
+    if tube.has_orientation:
+        q = slice(layout(3, tube.has_velocity, False)[1], layout(3, tube.has_velocity, False)[1] + 4)
+        flip = np.sum(obs[None, :, q] * tube.mean[:, None, q], axis=2) < 0
+        delta[..., q] = np.where(flip[..., None], -obs[None, :, q], obs[None, :, q]) - tube.mean[:, None, q]
+    c2 = np.sum(delta ** 2, axis=2)
+    g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
+    for ch in tube.discrete:
+        slots = [ch.slot(v) for v in grips]
+        indicator = np.eye(len(ch.values) + 1)[slots]                  # (j, V + 1)
+        p = np.exp(ch.log_prob)                                         # (N, V + 1)
+        c2 = c2 + tube.discrete_weight ** 2 * np.sum((indicator[None] - p[:, None]) ** 2, axis=2)
+        g = g + ch.log_prob[:, slots]
+    return np.sqrt(c2), g
+
+
+def _reference(tubes, counts, xs, times, tau, grips=None):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6, full DTW, mean log density on the path."""
     labels = list(tubes)
     total = sum(counts.values())
@@ -35,13 +63,7 @@ def _reference(tubes, counts, xs, times, tau):
         ll = {}
         for lb in labels:
             tube = tubes[lb]
-            obs = xs[: j + 1]
-            delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j+1, d)
-            if tube.has_orientation:
-                flip = np.sum(obs[None, :, -4:] * tube.mean[:, None, -4:], axis=2) < 0
-                delta[..., -4:] = np.where(flip[..., None], -obs[None, :, -4:], obs[None, :, -4:]) - tube.mean[:, None, -4:]
-            c = np.linalg.norm(delta, axis=2)
-            g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
+            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1])
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
@@ -54,10 +76,12 @@ def _reference(tubes, counts, xs, times, tau):
     return out
 
 
-@pytest.mark.parametrize("orientation, velocity", [(False, False), (True, False), (False, True), (True, True)])
-def test_online_equals_from_scratch(orientation, velocity):
+@pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
+                                                             (False, True, False), (True, True, False),
+                                                             (False, False, True), (True, True, True)])
+def test_online_equals_from_scratch(orientation, velocity, channels):
     rng = np.random.default_rng(3)
-    tubes = {lb: _tube(rng, n, orientation, velocity) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
+    tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
     rec = Recognizer.from_tubes(tubes, counts, tau=-50.0)
     ref_tube = tubes["a"]
@@ -68,15 +92,17 @@ def test_online_equals_from_scratch(orientation, velocity):
     if velocity:  # what the recognizer derives: backward differences, 0 at the first sample
         xs[0, 3:6] = 0.0
         xs[1:, 3:6] = np.diff(xs[:, :3], axis=0) / np.diff(times)[:, None]
+    q = slice(layout(3, velocity, False)[1], layout(3, velocity, False)[1] + 4)
     if orientation:
-        xs[:, -4:] /= np.linalg.norm(xs[:, -4:], axis=1, keepdims=True)
-        xs[::4, -4:] *= -1  # the same orientations with the other sign
-    expected = _reference(tubes, counts, xs, times - times[0], -50.0)
+        xs[:, q] /= np.linalg.norm(xs[:, q], axis=1, keepdims=True)
+        xs[::4, q] *= -1  # the same orientations with the other sign
+    grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
+    expected = _reference(tubes, counts, xs, times - times[0], -50.0, grips)
     for j in range(n_obs):
-        q = xs[j, -4:][None] if orientation else None
-        state = State.from_arrays(times[j], xs[j, :3][None], q)
+        C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
+        state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
         if j == 7:   # a non-finite pose is refused and leaves no trace
-            bad = State(t=state.t, P=np.full((1, 3), np.nan), Q=state.Q, names=state.names)   # unvalidated
+            bad = State(t=state.t, P=np.full((1, 3), np.nan), Q=state.Q, names=state.names, C=state.C, D=state.D)
             with pytest.raises(ValueError, match="non-finite"):
                 rec.update(bad)
         res = rec.update(state)
@@ -210,3 +236,59 @@ def test_velocity_of_a_fast_stream_is_differenced_over_a_tube_step(dt, n):
     count = rec._episode.counters[_kernels.COUNT]
     assert count <= min_dt / dt + 2       # bounded by the rate ratio, not the stream length
     assert len(rec._episode.hist_t) >= count
+
+
+def _with_grip(demos, closes):
+    """``demos`` with D["grip"]: closed (1) from the second sample on if ``closes``, else open (0)."""
+    out = []
+    for d in demos:
+        grip = np.zeros(d.n_steps, dtype=np.int64)
+        if closes:
+            grip[1:] = 1
+        out.append(d.with_channels(D={"grip": grip}))
+    return out
+
+
+def _gripper_library(rng):
+    lib = TaskLibrary()
+    path = np.array([2.0, 0.0])
+    lib.learn_activity("hold", _with_grip(_line_demos(path, 5, rng), True), n_envs=3, rng=0)
+    lib.learn_activity("open", _with_grip(_line_demos(path, 5, rng), False), n_envs=3, rng=0)
+    return lib
+
+
+@pytest.mark.parametrize("closes, want", [(True, "hold"), (False, "open")])
+def test_tasks_differing_only_by_the_gripper_are_told_apart(closes, want):
+    rng = np.random.default_rng(12)
+    lib = _gripper_library(rng)
+    test = _with_grip(_line_demos(np.array([2.0, 0.0]), 1, rng), closes)[0]
+    assert [c.name for c in lib.tubes_from_here(test.initial_state())["hold"].discrete] == ["grip"]
+    last = list(Recognizer(lib, test.initial_state()).run(test))[-1]
+    assert last.best == want
+    other = "open" if want == "hold" else "hold"
+    assert last.loglik[want] > last.loglik[other] + 1.0
+
+
+def test_library_with_channels_saves_and_recognizes_identically(tmp_path):
+    rng = np.random.default_rng(13)
+    lib = _gripper_library(rng)
+    lib.save(tmp_path / "lib.npz")
+    loaded = TaskLibrary.load(tmp_path / "lib.npz")
+    test = _with_grip(_line_demos(np.array([2.0, 0.0]), 1, rng), True)[0]
+    a = [r.loglik for r in Recognizer(lib, test.initial_state()).run(test)]
+    b = [r.loglik for r in Recognizer(loaded, test.initial_state()).run(test)]
+    assert a == b
+
+
+def test_an_observation_missing_a_tube_channel_is_refused():
+    rng = np.random.default_rng(14)
+    rec = Recognizer.from_tubes({"a": _tube(rng, 6, False, channels=True)})
+    with pytest.raises(ValueError, match="no C channel 'force'"):
+        rec.update(State.from_arrays(0.0, [[0.0, 0.0, 0.0]], D={"grip": 1}))
+    with pytest.raises(ValueError, match="no D channel 'grip'"):
+        rec.update(State.from_arrays(0.0, [[0.0, 0.0, 0.0]], C={"force": 0.5}))
+    with pytest.raises(ValueError, match="non-finite"):
+        rec.update(State(t=0.0, P=np.zeros((1, 3)), Q=np.array([[1.0, 0, 0, 0]]), names=("effector",),
+                         C={"force": np.inf}, D={"grip": 1}))
+    res = rec.update(State.from_arrays(0.0, [[0.0, 0.0, 0.0]], C={"force": 0.5}, D={"grip": 7}))
+    assert res.step == 1 and np.isfinite(res.loglik["a"])

@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from pft import FlowTube
+from pft import FlowTube, Recognizer, TaskLibrary, Trajectory
+from pft.channels import PSEUDOCOUNT, DiscreteChannel
 from pft.geometry import axis_angle
-from pft.tube import (MIN_EXTENT, ORIENTATION_FLOOR, POSITION_FLOOR, TIME_FLOOR, dtw_mean, regularize, transform,
+from pft.tube import (CHANNEL_FLOOR, MIN_EXTENT, ORIENTATION_FLOOR, POSITION_FLOOR, TIME_FLOOR, dtw_mean, regularize, transform,
                       tube_from_aligned)
 
 
@@ -218,3 +219,64 @@ def test_transform_maps_means_affinely_and_covariances_as_a_sandwich():
     assert turned.n_demos == tube.n_demos and turned.n_steps == 3
     per_step = transform(tube, np.broadcast_to(np.eye(2), (3, 2, 2)), np.arange(6.0).reshape(3, 2))
     np.testing.assert_allclose(per_step.mean, tube.mean + np.arange(6.0).reshape(3, 2))
+
+
+# -- continuous and discrete channels ---------------------------------------------
+
+def _channel_demos(n_demos=3, n=15):
+    """Identical demos: a 2-D line, a force ramp (C) and a gripper closing halfway (D)."""
+    t = np.linspace(0.0, 1.4, n)
+    P = np.column_stack([np.linspace(0, 2, n), np.zeros(n)])[:, None, :]
+    grip = (np.arange(n) >= n // 2).astype(int)
+    return [Trajectory.from_arrays(t, P, C={"force": np.linspace(0, 5, n)}, D={"grip": grip})] * n_demos
+
+
+def test_identical_demos_with_channels_give_finite_likelihoods():
+    demos = _channel_demos()
+    lib = TaskLibrary()
+    lib.learn_activity("close", demos, n_envs=1, rng=0, velocity=False)
+    tube = lib["close"].tubes[0]
+    assert tube.continuous == ("force",) and [c.name for c in tube.discrete] == ["grip"]
+    assert tube.n_channels == 3
+    np.testing.assert_allclose(tube.channels[:, 0], np.linspace(0, 5, 15), atol=1e-9)
+    # the force channel's variance is exactly zero: its floor is relative to its range (5)
+    np.testing.assert_allclose(tube.cov[:, 2, 2], (CHANNEL_FLOOR * 5.0) ** 2, rtol=1e-9)
+    grip = tube.discrete[0]
+    np.testing.assert_array_equal(grip.values, [0, 1])
+    p = np.exp(grip.log_prob)
+    np.testing.assert_allclose(p.sum(axis=1), 1.0)
+    # K = 3 identical demos: the seen value gets (3 + α)/(3 + 3α), the others α/(3 + 3α)
+    np.testing.assert_allclose(p[0], np.array([3 + PSEUDOCOUNT, PSEUDOCOUNT, PSEUDOCOUNT]) / (3 + 3 * PSEUDOCOUNT))
+    np.testing.assert_allclose(p[-1], np.array([PSEUDOCOUNT, 3 + PSEUDOCOUNT, PSEUDOCOUNT]) / (3 + 3 * PSEUDOCOUNT))
+    for other in (demos[0], demos[0].with_channels(D={"grip": 1 - demos[0].D["grip"]})):
+        results = list(Recognizer(lib, other.initial_state()).run(other))
+        assert all(np.isfinite(v) for r in results for v in r.loglik.values())
+
+
+def test_array_round_trip_with_channels_and_without_pickle(tmp_path):
+    lib = TaskLibrary()
+    lib.learn_activity("close", _channel_demos(), n_envs=1, rng=0)
+    tube = lib["close"].tubes[0]
+    np.savez(tmp_path / "tube.npz", **{k: np.asarray(v) for k, v in tube.to_arrays().items()})
+    with np.load(tmp_path / "tube.npz", allow_pickle=False) as f:
+        back = FlowTube.from_arrays({k: (v.item() if v.ndim == 0 else v) for k, v in f.items()})
+    for name in ("mean", "cov", "inv", "log_norm", "time_mean", "time_std"):
+        assert np.array_equal(getattr(back, name), getattr(tube, name)), name
+    assert back.continuous == ("force",)
+    assert np.array_equal(back.discrete[0].values, tube.discrete[0].values)
+    assert np.array_equal(back.discrete[0].log_prob, tube.discrete[0].log_prob)
+    old = {k: v for k, v in line_tube().to_arrays().items() if k not in ("continuous", "discrete")}
+    assert FlowTube.from_arrays(old).discrete == ()   # a file from before the channels still loads
+    d = tube.to_arrays()
+    del d["discrete_log_prob/grip"]
+    with pytest.raises(ValueError, match=r"missing fields \['discrete_log_prob/grip'\]"):
+        FlowTube.from_arrays(d)
+
+
+def test_discrete_channel_validation_names_the_field():
+    with pytest.raises(ValueError, match=r"discrete\['grip'\].values"):
+        DiscreteChannel.checked("grip", [1, 0], np.log(np.full((2, 3), 1 / 3)), 2)
+    with pytest.raises(ValueError, match=r"discrete\['grip'\].log_prob: expected shape \(2, 3\)"):
+        DiscreteChannel.checked("grip", [0, 1], np.zeros((2, 2)), 2)
+    with pytest.raises(ValueError, match=r"discrete\['grip'\].log_prob: expected finite"):
+        DiscreteChannel.checked("grip", [0, 1], np.zeros((2, 3)), 2)
