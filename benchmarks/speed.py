@@ -3,7 +3,9 @@
 recognition-speed times one ``Recognizer.update`` against the number of
 labels, the tube length and the elapsed execution length (20 vs 2000
 observations into the episode), on synthetic 7-D pose tubes (3-D position +
-quaternion). learning-speed times ``learn_activity`` (30 demos × 100
+quaternion), plus one case of 10 tasks × 300-step tubes with velocity and two
+channels (3-D position + velocity + quaternion + 1 continuous + 1 discrete).
+learning-speed times ``learn_activity`` (30 demos × 100
 samples, 100 pre-learned environments) and ``tubes_from_here`` on a 10-task
 library, each beside a baseline measured in the same run (one exact DTW of
 two 100-sample sequences) so the ratio survives a noisy machine.
@@ -20,37 +22,54 @@ import numpy as np
 from benchmarks.report import Report, Table
 
 
-def synthetic_tube(n_steps: int, rng: np.random.Generator, *, orientation: bool = True):
-    """A smooth random 3-D tube of ``n_steps`` steps (7-D pose with orientation)."""
+def synthetic_tube(n_steps: int, rng: np.random.Generator, *, orientation: bool = True, channels: bool = False):
+    """A smooth random 3-D tube of ``n_steps`` steps (7-D pose with orientation); with ``channels``
+    also velocity, a continuous channel "force" and a discrete channel "grip" closing halfway."""
     from pft import FlowTube
+    from pft.channels import DiscreteChannel
     from pft.geometry import axis_angle, qmul
 
     pos = np.cumsum(rng.normal(0, 0.01, (n_steps, 3)), axis=0)
     chans = [pos]
+    if channels:
+        chans.append(np.vstack([np.zeros(3), np.diff(pos, axis=0) / 0.01]))
     if orientation:
         turn = axis_angle(rng.normal(size=3), 0.002 * np.arange(n_steps))
         chans.append(qmul(turn, np.array([1.0, 0, 0, 0])))
+    discrete = ()
+    if channels:
+        chans.append(np.linspace(0.0, 5.0, n_steps)[:, None])
+        closed = np.arange(n_steps) >= n_steps // 2
+        p = np.where(closed[:, None], [0.05, 0.9, 0.05], [0.9, 0.05, 0.05])
+        discrete = (DiscreteChannel.checked("grip", [0, 1], np.log(p), n_steps),)
     mean = np.hstack(chans)
     d = mean.shape[1]
     A = rng.normal(0, 0.01, (n_steps, d, d))
     cov = A @ np.swapaxes(A, 1, 2) + 1e-4 * np.eye(d)
     t = np.arange(n_steps) * 0.01
-    return FlowTube.from_moments(mean, cov, t, np.full(n_steps, 0.05), n_dims=3, has_orientation=orientation)
+    return FlowTube.from_moments(mean, cov, t, np.full(n_steps, 0.05), n_dims=3, has_orientation=orientation,
+                                 has_velocity=channels, continuous=("force",) if channels else (), discrete=discrete)
 
 
 def _observations(tube, n: int, rng: np.random.Generator):
     from pft import State
     idx = np.minimum((np.arange(n) * tube.n_steps) // max(n, 1), tube.n_steps - 1)
     q = tube.orientations[idx]
+    C = tube.channels[idx, 0] if tube.continuous else None
     for i in range(n):
         p = tube.positions[idx[i]] + rng.normal(0, 0.005, 3)
-        yield State(i * 0.01, p[None], q[i][None], ("effector",))
+        if C is None:
+            yield State(i * 0.01, p[None], q[i][None], ("effector",))
+        else:
+            grip = int(idx[i] >= tube.n_steps // 2)
+            yield State(i * 0.01, p[None], q[i][None], ("effector",), {"force": float(C[i])}, {"grip": grip})
 
 
-def time_updates(n_labels: int, tube_len: int, elapsed: int, rng: np.random.Generator, n_timed: int):
+def time_updates(n_labels: int, tube_len: int, elapsed: int, rng: np.random.Generator, n_timed: int,
+                 channels: bool = False):
     """Median and p99 seconds of one update after ``elapsed`` observations."""
     from pft import Recognizer
-    tubes = {f"task{i}": synthetic_tube(tube_len, rng) for i in range(n_labels)}
+    tubes = {f"task{i}": synthetic_tube(tube_len, rng, channels=channels) for i in range(n_labels)}
     rec = Recognizer.from_tubes(tubes)
     probe = next(iter(tubes.values()))
     warm = list(_observations(probe, elapsed, rng))
@@ -91,7 +110,14 @@ def run_recognition(args: argparse.Namespace) -> Report:
     for n_labels in labels:
         for tube_len in lengths:
             ratio.add(n_labels, tube_len, by[(n_labels, tube_len, long_e)] / by[(n_labels, tube_len, 20)])
-    return Report("recognition-speed", {"cases": cases}, [table, ratio])
+    med, p99 = time_updates(10, 300, 200, rng, n_timed, channels=True)
+    hybrid = {"labels": 10, "tube_len": 300, "elapsed": 200, "dim": 11, "discrete": 1, "median_s": med, "p99_s": p99}
+    print(f"  labels=10 tube_len=300 with velocity, 1 continuous + 1 discrete channel: {med * 1e6:.0f} µs",
+          file=sys.stderr, flush=True)
+    chan = Table("Recognizer.update with velocity and channels (3-D position + velocity + quaternion + "
+                 "1 continuous, 1 discrete)", ["labels", "tube_len", "elapsed", "median_s", "p99_s"])
+    chan.add(10, 300, 200, med, p99)
+    return Report("recognition-speed", {"cases": cases, "channels_case": hybrid}, [table, ratio, chan])
 
 
 def _dtw_baseline(rng: np.random.Generator, repeats: int) -> float:

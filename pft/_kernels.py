@@ -89,7 +89,7 @@ def columns(ep: Episode) -> np.ndarray:
     return ep.acc[(int(ep.counters[COLUMNS]) + 1) % 2]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})   # fused multiply-adds; no reassociation
 def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
     """Distance ``cost = ‖x − μ(n)‖`` into ``scratch[d + 2]`` and ``maha = δᵀ I δ − 2 log p_n`` into
     ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n); the
@@ -99,6 +99,7 @@ def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
     N = tubes.lengths[t]
     delta = scratch[:d]
     sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
+    row = scratch[d + 3]   # free until _column writes the time term there
     for n in range(N):
         sgn[n] = 1.0
         sq[n] = 0.0
@@ -123,11 +124,16 @@ def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
                 delta[i, n] = v
                 sq[n] += v * v
     p = 0
-    for i in range(d):
-        for j in range(i, d):
+    for i in range(d):   # row i of the upper triangle: Σ_j I_ij δ_j, then times δ_i
+        for n in range(N):
+            row[n] = inv_packed[t, p, n] * delta[i, n]
+        p += 1
+        for j in range(i + 1, d):
             for n in range(N):
-                maha[n] += inv_packed[t, p, n] * delta[i, n] * delta[j, n]
+                row[n] += inv_packed[t, p, n] * delta[j, n]
             p += 1
+        for n in range(N):
+            maha[n] += row[n] * delta[i, n]
     for s in slots:
         for n in range(N):
             sq[n] += tubes.d_sq[t, s, n]
