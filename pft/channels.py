@@ -26,9 +26,12 @@ by the smoothed probabilities). The log density adds ``log p_n(v)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .tube import FlowTube
 
 PSEUDOCOUNT = 0.5   # α of the Dirichlet smoothing, in demonstrations
 DISTANCE = 0.25     # DTW weight of a value mismatch, as a fraction of the motion's extent
@@ -120,3 +123,26 @@ def concatenate(channels: Sequence[tuple[DiscreteChannel, ...]]) -> tuple[Discre
         lp -= np.log(np.exp(lp).sum(axis=1, keepdims=True))
         out.append(DiscreteChannel.checked(parts[0].name, vals, lp, len(lp)))
     return tuple(out)
+
+
+def stack(tubes: Sequence["FlowTube"], n_max: int) -> dict[str, np.ndarray]:
+    """The discrete fields of :class:`pft._kernels.TubeStack` for ``tubes`` padded to ``n_max`` steps:
+    every channel's values united over the tubes, a value a tube never saw taking that tube's
+    "other" slot; the padding repeats the last step."""
+    names = [c.name for c in tubes[0].discrete]
+    united = [np.unique(np.concatenate([t.discrete[j].values for t in tubes])) for j in range(len(names))]
+    count = np.array([len(v) for v in united], dtype=np.int64)
+    offset = np.cumsum(count + 1) - (count + 1)   # each channel's V + 1 slots in turn
+    values = np.full((len(names), max(count, default=0)), np.nan)
+    logp = np.empty((len(tubes), int(np.sum(count + 1)), n_max))
+    sq = np.empty_like(logp)
+    for j, vals in enumerate(united):
+        values[j, :len(vals)] = vals
+        for i, tube in enumerate(tubes):
+            ch = tube.discrete[j]
+            cols = [ch.slot(v) for v in vals] + [len(ch.values)]
+            rows = np.minimum(np.arange(n_max), tube.n_steps - 1)
+            slots = slice(offset[j], offset[j] + len(cols))
+            logp[i, slots] = ch.log_prob[rows][:, cols].T
+            sq[i, slots] = tube.discrete_weight ** 2 * ch.sq_distance()[rows][:, cols].T
+    return dict(d_values=values, d_count=count, d_offset=offset, d_logp=logp, d_sq=sq)

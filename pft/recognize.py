@@ -35,7 +35,7 @@ from typing import Iterator, Mapping
 
 import numpy as np
 
-from . import _kernels
+from . import _kernels, channels
 from .library import UNKNOWN, TaskLibrary
 from .trajectory import State, Trajectory
 from .tube import VELOCITY_TIME, FlowTube, layout
@@ -111,28 +111,6 @@ def _max_speed(tubes: list[FlowTube]) -> float:
                                 for t in tubes if t.has_velocity), default=np.inf)
 
 
-def _discrete_stack(tubes: list[FlowTube], n_max: int) -> dict[str, np.ndarray]:
-    """The TubeStack fields of the discrete channels: every channel's values united over the tubes,
-    a value a tube never saw taking that tube's "other" slot; padding repeats the last step."""
-    names = [c.name for c in tubes[0].discrete]
-    united = [np.unique(np.concatenate([t.discrete[j].values for t in tubes])) for j in range(len(names))]
-    count = np.array([len(v) for v in united], dtype=np.int64)
-    offset = np.concatenate([[0], np.cumsum(count + 1)[:-1]]).astype(np.int64)
-    values = np.full((len(names), max(count, default=0)), np.nan)
-    logp = np.empty((len(tubes), int(np.sum(count + 1)), n_max))
-    sq = np.empty_like(logp)
-    for j, vals in enumerate(united):
-        values[j, :len(vals)] = vals
-        for i, tube in enumerate(tubes):
-            ch = tube.discrete[j]
-            cols = [ch.slot(v) for v in vals] + [len(ch.values)]
-            rows = np.minimum(np.arange(n_max), tube.n_steps - 1)
-            slots = slice(offset[j], offset[j] + len(cols))
-            logp[i, slots] = ch.log_prob[rows][:, cols].T
-            sq[i, slots] = tube.discrete_weight ** 2 * ch.sq_distance()[rows][:, cols].T
-    return dict(d_values=values, d_count=count, d_offset=offset, d_logp=logp, d_sq=sq)
-
-
 def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeStack:
     """The tubes padded to the longest (the padding repeats the last step and is masked out of n*)
     with their log priors ``log_count (T,)``, as the compiled kernel takes them."""
@@ -163,7 +141,7 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeSt
         k=int(layout(first.n_dims, first.has_velocity, first.has_orientation)[1]),
         velocity=bool(first.has_velocity), orientation=bool(first.has_orientation), min_dt=_min_dt(tubes),
         max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME),
-        n_continuous=len(first.continuous), **_discrete_stack(tubes, n_max))
+        n_continuous=len(first.continuous), **channels.stack(tubes, n_max))
 
 
 class Recognizer:

@@ -280,3 +280,15 @@ def test_discrete_channel_validation_names_the_field():
         DiscreteChannel.checked("grip", [0, 1], np.zeros((2, 2)), 2)
     with pytest.raises(ValueError, match=r"discrete\['grip'\].log_prob: expected finite"):
         DiscreteChannel.checked("grip", [0, 1], np.zeros((2, 3)), 2)
+
+
+def test_transform_leaves_the_channels_unchanged():
+    lib = TaskLibrary()
+    lib.learn_activity("close", _channel_demos(), n_envs=1, rng=0, velocity=False)
+    tube = lib["close"].tubes[0]
+    A = np.array([[[0.0, -2.0], [2.0, 0.0]]])     # the pose channels only: rotate and scale
+    moved = transform(tube, A, np.array([[1.0, 3.0]]))
+    np.testing.assert_allclose(moved.positions, tube.positions @ A[0].T + [1.0, 3.0], atol=1e-12)
+    np.testing.assert_array_equal(moved.channels, tube.channels)
+    np.testing.assert_allclose(moved.cov[:, 2, 2], tube.cov[:, 2, 2], rtol=1e-12)
+    assert moved.continuous == tube.continuous and moved.discrete is tube.discrete
