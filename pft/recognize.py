@@ -226,7 +226,7 @@ class Recognizer:
         sees it; with velocity channels this also records the sample for the next one's velocity."""
         self._load_pose(state)
         if not _kernels.observe(self._stack, self._episode, self._pose, float(state.t)):
-            raise ValueError("state: the effector pose has non-finite values")
+            raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         return self._episode.x + self._stack.origin
 
     def _load_pose(self, state: State) -> None:
@@ -269,7 +269,7 @@ class Recognizer:
             self._entry = _kernels.bind(_kernels.step, args)
         top = self._entry(*args)
         if top < 0:
-            raise ValueError("state: the effector pose has non-finite values")
+            raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         self._t0 = t0
         self._steps += 1
         unknown = self.tau - float(ll[top])
