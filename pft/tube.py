@@ -27,8 +27,9 @@ eigenvectors, so a wide direction stays as wide as the data says. Time
 standard deviations are floored the same way at ``TIME_FLOOR`` of the mean
 duration. Velocity channels (already in position units through
 ``VELOCITY_TIME``) share the position floor. A continuous channel's floor is
-``CHANNEL_FLOOR`` of its range over the tube's mean steps (at least
-``MIN_CHANNEL_RANGE``, in the channel's units).
+``CHANNEL_FLOOR`` of its range across the aligned demonstrations (across the
+mean's steps for a tube built from moments), at least ``MIN_CHANNEL_RANGE``,
+in the channel's units.
 """
 
 from __future__ import annotations
@@ -132,8 +133,10 @@ class FlowTube:
     def from_moments(cls, mean: Any, cov: Any, time_mean: Any, time_std: Any, *, n_dims: int,
                      has_orientation: bool, n_demos: int = 1, regularized: bool = False,
                      has_velocity: bool = False, continuous: tuple[str, ...] = (),
-                     discrete: tuple[DiscreteChannel, ...] = ()) -> "FlowTube":
-        """Validate, regularize (unless ``regularized``) and precompute a tube.
+                     discrete: tuple[DiscreteChannel, ...] = (),
+                     channel_range: np.ndarray | None = None) -> "FlowTube":
+        """Validate, regularize (unless ``regularized``) and precompute a tube; ``channel_range``
+        (n_continuous,) sets the continuous channels' floors (default: their range over ``mean``).
 
         Raises
         ------
@@ -165,8 +168,9 @@ class FlowTube:
         for arr, name in ((mean, "mean"), (cov, "cov"), (time_mean, "time_mean"), (time_std, "time_std")):
             check_finite(arr, name)
         if not regularized:
-            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity,
-                             np.ptp(mean[:, d - len(continuous):], axis=0))
+            if channel_range is None:
+                channel_range = np.ptp(mean[:, d - len(continuous):], axis=0)
+            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity, channel_range)
             duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
             time_std = np.maximum(time_std, TIME_FLOOR * duration)
         if np.any(time_std <= 0):
@@ -352,8 +356,10 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
     t_mean = aligned_t.mean(axis=0)
     t_std = aligned_t.std(axis=0, ddof=1 if K > 1 else 0)
     discrete = _channels.fit(aligned[..., d:], discrete_values or {}, discrete_weight)
+    channel_range = np.ptp(pose[..., d - len(continuous):], axis=(0, 1))   # over demos and steps
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=n_dims, has_orientation=has_orientation,
-                                 has_velocity=has_velocity, continuous=continuous, discrete=discrete, n_demos=K)
+                                 has_velocity=has_velocity, continuous=continuous, discrete=discrete, n_demos=K,
+                                 channel_range=channel_range)
 
 
 def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
