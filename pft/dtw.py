@@ -156,7 +156,7 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
 def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
-    if compiled and _kernels.AVAILABLE and (quaternion is None or _one_hemisphere(x, y, quaternion)):
+    if compiled and (quaternion is None or _one_hemisphere(x, y, quaternion)):
         acc = np.empty((x.shape[0], y.shape[0]))
         _kernels.dtw_accumulate(x, y, lo, hi, acc)
         return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
