@@ -2,21 +2,11 @@
 
 The per-sample schema (shared with the ``state`` topic)
 -------------------------------------------------------
-One world-state sample is a JSON object::
-
-    {"t": 0.02,                                        # seconds, required
-     "effector": {"p": [x, y, z], "q": [w, x, y, z]},  # required; "q" optional (identity),
-                                                       #   optional "name" (default "effector")
-     "objects": {"box": {"p": [...], "q": [...]}},     # optional, by name, in a fixed order
-     "C": {"force": 1.5},                              # optional continuous channels
-     "D": {"hand_closed": 1}}                          # optional integer channels
-
-Positions have 2 or 3 numbers (the same for every point), quaternions 4
-numbers [w, x, y, z] of unit norm (renormalized within 1e-3). Unknown keys
-are ignored, so a live ``state`` message (which adds ``"v"``, ``"robot"``,
-``"seq"``) is a valid sample line too. :func:`sample_to_dict` and
-:func:`parse_sample` are the codec; errors name the field, e.g.
-``sample.effector.q: expected 4 numbers, got 3``.
+One world-state sample is a :class:`pft.sample.Sample` (its docstring has the
+layout). Unknown keys are ignored, so a live ``state`` message (which adds
+``"v"``, ``"robot"``, ``"seq"``) is a valid sample line too.
+:func:`sample_to_dict` and :func:`parse_sample` are the codec; errors name the
+field, e.g. ``sample.effector.q: expected 4 numbers, got 3``.
 
 JSON Lines form (``.jsonl``)
 ----------------------------
@@ -52,174 +42,39 @@ Functions
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+import msgspec
 import numpy as np
 
-from .trajectory import QUATERNION_TOLERANCE, State, Trajectory
+from .codec import PayloadError, convert
+from .sample import Sample
+from .trajectory import State, Trajectory
 
 FORMAT = "pft-demo"
 VERSION = 1
 SUFFIXES = (".jsonl", ".npz")
-_IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 
 # -- one sample ---------------------------------------------------------------
-def _numbers(value: Any, where: str, sizes: tuple[int, ...]) -> list[float]:
-    # Runs for every point of every live sample: exact type checks (bool is its own type) and one
-    # isfinite on the sum, with the per-element search only to name the culprit.
-    if type(value) is not list and type(value) is not tuple:
-        raise ValueError(f"{where}: expected a list of {' or '.join(map(str, sizes))} numbers, "
-                         f"got {type(value).__name__}")
-    if len(value) not in sizes:
-        raise ValueError(f"{where}: expected {' or '.join(map(str, sizes))} numbers, got {len(value)}")
-    for i, x in enumerate(value):
-        if type(x) is not float and type(x) is not int:
-            raise ValueError(f"{where}[{i}]: expected a number, got {type(x).__name__}")
-    if not math.isfinite(math.fsum(value)):
-        for i, x in enumerate(value):
-            if not math.isfinite(x):
-                raise ValueError(f"{where}[{i}]: expected a finite number, got {x}")
-    return value
-
-
-def _quaternion(value: Any, where: str) -> list[float]:
-    w, x, y, z = _numbers(value, where, (4,))
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-        raise ValueError(f"{where}: expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
-    return [w / norm, x / norm, y / norm, z / norm]
-
-
-def _point(value: Any, where: str, n_dims: int | None) -> tuple[list[float], list[float] | None]:
-    if not isinstance(value, dict):
-        raise ValueError(f"{where}: expected an object with \"p\" (and optional \"q\"), got {type(value).__name__}")
-    if "p" not in value:
-        raise ValueError(f"{where}.p: missing")
-    p = _numbers(value["p"], f"{where}.p", (n_dims,) if n_dims else (2, 3))
-    q = _quaternion(value["q"], f"{where}.q") if value.get("q") is not None else None
-    return p, q
-
-
-def finite_number(value: Any, where: str) -> float:
-    """``value`` as a finite float; ``ValueError`` naming ``where`` otherwise."""
-    if type(value) is not float and type(value) is not int:
-        raise ValueError(f"{where}: expected a number, got {type(value).__name__}")
-    try:
-        out = float(value)          # an int too large for a float overflows here
-    except OverflowError:
-        raise ValueError(f"{where}: number out of range") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{where}: expected a finite number, got {value}")
-    return out
-
-
-def _channels(value: Any, where: str, discrete: bool) -> dict:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ValueError(f"{where}: expected an object of name -> number, got {type(value).__name__}")
-    out = {}
-    for name, x in value.items():
-        x = finite_number(x, f"{where}.{name}")
-        if discrete:
-            if x != round(x):
-                raise ValueError(f"{where}.{name}: discrete channel values must be integers, got {x}")
-            x = int(x)
-        out[name] = x
-    return out
-
-
 def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = None) -> tuple[State, bool]:
-    """Decode one sample dict into a :class:`State`.
+    """Decode one parsed sample (a dict) into ``(State, has_orientation)``.
 
-    Parameters
-    ----------
-    d : dict
-        A sample in the schema above (parsed JSON; plain dicts, for speed).
-    where : str
-        Prefix of error messages (``"state"`` for the live topic).
-    names : tuple of str, optional
-        Expected point names (effector first); objects are then read in this
-        order and must all be present.
-
-    Returns
-    -------
-    state : State
-        ``P (n_points, n_dims)``, ``Q (n_points, 4)``.
-    has_orientation : bool
-        Whether any point carried an explicit ``"q"``.
-
-    Raises
-    ------
-    ValueError
-        Naming the offending field.
+    ``names`` (effector first) fixes the order of the points, every one of them
+    present. ``State.P (n_points, n_dims)``, ``State.Q (n_points, 4)``;
+    :class:`~pft.codec.PayloadError` (a ``ValueError``) naming ``where`` and the field.
     """
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
-    if "t" not in d:
-        raise ValueError(f"{where}.t: missing")
-    t = finite_number(d["t"], f"{where}.t")
-    if "effector" not in d:
-        raise ValueError(f"{where}.effector: missing")
-    eff = d["effector"]
-    p0, q0 = _point(eff, f"{where}.effector", None)
-    n_dims = len(p0)
-    eff_name = eff.get("name", "effector")
-    if not isinstance(eff_name, str) or not eff_name:
-        raise ValueError(f"{where}.effector.name: expected a non-empty string, got {eff_name!r}")
-    objects = d.get("objects") or {}
-    if not isinstance(objects, dict):
-        raise ValueError(f"{where}.objects: expected an object of name -> pose, got {type(objects).__name__}")
-    if names is not None:
-        missing = [n for n in names[1:] if n not in objects]
-        extra = [n for n in objects if n not in names[1:]]
-        if missing or extra:
-            raise ValueError(f"{where}.objects: points {list(objects)} differ from {list(names[1:])} "
-                             f"(missing {missing}, unexpected {extra})")
-        order = list(names[1:])
-    else:
-        order = list(objects)
-    P, Q, has_q = [p0], [q0 or _IDENTITY], q0 is not None
-    for name in order:
-        p, q = _point(objects[name], f"{where}.objects.{name}", n_dims)
-        P.append(p)
-        Q.append(q or _IDENTITY)
-        has_q = has_q or q is not None
-    all_names = (eff_name,) + tuple(order)
-    if len(set(all_names)) != len(all_names):
-        raise ValueError(f"{where}.objects: duplicate point names in {list(all_names)}")
-    C = _channels(d.get("C"), f"{where}.C", discrete=False)
-    D = _channels(d.get("D"), f"{where}.D", discrete=True)
-    P_arr, Q_arr = np.array(P), np.array(Q)
-    P_arr.setflags(write=False)
-    Q_arr.setflags(write=False)
-    # Built directly (not through State.from_arrays): every field is validated above, and
-    # this runs once per live sample on the recognizer's hot path.
-    return State(t=t, P=P_arr, Q=Q_arr, names=all_names, C=C, D=D), has_q
+    sample = convert(d, Sample, where)
+    try:
+        return sample.to_state(names), sample.has_orientation
+    except ValueError as exc:
+        raise PayloadError(f"{where}{exc}") from None
 
 
 def sample_to_dict(state: State, *, orientation: bool = True) -> dict[str, Any]:
     """The sample dict of ``state`` (the inverse of :func:`parse_sample`); ``orientation=False`` drops ``"q"``."""
-    def pose(i: int) -> dict[str, Any]:
-        out: dict[str, Any] = {"p": [float(x) for x in state.P[i]]}
-        if orientation:
-            out["q"] = [float(x) for x in state.Q[i]]
-        return out
-
-    eff = pose(0)
-    if state.names[0] != "effector":
-        eff["name"] = state.names[0]
-    d: dict[str, Any] = {"t": float(state.t), "effector": eff}
-    if state.n_points > 1:
-        d["objects"] = {state.names[i]: pose(i) for i in range(1, state.n_points)}
-    if state.C:
-        d["C"] = {k: float(v) for k, v in state.C.items()}
-    if state.D:
-        d["D"] = {k: int(v) for k, v in state.D.items()}
-    return d
+    return msgspec.to_builtins(Sample.from_state(state, orientation=orientation))
 
 
 # -- whole trajectories ---------------------------------------------------------

@@ -114,6 +114,7 @@ def test_demo_documents_and_sample_parser():
 
 
 def test_a_number_too_large_for_a_float_is_a_named_error():
-    from pft.recording import finite_number
-    with pytest.raises(ValueError, match="sample.t: number out of range"):
-        finite_number(10 ** 400, "sample.t")
+    with pytest.raises(ValueError, match=r"sample\.t: number out of range"):
+        parse_sample({"t": 10 ** 400, "effector": {"p": [0, 0]}})
+    with pytest.raises(ValueError, match=r"sample\.C\.f: expected a finite number, got nan"):
+        parse_sample({"t": 0, "effector": {"p": [0, 0]}, "C": {"f": float("nan")}})

@@ -1,0 +1,118 @@
+"""One world-state sample as JSON: the type shared by recording files and the ``state`` topic.
+
+::
+
+    {"t": 0.02,                                        # seconds, required
+     "effector": {"p": [x, y, z], "q": [w, x, y, z]},  # required; "q" optional (identity),
+                                                       #   optional "name" (default "effector")
+     "objects": {"box": {"p": [...], "q": [...]}},     # optional, by name
+     "C": {"force": 1.5},                              # optional continuous channels
+     "D": {"hand_closed": 1}}                          # optional integer channels
+
+Positions have 2 or 3 numbers (the same for every point), quaternions 4 numbers
+[w, x, y, z] of unit norm (renormalized within ``QUATERNION_TOLERANCE``).
+Unknown keys are ignored, so a live state message is a valid sample too.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+import msgspec
+import numpy as np
+
+from .trajectory import QUATERNION_TOLERANCE, State
+
+_MAX_EXACT = 2 ** 53   # integers beyond this are not exact as floats
+_IDENTITY_ROWS = np.tile([1.0, 0.0, 0.0, 0.0], (64, 1))
+_IDENTITY_ROWS.setflags(write=False)
+
+Numbers = Annotated[list[float], msgspec.Meta(description="2 or 3 coordinates (the same for every point)")]
+Quaternion = Annotated[list[float], msgspec.Meta(description="unit quaternion [w, x, y, z]")]
+Name = Annotated[str, msgspec.Meta(min_length=1)]
+
+
+class Pose(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
+    """One point: position ``p`` (2 or 3 numbers, checked by :class:`Sample`), optional unit quaternion ``q`` [w, x, y, z]."""
+
+    p: Numbers
+    q: Quaternion | None = None
+    name: Name | None = None   # the effector's name (default "effector"); ignored on objects
+
+    def __post_init__(self) -> None:
+        q = self.q
+        if q is not None:
+            if len(q) != 4:
+                raise ValueError(f".q: expected 4 numbers, got {len(q)}")
+            norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+            if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+                raise ValueError(f".q: expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
+
+
+class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
+    """One world-state sample (see the module docstring); ``t`` in seconds."""
+
+    t: float
+    effector: Pose
+    objects: dict[Name, Pose] = {}
+    C: dict[Name, float] = {}
+    D: dict[Name, Annotated[int, msgspec.Meta(ge=-_MAX_EXACT, le=_MAX_EXACT)]] = {}
+
+    def __post_init__(self) -> None:
+        n_dims = len(self.effector.p)
+        if n_dims not in (2, 3):
+            raise ValueError(f".effector.p: expected 2 or 3 numbers, got {n_dims}")
+        for name, pose in self.objects.items():
+            if len(pose.p) != n_dims:
+                raise ValueError(f".objects.{name}.p: expected {n_dims} numbers, got {len(pose.p)}")
+        if self.effector_name in self.objects:
+            raise ValueError(f".objects: duplicate point names in {[self.effector_name, *self.objects]}")
+
+    @property
+    def effector_name(self) -> str:
+        return self.effector.name or "effector"
+
+    @property
+    def has_orientation(self) -> bool:
+        """Whether any point carries an explicit ``q``."""
+        return self.effector.q is not None or any(p.q is not None for p in self.objects.values())
+
+    def to_state(self, names: tuple[str, ...] | None = None) -> State:
+        """The :class:`State`: ``P (n_points, n_dims)``, ``Q (n_points, 4)`` read-only, points in the order
+        of ``names`` (effector first; every object of ``names[1:]`` must be present and no other) or as sent."""
+        objects = self.objects
+        if names is None:
+            order: tuple[str, ...] = tuple(objects)
+        else:
+            order = tuple(names[1:])
+            if len(order) != len(objects) or any(n not in objects for n in order):
+                missing = [n for n in order if n not in objects]
+                extra = [n for n in objects if n not in order]
+                raise ValueError(f".objects: points {list(objects)} differ from {list(order)} "
+                                 f"(missing {missing}, unexpected {extra})")
+        points = [self.effector, *(objects[n] for n in order)]
+        P = np.array([pt.p for pt in points])
+        P.setflags(write=False)
+        return State(t=self.t, P=P, Q=_quaternions(points), names=(self.effector_name, *order), C=self.C, D=self.D)
+
+    @classmethod
+    def from_state(cls, state: State, *, orientation: bool = True) -> "Sample":
+        """The sample of ``state``; ``orientation=False`` leaves out every ``q`` (planar worlds)."""
+        P, Q = state.P.tolist(), state.Q.tolist()
+        poses = [Pose(P[i], Q[i] if orientation else None) for i in range(len(P))]
+        if state.names[0] != "effector":
+            poses[0] = Pose(P[0], poses[0].q, state.names[0])
+        return cls(float(state.t), poses[0], dict(zip(state.names[1:], poses[1:])),
+                   {k: float(v) for k, v in state.C.items()}, {k: int(v) for k, v in state.D.items()})
+
+
+def _quaternions(points: list[Pose]) -> np.ndarray:
+    """``(n_points, 4)`` read-only unit quaternions, identity where a point has none."""
+    quats = [pt.q for pt in points]
+    if quats.count(None) == len(quats) and len(quats) <= len(_IDENTITY_ROWS):
+        return _IDENTITY_ROWS[:len(quats)]
+    Q = np.array([[1.0, 0.0, 0.0, 0.0] if q is None else q for q in quats])
+    Q /= np.sqrt(np.einsum("ij,ij->i", Q, Q))[:, None]
+    Q.setflags(write=False)
+    return Q
