@@ -96,6 +96,7 @@ def _session(listen: str):
 def bench_wam(seconds: float, realtime: bool = False) -> dict[str, Any]:
     from drivers.bus import open_bus
     from drivers.publisher import ZenohSink
+    from services import keys
     from drivers.wam.adapter import WamAdapter
     from drivers.wam.kinematics import wam7
 
@@ -107,7 +108,7 @@ def bench_wam(seconds: float, realtime: bool = False) -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     try:
         with open_bus("udp_multicast", port=port) as bus, _session(endpoint) as session:
-            subscriber = _Subscriber(endpoint, "pft/robots/wambench/state")
+            subscriber = _Subscriber(endpoint, keys.state_key("wambench"))
             sink = ZenohSink(session, "wambench", "wam")
             sink.wait_for_subscribers(10.0)
             adapter = WamAdapter(bus, wam7(), sink, rate=500.0)
@@ -158,13 +159,14 @@ def bench_athlete(seconds: float, rate: float, realtime: bool = False) -> dict[s
     from drivers.athlete.bridge import LimbBridge
     from drivers.athlete.kinematics import load_chain
     from drivers.publisher import ZenohSink
+    from services import keys
 
     port = free_port(socket.SOCK_DGRAM)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     policy = _enter_priority(realtime)
     conn = mav.connect(f"udpin:127.0.0.1:{port}", system=mav.BRIDGE_SYSTEM)
     with _session(endpoint) as session:
-        subscriber = _Subscriber(endpoint, "pft/robots/athletebench/state")
+        subscriber = _Subscriber(endpoint, keys.state_key("athletebench"))
         sink = ZenohSink(session, "athletebench", "athlete")
         sink.wait_for_subscribers(10.0)
         bridge = LimbBridge(conn, load_chain(), sink)

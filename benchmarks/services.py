@@ -73,24 +73,26 @@ def resample(traj, n: int | None = None, rate: float | None = None):
 
 def learn_library(session, n_tasks: int, *, n_demos: int = 8, n_envs: int = 20) -> list[str]:
     from pft.datasets import world2d
-    from services import client, schema
+    from services import client, keys, schema
     labels = []
     for i in range(n_tasks):
         motion = world2d.MOTIONS[i % len(world2d.MOTIONS)]
         label = motion if i < len(world2d.MOTIONS) else f"{motion}_{i // len(world2d.MOTIONS)}"
         demos = world2d.generate(motion, n_demos, rng=100 + i)
-        client.learn_activity(session, schema.LearnRequest(label, tuple(demos), n_envs=n_envs, seed=i), timeout=120)
+        client.learn_activity(session, schema.LearnRequest.of(label, tuple(demos), n_envs=n_envs, seed=i), timeout=120)
         labels.append(label)
     return labels
 
 
 def _templates(traj) -> list[str]:
     """One state JSON per sample with ``%s`` (robot), ``%d`` (seq), ``%.6f`` (t) left open."""
-    from services import schema
+    import msgspec
+
+    from services import keys, schema
     out = []
     for i in range(traj.n_steps):
-        doc = schema.StateMessage.from_state("R", 0, traj.state(i)).to_dict(orientation=traj.has_orientation)
-        body = schema.dumps({k: v for k, v in doc.items() if k not in ("v", "robot", "seq", "t")}).decode()
+        doc = msgspec.to_builtins(schema.StateMessage.from_state("R", 0, traj.state(i), orientation=traj.has_orientation))
+        body = schema.encode({k: v for k, v in doc.items() if k not in ("v", "robot", "seq", "t")}).decode()
         out.append('{"v":1,"robot":"%s","seq":%d,"t":%.6f,' + body[1:].replace("%", "%%"))
     return out
 
@@ -99,10 +101,10 @@ class _Receiver:
     """Arrival time of every (robot, seq) likelihoods message, parsed without a full decode."""
 
     def __init__(self, session, robots: list[str], n: int) -> None:
-        from services import schema
+        from services import keys, schema
         self.index = {r: i for i, r in enumerate(robots)}
         self.recv = np.full((len(robots), n), np.nan)
-        self._sub = session.declare_subscriber(schema.LIKELIHOODS_ALL, self._on_sample)
+        self._sub = session.declare_subscriber(keys.likelihoods_key(keys.ANY), self._on_sample)
 
     def _on_sample(self, sample) -> None:
         now = time.perf_counter()
@@ -124,7 +126,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     ``duration`` s; latency statistics of the episode's likelihoods (``idle_s`` 0: a cold start, the
     episode begins with the first sample). The robots publish from ``session`` (the cluster's
     client session by default)."""
-    from services import schema
+    from services import keys, schema
     from services.harness import wait_matching
     templates = _templates(traj)
     n_idle, n = int(idle_s * rate), int(duration * rate)
@@ -133,7 +135,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     gc.collect()
     gc.freeze()
     session = session or cluster.session
-    pubs = [session.declare_publisher(schema.state_key(r)) for r in robots]
+    pubs = [session.declare_publisher(keys.state_key(r)) for r in robots]
     for pub in pubs:
         wait_matching(pub)
     receiver = _Receiver(session, robots, n_idle + n)
@@ -141,7 +143,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
 
     def start_episodes() -> None:
         for r in robots:
-            session.put(schema.episode_key(r), schema.EpisodeMessage(r, "start").to_json())
+            session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(r, "start")))
 
     if not n_idle:
         start_episodes()
@@ -164,7 +166,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
             pub.put(payload)
     elapsed = time.perf_counter() - start
     for r in robots:
-        session.put(schema.episode_key(r), schema.EpisodeMessage(r, "stop").to_json())
+        session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(r, "stop")))
     _drain(cluster)
     after = cluster.stats("recognizer")
     receiver.close()
@@ -198,9 +200,9 @@ def _drain(cluster, quiet_s: float = 0.5, timeout: float = 120.0) -> None:
 
 def learn_request(session, *, n_demos: int = 30, n_samples: int = 100, n_envs: int = 100) -> float:
     from pft.datasets import world2d
-    from services import client, schema
+    from services import client, keys, schema
     demos = [resample(d, n=n_samples) for d in world2d.generate("to_bin", n_demos, rng=7)]
-    request = schema.LearnRequest("bench_learn", tuple(demos), n_envs=n_envs, seed=0)
+    request = schema.LearnRequest.of("bench_learn", tuple(demos), n_envs=n_envs, seed=0)
     start = time.perf_counter()
     client.learn_activity(session, request, timeout=120)
     elapsed = time.perf_counter() - start

@@ -15,7 +15,8 @@ from typing import Any, Mapping
 import numpy as np
 import zenoh
 
-from services import schema
+from pft import State
+from services import keys, schema
 
 log = logging.getLogger(__name__)
 
@@ -33,18 +34,18 @@ class ZenohSink:
     """
 
     def __init__(self, session: zenoh.Session, robot: str, source: str):
-        self.robot = schema.check_name(robot, "robot")
+        self.robot = keys.check_name(robot, "robot")
         self.source = source
-        self._state = session.declare_publisher(schema.state_key(robot), express=True)
-        self._status = session.declare_publisher(schema.status_key(robot))
+        self._state = session.declare_publisher(keys.state_key(robot), express=True)
+        self._status = session.declare_publisher(keys.status_key(robot))
         self.seq = 0
         self.last_status: tuple[bool, dict[str, Any]] | None = None
 
     def state(self, t: float, P: np.ndarray, Q: np.ndarray, names: tuple[str, ...],
               C: Mapping[str, float], D: Mapping[str, int]) -> None:
         """Publish one sample; ``P (n_points, 3)`` metres, ``Q (n_points, 4)`` [w, x, y, z], row 0 the effector."""
-        msg = schema.StateMessage(self.robot, self.seq, float(t), P, Q, tuple(names), dict(C), dict(D))
-        self._state.put(msg.to_json())
+        msg = schema.StateMessage.from_state(self.robot, self.seq, State(float(t), P, Q, tuple(names), C, D))
+        self._state.put(schema.encode(msg))
         self.seq += 1
 
     def status(self, ok: bool, detail: Mapping[str, Any]) -> None:
@@ -52,7 +53,7 @@ class ZenohSink:
             (log.info if ok else log.warning)("%s %s status: %s", self.source, self.robot, "ok" if ok else "NOT ok")
         self.last_status = (ok, dict(detail))
         msg = schema.StatusMessage(self.robot, self.source, time.time(), bool(ok), dict(detail))
-        self._status.put(msg.to_json())
+        self._status.put(schema.encode(msg))
 
     def wait_for_subscribers(self, timeout: float) -> bool:
         """Block until someone subscribes to our state (or ``timeout`` seconds pass); returns whether they did."""

@@ -61,7 +61,7 @@ def main(path: str | Path, *, options: Any = None, robot: str | None = None, spe
          wait_subscriber: float = 5.0) -> int:
     """The replay process; it waits up to ``wait_subscriber`` seconds for a state subscriber before playing."""
     from pft.recording import load_demo
-    from services import schema
+    from services import keys, schema
     from services.session import open_session
 
     from .publisher import ZenohSink
@@ -70,14 +70,14 @@ def main(path: str | Path, *, options: Any = None, robot: str | None = None, spe
     robot = robot or meta.get("robot") or "replay1"
     with open_session(options) as session:
         sink = ZenohSink(session, robot, "replay")
-        episode = session.declare_publisher(schema.episode_key(robot))
+        episode = session.declare_publisher(keys.episode_key(robot))
 
         def on_pass(command: str, t: float) -> None:
             if episodes:
-                episode.put(schema.EpisodeMessage(robot, command, t).to_json())
+                episode.put(schema.encode(schema.EpisodeMessage(robot, command, t)))
 
         if not sink.wait_for_subscribers(wait_subscriber):
-            log.warning("no subscriber to %s after %.1f s; replaying anyway", schema.state_key(robot), wait_subscriber)
+            log.warning("no subscriber to %s after %.1f s; replaying anyway", keys.state_key(robot), wait_subscriber)
         time.sleep(0.05)  # let the episode publisher's routes settle too
         log.info("replaying %s (%s, label %r) as robot %r at x%.3g", path, traj, meta.get("label"), robot, speed)
         try:

@@ -58,6 +58,8 @@ def _message(text: str, segments: list[str | int], what: str) -> str:
         return f"{where}.{missing[1]}: missing"
     if text[:1] in ".[:":
         return where + text
+    if segments == ["v"] and text.startswith("Invalid value"):   # "v" is the version tag of every payload
+        return f"{where}: unsupported version {text[len('Invalid value '):]}"
     for pattern, rewrite in _REWRITES:
         m = pattern.fullmatch(text)
         if m:

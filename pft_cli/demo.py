@@ -68,7 +68,7 @@ def _services(args: argparse.Namespace) -> int:
             print(f"  services up; hub {cluster.hub}\n", flush=True)
             tests = {}
             for motion, demos, test in _trials(args):
-                reply = client.learn_activity(cluster.session, schema.LearnRequest(motion, tuple(demos), n_envs=30,
+                reply = client.learn_activity(cluster.session, schema.LearnRequest.of(motion, tuple(demos), n_envs=30,
                                                                                   seed=args.seed))
                 tests[motion] = test
                 print(f"learned {motion:7s} from {reply.n_demos} demos in {reply.elapsed_s:.2f} s; relevant: "

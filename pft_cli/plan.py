@@ -152,7 +152,7 @@ def render_plan_reply(reply) -> str:
 
     from pft.plan import Vote
 
-    lines = [Vote(reply.voted, reply.vote_labels, np.array(reply.vote_fractions)).table(), "",
+    lines = [Vote(reply.voted, reply.votes.labels, np.array(reply.votes.fractions)).table(), "",
              f"plan {reply.label!r}: {' -> '.join(reply.sequence)}"]
     if reply.new_activities:
         lines.append(f"new activities: {', '.join(reply.new_activities)}")
@@ -175,7 +175,7 @@ def _run_services(args: argparse.Namespace) -> int:
     from services.session import open_session, options_from_args, with_hub
 
     demos = tuple(traj for traj, _ in load_demos(args.demos))
-    request = schema.LearnPlanRequest(args.label, demos, n_envs=args.n_envs, seed=args.seed,
+    request = schema.LearnPlanRequest.of(args.label, demos, n_envs=args.n_envs, seed=args.seed,
                                       request=uuid.uuid4().hex[:12], threshold=args.threshold)
     validate = terminal_validator() if args.interactive else None
 

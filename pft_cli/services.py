@@ -170,14 +170,14 @@ def _learn_activity(args: argparse.Namespace) -> int:
     import uuid
 
     from pft.recording import load_demos
-    from services import client, schema
+    from services import client, keys, schema
     from services.session import open_session
 
     demos = load_demos(args.demos)
     labels = {m["label"] for _, m in demos if m.get("label")}
     if labels - {args.label}:
         print(f"note: files in {args.demos} are labelled {sorted(labels)}; learning them as {args.label!r}")
-    request = schema.LearnRequest(args.label, tuple(t for t, _ in demos), n_envs=args.n_envs, seed=args.seed,
+    request = schema.LearnRequest.of(args.label, tuple(t for t, _ in demos), n_envs=args.n_envs, seed=args.seed,
                                   request=uuid.uuid4().hex[:12], append=args.append)
 
     def progress(p: schema.ProgressMessage) -> None:
@@ -226,7 +226,7 @@ def render_likelihoods(msg, top: int = 5, width: int = 30) -> str:
 
 
 def _watch(args: argparse.Namespace) -> int:
-    from services import schema
+    from services import keys, schema
     from services.session import open_session
 
     stop = threading.Event()
@@ -237,7 +237,7 @@ def _watch(args: argparse.Namespace) -> int:
 
     def on_sample(sample) -> None:
         try:
-            latest[:] = [schema.LikelihoodsMessage.from_json(sample.payload.to_bytes())]
+            latest[:] = [schema.decode(sample.payload.to_bytes(), schema.LikelihoodsMessage)]
         except schema.PayloadError as exc:
             logging.getLogger(__name__).warning("bad likelihoods message: %s", exc)
             return
@@ -246,8 +246,8 @@ def _watch(args: argparse.Namespace) -> int:
             stop.set()
 
     with open_session(_options(args)) as session:
-        sub = session.declare_subscriber(schema.likelihoods_key(args.robot), on_sample)
-        print(f"watching {schema.likelihoods_key(args.robot)} (Ctrl-C to stop)", flush=True)
+        sub = session.declare_subscriber(keys.likelihoods_key(args.robot), on_sample)
+        print(f"watching {keys.likelihoods_key(args.robot)} (Ctrl-C to stop)", flush=True)
         shown = None
         while not stop.wait(1.0 / args.rate):
             if latest and latest[0] is not shown:

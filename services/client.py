@@ -10,11 +10,12 @@ import logging
 import threading
 from typing import Any, Callable
 
+import msgspec
 import zenoh
 
 from pft import TaskEntry
 
-from . import schema
+from . import keys, schema
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +30,7 @@ class ServiceError(RuntimeError):
 def _error_text(reply: zenoh.Reply) -> str:
     raw = reply.err.payload.to_bytes()
     try:
-        return str(schema.loads(raw, "error").get("error", raw.decode(errors="replace")))
+        return schema.decode(raw, schema.ErrorReply).error
     except schema.PayloadError:
         return raw.decode(errors="replace")
 
@@ -62,10 +63,10 @@ def query_one(session: zenoh.Session, selector: str, payload: bytes | None = Non
 
 def list_tasks(session: zenoh.Session, *, summary: bool = True, timeout: float = 10.0) -> list[schema.TaskMessage]:
     """Every library entry, sorted by label; ``summary`` leaves the entry blobs out."""
-    selector = f"{schema.TASKS}/*" + ("?summary=true" if summary else "")
+    selector = keys.task_key(keys.ANY) + ("?summary=true" if summary else "")
     tasks = {}
     for _, data in query(session, selector, timeout=timeout):
-        task = schema.TaskMessage.from_json(data)
+        task = schema.decode(data, schema.TaskMessage)
         # Several library replicas may answer; keep the newest revision of each label.
         if task.label not in tasks or task.revision > tasks[task.label].revision:
             tasks[task.label] = task
@@ -73,16 +74,16 @@ def list_tasks(session: zenoh.Session, *, summary: bool = True, timeout: float =
 
 
 def get_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.TaskMessage:
-    return schema.TaskMessage.from_json(query_one(session, schema.task_key(label), timeout=timeout))
+    return schema.decode(query_one(session, keys.task_key(label), timeout=timeout), schema.TaskMessage)
 
 
 def get_demos(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.DemosMessage:
-    return schema.DemosMessage.from_json(query_one(session, schema.demos_key(label), timeout=timeout))
+    return schema.decode(query_one(session, keys.demos_key(label), timeout=timeout), schema.DemosMessage)
 
 
 def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: float = 10.0) -> schema.Ack:
     """Write ``task`` through the library and wait for its acknowledgement (sent after the commit)."""
-    ack = schema.Ack.from_json(query_one(session, schema.write_key(task.label), task.to_json(), timeout=timeout))
+    ack = schema.decode(query_one(session, keys.write_key(task.label), schema.encode(task), timeout=timeout), schema.Ack)
     if not ack.ok:
         raise ServiceError(f"library refused {task.label!r}: {ack.error}")
     return ack
@@ -90,23 +91,23 @@ def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: flo
 
 def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.Ack:
     """Remove ``label`` from the library (acknowledged)."""
-    data = query_one(session, f"{schema.write_key(label)}?delete=true", b"{}", timeout=timeout)
-    return schema.Ack.from_json(data)
+    data = query_one(session, f"{keys.write_key(label)}?delete=true", b"{}", timeout=timeout)
+    return schema.decode(data, schema.Ack)
 
 
 def learn_activity(session: zenoh.Session, request: schema.LearnRequest, *, timeout: float = 120.0,
                    on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.LearnReply:
     """Ask the learner to learn one activity; ``on_progress`` sees its progress messages."""
-    return _ask_learner(session, schema.LEARN_ACTIVITY, request, schema.LearnReply, timeout, on_progress)
+    return _ask_learner(session, keys.LEARN_ACTIVITY, request, schema.LearnReply, timeout, on_progress)
 
 
 def alive(session: zenoh.Session, *, timeout: float = 2.0) -> list[tuple[str, str]]:
     """``(service, id)`` of every liveliness token under ``pft/alive``, sorted."""
     out = set()
-    for reply in session.liveliness().get(schema.ALIVE_ALL, timeout=timeout):
+    for reply in session.liveliness().get(keys.alive_all(), timeout=timeout):
         if reply.ok is not None:
             try:
-                out.add(schema.alive_from_key(reply.ok.key_expr))
+                out.add(keys.alive_from_key(reply.ok.key_expr))
             except schema.PayloadError:
                 continue
     return sorted(out)
@@ -114,11 +115,11 @@ def alive(session: zenoh.Session, *, timeout: float = 2.0) -> list[tuple[str, st
 
 def stats(session: zenoh.Session, service: str = "*", id: str = "*", *, timeout: float = 2.0) -> list[dict]:
     """The counters of every matching service instance."""
-    selector = f"pft/stats/{service}/{id}"
+    selector = keys.stats_key(service, id)
     docs = []
     for _, data in query(session, selector, timeout=timeout):
         try:
-            docs.append(schema.loads(data, "stats"))
+            docs.append(msgspec.to_builtins(schema.decode(data, schema.Stats)))
         except schema.PayloadError as exc:
             log.warning("bad stats reply: %s", exc)
     return docs
@@ -131,10 +132,10 @@ def wait_for(session: zenoh.Session, service: str, *, timeout: float = 10.0) -> 
 
     def on_token(sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
-            ids.append(schema.alive_from_key(sample.key_expr)[1])
+            ids.append(keys.alive_from_key(sample.key_expr)[1])
             found.set()
 
-    sub = session.liveliness().declare_subscriber(f"pft/alive/{service}/*", on_token, history=True)
+    sub = session.liveliness().declare_subscriber(keys.alive_key(service, keys.ANY), on_token, history=True)
     try:
         if not found.wait(timeout):
             raise ServiceError(f"no {service} service came up within {timeout:g} s")
@@ -147,7 +148,7 @@ def learn_plan(session: zenoh.Session, request: schema.LearnPlanRequest, *, time
                on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.LearnPlanReply:
     """Ask the learner to learn a plan; the reply's ``pending`` trials need validation (nothing is stored
     then: re-send with ``keyframes``/``accept`` corrections and the reply's ``seed``)."""
-    return _ask_learner(session, schema.LEARN_PLAN, request, schema.LearnPlanReply, timeout, on_progress)
+    return _ask_learner(session, keys.LEARN_PLAN, request, schema.LearnPlanReply, timeout, on_progress)
 
 
 def _ask_learner(session: zenoh.Session, key: str, request, answer: type, timeout: float,
@@ -157,12 +158,12 @@ def _ask_learner(session: zenoh.Session, key: str, request, answer: type, timeou
     if on_progress is not None and request.request is not None:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
-                on_progress(schema.ProgressMessage.from_json(sample.payload.to_bytes()))
+                on_progress(schema.decode(sample.payload.to_bytes(), schema.ProgressMessage))
             except schema.PayloadError as exc:
                 log.warning("bad progress message: %s", exc)
-        sub = session.declare_subscriber(schema.progress_key(request.request), on_sample)
+        sub = session.declare_subscriber(keys.progress_key(request.request), on_sample)
     try:
-        reply = answer.from_json(query_one(session, key, request.to_json(), timeout=timeout))
+        reply = schema.decode(query_one(session, key, schema.encode(request), timeout=timeout), answer)
     finally:
         if sub is not None:
             sub.undeclare()

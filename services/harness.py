@@ -22,7 +22,7 @@ import zenoh
 
 from pft import Trajectory
 
-from . import client, schema
+from . import client, keys, schema
 from .session import ZenohOptions, open_session
 from .supervisor import Child, Supervisor, service_argv
 
@@ -127,14 +127,14 @@ class LocalCluster:
 
     def publisher(self, robot: str) -> zenoh.Publisher:
         """A state publisher of ``robot`` whose route to the recognizer is established."""
-        pub = self.session.declare_publisher(schema.state_key(robot))
+        pub = self.session.declare_publisher(keys.state_key(robot))
         wait_matching(pub)
         return pub
 
     def episode(self, robot: str, command: str) -> None:
-        pub = self.session.declare_publisher(schema.episode_key(robot))
+        pub = self.session.declare_publisher(keys.episode_key(robot))
         wait_matching(pub)
-        pub.put(schema.EpisodeMessage(robot, command).to_json())
+        pub.put(schema.encode(schema.EpisodeMessage(robot, command)))
         pub.undeclare()
 
     def publish_states(self, robot: str, traj: Trajectory, *, period_s: float = 0.0,
@@ -143,7 +143,7 @@ class LocalCluster:
         pub = publisher or self.publisher(robot)
         for i in range(traj.n_steps):
             state = traj.state(i)
-            pub.put(schema.StateMessage.from_state(robot, seq0 + i, state).to_json(orientation=traj.has_orientation))
+            pub.put(schema.encode(schema.StateMessage.from_state(robot, seq0 + i, state, orientation=traj.has_orientation)))
             if period_s:
                 time.sleep(period_s)
         if publisher is None:
@@ -179,12 +179,12 @@ class Collector:
         self.messages: list[schema.LikelihoodsMessage] = []
         self.errors: list[str] = []
         self._cond = threading.Condition()
-        key = schema.LIKELIHOODS_ALL if robot == "*" else schema.likelihoods_key(robot)
+        key = keys.likelihoods_key(keys.ANY) if robot == "*" else keys.likelihoods_key(robot)
         self._sub = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            msg = schema.LikelihoodsMessage.from_json(sample.payload.to_bytes())
+            msg = schema.decode(sample.payload.to_bytes(), schema.LikelihoodsMessage)
         except schema.PayloadError as exc:
             self.errors.append(str(exc))
             return

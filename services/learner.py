@@ -57,7 +57,7 @@ from pft import TaskEntry, TaskLibrary
 from pft.plan import PlanLearning, Proposal, Verdict, learn_plan, split
 from pft.plan.learn import CONFIDENCE_THRESHOLD
 
-from . import client, schema
+from . import client, keys, schema
 from .library import relevant_names, task_message
 from .args import add_learner_args
 from .node import Node, reply, reply_error
@@ -97,7 +97,7 @@ def plan_reply(result: PlanLearning, *, stored: bool, seed: int, revision: int,
                                            t.status, t.method) for t in result.trials)
     fractions = tuple(tuple(float(x) for x in row) for row in result.vote.fractions)
     return schema.LearnPlanReply(True, result.entry.label, stored, result.vote.sequence, result.sequence,
-                                 result.new_activities, result.vote.labels, fractions, trials, seed, revision,
+                                 result.new_activities, schema.Votes(result.vote.labels, fractions), trials, seed, revision,
                                  elapsed_s)
 
 
@@ -111,8 +111,8 @@ class Endpoint:
     reply: type
 
 
-ACTIVITY = Endpoint(schema.LEARN_ACTIVITY, "learn", schema.LearnRequest, schema.LearnReply)
-PLAN = Endpoint(schema.LEARN_PLAN, "learn_plan", schema.LearnPlanRequest, schema.LearnPlanReply)
+ACTIVITY = Endpoint(keys.LEARN_ACTIVITY, "learn", schema.LearnRequest, schema.LearnReply)
+PLAN = Endpoint(keys.LEARN_PLAN, "learn_plan", schema.LearnPlanRequest, schema.LearnPlanReply)
 
 
 class LearnerService:
@@ -129,7 +129,7 @@ class LearnerService:
         try:
             if query.payload is None:
                 raise schema.PayloadError(f"{endpoint.what}: a learn request needs a JSON payload")
-            request = endpoint.request.from_json(query.payload.to_bytes())
+            request = schema.decode(query.payload.to_bytes(), endpoint.request)
         except schema.PayloadError as exc:
             self.node.bad_input(endpoint.what, exc)
             reply_error(query, str(exc))
@@ -145,12 +145,12 @@ class LearnerService:
         """Answer ``work(request, start)``; a failure becomes an ``ok: false`` reply naming the problem."""
         start = time.perf_counter()
         try:
-            reply(query, endpoint.key, work(request, start).to_json())
+            reply(query, endpoint.key, schema.encode(work(request, start)))
         except (ValueError, TypeError, KeyError, client.ServiceError) as exc:
             self.node.count("failed")
             log.warning("learning %r failed: %s", request.label, exc)
-            reply(query, endpoint.key, endpoint.reply(False, request.label, error=str(exc),
-                                                      elapsed_s=time.perf_counter() - start).to_json())
+            reply(query, endpoint.key, schema.encode(endpoint.reply(False, request.label, error=str(exc),
+                                                      elapsed_s=time.perf_counter() - start)))
         except Exception as exc:
             self.node.count("failed")
             log.exception("learning %r crashed", request.label)
@@ -232,8 +232,8 @@ class LearnerService:
 
     def _stage(self, request: schema.LearnPlanRequest, stage: str, done: int, total: int) -> None:
         if request.request is not None:
-            self.node.session.put(schema.progress_key(request.request),
-                                  schema.ProgressMessage(request.request, request.label, done, total, stage).to_json())
+            self.node.session.put(keys.progress_key(request.request),
+                                  schema.encode(schema.ProgressMessage(request.request, request.label, done, total, stage)))
 
     def _progress(self, request: schema.LearnRequest):
         if request.request is None:
@@ -259,8 +259,8 @@ def main(options: ZenohOptions | None = None, *, workers: int = 2, id: str | Non
         node.install_signal_handlers()
         service = LearnerService(node, workers=workers)
         node.announce()
-        log.info("learner %s serving %s and %s with %d workers", node.id, schema.LEARN_ACTIVITY,
-                 schema.LEARN_PLAN, workers)
+        log.info("learner %s serving %s and %s with %d workers", node.id, keys.LEARN_ACTIVITY,
+                 keys.LEARN_PLAN, workers)
         node.wait()
         service.close()
     return 0

@@ -29,7 +29,7 @@ import zenoh
 
 from pft import TaskEntry
 
-from . import schema
+from . import keys, schema
 from .args import DEFAULT_DB, add_library_args
 from .node import Node, reply, reply_error
 from .session import ZenohOptions, options_from_args
@@ -73,10 +73,10 @@ class LibraryService:
     def __init__(self, node: Node, store: TaskStore) -> None:
         self.node, self.store = node, store
         s = node.session
-        self._changed = s.declare_publisher(schema.LIBRARY_CHANGED)
-        self._queryable = s.declare_queryable(schema.TASKS_ALL, self._on_query)
-        self._writes = s.declare_queryable(schema.WRITE_ALL, self._on_query)
-        self._subscriber = s.declare_subscriber(schema.TASKS_ALL, self._on_sample)
+        self._changed = s.declare_publisher(keys.LIBRARY_CHANGED)
+        self._queryable = s.declare_queryable(keys.tasks_all(), self._on_query)
+        self._writes = s.declare_queryable(keys.write_key(keys.ANY), self._on_query)
+        self._subscriber = s.declare_subscriber(keys.tasks_all(), self._on_sample)
 
     # -- writes --------------------------------------------------------------------------
     def write(self, task: schema.TaskMessage, label: str) -> int:
@@ -84,7 +84,7 @@ class LibraryService:
         revision = self.store.put(task, list(task.demos) if task.demos else None)
         self.node.count("writes")
         log.info("stored %r (revision %d, %d demos)", label, revision, len(task.demos))
-        self._changed.put(schema.ChangeNotice(label, "put", revision).to_json())
+        self._changed.put(schema.encode(schema.ChangeNotice(label, "put", revision)))
         return revision
 
     def delete(self, label: str) -> int | None:
@@ -92,28 +92,28 @@ class LibraryService:
         if revision is not None:
             self.node.count("deletes")
             log.info("deleted %r (revision %d)", label, revision)
-            self._changed.put(schema.ChangeNotice(label, "delete", revision).to_json())
+            self._changed.put(schema.encode(schema.ChangeNotice(label, "delete", revision)))
         return revision
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            label, kind = schema.parse_task_key(sample.key_expr)
+            label, kind = keys.parse_task_key(sample.key_expr)
             if kind != "entry":
                 raise schema.PayloadError(f"key: demonstrations are stored with their entry, not on {sample.key_expr}")
             if sample.kind == zenoh.SampleKind.DELETE:
                 self.delete(label)
             else:
-                self.write(schema.TaskMessage.from_json(sample.payload.to_bytes()), label)
+                self.write(schema.decode(sample.payload.to_bytes(), schema.TaskMessage), label)
         except schema.PayloadError as exc:
             self.node.bad_input("task", exc)
 
     # -- queries -------------------------------------------------------------------------
     def _on_query(self, query: zenoh.Query) -> None:
         try:
-            if str(query.key_expr).startswith(schema.WRITE + "/"):
+            if str(query.key_expr).startswith(keys.WRITE + "/"):
                 self._answer_write(query)
             elif query.payload is not None:
-                raise schema.PayloadError(f"key: reads only here; write through {schema.WRITE}/{{label}}")
+                raise schema.PayloadError(f"key: reads only here; write through {keys.WRITE}/{{label}}")
             else:
                 self._answer_read(query)
         except schema.PayloadError as exc:
@@ -124,16 +124,16 @@ class LibraryService:
             reply_error(query, f"internal error: {exc!r}")
 
     def _answer_write(self, query: zenoh.Query) -> None:
-        label, kind = schema.parse_task_key(query.key_expr)
+        label, kind = keys.parse_task_key(query.key_expr)
         if kind != "write" or query.payload is None:
-            raise schema.PayloadError(f"key: a write is a get with a task payload on {schema.WRITE}/{{label}}")
+            raise schema.PayloadError(f"key: a write is a get with a task payload on {keys.WRITE}/{{label}}")
         if "delete" in query.parameters:
             revision = self.delete(label)
             ack = schema.Ack(revision is not None, label, revision or self.store.revision,
                              "" if revision is not None else f"no task {label!r}")
         else:
-            ack = schema.Ack(True, label, self.write(schema.TaskMessage.from_json(query.payload.to_bytes()), label))
-        reply(query, schema.write_key(label), ack.to_json())
+            ack = schema.Ack(True, label, self.write(schema.decode(query.payload.to_bytes(), schema.TaskMessage), label))
+        reply(query, keys.write_key(label), schema.encode(ack))
 
     def _answer_read(self, query: zenoh.Query) -> None:
         self.node.count("reads")
@@ -141,17 +141,17 @@ class LibraryService:
         summary = query.parameters.get("summary") not in (None, "false", "0")
         exact = "*" not in str(wanted)
         stored = set(self.store.labels())
-        labels = [schema.parse_task_key(wanted)[0]] if exact else sorted(stored)
+        labels = [keys.parse_task_key(wanted)[0]] if exact else sorted(stored)
         answered = False
         for label in (lb for lb in labels if lb in stored):
-            if wanted.intersects(zenoh.KeyExpr(schema.task_key(label))):
+            if wanted.intersects(zenoh.KeyExpr(keys.task_key(label))):
                 task = self.store.get(label, with_entry=not summary)
                 if task is not None:
-                    reply(query, schema.task_key(label), task.to_json())
+                    reply(query, keys.task_key(label), schema.encode(task))
                     answered = True
-            if wanted.intersects(zenoh.KeyExpr(schema.demos_key(label))):
+            if wanted.intersects(zenoh.KeyExpr(keys.demos_key(label))):
                 demos = schema.DemosMessage(label, tuple(self.store.demos(label)))
-                reply(query, schema.demos_key(label), demos.to_json())
+                reply(query, keys.demos_key(label), schema.encode(demos))
                 answered = True
         if exact and not answered:
             reply_error(query, f"no task {labels[0]!r} in the library", label=labels[0])
@@ -168,7 +168,7 @@ def main(options: ZenohOptions | None = None, db: str | Path = DEFAULT_DB, *, id
         node.install_signal_handlers()
         service = LibraryService(node, store)
         node.announce()
-        log.info("library %s serving %s from %s (%d tasks, revision %d)", node.id, schema.TASKS_ALL, db,
+        log.info("library %s serving %s from %s (%d tasks, revision %d)", node.id, keys.tasks_all(), db,
                  len(store.labels()), store.revision)
         node.wait()
         service.close()

@@ -18,9 +18,10 @@ import time
 from collections import Counter
 from typing import Any
 
+import msgspec
 import zenoh
 
-from . import schema
+from . import keys, schema
 from .session import ZenohOptions, open_session
 
 log = logging.getLogger(__name__)
@@ -42,19 +43,19 @@ class Node:
     """
 
     def __init__(self, service: str, options: ZenohOptions | None = None, *, id: str | None = None) -> None:
-        self.service = schema.check_name(service, "service")
+        self.service = keys.check_name(service, "service")
         self.session = open_session(options)
-        self.id = schema.check_name(id or str(self.session.zid()), "id")
+        self.id = keys.check_name(id or str(self.session.zid()), "id")
         self.counters: Counter[str] = Counter()
         self.stop = threading.Event()
         self.started = time.time()
-        self._stats = self.session.declare_queryable(schema.stats_key(self.service, self.id), self._on_stats)
+        self._stats = self.session.declare_queryable(keys.stats_key(self.service, self.id), self._on_stats)
         self._token = None
 
     def announce(self) -> None:
         """Declare the liveliness token; call it once the service's subscriptions are in place."""
         if self._token is None:
-            self._token = self.session.liveliness().declare_token(schema.alive_key(self.service, self.id))
+            self._token = self.session.liveliness().declare_token(keys.alive_key(self.service, self.id))
 
     def count(self, what: str, n: int = 1) -> None:
         self.counters[what] += n
@@ -65,11 +66,11 @@ class Node:
         log.warning("%s: rejected %s payload: %s", self.service, what, error)
 
     def stats(self) -> dict[str, Any]:
-        return {"v": schema.VERSION, "service": self.service, "id": self.id, "pid": os.getpid(),
-                "uptime_s": time.time() - self.started, "counters": dict(self.counters)}
+        return msgspec.to_builtins(schema.Stats(self.service, self.id, os.getpid(), time.time() - self.started,
+                                                dict(self.counters)))
 
     def _on_stats(self, query: zenoh.Query) -> None:
-        query.reply(query.key_expr, schema.dumps(self.stats()))
+        query.reply(query.key_expr, schema.encode(self.stats()))
 
     def install_signal_handlers(self) -> None:
         """SIGINT and SIGTERM stop the node (main thread only)."""
@@ -117,6 +118,6 @@ def reply(query: zenoh.Query, key: Any, payload: bytes) -> None:
 def reply_error(query: zenoh.Query, message: str, **fields: Any) -> None:
     """An error reply ``{"v":1,"ok":false,"error":message,...}``."""
     try:
-        query.reply_err(schema.dumps({"v": schema.VERSION, "ok": False, "error": message, **fields}))
+        query.reply_err(schema.encode(schema.ErrorReply(message, **fields)))
     except zenoh.ZError as exc:
         log.info("error reply to %s dropped: %s", query.key_expr, exc)

@@ -70,7 +70,7 @@ import zenoh
 from pft import FlowTube, RecognitionResult, Recognizer, State, TaskLibrary
 from pft.recognize import TAU
 
-from . import client, schema
+from . import client, keys, schema
 from .args import add_recognizer_args, rule_from_args
 from .episodes import EpisodeRule, EpisodeTracker
 from .node import Node, reply
@@ -110,8 +110,8 @@ class RobotStream:
         self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
         self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
         self.encoder: schema.LikelihoodsEncoder | None = None
-        self.likelihoods = session.declare_publisher(schema.likelihoods_key(robot))
-        self.tubes = session.declare_publisher(schema.tubes_key(robot))
+        self.likelihoods = session.declare_publisher(keys.likelihoods_key(robot))
+        self.tubes = session.declare_publisher(keys.tubes_key(robot))
         self._warned: dict[str, float] = {}
 
     def warn(self, reason: str, message: str, *args) -> None:
@@ -150,7 +150,7 @@ def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Re
 class RecognizerService:
     """Subscriptions, per-robot streams and library reloads of one recognizer process."""
 
-    def __init__(self, node: Node, *, robots: str = schema.STATE_ALL, rule: EpisodeRule = EpisodeRule(),
+    def __init__(self, node: Node, *, robots: str = keys.state_key(keys.ANY), rule: EpisodeRule = EpisodeRule(),
                  tau: float = TAU) -> None:
         if not robots.endswith("/state"):
             raise ValueError(f"robots: expected a key expression ending in /state, got {robots!r}")
@@ -174,13 +174,13 @@ class RecognizerService:
         # (no GIL); this process' Python work runs on the "states" thread, alongside it. A ring, not a
         # FIFO: when full it drops the oldest (missed_states counts them) rather than block Zenoh's
         # receiving thread, which would stall library notices and queries too.
-        self._samples = s.declare_subscriber(robots[: -len("/state")] + "/$*e", zenoh.handlers.RingChannel(QUEUE))
+        self._samples = s.declare_subscriber(keys.sibling(robots, "$*e"), zenoh.handlers.RingChannel(QUEUE))
         self._states = threading.Thread(target=self._drain, name="states", daemon=True)
         self._subs = [
-            s.declare_subscriber(schema.LIBRARY_CHANGED, self._on_change),
-            s.liveliness().declare_subscriber("pft/alive/library/*", self._on_library_alive, history=True),
+            s.declare_subscriber(keys.LIBRARY_CHANGED, self._on_change),
+            s.liveliness().declare_subscriber(keys.alive_key("library", keys.ANY), self._on_library_alive, history=True),
         ]
-        self._tubes_q = s.declare_queryable(robots[: -len("/state")] + "/tubes", self._on_tubes_query)
+        self._tubes_q = s.declare_queryable(keys.sibling(robots, "tubes"), self._on_tubes_query)
         self._reload.set()
         self._worker.start()
         self._states.start()
@@ -357,8 +357,8 @@ class RecognizerService:
     def _publish(self, stream: RobotStream, seq: int, t: float, result: RecognitionResult | None,
                  received: float) -> None:
         if result is None:
-            data = schema.likelihoods_json(stream.robot, stream.episode, seq, t, {UNKNOWN: 0.0}, UNKNOWN, {}, {},
-                                           time.perf_counter() - received)
+            data = schema.encode(schema.LikelihoodsMessage(stream.robot, stream.episode, seq, t, {UNKNOWN: 0.0}, UNKNOWN,
+                                                           {}, {}, time.perf_counter() - received))
         else:
             encoder = stream.encoder
             if encoder is None or encoder.labels is not result.labels:   # a new recognizer (library reload)
@@ -376,7 +376,7 @@ class RecognizerService:
         get on ``pft/robots/{robot}/tubes`` asks for them.
         """
         tubes = stream.recognizer.tubes if stream.recognizer is not None else {}
-        message = schema.TubesMessage(stream.robot, stream.episode, tubes, stream.environment)
+        message = schema.TubesMessage.of(stream.robot, stream.episode, tubes, stream.environment)
         stream.tubes_message, stream.tubes_json = message, None
         if stream.tubes.matching_status.matching:
             self._side.submit(self._send_tubes, stream, message)
@@ -389,7 +389,7 @@ class RecognizerService:
     @staticmethod
     def _tubes_json(stream: RobotStream, message: schema.TubesMessage) -> bytes | None:
         """The JSON of ``message``, kept for later gets; None if newer tubes replaced it meanwhile."""
-        data = message.to_json()  # outside the lock: the hot path need not wait for it
+        data = schema.encode(message)  # outside the lock: the hot path need not wait for it
         with stream.lock:
             if stream.tubes_message is not message:
                 return None
@@ -399,7 +399,7 @@ class RecognizerService:
     def _on_episode(self, key: str, sample: zenoh.Sample) -> None:
         robot = key.split("/", 3)[2]
         try:
-            msg = schema.EpisodeMessage.from_json(sample.payload.to_bytes(), robot=robot)
+            msg = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage)
         except schema.PayloadError as exc:
             self.node.bad_input("episode", f"{key}: {exc}")
             return
@@ -412,18 +412,18 @@ class RecognizerService:
     def _on_tubes_query(self, query: zenoh.Query) -> None:
         wanted = zenoh.KeyExpr(str(query.key_expr))
         for robot, stream in list(self.streams.items()):
-            if not wanted.intersects(zenoh.KeyExpr(schema.tubes_key(robot))):
+            if not wanted.intersects(zenoh.KeyExpr(keys.tubes_key(robot))):
                 continue
             data, message = stream.tubes_json, stream.tubes_message
             if data is None and message is not None:
                 data = self._tubes_json(stream, message)
             if data is not None:
-                reply(query, schema.tubes_key(robot), data)
+                reply(query, keys.tubes_key(robot), data)
 
     # -- library reloads -------------------------------------------------------------------
     def _on_change(self, sample: zenoh.Sample) -> None:
         try:
-            notice = schema.ChangeNotice.from_json(sample.payload.to_bytes())
+            notice = schema.decode(sample.payload.to_bytes(), schema.ChangeNotice)
         except schema.PayloadError as exc:
             self.node.bad_input("changed", exc)
             return
@@ -536,7 +536,7 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
     # A thread building tubes holds the GIL for up to the switch interval (5 ms by default) before
     # the states thread gets it back; 1 ms keeps that out of the p99 of every other stream.
     sys.setswitchinterval(0.001)
-    robots = robots or schema.STATE_ALL
+    robots = robots or keys.state_key(keys.ANY)
     tau = TAU if tau is None else tau
     with Node("recognizer", options, id=id) as node:
         node.install_signal_handlers()

@@ -21,7 +21,7 @@ import zenoh
 from pft import State
 from pft.recording import save_demo, trajectory_from_states
 
-from . import schema
+from . import keys, schema
 from .episodes import EpisodeRule, EpisodeTracker
 
 log = logging.getLogger(__name__)
@@ -42,18 +42,17 @@ class Recorder:
         self._lock = threading.Lock()
         self._on_saved = on_saved
         self._stamp = time.strftime("%Y%m%d-%H%M%S")
-        self._subs = [session.declare_subscriber(schema.state_key(robot), self._on_state),
-                      session.declare_subscriber(schema.episode_key(robot), self._on_episode)]
+        self._subs = [session.declare_subscriber(keys.state_key(robot), self._on_state),
+                      session.declare_subscriber(keys.episode_key(robot), self._on_episode)]
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
-            doc = schema.loads(sample.payload.to_bytes(), "state")
-            msg = schema.StateMessage.from_dict(doc, robot=self.robot)
+            msg = schema.decode(sample.payload.to_bytes(), schema.StateMessage)
         except schema.PayloadError as exc:
             self.bad += 1
             log.warning("rejected state payload: %s", exc)
             return
-        has_q = "q" in doc.get("effector", {})
+        has_q = msg.effector.q is not None
         with self._lock:
             decision = self.tracker.observe(msg.to_state())
             if decision.action == "start":
@@ -66,7 +65,7 @@ class Recorder:
 
     def _on_episode(self, sample: zenoh.Sample) -> None:
         try:
-            msg = schema.EpisodeMessage.from_json(sample.payload.to_bytes(), robot=self.robot)
+            msg = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage)
         except schema.PayloadError as exc:
             log.warning("rejected episode payload: %s", exc)
             return

@@ -22,7 +22,7 @@ from drivers.athlete.kinematics import DEFAULT_CHAIN, load_chain
 from drivers.motion import JointMotion
 from drivers.wam.kinematics import wam7
 from pft import TaskLibrary, Trajectory
-from services import client, schema
+from services import client, keys, schema
 from services.harness import Collector, LocalCluster, free_port, stop_processes
 
 HOLD_S = 2.0
@@ -90,10 +90,10 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
 
             states = {"wam1": [], "athlete1": []}
             statuses = {"wam1": [], "athlete1": []}
-            subs = [cluster.session.declare_subscriber(schema.state_key(r), lambda s, r=r: states[r].append(
-                schema.StateMessage.from_json(s.payload.to_bytes()))) for r in states]
-            subs += [cluster.session.declare_subscriber(schema.status_key(r), lambda s, r=r: statuses[r].append(
-                schema.StatusMessage.from_json(s.payload.to_bytes()))) for r in statuses]
+            subs = [cluster.session.declare_subscriber(keys.state_key(r), lambda s, r=r: states[r].append(
+                schema.decode(s.payload.to_bytes(), schema.StateMessage))) for r in states]
+            subs += [cluster.session.declare_subscriber(keys.status_key(r), lambda s, r=r: statuses[r].append(
+                schema.decode(s.payload.to_bytes(), schema.StatusMessage))) for r in statuses]
             collectors = {r: Collector(cluster.session, r) for r in states}
 
             zenoh_args = ["--mode", "client", "--connect", cluster.hub]

@@ -14,7 +14,7 @@ from pft.plan import Proposal, Verdict, add_keyframes
 from pft.recording import save_demo
 from pft_cli import plan as plan_cli
 from pft_cli.main import main
-from services import client, schema
+from services import client, keys, schema
 from services.harness import Collector, LocalCluster
 from services.learner import corrections_validator
 
@@ -27,7 +27,7 @@ def cluster(tmp_path_factory):
     with LocalCluster(tmp_path_factory.mktemp("plan")) as c:
         for i, a in enumerate(KNOWN):
             demos = tuple(generate_activity(a, 6, rng=100 + i))
-            client.learn_activity(c.session, schema.LearnRequest(a, demos, n_envs=10, seed=0), timeout=60)
+            client.learn_activity(c.session, schema.LearnRequest.of(a, demos, n_envs=10, seed=0), timeout=60)
         yield c
 
 
@@ -42,20 +42,19 @@ def labels(cluster) -> set[str]:
 # -- payloads (no services) -------------------------------------------------------------
 def test_request_and_reply_round_trip():
     ts = [t.traj for t in trials("box_x_bin", 5)]
-    req = schema.LearnPlanRequest("p", tuple(ts), n_envs=7, seed=3, request="r1", threshold=0.25,
+    req = schema.LearnPlanRequest.of("p", tuple(ts), n_envs=7, seed=3, request="r1", threshold=0.25,
                                   keyframes={4: (30, 70, 110)}, accept=(3,))
-    back = schema.LearnPlanRequest.from_json(req.to_json())
+    back = schema.decode(schema.encode(req), schema.LearnPlanRequest)
     assert (back.label, back.n_envs, back.seed, back.request, back.threshold) == ("p", 7, 3, "r1", 0.25)
     assert back.keyframes == {4: (30, 70, 110)} and back.accept == (3,)
     assert back.demos[0].D["key"].sum() == 3 and back.demos[4].D["key"].sum() == 0   # keyframes travel in D
-    assert json.loads(req.to_json())["keyframes"] == {"4": [30, 70, 110]}
-    rep = schema.LearnPlanReply(True, "p", False, ("a", UNKNOWN), ("a", "p.2"), ("p.2",), ("a", UNKNOWN),
-                                ((0.75, 0.25), (0.0, 1.0)),
+    assert json.loads(schema.encode(req))["keyframes"] == {"4": [30, 70, 110]}
+    rep = schema.LearnPlanReply(True, "p", False, ("a", UNKNOWN), ("a", "p.2"), ("p.2",), schema.Votes(("a", UNKNOWN), ((0.75, 0.25), (0.0, 1.0))),
                                 (schema.PlanTrialMessage(0, (40,), 1.0, "keyframed"),
                                  schema.PlanTrialMessage(1, (38,), 0.25, "pending", "motion_variables")), seed=5)
-    doc = json.loads(rep.to_json())
+    doc = json.loads(schema.encode(rep))
     assert doc["pending"] == [1] and doc["votes"]["fractions"] == [[0.75, 0.25], [0.0, 1.0]]
-    again = schema.LearnPlanReply.from_json(rep.to_json())
+    again = schema.decode(schema.encode(rep), schema.LearnPlanReply)
     assert again.pending == [1] and again.trials == rep.trials and again.seed == 5 and not again.stored
 
 
@@ -72,16 +71,16 @@ def test_request_and_reply_round_trip():
     (lambda d: d["demos"][0]["samples"][0]["D"].update(key=1), r"learn_plan\.demos\[0\]\.D\.key: .* must lie in"),
 ])
 def test_bad_request_names_the_field(change, match):
-    doc = json.loads(schema.LearnPlanRequest("p", tuple(t.traj for t in trials("box_x_bin", 5))).to_json())
+    doc = json.loads(schema.encode(schema.LearnPlanRequest.of("p", tuple(t.traj for t in trials("box_x_bin", 5)))))
     change(doc)
     with pytest.raises(schema.PayloadError, match=match):
-        schema.LearnPlanRequest.from_json(json.dumps(doc))
+        schema.decode(json.dumps(doc), schema.LearnPlanRequest)
 
 
 def test_corrections_become_a_deterministic_validate_callback():
     demos = tuple(t.traj for t in trials("box_x_bin", 6))
-    assert corrections_validator(schema.LearnPlanRequest("p", demos)) is None
-    validate = corrections_validator(schema.LearnPlanRequest("p", demos, keyframes={3: (30, 70, 110), 4: (1, 2, 3)},
+    assert corrections_validator(schema.LearnPlanRequest.of("p", demos)) is None
+    validate = corrections_validator(schema.LearnPlanRequest.of("p", demos, keyframes={3: (30, 70, 110), 4: (1, 2, 3)},
                                                              accept=(5,)))
     props = [Proposal(3, np.array([30, 70, 110]), 0.2, "m"), Proposal(4, np.array([31, 70, 110]), 0.3, "m"),
              Proposal(5, np.array([20, 60, 100]), 0.1, "m")]
@@ -93,7 +92,7 @@ def test_corrections_become_a_deterministic_validate_callback():
 def test_plan_with_unknown_activities_is_learned_and_stored(cluster):
     ts = trials("box_bin_ball_x", 6, seed=2)
     progress = []
-    req = schema.LearnPlanRequest("box_bin_ball_x", tuple(t.traj for t in ts), n_envs=N_ENVS, seed=0,
+    req = schema.LearnPlanRequest.of("box_bin_ball_x", tuple(t.traj for t in ts), n_envs=N_ENVS, seed=0,
                                   request="plan1", threshold=0.0)
     reply = client.learn_plan(cluster.session, req, timeout=60, on_progress=progress.append)
     assert reply.voted == ("reach_box", "box_to_bin", UNKNOWN, UNKNOWN, UNKNOWN)
@@ -102,7 +101,7 @@ def test_plan_with_unknown_activities_is_learned_and_stored(cluster):
     assert reply.stored and reply.pending == [] and reply.revision > 0 and reply.seed == 0
     assert [t.status for t in reply.trials] == ["keyframed"] * 3 + ["accepted"] * 3
     assert reply.trials[0].keyframes == tuple(ts[0].truth.tolist())
-    assert np.allclose(np.sum(reply.vote_fractions, axis=1), 1.0) and reply.vote_labels[-1] == UNKNOWN
+    assert np.allclose(np.sum(reply.votes.fractions, axis=1), 1.0) and reply.votes.labels[-1] == UNKNOWN
     assert {"box_bin_ball_x", *new} <= labels(cluster)
     entry = TaskEntry.from_bytes(client.get_task(cluster.session, "box_bin_ball_x").entry)
     assert entry.subtasks == KNOWN + new and entry.n_demos == 6
@@ -127,14 +126,14 @@ def test_plan_with_unknown_activities_is_learned_and_stored(cluster):
 def test_low_confidence_is_reported_back_and_corrections_complete_it(cluster):
     ts = trials("box_x_bin", 6, seed=1)
     before = labels(cluster)
-    req = schema.LearnPlanRequest("box_x_bin", tuple(t.traj for t in ts), n_envs=N_ENVS, threshold=0.99)
+    req = schema.LearnPlanRequest.of("box_x_bin", tuple(t.traj for t in ts), n_envs=N_ENVS, threshold=0.99)
     first = client.learn_plan(cluster.session, req, timeout=60)
     assert first.voted == ("reach_box", UNKNOWN, "box_to_bin", UNKNOWN)
     assert first.pending == [3, 4, 5] and not first.stored and first.revision == 0
     assert all(0 <= t.confidence < 0.99 and len(t.keyframes) == 3 for t in first.trials[3:])
     assert labels(cluster) == before                       # nothing stored, not even the new activities
     shown = {t.trial: t.keyframes for t in first.trials}
-    fixed = schema.LearnPlanRequest(req.label, req.demos, n_envs=N_ENVS, threshold=0.99, seed=first.seed,
+    fixed = schema.LearnPlanRequest.of(req.label, req.demos, n_envs=N_ENVS, threshold=0.99, seed=first.seed,
                                     keyframes={3: shown[3], 4: tuple(ts[4].truth.tolist())}, accept=(5,))
     second = client.learn_plan(cluster.session, fixed, timeout=60)
     assert second.stored and second.pending == []
@@ -148,17 +147,17 @@ def test_low_confidence_is_reported_back_and_corrections_complete_it(cluster):
 
 def test_bad_plan_requests_get_an_error_naming_the_problem(cluster):
     ts = [t.traj for t in trials("box_x_bin", 5, seed=3)]
-    doc = json.loads(schema.LearnPlanRequest("p", tuple(ts)).to_json())
+    doc = json.loads(schema.encode(schema.LearnPlanRequest.of("p", tuple(ts))))
     doc["demos"] = []
     with pytest.raises(client.ServiceError, match=r"learn_plan\.demos: expected a non-empty list"):
-        client.query_one(cluster.session, schema.LEARN_PLAN, json.dumps(doc).encode(), timeout=10)
+        client.query_one(cluster.session, keys.LEARN_PLAN, json.dumps(doc).encode(), timeout=10)
     assert cluster.stats("learner")["bad_learn_plan"] >= 1
     with pytest.raises(client.ServiceError, match=r"'reach_box' is an activity in the library"):
-        client.learn_plan(cluster.session, schema.LearnPlanRequest("reach_box", tuple(ts), n_envs=2), timeout=30)
+        client.learn_plan(cluster.session, schema.LearnPlanRequest.of("reach_box", tuple(ts), n_envs=2), timeout=30)
     short = list(ts)
     short[1] = add_keyframes(ts[1], trials("box_x_bin", 5, seed=3)[1].truth[:2])
     with pytest.raises(client.ServiceError, match=r"demos\[1\]: 3 segments \(2 keyframes\), but demos\[0\] has 4"):
-        client.learn_plan(cluster.session, schema.LearnPlanRequest("p", tuple(short), n_envs=2), timeout=30)
+        client.learn_plan(cluster.session, schema.LearnPlanRequest.of("p", tuple(short), n_envs=2), timeout=30)
     assert "p" not in labels(cluster)
 
 

@@ -10,7 +10,7 @@ from drivers import replay
 from drivers.sink import MemorySink
 from pft import Trajectory
 from pft.recording import save_demo
-from services import schema
+from services import keys, schema
 from services.harness import free_port
 from services.session import ZenohOptions, open_session
 
@@ -61,10 +61,10 @@ def test_replay_process_publishes_state_and_episodes_on_zenoh(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     got, episodes = [], []
     with open_session(ZenohOptions(listen=(endpoint,))) as session:
-        session.declare_subscriber(schema.state_key("rbt"), lambda s: got.append(schema.StateMessage.from_json(
-            s.payload.to_bytes())))
-        session.declare_subscriber(schema.episode_key("rbt"), lambda s: episodes.append(
-            schema.EpisodeMessage.from_json(s.payload.to_bytes()).command))
+        session.declare_subscriber(keys.state_key("rbt"), lambda s: got.append(schema.decode(
+            s.payload.to_bytes(), schema.StateMessage)))
+        session.declare_subscriber(keys.episode_key("rbt"), lambda s: episodes.append(
+            schema.decode(s.payload.to_bytes(), schema.EpisodeMessage).command))
         options = ZenohOptions(connect=(endpoint,), listen=("tcp/127.0.0.1:0",))
         thread = threading.Thread(target=replay.main, args=(path,), kwargs={"options": options, "episodes": True,
                                                                             "speed": 1.0})

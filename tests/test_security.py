@@ -19,7 +19,7 @@ import zenoh
 
 from pft import TaskLibrary
 from pft.datasets import world2d
-from services import client, schema
+from services import client, keys, schema
 from services.harness import free_port, stop_processes
 from services.library import task_message
 
@@ -110,7 +110,7 @@ def test_only_the_learner_writes_the_library(secure, entry):
     for role in ("driver", "recognizer"):
         with pytest.raises(client.ServiceError, match="no reply"):
             client.store_task(s[role], task_message(entry), timeout=1.0)
-    s["driver"].put(schema.task_key("left"), b'{"v": 1, "label": "left"}')
+    s["driver"].put(keys.task_key("left"), b'{"v": 1, "label": "left"}')
     time.sleep(0.3)
     assert [t.label for t in client.list_tasks(s["recognizer"])] == ["left"]  # reading is allowed
     assert client.stats(s["learner"], "library")[0]["counters"].get("bad_task", 0) == 0  # the put never arrived
@@ -119,15 +119,15 @@ def test_only_the_learner_writes_the_library(secure, entry):
 def test_drivers_may_only_put_state(secure):
     _, s = secure
     got = []
-    sub = s["recognizer"].declare_subscriber("pft/robots/**", lambda x: got.append(str(x.key_expr)))
+    sub = s["recognizer"].declare_subscriber(keys.robots_all(), lambda x: got.append(str(x.key_expr)))
     time.sleep(0.3)
-    s["driver"].put(schema.state_key("r1"), b'{"v": 1, "t": 0, "effector": {"p": [0, 0]}}')
-    s["driver"].put(schema.likelihoods_key("r1"), b"{}")
-    s["driver"].put(schema.episode_key("r1"), b'{"v": 1, "command": "start"}')
-    s["learner"].put(schema.episode_key("r1"), b'{"v": 1, "command": "start"}')
+    s["driver"].put(keys.state_key("r1"), b'{"v": 1, "t": 0, "effector": {"p": [0, 0]}}')
+    s["driver"].put(keys.likelihoods_key("r1"), b"{}")
+    s["driver"].put(keys.episode_key("r1"), b'{"v": 1, "command": "start"}')
+    s["learner"].put(keys.episode_key("r1"), b'{"v": 1, "command": "start"}')
     time.sleep(0.5)
     sub.undeclare()
-    assert sorted(got) == [schema.episode_key("r1"), schema.state_key("r1")]
+    assert sorted(got) == [keys.episode_key("r1"), keys.state_key("r1")]
 
 
 def test_client_without_certificate_is_refused(secure, certs):

@@ -14,7 +14,7 @@ import pytest
 from pft import Trajectory
 from pft.datasets import world2d
 from pft.recording import load_demo, save_demo
-from services import client, schema
+from services import client, keys, schema
 from services.harness import Collector, LocalCluster
 
 TASKS = ("to_bin", "left", "to_x")
@@ -22,7 +22,7 @@ TASKS = ("to_bin", "left", "to_x")
 
 def learn(session, label: str, seed: int = 1, n: int = 6) -> schema.LearnReply:
     demos = world2d.generate(label, n, rng=seed)
-    return client.learn_activity(session, schema.LearnRequest(label, tuple(demos), n_envs=20, seed=0), timeout=60)
+    return client.learn_activity(session, schema.LearnRequest.of(label, tuple(demos), n_envs=20, seed=0), timeout=60)
 
 
 @pytest.fixture(scope="module")
@@ -77,12 +77,12 @@ def test_recorded_demonstration_is_recognized(cluster, tmp_path):
 def test_tubes_are_published_and_queryable(cluster):
     traj = world2d.generate("to_x", 1, rng=5)[0]
     got = []
-    sub = cluster.session.declare_subscriber(schema.tubes_key("tuber"),
-                                             lambda s: got.append(schema.TubesMessage.from_json(s.payload.to_bytes())))
+    sub = cluster.session.declare_subscriber(keys.tubes_key("tuber"),
+                                             lambda s: got.append(schema.decode(s.payload.to_bytes(), schema.TubesMessage)))
     run_episode(cluster, "tuber", traj)
     sub.undeclare()
     assert got and set(got[-1].tubes) == set(TASKS)
-    queried = schema.TubesMessage.from_json(client.query_one(cluster.session, schema.tubes_key("tuber")))
+    queried = schema.decode(client.query_one(cluster.session, keys.tubes_key("tuber")), schema.TubesMessage)
     assert queried.episode == got[-1].episode and queried.tubes["to_x"].n_dims == 2
 
 
@@ -152,11 +152,11 @@ def test_a_stop_right_after_the_states_does_not_overtake_them(cluster):
     traj = world2d.generate("to_x", 1, rng=23)[0]
     collector = Collector(cluster.session, robot)
     pub = cluster.publisher(robot)
-    stop = cluster.session.declare_publisher(schema.episode_key(robot))
+    stop = cluster.session.declare_publisher(keys.episode_key(robot))
     cluster.episode(robot, "start")
     time.sleep(0.1)
     cluster.publish_states(robot, traj, publisher=pub)          # as fast as the session sends
-    stop.put(schema.EpisodeMessage(robot, "stop").to_json())
+    stop.put(schema.encode(schema.EpisodeMessage(robot, "stop")))
     msgs = collector.wait(traj.n_steps)
     collector.close()
     pub.undeclare()
@@ -216,8 +216,8 @@ def test_empty_library_publishes_unknown(tmp_path):
 def test_long_learning_reports_progress_and_does_not_block(cluster):
     import threading
     # ~2 ms per pre-learned environment: the big request runs for seconds, the small one for milliseconds.
-    big = schema.LearnRequest("big", tuple(world2d.generate("cw", 30, rng=21)), n_envs=1000, seed=0, request="bigreq")
-    small = schema.LearnRequest("small", tuple(world2d.generate("left", 3, rng=22)), n_envs=2, seed=0)
+    big = schema.LearnRequest.of("big", tuple(world2d.generate("cw", 30, rng=21)), n_envs=1000, seed=0, request="bigreq")
+    small = schema.LearnRequest.of("small", tuple(world2d.generate("left", 3, rng=22)), n_envs=2, seed=0)
     progress, finished = [], []
 
     def run_big() -> None:
@@ -240,11 +240,11 @@ def test_long_learning_reports_progress_and_does_not_block(cluster):
 
 
 def test_bad_learn_request_names_the_field_and_append_adds_demos(cluster):
-    doc = json.loads(schema.LearnRequest("x", tuple(world2d.generate("left", 2, rng=1)), n_envs=2).to_json())
+    doc = json.loads(schema.encode(schema.LearnRequest.of("x", tuple(world2d.generate("left", 2, rng=1)), n_envs=2)))
     doc["demos"][1]["samples"][0]["t"] = "soon"
     with pytest.raises(client.ServiceError, match=r"learn\.demos\[1\]\.samples\[0\]\.t: expected a number"):
-        client.query_one(cluster.session, schema.LEARN_ACTIVITY, json.dumps(doc).encode(), timeout=10)
+        client.query_one(cluster.session, keys.LEARN_ACTIVITY, json.dumps(doc).encode(), timeout=10)
     assert cluster.stats("learner")["bad_learn"] >= 1
-    more = schema.LearnRequest("left", tuple(world2d.generate("left", 2, rng=30)), n_envs=20, seed=0, append=True)
+    more = schema.LearnRequest.of("left", tuple(world2d.generate("left", 2, rng=30)), n_envs=20, seed=0, append=True)
     reply = client.learn_activity(cluster.session, more, timeout=60)
     assert reply.n_demos == 8 and len(client.get_demos(cluster.session, "left").demos) == 8

@@ -13,7 +13,7 @@ import pytest
 
 from pft import TaskEntry, TaskLibrary
 from pft.datasets import world2d
-from services import client, schema
+from services import client, keys, schema
 from services.harness import LocalCluster
 from services.library import task_message
 from services.store import StoreError, TaskStore
@@ -66,13 +66,13 @@ def test_store_needs_the_entry_blob(tmp_path):
 def test_library_rejects_bad_puts_and_keeps_running(tmp_path, entry):
     with LocalCluster(tmp_path, services=("library",)) as c:
         with pytest.raises(client.ServiceError, match="does not match the key's label"):
-            client.query_one(c.session, schema.write_key("other"), relabel(entry, "mine").to_json())
+            client.query_one(c.session, keys.write_key("other"), schema.encode(relabel(entry, "mine")))
         with pytest.raises(client.ServiceError, match="not a task entry"):
             client.store_task(c.session, schema.TaskMessage("junk", b"not an npz"))
         with pytest.raises(client.ServiceError, match="no task 'ghost'"):
             client.get_task(c.session, "ghost")
         with pytest.raises(client.ServiceError, match="reads only here"):
-            client.query_one(c.session, schema.task_key("mine"), relabel(entry, "mine").to_json())
+            client.query_one(c.session, keys.task_key("mine"), schema.encode(relabel(entry, "mine")))
         assert c.stats("library")["bad_task"] == 3
         assert client.store_task(c.session, relabel(entry, "fine")).ok
 

@@ -35,7 +35,7 @@ def test_frame_renders_the_newest_samples_and_skips_bad_tubes(caplog):
     tubes, env = demo_tubes(10)
     rec = Recorder()
     viewer = LiveViewer("loadtest", rec, budget_s=10.0)   # the whole scene in the first frame
-    viewer.slots["tubes"].put(schema.TubesMessage("loadtest", 0, tubes, env).to_json())
+    viewer.slots["tubes"].put(schema.encode(schema.TubesMessage.of("loadtest", 0, tubes, env)))
     viewer.frame()
     n_tubes = len(rec.sent)
     assert any(d["path"] == "/meshcat/pft/scene/tubes/to_bin/mean" for d in rec.sent)
@@ -53,7 +53,7 @@ def test_frame_renders_the_newest_samples_and_skips_bad_tubes(caplog):
     new = rec.sent[n_tubes:]
     assert any(d["path"] == "/meshcat/pft/bars/to_bin/bar" for d in new)
     effector = [d for d in new if d["path"] == "/meshcat/pft/scene/effector" and d["type"] == "set_transform"]
-    want = schema.StateMessage.from_json(payloads[-1][0]).P[0]
+    want = schema.decode(payloads[-1][0], schema.StateMessage).P[0]
     assert np.allclose(np.reshape(effector[-1]["matrix"], (4, 4)).T[:2, 3], want)
 
 
@@ -66,7 +66,7 @@ def test_new_tubes_are_spread_over_frames_while_the_effector_keeps_moving():
     tubes, env = demo_tubes(50)
     rec = SlowTransport()
     viewer = LiveViewer("loadtest", rec, budget_s=0.01)
-    viewer.slots["tubes"].put(schema.TubesMessage("loadtest", 0, tubes, env).to_json())
+    viewer.slots["tubes"].put(schema.encode(schema.TubesMessage.of("loadtest", 0, tubes, env)))
     payloads = stream_payloads("loadtest", 3, 500.0, tubes)
     frames = 0
     for state, _ in payloads * 20:

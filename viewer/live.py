@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from services import schema
+from services import keys, schema
 from services.session import ZenohOptions, options_from_args, with_hub
 
 from .options import DEFAULT_RATE_HZ, add_arguments
@@ -125,7 +125,7 @@ class LiveViewer:
     TOPICS = ("tubes", "episode", "state", "likelihoods")
 
     def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015) -> None:
-        self.robot = schema.check_name(robot, "robot")
+        self.robot = keys.check_name(robot, "robot")
         self.transport = transport
         self.view = SceneView(max_ellipsoids=max_ellipsoids)
         self.slots = {topic: Latest() for topic in self.TOPICS}
@@ -137,15 +137,15 @@ class LiveViewer:
         self.episode: int | None = None
 
     def keys(self) -> dict[str, str]:
-        return {"tubes": schema.tubes_key(self.robot), "episode": schema.episode_key(self.robot),
-                "state": schema.state_key(self.robot), "likelihoods": schema.likelihoods_key(self.robot)}
+        return {"tubes": keys.tubes_key(self.robot), "episode": keys.episode_key(self.robot),
+                "state": keys.state_key(self.robot), "likelihoods": keys.likelihoods_key(self.robot)}
 
-    def _decode(self, topic: str, decode: Callable[[bytes], Any]) -> tuple[Any, float] | None:
+    def _decode(self, topic: str, type_: type) -> tuple[Any, float] | None:
         got = self.slots[topic].take()
         if got is None:
             return None
         try:
-            return decode(got[0]), got[1]
+            return schema.decode(got[0], type_), got[1]
         except schema.PayloadError as exc:
             self.stats.bad[topic] = self.stats.bad.get(topic, 0) + 1
             log.warning("skipping bad %s payload: %s", topic, exc)
@@ -155,7 +155,7 @@ class LiveViewer:
         """Render the newest samples once; returns how many commands were sent."""
         start = time.monotonic()
         cmds = []
-        got = self._decode("tubes", schema.TubesMessage.from_json)
+        got = self._decode("tubes", schema.TubesMessage)
         if got is not None:
             msg = got[0]
             log.info("tubes for episode %d: %s", msg.episode, ", ".join(sorted(msg.tubes)) or "none")
@@ -165,15 +165,15 @@ class LiveViewer:
                 self.episode = msg.episode
             self.backlog = deque(cmds_tubes)
         n = self._send_backlog(start + self.budget_s)
-        got = self._decode("episode", lambda b: schema.EpisodeMessage.from_json(b, robot=self.robot))
+        got = self._decode("episode", schema.EpisodeMessage)
         if got is not None and got[0].command in ("start", "reset"):
             cmds += self.view.reset_trail()
-        state = self._decode("state", lambda b: schema.StateMessage.from_json(b, robot=self.robot))
+        state = self._decode("state", schema.StateMessage)
         if state is not None:
             cmds += self.view.set_state(state[0].to_state())
             self.stats.states_rendered += 1
             self.stats.last_seq = state[0].seq
-        got = self._decode("likelihoods", schema.LikelihoodsMessage.from_json)
+        got = self._decode("likelihoods", schema.LikelihoodsMessage)
         if got is not None:
             msg = got[0]
             cmds += self.view.set_likelihoods(msg.loglik, msg.best, msg.matched,

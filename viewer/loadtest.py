@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from pft import FlowTube, State
-from services import schema
+from services import keys, schema
 from services.harness import free_port
 from services.session import ZenohOptions, open_session
 
@@ -55,7 +55,7 @@ def stream_payloads(robot: str, n: int, rate_hz: float, tubes: dict[str, FlowTub
         ll = {"to_bin": -2.0 - 0.001 * i, "left": -5.0 - 0.05 * i, "to_x": -3.0 - 0.02 * i, "unknown": -998.0}
         like = schema.LikelihoodsMessage(robot, 0, i, t, ll, max(ll, key=ll.get), {lb: k / len(path) for lb in tubes},
                                          {lb: k for lb in tubes}, 1e-4)
-        out.append((schema.StateMessage.from_state(robot, i, state).to_json(), like.to_json()))
+        out.append((schema.encode(schema.StateMessage.from_state(robot, i, state)), schema.encode(like)))
     return out
 
 
@@ -100,8 +100,8 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
             except Exception as exc:
                 raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
             pubs = {topic: session.declare_publisher(key) for topic, key in
-                    (("tubes", schema.tubes_key(robot)), ("state", schema.state_key(robot)),
-                     ("likelihoods", schema.likelihoods_key(robot)))}
+                    (("tubes", keys.tubes_key(robot)), ("state", keys.state_key(robot)),
+                     ("likelihoods", keys.likelihoods_key(robot)))}
             deadline = time.monotonic() + startup_timeout
             while not all(p.matching_status.matching for p in pubs.values()):
                 if time.monotonic() > deadline or proc.poll() is not None:
@@ -109,7 +109,7 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
                 time.sleep(0.02)
             pubs["tubes"].put(BAD_TUBES)
             time.sleep(0.3)   # > one frame, so the bad payload is decoded before the good one replaces it
-            pubs["tubes"].put(schema.TubesMessage(robot, 0, tubes, env).to_json())
+            pubs["tubes"].put(schema.encode(schema.TubesMessage.of(robot, 0, tubes, env)))
             time.sleep(0.3)
             start = time.monotonic()
             if capture is not None:

@@ -1,0 +1,30 @@
+"""Payloads of every pft topic: one frozen msgspec Struct per payload, one :func:`decode`, one :func:`encode`.
+
+``decode(data, StateMessage)`` checks types and constraints in msgspec's typed
+decode and the meaning in each Struct's ``__post_init__``; a bad payload raises
+:class:`PayloadError` naming the field (``state.effector.q: expected 4 numbers, got 3``).
+Key expressions are built by :mod:`services.keys`; the README (section "Topics and
+payloads") lists every topic with an example and is held to :func:`json_schema`.
+"""
+
+from pft.codec import PayloadError
+
+from .base import VERSION, Message, decode, decode_demos, encode, encode_demos, json_schema
+from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
+                    ProgressMessage, Votes)
+from .node import ErrorReply, Stats
+from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
+from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, StateMessage,
+                    StatusMessage, TubesMessage, decode_state)
+
+PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
+            DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
+            LearnPlanReply, Stats, ErrorReply)
+
+__all__ = [
+    "PayloadError", "VERSION", "Message", "decode", "encode", "decode_demos", "encode_demos", "json_schema",
+    "decode_state", "PAYLOADS", "StateMessage", "StatusMessage", "EpisodeMessage", "EPISODE_COMMANDS",
+    "LikelihoodsMessage", "LikelihoodsEncoder", "TubesMessage", "TaskMessage", "DemosMessage", "ChangeNotice",
+    "Ack", "LearnRequest", "LearnReply", "ProgressMessage", "LearnPlanRequest", "LearnPlanReply",
+    "PlanTrialMessage", "PLAN_STATUSES", "Votes", "Stats", "ErrorReply",
+]

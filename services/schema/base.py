@@ -1,0 +1,114 @@
+"""What every payload shares: the version tag, :func:`encode`, :func:`decode` and the codec of pft's types.
+
+Every payload is a UTF-8 JSON object tagged ``"v": 1`` (a payload without
+``"v"`` is read as this version). pft's objects travel in their JSON form: a
+:class:`~pft.Trajectory` as a demo document of :mod:`pft.recording` (header
+fields plus ``"samples"``), a :class:`~pft.State` as a :class:`~pft.sample.Sample`,
+a :class:`~pft.FlowTube` as a :class:`Tube`; the Structs hold the JSON form and
+give the objects as cached properties. Non-finite numbers are written as ``null``.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+from typing import Annotated, Any, ClassVar, TypeVar
+
+import msgspec
+import numpy as np
+
+from pft import FlowTube, Trajectory
+from pft import codec
+from pft.codec import PayloadError
+from pft.recording import demo_from_dict, demo_to_dict
+
+VERSION = 1
+T = TypeVar("T")
+
+# one key-expression chunk: not blank, none of / * $ ? #
+Chunk = Annotated[str, msgspec.Meta(pattern=r"^[^/*$?#]*[^/*$?#\s][^/*$?#]*$")]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+
+
+class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
+    """Base of every payload; ``what`` prefixes its error messages."""
+
+    what: ClassVar[str] = "payload"
+
+
+class Tube(msgspec.Struct, frozen=True, dict=True):
+    """A flow tube on the wire: ``{"npz_b64": base64 of np.savez(**FlowTube.to_arrays())}``, read without pickle."""
+
+    npz_b64: bytes
+
+    def __post_init__(self) -> None:
+        self.tube   # noqa: B018 -- decoding it is the check
+
+    @classmethod
+    def of(cls, tube: FlowTube) -> "Tube":
+        buf = io.BytesIO()
+        np.savez(buf, **{k: np.asarray(v) for k, v in tube.to_arrays().items()})
+        return cls(buf.getvalue())
+
+    @functools.cached_property
+    def tube(self) -> FlowTube:
+        try:
+            with np.load(io.BytesIO(self.npz_b64), allow_pickle=False) as z:
+                arrays = {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
+        except (OSError, ValueError, EOFError) as exc:
+            raise ValueError(f".npz_b64: not a valid npz archive ({exc})") from None
+        try:
+            return FlowTube.from_arrays(arrays)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ValueError(f".npz_b64: {str(exc).strip(chr(39))}") from None
+
+
+def _enc_hook(obj: Any) -> Any:
+    if isinstance(obj, (np.ndarray, np.generic)):
+        return obj.tolist()
+    raise TypeError(f"cannot encode {type(obj).__name__} as JSON")
+
+
+_ENCODER = msgspec.json.Encoder(enc_hook=_enc_hook)
+_DECODERS: dict[type, msgspec.json.Decoder] = {}
+
+
+def encode(obj: Any) -> bytes:
+    """Compact JSON of a payload (or any JSON-able object); non-finite numbers become ``null``."""
+    return _ENCODER.encode(obj)
+
+
+def decoder(type_: type) -> msgspec.json.Decoder:
+    """The one decoder of ``type_`` (bound once: the recognizer decodes every state sample)."""
+    dec = _DECODERS.get(type_)
+    if dec is None:
+        dec = _DECODERS.setdefault(type_, msgspec.json.Decoder(type_))
+    return dec
+
+
+def decode(data: Any, type_: type[T]) -> T:
+    """Decode and validate JSON bytes/str/ZBytes as ``type_``; :class:`PayloadError` naming the field."""
+    return codec.decode(data, decoder(type_), getattr(type_, "what", "payload"))
+
+
+def json_schema(type_: type) -> dict[str, Any]:
+    """``msgspec.json.schema`` of a payload type (the README's payload section is held to it)."""
+    return msgspec.json.schema(type_)
+
+
+def decode_demos(docs: Any, what: str) -> list[Trajectory]:
+    """Demo documents (as stored by the library) → trajectories; :class:`PayloadError` naming ``what[i]``."""
+    if not isinstance(docs, (list, tuple)) or not docs:
+        raise PayloadError(f"{what}: expected a non-empty list of demonstrations")
+    out = []
+    for i, doc in enumerate(docs):
+        try:
+            out.append(demo_from_dict(doc, f"{what}[{i}]")[0])
+        except ValueError as exc:
+            raise PayloadError(str(exc)) from None
+    return out
+
+
+def encode_demos(trajs: list[Trajectory], label: str | None = None) -> list[dict]:
+    """Demonstrations as demo documents of the recording format (header fields + ``samples``)."""
+    return [demo_to_dict(t, label=label) for t in trajs]

@@ -1,0 +1,171 @@
+"""Payloads of the robot topics: ``pft/robots/{robot}/state|status|episode|likelihoods|tubes``."""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, ClassVar, Mapping
+
+import msgspec
+import numpy as np
+
+from pft import FlowTube, State
+from pft.codec import PayloadError
+from pft.library import UNKNOWN
+from pft.sample import Sample
+
+from pft import codec
+
+from .base import VERSION, Chunk, Count, Message, Tube, decoder, encode
+
+
+class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
+    """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` plus
+
+    ``robot`` (optional when the key names it) and ``seq`` (optional, 0)::
+
+        {"v": 1, "robot": "wam1", "seq": 17, "t": 12.345,
+         "effector": {"p": [x, y, z], "q": [w, x, y, z]},
+         "objects": {"box": {"p": [...], "q": [...]}},
+         "C": {"force": 0.3}, "D": {"hand_closed": 1}}
+    """
+
+    what: ClassVar[str] = "state"
+    robot: Chunk | None = None
+    seq: Count = 0
+
+    @classmethod
+    def from_state(cls, robot: str, seq: int, state: State, *, orientation: bool = True) -> "StateMessage":
+        """The message of ``state``; ``orientation=False`` leaves out every ``"q"`` (planar worlds)."""
+        s = Sample.from_state(state, orientation=orientation)
+        return cls(s.t, s.effector, s.objects, s.C, s.D, robot=robot, seq=int(seq))
+
+
+_STATE = decoder(StateMessage)
+
+
+def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
+    """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none.
+
+    The recognizer's per-sample path: one typed msgspec decode and the arrays of the State.
+    """
+    msg = codec.decode(data, _STATE, "state")
+    name = robot if msg.robot is None else msg.robot
+    if name is None:
+        raise PayloadError("state.robot: missing")
+    return name, msg.seq, msg.to_state()
+
+
+class StatusMessage(Message, frozen=True):
+    """Driver health on ``pft/robots/{robot}/status``: ``{"v":1,"robot","source","t","ok","detail":{...}}``."""
+
+    what: ClassVar[str] = "status"
+    robot: Chunk
+    source: str
+    t: float
+    ok: bool
+    detail: dict[str, Any] = {}
+
+
+EPISODE_COMMANDS = ("start", "stop", "reset")
+
+
+class EpisodeMessage(Message, frozen=True):
+    """``{"v":1,"robot":"wam1","command":"start"|"stop"|"reset","t":0.0}`` on ``pft/robots/{robot}/episode``.
+
+    ``robot`` may be left out (the key names it); ``t`` is optional (0).
+    """
+
+    what: ClassVar[str] = "episode"
+    robot: Chunk | None = None
+    command: str | msgspec.UnsetType = msgspec.UNSET   # required; UNSET only so that robot can come first
+    t: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.command is msgspec.UNSET:
+            raise ValueError(".command: missing")
+        if self.command not in EPISODE_COMMANDS:
+            raise ValueError(f".command: expected one of {list(EPISODE_COMMANDS)}, got {self.command!r}")
+
+
+class LikelihoodsMessage(Message, frozen=True):
+    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods``.
+
+    JSON::
+
+        {"v": 1, "robot": "wam1", "episode": 3, "seq": 17, "t": 12.345,
+         "loglik": {"pour": -12.1, "stir": -40.2, "unknown": -30.0},   # null = -inf
+         "best": "pour", "progress": {"pour": 0.42, "stir": 0.1},     # n*/N in [0, 1]
+         "matched": {"pour": 21, "stir": 5}, "latency_s": 0.0004}
+
+    ``seq`` and ``t`` echo the state sample, ``latency_s`` is the time the
+    recognizer spent from receiving that sample to publishing this message.
+    """
+
+    what: ClassVar[str] = "likelihoods"
+    robot: Chunk
+    episode: Count
+    seq: Count
+    t: float
+    loglik: dict[str, float | None]
+    best: str
+    progress: dict[str, float]
+    matched: dict[str, int]
+    latency_s: float
+
+    def __post_init__(self) -> None:
+        if None in self.loglik.values():   # JSON has no -inf: null stands for it
+            msgspec.structs.force_setattr(self, "loglik", {k: -math.inf if v is None else v
+                                                           for k, v in self.loglik.items()})
+
+
+class LikelihoodsEncoder:
+    """Likelihoods payloads of one label order, straight from a recognizer's arrays (no per-label dicts).
+
+    Parameters
+    ----------
+    labels : the recognizer's labels, in the order of its arrays
+    """
+
+    def __init__(self, labels: tuple[str, ...] | list[str]) -> None:
+        self.labels = tuple(labels)
+        self._loglik_keys = (*self.labels, UNKNOWN)
+
+    def encode(self, robot: str, episode: int, seq: int, t: float, ll: np.ndarray, unknown: float, best: str,
+               n_star: np.ndarray, lengths: np.ndarray, latency_s: float) -> bytes:
+        """Payload of ``ll (n_labels,)`` log likelihoods, matched steps ``n_star (n_labels,)`` of tubes of
+        ``lengths (n_labels,)`` steps (progress = (n* + 1) / length)."""
+        labels = self.labels
+        matched = n_star.tolist()
+        # in Python: numpy's per-call overhead on ten numbers costs more than the arithmetic
+        progress = [(m + 1) / n for m, n in zip(matched, lengths.tolist())]
+        return encode(LikelihoodsMessage(robot, episode, seq, t, dict(zip(self._loglik_keys, [*ll.tolist(), unknown])),
+                                         best, dict(zip(labels, progress)), dict(zip(labels, matched)), latency_s))
+
+
+class TubesMessage(Message, frozen=True, dict=True):
+    """The tubes of an episode on ``pft/robots/{robot}/tubes``.
+
+    JSON ``{"v":1,"robot","episode","environment":{state sample},
+    "tubes":{label: {"npz_b64": base64 of np.savez(**FlowTube.to_arrays())}}}``.
+    :attr:`tubes` and :attr:`environment` are the decoded objects.
+    """
+
+    what: ClassVar[str] = "tubes"
+    robot: Chunk
+    episode: Count
+    sample: Sample = msgspec.field(name="environment")
+    tubes_npz: dict[str, Tube] = msgspec.field(name="tubes")
+
+    @classmethod
+    def of(cls, robot: str, episode: int, tubes: Mapping[str, FlowTube], environment: State) -> "TubesMessage":
+        return cls(robot, int(episode), Sample.from_state(environment),
+                   {label: Tube.of(t) for label, t in tubes.items()})
+
+    @functools.cached_property
+    def tubes(self) -> dict[str, FlowTube]:
+        return {label: t.tube for label, t in self.tubes_npz.items()}
+
+    @functools.cached_property
+    def environment(self) -> State:
+        return self.sample.to_state()
