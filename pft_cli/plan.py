@@ -137,7 +137,7 @@ def corrected_request(request, reply, verdict):
     An accepted proposal is sent as the keyframes the reply showed (so the learner uses exactly
     those), together with the reply's seed (so its other proposals come out the same).
     """
-    from dataclasses import replace
+    from msgspec.structs import replace
 
     shown = {t.trial: t.keyframes for t in reply.trials}
     keyframes = dict(request.keyframes)

@@ -134,7 +134,7 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
                 assert last.progress[f"{prefix}_reach"] > 0.8
             # the published pose is the FK of the simulated joints: the WAM's last state is the end of the reach
             end = arm.chain.pose(wam_ready + wam_swing)[0]
-            assert np.linalg.norm(states["wam1"][-1].P[0] - end) < 0.01
+            assert np.linalg.norm(states["wam1"][-1].to_state().P[0] - end) < 0.01
             for s in subs:
                 s.undeclare()
             for c in collectors.values():

@@ -74,6 +74,6 @@ def test_replay_process_publishes_state_and_episodes_on_zenoh(tmp_path):
         while len(got) < 6 and time.monotonic() < deadline:
             time.sleep(0.02)
     assert [m.seq for m in got] == list(range(6))     # replay waited for our subscriber
-    assert got[-1].robot == "rbt" and got[-1].names == ("effector", "box")
-    np.testing.assert_allclose(got[-1].P[0], [0.25, 0.5, 0.0])
+    assert got[-1].robot == "rbt" and got[-1].to_state().names == ("effector", "box")
+    np.testing.assert_allclose(got[-1].to_state().P[0], [0.25, 0.5, 0.0])
     assert episodes == ["start", "stop"]

@@ -53,7 +53,7 @@ def test_frame_renders_the_newest_samples_and_skips_bad_tubes(caplog):
     new = rec.sent[n_tubes:]
     assert any(d["path"] == "/meshcat/pft/bars/to_bin/bar" for d in new)
     effector = [d for d in new if d["path"] == "/meshcat/pft/scene/effector" and d["type"] == "set_transform"]
-    want = schema.decode(payloads[-1][0], schema.StateMessage).P[0]
+    want = schema.decode(payloads[-1][0], schema.StateMessage).to_state().P[0]
     assert np.allclose(np.reshape(effector[-1]["matrix"], (4, 4)).T[:2, 3], want)
 
 
