@@ -78,9 +78,9 @@ def sample_to_dict(state: State, *, orientation: bool = True) -> dict[str, Any]:
 
 
 # -- whole trajectories ---------------------------------------------------------
-def trajectory_from_samples(samples: Iterable[Any], where: str = "samples",
+def trajectory_from_samples(samples: Iterable[Sample], where: str = "samples",
                             names: tuple[str, ...] | None = None) -> Trajectory:
-    """Stack sample dicts into a :class:`Trajectory` (orientation kept if any sample had ``"q"``).
+    """Stack samples into a :class:`Trajectory` (orientation kept if any sample had ``"q"``).
 
     Raises
     ------
@@ -88,13 +88,16 @@ def trajectory_from_samples(samples: Iterable[Any], where: str = "samples",
         Naming the sample index and field, or inconsistent points/channels.
     """
     states, has_q = [], False
-    for i, d in enumerate(samples):
-        state, q = parse_sample(d, f"{where}[{i}]", names)
+    for i, sample in enumerate(samples):
+        try:
+            state = sample.to_state(names)
+        except ValueError as exc:
+            raise PayloadError(f"{where}[{i}]{exc}") from None
         if states:
             _check_consistent(states[0], state, f"{where}[{i}]")
         names = state.names
         states.append(state)
-        has_q = has_q or q
+        has_q = has_q or sample.has_orientation
     if len(states) < 2:
         raise ValueError(f"{where}: a demonstration needs at least 2 samples, got {len(states)}")
     return trajectory_from_states(states, orientation=has_q, where=where)
@@ -148,44 +151,53 @@ def _samples(traj: Trajectory) -> list[dict[str, Any]]:
     return out
 
 
-def _check_header(h: Any, where: str) -> tuple[tuple[str, ...] | None, dict[str, Any]]:
-    if not isinstance(h, Mapping):
-        raise ValueError(f"{where}: expected a JSON object header, got {type(h).__name__}")
-    if h.get("format") != FORMAT:
-        raise ValueError(f"{where}.format: expected {FORMAT!r}, got {h.get('format')!r}")
-    if h.get("v") != VERSION:
-        raise ValueError(f"{where}.v: unsupported version {h.get('v')!r} (this build reads {VERSION})")
-    names = h.get("names")
-    if names is not None:
-        if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
-            raise ValueError(f"{where}.names: expected a non-empty list of point names, got {names!r}")
-        names = tuple(names)
-    meta = h.get("meta") or {}
-    if not isinstance(meta, Mapping):
-        raise ValueError(f"{where}.meta: expected an object, got {type(meta).__name__}")
-    for key in ("label", "robot"):
-        if h.get(key) is not None and not isinstance(h.get(key), str):
-            raise ValueError(f"{where}.{key}: expected a string, got {type(h.get(key)).__name__}")
-    return names, {"label": h.get("label"), "robot": h.get("robot"), "meta": dict(meta)}
+class Header(msgspec.Struct, frozen=True):
+    """The header of a demonstration (line 1 of a ``.jsonl`` file, ``header`` of an ``.npz``)."""
+
+    format: str
+    v: int
+    label: str | None = None
+    robot: str | None = None
+    names: list[str] | None = None
+    n_dims: int | None = None
+    has_orientation: bool | None = None
+    n_samples: int | None = None
+    meta: dict[str, Any] = {}
+
+    def __post_init__(self) -> None:
+        if self.format != FORMAT:
+            raise ValueError(f".format: expected {FORMAT!r}, got {self.format!r}")
+        if self.v != VERSION:
+            raise ValueError(f".v: unsupported version {self.v!r} (this build reads {VERSION})")
+        if self.names is not None and (not self.names or not all(self.names)):
+            raise ValueError(f".names: expected a non-empty list of point names, got {self.names!r}")
+
+    @property
+    def point_names(self) -> tuple[str, ...] | None:
+        return None if self.names is None else tuple(self.names)
+
+    def info(self) -> dict[str, Any]:
+        return {"label": self.label, "robot": self.robot, "meta": dict(self.meta)}
+
+    def check_orientation(self, traj: Trajectory, where: str) -> Trajectory:
+        if self.has_orientation is True and not traj.has_orientation:
+            raise ValueError(f"{where}.has_orientation: header says true but no sample carries \"q\"")
+        return traj
+
+
+class Demo(Header, frozen=True, kw_only=True):
+    """A demo document: the header fields plus ``samples`` (the learner's and the library's topics)."""
+
+    samples: list[Sample]
 
 
 def demo_from_dict(doc: Any, where: str = "demo") -> tuple[Trajectory, dict[str, Any]]:
     """Inverse of :func:`demo_to_dict` → ``(Trajectory, {"label", "robot", "meta"})``."""
     if isinstance(doc, Mapping) and "format" not in doc:
         doc = {"format": FORMAT, "v": VERSION, **doc}  # a bare {"samples": [...]} is accepted too
-    names, info = _check_header(doc, where)
-    samples = doc.get("samples")
-    if not isinstance(samples, list):
-        raise ValueError(f"{where}.samples: expected a list of samples, got {type(samples).__name__}")
-    traj = trajectory_from_samples(samples, f"{where}.samples", names)
-    _check_orientation(doc, traj, where)
-    return traj, info
-
-
-def _check_orientation(header: Mapping[str, Any], traj: Trajectory, where: str) -> Trajectory:
-    if header.get("has_orientation") is True and not traj.has_orientation:
-        raise ValueError(f"{where}.has_orientation: header says true but no sample carries \"q\"")
-    return traj
+    demo = convert(doc, Demo, where)
+    traj = trajectory_from_samples(demo.samples, f"{where}.samples", demo.point_names)
+    return demo.check_orientation(traj, where), demo.info()
 
 
 # -- files ----------------------------------------------------------------------
@@ -242,7 +254,8 @@ def _load_jsonl(path: Path) -> tuple[Trajectory, dict[str, Any]]:
             docs.append(json.loads(line))
         except json.JSONDecodeError as exc:
             raise ValueError(f"{path}:{lineno}: invalid JSON ({exc.msg} at column {exc.colno})") from None
-    names, info = _check_header(docs[0], f"{path}:1 header")
+    header = convert(docs[0], Header, f"{path}:1 header")
+    names = header.point_names
     states, has_q = [], False
     for (lineno, _), d in zip(lines[1:], docs[1:]):
         where = f"{path}:{lineno} sample"
@@ -255,11 +268,11 @@ def _load_jsonl(path: Path) -> tuple[Trajectory, dict[str, Any]]:
         has_q = has_q or q
     if len(states) < 2:
         raise ValueError(f"{path}: a demonstration needs at least 2 samples, got {len(states)}")
-    n = docs[0].get("n_samples")
+    n = header.n_samples
     if n is not None and n != len(states):
         raise ValueError(f"{path}:1 header.n_samples: says {n}, the file has {len(states)} samples")
     traj = trajectory_from_states(states, orientation=has_q, where=str(path))
-    return _check_orientation(docs[0], traj, f"{path}:1 header"), info
+    return header.check_orientation(traj, f"{path}:1 header"), header.info()
 
 
 def _load_npz(path: Path) -> tuple[Trajectory, dict[str, Any]]:
@@ -275,7 +288,8 @@ def _load_npz(path: Path) -> tuple[Trajectory, dict[str, Any]]:
         header = json.loads(str(arrays["header"]))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: header: invalid JSON ({exc.msg})") from None
-    names, info = _check_header(header, f"{path} header")
+    head = convert(header, Header, f"{path} header")
+    names, info = head.point_names, head.info()
     C = {k[3:]: v for k, v in arrays.items() if k.startswith("C__")}
     D = {k[3:]: v for k, v in arrays.items() if k.startswith("D__")}
     try:

@@ -30,24 +30,23 @@ _IDENTITY_ROWS.setflags(write=False)
 
 Numbers = Annotated[list[float], msgspec.Meta(description="2 or 3 coordinates (the same for every point)")]
 Quaternion = Annotated[list[float], msgspec.Meta(description="unit quaternion [w, x, y, z]")]
-Name = Annotated[str, msgspec.Meta(min_length=1)]
 
 
 class Pose(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
-    """One point: position ``p`` (2 or 3 numbers, checked by :class:`Sample`), optional unit quaternion ``q`` [w, x, y, z]."""
+    """One point: position ``p`` (2 or 3 numbers), optional unit quaternion ``q`` [w, x, y, z]; :class:`Sample`
+    checks both (one check per sample, not one per point: it runs on every live sample)."""
 
     p: Numbers
     q: Quaternion | None = None
-    name: Name | None = None   # the effector's name (default "effector"); ignored on objects
+    name: str | None = None   # the effector's name (default "effector"); ignored on objects
 
-    def __post_init__(self) -> None:
-        q = self.q
-        if q is not None:
-            if len(q) != 4:
-                raise ValueError(f".q: expected 4 numbers, got {len(q)}")
-            norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-            if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-                raise ValueError(f".q: expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
+
+def _check_quaternion(q: list[float], where: str) -> None:
+    if len(q) != 4:
+        raise ValueError(f"{where}: expected 4 numbers, got {len(q)}")
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise ValueError(f"{where}: expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
 
 
 class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
@@ -55,19 +54,28 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
 
     t: float
     effector: Pose
-    objects: dict[Name, Pose] = {}
-    C: dict[Name, float] = {}
-    D: dict[Name, Annotated[int, msgspec.Meta(ge=-_MAX_EXACT, le=_MAX_EXACT)]] = {}
+    objects: dict[str, Pose] = {}
+    C: dict[str, float] = {}
+    D: dict[str, Annotated[int, msgspec.Meta(ge=-_MAX_EXACT, le=_MAX_EXACT)]] = {}
 
     def __post_init__(self) -> None:
-        n_dims = len(self.effector.p)
+        effector = self.effector
+        n_dims = len(effector.p)
         if n_dims not in (2, 3):
             raise ValueError(f".effector.p: expected 2 or 3 numbers, got {n_dims}")
+        if effector.q is not None:
+            _check_quaternion(effector.q, ".effector.q")
+        if effector.name == "":
+            raise ValueError(".effector.name: expected a non-empty string")
         for name, pose in self.objects.items():
             if len(pose.p) != n_dims:
                 raise ValueError(f".objects.{name}.p: expected {n_dims} numbers, got {len(pose.p)}")
-        if self.effector_name in self.objects:
-            raise ValueError(f".objects: duplicate point names in {[self.effector_name, *self.objects]}")
+            if pose.q is not None:
+                _check_quaternion(pose.q, f".objects.{name}.q")
+        if (effector.name or "effector") in self.objects or "" in self.objects:
+            raise ValueError(f".objects: duplicate or empty point names in {[self.effector_name, *self.objects]}")
+        if "" in self.C or "" in self.D:
+            raise ValueError(f".{'C' if '' in self.C else 'D'}: channel names must be non-empty")
 
     @property
     def effector_name(self) -> str:
@@ -84,6 +92,7 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
         objects = self.objects
         if names is None:
             order: tuple[str, ...] = tuple(objects)
+            points = [self.effector, *objects.values()]
         else:
             order = tuple(names[1:])
             if len(order) != len(objects) or any(n not in objects for n in order):
@@ -91,7 +100,7 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
                 extra = [n for n in objects if n not in order]
                 raise ValueError(f".objects: points {list(objects)} differ from {list(order)} "
                                  f"(missing {missing}, unexpected {extra})")
-        points = [self.effector, *(objects[n] for n in order)]
+            points = [self.effector, *[objects[n] for n in order]]
         P = np.array([pt.p for pt in points])
         P.setflags(write=False)
         return State(t=self.t, P=P, Q=_quaternions(points), names=(self.effector_name, *order), C=self.C, D=self.D)

@@ -43,8 +43,8 @@ def check_name(name: Any, what: str) -> str:
     """A robot, label, service or id usable as one key-expression chunk (no ``/ * $ ? #``)."""
     if not isinstance(name, str) or not name.strip():
         raise PayloadError(f"{what}: expected a non-empty string, got {name!r}")
-    bad = _FORBIDDEN & set(name)
-    if bad:
+    if not _FORBIDDEN.isdisjoint(name):
+        bad = _FORBIDDEN & set(name)
         raise PayloadError(f"{what}: {name!r} contains {''.join(sorted(bad))!r}, not allowed in a key chunk")
     return name
 

@@ -6,15 +6,17 @@ import json
 import re
 from pathlib import Path
 
+import msgspec
 import pytest
 
+from pft.recording import Demo
 from services import schema
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 SECTIONS = {
     "state": (schema.StateMessage,), "status": (schema.StatusMessage,), "episode": (schema.EpisodeMessage,),
     "likelihoods": (schema.LikelihoodsMessage,), "tubes": (schema.TubesMessage,), "task": (schema.TaskMessage,),
-    "demos": (schema.DemosMessage,), "ack": (schema.Ack, schema.ErrorReply), "changed": (schema.ChangeNotice,),
+    "demos": (schema.DemosMessage, Demo), "ack": (schema.Ack, schema.ErrorReply), "changed": (schema.ChangeNotice,),
     "learn": (schema.LearnRequest, schema.LearnReply, schema.ProgressMessage),
     "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply),
 }
@@ -57,14 +59,14 @@ def _unknown_keys(value, node, defs, path="") -> list[str]:
 
 
 def _schema(type_) -> tuple[dict, dict]:
-    doc = schema.json_schema(type_)
+    doc = msgspec.json.schema(type_)
     defs = doc["$defs"]
     return defs[doc["$ref"].rsplit("/", 1)[1]], defs
 
 
 def test_every_payload_has_a_readme_section():
     assert set(SECTIONS) == set(_sections())
-    assert {t for types in SECTIONS.values() for t in types} >= set(schema.PAYLOADS) - {schema.Stats}
+    assert {t for types in SECTIONS.values() for t in types if t is not Demo} >= set(schema.PAYLOADS) - {schema.Stats}
 
 
 @pytest.mark.parametrize("name", sorted(SECTIONS))

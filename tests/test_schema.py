@@ -91,7 +91,7 @@ def test_state_errors_name_the_field(payload, match):
 def test_state_without_robot_anywhere():
     with pytest.raises(schema.PayloadError, match=r"state\.robot: missing"):
         schema.decode_state(b'{"v": 1, "t": 0, "effector": {"p": [1, 2]}}')
-    with pytest.raises(schema.PayloadError, match=r"state\.robot: expected a string matching"):
+    with pytest.raises(schema.PayloadError, match=r"state\.robot: .a/b. contains ./., not allowed in a key chunk"):
         schema.decode_state(b'{"v": 1, "robot": "a/b", "t": 0, "effector": {"p": [1, 2]}}')
 
 

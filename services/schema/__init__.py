@@ -4,12 +4,13 @@
 decode and the meaning in each Struct's ``__post_init__``; a bad payload raises
 :class:`PayloadError` naming the field (``state.effector.q: expected 4 numbers, got 3``).
 Key expressions are built by :mod:`services.keys`; the README (section "Topics and
-payloads") lists every topic with an example and is held to :func:`json_schema`.
+payloads") lists every topic with an example and is held to ``msgspec.json.schema``
+of these Structs (tests/test_readme_payloads.py).
 """
 
 from pft.codec import PayloadError
 
-from .base import VERSION, Message, decode, decode_demos, encode, encode_demos, json_schema
+from .base import VERSION, Message, decode, decode_demos, encode, encode_demos
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .node import ErrorReply, Stats
@@ -22,7 +23,7 @@ PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, Tub
             LearnPlanReply, Stats, ErrorReply)
 
 __all__ = [
-    "PayloadError", "VERSION", "Message", "decode", "encode", "decode_demos", "encode_demos", "json_schema",
+    "PayloadError", "VERSION", "Message", "decode", "encode", "decode_demos", "encode_demos",
     "decode_state", "PAYLOADS", "StateMessage", "StatusMessage", "EpisodeMessage", "EPISODE_COMMANDS",
     "LikelihoodsMessage", "LikelihoodsEncoder", "TubesMessage", "TaskMessage", "DemosMessage", "ChangeNotice",
     "Ack", "LearnRequest", "LearnReply", "ProgressMessage", "LearnPlanRequest", "LearnPlanReply",

@@ -91,11 +91,6 @@ def decode(data: Any, type_: type[T]) -> T:
     return codec.decode(data, decoder(type_), getattr(type_, "what", "payload"))
 
 
-def json_schema(type_: type) -> dict[str, Any]:
-    """``msgspec.json.schema`` of a payload type (the README's payload section is held to it)."""
-    return msgspec.json.schema(type_)
-
-
 def decode_demos(docs: Any, what: str) -> list[Trajectory]:
     """Demo documents (as stored by the library) → trajectories; :class:`PayloadError` naming ``what[i]``."""
     if not isinstance(docs, (list, tuple)) or not docs:

@@ -16,6 +16,7 @@ from pft.sample import Sample
 
 from pft import codec
 
+from ..keys import check_name
 from .base import VERSION, Chunk, Count, Message, Tube, decoder, encode
 
 
@@ -31,8 +32,13 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
     """
 
     what: ClassVar[str] = "state"
-    robot: Chunk | None = None
+    robot: str | None = None
     seq: Count = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.robot is not None:   # not a Chunk pattern: a regex per live sample costs more than this
+            check_name(self.robot, ".robot")
 
     @classmethod
     def from_state(cls, robot: str, seq: int, state: State, *, orientation: bool = True) -> "StateMessage":
