@@ -11,6 +11,7 @@ import pytest
 
 from pft.recording import Demo
 from services import schema
+from services.schema.base import schema_hook
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 SECTIONS = {
@@ -59,7 +60,7 @@ def _unknown_keys(value, node, defs, path="") -> list[str]:
 
 
 def _schema(type_) -> tuple[dict, dict]:
-    doc = msgspec.json.schema(type_)
+    doc = msgspec.json.schema(type_, schema_hook=schema_hook)
     defs = doc["$defs"]
     return defs[doc["$ref"].rsplit("/", 1)[1]], defs
 

@@ -4,13 +4,14 @@ Every payload is a UTF-8 JSON object tagged ``"v": 1`` (a payload without
 ``"v"`` is read as this version). pft's objects travel in their JSON form: a
 :class:`~pft.Trajectory` as a demo document of :mod:`pft.recording` (header
 fields plus ``"samples"``), a :class:`~pft.State` as a :class:`~pft.sample.Sample`,
-a :class:`~pft.FlowTube` as a :class:`Tube`; the Structs hold the JSON form and
-give the objects as cached properties. Non-finite numbers are written as ``null``.
+a :class:`~pft.FlowTube` as a :class:`Tube`; the Structs hold the JSON form (or
+the wrapper) and give the objects as cached properties. Non-finite numbers are written as ``null``.
 """
 
 from __future__ import annotations
 
-import functools
+import base64
+import binascii
 import io
 from typing import Annotated, Any, ClassVar, TypeVar
 
@@ -36,37 +37,62 @@ class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
     what: ClassVar[str] = "payload"
 
 
-class Tube(msgspec.Struct, frozen=True, dict=True):
-    """A flow tube on the wire: ``{"npz_b64": base64 of np.savez(**FlowTube.to_arrays())}``, read without pickle."""
+class Tube:
+    """A :class:`~pft.FlowTube` in its JSON form ``{"npz_b64": base64 of np.savez(**tube.to_arrays())}``.
 
-    npz_b64: bytes
+    Not a Struct: wrapping is free, the archive is written by :func:`encode` and read
+    (without pickle) by :func:`decode`, so a message of tubes costs nothing until it is sent.
+    """
 
-    def __post_init__(self) -> None:
-        self.tube   # noqa: B018 -- decoding it is the check
+    __slots__ = ("tube",)
+
+    def __init__(self, tube: FlowTube) -> None:
+        self.tube = tube
+
+    def document(self) -> dict[str, str]:
+        buf = io.BytesIO()
+        np.savez(buf, **{k: np.asarray(v) for k, v in self.tube.to_arrays().items()})
+        return {"npz_b64": base64.b64encode(buf.getvalue()).decode("ascii")}
 
     @classmethod
-    def of(cls, tube: FlowTube) -> "Tube":
-        buf = io.BytesIO()
-        np.savez(buf, **{k: np.asarray(v) for k, v in tube.to_arrays().items()})
-        return cls(buf.getvalue())
-
-    @functools.cached_property
-    def tube(self) -> FlowTube:
+    def read(cls, obj: Any) -> "Tube":
+        """Errors start with the path relative to the tube (``.npz_b64: invalid base64``)."""
+        if not isinstance(obj, dict) or not isinstance(obj.get("npz_b64"), str):
+            raise ValueError(f".npz_b64: expected base64 text in an object, got {obj!r:.40}")
         try:
-            with np.load(io.BytesIO(self.npz_b64), allow_pickle=False) as z:
+            raw = base64.b64decode(obj["npz_b64"], validate=True)
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
                 arrays = {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
+        except binascii.Error as exc:
+            raise ValueError(f".npz_b64: invalid base64 ({exc})") from None
         except (OSError, ValueError, EOFError) as exc:
             raise ValueError(f".npz_b64: not a valid npz archive ({exc})") from None
         try:
-            return FlowTube.from_arrays(arrays)
+            return cls(FlowTube.from_arrays(arrays))
         except (ValueError, TypeError, KeyError) as exc:
             raise ValueError(f".npz_b64: {str(exc).strip(chr(39))}") from None
 
 
 def _enc_hook(obj: Any) -> Any:
+    if isinstance(obj, Tube):
+        return obj.document()
     if isinstance(obj, (np.ndarray, np.generic)):
         return obj.tolist()
     raise TypeError(f"cannot encode {type(obj).__name__} as JSON")
+
+
+def _dec_hook(type_: type, obj: Any) -> Any:
+    if type_ is Tube:
+        return Tube.read(obj)
+    raise NotImplementedError(f"no JSON form for {type_.__name__}")
+
+
+def schema_hook(type_: type) -> dict[str, Any]:
+    """The JSON schema of :class:`Tube` for ``msgspec.json.schema(..., schema_hook=schema_hook)``."""
+    if type_ is Tube:
+        return {"type": "object", "properties": {"npz_b64": {"type": "string", "contentEncoding": "base64"}},
+                "required": ["npz_b64"]}
+    raise NotImplementedError
 
 
 _ENCODER = msgspec.json.Encoder(enc_hook=_enc_hook)
@@ -82,7 +108,7 @@ def decoder(type_: type) -> msgspec.json.Decoder:
     """The one decoder of ``type_`` (bound once: the recognizer decodes every state sample)."""
     dec = _DECODERS.get(type_)
     if dec is None:
-        dec = _DECODERS.setdefault(type_, msgspec.json.Decoder(type_))
+        dec = _DECODERS.setdefault(type_, msgspec.json.Decoder(type_, dec_hook=_dec_hook))
     return dec
 
 

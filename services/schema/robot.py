@@ -165,8 +165,7 @@ class TubesMessage(Message, frozen=True, dict=True):
 
     @classmethod
     def of(cls, robot: str, episode: int, tubes: Mapping[str, FlowTube], environment: State) -> "TubesMessage":
-        return cls(robot, int(episode), Sample.from_state(environment),
-                   {label: Tube.of(t) for label, t in tubes.items()})
+        return cls(robot, int(episode), Sample.from_state(environment), {label: Tube(t) for label, t in tubes.items()})
 
     @functools.cached_property
     def tubes(self) -> dict[str, FlowTube]:
