@@ -136,19 +136,13 @@ def _header(traj: Trajectory, label: str | None, robot: str | None, meta: Mappin
 def demo_to_dict(traj: Trajectory, *, label: str | None = None, robot: str | None = None,
                  meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One demonstration as a JSON document: the header fields plus ``"samples"`` (for the learner topic)."""
-    doc = _header(traj, label, robot, meta)
-    doc["samples"] = _samples(traj)
-    return doc
+    return msgspec.to_builtins(demo_of(traj, label=label, robot=robot, meta=meta))
 
 
-def _samples(traj: Trajectory) -> list[dict[str, Any]]:
+def _samples(traj: Trajectory) -> list[Sample]:
     # Absolute times: traj.state(i) re-zeroes t, a file keeps the recorded clock.
-    out = []
-    for i in range(traj.n_steps):
-        d = sample_to_dict(traj.state(i), orientation=traj.has_orientation)
-        d["t"] = float(traj.t[i])
-        out.append(d)
-    return out
+    return [msgspec.structs.replace(Sample.from_state(traj.state(i), orientation=traj.has_orientation),
+                                    t=float(traj.t[i])) for i in range(traj.n_steps)]
 
 
 class Header(msgspec.Struct, frozen=True):
@@ -190,14 +184,23 @@ class Demo(Header, frozen=True, kw_only=True):
 
     samples: list[Sample]
 
+    def trajectory(self, where: str = "demo") -> Trajectory:
+        """The :class:`Trajectory` of the samples; ``ValueError`` naming ``where`` and the field."""
+        return self.check_orientation(trajectory_from_samples(self.samples, f"{where}.samples", self.point_names), where)
+
+
+def demo_of(traj: Trajectory, *, label: str | None = None, robot: str | None = None,
+            meta: Mapping[str, Any] | None = None) -> Demo:
+    """One demonstration as a :class:`Demo`."""
+    return Demo(**_header(traj, label, robot, meta), samples=_samples(traj))
+
 
 def demo_from_dict(doc: Any, where: str = "demo") -> tuple[Trajectory, dict[str, Any]]:
     """Inverse of :func:`demo_to_dict` → ``(Trajectory, {"label", "robot", "meta"})``."""
     if isinstance(doc, Mapping) and "format" not in doc:
         doc = {"format": FORMAT, "v": VERSION, **doc}  # a bare {"samples": [...]} is accepted too
     demo = convert(doc, Demo, where)
-    traj = trajectory_from_samples(demo.samples, f"{where}.samples", demo.point_names)
-    return demo.check_orientation(traj, where), demo.info()
+    return demo.trajectory(where), demo.info()
 
 
 # -- files ----------------------------------------------------------------------
@@ -213,8 +216,8 @@ def save_demo(path: str | Path, traj: Trajectory, *, label: str | None = None, r
     if path.suffix == ".jsonl":
         with open(tmp, "w", encoding="utf-8") as f:
             f.write(json.dumps(header) + "\n")
-            for d in _samples(traj):
-                f.write(json.dumps(d) + "\n")
+            for sample in _samples(traj):
+                f.write(msgspec.json.encode(sample).decode() + "\n")
     else:
         arrays = {"t": np.asarray(traj.t), "P": np.asarray(traj.P), "header": np.array(json.dumps(header))}
         if traj.has_orientation:

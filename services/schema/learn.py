@@ -8,52 +8,44 @@ from typing import Annotated, Any, ClassVar
 import msgspec
 
 from pft import Trajectory
-from pft.recording import demo_from_dict
+from pft.recording import Demo, demo_of
 
-from .base import Chunk, Count, Message, encode_demos
+from .base import Chunk, Count, Message
 
 Envs = Annotated[int, msgspec.Meta(ge=1)]
 
 
-Documents = Annotated[tuple[dict[str, Any], ...], msgspec.Meta(description="demo documents (pft.recording)")]
+class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
+    """What both learn requests carry: ``label``, ``demos`` (demo documents, at least one) and the options
+    ``n_envs`` (environments to pre-learn in), ``seed`` and ``request`` (progress on its key)."""
 
-
-def _trajectories(documents: tuple[dict[str, Any], ...]) -> tuple[Trajectory, ...]:
-    """The demonstrations of a learn request; errors name ``.demos[i]`` and the field."""
-    if not documents:
-        raise ValueError(".demos: expected a non-empty list of demonstrations")
-    return tuple(demo_from_dict(d, f".demos[{i}]")[0] for i, d in enumerate(documents))
-
-
-class LearnRequest(Message, frozen=True, omit_defaults=True, dict=True):
-    """Query payload on ``pft/learn/activity``.
-
-    JSON ``{"v":1,"label":"pour","demos":[demo document, ...],"n_envs":100,"seed":0,
-    "request":"abc123","append":false}``; ``n_envs``, ``seed``, ``request`` and
-    ``append`` are optional. With ``request`` set the learner publishes
-    :class:`ProgressMessage` on ``pft/learn/progress/{request}``; with
-    ``append`` it learns the stored demonstrations of the label together with these.
-    """
-
-    what: ClassVar[str] = "learn"
     label: Chunk
-    documents: Documents = msgspec.field(name="demos")
+    documents: tuple[Demo, ...] = msgspec.field(name="demos")
     n_envs: Envs = 100
     seed: Count | None = None
     request: Chunk | None = None
-    append: bool = False
-
-    def __post_init__(self) -> None:
-        self.demos   # noqa: B018 -- decoding them is the check
 
     @classmethod
-    def of(cls, label: str, demos: tuple[Trajectory, ...] | list[Trajectory], **options: Any) -> "LearnRequest":
+    def of(cls, label: str, demos: tuple[Trajectory, ...] | list[Trajectory], **options: Any) -> Any:
         """The request to learn ``label`` from ``demos``; ``options`` are the optional fields."""
-        return cls(label, tuple(encode_demos(list(demos), label)), **options)
+        return cls(label, tuple(demo_of(d, label=label) for d in demos), **options)
 
     @functools.cached_property
     def demos(self) -> tuple[Trajectory, ...]:
-        return _trajectories(self.documents)
+        if not self.documents:
+            raise ValueError(".demos: expected a non-empty list of demonstrations")
+        return tuple(d.trajectory(f".demos[{i}]") for i, d in enumerate(self.documents))
+
+
+class LearnRequest(_Learning, frozen=True):
+    """Query payload on ``pft/learn/activity``; with ``append`` the stored demonstrations of the label are
+    learned together with these (README, "learn")."""
+
+    what: ClassVar[str] = "learn"
+    append: bool = False
+
+    def __post_init__(self) -> None:
+        self.demos   # noqa: B018 -- building them is the check
 
 
 class LearnReply(Message, frozen=True, omit_defaults=True):
@@ -127,40 +119,19 @@ def _check_accept(accept: tuple[int, ...], keyframes: dict[int, tuple[int, ...]]
         raise ValueError(f".accept: a trial is listed twice in {list(accept)}")
 
 
-class LearnPlanRequest(Message, frozen=True, omit_defaults=True, dict=True):
-    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1).
+class LearnPlanRequest(_Learning, frozen=True):
+    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1, README "learn plan").
 
-    JSON::
-
-        {"v": 1, "label": "box_x_bin", "demos": [demo document, ...], "n_envs": 100, "seed": 0,
-         "request": "abc123", "threshold": 0.5, "keyframes": {"5": [38, 74, 113]}, "accept": [6]}
-
-    ``demos`` are demo documents as in :class:`LearnRequest`; the keyframed trials
-    carry the discrete channel ``key`` (1 at each keyframe, 0 elsewhere), at least one
-    of them. Optional: ``n_envs`` (100, environments the new activities are pre-learned
-    in), ``seed`` (drawn by the learner when missing and sent back in the reply),
-    ``request`` (progress on ``pft/learn/progress/{request}``), ``threshold``
-    (confidence γ at or above which an auto-segmentation is accepted; default
-    pft's, 0.5) and the corrections of trials a previous reply listed as pending:
-    ``keyframes`` maps a trial index to the keyframes the caller vouches for
-    (typed in, or a proposal it accepts), ``accept`` lists trials whose proposal
-    in this request is accepted as it comes. Both are applied where a trial's
-    segmentation falls below the threshold; re-sent with the reply's ``seed``,
-    that is every pending trial of that reply.
+    The keyframed trials carry the discrete channel ``key``. ``threshold`` is the
+    confidence at or above which an auto-segmentation is accepted; ``keyframes``
+    (trial → keyframes the caller vouches for) and ``accept`` (trials whose proposal
+    is accepted) correct the trials a previous reply listed as pending.
     """
 
     what: ClassVar[str] = "learn_plan"
-    label: Chunk
-    documents: Documents = msgspec.field(name="demos")
-    n_envs: Envs = 100
-    seed: Count | None = None
-    request: Chunk | None = None
     threshold: float | None = None
     keyframes: dict[int, tuple[int, ...]] = {}
     accept: tuple[int, ...] = ()
-
-    of = classmethod(LearnRequest.of.__func__)
-    demos = functools.cached_property(LearnRequest.demos.func)
 
     def __post_init__(self) -> None:
         if self.threshold is not None and not 0.0 <= self.threshold <= 1.0:
@@ -203,25 +174,11 @@ class Votes(msgspec.Struct, frozen=True):
 
 
 class LearnPlanReply(Message, frozen=True, omit_defaults=True):
-    """Reply of the learner on ``pft/learn/plan``.
+    """Reply of the learner on ``pft/learn/plan`` (README "learn plan"), or ``{"v":1,"ok":false,"label","error"}``.
 
-    JSON::
-
-        {"v": 1, "ok": true, "label": "box_x_bin", "stored": true,
-         "voted": ["reach_box", "unknown", "box_to_bin", "unknown"],
-         "sequence": ["reach_box", "box_x_bin.2", "box_to_bin", "box_x_bin.4"],
-         "new_activities": ["box_x_bin.2", "box_x_bin.4"],
-         "votes": {"labels": ["reach_box", "box_to_bin", "unknown"], "fractions": [[0.9, 0.0, 0.1], ...]},
-         "trials": [{"trial": 0, "keyframes": [36, 74, 126], "confidence": 1.0, "status": "keyframed",
-                     "method": ""}, ...],
-         "pending": [], "seed": 0, "revision": 17, "elapsed_s": 0.4}
-
-    or ``{"v":1,"ok":false,"label","error"}``. ``voted`` is the vote of the keyframed
-    trials (``unknown`` where no known activity fits), ``sequence`` the plan's
-    subtasks with the new activities' labels. ``pending`` lists the trials below the
-    threshold that nobody validated (computed from ``trials`` when not given); while
-    there are any, ``stored`` is false and nothing was written. ``revision`` is the
-    library's after the plan was stored.
+    ``voted`` is the vote of the keyframed trials, ``sequence`` the plan's subtasks,
+    ``pending`` the trials below the threshold nobody validated (computed from
+    ``trials`` when not given); while there are any, ``stored`` is false.
     """
 
     what: ClassVar[str] = "learned_plan"
