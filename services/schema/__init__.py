@@ -21,11 +21,3 @@ from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, Likeli
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
             LearnPlanReply, Stats, ErrorReply)
-
-__all__ = [
-    "PayloadError", "VERSION", "Message", "decode", "encode", "decode_demos", "encode_demos",
-    "decode_state", "PAYLOADS", "StateMessage", "StatusMessage", "EpisodeMessage", "EPISODE_COMMANDS",
-    "LikelihoodsMessage", "LikelihoodsEncoder", "TubesMessage", "TaskMessage", "DemosMessage", "ChangeNotice",
-    "Ack", "LearnRequest", "LearnReply", "ProgressMessage", "LearnPlanRequest", "LearnPlanReply",
-    "PlanTrialMessage", "PLAN_STATUSES", "Votes", "Stats", "ErrorReply",
-]

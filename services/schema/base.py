@@ -23,18 +23,25 @@ from pft import codec
 from pft.codec import PayloadError
 from pft.recording import demo_from_dict, demo_to_dict
 
+from ..keys import check_name
+
 VERSION = 1
 T = TypeVar("T")
 
-# one key-expression chunk: not blank, none of / * $ ? #
-Chunk = Annotated[str, msgspec.Meta(pattern=r"^[^/*$?#]*[^/*$?#\s][^/*$?#]*$")]
 Count = Annotated[int, msgspec.Meta(ge=0)]
 
 
 class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
-    """Base of every payload; ``what`` prefixes its error messages."""
+    """Base of every payload; ``what`` prefixes its error messages, ``chunks`` names the fields that must
+    be one key chunk (:func:`services.keys.check_name`) when set."""
 
     what: ClassVar[str] = "payload"
+    chunks: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self) -> None:
+        for name in self.chunks:
+            if getattr(self, name) is not None:
+                check_name(getattr(self, name), f".{name}")
 
 
 class Tube:

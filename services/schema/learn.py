@@ -10,7 +10,7 @@ import msgspec
 from pft import Trajectory
 from pft.recording import Demo, demo_of
 
-from .base import Chunk, Count, Message
+from .base import Count, Message
 
 Envs = Annotated[int, msgspec.Meta(ge=1)]
 
@@ -19,11 +19,12 @@ class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
     """What both learn requests carry: ``label``, ``demos`` (demo documents, at least one) and the options
     ``n_envs`` (environments to pre-learn in), ``seed`` and ``request`` (progress on its key)."""
 
-    label: Chunk
+    chunks: ClassVar[tuple[str, ...]] = ("label", "request")
+    label: str
     documents: tuple[Demo, ...] = msgspec.field(name="demos")
     n_envs: Envs = 100
     seed: Count | None = None
-    request: Chunk | None = None
+    request: str | None = None
 
     @classmethod
     def of(cls, label: str, demos: tuple[Trajectory, ...] | list[Trajectory], **options: Any) -> Any:
@@ -45,6 +46,7 @@ class LearnRequest(_Learning, frozen=True):
     append: bool = False
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self.demos   # noqa: B018 -- building them is the check
 
 
@@ -78,55 +80,39 @@ class ProgressMessage(Message, frozen=True):
 PLAN_STATUSES = ("keyframed", "accepted", "validated", "corrected", "pending")
 
 
-def _own_keyframes(demos: tuple[Trajectory, ...]) -> list:
-    """The keyframes each trial carries (``D['key']``), empty where none."""
-    from pft.plan.keyframes import keyframes_of   # pft.plan: only the learner needs it
+def _check_corrections(demos: tuple[Trajectory, ...], keyframes: dict[int, tuple[int, ...]],
+                       accept: tuple[int, ...]) -> None:
+    """Corrections only for trials without keyframes of their own (``D['key']``), each trial at most once,
+    ``keyframes`` inside the trial and as many as the keyframed trials have."""
+    from pft.plan.keyframes import check_keyframes, keyframes_of   # pft.plan: only the learner needs it
 
     own = []
     for i, d in enumerate(demos):
         try:
-            own.append(keyframes_of(d))
+            own.append(keyframes_of(d).size > 0)
         except ValueError as exc:
             raise ValueError(f".demos[{i}].D.key: {exc}") from None
-    return own
-
-
-def _check_keyframes(keyframes: dict[int, tuple[int, ...]], demos: tuple[Trajectory, ...], own: list) -> None:
-    """Corrections only for trials without keyframes of their own, inside the trial, as many as the keyframed."""
-    from pft.plan.keyframes import check_keyframes
-
-    counts = {len(k) for k in own if k.size}
+    counts = {len(keyframes_of(d)) for d, has in zip(demos, own) if has}
+    for field, trials in ((".keyframes", keyframes), (".accept", accept)):
+        for j in trials:
+            what = f".keyframes.{j}" if field == ".keyframes" else field
+            if not 0 <= j < len(demos):
+                raise ValueError(f"{what}: '{j}' is not a trial index (0..{len(demos) - 1})")
+            if own[j]:
+                raise ValueError(f"{what}: trial {j} carries keyframes of its own (D['key'])")
     for j, k in keyframes.items():
-        what = f".keyframes.{j}"
-        if not 0 <= j < len(demos):
-            raise ValueError(f"{what}: '{j}' is not a trial index (0..{len(demos) - 1})")
-        if own[j].size:
-            raise ValueError(f"{what}: trial {j} carries keyframes of its own (D['key'])")
-        checked = check_keyframes(list(k), demos[j].n_steps, what)   # its messages start with `what`
-        if len(counts) == 1 and len(checked) not in counts:
-            raise ValueError(f"{what}: expected {min(counts)} keyframes (as the keyframed trials), got {len(checked)}")
-
-
-def _check_accept(accept: tuple[int, ...], keyframes: dict[int, tuple[int, ...]], n: int, own: list) -> None:
-    for j in accept:
-        if not 0 <= j < n:
-            raise ValueError(f".accept: {j!r} is not a trial index (0..{n - 1})")
-        if own[j].size:
-            raise ValueError(f".accept: trial {j} carries keyframes of its own (D['key'])")
-        if j in keyframes:
-            raise ValueError(f".accept: trial {j} is in keyframes too; give one or the other")
+        n = len(check_keyframes(list(k), demos[j].n_steps, f".keyframes.{j}"))   # its messages name the field
+        if len(counts) == 1 and n not in counts:
+            raise ValueError(f".keyframes.{j}: expected {min(counts)} keyframes (as the keyframed trials), got {n}")
+    if set(accept) & set(keyframes):
+        raise ValueError(f".accept: trial {min(set(accept) & set(keyframes))} is in keyframes too; give one or the other")
     if len(set(accept)) != len(accept):
         raise ValueError(f".accept: a trial is listed twice in {list(accept)}")
 
 
 class LearnPlanRequest(_Learning, frozen=True):
-    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1, README "learn plan").
-
-    The keyframed trials carry the discrete channel ``key``. ``threshold`` is the
-    confidence at or above which an auto-segmentation is accepted; ``keyframes``
-    (trial → keyframes the caller vouches for) and ``accept`` (trials whose proposal
-    is accepted) correct the trials a previous reply listed as pending.
-    """
+    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1); ``threshold``,
+    and the corrections ``keyframes`` (trial → keyframes) and ``accept`` (trials) as in README "learn plan"."""
 
     what: ClassVar[str] = "learn_plan"
     threshold: float | None = None
@@ -134,20 +120,14 @@ class LearnPlanRequest(_Learning, frozen=True):
     accept: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.threshold is not None and not 0.0 <= self.threshold <= 1.0:
             raise ValueError(f".threshold: expected a confidence in [0, 1], got {self.threshold}")
-        own = _own_keyframes(self.demos)
-        _check_keyframes(self.keyframes, self.demos, own)
-        _check_accept(self.accept, self.keyframes, len(self.demos), own)
+        _check_corrections(self.demos, self.keyframes, self.accept)
 
 
 class PlanTrialMessage(msgspec.Struct, frozen=True):
-    """How one trial of a plan was segmented: ``{"trial","keyframes":[...],"confidence","status","method"}``.
-
-    ``status`` is ``keyframed`` (given), ``accepted`` (γ at or above the threshold),
-    ``validated`` (accepted by the caller), ``corrected`` (keyframes from the caller) or
-    ``pending`` (below the threshold, not validated: ``keyframes`` are the proposal).
-    """
+    """How one trial of a plan was segmented; ``status`` one of :data:`PLAN_STATUSES` (README "learn plan")."""
 
     trial: Count
     keyframes: tuple[int, ...]

@@ -8,20 +8,16 @@ import msgspec
 
 from pft import Trajectory
 
-from .base import Chunk, Count, Message, decode_demos
+from .base import Count, Message, decode_demos
 
 
 class TaskMessage(Message, frozen=True, omit_defaults=True):
-    """A library entry on ``pft/library/tasks/{label}`` (reply to a get, or a put to store it).
-
-    JSON ``{"v":1,"label","n_demos","subtasks":[...],"relevant":[...],"features":"table text",
-    "revision":int,"updated":unix seconds,"entry_npz_b64": base64 of TaskEntry.to_bytes()}``.
-    ``entry_npz_b64`` is left out of summaries (a get with parameter ``summary``).
-    A put may carry ``"demos": [demo documents]`` (see :class:`DemosMessage`) to store with it.
-    """
+    """A library entry on ``pft/library/tasks/{label}`` (README "task"): ``entry`` the bytes of
+    ``TaskEntry.to_bytes()`` (``entry_npz_b64``, left out of summaries), ``demos`` demo documents to store."""
 
     what: ClassVar[str] = "task"
-    label: Chunk
+    chunks: ClassVar[tuple[str, ...]] = ("label",)
+    label: str
     entry: bytes | None = msgspec.field(default=None, name="entry_npz_b64")
     n_demos: Count = 0
     subtasks: tuple[str, ...] = ()
@@ -33,14 +29,11 @@ class TaskMessage(Message, frozen=True, omit_defaults=True):
 
 
 class DemosMessage(Message, frozen=True):
-    """The stored demonstrations of a task, reply on ``pft/library/tasks/{label}/demos``.
-
-    JSON ``{"v":1,"label","demos":[demo document, ...]}``; a demo document is the
-    recording format's header fields plus ``"samples"`` (see :mod:`pft.recording`).
-    """
+    """The stored demonstrations of a task (demo documents), reply on ``pft/library/tasks/{label}/demos``."""
 
     what: ClassVar[str] = "demos"
-    label: Chunk
+    chunks: ClassVar[tuple[str, ...]] = ("label",)
+    label: str
     demos: tuple[dict[str, Any], ...]
 
     def trajectories(self) -> list[Trajectory]:
@@ -63,6 +56,7 @@ class ChangeNotice(Message, frozen=True):
     revision: Count
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.action not in CHANGE_ACTIONS:
             raise ValueError(f".action: expected 'put' or 'delete', got {self.action!r}")
 

@@ -9,27 +9,18 @@ from typing import Any, ClassVar, Mapping
 import msgspec
 import numpy as np
 
-from pft import FlowTube, State
+from pft import FlowTube, State, codec
 from pft.codec import PayloadError
 from pft.library import UNKNOWN
 from pft.sample import Sample
 
-from pft import codec
-
 from ..keys import check_name
-from .base import VERSION, Chunk, Count, Message, Tube, decoder, encode
+from .base import VERSION, Count, Message, Tube, decoder, encode
 
 
 class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
-    """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` plus
-
-    ``robot`` (optional when the key names it) and ``seq`` (optional, 0)::
-
-        {"v": 1, "robot": "wam1", "seq": 17, "t": 12.345,
-         "effector": {"p": [x, y, z], "q": [w, x, y, z]},
-         "objects": {"box": {"p": [...], "q": [...]}},
-         "C": {"force": 0.3}, "D": {"hand_closed": 1}}
-    """
+    """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` plus ``robot``
+    (optional when the key names it) and ``seq`` (optional, 0); README "state"."""
 
     what: ClassVar[str] = "state"
     robot: str | None = None
@@ -37,7 +28,7 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.robot is not None:   # not a Chunk pattern: a regex per live sample costs more than this
+        if self.robot is not None:   # a Sample, not a Message: its chunk check is here
             check_name(self.robot, ".robot")
 
     @classmethod
@@ -66,7 +57,8 @@ class StatusMessage(Message, frozen=True):
     """Driver health on ``pft/robots/{robot}/status``: ``{"v":1,"robot","source","t","ok","detail":{...}}``."""
 
     what: ClassVar[str] = "status"
-    robot: Chunk
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str
     source: str
     t: float
     ok: bool
@@ -77,17 +69,17 @@ EPISODE_COMMANDS = ("start", "stop", "reset")
 
 
 class EpisodeMessage(Message, frozen=True):
-    """``{"v":1,"robot":"wam1","command":"start"|"stop"|"reset","t":0.0}`` on ``pft/robots/{robot}/episode``.
-
-    ``robot`` may be left out (the key names it); ``t`` is optional (0).
-    """
+    """``{"v":1,"robot","command":"start"|"stop"|"reset","t"}`` on ``pft/robots/{robot}/episode``; ``robot``
+    may be left out (the key names it), ``t`` too (0)."""
 
     what: ClassVar[str] = "episode"
-    robot: Chunk | None = None
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str | None = None
     command: str | msgspec.UnsetType = msgspec.UNSET   # required; UNSET only so that robot can come first
     t: float = 0.0
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.command is msgspec.UNSET:
             raise ValueError(".command: missing")
         if self.command not in EPISODE_COMMANDS:
@@ -95,21 +87,14 @@ class EpisodeMessage(Message, frozen=True):
 
 
 class LikelihoodsMessage(Message, frozen=True):
-    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods``.
+    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods`` (README "likelihoods").
 
-    JSON::
-
-        {"v": 1, "robot": "wam1", "episode": 3, "seq": 17, "t": 12.345,
-         "loglik": {"pour": -12.1, "stir": -40.2, "unknown": -30.0},   # null = -inf
-         "best": "pour", "progress": {"pour": 0.42, "stir": 0.1},     # n*/N in [0, 1]
-         "matched": {"pour": 21, "stir": 5}, "latency_s": 0.0004}
-
-    ``seq`` and ``t`` echo the state sample, ``latency_s`` is the time the
-    recognizer spent from receiving that sample to publishing this message.
+    ``loglik`` per label plus ``unknown`` (``null`` on the wire is −∞), ``progress`` n*/N in [0, 1],
+    ``matched`` n*; ``seq`` and ``t`` echo the sample, ``latency_s`` is the recognizer's time on it.
     """
 
     what: ClassVar[str] = "likelihoods"
-    robot: Chunk
+    robot: str
     episode: Count
     seq: Count
     t: float
@@ -126,12 +111,7 @@ class LikelihoodsMessage(Message, frozen=True):
 
 
 class LikelihoodsEncoder:
-    """Likelihoods payloads of one label order, straight from a recognizer's arrays (no per-label dicts).
-
-    Parameters
-    ----------
-    labels : the recognizer's labels, in the order of its arrays
-    """
+    """Likelihoods payloads of one label order (``labels``, as in the recognizer's arrays), from its arrays."""
 
     def __init__(self, labels: tuple[str, ...] | list[str]) -> None:
         self.labels = tuple(labels)
@@ -150,15 +130,13 @@ class LikelihoodsEncoder:
 
 
 class TubesMessage(Message, frozen=True, dict=True):
-    """The tubes of an episode on ``pft/robots/{robot}/tubes``.
-
-    JSON ``{"v":1,"robot","episode","environment":{state sample},
-    "tubes":{label: {"npz_b64": base64 of np.savez(**FlowTube.to_arrays())}}}``.
-    :attr:`tubes` and :attr:`environment` are the decoded objects.
-    """
+    """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes"): ``environment`` a state
+    sample, ``tubes`` label → :class:`~services.schema.base.Tube`; :attr:`tubes` and :attr:`environment`
+    give the pft objects."""
 
     what: ClassVar[str] = "tubes"
-    robot: Chunk
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str
     episode: Count
     sample: Sample = msgspec.field(name="environment")
     tubes_npz: dict[str, Tube] = msgspec.field(name="tubes")
