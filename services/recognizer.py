@@ -31,8 +31,8 @@ are replayed under the robot's lock before the swap. An episode longer than
 new library).
 
 Per sample the work is: decode and validate the JSON
-(:func:`services.schema.decode_state`: one typed msgspec decode, the
-field-by-field validator only for payloads it does not accept outright), one
+(:func:`services.schema.decode_state`: one typed msgspec decode, whose Structs
+check the meaning too), one
 ``Recognizer.update``, encode straight from the result's arrays
 (:class:`services.schema.LikelihoodsEncoder`, msgspec), put. Zenoh's
 receiving thread only queues the samples (a ring channel, no GIL); all the
