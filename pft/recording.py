@@ -203,6 +203,24 @@ def demo_from_dict(doc: Any, where: str = "demo") -> tuple[Trajectory, dict[str,
     return demo.trajectory(where), demo.info()
 
 
+def demos_from_dicts(docs: Any, where: str) -> list[Trajectory]:
+    """Demo documents → trajectories; :class:`~pft.codec.PayloadError` naming ``where[i]`` and the field."""
+    if not isinstance(docs, (list, tuple)) or not docs:
+        raise PayloadError(f"{where}: expected a non-empty list of demonstrations")
+    out = []
+    for i, doc in enumerate(docs):
+        try:
+            out.append(demo_from_dict(doc, f"{where}[{i}]")[0])
+        except ValueError as exc:
+            raise PayloadError(str(exc)) from None
+    return out
+
+
+def demos_to_dicts(trajs: list[Trajectory], label: str | None = None) -> list[dict[str, Any]]:
+    """Demonstrations as demo documents (header fields + ``samples``), each labelled ``label``."""
+    return [demo_to_dict(t, label=label) for t in trajs]
+
+
 # -- files ----------------------------------------------------------------------
 def save_demo(path: str | Path, traj: Trajectory, *, label: str | None = None, robot: str | None = None,
               meta: Mapping[str, Any] | None = None) -> Path:

@@ -56,6 +56,7 @@ import zenoh
 from pft import TaskEntry, TaskLibrary
 from pft.plan import PlanLearning, Proposal, Verdict, learn_plan, split
 from pft.plan.learn import CONFIDENCE_THRESHOLD
+from pft.recording import demos_from_dicts, demos_to_dicts
 
 from . import client, keys, schema
 from .library import relevant_names, task_message
@@ -162,10 +163,10 @@ class LearnerService:
     # -- activities ----------------------------------------------------------------------
     def _learn(self, request: schema.LearnRequest, start: float) -> schema.LearnReply:
         demos = list(request.demos)
-        docs = schema.encode_demos(demos, request.label)
+        docs = demos_to_dicts(demos, request.label)
         if request.append:
             stored = client.get_demos(self.node.session, request.label).demos
-            demos = schema.decode_demos(list(stored), "library.demos") + demos
+            demos = demos_from_dicts(list(stored), "library.demos") + demos
             docs = list(stored) + docs
         entry = TaskLibrary().learn_activity(request.label, demos, n_envs=request.n_envs, rng=request.seed,
                                              progress=self._progress(request))
@@ -222,7 +223,7 @@ class LearnerService:
         revision = 0
         for n, (label, trajs) in enumerate(writes):
             self._stage(request, "store", n, len(writes))
-            revision = self._store(library[label], schema.encode_demos(trajs, label)).revision
+            revision = self._store(library[label], demos_to_dicts(trajs, label)).revision
         self._stage(request, "store", len(writes), len(writes))
         return revision
 

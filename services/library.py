@@ -28,6 +28,7 @@ from typing import Sequence
 import zenoh
 
 from pft import TaskEntry
+from pft.recording import demos_from_dicts
 
 from . import keys, schema
 from .args import DEFAULT_DB, add_library_args
@@ -62,7 +63,7 @@ def checked_task(task: schema.TaskMessage, label: str) -> schema.TaskMessage:
     if entry.label != label:
         raise schema.PayloadError(f"task.entry_npz_b64: entry is labelled {entry.label!r}, not {label!r}")
     if task.demos:
-        schema.decode_demos(task.demos, "task.demos")
+        demos_from_dicts(task.demos, "task.demos")
     return schema.TaskMessage(label, task.entry, entry.n_demos, tuple(entry.subtasks), tuple(relevant_names(entry)),
                               str(entry.features), demos=task.demos)
 

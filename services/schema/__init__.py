@@ -10,7 +10,7 @@ of these Structs (tests/test_readme_payloads.py).
 
 from pft.codec import PayloadError
 
-from .base import VERSION, Message, decode, decode_demos, encode, encode_demos
+from .base import VERSION, Message, decode, encode
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .node import ErrorReply, Stats

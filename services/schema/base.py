@@ -18,10 +18,8 @@ from typing import Annotated, Any, ClassVar, TypeVar
 import msgspec
 import numpy as np
 
-from pft import FlowTube, Trajectory
+from pft import FlowTube
 from pft import codec
-from pft.codec import PayloadError
-from pft.recording import demo_from_dict, demo_to_dict
 
 from ..keys import check_name
 
@@ -122,21 +120,3 @@ def decoder(type_: type) -> msgspec.json.Decoder:
 def decode(data: Any, type_: type[T]) -> T:
     """Decode and validate JSON bytes/str/ZBytes as ``type_``; :class:`PayloadError` naming the field."""
     return codec.decode(data, decoder(type_), getattr(type_, "what", "payload"))
-
-
-def decode_demos(docs: Any, what: str) -> list[Trajectory]:
-    """Demo documents (as stored by the library) → trajectories; :class:`PayloadError` naming ``what[i]``."""
-    if not isinstance(docs, (list, tuple)) or not docs:
-        raise PayloadError(f"{what}: expected a non-empty list of demonstrations")
-    out = []
-    for i, doc in enumerate(docs):
-        try:
-            out.append(demo_from_dict(doc, f"{what}[{i}]")[0])
-        except ValueError as exc:
-            raise PayloadError(str(exc)) from None
-    return out
-
-
-def encode_demos(trajs: list[Trajectory], label: str | None = None) -> list[dict]:
-    """Demonstrations as demo documents of the recording format (header fields + ``samples``)."""
-    return [demo_to_dict(t, label=label) for t in trajs]

@@ -8,7 +8,9 @@ import msgspec
 
 from pft import Trajectory
 
-from .base import Count, Message, decode_demos
+from pft.recording import demos_from_dicts
+
+from .base import Count, Message
 
 
 class TaskMessage(Message, frozen=True, omit_defaults=True):
@@ -37,7 +39,7 @@ class DemosMessage(Message, frozen=True):
     demos: tuple[dict[str, Any], ...]
 
     def trajectories(self) -> list[Trajectory]:
-        return decode_demos(self.demos, "demos.demos")
+        return demos_from_dicts(self.demos, "demos.demos")
 
 
 CHANGE_ACTIONS = ("put", "delete")
