@@ -91,7 +91,8 @@ def _templates(traj) -> list[str]:
     from services import keys, schema
     out = []
     for i in range(traj.n_steps):
-        doc = msgspec.to_builtins(schema.StateMessage.from_state("R", 0, traj.state(i), orientation=traj.has_orientation))
+        msg = schema.StateMessage.from_state("R", 0, traj.state(i), orientation=traj.has_orientation)
+        doc = msgspec.to_builtins(msg)
         body = schema.encode({k: v for k, v in doc.items() if k not in ("v", "robot", "seq", "t")}).decode()
         out.append('{"v":1,"robot":"%s","seq":%d,"t":%.6f,' + body[1:].replace("%", "%%"))
     return out

@@ -186,7 +186,8 @@ class Demo(Header, frozen=True, kw_only=True):
 
     def trajectory(self, where: str = "demo") -> Trajectory:
         """The :class:`Trajectory` of the samples; ``ValueError`` naming ``where`` and the field."""
-        return self.check_orientation(trajectory_from_samples(self.samples, f"{where}.samples", self.point_names), where)
+        traj = trajectory_from_samples(self.samples, f"{where}.samples", self.point_names)
+        return self.check_orientation(traj, where)
 
 
 def demo_of(traj: Trajectory, *, label: str | None = None, robot: str | None = None,

@@ -83,7 +83,8 @@ def get_demos(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> s
 
 def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: float = 10.0) -> schema.Ack:
     """Write ``task`` through the library and wait for its acknowledgement (sent after the commit)."""
-    ack = schema.decode(query_one(session, keys.write_key(task.label), schema.encode(task), timeout=timeout), schema.Ack)
+    data = query_one(session, keys.write_key(task.label), schema.encode(task), timeout=timeout)
+    ack = schema.decode(data, schema.Ack)
     if not ack.ok:
         raise ServiceError(f"library refused {task.label!r}: {ack.error}")
     return ack

@@ -143,7 +143,8 @@ class LocalCluster:
         pub = publisher or self.publisher(robot)
         for i in range(traj.n_steps):
             state = traj.state(i)
-            pub.put(schema.encode(schema.StateMessage.from_state(robot, seq0 + i, state, orientation=traj.has_orientation)))
+            msg = schema.StateMessage.from_state(robot, seq0 + i, state, orientation=traj.has_orientation)
+            pub.put(schema.encode(msg))
             if period_s:
                 time.sleep(period_s)
         if publisher is None:

@@ -98,8 +98,8 @@ def plan_reply(result: PlanLearning, *, stored: bool, seed: int, revision: int,
                                            t.status, t.method) for t in result.trials)
     fractions = tuple(tuple(float(x) for x in row) for row in result.vote.fractions)
     return schema.LearnPlanReply(True, result.entry.label, stored, result.vote.sequence, result.sequence,
-                                 result.new_activities, schema.Votes(result.vote.labels, fractions), trials, seed, revision,
-                                 elapsed_s)
+                                 result.new_activities, schema.Votes(result.vote.labels, fractions), trials, seed,
+                                 revision, elapsed_s)
 
 
 @dataclass(frozen=True)
@@ -234,7 +234,8 @@ class LearnerService:
     def _stage(self, request: schema.LearnPlanRequest, stage: str, done: int, total: int) -> None:
         if request.request is not None:
             self.node.session.put(keys.progress_key(request.request),
-                                  schema.encode(schema.ProgressMessage(request.request, request.label, done, total, stage)))
+                                  schema.encode(schema.ProgressMessage(request.request, request.label, done, total,
+                                                                       stage)))
 
     def _progress(self, request: schema.LearnRequest):
         if request.request is None:

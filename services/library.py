@@ -133,7 +133,8 @@ class LibraryService:
             ack = schema.Ack(revision is not None, label, revision or self.store.revision,
                              "" if revision is not None else f"no task {label!r}")
         else:
-            ack = schema.Ack(True, label, self.write(schema.decode(query.payload.to_bytes(), schema.TaskMessage), label))
+            task = schema.decode(query.payload.to_bytes(), schema.TaskMessage)
+            ack = schema.Ack(True, label, self.write(task, label))
         reply(query, keys.write_key(label), schema.encode(ack))
 
     def _answer_read(self, query: zenoh.Query) -> None:

@@ -178,7 +178,8 @@ class RecognizerService:
         self._states = threading.Thread(target=self._drain, name="states", daemon=True)
         self._subs = [
             s.declare_subscriber(keys.LIBRARY_CHANGED, self._on_change),
-            s.liveliness().declare_subscriber(keys.alive_key("library", keys.ANY), self._on_library_alive, history=True),
+            s.liveliness().declare_subscriber(keys.alive_key("library", keys.ANY), self._on_library_alive,
+                                              history=True),
         ]
         self._tubes_q = s.declare_queryable(keys.sibling(robots, "tubes"), self._on_tubes_query)
         self._reload.set()
@@ -357,8 +358,8 @@ class RecognizerService:
     def _publish(self, stream: RobotStream, seq: int, t: float, result: RecognitionResult | None,
                  received: float) -> None:
         if result is None:
-            data = schema.encode(schema.LikelihoodsMessage(stream.robot, stream.episode, seq, t, {UNKNOWN: 0.0}, UNKNOWN,
-                                                           {}, {}, time.perf_counter() - received))
+            data = schema.encode(schema.LikelihoodsMessage(stream.robot, stream.episode, seq, t, {UNKNOWN: 0.0},
+                                                           UNKNOWN, {}, {}, time.perf_counter() - received))
         else:
             encoder = stream.encoder
             if encoder is None or encoder.labels is not result.labels:   # a new recognizer (library reload)
