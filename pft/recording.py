@@ -2,21 +2,11 @@
 
 The per-sample schema (shared with the ``state`` topic)
 -------------------------------------------------------
-One world-state sample is a JSON object::
-
-    {"t": 0.02,                                        # seconds, required
-     "effector": {"p": [x, y, z], "q": [w, x, y, z]},  # required; "q" optional (identity),
-                                                       #   optional "name" (default "effector")
-     "objects": {"box": {"p": [...], "q": [...]}},     # optional, by name, in a fixed order
-     "C": {"force": 1.5},                              # optional continuous channels
-     "D": {"hand_closed": 1}}                          # optional integer channels
-
-Positions have 2 or 3 numbers (the same for every point), quaternions 4
-numbers [w, x, y, z] of unit norm (renormalized within 1e-3). Unknown keys
-are ignored, so a live ``state`` message (which adds ``"v"``, ``"robot"``,
-``"seq"``) is a valid sample line too. :func:`sample_to_dict` and
-:func:`parse_sample` are the codec; errors name the field, e.g.
-``sample.effector.q: expected 4 numbers, got 3``.
+One world-state sample is a :class:`pft.sample.Sample` (its docstring has the
+layout). Unknown keys are ignored, so a live ``state`` message (which adds
+``"v"``, ``"robot"``, ``"seq"``) is a valid sample line too.
+:func:`sample_to_dict` and :func:`parse_sample` are the codec; errors name the
+field, e.g. ``sample.effector.q: expected 4 numbers, got 3``.
 
 JSON Lines form (``.jsonl``)
 ----------------------------
@@ -52,180 +42,45 @@ Functions
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+import msgspec
 import numpy as np
 
-from .trajectory import QUATERNION_TOLERANCE, State, Trajectory
+from .codec import PayloadError, convert
+from .sample import Sample
+from .trajectory import State, Trajectory
 
 FORMAT = "pft-demo"
 VERSION = 1
 SUFFIXES = (".jsonl", ".npz")
-_IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 
 # -- one sample ---------------------------------------------------------------
-def _numbers(value: Any, where: str, sizes: tuple[int, ...]) -> list[float]:
-    # Runs for every point of every live sample: exact type checks (bool is its own type) and one
-    # isfinite on the sum, with the per-element search only to name the culprit.
-    if type(value) is not list and type(value) is not tuple:
-        raise ValueError(f"{where}: expected a list of {' or '.join(map(str, sizes))} numbers, "
-                         f"got {type(value).__name__}")
-    if len(value) not in sizes:
-        raise ValueError(f"{where}: expected {' or '.join(map(str, sizes))} numbers, got {len(value)}")
-    for i, x in enumerate(value):
-        if type(x) is not float and type(x) is not int:
-            raise ValueError(f"{where}[{i}]: expected a number, got {type(x).__name__}")
-    if not math.isfinite(math.fsum(value)):
-        for i, x in enumerate(value):
-            if not math.isfinite(x):
-                raise ValueError(f"{where}[{i}]: expected a finite number, got {x}")
-    return value
-
-
-def _quaternion(value: Any, where: str) -> list[float]:
-    w, x, y, z = _numbers(value, where, (4,))
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-        raise ValueError(f"{where}: expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
-    return [w / norm, x / norm, y / norm, z / norm]
-
-
-def _point(value: Any, where: str, n_dims: int | None) -> tuple[list[float], list[float] | None]:
-    if not isinstance(value, dict):
-        raise ValueError(f"{where}: expected an object with \"p\" (and optional \"q\"), got {type(value).__name__}")
-    if "p" not in value:
-        raise ValueError(f"{where}.p: missing")
-    p = _numbers(value["p"], f"{where}.p", (n_dims,) if n_dims else (2, 3))
-    q = _quaternion(value["q"], f"{where}.q") if value.get("q") is not None else None
-    return p, q
-
-
-def finite_number(value: Any, where: str) -> float:
-    """``value`` as a finite float; ``ValueError`` naming ``where`` otherwise."""
-    if type(value) is not float and type(value) is not int:
-        raise ValueError(f"{where}: expected a number, got {type(value).__name__}")
-    try:
-        out = float(value)          # an int too large for a float overflows here
-    except OverflowError:
-        raise ValueError(f"{where}: number out of range") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{where}: expected a finite number, got {value}")
-    return out
-
-
-def _channels(value: Any, where: str, discrete: bool) -> dict:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ValueError(f"{where}: expected an object of name -> number, got {type(value).__name__}")
-    out = {}
-    for name, x in value.items():
-        x = finite_number(x, f"{where}.{name}")
-        if discrete:
-            if x != round(x):
-                raise ValueError(f"{where}.{name}: discrete channel values must be integers, got {x}")
-            x = int(x)
-        out[name] = x
-    return out
-
-
 def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = None) -> tuple[State, bool]:
-    """Decode one sample dict into a :class:`State`.
+    """Decode one parsed sample (a dict) into ``(State, has_orientation)``.
 
-    Parameters
-    ----------
-    d : dict
-        A sample in the schema above (parsed JSON; plain dicts, for speed).
-    where : str
-        Prefix of error messages (``"state"`` for the live topic).
-    names : tuple of str, optional
-        Expected point names (effector first); objects are then read in this
-        order and must all be present.
-
-    Returns
-    -------
-    state : State
-        ``P (n_points, n_dims)``, ``Q (n_points, 4)``.
-    has_orientation : bool
-        Whether any point carried an explicit ``"q"``.
-
-    Raises
-    ------
-    ValueError
-        Naming the offending field.
+    ``names`` (effector first) fixes the order of the points, every one of them
+    present. ``State.P (n_points, n_dims)``, ``State.Q (n_points, 4)``;
+    :class:`~pft.codec.PayloadError` (a ``ValueError``) naming ``where`` and the field.
     """
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
-    if "t" not in d:
-        raise ValueError(f"{where}.t: missing")
-    t = finite_number(d["t"], f"{where}.t")
-    if "effector" not in d:
-        raise ValueError(f"{where}.effector: missing")
-    eff = d["effector"]
-    p0, q0 = _point(eff, f"{where}.effector", None)
-    n_dims = len(p0)
-    eff_name = eff.get("name", "effector")
-    if not isinstance(eff_name, str) or not eff_name:
-        raise ValueError(f"{where}.effector.name: expected a non-empty string, got {eff_name!r}")
-    objects = d.get("objects") or {}
-    if not isinstance(objects, dict):
-        raise ValueError(f"{where}.objects: expected an object of name -> pose, got {type(objects).__name__}")
-    if names is not None:
-        missing = [n for n in names[1:] if n not in objects]
-        extra = [n for n in objects if n not in names[1:]]
-        if missing or extra:
-            raise ValueError(f"{where}.objects: points {list(objects)} differ from {list(names[1:])} "
-                             f"(missing {missing}, unexpected {extra})")
-        order = list(names[1:])
-    else:
-        order = list(objects)
-    P, Q, has_q = [p0], [q0 or _IDENTITY], q0 is not None
-    for name in order:
-        p, q = _point(objects[name], f"{where}.objects.{name}", n_dims)
-        P.append(p)
-        Q.append(q or _IDENTITY)
-        has_q = has_q or q is not None
-    all_names = (eff_name,) + tuple(order)
-    if len(set(all_names)) != len(all_names):
-        raise ValueError(f"{where}.objects: duplicate point names in {list(all_names)}")
-    C = _channels(d.get("C"), f"{where}.C", discrete=False)
-    D = _channels(d.get("D"), f"{where}.D", discrete=True)
-    P_arr, Q_arr = np.array(P), np.array(Q)
-    P_arr.setflags(write=False)
-    Q_arr.setflags(write=False)
-    # Built directly (not through State.from_arrays): every field is validated above, and
-    # this runs once per live sample on the recognizer's hot path.
-    return State(t=t, P=P_arr, Q=Q_arr, names=all_names, C=C, D=D), has_q
+    sample = convert(d, Sample, where)
+    try:
+        return sample.to_state(names), sample.has_orientation
+    except ValueError as exc:
+        raise PayloadError(f"{where}{exc}") from None
 
 
 def sample_to_dict(state: State, *, orientation: bool = True) -> dict[str, Any]:
     """The sample dict of ``state`` (the inverse of :func:`parse_sample`); ``orientation=False`` drops ``"q"``."""
-    def pose(i: int) -> dict[str, Any]:
-        out: dict[str, Any] = {"p": [float(x) for x in state.P[i]]}
-        if orientation:
-            out["q"] = [float(x) for x in state.Q[i]]
-        return out
-
-    eff = pose(0)
-    if state.names[0] != "effector":
-        eff["name"] = state.names[0]
-    d: dict[str, Any] = {"t": float(state.t), "effector": eff}
-    if state.n_points > 1:
-        d["objects"] = {state.names[i]: pose(i) for i in range(1, state.n_points)}
-    if state.C:
-        d["C"] = {k: float(v) for k, v in state.C.items()}
-    if state.D:
-        d["D"] = {k: int(v) for k, v in state.D.items()}
-    return d
+    return msgspec.to_builtins(Sample.from_state(state, orientation=orientation))
 
 
 # -- whole trajectories ---------------------------------------------------------
-def trajectory_from_samples(samples: Iterable[Any], where: str = "samples",
+def trajectory_from_samples(samples: Iterable[Sample], where: str = "samples",
                             names: tuple[str, ...] | None = None) -> Trajectory:
-    """Stack sample dicts into a :class:`Trajectory` (orientation kept if any sample had ``"q"``).
+    """Stack samples into a :class:`Trajectory` (orientation kept if any sample had ``"q"``).
 
     Raises
     ------
@@ -233,13 +88,16 @@ def trajectory_from_samples(samples: Iterable[Any], where: str = "samples",
         Naming the sample index and field, or inconsistent points/channels.
     """
     states, has_q = [], False
-    for i, d in enumerate(samples):
-        state, q = parse_sample(d, f"{where}[{i}]", names)
+    for i, sample in enumerate(samples):
+        try:
+            state = sample.to_state(names)
+        except ValueError as exc:
+            raise PayloadError(f"{where}[{i}]{exc}") from None
         if states:
             _check_consistent(states[0], state, f"{where}[{i}]")
         names = state.names
         states.append(state)
-        has_q = has_q or q
+        has_q = has_q or sample.has_orientation
     if len(states) < 2:
         raise ValueError(f"{where}: a demonstration needs at least 2 samples, got {len(states)}")
     return trajectory_from_states(states, orientation=has_q, where=where)
@@ -278,59 +136,90 @@ def _header(traj: Trajectory, label: str | None, robot: str | None, meta: Mappin
 def demo_to_dict(traj: Trajectory, *, label: str | None = None, robot: str | None = None,
                  meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One demonstration as a JSON document: the header fields plus ``"samples"`` (for the learner topic)."""
-    doc = _header(traj, label, robot, meta)
-    doc["samples"] = _samples(traj)
-    return doc
+    return msgspec.to_builtins(demo_of(traj, label=label, robot=robot, meta=meta))
 
 
-def _samples(traj: Trajectory) -> list[dict[str, Any]]:
+def _samples(traj: Trajectory) -> list[Sample]:
     # Absolute times: traj.state(i) re-zeroes t, a file keeps the recorded clock.
-    out = []
-    for i in range(traj.n_steps):
-        d = sample_to_dict(traj.state(i), orientation=traj.has_orientation)
-        d["t"] = float(traj.t[i])
-        out.append(d)
-    return out
+    return [msgspec.structs.replace(Sample.from_state(traj.state(i), orientation=traj.has_orientation),
+                                    t=float(traj.t[i])) for i in range(traj.n_steps)]
 
 
-def _check_header(h: Any, where: str) -> tuple[tuple[str, ...] | None, dict[str, Any]]:
-    if not isinstance(h, Mapping):
-        raise ValueError(f"{where}: expected a JSON object header, got {type(h).__name__}")
-    if h.get("format") != FORMAT:
-        raise ValueError(f"{where}.format: expected {FORMAT!r}, got {h.get('format')!r}")
-    if h.get("v") != VERSION:
-        raise ValueError(f"{where}.v: unsupported version {h.get('v')!r} (this build reads {VERSION})")
-    names = h.get("names")
-    if names is not None:
-        if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
-            raise ValueError(f"{where}.names: expected a non-empty list of point names, got {names!r}")
-        names = tuple(names)
-    meta = h.get("meta") or {}
-    if not isinstance(meta, Mapping):
-        raise ValueError(f"{where}.meta: expected an object, got {type(meta).__name__}")
-    for key in ("label", "robot"):
-        if h.get(key) is not None and not isinstance(h.get(key), str):
-            raise ValueError(f"{where}.{key}: expected a string, got {type(h.get(key)).__name__}")
-    return names, {"label": h.get("label"), "robot": h.get("robot"), "meta": dict(meta)}
+class Header(msgspec.Struct, frozen=True):
+    """The header of a demonstration (line 1 of a ``.jsonl`` file, ``header`` of an ``.npz``)."""
+
+    format: str
+    v: int
+    label: str | None = None
+    robot: str | None = None
+    names: list[str] | None = None
+    n_dims: int | None = None
+    has_orientation: bool | None = None
+    n_samples: int | None = None
+    meta: dict[str, Any] = {}
+
+    def __post_init__(self) -> None:
+        if self.format != FORMAT:
+            raise ValueError(f".format: expected {FORMAT!r}, got {self.format!r}")
+        if self.v != VERSION:
+            raise ValueError(f".v: unsupported version {self.v!r} (this build reads {VERSION})")
+        if self.names is not None and (not self.names or not all(self.names)):
+            raise ValueError(f".names: expected a non-empty list of point names, got {self.names!r}")
+
+    @property
+    def point_names(self) -> tuple[str, ...] | None:
+        return None if self.names is None else tuple(self.names)
+
+    def info(self) -> dict[str, Any]:
+        return {"label": self.label, "robot": self.robot, "meta": dict(self.meta)}
+
+    def check_orientation(self, traj: Trajectory, where: str) -> Trajectory:
+        if self.has_orientation is True and not traj.has_orientation:
+            raise ValueError(f"{where}.has_orientation: header says true but no sample carries \"q\"")
+        return traj
+
+
+class Demo(Header, frozen=True, kw_only=True):
+    """A demo document: the header fields plus ``samples`` (the learner's and the library's topics)."""
+
+    samples: list[Sample]
+
+    def trajectory(self, where: str = "demo") -> Trajectory:
+        """The :class:`Trajectory` of the samples; ``ValueError`` naming ``where`` and the field."""
+        traj = trajectory_from_samples(self.samples, f"{where}.samples", self.point_names)
+        return self.check_orientation(traj, where)
+
+
+def demo_of(traj: Trajectory, *, label: str | None = None, robot: str | None = None,
+            meta: Mapping[str, Any] | None = None) -> Demo:
+    """One demonstration as a :class:`Demo`."""
+    return Demo(**_header(traj, label, robot, meta), samples=_samples(traj))
 
 
 def demo_from_dict(doc: Any, where: str = "demo") -> tuple[Trajectory, dict[str, Any]]:
     """Inverse of :func:`demo_to_dict` → ``(Trajectory, {"label", "robot", "meta"})``."""
     if isinstance(doc, Mapping) and "format" not in doc:
         doc = {"format": FORMAT, "v": VERSION, **doc}  # a bare {"samples": [...]} is accepted too
-    names, info = _check_header(doc, where)
-    samples = doc.get("samples")
-    if not isinstance(samples, list):
-        raise ValueError(f"{where}.samples: expected a list of samples, got {type(samples).__name__}")
-    traj = trajectory_from_samples(samples, f"{where}.samples", names)
-    _check_orientation(doc, traj, where)
-    return traj, info
+    demo = convert(doc, Demo, where)
+    return demo.trajectory(where), demo.info()
 
 
-def _check_orientation(header: Mapping[str, Any], traj: Trajectory, where: str) -> Trajectory:
-    if header.get("has_orientation") is True and not traj.has_orientation:
-        raise ValueError(f"{where}.has_orientation: header says true but no sample carries \"q\"")
-    return traj
+def demos_from_dicts(docs: Any, where: str) -> list[Trajectory]:
+    """Demo documents → trajectories; :class:`~pft.codec.PayloadError` naming ``where[i]`` and the field."""
+    if not isinstance(docs, (list, tuple)) or not docs:
+        raise PayloadError(f"{where}: expected a non-empty list of demonstrations")
+    out = []
+    for i, doc in enumerate(docs):
+        try:
+            out.append(demo_from_dict(doc, f"{where}[{i}]")[0])
+        except ValueError as exc:
+            raise PayloadError(str(exc)) from None
+    return out
+
+
+def demos_to_dicts(trajs: list[Trajectory], label: str | None = None) -> list[dict[str, Any]]:
+    """Demonstrations as demo documents (header fields + ``samples``), each labelled ``label``."""
+    return [demo_to_dict(t, label=label) for t in trajs]
 
 
 # -- files ----------------------------------------------------------------------
@@ -346,8 +235,8 @@ def save_demo(path: str | Path, traj: Trajectory, *, label: str | None = None, r
     if path.suffix == ".jsonl":
         with open(tmp, "w", encoding="utf-8") as f:
             f.write(json.dumps(header) + "\n")
-            for d in _samples(traj):
-                f.write(json.dumps(d) + "\n")
+            for sample in _samples(traj):
+                f.write(msgspec.json.encode(sample).decode() + "\n")
     else:
         arrays = {"t": np.asarray(traj.t), "P": np.asarray(traj.P), "header": np.array(json.dumps(header))}
         if traj.has_orientation:
@@ -387,7 +276,8 @@ def _load_jsonl(path: Path) -> tuple[Trajectory, dict[str, Any]]:
             docs.append(json.loads(line))
         except json.JSONDecodeError as exc:
             raise ValueError(f"{path}:{lineno}: invalid JSON ({exc.msg} at column {exc.colno})") from None
-    names, info = _check_header(docs[0], f"{path}:1 header")
+    header = convert(docs[0], Header, f"{path}:1 header")
+    names = header.point_names
     states, has_q = [], False
     for (lineno, _), d in zip(lines[1:], docs[1:]):
         where = f"{path}:{lineno} sample"
@@ -400,11 +290,11 @@ def _load_jsonl(path: Path) -> tuple[Trajectory, dict[str, Any]]:
         has_q = has_q or q
     if len(states) < 2:
         raise ValueError(f"{path}: a demonstration needs at least 2 samples, got {len(states)}")
-    n = docs[0].get("n_samples")
+    n = header.n_samples
     if n is not None and n != len(states):
         raise ValueError(f"{path}:1 header.n_samples: says {n}, the file has {len(states)} samples")
     traj = trajectory_from_states(states, orientation=has_q, where=str(path))
-    return _check_orientation(docs[0], traj, f"{path}:1 header"), info
+    return header.check_orientation(traj, f"{path}:1 header"), header.info()
 
 
 def _load_npz(path: Path) -> tuple[Trajectory, dict[str, Any]]:
@@ -420,7 +310,8 @@ def _load_npz(path: Path) -> tuple[Trajectory, dict[str, Any]]:
         header = json.loads(str(arrays["header"]))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: header: invalid JSON ({exc.msg})") from None
-    names, info = _check_header(header, f"{path} header")
+    head = convert(header, Header, f"{path} header")
+    names, info = head.point_names, head.info()
     C = {k[3:]: v for k, v in arrays.items() if k.startswith("C__")}
     D = {k[3:]: v for k, v in arrays.items() if k.startswith("D__")}
     try:

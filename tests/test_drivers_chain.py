@@ -22,7 +22,7 @@ from drivers.athlete.kinematics import DEFAULT_CHAIN, load_chain
 from drivers.motion import JointMotion
 from drivers.wam.kinematics import wam7
 from pft import TaskLibrary, Trajectory
-from services import client, schema
+from services import client, keys, schema
 from services.harness import Collector, LocalCluster, free_port, stop_processes
 
 HOLD_S = 2.0
@@ -90,10 +90,10 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
 
             states = {"wam1": [], "athlete1": []}
             statuses = {"wam1": [], "athlete1": []}
-            subs = [cluster.session.declare_subscriber(schema.state_key(r), lambda s, r=r: states[r].append(
-                schema.StateMessage.from_json(s.payload.to_bytes()))) for r in states]
-            subs += [cluster.session.declare_subscriber(schema.status_key(r), lambda s, r=r: statuses[r].append(
-                schema.StatusMessage.from_json(s.payload.to_bytes()))) for r in statuses]
+            subs = [cluster.session.declare_subscriber(keys.state_key(r), lambda s, r=r: states[r].append(
+                schema.decode(s.payload.to_bytes(), schema.StateMessage))) for r in states]
+            subs += [cluster.session.declare_subscriber(keys.status_key(r), lambda s, r=r: statuses[r].append(
+                schema.decode(s.payload.to_bytes(), schema.StatusMessage))) for r in statuses]
             collectors = {r: Collector(cluster.session, r) for r in states}
 
             zenoh_args = ["--mode", "client", "--connect", cluster.hub]
@@ -134,7 +134,7 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
                 assert last.progress[f"{prefix}_reach"] > 0.8
             # the published pose is the FK of the simulated joints: the WAM's last state is the end of the reach
             end = arm.chain.pose(wam_ready + wam_swing)[0]
-            assert np.linalg.norm(states["wam1"][-1].P[0] - end) < 0.01
+            assert np.linalg.norm(states["wam1"][-1].to_state().P[0] - end) < 0.01
             for s in subs:
                 s.undeclare()
             for c in collectors.values():

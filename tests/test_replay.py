@@ -10,7 +10,7 @@ from drivers import replay
 from drivers.sink import MemorySink
 from pft import Trajectory
 from pft.recording import save_demo
-from services import schema
+from services import keys, schema
 from services.harness import free_port
 from services.session import ZenohOptions, open_session
 
@@ -61,10 +61,10 @@ def test_replay_process_publishes_state_and_episodes_on_zenoh(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     got, episodes = [], []
     with open_session(ZenohOptions(listen=(endpoint,))) as session:
-        session.declare_subscriber(schema.state_key("rbt"), lambda s: got.append(schema.StateMessage.from_json(
-            s.payload.to_bytes())))
-        session.declare_subscriber(schema.episode_key("rbt"), lambda s: episodes.append(
-            schema.EpisodeMessage.from_json(s.payload.to_bytes()).command))
+        session.declare_subscriber(keys.state_key("rbt"), lambda s: got.append(schema.decode(
+            s.payload.to_bytes(), schema.StateMessage)))
+        session.declare_subscriber(keys.episode_key("rbt"), lambda s: episodes.append(
+            schema.decode(s.payload.to_bytes(), schema.EpisodeMessage).command))
         options = ZenohOptions(connect=(endpoint,), listen=("tcp/127.0.0.1:0",))
         thread = threading.Thread(target=replay.main, args=(path,), kwargs={"options": options, "episodes": True,
                                                                             "speed": 1.0})
@@ -74,6 +74,6 @@ def test_replay_process_publishes_state_and_episodes_on_zenoh(tmp_path):
         while len(got) < 6 and time.monotonic() < deadline:
             time.sleep(0.02)
     assert [m.seq for m in got] == list(range(6))     # replay waited for our subscriber
-    assert got[-1].robot == "rbt" and got[-1].names == ("effector", "box")
-    np.testing.assert_allclose(got[-1].P[0], [0.25, 0.5, 0.0])
+    assert got[-1].robot == "rbt" and got[-1].to_state().names == ("effector", "box")
+    np.testing.assert_allclose(got[-1].to_state().P[0], [0.25, 0.5, 0.0])
     assert episodes == ["start", "stop"]

@@ -1,0 +1,184 @@
+"""Payloads of the learner: ``pft/learn/activity``, ``pft/learn/plan``, ``pft/learn/progress/{request}``."""
+
+from __future__ import annotations
+
+import functools
+from typing import Annotated, Any, ClassVar
+
+import msgspec
+
+from pft import Trajectory
+from pft.recording import Demo, demo_of
+
+from .base import Count, Message
+
+Envs = Annotated[int, msgspec.Meta(ge=1)]
+
+
+class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
+    """What both learn requests carry: ``label``, ``demos`` (demo documents, at least one) and the options
+    ``n_envs`` (environments to pre-learn in), ``seed`` and ``request`` (progress on its key)."""
+
+    chunks: ClassVar[tuple[str, ...]] = ("label", "request")
+    label: str
+    documents: tuple[Demo, ...] = msgspec.field(name="demos")
+    n_envs: Envs = 100
+    seed: Count | None = None
+    request: str | None = None
+
+    @classmethod
+    def of(cls, label: str, demos: tuple[Trajectory, ...] | list[Trajectory], **options: Any) -> Any:
+        """The request to learn ``label`` from ``demos``; ``options`` are the optional fields."""
+        return cls(label, tuple(demo_of(d, label=label) for d in demos), **options)
+
+    @functools.cached_property
+    def demos(self) -> tuple[Trajectory, ...]:
+        if not self.documents:
+            raise ValueError(".demos: expected a non-empty list of demonstrations")
+        return tuple(d.trajectory(f".demos[{i}]") for i, d in enumerate(self.documents))
+
+
+class LearnRequest(_Learning, frozen=True):
+    """Query payload on ``pft/learn/activity``; with ``append`` the stored demonstrations of the label are
+    learned together with these (README, "learn")."""
+
+    what: ClassVar[str] = "learn"
+    append: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.demos   # noqa: B018 -- building them is the check
+
+
+class LearnReply(Message, frozen=True, omit_defaults=True):
+    """Reply of the learner: ``{"v":1,"ok":true,"label","n_demos","relevant":[...],"features":"table",
+    "revision","elapsed_s"}`` or ``{"v":1,"ok":false,"label","error"}``."""
+
+    what: ClassVar[str] = "learned"
+    ok: bool
+    label: str = ""
+    n_demos: Count = 0
+    relevant: tuple[str, ...] = ()
+    features: str = ""
+    revision: Count = 0
+    elapsed_s: float = 0.0
+    error: str = ""
+
+
+class ProgressMessage(Message, frozen=True):
+    """``{"v":1,"request","label","done","total","stage"}`` on ``pft/learn/progress/{request}``."""
+
+    what: ClassVar[str] = "progress"
+    request: str
+    label: str
+    done: Count
+    total: Count
+    stage: str = "learn"
+
+
+# -- plan learner ----------------------------------------------------------------------------
+PLAN_STATUSES = ("keyframed", "accepted", "validated", "corrected", "pending")
+
+
+def _check_corrections(demos: tuple[Trajectory, ...], keyframes: dict[int, tuple[int, ...]],
+                       accept: tuple[int, ...]) -> None:
+    """Corrections only for trials without keyframes of their own (``D['key']``), each trial at most once,
+    ``keyframes`` inside the trial and as many as the keyframed trials have."""
+    from pft.plan.keyframes import check_keyframes, keyframes_of   # pft.plan: only the learner needs it
+
+    own = []
+    for i, d in enumerate(demos):
+        try:
+            own.append(keyframes_of(d).size > 0)
+        except ValueError as exc:
+            raise ValueError(f".demos[{i}].D.key: {exc}") from None
+    counts = {len(keyframes_of(d)) for d, has in zip(demos, own) if has}
+    for field, trials in ((".keyframes", keyframes), (".accept", accept)):
+        for j in trials:
+            what = f".keyframes.{j}" if field == ".keyframes" else field
+            if not 0 <= j < len(demos):
+                raise ValueError(f"{what}: '{j}' is not a trial index (0..{len(demos) - 1})")
+            if own[j]:
+                raise ValueError(f"{what}: trial {j} carries keyframes of its own (D['key'])")
+    for j, k in keyframes.items():
+        n = len(check_keyframes(list(k), demos[j].n_steps, f".keyframes.{j}"))   # its messages name the field
+        if len(counts) == 1 and n not in counts:
+            raise ValueError(f".keyframes.{j}: expected {min(counts)} keyframes (as the keyframed trials), got {n}")
+    if set(accept) & set(keyframes):
+        raise ValueError(f".accept: trial {min(set(accept) & set(keyframes))} is in keyframes too; give one or the other")
+    if len(set(accept)) != len(accept):
+        raise ValueError(f".accept: a trial is listed twice in {list(accept)}")
+
+
+class LearnPlanRequest(_Learning, frozen=True):
+    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1); ``threshold``,
+    and the corrections ``keyframes`` (trial → keyframes) and ``accept`` (trials) as in README "learn plan"."""
+
+    what: ClassVar[str] = "learn_plan"
+    threshold: float | None = None
+    keyframes: dict[int, tuple[int, ...]] = {}
+    accept: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.threshold is not None and not 0.0 <= self.threshold <= 1.0:
+            raise ValueError(f".threshold: expected a confidence in [0, 1], got {self.threshold}")
+        _check_corrections(self.demos, self.keyframes, self.accept)
+
+
+class PlanTrialMessage(msgspec.Struct, frozen=True):
+    """How one trial of a plan was segmented; ``status`` one of :data:`PLAN_STATUSES` (README "learn plan")."""
+
+    trial: Count
+    keyframes: tuple[int, ...]
+    confidence: float
+    status: str
+    method: str = ""
+
+    def __post_init__(self) -> None:
+        if self.status not in PLAN_STATUSES:
+            raise ValueError(f".status: expected one of {list(PLAN_STATUSES)}, got {self.status!r}")
+        if not 0.0 <= self.confidence <= 1.0:
+            raise ValueError(f".confidence: expected a value in [0, 1], got {self.confidence}")
+
+
+class Votes(msgspec.Struct, frozen=True):
+    """The vote of the keyframed trials: ``fractions`` has one row per segment, one column per label."""
+
+    labels: tuple[str, ...] = ()
+    fractions: tuple[tuple[float, ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        if any(len(row) != len(self.labels) for row in self.fractions):
+            raise ValueError(f".fractions: expected one row of {len(self.labels)} numbers per segment")
+
+
+class LearnPlanReply(Message, frozen=True, omit_defaults=True):
+    """Reply of the learner on ``pft/learn/plan`` (README "learn plan"), or ``{"v":1,"ok":false,"label","error"}``.
+
+    ``voted`` is the vote of the keyframed trials, ``sequence`` the plan's subtasks,
+    ``pending`` the trials below the threshold nobody validated (computed from
+    ``trials`` when not given); while there are any, ``stored`` is false.
+    """
+
+    what: ClassVar[str] = "learned_plan"
+    ok: bool
+    label: str = ""
+    stored: bool = False
+    voted: tuple[str, ...] = ()
+    sequence: tuple[str, ...] = ()
+    new_activities: tuple[str, ...] = ()
+    votes: Votes = Votes()
+    trials: tuple[PlanTrialMessage, ...] = ()
+    seed: Count | None = None
+    revision: Count = 0
+    elapsed_s: float = 0.0
+    error: str = ""
+    pending: list[int] | msgspec.UnsetType = msgspec.UNSET
+
+    def __post_init__(self) -> None:
+        pending = [t.trial for t in self.trials if t.status == "pending"]
+        if self.pending is msgspec.UNSET:
+            msgspec.structs.force_setattr(self, "pending", pending)
+        elif self.pending != pending:
+            raise ValueError(f".pending: {self.pending!r} disagrees with the trials' status ({pending})")

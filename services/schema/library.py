@@ -1,0 +1,73 @@
+"""Payloads of the library: ``pft/library/tasks/{label}[/demos]``, ``pft/library/write/{label}``, ``changed``."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import msgspec
+
+from pft import Trajectory
+
+from pft.recording import demos_from_dicts
+
+from .base import Count, Message
+
+
+class TaskMessage(Message, frozen=True, omit_defaults=True):
+    """A library entry on ``pft/library/tasks/{label}`` (README "task"): ``entry`` the bytes of
+    ``TaskEntry.to_bytes()`` (``entry_npz_b64``, left out of summaries), ``demos`` demo documents to store."""
+
+    what: ClassVar[str] = "task"
+    chunks: ClassVar[tuple[str, ...]] = ("label",)
+    label: str
+    entry: bytes | None = msgspec.field(default=None, name="entry_npz_b64")
+    n_demos: Count = 0
+    subtasks: tuple[str, ...] = ()
+    relevant: tuple[str, ...] = ()
+    features: str = ""
+    revision: Count = 0
+    updated: float = 0.0
+    demos: tuple[dict[str, Any], ...] = ()
+
+
+class DemosMessage(Message, frozen=True):
+    """The stored demonstrations of a task (demo documents), reply on ``pft/library/tasks/{label}/demos``."""
+
+    what: ClassVar[str] = "demos"
+    chunks: ClassVar[tuple[str, ...]] = ("label",)
+    label: str
+    demos: tuple[dict[str, Any], ...]
+
+    def trajectories(self) -> list[Trajectory]:
+        return demos_from_dicts(self.demos, "demos.demos")
+
+
+CHANGE_ACTIONS = ("put", "delete")
+
+
+class ChangeNotice(Message, frozen=True):
+    """Published on ``pft/library/changed`` after every committed write.
+
+    ``{"v":1,"label":"pour","action":"put"|"delete","revision":12}``; ``revision``
+    is the library's write counter (strictly increasing).
+    """
+
+    what: ClassVar[str] = "changed"
+    label: str
+    action: str
+    revision: Count
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.action not in CHANGE_ACTIONS:
+            raise ValueError(f".action: expected 'put' or 'delete', got {self.action!r}")
+
+
+class Ack(Message, frozen=True, omit_defaults=True):
+    """Reply to a write query: ``{"v":1,"ok":true,"label","revision"}`` or ``{"v":1,"ok":false,"error"}``."""
+
+    what: ClassVar[str] = "ack"
+    ok: bool
+    label: str = ""
+    revision: Count = 0
+    error: str = ""

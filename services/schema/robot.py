@@ -1,0 +1,154 @@
+"""Payloads of the robot topics: ``pft/robots/{robot}/state|status|episode|likelihoods|tubes``."""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, ClassVar, Mapping
+
+import msgspec
+import numpy as np
+
+from pft import FlowTube, State, codec
+from pft.codec import PayloadError
+from pft.library import UNKNOWN
+from pft.sample import Sample
+
+from ..keys import check_name
+from .base import VERSION, Count, Message, Tube, decoder, encode
+
+
+class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
+    """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` plus ``robot``
+    (optional when the key names it) and ``seq`` (optional, 0); README "state"."""
+
+    what: ClassVar[str] = "state"
+    robot: str | None = None
+    seq: Count = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.robot is not None:   # a Sample, not a Message: its chunk check is here
+            check_name(self.robot, ".robot")
+
+    @classmethod
+    def from_state(cls, robot: str, seq: int, state: State, *, orientation: bool = True) -> "StateMessage":
+        """The message of ``state``; ``orientation=False`` leaves out every ``"q"`` (planar worlds)."""
+        s = Sample.from_state(state, orientation=orientation)
+        return cls(s.t, s.effector, s.objects, s.C, s.D, robot=robot, seq=int(seq))
+
+
+_STATE = decoder(StateMessage)
+
+
+def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
+    """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none.
+
+    The recognizer's per-sample path: one typed msgspec decode and the arrays of the State.
+    """
+    msg = codec.decode(data, _STATE, "state")
+    name = robot if msg.robot is None else msg.robot
+    if name is None:
+        raise PayloadError("state.robot: missing")
+    return name, msg.seq, msg.to_state()
+
+
+class StatusMessage(Message, frozen=True):
+    """Driver health on ``pft/robots/{robot}/status``: ``{"v":1,"robot","source","t","ok","detail":{...}}``."""
+
+    what: ClassVar[str] = "status"
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str
+    source: str
+    t: float
+    ok: bool
+    detail: dict[str, Any] = {}
+
+
+EPISODE_COMMANDS = ("start", "stop", "reset")
+
+
+class EpisodeMessage(Message, frozen=True):
+    """``{"v":1,"robot","command":"start"|"stop"|"reset","t"}`` on ``pft/robots/{robot}/episode``; ``robot``
+    may be left out (the key names it), ``t`` too (0)."""
+
+    what: ClassVar[str] = "episode"
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str | None = None
+    command: str | msgspec.UnsetType = msgspec.UNSET   # required; UNSET only so that robot can come first
+    t: float = 0.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.command is msgspec.UNSET:
+            raise ValueError(".command: missing")
+        if self.command not in EPISODE_COMMANDS:
+            raise ValueError(f".command: expected one of {list(EPISODE_COMMANDS)}, got {self.command!r}")
+
+
+class LikelihoodsMessage(Message, frozen=True):
+    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods`` (README "likelihoods").
+
+    ``loglik`` per label plus ``unknown`` (``null`` on the wire is −∞), ``progress`` n*/N in [0, 1],
+    ``matched`` n*; ``seq`` and ``t`` echo the sample, ``latency_s`` is the recognizer's time on it.
+    """
+
+    what: ClassVar[str] = "likelihoods"
+    robot: str
+    episode: Count
+    seq: Count
+    t: float
+    loglik: dict[str, float | None]
+    best: str
+    progress: dict[str, float]
+    matched: dict[str, int]
+    latency_s: float
+
+    def __post_init__(self) -> None:
+        if None in self.loglik.values():   # JSON has no -inf: null stands for it
+            msgspec.structs.force_setattr(self, "loglik", {k: -math.inf if v is None else v
+                                                           for k, v in self.loglik.items()})
+
+
+class LikelihoodsEncoder:
+    """Likelihoods payloads of one label order (``labels``, as in the recognizer's arrays), from its arrays."""
+
+    def __init__(self, labels: tuple[str, ...] | list[str]) -> None:
+        self.labels = tuple(labels)
+        self._loglik_keys = (*self.labels, UNKNOWN)
+
+    def encode(self, robot: str, episode: int, seq: int, t: float, ll: np.ndarray, unknown: float, best: str,
+               n_star: np.ndarray, lengths: np.ndarray, latency_s: float) -> bytes:
+        """Payload of ``ll (n_labels,)`` log likelihoods, matched steps ``n_star (n_labels,)`` of tubes of
+        ``lengths (n_labels,)`` steps (progress = (n* + 1) / length)."""
+        labels = self.labels
+        matched = n_star.tolist()
+        # in Python: numpy's per-call overhead on ten numbers costs more than the arithmetic
+        progress = [(m + 1) / n for m, n in zip(matched, lengths.tolist())]
+        return encode(LikelihoodsMessage(robot, episode, seq, t, dict(zip(self._loglik_keys, [*ll.tolist(), unknown])),
+                                         best, dict(zip(labels, progress)), dict(zip(labels, matched)), latency_s))
+
+
+class TubesMessage(Message, frozen=True, dict=True):
+    """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes"): ``environment`` a state
+    sample, ``tubes`` label → :class:`~services.schema.base.Tube`; :attr:`tubes` and :attr:`environment`
+    give the pft objects."""
+
+    what: ClassVar[str] = "tubes"
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str
+    episode: Count
+    sample: Sample = msgspec.field(name="environment")
+    tubes_npz: dict[str, Tube] = msgspec.field(name="tubes")
+
+    @classmethod
+    def of(cls, robot: str, episode: int, tubes: Mapping[str, FlowTube], environment: State) -> "TubesMessage":
+        return cls(robot, int(episode), Sample.from_state(environment), {label: Tube(t) for label, t in tubes.items()})
+
+    @functools.cached_property
+    def tubes(self) -> dict[str, FlowTube]:
+        return {label: t.tube for label, t in self.tubes_npz.items()}
+
+    @functools.cached_property
+    def environment(self) -> State:
+        return self.sample.to_state()
