@@ -61,21 +61,28 @@ def test_online_forward_equals_hmmlearn_score(hmm, static_demos):
             np.testing.assert_allclose(ll, [r.score(X[:n]) for r in refs], rtol=1e-8)
 
 
-def test_baum_welch_improves_likelihood_and_matches_hmmlearn(static_demos):
+def test_baum_welch_improves_likelihood_and_keeps_the_floor(static_demos):
     rng = np.random.default_rng(1)
     Xs = [FeatureSpec().of_trajectory(t) for t in static_demos["cw"]]
     Xs = [(X - 5.0) / 3.0 for X in Xs] + [rng.normal(size=(7, 4))]  # sequences of unequal length
     params = baum_welch(Xs, 3, 2, min_covar=1e-2, n_iter=15, tol=0.0, rng=0)
     assert params.means.shape == (3, 2, 4) and params.trans.shape == (3, 3)
+    assert len(params.loglik) == 15
     np.testing.assert_allclose(params.trans.sum(axis=1), 1.0)
     np.testing.assert_allclose(params.weights.sum(axis=1), 1.0)
-    assert params.covars.min() >= 1e-2
+    assert np.all(np.isfinite(params.covars)) and params.covars.min() >= 1e-2
     assert np.all(np.diff(params.loglik) > -1e-6)  # EM never decreases the likelihood
-    # the E step's likelihood of the final iteration's parameters agrees with hmmlearn's forward pass
-    ref = _hmmlearn(params)
-    total = sum(ref.score(X) for X in Xs)
+    # the E step's likelihood of the 15th iteration's parameters is the 16th entry of a longer run
+    total = sum(_hmmlearn(params).score(X) for X in Xs)
     again = baum_welch(Xs, 3, 2, min_covar=1e-2, n_iter=16, tol=0.0, rng=0)
     assert again.loglik[-1] == pytest.approx(total, rel=1e-9)
+
+
+def test_baum_welch_floor_binds_on_a_collapsing_state():
+    # a constant stretch makes one state's variance collapse to 0 without the floor
+    X = np.concatenate([np.zeros((20, 2)), np.random.default_rng(0).normal(size=(20, 2))])
+    params = baum_welch([X, X + 0.0], 2, 1, min_covar=0.05, n_iter=10, tol=0.0, rng=0)
+    assert params.covars.min() == pytest.approx(0.05)
 
 
 def test_hmm_recognizes_held_out_demos(hmm, static_demos):

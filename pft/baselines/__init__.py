@@ -7,9 +7,8 @@
 :mod:`pft.baselines.gmm`
     the BIC-sized Gaussian mixture over (time, position) of Mühlig et al.
 
-The GMM needs scikit-learn (the ``bench`` extra); the HMM is trained by our
-own vectorized Baum–Welch and only its tests use hmmlearn as the reference.
-Other baselines
+The GMM needs scikit-learn (the ``bench`` extra); the HMMs are trained by
+hmmlearn. Other baselines
 (``pft.baselines.nearest``, ``pft.baselines.lr_hmm``) are imported by their
 full module path.
 """

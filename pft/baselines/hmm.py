@@ -1,12 +1,11 @@
 """The HMM recognizer of Martin et al. (thesis sec. 7.1): one GMM-emission HMM per label, scored online.
 
 Each label gets an ergodic HMM with Gaussian-mixture emissions (thesis
-settings: 3 states, 6 diagonal Gaussians per state) trained with Baum–Welch
-(:func:`baum_welch`, vectorized over sequences; equivalent to hmmlearn's
-``GMMHMM`` with diagonal covariances, which the tests check it against, but
-~10× faster, which matters for the cross-validated variant) on that label's
-demonstrations. Recognition runs the forward algorithm
-incrementally in log space: :meth:`OnlineHMM.update` advances ``log α`` of
+settings: 3 states, 6 diagonal Gaussians per state) trained with hmmlearn's
+``GMMHMM`` Baum–Welch (:func:`baum_welch`) on that label's demonstrations.
+Recognition runs the forward algorithm incrementally in log space, here
+rather than in hmmlearn, which scores whole sequences only and one model at
+a time: :meth:`OnlineHMM.update` advances ``log α`` of
 every label's model by one sample — all models stacked into padded arrays
 of shape (n_labels, n_states, ...) and updated in one vectorized step, so
 one update costs O(n_labels · n_states · (n_states + n_mix · n_features))
@@ -177,15 +176,6 @@ class GMMHMMParams:
     loglik: tuple[float, ...]
 
 
-def _log_mix_terms(X: np.ndarray, weights: np.ndarray, means: np.ndarray, covars: np.ndarray) -> np.ndarray:
-    """``log w_sm + log N(x; μ_sm, diag σ²_sm)`` of shape (..., n_states, n_mix) for ``X (..., n_features)``."""
-    d = X.shape[-1]
-    with np.errstate(divide="ignore"):
-        const = np.log(weights) - 0.5 * np.sum(np.log(covars), axis=-1) - 0.5 * d * LOG_2PI
-    diff = X[..., None, None, :] - means
-    return const - 0.5 * np.sum(diff * diff / covars, axis=-1)
-
-
 def _initial_params(Xs: list[np.ndarray], n_states: int, n_mix: int, min_covar: float,
                     rng: np.random.Generator) -> tuple[np.ndarray, ...]:
     """States start as equal time pieces of every sequence; mixture means are random points of the piece."""
@@ -205,15 +195,32 @@ def _initial_params(Xs: list[np.ndarray], n_states: int, n_mix: int, min_covar: 
     return start, trans, np.full((n_states, n_mix), 1.0 / n_mix), means, covars
 
 
+def _floored_gmmhmm(**kwargs):
+    """An hmmlearn ``GMMHMM`` whose M step floors every variance at ``min_covar`` (hmmlearn floors only at init)."""
+    from hmmlearn.hmm import GMMHMM
+
+    class FlooredGMMHMM(GMMHMM):
+        def _do_mstep(self, stats):
+            old_means, old_covars = self.means_.copy(), self.covars_.copy()
+            with np.errstate(invalid="ignore", divide="ignore"):
+                super()._do_mstep(stats)
+            # a component with no responsibility left keeps its last mean and variance instead of 0/0
+            dead = ~(stats["post_mix_sum"] > 1e-10)
+            self.means_ = np.where(dead[..., None], old_means, self.means_)
+            self.covars_ = np.where(dead[..., None], old_covars, np.fmax(self.covars_, self.min_covar))
+
+    return FlooredGMMHMM(**kwargs)
+
+
 def baum_welch(Xs: Sequence[np.ndarray], n_states: int, n_mix: int, *, min_covar: float = 1e-3,
                n_iter: int = 30, tol: float = 1e-2, rng: np.random.Generator | int | None = None) -> GMMHMMParams:
-    """Fit an ergodic HMM with diagonal Gaussian mixture emissions by expectation–maximization.
+    """Fit an ergodic HMM with diagonal Gaussian mixture emissions by hmmlearn's expectation–maximization.
 
-    The E step runs forward–backward in log space on all sequences at once
-    (padded to the longest); the M step re-estimates start, transition,
-    mixture weights, means and variances, each variance floored at
-    ``min_covar``. Stops after ``n_iter`` iterations or when the log
-    likelihood gains less than ``tol``.
+    hmmlearn's ``GMMHMM`` runs forward–backward and re-estimates start,
+    transition, mixture weights, means and variances, each variance floored
+    at ``min_covar`` after every M step. Starts from
+    :func:`_initial_params`; stops after ``n_iter`` iterations or when the
+    log likelihood gains less than ``tol``.
 
     Parameters
     ----------
@@ -225,52 +232,14 @@ def baum_welch(Xs: Sequence[np.ndarray], n_states: int, n_mix: int, *, min_covar
     rng = np.random.default_rng(rng)
     Xs = [np.asarray(X, float) for X in Xs]
     start, trans, weights, means, covars = _initial_params(Xs, n_states, n_mix, min_covar, rng)
-    lengths = np.array([len(X) for X in Xs])
-    n_seq, T, d = len(Xs), int(lengths.max()), Xs[0].shape[1]
-    X = np.zeros((n_seq, T, d))
-    for i, Xi in enumerate(Xs):
-        X[i, :len(Xi)] = Xi
-    mask = np.arange(T)[None] < lengths[:, None]
-    history: list[float] = []
-    for _ in range(max(int(n_iter), 1)):
-        # E step ------------------------------------------------------------
-        log_mix = _log_mix_terms(X, weights, means, covars)          # (n_seq, T, S, M)
-        log_b = _logsumexp(log_mix, axis=-1)                          # (n_seq, T, S)
-        with np.errstate(divide="ignore"):
-            log_A, log_pi = np.log(trans), np.log(start)
-        la = np.empty((n_seq, T, n_states))
-        la[:, 0] = log_pi + log_b[:, 0]
-        for t in range(1, T):
-            step = _logsumexp(la[:, t - 1, :, None] + log_A, axis=1) + log_b[:, t]
-            la[:, t] = np.where(mask[:, t, None], step, la[:, t - 1])   # frozen after each end
-        lb = np.zeros((n_seq, T, n_states))
-        for t in range(T - 2, -1, -1):
-            step = _logsumexp(log_A + (log_b[:, t + 1] + lb[:, t + 1])[:, None, :], axis=2)
-            lb[:, t] = np.where(mask[:, t + 1, None], step, 0.0)
-        ll = _logsumexp(la[:, -1], axis=1)                            # (n_seq,)
-        history.append(float(ll.sum()))
-        gamma = np.exp(la + lb - ll[:, None, None]) * mask[..., None]   # (n_seq, T, S)
-        pair = mask[:, 1:, None, None]
-        xi = np.exp(la[:, :-1, :, None] + log_A + (log_b[:, 1:] + lb[:, 1:])[:, :, None, :]
-                    - ll[:, None, None, None]) * pair
-        # M step ------------------------------------------------------------
-        resp = gamma[..., None] * np.exp(log_mix - log_b[..., None])   # (n_seq, T, S, M)
-        occ = resp.sum(axis=(0, 1))                                     # (S, M)
-        start = gamma[:, 0].sum(axis=0) / n_seq
-        trans_num = xi.sum(axis=(0, 1))
-        rows = trans_num.sum(axis=1, keepdims=True)
-        trans = np.where(rows > 0, trans_num / np.where(rows > 0, rows, 1.0), trans)
-        state_occ = occ.sum(axis=1, keepdims=True)
-        weights = np.where(state_occ > 0, occ / np.where(state_occ > 0, state_occ, 1.0), weights)
-        alive = occ > 1e-10                                             # components that kept any mass
-        safe = np.where(alive, occ, 1.0)[..., None]
-        new_means = np.einsum("ntsm,ntd->smd", resp, X) / safe
-        new_sq = np.einsum("ntsm,ntd->smd", resp, X * X) / safe
-        means = np.where(alive[..., None], new_means, means)
-        covars = np.where(alive[..., None], np.maximum(new_sq - new_means ** 2, min_covar), covars)
-        if len(history) > 1 and history[-1] - history[-2] < tol:
-            break
-    return GMMHMMParams(start, trans, weights, means, covars, tuple(history))
+    model = _floored_gmmhmm(n_components=n_states, n_mix=n_mix, min_covar=min_covar, covariance_type="diag",
+                            n_iter=max(int(n_iter), 1), tol=tol, params="stmcw", init_params="",
+                            implementation="log")
+    model.n_features = Xs[0].shape[1]
+    model.startprob_, model.transmat_, model.weights_, model.means_, model.covars_ = start, trans, weights, means, covars
+    model.fit(np.concatenate(Xs), lengths=[len(X) for X in Xs])
+    return GMMHMMParams(model.startprob_, model.transmat_, model.weights_, model.means_, model.covars_,
+                        tuple(float(v) for v in model.monitor_.history))
 
 
 class HMMRecognizer:
