@@ -49,27 +49,6 @@ def dh_tool(alpha: float = 0.0, a: float = 0.0, d: float = 0.0, theta: float = 0
     return link_transforms(np.array([[alpha, a, d]]), np.array([theta]))[0]
 
 
-def _quat_from_rotation(R: np.ndarray) -> np.ndarray:
-    """[w, x, y, z] (w >= 0) of one 3×3 rotation matrix, Shepperd's method on Python floats."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R.tolist()
-    trace = m00 + m11 + m22
-    if trace >= max(m00, m11, m22):
-        s = math.sqrt(1.0 + trace) * 2
-        q = (s / 4, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
-    elif m00 >= m11 and m00 >= m22:
-        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
-        q = ((m21 - m12) / s, s / 4, (m01 + m10) / s, (m02 + m20) / s)
-    elif m11 >= m22:
-        s = math.sqrt(1.0 - m00 + m11 - m22) * 2
-        q = ((m02 - m20) / s, (m01 + m10) / s, s / 4, (m12 + m21) / s)
-    else:
-        s = math.sqrt(1.0 - m00 - m11 + m22) * 2
-        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, s / 4)
-    out = np.array(q)
-    out /= np.linalg.norm(out)
-    return -out if out[0] < 0 else out
-
-
 @dataclass(frozen=True, eq=False)
 class Chain:
     """A serial chain of revolute joints.
@@ -123,8 +102,7 @@ class Chain:
         return T @ self.tool
 
     def _transform_one(self, q: np.ndarray) -> np.ndarray:
-        # The per-cycle case: Python floats and one small matmul per link beat building
-        # (n_joints, 4, 4) arrays by a factor of ~4.
+        # one pose per control cycle: Python floats avoid allocating (n_joints, 4, 4) arrays
         T = self.base
         for (alpha, a, d), theta in zip(self._rows, q.tolist() if hasattr(q, "tolist") else q):
             ct, st = math.cos(theta), math.sin(theta)
@@ -140,10 +118,7 @@ class Chain:
     def pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tool position (..., 3) in metres and orientation (..., 4) as [w, x, y, z]."""
         T = self.transform(q)
-        R = T[..., :3, :3]
-        # One pose per control cycle: the scalar form is ~40x faster than the batched helper.
-        quat = _quat_from_rotation(R) if R.ndim == 2 else matrix_to_quat(R)
-        return T[..., :3, 3].copy(), quat
+        return T[..., :3, 3].copy(), matrix_to_quat(T[..., :3, :3])
 
     def position_jacobian(self, q: np.ndarray, step: float = 1e-6) -> np.ndarray:
         """d(position)/dq by central differences, shape (3, n_joints)."""
