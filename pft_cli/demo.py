@@ -26,9 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("demo", help="learn the 2-D world's motions through the services and watch a "
                                            "simulated robot being recognized live")
     p.add_argument("--environment", choices=("static", "variable"), default="static")
-    p.add_argument("--train", type=int, default=5, help="demonstrations per motion (default 5)")
+    p.add_argument("--train", type=int, default=5, help="demonstrations per motion (default %(default)s)")
     p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--speed", type=float, default=2.0, help="replay speed of the simulated robot (default 2)")
+    p.add_argument("--speed", type=float, default=2.0, help="replay speed of the simulated robot (default %(default)s)")
     p.add_argument("--offline", action="store_true", help="no services: recognize in-process with pft alone")
     p.set_defaults(func=run_demo)
 

@@ -13,70 +13,83 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from drivers import replay
+    from drivers.athlete import bridge, simulator as athlete_sim
     from drivers.bus import add_bus_args
+    from drivers.wam import adapter, simulator as wam_sim
+    from pft_cli.defaults import defaults
     from services.session import add_zenoh_args
 
     parser = subparsers.add_parser("drive", help="robot drivers and device simulators (WAM, ATHLETE, replay)")
     sub = parser.add_subparsers(dest="driver", required=True, metavar="DRIVER")
 
+    d = defaults(wam_sim.main) | defaults(wam_sim.WamSimulator.__init__)
     p = sub.add_parser("wam-sim", help="simulate WAM pucks (and a hand) on a CAN bus")
     add_bus_args(p)
-    p.add_argument("--dof", type=int, choices=(4, 7), default=7)
+    p.add_argument("--dof", type=int, choices=(4, 7), default=d["dof"])
     src = p.add_mutually_exclusive_group()
     src.add_argument("--joints", metavar="NPZ", help="joint motion file (arrays t, q, optional hand)")
     src.add_argument("--demo", metavar="FILE", help="recorded demonstration: its effector path is followed by IK")
     p.add_argument("--loop", action="store_true", help="repeat the motion (the built-in demo always loops)")
-    p.add_argument("--cts", type=int, default=4096, help="encoder counts per revolution (4096 magnetic, 40960 optical)")
-    p.add_argument("--hand", type=int, nargs="*", default=[11, 12, 13], metavar="PUCK", help="hand pucks (none: no hand)")
+    p.add_argument("--cts", type=int, default=d["cts"],
+                   help="encoder counts per revolution (4096 magnetic, 40960 optical; default %(default)s)")
+    p.add_argument("--hand", type=int, nargs="*", default=list(d["hand_pucks"]), metavar="PUCK",
+                   help="hand pucks (none: no hand; default %(default)s)")
     p.add_argument("--awake", action="store_true", help="start the pucks awake (STAT 2)")
-    p.add_argument("--noise", type=float, default=0.0, metavar="COUNTS", help="std of count noise")
-    p.add_argument("--drop-rate", type=float, default=0.0, help="probability a reply frame is lost")
-    p.add_argument("--error-rate", type=float, default=0.0, help="probability of an error frame after a request")
+    p.add_argument("--noise", type=float, default=d["noise_counts"], metavar="COUNTS", help="std of count noise")
+    p.add_argument("--drop-rate", type=float, default=d["drop_rate"], help="probability a reply frame is lost")
+    p.add_argument("--error-rate", type=float, default=d["error_rate"],
+                   help="probability of an error frame after a request")
     p.add_argument("--drop-puck", action="append", default=[], metavar="PUCK:START:END",
                    help="take a puck off the bus from START to END seconds (repeatable)")
-    p.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--duration", type=float, default=d["duration"], help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--seed", type=int, default=d["rng"])
     _add_realtime(p)
     p.set_defaults(func=_wam_sim)
 
+    d = defaults(adapter.main)
     p = sub.add_parser("wam", help="WAM adapter: poll pucks over CAN, publish the effector state")
     add_bus_args(p)
     add_zenoh_args(p)
-    p.add_argument("--robot", default="wam1", help="robot name in pft/robots/{robot}/... (default wam1)")
-    p.add_argument("--dof", type=int, choices=(4, 7), default=7)
-    p.add_argument("--rate", type=float, default=500.0, help="poll rate, Hz (default 500)")
-    p.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--robot", default=d["robot"], help="robot name in pft/robots/{robot}/... (default %(default)s)")
+    p.add_argument("--dof", type=int, choices=(4, 7), default=d["dof"])
+    p.add_argument("--rate", type=float, default=d["rate"], help="poll rate, Hz (default %(default)s)")
+    p.add_argument("--duration", type=float, default=d["duration"], help="seconds to run (default: until Ctrl-C)")
     _add_realtime(p)
     p.set_defaults(func=_wam)
 
+    d = defaults(athlete_sim.main)
     p = sub.add_parser("athlete-sim", help="simulate an ATHLETE limb streaming joints over MAVLink 2 (UDP)")
-    _add_mavlink_args(p, "udpout:127.0.0.1:14560")
-    p.add_argument("--rate", type=float, default=100.0, help="joint messages per second (default 100)")
+    _add_mavlink_args(p, "udpout:127.0.0.1:14560", d)
+    p.add_argument("--rate", type=float, default=d["rate"], help="joint messages per second (default %(default)s)")
     p.add_argument("--joints", metavar="NPZ", help="joint motion file (arrays t, q (n, 6)); default a built-in motion")
     p.add_argument("--object", action="append", default=[], metavar="NAME=X,Y,Z",
                    help="also stream ATT_POS_MOCAP for a fixed object (repeatable)")
     p.add_argument("--silent", action="append", default=[], metavar="START:END",
                    help="send nothing from START to END seconds: a link loss (repeatable)")
-    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--duration", type=float, default=d["duration"])
     _add_realtime(p)
     p.set_defaults(func=_athlete_sim)
 
+    d = defaults(bridge.main)
     p = sub.add_parser("athlete-bridge", help="MAVLink 2 limb joints and mocap → pft state on Zenoh")
-    _add_mavlink_args(p, "udpin:127.0.0.1:14560")
+    _add_mavlink_args(p, "udpin:127.0.0.1:14560", d)
     add_zenoh_args(p)
-    p.add_argument("--robot", default="athlete1")
+    p.add_argument("--robot", default=d["robot"])
     p.add_argument("--object", action="append", default=[], metavar="NAME=SYSID:COMPID",
                    help="name the object whose ATT_POS_MOCAP comes from this system/component (repeatable)")
-    p.add_argument("--heartbeat-timeout", type=float, default=3.0, help="seconds without HEARTBEAT → link down")
-    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--heartbeat-timeout", type=float, default=d["heartbeat_timeout"],
+                   help="seconds without HEARTBEAT → link down (default %(default)s)")
+    p.add_argument("--duration", type=float, default=d["duration"])
     _add_realtime(p)
     p.set_defaults(func=_athlete_bridge)
 
+    d = defaults(replay.main)
     p = sub.add_parser("replay", help="publish a recorded demonstration as state at its own rate")
     add_zenoh_args(p)
     p.add_argument("file", help="a .jsonl or .npz demonstration (pft/recording.py format)")
-    p.add_argument("--robot", default=None, help="robot name (default: the file's, else replay1)")
-    p.add_argument("--speed", type=float, default=1.0, help="time scale: 2 plays twice as fast")
+    p.add_argument("--robot", default=d["robot"], help="robot name (default: the file's, else replay1)")
+    p.add_argument("--speed", type=float, default=d["speed"], help="time scale: 2 plays twice as fast")
     p.add_argument("--loop", action="store_true", help="start again at the end")
     p.add_argument("--episodes", action="store_true", help="send episode start/stop around each pass")
     p.set_defaults(func=_replay)
@@ -100,15 +113,17 @@ def _maybe_realtime(args: argparse.Namespace) -> None:
         raise_priority()
 
 
-def _add_mavlink_args(p: argparse.ArgumentParser, default_url: str) -> None:
+def _add_mavlink_args(p: argparse.ArgumentParser, default_url: str, d: dict) -> None:
+    """The MAVLink flags; ``d`` holds the defaults of the process's ``main``."""
     g = p.add_argument_group("MAVLink")
-    g.add_argument("--url", default=default_url, help=f"pymavlink connection string (default {default_url})")
-    g.add_argument("--limb", type=int, default=1, help="limb number: DEBUG_FLOAT_ARRAY array_id (default 1)")
-    g.add_argument("--system", type=int, default=None, help="our MAVLink system id")
+    g.add_argument("--url", default=default_url, help="pymavlink connection string (default %(default)s)")
+    g.add_argument("--limb", type=int, default=d["limb"],
+                   help="limb number: DEBUG_FLOAT_ARRAY array_id (default %(default)s)")
+    g.add_argument("--system", type=int, default=d["system"], help="our MAVLink system id")
     g.add_argument("--key", default=None, metavar="HEX",
                    help="MAVLink 2 signing key, 64 hex digits (32 bytes); unsigned traffic is then rejected")
     g.add_argument("--key-file", default=None, metavar="FILE", help="read the signing key (hex) from a file")
-    g.add_argument("--chain", default=None, metavar="JSON", help="limb chain file (default drivers/athlete/limb.json)")
+    g.add_argument("--chain", default=d["chain_path"], metavar="JSON", help="limb chain file (default drivers/athlete/limb.json)")
 
 
 def _signing_key(args: argparse.Namespace) -> bytes | None:

@@ -36,7 +36,12 @@ from typing import Callable, Sequence
 
 def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -> argparse.ArgumentParser:
     """Add the plan-learning command called ``name`` to ``subparsers``."""
-    from services.session import add_zenoh_args   # light: zenoh only, already loaded by the services CLI
+    from pft.plan.learn import CONFIDENCE_THRESHOLD
+    from pft_cli.defaults import defaults
+    from services import client, schema
+    from services.session import add_zenoh_args
+
+    d = defaults(schema.LearnPlanRequest) | defaults(client.learn_plan)
 
     p = subparsers.add_parser(name, help="learn a plan (a sequence of activities) from demonstration files")
     p.add_argument("--label", required=True, help="the plan's label")
@@ -48,11 +53,11 @@ def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -
     p.add_argument("--interactive", action="store_true",
                    help="ask on the terminal about low-confidence segmentations")
     p.add_argument("--threshold", type=float, default=None,
-                   help="confidence at or above which a segmentation is accepted (default 0.5)")
-    p.add_argument("--n-envs", type=int, default=100, help="environments new activities are pre-learned in")
-    p.add_argument("--seed", type=int, default=None, help="seed of the pre-learned environments")
-    p.add_argument("--timeout", type=float, default=300.0,
-                   help="seconds to wait for each answer of the learner service (default 300)")
+                   help=f"confidence at or above which a segmentation is accepted (default {CONFIDENCE_THRESHOLD})")
+    p.add_argument("--n-envs", type=int, default=d["n_envs"], help="environments new activities are pre-learned in")
+    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
+    p.add_argument("--timeout", type=float, default=d["timeout"],
+                   help="seconds to wait for each answer of the learner service (default %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=_run)
     return p

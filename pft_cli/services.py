@@ -20,16 +20,18 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from services.args import ADD_ARGS, add_episode_args
+    from pft_cli.defaults import defaults
+    from services import client, schema
+    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args
+    from services.recorder import Recorder
     from services.session import HUB, add_zenoh_args
 
     p = subparsers.add_parser("up", help="start library + learner + recognizer (Ctrl-C stops them all)")
-    p.add_argument("--hub", default=HUB, help=f"endpoint of the embedded router the services meet on (default {HUB})")
-    p.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help="further endpoints for the router to listen on (e.g. tcp/0.0.0.0:7447 for other machines)")
-    p.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="remote routers to bridge to (repeatable)")
-    p.add_argument("--data", default="pft-data", help="directory of the SQLite library (default ./pft-data)")
+    p.add_argument("--hub", default=HUB, help="endpoint of the embedded router the services meet on (default %(default)s)")
+    add_zenoh_args(p, ("listen", "connect"), help={
+        "listen": "further endpoints for the router to listen on (e.g. tcp/0.0.0.0:7447 for other machines)",
+        "connect": "remote routers to bridge to (repeatable)"})
+    p.add_argument("--data", default=str(DEFAULT_DB.parent), help="directory of the SQLite library (default %(default)s)")
     p.add_argument("--logs", default=None, metavar="DIR", help="write each service's log to DIR/<service>.log")
     add_episode_args(p)
     p.set_defaults(func=_up)
@@ -41,11 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         sp.set_defaults(func=_service, service=name)
 
     p = subparsers.add_parser("router", help="run a Zenoh router (for scale-out across machines)")
-    p.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to listen on (default {HUB}; tcp/0.0.0.0:7447 for other machines)")
-    p.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT", help="other routers")
-    p.add_argument("--config", dest="zenoh_config", default=None, metavar="FILE",
-                   help="zenoh JSON5 config (TLS, access control: see docs/security.md)")
+    add_zenoh_args(p, ("listen", "connect", "config"), help={
+        "listen": f"endpoint to listen on (default {HUB}; tcp/0.0.0.0:7447 for other machines)",
+        "connect": "other routers", "config": "zenoh JSON5 config (TLS, access control: see docs/security.md)"})
     p.set_defaults(func=_router)
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
@@ -55,23 +55,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = lsub.add_parser("activity", help="learn one activity from a directory of demonstration files")
     p.add_argument("--label", required=True, help="task label")
     p.add_argument("--demos", required=True, type=Path, help="directory of *.jsonl / *.npz demonstrations")
-    p.add_argument("--n-envs", type=int, default=100, help="pre-learned environments (default 100)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the pre-learned environments")
+    d = defaults(schema.LearnRequest) | defaults(client.learn_activity)
+    p.add_argument("--n-envs", type=int, default=d["n_envs"], help="pre-learned environments (default %(default)s)")
+    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
     p.add_argument("--append", action="store_true", help="learn together with the demos already stored")
-    p.add_argument("--timeout", type=float, default=300.0, help="seconds to wait for the learner (default 300)")
+    p.add_argument("--timeout", type=float, default=d["timeout"],
+                   help="seconds to wait for the learner (default %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=_learn_activity)
 
     p = subparsers.add_parser("watch", help="print a robot's live likelihoods (top labels as bars)")
     p.add_argument("robot")
-    p.add_argument("--top", type=int, default=5, help="labels shown (default 5)")
+    p.add_argument("--top", type=int, default=defaults(render_likelihoods)["top"],
+                   help="labels shown (default %(default)s)")
     p.add_argument("--count", type=int, default=0, help="exit after this many messages (default: run until Ctrl-C)")
-    p.add_argument("--rate", type=float, default=10.0, help="screen refreshes per second (default 10)")
+    p.add_argument("--rate", type=float, default=10.0, help="screen refreshes per second (default %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=_watch)
 
     p = subparsers.add_parser("status", help="list the pft services that are alive, with their counters")
-    p.add_argument("--timeout", type=float, default=2.0)
+    p.add_argument("--timeout", type=float, default=defaults(client.alive)["timeout"])
     add_zenoh_args(p)
     p.set_defaults(func=_status)
 
@@ -86,7 +89,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--label", required=True, help="label written in each file's header")
     p.add_argument("--out", type=Path, default=None, help="directory (default ./demos/<label>)")
     p.add_argument("--trials", type=int, default=0, help="stop after this many trials (default: until Ctrl-C)")
-    p.add_argument("--format", choices=("jsonl", "npz"), default="jsonl")
+    p.add_argument("--format", choices=("jsonl", "npz"), default=defaults(Recorder)["suffix"].lstrip("."))
     add_episode_args(p)
     add_zenoh_args(p)
     p.set_defaults(func=_record)
@@ -104,6 +107,7 @@ def _stop_on_signals(event: threading.Event) -> None:
 
 # -- services -----------------------------------------------------------------------------
 def _up(args: argparse.Namespace) -> int:
+    from services.args import DEFAULT_DB
     from services.supervisor import Supervisor, default_children
 
     rec_args = ["--move-threshold", str(args.move_threshold), "--rest", str(args.rest)]
@@ -124,7 +128,7 @@ def _up(args: argparse.Namespace) -> int:
     print(f"pft up: router on {', '.join((args.hub, *args.listen))}"
           + (f", bridged to {', '.join(args.connect)}" if args.connect else ""))
     for child in sup.children:
-        where = f" (SQLite {data / 'library.sqlite'})" if child.name == "library" else ""
+        where = f" (SQLite {data / DEFAULT_DB.name})" if child.name == "library" else ""
         print(f"  {child.name:10} pid {child.pid}{where}")
     print(f"clients: --connect {args.hub}   (pft status, pft watch ROBOT, drivers, viewer)   Ctrl-C stops all",
           flush=True)

@@ -13,6 +13,7 @@ from .episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S, EpisodeRule
 from .session import add_zenoh_args
 
 DEFAULT_DB = Path("pft-data") / "library.sqlite"
+DEFAULT_WORKERS = 2  # learning requests a learner runs at once
 
 
 def _add_id(parser: argparse.ArgumentParser) -> None:
@@ -20,13 +21,14 @@ def _add_id(parser: argparse.ArgumentParser) -> None:
 
 
 def add_library_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--db", default=str(DEFAULT_DB), help=f"SQLite file (default {DEFAULT_DB})")
+    parser.add_argument("--db", default=str(DEFAULT_DB), help="SQLite file (default %(default)s)")
     _add_id(parser)
     add_zenoh_args(parser)
 
 
 def add_learner_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=2, help="learning requests run at once (default 2)")
+    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                        help="learning requests run at once (default %(default)s)")
     _add_id(parser)
     add_zenoh_args(parser)
 
@@ -36,9 +38,9 @@ def add_episode_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("episodes")
     g.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
     g.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
-                   help=f"effector displacement that starts an episode (default {DEFAULT_MOVE_THRESHOLD})")
+                   help="effector displacement that starts an episode (default %(default)s)")
     g.add_argument("--rest", type=float, default=DEFAULT_REST_S,
-                   help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
+                   help="seconds of stillness that count as rest (default %(default)s)")
 
 
 def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
@@ -51,7 +53,7 @@ def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
                              "e.g. 'pft/robots/wam$*/state' for a slice")
     add_episode_args(parser)
     parser.add_argument("--tau", type=float, default=None,
-                        help="threshold τ of the unknown class (default: pft's, −1000)")
+                        help="threshold τ of the unknown class (default: pft.recognize.TAU)")
     _add_id(parser)
     add_zenoh_args(parser)
 

@@ -94,7 +94,7 @@ def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) ->
     return schema.Ack.from_json(data)
 
 
-def learn_activity(session: zenoh.Session, request: schema.LearnRequest, *, timeout: float = 120.0,
+def learn_activity(session: zenoh.Session, request: schema.LearnRequest, *, timeout: float = 300.0,
                    on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.LearnReply:
     """Ask the learner to learn one activity; ``on_progress`` sees its progress messages."""
     return _ask_learner(session, schema.LEARN_ACTIVITY, request, schema.LearnReply, timeout, on_progress)

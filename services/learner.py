@@ -59,7 +59,7 @@ from pft.plan.learn import CONFIDENCE_THRESHOLD
 
 from . import client, schema
 from .library import relevant_names, task_message
-from .args import add_learner_args
+from .args import DEFAULT_WORKERS, add_learner_args
 from .node import Node, reply, reply_error
 from .session import ZenohOptions, options_from_args
 
@@ -118,7 +118,7 @@ PLAN = Endpoint(schema.LEARN_PLAN, "learn_plan", schema.LearnPlanRequest, schema
 class LearnerService:
     """The ``pft/learn/activity`` and ``pft/learn/plan`` queryables and their worker pool."""
 
-    def __init__(self, node: Node, *, workers: int = 2) -> None:
+    def __init__(self, node: Node, *, workers: int = DEFAULT_WORKERS) -> None:
         self.node = node
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="learn")
         self._busy = threading.Semaphore(workers * 4)  # bound the queue of waiting requests
@@ -253,7 +253,7 @@ class LearnerService:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-def main(options: ZenohOptions | None = None, *, workers: int = 2, id: str | None = None) -> int:
+def main(options: ZenohOptions | None = None, *, workers: int = DEFAULT_WORKERS, id: str | None = None) -> int:
     """Run the learner service until SIGINT/SIGTERM."""
     with Node("learner", options, id=id) as node:
         node.install_signal_handlers()

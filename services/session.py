@@ -52,17 +52,32 @@ def _file_listens(path: str) -> bool:
     return endpoints(zenoh.Config.from_file(path)) != endpoints(zenoh.Config())
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
-    """The shared connection flags: ``--mode --connect --listen --config --multicast``."""
+# flag name → (option strings, argparse keywords); the one declaration of the connection flags
+_ZENOH_FLAGS = {
+    "mode": (("--mode",), dict(choices=("peer", "client", "router"), default=None,
+                               help="zenoh mode (default peer, or the --config file's)")),
+    "connect": (("--connect", "-e"), dict(action="append", default=[], metavar="ENDPOINT",
+                                          help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")),
+    "listen": (("--listen", "-l"), dict(action="append", default=[], metavar="ENDPOINT",
+                                        help=f"endpoint to listen on (repeatable; default {DEFAULT_LISTEN} in peer mode)")),
+    "config": (("--config",), dict(dest="zenoh_config", default=None, metavar="FILE", help="zenoh JSON5 config file")),
+    "multicast": (("--multicast",), dict(action="store_true", help="enable multicast scouting (off by default)")),
+}
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser, flags: Sequence[str] = tuple(_ZENOH_FLAGS), *,
+                   help: dict[str, str] | None = None) -> None:
+    """The shared connection flags ``--mode --connect --listen --config --multicast``, or the subset ``flags``.
+
+    ``help`` replaces the help text of some flags (a router listens and bridges where a peer connects).
+    """
+    unknown = set(flags) - set(_ZENOH_FLAGS)
+    if unknown:
+        raise ValueError(f"flags: unknown zenoh flags {sorted(unknown)}; expected some of {tuple(_ZENOH_FLAGS)}")
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=("peer", "client", "router"), default=None,
-                   help="zenoh mode (default peer, or the --config file's)")
-    g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to listen on (repeatable; default {DEFAULT_LISTEN} in peer mode)")
-    g.add_argument("--config", dest="zenoh_config", default=None, metavar="FILE", help="zenoh JSON5 config file")
-    g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
+    for name in flags:
+        names, kwargs = _ZENOH_FLAGS[name]
+        g.add_argument(*names, **(kwargs | ({"help": help[name]} if help and name in help else {})))
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Sequence
 
+from .args import DEFAULT_DB
 from .node import PARENT_ENV
 from .session import HUB, ZenohOptions, open_session
 
@@ -161,7 +162,7 @@ def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = 
                      learner_args: Sequence[str] = (), recognizer_args: Sequence[str] = (),
                      log_dir: Path | None = None) -> list[Child]:
     """library (SQLite under ``data_dir``), learner and recognizer connected to ``hub``."""
-    specs = [("library", ["--db", str(data_dir / "library.sqlite"), *library_args]),
+    specs = [("library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),
              ("learner", list(learner_args)), ("recognizer", list(recognizer_args))]
     children = []
     for name, extra in specs:

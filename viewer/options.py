@@ -11,7 +11,7 @@ DEFAULT_RATE_HZ = 30.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of the live viewer (shared by ``pft view`` and ``python -m viewer.live``)."""
-    parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="render rate, Hz (default 30)")
+    parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="render rate, Hz (default %(default)s)")
     parser.add_argument("--zmq-url", default=None, help="an already running meshcat server (default: start one)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--stats", default=None, metavar="FILE", help="write render statistics as JSON on exit")
