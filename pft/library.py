@@ -24,6 +24,7 @@ import numpy as np
 
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
+from .plan_tube import plan_tube
 from .trajectory import State, Trajectory
 from .tube import FlowTube, backward_velocity, dtw_mean, transform, tube_from_aligned
 
@@ -389,15 +390,6 @@ class TaskLibrary:
         self.add(entry)
         return entry
 
-    def learn_plan(self, label: str, demos: Sequence[Trajectory], *, validate: Callable | None = None,
-                   threshold: float = 0.5, new_label: Callable | None = None, method: str = "auto",
-                   n_envs: int = DEFAULT_ENVIRONMENTS, loop_envs: int = 10, tau: float = -6.0,
-                   rng: np.random.Generator | int | None = None):
-        """OFFLINEPLANLEARNING (Alg. 6.1): see :func:`pft.plan.learn_plan`; returns its ``PlanLearning``."""
-        from .plan import learn_plan
-        return learn_plan(self, label, demos, validate=validate, threshold=threshold, new_label=new_label,
-                          method=method, n_envs=n_envs, loop_envs=loop_envs, tau=tau, rng=rng)
-
     # -- generation ----------------------------------------------------------
     def tubes_from_here(self, state: State, labels: Sequence[str] | None = None) -> dict[str, FlowTube]:
         """GETPFTSFROMHERE (Alg. 4.5): one tube per label for the environment ``state``."""
@@ -406,11 +398,7 @@ class TaskLibrary:
         out = {}
         for label in (self.labels if labels is None else labels):
             entry = self[label]
-            if entry.is_plan:
-                from .plan import plan_tube  # plans build on activities; imported on first use
-                out[label] = plan_tube(self, entry, state)
-            else:
-                out[label] = entry.tube_for(state)
+            out[label] = plan_tube(self, entry, state) if entry.is_plan else entry.tube_for(state)
         return out
 
     def counts(self) -> dict[str, int]:

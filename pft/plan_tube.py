@@ -20,13 +20,13 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from ..features import MotionVariable, MotionVariables
-from ..geometry import qinv, qmul
-from ..trajectory import State
-from ..tube import FlowTube
+from .features import MotionVariable, MotionVariables
+from .geometry import qinv, qmul
+from .trajectory import State
+from .tube import FlowTube
 
-if TYPE_CHECKING:  # the library imports this module lazily; only type names are needed here
-    from ..library import TaskEntry, TaskLibrary
+if TYPE_CHECKING:  # the library imports this module: only type names are needed here
+    from .library import TaskEntry, TaskLibrary
 
 START_MODES = ("absStart", "relEffStart")
 END_MODES = ("absEnd", "relEffEnd")

@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from drivers.athlete import bridge, simulator as athlete_sim
     from drivers.bus import add_bus_args
     from drivers.wam import adapter, simulator as wam_sim
-    from pft_cli.defaults import defaults
+    from services.args import defaults
     from services.session import add_zenoh_args
 
     parser = subparsers.add_parser("drive", help="robot drivers and device simulators (WAM, ATHLETE, replay)")

@@ -37,8 +37,8 @@ from typing import Callable, Sequence
 def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -> argparse.ArgumentParser:
     """Add the plan-learning command called ``name`` to ``subparsers``."""
     from pft.plan.learn import CONFIDENCE_THRESHOLD
-    from pft_cli.defaults import defaults
     from services import client, schema
+    from services.args import defaults
     from services.session import add_zenoh_args
 
     d = defaults(schema.LearnPlanRequest) | defaults(client.learn_plan)

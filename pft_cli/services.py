@@ -20,9 +20,8 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from pft_cli.defaults import defaults
     from services import client, schema
-    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args
+    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args, defaults
     from services.recorder import Recorder
     from services.session import HUB, add_zenoh_args
 

@@ -7,13 +7,26 @@ so the CLI can build every parser without loading the algorithms.
 from __future__ import annotations
 
 import argparse
+import inspect
 from pathlib import Path
+from typing import Any, Callable
 
 from .episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S, EpisodeRule
 from .session import add_zenoh_args
 
 DEFAULT_DB = Path("pft-data") / "library.sqlite"
 DEFAULT_WORKERS = 2  # learning requests a learner runs at once
+
+
+def defaults(func: Callable[..., Any]) -> dict[str, Any]:
+    """Parameter name → default of every parameter of ``func`` that has one: the CLI's flags read them here.
+
+    >>> def main(path, *, rate: float = 500.0, robot: str = "wam1"): ...
+    >>> defaults(main)
+    {'rate': 500.0, 'robot': 'wam1'}
+    """
+    return {name: p.default for name, p in inspect.signature(func).parameters.items()
+            if p.default is not inspect.Parameter.empty}
 
 
 def _add_id(parser: argparse.ArgumentParser) -> None:

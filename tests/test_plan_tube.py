@@ -3,7 +3,7 @@ import pytest
 
 from pft import FlowTube, State, TaskEntry, TaskLibrary
 from pft.datasets.plans2d import generate_activity
-from pft.plan.tube import carried_points, concatenate, plan_features, plan_tube, state_at_end
+from pft.plan_tube import carried_points, concatenate, plan_features, plan_tube, state_at_end
 
 
 def _tube(start, end, n=5, duration=1.0, std=0.1):

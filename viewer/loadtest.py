@@ -4,13 +4,11 @@
 server), publishes one bad and then one good tubes payload, then ``seconds``
 of state + likelihoods messages at ``rate_hz``, stops the viewer with SIGTERM
 and returns its render statistics. It is what ``tests/test_viewer_live.py``
-runs, and ``python -m viewer.loadtest`` (or ``pft bench viewer`` once
-``benchmarks/viewer.py`` imports :func:`register`) prints it as a table.
+runs, and ``pft bench viewer`` (``benchmarks/viewer.py``) prints it as a table.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -162,44 +160,3 @@ class _Capture(threading.Thread):
         if self.image is None:
             raise TimeoutError("the live capture did not finish")
         return self.image
-
-
-def report(stats: dict[str, Any]):
-    """The statistics as a :class:`benchmarks.report.Report`."""
-    from benchmarks.report import Report, Table  # noqa: PLC0415
-
-    table = Table("viewer under a live stream (state + likelihoods per sample, Zenoh on 127.0.0.1)",
-                  ["input Hz", "sent", "received", "rendered", "render Hz", "lag p50 ms", "lag p95 ms",
-                   "lag max ms", "frame p50 ms", "frame max ms", "last seq sent", "last seq rendered"])
-    table.add(stats["publish_hz"], stats["sent"], stats["states_received"], stats["states_rendered"],
-              stats["render_hz"], stats["lag_ms_p50"], stats["lag_ms_p95"], stats["lag_ms_max"],
-              stats["frame_ms_p50"], stats["frame_ms_max"], stats["last_seq_sent"], stats["last_seq"])
-    data = {k: v for k, v in stats.items() if k not in ("log", "image")}
-    return Report("viewer", data, [table], ["lag: from a state's arrival in the viewer to the end of the frame "
-                                             "that drew it; samples between frames are dropped by design"])
-
-
-def _bench(args: argparse.Namespace):
-    seconds = 2.0 if args.quick else args.seconds
-    return report(run_load(rate_hz=args.rate, seconds=seconds, render_hz=args.render_rate))
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """``pft bench viewer`` (for ``benchmarks/viewer.py``: ``from viewer.loadtest import register``)."""
-    p = sub.add_parser("viewer", help="live viewer render rate and lag under a 500 Hz stream")
-    p.add_argument("--rate", type=float, default=500.0, help="input rate, Hz (default 500)")
-    p.add_argument("--seconds", type=float, default=5.0, help="stream length (default 5 s)")
-    p.add_argument("--render-rate", type=float, default=30.0, help="viewer render rate, Hz (default 30)")
-    p.set_defaults(bench=_bench)
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m viewer.loadtest", description=__doc__.splitlines()[0])
-    parser.add_argument("--rate", type=float, default=500.0)
-    parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--render-rate", type=float, default=30.0)
-    a = parser.parse_args()
-    result = report(run_load(rate_hz=a.rate, seconds=a.seconds, render_hz=a.render_rate))
-    for t in result.tables:
-        print(t.to_text())
-    print(json.dumps(result.data, indent=1))

@@ -4,7 +4,7 @@ Modules, one concept each: :mod:`~pft.plan.keyframes` (Definition 9, the
 ``D["key"]`` channel), :mod:`~pft.plan.voting` (Alg. 6.2 and the vote of
 sec. 6.1), :mod:`~pft.plan.segmentation` (Alg. 6.4–6.5),
 :mod:`~pft.plan.optimize` (Alg. 6.6), :mod:`~pft.plan.learn` (Alg. 6.1,
-6.3, validation) and :mod:`~pft.plan.tube` (Alg. 6.7).
+6.3, validation) and :mod:`~pft.plan_tube` (Alg. 6.7).
 """
 
 from .keyframes import (KEY, add_keyframes, has_keyframes, keyframes_of, proportional_keyframes,
@@ -13,7 +13,7 @@ from .learn import (PlanLearning, Proposal, TrialSegmentation, Verdict, auto_seg
                     learn_unknown_activities)
 from .optimize import SegmentScorer, update_using_recognition_optimization
 from .segmentation import update_using_motion_variables
-from .tube import carried_points, plan_features, plan_tube, state_at_end
+from ..plan_tube import carried_points, plan_features, plan_tube, state_at_end
 from .voting import PLAN_TAU, Vote, vote_sequence
 
 __all__ = [

@@ -14,7 +14,7 @@
 3. pre-learns the new activities from all segmented trials and adds them
    and the plan entry (subtasks ``q'``, plan-level motion variables of
    Alg. 6.7 lines 10–14, ``tubes=()``; its tubes are made on demand by
-   :func:`~pft.plan.tube.plan_tube`) to the library.
+   :func:`~pft.plan_tube.plan_tube`) to the library.
 
 Validation. ``validate(proposals)`` gets the low-confidence
 :class:`Proposal` s of a round and returns a :class:`Verdict`: the trials
@@ -39,7 +39,7 @@ from ..trajectory import Trajectory
 from .keyframes import check_keyframes, keyframes_of, proportional_keyframes, split, strip_keyframes
 from .optimize import SegmentScorer, compatible_labels, update_using_recognition_optimization
 from .segmentation import update_using_motion_variables
-from .tube import plan_features
+from ..plan_tube import plan_features
 from .voting import PLAN_TAU, Vote, vote_sequence
 
 if TYPE_CHECKING:
