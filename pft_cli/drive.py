@@ -13,17 +13,25 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from drivers import replay
-    from drivers.athlete import bridge, simulator as athlete_sim
-    from drivers.bus import add_bus_args
-    from drivers.wam import adapter, simulator as wam_sim
-    from services.args import defaults
-    from services.session import add_zenoh_args
-
     parser = subparsers.add_parser("drive", help="robot drivers and device simulators (WAM, ATHLETE, replay)")
     sub = parser.add_subparsers(dest="driver", required=True, metavar="DRIVER")
+    for add in (_add_wam_sim, _add_wam, _add_athlete_sim, _add_athlete_bridge, _add_replay):
+        add(sub)
 
-    d = defaults(wam_sim.main) | defaults(wam_sim.WamSimulator.__init__)
+
+def _finish(p: argparse.ArgumentParser, d: dict, func) -> None:
+    """The flags every device process ends with: ``--duration`` (default from ``d``), ``--realtime``."""
+    p.add_argument("--duration", type=float, default=d["duration"], help="seconds to run (default: until Ctrl-C)")
+    _add_realtime(p)
+    p.set_defaults(func=func)
+
+
+def _add_wam_sim(sub: argparse._SubParsersAction) -> None:
+    from drivers.bus import add_bus_args
+    from drivers.wam import simulator
+    from services.args import defaults
+
+    d = defaults(simulator.main) | defaults(simulator.WamSimulator.__init__)
     p = sub.add_parser("wam-sim", help="simulate WAM pucks (and a hand) on a CAN bus")
     add_bus_args(p)
     p.add_argument("--dof", type=int, choices=(4, 7), default=d["dof"])
@@ -42,10 +50,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="probability of an error frame after a request")
     p.add_argument("--drop-puck", action="append", default=[], metavar="PUCK:START:END",
                    help="take a puck off the bus from START to END seconds (repeatable)")
-    p.add_argument("--duration", type=float, default=d["duration"], help="seconds to run (default: until Ctrl-C)")
     p.add_argument("--seed", type=int, default=d["rng"])
-    _add_realtime(p)
-    p.set_defaults(func=_wam_sim)
+    _finish(p, d, _wam_sim)
+
+
+def _add_wam(sub: argparse._SubParsersAction) -> None:
+    from drivers.bus import add_bus_args
+    from drivers.wam import adapter
+    from services.args import defaults
+    from services.session import add_zenoh_args
 
     d = defaults(adapter.main)
     p = sub.add_parser("wam", help="WAM adapter: poll pucks over CAN, publish the effector state")
@@ -54,11 +67,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default=d["robot"], help="robot name in pft/robots/{robot}/... (default %(default)s)")
     p.add_argument("--dof", type=int, choices=(4, 7), default=d["dof"])
     p.add_argument("--rate", type=float, default=d["rate"], help="poll rate, Hz (default %(default)s)")
-    p.add_argument("--duration", type=float, default=d["duration"], help="seconds to run (default: until Ctrl-C)")
-    _add_realtime(p)
-    p.set_defaults(func=_wam)
+    _finish(p, d, _wam)
 
-    d = defaults(athlete_sim.main)
+
+def _add_athlete_sim(sub: argparse._SubParsersAction) -> None:
+    from drivers.athlete import simulator
+    from services.args import defaults
+
+    d = defaults(simulator.main)
     p = sub.add_parser("athlete-sim", help="simulate an ATHLETE limb streaming joints over MAVLink 2 (UDP)")
     _add_mavlink_args(p, "udpout:127.0.0.1:14560", d)
     p.add_argument("--rate", type=float, default=d["rate"], help="joint messages per second (default %(default)s)")
@@ -67,9 +83,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="also stream ATT_POS_MOCAP for a fixed object (repeatable)")
     p.add_argument("--silent", action="append", default=[], metavar="START:END",
                    help="send nothing from START to END seconds: a link loss (repeatable)")
-    p.add_argument("--duration", type=float, default=d["duration"])
-    _add_realtime(p)
-    p.set_defaults(func=_athlete_sim)
+    _finish(p, d, _athlete_sim)
+
+
+def _add_athlete_bridge(sub: argparse._SubParsersAction) -> None:
+    from drivers.athlete import bridge
+    from services.args import defaults
+    from services.session import add_zenoh_args
 
     d = defaults(bridge.main)
     p = sub.add_parser("athlete-bridge", help="MAVLink 2 limb joints and mocap → pft state on Zenoh")
@@ -80,9 +100,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="name the object whose ATT_POS_MOCAP comes from this system/component (repeatable)")
     p.add_argument("--heartbeat-timeout", type=float, default=d["heartbeat_timeout"],
                    help="seconds without HEARTBEAT → link down (default %(default)s)")
-    p.add_argument("--duration", type=float, default=d["duration"])
-    _add_realtime(p)
-    p.set_defaults(func=_athlete_bridge)
+    _finish(p, d, _athlete_bridge)
+
+
+def _add_replay(sub: argparse._SubParsersAction) -> None:
+    from drivers import replay
+    from services.args import defaults
+    from services.session import add_zenoh_args
 
     d = defaults(replay.main)
     p = sub.add_parser("replay", help="publish a recorded demonstration as state at its own rate")

@@ -20,9 +20,13 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from services import client, schema
-    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args, defaults
-    from services.recorder import Recorder
+    _add_processes(subparsers)
+    _add_clients(subparsers)
+
+
+def _add_processes(subparsers: argparse._SubParsersAction) -> None:
+    """`pft up`, one service, `pft router`."""
+    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args
     from services.session import HUB, add_zenoh_args
 
     p = subparsers.add_parser("up", help="start library + learner + recognizer (Ctrl-C stops them all)")
@@ -46,6 +50,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "listen": f"endpoint to listen on (default {HUB}; tcp/0.0.0.0:7447 for other machines)",
         "connect": "other routers", "config": "zenoh JSON5 config (TLS, access control: see docs/security.md)"})
     p.set_defaults(func=_router)
+
+
+def _add_clients(subparsers: argparse._SubParsersAction) -> None:
+    """`pft learn activity|plan`, `pft watch`, `pft status`, `pft tasks`, `pft record`."""
+    from services import client, schema
+    from services.args import add_episode_args, defaults
+    from services.recorder import Recorder
+    from services.session import add_zenoh_args
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
