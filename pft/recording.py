@@ -132,6 +132,20 @@ def _channels(value: Any, where: str, discrete: bool) -> dict:
     return out
 
 
+def _object_order(objects: Any, where: str, names: tuple[str, ...] | None) -> list[str]:
+    """Names of the sample's objects in the order of ``names[1:]`` (all present), else as given."""
+    if not isinstance(objects, dict):
+        raise ValueError(f"{where}: expected an object of name -> pose, got {type(objects).__name__}")
+    if names is None:
+        return list(objects)
+    missing = [n for n in names[1:] if n not in objects]
+    extra = [n for n in objects if n not in names[1:]]
+    if missing or extra:
+        raise ValueError(f"{where}: points {list(objects)} differ from {list(names[1:])} "
+                         f"(missing {missing}, unexpected {extra})")
+    return list(names[1:])
+
+
 def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = None) -> tuple[State, bool]:
     """Decode one sample dict into a :class:`State`.
 
@@ -171,17 +185,7 @@ def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = 
     if not isinstance(eff_name, str) or not eff_name:
         raise ValueError(f"{where}.effector.name: expected a non-empty string, got {eff_name!r}")
     objects = d.get("objects") or {}
-    if not isinstance(objects, dict):
-        raise ValueError(f"{where}.objects: expected an object of name -> pose, got {type(objects).__name__}")
-    if names is not None:
-        missing = [n for n in names[1:] if n not in objects]
-        extra = [n for n in objects if n not in names[1:]]
-        if missing or extra:
-            raise ValueError(f"{where}.objects: points {list(objects)} differ from {list(names[1:])} "
-                             f"(missing {missing}, unexpected {extra})")
-        order = list(names[1:])
-    else:
-        order = list(objects)
+    order = _object_order(objects, f"{where}.objects", names)
     P, Q, has_q = [p0], [q0 or _IDENTITY], q0 is not None
     for name in order:
         p, q = _point(objects[name], f"{where}.objects.{name}", n_dims)
@@ -196,8 +200,7 @@ def parse_sample(d: Any, where: str = "sample", names: tuple[str, ...] | None = 
     P_arr, Q_arr = np.array(P), np.array(Q)
     P_arr.setflags(write=False)
     Q_arr.setflags(write=False)
-    # Built directly (not through State.from_arrays): every field is validated above, and
-    # this runs once per live sample on the recognizer's hot path.
+    # built directly, not through State.from_arrays: validated above, and run once per live sample
     return State(t=t, P=P_arr, Q=Q_arr, names=all_names, C=C, D=D), has_q
 
 

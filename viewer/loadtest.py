@@ -72,8 +72,6 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
     :func:`viewer.screenshot.capture_live`); the capture stalls the meshcat
     server, so timings of such a run are not representative.
     """
-    from services.client import wait_for  # noqa: PLC0415
-
     n = int(round(rate_hz * seconds))
     tubes, env = demo_tubes()
     payloads = stream_payloads(robot, n, rate_hz, tubes)
@@ -81,50 +79,24 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
     session = open_session(ZenohOptions(listen=(endpoint,)))
     with tempfile.TemporaryDirectory(prefix="pft-viewer-load-") as tmp:
         stats_path, log_path = Path(tmp) / "stats.json", Path(tmp) / "viewer.log"
-        cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
-               "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v"]
-        # The meshcat server is ours, not the viewer's, so it is stopped even if the viewer has to be killed.
+        # the meshcat server is ours, not the viewer's, so it is stopped even if the viewer has to be killed
         from .meshcat_server import start_server  # noqa: PLC0415
         server, zmq_url, web_url = start_server()
-        cmd += ["--zmq-url", zmq_url]
         capture = _Capture(zmq_url, web_url, capture_after) if capture_after is not None else None
+        cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
+               "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v", "--zmq-url", zmq_url]
         repo = Path(__file__).resolve().parent.parent
         with open(log_path, "w") as log_file:
             proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=log_file,
                                     env={**os.environ, "PYTHONPATH": str(repo)})
         try:
-            try:
-                wait_for(session, "viewer", timeout=startup_timeout)
-            except Exception as exc:
-                raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
-            pubs = {topic: session.declare_publisher(key) for topic, key in
-                    (("tubes", schema.tubes_key(robot)), ("state", schema.state_key(robot)),
-                     ("likelihoods", schema.likelihoods_key(robot)))}
-            deadline = time.monotonic() + startup_timeout
-            while not all(p.matching_status.matching for p in pubs.values()):
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise RuntimeError(f"viewer never subscribed; its log:\n{log_path.read_text()}")
-                time.sleep(0.02)
+            pubs = _publishers(session, proc, robot, log_path, startup_timeout)
             pubs["tubes"].put(BAD_TUBES)
             time.sleep(0.3)   # > one frame, so the bad payload is decoded before the good one replaces it
             pubs["tubes"].put(schema.TubesMessage(robot, 0, tubes, env).to_json())
             time.sleep(0.3)
-            start = time.monotonic()
-            if capture is not None:
-                capture.start()
-            for i, (state, like) in enumerate(payloads):
-                pubs["state"].put(state)
-                pubs["likelihoods"].put(like)
-                delay = start + (i + 1) / rate_hz - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            publish_s = time.monotonic() - start
-            time.sleep(0.3)
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=20)
-            if not stats_path.exists():
-                raise RuntimeError(f"viewer wrote no statistics; its log:\n{log_path.read_text()}")
-            stats = json.loads(stats_path.read_text())
+            publish_s = _stream(pubs, payloads, rate_hz, capture)
+            stats = _stop(proc, stats_path, log_path)
             if capture is not None:
                 stats["image"] = capture.result()
         finally:
@@ -135,6 +107,49 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
             session.close()
         stats.update(sent=n, publish_hz=round(n / publish_s, 1), last_seq_sent=n - 1, log=log_path.read_text())
     return stats
+
+
+def _publishers(session, proc: subprocess.Popen, robot: str, log_path: Path, timeout: float) -> dict[str, Any]:
+    """Publishers of the robot's tubes, state and likelihoods, once the viewer is alive and subscribed to all."""
+    from services.client import wait_for  # noqa: PLC0415
+    try:
+        wait_for(session, "viewer", timeout=timeout)
+    except Exception as exc:
+        raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
+    pubs = {topic: session.declare_publisher(key) for topic, key in
+            (("tubes", schema.tubes_key(robot)), ("state", schema.state_key(robot)),
+             ("likelihoods", schema.likelihoods_key(robot)))}
+    deadline = time.monotonic() + timeout
+    while not all(p.matching_status.matching for p in pubs.values()):
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise RuntimeError(f"viewer never subscribed; its log:\n{log_path.read_text()}")
+        time.sleep(0.02)
+    return pubs
+
+
+def _stream(pubs: dict[str, Any], payloads: list[tuple[bytes, bytes]], rate_hz: float,
+            capture: "_Capture | None") -> float:
+    """Publish every (state, likelihoods) pair at ``rate_hz``; returns the seconds it took."""
+    start = time.monotonic()
+    if capture is not None:
+        capture.start()
+    for i, (state, like) in enumerate(payloads):
+        pubs["state"].put(state)
+        pubs["likelihoods"].put(like)
+        delay = start + (i + 1) / rate_hz - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    return time.monotonic() - start
+
+
+def _stop(proc: subprocess.Popen, stats_path: Path, log_path: Path) -> dict[str, Any]:
+    """SIGTERM the viewer once the last frames are drawn; returns the statistics it wrote."""
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=20)
+    if not stats_path.exists():
+        raise RuntimeError(f"viewer wrote no statistics; its log:\n{log_path.read_text()}")
+    return json.loads(stats_path.read_text())
 
 
 class _Capture(threading.Thread):

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 import numpy as np
 
 from ..features import check_demos
-from ..library import UNKNOWN, TaskEntry, check_label
+from ..library import DEFAULT_ENVIRONMENTS, UNKNOWN, TaskEntry, check_label
 from ..trajectory import Trajectory
 from .keyframes import check_keyframes, keyframes_of, proportional_keyframes, split, strip_keyframes
 from .optimize import SegmentScorer, compatible_labels, update_using_recognition_optimization
@@ -230,7 +230,7 @@ def _new_labels(library: "TaskLibrary", sequence: Sequence[str], plan: str, new_
 
 def learn_plan(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], *,
                validate: Validate | None = None, threshold: float = CONFIDENCE_THRESHOLD,
-               new_label: NewLabel | None = None, method: str = "auto", n_envs: int = 100,
+               new_label: NewLabel | None = None, method: str = "auto", n_envs: int = DEFAULT_ENVIRONMENTS,
                loop_envs: int = LOOP_ENVIRONMENTS, tau: float = PLAN_TAU,
                rng: np.random.Generator | int | None = None) -> PlanLearning:
     """OFFLINEPLANLEARNING (Alg. 6.1): learn plan ``label`` from its trials into ``library``.
@@ -259,15 +259,7 @@ def learn_plan(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], 
         Empty ``demos``; no keyframed trial; keyframed trials with different
         segment counts; ``label`` naming an activity; a generated label that is taken.
     """
-    label = check_label(label)
-    if label in library and not library[label].is_plan:
-        raise ValueError(f"label: {label!r} is an activity in the library; a plan needs a label of its own")
-    demos = list(demos)
-    check_demos([strip_keyframes(d) if isinstance(d, Trajectory) else d for d in demos])  # "key" may be absent
-    if not 0.0 <= threshold <= 1.0:
-        raise ValueError(f"threshold: expected a confidence in [0, 1], got {threshold}")
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    label, demos = _check_request(library, label, demos, threshold, method)
     rng = np.random.default_rng(rng)
     keyed, todo = _check_trials(demos)
     status = {i: TrialSegmentation(i, k, 1.0, "keyframed") for i, k in keyed.items()}
@@ -281,16 +273,7 @@ def learn_plan(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], 
                                                     n_envs=loop_envs, rng=rng)
         shape = [(k, demos[i].n_steps) for i, k in keyed.items()]
         proposals = [auto_segment(demos[j], seq, provisional, shape, method=method, trial=j) for j in todo]
-        done: dict[int, TrialSegmentation] = {}
-        for p in proposals:
-            if p.confidence >= threshold:
-                done[p.trial] = TrialSegmentation(p.trial, p.keyframes, p.confidence, "accepted", p.method)
-        low = [p for p in proposals if p.trial not in done]
-        if low and validate is not None:
-            done.update(_apply_verdict(validate(low), low, demos))
-        for p in low:
-            if p.trial not in done:
-                status[p.trial] = TrialSegmentation(p.trial, p.keyframes, p.confidence, "pending", p.method)
+        done = _accept(proposals, threshold, validate, demos, status)
         if not done:
             break
         for j, seg in done.items():
@@ -303,6 +286,35 @@ def learn_plan(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], 
     entry = _plan_entry(library, label, sequence, demos[0], len(segments), status)
     library.add(entry)
     return PlanLearning(entry, vote, sequence, tuple(names.values()), tuple(status[i] for i in range(len(demos))))
+
+
+def _check_request(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], threshold: float,
+                   method: str) -> tuple[str, list[Trajectory]]:
+    """The checked plan label and trials of :func:`learn_plan`; ``ValueError`` naming the bad argument."""
+    label = check_label(label)
+    if label in library and not library[label].is_plan:
+        raise ValueError(f"label: {label!r} is an activity in the library; a plan needs a label of its own")
+    demos = list(demos)
+    check_demos([strip_keyframes(d) if isinstance(d, Trajectory) else d for d in demos])  # "key" may be absent
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold: expected a confidence in [0, 1], got {threshold}")
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    return label, demos
+
+
+def _accept(proposals: Sequence[Proposal], threshold: float, validate: "Validate | None",
+            demos: Sequence[Trajectory], status: dict[int, TrialSegmentation]) -> dict[int, TrialSegmentation]:
+    """Proposals accepted by confidence or by ``validate``; the others are marked pending in ``status``."""
+    done = {p.trial: TrialSegmentation(p.trial, p.keyframes, p.confidence, "accepted", p.method)
+            for p in proposals if p.confidence >= threshold}
+    low = [p for p in proposals if p.trial not in done]
+    if low and validate is not None:
+        done.update(_apply_verdict(validate(low), low, demos))
+    for p in low:
+        if p.trial not in done:
+            status[p.trial] = TrialSegmentation(p.trial, p.keyframes, p.confidence, "pending", p.method)
+    return done
 
 
 def _apply_verdict(verdict: "Verdict | None", low: Sequence[Proposal], demos: Sequence[Trajectory]
