@@ -29,6 +29,16 @@ def defaults(func: Callable[..., Any]) -> dict[str, Any]:
             if p.default is not inspect.Parameter.empty}
 
 
+def script_args(add_args: Callable[[argparse.ArgumentParser], None], doc: str) -> argparse.Namespace:
+    """The flags of ``python -m services.<name>`` (declared by ``add_args``), with INFO logging set up."""
+    import logging
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    add_args(parser)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    return args
+
+
 def _add_id(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
 

@@ -41,7 +41,6 @@ The requester must give the get a timeout long enough for the learning
 
 from __future__ import annotations
 
-import argparse
 import logging
 import secrets
 import threading
@@ -59,8 +58,8 @@ from pft.plan.learn import CONFIDENCE_THRESHOLD
 
 from . import client, schema
 from .library import relevant_names, task_message
-from .args import DEFAULT_WORKERS, add_learner_args
-from .node import Node, reply, reply_error
+from .args import DEFAULT_WORKERS, add_learner_args, script_args
+from .node import Node, reply, reply_error, run_service
 from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
@@ -255,20 +254,11 @@ class LearnerService:
 
 def main(options: ZenohOptions | None = None, *, workers: int = DEFAULT_WORKERS, id: str | None = None) -> int:
     """Run the learner service until SIGINT/SIGTERM."""
-    with Node("learner", options, id=id) as node:
-        node.install_signal_handlers()
-        service = LearnerService(node, workers=workers)
-        node.announce()
-        log.info("learner %s serving %s and %s with %d workers", node.id, schema.LEARN_ACTIVITY,
-                 schema.LEARN_PLAN, workers)
-        node.wait()
-        service.close()
-    return 0
+    return run_service("learner", options, id, lambda node: LearnerService(node, workers=workers),
+                       lambda node: f"learner {node.id} serving {schema.LEARN_ACTIVITY} and {schema.LEARN_PLAN} "
+                                    f"with {workers} workers")
 
 
 if __name__ == "__main__":
-    _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_learner_args(_p)
-    _a = _p.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    _a = script_args(add_learner_args, __doc__)
     raise SystemExit(main(options_from_args(_a), workers=_a.workers, id=_a.id))

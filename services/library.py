@@ -20,7 +20,6 @@ answered with an error; the service carries on.
 
 from __future__ import annotations
 
-import argparse
 import logging
 from pathlib import Path
 from typing import Sequence
@@ -30,8 +29,8 @@ import zenoh
 from pft import TaskEntry
 
 from . import schema
-from .args import DEFAULT_DB, add_library_args
-from .node import Node, reply, reply_error
+from .args import DEFAULT_DB, add_library_args, script_args
+from .node import Node, reply, reply_error, run_service
 from .session import ZenohOptions, options_from_args
 from .store import TaskStore
 
@@ -164,21 +163,14 @@ class LibraryService:
 def main(options: ZenohOptions | None = None, db: str | Path = DEFAULT_DB, *, id: str | None = None) -> int:
     """Run the library service until SIGINT/SIGTERM."""
     store = TaskStore(db)
-    with Node("library", options, id=id) as node:
-        node.install_signal_handlers()
-        service = LibraryService(node, store)
-        node.announce()
-        log.info("library %s serving %s from %s (%d tasks, revision %d)", node.id, schema.TASKS_ALL, db,
-                 len(store.labels()), store.revision)
-        node.wait()
-        service.close()
-    store.close()
-    return 0
+    try:
+        return run_service("library", options, id, lambda node: LibraryService(node, store),
+                           lambda node: f"library {node.id} serving {schema.TASKS_ALL} from {db} "
+                                        f"({len(store.labels())} tasks, revision {store.revision})")
+    finally:
+        store.close()
 
 
 if __name__ == "__main__":
-    _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_library_args(_p)
-    _a = _p.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    _a = script_args(add_library_args, __doc__)
     raise SystemExit(main(options_from_args(_a), _a.db, id=_a.id))

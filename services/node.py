@@ -16,7 +16,7 @@ import signal
 import threading
 import time
 from collections import Counter
-from typing import Any
+from typing import Any, Callable
 
 import zenoh
 
@@ -120,3 +120,17 @@ def reply_error(query: zenoh.Query, message: str, **fields: Any) -> None:
         query.reply_err(schema.dumps({"v": schema.VERSION, "ok": False, "error": message, **fields}))
     except zenoh.ZError as exc:
         log.info("error reply to %s dropped: %s", query.key_expr, exc)
+
+
+def run_service(name: str, options: ZenohOptions | None, id: str | None, start: Callable[[Node], Any],
+                describe: Callable[[Node], str]) -> int:
+    """One service process until SIGINT/SIGTERM: ``start(node)`` declares the service (an object with
+    ``close()``), the token is announced, ``describe(node)`` is logged, and the service is closed at the end."""
+    with Node(name, options, id=id) as node:
+        node.install_signal_handlers()
+        service = start(node)
+        node.announce()
+        log.info("%s", describe(node))
+        node.wait()
+        service.close()
+    return 0

@@ -27,6 +27,7 @@ from services.harness import Collector, LocalCluster, free_port, stop_processes
 
 HOLD_S = 2.0
 REACH_S = 3.0
+WAM_READY, WAM_SWING = np.array([0, 0.6, 0, 1.2, 0, 0, 0.0]), np.linspace(0.5, -0.3, 7)
 
 
 def _reach(ready, swing, scale, duration, rate, hold=0.0):
@@ -64,20 +65,35 @@ def _wait(cond, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
+def _library_and_motions(tmp_path):
+    """Reach/retract tasks of both robots, and a reach of each as a joint motion file; returns the library."""
     rng = np.random.default_rng(0)
     arm, limb = wam7(), load_chain()
-    wam_ready, wam_swing = np.array([0, 0.6, 0, 1.2, 0, 0, 0.0]), np.linspace(0.5, -0.3, 7)
     doc = json.loads(DEFAULT_CHAIN.read_text())
-    limb_ready, limb_swing = np.array(doc["ready"]), np.array(doc["swing"])
     lib = TaskLibrary()
-    _learn(lib, "wam", arm.chain, wam_ready, wam_swing, rng)
-    _learn(lib, "limb", limb, limb_ready, limb_swing, rng)
-
-    for name, chain, ready, swing in (("wam", arm.chain, wam_ready, wam_swing), ("limb", limb, limb_ready, limb_swing)):
+    for name, chain, ready, swing in (("wam", arm.chain, WAM_READY, WAM_SWING),
+                                      ("limb", limb, np.array(doc["ready"]), np.array(doc["swing"]))):
+        _learn(lib, name, chain, ready, swing, rng)
         t, q = _reach(ready, swing, 1.0, REACH_S, 100.0, hold=HOLD_S)
         JointMotion.from_arrays(t, q).save(tmp_path / f"{name}.npz")
+    return lib
 
+
+def _start_episodes(cluster, states, timeout=30.0):
+    """Start each robot's episode at its first state: T(0) is the arm at rest before the reach."""
+    started = set()
+    deadline = time.monotonic() + timeout
+    while len(started) < len(states) and time.monotonic() < deadline:
+        for robot in states:
+            if states[robot] and robot not in started:
+                cluster.episode(robot, "start")
+                started.add(robot)
+        time.sleep(0.02)
+    assert started == set(states)
+
+
+def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
+    lib = _library_and_motions(tmp_path)
     can_port, mav_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     procs = []
     with LocalCluster(tmp_path, services=("library", "recognizer")) as cluster:
@@ -108,15 +124,7 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
                                 str(tmp_path / "wam.npz")))
             procs.append(_spawn(tmp_path, "athlete-sim", "athlete-sim", "--url", f"udpout:127.0.0.1:{mav_port}",
                                 "--joints", str(tmp_path / "limb.npz"), "--rate", "100"))
-            started = set()
-            deadline = time.monotonic() + 30
-            while len(started) < 2 and time.monotonic() < deadline:
-                for robot in states:
-                    if states[robot] and robot not in started:
-                        cluster.episode(robot, "start")              # T(0): the arm at rest before the reach
-                        started.add(robot)
-                time.sleep(0.02)
-            assert started == {"wam1", "athlete1"}
+            _start_episodes(cluster, states)
             time.sleep(HOLD_S + REACH_S + 0.5)
             # on a loaded machine the recognizer may lag: wait until it has caught up with the reach's end
             ends = {r: states[r][-1].seq for r in states}
@@ -133,7 +141,7 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
                 assert last.loglik[f"{prefix}_reach"] > last.loglik[f"{prefix}_retract"]
                 assert last.progress[f"{prefix}_reach"] > 0.8
             # the published pose is the FK of the simulated joints: the WAM's last state is the end of the reach
-            end = arm.chain.pose(wam_ready + wam_swing)[0]
+            end = wam7().chain.pose(WAM_READY + WAM_SWING)[0]
             assert np.linalg.norm(states["wam1"][-1].P[0] - end) < 0.01
             for s in subs:
                 s.undeclare()

@@ -93,13 +93,19 @@ def test_tubes_are_published_and_queryable(cluster):
     json.dumps({"v": 1, "t": 0.0, "effector": {"p": [1, 2], "q": [1, 0, 0]}}).encode(),  # wrong quaternion size
     json.dumps({"v": 1, "t": 0.0, "effector": {"p": [1, 2, 3]}}).encode(),           # 3-D state, 2-D tubes
 ])
-def test_malformed_state_is_counted_and_next_sample_processed(cluster, bad):
-    robot = "noisy"
-    traj = world2d.generate("to_bin", 1, rng=8)[0]
+def _started(cluster, robot, motion, seed):
+    """A trial of ``motion``, a collector of the robot's likelihoods and its state publisher, episode started."""
+    traj = world2d.generate(motion, 1, rng=seed)[0]
     collector = Collector(cluster.session, robot)
     pub = cluster.publisher(robot)
     cluster.episode(robot, "start")
     time.sleep(0.1)
+    return traj, collector, pub
+
+
+def test_malformed_state_is_counted_and_next_sample_processed(cluster, bad):
+    robot = "noisy"
+    traj, collector, pub = _started(cluster, robot, "to_bin", 8)
     before = cluster.stats("recognizer").get("bad_state", 0)
     cluster.publish_states(robot, traj.slice(0, 3), publisher=pub)
     collector.wait(3)
@@ -166,11 +172,7 @@ def test_a_stop_right_after_the_states_does_not_overtake_them(cluster):
 
 def test_library_change_during_episode_keeps_stream(cluster):
     robot = "switcher"
-    traj = world2d.generate("to_bin", 1, rng=11)[0]
-    collector = Collector(cluster.session, robot)
-    pub = cluster.publisher(robot)
-    cluster.episode(robot, "start")
-    time.sleep(0.1)
+    traj, collector, pub = _started(cluster, robot, "to_bin", 11)
     half = traj.n_steps // 2
     cluster.publish_states(robot, traj.slice(0, half), publisher=pub)
     collector.wait(half)

@@ -39,15 +39,14 @@ def ellipse_outlines(tube: FlowTube, *, max_count: int = 30, n_vertices: int = 4
     """Top-view 1σ ellipse outlines of the tube's steps, shape (n_ellipses, n_vertices, 2)."""
     T = ellipsoid_transforms(tube, max_count=max_count)
     angles = np.linspace(0.0, 2 * np.pi, n_vertices)
-    if tube.n_dims == 2:
-        circle = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        return np.einsum("kij,vj->kvi", T[:, :2, :2], circle) + T[:, None, :2, 3]
-    # The x–y marginal of a 3-D Gaussian: its own eigen-decomposition, not a slice of the 3-D one.
-    A = T[:, :3, :3]
-    cov_xy = (A @ np.swapaxes(A, 1, 2))[:, :2, :2]
-    w, V = np.linalg.eigh(cov_xy)
-    B = V * np.sqrt(np.maximum(w, 0.0))[:, None, :]
     circle = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    if tube.n_dims == 2:
+        B = T[:, :2, :2]
+    else:
+        # the x–y marginal of a 3-D Gaussian: its own eigen-decomposition, not a slice of the 3-D one
+        A = T[:, :3, :3]
+        w, V = np.linalg.eigh((A @ np.swapaxes(A, 1, 2))[:, :2, :2])
+        B = V * np.sqrt(np.maximum(w, 0.0))[:, None, :]
     return np.einsum("kij,vj->kvi", B, circle) + T[:, None, :2, 3]
 
 
@@ -59,13 +58,10 @@ def plot_tubes(panels: Sequence[tuple[Mapping[str, FlowTube], State | None]], pa
     """
     if not panels:
         raise ValueError("panels: expected at least one (tubes, environment) pair")
-    plt = _pyplot()
+    plt, fig, axes, colors = _figure(len(panels), 4.6, {label for tubes, _ in panels for label in tubes})
     from matplotlib.patches import Polygon  # noqa: PLC0415
 
-    labels = sorted({label for tubes, _ in panels for label in tubes})
-    colors = task_colors(labels)
-    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4.6), squeeze=False)
-    for k, (ax, (tubes, env)) in enumerate(zip(axes[0], panels)):
+    for ax, (tubes, env) in zip(axes[0], panels):
         for label in sorted(tubes):
             tube, c = tubes[label], _hex(colors[label])
             for outline in ellipse_outlines(tube, max_count=max_ellipses):
@@ -80,11 +76,7 @@ def plot_tubes(panels: Sequence[tuple[Mapping[str, FlowTube], State | None]], pa
         ax.grid(True, alpha=0.3)
         ax.set_xlabel("x")
         ax.set_ylabel("y")
-        if titles is not None:
-            ax.set_title(titles[k])
-    axes[0][0].legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path, plt)
+    return _save(plt, fig, axes, titles, path)
 
 
 def plot_loglik(runs: Sequence[tuple[np.ndarray, Mapping[str, np.ndarray]]], path: str | Path, *,
@@ -96,11 +88,8 @@ def plot_loglik(runs: Sequence[tuple[np.ndarray, Mapping[str, np.ndarray]]], pat
     """
     if not runs:
         raise ValueError("runs: expected at least one (t, loglik) pair")
-    plt = _pyplot()
-    labels = sorted({label for _, ll in runs for label in ll})
-    colors = task_colors(labels)
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3.6), squeeze=False)
-    for k, (ax, (t, loglik)) in enumerate(zip(axes[0], runs)):
+    plt, fig, axes, colors = _figure(len(runs), 3.6, {label for _, ll in runs for label in ll})
+    for ax, (t, loglik) in zip(axes[0], runs):
         t = np.asarray(t, dtype=float)
         for label in sorted(loglik, key=lambda x: (x == UNKNOWN, x)):
             v = np.asarray(loglik[label], dtype=float)
@@ -112,14 +101,23 @@ def plot_loglik(runs: Sequence[tuple[np.ndarray, Mapping[str, np.ndarray]]], pat
         ax.set_xlabel("time (s)")
         ax.set_ylabel("log likelihood")
         ax.grid(True, alpha=0.3)
+    return _save(plt, fig, axes, titles, path)
+
+
+def _figure(n_panels: int, height: float, labels: set[str]):
+    """pyplot, a figure of ``n_panels`` panels side by side, its axes (1, n_panels) and each label's colour."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, n_panels, figsize=(5 * n_panels, height), squeeze=False)
+    return plt, fig, axes, task_colors(sorted(labels))
+
+
+def _save(plt, fig, axes, titles: Sequence[str] | None, path: str | Path) -> Path:
+    """Titles, the legend of the first panel, then the PNG at ``path``."""
+    for k, ax in enumerate(axes[0]):
         if titles is not None:
             ax.set_title(titles[k])
     axes[0][0].legend(loc="best", fontsize=8)
     fig.tight_layout()
-    return _save(fig, path, plt)
-
-
-def _save(fig, path: str | Path, plt) -> Path:
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -29,7 +29,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 import can
 import numpy as np
@@ -166,12 +166,10 @@ class WamSimulator:
         data = bytes(msg.data)
         if to in (codec.GROUP_LOWER_WAM, codec.GROUP_UPPER_WAM):
             return self._torques(to, data)
-        try:
-            prop, value = codec.decode_request(data)
-        except codec.CodecError as exc:
-            self.counters.malformed += 1
-            log.warning("simulator: malformed request to 0x%03x: %s", to, exc)
+        request = self._decode(codec.decode_request, data, to, "request")
+        if request is None:
             return []
+        prop, value = request
         with self._lock:
             replies = self._answer(targets, prop, value, now)
         if self.error_rate and self.rng.random() < self.error_rate:
@@ -243,13 +241,20 @@ class WamSimulator:
         elif name == "T":
             p.torque = value
 
-    def _torques(self, to: int, data: bytes) -> list[can.Message]:
+    def _decode(self, decode: Callable[[bytes], Any], data: bytes, to: int, what: str) -> Any:
+        """``decode(data)``, or None after counting and logging a malformed frame (the firmware ignores it)."""
         try:
-            _, torques = codec.decode_torques(data)
+            return decode(data)
         except codec.CodecError as exc:
             self.counters.malformed += 1
-            log.warning("simulator: malformed torque frame to 0x%03x: %s", to, exc)
+            log.warning("simulator: malformed %s to 0x%03x: %s", what, to, exc)
+            return None
+
+    def _torques(self, to: int, data: bytes) -> list[can.Message]:
+        decoded = self._decode(codec.decode_torques, data, to, "torque frame")
+        if decoded is None:
             return []
+        torques = decoded[1]
         self.counters.torque_frames += 1
         first = 1 if to == codec.GROUP_LOWER_WAM else 5
         with self._lock:

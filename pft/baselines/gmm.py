@@ -26,7 +26,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..trajectory import State, Trajectory
-from .hmm import LOG_2PI, FeatureSpec, OnlineFeatures, _check_demos, _logsumexp, _Scaler
+from .hmm import LOG_2PI, FeatureSpec, OnlineScorer, _logsumexp, training_features
 
 
 class GMMRecognizer:
@@ -54,10 +54,8 @@ class GMMRecognizer:
         from sklearn.mixture import GaussianMixture
         from threadpoolctl import threadpool_limits
 
-        demos = _check_demos(demos)
+        demos, feats, self.scaler_ = training_features(self.features, demos)
         rng = np.random.default_rng(self.rng)
-        feats = {l: [self.features.of_trajectory(t) for t in ts] for l, ts in demos.items()}
-        self.scaler_ = _Scaler(np.vstack([X for Xs in feats.values() for X in Xs]))
         self.labels_ = list(feats)
         self.durations_ = np.array([np.mean([t.duration for t in demos[l]]) for l in self.labels_])
         mixtures, self.n_components_ = [], {}
@@ -114,18 +112,11 @@ class GMMRecognizer:
         return OnlineGMM(self, initial_state)
 
 
-class OnlineGMM:
+class OnlineGMM(OnlineScorer):
     """Running ``Σ log p(x_i | τ_i)`` per label, one sample per :meth:`update`."""
 
-    def __init__(self, model: GMMRecognizer, initial_state: State) -> None:
-        self.model = model
-        self.labels = list(model.labels_)
-        self._initial = initial_state
-        self.reset()
-
-    def reset(self) -> None:
+    def _restart(self) -> None:
         self._sum = np.zeros(len(self.labels))
-        self._features = OnlineFeatures(self.model.features, self._initial)
 
     def update(self, state: State) -> np.ndarray:
         """Advance by one sample; returns the prefix log likelihood per label, shape (n_labels,)."""
@@ -133,6 +124,3 @@ class OnlineGMM:
         x = m.scaler_(self._features(state))
         self._sum = self._sum + m.log_conditional((state.t - self._initial.t) / m.durations_, x)
         return self._sum
-
-    def best(self, loglik: np.ndarray) -> str:
-        return self.labels[int(np.argmax(loglik))]

@@ -44,6 +44,7 @@ benchmarks).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -148,6 +149,14 @@ def _check_demos(demos: Mapping[str, Sequence[Trajectory]]) -> dict[str, list[Tr
             raise ValueError(f"demos[{label!r}]: expected a non-empty list of Trajectory")
         out[str(label)] = trajs
     return out
+
+
+def training_features(spec: FeatureSpec, demos: Mapping[str, Sequence[Trajectory]]
+                      ) -> tuple[dict[str, list[Trajectory]], dict[str, list[np.ndarray]], _Scaler]:
+    """Checked ``demos``, every label's feature sequences ``(n_steps, n_features)`` and their shared scaler."""
+    demos = _check_demos(demos)
+    feats = {label: [spec.of_trajectory(t) for t in trajs] for label, trajs in demos.items()}
+    return demos, feats, _Scaler(np.vstack([X for Xs in feats.values() for X in Xs]))
 
 
 def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
@@ -270,10 +279,8 @@ class HMMRecognizer:
 
     def fit(self, demos: Mapping[str, Sequence[Trajectory]]) -> "HMMRecognizer":
         """Train one model per label on ``demos`` (label → trajectories); returns ``self``."""
-        demos = _check_demos(demos)
+        demos, feats, self.scaler_ = training_features(self.features, demos)
         rng = np.random.default_rng(self.rng)
-        feats = {label: [self.features.of_trajectory(t) for t in trajs] for label, trajs in demos.items()}
-        self.scaler_ = _Scaler(np.vstack([X for Xs in feats.values() for X in Xs]))
         self.labels_ = list(feats)
         self.models_ = []
         for label in self.labels_:
@@ -330,18 +337,34 @@ class HMMRecognizer:
         return dict(zip(self.labels_, map(float, ll)))
 
 
-class OnlineHMM:
-    """Forward algorithm over every label's HMM, one sample per :meth:`update`."""
+class OnlineScorer(ABC):
+    """What the baselines' online scorers share: the fitted model, its labels, one execution's features."""
 
-    def __init__(self, model: HMMRecognizer, initial_state: State) -> None:
+    def __init__(self, model, initial_state: State) -> None:
         self.model = model
         self.labels = list(model.labels_)
         self._initial = initial_state
         self.reset()
 
     def reset(self) -> None:
-        self._log_alpha = None
+        """Start the execution again from its initial state."""
         self._features = OnlineFeatures(self.model.features, self._initial)
+        self._restart()
+
+    @abstractmethod
+    def _restart(self) -> None:
+        """Forget the samples seen so far."""
+
+    def best(self, loglik: np.ndarray) -> str:
+        """The label of the largest of ``loglik (n_labels,)``."""
+        return self.labels[int(np.argmax(loglik))]
+
+
+class OnlineHMM(OnlineScorer):
+    """Forward algorithm over every label's HMM, one sample per :meth:`update`."""
+
+    def _restart(self) -> None:
+        self._log_alpha = None
 
     def update(self, state: State) -> np.ndarray:
         """Advance by one sample; returns log p(x_1..n | label) of shape (n_labels,), in ``labels`` order."""
@@ -352,9 +375,6 @@ class OnlineHMM:
         else:
             self._log_alpha = _logsumexp(self._log_alpha[:, :, None] + m.log_trans_, axis=1) + log_b
         return _logsumexp(self._log_alpha, axis=1)
-
-    def best(self, loglik: np.ndarray) -> str:
-        return self.labels[int(np.argmax(loglik))]
 
 
 def _split(demos: dict[str, list[Trajectory]], folds: int) -> list[tuple[dict, dict]]:
