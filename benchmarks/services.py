@@ -128,8 +128,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     from services.harness import wait_matching
     templates = _templates(traj)
     n_idle, n = int(idle_s * rate), int(duration * rate)
-    # A full collection in this process (router, publisher and receiver) would stall the clock of
-    # every sample in flight by tens of ms; freezing the heap keeps the measurement on the services.
+    # a full collection in this process would stall every sample in flight: the figure is the services' latency
     gc.collect()
     gc.freeze()
     session = session or cluster.session

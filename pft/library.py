@@ -33,7 +33,7 @@ VERSION = 1
 UNKNOWN = "unknown"
 DEFAULT_ENVIRONMENTS = 100
 DEFAULT_SIMILAR = 10
-DEFAULT_VELOCITY = True   # measured: wins on LASA (README), ties on the 2-D world at default variability
+DEFAULT_VELOCITY = True   # velocity channels tell apart shapes that share a path (README, LASA section)
 _FORBIDDEN = set("/*?#$ \t\n")
 
 Progress = Callable[[int, int], None]

@@ -68,8 +68,7 @@ _IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 # -- one sample ---------------------------------------------------------------
 def _numbers(value: Any, where: str, sizes: tuple[int, ...]) -> list[float]:
-    # Runs for every point of every live sample: exact type checks (bool is its own type) and one
-    # isfinite on the sum, with the per-element search only to name the culprit.
+    # per point of every live sample: exact type checks (bool is not a number) and one isfinite on the sum
     if type(value) is not list and type(value) is not tuple:
         raise ValueError(f"{where}: expected a list of {' or '.join(map(str, sizes))} numbers, "
                          f"got {type(value).__name__}")

@@ -98,8 +98,7 @@ class Supervisor:
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env[PARENT_ENV] = str(os.getpid())
-        # The services do small matrix work per message; BLAS thread pools only spin and steal the cores
-        # the other processes need (measured: p50 latency 0.9 s → ms on 2 cores).
+        # small matrix work per message: BLAS thread pools would only spin on the cores the other processes need
         for var in BLAS_THREAD_VARS:
             env.setdefault(var, "1")
         out = child.log_file

@@ -217,7 +217,7 @@ def test_empty_library_publishes_unknown(tmp_path):
 
 def test_long_learning_reports_progress_and_does_not_block(cluster):
     import threading
-    # ~2 ms per pre-learned environment: the big request runs for seconds, the small one for milliseconds.
+    # 500 times the pre-learned environments: the big request is still running when the small one is answered
     big = schema.LearnRequest("big", tuple(world2d.generate("cw", 30, rng=21)), n_envs=1000, seed=0, request="bigreq")
     small = schema.LearnRequest("small", tuple(world2d.generate("left", 3, rng=22)), n_envs=2, seed=0)
     progress, finished = [], []

@@ -82,14 +82,14 @@ def test_packed_torques_are_stored():
     assert sim.handle(_msg(codec.GROUP_LOWER_WAM, codec.encode_torques([10, -20, 30, -40]))) == []
     assert sim.handle(_msg(codec.GROUP_UPPER_WAM, codec.encode_torques([1, 2, 3]))) == []
     assert [sim.pucks[p].torque for p in range(1, 8)] == [10, -20, 30, -40, 1, 2, 3]
-    assert sim.counters.torque_frames == 2
+    assert sim.counters["torque_frames"] == 2
 
 
 def test_malformed_requests_are_counted_not_fatal():
     sim, *_ = _sim(awake=True)
     assert sim.handle(_msg(3, bytes([0x30, 0x00]))) == []              # GET with DLC 2
     assert sim.handle(_msg(codec.GROUP_LOWER_WAM, bytes([0xAA, 0]))) == []  # torque frame with DLC 2
-    assert sim.counters.malformed == 2
+    assert sim.counters["malformed"] == 2
     assert len(_poll(sim)) == 7
 
 
@@ -98,7 +98,7 @@ def test_frames_not_from_the_host_are_ignored():
     reply = can.Message(arbitration_id=codec.encode_bus_id(4, codec.GROUP_WAM), data=codec.encode_get(48),
                         is_extended_id=False)
     assert sim.handle(reply) == []
-    assert sim.counters.received == 0
+    assert sim.counters["received"] == 0
 
 
 def test_dropped_puck_is_silent_until_restored():
@@ -115,8 +115,8 @@ def test_drop_and_error_rates():
     sim, *_ = _sim(awake=True, drop_rate=1.0, error_rate=1.0, rng=0)
     replies = _poll(sim)
     assert len(replies) == 0 or all(r.is_error_frame for r in replies)
-    assert sim.counters.dropped >= 7
-    assert sim.counters.error_frames == 1
+    assert sim.counters["dropped"] >= 7
+    assert sim.counters["error_frames"] == 1
 
 
 def test_noise_perturbs_counts():

@@ -131,8 +131,7 @@ class LiveViewer:
         self.slots = {topic: Latest() for topic in self.TOPICS}
         self.stats = RenderStats()
         self.budget_s = float(budget_s)
-        # New tubes are hundreds of commands; they go out over several frames so the
-        # effector and the bars keep moving meanwhile.
+        # new tubes are many commands: spread over frames so the effector and the bars keep moving
         self.backlog: deque = deque()
         self.episode: int | None = None
 

@@ -133,8 +133,7 @@ class LimbBridge:
         names = ["effector"] + order
         P = np.array([p] + [self.poses[n][0] for n in names[1:]])
         Q = np.array([quat] + [self.poses[n][1] for n in names[1:]])
-        # stamp with the sender's sample time: arrival times bunch up under load, and the
-        # recognizer differences successive stamps for velocity
+        # the sender's sample time: arrivals bunch up under load, and the recognizer's velocity differences stamps
         if self._t_sample0 is None:
             self._t_sample0 = t_sample
         if self._t_last is not None and t_sample <= self._t_last:

@@ -248,8 +248,7 @@ class WamAdapter:
         P, Q = self.model.chain.pose(q)
         D = {}
         if self.hand:
-            # the channel is there from the first sample on (0 until the hand has answered), so every
-            # sample of a stream has the same channels
+            # present from the first sample (0 until the hand answers): every sample has the same channels
             fingers = [self.counts[p] for p in self.hand if p in self.counts]
             D["hand_closed"] = int(bool(fingers) and np.mean(fingers) > self.hand_threshold * HAND_CLOSED_COUNTS)
         self.sink.state(t_poll - self._t0, P[None], Q[None], ("effector",), {}, D)
@@ -310,7 +309,7 @@ class WamAdapter:
 
 
 def _sleep_until(t: float, clock: Callable[[], float]) -> None:
-    # time.sleep overshoots by ~50-100 µs on Linux; sleep short of the target and spin the rest.
+    # time.sleep overshoots: sleep short of the target and spin the rest
     remaining = t - clock()
     if remaining > 3e-4:
         time.sleep(remaining - 2e-4)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
@@ -66,19 +67,6 @@ class SimPuck:
 
 # property number -> name, for the firmware the simulated pucks report (VERS 200)
 PROPERTY_NAMES = {v: k for k, v in (codec.COMMON_PROPERTIES | codec.MOTOR_PROPERTIES_V68).items()}
-
-
-@dataclass
-class SimCounters:
-    received: int = 0
-    replies: int = 0
-    dropped: int = 0
-    error_frames: int = 0
-    malformed: int = 0
-    torque_frames: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return dict(self.__dict__)
 
 
 class WamSimulator:
@@ -120,7 +108,7 @@ class WamSimulator:
         self.hand = tuple(hand_pucks)
         for i in self.hand:
             self.pucks[i] = SimPuck(i, ROLE_BHAND, cts, stat=stat)
-        self.counters = SimCounters()
+        self.counters: Counter[str] = Counter()  # received, replies, dropped, error_frames, malformed, torque_frames
         self._lock = threading.Lock()
 
     # -- faults ----------------------------------------------------------------
@@ -162,7 +150,7 @@ class WamSimulator:
         targets = self._targets(to)
         if not targets:
             return []
-        self.counters.received += 1
+        self.counters["received"] += 1
         data = bytes(msg.data)
         if to in (codec.GROUP_LOWER_WAM, codec.GROUP_UPPER_WAM):
             return self._torques(to, data)
@@ -173,13 +161,13 @@ class WamSimulator:
         with self._lock:
             replies = self._answer(targets, prop, value, now)
         if self.error_rate and self.rng.random() < self.error_rate:
-            self.counters.error_frames += 1
+            self.counters["error_frames"] += 1
             replies.append(can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False, data=bytes(8)))
         if self.drop_rate:
             keep = self.rng.random(len(replies)) >= self.drop_rate
-            self.counters.dropped += int(len(replies) - keep.sum())
+            self.counters["dropped"] += int(len(replies) - keep.sum())
             replies = [r for r, k in zip(replies, keep) if k]
-        self.counters.replies += len(replies)
+        self.counters["replies"] += len(replies)
         return replies
 
     def _targets(self, to: int) -> list[int]:
@@ -246,7 +234,7 @@ class WamSimulator:
         try:
             return decode(data)
         except codec.CodecError as exc:
-            self.counters.malformed += 1
+            self.counters["malformed"] += 1
             log.warning("simulator: malformed %s to 0x%03x: %s", what, to, exc)
             return None
 
@@ -255,7 +243,7 @@ class WamSimulator:
         if decoded is None:
             return []
         torques = decoded[1]
-        self.counters.torque_frames += 1
+        self.counters["torque_frames"] += 1
         first = 1 if to == codec.GROUP_LOWER_WAM else 5
         with self._lock:
             for k, tq in enumerate(torques):
@@ -302,7 +290,7 @@ def main(interface: str, channel: str, *, port: int, dof: int = 7, motion: Joint
         _run_faults(sim, list(faults), duration, stop)
         stop.set()
         thread.join(1.0)
-        log.info("simulator counters: %s", sim.counters.as_dict())
+        log.info("simulator counters: %s", dict(sim.counters))
     return 0
 
 

@@ -89,8 +89,7 @@ def segment_logliks(library: "TaskLibrary", traj: Trajectory, keyframes: np.ndar
     if not labels:
         return [np.full((int(b[i + 1] - b[i]), 1), tau) for i in range(len(b) - 1)]
     scorer = SegmentScorer(library, traj, labels)
-    # τ is calibrated on 2-channel (planar position) tubes; a log density over d channels is
-    # about d/2 times as large, so the threshold scales with it (velocity channels double d)
+    # τ is calibrated on 2 channels and a log density grows with the channel count d: scale by d/2
     tau = tau * _channels(library, labels) / 2.0
     for i in range(len(b) - 1):
         LL = scorer.segment_logliks(int(b[i]), int(b[i + 1]))
