@@ -140,3 +140,21 @@ def test_validation():
     one = {"a": generate("left", 1, rng=0)}
     with pytest.raises(ValueError, match="at least 2 demonstrations"):
         fit_cv(one)
+
+
+def test_floored_m_step_keeps_a_state_no_sample_reaches():
+    # start in state 0 with no way into state 1: hmmlearn's M step alone gives 0/0 for state 1
+    from pft.baselines.hmm import _floored_gmmhmm
+    X = np.random.default_rng(0).normal(size=(30, 2))
+    model = _floored_gmmhmm(n_components=2, n_mix=2, min_covar=1e-2, covariance_type="diag", n_iter=3, tol=0.0,
+                            params="stmcw", init_params="")
+    model.n_features = 2
+    model.startprob_, model.transmat_ = np.array([1.0, 0.0]), np.array([[1.0, 0.0], [0.5, 0.5]])
+    model.weights_, model.means_ = np.full((2, 2), 0.5), np.array([[[0.0, 0.0], [1.0, 1.0]], [[5.0, 5.0], [6.0, 6.0]]])
+    model.covars_ = np.ones((2, 2, 2))
+    model.fit(X)
+    np.testing.assert_allclose(model.transmat_[1], [0.5, 0.5])
+    np.testing.assert_allclose(model.weights_[1], [0.5, 0.5])
+    np.testing.assert_allclose(model.means_[1], [[5.0, 5.0], [6.0, 6.0]])
+    np.testing.assert_allclose(model.covars_[1], 1.0)
+    assert model.covars_[0].min() >= 1e-2

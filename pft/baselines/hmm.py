@@ -205,18 +205,24 @@ def _initial_params(Xs: list[np.ndarray], n_states: int, n_mix: int, min_covar: 
 
 
 def _floored_gmmhmm(**kwargs):
-    """An hmmlearn ``GMMHMM`` whose M step floors every variance at ``min_covar`` (hmmlearn floors only at init)."""
+    """An hmmlearn ``GMMHMM`` whose M step floors every variance at ``min_covar`` (hmmlearn floors only at init).
+
+    Built on call because hmmlearn is an optional dependency (the ``bench`` extra).
+    """
     from hmmlearn.hmm import GMMHMM
 
     class FlooredGMMHMM(GMMHMM):
         def _do_mstep(self, stats):
-            old_means, old_covars = self.means_.copy(), self.covars_.copy()
+            old = self.transmat_.copy(), self.weights_.copy(), self.means_.copy(), self.covars_.copy()
             with np.errstate(invalid="ignore", divide="ignore"):
                 super()._do_mstep(stats)
-            # a component with no responsibility left keeps its last mean and variance instead of 0/0
-            dead = ~(stats["post_mix_sum"] > 1e-10)
-            self.means_ = np.where(dead[..., None], old_means, self.means_)
-            self.covars_ = np.where(dead[..., None], old_covars, np.fmax(self.covars_, self.min_covar))
+            # a state or component that lost all responsibility keeps its last parameters instead of 0/0
+            unused_state = ~(stats["post_sum"] > 1e-10)
+            unused = ~(stats["post_mix_sum"] > 1e-10)
+            self.transmat_ = np.where(~(self.transmat_.sum(axis=1) > 0)[:, None], old[0], self.transmat_)
+            self.weights_ = np.where(unused_state[:, None], old[1], self.weights_)
+            self.means_ = np.where(unused[..., None], old[2], self.means_)
+            self.covars_ = np.where(unused[..., None], old[3], np.fmax(self.covars_, self.min_covar))
 
     return FlooredGMMHMM(**kwargs)
 
