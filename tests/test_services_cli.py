@@ -69,3 +69,34 @@ def test_watch_and_record(cluster, tmp_path):
     assert "saved" in record_out
     (demo, meta), = load_demos(tmp_path)
     assert meta["label"] == "to_x" and meta["robot"] == "r9" and demo.n_steps == traj.n_steps
+
+
+def test_flag_defaults_are_those_of_the_typed_mains():
+    from drivers.athlete import bridge
+    from drivers.wam import adapter, simulator
+    from pft_cli.main import build_parser
+    from services import client, schema
+    from services.args import defaults
+
+    parse = build_parser().parse_args
+    wam = parse(["drive", "wam"])
+    assert (wam.rate, wam.robot, wam.dof) == tuple(defaults(adapter.main)[k] for k in ("rate", "robot", "dof"))
+    sim = parse(["drive", "wam-sim"])
+    assert sim.cts == defaults(simulator.WamSimulator.__init__)["cts"]
+    assert parse(["drive", "athlete-bridge"]).heartbeat_timeout == defaults(bridge.main)["heartbeat_timeout"]
+    learn = parse(["learn", "activity", "--label", "a", "--demos", "d"])
+    assert (learn.n_envs, learn.timeout) == (defaults(schema.LearnRequest)["n_envs"],
+                                             defaults(client.learn_activity)["timeout"])
+
+
+def test_up_and_router_take_the_shared_zenoh_flags():
+    from pft_cli.main import build_parser
+
+    parse = build_parser().parse_args
+    up = parse(["up", "-l", "tcp/0.0.0.0:7447", "--connect", "tcp/127.0.0.2:7447"])
+    assert (up.listen, up.connect) == (["tcp/0.0.0.0:7447"], ["tcp/127.0.0.2:7447"])
+    router = parse(["router", "--config", "r.json5"])
+    assert (router.listen, router.connect, router.zenoh_config) == ([], [], "r.json5")
+    assert parse(["router"]).listen == []          # the shared default list is not mutated by a parse
+    with pytest.raises(SystemExit):
+        parse(["up", "--mode", "client"])          # a router's flags only: no --mode
