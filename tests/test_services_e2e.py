@@ -86,13 +86,6 @@ def test_tubes_are_published_and_queryable(cluster):
     assert queried.episode == got[-1].episode and queried.tubes["to_x"].n_dims == 2
 
 
-@pytest.mark.parametrize("bad", [
-    b"{not json",
-    json.dumps({"v": 1, "t": 0.0}).encode(),                                        # missing effector
-    b'{"v": 1, "t": NaN, "effector": {"p": [1.0, 2.0]}}',                              # NaN
-    json.dumps({"v": 1, "t": 0.0, "effector": {"p": [1, 2], "q": [1, 0, 0]}}).encode(),  # wrong quaternion size
-    json.dumps({"v": 1, "t": 0.0, "effector": {"p": [1, 2, 3]}}).encode(),           # 3-D state, 2-D tubes
-])
 def _started(cluster, robot, motion, seed):
     """A trial of ``motion``, a collector of the robot's likelihoods and its state publisher, episode started."""
     traj = world2d.generate(motion, 1, rng=seed)[0]
@@ -103,6 +96,13 @@ def _started(cluster, robot, motion, seed):
     return traj, collector, pub
 
 
+@pytest.mark.parametrize("bad", [
+    b"{not json",
+    json.dumps({"v": 1, "t": 0.0}).encode(),                                        # missing effector
+    b'{"v": 1, "t": NaN, "effector": {"p": [1.0, 2.0]}}',                              # NaN
+    json.dumps({"v": 1, "t": 0.0, "effector": {"p": [1, 2], "q": [1, 0, 0]}}).encode(),  # wrong quaternion size
+    json.dumps({"v": 1, "t": 0.0, "effector": {"p": [1, 2, 3]}}).encode(),           # 3-D state, 2-D tubes
+])
 def test_malformed_state_is_counted_and_next_sample_processed(cluster, bad):
     robot = "noisy"
     traj, collector, pub = _started(cluster, robot, "to_bin", 8)
