@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Sequence
 
+from .args import DEFAULT_DB
 from .node import PARENT_ENV
 from .session import HUB, ZenohOptions, open_session
 
@@ -97,8 +98,7 @@ class Supervisor:
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env[PARENT_ENV] = str(os.getpid())
-        # The services do small matrix work per message; BLAS thread pools only spin and steal the cores
-        # the other processes need (measured: p50 latency 0.9 s → ms on 2 cores).
+        # small matrix work per message: BLAS thread pools would only spin on the cores the other processes need
         for var in BLAS_THREAD_VARS:
             env.setdefault(var, "1")
         out = child.log_file
@@ -161,7 +161,7 @@ def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = 
                      learner_args: Sequence[str] = (), recognizer_args: Sequence[str] = (),
                      log_dir: Path | None = None) -> list[Child]:
     """library (SQLite under ``data_dir``), learner and recognizer connected to ``hub``."""
-    specs = [("library", ["--db", str(data_dir / "library.sqlite"), *library_args]),
+    specs = [("library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),
              ("learner", list(learner_args)), ("recognizer", list(recognizer_args))]
     children = []
     for name, extra in specs:

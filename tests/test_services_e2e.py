@@ -86,6 +86,16 @@ def test_tubes_are_published_and_queryable(cluster):
     assert queried.episode == got[-1].episode and queried.tubes["to_x"].n_dims == 2
 
 
+def _started(cluster, robot, motion, seed):
+    """A trial of ``motion``, a collector of the robot's likelihoods and its state publisher, episode started."""
+    traj = world2d.generate(motion, 1, rng=seed)[0]
+    collector = Collector(cluster.session, robot)
+    pub = cluster.publisher(robot)
+    cluster.episode(robot, "start")
+    time.sleep(0.1)
+    return traj, collector, pub
+
+
 @pytest.mark.parametrize("bad", [
     b"{not json",
     json.dumps({"v": 1, "t": 0.0}).encode(),                                        # missing effector
@@ -95,11 +105,7 @@ def test_tubes_are_published_and_queryable(cluster):
 ])
 def test_malformed_state_is_counted_and_next_sample_processed(cluster, bad):
     robot = "noisy"
-    traj = world2d.generate("to_bin", 1, rng=8)[0]
-    collector = Collector(cluster.session, robot)
-    pub = cluster.publisher(robot)
-    cluster.episode(robot, "start")
-    time.sleep(0.1)
+    traj, collector, pub = _started(cluster, robot, "to_bin", 8)
     before = cluster.stats("recognizer").get("bad_state", 0)
     cluster.publish_states(robot, traj.slice(0, 3), publisher=pub)
     collector.wait(3)
@@ -166,11 +172,7 @@ def test_a_stop_right_after_the_states_does_not_overtake_them(cluster):
 
 def test_library_change_during_episode_keeps_stream(cluster):
     robot = "switcher"
-    traj = world2d.generate("to_bin", 1, rng=11)[0]
-    collector = Collector(cluster.session, robot)
-    pub = cluster.publisher(robot)
-    cluster.episode(robot, "start")
-    time.sleep(0.1)
+    traj, collector, pub = _started(cluster, robot, "to_bin", 11)
     half = traj.n_steps // 2
     cluster.publish_states(robot, traj.slice(0, half), publisher=pub)
     collector.wait(half)
@@ -215,7 +217,7 @@ def test_empty_library_publishes_unknown(tmp_path):
 
 def test_long_learning_reports_progress_and_does_not_block(cluster):
     import threading
-    # ~2 ms per pre-learned environment: the big request runs for seconds, the small one for milliseconds.
+    # 500 times the pre-learned environments: the big request is still running when the small one is answered
     big = schema.LearnRequest.of("big", tuple(world2d.generate("cw", 30, rng=21)), n_envs=1000, seed=0, request="bigreq")
     small = schema.LearnRequest.of("small", tuple(world2d.generate("left", 3, rng=22)), n_envs=2, seed=0)
     progress, finished = [], []

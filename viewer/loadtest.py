@@ -4,13 +4,11 @@
 server), publishes one bad and then one good tubes payload, then ``seconds``
 of state + likelihoods messages at ``rate_hz``, stops the viewer with SIGTERM
 and returns its render statistics. It is what ``tests/test_viewer_live.py``
-runs, and ``python -m viewer.loadtest`` (or ``pft bench viewer`` once
-``benchmarks/viewer.py`` imports :func:`register`) prints it as a table.
+runs, and ``pft bench viewer`` (``benchmarks/viewer.py``) prints it as a table.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -74,8 +72,6 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
     :func:`viewer.screenshot.capture_live`); the capture stalls the meshcat
     server, so timings of such a run are not representative.
     """
-    from services.client import wait_for  # noqa: PLC0415
-
     n = int(round(rate_hz * seconds))
     tubes, env = demo_tubes()
     payloads = stream_payloads(robot, n, rate_hz, tubes)
@@ -83,50 +79,24 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
     session = open_session(ZenohOptions(listen=(endpoint,)))
     with tempfile.TemporaryDirectory(prefix="pft-viewer-load-") as tmp:
         stats_path, log_path = Path(tmp) / "stats.json", Path(tmp) / "viewer.log"
-        cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
-               "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v"]
-        # The meshcat server is ours, not the viewer's, so it is stopped even if the viewer has to be killed.
+        # the meshcat server is ours, not the viewer's, so it is stopped even if the viewer has to be killed
         from .meshcat_server import start_server  # noqa: PLC0415
         server, zmq_url, web_url = start_server()
-        cmd += ["--zmq-url", zmq_url]
         capture = _Capture(zmq_url, web_url, capture_after) if capture_after is not None else None
+        cmd = [sys.executable, "-m", "viewer.live", robot, "--connect", endpoint, "--rate", str(render_hz),
+               "--stats", str(stats_path), "--id", f"load{os.getpid()}", "-v", "--zmq-url", zmq_url]
         repo = Path(__file__).resolve().parent.parent
         with open(log_path, "w") as log_file:
             proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=log_file,
                                     env={**os.environ, "PYTHONPATH": str(repo)})
         try:
-            try:
-                wait_for(session, "viewer", timeout=startup_timeout)
-            except Exception as exc:
-                raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
-            pubs = {topic: session.declare_publisher(key) for topic, key in
-                    (("tubes", keys.tubes_key(robot)), ("state", keys.state_key(robot)),
-                     ("likelihoods", keys.likelihoods_key(robot)))}
-            deadline = time.monotonic() + startup_timeout
-            while not all(p.matching_status.matching for p in pubs.values()):
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise RuntimeError(f"viewer never subscribed; its log:\n{log_path.read_text()}")
-                time.sleep(0.02)
+            pubs = _publishers(session, proc, robot, log_path, startup_timeout)
             pubs["tubes"].put(BAD_TUBES)
             time.sleep(0.3)   # > one frame, so the bad payload is decoded before the good one replaces it
             pubs["tubes"].put(schema.encode(schema.TubesMessage.of(robot, 0, tubes, env)))
             time.sleep(0.3)
-            start = time.monotonic()
-            if capture is not None:
-                capture.start()
-            for i, (state, like) in enumerate(payloads):
-                pubs["state"].put(state)
-                pubs["likelihoods"].put(like)
-                delay = start + (i + 1) / rate_hz - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            publish_s = time.monotonic() - start
-            time.sleep(0.3)
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=20)
-            if not stats_path.exists():
-                raise RuntimeError(f"viewer wrote no statistics; its log:\n{log_path.read_text()}")
-            stats = json.loads(stats_path.read_text())
+            publish_s = _stream(pubs, payloads, rate_hz, capture)
+            stats = _stop(proc, stats_path, log_path)
             if capture is not None:
                 stats["image"] = capture.result()
         finally:
@@ -137,6 +107,49 @@ def run_load(*, rate_hz: float = 500.0, seconds: float = 2.0, render_hz: float =
             session.close()
         stats.update(sent=n, publish_hz=round(n / publish_s, 1), last_seq_sent=n - 1, log=log_path.read_text())
     return stats
+
+
+def _publishers(session, proc: subprocess.Popen, robot: str, log_path: Path, timeout: float) -> dict[str, Any]:
+    """Publishers of the robot's tubes, state and likelihoods, once the viewer is alive and subscribed to all."""
+    from services.client import wait_for  # noqa: PLC0415
+    try:
+        wait_for(session, "viewer", timeout=timeout)
+    except Exception as exc:
+        raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
+    pubs = {topic: session.declare_publisher(key) for topic, key in
+            (("tubes", keys.tubes_key(robot)), ("state", keys.state_key(robot)),
+             ("likelihoods", keys.likelihoods_key(robot)))}
+    deadline = time.monotonic() + timeout
+    while not all(p.matching_status.matching for p in pubs.values()):
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise RuntimeError(f"viewer never subscribed; its log:\n{log_path.read_text()}")
+        time.sleep(0.02)
+    return pubs
+
+
+def _stream(pubs: dict[str, Any], payloads: list[tuple[bytes, bytes]], rate_hz: float,
+            capture: "_Capture | None") -> float:
+    """Publish every (state, likelihoods) pair at ``rate_hz``; returns the seconds it took."""
+    start = time.monotonic()
+    if capture is not None:
+        capture.start()
+    for i, (state, like) in enumerate(payloads):
+        pubs["state"].put(state)
+        pubs["likelihoods"].put(like)
+        delay = start + (i + 1) / rate_hz - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    return time.monotonic() - start
+
+
+def _stop(proc: subprocess.Popen, stats_path: Path, log_path: Path) -> dict[str, Any]:
+    """SIGTERM the viewer once the last frames are drawn; returns the statistics it wrote."""
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=20)
+    if not stats_path.exists():
+        raise RuntimeError(f"viewer wrote no statistics; its log:\n{log_path.read_text()}")
+    return json.loads(stats_path.read_text())
 
 
 class _Capture(threading.Thread):
@@ -162,44 +175,3 @@ class _Capture(threading.Thread):
         if self.image is None:
             raise TimeoutError("the live capture did not finish")
         return self.image
-
-
-def report(stats: dict[str, Any]):
-    """The statistics as a :class:`benchmarks.report.Report`."""
-    from benchmarks.report import Report, Table  # noqa: PLC0415
-
-    table = Table("viewer under a live stream (state + likelihoods per sample, Zenoh on 127.0.0.1)",
-                  ["input Hz", "sent", "received", "rendered", "render Hz", "lag p50 ms", "lag p95 ms",
-                   "lag max ms", "frame p50 ms", "frame max ms", "last seq sent", "last seq rendered"])
-    table.add(stats["publish_hz"], stats["sent"], stats["states_received"], stats["states_rendered"],
-              stats["render_hz"], stats["lag_ms_p50"], stats["lag_ms_p95"], stats["lag_ms_max"],
-              stats["frame_ms_p50"], stats["frame_ms_max"], stats["last_seq_sent"], stats["last_seq"])
-    data = {k: v for k, v in stats.items() if k not in ("log", "image")}
-    return Report("viewer", data, [table], ["lag: from a state's arrival in the viewer to the end of the frame "
-                                             "that drew it; samples between frames are dropped by design"])
-
-
-def _bench(args: argparse.Namespace):
-    seconds = 2.0 if args.quick else args.seconds
-    return report(run_load(rate_hz=args.rate, seconds=seconds, render_hz=args.render_rate))
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """``pft bench viewer`` (for ``benchmarks/viewer.py``: ``from viewer.loadtest import register``)."""
-    p = sub.add_parser("viewer", help="live viewer render rate and lag under a 500 Hz stream")
-    p.add_argument("--rate", type=float, default=500.0, help="input rate, Hz (default 500)")
-    p.add_argument("--seconds", type=float, default=5.0, help="stream length (default 5 s)")
-    p.add_argument("--render-rate", type=float, default=30.0, help="viewer render rate, Hz (default 30)")
-    p.set_defaults(bench=_bench)
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m viewer.loadtest", description=__doc__.splitlines()[0])
-    parser.add_argument("--rate", type=float, default=500.0)
-    parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--render-rate", type=float, default=30.0)
-    a = parser.parse_args()
-    result = report(run_load(rate_hz=a.rate, seconds=a.seconds, render_hz=a.render_rate))
-    for t in result.tables:
-        print(t.to_text())
-    print(json.dumps(result.data, indent=1))
