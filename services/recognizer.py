@@ -52,7 +52,6 @@ tubes), ``robots``, ``reloads``,
 
 from __future__ import annotations
 
-import argparse
 import gc
 import logging
 import sys
@@ -68,10 +67,10 @@ from pft import FlowTube, RecognitionResult, Recognizer, State, TaskLibrary
 from pft.recognize import TAU
 
 from . import client, keys, schema
-from .args import add_recognizer_args, rule_from_args
+from .args import add_recognizer_args, rule_from_args, script_args
 from .episodes import EpisodeRule
 from .lifecycle import Job, Lifecycle
-from .node import Node, reply
+from .node import Node, reply, run_service
 from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
@@ -116,9 +115,9 @@ class RobotStream:
     def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
         """Publish the episode's tubes, encoded on the side thread, if anyone subscribes to them.
 
-        Encoding ten tubes holds the GIL for ~5 ms; when many robots start at once that is latency
-        for every stream, so without a subscriber (no viewer) the tubes are encoded only when a
-        get on ``pft/robots/{robot}/tubes`` asks for them.
+        Encoding tubes holds the GIL long enough to delay every stream when many robots start at
+        once, so without a subscriber (no viewer) they are encoded only when a get on
+        ``pft/robots/{robot}/tubes`` asks for them.
         """
         message = schema.TubesMessage.of(self.robot, episode, recognizer.tubes if recognizer is not None else {},
                                          environment)
@@ -159,7 +158,7 @@ class RobotStream:
 
 def warm_up() -> None:
     """Run one tiny recognition per channel layout so the compiled kernel (numba) is loaded before
-    the first live sample; otherwise that sample waits ~1 s for compilation and a 500 Hz stream backs up."""
+    the first live sample; otherwise that sample waits for compilation and a 500 Hz stream backs up."""
     for n_dims, orientation in ((2, False), (3, False), (3, True)):
         d = n_dims + (4 if orientation else 0)
         mean = np.zeros((3, d))
@@ -376,9 +375,8 @@ class RecognizerService:
 def freeze_heap() -> None:
     """Move every object alive now (modules, numba, the library) out of the cycle collector's view.
 
-    A full collection over a fresh recognizer's ~110k tracked objects takes ~30 ms (measured on
-    this machine): one of them mid-stream is a p99 of 30 ms for every robot. Frozen objects are
-    still freed by reference counting. Unfreezing first lets this collection reclaim cycles left
+    A full collection over a fresh recognizer's tracked objects, mid-stream, is a latency spike
+    for every robot. Frozen objects are still freed by reference counting. Unfreezing first lets this collection reclaim cycles left
     by the library and recognizers a reload replaced, so reloads do not accumulate memory.
     """
     gc.unfreeze()
@@ -389,27 +387,24 @@ def freeze_heap() -> None:
 def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule: EpisodeRule = EpisodeRule(),
          tau: float | None = None, id: str | None = None,
          ready: Callable[[RecognizerService], None] | None = None) -> int:
-    """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau`` None: every robot, pft's τ)."""
-    # A thread building tubes holds the GIL for up to the switch interval (5 ms by default) before
-    # the states thread gets it back; 1 ms keeps that out of the p99 of every other stream.
+    """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau`` None: every robot, pft's τ);
+    ``ready(service)`` is called once the service is declared, before its token is announced."""
+    # A thread building tubes holds the GIL for up to the switch interval before the states thread
+    # gets it back; a short interval keeps tube builds out of every other stream's latency.
     sys.setswitchinterval(0.001)
     robots = robots or keys.state_key(keys.ANY)
     tau = TAU if tau is None else tau
-    with Node("recognizer", options, id=id) as node:
-        node.install_signal_handlers()
+
+    def start(node: Node) -> RecognizerService:
         service = RecognizerService(node, robots=robots, rule=rule, tau=tau)
-        node.announce()
-        log.info("recognizer %s on %s (auto episodes: %s)", node.id, robots, rule.auto)
         if ready is not None:
             ready(service)
-        node.wait()
-        service.close()
-    return 0
+        return service
+
+    return run_service("recognizer", options, id, start,
+                       lambda node: f"recognizer {node.id} on {robots} (auto episodes: {rule.auto})")
 
 
 if __name__ == "__main__":
-    _p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_recognizer_args(_p)
-    _a = _p.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    _a = script_args(add_recognizer_args, __doc__)
     raise SystemExit(main(options_from_args(_a), robots=_a.robots, rule=rule_from_args(_a), tau=_a.tau, id=_a.id))
