@@ -6,6 +6,14 @@ one sample at a time; each method predicts a label after every sample. All
 methods see the same splits and the same resampled demonstrations (pen
 positions in mm, ``--n-samples`` samples per demonstration).
 
+Environments (``--env``): ``clean`` uses the data set as recorded (every
+motion ends at the origin); ``random`` places each demonstration, train and
+test alike, in its own random environment
+(:func:`pft.datasets.lasa.random_environment`: rotated, scaled, translated,
+with the ``goal`` landmark where the pen ends). pft gets the pen and the
+landmark; the baselines get the pen relative to the landmark (in ``clean``
+the landmark is the origin, so that is the pen itself).
+
 Methods: ``pft`` (one activity per shape, ``TaskLibrary.learn_activity``, then
 ``Recognizer(lib, held_out.initial_state())`` updated per sample), ``dtw``
 (open-end DTW 1-NN), ``euclid`` (Euclidean 1-NN on index-aligned prefixes),
@@ -40,6 +48,8 @@ QUICK_FOLDS = 2
 # each shape gets one tube whatever n_envs is; a handful of environments only keeps learning cheap.
 N_ENVS = 6
 N_WORST = 6
+ENVS = ("clean", "random")
+ENV_STREAM = 11            # random environments draw from their own stream of the seed
 
 
 @dataclass
@@ -77,24 +87,30 @@ class PftMethod:
 
 
 class BaselineMethod:
-    """A :mod:`pft.baselines` classifier on pen positions: ``fit(dict)``, ``start()``, ``update(x)``."""
+    """A :mod:`pft.baselines` classifier on pen positions relative to the goal landmark (mm):
+    ``fit(dict)``, ``start()``, ``update(x)``."""
 
     def __init__(self, make: Callable[[np.random.Generator], object]) -> None:
         self.make = make
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
         self.model = self.make(rng)
-        self.model.fit({shape: [d.P[:, 0] for d in demos] for shape, demos in train.items()})
+        self.model.fit({shape: [_relative(d) for d in demos] for shape, demos in train.items()})
 
     def run(self, traj) -> tuple[list[str], list[float]]:
         self.model.start()
         labels, times = [], []
-        for x in np.asarray(traj.P[:, 0]):
+        for x in _relative(traj):
             t0 = time.perf_counter()
             scores = self.model.update(x)
             times.append(time.perf_counter() - t0)
             labels.append(self.model.labels_[int(np.argmax(scores))])
         return labels, times
+
+
+def _relative(traj) -> np.ndarray:
+    """Pen positions relative to the goal landmark, ``(n_steps, 2)`` mm."""
+    return np.asarray(traj.P[:, 0] - traj.P[:, traj.index("goal")])
 
 
 def make_method(name: str, *, n_envs: int = N_ENVS):
@@ -192,8 +208,12 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
     """Tables and JSON document of one run of the benchmark."""
     results = {name: summarize(rs) for name, rs in runs.items()}
     shapes = {name: per_shape(rs) for name, rs in runs.items()}
+    env = config.get("env", "clean")
+    where = ("clean data set" if env == "clean" else
+             "each demo rotated, scaled and translated at random, goal landmark at its end; "
+             "baselines on pen − landmark")
     main = Table(f"LASA online recognition, leave one demo out ({config['n_shapes']} shapes × "
-                 f"{len(config['folds'])} folds, {config['n_samples']} samples per demo)",
+                 f"{len(config['folds'])} folds, {config['n_samples']} samples per demo; {where})",
                  ["method", "acc@25", "acc@50", "acc@75", "acc@100", "frac correct", "update µs", "learn s"])
     for name, r in results.items():
         main.add(name, 100 * r["acc@25"], 100 * r["acc@50"], 100 * r["acc@75"], 100 * r["acc@100"],
@@ -209,7 +229,7 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
              f"{config['n_shapes']} shapes (one BLAS thread); learn = total over folds; pft pre-learns "
              f"n_envs={config['n_envs']} environments per shape"]
     data = {"results": results, "per_shape": shapes, "learn_s": dict(learn_s), "config": config}
-    return Report("lasa", data, [main, table], notes)
+    return Report("lasa" if env == "clean" else f"lasa-{env}", data, [main, table], notes)
 
 
 def run(args: argparse.Namespace) -> Report:
@@ -220,6 +240,8 @@ def run(args: argparse.Namespace) -> Report:
     folds = list(range(QUICK_FOLDS if args.quick else lasa.N_DEMOS))
     names = args.methods.split(",")
     data = lasa.load(shapes, n_samples=args.n_samples)
+    if args.env == "random":
+        data = lasa.randomize(data, np.random.default_rng([args.seed, ENV_STREAM]))
     methods = {name: make_method(name, n_envs=args.n_envs) for name in names}
     from threadpoolctl import threadpool_limits  # a dependency of hmmlearn's scikit-learn
     # One BLAS thread: updates are timed single-threaded, and the HMM fits do not oversubscribe the cores.
@@ -227,7 +249,7 @@ def run(args: argparse.Namespace) -> Report:
         runs, learn_s = evaluate(methods, data, folds, seed=args.seed,
                                  log=lambda msg: print(f"lasa: {msg}", file=sys.stderr, flush=True))
     config = {"shapes": shapes, "n_shapes": len(shapes), "folds": folds, "n_samples": args.n_samples,
-              "n_envs": args.n_envs, "seed": args.seed}
+              "n_envs": args.n_envs, "seed": args.seed, "env": args.env}
     return build_report(runs, learn_s, config)
 
 
@@ -238,5 +260,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
     p.add_argument("--n-samples", type=int, default=100, help="samples per demonstration after resampling")
     p.add_argument("--n-envs", type=int, default=N_ENVS, help="environments pft pre-learns per shape")
+    p.add_argument("--env", choices=ENVS, default="clean",
+                   help="clean: the data set as recorded; random: each demo rotated, scaled and translated at random")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(bench=run)
