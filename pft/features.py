@@ -183,9 +183,13 @@ def _channel_variables(kind: str, demos: list[Trajectory], eps: float) -> list[M
 
 
 def position_scale(demos: Sequence[Trajectory]) -> float:
-    """Extent of the effector's positions over all demonstrations (largest bounding-box side)."""
-    eff = np.concatenate([d.P[:, 0] for d in demos])
-    return float(np.max(np.ptp(eff, axis=0)))
+    """Extent of the motion: the largest bounding-box side of any one demonstration's effector path.
+
+    Per demonstration, not over all of them pooled: demonstrations placed apart
+    in varied environments would otherwise inflate the thresholds with their
+    placement and make start-to-end shifts of randomly turned motions look relevant.
+    """
+    return float(max(np.max(np.ptp(d.P[:, 0], axis=0)) for d in demos))
 
 
 def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSILON) -> MotionVariables:
