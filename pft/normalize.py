@@ -19,7 +19,8 @@ relevant motion variables, in this priority order:
 
 - start position: relEffStart to a point b (P^b(0) − μ), absStart (μ); else,
   where the end is fixed by a point or absEnd and the start→end shift is at
-  least weakly consistent (relInit spread under ``WEAK_FACTOR`` thresholds),
+  least weakly consistent (relInit spread under ``WEAK_FACTOR`` thresholds, and
+  under the shift's own length: randomly turned shifts average out to less),
   the end minus that shift (demonstrations that start a few millimetres
   apart still say where a motion starts: anchoring such a tube at the
   effector would make its start fit any start); else the effector's current
@@ -103,9 +104,12 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
 
 
 def _weak_relinit(features: MotionVariables):
-    """relInit of P if it is at least weakly consistent (spread under ``WEAK_FACTOR`` thresholds)."""
+    """relInit of P if it is at least weakly consistent: spread under ``WEAK_FACTOR`` thresholds and
+    under the length of the mean shift (a shift that varies more than it moves places no start)."""
     v = features.get("P", "relInit", features.point_names[0])
-    return v if v is not None and v.spread < WEAK_FACTOR * v.threshold else None
+    if v is None or v.spread >= WEAK_FACTOR * v.threshold:
+        return None
+    return v if v.spread < float(np.linalg.norm(v.mean)) else None
 
 
 @dataclass(frozen=True, eq=False)
