@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from benchmarks.lasa import METHODS, Run, per_shape, summarize
+from pft.features import identify_motion_variables
+from pft.normalize import anchors
 from pft.baselines.lr_hmm import LeftRightHMM, observations
 from pft.baselines.nearest import DTWNearest, EuclideanNearest, dtw_open_end
 from pft.datasets import lasa
@@ -72,6 +74,60 @@ def test_loader_rejects_bad_arguments():
         lasa.load_shape("Circle")
     with pytest.raises(ValueError, match="n_samples"):
         lasa.load_shape("Angle", n_samples=1)
+
+
+# -- random environments --------------------------------------------------------
+
+def _similarity(a: np.ndarray, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """Scale, angle and shift of the 2-D similarity taking points ``a (n, 2)`` onto ``b``, and its worst residual."""
+    za, zb = a[:, 0] + 1j * a[:, 1], b[:, 0] + 1j * b[:, 1]
+    m = np.linalg.lstsq(np.stack([za, np.ones_like(za)], axis=1), zb, rcond=None)[0]
+    fit = m[0] * za + m[1]
+    return abs(m[0]), float(np.angle(m[0])), np.array([m[1].real, m[1].imag]), float(np.max(np.abs(fit - zb)))
+
+
+def test_random_environment_is_a_similarity_with_the_goal_at_the_pen_end(two_shapes):
+    rng = np.random.default_rng(3)
+    angles = []
+    for d in two_shapes["Sine"]:
+        e = lasa.random_environment(d, rng)
+        assert e.names == d.names and e.P.shape == d.P.shape
+        np.testing.assert_array_equal(e.t, d.t)            # same times: a scaled motion changes speed
+        scale, angle, shift, residual = _similarity(d.P[:, 0], e.P[:, 0])
+        assert residual < 1e-9
+        assert lasa.ENV_SCALE[0] <= scale <= lasa.ENV_SCALE[1]
+        assert np.all(np.abs(shift) <= lasa.ENV_TRANSLATION)
+        goal = e.P[:, e.index("goal")]
+        np.testing.assert_allclose(goal, np.broadcast_to(shift, goal.shape), atol=1e-9)   # the landmark stays put
+        np.testing.assert_allclose(e.P[-1, 0], goal[-1], atol=1e-9)                       # where the pen ends
+        angles.append(angle)
+    assert np.ptp(angles) > 1.0                               # each demonstration turned its own way
+
+
+def test_random_environment_repeats_with_the_seed_and_rejects_3d(two_shapes):
+    d = two_shapes["Angle"][0]
+    a = lasa.random_environment(d, np.random.default_rng(5))
+    b = lasa.random_environment(d, np.random.default_rng(5))
+    np.testing.assert_array_equal(a.P, b.P)
+    flat = lasa.randomize({"Angle": two_shapes["Angle"][:2]}, np.random.default_rng(5))
+    assert [x.n_steps for x in flat["Angle"]] == [100, 100]
+    from pft import Trajectory
+    with pytest.raises(ValueError, match="planar"):
+        lasa.random_environment(Trajectory.from_arrays([0.0, 1.0], np.zeros((2, 1, 3))), np.random.default_rng(0))
+
+
+def test_random_environments_anchor_tubes_at_the_pen_and_the_landmark():
+    # turned, scaled and moved demonstrations fix only where the pen ends (at the landmark): their
+    # start→end shifts are no motion variable, not even a weak one, and a tube starts where the pen is
+    # (BendedLine once took its shift for relevant; Leaf_2, PShape, JShape_2 placed starts by it)
+    data = lasa.randomize(lasa.load(), np.random.default_rng([0, 11]))
+    for shape, demos in data.items():
+        mv = identify_motion_variables(demos[1:])
+        assert [v.key for v in mv.relevant() if v.kind == "P"] == [("P", "relEffEnd", "goal")], shape
+        test = demos[0].initial_state()
+        a = anchors(mv, test)
+        np.testing.assert_allclose(a.start, test.P[0], atol=1e-9, err_msg=shape)
+        np.testing.assert_allclose(a.end, test.P[test.index("goal")], atol=1e-9, err_msg=shape)
 
 
 def test_shape_lists():
@@ -156,13 +212,19 @@ def test_summarize_hand_computed():
     assert per_shape(runs)["A"]["confused_with"] == {"B": 0.25}
 
 
-def test_bench_quick_writes_every_field(tmp_path):
+@pytest.mark.parametrize("env", ["clean", "random"])
+def test_bench_quick_writes_every_field(tmp_path, env):
     out = tmp_path / "lasa.json"
-    proc = subprocess.run([sys.executable, "-m", "pft_cli.main", "bench", "lasa", "--quick", "--json", str(out),
-                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "pft_cli.main", "bench", "lasa", "--quick", "--env", env,
+                           "--json", str(out), "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "acc@25" in proc.stdout
-    results = json.loads(out.read_text())["results"]
+    assert ("rotated, scaled and translated at random" in proc.stdout) == (env == "random")
+    doc = json.loads(out.read_text())
+    assert doc["config"]["env"] == env
+    assert (tmp_path / ("lasa-quick.md" if env == "clean" else "lasa-random-quick.md")).exists()
+    results = doc["results"]
     assert set(results) == set(METHODS)
     for method, r in results.items():
         for key in ("acc@25", "acc@50", "acc@75", "acc@100", "mean_frac_correct"):
