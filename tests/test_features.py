@@ -33,6 +33,12 @@ def test_hand_computed_gaussians_spreads_and_thresholds():
     assert (mv.n_dims, mv.has_orientation, mv.eps) == (2, False, 0.4)
 
 
+def test_position_scale_is_the_motion_extent_wherever_demonstrations_are_placed():
+    a, b = _two_line_demos()                     # extents 1 and 3
+    far = Trajectory.from_arrays(b.t, np.asarray(b.P) + [100.0, -50.0])
+    assert position_scale([a, b]) == position_scale([a, far]) == 3.0
+
+
 def test_one_demonstration_makes_everything_relevant():
     mv = identify_motion_variables(_two_line_demos()[:1])
     assert all(v.relevant and v.spread == 0.0 for v in mv.variables)

@@ -175,6 +175,24 @@ def test_anchors_from_abs_start_and_rel_init():
     assert got.end is None and got.key().shape == (0,)
 
 
+def _to_goal(*paths):
+    """Demonstrations of an effector following ``paths`` to a goal fixed at the origin."""
+    return [Trajectory.from_arrays(np.arange(len(p), dtype=float), np.stack([p, np.zeros_like(p)], axis=1),
+                                   names=["effector", "goal"]) for p in np.asarray(paths, float)]
+
+
+def test_weak_start_shift_places_the_start_only_when_it_stands_out_of_its_spread():
+    # extent 10, threshold 0.04 · 10; shifts (10, 0) and (10, -1): spread 0.5, weakly consistent
+    alike = identify_motion_variables(_to_goal([[-10, 0], [-5, 0], [0, 0]], [[-10, 1], [-5, 0], [0, 0]]), eps=0.04)
+    env = State.from_arrays(0.0, [[3.0, 3.0], [20.0, 20.0]], names=["effector", "goal"])
+    np.testing.assert_allclose(anchors(alike, env).start, [10.0, 20.5])
+    # shifts (0.5, 0) and (-0.5, 0): as narrow, but their mean (0, 0) is shorter than their spread
+    turned = identify_motion_variables(_to_goal([[-0.5, 0], [0, 10], [0, 0]], [[0.5, 0], [0, 10], [0, 0]]), eps=0.04)
+    got = anchors(turned, env)
+    np.testing.assert_allclose(got.start, [3.0, 3.0])
+    np.testing.assert_allclose(got.end, [20.0, 20.0])
+
+
 def test_orientation_anchors_from_rel_init():
     rng = np.random.default_rng(1)
     r = axis_angle([1.0, 0.0, 0.0], 0.7)
