@@ -38,6 +38,7 @@ from typing import Callable, Iterator, Mapping, Sequence
 import numpy as np
 
 from benchmarks.report import Report, Table
+from pft.datasets.lasa import ENV_SCALE, ENV_TRANSLATION
 
 METHODS = ("pft", "dtw", "euclid", "hmm", "hmm_vel")   # also "pft_novel": pft without velocity channels
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
@@ -210,8 +211,8 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
     shapes = {name: per_shape(rs) for name, rs in runs.items()}
     env = config.get("env", "clean")
     where = ("clean data set" if env == "clean" else
-             "each demo rotated, scaled and translated at random, goal landmark at its end; "
-             "baselines on pen − landmark")
+             f"each demo rotated, scaled and translated at random (±180°, ×{ENV_SCALE[0]:g}–{ENV_SCALE[1]:g}, "
+             f"±{ENV_TRANSLATION:g} mm), goal landmark at its end; baselines on pen − landmark")
     main = Table(f"LASA online recognition, leave one demo out ({config['n_shapes']} shapes × "
                  f"{len(config['folds'])} folds, {config['n_samples']} samples per demo; {where})",
                  ["method", "acc@25", "acc@50", "acc@75", "acc@100", "frac correct", "update µs", "learn s"])

@@ -220,7 +220,7 @@ def test_bench_quick_writes_every_field(tmp_path, env):
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "acc@25" in proc.stdout
-    assert ("rotated, scaled and translated at random" in proc.stdout) == (env == "random")
+    assert ("rotated, scaled and translated at random (±180°, ×0.5–2, ±100 mm)" in proc.stdout) == (env == "random")
     doc = json.loads(out.read_text())
     assert doc["config"]["env"] == env
     assert (tmp_path / ("lasa-quick.md" if env == "clean" else "lasa-random-quick.md")).exists()
