@@ -73,13 +73,15 @@ class Variability:
 @dataclass(frozen=True)
 class Segment:
     """Poses ``to (n, 5)`` followed after the previous end, with the gripper at ``grip``;
-    ``through`` is the speed kept at the end (fraction of the mean, 0 = stop) and ``extra``
-    the length (m) the timing adds for wrist-only moves."""
+    ``through`` is the speed kept at the end (fraction of the mean, 0 = stop), ``extra``
+    the length (m) the timing adds for wrist-only moves; a ``still`` segment keeps the
+    position where the previous one ended and only turns the wrist (or works the gripper)."""
 
     to: np.ndarray
     grip: int
     through: float = 0.0
     extra: float = 0.0
+    still: bool = False
 
 
 @dataclass(frozen=True)
@@ -124,8 +126,9 @@ def timeline(plan: Plan, var: Variability, rng: np.random.Generator, dt: float) 
     for seg in plan.segments:
         poly = np.vstack([pos, seg.to])
         miss = rng.normal(0.0, var.endpoint, size=3)
-        moves = np.linalg.norm(np.diff(poly[:, :3], axis=0), axis=1).sum()
-        if moves > 1e-6:   # a still segment (gripper, wrist) stays where it is
+        if seg.still:
+            poly[:, :3] = pos[:3]
+        else:
             poly[:, :3] += np.linspace(0.0, 1.0, len(poly))[:, None] * miss
         polys.append(poly)
         lengths.append(np.linalg.norm(np.diff(poly[:, :3], axis=0), axis=1).sum() + seg.extra)

@@ -138,23 +138,22 @@ def fixed_environment() -> Environment:
 
 
 def random_environment(rng: np.random.Generator | int | None = None) -> Environment:
-    """Objects at random in a 0.5 × 0.6 m scene, at least 0.13 m apart, the scene at a random yaw in [−π, π).
+    """Objects at random in a 0.4 × 0.5 m scene, at least 0.13 m apart, the scene at a random yaw in [−π, π).
 
     The posts are 0.2 m apart along the scene's y axis (left = +y); the
-    origin lies 0.5–0.65 m in front of the base, within ±0.15 m sideways.
+    origin lies 0.55–0.65 m in front of the base, within ±0.15 m sideways.
     """
     rng = np.random.default_rng(rng)
-    origin = rng.uniform([0.5, -0.15], [0.65, 0.15])
+    origin = rng.uniform([0.55, -0.15], [0.65, 0.15])
     yaw = float(rng.uniform(-np.pi, np.pi))
-    while True:
-        mid = rng.uniform([-0.2, -0.2], [0.2, 0.2])
-        layout = {"post_left": mid + [0.0, POST_GAP / 2], "post_right": mid - [0.0, POST_GAP / 2]}
-        for name in ("ball", "bin", "cup", "bowl", "box", "spool"):
-            layout[name] = rng.uniform([-0.25, -0.3], [0.25, 0.3])
-        pts = np.array(list(layout.values()))
-        gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(len(pts))
-        if gaps.min() >= _MIN_SEPARATION:
-            break
+    mid = rng.uniform([-0.15, -0.15], [0.15, 0.15])
+    layout = {"post_left": mid + [0.0, POST_GAP / 2], "post_right": mid - [0.0, POST_GAP / 2]}
+    for name in ("ball", "bin", "cup", "bowl", "box", "spool"):   # one at a time, each by rejection
+        while True:
+            p = rng.uniform([-0.2, -0.25], [0.2, 0.25])
+            if min(np.linalg.norm(p - q) for q in layout.values()) >= _MIN_SEPARATION:
+                layout[name] = p
+                break
     headings = {name: float(rng.uniform(-np.pi, np.pi)) for name in OBJECTS}
     return Environment(origin, yaw, layout, headings)
 
@@ -200,7 +199,7 @@ def _cable(env: Environment, wind: bool) -> Plan:
 
 def _reach(env: Environment, close: bool) -> Plan:
     cup = env.scene_position("cup")
-    hold = Segment(_poses(cup), int(close), extra=0.0)
+    hold = Segment(_poses(cup), int(close), still=True)
     return Plan(_pose(cup + [-0.25, 0.05, 0.2]),
                 (Segment(_poses(cup + [-0.06, 0.0, 0.06]), 0, 0.4), Segment(_poses(cup), 0), hold), held="cup")
 
@@ -210,7 +209,7 @@ def _pour(env: Environment, tilt: bool) -> Plan:
     beside = bowl + [-0.07, 0.0, 0.12]
     return Plan(_pose(cup + [0.0, 0.0, 0.12]),
                 (Segment(_poses(beside), 1), Segment(_poses(beside, POUR_TILT if tilt else 0.0), 1,
-                                                     extra=ANGLE_LENGTH * POUR_TILT)), held="cup")
+                                                     extra=ANGLE_LENGTH * POUR_TILT, still=True)), held="cup")
 
 
 def _stir(env: Environment, clockwise: bool) -> Plan:
@@ -226,11 +225,11 @@ def _holding(env: Environment, kind: str) -> Plan:
     cup, bowl = env.scene_position("cup"), env.scene_position("bowl")
     if kind == "pour_done":
         beside = bowl + [-0.07, 0.0, 0.12]
-        return Plan(_pose(beside, POUR_TILT), (Segment(_poses(beside), 1, extra=ANGLE_LENGTH * POUR_TILT),
+        return Plan(_pose(beside, POUR_TILT), (Segment(_poses(beside), 1, extra=ANGLE_LENGTH * POUR_TILT, still=True),
                                                Segment(_poses(bowl + [-0.25, 0.0, 0.2]), 1)), held="cup")
     above = cup + [0.0, 0.0, 0.15]
     if kind == "put_on_table":
-        return Plan(_pose(above), (Segment(_poses(cup), 1), Segment(_poses(cup), 0),
+        return Plan(_pose(above), (Segment(_poses(cup), 1), Segment(_poses(cup), 0, still=True),
                                    Segment(_poses(cup + [0.0, 0.0, 0.1]), 0)), held="cup")
     if kind == "shake":
         strokes = [above + [0, 0, dz] for dz in (0.06, -0.06, 0.06, -0.06)] + [above]
@@ -271,9 +270,9 @@ def motion_plan(motion: str, env: Environment, rng: np.random.Generator | int | 
 def _ball_to_bin(env: Environment) -> Plan:
     ball, bin_ = env.scene_position("ball"), env.scene_position("bin")
     return Plan(_pose(ball + [-0.05, 0.0, 0.15]),
-                (Segment(_poses(ball), 0), Segment(_poses(ball), 1), Segment(_poses(ball + [0, 0, 0.2]), 1, _THROUGH),
+                (Segment(_poses(ball), 0), Segment(_poses(ball), 1, still=True), Segment(_poses(ball + [0, 0, 0.2]), 1, _THROUGH),
                  Segment(_poses(bin_ + [0, 0, 0.22]), 1, _THROUGH), Segment(_poses(bin_ + [0, 0, 0.12]), 1),
-                 Segment(_poses(bin_ + [0, 0, 0.12]), 0)), held="ball")
+                 Segment(_poses(bin_ + [0, 0, 0.12]), 0, still=True)), held="ball")
 
 
 def check_motion(motion: str) -> str:
