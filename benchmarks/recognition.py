@@ -10,8 +10,9 @@
 
 Per motion and method: ``correct`` (top label at the last sample is the
 truth; PFT's "unknown" counts as wrong), ``pct_time`` (mean over tests of
-the percentage of samples whose top label is the truth), ``t_update_s``
-(mean wall time of one online update, seconds). Methods: ``pft`` (TaskLibrary
+the percentage of samples whose top label is the truth), ``acc@25`` ..
+``acc@100`` (% of tests whose top label is right after 25 .. 100 % of the
+samples), ``t_update_s`` (mean wall time of one online update, seconds). Methods: ``pft`` (TaskLibrary
 + Recognizer), ``hmm`` (Martin et al., thesis settings 3 states × 6
 mixtures), ``hmm_cv`` (state count and covariance floor chosen by
 cross-validation on the training trials), ``gmm`` (Mühlig et al., BIC).
@@ -27,6 +28,7 @@ drops velocity).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -39,6 +41,7 @@ from benchmarks.report import Report, Table
 METHODS = ("pft", "hmm", "hmm_cv", "gmm")
 VARIABLE_MOTIONS = ("to_bin", "left", "to_x")
 N_PHASES = 5  # execution split into quintiles for the where-does-it-fail table
+FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # shares of a trial after which accuracy is reported
 
 
 @dataclass
@@ -67,7 +70,8 @@ class Tally:
         self.outcomes.setdefault(method, {}).setdefault(outcome.truth, []).append(outcome)
 
 
-def _log(msg: str) -> None:
+def log(msg: str) -> None:
+    """Progress to stderr (stdout holds the tables)."""
     print(msg, file=sys.stderr, flush=True)
 
 
@@ -77,11 +81,14 @@ def _log(msg: str) -> None:
 Scorer = Callable[[object], str]
 
 
-def _fit_pft(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
+def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | None = None) -> Callable[[object], Scorer]:
+    """One activity per motion (``n_envs`` pre-learned environments: 30 when quick, else pft's default)."""
     from pft import Recognizer, TaskLibrary
 
     lib = TaskLibrary()
-    kwargs = {"n_envs": 30} if quick else {}
+    if n_envs is None and quick:
+        n_envs = 30
+    kwargs = {} if n_envs is None else {"n_envs": n_envs}
     for motion, demos in train.items():
         lib.learn_activity(motion, demos, rng=seed, **kwargs)
 
@@ -125,7 +132,8 @@ def _fit_gmm(train: dict, seed: int, quick: bool, env: str) -> Callable[[object]
     return _online(GMMRecognizer(features=_features(env, False), rng=seed).fit(train))
 
 
-def _evaluate(method: str, factory: Callable[[object], Scorer], tests: dict, tally: Tally) -> None:
+def evaluate(method: str, factory: Callable[[object], Scorer], tests: dict, tally: Tally) -> None:
+    """Run every test trial online through a fresh scorer of ``factory``; one :class:`Outcome` each."""
     for motion, trials in tests.items():
         for traj in trials:
             states = list(traj.states())
@@ -143,7 +151,7 @@ def _run_split(train: dict, tests: dict, methods: Iterable[str], seed: int, quic
     for method in methods:
         t0 = time.perf_counter()
         if method == "pft":
-            factory = _fit_pft(train, seed, quick, env)
+            factory = fit_pft(train, seed, quick, env)
         elif method == "hmm":
             factory = _fit_hmm(train, seed, quick, env)
         elif method == "hmm_cv":
@@ -151,8 +159,8 @@ def _run_split(train: dict, tests: dict, methods: Iterable[str], seed: int, quic
         else:
             factory = _fit_gmm(train, seed, quick, env)
         t1 = time.perf_counter()
-        _evaluate(method, factory, tests, tally)
-        _log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
+        evaluate(method, factory, tests, tally)
+        log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
 
 
 # -- the two benchmarks --------------------------------------------------------
@@ -175,13 +183,14 @@ def run_variable(args: argparse.Namespace) -> Report:
     for motion, ss in zip(VARIABLE_MOTIONS, seeds):
         trials = generate(motion, n_train + n_test, environment="variable", noise=args.noise, rng=np.random.default_rng(ss))
         train[motion], tests[motion] = trials[:n_train], trials[n_train:]
-    _log(f"variable-env: {len(VARIABLE_MOTIONS)} motions, {n_train} train / {n_test} test each, noise {args.noise:g}")
+    log(f"variable-env: {len(VARIABLE_MOTIONS)} motions, {n_train} train / {n_test} test each, noise {args.noise:g}")
     tally, cv_choices = Tally(), []
     _run_split(train, tests, methods, args.seed, args.quick, "variable", tally, cv_choices)
     if cv_choices:
         tally.notes.append("hmm_cv chose: " + "; ".join(cv_choices))
-    return _report("variable-env", args, methods, list(VARIABLE_MOTIONS), tally,
-                   f"{n_train} training / {n_test} test trials per motion, random box and bin")
+    setup = f"{n_train} training / {n_test} test trials per motion, random box and bin"
+    return build_report("variable-env", f"variable-env: {setup}, noise x{args.noise:g}, seed {args.seed}",
+                        methods, list(VARIABLE_MOTIONS), tally)
 
 
 def run_static(args: argparse.Namespace) -> Report:
@@ -198,22 +207,35 @@ def run_static(args: argparse.Namespace) -> Report:
         held = range(fold * n_per_fold, (fold + 1) * n_per_fold)
         train = {m: [ts[i] for i in held] for m, ts in trials.items()}
         tests = {m: [t for i, t in enumerate(ts) if i not in held][:n_test] for m, ts in trials.items()}
-        _log(f"static-env fold {fold + 1}/{n_folds_used}: {n_per_fold} train / {n_test} test per motion, "
+        log(f"static-env fold {fold + 1}/{n_folds_used}: {n_per_fold} train / {n_test} test per motion, "
              f"noise {args.noise:g}")
         _run_split(train, tests, methods, args.seed + fold, args.quick, "static", tally, cv_choices)
     if cv_choices:
         tally.notes.append("hmm_cv chose per fold: " + "; ".join(cv_choices))
-    return _report("static-env", args, methods, list(MOTIONS), tally,
-                   f"5-fold cross-validation, {n_per_fold} training / {n_test} test trials per fold"
-                   + (" (quick: 1 fold)" if args.quick else ""))
+    setup = (f"5-fold cross-validation, {n_per_fold} training / {n_test} test trials per fold"
+             + (" (quick: 1 fold)" if args.quick else ""))
+    return build_report("static-env", f"static-env: {setup}, noise x{args.noise:g}, seed {args.seed}",
+                        methods, list(MOTIONS), tally)
 
 
 # -- reporting -----------------------------------------------------------------
 
-def _summary(outcomes: list[Outcome]) -> dict:
+def _at(fraction: float, n_steps: int) -> int:
+    """Index of the sample at which ``fraction`` of the trial has been seen."""
+    return max(1, math.ceil(fraction * n_steps - 1e-9)) - 1
+
+
+def summary(outcomes: list[Outcome]) -> dict:
+    """``correct``, ``n``, ``pct_time`` and ``acc@25..100`` (%, top label right after that share of
+    the samples; ``acc@100`` is ``correct / n``), ``t_update_s`` (mean wall time of one update)."""
     times = [t for o in outcomes for t in o.times]
-    return {"correct": int(sum(o.correct for o in outcomes)), "n": len(outcomes),
-            "pct_time": float(np.mean([o.pct for o in outcomes])), "t_update_s": float(np.mean(times))}
+    out = {"correct": int(sum(o.correct for o in outcomes)), "n": len(outcomes),
+           "pct_time": float(np.mean([o.pct for o in outcomes]))}
+    for f in FRACTIONS:
+        out[f"acc@{round(100 * f)}"] = 100.0 * float(np.mean([o.labels[_at(f, len(o.labels))] == o.truth
+                                                              for o in outcomes]))
+    out["t_update_s"] = float(np.mean(times))
+    return out
 
 
 def _phases(outcomes: list[Outcome]) -> list[float]:
@@ -228,20 +250,7 @@ def _phases(outcomes: list[Outcome]) -> list[float]:
     return list(100.0 * hits / np.maximum(counts, 1))
 
 
-def _report(name: str, args: argparse.Namespace, methods: list[str], motions: list[str], tally: Tally,
-            setup: str) -> Report:
-    results = {}
-    for method in methods:
-        per = tally.outcomes.get(method, {})
-        results[method] = {m: _summary(per[m]) for m in motions}
-        results[method]["total"] = _summary([o for m in motions for o in per[m]])
-    table = Table(f"{name}: {setup}, noise x{args.noise:g}, seed {args.seed}",
-                  ["motion", "n"] + [f"N_{m}" for m in methods] + [f"%_{m}" for m in methods]
-                  + [f"t_{m} (s)" for m in methods])
-    for motion in motions + ["total"]:
-        r = {m: results[m][motion] for m in methods}
-        table.add(motion, r[methods[0]]["n"], *[r[m]["correct"] for m in methods],
-                  *[r[m]["pct_time"] for m in methods], *[r[m]["t_update_s"] for m in methods])
+def _confusion(name: str, methods: list[str], motions: list[str], tally: Tally) -> Table:
     confusion = Table(f"{name}: wrong labels at the end (truth -> predicted: count)", ["method", "truth", "errors"])
     for method in methods:
         for motion in motions:
@@ -251,6 +260,24 @@ def _report(name: str, args: argparse.Namespace, methods: list[str], motions: li
                     wrong[o.labels[-1]] = wrong.get(o.labels[-1], 0) + 1
             if wrong:
                 confusion.add(method, motion, ", ".join(f"{k}: {v}" for k, v in sorted(wrong.items())))
+    return confusion
+
+
+def build_report(name: str, title: str, methods: list[str], motions: list[str], tally: Tally) -> Report:
+    """JSON ``{"results": {method: {motion | "total": summary}}}`` and the tables of one run."""
+    results = {}
+    for method in methods:
+        per = tally.outcomes.get(method, {})
+        results[method] = {m: summary(per[m]) for m in motions}
+        results[method]["total"] = summary([o for m in motions for o in per[m]])
+    table = Table(title, ["motion", "n"] + [f"N_{m}" for m in methods] + [f"%_{m}" for m in methods]
+                  + [f"@25_{m}" for m in methods] + [f"t_{m} (s)" for m in methods])
+    for motion in motions + ["total"]:
+        r = {m: results[m][motion] for m in methods}
+        table.add(motion, r[methods[0]]["n"], *[r[m]["correct"] for m in methods],
+                  *[r[m]["pct_time"] for m in methods], *[r[m]["acc@25"] for m in methods],
+                  *[r[m]["t_update_s"] for m in methods])
+    confusion = _confusion(name, methods, motions, tally)
     phases = Table(f"{name}: % of samples correctly labelled per fifth of the execution",
                    ["method", "motion"] + [f"{20 * i}-{20 * (i + 1)}%" for i in range(N_PHASES)])
     for method in methods:

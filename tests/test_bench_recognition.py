@@ -16,7 +16,8 @@ def _check(doc, methods, motions, n_per_motion):
         rows = doc["results"][method]
         assert set(rows) == set(motions) | {"total"}
         for motion, row in rows.items():
-            assert set(row) == {"correct", "n", "pct_time", "t_update_s"}
+            assert set(row) == {"correct", "n", "pct_time", "acc@25", "acc@50", "acc@75", "acc@100", "t_update_s"}
+            assert row["acc@100"] == pytest.approx(100.0 * row["correct"] / row["n"])
             assert type(row["correct"]) is int and type(row["n"]) is int
             assert isinstance(row["pct_time"], float) and isinstance(row["t_update_s"], float)
             assert 0 <= row["correct"] <= row["n"]
