@@ -1,0 +1,171 @@
+"""Hybrid 3-D tasks (issue 11): online recognition in the tabletop world of :mod:`pft.datasets.world3d`.
+
+``pft bench wam``
+    Table 7.3's protocol: the five WAM motions, 10 demonstrations each in
+    the one fixed environment, two 5/5 cross-validations (train on the first
+    five and test the last five, then the other way round): 50 tests.
+``pft bench world3d``
+    Every motion of :data:`pft.datasets.world3d.MOTIONS` (WAM, PR2 and the
+    one-difference pairs), every demonstration in its own random scene (random
+    layout, placement and yaw about the vertical); 10 training and 20 test
+    demonstrations per motion.
+
+Methods, in the same run on the same data: ``pft`` (one activity per motion,
+``TaskLibrary.learn_activity`` + ``Recognizer``), ``hmm_vel`` (the HMM of
+Martin et al., :class:`pft.baselines.hmm.HMMRecognizer`, 3 states × 6
+mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
+:class:`pft.baselines.nearest.DTWNearest`). Baseline features: the effector's
+displacement from its start and its position relative to the initial
+position of the objects the motions refer to (:data:`FRAMES`), world axes,
+as :mod:`benchmarks.recognition` does in variable environments (absolute
+position in the fixed one); ``hmm_vel`` adds velocity. ``dtw`` also sees the
+gripper and the tool's axis (the third column of its rotation matrix, which
+q and −q share), each feature divided by its spread over the training
+samples; :class:`~pft.baselines.hmm.FeatureSpec` has no channel or
+orientation features, so ``hmm_vel`` sees positions only, as in the thesis.
+
+Figures per method and motion (see :func:`benchmarks.recognition.summary`):
+``correct``, ``n``, ``pct_time``, ``acc@25`` .. ``acc@100``, ``t_update_s``,
+with a ``total`` row. ``--quick`` runs a smaller version for smoke tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+
+from benchmarks.recognition import Scorer, Tally, build_report, evaluate, fit_pft, log
+from benchmarks.report import Report
+
+METHODS = ("pft", "hmm_vel", "dtw")
+FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
+QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
+GRIPPER_SCALE = 1.0   # the gripper's weight in dtw, in units of a standardized position feature
+
+
+def _spec(env: str, velocity: bool):
+    from pft.baselines.hmm import FeatureSpec
+    if env == "fixed":
+        return FeatureSpec(velocity=velocity)
+    return FeatureSpec(absolute=False, start=True, objects=FRAMES, velocity=velocity)
+
+
+def _fit_hmm(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
+    from pft.baselines.hmm import HMMRecognizer
+    model = HMMRecognizer(n_states=3, n_mix=6, features=_spec(env, True), n_iter=10 if quick else 30,
+                          rng=seed).fit(train)
+
+    def factory(initial_state) -> Scorer:
+        scorer = model.online(initial_state)
+        return lambda state: scorer.best(scorer.update(state))
+    return factory
+
+
+def _hybrid(positions: np.ndarray, Q: np.ndarray, gripper: np.ndarray) -> np.ndarray:
+    """dtw features (n, n_pos + 4): position features, the gripper, the tool axis (q and −q alike)."""
+    from pft.geometry import quat_to_matrix
+    axis = quat_to_matrix(Q)[..., 2]
+    return np.hstack([positions, GRIPPER_SCALE * gripper[:, None], axis])
+
+
+def _fit_dtw(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
+    from pft.baselines.hmm import OnlineFeatures
+    from pft.baselines.nearest import DTWNearest
+    spec = _spec(env, False)
+    feats = {m: [_hybrid(spec.of_trajectory(t), t.Q[:, 0], t.D["gripper"]) for t in trajs]
+             for m, trajs in train.items()}
+    stacked = np.vstack([X for Xs in feats.values() for X in Xs])
+    scale = np.maximum(stacked.std(axis=0), 1e-9)
+    n_pos = stacked.shape[1] - 4
+    scale[n_pos:] = 1.0   # gripper and unit axis are already on a common scale
+    model = DTWNearest().fit({m: [X / scale for X in Xs] for m, Xs in feats.items()})
+
+    def factory(initial_state) -> Scorer:
+        online = OnlineFeatures(spec, initial_state)
+        model.start()
+
+        def step(state) -> str:
+            x = _hybrid(online(state)[None], state.Q[0][None], np.array([state.D["gripper"]]))[0]
+            return model.labels_[int(np.argmax(model.update(x / scale)))]
+        return step
+    return factory
+
+
+def _run_split(train: dict, tests: dict, methods: Sequence[str], seed: int, quick: bool, env: str,
+               n_envs: int | None, tally: Tally) -> None:
+    fits = {"pft": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs),
+            "hmm_vel": lambda: _fit_hmm(train, seed, quick, env),
+            "dtw": lambda: _fit_dtw(train, seed, quick, env)}
+    for method in methods:
+        t0 = time.perf_counter()
+        factory = fits[method]()
+        t1 = time.perf_counter()
+        evaluate(method, factory, tests, tally)
+        log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
+
+
+def _methods(args: argparse.Namespace) -> list[str]:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods or set(methods) - set(METHODS):
+        raise SystemExit(f"--methods: expected a comma-separated subset of {','.join(METHODS)}, got {args.methods!r}")
+    return methods
+
+
+def _generate(motions: Sequence[str], n: int, env: str, args: argparse.Namespace) -> dict:
+    from pft.datasets.world3d import generate
+    seeds = np.random.SeedSequence(args.seed).spawn(len(motions))
+    return {m: generate(m, n, env=env, noise=args.noise, rng=np.random.default_rng(ss)) for m, ss in zip(motions, seeds)}
+
+
+def run_wam(args: argparse.Namespace) -> Report:
+    """Table 7.3: 5 motions × 10 demonstrations, one environment, two 5/5 cross-validations."""
+    from pft.datasets.world3d import WAM_MOTIONS
+    methods = _methods(args)
+    data = _generate(WAM_MOTIONS, 10, "fixed", args)
+    tally = Tally()
+    folds = (0,) if args.quick else (0, 1)
+    for fold in folds:
+        first, second = {m: d[:5] for m, d in data.items()}, {m: d[5:] for m, d in data.items()}
+        train, tests = (first, second) if fold == 0 else (second, first)
+        log(f"wam fold {fold + 1}/{len(folds)}: 5 train / 5 test per motion, noise {args.noise:g}")
+        _run_split(train, tests, methods, args.seed + fold, args.quick, "fixed", args.n_envs or 10, tally)
+    setup = "Table 7.3 protocol, fixed environment, two 5/5 cross-validations" + (" (quick: 1)" if args.quick else "")
+    return build_report("wam", f"wam: {setup}, noise x{args.noise:g}, seed {args.seed}", methods,
+                        list(WAM_MOTIONS), tally)
+
+
+def run_world3d(args: argparse.Namespace) -> Report:
+    """Every motion, every demonstration in its own random scene; 10 train / 20 test per motion."""
+    from pft.datasets.world3d import MOTIONS
+    methods = _methods(args)
+    motions = list(QUICK_MOTIONS if args.quick else MOTIONS)
+    n_train, n_test = (5, 3) if args.quick else (10, 20)
+    data = _generate(motions, n_train + n_test, "random", args)
+    train = {m: d[:n_train] for m, d in data.items()}
+    tests = {m: d[n_train:] for m, d in data.items()}
+    log(f"world3d: {len(motions)} motions, {n_train} train / {n_test} test each, noise {args.noise:g}")
+    tally = Tally()
+    _run_split(train, tests, methods, args.seed, args.quick, "random", args.n_envs or (10 if args.quick else None),
+               tally)
+    setup = f"{n_train} training / {n_test} test demonstrations per motion, each in its own random scene"
+    return build_report("world3d", f"world3d: {setup}, noise x{args.noise:g}, seed {args.seed}", methods,
+                        motions, tally)
+
+
+def _add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--noise", type=float, default=1.0, help="variability factor of the generator (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of data generation and training (default 0)")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
+    p.add_argument("--n-envs", type=int, default=0, help="environments pft pre-learns per motion (0: the bench's default)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("wam", help="Table 7.3: 5 WAM motions, one environment, 5/5 cross-validation, PFT vs HMM/DTW")
+    _add_args(p)
+    p.set_defaults(bench=run_wam)
+    p = sub.add_parser("world3d", help="hybrid 3-D motions, every demo in its own scene, PFT vs HMM/DTW")
+    _add_args(p)
+    p.set_defaults(bench=run_world3d)
