@@ -69,7 +69,6 @@ class Variability:
         return replace(self, **values, dwell=int(round(self.dwell * factor)))
 
 
-
 @dataclass(frozen=True)
 class Segment:
     """Poses ``to (n, 5)`` followed after the previous end, with the gripper at ``grip``;
@@ -95,7 +94,6 @@ class Plan:
     held: str | None = None
     tempo: float = 1.0
     mirror_y: float | None = None
-
 
 
 def _arc(poly: np.ndarray) -> np.ndarray:

@@ -269,10 +269,11 @@ def motion_plan(motion: str, env: Environment, rng: np.random.Generator | int | 
 
 def _ball_to_bin(env: Environment) -> Plan:
     ball, bin_ = env.scene_position("ball"), env.scene_position("bin")
+    over = bin_ + [0, 0, 0.12]
     return Plan(_pose(ball + [-0.05, 0.0, 0.15]),
-                (Segment(_poses(ball), 0), Segment(_poses(ball), 1, still=True), Segment(_poses(ball + [0, 0, 0.2]), 1, _THROUGH),
-                 Segment(_poses(bin_ + [0, 0, 0.22]), 1, _THROUGH), Segment(_poses(bin_ + [0, 0, 0.12]), 1),
-                 Segment(_poses(bin_ + [0, 0, 0.12]), 0, still=True)), held="ball")
+                (Segment(_poses(ball), 0), Segment(_poses(ball), 1, still=True),
+                 Segment(_poses(ball + [0, 0, 0.2]), 1, _THROUGH), Segment(_poses(bin_ + [0, 0, 0.22]), 1, _THROUGH),
+                 Segment(_poses(over), 1), Segment(_poses(over), 0, still=True)), held="ball")
 
 
 def check_motion(motion: str) -> str:
