@@ -18,11 +18,11 @@ mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
 displacement from its start and its position relative to the initial
 position of the objects the motions refer to (:data:`FRAMES`), world axes,
 as :mod:`benchmarks.recognition` does in variable environments (absolute
-position in the fixed one); ``hmm_vel`` adds velocity. ``dtw`` also sees the
-gripper and the tool's axis (the third column of its rotation matrix, which
-q and −q share), each feature divided by its spread over the training
-samples; :class:`~pft.baselines.hmm.FeatureSpec` has no channel or
-orientation features, so ``hmm_vel`` sees positions only, as in the thesis.
+position in the fixed one); ``hmm_vel`` adds velocity. ``dtw`` divides each
+position feature by its spread over the training samples and also sees the
+gripper (0/1) and the tool's axis (the third column of its rotation matrix,
+which q and −q share); :class:`~pft.baselines.hmm.FeatureSpec` has no channel
+or orientation features, so ``hmm_vel`` sees positions only, as in the thesis.
 
 Figures per method and motion (see :func:`benchmarks.recognition.summary`):
 ``correct``, ``n``, ``pct_time``, ``acc@25`` .. ``acc@100``, ``t_update_s``,
