@@ -22,7 +22,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from . import channels
+from . import channels, open_set
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .normalize import Anchors, anchors, channel_maps, normalize_orientations, normalize_positions
 from .trajectory import State, Trajectory
@@ -69,6 +69,8 @@ class TaskEntry:
     tube_anchors : tuple of Anchors, the anchors each tube was built for (it is normalized from
         them to a new environment's); empty for tubes from elsewhere, which are normalized from
         their own first and last steps
+    calibration : open_set.Calibration or None, the task's open-set test learned from its demos
+        (None: the thesis' test, see :mod:`pft.open_set`)
     """
 
     label: str
@@ -81,6 +83,7 @@ class TaskEntry:
     subtasks: tuple[str, ...] = ()
     extra: Mapping[str, Any] = field(default_factory=dict)
     tube_anchors: tuple[Anchors, ...] = ()
+    calibration: open_set.Calibration | None = None
 
     @property
     def is_plan(self) -> bool:
@@ -115,6 +118,8 @@ class TaskEntry:
                 "velocity": bool(self.tubes and self.tubes[0].has_velocity),
                 "continuous": list(self.tubes[0].continuous) if self.tubes else [],
                 "discrete": [c.name for c in self.tubes[0].discrete] if self.tubes else []}
+        if self.calibration is not None:
+            meta["calibration"] = self.calibration.to_dict()
         return meta, arrays
 
     @classmethod
@@ -134,7 +139,8 @@ class TaskEntry:
         return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
                    int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})),
-                   _anchors_from(arrays, prefix, len(tubes)))
+                   _anchors_from(arrays, prefix, len(tubes)),
+                   open_set.Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None)
 
     def to_bytes(self) -> bytes:
         """This entry as the bytes of an npz file (the library file format with one entry)."""
@@ -282,10 +288,30 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
                              discrete_weight=w)
 
 
+def _calibrate(label: str, prep: _Prepared, features: MotionVariables, n_similar: int, method: str, radius: int,
+               velocity: bool, progress: Callable[[int], None]) -> open_set.Calibration | None:
+    """The open-set test from leave-one-out runs: demo k through the tube of its own environment built
+    from the other demos (None with fewer than two demos)."""
+    K = len(prep.demos)
+    if K < 2:
+        return None
+    runs = []
+    for k in range(K):
+        others = np.array([i for i in range(K) if i != k])
+        subset = tuple(int(others[j]) for j in _similar(prep.keys[others], prep.keys[k], n_similar))
+        tube = _make_tube(prep, subset, prep.anchors[k], features, method, radius, velocity)
+        runs.append(open_set.loo_run(label, tube, prep.demos[k]))
+        progress(k + 1)
+    n_star, lengths, scores = zip(*runs)
+    return open_set.fit(n_star, lengths, scores)
+
+
 def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, eps: float = EPSILON,
              n_similar: int = DEFAULT_SIMILAR, method: str = "exact", radius: int = 1,
-             velocity: bool = False, progress: Progress | None = None) -> TaskEntry:
-    """PRELEARNPFTS (Alg. 4.4): motion variables and one tube per environment of ``envs``."""
+             velocity: bool = False, calibrate: bool = True, progress: Progress | None = None) -> TaskEntry:
+    """PRELEARNPFTS (Alg. 4.4): motion variables and one tube per environment of ``envs``; with
+    ``calibrate`` the open-set test (:mod:`pft.open_set`). ``progress(done, total)`` counts the
+    environments, then the leave-one-out folds."""
     label = check_label(label)
     demos = check_demos(demos)
     if n_similar < 1:
@@ -300,6 +326,7 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
     built_for: list[Anchors] = []
     by_subset: dict[tuple[int, ...], int] = {}
     env_keys, env_tube = [], []
+    total = len(envs) + (len(demos) if calibrate and len(demos) > 1 else 0)
     for i, env in enumerate(envs):
         target = anchors(features, env)
         subset = _similar(prep.keys, target.key(), n_similar)
@@ -310,10 +337,14 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         env_keys.append(target.key())
         env_tube.append(by_subset[subset])
         if progress is not None:
-            progress(i + 1, len(envs))
+            progress(i + 1, total)
+    calibration = _calibrate(label, prep, features, n_similar, method, radius, velocity,
+                             lambda k: progress(len(envs) + k, total) if progress is not None else None) \
+        if calibrate else None
     env_P = np.stack([np.asarray(e.P, dtype=float) for e in envs])
     return TaskEntry(label, features, tuple(tubes), np.stack(env_keys).reshape(len(envs), -1),
-                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for))
+                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for),
+                     calibration=calibration)
 
 
 # -- the library --------------------------------------------------------------
@@ -369,7 +400,7 @@ class TaskLibrary:
     def learn_activity(self, label: str, demos: Sequence[Trajectory], *, n_envs: int = DEFAULT_ENVIRONMENTS,
                        envs: Sequence[State] | None = None, rng: np.random.Generator | int | None = None,
                        n_similar: int = DEFAULT_SIMILAR, eps: float = EPSILON, method: str = "exact",
-                       radius: int = 1, velocity: bool = DEFAULT_VELOCITY,
+                       radius: int = 1, velocity: bool = DEFAULT_VELOCITY, calibrate: bool = True,
                        progress: Progress | None = None) -> TaskEntry:
         """Learn (or re-learn, replacing) activity ``label`` from demonstrations, with pre-learning.
 
@@ -384,7 +415,8 @@ class TaskLibrary:
         eps : float, motion-variable relevance ratio
         method : ``"exact"`` or ``"fast"`` (FastDTW with ``radius``)
         velocity : bool, tubes carry velocity channels (sec. 3.1's extension; see :mod:`pft.tube`)
-        progress : callable ``(done, total)``, called after each environment
+        calibrate : bool, learn the open-set test from leave-one-out runs (:mod:`pft.open_set`)
+        progress : callable ``(done, total)``, called after each environment, then each leave-one-out fold
 
         Returns
         -------
@@ -396,7 +428,7 @@ class TaskLibrary:
                 raise ValueError(f"n_envs: expected at least 1, got {n_envs}")
             envs = random_environments(demos, int(n_envs), rng)
         entry = prelearn(label, demos, list(envs), eps=eps, n_similar=n_similar, method=method, radius=radius,
-                         velocity=velocity, progress=progress)
+                         velocity=velocity, calibrate=calibrate, progress=progress)
         existing = self._entries.get(label)
         if existing is not None and existing.is_plan:
             raise ValueError(f"label: {label!r} is a plan in this library; choose another activity label")

@@ -23,8 +23,9 @@ the execution has run: all tasks are stacked into padded arrays
 (:class:`pft._kernels.TubeStack`) and updated in one compiled call,
 :func:`pft._kernels.step`, the only implementation of the update.
 
-Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``. Unknown:
-``ll_unknown = τ − max_ℓ ll_ℓ`` (τ = −1000 in the thesis).
+Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``. Unknown: each
+task's calibrated open-set test (:mod:`pft.open_set`, rule ``"pft"``), or
+``ll_unknown = τ − max_ℓ ll_ℓ`` (rule ``"thesis"``, τ = −1000 in the thesis).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from typing import Iterator, Mapping
 
 import numpy as np
 
-from . import _kernels
+from . import _kernels, open_set
 from .library import UNKNOWN, TaskLibrary
 from .trajectory import State, Trajectory
 from .tube import VELOCITY_TIME, FlowTube, layout
@@ -173,31 +174,38 @@ class Recognizer:
     ----------
     library : TaskLibrary
     initial_state : State, the environment ``T(0)`` of the episode
-    tau : float, threshold τ of the unknown class
+    tau : float, threshold τ of the thesis' unknown test
     labels : sequence of str, optional subset of the library's labels
+    rule : ``"pft"`` (each task's calibrated test) or ``"thesis"`` (see :mod:`pft.open_set`)
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, tau: float = TAU,
-                 labels: list[str] | None = None) -> None:
+                 labels: list[str] | None = None, rule: str = "pft") -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
         if len(library) == 0:
             raise ValueError("library: the library has no tasks to recognize")
         self._library = library
         self._entry = None
+        self.rule = rule
         tubes = library.tubes_from_here(initial_state, labels)
         counts = library.counts()
+        self._calibrations = [library[lb].calibration for lb in tubes]
         self._setup(tubes, {lb: counts[lb] for lb in tubes}, tau)
 
     @classmethod
     def from_tubes(cls, tubes: Mapping[str, FlowTube], counts: Mapping[str, int] | None = None, *,
-                   tau: float = TAU) -> "Recognizer":
-        """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default)."""
+                   tau: float = TAU, rule: str = "pft",
+                   calibrations: Mapping[str, open_set.Calibration] | None = None) -> "Recognizer":
+        """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default);
+        ``calibrations`` the open-set tests of some labels (the others take the thesis' test)."""
         if not tubes:
             raise ValueError("tubes: at least one tube is needed")
         self = cls.__new__(cls)
         self._library = None
         self._entry = None
+        self.rule = rule
+        self._calibrations = [(calibrations or {}).get(lb) for lb in tubes]
         counts = dict(counts) if counts is not None else {lb: 1 for lb in tubes}
         missing = set(tubes) - set(counts)
         if missing:
@@ -219,6 +227,7 @@ class Recognizer:
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
         self._stack = stack_tubes(list(tubes.values()), log_count)
+        self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
         self.reset()
@@ -294,7 +303,7 @@ class Recognizer:
             raise ValueError("state: the effector pose has non-finite values")
         self._t0 = t0
         self._steps += 1
-        unknown = self.tau - float(ll[top])
+        unknown = self._unknown(ll, n_star)
         best = UNKNOWN if unknown > ll[top] else self.labels[top]
         return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths)
 

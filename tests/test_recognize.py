@@ -165,11 +165,12 @@ def test_unknown_wins_far_from_every_tube():
     rng = np.random.default_rng(4)
     lib = TaskLibrary()
     lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 4, rng), n_envs=2, rng=0)
-    rec = Recognizer(lib, State.from_arrays(0.0, [[1.0, 1.0]]))
-    res = None
-    for i in range(10):
-        res = rec.update(State.from_arrays(0.1 * i, [[1.0 + 500.0, 1.0 - 500.0 * i]]))
-    assert res.best == "unknown"
+    for rule in ("pft", "thesis"):
+        rec = Recognizer(lib, State.from_arrays(0.0, [[1.0, 1.0]]), rule=rule)
+        res = None
+        for i in range(10):
+            res = rec.update(State.from_arrays(0.1 * i, [[1.0 + 500.0, 1.0 - 500.0 * i]]))
+        assert res.best == "unknown"
     assert res.loglik["unknown"] == pytest.approx(-1000.0 - res.loglik["right"])
 
 
@@ -207,8 +208,9 @@ def test_a_position_glitch_does_not_swamp_velocity_channels():
     P = np.array(test.P)
     P[test.n_steps // 2, 0] += 1.0             # one sample jumps 1 unit: 10 units/s for one step
     glitched = Trajectory.from_arrays(test.t, P)
-    clean = list(Recognizer(lib, test.initial_state()).run(test))[-1]
-    hit = list(Recognizer(lib, test.initial_state()).run(glitched))[-1]
+    # the velocity clip is under test, not the open-set test (a jump of a quarter of the motion fails that)
+    clean = list(Recognizer(lib, test.initial_state(), rule="thesis").run(test))[-1]
+    hit = list(Recognizer(lib, test.initial_state(), rule="thesis").run(glitched))[-1]
     assert lib["up"].tubes[0].has_velocity
     assert hit.best == clean.best == "up"
     # unclipped, the two 10-units/s spikes would cost about 250 nats (100 σ of the velocity floor)

@@ -1,0 +1,138 @@
+"""Open-set recognition: the "unknown" class (thesis sec. 5.3), calibrated per task.
+
+The thesis scores "unknown" as ``ll_unknown = τ − max_ℓ ll_ℓ`` with a fixed
+τ (−1000): "unknown" wins only when the best task's log likelihood falls
+below τ/2, far below what an unrelated motion scores. Here each task learns
+its own test from its demonstrations instead (rule ``"pft"``):
+
+- **score** of task ℓ: ``s_ℓ = ll_ℓ − log(#ℓ/#all)``, the recognizer's log
+  likelihood without the class prior: the mean log density along the DTW
+  path plus the progress prior ``log(n*_ℓ/N_ℓ)``;
+- **calibration** (:func:`calibrate`, at learn time): leave one demonstration
+  out, build the tube of its own environment from the others, run it through
+  the recognizer as it would be seen online, and collect ``(progress, s)``
+  at every sample; the threshold of a progress bin is the lowest score seen
+  in it and its two neighbours, minus :data:`MARGIN` nats;
+- **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n*_ℓ + 1)/N_ℓ) ≥ 0``;
+- **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
+  the best task exactly when every task fails its own test.
+
+A task without a calibration (a plan, a library file written before
+calibrations, fewer than two demonstrations) is tested as the thesis does:
+``θ_ℓ = τ/2 − log(#ℓ/#all)`` in every bin. When no task has one, rule
+``"pft"`` is the thesis' rule; ``rule="thesis"`` forces it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from numba import njit
+
+from ._kernels import bind
+from .trajectory import Trajectory
+from .tube import FlowTube
+
+N_BINS = 10      # matched-progress bins of a threshold curve
+MARGIN = 3.0     # nats below the lowest leave-one-out score of a bin
+RULES = ("pft", "thesis")
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """A task's open-set test: ``thresholds (n_bins,)`` on the score ``s`` (nats, the per-step mean log
+    density plus the progress prior) by bin of matched progress ``(n* + 1)/N`` in 0..1."""
+
+    thresholds: np.ndarray
+
+    def __post_init__(self) -> None:
+        th = np.asarray(self.thresholds, dtype=float)
+        if th.ndim != 1 or th.size < 1 or not np.all(np.isfinite(th)):
+            raise ValueError(f"thresholds: expected a non-empty 1-D array of finite values, got {self.thresholds!r}")
+        object.__setattr__(self, "thresholds", th)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"thresholds": self.thresholds.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Calibration":
+        if not isinstance(d, Mapping) or "thresholds" not in d:
+            raise ValueError(f"calibration: expected a mapping with 'thresholds', got {d!r}")
+        return cls(np.asarray(d["thresholds"], dtype=float))
+
+
+@njit(cache=True, nogil=True)
+def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
+    """Bin of matched progress ``(n* + 1)/N`` of each entry of ``n_star`` into ``out`` (int64)."""
+    for i in range(n_star.shape[0]):
+        b = ((n_star[i] + 1) * n_bins) // lengths[i]
+        out[i] = min(max(b, 0), n_bins - 1)
+
+
+def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray], *,
+        n_bins: int = N_BINS, margin: float = MARGIN) -> Calibration:
+    """The threshold curve from leave-one-out runs: per run ``n_star (n,)`` matched steps, ``lengths`` its
+    tube's steps, ``scores (n,)`` its scores ``s``. A bin's threshold is the lowest score in it and its
+    neighbours minus ``margin``; a bin no run reached takes the lowest of the nearest reached bin."""
+    if not scores:
+        raise ValueError("scores: at least one leave-one-out run is needed")
+    lowest = np.full(n_bins, np.inf)
+    for ns, N, s in zip(n_star, lengths, scores):
+        s = np.asarray(s, dtype=float)
+        if not np.all(np.isfinite(s)):
+            raise ValueError("scores: a leave-one-out run has non-finite scores")
+        b = np.empty(len(s), dtype=np.int64)
+        progress_bins(np.asarray(ns, dtype=np.int64), np.full(len(s), int(N), dtype=np.int64), n_bins, b)
+        np.minimum.at(lowest, b, s)
+    reached = np.flatnonzero(np.isfinite(lowest))
+    nearest = reached[np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)]
+    lowest = lowest[nearest]
+    padded = np.concatenate([lowest[:1], lowest, lowest[-1:]])
+    return Calibration(np.min(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0) - margin)
+
+
+@njit(cache=True, nogil=True)
+def _calibrated(ll, n_star, lengths, offset, table, bins):  # pragma: no cover
+    """``max ll − max_ℓ (ll_ℓ − offset_ℓ − table[ℓ, bin_ℓ])``: above ``max ll`` exactly when every task fails."""
+    progress_bins(n_star, lengths, table.shape[1], bins)
+    best, margin = -np.inf, -np.inf
+    for i in range(ll.shape[0]):
+        best = max(best, ll[i])
+        margin = max(margin, ll[i] - offset[i] - table[i, bins[i]])
+    return best - margin
+
+
+def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray,
+                 lengths: np.ndarray) -> Callable[[np.ndarray, np.ndarray], float]:
+    """The function ``(ll (T,), n_star (T,) int64) -> ll_unknown`` of ``rule`` for T tasks with class priors
+    ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None: thesis test)."""
+    if rule not in RULES:
+        raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
+    if not np.isfinite(tau):
+        raise ValueError(f"tau: expected a finite threshold, got {tau}")
+    if rule == "thesis" or all(c is None for c in calibrations):
+        return lambda ll, n_star: float(tau - np.max(ll))
+    n_bins = max(len(c.thresholds) for c in calibrations if c is not None)
+    table = np.empty((len(calibrations), n_bins))
+    for i, c in enumerate(calibrations):
+        # a curve of another bin count is resampled at the bins' centres
+        table[i] = tau / 2.0 - log_count[i] if c is None else \
+            np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(c.thresholds)) + 0.5) / len(c.thresholds),
+                      c.thresholds)
+    offset = np.ascontiguousarray(log_count, dtype=float)
+    lengths = np.ascontiguousarray(lengths, dtype=np.int64)
+    bins = np.empty(len(calibrations), dtype=np.int64)
+    entry = bind(_calibrated, (offset, bins, lengths, offset, table, bins))
+    return lambda ll, n_star: entry(ll, n_star, lengths, offset, table, bins)
+
+
+def loo_run(label: str, tube: FlowTube, demo: Trajectory) -> tuple[np.ndarray, int, np.ndarray]:
+    """``demo`` through a recognizer of ``tube`` alone, as online: its matched steps ``n_star (n,)``, the
+    tube's steps N and the scores ``s (n,)`` (one task: ``ll`` has no class prior)."""
+    from .recognize import Recognizer   # the recognizer imports this module
+    rec = Recognizer.from_tubes({label: tube}, rule="thesis")
+    results = list(rec.run(demo))
+    return (np.array([r.n_star[0] for r in results], dtype=np.int64), tube.n_steps,
+            np.array([r.ll[0] for r in results]))
