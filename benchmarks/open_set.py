@@ -42,25 +42,33 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _world2d(quick: bool, seed: int) -> tuple[dict, dict, dict]:
+Split = tuple[dict, dict, dict]   # training trials by task, test trials by task, learn_activity options
+
+
+def _world2d(quick: bool, seed: int) -> list[Split]:
+    """Table 7.1 (to_bin, left, to_x in random environments) and Table 7.2 (seven motions, static)."""
     from pft.datasets.world2d import MOTIONS, generate
-    motions = ("to_bin", "left", "to_x", "cw") if quick else MOTIONS
     n_train, n_test = (6, 2) if quick else (15, 10)
-    seeds = np.random.SeedSequence(seed).spawn(len(motions))
-    trials = {m: generate(m, n_train + n_test, rng=np.random.default_rng(s)) for m, s in zip(motions, seeds)}
-    return ({m: t[:n_train] for m, t in trials.items()}, {m: t[n_train:] for m, t in trials.items()},
-            {"n_envs": 10 if quick else 30})
+    splits = []
+    for environment, motions, n_envs in (("variable", ("to_bin", "left", "to_x"), 10 if quick else 30),
+                                         ("static", ("cw", "ccw", "xo") if quick else MOTIONS, 3)):
+        seeds = np.random.SeedSequence([seed, len(splits)]).spawn(len(motions))
+        trials = {m: generate(m, n_train + n_test, environment=environment, rng=np.random.default_rng(s))
+                  for m, s in zip(motions, seeds)}
+        splits.append(({m: t[:n_train] for m, t in trials.items()}, {m: t[n_train:] for m, t in trials.items()},
+                       {"n_envs": n_envs}))
+    return splits
 
 
-def _lasa(quick: bool, seed: int) -> tuple[dict, dict, dict]:
+def _lasa(quick: bool, seed: int) -> list[Split]:
     from pft.datasets.lasa import SHAPES, load
     shapes = ("Angle", "CShape", "Sine") if quick else SHAPES
     demos = load(shapes)
     # one static goal: every environment selects the same demos, so a few environments suffice
-    return {s: d[:5] for s, d in demos.items()}, {s: d[5:] for s, d in demos.items()}, {"n_envs": 3}
+    return [({s: d[:5] for s, d in demos.items()}, {s: d[5:] for s, d in demos.items()}, {"n_envs": 3})]
 
 
-def _world3d(quick: bool, seed: int) -> tuple[dict, dict, dict]:
+def _world3d(quick: bool, seed: int) -> list[Split]:
     try:
         world3d = importlib.import_module("pft.datasets.world3d")
     except ImportError as exc:
@@ -69,11 +77,11 @@ def _world3d(quick: bool, seed: int) -> tuple[dict, dict, dict]:
     n_train, n_test = (6, 2) if quick else (15, 10)
     seeds = np.random.SeedSequence(seed).spawn(len(motions))
     trials = {m: world3d.generate(m, n_train + n_test, rng=np.random.default_rng(s)) for m, s in zip(motions, seeds)}
-    return ({m: t[:n_train] for m, t in trials.items()}, {m: t[n_train:] for m, t in trials.items()},
-            {"n_envs": 10 if quick else 30})
+    return [({m: t[:n_train] for m, t in trials.items()}, {m: t[n_train:] for m, t in trials.items()},
+             {"n_envs": 10 if quick else 30})]
 
 
-LOADERS: dict[str, Callable[[bool, int], tuple[dict, dict, dict]]] = {
+LOADERS: dict[str, Callable[[bool, int], list[Split]]] = {
     "world2d": _world2d, "lasa": _lasa, "world3d": _world3d}
 
 
@@ -89,16 +97,23 @@ def _labels(library, traj) -> dict[str, tuple[str, str]]:
 
 
 def run_dataset(name: str, quick: bool, seed: int) -> dict[str, dict[str, float]]:
-    """The three figures of each rule on data set ``name``, leaving one task out in turn."""
+    """The three figures of each rule on data set ``name``, leaving one task of each split out in turn."""
+    tally: dict[str, dict[str, list[bool]]] = {rule: {"end": [], "half": [], "known": []} for rule in RULES}
+    for split in LOADERS[name](quick, seed):
+        _tally_split(name, split, seed, tally)
+    return {rule: {"unknown_at_end": float(np.mean(t["end"])), "unknown_at_50": float(np.mean(t["half"])),
+                   "known_acc_at_end": float(np.mean(t["known"]))} for rule, t in tally.items()}
+
+
+def _tally_split(name: str, split: Split, seed: int, tally: dict[str, dict[str, list[bool]]]) -> None:
     from pft import TaskLibrary
     from pft.library import UNKNOWN
-    train, tests, kwargs = LOADERS[name](quick, seed)
+    train, tests, kwargs = split
     t0 = time.perf_counter()
     entries = {}
     for task, demos in train.items():
         entries[task] = TaskLibrary().learn_activity(task, demos, rng=seed, **kwargs)
     _log(f"open-set {name}: {len(entries)} tasks learned and calibrated in {time.perf_counter() - t0:.0f} s")
-    tally = {rule: {"end": [], "half": [], "known": []} for rule in RULES}
     for held in train:
         library = TaskLibrary([e for task, e in entries.items() if task != held])
         for task, trials in tests.items():
@@ -110,8 +125,6 @@ def run_dataset(name: str, quick: bool, seed: int) -> dict[str, dict[str, float]
                     else:
                         tally[rule]["known"].append(at_end == task)
         _log(f"  held out {held}: done ({time.perf_counter() - t0:.0f} s)")
-    return {rule: {"unknown_at_end": float(np.mean(t["end"])), "unknown_at_50": float(np.mean(t["half"])),
-                   "known_acc_at_end": float(np.mean(t["known"]))} for rule, t in tally.items()}
 
 
 def _datasets(arg: str) -> list[str]:
@@ -135,7 +148,8 @@ def run(args: argparse.Namespace) -> Report:
             table.add(rule, name, *(results[rule][name][f] for f in FIGURES))
     notes = ["unknown_at_*: held-out task's test trials labelled unknown after the last sample / half of them; "
              "known_acc_at_end: the other tasks' test trials labelled right after the last sample.",
-             "world2d: 15 training / 10 test trials per motion, random environments; "
+             "world2d: 15 training / 10 test trials per motion; Table 7.1's three motions in random environments "
+             "and Table 7.2's seven in the static one, each a library of its own; "
              "lasa: demonstrations 0-4 train, 5-6 test."]
     return Report("open-set", {"results": results, "datasets": names, "seed": args.seed}, [table], notes)
 

@@ -11,8 +11,10 @@ its own test from its demonstrations instead (rule ``"pft"``):
 - **calibration** (:func:`calibrate`, at learn time): leave one demonstration
   out, build the tube of its own environment from the others, run it through
   the recognizer as it would be seen online, and collect ``(progress, s)``
-  at every sample; the threshold of a progress bin is the lowest score seen
-  in it and its two neighbours, minus :data:`MARGIN` nats;
+  at every sample; a run's level in a progress bin is its median score
+  there, and the bin's threshold the lowest of the :data:`QUANTILE`
+  quantiles over runs of the levels in it and its two neighbours, minus
+  :data:`MARGIN` nats;
 - **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n*_ℓ + 1)/N_ℓ) ≥ 0``;
 - **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
   the best task exactly when every task fails its own test.
@@ -36,7 +38,8 @@ from .trajectory import Trajectory
 from .tube import FlowTube
 
 N_BINS = 10      # matched-progress bins of a threshold curve
-MARGIN = 3.0     # nats below the lowest leave-one-out score of a bin
+QUANTILE = 0.1   # over runs of a bin's run medians: a run's transient dips and one odd run do not set the bar
+MARGIN = 3.0     # nats below that quantile
 RULES = ("pft", "thesis")
 
 
@@ -72,21 +75,25 @@ def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
 
 
 def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray], *,
-        n_bins: int = N_BINS, margin: float = MARGIN) -> Calibration:
+        n_bins: int = N_BINS, quantile: float = QUANTILE, margin: float = MARGIN) -> Calibration:
     """The threshold curve from leave-one-out runs: per run ``n_star (n,)`` matched steps, ``lengths`` its
-    tube's steps, ``scores (n,)`` its scores ``s``. A bin's threshold is the lowest score in it and its
-    neighbours minus ``margin``; a bin no run reached takes the lowest of the nearest reached bin."""
+    tube's steps, ``scores (n,)`` its scores ``s``. A run's level in a bin is the median of its scores
+    there; a bin's threshold is the lowest of the ``quantile``s over runs of the levels in it and its two
+    neighbours, minus ``margin``; a bin no run reached takes the nearest reached bin's."""
     if not scores:
         raise ValueError("scores: at least one leave-one-out run is needed")
-    lowest = np.full(n_bins, np.inf)
-    for ns, N, s in zip(n_star, lengths, scores):
+    levels = np.full((len(scores), n_bins), np.nan)
+    for r, (ns, N, s) in enumerate(zip(n_star, lengths, scores)):
         s = np.asarray(s, dtype=float)
         if not np.all(np.isfinite(s)):
             raise ValueError("scores: a leave-one-out run has non-finite scores")
         b = np.empty(len(s), dtype=np.int64)
         progress_bins(np.asarray(ns, dtype=np.int64), np.full(len(s), int(N), dtype=np.int64), n_bins, b)
-        np.minimum.at(lowest, b, s)
-    reached = np.flatnonzero(np.isfinite(lowest))
+        for i in np.unique(b):
+            levels[r, i] = np.median(s[b == i])
+    reached = np.flatnonzero(np.any(np.isfinite(levels), axis=0))
+    lowest = np.full(n_bins, np.inf)
+    lowest[reached] = np.nanquantile(levels[:, reached], quantile, axis=0)
     nearest = reached[np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)]
     lowest = lowest[nearest]
     padded = np.concatenate([lowest[:1], lowest, lowest[-1:]])
