@@ -101,6 +101,8 @@ def run_dataset(name: str, quick: bool, seed: int) -> dict[str, dict[str, float]
     tally: dict[str, dict[str, list[bool]]] = {rule: {"end": [], "half": [], "known": []} for rule in RULES}
     for split in LOADERS[name](quick, seed):
         _tally_split(name, split, seed, tally)
+    for key in sorted(k for k in tally["pft"] if k.startswith("held:")):
+        _log(f"  {key[5:]} held out, labels at the end: pft {tally['pft'][key]}; thesis {tally['thesis'][key]}")
     return {rule: {"unknown_at_end": float(np.mean(t["end"])), "unknown_at_50": float(np.mean(t["half"])),
                    "known_acc_at_end": float(np.mean(t["known"]))} for rule, t in tally.items()}
 
@@ -122,6 +124,7 @@ def _tally_split(name: str, split: Split, seed: int, tally: dict[str, dict[str, 
                     if task == held:
                         tally[rule]["end"].append(at_end == UNKNOWN)
                         tally[rule]["half"].append(at_half == UNKNOWN)
+                        tally[rule].setdefault(f"held:{held}", []).append(at_end)
                     else:
                         tally[rule]["known"].append(at_end == task)
         _log(f"  held out {held}: done ({time.perf_counter() - t0:.0f} s)")
