@@ -38,8 +38,8 @@ from .trajectory import Trajectory
 from .tube import FlowTube
 
 N_BINS = 10      # matched-progress bins of a threshold curve
-QUANTILE = 0.2   # over runs of a bin's run medians: a run's transient dips and one odd run do not set the bar
-MARGIN = 2.0     # nats below that quantile
+QUANTILE = 0.3   # over runs of a bin's run medians: a run's transient dips and one odd run do not set the bar
+MARGIN = 3.0     # nats below that quantile
 RULES = ("pft", "thesis")
 
 

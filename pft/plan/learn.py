@@ -133,8 +133,8 @@ def default_new_label(plan: str) -> NewLabel:
 
 def learn_unknown_activities(library: "TaskLibrary", segments: Sequence[Sequence[Trajectory]],
                              sequence: Sequence[str], labels: Mapping[int, str], *, n_envs: int,
-                             rng: np.random.Generator | int | None = None, copy: bool = True
-                             ) -> tuple["TaskLibrary", tuple[str, ...]]:
+                             rng: np.random.Generator | int | None = None, copy: bool = True,
+                             calibrate: bool = True) -> tuple["TaskLibrary", tuple[str, ...]]:
     """LEARNUNKNOWNACTIVITIESINPLAN (Alg. 6.3).
 
     Parameters
@@ -145,6 +145,7 @@ def learn_unknown_activities(library: "TaskLibrary", segments: Sequence[Sequence
     labels : position -> new label, for every unknown position
     n_envs : environments to pre-learn each new activity in
     copy : learn into a copy of ``library`` (the provisional 𝓛′) instead of ``library`` itself
+    calibrate : learn each new activity's open-set test (:mod:`pft.open_set`)
 
     Returns
     -------
@@ -158,7 +159,8 @@ def learn_unknown_activities(library: "TaskLibrary", segments: Sequence[Sequence
     for i, lb in enumerate(sequence):
         if lb == UNKNOWN:
             out[i] = labels[i]
-            target.learn_activity(labels[i], [segs[i] for segs in segments], n_envs=n_envs, rng=rng)
+            target.learn_activity(labels[i], [segs[i] for segs in segments], n_envs=n_envs, rng=rng,
+                                  calibrate=calibrate)
     return target, tuple(out)
 
 
@@ -277,8 +279,9 @@ def learn_plan(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], 
     names = _new_labels(library, vote.sequence, label, new_label or default_new_label(label),
                         list(segments.values()))
     while todo:
+        # 𝓛′ only serves auto-segmentation, which reads log likelihoods, never "unknown"
         provisional, seq = learn_unknown_activities(base, list(segments.values()), vote.sequence, names,
-                                                    n_envs=loop_envs, rng=rng)
+                                                    n_envs=loop_envs, rng=rng, calibrate=False)
         shape = [(k, demos[i].n_steps) for i, k in keyed.items()]
         proposals = [auto_segment(demos[j], seq, provisional, shape, method=method, trial=j) for j in todo]
         done: dict[int, TrialSegmentation] = {}
