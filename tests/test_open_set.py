@@ -115,3 +115,16 @@ def test_open_set_bench_cli_writes_the_json(tmp_path):
         assert set(figures) == {"unknown_at_end", "unknown_at_50", "known_acc_at_end"}
         assert all(0.0 <= v <= 1.0 for v in figures.values())
     assert results["pft"]["world2d"]["unknown_at_end"] > results["thesis"]["world2d"]["unknown_at_end"]
+
+
+def test_plan_vote_with_calibrated_unknown_finds_the_sequence():
+    from pft.datasets.plans2d import PLANS, generate_activity, generate_plan
+    from pft.plan import vote_sequence
+    lib = TaskLibrary()
+    for i, activity in enumerate(("reach_box", "box_to_bin")):
+        lib.learn_activity(activity, generate_activity(activity, 12, rng=100 + i), n_envs=10, rng=0)
+    keyed = [t.traj for t in generate_plan("box_bin_ball_x", 3, n_keyed=3, rng=0)]
+    truth = tuple(a if a in lib else UNKNOWN for a in PLANS["box_bin_ball_x"])
+    assert vote_sequence(lib, keyed, rule="calibrated").sequence == truth
+    with pytest.raises(ValueError, match="rule"):
+        vote_sequence(lib, keyed, rule="open")

@@ -70,7 +70,8 @@ class SegmentScorer:
         total = float(sum(counts[lb] for lb in self.labels)) or 1.0
         self._log_prior = {lb: float(np.log(counts[lb] / total)) for lb in self.labels}
         self._states: dict[int, State] = {}
-        self._cache: dict[tuple[int, str], np.ndarray] = {}   # (start, label) -> (2, n) LL with/without priors
+        self._cache: dict[tuple[int, str], np.ndarray] = {}   # (start, label) -> (3, n) LL with/without priors, n*
+        self._steps: dict[tuple[int, str], int] = {}          # (start, label) -> tube steps N
 
     def _state(self, i: int) -> State:
         s = self._states.get(i)
@@ -79,22 +80,26 @@ class SegmentScorer:
         return s
 
     def _run(self, start: int, label: str, stop: int) -> np.ndarray:
-        """Cached ``(2, n)`` array: the full ``LL_label(t)``, and the same without the priors and
-        relative to the tube's mean log-normalizer (the term J sums, see the module docstring)."""
+        """Cached ``(3, n)`` array: the full ``LL_label(t)``, the same without the priors and
+        relative to the tube's mean log-normalizer (the term J sums, see the module docstring), and n*."""
         have = self._cache.get((start, label))
         if have is not None and have.shape[1] >= stop - start:
             return have[:, : stop - start]
         try:
             tube = self.library[label].tube_for(self._state(start))
         except ValueError:   # a degenerate environment for this task: it cannot be what happens here
-            out = np.full((2, stop - start), NO_TUBE)
+            out = np.full((3, stop - start), NO_TUBE)
+            out[2] = 0.0
+            self._steps[(start, label)] = 1
         else:
-            rec = Recognizer.from_tubes({label: tube})
-            out = np.empty((2, stop - start))
+            rec = Recognizer.from_tubes({label: tube}, rule="thesis")
+            out = np.empty((3, stop - start))
+            self._steps[(start, label)] = tube.n_steps
             for j, t in enumerate(range(start, stop)):
                 res = rec.update(self._state(t))
                 out[0, j] = res.loglik[label]
                 out[1, j] = res.loglik[label] - np.log(res.progress[label])  # one tube: no count prior
+                out[2, j] = res.n_star[0]
             out[0] += self._log_prior[label]
             out[1] -= tube.log_norm.mean()
         self._cache[(start, label)] = out
@@ -108,6 +113,16 @@ class SegmentScorer:
         """
         stop = self.traj.n_steps if stop is None else stop
         return self._run(start, label, stop)[0 if priors else 1]
+
+    @property
+    def log_priors(self) -> np.ndarray:
+        """``log(#ℓ/#all) (n_labels,)`` over the scored labels, in their order."""
+        return np.array([self._log_prior[lb] for lb in self.labels])
+
+    def segment_matched(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n* (stop − start, n_labels)`` int64 of every label on the segment, and the tubes' steps ``(n_labels,)``."""
+        n_star = np.stack([self._run(start, lb, stop)[2] for lb in self.labels], axis=1).astype(np.int64)
+        return n_star, np.array([self._steps[(start, lb)] for lb in self.labels], dtype=np.int64)
 
     def segment_logliks(self, start: int, stop: int) -> np.ndarray:
         """``LL (stop − start, n_labels)`` of every label on the segment ``start .. stop − 1``."""

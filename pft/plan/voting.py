@@ -24,6 +24,13 @@ Two documented deviations, both calibrated on the 2-D plan world:
   wrong ones below −5. These figures are for planar position tubes (2
   channels); τ is scaled by ``n_channels / 2`` for other layouts (velocity
   channels: 4 in the plane).
+
+``rule="calibrated"`` scores "unknown" by the activities' own open-set tests
+instead (:mod:`pft.open_set`, as the recognizer does). The constant stays the
+default: measured on the 2-D plan world (votes over seeds and generator noise
+levels), the two vote equally well at the generator's noise, and the constant
+better when the plan trials are noisier than the library's demonstrations
+(their segments fail the calibrated tests and are voted "unknown").
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from .. import open_set
 from ..library import UNKNOWN
 from ..trajectory import Trajectory
 from .keyframes import bounds, keyframes_of
@@ -42,6 +50,7 @@ if TYPE_CHECKING:
     from ..library import TaskLibrary
 
 PLAN_TAU = -6.0
+VOTE_RULES = ("constant", "calibrated")
 VOTE_TAIL = 0.1
 
 
@@ -79,27 +88,41 @@ def _channels(library: "TaskLibrary", labels: Sequence[str]) -> int:
     return 2
 
 
+def _calibrated_unknown(scorer: SegmentScorer, calibrations: list, LL: np.ndarray, a: int, b: int) -> np.ndarray:
+    """``ll_unknown (n,)`` of the recognizer's calibrated rule (:mod:`pft.open_set`) at every sample of a segment."""
+    n_star, lengths = scorer.segment_matched(a, b)
+    rule = open_set.unknown_rule("pft", PLAN_TAU, calibrations, scorer.log_priors, lengths)
+    return np.array([rule(np.ascontiguousarray(LL[t]), np.ascontiguousarray(n_star[t])) for t in range(len(LL))])
+
+
 def segment_logliks(library: "TaskLibrary", traj: Trajectory, keyframes: np.ndarray, labels: Sequence[str],
-                    *, tau: float = PLAN_TAU) -> list[np.ndarray]:
+                    *, tau: float = PLAN_TAU, rule: str = "constant") -> list[np.ndarray]:
     """RECOGNIZETASKSUSINGKEYFRAMETRIALS for one trial: per segment ``LL (n_samples, n_labels + 1)``,
-    the last column ``"unknown"``. A segment covers ``k_i .. k_{i+1} − 1`` (the last one the final sample too)."""
+    the last column ``"unknown"``. A segment covers ``k_i .. k_{i+1} − 1`` (the last one the final sample too).
+    ``rule="calibrated"``: "unknown" by the activities' calibrated tests when they all have one."""
+    if rule not in VOTE_RULES:
+        raise ValueError(f"rule: expected one of {VOTE_RULES}, got {rule!r}")
     b = bounds(keyframes, traj.n_steps)
     b[-1] += 1
     out = []
     if not labels:
         return [np.full((int(b[i + 1] - b[i]), 1), tau) for i in range(len(b) - 1)]
     scorer = SegmentScorer(library, traj, labels)
+    calibrations = [library[lb].calibration for lb in labels]
+    calibrated = rule == "calibrated" and all(c is not None for c in calibrations)
     # τ is calibrated on 2-channel (planar position) tubes; a log density over d channels is
     # about d/2 times as large, so the threshold scales with it (velocity channels double d)
     tau = tau * _channels(library, labels) / 2.0
     for i in range(len(b) - 1):
         LL = scorer.segment_logliks(int(b[i]), int(b[i + 1]))
-        out.append(np.column_stack([LL, tau - LL.max(axis=1)]))
+        unknown = _calibrated_unknown(scorer, calibrations, LL, int(b[i]), int(b[i + 1])) if calibrated \
+            else tau - LL.max(axis=1)
+        out.append(np.column_stack([LL, unknown]))
     return out
 
 
 def vote_sequence(library: "TaskLibrary", trials: Sequence[Trajectory], *, tau: float = PLAN_TAU,
-                  keyframes: Sequence[np.ndarray] | None = None) -> Vote:
+                  keyframes: Sequence[np.ndarray] | None = None, rule: str = "constant") -> Vote:
     """Alg. 6.2 + VOTEACTIVITYSEQUENCE over keyframe trials.
 
     Parameters
@@ -108,6 +131,7 @@ def vote_sequence(library: "TaskLibrary", trials: Sequence[Trajectory], *, tau: 
     trials : sequence of Trajectory, keyframe trials with the same number of segments
     tau : float, threshold of the unknown class
     keyframes : optional per-trial keyframes (default: each trial's ``D["key"]``)
+    rule : ``"constant"`` (τ, above) or ``"calibrated"`` (the activities' open-set tests)
 
     Raises
     ------
@@ -124,7 +148,7 @@ def vote_sequence(library: "TaskLibrary", trials: Sequence[Trajectory], *, tau: 
     labels = compatible_labels(library, trials[0])
     fractions = np.zeros((n_seg.pop(), len(labels) + 1))
     for traj, k in zip(trials, ks):
-        for i, LL in enumerate(segment_logliks(library, traj, k, labels, tau=tau)):
+        for i, LL in enumerate(segment_logliks(library, traj, k, labels, tau=tau, rule=rule)):
             LL = LL[int(np.floor((1.0 - VOTE_TAIL) * LL.shape[0])):]
             best = np.argmax(LL, axis=1)
             fractions[i] += np.bincount(best, minlength=LL.shape[1]) / LL.shape[0]
