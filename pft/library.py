@@ -291,9 +291,9 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
 def _calibrate(label: str, prep: _Prepared, features: MotionVariables, n_similar: int, method: str, radius: int,
                velocity: bool, progress: Callable[[int], None]) -> open_set.Calibration | None:
     """The open-set test from leave-one-out runs: demo k through the tube of its own environment built
-    from the other demos (None with fewer than two demos)."""
+    from the other demos (None with fewer than ``open_set.MIN_DEMOS``)."""
     K = len(prep.demos)
-    if K < 2:
+    if K < open_set.MIN_DEMOS:
         return None
     runs = []
     for k in range(K):
@@ -326,7 +326,7 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
     built_for: list[Anchors] = []
     by_subset: dict[tuple[int, ...], int] = {}
     env_keys, env_tube = [], []
-    total = len(envs) + (len(demos) if calibrate and len(demos) > 1 else 0)
+    total = len(envs) + (len(demos) if calibrate and len(demos) >= open_set.MIN_DEMOS else 0)
     for i, env in enumerate(envs):
         target = anchors(features, env)
         subset = _similar(prep.keys, target.key(), n_similar)

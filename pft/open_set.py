@@ -8,19 +8,23 @@ its own test from its demonstrations instead (rule ``"pft"``):
 - **score** of task ℓ: ``s_ℓ = ll_ℓ − log(#ℓ/#all)``, the recognizer's log
   likelihood without the class prior: the mean log density along the DTW
   path plus the progress prior ``log(n*_ℓ/N_ℓ)``;
-- **calibration** (:func:`calibrate`, at learn time): leave one demonstration
-  out, build the tube of its own environment from the others, run it through
-  the recognizer as it would be seen online, and collect ``(progress, s)``
-  at every sample; a run's level in a progress bin is its median score
-  there, and the bin's threshold the lowest of the :data:`QUANTILE`
+- **calibration** (at learn time, ``TaskLibrary.learn_activity`` with
+  :func:`loo_run` and :func:`fit`): leave one demonstration out, build the
+  tube of its own environment from the others, run the demonstration through
+  the recognizer as it would be seen online, and collect ``(n*, s)`` at
+  every sample. A run's level in a bin of matched progress is its median
+  score there; the bin's threshold is the lowest of the :data:`QUANTILE`
   quantiles over runs of the levels in it and its two neighbours, minus
-  :data:`MARGIN` nats;
+  :data:`MARGIN` nats. The curve follows how far the match has run: early
+  in a tube every motion still fits, later a task must fit as well as its
+  own demonstrations did at that point;
 - **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n*_ℓ + 1)/N_ℓ) ≥ 0``;
 - **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
   the best task exactly when every task fails its own test.
 
 A task without a calibration (a plan, a library file written before
-calibrations, fewer than two demonstrations) is tested as the thesis does:
+calibrations, fewer than :data:`MIN_DEMOS` demonstrations, whose
+leave-one-out tubes say too little about a new execution) is tested as the thesis does:
 ``θ_ℓ = τ/2 − log(#ℓ/#all)`` in every bin. When no task has one, rule
 ``"pft"`` is the thesis' rule; ``rule="thesis"`` forces it.
 """
@@ -41,6 +45,7 @@ N_BINS = 10      # matched-progress bins of a threshold curve
 QUANTILE = 0.3   # over runs of a bin's run medians: a run's transient dips and one odd run do not set the bar
 MARGIN = 3.0     # nats below that quantile
 RULES = ("pft", "thesis")
+MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 
 
 @dataclass(frozen=True, eq=False)

@@ -205,7 +205,12 @@ class Recognizer:
         self._library = None
         self._entry = None
         self.rule = rule
-        self._calibrations = [(calibrations or {}).get(lb) for lb in tubes]
+        calibrations = dict(calibrations or {})
+        stray = sorted(set(calibrations) - set(tubes))
+        if stray or not all(isinstance(c, open_set.Calibration) for c in calibrations.values()):
+            raise ValueError(f"calibrations: expected pft.open_set.Calibration values for labels of tubes, "
+                             f"got labels {sorted(calibrations)} for tubes {sorted(tubes)}")
+        self._calibrations = [calibrations.get(lb) for lb in tubes]
         counts = dict(counts) if counts is not None else {lb: 1 for lb in tubes}
         missing = set(tubes) - set(counts)
         if missing:

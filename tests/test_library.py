@@ -129,8 +129,8 @@ def test_relearning_replaces_the_entry(carry):
 
 def test_progress_is_reported_once_per_environment_then_per_calibration_fold(carry):
     calls = []
-    TaskLibrary().learn_activity("to_bin", carry[:3], n_envs=4, rng=0, progress=lambda d, t: calls.append((d, t)))
-    assert calls == [(i, 7) for i in range(1, 8)]
+    TaskLibrary().learn_activity("to_bin", carry[:5], n_envs=4, rng=0, progress=lambda d, t: calls.append((d, t)))
+    assert calls == [(i, 9) for i in range(1, 10)]
 
 
 def test_environments_are_seeded_and_inside_the_demonstrated_range(carry):

@@ -64,6 +64,14 @@ def test_a_library_without_calibrations_falls_back_to_the_thesis_rule(world):
     assert a.unknown == pytest.approx(b.unknown) and a.best == b.best
 
 
+def test_a_library_file_without_calibrations_loads_without_them(world, tmp_path):
+    lib, _ = world
+    bare = TaskLibrary([TaskEntry(e.label, e.features, e.tubes, e.env_keys, e.env_tube, e.env_P, e.n_demos,
+                                  tube_anchors=e.tube_anchors) for e in lib])
+    bare.save(tmp_path / "old.npz")
+    assert all(e.calibration is None for e in TaskLibrary.load(tmp_path / "old.npz"))
+
+
 def test_calibration_survives_save_and_load(world, tmp_path):
     lib, _ = world
     lib.save(tmp_path / "lib.npz")
@@ -93,7 +101,13 @@ def test_thresholds_are_the_lowest_quantile_of_a_bin_and_its_neighbours_minus_th
     np.testing.assert_allclose(cal.thresholds, [-2.0, -8.0, -8.0, -8.0, -8.0])
 
 
-def test_bad_calibrations_and_rules_are_rejected():
+def test_bad_calibrations_and_rules_are_rejected(world):
+    lib, _ = world
+    tube = lib["left"].tubes[0]
+    with pytest.raises(ValueError, match="calibrations"):
+        Recognizer.from_tubes({"left": tube}, calibrations={"right": lib["left"].calibration})
+    with pytest.raises(ValueError, match="calibrations"):
+        Recognizer.from_tubes({"left": tube}, calibrations={"left": [-1.0]})
     with pytest.raises(ValueError, match="thresholds"):
         Calibration(np.array([np.nan]))
     with pytest.raises(ValueError, match="calibration"):
