@@ -15,9 +15,11 @@ after the last sample and after half of the samples; ``known_acc_at_end``,
 the fraction of the other tasks' test trials whose top label is right after
 the last sample.
 
-Data sets: ``world2d`` (the seven motions of Tables 7.1/7.2, every trial in a
-new random environment), ``lasa`` (the 26 single LASA shapes, demonstrations
-0–4 to train, 5–6 to test), ``world3d`` (:mod:`pft.datasets.world3d`, when this
+Data sets: ``world2d`` (Table 7.1's three motions in random environments and
+Table 7.2's seven in the static one, each split a library of its own; 15
+training and 10 test trials per motion), ``lasa`` (the 26 single LASA shapes,
+demonstrations 0–4 to train, 5–6 to test; ``lasa_first``: 2–6 to train, 0–1
+to test), ``world3d`` (:mod:`pft.datasets.world3d`, when this
 pft has it).
 """
 
@@ -34,7 +36,7 @@ import numpy as np
 from benchmarks.report import Report, Table
 
 RULES = ("pft", "thesis")
-DATASETS = ("world2d", "lasa", "world3d")
+DATASETS = ("world2d", "lasa", "lasa_first", "world3d")
 FIGURES = ("unknown_at_end", "unknown_at_50", "known_acc_at_end")
 
 
@@ -60,12 +62,13 @@ def _world2d(quick: bool, seed: int) -> list[Split]:
     return splits
 
 
-def _lasa(quick: bool, seed: int) -> list[Split]:
+def _lasa(quick: bool, seed: int, test_first: bool = False) -> list[Split]:
     from pft.datasets.lasa import SHAPES, load
     shapes = ("Angle", "CShape", "Sine") if quick else SHAPES
     demos = load(shapes)
+    train, test = (slice(2, None), slice(0, 2)) if test_first else (slice(0, 5), slice(5, None))
     # one static goal: every environment selects the same demos, so a few environments suffice
-    return [({s: d[:5] for s, d in demos.items()}, {s: d[5:] for s, d in demos.items()}, {"n_envs": 3})]
+    return [({s: d[train] for s, d in demos.items()}, {s: d[test] for s, d in demos.items()}, {"n_envs": 3})]
 
 
 def _world3d(quick: bool, seed: int) -> list[Split]:
@@ -82,7 +85,8 @@ def _world3d(quick: bool, seed: int) -> list[Split]:
 
 
 LOADERS: dict[str, Callable[[bool, int], list[Split]]] = {
-    "world2d": _world2d, "lasa": _lasa, "world3d": _world3d}
+    "world2d": _world2d, "lasa": _lasa, "lasa_first": lambda quick, seed: _lasa(quick, seed, test_first=True),
+    "world3d": _world3d}
 
 
 def _labels(library, traj) -> dict[str, tuple[str, str]]:
@@ -153,7 +157,7 @@ def run(args: argparse.Namespace) -> Report:
              "known_acc_at_end: the other tasks' test trials labelled right after the last sample.",
              "world2d: 15 training / 10 test trials per motion; Table 7.1's three motions in random environments "
              "and Table 7.2's seven in the static one, each a library of its own; "
-             "lasa: demonstrations 0-4 train, 5-6 test."]
+             "lasa: demonstrations 0-4 train, 5-6 test; lasa_first: 2-6 train, 0-1 test."]
     return Report("open-set", {"results": results, "datasets": names, "seed": args.seed}, [table], notes)
 
 

@@ -47,7 +47,8 @@ def _learn(lib, prefix, chain, ready, swing, rng):
         for _ in range(5):
             t, q = _reach(ready, swing, sign * rng.uniform(0.9, 1.1), rng.uniform(0.9, 1.1) * REACH_S, 50.0)
             demos.append(Trajectory.from_arrays(t, chain.transform(q)[:, :3, 3]))
-        lib.learn_activity(f"{prefix}_{label}", demos, n_envs=20, rng=0)
+        # noise-free synthetic demos: an open-set test calibrated on them rejects the driver chain's own noise
+        lib.learn_activity(f"{prefix}_{label}", demos, n_envs=20, rng=0, calibrate=False)
 
 
 def _spawn(tmp_path, name, *args):

@@ -233,7 +233,7 @@ def test_long_learning_reports_progress_and_does_not_block(cluster):
     finished.append("small")
     thread.join(120)
     assert finished == ["small", "big"]
-    assert progress and progress[-1].done == progress[-1].total == 1000
+    assert progress and progress[-1].done == progress[-1].total == 1000 + 30   # environments, then calibration folds
     assert all(p.label == "big" and p.request == "bigreq" for p in progress)
     for label in ("big", "small"):
         assert client.delete_task(cluster.session, label).ok
