@@ -338,9 +338,10 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         env_tube.append(by_subset[subset])
         if progress is not None:
             progress(i + 1, total)
-    calibration = _calibrate(label, prep, features, n_similar, method, radius, velocity,
-                             lambda k: progress(len(envs) + k, total) if progress is not None else None) \
-        if calibrate else None
+    calibration = None
+    if calibrate:
+        fold_done = (lambda k: progress(len(envs) + k, total)) if progress is not None else (lambda k: None)
+        calibration = _calibrate(label, prep, features, n_similar, method, radius, velocity, fold_done)
     env_P = np.stack([np.asarray(e.P, dtype=float) for e in envs])
     return TaskEntry(label, features, tuple(tubes), np.stack(env_keys).reshape(len(envs), -1),
                      np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for),
