@@ -113,13 +113,16 @@ def _calibrated(ll, n_star, lengths, offset, table, bins):  # pragma: no cover
     for i in range(ll.shape[0]):
         best = max(best, ll[i])
         margin = max(margin, ll[i] - offset[i] - table[i, bins[i]])
+    if margin == -np.inf:   # every task impossible: unknown wins, not NaN
+        return np.inf
     return best - margin
 
 
 def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray,
                  lengths: np.ndarray) -> Callable[[np.ndarray, np.ndarray], float]:
-    """The function ``(ll (T,), n_star (T,) int64) -> ll_unknown`` of ``rule`` for T tasks with class priors
-    ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None: thesis test)."""
+    """The function ``(ll (T,), n_star (T,)) -> ll_unknown`` of ``rule`` for T tasks with class priors
+    ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None: thesis test).
+    It takes C-contiguous float64 ``ll`` and int64 ``n_star`` unchecked (it runs once per update)."""
     if rule not in RULES:
         raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
     if not np.isfinite(tau):

@@ -93,6 +93,7 @@ def test_unknown_wins_exactly_when_every_task_fails_its_test():
         ll[2] = rng.choice([-600.0, -400.0])            # the uncalibrated task: thesis test ll ≥ τ/2
         passes = [ll[0] - log_count[0] >= -2.0, ll[1] - log_count[1] >= -1.0, ll[2] >= -500.0]
         assert (rule(ll, n_star) > np.max(ll)) == (not any(passes))
+    assert rule(np.full(3, -np.inf), n_star) == np.inf
 
 
 def test_thresholds_are_the_lowest_quantile_of_a_bin_and_its_neighbours_minus_the_margin():
