@@ -28,7 +28,7 @@ Two documented deviations, both calibrated on the 2-D plan world:
 ``rule="calibrated"`` scores "unknown" by the activities' own open-set tests
 instead (:mod:`pft.open_set`, as the recognizer does). The constant stays the
 default: measured on the 2-D plan world (votes over seeds and generator noise
-levels), the two vote equally well at the generator's noise, and the constant
+levels), the two vote about as well at the generator's noise, and the constant
 better when the plan trials are noisier than the library's demonstrations
 (their segments fail the calibrated tests and are voted "unknown").
 """
