@@ -306,23 +306,34 @@ def bind(dispatcher, args: tuple):
 
 
 @njit(cache=True, nogil=True)
-def dtw_accumulate(x, y, lo, hi, acc):  # pragma: no cover
+def dtw_accumulate(x, y, lo, hi, quaternion, acc):  # pragma: no cover
     """Cumulative DTW cost of ``x (m, d)`` against ``y (n, d)`` within bands ``[lo[i], hi[i])``.
 
-    Writes ``acc (m, n)`` (inf outside the bands); the recurrence of :mod:`pft.dtw`.
+    Writes ``acc (m, n)`` (inf outside the bands); the recurrence and local cost of :mod:`pft.dtw`,
+    channels ``quaternion:quaternion + 4`` sign-invariant unless ``quaternion < 0``.
     """
     m, d = x.shape
     n = y.shape[0]
+    q0 = quaternion if quaternion >= 0 else d
+    q1 = quaternion + 4 if quaternion >= 0 else d
     for i in range(m):
         for j in range(n):
             acc[i, j] = np.inf
     for i in range(m):
         for j in range(lo[i], hi[i]):
             s = 0.0
-            for k in range(d):
+            for k in range(q0):
                 v = x[i, k] - y[j, k]
                 s += v * v
-            c = math.sqrt(s)
+            for k in range(q1, d):
+                v = x[i, k] - y[j, k]
+                s += v * v
+            same, opposite = 0.0, 0.0
+            for k in range(q0, q1):
+                v, w = x[i, k] - y[j, k], x[i, k] + y[j, k]
+                same += v * v
+                opposite += w * w
+            c = math.sqrt(s + min(same, opposite))
             if i == 0 and j == 0:
                 acc[i, j] = c
                 continue

@@ -9,10 +9,8 @@ from ``(0, 0)`` to ``(m − 1, n − 1)``.
 
 Sequences whose channels ``quaternion:quaternion + 4`` are a quaternion pass
 ``quaternion``: those channels then cost ``min(‖q_x − q_y‖, ‖q_x + q_y‖)``
-inside the Euclidean norm (q and −q are the same rotation). Where every
-quaternion of both sequences lies within 45° (in 4-D) of their common mean,
-every pair has a positive dot product and the plain Euclidean cost is that
-one, so the compiled kernel is used; otherwise the numpy kernels.
+inside the Euclidean norm (q and −q are the same rotation), in the compiled
+kernel and the numpy ones alike.
 
 Recurrence (thesis sec. 4.2)::
 
@@ -37,7 +35,7 @@ from scipy.spatial.distance import cdist
 
 from . import _kernels
 from ._validate import as_float_array, check_finite
-from .geometry import qalign, qmean
+from .geometry import qalign
 
 
 def _as_sequence(x: Any, name: str) -> np.ndarray:
@@ -156,22 +154,14 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
 def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
-    if compiled and (quaternion is None or _one_hemisphere(x, y, quaternion)):
+    if compiled:
         acc = np.empty((x.shape[0], y.shape[0]))
-        _kernels.dtw_accumulate(x, y, lo, hi, acc)
+        _kernels.dtw_accumulate(x, y, lo, hi, -1 if quaternion is None else int(quaternion), acc)
         return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
     cost = local_cost(x, y, quaternion)
     full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
     acc = accumulate(cost) if full else accumulate(cost, lo, hi)
     return float(acc[-1, -1]), backtrack(acc)
-
-
-def _one_hemisphere(x: np.ndarray, y: np.ndarray, quaternion: int) -> bool:
-    """Whether every quaternion of ``x`` and ``y`` is within 45° (4-D) of their mean, so that any two
-    have a positive dot product and the Euclidean cost needs no sign choice."""
-    q = np.vstack([x[:, quaternion:quaternion + 4], y[:, quaternion:quaternion + 4]])
-    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)
-    return bool(np.all(q @ qmean(q) > np.sqrt(0.5)))
 
 
 def _coarsen(x: np.ndarray, quaternion: int | None = None) -> np.ndarray:
@@ -211,9 +201,10 @@ def fastdtw(x: Any, y: Any, *, radius: int = 1, compiled: bool = True,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """FastDTW (Salvador & Chan 2007): coarsen, solve, project, refine within ``radius`` cells.
 
-    Linear in time for a fixed radius (and in space with the compiled kernel,
-    which sequences without ``quaternion`` use); the cost is an upper bound on
-    the exact DTW cost. Same parameters and returns as :func:`dtw`.
+    For a fixed radius the band holds O(m + n) cells, so the DTW work is linear (the band
+    mask and the cumulative cost matrix are still (m, n) arrays); the cost is an upper bound
+    on the exact DTW cost. Quaternion channels are averaged in one hemisphere when coarsening.
+    Same parameters and returns as :func:`dtw`.
     """
     x, y = _check_pair(x, y, quaternion)
     if radius < 0:

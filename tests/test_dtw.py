@@ -254,20 +254,22 @@ def test_quaternion_channels_cost_the_same_whatever_their_signs(method):
         align(x, y, method=method, quaternion=2)[0], rel=1e-12)
 
 
-@pytest.mark.parametrize("method", ["exact", "fast"])
-def test_quaternions_in_one_hemisphere_give_the_plain_cost_compiled_or_not(method):
-    from pft.geometry import axis_angle
-    rng = np.random.default_rng(6)
-    x, y = (np.hstack([rng.normal(size=(n, 2)), axis_angle(rng.normal(size=(n, 3)), rng.uniform(0, 1.4, n))])
-            for n in (20, 27))
-    from pft.dtw import _one_hemisphere
-    assert _one_hemisphere(x, y, 2)                     # the compiled kernel's case
-    plain = align(x, y, method=method)
-    for compiled in (True, False):
-        f = dtw if method == "exact" else fastdtw
-        cost, path = f(x, y, compiled=compiled, quaternion=2)
-        assert cost == pytest.approx(plain[0], rel=1e-12)
-        np.testing.assert_array_equal(path, plain[1])
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_sign_invariant_cost_equals_the_numpy_reference_on_random_sign_flips(seed):
+    from pft.dtw import local_cost
+    rng = np.random.default_rng(300 + seed)
+    x, y = _pose_sequence(rng, int(rng.integers(20, 40))), _pose_sequence(rng, int(rng.integers(20, 40)))
+    for seq in (x, y):
+        seq[rng.random(len(seq)) < 0.5, 2:] *= -1
+    for f, kw in ((dtw, {}), (dtw, {"window": 3}), (fastdtw, {"radius": 0}), (fastdtw, {"radius": 2})):
+        c1, p1 = f(x, y, compiled=True, quaternion=2, **kw)
+        c0, p0 = f(x, y, compiled=False, quaternion=2, **kw)
+        assert c1 == pytest.approx(c0, rel=1e-12)
+        np.testing.assert_array_equal(p1, p0)
+        assert local_cost(x, y, quaternion=2)[p1[:, 0], p1[:, 1]].sum() == pytest.approx(c1, rel=1e-12)
+    exact, path = dtw(x, y, quaternion=2)
+    assert exact < dtw(x, y)[0]                        # the flips cost nothing here, everything plainly
+    assert exact == pytest.approx(dtw(x, y * np.r_[1, 1, -1, -1, -1, -1], quaternion=2)[0], rel=1e-12)
 
 
 def test_quaternion_channels_must_fit():
