@@ -38,6 +38,7 @@ class TubeStack(NamedTuple):
     lengths: np.ndarray      # (T,) int64 tube steps N
     log_count: np.ndarray    # (T,) log(#ℓ / #all)
     origin: np.ndarray       # (d,) subtracted from observations (the centroid of the tubes' positions)
+    c_scale: np.ndarray      # (T, n_continuous) factors of the C channels in the distance (pft.channels)
     d_values: np.ndarray     # (n_discrete, V_max) values of each discrete channel over all tubes, NaN padded
     d_count: np.ndarray      # (n_discrete,) int64 values of each channel; slot d_offset + d_count is "other"
     d_offset: np.ndarray     # (n_discrete,) int64 first slot of each channel
@@ -91,11 +92,12 @@ def columns(ep: Episode) -> np.ndarray:
 
 @njit(cache=True, nogil=True, fastmath={"contract"})   # fused multiply-adds; no reassociation
 def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
-    """Distance ``cost = ‖x − μ(n)‖`` into ``scratch[d + 2]`` and ``maha = δᵀ I δ − 2 log p_n`` into
+    """Distance ``cost = ‖x − μ(n)‖`` (C channels times ``c_scale``) into ``scratch[d + 2]`` and ``maha = δᵀ I δ − 2 log p_n`` into
     ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n); the
     discrete channels' ``slots`` add their distance and log-probability terms)."""
     mean, inv_packed, k = tubes.mean, tubes.inv_packed, tubes.k
     d = mean.shape[1]
+    c0 = d - tubes.n_continuous
     N = tubes.lengths[t]
     delta = scratch[:d]
     sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
@@ -118,6 +120,12 @@ def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
                 v = xi * sgn[n] - mean[t, i, n]
                 delta[i, n] = v
                 sq[n] += v * v
+        elif i >= c0:
+            s2 = tubes.c_scale[t, i - c0] ** 2
+            for n in range(N):
+                v = xi - mean[t, i, n]
+                delta[i, n] = v
+                sq[n] += s2 * (v * v)
         else:
             for n in range(N):
                 v = xi - mean[t, i, n]

@@ -21,6 +21,15 @@ fraction of the motion); building a tube aligns those encodings, and the
 recognizer's local distance adds ``w² ‖e_v − p_n‖²`` for an observed value v
 against the step's probability vector (the same term, with the mean replaced
 by the smoothed probabilities). The log density adds ``log p_n(v)``.
+
+Continuous channels C (a force in N, a temperature in K) enter the same DTW
+distance, but in their own units they would outweigh or vanish beside a
+motion in metres. Each enters it times ``s = w / range`` (:func:`continuous_scale`,
+``range`` its range across the demonstrations, at least ``MIN_CHANNEL_RANGE``):
+its whole range weighs as much as a discrete mismatch, whatever its units.
+Building a tube aligns the scaled values, and the recognizer's local distance
+scales the channel's difference to the tube mean by the tube's ``s``; the
+tube's mean and covariance stay in the channel's units.
 """
 
 from __future__ import annotations
@@ -36,12 +45,29 @@ if TYPE_CHECKING:
 PSEUDOCOUNT = 0.5   # α of the Dirichlet smoothing, in demonstrations
 DISTANCE = 0.25     # DTW weight of a value mismatch, as a fraction of the motion's extent
 MIN_EXTENT = 1e-3   # extent used for motions that barely move (position units)
+MIN_CHANNEL_RANGE = 1e-3  # range used for continuous channels that barely vary (their units)
 
 
 def weight(positions: np.ndarray) -> float:
     """``w``: the distance weight of a discrete mismatch for a motion over ``positions (n, n_dims)``."""
     extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
     return DISTANCE * max(extent, MIN_EXTENT)
+
+
+def continuous_scale(positions: np.ndarray, channel_range: np.ndarray) -> np.ndarray:
+    """``s (n_continuous,)``, per position unit over channel unit: the DTW factor of continuous
+    channels whose ranges across the demonstrations are ``channel_range`` on a motion over
+    ``positions (n, n_dims)``."""
+    return weight(positions) / np.maximum(np.asarray(channel_range, dtype=float), MIN_CHANNEL_RANGE)
+
+
+def alignment_scale(seqs: Sequence[np.ndarray], n_dims: int, continuous: slice) -> np.ndarray:
+    """Factors ``(n_channels,)`` of the alignment cost of demonstrations ``seqs (n_k, n_channels)``:
+    :func:`continuous_scale` on the ``continuous`` channels, 1 elsewhere."""
+    allv = np.concatenate(seqs)
+    scale = np.ones(allv.shape[1])
+    scale[continuous] = continuous_scale(allv[:, :n_dims], np.ptp(allv[:, continuous], axis=0))
+    return scale
 
 
 @dataclass(frozen=True, eq=False)

@@ -137,7 +137,7 @@ class TaskEntry:
         tubes = []
         for j in range(int(meta["n_tubes"])):
             p = f"{prefix}tube{j}/"
-            fields = {"mean", "cov", "time_mean", "time_std"}
+            fields = {"mean", "cov", "time_mean", "time_std"} | ({"channel_range"} if p + "channel_range" in arrays else set())
             fields |= {f"discrete_{kind}/{c}" for c in meta.get("discrete", ()) for kind in ("values", "log_prob")}
             tubes.append(FlowTube.from_arrays({
                 **{f: arrays[p + f] for f in fields}, "n_dims": features.n_dims,
@@ -287,7 +287,10 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
     seqs = [np.hstack([s, channels.encode(prep.demos[k].D, prep.discrete, w, len(s))]) for s, k in zip(seqs, subset)]
     length = int(np.median([len(s) for s in seqs]))
     q0 = layout(features.n_dims, velocity, True)[1] if features.has_orientation else None
-    _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius, quaternion=q0)
+    d = layout(features.n_dims, velocity, features.has_orientation, len(continuous))[0]
+    scale = channels.alignment_scale(seqs, features.n_dims, slice(d - len(continuous), d))
+    _, aligned, aligned_t = dtw_mean(seqs, times, length=length, method=method, radius=radius, quaternion=q0,
+                                     scale=scale)
     return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation,
                              has_velocity=velocity, continuous=continuous, discrete_values=prep.discrete,
                              discrete_weight=w)

@@ -7,7 +7,9 @@ channels C; and the values of the discrete channels D), one update
 
 1. computes the distance ``d_n = ‖x − μ_ℓ(n)‖`` and the log density
    ``g_n = G_ℓ(n) − ½ δᵀ I_ℓ(n) δ`` at every tube step n (δ = x − μ_ℓ(n),
-   quaternions taken in the hemisphere of μ); each discrete channel adds
+   quaternions taken in the hemisphere of μ; the C channels' differences enter
+   d_n times the tube's ``channel_scale``, as in the alignment that built
+   it, :mod:`pft.channels`); each discrete channel adds
    ``w² ‖e_v − p_n‖²`` to ``d_n²`` and ``log p_n(v)`` to ``g_n`` for its
    observed value v (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
@@ -137,7 +139,8 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeSt
         mean=np.ascontiguousarray(np.moveaxis(mean, 2, 1)), inv_packed=inv_packed, log_norm=log_norm,
         time_a=time_a, time_b=time_b, log_t_std=log_t_std,
         lengths=np.array([t.n_steps for t in tubes], dtype=np.int64),
-        log_count=np.ascontiguousarray(log_count, dtype=float), origin=origin, n_dims=int(first.n_dims),
+        log_count=np.ascontiguousarray(log_count, dtype=float), origin=origin,
+        c_scale=np.array([t.channel_scale for t in tubes]).reshape(T, len(first.continuous)), n_dims=int(first.n_dims),
         k=int(layout(first.n_dims, first.has_velocity, first.has_orientation)[1]),
         velocity=bool(first.has_velocity), orientation=bool(first.has_orientation), min_dt=_min_dt(tubes),
         max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME),

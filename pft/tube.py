@@ -7,7 +7,8 @@ then, for tubes with velocity, the effector velocity times ``VELOCITY_TIME``
 samples, 0 at the first), then, when the demonstrations carry orientation,
 the effector quaternion [w, x, y, z] (4 channels), then the continuous channels
 C of the demonstrations (one each, by name, in their own units; they enter the
-DTW distance as they are). ``mean (n_steps, n_channels)``,
+DTW distance scaled by :func:`pft.channels.continuous_scale` of the tube's
+``channel_range``). ``mean (n_steps, n_channels)``,
 ``cov (n_steps, n_channels, n_channels)``, and per step the time since the
 start of the motion, ``time_mean`` and ``time_std`` (seconds). The discrete
 channels D are per-step categoricals aligned by the same DTW, outside the
@@ -34,14 +35,14 @@ in the channel's units.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
 
 from . import channels as _channels
 from ._validate import as_float_array, check_finite, check_shape
-from .channels import DiscreteChannel
+from .channels import MIN_CHANNEL_RANGE, DiscreteChannel
 from .geometry import qalign, qcontinuous, qmean, qnormalize
 
 POSITION_FLOOR = 0.05     # std floor as a fraction of the motion's extent
@@ -51,7 +52,6 @@ MIN_EXTENT = 1e-3         # extent used for motions that barely move (same units
 MIN_DURATION = 1e-3       # seconds
 VELOCITY_TIME = 1.0       # seconds: velocity channels are v · VELOCITY_TIME, in position units
 CHANNEL_FLOOR = 0.05      # std floor of a continuous channel as a fraction of its range
-MIN_CHANNEL_RANGE = 1e-3  # range used for continuous channels that barely vary (their units)
 
 
 def layout(n_dims: int, has_velocity: bool, has_orientation: bool, n_continuous: int = 0) -> tuple[int, int]:
@@ -114,6 +114,8 @@ class FlowTube:
     has_velocity : bool, whether channels ``n_dims:2·n_dims`` are velocity (× VELOCITY_TIME)
     continuous : tuple of str, names of the C channels, the last ``len(continuous)`` channels
     discrete : tuple of DiscreteChannel, the D channels' per-step categoricals
+    channel_range : ndarray of shape (len(continuous),), each C channel's range across the
+        demonstrations (its units): its floor and its DTW factor :attr:`channel_scale`
     """
 
     mean: np.ndarray
@@ -129,6 +131,7 @@ class FlowTube:
     has_velocity: bool = False
     continuous: tuple[str, ...] = ()
     discrete: tuple[DiscreteChannel, ...] = ()
+    channel_range: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def from_moments(cls, mean: Any, cov: Any, time_mean: Any, time_std: Any, *, n_dims: int,
@@ -168,9 +171,8 @@ class FlowTube:
         check_shape(time_std, (n,), "time_std")
         for arr, name in ((mean, "mean"), (cov, "cov"), (time_mean, "time_mean"), (time_std, "time_std")):
             check_finite(arr, name)
+        channel_range = _channel_range(channel_range, mean[:, d - len(continuous):])
         if not regularized:
-            if channel_range is None:
-                channel_range = np.ptp(mean[:, d - len(continuous):], axis=0)
             cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity, channel_range)
             duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
             time_std = np.maximum(time_std, TIME_FLOOR * duration)
@@ -184,7 +186,8 @@ class FlowTube:
         for arr in arrays:
             arr.setflags(write=False)
         return cls(*arrays, n_dims=int(n_dims), has_orientation=bool(has_orientation), n_demos=int(n_demos),
-                   has_velocity=bool(has_velocity), continuous=continuous, discrete=tuple(discrete))
+                   has_velocity=bool(has_velocity), continuous=continuous, discrete=tuple(discrete),
+                   channel_range=channel_range)
 
     @property
     def n_steps(self) -> int:
@@ -224,6 +227,11 @@ class FlowTube:
         return _channels.weight(self.positions)
 
     @property
+    def channel_scale(self) -> np.ndarray:
+        """``s (len(continuous),)`` of :mod:`pft.channels`: the C channels' factors in the DTW distance."""
+        return _channels.continuous_scale(self.positions, self.channel_range)
+
+    @property
     def duration(self) -> float:
         return float(self.time_mean[-1])
 
@@ -241,7 +249,7 @@ class FlowTube:
             "time_mean": np.asarray(self.time_mean), "time_std": np.asarray(self.time_std),
             "n_dims": self.n_dims, "has_orientation": self.has_orientation, "n_demos": self.n_demos,
             "has_velocity": self.has_velocity, "continuous": self.continuous,
-            "discrete": tuple(c.name for c in self.discrete),
+            "discrete": tuple(c.name for c in self.discrete), "channel_range": np.asarray(self.channel_range),
             **{f"discrete_values/{c.name}": np.asarray(c.values) for c in self.discrete},
             **{f"discrete_log_prob/{c.name}": np.asarray(c.log_prob) for c in self.discrete},
         }
@@ -261,13 +269,28 @@ class FlowTube:
                                 n_dims=int(d["n_dims"]), has_orientation=bool(d["has_orientation"]),
                                 has_velocity=bool(d.get("has_velocity", False)),
                                 continuous=tuple(str(c) for c in np.asarray(d.get("continuous", ()), dtype=str).ravel()),
-                                discrete=discrete, n_demos=int(d.get("n_demos", 1)), regularized=True)
+                                discrete=discrete, n_demos=int(d.get("n_demos", 1)), regularized=True,
+                                channel_range=d.get("channel_range"))
 
     def __repr__(self) -> str:
         return (f"FlowTube(n_steps={self.n_steps}, n_channels={self.n_channels}, n_dims={self.n_dims}, "
                 f"has_orientation={self.has_orientation}, has_velocity={self.has_velocity}, n_demos={self.n_demos}, "
                 f"continuous={list(self.continuous)}, discrete={[c.name for c in self.discrete]}, "
                 f"duration={self.duration:.3g}s)")
+
+
+def _channel_range(channel_range: Any, values: np.ndarray) -> np.ndarray:
+    """Validated ``channel_range (n_continuous,)``; None: the range of ``values (n_steps, n_continuous)``."""
+    if channel_range is None:
+        out = np.ptp(values, axis=0)
+    else:
+        out = as_float_array(channel_range, "channel_range")
+        check_shape(out, (values.shape[1],), "channel_range")
+        check_finite(out, "channel_range")
+        if np.any(out < 0):
+            raise ValueError(f"channel_range: expected non-negative ranges, got {out}")
+    out.setflags(write=False)
+    return out
 
 
 def _extent(positions: np.ndarray) -> float:
@@ -317,7 +340,8 @@ def _renormalized(values: np.ndarray, quaternion: int | None) -> np.ndarray:
 
 
 def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, method: str = "exact",
-             radius: int = 1, quaternion: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             radius: int = 1, quaternion: int | None = None, scale: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The DTW mean of sequences and every sequence aligned to it (Alg. 4.3 lines 4–12).
 
     Parameters
@@ -329,6 +353,9 @@ def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, me
     quaternion : int, optional, the first of 4 quaternion channels: they are warped with the
         sign-invariant cost of :mod:`pft.dtw`, taken in the running mean's hemisphere before every
         average and renormalized after it, so ``aligned`` holds them in the mean's hemisphere
+    scale : ndarray of shape (n_channels,), optional, each channel's factor in the alignment cost
+        (:func:`pft.channels.alignment_scale`; 1 on the quaternion channels); the outputs stay in
+        the sequences' units
 
     Returns
     -------
@@ -338,6 +365,12 @@ def dtw_mean(seqs: list[np.ndarray], times: list[np.ndarray], *, length: int, me
     """
     from .dtw import align
 
+    if scale is not None:
+        if quaternion is not None and np.any(scale[quaternion:quaternion + 4] != 1.0):
+            raise ValueError("scale: the quaternion channels' factors must be 1")
+        mean, aligned, aligned_t = dtw_mean([s * scale for s in seqs], times, length=length, method=method,
+                                            radius=radius, quaternion=quaternion)
+        return mean / scale, aligned / scale, aligned_t
     first = seqs[0]
     if quaternion is not None:
         first = first.copy()
@@ -422,4 +455,4 @@ def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
         arr.setflags(write=False)
     return FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
                     has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity,
-                    continuous=tube.continuous, discrete=tube.discrete)
+                    continuous=tube.continuous, discrete=tube.discrete, channel_range=tube.channel_range)

@@ -11,7 +11,7 @@ from pft.library import FORMAT, VERSION, check_label, random_environments
 from pft.normalize import anchors
 from pft.tube import POSITION_FLOOR
 
-TUBE_ARRAYS = ("mean", "cov", "inv", "log_norm", "whiten", "time_mean", "time_std")
+TUBE_ARRAYS = ("mean", "cov", "inv", "log_norm", "whiten", "time_mean", "time_std", "channel_range")
 NEW_ENV = State.from_arrays(0.0, [[0.0, 0.0], [1.5, 0.5], [5.0, 2.5], [2.0, 5.0]],
                             names=["effector", "box", "bin", "ball"])
 

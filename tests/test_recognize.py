@@ -43,7 +43,8 @@ def _local(tube, obs, grips):
         q = slice(layout(3, tube.has_velocity, False)[1], layout(3, tube.has_velocity, False)[1] + 4)
         flip = np.sum(obs[None, :, q] * tube.mean[:, None, q], axis=2) < 0
         delta[..., q] = np.where(flip[..., None], -obs[None, :, q], obs[None, :, q]) - tube.mean[:, None, q]
-    c2 = np.sum(delta ** 2, axis=2)
+    c0 = tube.n_channels - len(tube.continuous)
+    c2 = np.sum(delta[..., :c0] ** 2, axis=2) + np.sum((delta[..., c0:] * tube.channel_scale) ** 2, axis=2)
     g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
     for ch in tube.discrete:
         slots = [ch.slot(v) for v in grips]

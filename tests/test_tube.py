@@ -108,7 +108,7 @@ def test_array_round_trip_is_exact():
     tube = line_tube(n=4, cov=cov, time_std=rng.uniform(0.5, 1.0, 4), n_demos=5)
     d = tube.to_arrays()
     assert set(d) == {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation", "n_demos", "has_velocity",
-                      "continuous", "discrete"}
+                      "continuous", "discrete", "channel_range"}
     back = FlowTube.from_arrays(d)
     for name in ("mean", "cov", "inv", "log_norm", "whiten", "time_mean", "time_std"):
         assert np.array_equal(getattr(back, name), getattr(tube, name)), name
@@ -322,3 +322,59 @@ def test_transform_leaves_the_channels_unchanged():
     np.testing.assert_array_equal(moved.channels, tube.channels)
     np.testing.assert_allclose(moved.cov[:, 2, 2], tube.cov[:, 2, 2], rtol=1e-12)
     assert moved.continuous == tube.continuous and moved.discrete is tube.discrete
+
+
+def _force_demos(unit):
+    """Demos on a 2-D line, each warped in time, with a force bump (range ≈ 50 N, in N / ``unit``)
+    whose timing disagrees with the position's: unscaled, a force in N would align on the bump."""
+    demos = []
+    for k, (warp, bump) in enumerate(((1.0, 0.3), (1.6, 0.7), (0.7, 0.5))):
+        n = 25 + 3 * k
+        s = np.linspace(0, 1, n)
+        P = np.column_stack([2.0 * s ** warp, 0.1 * np.sin(3 * s)])[:, None, :]
+        force = 50.0 * np.exp(-0.5 * ((s - bump) / 0.08) ** 2) + 0.1 * k
+        demos.append(Trajectory.from_arrays(np.linspace(0, 2.0, n), P, C={"force": force / unit}))
+    return demos
+
+
+def test_force_in_newtons_or_kilonewtons_gives_the_same_alignment():
+    from pft import channels
+    tubes = {}
+    for unit in (1.0, 1000.0):
+        demos = _force_demos(unit)
+        seqs = [np.hstack([d.P[:, 0], d.C["force"][:, None]]) for d in demos]
+        scale = channels.alignment_scale(seqs, 2, slice(2, 3))
+        np.testing.assert_allclose(scale[:2], 1.0)
+        _, aligned, _ = dtw_mean(seqs, [d.t for d in demos], length=25, scale=scale)
+        _, raw, _ = dtw_mean(seqs, [d.t for d in demos], length=25)
+        tubes[unit] = aligned, raw
+        lib = TaskLibrary()
+        lib.learn_activity("press", demos, n_envs=1, rng=0, velocity=False)
+        tubes[unit, "lib"] = lib["press"].tubes[0]
+    (n_al, n_raw), (k_al, k_raw) = tubes[1.0], tubes[1000.0]
+    np.testing.assert_allclose(k_al[..., :2], n_al[..., :2], atol=1e-12)        # the same paths
+    np.testing.assert_allclose(1000.0 * k_al[..., 2], n_al[..., 2], rtol=1e-12)
+    assert np.max(np.abs(k_raw[..., :2] - n_raw[..., :2])) > 0.05                  # raw units: they differ
+    n_tube, k_tube = tubes[1.0, "lib"], tubes[1000.0, "lib"]
+    np.testing.assert_allclose(k_tube.positions, n_tube.positions, atol=1e-12)
+    np.testing.assert_allclose(1000.0 * k_tube.channels, n_tube.channels, rtol=1e-9)
+    np.testing.assert_allclose(k_tube.channel_scale, 1000.0 * n_tube.channel_scale, rtol=1e-12)
+    # the tube's factor: its force range across the aligned demos weighs w, the discrete mismatch weight
+    assert n_tube.channel_scale[0] * n_tube.channel_range[0] == pytest.approx(n_tube.discrete_weight, rel=1e-12)
+
+
+def test_channel_range_is_kept_through_arrays_and_transform_and_validated():
+    lib = TaskLibrary()
+    lib.learn_activity("close", _channel_demos(), n_envs=1, rng=0, velocity=False)
+    tube = lib["close"].tubes[0]
+    np.testing.assert_allclose(tube.channel_range, [5.0])
+    assert np.array_equal(FlowTube.from_arrays(tube.to_arrays()).channel_range, tube.channel_range)
+    old = {k: v for k, v in tube.to_arrays().items() if k != "channel_range"}
+    np.testing.assert_allclose(FlowTube.from_arrays(old).channel_range, np.ptp(tube.channels, axis=0))
+    moved = transform(tube, np.array([[[2.0, 0.0], [0.0, 2.0]]]), np.zeros((1, 2)))
+    assert np.array_equal(moved.channel_range, tube.channel_range)
+    np.testing.assert_allclose(moved.channel_scale, 2.0 * tube.channel_scale)   # a fraction of the motion
+    for bad, match in (([1.0, 2.0], r"channel_range: expected shape \(1,\)"), ([-1.0], "non-negative"),
+                       ([np.nan], "channel_range: values must be finite")):
+        with pytest.raises(ValueError, match=match):
+            FlowTube.from_arrays({**tube.to_arrays(), "channel_range": np.array(bad)})
