@@ -30,7 +30,7 @@ class TubeStack(NamedTuple):
     steps are contiguous. ``T`` tubes, ``d`` channels (:func:`pft.tube.layout`)."""
 
     mean: np.ndarray         # (T, d, n_max) tube means minus ``origin``
-    inv_packed: np.ndarray   # (T, d(d+1)/2, n_max) upper triangle of Σ⁻¹ row by row, off-diagonals doubled
+    inv_packed: np.ndarray   # (T, d(d+1)/2, n_max) float32 upper triangle of Σ⁻¹ row by row, off-diagonals doubled
     log_norm: np.ndarray     # (T, n_max) G
     time_a: np.ndarray       # (T, n_max) n* time term ½((t − μ_t)/σ_t)² = (t·a − b)²: a = √½/σ_t
     time_b: np.ndarray       # (T, n_max) b = a·μ_t
@@ -38,7 +38,7 @@ class TubeStack(NamedTuple):
     lengths: np.ndarray      # (T,) int64 tube steps N
     log_count: np.ndarray    # (T,) log(#ℓ / #all)
     origin: np.ndarray       # (d,) subtracted from observations (the centroid of the tubes' positions)
-    c_scale: np.ndarray      # (T, n_continuous) factors of the C channels in the distance (pft.channels)
+    dist_w: np.ndarray       # (T, d) weights of the squared differences in the distance: 1, C channels s²
     d_values: np.ndarray     # (n_discrete, V_max) values of each discrete channel over all tubes, NaN padded
     d_count: np.ndarray      # (n_discrete,) int64 values of each channel; slot d_offset + d_count is "other"
     d_offset: np.ndarray     # (n_discrete,) int64 first slot of each channel
@@ -92,62 +92,78 @@ def columns(ep: Episode) -> np.ndarray:
 
 @njit(cache=True, nogil=True, fastmath={"contract"})   # fused multiply-adds; no reassociation
 def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
-    """Distance ``cost = ‖x − μ(n)‖`` (C channels times ``c_scale``) into ``scratch[d + 2]`` and ``maha = δᵀ I δ − 2 log p_n`` into
-    ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n); the
-    discrete channels' ``slots`` add their distance and log-probability terms)."""
-    mean, inv_packed, k = tubes.mean, tubes.inv_packed, tubes.k
-    d = mean.shape[1]
-    c0 = d - tubes.n_continuous
+    """Distance ``cost = √(Σ_i w_i δ_i²)`` (``w = dist_w[t]``) into ``scratch[d + 2]`` and
+    ``maha = δᵀ I δ − 2 log p_n`` into ``scratch[d + 1]`` at every step of tube ``t``, δ = x − μ(n)
+    (quaternion in the hemisphere of μ(n); the discrete channels' ``slots`` add their distance
+    and log-probability terms)."""
+    mean, k = tubes.mean[t], tubes.k
+    d = mean.shape[0]
     N = tubes.lengths[t]
     delta = scratch[:d]
     sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
     row = scratch[d + 3]   # free until _column writes the time term there
     for n in range(N):
-        sgn[n] = 1.0
         sq[n] = 0.0
         maha[n] = 0.0
     if tubes.orientation:
+        q0, q1, q2, q3 = mean[k], mean[k + 1], mean[k + 2], mean[k + 3]
+        x0, x1, x2, x3 = x[k], x[k + 1], x[k + 2], x[k + 3]
         for n in range(N):
-            dot = 0.0
-            for i in range(k, k + 4):
-                dot += x[i] * mean[t, i, n]
-            if dot < 0.0:
-                sgn[n] = -1.0
+            sgn[n] = -1.0 if x0 * q0[n] + x1 * q1[n] + x2 * q2[n] + x3 * q3[n] < 0.0 else 1.0
     for i in range(d):
-        xi = x[i]
+        xi, m, di = x[i], mean[i], delta[i]
         if tubes.orientation and k <= i < k + 4:
             for n in range(N):
-                v = xi * sgn[n] - mean[t, i, n]
-                delta[i, n] = v
-                sq[n] += v * v
-        elif i >= c0:
-            s2 = tubes.c_scale[t, i - c0] ** 2
-            for n in range(N):
-                v = xi - mean[t, i, n]
-                delta[i, n] = v
-                sq[n] += s2 * (v * v)
+                di[n] = xi * sgn[n] - m[n]
         else:
             for n in range(N):
-                v = xi - mean[t, i, n]
-                delta[i, n] = v
-                sq[n] += v * v
-    p = 0
-    for i in range(d):   # row i of the upper triangle: Σ_j I_ij δ_j, then times δ_i
-        for n in range(N):
-            row[n] = inv_packed[t, p, n] * delta[i, n]
-        p += 1
-        for j in range(i + 1, d):
-            for n in range(N):
-                row[n] += inv_packed[t, p, n] * delta[j, n]
-            p += 1
-        for n in range(N):
-            maha[n] += row[n] * delta[i, n]
+                di[n] = xi - m[n]
+    _quadratic_forms(tubes.inv_packed[t], tubes.dist_w[t], delta, N, row, maha, sq)
     for s in slots:
         for n in range(N):
             sq[n] += tubes.d_sq[t, s, n]
             maha[n] -= 2.0 * tubes.d_logp[t, s, n]   # g = G − ½ maha then adds log p_n(v)
     for n in range(N):
         cost[n] = math.sqrt(sq[n])
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _quadratic_forms(inv, w, delta, N, row, maha, sq):  # pragma: no cover
+    """``maha[n] += δᵀ I δ`` and ``sq[n] += Σ_i w_i δ_i²`` over the first ``N`` cells; ``inv
+    (d(d+1)/2, n_max)`` the packed upper triangle, row by row: ``row = Σ_j I_ij δ_j``, up to four
+    terms per pass over the cells (loads and stores of ``row`` are what bounds the loop; the
+    order of summation is j's), then times ``δ_i``; the distance rides on each row's first pass."""
+    d = delta.shape[0]
+    p = 0
+    for i in range(d):
+        a, da, wi = inv[p], delta[i], w[i]
+        for n in range(N):
+            v = da[n]
+            row[n] = a[n] * v
+            sq[n] += wi * (v * v)
+        p += 1
+        j = i + 1
+        while j + 4 <= d:
+            a, b, c, e = inv[p], inv[p + 1], inv[p + 2], inv[p + 3]
+            da, db, dc, de = delta[j], delta[j + 1], delta[j + 2], delta[j + 3]
+            for n in range(N):
+                row[n] = row[n] + a[n] * da[n] + b[n] * db[n] + c[n] * dc[n] + e[n] * de[n]
+            p += 4
+            j += 4
+        if j + 2 <= d:
+            a, b, da, db = inv[p], inv[p + 1], delta[j], delta[j + 1]
+            for n in range(N):
+                row[n] = row[n] + a[n] * da[n] + b[n] * db[n]
+            p += 2
+            j += 2
+        if j < d:
+            a, da = inv[p], delta[j]
+            for n in range(N):
+                row[n] += a[n] * da[n]
+            p += 1
+        di = delta[i]
+        for n in range(N):
+            maha[n] += row[n] * di[n]
 
 
 @njit(cache=True, nogil=True)

@@ -137,7 +137,8 @@ class TaskEntry:
         tubes = []
         for j in range(int(meta["n_tubes"])):
             p = f"{prefix}tube{j}/"
-            fields = {"mean", "cov", "time_mean", "time_std"} | ({"channel_range"} if p + "channel_range" in arrays else set())
+            fields = {"mean", "cov", "time_mean", "time_std"}
+            fields |= {"channel_range"} if p + "channel_range" in arrays else set()   # absent from older files
             fields |= {f"discrete_{kind}/{c}" for c in meta.get("discrete", ()) for kind in ("values", "log_prob")}
             tubes.append(FlowTube.from_arrays({
                 **{f: arrays[p + f] for f in fields}, "n_dims": features.n_dims,

@@ -113,6 +113,15 @@ def _max_speed(tubes: list[FlowTube]) -> float:
                                 for t in tubes if t.has_velocity), default=np.inf)
 
 
+def _distance_weights(tubes: list[FlowTube]) -> np.ndarray:
+    """``(T, d)`` weights of each channel's squared difference in the DTW distance: 1, and the
+    tube's ``channel_scale²`` on the continuous channels (:mod:`pft.channels`)."""
+    w = np.ones((len(tubes), tubes[0].n_channels))
+    for i, tube in enumerate(tubes):
+        w[i, tube.n_channels - len(tube.continuous):] = tube.channel_scale ** 2
+    return w
+
+
 def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeStack:
     """The tubes padded to the longest (the padding repeats the last step and is masked out of n*)
     with their log priors ``log_count (T,)``, as the compiled kernel takes them."""
@@ -134,13 +143,15 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeSt
         time_b[i, :n] = time_a[i, :n] * tube.time_mean
         log_t_std[i, :n] = np.log(tube.time_std)
     iu = np.triu_indices(d)
-    inv_packed = np.ascontiguousarray(np.moveaxis((inv * (2.0 - np.eye(d)))[:, :, iu[0], iu[1]], 2, 1))
+    # float32: the packed inverse is most of what an update reads; the kernel accumulates in float64
+    inv_packed = np.ascontiguousarray(np.moveaxis((inv * (2.0 - np.eye(d)))[:, :, iu[0], iu[1]], 2, 1),
+                                      dtype=np.float32)
     return _kernels.TubeStack(
         mean=np.ascontiguousarray(np.moveaxis(mean, 2, 1)), inv_packed=inv_packed, log_norm=log_norm,
         time_a=time_a, time_b=time_b, log_t_std=log_t_std,
         lengths=np.array([t.n_steps for t in tubes], dtype=np.int64),
         log_count=np.ascontiguousarray(log_count, dtype=float), origin=origin,
-        c_scale=np.array([t.channel_scale for t in tubes]).reshape(T, len(first.continuous)), n_dims=int(first.n_dims),
+        dist_w=_distance_weights(tubes), n_dims=int(first.n_dims),
         k=int(layout(first.n_dims, first.has_velocity, first.has_orientation)[1]),
         velocity=bool(first.has_velocity), orientation=bool(first.has_orientation), min_dt=_min_dt(tubes),
         max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME),

@@ -35,9 +35,10 @@ def _tube(rng, n, orientation, velocity=False, channels=False):
                                  has_velocity=velocity, continuous=("force",) if channels else (), discrete=discrete)
 
 
-def _local(tube, obs, grips):
+def _local(tube, obs, grips, inv):
     """Distance (N, j) and log density (N, j) of observations ``obs (j, d)`` with discrete values
-    ``grips (j,)`` at every tube step, written out from the definitions."""
+    ``grips (j,)`` at every tube step with the inverse covariances ``inv (N, d, d)``, written out
+    from the definitions."""
     delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j, d)
     if tube.has_orientation:
         q = slice(layout(3, tube.has_velocity, False)[1], layout(3, tube.has_velocity, False)[1] + 4)
@@ -45,7 +46,7 @@ def _local(tube, obs, grips):
         delta[..., q] = np.where(flip[..., None], -obs[None, :, q], obs[None, :, q]) - tube.mean[:, None, q]
     c0 = tube.n_channels - len(tube.continuous)
     c2 = np.sum(delta[..., :c0] ** 2, axis=2) + np.sum((delta[..., c0:] * tube.channel_scale) ** 2, axis=2)
-    g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, tube.inv, delta)
+    g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, inv, delta)
     for ch in tube.discrete:
         slots = [ch.slot(v) for v in grips]
         indicator = np.eye(len(ch.values) + 1)[slots]                  # (j, V + 1)
@@ -55,16 +56,18 @@ def _local(tube, obs, grips):
     return np.sqrt(c2), g
 
 
-def _reference(tubes, counts, xs, times, tau, grips=None):
-    """From scratch at every step: n* by Alg. 5.1 lines 2–6, full DTW, mean log density on the path."""
+def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False):
+    """From scratch at every step: n* by Alg. 5.1 lines 2–6, full DTW, mean log density on the path;
+    ``[(ll, n*)]`` per step, by label. ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
     for j in range(len(xs)):
-        ll = {}
+        ll, matched = {}, {}
         for lb in labels:
             tube = tubes[lb]
-            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1])
+            inv = tube.inv.astype(np.float32).astype(float) if float32_inverse else tube.inv
+            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
@@ -72,8 +75,9 @@ def _reference(tubes, counts, xs, times, tau, grips=None):
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
+            matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
-        out.append(ll)
+        out.append((ll, matched))
     return out
 
 
@@ -99,6 +103,7 @@ def test_online_equals_from_scratch(orientation, velocity, channels):
         xs[::4, q] *= -1  # the same orientations with the other sign
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
     expected = _reference(tubes, counts, xs, times - times[0], -50.0, grips)
+    stored = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True)
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
         state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
@@ -109,9 +114,14 @@ def test_online_equals_from_scratch(orientation, velocity, channels):
         res = rec.update(state)
         assert res.step == j + 1
         assert set(res.loglik) == {"a", "b", "c", "unknown"}
-        for lb, value in expected[j].items():
-            assert res.loglik[lb] == pytest.approx(value, rel=1e-9, abs=1e-9), (j, lb)
-        assert res.best == max(expected[j], key=expected[j].get)
+        ll, matched = expected[j]
+        assert res.matched == matched
+        for lb, value in ll.items():
+            # the kernel equals the reference on the inverse it stores (float32); that rounding
+            # (2⁻²⁴ relative per entry) moves a log likelihood by at most 1e-6 × max(|ll|, 1)
+            assert res.loglik[lb] == pytest.approx(stored[j][0][lb], rel=1e-9, abs=1e-9), (j, lb)
+            assert res.loglik[lb] == pytest.approx(value, rel=1e-6, abs=1e-6), (j, lb)
+        assert res.best == max(ll, key=ll.get)
 
 
 def test_update_cost_does_not_grow_with_elapsed_length():
