@@ -169,31 +169,39 @@ def _quadratic_forms(inv, w, delta, N, row, maha, sq):  # pragma: no cover
 @njit(cache=True, nogil=True)
 def _column(tubes, t, elapsed, first, old, new, scratch):  # pragma: no cover
     """The DTW column ``new = [D, S, L] (3, T, n_max)`` of tube ``t`` from ``old`` and the local terms
-    in ``scratch``; writes the n* time term into ``scratch[d + 3]``.
+    in ``scratch``; writes the log density g over ``scratch[d + 1]`` and the n* time term into
+    ``scratch[d + 3]``.
 
     Predecessor order on ties: diagonal, (n, j−1), (n−1, j), as :func:`pft.dtw.backtrack`."""
     d = tubes.mean.shape[1]
-    maha, cost, r = scratch[d + 1], scratch[d + 2], scratch[d + 3]
-    D, S, L = new[0], new[1], new[2]
-    D_old, S_old, L_old = old[0], old[1], old[2]
-    for n in range(tubes.lengths[t]):
-        c = cost[n]
-        g = tubes.log_norm[t, n] - 0.5 * maha[n]
-        w = elapsed * tubes.time_a[t, n] - tubes.time_b[t, n]
-        r[n] = w * w + tubes.log_t_std[t, n]
+    N = tubes.lengths[t]
+    g, cost, r = scratch[d + 1], scratch[d + 2], scratch[d + 3]
+    log_norm, time_a, time_b, log_t_std = tubes.log_norm[t], tubes.time_a[t], tubes.time_b[t], tubes.log_t_std[t]
+    for n in range(N):
+        g[n] = log_norm[n] - 0.5 * g[n]
+        w = elapsed * time_a[n] - time_b[n]
+        r[n] = w * w + log_t_std[n]
+    D, S, L = new[0, t], new[1, t], new[2, t]
+    D_old, S_old, L_old = old[0, t], old[1, t], old[2, t]
+    if first:
+        dp, sp, lp = cost[0], g[0], 1.0
+    else:
+        dp, sp, lp = D_old[0] + cost[0], S_old[0] + g[0], L_old[0] + 1.0
+    D[0], S[0], L[0] = dp, sp, lp
+    for n in range(1, N):   # the running cell (dp, sp, lp) stays in registers
         if first:
-            if n == 0:
-                D[t, 0], S[t, 0], L[t, 0] = c, g, 1.0
-            else:
-                D[t, n], S[t, n], L[t, n] = D[t, n - 1] + c, S[t, n - 1] + g, L[t, n - 1] + 1.0
+            a, sa, la = dp, sp, lp
         else:
-            if n > 0 and D_old[t, n - 1] <= D_old[t, n]:
-                a, sa, la = D_old[t, n - 1], S_old[t, n - 1], L_old[t, n - 1]
-            else:
-                a, sa, la = D_old[t, n], S_old[t, n], L_old[t, n]
-            if n > 0 and D[t, n - 1] < a:
-                a, sa, la = D[t, n - 1], S[t, n - 1], L[t, n - 1]
-            D[t, n], S[t, n], L[t, n] = a + c, sa + g, la + 1.0
+            diag = D_old[n - 1] <= D_old[n]
+            a = D_old[n - 1] if diag else D_old[n]
+            sa = S_old[n - 1] if diag else S_old[n]
+            la = L_old[n - 1] if diag else L_old[n]
+            up = dp < a
+            a = dp if up else a
+            sa = sp if up else sa
+            la = lp if up else la
+        dp, sp, lp = a + cost[n], sa + g[n], la + 1.0
+        D[n], S[n], L[n] = dp, sp, lp
 
 
 @njit(cache=True, nogil=True)
