@@ -134,17 +134,22 @@ class TaskEntry:
     def _from_parts(cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray], prefix: str) -> "TaskEntry":
         features = MotionVariables.from_dict(meta["features"])
         counts = meta.get("tube_n_demos", [meta["n_demos"]] * int(meta["n_tubes"]))
+        discrete = _channel_names(meta, "discrete")
         tubes = []
         for j in range(int(meta["n_tubes"])):
             p = f"{prefix}tube{j}/"
             fields = {"mean", "cov", "time_mean", "time_std"}
             fields |= {"channel_range"} if p + "channel_range" in arrays else set()   # absent from older files
-            fields |= {f"discrete_{kind}/{c}" for c in meta.get("discrete", ()) for kind in ("values", "log_prob")}
+            fields |= {f"discrete_{kind}/{c}" for c in discrete for kind in ("values", "log_prob")}
+            missing = sorted(p + f for f in fields if p + f not in arrays)
+            if missing:
+                raise ValueError(f"corrupt library entry {meta.get('label')!r}: missing arrays {missing}"
+                                 + (f" (the entry lists discrete channels {list(discrete)})" if discrete else ""))
             tubes.append(FlowTube.from_arrays({
                 **{f: arrays[p + f] for f in fields}, "n_dims": features.n_dims,
                 "has_orientation": features.has_orientation, "n_demos": counts[j],
-                "has_velocity": bool(meta.get("velocity", False)), "continuous": tuple(meta.get("continuous", ())),
-                "discrete": tuple(meta.get("discrete", ()))}))
+                "has_velocity": bool(meta.get("velocity", False)), "continuous": _channel_names(meta, "continuous"),
+                "discrete": discrete}))
         return cls(check_label(meta["label"]), features, tuple(tubes), np.asarray(arrays[prefix + "env_keys"], float),
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
                    int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})),
@@ -163,6 +168,15 @@ class TaskEntry:
 
 
 _ANCHOR_FIELDS = ("start", "end", "q_start", "q_end")
+
+
+def _channel_names(meta: Mapping[str, Any], kind: str) -> tuple[str, ...]:
+    """The ``kind`` ("continuous" or "discrete") channel names an entry's header lists."""
+    names = meta.get(kind, [])
+    if not isinstance(names, list) or not all(isinstance(c, str) for c in names):
+        raise ValueError(f"corrupt library entry {meta.get('label')!r}: {kind}: expected a list of channel names, "
+                         f"got {names!r}")
+    return tuple(names)
 
 
 def _gravity_tuple(gravity: Any) -> tuple[float, ...] | None:
@@ -228,6 +242,8 @@ def _read_npz(source: Any, where: str) -> list[TaskEntry]:
         return [TaskEntry._from_parts(meta, arrays, f"e{i}/") for i, meta in enumerate(header["entries"])]
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{where}: corrupt library entry (missing {exc})") from None
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
 
 
 # -- pre-learning -----------------------------------------------------------

@@ -424,3 +424,29 @@ def test_gravity_is_saved_with_the_entry_and_old_files_load_with_the_thesis_rota
         TaskLibrary.from_bytes(_with_header(lib.to_bytes(), header))
     with pytest.raises(ValueError, match="gravity"):
         TaskLibrary().learn_activity("turn", demos, n_envs=1, rng=0, gravity=[0.0, 0.0, 0.0])
+
+
+def test_an_entry_listing_discrete_channels_without_their_arrays_names_them():
+    n = 15
+    t = np.linspace(0.0, 1.4, n)
+    P = np.column_stack([np.linspace(0, 2, n), np.zeros(n)])[:, None, :]
+    demo = Trajectory.from_arrays(t, P, C={"force": np.linspace(0, 5, n)}, D={"grip": (np.arange(n) >= 7).astype(int)})
+    lib = TaskLibrary()
+    lib.learn_activity("close", [demo] * 3, n_envs=1, rng=0, velocity=False)
+    data = lib.to_bytes()
+    assert TaskLibrary.from_bytes(data)["close"].tubes[0].discrete[0].name == "grip"
+    for kind in ("values", "log_prob"):
+        with pytest.raises(ValueError, match=rf"library bytes: corrupt library entry 'close': missing arrays "
+                                             rf"\['e0/tube0/discrete_{kind}/grip'\] "
+                                             r"\(the entry lists discrete channels \['grip'\]\)"):
+            TaskLibrary.from_bytes(_with_header(data, _header(lib), drop=f"discrete_{kind}/grip"))
+    header = _header(lib)
+    header["entries"][0]["discrete"] = ["grip", "valve"]     # a channel the tubes never had
+    with pytest.raises(ValueError, match=r"entry bytes: corrupt library entry 'close': missing arrays "
+                                         r"\['e0/tube0/discrete_log_prob/valve', "
+                                         r"'e0/tube0/discrete_values/valve'\]"):
+        TaskEntry.from_bytes(_with_header(data, header))
+    header["entries"][0]["discrete"] = "grip"
+    with pytest.raises(ValueError, match=r"corrupt library entry 'close': discrete: "
+                                         r"expected a list of channel names, got 'grip'"):
+        TaskLibrary.from_bytes(_with_header(data, header))
