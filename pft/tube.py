@@ -140,7 +140,8 @@ class FlowTube:
                      discrete: tuple[DiscreteChannel, ...] = (),
                      channel_range: np.ndarray | None = None) -> "FlowTube":
         """Validate, regularize (unless ``regularized``) and precompute a tube; ``channel_range``
-        (n_continuous,) sets the continuous channels' floors (default: their range over ``mean``).
+        (n_continuous,) sets the continuous channels' floors and DTW factors (default: their range
+        over ``mean``).
 
         Raises
         ------
