@@ -30,7 +30,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 from scipy.spatial.distance import cdist
 
 from . import _kernels
@@ -181,29 +180,33 @@ def _fast(x: np.ndarray, y: np.ndarray, radius: int, compiled: bool,
     if m <= min_size or n <= min_size:
         return _banded(x, y, np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), compiled, quaternion)
     _, coarse_path = _fast(_coarsen(x, quaternion), _coarsen(y, quaternion), radius, compiled, quaternion)
-    mask = np.zeros((m, n), dtype=bool)
-    for di in (0, 1):
-        for dj in (0, 1):
-            mask[np.minimum(2 * coarse_path[:, 0] + di, m - 1), np.minimum(2 * coarse_path[:, 1] + dj, n - 1)] = True
-    if radius > 0:
-        mask = binary_dilation(mask, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool))
-    cols = np.arange(n)
-    lo = np.where(mask, cols, n).min(axis=1)
-    hi = np.where(mask, cols + 1, 0).max(axis=1)
-    # keep each row's band reachable from the previous one
-    lo = np.minimum(lo, np.maximum.accumulate(lo))
-    hi = np.maximum.accumulate(hi)
+    lo, hi = _projected_band(coarse_path, m, n, radius)
+    return _banded(x, y, lo, hi, compiled, quaternion)
+
+
+def _projected_band(coarse_path: np.ndarray, m: int, n: int, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row bands ``[lo, hi)`` of an ``(m, n)`` matrix: the cells of ``coarse_path`` at twice the
+    resolution, widened by ``radius`` cells each way, in O(path · radius) (no (m, n) mask)."""
+    rows = np.minimum(2 * coarse_path[:, :1] + np.array([0, 1]), m - 1).ravel()
+    c_lo = np.repeat(np.minimum(2 * coarse_path[:, 1], n - 1), 2) - radius
+    c_hi = np.repeat(np.minimum(2 * coarse_path[:, 1] + 1, n - 1), 2) + radius + 1
+    lo, hi = np.full(m, n, dtype=np.int64), np.zeros(m, dtype=np.int64)
+    for shift in range(-radius, radius + 1):
+        r = rows + shift
+        ok = (r >= 0) & (r < m)
+        np.minimum.at(lo, r[ok], c_lo[ok])
+        np.maximum.at(hi, r[ok], c_hi[ok])
+    lo, hi = np.maximum(lo, 0), np.maximum.accumulate(np.minimum(hi, n))
     lo[0], hi[-1] = 0, n
-    return _banded(x, y, lo.astype(np.int64), hi.astype(np.int64), compiled, quaternion)
+    return lo, hi
 
 
 def fastdtw(x: Any, y: Any, *, radius: int = 1, compiled: bool = True,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """FastDTW (Salvador & Chan 2007): coarsen, solve, project, refine within ``radius`` cells.
 
-    For a fixed radius the band holds O(m + n) cells, so the DTW work is linear (the band
-    mask and the cumulative cost matrix are still (m, n) arrays); the cost is an upper bound
-    on the exact DTW cost. Quaternion channels are averaged in one hemisphere when coarsening.
+    For a fixed radius the band holds O(m + n) cells, so the work is linear (the cumulative
+    cost matrix is still an (m, n) array); the cost is an upper bound on the exact DTW cost. Quaternion channels are averaged in one hemisphere when coarsening.
     Same parameters and returns as :func:`dtw`.
     """
     x, y = _check_pair(x, y, quaternion)

@@ -275,3 +275,25 @@ def test_compiled_sign_invariant_cost_equals_the_numpy_reference_on_random_sign_
 def test_quaternion_channels_must_fit():
     with pytest.raises(ValueError, match="quaternion: channels 2..5 do not fit in 5 channels"):
         dtw(np.zeros((3, 5)), np.zeros((3, 5)), quaternion=2)
+
+
+@pytest.mark.parametrize("radius", [0, 1, 3])
+def test_fastdtw_band_is_the_coarse_path_doubled_and_dilated(radius):
+    from scipy.ndimage import binary_dilation
+
+    from pft.dtw import _projected_band
+    rng = np.random.default_rng(400 + radius)
+    for _ in range(20):
+        m, n = rng.integers(4, 60, 2)
+        _, coarse = dtw(rng.normal(size=((m + 1) // 2, 2)), rng.normal(size=((n + 1) // 2, 2)))
+        mask = np.zeros((m, n), dtype=bool)
+        for di in (0, 1):
+            for dj in (0, 1):
+                mask[np.minimum(2 * coarse[:, 0] + di, m - 1), np.minimum(2 * coarse[:, 1] + dj, n - 1)] = True
+        mask = binary_dilation(mask, np.ones((2 * radius + 1,) * 2, dtype=bool)) if radius else mask
+        lo = np.where(mask, np.arange(n), n).min(axis=1)
+        hi = np.maximum.accumulate(np.where(mask, np.arange(n) + 1, 0).max(axis=1))
+        lo[0], hi[-1] = 0, n
+        got = _projected_band(coarse, m, n, radius)
+        np.testing.assert_array_equal(got[0], lo)
+        np.testing.assert_array_equal(got[1], hi)
