@@ -144,8 +144,10 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeSt
         log_t_std[i, :n] = np.log(tube.time_std)
     iu = np.triu_indices(d)
     # float32: the packed inverse is most of what an update reads; the kernel accumulates in float64
-    inv_packed = np.ascontiguousarray(np.moveaxis((inv * (2.0 - np.eye(d)))[:, :, iu[0], iu[1]], 2, 1),
-                                      dtype=np.float32)
+    packed = np.moveaxis((inv * (2.0 - np.eye(d)))[:, :, iu[0], iu[1]], 2, 1)
+    if np.max(np.abs(packed)) > np.finfo(np.float32).max:
+        raise ValueError("tubes: inverse covariances beyond float32's range (variances below about 1e-38)")
+    inv_packed = np.ascontiguousarray(packed, dtype=np.float32)
     return _kernels.TubeStack(
         mean=np.ascontiguousarray(np.moveaxis(mean, 2, 1)), inv_packed=inv_packed, log_norm=log_norm,
         time_a=time_a, time_b=time_b, log_t_std=log_t_std,

@@ -197,6 +197,10 @@ def test_bad_input_is_rejected():
         Recognizer.from_tubes({"a": _tube(rng, 5, False), "b": _tube(rng, 5, True)})
     with pytest.raises(ValueError, match="no tasks"):
         Recognizer(TaskLibrary(), State.from_arrays(0.0, [[0.0, 0.0]]))
+    tiny = FlowTube.from_moments(np.zeros((2, 3)), np.broadcast_to(1e-40 * np.eye(3), (2, 3, 3)), [0.0, 1.0],
+                                 [1.0, 1.0], n_dims=3, has_orientation=False, regularized=True)
+    with pytest.raises(ValueError, match="tubes: inverse covariances beyond float32's range"):
+        Recognizer.from_tubes({"a": tiny})
 
 
 def test_reset_starts_a_new_episode():
