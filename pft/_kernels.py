@@ -30,7 +30,7 @@ class TubeStack(NamedTuple):
     steps are contiguous. ``T`` tubes, ``d`` channels (:func:`pft.tube.layout`)."""
 
     mean: np.ndarray         # (T, d, n_max) tube means minus ``origin``
-    inv_packed: np.ndarray   # (T, d(d+1)/2, n_max) upper triangle of Σ⁻¹ row by row, off-diagonals doubled
+    inv_packed: np.ndarray   # (T, d(d+1)/2, n_max) float32 upper triangle of Σ⁻¹ row by row, off-diagonals doubled
     log_norm: np.ndarray     # (T, n_max) G
     time_a: np.ndarray       # (T, n_max) n* time term ½((t − μ_t)/σ_t)² = (t·a − b)²: a = √½/σ_t
     time_b: np.ndarray       # (T, n_max) b = a·μ_t
@@ -38,6 +38,7 @@ class TubeStack(NamedTuple):
     lengths: np.ndarray      # (T,) int64 tube steps N
     log_count: np.ndarray    # (T,) log(#ℓ / #all)
     origin: np.ndarray       # (d,) subtracted from observations (the centroid of the tubes' positions)
+    dist_w: np.ndarray       # (T, d) weights of the squared differences in the distance: 1, C channels s²
     d_values: np.ndarray     # (n_discrete, V_max) values of each discrete channel over all tubes, NaN padded
     d_count: np.ndarray      # (n_discrete,) int64 values of each channel; slot d_offset + d_count is "other"
     d_offset: np.ndarray     # (n_discrete,) int64 first slot of each channel
@@ -91,49 +92,33 @@ def columns(ep: Episode) -> np.ndarray:
 
 @njit(cache=True, nogil=True, fastmath={"contract"})   # fused multiply-adds; no reassociation
 def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
-    """Distance ``cost = ‖x − μ(n)‖`` into ``scratch[d + 2]`` and ``maha = δᵀ I δ − 2 log p_n`` into
-    ``scratch[d + 1]`` at every step of tube ``t`` (quaternion in the hemisphere of μ(n); the
-    discrete channels' ``slots`` add their distance and log-probability terms)."""
-    mean, inv_packed, k = tubes.mean, tubes.inv_packed, tubes.k
-    d = mean.shape[1]
+    """Distance ``cost = √(Σ_i w_i δ_i²)`` (``w = dist_w[t]``) into ``scratch[d + 2]`` and
+    ``maha = δᵀ I δ − 2 log p_n`` into ``scratch[d + 1]`` at every step of tube ``t``, δ = x − μ(n)
+    (quaternion in the hemisphere of μ(n); the discrete channels' ``slots`` add their distance
+    and log-probability terms)."""
+    mean, k = tubes.mean[t], tubes.k
+    d = mean.shape[0]
     N = tubes.lengths[t]
     delta = scratch[:d]
     sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
     row = scratch[d + 3]   # free until _column writes the time term there
     for n in range(N):
-        sgn[n] = 1.0
         sq[n] = 0.0
         maha[n] = 0.0
     if tubes.orientation:
+        q0, q1, q2, q3 = mean[k], mean[k + 1], mean[k + 2], mean[k + 3]
+        x0, x1, x2, x3 = x[k], x[k + 1], x[k + 2], x[k + 3]
         for n in range(N):
-            dot = 0.0
-            for i in range(k, k + 4):
-                dot += x[i] * mean[t, i, n]
-            if dot < 0.0:
-                sgn[n] = -1.0
+            sgn[n] = -1.0 if x0 * q0[n] + x1 * q1[n] + x2 * q2[n] + x3 * q3[n] < 0.0 else 1.0
     for i in range(d):
-        xi = x[i]
+        xi, m, di = x[i], mean[i], delta[i]
         if tubes.orientation and k <= i < k + 4:
             for n in range(N):
-                v = xi * sgn[n] - mean[t, i, n]
-                delta[i, n] = v
-                sq[n] += v * v
+                di[n] = xi * sgn[n] - m[n]
         else:
             for n in range(N):
-                v = xi - mean[t, i, n]
-                delta[i, n] = v
-                sq[n] += v * v
-    p = 0
-    for i in range(d):   # row i of the upper triangle: Σ_j I_ij δ_j, then times δ_i
-        for n in range(N):
-            row[n] = inv_packed[t, p, n] * delta[i, n]
-        p += 1
-        for j in range(i + 1, d):
-            for n in range(N):
-                row[n] += inv_packed[t, p, n] * delta[j, n]
-            p += 1
-        for n in range(N):
-            maha[n] += row[n] * delta[i, n]
+                di[n] = xi - m[n]
+    _quadratic_forms(tubes.inv_packed[t], tubes.dist_w[t], delta, N, row, maha, sq)
     for s in slots:
         for n in range(N):
             sq[n] += tubes.d_sq[t, s, n]
@@ -142,34 +127,81 @@ def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
         cost[n] = math.sqrt(sq[n])
 
 
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _quadratic_forms(inv, w, delta, N, row, maha, sq):  # pragma: no cover
+    """``maha[n] += δᵀ I δ`` and ``sq[n] += Σ_i w_i δ_i²`` over the first ``N`` cells; ``inv
+    (d(d+1)/2, n_max)`` the packed upper triangle, row by row: ``row = Σ_j I_ij δ_j``, up to four
+    terms per pass over the cells (loads and stores of ``row`` are what bounds the loop; the
+    order of summation is j's), then times ``δ_i``; the distance rides on each row's first pass."""
+    d = delta.shape[0]
+    p = 0
+    for i in range(d):
+        a, da, wi = inv[p], delta[i], w[i]
+        for n in range(N):
+            v = da[n]
+            row[n] = a[n] * v
+            sq[n] += wi * (v * v)
+        p += 1
+        j = i + 1
+        while j + 4 <= d:
+            a, b, c, e = inv[p], inv[p + 1], inv[p + 2], inv[p + 3]
+            da, db, dc, de = delta[j], delta[j + 1], delta[j + 2], delta[j + 3]
+            for n in range(N):
+                row[n] = row[n] + a[n] * da[n] + b[n] * db[n] + c[n] * dc[n] + e[n] * de[n]
+            p += 4
+            j += 4
+        if j + 2 <= d:
+            a, b, da, db = inv[p], inv[p + 1], delta[j], delta[j + 1]
+            for n in range(N):
+                row[n] = row[n] + a[n] * da[n] + b[n] * db[n]
+            p += 2
+            j += 2
+        if j < d:
+            a, da = inv[p], delta[j]
+            for n in range(N):
+                row[n] += a[n] * da[n]
+            p += 1
+        di = delta[i]
+        for n in range(N):
+            maha[n] += row[n] * di[n]
+
+
 @njit(cache=True, nogil=True)
 def _column(tubes, t, elapsed, first, old, new, scratch):  # pragma: no cover
     """The DTW column ``new = [D, S, L] (3, T, n_max)`` of tube ``t`` from ``old`` and the local terms
-    in ``scratch``; writes the n* time term into ``scratch[d + 3]``.
+    in ``scratch``; writes the log density g over ``scratch[d + 1]`` and the n* time term into
+    ``scratch[d + 3]``.
 
     Predecessor order on ties: diagonal, (n, j−1), (n−1, j), as :func:`pft.dtw.backtrack`."""
     d = tubes.mean.shape[1]
-    maha, cost, r = scratch[d + 1], scratch[d + 2], scratch[d + 3]
-    D, S, L = new[0], new[1], new[2]
-    D_old, S_old, L_old = old[0], old[1], old[2]
-    for n in range(tubes.lengths[t]):
-        c = cost[n]
-        g = tubes.log_norm[t, n] - 0.5 * maha[n]
-        w = elapsed * tubes.time_a[t, n] - tubes.time_b[t, n]
-        r[n] = w * w + tubes.log_t_std[t, n]
+    N = tubes.lengths[t]
+    g, cost, r = scratch[d + 1], scratch[d + 2], scratch[d + 3]
+    log_norm, time_a, time_b, log_t_std = tubes.log_norm[t], tubes.time_a[t], tubes.time_b[t], tubes.log_t_std[t]
+    for n in range(N):
+        g[n] = log_norm[n] - 0.5 * g[n]
+        w = elapsed * time_a[n] - time_b[n]
+        r[n] = w * w + log_t_std[n]
+    D, S, L = new[0, t], new[1, t], new[2, t]
+    D_old, S_old, L_old = old[0, t], old[1, t], old[2, t]
+    if first:
+        dp, sp, lp = cost[0], g[0], 1.0
+    else:
+        dp, sp, lp = D_old[0] + cost[0], S_old[0] + g[0], L_old[0] + 1.0
+    D[0], S[0], L[0] = dp, sp, lp
+    for n in range(1, N):   # the running cell (dp, sp, lp) stays in registers
         if first:
-            if n == 0:
-                D[t, 0], S[t, 0], L[t, 0] = c, g, 1.0
-            else:
-                D[t, n], S[t, n], L[t, n] = D[t, n - 1] + c, S[t, n - 1] + g, L[t, n - 1] + 1.0
+            a, sa, la = dp, sp, lp
         else:
-            if n > 0 and D_old[t, n - 1] <= D_old[t, n]:
-                a, sa, la = D_old[t, n - 1], S_old[t, n - 1], L_old[t, n - 1]
-            else:
-                a, sa, la = D_old[t, n], S_old[t, n], L_old[t, n]
-            if n > 0 and D[t, n - 1] < a:
-                a, sa, la = D[t, n - 1], S[t, n - 1], L[t, n - 1]
-            D[t, n], S[t, n], L[t, n] = a + c, sa + g, la + 1.0
+            diag = D_old[n - 1] <= D_old[n]
+            a = D_old[n - 1] if diag else D_old[n]
+            sa = S_old[n - 1] if diag else S_old[n]
+            la = L_old[n - 1] if diag else L_old[n]
+            up = dp < a
+            a = dp if up else a
+            sa = sp if up else sa
+            la = lp if up else la
+        dp, sp, lp = a + cost[n], sa + g[n], la + 1.0
+        D[n], S[n], L[n] = dp, sp, lp
 
 
 @njit(cache=True, nogil=True)
@@ -306,23 +338,34 @@ def bind(dispatcher, args: tuple):
 
 
 @njit(cache=True, nogil=True)
-def dtw_accumulate(x, y, lo, hi, acc):  # pragma: no cover
+def dtw_accumulate(x, y, lo, hi, quaternion, acc):  # pragma: no cover
     """Cumulative DTW cost of ``x (m, d)`` against ``y (n, d)`` within bands ``[lo[i], hi[i])``.
 
-    Writes ``acc (m, n)`` (inf outside the bands); the recurrence of :mod:`pft.dtw`.
+    Writes ``acc (m, n)`` (inf outside the bands); the recurrence and local cost of :mod:`pft.dtw`,
+    channels ``quaternion:quaternion + 4`` sign-invariant unless ``quaternion < 0``.
     """
     m, d = x.shape
     n = y.shape[0]
+    q0 = quaternion if quaternion >= 0 else d
+    q1 = quaternion + 4 if quaternion >= 0 else d
     for i in range(m):
         for j in range(n):
             acc[i, j] = np.inf
     for i in range(m):
         for j in range(lo[i], hi[i]):
             s = 0.0
-            for k in range(d):
+            for k in range(q0):
                 v = x[i, k] - y[j, k]
                 s += v * v
-            c = math.sqrt(s)
+            for k in range(q1, d):
+                v = x[i, k] - y[j, k]
+                s += v * v
+            same, opposite = 0.0, 0.0
+            for k in range(q0, q1):
+                v, w = x[i, k] - y[j, k], x[i, k] + y[j, k]
+                same += v * v
+                opposite += w * w
+            c = math.sqrt(s + min(same, opposite))
             if i == 0 and j == 0:
                 acc[i, j] = c
                 continue

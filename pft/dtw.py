@@ -9,10 +9,8 @@ from ``(0, 0)`` to ``(m − 1, n − 1)``.
 
 Sequences whose channels ``quaternion:quaternion + 4`` are a quaternion pass
 ``quaternion``: those channels then cost ``min(‖q_x − q_y‖, ‖q_x + q_y‖)``
-inside the Euclidean norm (q and −q are the same rotation). Where every
-quaternion of both sequences lies within 45° (in 4-D) of their common mean,
-every pair has a positive dot product and the plain Euclidean cost is that
-one, so the compiled kernel is used; otherwise the numpy kernels.
+inside the Euclidean norm (q and −q are the same rotation), in the compiled
+kernel and the numpy ones alike.
 
 Recurrence (thesis sec. 4.2)::
 
@@ -32,12 +30,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 from scipy.spatial.distance import cdist
 
 from . import _kernels
 from ._validate import as_float_array, check_finite
-from .geometry import qalign, qmean
+from .geometry import qalign
 
 
 def _as_sequence(x: Any, name: str) -> np.ndarray:
@@ -156,22 +153,14 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
 def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compiled: bool,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
-    if compiled and (quaternion is None or _one_hemisphere(x, y, quaternion)):
+    if compiled:
         acc = np.empty((x.shape[0], y.shape[0]))
-        _kernels.dtw_accumulate(x, y, lo, hi, acc)
+        _kernels.dtw_accumulate(x, y, lo, hi, -1 if quaternion is None else int(quaternion), acc)
         return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
     cost = local_cost(x, y, quaternion)
     full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
     acc = accumulate(cost) if full else accumulate(cost, lo, hi)
     return float(acc[-1, -1]), backtrack(acc)
-
-
-def _one_hemisphere(x: np.ndarray, y: np.ndarray, quaternion: int) -> bool:
-    """Whether every quaternion of ``x`` and ``y`` is within 45° (4-D) of their mean, so that any two
-    have a positive dot product and the Euclidean cost needs no sign choice."""
-    q = np.vstack([x[:, quaternion:quaternion + 4], y[:, quaternion:quaternion + 4]])
-    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)
-    return bool(np.all(q @ qmean(q) > np.sqrt(0.5)))
 
 
 def _coarsen(x: np.ndarray, quaternion: int | None = None) -> np.ndarray:
@@ -191,29 +180,34 @@ def _fast(x: np.ndarray, y: np.ndarray, radius: int, compiled: bool,
     if m <= min_size or n <= min_size:
         return _banded(x, y, np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), compiled, quaternion)
     _, coarse_path = _fast(_coarsen(x, quaternion), _coarsen(y, quaternion), radius, compiled, quaternion)
-    mask = np.zeros((m, n), dtype=bool)
-    for di in (0, 1):
-        for dj in (0, 1):
-            mask[np.minimum(2 * coarse_path[:, 0] + di, m - 1), np.minimum(2 * coarse_path[:, 1] + dj, n - 1)] = True
-    if radius > 0:
-        mask = binary_dilation(mask, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool))
-    cols = np.arange(n)
-    lo = np.where(mask, cols, n).min(axis=1)
-    hi = np.where(mask, cols + 1, 0).max(axis=1)
-    # keep each row's band reachable from the previous one
-    lo = np.minimum(lo, np.maximum.accumulate(lo))
-    hi = np.maximum.accumulate(hi)
+    lo, hi = _projected_band(coarse_path, m, n, radius)
+    return _banded(x, y, lo, hi, compiled, quaternion)
+
+
+def _projected_band(coarse_path: np.ndarray, m: int, n: int, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row bands ``[lo, hi)`` of an ``(m, n)`` matrix: the cells of ``coarse_path`` at twice the
+    resolution, widened by ``radius`` cells each way, in O(path · radius) (no (m, n) mask)."""
+    rows = np.minimum(2 * coarse_path[:, :1] + np.array([0, 1]), m - 1).ravel()
+    c_lo = np.repeat(np.minimum(2 * coarse_path[:, 1], n - 1), 2) - radius
+    c_hi = np.repeat(np.minimum(2 * coarse_path[:, 1] + 1, n - 1), 2) + radius + 1
+    lo, hi = np.full(m, n, dtype=np.int64), np.zeros(m, dtype=np.int64)
+    for shift in range(-radius, radius + 1):
+        r = rows + shift
+        ok = (r >= 0) & (r < m)
+        np.minimum.at(lo, r[ok], c_lo[ok])
+        np.maximum.at(hi, r[ok], c_hi[ok])
+    lo, hi = np.maximum(lo, 0), np.maximum.accumulate(np.minimum(hi, n))
     lo[0], hi[-1] = 0, n
-    return _banded(x, y, lo.astype(np.int64), hi.astype(np.int64), compiled, quaternion)
+    return lo, hi
 
 
 def fastdtw(x: Any, y: Any, *, radius: int = 1, compiled: bool = True,
             quaternion: int | None = None) -> tuple[float, np.ndarray]:
     """FastDTW (Salvador & Chan 2007): coarsen, solve, project, refine within ``radius`` cells.
 
-    Linear in time for a fixed radius (and in space with the compiled kernel,
-    which sequences without ``quaternion`` use); the cost is an upper bound on
-    the exact DTW cost. Same parameters and returns as :func:`dtw`.
+    For a fixed radius the band holds O(m + n) cells, so the work is linear (the cumulative
+    cost matrix is still an (m, n) array); the cost is an upper bound on the exact DTW cost. Quaternion channels are averaged in one hemisphere when coarsening.
+    Same parameters and returns as :func:`dtw`.
     """
     x, y = _check_pair(x, y, quaternion)
     if radius < 0:
