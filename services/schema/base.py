@@ -4,22 +4,20 @@ Every payload is a UTF-8 JSON object tagged ``"v": 1`` (a payload without
 ``"v"`` is read as this version). pft's objects travel in their JSON form: a
 :class:`~pft.Trajectory` as a demo document of :mod:`pft.recording` (header
 fields plus ``"samples"``), a :class:`~pft.State` as a :class:`~pft.sample.Sample`,
-a :class:`~pft.FlowTube` as a :class:`Tube`; the Structs hold the JSON form (or
-the wrapper) and give the objects as cached properties. Non-finite numbers are written as ``null``.
+a :class:`~pft.FlowTube` as a :class:`~pft.tube_archive.TubeArchive`; the Structs
+hold the JSON form (or the wrapper) and give the objects as cached properties. Non-finite numbers are written as ``null``.
 """
 
 from __future__ import annotations
 
-import base64
-import binascii
-import io
+import functools
 from typing import Annotated, Any, ClassVar, TypeVar
 
 import msgspec
 import numpy as np
 
-from pft import FlowTube
 from pft import codec
+from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
 
@@ -42,44 +40,8 @@ class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
                 check_name(getattr(self, name), f".{name}")
 
 
-class Tube:
-    """A :class:`~pft.FlowTube` in its JSON form ``{"npz_b64": base64 of np.savez(**tube.to_arrays())}``.
-
-    Not a Struct: wrapping is free, the archive is written by :func:`encode` and read
-    (without pickle) by :func:`decode`, so a message of tubes costs nothing until it is sent.
-    """
-
-    __slots__ = ("tube",)
-
-    def __init__(self, tube: FlowTube) -> None:
-        self.tube = tube
-
-    def document(self) -> dict[str, str]:
-        buf = io.BytesIO()
-        np.savez(buf, **{k: np.asarray(v) for k, v in self.tube.to_arrays().items()})
-        return {"npz_b64": base64.b64encode(buf.getvalue()).decode("ascii")}
-
-    @classmethod
-    def read(cls, obj: Any) -> "Tube":
-        """Errors start with the path relative to the tube (``.npz_b64: invalid base64``)."""
-        if not isinstance(obj, dict) or not isinstance(obj.get("npz_b64"), str):
-            raise ValueError(f".npz_b64: expected base64 text in an object, got {obj!r:.40}")
-        try:
-            raw = base64.b64decode(obj["npz_b64"], validate=True)
-            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
-                arrays = {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
-        except binascii.Error as exc:
-            raise ValueError(f".npz_b64: invalid base64 ({exc})") from None
-        except (OSError, ValueError, EOFError) as exc:
-            raise ValueError(f".npz_b64: not a valid npz archive ({exc})") from None
-        try:
-            return cls(FlowTube.from_arrays(arrays))
-        except (ValueError, TypeError, KeyError) as exc:
-            raise ValueError(f".npz_b64: {str(exc).strip(chr(39))}") from None
-
-
 def _enc_hook(obj: Any) -> Any:
-    if isinstance(obj, Tube):
+    if isinstance(obj, TubeArchive):
         return obj.document()
     if isinstance(obj, (np.ndarray, np.generic)):
         return obj.tolist()
@@ -87,21 +49,19 @@ def _enc_hook(obj: Any) -> Any:
 
 
 def _dec_hook(type_: type, obj: Any) -> Any:
-    if type_ is Tube:
-        return Tube.read(obj)
+    if type_ is TubeArchive:
+        return TubeArchive.read(obj)
     raise NotImplementedError(f"no JSON form for {type_.__name__}")
 
 
 def schema_hook(type_: type) -> dict[str, Any]:
-    """The JSON schema of :class:`Tube` for ``msgspec.json.schema(..., schema_hook=schema_hook)``."""
-    if type_ is Tube:
-        return {"type": "object", "properties": {"npz_b64": {"type": "string", "contentEncoding": "base64"}},
-                "required": ["npz_b64"]}
+    """The JSON schema of a tube for ``msgspec.json.schema(..., schema_hook=schema_hook)``."""
+    if type_ is TubeArchive:
+        return TubeArchive.JSON_SCHEMA
     raise NotImplementedError
 
 
 _ENCODER = msgspec.json.Encoder(enc_hook=_enc_hook)
-_DECODERS: dict[type, msgspec.json.Decoder] = {}
 
 
 def encode(obj: Any) -> bytes:
@@ -109,12 +69,10 @@ def encode(obj: Any) -> bytes:
     return _ENCODER.encode(obj)
 
 
+@functools.cache
 def decoder(type_: type) -> msgspec.json.Decoder:
-    """The one decoder of ``type_`` (bound once: the recognizer decodes every state sample)."""
-    dec = _DECODERS.get(type_)
-    if dec is None:
-        dec = _DECODERS.setdefault(type_, msgspec.json.Decoder(type_, dec_hook=_dec_hook))
-    return dec
+    """The decoder of ``type_``, bound once (the recognizer decodes every state sample)."""
+    return msgspec.json.Decoder(type_, dec_hook=_dec_hook)
 
 
 def decode(data: Any, type_: type[T]) -> T:

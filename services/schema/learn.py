@@ -51,8 +51,7 @@ class LearnRequest(_Learning, frozen=True):
 
 
 class LearnReply(Message, frozen=True, omit_defaults=True):
-    """Reply of the learner: ``{"v":1,"ok":true,"label","n_demos","relevant":[...],"features":"table",
-    "revision","elapsed_s"}`` or ``{"v":1,"ok":false,"label","error"}``."""
+    """Reply of the learner on ``pft/learn/activity`` (README "learn"); ``ok`` false with ``error`` on failure."""
 
     what: ClassVar[str] = "learned"
     ok: bool
@@ -76,38 +75,7 @@ class ProgressMessage(Message, frozen=True):
     stage: str = "learn"
 
 
-# -- plan learner ----------------------------------------------------------------------------
 PLAN_STATUSES = ("keyframed", "accepted", "validated", "corrected", "pending")
-
-
-def _check_corrections(demos: tuple[Trajectory, ...], keyframes: dict[int, tuple[int, ...]],
-                       accept: tuple[int, ...]) -> None:
-    """Corrections only for trials without keyframes of their own (``D['key']``), each trial at most once,
-    ``keyframes`` inside the trial and as many as the keyframed trials have."""
-    from pft.plan.keyframes import check_keyframes, keyframes_of   # pft.plan: only the learner needs it
-
-    own = []
-    for i, d in enumerate(demos):
-        try:
-            own.append(keyframes_of(d).size > 0)
-        except ValueError as exc:
-            raise ValueError(f".demos[{i}].D.key: {exc}") from None
-    counts = {len(keyframes_of(d)) for d, has in zip(demos, own) if has}
-    for field, trials in ((".keyframes", keyframes), (".accept", accept)):
-        for j in trials:
-            what = f".keyframes.{j}" if field == ".keyframes" else field
-            if not 0 <= j < len(demos):
-                raise ValueError(f"{what}: '{j}' is not a trial index (0..{len(demos) - 1})")
-            if own[j]:
-                raise ValueError(f"{what}: trial {j} carries keyframes of its own (D['key'])")
-    for j, k in keyframes.items():
-        n = len(check_keyframes(list(k), demos[j].n_steps, f".keyframes.{j}"))   # its messages name the field
-        if len(counts) == 1 and n not in counts:
-            raise ValueError(f".keyframes.{j}: expected {min(counts)} keyframes (as the keyframed trials), got {n}")
-    if set(accept) & set(keyframes):
-        raise ValueError(f".accept: trial {min(set(accept) & set(keyframes))} is in keyframes too; give one or the other")
-    if len(set(accept)) != len(accept):
-        raise ValueError(f".accept: a trial is listed twice in {list(accept)}")
 
 
 class LearnPlanRequest(_Learning, frozen=True):
@@ -123,7 +91,8 @@ class LearnPlanRequest(_Learning, frozen=True):
         super().__post_init__()
         if self.threshold is not None and not 0.0 <= self.threshold <= 1.0:
             raise ValueError(f".threshold: expected a confidence in [0, 1], got {self.threshold}")
-        _check_corrections(self.demos, self.keyframes, self.accept)
+        from pft.plan.corrections import check_corrections   # pft.plan: only the learner needs it
+        check_corrections(self.demos, self.keyframes, self.accept)
 
 
 class PlanTrialMessage(msgspec.Struct, frozen=True):
@@ -154,12 +123,8 @@ class Votes(msgspec.Struct, frozen=True):
 
 
 class LearnPlanReply(Message, frozen=True, omit_defaults=True):
-    """Reply of the learner on ``pft/learn/plan`` (README "learn plan"), or ``{"v":1,"ok":false,"label","error"}``.
-
-    ``voted`` is the vote of the keyframed trials, ``sequence`` the plan's subtasks,
-    ``pending`` the trials below the threshold nobody validated (computed from
-    ``trials`` when not given); while there are any, ``stored`` is false.
-    """
+    """Reply of the learner on ``pft/learn/plan`` (README "learn plan"); ``ok`` false with ``error`` on failure.
+    ``pending`` (the trials below the threshold nobody validated) is computed from ``trials`` when not given."""
 
     what: ClassVar[str] = "learned_plan"
     ok: bool

@@ -7,7 +7,6 @@ from typing import Any, ClassVar
 import msgspec
 
 from pft import Trajectory
-
 from pft.recording import demos_from_dicts
 
 from .base import Count, Message
@@ -46,11 +45,8 @@ CHANGE_ACTIONS = ("put", "delete")
 
 
 class ChangeNotice(Message, frozen=True):
-    """Published on ``pft/library/changed`` after every committed write.
-
-    ``{"v":1,"label":"pour","action":"put"|"delete","revision":12}``; ``revision``
-    is the library's write counter (strictly increasing).
-    """
+    """Published on ``pft/library/changed`` after every committed write (README "changed"); ``revision`` is
+    the library's write counter (strictly increasing)."""
 
     what: ClassVar[str] = "changed"
     label: str

@@ -13,9 +13,10 @@ from pft import FlowTube, State, codec
 from pft.codec import PayloadError
 from pft.library import UNKNOWN
 from pft.sample import Sample
+from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
-from .base import VERSION, Count, Message, Tube, decoder, encode
+from .base import VERSION, Count, Message, decoder, encode
 
 
 class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
@@ -42,10 +43,8 @@ _STATE = decoder(StateMessage)
 
 
 def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
-    """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none.
-
-    The recognizer's per-sample path: one typed msgspec decode and the arrays of the State.
-    """
+    """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none: the
+    recognizer's per-sample path, one typed msgspec decode and the arrays of the State."""
     msg = codec.decode(data, _STATE, "state")
     name = robot if msg.robot is None else msg.robot
     if name is None:
@@ -87,11 +86,8 @@ class EpisodeMessage(Message, frozen=True):
 
 
 class LikelihoodsMessage(Message, frozen=True):
-    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods`` (README "likelihoods").
-
-    ``loglik`` per label plus ``unknown`` (``null`` on the wire is −∞), ``progress`` n*/N in [0, 1],
-    ``matched`` n*; ``seq`` and ``t`` echo the sample, ``latency_s`` is the recognizer's time on it.
-    """
+    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods`` (README "likelihoods");
+    ``loglik`` per label plus ``unknown``, where ``null`` on the wire is −∞."""
 
     what: ClassVar[str] = "likelihoods"
     robot: str
@@ -130,24 +126,24 @@ class LikelihoodsEncoder:
 
 
 class TubesMessage(Message, frozen=True, dict=True):
-    """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes"): ``environment`` a state
-    sample, ``tubes`` label → :class:`~services.schema.base.Tube`; :attr:`tubes` and :attr:`environment`
-    give the pft objects."""
+    """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes"); :attr:`tubes` (label → tube)
+    and :attr:`environment` (the state sample) give the pft objects."""
 
     what: ClassVar[str] = "tubes"
     chunks: ClassVar[tuple[str, ...]] = ("robot",)
     robot: str
     episode: Count
     sample: Sample = msgspec.field(name="environment")
-    tubes_npz: dict[str, Tube] = msgspec.field(name="tubes")
+    archives: dict[str, TubeArchive] = msgspec.field(name="tubes")
 
     @classmethod
     def of(cls, robot: str, episode: int, tubes: Mapping[str, FlowTube], environment: State) -> "TubesMessage":
-        return cls(robot, int(episode), Sample.from_state(environment), {label: Tube(t) for label, t in tubes.items()})
+        return cls(robot, int(episode), Sample.from_state(environment),
+                   {label: TubeArchive(t) for label, t in tubes.items()})
 
     @functools.cached_property
     def tubes(self) -> dict[str, FlowTube]:
-        return {label: t.tube for label, t in self.tubes_npz.items()}
+        return {label: a.tube for label, a in self.archives.items()}
 
     @functools.cached_property
     def environment(self) -> State:
