@@ -151,3 +151,33 @@ def _wait_for(cond, timeout=5.0):
             return
         time.sleep(0.01)
     raise AssertionError("condition not met within timeout")
+
+
+def test_a_hand_that_comes_up_with_the_arm_is_in_every_sample():
+    """The adapter starts before the pucks are on the bus: the hand is found with the arm, and the
+    first published sample already carries ``hand_closed``, as every later one."""
+    channel = f"wam-test-{uuid.uuid4().hex}"
+    arm = wam7()
+    with open_bus("virtual", channel) as sim_bus, open_bus("virtual", channel) as host_bus:
+        hand = np.array([0.0, 1.0])
+        sim = WamSimulator(sim_bus, arm, JointMotion.from_arrays([0, 0.2], np.zeros((2, 7)), hand), wake_time=0.02)
+        for p in sim.pucks:
+            sim.drop_puck(p)
+        sink = MemorySink()
+        adapter = WamAdapter(host_bus, arm, sink, rate=200.0, reply_timeout=0.004, probe_interval=0.05)
+        adapter.identify(timeout=0.005)
+        assert adapter.info == {} and adapter.hand == ()
+        for p in sim.pucks:
+            sim.restore_puck(p)
+        stop = threading.Event()
+        thread = threading.Thread(target=sim.serve, args=(stop,), kwargs={"poll": 0.01}, daemon=True)
+        thread.start()
+        try:
+            adapter.run(duration=0.8)
+        finally:
+            stop.set()
+            thread.join(2.0)
+    assert adapter.hand == (11, 12, 13) and adapter.published > 0
+    channels = [set(D) for *_, D in sink.states]
+    assert all(c == {"hand_closed"} for c in channels)
+    assert sink.states[-1][5]["hand_closed"] == 1      # the motion ends with the hand closed

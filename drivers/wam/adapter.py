@@ -196,7 +196,7 @@ class WamAdapter:
                 continue
             self.info[p] = {"vers": vers, "cts": cts, "ipnm": ipnm or 0}
             self.last_seen.setdefault(p, self.cycle)  # give a newly found puck max_stale cycles to start answering
-        self.hand = tuple(p for p in self.hand_candidates if p in self.info)
+        self.hand = tuple(p for p in self.hand_candidates if p in self.info)   # hand pucks found so far
         self._cts = np.array([self.info.get(p, {"cts": 1})["cts"] for p in self._pucks], dtype=float)
         (log.debug if quiet else log.info)("identified pucks %s (hand %s)", sorted(self.info), self.hand or "none")
         self._publish_status(force=True)
@@ -280,7 +280,9 @@ class WamAdapter:
         if not self._missing or now - self._last_probe < self.probe_interval:
             return
         self._last_probe = now
-        self.identify(self._missing, timeout=0.005, quiet=True)
+        # a hand not found yet is looked for with the arm, so that it joins the stream where the arm (re)starts
+        absent_hand = tuple(p for p in self.hand_candidates if p not in self.info)
+        self.identify(self._missing + absent_hand, timeout=0.005, quiet=True)
 
     # -- the loop ----------------------------------------------------------------
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
