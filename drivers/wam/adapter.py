@@ -4,7 +4,8 @@ One cycle (500 Hz by default): send ``GET P`` to the WAM group, collect one
 position frame per puck until every puck has answered or ``reply_timeout``
 passes, convert counts → motor angles → joint angles (``inv(j2mp)``), run
 forward kinematics and hand the effector pose to the sink. Every
-``hand_every``-th cycle also polls the hand group; the hand is ``closed``
+``hand_every``-th cycle (and every cycle until each hand puck has answered
+since it was identified) also polls the hand group; the hand is ``closed``
 (discrete channel ``hand_closed`` = 1) when its fingers average more than
 ``hand_threshold`` of the closed count.
 
@@ -195,6 +196,7 @@ class WamAdapter:
                 log.warning("puck %d: no usable CTS (%s)", p, cts)
                 continue
             self.info[p] = {"vers": vers, "cts": cts, "ipnm": ipnm or 0}
+            self.counts.pop(p, None)   # a reading from before it went missing is not its position now
             self.last_seen.setdefault(p, self.cycle)  # give a newly found puck max_stale cycles to start answering
         self.hand = tuple(p for p in self.hand_candidates if p in self.info)   # hand pucks found so far
         self._cts = np.array([self.info.get(p, {"cts": 1})["cts"] for p in self._pucks], dtype=float)
@@ -210,7 +212,7 @@ class WamAdapter:
         t_poll = self.clock()
         p_id = codec.MOTOR_PROPERTIES_V68["P"]
         self._send(codec.GROUP_WAM, codec.encode_get(p_id))
-        if self.hand and self.cycle % self.hand_every == 0:
+        if self.hand and (self.cycle % self.hand_every == 0 or not all(p in self.counts for p in self.hand)):
             self._send(codec.GROUP_HAND, codec.encode_get(p_id))
         deadline = t_poll + self.reply_timeout
         while not self._wanted <= self._this_cycle:
@@ -280,9 +282,8 @@ class WamAdapter:
         if not self._missing or now - self._last_probe < self.probe_interval:
             return
         self._last_probe = now
-        # a hand not found yet is looked for with the arm, so that it joins the stream where the arm (re)starts
-        absent_hand = tuple(p for p in self.hand_candidates if p not in self.info)
-        self.identify(self._missing + absent_hand, timeout=0.005, quiet=True)
+        # the hand is identified again with the arm: found where the arm (re)starts, read afresh after an outage
+        self.identify(self._missing + self.hand_candidates, timeout=0.005, quiet=True)
 
     # -- the loop ----------------------------------------------------------------
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
