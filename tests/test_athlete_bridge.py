@@ -1,5 +1,6 @@
 """Limb simulator → bridge over MAVLink 2 on UDP loopback: joints, mocap, signing and link loss."""
 
+import json
 import socket
 import threading
 import time
@@ -9,8 +10,9 @@ import pytest
 
 from drivers.athlete import mavlink as mav
 from drivers.athlete.bridge import LimbBridge
-from drivers.athlete.kinematics import demo_motion, load_chain
+from drivers.athlete.kinematics import DEFAULT_CHAIN, demo_motion, has_gripper, load_chain
 from drivers.athlete.simulator import LimbSimulator
+from drivers.motion import JointMotion
 from drivers.sink import MemorySink
 from services.harness import free_port
 
@@ -125,3 +127,55 @@ def test_codec_round_trip():
         mav.decode_mocap(m.parse_buffer(mav.mocap_message(m, (0, 0, 0), (0.5, 0, 0, 0), 0).pack(m))[0])
     with pytest.raises(ValueError, match="key: a MAVLink 2 signing key is 32 bytes"):
         mav.connect("udpout:127.0.0.1:9", system=1, key=b"short")
+
+
+def _gripper_run(gripper: bool):
+    port = free_port(socket.SOCK_DGRAM)
+    bridge_conn = mav.connect(f"udpin:127.0.0.1:{port}", system=mav.BRIDGE_SYSTEM)
+    sim_conn = mav.connect(f"udpout:127.0.0.1:{port}", system=mav.LIMB_SYSTEM)
+    sink = MemorySink()
+    bridge = LimbBridge(bridge_conn, load_chain(), sink, gripper=gripper)
+    chain = load_chain()
+    q = np.tile(np.zeros(chain.n_joints), (2, 1))
+    closing = JointMotion.from_arrays([0.0, 0.4], q, [0.0, 1.0])     # closed after 0.2 s, then held
+    sim = LimbSimulator(sim_conn, closing, rate=100.0, gripper=gripper)
+    stop = threading.Event()
+    thread = threading.Thread(target=sim.run, args=(stop, 0.6), daemon=True)
+    thread.start()
+    try:
+        bridge.run(duration=0.6)
+    finally:
+        stop.set()
+        thread.join(2.0)
+        bridge_conn.close()
+        sim_conn.close()
+    return bridge, sink
+
+
+def test_gripper_closure_becomes_the_hand_channel():
+    assert has_gripper()                                             # the default limb has one
+    bridge, sink = _gripper_run(True)
+    closed = [D["hand_closed"] for *_, D in sink.states]
+    assert bridge.published > 20 and closed[0] == 0 and closed[-1] == 1
+    assert closed == sorted(closed)                                  # closes once, never reopens
+    _, sink = _gripper_run(False)
+    assert sink.states and all(D == {} for *_, D in sink.states)     # no gripper: no channel
+
+
+def test_bad_gripper_closure_is_counted(tmp_path):
+    port = free_port(socket.SOCK_DGRAM)
+    bridge_conn = mav.connect(f"udpin:127.0.0.1:{port}", system=mav.BRIDGE_SYSTEM)
+    sim_conn = mav.connect(f"udpout:127.0.0.1:{port}", system=mav.LIMB_SYSTEM)
+    sink = MemorySink()
+    bridge = LimbBridge(bridge_conn, load_chain(), sink, gripper=True)
+    try:
+        sim_conn.mav.send(mav.joints_message(sim_conn.mav, 1, [0.0] * 6, int(time.time() * 1e6), gripper=3.0))
+        bridge.poll(0.5)
+    finally:
+        bridge_conn.close()
+        sim_conn.close()
+    assert bridge.counters["bad_joints"] == 1 and sink.states == []
+    doc = json.loads(DEFAULT_CHAIN.read_text()) | {"gripper": "yes"}
+    (tmp_path / "limb.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"limb\.json\.gripper: expected true or false"):
+        has_gripper(tmp_path / "limb.json")

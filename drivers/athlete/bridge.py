@@ -2,7 +2,9 @@
 
 Each accepted DEBUG_FLOAT_ARRAY of our limb becomes one state sample: the
 tool pose from the chain's forward kinematics, plus the latest pose of every
-configured mocap object, in the order of the configuration. Until every
+configured mocap object, in the order of the configuration; on a limb with a
+gripper, the discrete channel ``hand_closed`` (the WAM's name for its hand) is 1
+while the closure sent after the joints is above ``GRIPPER_CLOSED``. Until every
 configured object has been seen once, states are held back (counted as
 ``waiting_for_objects``), so all samples of a stream have the same points. The link is *up* while a valid
 HEARTBEAT arrived within ``heartbeat_timeout`` seconds; the status reports
@@ -32,6 +34,7 @@ from . import mavlink as mav
 log = logging.getLogger(__name__)
 
 OUT_OF_RANGE_MARGIN = 0.2  # radians beyond the limits before a joint array is rejected
+GRIPPER_CLOSED = 0.5       # closure above which the gripper counts as closed
 
 
 class LimbBridge:
@@ -47,14 +50,17 @@ class LimbBridge:
         Only DEBUG_FLOAT_ARRAY with this ``array_id`` are used.
     objects : mapping of (system, component) to name
         Which mocap source is which object.
+    gripper : bool
+        The limb ends in a gripper (``has_gripper()``): every state carries ``D["hand_closed"]``.
     """
 
     def __init__(self, conn: Any, chain: Chain, sink: Sink, *, limb: int = 1,
-                 objects: Mapping[tuple[int, int], str] | None = None, heartbeat_timeout: float = 3.0,
+                 objects: Mapping[tuple[int, int], str] | None = None, gripper: bool = False,
+                 heartbeat_timeout: float = 3.0,
                  status_interval: float = 1.0, latency_window: int = 100_000,
                  clock: Callable[[], float] = time.monotonic):
         self.conn, self.chain, self.sink, self.limb = conn, chain, sink, limb
-        self.objects = dict(objects or {})
+        self.objects, self.gripper = dict(objects or {}), gripper
         self.heartbeat_timeout, self.status_interval, self.clock = heartbeat_timeout, status_interval, clock
         self.counters: Counter[str] = Counter()
         self.latencies: deque[float] = deque(maxlen=latency_window)
@@ -109,6 +115,7 @@ class LimbBridge:
     def _joints(self, msg: Any) -> bool:
         try:
             limb, q, t_sample = mav.decode_joints(msg, self.chain.n_joints)
+            closure = mav.decode_gripper(msg, self.chain.n_joints) if self.gripper else None
         except mav.MessageError as exc:
             self.counters["bad_joints"] += 1
             self._log.warning("bad_joints", "%s", exc)
@@ -143,7 +150,8 @@ class LimbBridge:
             self._log.warning("stale_time", "joint sample at %.6f s not after the last one; dropped", t_sample)
             return False
         self._t_last = t_sample
-        self.sink.state(t_sample - self._t_sample0, P, Q, tuple(names), {}, {})
+        D = {} if closure is None else {"hand_closed": int(closure > GRIPPER_CLOSED)}
+        self.sink.state(t_sample - self._t_sample0, P, Q, tuple(names), {}, D)
         self.published += 1
         self.latencies.append(time.time() - t_sample)
         return True
@@ -202,13 +210,14 @@ def main(url: str, *, options: Any = None, robot: str = "athlete1", limb: int = 
     from drivers.publisher import ZenohSink
     from services.session import open_session
 
-    from .kinematics import load_chain
+    from .kinematics import has_gripper, load_chain
 
-    chain = load_chain(chain_path)
+    chain, gripper = load_chain(chain_path), has_gripper(chain_path)
     conn = mav.connect(url, system=system or mav.BRIDGE_SYSTEM, key=key)
     with open_session(options) as session:
         sink = ZenohSink(session, robot, "athlete")
-        bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, heartbeat_timeout=heartbeat_timeout)
+        bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, gripper=gripper,
+                            heartbeat_timeout=heartbeat_timeout)
         bridge.publish_status(force=True)
         log.info("ATHLETE bridge on %s (limb %d, %s) as robot %r", url, limb, "signed" if key else "unsigned", robot)
         try:

@@ -1,4 +1,4 @@
-"""The limb chain of ``limb.json``: standard DH rows, tool and base transforms, joint limits, demo motion.
+"""The limb chain of ``limb.json``: standard DH rows, tool and base transforms, joint limits, gripper, demo motion.
 
 The default file describes an illustrative 6-DOF limb of plausible size;
 it is NOT the kinematics of JPL's ATHLETE (none are public). Point
@@ -53,6 +53,15 @@ def load_chain(path: str | Path | None = None) -> Chain:
     """The limb chain from ``path`` (default ``drivers/athlete/limb.json``)."""
     path = Path(path) if path else DEFAULT_CHAIN
     return chain_from_dict(json.loads(path.read_text()), str(path))
+
+
+def has_gripper(path: str | Path | None = None) -> bool:
+    """Whether the limb of ``path`` (default ``limb.json``) ends in a gripper (its ``"gripper"`` field)."""
+    path = Path(path) if path else DEFAULT_CHAIN
+    value = json.loads(path.read_text()).get("gripper", False)
+    if not isinstance(value, bool):
+        raise ValueError(f"{path}.gripper: expected true or false, got {value!r}")
+    return value
 
 
 def demo_motion(path: str | Path | None = None, **kwargs) -> JointMotion:

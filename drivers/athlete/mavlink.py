@@ -7,7 +7,8 @@ pymavlink is imported):
   ``heartbeat_timeout`` seconds without a valid one.
 * ``DEBUG_FLOAT_ARRAY``: ``name = "limb"``, ``array_id`` = limb number,
   ``time_usec`` = sample time (µs, Unix epoch), ``data[0:6]`` = joint angles
-  in radians (the remaining 52 floats are zero).
+  in radians, ``data[6]`` = the gripper's closure 0 (open) .. 1 (closed) on a
+  limb with a gripper (the remaining floats are zero).
 * ``ATT_POS_MOCAP``: an object pose from a motion-capture source; ``x, y, z``
   metres in the limb base frame, ``q`` = [w, x, y, z]. The bridge names the
   object after the sending ``(system, component)``.
@@ -60,9 +61,9 @@ def connect(url: str, *, system: int, component: int = mavlink.MAV_COMP_ID_ONBOA
     return conn
 
 
-def joints_message(mav: Any, limb: int, q: Sequence[float], time_usec: int) -> Any:
-    """The DEBUG_FLOAT_ARRAY carrying joint angles ``q`` (radians) of ``limb``."""
-    data = [float(v) for v in q] + [0.0] * (DATA_LENGTH - len(q))
+def joints_message(mav: Any, limb: int, q: Sequence[float], time_usec: int, gripper: float = 0.0) -> Any:
+    """The DEBUG_FLOAT_ARRAY carrying joint angles ``q`` (radians) of ``limb`` and its ``gripper`` closure."""
+    data = [float(v) for v in q] + [float(gripper)] + [0.0] * (DATA_LENGTH - len(q) - 1)
     return mav.debug_float_array_encode(int(time_usec), ARRAY_NAME.encode(), int(limb), data)
 
 
@@ -77,6 +78,15 @@ def decode_joints(msg: Any, n_joints: int = N_JOINTS) -> tuple[int, list[float],
     if not all(math.isfinite(v) for v in q):
         raise MessageError(f"DEBUG_FLOAT_ARRAY.data: joint angles must be finite, got {q}")
     return int(msg.array_id), q, msg.time_usec * 1e-6
+
+
+def decode_gripper(msg: Any, n_joints: int = N_JOINTS) -> float:
+    """The gripper closure 0..1 after the joint angles of a DEBUG_FLOAT_ARRAY; :class:`MessageError` if not."""
+    data = list(msg.data)
+    closure = float(data[n_joints]) if len(data) > n_joints else math.nan
+    if not 0.0 <= closure <= 1.0:
+        raise MessageError(f"DEBUG_FLOAT_ARRAY.data[{n_joints}]: expected a gripper closure in [0, 1], got {closure}")
+    return closure
 
 
 def mocap_message(mav: Any, p: Sequence[float], q: Sequence[float], time_usec: int) -> Any:

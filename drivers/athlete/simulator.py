@@ -1,7 +1,8 @@
 """A simulated ATHLETE limb: HEARTBEAT at 1 Hz and its joint angles at a fixed rate over MAVLink 2.
 
 It plays a :class:`~drivers.motion.JointMotion` (default: the demo swing of
-``limb.json``) and can also stream ATT_POS_MOCAP poses of fixed objects, one
+``limb.json``), its ``hand`` as the gripper's closure when the limb has one,
+and can also stream ATT_POS_MOCAP poses of fixed objects, one
 component id per object (``MOCAP_COMPONENT + i``), as a motion-capture
 system would. ``silent`` windows ``(start_s, end_s)`` send nothing at all:
 a link loss the bridge must report and recover from.
@@ -37,15 +38,17 @@ class LimbSimulator:
         Joint messages per second.
     objects : mapping of name to (x, y, z)
         Fixed object positions streamed as ATT_POS_MOCAP, metres.
+    gripper : bool
+        Send the motion's hand closure as the gripper's (``data[6]``); else 0.
     """
 
     def __init__(self, conn: Any, motion: JointMotion, *, limb: int = 1, rate: float = 100.0,
                  objects: Mapping[str, Sequence[float]] | None = None, silent: Iterable[tuple[float, float]] = (),
-                 clock: Callable[[], float] = time.monotonic):
+                 gripper: bool = False, clock: Callable[[], float] = time.monotonic):
         if rate <= 0:
             raise ValueError(f"rate: expected a positive message rate in Hz, got {rate}")
         self.conn, self.motion, self.limb, self.rate = conn, motion, limb, rate
-        self.objects = dict(objects or {})
+        self.objects, self.gripper = dict(objects or {}), gripper
         self.silent = list(silent)
         self.clock = clock
         self.t0 = clock()
@@ -70,8 +73,9 @@ class LimbSimulator:
             if now - self._next["joints"] > 1.0:   # fell far behind (e.g. suspended): do not burst
                 self._next["joints"] = now
             if not quiet:
-                q, _ = self.motion.at(now - self.t0)
-                self.conn.mav.send(mav.joints_message(self.conn.mav, self.limb, q, int(time.time() * 1e6)))
+                q, hand = self.motion.at(now - self.t0)
+                self.conn.mav.send(mav.joints_message(self.conn.mav, self.limb, q, int(time.time() * 1e6),
+                                                      hand if self.gripper else 0.0))
                 self.sent["joints"] += 1
         if self.objects and now >= self._next["mocap"]:
             self._next["mocap"] += 1.0 / MOCAP_RATE
@@ -101,11 +105,12 @@ def main(url: str, *, limb: int = 1, rate: float = 100.0, key: bytes | None = No
          objects: Mapping[str, Sequence[float]] | None = None, silent: Iterable[tuple[float, float]] = (),
          duration: float | None = None, system: int | None = None, chain_path: str | None = None) -> int:
     """The simulator process; prints nothing, logs what it sent when it stops."""
-    from .kinematics import demo_motion
+    from .kinematics import demo_motion, has_gripper
 
     motion = JointMotion.load(joints, loop=True) if joints else demo_motion(chain_path)
     conn = mav.connect(url, system=system or mav.LIMB_SYSTEM, key=key)
-    sim = LimbSimulator(conn, motion, limb=limb, rate=rate, objects=objects, silent=silent)
+    sim = LimbSimulator(conn, motion, limb=limb, rate=rate, objects=objects, silent=silent,
+                        gripper=has_gripper(chain_path))
     log.info("ATHLETE limb %d simulator -> %s at %.0f Hz (%s)", limb, url, rate, "signed" if key else "unsigned")
     try:
         sim.run(duration=duration)
