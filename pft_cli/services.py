@@ -17,6 +17,10 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:   # annotations only: the CLI imports pft lazily
+    from pft import Trajectory
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -307,6 +311,13 @@ def _tasks(args: argparse.Namespace) -> int:
     return 0
 
 
+def _carries(traj: Trajectory) -> str:
+    """``"250 samples, orientation, D: hand_closed"``: what a recorded file holds."""
+    parts = [f"{traj.n_steps} samples"] + (["orientation"] if traj.has_orientation else [])
+    parts += [f"{kind}: {', '.join(sorted(chans))}" for kind, chans in (("C", traj.C), ("D", traj.D)) if chans]
+    return ", ".join(parts)
+
+
 def _record(args: argparse.Namespace) -> int:
     from services.args import rule_from_args
     from services.recorder import Recorder
@@ -318,7 +329,7 @@ def _record(args: argparse.Namespace) -> int:
     _stop_on_signals(stop)
     with open_session(_options(args)) as session:
         rec = Recorder(session, args.robot, args.label, out, rule=rule, suffix="." + args.format,
-                       on_saved=lambda path, n: print(f"saved {path} ({n} samples)", flush=True))
+                       on_saved=lambda path, traj: print(f"saved {path} ({_carries(traj)})", flush=True))
         print(f"recording {args.robot} as {args.label!r} into {out} (one file per episode; Ctrl-C stops)", flush=True)
         while not stop.wait(0.2):
             if args.trials and rec.saved >= args.trials:

@@ -4,8 +4,10 @@ Episodes follow the same rule as the recognizer (:mod:`services.episodes`):
 explicit ``start``/``stop`` messages on ``pft/robots/{robot}/episode``, or
 automatically from rest to rest. Each finished episode is saved with
 :func:`pft.recording.save_demo` as ``{out}/{label}-{robot}-{YYYYmmdd-HHMMSS}-{n:03d}.jsonl``
-(or ``.npz``); an episode still running when the recorder closes is saved
-too if it has at least 2 samples.
+(or ``.npz``) with what the samples carry: orientation when any point has
+``q``, and the ``C``/``D`` channels (e.g. the WAM's or the limb's
+``D["hand_closed"]``); an episode still running when the recorder closes is
+saved too if it has at least 2 samples.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Callable
 
 import zenoh
 
-from pft import State
+from pft import State, Trajectory
 from pft.recording import save_demo, trajectory_from_states
 
 from . import keys, schema
@@ -32,7 +34,7 @@ class Recorder:
 
     def __init__(self, session: zenoh.Session, robot: str, label: str, out: str | Path, *,
                  rule: EpisodeRule = EpisodeRule(), suffix: str = ".jsonl",
-                 on_saved: Callable[[Path, int], None] | None = None) -> None:
+                 on_saved: Callable[[Path, Trajectory], None] | None = None) -> None:
         self.robot, self.label, self.out, self.suffix = robot, label, Path(out), suffix
         self.tracker = EpisodeTracker(rule)
         self.saved = 0
@@ -52,7 +54,7 @@ class Recorder:
             self.bad += 1
             log.warning("rejected state payload: %s", exc)
             return
-        has_q = msg.effector.q is not None
+        has_q = msg.has_orientation
         with self._lock:
             decision = self.tracker.observe(msg.to_state())
             if decision.action == "start":
@@ -87,7 +89,7 @@ class Recorder:
         save_demo(path, traj, label=self.label, robot=self.robot, meta={"trial": self.saved})
         log.info("saved %s (%d samples)", path, traj.n_steps)
         if self._on_saved is not None:
-            self._on_saved(path, traj.n_steps)
+            self._on_saved(path, traj)
 
     def close(self) -> None:
         for sub in self._subs:

@@ -137,6 +137,7 @@ def _record(arm: _Arm, label: str, rng: np.random.Generator) -> Path:
         for _ in range(N_TRIALS):
             arm.play(_motion(arm.robot, TASKS[label], rng.uniform(0.9, 1.1), rng.uniform(0.9, 1.1) * REACH_S))
         assert rec.wait(10) == 0
+        assert rec.stdout.read().count(b" samples, orientation, D: hand_closed)\n") == N_TRIALS   # what it says it saved
     finally:
         stop_processes([rec])
     return out
