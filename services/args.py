@@ -7,12 +7,36 @@ so the CLI can build every parser without loading the algorithms.
 from __future__ import annotations
 
 import argparse
+import inspect
 from pathlib import Path
+from typing import Any, Callable
 
 from .episodes import DEFAULT_MOVE_THRESHOLD, DEFAULT_REST_S, EpisodeRule
 from .session import add_zenoh_args
 
 DEFAULT_DB = Path("pft-data") / "library.sqlite"
+DEFAULT_WORKERS = 2  # learning requests a learner runs at once
+
+
+def defaults(func: Callable[..., Any]) -> dict[str, Any]:
+    """Parameter name → default of every parameter of ``func`` that has one: the CLI's flags read them here.
+
+    >>> def main(path, *, rate: float = 500.0, robot: str = "wam1"): ...
+    >>> defaults(main)
+    {'rate': 500.0, 'robot': 'wam1'}
+    """
+    return {name: p.default for name, p in inspect.signature(func).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+
+
+def script_args(add_args: Callable[[argparse.ArgumentParser], None], doc: str) -> argparse.Namespace:
+    """The flags of ``python -m services.<name>`` (declared by ``add_args``), with INFO logging set up."""
+    import logging
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    add_args(parser)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    return args
 
 
 def _add_id(parser: argparse.ArgumentParser) -> None:
@@ -20,13 +44,14 @@ def _add_id(parser: argparse.ArgumentParser) -> None:
 
 
 def add_library_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--db", default=str(DEFAULT_DB), help=f"SQLite file (default {DEFAULT_DB})")
+    parser.add_argument("--db", default=str(DEFAULT_DB), help="SQLite file (default %(default)s)")
     _add_id(parser)
     add_zenoh_args(parser)
 
 
 def add_learner_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=2, help="learning requests run at once (default 2)")
+    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                        help="learning requests run at once (default %(default)s)")
     _add_id(parser)
     add_zenoh_args(parser)
 
@@ -36,9 +61,9 @@ def add_episode_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("episodes")
     g.add_argument("--no-auto", action="store_true", help="only explicit episode messages start episodes")
     g.add_argument("--move-threshold", type=float, default=DEFAULT_MOVE_THRESHOLD,
-                   help=f"effector displacement that starts an episode (default {DEFAULT_MOVE_THRESHOLD})")
+                   help="effector displacement that starts an episode (default %(default)s)")
     g.add_argument("--rest", type=float, default=DEFAULT_REST_S,
-                   help=f"seconds of stillness that count as rest (default {DEFAULT_REST_S})")
+                   help="seconds of stillness that count as rest (default %(default)s)")
 
 
 def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
@@ -51,7 +76,7 @@ def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
                              "e.g. 'pft/robots/wam$*/state' for a slice")
     add_episode_args(parser)
     parser.add_argument("--tau", type=float, default=None,
-                        help="threshold τ of the unknown class (default: pft's, −1000)")
+                        help="threshold τ of the unknown class (default: pft.recognize.TAU)")
     _add_id(parser)
     add_zenoh_args(parser)
 
