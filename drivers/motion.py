@@ -1,7 +1,7 @@
 """Joint-space motions the simulators play back: a recorded file, a Cartesian path through IK, or a demo.
 
 A motion samples joint angles ``q`` (n_samples, dof) and a hand closure
-``hand`` (n_samples,) in 0..1 at strictly increasing times ``t``
+``hand`` (n_samples,) in 0..1 (the WAM's fingers, the limb's gripper) at strictly increasing times ``t``
 (n_samples,) in seconds; :meth:`JointMotion.at` interpolates linearly and
 holds the last sample after the end (or wraps with ``loop``).
 
