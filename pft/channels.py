@@ -30,6 +30,8 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
+from .geometry import diameter
+
 if TYPE_CHECKING:
     from .tube import FlowTube
 
@@ -40,8 +42,7 @@ MIN_EXTENT = 1e-3   # extent used for motions that barely move (position units)
 
 def weight(positions: np.ndarray) -> float:
     """``w``: the distance weight of a discrete mismatch for a motion over ``positions (n, n_dims)``."""
-    extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
-    return DISTANCE * max(extent, MIN_EXTENT)
+    return DISTANCE * max(diameter(positions), MIN_EXTENT)
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,10 +22,10 @@ Deviations from the thesis (documented):
 - Relevance: the thesis compares the largest covariance eigenvalue (units²)
   against ε·range (units); we compare the spread ``sqrt(max eig Σ)`` (a
   standard deviation, same units as the data) with ``ε · scale``, where
-  ``scale`` is the extent of the effector's positions over all demonstrations
-  (:func:`position_scale`, the largest side of their bounding box) for P, 2 for quaternion components and unit
-  directions, and the channel's range (at least 1) for C and D. ``EPSILON`` is
-  the default ε.
+  ``scale`` is the motion's extent for P (:func:`position_scale`: the largest
+  diameter of one demonstration's effector path, which turning the scene leaves
+  unchanged), 2 for quaternion components and unit directions, and the
+  channel's range (at least 1) for C and D. ``EPSILON`` is the default ε.
 - Q relEff: the thesis takes ``(Q^b)⁻¹ TOQUATERNION(P^eff − P^b)``, whose roll
   about the ray is arbitrary (the minimal rotation of +x onto the ray), so the
   same direction in b's frame gives quaternions far apart once the scene is
@@ -41,7 +41,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .geometry import body_direction, qdiff, qmean_aligned
+from .geometry import body_direction, diameter, qdiff, qmean_aligned
 from .trajectory import Trajectory
 
 EPSILON = 0.05
@@ -205,13 +205,14 @@ def _channel_variables(kind: str, demos: list[Trajectory], eps: float) -> list[M
 
 
 def position_scale(demos: Sequence[Trajectory]) -> float:
-    """Extent of the motion: the largest bounding-box side of any one demonstration's effector path.
+    """Extent of the motion: the largest diameter (:func:`pft.geometry.diameter`) of any one
+    demonstration's effector path, in position units; no rotation of the scene changes it.
 
     Per demonstration, not over all of them pooled: demonstrations placed apart
     in varied environments would otherwise inflate the thresholds with their
     placement and make start-to-end shifts of randomly turned motions look relevant.
     """
-    return float(max(np.max(np.ptp(d.P[:, 0], axis=0)) for d in demos))
+    return max(diameter(d.P[:, 0]) for d in demos)
 
 
 def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSILON) -> MotionVariables:

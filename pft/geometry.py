@@ -10,9 +10,12 @@ here is sign-invariant (:func:`qalign`, :func:`qmean`, :func:`qangle`,
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+SPAN_TOLERANCE = 1e-9   # singular values below this fraction of the largest are rounding: not a direction of the span
 
 
 def qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -207,3 +210,31 @@ def rotation_2d(angle: np.ndarray | float) -> np.ndarray:
     """2×2 rotation matrices for angles in radians, shape ``(..., 2, 2)``."""
     c, s = np.cos(angle), np.sin(angle)
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def diameter(points: np.ndarray) -> float:
+    """The largest distance between two of ``points (n, k)``, in their units; 0 for fewer than two.
+
+    A motion's extent that no rotation or translation of the scene changes (an
+    axis-aligned box side changes by up to √k when the scene turns). Exact and
+    cheap for thousands of points: the farthest pair are vertices of the convex
+    hull, taken in the points' own span so that a straight or flat path has one.
+    """
+    x = np.asarray(points, dtype=float)
+    if x.ndim != 2:
+        raise ValueError(f"points: expected shape (n, k), got {x.shape}")
+    if len(x) < 2:
+        return 0.0
+    x = x - x.mean(axis=0)
+    _, s, vt = np.linalg.svd(x, full_matrices=False)
+    rank = int(np.sum(s > SPAN_TOLERANCE * s[0]))
+    if rank == 0:
+        return 0.0
+    y = x @ vt[:rank].T                    # distances kept: the dropped directions carry only rounding
+    if rank == 1:
+        return float(np.ptp(y))
+    try:
+        y = y[ConvexHull(y).vertices]
+    except QhullError:                      # too thin for qhull's precision: compare every pair
+        pass
+    return float(pdist(y).max())

@@ -61,7 +61,7 @@ import numpy as np
 from .features import MotionVariables
 from scipy.spatial.transform import Rotation
 
-from .geometry import left_matrix, qinv, qmul, quat_to_matrix, rotation_between, slerp
+from .geometry import diameter, left_matrix, qinv, qmul, quat_to_matrix, rotation_between, slerp
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
@@ -167,7 +167,7 @@ def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: fl
                  gravity: Any = GRAVITY) -> Similarity:
     """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors.
 
-    ``extent`` is the largest side of the motion's bounding box (same units);
+    ``extent`` is the motion's diameter (:func:`pft.geometry.diameter`, same units);
     ``gravity`` the vertical axis of a 3-D motion, or None (see the module docstring).
     """
     k = start.shape[0]
@@ -222,7 +222,7 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
 def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any) -> Similarity:
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
-    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))), gravity)
+    return position_map(start, end, target, diameter(P), gravity)
 
 
 def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None,

@@ -19,7 +19,7 @@ After normalization every demonstration starts, and often ends, at the same
 point, so the raw covariance is singular there. Every covariance is
 eigen-clamped from below in the basis scaled by the floors: with
 ``f = (POSITION_FLOOR · extent)`` for the position channels (``extent`` the
-largest side of the bounding box of the tube's mean positions, at least
+diameter of the tube's mean positions, :func:`pft.geometry.diameter`, at least
 ``MIN_EXTENT``) and ``f = ORIENTATION_FLOOR`` for the quaternion channels,
 ``Σ ← F · max(eig(F⁻¹ Σ F⁻¹), 1) · F`` with ``F = diag(f)``. For a
 position-only tube that is a clamp of Σ's own eigenvalues at f², keeping its
@@ -42,7 +42,7 @@ import numpy as np
 from . import channels as _channels
 from ._validate import as_float_array, check_finite, check_shape
 from .channels import DiscreteChannel
-from .geometry import qalign, qcontinuous, qmean, qnormalize
+from .geometry import diameter, qalign, qcontinuous, qmean, qnormalize
 
 POSITION_FLOOR = 0.05     # std floor as a fraction of the motion's extent
 ORIENTATION_FLOOR = 0.02  # std floor of quaternion components (≈ 2.3°)
@@ -271,7 +271,8 @@ class FlowTube:
 
 
 def _extent(positions: np.ndarray) -> float:
-    return float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
+    """The motion's extent (:func:`pft.geometry.diameter`) of mean positions ``(n_steps, n_dims)``."""
+    return diameter(positions)
 
 
 # -- building tubes from demonstrations (Alg. 4.3) -------------------------

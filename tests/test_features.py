@@ -1,9 +1,11 @@
 import numpy as np
 import pytest
+from scipy.spatial.distance import pdist
+from scipy.spatial.transform import Rotation
 
 from pft import MotionVariables, Trajectory, identify_motion_variables
 from pft.features import EPSILON, MODES, QUATERNION_SCALE, MotionVariable, position_scale
-from pft.geometry import axis_angle, qcanonical, qmul, qnormalize
+from pft.geometry import axis_angle, diameter, qcanonical, qmul, qnormalize, rotation_2d
 
 H = np.sqrt(0.5)
 
@@ -15,7 +17,7 @@ def _two_line_demos():
 
 
 def test_hand_computed_gaussians_spreads_and_thresholds():
-    # starts (0,0), (2,0); ends (1,1), (3,3); shifts (1,1), (1,3); effector extent 3
+    # starts (0,0), (2,0); ends (1,1), (3,3); shifts (1,1), (1,3); effector extent √10, from (2,0) to (3,3)
     mv = identify_motion_variables(_two_line_demos(), eps=0.4)
     assert [(v.kind, v.mode, v.name) for v in mv.variables] == [
         ("P", "absStart", "effector"), ("P", "absEnd", "effector"), ("P", "relInit", "effector")]
@@ -25,24 +27,48 @@ def test_hand_computed_gaussians_spreads_and_thresholds():
     np.testing.assert_array_equal(end.cov, [[1.0, 1.0], [1.0, 1.0]])
     np.testing.assert_array_equal(shift.mean, [1.0, 2.0])
     assert (start.spread, end.spread, shift.spread) == pytest.approx((1.0, np.sqrt(2.0), 1.0))
-    assert all(v.threshold == pytest.approx(0.4 * 3.0) for v in mv.variables)
+    assert all(v.threshold == pytest.approx(0.4 * np.sqrt(10.0)) for v in mv.variables)
     assert (start.relevant, end.relevant, shift.relevant) == (True, False, True)
     assert [v.key for v in mv.relevant()] == [("P", "absStart", "effector"), ("P", "relInit", "effector")]
-    assert position_scale(_two_line_demos()) == 3.0
+    assert position_scale(_two_line_demos()) == pytest.approx(np.sqrt(10.0))
     assert mv.static_points == () and mv.point_names == ("effector",)
     assert (mv.n_dims, mv.has_orientation, mv.eps) == (2, False, 0.4)
 
 
 def test_position_scale_is_the_motion_extent_wherever_demonstrations_are_placed():
-    a, b = _two_line_demos()                     # extents 1 and 3
+    a, b = _two_line_demos()                     # extents √2 and √10
     far = Trajectory.from_arrays(b.t, np.asarray(b.P) + [100.0, -50.0])
-    assert position_scale([a, b]) == position_scale([a, far]) == 3.0
+    assert position_scale([a, b]) == pytest.approx(position_scale([a, far])) == pytest.approx(np.sqrt(10.0))
+
+
+@pytest.mark.parametrize("shape", [(400, 3), (300, 2), (4, 3), (2, 2)])
+def test_diameter_is_the_largest_pairwise_distance(shape):
+    x = np.random.default_rng(3).normal(size=shape)
+    assert diameter(x) == pytest.approx(pdist(x).max(), rel=1e-12)
+
+
+def test_diameter_of_straight_flat_and_still_paths():
+    u = np.linspace(0.0, 1.0, 50)[:, None]
+    line = [1.0, -2.0, 0.5] + u * [3.0, 0.0, 4.0]                 # a straight 3-D path of length 5
+    flat = np.c_[np.random.default_rng(4).normal(size=(60, 2)), np.zeros(60)] @ Rotation.random(random_state=5).as_matrix()
+    assert diameter(line) == pytest.approx(5.0, rel=1e-12)
+    assert diameter(flat) == pytest.approx(pdist(flat).max(), rel=1e-12)
+    assert diameter(np.ones((7, 3))) == diameter(np.zeros((1, 2))) == diameter(np.zeros((0, 3))) == 0.0
+    with pytest.raises(ValueError, match="points"):
+        diameter(np.zeros(3))
+
+
+def test_position_scale_does_not_change_when_the_scene_turns():
+    demos = _two_line_demos()
+    for angle in np.random.default_rng(6).uniform(-np.pi, np.pi, 5):
+        turned = [Trajectory.from_arrays(d.t, np.asarray(d.P) @ rotation_2d(angle).T) for d in demos]
+        assert position_scale(turned) == pytest.approx(position_scale(demos), rel=1e-12)
 
 
 def test_one_demonstration_makes_everything_relevant():
     mv = identify_motion_variables(_two_line_demos()[:1])
     assert all(v.relevant and v.spread == 0.0 for v in mv.variables)
-    assert mv.get("P", "relInit", "effector").threshold == pytest.approx(EPSILON * 1.0)
+    assert mv.get("P", "relInit", "effector").threshold == pytest.approx(EPSILON * np.sqrt(2.0))
 
 
 def test_move_box_to_bin_relevance(carry):

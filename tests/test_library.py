@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pft import FlowTube, State, TaskEntry, TaskLibrary, Trajectory
-from pft.geometry import IDENTITY, axis_angle, qangle, qmul, qnormalize
+from pft.geometry import IDENTITY, axis_angle, diameter, qangle, qmul, qnormalize
 from pft.library import FORMAT, VERSION, check_label, random_environments
 from pft.normalize import anchors
 from pft.tube import POSITION_FLOOR
@@ -234,7 +234,7 @@ def test_identical_demos_still_give_finite_log_densities(carry):
         assert ll.shape == (tube.n_steps,) and np.all(np.isfinite(ll))
     # the covariance is the isotropic floor alone, scaled with the motion onto the new environment
     learned = entry.tubes[0]
-    extent = float(np.max(np.ptp(learned.positions, axis=0)))
+    extent = diameter(learned.positions)
     np.testing.assert_allclose(learned.cov, np.broadcast_to(np.eye(2) * (POSITION_FLOOR * extent) ** 2,
                                                             learned.cov.shape), rtol=1e-9)
     span = lambda p: np.linalg.norm(p[-1] - p[0])  # noqa: E731

@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from pft import State, Trajectory, identify_motion_variables
-from pft.geometry import IDENTITY, axis_angle, qmul, qnormalize, rotation_2d
+from pft.geometry import IDENTITY, axis_angle, diameter, qmul, qnormalize, rotation_2d
 from pft.normalize import (GRAVITY, MIN_SPAN_RATIO, Anchors, anchors, channel_maps, check_gravity,
                            normalize_orientations, normalize_positions, orientation_map, position_map)
 
@@ -135,7 +135,7 @@ finite = st.floats(-10, 10, allow_nan=False)
     arrays(np.float64, k, elements=finite), arrays(np.float64, k, elements=finite))))
 def test_normalized_positions_start_and_end_at_the_anchors(case):
     P, start, end = case
-    extent = np.max(np.ptp(P, axis=0))
+    extent = diameter(P)
     assume(np.linalg.norm(P[-1] - P[0]) > MIN_SPAN_RATIO * extent + 0.1 and np.linalg.norm(end - start) > 0.1)
     out = normalize_positions(P, target(start, end), gravity=None)
     assert out.shape == P.shape

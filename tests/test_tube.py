@@ -169,7 +169,7 @@ def test_identical_demos_give_the_demo_as_mean_and_finite_log_densities():
     tube = tube_from_aligned(aligned, aligned_t, n_dims=2, has_orientation=False)
     assert tube.n_demos == 4 and tube.n_steps == 12
     # the raw covariance is exactly zero: only the floor makes the tube usable
-    floor = (POSITION_FLOOR * 4.0) ** 2
+    floor = (POSITION_FLOOR * np.hypot(4.0, np.sin(3.0))) ** 2   # the extent: first to last point
     np.testing.assert_allclose(tube.cov, np.broadcast_to(np.eye(2) * floor, (12, 2, 2)), rtol=1e-9)
     np.testing.assert_allclose(tube.time_std, TIME_FLOOR * 1.1)
     for x in (seq, seq + 1.0, seq + 100.0):
@@ -199,7 +199,7 @@ def test_tube_from_aligned_covariance_by_hand():
     aligned_t = np.array([[0.0, 1.0], [0.0, 2.0], [0.0, 3.0]])
     tube = tube_from_aligned(aligned, aligned_t, n_dims=2, has_orientation=False)
     np.testing.assert_allclose(tube.mean, [[0.0, 0.0], [1.0, 5.0]])
-    floor = (POSITION_FLOOR * 5.0) ** 2  # extent of the mean positions: the y side, 5
+    floor = (POSITION_FLOOR * np.sqrt(26.0)) ** 2  # extent of the mean positions: (0, 0) to (1, 5)
     np.testing.assert_allclose(tube.cov[1], [[1.0, 0.0], [0.0, floor]], rtol=1e-12)
     np.testing.assert_allclose(tube.time_mean, [0.0, 2.0])
     np.testing.assert_allclose(tube.time_std, [TIME_FLOOR * 2.0, 1.0])
