@@ -87,9 +87,12 @@ def test_rotating_the_scene_about_the_vertical_changes_no_motion_variable(demos)
         mv = identify_motion_variables([rotated(d, angle) for d in demos["cw"]])
         assert [v.key for v in mv.variables] == [v.key for v in base.variables]
         assert [v.relevant for v in mv.variables] == [v.relevant for v in base.variables]
-        # spreads are rotation invariant (the P thresholds follow the bounding box, so only spreads are compared)
+        # the P thresholds follow the motion's diameter, which no rotation changes
+        np.testing.assert_allclose([v.threshold for v in mv.variables], [v.threshold for v in base.variables],
+                                   rtol=1e-12)
         np.testing.assert_allclose([v.spread for v in mv.variables], [v.spread for v in base.variables],
                                    rtol=1e-6, atol=1e-12)
+        assert mv.static_points == base.static_points
         for v in mv.variables:
             if v.kind == "Q" and v.mode.startswith("relEff"):
                 np.testing.assert_allclose(v.mean, base.get(*v.key).mean, atol=1e-9)
@@ -104,20 +107,32 @@ def _library(demos, angle, **kwargs):
     return lib
 
 
+def _run(lib, trial):
+    """The recognition result after every sample of ``trial``."""
+    return list(Recognizer(lib, trial.initial_state()).run(trial))
+
+
 def _recognize(lib, trial):
-    return list(Recognizer(lib, trial.initial_state()).run(trial))[-1]
+    return _run(lib, trial)[-1]
 
 
 def test_rotating_the_scene_about_the_vertical_changes_no_recognition(demos):
     rng = np.random.default_rng(12)
     trials = [("cw", reach(rng, -1)), ("ccw", reach(rng, +1)), ("cw", reach(rng, -1)), ("ccw", reach(rng, +1))]
-    base = _library(demos, 0.0)
-    for angle in (0.0, *np.random.default_rng(1).uniform(-np.pi, np.pi, 2)):
-        lib = base if angle == 0.0 else _library(demos, angle)
-        for label, trial in trials:
-            result = _recognize(lib, rotated(trial, angle))
-            assert result.best == label, (angle, label, result.loglik)
-            assert result.progress[label] > 0.8
+    lib = _library(demos, 0.0)
+    base = [_run(lib, trial) for _, trial in trials]
+    for (label, _), results in zip(trials, base):
+        assert results[-1].best == label, (label, results[-1].loglik)
+        assert results[-1].progress[label] > 0.8
+    for angle in np.random.default_rng(1).uniform(-np.pi, np.pi, 3):
+        lib = _library(demos, angle)
+        for (label, trial), want in zip(trials, base):
+            got = _run(lib, rotated(trial, angle))
+            assert [r.loglik.keys() for r in got] == [r.loglik.keys() for r in want]
+            # every sample's log-likelihoods, equal up to rounding
+            np.testing.assert_allclose([list(r.loglik.values()) for r in got],
+                                       [list(r.loglik.values()) for r in want], rtol=1e-6)
+            np.testing.assert_array_equal([r.n_star for r in got], [r.n_star for r in want])
 
 
 def test_clockwise_and_counter_clockwise_stay_apart_in_new_headings_under_gravity(demos):
