@@ -11,8 +11,12 @@ motion ends at the origin); ``random`` places each demonstration, train and
 test alike, in its own random environment
 (:func:`pft.datasets.lasa.random_environment`: rotated, scaled, translated,
 with the ``goal`` landmark where the pen ends). pft gets the pen and the
-landmark; the baselines get the pen relative to the landmark (in ``clean``
-the landmark is the origin, so that is the pen itself).
+landmark, and normalizes every motion from start to goal. The baselines get
+the pen relative to the landmark: in ``clean`` (the landmark is the origin)
+the pen itself; in ``random``, for a fair comparison, in the frame the initial
+state fixes the same way (:func:`initial_frame`: start→goal turned onto +x
+and scaled to :data:`FRAME_SPAN`), since no baseline can undo the rotation
+and scale of an environment on its own.
 
 Methods: ``pft`` (one activity per shape, ``TaskLibrary.learn_activity``, then
 ``Recognizer(lib, held_out.initial_state())`` updated per sample), ``dtw``
@@ -51,6 +55,9 @@ N_ENVS = 6
 N_WORST = 6
 ENVS = ("clean", "random")
 ENV_STREAM = 11            # random environments draw from their own stream of the seed
+# mm: start→goal length of the baselines' frame in random environments, about a drawing's, so the HMM's
+# covariance floor (absolute, in squared units) weighs as it does on the clean data
+FRAME_SPAN = 50.0
 
 
 @dataclass
@@ -88,20 +95,21 @@ class PftMethod:
 
 
 class BaselineMethod:
-    """A :mod:`pft.baselines` classifier on pen positions relative to the goal landmark (mm):
-    ``fit(dict)``, ``start()``, ``update(x)``."""
+    """A :mod:`pft.baselines` classifier (``fit(dict)``, ``start()``, ``update(x)``) on the pen
+    positions ``frame(traj)`` gives, ``(n_steps, 2)``: :func:`relative` or :func:`initial_frame`."""
 
-    def __init__(self, make: Callable[[np.random.Generator], object]) -> None:
-        self.make = make
+    def __init__(self, make: Callable[[np.random.Generator], object],
+                 frame: Callable[[object], np.ndarray]) -> None:
+        self.make, self.frame = make, frame
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
         self.model = self.make(rng)
-        self.model.fit({shape: [_relative(d) for d in demos] for shape, demos in train.items()})
+        self.model.fit({shape: [self.frame(d) for d in demos] for shape, demos in train.items()})
 
     def run(self, traj) -> tuple[list[str], list[float]]:
         self.model.start()
         labels, times = [], []
-        for x in _relative(traj):
+        for x in self.frame(traj):
             t0 = time.perf_counter()
             scores = self.model.update(x)
             times.append(time.perf_counter() - t0)
@@ -109,22 +117,39 @@ class BaselineMethod:
         return labels, times
 
 
-def _relative(traj) -> np.ndarray:
+def relative(traj) -> np.ndarray:
     """Pen positions relative to the goal landmark, ``(n_steps, 2)`` mm."""
     return np.asarray(traj.P[:, 0] - traj.P[:, traj.index("goal")])
 
 
-def make_method(name: str, *, n_envs: int = N_ENVS):
-    """The method called ``name`` (one of :data:`METHODS`)."""
+def initial_frame(traj) -> np.ndarray:
+    """Pen positions ``(n_steps, 2)`` in the frame that ``traj``'s initial state fixes: relative to the
+    goal landmark, turned so that start→goal points along +x and scaled so that it is
+    :data:`FRAME_SPAN` mm long (the start lands on (−FRAME_SPAN, 0), the goal on the origin)."""
+    x = relative(traj)
+    span = -x[0]                                  # goal − start
+    length = float(np.hypot(*span))
+    if not length > 0:
+        raise ValueError("traj: the pen starts on the goal landmark, so start→goal fixes no frame")
+    c, s = span / length
+    turn = np.array([[c, s], [-s, c]])            # rotation by minus the heading of start→goal
+    return (FRAME_SPAN / length) * x @ turn.T
+
+
+def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean"):
+    """The method called ``name`` (one of :data:`METHODS`) for the environments ``env`` (:data:`ENVS`)."""
     from pft.baselines.lr_hmm import LeftRightHMM
     from pft.baselines.nearest import DTWNearest, EuclideanNearest
+    if env not in ENVS:
+        raise ValueError(f"env: unknown environments {env!r}; known: {list(ENVS)}")
+    frame = relative if env == "clean" else initial_frame
     makers = {
         "pft": lambda: PftMethod(n_envs=n_envs),
         "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
-        "dtw": lambda: BaselineMethod(lambda rng: DTWNearest()),
-        "euclid": lambda: BaselineMethod(lambda rng: EuclideanNearest()),
-        "hmm": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=False, rng=rng)),
-        "hmm_vel": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=True, rng=rng)),
+        "dtw": lambda: BaselineMethod(lambda rng: DTWNearest(), frame),
+        "euclid": lambda: BaselineMethod(lambda rng: EuclideanNearest(), frame),
+        "hmm": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=False, rng=rng), frame),
+        "hmm_vel": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=True, rng=rng), frame),
     }
     if name not in makers:
         raise ValueError(f"method: unknown method {name!r}; known: {list(makers)}")
@@ -212,7 +237,8 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
     env = config.get("env", "clean")
     where = ("clean data set" if env == "clean" else
              f"each demo rotated, scaled and translated at random (±180°, ×{ENV_SCALE[0]:g}–{ENV_SCALE[1]:g}, "
-             f"±{ENV_TRANSLATION:g} mm), goal landmark at its end; baselines on pen − landmark")
+             f"±{ENV_TRANSLATION:g} mm), goal landmark at its end; baselines on pen − landmark turned and scaled "
+             f"by the initial state: start→goal along +x, {FRAME_SPAN:g} mm long")
     main = Table(f"LASA online recognition, leave one demo out ({config['n_shapes']} shapes × "
                  f"{len(config['folds'])} folds, {config['n_samples']} samples per demo; {where})",
                  ["method", "acc@25", "acc@50", "acc@75", "acc@100", "frac correct", "update µs", "learn s"])
@@ -243,7 +269,7 @@ def run(args: argparse.Namespace) -> Report:
     data = lasa.load(shapes, n_samples=args.n_samples)
     if args.env == "random":
         data = lasa.randomize(data, np.random.default_rng([args.seed, ENV_STREAM]))
-    methods = {name: make_method(name, n_envs=args.n_envs) for name in names}
+    methods = {name: make_method(name, n_envs=args.n_envs, env=args.env) for name in names}
     from threadpoolctl import threadpool_limits  # a dependency of hmmlearn's scikit-learn
     # One BLAS thread: updates are timed single-threaded, and the HMM fits do not oversubscribe the cores.
     with threadpool_limits(limits=1):

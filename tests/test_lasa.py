@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.lasa import METHODS, Run, per_shape, summarize
+from benchmarks.lasa import FRAME_SPAN, METHODS, Run, initial_frame, make_method, per_shape, relative, summarize
 from pft.features import identify_motion_variables
 from pft.normalize import anchors
 from pft.baselines.lr_hmm import LeftRightHMM, observations
@@ -130,6 +130,37 @@ def test_random_environments_anchor_tubes_at_the_pen_and_the_landmark():
         np.testing.assert_allclose(a.end, test.P[test.index("goal")], atol=1e-9, err_msg=shape)
 
 
+def test_initial_frame_undoes_the_environment_from_the_initial_state_alone(two_shapes):
+    rng = np.random.default_rng(7)
+    for d in two_shapes["Angle"][:3]:
+        x = initial_frame(d)
+        np.testing.assert_allclose(x[0], [-FRAME_SPAN, 0.0], atol=1e-9)
+        np.testing.assert_allclose(x[-1], [0.0, 0.0], atol=1e-9)
+        for _ in range(3):                         # any rotation, scale and placement gives the same frame
+            np.testing.assert_allclose(initial_frame(lasa.random_environment(d, rng)), x, atol=1e-9)
+    # the pen relative to the goal, turned (not mirrored) and scaled: x = rel · M with M = k · rotation
+    x, rel = initial_frame(d), relative(d)
+    M = np.linalg.lstsq(rel, x, rcond=None)[0]
+    k = FRAME_SPAN / np.linalg.norm(rel[0])
+    np.testing.assert_allclose(rel @ M, x, atol=1e-9)
+    np.testing.assert_allclose(M @ M.T, k ** 2 * np.eye(2), atol=1e-9)
+    assert np.linalg.det(M) > 0
+
+
+def test_initial_frame_rejects_a_pen_starting_on_the_goal():
+    from pft import Trajectory
+    still = Trajectory.from_arrays([0.0, 1.0], np.zeros((2, 2, 2)), names=lasa.POINT_NAMES)
+    with pytest.raises(ValueError, match="traj: the pen starts on the goal"):
+        initial_frame(still)
+
+
+def test_baselines_get_the_initial_frame_in_random_environments_only():
+    assert make_method("dtw", env="clean").frame is relative
+    assert all(make_method(m, env="random").frame is initial_frame for m in METHODS if m != "pft")
+    with pytest.raises(ValueError, match="env: unknown environments 'moon'"):
+        make_method("dtw", env="moon")
+
+
 def test_shape_lists():
     assert len(lasa.SHAPES) == 26 and len(lasa.MULTI_SHAPES) == 4
     assert set(lasa.SHAPES).isdisjoint(lasa.MULTI_SHAPES)
@@ -221,6 +252,7 @@ def test_bench_quick_writes_every_field(tmp_path, env):
     assert proc.returncode == 0, proc.stderr
     assert "acc@25" in proc.stdout
     assert ("rotated, scaled and translated at random (±180°, ×0.5–2, ±100 mm)" in proc.stdout) == (env == "random")
+    assert ("baselines on pen − landmark turned and scaled by the initial state" in proc.stdout) == (env == "random")
     doc = json.loads(out.read_text())
     assert doc["config"]["env"] == env
     assert (tmp_path / ("lasa-quick.md" if env == "clean" else "lasa-random-quick.md")).exists()
