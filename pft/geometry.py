@@ -4,7 +4,8 @@ Every function accepts arrays of shape ``(..., 4)`` (quaternions) or
 ``(..., 3)`` (vectors) and broadcasts over the leading axes. ``q`` and ``−q``
 are the same rotation: everything that averages, compares or interpolates
 here is sign-invariant (:func:`qalign`, :func:`qmean`, :func:`qangle`,
-:func:`slerp`); :func:`qcanonical` is for output only.
+:func:`slerp`); :func:`qcanonical` is for output only. :func:`diameter` is
+the extent of a point set that no rotation changes.
 """
 
 from __future__ import annotations

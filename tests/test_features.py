@@ -50,7 +50,8 @@ def test_diameter_is_the_largest_pairwise_distance(shape):
 def test_diameter_of_straight_flat_and_still_paths():
     u = np.linspace(0.0, 1.0, 50)[:, None]
     line = [1.0, -2.0, 0.5] + u * [3.0, 0.0, 4.0]                 # a straight 3-D path of length 5
-    flat = np.c_[np.random.default_rng(4).normal(size=(60, 2)), np.zeros(60)] @ Rotation.random(random_state=5).as_matrix()
+    tilt = Rotation.random(random_state=5).as_matrix()
+    flat = np.c_[np.random.default_rng(4).normal(size=(60, 2)), np.zeros(60)] @ tilt   # a plane seen at a slant
     assert diameter(line) == pytest.approx(5.0, rel=1e-12)
     assert diameter(flat) == pytest.approx(pdist(flat).max(), rel=1e-12)
     assert diameter(np.ones((7, 3))) == diameter(np.zeros((1, 2))) == diameter(np.zeros((0, 3))) == 0.0
