@@ -39,6 +39,8 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
+from .geometry import diameter
+
 if TYPE_CHECKING:
     from .tube import FlowTube
 
@@ -50,8 +52,7 @@ MIN_CHANNEL_RANGE = 1e-3  # range used for continuous channels that barely vary 
 
 def weight(positions: np.ndarray) -> float:
     """``w``: the distance weight of a discrete mismatch for a motion over ``positions (n, n_dims)``."""
-    extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
-    return DISTANCE * max(extent, MIN_EXTENT)
+    return DISTANCE * max(diameter(positions), MIN_EXTENT)
 
 
 def continuous_scale(positions: np.ndarray, channel_range: np.ndarray) -> np.ndarray:
