@@ -144,18 +144,25 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     zero = (nu[..., 0] < 1e-12) | (nv[..., 0] < 1e-12)
     u = u / np.where(nu < 1e-12, 1.0, nu)
     v = v / np.where(nv < 1e-12, 1.0, nv)
-    w = 1.0 + np.sum(u * v, axis=-1, keepdims=True)
-    xyz = np.cross(u, v)
-    opposite = w[..., 0] < 1e-9
-    if np.any(opposite):
-        # any axis perpendicular to u: cross with the least-aligned basis vector
+    q = _half_way(u, v)
+    near = np.linalg.norm(u + v, axis=-1) < 1e-4
+    if np.any(near):
+        # near −u the half-way vector is lost in rounding: turn u onto −u by π about an axis
+        # perpendicular to it, then take −u to v (a small, well-conditioned rotation)
         basis = np.eye(3)[np.argmin(np.abs(u), axis=-1)]
         perp = np.cross(u, basis)
         perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
-        xyz = np.where(opposite[..., None], perp, xyz)
-        w = np.where(opposite[..., None], 0.0, w)
-    q = qnormalize(np.concatenate([w, xyz], axis=-1))
+        flip = np.concatenate([np.zeros(perp.shape[:-1] + (1,)), perp], axis=-1)
+        q = np.where(near[..., None], qmul(_half_way(-u, v), flip), q)
+    q = qnormalize(q)
     return np.where(zero[..., None], IDENTITY, q)
+
+
+def _half_way(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The rotation ``[u·h, u×h]`` taking unit ``u`` to unit ``v`` through the half-way unit vector ``h``."""
+    h = u + v
+    h = h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300)
+    return np.concatenate([np.sum(u * h, axis=-1, keepdims=True), np.cross(u, h)], axis=-1)
 
 
 def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
