@@ -129,9 +129,9 @@ def test_rotating_the_scene_about_the_vertical_changes_no_recognition(demos):
         for (label, trial), want in zip(trials, base):
             got = _run(lib, rotated(trial, angle))
             assert [r.loglik.keys() for r in got] == [r.loglik.keys() for r in want]
-            # every sample's log-likelihoods, equal up to rounding
+            # every sample's log-likelihoods, equal up to the kernel's float32 inverse: 1e-6 × max(|ll|, 1)
             np.testing.assert_allclose([list(r.loglik.values()) for r in got],
-                                       [list(r.loglik.values()) for r in want], rtol=1e-6)
+                                       [list(r.loglik.values()) for r in want], rtol=1e-6, atol=1e-6)
             np.testing.assert_array_equal([r.n_star for r in got], [r.n_star for r in want])
 
 
