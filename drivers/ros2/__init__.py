@@ -1,0 +1,6 @@
+"""ROS 2 without ROS: rmw_zenoh topics and rosbag recordings ↔ pft state (docs/ros2.md).
+
+:mod:`.mapping` turns ROS messages into pft samples (one module for the live bridge and the bags),
+:mod:`.tf` composes tf frames, :mod:`.rmw` builds rmw_zenoh keys, attachments and liveliness tokens,
+:mod:`.bags` reads demonstrations from bags and writes mcap, :mod:`.bridge` is the live process.
+"""

@@ -1,0 +1,132 @@
+"""Demonstrations from rosbags (rosbag2 sqlite3 or mcap, ROS 1 ``.bag``) and recordings as rosbag2 mcap.
+
+:func:`read_bag` runs one bag through the mapping's :class:`~drivers.ros2.mapping.Assembler` (the live
+bridge's conversion) into one :class:`~pft.trajectory.Trajectory`. :func:`write_mcap` writes a trajectory as
+a rosbag2 (mcap storage) directory that ``ros2 bag info`` and Foxglove open; :func:`recording_mapping` is the
+mapping that reads such a bag back.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from pft.recording import load_demos, trajectory_from_samples
+from pft.trajectory import Trajectory
+
+from .mapping import (BOOL, FLOAT64, POSE_STAMPED, Assembler, Mapping, MessageError, load_mapping,
+                      mapping_from_dict, typestore)
+
+INT64 = "std_msgs/msg/Int64"
+BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def is_bag(path: str | Path) -> bool:
+    """A ROS 1 bag, a rosbag2 storage file, or a rosbag2 directory (one holding ``metadata.yaml``)."""
+    path = Path(path)
+    return path.suffix in BAG_SUFFIXES or (path / "metadata.yaml").is_file()
+
+
+def read_bag(path: str | Path, mapping: Mapping) -> Trajectory:
+    """One bag → one demonstration; ``ValueError`` naming the bag, the topic and the problem."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    path, topics = Path(path), mapping.topics()
+    assembler, samples = Assembler(mapping), []
+    try:
+        with AnyReader([path], default_typestore=typestore()) as reader:
+            conns = [c for c in reader.connections if c.topic in topics]
+            _check_connections(path, conns, topics, mapping)
+            for conn, stamp, raw in reader.messages(connections=conns):
+                try:
+                    sample = assembler.feed(conn.topic, reader.deserialize(raw, conn.msgtype), stamp)
+                except MessageError as exc:
+                    raise ValueError(f"{path}: {conn.topic}: {exc}") from None
+                except Exception as exc:   # rosbags' deserializers raise assorted errors on corrupt data
+                    raise ValueError(f"{path}: {conn.topic}: message does not decode ({exc})") from None
+                if sample is not None:
+                    samples.append(sample)
+    except AnyReaderError as exc:
+        raise ValueError(f"{path}: not a readable bag ({exc})") from None
+    return trajectory_from_samples(samples, f"{path} samples")
+
+
+def _check_connections(path: Path, conns: list, topics: dict[str, str], mapping: Mapping) -> None:
+    found = {c.topic: c.msgtype for c in conns}
+    needed = {s.topic for _, s in mapping.sources()}
+    missing = sorted(needed - set(found))
+    if missing:
+        raise ValueError(f"{path}: mapped topics {missing} are not in the bag")
+    for topic, typ in found.items():
+        if typ != topics[topic]:
+            raise ValueError(f"{path}: {topic} holds {typ}, the mapping expects {topics[topic]}")
+
+
+def load_demo_paths(paths: Sequence[str | Path], mapping_path: str | Path | None = None) -> list[tuple[Trajectory, dict[str, Any]]]:
+    """``(Trajectory, meta)`` of every demonstration: a directory of pft files or a bag (needs ``mapping_path``)."""
+    mapping = load_mapping(mapping_path) if mapping_path else None
+    out: list[tuple[Trajectory, dict[str, Any]]] = []
+    for path in paths:
+        if not is_bag(path):
+            out.extend(load_demos(path))
+            continue
+        if mapping is None:
+            raise ValueError(f"{path}: a bag needs --map MAPPING (which topics give the effector, objects, channels)")
+        out.append((read_bag(path, mapping), {"label": None, "robot": mapping.robot, "meta": {"bag": str(path)}}))
+    return out
+
+
+def recording_topics(robot: str) -> str:
+    """The topic prefix of a pft recording: ``/pft/{robot}``."""
+    return f"/pft/{robot}"
+
+
+def recording_mapping(robot: str, names: Sequence[str], C: Sequence[str] = (), D: Sequence[str] = ()) -> Mapping:
+    """The mapping of a bag written by :func:`write_mcap` (points ``names``, effector first)."""
+    base = recording_topics(robot)
+    D_source = {n: {"topic": f"{base}/D/{n}", "type": BOOL} for n in D}
+    return mapping_from_dict({"robot": robot, "effector": {"topic": f"{base}/{names[0]}", "type": POSE_STAMPED},
+                              "objects": {n: {"topic": f"{base}/{n}", "type": POSE_STAMPED} for n in names[1:]},
+                              "C": {n: {"topic": f"{base}/C/{n}", "type": FLOAT64} for n in C}, "D": D_source})
+
+
+def write_mcap(path: str | Path, traj: Trajectory, robot: str, *, frame: str = "world") -> Path:
+    """``traj`` as a rosbag2 directory (mcap): one ``PoseStamped`` topic per point (objects before the
+    effector at each time, so a reader has them when the effector completes the sample), ``Float64`` per
+    continuous channel, ``Bool`` per discrete one (non-zero is true). Times are the trajectory's (s)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    if traj.n_dims != 3:
+        raise ValueError(f"{path}: a ROS pose is 3-D, the trajectory has {traj.n_dims} dimensions")
+    ts, base = typestore(), recording_topics(robot)
+    Q = traj.Q if traj.has_orientation else np.tile([1.0, 0.0, 0.0, 0.0], traj.P.shape[:2] + (1,))
+    order = [*range(1, len(traj.names)), 0]
+    with Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        poses = [writer.add_connection(f"{base}/{traj.names[i]}", POSE_STAMPED, typestore=ts) for i in order]
+        chans = [(writer.add_connection(f"{base}/C/{k}", FLOAT64, typestore=ts), FLOAT64, k) for k in traj.C]
+        chans += [(writer.add_connection(f"{base}/D/{k}", BOOL, typestore=ts), BOOL, k) for k in traj.D]
+        for step, t in enumerate(np.asarray(traj.t, dtype=float)):
+            ns = int(round(t * 1e9))
+            for conn, typ, k in chans:
+                value = traj.C[k][step] if typ == FLOAT64 else bool(traj.D[k][step])
+                writer.write(conn, ns, ts.serialize_cdr(_scalar(typ, value), typ))
+            for conn, i in zip(poses, order):
+                writer.write(conn, ns, ts.serialize_cdr(pose_stamped(traj.P[step, i], Q[step, i], ns, frame), POSE_STAMPED))
+    return Path(path)
+
+
+def _scalar(typ: str, value: Any) -> Any:
+    return typestore().types[typ](data=value)
+
+
+def pose_stamped(p: np.ndarray, q: np.ndarray, ns: int, frame: str) -> Any:
+    """A ``geometry_msgs/msg/PoseStamped`` of ``p`` (3,) m and ``q`` (4,) [w, x, y, z] stamped ``ns``."""
+    T = typestore().types
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                                      frame_id=frame)
+    pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                                       orientation=T["geometry_msgs/msg/Quaternion"](
+                                           x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])))
+    return T[POSE_STAMPED](header=header, pose=pose)

@@ -1,0 +1,300 @@
+"""The mapping file and the one conversion ROS messages → pft samples (the live bridge and the bags share it).
+
+A mapping (JSON, see docs/ros2.md) names a *source* for the effector, for every object and every channel::
+
+    {"robot": "ur1", "domain": 0,
+     "effector": {"topic": "/tf", "type": "tf2_msgs/msg/TFMessage", "frame": "tool0", "parent": "world"},
+     "objects": {"cup": {"topic": "/cup_pose", "type": "geometry_msgs/msg/PoseStamped"}},
+     "C": {"wrist": {"topic": "/joint_states", "type": "sensor_msgs/msg/JointState", "joint": "wrist_3"}},
+     "D": {"gripper": {"topic": "/gripper_closed", "type": "std_msgs/msg/Bool"}}}
+
+A pose source is a ``PoseStamped`` (its pose as sent), a ``TFMessage`` (``frame`` looked up in ``parent``
+through the tf tree of every tf topic, static ones from ``tf_static``) or a ``JointState`` with ``chain`` (a
+chain file like drivers/athlete/limb.json; the tool pose). A continuous channel is a ``Float64`` or a joint's
+position; a discrete one a ``Bool`` or ``joint`` with ``above`` (1 when the position exceeds it).
+Each message on the effector's topic makes one sample once every object and channel has been seen.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable
+
+import msgspec
+import numpy as np
+
+from pft.codec import PayloadError, convert
+from pft.sample import Pose, Sample
+
+from .tf import TfTree, matrix_pose, pose_matrix
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+BOOL = "std_msgs/msg/Bool"
+FLOAT64 = "std_msgs/msg/Float64"
+POSE_TYPES = (POSE_STAMPED, TF_MESSAGE, JOINT_STATE)
+C_TYPES = (FLOAT64, JOINT_STATE)
+D_TYPES = (BOOL, JOINT_STATE)
+DISTRO = "jazzy"   # the typestore (message definitions and RIHS01 hashes) of the supported distribution
+
+
+class MessageError(ValueError):
+    """A ROS message that does not decode or does not fit the mapping (counted, never published)."""
+
+
+class Source(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Where one point or channel comes from (see the module docstring for which fields each type takes)."""
+
+    topic: str
+    type: str
+    frame: str | None = None
+    parent: str | None = None
+    chain: str | None = None
+    joint: str | None = None
+    above: float | None = None
+
+
+class Mapping(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A parsed, checked mapping file; ``domain`` is the ROS_DOMAIN_ID of the rmw_zenoh keys."""
+
+    effector: Source
+    robot: str = "ros2"
+    domain: int = 0
+    objects: dict[str, Source] = {}
+    C: dict[str, Source] = {}
+    D: dict[str, Source] = {}
+    tf_static: str = "/tf_static"
+
+    def topics(self) -> dict[str, str]:
+        """Every topic to read → its message type (tf topics include ``tf_static`` when a source uses tf)."""
+        out: dict[str, str] = {}
+        for where, src in self.sources():
+            if out.setdefault(src.topic, src.type) != src.type:
+                raise PayloadError(f"mapping.{where}.type: topic {src.topic!r} is also mapped as {out[src.topic]!r}")
+        if TF_MESSAGE in out.values():
+            out.setdefault(self.tf_static, TF_MESSAGE)
+        return out
+
+    def sources(self) -> list[tuple[str, Source]]:
+        return [("effector", self.effector), *[(f"objects.{n}", s) for n, s in self.objects.items()],
+                *[(f"C.{n}", s) for n, s in self.C.items()], *[(f"D.{n}", s) for n, s in self.D.items()]]
+
+
+def ros2_name(typename: str) -> str:
+    """``pkg/Type`` (ROS 1 style) or ``pkg/msg/Type`` → ``pkg/msg/Type``."""
+    parts = str(typename).split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else str(typename)
+
+
+def _check_source(src: Source, where: str, allowed: tuple[str, ...], role: str) -> Source:
+    typ = ros2_name(src.type)
+    if typ not in allowed:
+        raise PayloadError(f"mapping.{where}.type: {src.type!r} is not supported for {role}; expected one of {list(allowed)}")
+    if not src.topic.startswith("/") or src.topic.endswith("/") or "//" in src.topic:
+        raise PayloadError(f"mapping.{where}.topic: expected an absolute ROS topic name like '/pose', got {src.topic!r}")
+    need = {TF_MESSAGE: ("frame", "parent")}.get(typ, ())
+    if typ == JOINT_STATE:
+        need = ("chain",) if role == "a pose" else ("joint", "above") if role == "a discrete channel" else ("joint",)
+    for field in need:
+        if getattr(src, field) is None:
+            raise PayloadError(f"mapping.{where}.{field}: required for a {typ} source of {role}")
+    return msgspec.structs.replace(src, type=typ)
+
+
+def mapping_from_dict(doc: Any, where: str = "mapping", base: Path | None = None) -> Mapping:
+    """A checked :class:`Mapping`; chain paths are resolved against ``base``; errors name the field."""
+    m = convert(doc, Mapping, where)
+    fix = (lambda s: s if s.chain is None or base is None else msgspec.structs.replace(s, chain=str(base / s.chain)))
+    m = msgspec.structs.replace(
+        m, effector=fix(_check_source(m.effector, "effector", POSE_TYPES, "a pose")),
+        objects={n: fix(_check_source(s, f"objects.{n}", POSE_TYPES, "a pose")) for n, s in m.objects.items()},
+        C={n: _check_source(s, f"C.{n}", C_TYPES, "a continuous channel") for n, s in m.C.items()},
+        D={n: _check_source(s, f"D.{n}", D_TYPES, "a discrete channel") for n, s in m.D.items()})
+    if not 0 <= m.domain <= 232:
+        raise PayloadError(f"{where}.domain: a ROS_DOMAIN_ID is 0..232, got {m.domain}")
+    m.topics()
+    return m
+
+
+def load_mapping(path: str | Path) -> Mapping:
+    """Read a mapping file; ``PayloadError`` naming the file and the field."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PayloadError(f"{path}: not a readable JSON mapping ({exc})") from None
+    return mapping_from_dict(doc, str(path), path.parent)
+
+
+@lru_cache(maxsize=None)
+def typestore():
+    """The rosbags typestore of :data:`DISTRO` (message definitions, CDR codecs, RIHS01 hashes)."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def decode_cdr(raw: bytes | memoryview, typename: str) -> Any:
+    """A CDR payload as a rosbags message object; :class:`MessageError` if it does not decode as ``typename``."""
+    try:
+        return typestore().deserialize_cdr(raw, typename)
+    except Exception as exc:   # rosbags raises assorted struct/index/key errors on truncated or foreign data
+        raise MessageError(f"{typename}: payload does not decode as CDR ({type(exc).__name__}: {exc})") from None
+
+
+def ros_pose(pose: Any, where: str) -> tuple[list[float], list[float]]:
+    """``geometry_msgs/Pose`` or ``Transform`` → (p [x, y, z] m, q [w, x, y, z]); a zero/non-finite one rejected."""
+    p = getattr(pose, "position", None) or pose.translation
+    o = getattr(pose, "orientation", None) or pose.rotation
+    q = np.array([o.w, o.x, o.y, o.z], dtype=float)
+    P = [float(p.x), float(p.y), float(p.z)]
+    norm = float(np.sqrt(q @ q))
+    if not np.isfinite(norm) or norm < 1e-6 or not np.all(np.isfinite(P)):
+        raise MessageError(f"{where}: pose must be finite with a non-zero quaternion, got p={P}, q={q.tolist()}")
+    return P, (q / norm).tolist()
+
+
+def stamp_seconds(msg: Any, fallback_ns: int) -> float:
+    """The header stamp (s) of ``msg`` (the first transform's for a TFMessage), else ``fallback_ns``."""
+    header = getattr(msg, "header", None)
+    if header is None and getattr(msg, "transforms", None):
+        header = msg.transforms[0].header
+    if header is not None and (header.stamp.sec or header.stamp.nanosec):
+        return header.stamp.sec + header.stamp.nanosec * 1e-9
+    return fallback_ns * 1e-9
+
+
+def _joint_positions(msg: Any, where: str) -> dict[str, float]:
+    if len(msg.name) != len(msg.position):
+        raise MessageError(f"{where}: {len(msg.name)} joint names but {len(msg.position)} positions")
+    return dict(zip(msg.name, np.asarray(msg.position, dtype=float).tolist()))
+
+
+class Assembler:
+    """ROS messages in, pft :class:`~pft.sample.Sample` out, by a :class:`Mapping`.
+
+    :meth:`feed` takes one decoded message of a mapped topic and returns the sample it completes (a message on
+    the effector's topic once every point and channel has a value) or None. Counters: ``samples``,
+    ``waiting`` (effector messages before everything was seen), ``stale`` (times not increasing).
+    """
+
+    def __init__(self, mapping: Mapping) -> None:
+        self.mapping = mapping
+        self.tf = TfTree()
+        self._poses: dict[str, tuple[list[float], list[float]]] = {}
+        self._joints: dict[str, dict[str, float]] = {}
+        self._C: dict[str, float] = {}
+        self._D: dict[str, int] = {}
+        self._last_t = -np.inf
+        self.samples = self.waiting = self.stale = 0
+        self._chains = {s.chain: _load_chain(s.chain) for _, s in mapping.sources() if s.chain}
+        self._points = {"effector": mapping.effector, **mapping.objects}
+        self._by_topic: dict[str, list[Callable[[Any], None]]] = {}
+        for name, src in self._points.items():
+            self._on(src.topic, self._pose_reader(name, src))
+        for name, src in mapping.C.items():
+            self._on(src.topic, self._channel_reader(self._C, name, src, float))
+        for name, src in mapping.D.items():
+            self._on(src.topic, self._channel_reader(self._D, name, src, int))
+        for topic, typ in mapping.topics().items():
+            if typ == TF_MESSAGE:
+                self._by_topic.setdefault(topic, []).insert(0, self._tf_reader(topic == mapping.tf_static))
+
+    def _on(self, topic: str, reader: Callable[[Any], None] | None) -> None:
+        if reader is not None:
+            self._by_topic.setdefault(topic, []).append(reader)
+
+    def _tf_reader(self, static: bool) -> Callable[[Any], None]:
+        def read(msg: Any) -> None:
+            for tr in msg.transforms:
+                p, q = ros_pose(tr.transform, f"tf {tr.header.frame_id}→{tr.child_frame_id}")
+                try:
+                    self.tf.set(tr.header.frame_id, tr.child_frame_id, pose_matrix(p, q), static=static)
+                except ValueError as exc:
+                    raise MessageError(str(exc)) from None
+        return read
+
+    def _pose_reader(self, name: str, src: Source) -> Callable[[Any], None] | None:
+        if src.type == POSE_STAMPED:
+            def read(msg: Any) -> None:
+                self._poses[name] = ros_pose(msg.pose, f"{src.topic}.pose")
+            return read
+        if src.type == JOINT_STATE:
+            chain = self._chains[src.chain]
+
+            def read_joints(msg: Any) -> None:
+                joints = _joint_positions(msg, src.topic)
+                missing = [j for j in chain.names if j not in joints]
+                if missing:
+                    raise MessageError(f"{src.topic}: joints {missing} of chain {src.chain} are missing")
+                p, q = chain.pose(np.array([joints[j] for j in chain.names]))
+                self._poses[name] = (p.tolist(), q.tolist())
+            return read_joints
+        return None   # tf poses are looked up when a sample is made
+
+    def _channel_reader(self, into: dict, name: str, src: Source, kind: type) -> Callable[[Any], None]:
+        def read(msg: Any) -> None:
+            if src.type == JOINT_STATE:
+                joints = _joint_positions(msg, src.topic)
+                if src.joint not in joints:
+                    return   # JointState publishers may split joints across messages
+                value = joints[src.joint]
+                into[name] = float(value) if src.above is None else int(value > src.above)
+            else:
+                into[name] = kind(msg.data)
+        return read
+
+    def feed(self, topic: str, msg: Any, stamp_ns: int) -> Sample | None:
+        """One decoded message of ``topic`` (``stamp_ns`` its receive/bag time) → the sample it completes."""
+        for read in self._by_topic.get(topic, ()):
+            read(msg)
+        eff = self.mapping.effector
+        if topic != eff.topic or (eff.type == TF_MESSAGE and not self._moves(msg, eff.frame)):
+            return None
+        return self._sample(stamp_seconds(msg, stamp_ns))
+
+    def _moves(self, msg: Any, frame: str) -> bool:
+        """Whether a tf message updates a frame on the path of ``frame`` to its root."""
+        path = set(self.tf.ancestors(frame))
+        return any(tr.child_frame_id in path for tr in msg.transforms)
+
+    def _sample(self, t: float) -> Sample | None:
+        poses = {}
+        for name, src in self._points.items():
+            pose = self._tf_pose(src) if src.type == TF_MESSAGE else self._poses.get(name)
+            if pose is None:
+                self.waiting += 1
+                return None
+            poses[name] = pose
+        if len(self._C) < len(self.mapping.C) or len(self._D) < len(self.mapping.D):
+            self.waiting += 1
+            return None
+        if t <= self._last_t:
+            self.stale += 1
+            return None
+        self._last_t = t
+        self.samples += 1
+        eff = poses.pop("effector")
+        return Sample(t, Pose(*eff), {n: Pose(*pq) for n, pq in poses.items()}, dict(self._C), dict(self._D))
+
+    def _tf_pose(self, src: Source) -> tuple[list[float], list[float]] | None:
+        T = self.tf.lookup(src.parent, src.frame)
+        if T is None:
+            return None
+        p, q = matrix_pose(T)
+        return p.tolist(), q.tolist()
+
+    @property
+    def topics(self) -> dict[str, str]:
+        return self.mapping.topics()
+
+
+@lru_cache(maxsize=None)
+def _load_chain(path: str):
+    from drivers.athlete.kinematics import load_chain
+    try:
+        return load_chain(path)
+    except (OSError, ValueError, KeyError) as exc:
+        raise PayloadError(f"mapping chain {path}: {exc}") from None
