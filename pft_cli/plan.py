@@ -1,9 +1,9 @@
 """`pft learn plan` (and its alias `pft learn-plan`): learn a plan from recorded demonstration files.
 
-    pft learn plan --label box_bin_ball_x --demos DIR [--library lib.npz] [--interactive]
+    pft learn plan --label box_bin_ball_x --demos PATH... [--map MAPPING] [--library lib.npz] [--interactive]
 
-Reads every ``*.jsonl``/``*.npz`` trial in ``DIR`` (:func:`pft.recording.load_demos`;
-keyframed trials carry the discrete channel ``key``) and prints the voted
+Reads every ``*.jsonl``/``*.npz`` trial in each directory, or one trial per rosbag through ``--map``
+(:func:`drivers.ros2.bags.load_demo_paths`; keyframed trials carry the discrete channel ``key``) and prints the voted
 activity sequence, each trial's keyframes and confidence, and which trials
 still need validation.
 
@@ -45,8 +45,7 @@ def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -
 
     p = subparsers.add_parser(name, help="learn a plan (a sequence of activities) from demonstration files")
     p.add_argument("--label", required=True, help="the plan's label")
-    p.add_argument("--demos", required=True, type=Path, metavar="DIR",
-                   help="directory of demonstration files (*.jsonl, *.npz); keyframed trials carry D['key']")
+    add_demos_args(p, " (keyframed trials carry D['key'])")
     p.add_argument("--library", type=Path, metavar="FILE", default=None,
                    help="learn offline into this task library file (.npz), read if it exists and written back; "
                         "without it the learner service learns the plan into the library service")
@@ -61,6 +60,24 @@ def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -
     add_zenoh_args(p)
     p.set_defaults(func=_run)
     return p
+
+
+def add_demos_args(p: argparse.ArgumentParser, note: str = "") -> None:
+    """``--demos PATH…`` (directories of pft files or rosbags) and ``--map`` (the ROS mapping bags need)."""
+    p.add_argument("--demos", required=True, type=Path, nargs="+", metavar="PATH",
+                   help="directories of demonstration files (*.jsonl, *.npz) or rosbags (rosbag2 directories, "
+                        ".mcap, .db3, ROS 1 .bag; one demonstration per bag)" + note)
+    p.add_argument("--map", type=Path, default=None, metavar="MAPPING",
+                   help="ROS mapping file (docs/ros2.md): which topics give the effector, objects and channels")
+
+
+def read_demos(args: argparse.Namespace) -> list:
+    """``(Trajectory, meta)`` of every demonstration ``--demos`` names (bags through ``--map``)."""
+    from drivers.ros2.bags import load_demo_paths
+    try:
+        return load_demo_paths(args.demos, args.map)
+    except ImportError as exc:
+        raise SystemExit(f"--demos: reading rosbags needs the ros2 extra (pip install 'pft[ros2]'): {exc}")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -114,10 +131,9 @@ def _run_offline(args: argparse.Namespace) -> int:
     from pft import TaskLibrary
     from pft.plan import learn_plan
     from pft.plan.learn import CONFIDENCE_THRESHOLD
-    from pft.recording import load_demos
 
     try:
-        demos = [traj for traj, _ in load_demos(args.demos)]
+        demos = [traj for traj, _ in read_demos(args)]
         library = TaskLibrary.load(args.library) if args.library.exists() else TaskLibrary()
         result = learn_plan(library, args.label, demos,
                             validate=terminal_validator() if args.interactive else None,
@@ -175,11 +191,10 @@ def _run_services(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pft.plan import Proposal
-    from pft.recording import load_demos
     from services import client, schema
     from services.session import open_session, options_from_args, with_hub
 
-    demos = tuple(traj for traj, _ in load_demos(args.demos))
+    demos = tuple(traj for traj, _ in read_demos(args))
     request = schema.LearnPlanRequest.of(args.label, demos, n_envs=args.n_envs, seed=args.seed,
                                       request=uuid.uuid4().hex[:12], threshold=args.threshold)
     validate = terminal_validator() if args.interactive else None

@@ -61,11 +61,11 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
-    from pft_cli.plan import add_learn_plan
+    from pft_cli.plan import add_demos_args, add_learn_plan
     add_learn_plan(lsub, "plan")
-    p = lsub.add_parser("activity", help="learn one activity from a directory of demonstration files")
+    p = lsub.add_parser("activity", help="learn one activity from demonstration files or rosbags")
     p.add_argument("--label", required=True, help="task label")
-    p.add_argument("--demos", required=True, type=Path, help="directory of *.jsonl / *.npz demonstrations")
+    add_demos_args(p)
     d = defaults(schema.LearnRequest) | defaults(client.learn_activity)
     p.add_argument("--n-envs", type=int, default=d["n_envs"], help="pre-learned environments (default %(default)s)")
     p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
@@ -184,14 +184,14 @@ def _router(args: argparse.Namespace) -> int:
 def _learn_activity(args: argparse.Namespace) -> int:
     import uuid
 
-    from pft.recording import load_demos
+    from pft_cli.plan import read_demos
     from services import client, keys, schema
     from services.session import open_session
 
-    demos = load_demos(args.demos)
+    demos = read_demos(args)
     labels = {m["label"] for _, m in demos if m.get("label")}
     if labels - {args.label}:
-        print(f"note: files in {args.demos} are labelled {sorted(labels)}; learning them as {args.label!r}")
+        print(f"note: files in {[str(p) for p in args.demos]} are labelled {sorted(labels)}; learning them as {args.label!r}")
     request = schema.LearnRequest.of(args.label, tuple(t for t, _ in demos), n_envs=args.n_envs, seed=args.seed,
                                   request=uuid.uuid4().hex[:12], append=args.append)
 

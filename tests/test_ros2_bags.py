@@ -178,3 +178,22 @@ def test_a_bag_without_a_mapped_topic_is_named(tmp_path):
     msgs = [m for m in messages("reach", 1.0) if m[0] != "/gripper"]
     with pytest.raises(ValueError, match=r"\['/gripper'\] are not in the bag"):
         read_bag(write_bag2(tmp_path / "b", msgs), mapping_from_dict(MAPPING))
+
+
+def test_learn_commands_take_bags_through_the_mapping(tmp_path):
+    import argparse
+
+    from pft_cli import plan, services
+    mapping_file = tmp_path / "map.json"
+    mapping_file.write_text(json.dumps(MAPPING))
+    bags = [write_bag2(tmp_path / f"b{i}", messages("reach", s)) for i, s in enumerate((0.9, 1.1))]
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    services.register(sub)
+    args = parser.parse_args(["learn", "activity", "--label", "reach", "--demos", *map(str, bags),
+                              "--map", str(mapping_file)])
+    demos = plan.read_demos(args)
+    assert [d.n_steps for d, _ in demos] == [60, 60]
+    args.map = None
+    with pytest.raises(ValueError, match="needs --map"):
+        plan.read_demos(args)
