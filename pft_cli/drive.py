@@ -5,6 +5,7 @@
 ``pft drive athlete-sim``    a simulated ATHLETE limb streaming MAVLink 2 over UDP
 ``pft drive athlete-bridge`` MAVLink 2 → ``state`` (joints → tool pose, ATT_POS_MOCAP → objects)
 ``pft drive replay FILE``    a recorded demonstration published as ``state`` at its own rate
+``pft drive ros2 --map M``   ROS 2 topics on rmw_zenoh keys → ``state``; likelihoods → ROS 2 topics
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("drive", help="robot drivers and device simulators (WAM, ATHLETE, replay)")
+    parser = subparsers.add_parser("drive", help="robot drivers and device simulators (WAM, ATHLETE, replay, ROS 2)")
     sub = parser.add_subparsers(dest="driver", required=True, metavar="DRIVER")
-    for add in (_add_wam_sim, _add_wam, _add_athlete_sim, _add_athlete_bridge, _add_replay):
+    for add in (_add_wam_sim, _add_wam, _add_athlete_sim, _add_athlete_bridge, _add_replay, _add_ros2):
         add(sub)
 
 
@@ -117,6 +118,18 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loop", action="store_true", help="start again at the end")
     p.add_argument("--episodes", action="store_true", help="send episode start/stop around each pass")
     p.set_defaults(func=_replay)
+
+
+def _add_ros2(sub: argparse._SubParsersAction) -> None:
+    from services.session import add_zenoh_args
+
+    p = sub.add_parser("ros2", help="ROS 2 topics (rmw_zenoh keys, CDR) → pft state; likelihoods → ROS 2 topics")
+    add_zenoh_args(p)
+    p.add_argument("--map", required=True, metavar="MAPPING",
+                   help="mapping file (docs/ros2.md): the topics of the effector, objects and channels")
+    p.add_argument("--robot", default=None, help="robot name (default: the mapping's)")
+    p.add_argument("--no-output", action="store_true", help="do not republish likelihoods as ROS 2 topics")
+    _finish(p, {"duration": None}, _ros2)
 
 
 def _add_realtime(p: argparse.ArgumentParser) -> None:
@@ -226,3 +239,16 @@ def _replay(args: argparse.Namespace) -> int:
     _maybe_realtime(args)
     return replay.main(args.file, options=with_hub(options_from_args(args)), robot=args.robot, speed=args.speed,
                        loop=args.loop, episodes=args.episodes)
+
+
+def _ros2(args: argparse.Namespace) -> int:
+    from services.session import options_from_args, with_hub
+    _maybe_realtime(args)
+    try:
+        from drivers.ros2 import bridge
+        return bridge.main(args.map, options=with_hub(options_from_args(args)), robot=args.robot,
+                           output=not args.no_output, duration=args.duration)
+    except ImportError as exc:
+        raise SystemExit(f"pft drive ros2 needs the ros2 extra (pip install 'pft[ros2]'): {exc}")
+    except ValueError as exc:
+        raise SystemExit(f"pft drive ros2: {exc}")

@@ -1,0 +1,102 @@
+"""rmw_zenoh's wire conventions and the bridge's conversion, with a simulated rmw_zenoh node on loopback."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+
+from drivers.ros2 import rmw                                       # noqa: E402
+from drivers.ros2.bags import pose_stamped                         # noqa: E402
+from drivers.ros2.bridge import Ros2Bridge                         # noqa: E402
+from drivers.ros2.mapping import MessageError, mapping_from_dict, typestore   # noqa: E402
+from drivers.sink import MemorySink                                # noqa: E402
+from services.harness import free_port                             # noqa: E402
+from services.session import ZenohOptions, open_session            # noqa: E402
+
+# verbatim from rmw_zenoh's docs/design.md (a Jazzy talker)
+DESIGN_TOKEN = ("@ros2_lv/0/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/std_msgs::msg::dds_::String_/"
+                "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18/::,7:,:,:,,")
+
+
+def test_keys_and_tokens_match_the_design_document():
+    assert rmw.endpoint_token(0, "8b20917502ee955ac4476e0266340d5c", 0, 10, "MP", "talker", "/chatter",
+                              "std_msgs/msg/String", depth=7) == DESIGN_TOKEN
+    assert rmw.topic_key(0, "/chatter", "std_msgs/msg/String", rmw.type_hash("std_msgs/msg/String")) == \
+        "0/chatter/std_msgs::msg::dds_::String_/" + DESIGN_TOKEN.split("/")[11]
+    assert rmw.node_token(3, "abc", 0, "listener") == "@ros2_lv/3/abc/0/0/NN/%/%/listener"
+    key = rmw.parse_topic_key("7/robot1/ee_pose/geometry_msgs::msg::dds_::PoseStamped_/RIHS01_x")
+    assert key == (7, "/robot1/ee_pose", "geometry_msgs/msg/PoseStamped", "RIHS01_x")
+    token = rmw.parse_token(DESIGN_TOKEN)
+    assert (token["kind"], token["node"], token["topic"], token["typename"]) == \
+        ("MP", "talker", "/chatter", "std_msgs/msg/String")
+    with pytest.raises(ValueError, match="absolute ROS name"):
+        rmw.topic_key(0, "chatter", "std_msgs/msg/String")
+
+
+def test_attachment_round_trip_and_bytes():
+    gid = bytes(range(16))
+    raw = rmw.encode_attachment(5, 1_700_000_000_123_456_789, gid)
+    assert raw[:8] == (5).to_bytes(8, "little") and raw[16] == 16 and raw[17:] == gid
+    assert rmw.decode_attachment(raw) == (5, 1_700_000_000_123_456_789, gid)
+    with pytest.raises(MessageError, match="attachment"):
+        rmw.decode_attachment(raw[:10])
+    with pytest.raises(MessageError, match="source_gid"):
+        rmw.decode_attachment(raw[:16] + bytes([3]) + gid[:3])       # a 3-byte gid
+
+
+MAP = {"robot": "arm1", "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"},
+       "D": {"gripper": {"topic": "/gripper", "type": "std_msgs/msg/Bool"}}}
+
+
+@pytest.fixture()
+def sessions():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    a = open_session(ZenohOptions(listen=(endpoint,)))
+    b = open_session(ZenohOptions(mode="client", connect=(endpoint,)))
+    yield a, b
+    b.close()
+    a.close()
+
+
+def _wait(cond, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not cond():
+        time.sleep(0.02)
+    return cond()
+
+
+def test_bridge_counts_bad_cdr_and_unknown_types(sessions):
+    a, b = sessions
+    sink = MemorySink()
+    bridge = Ros2Bridge(rmw.RosNode(a, "bridge"), mapping_from_dict(MAP), sink)
+    talker = rmw.RosNode(b, "talker")
+    pose = talker.publisher("/ee_pose", "geometry_msgs/msg/PoseStamped")
+    grip = talker.publisher("/gripper", "std_msgs/msg/Bool")
+    wrong = talker.publisher("/ee_pose", "geometry_msgs/msg/PointStamped")     # same topic, other type
+    time.sleep(0.5)
+    grip.put(typestore().types["std_msgs/msg/Bool"](data=True))
+    for i in range(5):
+        pose.put(pose_stamped(np.array([0.1 * i, 0, 0]), np.array([1.0, 0, 0, 0]), (i + 1) * 10**9, "world"))
+    pose.put_raw(b"\x00\x01\x00\x00\xff")                                       # truncated CDR
+    wrong.put_raw(bytes(64))
+    assert _wait(lambda: bridge.stats().get("received", 0) >= 8)
+    stats = bridge.stats()
+    assert stats["published"] == 5 and stats["bad"] == 1 and stats["unknown"] == 1
+    np.testing.assert_allclose([s[1][0, 0] for s in sink.states], 0.1 * np.arange(5))
+    assert [s[0] for s in sink.states] == [1.0, 2.0, 3.0, 4.0, 5.0] and sink.states[0][5] == {"gripper": 1}
+
+
+def test_simulated_node_announces_itself_with_liveliness_tokens(sessions):
+    a, b = sessions
+    node = rmw.RosNode(b, "talker", domain=4)
+    node.publisher("/robot1/ee_pose", "geometry_msgs/msg/PoseStamped")
+    node.subscribe("/cmd", "std_msgs/msg/String", lambda *_: None)
+    assert _wait(lambda: len(list(a.liveliness().get("@ros2_lv/4/**", timeout=1.0))) >= 3)
+    tokens = [rmw.parse_token(r.ok.key_expr) for r in a.liveliness().get("@ros2_lv/4/**", timeout=1.0)]
+    kinds = sorted((t["kind"], t.get("topic")) for t in tokens)
+    assert kinds == [("MP", "/robot1/ee_pose"), ("MS", "/cmd"), ("NN", None)]
+    assert all(t["zid"] == str(b.info.zid()) for t in tokens)
