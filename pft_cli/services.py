@@ -100,7 +100,8 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--label", required=True, help="label written in each file's header")
     p.add_argument("--out", type=Path, default=None, help="directory (default ./demos/<label>)")
     p.add_argument("--trials", type=int, default=0, help="stop after this many trials (default: until Ctrl-C)")
-    p.add_argument("--format", choices=("jsonl", "npz"), default=defaults(Recorder)["suffix"].lstrip("."))
+    p.add_argument("--format", choices=("jsonl", "npz", "mcap"), default=defaults(Recorder)["suffix"].lstrip("."),
+                   help="file format; mcap: a rosbag2 directory per episode (needs the ros2 extra; 3-D only)")
     add_episode_args(p)
     add_zenoh_args(p)
     p.set_defaults(func=_record)

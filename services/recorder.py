@@ -4,7 +4,8 @@ Episodes follow the same rule as the recognizer (:mod:`services.episodes`):
 explicit ``start``/``stop`` messages on ``pft/robots/{robot}/episode``, or
 automatically from rest to rest. Each finished episode is saved with
 :func:`pft.recording.save_demo` as ``{out}/{label}-{robot}-{YYYYmmdd-HHMMSS}-{n:03d}.jsonl``
-(or ``.npz``); an episode still running when the recorder closes is saved
+(or ``.npz``, or with ``suffix=".mcap"`` a rosbag2 directory without the suffix, see
+:func:`drivers.ros2.bags.write_mcap`); an episode still running when the recorder closes is saved
 too if it has at least 2 samples.
 """
 
@@ -84,7 +85,15 @@ class Recorder:
             return
         self.saved += 1
         path = self.out / f"{self.label}-{self.robot}-{self._stamp}-{self.saved:03d}{self.suffix}"
-        save_demo(path, traj, label=self.label, robot=self.robot, meta={"trial": self.saved})
+        if self.suffix == ".mcap":   # a rosbag2 directory (mcap storage) named like the files
+            from drivers.ros2.bags import write_mcap
+            try:
+                path = write_mcap(path.with_suffix(""), traj, self.robot, label=self.label)
+            except ValueError as exc:
+                log.warning("episode not saved: %s", exc)
+                return
+        else:
+            save_demo(path, traj, label=self.label, robot=self.robot, meta={"trial": self.saved})
         log.info("saved %s (%d samples)", path, traj.n_steps)
         if self._on_saved is not None:
             self._on_saved(path, traj.n_steps)

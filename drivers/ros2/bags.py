@@ -8,6 +8,7 @@ mapping that reads such a bag back.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -19,8 +20,8 @@ from pft.trajectory import Trajectory
 from .mapping import (BOOL, FLOAT64, POSE_STAMPED, Assembler, Mapping, MessageError, load_mapping,
                       mapping_from_dict, typestore)
 
-INT64 = "std_msgs/msg/Int64"
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+MAPPING_FILE = "pft-mapping.json"   # written into a recording's bag directory: how to read it back
 
 
 def is_bag(path: str | Path) -> bool:
@@ -65,16 +66,28 @@ def _check_connections(path: Path, conns: list, topics: dict[str, str], mapping:
 
 
 def load_demo_paths(paths: Sequence[str | Path], mapping_path: str | Path | None = None) -> list[tuple[Trajectory, dict[str, Any]]]:
-    """``(Trajectory, meta)`` of every demonstration: a directory of pft files or a bag (needs ``mapping_path``)."""
+    """``(Trajectory, meta)`` of every demonstration: a directory of pft files or a bag (needs ``mapping_path``).
+
+    A directory of bags (such as ``pft record --format mcap`` writes) reads every bag in it; a bag holding
+    a ``pft-mapping.json`` (a pft recording) is read through that one when no mapping is given.
+    """
     mapping = load_mapping(mapping_path) if mapping_path else None
     out: list[tuple[Trajectory, dict[str, Any]]] = []
-    for path in paths:
-        if not is_bag(path):
+    for path in map(Path, paths):
+        if is_bag(path):
+            bags, files = [path], False
+        else:
+            children = sorted(path.iterdir()) if path.is_dir() else []
+            bags = [p for p in children if is_bag(p)]
+            files = not bags or any(p.suffix in (".jsonl", ".npz") for p in children)
+        if files:
             out.extend(load_demos(path))
-            continue
-        if mapping is None:
-            raise ValueError(f"{path}: a bag needs --map MAPPING (which topics give the effector, objects, channels)")
-        out.append((read_bag(path, mapping), {"label": None, "robot": mapping.robot, "meta": {"bag": str(path)}}))
+        for bag in bags:
+            own = bag / MAPPING_FILE
+            use = mapping or (load_mapping(own) if own.is_file() else None)
+            if use is None:
+                raise ValueError(f"{bag}: a bag needs --map MAPPING (which topics give the effector, objects, channels)")
+            out.append((read_bag(bag, use), {"label": use.label, "robot": use.robot, "meta": {"bag": str(bag)}}))
     return out
 
 
@@ -83,19 +96,25 @@ def recording_topics(robot: str) -> str:
     return f"/pft/{robot}"
 
 
-def recording_mapping(robot: str, names: Sequence[str], C: Sequence[str] = (), D: Sequence[str] = ()) -> Mapping:
-    """The mapping of a bag written by :func:`write_mcap` (points ``names``, effector first)."""
+def recording_mapping_doc(robot: str, names: Sequence[str], C: Sequence[str] = (), D: Sequence[str] = ()) -> dict:
+    """The mapping document of a bag written by :func:`write_mcap` (points ``names``, effector first)."""
     base = recording_topics(robot)
     D_source = {n: {"topic": f"{base}/D/{n}", "type": BOOL} for n in D}
-    return mapping_from_dict({"robot": robot, "effector": {"topic": f"{base}/{names[0]}", "type": POSE_STAMPED},
-                              "objects": {n: {"topic": f"{base}/{n}", "type": POSE_STAMPED} for n in names[1:]},
-                              "C": {n: {"topic": f"{base}/C/{n}", "type": FLOAT64} for n in C}, "D": D_source})
+    return {"robot": robot, "effector": {"topic": f"{base}/{names[0]}", "type": POSE_STAMPED},
+            "objects": {n: {"topic": f"{base}/{n}", "type": POSE_STAMPED} for n in names[1:]},
+            "C": {n: {"topic": f"{base}/C/{n}", "type": FLOAT64} for n in C}, "D": D_source}
 
 
-def write_mcap(path: str | Path, traj: Trajectory, robot: str, *, frame: str = "world") -> Path:
+def recording_mapping(robot: str, names: Sequence[str], C: Sequence[str] = (), D: Sequence[str] = ()) -> Mapping:
+    return mapping_from_dict(recording_mapping_doc(robot, names, C, D))
+
+
+def write_mcap(path: str | Path, traj: Trajectory, robot: str, *, label: str | None = None,
+               frame: str = "world") -> Path:
     """``traj`` as a rosbag2 directory (mcap): one ``PoseStamped`` topic per point (objects before the
     effector at each time, so a reader has them when the effector completes the sample), ``Float64`` per
-    continuous channel, ``Bool`` per discrete one (non-zero is true). Times are the trajectory's (s)."""
+    continuous channel, ``Bool`` per discrete one (non-zero is true). Times are the trajectory's (s).
+    The directory also holds :data:`MAPPING_FILE` (the mapping that reads it back, with ``label``)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     if traj.n_dims != 3:
@@ -114,6 +133,8 @@ def write_mcap(path: str | Path, traj: Trajectory, robot: str, *, frame: str = "
                 writer.write(conn, ns, ts.serialize_cdr(_scalar(typ, value), typ))
             for conn, i in zip(poses, order):
                 writer.write(conn, ns, ts.serialize_cdr(pose_stamped(traj.P[step, i], Q[step, i], ns, frame), POSE_STAMPED))
+    doc = {**recording_mapping_doc(robot, traj.names, list(traj.C), list(traj.D)), "label": label}
+    (Path(path) / MAPPING_FILE).write_text(json.dumps(doc, indent=1))
     return Path(path)
 
 

@@ -58,10 +58,12 @@ class Source(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 
 class Mapping(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """A parsed, checked mapping file; ``domain`` is the ROS_DOMAIN_ID of the rmw_zenoh keys."""
+    """A parsed, checked mapping file; ``domain`` is the ROS_DOMAIN_ID of the rmw_zenoh keys, ``label`` the
+    task of the demonstrations read through it (optional)."""
 
     effector: Source
     robot: str = "ros2"
+    label: str | None = None
     domain: int = 0
     objects: dict[str, Source] = {}
     C: dict[str, Source] = {}
