@@ -1,0 +1,173 @@
+"""`pft bench ros2`: the ROS 2 bridge's cost per message beside a native pft state stream, and bag reading.
+
+bridge
+    One process, two Zenoh sessions on loopback (a listening peer, a client connected to it). A simulated
+    rmw_zenoh node on the client publishes ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for
+    ``--duration`` s (10; 3 with ``--quick``); the bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) on the
+    peer decodes each one and publishes pft state. In the same run, interleaved tick by tick, the client also
+    publishes native pft state of another robot. ``bridge callback`` is the bridge's own time per message
+    (attachment, CDR decode, mapping, state encode and put), p50/p99; ``end-to-end`` is wall time from
+    ``put`` to the arrival of the state on the client (both streams, same clock), so the difference of the two
+    streams' figures is the bridge's cost including its extra hop.
+bags
+    ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
+    (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
+    :func:`drivers.ros2.bags.load_demo_paths`; writing them is not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+
+OVERHEAD_LIMIT_S = 0.3e-3
+BAGS_LIMIT_S = 5.0
+
+
+def _percentiles(x: list[float]) -> tuple[float, float]:
+    a = np.asarray(x, dtype=float)
+    return (float(np.percentile(a, 50)), float(np.percentile(a, 99))) if a.size else (float("nan"), float("nan"))
+
+
+def bridge_run(rate: float, duration: float) -> dict:
+    """Both streams for ``duration`` s at ``rate`` Hz; per-message figures in seconds."""
+    from drivers.publisher import ZenohSink
+    from drivers.ros2 import rmw
+    from drivers.ros2.bags import pose_stamped
+    from drivers.ros2.bridge import Ros2Bridge
+    from drivers.ros2.mapping import mapping_from_dict
+    from services import keys, schema
+    from services.harness import free_port
+    from services.session import ZenohOptions, open_session
+
+    class TimedBridge(Ros2Bridge):
+        def on_message(self, *args) -> None:
+            t0 = time.perf_counter()
+            super().on_message(*args)
+            busy.append(time.perf_counter() - t0)
+
+    busy: list[float] = []
+    arrivals: dict[str, list[float]] = {"ros2": [], "native": []}
+    lock = threading.Lock()
+
+    def on_state(robot: str):
+        def cb(sample) -> None:
+            now = time.time()
+            t = schema.decode(sample.payload.to_bytes(), schema.StateMessage).t
+            with lock:
+                arrivals[robot].append(now - t)
+        return cb
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    mapping = mapping_from_dict({"robot": "ros2", "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"}})
+    with open_session(ZenohOptions(listen=(endpoint,))) as a, \
+            open_session(ZenohOptions(mode="client", connect=(endpoint,))) as b:
+        bridge_sink = ZenohSink(a, "ros2", "ros2")
+        TimedBridge(rmw.RosNode(a, "pft_bridge"), mapping, bridge_sink)
+        subs = [b.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
+        native = ZenohSink(b, "native", "bench")
+        pub = rmw.RosNode(b, "talker").publisher("/ee_pose", "geometry_msgs/msg/PoseStamped")
+        time.sleep(1.0)
+        n = int(rate * duration)
+        P, Q = np.array([[0.4, 0.0, 0.3]]), np.array([[1.0, 0.0, 0.0, 0.0]])
+        start = time.perf_counter()
+        for i in range(n):
+            while time.perf_counter() < start + i / rate:
+                time.sleep(0.0002)
+            P = P + 1e-4
+            pub.put(pose_stamped(P[0], Q[0], time.time_ns(), "world"))
+            native.state(time.time(), P, Q, ("effector",), {}, {})
+        time.sleep(1.0)
+        for s in subs:
+            s.undeclare()
+        native.close()
+        bridge_sink.close()
+    out = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy)}
+    for name, lat in arrivals.items():
+        out[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
+    return out
+
+
+def write_bags(directory: Path, n_bags: int, n_samples: int) -> list[Path]:
+    """``n_bags`` mcap bags (effector, object, gripper) in ``directory``."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from drivers.ros2.bags import pose_stamped
+    from drivers.ros2.mapping import typestore
+
+    ts, rng, paths = typestore(), np.random.default_rng(0), []
+    Bool = ts.types["std_msgs/msg/Bool"]
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for b in range(n_bags):
+        path = directory / f"demo{b:03d}"
+        P = np.cumsum(rng.normal(0, 1e-3, (n_samples, 3)), axis=0)
+        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+            eff, box, grip = (w.add_connection(t, typ, typestore=ts) for t, typ in
+                              (("/ee_pose", "geometry_msgs/msg/PoseStamped"), ("/box", "geometry_msgs/msg/PoseStamped"),
+                               ("/gripper", "std_msgs/msg/Bool")))
+            for i in range(n_samples):
+                ns = 10**9 + i * 10**7
+                w.write(box, ns, ts.serialize_cdr(pose_stamped(np.ones(3), q, ns, "world"), "geometry_msgs/msg/PoseStamped"))
+                w.write(grip, ns, ts.serialize_cdr(Bool(data=i > n_samples // 2), "std_msgs/msg/Bool"))
+                w.write(eff, ns, ts.serialize_cdr(pose_stamped(P[i], q, ns, "world"), "geometry_msgs/msg/PoseStamped"))
+        paths.append(path)
+    return paths
+
+
+def bags_run(n_bags: int, n_samples: int) -> dict:
+    import json
+
+    from drivers.ros2.bags import load_demo_paths
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = write_bags(Path(tmp), n_bags, n_samples)
+        mapping = Path(tmp) / "map.json"
+        mapping.write_text(json.dumps({
+            "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"},
+            "objects": {"box": {"topic": "/box", "type": "geometry_msgs/msg/PoseStamped"}},
+            "D": {"gripper": {"topic": "/gripper", "type": "std_msgs/msg/Bool"}}}))
+        t0 = time.perf_counter()
+        demos = load_demo_paths(paths, mapping)
+        elapsed = time.perf_counter() - t0
+    return {"bags": n_bags, "samples": n_samples, "read_s": elapsed,
+            "demos": len(demos), "steps": int(sum(d.n_steps for d, _ in demos))}
+
+
+def run(args: argparse.Namespace) -> Report:
+    duration = args.duration if args.duration else (3.0 if args.quick else 10.0)
+    n_bags = args.bags if args.bags else (10 if args.quick else 100)
+    br = bridge_run(args.rate, duration)
+    bags = bags_run(n_bags, args.samples)
+    busy50, busy99 = br["bridge_busy"]
+    data = {"bridge": {"rate_hz": args.rate, "duration_s": duration, "sent": br["sent"], "callback_p50_s": busy50,
+                       "callback_p99_s": busy99, "ros2": br["ros2"], "native": br["native"]},
+            "bags": bags}
+    t1 = Table(f"state at {args.rate:g} Hz: through the ROS 2 bridge vs native, same run",
+               ["stream", "sent", "received", "p50 ms", "p99 ms"])
+    for name in ("ros2", "native"):
+        r = br[name]
+        t1.add(name, br["sent"], r["received"], r["p50_s"] * 1e3, r["p99_s"] * 1e3)
+    t2 = Table("summary", ["figure", "value", "target"])
+    t2.add("bridge callback p50 ms", busy50 * 1e3, "")
+    t2.add("bridge callback p99 ms", busy99 * 1e3, f"≤ {OVERHEAD_LIMIT_S * 1e3:g}")
+    t2.add("end-to-end p99 difference ms (ros2 − native)", (br["ros2"]["p99_s"] - br["native"]["p99_s"]) * 1e3, "")
+    t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
+           f"≤ {BAGS_LIMIT_S:g} (100 bags)")
+    notes = ["publisher, bridge and subscriber share one process and the machine's cores"]
+    return Report("ros2", data, [t1, t2], notes)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("ros2", help="ROS 2 bridge cost per message beside native state; reading mcap bags")
+    p.add_argument("--rate", type=float, default=500.0, help="messages per second (default 500)")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds of streaming (default 10, --quick 3)")
+    p.add_argument("--bags", type=int, default=0, help="bags to read (default 100, --quick 10)")
+    p.add_argument("--samples", type=int, default=1000, help="samples per bag (default 1000)")
+    p.set_defaults(bench=run)
