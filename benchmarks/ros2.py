@@ -1,11 +1,10 @@
 """`pft bench ros2`: the ROS 2 bridge's cost per message beside a native pft state stream, and bag reading.
 
 bridge
-    One process, two Zenoh sessions on loopback (a listening peer, a client connected to it). A simulated
-    rmw_zenoh node on the client publishes ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for
-    ``--duration`` s (10; 3 with ``--quick``); the bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) on the
-    peer decodes each one and publishes pft state. In the same run, interleaved tick by tick, the client also
-    publishes native pft state of another robot. ``bridge callback`` is the bridge's own time per message
+    The bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) on a listening peer session of this process; a
+    client session here subscribes to the state of both robots. A second process, a client of the peer, runs a
+    simulated rmw_zenoh node publishing ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for
+    ``--duration`` s (10; 3 with ``--quick``) and, interleaved tick by tick, native pft state of another robot. ``bridge callback`` is the bridge's own time per message
     (attachment, CDR decode, mapping, state encode and put), p50/p99; ``end-to-end`` is wall time from
     ``put`` to the arrival of the state on the client (both streams, same clock), so the difference of the two
     streams' figures is the bridge's cost including its extra hop.
@@ -36,11 +35,35 @@ def _percentiles(x: list[float]) -> tuple[float, float]:
     return (float(np.percentile(a, 50)), float(np.percentile(a, 99))) if a.size else (float("nan"), float("nan"))
 
 
-def bridge_run(rate: float, duration: float) -> dict:
-    """Both streams for ``duration`` s at ``rate`` Hz; per-message figures in seconds."""
+def _publish(endpoint: str, rate: float, n: int) -> None:
+    """The publishing process: a simulated rmw_zenoh talker and a native pft driver, tick by tick."""
     from drivers.publisher import ZenohSink
     from drivers.ros2 import rmw
     from drivers.ros2.bags import pose_stamped
+    from services.session import ZenohOptions, open_session
+
+    with open_session(ZenohOptions(mode="client", connect=(endpoint,))) as session:
+        native = ZenohSink(session, "native", "bench")
+        pub = rmw.RosNode(session, "talker").publisher("/ee_pose", "geometry_msgs/msg/PoseStamped")
+        time.sleep(1.0)
+        P, Q = np.array([[0.4, 0.0, 0.3]]), np.array([[1.0, 0.0, 0.0, 0.0]])
+        start = time.perf_counter()
+        for i in range(n):
+            while time.perf_counter() < start + i / rate:
+                time.sleep(0.0002)
+            P = P + 1e-4
+            pub.put(pose_stamped(P[0], Q[0], time.time_ns(), "world"))
+            native.state(time.time(), P, Q, ("effector",), {}, {})
+        time.sleep(0.5)
+        native.close()
+
+
+def bridge_run(rate: float, duration: float) -> dict:
+    """Both streams for ``duration`` s at ``rate`` Hz from another process; per-message figures in seconds."""
+    import multiprocessing
+
+    from drivers.publisher import ZenohSink
+    from drivers.ros2 import rmw
     from drivers.ros2.bridge import Ros2Bridge
     from drivers.ros2.mapping import mapping_from_dict
     from services import keys, schema
@@ -65,29 +88,19 @@ def bridge_run(rate: float, duration: float) -> dict:
                 arrivals[robot].append(now - t)
         return cb
 
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint, n = f"tcp/127.0.0.1:{free_port()}", int(rate * duration)
     mapping = mapping_from_dict({"robot": "ros2", "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"}})
     with open_session(ZenohOptions(listen=(endpoint,))) as a, \
             open_session(ZenohOptions(mode="client", connect=(endpoint,))) as b:
         bridge_sink = ZenohSink(a, "ros2", "ros2")
         TimedBridge(rmw.RosNode(a, "pft_bridge"), mapping, bridge_sink)
         subs = [b.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
-        native = ZenohSink(b, "native", "bench")
-        pub = rmw.RosNode(b, "talker").publisher("/ee_pose", "geometry_msgs/msg/PoseStamped")
-        time.sleep(1.0)
-        n = int(rate * duration)
-        P, Q = np.array([[0.4, 0.0, 0.3]]), np.array([[1.0, 0.0, 0.0, 0.0]])
-        start = time.perf_counter()
-        for i in range(n):
-            while time.perf_counter() < start + i / rate:
-                time.sleep(0.0002)
-            P = P + 1e-4
-            pub.put(pose_stamped(P[0], Q[0], time.time_ns(), "world"))
-            native.state(time.time(), P, Q, ("effector",), {}, {})
-        time.sleep(1.0)
+        child = multiprocessing.get_context("spawn").Process(target=_publish, args=(endpoint, rate, n))
+        child.start()
+        child.join(duration + 60.0)
+        time.sleep(0.5)
         for s in subs:
             s.undeclare()
-        native.close()
         bridge_sink.close()
     out = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy)}
     for name, lat in arrivals.items():
@@ -160,7 +173,7 @@ def run(args: argparse.Namespace) -> Report:
     t2.add("end-to-end p99 difference ms (ros2 − native)", (br["ros2"]["p99_s"] - br["native"]["p99_s"]) * 1e3, "")
     t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
            f"≤ {BAGS_LIMIT_S:g} (100 bags)")
-    notes = ["publisher, bridge and subscriber share one process and the machine's cores"]
+    notes = ["the publishing process, the bridge and the subscriber share the machine's cores"]
     return Report("ros2", data, [t1, t2], notes)
 
 

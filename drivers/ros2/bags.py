@@ -14,7 +14,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from pft.recording import load_demos, trajectory_from_samples
+from pft.recording import load_demos
 from pft.trajectory import Trajectory
 
 from .mapping import (BOOL, FLOAT64, POSE_STAMPED, Assembler, Mapping, MessageError, load_mapping,
@@ -51,7 +51,22 @@ def read_bag(path: str | Path, mapping: Mapping) -> Trajectory:
                     samples.append(sample)
     except AnyReaderError as exc:
         raise ValueError(f"{path}: not a readable bag ({exc})") from None
-    return trajectory_from_samples(samples, f"{path} samples")
+    return _stack(samples, f"{path} samples")
+
+
+def _stack(samples: list, where: str) -> Trajectory:
+    """Samples of one assembler (same points and channels by construction) → a :class:`Trajectory`."""
+    if len(samples) < 2:
+        raise ValueError(f"{where}: a demonstration needs at least 2 samples, got {len(samples)}")
+    first = samples[0]
+    names = (first.effector_name, *first.objects)
+    P = np.array([[s.effector.p, *[o.p for o in s.objects.values()]] for s in samples])
+    Q = np.array([[s.effector.q, *[o.q for o in s.objects.values()]] for s in samples])
+    try:
+        return Trajectory.from_arrays([s.t for s in samples], P, Q, names, {k: [s.C[k] for s in samples] for k in first.C},
+                                      {k: [s.D[k] for s in samples] for k in first.D})
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
 
 
 def _check_connections(path: Path, conns: list, topics: dict[str, str], mapping: Mapping) -> None:

@@ -18,6 +18,7 @@ Each message on the effector's topic makes one sample once every object and chan
 from __future__ import annotations
 
 import json
+import math
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
@@ -150,12 +151,12 @@ def ros_pose(pose: Any, where: str) -> tuple[list[float], list[float]]:
     """``geometry_msgs/Pose`` or ``Transform`` → (p [x, y, z] m, q [w, x, y, z]); a zero/non-finite one rejected."""
     p = getattr(pose, "position", None) or pose.translation
     o = getattr(pose, "orientation", None) or pose.rotation
-    q = np.array([o.w, o.x, o.y, o.z], dtype=float)
-    P = [float(p.x), float(p.y), float(p.z)]
-    norm = float(np.sqrt(q @ q))
-    if not np.isfinite(norm) or norm < 1e-6 or not np.all(np.isfinite(P)):
-        raise MessageError(f"{where}: pose must be finite with a non-zero quaternion, got p={P}, q={q.tolist()}")
-    return P, (q / norm).tolist()
+    # plain floats: one pose per message, where small numpy arrays cost more than the arithmetic
+    P, q = [float(p.x), float(p.y), float(p.z)], [float(o.w), float(o.x), float(o.y), float(o.z)]
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not (norm >= 1e-6 and math.isfinite(norm) and all(map(math.isfinite, P))):
+        raise MessageError(f"{where}: pose must be finite with a non-zero quaternion, got p={P}, q={q}")
+    return P, [v / norm for v in q]
 
 
 def stamp_seconds(msg: Any, fallback_ns: int) -> float:
