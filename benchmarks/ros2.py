@@ -1,13 +1,13 @@
 """`pft bench ros2`: the ROS 2 bridge's cost per message beside a native pft state stream, and bag reading.
 
 bridge
-    The bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) on a listening peer session of this process; a
-    client session here subscribes to the state of both robots. A second process, a client of the peer, runs a
-    simulated rmw_zenoh node publishing ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for
-    ``--duration`` s (10; 3 with ``--quick``) and, interleaved tick by tick, native pft state of another robot. ``bridge callback`` is the bridge's own time per message
+    The bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) alone on a listening peer session of this process.
+    A second process, a client of that peer, runs a simulated rmw_zenoh node publishing
+    ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for ``--duration`` s (10; 3 with ``--quick``),
+    interleaved tick by tick with native pft state of another robot, and subscribes to both robots' state. ``bridge callback`` is the bridge's own time per message
     (attachment, CDR decode, mapping, state encode and put), p50/p99; ``end-to-end`` is wall time from
-    ``put`` to the arrival of the state on the client (both streams, same clock), so the difference of the two
-    streams' figures is the bridge's cost including its extra hop.
+    ``put`` to the arrival of the state in that process (same clock); both streams pass the peer, the ROS one
+    through the bridge, so the difference of their figures is the bridge's cost on the way.
 bags
     ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
     (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -35,14 +34,26 @@ def _percentiles(x: list[float]) -> tuple[float, float]:
     return (float(np.percentile(a, 50)), float(np.percentile(a, 99))) if a.size else (float("nan"), float("nan"))
 
 
-def _publish(endpoint: str, rate: float, n: int) -> None:
-    """The publishing process: a simulated rmw_zenoh talker and a native pft driver, tick by tick."""
+def _streams(endpoint: str, rate: float, n: int, out: str) -> None:
+    """The other process: a simulated rmw_zenoh talker and a native pft driver tick by tick, and the
+    subscriber of both robots' state; writes the latencies (s) to ``out`` as JSON."""
+    import json
+
     from drivers.publisher import ZenohSink
     from drivers.ros2 import rmw
     from drivers.ros2.bags import pose_stamped
+    from services import keys, schema
     from services.session import ZenohOptions, open_session
 
+    arrivals: dict[str, list[float]] = {"ros2": [], "native": []}
+
+    def on_state(robot: str):
+        def cb(sample) -> None:
+            arrivals[robot].append(time.time() - schema.decode(sample.payload.to_bytes(), schema.StateMessage).t)
+        return cb
+
     with open_session(ZenohOptions(mode="client", connect=(endpoint,))) as session:
+        subs = [session.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
         native = ZenohSink(session, "native", "bench")
         pub = rmw.RosNode(session, "talker").publisher("/ee_pose", "geometry_msgs/msg/PoseStamped")
         time.sleep(1.0)
@@ -55,18 +66,22 @@ def _publish(endpoint: str, rate: float, n: int) -> None:
             pub.put(pose_stamped(P[0], Q[0], time.time_ns(), "world"))
             native.state(time.time(), P, Q, ("effector",), {}, {})
         time.sleep(0.5)
+        for sub in subs:
+            sub.undeclare()
         native.close()
+    Path(out).write_text(json.dumps(arrivals))
 
 
 def bridge_run(rate: float, duration: float) -> dict:
-    """Both streams for ``duration`` s at ``rate`` Hz from another process; per-message figures in seconds."""
-    import multiprocessing
+    """The bridge here, both streams from another process for ``duration`` s at ``rate`` Hz; seconds."""
+    import json
+    import subprocess
+    import sys
 
     from drivers.publisher import ZenohSink
     from drivers.ros2 import rmw
     from drivers.ros2.bridge import Ros2Bridge
     from drivers.ros2.mapping import mapping_from_dict
-    from services import keys, schema
     from services.harness import free_port
     from services.session import ZenohOptions, open_session
 
@@ -77,35 +92,20 @@ def bridge_run(rate: float, duration: float) -> dict:
             busy.append(time.perf_counter() - t0)
 
     busy: list[float] = []
-    arrivals: dict[str, list[float]] = {"ros2": [], "native": []}
-    lock = threading.Lock()
-
-    def on_state(robot: str):
-        def cb(sample) -> None:
-            now = time.time()
-            t = schema.decode(sample.payload.to_bytes(), schema.StateMessage).t
-            with lock:
-                arrivals[robot].append(now - t)
-        return cb
-
     endpoint, n = f"tcp/127.0.0.1:{free_port()}", int(rate * duration)
     mapping = mapping_from_dict({"robot": "ros2", "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"}})
-    with open_session(ZenohOptions(listen=(endpoint,))) as a, \
-            open_session(ZenohOptions(mode="client", connect=(endpoint,))) as b:
-        bridge_sink = ZenohSink(a, "ros2", "ros2")
-        TimedBridge(rmw.RosNode(a, "pft_bridge"), mapping, bridge_sink)
-        subs = [b.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
-        child = multiprocessing.get_context("spawn").Process(target=_publish, args=(endpoint, rate, n))
-        child.start()
-        child.join(duration + 60.0)
-        time.sleep(0.5)
-        for s in subs:
-            s.undeclare()
-        bridge_sink.close()
-    out = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy)}
+    with tempfile.TemporaryDirectory() as tmp, open_session(ZenohOptions(listen=(endpoint,))) as session:
+        sink = ZenohSink(session, "ros2", "ros2")
+        TimedBridge(rmw.RosNode(session, "pft_bridge"), mapping, sink)
+        out = Path(tmp) / "latencies.json"
+        subprocess.run([sys.executable, "-m", "benchmarks.ros2", endpoint, str(rate), str(n), str(out)],
+                       check=True, timeout=duration + 60.0)
+        sink.close()
+        arrivals = json.loads(out.read_text())
+    result = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy)}
     for name, lat in arrivals.items():
-        out[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
-    return out
+        result[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
+    return result
 
 
 def write_bags(directory: Path, n_bags: int, n_samples: int) -> list[Path]:
@@ -184,3 +184,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bags", type=int, default=0, help="bags to read (default 100, --quick 10)")
     p.add_argument("--samples", type=int, default=1000, help="samples per bag (default 1000)")
     p.set_defaults(bench=run)
+
+
+if __name__ == "__main__":   # the streaming process of bridge_run
+    import sys
+    _streams(sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
