@@ -4,7 +4,8 @@ bridge
     The bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) alone on a listening peer session of this process.
     A second process, a client of that peer, runs a simulated rmw_zenoh node publishing
     ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for ``--duration`` s (10; 3 with ``--quick``),
-    interleaved tick by tick with native pft state of another robot, and subscribes to both robots' state. ``bridge callback`` is the bridge's own time per message
+    interleaved tick by tick with native pft state of another robot, and subscribes to both robots' state.
+    ``bridge callback`` is the bridge's own time per message
     (attachment, CDR decode, mapping, state encode and put), p50/p99; ``end-to-end`` is wall time from
     ``put`` to the arrival of the state in that process (same clock); both streams pass the peer, the ROS one
     through the bridge, so the difference of their figures is the bridge's cost on the way.
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.report import Report, Table
+from drivers.ros2.mapping import POSE_STAMPED
 
 OVERHEAD_LIMIT_S = 0.3e-3
 BAGS_LIMIT_S = 5.0
@@ -55,7 +57,7 @@ def _streams(endpoint: str, rate: float, n: int, out: str) -> None:
     with open_session(ZenohOptions(mode="client", connect=(endpoint,))) as session:
         subs = [session.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
         native = ZenohSink(session, "native", "bench")
-        pub = rmw.RosNode(session, "talker").publisher("/ee_pose", "geometry_msgs/msg/PoseStamped")
+        pub = rmw.RosNode(session, "talker").publisher("/ee_pose", POSE_STAMPED)
         time.sleep(1.0)
         P, Q = np.array([[0.4, 0.0, 0.3]]), np.array([[1.0, 0.0, 0.0, 0.0]])
         start = time.perf_counter()
@@ -93,16 +95,17 @@ def bridge_run(rate: float, duration: float) -> dict:
 
     busy: list[float] = []
     endpoint, n = f"tcp/127.0.0.1:{free_port()}", int(rate * duration)
-    mapping = mapping_from_dict({"robot": "ros2", "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"}})
+    mapping = mapping_from_dict({"robot": "ros2",
+                                 "effector": {"topic": "/ee_pose", "type": POSE_STAMPED}})
     with tempfile.TemporaryDirectory() as tmp, open_session(ZenohOptions(listen=(endpoint,))) as session:
         sink = ZenohSink(session, "ros2", "ros2")
-        TimedBridge(rmw.RosNode(session, "pft_bridge"), mapping, sink)
+        bridge = TimedBridge(rmw.RosNode(session, "pft_bridge"), mapping, sink)
         out = Path(tmp) / "latencies.json"
         subprocess.run([sys.executable, "-m", "benchmarks.ros2", endpoint, str(rate), str(n), str(out)],
                        check=True, timeout=duration + 60.0)
         sink.close()
         arrivals = json.loads(out.read_text())
-    result = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy)}
+    result = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy), "counters": bridge.stats()}
     for name, lat in arrivals.items():
         result[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
     return result
@@ -123,13 +126,13 @@ def write_bags(directory: Path, n_bags: int, n_samples: int) -> list[Path]:
         P = np.cumsum(rng.normal(0, 1e-3, (n_samples, 3)), axis=0)
         with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
             eff, box, grip = (w.add_connection(t, typ, typestore=ts) for t, typ in
-                              (("/ee_pose", "geometry_msgs/msg/PoseStamped"), ("/box", "geometry_msgs/msg/PoseStamped"),
+                              (("/ee_pose", POSE_STAMPED), ("/box", POSE_STAMPED),
                                ("/gripper", "std_msgs/msg/Bool")))
             for i in range(n_samples):
                 ns = 10**9 + i * 10**7
-                w.write(box, ns, ts.serialize_cdr(pose_stamped(np.ones(3), q, ns, "world"), "geometry_msgs/msg/PoseStamped"))
+                w.write(box, ns, ts.serialize_cdr(pose_stamped(np.ones(3), q, ns, "world"), POSE_STAMPED))
                 w.write(grip, ns, ts.serialize_cdr(Bool(data=i > n_samples // 2), "std_msgs/msg/Bool"))
-                w.write(eff, ns, ts.serialize_cdr(pose_stamped(P[i], q, ns, "world"), "geometry_msgs/msg/PoseStamped"))
+                w.write(eff, ns, ts.serialize_cdr(pose_stamped(P[i], q, ns, "world"), POSE_STAMPED))
         paths.append(path)
     return paths
 
@@ -143,8 +146,8 @@ def bags_run(n_bags: int, n_samples: int) -> dict:
         paths = write_bags(Path(tmp), n_bags, n_samples)
         mapping = Path(tmp) / "map.json"
         mapping.write_text(json.dumps({
-            "effector": {"topic": "/ee_pose", "type": "geometry_msgs/msg/PoseStamped"},
-            "objects": {"box": {"topic": "/box", "type": "geometry_msgs/msg/PoseStamped"}},
+            "effector": {"topic": "/ee_pose", "type": POSE_STAMPED},
+            "objects": {"box": {"topic": "/box", "type": POSE_STAMPED}},
             "D": {"gripper": {"topic": "/gripper", "type": "std_msgs/msg/Bool"}}}))
         t0 = time.perf_counter()
         demos = load_demo_paths(paths, mapping)
@@ -160,7 +163,8 @@ def run(args: argparse.Namespace) -> Report:
     bags = bags_run(n_bags, args.samples)
     busy50, busy99 = br["bridge_busy"]
     data = {"bridge": {"rate_hz": args.rate, "duration_s": duration, "sent": br["sent"], "callback_p50_s": busy50,
-                       "callback_p99_s": busy99, "ros2": br["ros2"], "native": br["native"]},
+                       "callback_p99_s": busy99, "ros2": br["ros2"], "native": br["native"],
+                       "bridge_counters": br["counters"]},
             "bags": bags}
     t1 = Table(f"state at {args.rate:g} Hz: through the ROS 2 bridge vs native, same run",
                ["stream", "sent", "received", "p50 ms", "p99 ms"])
@@ -173,7 +177,8 @@ def run(args: argparse.Namespace) -> Report:
     t2.add("end-to-end p99 difference ms (ros2 − native)", (br["ros2"]["p99_s"] - br["native"]["p99_s"]) * 1e3, "")
     t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
            f"≤ {BAGS_LIMIT_S:g} (100 bags)")
-    notes = ["the publishing process, the bridge and the subscriber share the machine's cores"]
+    notes = ["the publishing process, the bridge and the subscriber share the machine's cores",
+             f"bridge counters: {br['counters']}"]
     return Report("ros2", data, [t1, t2], notes)
 
 

@@ -192,7 +192,7 @@ def _learn_activity(args: argparse.Namespace) -> int:
     demos = read_demos(args)
     labels = {m["label"] for _, m in demos if m.get("label")}
     if labels - {args.label}:
-        print(f"note: files in {[str(p) for p in args.demos]} are labelled {sorted(labels)}; learning them as {args.label!r}")
+        print(f"note: {[str(p) for p in args.demos]} are labelled {sorted(labels)}; learning them as {args.label!r}")
     request = schema.LearnRequest.of(args.label, tuple(t for t, _ in demos), n_envs=args.n_envs, seed=args.seed,
                                   request=uuid.uuid4().hex[:12], append=args.append)
 

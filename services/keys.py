@@ -15,6 +15,9 @@
 ``pft/alive/{service}/{id}``        liveliness tokens
 ``pft/stats/{service}/{id}``        queryable: counters of one service instance
 
+ROS 2 topics as rmw_zenoh keys them (``<domain>/<topic>/<type>/<hash>``, ``@ros2_lv/...`` tokens) are built
+in :mod:`drivers.ros2.rmw`, the one place that knows that format.
+
 Builders take a name (checked: one key chunk, no ``/ * $ ? #``) or :data:`ANY`
 (``*``) for a wildcard chunk, e.g. ``state_key(ANY)`` is ``pft/robots/*/state``.
 """

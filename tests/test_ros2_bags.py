@@ -58,11 +58,12 @@ def messages(task, scale, t0_ns=10**18):
         # the tool is published in the rotated base frame, the cup on a tray frame moving in the world
         p_base = qrotate(np.array([YAW[0], -YAW[1], -YAW[2], -YAW[3]]), tool[i] - BASE)
         tray = cup[i] - np.array([0.0, 0.0, 0.05])
-        out.append(("/target", "geometry_msgs/msg/PoseStamped", ns - 1000, pose_stamped(np.array([1.0, 0.0, 0.5]),
-                                                                                         np.array([1.0, 0, 0, 0]), ns, "world")))
+        target = pose_stamped(np.array([1.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0]), ns, "world")
+        out.append(("/target", "geometry_msgs/msg/PoseStamped", ns - 1000, target))
         out.append(("/gripper", "std_msgs/msg/Bool", ns - 500, T["std_msgs/msg/Bool"](data=bool(grip[i]))))
         out.append(("/tf", TF_MESSAGE, ns, T[TF_MESSAGE](transforms=[
-            _tr("world", "tray", tray, np.array([1.0, 0, 0, 0]), ns), _tr("tray", "cup", np.array([0, 0, 0.05]), YAW, ns),
+            _tr("world", "tray", tray, np.array([1.0, 0, 0, 0]), ns),
+            _tr("tray", "cup", np.array([0, 0, 0.05]), YAW, ns),
             _tr("base", "tool", p_base, np.array([YAW[0], -YAW[1], -YAW[2], -YAW[3]]), ns)])))
     return out
 

@@ -100,3 +100,11 @@ def test_simulated_node_announces_itself_with_liveliness_tokens(sessions):
     kinds = sorted((t["kind"], t.get("topic")) for t in tokens)
     assert kinds == [("MP", "/robot1/ee_pose"), ("MS", "/cmd"), ("NN", None)]
     assert all(t["zid"] == str(b.info.zid()) for t in tokens)
+
+
+def test_drive_ros2_names_the_bad_mapping_field(tmp_path):
+    from pft_cli.main import main
+    bad = tmp_path / "map.json"
+    bad.write_text('{"effector": {"topic": "/tf", "type": "tf2_msgs/msg/TFMessage", "frame": "tool"}}')
+    with pytest.raises(SystemExit, match=r"map\.json\.effector\.parent: required"):
+        main(["drive", "ros2", "--map", str(bad), "--duration", "0.1"])

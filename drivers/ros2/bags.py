@@ -63,7 +63,8 @@ def _stack(samples: list, where: str) -> Trajectory:
     P = np.array([[s.effector.p, *[o.p for o in s.objects.values()]] for s in samples])
     Q = np.array([[s.effector.q, *[o.q for o in s.objects.values()]] for s in samples])
     try:
-        return Trajectory.from_arrays([s.t for s in samples], P, Q, names, {k: [s.C[k] for s in samples] for k in first.C},
+        return Trajectory.from_arrays([s.t for s in samples], P, Q, names,
+                                      {k: [s.C[k] for s in samples] for k in first.C},
                                       {k: [s.D[k] for s in samples] for k in first.D})
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{where}: {exc}") from None
@@ -80,7 +81,8 @@ def _check_connections(path: Path, conns: list, topics: dict[str, str], mapping:
             raise ValueError(f"{path}: {topic} holds {typ}, the mapping expects {topics[topic]}")
 
 
-def load_demo_paths(paths: Sequence[str | Path], mapping_path: str | Path | None = None) -> list[tuple[Trajectory, dict[str, Any]]]:
+def load_demo_paths(paths: Sequence[str | Path],
+                    mapping_path: str | Path | None = None) -> list[tuple[Trajectory, dict[str, Any]]]:
     """``(Trajectory, meta)`` of every demonstration: a directory of pft files or a bag (needs ``mapping_path``).
 
     A directory of bags (such as ``pft record --format mcap`` writes) reads every bag in it; a bag holding
@@ -101,7 +103,8 @@ def load_demo_paths(paths: Sequence[str | Path], mapping_path: str | Path | None
             own = bag / MAPPING_FILE
             use = mapping or (load_mapping(own) if own.is_file() else None)
             if use is None:
-                raise ValueError(f"{bag}: a bag needs --map MAPPING (which topics give the effector, objects, channels)")
+                raise ValueError(f"{bag}: a bag needs --map MAPPING "
+                                 "(which topics give the effector, objects, channels)")
             out.append((read_bag(bag, use), {"label": use.label, "robot": use.robot, "meta": {"bag": str(bag)}}))
     return out
 
@@ -147,7 +150,8 @@ def write_mcap(path: str | Path, traj: Trajectory, robot: str, *, label: str | N
                 value = traj.C[k][step] if typ == FLOAT64 else bool(traj.D[k][step])
                 writer.write(conn, ns, ts.serialize_cdr(_scalar(typ, value), typ))
             for conn, i in zip(poses, order):
-                writer.write(conn, ns, ts.serialize_cdr(pose_stamped(traj.P[step, i], Q[step, i], ns, frame), POSE_STAMPED))
+                msg = pose_stamped(traj.P[step, i], Q[step, i], ns, frame)
+                writer.write(conn, ns, ts.serialize_cdr(msg, POSE_STAMPED))
     doc = {**recording_mapping_doc(robot, traj.names, list(traj.C), list(traj.D)), "label": label}
     (Path(path) / MAPPING_FILE).write_text(json.dumps(doc, indent=1))
     return Path(path)
@@ -162,7 +166,7 @@ def pose_stamped(p: np.ndarray, q: np.ndarray, ns: int, frame: str) -> Any:
     T = typestore().types
     header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
                                       frame_id=frame)
-    pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                                       orientation=T["geometry_msgs/msg/Quaternion"](
-                                           x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])))
+    point = T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    quat = T["geometry_msgs/msg/Quaternion"](x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0]))
+    pose = T["geometry_msgs/msg/Pose"](position=point, orientation=quat)
     return T[POSE_STAMPED](header=header, pose=pose)

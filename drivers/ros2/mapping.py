@@ -71,12 +71,12 @@ class Mapping(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     D: dict[str, Source] = {}
     tf_static: str = "/tf_static"
 
-    def topics(self) -> dict[str, str]:
+    def topics(self, what: str = "mapping") -> dict[str, str]:
         """Every topic to read → its message type (tf topics include ``tf_static`` when a source uses tf)."""
         out: dict[str, str] = {}
         for where, src in self.sources():
             if out.setdefault(src.topic, src.type) != src.type:
-                raise PayloadError(f"mapping.{where}.type: topic {src.topic!r} is also mapped as {out[src.topic]!r}")
+                raise PayloadError(f"{what}.{where}.type: topic {src.topic!r} is also mapped as {out[src.topic]!r}")
         if TF_MESSAGE in out.values():
             out.setdefault(self.tf_static, TF_MESSAGE)
         return out
@@ -95,15 +95,17 @@ def ros2_name(typename: str) -> str:
 def _check_source(src: Source, where: str, allowed: tuple[str, ...], role: str) -> Source:
     typ = ros2_name(src.type)
     if typ not in allowed:
-        raise PayloadError(f"mapping.{where}.type: {src.type!r} is not supported for {role}; expected one of {list(allowed)}")
+        raise PayloadError(f"{where}.type: {src.type!r} is not supported for {role}; "
+                           f"expected one of {list(allowed)}")
     if not src.topic.startswith("/") or src.topic.endswith("/") or "//" in src.topic:
-        raise PayloadError(f"mapping.{where}.topic: expected an absolute ROS topic name like '/pose', got {src.topic!r}")
+        raise PayloadError(f"{where}.topic: expected an absolute ROS topic name like '/pose', "
+                           f"got {src.topic!r}")
     need = {TF_MESSAGE: ("frame", "parent")}.get(typ, ())
     if typ == JOINT_STATE:
         need = ("chain",) if role == "a pose" else ("joint", "above") if role == "a discrete channel" else ("joint",)
     for field in need:
         if getattr(src, field) is None:
-            raise PayloadError(f"mapping.{where}.{field}: required for a {typ} source of {role}")
+            raise PayloadError(f"{where}.{field}: required for a {typ} source of {role}")
     return msgspec.structs.replace(src, type=typ)
 
 
@@ -112,13 +114,13 @@ def mapping_from_dict(doc: Any, where: str = "mapping", base: Path | None = None
     m = convert(doc, Mapping, where)
     fix = (lambda s: s if s.chain is None or base is None else msgspec.structs.replace(s, chain=str(base / s.chain)))
     m = msgspec.structs.replace(
-        m, effector=fix(_check_source(m.effector, "effector", POSE_TYPES, "a pose")),
-        objects={n: fix(_check_source(s, f"objects.{n}", POSE_TYPES, "a pose")) for n, s in m.objects.items()},
-        C={n: _check_source(s, f"C.{n}", C_TYPES, "a continuous channel") for n, s in m.C.items()},
-        D={n: _check_source(s, f"D.{n}", D_TYPES, "a discrete channel") for n, s in m.D.items()})
+        m, effector=fix(_check_source(m.effector, f"{where}.effector", POSE_TYPES, "a pose")),
+        objects={n: fix(_check_source(s, f"{where}.objects.{n}", POSE_TYPES, "a pose")) for n, s in m.objects.items()},
+        C={n: _check_source(s, f"{where}.C.{n}", C_TYPES, "a continuous channel") for n, s in m.C.items()},
+        D={n: _check_source(s, f"{where}.D.{n}", D_TYPES, "a discrete channel") for n, s in m.D.items()})
     if not 0 <= m.domain <= 232:
         raise PayloadError(f"{where}.domain: a ROS_DOMAIN_ID is 0..232, got {m.domain}")
-    m.topics()
+    m.topics(where)
     return m
 
 
@@ -288,10 +290,6 @@ class Assembler:
             return None
         p, q = matrix_pose(T)
         return p.tolist(), q.tolist()
-
-    @property
-    def topics(self) -> dict[str, str]:
-        return self.mapping.topics()
 
 
 @lru_cache(maxsize=None)

@@ -67,6 +67,3 @@ class TfTree:
         if src_chain[-1] != tgt_chain[-1]:
             return None
         return np.linalg.solve(T_root_tgt, T_root_src)
-
-    def frames(self) -> set[str]:
-        return set(self._parent) | {p for p, _ in self._parent.values()}
