@@ -90,6 +90,7 @@ class Recorder:
             try:
                 path = write_mcap(path.with_suffix(""), traj, self.robot, label=self.label)
             except ValueError as exc:
+                self.saved -= 1
                 log.warning("episode not saved: %s", exc)
                 return
         else:
