@@ -198,3 +198,19 @@ def test_learn_commands_take_bags_through_the_mapping(tmp_path):
     args.map = None
     with pytest.raises(ValueError, match="needs --map"):
         plan.read_demos(args)
+
+
+def test_a_chain_path_is_read_relative_to_the_mapping_file(tmp_path):
+    import shutil
+
+    from drivers.athlete.kinematics import DEFAULT_CHAIN
+    from drivers.ros2.mapping import load_mapping
+    shutil.copy(DEFAULT_CHAIN, tmp_path / "arm.json")
+    (tmp_path / "map.json").write_text(json.dumps(
+        {"effector": {"topic": "/joint_states", "type": JOINT_STATE, "chain": "arm.json"}}))
+    m = load_mapping(tmp_path / "map.json")
+    assert m.effector.chain == str(tmp_path / "arm.json")
+    (tmp_path / "map.json").write_text(json.dumps(
+        {"effector": {"topic": "/joint_states", "type": JOINT_STATE, "chain": "missing.json"}}))
+    with pytest.raises(ValueError, match=r"map\.json\.effector\.chain: .*missing\.json"):
+        load_mapping(tmp_path / "map.json")

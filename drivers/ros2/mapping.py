@@ -121,6 +121,9 @@ def mapping_from_dict(doc: Any, where: str = "mapping", base: Path | None = None
     if not 0 <= m.domain <= 232:
         raise PayloadError(f"{where}.domain: a ROS_DOMAIN_ID is 0..232, got {m.domain}")
     m.topics(where)
+    for name, src in m.sources():
+        if src.chain is not None:
+            _load_chain(src.chain, f"{where}.{name}.chain")
     return m
 
 
@@ -293,9 +296,10 @@ class Assembler:
 
 
 @lru_cache(maxsize=None)
-def _load_chain(path: str):
+def _load_chain(path: str, where: str = "chain"):
+    """The chain file (drivers/athlete/limb.json format) at ``path``; errors name ``where``."""
     from drivers.athlete.kinematics import load_chain
     try:
         return load_chain(path)
     except (OSError, ValueError, KeyError) as exc:
-        raise PayloadError(f"mapping chain {path}: {exc}") from None
+        raise PayloadError(f"{where}: {path}: {exc}") from None
