@@ -108,3 +108,14 @@ def test_drive_ros2_names_the_bad_mapping_field(tmp_path):
     bad.write_text('{"effector": {"topic": "/tf", "type": "tf2_msgs/msg/TFMessage", "frame": "tool"}}')
     with pytest.raises(SystemExit, match=r"map\.json\.effector\.parent: required"):
         main(["drive", "ros2", "--map", str(bad), "--duration", "0.1"])
+
+
+def test_the_type_hashes_used_are_the_same_in_later_distributions():
+    from rosbags.typesys import Stores, get_typestore
+
+    from drivers.ros2.bridge import DIAGNOSTIC, STRING
+    from drivers.ros2.mapping import BOOL, FLOAT64, JOINT_STATE, POSE_STAMPED, TF_MESSAGE
+    used = (POSE_STAMPED, TF_MESSAGE, JOINT_STATE, BOOL, FLOAT64, STRING, DIAGNOSTIC)
+    for store in (Stores.ROS2_IRON, Stores.ROS2_KILTED, Stores.ROS2_LYRICAL):
+        other = get_typestore(store)
+        assert [other.hash_rihs01(t) for t in used] == [rmw.type_hash(t) for t in used], store
