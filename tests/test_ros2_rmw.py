@@ -56,7 +56,8 @@ MAP = {"robot": "arm1", "effector": {"topic": "/ee_pose", "type": "geometry_msgs
 def sessions():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     a = open_session(ZenohOptions(listen=(endpoint,)))
-    b = open_session(ZenohOptions(mode="client", connect=(endpoint,)))
+    # the simulated ROS side timestamps its samples, as rmw_zenoh's default configuration does
+    b = open_session(ZenohOptions(mode="client", connect=(endpoint,), extra={"timestamping/enabled": True}))
     yield a, b
     b.close()
     a.close()
@@ -119,3 +120,34 @@ def test_the_type_hashes_used_are_the_same_in_later_distributions():
     for store in (Stores.ROS2_IRON, Stores.ROS2_KILTED, Stores.ROS2_LYRICAL):
         other = get_typestore(store)
         assert [other.hash_rihs01(t) for t in used] == [rmw.type_hash(t) for t in used], store
+
+
+def test_a_late_bridge_gets_the_static_transforms_sent_before_it_started(sessions):
+    from drivers.ros2.mapping import TF_MESSAGE
+    a, b = sessions
+    T = typestore().types
+    talker = rmw.RosNode(b, "tf_pub")
+    static = talker.publisher("/tf_static", TF_MESSAGE, depth=1, transient_local=True)
+    dynamic = talker.publisher("/tf", TF_MESSAGE)
+
+    def tf(parent, child, x):
+        return T[TF_MESSAGE](transforms=[T["geometry_msgs/msg/TransformStamped"](
+            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id=parent),
+            child_frame_id=child, transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=x, y=0.0, z=0.0),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))])
+    static.put(tf("world", "base", 1.0))
+    time.sleep(0.3)
+    sink = MemorySink()
+    mapping = mapping_from_dict({"effector": {"topic": "/tf", "type": TF_MESSAGE, "frame": "tool", "parent": "world"}})
+    bridge = Ros2Bridge(rmw.RosNode(a, "late_bridge"), mapping, sink)
+    assert _wait(lambda: bridge.stats().get("received", 0) >= 1, 5.0)     # the cached static transform
+    time.sleep(0.3)
+    for i in range(3):
+        msg = tf("base", "tool", 0.5)
+        msg.transforms[0].header.stamp.sec = 2 + i
+        dynamic.put(msg)
+    assert _wait(lambda: len(sink.states) == 3)
+    np.testing.assert_allclose(sink.states[-1][1][0], [1.5, 0.0, 0.0])
+    assert rmw.endpoint_token(0, "z", 0, 1, "MP", "n", "/tf_static", TF_MESSAGE, depth=1,
+                              transient_local=True).endswith("/:1:,1:,:,:,,")

@@ -47,7 +47,8 @@ class Ros2Bridge:
         self._topics = mapping.topics()
         self._hashes = {t: type_hash(typ) for t, typ in self._topics.items()}
         for topic, typ in self._topics.items():
-            node.subscribe(topic, typ, self.on_message)
+            # static transforms are sent once, transient-local: a bridge started later fetches them
+            node.subscribe(topic, typ, self.on_message, transient_local=topic == mapping.tf_static)
 
     def on_message(self, key: TopicKey | MessageError, payload: bytes, attachment: bytes | None) -> None:
         """One rmw_zenoh sample (see :meth:`RosNode.subscribe`)."""

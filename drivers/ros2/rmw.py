@@ -20,7 +20,8 @@ import time
 from typing import Any, Callable, NamedTuple
 
 import zenoh
-from zenoh.ext import Int64, z_deserialize, z_serialize
+from zenoh.ext import (CacheConfig, HistoryConfig, Int64, declare_advanced_publisher, declare_advanced_subscriber,
+                       z_deserialize, z_serialize)
 
 from pft.codec import PayloadError
 
@@ -102,9 +103,10 @@ def mangle(name: str) -> str:
     return name.replace("/", "%") if name else "%"
 
 
-def qos_chunk(depth: int = 10) -> str:
-    """Reliable, volatile, keep-last ``depth``: every other field at rmw_zenoh's default (empty)."""
-    return f"::,{int(depth)}:,:,:,,"
+def qos_chunk(depth: int = 10, transient_local: bool = False) -> str:
+    """Reliable, keep-last ``depth``, volatile or transient-local (rmw's enum value 1): every other field at
+    rmw_zenoh's default (empty)."""
+    return f":{'1' if transient_local else ''}:,{int(depth)}:,:,:,,"
 
 
 def node_token(domain: int, zid: str, nid: int, node: str, namespace: str = "", enclave: str = "") -> str:
@@ -112,12 +114,13 @@ def node_token(domain: int, zid: str, nid: int, node: str, namespace: str = "", 
 
 
 def endpoint_token(domain: int, zid: str, nid: int, eid: int, kind: str, node: str, topic: str, typename: str,
-                   *, depth: int = 10, namespace: str = "", enclave: str = "") -> str:
+                   *, depth: int = 10, transient_local: bool = False, namespace: str = "", enclave: str = "") -> str:
     """A publisher's (``kind`` ``"MP"``) or subscription's (``"MS"``) liveliness token."""
     if kind not in ("MP", "MS"):
         raise ValueError(f"kind: expected 'MP' or 'MS', got {kind!r}")
     return (f"{LIVELINESS}/{int(domain)}/{zid}/{nid}/{eid}/{kind}/{mangle(enclave)}/{mangle(namespace)}/{node}/"
-            f"{mangle(check_topic(topic))}/{dds_type(typename)}/{type_hash(typename)}/{qos_chunk(depth)}")
+            f"{mangle(check_topic(topic))}/{dds_type(typename)}/{type_hash(typename)}/"
+            f"{qos_chunk(depth, transient_local)}")
 
 
 def parse_token(key: Any) -> dict[str, Any]:
@@ -133,19 +136,26 @@ def parse_token(key: Any) -> dict[str, Any]:
 
 
 class RosPublisher:
-    """One ROS 2 publisher on rmw_zenoh's keys: CDR payloads with the attachment, a liveliness token."""
+    """One ROS 2 publisher on rmw_zenoh's keys: CDR payloads with the attachment, a liveliness token.
+    ``transient_local`` keeps the last ``depth`` messages for late subscribers (a Zenoh advanced publisher's
+    cache, as rmw_zenoh does for that durability)."""
 
-    def __init__(self, node: "RosNode", topic: str, typename: str, depth: int = 10) -> None:
+    def __init__(self, node: "RosNode", topic: str, typename: str, depth: int = 10,
+                 transient_local: bool = False) -> None:
         self.topic, self.typename = check_topic(topic), typename
         eid = next(node.ids)
         self.gid = hashlib.sha256(f"{node.zid}/{eid}".encode()).digest()[:GID_SIZE]
         self.seq = 0
         session = node.session
-        self._pub = session.declare_publisher(topic_key(node.domain, topic, typename, type_hash(typename)),
-                                              express=True)
+        key = topic_key(node.domain, topic, typename, type_hash(typename))
+        if transient_local:
+            self._pub = declare_advanced_publisher(session, key, express=True, cache=CacheConfig(depth),
+                                                   publisher_detection=True)
+        else:
+            self._pub = session.declare_publisher(key, express=True)
         self._token = session.liveliness().declare_token(
             endpoint_token(node.domain, node.zid, node.nid, eid, "MP", node.name, topic, typename, depth=depth,
-                           namespace=node.namespace))
+                           transient_local=transient_local, namespace=node.namespace))
 
     def put(self, msg: Any, stamp_ns: int | None = None) -> None:
         """Serialize ``msg`` (a rosbags message object of our type) and publish it."""
@@ -178,14 +188,16 @@ class RosNode:
         self._owned: list[Any] = [session.liveliness().declare_token(
             node_token(self.domain, self.zid, self.nid, name, namespace))]
 
-    def publisher(self, topic: str, typename: str, depth: int = 10) -> RosPublisher:
-        pub = RosPublisher(self, topic, typename, depth)
+    def publisher(self, topic: str, typename: str, depth: int = 10, transient_local: bool = False) -> RosPublisher:
+        pub = RosPublisher(self, topic, typename, depth, transient_local)
         self._owned.append(pub)
         return pub
 
     def subscribe(self, topic: str, typename: str | None,
-                  callback: Callable[[TopicKey | MessageError, bytes, bytes | None], None], depth: int = 10) -> None:
-        """Subscribe to ``topic`` of any type and hash (the callback checks them); token when ``typename``."""
+                  callback: Callable[[TopicKey | MessageError, bytes, bytes | None], None], depth: int = 10,
+                  transient_local: bool = False) -> None:
+        """Subscribe to ``topic`` of any type and hash (the callback checks them); token when ``typename``;
+        ``transient_local`` also fetches what transient-local publishers kept (also those that start later)."""
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 key: TopicKey | MessageError = parse_topic_key(sample.key_expr)
@@ -194,11 +206,17 @@ class RosNode:
             att = sample.attachment
             callback(key, sample.payload.to_bytes(), None if att is None else att.to_bytes())
 
-        self._owned.append(self.session.declare_subscriber(topic_key(self.domain, topic, None), on_sample))
+        key = topic_key(self.domain, topic, None)
+        if transient_local:
+            self._owned.append(declare_advanced_subscriber(
+                self.session, key, on_sample, history=HistoryConfig(detect_late_publishers=True),
+                subscriber_detection=True))
+        else:
+            self._owned.append(self.session.declare_subscriber(key, on_sample))
         if typename is not None:
             self._owned.append(self.session.liveliness().declare_token(
                 endpoint_token(self.domain, self.zid, self.nid, next(self.ids), "MS", self.name, topic, typename,
-                               depth=depth, namespace=self.namespace)))
+                               depth=depth, transient_local=transient_local, namespace=self.namespace)))
 
     def close(self) -> None:
         for thing in reversed(self._owned):
