@@ -65,11 +65,11 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
-    from pft_cli.plan import add_learn_plan
+    from pft_cli.plan import add_demos_args, add_learn_plan
     add_learn_plan(lsub, "plan")
-    p = lsub.add_parser("activity", help="learn one activity from a directory of demonstration files")
+    p = lsub.add_parser("activity", help="learn one activity from demonstration files or rosbags")
     p.add_argument("--label", required=True, help="task label")
-    p.add_argument("--demos", required=True, type=Path, help="directory of *.jsonl / *.npz demonstrations")
+    add_demos_args(p)
     d = defaults(schema.LearnRequest) | defaults(client.learn_activity)
     p.add_argument("--n-envs", type=int, default=d["n_envs"], help="pre-learned environments (default %(default)s)")
     p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
@@ -104,7 +104,8 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--label", required=True, help="label written in each file's header")
     p.add_argument("--out", type=Path, default=None, help="directory (default ./demos/<label>)")
     p.add_argument("--trials", type=int, default=0, help="stop after this many trials (default: until Ctrl-C)")
-    p.add_argument("--format", choices=("jsonl", "npz"), default=defaults(Recorder)["suffix"].lstrip("."))
+    p.add_argument("--format", choices=("jsonl", "npz", "mcap"), default=defaults(Recorder)["suffix"].lstrip("."),
+                   help="file format; mcap: a rosbag2 directory per episode (needs the ros2 extra; 3-D only)")
     add_episode_args(p)
     add_zenoh_args(p)
     p.set_defaults(func=_record)
@@ -188,14 +189,14 @@ def _router(args: argparse.Namespace) -> int:
 def _learn_activity(args: argparse.Namespace) -> int:
     import uuid
 
-    from pft.recording import load_demos
+    from pft_cli.plan import read_demos
     from services import client, keys, schema
     from services.session import open_session
 
-    demos = load_demos(args.demos)
+    demos = read_demos(args)
     labels = {m["label"] for _, m in demos if m.get("label")}
     if labels - {args.label}:
-        print(f"note: files in {args.demos} are labelled {sorted(labels)}; learning them as {args.label!r}")
+        print(f"note: {[str(p) for p in args.demos]} are labelled {sorted(labels)}; learning them as {args.label!r}")
     request = schema.LearnRequest.of(args.label, tuple(t for t, _ in demos), n_envs=args.n_envs, seed=args.seed,
                                   request=uuid.uuid4().hex[:12], append=args.append)
 
@@ -343,7 +344,11 @@ def _record(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _stop_on_signals(stop)
     with open_session(_options(args)) as session:
-        rec = Recorder(session, args.robot, args.label, out, rule=rule, suffix="." + args.format,
+        write = None
+        if args.format == "mcap":
+            from drivers.ros2.bags import mcap_writer
+            write = mcap_writer(args.robot, args.label)
+        rec = Recorder(session, args.robot, args.label, out, rule=rule, suffix="." + args.format, write=write,
                        on_saved=lambda path, traj: print(f"saved {path} ({_carries(traj)})", flush=True))
         print(f"recording {args.robot} as {args.label!r} into {out} (one file per episode; Ctrl-C stops)", flush=True)
         while not stop.wait(0.2):

@@ -7,7 +7,9 @@ automatically from rest to rest. Each finished episode is saved with
 (or ``.npz``) with what the samples carry: orientation when any point has
 ``q``, and the ``C``/``D`` channels (e.g. the WAM's or the limb's
 ``D["hand_closed"]``); an episode still running when the recorder closes is
-saved too if it has at least 2 samples.
+saved too if it has at least 2 samples. Another format is a ``write(path,
+trajectory) -> path`` callable (``pft record --format mcap`` passes
+:func:`drivers.ros2.bags.write_mcap`, so this module need not import drivers).
 """
 
 from __future__ import annotations
@@ -34,8 +36,10 @@ class Recorder:
 
     def __init__(self, session: zenoh.Session, robot: str, label: str, out: str | Path, *,
                  rule: EpisodeRule = EpisodeRule(), suffix: str = ".jsonl",
+                 write: Callable[[Path, Trajectory], Path] | None = None,
                  on_saved: Callable[[Path, Trajectory], None] | None = None) -> None:
         self.robot, self.label, self.out, self.suffix = robot, label, Path(out), suffix
+        self._write = write
         self.tracker = EpisodeTracker(rule)
         self.saved = 0
         self.bad = 0
@@ -86,7 +90,15 @@ class Recorder:
             return
         self.saved += 1
         path = self.out / f"{self.label}-{self.robot}-{self._stamp}-{self.saved:03d}{self.suffix}"
-        save_demo(path, traj, label=self.label, robot=self.robot, meta={"trial": self.saved})
+        if self._write is not None:
+            try:
+                path = self._write(path, traj)
+            except ValueError as exc:
+                self.saved -= 1
+                log.warning("episode not saved: %s", exc)
+                return
+        else:
+            save_demo(path, traj, label=self.label, robot=self.robot, meta={"trial": self.saved})
         log.info("saved %s (%d samples)", path, traj.n_steps)
         if self._on_saved is not None:
             self._on_saved(path, traj)

@@ -1,0 +1,196 @@
+"""`pft bench ros2`: the ROS 2 bridge's cost per message beside a native pft state stream, and bag reading.
+
+bridge
+    The bridge (:class:`drivers.ros2.bridge.Ros2Bridge`) alone on a listening peer session of this process.
+    A second process, a client of that peer, runs a simulated rmw_zenoh node publishing
+    ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for ``--duration`` s (10; 3 with ``--quick``),
+    interleaved tick by tick with native pft state of another robot, and subscribes to both robots' state.
+    ``bridge callback`` is the bridge's own time per message
+    (attachment, CDR decode, mapping, state encode and put), p50/p99; ``end-to-end`` is wall time from
+    ``put`` to the arrival of the state in that process (same clock); both streams pass the peer, the ROS one
+    through the bridge, so the difference of their figures is the bridge's cost on the way.
+bags
+    ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
+    (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
+    :func:`drivers.ros2.bags.load_demo_paths`; writing them is not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+from drivers.ros2.mapping import POSE_STAMPED
+
+OVERHEAD_LIMIT_S = 0.3e-3
+BAGS_LIMIT_S = 5.0
+
+
+def _percentiles(x: list[float]) -> tuple[float, float]:
+    a = np.asarray(x, dtype=float)
+    return (float(np.percentile(a, 50)), float(np.percentile(a, 99))) if a.size else (float("nan"), float("nan"))
+
+
+def _streams(endpoint: str, rate: float, n: int, out: str) -> None:
+    """The other process: a simulated rmw_zenoh talker and a native pft driver tick by tick, and the
+    subscriber of both robots' state; writes the latencies (s) to ``out`` as JSON."""
+    import json
+
+    from drivers.publisher import ZenohSink
+    from drivers.ros2 import rmw
+    from drivers.ros2.bags import pose_stamped
+    from services import keys, schema
+    from services.session import ZenohOptions, open_session
+
+    arrivals: dict[str, list[float]] = {"ros2": [], "native": []}
+
+    def on_state(robot: str):
+        def cb(sample) -> None:
+            arrivals[robot].append(time.time() - schema.decode(sample.payload.to_bytes(), schema.StateMessage).t)
+        return cb
+
+    with open_session(ZenohOptions(mode="client", connect=(endpoint,))) as session:
+        subs = [session.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
+        native = ZenohSink(session, "native", "bench")
+        pub = rmw.RosNode(session, "talker").publisher("/ee_pose", POSE_STAMPED)
+        time.sleep(1.0)
+        P, Q = np.array([[0.4, 0.0, 0.3]]), np.array([[1.0, 0.0, 0.0, 0.0]])
+        start = time.perf_counter()
+        for i in range(n):
+            while time.perf_counter() < start + i / rate:
+                time.sleep(0.0002)
+            P = P + 1e-4
+            pub.put(pose_stamped(P[0], Q[0], time.time_ns(), "world"))
+            native.state(time.time(), P, Q, ("effector",), {}, {})
+        time.sleep(0.5)
+        for sub in subs:
+            sub.undeclare()
+        native.close()
+    Path(out).write_text(json.dumps(arrivals))
+
+
+def bridge_run(rate: float, duration: float) -> dict:
+    """The bridge here, both streams from another process for ``duration`` s at ``rate`` Hz; seconds."""
+    import json
+    import subprocess
+    import sys
+
+    from drivers.publisher import ZenohSink
+    from drivers.ros2 import rmw
+    from drivers.ros2.bridge import Ros2Bridge
+    from drivers.ros2.mapping import mapping_from_dict
+    from services.harness import free_port
+    from services.session import ZenohOptions, open_session
+
+    class TimedBridge(Ros2Bridge):
+        def on_message(self, *args) -> None:
+            t0 = time.perf_counter()
+            super().on_message(*args)
+            busy.append(time.perf_counter() - t0)
+
+    busy: list[float] = []
+    endpoint, n = f"tcp/127.0.0.1:{free_port()}", int(rate * duration)
+    mapping = mapping_from_dict({"robot": "ros2",
+                                 "effector": {"topic": "/ee_pose", "type": POSE_STAMPED}})
+    with tempfile.TemporaryDirectory() as tmp, open_session(ZenohOptions(listen=(endpoint,))) as session:
+        sink = ZenohSink(session, "ros2", "ros2")
+        bridge = TimedBridge(rmw.RosNode(session, "pft_bridge"), mapping, sink)
+        out = Path(tmp) / "latencies.json"
+        subprocess.run([sys.executable, "-m", "benchmarks.ros2", endpoint, str(rate), str(n), str(out)],
+                       check=True, timeout=duration + 60.0)
+        sink.close()
+        arrivals = json.loads(out.read_text())
+    result = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy), "counters": bridge.stats()}
+    for name, lat in arrivals.items():
+        result[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
+    return result
+
+
+def write_bags(directory: Path, n_bags: int, n_samples: int) -> list[Path]:
+    """``n_bags`` mcap bags (effector, object, gripper) in ``directory``."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from drivers.ros2.bags import pose_stamped
+    from drivers.ros2.mapping import typestore
+
+    ts, rng, paths = typestore(), np.random.default_rng(0), []
+    Bool = ts.types["std_msgs/msg/Bool"]
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for b in range(n_bags):
+        path = directory / f"demo{b:03d}"
+        P = np.cumsum(rng.normal(0, 1e-3, (n_samples, 3)), axis=0)
+        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+            eff, box, grip = (w.add_connection(t, typ, typestore=ts) for t, typ in
+                              (("/ee_pose", POSE_STAMPED), ("/box", POSE_STAMPED),
+                               ("/gripper", "std_msgs/msg/Bool")))
+            for i in range(n_samples):
+                ns = 10**9 + i * 10**7
+                w.write(box, ns, ts.serialize_cdr(pose_stamped(np.ones(3), q, ns, "world"), POSE_STAMPED))
+                w.write(grip, ns, ts.serialize_cdr(Bool(data=i > n_samples // 2), "std_msgs/msg/Bool"))
+                w.write(eff, ns, ts.serialize_cdr(pose_stamped(P[i], q, ns, "world"), POSE_STAMPED))
+        paths.append(path)
+    return paths
+
+
+def bags_run(n_bags: int, n_samples: int) -> dict:
+    import json
+
+    from drivers.ros2.bags import load_demo_paths
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = write_bags(Path(tmp), n_bags, n_samples)
+        mapping = Path(tmp) / "map.json"
+        mapping.write_text(json.dumps({
+            "effector": {"topic": "/ee_pose", "type": POSE_STAMPED},
+            "objects": {"box": {"topic": "/box", "type": POSE_STAMPED}},
+            "D": {"gripper": {"topic": "/gripper", "type": "std_msgs/msg/Bool"}}}))
+        t0 = time.perf_counter()
+        demos = load_demo_paths(paths, mapping)
+        elapsed = time.perf_counter() - t0
+    return {"bags": n_bags, "samples": n_samples, "read_s": elapsed,
+            "demos": len(demos), "steps": int(sum(d.n_steps for d, _ in demos))}
+
+
+def run(args: argparse.Namespace) -> Report:
+    duration = args.duration if args.duration else (3.0 if args.quick else 10.0)
+    n_bags = args.bags if args.bags else (10 if args.quick else 100)
+    br = bridge_run(args.rate, duration)
+    bags = bags_run(n_bags, args.samples)
+    busy50, busy99 = br["bridge_busy"]
+    data = {"bridge": {"rate_hz": args.rate, "duration_s": duration, "sent": br["sent"], "callback_p50_s": busy50,
+                       "callback_p99_s": busy99, "ros2": br["ros2"], "native": br["native"],
+                       "bridge_counters": br["counters"]},
+            "bags": bags}
+    t1 = Table(f"state at {args.rate:g} Hz: through the ROS 2 bridge vs native, same run",
+               ["stream", "sent", "received", "p50 ms", "p99 ms"])
+    for name in ("ros2", "native"):
+        r = br[name]
+        t1.add(name, br["sent"], r["received"], r["p50_s"] * 1e3, r["p99_s"] * 1e3)
+    t2 = Table("summary", ["figure", "value", "target"])
+    t2.add("bridge callback p50 ms", busy50 * 1e3, "")
+    t2.add("bridge callback p99 ms", busy99 * 1e3, f"≤ {OVERHEAD_LIMIT_S * 1e3:g}")
+    t2.add("end-to-end p99 difference ms (ros2 − native)", (br["ros2"]["p99_s"] - br["native"]["p99_s"]) * 1e3, "")
+    t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
+           f"≤ {BAGS_LIMIT_S:g} (100 bags)")
+    notes = ["the publishing process, the bridge and the subscriber share the machine's cores",
+             f"bridge counters: {br['counters']}"]
+    return Report("ros2", data, [t1, t2], notes)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("ros2", help="ROS 2 bridge cost per message beside native state; reading mcap bags")
+    p.add_argument("--rate", type=float, default=500.0, help="messages per second (default 500)")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds of streaming (default 10, --quick 3)")
+    p.add_argument("--bags", type=int, default=0, help="bags to read (default 100, --quick 10)")
+    p.add_argument("--samples", type=int, default=1000, help="samples per bag (default 1000)")
+    p.set_defaults(bench=run)
+
+
+if __name__ == "__main__":   # the streaming process of bridge_run
+    import sys
+    _streams(sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
