@@ -105,30 +105,36 @@ def plan_tube(library: "TaskLibrary", entry: "TaskEntry", state: State) -> FlowT
         If the plan has no subtasks, names a missing task, or (through nested
         plans) contains itself.
     """
-    return _plan_tube(library, entry, state, ())
+    return concatenate([tube for _, tube in activity_tubes(library, entry, state)])
 
 
-def _plan_tube(library: "TaskLibrary", entry: "TaskEntry", state: State, seen: tuple[str, ...]) -> FlowTube:
+def activity_tubes(library: "TaskLibrary", entry: "TaskEntry", state: State) -> list[tuple[str, FlowTube]]:
+    """The activities of plan ``entry`` (nested plans flattened) with their tubes, each generated in
+    the environment predicted at the end of the previous one; errors as :func:`plan_tube`."""
+    out: list[tuple[str, FlowTube]] = []
+    _activity_tubes(library, entry, state, (), out)
+    return out
+
+
+def _activity_tubes(library: "TaskLibrary", entry: "TaskEntry", state: State, seen: tuple[str, ...],
+                    out: list[tuple[str, FlowTube]]) -> State:
+    """Appends ``entry``'s (label, tube) pairs to ``out``; returns the state at its end."""
     if not entry.subtasks:
         raise ValueError(f"plan {entry.label!r}: no subtasks")
     if entry.label in seen:
         raise ValueError(f"plan {entry.label!r} contains itself (through {' -> '.join(seen)})")
-    tubes, here = [], state
+    here = state
     for label in entry.subtasks:
         if label not in library:
             raise ValueError(f"plan {entry.label!r}: subtask {label!r} is not in the library")
         sub = library[label]
-        tube = _plan_tube(library, sub, here, seen + (entry.label,)) if sub.is_plan else sub.tube_for(here)
-        tubes.append(tube)
-        here = state_at_end(tube, here, _carrying_features(library, sub))
-    return concatenate(tubes)
-
-
-def _carrying_features(library: "TaskLibrary", entry: "TaskEntry") -> MotionVariables:
-    """The features that say where things are at the end of ``entry`` (a plan's: its last activity's)."""
-    while entry.is_plan:
-        entry = library[entry.subtasks[-1]]
-    return entry.features
+        if sub.is_plan:
+            here = _activity_tubes(library, sub, here, seen + (entry.label,), out)
+            continue
+        tube = sub.tube_for(here)
+        out.append((label, tube))
+        here = state_at_end(tube, here, sub.features)
+    return here
 
 
 def plan_features(first: MotionVariables, last: MotionVariables, subtasks: Sequence[MotionVariables]

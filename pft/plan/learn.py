@@ -14,7 +14,8 @@
 3. pre-learns the new activities from all segmented trials and adds them
    and the plan entry (subtasks ``q'``, plan-level motion variables of
    Alg. 6.7 lines 10–14, ``tubes=()``; its tubes are made on demand by
-   :func:`~pft.plan_tube.plan_tube`) to the library.
+   :func:`~pft.plan_tube.plan_tube`; a gamma duration per activity fitted from
+   the segmented trials, :mod:`~pft.plan.durations`) to the library.
 
 Validation. ``validate(proposals)`` gets the low-confidence
 :class:`Proposal` s of a round and returns a :class:`Verdict`: the trials
@@ -36,6 +37,7 @@ import numpy as np
 from ..features import check_demos
 from ..library import DEFAULT_ENVIRONMENTS, UNKNOWN, TaskEntry, check_label
 from ..trajectory import Trajectory
+from .durations import KEY as DURATIONS, Duration, fit_durations, to_extra
 from .keyframes import check_keyframes, keyframes_of, proportional_keyframes, split, strip_keyframes
 from .optimize import SegmentScorer, compatible_labels, update_using_recognition_optimization
 from .segmentation import update_using_motion_variables
@@ -286,7 +288,8 @@ def learn_plan(library: "TaskLibrary", label: str, demos: Sequence[Trajectory], 
         todo = [j for j in todo if j not in done]
     _, sequence = learn_unknown_activities(library, list(segments.values()), vote.sequence, names,
                                            n_envs=n_envs, rng=rng, copy=False)
-    entry = _plan_entry(library, label, sequence, demos[0], len(segments), status)
+    entry = _plan_entry(library, label, sequence, demos[0], len(segments), status,
+                        fit_durations(list(segments.values())))
     library.add(entry)
     return PlanLearning(entry, vote, sequence, tuple(names.values()), tuple(status[i] for i in range(len(demos))))
 
@@ -345,12 +348,13 @@ def _apply_verdict(verdict: "Verdict | None", low: Sequence[Proposal], demos: Se
 
 
 def _plan_entry(library: "TaskLibrary", label: str, sequence: Sequence[str], example: Trajectory,
-                n_demos: int, status: Mapping[int, TrialSegmentation]) -> TaskEntry:
+                n_demos: int, status: Mapping[int, TrialSegmentation], durations: Sequence[Duration]) -> TaskEntry:
     feats = [library[lb].features for lb in sequence]
     features = plan_features(feats[0], feats[-1], feats)
     k, b = example.n_dims, len(features.point_names)
     extra = {"plan": {"segmentations": [{"trial": s.trial, "keyframes": s.keyframes.tolist(),
                                          "confidence": s.confidence, "status": s.status}
-                                        for s in sorted(status.values(), key=lambda s: s.trial)]}}
+                                        for s in sorted(status.values(), key=lambda s: s.trial)]},
+             DURATIONS: to_extra(durations)}
     return TaskEntry(label, features, (), np.zeros((0, 0)), np.zeros(0, dtype=np.int64), np.zeros((0, b, k)),
                      n_demos, tuple(sequence), extra)

@@ -1,0 +1,222 @@
+"""The plan recognizer's compiled update (numba): one explicit-duration HMM forward step.
+
+States are (activity slot s, start time), a slot being one activity of one plan
+(the plans' activities stacked as the tubes of one :class:`pft._kernels.TubeStack`).
+A hypothesis (a *candidate*) is one row ``r`` of its slot: its start, the log
+mass ``entry`` with which the activity was entered (everything before the start),
+and the incremental DTW column of the slot's tube against the samples since the
+start. Its forward log probability after a sample is
+
+    alpha = entry + lam + log S_s(age),   lam = m · S/L at n*,
+
+``m`` the samples since the start, ``S/L`` the mean log density along the best
+path to the matched step n* (as :func:`pft._kernels.advance`), ``S_s`` the
+survival of the slot's duration and ``age`` the seconds since the start. The mass
+entering slot s at time t is ``logsumexp_r(entry + lam + log(S(age_prev) − S(age)))``
+over the rows of the previous slot of the same plan: they ended between the
+previous sample and this one.
+
+Bounds: a row older than the slot's ``upper`` age is dropped, and a slot keeps at
+most ``R − 1`` rows (one more row takes the newcomer; the weakest by alpha goes),
+so a sample costs O(slots · R · tube length) however long the plan runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .. import _kernels
+
+NEG = -np.inf
+
+
+@njit(cache=True, nogil=True)
+def _interp(table, step, age):  # pragma: no cover
+    """Linear interpolation of ``table`` (n_ages,) on the grid ``0, step, …`` at ``age`` seconds."""
+    u = age / step
+    i = int(u)
+    if i >= table.shape[0] - 1:
+        return table[table.shape[0] - 1]
+    f = u - i
+    a, b = table[i], table[i + 1]
+    if f == 0.0 or a == b:
+        return a
+    return a + f * (b - a)
+
+
+@njit(cache=True, nogil=True)
+def _log_leave(log_sf, step, a0, a1):  # pragma: no cover
+    """log(S(a0) − S(a1)): the log probability of ending between ages a0 < a1."""
+    l0, l1 = _interp(log_sf, step, a0), _interp(log_sf, step, a1)
+    if not l1 < l0:
+        return -np.inf
+    return l0 + math.log1p(-math.exp(l1 - l0))
+
+
+@njit(cache=True, nogil=True)
+def _dtw_column(g, cost, N, first, col):  # pragma: no cover
+    """The next DTW column ``col = [D, S, L] (3, n_max)`` in place, tie order of
+    :func:`pft._kernels._column` (diagonal, then (n, j−1) only if strictly cheaper)."""
+    D, S, L = col[0], col[1], col[2]
+    if first:
+        dp, sp, lp = cost[0], g[0], 1.0
+        D[0], S[0], L[0] = dp, sp, lp
+        for n in range(1, N):
+            dp, sp, lp = dp + cost[n], sp + g[n], lp + 1.0
+            D[n], S[n], L[n] = dp, sp, lp
+        return
+    od, os_, ol = D[0], S[0], L[0]
+    dp, sp, lp = od + cost[0], os_ + g[0], ol + 1.0
+    D[0], S[0], L[0] = dp, sp, lp
+    for n in range(1, N):
+        cd, cs, cl = D[n], S[n], L[n]
+        diag = od <= cd
+        a = od if diag else cd
+        sa = os_ if diag else cs
+        la = ol if diag else cl
+        if dp < a:
+            a, sa, la = dp, sp, lp
+        dp, sp, lp = a + cost[n], sa + g[n], la + 1.0
+        D[n], S[n], L[n] = dp, sp, lp
+        od, os_, ol = cd, cs, cl
+
+
+@njit(cache=True, nogil=True)
+def _score(tubes, s, r, age, G, C, rows, cols, scratch, log_sf, step):  # pragma: no cover
+    """n*, lam and alpha of row ``r`` of slot ``s`` after its column was advanced."""
+    d = tubes.mean.shape[1]
+    N = tubes.lengths[s]
+    tr = scratch[d + 3]
+    a, b, lt = tubes.time_a[s], tubes.time_b[s], tubes.log_t_std[s]
+    for n in range(N):
+        w = age * a[n] - b[n]
+        tr[n] = w * w + lt[n]
+    arg = _kernels._matched_step(N, C[s], tr)
+    col = cols[s, r]
+    rows[s, r, 3] = arg
+    rows[s, r, 2] = rows[s, r, 4] * col[1, arg] / col[2, arg]
+    rows[s, r, 5] = rows[s, r, 1] + rows[s, r, 2] + _interp(log_sf[s], step, age)
+
+
+# rows[s, r, :] fields
+START, ENTRY, LAM, NSTAR, COUNT, ALPHA = 0, 1, 2, 3, 4, 5
+N_FIELDS = 6
+
+
+@njit(cache=True, nogil=True)
+def _incoming(first_act, alive, rows, log_sf, step, t_now, t_prev, started, incoming):  # pragma: no cover
+    """The log mass entering every slot at ``t_now`` (from the previous sample's rows)."""
+    T, R = alive.shape
+    for s in range(T):
+        if first_act[s]:
+            incoming[s] = -np.inf if started else 0.0
+            continue
+        p = s - 1
+        best = -np.inf
+        for r in range(R):
+            if alive[p, r]:
+                st = rows[p, r, START]
+                v = rows[p, r, ENTRY] + rows[p, r, LAM] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
+                if v > best:
+                    best = v
+        if best == -np.inf:
+            incoming[s] = best
+            continue
+        acc = 0.0
+        for r in range(R):
+            if alive[p, r]:
+                st = rows[p, r, START]
+                v = rows[p, r, ENTRY] + rows[p, r, LAM] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
+                acc += math.exp(v - best)
+        incoming[s] = best + math.log(acc)
+
+
+@njit(cache=True, nogil=True)
+def _local(tubes, s, x, slots, scratch, G, C):  # pragma: no cover
+    """The slot's log densities ``G[s]`` and distances ``C[s]`` at the observation ``x``."""
+    d = tubes.mean.shape[1]
+    _kernels._local_terms(tubes, s, x, slots, scratch)
+    ln = tubes.log_norm[s]
+    for n in range(tubes.lengths[s]):
+        G[s, n] = ln[n] - 0.5 * scratch[d + 1, n]
+        C[s, n] = scratch[d + 2, n]
+
+
+@njit(cache=True, nogil=True)
+def _admit(s, alive):  # pragma: no cover
+    """A free row of slot ``s`` (there is always one: at most R − 1 stay alive between samples)."""
+    for r in range(alive.shape[1]):
+        if not alive[s, r]:
+            return r
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _cap(s, alive, rows):  # pragma: no cover
+    """Drop the weakest row of slot ``s`` when all its R rows are alive."""
+    worst = -1
+    for r in range(alive.shape[1]):
+        if not alive[s, r]:
+            return
+        if worst < 0 or rows[s, r, ALPHA] < rows[s, worst, ALPHA]:
+            worst = r
+    alive[s, worst] = False
+
+
+@njit(cache=True, nogil=True)
+def step(tubes, x, slots, scratch, G, C, first_act, upper, log_sf, step_s, t_now, t_prev, started,
+         alive, rows, cols, incoming):  # pragma: no cover
+    """One sample ``x`` (the observation minus origin, :func:`pft._kernels.observe`) at ``t_now``
+    seconds: enter, advance, score, admit and bound the rows of every slot."""
+    T, R = alive.shape
+    _incoming(first_act, alive, rows, log_sf, step_s, t_now, t_prev, started, incoming)
+    for s in range(T):
+        any_alive = False
+        for r in range(R):
+            if alive[s, r] and t_now - rows[s, r, START] > upper[s]:
+                alive[s, r] = False   # older than the duration's upper quantile
+            any_alive = any_alive or alive[s, r]
+        if not any_alive and incoming[s] == -np.inf:
+            continue
+        N = tubes.lengths[s]
+        _local(tubes, s, x, slots, scratch, G, C)
+        for r in range(R):
+            if alive[s, r]:
+                _dtw_column(G[s], C[s], N, False, cols[s, r])
+                rows[s, r, COUNT] += 1.0
+                _score(tubes, s, r, t_now - rows[s, r, START], G, C, rows, cols, scratch, log_sf, step_s)
+        if incoming[s] > -np.inf:
+            r = _admit(s, alive)
+            alive[s, r] = True
+            rows[s, r, START], rows[s, r, ENTRY], rows[s, r, COUNT] = t_now, incoming[s], 1.0
+            _dtw_column(G[s], C[s], N, True, cols[s, r])
+            _score(tubes, s, r, 0.0, G, C, rows, cols, scratch, log_sf, step_s)
+            _cap(s, alive, rows)
+
+
+@njit(cache=True, nogil=True)
+def summarize(tubes, alive, rows, cols, remaining, step_s, t_now, out):  # pragma: no cover
+    """Per slot into ``out (T, 4)``: log mass (logsumexp of alpha), and under the rows' posterior
+    the progress (n* + 1)/N, the expected remaining seconds and the path's mean log density S/L."""
+    T, R = alive.shape
+    for s in range(T):
+        best = -np.inf
+        for r in range(R):
+            if alive[s, r] and rows[s, r, ALPHA] > best:
+                best = rows[s, r, ALPHA]
+        out[s, 0], out[s, 1], out[s, 2], out[s, 3] = best, 0.0, 0.0, -np.inf
+        if best == -np.inf:
+            continue
+        z, prog, rem, fit = 0.0, 0.0, 0.0, 0.0
+        for r in range(R):
+            if alive[s, r]:
+                w = math.exp(rows[s, r, ALPHA] - best)
+                n = int(rows[s, r, NSTAR])
+                z += w
+                prog += w * (n + 1.0) / tubes.lengths[s]
+                rem += w * _interp(remaining[s], step_s, t_now - rows[s, r, START])
+                fit += w * cols[s, r, 1, n] / cols[s, r, 2, n]
+        out[s, 0], out[s, 1], out[s, 2], out[s, 3] = best + math.log(z), prog / z, rem / z, fit / z

@@ -1,0 +1,145 @@
+"""Activity durations of a plan (thesis sec. 8.1.3): one gamma distribution Γ(k, θ) per activity.
+
+The probability of staying in an activity τ seconds after it began is the
+survival ``S(τ) = ∫_τ^∞ Γ(u; k, θ) du``; leaving it between τ₁ and τ₂ has
+probability ``S(τ₁) − S(τ₂)``. Durations are fitted from the segmented
+trials of a plan (seconds from a segment's first to its last sample) and kept
+in the plan entry's ``extra["durations"]`` (JSON: one ``{"shape", "scale"}``
+per activity), so they are saved and loaded with the library.
+
+Few trials. With fewer than :data:`MIN_FIT` distinct durations the gamma is
+fitted by moments, its coefficient of variation floored at :data:`MIN_CV`
+(one trial says nothing about the spread).
+
+:func:`survival_tables` tabulates ``log S`` and the expected remaining time
+``E[D − τ | D > τ]`` on a grid of ages, for the compiled recognizer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from scipy import stats
+
+from ..trajectory import Trajectory
+
+KEY = "durations"
+MIN_FIT = 3          # distinct durations needed for a maximum-likelihood fit
+MIN_CV = 0.1         # floor of the coefficient of variation std / mean
+MIN_MEAN = 1e-3      # seconds: floor of a mean duration (a one-sample segment lasts 0 s)
+UPPER_Q = 0.999      # the recognizer drops an activity hypothesis older than this quantile
+KINDS = ("gamma", "geometric")
+
+
+@dataclass(frozen=True)
+class Duration:
+    """Γ(shape k, scale θ) in seconds: mean kθ, variance kθ²."""
+
+    shape: float
+    scale: float
+
+    def __post_init__(self) -> None:
+        for name in ("shape", "scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"duration {name}: expected a positive finite number, got {v!r}")
+
+    @property
+    def mean(self) -> float:
+        return self.shape * self.scale
+
+    def upper(self, kind: str = "gamma", q: float = UPPER_Q) -> float:
+        """Seconds: the ``q`` quantile of the duration (``kind="geometric"``: of the exponential
+        with the same mean)."""
+        if kind == "geometric":
+            return float(stats.expon.ppf(q, scale=self.mean))
+        return float(stats.gamma.ppf(q, self.shape, scale=self.scale))
+
+    def to_dict(self) -> dict[str, float]:
+        return {"shape": float(self.shape), "scale": float(self.scale)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Duration":
+        if not isinstance(d, Mapping) or set(d) != {"shape", "scale"}:
+            raise ValueError(f"duration: expected a mapping with 'shape' and 'scale', got {d!r}")
+        return cls(float(d["shape"]), float(d["scale"]))
+
+
+def fit_duration(seconds: Sequence[float]) -> Duration:
+    """The gamma of durations ``seconds (n,)``: maximum likelihood (location 0) with at least
+    :data:`MIN_FIT` distinct values, otherwise moments; the CV floored at :data:`MIN_CV`."""
+    x = np.asarray(seconds, dtype=float)
+    if x.ndim != 1 or x.size == 0 or not np.all(np.isfinite(x)) or np.any(x < 0):
+        raise ValueError(f"durations: expected a non-empty 1-D array of non-negative seconds, got {seconds!r}")
+    x = np.maximum(x, MIN_MEAN)
+    mean = float(np.mean(x))
+    cv = float(np.std(x) / mean)
+    if np.unique(x).size >= MIN_FIT and cv >= MIN_CV:
+        k, _, theta = stats.gamma.fit(x, floc=0.0)
+        return Duration(float(k), float(theta))
+    k = 1.0 / max(cv, MIN_CV) ** 2
+    return Duration(k, mean / k)
+
+
+def segment_seconds(segments: Sequence[Trajectory]) -> np.ndarray:
+    """Seconds from the first to the last sample of each segment, shape (n,)."""
+    return np.array([float(s.t[-1] - s.t[0]) for s in segments])
+
+
+def fit_durations(segmented: Sequence[Sequence[Trajectory]]) -> tuple[Duration, ...]:
+    """One gamma per activity from ``segmented[trial][activity]`` (every trial with M segments)."""
+    if not segmented:
+        raise ValueError("segmented: at least one segmented trial is needed to fit durations")
+    m = {len(s) for s in segmented}
+    if len(m) != 1:
+        raise ValueError(f"segmented: every trial needs the same number of segments, got {sorted(m)}")
+    return tuple(fit_duration(segment_seconds([s[i] for s in segmented])) for i in range(m.pop()))
+
+
+def to_extra(durations: Sequence[Duration]) -> list[dict[str, float]]:
+    """The JSON form stored under ``extra["durations"]``."""
+    return [d.to_dict() for d in durations]
+
+
+def from_extra(extra: Mapping[str, Any], n_activities: int, where: str) -> tuple[Duration, ...]:
+    """The durations of a plan entry's ``extra``; ``ValueError`` naming ``where`` if absent or of
+    the wrong count."""
+    raw = extra.get(KEY)
+    if raw is None:
+        raise ValueError(f"{where}: no activity durations (extra[{KEY!r}]); re-learn the plan with pft.plan.learn_plan")
+    if not isinstance(raw, (list, tuple)) or len(raw) != n_activities:
+        raise ValueError(f"{where}: extra[{KEY!r}] must list {n_activities} durations, got {raw!r}")
+    return tuple(Duration.from_dict(d) for d in raw)
+
+
+def survival_tables(durations: Sequence[Duration], kind: str, step: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tabulated duration models on the age grid ``0, step, 2·step, …`` (seconds).
+
+    Returns
+    -------
+    log_sf : (A, n_ages) log survival ``log S(τ)`` of each activity, −inf padded
+    remaining : (A, n_ages) seconds, ``E[D − τ | D > τ]``
+    upper : (A,) seconds, the :data:`UPPER_Q` quantile (the age bound of a hypothesis)
+    """
+    if kind not in KINDS:
+        raise ValueError(f"durations: expected one of {KINDS}, got {kind!r}")
+    if not (np.isfinite(step) and step > 0):
+        raise ValueError(f"step: expected positive seconds, got {step}")
+    upper = np.array([d.upper(kind) for d in durations])
+    n_ages = int(np.ceil(upper.max() / step)) + 2
+    ages = np.arange(n_ages) * step
+    log_sf = np.full((len(durations), n_ages), -np.inf)
+    remaining = np.zeros((len(durations), n_ages))
+    for i, d in enumerate(durations):
+        if kind == "geometric":
+            log_sf[i] = stats.expon.logsf(ages, scale=d.mean)
+            remaining[i] = d.mean
+        else:
+            log_sf[i] = stats.gamma.logsf(ages, d.shape, scale=d.scale)
+            # E[D·1(D > τ)] = kθ·S_{k+1}(τ), so E[D − τ | D > τ] = kθ·S_{k+1}(τ)/S_k(τ) − τ
+            tail = stats.gamma.logsf(ages, d.shape + 1.0, scale=d.scale)
+            remaining[i] = np.maximum(d.mean * np.exp(np.minimum(tail - log_sf[i], 50.0)) - ages, 0.0)
+    return log_sf, remaining, upper

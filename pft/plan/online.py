@@ -1,0 +1,222 @@
+"""Online plan recognition (thesis sec. 8.1.3, Fig. 8-2): which plan, which activity in it, how far.
+
+Model. A non-stationary HMM whose states are (activity of a plan, time since it
+began): staying in activity r is the survival of its gamma duration
+(:mod:`pft.plan.durations`), leaving it enters the plan's next activity. The
+observation likelihood of an activity started at time s is its flow tube's
+(sec. 5.3), generated in the environment predicted at the end of the previous
+activity (:func:`pft.plan_tube.activity_tubes`) and scored by the incremental DTW
+of the activity recognizer started at s: the samples since s times the mean log
+density along the best path to the matched step n*. The forward recursion runs
+in log space in one compiled call per sample (:mod:`pft.plan._hsmm`).
+
+Bound. A start-time hypothesis of an activity is dropped once it is older than
+the duration's :data:`~pft.plan.durations.UPPER_Q` quantile, and each activity
+keeps at most ``beam`` of them (the newest start enters, the least probable
+goes). A sample thus costs O(activities · beam · tube length), whatever the plan's
+elapsed time. What this can miss: an activity performed slower than the upper
+quantile (its hypotheses expire, and the plan loses its mass unless the next
+activity explains the samples), and a start time that was pruned from the beam
+while it looked unlikely and later turns out right.
+
+Unknown (sec. 5.3, the thesis' τ rule, per sample). The unknown plan is a
+background model of log density ``τ_s = τ · d / 2`` per sample (τ =
+:data:`~pft.plan.voting.PLAN_TAU` on planar tubes, d the tube's channels, scaled
+as the plan vote scales it): a plan whose samples are explained worse than that
+loses to it. A plan's current activity is ``"unknown"`` when the mean log density
+along its hypotheses' paths is below ``τ_s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from ..library import UNKNOWN, TaskLibrary
+from ..plan_tube import activity_tubes
+from ..recognize import Recognizer
+from ..trajectory import State
+from . import _hsmm
+from .durations import KINDS, Duration, from_extra, survival_tables
+from .voting import PLAN_TAU
+
+BEAM = 8          # start-time hypotheses kept per activity
+AGE_STEPS = 4     # survival table cells per tube step
+
+
+@dataclass(frozen=True, eq=False)
+class PlanBelief:
+    """One plan's state after a sample.
+
+    Attributes
+    ----------
+    probability : float, posterior of the plan (the unknown plan included in the normalization)
+    activities : tuple of str, the plan's activities in order (nested plans flattened)
+    activity_probability : ndarray (A,), posterior of each activity being the current one, given the plan
+    activity_progress : ndarray (A,), expected progress (n* + 1)/N in 0..1 inside each activity
+    remaining_s : ndarray (A,), expected seconds each activity still takes if it is the current one
+    progress : float, expected fraction of the plan done (elapsed / (elapsed + expected rest))
+    current : str, the most probable activity, or ``"unknown"`` (sec. 5.3)
+    next : str or None, the activity after ``current`` (None at the plan's end)
+    """
+
+    probability: float
+    activities: tuple[str, ...]
+    activity_probability: np.ndarray
+    activity_progress: np.ndarray
+    remaining_s: np.ndarray
+    progress: float
+    current: str
+    next: str | None
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """What the plan recognizer believes after one sample: ``t`` seconds since the first, ``best``
+    the most probable plan or ``"unknown"``, ``unknown`` its probability, ``plans`` per plan."""
+
+    t: float
+    step: int
+    best: str
+    unknown: float
+    plans: Mapping[str, PlanBelief]
+
+
+def plan_durations(library: TaskLibrary, label: str) -> tuple[Duration, ...]:
+    """The durations of plan ``label``'s activities, nested plans flattened."""
+    entry = library[label]
+    own = from_extra(entry.extra, len(entry.subtasks), f"plan {label!r}")
+    out: list[Duration] = []
+    for sub, d in zip(entry.subtasks, own):
+        out.extend(plan_durations(library, sub) if library[sub].is_plan else (d,))
+    return tuple(out)
+
+
+class PlanRecognizer:
+    """Online recognition of every plan of ``library`` from ``initial_state``.
+
+    Parameters
+    ----------
+    library : TaskLibrary with at least one plan (whose entry carries durations)
+    initial_state : State, the environment when the plan starts
+    beam : int, start-time hypotheses kept per activity
+    durations : ``"gamma"`` (the plans' fitted durations) or ``"geometric"`` (a standard HMM's
+        memoryless durations of the same means)
+    tau : float, the thesis' unknown threshold on planar tubes (see the module docstring)
+    plans : optional subset of the library's plan labels
+    """
+
+    def __init__(self, library: TaskLibrary, initial_state: State, *, beam: int = BEAM,
+                 durations: str = "gamma", tau: float = PLAN_TAU, plans: list[str] | None = None) -> None:
+        if not isinstance(library, TaskLibrary):
+            raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
+        labels = [e.label for e in library if e.is_plan] if plans is None else list(plans)
+        if not labels:
+            raise ValueError("library: no plans to recognize")
+        for lb in labels:
+            if lb not in library or not library[lb].is_plan:
+                raise ValueError(f"plans: {lb!r} is not a plan of the library")
+        if int(beam) != beam or beam < 1:
+            raise ValueError(f"beam: expected a positive integer, got {beam!r}")
+        if durations not in KINDS:
+            raise ValueError(f"durations: expected one of {KINDS}, got {durations!r}")
+        if not np.isfinite(tau):
+            raise ValueError(f"tau: expected a finite threshold, got {tau}")
+        self.labels = labels
+        self.kind = durations
+        self.beam = int(beam)
+        self._tau = float(tau)
+        counts = library.counts()
+        self._log_prior = np.log(np.array([counts[lb] for lb in labels], float) / sum(counts[lb] for lb in labels))
+        self._library = library
+        self._setup(initial_state)
+
+    def _setup(self, state: State) -> None:
+        tubes, durations, self._slices, self.activities = {}, [], [], {}
+        for lb in self.labels:
+            pairs = activity_tubes(self._library, self._library[lb], state)
+            own = plan_durations(self._library, lb)
+            self._slices.append(slice(len(durations), len(durations) + len(pairs)))
+            self.activities[lb] = tuple(a for a, _ in pairs)
+            tubes.update({f"{lb}#{i}": t for i, (_, t) in enumerate(pairs)})
+            durations.extend(own)
+        self._observer = Recognizer.from_tubes(tubes)
+        stack = self._observer._stack
+        T, d, n_max = stack.mean.shape
+        dt = float(np.median([t.duration / max(t.n_steps - 1, 1) for t in tubes.values()]))
+        self._age_step = max(dt, 1e-6) / AGE_STEPS
+        self._log_sf, self._remaining, self._upper = survival_tables(durations, self.kind, self._age_step)
+        self._means = np.array([dd.mean for dd in durations])
+        self._first = np.zeros(T, dtype=np.bool_)
+        self._first[[s.start for s in self._slices]] = True
+        self._tau_s = self._tau * d / 2.0
+        self._G, self._C = np.zeros((T, n_max)), np.zeros((T, n_max))
+        self._rows_shape = (T, self.beam + 1)
+        self._cols_shape = (T, self.beam + 1, 3, n_max)
+        self.reset()
+
+    def reset(self, initial_state: State | None = None) -> None:
+        """Start a new plan execution, with tubes for ``initial_state`` when given."""
+        if initial_state is not None:
+            self._setup(initial_state)
+            return
+        self._observer.reset()
+        self._alive = np.zeros(self._rows_shape, dtype=np.bool_)
+        self._rows = np.zeros(self._rows_shape + (_hsmm.N_FIELDS,))
+        self._cols = np.zeros(self._cols_shape)
+        self._incoming = np.empty(self._rows_shape[0])
+        self._summary = np.empty((self._rows_shape[0], 4))
+        self._t0 = self._t_prev = None
+        self._steps = 0
+
+    @property
+    def n_hypotheses(self) -> int:
+        """Start-time hypotheses alive now (at most activities × beam)."""
+        return int(self._alive.sum())
+
+    def update(self, state: State) -> PlanResult:
+        """Take one sample and return the belief over plans."""
+        self._observer.observation(state)   # validates the state; leaves x and the discrete slots
+        ep, stack = self._observer._episode, self._observer._stack
+        t = float(state.t)
+        if self._t_prev is not None and not t > self._t_prev:
+            raise ValueError(f"state: time {t} is not after the previous sample's {self._t_prev}")
+        _hsmm.step(stack, ep.x, ep.slots, ep.scratch, self._G, self._C, self._first, self._upper, self._log_sf,
+                   self._age_step, t, t if self._t_prev is None else self._t_prev, self._t_prev is not None,
+                   self._alive, self._rows, self._cols, self._incoming)
+        _hsmm.summarize(stack, self._alive, self._rows, self._cols, self._remaining, self._age_step, t,
+                        self._summary)
+        self._t0 = t if self._t0 is None else self._t0
+        self._t_prev = t
+        self._steps += 1
+        return self._result(t - self._t0)
+
+    def _result(self, elapsed: float) -> PlanResult:
+        mass, prog, rem, fit = self._summary.T
+        plan_ll = np.array([np.logaddexp.reduce(mass[s]) for s in self._slices]) + self._log_prior
+        unknown_ll = self._tau_s * self._steps
+        top = max(float(plan_ll.max()), unknown_ll)
+        z = float(np.exp(plan_ll - top).sum() + np.exp(unknown_ll - top))
+        post = np.exp(plan_ll - top) / z
+        beliefs = {lb: self._belief(lb, s, post[i], mass[s], prog[s], rem[s], fit[s], elapsed)
+                   for i, (lb, s) in enumerate(zip(self.labels, self._slices))}
+        p_unknown = float(np.exp(unknown_ll - top) / z)
+        best = UNKNOWN if p_unknown >= post.max() else self.labels[int(np.argmax(post))]
+        return PlanResult(elapsed, self._steps, best, p_unknown, beliefs)
+
+    def _belief(self, label: str, sl: slice, p: float, mass: np.ndarray, prog: np.ndarray, rem: np.ndarray,
+                fit: np.ndarray, elapsed: float) -> PlanBelief:
+        acts = self.activities[label]
+        top = float(mass.max())
+        w = np.exp(mass - top) if np.isfinite(top) else np.zeros(len(acts))
+        w = w / w.sum() if w.sum() > 0 else w
+        i = int(np.argmax(w))
+        rest = np.cumsum(self._means[sl][::-1])[::-1]   # expected seconds of the activities from i on
+        after = np.append(rest[1:], 0.0)
+        expected = elapsed + rem + after
+        progress = float(np.sum(w * np.where(expected > 0, elapsed / np.maximum(expected, 1e-12), 1.0)))
+        current = acts[i] if np.isfinite(top) and fit[i] >= self._tau_s else UNKNOWN
+        nxt = acts[i + 1] if i + 1 < len(acts) else None
+        return PlanBelief(float(p), acts, w, prog, rem, progress, current, nxt)
