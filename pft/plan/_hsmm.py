@@ -57,53 +57,40 @@ def _log_leave(log_sf, step, a0, a1):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _dtw_column(g, cost, N, first, col):  # pragma: no cover
-    """The next DTW column ``col = [D, S, L] (3, n_max)`` in place, tie order of
-    :func:`pft._kernels._column` (diagonal, then (n, j−1) only if strictly cheaper)."""
-    D, S, L = col[0], col[1], col[2]
+def _align(g, N, first, V):  # pragma: no cover
+    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] + max(V_old[n − JUMP .. n])``, the best
+    monotone alignment of the samples since the start onto steps 0..n (each sample at one step, up
+    to JUMP steps ahead of the previous one's); the first column starts at steps 0..JUMP − 1."""
     if first:
-        dp, sp, lp = cost[0], g[0], 1.0
-        D[0], S[0], L[0] = dp, sp, lp
-        for n in range(1, N):
-            dp, sp, lp = dp + cost[n], sp + g[n], lp + 1.0
-            D[n], S[n], L[n] = dp, sp, lp
+        for n in range(N):
+            V[n] = g[n] if n < JUMP else -np.inf
         return
-    od, os_, ol = D[0], S[0], L[0]
-    dp, sp, lp = od + cost[0], os_ + g[0], ol + 1.0
-    D[0], S[0], L[0] = dp, sp, lp
-    for n in range(1, N):
-        cd, cs, cl = D[n], S[n], L[n]
-        diag = od <= cd
-        a = od if diag else cd
-        sa = os_ if diag else cs
-        la = ol if diag else cl
-        if dp < a:
-            a, sa, la = dp, sp, lp
-        dp, sp, lp = a + cost[n], sa + g[n], la + 1.0
-        D[n], S[n], L[n] = dp, sp, lp
-        od, os_, ol = cd, cs, cl
+    for n in range(N - 1, -1, -1):   # downward: V_old[n − j] is still unwritten
+        best = V[n]
+        for j in range(1, JUMP + 1):
+            if n - j >= 0 and V[n - j] > best:
+                best = V[n - j]
+        V[n] = g[n] + best
 
 
 @njit(cache=True, nogil=True)
-def _score(tubes, s, r, age, G, C, rows, cols, scratch, log_sf, step):  # pragma: no cover
-    """n*, lam and alpha of row ``r`` of slot ``s`` after its column was advanced."""
-    d = tubes.mean.shape[1]
-    N = tubes.lengths[s]
-    tr = scratch[d + 3]
-    a, b, lt = tubes.time_a[s], tubes.time_b[s], tubes.log_t_std[s]
-    for n in range(N):
-        w = age * a[n] - b[n]
-        tr[n] = w * w + lt[n]
-    arg = _kernels._matched_step(N, C[s], tr)
-    col = cols[s, r]
-    rows[s, r, 3] = arg
-    rows[s, r, 2] = rows[s, r, 4] * col[1, arg] / col[2, arg]
-    rows[s, r, 5] = rows[s, r, 1] + rows[s, r, 2] + _interp(log_sf[s], step, age)
+def _score(s, r, age, N, rows, cols, log_sf, step):  # pragma: no cover
+    """The matched step, lam, end score and alpha of row ``r`` of slot ``s`` after its column."""
+    V = cols[s, r]
+    arg = 0
+    for n in range(1, N):
+        if V[n] > V[arg]:
+            arg = n
+    rows[s, r, NSTAR] = arg
+    rows[s, r, LAM] = V[arg]
+    rows[s, r, END] = V[N - 1]
+    rows[s, r, ALPHA] = rows[s, r, ENTRY] + V[arg] + _interp(log_sf[s], step, age)
 
 
 # rows[s, r, :] fields
-START, ENTRY, LAM, NSTAR, COUNT, ALPHA = 0, 1, 2, 3, 4, 5
-N_FIELDS = 6
+START, ENTRY, LAM, NSTAR, COUNT, ALPHA, END = 0, 1, 2, 3, 4, 5, 6
+N_FIELDS = 7
+JUMP = 3   # tube steps a sample may advance past the previous one's (executions up to JUMP times faster)
 
 
 @njit(cache=True, nogil=True)
@@ -119,7 +106,7 @@ def _incoming(first_act, alive, rows, log_sf, step, t_now, t_prev, started, inco
         for r in range(R):
             if alive[p, r]:
                 st = rows[p, r, START]
-                v = rows[p, r, ENTRY] + rows[p, r, LAM] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
+                v = rows[p, r, ENTRY] + rows[p, r, END] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
                 if v > best:
                     best = v
         if best == -np.inf:
@@ -129,20 +116,19 @@ def _incoming(first_act, alive, rows, log_sf, step, t_now, t_prev, started, inco
         for r in range(R):
             if alive[p, r]:
                 st = rows[p, r, START]
-                v = rows[p, r, ENTRY] + rows[p, r, LAM] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
+                v = rows[p, r, ENTRY] + rows[p, r, END] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
                 acc += math.exp(v - best)
         incoming[s] = best + math.log(acc)
 
 
 @njit(cache=True, nogil=True)
-def _local(tubes, s, x, slots, scratch, G, C):  # pragma: no cover
-    """The slot's log densities ``G[s]`` and distances ``C[s]`` at the observation ``x``."""
+def _local(tubes, s, x, slots, scratch, G):  # pragma: no cover
+    """The slot's log densities ``G[s]`` at the observation ``x``."""
     d = tubes.mean.shape[1]
     _kernels._local_terms(tubes, s, x, slots, scratch)
     ln = tubes.log_norm[s]
     for n in range(tubes.lengths[s]):
         G[s, n] = ln[n] - 0.5 * scratch[d + 1, n]
-        C[s, n] = scratch[d + 2, n]
 
 
 @njit(cache=True, nogil=True)
@@ -167,7 +153,7 @@ def _cap(s, alive, rows):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def step(tubes, x, slots, scratch, G, C, first_act, upper, log_sf, step_s, t_now, t_prev, started,
+def step(tubes, x, slots, scratch, G, first_act, upper, log_sf, step_s, t_now, t_prev, started,
          alive, rows, cols, incoming):  # pragma: no cover
     """One sample ``x`` (the observation minus origin, :func:`pft._kernels.observe`) at ``t_now``
     seconds: enter, advance, score, admit and bound the rows of every slot."""
@@ -182,25 +168,25 @@ def step(tubes, x, slots, scratch, G, C, first_act, upper, log_sf, step_s, t_now
         if not any_alive and incoming[s] == -np.inf:
             continue
         N = tubes.lengths[s]
-        _local(tubes, s, x, slots, scratch, G, C)
+        _local(tubes, s, x, slots, scratch, G)
         for r in range(R):
             if alive[s, r]:
-                _dtw_column(G[s], C[s], N, False, cols[s, r])
+                _align(G[s], N, False, cols[s, r])
                 rows[s, r, COUNT] += 1.0
-                _score(tubes, s, r, t_now - rows[s, r, START], G, C, rows, cols, scratch, log_sf, step_s)
+                _score(s, r, t_now - rows[s, r, START], N, rows, cols, log_sf, step_s)
         if incoming[s] > -np.inf:
             r = _admit(s, alive)
             alive[s, r] = True
             rows[s, r, START], rows[s, r, ENTRY], rows[s, r, COUNT] = t_now, incoming[s], 1.0
-            _dtw_column(G[s], C[s], N, True, cols[s, r])
-            _score(tubes, s, r, 0.0, G, C, rows, cols, scratch, log_sf, step_s)
+            _align(G[s], N, True, cols[s, r])
+            _score(s, r, 0.0, N, rows, cols, log_sf, step_s)
             _cap(s, alive, rows)
 
 
 @njit(cache=True, nogil=True)
-def summarize(tubes, alive, rows, cols, remaining, step_s, t_now, out):  # pragma: no cover
+def summarize(tubes, alive, rows, remaining, step_s, t_now, out):  # pragma: no cover
     """Per slot into ``out (T, 4)``: log mass (logsumexp of alpha), and under the rows' posterior
-    the progress (n* + 1)/N, the expected remaining seconds and the path's mean log density S/L."""
+    the progress (n* + 1)/N, the expected remaining seconds and the mean log density per sample."""
     T, R = alive.shape
     for s in range(T):
         best = -np.inf
@@ -218,5 +204,5 @@ def summarize(tubes, alive, rows, cols, remaining, step_s, t_now, out):  # pragm
                 z += w
                 prog += w * (n + 1.0) / tubes.lengths[s]
                 rem += w * _interp(remaining[s], step_s, t_now - rows[s, r, START])
-                fit += w * cols[s, r, 1, n] / cols[s, r, 2, n]
+                fit += w * rows[s, r, LAM] / rows[s, r, COUNT]
         out[s, 0], out[s, 1], out[s, 2], out[s, 3] = best + math.log(z), prog / z, rem / z, fit / z

@@ -29,7 +29,8 @@ KEY = "durations"
 MIN_FIT = 3          # distinct durations needed for a maximum-likelihood fit
 MIN_CV = 0.1         # floor of the coefficient of variation std / mean
 MIN_MEAN = 1e-3      # seconds: floor of a mean duration (a one-sample segment lasts 0 s)
-UPPER_Q = 0.999      # the recognizer drops an activity hypothesis older than this quantile
+UPPER_Q = 0.999      # quantile of the age bound of an activity hypothesis in the recognizer
+UPPER_MARGIN = 1.5   # the bound is this many times that quantile (the fit underestimates tails from few trials)
 KINDS = ("gamma", "geometric")
 
 
@@ -51,11 +52,11 @@ class Duration:
         return self.shape * self.scale
 
     def upper(self, kind: str = "gamma", q: float = UPPER_Q) -> float:
-        """Seconds: the ``q`` quantile of the duration (``kind="geometric"``: of the exponential
-        with the same mean)."""
+        """Seconds: :data:`UPPER_MARGIN` times the ``q`` quantile of the duration (``kind="geometric"``:
+        of the exponential with the same mean)."""
         if kind == "geometric":
-            return float(stats.expon.ppf(q, scale=self.mean))
-        return float(stats.gamma.ppf(q, self.shape, scale=self.scale))
+            return UPPER_MARGIN * float(stats.expon.ppf(q, scale=self.mean))
+        return UPPER_MARGIN * float(stats.gamma.ppf(q, self.shape, scale=self.scale))
 
     def to_dict(self) -> dict[str, float]:
         return {"shape": float(self.shape), "scale": float(self.scale)}
@@ -122,7 +123,7 @@ def survival_tables(durations: Sequence[Duration], kind: str, step: float
     -------
     log_sf : (A, n_ages) log survival ``log S(τ)`` of each activity, −inf padded
     remaining : (A, n_ages) seconds, ``E[D − τ | D > τ]``
-    upper : (A,) seconds, the :data:`UPPER_Q` quantile (the age bound of a hypothesis)
+    upper : (A,) seconds, :meth:`Duration.upper` (the age bound of a hypothesis)
     """
     if kind not in KINDS:
         raise ValueError(f"durations: expected one of {KINDS}, got {kind!r}")

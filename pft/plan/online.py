@@ -11,7 +11,7 @@ density along the best path to the matched step n*. The forward recursion runs
 in log space in one compiled call per sample (:mod:`pft.plan._hsmm`).
 
 Bound. A start-time hypothesis of an activity is dropped once it is older than
-the duration's :data:`~pft.plan.durations.UPPER_Q` quantile, and each activity
+:meth:`~pft.plan.durations.Duration.upper` (a margin times the duration's upper quantile), and each activity
 keeps at most ``beam`` of them (the newest start enters, the least probable
 goes). A sample thus costs O(activities · beam · tube length), whatever the plan's
 elapsed time. What this can miss: an activity performed slower than the upper
@@ -152,9 +152,9 @@ class PlanRecognizer:
         self._first = np.zeros(T, dtype=np.bool_)
         self._first[[s.start for s in self._slices]] = True
         self._tau_s = self._tau * d / 2.0
-        self._G, self._C = np.zeros((T, n_max)), np.zeros((T, n_max))
+        self._G = np.zeros((T, n_max))
         self._rows_shape = (T, self.beam + 1)
-        self._cols_shape = (T, self.beam + 1, 3, n_max)
+        self._cols_shape = (T, self.beam + 1, n_max)
         self.reset()
 
     def reset(self, initial_state: State | None = None) -> None:
@@ -183,10 +183,10 @@ class PlanRecognizer:
         t = float(state.t)
         if self._t_prev is not None and not t > self._t_prev:
             raise ValueError(f"state: time {t} is not after the previous sample's {self._t_prev}")
-        _hsmm.step(stack, ep.x, ep.slots, ep.scratch, self._G, self._C, self._first, self._upper, self._log_sf,
+        _hsmm.step(stack, ep.x, ep.slots, ep.scratch, self._G, self._first, self._upper, self._log_sf,
                    self._age_step, t, t if self._t_prev is None else self._t_prev, self._t_prev is not None,
                    self._alive, self._rows, self._cols, self._incoming)
-        _hsmm.summarize(stack, self._alive, self._rows, self._cols, self._remaining, self._age_step, t,
+        _hsmm.summarize(stack, self._alive, self._rows, self._remaining, self._age_step, t,
                         self._summary)
         self._t0 = t if self._t0 is None else self._t0
         self._t_prev = t
