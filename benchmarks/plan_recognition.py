@@ -1,0 +1,176 @@
+"""`pft bench plan-recognition`: online plan recognition (thesis sec. 8.1.3) on the plans of Table 7.4.
+
+Protocol. Every activity of :mod:`pft.datasets.plans2d` is learned from
+stand-alone demonstrations, then every plan with :func:`pft.plan.learn_plan`
+from keyframed training trials (its gamma durations come from their
+segments). Test trials are generated with other seeds than any training data,
+each in a new random environment, and fed sample by sample from their first
+state. Truth: the generator's own activity boundaries.
+
+Methods, in the same run on the same trials:
+
+- ``pft``: :class:`pft.plan.online.PlanRecognizer`, gamma durations;
+- ``hmm_geometric``: the same states and observations with a standard HMM's
+  geometric (memoryless) durations of the same means;
+- ``restart``: the activity recognizer (:class:`pft.recognize.Recognizer` over
+  the plans' activities) restarted, with tubes generated from the observed
+  state, at every detected rest (the effector slower than :data:`REST_FRACTION`
+  of the activities' median tube speed after it was faster than twice that);
+  its plan is the one whose activities hold most of the samples' labels so far.
+
+Figures per method: ``activity_accuracy`` (fraction of all test samples whose
+current activity is the true one), ``plan_accuracy`` at 25, 50 and 100 % of each
+trial (fraction of trials whose most probable plan is the true one),
+``transition_delay_s`` (per true boundary, seconds between the first sample of
+the next activity and the first sample since the previous boundary at which
+that activity is reported, absolute: early reports count), ``t_update_s`` (mean
+seconds of one update, wall clock, this process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from benchmarks.report import Report, Table
+
+N_ACTIVITY_DEMOS, N_ENVS = 20, 30
+N_TRAIN, N_TEST = 30, 25
+QUICK = dict(n_activity_demos=8, n_envs=10, n_train=12, n_test=4)
+REST_FRACTION = 0.15
+METHODS = ("pft", "hmm_geometric", "restart")
+FRACTIONS = (25, 50, 100)
+
+
+def train(seed: int, *, n_activity_demos: int, n_envs: int, n_train: int):
+    """The library: every activity, then every plan from ``n_train`` keyframed trials."""
+    from pft import TaskLibrary
+    from pft.datasets.plans2d import ACTIVITIES, PLANS, generate_activity, generate_plan
+    from pft.plan import learn_plan
+
+    lib = TaskLibrary()
+    for i, a in enumerate(ACTIVITIES):
+        lib.learn_activity(a, generate_activity(a, n_activity_demos, rng=seed + 100 + i), n_envs=n_envs,
+                           rng=seed + 200 + i)
+    for j, plan in enumerate(PLANS):
+        trials = generate_plan(plan, n_train, n_keyed=n_train, rng=seed + 300 + j)
+        learn_plan(lib, plan, [t.traj for t in trials], n_envs=n_envs, rng=seed + 400 + j)
+    return lib
+
+
+def _run_hsmm(lib, trial, kind: str) -> tuple[list[str], list[str], float]:
+    from pft.plan.online import PlanRecognizer
+
+    states = list(trial.traj.states())
+    rec = PlanRecognizer(lib, states[0], durations=kind)
+    acts, plans, spent = [], [], 0.0
+    for s in states:
+        t0 = time.perf_counter()
+        r = rec.update(s)
+        spent += time.perf_counter() - t0
+        plans.append(r.best)
+        acts.append(r.plans[r.best].current if r.best in r.plans else r.best)
+    return acts, plans, spent / len(states)
+
+
+def _rest_speed(lib) -> float:
+    tubes = [t for e in lib.activities() for t in e.tubes]
+    return REST_FRACTION * float(np.median([np.median(np.linalg.norm(np.diff(t.positions, axis=0), axis=1)
+                                                      / np.maximum(np.diff(t.time_mean), 1e-9)) for t in tubes]))
+
+
+def _run_restart(lib, trial, rest: float) -> tuple[list[str], list[str], float]:
+    from pft.datasets.plans2d import PLANS
+    from pft.recognize import Recognizer
+
+    labels = sorted({a for p in PLANS for a in PLANS[p]})
+    states = list(trial.traj.states())
+    rec = Recognizer(lib, states[0], labels=labels)
+    acts, plans, spent, moving = [], [], 0.0, False
+    counts = {p: 0 for p in PLANS}
+    prev = None
+    for s in states:
+        t0 = time.perf_counter()
+        if prev is not None:
+            speed = float(np.linalg.norm(s.P[0] - prev.P[0]) / max(s.t - prev.t, 1e-9))
+            if moving and speed < rest:
+                rec.reset(s)
+                moving = False
+            moving = moving or speed > 2.0 * rest
+        r = rec.update(s)
+        for p in PLANS:
+            counts[p] += r.best in PLANS[p]
+        spent += time.perf_counter() - t0
+        acts.append(r.best)
+        plans.append(max(counts, key=counts.get))
+        prev = s
+    return acts, plans, spent / len(states)
+
+
+def _delays(acts: list[str], truth: np.ndarray, sequence: tuple[str, ...], t: np.ndarray) -> list[float]:
+    out, begin = [], 0
+    for i, k in enumerate(truth):
+        start = int(k) + 1   # the boundary sample ends activity i; the next one's first sample follows
+        hit = next((j for j in range(begin, len(acts)) if acts[j] == sequence[i + 1]), None)
+        out.append(abs(float(t[hit] - t[start])) if hit is not None else float(t[-1] - t[start]))
+        begin = start
+    return out
+
+
+def evaluate(lib, trials, method: str, rest: float) -> dict:
+    """The JSON fields of ``method`` over ``trials`` (:class:`pft.datasets.plans2d.PlanTrial`)."""
+    from pft.datasets.plans2d import PLANS
+    from pft.plan import step_labels
+
+    right, total, delays, times = 0, 0, [], []
+    plan_ok = {f: [] for f in FRACTIONS}
+    for trial in trials:
+        if method == "restart":
+            acts, plans, dt = _run_restart(lib, trial, rest)
+        else:
+            acts, plans, dt = _run_hsmm(lib, trial, "gamma" if method == "pft" else "geometric")
+        seq = PLANS[trial.plan]
+        truth = [seq[i] for i in step_labels(trial.truth, trial.traj.n_steps)]
+        right += sum(a == b for a, b in zip(acts, truth))
+        total += len(truth)
+        for f in FRACTIONS:
+            plan_ok[f].append(plans[max(int(np.ceil(f / 100 * len(plans))) - 1, 0)] == trial.plan)
+        delays += _delays(acts, trial.truth, seq, trial.traj.t)
+        times.append(dt)
+    return {"activity_accuracy": right / total,
+            "plan_accuracy": {str(f): float(np.mean(v)) for f, v in plan_ok.items()},
+            "transition_delay_s": {"median": float(np.median(delays)), "p90": float(np.quantile(delays, 0.9))},
+            "t_update_s": float(np.mean(times))}
+
+
+def run(args: argparse.Namespace) -> Report:
+    from pft.datasets.plans2d import PLANS, generate_plan
+
+    size = QUICK if args.quick else dict(n_activity_demos=N_ACTIVITY_DEMOS, n_envs=N_ENVS, n_train=N_TRAIN,
+                                          n_test=N_TEST)
+    lib = train(args.seed, n_activity_demos=size["n_activity_demos"], n_envs=size["n_envs"],
+                n_train=size["n_train"])
+    # test seeds far from every training seed
+    trials = [t for j, p in enumerate(PLANS) for t in generate_plan(p, size["n_test"], n_keyed=0,
+                                                                     rng=args.seed + 10_000 + j)]
+    rest = _rest_speed(lib)
+    results = {m: evaluate(lib, trials, m, rest) for m in METHODS}
+    table = Table("Online plan recognition, plans of Table 7.4 (plans2d)",
+                  ["method", "activity acc", "plan acc 25%", "plan acc 50%", "plan acc 100%", "delay median s",
+                   "delay p90 s", "update s"])
+    for m, r in results.items():
+        table.add(m, r["activity_accuracy"], *[r["plan_accuracy"][str(f)] for f in FRACTIONS],
+                  r["transition_delay_s"]["median"], r["transition_delay_s"]["p90"], r["t_update_s"])
+    n_act = {p: len(s) for p, s in PLANS.items()}
+    notes = [f"{len(trials)} test trials ({size['n_test']} per plan, seeds {args.seed + 10_000}+), plans trained on "
+             f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+); activities per plan {n_act}; "
+             "world3d has no plans yet."]
+    return Report("plan-recognition", {"results": results}, [table], notes)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan-recognition", help="online plan recognition: gamma durations vs geometric, restart")
+    p.add_argument("--seed", type=int, default=0, help="seed of the training data; tests use seed + 10000 (default 0)")
+    p.set_defaults(bench=run)
