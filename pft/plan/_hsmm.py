@@ -4,17 +4,19 @@ States are (activity slot s, start time), a slot being one activity of one plan
 (the plans' activities stacked as the tubes of one :class:`pft._kernels.TubeStack`).
 A hypothesis (a *candidate*) is one row ``r`` of its slot: its start, the log
 mass ``entry`` with which the activity was entered (everything before the start),
-and the incremental DTW column of the slot's tube against the samples since the
-start. Its forward log probability after a sample is
+and the alignment column of the slot's tube against the samples since the start.
+Its forward log probability after a sample is
 
-    alpha = entry + lam + log S_s(age),   lam = m · S/L at n*,
+    alpha = entry + lam + log S_s(age),   lam = max_n V[n],
 
-``m`` the samples since the start, ``S/L`` the mean log density along the best
-path to the matched step n* (as :func:`pft._kernels.advance`), ``S_s`` the
-survival of the slot's duration and ``age`` the seconds since the start. The mass
-entering slot s at time t is ``logsumexp_r(entry + lam + log(S(age_prev) − S(age)))``
-over the rows of the previous slot of the same plan: they ended between the
-previous sample and this one.
+``V[n]`` the log likelihood of the samples since the start under the best
+monotone alignment onto tube steps 0..n ending at n (:func:`_align`; each sample
+scored once by the log density of :func:`pft._kernels._local_terms`), ``S_s`` the
+survival of the slot's duration and ``age`` the seconds since the start. A row
+can end once its alignment is within JUMP steps of the tube's end: the mass
+entering slot s at time t is ``logsumexp_r(entry + end + log(S(age_prev) − S(age)))``
+over the previous slot's rows of the same plan (``end`` = max of V over the last
+JUMP steps after the previous sample): they ended between that sample and this one.
 
 Bounds: a row older than the slot's ``upper`` age is dropped, and a slot keeps at
 most ``R − 1`` rows (one more row takes the newcomer; the weakest by alpha goes),
@@ -83,7 +85,11 @@ def _score(s, r, age, N, rows, cols, log_sf, step):  # pragma: no cover
             arg = n
     rows[s, r, NSTAR] = arg
     rows[s, r, LAM] = V[arg]
-    rows[s, r, END] = V[N - 1]
+    end = V[N - 1]
+    for n in range(max(N - JUMP, 0), N - 1):   # the next sample could jump past the end from these
+        if V[n] > end:
+            end = V[n]
+    rows[s, r, END] = end
     rows[s, r, ALPHA] = rows[s, r, ENTRY] + V[arg] + _interp(log_sf[s], step, age)
 
 

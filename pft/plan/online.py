@@ -5,10 +5,13 @@ began): staying in activity r is the survival of its gamma duration
 (:mod:`pft.plan.durations`), leaving it enters the plan's next activity. The
 observation likelihood of an activity started at time s is its flow tube's
 (sec. 5.3), generated in the environment predicted at the end of the previous
-activity (:func:`pft.plan_tube.activity_tubes`) and scored by the incremental DTW
-of the activity recognizer started at s: the samples since s times the mean log
-density along the best path to the matched step n*. The forward recursion runs
-in log space in one compiled call per sample (:mod:`pft.plan._hsmm`).
+activity (:func:`pft.plan_tube.activity_tubes`), for the samples since s: an
+incremental alignment started at s that scores each sample once by the tube's
+log density at its step (the activity recognizer's local terms,
+:func:`pft._kernels._local_terms`; its DTW path mean is not a likelihood of the
+samples, so hypotheses of different starts could not be compared with it). The
+forward recursion runs in log space in one compiled call per sample
+(:mod:`pft.plan._hsmm`).
 
 Bound. A start-time hypothesis of an activity is dropped once it is older than
 :meth:`~pft.plan.durations.Duration.upper` (a margin times the duration's upper quantile), and each activity
@@ -19,12 +22,15 @@ quantile (its hypotheses expire, and the plan loses its mass unless the next
 activity explains the samples), and a start time that was pruned from the beam
 while it looked unlikely and later turns out right.
 
-Unknown (sec. 5.3, the thesis' τ rule, per sample). The unknown plan is a
+Unknown (sec. 5.3, the thesis' τ rule: the unknown class wins when the best
+log likelihood per sample falls below a threshold). The unknown plan is a
 background model of log density ``τ_s = τ · d / 2`` per sample (τ =
-:data:`~pft.plan.voting.PLAN_TAU` on planar tubes, d the tube's channels, scaled
-as the plan vote scales it): a plan whose samples are explained worse than that
-loses to it. A plan's current activity is ``"unknown"`` when the mean log density
-along its hypotheses' paths is below ``τ_s``.
+:data:`~pft.plan.voting.PLAN_TAU`, the plan vote's threshold on planar tubes,
+scaled by the tube's d channels as the vote scales it): a plan whose samples are
+explained worse than that on average loses to it. A plan's current activity is
+``"unknown"`` when its hypotheses' mean log density per sample is below ``τ_s``.
+The activities' calibrated tests (:mod:`pft.open_set`) are not used: they are
+calibrated on the DTW path mean, not on this per-sample score.
 """
 
 from __future__ import annotations
@@ -104,7 +110,7 @@ class PlanRecognizer:
     beam : int, start-time hypotheses kept per activity
     durations : ``"gamma"`` (the plans' fitted durations) or ``"geometric"`` (a standard HMM's
         memoryless durations of the same means)
-    tau : float, the thesis' unknown threshold on planar tubes (see the module docstring)
+    tau : float, the unknown threshold τ on planar tubes (see the module docstring)
     plans : optional subset of the library's plan labels
     """
 
