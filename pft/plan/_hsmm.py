@@ -11,7 +11,8 @@ Its forward log probability after a sample is
 
 ``V[n]`` the log likelihood of the samples since the start under the best
 monotone alignment onto tube steps 0..n ending at n (:func:`_align`; each sample
-scored once by the log density of :func:`pft._kernels._local_terms`), ``S_s`` the
+scored once by the log density of :func:`pft._kernels._local_terms` and that of
+its age under the step's time statistics), ``S_s`` the
 survival of the slot's duration and ``age`` the seconds since the start. A row
 can end once its alignment is within JUMP steps of the tube's end: the mass
 entering slot s at time t is ``logsumexp_r(entry + end + log(S(age_prev) − S(age)))``
@@ -59,20 +60,24 @@ def _log_leave(log_sf, step, a0, a1):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _align(g, N, first, V):  # pragma: no cover
-    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] + max(V_old[n − JUMP .. n])``, the best
-    monotone alignment of the samples since the start onto steps 0..n (each sample at one step, up
-    to JUMP steps ahead of the previous one's); the first column starts at steps 0..JUMP − 1."""
+def _align(g, N, first, V, age, ta, tb, lt):  # pragma: no cover
+    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] − h_n(age) + max(V_old[n − JUMP .. n])``,
+    the best monotone alignment of the samples since the start onto steps 0..n (each sample at one
+    step, up to JUMP steps ahead of the previous one's); ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t``
+    of the step's time statistics (``ta, tb, lt`` as :class:`pft._kernels.TubeStack`'s time_a,
+    time_b, log_t_std). The first column starts at steps 0..JUMP − 1."""
     if first:
         for n in range(N):
-            V[n] = g[n] if n < JUMP else -np.inf
+            w = age * ta[n] - tb[n]
+            V[n] = g[n] - w * w - lt[n] if n < JUMP else -np.inf
         return
     for n in range(N - 1, -1, -1):   # downward: V_old[n − j] is still unwritten
         best = V[n]
         for j in range(1, JUMP + 1):
             if n - j >= 0 and V[n - j] > best:
                 best = V[n - j]
-        V[n] = g[n] + best
+        w = age * ta[n] - tb[n]
+        V[n] = g[n] - w * w - lt[n] + best
 
 
 @njit(cache=True, nogil=True)
@@ -177,14 +182,15 @@ def step(tubes, x, slots, scratch, G, first_act, upper, log_sf, step_s, t_now, t
         _local(tubes, s, x, slots, scratch, G)
         for r in range(R):
             if alive[s, r]:
-                _align(G[s], N, False, cols[s, r])
+                _align(G[s], N, False, cols[s, r], t_now - rows[s, r, START], tubes.time_a[s], tubes.time_b[s],
+                       tubes.log_t_std[s])
                 rows[s, r, COUNT] += 1.0
                 _score(s, r, t_now - rows[s, r, START], N, rows, cols, log_sf, step_s)
         if incoming[s] > -np.inf:
             r = _admit(s, alive)
             alive[s, r] = True
             rows[s, r, START], rows[s, r, ENTRY], rows[s, r, COUNT] = t_now, incoming[s], 1.0
-            _align(G[s], N, True, cols[s, r])
+            _align(G[s], N, True, cols[s, r], 0.0, tubes.time_a[s], tubes.time_b[s], tubes.log_t_std[s])
             _score(s, r, 0.0, N, rows, cols, log_sf, step_s)
             _cap(s, alive, rows)
 

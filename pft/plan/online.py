@@ -7,7 +7,8 @@ observation likelihood of an activity started at time s is its flow tube's
 (sec. 5.3), generated in the environment predicted at the end of the previous
 activity (:func:`pft.plan_tube.activity_tubes`), for the samples since s: an
 incremental alignment started at s that scores each sample once by the tube's
-log density at its step (the activity recognizer's local terms,
+log density at its step and by its time since s under the step's time statistics
+(the activity recognizer's local terms,
 :func:`pft._kernels._local_terms`; its DTW path mean is not a likelihood of the
 samples, so hypotheses of different starts could not be compared with it). The
 forward recursion runs in log space in one compiled call per sample
