@@ -78,6 +78,10 @@ def tubes_key(robot: str) -> str:
     return robot_key(robot, "tubes")
 
 
+def plan_key(robot: str) -> str:
+    return robot_key(robot, "plan")
+
+
 def robots_all() -> str:
     """Every topic of every robot."""
     return f"{ROBOTS}/**"

@@ -48,6 +48,7 @@ from typing import Callable, NamedTuple, Protocol, Union
 import numpy as np
 
 from pft import RecognitionResult, Recognizer, State, TaskLibrary
+from pft.plan.online import PlanResult
 
 from .episodes import EpisodeRule, EpisodeTracker
 from .schema import EPISODE_COMMANDS
@@ -145,6 +146,9 @@ class Effects(Protocol):
     def answer(self, episode: int, seq: int, t: float, result: RecognitionResult | None,
                received: float) -> None:
         """Publish the likelihoods of sample ``seq`` (``result`` None: everything unknown)."""
+
+    def plan(self, episode: int, seq: int, t: float, result: PlanResult) -> None:
+        """Publish the plan belief after sample ``seq`` (only for recognizers with plans)."""
 
     def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
         """The episode's tubes are new (episode start or library switch)."""
@@ -324,6 +328,9 @@ class Lifecycle:
             for s in feed:
                 result = recognizer.update(s)
         self._answer(self.episode, seq, t, result, received)
+        plan = getattr(recognizer, "plan_result", None)   # set by services.plan_recognition.WithPlans
+        if plan is not None:
+            self._effects.plan(self.episode, seq, t, plan)
 
     def _end(self) -> None:
         if self.phase is Phase.STARTING:

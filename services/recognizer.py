@@ -15,7 +15,9 @@ them at the stop, so every sample is answered). It publishes them once on
 ``pft/robots/{robot}/tubes`` if that key has a subscriber (answering gets
 there with the latest ones in any case, encoded on first demand), and then
 publishes one :class:`~services.schema.LikelihoodsMessage` on
-``pft/robots/{robot}/likelihoods`` for every state sample of the episode.
+``pft/robots/{robot}/likelihoods`` for every state sample of the episode, and
+when the library holds plans one :class:`~services.schema.PlanMessage` on
+``pft/robots/{robot}/plan`` (:mod:`services.plan_recognition`).
 Outside an episode nothing is published. With an empty library every
 sample's likelihoods are ``{"unknown": 0.0}`` (everything is unknown).
 
@@ -44,7 +46,7 @@ sample is processed normally.
 Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``likelihoods``, ``bad_state``, ``missed_states`` (gaps in a robot's
 ``seq``: samples Zenoh dropped because this process fell behind),
-``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
+``plans`` (plan messages), ``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
 ``bad_episode``: no tubes for their environment), ``bad_switch`` (a running episode kept its old
 tubes), ``robots``, ``reloads``,
 ``tasks`` and ``busy_us`` (time spent on the state samples).
@@ -64,9 +66,10 @@ import numpy as np
 import zenoh
 
 from pft import FlowTube, RecognitionResult, Recognizer, State, TaskLibrary
+from pft.plan.online import PlanResult
 from pft.recognize import TAU
 
-from . import client, keys, schema
+from . import client, keys, plan_recognition, schema
 from .args import add_recognizer_args, rule_from_args, script_args
 from .episodes import EpisodeRule
 from .lifecycle import Job, Lifecycle
@@ -95,6 +98,7 @@ class RobotStream:
         self._encoder: schema.LikelihoodsEncoder | None = None
         self._likelihoods = service.node.session.declare_publisher(keys.likelihoods_key(robot))
         self._tubes = service.node.session.declare_publisher(keys.tubes_key(robot))
+        self._plan = service.node.session.declare_publisher(keys.plan_key(robot))
         self._warned: dict[str, float] = {}
         self.lifecycle = Lifecycle(robot, service.rule, self, build=service.build, library=library,
                                    revision=revision)
@@ -111,6 +115,10 @@ class RobotStream:
                                   result.n_star, result.lengths, time.perf_counter() - received)
         self._likelihoods.put(data)
         self._counters["likelihoods"] += 1
+
+    def plan(self, episode: int, seq: int, t: float, result: PlanResult) -> None:
+        self._plan.put(schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result)))
+        self._counters["plans"] += 1
 
     def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
         """Publish the episode's tubes, encoded on the side thread, if anyone subscribes to them.
@@ -154,6 +162,7 @@ class RobotStream:
     def close(self) -> None:
         self._likelihoods.undeclare()
         self._tubes.undeclare()
+        self._plan.undeclare()
 
 
 def warm_up() -> None:
@@ -173,8 +182,9 @@ def warm_up() -> None:
 
 
 def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Recognizer | None:
-    """``Recognizer(library, T(0))``, or None for an empty library."""
-    return Recognizer(library, environment, tau=tau) if len(library) else None
+    """``Recognizer(library, T(0))``, or None for an empty library; with the plans' recognizer beside it
+    when the library holds plans (:mod:`services.plan_recognition`)."""
+    return plan_recognition.build(library, environment, tau)
 
 
 class RecognizerService:

@@ -19,7 +19,7 @@ SECTIONS = {
     "likelihoods": (schema.LikelihoodsMessage,), "tubes": (schema.TubesMessage,), "task": (schema.TaskMessage,),
     "demos": (schema.DemosMessage, Demo), "ack": (schema.Ack, schema.ErrorReply), "changed": (schema.ChangeNotice,),
     "learn": (schema.LearnRequest, schema.LearnReply, schema.ProgressMessage),
-    "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply),
+    "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply), "plan": (schema.PlanMessage,),
 }
 
 

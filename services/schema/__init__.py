@@ -15,9 +15,9 @@ from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply,
                     ProgressMessage, Votes)
 from .node import ErrorReply, Stats
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
-from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, StateMessage,
-                    StatusMessage, TubesMessage, decode_state)
+from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
+                    StateMessage, StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
-            LearnPlanReply, Stats, ErrorReply)
+            LearnPlanReply, Stats, ErrorReply, PlanMessage)

@@ -1,4 +1,4 @@
-"""Payloads of the robot topics: ``pft/robots/{robot}/state|status|episode|likelihoods|tubes``."""
+"""Payloads of the robot topics: ``pft/robots/{robot}/state|status|episode|likelihoods|tubes|plan``."""
 
 from __future__ import annotations
 
@@ -152,3 +152,37 @@ class TubesMessage(Message, frozen=True, dict=True):
     @functools.cached_property
     def environment(self) -> State:
         return self.sample.to_state()
+
+
+class PlanBeliefMessage(msgspec.Struct, frozen=True):
+    """One plan in a :class:`PlanMessage`: :class:`pft.plan.online.PlanBelief`'s fields, arrays as lists."""
+
+    probability: float
+    activities: list[str]
+    activity_probability: list[float]
+    activity_progress: list[float]
+    remaining_s: list[float]
+    progress: float
+    current: str
+    next: str | None
+
+
+class PlanMessage(Message, frozen=True):
+    """Plan recognition for one state sample on ``pft/robots/{robot}/plan`` (README "plan")."""
+
+    what: ClassVar[str] = "plan"
+    robot: str
+    episode: Count
+    seq: Count
+    t: float
+    best: str
+    unknown: float
+    plans: dict[str, PlanBeliefMessage]
+
+    @classmethod
+    def of(cls, robot: str, episode: int, seq: int, t: float, result: Any) -> "PlanMessage":
+        """The message of a :class:`pft.plan.online.PlanResult`."""
+        plans = {lb: PlanBeliefMessage(b.probability, list(b.activities), b.activity_probability.tolist(),
+                                       b.activity_progress.tolist(), b.remaining_s.tolist(), b.progress, b.current,
+                                       b.next) for lb, b in result.plans.items()}
+        return cls(robot, int(episode), int(seq), float(t), result.best, result.unknown, plans)

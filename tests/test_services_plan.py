@@ -1,0 +1,99 @@
+"""Plan messages of the recognizer service: the lifecycle publishes one per answered sample when the library
+holds plans (services/plan_recognition.py), and the payload round-trips through the schema."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks import plan_recognition as bench
+from pft import Recognizer, TaskLibrary
+from pft.datasets.plans2d import PLANS, generate_plan
+from pft.recognize import TAU
+from services import keys, plan_recognition, schema
+from services.episodes import EpisodeRule
+from services.lifecycle import Lifecycle
+
+
+class Effects:
+    def __init__(self) -> None:
+        self.answers, self.plans, self.jobs = [], [], []
+
+    def answer(self, episode, seq, t, result, received) -> None:
+        self.answers.append(seq)
+
+    def plan(self, episode, seq, t, result) -> None:
+        self.plans.append((episode, seq, t, result))
+
+    def tubes(self, episode, recognizer, environment) -> None:
+        pass
+
+    def submit(self, job) -> None:
+        self.jobs.append(job)
+
+    def count(self, counter, n=1) -> None:
+        pass
+
+    def warn(self, reason, message, *args) -> None:
+        raise AssertionError(message % args)
+
+
+@pytest.fixture(scope="module")
+def library() -> TaskLibrary:
+    return bench.train(1, n_activity_demos=8, n_envs=8, n_train=10)
+
+
+def _episode(library: TaskLibrary, traj) -> Effects:
+    effects = Effects()
+    life = Lifecycle("r1", EpisodeRule(auto=False), effects, library=library, revision=0,
+                     build=lambda lib, env: plan_recognition.build(lib, env, TAU))
+    life.on_command("start")
+    for seq, s in enumerate(traj.states()):
+        life.on_state(seq, s, 0.0)
+        while effects.jobs:
+            job = effects.jobs.pop(0)
+            life.on_tubes_ready(job, life.build(job))
+    return effects
+
+
+def test_lifecycle_publishes_a_plan_message_per_sample(library):
+    trial = generate_plan("box_x_bin", 1, n_keyed=0, rng=4321)[0]
+    effects = _episode(library, trial.traj)
+    assert [p[1] for p in effects.plans] == effects.answers == list(range(trial.traj.n_steps))
+    last = effects.plans[-1][3]
+    assert last.best == "box_x_bin"
+    msg = schema.PlanMessage.of("r1", 1, effects.plans[-1][1], effects.plans[-1][2], last)
+    back = schema.decode(schema.encode(msg), schema.PlanMessage)
+    assert back == msg and back.plans["box_x_bin"].activities == list(PLANS["box_x_bin"])
+    assert math.isclose(back.unknown + sum(b.probability for b in back.plans.values()), 1.0, rel_tol=1e-9)
+    assert back.plans["box_x_bin"].next is None and back.plans["box_x_bin"].current == "done_box"
+
+
+def test_no_plans_no_plan_messages(library):
+    activities = TaskLibrary(library.activities())
+    trial = generate_plan("box_x_bin", 1, n_keyed=0, rng=4321)[0]
+    assert isinstance(plan_recognition.build(activities, next(trial.traj.states()), TAU), Recognizer)
+    effects = _episode(activities, trial.traj)
+    assert effects.plans == [] and len(effects.answers) == trial.traj.n_steps
+
+
+def test_plans_without_durations_fall_back_to_activities(library):
+    plan = library["box_x_bin"]
+    old = TaskLibrary(library.activities())
+    old.add(type(plan)(plan.label, plan.features, plan.tubes, plan.env_keys, plan.env_tube, plan.env_P,
+                       plan.n_demos, plan.subtasks, {}))
+    state = next(generate_plan("box_x_bin", 1, n_keyed=0, rng=1)[0].traj.states())
+    assert isinstance(plan_recognition.build(old, state, TAU), Recognizer)
+
+
+def test_plan_key_and_bad_payloads():
+    assert keys.plan_key("wam1") == "pft/robots/wam1/plan"
+    with pytest.raises(ValueError):
+        keys.plan_key("a/b")
+    with pytest.raises(schema.PayloadError, match="plan"):
+        schema.decode(b'{"v": 1, "robot": "r", "episode": -1, "seq": 0, "t": 0, "best": "x", "unknown": 0,'
+                      b' "plans": {}}', schema.PlanMessage)
+    assert np.isfinite(schema.decode(b'{"v": 1, "robot": "r", "episode": 0, "seq": 0, "t": 0, "best": "unknown",'
+                                     b' "unknown": 1.0, "plans": {}}', schema.PlanMessage).unknown)
