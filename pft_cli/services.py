@@ -75,7 +75,7 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
     add_zenoh_args(p)
     p.set_defaults(func=_learn_activity)
 
-    p = subparsers.add_parser("watch", help="print a robot's live likelihoods (top labels as bars)")
+    p = subparsers.add_parser("watch", help="print a robot's live likelihoods (top labels as bars) and plan")
     p.add_argument("robot")
     p.add_argument("--top", type=int, default=defaults(render_likelihoods)["top"],
                    help="labels shown (default %(default)s)")
@@ -240,6 +240,17 @@ def render_likelihoods(msg, top: int = 5, width: int = 30) -> str:
     return "\n".join(lines)
 
 
+def render_plan(msg) -> str:
+    """The ``pft watch`` lines of one plan message: the current plan, its current and next activity."""
+    if msg.best not in msg.plans:
+        return f"  plan: {msg.best} ({msg.unknown * 100:.0f}%)"
+    b = msg.plans[msg.best]
+    i = b.activities.index(b.current) if b.current in b.activities else None
+    here = "" if i is None else f" {b.activity_progress[i] * 100:.0f}%, {b.remaining_s[i]:.1f} s left"
+    return (f"  plan: {msg.best} ({b.probability * 100:.0f}%, {b.progress * 100:.0f}% done)\n"
+            f"  activity: {b.current}{here}  ->  next: {b.next or '(end)'}")
+
+
 def _watch(args: argparse.Namespace) -> int:
     from services import keys, schema
     from services.session import open_session
@@ -247,8 +258,19 @@ def _watch(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _stop_on_signals(stop)
     latest: list = []
+    plan: list = []
     seen = [0]
     tty = sys.stdout.isatty()
+
+    def on_plan(sample) -> None:
+        try:
+            plan[:] = [schema.decode(sample.payload.to_bytes(), schema.PlanMessage)]
+        except schema.PayloadError as exc:
+            logging.getLogger(__name__).warning("bad plan message: %s", exc)
+
+    def screen(msg) -> str:
+        text = render_likelihoods(msg, args.top)
+        return text + ("\n" + render_plan(plan[0]) if plan and plan[0].seq == msg.seq else "")
 
     def on_sample(sample) -> None:
         try:
@@ -261,17 +283,18 @@ def _watch(args: argparse.Namespace) -> int:
             stop.set()
 
     with open_session(_options(args)) as session:
+        plan_sub = session.declare_subscriber(keys.plan_key(args.robot), on_plan)
         sub = session.declare_subscriber(keys.likelihoods_key(args.robot), on_sample)
         print(f"watching {keys.likelihoods_key(args.robot)} (Ctrl-C to stop)", flush=True)
         shown = None
         while not stop.wait(1.0 / args.rate):
             if latest and latest[0] is not shown:
                 shown = latest[0]
-                text = render_likelihoods(shown, args.top)
-                print(("\x1b[H\x1b[J" if tty else "") + text, flush=True)
+                print(("\x1b[H\x1b[J" if tty else "") + screen(shown), flush=True)
         if latest and latest[0] is not shown:
-            print(render_likelihoods(latest[0], args.top), flush=True)
+            print(screen(latest[0]), flush=True)
         sub.undeclare()
+        plan_sub.undeclare()
     return 0
 
 

@@ -97,3 +97,16 @@ def test_plan_key_and_bad_payloads():
                       b' "plans": {}}', schema.PlanMessage)
     assert np.isfinite(schema.decode(b'{"v": 1, "robot": "r", "episode": 0, "seq": 0, "t": 0, "best": "unknown",'
                                      b' "unknown": 1.0, "plans": {}}', schema.PlanMessage).unknown)
+
+
+def test_watch_renders_the_current_plan_and_activities(library):
+    from pft_cli.services import render_plan
+
+    trial = generate_plan("box_bin_ball_x", 1, n_keyed=0, rng=99)[0]
+    effects = _episode(library, trial.traj)
+    episode, seq, t, result = effects.plans[len(effects.plans) // 3]
+    text = render_plan(schema.PlanMessage.of("r1", episode, seq, t, result))
+    b = result.plans[result.best]
+    assert f"plan: {result.best}" in text and f"activity: {b.current}" in text and f"next: {b.next}" in text
+    gone = schema.PlanMessage("r1", 1, 0, 0.0, "unknown", 1.0, {})
+    assert render_plan(gone) == "  plan: unknown (100%)"
