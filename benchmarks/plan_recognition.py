@@ -112,7 +112,7 @@ def _run_restart(lib, trial, rest: float) -> tuple[list[str], list[str], float]:
 def _delays(acts: list[str], truth: np.ndarray, sequence: tuple[str, ...], t: np.ndarray) -> list[float]:
     out, begin = [], 0
     for i, k in enumerate(truth):
-        start = int(k) + 1   # the boundary sample ends activity i; the next one's first sample follows
+        start = int(k)   # a keyframe is the next activity's first sample (pft.plan.step_labels)
         hit = next((j for j in range(begin, len(acts)) if acts[j] == sequence[i + 1]), None)
         out.append(abs(float(t[hit] - t[start])) if hit is not None else float(t[-1] - t[start]))
         begin = start
