@@ -110,3 +110,42 @@ def test_watch_renders_the_current_plan_and_activities(library):
     assert f"plan: {result.best}" in text and f"activity: {b.current}" in text and f"next: {b.next}" in text
     gone = schema.PlanMessage("r1", 1, 0, 0.0, "unknown", 1.0, {})
     assert render_plan(gone) == "  plan: unknown (100%)"
+
+
+def test_recognizer_service_publishes_plan_messages_over_zenoh(library, tmp_path):
+    import threading
+    import time
+
+    from services import client
+    from services.harness import Collector, LocalCluster
+
+    trial = generate_plan("box_bin_ball_x", 1, n_keyed=0, rng=2468)[0]
+    traj = trial.traj.slice(0, 60)
+    plans: list = []
+    got = threading.Condition()
+
+    def on_plan(sample) -> None:
+        with got:
+            plans.append(schema.decode(sample.payload.to_bytes(), schema.PlanMessage))
+            got.notify_all()
+
+    with LocalCluster(tmp_path, services=("library", "recognizer")) as c:
+        for entry in library:
+            client.store_task(c.session, schema.TaskMessage(entry.label, entry.to_bytes(), entry.n_demos,
+                                                            entry.subtasks))
+        c.wait_tasks(len(library))
+        sub = c.session.declare_subscriber(keys.plan_key("planner"), on_plan)
+        collector = Collector(c.session, "planner")
+        pub = c.publisher("planner")
+        c.episode("planner", "start")
+        time.sleep(0.1)
+        c.publish_states("planner", traj, publisher=pub, period_s=0.002)
+        assert len(collector.wait(traj.n_steps, timeout=20)) == traj.n_steps
+        with got:
+            got.wait_for(lambda: len(plans) >= traj.n_steps, 20)
+        sub.undeclare()
+        collector.close()
+        pub.undeclare()
+    assert [m.seq for m in plans] == list(range(traj.n_steps))
+    assert all(set(m.plans) == set(PLANS) for m in plans)
+    assert plans[-1].plans["box_bin_ball_x"].activities == list(PLANS["box_bin_ball_x"])
