@@ -15,13 +15,14 @@ forward recursion runs in log space in one compiled call per sample
 (:mod:`pft.plan._hsmm`).
 
 Bound. A start-time hypothesis of an activity is dropped once it is older than
-:meth:`~pft.plan.durations.Duration.upper` (a margin times the duration's upper quantile), and each activity
-keeps at most ``beam`` of them (the newest start enters, the least probable
-goes). A sample thus costs O(activities · beam · tube length), whatever the plan's
-elapsed time. What this can miss: an activity performed slower than the upper
-quantile (its hypotheses expire, and the plan loses its mass unless the next
-activity explains the samples), and a start time that was pruned from the beam
-while it looked unlikely and later turns out right.
+:meth:`~pft.plan.durations.Duration.upper` (a margin times the duration's upper
+quantile), and each activity keeps at most ``beam`` of them (each new start
+enters, then the least probable of them goes). A sample thus costs
+O(activities · beam · tube length), whatever the plan's elapsed time. What
+this can miss: an activity performed slower than that bound (its hypotheses
+expire, and the plan loses its mass unless the next activity explains the
+samples), and a start time pruned from the beam while it looked unlikely that
+later turns out right.
 
 Unknown (sec. 5.3, the thesis' τ rule: the unknown class wins when the best
 log likelihood per sample falls below a threshold). The unknown plan is a
@@ -185,11 +186,13 @@ class PlanRecognizer:
 
     def update(self, state: State) -> PlanResult:
         """Take one sample and return the belief over plans."""
-        self._observer.observation(state)   # validates the state; leaves x and the discrete slots
-        ep, stack = self._observer._episode, self._observer._stack
-        t = float(state.t)
+        t = float(getattr(state, "t", np.nan))
+        if not np.isfinite(t):
+            raise ValueError(f"state: time {t} is not finite")
         if self._t_prev is not None and not t > self._t_prev:
             raise ValueError(f"state: time {t} is not after the previous sample's {self._t_prev}")
+        self._observer.observation(state)   # validates the state; leaves x and the discrete slots
+        ep, stack = self._observer._episode, self._observer._stack
         _hsmm.step(stack, ep.x, ep.slots, ep.scratch, self._G, self._first, self._upper, self._log_sf,
                    self._age_step, t, t if self._t_prev is None else self._t_prev, self._t_prev is not None,
                    self._alive, self._rows, self._cols, self._incoming)
