@@ -149,3 +149,35 @@ def test_recognizer_service_publishes_plan_messages_over_zenoh(library, tmp_path
     assert [m.seq for m in plans] == list(range(traj.n_steps))
     assert all(set(m.plans) == set(PLANS) for m in plans)
     assert plans[-1].plans["box_bin_ball_x"].activities == list(PLANS["box_bin_ball_x"])
+
+
+def test_viewer_shows_the_current_plan_and_next_activity(library):
+    from viewer.live import LiveViewer
+    from viewer.loadtest import demo_tubes
+
+    class Recorder:
+        def __init__(self):
+            self.sent = []
+
+        def send(self, command):
+            self.sent.append(command.lower())
+
+    trial = generate_plan("box_x_bin", 1, n_keyed=0, rng=4321)[0]
+    effects = _episode(library, trial.traj)
+    episode, seq, t, result = effects.plans[len(effects.plans) // 2]
+    tubes, env = demo_tubes(10)
+    rec = Recorder()
+    viewer = LiveViewer("r1", rec, budget_s=10.0)
+    viewer.slots["tubes"].put(schema.encode(schema.TubesMessage.of("r1", 0, tubes, env)))
+    viewer.frame()
+    viewer.slots["plan"].put(schema.encode(schema.PlanMessage.of("r1", episode, seq, t, result)))
+    n = len(rec.sent)
+    viewer.frame()
+    texts = [d["object"]["textures"][0]["text"] for d in rec.sent[n:]
+             if d["type"] == "set_object" and d["path"].startswith("/meshcat/pft/bars/_plan/")]
+    b = result.plans[result.best]
+    assert texts == [f"plan: {result.best} {b.probability * 100:.0f}%", f"now: {b.current}", f"next: {b.next}"]
+    m = len(rec.sent)
+    viewer.slots["plan"].put(schema.encode(schema.PlanMessage.of("r1", episode, seq, t, result)))
+    viewer.frame()
+    assert not any("/_plan/" in d["path"] for d in rec.sent[m:])   # unchanged text is not redrawn

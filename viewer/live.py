@@ -122,7 +122,7 @@ class LiveViewer:
         A meshcat ``ViewerWindow`` or a recorder in tests.
     """
 
-    TOPICS = ("tubes", "episode", "state", "likelihoods")
+    TOPICS = ("tubes", "episode", "state", "likelihoods", "plan")
 
     def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015) -> None:
         self.robot = keys.check_name(robot, "robot")
@@ -137,7 +137,8 @@ class LiveViewer:
 
     def keys(self) -> dict[str, str]:
         return {"tubes": keys.tubes_key(self.robot), "episode": keys.episode_key(self.robot),
-                "state": keys.state_key(self.robot), "likelihoods": keys.likelihoods_key(self.robot)}
+                "state": keys.state_key(self.robot), "likelihoods": keys.likelihoods_key(self.robot),
+                "plan": keys.plan_key(self.robot)}
 
     def _decode(self, topic: str, type_: type) -> tuple[Any, float] | None:
         got = self.slots[topic].take()
@@ -177,6 +178,9 @@ class LiveViewer:
             msg = got[0]
             cmds += self.view.set_likelihoods(msg.loglik, msg.best, msg.matched,
                                               update_text=self.stats.frames % TEXT_EVERY == 0)
+        got = self._decode("plan", schema.PlanMessage)
+        if got is not None:
+            cmds += self.view.set_plan(got[0].best, got[0].plans)
         n += send(cmds, self.transport)
         end = time.monotonic()
         self.stats.commands += n
@@ -262,7 +266,7 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
     """Run the viewer of ``robot`` until Ctrl-C / SIGTERM (or ``duration`` seconds).
 
     Starts a meshcat server (or connects to ``zmq_url``), prints its URL,
-    subscribes to the robot's tubes, episode, state and likelihoods and asks
+    subscribes to the robot's tubes, episode, state, likelihoods and plan and asks
     the tubes queryable once for the current tubes.
     """
     import meshcat  # noqa: PLC0415 - starting the server is this function's job, not the import's

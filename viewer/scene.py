@@ -422,6 +422,33 @@ def bar_label_commands(labels: Sequence[str], texts: Sequence[str]) -> list:
     return cmds
 
 
+def plan_lines(best: str, plans: Mapping) -> list[str]:
+    """The plan panel's lines for a plan message's ``best`` and ``plans`` (PlanBeliefMessage values).
+
+    >>> plan_lines("unknown", {})
+    ['plan: unknown']
+    """
+    if best not in plans:
+        return [f"plan: {best}"]
+    b = plans[best]
+    return [f"plan: {best} {b.probability * 100:.0f}%", f"now: {b.current}", f"next: {b.next or '(end)'}"]
+
+
+def plan_commands(lines: Sequence[str], first_row: int) -> list:
+    """Text planes of the plan panel under the bars, from bar row ``first_row``; rows beyond the lines
+    are cleared."""
+    cmds = []
+    for i in range(3):
+        p = node_path("bars", "_plan", str(i))
+        if i >= len(lines):
+            cmds.append(Delete(p))
+            continue
+        T = np.eye(4)
+        T[:3, 3] = [BAR_ORIGIN[0] + 0.1, BAR_ORIGIN[1] - (first_row + i) * BAR_ROW, 0.0]
+        cmds += [SetObject(_text(lines[i], 0.5, font_size=30), path=p), SetTransform(T, p)]
+    return cmds
+
+
 def send(commands: Iterable, transport) -> int:
     """Send ``commands`` in order through ``transport.send``; returns how many were sent.
 

@@ -47,6 +47,7 @@ class SceneView:
         self._labels: list[str] = []
         self._lengths: np.ndarray | None = None
         self._texts: list[str] = []
+        self._plan: tuple[list[str], int] | None = None   # plan panel lines and the row they start at
         self._matched: dict[str, int] = {}   # n* drawn per label; a label here has its marker
         self._objects: tuple[str, ...] | None = None
         self._object_poses: np.ndarray | None = None
@@ -178,6 +179,17 @@ class SceneView:
                 cmds += s.matched_commands(label, tube, n, layer=layer, size=self.frame.size)
                 self._matched[label] = n
         return cmds
+
+    def set_plan(self, best: str, plans: Mapping) -> list:
+        """The plan panel (current plan, its current and next activity) under the bars, redrawn when
+        its text or the number of bars changes."""
+        if self.frame is None:
+            return []
+        lines, row = s.plan_lines(best, plans), len(self._labels) + 1
+        if self._plan == (lines, row):
+            return []
+        self._plan = (lines, row)
+        return s.plan_commands(lines, row)
 
     def legend(self) -> list:
         """Bars at full length naming each task, for a scene without likelihoods (static pages)."""
