@@ -159,6 +159,8 @@ def test_bad_arguments_name_the_field(library):
     rec.update(state)
     with pytest.raises(ValueError, match="time"):
         rec.update(state)
+    with pytest.raises(TypeError, match="state"):
+        rec.update({"t": 1.0})
 
 
 def test_bench_document(monkeypatch, library):

@@ -186,7 +186,9 @@ class PlanRecognizer:
 
     def update(self, state: State) -> PlanResult:
         """Take one sample and return the belief over plans."""
-        t = float(getattr(state, "t", np.nan))
+        if not isinstance(state, State):
+            raise TypeError(f"state: expected a pft.State, got {type(state).__name__}")
+        t = float(state.t)
         if not np.isfinite(t):
             raise ValueError(f"state: time {t} is not finite")
         if self._t_prev is not None and not t > self._t_prev:
