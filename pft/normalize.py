@@ -30,6 +30,18 @@ that ends near where it started (a loop: start→end distance under
 vector is mostly noise, and scaling or rotating by it would distort the loop
 at random.
 
+Heading under gravity (deviation from the thesis, documented): a 3-D motion
+with orientation and a ``gravity`` axis whose start→end vector gives no
+heading (no end, a loop, or a vertical span) turns with the effector's start
+orientation instead: positions rotate by the twist about the vertical
+(swing–twist decomposition) of the rotation taking the source start
+orientation onto the desired one, the same offset the orientation map
+applies. A demonstrator faces the task, so a motion with no fixed end (a
+spiral about a spool, "move left") is defined in the frame the tool starts
+in; translating it only would keep the heading of whichever scene it was
+demonstrated in. Without orientations, or with ``gravity=None``, such
+motions are translated only, as in the thesis.
+
 Anchors (where a motion must start and end in an environment) come from the
 relevant motion variables, in this priority order:
 
@@ -164,40 +176,58 @@ class Similarity:
 
 
 def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: float,
-                 gravity: Any = GRAVITY) -> Similarity:
+                 gravity: Any = GRAVITY, q_start: np.ndarray | None = None) -> Similarity:
     """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors.
 
     ``extent`` is the largest side of the motion's bounding box (same units);
-    ``gravity`` the vertical axis of a 3-D motion, or None (see the module docstring).
+    ``gravity`` the vertical axis of a 3-D motion, or None; ``q_start (4,)`` the motion's own start
+    orientation, which gives the heading when the span gives none (see the module docstring).
     """
     k = start.shape[0]
     span = end - start
     span_len = float(np.sqrt(span @ span))
+    g = check_gravity(gravity) if k == 3 else None
     if target.end is None or span_len <= MIN_SPAN_RATIO * extent or span_len == 0.0:
-        return Similarity(start, target.start, 1.0, np.eye(k))
+        return Similarity(start, target.start, 1.0, _heading(q_start, target.q_start, g, k))
     want = target.end - target.start
     scale = float(np.sqrt(want @ want)) / span_len
     if k == 2:
         angle = np.arctan2(want[1], want[0]) - np.arctan2(span[1], span[0])
         c, s = np.cos(angle), np.sin(angle)
         R = np.array([[c, -s], [s, c]])
-    elif (g := check_gravity(gravity)) is None:
+    elif g is None:
         R = quat_to_matrix(rotation_between(span, want))
     else:
         R = _yaw(span, want, g)
+        if R is None:
+            R = _heading(q_start, target.q_start, g, k)
     return Similarity(start, target.start, scale, R)
 
 
-def _yaw(span: np.ndarray, want: np.ndarray, g: np.ndarray) -> np.ndarray:
+def _yaw(span: np.ndarray, want: np.ndarray, g: np.ndarray) -> np.ndarray | None:
     """The rotation matrix about unit axis ``g`` taking the horizontal part of ``span`` onto that of
-    ``want``; the identity when either is vertical."""
+    ``want``; None when either is vertical."""
     h_span = span - (span @ g) * g
     h_want = want - (want @ g) * g
     if (np.linalg.norm(h_span) <= VERTICAL_RATIO * np.linalg.norm(span)
             or np.linalg.norm(h_want) <= VERTICAL_RATIO * np.linalg.norm(want)):
-        return np.eye(3)
+        return None
     angle = np.arctan2(g @ np.cross(h_span, h_want), h_span @ h_want)
     return Rotation.from_rotvec(angle * g).as_matrix()
+
+
+def _heading(q_from: np.ndarray | None, q_to: np.ndarray | None, g: np.ndarray | None, k: int) -> np.ndarray:
+    """The rotation matrix (k, k) about unit axis ``g`` of the twist of ``q_to ⊗ q_from⁻¹`` (the
+    identity without both orientations, without ``g``, or for a half-turn swing, whose twist is
+    undefined); q and −q give the same twist."""
+    if g is None or q_from is None or q_to is None:
+        return np.eye(k)
+    offset = qmul(np.asarray(q_to, float), qinv(np.asarray(q_from, float)))
+    twist = np.append(offset[0], (offset[1:] @ g) * g)
+    norm = float(np.linalg.norm(twist))
+    if norm < 1e-6:
+        return np.eye(3)
+    return quat_to_matrix(twist / norm)
 
 
 def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
@@ -222,7 +252,8 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
 def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any) -> Similarity:
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
-    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))), gravity)
+    q_start = None if source is None else source.q_start
+    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))), gravity, q_start)
 
 
 def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None,
