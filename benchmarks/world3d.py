@@ -18,11 +18,13 @@ mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
 displacement from its start and its position relative to the initial
 position of the objects the motions refer to (:data:`FRAMES`), world axes,
 as :mod:`benchmarks.recognition` does in variable environments (absolute
-position in the fixed one); ``hmm_vel`` adds velocity. ``dtw`` divides each
+position in the fixed one). Every method sees the gripper and the tool's
+orientation, as pft does (:data:`SEES`): ``hmm_vel`` adds velocity, the
+quaternion's components in the hemisphere of the execution's first sample
+and the gripper (0/1) to the position features; ``dtw`` divides each
 position feature by its spread over the training samples and also sees the
 gripper (0/1) and the tool's axis (the third column of its rotation matrix,
-which q and −q share); :class:`~pft.baselines.hmm.FeatureSpec` has no channel
-or orientation features, so ``hmm_vel`` sees positions only, as in the thesis.
+which q and −q share).
 
 Figures per method and motion (see :func:`benchmarks.recognition.summary`):
 ``correct``, ``n``, ``pct_time``, ``acc@25`` .. ``acc@100``, ``t_update_s``,
@@ -32,6 +34,7 @@ with a ``total`` row. ``--quick`` runs a smaller version for smoke tests.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from typing import Callable, Sequence
 
@@ -44,6 +47,9 @@ METHODS = ("pft", "hmm_vel", "dtw")
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
 GRIPPER_SCALE = 1.0   # the gripper's weight in dtw, in units of a standardized position feature
+SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, normalized per scene by its motion variables",
+        "hmm_vel": "effector position from its start and from the objects, velocity, quaternion, gripper",
+        "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis"}
 
 
 def _spec(env: str, velocity: bool):
@@ -55,8 +61,8 @@ def _spec(env: str, velocity: bool):
 
 def _fit_hmm(train: dict, seed: int, quick: bool, env: str) -> Callable[[object], Scorer]:
     from pft.baselines.hmm import HMMRecognizer
-    model = HMMRecognizer(n_states=3, n_mix=6, features=_spec(env, True), n_iter=10 if quick else 30,
-                          rng=seed).fit(train)
+    features = dataclasses.replace(_spec(env, True), orientation=True, discrete=("gripper",))
+    model = HMMRecognizer(n_states=3, n_mix=6, features=features, n_iter=10 if quick else 30, rng=seed).fit(train)
 
     def factory(initial_state) -> Scorer:
         scorer = model.online(initial_state)
@@ -107,6 +113,11 @@ def _run_split(train: dict, tests: dict, methods: Sequence[str], seed: int, quic
         log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
 
 
+def _sees(methods: Sequence[str]) -> str:
+    """The note under the tables: what each method observes."""
+    return "What each method sees: " + "; ".join(f"`{m}`: {SEES[m]}" for m in methods) + "."
+
+
 def _methods(args: argparse.Namespace) -> list[str]:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods or set(methods) - set(METHODS):
@@ -125,7 +136,7 @@ def run_wam(args: argparse.Namespace) -> Report:
     from pft.datasets.world3d import WAM_MOTIONS
     methods = _methods(args)
     data = _generate(WAM_MOTIONS, 10, "fixed", args)
-    tally = Tally()
+    tally = Tally(notes=[_sees(methods)])
     folds = (0,) if args.quick else (0, 1)
     for fold in folds:
         first, second = {m: d[:5] for m, d in data.items()}, {m: d[5:] for m, d in data.items()}
@@ -147,7 +158,7 @@ def run_world3d(args: argparse.Namespace) -> Report:
     train = {m: d[:n_train] for m, d in data.items()}
     tests = {m: d[n_train:] for m, d in data.items()}
     log(f"world3d: {len(motions)} motions, {n_train} train / {n_test} test each, noise {args.noise:g}")
-    tally = Tally()
+    tally = Tally(notes=[_sees(methods)])
     _run_split(train, tests, methods, args.seed, args.quick, "random", args.n_envs or (10 if args.quick else None),
                tally)
     setup = f"{n_train} training / {n_test} test demonstrations per motion, each in its own random scene"

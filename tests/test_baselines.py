@@ -38,6 +38,22 @@ def test_features_by_hand():
     np.testing.assert_allclose(F[0, -2:], [0, 0])
 
 
+def test_orientation_and_discrete_features_offline_and_online_alike():
+    from pft.baselines.hmm import OnlineFeatures
+    P = np.zeros((3, 1, 3))
+    P[:, 0, 0] = [0.0, 0.1, 0.3]
+    q = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.6, 0.8, 0.0, 0.0]])   # one sign flip
+    traj = Trajectory.from_arrays(np.arange(3) * 0.5, P, q[:, None], names=["effector"],
+                                  D={"gripper": np.array([0, 1, 1])})
+    spec = FeatureSpec(velocity=False, orientation=True, discrete=("gripper",))
+    F = spec.of_trajectory(traj)
+    assert F.shape == (3, 3 + 4 + 1)
+    np.testing.assert_allclose(F[1, 3:7], [0.0, 1.0, 0.0, 0.0])   # −q in the first sample's hemisphere
+    np.testing.assert_allclose(F[:, -1], [0, 1, 1])
+    online = OnlineFeatures(spec, traj.initial_state())
+    np.testing.assert_allclose(np.array([online(s) for s in traj.states()]), F)
+
+
 def _hmmlearn(params):
     """The same model as an hmmlearn GMMHMM, the reference implementation."""
     from hmmlearn.hmm import GMMHMM

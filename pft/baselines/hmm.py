@@ -28,7 +28,10 @@ observation vector can hold, for the effector,
   normalization the thesis applies before its own models, so e.g. every
   "move to bin" runs from (0, 0) to (1, 0) whatever the environment;
 * its velocity, a backward difference over the sample period (``velocity``;
-  zero at the first sample), which gives the model direction of travel.
+  zero at the first sample), which gives the model direction of travel;
+* its quaternion's four components, each sample taken in the hemisphere of
+  the execution's first one (``orientation``: q and −q give one feature);
+* the values of named discrete channels D, e.g. the gripper (``discrete``).
 
 Features are standardized with one mean/std shared by all labels (so their
 likelihoods are comparable). The benchmarks use ``absolute + velocity`` in
@@ -50,6 +53,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..geometry import qalign
 from ..trajectory import State, Trajectory
 
 LOG_2PI = float(np.log(2 * np.pi))
@@ -64,6 +68,8 @@ class FeatureSpec:
     objects: tuple[str, ...] = ()
     frames: tuple[str, ...] = ()
     velocity: bool = True
+    orientation: bool = False
+    discrete: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not (self.absolute or self.start or self.objects or self.frames or self.velocity):
@@ -101,12 +107,20 @@ class FeatureSpec:
             parts.append((eff - prev) / safe[:, None] * (dt > 0)[:, None])
         return np.hstack(parts)
 
+    def of_pose(self, Q: np.ndarray, D: Mapping[str, np.ndarray], ref: np.ndarray) -> np.ndarray:
+        """The orientation and discrete features ``(n, 4 · orientation + len(discrete))`` of effector
+        quaternions ``Q (n, 4)`` and channel values ``D`` (name → (n,)), ``ref (4,)`` the first quaternion."""
+        parts = [qalign(np.asarray(Q, float), ref)] if self.orientation else []
+        parts += [np.asarray(D[name], float).reshape(-1, 1) for name in self.discrete]
+        return np.hstack(parts) if parts else np.zeros((len(Q), 0))
+
     def of_trajectory(self, traj: Trajectory) -> np.ndarray:
         """Features of shape (n_steps, n_features) of a whole trajectory."""
         eff = np.asarray(traj.P[:, 0], float)
         prev = np.vstack([eff[:1], eff[:-1]])
         dt = np.concatenate([[0.0], np.diff(traj.t)])
-        return self.of_positions(eff, self.transforms(traj.initial_state()), prev, dt)
+        pos = self.of_positions(eff, self.transforms(traj.initial_state()), prev, dt)
+        return np.hstack([pos, self.of_pose(traj.Q[:, 0], traj.D, traj.Q[0, 0])])
 
 
 class OnlineFeatures:
@@ -115,6 +129,7 @@ class OnlineFeatures:
     def __init__(self, spec: FeatureSpec, initial_state: State) -> None:
         self.spec = spec
         self._maps = spec.transforms(initial_state)
+        self._ref = np.asarray(initial_state.Q[0], float)
         self._prev: tuple[float, np.ndarray] | None = None
 
     def __call__(self, state: State) -> np.ndarray:
@@ -125,7 +140,11 @@ class OnlineFeatures:
         else:
             prev, dt = self._prev[1][None], np.array([state.t - self._prev[0]])
         self._prev = (state.t, eff[0])
-        return self.spec.of_positions(eff, self._maps, prev, dt)[0]
+        pos = self.spec.of_positions(eff, self._maps, prev, dt)[0]
+        if not (self.spec.orientation or self.spec.discrete):
+            return pos
+        D = {name: np.array([state.D[name]]) for name in self.spec.discrete}
+        return np.concatenate([pos, self.spec.of_pose(state.Q[0][None], D, self._ref)[0]])
 
 
 class _Scaler:
