@@ -20,7 +20,17 @@ is encoded as ``w · e_v`` (``e_v`` the indicator vector of v, ``w`` =
 fraction of the motion); building a tube aligns those encodings, and the
 recognizer's local distance adds ``w² ‖e_v − p_n‖²`` for an observed value v
 against the step's probability vector (the same term, with the mean replaced
-by the smoothed probabilities). The log density adds ``log p_n(v)``.
+by the smoothed probabilities). The log density adds ``d · log p_n(v)``.
+
+Weight of the evidence (deviation from the thesis, which has no discrete
+channels in its likelihood): the log-probability counts once per continuous
+channel of the pose (``d`` = the tube's ``n_channels``), as much as the whole
+pose density. A mode reading is noise-free and says something about the
+whole hybrid state; counted once, a short mode phase (a gripper closing in
+the last tenth of a reach) is averaged over the path against a d-channel
+pose density whose per-sample spread between two tubes of one motion is
+larger than ``log α`` and is lost, so tasks that differ by the gripper alone
+could not be told apart.
 """
 
 from __future__ import annotations
@@ -87,6 +97,11 @@ class DiscreteChannel:
         return 1.0 - 2.0 * p + np.sum(p * p, axis=1, keepdims=True)
 
 
+def evidence_weight(tube: "FlowTube") -> float:
+    """The factor of a discrete channel's log-probability in the log density: the tube's pose channels."""
+    return float(tube.n_channels)
+
+
 def seen_values(demos_D: Sequence[Mapping[str, np.ndarray]], names: Sequence[str]) -> dict[str, np.ndarray]:
     """Sorted distinct values of each channel ``names`` over the demonstrations' ``D`` mappings."""
     return {name: np.unique(np.concatenate([np.asarray(D[name]) for D in demos_D])).astype(np.int64)
@@ -143,6 +158,6 @@ def stack(tubes: Sequence["FlowTube"], n_max: int) -> dict[str, np.ndarray]:
             cols = [ch.slot(v) for v in vals] + [len(ch.values)]
             rows = np.minimum(np.arange(n_max), tube.n_steps - 1)
             slots = slice(offset[j], offset[j] + len(cols))
-            logp[i, slots] = ch.log_prob[rows][:, cols].T
+            logp[i, slots] = evidence_weight(tube) * ch.log_prob[rows][:, cols].T
             sq[i, slots] = tube.discrete_weight ** 2 * ch.sq_distance()[rows][:, cols].T
     return dict(d_values=values, d_count=count, d_offset=offset, d_logp=logp, d_sq=sq)

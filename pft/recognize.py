@@ -8,8 +8,8 @@ channels C; and the values of the discrete channels D), one update
 1. computes the distance ``d_n = ‖x − μ_ℓ(n)‖`` and the log density
    ``g_n = G_ℓ(n) − ½ δᵀ I_ℓ(n) δ`` at every tube step n (δ = x − μ_ℓ(n),
    quaternions taken in the hemisphere of μ); each discrete channel adds
-   ``w² ‖e_v − p_n‖²`` to ``d_n²`` and ``log p_n(v)`` to ``g_n`` for its
-   observed value v (:mod:`pft.channels`);
+   ``w² ‖e_v − p_n‖²`` to ``d_n²`` and ``d · log p_n(v)`` to ``g_n`` for its
+   observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6);
 3. advances the DTW between the whole tube and the execution by one column

@@ -50,7 +50,7 @@ def _local(tube, obs, grips):
         indicator = np.eye(len(ch.values) + 1)[slots]                  # (j, V + 1)
         p = np.exp(ch.log_prob)                                         # (N, V + 1)
         c2 = c2 + tube.discrete_weight ** 2 * np.sum((indicator[None] - p[:, None]) ** 2, axis=2)
-        g = g + ch.log_prob[:, slots]
+        g = g + tube.n_channels * ch.log_prob[:, slots]   # the evidence weight of pft.channels
     return np.sqrt(c2), g
 
 
