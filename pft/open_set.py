@@ -13,9 +13,15 @@ its own test from its demonstrations instead (rule ``"pft"``):
   tube of its own environment from the others, run the demonstration through
   the recognizer as it would be seen online, and collect ``(n*, s)`` at
   every sample. A run's level in a bin of matched progress is its median
-  score there; the bin's threshold is the lowest of the :data:`QUANTILE`
-  quantiles over runs of the levels in it and its two neighbours, minus
-  :data:`MARGIN` nats. The curve follows how far the match has run: early
+  score there; the bin's bar is the lower of the :data:`QUANTILE` quantile
+  over runs of the levels minus :data:`MARGIN` nats and of their median minus
+  :data:`SPREAD` robust standard deviations (1.4826 × the median absolute
+  deviation); the threshold is the lowest bar of the bin and its two
+  neighbours. A fixed margin suits tasks whose runs score alike; where the
+  runs' levels spread over tens of nats (a free start, a long
+  carry), a new execution of the task falls that far below the quantile as
+  often as the held-out ones did, and only a bar in units of that spread
+  keeps it known. The curve follows how far the match has run: early
   in a tube every motion still fits, later a task must fit as well as its
   own demonstrations did at that point;
 - **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n*_ℓ + 1)/N_ℓ) ≥ 0``;
@@ -44,6 +50,7 @@ from .tube import FlowTube
 N_BINS = 10      # matched-progress bins of a threshold curve
 QUANTILE = 0.3   # over runs of a bin's run medians: a run's transient dips and one odd run do not set the bar
 MARGIN = 3.0     # nats below that quantile
+SPREAD = 3.0     # robust standard deviations of the runs' levels below their median
 RULES = ("pft", "thesis")
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 
@@ -80,11 +87,13 @@ def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
 
 
 def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray], *,
-        n_bins: int = N_BINS, quantile: float = QUANTILE, margin: float = MARGIN) -> Calibration:
+        n_bins: int = N_BINS, quantile: float = QUANTILE, margin: float = MARGIN,
+        spread: float = SPREAD) -> Calibration:
     """The threshold curve from leave-one-out runs: per run ``n_star (n,)`` matched steps, ``lengths`` its
     tube's steps, ``scores (n,)`` its scores ``s``. A run's level in a bin is the median of its scores
-    there; a bin's threshold is the lowest of the ``quantile``s over runs of the levels in it and its two
-    neighbours, minus ``margin``; a bin no run reached takes the nearest reached bin's."""
+    there; a bin's bar is the lower of the ``quantile`` over runs of the levels minus ``margin`` and of
+    their median minus ``spread`` robust standard deviations; a bin's threshold is the lowest bar of it
+    and its two neighbours; a bin no run reached takes the nearest reached bin's."""
     if not scores:
         raise ValueError("scores: at least one leave-one-out run is needed")
     levels = np.full((len(scores), n_bins), np.nan)
@@ -98,11 +107,14 @@ def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[n
             levels[r, i] = np.median(s[b == i])
     reached = np.flatnonzero(np.any(np.isfinite(levels), axis=0))
     lowest = np.full(n_bins, np.inf)
-    lowest[reached] = np.nanquantile(levels[:, reached], quantile, axis=0)
+    seen = levels[:, reached]
+    median = np.nanmedian(seen, axis=0)
+    sigma = 1.4826 * np.nanmedian(np.abs(seen - median), axis=0)
+    lowest[reached] = np.minimum(np.nanquantile(seen, quantile, axis=0) - margin, median - spread * sigma)
     nearest = reached[np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)]
     lowest = lowest[nearest]
     padded = np.concatenate([lowest[:1], lowest, lowest[-1:]])
-    return Calibration(np.min(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0) - margin)
+    return Calibration(np.min(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0))
 
 
 @njit(cache=True, nogil=True)
