@@ -11,7 +11,8 @@ negated distance to the label's nearest demonstration).
   *beginning* of the demonstration, ``min_j C(n, j) / |w(n, j)|``, where
   ``C`` is the cumulative DTW cost with Euclidean local cost and ``|w|`` the
   number of cells on the optimal path (cost normalized by path length).
-  One update costs O(n_refs · n_steps) with no loop over steps.
+  One update costs O(n_refs · n_steps), one compiled pass over the row
+  (:func:`_dtw_update`), with no loop over the execution's samples.
 * :class:`EuclideanNearest` — sample ``k`` of the prefix against sample
   ``k`` of each demonstration (demonstrations resampled to a common number
   of samples, so sample ``k`` is the same fraction of every motion); the
@@ -26,6 +27,7 @@ from abc import ABC, abstractmethod
 from typing import Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
 
 def _stack(demos: Mapping[str, Sequence[np.ndarray]]) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
@@ -94,40 +96,51 @@ class DTWNearest(_Nearest):
 
     def start(self) -> None:
         """Begin a new motion."""
-        self._cost = None
-        self._length = None
+        if hasattr(self, "refs_"):
+            self._cost = np.zeros(self.refs_.shape[:2])
+            self._length = np.zeros(self.refs_.shape[:2])
+            self._best = np.empty(self.refs_.shape[0])
+        self._first = True
 
     def update(self, x: np.ndarray) -> np.ndarray:
         """Add sample ``x (n_dims,)``; returns scores ``(n_labels,)``, −(normalized open-end DTW cost)."""
         x = self._check_sample(x)
-        local = np.linalg.norm(self.refs_ - x, axis=2)
-        local = np.where(np.isnan(local), np.inf, local)
-        self._cost, self._length = _dtw_row(self._cost, self._length, local)
-        normalized = np.min(self._cost / self._length, axis=1)
-        return _per_label_max(-normalized, self.owner_, len(self.labels_))
+        _dtw_update(self.refs_, self.lengths_, x, self._cost, self._length, self._first, self._best)
+        self._first = False
+        return _per_label_max(-self._best, self.owner_, len(self.labels_))
 
 
-def _dtw_row(cost: np.ndarray | None, length: np.ndarray | None,
-             local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One DTW row for every reference: ``local (n_refs, n_steps)`` → cumulative cost and path length."""
-    n_refs, m = local.shape
-    cols = np.arange(m)
-    if cost is None:  # first sample: only horizontal moves from cell (1, 1)
-        return np.cumsum(local, axis=1), np.broadcast_to(cols + 1.0, local.shape).copy()
-    diag = np.concatenate([np.full((n_refs, 1), np.inf), cost[:, :-1]], axis=1)
-    diag_len = np.concatenate([np.ones((n_refs, 1)), length[:, :-1]], axis=1)
-    from_diag = diag <= cost  # ties go to the diagonal, as in dtw_open_end
-    E = local + np.where(from_diag, diag, cost)
-    E_len = 1.0 + np.where(from_diag, diag_len, length)
-    S = np.cumsum(np.where(np.isfinite(local), local, 0.0), axis=1)
-    key = E - S
-    best = np.minimum.accumulate(key, axis=1)
-    # The cell k ≤ j where the horizontal run into j starts: the last k attaining the running minimum.
-    start = np.maximum.accumulate(np.where(key <= best, cols, 0), axis=1)
-    rows = np.arange(n_refs)[:, None]
-    new_cost = np.where(np.isfinite(local), S + best, np.inf)
-    new_length = E_len[rows, start] + (cols - start)
-    return new_cost, new_length
+@njit(cache=True, nogil=True)
+def _dtw_update(refs, lengths, x, cost, length, first, best):  # pragma: no cover
+    """One DTW row in place for every reference ``refs (n_refs, m, n_dims)`` (valid up to ``lengths``):
+    ``C(n, j) = c(n, j) + min(C(n-1, j-1), C(n-1, j), C(n, j-1))``, ties to the diagonal, then to the
+    vertical; ``best (n_refs,)`` gets ``min_j C(n, j) / |w(n, j)|``. Cells past a reference's end stay
+    out of reach (+inf), as NaN padding would."""
+    n_refs, m, d = refs.shape
+    for r in range(n_refs):
+        diag, diag_len = np.inf, 1.0   # C(n-1, j-1) and its path length; none left of column 0
+        left, left_len = np.inf, 0.0
+        best[r] = np.inf
+        for j in range(m):
+            if j >= lengths[r]:
+                cost[r, j] = np.inf
+                continue
+            c = 0.0
+            for k in range(d):
+                c += (refs[r, j, k] - x[k]) ** 2
+            c = np.sqrt(c)
+            if first:
+                e, e_len = (c, 1.0) if j == 0 else (np.inf, 0.0)
+            else:
+                up, up_len = cost[r, j], length[r, j]
+                e, e_len = (c + diag, 1.0 + diag_len) if diag <= up else (c + up, 1.0 + up_len)
+                diag, diag_len = up, up_len
+            if e <= left + c:
+                left, left_len = e, e_len
+            else:
+                left, left_len = left + c, left_len + 1.0
+            cost[r, j], length[r, j] = left, left_len
+            best[r] = min(best[r], left / left_len)
 
 
 class EuclideanNearest(_Nearest):
