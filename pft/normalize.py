@@ -4,8 +4,13 @@ Positions: scale a motion so its start-to-end distance matches the desired
 one, translate its start onto the desired start, rotate so its end lands on
 the desired end (2-D: a planar rotation). Orientations: rotate every
 quaternion by the offset between the motion's start and the desired start,
-then apply a growing fraction (slerp, shortest arc, by sample index) of the
-remaining offset at the end; both are the same for q and −q.
+then apply a growing fraction (slerp, shortest arc) of the
+remaining offset at the end; both are the same for q and −q. The fraction
+of the end offset applied at a step follows how far the motion itself has
+turned from its start towards its end (:func:`rotation_progress`), not the
+sample index: a wrist turns on its own timing, and a correction spread
+evenly over the samples would twist the middle of the motion away from
+where it was.
 
 3-D rotation under gravity (deviation from the thesis, documented): the
 thesis rotates by the minimal rotation between the two start→end vectors,
@@ -73,13 +78,14 @@ import numpy as np
 from .features import MotionVariables
 from scipy.spatial.transform import Rotation
 
-from .geometry import left_matrix, qinv, qmul, quat_to_matrix, rotation_between, slerp
+from .geometry import left_matrix, qangle, qinv, qmul, quat_to_matrix, rotation_between, slerp
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
 WEAK_FACTOR = 3.0     # relInit this many thresholds wide still places an unanchored start
 GRAVITY = (0.0, 0.0, 1.0)  # the default vertical of 3-D motions; None: the thesis' minimal rotation
 VERTICAL_RATIO = 0.05  # horizontal part of a start→end vector below this fraction of its length: vertical
+MIN_ROTATION = 0.2    # rad a motion must turn for its end correction to follow its own turning
 
 
 def check_gravity(gravity: Any) -> np.ndarray | None:
@@ -230,6 +236,21 @@ def _heading(q_from: np.ndarray | None, q_to: np.ndarray | None, g: np.ndarray |
     return quat_to_matrix(twist / norm)
 
 
+def rotation_progress(Q: np.ndarray) -> np.ndarray:
+    """How far ``Q (n, 4)`` has turned from its first orientation towards its last, 0..1 per step
+    (non-decreasing): the angle to the first over the angle between first and last, where that
+    rotation exceeds ``MIN_ROTATION``; else the sample index's fraction."""
+    n = Q.shape[0]
+    if n < 2:
+        return np.zeros(n)
+    total = float(qangle(Q[0], Q[-1]))
+    if total <= MIN_ROTATION:
+        return np.linspace(0.0, 1.0, n)
+    frac = np.clip(qangle(Q[:1], Q) / total, 0.0, 1.0)
+    frac[0], frac[-1] = 0.0, 1.0   # exactly, whatever arccos rounds to
+    return np.maximum.accumulate(frac)
+
+
 def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
     """Per-step rotations ``r (n_steps, 4)`` with ``r[n] ⊗ Q[n]`` the normalized orientations.
 
@@ -244,7 +265,7 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
         return np.broadcast_to(offset, (n, 4)).copy()
     end_now = qmul(offset, qN)
     correction = qmul(target.q_end, qinv(end_now))   # either sign: slerp takes the shortest arc
-    frac = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
+    frac = rotation_progress(Q)
     steps = slerp(np.broadcast_to(np.array([1.0, 0, 0, 0]), (n, 4)), np.broadcast_to(correction, (n, 4)), frac)
     return qmul(steps, offset)
 

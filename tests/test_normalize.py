@@ -302,3 +302,11 @@ def test_a_motion_without_heading_turns_with_the_start_orientation_about_gravity
                                                    gravity=None), loop + [1.0, 2.0, 0.5], atol=1e-12)
     np.testing.assert_allclose(normalize_positions(loop, target([1.0, 2.0, 0.5], q_start=turned)),
                                loop + [1.0, 2.0, 0.5], atol=1e-12)
+
+
+def test_the_end_correction_follows_the_motion_s_own_turning():
+    from pft.normalize import rotation_progress
+    turn = axis_angle(np.array(Z), np.array([0.0, 0.05, 0.5, 0.95, 1.0]))   # a minimum-jerk-like turn
+    np.testing.assert_allclose(rotation_progress(turn), [0.0, 0.05, 0.5, 0.95, 1.0], atol=1e-12)
+    still = axis_angle(np.array(Z), np.array([0.0, 0.01, 0.02]))            # too little turning: by index
+    np.testing.assert_allclose(rotation_progress(still), [0.0, 0.5, 1.0])
