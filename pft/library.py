@@ -168,7 +168,7 @@ class TaskEntry:
         return entries[0]
 
 
-_ANCHOR_FIELDS = ("start", "end", "q_start", "q_end")
+_ANCHOR_FIELDS = ("start", "end", "q_start", "q_end", "heading")
 
 
 def _gravity_tuple(gravity: Any) -> tuple[float, ...] | None:
@@ -191,14 +191,15 @@ def _anchor_arrays(anchor_list: Sequence[Anchors], prefix: str) -> dict[str, np.
 def _anchors_from(arrays: Mapping[str, np.ndarray], prefix: str, n: int) -> tuple[Anchors, ...]:
     if f"{prefix}anchors/start" not in arrays:
         return ()
-    cols = [arrays[f"{prefix}anchors/{name}"] for name in _ANCHOR_FIELDS]
+    none = np.full((n, 0), np.nan)   # files written before headings: none
+    cols = [arrays.get(f"{prefix}anchors/{name}", none) for name in _ANCHOR_FIELDS]
     if any(c.shape[0] != n for c in cols):
         raise ValueError(f"corrupt library entry: {n} tubes but anchors for {[c.shape[0] for c in cols]}")
 
     def opt(v: np.ndarray) -> np.ndarray | None:
         return None if v.size == 0 or np.isnan(v).any() else np.asarray(v, dtype=float)
-    return tuple(Anchors(np.asarray(cols[0][j], float), opt(cols[1][j]), np.asarray(cols[2][j], float), opt(cols[3][j]))
-                 for j in range(n))
+    return tuple(Anchors(np.asarray(cols[0][j], float), opt(cols[1][j]), np.asarray(cols[2][j], float), opt(cols[3][j]),
+                         opt(cols[4][j])) for j in range(n))
 
 
 def _write_npz(entries: Sequence[TaskEntry]) -> bytes:

@@ -37,14 +37,17 @@ at random.
 
 Heading under gravity (deviation from the thesis, documented): a 3-D motion
 with orientation and a ``gravity`` axis whose start→end vector gives no
-heading (no end, a loop, or a vertical span) turns with the effector's start
-orientation instead: positions rotate by the twist about the vertical
+heading (no end, a loop, or a vertical span), demonstrated with start
+orientations that vary in the world (Q absStart of the effector not
+consistent), turns with the effector's start orientation instead: positions rotate by the twist about the vertical
 (swing–twist decomposition) of the rotation taking the source start
 orientation onto the desired one, the same offset the orientation map
 applies. A demonstrator faces the task, so a motion with no fixed end (a
 spiral about a spool, "move left") is defined in the frame the tool starts
 in; translating it only would keep the heading of whichever scene it was
-demonstrated in. Without orientations, or with ``gravity=None``, such
+demonstrated in. Where every demonstration starts with the same orientation
+the world frame is theirs and a turn by the hand's yaw jitter would only
+blur the tube. Otherwise (no orientations, ``gravity=None``) such
 motions are translated only, as in the thesis.
 
 Anchors (where a motion must start and end in an environment) come from the
@@ -103,12 +106,14 @@ def check_gravity(gravity: Any) -> np.ndarray | None:
 
 @dataclass(frozen=True, eq=False)
 class Anchors:
-    """Where a motion starts and ends: positions ``(n_dims,)``, quaternions ``(4,)``; ends may be None."""
+    """Where a motion starts and ends: positions ``(n_dims,)``, quaternions ``(4,)``; ends may be None;
+    ``heading (4,)`` the orientation a motion without a heading of its own turns with, or None."""
 
     start: np.ndarray
     end: np.ndarray | None
     q_start: np.ndarray
     q_end: np.ndarray | None
+    heading: np.ndarray | None = None
 
     def key(self) -> np.ndarray:
         """The similarity key of SIMILARINITCONDSEQS: the start→end displacement (empty without an end)."""
@@ -152,7 +157,13 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
             q_end = v.mean / np.linalg.norm(v.mean)
         elif (v := features.best("Q", "relInit")) is not None:
             q_end = qmul(q_start, v.mean / np.linalg.norm(v.mean))
-    return Anchors(start, end, q_start, q_end)
+    return Anchors(start, end, q_start, q_end, q_start if _turns_with_start(features) else None)
+
+
+def _turns_with_start(features: MotionVariables) -> bool:
+    """The demonstrations started with orientations that vary in the world (Q absStart inconsistent)."""
+    v = features.get("Q", "absStart", features.point_names[0]) if features.has_orientation else None
+    return v is not None and v.spread >= v.threshold
 
 
 def _weak_relinit(features: MotionVariables):
@@ -182,19 +193,19 @@ class Similarity:
 
 
 def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: float,
-                 gravity: Any = GRAVITY, q_start: np.ndarray | None = None) -> Similarity:
+                 gravity: Any = GRAVITY, heading: np.ndarray | None = None) -> Similarity:
     """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors.
 
     ``extent`` is the largest side of the motion's bounding box (same units);
-    ``gravity`` the vertical axis of a 3-D motion, or None; ``q_start (4,)`` the motion's own start
-    orientation, which gives the heading when the span gives none (see the module docstring).
+    ``gravity`` the vertical axis of a 3-D motion, or None; ``heading (4,)`` the orientation the motion
+    turns with when the span gives no heading, with ``target.heading`` (see the module docstring).
     """
     k = start.shape[0]
     span = end - start
     span_len = float(np.sqrt(span @ span))
     g = check_gravity(gravity) if k == 3 else None
     if target.end is None or span_len <= MIN_SPAN_RATIO * extent or span_len == 0.0:
-        return Similarity(start, target.start, 1.0, _heading(q_start, target.q_start, g, k))
+        return Similarity(start, target.start, 1.0, _heading(heading, target.heading, g, k))
     want = target.end - target.start
     scale = float(np.sqrt(want @ want)) / span_len
     if k == 2:
@@ -206,7 +217,7 @@ def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: fl
     else:
         R = _yaw(span, want, g)
         if R is None:
-            R = _heading(q_start, target.q_start, g, k)
+            R = _heading(heading, target.heading, g, k)
     return Similarity(start, target.start, scale, R)
 
 
@@ -273,8 +284,8 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
 def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any) -> Similarity:
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
-    q_start = None if source is None else source.q_start
-    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))), gravity, q_start)
+    heading = None if source is None else source.heading
+    return position_map(start, end, target, float(np.max(np.ptp(P, axis=0))), gravity, heading)
 
 
 def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None,

@@ -289,18 +289,21 @@ def test_orientation_anchors_from_rel_init():
 
 
 def test_a_motion_without_heading_turns_with_the_start_orientation_about_gravity():
+    import dataclasses
     down = np.array([0.0, 1.0, 0.0, 0.0])
     loop = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.1, 0.0], [0.0, 0.0, 0.0]])   # a loop, no end
     source = target([0.0, 0.0, 0.0], q_start=down)
     turned = qmul(axis_angle(np.array([0.0, 0.0, 1.0]), np.pi / 2), down)
     expected = loop @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T + [1.0, 2.0, 0.5]
     for q in (turned, -turned):   # q and −q give the same heading
-        out = normalize_positions(loop, target([1.0, 2.0, 0.5], q_start=q), source)
+        out = normalize_positions(loop, dataclasses.replace(target([1.0, 2.0, 0.5], q_start=q), heading=q),
+                                  dataclasses.replace(source, heading=down))
         np.testing.assert_allclose(out, expected, atol=1e-12)
-    # without gravity, or without the source's orientation, the loop is only translated (the thesis)
-    np.testing.assert_allclose(normalize_positions(loop, target([1.0, 2.0, 0.5], q_start=turned), source,
-                                                   gravity=None), loop + [1.0, 2.0, 0.5], atol=1e-12)
-    np.testing.assert_allclose(normalize_positions(loop, target([1.0, 2.0, 0.5], q_start=turned)),
+    # without gravity, or without headings (start orientations the same in every demonstration), only translated
+    want = dataclasses.replace(target([1.0, 2.0, 0.5], q_start=turned), heading=turned)
+    np.testing.assert_allclose(normalize_positions(loop, want, dataclasses.replace(source, heading=down), gravity=None),
+                               loop + [1.0, 2.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(normalize_positions(loop, target([1.0, 2.0, 0.5], q_start=turned), source),
                                loop + [1.0, 2.0, 0.5], atol=1e-12)
 
 
