@@ -47,7 +47,8 @@ METHODS = ("pft", "hmm_vel", "dtw")
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
 GRIPPER_SCALE = 1.0   # the gripper's weight in dtw, in units of a standardized position feature
-SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, normalized per scene by its motion variables",
+SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, normalized per scene by its motion "
+               "variables",
         "hmm_vel": "effector position from its start and from the objects, velocity, quaternion, gripper",
         "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis"}
 

@@ -191,8 +191,7 @@ def _anchor_arrays(anchor_list: Sequence[Anchors], prefix: str) -> dict[str, np.
 def _anchors_from(arrays: Mapping[str, np.ndarray], prefix: str, n: int) -> tuple[Anchors, ...]:
     if f"{prefix}anchors/start" not in arrays:
         return ()
-    none = np.full((n, 0), np.nan)   # files written before headings: none
-    cols = [arrays.get(f"{prefix}anchors/{name}", none) for name in _ANCHOR_FIELDS]
+    cols = [arrays.get(f"{prefix}anchors/{name}", np.full((n, 0), np.nan)) for name in _ANCHOR_FIELDS]  # old: none
     if any(c.shape[0] != n for c in cols):
         raise ValueError(f"corrupt library entry: {n} tubes but anchors for {[c.shape[0] for c in cols]}")
 
