@@ -4,8 +4,13 @@ Positions: scale a motion so its start-to-end distance matches the desired
 one, translate its start onto the desired start, rotate so its end lands on
 the desired end (2-D: a planar rotation). Orientations: rotate every
 quaternion by the offset between the motion's start and the desired start,
-then apply a growing fraction (slerp, shortest arc, by sample index) of the
-remaining offset at the end; both are the same for q and −q.
+then apply a growing fraction (slerp, shortest arc) of the
+remaining offset at the end; both are the same for q and −q. The fraction
+of the end offset applied at a step follows how far the motion itself has
+turned from its start towards its end (:func:`rotation_progress`), not the
+sample index: a wrist turns on its own timing, and a correction spread
+evenly over the samples would twist the middle of the motion away from
+where it was.
 
 3-D rotation under gravity (deviation from the thesis, documented): the
 thesis rotates by the minimal rotation between the two start→end vectors,
@@ -29,6 +34,21 @@ that ends near where it started (a loop: start→end distance under
 ``MIN_SPAN_RATIO`` of its extent) is also only translated: its start→end
 vector is mostly noise, and scaling or rotating by it would distort the loop
 at random.
+
+Heading under gravity (deviation from the thesis, documented): a 3-D motion
+with orientation and a ``gravity`` axis whose start→end vector gives no
+heading (no end, a loop, or a vertical span), demonstrated with start
+orientations that vary in the world (Q absStart of the effector not
+consistent), turns with the effector's start orientation instead: positions rotate by the twist about the vertical
+(swing–twist decomposition) of the rotation taking the source start
+orientation onto the desired one, the same offset the orientation map
+applies. A demonstrator faces the task, so a motion with no fixed end (a
+spiral about a spool, "move left") is defined in the frame the tool starts
+in; translating it only would keep the heading of whichever scene it was
+demonstrated in. Where every demonstration starts with the same orientation
+the world frame is theirs and a turn by the hand's yaw jitter would only
+blur the tube. Otherwise (no orientations, ``gravity=None``) such
+motions are translated only, as in the thesis.
 
 Anchors (where a motion must start and end in an environment) come from the
 relevant motion variables, in this priority order:
@@ -61,13 +81,14 @@ import numpy as np
 from .features import MotionVariables
 from scipy.spatial.transform import Rotation
 
-from .geometry import diameter, left_matrix, qinv, qmul, quat_to_matrix, rotation_between, slerp
+from .geometry import diameter, left_matrix, qangle, qinv, qmul, quat_to_matrix, rotation_between, slerp
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
 WEAK_FACTOR = 3.0     # relInit this many thresholds wide still places an unanchored start
 GRAVITY = (0.0, 0.0, 1.0)  # the default vertical of 3-D motions; None: the thesis' minimal rotation
 VERTICAL_RATIO = 0.05  # horizontal part of a start→end vector below this fraction of its length: vertical
+MIN_ROTATION = 0.2    # rad a motion must turn for its end correction to follow its own turning
 
 
 def check_gravity(gravity: Any) -> np.ndarray | None:
@@ -85,12 +106,14 @@ def check_gravity(gravity: Any) -> np.ndarray | None:
 
 @dataclass(frozen=True, eq=False)
 class Anchors:
-    """Where a motion starts and ends: positions ``(n_dims,)``, quaternions ``(4,)``; ends may be None."""
+    """Where a motion starts and ends: positions ``(n_dims,)``, quaternions ``(4,)``; ends may be None;
+    ``heading (4,)`` the orientation a motion without a heading of its own turns with, or None."""
 
     start: np.ndarray
     end: np.ndarray | None
     q_start: np.ndarray
     q_end: np.ndarray | None
+    heading: np.ndarray | None = None
 
     def key(self) -> np.ndarray:
         """The similarity key of SIMILARINITCONDSEQS: the start→end displacement (empty without an end)."""
@@ -134,7 +157,13 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
             q_end = v.mean / np.linalg.norm(v.mean)
         elif (v := features.best("Q", "relInit")) is not None:
             q_end = qmul(q_start, v.mean / np.linalg.norm(v.mean))
-    return Anchors(start, end, q_start, q_end)
+    return Anchors(start, end, q_start, q_end, q_start if _turns_with_start(features) else None)
+
+
+def _turns_with_start(features: MotionVariables) -> bool:
+    """The demonstrations started with orientations that vary in the world (Q absStart inconsistent)."""
+    v = features.get("Q", "absStart", features.point_names[0]) if features.has_orientation else None
+    return v is not None and v.spread >= v.threshold
 
 
 def _weak_relinit(features: MotionVariables):
@@ -164,40 +193,73 @@ class Similarity:
 
 
 def position_map(start: np.ndarray, end: np.ndarray, target: Anchors, extent: float,
-                 gravity: Any = GRAVITY) -> Similarity:
+                 gravity: Any = GRAVITY, heading: np.ndarray | None = None) -> Similarity:
     """The scale–translate–rotate taking a motion from ``start``→``end`` onto ``target``'s anchors.
 
     ``extent`` is the motion's diameter (:func:`pft.geometry.diameter`, same units);
-    ``gravity`` the vertical axis of a 3-D motion, or None (see the module docstring).
+    ``gravity`` the vertical axis of a 3-D motion, or None; ``heading (4,)`` the orientation the motion
+    turns with when the span gives no heading, with ``target.heading`` (see the module docstring).
     """
     k = start.shape[0]
     span = end - start
     span_len = float(np.sqrt(span @ span))
+    g = check_gravity(gravity) if k == 3 else None
     if target.end is None or span_len <= MIN_SPAN_RATIO * extent or span_len == 0.0:
-        return Similarity(start, target.start, 1.0, np.eye(k))
+        return Similarity(start, target.start, 1.0, _heading(heading, target.heading, g, k))
     want = target.end - target.start
     scale = float(np.sqrt(want @ want)) / span_len
     if k == 2:
         angle = np.arctan2(want[1], want[0]) - np.arctan2(span[1], span[0])
         c, s = np.cos(angle), np.sin(angle)
         R = np.array([[c, -s], [s, c]])
-    elif (g := check_gravity(gravity)) is None:
+    elif g is None:
         R = quat_to_matrix(rotation_between(span, want))
     else:
         R = _yaw(span, want, g)
+        if R is None:
+            R = _heading(heading, target.heading, g, k)
     return Similarity(start, target.start, scale, R)
 
 
-def _yaw(span: np.ndarray, want: np.ndarray, g: np.ndarray) -> np.ndarray:
+def _yaw(span: np.ndarray, want: np.ndarray, g: np.ndarray) -> np.ndarray | None:
     """The rotation matrix about unit axis ``g`` taking the horizontal part of ``span`` onto that of
-    ``want``; the identity when either is vertical."""
+    ``want``; None when either is vertical."""
     h_span = span - (span @ g) * g
     h_want = want - (want @ g) * g
     if (np.linalg.norm(h_span) <= VERTICAL_RATIO * np.linalg.norm(span)
             or np.linalg.norm(h_want) <= VERTICAL_RATIO * np.linalg.norm(want)):
-        return np.eye(3)
+        return None
     angle = np.arctan2(g @ np.cross(h_span, h_want), h_span @ h_want)
     return Rotation.from_rotvec(angle * g).as_matrix()
+
+
+def _heading(q_from: np.ndarray | None, q_to: np.ndarray | None, g: np.ndarray | None, k: int) -> np.ndarray:
+    """The rotation matrix (k, k) about unit axis ``g`` of the twist of ``q_to ⊗ q_from⁻¹`` (the
+    identity without both orientations, without ``g``, or for a half-turn swing, whose twist is
+    undefined); q and −q give the same twist."""
+    if g is None or q_from is None or q_to is None:
+        return np.eye(k)
+    offset = qmul(np.asarray(q_to, float), qinv(np.asarray(q_from, float)))
+    twist = np.append(offset[0], (offset[1:] @ g) * g)
+    norm = float(np.linalg.norm(twist))
+    if norm < 1e-6:
+        return np.eye(3)
+    return quat_to_matrix(twist / norm)
+
+
+def rotation_progress(Q: np.ndarray) -> np.ndarray:
+    """How far ``Q (n, 4)`` has turned from its first orientation towards its last, 0..1 per step
+    (non-decreasing): the angle to the first over the angle between first and last, where that
+    rotation exceeds ``MIN_ROTATION``; else the sample index's fraction."""
+    n = Q.shape[0]
+    if n < 2:
+        return np.zeros(n)
+    total = float(qangle(Q[0], Q[-1]))
+    if total <= MIN_ROTATION:
+        return np.linspace(0.0, 1.0, n)
+    frac = np.clip(qangle(Q[:1], Q) / total, 0.0, 1.0)
+    frac[0], frac[-1] = 0.0, 1.0   # exactly, whatever arccos rounds to
+    return np.maximum.accumulate(frac)
 
 
 def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = None) -> np.ndarray:
@@ -214,7 +276,7 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
         return np.broadcast_to(offset, (n, 4)).copy()
     end_now = qmul(offset, qN)
     correction = qmul(target.q_end, qinv(end_now))   # either sign: slerp takes the shortest arc
-    frac = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
+    frac = rotation_progress(Q)
     steps = slerp(np.broadcast_to(np.array([1.0, 0, 0, 0]), (n, 4)), np.broadcast_to(correction, (n, 4)), frac)
     return qmul(steps, offset)
 
@@ -222,7 +284,8 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
 def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any) -> Similarity:
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
-    return position_map(start, end, target, diameter(P), gravity)
+    heading = None if source is None else source.heading
+    return position_map(start, end, target, diameter(P), gravity, heading)
 
 
 def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None,

@@ -286,3 +286,30 @@ def test_orientation_anchors_from_rel_init():
     got = anchors(features, State.from_arrays(0.0, [[0.0, 0.0, 0.0]], Q=[here]))
     same_rotations(got.q_start, here, atol=1e-12)
     same_rotations(got.q_end, qmul(here, r), atol=1e-9)
+
+
+def test_a_motion_without_heading_turns_with_the_start_orientation_about_gravity():
+    import dataclasses
+    down = np.array([0.0, 1.0, 0.0, 0.0])
+    loop = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.1, 0.0], [0.0, 0.0, 0.0]])   # a loop, no end
+    source = target([0.0, 0.0, 0.0], q_start=down)
+    turned = qmul(axis_angle(np.array([0.0, 0.0, 1.0]), np.pi / 2), down)
+    expected = loop @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T + [1.0, 2.0, 0.5]
+    for q in (turned, -turned):   # q and −q give the same heading
+        out = normalize_positions(loop, dataclasses.replace(target([1.0, 2.0, 0.5], q_start=q), heading=q),
+                                  dataclasses.replace(source, heading=down))
+        np.testing.assert_allclose(out, expected, atol=1e-12)
+    # without gravity, or without headings (start orientations the same in every demonstration), only translated
+    want = dataclasses.replace(target([1.0, 2.0, 0.5], q_start=turned), heading=turned)
+    np.testing.assert_allclose(normalize_positions(loop, want, dataclasses.replace(source, heading=down), gravity=None),
+                               loop + [1.0, 2.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(normalize_positions(loop, target([1.0, 2.0, 0.5], q_start=turned), source),
+                               loop + [1.0, 2.0, 0.5], atol=1e-12)
+
+
+def test_the_end_correction_follows_the_motion_s_own_turning():
+    from pft.normalize import rotation_progress
+    turn = axis_angle(np.array(Z), np.array([0.0, 0.05, 0.5, 0.95, 1.0]))   # a minimum-jerk-like turn
+    np.testing.assert_allclose(rotation_progress(turn), [0.0, 0.05, 0.5, 0.95, 1.0], atol=1e-12)
+    still = axis_angle(np.array(Z), np.array([0.0, 0.01, 0.02]))            # too little turning: by index
+    np.testing.assert_allclose(rotation_progress(still), [0.0, 0.5, 1.0])
