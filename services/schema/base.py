@@ -1,12 +1,5 @@
-"""What every payload shares: the version tag, :func:`encode`, :func:`decode` and the codec of pft's types.
-
-Every payload is a UTF-8 JSON object tagged ``"v": 1`` (a payload without
-``"v"`` is read as this version). pft's objects travel in their JSON form: a
-:class:`~pft.Trajectory` as a demo document of :mod:`pft.recording` (header
-fields plus ``"samples"``), a :class:`~pft.State` as a :class:`~pft.sample.Sample`,
-a :class:`~pft.FlowTube` as a :class:`~pft.tube_archive.TubeArchive`; the Structs
-hold the JSON form (or the wrapper) and give the objects as cached properties. Non-finite numbers are written as ``null``.
-"""
+"""What every payload shares (version tag, :func:`encode`, :func:`decode`, pft's objects in their JSON form, given
+back as cached properties) and the payloads every service answers: its counters and error replies."""
 
 from __future__ import annotations
 
@@ -28,8 +21,7 @@ Count = Annotated[int, msgspec.Meta(ge=0)]
 
 
 class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
-    """Base of every payload; ``what`` prefixes its error messages, ``chunks`` names the fields that must
-    be one key chunk (:func:`services.keys.check_name`) when set."""
+    """Base of every payload; ``what`` prefixes its errors, ``chunks`` are fields that must be one key chunk."""
 
     what: ClassVar[str] = "payload"
     chunks: ClassVar[tuple[str, ...]] = ()
@@ -78,3 +70,23 @@ def decoder(type_: type) -> msgspec.json.Decoder:
 def decode(data: Any, type_: type[T]) -> T:
     """Decode and validate JSON bytes/str/ZBytes as ``type_``; :class:`PayloadError` naming the field."""
     return codec.decode(data, decoder(type_), getattr(type_, "what", "payload"))
+
+
+class Stats(Message, frozen=True):
+    """``{"v":1,"service","id","pid","uptime_s","counters":{name: count}}``: one service instance."""
+
+    what: ClassVar[str] = "stats"
+    service: str
+    id: str
+    pid: int
+    uptime_s: float
+    counters: dict[str, int] = {}
+
+
+class ErrorReply(Message, frozen=True, omit_defaults=True):
+    """The error reply of any query: ``{"v":1,"ok":false,"error","label"}`` (``label`` when there is one)."""
+
+    what: ClassVar[str] = "error"
+    error: str
+    ok: bool = False
+    label: str = ""

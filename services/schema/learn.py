@@ -16,8 +16,7 @@ Envs = Annotated[int, msgspec.Meta(ge=1)]
 
 
 class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
-    """What both learn requests carry: ``label``, ``demos`` (demo documents, at least one) and the options
-    ``n_envs`` (environments to pre-learn in), ``seed`` and ``request`` (progress on its key)."""
+    """The fields both learn requests carry (README "learn")."""
 
     chunks: ClassVar[tuple[str, ...]] = ("label", "request")
     label: str
@@ -31,6 +30,10 @@ class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
         """The request to learn ``label`` from ``demos``; ``options`` are the optional fields."""
         return cls(label, tuple(demo_of(d, label=label) for d in demos), **options)
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.demos   # noqa: B018 -- building them is the check
+
     @functools.cached_property
     def demos(self) -> tuple[Trajectory, ...]:
         if not self.documents:
@@ -39,15 +42,10 @@ class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
 
 
 class LearnRequest(_Learning, frozen=True):
-    """Query payload on ``pft/learn/activity``; with ``append`` the stored demonstrations of the label are
-    learned together with these (README, "learn")."""
+    """Query payload on ``pft/learn/activity`` (README "learn")."""
 
     what: ClassVar[str] = "learn"
     append: bool = False
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        self.demos   # noqa: B018 -- building them is the check
 
 
 class LearnReply(Message, frozen=True, omit_defaults=True):
@@ -65,7 +63,7 @@ class LearnReply(Message, frozen=True, omit_defaults=True):
 
 
 class ProgressMessage(Message, frozen=True):
-    """``{"v":1,"request","label","done","total","stage"}`` on ``pft/learn/progress/{request}``."""
+    """Progress of a learn request on ``pft/learn/progress/{request}`` (README "learn")."""
 
     what: ClassVar[str] = "progress"
     request: str
@@ -79,8 +77,7 @@ PLAN_STATUSES = ("keyframed", "accepted", "validated", "corrected", "pending")
 
 
 class LearnPlanRequest(_Learning, frozen=True):
-    """Query payload on ``pft/learn/plan``: learn plan ``label`` from its trials (thesis Alg. 6.1); ``threshold``,
-    and the corrections ``keyframes`` (trial → keyframes) and ``accept`` (trials) as in README "learn plan"."""
+    """Query payload on ``pft/learn/plan``: learn a plan from its trials (thesis Alg. 6.1; README "learn plan")."""
 
     what: ClassVar[str] = "learn_plan"
     threshold: float | None = None
@@ -123,8 +120,7 @@ class Votes(msgspec.Struct, frozen=True):
 
 
 class LearnPlanReply(Message, frozen=True, omit_defaults=True):
-    """Reply of the learner on ``pft/learn/plan`` (README "learn plan"); ``ok`` false with ``error`` on failure.
-    ``pending`` (the trials below the threshold nobody validated) is computed from ``trials`` when not given."""
+    """Reply on ``pft/learn/plan`` (README "learn plan"); ``pending``, when not given, is computed from ``trials``."""
 
     what: ClassVar[str] = "learned_plan"
     ok: bool

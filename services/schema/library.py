@@ -13,8 +13,7 @@ from .base import Count, Message
 
 
 class TaskMessage(Message, frozen=True, omit_defaults=True):
-    """A library entry on ``pft/library/tasks/{label}`` (README "task"): ``entry`` the bytes of
-    ``TaskEntry.to_bytes()`` (``entry_npz_b64``, left out of summaries), ``demos`` demo documents to store."""
+    """A library entry on ``pft/library/tasks/{label}`` (README "task"); ``entry`` is ``TaskEntry.to_bytes()``."""
 
     what: ClassVar[str] = "task"
     chunks: ClassVar[tuple[str, ...]] = ("label",)
@@ -45,8 +44,7 @@ CHANGE_ACTIONS = ("put", "delete")
 
 
 class ChangeNotice(Message, frozen=True):
-    """Published on ``pft/library/changed`` after every committed write (README "changed"); ``revision`` is
-    the library's write counter (strictly increasing)."""
+    """Published on ``pft/library/changed`` after every committed write (README "changed")."""
 
     what: ClassVar[str] = "changed"
     label: str

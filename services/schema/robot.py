@@ -20,8 +20,7 @@ from .base import VERSION, Count, Message, decoder, encode
 
 
 class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
-    """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` plus ``robot``
-    (optional when the key names it) and ``seq`` (optional, 0); README "state"."""
+    """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` (README "state")."""
 
     what: ClassVar[str] = "state"
     robot: str | None = None
@@ -39,13 +38,9 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
         return cls(s.t, s.effector, s.objects, s.C, s.D, robot=robot, seq=int(seq))
 
 
-_STATE = decoder(StateMessage)
-
-
 def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
-    """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none: the
-    recognizer's per-sample path, one typed msgspec decode and the arrays of the State."""
-    msg = codec.decode(data, _STATE, "state")
+    """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none."""
+    msg = codec.decode(data, decoder(StateMessage), "state")
     name = robot if msg.robot is None else msg.robot
     if name is None:
         raise PayloadError("state.robot: missing")
@@ -53,7 +48,7 @@ def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, Stat
 
 
 class StatusMessage(Message, frozen=True):
-    """Driver health on ``pft/robots/{robot}/status``: ``{"v":1,"robot","source","t","ok","detail":{...}}``."""
+    """Driver health on ``pft/robots/{robot}/status`` (README "status")."""
 
     what: ClassVar[str] = "status"
     chunks: ClassVar[tuple[str, ...]] = ("robot",)
@@ -68,8 +63,7 @@ EPISODE_COMMANDS = ("start", "stop", "reset")
 
 
 class EpisodeMessage(Message, frozen=True):
-    """``{"v":1,"robot","command":"start"|"stop"|"reset","t"}`` on ``pft/robots/{robot}/episode``; ``robot``
-    may be left out (the key names it), ``t`` too (0)."""
+    """An episode command on ``pft/robots/{robot}/episode`` (README "episode")."""
 
     what: ClassVar[str] = "episode"
     chunks: ClassVar[tuple[str, ...]] = ("robot",)
@@ -85,15 +79,19 @@ class EpisodeMessage(Message, frozen=True):
             raise ValueError(f".command: expected one of {list(EPISODE_COMMANDS)}, got {self.command!r}")
 
 
-class LikelihoodsMessage(Message, frozen=True):
-    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods`` (README "likelihoods");
-    ``loglik`` per label plus ``unknown``, where ``null`` on the wire is −∞."""
+class _PerSample(Message, frozen=True):
+    """The fields of every answer to one state sample: where and when it was taken."""
 
-    what: ClassVar[str] = "likelihoods"
     robot: str
     episode: Count
     seq: Count
     t: float
+
+
+class LikelihoodsMessage(_PerSample, frozen=True):
+    """Recognition output for one state sample on ``pft/robots/{robot}/likelihoods`` (README "likelihoods")."""
+
+    what: ClassVar[str] = "likelihoods"
     loglik: dict[str, float | None]
     best: str
     progress: dict[str, float]
@@ -102,8 +100,8 @@ class LikelihoodsMessage(Message, frozen=True):
 
     def __post_init__(self) -> None:
         if None in self.loglik.values():   # JSON has no -inf: null stands for it
-            msgspec.structs.force_setattr(self, "loglik", {k: -math.inf if v is None else v
-                                                           for k, v in self.loglik.items()})
+            loglik = {k: -math.inf if v is None else v for k, v in self.loglik.items()}
+            msgspec.structs.force_setattr(self, "loglik", loglik)
 
 
 class LikelihoodsEncoder:
@@ -115,8 +113,7 @@ class LikelihoodsEncoder:
 
     def encode(self, robot: str, episode: int, seq: int, t: float, ll: np.ndarray, unknown: float, best: str,
                n_star: np.ndarray, lengths: np.ndarray, latency_s: float) -> bytes:
-        """Payload of ``ll (n_labels,)`` log likelihoods, matched steps ``n_star (n_labels,)`` of tubes of
-        ``lengths (n_labels,)`` steps (progress = (n* + 1) / length)."""
+        """Payload of log likelihoods ``ll``, matched steps ``n_star`` and tube ``lengths``, each ``(n_labels,)``."""
         labels = self.labels
         matched = n_star.tolist()
         # in Python: numpy's per-call overhead on ten numbers costs more than the arithmetic
@@ -126,8 +123,7 @@ class LikelihoodsEncoder:
 
 
 class TubesMessage(Message, frozen=True, dict=True):
-    """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes"); :attr:`tubes` (label → tube)
-    and :attr:`environment` (the state sample) give the pft objects."""
+    """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes")."""
 
     what: ClassVar[str] = "tubes"
     chunks: ClassVar[tuple[str, ...]] = ("robot",)
@@ -163,14 +159,10 @@ class PlanBeliefMessage(msgspec.Struct, frozen=True):
     next: str | None
 
 
-class PlanMessage(Message, frozen=True):
+class PlanMessage(_PerSample, frozen=True):
     """Plan recognition for one state sample on ``pft/robots/{robot}/plan`` (README "plan")."""
 
     what: ClassVar[str] = "plan"
-    robot: str
-    episode: Count
-    seq: Count
-    t: float
     best: str
     unknown: float
     plans: dict[str, PlanBeliefMessage]
@@ -178,7 +170,6 @@ class PlanMessage(Message, frozen=True):
     @classmethod
     def of(cls, robot: str, episode: int, seq: int, t: float, result: Any) -> "PlanMessage":
         """The message of a :class:`pft.plan.online.PlanResult`."""
-        plans = {lb: PlanBeliefMessage(b.probability, list(b.activities), b.activity_probability.tolist(),
-                                       b.activity_progress.tolist(), b.remaining_s.tolist(), b.progress, b.current,
-                                       b.next) for lb, b in result.plans.items()}
+        plans = {lb: PlanBeliefMessage(**{k: np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v
+                                          for k, v in vars(b).items()}) for lb, b in result.plans.items()}
         return cls(robot, int(episode), int(seq), float(t), result.best, result.unknown, plans)
