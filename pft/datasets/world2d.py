@@ -68,6 +68,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..trajectory import Trajectory
+from .trials import trials
 
 NAMES = ("effector", "box", "bin", "ball", "x", "o")
 MOTIONS = ("to_bin", "left", "to_x", "cw", "ccw", "xo", "ox")
@@ -386,14 +387,7 @@ def generate(motion: str, n: int, *, environment: str = "variable", noise: float
         Same seed → identical trajectories.
     """
     check_motion(motion)
-    if environment not in ENVIRONMENTS:
-        raise ValueError(f"environment: expected one of {ENVIRONMENTS}, got {environment!r}")
-    if int(n) != n or n < 0:
-        raise ValueError(f"n: expected a non-negative integer, got {n!r}")
     variability = Variability().scaled(noise)
-    rng = np.random.default_rng(rng)
-    out = []
-    for _ in range(int(n)):
-        env = random_environment(rng) if environment == "variable" else static_environment()
-        out.append(demonstrate(motion, env, variability=variability, rng=rng))
-    return out
+    scenes = dict(zip(ENVIRONMENTS, (random_environment, lambda _rng: static_environment())))
+    return trials(n, "environment", environment, scenes,
+                  lambda env, r: demonstrate(motion, env, variability=variability, rng=r), rng)

@@ -77,6 +77,7 @@ import numpy as np
 from ..geometry import axis_angle, qcanonical, qinv, qmul, quat_to_matrix
 from ..trajectory import Trajectory
 from .handpath import ANGLE_LENGTH, Plan, Segment, Variability, mirror, timeline, turn_wander
+from .trials import trials
 
 NAMES = ("effector", "ball", "bin", "cup", "bowl", "box", "spool", "post_left", "post_right")
 OBJECTS = NAMES[1:]
@@ -375,14 +376,7 @@ def generate(motion: str, n: int, *, env: str = "random", noise: float = 1.0,
         Same seed → identical trajectories.
     """
     check_motion(motion)
-    if env not in ENVIRONMENTS:
-        raise ValueError(f"env: expected one of {ENVIRONMENTS}, got {env!r}")
-    if int(n) != n or n < 0:
-        raise ValueError(f"n: expected a non-negative integer, got {n!r}")
     variability = Variability().scaled(noise)
-    rng = np.random.default_rng(rng)
-    out = []
-    for _ in range(int(n)):
-        scene = random_environment(rng) if env == "random" else fixed_environment()
-        out.append(demonstrate(motion, scene, variability=variability, rng=rng))
-    return out
+    scenes = dict(zip(ENVIRONMENTS, (random_environment, lambda _rng: fixed_environment())))
+    return trials(n, "env", env, scenes,
+                  lambda scene, r: demonstrate(motion, scene, variability=variability, rng=r), rng)
