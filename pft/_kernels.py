@@ -381,7 +381,7 @@ def dtw_accumulate(x, y, lo, hi, quaternion, acc):  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def dtw_backtrack(acc):  # pragma: no cover
-    """The optimal path through ``acc``; ties prefer the diagonal, then (i, j−1), as in :mod:`pft.dtw`."""
+    """The optimal path through ``acc``; ties prefer the diagonal, then (i, j−1) (:func:`pft.dtw.backtrack`)."""
     m, n = acc.shape
     path = np.empty((m + n, 2), dtype=np.int64)
     i, j = m - 1, n - 1

@@ -93,24 +93,9 @@ def accumulate(cost: np.ndarray, lo: np.ndarray | None = None, hi: np.ndarray | 
 
 
 def backtrack(acc: np.ndarray) -> np.ndarray:
-    """The optimal path through a cumulative cost matrix; ties prefer the diagonal, then ``(i, j−1)``."""
-    i, j = acc.shape[0] - 1, acc.shape[1] - 1
-    path = [(i, j)]
-    while i > 0 or j > 0:
-        if i == 0:
-            j -= 1
-        elif j == 0:
-            i -= 1
-        else:
-            d, left, up = acc[i - 1, j - 1], acc[i, j - 1], acc[i - 1, j]
-            if d <= left and d <= up:
-                i, j = i - 1, j - 1
-            elif left <= up:
-                j -= 1
-            else:
-                i -= 1
-        path.append((i, j))
-    return np.array(path[::-1], dtype=np.int64)
+    """The optimal path ``(p, 2)`` through a cumulative cost matrix ``(m, n)``; ties prefer the diagonal, then
+    ``(i, j−1)``. One walk for both kernels (compiled): the hand-computed paths of the tests hold its tie rule."""
+    return _kernels.dtw_backtrack(np.ascontiguousarray(acc, dtype=np.float64))
 
 
 def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
@@ -124,8 +109,8 @@ def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
     window : int, optional
         Band half-width in cells (widened to at least ``|m − n|`` so a path exists).
     compiled : bool
-        Use the numba kernel where numba is installed (the numpy kernels
-        :func:`accumulate` and :func:`backtrack` are the reference).
+        Accumulate with the numba kernel, or with the numpy :func:`accumulate` (the reference); both
+        backtrack with :func:`backtrack`.
     quaternion : int, optional
         First of 4 quaternion channels, compared sign-invariantly (module docstring).
 
@@ -156,7 +141,7 @@ def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compil
     if compiled:
         acc = np.empty((x.shape[0], y.shape[0]))
         _kernels.dtw_accumulate(x, y, lo, hi, -1 if quaternion is None else int(quaternion), acc)
-        return float(acc[-1, -1]), _kernels.dtw_backtrack(acc)
+        return float(acc[-1, -1]), backtrack(acc)
     cost = local_cost(x, y, quaternion)
     full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
     acc = accumulate(cost) if full else accumulate(cost, lo, hi)
