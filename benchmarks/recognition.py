@@ -287,16 +287,23 @@ def build_report(name: str, title: str, methods: list[str], motions: list[str], 
     return Report(name, {"results": results}, tables, tally.notes)
 
 
-def _add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--noise", type=float, default=1.0, help="variability factor of the generator (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of data generation and training (default 0)")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
+def add_benches(sub: argparse._SubParsersAction, benches: dict[str, tuple[str, Callable]],
+                methods: Iterable[str], *, n_envs: bool = False) -> None:
+    """One sub-command per recognition bench (name → (help, run)), each with ``--noise``, ``--seed``, the
+    subset of ``methods`` and, with ``n_envs``, the environments pft pre-learns."""
+    methods = ",".join(methods)
+    for name, (text, run) in benches.items():
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--noise", type=float, default=1.0, help="variability factor of the generator (default 1)")
+        p.add_argument("--seed", type=int, default=0, help="seed of data generation and training (default 0)")
+        p.add_argument("--methods", default=methods, help=f"comma-separated subset of {methods}")
+        if n_envs:
+            p.add_argument("--n-envs", type=int, default=0,
+                           help="environments pft pre-learns per motion (0: the bench's default)")
+        p.set_defaults(bench=run)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("variable-env", help="Table 7.1: 3 motions in random environments, PFT vs HMM/GMM")
-    _add_args(p)
-    p.set_defaults(bench=run_variable)
-    p = sub.add_parser("static-env", help="Table 7.2: 7 motions in one environment, 5-fold CV, PFT vs HMM/GMM")
-    _add_args(p)
-    p.set_defaults(bench=run_static)
+    add_benches(sub, {
+        "variable-env": ("Table 7.1: 3 motions in random environments, PFT vs HMM/GMM", run_variable),
+        "static-env": ("Table 7.2: 7 motions in one environment, 5-fold CV, PFT vs HMM/GMM", run_static)}, METHODS)

@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from benchmarks.recognition import Scorer, Tally, build_report, evaluate, fit_pft, log
+from benchmarks.recognition import Scorer, Tally, add_benches, build_report, evaluate, fit_pft, log
 from benchmarks.report import Report
 
 METHODS = ("pft", "hmm_vel", "dtw")
@@ -155,17 +155,8 @@ def run_world3d(args: argparse.Namespace) -> Report:
                         motions, tally)
 
 
-def _add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--noise", type=float, default=1.0, help="variability factor of the generator (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of data generation and training (default 0)")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
-    p.add_argument("--n-envs", type=int, default=0, help="environments pft pre-learns per motion (0: the bench's default)")
-
-
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("wam", help="Table 7.3: 5 WAM motions, one environment, 5/5 cross-validation, PFT vs HMM/DTW")
-    _add_args(p)
-    p.set_defaults(bench=run_wam)
-    p = sub.add_parser("world3d", help="hybrid 3-D motions, every demo in its own scene, PFT vs HMM/DTW")
-    _add_args(p)
-    p.set_defaults(bench=run_world3d)
+    add_benches(sub, {
+        "wam": ("Table 7.3: 5 WAM motions, one environment, 5/5 cross-validation, PFT vs HMM/DTW", run_wam),
+        "world3d": ("hybrid 3-D motions, every demo in its own scene, PFT vs HMM/DTW", run_world3d)},
+        METHODS, n_envs=True)
