@@ -372,20 +372,9 @@ def demonstrate(motion: str, env: Environment, *, variability: Variability = Var
 
 def generate(motion: str, n: int, *, environment: str = "variable", noise: float = 1.0,
              rng: np.random.Generator | int | None = None) -> list[Trajectory]:
-    """``n`` demonstrations of ``motion``, each in a new random environment or all in the static one.
-
-    Parameters
-    ----------
-    motion : str
-        One of :data:`MOTIONS`.
-    n : int
-        Number of trials, >= 0.
-    environment : {"variable", "static"}
-    noise : float
-        Variability factor: ``Variability().scaled(noise)``.
-    rng : numpy Generator, int or None
-        Same seed → identical trajectories.
-    """
+    """``n`` (>= 0) demonstrations of ``motion`` (one of :data:`MOTIONS`), each in a new random environment
+    (``environment="variable"``) or all in the static one (``"static"``), with ``Variability().scaled(noise)``;
+    the same ``rng`` seed gives identical trajectories."""
     check_motion(motion)
     variability = Variability().scaled(noise)
     scenes = dict(zip(ENVIRONMENTS, (random_environment, lambda _rng: static_environment())))

@@ -361,20 +361,9 @@ def demonstrate(motion: str, env: Environment, *, variability: Variability = Var
 
 def generate(motion: str, n: int, *, env: str = "random", noise: float = 1.0,
              rng: np.random.Generator | int | None = None) -> list[Trajectory]:
-    """``n`` demonstrations of ``motion``, each in its own random environment or all in the fixed one.
-
-    Parameters
-    ----------
-    motion : str
-        One of :data:`MOTIONS`.
-    n : int
-        Number of demonstrations, >= 0.
-    env : {"random", "fixed"}
-    noise : float
-        Variability factor: ``Variability().scaled(noise)``.
-    rng : numpy Generator, int or None
-        Same seed → identical trajectories.
-    """
+    """``n`` (>= 0) demonstrations of ``motion`` (one of :data:`MOTIONS`), each in its own random scene
+    (``env="random"``) or all in the fixed one (``"fixed"``), with ``Variability().scaled(noise)``; the same
+    ``rng`` seed gives identical trajectories."""
     check_motion(motion)
     variability = Variability().scaled(noise)
     scenes = dict(zip(ENVIRONMENTS, (random_environment, lambda _rng: fixed_environment())))
