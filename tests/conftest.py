@@ -6,11 +6,16 @@ with four points (effector, box, bin, ball): the effector starts at the box
 reach and ends at the bin; box, bin and ball start at random places. So
 relEffStart box and relEffEnd bin are relevant motion variables, and
 relEffStart bin and everything involving the ball are not.
+
+``running(target, *args)`` (imported as ``from conftest import running``) runs a simulator or driver loop
+on a thread for the duration of a ``with`` block.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import contextlib
+import threading
+from typing import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -58,3 +63,16 @@ def make_carry() -> Callable[..., list[Trajectory]]:
 def carry(make_carry) -> list[Trajectory]:
     """Eight seeded "move box to bin" demonstrations (trajectories are read-only)."""
     return make_carry(8)
+
+
+@contextlib.contextmanager
+def running(target: Callable[..., object], *args: object, **kwargs: object) -> Iterator[threading.Event]:
+    """``target(stop, *args, **kwargs)`` on a daemon thread during the block; then ``stop`` is set and joined."""
+    stop = threading.Event()
+    thread = threading.Thread(target=target, args=(stop, *args), kwargs=kwargs, daemon=True)
+    thread.start()
+    try:
+        yield stop
+    finally:
+        stop.set()
+        thread.join(2.0)

@@ -2,7 +2,6 @@
 
 import json
 import socket
-import threading
 import time
 
 import numpy as np
@@ -16,6 +15,8 @@ from drivers.motion import JointMotion
 from drivers.sink import MemorySink
 from services.harness import free_port
 
+from conftest import running
+
 KEY = bytes(range(32))
 
 
@@ -28,17 +29,13 @@ def _run(duration, *, bridge_key=None, sim_key=None, silent=(), objects=None, br
     bridge = LimbBridge(bridge_conn, load_chain(), sink, objects=bridge_objects, heartbeat_timeout=heartbeat_timeout,
                         status_interval=0.1)
     sim = LimbSimulator(sim_conn, demo_motion(), rate=100.0, objects=objects, silent=silent)
-    stop = threading.Event()
-    thread = threading.Thread(target=sim.run, args=(stop, duration), daemon=True)
-    thread.start()
     try:
-        if extra:
-            time.sleep(0.2)
-            extra(sim_conn)
-        bridge.run(duration=duration)
+        with running(sim.run, duration):
+            if extra:
+                time.sleep(0.2)
+                extra(sim_conn)
+            bridge.run(duration=duration)
     finally:
-        stop.set()
-        thread.join(2.0)
         bridge_conn.close()
         sim_conn.close()
     return bridge, sim, sink
@@ -139,14 +136,10 @@ def _gripper_run(gripper: bool):
     q = np.tile(np.zeros(chain.n_joints), (2, 1))
     closing = JointMotion.from_arrays([0.0, 0.4], q, [0.0, 1.0])     # closed after 0.2 s, then held
     sim = LimbSimulator(sim_conn, closing, rate=100.0, gripper=gripper)
-    stop = threading.Event()
-    thread = threading.Thread(target=sim.run, args=(stop, 0.6), daemon=True)
-    thread.start()
     try:
-        bridge.run(duration=0.6)
+        with running(sim.run, 0.6):
+            bridge.run(duration=0.6)
     finally:
-        stop.set()
-        thread.join(2.0)
         bridge_conn.close()
         sim_conn.close()
     return bridge, sink

@@ -1,6 +1,5 @@
 """The WAM adapter against the simulator on a python-can virtual bus: identify, poll, faults, recovery."""
 
-import threading
 import time
 import uuid
 
@@ -15,6 +14,9 @@ from drivers.wam import codec
 from drivers.wam.adapter import WamAdapter
 from drivers.wam.kinematics import demo_motion, wam7
 from drivers.wam.simulator import WamSimulator
+from services.harness import wait_until
+
+from conftest import running
 
 
 @pytest.fixture
@@ -26,14 +28,10 @@ def rig():
     sim = WamSimulator(sim_bus, arm, demo_motion(arm), wake_time=0.02)
     sink = MemorySink()
     adapter = WamAdapter(host_bus, arm, sink, rate=200.0, reply_timeout=0.004, probe_interval=0.05)
-    stop = threading.Event()
-    thread = threading.Thread(target=sim.serve, args=(stop,), kwargs={"poll": 0.01}, daemon=True)
-    thread.start()
     try:
-        yield sim, adapter, sink
+        with running(sim.serve, poll=0.01):
+            yield sim, adapter, sink
     finally:
-        stop.set()
-        thread.join(2.0)
         sim_bus.shutdown()
         host_bus.shutdown()
 
@@ -104,23 +102,19 @@ def test_out_of_range_counts_are_rejected():
 def test_dropped_puck_shows_in_status_and_recovers(rig):
     sim, adapter, sink = rig
     adapter.identify()
-    stop = threading.Event()
-    thread = threading.Thread(target=adapter.run, args=(stop,), daemon=True)
-    thread.start()
-    try:
+    with running(adapter.run):
         time.sleep(0.3)
         sim.drop_puck(4)
-        _wait_for(lambda: not sink.statuses[-1][0] and sink.statuses[-1][1]["missing_pucks"] == [4])
+        wait_until(lambda: not sink.statuses[-1][0] and sink.statuses[-1][1]["missing_pucks"] == [4], 5.0,
+                   "puck 4 reported missing", poll_s=0.01)
         n = adapter.published
         time.sleep(0.2)
         assert adapter.published == n          # no pose while a joint is unknown
         sim.restore_puck(4, reset=True)        # power-cycled: the adapter must wake it again
-        _wait_for(lambda: sink.statuses[-1][0] and sink.statuses[-1][1]["missing_pucks"] == [])
-        _wait_for(lambda: adapter.published > n + 10)
+        wait_until(lambda: sink.statuses[-1][0] and sink.statuses[-1][1]["missing_pucks"] == [], 5.0,
+                   "every puck back", poll_s=0.01)
+        wait_until(lambda: adapter.published > n + 10, 5.0, "poses again", poll_s=0.01)
         assert sim.pucks[4].stat == codec.STATUS_READY
-    finally:
-        stop.set()
-        thread.join(2.0)
 
 
 def test_missing_puck_at_start_is_reported():
@@ -129,28 +123,15 @@ def test_missing_puck_at_start_is_reported():
     with open_bus("virtual", channel) as sim_bus, open_bus("virtual", channel) as host_bus:
         sim = WamSimulator(sim_bus, arm, JointMotion.from_arrays([0, 1], np.zeros((2, 7))), awake=True, hand_pucks=())
         sim.drop_puck(7)
-        stop = threading.Event()
-        thread = threading.Thread(target=sim.serve, args=(stop,), kwargs={"poll": 0.01}, daemon=True)
-        thread.start()
         sink = MemorySink()
         adapter = WamAdapter(host_bus, arm, sink, rate=100.0, reply_timeout=0.004)
-        info = adapter.identify(timeout=0.01)
-        adapter.run(duration=0.1)
-        stop.set()
-        thread.join(2.0)
+        with running(sim.serve, poll=0.01):
+            info = adapter.identify(timeout=0.01)
+            adapter.run(duration=0.1)
     assert 7 not in info and adapter.hand == ()
     ok, detail = sink.statuses[-1]
     assert not ok and detail["missing_pucks"] == [7]
     assert adapter.published == 0
-
-
-def _wait_for(cond, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.01)
-    raise AssertionError("condition not met within timeout")
 
 
 def test_a_hand_that_comes_up_with_the_arm_is_in_every_sample():
@@ -169,14 +150,8 @@ def test_a_hand_that_comes_up_with_the_arm_is_in_every_sample():
         assert adapter.info == {} and adapter.hand == ()
         for p in sim.pucks:
             sim.restore_puck(p)
-        stop = threading.Event()
-        thread = threading.Thread(target=sim.serve, args=(stop,), kwargs={"poll": 0.01}, daemon=True)
-        thread.start()
-        try:
+        with running(sim.serve, poll=0.01):
             adapter.run(duration=0.8)
-        finally:
-            stop.set()
-            thread.join(2.0)
     assert adapter.hand == (11, 12, 13) and adapter.published > 0
     channels = [set(D) for *_, D in sink.states]
     assert all(c == {"hand_closed"} for c in channels)
