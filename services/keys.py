@@ -24,6 +24,7 @@ Builders take a name (checked: one key chunk, no ``/ * $ ? #``) or :data:`ANY`
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 from pft.codec import PayloadError
@@ -61,28 +62,13 @@ def robot_key(robot: str, topic: str) -> str:
     return f"{ROBOTS}/{_chunk(robot, 'robot')}/{topic}"
 
 
-def state_key(robot: str) -> str:
-    return robot_key(robot, "state")
-
-
-def status_key(robot: str) -> str:
-    return robot_key(robot, "status")
-
-
-def episode_key(robot: str) -> str:
-    return robot_key(robot, "episode")
-
-
-def likelihoods_key(robot: str) -> str:
-    return robot_key(robot, "likelihoods")
-
-
-def tubes_key(robot: str) -> str:
-    return robot_key(robot, "tubes")
-
-
-def plan_key(robot: str) -> str:
-    return robot_key(robot, "plan")
+# every robot topic through robot_key, so each key gets its robot chunk checked the same way
+state_key = functools.partial(robot_key, topic="state")
+status_key = functools.partial(robot_key, topic="status")
+episode_key = functools.partial(robot_key, topic="episode")
+likelihoods_key = functools.partial(robot_key, topic="likelihoods")
+tubes_key = functools.partial(robot_key, topic="tubes")
+plan_key = functools.partial(robot_key, topic="plan")
 
 
 def robots_all() -> str:
