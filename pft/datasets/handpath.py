@@ -13,10 +13,11 @@ plane (a clockwise twin of a counter-clockwise motion).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 
+from .variability import Spreads
 from .world2d import _quintic, _time_warp
 
 ANGLE_LENGTH = 0.15    # m of path the timing counts per radian of a wrist-only move
@@ -24,7 +25,7 @@ _SEG_BASE, _SEG_PER_SQRT_M = 0.4, 2.5    # s: nominal segment duration = base + 
 
 
 @dataclass(frozen=True)
-class Variability:
+class Variability(Spreads):
     """Every variability parameter; lengths in m, angles in rad, times in s.
 
     ``speed`` σ of the log duration factor; ``warp`` amplitude of the smooth
@@ -52,21 +53,13 @@ class Variability:
     orientation: float = 0.012
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"Variability.{f.name}: expected a finite value >= 0, got {value}")
+        super().__post_init__()
         if self.pause > 1:
             raise ValueError(f"Variability.pause: expected a probability <= 1, got {self.pause}")
 
-    def scaled(self, factor: float) -> "Variability":
-        """Every parameter times ``factor`` (``dwell`` rounded, ``pause`` capped at 1)."""
-        factor = float(factor)
-        if not np.isfinite(factor) or factor < 0:
-            raise ValueError(f"factor: expected a finite value >= 0, got {factor}")
-        values = {f.name: getattr(self, f.name) * factor for f in fields(self) if f.name != "dwell"}
-        values["pause"] = min(values["pause"], 1.0)
-        return replace(self, **values, dwell=int(round(self.dwell * factor)))
+    def capped(self, values: dict[str, float]) -> dict[str, float]:
+        """``pause`` is a probability: :meth:`scaled` caps it at 1."""
+        return {**values, "pause": min(values["pause"], 1.0)}
 
 
 @dataclass(frozen=True)

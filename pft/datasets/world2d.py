@@ -62,13 +62,14 @@ Everything is seeded: the same ``rng`` seed gives identical arrays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
 
 from ..trajectory import Trajectory
 from .trials import trials
+from .variability import Spreads
 
 NAMES = ("effector", "box", "bin", "ball", "x", "o")
 MOTIONS = ("to_bin", "left", "to_x", "cw", "ccw", "xo", "ox")
@@ -89,7 +90,7 @@ _CURVE_SAMPLES = 64     # polyline vertices per full circle
 
 
 @dataclass(frozen=True)
-class Variability:
+class Variability(Spreads):
     """Every variability parameter of the generator (see the module docstring for units)."""
 
     speed: float = 0.15
@@ -100,19 +101,6 @@ class Variability:
     sensor: float = 0.015
     dwell: int = 3
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"Variability.{f.name}: expected a finite value >= 0, got {value}")
-
-    def scaled(self, factor: float) -> "Variability":
-        """All parameters multiplied by ``factor`` (``dwell`` rounded); ``scaled(2)`` doubles variability."""
-        factor = float(factor)
-        if not np.isfinite(factor) or factor < 0:
-            raise ValueError(f"factor: expected a finite value >= 0, got {factor}")
-        values = {f.name: getattr(self, f.name) * factor for f in fields(self) if f.name != "dwell"}
-        return replace(self, **values, dwell=int(round(self.dwell * factor)))
 
 
 @dataclass(frozen=True)
