@@ -15,8 +15,8 @@ mean log densities without the priors of sec. 5.3 — the progress prior
 ``log(n*/N)`` charges the first samples of every segment (n* ≈ 0) and so
 pushes every keyframe late into the next activity — and relative to each
 tube's mean log-normalizer ``G`` — else the still samples at a boundary go
-to whichever adjacent tube is narrower, because it is narrower (on the 2-D
-plan world this cut the error from about 10 % to 8 %) — and the confidence
+to whichever adjacent tube is narrower, because it is narrower (the keyframe
+errors are in benchmarks/results/plan-segmentation.md) — and the confidence
 (line 7) is ``γ = exp(mean_t(LL_q(t) − max_ℓ LL_ℓ(t)))``, the per-sample
 geometric mean of the thesis' ratio ``exp Σ LL_q / exp Σ max_ℓ LL``, so the
 same threshold serves trials of any length.

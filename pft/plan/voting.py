@@ -20,8 +20,8 @@ Two documented deviations, both calibrated on the 2-D plan world:
   when the best activity's log likelihood is below τ/2 = −3, i.e. the
   motion stayed about two tube standard deviations off every known
   activity. The recognizer's τ = −1000 would let any wrong but nearby
-  activity win. Right activities end their segments at about −0.5 to +1.5,
-  wrong ones below −5. These figures are for planar position tubes (2
+  activity win. On that world right activities end their segments above
+  τ/2 and wrong ones below it. The value is for planar position tubes (2
   channels); τ is scaled by ``n_channels / 2`` for other layouts (velocity
   channels: 4 in the plane).
 
