@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import socket
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import zenoh
 
@@ -47,6 +48,22 @@ def stop_processes(procs: Sequence["subprocess.Popen"], grace_s: float = 5.0) ->
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+
+
+def spawn_pft(log_dir: Path, name: str, *args: str, stdout: int | None = None) -> subprocess.Popen:
+    """``pft -v *args`` as a child process, its output (or only stderr with ``stdout``) in ``log_dir/name.log``."""
+    log = open(Path(log_dir) / f"{name}.log", "wb")
+    return subprocess.Popen([sys.executable, "-m", "pft_cli.main", "-v", *args], stdout=stdout or log, stderr=log)
+
+
+def wait_until(cond: Callable[[], object], timeout: float, what: str, poll_s: float = 0.02) -> None:
+    """Poll ``cond`` until it is true; TimeoutError naming ``what`` after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(poll_s)
+    raise TimeoutError(f"timed out waiting for {what}")
 
 
 def wait_matching(publisher: zenoh.Publisher, timeout: float = 5.0) -> bool:

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -23,7 +21,7 @@ from drivers.motion import JointMotion
 from drivers.wam.kinematics import wam7
 from pft import TaskLibrary, Trajectory
 from services import client, keys, schema
-from services.harness import Collector, LocalCluster, free_port, stop_processes
+from services.harness import Collector, LocalCluster, free_port, spawn_pft, stop_processes, wait_until
 
 HOLD_S = 2.0
 REACH_S = 3.0
@@ -50,20 +48,6 @@ def _learn(lib, prefix, chain, ready, swing, rng):
             demos.append(Trajectory.from_arrays(t, chain.transform(q)[:, :3, 3]))
         # noise-free synthetic demos: an open-set test calibrated on them rejects the driver chain's own noise
         lib.learn_activity(f"{prefix}_{label}", demos, n_envs=20, rng=0, calibrate=False)
-
-
-def _spawn(tmp_path, name, *args):
-    log = open(tmp_path / f"{name}.log", "wb")
-    return subprocess.Popen([sys.executable, "-m", "pft_cli.main", "-v", "drive", *args], stdout=log, stderr=log)
-
-
-def _wait(cond, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _library_and_motions(tmp_path):
@@ -115,22 +99,22 @@ def test_simulators_to_likelihoods_for_wam_and_athlete(tmp_path):
 
             zenoh_args = ["--mode", "client", "--connect", cluster.hub]
             # drivers first, so the simulators' first frames find them listening
-            procs.append(_spawn(tmp_path, "wam", "wam", "--port", str(can_port), "--rate", "100", "--robot", "wam1",
-                                *zenoh_args))
-            procs.append(_spawn(tmp_path, "bridge", "athlete-bridge", "--url", f"udpin:127.0.0.1:{mav_port}",
-                                "--robot", "athlete1", *zenoh_args))
-            _wait(lambda: statuses["wam1"] and statuses["athlete1"], 30, "driver status")
+            procs.append(spawn_pft(tmp_path, "wam", "drive", "wam", "--port", str(can_port), "--rate", "100",
+                                   "--robot", "wam1", *zenoh_args))
+            procs.append(spawn_pft(tmp_path, "bridge", "drive", "athlete-bridge", "--url",
+                                   f"udpin:127.0.0.1:{mav_port}", "--robot", "athlete1", *zenoh_args))
+            wait_until(lambda: statuses["wam1"] and statuses["athlete1"], 30, "driver status")
             assert not statuses["wam1"][-1].ok                       # no pucks yet: reported, not fatal
-            procs.append(_spawn(tmp_path, "wam-sim", "wam-sim", "--port", str(can_port), "--joints",
-                                str(tmp_path / "wam.npz")))
-            procs.append(_spawn(tmp_path, "athlete-sim", "athlete-sim", "--url", f"udpout:127.0.0.1:{mav_port}",
-                                "--joints", str(tmp_path / "limb.npz"), "--rate", "100"))
+            procs.append(spawn_pft(tmp_path, "wam-sim", "drive", "wam-sim", "--port", str(can_port), "--joints",
+                                   str(tmp_path / "wam.npz")))
+            procs.append(spawn_pft(tmp_path, "athlete-sim", "drive", "athlete-sim", "--joints", str(tmp_path / "limb.npz"),
+                                   "--url", f"udpout:127.0.0.1:{mav_port}", "--rate", "100"))
             _start_episodes(cluster, states)
             time.sleep(HOLD_S + REACH_S + 0.5)
             # on a loaded machine the recognizer may lag: wait until it has caught up with the reach's end
             ends = {r: states[r][-1].seq for r in states}
-            _wait(lambda: all(collectors[r].messages and collectors[r].messages[-1].seq >= ends[r] for r in states),
-                  20, "likelihoods of the end of the reach")
+            wait_until(lambda: all(collectors[r].messages and collectors[r].messages[-1].seq >= ends[r]
+                                   for r in states), 20, "likelihoods of the end of the reach")
 
             assert statuses["wam1"][-1].ok and statuses["wam1"][-1].detail["missing_pucks"] == []
             assert statuses["athlete1"][-1].ok and statuses["athlete1"][-1].detail["link"] == "up"

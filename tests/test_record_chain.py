@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -32,7 +31,7 @@ from drivers.wam.kinematics import wam7
 from pft import TaskLibrary
 from pft.recording import load_demos
 from services import client, keys, schema
-from services.harness import Collector, LocalCluster, free_port, stop_processes
+from services.harness import Collector, LocalCluster, free_port, spawn_pft, stop_processes, wait_until
 
 REACH_S = 1.0
 END_S = 10.0      # held until the episode is stopped (the ATHLETE simulator loops its motion)
@@ -74,20 +73,6 @@ def _motion(robot: _Robot, closes: bool, scale: float, duration: float) -> Joint
     return JointMotion.from_arrays(t, q, hand)
 
 
-def _pft(tmp_path: Path, name: str, *args: str, stdout=None) -> subprocess.Popen:
-    log = open(tmp_path / f"{name}.log", "wb")
-    return subprocess.Popen([sys.executable, "-m", "pft_cli.main", "-v", *args], stdout=stdout or log, stderr=log)
-
-
-def _wait(cond, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 class _Arm:
     """The state stream of one robot and one episode at a time, each played by a fresh simulator process."""
 
@@ -109,13 +94,15 @@ class _Arm:
         path = self.tmp / f"motion-{self.episodes}.npz"
         motion.save(path)
         n = len(self.states)
-        sim = _pft(self.tmp, f"sim-{self.episodes}", "drive", *self.robot.sim, "--joints", str(path))
+        sim = spawn_pft(self.tmp, f"sim-{self.episodes}", "drive", *self.robot.sim, "--joints", str(path))
         try:
-            _wait(lambda: len(self.states) > n and self._near(motion.q[0]), 20, "states of the new simulator at ready")
+            wait_until(lambda: len(self.states) > n and self._near(motion.q[0]), 20,
+                       "states of the new simulator at ready")
             self.cluster.episode(self.robot.name, "start")
             hand = int(motion.hand[-1] > 0.5)
             end = motion.q[-1]
-            _wait(lambda: self._near(end) and self.states[-1].D.get("hand_closed") == hand, 20, "the end of the reach")
+            wait_until(lambda: self._near(end) and self.states[-1].D.get("hand_closed") == hand, 20,
+                       "the end of the reach")
             time.sleep(0.1)
             if at_end is not None:
                 at_end(self.states[-1].seq)
@@ -129,9 +116,9 @@ class _Arm:
 
 def _record(arm: _Arm, label: str, rng: np.random.Generator) -> Path:
     out = arm.tmp / "demos" / label
-    rec = _pft(arm.tmp, f"record-{label}", "record", arm.robot.name, "--label", label, "--trials", str(N_TRIALS),
-               "--no-auto", "--out", str(out), "--mode", "client", "--connect", arm.cluster.hub,
-               stdout=subprocess.PIPE)
+    rec = spawn_pft(arm.tmp, f"record-{label}", "record", arm.robot.name, "--label", label, "--trials", str(N_TRIALS),
+                    "--no-auto", "--out", str(out), "--mode", "client", "--connect", arm.cluster.hub,
+                    stdout=subprocess.PIPE)
     try:
         assert rec.stdout.readline().startswith(b"recording " + arm.robot.name.encode()), "pft record did not start"
         for _ in range(N_TRIALS):
@@ -157,7 +144,8 @@ def test_recorded_orientation_and_hand_learn_and_recognize(tmp_path, make_robot)
     procs = []
     with LocalCluster(tmp_path, services=("library", "recognizer")) as cluster:
         try:
-            procs.append(_pft(tmp_path, "driver", "drive", *robot.driver, "--mode", "client", "--connect", cluster.hub))
+            procs.append(spawn_pft(tmp_path, "driver", "drive", *robot.driver, "--mode", "client",
+                                   "--connect", cluster.hub))
             arm = _Arm(cluster, tmp_path, robot)
             lib = TaskLibrary()
             for label, closes in TASKS.items():
@@ -175,7 +163,7 @@ def test_recorded_orientation_and_hand_learn_and_recognize(tmp_path, make_robot)
             ends = {}
             for label, closes in TASKS.items():
                 def caught_up(seq: int, label: str = label) -> None:   # the recognizer may lag on a loaded machine
-                    _wait(lambda: collector.messages and collector.messages[-1].seq >= seq, 20, "likelihoods")
+                    wait_until(lambda: collector.messages and collector.messages[-1].seq >= seq, 20, "likelihoods")
                     ends[label] = collector.messages[-1]
                 arm.play(_motion(robot, closes, 1.0, REACH_S), caught_up)
             collector.close()

@@ -4,8 +4,6 @@ likelihoods back as ROS 2 topics (with attachments and liveliness tokens)."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -19,7 +17,7 @@ from drivers.ros2.bridge import DIAGNOSTIC, STRING                 # noqa: E402
 from drivers.ros2.mapping import decode_cdr                        # noqa: E402
 from pft import TaskLibrary, Trajectory                            # noqa: E402
 from services import client, keys, schema                          # noqa: E402
-from services.harness import Collector, LocalCluster, stop_processes   # noqa: E402
+from services.harness import Collector, LocalCluster, spawn_pft, stop_processes, wait_until   # noqa: E402
 
 RATE = 100.0
 START = np.array([0.4, 0.0, 0.3])
@@ -41,15 +39,6 @@ def _library():
             demos.append(Trajectory.from_arrays(t, P[:, None], np.tile([1.0, 0, 0, 0], (len(t), 1, 1))))
         lib.learn_activity(task, demos, n_envs=10, rng=0, calibrate=False)
     return lib
-
-
-def _wait(cond, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
@@ -76,10 +65,9 @@ def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
                 (key, decode_cdr(raw, STRING).data, rmw.decode_attachment(att))))
             talker.subscribe("/pft/arm1/likelihoods", DIAGNOSTIC,
                              lambda key, raw, att: diagnostics.append(decode_cdr(raw, DIAGNOSTIC)))
-            log = open(tmp_path / "bridge.log", "wb")
-            proc = subprocess.Popen([sys.executable, "-m", "pft_cli.main", "-v", "drive", "ros2", "--map", str(mapping),
-                                     "--mode", "client", "--connect", cluster.hub], stdout=log, stderr=log)
-            _wait(lambda: statuses, 30, "bridge status")
+            proc = spawn_pft(tmp_path, "bridge", "drive", "ros2", "--map", str(mapping), "--mode", "client",
+                             "--connect", cluster.hub)
+            wait_until(lambda: statuses, 30, "bridge status")
             # the bridge's own node and its topics are announced as rmw_zenoh announces them
             tokens = [rmw.parse_token(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/5/**", timeout=2.0)]
             announced = {(t["kind"], t.get("topic")) for t in tokens if t["node"].startswith("pft_")}
@@ -90,19 +78,19 @@ def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
             for _ in range(10):                                   # at rest until the episode starts
                 pub.put(pose_stamped(P[0], np.array([1.0, 0, 0, 0]), t0, "world"))
                 time.sleep(0.02)
-            _wait(lambda: states, 10, "the first state")
+            wait_until(lambda: states, 10, "the first state")
             cluster.episode("arm1", "start")
             time.sleep(0.3)
             for ti, p in zip(t, P):
                 pub.put(pose_stamped(p, np.array([1.0, 0, 0, 0]), t0 + int((ti + 0.3) * 1e9), "world"))
                 time.sleep(1.0 / RATE)
-            _wait(lambda: collector.messages and collector.messages[-1].seq >= len(states) - 1, 20,
-                  "likelihoods of the end of the reach")
+            wait_until(lambda: collector.messages and collector.messages[-1].seq >= len(states) - 1, 20,
+                       "likelihoods of the end of the reach")
             assert collector.messages[-1].best == "reach"
-            _wait(lambda: best and best[-1][1] == "reach", 10, "the ROS best-label topic")
+            wait_until(lambda: best and best[-1][1] == "reach", 10, "the ROS best-label topic")
             key, label, (seq, stamp, gid) = best[-1]
             assert key.typename == STRING and key.hash == rmw.type_hash(STRING) and seq >= 1 and len(gid) == 16
-            _wait(lambda: statuses[-1].detail.get("published", 0) >= len(t), 10, "the bridge's counters")
+            wait_until(lambda: statuses[-1].detail.get("published", 0) >= len(t), 10, "the bridge's counters")
             assert statuses[-1].detail.get("bad", 0) == 0 and statuses[-1].detail.get("unknown", 0) == 0
             status = diagnostics[-1]
             values = {kv.key: float(kv.value) for kv in status.values}
