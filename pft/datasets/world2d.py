@@ -62,12 +62,14 @@ Everything is seeded: the same ``rng`` seed gives identical arrays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
 
 from ..trajectory import Trajectory
+from .trials import trials
+from .variability import Spreads
 
 NAMES = ("effector", "box", "bin", "ball", "x", "o")
 MOTIONS = ("to_bin", "left", "to_x", "cw", "ccw", "xo", "ox")
@@ -88,7 +90,7 @@ _CURVE_SAMPLES = 64     # polyline vertices per full circle
 
 
 @dataclass(frozen=True)
-class Variability:
+class Variability(Spreads):
     """Every variability parameter of the generator (see the module docstring for units)."""
 
     speed: float = 0.15
@@ -99,19 +101,6 @@ class Variability:
     sensor: float = 0.015
     dwell: int = 3
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"Variability.{f.name}: expected a finite value >= 0, got {value}")
-
-    def scaled(self, factor: float) -> "Variability":
-        """All parameters multiplied by ``factor`` (``dwell`` rounded); ``scaled(2)`` doubles variability."""
-        factor = float(factor)
-        if not np.isfinite(factor) or factor < 0:
-            raise ValueError(f"factor: expected a finite value >= 0, got {factor}")
-        values = {f.name: getattr(self, f.name) * factor for f in fields(self) if f.name != "dwell"}
-        return replace(self, **values, dwell=int(round(self.dwell * factor)))
 
 
 @dataclass(frozen=True)
@@ -371,29 +360,11 @@ def demonstrate(motion: str, env: Environment, *, variability: Variability = Var
 
 def generate(motion: str, n: int, *, environment: str = "variable", noise: float = 1.0,
              rng: np.random.Generator | int | None = None) -> list[Trajectory]:
-    """``n`` demonstrations of ``motion``, each in a new random environment or all in the static one.
-
-    Parameters
-    ----------
-    motion : str
-        One of :data:`MOTIONS`.
-    n : int
-        Number of trials, >= 0.
-    environment : {"variable", "static"}
-    noise : float
-        Variability factor: ``Variability().scaled(noise)``.
-    rng : numpy Generator, int or None
-        Same seed → identical trajectories.
-    """
+    """``n`` (>= 0) demonstrations of ``motion`` (one of :data:`MOTIONS`), each in a new random environment
+    (``environment="variable"``) or all in the static one (``"static"``), with ``Variability().scaled(noise)``;
+    the same ``rng`` seed gives identical trajectories."""
     check_motion(motion)
-    if environment not in ENVIRONMENTS:
-        raise ValueError(f"environment: expected one of {ENVIRONMENTS}, got {environment!r}")
-    if int(n) != n or n < 0:
-        raise ValueError(f"n: expected a non-negative integer, got {n!r}")
     variability = Variability().scaled(noise)
-    rng = np.random.default_rng(rng)
-    out = []
-    for _ in range(int(n)):
-        env = random_environment(rng) if environment == "variable" else static_environment()
-        out.append(demonstrate(motion, env, variability=variability, rng=rng))
-    return out
+    scenes = dict(zip(ENVIRONMENTS, (random_environment, lambda _rng: static_environment())))
+    return trials(n, "environment", environment, scenes,
+                  lambda env, r: demonstrate(motion, env, variability=variability, rng=r), rng)
