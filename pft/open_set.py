@@ -33,6 +33,10 @@ calibrations, fewer than :data:`MIN_DEMOS` demonstrations, whose
 leave-one-out tubes say too little about a new execution) is tested as the thesis does:
 ``θ_ℓ = τ/2 − log(#ℓ/#all)`` in every bin. When no task has one, rule
 ``"pft"`` is the thesis' rule; ``rule="thesis"`` forces it.
+
+The default (:data:`DEFAULT_RULE`) is the thesis' rule: on LASA the calibrated
+test still turns some known executions "unknown" (``pft bench open-set`` and
+``pft bench lasa`` measure it), so it is opt-in with ``rule="pft"``.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ QUANTILE = 0.3   # over runs of a bin's run medians: a run's transient dips and 
 MARGIN = 3.0     # nats below that quantile
 SPREAD = 3.0     # robust standard deviations of the runs' levels below their median
 RULES = ("pft", "thesis")
+DEFAULT_RULE = "thesis"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 
 

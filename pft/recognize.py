@@ -174,7 +174,7 @@ class Recognizer:
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, tau: float = TAU,
-                 labels: list[str] | None = None, rule: str = "pft") -> None:
+                 labels: list[str] | None = None, rule: str = open_set.DEFAULT_RULE) -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
         if len(library) == 0:
@@ -189,7 +189,7 @@ class Recognizer:
 
     @classmethod
     def from_tubes(cls, tubes: Mapping[str, FlowTube], counts: Mapping[str, int] | None = None, *,
-                   tau: float = TAU, rule: str = "pft",
+                   tau: float = TAU, rule: str = open_set.DEFAULT_RULE,
                    calibrations: Mapping[str, open_set.Calibration] | None = None) -> "Recognizer":
         """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default);
         ``calibrations`` the open-set tests of some labels (the others take the thesis' test)."""

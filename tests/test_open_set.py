@@ -28,7 +28,8 @@ def world():
 
 
 def _last(lib, traj, **kw):
-    return list(Recognizer(lib, traj.initial_state(), **kw).run(traj))[-1]
+    """The last result with the calibrated rule (``rule="pft"``, opt-in) unless ``kw`` says otherwise."""
+    return list(Recognizer(lib, traj.initial_state(), **{"rule": "pft", **kw}).run(traj))[-1]
 
 
 def test_motions_the_library_does_not_hold_end_as_unknown(world):
@@ -143,3 +144,11 @@ def test_plan_vote_with_calibrated_unknown_finds_the_sequence():
     assert vote_sequence(lib, keyed, rule="calibrated").sequence == truth
     with pytest.raises(ValueError, match="rule"):
         vote_sequence(lib, keyed, rule="open")
+
+
+def test_the_default_rule_is_the_thesis_rule(world):
+    lib, tests = world
+    traj = tests["cw"][0]
+    got = list(Recognizer(lib, traj.initial_state()).run(traj))[-1]
+    want = _last(lib, traj, rule="thesis")
+    assert got.loglik == want.loglik
