@@ -16,6 +16,7 @@ from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+DIRECT_PAIRS = 512      # up to this many points :func:`diameter` compares every pair (centred Gram matrix)
 SPAN_TOLERANCE = 1e-9   # singular values below this fraction of the largest are rounding: not a direction of the span
 
 
@@ -225,8 +226,10 @@ def diameter(points: np.ndarray) -> float:
 
     A motion's extent that no rotation or translation of the scene changes (an
     axis-aligned box side changes by up to √k when the scene turns). Exact and
-    cheap for thousands of points: the farthest pair are vertices of the convex
-    hull, taken in the points' own span so that a straight or flat path has one.
+    cheap for thousands of points: up to :data:`DIRECT_PAIRS` points every pair
+    is compared, beyond that only the vertices of the convex hull (where the
+    farthest pair lies), taken in the points' own span so that a straight or
+    flat path has one.
     """
     x = np.asarray(points, dtype=float)
     if x.ndim != 2:
@@ -234,6 +237,9 @@ def diameter(points: np.ndarray) -> float:
     if len(x) < 2:
         return 0.0
     x = x - x.mean(axis=0)
+    if len(x) <= DIRECT_PAIRS:          # every pair is cheaper than a hull for a tube's few hundred steps
+        sq = np.einsum("ij,ij->i", x, x)
+        return float(np.sqrt(max(float(np.max(sq[:, None] + sq[None, :] - 2.0 * (x @ x.T))), 0.0)))
     _, s, vt = np.linalg.svd(x, full_matrices=False)
     rank = int(np.sum(s > SPAN_TOLERANCE * s[0]))
     if rank == 0:
