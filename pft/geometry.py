@@ -16,6 +16,7 @@ from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+_X_AXIS = np.array([1.0, 0.0, 0.0])
 DIRECT_PAIRS = 512      # up to this many points :func:`diameter` compares every pair (centred Gram matrix)
 SPAN_TOLERANCE = 1e-9   # singular values below this fraction of the largest are rounding: not a direction of the span
 
@@ -143,8 +144,9 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     nu = np.linalg.norm(u, axis=-1, keepdims=True)
     nv = np.linalg.norm(v, axis=-1, keepdims=True)
     zero = (nu[..., 0] < 1e-12) | (nv[..., 0] < 1e-12)
-    u = u / np.where(nu < 1e-12, 1.0, nu)
-    v = v / np.where(nv < 1e-12, 1.0, nv)
+    # a zero vector gives the identity below; a unit stand-in keeps the arithmetic finite meanwhile
+    u = np.where(zero[..., None], _X_AXIS, u / np.where(nu < 1e-12, 1.0, nu))
+    v = np.where(zero[..., None], _X_AXIS, v / np.where(nv < 1e-12, 1.0, nv))
     q = _half_way(u, v)
     near = np.linalg.norm(u + v, axis=-1) < 1e-4
     if np.any(near):

@@ -5,7 +5,9 @@ Used by the tests and handy for reports: ``python -m viewer.screenshot page.html
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -45,7 +47,8 @@ def screenshot(html: str | Path, png: str | Path, *, size: tuple[int, int] = (10
         raise FileNotFoundError("no Chromium found on PATH (apt-get install chromium)")
     png = Path(png).resolve()
     png.unlink(missing_ok=True)
-    with tempfile.TemporaryDirectory(prefix="pft-chromium-") as profile:
+    # Chromium's helper processes can still write the profile while it is removed: not an error of ours
+    with tempfile.TemporaryDirectory(prefix="pft-chromium-", ignore_cleanup_errors=True) as profile:
         cmd = [chromium, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}",
                f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={budget_ms}",
                Path(html).resolve().as_uri()]
@@ -80,10 +83,11 @@ def capture_live(zmq_url: str, web_url: str, *, size: tuple[int, int] = (1000, 7
     chromium = chromium or find_chromium()
     if chromium is None:
         raise FileNotFoundError("no Chromium found on PATH (apt-get install chromium)")
-    with tempfile.TemporaryDirectory(prefix="pft-chromium-") as profile:
+    # Chromium's helper processes can still write the profile while it is removed: not an error of ours
+    with tempfile.TemporaryDirectory(prefix="pft-chromium-", ignore_cleanup_errors=True) as profile:
         browser = subprocess.Popen([chromium, *FLAGS, f"--user-data-dir={profile}", "--remote-debugging-port=0",
                                     f"--window-size={size[0]},{size[1]}", web_url],
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             window = meshcat.visualizer.ViewerWindow(zmq_url, False, [])
             window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(timeout * 1000))
@@ -96,12 +100,19 @@ def capture_live(zmq_url: str, web_url: str, *, size: tuple[int, int] = (1000, 7
                 window.zmq_socket.close()
             return np.asarray(image.convert("RGB"))
         finally:
-            browser.terminate()
-            try:
-                browser.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                browser.kill()
-                browser.wait()
+            _stop_group(browser)
+
+
+def _stop_group(browser: subprocess.Popen) -> None:
+    """Stop the browser and its helper processes (its own session), so none outlives the profile."""
+    try:
+        os.killpg(browser.pid, signal.SIGTERM)
+        browser.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(browser.pid, signal.SIGKILL)
+        browser.wait()
+    except ProcessLookupError:
+        browser.wait()
 
 
 def read_png(path: str | Path) -> np.ndarray:
