@@ -73,7 +73,7 @@ def resample(traj, n: int | None = None, rate: float | None = None):
 
 def learn_library(session, n_tasks: int, *, n_demos: int = 8, n_envs: int = 20) -> list[str]:
     from pft.datasets import world2d
-    from services import client, keys, schema
+    from services import client, schema
     labels = []
     for i in range(n_tasks):
         motion = world2d.MOTIONS[i % len(world2d.MOTIONS)]
@@ -88,7 +88,7 @@ def _templates(traj) -> list[str]:
     """One state JSON per sample with ``%s`` (robot), ``%d`` (seq), ``%.6f`` (t) left open."""
     import msgspec
 
-    from services import keys, schema
+    from services import schema
     out = []
     for i in range(traj.n_steps):
         msg = schema.StateMessage.from_state("R", 0, traj.state(i), orientation=traj.has_orientation)
@@ -102,7 +102,7 @@ class _Receiver:
     """Arrival time of every (robot, seq) likelihoods message, parsed without a full decode."""
 
     def __init__(self, session, robots: list[str], n: int) -> None:
-        from services import keys, schema
+        from services import keys
         self.index = {r: i for i, r in enumerate(robots)}
         self.recv = np.full((len(robots), n), np.nan)
         self._sub = session.declare_subscriber(keys.likelihoods_key(keys.ANY), self._on_sample)
@@ -200,7 +200,7 @@ def _drain(cluster, quiet_s: float = 0.5, timeout: float = 120.0) -> None:
 
 def learn_request(session, *, n_demos: int = 30, n_samples: int = 100, n_envs: int = 100) -> float:
     from pft.datasets import world2d
-    from services import client, keys, schema
+    from services import client, schema
     demos = [resample(d, n=n_samples) for d in world2d.generate("to_bin", n_demos, rng=7)]
     request = schema.LearnRequest.of("bench_learn", tuple(demos), n_envs=n_envs, seed=0)
     start = time.perf_counter()

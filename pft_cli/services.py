@@ -190,7 +190,7 @@ def _learn_activity(args: argparse.Namespace) -> int:
     import uuid
 
     from pft_cli.plan import read_demos
-    from services import client, keys, schema
+    from services import client, schema
     from services.session import open_session
 
     demos = read_demos(args)

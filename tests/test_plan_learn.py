@@ -5,7 +5,7 @@ from pft import TaskLibrary, Trajectory
 from pft.datasets.plans2d import PLANS, generate_activity, generate_plan
 from pft.geometry import qmul, slerp
 from pft.library import UNKNOWN
-from pft.plan import (Verdict, add_keyframes, auto_segment, learn_plan, plan_tube, segmentation_error,
+from pft.plan import (Verdict, add_keyframes, auto_segment, learn_plan, segmentation_error,
                       vote_sequence)
 
 

@@ -19,7 +19,7 @@ import zenoh
 
 from pft import TaskLibrary
 from pft.datasets import world2d
-from services import client, keys, schema
+from services import client, keys
 from services.harness import free_port, stop_processes
 from services.library import task_message
 
