@@ -1,0 +1,53 @@
+"""Setpoints from the executor to a driver on ``pft/robots/{robot}/command`` (README "command")."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, ClassVar
+
+import msgspec
+
+from .base import Count, Message
+
+COMMAND_MODES = ("track", "hold", "stop")
+
+Finite = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]
+
+
+class CommandMessage(Message, frozen=True):
+    """One Cartesian setpoint for the effector, in the frame of the robot's ``state`` samples.
+
+    ``p`` (3,) metres; ``q`` (4,) unit quaternion [w, x, y, z]; ``velocity`` (3,) feed-forward velocity, m/s;
+    ``stiffness`` (9,) translational stiffness, N/m, a symmetric positive semi-definite 3 × 3 matrix row-major;
+    ``rotational_stiffness`` (3,) N·m/rad about the effector's axes; ``gripper`` the discrete gripper channel
+    (``None``: leave it). ``mode``: ``track`` follows the setpoint, ``hold`` keeps the current pose, ``stop``
+    ends the execution (the driver holds and reports it on ``status``). ``execution`` numbers the execution
+    the setpoint belongs to; a driver ignores setpoints of an older execution.
+    """
+
+    what: ClassVar[str] = "command"
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str
+    execution: Count
+    seq: Count
+    t: float
+    p: list[Finite]
+    q: list[float]
+    velocity: list[Finite] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    stiffness: list[Annotated[float, msgspec.Meta(ge=-1e5, le=1e5)]] = msgspec.field(default_factory=lambda: [0.0] * 9)
+    rotational_stiffness: list[Annotated[float, msgspec.Meta(ge=0, le=1e3)]] = msgspec.field(default_factory=lambda: [0.0] * 3)
+    gripper: int | None = None
+    mode: str = "track"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name, n in (("p", 3), ("q", 4), ("velocity", 3), ("stiffness", 9), ("rotational_stiffness", 3)):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f".{name}: expected {n} numbers, got {len(getattr(self, name))}")
+        if abs(math.sqrt(sum(x * x for x in self.q)) - 1.0) > 1e-3:
+            raise ValueError(".q: expected a unit quaternion [w, x, y, z]")
+        k = self.stiffness
+        if any(abs(k[3 * i + j] - k[3 * j + i]) > 1e-6 * (1.0 + abs(k[3 * i + j])) for i in range(3) for j in range(i)):
+            raise ValueError(".stiffness: expected a symmetric 3 x 3 matrix (row-major)")
+        if self.mode not in COMMAND_MODES:
+            raise ValueError(f".mode: expected one of {list(COMMAND_MODES)}, got {self.mode!r}")
