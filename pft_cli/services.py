@@ -33,7 +33,7 @@ def _add_processes(subparsers: argparse._SubParsersAction) -> None:
     from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args
     from services.session import HUB, add_zenoh_args
 
-    p = subparsers.add_parser("up", help="start library + learner + recognizer (Ctrl-C stops them all)")
+    p = subparsers.add_parser("up", help="start library + learner + recognizer + executor (Ctrl-C stops them all)")
     p.add_argument("--hub", default=HUB, help="endpoint of the embedded router the services meet on (default %(default)s)")
     add_zenoh_args(p, ("listen", "connect"), help={
         "listen": "further endpoints for the router to listen on (e.g. tcp/0.0.0.0:7447 for other machines)",
@@ -44,7 +44,8 @@ def _add_processes(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_up)
 
     for name, help_text in (("library", "run the library service (SQLite)"), ("learner", "run the learner service"),
-                            ("recognizer", "run the recognizer service")):
+                            ("recognizer", "run the recognizer service"),
+                            ("executor", "run the executor service (offers to finish tasks, runs them)")):
         sp = subparsers.add_parser(name, help=help_text)
         ADD_ARGS[name](sp)
         sp.set_defaults(func=_service, service=name)
@@ -168,6 +169,10 @@ def _service(args: argparse.Namespace) -> int:
         return module.main(options, args.db, id=args.id)
     if args.service == "learner":
         return module.main(options, workers=args.workers, id=args.id)
+    if args.service == "executor":
+        return module.main(options, robots=args.robots, rate_hz=args.rate, margin=args.margin,
+                           min_progress=args.min_progress, hold_s=args.hold, override_sigma=args.override_sigma,
+                           id=args.id)
     from services.args import rule_from_args
     return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau, id=args.id)
 
@@ -256,6 +261,14 @@ def render_plan(msg) -> str:
             f"  activity: {b.current}{here}  ->  next: {b.next or '(end)'}")
 
 
+def render_offer(msg) -> str:
+    """The ``pft watch`` line of one offer message."""
+    if not msg.active:
+        return f"  offer: {msg.label} withdrawn"
+    return (f"  offer: finish {msg.label} ({msg.probability * 100:.0f}%, lead {msg.margin:.2f}, "
+            f"{msg.progress * 100:.0f}% done): pft execute {msg.robot}")
+
+
 def _watch(args: argparse.Namespace) -> int:
     from services import keys, schema
     from services.session import open_session
@@ -264,6 +277,7 @@ def _watch(args: argparse.Namespace) -> int:
     _stop_on_signals(stop)
     latest: list = []
     plan: list = []
+    offer: list = []
     seen = [0]
     tty = sys.stdout.isatty()
 
@@ -273,9 +287,16 @@ def _watch(args: argparse.Namespace) -> int:
         except schema.PayloadError as exc:
             logging.getLogger(__name__).warning("bad plan message: %s", exc)
 
+    def on_offer(sample) -> None:
+        try:
+            offer[:] = [schema.decode(sample.payload.to_bytes(), schema.OfferMessage)]
+        except schema.PayloadError as exc:
+            logging.getLogger(__name__).warning("bad offer message: %s", exc)
+
     def screen(msg) -> str:
         text = render_likelihoods(msg, args.top)
-        return text + ("\n" + render_plan(plan[0]) if plan and plan[0].seq == msg.seq else "")
+        text += "\n" + render_plan(plan[0]) if plan and plan[0].seq == msg.seq else ""
+        return text + ("\n" + render_offer(offer[0]) if offer and offer[0].episode == msg.episode else "")
 
     def on_sample(sample) -> None:
         try:
@@ -289,6 +310,7 @@ def _watch(args: argparse.Namespace) -> int:
 
     with open_session(_options(args)) as session:
         plan_sub = session.declare_subscriber(keys.plan_key(args.robot), on_plan)
+        offer_sub = session.declare_subscriber(keys.offer_key(args.robot), on_offer)
         sub = session.declare_subscriber(keys.likelihoods_key(args.robot), on_sample)
         print(f"watching {keys.likelihoods_key(args.robot)} (Ctrl-C to stop)", flush=True)
         shown = None
@@ -298,8 +320,8 @@ def _watch(args: argparse.Namespace) -> int:
                 print(("\x1b[H\x1b[J" if tty else "") + screen(shown), flush=True)
         if latest and latest[0] is not shown:
             print(screen(latest[0]), flush=True)
-        sub.undeclare()
-        plan_sub.undeclare()
+        for handle in (sub, plan_sub, offer_sub):
+            handle.undeclare()
     return 0
 
 

@@ -81,4 +81,24 @@ def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
     add_zenoh_args(parser)
 
 
-ADD_ARGS = {"library": add_library_args, "learner": add_learner_args, "recognizer": add_recognizer_args}
+def add_executor_args(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``pft executor``; None stands for the defaults of :mod:`services.executor` and :mod:`pft.offer`."""
+    parser.add_argument("--robots", default=None, help="key expression of the state topics to serve "
+                                                       "(default: every robot's state)")
+    parser.add_argument("--rate", type=float, default=None, help="setpoints per second (default: the executor's)")
+    g = parser.add_argument_group("offers")
+    g.add_argument("--margin", type=float, default=None,
+                   help="posterior lead of the best label over the second to offer it (default: pft.offer's)")
+    g.add_argument("--min-progress", type=float, default=None,
+                   help="progress (0-1) of the best label before it is offered (default: pft.offer's)")
+    g.add_argument("--hold", type=float, default=None,
+                   help="seconds a label must stay confident before it is offered (default: pft.offer's)")
+    parser.add_argument("--override-sigma", type=float, default=None,
+                        help="tube standard deviations the operator must push the arm out to stop an execution "
+                             "(default: the executor's)")
+    _add_id(parser)
+    add_zenoh_args(parser)
+
+
+ADD_ARGS = {"library": add_library_args, "learner": add_learner_args, "recognizer": add_recognizer_args,
+            "executor": add_executor_args}

@@ -189,3 +189,15 @@ def get_entries(session: zenoh.Session, *, timeout: float = 10.0,
             if on_bad is not None:
                 on_bad(task.label, exc)
     return entries
+
+
+def execute(session: zenoh.Session, robot: str, request: schema.ExecuteRequest, *,
+            timeout: float = 10.0) -> schema.ExecuteReply:
+    """Ask the executor to run ``request`` on ``robot``; its summary, or :class:`ServiceError` naming the problem."""
+    return schema.decode(query_one(session, keys.execute_key(robot), schema.encode(request), timeout=timeout),
+                         schema.ExecuteReply)
+
+
+def cancel(session: zenoh.Session, robot: str, *, timeout: float = 5.0) -> schema.ExecutionEvent:
+    """Stop ``robot``'s running execution; the ``cancelled`` event, or :class:`ServiceError`."""
+    return schema.decode(query_one(session, keys.cancel_key(robot), timeout=timeout), schema.ExecutionEvent)

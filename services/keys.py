@@ -69,6 +69,11 @@ episode_key = functools.partial(robot_key, topic="episode")
 likelihoods_key = functools.partial(robot_key, topic="likelihoods")
 tubes_key = functools.partial(robot_key, topic="tubes")
 plan_key = functools.partial(robot_key, topic="plan")
+offer_key = functools.partial(robot_key, topic="offer")
+execute_key = functools.partial(robot_key, topic="execute")
+cancel_key = functools.partial(robot_key, topic="cancel")
+command_key = functools.partial(robot_key, topic="command")
+execution_key = functools.partial(robot_key, topic="execution")
 
 
 def robots_all() -> str:

@@ -159,10 +159,11 @@ class Supervisor:
 
 def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = (),
                      learner_args: Sequence[str] = (), recognizer_args: Sequence[str] = (),
-                     log_dir: Path | None = None) -> list[Child]:
-    """library (SQLite under ``data_dir``), learner and recognizer connected to ``hub``."""
+                     executor_args: Sequence[str] = (), log_dir: Path | None = None) -> list[Child]:
+    """library (SQLite under ``data_dir``), learner, recognizer and executor connected to ``hub``."""
     specs = [("library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),
-             ("learner", list(learner_args)), ("recognizer", list(recognizer_args))]
+             ("learner", list(learner_args)), ("recognizer", list(recognizer_args)),
+             ("executor", list(executor_args))]
     children = []
     for name, extra in specs:
         log_file = open(log_dir / f"{name}.log", "ab") if log_dir is not None else None

@@ -6,6 +6,9 @@ A bad payload raises :class:`PayloadError` naming the field; README "Topics and 
 from pft.codec import PayloadError
 
 from .base import VERSION, ErrorReply, Message, Stats, decode, encode
+from .command import COMMAND_MODES, CommandMessage
+from .execution import (EXECUTION_EVENTS, ExecuteReply, ExecuteRequest, ExecutionEvent, Obstacle,
+                        OfferMessage)
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
@@ -14,4 +17,5 @@ from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, Likeli
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
-            LearnPlanReply, Stats, ErrorReply, PlanMessage)
+            LearnPlanReply, Stats, ErrorReply, PlanMessage, OfferMessage, ExecuteRequest, ExecuteReply,
+            ExecutionEvent, CommandMessage)

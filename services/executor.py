@@ -1,0 +1,221 @@
+"""The executor service: offers to finish the task a teleoperator is performing, and finishes it when asked.
+
+Per robot it follows three topics and answers two queries:
+
+* ``pft/robots/{robot}/likelihoods`` feeds a :class:`pft.offer.OfferPolicy`; its offers (and their withdrawal)
+  go out on ``pft/robots/{robot}/offer``;
+* ``pft/robots/{robot}/tubes`` gives the tubes of the current episode's environment (the recognizer's);
+* ``pft/robots/{robot}/state`` gives the robot's pose, from which an execution joins its tube, and against which
+  the operator's upper hand is checked: while an execution runs, a pose more than ``override_sigma`` standard
+  deviations out of the tube (Mahalanobis, covariance floored at ``override_floor_m``) for ``override_hold_s``
+  stops it, and the stop is reported;
+* ``get pft/robots/{robot}/execute`` (payload :class:`~services.schema.ExecuteRequest`) plans the execution
+  (:func:`pft.execute.plan_execution`), answers its summary, and streams its setpoints on
+  ``pft/robots/{robot}/command`` at ``rate_hz``; ``get pft/robots/{robot}/cancel`` stops it;
+* what happens to an execution is published on ``pft/robots/{robot}/execution``.
+
+Counters (``pft status``): ``offers``, ``executions``, ``done``, ``cancelled``, ``stopped_by_operator``,
+``bad_execute`` (named error replies), ``bad_likelihoods``, ``bad_state``, ``bad_tubes``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from pft.offer import OfferPolicy
+
+from . import keys, schema
+from .args import script_args
+from .execution_run import ExecutionRun, RobotView, plan_for_request
+from .node import Node, reply, reply_error, run_service
+from .session import ZenohOptions, options_from_args
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RATE_HZ = 500.0
+DEFAULT_OVERRIDE_SIGMA = 4.0
+DEFAULT_OVERRIDE_HOLD_S = 0.1
+DEFAULT_OVERRIDE_FLOOR_M = 0.02
+OFFER_REPUBLISH_S = 0.1   # an active offer is repeated at most this often (sample time), for late subscribers
+
+
+@dataclass
+class RobotSlot:
+    """What the executor holds for one robot: its view (pose, tubes, matched steps), offers, the running execution."""
+
+    robot: str
+    view: RobotView
+    policy: OfferPolicy
+    offer_sent_t: float = -np.inf
+    offered: str | None = None
+    run: ExecutionRun | None = None
+    publishers: dict[str, Any] = field(default_factory=dict)
+
+
+class ExecutorService:
+    """The executor's subscriptions and queryables on ``node``'s session (see the module docstring)."""
+
+    def __init__(self, node: Node, *, robots: str = keys.state_key(keys.ANY), rate_hz: float = DEFAULT_RATE_HZ,
+                 policy: Callable[[], OfferPolicy] = OfferPolicy, override_sigma: float = DEFAULT_OVERRIDE_SIGMA,
+                 override_hold_s: float = DEFAULT_OVERRIDE_HOLD_S,
+                 override_floor_m: float = DEFAULT_OVERRIDE_FLOOR_M) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz: expected a positive number, got {rate_hz}")
+        self.node, self.rate_hz, self._policy = node, float(rate_hz), policy
+        self.override = (float(override_sigma), float(override_hold_s), float(override_floor_m))
+        self.slots: dict[str, RobotSlot] = {}
+        self._lock = threading.Lock()
+        self._executions = 0
+        s = node.session
+        self._subs = [s.declare_subscriber(keys.sibling(robots, topic), handler) for topic, handler in
+                      (("likelihoods", self._on_likelihoods), ("tubes", self._on_tubes), ("state", self._on_state))]
+        self._queryables = [s.declare_queryable(keys.sibling(robots, "execute"), self._on_execute),
+                            s.declare_queryable(keys.sibling(robots, "cancel"), self._on_cancel)]
+
+    def slot(self, robot: str) -> RobotSlot:
+        with self._lock:
+            if robot not in self.slots:
+                self.slots[robot] = RobotSlot(robot, RobotView(robot), self._policy())
+            return self.slots[robot]
+
+    def publish(self, slot: RobotSlot, topic: str, payload: bytes) -> None:
+        pub = slot.publishers.get(topic)
+        if pub is None:
+            pub = slot.publishers[topic] = self.node.session.declare_publisher(keys.robot_key(slot.robot, topic))
+        pub.put(payload)
+
+    def _decoded(self, sample: zenoh.Sample, type_: type, what: str) -> Any | None:
+        try:
+            return schema.decode(sample.payload, type_)
+        except schema.PayloadError as exc:
+            self.node.bad_input(what, exc)
+            return None
+
+    def _on_likelihoods(self, sample: zenoh.Sample) -> None:
+        msg = self._decoded(sample, schema.LikelihoodsMessage, "likelihoods")
+        if msg is None:
+            return
+        slot = self.slot(msg.robot)
+        if slot.view.episode != msg.episode:
+            slot.policy.reset()
+        slot.view.likelihoods(msg)
+        if slot.run is not None and slot.run.active:
+            return
+        offer = slot.policy.update(msg.t, msg.loglik, msg.progress, msg.matched, getattr(msg, "decided", None))
+        self._send_offer(slot, msg, offer)
+
+    def _send_offer(self, slot: RobotSlot, msg: schema.LikelihoodsMessage, offer: Any) -> None:
+        if offer is None:
+            if slot.offered is not None:
+                self.publish(slot, "offer", schema.encode(schema.OfferMessage(
+                    slot.robot, msg.episode, msg.t, slot.offered, active=False)))
+                slot.offered = None
+            return
+        if offer.label == slot.offered and msg.t - slot.offer_sent_t < OFFER_REPUBLISH_S:
+            return
+        if offer.label != slot.offered:
+            self.node.count("offers")
+        slot.offered, slot.offer_sent_t = offer.label, msg.t
+        self.publish(slot, "offer", schema.encode(schema.OfferMessage(
+            slot.robot, msg.episode, msg.t, offer.label, True, offer.probability, offer.margin, offer.progress,
+            offer.matched, offer.since)))
+
+    def _on_tubes(self, sample: zenoh.Sample) -> None:
+        msg = self._decoded(sample, schema.TubesMessage, "tubes")
+        if msg is not None:
+            self.slot(msg.robot).view.tubes_message = msg
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            robot, _, state = schema.decode_state(sample.payload, robot=keys.robot_from_key(sample.key_expr))
+        except schema.PayloadError as exc:
+            self.node.bad_input("state", exc)
+            return
+        slot = self.slot(robot)
+        slot.view.state(state)
+        run = slot.run
+        if run is not None and run.active and run.operator_pushed(state, time.perf_counter(), *self.override):
+            run.finish("stopped_by_operator", "the operator moved the arm out of the tube")
+
+    def _on_execute(self, query: zenoh.Query) -> None:
+        robot = keys.robot_from_key(query.key_expr)
+        try:
+            request = schema.decode(query.payload if query.payload is not None else b"{}", schema.ExecuteRequest)
+            self.execute(robot, request, lambda summary: reply(query, query.key_expr, schema.encode(summary)))
+        except (schema.PayloadError, ValueError, LookupError) as exc:
+            self.node.count("bad_execute")
+            reply_error(query, f"execute {robot}: {exc}")
+
+    def execute(self, robot: str, request: schema.ExecuteRequest, answer: Callable[[Any], None]) -> ExecutionRun:
+        """Plan ``request`` for ``robot``, ``answer`` its summary, then stream it (raises ValueError/LookupError)."""
+        slot = self.slot(robot)
+        label = request.label or slot.offered
+        if label is None:
+            raise LookupError("no label given and no offer to accept")
+        t0 = time.perf_counter()
+        execution, from_step = plan_for_request(slot.view, label, request, self.rate_hz)
+        plan_s = time.perf_counter() - t0
+        if slot.run is not None and slot.run.active:
+            slot.run.finish("cancelled", "replaced by a new execution")
+        with self._lock:
+            self._executions += 1
+            number = self._executions
+        run = ExecutionRun(robot, number, label, execution, lambda topic, data: self.publish(slot, topic, data),
+                           self.node.count)
+        slot.run = run
+        report = execution.report
+        answer(schema.ExecuteReply(robot, number, label, from_step, len(execution.t), self.rate_hz,
+                                   float(execution.t[-1] - execution.t[0]), bool(report.collision_free),
+                                   float(report.max_mahalanobis), plan_s))
+        self.node.count("executions")
+        run.start()
+        return run
+
+    def _on_cancel(self, query: zenoh.Query) -> None:
+        robot = keys.robot_from_key(query.key_expr)
+        slot = self.slots.get(robot)
+        if slot is None or slot.run is None or not slot.run.active:
+            reply_error(query, f"cancel {robot}: no execution is running")
+            return
+        slot.run.finish("cancelled", "cancelled on request")
+        reply(query, query.key_expr, schema.encode(slot.run.event("cancelled", "cancelled on request")))
+
+    def close(self) -> None:
+        for slot in list(self.slots.values()):
+            if slot.run is not None and slot.run.active:
+                slot.run.finish("cancelled", "the executor stopped")
+        for handle in (*self._subs, *self._queryables):
+            handle.undeclare()
+
+
+def main(options: ZenohOptions | None = None, *, robots: str | None = None, rate_hz: float | None = None,
+         margin: float | None = None, min_progress: float | None = None, hold_s: float | None = None,
+         override_sigma: float | None = None, id: str | None = None) -> int:
+    """Run the executor service until SIGINT/SIGTERM (None: this module's and :class:`pft.offer.OfferPolicy`'s
+    defaults)."""
+    robots = robots or keys.state_key(keys.ANY)
+    rate_hz = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
+    override_sigma = DEFAULT_OVERRIDE_SIGMA if override_sigma is None else override_sigma
+    given = {k: v for k, v in (("margin", margin), ("min_progress", min_progress), ("hold_s", hold_s))
+             if v is not None}
+    OfferPolicy(**given)   # bad thresholds fail here, before the service starts
+
+    def start(node: Node) -> ExecutorService:
+        return ExecutorService(node, robots=robots, rate_hz=rate_hz, policy=lambda: OfferPolicy(**given),
+                               override_sigma=override_sigma)
+
+    return run_service("executor", options, id, start, lambda node: f"executor {node.id} on {robots} at {rate_hz} Hz")
+
+
+if __name__ == "__main__":
+    from .args import add_executor_args
+    _a = script_args(add_executor_args, __doc__)
+    raise SystemExit(main(options_from_args(_a), robots=_a.robots, rate_hz=_a.rate, margin=_a.margin,
+                          min_progress=_a.min_progress, hold_s=_a.hold, override_sigma=_a.override_sigma, id=_a.id))
