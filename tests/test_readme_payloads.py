@@ -20,6 +20,8 @@ SECTIONS = {
     "demos": (schema.DemosMessage, Demo), "ack": (schema.Ack, schema.ErrorReply), "changed": (schema.ChangeNotice,),
     "learn": (schema.LearnRequest, schema.LearnReply, schema.ProgressMessage),
     "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply), "plan": (schema.PlanMessage,),
+    "offer": (schema.OfferMessage,), "execute": (schema.ExecuteRequest, schema.ExecuteReply),
+    "execution": (schema.ExecutionEvent,), "command": (schema.CommandMessage,),
 }
 
 
