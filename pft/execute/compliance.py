@@ -1,0 +1,56 @@
+"""Compliance from the tube (thesis sec. 8.1.1): stiff where the tube is narrow, compliant where it is wide.
+
+The law
+-------
+Per sample, with the tube's position covariance ``Σ = V diag(σ²) Vᵀ`` (m²),
+
+    K = V diag(clip(k_max · σ_stiff / σ, k_min, k_max)) Vᵀ      (N/m)
+
+that is ``K = k_max σ_stiff Σ^(-1/2)`` clipped to the robot's range. This is the stationary
+feedback gain of minimal-intervention control (Todorov & Jordan 2002; Calinon, "A tutorial on
+task-parameterized movement learning and retrieval", Intell. Serv. Robot. 2016, the LQT of
+pbdlib): tracking cost ``Σ⁻¹`` and control cost ``r`` on a unit-mass double integrator give,
+per principal axis, the Riccati gain ``K_p = √(q/r) = 1/(σ√r)``; ``r`` is set by ``σ_stiff``,
+the spread that earns ``k_max``. So a push of a given force moves the arm by a distance in
+proportion to the tube's width there. The rotational stiffness (N·m/rad, about the effector's
+axes) follows the same law from the orientation spread in the effector's frame,
+``Σ_ω = J Σ_q Jᵀ`` with ``J = 2 L(q̄⁻¹)[1:]`` (the rotation vector of ``q̄⁻¹ q``), per axis.
+
+Limits: the law is per sample, with no look-ahead (a Riccati pass over the horizon would
+stiffen ahead of a narrowing); damping is the driver's (critical for the commanded K).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import left_matrix, qinv
+from .limits import ExecutionLimits
+
+SIGMA_STIFF = 0.005          # m, the positional spread that earns k_max
+SIGMA_STIFF_ROTATION = 0.05  # rad, the angular spread that earns kr_max
+
+
+def translational_stiffness(cov: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
+    """Stiffness ``(T, 3, 3)`` N/m, symmetric positive definite, from position covariances ``cov (T, 3, 3)`` m²."""
+    w, v = np.linalg.eigh(cov)
+    sigma = np.sqrt(np.maximum(w, 1e-18))
+    k = np.clip(limits.k_max * SIGMA_STIFF / sigma, limits.k_min, limits.k_max)
+    K = (v * k[:, None, :]) @ np.swapaxes(v, -1, -2)
+    return 0.5 * (K + np.swapaxes(K, -1, -2))
+
+
+def angular_spread(q: np.ndarray, cov_q: np.ndarray) -> np.ndarray:
+    """Standard deviations ``(T, 3)`` rad about the effector's axes, from the mean quaternions ``q (T, 4)``
+    and their covariances ``cov_q (T, 4, 4)`` (quaternion components)."""
+    J = 2.0 * left_matrix(qinv(q))[:, 1:, :]
+    cov_w = J @ cov_q @ np.swapaxes(J, -1, -2)
+    return np.sqrt(np.maximum(np.diagonal(cov_w, axis1=-2, axis2=-1), 1e-18))
+
+
+def rotational_stiffness(spread: np.ndarray | None, n: int, limits: ExecutionLimits) -> np.ndarray:
+    """Stiffness ``(n, 3)`` N·m/rad about the effector's axes from ``spread (n, 3)`` rad; without a learned
+    orientation (``None``) the orientation is held at ``kr_max``."""
+    if spread is None:
+        return np.full((n, 3), limits.kr_max)
+    return np.clip(limits.kr_max * SIGMA_STIFF_ROTATION / spread, limits.kr_min, limits.kr_max)

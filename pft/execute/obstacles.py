@@ -1,0 +1,206 @@
+"""Obstacle avoidance over the tube's cost (thesis sec. 8.1.2).
+
+Obstacles are spheres (``size`` one number, the radius, m) and boxes (``size`` three half-extents, m,
+about the box's own axes, turned by its quaternion ``q``), e.g. objects of the scene with a size
+(:func:`obstacles_from_state`). The path ``p(t)`` is bent by offsets ``δ(t)`` from its reference (the
+tube's mean after the join) that minimize, on a coarse grid of ``K`` waypoints ``δ_k`` (at most
+``limits.grid_steps``, uniform in time, first and last fixed at 0 with zero slope: no jump at the join
+and the task's goal kept),
+
+    J(δ) = ½ Σ_k δ_kᵀ Σ_k⁻¹ δ_k                          the tube's Mahalanobis² (stay deep in the tube)
+         + ½ w_s Σ_k ‖δ_{k+1} − 2δ_k + δ_{k−1}‖²         smoothness, w_s = p̄ (SMOOTH_TIME / h)⁴
+         + ½ w_o Σ_k Σ_j max(0, c − d_j(p_k + δ_k))²     the obstacles' potential, c = clearance + margin
+         + ½ w_b Σ_k max(0, m_k − (M − BOUND_SLACK))²    a wall inside the tube's bound M (Mahalanobis)
+
+with ``d_j`` the signed distance to obstacle j's surface, ``p̄`` the median precision of the tube (1/m²)
+and ``h`` the grid's spacing (s). scipy's L-BFGS-B minimizes J from a start that pushes each
+obstacle's waypoints sideways (away from its centre across the path, or along the tube's widest
+cross direction when the path runs through the centre), so the symmetric case does not stall. The
+offsets are then a clamped cubic spline in time at the controller's rate; any sample still past the
+bound is pulled back onto it, so the path never leaves the tube, and :func:`feasibility` reports
+whether it still collides (the caller must not run it then).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize
+
+from .._validate import as_float_array, check_finite, check_shape
+from ..geometry import quat_to_matrix
+from .limits import ExecutionLimits
+
+SMOOTH_TIME = 0.15     # s, the time scale below which offsets are smoothed away
+W_OBSTACLE = 1e4       # weight of the obstacle potential, in units of the tube's median precision
+W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis units)
+BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
+MAX_ITERATIONS = 400   # L-BFGS-B iterations
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacle:
+    """A sphere or a box: ``center (3,)`` m, ``size (1,)`` radius or ``(3,)`` half-extents m, ``q (4,)``
+    the box's orientation [w, x, y, z] (ignored for a sphere), ``name`` for reports."""
+
+    center: np.ndarray
+    size: np.ndarray
+    q: np.ndarray
+    name: str = ""
+
+    @classmethod
+    def of(cls, center: Any, size: Any, q: Any = None, name: str = "") -> "Obstacle":
+        """Validated constructor; ValueError naming the field on bad input."""
+        c = as_float_array(center, "obstacle.center")
+        check_shape(c, (3,), "obstacle.center")
+        check_finite(c, "obstacle.center")
+        s = np.atleast_1d(as_float_array(size, "obstacle.size"))
+        if s.shape not in ((1,), (3,)) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise ValueError(f"obstacle.size: expected 1 (radius) or 3 (half-extents) finite positive numbers "
+                             f"in m, got {s.tolist()}")
+        qq = np.array([1.0, 0.0, 0.0, 0.0]) if q is None else as_float_array(q, "obstacle.q")
+        check_shape(qq, (4,), "obstacle.q")
+        check_finite(qq, "obstacle.q")
+        if abs(float(np.linalg.norm(qq)) - 1.0) > 1e-3:
+            raise ValueError(f"obstacle.q: expected a unit quaternion [w, x, y, z], got {qq.tolist()}")
+        return cls(c, s, qq / np.linalg.norm(qq), str(name))
+
+    @property
+    def is_sphere(self) -> bool:
+        return self.size.shape == (1,)
+
+    def distance(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distances ``(N,)`` m from points ``x (N, 3)`` to the surface (negative inside) and their
+        gradients ``(N, 3)`` (unit, outward)."""
+        rel = x - self.center
+        if self.is_sphere:
+            r = np.linalg.norm(rel, axis=1)
+            n = rel / np.maximum(r, 1e-12)[:, None]
+            return r - self.size[0], n
+        R = quat_to_matrix(self.q)
+        local = rel @ R
+        sign = np.where(local >= 0.0, 1.0, -1.0)
+        excess = np.abs(local) - self.size
+        out = np.maximum(excess, 0.0)
+        out_norm = np.linalg.norm(out, axis=1)
+        deepest = np.max(excess, axis=1)
+        inside_grad = sign * (excess == deepest[:, None])
+        grad = np.where((out_norm > 0)[:, None], sign * out / np.maximum(out_norm, 1e-12)[:, None], inside_grad)
+        grad = grad / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)[:, None]
+        return out_norm + np.minimum(deepest, 0.0), grad @ R.T
+
+
+def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
+    """Distance ``(T,)`` m from each of ``p (T, 3)`` to the nearest obstacle's surface (inf without any)."""
+    out = np.full(len(p), np.inf)
+    for ob in obstacles:
+        out = np.minimum(out, ob.distance(p)[0])
+    return out
+
+
+def mahalanobis(p: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Mahalanobis distances ``(T,)`` of positions ``p (T, 3)`` to the tube ``mean (T, 3)``, ``cov (T, 3, 3)``."""
+    e = p - mean
+    return np.sqrt(np.maximum(np.einsum("ti,ti->t", e, np.linalg.solve(cov, e[..., None])[..., 0]), 0.0))
+
+
+def feasibility(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
+                obstacles: tuple[Obstacle, ...]) -> tuple[float, float]:
+    """(smallest clearance m, largest Mahalanobis distance to the tube over the samples ``after (T,)`` bool)."""
+    m = mahalanobis(p[after], mean[after], cov[after]) if np.any(after) else np.zeros(1)
+    return float(np.min(clearance(p, obstacles))), float(np.max(m))
+
+
+@dataclass(frozen=True, eq=False)
+class _Problem:
+    """The coarse-grid problem: reference ``p (K, 3)``, tube ``mean (K, 3)``, precisions ``P (K, 3, 3)``,
+    ``after (K,)`` where the bound holds, weights and obstacles."""
+
+    p: np.ndarray
+    mean: np.ndarray
+    P: np.ndarray
+    after: np.ndarray
+    w_s: float
+    w_o: float
+    need: float
+    bound: float
+    obstacles: tuple[Obstacle, ...]
+
+    def objective(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """J and its gradient over the free waypoints ``x (3 (K − 2),)`` (module docstring)."""
+        d = np.zeros_like(self.p)
+        d[1:-1] = x.reshape(-1, 3)
+        Pd = np.einsum("kij,kj->ki", self.P, d)
+        f, g = 0.5 * float(np.sum(d * Pd)), Pd
+        a = d[2:] - 2.0 * d[1:-1] + d[:-2]
+        f += 0.5 * self.w_s * float(np.sum(a * a))
+        g[2:] += self.w_s * a
+        g[1:-1] -= 2.0 * self.w_s * a
+        g[:-2] += self.w_s * a
+        pos = self.p + d
+        for ob in self.obstacles:
+            dist, n = ob.distance(pos)
+            h = np.maximum(self.need - dist, 0.0)
+            f += 0.5 * self.w_o * float(np.sum(h * h))
+            g -= (self.w_o * h)[:, None] * n
+        e = pos - self.mean
+        Pe = np.einsum("kij,kj->ki", self.P, e)
+        m = np.sqrt(np.maximum(np.sum(e * Pe, axis=1), 1e-24))
+        over = np.where(self.after, np.maximum(m - self.bound, 0.0), 0.0)
+        f += 0.5 * W_BOUND * float(np.sum(over * over))
+        g += (W_BOUND * over / m)[:, None] * Pe
+        return f, g[1:-1].ravel()
+
+
+def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstacle, ...], need: float) -> np.ndarray:
+    """Starting offsets ``(K, 3)``: each obstacle's waypoints pushed sideways by their clearance deficit."""
+    d0 = np.zeros_like(p)
+    speed = np.linalg.norm(v, axis=1, keepdims=True)
+    tangent = np.where(speed > 1e-9, v / np.maximum(speed, 1e-12), 0.0)
+    for ob in obstacles:
+        dist, _ = ob.distance(p)
+        hit = dist < need
+        if not np.any(hit):
+            continue
+        rel = p[hit] - ob.center
+        lateral = rel - np.sum(rel * tangent[hit], axis=1, keepdims=True) * tangent[hit]
+        u = lateral.sum(axis=0)
+        if np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
+            k = np.flatnonzero(hit)[np.argmin(dist[hit])]
+            across = np.eye(3) - np.outer(tangent[k], tangent[k])
+            u = np.linalg.eigh(across @ cov[k] @ across)[1][:, -1]
+        d0[hit] += (need - dist[hit])[:, None] * (u / np.linalg.norm(u))
+    d0[0] = d0[-1] = 0.0
+    return d0
+
+
+def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
+          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Bend the path ``p, v (T, 3)`` (m, m/s at times ``t (T,)`` s) around ``obstacles`` inside the tube
+    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``); returns the new positions and
+    velocities and whether the path was changed (not when it already keeps its clearance)."""
+    need = limits.clearance + limits.margin
+    if np.min(clearance(p, obstacles)) >= need:
+        return p, v, False
+    idx = np.unique(np.rint(np.linspace(0, len(t) - 1, min(limits.grid_steps, len(t)))).astype(np.int64))
+    if len(idx) < 4:
+        return p, v, False
+    P = np.linalg.inv(cov[idx])
+    p_bar = float(np.median(np.trace(P, axis1=1, axis2=2))) / 3.0
+    h = float(t[idx[1]] - t[idx[0]])
+    problem = _Problem(p[idx], mean[idx], P, after[idx], p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need,
+                       limits.max_mahalanobis - BOUND_SLACK, obstacles)
+    x0 = _push(p[idx], v[idx], cov[idx], obstacles, need)
+    res = minimize(problem.objective, x0[1:-1].ravel(), jac=True, method="L-BFGS-B",
+                   options={"maxiter": MAX_ITERATIONS})
+    d = np.zeros_like(problem.p)
+    d[1:-1] = res.x.reshape(-1, 3)
+    spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
+    p_new, v_new = p + spline(t), v + spline(t, 1)
+    m = mahalanobis(p_new, mean, cov)
+    over = after & (m > limits.max_mahalanobis)
+    scale = np.where(over, limits.max_mahalanobis / np.maximum(m, 1e-12), 1.0)[:, None]
+    return mean + (p_new - mean) * scale, v_new, True

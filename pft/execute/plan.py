@@ -1,0 +1,128 @@
+"""From a tube to an execution (thesis sec. 4.4): :func:`plan_execution`.
+
+The tube's mean (:mod:`pft.execute.nominal`, the demonstrations' timing) is sampled at the controller's
+rate from step 0, or from the recognizer's matched step ``n*``. A join from the robot's current pose
+adds to it an error that decays to zero over the join horizon ``H``: with ``u = τ / H``,
+
+    e(τ) = e₀ h₀(u) + ė₀ H h₁(u),  h₀ = 1 − 10u³ + 15u⁴ − 6u⁵,  h₁ = u − 6u³ + 8u⁴ − 3u⁵
+
+(the quintic whose position, velocity and acceleration match ``e₀ = p_now − p_tube(n*)``,
+``ė₀ = v_now − v_tube(n*)`` and 0 at τ = 0, and are 0 at τ = H), so neither position nor velocity
+jumps. ``H = max(limits.blend_time, 1.875 |e₀| / v_peak)``: the decay's peak speed ``1.875 |e₀| / H``
+stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at least
+``MIN_JOIN_SPEED``). The orientation error's rotation vector decays by the minimum-jerk
+``1 − h₀(u)`` the same way. Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
+stiffness follows the tube (:mod:`pft.execute.compliance`).
+"""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..geometry import qcontinuous, qmul
+from ..tube import FlowTube
+from . import compliance
+from .execution import Current, Execution, Report
+from .limits import DEFAULT_LIMITS, ExecutionLimits
+from .nominal import Nominal
+from .obstacles import Obstacle, avoid, feasibility
+
+MIN_JOIN_SPEED = 0.05   # m/s, the slowest a join may close its gap at (tubes that barely move)
+
+
+def _check(tube: Any, rate_hz: Any, start: Any, limits: Any) -> tuple[float, int, ExecutionLimits]:
+    if not isinstance(tube, FlowTube):
+        raise TypeError(f"tube: expected a pft.FlowTube, got {type(tube).__name__}")
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate_hz: expected a finite positive rate in Hz, got {rate_hz!r}")
+    if start is not None and not (isinstance(start, (int, np.integer)) and 0 <= start < tube.n_steps):
+        raise ValueError(f"start: expected a tube step in [0, {tube.n_steps - 1}] or None, got {start!r}")
+    limits = DEFAULT_LIMITS if limits is None else limits
+    if not isinstance(limits, ExecutionLimits):
+        raise TypeError(f"limits: expected ExecutionLimits, got {type(limits).__name__}")
+    return float(rate_hz), int(start or 0), limits
+
+
+def join_horizon(nominal: Nominal, t0: float, gap: float, limits: ExecutionLimits) -> float:
+    """The join's horizon ``H`` s for a gap of ``gap`` m at tube time ``t0`` s (module docstring)."""
+    rest = np.linspace(t0, nominal.duration, 256)
+    v_peak = max(float(np.max(np.linalg.norm(nominal.position(rest)[1], axis=1))), MIN_JOIN_SPEED)
+    return max(limits.blend_time, 1.875 * gap / v_peak)
+
+
+def _decay(tau: np.ndarray, H: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``h₀, h₀', h₁, h₁'`` (each ``(T,)``, derivatives per second) of the join at times ``tau`` s."""
+    u = np.clip(tau / H, 0.0, 1.0)
+    h0 = 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+    d0 = -30.0 * u * u * (1.0 - u) ** 2 / H
+    h1 = u - u ** 3 * (6.0 - 8.0 * u + 3.0 * u * u)
+    d1 = 1.0 - u * u * (18.0 - 32.0 * u + 15.0 * u * u)
+    return h0, d0, h1 * H, np.where(u < 1.0, d1, 0.0)
+
+
+def _joined(tau: np.ndarray, p: np.ndarray, v: np.ndarray, q: np.ndarray, current: Current | None, H: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, velocities and quaternions ``(T, 3|3|4)`` joined from ``current`` over ``H`` s."""
+    if current is None or H <= 0.0:
+        return p, v, q
+    e0, de0 = current.p - p[0], current.velocity - v[0]
+    h0, d0, h1, d1 = _decay(tau, H)
+    p = p + e0 * h0[:, None] + de0 * h1[:, None]
+    v = v + e0 * d0[:, None] + de0 * d1[:, None]
+    if current.q is not None:
+        r0 = (Rotation.from_quat(q[0, [1, 2, 3, 0]]).inv() * Rotation.from_quat(current.q[[1, 2, 3, 0]])).as_rotvec()
+        err = Rotation.from_rotvec(h0[:, None] * r0).as_quat()[:, [3, 0, 1, 2]]
+        q = qcontinuous(qmul(q, err))
+    return p, v, q
+
+
+def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
+    """Sample times ``(T,)`` s from 0 to the end of the motion or of the join, whichever is later."""
+    end = max(rest, H)
+    t = np.arange(int(math.floor(end * rate_hz + 1e-9)) + 1) / rate_hz
+    return t if t[-1] >= end - 1e-9 else np.append(t, end)
+
+
+def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, current: Any = None,
+                   obstacles: Sequence[Obstacle] = (), limits: ExecutionLimits | None = None) -> Execution:
+    """The execution of ``tube`` (a tube already generalized to the current scene, e.g.
+    :meth:`pft.TaskEntry.tube_for`) at ``rate_hz`` samples per second.
+
+    ``start``: None runs from step 0; a step ``n*`` (the recognizer's matched step) runs the rest of the
+    motion from it. ``current`` (:class:`Current`, or a :class:`pft.State` whose effector is at rest):
+    the robot's pose now, joined without a jump (module docstring); required with ``start``.
+    ``obstacles``: spheres and boxes the path bends around inside the tube (``report.collision_free`` is
+    False when it cannot). Raises ValueError or TypeError naming the argument on bad input.
+    """
+    rate_hz, n0, limits = _check(tube, rate_hz, start, limits)
+    if start is not None and current is None:
+        raise ValueError("current: required when start is given (the pose the join leaves from)")
+    cur = None if current is None else Current.of(current)
+    nominal = Nominal.of(tube)
+    t0 = float(nominal.times[n0])
+    p_tube = nominal.position(np.array([t0]))[0]
+    H = 0.0 if cur is None else join_horizon(nominal, t0, float(np.linalg.norm(cur.p - p_tube[0])), limits)
+    t = _times(nominal.duration - t0, H, rate_hz)
+    mean, v = nominal.position(t0 + t)
+    q_mean = nominal.orientation(t0 + t, None if cur is None else cur.q)
+    p, v, q = _joined(t, mean, v, q_mean, cur, H)
+    cov, cov_q = nominal.covariance(t0 + t)
+    after = t >= H
+    obstacles = tuple(obstacles)
+    avoided = False
+    if obstacles:
+        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits)
+    clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles)
+    report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
+                    min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided)
+    spread = None if cov_q is None else compliance.angular_spread(q_mean, cov_q)
+    steps = nominal.step(t0 + t)
+    return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(nominal.discrete(steps)), cov=cov,
+                     stiffness=compliance.translational_stiffness(cov, limits),
+                     rotational_stiffness=compliance.rotational_stiffness(spread, len(t), limits),
+                     tube_step=steps, report=report, rate_hz=rate_hz)
