@@ -26,7 +26,7 @@ present, checked. ``meta`` is free JSON (trial number, operator, source).
 npz form (``.npz``)
 -------------------
 ``np.savez`` of the arrays of :meth:`Trajectory.to_arrays`: ``t``, ``P``,
-``Q`` (only with orientation), ``C__<name>``, ``D__<name>``, plus
+``Q`` (only with orientation), ``C__<name>``, ``D__<name>``, ``S__<name>`` (point sizes), plus
 ``header`` — the JSON header above as a 0-d unicode array. Loaded with
 ``allow_pickle=False``.
 
@@ -122,7 +122,8 @@ def trajectory_from_states(states: list[State], *, orientation: bool = True, whe
         return Trajectory.from_arrays(
             [s.t for s in states], np.stack([s.P for s in states]),
             np.stack([s.Q for s in states]) if orientation else None, first.names,
-            {k: [s.C[k] for s in states] for k in first.C}, {k: [s.D[k] for s in states] for k in first.D})
+            {k: [s.C[k] for s in states] for k in first.C}, {k: [s.D[k] for s in states] for k in first.D},
+            {k: v for s in states for k, v in s.sizes.items()})   # a size is the point's, the latest given
     except (ValueError, TypeError, KeyError) as exc:
         raise ValueError(f"{where}: {exc}") from None
 
@@ -243,6 +244,7 @@ def save_demo(path: str | Path, traj: Trajectory, *, label: str | None = None, r
             arrays["Q"] = np.asarray(traj.Q)
         arrays.update({f"C__{k}": np.asarray(v) for k, v in traj.C.items()})
         arrays.update({f"D__{k}": np.asarray(v) for k, v in traj.D.items()})
+        arrays.update({f"S__{k}": np.asarray(v) for k, v in traj.sizes.items()})
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
     tmp.replace(path)  # a reader never sees half a file
@@ -314,8 +316,9 @@ def _load_npz(path: Path) -> tuple[Trajectory, dict[str, Any]]:
     names, info = head.point_names, head.info()
     C = {k[3:]: v for k, v in arrays.items() if k.startswith("C__")}
     D = {k[3:]: v for k, v in arrays.items() if k.startswith("D__")}
+    sizes = {k[3:]: v for k, v in arrays.items() if k.startswith("S__")}
     try:
-        traj = Trajectory.from_arrays(arrays["t"], arrays["P"], arrays.get("Q"), names, C, D)
+        traj = Trajectory.from_arrays(arrays["t"], arrays["P"], arrays.get("Q"), names, C, D, sizes)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     return traj, info

@@ -5,12 +5,16 @@
     {"t": 0.02,                                        # seconds, required
      "effector": {"p": [x, y, z], "q": [w, x, y, z]},  # required; "q" optional (identity),
                                                        #   optional "name" (default "effector")
-     "objects": {"box": {"p": [...], "q": [...]}},     # optional, by name
+     "objects": {"box": {"p": [...], "q": [...],       # optional, by name
+                         "size": [0.1, 0.05, 0.05]}},  #   optional size, m (below)
      "C": {"force": 1.5},                              # optional continuous channels
      "D": {"hand_closed": 1}}                          # optional integer channels
 
 Positions have 2 or 3 numbers (the same for every point), quaternions 4 numbers
 [w, x, y, z] of unit norm (renormalized within ``QUATERNION_TOLERANCE``).
+A point's optional ``size`` is 1 number, a sphere's radius, or 3, a box's half-extents along the
+point's own axes (turned by its ``q``), in metres, finite and positive (execution avoids sized
+objects; see :mod:`pft.trajectory`).
 Unknown keys are ignored, so a live state message is a valid sample too.
 """
 
@@ -30,15 +34,24 @@ _IDENTITY_ROWS.setflags(write=False)
 
 Numbers = Annotated[list[float], msgspec.Meta(description="2 or 3 coordinates (the same for every point)")]
 Quaternion = Annotated[list[float], msgspec.Meta(description="unit quaternion [w, x, y, z]")]
+Size = Annotated[list[float], msgspec.Meta(description="1 number (sphere radius) or 3 (box half-extents), m")]
 
 
 class Pose(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
-    """One point: position ``p`` (2 or 3 numbers), optional unit quaternion ``q`` [w, x, y, z]; :class:`Sample`
-    checks both (one check per sample, not one per point: it runs on every live sample)."""
+    """One point: position ``p`` (2 or 3 numbers), optional unit quaternion ``q`` [w, x, y, z], optional
+    ``size`` (m, module docstring); :class:`Sample` checks them (one check per sample, not one per point:
+    it runs on every live sample)."""
 
     p: Numbers
     q: Quaternion | None = None
     name: str | None = None   # the effector's name (default "effector"); ignored on objects
+    size: Size | None = None
+
+
+def _check_size(size: list[float], where: str) -> None:
+    if len(size) not in (1, 3) or not all(math.isfinite(x) and x > 0 for x in size):
+        raise ValueError(f"{where}: expected 1 (sphere radius) or 3 (box half-extents) finite positive numbers "
+                         f"in m, got {size}")
 
 
 def _check_quaternion(q: list[float], where: str) -> None:
@@ -67,11 +80,15 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
             _check_quaternion(effector.q, ".effector.q")
         if effector.name == "":
             raise ValueError(".effector.name: expected a non-empty string")
+        if effector.size is not None:
+            _check_size(effector.size, ".effector.size")
         for name, pose in self.objects.items():
             if len(pose.p) != n_dims:
                 raise ValueError(f".objects.{name}.p: expected {n_dims} numbers, got {len(pose.p)}")
             if pose.q is not None:
                 _check_quaternion(pose.q, f".objects.{name}.q")
+            if pose.size is not None:
+                _check_size(pose.size, f".objects.{name}.size")
         if (effector.name or "effector") in self.objects or "" in self.objects:
             raise ValueError(f".objects: duplicate or empty point names in {[self.effector_name, *self.objects]}")
         if "" in self.C or "" in self.D:
@@ -103,15 +120,18 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
             points = [self.effector, *[objects[n] for n in order]]
         P = np.array([pt.p for pt in points])
         P.setflags(write=False)
-        return State(t=self.t, P=P, Q=_quaternions(points), names=(self.effector_name, *order), C=self.C, D=self.D)
+        names = (self.effector_name, *order)
+        sizes = {n: tuple(pt.size) for n, pt in zip(names, points) if pt.size is not None}
+        return State(t=self.t, P=P, Q=_quaternions(points), names=names, C=self.C, D=self.D, sizes=sizes)
 
     @classmethod
     def from_state(cls, state: State, *, orientation: bool = True) -> "Sample":
         """The sample of ``state``; ``orientation=False`` leaves out every ``q`` (planar worlds)."""
-        P, Q = state.P.tolist(), state.Q.tolist()
-        poses = [Pose(P[i], Q[i] if orientation else None) for i in range(len(P))]
+        P, Q, sizes = state.P.tolist(), state.Q.tolist(), state.sizes
+        poses = [Pose(P[i], Q[i] if orientation else None, None,
+                      list(sizes[name]) if name in sizes else None) for i, name in enumerate(state.names)]
         if state.names[0] != "effector":
-            poses[0] = Pose(P[0], poses[0].q, state.names[0])
+            poses[0] = Pose(P[0], poses[0].q, state.names[0], poses[0].size)
         return cls(float(state.t), poses[0], dict(zip(state.names[1:], poses[1:])),
                    {k: float(v) for k, v in state.C.items()}, {k: int(v) for k, v in state.D.items()})
 

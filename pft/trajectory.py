@@ -8,6 +8,11 @@ discrete channels ``D``.
 Shapes: ``t (n_steps,)``, ``P (n_steps, n_points, n_dims)`` with n_dims 2 or 3,
 ``Q (n_steps, n_points, 4)``, each channel ``(n_steps,)``.
 
+Sizes: a point may have a size, by name (``sizes``, constant over a trajectory): one number, a
+sphere's radius, or three, a box's half-extents along the point's own axes (turned by its
+quaternion), in metres (the world's units), finite and positive. Execution treats sized objects as
+obstacles (:mod:`pft.execute.obstacles`); recognition ignores sizes.
+
 A :class:`State` is one time slice ``T(t)``; ``traj.initial_state()`` is the
 environment state ``T(0)`` that flow tubes are generated for.
 """
@@ -57,6 +62,24 @@ def _check_quaternions(Q: np.ndarray, field_name: str) -> np.ndarray:
     return Q / norms[..., None]
 
 
+def check_sizes(sizes: Any, names: tuple[str, ...], field_name: str = "sizes") -> Mapping[str, tuple[float, ...]]:
+    """Validated read-only ``{point name: (radius,) or (hx, hy, hz)}`` in metres (module docstring)."""
+    if sizes is None:
+        return MappingProxyType({})
+    if not isinstance(sizes, Mapping):
+        raise TypeError(f"{field_name}: expected a mapping of point name -> size, got {type(sizes).__name__}")
+    out = {}
+    for name, size in sizes.items():
+        if name not in names:
+            raise ValueError(f"{field_name}: no point named {name!r}; known points: {list(names)}")
+        values = tuple(float(x) for x in np.atleast_1d(np.asarray(size, dtype=float)))
+        if len(values) not in (1, 3) or not all(np.isfinite(x) and x > 0 for x in values):
+            raise ValueError(f"{field_name}[{name!r}]: expected 1 (sphere radius) or 3 (box half-extents) "
+                             f"finite positive numbers in m, got {list(values)}")
+        out[name] = values
+    return MappingProxyType(out)
+
+
 def _check_channels(channels: Any, n_steps: int, field_name: str, discrete: bool) -> dict[str, np.ndarray]:
     if channels is None:
         return {}
@@ -94,6 +117,8 @@ class State:
         Point names, ``names[0]`` is the effector.
     C, D : mapping of str to float / int
         Continuous and discrete channel values.
+    sizes : mapping of str to tuple of float
+        Sizes of the points that have one, by name (module docstring), metres.
     """
 
     t: float
@@ -102,10 +127,12 @@ class State:
     names: tuple[str, ...]
     C: Mapping[str, float] = field(default_factory=dict)
     D: Mapping[str, int] = field(default_factory=dict)
+    sizes: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     @classmethod
     def from_arrays(cls, t: float, P: Any, Q: Any = None, names: Any = None,
-                    C: Mapping[str, float] | None = None, D: Mapping[str, int] | None = None) -> "State":
+                    C: Mapping[str, float] | None = None, D: Mapping[str, int] | None = None,
+                    sizes: Mapping[str, Any] | None = None) -> "State":
         """Validated constructor; the one-step analogue of :meth:`Trajectory.from_arrays`."""
         traj = Trajectory.from_arrays(
             [float(t), float(t) + 1.0],
@@ -114,6 +141,7 @@ class State:
             names,
             None if C is None else {k: [v, v] for k, v in C.items()},
             None if D is None else {k: [v, v] for k, v in D.items()},
+            sizes,
         )
         return traj.state(0)
 
@@ -151,10 +179,12 @@ class Trajectory:
     C: Mapping[str, np.ndarray]
     D: Mapping[str, np.ndarray]
     has_orientation: bool = False
+    sizes: Mapping[str, tuple[float, ...]] = field(default_factory=lambda: MappingProxyType({}))
 
     @classmethod
     def from_arrays(cls, t: Any, P: Any, Q: Any = None, names: Any = None,
-                    C: Mapping[str, Any] | None = None, D: Mapping[str, Any] | None = None) -> "Trajectory":
+                    C: Mapping[str, Any] | None = None, D: Mapping[str, Any] | None = None,
+                    sizes: Mapping[str, Any] | None = None) -> "Trajectory":
         """Build and validate a trajectory.
 
         Parameters
@@ -170,6 +200,8 @@ class Trajectory:
             One name per point; default ``effector, point1, ...``.
         C, D : mapping of str to array_like of shape (n_steps,), optional
             Continuous and (integer-valued) discrete channels.
+        sizes : mapping of str to 1 or 3 numbers, optional
+            Point sizes by name, metres (module docstring).
 
         Raises
         ------
@@ -210,9 +242,10 @@ class Trajectory:
         names = _check_names(names, b)
         C = _check_channels(C, n, "C", discrete=False)
         D = _check_channels(D, n, "D", discrete=True)
+        sizes = check_sizes(sizes, names)
         for arr in (t, P, Q):
             arr.setflags(write=False)
-        return cls(t, P, Q, names, _frozen(C), _frozen(D), has_orientation)
+        return cls(t, P, Q, names, _frozen(C), _frozen(D), has_orientation, sizes)
 
     # -- shape -------------------------------------------------------------
     @property
@@ -253,6 +286,7 @@ class Trajectory:
             names=self.names,
             C=MappingProxyType({k: float(v[i]) for k, v in self.C.items()}),
             D=MappingProxyType({k: int(v[i]) for k, v in self.D.items()}),
+            sizes=self.sizes,
         )
 
     def initial_state(self) -> State:
@@ -271,7 +305,7 @@ class Trajectory:
         sl = slice(start, stop)
         out = Trajectory.from_arrays(
             self.t[sl], self.P[sl], self.Q[sl] if self.has_orientation else None, self.names,
-            {k: v[sl] for k, v in self.C.items()}, {k: v[sl] for k, v in self.D.items()},
+            {k: v[sl] for k, v in self.C.items()}, {k: v[sl] for k, v in self.D.items()}, self.sizes,
         )
         return out
 
@@ -279,7 +313,7 @@ class Trajectory:
         """A copy with channels added or replaced."""
         return Trajectory.from_arrays(
             self.t, self.P, self.Q if self.has_orientation else None, self.names,
-            {**self.C, **(C or {})}, {**self.D, **(D or {})},
+            {**self.C, **(C or {})}, {**self.D, **(D or {})}, self.sizes,
         )
 
     # -- serialization (plain arrays; files are written by pft.io) --------
@@ -291,6 +325,7 @@ class Trajectory:
             "names": list(self.names),
             "C": {k: np.asarray(v) for k, v in self.C.items()},
             "D": {k: np.asarray(v) for k, v in self.D.items()},
+            "sizes": {k: list(v) for k, v in self.sizes.items()},
         }
 
     def __repr__(self) -> str:

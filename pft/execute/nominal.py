@@ -76,18 +76,24 @@ class Nominal:
         xyzw = self.slerp(np.clip(t, 0.0, self.duration)).as_quat()
         return qcontinuous(xyzw[:, [3, 0, 1, 2]])
 
-    def covariance(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Position covariances ``(T, 3, 3)`` m² and quaternion covariances ``(T, 4, 4)`` (None without
-        orientation) at times ``t (T,)`` s."""
+    def between(self, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Per-step ``values (n_steps, ...)`` linearly interpolated to times ``t (T,)`` s: ``(T, ...)``."""
         f = self.fraction(t)
         lo = np.floor(f).astype(np.int64)
         hi = np.minimum(lo + 1, len(self.times) - 1)
-        w = (f - lo)[:, None, None]
-        cov = (1.0 - w) * self.tube.cov[lo] + w * self.tube.cov[hi]
+        w = (f - lo).reshape((-1,) + (1,) * (values.ndim - 1))
+        return (1.0 - w) * values[lo] + w * values[hi]
+
+    def covariance(self, t: np.ndarray) -> np.ndarray:
+        """Position covariances ``(T, 3, 3)`` m² at times ``t (T,)`` s."""
+        return self.between(self.tube.cov[:, :3, :3], t)
+
+    def orientation_covariance(self) -> np.ndarray | None:
+        """The tube's quaternion covariances ``(n_steps, 4, 4)`` per step; None without orientation."""
         if not self.tube.has_orientation:
-            return cov[:, :3, :3], None
+            return None
         q0 = layout(3, self.tube.has_velocity, False)[1]
-        return cov[:, :3, :3], cov[:, q0:q0 + 4, q0:q0 + 4]
+        return self.tube.cov[:, q0:q0 + 4, q0:q0 + 4]
 
     def discrete(self, steps: np.ndarray) -> dict[str, np.ndarray]:
         """Each discrete channel's most likely seen value ``(T,)`` int at tube ``steps (T,)`` (the "other"

@@ -13,7 +13,11 @@ and the task's goal kept),
          + ½ w_b Σ_k max(0, m_k − (M − BOUND_SLACK))²    a wall inside the tube's bound M (Mahalanobis)
 
 with ``d_j`` the signed distance to obstacle j's surface, ``p̄`` the median precision of the tube (1/m²)
-and ``h`` the grid's spacing (s). scipy's L-BFGS-B minimizes J from a start that pushes each
+and ``h`` the grid's spacing (s). Every term is a sum of squares, so J is minimized by Gauss–Newton:
+each step solves ``H Δ = −∇J`` with ``H`` the smoothness metric plus the tube's precisions plus the
+active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's ``solveh_banded``; with the smoothness
+metric this is CHOMP's covariant step, Ratliff et al. 2009), then halves it until J decreases. It
+starts from offsets that push each
 obstacle's waypoints sideways (away from its centre across the path, or along the tube's widest
 cross direction when the path runs through the centre), so the symmetric case does not stall. The
 offsets are then a clamped cubic spline in time at the controller's rate; any sample still past the
@@ -24,21 +28,23 @@ whether it still collides (the caller must not run it then).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.optimize import minimize
+from scipy.linalg import solveh_banded
 
 from .._validate import as_float_array, check_finite, check_shape
 from ..geometry import quat_to_matrix
+from ..trajectory import State
 from .limits import ExecutionLimits
 
 SMOOTH_TIME = 0.15     # s, the time scale below which offsets are smoothed away
 W_OBSTACLE = 1e4       # weight of the obstacle potential, in units of the tube's median precision
 W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis units)
 BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
-MAX_ITERATIONS = 400   # L-BFGS-B iterations
+MAX_ITERATIONS = 50    # Gauss–Newton iterations
+STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +99,20 @@ class Obstacle:
         return out_norm + np.minimum(deepest, 0.0), grad @ R.T
 
 
+def obstacles_from_state(state: State, names: Sequence[str] | None = None) -> tuple[Obstacle, ...]:
+    """The sized objects of ``state`` (all, or those of ``names``) as obstacles; the effector is never one.
+
+    Raises KeyError naming an unknown point, ValueError for a named object without a size."""
+    chosen = [n for n in state.names[1:] if n in state.sizes] if names is None else list(names)
+    out = []
+    for name in chosen:
+        i = state.index(name)
+        if i == 0 or name not in state.sizes:
+            raise ValueError(f"obstacles: {name!r} is {'the effector' if i == 0 else 'an object without a size'}")
+        out.append(Obstacle.of(state.P[i], state.sizes[name], state.Q[i], name))
+    return tuple(out)
+
+
 def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
     """Distance ``(T,)`` m from each of ``p (T, 3)`` to the nearest obstacle's surface (inf without any)."""
     out = np.full(len(p), np.inf)
@@ -114,10 +134,18 @@ def feasibility(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndar
     return float(np.min(clearance(p, obstacles))), float(np.max(m))
 
 
+def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Diagonals 0, 1, 2 of ``w_s DᵀD`` over the ``K − 2`` free waypoints (``D`` the second difference
+    over all ``K`` waypoints, the two ends fixed): 6, −4, 1 inside, 5 (or 4) on the diagonal's ends."""
+    j = np.arange(1, K - 1)
+    d0 = 4.0 + (j >= 2) + (j <= K - 3)
+    return w_s * d0, np.full(K - 3, -4.0 * w_s), np.full(max(K - 4, 0), w_s)
+
+
 @dataclass(frozen=True, eq=False)
 class _Problem:
-    """The coarse-grid problem: reference ``p (K, 3)``, tube ``mean (K, 3)``, precisions ``P (K, 3, 3)``,
-    ``after (K,)`` where the bound holds, weights and obstacles."""
+    """The coarse-grid problem over the free waypoints: reference ``p (K, 3)``, tube ``mean (K, 3)``,
+    precisions ``P (K, 3, 3)``, ``after (K,)`` where the bound holds, weights and obstacles."""
 
     p: np.ndarray
     mean: np.ndarray
@@ -129,14 +157,13 @@ class _Problem:
     bound: float
     obstacles: tuple[Obstacle, ...]
 
-    def objective(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        """J and its gradient over the free waypoints ``x (3 (K − 2),)`` (module docstring)."""
-        d = np.zeros_like(self.p)
-        d[1:-1] = x.reshape(-1, 3)
+    def terms(self, d: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """J, its gradient ``(K, 3)`` and the Gauss–Newton blocks ``(K, 3, 3)`` of every term but the
+        smoothness (block-diagonal: each couples one waypoint's coordinates) at offsets ``d (K, 3)``."""
         Pd = np.einsum("kij,kj->ki", self.P, d)
-        f, g = 0.5 * float(np.sum(d * Pd)), Pd
         a = d[2:] - 2.0 * d[1:-1] + d[:-2]
-        f += 0.5 * self.w_s * float(np.sum(a * a))
+        f = 0.5 * float(np.sum(d * Pd)) + 0.5 * self.w_s * float(np.sum(a * a))
+        g, B = Pd.copy(), self.P.copy()
         g[2:] += self.w_s * a
         g[1:-1] -= 2.0 * self.w_s * a
         g[:-2] += self.w_s * a
@@ -146,13 +173,52 @@ class _Problem:
             h = np.maximum(self.need - dist, 0.0)
             f += 0.5 * self.w_o * float(np.sum(h * h))
             g -= (self.w_o * h)[:, None] * n
+            B += (self.w_o * (h > 0))[:, None, None] * n[:, :, None] * n[:, None, :]
         e = pos - self.mean
         Pe = np.einsum("kij,kj->ki", self.P, e)
         m = np.sqrt(np.maximum(np.sum(e * Pe, axis=1), 1e-24))
         over = np.where(self.after, np.maximum(m - self.bound, 0.0), 0.0)
         f += 0.5 * W_BOUND * float(np.sum(over * over))
         g += (W_BOUND * over / m)[:, None] * Pe
-        return f, g[1:-1].ravel()
+        B += (W_BOUND * (over > 0) / m ** 2)[:, None, None] * Pe[:, :, None] * Pe[:, None, :]
+        return f, g, B
+
+    def step(self, g: np.ndarray, B: np.ndarray, bands: tuple[np.ndarray, ...]) -> np.ndarray:
+        """The Gauss–Newton step ``(K, 3)`` (0 at the fixed ends): ``H Δ = −g`` with ``H`` the blocks ``B``
+        plus the smoothness, solved banded (waypoint-major, half-bandwidth 6)."""
+        Bi, n = B[1:-1], 3 * (len(B) - 2)
+        ab = np.zeros((7, n))
+        ab[6] = np.einsum("kii->ki", Bi).ravel() + np.repeat(bands[0], 3)
+        off1 = np.zeros((len(Bi), 3))
+        off1[:, 1], off1[:, 2] = Bi[:, 0, 1], Bi[:, 1, 2]
+        ab[5, 1:] = off1.ravel()[1:]
+        off2 = np.zeros((len(Bi), 3))
+        off2[:, 2] = Bi[:, 0, 2]
+        ab[4, 2:] = off2.ravel()[2:]
+        ab[3, 3:] = np.repeat(bands[1], 3)
+        ab[0, 6:] = np.repeat(bands[2], 3)
+        out = np.zeros_like(g)
+        out[1:-1] = solveh_banded(ab, -g[1:-1].ravel()).reshape(-1, 3)
+        return out
+
+    def solve(self, d: np.ndarray) -> np.ndarray:
+        """Offsets ``(K, 3)`` minimizing J from ``d``: Gauss–Newton with a halving line search."""
+        bands = _smoothness_bands(len(d), self.w_s)
+        f, g, B = self.terms(d)
+        for _ in range(MAX_ITERATIONS):
+            delta = self.step(g, B, bands)
+            for alpha in 0.5 ** np.arange(8):
+                trial = d + alpha * delta
+                f_new, g_new, B_new = self.terms(trial)
+                if f_new < f:
+                    break
+            else:
+                return d
+            converged = f - f_new <= 1e-9 * max(f, 1e-12) or np.max(np.abs(alpha * delta)) < STEP_TOLERANCE
+            d, f, g, B = trial, f_new, g_new, B_new
+            if converged:
+                break
+        return d
 
 
 def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstacle, ...], need: float) -> np.ndarray:
@@ -193,11 +259,7 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     h = float(t[idx[1]] - t[idx[0]])
     problem = _Problem(p[idx], mean[idx], P, after[idx], p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need,
                        limits.max_mahalanobis - BOUND_SLACK, obstacles)
-    x0 = _push(p[idx], v[idx], cov[idx], obstacles, need)
-    res = minimize(problem.objective, x0[1:-1].ravel(), jac=True, method="L-BFGS-B",
-                   options={"maxiter": MAX_ITERATIONS})
-    d = np.zeros_like(problem.p)
-    d[1:-1] = res.x.reshape(-1, 3)
+    d = problem.solve(_push(p[idx], v[idx], cov[idx], obstacles, need))
     spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)

@@ -109,9 +109,9 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     H = 0.0 if cur is None else join_horizon(nominal, t0, float(np.linalg.norm(cur.p - p_tube[0])), limits)
     t = _times(nominal.duration - t0, H, rate_hz)
     mean, v = nominal.position(t0 + t)
-    q_mean = nominal.orientation(t0 + t, None if cur is None else cur.q)
-    p, v, q = _joined(t, mean, v, q_mean, cur, H)
-    cov, cov_q = nominal.covariance(t0 + t)
+    q = nominal.orientation(t0 + t, None if cur is None else cur.q)
+    p, v, q = _joined(t, mean, v, q, cur, H)
+    cov = nominal.covariance(t0 + t)
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
@@ -120,9 +120,18 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided)
-    spread = None if cov_q is None else compliance.angular_spread(q_mean, cov_q)
     steps = nominal.step(t0 + t)
+    stiffness, rotational = _stiffness(nominal, limits)
     return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(nominal.discrete(steps)), cov=cov,
-                     stiffness=compliance.translational_stiffness(cov, limits),
-                     rotational_stiffness=compliance.rotational_stiffness(spread, len(t), limits),
+                     stiffness=nominal.between(stiffness, t0 + t), rotational_stiffness=nominal.between(rotational, t0 + t),
                      tube_step=steps, report=report, rate_hz=rate_hz)
+
+
+def _stiffness(nominal: Nominal, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Per tube step: translational ``(n_steps, 3, 3)`` N/m and rotational ``(n_steps, 3)`` N·m/rad stiffness
+    (:mod:`pft.execute.compliance`; samples between steps blend them linearly, which keeps K SPD)."""
+    tube = nominal.tube
+    cov_q = nominal.orientation_covariance()
+    spread = None if cov_q is None else compliance.angular_spread(tube.orientations, cov_q)
+    return (compliance.translational_stiffness(tube.cov[:, :3, :3], limits),
+            compliance.rotational_stiffness(spread, tube.n_steps, limits))
