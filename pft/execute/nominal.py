@@ -41,7 +41,7 @@ class Nominal:
         if tube.n_steps < 5:
             raise ValueError(f"tube: expected at least 5 steps to execute, got {tube.n_steps}")
         t = np.maximum.accumulate(np.asarray(tube.time_mean, float) - float(tube.time_mean[0]))
-        t = t + MIN_STEP_TIME * np.arange(len(t))
+        t = t + MIN_STEP_TIME * np.cumsum(np.r_[0, np.diff(t) <= 0])
         spline = make_smoothing_spline(t, tube.positions, lam=len(t) / t[-1] * SMOOTHING_TIME ** 4, axis=0)
         slerp = None
         if tube.has_orientation:

@@ -82,10 +82,8 @@ def _joined(tau: np.ndarray, p: np.ndarray, v: np.ndarray, q: np.ndarray, curren
 
 
 def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
-    """Sample times ``(T,)`` s from 0 to the end of the motion or of the join, whichever is later."""
-    end = max(rest, H)
-    t = np.arange(int(math.floor(end * rate_hz + 1e-9)) + 1) / rate_hz
-    return t if t[-1] >= end - 1e-9 else np.append(t, end)
+    """Sample times ``(T,)`` s every ``1/rate_hz`` from 0 until the motion and the join have both ended."""
+    return np.arange(int(math.ceil(max(rest, H) * rate_hz - 1e-9)) + 1) / rate_hz
 
 
 def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, current: Any = None,
