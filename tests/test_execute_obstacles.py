@@ -1,0 +1,111 @@
+"""pft.execute.obstacles: spheres and boxes avoided inside the tube, and reported when they cannot be."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from execute_scene import tube
+
+from pft.execute import ExecutionLimits, Obstacle, obstacles_from_state, plan_execution
+from pft.execute.obstacles import mahalanobis
+from pft.tube import FlowTube
+from pft.trajectory import State
+
+RATE = 500.0
+LIMITS = ExecutionLimits()
+
+
+def _max_step(p: np.ndarray) -> float:
+    return float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+
+
+@pytest.fixture(scope="module")
+def ball() -> FlowTube:
+    return tube("ball_to_bin")
+
+
+@pytest.fixture(scope="module")
+def free(ball):
+    return plan_execution(ball, rate_hz=RATE)
+
+
+def test_signed_distances_and_gradients():
+    sphere = Obstacle.of([1.0, 0.0, 0.0], 0.5)
+    d, n = sphere.distance(np.array([[3.0, 0.0, 0.0], [1.0, 0.2, 0.0]]))
+    assert np.allclose(d, [1.5, -0.3]) and np.allclose(n, [[1, 0, 0], [0, 1, 0]])
+    turn = np.array([np.cos(np.pi / 8), 0.0, 0.0, np.sin(np.pi / 8)])     # 45° about z
+    box = Obstacle.of([0.0, 0.0, 0.0], [0.1, 0.2, 0.3], turn)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-0.5, 0.5, size=(200, 3))
+    d, n = box.distance(x)
+    eps = 1e-6
+    numeric = np.stack([(box.distance(x + eps * e)[0] - box.distance(x - eps * e)[0]) / (2 * eps)
+                        for e in np.eye(3)], axis=1)
+    assert np.allclose(n, numeric, atol=1e-4)
+    corner = np.array([[np.sqrt(0.5) * (0.1 - 0.2), np.sqrt(0.5) * (0.1 + 0.2), 0.3]])   # (0.1, 0.2, 0.3) turned
+    assert abs(box.distance(corner)[0][0]) < 1e-9
+    assert box.distance(np.zeros((1, 3)))[0][0] == pytest.approx(-0.1)
+
+
+def test_bad_obstacles_name_the_field():
+    with pytest.raises(ValueError, match="obstacle.size"):
+        Obstacle.of([0, 0, 0], [0.1, 0.2])
+    with pytest.raises(ValueError, match="obstacle.size"):
+        Obstacle.of([0, 0, 0], -0.1)
+    with pytest.raises(ValueError, match="obstacle.center"):
+        Obstacle.of([0, 0, np.nan], 0.1)
+    with pytest.raises(ValueError, match="obstacle.q"):
+        Obstacle.of([0, 0, 0], [0.1, 0.1, 0.1], [1.0, 1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("where", [0.35, 0.5, 0.65])
+def test_a_sphere_on_the_nominal_path_is_avoided_inside_the_tube(ball, free, where):
+    obstacle = Obstacle.of(free.p[int(where * len(free))], 0.01)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[obstacle])
+    r = ex.report
+    assert r.avoided and r.collision_free
+    assert r.min_clearance >= LIMITS.clearance and r.max_mahalanobis <= LIMITS.max_mahalanobis
+    assert np.min(obstacle.distance(ex.p)[0]) >= LIMITS.clearance
+    assert np.allclose(ex.p[0], free.p[0]) and np.allclose(ex.p[-1], free.p[-1])
+    assert _max_step(ex.p) <= 2.0 * _max_step(free.p)
+    assert np.max(np.linalg.norm(np.diff(ex.p, axis=0) * RATE - 0.5 * (ex.velocity[1:] + ex.velocity[:-1]),
+                                 axis=1)) < 0.02
+
+
+def test_a_box_on_the_nominal_path_is_avoided(ball, free):
+    turn = np.array([np.cos(0.3), 0.0, 0.0, np.sin(0.3)])
+    box = Obstacle.of(free.p[len(free) // 2], [0.01, 0.008, 0.008], turn)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[box])
+    assert ex.report.collision_free and np.min(box.distance(ex.p)[0]) >= LIMITS.clearance
+
+
+def test_an_obstacle_too_big_for_the_tube_is_reported_and_the_path_stays_in_it(ball, free):
+    obstacle = Obstacle.of(free.p[len(free) // 2], 0.2)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[obstacle])
+    assert ex.report.avoided and not ex.report.collision_free
+    assert ex.report.min_clearance < LIMITS.clearance
+    assert ex.report.max_mahalanobis <= LIMITS.max_mahalanobis + 1e-9
+    assert np.max(mahalanobis(ex.p, free.p, ex.cov)) <= LIMITS.max_mahalanobis + 1e-3
+
+
+def test_an_obstacle_off_the_path_changes_nothing(ball, free):
+    far = Obstacle.of(free.p[len(free) // 2] + [0.0, 0.0, 0.5], 0.05)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[far])
+    assert not ex.report.avoided and ex.report.collision_free
+    assert np.array_equal(ex.p, free.p)
+    assert ex.report.min_clearance == pytest.approx(float(np.min(far.distance(free.p)[0])))
+
+
+def test_sized_objects_of_the_state_are_obstacles():
+    state = State.from_arrays(0.0, [[0, 0, 0], [1, 0, 0], [0, 1, 0]], names=("effector", "cup", "bin"),
+                              sizes={"cup": 0.04, "bin": [0.1, 0.1, 0.05]})
+    cup, bin_ = obstacles_from_state(state)
+    assert cup.name == "cup" and cup.is_sphere and not bin_.is_sphere
+    assert np.allclose(bin_.center, [0, 1, 0]) and np.allclose(bin_.size, [0.1, 0.1, 0.05])
+    assert obstacles_from_state(state, ["bin"])[0].name == "bin"
+    with pytest.raises(KeyError, match="ball"):
+        obstacles_from_state(state, ["ball"])
+    with pytest.raises(ValueError, match="effector"):
+        obstacles_from_state(state, ["effector"])
+    with pytest.raises(ValueError, match=r"sizes\['cup'\]"):
+        State.from_arrays(0.0, [[0, 0, 0], [1, 0, 0]], names=("effector", "cup"), sizes={"cup": [0.1, 0.2]})
