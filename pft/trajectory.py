@@ -200,8 +200,7 @@ class Trajectory:
             One name per point; default ``effector, point1, ...``.
         C, D : mapping of str to array_like of shape (n_steps,), optional
             Continuous and (integer-valued) discrete channels.
-        sizes : mapping of str to 1 or 3 numbers, optional
-            Point sizes by name, metres (module docstring).
+        sizes : mapping of str to 1 or 3 numbers, optional, point sizes by name, m (module docstring)
 
         Raises
         ------
@@ -227,10 +226,9 @@ class Trajectory:
             raise ValueError(f"P: expected shape ({n}, n_points, 2 or 3), got {P.shape}")
         check_finite(P, "P")
         b = P.shape[1]
+        has_orientation = Q is not None
         if Q is None:
-            Q = np.zeros((n, b, 4))
-            Q[..., 0] = 1.0
-            has_orientation = False
+            Q = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n, b, 4)).copy()
         else:
             Q = as_float_array(Q, "Q")
             if Q.ndim == 2 and b == 1:
@@ -238,14 +236,12 @@ class Trajectory:
             check_shape(Q, (n, b, 4), "Q")
             check_finite(Q, "Q")
             Q = _check_quaternions(Q, "Q")
-            has_orientation = True
         names = _check_names(names, b)
         C = _check_channels(C, n, "C", discrete=False)
         D = _check_channels(D, n, "D", discrete=True)
-        sizes = check_sizes(sizes, names)
         for arr in (t, P, Q):
             arr.setflags(write=False)
-        return cls(t, P, Q, names, _frozen(C), _frozen(D), has_orientation, sizes)
+        return cls(t, P, Q, names, _frozen(C), _frozen(D), has_orientation, check_sizes(sizes, names))
 
     # -- shape -------------------------------------------------------------
     @property
