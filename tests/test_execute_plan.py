@@ -125,3 +125,13 @@ def test_bad_input_names_the_argument(ball):
                                  n_dims=2, has_orientation=False)
     with pytest.raises(ValueError, match="3-D"):
         plan_execution(flat, rate_hz=RATE)
+
+
+def test_current_may_be_a_state_at_rest(ball):
+    from pft.trajectory import State
+    n = ball.n_steps // 3
+    q = ball.orientations[n]
+    state = State.from_arrays(0.0, [ball.positions[n] + [0.0, 0.02, 0.0]], [q], names=("effector",))
+    ex = plan_execution(ball, rate_hz=RATE, start=n, current=state)
+    assert np.allclose(ex.p[0], state.P[0]) and np.allclose(ex.velocity[0], 0.0)
+    assert qangle(ex.q[0], q) < 1e-6
