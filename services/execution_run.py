@@ -14,8 +14,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from pft import State
-from pft.execute import Execution, plan_execution
+from pft import State, TaskEntry
+from pft.execute import GRIPPER, Current, Execution, Obstacle, obstacles_from_state, plan_execution, tube_for
 
 from . import schema
 
@@ -45,25 +45,40 @@ class RobotView:
         self.last = state
 
 
-def plan_for_request(view: RobotView, label: str, request: schema.ExecuteRequest,
-                     rate_hz: float) -> tuple[Execution, int]:
-    """The execution of ``label`` for ``request`` from ``view`` and the tube step it starts at.
+def task_objects(entry: TaskEntry) -> set[str]:
+    """The objects a task moves relative to (its relevant relEff motion variables): never its obstacles."""
+    return {v.name for v in entry.features.relevant() if v.mode.startswith("relEff")}
 
-    Raises LookupError when the robot has no tubes or pose yet or the label is not among its tubes.
+
+def plan_for_request(view: RobotView, label: str, request: schema.ExecuteRequest, rate_hz: float,
+                     entry: TaskEntry) -> tuple[Execution, int]:
+    """The execution of ``label`` (library ``entry``) for ``request`` from ``view`` and the tube step it starts at.
+
+    The tube is the recognizer's for the episode (the one its matched steps refer to), regeneralized only when
+    the request binds objects or mirrors. Obstacles: the request's, and every sized object of the scene that is
+    not one of the task's (nor bound in place of one). Raises LookupError when the robot has no tubes or pose yet
+    or the label is not among its tubes, ValueError/KeyError naming a bad binding.
     """
-    tubes = view.tubes_message
-    if tubes is None or view.last is None:
-        raise LookupError("no tubes or state of this robot yet (is the recognizer running and the robot publishing?)")
+    tubes, scene = view.tubes_message, view.last
+    if scene is None:
+        raise LookupError("no state of this robot yet (is its driver publishing?)")
+    if tubes is None:
+        raise LookupError("no tubes for this robot's episode (is the recognizer running, and an episode started?)")
     if label not in tubes.tubes:
         raise LookupError(f"label {label!r} is not one of this episode's tasks {sorted(tubes.tubes)}")
     tube = tubes.tubes[label]
-    start = view.matched.get(label) if request.start_from == "now" else None
-    if request.start_from == "now" and start is None:
-        raise LookupError(f"from now: the recognizer has not matched {label!r} yet")
-    current = (view.last.P[0], view.last.Q[0], view.velocity) if start is not None else None
-    execution = plan_execution(tube, rate_hz=rate_hz, start=start, current=current,
-                               obstacles=[(o.p, o.size) for o in request.obstacles])
-    return execution, int(start or 0)
+    if request.bindings or request.mirror:
+        tube = tube_for(entry, tubes.environment, bindings=request.bindings, mirror=request.mirror)
+    start = None
+    if request.start_from == "now":
+        if label not in view.matched:
+            raise LookupError(f"from now: the recognizer has not matched {label!r} yet")
+        start = min(view.matched[label], tube.n_steps - 1)
+    current = Current(scene.P[0], view.velocity, scene.Q[0]) if start is not None else None
+    spared = task_objects(entry) | set(request.bindings.values())
+    obstacles = (*(Obstacle.of(o.p, o.size, name=o.name) for o in request.obstacles),
+                 *obstacles_from_state(scene, [n for n in scene.names[1:] if n in scene.sizes and n not in spared]))
+    return plan_execution(tube, rate_hz=rate_hz, start=start, current=current, obstacles=obstacles), int(start or 0)
 
 
 class ExecutionRun:
@@ -80,7 +95,7 @@ class ExecutionRun:
         self.t0 = 0.0
         self._outside_since: float | None = None
         ex = execution
-        gripper = next(iter(ex.channels.values()), None)   # the discrete channel the task learned, if any
+        gripper = ex.channels.get(GRIPPER)
         # lists once: a setpoint is then built without numpy's per-call cost, at the controller's rate
         self._rows = (ex.t.tolist(), ex.p.tolist(), ex.q.tolist(), ex.velocity.tolist(),
                       ex.stiffness.reshape(-1, 9).tolist(), ex.rotational_stiffness.tolist(),

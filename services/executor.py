@@ -29,9 +29,10 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
+from pft import TaskEntry
 from pft.offer import OfferPolicy
 
-from . import keys, schema
+from . import client, keys, schema
 from .args import script_args
 from .execution_run import ExecutionRun, RobotView, plan_for_request
 from .node import Node, reply, reply_error, run_service
@@ -73,9 +74,11 @@ class ExecutorService:
         self.slots: dict[str, RobotSlot] = {}
         self._lock = threading.Lock()
         self._executions = 0
+        self._entries: dict[str, TaskEntry] = {}   # library entries by label, dropped when the library changes
         s = node.session
         self._subs = [s.declare_subscriber(keys.sibling(robots, topic), handler) for topic, handler in
                       (("likelihoods", self._on_likelihoods), ("tubes", self._on_tubes), ("state", self._on_state))]
+        self._subs.append(s.declare_subscriber(keys.LIBRARY_CHANGED, self._on_change))
         self._queryables = [s.declare_queryable(keys.sibling(robots, "execute"), self._on_execute),
                             s.declare_queryable(keys.sibling(robots, "cancel"), self._on_cancel)]
 
@@ -122,10 +125,49 @@ class ExecutorService:
             return
         if offer.label != slot.offered:
             self.node.count("offers")
+            if offer.label not in self._entries:   # fetched now, so that accepting the offer does not wait for it
+                threading.Thread(target=self._prefetch, args=(offer.label,), daemon=True).start()
         slot.offered, slot.offer_sent_t = offer.label, msg.t
         self.publish(slot, "offer", schema.encode(schema.OfferMessage(
             slot.robot, msg.episode, msg.t, offer.label, True, offer.probability, offer.margin, offer.progress,
             offer.matched, offer.since)))
+
+    def entry(self, label: str) -> TaskEntry:
+        """The library entry of ``label`` (cached until the library changes); LookupError if there is none."""
+        entry = self._entries.get(label)
+        if entry is None:
+            try:
+                message = client.get_task(self.node.session, label, timeout=2.0)
+            except client.ServiceError as exc:
+                raise LookupError(f"task {label!r}: {exc}") from None
+            if message.entry is None:
+                raise LookupError(f"task {label!r}: the library gave no entry")
+            entry = self._entries[label] = TaskEntry.from_bytes(message.entry)
+        return entry
+
+    def _refresh_tubes(self, slot: RobotSlot) -> None:
+        """Ask the recognizer for the episode's tubes when none (or an older episode's) came on the topic: a
+        publication can precede the route to this subscriber."""
+        held = slot.view.tubes_message
+        if held is not None and held.episode == slot.view.episode:
+            return
+        try:
+            replies = client.query(self.node.session, keys.tubes_key(slot.robot), timeout=2.0)
+        except client.ServiceError as exc:
+            raise LookupError(f"tubes of {slot.robot}: {exc}") from None
+        for _, data in replies:
+            slot.view.tubes_message = schema.decode(data, schema.TubesMessage)
+
+    def _prefetch(self, label: str) -> None:
+        try:
+            self.entry(label)
+        except LookupError as exc:
+            log.warning("cannot prefetch %s: %s", label, exc)
+
+    def _on_change(self, sample: zenoh.Sample) -> None:
+        msg = self._decoded(sample, schema.ChangeNotice, "changed")
+        if msg is not None:
+            self._entries.pop(msg.label, None)
 
     def _on_tubes(self, sample: zenoh.Sample) -> None:
         msg = self._decoded(sample, schema.TubesMessage, "tubes")
@@ -149,19 +191,26 @@ class ExecutorService:
         try:
             request = schema.decode(query.payload if query.payload is not None else b"{}", schema.ExecuteRequest)
             self.execute(robot, request, lambda summary: reply(query, query.key_expr, schema.encode(summary)))
-        except (schema.PayloadError, ValueError, LookupError) as exc:
+        except (schema.PayloadError, ValueError, LookupError, TypeError) as exc:
             self.node.count("bad_execute")
             reply_error(query, f"execute {robot}: {exc}")
 
     def execute(self, robot: str, request: schema.ExecuteRequest, answer: Callable[[Any], None]) -> ExecutionRun:
-        """Plan ``request`` for ``robot``, ``answer`` its summary, then stream it (raises ValueError/LookupError)."""
+        """Plan ``request`` for ``robot``, ``answer`` its summary, then stream it (raises ValueError/LookupError).
+
+        A path that cannot clear an obstacle inside the tube is refused, never run outside the tube."""
         slot = self.slot(robot)
         label = request.label or slot.offered
         if label is None:
             raise LookupError("no label given and no offer to accept")
         t0 = time.perf_counter()
-        execution, from_step = plan_for_request(slot.view, label, request, self.rate_hz)
+        self._refresh_tubes(slot)
+        execution, from_step = plan_for_request(slot.view, label, request, self.rate_hz, self.entry(label))
         plan_s = time.perf_counter() - t0
+        report = execution.report
+        if not report.collision_free:
+            raise ValueError(f"no collision-free path inside the tube of {label!r} (clearance "
+                             f"{report.min_clearance:.3f} m, Mahalanobis {report.max_mahalanobis:.2f}): not run")
         if slot.run is not None and slot.run.active:
             slot.run.finish("cancelled", "replaced by a new execution")
         with self._lock:
@@ -170,10 +219,8 @@ class ExecutorService:
         run = ExecutionRun(robot, number, label, execution, lambda topic, data: self.publish(slot, topic, data),
                            self.node.count)
         slot.run = run
-        report = execution.report
-        answer(schema.ExecuteReply(robot, number, label, from_step, len(execution.t), self.rate_hz,
-                                   float(execution.t[-1] - execution.t[0]), bool(report.collision_free),
-                                   float(report.max_mahalanobis), plan_s))
+        answer(schema.ExecuteReply(robot, number, label, from_step, len(execution), self.rate_hz,
+                                   execution.duration, True, float(report.max_mahalanobis), plan_s))
         self.node.count("executions")
         run.start()
         return run

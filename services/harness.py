@@ -84,18 +84,19 @@ class LocalCluster:
     ----------
     tmp : directory for the SQLite file and logs
     services : which services to start
-    recognizer_args, library_args : extra command-line flags of those services
+    recognizer_args, library_args, executor_args : extra command-line flags of those services
     """
 
     def __init__(self, tmp: str | Path, services: Sequence[str] = SERVICES, *,
                  recognizer_args: Sequence[str] = ("--no-auto",), library_args: Sequence[str] = (),
+                 executor_args: Sequence[str] = (),
                  grace_s: float = 3.0) -> None:
         self.tmp = Path(tmp)
         self.hub = f"tcp/127.0.0.1:{free_port()}"
         logs = self.tmp / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         extra = {"library": ["--db", str(self.tmp / "library.sqlite"), *library_args],
-                 "recognizer": list(recognizer_args), "learner": []}
+                 "recognizer": list(recognizer_args), "learner": [], "executor": list(executor_args)}
         self.children = [Child(name, service_argv(name, self.hub, extra[name]), open(logs / f"{name}.log", "ab"))
                          for name in services]
         self.supervisor = Supervisor(self.children, listen=(self.hub,), grace_s=grace_s)
