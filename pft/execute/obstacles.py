@@ -17,9 +17,9 @@ and ``h`` the grid's spacing (s). Every term is a sum of squares, so J is minimi
 each step solves ``H Δ = −∇J`` with ``H`` the smoothness metric plus the tube's precisions plus the
 active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's ``solveh_banded``; with the smoothness
 metric this is CHOMP's covariant step, Ratliff et al. 2009), then halves it until J decreases. It
-starts from offsets that push each
-obstacle's waypoints sideways (away from its centre across the path, or along the tube's widest
-cross direction when the path runs through the centre), so the symmetric case does not stall. The
+starts from offsets that push each obstacle's waypoints sideways (away from its centre across the
+path, or along the tube's widest cross direction when the path runs through the centre), so the
+symmetric case does not stall. An obstacle that covers the start or the goal cannot be cleared. The
 offsets are then a clamped cubic spline in time at the controller's rate; any sample still past the
 bound is pulled back onto it, so the path never leaves the tube, and :func:`feasibility` reports
 whether it still collides (the caller must not run it then).
