@@ -44,6 +44,7 @@ DEFAULT_RATE_HZ = 500.0
 DEFAULT_OVERRIDE_SIGMA = 4.0
 DEFAULT_OVERRIDE_HOLD_S = 0.1
 DEFAULT_OVERRIDE_FLOOR_M = 0.02
+TUBES_TIMEOUT_S = 10.0    # the recognizer encodes a robot's tubes when first asked: seconds on a loaded host
 OFFER_REPUBLISH_S = 0.1   # an active offer is repeated at most this often (sample time), for late subscribers
 
 
@@ -125,8 +126,8 @@ class ExecutorService:
             return
         if offer.label != slot.offered:
             self.node.count("offers")
-            if offer.label not in self._entries:   # fetched now, so that accepting the offer does not wait for it
-                threading.Thread(target=self._prefetch, args=(offer.label,), daemon=True).start()
+            # fetched now, so that accepting the offer does not wait for them
+            threading.Thread(target=self._prefetch, args=(slot, offer.label), daemon=True).start()
         slot.offered, slot.offer_sent_t = offer.label, msg.t
         self.publish(slot, "offer", schema.encode(schema.OfferMessage(
             slot.robot, msg.episode, msg.t, offer.label, True, offer.probability, offer.margin, offer.progress,
@@ -152,17 +153,18 @@ class ExecutorService:
         if held is not None and held.episode == slot.view.episode:
             return
         try:
-            replies = client.query(self.node.session, keys.tubes_key(slot.robot), timeout=2.0)
+            replies = client.query(self.node.session, keys.tubes_key(slot.robot), timeout=TUBES_TIMEOUT_S)
         except client.ServiceError as exc:
             raise LookupError(f"tubes of {slot.robot}: {exc}") from None
         for _, data in replies:
             slot.view.tubes_message = schema.decode(data, schema.TubesMessage)
 
-    def _prefetch(self, label: str) -> None:
+    def _prefetch(self, slot: RobotSlot, label: str) -> None:
         try:
             self.entry(label)
-        except LookupError as exc:
-            log.warning("cannot prefetch %s: %s", label, exc)
+            self._refresh_tubes(slot)
+        except (LookupError, schema.PayloadError) as exc:
+            log.warning("%s: cannot prefetch what %s needs: %s", slot.robot, label, exc)
 
     def _on_change(self, sample: zenoh.Sample) -> None:
         msg = self._decoded(sample, schema.ChangeNotice, "changed")
