@@ -1,0 +1,191 @@
+"""An MJCF model of the 7-DOF WAM (with wrist) from libbarrett's published configuration, on a table with objects.
+
+Source: libbarrett ``config/wam7w.conf`` (BarrettTechnology/libbarrett, commit
+71aa5cc30ca0ed65a6f66d4ef293e767d6f66dc0): the standard DH rows
+``(alpha, a, d)`` of ``kinematics.moving`` and the ``toolplate``, each link's
+``mass``, centre of mass ``com`` and inertia ``I`` of ``dynamics.moving``
+("inertial specifications Sept 2008", expressed in the link's own DH frame),
+``home`` and ``j2mp`` (kept in :mod:`drivers.wam.kinematics`), and the
+per-joint ``control_signal_limit`` of ``joint_position_control`` (N·m), which
+:mod:`drivers.wam.control` uses as its torque limits.
+
+Construction: body *i* sits at DH frame *i − 1* and carries joint *i* about
+its z axis; its child is placed at ``Tz(d_i) Tx(a_i) Rx(alpha_i)``, and its
+inertia (given in frame *i*) is moved there too. Link 7 uses libbarrett's
+``alpha = −pi/2`` frame for its inertia; the tool site adds the ``+pi/2``
+tool plate, so the site is the same frame as
+:func:`drivers.wam.kinematics.wam7`'s forward kinematics (held by a test).
+
+Ours, not libbarrett's (it publishes no motor dynamics): each joint's
+``armature`` (the motor rotor reflected through the cable drive), a small
+viscous ``damping`` and Coulomb ``frictionloss`` (the cable drives' friction,
+which is what keeps a gravity-compensated arm still), and the hand: a 1.2 kg
+cylinder on the tool plate (about a BarrettHand's mass) that collides with
+nothing, since its fingers are not modelled; a grasp is a weld constraint
+(see :mod:`drivers.wam.physics`).
+
+Scene, in the base frame of :mod:`pft.datasets.world3d` (z up, table top at
+``z = table_z``, workspace in front along +x): a fixed table, a free ``cup``
+and ``bowl`` and a fixed ``bin``. Arm links collide with the table and the
+objects, not with each other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kinematics import wam7
+
+# (alpha, a, d) per joint, libbarrett's rows (the last with its own alpha; the tool plate restores it)
+_ROWS = np.array([
+    [-np.pi / 2, 0.0, 0.0],
+    [np.pi / 2, 0.0, 0.0],
+    [-np.pi / 2, 0.045, 0.55],
+    [np.pi / 2, -0.045, 0.0],
+    [-np.pi / 2, 0.0, 0.30],
+    [np.pi / 2, 0.0, 0.0],
+    [-np.pi / 2, 0.0, 0.0609],
+])
+TOOLPLATE_ALPHA = np.pi / 2
+MASS = np.array([10.7677, 3.8749, 1.8023, 2.17266212, 0.35655692, 0.40915886, 0.07548270])  # kg
+COM = np.array([  # m, in each link's DH frame
+    [-4.43e-3, 121.89e-3, -0.66e-3],
+    [-2.37e-3, 31.06e-3, 15.42e-3],
+    [-38.26e-3, 207.51e-3, 0.03e-3],
+    [0.00553408, 0.00006822, 0.11927695],
+    [0.00005483, 0.02886286, 0.00148493],
+    [-0.00005923, -0.01686123, 0.02419052],
+    [0.00014836, 0.00007252, -0.00335185],
+])
+# inertia about the centre of mass, kg·m², (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) in each link's DH frame
+INERTIA = np.array([
+    [134880.33e-6, 113283.69e-6, 90463.30e-6, -2130.41e-6, -124.85e-6, 685.55e-6],
+    [21409.58e-6, 13778.75e-6, 15589.06e-6, 271.72e-6, 24.61e-6, -1819.20e-6],
+    [59110.77e-6, 3245.50e-6, 59270.43e-6, -2496.12e-6, 7.38e-6, -17.67e-6],
+    [0.01067491, 0.01058659, 0.00282036, 0.00004503, -0.00135557, -0.00011002],
+    [0.00037112, 0.00019434, 0.00038209, -0.00000008, -0.00000003, -0.00001613],
+    [0.00054889, 0.00023846, 0.00045133, 0.00000019, -0.00000010, -0.00004430],
+    [0.00003911, 0.00003877, 0.00007614, 0.00000019, 0.0, 0.0],
+])
+TORQUE_LIMIT = np.array([25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0])  # N·m, joint_position_control.control_signal_limit
+ARMATURE = np.array([0.35, 0.35, 0.12, 0.12, 0.01, 0.01, 0.004])   # kg·m², ours (reflected rotor inertia)
+DAMPING = np.array([0.5, 0.5, 0.3, 0.3, 0.02, 0.02, 0.01])          # N·m·s/rad, ours
+FRICTION = np.array([0.4, 0.4, 0.2, 0.2, 0.04, 0.04, 0.02])         # N·m, ours (Coulomb)
+HAND_MASS, HAND_LENGTH, HAND_RADIUS = 1.2, 0.12, 0.045               # kg, m
+JOINT_NAMES = tuple(f"j{i}" for i in range(1, 8))
+LINK_NAMES = tuple(f"link{i}" for i in range(1, 8))
+TOOL_SITE = "tool"
+HAND_BODY = "hand"
+TIMESTEP = 0.001  # s: two substeps per 500 Hz control cycle
+DEFAULT_OBJECTS = {"cup": (0.55, 0.20), "bowl": (0.60, -0.15), "bin": (0.40, -0.40)}  # (x, y) on the table, m
+
+
+def _quat_x(alpha: float) -> np.ndarray:
+    return np.array([np.cos(alpha / 2), np.sin(alpha / 2), 0.0, 0.0])
+
+
+def _rot_x(alpha: float) -> np.ndarray:
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def link_inertial(i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Link ``i`` (0-based)'s centre of mass (3,) m and full inertia (3, 3) kg·m² in its *body* frame.
+
+    The body frame is DH frame ``i − 1`` turned by joint ``i``; libbarrett gives them in frame ``i``,
+    which is ``Tz(d) Tx(a) Rx(alpha)`` from there.
+    """
+    alpha, a, d = _ROWS[i]
+    R = _rot_x(alpha)
+    xx, yy, zz, xy, xz, yz = INERTIA[i]
+    inertia = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    return np.array([a, 0.0, d]) + R @ COM[i], R @ inertia @ R.T
+
+
+def _f(v) -> str:
+    return " ".join(f"{x:.10g}" for x in np.ravel(v))
+
+
+def _link_xml(i: int, inner: str) -> str:
+    alpha, a, d = _ROWS[i]
+    arm = wam7()
+    com, inertia = link_inertial(i)
+    full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+    length = float(np.hypot(a, d))
+    geom = (f'<geom class="link" type="capsule" fromto="0 0 0 {a:.6g} 0 {d:.6g}" size="0.045"/>' if length > 1e-6
+            else '<geom class="link" type="sphere" size="0.06"/>')
+    child = f'<body name="{LINK_NAMES[i + 1]}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(_quat_x(alpha))}">' if i < 6 else ""
+    return (f'<inertial pos="{_f(com)}" mass="{MASS[i]:.10g}" fullinertia="{_f(full)}"/>'
+            f'<joint name="{JOINT_NAMES[i]}" axis="0 0 1" range="{arm.chain.lower[i]:.6g} {arm.chain.upper[i]:.6g}" '
+            f'armature="{ARMATURE[i]:.6g}" damping="{DAMPING[i]:.6g}" frictionloss="{FRICTION[i]:.6g}"/>'
+            f'{geom}{child}{inner}{"</body>" if i < 6 else ""}')
+
+
+def _tool_xml() -> str:
+    alpha, a, d = _ROWS[6]
+    # tool frame = Tz(d) Tx(a) Rx(alpha) Rx(toolplate): the same frame as kinematics.wam7's last row (alpha 0)
+    quat = _quat_x(alpha + TOOLPLATE_ALPHA)
+    return (f'<site name="{TOOL_SITE}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(quat)}" size="0.01"/>'
+            f'<body name="{HAND_BODY}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(quat)}">'
+            f'<inertial pos="0 0 {HAND_LENGTH / 2:.6g}" mass="{HAND_MASS}" diaginertia="0.004 0.004 0.002"/>'
+            f'<geom type="cylinder" fromto="0 0 0.01 0 0 {HAND_LENGTH:.6g}" size="{HAND_RADIUS}" contype="0" '
+            'conaffinity="0" rgba="0.3 0.3 0.3 1"/>'
+            '</body>')
+
+
+def _arm_xml() -> str:
+    xml = ""
+    for i in reversed(range(7)):
+        xml = _link_xml(i, _tool_xml() if i == 6 else xml)
+    return f'<body name="{LINK_NAMES[0]}">{xml}</body>'
+
+
+def _objects_xml(objects: dict[str, tuple[float, float]], table_z: float) -> str:
+    parts = []
+    for name, (x, y) in objects.items():
+        if name == "cup":
+            parts.append(f'<body name="cup" pos="{x} {y} {table_z + 0.05:.6g}"><freejoint name="cup"/>'
+                         '<geom class="object" type="cylinder" size="0.035 0.05" mass="0.2" rgba="0.9 0.5 0.2 1"/></body>')
+        elif name == "bowl":
+            parts.append(f'<body name="bowl" pos="{x} {y} {table_z + 0.03:.6g}"><freejoint name="bowl"/>'
+                         '<geom class="object" type="cylinder" size="0.08 0.03" mass="0.3" rgba="0.3 0.6 0.9 1"/></body>')
+        elif name == "bin":
+            parts.append(f'<body name="bin" pos="{x} {y} {table_z + 0.06:.6g}">'
+                         '<geom class="object" type="box" size="0.12 0.1 0.06" rgba="0.4 0.4 0.4 1"/></body>')
+        else:
+            raise ValueError(f"objects: unknown object {name!r}; known: cup, bowl, bin")
+    return "".join(parts)
+
+
+def mjcf(objects: dict[str, tuple[float, float]] | None = None, *, table_z: float = 0.0,
+         table: bool = True) -> str:
+    """The MJCF document: the WAM, and (``table``) the table at ``table_z`` m with ``objects`` name → (x, y) m."""
+    objects = DEFAULT_OBJECTS if objects is None else objects
+    scene = ""
+    if table:
+        scene = (f'<body name="table" pos="0.65 0 {table_z - 0.02:.6g}">'
+                 '<geom class="object" type="box" size="0.4 0.7 0.02" rgba="0.7 0.6 0.5 1"/></body>'
+                 + _objects_xml(objects, table_z))
+    return f"""<mujoco model="wam7w">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{TIMESTEP}" gravity="0 0 -9.81" integrator="implicitfast"/>
+  <default>
+    <default class="link"><geom contype="1" conaffinity="2" rgba="0.85 0.85 0.85 1" density="0"/></default>
+    <default class="object"><geom contype="2" conaffinity="3" friction="1 0.01 0.001"/></default>
+  </default>
+  <worldbody>
+    <light pos="0 0 2" dir="0 0 -1"/>
+    <geom name="base" type="cylinder" fromto="0 0 -0.35 0 0 -0.12" size="0.1" contype="0" conaffinity="0"/>
+    {_arm_xml()}
+    {scene}
+  </worldbody>
+</mujoco>"""
+
+
+def load(objects: dict[str, tuple[float, float]] | None = None, **kwargs):
+    """The compiled ``mujoco.MjModel`` of :func:`mjcf`; needs the ``sim`` extra (``pip install 'pft[sim]'``)."""
+    try:
+        import mujoco
+    except ImportError as exc:  # the physics is an optional extra; say which
+        raise ImportError(f"the WAM physics needs the sim extra (pip install 'pft[sim]'): {exc}") from exc
+    return mujoco.MjModel.from_xml_string(mjcf(objects, **kwargs))
