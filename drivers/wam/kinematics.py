@@ -55,6 +55,7 @@ _J2MP7 = np.array([
 _NAMES = ("base_yaw", "base_pitch", "twist", "elbow", "wrist_yaw", "wrist_pitch", "wrist_twist")
 HOME7 = np.array([0.0, -1.9, 0.0, 3.14, 0.0, 0.0, 0.0])
 HOME4 = np.array([0.0, -1.96, 0.0, 3.15])
+READY7 = np.array([0.0, 0.6, 0.0, 2.0, 0.0, 0.55, 0.0])  # tool pointing down, about 0.13 m above the table plane
 CTS_MAGNETIC = 4096
 CTS_OPTICAL = 40960
 

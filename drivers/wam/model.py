@@ -77,6 +77,7 @@ LINK_NAMES = tuple(f"link{i}" for i in range(1, 8))
 TOOL_SITE = "tool"
 HAND_BODY = "hand"
 TIMESTEP = 0.001  # s: two substeps per 500 Hz control cycle
+FREE_OBJECTS = ("cup", "bowl")  # bodies with a free joint: they can be pushed and grasped
 DEFAULT_OBJECTS = {"cup": (0.55, 0.20), "bowl": (0.60, -0.15), "bin": (0.40, -0.40)}  # (x, y) on the table, m
 
 
@@ -161,11 +162,13 @@ def mjcf(objects: dict[str, tuple[float, float]] | None = None, *, table_z: floa
          table: bool = True) -> str:
     """The MJCF document: the WAM, and (``table``) the table at ``table_z`` m with ``objects`` name → (x, y) m."""
     objects = DEFAULT_OBJECTS if objects is None else objects
-    scene = ""
+    scene, welds = "", ""
     if table:
         scene = (f'<body name="table" pos="0.65 0 {table_z - 0.02:.6g}">'
                  '<geom class="object" type="box" size="0.4 0.7 0.02" rgba="0.7 0.6 0.5 1"/></body>'
                  + _objects_xml(objects, table_z))
+        welds = "".join(f'<weld name="grasp_{n}" body1="{HAND_BODY}" body2="{n}" active="false"/>'
+                        for n in objects if n in FREE_OBJECTS)
     return f"""<mujoco model="wam7w">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{TIMESTEP}" gravity="0 0 -9.81" integrator="implicitfast"/>
@@ -179,6 +182,7 @@ def mjcf(objects: dict[str, tuple[float, float]] | None = None, *, table_z: floa
     {_arm_xml()}
     {scene}
   </worldbody>
+  <equality>{welds}</equality>
 </mujoco>"""
 
 
