@@ -17,7 +17,9 @@ d = 0.36 m.
 
 Transmission: motor angles ``m = j2mp @ q``; puck counts
 ``= m * CTS / (2 pi)`` with CTS = 4096 (magnetic) or 40960 (optical
-encoders). Joint angles are ``inv(j2mp) @ m``.
+encoders). Joint angles are ``inv(j2mp) @ m``. Torques go the other way:
+motor torques ``= inv(j2mp)ᵀ @ joint torques`` and a puck's torque command is
+the motor torque times its ``IPNM`` (puck units per N·m).
 """
 
 from __future__ import annotations
@@ -84,6 +86,14 @@ class WamModel:
     def joint_from_motor(self, m: np.ndarray) -> np.ndarray:
         """Joint angles (..., dof) from motor angles (..., dof), radians."""
         return np.asarray(m, dtype=float) @ self._m2jp.T
+
+    def motor_torque_from_joint(self, tau: np.ndarray) -> np.ndarray:
+        """Motor torques (..., dof) N·m from joint torques (..., dof): libbarrett's ``j2mt = m2jpᵀ``."""
+        return np.asarray(tau, dtype=float) @ self._m2jp
+
+    def joint_torque_from_motor(self, tau_m: np.ndarray) -> np.ndarray:
+        """Joint torques (..., dof) N·m from motor torques (..., dof): ``j2mpᵀ`` (power is conserved)."""
+        return np.asarray(tau_m, dtype=float) @ self.j2mp
 
     @cached_property
     def _m2jp(self) -> np.ndarray:

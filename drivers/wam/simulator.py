@@ -1,9 +1,16 @@
 """A WAM on a CAN bus: pucks 1–dof and hand pucks answering GET/SET and position polls.
 
 The simulator sits on any python-can bus (the same interface the adapter
-uses on a real robot) and plays a :class:`~drivers.wam.motion.JointMotion`:
-the counts a puck reports are ``floor(j2mp @ q · CTS / 2π)`` plus the offset
-set by ``SET P`` plus optional Gaussian noise.
+uses on a real robot). Its arm is either *scripted*, playing a
+:class:`~drivers.motion.JointMotion`, or *physical*: a
+:class:`~drivers.wam.physics.WamPhysics` that integrates the packed torques
+the host sends (puck torque / IPNM = motor torque, ``j2mpᵀ`` → joint
+torques, held until the next frame) in steps of 1 ms kept level with the
+clock, under gravity: with no torque the arm sags. In physics mode a motion,
+if given, is the operator's (played through the spring of
+:mod:`drivers.wam.physics`). Either way the counts a puck reports are
+``floor(j2mp @ q · CTS / 2π)`` plus the offset set by ``SET P`` plus optional
+Gaussian noise.
 
 Behaviour of each simulated puck, after libbarrett's firmware model:
 
@@ -13,7 +20,8 @@ Behaviour of each simulated puck, after libbarrett's firmware model:
 * ``GET P`` to the puck, the WAM group (0x404), the hand group (0x405, hand
   pucks) or the whole bus (0x400) is answered on ``(puck << 5) | 0x403``;
 * other GETs are answered on ``(puck << 5) | 0x406``; SETs are applied;
-* packed torques to 0x401 / 0x402 are decoded and stored.
+* packed torques to 0x401 / 0x402 are decoded and stored (and, in physics
+  mode, applied to the arm).
 
 Faults: ``drop_rate`` (probability a reply is never sent), ``error_rate``
 (probability an error frame is sent after a request), ``noise_counts``
@@ -30,7 +38,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 import can
 import numpy as np
@@ -38,6 +46,9 @@ import numpy as np
 from . import codec
 from .kinematics import CTS_MAGNETIC, WamModel
 from drivers.motion import JointMotion
+
+if TYPE_CHECKING:
+    from .physics import WamPhysics
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +87,11 @@ class WamSimulator:
     ----------
     bus : can.BusABC
     model : WamModel
-    motion : JointMotion
-        Joint angles (model.dof,) and hand closure over time.
+    motion : JointMotion or None
+        Scripted mode: joint angles (model.dof,) and hand closure over time.
+        Physics mode: the operator's motion (optional).
+    physics : WamPhysics, optional
+        The simulated arm (physics mode); ``None``: scripted mode.
     cts : int
         Encoder counts per motor revolution (4096 magnetic, 40960 optical).
     hand_pucks : iterable of int
@@ -88,16 +102,24 @@ class WamSimulator:
         Seconds, monotonic; time 0 of the motion is the first reading.
     """
 
-    def __init__(self, bus: can.BusABC, model: WamModel, motion: JointMotion, *, cts: int = CTS_MAGNETIC,
+    def __init__(self, bus: can.BusABC, model: WamModel, motion: JointMotion | None, *, cts: int = CTS_MAGNETIC,
                  hand_pucks: Iterable[int] = (11, 12, 13), awake: bool = False, wake_time: float = 0.05,
                  noise_counts: float = 0.0, drop_rate: float = 0.0, error_rate: float = 0.0,
-                 rng: np.random.Generator | int | None = None, clock: Callable[[], float] = time.monotonic):
-        if motion.q.shape[1] != model.dof:
+                 rng: np.random.Generator | int | None = None, clock: Callable[[], float] = time.monotonic,
+                 physics: "WamPhysics | None" = None, max_lag: float = 0.05):
+        if physics is None and motion is None:
+            raise ValueError("motion: the scripted simulator needs a joint motion (or pass physics)")
+        if physics is not None and model.dof != 7:
+            raise ValueError(f"physics: the MuJoCo model is the 7-DOF WAM, got {model.name}")
+        if motion is not None and motion.q.shape[1] != model.dof:
             raise ValueError(f"motion: expected {model.dof} joints for {model.name}, got {motion.q.shape[1]}")
         for name, p in (("drop_rate", drop_rate), ("error_rate", error_rate)):
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name}: expected a probability in [0, 1], got {p}")
-        self.bus, self.model, self.motion = bus, model, motion
+        self.bus, self.model, self.motion, self.physics = bus, model, motion, physics
+        self.max_lag = max_lag
+        if physics is not None and motion is not None:
+            physics.set_operator(motion)
         self.wake_time, self.noise_counts = wake_time, noise_counts
         self.drop_rate, self.error_rate = drop_rate, error_rate
         self.rng = np.random.default_rng(rng)
@@ -126,10 +148,28 @@ class WamSimulator:
                 p.stat = codec.STATUS_RESET
 
     # -- the device --------------------------------------------------------------
+    def advance(self, now: float | None = None) -> None:
+        """Physics mode: step the arm to ``now`` (clock seconds); a lag over ``max_lag`` s is dropped and counted."""
+        if self.physics is None:
+            return
+        now = self.clock() if now is None else now
+        target = now - self.t0
+        if target - self.physics.t > self.max_lag:
+            self.counters["lag_dropped_ms"] += int(1e3 * (target - self.physics.t - self.max_lag))
+            self.t0 += target - self.physics.t - self.max_lag
+            target = now - self.t0
+        self.physics.step_to(target)
+
+    def _joints(self, now: float) -> tuple[np.ndarray, float]:
+        if self.physics is None:
+            return self.motion.at(now - self.t0)
+        self.advance(now)
+        return self.physics.q(), self.physics.hand
+
     def counts(self, now: float | None = None) -> dict[int, int]:
         """Counts every puck would report at ``now`` (clock seconds), before noise."""
         now = self.clock() if now is None else now
-        q, hand = self.motion.at(now - self.t0)
+        q, hand = self._joints(now)
         cts = np.array([self.pucks[i].cts for i in self.model.pucks])
         arm = self.model.counts_from_joint(q, cts)
         out = {i: int(c) + self.pucks[i].offset for i, c in zip(self.model.pucks, arm)}
@@ -249,12 +289,24 @@ class WamSimulator:
             for k, tq in enumerate(torques):
                 if first + k in self.pucks:
                     self.pucks[first + k].torque = tq
+            if self.physics is not None:
+                self.advance()  # the old torque acted until now
+                motor = np.array([self.pucks[i].torque for i in self.model.pucks], dtype=float) / IPNM
+                self.physics.set_torque(self.model.joint_torque_from_motor(motor))
         return []
 
     # -- the loop ----------------------------------------------------------------
     def serve(self, stop: threading.Event, *, poll: float = 0.05) -> None:
-        """Answer frames until ``stop`` is set; bus errors are logged and the loop goes on."""
+        """Answer frames until ``stop`` is set; bus errors are logged and the loop goes on.
+
+        In physics mode the arm is stepped between frames, at least every 2 ms.
+        """
+        if self.physics is not None:
+            poll = min(poll, 0.002)
         while not stop.is_set():
+            if self.physics is not None:
+                with self._lock:
+                    self.advance()
             try:
                 msg = self.bus.recv(poll)
             except can.CanError as exc:
