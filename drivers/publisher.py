@@ -1,4 +1,4 @@
-"""Publishing driver output on Zenoh: ``state`` samples and ``status`` reports of one robot.
+"""Driver I/O on Zenoh: ``state`` samples and ``status`` reports of one robot out, ``command`` setpoints in.
 
 :class:`ZenohSink` is the one place drivers touch the transport; adapters
 call ``sink.state(...)`` and ``sink.status(...)``, and tests pass a recording
@@ -10,13 +10,17 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 import zenoh
 
 from pft import State
+from drivers.sink import RateLimitedLog
 from services import keys, schema
+
+if TYPE_CHECKING:
+    from services.schema.command import CommandMessage
 
 log = logging.getLogger(__name__)
 
@@ -67,3 +71,29 @@ class ZenohSink:
     def close(self) -> None:
         self._state.undeclare()
         self._status.undeclare()
+
+
+def subscribe_commands(session: zenoh.Session, robot: str,
+                       on_command: Callable[["CommandMessage"], None]) -> "zenoh.Subscriber":
+    """Call ``on_command`` with each :class:`~services.schema.command.CommandMessage` put for ``robot``.
+
+    Payloads that do not decode, or name another robot, are logged (rate-limited) and dropped; the
+    callback runs on Zenoh's thread, so it must only hand the setpoint over.
+    """
+    from services.schema.command import CommandMessage
+
+    name = keys.check_name(robot, "robot")
+    warn = RateLimitedLog(log)
+
+    def handle(sample: zenoh.Sample) -> None:
+        try:
+            msg = schema.decode(sample.payload.to_bytes(), CommandMessage)
+        except ValueError as exc:
+            warn.warning("bad_command", "%s: dropped a command: %s", name, exc)
+            return
+        if msg.robot != name:
+            warn.warning("wrong_robot", "%s: dropped a command for robot %r", name, msg.robot)
+            return
+        on_command(msg)
+
+    return session.declare_subscriber(keys.robot_key(name, "command"), handle)

@@ -19,6 +19,16 @@ status says which pucks are missing. Missing pucks are probed every
 
 The sink is any object with ``state(t, P, Q, names, C, D)`` and
 ``status(ok, detail)`` (:class:`drivers.publisher.ZenohSink` on Zenoh).
+
+With a ``controller`` (:class:`drivers.wam.control.WamController`, opt-in) the
+adapter is also libbarrett's host-side loop: every cycle with a full reading
+it computes joint torques, converts them to puck torques
+(``IPNM · inv(j2mp)ᵀ τ``) and sends them packed to groups 0x401 (pucks 1–4)
+and 0x402 (5–7). Setpoints reach it through :meth:`WamAdapter.command`. In a
+cycle without a reading it sends zero torques (counted as
+``control_blind``), as a real WAM's safety module idles the motors. The
+status gains ``control`` (see :meth:`WamController.status_detail`) and is
+not ok while the controller has a latched fault.
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
-from typing import Any, Callable, Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 import can
 import numpy as np
@@ -37,6 +47,11 @@ from drivers.sink import RateLimitedLog, Sink
 from . import codec
 from .kinematics import WamModel
 from .simulator import HAND_CLOSED_COUNTS
+
+if TYPE_CHECKING:
+    from services.schema.command import CommandMessage
+
+    from .control import WamController
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +78,7 @@ class WamAdapter:
                  hand_pucks: Iterable[int] = (11, 12, 13), hand_every: int = 10, hand_threshold: float = 0.5,
                  reply_timeout: float | None = None, max_stale: int = 10, probe_interval: float = 0.5,
                  status_interval: float = 1.0, wake_timeout: float = 2.0, latency_window: int = 100_000,
-                 clock: Callable[[], float] = time.perf_counter):
+                 clock: Callable[[], float] = time.perf_counter, controller: "WamController | None" = None):
         if rate <= 0:
             raise ValueError(f"rate: expected a positive poll rate in Hz, got {rate}")
         self.bus, self.model, self.sink = bus, model, sink
@@ -73,6 +88,8 @@ class WamAdapter:
         self.hand_every, self.hand_threshold = max(1, hand_every), hand_threshold
         self.max_stale, self.probe_interval, self.status_interval = max_stale, probe_interval, status_interval
         self.wake_timeout, self.clock = wake_timeout, clock
+        self.controller = controller
+        self._control_state: tuple[str, tuple[str, ...]] = ("free", ())
         self.info: dict[int, dict[str, int]] = {}     # puck -> {"vers", "cts", "ipnm"}
         self.hand: tuple[int, ...] = ()
         self.counts: dict[int, int] = {}
@@ -236,8 +253,10 @@ class WamAdapter:
             self._publish_status(force=True)
         if stale:
             self.counters["cycles_missing_pucks"] += 1
+            self._control(None, t_poll)
             return False
         if any(p not in self.counts for p in self._pucks):
+            self._control(None, t_poll)
             return False  # identified but no reading yet: nothing to publish, not missing either
         if len(self._this_cycle) < len(self._pucks):
             self.counters["stale_cycles"] += 1  # published with some readings from an earlier cycle
@@ -246,7 +265,9 @@ class WamAdapter:
         if not self.model.chain.within_limits(q, OUT_OF_RANGE_MARGIN).all():
             self.counters["out_of_range"] += 1
             self._log.warning("out_of_range", "joint angles out of range: %s", np.round(q, 3).tolist())
+            self._control(None, t_poll)
             return False
+        self._control(q, t_poll)
         P, Q = self.model.chain.pose(q)
         D = {}
         if self.hand:
@@ -258,22 +279,58 @@ class WamAdapter:
         self.latencies.append(self.clock() - t_poll)
         return True
 
+    # -- control -----------------------------------------------------------------
+    def command(self, msg: "CommandMessage") -> None:
+        """A setpoint for the controller (any thread); without a controller it is counted and dropped."""
+        if self.controller is None:
+            self.counters["commands_without_control"] += 1
+            return
+        self.controller.command(msg)
+
+    def _control(self, q: np.ndarray | None, t_poll: float) -> None:
+        if self.controller is None:
+            return
+        if q is None:
+            self.counters["control_blind"] += 1
+            tau = np.zeros(self.model.dof)
+        else:
+            tau = self.controller.update(q, t_poll)
+        self.send_torques(tau)
+        state = (self.controller.mode, tuple(self.controller.faults))
+        if state != self._control_state:
+            self._control_state = state
+            self._publish_status(force=True)
+
+    def send_torques(self, tau: np.ndarray) -> None:
+        """Joint torques (dof,) N·m as packed puck torques (``IPNM`` per puck; saturation counted)."""
+        ipnm = np.array([self.info.get(p, {}).get("ipnm", 0) for p in self._pucks], dtype=float)
+        puck = self.model.motor_torque_from_joint(tau) * ipnm
+        if np.any(np.abs(puck) > codec.MAX_PUCK_TORQUE):
+            self.counters["puck_torque_saturated"] += 1
+        prop = codec.MOTOR_PROPERTIES_V68["T"]
+        self._send(codec.GROUP_LOWER_WAM, codec.encode_torques(puck[:4].tolist(), prop))
+        if self.model.dof > 4:
+            self._send(codec.GROUP_UPPER_WAM, codec.encode_torques(puck[4:].tolist(), prop))
+
     # -- status ------------------------------------------------------------------
     def status_detail(self) -> dict[str, Any]:
         lat = np.array(self.latencies) if self.latencies else np.zeros(1)
-        return {
+        detail = {
             "model": self.model.name, "rate_hz": self.rate, "cycles": self.cycle, "published": self.published,
             "missing_pucks": list(self._missing), "pucks": {str(p): v for p, v in sorted(self.info.items())},
             "hand": list(self.hand), "counters": dict(self.counters),
             "latency_p99_s": float(np.percentile(lat, 99)),
         }
+        if self.controller is not None:
+            detail["control"] = self.controller.status_detail(self.clock())
+        return detail
 
     def _publish_status(self, force: bool = False) -> None:
         now = self.clock()
         if not force and now - self._last_status < self.status_interval:
             return
         self._last_status = now
-        ok = not self._missing and bool(self.info)
+        ok = not self._missing and bool(self.info) and not (self.controller and self.controller.faults)
         self.sink.status(ok, self.status_detail())
 
     def _probe_missing(self) -> None:
@@ -322,25 +379,42 @@ def _sleep_until(t: float, clock: Callable[[], float]) -> None:
 
 def main(interface: str, channel: str, *, port: int, options: Any = None, robot: str = "wam1", dof: int = 7,
          rate: float = 500.0, duration: float | None = None, identify_timeout: float = 0.05,
-         stop: threading.Event | None = None) -> int:
-    """The adapter process: open the bus and a Zenoh session, identify the pucks, poll until Ctrl-C."""
+         stop: threading.Event | None = None, control: bool = False, watchdog: float = 0.1) -> int:
+    """The adapter process: open the bus and a Zenoh session, identify the pucks, poll until Ctrl-C.
+
+    ``control``: also run the impedance controller on ``pft/robots/{robot}/command`` setpoints
+    (``watchdog`` s without one: hold).
+    """
     from drivers.bus import open_bus
-    from drivers.publisher import ZenohSink
+    from drivers.publisher import ZenohSink, subscribe_commands
     from services.session import open_session
     from .kinematics import model as wam_model
 
     arm = wam_model(dof)
+    controller = None
+    if control:
+        if dof != 7:
+            raise SystemExit("--control: the controller's model is the 7-DOF WAM")
+        from .control import WamController
+        controller = WamController(rate=rate, watchdog=watchdog)
     with open_bus(interface, channel, port=port) as bus, open_session(options) as session:
         sink = ZenohSink(session, robot, "wam")
-        adapter = WamAdapter(bus, arm, sink, rate=rate)
+        adapter = WamAdapter(bus, arm, sink, rate=rate, controller=controller)
+        commands = subscribe_commands(session, robot, adapter.command) if controller else None
         adapter.identify(timeout=identify_timeout)
-        log.info("polling %s at %.0f Hz on %s %s as robot %r", arm.name, rate, interface, channel, robot)
+        log.info("polling %s at %.0f Hz on %s %s as robot %r%s", arm.name, rate, interface, channel, robot,
+                 " with impedance control" if controller else "")
         try:
             adapter.run(stop, duration)
         except KeyboardInterrupt:
             pass
+        finally:
+            if controller is not None:
+                adapter.send_torques(np.zeros(arm.dof))  # leave the pucks without a held torque
         detail = adapter.status_detail()
         log.info("published %d of %d cycles; p99 latency %.3g ms", detail["published"], detail["cycles"],
                  1e3 * detail["latency_p99_s"])
+        if commands is not None:
+            commands.undeclare()
         sink.close()
     return 0

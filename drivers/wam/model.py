@@ -74,6 +74,7 @@ FRICTION = np.array([0.4, 0.4, 0.2, 0.2, 0.04, 0.04, 0.02])         # N·m, ours
 HAND_MASS, HAND_LENGTH, HAND_RADIUS = 1.2, 0.12, 0.045               # kg, m
 JOINT_NAMES = tuple(f"j{i}" for i in range(1, 8))
 LINK_NAMES = tuple(f"link{i}" for i in range(1, 8))
+COLLIDING_LINKS = 4  # links 1-4 (shoulder to elbow) collide; the forearm, wrist and hand reach the grasp point
 TOOL_SITE = "tool"
 HAND_BODY = "hand"
 TIMESTEP = 0.001  # s: two substeps per 500 Hz control cycle
@@ -113,8 +114,9 @@ def _link_xml(i: int, inner: str) -> str:
     com, inertia = link_inertial(i)
     full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
     length = float(np.hypot(a, d))
-    geom = (f'<geom class="link" type="capsule" fromto="0 0 0 {a:.6g} 0 {d:.6g}" size="0.045"/>' if length > 1e-6
-            else '<geom class="link" type="sphere" size="0.06"/>')
+    cls = "link" if i < COLLIDING_LINKS else "visual"
+    geom = (f'<geom class="{cls}" type="capsule" fromto="0 0 0 {a:.6g} 0 {d:.6g}" size="0.045"/>' if length > 1e-6
+            else f'<geom class="{cls}" type="sphere" size="0.06"/>')
     child = f'<body name="{LINK_NAMES[i + 1]}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(_quat_x(alpha))}">' if i < 6 else ""
     return (f'<inertial pos="{_f(com)}" mass="{MASS[i]:.10g}" fullinertia="{_f(full)}"/>'
             f'<joint name="{JOINT_NAMES[i]}" axis="0 0 1" range="{arm.chain.lower[i]:.6g} {arm.chain.upper[i]:.6g}" '
@@ -174,6 +176,7 @@ def mjcf(objects: dict[str, tuple[float, float]] | None = None, *, table_z: floa
   <option timestep="{TIMESTEP}" gravity="0 0 -9.81" integrator="implicitfast"/>
   <default>
     <default class="link"><geom contype="1" conaffinity="2" rgba="0.85 0.85 0.85 1" density="0"/></default>
+    <default class="visual"><geom contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1" density="0"/></default>
     <default class="object"><geom contype="2" conaffinity="3" friction="1 0.01 0.001"/></default>
   </default>
   <worldbody>

@@ -326,19 +326,29 @@ def _frame(arbitration_id: int, data: bytes) -> can.Message:
 
 
 def main(interface: str, channel: str, *, port: int, dof: int = 7, motion: JointMotion | None = None,
-         duration: float | None = None, faults: Iterable[tuple[int, float, float]] = (), **options) -> int:
-    """Run the simulator until Ctrl-C or ``duration`` seconds; ``faults`` are ``(puck, start_s, end_s)`` drop-outs."""
+         duration: float | None = None, faults: Iterable[tuple[int, float, float]] = (), physics: bool = False,
+         **options) -> int:
+    """Run the simulator until Ctrl-C or ``duration`` seconds; ``faults`` are ``(puck, start_s, end_s)`` drop-outs.
+
+    ``physics``: the arm is the MuJoCo model and ``motion`` (optional) the operator's; otherwise the
+    arm plays ``motion`` (default: the built-in demo).
+    """
     from drivers.bus import open_bus
     from .kinematics import demo_motion, model as wam_model
 
     arm = wam_model(dof)
-    motion = motion or demo_motion(arm)
+    if physics:
+        from .physics import WamPhysics
+        options["physics"] = WamPhysics()
+    else:
+        motion = motion or demo_motion(arm)
     stop = threading.Event()
     with open_bus(interface, channel, port=port) as bus:
         sim = WamSimulator(bus, arm, motion, **options)
         thread = threading.Thread(target=sim.serve, args=(stop,), daemon=True)
         thread.start()
-        log.info("WAM simulator (%s, %d pucks, hand %s) on %s %s", arm.name, arm.dof, sim.hand, interface, channel)
+        log.info("WAM simulator (%s, %d pucks, hand %s, %s) on %s %s", arm.name, arm.dof, sim.hand,
+                 "physics" if physics else "scripted", interface, channel)
         _run_faults(sim, list(faults), duration, stop)
         stop.set()
         thread.join(1.0)
