@@ -1,0 +1,246 @@
+"""The WAM host-side controller through the CAN protocol, against the simulator's MuJoCo arm.
+
+Most tests run host and simulator in lockstep: a loop-back bus hands every
+frame the adapter sends to :meth:`WamSimulator.handle` and queues the replies,
+and both share a clock the test advances 2 ms per cycle. The frames are the
+real protocol (position polls, packed torques); only the scheduling is
+deterministic. One test runs both on their own threads over a python-can
+virtual bus in real time, and one puts setpoints on Zenoh.
+"""
+
+import time
+import uuid
+from collections import deque
+
+import numpy as np
+import pytest
+
+from drivers.bus import open_bus
+from drivers.sink import MemorySink
+from drivers.wam.adapter import WamAdapter
+from drivers.wam.control import MAX_STIFFNESS, VELOCITY_LIMIT, WamController
+from drivers.wam.kinematics import READY7, wam7
+from drivers.wam.model import TORQUE_LIMIT
+from drivers.wam.physics import WamPhysics
+from drivers.wam.simulator import WamSimulator
+from services.harness import wait_until
+from services.schema.command import CommandMessage
+
+from conftest import running
+
+PERIOD = 0.002
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+class LoopBus:
+    """A bus whose far end is the simulator: sent frames are answered at once; an empty recv lets time pass."""
+
+    def __init__(self, sim, clock):
+        self.sim, self.clock, self.queue = sim, clock, deque()
+
+    def send(self, msg):
+        self.queue.extend(self.sim.handle(msg))
+
+    def recv(self, timeout=None):
+        if self.queue:
+            return self.queue.popleft()
+        self.clock.now += timeout or 0.0
+        return None
+
+
+class Rig:
+    """Adapter + controller + physics simulator in lockstep; :meth:`run` advances ``seconds``."""
+
+    def __init__(self, *, table=False, watchdog=0.1):
+        self.clock = Clock()
+        arm = wam7()
+        self.physics = WamPhysics(table=table)
+        self.sim = WamSimulator(None, arm, None, physics=self.physics, awake=True, hand_pucks=(), clock=self.clock)
+        self.controller = WamController(watchdog=watchdog, clock=self.clock)
+        self.sink = MemorySink()
+        self.adapter = WamAdapter(LoopBus(self.sim, self.clock), arm, self.sink, controller=self.controller,
+                                  clock=self.clock, hand_pucks=())
+        self.adapter.identify()
+        self.seq = 0
+
+    def run(self, seconds, command=None):
+        for _ in range(int(round(seconds / PERIOD))):
+            self.clock.now += PERIOD
+            if command is not None:
+                self.adapter.command(command(self))
+            self.adapter.step()
+
+    def setpoint(self, p, q, k=800.0, kr=10.0, execution=1, mode="track"):
+        def make(rig):
+            rig.seq += 1
+            return CommandMessage(robot="wam1", execution=execution, seq=rig.seq, t=rig.clock.now, p=list(p),
+                                  q=list(q), stiffness=[k, 0, 0, 0, k, 0, 0, 0, k], rotational_stiffness=[kr] * 3,
+                                  mode=mode)
+        return make
+
+    def tool(self):
+        return self.physics.tool_pose()
+
+
+def test_gravity_compensation_holds_still():
+    rig = Rig()
+    rig.run(0.05)                                    # first readings; the controller is free (no setpoint)
+    p0, _ = rig.tool()
+    rig.run(1.0)
+    p1, _ = rig.tool()
+    assert rig.controller.mode == "free"
+    assert np.linalg.norm(p1 - p0) < 1e-3
+    assert rig.sim.counters["torque_frames"] >= 2 * 500
+
+
+def test_a_setpoint_is_tracked_over_the_can_protocol():
+    rig = Rig()
+    p0, q0 = rig.tool()
+    target = p0 + np.array([0.05, -0.04, 0.06])
+    rig.run(2.0, rig.setpoint(target, q0))
+    p, q = rig.tool()
+    assert rig.controller.mode == "track"
+    assert np.linalg.norm(p - target) < 3e-3
+    assert np.degrees(2 * np.arccos(min(1.0, abs(float(q @ q0))))) < 2.0
+    _, detail = rig.sink.statuses[-1]
+    assert detail["control"]["mode"] == "track" and detail["control"]["execution"] == 1
+
+
+def test_the_watchdog_holds_position_100_ms_after_the_last_setpoint():
+    rig = Rig()
+    p0, q0 = rig.tool()
+    target = p0 + np.array([0.0, 0.0, 0.04])
+    rig.run(1.0, rig.setpoint(target, q0))
+    rig.run(0.09)
+    assert rig.controller.mode == "track"
+    rig.run(0.02)
+    assert rig.controller.mode == "hold" and rig.controller.hold_reason == "watchdog"
+    p_hold, _ = rig.tool()
+    rig.run(1.0)
+    assert np.linalg.norm(rig.tool()[0] - p_hold) < 2e-3
+    rig.run(0.1, rig.setpoint(target, q0))           # a fresh setpoint resumes tracking
+    assert rig.controller.mode == "track"
+
+
+def test_stop_and_emergency_stop_hold_and_are_reported():
+    rig = Rig()
+    p0, q0 = rig.tool()
+    rig.run(0.2, rig.setpoint(p0, q0, execution=3))
+    rig.run(0.01, rig.setpoint(p0, q0, execution=3, mode="stop"))
+    assert rig.controller.mode == "hold" and rig.controller.hold_reason == "stop"
+    rig.run(0.05, rig.setpoint(p0 + [0, 0, 0.05], q0, execution=3))
+    assert rig.controller.mode == "hold"             # the stopped execution's setpoints are ignored
+    rig.run(0.02, rig.setpoint(p0, q0, execution=4))
+    assert rig.controller.mode == "track"            # a newer execution runs
+    rig.adapter.controller.estop()
+    rig.run(0.2, rig.setpoint(p0 + [0, 0, 0.05], q0, execution=5))
+    assert rig.controller.mode == "estop"
+    ok, detail = rig.sink.statuses[-1]
+    assert not ok and detail["control"]["faults"] == ["estop"] and detail["control"]["mode"] == "estop"
+    assert np.linalg.norm(rig.tool()[0] - p0) < 3e-3
+    rig.controller.reset()
+    rig.run(0.02, rig.setpoint(p0, q0, execution=6))
+    assert rig.controller.mode == "track" and rig.controller.faults == []
+
+
+def test_torque_and_velocity_limits_clip():
+    c = WamController(clock=lambda: 0.0)
+    far = np.array([1.5, 1.5, 1.5])
+    c.command(CommandMessage(robot="wam1", execution=1, seq=0, t=0.0, p=list(far), q=[1.0, 0, 0, 0],
+                             stiffness=[5 * MAX_STIFFNESS, 0, 0, 0, 5 * MAX_STIFFNESS, 0, 0, 0, 5 * MAX_STIFFNESS],
+                             rotational_stiffness=[1000.0] * 3))
+    tau = c.update(READY7, 0.0)
+    c._kinematics(READY7)
+    control = tau - c._gravity()
+    assert np.all(np.abs(control) <= TORQUE_LIMIT + 1e-9)
+    assert c.counters["torque_clipped"] == 1 and c.counters["force_clipped"] == 1
+    assert np.all(np.linalg.eigvalsh(c.setpoint.K) <= MAX_STIFFNESS + 1e-6)
+    # joint 1 turning at 1.2 × its limit: its torque brakes (opposes the motion) whatever the setpoint asks
+    c = WamController(clock=lambda: 0.0)
+    q = READY7.copy()
+    for k in range(60):
+        q = q + np.eye(7)[0] * 1.2 * VELOCITY_LIMIT[0] * c.dt
+        tau = c.update(q, k * c.dt)
+    assert c.counters["velocity_limited"] > 0 and c.mode == "free"
+    assert tau[0] < 0
+    # beyond the fault speed: e-stop, latched
+    for k in range(60, 120):
+        q = q + np.eye(7)[0] * 2.0 * VELOCITY_LIMIT[0] * c.dt
+        c.update(q, k * c.dt)
+    assert c.mode == "estop" and c.faults == ["velocity"]
+
+
+def test_a_joint_near_its_limit_is_pushed_back():
+    c = WamController(clock=lambda: 0.0)
+    q = READY7.copy()
+    q[0] = c.upper[0] - 0.02
+    c._kinematics(q)
+    tau = c.update(q, 0.0)
+    assert tau[0] - c._gravity()[0] < -10.0 and c.counters["joint_limit"] == 1
+
+
+def test_compliance_low_stiffness_deflects_more_under_the_same_push():
+    """The issue's compliance figure: a 10 N push deflects ≥ max(2, ½ × stiffness ratio) more when soft."""
+    deflection = {}
+    for k in (200.0, 2000.0):
+        rig = Rig()
+        p0, q0 = rig.tool()
+        command = rig.setpoint(p0, q0, k=k)
+        rig.run(0.5, command)
+        rest, _ = rig.tool()
+        rig.physics.push(np.array([0.0, 10.0, 0.0]))
+        rig.run(1.5, command)
+        deflection[k] = np.linalg.norm(rig.tool()[0] - rest)
+        rig.physics.push(None)
+        rig.run(1.5, command)
+        # back where it was, but for what joint friction holds against the soft spring
+        assert np.linalg.norm(rig.tool()[0] - rest) < 0.1 * deflection[k] + 1e-3
+    ratio = deflection[200.0] / deflection[2000.0]
+    assert ratio >= max(2.0, 0.5 * 10.0)
+    assert deflection[200.0] == pytest.approx(10.0 / 200.0, rel=0.2)  # the spring law: x = F / K
+
+
+def test_controller_over_a_threaded_virtual_bus_in_real_time():
+    """Both ends on their own threads, the simulator stepping physics with the clock: the arm holds."""
+    channel = f"wam-ctl-{uuid.uuid4().hex}"
+    arm = wam7()
+    with open_bus("virtual", channel) as sim_bus, open_bus("virtual", channel) as host_bus:
+        sim = WamSimulator(sim_bus, arm, None, physics=WamPhysics(table=False), awake=True, hand_pucks=())
+        controller = WamController()
+        sink = MemorySink()
+        adapter = WamAdapter(host_bus, arm, sink, controller=controller, hand_pucks=(), reply_timeout=0.0015)
+        with running(sim.serve, poll=0.002):
+            adapter.identify(timeout=0.02)
+            p0, _ = sim.physics.tool_pose()
+            with running(adapter.run):
+                time.sleep(1.0)
+    assert adapter.published > 100 and sim.counters["torque_frames"] > 200
+    assert np.linalg.norm(sim.physics.tool_pose()[0] - p0) < 0.01
+
+
+def test_setpoints_arrive_from_zenoh():
+    from drivers.publisher import subscribe_commands
+    from services import keys, schema
+    from services.harness import free_port
+    from services.session import ZenohOptions, open_session
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    got = []
+    with open_session(ZenohOptions(listen=(endpoint,))) as a, \
+            open_session(ZenohOptions(mode="client", connect=(endpoint,))) as b:
+        sub = subscribe_commands(a, "wam1", got.append)
+        time.sleep(0.3)
+        msg = CommandMessage(robot="wam1", execution=2, seq=1, t=0.0, p=[0.5, 0.0, 0.2], q=[1.0, 0, 0, 0])
+        b.put(keys.robot_key("wam1", "command"), schema.encode(msg))
+        b.put(keys.robot_key("wam1", "command"), b'{"v": 1, "robot": "wam1"}')     # dropped: fields missing
+        wait_until(lambda: got, 5.0, "a command")
+        time.sleep(0.2)
+        sub.undeclare()
+    assert len(got) == 1 and got[0].execution == 2 and got[0].p == [0.5, 0.0, 0.2]
