@@ -1,16 +1,13 @@
 """The WAM host-side controller through the CAN protocol, against the simulator's MuJoCo arm.
 
-Most tests run host and simulator in lockstep: a loop-back bus hands every
-frame the adapter sends to :meth:`WamSimulator.handle` and queues the replies,
-and both share a clock the test advances 2 ms per cycle. The frames are the
-real protocol (position polls, packed torques); only the scheduling is
-deterministic. One test runs both on their own threads over a python-can
-virtual bus in real time, and one puts setpoints on Zenoh.
+Most tests run host and simulator in lockstep (:mod:`drivers.wam.lockstep`:
+the real frames, a shared clock advanced 2 ms per cycle). One test runs both
+on their own threads over a python-can virtual bus in real time, and one puts
+setpoints on Zenoh.
 """
 
 import time
 import uuid
-from collections import deque
 
 import numpy as np
 import pytest
@@ -20,6 +17,7 @@ from drivers.sink import MemorySink
 from drivers.wam.adapter import WamAdapter
 from drivers.wam.control import MAX_STIFFNESS, VELOCITY_LIMIT, WamController
 from drivers.wam.kinematics import READY7, wam7
+from drivers.wam.lockstep import LockstepRig as Rig, push_deflection
 from drivers.wam.model import TORQUE_LIMIT
 from drivers.wam.physics import WamPhysics
 from drivers.wam.simulator import WamSimulator
@@ -27,67 +25,6 @@ from services.harness import wait_until
 from services.schema.command import CommandMessage
 
 from conftest import running
-
-PERIOD = 0.002
-
-
-class Clock:
-    def __init__(self):
-        self.now = 0.0
-
-    def __call__(self):
-        return self.now
-
-
-class LoopBus:
-    """A bus whose far end is the simulator: sent frames are answered at once; an empty recv lets time pass."""
-
-    def __init__(self, sim, clock):
-        self.sim, self.clock, self.queue = sim, clock, deque()
-
-    def send(self, msg):
-        self.queue.extend(self.sim.handle(msg))
-
-    def recv(self, timeout=None):
-        if self.queue:
-            return self.queue.popleft()
-        self.clock.now += timeout or 0.0
-        return None
-
-
-class Rig:
-    """Adapter + controller + physics simulator in lockstep; :meth:`run` advances ``seconds``."""
-
-    def __init__(self, *, table=False, watchdog=0.1):
-        self.clock = Clock()
-        arm = wam7()
-        self.physics = WamPhysics(table=table)
-        self.sim = WamSimulator(None, arm, None, physics=self.physics, awake=True, hand_pucks=(), clock=self.clock)
-        self.controller = WamController(watchdog=watchdog, clock=self.clock)
-        self.sink = MemorySink()
-        self.adapter = WamAdapter(LoopBus(self.sim, self.clock), arm, self.sink, controller=self.controller,
-                                  clock=self.clock, hand_pucks=())
-        self.adapter.identify()
-        self.seq = 0
-
-    def run(self, seconds, command=None):
-        for _ in range(int(round(seconds / PERIOD))):
-            self.clock.now += PERIOD
-            if command is not None:
-                self.adapter.command(command(self))
-            self.adapter.step()
-
-    def setpoint(self, p, q, k=800.0, kr=10.0, execution=1, mode="track"):
-        def make(rig):
-            rig.seq += 1
-            return CommandMessage(robot="wam1", execution=execution, seq=rig.seq, t=rig.clock.now, p=list(p),
-                                  q=list(q), stiffness=[k, 0, 0, 0, k, 0, 0, 0, k], rotational_stiffness=[kr] * 3,
-                                  mode=mode)
-        return make
-
-    def tool(self):
-        return self.physics.tool_pose()
-
 
 def test_gravity_compensation_holds_still():
     rig = Rig()
@@ -188,41 +125,37 @@ def test_a_joint_near_its_limit_is_pushed_back():
 
 def test_compliance_low_stiffness_deflects_more_under_the_same_push():
     """The issue's compliance figure: a 10 N push deflects ≥ max(2, ½ × stiffness ratio) more when soft."""
-    deflection = {}
-    for k in (200.0, 2000.0):
-        rig = Rig()
-        p0, q0 = rig.tool()
-        command = rig.setpoint(p0, q0, k=k)
-        rig.run(0.5, command)
-        rest, _ = rig.tool()
-        rig.physics.push(np.array([0.0, 10.0, 0.0]))
-        rig.run(1.5, command)
-        deflection[k] = np.linalg.norm(rig.tool()[0] - rest)
-        rig.physics.push(None)
-        rig.run(1.5, command)
-        # back where it was, but for what joint friction holds against the soft spring
-        assert np.linalg.norm(rig.tool()[0] - rest) < 0.1 * deflection[k] + 1e-3
-    ratio = deflection[200.0] / deflection[2000.0]
-    assert ratio >= max(2.0, 0.5 * 10.0)
-    assert deflection[200.0] == pytest.approx(10.0 / 200.0, rel=0.2)  # the spring law: x = F / K
+    push = np.array([0.0, 10.0, 0.0])
+    soft, soft_back = push_deflection(200.0, push)
+    stiff, stiff_back = push_deflection(2000.0, push)
+    assert soft / stiff >= max(2.0, 0.5 * 10.0)
+    assert soft == pytest.approx(10.0 / 200.0, rel=0.2)   # the spring law: x = F / K
+    # back where it was, but for what joint friction holds against the spring
+    assert soft_back < 0.1 * soft + 1e-3 and stiff_back < 0.1 * stiff + 1e-3
 
 
 def test_controller_over_a_threaded_virtual_bus_in_real_time():
-    """Both ends on their own threads, the simulator stepping physics with the clock: the arm holds."""
+    """Both ends on their own threads, the simulator stepping physics with the clock: setpoints streamed
+    from this thread at 100 Hz hold the tool where it started."""
     channel = f"wam-ctl-{uuid.uuid4().hex}"
     arm = wam7()
     with open_bus("virtual", channel) as sim_bus, open_bus("virtual", channel) as host_bus:
         sim = WamSimulator(sim_bus, arm, None, physics=WamPhysics(table=False), awake=True, hand_pucks=())
+        p0, q0 = sim.physics.tool_pose()
         controller = WamController()
-        sink = MemorySink()
-        adapter = WamAdapter(host_bus, arm, sink, controller=controller, hand_pucks=(), reply_timeout=0.0015)
+        adapter = WamAdapter(host_bus, arm, MemorySink(), controller=controller, hand_pucks=(), reply_timeout=0.0015)
         with running(sim.serve, poll=0.002):
             adapter.identify(timeout=0.02)
-            p0, _ = sim.physics.tool_pose()
             with running(adapter.run):
-                time.sleep(1.0)
+                for seq in range(100):
+                    adapter.command(CommandMessage(robot="wam1", execution=1, seq=seq, t=0.0, p=list(p0), q=list(q0),
+                                                   stiffness=[1000.0, 0, 0, 0, 1000.0, 0, 0, 0, 1000.0],
+                                                   rotational_stiffness=[10.0] * 3))
+                    time.sleep(0.01)
+                p1, _ = sim.physics.tool_pose()
     assert adapter.published > 100 and sim.counters["torque_frames"] > 200
-    assert np.linalg.norm(sim.physics.tool_pose()[0] - p0) < 0.01
+    assert controller.mode == "track" and controller.faults == []
+    assert np.linalg.norm(p1 - p0) < 0.01
 
 
 def test_setpoints_arrive_from_zenoh():
