@@ -3,7 +3,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-EXTRAS := dev,bench,data,plot,ros2
+EXTRAS := dev,bench,data,plot,ros2,sim
 
 .PHONY: demo test bench install browser clean
 

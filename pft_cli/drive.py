@@ -1,7 +1,7 @@
 """`pft drive …`: the driver processes and device simulators.
 
-``pft drive wam-sim``        simulated WAM pucks on a CAN bus
-``pft drive wam``            the WAM adapter: CAN bus → ``pft/robots/{robot}/state``
+``pft drive wam-sim``        simulated WAM pucks on a CAN bus (``--physics``: the arm in MuJoCo)
+``pft drive wam``            the WAM adapter: CAN bus → ``pft/robots/{robot}/state`` (``--control``: impedance control)
 ``pft drive athlete-sim``    a simulated ATHLETE limb streaming MAVLink 2 over UDP
 ``pft drive athlete-bridge`` MAVLink 2 → ``state`` (joints → tool pose, ATT_POS_MOCAP → objects)
 ``pft drive replay FILE``    a recorded demonstration published as ``state`` at its own rate
@@ -40,6 +40,9 @@ def _add_wam_sim(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--joints", metavar="NPZ", help="joint motion file (arrays t, q, optional hand)")
     src.add_argument("--demo", metavar="FILE", help="recorded demonstration: its effector path is followed by IK")
     p.add_argument("--loop", action="store_true", help="repeat the motion (the built-in demo always loops)")
+    p.add_argument("--physics", action="store_true",
+                   help="the arm is the MuJoCo model (needs the sim extra): it integrates the torques the host sends; "
+                        "--joints/--demo then play the operator, pulling the tool through a spring")
     p.add_argument("--cts", type=int, default=d["cts"],
                    help="encoder counts per revolution (4096 magnetic, 40960 optical; default %(default)s)")
     p.add_argument("--hand", type=int, nargs="*", default=list(d["hand_pucks"]), metavar="PUCK",
@@ -68,6 +71,10 @@ def _add_wam(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default=d["robot"], help="robot name in pft/robots/{robot}/... (default %(default)s)")
     p.add_argument("--dof", type=int, choices=(4, 7), default=d["dof"])
     p.add_argument("--rate", type=float, default=d["rate"], help="poll rate, Hz (default %(default)s)")
+    p.add_argument("--control", action="store_true",
+                   help="also run the impedance controller on pft/robots/{robot}/command setpoints (7-DOF, sim extra)")
+    p.add_argument("--watchdog", type=float, default=d["watchdog"],
+                   help="with --control: seconds without a fresh setpoint before holding (default %(default)s)")
     _finish(p, d, _wam)
 
 
@@ -192,8 +199,10 @@ def _wam_sim(args: argparse.Namespace) -> int:
     for spec in args.drop_puck:
         puck, start, end = spec.split(":")
         faults.append((int(puck), float(start), float(end)))
+    if args.physics and args.dof != 7:
+        raise SystemExit("--physics: the MuJoCo model is the 7-DOF WAM (--dof 7)")
     return simulator.main(args.interface, args.channel, port=args.port, dof=args.dof, motion=motion,
-                          duration=args.duration, faults=faults, cts=args.cts, hand_pucks=tuple(args.hand),
+                          duration=args.duration, faults=faults, physics=args.physics, cts=args.cts, hand_pucks=tuple(args.hand),
                           awake=args.awake, noise_counts=args.noise, drop_rate=args.drop_rate,
                           error_rate=args.error_rate, rng=args.seed)
 
@@ -203,7 +212,8 @@ def _wam(args: argparse.Namespace) -> int:
     from services.session import options_from_args, with_hub
     _maybe_realtime(args)
     return adapter.main(args.interface, args.channel, port=args.port, options=with_hub(options_from_args(args)),
-                        robot=args.robot, dof=args.dof, rate=args.rate, duration=args.duration)
+                        robot=args.robot, dof=args.dof, rate=args.rate, duration=args.duration,
+                        control=args.control, watchdog=args.watchdog)
 
 
 def _athlete_sim(args: argparse.Namespace) -> int:
