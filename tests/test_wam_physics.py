@@ -79,6 +79,21 @@ def test_simulator_in_physics_mode_integrates_packed_torques():
     assert max(abs(sagged[p] - held[p]) for p in arm.pucks) > 2000
 
 
+def test_simulator_drops_lag_beyond_max_lag_and_counts_it():
+    class Clock:
+        now = 0.0
+
+        def __call__(self):
+            return self.now
+
+    clock = Clock()
+    sim = WamSimulator(None, wam7(), None, physics=WamPhysics(table=False), awake=True, hand_pucks=(), clock=clock)
+    clock.now = 1.0                      # the host stalled for a second
+    sim.advance()
+    assert sim.physics.t == pytest.approx(sim.max_lag, abs=2e-3)
+    assert sim.counters["lag_dropped_ms"] == pytest.approx(1e3 * (1.0 - sim.max_lag), abs=2)
+
+
 def _torque_frame(group, values):
     import can
     return can.Message(arbitration_id=codec.encode_bus_id(0, group), data=codec.encode_torques(list(values)),

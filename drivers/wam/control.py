@@ -120,7 +120,7 @@ class WamController:
         self.tau = np.zeros(7)
         self._q_prev: np.ndarray | None = None
         self._qd = np.zeros(7)
-        self._alpha = self.dt * VELOCITY_CUTOFF / (1.0 + self.dt * VELOCITY_CUTOFF)
+        self._t_prev = 0.0
         self._lock = threading.Lock()
         self._pending: list[tuple[str, Any]] = []
 
@@ -146,7 +146,7 @@ class WamController:
         """Joint torques (7,) N·m for joint angles ``q`` (7,) rad read at ``now`` (clock seconds)."""
         now = self.clock() if now is None else now
         q = np.asarray(q, dtype=float)
-        self._filter_velocity(q)
+        self._filter_velocity(q, now)
         self._take_pending(q)
         if self.mode == "track" and now - self.setpoint.received > self.watchdog:
             self._hold(q, "watchdog")
@@ -162,10 +162,13 @@ class WamController:
         self.tau = self._safety(q, tau, gravity)
         return self.tau
 
-    def _filter_velocity(self, q: np.ndarray) -> None:
+    def _filter_velocity(self, q: np.ndarray, now: float) -> None:
         if self._q_prev is not None:
-            self._qd += self._alpha * ((q - self._q_prev) / self.dt - self._qd)
-        self._q_prev = q.copy()
+            # the measured interval, kept near the period: a late cycle must not read as a fast joint
+            dt = float(np.clip(now - self._t_prev, 0.5 * self.dt, 4.0 * self.dt))
+            alpha = dt * VELOCITY_CUTOFF / (1.0 + dt * VELOCITY_CUTOFF)
+            self._qd += alpha * ((q - self._q_prev) / dt - self._qd)
+        self._q_prev, self._t_prev = q.copy(), now
 
     def _take_pending(self, q: np.ndarray) -> None:
         with self._lock:
