@@ -87,6 +87,21 @@ def test_stop_and_emergency_stop_hold_and_are_reported():
     assert rig.controller.mode == "track" and rig.controller.faults == []
 
 
+def test_the_gripper_command_closes_the_hand_over_can_and_the_cup_is_carried():
+    rig = Rig(table=True, hand=True)
+    _, q0 = rig.tool()
+    cup, _ = rig.physics.object_poses()["cup"]
+    rig.run(2.0, rig.setpoint(cup + [0, 0, 0.02], q0, gripper=0))
+    assert np.linalg.norm(rig.tool()[0] - cup - [0, 0, 0.02]) < 0.01
+    rig.run(0.1, rig.setpoint(cup + [0, 0, 0.02], q0, gripper=1))
+    assert rig.physics.grasped == "cup" and rig.physics.hand == 1.0
+    rig.run(1.5, rig.setpoint(cup + [0, 0, 0.2], q0, gripper=1))
+    assert rig.physics.object_poses()["cup"][0][2] - cup[2] > 0.15
+    assert rig.sink.states[-1][5]["hand_closed"] == 1          # the fingers report closed on the state topic
+    rig.run(0.1, rig.setpoint(cup + [0, 0, 0.2], q0, gripper=0))
+    assert rig.physics.grasped is None
+
+
 def test_torque_and_velocity_limits_clip():
     c = WamController(clock=lambda: 0.0)
     far = np.array([1.5, 1.5, 1.5])

@@ -24,7 +24,9 @@ With a ``controller`` (:class:`drivers.wam.control.WamController`, opt-in) the
 adapter is also libbarrett's host-side loop: every cycle with a full reading
 it computes joint torques, converts them to puck torques
 (``IPNM · inv(j2mp)ᵀ τ``) and sends them packed to groups 0x401 (pucks 1–4)
-and 0x402 (5–7). Setpoints reach it through :meth:`WamAdapter.command`. In a
+and 0x402 (5–7). Setpoints reach it through :meth:`WamAdapter.command`; a
+setpoint's gripper goes to the hand pucks as ``SET M`` (0 open, the closed
+count closed) when it changes. In a
 cycle without a reading it sends zero torques (counted as
 ``control_blind``), as a real WAM's safety module idles the motors. The
 status gains ``control`` (see :meth:`WamController.status_detail`) and is
@@ -90,6 +92,8 @@ class WamAdapter:
         self.wake_timeout, self.clock = wake_timeout, clock
         self.controller = controller
         self._control_state: tuple[str, tuple[str, ...]] = ("free", ())
+        self._gripper: int | None = None       # last gripper command (0 open, 1 closed)
+        self._gripper_sent: int | None = None
         self.info: dict[int, dict[str, int]] = {}     # puck -> {"vers", "cts", "ipnm"}
         self.hand: tuple[int, ...] = ()
         self.counts: dict[int, int] = {}
@@ -281,11 +285,24 @@ class WamAdapter:
 
     # -- control -----------------------------------------------------------------
     def command(self, msg: "CommandMessage") -> None:
-        """A setpoint for the controller (any thread); without a controller it is counted and dropped."""
+        """A setpoint for the controller (any thread); without a controller it is counted and dropped.
+
+        Its ``gripper`` (0 open, 1 closed), when given, is sent to the hand pucks as ``SET M`` on the next cycle.
+        """
         if self.controller is None:
             self.counters["commands_without_control"] += 1
             return
+        if msg.gripper is not None:
+            self._gripper = int(msg.gripper)
         self.controller.command(msg)
+
+    def _send_gripper(self) -> None:
+        wanted = self._gripper
+        if wanted is None or wanted == self._gripper_sent or not self.hand:
+            return
+        counts = HAND_CLOSED_COUNTS if wanted else 0
+        self._send(codec.GROUP_HAND, codec.encode_set(codec.MOTOR_PROPERTIES_V68["M"], counts))
+        self._gripper_sent = wanted
 
     def _control(self, q: np.ndarray | None, t_poll: float) -> None:
         if self.controller is None:
@@ -296,6 +313,7 @@ class WamAdapter:
         else:
             tau = self.controller.update(q, t_poll)
         self.send_torques(tau)
+        self._send_gripper()
         state = (self.controller.mode, tuple(self.controller.faults))
         if state != self._control_state:
             self._control_state = state

@@ -59,7 +59,8 @@ INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 
 # Property numbers common to every firmware, and those of motor firmware >= 68.
 COMMON_PROPERTIES = {"VERS": 0, "ROLE": 1, "SN": 2, "ID": 3, "ERROR": 4, "STAT": 5}
-MOTOR_PROPERTIES_V68 = {"MODE": 8, "T": 42, "P": 48, "CTS": 68, "PIDX": 70, "IPNM": 86}
+# M (58): a move target in counts, as a BarrettHand finger takes it (libbarrett src/products/property_list.cpp).
+MOTOR_PROPERTIES_V68 = {"MODE": 8, "T": 42, "P": 48, "M": 58, "CTS": 68, "PIDX": 70, "IPNM": 86}
 MIN_FIRMWARE = 68
 
 

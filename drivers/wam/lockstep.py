@@ -61,18 +61,21 @@ class LoopBus:
 
 
 class LockstepRig:
-    """Adapter + controller + physics simulator of one WAM 7; ``table`` builds the table and objects."""
+    """Adapter + controller + physics simulator of one WAM 7; ``table`` builds the table and objects,
+    ``hand`` adds the hand pucks (11–13)."""
 
-    def __init__(self, *, table: bool = False, watchdog: float = 0.1, robot: str = "wam1"):
+    def __init__(self, *, table: bool = False, hand: bool = False, watchdog: float = 0.1, robot: str = "wam1"):
         self.clock = Clock()
         arm = wam7()
         self.robot = robot
         self.physics = WamPhysics(table=table)
-        self.sim = WamSimulator(None, arm, None, physics=self.physics, awake=True, hand_pucks=(), clock=self.clock)
+        hand_pucks = (11, 12, 13) if hand else ()
+        self.sim = WamSimulator(None, arm, None, physics=self.physics, awake=True, hand_pucks=hand_pucks,
+                                clock=self.clock)
         self.controller = WamController(watchdog=watchdog, clock=self.clock)
         self.sink = MemorySink()
         self.adapter = WamAdapter(LoopBus(self.sim, self.clock), arm, self.sink, controller=self.controller,
-                                  clock=self.clock, hand_pucks=())
+                                  clock=self.clock, hand_pucks=hand_pucks)
         self.adapter.identify()
         self.seq = 0
 
@@ -85,13 +88,13 @@ class LockstepRig:
             self.adapter.step()
 
     def setpoint(self, p: np.ndarray, q: np.ndarray, k: float = 800.0, kr: float = 10.0, execution: int = 1,
-                 mode: str = "track") -> Callable[["LockstepRig"], CommandMessage]:
+                 mode: str = "track", gripper: int | None = None) -> Callable[["LockstepRig"], CommandMessage]:
         """A constant setpoint: ``p`` (3,) m, ``q`` (4,), isotropic stiffness ``k`` N/m, ``kr`` N·m/rad."""
         def make(rig: "LockstepRig") -> CommandMessage:
             rig.seq += 1
             return CommandMessage(robot=rig.robot, execution=execution, seq=rig.seq, t=rig.clock.now, p=list(p),
                                   q=list(q), stiffness=[k, 0, 0, 0, k, 0, 0, 0, k], rotational_stiffness=[kr] * 3,
-                                  mode=mode)
+                                  mode=mode, gripper=gripper)
         return make
 
     def tool(self) -> tuple[np.ndarray, np.ndarray]:

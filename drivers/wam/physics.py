@@ -8,14 +8,14 @@ sags. Three more forces act on the hand, all at the tool site:
 * the **operator**: a spring–damper pulling the tool toward a target pose, as
   a person's hand on the arm would (``OPERATOR_STIFFNESS`` N/m,
   ``OPERATOR_ROT_STIFFNESS`` N·m/rad and their dampings). The target is a
-  callable ``t → (p (3,), q (4,) [w, x, y, z] or None, hand closure 0..1)``
+  callable ``t → (p (3,), q (4,) [w, x, y, z] or None, hand closure 0..1 or None)``
   or a :class:`~drivers.motion.JointMotion`, whose forward kinematics is the
   target. It guides a gravity-compensated arm the way a demonstrator guides
   a WAM; it cannot lift an arm that is not compensated.
 * a **push** (:meth:`push`): a constant force (3,) N, e.g. the compliance test's 10 N.
 
-The hand closure (0 open .. 1 closed) comes from the operator or
-:meth:`set_hand`. A **grasp** is a weld constraint between the hand and a free
+The hand closure (0 open .. 1 closed) comes from the operator (while it
+gives one) or :meth:`set_hand` (the simulator's ``SET M`` to the hand pucks). A **grasp** is a weld constraint between the hand and a free
 object (``cup``, ``bowl``): when the hand closes past one half with the
 object's centre within ``GRASP_RADIUS`` of the tool site, the object is welded
 where it is; it is released when the hand opens. Objects and the table are
@@ -40,7 +40,7 @@ OPERATOR_ROT_STIFFNESS = 4.0     # N·m/rad
 OPERATOR_ROT_DAMPING = 0.4       # N·m·s/rad
 GRASP_RADIUS = 0.08              # m
 
-Target = Callable[[float], tuple[np.ndarray, Union[np.ndarray, None], float]]
+Target = Callable[[float], tuple[np.ndarray, Union[np.ndarray, None], Union[float, None]]]
 
 
 def _mujoco():
@@ -180,7 +180,7 @@ class WamPhysics:
 
     def _operator_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         p_target, q_target, hand = self.operator(self.t)
-        if hand != self.hand:
+        if hand is not None and hand != self.hand:
             self.set_hand(hand)
         vel = np.zeros(6)
         self._mj.mj_objectVelocity(self.model, self.data, self._mj.mjtObj.mjOBJ_SITE, self._site, vel, 0)

@@ -21,7 +21,10 @@ Behaviour of each simulated puck, after libbarrett's firmware model:
   pucks) or the whole bus (0x400) is answered on ``(puck << 5) | 0x403``;
 * other GETs are answered on ``(puck << 5) | 0x406``; SETs are applied;
 * packed torques to 0x401 / 0x402 are decoded and stored (and, in physics
-  mode, applied to the arm).
+  mode, applied to the arm);
+* in physics mode, ``SET M`` (move target, counts) to the hand pucks closes
+  the hand to the mean target over ``HAND_CLOSED_COUNTS`` (the fingers are
+  not modelled: the closure decides the grasp, see :mod:`drivers.wam.physics`).
 
 Faults: ``drop_rate`` (probability a reply is never sent), ``error_rate``
 (probability an error frame is sent after a request), ``noise_counts``
@@ -57,7 +60,7 @@ ROLE_TATER = 0          # a WAM motor puck
 ROLE_BHAND = 5          # a BarrettHand puck
 HAND_CLOSED_COUNTS = 140_000  # finger counts when fully closed (BarrettHand fingers span about 0..195000)
 IPNM = 2700
-_READY_ONLY = {"P", "T", "MODE", "CTS", "PIDX", "IPNM"}
+_READY_ONLY = {"P", "T", "M", "MODE", "CTS", "PIDX", "IPNM"}
 
 
 @dataclass
@@ -72,6 +75,7 @@ class SimPuck:
     offset: int = 0
     mode: int = 0
     torque: int = 0
+    target: int = 0
     present: bool = True
     ready_at: float = 0.0
 
@@ -253,7 +257,7 @@ class WamSimulator:
 
     def _get(self, p: SimPuck, name: str) -> int:
         return {"VERS": p.vers, "ROLE": p.role, "SN": 1000 + p.id, "ID": p.id, "ERROR": 0, "STAT": p.stat,
-                "MODE": p.mode, "T": p.torque, "CTS": p.cts, "PIDX": (p.id - 1) % 4 + 1, "IPNM": IPNM}.get(name, 0)
+                "MODE": p.mode, "T": p.torque, "M": p.target, "CTS": p.cts, "PIDX": (p.id - 1) % 4 + 1, "IPNM": IPNM}.get(name, 0)
 
     def _set(self, p: SimPuck, name: str, value: int, now: float) -> None:
         if name == "STAT" and value == codec.STATUS_READY and p.stat != codec.STATUS_READY:
@@ -268,6 +272,11 @@ class WamSimulator:
             p.mode = value
         elif name == "T":
             p.torque = value
+        elif name == "M" and p.role == ROLE_BHAND:
+            p.target = value
+            if self.physics is not None:
+                self.advance(now)
+                self.physics.set_hand(np.mean([self.pucks[i].target for i in self.hand]) / HAND_CLOSED_COUNTS)
 
     def _decode(self, decode: Callable[[bytes], Any], data: bytes, to: int, what: str) -> Any:
         """``decode(data)``, or None after counting and logging a malformed frame (the firmware ignores it)."""
