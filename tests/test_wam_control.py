@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from drivers.bus import open_bus
+from drivers.motion import JointMotion
 from drivers.sink import MemorySink
 from drivers.wam.adapter import WamAdapter
 from drivers.wam.control import MAX_STIFFNESS, VELOCITY_LIMIT, WamController
@@ -100,6 +101,22 @@ def test_the_gripper_command_closes_the_hand_over_can_and_the_cup_is_carried():
     assert rig.sink.states[-1][5]["hand_closed"] == 1          # the fingers report closed on the state topic
     rig.run(0.1, rig.setpoint(cup + [0, 0, 0.2], q0, gripper=0))
     assert rig.physics.grasped is None
+
+
+def test_the_operator_guides_the_compensated_arm_and_the_state_follows():
+    """Teleoperation: the simulator's operator (a joint motion played through the tool spring) moves the
+    arm the controller only gravity-compensates; the adapter publishes the path."""
+    end = READY7 + np.array([0.3, -0.2, 0.0, 0.3, 0.0, -0.2, 0.0])
+    motion = JointMotion.from_arrays([0.0, 2.0], [READY7, end], hand=[0.0, 1.0])
+    rig = Rig(operator=motion, hand=True)
+    rig.run(3.0)
+    goal, _ = wam7().chain.pose(end)
+    assert rig.controller.mode == "free"
+    assert np.linalg.norm(rig.tool()[0] - goal) < 0.02
+    t, P, *_, D = rig.sink.states[-1]
+    assert np.linalg.norm(P[0] - rig.tool()[0]) < 1e-3 and D["hand_closed"] == 1
+    start = rig.sink.states[0][1][0]
+    assert np.linalg.norm(start - wam7().chain.pose(READY7)[0]) < 0.01
 
 
 def test_torque_and_velocity_limits_clip():

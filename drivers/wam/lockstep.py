@@ -22,13 +22,14 @@ from typing import Callable
 import can
 import numpy as np
 
+from drivers.motion import JointMotion
 from drivers.sink import MemorySink
 from services.schema.command import CommandMessage
 
 from .adapter import WamAdapter
 from .control import WamController
 from .kinematics import wam7
-from .physics import WamPhysics
+from .physics import Target, WamPhysics
 from .simulator import WamSimulator
 
 PERIOD = 0.002  # s, libbarrett's 500 Hz
@@ -62,16 +63,19 @@ class LoopBus:
 
 class LockstepRig:
     """Adapter + controller + physics simulator of one WAM 7; ``table`` builds the table and objects,
-    ``hand`` adds the hand pucks (11–13)."""
+    ``hand`` adds the hand pucks (11–13), ``operator`` (a motion or target, :mod:`drivers.wam.physics`) guides the arm."""
 
-    def __init__(self, *, table: bool = False, hand: bool = False, watchdog: float = 0.1, robot: str = "wam1"):
+    def __init__(self, *, table: bool = False, hand: bool = False, watchdog: float = 0.1, robot: str = "wam1",
+                 operator: "JointMotion | Target | None" = None):
         self.clock = Clock()
         arm = wam7()
         self.robot = robot
         self.physics = WamPhysics(table=table)
         hand_pucks = (11, 12, 13) if hand else ()
-        self.sim = WamSimulator(None, arm, None, physics=self.physics, awake=True, hand_pucks=hand_pucks,
-                                clock=self.clock)
+        self.sim = WamSimulator(None, arm, operator if isinstance(operator, JointMotion) else None,
+                                physics=self.physics, awake=True, hand_pucks=hand_pucks, clock=self.clock)
+        if operator is not None and not isinstance(operator, JointMotion):
+            self.physics.set_operator(operator)
         self.controller = WamController(watchdog=watchdog, clock=self.clock)
         self.sink = MemorySink()
         self.adapter = WamAdapter(LoopBus(self.sim, self.clock), arm, self.sink, controller=self.controller,

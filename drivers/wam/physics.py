@@ -3,7 +3,7 @@
 :class:`WamPhysics` integrates the model of :mod:`drivers.wam.model` with a
 fixed step (``model.TIMESTEP``). The joint torques set by :meth:`set_torque`
 are held between calls (the pucks hold their last torque); with none the arm
-sags. Three more forces act on the hand, all at the tool site:
+sags. Two more forces act on the hand, both at the tool site:
 
 * the **operator**: a spring–damper pulling the tool toward a target pose, as
   a person's hand on the arm would (``OPERATOR_STIFFNESS`` N/m,
