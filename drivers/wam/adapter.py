@@ -92,8 +92,7 @@ class WamAdapter:
         self.wake_timeout, self.clock = wake_timeout, clock
         self.controller = controller
         self._control_state: tuple[str, tuple[str, ...]] = ("free", ())
-        self._gripper: int | None = None       # last gripper command (0 open, 1 closed)
-        self._gripper_sent: int | None = None
+        self._gripper_sent: int | None = None  # the gripper value last sent to the hand (0 open, 1 closed)
         self.info: dict[int, dict[str, int]] = {}     # puck -> {"vers", "cts", "ipnm"}
         self.hand: tuple[int, ...] = ()
         self.counts: dict[int, int] = {}
@@ -287,17 +286,15 @@ class WamAdapter:
     def command(self, msg: "CommandMessage") -> None:
         """A setpoint for the controller (any thread); without a controller it is counted and dropped.
 
-        Its ``gripper`` (0 open, 1 closed), when given, is sent to the hand pucks as ``SET M`` on the next cycle.
+        Once the controller accepts it, its ``gripper`` (0 open, 1 closed) goes to the hand pucks as ``SET M``.
         """
         if self.controller is None:
             self.counters["commands_without_control"] += 1
             return
-        if msg.gripper is not None:
-            self._gripper = int(msg.gripper)
         self.controller.command(msg)
 
     def _send_gripper(self) -> None:
-        wanted = self._gripper
+        wanted = self.controller.gripper
         if wanted is None or wanted == self._gripper_sent or not self.hand:
             return
         counts = HAND_CLOSED_COUNTS if wanted else 0

@@ -116,6 +116,7 @@ class WamController:
         self.execution = -1
         self.stopped_execution = -1
         self.setpoint: Setpoint | None = None
+        self.gripper: int | None = None    # of the last accepted setpoint that gave one: 0 open, 1 closed
         self.q_hold: np.ndarray | None = None
         self.tau = np.zeros(7)
         self._q_prev: np.ndarray | None = None
@@ -190,6 +191,8 @@ class WamController:
             return
         self.execution = msg.execution
         self.counters["commands"] += 1
+        if msg.gripper is not None:
+            self.gripper = int(msg.gripper)
         if msg.mode == "stop":
             self.stopped_execution = msg.execution
             self._hold(q, "stop")
@@ -274,7 +277,7 @@ class WamController:
         """The ``control`` entry of the adapter's status (README "WAM driver")."""
         now = self.clock() if now is None else now
         age = None if self.setpoint is None else round(now - self.setpoint.received, 4)
-        return {"mode": self.mode, "hold_reason": self.hold_reason, "execution": self.execution,
+        return {"mode": self.mode, "hold_reason": self.hold_reason, "execution": self.execution, "gripper": self.gripper,
                 "faults": list(self.faults), "setpoint_age_s": age, "counters": dict(self.counters),
                 "torque_nm": np.round(self.tau, 3).tolist()}
 
