@@ -1,0 +1,168 @@
+"""One execution on one robot: its setpoints streamed at the controller's rate, the operator's upper hand, its events.
+
+:class:`RobotView` is what the executor knows of a robot (its latest pose and velocity, the recognizer's matched
+steps, the tubes of its episode); :func:`plan_for_request` turns an execute request into a
+:class:`pft.execute.Execution` from that view; :class:`ExecutionRun` streams it on a thread of its own.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from pft import State, TaskEntry
+from pft.execute import GRIPPER, Current, Execution, Obstacle, obstacles_from_state, plan_execution, tube_for
+
+from . import schema
+
+log = logging.getLogger(__name__)
+
+Publish = Callable[[str, bytes], None]
+
+
+class RobotView:
+    """The latest of a robot's topics the executor reads: pose + velocity, matched steps, tubes."""
+
+    def __init__(self, robot: str) -> None:
+        self.robot = robot
+        self.episode = -1
+        self.matched: dict[str, int] = {}
+        self.tubes_message: schema.TubesMessage | None = None
+        self.last: State | None = None
+        self.velocity = np.zeros(3)
+
+    def likelihoods(self, msg: schema.LikelihoodsMessage) -> None:
+        self.episode, self.matched = msg.episode, msg.matched
+
+    def state(self, state: State) -> None:
+        last = self.last
+        if last is not None and state.t > last.t and last.P.shape == state.P.shape:
+            self.velocity = (state.P[0] - last.P[0]) / (state.t - last.t)
+        self.last = state
+
+
+def task_objects(entry: TaskEntry) -> set[str]:
+    """The objects a task moves relative to (its relevant relEff motion variables): never its obstacles."""
+    return {v.name for v in entry.features.relevant() if v.mode.startswith("relEff")}
+
+
+def plan_for_request(view: RobotView, label: str, request: schema.ExecuteRequest, rate_hz: float,
+                     entry: TaskEntry) -> tuple[Execution, int]:
+    """The execution of ``label`` (library ``entry``) for ``request`` from ``view`` and the tube step it starts at.
+
+    The tube is the recognizer's for the episode (the one its matched steps refer to), regeneralized only when
+    the request binds objects or mirrors. Obstacles: the request's, and every sized object of the scene that is
+    not one of the task's (nor bound in place of one). Raises LookupError when the robot has no tubes or pose yet
+    or the label is not among its tubes, ValueError/KeyError naming a bad binding.
+    """
+    tubes, scene = view.tubes_message, view.last
+    if scene is None:
+        raise LookupError("no state of this robot yet (is its driver publishing?)")
+    if tubes is None:
+        raise LookupError("no tubes for this robot's episode (is the recognizer running, and an episode started?)")
+    if label not in tubes.tubes:
+        raise LookupError(f"label {label!r} is not one of this episode's tasks {sorted(tubes.tubes)}")
+    tube = tubes.tubes[label]
+    if request.bindings or request.mirror:
+        tube = tube_for(entry, tubes.environment, bindings=request.bindings, mirror=request.mirror)
+    start = None
+    if request.start_from == "now":
+        if label not in view.matched:
+            raise LookupError(f"from now: the recognizer has not matched {label!r} yet")
+        start = min(view.matched[label], tube.n_steps - 1)
+    current = Current(scene.P[0], view.velocity, scene.Q[0]) if start is not None else None
+    spared = task_objects(entry) | set(request.bindings.values())
+    obstacles = (*(Obstacle.of(o.p, o.size, name=o.name) for o in request.obstacles),
+                 *obstacles_from_state(scene, [n for n in scene.names[1:] if n in scene.sizes and n not in spared]))
+    return plan_execution(tube, rate_hz=rate_hz, start=start, current=current, obstacles=obstacles), int(start or 0)
+
+
+class ExecutionRun:
+    """Streams ``execution`` as :class:`~services.schema.CommandMessage` setpoints on ``command`` at its own times."""
+
+    def __init__(self, robot: str, number: int, label: str, execution: Execution, publish: Publish,
+                 count: Callable[[str], None]) -> None:
+        self.robot, self.number, self.label, self.execution = robot, number, label, execution
+        self._publish, self._count = publish, count
+        self._stop = threading.Event()
+        self._finished = threading.Lock()
+        self.outcome: str | None = None
+        self.step = 0
+        self.t0 = 0.0
+        self._outside_since: float | None = None
+        ex = execution
+        gripper = ex.channels.get(GRIPPER)
+        # lists once: a setpoint is then built without numpy's per-call cost, at the controller's rate
+        self._rows = (ex.t.tolist(), ex.p.tolist(), ex.q.tolist(), ex.velocity.tolist(),
+                      ex.stiffness.reshape(-1, 9).tolist(), ex.rotational_stiffness.tolist(),
+                      None if gripper is None else np.asarray(gripper).astype(int).tolist())
+        self._thread = threading.Thread(target=self._stream, name=f"execute-{robot}", daemon=True)
+
+    @property
+    def active(self) -> bool:
+        return self.outcome is None
+
+    def event(self, event: str, detail: str = "") -> schema.ExecutionEvent:
+        return schema.ExecutionEvent(self.robot, self.number, self.label, event, time.time(), self.step,
+                                     len(self.execution.t), detail)
+
+    def start(self) -> None:
+        self.t0 = time.perf_counter()
+        self._publish("execution", schema.encode(self.event("started")))
+        self._thread.start()
+
+    def finish(self, outcome: str, detail: str = "") -> None:
+        """End the execution once (``done``, ``cancelled``, ``stopped_by_operator``, ``failed``): hold, report."""
+        if not self._finished.acquire(blocking=False):
+            return
+        self.outcome = outcome
+        self._stop.set()
+        if outcome != "done":
+            self._send(self.step - 1 if self.step else 0, "stop")
+        self._count(outcome)
+        self._publish("execution", schema.encode(self.event(outcome, detail)))
+        log.info("%s: execution %d of %s %s %s", self.robot, self.number, self.label, outcome, detail)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def _send(self, i: int, mode: str = "track") -> None:
+        t, p, q, v, k, kr, g = self._rows
+        self._publish("command", schema.encode(schema.CommandMessage(
+            self.robot, self.number, i, t[i], p[i], q[i], v[i], k[i], kr[i], None if g is None else g[i], mode)))
+
+    def _stream(self) -> None:
+        times = self.execution.t - self.execution.t[0]
+        try:
+            for i, due in enumerate(times.tolist()):
+                delay = self.t0 + due - time.perf_counter()
+                if delay > 0 and self._stop.wait(delay):
+                    return
+                if self._stop.is_set():
+                    return
+                self._send(i)
+                self.step = i + 1
+            self._send(len(times) - 1, "hold")
+            self.finish("done")
+        except Exception as exc:   # a failed put must end the execution visibly, not kill a thread silently
+            log.exception("%s: execution %d failed", self.robot, self.number)
+            self.finish("failed", f"{type(exc).__name__}: {exc}")
+
+    def operator_pushed(self, state: State, now: float, sigma: float, hold_s: float, floor_m: float) -> bool:
+        """Whether the effector has stayed more than ``sigma`` out of the tube for ``hold_s`` (s) by ``now``."""
+        ex = self.execution
+        i = min(int(np.searchsorted(ex.t - ex.t[0], now - self.t0)), len(ex.t) - 1)
+        d = state.P[0, :3] - ex.p[i]
+        cov = ex.cov[i] + np.eye(3) * floor_m ** 2
+        outside = float(d @ np.linalg.solve(cov, d)) > sigma * sigma
+        if not outside:
+            self._outside_since = None
+            return False
+        if self._outside_since is None:
+            self._outside_since = now
+        return now - self._outside_since >= hold_s
