@@ -22,7 +22,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from drivers.dh import Chain
 from drivers.sink import RateLimitedLog, Sink
 
 from . import mavlink as mav
+
+if TYPE_CHECKING:
+    from .control import LimbController
 
 log = logging.getLogger(__name__)
 
@@ -52,15 +55,17 @@ class LimbBridge:
         Which mocap source is which object.
     gripper : bool
         The limb ends in a gripper (``has_gripper()``): every state carries ``D["hand_closed"]``.
+    controller : LimbController, optional
+        Sees every accepted joint array (``observe``); its ``status()`` is the status's ``control``.
     """
 
     def __init__(self, conn: Any, chain: Chain, sink: Sink, *, limb: int = 1,
                  objects: Mapping[tuple[int, int], str] | None = None, gripper: bool = False,
-                 heartbeat_timeout: float = 3.0,
+                 controller: "LimbController | None" = None, heartbeat_timeout: float = 3.0,
                  status_interval: float = 1.0, latency_window: int = 100_000,
                  clock: Callable[[], float] = time.monotonic):
         self.conn, self.chain, self.sink, self.limb = conn, chain, sink, limb
-        self.objects, self.gripper = dict(objects or {}), gripper
+        self.objects, self.gripper, self.controller = dict(objects or {}), gripper, controller
         self.heartbeat_timeout, self.status_interval, self.clock = heartbeat_timeout, status_interval, clock
         self.counters: Counter[str] = Counter()
         self.latencies: deque[float] = deque(maxlen=latency_window)
@@ -129,6 +134,8 @@ class LimbBridge:
             self._log.warning("out_of_range", "limb joints out of range: %s", np.round(q, 3).tolist())
             return False
         self.counters["joints"] += 1
+        if self.controller is not None:
+            self.controller.observe(q, closure, self.clock())
         order = self._object_order()
         if len(self.poses) < len(order):
             # every sample of a stream carries the same points: hold off until each configured object was seen
@@ -173,7 +180,8 @@ class LimbBridge:
                 "heartbeat_age_s": float(age) if np.isfinite(age) else None,
                 "signing": self.conn.mav.signing.secret_key is not None, "published": self.published,
                 "objects": sorted(self.poses), "counters": dict(self.counters),
-                "latency_p99_s": float(np.percentile(lat, 99))}
+                "latency_p99_s": float(np.percentile(lat, 99)),
+                **({"control": self.controller.status()} if self.controller is not None else {})}
 
     def publish_status(self, now: float | None = None, force: bool = False) -> None:
         now = self.clock() if now is None else now

@@ -12,6 +12,14 @@ pymavlink is imported):
 * ``ATT_POS_MOCAP``: an object pose from a motion-capture source; ``x, y, z``
   metres in the limb base frame, ``q`` = [w, x, y, z]. The bridge names the
   object after the sending ``(system, component)``.
+* ``SET_ACTUATOR_CONTROL_TARGET`` (bridge → limb): joint targets. The common
+  dialect has no joint-position message; this one addresses one vehicle's
+  actuators directly, ``controls`` "normed to -1..+1" through a pass-through
+  mixer, which a joint servo is. ``group_mlx`` = :data:`TARGET_GROUP`
+  (payload), ``target_system`` / ``target_component`` = the limb,
+  ``controls[0:6]`` = each joint's target mapped linearly from its range
+  ``[lower, upper]`` onto [-1, 1], ``controls[6]`` = gripper closure 0..1
+  as -1..1, ``controls[7]`` = 0.
 
 Signing: with a 32-byte key every outgoing frame is signed and incoming
 frames must carry a valid signature. pymavlink consults
@@ -27,6 +35,8 @@ import math
 import os
 from typing import Any, Sequence
 
+import numpy as np
+
 os.environ["MAVLINK20"] = "1"  # must precede the first import of mavutil in this process
 from pymavlink import mavutil  # noqa: E402
 
@@ -38,6 +48,7 @@ LIMB_SYSTEM = 1             # default system id of the limb
 BRIDGE_SYSTEM = 254         # default system id of the bridge (a ground-station-like peer)
 MOCAP_COMPONENT = 197       # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, used for mocap senders by default
 QUATERNION_TOLERANCE = 1e-2
+TARGET_GROUP = 2            # SET_ACTUATOR_CONTROL_TARGET group: payload (a pass-through mixer)
 
 
 class MessageError(ValueError):
@@ -87,6 +98,29 @@ def decode_gripper(msg: Any, n_joints: int = N_JOINTS) -> float:
     if not 0.0 <= closure <= 1.0:
         raise MessageError(f"DEBUG_FLOAT_ARRAY.data[{n_joints}]: expected a gripper closure in [0, 1], got {closure}")
     return closure
+
+
+def targets_message(mav: Any, target: tuple[int, int], q: Sequence[float], closure: float, lower: Sequence[float],
+                    upper: Sequence[float], time_usec: int) -> Any:
+    """SET_ACTUATOR_CONTROL_TARGET for joint targets ``q`` (radians, within ``[lower, upper]``) and ``closure``."""
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    c = 2.0 * (np.clip(np.asarray(q, float), lo, hi) - lo) / (hi - lo) - 1.0
+    controls = [float(v) for v in c] + [2.0 * min(max(float(closure), 0.0), 1.0) - 1.0]
+    controls += [0.0] * (8 - len(controls))
+    return mav.set_actuator_control_target_encode(int(time_usec), TARGET_GROUP, int(target[0]), int(target[1]), controls)
+
+
+def decode_targets(msg: Any, lower: Sequence[float], upper: Sequence[float]) -> tuple[np.ndarray, float, float]:
+    """``(q, closure, time_s)`` of a SET_ACTUATOR_CONTROL_TARGET; :class:`MessageError` if it is not a limb's."""
+    if int(msg.group_mlx) != TARGET_GROUP:
+        raise MessageError(f"SET_ACTUATOR_CONTROL_TARGET.group_mlx: expected {TARGET_GROUP}, got {msg.group_mlx}")
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    c = np.asarray(msg.controls, float)
+    if not np.all(np.isfinite(c)) or np.any(np.abs(c) > 1.0 + 1e-6):
+        raise MessageError(f"SET_ACTUATOR_CONTROL_TARGET.controls: expected finite values in [-1, 1], got {c.tolist()}")
+    c = np.clip(c, -1.0, 1.0)
+    q = lo + (c[:len(lo)] + 1.0) * (hi - lo) / 2.0
+    return q, float((c[len(lo)] + 1.0) / 2.0), msg.time_usec * 1e-6
 
 
 def mocap_message(mav: Any, p: Sequence[float], q: Sequence[float], time_usec: int) -> Any:
