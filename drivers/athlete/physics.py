@@ -16,9 +16,9 @@ payload. The servos are MuJoCo position actuators (stiffness :data:`KP`
 N·m/rad, critically damped) with their ranges at the joint limits.
 
 Gripper and grasp: the gripper is one closure value 0 (open) .. 1 (closed)
-(no fingers are simulated). When it closes above :data:`GRIPPER_CLOSED` with
-the tool point within :data:`GRASP_RADIUS` of the box's top centre, a weld
-constraint between the last link and the box is switched on at their
+(no fingers are simulated). When, within :data:`JAW_CLOSING` s of the closure
+rising above :data:`GRIPPER_CLOSED`, the tool point is within
+:data:`GRASP_RADIUS` of the box's top centre, a weld constraint between the last link and the box is switched on at their
 current relative pose (no jump); when it opens below, the weld is switched
 off and the box falls under gravity. The limb's geoms do not collide; the
 box collides with the ground and the platform.
@@ -40,6 +40,7 @@ KP = 5.0e4               # N·m/rad
 TIMESTEP = 0.002         # s
 GRIPPER_CLOSED = 0.5
 GRASP_RADIUS = 0.08      # m from the box's top centre
+JAW_CLOSING = 1.0        # s the jaws take to close: the box is gripped if the tool reaches it meanwhile
 BOX_KG = 10.0
 ON_PLATFORM_HEIGHT = 0.02   # m: the box's bottom within this of the platform top counts as resting on it
 UPRIGHT_TILT = np.deg2rad(10.0)
@@ -119,6 +120,7 @@ class LimbPhysics:
         self._mocap = m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform")]
         self.closure = 0.0
         self.time = 0.0
+        self._closed_at = -np.inf
 
     def reset(self, q: np.ndarray, placement: Placement) -> None:
         """Joints at ``q`` (radians, held by the servos), box and platform on the ground at ``placement``."""
@@ -131,7 +133,7 @@ class LimbPhysics:
         d.qpos[self._box_q:self._box_q + 7] = [*box, 1.0, 0.0, 0.0, 0.0]
         d.mocap_pos[self._mocap] = platform
         d.eq_active[self._weld] = 0
-        self.closure, self.time = 0.0, 0.0
+        self.closure, self.time, self._closed_at = 0.0, 0.0, -np.inf
         mujoco.mj_forward(self.model, d)
 
     def command(self, q_target: np.ndarray, closure: float) -> None:
@@ -139,12 +141,14 @@ class LimbPhysics:
         self.data.ctrl[:] = np.clip(self.chain.check_joints(q_target, "q_target"), self.chain.lower, self.chain.upper)
         if not 0.0 <= closure <= 1.0:
             raise ValueError(f"closure: expected a gripper closure in [0, 1], got {closure}")
+        if closure > GRIPPER_CLOSED >= self.closure:
+            self._closed_at = float(self.data.time)
         self.closure = float(closure)
 
     def step_to(self, t: float) -> None:
-        """Advance in whole time steps until the simulated time reaches ``t`` s, grasping or releasing first."""
-        self._grasp()
+        """Advance in whole time steps until the simulated time reaches ``t`` s, grasping or releasing on the way."""
         for _ in range(int(np.floor((t - self.data.time) / TIMESTEP + 1e-6))):
+            self._grasp()
             mujoco.mj_step(self.model, self.data)
         self.time = float(self.data.time)
 
@@ -154,7 +158,7 @@ class LimbPhysics:
         if not closed:
             d.eq_active[self._weld] = 0
             return
-        if d.eq_active[self._weld]:
+        if d.eq_active[self._weld] or d.time - self._closed_at > JAW_CLOSING:
             return
         if np.linalg.norm(d.site_xpos[self._tool] - d.site_xpos[self._box_top]) <= GRASP_RADIUS:
             R = d.xmat[self._hand].reshape(3, 3)

@@ -13,8 +13,9 @@ jaws), the box's centre and the platform's centre.
 
 Task
 ----
-Tool pointing down (:data:`TOOL_DOWN`) all along: from a start above the
-scene, over the box, down onto its top, close the gripper, lift the box
+Tool pointing down (:data:`TOOL_DOWN`) all along: from the start
+(:func:`start_pose`, :data:`APPROACH` above the box's top: the operator has
+brought the tool there) down onto the box's top, close the gripper, lift the box
 clear of the platform, carry it over the platform, lower it until it sits on
 the platform's top (:data:`PLACE_CLEARANCE` above), open, withdraw upward.
 
@@ -42,16 +43,15 @@ NAMES = ("effector", "box", "platform")
 GROUND = -1.0                        # m below the hip mount
 BOX_SIZE = (0.3, 0.3, 0.3)           # m, full edge lengths
 PLATFORM_SIZE = (0.6, 0.6, 0.4)      # m, full edge lengths
-BOX_AREA = ((1.7, -0.75), (2.3, -0.15))         # (x, y) low and high corners of the box's centre, m
-PLATFORM_AREA = ((1.7, 0.65), (2.3, 1.1))       # the same for the platform's centre
+BOX_AREA = ((1.85, -0.6), (2.15, -0.3))         # (x, y) low and high corners of the box's centre, m
+PLATFORM_AREA = ((1.85, 0.75), (2.15, 1.05))    # the same for the platform's centre
 TOOL_DOWN = np.array([0.0, 1.0, 0.0, 0.0])      # 180° about x: the tool's z axis points at the ground
-START = np.array([1.75, 0.2, -0.1])             # m: the operator's nominal start, above the scene
-APPROACH = 0.35                      # m above the box top before the descent
+APPROACH = 0.25                      # m above the box top where the task starts
 CARRY = 0.3                          # m the box's bottom clears the platform top while carried
 PLACE_CLEARANCE = 0.03               # m between the box's bottom and the platform top at release
 RETRACT = 0.3                        # m the tool withdraws upward after release
 TEMPO = 1.3                          # the limb is slow: segment durations × this
-ATHLETE_VARIABILITY = Variability(start=0.05, endpoint=0.008, wander=0.03, grasp=0.0, yaw=0.05,
+ATHLETE_VARIABILITY = Variability(start=0.02, endpoint=0.008, wander=0.03, grasp=0.0, yaw=0.05,
                                   turn=0.02, sensor=0.0, orientation=0.0)
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
@@ -86,6 +86,11 @@ def _pose(p: np.ndarray) -> np.ndarray:
     return np.append(np.asarray(p, float), [0.0, 0.0])[None]
 
 
+def start_pose(placement: Placement) -> np.ndarray:
+    """Where the task starts: the tool point (3,) m, :data:`APPROACH` above the box's top centre."""
+    return placement.centres()[0] + [0.0, 0.0, BOX_SIZE[2] / 2 + APPROACH]
+
+
 def task_plan(placement: Placement) -> Plan:
     """The nominal "move box to platform" in the base frame (poses as in :mod:`pft.datasets.handpath`)."""
     box, platform = placement.centres()
@@ -93,12 +98,12 @@ def task_plan(placement: Placement) -> Plan:
     platform_top = platform[2] + PLATFORM_SIZE[2] / 2
     carry_z = platform_top + CARRY + BOX_SIZE[2]
     place = np.array([*platform[:2], platform_top + PLACE_CLEARANCE + BOX_SIZE[2]])
-    segments = (Segment(_pose(top + [0.0, 0.0, APPROACH]), 0, 0.3), Segment(_pose(top), 0),
+    segments = (Segment(_pose(top), 0),
                 Segment(_pose(top), 1, still=True, extra=0.1),
                 Segment(_pose([*top[:2], carry_z]), 1, 0.5), Segment(_pose([*platform[:2], carry_z]), 1, 0.5),
                 Segment(_pose(place), 1), Segment(_pose(place), 0, still=True, extra=0.1),
                 Segment(_pose(place + [0.0, 0.0, RETRACT]), 0))
-    return Plan(np.append(START, [0.0, 0.0]), segments, held="box", tempo=TEMPO)
+    return Plan(np.append(start_pose(placement), [0.0, 0.0]), segments, held="box", tempo=TEMPO)
 
 
 def operator_path(placement: Placement, *, variability: Variability = ATHLETE_VARIABILITY,

@@ -1,0 +1,120 @@
+"""ATHLETE "move box to platform" (thesis sec. 7, Fig. 7-8 to 7-10): learn from 5 demonstrations, execute in new placements.
+
+Every run goes through the MuJoCo limb behind signed MAVLink 2
+(:class:`drivers.athlete.rig.LimbRig`). The demonstrations are a scripted
+teleoperator (:func:`pft.datasets.athlete.operator_path`, human-like
+variability) driving the limb; what the bridge published, down-sampled to
+:data:`RECORD_RATE`, is learned with pft's normal learning
+(``TaskLibrary.learn_activity``). Each new placement (drawn from a seed no
+demonstration used) gets the tube for its initial state
+(``TaskLibrary.tubes_from_here``); the tube's mean (positions, orientations,
+the gripper's most probable value per step, at the mean step times) is sent
+as setpoints through the controller at the limb's rate. Success: the box
+rests on the platform when the run ends
+(:meth:`drivers.athlete.physics.LimbPhysics.box_on_platform`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Sequence
+
+import numpy as np
+
+from drivers.athlete.ik import LimbIK
+from drivers.athlete.rig import RATE, LimbRig, Outcome
+from drivers.athlete.teleop import Setpoints
+from pft.datasets.athlete import NAMES, TOOL_DOWN, Placement, operator_path, random_placement, start_pose
+from pft.library import TaskLibrary
+from pft.trajectory import State, Trajectory
+from pft.tube import FlowTube
+
+LABEL = "move_box_to_platform"
+N_DEMOS = 5
+RECORD_RATE = 20.0        # Hz of the learned demonstrations (the bridge streams at the limb's rate)
+KEY = bytes(range(32))    # the benchmark's signing key (a fixed test key: nothing secret is at stake)
+_SEED_HINT = (0.0, 1.2, -1.8, -0.9, -1.57, 1.57)   # rad: a tool-down limb pose the start's IK begins from
+
+
+def start_joints(rig: LimbRig, placement: Placement) -> np.ndarray:
+    """The limb's joints (6,) rad with the tool pointing down at the task's start above the box."""
+    sol = LimbIK(rig.chain).solve(start_pose(placement), TOOL_DOWN, np.array(_SEED_HINT))
+    if not sol.converged:
+        raise RuntimeError(f"the start pose is out of the limb's reach (error {sol.position_error:.3g} m)")
+    return sol.q
+
+
+def demonstrate(rig: LimbRig, placement: Placement, rng: np.random.Generator) -> Outcome:
+    """One teleoperated demonstration in ``placement``, through the rig."""
+    t, P, Q, grip = operator_path(placement, rng=rng, dt=1.0 / RATE)
+    return rig.play(Setpoints.checked(t, P, Q, grip), start_joints(rig, placement), placement)
+
+
+def decimate(traj: Trajectory, rate: float = RECORD_RATE) -> Trajectory:
+    """Every sample nearest a multiple of ``1 / rate`` s (and the last one)."""
+    step = max(int(round(1.0 / (rate * np.median(np.diff(traj.t))))), 1)
+    keep = np.unique(np.append(np.arange(0, traj.n_steps, step), traj.n_steps - 1))
+    return Trajectory.from_arrays(traj.t[keep], traj.P[keep], traj.Q[keep], names=traj.names,
+                                  D={k: v[keep] for k, v in traj.D.items()})
+
+
+def initial_state(rig: LimbRig, q0: np.ndarray, placement: Placement) -> State:
+    """The environment the execution starts in: the effector at ``q0``, the box and platform where they stand."""
+    p, q = LimbIK(rig.chain).pose(q0)
+    P = np.vstack([p, placement.centres()])
+    Q = np.vstack([q, np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))])
+    return State.from_arrays(0.0, P, Q, names=NAMES, D={"hand_closed": 0})
+
+
+def tube_setpoints(tube: FlowTube) -> Setpoints:
+    """The tube's mean as setpoints at its mean step times (the gripper: each step's most probable value)."""
+    gripper = next(c for c in tube.discrete if c.name == "hand_closed")
+    grip = gripper.values[np.argmax(gripper.log_prob[:, :len(gripper.values)], axis=1)]
+    t = tube.time_mean - tube.time_mean[0]
+    t = t + 1e-6 * np.arange(len(t))   # equal mean times (a pause) still make increasing setpoint times
+    t = np.maximum.accumulate(t)
+    return Setpoints.checked(t, tube.positions, tube.orientations, grip)
+
+
+def learn(rig: LimbRig, seed: int) -> tuple[TaskLibrary, list[Outcome]]:
+    """Record :data:`N_DEMOS` demonstrations (placements and operator from ``seed``) and learn the task."""
+    rng = np.random.default_rng([seed, 0])
+    outcomes = [demonstrate(rig, random_placement(rng), rng) for _ in range(N_DEMOS)]
+    library = TaskLibrary()
+    library.learn_activity(LABEL, [decimate(o.trajectory) for o in outcomes], rng=seed)
+    return library, outcomes
+
+
+def run(n_placements: int = 20, seed: int = 0) -> dict:
+    """Learn from 5 demonstrations, execute in ``n_placements`` new placements; ``{"n", "success", ...}``."""
+    if int(n_placements) < 1:
+        raise ValueError(f"n_placements: expected at least 1, got {n_placements}")
+    with LimbRig(KEY) as rig:
+        library, demos = learn(rig, seed)
+        rng = np.random.default_rng([seed, 1])
+        results, errors = [], []
+        for i in range(int(n_placements)):
+            placement = random_placement(rng)
+            q0 = start_joints(rig, placement)
+            tube = library.tubes_from_here(initial_state(rig, q0, placement))[LABEL]
+            out = rig.play(tube_setpoints(tube), q0, placement, execution=i + 1)
+            results.append(out.success)
+            errors.append(float(np.linalg.norm(out.box[:2] - placement.platform)))
+    return {"n": len(results), "success": float(np.mean(results)),
+            "demos_success": float(np.mean([o.success for o in demos])),
+            "box_to_platform_centre_m": {"median": float(np.median(errors)), "max": float(np.max(errors))},
+            "failed": [i for i, ok in enumerate(results) if not ok]}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--placements", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    print(json.dumps(run(args.placements, args.seed), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
