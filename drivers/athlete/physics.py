@@ -130,11 +130,19 @@ class LimbPhysics:
         d.qpos[self._qadr] = q
         d.ctrl[:] = q
         box, platform = placement.centres()
-        d.qpos[self._box_q:self._box_q + 7] = [*box, 1.0, 0.0, 0.0, 0.0]
         d.mocap_pos[self._mocap] = platform
         d.eq_active[self._weld] = 0
         self.closure, self.time, self._closed_at = 0.0, 0.0, -np.inf
-        mujoco.mj_forward(self.model, d)
+        self.put_box(box)
+
+    def put_box(self, p: np.ndarray) -> None:
+        """Place the box's centre at ``p`` (3,) m, upright and at rest (it falls from there)."""
+        p = np.asarray(p, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"p: expected 3 finite numbers (m), got {p.tolist()}")
+        self.data.qpos[self._box_q:self._box_q + 7] = [*p, 1.0, 0.0, 0.0, 0.0]
+        self.data.qvel[self._box_v:self._box_v + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
 
     def command(self, q_target: np.ndarray, closure: float) -> None:
         """Servo targets (n_joints,) radians, clipped to the limits, and the gripper closure 0..1."""
