@@ -22,10 +22,9 @@ from typing import Sequence
 
 import numpy as np
 
-from drivers.athlete.ik import LimbIK
-from drivers.athlete.rig import RATE, LimbRig, Outcome
+from drivers.athlete.rig import RATE, LimbRig, Outcome, start_joints
 from drivers.athlete.teleop import Setpoints
-from pft.datasets.athlete import NAMES, TOOL_DOWN, Placement, operator_path, random_placement, start_pose
+from pft.datasets.athlete import NAMES, Placement, operator_path, random_placement
 from pft.library import TaskLibrary
 from pft.trajectory import State, Trajectory
 from pft.tube import FlowTube
@@ -34,21 +33,12 @@ LABEL = "move_box_to_platform"
 N_DEMOS = 5
 RECORD_RATE = 20.0        # Hz of the learned demonstrations (the bridge streams at the limb's rate)
 KEY = bytes(range(32))    # the benchmark's signing key (a fixed test key: nothing secret is at stake)
-_SEED_HINT = (0.0, 1.2, -1.8, -0.9, -1.57, 1.57)   # rad: a tool-down limb pose the start's IK begins from
-
-
-def start_joints(rig: LimbRig, placement: Placement) -> np.ndarray:
-    """The limb's joints (6,) rad with the tool pointing down at the task's start above the box."""
-    sol = LimbIK(rig.chain).solve(start_pose(placement), TOOL_DOWN, np.array(_SEED_HINT))
-    if not sol.converged:
-        raise RuntimeError(f"the start pose is out of the limb's reach (error {sol.position_error:.3g} m)")
-    return sol.q
 
 
 def demonstrate(rig: LimbRig, placement: Placement, rng: np.random.Generator) -> Outcome:
     """One teleoperated demonstration in ``placement``, through the rig."""
     t, P, Q, grip = operator_path(placement, rng=rng, dt=1.0 / RATE)
-    return rig.play(Setpoints.checked(t, P, Q, grip), start_joints(rig, placement), placement)
+    return rig.play(Setpoints.checked(t, P, Q, grip), start_joints(rig.ik, placement), placement)
 
 
 def decimate(traj: Trajectory, rate: float = RECORD_RATE) -> Trajectory:
@@ -61,7 +51,7 @@ def decimate(traj: Trajectory, rate: float = RECORD_RATE) -> Trajectory:
 
 def initial_state(rig: LimbRig, q0: np.ndarray, placement: Placement) -> State:
     """The environment the execution starts in: the effector at ``q0``, the box and platform where they stand."""
-    p, q = LimbIK(rig.chain).pose(q0)
+    p, q = rig.ik.pose(q0)
     P = np.vstack([p, placement.centres()])
     Q = np.vstack([q, np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))])
     return State.from_arrays(0.0, P, Q, names=NAMES, D={"hand_closed": 0})
@@ -96,7 +86,7 @@ def run(n_placements: int = 20, seed: int = 0) -> dict:
         results, errors = [], []
         for i in range(int(n_placements)):
             placement = random_placement(rng)
-            q0 = start_joints(rig, placement)
+            q0 = start_joints(rig.ik, placement)
             tube = library.tubes_from_here(initial_state(rig, q0, placement))[LABEL]
             out = rig.play(tube_setpoints(tube), q0, placement, execution=i + 1)
             results.append(out.success)

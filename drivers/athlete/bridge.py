@@ -32,7 +32,7 @@ from drivers.sink import RateLimitedLog, Sink
 from . import mavlink as mav
 
 if TYPE_CHECKING:
-    from .control import LimbController
+    from .control import CommandInbox, LimbController
 
 log = logging.getLogger(__name__)
 
@@ -201,38 +201,61 @@ class LimbBridge:
         self._update_link(now)
         self.publish_status(now)
 
-    def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
+    def run(self, stop: threading.Event | None = None, duration: float | None = None,
+            inbox: "CommandInbox | None" = None) -> None:
+        """Poll until ``stop`` or ``duration``; with a controller, one control cycle per its period, fed from ``inbox``."""
         stop = stop or threading.Event()
         start = self.clock()
+        period = 0.05 if self.controller is None else 1.0 / self.controller.rate
+        next_cycle = start
         while not stop.is_set() and (duration is None or self.clock() - start < duration):
-            self.poll(0.05)
+            self.poll(min(0.05, period))
+            now = self.clock()
+            if self.controller is not None and now >= next_cycle:
+                next_cycle = max(next_cycle + period, now - period)   # behind: skip cycles rather than burst
+                for msg in inbox.drain() if inbox is not None else ():
+                    self.controller.command(msg, now)
+                self.controller.tick(now)
         self.publish_status(force=True)
 
 
 def main(url: str, *, options: Any = None, robot: str = "athlete1", limb: int = 1, key: bytes | None = None,
          objects: Mapping[tuple[int, int], str] | None = None, heartbeat_timeout: float = 3.0,
          duration: float | None = None, chain_path: str | None = None, stop: threading.Event | None = None,
-         system: int | None = None) -> int:
-    """The bridge process: MAVLink on ``url`` → ``pft/robots/{robot}/state`` and ``.../status``."""
+         system: int | None = None, control: bool = False, limb_system: int = mav.LIMB_SYSTEM) -> int:
+    """The bridge process: MAVLink on ``url`` → ``pft/robots/{robot}/state`` and ``.../status``.
+
+    ``control``: also take setpoints from ``pft/robots/{robot}/command`` and stream joint targets to the
+    limb ``limb_system`` (:mod:`drivers.athlete.control`); the controller's state is the status's ``control``.
+    """
     from drivers.publisher import ZenohSink
+    from services.keys import robot_key
     from services.session import open_session
 
+    from .control import CommandInbox, LimbController
     from .kinematics import has_gripper, load_chain
 
     chain, gripper = load_chain(chain_path), has_gripper(chain_path)
     conn = mav.connect(url, system=system or mav.BRIDGE_SYSTEM, key=key)
+    controller = LimbController(conn, chain, target=(limb_system, mav.LIMB_COMPONENT)) if control else None
+    inbox = CommandInbox(robot)
     with open_session(options) as session:
         sink = ZenohSink(session, robot, "athlete")
-        bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, gripper=gripper,
+        commands = session.declare_subscriber(robot_key(robot, "command"),
+                                              lambda sample: inbox.put(sample.payload.to_bytes())) if control else None
+        bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, gripper=gripper, controller=controller,
                             heartbeat_timeout=heartbeat_timeout)
         bridge.publish_status(force=True)
-        log.info("ATHLETE bridge on %s (limb %d, %s) as robot %r", url, limb, "signed" if key else "unsigned", robot)
+        log.info("ATHLETE bridge on %s (limb %d, %s%s) as robot %r", url, limb, "signed" if key else "unsigned",
+                 ", control" if control else "", robot)
         try:
-            bridge.run(stop, duration)
+            bridge.run(stop, duration, inbox)
         except KeyboardInterrupt:
             pass
         finally:
             log.info("published %d states; counters %s", bridge.published, dict(bridge.counters))
+            if commands is not None:
+                commands.undeclare()
             sink.close()
             conn.close()
     return 0

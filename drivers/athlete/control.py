@@ -23,13 +23,15 @@ sends one SET_ACTUATOR_CONTROL_TARGET (:mod:`drivers.athlete.mavlink`):
 
 from __future__ import annotations
 
+import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from typing import Any
 
 import numpy as np
 
 from drivers.dh import Chain
+from services.schema import PayloadError, decode
 from services.schema.command import CommandMessage
 
 from . import mavlink as mav
@@ -39,6 +41,7 @@ JOINT_SPEED = 0.6        # rad/s per joint
 WATCHDOG = 0.1           # s
 LIMIT_MARGIN = 0.02      # rad
 UNREACHABLE = 0.01       # m (position) and rad (orientation) of IK error that count as a fault
+INBOX = 256              # setpoints kept between two control cycles (the oldest go first)
 
 
 class LimbController:
@@ -125,3 +128,36 @@ class LimbController:
         return {"mode": self.mode, "execution": self.execution, "faults": dict(self.faults),
                 "counters": dict(self.counters), "ik_error": list(self._last_ik_error),
                 "closure": self.closure}
+
+
+class CommandInbox:
+    """Setpoints arriving on another thread (the ``command`` subscription) for the control loop.
+
+    ``put`` decodes one payload (a :class:`CommandMessage` for ``robot``; others are counted and dropped),
+    ``drain`` hands over what arrived since the last call, oldest first.
+    """
+
+    def __init__(self, robot: str):
+        self.robot = robot
+        self.counters: Counter[str] = Counter()
+        self._queue: deque[CommandMessage] = deque(maxlen=INBOX)
+        self._lock = threading.Lock()
+
+    def put(self, data: bytes) -> bool:
+        try:
+            msg = decode(data, CommandMessage)
+        except PayloadError:
+            self.counters["bad_command"] += 1
+            return False
+        if msg.robot != self.robot:
+            self.counters["other_robot"] += 1
+            return False
+        with self._lock:
+            self._queue.append(msg)
+        return True
+
+    def drain(self) -> list[CommandMessage]:
+        with self._lock:
+            out = list(self._queue)
+            self._queue.clear()
+        return out

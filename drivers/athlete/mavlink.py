@@ -45,6 +45,7 @@ ARRAY_NAME = "limb"
 N_JOINTS = 6
 DATA_LENGTH = 58
 LIMB_SYSTEM = 1             # default system id of the limb
+LIMB_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER   # the component of the limb and of the bridge
 BRIDGE_SYSTEM = 254         # default system id of the bridge (a ground-station-like peer)
 MOCAP_COMPONENT = 197       # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, used for mocap senders by default
 QUATERNION_TOLERANCE = 1e-2
@@ -55,7 +56,7 @@ class MessageError(ValueError):
     """A MAVLink message whose content does not follow the limb layout."""
 
 
-def connect(url: str, *, system: int, component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,
+def connect(url: str, *, system: int, component: int = LIMB_COMPONENT,
             key: bytes | None = None, allow_unsigned_heartbeat: bool = False) -> Any:
     """A pymavlink connection (``udpin:127.0.0.1:14560``, ``udpout:…``) speaking MAVLink 2, signed when ``key``."""
     conn = mavutil.mavlink_connection(url, source_system=system, source_component=component, dialect="common")

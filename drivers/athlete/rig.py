@@ -24,12 +24,13 @@ from typing import Any
 import numpy as np
 
 from drivers.sink import MemorySink
-from pft.datasets.athlete import NAMES, Placement
+from pft.datasets.athlete import NAMES, TOOL_DOWN, Placement, start_pose
 from pft.trajectory import Trajectory
 
 from . import mavlink as mav
 from .bridge import LimbBridge
 from .control import LimbController
+from .ik import LimbIK
 from .kinematics import load_chain
 from .physics import LimbPhysics
 from .simulator import LimbSimulator
@@ -38,6 +39,15 @@ from .teleop import ScriptedOperator, Setpoints
 RATE = 100.0      # Hz, the limb's joint stream and the controller's cycle
 SETTLE = 1.5      # s the rig keeps running after the last setpoint (the box settles)
 RECV_TIMEOUT = 0.5   # s to wait for a frame that was just sent on loopback
+TOOL_DOWN_HINT = (0.0, 1.2, -1.8, -0.9, -1.57, 1.57)   # rad: a tool-down limb pose IK starts from
+
+
+def start_joints(ik: LimbIK, placement: Placement) -> np.ndarray:
+    """The limb's joints (n_joints,) rad with the tool pointing down at the task's start above the box."""
+    sol = ik.solve(start_pose(placement), TOOL_DOWN, np.array(TOOL_DOWN_HINT))
+    if not sol.converged:
+        raise ValueError(f"placement: the task's start is out of the limb's reach (IK error {sol.position_error:.3g} m)")
+    return sol.q
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +73,7 @@ class LimbRig:
         port = self.host.port.getsockname()[1]
         self.link = mav.connect(f"udpout:127.0.0.1:{port}", system=mav.LIMB_SYSTEM, key=limb_key or key)
         self.physics = LimbPhysics(self.chain)
+        self.ik = LimbIK(self.chain)
         self.now = 0.0
 
     def close(self) -> None:
@@ -80,8 +91,8 @@ class LimbRig:
         self.now = 0.0
         clock = lambda: self.now  # noqa: E731  (one simulated clock for both sides)
         sim = LimbSimulator(self.link, None, physics=self.physics, rate=RATE, clock=clock)
-        controller = LimbController(self.host, self.chain, target=(mav.LIMB_SYSTEM, self.link.mav.srcComponent),
-                                    rate=RATE)
+        controller = LimbController(self.host, self.chain, target=(mav.LIMB_SYSTEM, mav.LIMB_COMPONENT),
+                                    rate=RATE, ik=self.ik)
         sink = MemorySink()
         objects = {(mav.LIMB_SYSTEM, mav.MOCAP_COMPONENT): "box", (mav.LIMB_SYSTEM, mav.MOCAP_COMPONENT + 1): "platform"}
         bridge = LimbBridge(self.host, self.chain, sink, objects=objects, gripper=True, controller=controller,

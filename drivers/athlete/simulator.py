@@ -175,20 +175,42 @@ class LimbSimulator:
 
 def main(url: str, *, limb: int = 1, rate: float = 100.0, key: bytes | None = None, joints: str | None = None,
          objects: Mapping[str, Sequence[float]] | None = None, silent: Iterable[tuple[float, float]] = (),
-         duration: float | None = None, system: int | None = None, chain_path: str | None = None) -> int:
-    """The simulator process; prints nothing, logs what it sent when it stops."""
-    from .kinematics import demo_motion, has_gripper
+         duration: float | None = None, system: int | None = None, chain_path: str | None = None,
+         physics: bool = False, placement_seed: int = 0) -> int:
+    """The simulator process; prints nothing, logs what it sent when it stops.
 
-    motion = JointMotion.load(joints, loop=True) if joints else demo_motion(chain_path)
+    ``physics``: the MuJoCo limb driven by received joint targets, the box and platform placed from
+    ``placement_seed`` and the tool at the task's start above the box (``joints`` and ``objects`` unused).
+    """
+    from .kinematics import demo_motion, has_gripper, load_chain
+
     conn = mav.connect(url, system=system or mav.LIMB_SYSTEM, key=key)
-    sim = LimbSimulator(conn, motion, limb=limb, rate=rate, objects=objects, silent=silent,
-                        gripper=has_gripper(chain_path))
-    log.info("ATHLETE limb %d simulator -> %s at %.0f Hz (%s)", limb, url, rate, "signed" if key else "unsigned")
+    if physics:
+        sim = LimbSimulator(conn, None, limb=limb, rate=rate, silent=silent,
+                            physics=_placed_limb(load_chain(chain_path), placement_seed))
+    else:
+        motion = JointMotion.load(joints, loop=True) if joints else demo_motion(chain_path)
+        sim = LimbSimulator(conn, motion, limb=limb, rate=rate, objects=objects, silent=silent,
+                            gripper=has_gripper(chain_path))
+    log.info("ATHLETE limb %d simulator (%s) -> %s at %.0f Hz (%s)", limb, "physics" if physics else "scripted",
+             url, rate, "signed" if key else "unsigned")
     try:
         sim.run(duration=duration)
     except KeyboardInterrupt:
         pass
     finally:
-        log.info("sent %s", sim.sent)
+        log.info("sent %s, received %s", sim.sent, dict(sim.received))
         conn.close()
     return 0
+
+
+def _placed_limb(chain: Any, seed: int) -> "LimbPhysics":
+    from pft.datasets.athlete import random_placement
+
+    from .ik import LimbIK
+    from .physics import LimbPhysics
+    from .rig import start_joints
+
+    physics, placement = LimbPhysics(chain), random_placement(seed)
+    physics.reset(start_joints(LimbIK(chain), placement), placement)
+    return physics
