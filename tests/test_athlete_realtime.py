@@ -24,7 +24,7 @@ def test_setpoints_on_the_command_topic_move_the_simulated_limb():
                             kwargs=dict(options=ZenohOptions("peer", listen=(hub,)), key=KEY, objects=objects,
                                         control=True, stop=stop))
     limb = threading.Thread(target=simulator.main, args=(f"udpout:127.0.0.1:{mav_port}",), daemon=True,
-                            kwargs=dict(key=KEY, physics=True, placement_seed=2, duration=8.0))
+                            kwargs=dict(key=KEY, physics=True, placement_seed=2, duration=60.0, stop=stop))
     states, statuses = [], []
     host.start()
     time.sleep(0.5)

@@ -6,7 +6,8 @@ sends one SET_ACTUATOR_CONTROL_TARGET (:mod:`drivers.athlete.mavlink`):
 * ``track``: the latest setpoint's pose (a :class:`~services.schema.command.CommandMessage`:
   ``p``, ``q``, ``gripper``) through :class:`~drivers.athlete.ik.LimbIK`, warm
   started from the last target; the limb is a position-servoed machine, so
-  the setpoint's stiffness fields are not used (its servos are stiff).
+  the setpoint's stiffness fields are not used (its servos are stiff), nor its
+  feed-forward velocity (the targets follow the setpoints at the limb's rate).
 * Joint-velocity limit: the target moves at most ``joint_speed`` rad/s per
   joint toward the IK solution; joint limits: targets stay
   :data:`LIMIT_MARGIN` inside ``[lower, upper]``.

@@ -176,7 +176,7 @@ class LimbSimulator:
 def main(url: str, *, limb: int = 1, rate: float = 100.0, key: bytes | None = None, joints: str | None = None,
          objects: Mapping[str, Sequence[float]] | None = None, silent: Iterable[tuple[float, float]] = (),
          duration: float | None = None, system: int | None = None, chain_path: str | None = None,
-         physics: bool = False, placement_seed: int = 0) -> int:
+         physics: bool = False, placement_seed: int = 0, stop: threading.Event | None = None) -> int:
     """The simulator process; prints nothing, logs what it sent when it stops.
 
     ``physics``: the MuJoCo limb driven by received joint targets, the box and platform placed from
@@ -195,7 +195,7 @@ def main(url: str, *, limb: int = 1, rate: float = 100.0, key: bytes | None = No
     log.info("ATHLETE limb %d simulator (%s) -> %s at %.0f Hz (%s)", limb, "physics" if physics else "scripted",
              url, rate, "signed" if key else "unsigned")
     try:
-        sim.run(duration=duration)
+        sim.run(stop, duration)
     except KeyboardInterrupt:
         pass
     finally:
