@@ -9,8 +9,8 @@ forward kinematics is the chain's (a test holds them together).
 
 Masses (illustrative, like the chain): a link weighs
 :data:`LINK_KG_PER_M` kg per metre of length plus :data:`JOINT_KG` for its
-joint housing; every joint has :data:`ARMATURE` kg·m² of reflected gear
-inertia. The limb's bodies are gravity-compensated (``gravcomp``): ATHLETE's
+joint housing; the hand weighs :data:`HAND_KG`, the box :data:`BOX_KG`; every
+joint has :data:`ARMATURE` kg·m² of reflected gear inertia. The limb's bodies are gravity-compensated (``gravcomp``): ATHLETE's
 high-ratio drives hold the limb's own weight, so the servos carry only the
 payload. The servos are MuJoCo position actuators (stiffness :data:`KP`
 N·m/rad, critically damped) with their ranges at the joint limits.
@@ -18,8 +18,8 @@ N·m/rad, critically damped) with their ranges at the joint limits.
 Gripper and grasp: the gripper is one closure value 0 (open) .. 1 (closed)
 (no fingers are simulated). When, within :data:`JAW_CLOSING` s of the closure
 rising above :data:`GRIPPER_CLOSED`, the tool point is within
-:data:`GRASP_RADIUS` of the box's top centre, a weld constraint between the last link and the box is switched on at their
-current relative pose (no jump); when it opens below, the weld is switched
+:data:`GRASP_RADIUS` of the box's top centre, a weld constraint between the
+hand and the box is switched on at their current relative pose (no jump); when it opens below, the weld is switched
 off and the box falls under gravity. The limb's geoms do not collide; the
 box collides with the ground and the platform.
 """
@@ -42,6 +42,7 @@ GRIPPER_CLOSED = 0.5
 GRASP_RADIUS = 0.08      # m from the box's top centre
 JAW_CLOSING = 1.0        # s the jaws take to close: the box is gripped if the tool reaches it meanwhile
 BOX_KG = 10.0
+HAND_KG = 3.0
 ON_PLATFORM_HEIGHT = 0.02   # m: the box's bottom within this of the platform top counts as resting on it
 UPRIGHT_TILT = np.deg2rad(10.0)
 
@@ -71,7 +72,7 @@ def model_xml(chain: Chain) -> str:
     """The MJCF document of the limb, box and platform (see the module docstring)."""
     T = chain.tool
     tool = (f'<body name="hand" pos="{_vec(T[:3, 3])}" quat="{_quat(T[:3, :3])}" gravcomp="1">'
-            '<site name="tool" size="0.03"/><geom type="box" size="0.08 0.08 0.03" mass="3"/></body>')
+            f'<site name="tool" size="0.03"/><geom type="box" size="0.08 0.08 0.03" mass="{HAND_KG}"/></body>')
     inner = tool
     for i in reversed(range(chain.n_joints)):
         inner = _link_xml(chain, i, inner)
