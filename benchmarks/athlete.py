@@ -1,4 +1,4 @@
-"""ATHLETE "move box to platform" (thesis sec. 7, Fig. 7-8 to 7-10): learn from 5 demonstrations, execute in new placements.
+"""ATHLETE "move box to platform" (thesis sec. 7, Fig. 7-8 to 7-10): learn from 5 demonstrations, run new placements.
 
 Every run goes through the MuJoCo limb behind signed MAVLink 2
 (:class:`drivers.athlete.rig.LimbRig`). The demonstrations are a scripted
@@ -17,8 +17,6 @@ rests on the platform when the run ends
 from __future__ import annotations
 
 import argparse
-import json
-from typing import Sequence
 
 import numpy as np
 
@@ -28,6 +26,8 @@ from pft.datasets.athlete import NAMES, Placement, operator_path, random_placeme
 from pft.library import TaskLibrary
 from pft.trajectory import State, Trajectory
 from pft.tube import FlowTube
+
+from .report import Report, Table
 
 LABEL = "move_box_to_platform"
 N_DEMOS = 5
@@ -97,14 +97,21 @@ def run(n_placements: int = 20, seed: int = 0) -> dict:
             "failed": [i for i, ok in enumerate(results) if not ok]}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--placements", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    print(json.dumps(run(args.placements, args.seed), indent=2))
-    return 0
+def bench(args: argparse.Namespace) -> Report:
+    """``pft bench athlete``: :func:`run` as a report (``--quick``: 3 placements)."""
+    n = 3 if args.quick else args.placements
+    data = run(n, args.seed)
+    table = Table(f"move box to platform, 5 demonstrations, {n} new placements (seed {args.seed})",
+                  ["figure", "value", "target"])
+    table.add("success", data["success"], ">= 0.95")
+    table.add("demonstrations that succeeded", data["demos_success"], "")
+    table.add("box centre to platform centre, median (m)", data["box_to_platform_centre_m"]["median"], "")
+    table.add("box centre to platform centre, max (m)", data["box_to_platform_centre_m"]["max"], "")
+    return Report("athlete-quick" if args.quick else "athlete", data, [table])
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("athlete", help="ATHLETE move box to platform in MuJoCo through MAVLink: learn, execute")
+    p.add_argument("--placements", type=int, default=20, help="new placements executed (default 20, --quick 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(bench=bench)

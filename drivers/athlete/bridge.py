@@ -203,7 +203,8 @@ class LimbBridge:
 
     def run(self, stop: threading.Event | None = None, duration: float | None = None,
             inbox: "CommandInbox | None" = None) -> None:
-        """Poll until ``stop`` or ``duration``; with a controller, one control cycle per its period, fed from ``inbox``."""
+        """Poll until ``stop`` or ``duration``; with a controller, one control cycle per its period, fed by ``inbox``.
+        """
         stop = stop or threading.Event()
         start = self.clock()
         period = 0.05 if self.controller is None else 1.0 / self.controller.rate

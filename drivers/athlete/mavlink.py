@@ -108,7 +108,8 @@ def targets_message(mav: Any, target: tuple[int, int], q: Sequence[float], closu
     c = 2.0 * (np.clip(np.asarray(q, float), lo, hi) - lo) / (hi - lo) - 1.0
     controls = [float(v) for v in c] + [2.0 * min(max(float(closure), 0.0), 1.0) - 1.0]
     controls += [0.0] * (8 - len(controls))
-    return mav.set_actuator_control_target_encode(int(time_usec), TARGET_GROUP, int(target[0]), int(target[1]), controls)
+    return mav.set_actuator_control_target_encode(int(time_usec), TARGET_GROUP, int(target[0]), int(target[1]),
+                                                  controls)
 
 
 def decode_targets(msg: Any, lower: Sequence[float], upper: Sequence[float]) -> tuple[np.ndarray, float, float]:

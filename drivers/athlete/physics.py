@@ -10,10 +10,12 @@ forward kinematics is the chain's (a test holds them together).
 Masses (illustrative, like the chain): a link weighs
 :data:`LINK_KG_PER_M` kg per metre of length plus :data:`JOINT_KG` for its
 joint housing; the hand weighs :data:`HAND_KG`, the box :data:`BOX_KG`; every
-joint has :data:`ARMATURE` kg·m² of reflected gear inertia. The limb's bodies are gravity-compensated (``gravcomp``): ATHLETE's
+joint has :data:`ARMATURE` kg·m² of reflected gear inertia. The limb's bodies
+are gravity-compensated (``gravcomp``): ATHLETE's
 high-ratio drives hold the limb's own weight, so the servos carry only the
 payload. The servos are MuJoCo position actuators (stiffness :data:`KP`
-N·m/rad, critically damped) with their ranges at the joint limits.
+N·m/rad, critically damped, torque limited to ±:data:`TORQUE_LIMIT` N·m)
+with their ranges at the joint limits.
 
 Gripper and grasp: the gripper is one closure value 0 (open) .. 1 (closed)
 (no fingers are simulated). When, within :data:`JAW_CLOSING` s of the closure
@@ -37,6 +39,7 @@ LINK_KG_PER_M = 12.0
 JOINT_KG = 4.0
 ARMATURE = 5.0           # kg·m²
 KP = 5.0e4               # N·m/rad
+TORQUE_LIMIT = 4.0e3     # N·m per joint
 TIMESTEP = 0.002         # s
 GRIPPER_CLOSED = 0.5
 GRASP_RADIUS = 0.08      # m from the box's top centre
@@ -79,7 +82,8 @@ def model_xml(chain: Chain) -> str:
     B = chain.base
     bx, by, bz = (s / 2 for s in BOX_SIZE)
     px, py, pz = (s / 2 for s in PLATFORM_SIZE)
-    actuators = "".join(f'<position name="servo_{n}" joint="{n}" kp="{KP}" dampratio="1" ctrlrange="{lo:.12g} {hi:.12g}"/>'
+    actuators = "".join(f'<position name="servo_{n}" joint="{n}" kp="{KP}" dampratio="1" '
+                        f'forcerange="{-TORQUE_LIMIT} {TORQUE_LIMIT}" ctrlrange="{lo:.12g} {hi:.12g}"/>'
                         for n, lo, hi in zip(chain.names, chain.lower, chain.upper))
     return f"""<mujoco model="athlete-limb">
   <compiler angle="radian" autolimits="true"/>

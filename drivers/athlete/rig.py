@@ -46,7 +46,8 @@ def start_joints(ik: LimbIK, placement: Placement) -> np.ndarray:
     """The limb's joints (n_joints,) rad with the tool pointing down at the task's start above the box."""
     sol = ik.solve(start_pose(placement), TOOL_DOWN, np.array(TOOL_DOWN_HINT))
     if not sol.converged:
-        raise ValueError(f"placement: the task's start is out of the limb's reach (IK error {sol.position_error:.3g} m)")
+        raise ValueError(f"placement: the task's start is out of the limb's reach "
+                         f"(IK error {sol.position_error:.3g} m)")
     return sol.q
 
 
@@ -94,7 +95,8 @@ class LimbRig:
         controller = LimbController(self.host, self.chain, target=(mav.LIMB_SYSTEM, mav.LIMB_COMPONENT),
                                     rate=RATE, ik=self.ik)
         sink = MemorySink()
-        objects = {(mav.LIMB_SYSTEM, mav.MOCAP_COMPONENT): "box", (mav.LIMB_SYSTEM, mav.MOCAP_COMPONENT + 1): "platform"}
+        objects = {(mav.LIMB_SYSTEM, mav.MOCAP_COMPONENT): "box",
+                   (mav.LIMB_SYSTEM, mav.MOCAP_COMPONENT + 1): "platform"}
         bridge = LimbBridge(self.host, self.chain, sink, objects=objects, gripper=True, controller=controller,
                             status_interval=1.0, clock=clock)
         return sim, bridge, sink
