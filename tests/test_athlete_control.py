@@ -155,3 +155,17 @@ def test_an_operator_moves_the_box_through_the_signed_rig():
     assert traj.names == ("effector", "box", "platform")
     assert set(np.unique(traj.D["hand_closed"])) == {0, 1}
     np.testing.assert_allclose(traj.P[-1, 1, :2], PLACEMENT.platform, atol=0.1)   # the tracked box ends there
+
+
+def test_the_inbox_keeps_this_robots_setpoints_and_counts_the_rest():
+    from drivers.athlete.control import CommandInbox
+    from services.schema import encode
+
+    inbox = CommandInbox("athlete1")
+    good = _cmd(start_pose(PLACEMENT))
+    assert inbox.put(encode(good))
+    assert not inbox.put(b'{"v": 1, "robot": "athlete1"}')
+    assert not inbox.put(encode(CommandMessage(robot="athlete2", execution=0, seq=1, t=0.0, p=[0.0, 0.0, 0.0],
+                                               q=[1.0, 0.0, 0.0, 0.0])))
+    assert inbox.drain() == [good] and inbox.drain() == []
+    assert inbox.counters == {"bad_command": 1, "other_robot": 1}
