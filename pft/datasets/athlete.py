@@ -24,8 +24,9 @@ The teleoperator
 :func:`operator_path` is what a person commanding the limb's tool would
 send: the task as pose segments executed with the human-like variability of
 :class:`pft.datasets.handpath.Variability` at ATHLETE scale
-(:data:`ATHLETE_VARIABILITY`: larger start spread and wander than at WAM
-scale). The demonstrations themselves come from driving the simulated limb
+(:data:`ATHLETE_VARIABILITY`: a larger wander than at WAM scale, no sensor
+noise and no grasp offset: the recording comes from the limb's joints and
+the box's physics). The demonstrations themselves come from driving the simulated limb
 with this path (``drivers.athlete``), so they carry the limb's own lag and
 the physics of the box; this module stays pure.
 """
