@@ -24,7 +24,6 @@ import time
 from collections import Counter
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, Sequence
 
-
 from drivers.motion import JointMotion
 
 from . import mavlink as mav
