@@ -22,7 +22,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from drivers.dh import Chain
 from drivers.sink import RateLimitedLog, Sink
 
 from . import mavlink as mav
+
+if TYPE_CHECKING:
+    from .control import CommandInbox, LimbController
 
 log = logging.getLogger(__name__)
 
@@ -52,15 +55,17 @@ class LimbBridge:
         Which mocap source is which object.
     gripper : bool
         The limb ends in a gripper (``has_gripper()``): every state carries ``D["hand_closed"]``.
+    controller : LimbController, optional
+        Sees every accepted joint array (``observe``); its ``status()`` is the status's ``control``.
     """
 
     def __init__(self, conn: Any, chain: Chain, sink: Sink, *, limb: int = 1,
                  objects: Mapping[tuple[int, int], str] | None = None, gripper: bool = False,
-                 heartbeat_timeout: float = 3.0,
+                 controller: "LimbController | None" = None, heartbeat_timeout: float = 3.0,
                  status_interval: float = 1.0, latency_window: int = 100_000,
                  clock: Callable[[], float] = time.monotonic):
         self.conn, self.chain, self.sink, self.limb = conn, chain, sink, limb
-        self.objects, self.gripper = dict(objects or {}), gripper
+        self.objects, self.gripper, self.controller = dict(objects or {}), gripper, controller
         self.heartbeat_timeout, self.status_interval, self.clock = heartbeat_timeout, status_interval, clock
         self.counters: Counter[str] = Counter()
         self.latencies: deque[float] = deque(maxlen=latency_window)
@@ -129,6 +134,8 @@ class LimbBridge:
             self._log.warning("out_of_range", "limb joints out of range: %s", np.round(q, 3).tolist())
             return False
         self.counters["joints"] += 1
+        if self.controller is not None:
+            self.controller.observe(q, closure, self.clock())
         order = self._object_order()
         if len(self.poses) < len(order):
             # every sample of a stream carries the same points: hold off until each configured object was seen
@@ -173,7 +180,8 @@ class LimbBridge:
                 "heartbeat_age_s": float(age) if np.isfinite(age) else None,
                 "signing": self.conn.mav.signing.secret_key is not None, "published": self.published,
                 "objects": sorted(self.poses), "counters": dict(self.counters),
-                "latency_p99_s": float(np.percentile(lat, 99))}
+                "latency_p99_s": float(np.percentile(lat, 99)),
+                **({"control": self.controller.status()} if self.controller is not None else {})}
 
     def publish_status(self, now: float | None = None, force: bool = False) -> None:
         now = self.clock() if now is None else now
@@ -193,38 +201,62 @@ class LimbBridge:
         self._update_link(now)
         self.publish_status(now)
 
-    def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
+    def run(self, stop: threading.Event | None = None, duration: float | None = None,
+            inbox: "CommandInbox | None" = None) -> None:
+        """Poll until ``stop`` or ``duration``; with a controller, one control cycle per its period, fed by ``inbox``.
+        """
         stop = stop or threading.Event()
         start = self.clock()
+        period = 0.05 if self.controller is None else 1.0 / self.controller.rate
+        next_cycle = start
         while not stop.is_set() and (duration is None or self.clock() - start < duration):
-            self.poll(0.05)
+            self.poll(min(0.05, period))
+            now = self.clock()
+            if self.controller is not None and now >= next_cycle:
+                next_cycle = max(next_cycle + period, now - period)   # behind: skip cycles rather than burst
+                for msg in inbox.drain() if inbox is not None else ():
+                    self.controller.command(msg, now)
+                self.controller.tick(now)
         self.publish_status(force=True)
 
 
 def main(url: str, *, options: Any = None, robot: str = "athlete1", limb: int = 1, key: bytes | None = None,
          objects: Mapping[tuple[int, int], str] | None = None, heartbeat_timeout: float = 3.0,
          duration: float | None = None, chain_path: str | None = None, stop: threading.Event | None = None,
-         system: int | None = None) -> int:
-    """The bridge process: MAVLink on ``url`` → ``pft/robots/{robot}/state`` and ``.../status``."""
+         system: int | None = None, control: bool = False, limb_system: int = mav.LIMB_SYSTEM) -> int:
+    """The bridge process: MAVLink on ``url`` → ``pft/robots/{robot}/state`` and ``.../status``.
+
+    ``control``: also take setpoints from ``pft/robots/{robot}/command`` and stream joint targets to the
+    limb ``limb_system`` (:mod:`drivers.athlete.control`); the controller's state is the status's ``control``.
+    """
     from drivers.publisher import ZenohSink
+    from services.keys import robot_key
     from services.session import open_session
 
+    from .control import CommandInbox, LimbController
     from .kinematics import has_gripper, load_chain
 
     chain, gripper = load_chain(chain_path), has_gripper(chain_path)
     conn = mav.connect(url, system=system or mav.BRIDGE_SYSTEM, key=key)
+    controller = LimbController(conn, chain, target=(limb_system, mav.LIMB_COMPONENT)) if control else None
+    inbox = CommandInbox(robot)
     with open_session(options) as session:
         sink = ZenohSink(session, robot, "athlete")
-        bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, gripper=gripper,
+        commands = session.declare_subscriber(robot_key(robot, "command"),
+                                              lambda sample: inbox.put(sample.payload.to_bytes())) if control else None
+        bridge = LimbBridge(conn, chain, sink, limb=limb, objects=objects, gripper=gripper, controller=controller,
                             heartbeat_timeout=heartbeat_timeout)
         bridge.publish_status(force=True)
-        log.info("ATHLETE bridge on %s (limb %d, %s) as robot %r", url, limb, "signed" if key else "unsigned", robot)
+        log.info("ATHLETE bridge on %s (limb %d, %s%s) as robot %r", url, limb, "signed" if key else "unsigned",
+                 ", control" if control else "", robot)
         try:
-            bridge.run(stop, duration)
+            bridge.run(stop, duration, inbox)
         except KeyboardInterrupt:
             pass
         finally:
             log.info("published %d states; counters %s", bridge.published, dict(bridge.counters))
+            if commands is not None:
+                commands.undeclare()
             sink.close()
             conn.close()
     return 0
