@@ -7,9 +7,10 @@ variability) driving the limb; what the bridge published, down-sampled to
 :data:`RECORD_RATE`, is learned with pft's normal learning
 (``TaskLibrary.learn_activity``). Each new placement (drawn from a seed no
 demonstration used) gets the tube for its initial state
-(``TaskLibrary.tubes_from_here``); the tube's mean (positions, orientations,
-the gripper's most probable value per step, at the mean step times) is sent
-as setpoints through the controller at the limb's rate. Success: the box
+(``TaskLibrary.tubes_from_here``); its execution
+(:func:`pft.execute.plan_execution`: the demonstrations' timing, positions,
+orientations and the gripper, at the limb's rate) is sent as setpoints through
+the controller. Success: the box
 rests on the platform when the run ends
 (:meth:`drivers.athlete.physics.LimbPhysics.box_on_platform`).
 """
@@ -22,6 +23,7 @@ import numpy as np
 
 from drivers.athlete.rig import RATE, LimbRig, Outcome, start_joints
 from drivers.athlete.teleop import Setpoints
+from pft.execute import plan_execution
 from pft.datasets.athlete import NAMES, Placement, operator_path, random_placement
 from pft.library import TaskLibrary
 from pft.trajectory import State, Trajectory
@@ -58,13 +60,9 @@ def initial_state(rig: LimbRig, q0: np.ndarray, placement: Placement) -> State:
 
 
 def tube_setpoints(tube: FlowTube) -> Setpoints:
-    """The tube's mean as setpoints at its mean step times (the gripper: each step's most probable value)."""
-    gripper = next(c for c in tube.discrete if c.name == "hand_closed")
-    grip = gripper.values[np.argmax(gripper.log_prob[:, :len(gripper.values)], axis=1)]
-    t = tube.time_mean - tube.time_mean[0]
-    t = t + 1e-6 * np.arange(len(t))   # equal mean times (a pause) still make increasing setpoint times
-    t = np.maximum.accumulate(t)
-    return Setpoints.checked(t, tube.positions, tube.orientations, grip)
+    """The execution of ``tube`` (:func:`pft.execute.plan_execution` at the limb's rate, from step 0) as setpoints."""
+    execution = plan_execution(tube, rate_hz=RATE)
+    return Setpoints.checked(execution.t, execution.p, execution.q, execution.channels["hand_closed"])
 
 
 def learn(rig: LimbRig, seed: int) -> tuple[TaskLibrary, list[Outcome]]:
