@@ -6,6 +6,13 @@ A payload type is a frozen ``msgspec.Struct``; msgspec checks the JSON types and
 to the Struct (``".q: expected a unit quaternion"``, ``": expected ..."``), so
 that :func:`decode` can prefix the path msgspec reports. The result is one
 :class:`PayloadError` per bad payload, ``state.effector.q: expected 4 numbers, got 3``.
+
+Before any parsing, :func:`decode` bounds what it reads: at most ``max_bytes``
+bytes (:data:`MAX_PAYLOAD_BYTES` unless the caller says) and at most
+:data:`MAX_DEPTH` nested lists/objects (msgspec and the stdlib recurse per level
+and raise RecursionError on deep documents). Those rejections are
+:class:`PayloadTooLarge` and :class:`PayloadTooDeep`, each with its own
+:attr:`PayloadError.counter`.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import re
 from typing import Any, Callable, TypeVar
 
 import msgspec
+import numpy as np
 
 T = TypeVar("T")
 Hook = Callable[[type, Any], Any] | None
@@ -33,8 +41,54 @@ _REWRITES = [
 ]
 
 
+MAX_PAYLOAD_BYTES = 1 << 20   # bytes of one payload, unless its type declares its own bound
+MAX_BULK_BYTES = 128 << 20    # bytes of a payload carrying entries or demonstrations (its type says so)
+MAX_DEPTH = 32                # nested JSON lists/objects; every pft payload nests far less
+
+_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
+_DEPTH = np.zeros(256, dtype=np.int8)
+_DEPTH[[ord("["), ord("{")]], _DEPTH[[ord("]"), ord("}")]] = 1, -1
+
+
 class PayloadError(ValueError):
-    """A payload that does not follow its schema; the message names the field."""
+    """A payload that does not follow its schema; the message names the field.
+
+    ``counter`` is the suffix of the service counter a rejection goes to (``bad`` → ``bad_state``)."""
+
+    counter = "bad"
+
+
+class PayloadTooLarge(PayloadError):
+    """A payload over its size bound, refused before decoding."""
+
+    counter = "too_large"
+
+
+class PayloadTooDeep(PayloadError):
+    """A payload nested deeper than :data:`MAX_DEPTH`, refused before decoding."""
+
+    counter = "too_deep"
+
+
+def counter_name(what: str, error: Exception) -> str:
+    """The counter a rejected ``what`` payload goes to: ``bad_state``, ``state_too_large``, ``state_too_deep``."""
+    suffix = getattr(error, "counter", "bad")
+    return f"bad_{what}" if suffix == "bad" else f"{what}_{suffix}"
+
+
+def nesting_depth(data: bytes) -> int:
+    """How deep lists/objects nest in JSON ``data`` (brackets inside strings not counted), without recursion."""
+    steps = _DEPTH[np.frombuffer(_STRING.sub(b"", data), dtype=np.uint8)]
+    return int(np.cumsum(steps, dtype=np.int64).max(initial=0))
+
+
+def check_bounds(data: bytes, what: str, max_bytes: int = MAX_PAYLOAD_BYTES) -> None:
+    """:class:`PayloadTooLarge` over ``max_bytes`` bytes, :class:`PayloadTooDeep` over :data:`MAX_DEPTH` levels."""
+    if len(data) > max_bytes:
+        raise PayloadTooLarge(f"{what}: payload of {len(data)} bytes, over the limit of {max_bytes}")
+    # the depth is at most the count of opening brackets: only documents with more are scanned
+    if data.count(b"[") + data.count(b"{") > MAX_DEPTH and nesting_depth(data) > MAX_DEPTH:
+        raise PayloadTooDeep(f"{what}: JSON nested deeper than {MAX_DEPTH} levels")
 
 
 def _words(types: str) -> str:
@@ -133,14 +187,20 @@ def convert(doc: Any, type_: type[T], what: str, *, dec_hook: Hook = None) -> T:
         raise _failure(exc, doc, type_, what, dec_hook) from None
 
 
-def decode(data: Any, decoder: msgspec.json.Decoder, what: str) -> Any:
+def decode(data: Any, decoder: msgspec.json.Decoder, what: str, max_bytes: int = MAX_PAYLOAD_BYTES) -> Any:
     """JSON bytes/str (or anything with ``to_bytes``) through ``decoder``; :class:`PayloadError` naming the field.
 
-    NaN and Infinity (which Python clients write by default) fail msgspec's strict
-    parse; the stdlib reads them so that the error names the field.
+    Size and depth are checked first (:func:`check_bounds`). NaN and Infinity (which
+    Python clients write by default) fail msgspec's strict parse; the stdlib reads
+    them so that the error names the field.
     """
     if hasattr(data, "to_bytes"):
         data = data.to_bytes()
+    if isinstance(data, str):
+        data = data.encode("utf-8", "surrogatepass")
+    elif not isinstance(data, bytes):
+        data = bytes(data)
+    check_bounds(data, what, max_bytes)
     try:
         return decoder.decode(data)
     except msgspec.ValidationError as exc:

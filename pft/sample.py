@@ -12,6 +12,13 @@
 Positions have 2 or 3 numbers (the same for every point), quaternions 4 numbers
 [w, x, y, z] of unit norm (renormalized within ``QUATERNION_TOLERANCE``).
 Unknown keys are ignored, so a live state message is a valid sample too.
+
+Every number has a range (README "Limits"): coordinates within
+±:data:`MAX_COORDINATE` position units, ``t`` within ±:data:`MAX_TIME` s,
+C values within ±:data:`MAX_CONTINUOUS`, D values within ±:data:`MAX_DISCRETE`;
+at most :data:`MAX_POINTS` objects and :data:`MAX_CHANNELS` channels of each kind,
+names of at most :data:`MAX_NAME` characters, at most :data:`MAX_SAMPLE_BYTES` bytes of JSON. Squares of in-range numbers stay
+far from float overflow, which keeps every log likelihood finite.
 """
 
 from __future__ import annotations
@@ -24,12 +31,24 @@ import numpy as np
 
 from .trajectory import QUATERNION_TOLERANCE, State
 
-_MAX_EXACT = 2 ** 53   # integers beyond this are not exact as floats
+MAX_COORDINATE = 1e6       # position units: a kilometre in metres, a metre in micrometres
+MAX_TIME = 1e10            # seconds: unix time for the next centuries
+MAX_CONTINUOUS = 1e9       # a C channel's value
+MAX_DISCRETE = 2 ** 31 - 1   # a D channel's value (a category)
+MAX_POINTS = 64            # objects in one sample
+MAX_CHANNELS = 64          # C channels, and D channels, in one sample
+MAX_NAME = 128             # characters of a point or channel name
+MAX_SAMPLE_BYTES = 64 * 1024   # bytes of one state payload
 _IDENTITY_ROWS = np.tile([1.0, 0.0, 0.0, 0.0], (64, 1))
 _IDENTITY_ROWS.setflags(write=False)
 
-Numbers = Annotated[list[float], msgspec.Meta(description="2 or 3 coordinates (the same for every point)")]
-Quaternion = Annotated[list[float], msgspec.Meta(description="unit quaternion [w, x, y, z]")]
+Coordinate = Annotated[float, msgspec.Meta(ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
+Numbers = Annotated[list[Coordinate], msgspec.Meta(max_length=3,
+                                                   description="2 or 3 coordinates (the same for every point)")]
+Quaternion = Annotated[list[Annotated[float, msgspec.Meta(ge=-2.0, le=2.0)]],
+                       msgspec.Meta(max_length=4, description="unit quaternion [w, x, y, z]")]
+Name = Annotated[str, msgspec.Meta(max_length=MAX_NAME)]
+Seconds = Annotated[float, msgspec.Meta(ge=-MAX_TIME, le=MAX_TIME)]
 
 
 class Pose(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
@@ -38,7 +57,7 @@ class Pose(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
 
     p: Numbers
     q: Quaternion | None = None
-    name: str | None = None   # the effector's name (default "effector"); ignored on objects
+    name: Name | None = None   # the effector's name (default "effector"); ignored on objects
 
 
 def _check_quaternion(q: list[float], where: str) -> None:
@@ -52,11 +71,13 @@ def _check_quaternion(q: list[float], where: str) -> None:
 class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
     """One world-state sample (see the module docstring); ``t`` in seconds."""
 
-    t: float
+    t: Seconds
     effector: Pose
-    objects: dict[str, Pose] = {}
-    C: dict[str, float] = {}
-    D: dict[str, Annotated[int, msgspec.Meta(ge=-_MAX_EXACT, le=_MAX_EXACT)]] = {}
+    objects: Annotated[dict[Name, Pose], msgspec.Meta(max_length=MAX_POINTS)] = {}
+    C: Annotated[dict[Name, Annotated[float, msgspec.Meta(ge=-MAX_CONTINUOUS, le=MAX_CONTINUOUS)]],
+                 msgspec.Meta(max_length=MAX_CHANNELS)] = {}
+    D: Annotated[dict[Name, Annotated[int, msgspec.Meta(ge=-MAX_DISCRETE, le=MAX_DISCRETE)]],
+                 msgspec.Meta(max_length=MAX_CHANNELS)] = {}
 
     def __post_init__(self) -> None:
         effector = self.effector

@@ -21,10 +21,12 @@ Count = Annotated[int, msgspec.Meta(ge=0)]
 
 
 class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
-    """Base of every payload; ``what`` prefixes its errors, ``chunks`` are fields that must be one key chunk."""
+    """Base of every payload; ``what`` prefixes its errors, ``chunks`` are fields that must be one key chunk,
+    ``max_bytes`` bounds its JSON (README "Limits")."""
 
     what: ClassVar[str] = "payload"
     chunks: ClassVar[tuple[str, ...]] = ()
+    max_bytes: ClassVar[int] = codec.MAX_PAYLOAD_BYTES
 
     def __post_init__(self) -> None:
         for name in self.chunks:
@@ -69,7 +71,8 @@ def decoder(type_: type) -> msgspec.json.Decoder:
 
 def decode(data: Any, type_: type[T]) -> T:
     """Decode and validate JSON bytes/str/ZBytes as ``type_``; :class:`PayloadError` naming the field."""
-    return codec.decode(data, decoder(type_), getattr(type_, "what", "payload"))
+    return codec.decode(data, decoder(type_), getattr(type_, "what", "payload"),
+                        getattr(type_, "max_bytes", codec.MAX_PAYLOAD_BYTES))
 
 
 class Stats(Message, frozen=True):

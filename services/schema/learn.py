@@ -7,7 +7,7 @@ from typing import Annotated, Any, ClassVar
 
 import msgspec
 
-from pft import Trajectory
+from pft import Trajectory, codec
 from pft.recording import Demo, demo_of
 
 from .base import Count, Message
@@ -19,6 +19,7 @@ class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
     """The fields both learn requests carry (README "learn")."""
 
     chunks: ClassVar[tuple[str, ...]] = ("label", "request")
+    max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
     label: str
     documents: tuple[Demo, ...] = msgspec.field(name="demos")
     n_envs: Envs = 100

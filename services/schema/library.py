@@ -6,7 +6,7 @@ from typing import Any, ClassVar
 
 import msgspec
 
-from pft import Trajectory
+from pft import Trajectory, codec
 from pft.recording import demos_from_dicts
 
 from .base import Count, Message
@@ -16,6 +16,7 @@ class TaskMessage(Message, frozen=True, omit_defaults=True):
     """A library entry on ``pft/library/tasks/{label}`` (README "task"); ``entry`` is ``TaskEntry.to_bytes()``."""
 
     what: ClassVar[str] = "task"
+    max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
     chunks: ClassVar[tuple[str, ...]] = ("label",)
     label: str
     entry: bytes | None = msgspec.field(default=None, name="entry_npz_b64")
@@ -32,6 +33,7 @@ class DemosMessage(Message, frozen=True):
     """The stored demonstrations of a task (demo documents), reply on ``pft/library/tasks/{label}/demos``."""
 
     what: ClassVar[str] = "demos"
+    max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
     chunks: ClassVar[tuple[str, ...]] = ("label",)
     label: str
     demos: tuple[dict[str, Any], ...]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any, ClassVar, Mapping
+from typing import Annotated, Any, ClassVar, Mapping
 
 import msgspec
 import numpy as np
@@ -12,7 +12,7 @@ import numpy as np
 from pft import FlowTube, State, codec
 from pft.codec import PayloadError
 from pft.library import UNKNOWN
-from pft.sample import Sample
+from pft.sample import MAX_SAMPLE_BYTES, Sample
 from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
@@ -23,8 +23,9 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
     """One world-state sample on ``pft/robots/{robot}/state``: a :class:`~pft.sample.Sample` (README "state")."""
 
     what: ClassVar[str] = "state"
+    max_bytes: ClassVar[int] = MAX_SAMPLE_BYTES
     robot: str | None = None
-    seq: Count = 0
+    seq: Annotated[int, msgspec.Meta(ge=0, le=MAX_SEQ)] = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -40,7 +41,7 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
 
 def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
     """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none."""
-    msg = codec.decode(data, decoder(StateMessage), "state")
+    msg = codec.decode(data, decoder(StateMessage), "state", MAX_SAMPLE_BYTES)
     name = robot if msg.robot is None else msg.robot
     if name is None:
         raise PayloadError("state.robot: missing")
@@ -58,6 +59,8 @@ class StatusMessage(Message, frozen=True):
     ok: bool
     detail: dict[str, Any] = {}
 
+
+MAX_SEQ = 2 ** 53   # a state's sequence number: exact as a float, ages at 500 Hz
 
 EPISODE_COMMANDS = ("start", "stop", "reset")
 
@@ -126,6 +129,7 @@ class TubesMessage(Message, frozen=True, dict=True):
     """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes")."""
 
     what: ClassVar[str] = "tubes"
+    max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
     chunks: ClassVar[tuple[str, ...]] = ("robot",)
     robot: str
     episode: Count
