@@ -169,7 +169,8 @@ def _service(args: argparse.Namespace) -> int:
     if args.service == "learner":
         return module.main(options, workers=args.workers, id=args.id)
     from services.args import rule_from_args
-    return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau, id=args.id)
+    return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau,
+                       max_robots=args.max_robots, robot_idle_s=args.robot_idle_s, id=args.id)
 
 
 def _router(args: argparse.Namespace) -> int:

@@ -16,6 +16,8 @@ from .session import add_zenoh_args
 
 DEFAULT_DB = Path("pft-data") / "library.sqlite"
 DEFAULT_WORKERS = 2  # learning requests a learner runs at once
+DEFAULT_MAX_ROBOTS = 256      # robots one recognizer tracks at once; samples of more are refused (robot_limit)
+DEFAULT_ROBOT_IDLE_S = 60.0   # a robot silent this long is forgotten (its memory freed)
 
 
 def defaults(func: Callable[..., Any]) -> dict[str, Any]:
@@ -75,6 +77,10 @@ def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
                         help="key expression of the state topics to serve (default: every robot's state); "
                              "e.g. 'pft/robots/wam$*/state' for a slice")
     add_episode_args(parser)
+    parser.add_argument("--max-robots", type=int, default=DEFAULT_MAX_ROBOTS,
+                        help="robots tracked at once; samples of more are refused (default %(default)s)")
+    parser.add_argument("--robot-idle-s", type=float, default=DEFAULT_ROBOT_IDLE_S,
+                        help="seconds of silence after which a robot is forgotten (default %(default)s)")
     parser.add_argument("--tau", type=float, default=None,
                         help="threshold τ of the unknown class (default: pft.recognize.TAU)")
     _add_id(parser)

@@ -27,6 +27,11 @@ and the slot of tubes built ahead (:class:`Ahead`)::
       BUILDING ── build failed, or the library changed ──► NONE
       READY ── episode start (used or not), rest pose moved, library reload ──► NONE
 
+Within an episode time runs forward: a sample older than the episode's last
+is dropped and counted (``time_backwards``); a jump in ``seq`` larger than
+:data:`MAX_SEQ_GAP` is a restarted or forged stream (``seq_jump``), not
+missed samples.
+
 In IDLE no sample is answered; in STARTING each is kept until the tubes come
 (or the episode stops) and then answered in order; in RUNNING each is
 answered at once. Tubes built ahead serve an episode starting where no point
@@ -57,6 +62,7 @@ log = logging.getLogger(__name__)
 
 READY_ROTATION_RAD = 0.02   # tubes built ahead serve an episode whose points turned at most this much
 READY_PERIOD_S = 0.5        # at most one build ahead per robot in this period
+MAX_SEQ_GAP = 1 << 16      # more samples than the recognizer's queue holds: a jump beyond is no loss of ours
 MAX_REPLAY = 10_000         # samples of a running episode kept for replay after a library change (20 s at 500 Hz)
 
 
@@ -81,7 +87,7 @@ class Ahead(enum.Enum):
 
 
 # Enum member lookup is a descriptor call in Python 3.11, so the per-sample path compares with these.
-_STARTING, _BUILDING, _READY = Phase.STARTING, Ahead.BUILDING, Ahead.READY
+_IDLE, _STARTING, _BUILDING, _READY = Phase.IDLE, Phase.STARTING, Ahead.BUILDING, Ahead.READY
 
 _PHASES = {
     (Phase.IDLE, "start_ready"): Phase.RUNNING,
@@ -193,6 +199,7 @@ class Lifecycle:
         self.history: list[tuple] = []              # State fields of the episode's samples, for a Switch
         self.ready: Ready | None = None             # set while ahead is READY
         self.last_seq = -1
+        self.last_t = -math.inf                     # time of the episode's last sample
         self._pending: list[tuple[int, float, tuple[State, ...], float]] = []   # (seq, t, feed, received)
         self._prepared_at = -math.inf
         self._effects, self._builder, self._clock = effects, build, clock
@@ -201,10 +208,13 @@ class Lifecycle:
     # -- events ----------------------------------------------------------------------
     def on_state(self, seq: int, state: State, received: float) -> None:
         """One state sample, ``seq`` its number in the robot's stream, ``received`` its perf_counter()."""
-        last, self.last_seq = self.last_seq, seq
-        if last >= 0 and seq > last + 1:
-            # samples lost upstream (this process fell behind): the gap makes that visible
-            self._count("missed_states", seq - last - 1)
+        if state.t < self.last_t and self.phase is not _IDLE:
+            self._count("time_backwards")
+            self._effects.warn("time", "sample %d at t=%.6g s is before the episode's last at %.6g s; dropped",
+                               seq, state.t, self.last_t)
+            return
+        self.last_t = state.t
+        self._count_gap(seq)
         decision = self.tracker.observe(state)
         action = decision.action
         if action == "idle":
@@ -225,6 +235,16 @@ class Lifecycle:
             self._pending.append((seq, state.t, feed, received))
             return
         self._recognize(seq, state.t, feed, received)
+
+    def _count_gap(self, seq: int) -> None:
+        """Count the samples lost upstream (this process fell behind) from the gap in ``seq``."""
+        last, self.last_seq = self.last_seq, seq
+        if last >= 0 and seq > last + 1:
+            gap = seq - last - 1
+            if gap > MAX_SEQ_GAP:
+                self._count("seq_jump")
+            else:
+                self._count("missed_states", gap)
 
     def on_command(self, command: str) -> None:
         """An episode command: ``start`` (the next sample is T(0)), ``stop`` or ``reset`` (stop, then start)."""
@@ -310,7 +330,7 @@ class Lifecycle:
     def _attach(self, recognizer: Recognizer | None, revision: int, error: Exception | None) -> int:
         """Give the episode its recognizer and answer the samples that waited for it; returns how many."""
         if error is not None:
-            self._count("bad_episode")
+            self._count("no_tubes")
             self._effects.warn("build", "episode %d: no tubes for this environment (%s); its samples are unknown",
                                self.episode, error)
             recognizer = None

@@ -21,12 +21,15 @@ from typing import Any, Callable
 import msgspec
 import zenoh
 
+from pft import codec
+
 from . import keys, schema
 from .session import ZenohOptions, open_session
 
 log = logging.getLogger(__name__)
 
 PARENT_ENV = "PFT_SUPERVISOR_PID"  # set by ``pft up`` for its children
+WARN_PERIOD_S = 5.0   # at most one warning per reason (and robot) in this period
 
 
 class Node:
@@ -51,6 +54,7 @@ class Node:
         self.started = time.time()
         self._stats = self.session.declare_queryable(keys.stats_key(self.service, self.id), self._on_stats)
         self._token = None
+        self._warned: dict[str, tuple[float, int]] = {}   # counter → (last warning, its count then)
 
     def announce(self) -> None:
         """Declare the liveliness token; call it once the service's subscriptions are in place."""
@@ -61,9 +65,16 @@ class Node:
         self.counters[what] += n
 
     def bad_input(self, what: str, error: Exception | str) -> None:
-        """Log and count a payload that failed validation; the service carries on."""
-        self.counters[f"bad_{what}"] += 1
-        log.warning("%s: rejected %s payload: %s", self.service, what, error)
+        """Count a payload that failed validation under its reason's name (:func:`pft.codec.counter_name`:
+        ``bad_state``, ``state_too_large`` …) and log it, at most once per reason in WARN_PERIOD_S."""
+        name = codec.counter_name(what, error) if isinstance(error, Exception) else f"bad_{what}"
+        self.counters[name] += 1
+        now, count = time.monotonic(), self.counters[name]
+        last, then = self._warned.get(name, (-WARN_PERIOD_S, 0))
+        if now - last >= WARN_PERIOD_S:
+            self._warned[name] = (now, count)
+            more = f" ({count - then - 1} more since the last warning)" if count - then > 1 else ""
+            log.warning("%s: rejected %s payload: %s%s", self.service, what, error, more)
 
     def stats(self) -> dict[str, Any]:
         return msgspec.to_builtins(schema.Stats(self.service, self.id, os.getpid(), time.time() - self.started,

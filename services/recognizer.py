@@ -39,16 +39,22 @@ Python work runs on one "states" thread, so Zenoh's own work on the next
 samples overlaps it (with the work in Zenoh's callback, one thread carried
 both and ten robots at 500 Hz were out of reach). ``latency_s`` in the
 likelihoods counts from when that thread takes the sample off the queue.
-A bad sample (invalid JSON, missing field, NaN, wrong quaternion size, wrong
-dimension) is logged, counted (``bad_state``) and dropped; the next good
-sample is processed normally.
+A bad sample (invalid JSON, missing field, NaN, out of range, wrong quaternion
+size, wrong dimension) is logged (at most once per reason every
+:data:`services.node.WARN_PERIOD_S`), counted and dropped; the next good
+sample is processed normally. Rejections have their own counters:
+``bad_state``, ``state_too_large``, ``state_too_deep`` (refused before
+decoding), ``time_backwards`` and ``seq_jump`` (:mod:`services.lifecycle`),
+``robot_limit`` (a new robot beyond ``max_robots``), ``failed_state`` (a valid
+sample the recognizer could not use). A robot silent for ``robot_idle_s`` is
+forgotten (``robots_expired``), so made-up robot names cost nothing lasting.
 
 Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
-``likelihoods``, ``bad_state``, ``missed_states`` (gaps in a robot's
+``likelihoods``, the rejections above, ``missed_states`` (gaps in a robot's
 ``seq``: samples Zenoh dropped because this process fell behind),
 ``plans`` (plan messages), ``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
-``bad_episode``: no tubes for their environment), ``bad_switch`` (a running episode kept its old
-tubes), ``robots``, ``reloads``,
+``no_tubes``: no tubes for their environment), ``bad_episode`` (a malformed episode command),
+``bad_switch`` (a running episode kept its old tubes), ``robots`` (tracked now), ``reloads``,
 ``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
@@ -70,17 +76,17 @@ from pft.plan.online import PlanResult
 from pft.recognize import TAU
 
 from . import client, keys, plan_recognition, schema
-from .args import add_recognizer_args, rule_from_args, script_args
+from .args import DEFAULT_MAX_ROBOTS, DEFAULT_ROBOT_IDLE_S, add_recognizer_args, rule_from_args, script_args
 from .episodes import EpisodeRule
-from .lifecycle import Job, Lifecycle
-from .node import Node, reply, run_service
+from .lifecycle import Job, Lifecycle, Phase
+from .node import WARN_PERIOD_S, Node, reply, run_service
 from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
 
 QUEUE = 1 << 16             # samples queued for the states thread at most (13 s of ten robots at 500 Hz)
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
-WARN_PERIOD_S = 5.0        # at most one warning per robot and reason in this period
+SWEEP_PERIOD_S = 1.0       # how often silent robots are looked for
 UNKNOWN = "unknown"
 
 
@@ -100,6 +106,7 @@ class RobotStream:
         self._tubes = service.node.session.declare_publisher(keys.tubes_key(robot))
         self._plan = service.node.session.declare_publisher(keys.plan_key(robot))
         self._warned: dict[str, float] = {}
+        self.last_seen = time.perf_counter()   # of its last state sample
         self.lifecycle = Lifecycle(robot, service.rule, self, build=service.build, library=library,
                                    revision=revision)
 
@@ -192,10 +199,16 @@ class RecognizerService:
     :class:`~services.lifecycle.Lifecycle` per robot."""
 
     def __init__(self, node: Node, *, robots: str = keys.state_key(keys.ANY), rule: EpisodeRule = EpisodeRule(),
-                 tau: float = TAU) -> None:
+                 tau: float = TAU, max_robots: int = DEFAULT_MAX_ROBOTS,
+                 robot_idle_s: float = DEFAULT_ROBOT_IDLE_S) -> None:
         if not robots.endswith("/state"):
             raise ValueError(f"robots: expected a key expression ending in /state, got {robots!r}")
+        if max_robots < 1 or not robot_idle_s > 0:
+            raise ValueError(f"max_robots, robot_idle_s: expected >= 1 and > 0, got {max_robots}, {robot_idle_s}")
         self.node, self.rule, self.tau = node, rule, float(tau)
+        self.max_robots, self.robot_idle_s = int(max_robots), float(robot_idle_s)
+        self._swept = time.perf_counter()
+        self._limit_warned = -WARN_PERIOD_S
         warm_up()
         freeze_heap()
         self.library = TaskLibrary()
@@ -240,17 +253,47 @@ class RecognizerService:
                 log.exception("unexpected error on %s", sample.key_expr)
 
     # -- streams -----------------------------------------------------------------------
-    def stream(self, robot: str) -> RobotStream:
+    def stream(self, robot: str) -> RobotStream | None:
+        """The robot's stream, made on its first sample; None (counted ``robot_limit``) when
+        ``max_robots`` are tracked and none of them has been silent for ``robot_idle_s``."""
         stream = self.streams.get(robot)
         if stream is None:
             with self._streams_lock:
                 stream = self.streams.get(robot)
                 if stream is None:
+                    if len(self.streams) >= self.max_robots and not self._expire(time.perf_counter()):
+                        self._refuse(robot)
+                        return None
                     stream = RobotStream(robot, self, self.library, self.revision)
                     self.streams[robot] = stream
-                    self.node.count("robots")
+                    self.node.counters["robots"] = len(self.streams)
                     log.info("new robot %s", robot)
         return stream
+
+    def _refuse(self, robot: str) -> None:
+        self.node.count("robot_limit")
+        now = time.monotonic()
+        if now - self._limit_warned >= WARN_PERIOD_S:
+            self._limit_warned = now
+            log.warning("robot %s refused: %d robots tracked (--max-robots)", robot, len(self.streams))
+
+    def _expire(self, now: float) -> int:
+        """Forget the robots silent for ``robot_idle_s`` (none whose tubes are being built); how many.
+        Called with the streams lock held, on the states thread, so no sample is using them."""
+        silent = [r for r, s in self.streams.items()
+                  if now - s.last_seen > self.robot_idle_s and s.lifecycle.phase is not Phase.STARTING]
+        for robot in silent:
+            self.streams.pop(robot).close()
+        if silent:
+            self.node.count("robots_expired", len(silent))
+            self.node.counters["robots"] = len(self.streams)
+            log.info("forgot %d silent robots (%d tracked)", len(silent), len(self.streams))
+        return len(silent)
+
+    def _sweep(self, now: float) -> None:
+        self._swept = now
+        with self._streams_lock:
+            self._expire(now)
 
     def build(self, library: TaskLibrary, environment: State) -> Recognizer | None:
         """The tubes of every task for ``environment`` (the lifecycles' builder)."""
@@ -284,13 +327,18 @@ class RecognizerService:
             self.node.bad_input("state", f"{key}: {exc}")
             return
         counters = self.node.counters
-        counters["states"] += 1
         stream = self.streams.get(robot) or self.stream(robot)
+        if received - self._swept > SWEEP_PERIOD_S:
+            self._sweep(received)
+        if stream is None:
+            return
+        counters["states"] += 1
+        stream.last_seen = received
         try:
             with stream.lock:
                 stream.lifecycle.on_state(seq, state, received)
         except Exception as exc:  # one bad sample or one broken tube must not stop the stream
-            counters["bad_state"] += 1
+            counters["failed_state"] += 1
             stream.warn("update", "sample %d not recognized: %s", seq, exc)
         # Time spent in this callback, so `pft status` shows how loaded the recognizer is.
         counters["busy_us"] += int((time.perf_counter() - received) * 1e6)
@@ -303,6 +351,8 @@ class RecognizerService:
             self.node.bad_input("episode", f"{key}: {exc}")
             return
         stream = self.stream(robot)
+        if stream is None:
+            return
         with stream.lock:
             stream.lifecycle.on_command(msg.command)
         log.info("robot %s: episode command %s", robot, msg.command)
@@ -395,8 +445,8 @@ def freeze_heap() -> None:
 
 
 def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule: EpisodeRule = EpisodeRule(),
-         tau: float | None = None, id: str | None = None,
-         ready: Callable[[RecognizerService], None] | None = None) -> int:
+         tau: float | None = None, max_robots: int = DEFAULT_MAX_ROBOTS, robot_idle_s: float = DEFAULT_ROBOT_IDLE_S,
+         id: str | None = None, ready: Callable[[RecognizerService], None] | None = None) -> int:
     """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau`` None: every robot, pft's τ);
     ``ready(service)`` is called once the service is declared, before its token is announced."""
     # A thread building tubes holds the GIL for up to the switch interval before the states thread
@@ -406,7 +456,8 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
     tau = TAU if tau is None else tau
 
     def start(node: Node) -> RecognizerService:
-        service = RecognizerService(node, robots=robots, rule=rule, tau=tau)
+        service = RecognizerService(node, robots=robots, rule=rule, tau=tau, max_robots=max_robots,
+                                    robot_idle_s=robot_idle_s)
         if ready is not None:
             ready(service)
         return service
@@ -417,4 +468,5 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
 
 if __name__ == "__main__":
     _a = script_args(add_recognizer_args, __doc__)
-    raise SystemExit(main(options_from_args(_a), robots=_a.robots, rule=rule_from_args(_a), tau=_a.tau, id=_a.id))
+    raise SystemExit(main(options_from_args(_a), robots=_a.robots, rule=rule_from_args(_a), tau=_a.tau,
+                          max_robots=_a.max_robots, robot_idle_s=_a.robot_idle_s, id=_a.id))

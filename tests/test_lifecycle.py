@@ -166,11 +166,11 @@ def test_failed_build_ahead_is_dropped_and_the_start_reports_it():
     life, effects, clock, _ = make(EpisodeRule(auto=False), fail=True)
     feed(life, [state(0.0)])
     run(life, effects)
-    assert life.ahead is Ahead.NONE and effects.counts["bad_episode"] == 0
+    assert life.ahead is Ahead.NONE and effects.counts["no_tubes"] == 0
     life.on_command("start")
     feed(life, [state(0.1), state(0.2)], seq0=1)
     run(life, effects)
-    assert effects.counts["bad_episode"] == 1 and effects.warnings == ["build"]
+    assert effects.counts["no_tubes"] == 1 and effects.warnings == ["build"]
     assert [a[3] for a in effects.answers] == [None, None]     # answered, everything unknown
 
 
@@ -237,6 +237,25 @@ def test_gaps_in_seq_are_counted_as_missed_states():
     for seq in (0, 1, 4, 5, 9):
         life.on_state(seq, state(0.1 * seq), 0.0)
     assert effects.counts["missed_states"] == 2 + 3
+
+
+def test_a_seq_jump_beyond_the_queue_is_counted_apart_from_missed_states():
+    life, effects, clock, _ = make()
+    for seq in (0, 1, 1 + lc.MAX_SEQ_GAP + 2, 2 ** 53):
+        life.on_state(seq, state(0.1), 0.0)
+    assert effects.counts["seq_jump"] == 2 and effects.counts["missed_states"] == 0
+
+
+def test_time_going_backwards_within_an_episode_is_dropped_and_counted():
+    life, effects, clock, _ = make(EpisodeRule(auto=False))
+    life.on_command("start")
+    feed(life, [state(1.0), state(1.1), state(-100.0), state(1.05), state(1.2)])
+    run(life, effects)
+    assert [a[1] for a in effects.answers] == [0, 1, 4]   # seq 2 and 3 went back in time
+    assert effects.counts["time_backwards"] == 2 and effects.warnings.count("time") == 2
+    life.on_command("stop")
+    feed(life, [state(0.0)], seq0=5)                      # a new stream after the episode: accepted
+    assert effects.counts["time_backwards"] == 2 and life.last_t == 0.0
 
 
 def test_empty_library_answers_every_sample_unknown():
