@@ -16,7 +16,11 @@ ignore gravity either way); learn them again for the gravity-aware default.
 The file format of entries (:func:`_write_npz`, :func:`_read_npz`, used by
 :class:`pft.library.TaskLibrary` too): one ``.npz`` (numpy arrays, no pickle)
 with a JSON header array ``header`` = ``{"format": "pft-library", "version": 1,
-"entries": [...]}``.
+"entries": [...]}``. Reading is bounded before anything is unpacked: the zip's
+declared sizes (at most :data:`MAX_MEMBERS` members, :data:`MAX_ENTRY_BYTES`
+unpacked for one entry, :data:`MAX_LIBRARY_BYTES` for a library file), then the
+header's format and version, then each array's own header (its shape must fit
+the bytes its member declares); zipfile never unpacks more than a member declares.
 """
 
 from __future__ import annotations
@@ -37,6 +41,10 @@ from .tube import FlowTube, transform
 
 FORMAT = "pft-library"
 VERSION = 1
+MAX_ENTRY_BYTES = 32 << 20     # unpacked bytes of one entry's npz (a task payload)
+MAX_LIBRARY_BYTES = 1 << 30    # unpacked bytes of a library file
+MAX_MEMBERS = 1 << 16          # arrays in one npz
+_MAX_HEADER_BYTES = 16 << 20   # the JSON header array
 UNKNOWN = "unknown"
 _FORBIDDEN = set("/*?#$ \t\n")
 
@@ -160,7 +168,7 @@ class TaskEntry:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "TaskEntry":
-        entries = _read_npz(io.BytesIO(data), "entry bytes")
+        entries = _read_npz(io.BytesIO(data), "entry bytes", MAX_ENTRY_BYTES)
         if len(entries) != 1:
             raise ValueError(f"entry bytes: expected exactly one entry, got {len(entries)}")
         return entries[0]
@@ -221,22 +229,63 @@ def _write_npz(entries: Sequence[TaskEntry]) -> bytes:
     return buf.getvalue()
 
 
-def _read_npz(source: Any, where: str) -> list[TaskEntry]:
-    try:
-        with np.load(source, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise ValueError(f"{where}: not a pft library file ({exc})") from None
-    if "header" not in arrays:
+def _members(zf: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, zipfile.ZipInfo]:
+    """Array name → member of an npz, refused on its declared sizes before anything is unpacked."""
+    infos = zf.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise ValueError(f"{where}: {len(infos)} arrays, over the limit of {MAX_MEMBERS}")
+    total = sum(i.file_size for i in infos)
+    if total > max_bytes:
+        raise ValueError(f"{where}: {total} bytes once unpacked, over the limit of {max_bytes}")
+    members = {i.filename.removesuffix(".npy"): i for i in infos}
+    if "header" not in members:
         raise ValueError(f"{where}: not a pft library file (no header)")
+    if members["header"].file_size > _MAX_HEADER_BYTES:
+        raise ValueError(f"{where}: header of {members['header'].file_size} bytes, over {_MAX_HEADER_BYTES}")
+    return members
+
+
+def _array(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    """One member's array; its npy header's shape must fit the bytes the member declares."""
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = read(fh)
+        if dtype.hasobject:
+            raise ValueError(f"not a pft library file (array {info.filename} holds objects)")
+        size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        if size > info.file_size:
+            raise ValueError(f"not a pft library file (array {info.filename} of shape {shape} needs {size} bytes, "
+                         f"its member has {info.file_size})")
+        data = fh.read(size)
+    if len(data) != size:
+        raise ValueError(f"not a pft library file (array {info.filename} truncated)")
+    return np.frombuffer(bytearray(data), dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+
+def _header(arrays_header: np.ndarray, where: str) -> dict:
     try:
-        header = json.loads(arrays["header"].tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        header = json.loads(arrays_header.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(f"{where}: corrupt header ({exc})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ValueError(f"{where}: not a pft library file (format {header.get('format') if isinstance(header, dict) else None!r})")
     if header.get("version") != VERSION:
         raise ValueError(f"{where}: library format version {header.get('version')!r}, this pft reads version {VERSION}")
+    return header
+
+
+def _read_npz(source: Any, where: str, max_bytes: int = MAX_LIBRARY_BYTES) -> list[TaskEntry]:
+    """The entries of an npz file object ``source`` of at most ``max_bytes`` unpacked (see the module docstring)."""
+    try:
+        with zipfile.ZipFile(source) as zf:
+            members = _members(zf, where, max_bytes)
+            header = _header(_array(zf, members.pop("header")), where)
+            arrays = {name: _array(zf, info) for name, info in members.items()}
+    except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
+        raise ValueError(f"{where}: not a pft library file ({exc})") from None
+    except ValueError as exc:
+        raise ValueError(exc if str(exc).startswith(where) else f"{where}: {exc}") from None
     try:
         return [TaskEntry._from_parts(meta, arrays, f"e{i}/") for i, meta in enumerate(header["entries"])]
     except (KeyError, TypeError) as exc:
