@@ -165,7 +165,7 @@ def _service(args: argparse.Namespace) -> int:
     print(f"pft {args.service}: " + (f"listening on {', '.join(options.listen)}" if options.listen else "")
           + (f" connecting to {', '.join(options.connect)}" if options.connect else ""), flush=True)
     if args.service == "library":
-        return module.main(options, args.db, id=args.id)
+        return module.main(options, args.db, id=args.id, backup=args.backup, restore_from=args.restore)
     if args.service == "learner":
         return module.main(options, workers=args.workers, id=args.id)
     from services.args import rule_from_args

@@ -47,6 +47,11 @@ def _add_id(parser: argparse.ArgumentParser) -> None:
 
 def add_library_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--db", default=str(DEFAULT_DB), help="SQLite file (default %(default)s)")
+    once = parser.add_mutually_exclusive_group()
+    once.add_argument("--backup", metavar="DEST", default=None,
+                      help="copy the library file to DEST (SQLite online backup, safe while it serves) and exit")
+    once.add_argument("--restore", metavar="FROM", default=None,
+                      help="replace the library file by a checked copy of FROM and exit (stop the service first)")
     _add_id(parser)
     add_zenoh_args(parser)
 

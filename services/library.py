@@ -14,13 +14,26 @@ Writes
     a Zenoh delete there removes. Writes have keys of their own so that access
     control can leave them to the learner (``docs/security.md``).
 Every committed write publishes a :class:`~services.schema.ChangeNotice` on
-``pft/library/changed``. Bad payloads are logged, counted (``bad_task``) and
-answered with an error; the service carries on.
+``pft/library/changed``. Bad payloads are logged, counted (``bad_task``,
+``task_too_large``, ``task_too_deep``) and answered with an error; the service
+carries on.
+
+Integrity: the file is checked when the service starts
+(:meth:`services.store.TaskStore.check`); a damaged file stops it before it
+serves anything, with exit code :data:`EXIT_DAMAGED` and the reason as the
+last line of its stderr (what ``pft up`` and ``pft status`` show). A read
+gathers every reply before sending one, so a page found damaged while serving
+(SQLite's "malformed") answers that error alone, never part of the tasks, and
+stops the service the same way. ``pft library --backup DEST`` copies the file
+(SQLite's online backup, safe while the service runs); ``--restore FROM``
+replaces it by a checked copy (stop the service first).
 """
 
 from __future__ import annotations
 
 import logging
+import sqlite3
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -33,7 +46,9 @@ from . import keys, schema
 from .args import DEFAULT_DB, add_library_args, script_args
 from .node import Node, reply, reply_error, run_service
 from .session import ZenohOptions, options_from_args
-from .store import TaskStore
+from .store import StoreError, TaskStore, restore
+
+EXIT_DAMAGED = 3   # the library file is damaged: restarting will not help
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +87,7 @@ class LibraryService:
 
     def __init__(self, node: Node, store: TaskStore) -> None:
         self.node, self.store = node, store
+        self.damaged: str | None = None   # why the file can no longer be served
         s = node.session
         self._changed = s.declare_publisher(keys.LIBRARY_CHANGED)
         self._queryable = s.declare_queryable(keys.tasks_all(), self._on_query)
@@ -119,6 +135,9 @@ class LibraryService:
         except schema.PayloadError as exc:
             self.node.bad_input("task", exc)
             reply_error(query, str(exc))
+        except sqlite3.DatabaseError as exc:
+            self._damaged(f"{self.store.path}: damaged ({exc})")
+            reply_error(query, f"library file damaged: {exc}")
         except Exception as exc:  # a failing query must not take the service down
             log.exception("query %s failed", query.selector)
             reply_error(query, f"internal error: {exc!r}")
@@ -143,36 +162,68 @@ class LibraryService:
         exact = "*" not in str(wanted)
         stored = set(self.store.labels())
         labels = [keys.parse_task_key(wanted)[0]] if exact else sorted(stored)
-        answered = False
+        replies = []   # all read before any is sent: a damaged page answers an error, not part of the tasks
         for label in (lb for lb in labels if lb in stored):
             if wanted.intersects(zenoh.KeyExpr(keys.task_key(label))):
                 task = self.store.get(label, with_entry=not summary)
                 if task is not None:
-                    reply(query, keys.task_key(label), schema.encode(task))
-                    answered = True
+                    replies.append((keys.task_key(label), schema.encode(task)))
             if wanted.intersects(zenoh.KeyExpr(keys.demos_key(label))):
                 demos = schema.DemosMessage(label, tuple(self.store.demos(label)))
-                reply(query, keys.demos_key(label), schema.encode(demos))
-                answered = True
-        if exact and not answered:
+                replies.append((keys.demos_key(label), schema.encode(demos)))
+        for key, data in replies:
+            reply(query, key, data)
+        if exact and not replies:
             reply_error(query, f"no task {labels[0]!r} in the library", label=labels[0])
+
+    def _damaged(self, reason: str) -> None:
+        """Stop serving a file SQLite found damaged; :func:`main` exits with the reason."""
+        if self.damaged is None:
+            self.damaged = reason
+            self.node.count("damaged")
+            log.error("%s; stopping", reason)
+        self.node.stop.set()
 
     def close(self) -> None:
         for entity in (self._subscriber, self._queryable, self._writes, self._changed):
             entity.undeclare()
 
 
-def main(options: ZenohOptions | None = None, db: str | Path = DEFAULT_DB, *, id: str | None = None) -> int:
-    """Run the library service until SIGINT/SIGTERM."""
-    store = TaskStore(db)
+def fail(reason: str) -> int:
+    """Report why the library cannot serve as the last line of stderr; :data:`EXIT_DAMAGED`."""
+    print(f"library: error: {reason}", file=sys.stderr, flush=True)
+    return EXIT_DAMAGED
+
+
+def main(options: ZenohOptions | None = None, db: str | Path = DEFAULT_DB, *, id: str | None = None,
+         backup: str | Path | None = None, restore_from: str | Path | None = None) -> int:
+    """Run the library service until SIGINT/SIGTERM, or copy the file to ``backup`` / restore it from
+    ``restore_from`` and return; :data:`EXIT_DAMAGED` (reason on stderr) for a damaged file."""
     try:
-        return run_service("library", options, id, lambda node: LibraryService(node, store),
+        if restore_from is not None:
+            print(f"restored {restore(restore_from, db)} tasks from {restore_from} into {db}")
+            return 0
+        store = TaskStore(db)
+    except (StoreError, FileNotFoundError) as exc:
+        return fail(str(exc))
+    services: list[LibraryService] = []
+
+    def start(node: Node) -> LibraryService:
+        services.append(LibraryService(node, store))
+        return services[0]
+    try:
+        if backup is not None:
+            store.backup(backup)
+            print(f"backed up {len(store.labels())} tasks from {db} to {backup}")
+            return 0
+        code = run_service("library", options, id, start,
                            lambda node: f"library {node.id} serving {keys.tasks_all()} from {db} "
                                         f"({len(store.labels())} tasks, revision {store.revision})")
     finally:
         store.close()
+    return fail(services[0].damaged) if services and services[0].damaged else code
 
 
 if __name__ == "__main__":
     _a = script_args(add_library_args, __doc__)
-    raise SystemExit(main(options_from_args(_a), _a.db, id=_a.id))
+    raise SystemExit(main(options_from_args(_a), _a.db, id=_a.id, backup=_a.backup, restore_from=_a.restore))

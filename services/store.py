@@ -11,14 +11,22 @@ Every write is one transaction (``BEGIN IMMEDIATE`` … ``COMMIT``) with
 ``synchronous=FULL``, so once :meth:`TaskStore.put` returns the write survives
 the process being killed at any moment (and a power cut). Readers see a
 consistent snapshot. The store knows nothing of Zenoh.
+
+Opening checks the file (:meth:`TaskStore.check`): SQLite's ``PRAGMA
+quick_check``, then every stored entry's zip checksums and every JSON column.
+A damaged file raises :class:`DamagedStore` naming the first problem, so that
+nothing is served from it. :meth:`TaskStore.backup` and :func:`restore` copy a
+file with SQLite's online backup API (a consistent copy while writes go on).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import sqlite3
 import threading
 import time
+import zipfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -52,6 +60,10 @@ class StoreError(RuntimeError):
     """The database file is from an unknown schema version or otherwise unusable."""
 
 
+class DamagedStore(StoreError):
+    """The database file failed its integrity check (or SQLite found it malformed while reading)."""
+
+
 class TaskStore:
     """Task entries and their demonstrations in one SQLite file; safe to share between threads.
 
@@ -68,9 +80,31 @@ class TaskStore:
         # isolation_level=None: transactions are explicit, one per write.
         self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=30.0)
         self._lock = threading.Lock()
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._migrate()
+        try:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self.check()
+            self._migrate()
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            raise DamagedStore(f"{self.path}: damaged ({exc})") from None
+        except StoreError:
+            self._db.close()
+            raise
+
+    def check(self) -> None:
+        """:class:`DamagedStore` naming the first problem of the file: SQLite's quick_check, then each
+        stored entry's zip checksums and each JSON column (a damaged page inside a blob passes quick_check)."""
+        problems = [r[0] for r in self._rows("PRAGMA quick_check(5)")]
+        if problems != ["ok"]:
+            raise DamagedStore(f"{self.path}: damaged ({'; '.join(problems)})")
+        tables = {r[0] for r in self._rows("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if "tasks" in tables:
+            for label, entry, subtasks, relevant in self._rows("SELECT label, entry, subtasks, relevant FROM tasks"):
+                _check_row(self.path, f"task {label!r}", entry, (subtasks, relevant))
+        if "demos" in tables:
+            for label, idx, doc in self._rows("SELECT label, idx, doc FROM demos"):
+                _check_row(self.path, f"demonstration {idx} of {label!r}", None, (doc,))
 
     def _migrate(self) -> None:
         with self._lock:
@@ -166,6 +200,15 @@ class TaskStore:
     def revision(self) -> int:
         return self._rows("SELECT value FROM counters WHERE name = 'revision'")[0][0]
 
+    def backup(self, dest: str | Path) -> None:
+        """Copy the database to ``dest`` (replaced) with SQLite's online backup: consistent while writes go on."""
+        target = sqlite3.connect(str(dest))
+        try:
+            with self._lock:
+                self._db.backup(target)
+        finally:
+            target.close()
+
     def close(self) -> None:
         with self._lock:
             self._db.close()
@@ -175,3 +218,29 @@ class TaskStore:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _check_row(path: str, what: str, entry: bytes | None, texts: tuple[str, ...]) -> None:
+    try:
+        if entry is not None:
+            with zipfile.ZipFile(io.BytesIO(entry)) as zf:
+                bad = zf.testzip()
+            if bad is not None:
+                raise ValueError(f"member {bad} fails its checksum")
+        for text in texts:
+            json.loads(text)
+    except (ValueError, zipfile.BadZipFile, TypeError, RecursionError) as exc:
+        raise DamagedStore(f"{path}: damaged ({what}: {exc})") from None
+
+
+def restore(source: str | Path, path: str | Path) -> int:
+    """Replace the database at ``path`` by a checked copy of ``source`` (SQLite's backup API); the number
+    of tasks restored. Stop the library service first: a restore under it sends no change notices."""
+    if not Path(source).is_file():
+        raise FileNotFoundError(f"{source}: no such library file")
+    with TaskStore(source) as src:
+        n = len(src.labels())
+        src.backup(path)
+    with TaskStore(path):   # the copy passes the same check
+        pass
+    return n
