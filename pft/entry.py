@@ -28,6 +28,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -282,7 +283,7 @@ def _read_npz(source: Any, where: str, max_bytes: int = MAX_LIBRARY_BYTES) -> li
             members = _members(zf, where, max_bytes)
             header = _header(_array(zf, members.pop("header")), where)
             arrays = {name: _array(zf, info) for name, info in members.items()}
-    except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
         raise ValueError(f"{where}: not a pft library file ({exc})") from None
     except ValueError as exc:
         raise ValueError(exc if str(exc).startswith(where) else f"{where}: {exc}") from None

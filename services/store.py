@@ -27,6 +27,7 @@ import sqlite3
 import threading
 import time
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -229,7 +230,7 @@ def _check_row(path: str, what: str, entry: bytes | None, texts: tuple[str, ...]
                 raise ValueError(f"member {bad} fails its checksum")
         for text in texts:
             json.loads(text)
-    except (ValueError, zipfile.BadZipFile, TypeError, RecursionError) as exc:
+    except (ValueError, zipfile.BadZipFile, zlib.error, OSError, EOFError, TypeError, RecursionError) as exc:
         raise DamagedStore(f"{path}: damaged ({what}: {exc})") from None
 
 

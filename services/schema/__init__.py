@@ -9,7 +9,7 @@ from .base import VERSION, ErrorReply, Message, Stats, decode, encode
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
-from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
+from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
                     StateMessage, StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,

@@ -12,7 +12,8 @@ from pft.recording import Demo, demo_of
 
 from .base import Count, Message
 
-Envs = Annotated[int, msgspec.Meta(ge=1)]
+MAX_ENVS = 10_000   # environments pre-learned per request: beyond, one request would hold a worker for hours
+Envs = Annotated[int, msgspec.Meta(ge=1, le=MAX_ENVS)]
 
 
 class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
