@@ -3,8 +3,10 @@
 A request is a get with a JSON payload holding the label and the
 demonstrations in the recording format's per-sample schema. The query
 callback only decodes and queues it: learning runs in a worker pool
-(``--workers``, default 2), so a long request never blocks another. A
-payload that does not decode gets an error reply naming the field.
+(``--workers``, default 2), so a long request never blocks another. Every
+query is answered: a payload that does not decode gets an error reply naming
+the field (counted ``bad_learn``, ``learn_too_large``, ``learn_too_deep`` …),
+a full queue "learner busy" (``busy``).
 
 ``pft/learn/activity`` (:class:`~services.schema.LearnRequest`): the worker
 calls ``TaskLibrary().learn_activity`` (with ``progress`` reported as
@@ -126,6 +128,7 @@ class LearnerService:
                             for e, work in ((ACTIVITY, self._learn), (PLAN, self._learn_plan))]
 
     def _on_query(self, query: zenoh.Query, endpoint: Endpoint, work: Callable) -> None:
+        """Decode and queue one request; every query that is not queued is answered with a named error."""
         try:
             if query.payload is None:
                 raise schema.PayloadError(f"{endpoint.what}: a learn request needs a JSON payload")
@@ -134,7 +137,13 @@ class LearnerService:
             self.node.bad_input(endpoint.what, exc)
             reply_error(query, str(exc))
             return
+        except Exception as exc:  # noqa: BLE001 - a query left unanswered waits out its client's timeout
+            self.node.count("failed")
+            log.exception("%s request not decoded", endpoint.what)
+            reply_error(query, f"{endpoint.what}: internal error decoding the request: {exc!r}")
+            return
         if not self._busy.acquire(blocking=False):
+            self.node.count("busy")
             reply_error(query, "learner busy: too many requests waiting", label=request.label)
             return
         self.node.count("requests")
