@@ -191,7 +191,7 @@ class LibraryService:
 
 def fail(reason: str) -> int:
     """Report why the library cannot serve as the last line of stderr; :data:`EXIT_DAMAGED`."""
-    print(f"library: error: {reason}", file=sys.stderr, flush=True)
+    print(f"library: error: {' '.join(reason.split())}", file=sys.stderr, flush=True)
     return EXIT_DAMAGED
 
 

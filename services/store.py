@@ -96,7 +96,7 @@ class TaskStore:
     def check(self) -> None:
         """:class:`DamagedStore` naming the first problem of the file: SQLite's quick_check, then each
         stored entry's zip checksums and each JSON column (a damaged page inside a blob passes quick_check)."""
-        problems = [r[0] for r in self._rows("PRAGMA quick_check(5)")]
+        problems = [" ".join(str(r[0]).split()) for r in self._rows("PRAGMA quick_check(5)")]   # one line each
         if problems != ["ok"]:
             raise DamagedStore(f"{self.path}: damaged ({'; '.join(problems)})")
         tables = {r[0] for r in self._rows("SELECT name FROM sqlite_master WHERE type = 'table'")}
