@@ -40,6 +40,7 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import zipfile
 from pathlib import Path
@@ -284,25 +285,42 @@ def robot_flood(n_robots: int = 5000, *, tmp: str | Path | None = None) -> dict:
 
 
 # -- kill -9 of the library --------------------------------------------------------------------------
-def kill_library(n_writes: int = 300, kill_every: int = 100, *, tmp: str | Path | None = None) -> dict:
-    """``n_writes`` acknowledged writes, the library SIGKILLed every ``kill_every``; acknowledged ones missing after."""
+def _killer(cluster, stop: threading.Event, every_s: float, kills: list[int], seed: int = 0) -> None:
+    """SIGKILL the library at random moments (about every ``every_s`` s) until ``stop``; each kill's pid in ``kills``."""
+    rng = np.random.default_rng(seed)
+    while not stop.wait(float(rng.uniform(0.5, 1.5)) * every_s):
+        pid = cluster.child("library").pid
+        if pid is not None:
+            os.kill(pid, signal.SIGKILL)
+            kills.append(pid)
+
+
+def kill_library(n_writes: int = 600, every_s: float = 1.5, *, tmp: str | Path | None = None) -> dict:
+    """``n_writes`` writes, each retried until acknowledged, while the library is SIGKILLed at random moments
+    (about every ``every_s`` s, restarted by the supervisor); acknowledged tasks missing afterwards."""
     from pft import TaskLibrary
     from pft.datasets import world2d
     from services import client
     from services.library import task_message
     entry = TaskLibrary().learn_activity("w", world2d.generate("to_bin", 5, rng=1), n_envs=5, rng=0)
     acknowledged: dict[str, int] = {}
+    kills: list[int] = []
+    failed = 0
+    stop = threading.Event()
     with tempfile.TemporaryDirectory(dir=tmp) as d, _cluster(Path(d), ("library",)) as cluster:
+        killer = threading.Thread(target=_killer, args=(cluster, stop, every_s, kills), daemon=True)
+        killer.start()
         for i in range(n_writes):
-            if i and i % kill_every == 0:
-                os.kill(cluster.child("library").pid, signal.SIGKILL)
-            label = f"w{i}"
-            try:
-                ack = client.store_task(cluster.session, task_message(dataclasses.replace(entry, label=label)),
-                                        timeout=2.0)
-                acknowledged[label] = ack.revision
-            except client.ServiceError:
-                continue   # written while the library was down: not acknowledged, nothing promised
+            label, task = f"w{i}", task_message(dataclasses.replace(entry, label=f"w{i}"))
+            for _ in range(200):   # a client retries until the restarted library acknowledges
+                try:
+                    acknowledged[label] = client.store_task(cluster.session, task, timeout=2.0).revision
+                    break
+                except client.ServiceError:
+                    failed += 1    # not acknowledged: nothing promised
+                    time.sleep(0.05)
+        stop.set()
+        killer.join()
         client.wait_for(cluster.session, "library", timeout=30.0)
         deadline = time.monotonic() + 30.0
         stored: set[str] = set()
@@ -312,8 +330,8 @@ def kill_library(n_writes: int = 300, kill_every: int = 100, *, tmp: str | Path 
                 break
             except client.ServiceError:
                 time.sleep(0.5)
-        return {"writes": n_writes, "acknowledged": len(acknowledged),
-                "missing": len(set(acknowledged) - stored), "kills": n_writes // kill_every - (n_writes % kill_every == 0)}
+        return {"writes": n_writes, "acknowledged": len(acknowledged), "unacknowledged_attempts": failed,
+                "missing": len(set(acknowledged) - stored), "kills": len(kills)}
 
 
 # -- a damaged library file ----------------------------------------------------------------------------
