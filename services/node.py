@@ -64,10 +64,12 @@ class Node:
     def count(self, what: str, n: int = 1) -> None:
         self.counters[what] += n
 
-    def bad_input(self, what: str, error: Exception | str) -> None:
+    def bad_input(self, what: str, error: Exception | str, where: str = "") -> None:
         """Count a payload that failed validation under its reason's name (:func:`pft.codec.counter_name`:
-        ``bad_state``, ``state_too_large`` …) and log it, at most once per reason in WARN_PERIOD_S."""
+        ``bad_state``, ``state_too_large`` …) and log it (``where`` it came from first), at most once per
+        reason in WARN_PERIOD_S."""
         name = codec.counter_name(what, error) if isinstance(error, Exception) else f"bad_{what}"
+        error = f"{where}: {error}" if where else error
         self.counters[name] += 1
         now, count = time.monotonic(), self.counters[name]
         last, then = self._warned.get(name, (-WARN_PERIOD_S, 0))

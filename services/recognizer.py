@@ -324,7 +324,7 @@ class RecognizerService:
             if name != robot:
                 raise schema.PayloadError(f"state.robot: {name!r} does not match the key's robot {robot!r}")
         except schema.PayloadError as exc:
-            self.node.bad_input("state", f"{key}: {exc}")
+            self.node.bad_input("state", exc, key)
             return
         counters = self.node.counters
         stream = self.streams.get(robot) or self.stream(robot)
@@ -348,7 +348,7 @@ class RecognizerService:
         try:
             msg = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage)
         except schema.PayloadError as exc:
-            self.node.bad_input("episode", f"{key}: {exc}")
+            self.node.bad_input("episode", exc, key)
             return
         stream = self.stream(robot)
         if stream is None:
