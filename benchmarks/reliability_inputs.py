@@ -285,45 +285,45 @@ def robot_flood(n_robots: int = 5000, *, tmp: str | Path | None = None) -> dict:
 
 
 # -- kill -9 of the library --------------------------------------------------------------------------
-def _killer(cluster, stop: threading.Event, every_s: float, kills: list[int], seed: int = 0) -> None:
-    """SIGKILL the library at random moments (about every ``every_s`` s) until ``stop``; each kill's pid in ``kills``."""
-    rng = np.random.default_rng(seed)
-    while not stop.wait(float(rng.uniform(0.5, 1.5)) * every_s):
+def _kill_soon(cluster, delay_s: float, kills: list[int]) -> None:
+    """SIGKILL the library ``delay_s`` from now (a timer thread), so that it dies in the middle of a write."""
+    def kill() -> None:
         pid = cluster.child("library").pid
         if pid is not None:
             os.kill(pid, signal.SIGKILL)
             kills.append(pid)
+    threading.Timer(delay_s, kill).start()
 
 
-def kill_library(n_writes: int = 600, every_s: float = 1.5, *, tmp: str | Path | None = None) -> dict:
-    """``n_writes`` writes, each retried until acknowledged, while the library is SIGKILLed at random moments
-    (about every ``every_s`` s, restarted by the supervisor); acknowledged tasks missing afterwards."""
+def kill_library(n_writes: int = 600, kill_every: int = 100, *, tmp: str | Path | None = None,
+                 seed: int = 0) -> dict:
+    """``n_writes`` writes, each retried until acknowledged; every ``kill_every`` writes the library is SIGKILLed
+    a random 0–20 ms into a write (the supervisor restarts it). Acknowledged tasks missing afterwards."""
     from pft import TaskLibrary
     from pft.datasets import world2d
     from services import client
     from services.library import task_message
     entry = TaskLibrary().learn_activity("w", world2d.generate("to_bin", 5, rng=1), n_envs=5, rng=0)
+    rng = np.random.default_rng(seed)
     acknowledged: dict[str, int] = {}
     kills: list[int] = []
     failed = 0
-    stop = threading.Event()
     with tempfile.TemporaryDirectory(dir=tmp) as d, _cluster(Path(d), ("library",)) as cluster:
-        killer = threading.Thread(target=_killer, args=(cluster, stop, every_s, kills), daemon=True)
-        killer.start()
         for i in range(n_writes):
             label, task = f"w{i}", task_message(dataclasses.replace(entry, label=f"w{i}"))
-            for _ in range(200):   # a client retries until the restarted library acknowledges
+            if i and i % kill_every == 0:
+                _kill_soon(cluster, float(rng.uniform(0.0, 0.02)), kills)
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline:   # a client retries until the restarted library acknowledges
                 try:
                     acknowledged[label] = client.store_task(cluster.session, task, timeout=2.0).revision
                     break
                 except client.ServiceError:
                     failed += 1    # not acknowledged: nothing promised
                     time.sleep(0.05)
-        stop.set()
-        killer.join()
         client.wait_for(cluster.session, "library", timeout=30.0)
-        deadline = time.monotonic() + 30.0
         stored: set[str] = set()
+        deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:
             try:
                 stored = {t.label for t in client.list_tasks(cluster.session)}
