@@ -260,7 +260,7 @@ def poison(*, tmp: str | Path | None = None) -> dict:
 
 
 # -- made-up robots --------------------------------------------------------------------------------
-def robot_flood(n_robots: int = 5000, *, tmp: str | Path | None = None) -> dict:
+def robot_flood(n_robots: int = 5000, *, settle_s: float = 2.0, tmp: str | Path | None = None) -> dict:
     """Valid states of ``n_robots`` made-up robots; robots tracked after, a valid robot's p99 before and after."""
     import msgspec
 
@@ -276,7 +276,7 @@ def robot_flood(n_robots: int = 5000, *, tmp: str | Path | None = None) -> dict:
             cluster.session.put(keys.state_key(robot), json.dumps(dict(doc, robot=robot)).encode())
             if i % 200 == 199:
                 time.sleep(0.02)
-        time.sleep(2.0)
+        time.sleep(settle_s)
         stats = cluster.stats("recognizer")
         p99_after = _valid_p99(cluster)
         return {"robots_sent": n_robots, "robots_tracked": stats.get("robots", 0),

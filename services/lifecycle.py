@@ -22,7 +22,7 @@ and the slot of tubes built ahead (:class:`Ahead`)::
        │                     every waiting sample answered       │
        └─────────────────────────── stop ────────────────────────┘
 
-      NONE ── idle sample, READY_PERIOD_S after the last build ──► BUILDING (BuildAhead submitted)
+      NONE ── idle sample (not the robot's first), READY_PERIOD_S after the last build ──► BUILDING
       BUILDING ── tubes ready, the library unchanged ──► READY
       BUILDING ── build failed, or the library changed ──► NONE
       READY ── episode start (used or not), rest pose moved, library reload ──► NONE
@@ -202,6 +202,7 @@ class Lifecycle:
         self.last_t = -math.inf                     # time of the episode's last sample
         self._pending: list[tuple[int, float, tuple[State, ...], float]] = []   # (seq, t, feed, received)
         self._prepared_at = -math.inf
+        self._rested = False                        # an idle sample came: the next one may build ahead
         self._effects, self._builder, self._clock = effects, build, clock
         self._answer, self._count = effects.answer, effects.count
 
@@ -397,6 +398,9 @@ class Lifecycle:
             if fits(self.ready.environment, state, self.rule.move_threshold):
                 return
             self._drop_ready()   # the rest pose moved beyond tolerance
+        if not self._rested:   # a name that sends one sample and no more is not worth tubes
+            self._rested = True
+            return
         now = self._clock()
         if now - self._prepared_at < READY_PERIOD_S:   # things keep moving: do not build on every sample
             return

@@ -102,9 +102,7 @@ class RobotStream:
         self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
         self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
         self._encoder: schema.LikelihoodsEncoder | None = None
-        self._likelihoods = service.node.session.declare_publisher(keys.likelihoods_key(robot))
-        self._tubes = service.node.session.declare_publisher(keys.tubes_key(robot))
-        self._plan = service.node.session.declare_publisher(keys.plan_key(robot))
+        self._publishers: tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher] | None = None
         self._warned: dict[str, float] = {}
         self.last_seen = time.perf_counter()   # of its last state sample
         self.lifecycle = Lifecycle(robot, service.rule, self, build=service.build, library=library,
@@ -120,11 +118,11 @@ class RobotStream:
                 encoder = self._encoder = schema.LikelihoodsEncoder(result.labels)
             data = encoder.encode(self.robot, episode, seq, t, result.ll, result.unknown, result.best,
                                   result.n_star, result.lengths, time.perf_counter() - received)
-        self._likelihoods.put(data)
+        (self._publishers or self._declare())[0].put(data)
         self._counters["likelihoods"] += 1
 
     def plan(self, episode: int, seq: int, t: float, result: PlanResult) -> None:
-        self._plan.put(schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result)))
+        (self._publishers or self._declare())[2].put(schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result)))
         self._counters["plans"] += 1
 
     def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
@@ -137,7 +135,7 @@ class RobotStream:
         message = schema.TubesMessage.of(self.robot, episode, recognizer.tubes if recognizer is not None else {},
                                          environment)
         self.tubes_message, self.tubes_json = message, None
-        if self._tubes.matching_status.matching:
+        if (self._publishers or self._declare())[1].matching_status.matching:
             self._service.side.submit(self._send_tubes, message)
 
     def submit(self, job: Job) -> None:
@@ -155,7 +153,7 @@ class RobotStream:
     def _send_tubes(self, message: schema.TubesMessage) -> None:
         data = self.encoded_tubes(message)
         if data is not None:
-            self._tubes.put(data)
+            (self._publishers or self._declare())[1].put(data)
 
     def encoded_tubes(self, message: schema.TubesMessage) -> bytes | None:
         """The JSON of ``message``, kept for later gets; None if newer tubes replaced it meanwhile."""
@@ -166,10 +164,18 @@ class RobotStream:
             self.tubes_json = data
         return data
 
+    def _declare(self) -> tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher]:
+        """The likelihoods, tubes and plan publishers, declared at the robot's first episode: a robot
+        name that never runs one costs no Zenoh declarations."""
+        session = self._service.node.session
+        self._publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
+                            session.declare_publisher(keys.tubes_key(self.robot)),
+                            session.declare_publisher(keys.plan_key(self.robot)))
+        return self._publishers
+
     def close(self) -> None:
-        self._likelihoods.undeclare()
-        self._tubes.undeclare()
-        self._plan.undeclare()
+        for publisher in self._publishers or ():
+            publisher.undeclare()
 
 
 def warm_up() -> None:

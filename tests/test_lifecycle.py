@@ -115,9 +115,9 @@ def test_idle_samples_are_not_answered_and_ask_for_one_build_ahead():
     assert effects.answers == []
     assert (life.phase, life.ahead) == (Phase.IDLE, Ahead.BUILDING)
     assert [type(j) for j in effects.jobs] == [BuildAhead]
-    assert effects.jobs[0].environment.t == 0.0 and effects.jobs[0].revision == 0
+    assert effects.jobs[0].environment.t == 0.1 and effects.jobs[0].revision == 0   # not on a robot's first sample
     run(life, effects)
-    assert life.ahead is Ahead.READY and life.ready.environment.t == 0.0 and life.ready.revision == 0
+    assert life.ahead is Ahead.READY and life.ready.environment.t == 0.1 and life.ready.revision == 0
 
 
 def test_an_episode_starting_where_the_tubes_were_built_ahead_runs_at_once():
@@ -134,7 +134,7 @@ def test_an_episode_starting_where_the_tubes_were_built_ahead_runs_at_once():
 
 def test_rest_pose_moved_beyond_tolerance_invalidates_the_ready_tubes():
     life, effects, clock, built = make(EpisodeRule(auto=False, move_threshold=0.1))
-    feed(life, [state(0.0)])
+    feed(life, [state(0.0), state(0.0)])
     run(life, effects)
     feed(life, [state(0.1, obj=5.05)], seq0=1)                # within tolerance: still ready
     assert life.ahead is Ahead.READY and effects.jobs == []
@@ -237,6 +237,12 @@ def test_gaps_in_seq_are_counted_as_missed_states():
     for seq in (0, 1, 4, 5, 9):
         life.on_state(seq, state(0.1 * seq), 0.0)
     assert effects.counts["missed_states"] == 2 + 3
+
+
+def test_a_robot_that_sends_one_sample_gets_no_tubes_built_ahead():
+    life, effects, clock, built = make()
+    feed(life, [state(0.0)])
+    assert life.ahead is Ahead.NONE and effects.jobs == [] and built == []
 
 
 def test_a_seq_jump_beyond_the_queue_is_counted_apart_from_missed_states():
