@@ -102,7 +102,7 @@ class RobotStream:
         self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
         self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
         self._encoder: schema.LikelihoodsEncoder | None = None
-        self._publishers: tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher] | None = None
+        self.publishers: tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher] | None = None
         self._warned: dict[str, float] = {}
         self.last_seen = time.perf_counter()   # of its last state sample
         self.lifecycle = Lifecycle(robot, service.rule, self, build=service.build, library=library,
@@ -118,11 +118,11 @@ class RobotStream:
                 encoder = self._encoder = schema.LikelihoodsEncoder(result.labels)
             data = encoder.encode(self.robot, episode, seq, t, result.ll, result.unknown, result.best,
                                   result.n_star, result.lengths, time.perf_counter() - received)
-        (self._publishers or self._declare())[0].put(data)
+        (self.publishers or self.declare())[0].put(data)
         self._counters["likelihoods"] += 1
 
     def plan(self, episode: int, seq: int, t: float, result: PlanResult) -> None:
-        (self._publishers or self._declare())[2].put(schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result)))
+        (self.publishers or self.declare())[2].put(schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result)))
         self._counters["plans"] += 1
 
     def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
@@ -135,7 +135,7 @@ class RobotStream:
         message = schema.TubesMessage.of(self.robot, episode, recognizer.tubes if recognizer is not None else {},
                                          environment)
         self.tubes_message, self.tubes_json = message, None
-        if (self._publishers or self._declare())[1].matching_status.matching:
+        if (self.publishers or self.declare())[1].matching_status.matching:
             self._service.side.submit(self._send_tubes, message)
 
     def submit(self, job: Job) -> None:
@@ -153,7 +153,7 @@ class RobotStream:
     def _send_tubes(self, message: schema.TubesMessage) -> None:
         data = self.encoded_tubes(message)
         if data is not None:
-            (self._publishers or self._declare())[1].put(data)
+            (self.publishers or self.declare())[1].put(data)
 
     def encoded_tubes(self, message: schema.TubesMessage) -> bytes | None:
         """The JSON of ``message``, kept for later gets; None if newer tubes replaced it meanwhile."""
@@ -164,17 +164,17 @@ class RobotStream:
             self.tubes_json = data
         return data
 
-    def _declare(self) -> tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher]:
-        """The likelihoods, tubes and plan publishers, declared at the robot's first episode: a robot
-        name that never runs one costs no Zenoh declarations."""
+    def declare(self) -> tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher]:
+        """The likelihoods, tubes and plan publishers, declared at the robot's second message (or first
+        use): a robot name that sends one sample costs no Zenoh declarations."""
         session = self._service.node.session
-        self._publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
+        self.publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
                             session.declare_publisher(keys.tubes_key(self.robot)),
                             session.declare_publisher(keys.plan_key(self.robot)))
-        return self._publishers
+        return self.publishers
 
     def close(self) -> None:
-        for publisher in self._publishers or ():
+        for publisher in self.publishers or ():
             publisher.undeclare()
 
 
@@ -333,7 +333,11 @@ class RecognizerService:
             self.node.bad_input("state", exc, key)
             return
         counters = self.node.counters
-        stream = self.streams.get(robot) or self.stream(robot)
+        stream = self.streams.get(robot)
+        if stream is None:
+            stream = self.stream(robot)
+        elif stream.publishers is None:
+            stream.declare()
         if received - self._swept > SWEEP_PERIOD_S:
             self._sweep(received)
         if stream is None:
@@ -359,6 +363,8 @@ class RecognizerService:
         stream = self.stream(robot)
         if stream is None:
             return
+        if stream.publishers is None:
+            stream.declare()
         with stream.lock:
             stream.lifecycle.on_command(msg.command)
         log.info("robot %s: episode command %s", robot, msg.command)

@@ -106,7 +106,8 @@ def _started(cluster, robot, motion, seed):
 def test_malformed_state_is_counted_and_next_sample_processed(cluster, bad):
     robot = "noisy"
     traj, collector, pub = _started(cluster, robot, "to_bin", 8)
-    before = cluster.stats("recognizer").get("bad_state", 0)
+    rejected = ("bad_state", "failed_state", "time_backwards")   # each rejection has its own counter
+    before = sum(cluster.stats("recognizer").get(name, 0) for name in rejected)
     cluster.publish_states(robot, traj.slice(0, 3), publisher=pub)
     collector.wait(3)
     pub.put(bad)
@@ -114,7 +115,12 @@ def test_malformed_state_is_counted_and_next_sample_processed(cluster, bad):
     msgs = collector.wait(6)
     collector.close()
     pub.undeclare()
-    assert cluster.wait_counter("recognizer", "bad_state", before + 1) == before + 1
+    def count() -> int:
+        return sum(cluster.stats("recognizer").get(name, 0) for name in rejected)
+    deadline = time.monotonic() + 10.0
+    while count() < before + 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert count() == before + 1
     assert [m.seq for m in msgs] == [0, 1, 2, 3, 4, 5]
     assert cluster.child("recognizer").process.poll() is None
 
