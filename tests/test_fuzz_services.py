@@ -95,3 +95,17 @@ def test_malformed_payloads_are_each_counted_and_the_services_stay_up(cluster):
     assert all(cluster.stats(s) for s in ("library", "learner", "recognizer"))
     assert all(c.restarts == 0 for c in cluster.children)
     assert _tracebacks(cluster) == 0
+
+
+def test_robots_beyond_the_limit_are_refused_and_silent_ones_forgotten(tmp_path):
+    with LocalCluster(tmp_path, ("recognizer",),
+                      recognizer_args=("--no-auto", "--max-robots", "3", "--robot-idle-s", "1.0")) as c:
+        state = b'{"v":1,"t":0.0,"effector":{"p":[0.0,0.0]}}'
+        for i in range(5):
+            c.session.put(keys.state_key(f"ghost{i}"), state)
+        assert c.wait_counter("recognizer", "robot_limit", 2) == 2
+        assert c.stats("recognizer")["robots"] == 3
+        time.sleep(2.5)                                  # silent for longer than --robot-idle-s
+        c.session.put(keys.state_key("fresh"), state)    # the sweep forgets the ghosts; fresh is admitted
+        assert c.wait_counter("recognizer", "robots_expired", 3) == 3
+        assert c.stats("recognizer")["robots"] == 1 and c.stats("recognizer")["robot_limit"] == 2
