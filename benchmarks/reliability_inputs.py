@@ -65,7 +65,11 @@ def _valid_traj():
     return resample(world2d.generate("to_bin", 1, rng=5)[0], rate=VALID_RATE_HZ)
 
 
-def _valid_p99(cluster, robot: str = "valid") -> float:
+def _valid_p99(cluster, robot: str = "valid", *, warm_up: bool = False) -> float:
+    """A valid robot's state → likelihoods p99 over one episode; ``warm_up`` runs one short episode first
+    (the robot's first episode declares its publishers and builds its first tubes)."""
+    if warm_up:
+        stream(cluster, [robot], _valid_traj(), duration=1.0, rate=VALID_RATE_HZ, idle_s=0.3)
     return stream(cluster, [robot], _valid_traj(), duration=VALID_DURATION_S, rate=VALID_RATE_HZ,
                   idle_s=0.3)["p99_s"]
 
@@ -154,7 +158,7 @@ def fuzz(n: int = 10_000, *, seed: int = 0, tmp: str | Path | None = None) -> di
     with tempfile.TemporaryDirectory(dir=tmp) as d, _cluster(Path(d)) as cluster:
         learn_library(cluster.session, 2, n_demos=6, n_envs=10)
         cluster.wait_tasks(2)
-        p99_before = _valid_p99(cluster)
+        p99_before = _valid_p99(cluster, warm_up=True)
         rejected0, states0 = _rejections(cluster), cluster.stats("recognizer").get("states", 0)
         sent = accepted = unanswered = 0
         for endpoint, payload in malformed(n, seed):
@@ -269,7 +273,7 @@ def robot_flood(n_robots: int = 5000, *, settle_s: float = 2.0, tmp: str | Path 
     with tempfile.TemporaryDirectory(dir=tmp) as d, _cluster(Path(d)) as cluster:
         learn_library(cluster.session, 2, n_demos=6, n_envs=10)
         cluster.wait_tasks(2)
-        p99_before = _valid_p99(cluster)
+        p99_before = _valid_p99(cluster, warm_up=True)
         doc = msgspec.to_builtins(schema.StateMessage.from_state("x", 0, traj.state(0), orientation=False))
         for i in range(n_robots):
             robot = f"ghost{i}"
