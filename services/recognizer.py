@@ -103,6 +103,7 @@ class RobotStream:
         self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
         self._encoder: schema.LikelihoodsEncoder | None = None
         self.publishers: tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher] | None = None
+        self._declaring = threading.Lock()
         self._warned: dict[str, float] = {}
         self.last_seen = time.perf_counter()   # of its last state sample
         self.lifecycle = Lifecycle(robot, service.rule, self, build=service.build, library=library,
@@ -122,7 +123,8 @@ class RobotStream:
         self._counters["likelihoods"] += 1
 
     def plan(self, episode: int, seq: int, t: float, result: PlanResult) -> None:
-        (self.publishers or self.declare())[2].put(schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result)))
+        data = schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result))
+        (self.publishers or self.declare())[2].put(data)
         self._counters["plans"] += 1
 
     def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
@@ -167,10 +169,12 @@ class RobotStream:
     def declare(self) -> tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher]:
         """The likelihoods, tubes and plan publishers, declared at the robot's second message (or first
         use): a robot name that sends one sample costs no Zenoh declarations."""
-        session = self._service.node.session
-        self.publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
-                            session.declare_publisher(keys.tubes_key(self.robot)),
-                            session.declare_publisher(keys.plan_key(self.robot)))
+        with self._declaring:   # the states and episode-start threads may both get here first
+            if self.publishers is None:
+                session = self._service.node.session
+                self.publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
+                                   session.declare_publisher(keys.tubes_key(self.robot)),
+                                   session.declare_publisher(keys.plan_key(self.robot)))
         return self.publishers
 
     def close(self) -> None:
