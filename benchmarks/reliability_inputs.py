@@ -11,7 +11,8 @@ fuzz
     ``rejected_counted`` is the rise of the services' rejection counters (``bad_*``, ``*_too_large``,
     ``*_too_deep``); ``accepted_invalid`` the queries answered ok plus states taken in; ``tracebacks``
     the tracebacks in the services' logs; ``valid_p99_s_before``/``after`` a valid robot's
-    state → likelihoods p99 around it.
+    state → likelihoods p99 around it (median of ``VALID_RUNS`` episodes of ``VALID_DURATION_S`` s at
+    ``VALID_RATE_HZ``).
 bomb
     a task write whose entry npz unpacks to 1 GiB; the library's peak RSS (VmHWM) rise.
 poison
@@ -53,6 +54,7 @@ from benchmarks.services import learn_library, resample, stream
 ENDPOINTS = ("state", "episode", "changed", "task_put", "library_write", "library_read", "learn", "learn_plan")
 VALID_RATE_HZ = 200.0
 VALID_DURATION_S = 4.0
+VALID_RUNS = 3
 
 
 def _cluster(tmp: Path, services=("library", "learner", "recognizer"), recognizer_args=("--no-auto",)):
@@ -65,13 +67,13 @@ def _valid_traj():
     return resample(world2d.generate("to_bin", 1, rng=5)[0], rate=VALID_RATE_HZ)
 
 
-def _valid_p99(cluster, robot: str = "valid", *, warm_up: bool = False) -> float:
-    """A valid robot's state → likelihoods p99 over one episode; ``warm_up`` runs one short episode first
-    (the robot's first episode declares its publishers and builds its first tubes)."""
+def _valid_p99(cluster, robot: str = "valid", *, warm_up: bool = False, runs: int = VALID_RUNS) -> float:
+    """A valid robot's state → likelihoods p99, the median over ``runs`` episodes (one p99 swings with the
+    machine's load); ``warm_up`` runs one short episode first (the robot's first declares its publishers)."""
     if warm_up:
         stream(cluster, [robot], _valid_traj(), duration=1.0, rate=VALID_RATE_HZ, idle_s=0.3)
-    return stream(cluster, [robot], _valid_traj(), duration=VALID_DURATION_S, rate=VALID_RATE_HZ,
-                  idle_s=0.3)["p99_s"]
+    return float(np.median([stream(cluster, [robot], _valid_traj(), duration=VALID_DURATION_S,
+                                   rate=VALID_RATE_HZ, idle_s=0.3)["p99_s"] for _ in range(runs)]))
 
 
 def _rejections(cluster) -> int:
