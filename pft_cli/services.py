@@ -161,11 +161,13 @@ def _service(args: argparse.Namespace) -> int:
     if args.verbose == 0:
         logging.getLogger("services").setLevel(logging.INFO)
     module = importlib.import_module(f"services.{args.service}")
+    if args.service == "library" and (args.backup or args.restore):   # a file operation: no Zenoh
+        return module.main(None, args.db, backup=args.backup, restore_from=args.restore)
     options = _options(args, client=False)
     print(f"pft {args.service}: " + (f"listening on {', '.join(options.listen)}" if options.listen else "")
           + (f" connecting to {', '.join(options.connect)}" if options.connect else ""), flush=True)
     if args.service == "library":
-        return module.main(options, args.db, id=args.id, backup=args.backup, restore_from=args.restore)
+        return module.main(options, args.db, id=args.id)
     if args.service == "learner":
         return module.main(options, workers=args.workers, id=args.id)
     from services.args import rule_from_args
