@@ -162,6 +162,8 @@ def _service(args: argparse.Namespace) -> int:
     if args.verbose == 0:
         logging.getLogger("services").setLevel(logging.INFO)
     module = importlib.import_module(f"services.{args.service}")
+    if args.service == "library" and (args.backup or args.restore):   # a file operation: no Zenoh
+        return module.main(None, args.db, backup=args.backup, restore_from=args.restore)
     options = _options(args, client=False)
     print(f"pft {args.service}: " + (f"listening on {', '.join(options.listen)}" if options.listen else "")
           + (f" connecting to {', '.join(options.connect)}" if options.connect else ""), flush=True)
@@ -174,7 +176,8 @@ def _service(args: argparse.Namespace) -> int:
                            min_progress=args.min_progress, hold_s=args.hold, override_sigma=args.override_sigma,
                            id=args.id)
     from services.args import rule_from_args
-    return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau, id=args.id)
+    return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau,
+                       max_robots=args.max_robots, robot_idle_s=args.robot_idle_s, id=args.id)
 
 
 def _router(args: argparse.Namespace) -> int:

@@ -12,7 +12,7 @@ from .execution import (EXECUTION_EVENTS, ExecuteReply, ExecuteRequest, Executio
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
-from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
+from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
                     StateMessage, StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
