@@ -31,6 +31,18 @@ Deviations from the thesis (documented):
   same direction in b's frame gives quaternions far apart once the scene is
   rotated. We keep what it means, the direction of the ray in b's frame, as a
   unit 3-vector; it is invariant under any rotation of the whole scene.
+- P relEff under gravity: where the demonstrations start with orientations
+  that vary in the world about a ``gravity`` axis (Q absStart not
+  consistent, 3-D), P relEffStart and relEffEnd are measured in the frame
+  of the effector's start heading, ``R_kᵀ (P^b − P^eff)`` with ``R_k`` the
+  twist about the vertical (:func:`heading_rotation`) taking the mean start
+  orientation onto demonstration k's, instead of the world frame. A
+  demonstrator faces the task, so "beside the bowl" or "around the left
+  post" is an offset in the frame the hand starts in; in world axes the same
+  offset turns with every scene and is never consistent. Where every
+  demonstration starts with one orientation the two frames differ by a
+  constant rotation and the world frame is kept. ``gravity=None`` is the
+  thesis' world frame.
 """
 
 from __future__ import annotations
@@ -41,7 +53,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .geometry import body_direction, diameter, qdiff, qmean_aligned
+from .geometry import body_direction, diameter, qdiff, qinv, qmean_aligned, qmul, quat_to_matrix
 from .trajectory import Trajectory
 
 EPSILON = 0.05
@@ -98,6 +110,15 @@ class MotionVariables:
     static_points: tuple[str, ...]
     n_dims: int
     has_orientation: bool
+    heading_ref: np.ndarray | None = None    # (4,) mean start orientation of a heading frame, or None
+    heading_axis: np.ndarray | None = None   # (3,) unit vertical of that frame, or None (world frame)
+
+    def offset(self, v: MotionVariable, q_start: np.ndarray) -> np.ndarray:
+        """The world-frame offset ``P^b − P^eff (n_dims,)`` of P relEff variable ``v`` for an effector
+        that starts with orientation ``q_start (4,)`` (``v.mean`` itself in the world frame)."""
+        if self.heading_ref is None or self.heading_axis is None:
+            return v.mean
+        return heading_rotation(self.heading_ref, q_start, self.heading_axis) @ v.mean
 
     def relevant(self) -> list[MotionVariable]:
         return [v for v in self.variables if v.relevant]
@@ -132,16 +153,21 @@ class MotionVariables:
         return "\n".join(rows)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"eps": self.eps, "point_names": list(self.point_names), "static_points": list(self.static_points),
-                "n_dims": self.n_dims, "has_orientation": self.has_orientation,
-                "variables": [v.to_dict() for v in self.variables]}
+        out = {"eps": self.eps, "point_names": list(self.point_names), "static_points": list(self.static_points),
+               "n_dims": self.n_dims, "has_orientation": self.has_orientation,
+               "variables": [v.to_dict() for v in self.variables]}
+        if self.heading_ref is not None and self.heading_axis is not None:
+            out["heading_ref"], out["heading_axis"] = self.heading_ref.tolist(), self.heading_axis.tolist()
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "MotionVariables":
         try:
+            heading = [None if d.get(k) is None else np.asarray(d[k], dtype=float)
+                       for k in ("heading_ref", "heading_axis")]
             return cls(tuple(MotionVariable.from_dict(v) for v in d["variables"]), float(d["eps"]),
                        tuple(d["point_names"]), tuple(d["static_points"]), int(d["n_dims"]),
-                       bool(d["has_orientation"]))
+                       bool(d["has_orientation"]), *heading)
         except KeyError as exc:
             raise ValueError(f"motion variables: missing field {exc.args[0]!r}") from None
 
@@ -215,7 +241,59 @@ def position_scale(demos: Sequence[Trajectory]) -> float:
     return max(diameter(d.P[:, 0]) for d in demos)
 
 
-def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSILON) -> MotionVariables:
+def check_gravity(gravity: Any) -> np.ndarray | None:
+    """``gravity`` as a unit 3-vector (the vertical axis, either sign), or None for the thesis' frames."""
+    if gravity is None:
+        return None
+    try:
+        g = np.asarray(gravity, dtype=float)
+    except (TypeError, ValueError):
+        g = np.zeros(0)
+    if g.shape != (3,) or not np.all(np.isfinite(g)) or not np.linalg.norm(g) > 0:
+        raise ValueError(f"gravity: expected None or a finite non-zero 3-vector, got {gravity!r}")
+    return g / np.linalg.norm(g)
+
+
+def heading_rotation(q_from: np.ndarray, q_to: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The rotation matrix (3, 3) about unit axis ``g (3,)`` of the twist (swing–twist decomposition)
+    of ``q_to ⊗ q_from⁻¹`` (quaternions (4,)); the identity for a half-turn swing, whose twist is
+    undefined. q and −q give the same twist."""
+    offset = qmul(np.asarray(q_to, float), qinv(np.asarray(q_from, float)))
+    twist = np.append(offset[0], (offset[1:] @ g) * g)
+    norm = float(np.linalg.norm(twist))
+    if norm < 1e-6:
+        return np.eye(3)
+    return quat_to_matrix(twist / norm)
+
+
+def _heading_frame(demos: list[Trajectory], q_start: MotionVariable | None,
+                   gravity: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(heading_ref (4,), axis (3,))`` where P relEff offsets are measured in the start heading's
+    frame (3-D, orientation, a ``gravity`` axis, Q absStart not consistent), else None."""
+    if gravity is None or q_start is None or demos[0].n_dims != 3 or q_start.spread < q_start.threshold:
+        return None
+    return q_start.mean / np.linalg.norm(q_start.mean), check_gravity(gravity)
+
+
+def _rel_eff(demos: list[Trajectory], frame: tuple[np.ndarray, np.ndarray] | None,
+             p_thr: float) -> list[MotionVariable]:
+    """P relEffStart and relEffEnd of every other point, in the world or the heading frame."""
+    names = demos[0].names
+    P0 = np.stack([d.P[0] for d in demos])   # (K, B, k)
+    PN = np.stack([d.P[-1] for d in demos])
+    off0, offN = P0[:, 1:] - P0[:, :1], PN[:, 1:] - PN[:, :1]   # (K, B-1, k), P^b − P^eff
+    if frame is not None:
+        R = np.stack([heading_rotation(frame[0], d.Q[0, 0], frame[1]) for d in demos])   # (K, 3, 3)
+        off0, offN = np.einsum("kji,kbj->kbi", R, off0), np.einsum("kji,kbj->kbi", R, offN)
+    out = []
+    for b in range(1, len(names)):
+        out += [_variable("P", "relEffStart", names[b], off0[:, b - 1], p_thr),
+                _variable("P", "relEffEnd", names[b], offN[:, b - 1], p_thr)]
+    return out
+
+
+def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSILON,
+                              gravity: Any = None) -> MotionVariables:
     """IDENTIFYMOTIONVARS (Alg. 4.2) over demonstrations of one task.
 
     Parameters
@@ -224,6 +302,9 @@ def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSIL
         K ≥ 1 demonstrations with the same points and channels.
     eps : float
         Relevance ratio ε (see the module docstring).
+    gravity : 3-vector or None
+        The vertical axis of 3-D motions: P relEff offsets in the start heading's frame where the
+        start orientation varies (see the module docstring); None: the world frame (the thesis').
 
     Returns
     -------
@@ -234,8 +315,7 @@ def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSIL
         raise ValueError(f"eps: expected a positive ratio, got {eps}")
     first = demos[0]
     names = first.names
-    p_scale = position_scale(demos)
-    p_thr = eps * p_scale
+    p_thr = eps * position_scale(demos)
     q_thr = eps * QUATERNION_SCALE
     P0 = np.stack([d.P[0] for d in demos])   # (K, B, k)
     PN = np.stack([d.P[-1] for d in demos])
@@ -243,18 +323,21 @@ def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSIL
     eff = names[0]
     out += [_variable("P", "absStart", eff, P0[:, 0], p_thr), _variable("P", "absEnd", eff, PN[:, 0], p_thr),
             _variable("P", "relInit", eff, PN[:, 0] - P0[:, 0], p_thr)]
-    for b in range(1, len(names)):
-        out += [_variable("P", "relEffStart", names[b], P0[:, b] - P0[:, 0], p_thr),
-                _variable("P", "relEffEnd", names[b], PN[:, b] - PN[:, 0], p_thr)]
+    frame = None
     if first.has_orientation:
         Q0 = np.stack([d.Q[0] for d in demos])
         QN = np.stack([d.Q[-1] for d in demos])
-        out += [_variable("Q", "absStart", eff, Q0[:, 0], q_thr, quaternion=True),
-                _variable("Q", "absEnd", eff, QN[:, 0], q_thr, quaternion=True),
-                _variable("Q", "relInit", eff, qdiff(Q0[:, 0], QN[:, 0]), q_thr, quaternion=True)]
+        q_vars = [_variable("Q", "absStart", eff, Q0[:, 0], q_thr, quaternion=True),
+                  _variable("Q", "absEnd", eff, QN[:, 0], q_thr, quaternion=True),
+                  _variable("Q", "relInit", eff, qdiff(Q0[:, 0], QN[:, 0]), q_thr, quaternion=True)]
+        frame = _heading_frame(demos, q_vars[0], gravity)
+        out += _rel_eff(demos, frame, p_thr) + q_vars
         for b in range(1, len(names)):
             for mode, P, Q in (("relEffStart", P0, Q0), ("relEffEnd", PN, QN)):
                 out.append(_variable("Q", mode, names[b], body_direction(Q[:, b], P[:, 0] - P[:, b]), q_thr))
+    else:
+        out += _rel_eff(demos, None, p_thr)
     moved = np.linalg.norm(PN[:, 1:] - P0[:, 1:], axis=-1).max(axis=0) if len(names) > 1 else np.zeros(0)
     static = tuple(n for n, m in zip(names[1:], moved) if m < p_thr)
-    return MotionVariables(tuple(out), float(eps), names, static, first.n_dims, first.has_orientation)
+    heading = (None, None) if frame is None else frame
+    return MotionVariables(tuple(out), float(eps), names, static, first.n_dims, first.has_orientation, *heading)

@@ -51,16 +51,20 @@ blur the tube. Otherwise (no orientations, ``gravity=None``) such
 motions are translated only, as in the thesis.
 
 Anchors (where a motion must start and end in an environment) come from the
-relevant motion variables, in this priority order:
+relevant motion variables, in this priority order (relEff offsets measured in
+the start heading's frame, :mod:`pft.features`, are turned by the current
+effector's heading first):
 
 - start position: relEffStart to a point b (P^b(0) − μ), absStart (μ); else,
-  where the end is fixed by a point or absEnd and the start→end shift is at
-  least weakly consistent (relInit spread under ``WEAK_FACTOR`` thresholds, and
-  under the shift's own length: randomly turned shifts average out to less),
-  the end minus that shift (demonstrations that start a few millimetres
-  apart still say where a motion starts: anchoring such a tube at the
-  effector would make its start fit any start); else the effector's current
-  position;
+  where the end is fixed by a point or absEnd, a weakly consistent
+  relEffStart to a point, then a weakly consistent start→end shift (relInit)
+  subtracted from the end; weakly consistent: spread under ``WEAK_FACTOR``
+  thresholds and under the offset's own length (randomly turned offsets
+  average out to less). Demonstrations that start a few millimetres apart
+  still say where a motion starts: anchoring such a tube at the effector
+  would make its start fit any start, and stretch it, scaled by that
+  distance, from wherever the effector is to its fixed end. Else the
+  effector's current position;
 - end position: relEffEnd to a point that stays put in every demonstration
   (P^b(0) − μ), absEnd (μ), relInit (start + μ), else none;
 - start orientation: absStart (μ), else the effector's current orientation;
@@ -78,30 +82,17 @@ from typing import Any
 
 import numpy as np
 
-from .features import MotionVariables
+from .features import MotionVariable, MotionVariables, check_gravity, heading_rotation
 from scipy.spatial.transform import Rotation
 
 from .geometry import diameter, left_matrix, qangle, qinv, qmul, quat_to_matrix, rotation_between, slerp
 from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
-WEAK_FACTOR = 3.0     # relInit this many thresholds wide still places an unanchored start
+WEAK_FACTOR = 3.0     # relEffStart or relInit this many thresholds wide still places an unanchored start
 GRAVITY = (0.0, 0.0, 1.0)  # the default vertical of 3-D motions; None: the thesis' minimal rotation
 VERTICAL_RATIO = 0.05  # horizontal part of a start→end vector below this fraction of its length: vertical
 MIN_ROTATION = 0.2    # rad a motion must turn for its end correction to follow its own turning
-
-
-def check_gravity(gravity: Any) -> np.ndarray | None:
-    """``gravity`` as a unit 3-vector (the vertical axis, either sign), or None for the thesis' rotation."""
-    if gravity is None:
-        return None
-    try:
-        g = np.asarray(gravity, dtype=float)
-    except (TypeError, ValueError):
-        g = np.zeros(0)
-    if g.shape != (3,) or not np.all(np.isfinite(g)) or not np.linalg.norm(g) > 0:
-        raise ValueError(f"gravity: expected None or a finite non-zero 3-vector, got {gravity!r}")
-    return g / np.linalg.norm(g)
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,16 +123,18 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
     end = None
     fixed_end = True
     if (v := features.best("P", "relEffEnd", features.static_points)) is not None:
-        end = state.P[names.index(v.name)] - v.mean
+        end = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
     elif (v := features.best("P", "absEnd")) is not None:
         end = v.mean.copy()
     else:
         fixed_end = False
     v = features.best("P", "relEffStart", others)
     if v is not None:
-        start = state.P[names.index(v.name)] - v.mean
+        start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
     elif (v := features.best("P", "absStart")) is not None:
         start = v.mean.copy()
+    elif end is not None and (v := _weak_rel_eff_start(features, others)) is not None:
+        start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
     elif end is not None and (ri := _weak_relinit(features)) is not None:
         start = end - ri.mean
     else:
@@ -166,13 +159,24 @@ def _turns_with_start(features: MotionVariables) -> bool:
     return v is not None and v.spread >= v.threshold
 
 
-def _weak_relinit(features: MotionVariables):
-    """relInit of P if it is at least weakly consistent: spread under ``WEAK_FACTOR`` thresholds and
-    under the length of the mean shift (a shift that varies more than it moves places no start)."""
-    v = features.get("P", "relInit", features.point_names[0])
+def _weak(v: MotionVariable | None) -> MotionVariable | None:
+    """``v`` if it is at least weakly consistent: spread under ``WEAK_FACTOR`` thresholds and under
+    the length of its mean (an offset that varies more than it measures places nothing), else None."""
     if v is None or v.spread >= WEAK_FACTOR * v.threshold:
         return None
     return v if v.spread < float(np.linalg.norm(v.mean)) else None
+
+
+def _weak_rel_eff_start(features: MotionVariables, names: list[str]) -> MotionVariable | None:
+    """The weakly consistent P relEffStart to one of ``names`` with the smallest spread/threshold
+    ratio, or None."""
+    weak = [v for n in names if (v := _weak(features.get("P", "relEffStart", n))) is not None]
+    return min(weak, key=lambda v: v.spread / v.threshold, default=None)
+
+
+def _weak_relinit(features: MotionVariables) -> MotionVariable | None:
+    """relInit of P if it is at least weakly consistent (:func:`_weak`)."""
+    return _weak(features.get("P", "relInit", features.point_names[0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,17 +238,11 @@ def _yaw(span: np.ndarray, want: np.ndarray, g: np.ndarray) -> np.ndarray | None
 
 
 def _heading(q_from: np.ndarray | None, q_to: np.ndarray | None, g: np.ndarray | None, k: int) -> np.ndarray:
-    """The rotation matrix (k, k) about unit axis ``g`` of the twist of ``q_to ⊗ q_from⁻¹`` (the
-    identity without both orientations, without ``g``, or for a half-turn swing, whose twist is
-    undefined); q and −q give the same twist."""
+    """The rotation matrix (k, k) about unit axis ``g`` of the twist of ``q_to ⊗ q_from⁻¹``
+    (:func:`pft.features.heading_rotation`); the identity without both orientations or without ``g``."""
     if g is None or q_from is None or q_to is None:
         return np.eye(k)
-    offset = qmul(np.asarray(q_to, float), qinv(np.asarray(q_from, float)))
-    twist = np.append(offset[0], (offset[1:] @ g) * g)
-    norm = float(np.linalg.norm(twist))
-    if norm < 1e-6:
-        return np.eye(3)
-    return quat_to_matrix(twist / norm)
+    return heading_rotation(q_from, q_to, g)
 
 
 def rotation_progress(Q: np.ndarray) -> np.ndarray:

@@ -61,7 +61,7 @@ def state_at_end(tube: FlowTube, state: State, features: MotionVariables) -> Sta
         Q[0] = q_end
     for name in carried_points(features):
         b = state.names.index(name)
-        P[b] = P[0] + features.get("P", "relEffEnd", name).mean   # μ = P^b − P^eff at the end
+        P[b] = P[0] + features.offset(features.get("P", "relEffEnd", name), state.Q[0])   # P^b − P^eff at the end
         if turn is not None:
             Q[b] = qmul(turn, Q[b])
     C, D = dict(state.C), dict(state.D)
@@ -145,4 +145,4 @@ def plan_features(first: MotionVariables, last: MotionVariables, subtasks: Seque
     variables += [v for v in last.variables if v.mode in END_MODES]
     static = tuple(n for n in first.static_points if all(n in f.static_points for f in subtasks))
     return MotionVariables(tuple(variables), first.eps, first.point_names, static, first.n_dims,
-                           first.has_orientation)
+                           first.has_orientation, first.heading_ref, first.heading_axis)

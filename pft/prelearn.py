@@ -121,7 +121,7 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         raise ValueError(f"n_similar: expected at least 1, got {n_similar}")
     if not envs:
         raise ValueError("envs: at least one environment state is needed")
-    features = identify_motion_variables(demos, eps=eps)
+    features = identify_motion_variables(demos, eps=eps, gravity=gravity)
     own = [anchors(features, d.initial_state()) for d in demos]
     prep = _Prepared(demos, own, np.stack([a.key() for a in own]), [np.asarray(d.t - d.t[0]) for d in demos],
                      channels.seen_values([d.D for d in demos], sorted(demos[0].D)))

@@ -209,7 +209,10 @@ def _position_match(traj: Trajectory, lo: int, mid: int, hi: int, cur: MotionVar
     for mode, label, vs in _candidates("P", traj, cur, nxt, labels):
         if mode in ("relEffEnd", "relEffStart"):
             j = _hold_at(mode, lo, mid, hi)
-            target = np.mean([traj.P[j, traj.index(v.name)] - v.mean for v in vs], axis=0)
+            owner = cur if mode == "relEffEnd" else nxt
+            q = traj.Q[j, 0] if traj.has_orientation else None   # the heading a heading-frame offset turns with
+            target = np.mean([traj.P[j, traj.index(v.name)] - (v.mean if q is None else owner.offset(v, q))
+                              for v in vs], axis=0)
             return _Match(eff, np.broadcast_to(target, eff.shape), tuple(vs), False,
                           f"P {mode} {','.join(v.name for v in vs)} of {label}")
         base = traj.P[lo, 0] if mode == "relInit" else 0.0
