@@ -313,3 +313,24 @@ def test_the_end_correction_follows_the_motion_s_own_turning():
     np.testing.assert_allclose(rotation_progress(turn), [0.0, 0.05, 0.5, 0.95, 1.0], atol=1e-12)
     still = axis_angle(np.array(Z), np.array([0.0, 0.01, 0.02]))            # too little turning: by index
     np.testing.assert_allclose(rotation_progress(still), [0.0, 0.5, 1.0])
+
+
+def test_a_weakly_consistent_start_offset_places_the_start_of_a_tube_with_a_fixed_end():
+    # a goal and a mark placed apart at random; every demonstration starts about (-1, 0) from the mark
+    # (spread 1.5 thresholds: not relevant, weakly consistent) and ends on the goal (relevant)
+    rng = np.random.default_rng(3)
+    demos = []
+    for _ in range(8):
+        goal, mark = rng.uniform(-10, 10, 2), rng.uniform(-10, 10, 2)
+        start = mark + [-1.0, 0.0] + rng.normal(0.0, 0.12, 2)
+        path = start + np.linspace(0.0, 1.0, 12)[:, None] * (goal - start)
+        P = np.stack([path, np.broadcast_to(goal, (12, 2)), np.broadcast_to(mark, (12, 2))], axis=1)
+        demos.append(Trajectory.from_arrays(np.arange(12.0), P, names=["effector", "goal", "mark"]))
+    features = identify_motion_variables(demos, eps=0.003)
+    v = features.get("P", "relEffStart", "mark")
+    assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
+    assert features.get("P", "relEffEnd", "goal").relevant
+    env = State.from_arrays(0.0, [[30.0, 30.0], [5.0, 0.0], [0.0, 4.0]], names=["effector", "goal", "mark"])
+    got = anchors(features, env)
+    np.testing.assert_allclose(got.start, [0.0, 4.0] - v.mean)   # not the effector's (30, 30)
+    np.testing.assert_allclose(got.end, [5.0, 0.0], atol=1e-9)

@@ -171,3 +171,38 @@ def _lift(P):
     chord = P[-1] - P[0]
     along = np.clip((P - P[0]) @ chord / (chord @ chord), 0.0, 1.0)
     return float(np.mean(P[:, 2] - (P[0, 2] + along * chord[2])))
+
+
+def beside_bowl(rng, yaw):
+    """Cup in hand from 0.12 above the cup to beside a bowl, ``[-0.07, 0, 0.12]`` from it in the frame
+    of a scene turned by ``yaw`` about the vertical; the tool points down, turned with the scene."""
+    n = int(rng.integers(30, 36))
+    turn = axis_angle(UP, yaw)
+    cup = np.r_[rng.uniform(-0.2, 0.2, 2), 0.0]
+    bowl = cup + qrotate(turn, np.r_[rng.uniform(0.3, 0.4), rng.uniform(-0.1, 0.1), 0.0])
+    start, end = cup + 0.12 * UP, bowl + qrotate(turn, np.array([-0.07, 0.0, 0.12]))
+    s = _min_jerk(np.linspace(0.0, 1.0, n))[:, None]
+    eff = start + s * (end - start) + rng.normal(0, 0.001, (n, 3))
+    P = np.stack([eff, np.broadcast_to(bowl, (n, 3))], axis=1)
+    noise = axis_angle(rng.normal(size=(n, 3)), np.deg2rad(0.6) * rng.standard_normal(n))
+    tool = qmul(noise, qmul(turn, DOWN))
+    Q = np.stack([tool, np.broadcast_to(turn, (n, 4))], axis=1)
+    return Trajectory.from_arrays(np.arange(n) * 0.05, P, qcanonical(Q), ("effector", "bowl"))
+
+
+def test_an_offset_to_a_point_in_the_frame_the_tool_starts_in_is_relevant_under_gravity():
+    from pft.normalize import GRAVITY, anchors
+    rng = np.random.default_rng(5)
+    demos = [beside_bowl(rng, yaw) for yaw in rng.uniform(-np.pi, np.pi, 10)]
+    world = identify_motion_variables(demos)   # the thesis' world frame: the offset turns with every scene
+    assert not world.get("P", "relEffEnd", "bowl").relevant
+    mv = identify_motion_variables(demos, gravity=GRAVITY)
+    v = mv.get("P", "relEffEnd", "bowl")
+    assert v.relevant and v.spread < 0.3 * v.threshold, (v.spread, v.threshold)
+    for yaw in (-2.5, 0.4, 3.0):
+        trial = beside_bowl(rng, yaw)
+        got = anchors(mv, trial.initial_state())
+        np.testing.assert_allclose(got.end, trial.P[-1, 0], atol=0.01)
+    again = mv.from_dict(mv.to_dict())   # the heading frame is saved with the variables
+    np.testing.assert_allclose(again.heading_ref, mv.heading_ref)
+    np.testing.assert_allclose(anchors(again, trial.initial_state()).end, got.end)
