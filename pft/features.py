@@ -102,7 +102,9 @@ class MotionVariable:
 
 @dataclass(frozen=True, eq=False)
 class MotionVariables:
-    """The tuple of features 𝓕 of a task, plus which points stayed put in every demonstration."""
+    """The tuple of features 𝓕 of a task, plus which points stayed put in every demonstration, and,
+    where the P relEff offsets are in the start heading's frame (module docstring), that frame's
+    reference orientation and vertical (both None: world frame)."""
 
     variables: tuple[MotionVariable, ...]
     eps: float
@@ -163,13 +165,25 @@ class MotionVariables:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "MotionVariables":
         try:
-            heading = [None if d.get(k) is None else np.asarray(d[k], dtype=float)
-                       for k in ("heading_ref", "heading_axis")]
+            heading = [_optional_vector(d, k, n) for k, n in (("heading_ref", 4), ("heading_axis", 3))]
             return cls(tuple(MotionVariable.from_dict(v) for v in d["variables"]), float(d["eps"]),
                        tuple(d["point_names"]), tuple(d["static_points"]), int(d["n_dims"]),
                        bool(d["has_orientation"]), *heading)
         except KeyError as exc:
             raise ValueError(f"motion variables: missing field {exc.args[0]!r}") from None
+
+
+def _optional_vector(d: dict[str, Any], key: str, size: int) -> np.ndarray | None:
+    """``d[key]`` as a finite vector of ``size`` values, or None when absent."""
+    if d.get(key) is None:
+        return None
+    try:
+        v = np.asarray(d[key], dtype=float)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
+    if v.shape != (size,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"motion variables: {key} must be {size} finite numbers, got {d[key]!r}")
+    return v
 
 
 def check_demos(demos: Sequence[Trajectory], name: str = "demos") -> list[Trajectory]:
@@ -270,9 +284,10 @@ def _heading_frame(demos: list[Trajectory], q_start: MotionVariable | None,
                    gravity: Any) -> tuple[np.ndarray, np.ndarray] | None:
     """``(heading_ref (4,), axis (3,))`` where P relEff offsets are measured in the start heading's
     frame (3-D, orientation, a ``gravity`` axis, Q absStart not consistent), else None."""
-    if gravity is None or q_start is None or demos[0].n_dims != 3 or q_start.spread < q_start.threshold:
+    g = check_gravity(gravity)
+    if g is None or q_start is None or demos[0].n_dims != 3 or q_start.spread < q_start.threshold:
         return None
-    return q_start.mean / np.linalg.norm(q_start.mean), check_gravity(gravity)
+    return q_start.mean / np.linalg.norm(q_start.mean), g
 
 
 def _rel_eff(demos: list[Trajectory], frame: tuple[np.ndarray, np.ndarray] | None,
@@ -313,6 +328,7 @@ def identify_motion_variables(demos: Sequence[Trajectory], *, eps: float = EPSIL
     demos = check_demos(demos)
     if not eps > 0:
         raise ValueError(f"eps: expected a positive ratio, got {eps}")
+    check_gravity(gravity)
     first = demos[0]
     names = first.names
     p_thr = eps * position_scale(demos)

@@ -206,3 +206,13 @@ def test_an_offset_to_a_point_in_the_frame_the_tool_starts_in_is_relevant_under_
     again = mv.from_dict(mv.to_dict())   # the heading frame is saved with the variables
     np.testing.assert_allclose(again.heading_ref, mv.heading_ref)
     np.testing.assert_allclose(anchors(again, trial.initial_state()).end, got.end)
+
+
+def test_a_bad_gravity_or_heading_frame_is_named():
+    rng = np.random.default_rng(2)
+    demos = [beside_bowl(rng, yaw) for yaw in (0.0, 1.0, 2.0)]
+    with pytest.raises(ValueError, match="gravity"):
+        identify_motion_variables(demos, gravity=[0.0, 0.0, 0.0])
+    d = identify_motion_variables(demos, gravity=UP).to_dict()
+    with pytest.raises(ValueError, match="heading_ref must be 4 finite numbers"):
+        type(identify_motion_variables(demos)).from_dict({**d, "heading_ref": [1.0, float("nan"), 0.0, 0.0]})
