@@ -15,13 +15,14 @@ independent durations.
 
 from __future__ import annotations
 
+import dataclasses
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from .channels import concatenate as concatenate_discrete
-from .features import MotionVariable, MotionVariables
+from .features import MotionVariable, MotionVariables, heading_rotation
 from .geometry import qinv, qmul
 from .trajectory import State
 from .tube import FlowTube
@@ -137,12 +138,24 @@ def _activity_tubes(library: "TaskLibrary", entry: "TaskEntry", state: State, se
     return here
 
 
+def _in_frame_of(v: MotionVariable, source: MotionVariables, target: MotionVariables) -> MotionVariable:
+    """P relEff ``v`` of ``source`` re-expressed in ``target``'s start heading frame: turned between
+    their reference headings when both have one; not relevant when only ``source`` has one (an
+    offset in a heading frame says nothing in world axes); else ``v`` as it is."""
+    if v.kind != "P" or not v.mode.startswith("relEff") or source.heading_ref is None:
+        return v
+    if target.heading_ref is None:
+        return dataclasses.replace(v, relevant=False)
+    R = heading_rotation(source.heading_ref, target.heading_ref, source.heading_axis)
+    return dataclasses.replace(v, mean=R @ v.mean, cov=R @ v.cov @ R.T)
+
+
 def plan_features(first: MotionVariables, last: MotionVariables, subtasks: Sequence[MotionVariables]
                   ) -> MotionVariables:
     """Plan-level motion variables (Alg. 6.7 lines 10–14): the start modes of the first activity and
     the end modes of the last; points are static when static in every activity."""
     variables: list[MotionVariable] = [v for v in first.variables if v.mode in START_MODES]
-    variables += [v for v in last.variables if v.mode in END_MODES]
+    variables += [_in_frame_of(v, last, first) for v in last.variables if v.mode in END_MODES]
     static = tuple(n for n in first.static_points if all(n in f.static_points for f in subtasks))
     return MotionVariables(tuple(variables), first.eps, first.point_names, static, first.n_dims,
                            first.has_orientation, first.heading_ref, first.heading_axis)

@@ -5,6 +5,8 @@ drivers publish flips from sample to sample. Rotating the whole scene about the 
 no motion variable and no recognition; a clockwise arc must stay clockwise in a new environment.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -216,3 +218,15 @@ def test_a_bad_gravity_or_heading_frame_is_named():
     d = identify_motion_variables(demos, gravity=UP).to_dict()
     with pytest.raises(ValueError, match="heading_ref must be 4 finite numbers"):
         type(identify_motion_variables(demos)).from_dict({**d, "heading_ref": [1.0, float("nan"), 0.0, 0.0]})
+
+
+def test_a_plans_end_offset_is_turned_into_the_frame_of_its_first_activity():
+    from pft.plan_tube import plan_features
+    rng = np.random.default_rng(4)
+    mv = identify_motion_variables([beside_bowl(rng, yaw) for yaw in rng.uniform(-np.pi, np.pi, 10)], gravity=UP)
+    turned = dataclasses.replace(mv, heading_ref=qmul(axis_angle(UP, 0.5), mv.heading_ref))
+    plan = plan_features(turned, mv, [turned, mv])
+    v, w = plan.get("P", "relEffEnd", "bowl"), mv.get("P", "relEffEnd", "bowl")
+    np.testing.assert_allclose(v.mean, qrotate(axis_angle(UP, 0.5), w.mean), atol=1e-12)
+    world = plan_features(identify_motion_variables([beside_bowl(rng, 0.0) for _ in range(4)], gravity=UP), mv, [mv])
+    assert world.heading_ref is None and not world.get("P", "relEffEnd", "bowl").relevant
