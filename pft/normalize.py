@@ -55,16 +55,17 @@ relevant motion variables, in this priority order (relEff offsets measured in
 the start heading's frame, :mod:`pft.features`, are turned by the current
 effector's heading first):
 
-- start position: relEffStart to a point b (P^b(0) − μ), absStart (μ); else,
-  where the end is fixed by a point or absEnd, a weakly consistent
-  relEffStart to a point, then a weakly consistent start→end shift (relInit)
+- start position: relEffStart to a point b (P^b(0) − μ), absStart (μ); else
+  a weakly consistent relEffStart to a point; else, where the end is fixed
+  by a point or absEnd, a weakly consistent start→end shift (relInit)
   subtracted from the end; weakly consistent: spread under ``WEAK_FACTOR``
   thresholds and under the offset's own length (randomly turned offsets
   average out to less). Demonstrations that start a few millimetres apart
   still say where a motion starts: anchoring such a tube at the effector
-  would make its start fit any start, and stretch it, scaled by that
-  distance, from wherever the effector is to its fixed end. Else the
-  effector's current position;
+  would make its start fit any start (a spiral about a spool would be
+  placed wherever a stir above a bowl begins) and, with a fixed end,
+  stretch it, scaled by that distance, from wherever the effector is to its
+  end. Else the effector's current position;
 - end position: relEffEnd to a point that stays put in every demonstration
   (P^b(0) − μ), absEnd (μ), relInit (start + μ), else none;
 - start orientation: absStart (μ), else the effector's current orientation;
@@ -133,7 +134,7 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
         start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
     elif (v := features.best("P", "absStart")) is not None:
         start = v.mean.copy()
-    elif end is not None and (v := _weak_rel_eff_start(features, others)) is not None:
+    elif (v := _weak_rel_eff_start(features, others)) is not None:
         start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
     elif end is not None and (ri := _weak_relinit(features)) is not None:
         start = end - ri.mean

@@ -334,3 +334,23 @@ def test_a_weakly_consistent_start_offset_places_the_start_of_a_tube_with_a_fixe
     got = anchors(features, env)
     np.testing.assert_allclose(got.start, [0.0, 4.0] - v.mean)   # not the effector's (30, 30)
     np.testing.assert_allclose(got.end, [5.0, 0.0], atol=1e-9)
+
+
+def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
+    # a spiral-like stroke about a spool placed at random, started about (0.07, 0) from it (spread
+    # 1.5 thresholds), ending nowhere in particular: the start is still at the spool, not the effector
+    rng = np.random.default_rng(8)
+    demos = []
+    for _ in range(8):
+        spool = rng.uniform(-1, 1, 2)
+        start = spool + [0.07, 0.0] + rng.normal(0.0, 0.015, 2)
+        end = start + rng.uniform(-0.3, 0.3, 2)
+        path = start + np.linspace(0.0, 1.0, 12)[:, None] * (end - start)
+        P = np.stack([path, np.broadcast_to(spool, (12, 2))], axis=1)
+        demos.append(Trajectory.from_arrays(np.arange(12.0), P, names=["effector", "spool"]))
+    features = identify_motion_variables(demos)
+    v = features.get("P", "relEffStart", "spool")
+    assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
+    got = anchors(features, State.from_arrays(0.0, [[3.0, 3.0], [0.5, 0.5]], names=["effector", "spool"]))
+    assert got.end is None
+    np.testing.assert_allclose(got.start, [0.5, 0.5] - v.mean)
