@@ -65,7 +65,11 @@ effector's heading first):
   would make its start fit any start (a spiral about a spool would be
   placed wherever a stir above a bowl begins) and, with a fixed end,
   stretch it, scaled by that distance, from wherever the effector is to its
-  end. Else the effector's current position;
+  end. Without a fixed end the weak relEffStart bounds the start rather
+  than placing it: the effector's position where it lies within
+  ``WEAK_FACTOR`` thresholds of the anchor (the start is then known better
+  from the effector than from a loose offset), else the nearest point of that
+  ball. Else the effector's current position;
 - end position: relEffEnd to a point that stays put in every demonstration
   (P^b(0) − μ), absEnd (μ), relInit (start + μ), else none;
 - start orientation: absStart (μ), else the effector's current orientation;
@@ -136,6 +140,8 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
         start = v.mean.copy()
     elif (v := _weak_rel_eff_start(features, others)) is not None:
         start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
+        if end is None:   # no end to stretch to: the effector, unless it is out of the start's spread
+            start = _nearest_within(start, state.P[0], WEAK_FACTOR * v.threshold)
     elif end is not None and (ri := _weak_relinit(features)) is not None:
         start = end - ri.mean
     else:
@@ -173,6 +179,13 @@ def _weak_rel_eff_start(features: MotionVariables, names: list[str]) -> MotionVa
     ratio, or None."""
     weak = [v for n in names if (v := _weak(features.get("P", "relEffStart", n))) is not None]
     return min(weak, key=lambda v: v.spread / v.threshold, default=None)
+
+
+def _nearest_within(anchor: np.ndarray, p: np.ndarray, radius: float) -> np.ndarray:
+    """The point within ``radius`` of ``anchor`` nearest to ``p`` (positions (n_dims,))."""
+    d = p - anchor
+    n = float(np.sqrt(d @ d))
+    return p.copy() if n <= radius else anchor + d * (radius / n)
 
 
 def _weak_relinit(features: MotionVariables) -> MotionVariable | None:

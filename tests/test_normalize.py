@@ -337,8 +337,8 @@ def test_a_weakly_consistent_start_offset_places_the_start_of_a_tube_with_a_fixe
 
 
 def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
-    # a spiral-like stroke about a spool placed at random, started about (0.07, 0) from it (spread
-    # 1.5 thresholds), ending nowhere in particular: the start is still at the spool, not the effector
+    # a stroke about a spool placed at random, started about (0.07, 0) from it (spread 1.5 thresholds),
+    # ending nowhere in particular: an effector far from the spool does not carry the start with it
     rng = np.random.default_rng(8)
     demos = []
     for _ in range(8):
@@ -351,6 +351,11 @@ def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
     features = identify_motion_variables(demos)
     v = features.get("P", "relEffStart", "spool")
     assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
+    anchor, radius = np.array([0.5, 0.5]) - v.mean, 3 * v.threshold   # WEAK_FACTOR thresholds
     got = anchors(features, State.from_arrays(0.0, [[3.0, 3.0], [0.5, 0.5]], names=["effector", "spool"]))
-    assert got.end is None
-    np.testing.assert_allclose(got.start, [0.5, 0.5] - v.mean)
+    assert got.end is None   # far from the spool: at the edge of the start's spread, towards the effector
+    np.testing.assert_allclose(got.start, anchor + radius * (np.array([3.0, 3.0]) - anchor)
+                               / np.linalg.norm(np.array([3.0, 3.0]) - anchor))
+    near = anchor + [0.5 * radius, 0.0]   # within the spread: where the effector is, as without an anchor
+    got = anchors(features, State.from_arrays(0.0, [near, [0.5, 0.5]], names=["effector", "spool"]))
+    np.testing.assert_allclose(got.start, near)
