@@ -336,10 +336,11 @@ class Lifecycle:
                                self.episode, error)
             recognizer = None
         self.recognizer, self.tubes_revision = recognizer, revision
+        # tubes first: a client acting on the likelihoods below (the executor's offer) finds them in place
+        self._effects.tubes(self.episode, recognizer, self.environment)
         pending, self._pending = self._pending, []
         for seq, t, feed, received in pending:
             self._recognize(seq, t, feed, received)
-        self._effects.tubes(self.episode, recognizer, self.environment)
         return len(pending)
 
     def _recognize(self, seq: int, t: float, feed: tuple[State, ...], received: float) -> None:
