@@ -41,6 +41,22 @@ def _library():
     return lib
 
 
+def _play_reach(cluster, pub, states) -> np.ndarray:
+    """A reach as ROS poses: at rest until the episode starts, then the path at RATE; its sample times."""
+    t, P = path("reach", 1.0)
+    t0 = time.time_ns()
+    for _ in range(10):
+        pub.put(pose_stamped(P[0], np.array([1.0, 0, 0, 0]), t0, "world"))
+        time.sleep(0.02)
+    wait_until(lambda: states, 10, "the first state")
+    cluster.episode("arm1", "start")
+    time.sleep(0.3)
+    for ti, p in zip(t, P):
+        pub.put(pose_stamped(p, np.array([1.0, 0, 0, 0]), t0 + int((ti + 0.3) * 1e9), "world"))
+        time.sleep(1.0 / RATE)
+    return t
+
+
 def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
     lib = _library()
     mapping = tmp_path / "map.json"
@@ -73,17 +89,7 @@ def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
             announced = {(t["kind"], t.get("topic")) for t in tokens if t["node"].startswith("pft_")}
             assert {("MS", "/arm1/ee_pose"), ("MP", "/pft/arm1/likelihoods"), ("MP", "/pft/arm1/best")} <= announced
 
-            t, P = path("reach", 1.0)
-            t0 = time.time_ns()
-            for _ in range(10):                                   # at rest until the episode starts
-                pub.put(pose_stamped(P[0], np.array([1.0, 0, 0, 0]), t0, "world"))
-                time.sleep(0.02)
-            wait_until(lambda: states, 10, "the first state")
-            cluster.episode("arm1", "start")
-            time.sleep(0.3)
-            for ti, p in zip(t, P):
-                pub.put(pose_stamped(p, np.array([1.0, 0, 0, 0]), t0 + int((ti + 0.3) * 1e9), "world"))
-                time.sleep(1.0 / RATE)
+            t = _play_reach(cluster, pub, states)
             wait_until(lambda: collector.messages and collector.messages[-1].seq >= len(states) - 1, 20,
                        "likelihoods of the end of the reach")
             assert collector.messages[-1].best == "reach"
