@@ -250,45 +250,51 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def observe(tubes, ep, pose, t):  # pragma: no cover
-    """The observation ``ep.x (d,)`` (minus ``origin``) and ``ep.slots`` of ``pose = [p (n_dims,),
-    q (4,), C (n_continuous,), D (n_discrete,)]`` at time ``t`` seconds; returns False, recording
-    nothing, if the pose or a continuous channel is not finite.
+def observe(tubes, ep, P, Q, values, t):  # pragma: no cover
+    """The observation ``ep.x (d,)`` (minus ``origin``) and ``ep.slots`` of the effector's position
+    ``P[0] (n_dims,)``, quaternion ``Q[0] (4,)`` and channel values ``values = [C (n_continuous,),
+    D (n_discrete,)]`` at time ``t`` seconds; returns False, recording nothing, if the pose or a
+    continuous channel is not finite.
 
     With velocity channels the velocity is the backward difference × ``velocity_time`` against
     the newest recorded sample at least ``min_dt`` older (0 if none), its norm clipped at
     ``max_speed``. The samples are kept in the episode's ring; the caller grows it before it is full.
     """
     n_dims, x, origin = tubes.n_dims, ep.x, tubes.origin
-    c_in, n_c = n_dims + 4, tubes.n_continuous
-    for i in range(n_dims + (4 if tubes.orientation else 0)):
-        if not math.isfinite(pose[i]):
+    n_c = tubes.n_continuous
+    for i in range(n_dims):
+        if not math.isfinite(P[0, i]):
             return False
-    for i in range(c_in, c_in + n_c):
-        if not math.isfinite(pose[i]):
+    if tubes.orientation:
+        for i in range(4):
+            if not math.isfinite(Q[0, i]):
+                return False
+    for i in range(n_c):
+        if not math.isfinite(values[i]):
             return False
     for i in range(n_dims):
-        x[i] = pose[i] - origin[i]
+        x[i] = P[0, i] - origin[i]
     c0 = x.shape[0] - n_c
     for i in range(n_c):
-        x[c0 + i] = pose[c_in + i] - origin[c0 + i]
+        x[c0 + i] = values[i] - origin[c0 + i]
     for j in range(tubes.d_count.shape[0]):
-        v = pose[c_in + n_c + j]
+        v = values[n_c + j]
         ep.slots[j] = tubes.d_offset[j] + tubes.d_count[j]
         for u in range(tubes.d_count[j]):
             if tubes.d_values[j, u] == v:
                 ep.slots[j] = tubes.d_offset[j] + u
     if tubes.velocity:
-        _velocity(tubes, ep, pose, t)
+        _velocity(tubes, ep, P, t)
     if tubes.orientation:
         for i in range(4):
-            x[tubes.k + i] = pose[n_dims + i] - origin[tubes.k + i]
+            x[tubes.k + i] = Q[0, i] - origin[tubes.k + i]
     return True
 
 
 @njit(cache=True, nogil=True)
-def _velocity(tubes, ep, pose, t):  # pragma: no cover
-    """Velocity channels of ``ep.x`` (see :func:`observe`); records the sample in the ring."""
+def _velocity(tubes, ep, P, t):  # pragma: no cover
+    """Velocity channels of ``ep.x`` for the effector at ``P[0]`` (see :func:`observe`); records the
+    sample in the ring."""
     n_dims, x, hist_t, hist_p = tubes.n_dims, ep.x, ep.hist_t, ep.hist_p
     cap = hist_t.shape[0]
     head, count = ep.counters[HEAD], ep.counters[COUNT]
@@ -299,7 +305,7 @@ def _velocity(tubes, ep, pose, t):  # pragma: no cover
     speed2 = 0.0
     old = count > 0 and t - hist_t[head] >= tubes.min_dt
     for i in range(n_dims):
-        v = (pose[i] - hist_p[head, i]) / (t - hist_t[head]) * tubes.velocity_time if old else 0.0
+        v = (P[0, i] - hist_p[head, i]) / (t - hist_t[head]) * tubes.velocity_time if old else 0.0
         x[n_dims + i] = v
         speed2 += v * v
     speed = math.sqrt(speed2)
@@ -311,30 +317,39 @@ def _velocity(tubes, ep, pose, t):  # pragma: no cover
     tail = (head + count) % cap
     hist_t[tail] = t
     for i in range(n_dims):
-        hist_p[tail, i] = pose[i]
+        hist_p[tail, i] = P[0, i]
     ep.counters[HEAD], ep.counters[COUNT] = head, count + 1
 
 
 @njit(cache=True)
-def step(tubes, ep, pose, t, elapsed, n_star, ll):  # pragma: no cover
+def step(tubes, ep, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`observe` then :func:`advance` in one call; returns the index of the largest ll, or −1
     (nothing changed) if the pose is not finite.
 
     Without ``nogil``: a call takes microseconds, and releasing the GIL for it lets another thread
     take it, after which this one waits a whole switch interval to get it back."""
-    if not observe(tubes, ep, pose, t):
+    if not observe(tubes, ep, P, Q, values, t):
         return -1
     return advance(tubes, ep, elapsed, n_star, ll)
 
 
 def bind(dispatcher, args: tuple):
-    """The compiled entry point of ``dispatcher`` for exactly the types of ``args``.
+    """The compiled entry point of ``dispatcher`` for exactly the types of ``args`` (a numba type
+    stands for itself).
 
     Calling it skips numba's per-call type dispatch. It does not check types: every later call
     must pass arguments of the same types as ``args`` (the recognizer builds all of them itself).
     """
-    from numba import typeof
-    return dispatcher.compile(tuple(typeof(a) for a in args))
+    from numba import typeof, types
+    return dispatcher.compile(tuple(a if isinstance(a, types.Type) else typeof(a) for a in args))
+
+
+def bind_step(tubes: TubeStack, ep: Episode, values: np.ndarray, n_star: np.ndarray, ll: np.ndarray):
+    """The entry point of :func:`step` for these records and arrays, taking the positions and
+    quaternions as float64 2-D arrays of any strides and writability (a state's own ``P``, ``Q``)."""
+    from numba import types
+    pose = types.Array(types.float64, 2, "A", readonly=True)
+    return bind(step, (tubes, ep, pose, pose, values, 0.0, 0.0, n_star, ll))
 
 
 @njit(cache=True, nogil=True)

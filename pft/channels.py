@@ -62,14 +62,19 @@ MIN_CHANNEL_RANGE = 1e-3  # range used for continuous channels that barely vary 
 
 def weight(positions: np.ndarray) -> float:
     """``w``: the distance weight of a discrete mismatch for a motion over ``positions (n, n_dims)``."""
-    return DISTANCE * max(diameter(positions), MIN_EXTENT)
+    return extent_weight(diameter(positions))
 
 
-def continuous_scale(positions: np.ndarray, channel_range: np.ndarray) -> np.ndarray:
+def extent_weight(extent: float) -> float:
+    """``w`` of a motion whose extent (:func:`pft.geometry.diameter`, position units) is ``extent``."""
+    return DISTANCE * max(extent, MIN_EXTENT)
+
+
+def continuous_scale(w: float, channel_range: np.ndarray) -> np.ndarray:
     """``s (n_continuous,)``, per position unit over channel unit: the DTW factor of continuous
-    channels whose ranges across the demonstrations are ``channel_range`` on a motion over
-    ``positions (n, n_dims)``."""
-    return weight(positions) / np.maximum(np.asarray(channel_range, dtype=float), MIN_CHANNEL_RANGE)
+    channels whose ranges across the demonstrations are ``channel_range`` on a motion of weight
+    ``w`` (:func:`weight`)."""
+    return w / np.maximum(np.asarray(channel_range, dtype=float), MIN_CHANNEL_RANGE)
 
 
 def alignment_scale(seqs: Sequence[np.ndarray], n_dims: int, continuous: slice) -> np.ndarray:
@@ -77,7 +82,7 @@ def alignment_scale(seqs: Sequence[np.ndarray], n_dims: int, continuous: slice) 
     :func:`continuous_scale` on the ``continuous`` channels, 1 elsewhere."""
     allv = np.concatenate(seqs)
     scale = np.ones(allv.shape[1])
-    scale[continuous] = continuous_scale(allv[:, :n_dims], np.ptp(allv[:, continuous], axis=0))
+    scale[continuous] = continuous_scale(weight(allv[:, :n_dims]), np.ptp(allv[:, continuous], axis=0))
     return scale
 
 

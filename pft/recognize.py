@@ -46,6 +46,7 @@ from .tube import VELOCITY_TIME, FlowTube, layout
 TAU = -1000.0
 VELOCITY_CLIP = 3.0   # observed speed at most this many times the fastest tube's mean speed
 HISTORY_CAPACITY = 64   # initial samples of the velocity ring (doubled when a stream needs more)
+_FLOAT = np.dtype(np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,7 +242,11 @@ class Recognizer:
             self._setup(tubes, {lb: counts[lb] for lb in tubes}, self.tau)
             return
         self._episode = _kernels.new_episode(self._stack, HISTORY_CAPACITY)
-        self._pose = np.zeros(self._stack.n_dims + 4 + sum(len(names) for names in self._channels))
+        self._ring_size = HISTORY_CAPACITY
+        C, D = self._channels
+        self._fills = tuple((i, kind, name) for i, (kind, name) in enumerate([*(("C", c) for c in C),
+                                                                             *(("D", c) for c in D)]))
+        self._values = np.zeros(len(self._fills))
         self._t0 = None
         self._steps = 0
 
@@ -254,57 +259,59 @@ class Recognizer:
     def observation(self, state: State) -> np.ndarray:
         """The observation vector (n_channels,) of ``state``'s effector and C channels as the kernel
         sees it; with velocity channels this also records the sample for the next one's velocity."""
-        self._load_pose(state)
-        if not _kernels.observe(self._stack, self._episode, self._pose, float(state.t)):
+        P, Q = self._inputs(state)
+        if not _kernels.observe(self._stack, self._episode, P, Q, self._values, float(state.t)):
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         return self._episode.x + self._stack.origin
 
-    def _load_pose(self, state: State) -> None:
-        """Copy ``state``'s effector pose into our own float64 vector whatever the caller's dtypes
-        (the bound entry point does not check types)."""
-        st = self._stack
+    def _inputs(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        """``state``'s ``P``, ``Q`` as float64 ``(n_points, n_dims)``, ``(n_points, 4)`` arrays (the kernel
+        reads row 0) and its channel values into ``self._values``; the bound entry point checks no
+        types and reads the arrays' rows unchecked, so this checks them."""
         if not isinstance(state, State):
             raise TypeError(f"state: expected a pft.State, got {type(state).__name__}")
-        if state.P.shape[-1] != st.n_dims:
-            raise ValueError(f"state: positions have {state.P.shape[-1]} dimensions, the tubes {st.n_dims}")
-        if self._episode.counters[_kernels.COUNT] == len(self._episode.hist_t):
+        P, Q = state.P, state.Q
+        if P.dtype is not _FLOAT or Q.dtype is not _FLOAT:
+            P, Q = np.asarray(P, dtype=float), np.asarray(Q, dtype=float)
+        if P.ndim != 2 or P.shape[1] != self._stack.n_dims or len(P) == 0:
+            raise ValueError(f"state: positions have {P.shape[-1]} dimensions, the tubes {self._stack.n_dims}")
+        if Q.ndim != 2 or Q.shape[1] != 4 or len(Q) == 0:
+            raise ValueError(f"state: expected quaternions of shape (n_points, 4), got {Q.shape}")
+        if self._episode.counters[_kernels.COUNT] == self._ring_size:
             self._episode = _kernels.grow_ring(self._episode)
-        pose, n = self._pose, st.n_dims
-        pose[:n] = state.P[0]
-        pose[n:n + 4] = state.Q[0]
-        if len(pose) > n + 4:
-            self._load_channels(state, n + 4)
+            self._ring_size = len(self._episode.hist_t)
+        if self._fills:
+            self._load_channels(state)
+        return P, Q
 
-    def _load_channels(self, state: State, at: int) -> None:
-        """``state``'s C then D values of the tubes' channels into the pose vector from ``at``."""
-        names = self._channels
-        for kind, values, want in (("C", state.C, names[0]), ("D", state.D, names[1])):
-            for name in want:
-                try:
-                    self._pose[at] = values[name]
-                except KeyError:
-                    raise ValueError(f"state: no {kind} channel {name!r}; the tubes have C={list(names[0])}, "
-                                     f"D={list(names[1])}") from None
-                at += 1
+    def _load_channels(self, state: State) -> None:
+        """``state``'s C then D values of the tubes' channels into ``self._values``."""
+        values = self._values
+        try:
+            for i, kind, name in self._fills:
+                values[i] = (state.C if kind == "C" else state.D)[name]
+        except KeyError:
+            C, D = self._channels
+            kind, name = next((k, n) for _, k, n in self._fills if n not in (state.C if k == "C" else state.D))
+            raise ValueError(f"state: no {kind} channel {name!r}; the tubes have C={list(C)}, D={list(D)}") from None
 
     def update(self, state: State) -> RecognitionResult:
         """Take one observation and return the posterior log likelihoods."""
-        self._load_pose(state)
-        t0 = state.t if self._t0 is None else self._t0
-        elapsed = float(state.t - t0)
-        T = len(self.labels)
+        P, Q = self._inputs(state)
+        t = float(state.t)
+        t0 = t if self._t0 is None else self._t0
+        T = len(self._label_tuple)
         n_star, ll = np.empty(T, dtype=np.int64), np.empty(T)
-        args = (self._stack, self._episode, self._pose, float(state.t), elapsed, n_star, ll)
         if self._entry is None:
-            self._entry = _kernels.bind(_kernels.step, args)
-        top = self._entry(*args)
+            self._entry = _kernels.bind_step(self._stack, self._episode, self._values, n_star, ll)
+        top = self._entry(self._stack, self._episode, P, Q, self._values, t, t - t0, n_star, ll)
         if top < 0:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         self._t0 = t0
         self._steps += 1
         unknown = self._unknown(ll, n_star)
-        best = UNKNOWN if unknown > ll[top] else self.labels[top]
-        return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths)
+        best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
+        return _result(t - t0, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths)
 
     def run(self, traj: Trajectory) -> Iterator[RecognitionResult]:
         """Reset, then yield one result per sample of ``traj``."""

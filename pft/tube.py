@@ -36,6 +36,7 @@ in the channel's units.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Mapping
 
 import numpy as np
@@ -222,15 +223,21 @@ class FlowTube:
         """Mean continuous channels, shape (n_steps, len(continuous))."""
         return self.mean[:, self.n_channels - len(self.continuous):]
 
+    @cached_property
+    def extent(self) -> float:
+        """The motion's extent, :func:`pft.geometry.diameter` of the mean positions (position units);
+        computed once per tube: every recognizer built on the tube reads it."""
+        return _extent(self.positions)
+
     @property
     def discrete_weight(self) -> float:
         """``w`` of :mod:`pft.channels`: the DTW weight of a discrete mismatch on this tube."""
-        return _channels.weight(self.positions)
+        return _channels.extent_weight(self.extent)
 
     @property
     def channel_scale(self) -> np.ndarray:
         """``s (len(continuous),)`` of :mod:`pft.channels`: the C channels' factors in the DTW distance."""
-        return _channels.continuous_scale(self.positions, self.channel_range)
+        return _channels.continuous_scale(self.discrete_weight, self.channel_range)
 
     @property
     def duration(self) -> float:
