@@ -23,6 +23,7 @@ from numba import njit
 
 # places in Episode.counters
 HEAD, COUNT, COLUMNS = 0, 1, 2   # velocity ring head, samples in it, DTW columns so far
+PAIRWISE_CHANNELS = 6   # tubes of at most this many channels take their local terms pair by pair
 
 
 class TubeStack(NamedTuple):
@@ -123,6 +124,50 @@ def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
         for n in range(N):
             sq[n] += tubes.d_sq[t, s, n]
             maha[n] -= 2.0 * tubes.d_logp[t, s, n]   # g = G − ½ maha then adds log p_n(v)
+    for n in range(N):
+        cost[n] = math.sqrt(sq[n])
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
+    """:func:`_local_terms` one pass per pair (i ≤ j) of channels, the squared distance in the pass
+    that writes δ: for a few channels these short passes over few arrays beat its longer ones."""
+    mean, k, w, inv = tubes.mean[t], tubes.k, tubes.dist_w[t], tubes.inv_packed[t]
+    d = mean.shape[0]
+    N = tubes.lengths[t]
+    delta = scratch[:d]
+    sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
+    if tubes.orientation:
+        for n in range(N):
+            dot = 0.0
+            for i in range(k, k + 4):
+                dot += x[i] * mean[i, n]
+            sgn[n] = -1.0 if dot < 0.0 else 1.0
+    for n in range(N):
+        sq[n] = 0.0
+        maha[n] = 0.0
+    for i in range(d):
+        xi, wi = x[i], w[i]
+        if tubes.orientation and k <= i < k + 4:
+            for n in range(N):
+                v = xi * sgn[n] - mean[i, n]
+                delta[i, n] = v
+                sq[n] += wi * (v * v)
+        else:
+            for n in range(N):
+                v = xi - mean[i, n]
+                delta[i, n] = v
+                sq[n] += wi * (v * v)
+    p = 0
+    for i in range(d):
+        for j in range(i, d):
+            for n in range(N):
+                maha[n] += inv[p, n] * delta[i, n] * delta[j, n]
+            p += 1
+    for s in slots:
+        for n in range(N):
+            sq[n] += tubes.d_sq[t, s, n]
+            maha[n] -= 2.0 * tubes.d_logp[t, s, n]
     for n in range(N):
         cost[n] = math.sqrt(sq[n])
 
@@ -236,7 +281,10 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
     T = tubes.mean.shape[0]
     for t in range(T):
         N = tubes.lengths[t]
-        _local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
+        if d <= PAIRWISE_CHANNELS:
+            _pairwise_local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
+        else:
+            _local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
         _column(tubes, t, elapsed, col == 0, old, new, ep.scratch)
         arg = _matched_step(N, ep.scratch[d + 2], ep.scratch[d + 3])
         n_star[t] = arg

@@ -145,7 +145,7 @@ def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | Non
     if not np.isfinite(tau):
         raise ValueError(f"tau: expected a finite threshold, got {tau}")
     if rule == "thesis" or all(c is None for c in calibrations):
-        return lambda ll, n_star: float(tau - np.max(ll))
+        return lambda ll, n_star: tau - max(ll.tolist())   # numpy's reduction costs more than T floats in Python
     n_bins = max(len(c.thresholds) for c in calibrations if c is not None)
     table = np.empty((len(calibrations), n_bins))
     for i, c in enumerate(calibrations):

@@ -93,11 +93,12 @@ class RecognitionResult:
 
 def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndarray, unknown: float,
             n_star: np.ndarray, lengths: np.ndarray) -> RecognitionResult:
-    """``RecognitionResult(...)`` for the hot path: filled in one dict update, about twice as fast as
+    """``RecognitionResult(...)`` for the hot path: written straight into the instance's dict, without
     the per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``."""
     result = object.__new__(RecognitionResult)
-    result.__dict__.update(t=t, step=step, best=best, labels=labels, ll=ll, unknown=unknown, n_star=n_star,
-                           lengths=lengths)
+    fields = result.__dict__
+    fields["t"], fields["step"], fields["best"], fields["labels"] = t, step, best, labels
+    fields["ll"], fields["unknown"], fields["n_star"], fields["lengths"] = ll, unknown, n_star, lengths
     return result
 
 
