@@ -27,6 +27,7 @@ from .trajectory import QUATERNION_TOLERANCE, State
 _MAX_EXACT = 2 ** 53   # integers beyond this are not exact as floats
 _IDENTITY_ROWS = np.tile([1.0, 0.0, 0.0, 0.0], (64, 1))
 _IDENTITY_ROWS.setflags(write=False)
+_IDENTITIES = tuple(_IDENTITY_ROWS[:n] for n in range(len(_IDENTITY_ROWS) + 1))   # one read-only view per count
 
 Numbers = Annotated[list[float], msgspec.Meta(description="2 or 3 coordinates (the same for every point)")]
 Quaternion = Annotated[list[float], msgspec.Meta(description="unit quaternion [w, x, y, z]")]
@@ -103,7 +104,7 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
             points = [self.effector, *[objects[n] for n in order]]
         P = np.array([pt.p for pt in points])
         P.setflags(write=False)
-        return State(t=self.t, P=P, Q=_quaternions(points), names=(self.effector_name, *order), C=self.C, D=self.D)
+        return _state(self.t, P, _quaternions(points), (self.effector_name, *order), self.C, self.D)
 
     @classmethod
     def from_state(cls, state: State, *, orientation: bool = True) -> "Sample":
@@ -116,11 +117,22 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
                    {k: float(v) for k, v in state.C.items()}, {k: int(v) for k, v in state.D.items()})
 
 
+def _state(t: float, P: np.ndarray, Q: np.ndarray, names: tuple[str, ...], C: dict[str, float],
+           D: dict[str, int]) -> State:
+    """``State(t, P, Q, names, C, D)`` for the per-sample path: the fields written straight into the
+    instance's dict, without the per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``
+    (``tests/test_sample.py`` holds it equal to the constructor)."""
+    state = object.__new__(State)
+    fields = state.__dict__
+    fields["t"], fields["P"], fields["Q"], fields["names"], fields["C"], fields["D"] = t, P, Q, names, C, D
+    return state
+
+
 def _quaternions(points: list[Pose]) -> np.ndarray:
     """``(n_points, 4)`` read-only unit quaternions, identity where a point has none."""
     quats = [pt.q for pt in points]
-    if quats.count(None) == len(quats) and len(quats) <= len(_IDENTITY_ROWS):
-        return _IDENTITY_ROWS[:len(quats)]
+    if quats.count(None) == len(quats) and len(quats) < len(_IDENTITIES):
+        return _IDENTITIES[len(quats)]
     Q = np.array([[1.0, 0.0, 0.0, 0.0] if q is None else q for q in quats])
     Q /= np.sqrt(np.einsum("ij,ij->i", Q, Q))[:, None]
     Q.setflags(write=False)

@@ -309,3 +309,28 @@ def test_an_observation_missing_a_tube_channel_is_refused():
                          C={"force": np.inf}, D={"grip": 1}))
     res = rec.update(State.from_arrays(0.0, [[0.0, 0.0, 0.0]], C={"force": 0.5}, D={"grip": 7}))
     assert res.step == 1 and np.isfinite(res.loglik["a"])
+
+
+def test_any_strides_and_dtypes_of_the_state_arrays_give_the_same_result():
+    """The kernel reads the state's own P and Q rows: a strided view or integer positions are read as the
+    float64 contiguous arrays are; malformed arrays are refused before the kernel sees them."""
+    rng = np.random.default_rng(15)
+    rec = Recognizer.from_tubes({"a": _tube(rng, 12, True), "b": _tube(rng, 9, True)})
+    P = np.round(rng.normal(size=(6, 3)) * 3)
+    Q = qmul(axis_angle(rng.normal(size=3), 0.1 * np.arange(6)), np.array([1.0, 0, 0, 0]))
+    plain = [rec.update(State(0.1 * j, P[j][None].copy(), Q[j][None].copy(), ("effector",))).loglik for j in range(6)]
+    rec.reset()
+    views = []
+    for j in range(6):
+        every_other = np.zeros((2, 6))
+        every_other[0, ::2] = P[j]
+        P_j = np.repeat(P[j][None], 2, axis=0).astype(np.int64) if j % 2 else every_other[:, ::2]
+        Q_j = np.repeat(Q[j][None], 3, axis=0)[::2]   # rows 0 and 2: strided
+        views.append(rec.update(State(0.1 * j, P_j, Q_j, ("effector", "x"))).loglik)
+    assert views == plain
+    with pytest.raises(ValueError, match="dimensions"):
+        rec.update(State(1.0, np.zeros(3), Q[:1], ("effector",)))
+    with pytest.raises(ValueError, match="quaternions"):
+        rec.update(State(1.0, P[:1], np.ones((1, 3)), ("effector",)))
+    with pytest.raises(ValueError, match="dimensions"):
+        rec.update(State(1.0, np.zeros((0, 3)), Q[:0], ()))

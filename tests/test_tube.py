@@ -378,3 +378,15 @@ def test_channel_range_is_kept_through_arrays_and_transform_and_validated():
                        ([np.nan], "channel_range: values must be finite")):
         with pytest.raises(ValueError, match=match):
             FlowTube.from_arrays({**tube.to_arrays(), "channel_range": np.array(bad)})
+
+
+def test_extent_is_the_diameter_of_the_mean_positions_computed_once():
+    from pft.channels import extent_weight
+    from pft.geometry import diameter
+    rng = np.random.default_rng(21)
+    mean = np.cumsum(rng.normal(size=(30, 3)), axis=0)
+    tube = FlowTube.from_moments(mean, np.broadcast_to(np.eye(3), (30, 3, 3)), np.arange(30.0), np.ones(30),
+                                 n_dims=3, has_orientation=False)
+    assert tube.extent == diameter(mean)
+    assert "extent" in vars(tube)   # cached on the tube: every recognizer built on it reads it
+    assert tube.discrete_weight == extent_weight(diameter(mean))
