@@ -104,7 +104,8 @@ class TaskEntry:
         j = int(self.env_tube[i])
         tube = self.tubes[j]
         source = self.tube_anchors[j] if self.tube_anchors else None
-        A, b = channel_maps(tube.positions, tube.orientations, target, source, tube.has_velocity, self.gravity)
+        A, b = channel_maps(tube.positions, tube.orientations, target, source, tube.has_velocity, self.gravity,
+                            tube.extent)
         return transform(tube, A, b)
 
     # -- serialization ---------------------------------------------------

@@ -281,11 +281,12 @@ def orientation_map(Q: np.ndarray, target: Anchors, source: Anchors | None = Non
     return qmul(steps, offset)
 
 
-def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any) -> Similarity:
+def _source_map(P: np.ndarray, target: Anchors, source: Anchors | None, gravity: Any,
+                extent: float | None = None) -> Similarity:
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
     heading = None if source is None else source.heading
-    return position_map(start, end, target, diameter(P), gravity, heading)
+    return position_map(start, end, target, diameter(P) if extent is None else extent, gravity, heading)
 
 
 def normalize_positions(P: np.ndarray, target: Anchors, source: Anchors | None = None,
@@ -309,16 +310,18 @@ def normalize_orientations(Q: np.ndarray, target: Anchors, source: Anchors | Non
 
 
 def channel_maps(P: np.ndarray, Q: np.ndarray | None, target: Anchors, source: Anchors | None = None,
-                 has_velocity: bool = False, gravity: Any = GRAVITY) -> tuple[np.ndarray, np.ndarray]:
+                 has_velocity: bool = False, gravity: Any = GRAVITY,
+                 extent: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-step affine maps of tube pose vectors: ``x' = A[n] @ x + b[n]``.
 
     ``P (n_steps, n_dims)`` are the motion's positions, ``Q (n_steps, 4)`` its
-    orientations or None, ``source`` the anchors it was built for; velocity
+    orientations or None, ``source`` the anchors it was built for, ``extent`` the
+    diameter of ``P`` if known (:attr:`pft.tube.FlowTube.extent`); velocity
     channels (after the positions) map by the linear part alone. Returns
     ``A (n_steps | 1, d, d)`` and ``b (n_steps | 1, d)``; covariances map as
     ``A Σ Aᵀ``.
     """
-    sim = _source_map(P, target, source, gravity)
+    sim = _source_map(P, target, source, gravity, extent)
     k = P.shape[1]
     q0 = k * (2 if has_velocity else 1)
     n = 1 if Q is None else Q.shape[0]
