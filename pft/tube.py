@@ -53,6 +53,7 @@ MIN_EXTENT = 1e-3         # extent used for motions that barely move (same units
 MIN_DURATION = 1e-3       # seconds
 VELOCITY_TIME = 1.0       # seconds: velocity channels are v · VELOCITY_TIME, in position units
 CHANNEL_FLOOR = 0.05      # std floor of a continuous channel as a fraction of its range
+SIMILARITY_TOLERANCE = 1e-12   # relative: a position map M with M Mᵀ this close to s² I keeps diameters × s
 
 
 def layout(n_dims: int, has_velocity: bool, has_orientation: bool, n_continuous: int = 0) -> tuple[int, int]:
@@ -462,6 +463,26 @@ def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
               tube.log_norm - logdet, tube.whiten @ A_inv)
     for arr in arrays:
         arr.setflags(write=False)
-    return FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
-                    has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity,
-                    continuous=tube.continuous, discrete=tube.discrete, channel_range=tube.channel_range)
+    out = FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
+                   has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity,
+                   continuous=tube.continuous, discrete=tube.discrete, channel_range=tube.channel_range)
+    extent = _mapped_extent(tube, A)
+    if extent is not None:
+        out.__dict__["extent"] = extent   # the cached property's own slot
+    return out
+
+
+def _mapped_extent(tube: FlowTube, A: np.ndarray) -> float | None:
+    """The extent of ``tube`` mapped by ``A (n|1, d, d)`` without a new diameter: its cached extent times
+    the scale of the similarity that maps the positions at every step; None when that is not the map."""
+    if "extent" not in vars(tube):
+        return None
+    k = tube.n_dims
+    rows = A[:, :k]
+    if np.any(rows[..., k:]) or np.any(rows[:, :, :k] != rows[:1, :, :k]):
+        return None
+    gram = rows[0, :, :k] @ rows[0, :, :k].T
+    s2 = float(np.trace(gram)) / k
+    if not s2 > 0.0 or np.max(np.abs(gram - s2 * np.eye(k))) > SIMILARITY_TOLERANCE * s2:
+        return None
+    return float(np.sqrt(s2)) * tube.extent

@@ -390,3 +390,17 @@ def test_extent_is_the_diameter_of_the_mean_positions_computed_once():
     assert tube.extent == diameter(mean)
     assert "extent" in vars(tube)   # cached on the tube: every recognizer built on it reads it
     assert tube.discrete_weight == extent_weight(diameter(mean))
+
+
+def test_a_transformed_tube_carries_its_extent_when_the_positions_map_is_a_similarity():
+    from pft.geometry import diameter, rotation_2d
+    rng = np.random.default_rng(22)
+    mean = np.cumsum(rng.normal(size=(25, 2)), axis=0)
+    tube = FlowTube.from_moments(mean, np.broadcast_to(np.eye(2), (25, 2, 2)), np.arange(25.0), np.ones(25),
+                                 n_dims=2, has_orientation=False)
+    tube.extent   # cached on the source
+    similar = transform(tube, (2.5 * rotation_2d(0.7))[None], np.array([[1.0, -3.0]]))
+    assert "extent" in vars(similar)
+    assert similar.extent == pytest.approx(diameter(similar.positions), rel=1e-12)
+    sheared = transform(tube, np.array([[[2.0, 0.5], [0.0, 1.0]]]), np.zeros((1, 2)))
+    assert "extent" not in vars(sheared) and sheared.extent == diameter(sheared.positions)
