@@ -7,10 +7,10 @@ n*. ``tests/test_recognize.py`` holds it equal to a from-scratch reference.
 
 Its arguments are grouped: :class:`TubeStack` (the tubes, fixed for an episode),
 :class:`Episode` (the state one call leaves for the next), then the per-call
-input (pose, time, elapsed time) and output (n*, ll) arrays. ``cache=True``
-lets numba keep the compiled machine code in ``__pycache__`` beside this file,
-so a new process loads it instead of compiling (the one file numba writes; it
-holds no data).
+input (the state's own positions and quaternions, its channel values, time,
+elapsed time) and output (n*, ll) arrays. ``cache=True`` lets numba keep the
+compiled machine code in ``__pycache__`` beside this file, so a new process
+loads it instead of compiling (the one file numba writes; it holds no data).
 """
 
 from __future__ import annotations
