@@ -45,6 +45,7 @@ MAX_NAME = 128             # characters of a point or channel name
 MAX_SAMPLE_BYTES = 64 * 1024   # bytes of one state payload
 _IDENTITY_ROWS = np.tile([1.0, 0.0, 0.0, 0.0], (64, 1))
 _IDENTITY_ROWS.setflags(write=False)
+_IDENTITIES = tuple(_IDENTITY_ROWS[:n] for n in range(len(_IDENTITY_ROWS) + 1))   # one read-only view per count
 
 Coordinate = Annotated[float, msgspec.Meta(ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
 Numbers = Annotated[list[Coordinate], msgspec.Meta(max_length=3,
@@ -144,7 +145,7 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
         P.setflags(write=False)
         names = (self.effector_name, *order)
         sizes = {n: tuple(pt.size) for n, pt in zip(names, points) if pt.size is not None}
-        return State(t=self.t, P=P, Q=_quaternions(points), names=names, C=self.C, D=self.D, sizes=sizes)
+        return _state(self.t, P, _quaternions(points), names, self.C, self.D, sizes)
 
     @classmethod
     def from_state(cls, state: State, *, orientation: bool = True) -> "Sample":
@@ -158,11 +159,23 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
                    {k: float(v) for k, v in state.C.items()}, {k: int(v) for k, v in state.D.items()})
 
 
+def _state(t: float, P: np.ndarray, Q: np.ndarray, names: tuple[str, ...], C: dict[str, float],
+           D: dict[str, int], sizes: dict[str, tuple[float, ...]]) -> State:
+    """``State(t, P, Q, names, C, D, sizes)`` for the per-sample path: the fields written straight into the
+    instance's dict, without the per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``
+    (``tests/test_sample.py`` holds it equal to the constructor)."""
+    state = object.__new__(State)
+    fields = state.__dict__
+    fields["t"], fields["P"], fields["Q"], fields["names"], fields["C"], fields["D"] = t, P, Q, names, C, D
+    fields["sizes"] = sizes
+    return state
+
+
 def _quaternions(points: list[Pose]) -> np.ndarray:
     """``(n_points, 4)`` read-only unit quaternions, identity where a point has none."""
     quats = [pt.q for pt in points]
-    if quats.count(None) == len(quats) and len(quats) <= len(_IDENTITY_ROWS):
-        return _IDENTITY_ROWS[:len(quats)]
+    if quats.count(None) == len(quats) and len(quats) < len(_IDENTITIES):
+        return _IDENTITIES[len(quats)]
     Q = np.array([[1.0, 0.0, 0.0, 0.0] if q is None else q for q in quats])
     Q /= np.sqrt(np.einsum("ij,ij->i", Q, Q))[:, None]
     Q.setflags(write=False)
