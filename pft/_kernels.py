@@ -52,6 +52,7 @@ class TubeStack(NamedTuple):
     min_dt: float            # seconds: velocity against the newest sample at least this old
     max_speed: float         # observed speeds clipped to this (position units)
     velocity_time: float     # seconds: velocity channels are v · velocity_time
+    prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
 
 
 class Episode(NamedTuple):
@@ -229,7 +230,9 @@ def _matched_step(N, cost, r):  # pragma: no cover
 @njit(cache=True, nogil=True)
 def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
     """Advance all tubes by the observation ``ep.x``: writes the next DTW column, n* (T,) and
-    ``ll (T,) = S/L + log_count + log((n* + 1)/N)`` at n*; returns the index of the largest ll."""
+    ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
+    elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
+    returns the index of the largest ll."""
     col = ep.counters[COLUMNS]
     old, new = ep.acc[(col + 1) % 2], ep.acc[col % 2]
     d = tubes.mean.shape[1]
@@ -240,7 +243,8 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
         _column(tubes, t, elapsed, col == 0, old, new, ep.scratch)
         arg = _matched_step(N, ep.scratch[d + 2], ep.scratch[d + 3])
         n_star[t] = arg
-        ll[t] = new[1, t, arg] / new[2, t, arg] + tubes.log_count[t] + math.log((arg + 1.0) / N)
+        prior = math.log((arg + 1.0) / N) if tubes.prior == 0 else -ep.scratch[d + 3, arg]
+        ll[t] = new[1, t, arg] / new[2, t, arg] + tubes.log_count[t] + prior
     ep.counters[COLUMNS] = col + 1
     top = 0
     for t in range(1, T):

@@ -25,7 +25,8 @@ the execution has run: all tasks are stacked into padded arrays
 (:class:`pft._kernels.TubeStack`) and updated in one compiled call,
 :func:`pft._kernels.step`, the only implementation of the update.
 
-Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``. Unknown: each
+Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``, or with ``prior="time"`` the
+elapsed time's log density at n* in place of the second term (:mod:`pft.progress_prior`). Unknown: each
 task's calibrated open-set test (:mod:`pft.open_set`, rule ``"pft"``), or
 ``ll_unknown = τ − max_ℓ ll_ℓ`` (rule ``"thesis"``, τ = −1000 in the thesis).
 """
@@ -38,7 +39,8 @@ from typing import Iterator, Mapping
 
 import numpy as np
 
-from . import _kernels, channels, open_set
+from . import _kernels, channels, open_set, progress_prior
+from .decision import Decider, Decision, DecisionRule, margin
 from .library import UNKNOWN, TaskLibrary
 from .trajectory import State, Trajectory
 from .tube import VELOCITY_TIME, FlowTube, layout
@@ -64,6 +66,8 @@ class RecognitionResult:
     loglik : dict, log likelihood of every label and of ``"unknown"``
     progress : dict, matched progress ``(n* + 1)/N`` in 0..1 of every label's tube
     matched : dict, the matched tube step ``n*`` (0-based) of every label
+    decision : pft.decision.Decision or None, whether ``best`` is safe to act on and the episode's
+        first safe label and time (None without a decision rule)
     """
 
     t: float
@@ -74,6 +78,7 @@ class RecognitionResult:
     unknown: float          # log likelihood of "unknown"
     n_star: np.ndarray      # (n_labels,) matched steps
     lengths: np.ndarray     # (n_labels,) tube lengths
+    decision: Decision | None = None
 
     @cached_property
     def loglik(self) -> dict[str, float]:
@@ -91,12 +96,12 @@ class RecognitionResult:
 
 
 def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndarray, unknown: float,
-            n_star: np.ndarray, lengths: np.ndarray) -> RecognitionResult:
+            n_star: np.ndarray, lengths: np.ndarray, decision: Decision | None = None) -> RecognitionResult:
     """``RecognitionResult(...)`` for the hot path: filled in one dict update, about twice as fast as
     the per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``."""
     result = object.__new__(RecognitionResult)
     result.__dict__.update(t=t, step=step, best=best, labels=labels, ll=ll, unknown=unknown, n_star=n_star,
-                           lengths=lengths)
+                           lengths=lengths, decision=decision)
     return result
 
 
@@ -123,9 +128,10 @@ def _distance_weights(tubes: list[FlowTube]) -> np.ndarray:
     return w
 
 
-def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeStack:
+def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray,
+                prior: str = progress_prior.DEFAULT_PRIOR) -> _kernels.TubeStack:
     """The tubes padded to the longest (the padding repeats the last step and is masked out of n*)
-    with their log priors ``log_count (T,)``, as the compiled kernel takes them."""
+    with their log priors ``log_count (T,)`` and the progress ``prior``, as the compiled kernel takes them."""
     T, n_max, d = len(tubes), max(t.n_steps for t in tubes), tubes[0].n_channels
     first = tubes[0]
     origin = np.zeros(d)
@@ -158,7 +164,7 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray) -> _kernels.TubeSt
         k=int(layout(first.n_dims, first.has_velocity, first.has_orientation)[1]),
         velocity=bool(first.has_velocity), orientation=bool(first.has_orientation), min_dt=_min_dt(tubes),
         max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME),
-        n_continuous=len(first.continuous), **channels.stack(tubes, n_max))
+        n_continuous=len(first.continuous), prior=progress_prior.prior_code(prior), **channels.stack(tubes, n_max))
 
 
 class Recognizer:
@@ -171,10 +177,13 @@ class Recognizer:
     tau : float, threshold τ of the thesis' unknown test
     labels : sequence of str, optional subset of the library's labels
     rule : ``"pft"`` (each task's calibrated test) or ``"thesis"`` (see :mod:`pft.open_set`)
+    prior : progress prior, ``"thesis"`` or ``"time"`` (see :mod:`pft.progress_prior`)
+    decision : pft.decision.DecisionRule, optional: each result then says whether its best label is safe
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, tau: float = TAU,
-                 labels: list[str] | None = None, rule: str = open_set.DEFAULT_RULE) -> None:
+                 labels: list[str] | None = None, rule: str = open_set.DEFAULT_RULE,
+                 prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None) -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
         if len(library) == 0:
@@ -182,6 +191,7 @@ class Recognizer:
         self._library = library
         self._entry = None
         self.rule = rule
+        self._options(prior, decision)
         tubes = library.tubes_from_here(initial_state, labels)
         counts = library.counts()
         self._calibrations = [library[lb].calibration for lb in tubes]
@@ -190,7 +200,8 @@ class Recognizer:
     @classmethod
     def from_tubes(cls, tubes: Mapping[str, FlowTube], counts: Mapping[str, int] | None = None, *,
                    tau: float = TAU, rule: str = open_set.DEFAULT_RULE,
-                   calibrations: Mapping[str, open_set.Calibration] | None = None) -> "Recognizer":
+                   calibrations: Mapping[str, open_set.Calibration] | None = None,
+                   prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None) -> "Recognizer":
         """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default);
         ``calibrations`` the open-set tests of some labels (the others take the thesis' test)."""
         if not tubes:
@@ -199,6 +210,7 @@ class Recognizer:
         self._library = None
         self._entry = None
         self.rule = rule
+        self._options(prior, decision)
         calibrations = dict(calibrations or {})
         stray = sorted(set(calibrations) - set(tubes))
         if stray or not all(isinstance(c, open_set.Calibration) for c in calibrations.values()):
@@ -211,6 +223,11 @@ class Recognizer:
             raise ValueError(f"counts: no training count for {sorted(missing)}")
         self._setup(dict(tubes), counts, tau)
         return self
+
+    def _options(self, prior: str, decision: DecisionRule | None) -> None:
+        progress_prior.prior_code(prior)
+        self.prior = prior
+        self._decider = None if decision is None else Decider(decision)
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
         layouts = {(t.n_dims, t.has_velocity, t.has_orientation, t.continuous, tuple(c.name for c in t.discrete))
@@ -225,7 +242,7 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        self._stack = stack_tubes(list(tubes.values()), log_count)
+        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)
         self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
@@ -244,6 +261,8 @@ class Recognizer:
         self._pose = np.zeros(self._stack.n_dims + 4 + sum(len(names) for names in self._channels))
         self._t0 = None
         self._steps = 0
+        if self._decider is not None:
+            self._decider.reset()
 
     @property
     def columns(self) -> np.ndarray:
@@ -304,7 +323,9 @@ class Recognizer:
         self._steps += 1
         unknown = self._unknown(ll, n_star)
         best = UNKNOWN if unknown > ll[top] else self.labels[top]
-        return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths)
+        decision = None if self._decider is None else self._decider.update(elapsed, best, margin(ll, unknown, top))
+        return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths,
+                       decision)
 
     def run(self, traj: Trajectory) -> Iterator[RecognitionResult]:
         """Reset, then yield one result per sample of ``traj``."""

@@ -1,0 +1,153 @@
+"""When the best label is safe to act on: a calibrated log-likelihood margin held over time.
+
+Per update the recognizer's best label ℓ has the margin ``m = ll_ℓ − max(ll_other, ll_unknown)``
+(log likelihood units). The label is *safe* once ``m ≥ margin`` has held, with the same best
+label, for at least ``hold`` seconds; the first safe update of an episode is its *decision*
+(label and elapsed time), kept to the end of the episode. This is TEASER's second tier (a
+prediction accepted only once a safety test has agreed for a while) with the recognizer's own
+posterior margin as the test.
+
+``margin`` is calibrated on training data only: :func:`fold_runs` recognizes every training
+demonstration with a recognizer learned without it (k folds over the demonstrations of each
+label), and :func:`calibrate` picks the smallest margin at which none of those runs decides a
+wrong label. The test split is never seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from .library import UNKNOWN
+
+HOLD_S = 0.2       # seconds a margin must hold: one glitching sample is not a decision
+SLACK = 1.25       # the calibrated margin times this: the training folds are few
+
+
+@dataclass(frozen=True)
+class DecisionRule:
+    """Safe once ``margin`` (log likelihood, ≥ 0) has held for ``hold`` seconds (≥ 0)."""
+
+    margin: float
+    hold: float = HOLD_S
+
+    def __post_init__(self) -> None:
+        for name in ("margin", "hold"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The decision state after one update: ``safe`` (the best label is safe now), ``label`` and
+    ``t`` (seconds, elapsed) of the episode's first safe update, None before it."""
+
+    safe: bool
+    label: str | None
+    t: float | None
+
+
+def margin(ll: np.ndarray, unknown: float, top: int) -> float:
+    """``ll[top] − max(other ll, unknown)`` for per-label log likelihoods ``ll (T,)``."""
+    best = float(ll[top])
+    rival = unknown
+    for i, v in enumerate(ll.tolist()):
+        if i != top and v > rival:
+            rival = v
+    return best - rival
+
+
+class Decider:
+    """Tracks one episode's decision under ``rule``; :meth:`update` once per recognizer update."""
+
+    def __init__(self, rule: DecisionRule) -> None:
+        if not isinstance(rule, DecisionRule):
+            raise TypeError(f"rule: expected a pft.decision.DecisionRule, got {type(rule).__name__}")
+        self.rule = rule
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self._label: str | None = None
+        self._since = math.inf
+        self.decision = Decision(False, None, None)
+
+    def update(self, t: float, best: str, m: float) -> Decision:
+        """The decision after an update at elapsed ``t`` seconds with best label ``best`` and margin ``m``."""
+        above = best != UNKNOWN and m >= self.rule.margin
+        if not above or best != self._label:
+            self._since = t if above else math.inf
+            self._label = best if above else None
+        safe = above and t - self._since >= self.rule.hold
+        d = self.decision
+        if safe and d.label is None:
+            d = Decision(True, best, t)
+        elif safe != d.safe:
+            d = Decision(safe, d.label, d.t)
+        self.decision = d
+        return d
+
+
+@dataclass(frozen=True)
+class Run:
+    """One recognized demonstration: ``truth``, per update elapsed ``t (n,)`` seconds, ``best``
+    labels and margins ``m (n,)``."""
+
+    truth: str
+    t: np.ndarray
+    best: tuple[str, ...]
+    m: np.ndarray
+
+
+def decide(run: Run, rule: DecisionRule) -> Decision:
+    """The decision at the end of ``run`` under ``rule``."""
+    decider = Decider(rule)
+    for t, best, m in zip(run.t.tolist(), run.best, run.m.tolist()):
+        if decider.update(t, best, m).label is not None:
+            break
+    return decider.decision
+
+
+def calibrate(runs: Sequence[Run], hold: float = HOLD_S, slack: float = SLACK) -> DecisionRule:
+    """The rule with the smallest margin (times ``slack``) at which no run of ``runs`` decides a
+    wrong label; candidate margins are those the runs' wrong best labels reached."""
+    if not runs:
+        raise ValueError("runs: at least one calibration run is needed")
+    wrong = [float(m) for r in runs for b, m in zip(r.best, r.m) if b != r.truth and b != UNKNOWN]
+    for candidate in sorted({0.0, *(w for w in wrong if w > 0)}):
+        rule = DecisionRule(np.nextafter(candidate, np.inf), hold)
+        if all(decide(r, rule).label in (None, r.truth) for r in runs):
+            return DecisionRule(float(rule.margin * slack), hold)
+    return DecisionRule(float(max(wrong) * slack + 1.0), hold)
+
+
+def record(truth: str, results: Sequence) -> Run:
+    """A :class:`Run` of ``results``, the :class:`pft.recognize.RecognitionResult` of one demonstration."""
+    best = tuple(r.best for r in results)
+    m = np.array([margin(r.ll, r.unknown, r.labels.index(b)) if b != UNKNOWN else -np.inf
+                  for r, b in zip(results, best)])
+    return Run(truth, np.array([r.t for r in results]), best, m)
+
+
+def fold_runs(train: Mapping[str, Sequence], fit: Callable[[dict], Callable], folds: int = 5) -> list[Run]:
+    """Runs of every training demonstration by a recognizer fitted without it: ``fit(subset)``
+    returns ``make(initial_state) -> Recognizer``; demonstration i of each label is held out in
+    fold ``i % folds``; a label with one demonstration is never held out (it would have no tube)."""
+    if folds < 2:
+        raise ValueError(f"folds: expected at least 2, got {folds}")
+    runs = []
+    for k in range(folds):
+        held = {lb: [d for i, d in enumerate(ds) if i % folds == k and len(ds) > 1] for lb, ds in train.items()}
+        if not any(held.values()):
+            continue
+        subset = {lb: [d for i, d in enumerate(ds) if i % folds != k or len(ds) == 1] for lb, ds in train.items()}
+        make = fit(subset)
+        for lb, demos in held.items():
+            for demo in demos:
+                rec = make(demo.initial_state())
+                runs.append(record(lb, list(rec.run(demo))))
+    return runs

@@ -1,0 +1,39 @@
+"""The progress prior of the recognizer's posterior (thesis sec. 5.3) and an alternative.
+
+``"thesis"``: ``log((n* + 1)/N)``, the share of the tube the execution has matched
+(sec. 5.3): it keeps a tube that explains only its beginning from winning at the end,
+but at a given elapsed time it favours the shorter tubes, which are further along.
+
+``"time"``: ``log p(t | n*)``, the density of the elapsed time t at the matched step
+under the tube's time statistics (``time_mean``, ``time_std``: the demonstrations'
+timing, so their durations), the term :func:`pft._kernels.advance` already minimizes
+for n*. It is neutral to tube length (a tube matched where its demonstrations were
+at time t scores alike whatever its length) and still low for a tube matched at its
+start late in the execution.
+
+Diagnosis (world2d: the benchmarks' per-fifth tables and a per-sample dump of the
+log likelihoods under each prior). The early errors of variable-env are ``to_bin``
+and ``to_x`` taken for ``left`` in the first 40 % of the motion (left is the shortest
+tube); ``left`` itself is right from its first samples. In static-env they sit in the
+first fifth: ``cw``, ``ox``, ``to_bin``, ``to_x``, ``ccw`` taken for ``left``, and the
+mirrored pairs (``ox``/``xo``, ``ccw``/``to_bin``) for each other. The prior is not
+what decides them: with either prior, or none, the per-sample share correct moves by
+under one percentage point, because the mean log density of the matched path
+(``S/L``) favours ``left`` by more than the prior's difference: the three motions
+leave the same start, where the tube with the tightest covariance wins. An earlier
+right answer needs discriminative information that the start of these motions does
+not carry; what the recognizer can say early is *how safe* its answer is
+(:mod:`pft.decision`).
+"""
+
+from __future__ import annotations
+
+PRIORS = ("thesis", "time")
+DEFAULT_PRIOR = "thesis"
+
+
+def prior_code(prior: str) -> int:
+    """The kernel's code of ``prior`` (its index in :data:`PRIORS`)."""
+    if prior not in PRIORS:
+        raise ValueError(f"prior: expected one of {', '.join(PRIORS)}, got {prior!r}")
+    return PRIORS.index(prior)
