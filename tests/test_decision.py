@@ -1,0 +1,96 @@
+"""The decision output: a margin held over time, latched at the first safe update, calibrated on folds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pft import Recognizer, TaskLibrary, Trajectory
+from pft.decision import Decider, DecisionRule, Run, calibrate, decide, fold_runs, margin
+from pft.library import UNKNOWN
+
+
+def test_margin_is_the_gap_to_the_strongest_rival_unknown_included():
+    ll = np.array([1.0, 3.0, 2.5])
+    assert margin(ll, -10.0, 1) == pytest.approx(0.5)
+    assert margin(ll, 2.9, 1) == pytest.approx(0.1)
+
+
+def test_safe_only_after_the_margin_held_with_the_same_label():
+    d = Decider(DecisionRule(margin=1.0, hold=0.2))
+    assert not d.update(0.0, "a", 2.0).safe
+    assert not d.update(0.1, "a", 2.0).safe
+    first = d.update(0.2, "a", 2.0)
+    assert first.safe and first.label == "a" and first.t == 0.2
+    d.reset()
+    d.update(0.0, "a", 2.0)
+    d.update(0.1, "b", 2.0)            # a new best label starts the hold again
+    assert not d.update(0.25, "b", 2.0).safe
+    assert d.update(0.35, "b", 2.0).label == "b"
+
+
+def test_the_decision_is_kept_when_the_margin_drops_and_unknown_is_never_safe():
+    d = Decider(DecisionRule(margin=1.0, hold=0.0))
+    assert not d.update(0.0, UNKNOWN, 50.0).safe
+    assert d.update(0.1, "a", 1.5).label == "a"
+    later = d.update(0.2, "b", 0.5)
+    assert not later.safe and later.label == "a" and later.t == 0.1
+
+
+def test_a_bad_rule_is_refused_by_field():
+    with pytest.raises(ValueError, match="margin"):
+        DecisionRule(margin=-1.0)
+    with pytest.raises(ValueError, match="hold"):
+        DecisionRule(margin=1.0, hold=float("nan"))
+    with pytest.raises(ValueError, match="runs"):
+        calibrate([])
+
+
+def _run(truth, best, m, dt=0.1):
+    return Run(truth, np.arange(len(best)) * dt, tuple(best), np.array(m, float))
+
+
+def test_calibration_takes_the_smallest_margin_that_decides_no_wrong_label():
+    runs = [_run("a", ["b", "b", "a", "a", "a"], [0.4, 0.6, 0.2, 1.0, 2.0]),
+            _run("b", ["a", "b", "b"], [0.3, 1.5, 1.5])]
+    rule = calibrate(runs, hold=0.0, slack=1.0)
+    assert rule.margin == pytest.approx(0.6)
+    assert all(decide(r, rule).label == r.truth for r in runs)
+    lower = DecisionRule(0.55, 0.0)
+    assert decide(runs[0], lower).label == "b"
+    assert calibrate(runs, hold=0.0, slack=2.0).margin == pytest.approx(1.2)
+
+
+def _line_demos(direction, n_demos, rng):
+    demos = []
+    for _ in range(n_demos):
+        n = int(rng.integers(20, 30))
+        s = np.linspace(0, 1, n)[:, None]
+        p = np.array([1.0, 1.0]) + s * direction + rng.normal(0, 0.02, (n, 2))
+        demos.append(Trajectory.from_arrays(np.arange(n) * 0.1, p[:, None, :]))
+    return demos
+
+
+def test_fold_runs_calibrate_a_recognizer_that_decides_right_before_the_end():
+    rng = np.random.default_rng(3)
+    train = {"right": _line_demos(np.array([2.0, 0.0]), 4, rng), "up": _line_demos(np.array([0.0, 2.0]), 4, rng)}
+
+    def fit(subset):
+        lib = TaskLibrary()
+        for label, demos in subset.items():
+            lib.learn_activity(label, demos, n_envs=3, rng=0)
+        return lambda state: Recognizer(lib, state)
+
+    runs = fold_runs(train, fit, folds=2)
+    assert sorted(r.truth for r in runs) == ["right"] * 4 + ["up"] * 4
+    rule = calibrate(runs)
+    test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
+    lib = TaskLibrary()
+    for label, demos in train.items():
+        lib.learn_activity(label, demos, n_envs=3, rng=0)
+    results = list(Recognizer(lib, test.initial_state(), decision=rule).run(test))
+    final = results[-1].decision
+    assert final.label == "up" and 0 < final.t < results[-1].t
+    safe_at = [r.t for r in results if r.decision.safe]
+    assert safe_at[0] == final.t
+    assert Recognizer(lib, test.initial_state()).update(test.initial_state()).decision is None

@@ -1,0 +1,60 @@
+"""The progress prior: the thesis' (n*+1)/N and the elapsed time's density at n*, same n*, selectable."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pft import FlowTube, Recognizer, Trajectory
+from pft.progress_prior import PRIORS, prior_code
+
+
+def _tube(n: int, duration: float, direction: np.ndarray) -> FlowTube:
+    """A straight 2-D tube of ``n`` steps over ``duration`` seconds, time std 10 % of the elapsed time + 0.05 s."""
+    s = np.linspace(0, 1, n)[:, None]
+    t = s[:, 0] * duration
+    return FlowTube.from_moments(s * direction, np.tile(0.01 * np.eye(2), (n, 1, 1)), t, 0.05 + 0.1 * t,
+                                 n_dims=2, has_orientation=False)
+
+
+def _pair():
+    return {"short": _tube(20, 2.0, np.array([1.0, 0.0])), "long": _tube(50, 5.0, np.array([1.0, 0.2]))}
+
+
+def _run(prior: str, traj: Trajectory):
+    return list(Recognizer.from_tubes(_pair(), prior=prior).run(traj))
+
+
+def _traj() -> Trajectory:
+    t = np.arange(30) * 0.1
+    p = np.stack([t / 5.0, 0.2 * t / 5.0], axis=1)
+    return Trajectory.from_arrays(t, p[:, None, :])
+
+
+def test_the_priors_differ_by_exactly_their_terms_at_the_same_matched_steps():
+    traj, tubes = _traj(), _pair()
+    thesis, time = _run("thesis", traj), _run("time", traj)
+    for a, b in zip(thesis, time):
+        np.testing.assert_array_equal(a.n_star, b.n_star)
+        for i, tube in enumerate(tubes.values()):
+            n = int(a.n_star[i])
+            mu, sd = tube.time_mean[n], tube.time_std[n]
+            want = -0.5 * ((a.t - mu) / sd) ** 2 - np.log(sd) - np.log((n + 1) / tube.n_steps)
+            assert b.ll[i] - a.ll[i] == pytest.approx(want, abs=1e-9)
+
+
+def test_the_time_prior_does_not_reward_the_shorter_tube_for_being_further_along():
+    # the execution follows the long tube's timing: midway through the short tube's duration, the
+    # thesis prior favours the short tube by its larger share matched; the time prior does not
+    traj = _traj()
+    at = 10   # 1 s elapsed
+    thesis, time = _run("thesis", traj)[at], _run("time", traj)[at]
+    assert thesis.progress["short"] > thesis.progress["long"]
+    assert thesis.best == "short"
+    assert time.best == "long"
+
+
+def test_an_unknown_prior_is_refused_by_name():
+    assert prior_code("thesis") == 0 and prior_code("time") == 1 and PRIORS == ("thesis", "time")
+    with pytest.raises(ValueError, match="prior: expected one of thesis, time"):
+        Recognizer.from_tubes(_pair(), prior="length")
