@@ -36,12 +36,15 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from benchmarks import earliness
 from benchmarks.report import Report, Table
 
-METHODS = ("pft", "hmm", "hmm_cv", "gmm")
+METHODS = ("pft", "pft_time", "hmm", "hmm_cv", "gmm", "teaser")
+DECISION_FOLDS = 5   # folds over the training demonstrations that calibrate pft's decision rule
 VARIABLE_MOTIONS = ("to_bin", "left", "to_x")
 N_PHASES = 5  # execution split into quintiles for the where-does-it-fail table
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # shares of a trial after which accuracy is reported
+TEASER_POINTS = {False: 10, True: 5}   # TEASER's classification points (full, --quick): its fit is slow
 
 
 @dataclass
@@ -51,6 +54,7 @@ class Outcome:
     truth: str
     labels: list[str]
     times: list[float]
+    decided: list[str | None] | None = None   # decided label after each sample (methods with a decision output)
 
     @property
     def correct(self) -> bool:
@@ -65,6 +69,7 @@ class Outcome:
 class Tally:
     outcomes: dict[str, dict[str, list[Outcome]]] = field(default_factory=dict)  # method -> motion -> tests
     notes: list[str] = field(default_factory=list)
+    rules: dict[str, list[str]] = field(default_factory=dict)   # method -> its calibrated decision rule per split
 
     def add(self, method: str, outcome: Outcome) -> None:
         self.outcomes.setdefault(method, {}).setdefault(outcome.truth, []).append(outcome)
@@ -76,25 +81,45 @@ def log(msg: str) -> None:
 
 
 # -- methods: each turns training demos into a factory of online scorers ------
-# A scorer is a callable state -> top label, created per test trial from its initial state.
+# A scorer is a callable state -> top label (or (top label, decided label or None)), created per test
+# trial from its initial state.
 
-Scorer = Callable[[object], str]
+Scorer = Callable[[object], str | tuple[str, str | None]]
 
 
-def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | None = None) -> Callable[[object], Scorer]:
-    """One activity per motion (``n_envs`` pre-learned environments: 30 when quick, else pft's default)."""
+def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | None = None, prior: str = "thesis",
+            notes: list[str] | None = None) -> Callable[[object], Scorer]:
+    """One activity per motion (``n_envs`` pre-learned environments: 30 when quick, else pft's default),
+    the progress ``prior``, and the decision rule calibrated on :data:`DECISION_FOLDS` folds of ``train``."""
     from pft import Recognizer, TaskLibrary
+    from pft.decision import calibrate, fold_runs
 
-    lib = TaskLibrary()
     if n_envs is None and quick:
         n_envs = 30
     kwargs = {} if n_envs is None else {"n_envs": n_envs}
-    for motion, demos in train.items():
-        lib.learn_activity(motion, demos, rng=seed, **kwargs)
+
+    def learn(subset: dict) -> TaskLibrary:
+        lib = TaskLibrary()
+        for motion, demos in subset.items():
+            lib.learn_activity(motion, demos, rng=seed, **kwargs)
+        return lib
+
+    def fit(subset: dict):
+        sub = learn(subset)
+        return lambda state: Recognizer(sub, state, prior=prior)
+
+    lib = learn(train)
+    rule = calibrate(fold_runs(train, fit, DECISION_FOLDS))
+    if notes is not None:
+        notes.append(f"margin {rule.margin:.3g}, hold {rule.hold:g} s")
 
     def factory(initial_state) -> Scorer:
-        rec = Recognizer(lib, initial_state)
-        return lambda state: rec.update(state).best
+        rec = Recognizer(lib, initial_state, prior=prior, decision=rule)
+
+        def step(state) -> tuple[str, str | None]:
+            result = rec.update(state)
+            return result.best, result.decision.label
+        return step
     return factory
 
 
@@ -132,26 +157,57 @@ def _fit_gmm(train: dict, seed: int, quick: bool, env: str) -> Callable[[object]
     return _online(GMMRecognizer(features=_features(env, False), rng=seed).fit(train))
 
 
+def _fit_teaser(train: dict, seed: int, quick: bool, env: str):
+    from pft.baselines.teaser import Teaser
+    spec = _features(env, True)
+    model = Teaser(n_points=TEASER_POINTS[quick], rng=seed).fit(
+        {m: [spec.of_trajectory(d) for d in demos] for m, demos in train.items()})
+    return spec, model
+
+
+def evaluate_teaser(fitted, tests: dict, tally: Tally) -> None:
+    """TEASER on every whole test trial's features (it classifies at its points, not per sample); the
+    time per sample is the trial's total over its samples."""
+    spec, model = fitted
+    for motion, trials in tests.items():
+        for traj in trials:
+            t0 = time.perf_counter()
+            labels, decided = model.run(spec.of_trajectory(traj))
+            per = (time.perf_counter() - t0) / len(labels)
+            tally.add("teaser", Outcome(motion, labels, [per] * len(labels), decided))
+
+
 def evaluate(method: str, factory: Callable[[object], Scorer], tests: dict, tally: Tally) -> None:
     """Run every test trial online through a fresh scorer of ``factory``; one :class:`Outcome` each."""
     for motion, trials in tests.items():
         for traj in trials:
             states = list(traj.states())
             step = factory(traj.initial_state())
-            labels, times = [], []
+            labels, times, decided = [], [], []
             for state in states:
                 t0 = time.perf_counter()
-                labels.append(step(state))
+                out = step(state)
                 times.append(time.perf_counter() - t0)
-            tally.add(method, Outcome(motion, labels, times))
+                label, dec = out if isinstance(out, tuple) else (out, None)
+                labels.append(label)
+                decided.append(dec)
+            has_decision = isinstance(out, tuple)
+            tally.add(method, Outcome(motion, labels, times, decided if has_decision else None))
 
 
 def _run_split(train: dict, tests: dict, methods: Iterable[str], seed: int, quick: bool, env: str,
                tally: Tally, cv_choices: list[str]) -> None:
     for method in methods:
         t0 = time.perf_counter()
-        if method == "pft":
-            factory = fit_pft(train, seed, quick, env)
+        if method == "teaser":
+            fitted = _fit_teaser(train, seed, quick, env)
+            t1 = time.perf_counter()
+            evaluate_teaser(fitted, tests, tally)
+            log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
+            continue
+        if method in ("pft", "pft_time"):
+            factory = fit_pft(train, seed, quick, env, prior="time" if method == "pft_time" else "thesis",
+                              notes=tally.rules.setdefault(method, []))
         elif method == "hmm":
             factory = _fit_hmm(train, seed, quick, env)
         elif method == "hmm_cv":
@@ -235,6 +291,8 @@ def summary(outcomes: list[Outcome]) -> dict:
         out[f"acc@{round(100 * f)}"] = 100.0 * float(np.mean([o.labels[_at(f, len(o.labels))] == o.truth
                                                               for o in outcomes]))
     out["t_update_s"] = float(np.mean(times))
+    out.update(earliness.summary([o.truth for o in outcomes], [o.labels for o in outcomes],
+                                 [o.decided for o in outcomes]))
     return out
 
 
@@ -283,8 +341,19 @@ def build_report(name: str, title: str, methods: list[str], motions: list[str], 
     for method in methods:
         for motion in motions:
             phases.add(method, motion, *_phases(tally.outcomes[method][motion]))
-    tables = [table] + ([confusion] if confusion.rows else []) + [phases]
-    return Report(name, {"results": results}, tables, tally.notes)
+    early = earliness.table(f"{name}: earliness over all test motions (%; {earliness_setup()})",
+                            {m: results[m]["total"] for m in methods})
+    tables = [table, early] + ([confusion] if confusion.rows else []) + [phases]
+    notes = tally.notes + [f"{m} decision rule per split: " + "; ".join(r) for m, r in tally.rules.items()]
+    return Report(name, {"results": results}, tables, notes)
+
+
+def earliness_setup() -> str:
+    """The decision outputs' configuration, for the earliness table's title."""
+    from pft.baselines.teaser import N_TREES
+    return (f"pft: margin calibrated on {DECISION_FOLDS} folds of the training demos, held 0.2 s; teaser: aeon TEASER, "
+            f"{N_TREES}-tree time series forest per point, {TEASER_POINTS[False]} points ({TEASER_POINTS[True]} "
+            f"with --quick), same demos and HMM features")
 
 
 def add_benches(sub: argparse._SubParsersAction, benches: dict[str, tuple[str, Callable]],

@@ -79,9 +79,11 @@ class Teaser:
         return self
 
     def _at(self, z: np.ndarray, p: int) -> tuple[str, bool]:
+        """The prediction at point ``p`` (decided or not: TEASER's state keeps the latest) and whether
+        it is decided."""
         self.model_.reset_state_info()
-        pred, decided = self.model_.predict(z[None, :, :p])
-        return str(pred[0]), bool(decided[0])
+        _, decided = self.model_.predict(z[None, :, :p])
+        return str(self.model_.classes_[int(self.model_.state_info[0][2])]), bool(decided[0])
 
     def run(self, x: np.ndarray) -> tuple[list[str], list[str | None]]:
         """Per sample of a test series ``x (n, d)``: the label of the last classification point reached
