@@ -41,14 +41,19 @@ from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from benchmarks import earliness
 from benchmarks.report import Report, Table
 from pft.datasets.lasa import ENV_SCALE, ENV_TRANSLATION
 
-METHODS = ("pft", "dtw", "euclid", "hmm", "hmm_vel")   # also "pft_novel": pft without velocity channels
+METHODS = ("pft", "pft_time", "dtw", "euclid", "hmm", "hmm_vel", "teaser")   # also "pft_novel": without velocity
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
 QUICK_FOLDS = 2
+TEASER_POINTS = {False: 10, True: 5}   # TEASER's classification points (full, --quick): its fit is slow
+# 5-NN Euclidean slaves: the forest's fit (six per point) on 26 shapes takes minutes per fold; the
+# demos are equal-length positions, where Euclidean neighbours are the euclid baseline's strength
+TEASER_ESTIMATOR = "knn"
 # LASA has one static goal, and every environment selects all six training demos (n_similar ≥ 6), so
 # each shape gets one tube whatever n_envs is; a handful of environments only keeps learning cheap.
 N_ENVS = 6
@@ -68,30 +73,64 @@ class Run:
     fold: int
     predicted: list[str]       # top label after each sample
     update_s: list[float]      # wall time of each update
+    decided: list[str | None] | None = None   # decided label after each sample (methods with a decision output)
 
 
 class PftMethod:
-    """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer`."""
+    """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer` under the progress
+    ``prior``; its decision rule is calibrated leaving each training demonstration out in turn."""
 
-    def __init__(self, *, n_envs: int, velocity: bool = True) -> None:
-        self.n_envs, self.velocity = n_envs, velocity
+    def __init__(self, *, n_envs: int, velocity: bool = True, prior: str = "thesis") -> None:
+        self.n_envs, self.velocity, self.prior = n_envs, velocity, prior
+        self.rules: list[str] = []
+
+    def _learn(self, train: Mapping[str, Sequence], rng: np.random.Generator):
+        from pft import TaskLibrary
+        lib = TaskLibrary()
+        for shape, demos in train.items():
+            lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng, velocity=self.velocity)
+        return lib
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
-        from pft import TaskLibrary
-        self.lib = TaskLibrary()
-        for shape, demos in train.items():
-            self.lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng, velocity=self.velocity)
-
-    def run(self, traj) -> tuple[list[str], list[float]]:
         from pft import Recognizer
-        rec = Recognizer(self.lib, traj.initial_state())
-        labels, times = [], []
+        from pft.decision import calibrate, fold_runs
+        self.lib = self._learn(train, rng)
+
+        def fit(subset):
+            lib = self._learn(subset, rng)
+            return lambda state: Recognizer(lib, state, prior=self.prior)
+        self.rule = calibrate(fold_runs(train, fit, max(len(d) for d in train.values())))
+        self.rules.append(f"{self.rule.margin:.3g}")
+
+    def run(self, traj) -> tuple[list[str], list[float], list[str | None]]:
+        from pft import Recognizer
+        rec = Recognizer(self.lib, traj.initial_state(), prior=self.prior, decision=self.rule)
+        labels, times, decided = [], [], []
         for state in list(traj.states()):
             t0 = time.perf_counter()
             res = rec.update(state)
             times.append(time.perf_counter() - t0)
             labels.append(res.best)
-        return labels, times
+            decided.append(res.decision.label)
+        return labels, times, decided
+
+
+class TeaserMethod:
+    """aeon's TEASER (:mod:`pft.baselines.teaser`) on the positions ``frame(traj)`` gives; it classifies
+    at its points, so the time per sample is a test's total over its samples."""
+
+    def __init__(self, frame: Callable[[object], np.ndarray], n_points: int) -> None:
+        self.frame, self.n_points = frame, n_points
+
+    def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
+        from pft.baselines.teaser import Teaser
+        self.model = Teaser(n_points=self.n_points, estimator=TEASER_ESTIMATOR, rng=int(rng.integers(2 ** 31))).fit(
+            {shape: [self.frame(d) for d in demos] for shape, demos in train.items()})
+
+    def run(self, traj) -> tuple[list[str], list[float], list[str | None]]:
+        t0 = time.perf_counter()
+        labels, decided = self.model.run(self.frame(traj))
+        return labels, [(time.perf_counter() - t0) / len(labels)] * len(labels), decided
 
 
 class BaselineMethod:
@@ -136,7 +175,7 @@ def initial_frame(traj) -> np.ndarray:
     return (FRAME_SPAN / length) * x @ turn.T
 
 
-def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean"):
+def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean", quick: bool = False):
     """The method called ``name`` (one of :data:`METHODS`) for the environments ``env`` (:data:`ENVS`)."""
     from pft.baselines.lr_hmm import LeftRightHMM
     from pft.baselines.nearest import DTWNearest, EuclideanNearest
@@ -145,7 +184,9 @@ def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean"):
     frame = relative if env == "clean" else initial_frame
     makers = {
         "pft": lambda: PftMethod(n_envs=n_envs),
+        "pft_time": lambda: PftMethod(n_envs=n_envs, prior="time"),
         "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
+        "teaser": lambda: TeaserMethod(frame, TEASER_POINTS[quick]),
         "dtw": lambda: BaselineMethod(lambda rng: DTWNearest(), frame),
         "euclid": lambda: BaselineMethod(lambda rng: EuclideanNearest(), frame),
         "hmm": lambda: BaselineMethod(lambda rng: LeftRightHMM(n_states=10, velocity=False, rng=rng), frame),
@@ -175,8 +216,7 @@ def evaluate(methods: Mapping[str, object], data: Mapping[str, Sequence], folds:
             method.fit(train, np.random.default_rng([seed, k]))
             learn_s[name] += time.perf_counter() - t0
             for shape, traj in test.items():
-                predicted, times = method.run(traj)
-                runs[name].append(Run(shape, k, predicted, times))
+                runs[name].append(Run(shape, k, *method.run(traj)))
         if log is not None:
             log(f"fold {k} done ({', '.join(f'{n} {learn_s[n]:.1f} s' for n in methods)} learning so far)")
     return runs, learn_s
@@ -198,6 +238,8 @@ def summarize(runs: Sequence[Run]) -> dict[str, float]:
         out[f"acc@{round(100 * f)}"] = float(np.mean([_correct(r)[_step(f, len(r.predicted))] for r in runs]))
     out["mean_frac_correct"] = float(np.mean([_correct(r)[_step(FROM_FRACTION, len(r.predicted)):].mean()
                                               for r in runs]))
+    out.update({k: None if v is None else v / 100 for k, v in earliness.summary(
+        [r.shape for r in runs], [r.predicted for r in runs], [r.decided for r in runs]).items()})
     times = np.concatenate([r.update_s for r in runs])
     out["t_update_s"] = float(np.median(times))
     out["t_update_p99_s"] = float(np.percentile(times, 99))
@@ -245,6 +287,13 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
     for name, r in results.items():
         main.add(name, 100 * r["acc@25"], 100 * r["acc@50"], 100 * r["acc@75"], 100 * r["acc@100"],
                  100 * r["mean_frac_correct"], 1e6 * r["t_update_s"], learn_s[name])
+    from pft.baselines.teaser import N_NEIGHBORS
+    keys = ("settle", "decided", "dec_early", "dec_acc", "dec_err")
+    early = earliness.table(
+        f"LASA earliness over the held-out demos (%; pft: margin calibrated leaving each training demo out, held "
+        f"0.2 s; teaser: aeon TEASER, {N_NEIGHBORS}-NN Euclidean per point, {TEASER_POINTS[False]} points "
+        f"({TEASER_POINTS[True]} with --quick), the baselines' positions)",
+        {name: {k: None if r[k] is None else 100 * r[k] for k in keys} for name, r in results.items()})
     ref = "pft" if "pft" in shapes else next(iter(shapes))
     worst = sorted(shapes[ref], key=lambda s: shapes[ref][s]["mean_frac_correct"])[:N_WORST]
     table = Table(f"Worst shapes for {ref}: % of samples (from 5 %) with the right top label",
@@ -256,7 +305,7 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
              f"{config['n_shapes']} shapes (one BLAS thread); learn = total over folds; pft pre-learns "
              f"n_envs={config['n_envs']} environments per shape"]
     data = {"results": results, "per_shape": shapes, "learn_s": dict(learn_s), "config": config}
-    return Report("lasa" if env == "clean" else f"lasa-{env}", data, [main, table], notes)
+    return Report("lasa" if env == "clean" else f"lasa-{env}", data, [main, early, table], notes)
 
 
 def run(args: argparse.Namespace) -> Report:
@@ -269,7 +318,7 @@ def run(args: argparse.Namespace) -> Report:
     data = lasa.load(shapes, n_samples=args.n_samples)
     if args.env == "random":
         data = lasa.randomize(data, np.random.default_rng([args.seed, ENV_STREAM]))
-    methods = {name: make_method(name, n_envs=args.n_envs, env=args.env) for name in names}
+    methods = {name: make_method(name, n_envs=args.n_envs, env=args.env, quick=args.quick) for name in names}
     from threadpoolctl import threadpool_limits  # a dependency of hmmlearn's scikit-learn
     # One BLAS thread: updates are timed single-threaded, and the HMM fits do not oversubscribe the cores.
     with threadpool_limits(limits=1):
@@ -277,7 +326,8 @@ def run(args: argparse.Namespace) -> Report:
                                  log=lambda msg: print(f"lasa: {msg}", file=sys.stderr, flush=True))
     config = {"shapes": shapes, "n_shapes": len(shapes), "folds": folds, "n_samples": args.n_samples,
               "n_envs": args.n_envs, "seed": args.seed, "env": args.env}
-    return build_report(runs, learn_s, config)
+    rules = {name: m.rules for name, m in methods.items() if isinstance(m, PftMethod)}
+    return build_report(runs, learn_s, {**config, "decision_margins": rules})
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -9,8 +9,8 @@ posterior margin as the test.
 
 ``margin`` is calibrated on training data only: :func:`fold_runs` recognizes every training
 demonstration with a recognizer learned without it (k folds over the demonstrations of each
-label), and :func:`calibrate` picks the smallest margin at which none of those runs decides a
-wrong label. The test split is never seen.
+label), and :func:`calibrate` takes a margin above every margin a wrong label held in those
+runs. The test split is never seen.
 """
 
 from __future__ import annotations
@@ -24,7 +24,10 @@ import numpy as np
 from .library import UNKNOWN
 
 HOLD_S = 0.2       # seconds a margin must hold: one glitching sample is not a decision
-SLACK = 1.25       # the calibrated margin times this: the training folds are few
+SLACK = 1.5        # the calibrated margin times this: the training folds are few
+# log likelihood: folds without a wrong label are no evidence of none at test; a decision needs at least
+# a likelihood ratio of e over every rival
+MIN_MARGIN = 1.0
 
 
 @dataclass(frozen=True)
@@ -112,17 +115,32 @@ def decide(run: Run, rule: DecisionRule) -> Decision:
     return decider.decision
 
 
-def calibrate(runs: Sequence[Run], hold: float = HOLD_S, slack: float = SLACK) -> DecisionRule:
-    """The rule with the smallest margin (times ``slack``) at which no run of ``runs`` decides a
-    wrong label; candidate margins are those the runs' wrong best labels reached."""
+def held_margins(run: Run, hold: float) -> np.ndarray:
+    """Per update of ``run`` the smallest margin over the last ``hold`` seconds if the best label stayed
+    the same through them, else −inf: what the margin test of :class:`Decider` sees (n,)."""
+    out = np.full(len(run.best), -np.inf)
+    start = 0
+    for i, (t, b) in enumerate(zip(run.t.tolist(), run.best)):
+        if i and b != run.best[i - 1]:
+            start = i
+        if b == UNKNOWN or t - run.t[start] < hold:
+            continue
+        lo = start + int(np.searchsorted(run.t[start:i + 1], t - hold, side="right")) - 1
+        out[i] = float(np.min(run.m[max(lo, start):i + 1]))
+    return out
+
+
+def calibrate(runs: Sequence[Run], hold: float = HOLD_S, slack: float = SLACK,
+              floor: float = MIN_MARGIN) -> DecisionRule:
+    """The rule whose margin is ``slack`` times the largest margin any wrong best label of ``runs`` held
+    for ``hold`` seconds (before or after a right one: a fold's order of events is no evidence for a
+    test's), and at least ``floor``."""
     if not runs:
         raise ValueError("runs: at least one calibration run is needed")
-    wrong = [float(m) for r in runs for b, m in zip(r.best, r.m) if b != r.truth and b != UNKNOWN]
-    for candidate in sorted({0.0, *(w for w in wrong if w > 0)}):
-        rule = DecisionRule(np.nextafter(candidate, np.inf), hold)
-        if all(decide(r, rule).label in (None, r.truth) for r in runs):
-            return DecisionRule(float(rule.margin * slack), hold)
-    return DecisionRule(float(max(wrong) * slack + 1.0), hold)
+    wrong = [float(np.max(h[mask], initial=-np.inf)) for r in runs
+             for h, mask in [(held_margins(r, hold), np.asarray(r.best, dtype=object) != r.truth)]]
+    worst = max(wrong)
+    return DecisionRule(float(max(np.nextafter(max(worst, 0.0), np.inf) * slack, floor)), hold)
 
 
 def record(truth: str, results: Sequence) -> Run:

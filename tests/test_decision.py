@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pft import Recognizer, TaskLibrary, Trajectory
-from pft.decision import Decider, DecisionRule, Run, calibrate, decide, fold_runs, margin
+from pft.decision import Decider, DecisionRule, Run, calibrate, decide, fold_runs, held_margins, margin
 from pft.library import UNKNOWN
 
 
@@ -46,19 +46,21 @@ def test_a_bad_rule_is_refused_by_field():
         calibrate([])
 
 
-def _run(truth, best, m, dt=0.1):
+def _run(truth, best, m, dt=0.25):
     return Run(truth, np.arange(len(best)) * dt, tuple(best), np.array(m, float))
 
 
-def test_calibration_takes_the_smallest_margin_that_decides_no_wrong_label():
+def test_calibration_takes_a_margin_above_every_margin_a_wrong_label_held():
     runs = [_run("a", ["b", "b", "a", "a", "a"], [0.4, 0.6, 0.2, 1.0, 2.0]),
-            _run("b", ["a", "b", "b"], [0.3, 1.5, 1.5])]
-    rule = calibrate(runs, hold=0.0, slack=1.0)
-    assert rule.margin == pytest.approx(0.6)
-    assert all(decide(r, rule).label == r.truth for r in runs)
-    lower = DecisionRule(0.55, 0.0)
-    assert decide(runs[0], lower).label == "b"
-    assert calibrate(runs, hold=0.0, slack=2.0).margin == pytest.approx(1.2)
+            _run("b", ["a", "b", "b", "a", "a"], [0.3, 1.5, 1.5, 0.9, 0.7])]
+    rule = calibrate(runs, hold=0.0, slack=1.0, floor=0.0)
+    assert rule.margin == pytest.approx(0.9)          # run b's late wrong label counts too
+    assert all(decide(r, rule).label in (None, r.truth) for r in runs)
+    held = calibrate(runs, hold=0.25, slack=1.0, floor=0.0)   # over two samples: min(0.4, 0.6), min(0.9, 0.7)
+    assert held.margin == pytest.approx(0.7)
+    assert calibrate(runs, hold=0.0, slack=2.0, floor=0.0).margin == pytest.approx(1.8)
+    assert calibrate(runs, hold=0.0, slack=1.0, floor=5.0).margin == 5.0
+    np.testing.assert_array_equal(held_margins(runs[0], 0.25), [-np.inf, 0.4, -np.inf, 0.2, 1.0])
 
 
 def _line_demos(direction, n_demos, rng):
