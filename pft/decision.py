@@ -44,6 +44,10 @@ class DecisionRule:
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
 
 
+# for a library no folds calibrated (the services): a margin above what the benchmarks' folds call for
+DEFAULT_RULE = DecisionRule(margin=10.0, hold=0.5)
+
+
 @dataclass(frozen=True)
 class Decision:
     """The decision state after one update: ``safe`` (the best label is safe now), ``label`` and

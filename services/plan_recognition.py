@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 
 from pft import RecognitionResult, Recognizer, State, TaskLibrary
+from pft.decision import DEFAULT_RULE
 from pft.plan.online import PlanRecognizer, PlanResult
 
 log = logging.getLogger(__name__)
@@ -40,7 +41,7 @@ def build(library: TaskLibrary, environment: State, tau: float) -> Recognizer | 
     holds plans that carry durations (a plan learned before durations existed is logged and skipped)."""
     if not len(library):
         return None
-    recognizer = Recognizer(library, environment, tau=tau)
+    recognizer = Recognizer(library, environment, tau=tau, decision=DEFAULT_RULE)
     if not any(e.is_plan for e in library):
         return recognizer
     try:

@@ -112,7 +112,7 @@ class RobotStream:
             if encoder is None or encoder.labels is not result.labels:   # a new recognizer (library reload)
                 encoder = self._encoder = schema.LikelihoodsEncoder(result.labels)
             data = encoder.encode(self.robot, episode, seq, t, result.ll, result.unknown, result.best,
-                                  result.n_star, result.lengths, time.perf_counter() - received)
+                                  result.n_star, result.lengths, time.perf_counter() - received, result.decision)
         self._likelihoods.put(data)
         self._counters["likelihoods"] += 1
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from pft import FlowTube, State, codec
 from pft.codec import PayloadError
+from pft.decision import Decision
 from pft.library import UNKNOWN
 from pft.sample import Sample
 from pft.tube_archive import TubeArchive
@@ -97,6 +98,9 @@ class LikelihoodsMessage(_PerSample, frozen=True):
     progress: dict[str, float]
     matched: dict[str, int]
     latency_s: float
+    safe: bool = False              # the best label is safe to act on now (pft.decision)
+    decided: str | None = None      # the episode's first safe label, None before it
+    decided_t: float | None = None  # seconds of the episode when it was decided
 
     def __post_init__(self) -> None:
         if None in self.loglik.values():   # JSON has no -inf: null stands for it
@@ -112,14 +116,16 @@ class LikelihoodsEncoder:
         self._loglik_keys = (*self.labels, UNKNOWN)
 
     def encode(self, robot: str, episode: int, seq: int, t: float, ll: np.ndarray, unknown: float, best: str,
-               n_star: np.ndarray, lengths: np.ndarray, latency_s: float) -> bytes:
-        """Payload of log likelihoods ``ll``, matched steps ``n_star`` and tube ``lengths``, each ``(n_labels,)``."""
+               n_star: np.ndarray, lengths: np.ndarray, latency_s: float, decision: Decision | None = None) -> bytes:
+        """Payload of log likelihoods ``ll``, matched steps ``n_star`` and tube ``lengths``, each ``(n_labels,)``,
+        and the ``decision`` state (none: not safe, undecided)."""
         labels = self.labels
         matched = n_star.tolist()
         # in Python: numpy's per-call overhead on ten numbers costs more than the arithmetic
         progress = [(m + 1) / n for m, n in zip(matched, lengths.tolist())]
         return encode(LikelihoodsMessage(robot, episode, seq, t, dict(zip(self._loglik_keys, [*ll.tolist(), unknown])),
-                                         best, dict(zip(labels, progress)), dict(zip(labels, matched)), latency_s))
+                                         best, dict(zip(labels, progress)), dict(zip(labels, matched)), latency_s,
+                                         *((decision.safe, decision.label, decision.t) if decision else ())))
 
 
 class TubesMessage(Message, frozen=True, dict=True):
