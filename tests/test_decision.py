@@ -96,3 +96,14 @@ def test_fold_runs_calibrate_a_recognizer_that_decides_right_before_the_end():
     safe_at = [r.t for r in results if r.decision.safe]
     assert safe_at[0] == final.t
     assert Recognizer(lib, test.initial_state()).update(test.initial_state()).decision is None
+
+
+def test_the_likelihoods_payload_carries_the_decision():
+    from services.schema import LikelihoodsEncoder, LikelihoodsMessage, decode
+    from pft.decision import Decision
+    enc = LikelihoodsEncoder(("a", "b"))
+    args = ("r1", 1, 2, 0.5, np.array([1.0, -1.0]), -5.0, "a", np.array([3, 4]), np.array([10, 10]), 1e-4)
+    msg = decode(enc.encode(*args, Decision(True, "a", 0.4)), LikelihoodsMessage)
+    assert (msg.safe, msg.decided, msg.decided_t) == (True, "a", 0.4)
+    before = decode(enc.encode(*args), LikelihoodsMessage)
+    assert (before.safe, before.decided, before.decided_t) == (False, None, None)
