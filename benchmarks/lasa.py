@@ -129,7 +129,7 @@ class TeaserMethod:
 
     def run(self, traj) -> tuple[list[str], list[float], list[str | None]]:
         t0 = time.perf_counter()
-        labels, decided = self.model.run(self.frame(traj))
+        [(labels, decided)] = self.model.run([self.frame(traj)])
         return labels, [(time.perf_counter() - t0) / len(labels)] * len(labels), decided
 
 

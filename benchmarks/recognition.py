@@ -166,14 +166,14 @@ def _fit_teaser(train: dict, seed: int, quick: bool, env: str):
 
 
 def evaluate_teaser(fitted, tests: dict, tally: Tally) -> None:
-    """TEASER on every whole test trial's features (it classifies at its points, not per sample); the
-    time per sample is the trial's total over its samples."""
+    """TEASER on every whole test trial's features, a motion's trials together (it classifies at its
+    points, not per sample); the time per sample is the motion's total over its samples."""
     spec, model = fitted
     for motion, trials in tests.items():
-        for traj in trials:
-            t0 = time.perf_counter()
-            labels, decided = model.run(spec.of_trajectory(traj))
-            per = (time.perf_counter() - t0) / len(labels)
+        t0 = time.perf_counter()
+        runs = model.run([spec.of_trajectory(traj) for traj in trials])
+        per = (time.perf_counter() - t0) / sum(len(labels) for labels, _ in runs)
+        for labels, decided in runs:
             tally.add("teaser", Outcome(motion, labels, [per] * len(labels), decided))
 
 

@@ -19,9 +19,8 @@ def test_teaser_labels_every_sample_and_decides_the_right_class():
     train = {k: [_series(k, rng, int(rng.integers(36, 44))) for _ in range(8)] for k in ("wave", "ramp")}
     model = Teaser(n_points=4, estimator="knn", rng=0).fit(train)
     assert model.points_[-1] == model.length_ == max(len(x) for v in train.values() for x in v)
-    for kind in ("wave", "ramp"):
-        test = _series(kind, rng, 30)          # shorter than the longest demo: classified padded at its end
-        labels, decided = model.run(test)
+    tests = {kind: _series(kind, rng, 30) for kind in ("wave", "ramp")}   # shorter than the longest demo
+    for kind, (labels, decided) in zip(tests, model.run(list(tests.values()))):
         assert len(labels) == len(decided) == 30
         assert labels[0] == "" and labels[-1] == kind
         first = next(i for i, d in enumerate(decided) if d is not None)

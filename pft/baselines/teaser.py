@@ -78,26 +78,30 @@ class Teaser:
         self.points_ = list(self.model_._classification_points)
         return self
 
-    def _at(self, z: np.ndarray, p: int) -> tuple[str, bool]:
-        """The prediction at point ``p`` (decided or not: TEASER's state keeps the latest) and whether
-        it is decided."""
+    def _at(self, z: np.ndarray, p: int) -> tuple[list[str], np.ndarray]:
+        """Predictions at point ``p`` of every series ``z (m, d, L)`` (decided or not: TEASER's state
+        keeps the latest) and whether each is decided ``(m,)``."""
         self.model_.reset_state_info()
-        _, decided = self.model_.predict(z[None, :, :p])
-        return str(self.model_.classes_[int(self.model_.state_info[0][2])]), bool(decided[0])
+        _, decided = self.model_.predict(z[:, :, :p])
+        return [str(self.model_.classes_[int(c)]) for c in self.model_.state_info[:, 2]], np.asarray(decided, bool)
 
-    def run(self, x: np.ndarray) -> tuple[list[str], list[str | None]]:
-        """Per sample of a test series ``x (n, d)``: the label of the last classification point reached
-        ("" before the first) and the decided label (None before TEASER's decision)."""
-        z = self._pad(x)
-        n = len(x)
-        reached = {p - 1: p for p in self.points_ if p <= n}
-        reached[n - 1] = max(reached.get(n - 1, 0), self.length_)   # the end: padded to L
-        labels, decided = [], []
-        label, final = "", None
-        for i in range(n):
-            if i in reached:
-                label, ok = self._at(z, reached[i])
+    def run(self, xs: Sequence[np.ndarray]) -> list[tuple[list[str], list[str | None]]]:
+        """Per test series ``x (n, d)`` of ``xs``, per sample: the label of the last classification point
+        reached ("" before the first) and the decided label (None before TEASER's decision). At a
+        series' last sample it is padded to ``L``; all series are classified together, point by point."""
+        z = np.stack([self._pad(x) for x in xs])
+        at = {p: self._at(z, p) for p in self.points_}
+        out = []
+        for j, x in enumerate(xs):
+            n = len(x)
+            labels, decided = [""] * n, [None] * n
+            final = None
+            for p in self.points_:
+                i = min(p, n) - 1                      # the end: padded to L
+                if p > n and p != self.length_:
+                    continue
+                label, ok = at[p][0][j], bool(at[p][1][j])
                 final = label if (ok and final is None) else final
-            labels.append(label)
-            decided.append(final)
-        return labels, decided
+                labels[i:], decided[i:] = [label] * (n - i), [final] * (n - i)
+            out.append((labels, decided))
+        return out
