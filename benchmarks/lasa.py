@@ -50,6 +50,7 @@ FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
 QUICK_FOLDS = 2
+DECISION_FOLDS = 3   # folds over the six training demos that calibrate pft's decision (two held out each)
 TEASER_POINTS = {False: 10, True: 5}   # TEASER's classification points (full, --quick): its fit is slow
 # 5-NN Euclidean slaves: the forest's fit (six per point) on 26 shapes takes minutes per fold; the
 # demos are equal-length positions, where Euclidean neighbours are the euclid baseline's strength
@@ -78,7 +79,7 @@ class Run:
 
 class PftMethod:
     """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer` under the progress
-    ``prior``; its decision rule is calibrated leaving each training demonstration out in turn."""
+    ``prior``; its decision rule is calibrated on :data:`DECISION_FOLDS` folds of the training demonstrations."""
 
     def __init__(self, *, n_envs: int, velocity: bool = True, prior: str = "thesis") -> None:
         self.n_envs, self.velocity, self.prior = n_envs, velocity, prior
@@ -99,7 +100,7 @@ class PftMethod:
         def fit(subset):
             lib = self._learn(subset, rng)
             return lambda state: Recognizer(lib, state, prior=self.prior)
-        self.rule = calibrate(fold_runs(train, fit, max(len(d) for d in train.values())))
+        self.rule = calibrate(fold_runs(train, fit, DECISION_FOLDS))
         self.rules.append(f"{self.rule.margin:.3g}")
 
     def run(self, traj) -> tuple[list[str], list[float], list[str | None]]:
@@ -290,7 +291,7 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
     from pft.baselines.teaser import N_NEIGHBORS
     keys = ("settle", "decided", "dec_early", "dec_acc", "dec_err")
     early = earliness.table(
-        f"LASA earliness over the held-out demos (%; pft: margin calibrated leaving each training demo out, held "
+        f"LASA earliness over the held-out demos (%; pft: margin calibrated on {DECISION_FOLDS} folds of the training demos, held "
         f"0.2 s; teaser: aeon TEASER, {N_NEIGHBORS}-NN Euclidean per point, {TEASER_POINTS[False]} points "
         f"({TEASER_POINTS[True]} with --quick), the baselines' positions)",
         {name: {k: None if r[k] is None else 100 * r[k] for k in keys} for name, r in results.items()})
@@ -313,7 +314,7 @@ def run(args: argparse.Namespace) -> Report:
     shapes = list(QUICK_SHAPES if args.quick else lasa.SHAPES + (lasa.MULTI_SHAPES if args.all else ()))
     if args.shapes:
         shapes = args.shapes.split(",")
-    folds = list(range(QUICK_FOLDS if args.quick else lasa.N_DEMOS))
+    folds = list(range(QUICK_FOLDS if args.quick else (args.folds or lasa.N_DEMOS)))
     names = args.methods.split(",")
     data = lasa.load(shapes, n_samples=args.n_samples)
     if args.env == "random":
@@ -340,4 +341,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env", choices=ENVS, default="clean",
                    help="clean: the data set as recorded; random: each demo rotated, scaled and translated at random")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--folds", type=int, default=0, help="the first N of the 7 leave-one-out folds (0: all)")
     p.set_defaults(bench=run)
