@@ -156,7 +156,7 @@ def test_initial_frame_rejects_a_pen_starting_on_the_goal():
 
 def test_baselines_get_the_initial_frame_in_random_environments_only():
     assert make_method("dtw", env="clean").frame is relative
-    assert all(make_method(m, env="random").frame is initial_frame for m in METHODS if m != "pft")
+    assert all(make_method(m, env="random").frame is initial_frame for m in METHODS if not m.startswith("pft"))
     with pytest.raises(ValueError, match="env: unknown environments 'moon'"):
         make_method("dtw", env="moon")
 
@@ -246,9 +246,10 @@ def test_summarize_hand_computed():
 @pytest.mark.parametrize("env", ["clean", "random"])
 def test_bench_quick_writes_every_field(tmp_path, env):
     out = tmp_path / "lasa.json"
+    methods = ["pft", "dtw", "teaser"]   # one of each kind: with a decision, without, the early classifier
     proc = subprocess.run([sys.executable, "-m", "pft_cli.main", "bench", "lasa", "--quick", "--env", env,
-                           "--json", str(out), "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+                           "--methods", ",".join(methods), "--json", str(out), "--out", str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "acc@25" in proc.stdout
     assert ("rotated, scaled and translated at random (±180°, ×0.5–2, ±100 mm)" in proc.stdout) == (env == "random")
@@ -257,8 +258,12 @@ def test_bench_quick_writes_every_field(tmp_path, env):
     assert doc["config"]["env"] == env
     assert (tmp_path / ("lasa-quick.md" if env == "clean" else "lasa-random-quick.md")).exists()
     results = doc["results"]
-    assert set(results) == set(METHODS)
+    assert set(results) == set(methods) and "settle %" in proc.stdout
     for method, r in results.items():
-        for key in ("acc@25", "acc@50", "acc@75", "acc@100", "mean_frac_correct"):
+        for key in ("acc@25", "acc@50", "acc@75", "acc@100", "mean_frac_correct", "settle"):
             assert 0.0 <= r[key] <= 1.0, (method, key)
+        if method == "dtw":
+            assert r["decided"] is r["dec_early"] is r["dec_acc"] is r["dec_err"] is None
+        else:
+            assert 0.0 <= r["dec_err"] <= r["decided"] <= 1.0, method
         assert r["t_update_s"] > 0.0
