@@ -17,8 +17,8 @@ and ``to_x`` taken for ``left`` in the first 40 % of the motion (left is the sho
 tube); ``left`` itself is right from its first samples. In static-env they sit in the
 first fifth: ``cw``, ``ox``, ``to_bin``, ``to_x``, ``ccw`` taken for ``left``, and the
 mirrored pairs (``ox``/``xo``, ``ccw``/``to_bin``) for each other. The prior is not
-what decides them: with either prior, or none, the per-sample share correct moves by
-under one percentage point, because the mean log density of the matched path
+what decides them: with either prior, or none, the per-sample share correct barely
+moves, because the mean log density of the matched path
 (``S/L``) favours ``left`` by more than the prior's difference: the three motions
 leave the same start, where the tube with the tightest covariance wins. An earlier
 right answer needs discriminative information that the start of these motions does
