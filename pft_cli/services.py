@@ -172,7 +172,7 @@ def _service(args: argparse.Namespace) -> int:
     if args.service == "learner":
         return module.main(options, workers=args.workers, id=args.id)
     if args.service == "executor":
-        return module.main(options, robots=args.robots, rate_hz=args.rate, margin=args.margin,
+        return module.main(options, robots=args.robots, rate_hz=args.rate,
                            min_progress=args.min_progress, hold_s=args.hold, override_sigma=args.override_sigma,
                            id=args.id)
     from services.args import rule_from_args

@@ -98,8 +98,6 @@ def add_executor_args(parser: argparse.ArgumentParser) -> None:
                                                        "(default: every robot's state)")
     parser.add_argument("--rate", type=float, default=None, help="setpoints per second (default: the executor's)")
     g = parser.add_argument_group("offers")
-    g.add_argument("--margin", type=float, default=None,
-                   help="posterior lead of the best label over the second to offer it (default: pft.offer's)")
     g.add_argument("--min-progress", type=float, default=None,
                    help="progress (0-1) of the best label before it is offered (default: pft.offer's)")
     g.add_argument("--hold", type=float, default=None,

@@ -2,8 +2,8 @@
 
 Per robot it follows three topics and answers two queries:
 
-* ``pft/robots/{robot}/likelihoods`` feeds a :class:`pft.offer.OfferPolicy`; its offers (and their withdrawal)
-  go out on ``pft/robots/{robot}/offer``;
+* ``pft/robots/{robot}/likelihoods`` feeds a :class:`pft.offer.OfferPolicy` with the recognizer's decision
+  (``safe``: :mod:`pft.decision`); its offers (and their withdrawal) go out on ``pft/robots/{robot}/offer``;
 * ``pft/robots/{robot}/tubes`` gives the tubes of the current episode's environment (the recognizer's);
 * ``pft/robots/{robot}/state`` gives the robot's pose, from which an execution joins its tube, and against which
   the operator's upper hand is checked: while an execution runs, a pose more than ``override_sigma`` standard
@@ -112,7 +112,7 @@ class ExecutorService:
         slot.view.likelihoods(msg)
         if slot.run is not None and slot.run.active:
             return
-        offer = slot.policy.update(msg.t, msg.loglik, msg.progress, msg.matched, getattr(msg, "decided", None))
+        offer = slot.policy.update(msg.t, msg.loglik, msg.progress, msg.matched, msg.safe)
         self._send_offer(slot, msg, offer)
 
     def _send_offer(self, slot: RobotSlot, msg: schema.LikelihoodsMessage, offer: Any) -> None:
@@ -245,14 +245,14 @@ class ExecutorService:
 
 
 def main(options: ZenohOptions | None = None, *, robots: str | None = None, rate_hz: float | None = None,
-         margin: float | None = None, min_progress: float | None = None, hold_s: float | None = None,
+         min_progress: float | None = None, hold_s: float | None = None,
          override_sigma: float | None = None, id: str | None = None) -> int:
     """Run the executor service until SIGINT/SIGTERM (None: this module's and :class:`pft.offer.OfferPolicy`'s
     defaults)."""
     robots = robots or keys.state_key(keys.ANY)
     rate_hz = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
     override_sigma = DEFAULT_OVERRIDE_SIGMA if override_sigma is None else override_sigma
-    given = {k: v for k, v in (("margin", margin), ("min_progress", min_progress), ("hold_s", hold_s))
+    given = {k: v for k, v in (("min_progress", min_progress), ("hold_s", hold_s))
              if v is not None}
     OfferPolicy(**given)   # bad thresholds fail here, before the service starts
 
@@ -266,5 +266,5 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rate
 if __name__ == "__main__":
     from .args import add_executor_args
     _a = script_args(add_executor_args, __doc__)
-    raise SystemExit(main(options_from_args(_a), robots=_a.robots, rate_hz=_a.rate, margin=_a.margin,
+    raise SystemExit(main(options_from_args(_a), robots=_a.robots, rate_hz=_a.rate,
                           min_progress=_a.min_progress, hold_s=_a.hold, override_sigma=_a.override_sigma, id=_a.id))
