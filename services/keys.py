@@ -14,6 +14,8 @@
 ``pft/learn/progress/{request}``    learner → requester           (ProgressMessage)
 ``pft/alive/{service}/{id}``        liveliness tokens
 ``pft/stats/{service}/{id}``        queryable: counters of one service instance
+``pft/supervisor/{id}``             queryable: the processes one ``pft up`` supervises (Supervision)
+``pft/pool/{pool}/{id}``            liveliness tokens of the recognizers that share robots
 
 ROS 2 topics as rmw_zenoh keys them (``<domain>/<topic>/<type>/<hash>``, ``@ros2_lv/...`` tokens) are built
 in :mod:`drivers.ros2.rmw`, the one place that knows that format.
@@ -39,6 +41,8 @@ LEARN_PLAN = "pft/learn/plan"
 PROGRESS = "pft/learn/progress"
 ALIVE = "pft/alive"
 STATS = "pft/stats"
+SUPERVISOR = "pft/supervisor"
+POOL = "pft/pool"
 
 _FORBIDDEN = set("/*$?#")
 
@@ -120,6 +124,23 @@ def stats_key(service: str, id: str) -> str:
 
 def stats_all() -> str:
     return f"{STATS}/**"
+
+
+def supervisor_key(id: str) -> str:
+    return f"{SUPERVISOR}/{_chunk(id, 'id')}"
+
+
+def pool_key(pool: str, id: str) -> str:
+    """The liveliness token of recognizer ``id`` in ``pool`` (:mod:`services.assignment` divides robots over them)."""
+    return f"{POOL}/{_chunk(pool, 'pool')}/{_chunk(id, 'id')}"
+
+
+def pool_from_key(key: Any) -> str:
+    """The ``{id}`` of a ``pft/pool/{pool}/{id}`` token key."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[:2] != POOL.split("/"):
+        raise PayloadError(f"key: {key!r} is not {POOL}/{{pool}}/{{id}}")
+    return check_name(parts[3], "id")
 
 
 def robot_from_key(key: Any) -> str:

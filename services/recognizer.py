@@ -18,7 +18,8 @@ publishes one :class:`~services.schema.LikelihoodsMessage` on
 ``pft/robots/{robot}/likelihoods`` for every state sample of the episode, and
 when the library holds plans one :class:`~services.schema.PlanMessage` on
 ``pft/robots/{robot}/plan`` (:mod:`services.plan_recognition`).
-Outside an episode nothing is published. With an empty library every
+Outside an episode nothing is published. Recognizers serving every robot (no
+``--robots`` slice) divide the robots among themselves (:mod:`services.pool`). With an empty library every
 sample's likelihoods are ``{"unknown": 0.0}`` (everything is unknown).
 
 The library is fetched from the library service at start-up, again whenever a
@@ -48,7 +49,8 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``seq``: samples Zenoh dropped because this process fell behind),
 ``plans`` (plan messages), ``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
 ``bad_episode``: no tubes for their environment), ``bad_switch`` (a running episode kept its old
-tubes), ``robots``, ``reloads``,
+tubes), ``robots``, ``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this
+recognizer; one moved in restarts its episode at its next sample), ``reloads``,
 ``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
@@ -70,6 +72,7 @@ from pft.plan.online import PlanResult
 from pft.recognize import TAU
 
 from . import client, keys, plan_recognition, schema
+from .pool import Pool
 from .args import add_recognizer_args, rule_from_args, script_args
 from .episodes import EpisodeRule
 from .lifecycle import Job, Lifecycle
@@ -223,6 +226,9 @@ class RecognizerService:
                                               history=True),
         ]
         self._tubes_q = s.declare_queryable(keys.sibling(robots, "tubes"), self._on_tubes_query)
+        self._moved_in: set[str] = set()   # robots whose next sample restarts their episode here
+        # a hand-written slice is served whole; every robot: shared with the other recognizers
+        self.pool = Pool(s, node.id, self._on_moved) if robots == keys.state_key(keys.ANY) else None
         self._reload.set()
         self._worker.start()
         self._states.start()
@@ -276,6 +282,8 @@ class RecognizerService:
     def _on_state(self, key: str, sample: zenoh.Sample) -> None:
         received = time.perf_counter()
         robot = key.split("/", 3)[2]
+        if self.pool is not None and not self.pool.owns(robot):
+            return
         try:
             name, seq, state = schema.decode_state(sample.payload.to_bytes(), robot=robot)
             if name != robot:
@@ -288,6 +296,8 @@ class RecognizerService:
         stream = self.streams.get(robot) or self.stream(robot)
         try:
             with stream.lock:
+                if self._moved_in and robot in self._moved_in:
+                    self._restart_moved(stream, seq)
                 stream.lifecycle.on_state(seq, state, received)
         except Exception as exc:  # one bad sample or one broken tube must not stop the stream
             counters["bad_state"] += 1
@@ -297,6 +307,8 @@ class RecognizerService:
 
     def _on_episode(self, key: str, sample: zenoh.Sample) -> None:
         robot = key.split("/", 3)[2]
+        if self.pool is not None and not self.pool.owns(robot):
+            return
         try:
             msg = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage)
         except schema.PayloadError as exc:
@@ -306,6 +318,27 @@ class RecognizerService:
         with stream.lock:
             stream.lifecycle.on_command(msg.command)
         log.info("robot %s: episode command %s", robot, msg.command)
+
+    # -- robots moving between the recognizers of the pool -----------------------------------
+    def _on_moved(self, gained: list[str], lost: list[str]) -> None:
+        """The pool moved robots (on the states thread): drop the streams of those lost, restart the episodes
+        of those gained at their next sample."""
+        for robot in lost:
+            with self._streams_lock:
+                stream = self.streams.pop(robot, None)
+            if stream is not None:
+                with stream.lock:   # a build still out for it finds its publishers gone and is dropped
+                    stream.close()
+            self.node.count("robots_moved_out")
+            log.info("robot %s: now served by another recognizer", robot)
+        self._moved_in.update(gained)
+
+    def _restart_moved(self, stream: RobotStream, seq: int) -> None:
+        """A robot that moved here starts an episode at this sample (its episode elsewhere is lost: reported)."""
+        self._moved_in.discard(stream.robot)
+        stream.lifecycle.on_command("start")
+        self.node.count("robots_moved_in")
+        log.warning("robot %s: moved to this recognizer; its episode restarts at sample %d", stream.robot, seq)
 
     def _on_tubes_query(self, query: zenoh.Query) -> None:
         wanted = zenoh.KeyExpr(str(query.key_expr))
@@ -371,6 +404,8 @@ class RecognizerService:
             self.run(stream, job)
 
     def close(self) -> None:
+        if self.pool is not None:
+            self.pool.leave()       # the others take this recognizer's robots at once
         self._samples.undeclare()   # ends _drain
         self._states.join(timeout=5.0)
         for sub in self._subs:

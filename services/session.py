@@ -14,6 +14,8 @@ from typing import Sequence
 import zenoh
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+# a lost router (restarted by `pft up`) is found again within a fraction of a second, not zenoh's 1-4 s
+RECONNECT = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
 
 @dataclass(frozen=True)
@@ -36,20 +38,22 @@ class ZenohOptions:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        elif mode != "client" and not (self.config_file and _file_listens(self.config_file)):
+        elif mode != "client" and not (self.config_file and _file_sets(self.config_file, "listen/endpoints")):
             # zenoh's own default listens on every interface ([::]): loopback unless told otherwise
             conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN]))
+        if not (self.config_file and _file_sets(self.config_file, "connect/retry")):
+            conf.insert_json5("connect/retry", json.dumps(RECONNECT))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         for key, value in self.extra.items():
             conf.insert_json5(key, json.dumps(value))
         return conf
 
 
-def _file_listens(path: str) -> bool:
-    """Whether the config file sets listen endpoints (they differ from zenoh's defaults)."""
-    def endpoints(conf: zenoh.Config):
-        return json.loads(conf.get_json("listen/endpoints"))
-    return endpoints(zenoh.Config.from_file(path)) != endpoints(zenoh.Config())
+def _file_sets(path: str, key: str) -> bool:
+    """Whether the config file sets ``key`` (its value differs from zenoh's default)."""
+    def value(conf: zenoh.Config):
+        return json.loads(conf.get_json(key))
+    return value(zenoh.Config.from_file(path)) != value(zenoh.Config())
 
 
 # flag name → (option strings, argparse keywords); the one declaration of the connection flags

@@ -1,19 +1,25 @@
-"""``pft up``: the library, learner and recognizer as separate processes, kept running.
+"""``pft up``: a Zenoh router, the library, learner and recognizer as separate processes, kept running.
 
-Discovery without multicast: the supervisor itself runs a Zenoh *router*
-on a known loopback endpoint (``tcp/127.0.0.1:7447`` by default) and starts
-each service as ``python -m services.<name> --connect <that endpoint>`` in
-peer mode (listening on a free loopback port). Gossip over the router lets
-the peers link to each other directly; drivers, viewers and the ``pft``
-clients connect to the same endpoint. ``--connect`` endpoints given to
-``pft up`` are passed on to the router, which bridges this machine to
+Discovery without multicast: the first child is a Zenoh *router*
+(:mod:`services.router`) on a known loopback endpoint (``tcp/127.0.0.1:7447``
+by default); each service runs as ``python -m services.<name> --connect <that
+endpoint>`` in peer mode (listening on a free loopback port), or with
+``--tls DIR`` as a client with its role's certificate (every message then
+passes the router's access rules, :mod:`services.access`). Gossip over the
+router lets peers link to each other directly; drivers, viewers and the
+``pft`` clients connect to the same endpoint. ``--connect`` endpoints given
+to ``pft up`` are passed on to the router, which bridges this machine to
 routers elsewhere.
 
-A child that exits while the supervisor runs is restarted after a backoff
-(0.5 s, doubling up to 30 s, back to 0.5 s once it has run for 60 s).
+Every child, the router included, that exits while the supervisor runs is
+restarted after a backoff (0.5 s, doubling up to 30 s, back to 0.5 s once it
+has run for 60 s); the services reconnect to a restarted router by
+themselves. Each child's state, restarts and last error (its exit code and
+the last line of its log) are answered on ``pft/supervisor/{id}``
+(:class:`~services.schema.Supervision`, shown by ``pft status``) and logged.
 Children run in their own session (a terminal's Ctrl-C reaches only the
 supervisor) and stop by themselves if the supervisor disappears.
-SIGINT/SIGTERM stop every child (SIGTERM, then SIGKILL after ``grace_s``)
+SIGINT/SIGTERM stop every service (SIGTERM, then SIGKILL after ``grace_s``)
 and then the router.
 """
 
@@ -22,6 +28,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -30,8 +37,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Sequence
 
+from . import keys, schema
 from .args import DEFAULT_DB
-from .node import PARENT_ENV
+from .node import PARENT_ENV, reply
 from .session import HUB, ZenohOptions, open_session
 
 log = logging.getLogger(__name__)
@@ -40,6 +48,8 @@ BACKOFF_S = 0.5
 MAX_BACKOFF_S = 30.0
 STABLE_S = 60.0
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+ROUTER_START_S = 10.0       # the router must accept connections within this time at start-up
+LAST_ERROR_CHARS = 300
 
 
 @dataclass
@@ -54,44 +64,108 @@ class Child:
     restarts: int = 0
     backoff: float = BACKOFF_S
     next_start: float = 0.0
+    last_error: str = ""
 
     @property
     def pid(self) -> int | None:
         return self.process.pid if self.process is not None else None
 
+    def status(self, now: float) -> schema.ServiceState:
+        """What ``pft status`` shows of this child at monotonic time ``now``."""
+        running = self.process is not None and self.process.poll() is None
+        return schema.ServiceState(self.name, "running" if running else "restarting", (self.pid or 0) if running else 0,
+                                   self.restarts, self.last_error,
+                                   0.0 if running else round(max(0.0, self.next_start - now), 3))
 
-def service_argv(name: str, hub: str, extra: Sequence[str] = ()) -> list[str]:
-    """The command line of one service child."""
-    return [sys.executable, "-m", f"services.{name}", "--connect", hub, *extra]
+
+def exit_reason(child: Child, returncode: int) -> str:
+    """``"killed by signal 9"`` or ``"exit code 1: <last line of its log>"``."""
+    how = f"killed by signal {-returncode}" if returncode < 0 else f"exit code {returncode}"
+    line = _last_line(Path(child.log_file.name)) if child.log_file is not None and hasattr(child.log_file, "name") else ""
+    return (f"{how}: {line}" if line else how)[:LAST_ERROR_CHARS]
+
+
+def _last_line(path: Path) -> str:
+    """The last non-empty line of a log file (its tail only is read)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - 4096))
+            lines = [ln.strip() for ln in f.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
+def service_argv(name: str, hub: str, extra: Sequence[str] = (), *, config: Path | None = None) -> list[str]:
+    """The command line of one service child: a peer of ``hub``, or with ``config`` a client with that file's
+    settings (its certificate)."""
+    where = ["--mode", "client", "--config", str(config)] if config is not None else ["--connect", hub]
+    return [sys.executable, "-m", f"services.{name}", *where, *extra]
+
+
+def router_child(listen: Sequence[str], connect: Sequence[str] = (), *, config: Path | None = None,
+                 log_file: IO | None = None) -> Child:
+    """The router process: ``listen``/``connect`` endpoints, or a config file (TLS, access rules)."""
+    argv = [sys.executable, "-m", "services.router", "--parent", str(os.getpid())]
+    argv += ["--config", str(config)] if config is not None else [a for e in listen for a in ("--listen", e)]
+    argv += [a for e in connect for a in ("--connect", e)]
+    return Child("router", argv, log_file)
 
 
 @dataclass
 class Supervisor:
-    """Router plus children; :meth:`run` blocks until :attr:`stop` is set.
+    """Router and service children; :meth:`run` blocks until :attr:`stop` is set.
 
     Parameters
     ----------
-    children : list of Child
-    listen : endpoints of the embedded router (the first is the hub the children connect to)
-    connect : remote routers the embedded router links to
+    children : the service children (started after the router accepts connections)
+    listen : endpoints of the router (the first is the hub the children connect to)
+    connect : remote routers the router links to
+    router : the router child (default :func:`router_child` on ``listen``/``connect``); None: no router
+    status : session options of the supervisor's own ``pft/supervisor/{id}`` queryable (default: a client
+        of the hub); None with ``router=None``
     grace_s : seconds a child gets between SIGTERM and SIGKILL
     """
 
     children: list[Child]
     listen: tuple[str, ...] = (HUB,)
     connect: tuple[str, ...] = ()
+    router: Child | None = field(default=None)
+    status: ZenohOptions | None = None
     grace_s: float = 5.0
     stop: threading.Event = field(default_factory=threading.Event)
 
     def __post_init__(self) -> None:
-        self._router = None
+        if self.router is None:
+            self.router = router_child(self.listen, self.connect)
+        self._session = None
+        self._queryable = None
         self._lock = threading.Lock()
+        self.id = f"up-{os.getpid()}"
+
+    @property
+    def processes(self) -> list[Child]:
+        """The router first, then the services."""
+        return [self.router, *self.children]
 
     def start(self) -> None:
-        self._router = open_session(ZenohOptions(mode="router", listen=self.listen, connect=self.connect))
+        """Start the router, wait until it accepts connections (RuntimeError naming its last error if not),
+        then the services and the status queryable."""
+        self._spawn(self.router)
+        wait_listening(self.listen[0], ROUTER_START_S, self.router)
         log.info("router listening on %s", ", ".join(self.listen))
         for child in self.children:
             self._spawn(child)
+        options = self.status or ZenohOptions(mode="client", connect=(self.listen[0],))
+        self._session = open_session(options)
+        self._queryable = self._session.declare_queryable(keys.supervisor_key(self.id), self._on_query)
+
+    def supervision(self) -> schema.Supervision:
+        now = time.monotonic()
+        return schema.Supervision(self.id, os.getpid(), tuple(c.status(now) for c in self.processes))
+
+    def _on_query(self, query) -> None:
+        reply(query, keys.supervisor_key(self.id), schema.encode(self.supervision()))
 
     def _spawn(self, child: Child) -> None:
         env = dict(os.environ)
@@ -116,15 +190,16 @@ class Supervisor:
 
     def _poll(self) -> None:
         now = time.monotonic()
-        for child in self.children:
+        for child in self.processes:
             proc = child.process
             if proc is not None and proc.poll() is None:
                 if now - child.started > STABLE_S:
                     child.backoff = BACKOFF_S
                 continue
             if proc is not None:
-                log.warning("%s (pid %d) exited with code %s; restarting in %.1f s", child.name, proc.pid,
-                            proc.returncode, child.backoff)
+                child.last_error = exit_reason(child, proc.returncode)
+                log.warning("%s (pid %d) %s; restarting in %.1f s", child.name, proc.pid, child.last_error,
+                            child.backoff)
                 child.process = None
                 child.next_start = now + child.backoff
                 child.backoff = min(child.backoff * 2, MAX_BACKOFF_S)
@@ -132,39 +207,65 @@ class Supervisor:
                 child.restarts += 1
                 self._spawn(child)
 
-    def run(self, period_s: float = 0.2) -> None:
+    def run(self, period_s: float = 0.1) -> None:
         while not self.stop.wait(period_s):
             self.poll()
 
     def shutdown(self) -> None:
-        """Stop every child (SIGTERM, then SIGKILL after the grace period), then the router."""
+        """Stop every service (SIGTERM, then SIGKILL after the grace period), then the router."""
         with self._lock:   # a poll in the run thread cannot spawn a child after this point
             self.stop.set()
-            live = [c.process for c in self.children if c.process is not None and c.process.poll() is None]
-        for proc in live:
-            proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + self.grace_s
-        for proc in live:
-            try:
-                proc.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                log.warning("pid %d ignored SIGTERM; killing it", proc.pid)
-                proc.kill()
-                proc.wait()
-        if self._router is not None:
-            self._router.close()
-            self._router = None
+        if self._session is not None:
+            self._queryable.undeclare()
+            self._session.close()
+            self._session = None
+        _terminate([c.process for c in self.children], self.grace_s)
+        _terminate([self.router.process], self.grace_s)
         log.info("all services stopped")
+
+
+def _terminate(procs: Sequence[subprocess.Popen | None], grace_s: float) -> None:
+    live = [p for p in procs if p is not None and p.poll() is None]
+    for proc in live:
+        proc.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for proc in live:
+        try:
+            proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.warning("pid %d ignored SIGTERM; killing it", proc.pid)
+            proc.kill()
+            proc.wait()
+
+
+def wait_listening(endpoint: str, timeout: float, child: Child | None = None) -> None:
+    """Block until ``tcp/host:port`` (or ``tls/...``) accepts TCP connections; RuntimeError after ``timeout``
+    or when ``child`` exits first (with its exit reason)."""
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=0.2).close()
+            return
+        except OSError:
+            pass
+        if child is not None and child.process is not None and child.process.poll() is not None:
+            raise RuntimeError(f"{child.name} exited: {exit_reason(child, child.process.returncode)}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"nothing accepts connections on {endpoint} after {timeout:g} s")
+        time.sleep(0.02)
 
 
 def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = (),
                      learner_args: Sequence[str] = (), recognizer_args: Sequence[str] = (),
-                     log_dir: Path | None = None) -> list[Child]:
-    """library (SQLite under ``data_dir``), learner and recognizer connected to ``hub``."""
+                     log_dir: Path | None = None, tls: Path | None = None) -> list[Child]:
+    """library (SQLite under ``data_dir``), learner and recognizer connected to ``hub``; with ``tls`` (a
+    :mod:`services.certs` directory) each is a client with ``tls/{name}.json5``."""
     specs = [("library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),
              ("learner", list(learner_args)), ("recognizer", list(recognizer_args))]
     children = []
     for name, extra in specs:
         log_file = open(log_dir / f"{name}.log", "ab") if log_dir is not None else None
-        children.append(Child(name, service_argv(name, hub, extra), log_file))
+        config = tls / f"{name}.json5" if tls is not None else None
+        children.append(Child(name, service_argv(name, hub, extra, config=config), log_file))
     return children

@@ -9,9 +9,10 @@ from .base import VERSION, ErrorReply, Message, Stats, decode, encode
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
+from .supervision import SERVICE_STATES, ServiceState, Supervision
 from .robot import (EPISODE_COMMANDS, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
                     StateMessage, StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
-            LearnPlanReply, Stats, ErrorReply, PlanMessage)
+            LearnPlanReply, Stats, ErrorReply, PlanMessage, Supervision)

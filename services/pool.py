@@ -1,0 +1,112 @@
+"""Recognizers that share robots: pool membership from liveliness tokens, and which robots this member serves.
+
+Each member of a pool declares ``pft/pool/{pool}/{id}`` and watches the
+others' tokens. A robot belongs to the member :func:`services.assignment.owner`
+picks over the live ids, so any number of recognizers on any machines of the
+Zenoh network divide the robots with no key expression written by hand. A
+member killed outright loses its token as soon as its connection drops; the
+others then take its robots at their next sample.
+
+Membership changes arrive on Zenoh's thread; :meth:`Pool.owns` applies them
+on the caller's (the recognizer's states thread), so the ownership cache is
+only ever touched by one thread and costs one dict lookup per sample.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Callable
+
+import zenoh
+
+from . import keys
+from .assignment import owner
+
+log = logging.getLogger(__name__)
+
+POOL = "recognizer"
+CACHE_MAX = 50_000      # robots whose owner is remembered; beyond, the cache starts over
+SEED_TIMEOUT_S = 0.5    # how long start-up waits for the tokens already alive
+
+Moved = Callable[[list[str], list[str]], None]   # (robots gained, robots lost)
+
+
+class Pool:
+    """Membership of one pool, seen by member ``me``.
+
+    Parameters
+    ----------
+    session : the member's Zenoh session
+    me : this member's id (one key chunk)
+    on_moved : called as ``on_moved(gained, lost)`` from :meth:`owns` when a membership change moved robots
+        this member had seen; ``gained`` also lists robots first seen while other members were alive
+    pool : the pool's name
+    """
+
+    def __init__(self, session: zenoh.Session, me: str, on_moved: Moved, *, pool: str = POOL) -> None:
+        self.me, self.pool, self._on_moved = keys.check_name(me, "id"), pool, on_moved
+        self._lock = threading.Lock()
+        self._live: set[str] = {self.me}       # written on Zenoh's thread, under the lock
+        self.members: tuple[str, ...] = (self.me,)   # applied on the caller's thread
+        self._changed = False
+        self._owned: dict[str, bool] = {}
+        self._sub = session.liveliness().declare_subscriber(keys.pool_key(pool, keys.ANY), self._on_token)
+        for reply in session.liveliness().get(keys.pool_key(pool, keys.ANY), timeout=SEED_TIMEOUT_S):
+            if reply.ok is not None:
+                self._set(reply.ok.key_expr, True)
+        self._apply()
+        self._token = session.liveliness().declare_token(keys.pool_key(pool, self.me))
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        self._set(sample.key_expr, sample.kind == zenoh.SampleKind.PUT)
+
+    def _set(self, key: object, alive: bool) -> None:
+        try:
+            member = keys.pool_from_key(key)
+        except keys.PayloadError:
+            return
+        if member == self.me:
+            return
+        with self._lock:
+            (self._live.add if alive else self._live.discard)(member)
+            self._changed = True
+
+    def owns(self, robot: str) -> bool:
+        """Whether this member serves ``robot`` now (applies a pending membership change first)."""
+        if self._changed:
+            self._apply()
+        mine = self._owned.get(robot)
+        if mine is None:
+            if len(self._owned) >= CACHE_MAX:
+                self._owned.clear()
+            mine = self._owned[robot] = owner(robot, self.members) == self.me
+            if mine and len(self.members) > 1:
+                self._on_moved([robot], [])   # another member may have served it until now
+        return mine
+
+    def _apply(self) -> None:
+        with self._lock:
+            self._changed = False
+            members = tuple(sorted(self._live))
+        if members == self.members:
+            return
+        log.info("pool %s: members %s → %s", self.pool, list(self.members), list(members))
+        self.members = members
+        gained, lost = [], []
+        for robot, mine in self._owned.items():
+            now = owner(robot, members) == self.me
+            if now != mine:
+                (gained if now else lost).append(robot)
+                self._owned[robot] = now
+        if gained or lost:
+            self._on_moved(gained, lost)
+
+    def leave(self) -> None:
+        """Undeclare this member's token (the others take its robots) and stop watching."""
+        for entity in (self._token, self._sub):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+
