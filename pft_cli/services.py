@@ -40,8 +40,22 @@ def _add_processes(subparsers: argparse._SubParsersAction) -> None:
         "connect": "remote routers to bridge to (repeatable)"})
     p.add_argument("--data", default=str(DEFAULT_DB.parent), help="directory of the SQLite library (default %(default)s)")
     p.add_argument("--logs", default=None, metavar="DIR", help="write each service's log to DIR/<service>.log")
+    p.add_argument("--tls", default=None, metavar="DIR",
+                   help="mTLS with the certificates of `pft certs DIR` and default-deny access rules: the hub "
+                        "becomes tls/localhost:<its port>, every service a client with its role's certificate")
+    p.add_argument("--recognizers", type=int, default=2, metavar="N",
+                   help="recognizer processes sharing the robots; one killed, the others take its robots at once "
+                        "(default %(default)s)")
     add_episode_args(p)
     p.set_defaults(func=_up)
+
+    p = subparsers.add_parser("certs", help="create a CA and a certificate per role (and per robot's driver) in DIR")
+    p.add_argument("dir", help="directory for ca.pem, <role>.pem/.key (created; an existing CA is reused)")
+    p.add_argument("--robot", action="append", default=[], metavar="NAME",
+                   help="a robot whose driver gets a certificate driver.NAME, good for that robot only (repeatable)")
+    p.add_argument("--host", action="append", default=[], metavar="NAME",
+                   help="host name or IP the certificates name (repeatable; default localhost and 127.0.0.1)")
+    p.set_defaults(func=_certs)
 
     for name, help_text in (("library", "run the library service (SQLite)"), ("learner", "run the learner service"),
                             ("recognizer", "run the recognizer service")):
@@ -122,37 +136,75 @@ def _stop_on_signals(event: threading.Event) -> None:
 
 
 # -- services -----------------------------------------------------------------------------
-def _up(args: argparse.Namespace) -> int:
-    from services.args import DEFAULT_DB
-    from services.supervisor import Supervisor, default_children
+def _up_supervisor(args: argparse.Namespace, data: Path, logs: Path | None):
+    """The supervisor of `pft up`: plain loopback peers, or with --tls clients of an mTLS router."""
+    from services.session import ZenohOptions
+    from services.supervisor import Supervisor, default_children, router_child
 
     rec_args = ["--move-threshold", str(args.move_threshold), "--rest", str(args.rest)]
     if args.no_auto:
         rec_args.append("--no-auto")
+    router_log = open(logs / "router.log", "ab") if logs is not None else None
+    if not args.tls:
+        listen = (args.hub, *args.listen)
+        return Supervisor(default_children(args.hub, data, recognizer_args=rec_args, log_dir=logs,
+                                           recognizers=args.recognizers), listen=listen,
+                          router=router_child(listen, args.connect, log_file=router_log)), args.hub
+    from services.access import write_configs
+    tls = Path(args.tls)
+    if not (tls / "ca.pem").exists():
+        raise FileNotFoundError(f"--tls: {tls / 'ca.pem'} not found (run `pft certs {tls}` first)")
+    hub = "tls/localhost:" + args.hub.rpartition(":")[2]
+    router_conf = write_configs(tls, hub, args.connect)
+    children = default_children(hub, data, recognizer_args=rec_args, log_dir=logs, tls=tls,
+                                recognizers=args.recognizers)
+    return Supervisor(children, listen=(hub,), router=router_child((), config=router_conf, log_file=router_log),
+                      status=ZenohOptions(mode="client", config_file=str(tls / "supervisor.json5"))), hub
+
+
+def _up(args: argparse.Namespace) -> int:
+    from services.args import DEFAULT_DB
+
     data = Path(args.data)
     logs = Path(args.logs) if args.logs else None
     if logs is not None:
         logs.mkdir(parents=True, exist_ok=True)
-    sup = Supervisor(default_children(args.hub, data, recognizer_args=rec_args, log_dir=logs),
-                     listen=(args.hub, *args.listen), connect=tuple(args.connect))
+    try:
+        sup, hub = _up_supervisor(args, data, logs)
+    except (OSError, ValueError) as exc:
+        print(f"pft up: {exc}", file=sys.stderr)
+        return 1
     _stop_on_signals(sup.stop)
     try:
         sup.start()
     except Exception as exc:
-        print(f"pft up: cannot start the router on {args.hub}: {exc}", file=sys.stderr)
+        print(f"pft up: cannot start the router on {hub}: {exc}", file=sys.stderr)
+        sup.shutdown()
         return 1
-    print(f"pft up: router on {', '.join((args.hub, *args.listen))}"
-          + (f", bridged to {', '.join(args.connect)}" if args.connect else ""))
-    for child in sup.children:
+    print(f"pft up: router on {', '.join(sup.listen)}" + (f", bridged to {', '.join(args.connect)}" if args.connect else ""))
+    for child in sup.processes:
         where = f" (SQLite {data / DEFAULT_DB.name})" if child.name == "library" else ""
         print(f"  {child.name:10} pid {child.pid}{where}")
-    print(f"clients: --connect {args.hub}   (pft status, pft watch ROBOT, drivers, viewer)   Ctrl-C stops all",
-          flush=True)
+    how = f"--mode client --config {Path(args.tls) / '<role>.json5'}" if args.tls else f"--connect {hub}"
+    print(f"clients: {how}   (pft status, pft watch ROBOT, drivers, viewer)   Ctrl-C stops all", flush=True)
     try:
         sup.run()
     finally:
         sup.shutdown()
     print("pft up: stopped")
+    return 0
+
+
+def _certs(args: argparse.Namespace) -> int:
+    from services import certs
+
+    try:
+        made = certs.create(args.dir, args.robot, hosts=tuple(args.host) or certs.HOSTS)
+    except (certs.CertError, OSError) as exc:
+        print(f"pft certs: {exc}", file=sys.stderr)
+        return 1
+    print(f"pft certs: CA and {len(made)} certificates in {args.dir}: {', '.join(made)}")
+    print(f"run the deployment with: pft up --tls {args.dir}")
     return 0
 
 
@@ -173,15 +225,10 @@ def _service(args: argparse.Namespace) -> int:
 
 
 def _router(args: argparse.Namespace) -> int:
-    from services.session import HUB, ZenohOptions, open_session
-    listen = tuple(args.listen) or ((HUB,) if not args.zenoh_config else ())
+    from services.router import router_options, serve
     stop = threading.Event()
     _stop_on_signals(stop)
-    with open_session(ZenohOptions(mode="router", listen=listen, connect=tuple(args.connect),
-                                   config_file=args.zenoh_config)) as session:
-        print(f"pft router {session.zid()}: listening on {', '.join(listen) or '(config file)'}; Ctrl-C stops",
-              flush=True)
-        stop.wait()
+    serve(router_options(args.listen, args.connect, args.zenoh_config), stop)
     return 0
 
 
@@ -310,7 +357,8 @@ def _status(args: argparse.Namespace) -> int:
     with open_session(_options(args)) as session:
         alive = client.alive(session, timeout=args.timeout)
         stats = {(d.get("service"), d.get("id")): d for d in client.stats(session, timeout=args.timeout)}
-    if not alive:
+        supervised = _supervised(session, args.timeout)
+    if not alive and not supervised:
         print("no pft service is alive (is `pft up` running?)")
         return 1
     for service, id in alive:
@@ -318,7 +366,25 @@ def _status(args: argparse.Namespace) -> int:
         counters = ", ".join(f"{k}={v}" for k, v in sorted(d.get("counters", {}).items()))
         extra = f" pid {d['pid']} up {d['uptime_s']:.0f} s" if d else ""
         print(f"{service:10} {id}{extra}" + (f"  [{counters}]" if counters else ""))
-    return 0
+    for sup in supervised:
+        print(f"supervised by pft up {sup.id} (pid {sup.pid}):")
+        for s in sup.services:
+            line = f"  {s.name:10} {s.state:10} pid {s.pid or '-':<7} restarts {s.restarts}"
+            line += f", retry in {s.retry_in_s:.1f} s" if s.state == "restarting" else ""
+            print(line + (f"  last error: {s.last_error}" if s.last_error else ""))
+    return 0 if all(s.state == "running" for sup in supervised for s in sup.services) else 1
+
+
+def _supervised(session, timeout: float) -> list:
+    """The :class:`~services.schema.Supervision` of every `pft up` that answers."""
+    from services import client, keys, schema
+    out = []
+    for key, data in client.query(session, keys.supervisor_key(keys.ANY), timeout=timeout):
+        try:
+            out.append(schema.decode(data, schema.Supervision))
+        except schema.PayloadError as exc:
+            print(f"bad supervisor reply on {key}: {exc}", file=sys.stderr)
+    return out
 
 
 def _tasks(args: argparse.Namespace) -> int:

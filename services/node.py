@@ -70,7 +70,8 @@ class Node:
                                                 dict(self.counters)))
 
     def _on_stats(self, query: zenoh.Query) -> None:
-        query.reply(query.key_expr, schema.encode(self.stats()))
+        # its own key, not the wildcard asked for: the access rules allow a service to answer only its own
+        query.reply(keys.stats_key(self.service, self.id), schema.encode(self.stats()))
 
     def install_signal_handlers(self) -> None:
         """SIGINT and SIGTERM stop the node (main thread only)."""

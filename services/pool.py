@@ -42,6 +42,8 @@ class Pool:
     on_moved : called as ``on_moved(gained, lost)`` from :meth:`owns` when a membership change moved robots
         this member had seen; ``gained`` also lists robots first seen while other members were alive
     pool : the pool's name
+
+    The member serves nothing until :meth:`join` (called once it can answer: its library is loaded).
     """
 
     def __init__(self, session: zenoh.Session, me: str, on_moved: Moved, *, pool: str = POOL) -> None:
@@ -56,7 +58,12 @@ class Pool:
             if reply.ok is not None:
                 self._set(reply.ok.key_expr, True)
         self._apply()
-        self._token = session.liveliness().declare_token(keys.pool_key(pool, self.me))
+        self._session, self._token = session, None
+
+    def join(self) -> None:
+        """Declare this member's token: from now on it serves its robots and the others leave them to it."""
+        if self._token is None:
+            self._token = self._session.liveliness().declare_token(keys.pool_key(self.pool, self.me))
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         self._set(sample.key_expr, sample.kind == zenoh.SampleKind.PUT)
@@ -74,6 +81,8 @@ class Pool:
 
     def owns(self, robot: str) -> bool:
         """Whether this member serves ``robot`` now (applies a pending membership change first)."""
+        if self._token is None:
+            return False
         if self._changed:
             self._apply()
         mine = self._owned.get(robot)
@@ -106,7 +115,8 @@ class Pool:
         """Undeclare this member's token (the others take its robots) and stop watching."""
         for entity in (self._token, self._sub):
             try:
-                entity.undeclare()
+                if entity is not None:
+                    entity.undeclare()
             except zenoh.ZError:
                 pass
 

@@ -377,6 +377,8 @@ class RecognizerService:
                 log.info("library not reachable yet: %s", exc)
             except Exception:
                 log.exception("library reload failed")
+            if self.pool is not None:
+                self.pool.join()   # after the first load: a member that joins can answer at once
 
     def reload(self) -> None:
         """Fetch the whole library and switch every stream to it (running episodes without dropping a sample)."""

@@ -258,14 +258,19 @@ def wait_listening(endpoint: str, timeout: float, child: Child | None = None) ->
 
 def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = (),
                      learner_args: Sequence[str] = (), recognizer_args: Sequence[str] = (),
-                     log_dir: Path | None = None, tls: Path | None = None) -> list[Child]:
-    """library (SQLite under ``data_dir``), learner and recognizer connected to ``hub``; with ``tls`` (a
-    :mod:`services.certs` directory) each is a client with ``tls/{name}.json5``."""
-    specs = [("library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),
-             ("learner", list(learner_args)), ("recognizer", list(recognizer_args))]
+                     log_dir: Path | None = None, tls: Path | None = None, recognizers: int = 1) -> list[Child]:
+    """library (SQLite under ``data_dir``), learner and ``recognizers`` recognizers (sharing the robots,
+    :mod:`services.pool`) connected to ``hub``; with ``tls`` (a :mod:`services.certs` directory) each is a
+    client with ``tls/{role}.json5``."""
+    if recognizers < 1:
+        raise ValueError(f"recognizers: expected at least 1, got {recognizers}")
+    specs = [("library", "library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),
+             ("learner", "learner", list(learner_args))]
+    specs += [("recognizer" + (f"-{i + 1}" if i else ""), "recognizer", list(recognizer_args))
+              for i in range(recognizers)]
     children = []
-    for name, extra in specs:
+    for name, role, extra in specs:
         log_file = open(log_dir / f"{name}.log", "ab") if log_dir is not None else None
-        config = tls / f"{name}.json5" if tls is not None else None
-        children.append(Child(name, service_argv(name, hub, extra, config=config), log_file))
+        config = tls / f"{role}.json5" if tls is not None else None
+        children.append(Child(name, service_argv(role, hub, extra, config=config), log_file))
     return children

@@ -1,0 +1,261 @@
+"""The process-level probes of `pft bench reliability`: kill -9 of the recognizer and of the router, failover
+between recognizers that share robots, the access rules under mTLS, and a soak.
+
+Every probe runs real processes on loopback (:class:`services.harness.LocalCluster`, or ``pft up --tls`` for
+the access probe) and robots published from this process, each a world2d demonstration looped at ``rate``
+Hz with ``seq`` and ``t`` counting on. Recognizers run automatic episodes with a rest time no stream reaches,
+so once a robot moves its episode runs to the end of the probe and every sample after that is owed an answer.
+
+kill_recognizer / kill_router
+    ``resume_s``: from the kill -9 to the first likelihoods of a sample sent after it (the supervisor
+    restarts the process; the worst robot).
+failover
+    ``recognizers`` recognizers (``--id rec0`` …) share ``robots`` robots; the owner of the most robots is
+    killed. ``moved_within_s``: kill → first answer of each of its robots (the worst);
+    ``unanswered_samples_after_move``: samples of every robot, sent after its first answer following the
+    kill, that got none.
+soak
+    ``robots`` × ``rate`` Hz for ``minutes``; ``rss_growth_fraction``: the recognizer's resident memory at the
+    end over that after the first tenth; ``dropped``: samples sent after a robot's first answer that got none.
+acl
+    see :func:`acl`.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from benchmarks.services import _templates, resample
+
+REST = ("--rest", "1e9")   # automatic episodes that never end by stillness
+SETTLE_S = 1.0             # answers still in flight when a probe stops publishing
+
+
+def _trajectory(rate: float):
+    from pft.datasets import world2d
+    return resample(world2d.generate("left", 1, rng=7)[0], rate=rate)
+
+
+def _store_task(session) -> None:
+    from pft import TaskLibrary
+    from pft.datasets import world2d
+    from services import client
+    from services.library import task_message
+    entry = TaskLibrary().learn_activity("left", world2d.generate("left", 4, rng=0), n_envs=3, rng=0)
+    client.store_task(session, task_message(entry))
+
+
+class Streams:
+    """``robots`` publishing from a thread of this process at ``rate`` Hz; send and answer times per sample.
+
+    ``sent[j, k]`` and ``recv[j, k]`` are ``time.perf_counter()`` of robot ``j``'s sample ``k`` (NaN: not
+    yet); a second answer to a sample is counted in :attr:`duplicates`.
+    """
+
+    def __init__(self, session, robots: Sequence[str], rate: float, max_s: float) -> None:
+        from services import keys
+        from services.harness import wait_matching
+        self.robots, self.rate = list(robots), float(rate)
+        self._templates = _templates(_trajectory(rate))
+        n = int(max_s * rate) + 1
+        self.sent = np.full((len(robots), n), np.nan)
+        self.recv = np.full((len(robots), n), np.nan)
+        self.duplicates = 0
+        self.k = 0
+        self._row = {r: j for j, r in enumerate(self.robots)}
+        self._pubs = [session.declare_publisher(keys.state_key(r)) for r in self.robots]
+        for pub in self._pubs:
+            wait_matching(pub)
+        self._sub = session.declare_subscriber(keys.likelihoods_key(keys.ANY), self._on_answer)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="robots", daemon=True)
+
+    def _on_answer(self, sample) -> None:
+        now = time.perf_counter()
+        data = sample.payload.to_bytes()
+        j = self._row.get(str(sample.key_expr).split("/")[2])
+        i = data.find(b'"seq":') + 6
+        k = int(data[i:data.find(b",", i)])
+        if j is None or k >= self.recv.shape[1]:
+            return
+        if np.isnan(self.recv[j, k]):
+            self.recv[j, k] = now
+        else:
+            self.duplicates += 1
+
+    def _run(self) -> None:
+        period, start = 1.0 / self.rate, time.perf_counter()
+        for k in range(self.sent.shape[1]):
+            delay = start + k * period - time.perf_counter()
+            if delay > 0 and self._stop.wait(delay):
+                break
+            if self._stop.is_set():
+                break
+            body = self._templates[k % len(self._templates)]
+            for j, (robot, pub) in enumerate(zip(self.robots, self._pubs)):
+                self.sent[j, k] = time.perf_counter()
+                pub.put((body % (robot, k, k * period)).encode())
+            self.k = k
+
+    def start(self) -> "Streams":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        time.sleep(SETTLE_S)
+        self._sub.undeclare()
+        for pub in self._pubs:
+            pub.undeclare()
+
+    def wait_answered(self, timeout: float = 30.0) -> None:
+        """Block until every robot has had an answer (its episode runs)."""
+        deadline = time.monotonic() + timeout
+        while not np.isfinite(self.recv).any(axis=1).all():
+            if time.monotonic() > deadline:
+                missing = [r for r, ok in zip(self.robots, np.isfinite(self.recv).any(axis=1)) if not ok]
+                raise TimeoutError(f"robots {missing} got no likelihoods within {timeout:g} s")
+            time.sleep(0.05)
+
+    def resume_s(self, after: float, rows: Sequence[int] | None = None) -> float:
+        """Seconds from ``after`` to the first answer of a sample sent after it (the worst of ``rows``)."""
+        rows = range(len(self.robots)) if rows is None else rows
+        worst = 0.0
+        for j in rows:
+            got = np.flatnonzero((self.sent[j] > after) & np.isfinite(self.recv[j]))
+            worst = max(worst, float(self.recv[j, got[0]] - after) if got.size else float("inf"))
+        return worst
+
+    def unanswered(self, after: float) -> int:
+        """Samples sent after each robot's first answer following ``after`` that got no answer."""
+        total = 0
+        for j in range(len(self.robots)):
+            got = np.flatnonzero((self.sent[j] > after) & np.isfinite(self.recv[j]))
+            if got.size:
+                sent = np.isfinite(self.sent[j, got[0]:])
+                total += int((sent & np.isnan(self.recv[j, got[0]:])).sum())
+        return total
+
+
+def _cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
+    """Library + one recognizer per argument list (``--rest`` beyond any probe), under a supervisor."""
+    from services.harness import LocalCluster
+    from services.supervisor import Child, service_argv
+    cluster = LocalCluster(tmp, services=("library",))
+    for i, extra in enumerate(recognizers):
+        log = open(cluster.tmp / "logs" / f"recognizer{i}.log", "ab")
+        cluster.children.append(Child("recognizer", service_argv("recognizer", cluster.hub, [*REST, *extra]), log))
+    return cluster
+
+
+def _kill(child) -> float:
+    """kill -9 ``child``'s process; returns the perf_counter() of the kill."""
+    at = time.perf_counter()
+    child.process.kill()
+    return at
+
+
+def kill_probe(target: str, *, recognizers: int = 1, robots: int = 2, rate: float = 100.0, before_s: float = 2.0,
+               after_s: float = 5.0, tmp: str | Path | None = None) -> dict:
+    """kill -9 of ``target`` (``recognizer``: the first of ``recognizers``, or ``router``) under load."""
+    ids = [("--id", f"rec{i}") for i in range(recognizers)]
+    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch), ids) as cluster:
+        _store_task(cluster.session)
+        cluster.wait_tasks(1)
+        streams = Streams(cluster.session, [f"k{i}" for i in range(robots)], rate, before_s + after_s + 30).start()
+        streams.wait_answered()
+        time.sleep(before_s)
+        victim = cluster.supervisor.router if target == "router" else cluster.child("recognizer")
+        at = _kill(victim)
+        time.sleep(after_s)
+        streams.stop()
+        return {"resume_s": round(streams.resume_s(at), 3), "recognizers": recognizers,
+                "restarts": victim.restarts, "unanswered_after_resume": streams.unanswered(at)}
+
+
+def kill_recognizer(**kw) -> dict:
+    """The recognizer killed: restarted alone (``recognizers=1``), or its robots taken by the others."""
+    return kill_probe("recognizer", **kw)
+
+
+def kill_router(**kw) -> dict:
+    return kill_probe("router", **kw)
+
+
+def wait_pool(session, n: int, timeout: float = 30.0) -> list[str]:
+    """Block until ``n`` recognizers have joined the pool; their ids."""
+    from services import keys
+    from services.pool import POOL
+    deadline = time.monotonic() + timeout
+    while True:
+        ids = sorted(keys.pool_from_key(r.ok.key_expr) for r in
+                     session.liveliness().get(keys.pool_key(POOL, keys.ANY), timeout=2.0) if r.ok is not None)
+        if len(ids) >= n:
+            return ids
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{len(ids)} of {n} recognizers joined the pool within {timeout:g} s")
+        time.sleep(0.1)
+
+
+def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, before_s: float = 2.0,
+             after_s: float = 5.0, tmp: str | Path | None = None) -> dict:
+    """``recognizers`` share ``robots``; the one serving the most is killed -9 (see the module docstring)."""
+    from collections import Counter
+
+    from services.assignment import assign
+    names = [f"f{i}" for i in range(robots)]
+    ids = [f"rec{i}" for i in range(recognizers)]
+    with tempfile.TemporaryDirectory() as scratch, \
+            _cluster(Path(tmp or scratch), [("--id", i) for i in ids]) as cluster:
+        _store_task(cluster.session)
+        cluster.wait_tasks(1)
+        wait_pool(cluster.session, recognizers)
+        owners = assign(names, ids)
+        victim_id = Counter(owners.values()).most_common(1)[0][0]
+        victim = cluster.children[1 + ids.index(victim_id)]
+        streams = Streams(cluster.session, names, rate, before_s + after_s + 30).start()
+        streams.wait_answered()
+        time.sleep(before_s)
+        at = _kill(victim)
+        time.sleep(after_s)
+        streams.stop()
+        moved = [j for j, r in enumerate(names) if owners[r] == victim_id]
+        return {"recognizers": recognizers, "robots": robots, "moved": len(moved),
+                "moved_within_s": round(streams.resume_s(at, moved), 3),
+                "unanswered_samples_after_move": streams.unanswered(at), "duplicates": streams.duplicates}
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError(f"pid {pid}: no VmRSS")
+
+
+def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, tmp: str | Path | None = None) -> dict:
+    """``robots`` × ``rate`` Hz for ``minutes`` through one recognizer: memory growth and drops."""
+    duration = minutes * 60.0
+    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch)) as cluster:
+        _store_task(cluster.session)
+        cluster.wait_tasks(1)
+        pid = cluster.child("recognizer").pid
+        streams = Streams(cluster.session, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
+        streams.wait_answered()
+        start = time.perf_counter()
+        time.sleep(duration / 10)
+        rss0 = _rss_mb(pid)
+        time.sleep(max(0.0, duration - (time.perf_counter() - start)))
+        rss1 = _rss_mb(pid)
+        streams.stop()
+        counters = cluster.stats("recognizer")
+        return {"robots": robots, "minutes": minutes, "rate_hz": rate, "rss_mb": [round(rss0, 1), round(rss1, 1)],
+                "rss_growth_fraction": round((rss1 - rss0) / rss0, 4), "dropped": streams.unanswered(start),
+                "sent": int(np.isfinite(streams.sent).sum()), "missed_states": counters.get("missed_states", 0),
+                "same_process": cluster.child("recognizer").pid == pid}
