@@ -23,6 +23,7 @@ acl
 
 from __future__ import annotations
 
+import json
 import tempfile
 import threading
 import time
@@ -259,3 +260,132 @@ def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, tmp: s
                 "rss_growth_fraction": round((rss1 - rss0) / rss0, 4), "dropped": streams.unanswered(start),
                 "sent": int(np.isfinite(streams.sent).sum()), "missed_states": counters.get("missed_states", 0),
                 "same_process": cluster.child("recognizer").pid == pid}
+
+
+def _open(path: Path, timeout: float = 15.0):
+    """A session from a client config file, retried while the router is still coming up."""
+    import zenoh
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(zenoh.Config.from_file(str(path)))
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def _heard(session, key: str, act, wait_s: float = 1.0) -> list:
+    """Payloads arriving on ``key`` (as seen by ``session``) while ``act()`` runs and ``wait_s`` after."""
+    got: list = []
+    sub = session.declare_subscriber(key, lambda s: got.append(s.payload.to_bytes()))
+    time.sleep(0.5)
+    act()
+    time.sleep(wait_s)
+    sub.undeclare()
+    return got
+
+
+def _refused(call) -> bool:
+    from services import client
+    try:
+        call()
+    except client.ServiceError:
+        return True
+    return False
+
+
+class SecureDeployment:
+    """``pft up --tls`` (certificates of :func:`services.certs.create` for robots wam1 and wam2) plus sessions
+    of this process as ``operator``, ``viewer``, ``driver.wam1`` and ``mallory`` (signed by the same CA, a
+    name the rules do not list)."""
+
+    ROLES = ("operator", "viewer", "driver.wam1", "mallory")
+
+    def __init__(self, tmp: Path) -> None:
+        import shutil
+        import subprocess
+        import sys
+
+        from services import access, certs
+        from services.harness import free_port
+        self.tmp, self.certs, rogue = tmp, tmp / "certs", tmp / "rogue"
+        certs.create(self.certs, ["wam1", "wam2"])
+        rogue.mkdir()
+        for name in ("ca.pem", "ca.key"):
+            shutil.copy(self.certs / name, rogue / name)
+        certs.make_cert(rogue, "mallory")
+        port = free_port()
+        self.hub = f"tls/localhost:{port}"
+        (rogue / "mallory.json5").write_text(json.dumps(access.client_config(rogue, "mallory", [self.hub])))
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "pft_cli.main", "up", "--tls", str(self.certs), "--hub", f"tcp/127.0.0.1:{port}",
+             "--data", str(tmp), "--logs", str(tmp / "logs"), "--recognizers", "1", "--rest", "1e9"],
+            stdout=open(tmp / "up.log", "wb"), stderr=subprocess.STDOUT)
+        self.sessions = {}
+        for role in self.ROLES:
+            folder = rogue if role == "mallory" else self.certs
+            self.sessions[role] = _open(folder / f"{role}.json5")
+
+    def close(self) -> None:
+        from services.harness import stop_processes
+        for s in self.sessions.values():
+            s.close()
+        stop_processes([self.process], grace_s=10.0)
+
+    def __enter__(self) -> "SecureDeployment":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _drive(session, robot: str, n: int = 50, rate: float = 100.0) -> None:
+    """``n`` moving state samples of ``robot`` from ``session``."""
+    from services import keys
+    templates = _templates(_trajectory(rate))
+    for k in range(n):
+        session.put(keys.state_key(robot), (templates[k % len(templates)] % (robot, k, k / rate)).encode())
+        time.sleep(1.0 / rate)
+
+
+def _forged(robot: str) -> bytes:
+    from services import schema
+    return schema.encode(schema.LikelihoodsMessage(robot, 999, 0, 0.0, {"forged": 0.0}, "forged", {}, {}, 0.0))
+
+
+def acl_probes(dep: SecureDeployment) -> dict:
+    """Each refusal the access rules owe, and the legitimate flows beside them (see :func:`acl`)."""
+    import msgspec
+
+    from services import client, keys
+    from services.library import task_message
+    op, viewer, driver, mallory = (dep.sessions[r] for r in SecureDeployment.ROLES)
+    for service in ("library", "learner", "recognizer"):
+        client.wait_for(op, service, timeout=30)
+    _store_task(op)                                  # the operator may write the library
+    rogue = msgspec.structs.replace(task_message(client.get_entries(op, timeout=5.0)[0]), label="mallory")
+    mallory_refused = _refused(lambda: client.store_task(mallory, rogue, timeout=2.0))
+    mallory.put(keys.task_key("mallory"), b'{"v": 1, "label": "mallory"}')
+    viewer_write_refused = _refused(lambda: client.store_task(viewer, rogue, timeout=2.0))
+    time.sleep(0.5)
+    labels = [t.label for t in client.list_tasks(viewer)]  # the viewer may read it
+    answers = _heard(op, keys.likelihoods_key("wam1"), lambda: _drive(driver, "wam1"))
+    forged = _heard(op, keys.likelihoods_key("wam1"), lambda: viewer.put(keys.likelihoods_key("wam1"), _forged("wam1")))
+    other = _heard(op, keys.robot_key("wam2", "**"), lambda: _drive(driver, "wam2", n=10))
+    driver_forged = _heard(op, keys.likelihoods_key("wam1"),
+                           lambda: driver.put(keys.likelihoods_key("wam1"), _forged("wam1")))
+    stats = client.stats(op, "recognizer")
+    return {"unlisted_cn_write_refused": mallory_refused and labels == ["left"],
+            "viewer_forge_refused": not any(b'"forged"' in m for m in forged) and viewer_write_refused,
+            "driver_other_robot_refused": not other and not any(b'"forged"' in m for m in driver_forged),
+            "legitimate_flows": bool(answers) and labels == ["left"] and bool(stats),
+            "wam1_likelihoods": len(answers), "library_labels": labels}
+
+
+def acl(tmp: str | Path | None = None) -> dict:
+    """``pft up --tls``: an unlisted CN's library write, a viewer's forged likelihoods (and library write), a
+    driver's state of another robot (and its forged likelihoods) are all refused, while the operator's write,
+    wam1's driver, the recognizer's answers and the viewer's reads work (``legitimate_flows``)."""
+    with tempfile.TemporaryDirectory() as scratch, SecureDeployment(Path(tmp or scratch)) as dep:
+        return acl_probes(dep)

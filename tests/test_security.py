@@ -25,7 +25,7 @@ from services.library import task_message
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs" / "zenoh"
-ROLES = ("router", "library", "learner", "driver", "recognizer")
+ROLES = ("router", "library", "learner", "driver.wam1", "recognizer", "operator")
 
 
 def openssl(*args: str, cwd: Path) -> None:
@@ -89,7 +89,7 @@ def secure(certs, tmp_path_factory):
         procs.append(subprocess.Popen([sys.executable, "-m", "services.library", "--mode", "client", "--config",
                                        str(lib_conf), "--db", str(tmp / "lib.sqlite")], env=env,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
-        for role in ("driver", "recognizer"):
+        for role in ("driver.wam1", "recognizer", "operator"):
             sessions[role] = zenoh.open(config("client-mtls.json5", certs, role, endpoint))
         client.wait_for(sessions["learner"], "library", timeout=15)
         yield endpoint, sessions
@@ -107,10 +107,10 @@ def entry():
 def test_only_the_learner_writes_the_library(secure, entry):
     _, s = secure
     assert client.store_task(s["learner"], task_message(entry)).ok
-    for role in ("driver", "recognizer"):
+    for role in ("driver.wam1", "recognizer"):
         with pytest.raises(client.ServiceError, match="no reply"):
             client.store_task(s[role], task_message(entry), timeout=1.0)
-    s["driver"].put(keys.task_key("left"), b'{"v": 1, "label": "left"}')
+    s["driver.wam1"].put(keys.task_key("left"), b'{"v": 1, "label": "left"}')
     time.sleep(0.3)
     assert [t.label for t in client.list_tasks(s["recognizer"])] == ["left"]  # reading is allowed
     assert client.stats(s["learner"], "library")[0]["counters"].get("bad_task", 0) == 0  # the put never arrived
@@ -121,16 +121,17 @@ def test_drivers_may_only_put_state(secure):
     got = []
     sub = s["recognizer"].declare_subscriber(keys.robots_all(), lambda x: got.append(str(x.key_expr)))
     time.sleep(0.3)
-    s["driver"].put(keys.state_key("r1"), b'{"v": 1, "t": 0, "effector": {"p": [0, 0]}}')
-    s["driver"].put(keys.likelihoods_key("r1"), b"{}")
-    s["driver"].put(keys.episode_key("r1"), b'{"v": 1, "command": "start"}')
-    s["learner"].put(keys.episode_key("r1"), b'{"v": 1, "command": "start"}')
+    s["driver.wam1"].put(keys.state_key("wam1"), b'{"v": 1, "t": 0, "effector": {"p": [0, 0]}}')
+    s["driver.wam1"].put(keys.state_key("wam2"), b'{"v": 1, "t": 0, "effector": {"p": [0, 0]}}')
+    s["driver.wam1"].put(keys.likelihoods_key("wam1"), b"{}")
+    s["driver.wam1"].put(keys.episode_key("wam1"), b'{"v": 1, "command": "start"}')
+    s["operator"].put(keys.episode_key("wam1"), b'{"v": 1, "command": "start"}')
     time.sleep(0.5)
     sub.undeclare()
-    assert sorted(got) == [keys.episode_key("r1"), keys.state_key("r1")]
+    assert sorted(got) == [keys.episode_key("wam1"), keys.state_key("wam1")]
 
 
 def test_client_without_certificate_is_refused(secure, certs):
     endpoint, _ = secure
     with pytest.raises(zenoh.ZError):
-        zenoh.open(config("client-mtls.json5", certs, "driver", endpoint, mtls=False))
+        zenoh.open(config("client-mtls.json5", certs, "driver.wam1", endpoint, mtls=False))
