@@ -94,6 +94,12 @@ class Pool:
                 self._on_moved([robot], [])   # another member may have served it until now
         return mine
 
+    def live(self) -> tuple[str, ...]:
+        """The members now, this one included (applies a pending change; call it on the caller's thread)."""
+        if self._changed:
+            self._apply()
+        return self.members
+
     def _apply(self) -> None:
         with self._lock:
             self._changed = False

@@ -1,0 +1,72 @@
+"""Recognizers that share robots (services.pool) and take over from each other, and the kill -9 probes of
+`pft bench reliability` (short versions): real processes and sessions on loopback, multicast off."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks.reliability_cluster import failover, kill_recognizer, kill_router, soak
+from services.assignment import assign
+from services.harness import free_port, wait_until
+from services.pool import Pool
+from services.session import ZenohOptions, open_session
+
+ROBOTS = [f"r{i}" for i in range(30)]
+
+
+@pytest.fixture
+def sessions():
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session(ZenohOptions(mode="router", listen=(hub,)))
+    members = [open_session(ZenohOptions(mode="client", connect=(hub,))) for _ in range(3)]
+    yield members
+    for s in members:
+        s.close()
+    router.close()
+
+
+def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
+    moves = {i: [] for i in range(3)}
+    pools = [Pool(s, f"p{i}", lambda g, l, i=i: moves[i].append((sorted(g), sorted(l)))) for i, s in enumerate(sessions)]
+    assert not any(p.owns("r0") for p in pools)   # nobody serves before joining
+    for p in pools:
+        p.join()
+    wait_until(lambda: all(len(p.live()) == 3 for p in pools), 5, "three members")
+    owners = {r: [i for i, p in enumerate(pools) if p.owns(r)] for r in ROBOTS}
+    assert all(len(o) == 1 for o in owners.values())
+    assert {r: f"p{o[0]}" for r, o in owners.items()} == assign(ROBOTS, ["p0", "p1", "p2"])
+    lost = [r for r, o in owners.items() if o == [0]]
+    for m in moves.values():
+        m.clear()
+    pools[0].leave()
+    wait_until(lambda: all(p.live() == ("p1", "p2") for p in pools[1:]), 5, "the leave")
+    after = {r: [i for i, p in enumerate(pools[1:], 1) if p.owns(r)] for r in ROBOTS}
+    assert all(len(o) == 1 for o in after.values())
+    assert all(after[r] == owners[r] for r in ROBOTS if r not in lost)   # only the leaver's robots move
+    gained = sorted(r for i in (1, 2) for g, _ in moves[i] for r in g)
+    assert gained == sorted(lost)
+    for p in pools[1:]:
+        p.leave()
+
+
+def test_three_recognizers_ten_robots_one_killed():
+    result = failover(recognizers=3, robots=10, before_s=1.5, after_s=3.0)
+    assert result["moved"] > 0
+    assert result["moved_within_s"] <= 2.0
+    assert result["unanswered_samples_after_move"] == 0
+
+
+@pytest.mark.parametrize("probe", [kill_router, lambda **kw: kill_recognizer(recognizers=2, **kw)],
+                         ids=["router", "recognizer"])
+def test_likelihoods_resume_within_two_seconds_of_a_kill(probe):
+    result = probe(before_s=1.0, after_s=3.0)
+    assert result["restarts"] == 1
+    assert result["resume_s"] <= 2.0
+    assert result["unanswered_after_resume"] == 0
+
+
+def test_a_short_soak_drops_nothing():
+    result = soak(robots=2, rate=200.0, minutes=0.2)
+    assert result["dropped"] == 0 and result["missed_states"] == 0
+    assert result["same_process"] and result["sent"] >= 2 * 200 * 12 * 0.9
+    assert result["rss_growth_fraction"] < 0.2
