@@ -241,13 +241,16 @@ def _rss_mb(pid: int) -> float:
 
 
 def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, tmp: str | Path | None = None) -> dict:
-    """``robots`` × ``rate`` Hz for ``minutes`` through one recognizer: memory growth and drops."""
+    """``robots`` × ``rate`` Hz for ``minutes`` into one recognizer: memory growth and drops."""
+    from services.session import ZenohOptions, open_session
     duration = minutes * 60.0
-    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch)) as cluster:
+    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch)) as cluster, \
+            open_session(ZenohOptions(mode="peer", connect=(cluster.hub,))) as drivers:
         _store_task(cluster.session)
         cluster.wait_tasks(1)
         pid = cluster.child("recognizer").pid
-        streams = Streams(cluster.session, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
+        # the robots publish from a peer session, as drivers do: gossip links it to the recognizer
+        streams = Streams(drivers, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
         streams.wait_answered()
         start = time.perf_counter()
         time.sleep(duration / 10)

@@ -8,7 +8,7 @@ import msgspec
 
 from .base import Count, Message
 
-SERVICE_STATES = ("running", "restarting", "stopped")
+SERVICE_STATES = ("running", "restarting")
 
 
 class ServiceState(msgspec.Struct, frozen=True):
