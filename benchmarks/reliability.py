@@ -3,7 +3,7 @@
 Cluster probes (:mod:`benchmarks.reliability_cluster`): ``kill_recognizer``
 (``pft up``'s default of two recognizers sharing the robots, and
 ``kill_recognizer_alone``: one, restarted by the supervisor), ``kill_router``,
-``failover``, ``acl`` and ``soak``. Input probes (``fuzz``, ``bomb``,
+``failover`` (automatic episodes; ``failover_explicit``: started by commands), ``acl`` and ``soak``. Input probes (``fuzz``, ``bomb``,
 ``poison``, ``robot_flood``, ``kill_library``, ``corruption``) come from
 :mod:`benchmarks.reliability_inputs` when that module is present; without it
 their keys say so. ``--probes`` picks some; ``--quick`` shortens the soak to
@@ -20,11 +20,13 @@ from benchmarks import reliability_cluster as cluster
 from benchmarks.report import Report, Table
 
 INPUT_PROBES = ("fuzz", "bomb", "poison", "robot_flood", "kill_library", "corruption")
-CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "failover", "acl", "soak")
+CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "failover", "failover_explicit", "acl",
+                  "soak")
 TARGETS = {  # (probe, figure) → target, as the issue states them
     ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "(reported)",
     ("kill_router", "resume_s"): "≤ 2", ("failover", "moved_within_s"): "≤ 2",
-    ("failover", "unanswered_samples_after_move"): "0", ("acl", "unlisted_cn_write_refused"): "yes",
+    ("failover", "unanswered_samples_after_move"): "0", ("failover_explicit", "moved_within_s"): "≤ 2",
+    ("failover_explicit", "unanswered_samples_after_move"): "0", ("acl", "unlisted_cn_write_refused"): "yes",
     ("acl", "viewer_forge_refused"): "yes", ("acl", "driver_other_robot_refused"): "yes",
     ("acl", "legitimate_flows"): "yes", ("soak", "rss_growth_fraction"): "≤ 0.05", ("soak", "dropped"): "0",
 }
@@ -38,6 +40,7 @@ def _cluster_probes(args: argparse.Namespace) -> dict[str, Callable[[], dict]]:
         "kill_recognizer_alone": lambda: cluster.kill_recognizer(recognizers=1, **window),
         "kill_router": lambda: cluster.kill_router(**window),
         "failover": lambda: cluster.failover(recognizers=3, robots=args.robots, **window),
+        "failover_explicit": lambda: cluster.failover(recognizers=3, robots=args.robots, explicit=True, **window),
         "acl": cluster.acl,
         "soak": lambda: cluster.soak(robots=args.robots, rate=args.rate, minutes=minutes),
     }

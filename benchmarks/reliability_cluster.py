@@ -206,15 +206,17 @@ def wait_pool(session, n: int, timeout: float = 30.0) -> list[str]:
 
 
 def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, before_s: float = 2.0,
-             after_s: float = 5.0, tmp: str | Path | None = None) -> dict:
-    """``recognizers`` share ``robots``; the one serving the most is killed -9 (see the module docstring)."""
+             after_s: float = 5.0, explicit: bool = False, tmp: str | Path | None = None) -> dict:
+    """``recognizers`` share ``robots``; the one serving the most is killed -9 (see the module docstring).
+    ``explicit``: the recognizers run ``--no-auto`` and every robot's episode is started by a command."""
     from collections import Counter
 
     from services.assignment import assign
     names = [f"f{i}" for i in range(robots)]
     ids = [f"rec{i}" for i in range(recognizers)]
     with tempfile.TemporaryDirectory() as scratch, \
-            _cluster(Path(tmp or scratch), [("--id", i) for i in ids]) as cluster:
+            _cluster(Path(tmp or scratch), [("--id", i, *(("--no-auto",) if explicit else ())) for i in ids]) \
+            as cluster:
         _store_task(cluster.session)
         cluster.wait_tasks(1)
         wait_pool(cluster.session, recognizers)
@@ -222,13 +224,15 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
         victim_id = Counter(owners.values()).most_common(1)[0][0]
         victim = cluster.children[1 + ids.index(victim_id)]
         streams = Streams(cluster.session, names, rate, before_s + after_s + 30).start()
+        for robot in names if explicit else ():
+            cluster.episode(robot, "start")
         streams.wait_answered()
         time.sleep(before_s)
         at = _kill(victim)
         time.sleep(after_s)
         streams.stop()
         moved = [j for j, r in enumerate(names) if owners[r] == victim_id]
-        return {"recognizers": recognizers, "robots": robots, "moved": len(moved),
+        return {"recognizers": recognizers, "robots": robots, "explicit_episodes": explicit, "moved": len(moved),
                 "moved_within_s": round(streams.resume_s(at, moved), 3),
                 "unanswered_samples_after_move": streams.unanswered(at), "duplicates": streams.duplicates}
 

@@ -18,9 +18,10 @@ publishes one :class:`~services.schema.LikelihoodsMessage` on
 ``pft/robots/{robot}/likelihoods`` for every state sample of the episode, and
 when the library holds plans one :class:`~services.schema.PlanMessage` on
 ``pft/robots/{robot}/plan`` (:mod:`services.plan_recognition`).
-Outside an episode nothing is published. Recognizers serving every robot (no
-``--robots`` slice) divide the robots among themselves (:mod:`services.pool`). With an empty library every
+Outside an episode nothing is published. With an empty library every
 sample's likelihoods are ``{"unknown": 0.0}`` (everything is unknown).
+Recognizers serving every robot (no ``--robots`` slice) divide the robots
+among themselves (:mod:`services.pool`).
 
 The library is fetched from the library service at start-up, again whenever a
 ``pft/library/changed`` notice arrives or a library service comes alive.
@@ -50,7 +51,8 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``plans`` (plan messages), ``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
 ``bad_episode``: no tubes for their environment), ``bad_switch`` (a running episode kept its old
 tubes), ``robots``, ``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this
-recognizer; one moved in restarts its episode at its next sample), ``reloads``,
+recognizer; one moved in during an explicit episode restarts it at its next sample, an automatic one starts
+by the episode rule), ``reloads``,
 ``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
@@ -72,11 +74,11 @@ from pft.plan.online import PlanResult
 from pft.recognize import TAU
 
 from . import client, keys, plan_recognition, schema
-from .pool import Pool
 from .args import add_recognizer_args, rule_from_args, script_args
 from .episodes import EpisodeRule
 from .lifecycle import Job, Lifecycle
 from .node import Node, reply, run_service
+from .pool import CACHE_MAX, Pool
 from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
@@ -226,7 +228,8 @@ class RecognizerService:
                                               history=True),
         ]
         self._tubes_q = s.declare_queryable(keys.sibling(robots, "tubes"), self._on_tubes_query)
-        self._moved_in: set[str] = set()   # robots whose next sample restarts their episode here
+        self._moved_in: set[str] = set()      # robots the pool moved here, until their next sample
+        self._explicit: dict[str, bool] = {}  # explicit episode running, on robots others serve
         # a hand-written slice is served whole; every robot: shared with the other recognizers
         self.pool = Pool(s, node.id, self._on_moved) if robots == keys.state_key(keys.ANY) else None
         self._reload.set()
@@ -308,6 +311,7 @@ class RecognizerService:
     def _on_episode(self, key: str, sample: zenoh.Sample) -> None:
         robot = key.split("/", 3)[2]
         if self.pool is not None and not self.pool.owns(robot):
+            self._note_command(robot, sample)
             return
         try:
             msg = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage)
@@ -320,25 +324,41 @@ class RecognizerService:
         log.info("robot %s: episode command %s", robot, msg.command)
 
     # -- robots moving between the recognizers of the pool -----------------------------------
+    def _note_command(self, robot: str, sample: zenoh.Sample) -> None:
+        """Whether an explicit episode runs on a robot another recognizer serves (its owner counts bad ones)."""
+        try:
+            command = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage).command
+        except schema.PayloadError:
+            return
+        if len(self._explicit) >= CACHE_MAX:
+            self._explicit.clear()
+        self._explicit[robot] = command != "stop"
+
     def _on_moved(self, gained: list[str], lost: list[str]) -> None:
-        """The pool moved robots (on the states thread): drop the streams of those lost, restart the episodes
-        of those gained at their next sample."""
+        """The pool moved robots (on the states thread): drop the streams of those lost; those gained restart
+        their explicit episode at their next sample (automatic ones start by the episode rule)."""
         for robot in lost:
             with self._streams_lock:
                 stream = self.streams.pop(robot, None)
             if stream is not None:
                 with stream.lock:   # a build still out for it finds its publishers gone and is dropped
+                    self._explicit[robot] = stream.lifecycle.tracker.explicit   # in case it comes back
                     stream.close()
             self.node.count("robots_moved_out")
             log.info("robot %s: now served by another recognizer", robot)
         self._moved_in.update(gained)
 
     def _restart_moved(self, stream: RobotStream, seq: int) -> None:
-        """A robot that moved here starts an episode at this sample (its episode elsewhere is lost: reported)."""
+        """A robot that moved here: an explicit episode running elsewhere restarts at this sample (reported)."""
         self._moved_in.discard(stream.robot)
-        stream.lifecycle.on_command("start")
         self.node.count("robots_moved_in")
-        log.warning("robot %s: moved to this recognizer; its episode restarts at sample %d", stream.robot, seq)
+        running = self._explicit.pop(stream.robot, None)
+        # never seen a command (this recognizer just started): with explicit episodes only, assume one runs
+        if running or (running is None and not self.rule.auto):
+            stream.lifecycle.on_command("start")
+            log.warning("robot %s: moved to this recognizer; its episode restarts at sample %d", stream.robot, seq)
+        else:
+            log.info("robot %s: moved to this recognizer at sample %d", stream.robot, seq)
 
     def _on_tubes_query(self, query: zenoh.Query) -> None:
         wanted = zenoh.KeyExpr(str(query.key_expr))

@@ -121,9 +121,9 @@ class Supervisor:
     children : the service children (started after the router accepts connections)
     listen : endpoints of the router (the first is the hub the children connect to)
     connect : remote routers the router links to
-    router : the router child (default :func:`router_child` on ``listen``/``connect``); None: no router
+    router : the router child (default :func:`router_child` on ``listen``/``connect``)
     status : session options of the supervisor's own ``pft/supervisor/{id}`` queryable (default: a client
-        of the hub); None with ``router=None``
+        of the hub)
     grace_s : seconds a child gets between SIGTERM and SIGKILL
     """
 

@@ -49,8 +49,9 @@ def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
         p.leave()
 
 
-def test_three_recognizers_ten_robots_one_killed():
-    result = failover(recognizers=3, robots=10, before_s=1.5, after_s=3.0)
+@pytest.mark.parametrize("explicit", [False, True], ids=["automatic", "explicit"])
+def test_three_recognizers_ten_robots_one_killed(explicit):
+    result = failover(recognizers=3, robots=10, before_s=1.5, after_s=3.0, explicit=explicit)
     assert result["moved"] > 0
     assert result["moved_within_s"] <= 2.0
     assert result["unanswered_samples_after_move"] == 0
