@@ -37,7 +37,8 @@ def _cluster_probes(args: argparse.Namespace) -> dict[str, Callable[[], dict]]:
     minutes = args.soak_minutes if args.soak_minutes else (0.5 if args.quick else 10.0)
     return {
         "kill_recognizer": lambda: cluster.kill_recognizer(recognizers=2, **window),
-        "kill_recognizer_alone": lambda: cluster.kill_recognizer(recognizers=1, **window),
+        # a whole process start (imports, kernel warm-up) on a loaded machine: a longer window
+        "kill_recognizer_alone": lambda: cluster.kill_recognizer(recognizers=1, **(window | {"after_s": 15.0})),
         "kill_router": lambda: cluster.kill_router(**window),
         "failover": lambda: cluster.failover(recognizers=3, robots=args.robots, **window),
         "failover_explicit": lambda: cluster.failover(recognizers=3, robots=args.robots, explicit=True, **window),

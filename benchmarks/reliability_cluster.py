@@ -125,14 +125,17 @@ class Streams:
                 raise TimeoutError(f"robots {missing} got no likelihoods within {timeout:g} s")
             time.sleep(0.05)
 
-    def resume_s(self, after: float, rows: Sequence[int] | None = None) -> float:
-        """Seconds from ``after`` to the first answer of a sample sent after it (the worst of ``rows``)."""
+    def resume_s(self, after: float, rows: Sequence[int] | None = None) -> float | None:
+        """Seconds from ``after`` to the first answer of a sample sent after it (the worst of ``rows``, rounded
+        to ms); None when a robot got none before the probe stopped."""
         rows = range(len(self.robots)) if rows is None else rows
         worst = 0.0
         for j in rows:
             got = np.flatnonzero((self.sent[j] > after) & np.isfinite(self.recv[j]))
-            worst = max(worst, float(self.recv[j, got[0]] - after) if got.size else float("inf"))
-        return worst
+            if not got.size:
+                return None
+            worst = max(worst, float(self.recv[j, got[0]] - after))
+        return round(worst, 3)
 
     def unanswered(self, after: float) -> int:
         """Samples sent after each robot's first answer following ``after`` that got no answer."""
@@ -177,7 +180,7 @@ def kill_probe(target: str, *, recognizers: int = 1, robots: int = 2, rate: floa
         at = _kill(victim)
         time.sleep(after_s)
         streams.stop()
-        return {"resume_s": round(streams.resume_s(at), 3), "recognizers": recognizers,
+        return {"resume_s": streams.resume_s(at), "recognizers": recognizers,
                 "restarts": victim.restarts, "unanswered_after_resume": streams.unanswered(at)}
 
 
@@ -233,7 +236,7 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
         streams.stop()
         moved = [j for j, r in enumerate(names) if owners[r] == victim_id]
         return {"recognizers": recognizers, "robots": robots, "explicit_episodes": explicit, "moved": len(moved),
-                "moved_within_s": round(streams.resume_s(at, moved), 3),
+                "moved_within_s": streams.resume_s(at, moved),
                 "unanswered_samples_after_move": streams.unanswered(at), "duplicates": streams.duplicates}
 
 

@@ -53,7 +53,7 @@ def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
 def test_three_recognizers_ten_robots_one_killed(explicit):
     result = failover(recognizers=3, robots=10, before_s=1.5, after_s=3.0, explicit=explicit)
     assert result["moved"] > 0
-    assert result["moved_within_s"] <= 2.0
+    assert result["moved_within_s"] is not None and result["moved_within_s"] <= 2.0
     assert result["unanswered_samples_after_move"] == 0
 
 
@@ -62,7 +62,7 @@ def test_three_recognizers_ten_robots_one_killed(explicit):
 def test_likelihoods_resume_within_two_seconds_of_a_kill(probe):
     result = probe(before_s=1.0, after_s=3.0)
     assert result["restarts"] == 1
-    assert result["resume_s"] <= 2.0
+    assert result["resume_s"] is not None and result["resume_s"] <= 2.0
     assert result["unanswered_after_resume"] == 0
 
 
