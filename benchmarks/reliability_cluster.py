@@ -16,7 +16,9 @@ failover
     kill, that got none.
 soak
     ``robots`` × ``rate`` Hz for ``minutes``; ``rss_growth_fraction``: the recognizer's resident memory at the
-    end over that after the first tenth; ``dropped``: samples sent after a robot's first answer that got none.
+    end over that once its bounded buffers are full (:func:`_baseline_s`); ``dropped``: samples sent after a
+    robot's first answer that got none; ``missed_states``: of them, dropped by the recognizer's own queue
+    (it fell behind: its ring of :data:`services.recognizer.QUEUE` samples filled up).
 acl
     see :func:`acl`.
 """
@@ -247,6 +249,13 @@ def _rss_mb(pid: int) -> float:
     raise RuntimeError(f"pid {pid}: no VmRSS")
 
 
+def _baseline_s(duration: float, rate: float) -> float:
+    """When the soak's first RSS is read: after a tenth of it, and after each episode's replay history (bounded
+    at :data:`services.lifecycle.MAX_REPLAY` samples) is full, so that bounded growth is not counted."""
+    from services.lifecycle import MAX_REPLAY
+    return min(max(duration / 10, MAX_REPLAY / rate + 10.0), duration / 2)
+
+
 def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, tmp: str | Path | None = None) -> dict:
     """``robots`` × ``rate`` Hz for ``minutes`` into one recognizer: memory growth and drops."""
     from services.session import ZenohOptions, open_session
@@ -260,7 +269,7 @@ def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, tmp: s
         streams = Streams(drivers, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
         streams.wait_answered()
         start = time.perf_counter()
-        time.sleep(duration / 10)
+        time.sleep(_baseline_s(duration, rate))
         rss0 = _rss_mb(pid)
         time.sleep(max(0.0, duration - (time.perf_counter() - start)))
         rss1 = _rss_mb(pid)
