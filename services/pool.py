@@ -43,7 +43,8 @@ class Pool:
         this member had seen; ``gained`` also lists robots first seen while other members were alive
     pool : the pool's name
 
-    The member serves nothing until :meth:`join` (called once it can answer: its library is loaded).
+    Until :meth:`join` (called once it can answer: its library is loaded) the member serves nothing while
+    others are alive, and every robot when it is alone.
     """
 
     def __init__(self, session: zenoh.Session, me: str, on_moved: Moved, *, pool: str = POOL) -> None:
@@ -81,10 +82,10 @@ class Pool:
 
     def owns(self, robot: str) -> bool:
         """Whether this member serves ``robot`` now (applies a pending membership change first)."""
-        if self._token is None:
-            return False
         if self._changed:
             self._apply()
+        if self._token is None and len(self.members) > 1:
+            return False   # the others serve until this member can answer; a lone one serves at once
         mine = self._owned.get(robot)
         if mine is None:
             if len(self._owned) >= CACHE_MAX:

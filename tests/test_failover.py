@@ -28,7 +28,6 @@ def sessions():
 def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
     moves = {i: [] for i in range(3)}
     pools = [Pool(s, f"p{i}", lambda g, l, i=i: moves[i].append((sorted(g), sorted(l)))) for i, s in enumerate(sessions)]
-    assert not any(p.owns("r0") for p in pools)   # nobody serves before joining
     for p in pools:
         p.join()
     wait_until(lambda: all(len(p.live()) == 3 for p in pools), 5, "three members")
@@ -47,6 +46,20 @@ def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
     assert gained == sorted(lost)
     for p in pools[1:]:
         p.leave()
+
+
+def test_a_member_not_yet_joined_serves_only_when_alone(sessions):
+    alone = Pool(sessions[0], "solo", lambda g, l: None)
+    assert alone.owns("r0")
+    alone.join()
+    other = Pool(sessions[1], "late", lambda g, l: None)
+    wait_until(lambda: other.live() == ("late", "solo"), 5, "the joined member")
+    assert not any(other.owns(r) for r in ROBOTS)   # it leaves the robots to the one that serves
+    other.join()
+    wait_until(lambda: alone.live() == ("late", "solo"), 5, "the join")
+    assert sorted(r for r in ROBOTS if other.owns(r)) == sorted(r for r in ROBOTS if not alone.owns(r))
+    alone.leave()
+    other.leave()
 
 
 @pytest.mark.parametrize("explicit", [False, True], ids=["automatic", "explicit"])

@@ -40,7 +40,10 @@ def test_learn_status_tasks(cluster, tmp_path):
     assert "learned 'to_x' from 5 demonstrations" in out.stdout and "relevant motion variables:" in out.stdout
     status = pft("status", "-e", cluster.hub)
     assert status.returncode == 0
-    assert {line.split()[0] for line in status.stdout.splitlines()} == {"library", "learner", "recognizer"}
+    alive, _, supervised = status.stdout.partition("supervised by")
+    assert {line.split()[0] for line in alive.splitlines()} == {"library", "learner", "recognizer"}
+    assert [line.split()[:2] for line in supervised.splitlines()[1:]] == [
+        ["router", "running"], ["library", "running"], ["learner", "running"], ["recognizer", "running"]]
     tasks = pft("tasks", "-e", cluster.hub)
     assert tasks.stdout.split()[:2] == ["to_x", "5"]
 
