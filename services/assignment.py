@@ -40,13 +40,3 @@ def assign(robots: Iterable[str], recognizers: Iterable[str]) -> dict[str, str]:
         return {}
     return {robot: owner(robot, members) for robot in robots}
 
-
-def moved(robots: Iterable[str], before: Iterable[str], after: Iterable[str]) -> dict[str, tuple[str | None, str | None]]:
-    """``{robot: (old owner, new owner)}`` of the robots whose owner differs between two memberships."""
-    before, after = sorted(set(before)), sorted(set(after))
-    out = {}
-    for robot in robots:
-        old, new = owner(robot, before), owner(robot, after)
-        if old != new:
-            out[robot] = (old, new)
-    return out

@@ -7,7 +7,7 @@ from collections import Counter
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.assignment import assign, moved, owner, weight
+from services.assignment import assign, owner, weight
 
 NAMES = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-.", min_size=1, max_size=20)
 ROBOTS = [f"wam{i}" for i in range(1000)]
@@ -39,18 +39,23 @@ def test_robots_are_spread_evenly():
     assert min(counts.values()) > 0.8 * len(ROBOTS) / 4
 
 
+def _changes(robots, before, after) -> dict:
+    old, new = assign(robots, before), assign(robots, after)
+    return {r: (old[r], new[r]) for r in robots if old[r] != new[r]}
+
+
 @given(st.lists(NAMES, min_size=2, max_size=6, unique=True), st.data())
 @settings(max_examples=100, deadline=None)
 def test_only_the_leavers_robots_move(members, data):
     gone = data.draw(st.sampled_from(members))
     rest = [m for m in members if m != gone]
     before = assign(ROBOTS[:100], members)
-    changes = moved(ROBOTS[:100], members, rest)
-    assert {r for r, (old, _) in changes.items()} == {r for r, o in before.items() if o == gone}
+    changes = _changes(ROBOTS[:100], members, rest)
+    assert set(changes) == {r for r, o in before.items() if o == gone}
     assert all(old == gone and new in rest for old, new in changes.values())
 
 
 def test_a_joiner_takes_robots_only_for_itself():
-    changes = moved(ROBOTS, ["a", "b"], ["a", "b", "c"])
+    changes = _changes(ROBOTS, ["a", "b"], ["a", "b", "c"])
     assert changes and all(new == "c" for _, new in changes.values())
     assert 0.2 < len(changes) / len(ROBOTS) < 0.45
