@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 
 POOL = "recognizer"
 CACHE_MAX = 50_000      # robots whose owner is remembered; beyond, the cache starts over
-SEED_TIMEOUT_S = 0.5    # how long start-up waits for the tokens already alive
+SEED_TIMEOUT_S = 2.0    # how long start-up waits at most for the tokens already alive
 
 Moved = Callable[[list[str], list[str]], None]   # (robots gained, robots lost)
 
@@ -54,7 +54,9 @@ class Pool:
         self.members: tuple[str, ...] = (self.me,)   # applied on the caller's thread
         self._changed = False
         self._owned: dict[str, bool] = {}
-        self._sub = session.liveliness().declare_subscriber(keys.pool_key(pool, keys.ANY), self._on_token)
+        # history too: tokens declared before this subscriber must not be missed if the seeding get times out
+        self._sub = session.liveliness().declare_subscriber(keys.pool_key(pool, keys.ANY), self._on_token,
+                                                            history=True)
         for reply in session.liveliness().get(keys.pool_key(pool, keys.ANY), timeout=SEED_TIMEOUT_S):
             if reply.ok is not None:
                 self._set(reply.ok.key_expr, True)

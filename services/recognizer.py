@@ -51,8 +51,8 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``plans`` (plan messages), ``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
 ``bad_episode``: no tubes for their environment), ``bad_switch`` (a running episode kept its old
 tubes), ``robots``, ``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this
-recognizer; one moved in during an explicit episode restarts it at its next sample, an automatic one starts
-by the episode rule), ``reloads``,
+recognizer; one moved in starts an episode at its next sample unless it runs explicit episodes only and its
+last command was a stop), ``reloads``,
 ``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
@@ -335,26 +335,27 @@ class RecognizerService:
         self._explicit[robot] = command != "stop"
 
     def _on_moved(self, gained: list[str], lost: list[str]) -> None:
-        """The pool moved robots (on the states thread): drop the streams of those lost; those gained restart
-        their explicit episode at their next sample (automatic ones start by the episode rule)."""
+        """The pool moved robots (on the states thread): stop and drop the streams of those lost; those gained
+        start an episode at their next sample (:meth:`_restart_moved`)."""
         for robot in lost:
             with self._streams_lock:
                 stream = self.streams.pop(robot, None)
             if stream is not None:
-                with stream.lock:   # a build still out for it finds its publishers gone and is dropped
+                with stream.lock:   # samples waiting for their tubes are still answered, at the stop
                     self._explicit[robot] = stream.lifecycle.tracker.explicit   # in case it comes back
-                    stream.close()
+                    stream.lifecycle.on_command("stop")
+                self.builder.submit(stream.close)   # after the builds already out for it
             self.node.count("robots_moved_out")
             log.info("robot %s: now served by another recognizer", robot)
         self._moved_in.update(gained)
 
     def _restart_moved(self, stream: RobotStream, seq: int) -> None:
-        """A robot that moved here: an explicit episode running elsewhere restarts at this sample (reported)."""
+        """A robot that moved here: the episode that may run elsewhere restarts at this sample (reported)."""
         self._moved_in.discard(stream.robot)
         self.node.count("robots_moved_in")
         running = self._explicit.pop(stream.robot, None)
-        # never seen a command (this recognizer just started): with explicit episodes only, assume one runs
-        if running or (running is None and not self.rule.auto):
+        # an episode may run elsewhere unless explicit-only and seen stopped; at rest, the automatic rule ends it
+        if running or self.rule.auto or running is None:
             stream.lifecycle.on_command("start")
             log.warning("robot %s: moved to this recognizer; its episode restarts at sample %d", stream.robot, seq)
         else:
