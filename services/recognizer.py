@@ -20,6 +20,8 @@ when the library holds plans one :class:`~services.schema.PlanMessage` on
 ``pft/robots/{robot}/plan`` (:mod:`services.plan_recognition`).
 Outside an episode nothing is published. With an empty library every
 sample's likelihoods are ``{"unknown": 0.0}`` (everything is unknown).
+Recognizers serving every robot (no ``--robots`` slice) divide the robots
+among themselves (:mod:`services.pool`).
 
 The library is fetched from the library service at start-up, again whenever a
 ``pft/library/changed`` notice arrives or a library service comes alive.
@@ -54,7 +56,10 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``seq``: samples Zenoh dropped because this process fell behind),
 ``plans`` (plan messages), ``episodes`` (``episodes_ready``: of them, started with tubes built ahead;
 ``no_tubes``: no tubes for their environment), ``bad_episode`` (a malformed episode command),
-``bad_switch`` (a running episode kept its old tubes), ``robots`` (tracked now), ``reloads``,
+``bad_switch`` (a running episode kept its old tubes), ``robots`` (tracked now),
+``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this recognizer; one moved in
+starts an episode at its next sample unless it runs explicit episodes only and its last command was a stop),
+``reloads``,
 ``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
@@ -80,6 +85,7 @@ from .args import DEFAULT_MAX_ROBOTS, DEFAULT_ROBOT_IDLE_S, add_recognizer_args,
 from .episodes import EpisodeRule
 from .lifecycle import Job, Lifecycle, Phase
 from .node import WARN_PERIOD_S, Node, reply, run_service
+from .pool import CACHE_MAX, Pool
 from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
@@ -246,6 +252,10 @@ class RecognizerService:
                                               history=True),
         ]
         self._tubes_q = s.declare_queryable(keys.sibling(robots, "tubes"), self._on_tubes_query)
+        self._moved_in: set[str] = set()      # robots the pool moved here, until their next sample
+        self._explicit: dict[str, bool] = {}  # explicit episode running, on robots others serve
+        # a hand-written slice is served whole; every robot: shared with the other recognizers
+        self.pool = Pool(s, node.id, self._on_moved) if robots == keys.state_key(keys.ANY) else None
         self._reload.set()
         self._worker.start()
         self._states.start()
@@ -329,6 +339,8 @@ class RecognizerService:
     def _on_state(self, key: str, sample: zenoh.Sample) -> None:
         received = time.perf_counter()
         robot = key.split("/", 3)[2]
+        if self.pool is not None and not self.pool.owns(robot):
+            return
         try:
             name, seq, state = schema.decode_state(sample.payload.to_bytes(), robot=robot)
             if name != robot:
@@ -350,6 +362,8 @@ class RecognizerService:
         stream.last_seen = received
         try:
             with stream.lock:
+                if self._moved_in and robot in self._moved_in:
+                    self._restart_moved(stream, seq)
                 stream.lifecycle.on_state(seq, state, received)
         except Exception as exc:  # one bad sample or one broken tube must not stop the stream
             counters["failed_state"] += 1
@@ -359,6 +373,9 @@ class RecognizerService:
 
     def _on_episode(self, key: str, sample: zenoh.Sample) -> None:
         robot = key.split("/", 3)[2]
+        if self.pool is not None and not self.pool.owns(robot):
+            self._note_command(robot, sample)
+            return
         try:
             msg = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage)
         except schema.PayloadError as exc:
@@ -372,6 +389,44 @@ class RecognizerService:
         with stream.lock:
             stream.lifecycle.on_command(msg.command)
         log.info("robot %s: episode command %s", robot, msg.command)
+
+    # -- robots moving between the recognizers of the pool -----------------------------------
+    def _note_command(self, robot: str, sample: zenoh.Sample) -> None:
+        """Whether an explicit episode runs on a robot another recognizer serves (its owner counts bad ones)."""
+        try:
+            command = schema.decode(sample.payload.to_bytes(), schema.EpisodeMessage).command
+        except schema.PayloadError:
+            return
+        if len(self._explicit) >= CACHE_MAX:
+            self._explicit.clear()
+        self._explicit[robot] = command != "stop"
+
+    def _on_moved(self, gained: list[str], lost: list[str]) -> None:
+        """The pool moved robots (on the states thread): stop and drop the streams of those lost; those gained
+        start an episode at their next sample (:meth:`_restart_moved`)."""
+        for robot in lost:
+            with self._streams_lock:
+                stream = self.streams.pop(robot, None)
+            if stream is not None:
+                with stream.lock:   # samples waiting for their tubes are still answered, at the stop
+                    self._explicit[robot] = stream.lifecycle.tracker.explicit   # in case it comes back
+                    stream.lifecycle.on_command("stop")
+                self.builder.submit(stream.close)   # after the builds already out for it
+            self.node.count("robots_moved_out")
+            log.info("robot %s: now served by another recognizer", robot)
+        self._moved_in.update(gained)
+
+    def _restart_moved(self, stream: RobotStream, seq: int) -> None:
+        """A robot that moved here: the episode that may run elsewhere restarts at this sample (reported)."""
+        self._moved_in.discard(stream.robot)
+        self.node.count("robots_moved_in")
+        running = self._explicit.pop(stream.robot, None)
+        # an episode may run elsewhere unless explicit-only and seen stopped; at rest, the automatic rule ends it
+        if running or self.rule.auto or running is None:
+            stream.lifecycle.on_command("start")
+            log.warning("robot %s: moved to this recognizer; its episode restarts at sample %d", stream.robot, seq)
+        else:
+            log.info("robot %s: moved to this recognizer at sample %d", stream.robot, seq)
 
     def _on_tubes_query(self, query: zenoh.Query) -> None:
         wanted = zenoh.KeyExpr(str(query.key_expr))
@@ -410,6 +465,8 @@ class RecognizerService:
                 log.info("library not reachable yet: %s", exc)
             except Exception:
                 log.exception("library reload failed")
+            if self.pool is not None:
+                self.pool.join()   # after the first load: a member that joins can answer at once
 
     def reload(self) -> None:
         """Fetch the whole library and switch every stream to it (running episodes without dropping a sample)."""
@@ -437,6 +494,8 @@ class RecognizerService:
             self.run(stream, job)
 
     def close(self) -> None:
+        if self.pool is not None:
+            self.pool.leave()       # the others take this recognizer's robots at once
         self._samples.undeclare()   # ends _drain
         self._states.join(timeout=5.0)
         for sub in self._subs:

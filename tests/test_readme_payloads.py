@@ -22,6 +22,7 @@ SECTIONS = {
     "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply), "plan": (schema.PlanMessage,),
     "offer": (schema.OfferMessage,), "execute": (schema.ExecuteRequest, schema.ExecuteReply),
     "execution": (schema.ExecutionEvent,), "command": (schema.CommandMessage,),
+    "supervisor": (schema.Supervision, schema.ServiceState),
 }
 
 

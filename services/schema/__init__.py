@@ -12,10 +12,11 @@ from .execution import (EXECUTION_EVENTS, ExecuteReply, ExecuteRequest, Executio
 from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
                     ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
+from .supervision import SERVICE_STATES, ServiceState, Supervision
 from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
                     StateMessage, StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
             LearnPlanReply, Stats, ErrorReply, PlanMessage, OfferMessage, ExecuteRequest, ExecuteReply,
-            ExecutionEvent, CommandMessage)
+            ExecutionEvent, CommandMessage, Supervision)
