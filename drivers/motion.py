@@ -69,7 +69,7 @@ def from_trajectory(chain: Chain, traj: Trajectory, q0: np.ndarray, *, loop: boo
     """Joint motion tracing the effector path of ``traj`` (3-D, metres, base frame) by numerical IK.
 
     Each sample's IK starts from the previous solution, so the arm moves
-    smoothly; ``D["hand_closed"]`` (if present) drives the hand.
+    smoothly; ``D["gripper"]`` (if present) drives the hand.
     """
     if traj.n_dims != 3:
         raise ValueError(f"traj: a 3-D effector path is needed, got n_dims={traj.n_dims}")
@@ -78,7 +78,7 @@ def from_trajectory(chain: Chain, traj: Trajectory, q0: np.ndarray, *, loop: boo
     for i, p in enumerate(traj.P[:, 0, :]):
         q = chain.inverse_position(p, q)
         out[i] = q
-    hand = traj.D.get("hand_closed")
+    hand = traj.D.get("gripper")
     return JointMotion.from_arrays(traj.t, out, None if hand is None else np.asarray(hand, dtype=float), loop=loop)
 
 

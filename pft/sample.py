@@ -8,7 +8,7 @@
      "objects": {"box": {"p": [...], "q": [...],       # optional, by name
                          "size": [0.1, 0.05, 0.05]}},  #   optional size, m (below)
      "C": {"force": 1.5},                              # optional continuous channels
-     "D": {"hand_closed": 1}}                          # optional integer channels
+     "D": {"gripper": 1}}                          # optional integer channels
 
 Positions have 2 or 3 numbers (the same for every point), quaternions 4 numbers
 [w, x, y, z] of unit norm (renormalized within ``QUATERNION_TOLERANCE``).

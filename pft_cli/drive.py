@@ -43,6 +43,11 @@ def _add_wam_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--physics", action="store_true",
                    help="the arm is the MuJoCo model (needs the sim extra): it integrates the torques the host sends; "
                         "--joints/--demo then play the operator, pulling the tool through a spring")
+    p.add_argument("--object", action="append", default=[], metavar="NAME=X,Y",
+                   help="with --physics: place a table object (cup, bowl, bin) at X,Y m (repeatable; default the "
+                        "model's layout)")
+    p.add_argument("--let-go", type=float, default=d["let_go"], metavar="S",
+                   help="with --physics: the operator lets go of the arm S seconds in")
     p.add_argument("--cts", type=int, default=d["cts"],
                    help="encoder counts per revolution (4096 magnetic, 40960 optical; default %(default)s)")
     p.add_argument("--hand", type=int, nargs="*", default=list(d["hand_pucks"]), metavar="PUCK",
@@ -75,6 +80,8 @@ def _add_wam(sub: argparse._SubParsersAction) -> None:
                    help="also run the impedance controller on pft/robots/{robot}/command setpoints (7-DOF, sim extra)")
     p.add_argument("--watchdog", type=float, default=d["watchdog"],
                    help="with --control: seconds without a fresh setpoint before holding (default %(default)s)")
+    p.add_argument("--object", action="append", default=[], metavar="NAME=X,Y,Z[,QW,QX,QY,QZ]",
+                   help="a scene object published in every state sample, base frame, m (repeatable)")
     _finish(p, d, _wam)
 
 
@@ -203,6 +210,7 @@ def _wam_sim(args: argparse.Namespace) -> int:
         raise SystemExit("--physics: the MuJoCo model is the 7-DOF WAM (--dof 7)")
     return simulator.main(args.interface, args.channel, port=args.port, dof=args.dof, motion=motion,
                           duration=args.duration, faults=faults, physics=args.physics, cts=args.cts, hand_pucks=tuple(args.hand),
+                          objects={n: tuple(v) for n, v in _objects(args.object, (2,)).items()}, let_go=args.let_go,
                           awake=args.awake, noise_counts=args.noise, drop_rate=args.drop_rate,
                           error_rate=args.error_rate, rng=args.seed)
 
@@ -213,7 +221,27 @@ def _wam(args: argparse.Namespace) -> int:
     _maybe_realtime(args)
     return adapter.main(args.interface, args.channel, port=args.port, options=with_hub(options_from_args(args)),
                         robot=args.robot, dof=args.dof, rate=args.rate, duration=args.duration,
-                        control=args.control, watchdog=args.watchdog)
+                        control=args.control, watchdog=args.watchdog, objects=_scene(args.object))
+
+
+def _objects(specs: list[str], sizes: tuple[int, ...]) -> dict[str, list[float]]:
+    """``NAME=V,V,...`` flags as name → values; the number of values must be one of ``sizes``."""
+    out = {}
+    for spec in specs:
+        name, _, values = spec.partition("=")
+        try:
+            v = [float(x) for x in values.split(",")]
+        except ValueError:
+            v = []
+        if not name or len(v) not in sizes:
+            raise SystemExit(f"--object {spec!r}: expected NAME= and {' or '.join(map(str, sizes))} numbers")
+        out[name] = v
+    return out
+
+
+def _scene(specs: list[str]) -> dict[str, tuple[list[float], list[float]]]:
+    """``--object NAME=X,Y,Z[,QW,QX,QY,QZ]`` as name → (p, q); no orientation is the identity."""
+    return {n: (v[:3], v[3:] or [1.0, 0.0, 0.0, 0.0]) for n, v in _objects(specs, (3, 7)).items()}
 
 
 def _athlete_sim(args: argparse.Namespace) -> int:

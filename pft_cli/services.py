@@ -373,7 +373,7 @@ def _tasks(args: argparse.Namespace) -> int:
 
 
 def _carries(traj: Trajectory) -> str:
-    """``"250 samples, orientation, D: hand_closed"``: what a recorded file holds."""
+    """``"250 samples, orientation, D: gripper"``: what a recorded file holds."""
     parts = [f"{traj.n_steps} samples"] + (["orientation"] if traj.has_orientation else [])
     parts += [f"{kind}: {', '.join(sorted(chans))}" for kind, chans in (("C", traj.C), ("D", traj.D)) if chans]
     return ", ".join(parts)

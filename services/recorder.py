@@ -6,7 +6,7 @@ automatically from rest to rest. Each finished episode is saved with
 :func:`pft.recording.save_demo` as ``{out}/{label}-{robot}-{YYYYmmdd-HHMMSS}-{n:03d}.jsonl``
 (or ``.npz``) with what the samples carry: orientation when any point has
 ``q``, and the ``C``/``D`` channels (e.g. the WAM's or the limb's
-``D["hand_closed"]``); an episode still running when the recorder closes is
+``D["gripper"]``); an episode still running when the recorder closes is
 saved too if it has at least 2 samples. Another format is a ``write(path,
 trajectory) -> path`` callable (``pft record --format mcap`` passes
 :func:`drivers.ros2.bags.write_mcap`, so this module need not import drivers).

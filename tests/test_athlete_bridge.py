@@ -148,7 +148,7 @@ def _gripper_run(gripper: bool):
 def test_gripper_closure_becomes_the_hand_channel():
     assert has_gripper()                                             # the default limb has one
     bridge, sink = _gripper_run(True)
-    closed = [D["hand_closed"] for *_, D in sink.states]
+    closed = [D["gripper"] for *_, D in sink.states]
     assert bridge.published > 20 and closed[0] == 0 and closed[-1] == 1
     assert closed == sorted(closed)                                  # closes once, never reopens
     _, sink = _gripper_run(False)

@@ -101,7 +101,7 @@ class _Arm:
             self.cluster.episode(self.robot.name, "start")
             hand = int(motion.hand[-1] > 0.5)
             end = motion.q[-1]
-            wait_until(lambda: self._near(end) and self.states[-1].D.get("hand_closed") == hand, 20,
+            wait_until(lambda: self._near(end) and self.states[-1].D.get("gripper") == hand, 20,
                        "the end of the reach")
             time.sleep(0.1)
             if at_end is not None:
@@ -124,17 +124,17 @@ def _record(arm: _Arm, label: str, rng: np.random.Generator) -> Path:
         for _ in range(N_TRIALS):
             arm.play(_motion(arm.robot, TASKS[label], rng.uniform(0.9, 1.1), rng.uniform(0.9, 1.1) * REACH_S))
         assert rec.wait(10) == 0
-        assert rec.stdout.read().count(b" samples, orientation, D: hand_closed)\n") == N_TRIALS   # what it says it saved
+        assert rec.stdout.read().count(b" samples, orientation, D: gripper)\n") == N_TRIALS   # what it says it saved
     finally:
         stop_processes([rec])
     return out
 
 
 def _check_recorded(traj, closes: bool) -> None:
-    assert traj.has_orientation and set(traj.D) == {"hand_closed"}
+    assert traj.has_orientation and set(traj.D) == {"gripper"}
     # the wrist turns with the reach: the recorded orientation is the arm's, not the identity
     assert abs(traj.Q[0, 0] @ traj.Q[-1, 0]) < 1.0 - 1e-3
-    assert traj.D["hand_closed"][0] == 0 and traj.D["hand_closed"][-1] == int(closes)
+    assert traj.D["gripper"][0] == 0 and traj.D["gripper"][-1] == int(closes)
 
 
 @pytest.mark.parametrize("make_robot", [_wam, _athlete], ids=["wam", "athlete"])

@@ -54,7 +54,7 @@ def test_published_pose_is_forward_kinematics_of_the_simulated_joints(rig):
     assert adapter.published >= 0.5 * adapter.cycle > 0
     t, P, Q, names, C, D = sink.states[-1]
     assert names == ("effector",) and P.shape == (1, 3) and Q.shape == (1, 4)
-    assert D["hand_closed"] in (0, 1)
+    assert D["gripper"] in (0, 1)
     # compare with FK of the joints the simulator had when it answered (within ~a cycle of motion)
     q_now, _ = sim.motion.at(time.monotonic() - sim.t0)
     p_now, _ = adapter.model.chain.pose(q_now)
@@ -136,7 +136,7 @@ def test_missing_puck_at_start_is_reported():
 
 def test_a_hand_that_comes_up_with_the_arm_is_in_every_sample():
     """The adapter starts before the pucks are on the bus: the hand is found with the arm, and the
-    first published sample already carries ``hand_closed``, as every later one."""
+    first published sample already carries ``gripper``, as every later one."""
     channel = f"wam-test-{uuid.uuid4().hex}"
     arm = wam7()
     with open_bus("virtual", channel) as sim_bus, open_bus("virtual", channel) as host_bus:
@@ -154,5 +154,5 @@ def test_a_hand_that_comes_up_with_the_arm_is_in_every_sample():
             adapter.run(duration=0.8)
     assert adapter.hand == (11, 12, 13) and adapter.published > 0
     channels = [set(D) for *_, D in sink.states]
-    assert all(c == {"hand_closed"} for c in channels)
-    assert sink.states[-1][5]["hand_closed"] == 1      # the motion ends with the hand closed
+    assert all(c == {"gripper"} for c in channels)
+    assert sink.states[-1][5]["gripper"] == 1      # the motion ends with the hand closed

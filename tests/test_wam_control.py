@@ -98,7 +98,7 @@ def test_the_gripper_command_closes_the_hand_over_can_and_the_cup_is_carried():
     assert rig.physics.grasped == "cup" and rig.physics.hand == 1.0
     rig.run(1.5, rig.setpoint(cup + [0, 0, 0.2], q0, gripper=1))
     assert rig.physics.object_poses()["cup"][0][2] - cup[2] > 0.15
-    assert rig.sink.states[-1][5]["hand_closed"] == 1          # the fingers report closed on the state topic
+    assert rig.sink.states[-1][5]["gripper"] == 1          # the fingers report closed on the state topic
     rig.run(0.1, rig.setpoint(cup + [0, 0, 0.2], q0, gripper=0))
     assert rig.physics.grasped is None
 
@@ -114,7 +114,7 @@ def test_the_operator_guides_the_compensated_arm_and_the_state_follows():
     assert rig.controller.mode == "free"
     assert np.linalg.norm(rig.tool()[0] - goal) < 0.02
     t, P, *_, D = rig.sink.states[-1]
-    assert np.linalg.norm(P[0] - rig.tool()[0]) < 1e-3 and D["hand_closed"] == 1
+    assert np.linalg.norm(P[0] - rig.tool()[0]) < 1e-3 and D["gripper"] == 1
     start = rig.sink.states[0][1][0]
     assert np.linalg.norm(start - wam7().chain.pose(READY7)[0]) < 0.01
 

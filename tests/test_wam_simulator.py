@@ -144,7 +144,7 @@ def test_cartesian_path_is_followed_through_ik(tmp_path):
     t = np.linspace(0.0, 2.0, 30)
     q = np.array([0, 0.6, 0, 1.2, 0, 0, 0]) + np.outer(t / 2, [0.3, 0.2, 0, -0.2, 0, 0, 0])
     P = arm.chain.transform(q)[:, :3, 3]
-    traj = Trajectory.from_arrays(t, P, D={"hand_closed": (t > 1).astype(int)})
+    traj = Trajectory.from_arrays(t, P, D={"gripper": (t > 1).astype(int)})
     motion = from_trajectory(arm.chain, traj, arm.home)
     np.testing.assert_allclose(arm.chain.transform(motion.q)[:, :3, 3], P, atol=1e-5)
     assert motion.hand[0] == 0 and motion.hand[-1] == 1

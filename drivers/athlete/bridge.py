@@ -3,7 +3,7 @@
 Each accepted DEBUG_FLOAT_ARRAY of our limb becomes one state sample: the
 tool pose from the chain's forward kinematics, plus the latest pose of every
 configured mocap object, in the order of the configuration; on a limb with a
-gripper, the discrete channel ``hand_closed`` (the WAM's name for its hand) is 1
+gripper, the discrete channel ``gripper`` is 1
 while the closure sent after the joints is above ``GRIPPER_CLOSED``. Until every
 configured object has been seen once, states are held back (counted as
 ``waiting_for_objects``), so all samples of a stream have the same points. The link is *up* while a valid
@@ -51,7 +51,7 @@ class LimbBridge:
     objects : mapping of (system, component) to name
         Which mocap source is which object.
     gripper : bool
-        The limb ends in a gripper (``has_gripper()``): every state carries ``D["hand_closed"]``.
+        The limb ends in a gripper (``has_gripper()``): every state carries ``D["gripper"]``.
     """
 
     def __init__(self, conn: Any, chain: Chain, sink: Sink, *, limb: int = 1,
@@ -149,7 +149,7 @@ class LimbBridge:
             self._log.warning("stale_time", "joint sample at %.6f s not after the last one; dropped", t_sample)
             return False
         self._t_last = t_sample
-        D = {} if closure is None else {"hand_closed": int(closure > GRIPPER_CLOSED)}
+        D = {} if closure is None else {"gripper": int(closure > GRIPPER_CLOSED)}
         self.sink.state(t_sample - self._t_sample0, P, Q, tuple(names), {}, D)
         self.published += 1
         self.latencies.append(time.time() - t_sample)

@@ -6,8 +6,14 @@ passes, convert counts → motor angles → joint angles (``inv(j2mp)``), run
 forward kinematics and hand the effector pose to the sink. Every
 ``hand_every``-th cycle (and every cycle until each hand puck has answered
 since it was identified) also polls the hand group; the hand is ``closed``
-(discrete channel ``hand_closed`` = 1) when its fingers average more than
+(discrete channel ``gripper`` = 1, the name :mod:`pft.execute` and
+:mod:`pft.datasets.world3d` use) when its fingers average more than
 ``hand_threshold`` of the closed count.
+
+A CAN bus carries no object poses, so the scene's objects are given to the
+adapter (``objects``: name → position (3,) m and orientation (4,) [w, x, y, z],
+the base frame, as a calibrated table layout or a mocap system would give
+them) and every state sample carries them after the effector, in that order.
 
 Faults never stop the loop. Error frames, frames of the wrong length,
 unknown pucks and joint angles outside the limits are counted (``counters``)
@@ -47,6 +53,8 @@ import numpy as np
 from drivers.sink import RateLimitedLog, Sink
 
 from . import codec
+from pft.execute.execution import GRIPPER
+
 from .kinematics import WamModel
 from .simulator import HAND_CLOSED_COUNTS
 
@@ -74,15 +82,19 @@ class WamAdapter:
         Hand pucks to look for; those that do not answer at start are ignored.
     reply_timeout : float, optional
         Seconds to wait for the position replies of one cycle; default 60 % of the period.
+    objects : dict name → (p (3,), q (4,) [w, x, y, z]), optional
+        Fixed scene objects published with the effector in every state sample (base frame, m).
     """
 
     def __init__(self, bus: can.BusABC, model: WamModel, sink: Sink, *, rate: float = 500.0,
                  hand_pucks: Iterable[int] = (11, 12, 13), hand_every: int = 10, hand_threshold: float = 0.5,
                  reply_timeout: float | None = None, max_stale: int = 10, probe_interval: float = 0.5,
                  status_interval: float = 1.0, wake_timeout: float = 2.0, latency_window: int = 100_000,
-                 clock: Callable[[], float] = time.perf_counter, controller: "WamController | None" = None):
+                 clock: Callable[[], float] = time.perf_counter, controller: "WamController | None" = None,
+                 objects: dict[str, tuple[Any, Any]] | None = None):
         if rate <= 0:
             raise ValueError(f"rate: expected a positive poll rate in Hz, got {rate}")
+        self._names, self._obj_P, self._obj_Q = scene_rows(objects or {})
         self.bus, self.model, self.sink = bus, model, sink
         self.rate, self.period = rate, 1.0 / rate
         self.reply_timeout = 0.6 * self.period if reply_timeout is None else reply_timeout
@@ -276,8 +288,9 @@ class WamAdapter:
         if self.hand:
             # present from the first sample (0 until the hand answers): every sample has the same channels
             fingers = [self.counts[p] for p in self.hand if p in self.counts]
-            D["hand_closed"] = int(bool(fingers) and np.mean(fingers) > self.hand_threshold * HAND_CLOSED_COUNTS)
-        self.sink.state(t_poll - self._t0, P[None], Q[None], ("effector",), {}, D)
+            D[GRIPPER] = int(bool(fingers) and np.mean(fingers) > self.hand_threshold * HAND_CLOSED_COUNTS)
+        self.sink.state(t_poll - self._t0, np.vstack([P[None], self._obj_P]), np.vstack([Q[None], self._obj_Q]),
+                        self._names, {}, D)
         self.published += 1
         self.latencies.append(self.clock() - t_poll)
         return True
@@ -383,6 +396,24 @@ class WamAdapter:
         self._publish_status(force=True)
 
 
+def scene_rows(objects: dict[str, tuple[Any, Any]]) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    """Point names (effector first), positions (n, 3) m and unit quaternions (n, 4) of the scene ``objects``."""
+    names, P, Q = ["effector"], [], []
+    for name, (p, q) in objects.items():
+        p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+        if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            raise ValueError(f"objects.{name}: expected a finite position (3,) and quaternion (4,), got {p}, {q}")
+        if name == "effector" or name in names:
+            raise ValueError(f"objects.{name}: the name is taken")
+        norm = np.linalg.norm(q)
+        if abs(norm - 1.0) > 1e-3:
+            raise ValueError(f"objects.{name}.q: expected a unit quaternion [w, x, y, z], got norm {norm:.4g}")
+        names.append(name)
+        P.append(p)
+        Q.append(q / norm)
+    return tuple(names), np.array(P).reshape(-1, 3), np.array(Q).reshape(-1, 4)
+
+
 def _sleep_until(t: float, clock: Callable[[], float]) -> None:
     # time.sleep overshoots: sleep short of the target and spin the rest
     remaining = t - clock()
@@ -394,11 +425,12 @@ def _sleep_until(t: float, clock: Callable[[], float]) -> None:
 
 def main(interface: str, channel: str, *, port: int, options: Any = None, robot: str = "wam1", dof: int = 7,
          rate: float = 500.0, duration: float | None = None, identify_timeout: float = 0.05,
-         stop: threading.Event | None = None, control: bool = False, watchdog: float = 0.1) -> int:
+         stop: threading.Event | None = None, control: bool = False, watchdog: float = 0.1,
+         objects: dict[str, tuple[Any, Any]] | None = None) -> int:
     """The adapter process: open the bus and a Zenoh session, identify the pucks, poll until Ctrl-C.
 
     ``control``: also run the impedance controller on ``pft/robots/{robot}/command`` setpoints
-    (``watchdog`` s without one: hold).
+    (``watchdog`` s without one: hold). ``objects``: the scene, published in every state sample.
     """
     from drivers.bus import open_bus
     from drivers.publisher import ZenohSink, subscribe_commands
@@ -414,7 +446,7 @@ def main(interface: str, channel: str, *, port: int, options: Any = None, robot:
         controller = WamController(rate=rate, watchdog=watchdog)
     with open_bus(interface, channel, port=port) as bus, open_session(options) as session:
         sink = ZenohSink(session, robot, "wam")
-        adapter = WamAdapter(bus, arm, sink, rate=rate, controller=controller)
+        adapter = WamAdapter(bus, arm, sink, rate=rate, controller=controller, objects=objects)
         commands = subscribe_commands(session, robot, adapter.command) if controller else None
         adapter.identify(timeout=identify_timeout)
         log.info("polling %s at %.0f Hz on %s %s as robot %r%s", arm.name, rate, interface, channel, robot,

@@ -8,7 +8,8 @@ the host sends (puck torque / IPNM = motor torque, ``j2mpᵀ`` → joint
 torques, held until the next frame) in steps of 1 ms kept level with the
 clock, under gravity: with no torque the arm sags. In physics mode a motion,
 if given, is the operator's (played through the spring of
-:mod:`drivers.wam.physics`). Either way the counts a puck reports are
+:mod:`drivers.wam.physics`); with ``let_go`` the operator lets go of the arm
+that many seconds in (the arm is then the host's to move). Either way the counts a puck reports are
 ``floor(j2mp @ q · CTS / 2π)`` plus the offset set by ``SET P`` plus optional
 Gaussian noise.
 
@@ -104,13 +105,15 @@ class WamSimulator:
         Start in STAT 2 instead of waiting for the host to wake the pucks.
     clock : callable
         Seconds, monotonic; time 0 of the motion is the first reading.
+    let_go : float, optional
+        Physics mode: seconds of simulated time after which the operator lets go.
     """
 
     def __init__(self, bus: can.BusABC, model: WamModel, motion: JointMotion | None, *, cts: int = CTS_MAGNETIC,
                  hand_pucks: Iterable[int] = (11, 12, 13), awake: bool = False, wake_time: float = 0.05,
                  noise_counts: float = 0.0, drop_rate: float = 0.0, error_rate: float = 0.0,
                  rng: np.random.Generator | int | None = None, clock: Callable[[], float] = time.monotonic,
-                 physics: "WamPhysics | None" = None, max_lag: float = 0.05):
+                 physics: "WamPhysics | None" = None, max_lag: float = 0.05, let_go: float | None = None):
         if physics is None and motion is None:
             raise ValueError("motion: the scripted simulator needs a joint motion (or pass physics)")
         if physics is not None and model.dof != 7:
@@ -121,7 +124,7 @@ class WamSimulator:
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name}: expected a probability in [0, 1], got {p}")
         self.bus, self.model, self.motion, self.physics = bus, model, motion, physics
-        self.max_lag = max_lag
+        self.max_lag, self.let_go = max_lag, let_go
         if physics is not None and motion is not None:
             physics.set_operator(motion)
         self.wake_time, self.noise_counts = wake_time, noise_counts
@@ -162,6 +165,10 @@ class WamSimulator:
             self.counters["lag_dropped_ms"] += int(1e3 * (target - self.physics.t - self.max_lag))
             self.t0 += target - self.physics.t - self.max_lag
             target = now - self.t0
+        if self.let_go is not None and target >= self.let_go and self.physics.operator is not None:
+            self.physics.step_to(self.let_go)
+            self.physics.set_operator(None)
+            log.info("simulator: the operator lets go at %.2f s", self.let_go)
         self.physics.step_to(target)
 
     def _joints(self, now: float) -> tuple[np.ndarray, float]:
@@ -348,7 +355,7 @@ def main(interface: str, channel: str, *, port: int, dof: int = 7, motion: Joint
     arm = wam_model(dof)
     if physics:
         from .physics import WamPhysics
-        options["physics"] = WamPhysics()
+        options["physics"] = WamPhysics(objects or None)
     else:
         motion = motion or demo_motion(arm)
     stop = threading.Event()
