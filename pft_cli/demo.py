@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from . import demo_wam
+
 ROBOT = "demo1"
 
 
@@ -30,6 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--speed", type=float, default=2.0, help="replay speed of the simulated robot (default %(default)s)")
     p.add_argument("--offline", action="store_true", help="no services: recognize in-process with pft alone")
+    demo_wam.add_args(p)
     p.set_defaults(func=run_demo)
 
 
@@ -53,7 +56,12 @@ def _trials(args: argparse.Namespace):
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    return _offline(args) if args.offline else _services(args)
+    if args.offline:
+        return _offline(args)
+    if args.wam:
+        return demo_wam.run_wam(args)
+    rc = _services(args)
+    return demo_wam.run_wam(args) or rc
 
 
 def _services(args: argparse.Namespace) -> int:

@@ -343,11 +343,12 @@ def _frame(arbitration_id: int, data: bytes) -> can.Message:
 
 def main(interface: str, channel: str, *, port: int, dof: int = 7, motion: JointMotion | None = None,
          duration: float | None = None, faults: Iterable[tuple[int, float, float]] = (), physics: bool = False,
-         **options) -> int:
+         objects: dict[str, tuple[float, float]] | None = None, **options) -> int:
     """Run the simulator until Ctrl-C or ``duration`` seconds; ``faults`` are ``(puck, start_s, end_s)`` drop-outs.
 
     ``physics``: the arm is the MuJoCo model and ``motion`` (optional) the operator's; otherwise the
-    arm plays ``motion`` (default: the built-in demo).
+    arm plays ``motion`` (default: the built-in demo). ``objects``: the table objects' (x, y), m
+    (physics; default :data:`drivers.wam.model.DEFAULT_OBJECTS`).
     """
     from drivers.bus import open_bus
     from .kinematics import demo_motion, model as wam_model
