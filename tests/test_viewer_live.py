@@ -196,3 +196,30 @@ def test_meshcat_server_listens_on_loopback_only():
     finally:
         proc.kill()
         proc.wait()
+
+
+def _command(execution: int, seq: int, p) -> bytes:
+    return schema.encode(schema.CommandMessage(robot="loadtest", execution=execution, seq=seq, t=0.01 * seq,
+                                               p=list(p), q=[1.0, 0.0, 0.0, 0.0]))
+
+
+def test_commanded_path_is_drawn_beside_the_tube_and_restarts_with_each_execution():
+    tubes, env = demo_tubes(10)
+    rec = Recorder()
+    viewer = LiveViewer("loadtest", rec, budget_s=10.0)
+    viewer.slots["tubes"].put(schema.encode(schema.TubesMessage.of("loadtest", 0, tubes, env)))
+    viewer.frame()
+    path = np.array([[0.1 * i, 0.05 * i, 0.0] for i in range(5)])
+    for i, p in enumerate(path):                 # one setpoint per frame: each extends the commanded path
+        start = len(rec.sent)
+        viewer.slots["command"].put(_command(1, i, p))
+        viewer.frame()
+    lines = [d for d in rec.sent[start:] if d["path"] == "/meshcat/pft/scene/command/0"]
+    assert lines and lines[-1]["object"]["object"]["type"] == "Line"
+    assert np.allclose(viewer.view._command.points, path)
+    start = len(rec.sent)
+    viewer.slots["command"].put(_command(2, 0, path[-1]))   # a new execution: its path starts afresh
+    viewer.frame()
+    assert {"type": "delete", "path": "/meshcat/pft/scene/command"} in [
+        {k: d[k] for k in ("type", "path")} for d in rec.sent[start:]]
+    assert len(viewer.view._command.points) == 1

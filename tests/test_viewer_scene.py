@@ -161,7 +161,7 @@ def test_trail_is_chunked_and_old_chunks_are_deleted():
     assert deleted == ["/meshcat/pft/scene/trail/0", "/meshcat/pft/scene/trail/1"]
     last = [c for c in sent if isinstance(c, SetObject)][-1]
     assert last.path.lower() == f"/meshcat/pft/scene/trail/{(n - 1) // s.TRAIL_CHUNK}"
-    assert len(view._trail) <= s.MAX_TRAIL_CHUNKS * s.TRAIL_CHUNK
+    assert len(view._trail.points) <= s.MAX_TRAIL_CHUNKS * s.TRAIL_CHUNK
     assert view.reset_trail()[0].path.lower() == "/meshcat/pft/scene/trail"
 
 

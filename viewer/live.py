@@ -2,8 +2,8 @@
 
 Zenoh callbacks only store the newest payload of each topic (no decoding),
 so a 500 Hz stream costs the callbacks almost nothing. A render loop wakes
-``rate_hz`` times a second, decodes the newest tubes, episode, state and
-likelihoods payloads, asks :class:`~viewer.view.SceneView` what changed and
+``rate_hz`` times a second, decodes the newest tubes, episode, state,
+likelihoods, plan and command payloads, asks :class:`~viewer.view.SceneView` what changed and
 sends it. Samples that arrive between two frames are dropped on purpose: the
 viewer shows the present and can never fall behind. Bad payloads are logged
 and skipped; the previous scene stays.
@@ -122,7 +122,7 @@ class LiveViewer:
         A meshcat ``ViewerWindow`` or a recorder in tests.
     """
 
-    TOPICS = ("tubes", "episode", "state", "likelihoods", "plan")
+    TOPICS = ("tubes", "episode", "state", "likelihoods", "plan", "command")
 
     def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015) -> None:
         self.robot = keys.check_name(robot, "robot")
@@ -138,7 +138,7 @@ class LiveViewer:
     def keys(self) -> dict[str, str]:
         return {"tubes": keys.tubes_key(self.robot), "episode": keys.episode_key(self.robot),
                 "state": keys.state_key(self.robot), "likelihoods": keys.likelihoods_key(self.robot),
-                "plan": keys.plan_key(self.robot)}
+                "plan": keys.plan_key(self.robot), "command": keys.command_key(self.robot)}
 
     def _decode(self, topic: str, type_: type) -> tuple[Any, float] | None:
         got = self.slots[topic].take()
@@ -181,6 +181,9 @@ class LiveViewer:
         got = self._decode("plan", schema.PlanMessage)
         if got is not None:
             cmds += self.view.set_plan(got[0].best, got[0].plans)
+        got = self._decode("command", schema.CommandMessage)
+        if got is not None:
+            cmds += self.view.set_command(got[0].execution, got[0].p)
         n += send(cmds, self.transport)
         end = time.monotonic()
         self.stats.commands += n
@@ -266,7 +269,8 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
     """Run the viewer of ``robot`` until Ctrl-C / SIGTERM (or ``duration`` seconds).
 
     Starts a meshcat server (or connects to ``zmq_url``), prints its URL,
-    subscribes to the robot's tubes, episode, state, likelihoods and plan and asks
+    subscribes to the robot's tubes, episode, state, likelihoods, plan and command (the executor's
+    setpoints, drawn as the commanded path beside the tube) and asks
     the tubes queryable once for the current tubes.
     """
     import meshcat  # noqa: PLC0415 - starting the server is this function's job, not the import's

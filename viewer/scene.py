@@ -41,6 +41,7 @@ PALETTE = (0x1F77B4, 0xD62728, 0x2CA02C, 0xFF7F0E, 0x9467BD, 0x8C564B, 0xE377C2,
 UNKNOWN = "unknown"
 UNKNOWN_COLOR = 0x7F7F7F
 EFFECTOR_COLOR = 0x111111
+COMMAND_COLOR = 0xE0218A    # the executor's commanded path, beside the tube and the effector's trail
 OBJECT_COLOR = 0x8B5A2B
 TUBE_OPACITY = 0.2          # ellipsoids overlap, so each one is faint
 MAX_ELLIPSOIDS = 60         # per tube; longer tubes are subsampled evenly
@@ -346,15 +347,17 @@ def effector_commands(frame: Frame) -> list:
     return [SetObject(g.Sphere(1.3 * frame.marker), g.MeshLambertMaterial(color=EFFECTOR_COLOR), p)]
 
 
-def trail_commands(points: np.ndarray, first_chunk: int) -> list:
-    """Lines for trail chunks from ``first_chunk`` on; ``points (n, 3)`` start at that chunk."""
+def trail_commands(points: np.ndarray, first_chunk: int, *, node: str = "trail",
+                   color: int = EFFECTOR_COLOR) -> list:
+    """Lines for chunks of the path ``scene/{node}`` from ``first_chunk`` on; ``points (n, 3)`` start at that
+    chunk (``trail``: the effector's path; ``command``: the executor's setpoints, :data:`COMMAND_COLOR`)."""
     cmds = []
     for k in range(0, max(len(points) - 1, 0), TRAIL_CHUNK):
         # Each chunk repeats the next one's first point so the line has no gaps.
         seg = points[k: k + TRAIL_CHUNK + 1]
-        p = node_path("scene", "trail", str(first_chunk + k // TRAIL_CHUNK))
+        p = node_path("scene", node, str(first_chunk + k // TRAIL_CHUNK))
         cmds.append(SetObject(g.Line(g.PointsGeometry(seg.T.astype(np.float32)),
-                                     g.LineBasicMaterial(color=EFFECTOR_COLOR)), path=p))
+                                     g.LineBasicMaterial(color=color)), path=p))
     return cmds
 
 

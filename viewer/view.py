@@ -52,8 +52,9 @@ class SceneView:
         self._objects: tuple[str, ...] | None = None
         self._object_poses: np.ndarray | None = None
         self._effector: np.ndarray | None = None
-        self._trail: list[np.ndarray] = []
-        self._trail_chunk0 = 0    # chunk index of self._trail[0]
+        self._trail = Polyline("trail", s.EFFECTOR_COLOR)
+        self._command = Polyline("command", s.COMMAND_COLOR)
+        self._execution: int | None = None
 
     # -- tubes ------------------------------------------------------------------
     def set_tubes(self, tubes: Mapping[str, FlowTube], environment: State | None = None) -> list:
@@ -115,27 +116,23 @@ class SceneView:
         return [c for i in moved for c in s.object_pose_commands(state, int(i) + 1, self.frame)]
 
     def _extend_trail(self, p: np.ndarray) -> list:
-        if self._trail and np.linalg.norm(p - self._trail[-1]) < MIN_STEP * self.frame.size:
-            return []
-        self._trail.append(p)
-        cmds = []
-        C = s.TRAIL_CHUNK
-        if len(self._trail) > s.MAX_TRAIL_CHUNKS * C:
-            cmds.append(Delete(s.node_path("scene", "trail", str(self._trail_chunk0))))
-            del self._trail[:C]
-            self._trail_chunk0 += 1
-        n = len(self._trail)
-        # The chunk holding the previous point may need this point to close its line.
-        for k in sorted({max(n - 2, 0) // C, (n - 1) // C}):
-            seg = np.array(self._trail[k * C: k * C + C + 1])
-            if len(seg) >= 2:
-                cmds += s.trail_commands(seg, self._trail_chunk0 + k)
-        return cmds
+        return self._trail.extend(p, MIN_STEP * self.frame.size)
 
     def reset_trail(self) -> list:
         """Forget the trail (a new episode starts)."""
-        self._trail, self._trail_chunk0 = [], 0
-        return [Delete(s.node_path("scene", "trail"))]
+        return self._trail.reset()
+
+    # -- execution --------------------------------------------------------------
+    def set_command(self, execution: int, p: np.ndarray) -> list:
+        """Extend the commanded path of ``execution`` by the setpoint position ``p`` (3,), m; a new execution's
+        path starts afresh."""
+        if self.frame is None:
+            return []
+        cmds = []
+        if execution != self._execution:
+            self._execution = execution
+            cmds += self._command.reset()
+        return cmds + self._command.extend(s.to3(np.asarray(p, dtype=float)[None])[0], MIN_STEP * self.frame.size)
 
     # -- likelihoods ------------------------------------------------------------
     def set_likelihoods(self, loglik: Mapping[str, float], best: str, matched: Mapping[str, int] | None = None,
@@ -199,6 +196,40 @@ class SceneView:
         return (s.bar_layout_commands(labels, self.colors, None, self.frame)
                 + s.bar_commands(labels, np.full(len(labels), 0.5))
                 + s.bar_label_commands(labels, labels))
+
+
+class Polyline:
+    """A growing polyline under ``scene/{node}``, sent in chunks of :data:`viewer.scene.TRAIL_CHUNK` points:
+    only the chunks a new point touches are resent, and the oldest beyond ``MAX_TRAIL_CHUNKS`` are deleted."""
+
+    def __init__(self, node: str, color: int) -> None:
+        self.node, self.color = node, color
+        self.points: list[np.ndarray] = []
+        self.chunk0 = 0    # chunk index of self.points[0]
+
+    def extend(self, p: np.ndarray, min_step: float) -> list:
+        """Add ``p`` (3,) unless it is within ``min_step`` of the last point; the commands that draw it."""
+        if self.points and np.linalg.norm(p - self.points[-1]) < min_step:
+            return []
+        self.points.append(p)
+        cmds = []
+        C = s.TRAIL_CHUNK
+        if len(self.points) > s.MAX_TRAIL_CHUNKS * C:
+            cmds.append(Delete(s.node_path("scene", self.node, str(self.chunk0))))
+            del self.points[:C]
+            self.chunk0 += 1
+        n = len(self.points)
+        # The chunk holding the previous point may need this point to close its line.
+        for k in sorted({max(n - 2, 0) // C, (n - 1) // C}):
+            seg = np.array(self.points[k * C: k * C + C + 1])
+            if len(seg) >= 2:
+                cmds += s.trail_commands(seg, self.chunk0 + k, node=self.node, color=self.color)
+        return cmds
+
+    def reset(self) -> list:
+        """Forget every point."""
+        self.points, self.chunk0 = [], 0
+        return [Delete(s.node_path("scene", self.node))]
 
 
 def _rows(commands: list, rows: list[int]) -> list:
