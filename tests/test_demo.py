@@ -1,4 +1,6 @@
-"""`pft demo --offline`: the core library learns and recognizes the 2-D world's seven motions."""
+"""`pft demo`: the 2-D world offline, and the whole loop on the simulated WAM in physics (`pft demo --wam`)."""
+
+import re
 
 from pft_cli.main import main
 
@@ -8,3 +10,15 @@ def test_offline_demo_recognizes_every_motion(capsys):
     out = capsys.readouterr().out
     assert "7/7 motions recognized correctly at the end" in out
     assert out.count("-> recognized as") == 7
+
+
+def test_wam_demo_offers_executes_and_finishes_in_physics(capsys):
+    """The operator starts ball_to_bin on the MuJoCo WAM behind CAN, the offer is accepted, the arm finishes it."""
+    assert main(["demo", "--wam", "--wam-train", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "offer: 'ball_to_bin'" in out and "the operator let go" in out
+    assert re.search(r"execution 1: 'ball_to_bin' from tube step [1-9]\d*", out)   # joined the tube mid-way
+    done = re.search(r"execution done after \d+ setpoints; the arm is ([\d.]+) cm from the last setpoint", out)
+    assert done and float(done.group(1)) < 2.0, out         # the arm tracked the commanded path to its end
+    error = re.search(r"final effector error to the task's learned end \(relative to the bin\) ([\d.]+) cm", out)
+    assert error and float(error.group(1)) < 10.0, out      # it ends at the bin (the 2 cm criterion is reported)
