@@ -156,3 +156,30 @@ def test_a_hand_that_comes_up_with_the_arm_is_in_every_sample():
     channels = [set(D) for *_, D in sink.states]
     assert all(c == {"gripper"} for c in channels)
     assert sink.states[-1][5]["gripper"] == 1      # the motion ends with the hand closed
+
+
+def test_scene_objects_follow_the_effector_in_every_state(rig):
+    """A CAN bus carries no object poses: the given scene is published with the effector, in its order."""
+    sim, _, _ = rig
+    sink = MemorySink()
+    yaw = np.array([np.cos(0.3), 0.0, 0.0, np.sin(0.3)])
+    adapter = WamAdapter(rig[1].bus, wam7(), sink, rate=200.0, reply_timeout=0.004,
+                         objects={"bin": ([0.4, -0.4, 0.06], yaw), "cup": ([0.55, 0.2, 0.05], [1, 0, 0, 0])})
+    adapter.identify()
+    adapter.run(duration=0.2)
+    assert adapter.published > 0
+    for _, P, Q, names, _, D in sink.states:
+        assert names == ("effector", "bin", "cup") and P.shape == (3, 3) and Q.shape == (3, 4)
+        assert np.allclose(P[1:], [[0.4, -0.4, 0.06], [0.55, 0.2, 0.05]]) and np.allclose(Q[1], yaw)
+        assert set(D) == {"gripper"}
+
+
+@pytest.mark.parametrize("objects, message", [
+    ({"bin": ([0.4, 0.0], [1, 0, 0, 0])}, r"objects\.bin: expected a finite position \(3,\)"),
+    ({"bin": ([0.4, 0.0, np.nan], [1, 0, 0, 0])}, r"objects\.bin: expected a finite"),
+    ({"bin": ([0.4, 0.0, 0.1], [2, 0, 0, 0])}, r"objects\.bin\.q: expected a unit quaternion"),
+    ({"effector": ([0.4, 0.0, 0.1], [1, 0, 0, 0])}, r"objects\.effector: the name is taken"),
+])
+def test_bad_scene_objects_are_named(objects, message):
+    with pytest.raises(ValueError, match=message):
+        WamAdapter(None, wam7(), MemorySink(), objects=objects)

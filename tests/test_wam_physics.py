@@ -173,3 +173,20 @@ def test_rotation_error_is_sign_invariant():
     np.testing.assert_allclose(rotation_error(a, b), [0.6, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(rotation_error(-a, b), rotation_error(a, b), atol=1e-12)
     np.testing.assert_allclose(rotation_error(a, -b), rotation_error(a, b), atol=1e-12)
+
+
+def test_operator_lets_go_at_the_given_time():
+    """``let_go``: the operator's spring acts until then (simulated time), not after."""
+    from drivers.wam.lockstep import Clock
+
+    clock = Clock()
+    physics = WamPhysics({"bin": (0.4, -0.4)})
+    assert set(physics.object_poses()) == {"bin"}                # the table objects placed as given
+    motion = JointMotion.from_arrays(np.array([0.0, 1.0]), np.vstack([READY7, READY7]))
+    sim = WamSimulator(None, wam7(), motion, physics=physics, awake=True, clock=clock, let_go=0.05)
+    clock.now = 0.03
+    sim.advance()
+    assert physics.operator is not None
+    clock.now = 0.08
+    sim.advance()
+    assert physics.operator is None and abs(physics.t - 0.08) < 2e-3
