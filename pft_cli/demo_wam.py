@@ -2,13 +2,14 @@
 
 pft learns a few tasks of the thesis' WAM set (:data:`pft.datasets.world3d.WAM_MOTIONS`, in the WAM's base
 frame) and stores them in the library service; the library, recognizer and executor run as services. The WAM is
-two real processes on a ``udp_multicast`` CAN bus kept on this host: the CAN simulator with the arm in MuJoCo
-(``pft drive wam-sim --physics``, its table objects placed as in the test scene) and the adapter running the
-impedance controller (``pft drive wam --control``), which also publishes the scene's objects in every state sample
-(a CAN bus carries no object poses). The operator (the physics simulator's spring on the tool) performs the first
-part of a new demonstration of one task and lets go; the executor's offer is printed and accepted (as
-``pft execute ROBOT`` does); the arm finishes the task in physics. The final effector error to the task's end
-(the end of the operator's full demonstration in this scene) decides success (within ``SUCCESS_M``).
+the adapter with its impedance controller (what ``pft drive wam --control`` runs) and the CAN simulator with the
+arm in MuJoCo (``pft drive wam-sim --physics``, its table objects placed as in the test scene), exchanging the
+real CAN frames in one thread paced at 500 Hz (:class:`PacedRig`: two processes on a loaded host miss cycles,
+and an arm without torque falls); the adapter publishes the scene's objects in every state sample (a CAN bus
+carries no object poses). The operator (the physics simulator's spring on the tool) performs the first part of a
+new demonstration of one task, holds still and lets go; the executor's offer is printed and accepted (as
+``pft execute ROBOT`` does); the arm finishes the task in physics. The final effector error to the task's
+learned end relative to its object is printed, with success meaning within ``SUCCESS_M``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from __future__ import annotations
 import argparse
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -200,16 +200,19 @@ def _episode(cluster, demos: list, truth: str, args: argparse.Namespace) -> int:
 
 
 class Watch:
-    """The WAM's ``state`` and ``status`` and the executor's ``offer`` and ``execution`` topics, as they arrive."""
+    """The WAM's ``state`` and ``status`` and the executor's ``offer``, ``execution`` and ``command`` topics, as
+    they arrive."""
 
     def __init__(self, session, robot: str) -> None:
         from services import keys, schema
 
         self.session, self.robot = session, robot
         self.states, self.statuses, self.offers, self.events, self.commands = [], [], [], [], []
-        topics = ((keys.command_key, schema.CommandMessage, self.commands), (keys.state_key, schema.StateMessage, self.states), (keys.status_key, schema.StatusMessage,
-                  self.statuses), (keys.offer_key, schema.OfferMessage, self.offers),
-                  (keys.execution_key, schema.ExecutionEvent, self.events))
+        topics = ((keys.state_key, schema.StateMessage, self.states),
+                  (keys.status_key, schema.StatusMessage, self.statuses),
+                  (keys.offer_key, schema.OfferMessage, self.offers),
+                  (keys.execution_key, schema.ExecutionEvent, self.events),
+                  (keys.command_key, schema.CommandMessage, self.commands))
         self._subs = [session.declare_subscriber(key(robot), lambda s, T=T, out=out: out.append(
             schema.decode(s.payload.to_bytes(), T))) for key, T, out in topics]
 
@@ -217,43 +220,54 @@ class Watch:
         return np.array(self.states[-1].effector.p) if self.states else np.full(3, np.inf)
 
     def loop(self, cluster, rig: PacedRig, traj, truth: str, goal: tuple[str, np.ndarray]) -> int:
-        """Start the episode at the task's start, accept the offer, wait for the end; 0 on success.
+        """Start the episode at the task's start, accept the offer, wait for the end and report; 0 when the loop
+        went through (the right task offered, accepted and executed to its end).
 
         ``goal``: the task's object and its learned end in this scene (:func:`learned_end`)."""
-        from services import client, schema
         from services.harness import wait_until
 
-        start, (obj, end) = traj.P[0, 0], goal
-        wait_until(lambda: np.linalg.norm(self.effector() - start) < 0.03, 60, "the arm at the task's start")
+        wait_until(lambda: np.linalg.norm(self.effector() - traj.P[0, 0]) < 0.03, 60, "the arm at the task's start")
         cluster.episode(self.robot, "start")
         print(f"  the arm is at the start of {truth!r}; episode started", flush=True)
-        wait_until(lambda: any(o.active for o in self.offers), 60, "an offer")
-        offer = next(o for o in self.offers if o.active)
-        print(f"  offer: {offer.label!r} at progress {offer.progress:.2f}; the operator goes on", flush=True)
-        wait_until(lambda: rig.let_go, 60, "the operator to let go")   # accepting earlier would fight its hand
-        offer = next(o for o in reversed(self.offers) if o.active)
-        print(f"  the operator let go; offer now: {offer.label!r} (probability {offer.probability:.2f}, margin {offer.margin:.2f}, progress "
-              f"{offer.progress:.2f}) -- accepting it, as `pft execute {self.robot}` does", flush=True)
-        reply = client.execute(self.session, self.robot, schema.ExecuteRequest())
-        print(f"  execution {reply.execution}: {reply.label!r} from tube step {reply.from_step}, {reply.n_setpoints} "
-              f"setpoints at {reply.rate_hz:.0f} Hz over {reply.duration_s:.1f} s (planned in {reply.plan_s:.3f} s)",
-              flush=True)
+        reply = self._accept(rig)
         final = ("done", "cancelled", "stopped_by_operator", "failed")
         wait_until(lambda: any(e.event in final and e.execution == reply.execution for e in self.events),
                    reply.duration_s + 30, "the end of the execution")
         event = next(e for e in self.events if e.event in final and e.execution == reply.execution)
         time.sleep(1.0)   # the arm settles on the last setpoint
+        self._report(event, traj, goal)
+        return 0 if event.event == "done" and reply.label == truth else 1
+
+    def _accept(self, rig: PacedRig):
+        """Wait for the offer and for the operator to let go (accepting earlier would fight its hand); accept."""
+        from services import client, schema
+        from services.harness import wait_until
+
+        wait_until(lambda: any(o.active for o in self.offers), 60, "an offer")
+        offer = next(o for o in self.offers if o.active)
+        print(f"  offer: {offer.label!r} at progress {offer.progress:.2f}; the operator goes on", flush=True)
+        wait_until(lambda: rig.let_go, 60, "the operator to let go")
+        offer = next(o for o in reversed(self.offers) if o.active)
+        print(f"  the operator let go; offer now: {offer.label!r} (probability {offer.probability:.2f}, margin "
+              f"{offer.margin:.2f}, progress {offer.progress:.2f}) -- accepting it, as `pft execute {self.robot}` does",
+              flush=True)
+        reply = client.execute(self.session, self.robot, schema.ExecuteRequest())
+        print(f"  execution {reply.execution}: {reply.label!r} from tube step {reply.from_step}, {reply.n_setpoints} "
+              f"setpoints at {reply.rate_hz:.0f} Hz over {reply.duration_s:.1f} s (planned in {reply.plan_s:.3f} s)",
+              flush=True)
+        return reply
+
+    def _report(self, event, traj, goal: tuple[str, np.ndarray]) -> None:
+        obj, end = goal
         error = float(np.linalg.norm(self.effector() - end))
         tracking = float(np.linalg.norm(self.effector() - self.commands[-1].p)) if self.commands else float("nan")
         own = float(np.linalg.norm(self.effector() - traj.P[-1, 0]))
-        ok = error < SUCCESS_M
         print(f"  execution {event.event} after {len(self.commands)} setpoints"
               f"{': ' + event.detail if event.detail else ''}; the arm is {100 * tracking:.1f} cm from the last "
               f"setpoint and {100 * own:.1f} cm from where this demonstration ended", flush=True)
         print(f"  final effector error to the task's learned end (relative to the {obj}) {100 * error:.1f} cm: "
-              f"{'success' if ok else 'NOT a success'} (the criterion: within {100 * SUCCESS_M:.0f} cm)", flush=True)
-        # the loop itself (offer, accept, execution to its end in physics) decides the exit code
-        return 0 if event.event == "done" and reply.label == truth else 1
+              f"{'success' if error < SUCCESS_M else 'NOT a success'} (the criterion: within "
+              f"{100 * SUCCESS_M:.0f} cm)", flush=True)
 
     def close(self) -> None:
         for sub in self._subs:
