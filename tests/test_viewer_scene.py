@@ -202,3 +202,24 @@ def test_send_passes_every_command_to_the_transport_in_order():
     rec = Recorder()
     assert s.send(cmds, rec) == len(cmds)
     assert [d["path"] for d in rec.sent] == paths(cmds)
+
+
+def test_arm_is_drawn_by_ik_from_the_effector_pose():
+    """`pft view --arm wam7`: the WAM's joints from its effector pose, a line from the base to the effector."""
+    from drivers.wam.kinematics import READY7, wam7
+    from viewer.arm import ArmSolver
+
+    chain = wam7().chain
+    q = READY7 + np.array([0.3, -0.2, 0.1, 0.2, 0.0, 0.3, 0.1])
+    p, quat = chain.pose(q)
+    view = SceneView(arm=ArmSolver())
+    cmds = view.set_state(State(0.0, np.array([p, [0.5, 0.2, 0.05]]), np.array([quat, [1.0, 0, 0, 0]]),
+                                ("effector", "cup")))
+    arm = [c for c in cmds if c.path.lower() == "/meshcat/pft/scene/arm"]
+    assert len(arm) == 1
+    points = view.arm.points(p, quat)
+    assert points.shape == (chain.n_joints + 2, 3)
+    assert np.allclose(points[0], 0.0) and np.allclose(points[-1], p, atol=1e-3)   # base to the tool
+    assert view.arm.points(np.array([3.0, 0.0, 0.0]), quat) is None                 # out of reach: no arm
+    with pytest.raises(ValueError, match="arm: expected one of"):
+        ArmSolver("pr2")

@@ -124,10 +124,15 @@ class LiveViewer:
 
     TOPICS = ("tubes", "episode", "state", "likelihoods", "plan", "command")
 
-    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015) -> None:
+    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015,
+                 arm: str | None = None) -> None:
         self.robot = keys.check_name(robot, "robot")
         self.transport = transport
-        self.view = SceneView(max_ellipsoids=max_ellipsoids)
+        solver = None
+        if arm is not None:
+            from .arm import ArmSolver  # noqa: PLC0415 - MuJoCo only for a viewer that draws an arm
+            solver = ArmSolver(arm)
+        self.view = SceneView(max_ellipsoids=max_ellipsoids, arm=solver)
         self.slots = {topic: Latest() for topic in self.TOPICS}
         self.stats = RenderStats()
         self.budget_s = float(budget_s)
@@ -265,7 +270,7 @@ def render_loop(viewer: LiveViewer, stop: threading.Event, *, rate_hz: float = D
 
 def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DEFAULT_RATE_HZ,
          zmq_url: str | None = None, duration: float | None = None, stats_path: str | None = None,
-         open_browser: bool = False, id: str | None = None) -> int:
+         open_browser: bool = False, id: str | None = None, arm: str | None = None) -> int:
     """Run the viewer of ``robot`` until Ctrl-C / SIGTERM (or ``duration`` seconds).
 
     Starts a meshcat server (or connects to ``zmq_url``), prints its URL,
@@ -288,7 +293,7 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
     log.info("meshcat viewer of %s at %s", robot, vis.url())
     if open_browser:
         vis.open()
-    viewer = LiveViewer(robot, MeshcatTransport(vis.window), budget_s=0.5 / rate_hz)
+    viewer = LiveViewer(robot, MeshcatTransport(vis.window), budget_s=0.5 / rate_hz, arm=arm)
     node = Node("viewer", options, id=id)
     node.install_signal_handlers()
     keys = viewer.keys()
@@ -339,7 +344,8 @@ def _reply_into(slot: Latest):
 
 def run_from_args(args: argparse.Namespace) -> int:
     return main(args.robot, with_hub(options_from_args(args), client=True), rate_hz=args.rate, zmq_url=args.zmq_url,
-                duration=args.duration, stats_path=args.stats, open_browser=args.open, id=args.id)
+                duration=args.duration, stats_path=args.stats, open_browser=args.open, id=args.id,
+                arm=getattr(args, "arm", None))
 
 
 if __name__ == "__main__":

@@ -16,5 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--stats", default=None, metavar="FILE", help="write render statistics as JSON on exit")
     parser.add_argument("--open", action="store_true", help="open the viewer in a web browser")
+    parser.add_argument("--arm", choices=("wam7",), default=None,
+                        help="draw the arm from the effector pose by IK (the state carries no joint angles)")
     parser.add_argument("--id", default=None, help="instance id of the liveliness token (default: zenoh id)")
     add_zenoh_args(parser)

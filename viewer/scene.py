@@ -41,6 +41,7 @@ PALETTE = (0x1F77B4, 0xD62728, 0x2CA02C, 0xFF7F0E, 0x9467BD, 0x8C564B, 0xE377C2,
 UNKNOWN = "unknown"
 UNKNOWN_COLOR = 0x7F7F7F
 EFFECTOR_COLOR = 0x111111
+ARM_COLOR = 0x555555
 COMMAND_COLOR = 0xE0218A    # the executor's commanded path, beside the tube and the effector's trail
 OBJECT_COLOR = 0x8B5A2B
 TUBE_OPACITY = 0.2          # ellipsoids overlap, so each one is faint
@@ -345,6 +346,12 @@ def object_pose_commands(state: State, b: int, frame: Frame) -> list:
 def effector_commands(frame: Frame) -> list:
     p = node_path("scene", "effector")
     return [SetObject(g.Sphere(1.3 * frame.marker), g.MeshLambertMaterial(color=EFFECTOR_COLOR), p)]
+
+
+def arm_commands(points: np.ndarray) -> list:
+    """The arm as a line through its joints, ``points (n, 3)`` base to tool, world frame (:mod:`viewer.arm`)."""
+    return [SetObject(g.Line(g.PointsGeometry(np.asarray(points, dtype=np.float32).T),
+                             g.LineBasicMaterial(color=ARM_COLOR, linewidth=4)), path=node_path("scene", "arm"))]
 
 
 def trail_commands(points: np.ndarray, first_chunk: int, *, node: str = "trail",

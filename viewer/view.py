@@ -35,10 +35,13 @@ class SceneView:
     ----------
     max_ellipsoids : int
         Ellipsoids drawn per tube (evenly subsampled).
+    arm : viewer.arm.ArmSolver, optional
+        Draws the arm from each 3-D effector pose with an orientation.
     """
 
-    def __init__(self, *, max_ellipsoids: int = s.MAX_ELLIPSOIDS) -> None:
+    def __init__(self, *, max_ellipsoids: int = s.MAX_ELLIPSOIDS, arm=None) -> None:
         self.max_ellipsoids = int(max_ellipsoids)
+        self.arm = arm
         self.tubes: dict[str, FlowTube] = {}
         self.colors: dict[str, int] = {}
         self.environment: State | None = None
@@ -100,6 +103,9 @@ class SceneView:
         effector = s.to3(state.P[0])
         if self._effector is None or not np.array_equal(effector, self._effector):
             cmds.append(s.SetTransform(s.translation(effector), s.node_path("scene", "effector")))
+            if self.arm is not None and state.n_dims == 3:
+                points = self.arm.points(state.P[0], state.Q[0])
+                cmds += s.arm_commands(points) if points is not None else []
         self._effector = effector
         cmds += self._objects_commands(state)
         cmds += self._extend_trail(effector)
