@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -35,6 +36,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wam-tasks", default=",".join(TASKS), metavar="A,B",
                    help="WAM tasks to learn; the first is performed (default %(default)s)")
     p.add_argument("--wam-train", type=int, default=5, help="demonstrations per WAM task (default %(default)s)")
+    p.add_argument("--view", action="store_true",
+                   help="also run `pft view wam1 --arm wam7` (its URL is printed): the arm, the tubes, the commanded path")
+    p.add_argument("--view-stats", metavar="FILE", default=None, help="with --view: the viewer's statistics, as JSON")
     p.add_argument("--share", type=float, default=0.4,
                    help="share of the task the operator performs before letting go (default %(default)s)")
 
@@ -149,7 +153,7 @@ def run_wam(args: argparse.Namespace) -> int:
     """Learn, start the services and the simulated WAM, let the operator start, accept the offer, report."""
     import tempfile
 
-    from services.harness import LocalCluster
+    from services.harness import LocalCluster, stop_processes
 
     tasks = [t.strip() for t in args.wam_tasks.split(",") if t.strip()]
     with tempfile.TemporaryDirectory(prefix="pft-demo-wam-") as tmp:
@@ -160,9 +164,30 @@ def run_wam(args: argparse.Namespace) -> int:
             cluster.start(timeout=120)   # a loaded machine: the services' first imports take long
             print(f"  services up; hub {cluster.hub}", flush=True)
             demos = _learn(cluster, tasks, args.wam_train, args.seed)
-            return _episode(cluster, demos[tasks[0]], tasks[0], args)
+            viewer = _viewer(cluster, tmp, args) if args.view else None
+            try:
+                return _episode(cluster, demos[tasks[0]], tasks[0], args)
+            finally:
+                if viewer is not None:
+                    stop_processes([viewer])
         finally:
             cluster.stop()
+
+
+def _viewer(cluster, tmp: str, args: argparse.Namespace):
+    """`pft view wam1 --arm wam7` on the cluster (its log in ``tmp``); returns once it subscribed, its URL printed."""
+    import re
+
+    from services import client
+    from services.harness import spawn_pft
+
+    extra = ["--stats", args.view_stats] if args.view_stats else []
+    proc = spawn_pft(Path(tmp), "viewer", "view", ROBOT, "--arm", "wam7", "--mode", "client", "--connect",
+                     cluster.hub, *extra)
+    client.wait_for(cluster.session, "viewer", timeout=60)
+    url = re.search(r"meshcat viewer of \S+ at (\S+)", (Path(tmp) / "viewer.log").read_text(errors="replace"))
+    print(f"  viewer up (pft view {ROBOT} --arm wam7): {url.group(1) if url else 'see its log'}", flush=True)
+    return proc
 
 
 def _learn(cluster, tasks: list[str], n: int, seed: int) -> dict[str, list]:

@@ -105,6 +105,7 @@ class RenderStats:
 
         return {"elapsed_s": round(elapsed, 3), "frames": self.frames, "render_hz": round(self.frames / elapsed, 2),
                 "commands": self.commands, "states_received": received.get("state", 0),
+                "setpoints_received": received.get("command", 0),
                 "states_rendered": self.states_rendered, "input_hz": round(input_hz, 1),
                 "last_seq": self.last_seq, "lag_ms_p50": pct(lags, 50), "lag_ms_p95": pct(lags, 95),
                 "lag_ms_max": round(float(lags.max()), 3) if lags.size else 0.0,
