@@ -23,7 +23,7 @@ import numpy as np
 
 from drivers.athlete.rig import RATE, LimbRig, Outcome, start_joints
 from drivers.athlete.teleop import Setpoints
-from pft.execute import plan_execution
+from pft.execute import GRIPPER, plan_execution
 from pft.datasets.athlete import NAMES, Placement, operator_path, random_placement
 from pft.library import TaskLibrary
 from pft.trajectory import State, Trajectory
@@ -56,13 +56,13 @@ def initial_state(rig: LimbRig, q0: np.ndarray, placement: Placement) -> State:
     p, q = rig.ik.pose(q0)
     P = np.vstack([p, placement.centres()])
     Q = np.vstack([q, np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))])
-    return State.from_arrays(0.0, P, Q, names=NAMES, D={"hand_closed": 0})
+    return State.from_arrays(0.0, P, Q, names=NAMES, D={"gripper": 0})
 
 
 def tube_setpoints(tube: FlowTube) -> Setpoints:
     """The execution of ``tube`` (:func:`pft.execute.plan_execution` at the limb's rate, from step 0) as setpoints."""
     execution = plan_execution(tube, rate_hz=RATE)
-    return Setpoints.checked(execution.t, execution.p, execution.q, execution.channels["hand_closed"])
+    return Setpoints.checked(execution.t, execution.p, execution.q, execution.channels[GRIPPER])
 
 
 def learn(rig: LimbRig, seed: int) -> tuple[TaskLibrary, list[Outcome]]:

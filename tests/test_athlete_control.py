@@ -153,7 +153,7 @@ def test_an_operator_moves_the_box_through_the_signed_rig():
     assert out.limb["targets"] == out.control["counters"]["targets"] > 1000
     traj = out.trajectory
     assert traj.names == ("effector", "box", "platform")
-    assert set(np.unique(traj.D["hand_closed"])) == {0, 1}
+    assert set(np.unique(traj.D["gripper"])) == {0, 1}
     np.testing.assert_allclose(traj.P[-1, 1, :2], PLACEMENT.platform, atol=0.1)   # the tracked box ends there
 
 

@@ -2,8 +2,8 @@
 
 Zenoh callbacks only store the newest payload of each topic (no decoding),
 so a 500 Hz stream costs the callbacks almost nothing. A render loop wakes
-``rate_hz`` times a second, decodes the newest tubes, episode, state and
-likelihoods payloads, asks :class:`~viewer.view.SceneView` what changed and
+``rate_hz`` times a second, decodes the newest tubes, episode, state,
+likelihoods, plan and command payloads, asks :class:`~viewer.view.SceneView` what changed and
 sends it. Samples that arrive between two frames are dropped on purpose: the
 viewer shows the present and can never fall behind. Bad payloads are logged
 and skipped; the previous scene stays.
@@ -105,6 +105,7 @@ class RenderStats:
 
         return {"elapsed_s": round(elapsed, 3), "frames": self.frames, "render_hz": round(self.frames / elapsed, 2),
                 "commands": self.commands, "states_received": received.get("state", 0),
+                "setpoints_received": received.get("command", 0),
                 "states_rendered": self.states_rendered, "input_hz": round(input_hz, 1),
                 "last_seq": self.last_seq, "lag_ms_p50": pct(lags, 50), "lag_ms_p95": pct(lags, 95),
                 "lag_ms_max": round(float(lags.max()), 3) if lags.size else 0.0,
@@ -122,12 +123,17 @@ class LiveViewer:
         A meshcat ``ViewerWindow`` or a recorder in tests.
     """
 
-    TOPICS = ("tubes", "episode", "state", "likelihoods", "plan")
+    TOPICS = ("tubes", "episode", "state", "likelihoods", "plan", "command")
 
-    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015) -> None:
+    def __init__(self, robot: str, transport, *, max_ellipsoids: int = 40, budget_s: float = 0.015,
+                 arm: str | None = None) -> None:
         self.robot = keys.check_name(robot, "robot")
         self.transport = transport
-        self.view = SceneView(max_ellipsoids=max_ellipsoids)
+        solver = None
+        if arm is not None:
+            from .arm import ArmSolver  # noqa: PLC0415 - MuJoCo only for a viewer that draws an arm
+            solver = ArmSolver(arm)
+        self.view = SceneView(max_ellipsoids=max_ellipsoids, arm=solver)
         self.slots = {topic: Latest() for topic in self.TOPICS}
         self.stats = RenderStats()
         self.budget_s = float(budget_s)
@@ -138,7 +144,7 @@ class LiveViewer:
     def keys(self) -> dict[str, str]:
         return {"tubes": keys.tubes_key(self.robot), "episode": keys.episode_key(self.robot),
                 "state": keys.state_key(self.robot), "likelihoods": keys.likelihoods_key(self.robot),
-                "plan": keys.plan_key(self.robot)}
+                "plan": keys.plan_key(self.robot), "command": keys.command_key(self.robot)}
 
     def _decode(self, topic: str, type_: type) -> tuple[Any, float] | None:
         got = self.slots[topic].take()
@@ -181,6 +187,9 @@ class LiveViewer:
         got = self._decode("plan", schema.PlanMessage)
         if got is not None:
             cmds += self.view.set_plan(got[0].best, got[0].plans)
+        got = self._decode("command", schema.CommandMessage)
+        if got is not None:
+            cmds += self.view.set_command(got[0].execution, got[0].p)
         n += send(cmds, self.transport)
         end = time.monotonic()
         self.stats.commands += n
@@ -262,11 +271,12 @@ def render_loop(viewer: LiveViewer, stop: threading.Event, *, rate_hz: float = D
 
 def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DEFAULT_RATE_HZ,
          zmq_url: str | None = None, duration: float | None = None, stats_path: str | None = None,
-         open_browser: bool = False, id: str | None = None) -> int:
+         open_browser: bool = False, id: str | None = None, arm: str | None = None) -> int:
     """Run the viewer of ``robot`` until Ctrl-C / SIGTERM (or ``duration`` seconds).
 
     Starts a meshcat server (or connects to ``zmq_url``), prints its URL,
-    subscribes to the robot's tubes, episode, state, likelihoods and plan and asks
+    subscribes to the robot's tubes, episode, state, likelihoods, plan and command (the executor's
+    setpoints, drawn as the commanded path beside the tube) and asks
     the tubes queryable once for the current tubes.
     """
     import meshcat  # noqa: PLC0415 - starting the server is this function's job, not the import's
@@ -284,7 +294,7 @@ def main(robot: str, options: ZenohOptions | None = None, *, rate_hz: float = DE
     log.info("meshcat viewer of %s at %s", robot, vis.url())
     if open_browser:
         vis.open()
-    viewer = LiveViewer(robot, MeshcatTransport(vis.window), budget_s=0.5 / rate_hz)
+    viewer = LiveViewer(robot, MeshcatTransport(vis.window), budget_s=0.5 / rate_hz, arm=arm)
     node = Node("viewer", options, id=id)
     node.install_signal_handlers()
     keys = viewer.keys()
@@ -335,7 +345,8 @@ def _reply_into(slot: Latest):
 
 def run_from_args(args: argparse.Namespace) -> int:
     return main(args.robot, with_hub(options_from_args(args), client=True), rate_hz=args.rate, zmq_url=args.zmq_url,
-                duration=args.duration, stats_path=args.stats, open_browser=args.open, id=args.id)
+                duration=args.duration, stats_path=args.stats, open_browser=args.open, id=args.id,
+                arm=getattr(args, "arm", None))
 
 
 if __name__ == "__main__":

@@ -53,7 +53,7 @@ def start_joints(ik: LimbIK, placement: Placement) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Outcome:
-    """``trajectory``: the bridge's states (points :data:`pft.datasets.athlete.NAMES`, ``D["hand_closed"]``);
+    """``trajectory``: the bridge's states (points :data:`pft.datasets.athlete.NAMES`, ``D["gripper"]``);
     ``success``: the box rests on the platform at the end; ``box`` its final centre (3,) m;
     ``limb``, ``bridge``: the two sides' counters; ``control``: the controller's status."""
 
@@ -141,5 +141,5 @@ def _trajectory(sink: MemorySink) -> Trajectory:
     t = np.array([s[0] for s in states])
     P = np.stack([s[1][order] for s in states])
     Q = np.stack([s[2][order] for s in states])
-    D = {"hand_closed": np.array([s[5]["hand_closed"] for s in states])}
+    D = {"gripper": np.array([s[5]["gripper"] for s in states])}
     return Trajectory.from_arrays(t, P, Q, names=NAMES, D=D)
