@@ -63,14 +63,16 @@ class LoopBus:
 
 class LockstepRig:
     """Adapter + controller + physics simulator of one WAM 7; ``table`` builds the table and objects,
-    ``hand`` adds the hand pucks (11–13), ``operator`` (a motion or target, :mod:`drivers.wam.physics`) guides the arm."""
+    ``hand`` adds the hand pucks (11–13), ``operator`` (a motion or target, :mod:`drivers.wam.physics`) guides the arm;
+    ``objects`` (name → (x, y) or (x, y, z) m) and ``q0`` (7,) rad are :class:`~drivers.wam.physics.WamPhysics`'."""
 
     def __init__(self, *, table: bool = False, hand: bool = False, watchdog: float = 0.1, robot: str = "wam1",
-                 operator: "JointMotion | Target | None" = None):
+                 operator: "JointMotion | Target | None" = None, objects: dict[str, tuple[float, ...]] | None = None,
+                 q0: np.ndarray | None = None):
         self.clock = Clock()
         arm = wam7()
         self.robot = robot
-        self.physics = WamPhysics(table=table)
+        self.physics = WamPhysics(objects, q0=q0, table=table)
         hand_pucks = (11, 12, 13) if hand else ()
         self.sim = WamSimulator(None, arm, operator if isinstance(operator, JointMotion) else None,
                                 physics=self.physics, awake=True, hand_pucks=hand_pucks, clock=self.clock)

@@ -25,9 +25,10 @@ nothing, since its fingers are not modelled; a grasp is a weld constraint
 (see :mod:`drivers.wam.physics`).
 
 Scene, in the base frame of :mod:`pft.datasets.world3d` (z up, table top at
-``z = table_z``, workspace in front along +x): a fixed table, a free ``cup``
-and ``bowl`` and a fixed ``bin``. Arm links collide with the table and the
-objects, not with each other.
+``z = table_z``, workspace in front along +x): a fixed table and the objects of
+:data:`OBJECT_GEOMS`, placed by name at ``(x, y)`` on the table or at a given
+centre ``(x, y, z)``; the free ones (:data:`FREE_OBJECTS`) can be pushed and
+grasped. Arm links collide with the table and the objects, not with each other.
 """
 
 from __future__ import annotations
@@ -78,8 +79,20 @@ COLLIDING_LINKS = 4  # links 1-4 (shoulder to elbow) collide; the forearm, wrist
 TOOL_SITE = "tool"
 HAND_BODY = "hand"
 TIMESTEP = 0.001  # s: two substeps per 500 Hz control cycle
-FREE_OBJECTS = ("cup", "bowl")  # bodies with a free joint: they can be pushed and grasped
+FREE_OBJECTS = ("ball", "cup", "bowl")  # bodies with a free joint: they can be pushed and grasped
 DEFAULT_OBJECTS = {"cup": (0.55, 0.20), "bowl": (0.60, -0.15), "bin": (0.40, -0.40)}  # (x, y) on the table, m
+# name → (geom type, MuJoCo size, m: centre above the table, kg: mass of a free object, rgba); the heights are
+# pft.datasets.world3d's OBJECT_HEIGHT, so the tracked centres and the bodies agree
+OBJECT_GEOMS = {
+    "ball": ("sphere", "0.03", 0.03, 0.05, "0.9 0.2 0.2 1"),
+    "cup": ("cylinder", "0.035 0.05", 0.05, 0.2, "0.9 0.5 0.2 1"),
+    "bowl": ("cylinder", "0.08 0.03", 0.03, 0.3, "0.3 0.6 0.9 1"),
+    "bin": ("box", "0.12 0.1 0.06", 0.06, 0.0, "0.4 0.4 0.4 1"),
+    "box": ("box", "0.05 0.05 0.05", 0.05, 0.0, "0.6 0.4 0.2 1"),
+    "spool": ("cylinder", "0.04 0.05", 0.05, 0.0, "0.5 0.5 0.2 1"),
+    "post_left": ("cylinder", "0.01 0.08", 0.08, 0.0, "0.2 0.2 0.2 1"),
+    "post_right": ("cylinder", "0.01 0.08", 0.08, 0.0, "0.2 0.2 0.2 1"),
+}
 
 
 def _quat_x(alpha: float) -> np.ndarray:
@@ -143,26 +156,26 @@ def _arm_xml() -> str:
     return f'<body name="{LINK_NAMES[0]}">{xml}</body>'
 
 
-def _objects_xml(objects: dict[str, tuple[float, float]], table_z: float) -> str:
+def _objects_xml(objects: dict[str, tuple[float, ...]], table_z: float) -> str:
     parts = []
-    for name, (x, y) in objects.items():
-        if name == "cup":
-            parts.append(f'<body name="cup" pos="{x} {y} {table_z + 0.05:.6g}"><freejoint name="cup"/>'
-                         '<geom class="object" type="cylinder" size="0.035 0.05" mass="0.2" rgba="0.9 0.5 0.2 1"/></body>')
-        elif name == "bowl":
-            parts.append(f'<body name="bowl" pos="{x} {y} {table_z + 0.03:.6g}"><freejoint name="bowl"/>'
-                         '<geom class="object" type="cylinder" size="0.08 0.03" mass="0.3" rgba="0.3 0.6 0.9 1"/></body>')
-        elif name == "bin":
-            parts.append(f'<body name="bin" pos="{x} {y} {table_z + 0.06:.6g}">'
-                         '<geom class="object" type="box" size="0.12 0.1 0.06" rgba="0.4 0.4 0.4 1"/></body>')
-        else:
-            raise ValueError(f"objects: unknown object {name!r}; known: cup, bowl, bin")
+    for name, where in objects.items():
+        if name not in OBJECT_GEOMS:
+            raise ValueError(f"objects: unknown object {name!r}; known: {', '.join(OBJECT_GEOMS)}")
+        if len(where) not in (2, 3) or not np.all(np.isfinite(where)):
+            raise ValueError(f"objects.{name}: expected a finite (x, y) or (x, y, z) in m, got {where!r}")
+        kind, size, height, mass, rgba = OBJECT_GEOMS[name]
+        z = where[2] if len(where) == 3 else table_z + height
+        free = f'<freejoint name="{name}"/>' if name in FREE_OBJECTS else ""
+        mass_attr = f' mass="{mass}"' if name in FREE_OBJECTS else ""
+        parts.append(f'<body name="{name}" pos="{where[0]:.6g} {where[1]:.6g} {z:.6g}">{free}'
+                     f'<geom class="object" type="{kind}" size="{size}"{mass_attr} rgba="{rgba}"/></body>')
     return "".join(parts)
 
 
-def mjcf(objects: dict[str, tuple[float, float]] | None = None, *, table_z: float = 0.0,
+def mjcf(objects: dict[str, tuple[float, ...]] | None = None, *, table_z: float = 0.0,
          table: bool = True) -> str:
-    """The MJCF document: the WAM, and (``table``) the table at ``table_z`` m with ``objects`` name → (x, y) m."""
+    """The MJCF document: the WAM, and (``table``) the table at ``table_z`` m with ``objects`` name → (x, y)
+    or (x, y, z) m (a centre given with z may be off the table, e.g. a cup in the hand)."""
     objects = DEFAULT_OBJECTS if objects is None else objects
     scene, welds = "", ""
     if table:
@@ -189,7 +202,7 @@ def mjcf(objects: dict[str, tuple[float, float]] | None = None, *, table_z: floa
 </mujoco>"""
 
 
-def load(objects: dict[str, tuple[float, float]] | None = None, **kwargs):
+def load(objects: dict[str, tuple[float, ...]] | None = None, **kwargs):
     """The compiled ``mujoco.MjModel`` of :func:`mjcf`; needs the ``sim`` extra (``pip install 'pft[sim]'``)."""
     try:
         import mujoco

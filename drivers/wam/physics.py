@@ -67,15 +67,15 @@ class WamPhysics:
 
     Parameters
     ----------
-    objects : dict name → (x, y), optional
-        Table objects (``cup``, ``bowl``, ``bin``); default ``model.DEFAULT_OBJECTS``.
+    objects : dict name → (x, y) or (x, y, z), optional
+        Table objects (names of ``model.OBJECT_GEOMS``), m; default ``model.DEFAULT_OBJECTS``.
     q0 : ndarray (7,), optional
         Initial joint angles, radians; default :data:`~drivers.wam.kinematics.READY7`.
     table : bool
         Build the table and objects (False: the arm alone).
     """
 
-    def __init__(self, objects: dict[str, tuple[float, float]] | None = None, *, q0: np.ndarray | None = None,
+    def __init__(self, objects: dict[str, tuple[float, ...]] | None = None, *, q0: np.ndarray | None = None,
                  table_z: float = 0.0, table: bool = True):
         mujoco = _mujoco()
         self._mj = mujoco
@@ -144,13 +144,19 @@ class WamPhysics:
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Every table object's position (3,) m and orientation (4,) [w, x, y, z]."""
         out = {}
-        for name in ("cup", "bowl", "bin"):
+        for name in wam_model.OBJECT_GEOMS:
             try:
                 body = self.model.body(name)
             except KeyError:
                 continue
             out[name] = (self.data.xpos[body.id].copy(), self.data.xquat[body.id].copy())
         return out
+
+    def tool_velocity(self) -> np.ndarray:
+        """Tool site linear velocity (3,) m/s, world frame."""
+        vel = np.zeros(6)
+        self._mj.mj_objectVelocity(self.model, self.data, self._mj.mjtObj.mjOBJ_SITE, self._site, vel, 0)
+        return vel[3:].copy()
 
     # -- time ---------------------------------------------------------------------
     def step(self, n: int = 1) -> None:

@@ -1,0 +1,402 @@
+"""``pft bench execution``: issue 13's figures, every run in MuJoCo through the WAM's CAN protocol.
+
+Protocol. Each task of :data:`pft.datasets.world3d.MOTIONS` (the WAM set and the rest) is learned from
+10 demonstrations in random scenes (``pft bench world3d``'s number; seeds from ``--seed``), then run in
+``--n`` new random environments whose seeds (``TEST_SEED`` + i) no demonstration used, the first test
+demonstration of each giving the scene's initial state. Nothing is tuned on them. The WAM's base is
+world3d's world frame (the table top at z = 0, the workspace in front along +x), unchanged: every start
+is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unreachable``.
+
+* ``tasks``: ``entry.tube_for(initial state)`` → ``plan_execution`` at 500 Hz → one setpoint per
+  cycle through :class:`~drivers.wam.lockstep.LockstepRig` (adapter, impedance controller with the
+  execution's stiffness, CAN frames, simulator, MuJoCo), scene objects as bodies, a carried object
+  welded by the hand. ``success``: the simulated tool, after holding the last setpoint 0.5 s, within
+  2 cm of the tube's end, and the carried object where it belongs (:func:`execution_scene.outcome`);
+  ``in_tube_fraction``: executed samples whose simulated tool is within Mahalanobis 3 of the tube's
+  position at that sample; ``tracking_rms_m``: simulated vs commanded position.
+* ``from_partial``: the operator spring of :mod:`drivers.wam.physics` plays the test demonstration on
+  the gravity-compensated arm and lets go at a random 30–60 %; ``pft.Recognizer`` (every task learned)
+  runs on the simulated states at 50 Hz; its matched step n* of the true task and the simulated pose
+  start ``plan_execution(start=n*, current=...)``. ``max_jump_ratio``: the largest commanded step (from
+  the simulated pose on) over the tube's own largest step at 500 Hz.
+* ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path, 25–75 % of the way and at least
+  radius + 3 cm from start and goal; pft (a refused plan counts as a failure in both figures) against
+  movement_primitives' DMP with its obstacle coupling term, run with the same orientation, gripper and
+  stiffness. ``collision_free``: the simulated tool never within the radius of the centre.
+* ``compliance``: the same 10 N push (world +y) while the arm holds the sample of one task where the
+  tube is widest along y, then where it is narrowest (stiffness from the execution).
+* ``latency``: through the executor service on loopback; ``plan_s`` a 10 s task with a sphere.
+
+Trials of ``from_partial`` and ``obstacles`` go round the tasks, ``--n`` per task in all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from benchmarks import execution_scene as es
+from benchmarks.report import Report, Table
+
+N_TRAIN = 10
+TEST_SEED = 900_000          # test environments' seeds start here; demonstrations use SeedSequence(--seed)
+SPHERE_RADIUS = 0.02         # m
+SPHERE_CLEAR = 0.03          # m beyond the radius kept from start and goal
+PUSH = 10.0                  # N
+COMPLIANCE_TASK = "ball_to_bin"
+QUICK_TASKS = ("reach", "ball_to_bin")
+PARTS = ("tasks", "from_partial", "obstacles", "compliance", "athlete", "latency")
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def learn(tasks: tuple[str, ...], seed: int, quick: bool):
+    """A TaskLibrary with every task learned from :data:`N_TRAIN` world3d demonstrations."""
+    from pft import TaskLibrary
+    from pft.datasets import world3d
+    lib = TaskLibrary()
+    seeds = np.random.SeedSequence(seed).spawn(len(tasks))
+    for task, ss in zip(tasks, seeds):
+        demos = world3d.generate(task, N_TRAIN, rng=np.random.default_rng(ss))
+        lib.learn_activity(task, demos, rng=seed, **({"n_envs": 10} if quick else {}))
+    return lib
+
+
+def _tube_position(tube, ex, start: int = 0) -> np.ndarray:
+    """The tube's mean position ``(T, 3)`` m at each sample of ``ex`` (which starts at tube step ``start``)."""
+    from pft.execute.nominal import Nominal
+    nominal = Nominal.of(tube)
+    return nominal.position(nominal.times[start] + ex.t)[0]
+
+
+def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    from pft.execute.obstacles import mahalanobis
+    return mahalanobis(run.p, mean, cov)
+
+
+def run_task(entry, scene: es.Scene) -> dict[str, Any]:
+    """One execution from step 0 in ``scene``: the figures of one environment."""
+    from pft.execute import plan_execution
+    tube = entry.tube_for(scene.initial)
+    ex = plan_execution(tube, rate_hz=es.RATE)
+    rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True)
+    run = es.track(rig, ex.setpoints(), scene.held)
+    error, goal, obj = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    m = _in_tube(run, _tube_position(tube, ex), ex.cov)
+    return {"success": goal and obj, "goal": goal, "object": obj, "in_tube": float(np.mean(m <= 3.0)),
+            "goal_error_m": error, "tracking_rms_m": float(np.sqrt(np.mean(np.sum((run.p - run.commanded) ** 2, 1))))}
+
+
+def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, Any]:
+    """The operator does ``fraction`` of the test demonstration, pft finishes from the recognizer's n*."""
+    from pft import Recognizer
+    from pft.datasets.world3d import SAMPLE_PERIOD
+    from pft.execute import Current, plan_execution
+    demo = scene.demo
+    rig = es.rig_at(scene, demo.P[0, 0], demo.Q[0, 0])
+    initial = es.sim_state(rig, scene.initial, 0.0)
+    rec = Recognizer(library, initial)
+    rig.physics.set_operator(es.demo_operator(demo, rig.physics.t))
+    result = rec.update(initial)
+    for k in range(1, max(int(fraction * demo.n_steps), 2)):
+        rig.run(SAMPLE_PERIOD)
+        result = rec.update(es.sim_state(rig, scene.initial, k * SAMPLE_PERIOD))
+    rig.physics.set_operator(None)
+    n_star = int(result.matched[scene.motion])
+    p_now, q_now = rig.tool()
+    tube = entry.tube_for(initial)
+    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star,
+                        current=Current(p_now, rig.physics.tool_velocity(), q_now))
+    own = float(np.max(np.linalg.norm(np.diff(plan_execution(tube, rate_hz=es.RATE).p, axis=0), axis=1)))
+    steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)
+    run = es.track(rig, ex.setpoints(), scene.held)
+    error, goal, obj = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    return {"success": goal and obj, "goal_error_m": error, "max_jump_ratio": float(steps.max() / own),
+            "recognized": result.best == scene.motion, "n_star": n_star, "fraction": fraction}
+
+
+def _sphere_on_path(p: np.ndarray, rng: np.random.Generator):
+    """A sphere centre on the path ``p (T, 3)`` between 25 and 75 % of it, clear of start and goal; None if none."""
+    need = SPHERE_RADIUS + SPHERE_CLEAR
+    for _ in range(50):
+        c = p[int(rng.uniform(0.25, 0.75) * (len(p) - 1))]
+        if np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need:
+            return c
+    return None
+
+
+def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre) -> dict[str, Any]:
+    from pft.execute.obstacles import mahalanobis
+    T = min(len(run.p), len(ex_free))
+    error, goal, obj = es.outcome(run, scene, ex_free.p[-1], ex_free.q[-1])
+    gap = np.linalg.norm(np.vstack([run.p, run.end]) - centre, axis=1)
+    mean = _tube_position(tube, ex_free)[:T]
+    return {"collision_free": bool(gap.min() > SPHERE_RADIUS), "success": goal and obj,
+            "mahalanobis": float(np.mean(mahalanobis(run.p[:T], mean, ex_free.cov[:T])))}
+
+
+def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator) -> dict[str, Any] | None:
+    """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one)."""
+    from pft.baselines.dmp import dmp_execution
+    from pft.execute import Obstacle, plan_execution
+    tube = entry.tube_for(scene.initial)
+    free = plan_execution(tube, rate_hz=es.RATE)
+    centre = _sphere_on_path(free.p, rng)
+    if centre is None:
+        return None
+    sphere = Obstacle.of(centre, SPHERE_RADIUS)
+    out = {}
+    ex = plan_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
+    if not ex.report.collision_free:
+        out["pft"] = {"collision_free": False, "success": False, "mahalanobis": float("nan"), "refused": True}
+    else:
+        run = es.track(es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True), ex.setpoints(), scene.held)
+        out["pft"] = {**_obstacle_figures(run, scene, free, tube, centre), "refused": False}
+    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
+    T = min(len(dmp.p), len(free))
+    setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
+    run = es.track(es.rig_at(scene, dmp.p[0], free.q[0], carry_from_start=True), setpoints, scene.held)
+    out["dmp"] = {**_obstacle_figures(run, scene, free, tube, centre), "refused": False}
+    return out
+
+
+def _push_at(scene: es.Scene, ex, i: int, u: np.ndarray, tube, settle=0.5, push=1.5, release=1.5):
+    """Deflection (m) under :data:`PUSH` N along ``u`` holding sample ``i``, and Mahalanobis after release."""
+    from pft.execute.obstacles import mahalanobis
+    rig = es.rig_at(scene, ex.p[i], ex.q[i])
+    sp = {**ex.setpoint(i), "velocity": [0.0, 0.0, 0.0], "gripper": None}
+    command = lambda r: es._command(r, sp)   # noqa: E731
+    rig.run(settle, command)
+    rest = rig.tool()[0]
+    rig.physics.push(PUSH * u)
+    rig.run(push, command)
+    deflection = float(np.linalg.norm(rig.tool()[0] - rest))
+    rig.physics.push(None)
+    rig.run(release, command)
+    mean = _tube_position(tube, ex)[i]
+    back = float(mahalanobis(rig.tool()[0][None], mean[None], ex.cov[i][None])[0])
+    return deflection, back
+
+
+def run_compliance(entry, scene: es.Scene) -> dict[str, Any]:
+    """The same push where ``scene``'s tube is widest and narrowest along world y."""
+    from pft.execute import plan_execution
+    tube = entry.tube_for(scene.initial)
+    ex = plan_execution(tube, rate_hz=es.RATE)
+    u = np.array([0.0, 1.0, 0.0])
+    width = np.sqrt(np.einsum("i,tij,j->t", u, ex.cov, u))
+    core = slice(len(ex) // 10, len(ex) - len(ex) // 10)   # away from the ends, where the join and goal pin it
+    idx = np.arange(len(ex))[core]
+    wide, narrow = int(idx[np.argmax(width[core])]), int(idx[np.argmin(width[core])])
+    d_wide, back_wide = _push_at(scene, ex, wide, u, tube)
+    d_narrow, back_narrow = _push_at(scene, ex, narrow, u, tube)
+    return {"task": scene.motion, "tube_width_ratio": float(width[wide] / width[narrow]),
+            "deflection_ratio": d_wide / d_narrow, "deflection_m": {"wide": d_wide, "narrow": d_narrow},
+            "returned_to_tube": float(np.mean([back_wide <= 3.0, back_narrow <= 3.0])),
+            "mahalanobis_after_release": {"wide": back_wide, "narrow": back_narrow}}
+
+
+def run_athlete(n: int, seed: int) -> dict[str, Any]:
+    """ATHLETE's "move box to platform" (benchmarks.athlete, if present), else why not."""
+    try:
+        from benchmarks import athlete
+    except ImportError as exc:
+        return {"n": 0, "success": None, "blocked": f"benchmarks.athlete is not on this branch ({exc})"}
+    return athlete.run(n, seed)
+
+
+def run_latency(library, label: str, scene: es.Scene, repeats: int) -> dict[str, Any]:
+    """Execute query → first command message, through the executor service on loopback (median of ``repeats``)."""
+    import tempfile
+    from services import client, keys, schema
+    from services.harness import LocalCluster, wait_until
+    robot, arrivals = "wam1", []
+    with tempfile.TemporaryDirectory() as tmp, LocalCluster(tmp, services=("library", "recognizer", "executor")) as c:
+        for name in library.labels:
+            entry = library[name]
+            client.store_task(c.session, schema.TaskMessage(name, entry.to_bytes(), n_demos=entry.n_demos))
+        c.wait_tasks(len(library.labels))
+        sub = c.session.declare_subscriber(keys.command_key(robot), lambda s: arrivals.append(
+            (time.perf_counter(), schema.decode(s.payload.to_bytes(), schema.CommandMessage).execution)))
+        pub = c.publisher(robot)
+        c.episode(robot, "start")
+        for i in range(max(scene.demo.n_steps // 3, 2)):
+            pub.put(schema.encode(schema.StateMessage.from_state(robot, i, scene.demo.state(i))))
+        time.sleep(0.5)
+        figures = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            reply = client.execute(c.session, robot, schema.ExecuteRequest(label, "start"))
+            wait_until(lambda: any(e == reply.execution for _, e in arrivals), 10, "a command")
+            figures.append(min(t for t, e in arrivals if e == reply.execution) - t0)
+            client.cancel(c.session, robot)
+            time.sleep(0.2)
+        sub.undeclare()
+        pub.undeclare()
+    return {"accept_to_first_command_s": float(np.median(figures)), "repeats": repeats}
+
+
+def plan_seconds(repeats: int = 10) -> float:
+    """Median seconds of ``plan_execution`` for a 10 s task at 500 Hz with a sphere on its path."""
+    from benchmarks.execute_timing import ten_second_tube
+    from pft.execute import Obstacle, plan_execution
+    tube = ten_second_tube()
+    free = plan_execution(tube, rate_hz=es.RATE)
+    sphere = Obstacle.of(free.p[len(free) // 2], 0.01)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def _guarded(fn: Callable[[], dict], failures: list, what: str) -> dict | None:
+    """``fn()``, or None with the reason kept (an unreachable pose is a failure of that trial, not of the bench)."""
+    from drivers.wam.ik import IKError
+    try:
+        return fn()
+    except IKError as exc:
+        failures.append(f"{what}: {exc}")
+        return None
+
+
+def _mean(rows: list, key: str, n: int | None = None) -> float | None:
+    vals = [float(r[key]) for r in rows if r is not None and not (isinstance(r[key], float) and np.isnan(r[key]))]
+    if n is not None:   # failures without figures count as failures
+        return float(sum(vals) / n) if n else None
+    return float(np.mean(vals)) if vals else None
+
+
+def tasks_section(lib, tasks: tuple[str, ...], n: int, failures: list) -> dict[str, dict]:
+    """Figures per task over ``n`` new environments (an unreachable start counts as a failure)."""
+    out = {}
+    for task in tasks:
+        rows = []
+        for i in range(n):
+            row = _guarded(lambda: run_task(lib[task], es.make_scene(task, TEST_SEED + i)), failures, f"{task} env {i}")
+            rows.append(row)
+            log(f"  {task} env {i}: {row}")
+        ok = [r for r in rows if r is not None]
+        out[task] = {"n": n, "success": _mean(ok, "success", n), "in_tube_fraction": _mean(ok, "in_tube"),
+                     "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
+                     "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n)}
+    return out
+
+
+def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
+    """``n`` (task, scene seed) pairs going round ``tasks``; seeds from ``TEST_SEED + offset``."""
+    return [(tasks[j % len(tasks)], TEST_SEED + offset + j) for j in range(n)]
+
+
+def partial_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
+    rng = np.random.default_rng(seed + 1)
+    rows = []
+    for task, s in _round_robin(tasks, n, 10_000):
+        fraction = float(rng.uniform(0.3, 0.6))
+        row = _guarded(lambda: run_partial(lib, lib[task], es.make_scene(task, s), fraction), failures,
+                       f"from_partial {task} seed {s}")
+        rows.append(row)
+        log(f"  from_partial {task}: {row}")
+    ok = [r for r in rows if r is not None]
+    jumps = [r["max_jump_ratio"] for r in ok]
+    return {"n": n, "success": _mean(ok, "success", n), "max_jump_ratio": float(max(jumps)) if jumps else None,
+            "recognized": _mean(ok, "recognized", n), "unreachable": n - len(ok)}
+
+
+def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
+    rng = np.random.default_rng(seed + 2)
+    rows = []
+    for task, s in _round_robin(tasks, n, 20_000):
+        row = _guarded(lambda: run_obstacle(lib[task], es.make_scene(task, s), rng), failures, f"obstacles {task} seed {s}")
+        rows.append(row)
+        log(f"  obstacles {task}: {row}")
+    out = {}
+    for method in ("pft", "dmp"):
+        ok = [r[method] for r in rows if r is not None]
+        out[method] = {"n": len(ok), "collision_free": _mean(ok, "collision_free", len(ok)),
+                       "success": _mean(ok, "success", len(ok)), "mean_mahalanobis": _mean(ok, "mahalanobis"),
+                       "refused": int(sum(r["refused"] for r in ok))}
+    out["skipped"] = sum(r is None for r in rows)   # no place for a sphere, or a start IK cannot reach
+    return out
+
+
+def _protocol(args, tasks) -> str:
+    return (f"execution in MuJoCo through the WAM's CAN protocol (LockstepRig, 500 Hz): {len(tasks)} world3d tasks, "
+            f"each learned from {N_TRAIN} demonstrations (seed {args.seed}), run in {args.n} new random environments "
+            f"(seeds {TEST_SEED}+, no demonstration's); success = simulated tool within 2 cm of the tube's end after "
+            f"{es.SETTLE:g} s and the carried object where it belongs; in tube = Mahalanobis <= 3")
+
+
+def _tables(doc: dict, protocol: str) -> list[Table]:
+    t = Table(protocol, ["task", "n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m", "unreachable"])
+    for task, r in doc["tasks"].items():
+        t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"])
+    fp = doc["from_partial"]
+    partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %, pft finishes "
+                    "from the recognizer's n*", ["n", "success", "max_jump_ratio", "recognized"])
+    partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"))
+    obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes",
+                      ["method", "n", "collision_free", "success", "mean_mahalanobis", "refused"])
+    for method in ("pft", "dmp"):
+        r = doc["obstacles"].get(method, {})
+        obstacles.add(method, r.get("n"), r.get("collision_free"), r.get("success"), r.get("mean_mahalanobis"),
+                      r.get("refused"))
+    other = Table("compliance (10 N push along +y, wide vs narrow sample of one tube), athlete, latency",
+                  ["figure", "value"])
+    for section in ("compliance", "athlete", "latency"):
+        for key, value in doc[section].items():
+            if not isinstance(value, dict):
+                other.add(f"{section}.{key}", value)
+    return [t, partial, obstacles, other]
+
+
+def _skipped(part: str) -> dict[str, Any]:
+    return {"n": 0, "skipped": f"not run (--parts without {part})"}
+
+
+def run(args: argparse.Namespace) -> Report:
+    """The bench: every part of :data:`PARTS` asked for by ``--parts``."""
+    from pft.datasets.world3d import MOTIONS
+    tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip()) if args.tasks else \
+        (QUICK_TASKS if args.quick else MOTIONS)
+    if set(tasks) - set(MOTIONS):
+        raise SystemExit(f"--tasks: expected world3d motions, got {sorted(set(tasks) - set(MOTIONS))}")
+    parts = tuple(p.strip() for p in args.parts.split(","))
+    if set(parts) - set(PARTS):
+        raise SystemExit(f"--parts: expected a comma-separated subset of {','.join(PARTS)}, got {args.parts!r}")
+    args.n = args.n or (2 if args.quick else 50)
+    t0 = time.perf_counter()
+    lib = learn(tasks, args.seed, args.quick)
+    log(f"execution: learned {len(tasks)} tasks in {time.perf_counter() - t0:.0f} s")
+    failures: list[str] = []
+    doc: dict[str, Any] = {"tasks": tasks_section(lib, tasks, args.n, failures) if "tasks" in parts else {},
+                           "from_partial": partial_section(lib, tasks, args.n, args.seed, failures)
+                           if "from_partial" in parts else _skipped("from_partial")}
+    doc["obstacles"] = obstacles_section(lib, tasks, args.n, args.seed, failures) if "obstacles" in parts else \
+        {m: _skipped("obstacles") for m in ("pft", "dmp")}
+    task = COMPLIANCE_TASK if COMPLIANCE_TASK in tasks else tasks[0]
+    doc["compliance"] = run_compliance(lib[task], es.make_scene(task, TEST_SEED + 30_000)) \
+        if "compliance" in parts else _skipped("compliance")
+    doc["athlete"] = run_athlete(5 if args.quick else 20, args.seed) if "athlete" in parts else _skipped("athlete")
+    doc["latency"] = ({**run_latency(lib, tasks[0], es.make_scene(tasks[0], TEST_SEED + 40_000), 3 if args.quick else 10),
+                       "plan_s": plan_seconds(10)} if "latency" in parts else _skipped("latency"))
+    doc["unreachable"] = failures
+    doc["protocol"] = _protocol(args, tasks)
+    doc["wall_s"] = time.perf_counter() - t0
+    return Report("execution", doc, _tables(doc, doc["protocol"]),
+                  notes=[f"Unreachable by IK ({len(failures)}): " + "; ".join(failures)] if failures else [])
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("execution", help="issue 13: tasks executed in MuJoCo through the WAM's CAN protocol")
+    parser.add_argument("--n", type=int, default=None, help="new environments per task (default 50; 2 with --quick)")
+    parser.add_argument("--tasks", default="", help="comma-separated world3d motions (default: all; a few with --quick)")
+    parser.add_argument("--parts", default=",".join(PARTS), help="comma-separated subset of %(default)s")
+    parser.add_argument("--seed", type=int, default=0, help="demonstrations' seed (default %(default)s)")
+    parser.set_defaults(bench=run)

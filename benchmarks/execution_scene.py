@@ -1,0 +1,165 @@
+"""One execution in MuJoCo through the WAM's CAN protocol, for ``pft bench execution``.
+
+A :class:`Scene` is a world3d environment no demonstration used, with a test demonstration in it (its
+initial state is what pft generalizes the tube to; the operator of ``from_partial`` plays it). The
+scene's objects become MuJoCo bodies (:func:`objects_of`); the arm is placed by IK at the pose the run
+starts from (:func:`rig_at`), then :func:`track` streams setpoints, one per 500 Hz cycle, through
+:class:`~drivers.wam.lockstep.LockstepRig` (adapter → CAN frames → simulator → physics) and records the
+simulated tool. :func:`outcome` judges the run from the physics: the simulated tool at the end against
+the tube's end, and the carried object where it belongs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from pft.datasets import world3d
+from pft.geometry import quat_to_matrix
+from pft.trajectory import State, Trajectory
+
+RATE = 500.0            # Hz, the WAM's control rate: setpoints per second
+SETTLE = 0.5            # s the last setpoint is held before the end pose is read
+GOAL_TOLERANCE = 0.02   # m, issue 13's "within 2 cm of its learned end"
+
+
+@dataclass(frozen=True)
+class Scene:
+    """``motion`` in a new random environment ``env`` (seeded ``seed``); ``demo`` a test demonstration there,
+    ``held`` the object the motion carries (None if none)."""
+
+    motion: str
+    seed: int
+    env: world3d.Environment
+    demo: Trajectory
+    held: str | None
+
+    @property
+    def initial(self) -> State:
+        return self.demo.initial_state()
+
+
+def make_scene(motion: str, seed: int) -> Scene:
+    """A scene for ``motion`` from ``seed`` (the environment and the test demonstration share it)."""
+    env = world3d.random_environment(seed)
+    demo = world3d.demonstrate(motion, env, rng=seed)
+    return Scene(motion, seed, env, demo, world3d.motion_plan(motion, env, rng=seed).held)
+
+
+def objects_of(state: State, held: str | None = None, at: np.ndarray | None = None) -> dict[str, tuple[float, ...]]:
+    """MuJoCo objects name → (x, y, z) m from ``state``'s tracked centres; ``held`` is put at ``at`` (3,) instead."""
+    from drivers.wam.model import OBJECT_GEOMS
+    out = {}
+    for i, name in enumerate(state.names[1:], start=1):
+        if name in OBJECT_GEOMS:
+            p = at if (name == held and at is not None) else state.P[i]
+            out[name] = tuple(float(x) for x in p)
+    return out
+
+
+def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool = False):
+    """A lockstep WAM with ``scene``'s objects, its tool placed by IK at ``p`` (3,) m, ``q`` (4,).
+
+    ``carry_from_start``: the held object starts in the hand, where the test demonstration holds it
+    relative to the tool (the first closed-gripper setpoint welds it)."""
+    from drivers.wam.ik import WamIK
+    from drivers.wam.lockstep import LockstepRig
+    initial = scene.initial
+    at = None
+    if carry_from_start and scene.held is not None:
+        at = np.asarray(p) + initial.P[initial.index(scene.held)] - initial.P[0]
+    q0 = WamIK().solve(np.asarray(p, float), np.asarray(q, float))
+    return LockstepRig(table=True, hand=True, objects=objects_of(initial, scene.held, at), q0=q0)
+
+
+@dataclass
+class Run:
+    """What the physics did: ``p (T, 3)`` m and ``q (T, 4)`` the simulated tool after each setpoint's cycle,
+    ``commanded (T, 3)`` the setpoints' positions, ``end`` the tool after :data:`SETTLE`, ``grasped`` the
+    object welded to the hand at the end, ``grip_offset`` the held object's centre in the tool frame when
+    it was grasped (m; None if never), ``released_at`` its final centre (3,) m."""
+
+    p: np.ndarray
+    q: np.ndarray
+    commanded: np.ndarray
+    end: np.ndarray
+    grasped: str | None
+    grip_offset: np.ndarray | None = None
+    objects: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _command(rig, sp: dict):
+    from services.schema.command import CommandMessage
+    rig.seq += 1
+    return CommandMessage(robot=rig.robot, execution=1, seq=rig.seq, mode="track",
+                          **{**sp, "t": rig.clock.now})
+
+
+def track(rig, setpoints: Iterable[dict], held: str | None = None, settle: float = SETTLE) -> Run:
+    """Stream ``setpoints`` (:meth:`pft.execute.Execution.setpoint` dicts), one per cycle, then hold the last
+    for ``settle`` s; records the simulated tool (see :class:`Run`)."""
+    from drivers.wam.lockstep import PERIOD
+    ph = rig.physics
+    P, Q, C, offset, last = [], [], [], None, None
+    for sp in setpoints:
+        last = sp
+        rig.run(PERIOD, lambda r, sp=sp: _command(r, sp))
+        p, q = ph.tool_pose()
+        P.append(p)
+        Q.append(q)
+        C.append(sp["p"])
+        if offset is None and held is not None and ph.grasped == held:
+            obj = ph.object_poses()[held][0]
+            offset = quat_to_matrix(q).T @ (obj - p)
+    if last is not None:
+        rig.run(settle, lambda r: _command(r, last))
+    objects = {name: pose[0] for name, pose in ph.object_poses().items()}
+    return Run(np.array(P), np.array(Q), np.array(C, float), ph.tool_pose()[0], ph.grasped, offset, objects)
+
+
+def outcome(run: Run, scene: Scene, end_p: np.ndarray, end_q: np.ndarray) -> tuple[float, bool, bool]:
+    """``(goal_error_m, goal_met, object_ok)`` of ``run`` against the tube's end pose ``end_p (3,)``, ``end_q (4,)``.
+
+    The carried object (one the test demonstration grips at some point): if the test demonstration still holds it at its end, it must be welded to the hand
+    at the end; if it lets go, it must have been grasped, let go, and rest within :data:`GOAL_TOLERANCE`
+    horizontally of where the grasp would put it with the tool at the tube's end (a released object drops
+    straight down)."""
+    error = float(np.linalg.norm(run.end - end_p))
+    if scene.held is None or not np.any(scene.demo.D["gripper"] == 1):   # e.g. reach: near the cup, never holding it
+        return error, error <= GOAL_TOLERANCE, True
+    still_held = bool(scene.demo.D["gripper"][-1] == 1)
+    if still_held:
+        return error, error <= GOAL_TOLERANCE, run.grasped == scene.held
+    if run.grip_offset is None or run.grasped is not None:
+        return error, error <= GOAL_TOLERANCE, False
+    expected = np.asarray(end_p) + quat_to_matrix(np.asarray(end_q)) @ run.grip_offset
+    ok = float(np.linalg.norm((run.objects[scene.held] - expected)[:2])) <= GOAL_TOLERANCE
+    return error, error <= GOAL_TOLERANCE, ok
+
+
+def sim_state(rig, like: State, t: float) -> State:
+    """The state the recognizer sees now: ``like`` with the simulated tool, hand and free objects."""
+    ph = rig.physics
+    P, Q = like.P.copy(), like.Q.copy()
+    P[0], Q[0] = ph.tool_pose()
+    for name, (p, q) in ph.object_poses().items():
+        if name in like.names:
+            i = like.index(name)
+            P[i], Q[i] = p, q
+    D = {**like.D, "gripper": int(ph.hand > 0.5)}
+    return State(t, P, Q, like.names, like.C, D, like.sizes)
+
+
+def demo_operator(demo: Trajectory, t_begin: float):
+    """An operator target (``drivers.wam.physics``) playing ``demo``'s effector from simulated time ``t_begin``."""
+    t = demo.t - demo.t[0]
+    P, Q, grip = demo.P[:, 0], demo.Q[:, 0], demo.D["gripper"]
+
+    def target(now: float):
+        s = now - t_begin
+        i = int(np.clip(np.searchsorted(t, s), 0, len(t) - 1))
+        p = np.array([np.interp(s, t, P[:, k]) for k in range(3)])
+        return p, Q[i], float(grip[i])
+    return target
