@@ -1,0 +1,78 @@
+"""`pft bench execution` on one task and one environment: the JSON has issue 13's shape, and success is judged
+from the simulated arm (a setpoint stream the physics cannot follow fails, though the plan is the same)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks import execution as bench
+from benchmarks import execution_scene as es
+from pft.execute import plan_execution
+
+TASK = "reach"
+
+
+@pytest.fixture(scope="module")
+def library():
+    return bench.learn((TASK,), seed=0, quick=True)
+
+
+def test_quick_run_has_the_issue_13_shape(tmp_path, library, monkeypatch):
+    monkeypatch.setattr(bench, "learn", lambda tasks, seed, quick: library)
+    args = argparse.Namespace(quick=True, n=1, tasks=TASK, parts="tasks,from_partial,compliance,athlete", seed=0)
+    report = bench.run(args)
+    doc = json.loads(json.dumps(report.data))
+    row = doc["tasks"][TASK]
+    assert set(row) >= {"n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m"} and row["n"] == 1
+    assert 0.0 <= row["success"] <= 1.0 and 0.0 <= row["in_tube_fraction"] <= 1.0
+    assert row["goal_error_m"] < 0.05 and 0.0 < row["tracking_rms_m"] < 0.05
+    assert set(doc["from_partial"]) >= {"n", "success", "max_jump_ratio"} and doc["from_partial"]["n"] == 1
+    assert doc["from_partial"]["max_jump_ratio"] > 0.0
+    assert set(doc["compliance"]) >= {"tube_width_ratio", "deflection_ratio", "returned_to_tube"}
+    assert doc["compliance"]["deflection_ratio"] > 0.0
+    assert set(doc["athlete"]) >= {"n", "success"}
+    if doc["athlete"]["n"] == 0:
+        assert doc["athlete"]["success"] is None and doc["athlete"]["blocked"]
+    for method in ("pft", "dmp"):
+        assert doc["obstacles"][method]["n"] == 0 and "skipped" in doc["obstacles"][method]
+    assert doc["latency"]["skipped"]
+    assert TASK in report.tables[0].to_markdown()
+
+
+def test_success_is_read_from_the_physics_not_the_plan(library):
+    scene = es.make_scene(TASK, bench.TEST_SEED)
+    ex = plan_execution(library[TASK].tube_for(scene.initial), rate_hz=es.RATE)
+    run = es.track(es.rig_at(scene, ex.p[0], ex.q[0]), ex.setpoints(), scene.held)
+    error, goal, _ = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    assert goal and error < es.GOAL_TOLERANCE
+    assert np.linalg.norm(run.end - ex.p[-1]) == pytest.approx(error)
+
+    # the same plan with no stiffness: the commanded path is the tube's, but the arm does not follow it
+    limp = [{**sp, "stiffness": [0.0] * 9, "rotational_stiffness": [0.0] * 3} for sp in ex.setpoints()]
+    run = es.track(es.rig_at(scene, ex.p[0], ex.q[0]), limp, scene.held)
+    np.testing.assert_allclose(run.commanded[-1], ex.p[-1])
+    error, goal, _ = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    assert not goal and error > es.GOAL_TOLERANCE
+
+
+def test_scene_objects_are_bodies_where_the_state_tracks_them():
+    scene = es.make_scene("ball_to_bin", bench.TEST_SEED)
+    objects = es.objects_of(scene.initial)
+    assert {"ball", "bin", "cup", "post_left"} <= set(objects)
+    rig = es.rig_at(scene, scene.initial.P[0], scene.initial.Q[0])
+    poses = rig.physics.object_poses()
+    i = scene.initial.index("bin")
+    np.testing.assert_allclose(poses["bin"][0], scene.initial.P[i], atol=1e-6)   # MJCF: 6 digits
+    assert es.objects_of(scene.initial, "ball", np.array([0.5, 0.0, 0.3]))["ball"] == (0.5, 0.0, 0.3)
+
+
+def test_sphere_is_placed_clear_of_start_and_goal():
+    p = np.linspace([0.0, 0.0, 0.0], [0.4, 0.0, 0.0], 401)
+    c = bench._sphere_on_path(p, np.random.default_rng(0))
+    need = bench.SPHERE_RADIUS + bench.SPHERE_CLEAR
+    assert 0.1 - 1e-9 <= c[0] <= 0.3 + 1e-9 and np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need
+    assert bench._sphere_on_path(p[:41], np.random.default_rng(0)) is None   # a 4 cm path has no room
