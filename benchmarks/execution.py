@@ -27,7 +27,7 @@ is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unre
   tube is widest along y, then where it is narrowest (stiffness from the execution).
 * ``latency``: through the executor service on loopback; ``plan_s`` a 10 s task with a sphere.
 
-Trials of ``from_partial`` and ``obstacles`` go round the tasks, ``--n`` per task in all.
+Trials of ``from_partial`` and ``obstacles`` go round the tasks, ``--n-trials`` in all (default ``--n``).
 """
 
 from __future__ import annotations
@@ -84,6 +84,7 @@ def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     from pft.execute import plan_execution
     tube = entry.tube_for(scene.initial)
     ex = plan_execution(tube, rate_hz=es.RATE)
+    es.check_reachable(ex.p[-1], ex.q[-1])
     rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True)
     run = es.track(rig, ex.setpoints(), scene.held)
     error, goal, obj = es.outcome(run, scene, ex.p[-1], ex.q[-1])
@@ -98,6 +99,7 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     from pft.datasets.world3d import SAMPLE_PERIOD
     from pft.execute import Current, plan_execution
     demo = scene.demo
+    es.check_reachable(demo.P[-1, 0], demo.Q[-1, 0])
     rig = es.rig_at(scene, demo.P[0, 0], demo.Q[0, 0])
     initial = es.sim_state(rig, scene.initial, 0.0)
     rec = Recognizer(library, initial)
@@ -146,6 +148,7 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator) -> dict[str, 
     from pft.execute import Obstacle, plan_execution
     tube = entry.tube_for(scene.initial)
     free = plan_execution(tube, rate_hz=es.RATE)
+    es.check_reachable(free.p[-1], free.q[-1])
     centre = _sphere_on_path(free.p, rng)
     if centre is None:
         return None
@@ -295,6 +298,7 @@ def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
 
 
 def partial_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
+    """``n`` takeovers going round ``tasks``."""
     rng = np.random.default_rng(seed + 1)
     rows = []
     for task, s in _round_robin(tasks, n, 10_000):
@@ -310,6 +314,7 @@ def partial_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: li
 
 
 def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
+    """``n`` sphere scenes going round ``tasks``, pft and the DMP on each."""
     rng = np.random.default_rng(seed + 2)
     rows = []
     for task, s in _round_robin(tasks, n, 20_000):
@@ -329,7 +334,7 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
 def _protocol(args, tasks) -> str:
     return (f"execution in MuJoCo through the WAM's CAN protocol (LockstepRig, 500 Hz): {len(tasks)} world3d tasks, "
             f"each learned from {N_TRAIN} demonstrations (seed {args.seed}), run in {args.n} new random environments "
-            f"(seeds {TEST_SEED}+, no demonstration's); success = simulated tool within 2 cm of the tube's end after "
+            f"(seeds {TEST_SEED}+, no demonstration's), {args.n_trials or args.n} from_partial and obstacle trials; success = simulated tool within 2 cm of the tube's end after "
             f"{es.SETTLE:g} s and the carried object where it belongs; in tube = Mahalanobis <= 3")
 
 
@@ -371,14 +376,15 @@ def run(args: argparse.Namespace) -> Report:
     if set(parts) - set(PARTS):
         raise SystemExit(f"--parts: expected a comma-separated subset of {','.join(PARTS)}, got {args.parts!r}")
     args.n = args.n or (2 if args.quick else 50)
+    trials = args.n_trials or args.n
     t0 = time.perf_counter()
     lib = learn(tasks, args.seed, args.quick)
     log(f"execution: learned {len(tasks)} tasks in {time.perf_counter() - t0:.0f} s")
     failures: list[str] = []
     doc: dict[str, Any] = {"tasks": tasks_section(lib, tasks, args.n, failures) if "tasks" in parts else {},
-                           "from_partial": partial_section(lib, tasks, args.n, args.seed, failures)
+                           "from_partial": partial_section(lib, tasks, trials, args.seed, failures)
                            if "from_partial" in parts else _skipped("from_partial")}
-    doc["obstacles"] = obstacles_section(lib, tasks, args.n, args.seed, failures) if "obstacles" in parts else \
+    doc["obstacles"] = obstacles_section(lib, tasks, trials, args.seed, failures) if "obstacles" in parts else \
         {m: _skipped("obstacles") for m in ("pft", "dmp")}
     task = COMPLIANCE_TASK if COMPLIANCE_TASK in tasks else tasks[0]
     doc["compliance"] = run_compliance(lib[task], es.make_scene(task, TEST_SEED + 30_000)) \
@@ -396,6 +402,8 @@ def run(args: argparse.Namespace) -> Report:
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("execution", help="issue 13: tasks executed in MuJoCo through the WAM's CAN protocol")
     parser.add_argument("--n", type=int, default=None, help="new environments per task (default 50; 2 with --quick)")
+    parser.add_argument("--n-trials", type=int, default=None,
+                        help="from_partial and obstacle trials in all, going round the tasks (default: --n)")
     parser.add_argument("--tasks", default="", help="comma-separated world3d motions (default: all; a few with --quick)")
     parser.add_argument("--parts", default=",".join(PARTS), help="comma-separated subset of %(default)s")
     parser.add_argument("--seed", type=int, default=0, help="demonstrations' seed (default %(default)s)")

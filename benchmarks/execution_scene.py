@@ -74,6 +74,12 @@ def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool
     return LockstepRig(table=True, hand=True, objects=objects_of(initial, scene.held, at), q0=q0)
 
 
+def check_reachable(p: np.ndarray, q: np.ndarray) -> None:
+    """Raise :class:`~drivers.wam.ik.IKError` if IK cannot place the tool at ``p`` (3,) m, ``q`` (4,) (a run's end)."""
+    from drivers.wam.ik import WamIK
+    WamIK().solve(np.asarray(p, float), np.asarray(q, float))
+
+
 @dataclass
 class Run:
     """What the physics did: ``p (T, 3)`` m and ``q (T, 4)`` the simulated tool after each setpoint's cycle,

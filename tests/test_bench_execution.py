@@ -23,7 +23,7 @@ def library():
 
 def test_quick_run_has_the_issue_13_shape(tmp_path, library, monkeypatch):
     monkeypatch.setattr(bench, "learn", lambda tasks, seed, quick: library)
-    args = argparse.Namespace(quick=True, n=1, tasks=TASK, parts="tasks,from_partial,compliance,athlete", seed=0)
+    args = argparse.Namespace(quick=True, n=1, n_trials=None, tasks=TASK, parts="tasks,from_partial,compliance,athlete", seed=0)
     report = bench.run(args)
     doc = json.loads(json.dumps(report.data))
     row = doc["tasks"][TASK]
