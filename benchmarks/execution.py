@@ -87,7 +87,7 @@ def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     es.check_reachable(ex.p[-1], ex.q[-1])
     rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True)
     run = es.track(rig, ex.setpoints(), scene.held)
-    error, goal, obj = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    error, goal, obj = es.outcome(run, scene, ex.p[-1], es.release_pose(ex))
     m = _in_tube(run, _tube_position(tube, ex), ex.cov)
     return {"success": goal and obj, "goal": goal, "object": obj, "in_tube": float(np.mean(m <= 3.0)),
             "goal_error_m": error, "tracking_rms_m": float(np.sqrt(np.mean(np.sum((run.p - run.commanded) ** 2, 1))))}
@@ -104,20 +104,22 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     initial = es.sim_state(rig, scene.initial, 0.0)
     rec = Recognizer(library, initial)
     rig.physics.set_operator(es.demo_operator(demo, rig.physics.t))
-    result = rec.update(initial)
+    result, offset = rec.update(initial), None
     for k in range(1, max(int(fraction * demo.n_steps), 2)):
         rig.run(SAMPLE_PERIOD)
         result = rec.update(es.sim_state(rig, scene.initial, k * SAMPLE_PERIOD))
+        offset = es.grip_offset(rig, scene.held) if rig.physics.grasped else offset
     rig.physics.set_operator(None)
     n_star = int(result.matched[scene.motion])
     p_now, q_now = rig.tool()
     tube = entry.tube_for(initial)
     ex = plan_execution(tube, rate_hz=es.RATE, start=n_star,
                         current=Current(p_now, rig.physics.tool_velocity(), q_now))
-    own = float(np.max(np.linalg.norm(np.diff(plan_execution(tube, rate_hz=es.RATE).p, axis=0), axis=1)))
+    free = plan_execution(tube, rate_hz=es.RATE)
+    own = float(np.max(np.linalg.norm(np.diff(free.p, axis=0), axis=1)))
     steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)
-    run = es.track(rig, ex.setpoints(), scene.held)
-    error, goal, obj = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    run = es.track(rig, ex.setpoints(), scene.held, offset=offset)
+    error, goal, obj = es.outcome(run, scene, ex.p[-1], es.release_pose(free))
     return {"success": goal and obj, "goal_error_m": error, "max_jump_ratio": float(steps.max() / own),
             "recognized": result.best == scene.motion, "n_star": n_star, "fraction": fraction}
 
@@ -135,7 +137,7 @@ def _sphere_on_path(p: np.ndarray, rng: np.random.Generator):
 def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre) -> dict[str, Any]:
     from pft.execute.obstacles import mahalanobis
     T = min(len(run.p), len(ex_free))
-    error, goal, obj = es.outcome(run, scene, ex_free.p[-1], ex_free.q[-1])
+    error, goal, obj = es.outcome(run, scene, ex_free.p[-1], es.release_pose(ex_free))
     gap = np.linalg.norm(np.vstack([run.p, run.end]) - centre, axis=1)
     mean = _tube_position(tube, ex_free)[:T]
     return {"collision_free": bool(gap.min() > SPHERE_RADIUS), "success": goal and obj,

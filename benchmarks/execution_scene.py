@@ -103,12 +103,23 @@ def _command(rig, sp: dict):
                           **{**sp, "t": rig.clock.now})
 
 
-def track(rig, setpoints: Iterable[dict], held: str | None = None, settle: float = SETTLE) -> Run:
+def grip_offset(rig, held: str | None) -> np.ndarray | None:
+    """The centre of ``held`` in the tool frame (3,) m if the hand holds it now, else None."""
+    ph = rig.physics
+    if held is None or ph.grasped != held:
+        return None
+    p, q = ph.tool_pose()
+    return quat_to_matrix(q).T @ (ph.object_poses()[held][0] - p)
+
+
+def track(rig, setpoints: Iterable[dict], held: str | None = None, settle: float = SETTLE,
+          offset: np.ndarray | None = None) -> Run:
     """Stream ``setpoints`` (:meth:`pft.execute.Execution.setpoint` dicts), one per cycle, then hold the last
-    for ``settle`` s; records the simulated tool (see :class:`Run`)."""
+    for ``settle`` s; records the simulated tool (see :class:`Run`). ``offset``: a grasp seen before (the
+    operator's), kept if the hand lets go before grasping again."""
     from drivers.wam.lockstep import PERIOD
     ph = rig.physics
-    P, Q, C, offset, last = [], [], [], None, None
+    P, Q, C, last = [], [], [], None
     for sp in setpoints:
         last = sp
         rig.run(PERIOD, lambda r, sp=sp: _command(r, sp))
@@ -116,33 +127,41 @@ def track(rig, setpoints: Iterable[dict], held: str | None = None, settle: float
         P.append(p)
         Q.append(q)
         C.append(sp["p"])
-        if offset is None and held is not None and ph.grasped == held:
-            obj = ph.object_poses()[held][0]
-            offset = quat_to_matrix(q).T @ (obj - p)
+        if held is not None and ph.grasped == held:
+            offset = grip_offset(rig, held)
     if last is not None:
         rig.run(settle, lambda r: _command(r, last))
     objects = {name: pose[0] for name, pose in ph.object_poses().items()}
     return Run(np.array(P), np.array(Q), np.array(C, float), ph.tool_pose()[0], ph.grasped, offset, objects)
 
 
-def outcome(run: Run, scene: Scene, end_p: np.ndarray, end_q: np.ndarray) -> tuple[float, bool, bool]:
-    """``(goal_error_m, goal_met, object_ok)`` of ``run`` against the tube's end pose ``end_p (3,)``, ``end_q (4,)``.
+def release_pose(ex) -> tuple[np.ndarray, np.ndarray]:
+    """The tube's tool pose ``p (3,)``, ``q (4,)`` where the hand opens last (execution ``ex`` from step 0),
+    or at its end if it never holds."""
+    grip = ex.channels.get("gripper")
+    closed = np.flatnonzero(grip == 1) if grip is not None else np.array([], int)
+    i = int(closed[-1]) if len(closed) else len(ex) - 1
+    return ex.p[i], ex.q[i]
 
-    The carried object (one the test demonstration grips at some point): if the test demonstration still holds it at its end, it must be welded to the hand
-    at the end; if it lets go, it must have been grasped, let go, and rest within :data:`GOAL_TOLERANCE`
-    horizontally of where the grasp would put it with the tool at the tube's end (a released object drops
-    straight down)."""
+
+def outcome(run: Run, scene: Scene, end_p: np.ndarray, release: tuple[np.ndarray, np.ndarray]
+            ) -> tuple[float, bool, bool]:
+    """``(goal_error_m, goal_met, object_ok)`` of ``run`` against the tube's end ``end_p (3,)`` m.
+
+    The carried object (one the test demonstration grips at some point): if the demonstration still holds it
+    at its end, it must be welded to the hand at the end; if it lets go, it must have been grasped, let go,
+    and rest within :data:`GOAL_TOLERANCE` horizontally of where the grasp puts it with the tool at the
+    tube's ``release`` pose (:func:`release_pose`; a released object drops straight down)."""
     error = float(np.linalg.norm(run.end - end_p))
+    goal = error <= GOAL_TOLERANCE
     if scene.held is None or not np.any(scene.demo.D["gripper"] == 1):   # e.g. reach: near the cup, never holding it
-        return error, error <= GOAL_TOLERANCE, True
-    still_held = bool(scene.demo.D["gripper"][-1] == 1)
-    if still_held:
-        return error, error <= GOAL_TOLERANCE, run.grasped == scene.held
+        return error, goal, True
+    if scene.demo.D["gripper"][-1] == 1:
+        return error, goal, run.grasped == scene.held
     if run.grip_offset is None or run.grasped is not None:
-        return error, error <= GOAL_TOLERANCE, False
-    expected = np.asarray(end_p) + quat_to_matrix(np.asarray(end_q)) @ run.grip_offset
-    ok = float(np.linalg.norm((run.objects[scene.held] - expected)[:2])) <= GOAL_TOLERANCE
-    return error, error <= GOAL_TOLERANCE, ok
+        return error, goal, False
+    expected = np.asarray(release[0]) + quat_to_matrix(np.asarray(release[1])) @ run.grip_offset
+    return error, goal, float(np.linalg.norm((run.objects[scene.held] - expected)[:2])) <= GOAL_TOLERANCE
 
 
 def sim_state(rig, like: State, t: float) -> State:

@@ -47,7 +47,7 @@ def test_success_is_read_from_the_physics_not_the_plan(library):
     scene = es.make_scene(TASK, bench.TEST_SEED)
     ex = plan_execution(library[TASK].tube_for(scene.initial), rate_hz=es.RATE)
     run = es.track(es.rig_at(scene, ex.p[0], ex.q[0]), ex.setpoints(), scene.held)
-    error, goal, _ = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    error, goal, _ = es.outcome(run, scene, ex.p[-1], es.release_pose(ex))
     assert goal and error < es.GOAL_TOLERANCE
     assert np.linalg.norm(run.end - ex.p[-1]) == pytest.approx(error)
 
@@ -55,7 +55,7 @@ def test_success_is_read_from_the_physics_not_the_plan(library):
     limp = [{**sp, "stiffness": [0.0] * 9, "rotational_stiffness": [0.0] * 3} for sp in ex.setpoints()]
     run = es.track(es.rig_at(scene, ex.p[0], ex.q[0]), limp, scene.held)
     np.testing.assert_allclose(run.commanded[-1], ex.p[-1])
-    error, goal, _ = es.outcome(run, scene, ex.p[-1], ex.q[-1])
+    error, goal, _ = es.outcome(run, scene, ex.p[-1], es.release_pose(ex))
     assert not goal and error > es.GOAL_TOLERANCE
 
 
