@@ -188,6 +188,19 @@ def _push_at(scene: es.Scene, ex, i: int, u: np.ndarray, tube, settle=0.5, push=
     return deflection, back
 
 
+def compliance_section(entry, task: str, tries: int = 10) -> dict[str, Any]:
+    """:func:`run_compliance` in the first of ``tries`` new scenes whose held poses IK can reach."""
+    from drivers.wam.ik import IKError
+    reasons = []
+    for k in range(tries):
+        try:
+            return {**run_compliance(entry, es.make_scene(task, TEST_SEED + 30_000 + k)), "scenes_unreachable": k}
+        except IKError as exc:
+            reasons.append(str(exc))
+    return {"task": task, "tube_width_ratio": None, "deflection_ratio": None, "returned_to_tube": None,
+            "blocked": f"no reachable scene in {tries}: {reasons[-1]}"}
+
+
 def run_compliance(entry, scene: es.Scene) -> dict[str, Any]:
     """The same push where ``scene``'s tube is widest and narrowest along world y."""
     from pft.execute import plan_execution
@@ -287,11 +300,17 @@ def tasks_section(lib, tasks: tuple[str, ...], n: int, failures: list) -> dict[s
             row = _guarded(lambda: run_task(lib[task], es.make_scene(task, TEST_SEED + i)), failures, f"{task} env {i}")
             rows.append(row)
             log(f"  {task} env {i}: {row}")
-        ok = [r for r in rows if r is not None]
-        out[task] = {"n": n, "success": _mean(ok, "success", n), "in_tube_fraction": _mean(ok, "in_tube"),
-                     "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
-                     "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n)}
+        out[task] = task_summary(rows)
     return out
+
+
+def task_summary(rows: list) -> dict[str, Any]:
+    """One task's figures over its environments ``rows`` (None: a pose IK could not reach)."""
+    n = len(rows)
+    ok = [r for r in rows if r is not None]
+    return {"n": n, "success": _mean(ok, "success", n), "in_tube_fraction": _mean(ok, "in_tube"),
+            "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
+            "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n)}
 
 
 def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
@@ -309,6 +328,12 @@ def partial_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: li
                        f"from_partial {task} seed {s}")
         rows.append(row)
         log(f"  from_partial {task}: {row}")
+    return partial_summary(rows)
+
+
+def partial_summary(rows: list) -> dict[str, Any]:
+    """The takeover figures of ``rows`` (None: a trial IK could not start)."""
+    n = len(rows)
     ok = [r for r in rows if r is not None]
     jumps = [r["max_jump_ratio"] for r in ok]
     return {"n": n, "success": _mean(ok, "success", n), "max_jump_ratio": float(max(jumps)) if jumps else None,
@@ -323,6 +348,11 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
         row = _guarded(lambda: run_obstacle(lib[task], es.make_scene(task, s), rng), failures, f"obstacles {task} seed {s}")
         rows.append(row)
         log(f"  obstacles {task}: {row}")
+    return obstacle_summary(rows)
+
+
+def obstacle_summary(rows: list) -> dict[str, Any]:
+    """pft's and the DMP's figures over the sphere scenes ``rows`` (None: skipped)."""
     out = {}
     for method in ("pft", "dmp"):
         ok = [r[method] for r in rows if r is not None]
@@ -389,8 +419,7 @@ def run(args: argparse.Namespace) -> Report:
     doc["obstacles"] = obstacles_section(lib, tasks, trials, args.seed, failures) if "obstacles" in parts else \
         {m: _skipped("obstacles") for m in ("pft", "dmp")}
     task = COMPLIANCE_TASK if COMPLIANCE_TASK in tasks else tasks[0]
-    doc["compliance"] = run_compliance(lib[task], es.make_scene(task, TEST_SEED + 30_000)) \
-        if "compliance" in parts else _skipped("compliance")
+    doc["compliance"] = compliance_section(lib[task], task) if "compliance" in parts else _skipped("compliance")
     doc["athlete"] = run_athlete(5 if args.quick else 20, args.seed) if "athlete" in parts else _skipped("athlete")
     doc["latency"] = ({**run_latency(lib, tasks[0], es.make_scene(tasks[0], TEST_SEED + 40_000), 3 if args.quick else 10),
                        "plan_s": plan_seconds(10)} if "latency" in parts else _skipped("latency"))
