@@ -60,9 +60,9 @@ def learn(tasks: tuple[str, ...], seed: int, quick: bool):
     from pft import TaskLibrary
     from pft.datasets import world3d
     lib = TaskLibrary()
-    seeds = np.random.SeedSequence(seed).spawn(len(tasks))
-    for task, ss in zip(tasks, seeds):
-        demos = world3d.generate(task, N_TRAIN, rng=np.random.default_rng(ss))
+    seeds = np.random.SeedSequence(seed).spawn(len(world3d.MOTIONS))   # a task's demonstrations: whatever the others
+    for task in tasks:
+        demos = world3d.generate(task, N_TRAIN, rng=np.random.default_rng(seeds[world3d.MOTIONS.index(task)]))
         lib.learn_activity(task, demos, rng=seed, **({"n_envs": 10} if quick else {}))
     return lib
 
