@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pft import Recognizer, TaskLibrary, Trajectory
+from pft import Recognizer, TaskLibrary
 from pft.decision import Decider, DecisionRule, Run, calibrate, decide, fold_runs, held_margins, margin
 from pft.library import UNKNOWN
+from test_recognize import _line_demos   # the same straight-line demonstrations
 
 
 def test_margin_is_the_gap_to_the_strongest_rival_unknown_included():
@@ -61,16 +62,6 @@ def test_calibration_takes_a_margin_above_every_margin_a_wrong_label_held():
     assert calibrate(runs, hold=0.0, slack=2.0, floor=0.0).margin == pytest.approx(1.8)
     assert calibrate(runs, hold=0.0, slack=1.0, floor=5.0).margin == 5.0
     np.testing.assert_array_equal(held_margins(runs[0], 0.25), [-np.inf, 0.4, -np.inf, 0.2, 1.0])
-
-
-def _line_demos(direction, n_demos, rng):
-    demos = []
-    for _ in range(n_demos):
-        n = int(rng.integers(20, 30))
-        s = np.linspace(0, 1, n)[:, None]
-        p = np.array([1.0, 1.0]) + s * direction + rng.normal(0, 0.02, (n, 2))
-        demos.append(Trajectory.from_arrays(np.arange(n) * 0.1, p[:, None, :]))
-    return demos
 
 
 def test_fold_runs_calibrate_a_recognizer_that_decides_right_before_the_end():
