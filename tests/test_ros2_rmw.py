@@ -80,6 +80,8 @@ def test_bridge_counts_bad_cdr_and_unknown_types(sessions):
     wrong = talker.publisher("/ee_pose", "geometry_msgs/msg/PointStamped")     # same topic, other type
     time.sleep(0.5)
     grip.put(typestore().types["std_msgs/msg/Bool"](data=True))
+    # the gripper first: poses that arrive before every mapped topic has a value are held back, not published
+    assert _wait(lambda: bridge.stats().get("received", 0) >= 1)
     for i in range(5):
         pose.put(pose_stamped(np.array([0.1 * i, 0, 0]), np.array([1.0, 0, 0, 0]), (i + 1) * 10**9, "world"))
     pose.put_raw(b"\x00\x01\x00\x00\xff")                                       # truncated CDR
