@@ -76,16 +76,16 @@ from typing import Callable
 import numpy as np
 import zenoh
 
-from pft import FlowTube, RecognitionResult, Recognizer, State, TaskLibrary
-from pft.plan.online import PlanResult
+from pft import FlowTube, Recognizer, State, TaskLibrary
 from pft.recognize import TAU
 
 from . import client, keys, plan_recognition, schema
 from .args import DEFAULT_MAX_ROBOTS, DEFAULT_ROBOT_IDLE_S, add_recognizer_args, rule_from_args, script_args
 from .episodes import EpisodeRule
-from .lifecycle import Job, Lifecycle, Phase
+from .lifecycle import Job, Phase
 from .node import WARN_PERIOD_S, Node, reply, run_service
 from .pool import CACHE_MAX, Pool
+from .robot_stream import RobotStream
 from .session import ZenohOptions, options_from_args
 
 log = logging.getLogger(__name__)
@@ -93,99 +93,6 @@ log = logging.getLogger(__name__)
 QUEUE = 1 << 16             # samples queued for the states thread at most (13 s of ten robots at 500 Hz)
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
 SWEEP_PERIOD_S = 1.0       # how often silent robots are looked for
-UNKNOWN = "unknown"
-
-
-class RobotStream:
-    """One robot's :class:`~services.lifecycle.Lifecycle` and its publishers (the lifecycle's
-    :class:`~services.lifecycle.Effects`); the lifecycle is only called under :attr:`lock`."""
-
-    def __init__(self, robot: str, service: RecognizerService, library: TaskLibrary, revision: int) -> None:
-        self.robot = robot
-        self.lock = threading.Lock()
-        self._service = service
-        self._counters = service.node.counters
-        self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
-        self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
-        self._encoder: schema.LikelihoodsEncoder | None = None
-        self.publishers: tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher] | None = None
-        self._declaring = threading.Lock()
-        self._warned: dict[str, float] = {}
-        self.last_seen = time.perf_counter()   # of its last state sample
-        self.lifecycle = Lifecycle(robot, service.rule, self, build=service.build, library=library,
-                                   revision=revision)
-
-    def answer(self, episode: int, seq: int, t: float, result: RecognitionResult | None, received: float) -> None:
-        if result is None:
-            data = schema.encode(schema.LikelihoodsMessage(self.robot, episode, seq, t, {UNKNOWN: 0.0}, UNKNOWN,
-                                                           {}, {}, time.perf_counter() - received))
-        else:
-            encoder = self._encoder
-            if encoder is None or encoder.labels is not result.labels:   # a new recognizer (library reload)
-                encoder = self._encoder = schema.LikelihoodsEncoder(result.labels)
-            data = encoder.encode(self.robot, episode, seq, t, result.ll, result.unknown, result.best,
-                                  result.n_star, result.lengths, time.perf_counter() - received, result.decision)
-        (self.publishers or self.declare())[0].put(data)
-        self._counters["likelihoods"] += 1
-
-    def plan(self, episode: int, seq: int, t: float, result: PlanResult) -> None:
-        data = schema.encode(schema.PlanMessage.of(self.robot, episode, seq, t, result))
-        (self.publishers or self.declare())[2].put(data)
-        self._counters["plans"] += 1
-
-    def tubes(self, episode: int, recognizer: Recognizer | None, environment: State) -> None:
-        """Publish the episode's tubes, encoded on the side thread, if anyone subscribes to them.
-
-        Encoding tubes holds the GIL long enough to delay every stream when many robots start at
-        once, so without a subscriber (no viewer) they are encoded only when a get on
-        ``pft/robots/{robot}/tubes`` asks for them.
-        """
-        message = schema.TubesMessage.of(self.robot, episode, recognizer.tubes if recognizer is not None else {},
-                                         environment)
-        self.tubes_message, self.tubes_json = message, None
-        if (self.publishers or self.declare())[1].matching_status.matching:
-            self._service.side.submit(self._send_tubes, message)
-
-    def submit(self, job: Job) -> None:
-        self._service.builder.submit(self._service.run, self, job)
-
-    def count(self, counter: str, n: int = 1) -> None:
-        self._counters[counter] += n
-
-    def warn(self, reason: str, message: str, *args: object) -> None:
-        now = time.monotonic()
-        if now - self._warned.get(reason, -WARN_PERIOD_S) >= WARN_PERIOD_S:
-            self._warned[reason] = now
-            log.warning("robot %s: " + message, self.robot, *args)
-
-    def _send_tubes(self, message: schema.TubesMessage) -> None:
-        data = self.encoded_tubes(message)
-        if data is not None:
-            (self.publishers or self.declare())[1].put(data)
-
-    def encoded_tubes(self, message: schema.TubesMessage) -> bytes | None:
-        """The JSON of ``message``, kept for later gets; None if newer tubes replaced it meanwhile."""
-        data = schema.encode(message)  # outside the lock: the hot path need not wait for it
-        with self.lock:
-            if self.tubes_message is not message:
-                return None
-            self.tubes_json = data
-        return data
-
-    def declare(self) -> tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher]:
-        """The likelihoods, tubes and plan publishers, declared at the robot's second message (or first
-        use): a robot name that sends one sample costs no Zenoh declarations."""
-        with self._declaring:   # the states and episode-start threads may both get here first
-            if self.publishers is None:
-                session = self._service.node.session
-                self.publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
-                                   session.declare_publisher(keys.tubes_key(self.robot)),
-                                   session.declare_publisher(keys.plan_key(self.robot)))
-        return self.publishers
-
-    def close(self) -> None:
-        for publisher in self.publishers or ():
-            publisher.undeclare()
 
 
 def warm_up() -> None:
