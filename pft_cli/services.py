@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 import threading
@@ -276,20 +275,10 @@ def _learn_activity(args: argparse.Namespace) -> int:
     return 0
 
 
-def posterior(loglik: dict[str, float]) -> dict[str, float]:
-    """Normalized probabilities of log likelihoods (softmax; -inf → 0)."""
-    finite = [v for v in loglik.values() if math.isfinite(v)]
-    if not finite:
-        return {k: 0.0 for k in loglik}
-    top = max(finite)
-    w = {k: (math.exp(v - top) if math.isfinite(v) else 0.0) for k, v in loglik.items()}
-    total = sum(w.values())
-    return {k: v / total for k, v in w.items()}
-
-
 def render_likelihoods(msg, top: int = 5, width: int = 30) -> str:
     """The ``pft watch`` screen for one likelihoods message."""
-    prob = posterior(dict(msg.loglik))
+    from pft.offer import posterior
+    prob = posterior(msg.loglik)
     lines = [f"{msg.robot}  episode {msg.episode}  seq {msg.seq}  t {msg.t:.2f}  best: {msg.best}"
              f"  (recognizer {msg.latency_s * 1e3:.2f} ms)"]
     for label in sorted(prob, key=prob.__getitem__, reverse=True)[:top]:
