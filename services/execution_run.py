@@ -137,9 +137,9 @@ class ExecutionRun:
             self.robot, self.number, i, t[i], p[i], q[i], v[i], k[i], kr[i], None if g is None else g[i], mode)))
 
     def _stream(self) -> None:
-        times = self.execution.t - self.execution.t[0]
+        times = self._rows[0]   # s since the execution's start (Execution.t begins at 0)
         try:
-            for i, due in enumerate(times.tolist()):
+            for i, due in enumerate(times):
                 delay = self.t0 + due - time.perf_counter()
                 if delay > 0 and self._stop.wait(delay):
                     return
@@ -156,7 +156,7 @@ class ExecutionRun:
     def operator_pushed(self, state: State, now: float, sigma: float, hold_s: float, floor_m: float) -> bool:
         """Whether the effector has stayed more than ``sigma`` out of the tube for ``hold_s`` (s) by ``now``."""
         ex = self.execution
-        i = min(int(np.searchsorted(ex.t - ex.t[0], now - self.t0)), len(ex.t) - 1)
+        i = ex.sample_at(now - self.t0)
         d = state.P[0, :3] - ex.p[i]
         cov = ex.cov[i] + np.eye(3) * floor_m ** 2
         outside = float(d @ np.linalg.solve(cov, d)) > sigma * sigma
