@@ -15,6 +15,21 @@ from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
+QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| above this is an error, below it we renormalize
+
+
+def unit_quaternions(Q: np.ndarray, field_name: str) -> np.ndarray:
+    """``Q (..., 4)`` [w, x, y, z] divided by its norms; ValueError naming ``field_name`` (and, for several,
+    the first bad entry) when a norm is off 1 by more than :data:`QUATERNION_TOLERANCE`."""
+    norms = np.linalg.norm(Q, axis=-1)
+    bad = np.abs(norms - 1.0) > QUATERNION_TOLERANCE
+    if bad.any():
+        if Q.ndim == 1:
+            raise ValueError(f"{field_name}: expected a unit quaternion [w, x, y, z], got norm {float(norms):.6g}")
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{field_name}: quaternions must have unit norm; entry {idx} has norm {norms[idx]:.6g}")
+    return Q / norms[..., None]
+
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 _X_AXIS = np.array([1.0, 0.0, 0.0])
 DIRECT_PAIRS = 512      # up to this many points :func:`diameter` compares every pair (centred Gram matrix)

@@ -33,7 +33,8 @@ from typing import Annotated
 import msgspec
 import numpy as np
 
-from .trajectory import QUATERNION_TOLERANCE, State
+from .geometry import QUATERNION_TOLERANCE
+from .trajectory import State
 
 MAX_COORDINATE = 1e6       # position units: a kilometre in metres, a metre in micrometres
 MAX_TIME = 1e10            # seconds: unix time for the next centuries
@@ -75,7 +76,8 @@ def _check_size(size: list[float], where: str) -> None:
                          f"in m, got {size}")
 
 
-def _check_quaternion(q: list[float], where: str) -> None:
+def check_quaternion(q: list[float], where: str) -> None:
+    """ValueError naming ``where`` unless ``q`` is 4 numbers of unit norm (the per-sample form, in plain Python)."""
     if len(q) != 4:
         raise ValueError(f"{where}: expected 4 numbers, got {len(q)}")
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -100,7 +102,7 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
         if n_dims not in (2, 3):
             raise ValueError(f".effector.p: expected 2 or 3 numbers, got {n_dims}")
         if effector.q is not None:
-            _check_quaternion(effector.q, ".effector.q")
+            check_quaternion(effector.q, ".effector.q")
         if effector.name == "":
             raise ValueError(".effector.name: expected a non-empty string")
         if effector.size is not None:
@@ -109,7 +111,7 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
             if len(pose.p) != n_dims:
                 raise ValueError(f".objects.{name}.p: expected {n_dims} numbers, got {len(pose.p)}")
             if pose.q is not None:
-                _check_quaternion(pose.q, f".objects.{name}.q")
+                check_quaternion(pose.q, f".objects.{name}.q")
             if pose.size is not None:
                 _check_size(pose.size, f".objects.{name}.size")
         if (effector.name or "effector") in self.objects or "" in self.objects:

@@ -26,9 +26,9 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from ._validate import as_float_array, check_finite, check_shape
+from .geometry import unit_quaternions
 
 EFFECTOR = 0
-QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| above this is an error, below it we renormalize
 
 
 def _frozen(mapping: Mapping[str, np.ndarray]) -> Mapping[str, np.ndarray]:
@@ -49,17 +49,6 @@ def _check_names(names: Any, n_points: int) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ValueError(f"names: duplicate point names in {names}")
     return names
-
-
-def _check_quaternions(Q: np.ndarray, field_name: str) -> np.ndarray:
-    norms = np.linalg.norm(Q, axis=-1)
-    bad = np.abs(norms - 1.0) > QUATERNION_TOLERANCE
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(
-            f"{field_name}: quaternions must have unit norm; entry {idx} has norm {norms[idx]:.6g}"
-        )
-    return Q / norms[..., None]
 
 
 def check_sizes(sizes: Any, names: tuple[str, ...], field_name: str = "sizes") -> Mapping[str, tuple[float, ...]]:
@@ -235,7 +224,7 @@ class Trajectory:
                 Q = Q[:, None, :]
             check_shape(Q, (n, b, 4), "Q")
             check_finite(Q, "Q")
-            Q = _check_quaternions(Q, "Q")
+            Q = unit_quaternions(Q, "Q")
         names = _check_names(names, b)
         C = _check_channels(C, n, "C", discrete=False)
         D = _check_channels(D, n, "D", discrete=True)

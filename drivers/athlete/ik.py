@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from drivers.dh import Chain
+from pft.geometry import unit_quaternions
 
 from .physics import model_xml
 
@@ -84,10 +85,7 @@ class LimbIK:
         """Joints placing the tool at ``p`` (3,) m with orientation ``quat`` (4,) [w, x, y, z], from ``q0``."""
         p = _finite(p, (3,), "p")
         quat = _finite(quat, (4,), "quat")
-        norm = float(np.linalg.norm(quat))
-        if abs(norm - 1.0) > 1e-3:
-            raise ValueError(f"quat: expected a unit quaternion [w, x, y, z], got norm {norm:.4g}")
-        quat = quat / norm
+        quat = unit_quaternions(quat, "quat")
         q = np.clip(self.chain.check_joints(q0, "q0"), self.chain.lower, self.chain.upper)
         w, lam2 = ORIENTATION_WEIGHT, self.damping ** 2
         for it in range(self.iterations + 1):

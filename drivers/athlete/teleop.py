@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pft.geometry import qcontinuous, slerp
+from pft.geometry import qcontinuous, slerp, unit_quaternions
 from services.schema.command import CommandMessage
 
 
@@ -38,8 +38,7 @@ class Setpoints:
         for name, x, k in (("p", p, 3), ("q", q, 4)):
             if x.shape != (n, k) or not np.all(np.isfinite(x)):
                 raise ValueError(f"{name}: expected finite values of shape ({n}, {k}), got {x.shape}")
-        if np.any(np.abs(np.linalg.norm(q, axis=1) - 1.0) > 1e-3):
-            raise ValueError("q: expected unit quaternions [w, x, y, z]")
+        q = unit_quaternions(q, "q")
         if gripper.shape != (n,) or not np.all(np.isin(gripper, (0, 1))):
             raise ValueError(f"gripper: expected {n} values 0 (open) or 1 (closed)")
         return cls(t - t[0], p, qcontinuous(q), gripper.astype(np.int64))

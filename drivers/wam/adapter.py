@@ -51,9 +51,10 @@ import can
 import numpy as np
 
 from drivers.sink import RateLimitedLog, Sink
+from pft.execute.execution import GRIPPER
+from pft.geometry import unit_quaternions
 
 from . import codec
-from pft.execute.execution import GRIPPER
 
 from .kinematics import WamModel
 from .simulator import HAND_CLOSED_COUNTS
@@ -405,12 +406,9 @@ def scene_rows(objects: dict[str, tuple[Any, Any]]) -> tuple[tuple[str, ...], np
             raise ValueError(f"objects.{name}: expected a finite position (3,) and quaternion (4,), got {p}, {q}")
         if name == "effector" or name in names:
             raise ValueError(f"objects.{name}: the name is taken")
-        norm = np.linalg.norm(q)
-        if abs(norm - 1.0) > 1e-3:
-            raise ValueError(f"objects.{name}.q: expected a unit quaternion [w, x, y, z], got norm {norm:.4g}")
         names.append(name)
         P.append(p)
-        Q.append(q / norm)
+        Q.append(unit_quaternions(q, f"objects.{name}.q"))
     return tuple(names), np.array(P).reshape(-1, 3), np.array(Q).reshape(-1, 4)
 
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pft.geometry import unit_quaternions
+
 from . import model as wam_model
 from .kinematics import READY7, wam7
 
@@ -123,6 +125,6 @@ def _check_pose(p: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray
     p, quat = np.asarray(p, dtype=float), np.asarray(quat, dtype=float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f"p: expected a finite position (3,) in metres, got {p.tolist()}")
-    if quat.shape != (4,) or not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
+    if quat.shape != (4,) or not np.all(np.isfinite(quat)):
         raise ValueError(f"quat: expected a unit quaternion [w, x, y, z], got {quat.tolist()}")
-    return p, quat
+    return p, unit_quaternions(quat, "quat")

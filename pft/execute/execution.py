@@ -17,6 +17,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from .._validate import as_float_array, check_finite, check_shape
+from ..geometry import unit_quaternions
 from ..trajectory import State
 
 GRIPPER = "gripper"   # the discrete channel a setpoint's ``gripper`` field carries
@@ -49,9 +50,7 @@ class Current:
             q = as_float_array(current.q, "current.q")
             check_shape(q, (4,), "current.q")
             check_finite(q, "current.q")
-            if abs(float(np.linalg.norm(q)) - 1.0) > 1e-3:
-                raise ValueError(f"current.q: expected a unit quaternion [w, x, y, z], got norm {np.linalg.norm(q):.6g}")
-            q = q / np.linalg.norm(q)
+            q = unit_quaternions(q, "current.q")
         return cls(p, v, q)
 
 

@@ -35,7 +35,7 @@ from scipy.interpolate import CubicSpline
 from scipy.linalg import solveh_banded
 
 from .._validate import as_float_array, check_finite, check_shape
-from ..geometry import quat_to_matrix
+from ..geometry import quat_to_matrix, unit_quaternions
 from ..trajectory import State
 from .limits import ExecutionLimits
 
@@ -70,9 +70,7 @@ class Obstacle:
         qq = np.array([1.0, 0.0, 0.0, 0.0]) if q is None else as_float_array(q, "obstacle.q")
         check_shape(qq, (4,), "obstacle.q")
         check_finite(qq, "obstacle.q")
-        if abs(float(np.linalg.norm(qq)) - 1.0) > 1e-3:
-            raise ValueError(f"obstacle.q: expected a unit quaternion [w, x, y, z], got {qq.tolist()}")
-        return cls(c, s, qq / np.linalg.norm(qq), str(name))
+        return cls(c, s, unit_quaternions(qq, "obstacle.q"), str(name))
 
     @property
     def is_sphere(self) -> bool:

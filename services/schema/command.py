@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, ClassVar
 
 import msgspec
+
+from pft.sample import check_quaternion
 
 from .base import Count, Message
 
@@ -41,11 +42,10 @@ class CommandMessage(Message, frozen=True):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name, n in (("p", 3), ("q", 4), ("velocity", 3), ("stiffness", 9), ("rotational_stiffness", 3)):
+        for name, n in (("p", 3), ("velocity", 3), ("stiffness", 9), ("rotational_stiffness", 3)):
             if len(getattr(self, name)) != n:
                 raise ValueError(f".{name}: expected {n} numbers, got {len(getattr(self, name))}")
-        if abs(math.sqrt(sum(x * x for x in self.q)) - 1.0) > 1e-3:
-            raise ValueError(".q: expected a unit quaternion [w, x, y, z]")
+        check_quaternion(self.q, ".q")
         k = self.stiffness
         if any(abs(k[3 * i + j] - k[3 * j + i]) > 1e-6 * (1.0 + abs(k[3 * i + j])) for i in range(3) for j in range(i)):
             raise ValueError(".stiffness: expected a symmetric 3 x 3 matrix (row-major)")
