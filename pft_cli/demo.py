@@ -37,14 +37,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _bars(loglik: dict[str, float], width: int = 28, rows: int = 4) -> list[str]:
-    """The leading labels as bars whose length is the posterior probability (softmax of log likelihoods)."""
-    import numpy as np
-    labels = list(loglik)
-    ll = np.array([loglik[k] for k in labels])
-    post = np.exp(ll - ll.max())
-    post /= post.sum()
-    return [f"    {labels[i]:8s} {'#' * int(round(post[i] * width)):<{width}} {post[i]:5.2f}  ll={ll[i]:9.2f}"
-            for i in np.argsort(-post)[:rows]]
+    """The leading labels as bars whose length is the posterior probability (:func:`pft.offer.posterior`)."""
+    from pft.offer import posterior
+    post = posterior(loglik)
+    return [f"    {k:8s} {'#' * int(round(post[k] * width)):<{width}} {post[k]:5.2f}  ll={loglik[k]:9.2f}"
+            for k in sorted(post, key=post.get, reverse=True)[:rows]]
 
 
 def _trials(args: argparse.Namespace):
