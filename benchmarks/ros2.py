@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.report import Report, Table
-from drivers.ros2.mapping import POSE_STAMPED
+from drivers.ros2.cdr import POSE_STAMPED
 
 OVERHEAD_LIMIT_S = 0.3e-3
 BAGS_LIMIT_S = 5.0
@@ -116,7 +116,7 @@ def write_bags(directory: Path, n_bags: int, n_samples: int) -> list[Path]:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from drivers.ros2.bags import pose_stamped
-    from drivers.ros2.mapping import typestore
+    from drivers.ros2.cdr import typestore
 
     ts, rng, paths = typestore(), np.random.default_rng(0), []
     Bool = ts.types["std_msgs/msg/Bool"]

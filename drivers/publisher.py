@@ -16,6 +16,7 @@ import numpy as np
 import zenoh
 
 from pft import State
+from pft.sample import Sample
 from drivers.sink import RateLimitedLog
 from services import keys, schema
 
@@ -49,6 +50,13 @@ class ZenohSink:
               C: Mapping[str, float], D: Mapping[str, int]) -> None:
         """Publish one sample; ``P (n_points, 3)`` metres, ``Q (n_points, 4)`` [w, x, y, z], row 0 the effector."""
         msg = schema.StateMessage.from_state(self.robot, self.seq, State(float(t), P, Q, tuple(names), C, D))
+        self._state.put(schema.encode(msg))
+        self.seq += 1
+
+    def sample(self, sample: Sample) -> None:
+        """Publish one :class:`~pft.sample.Sample` as it stands (drivers that assemble samples themselves)."""
+        msg = schema.StateMessage(sample.t, sample.effector, sample.objects, sample.C, sample.D, robot=self.robot,
+                                  seq=self.seq)
         self._state.put(schema.encode(msg))
         self.seq += 1
 

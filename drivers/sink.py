@@ -36,6 +36,11 @@ class MemorySink:
         with self._lock:
             self.states.append((t, np.array(P), np.array(Q), tuple(names), dict(C), dict(D)))
 
+    def sample(self, sample) -> None:
+        """A whole :class:`~pft.sample.Sample`, kept as its state's ``(t, P, Q, names, C, D)``."""
+        s = sample.to_state()
+        self.state(s.t, s.P, s.Q, s.names, s.C, s.D)
+
     def status(self, ok, detail) -> None:
         with self._lock:
             self.statuses.append((bool(ok), dict(detail)))

@@ -13,8 +13,9 @@ from rosbags.rosbag1 import Writer as Writer1                      # noqa: E402
 from rosbags.rosbag2 import StoragePlugin, Writer                  # noqa: E402
 
 from drivers.ros2.bags import load_demo_paths, read_bag, recording_mapping, write_mcap   # noqa: E402
-from drivers.ros2.mapping import (JOINT_STATE, TF_MESSAGE, Assembler, mapping_from_dict,  # noqa: E402
-                                  typestore)
+from drivers.ros2 import cdr                                       # noqa: E402
+from drivers.ros2.cdr import JOINT_STATE, TF_MESSAGE, typestore    # noqa: E402
+from drivers.ros2.mapping import Assembler, mapping_from_dict      # noqa: E402
 from drivers.ros2.bags import pose_stamped                         # noqa: E402
 from pft import TaskLibrary, Trajectory                            # noqa: E402
 from pft.geometry import axis_angle, qrotate                 # noqa: E402
@@ -154,7 +155,7 @@ def test_joint_state_chain_gives_the_tool_pose_and_a_gripper_joint():
                                                           frame_id=""),
                          name=[*chain.names, "finger"], position=np.r_[q, 0.03], velocity=np.array([]),
                          effort=np.array([]))
-    sample = asm.feed("/joint_states", msg, 0)
+    sample = asm.feed("/joint_states", cdr.decode(typestore().serialize_cdr(msg, JOINT_STATE), JOINT_STATE), 0)
     p, quat = chain.pose(q)
     np.testing.assert_allclose(sample.effector.p, p)
     assert sample.t == 3.0 and sample.D == {"hand": 1} and sample.C == {"knee": -1.0}

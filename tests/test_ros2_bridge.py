@@ -14,7 +14,7 @@ pytest.importorskip("rosbags")
 from drivers.ros2 import rmw                                       # noqa: E402
 from drivers.ros2.bags import pose_stamped                         # noqa: E402
 from drivers.ros2.bridge import DIAGNOSTIC, STRING                 # noqa: E402
-from drivers.ros2.mapping import decode_cdr                        # noqa: E402
+from drivers.ros2.cdr import deserialize                          # noqa: E402
 from pft import TaskLibrary, Trajectory                            # noqa: E402
 from services import client, keys, schema                          # noqa: E402
 from services.harness import Collector, LocalCluster, spawn_pft, stop_processes, wait_until   # noqa: E402
@@ -78,9 +78,9 @@ def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
             talker = rmw.RosNode(session, "talker", domain=5)
             pub = talker.publisher("/arm1/ee_pose", "geometry_msgs/msg/PoseStamped")
             talker.subscribe("/pft/arm1/best", STRING, lambda key, raw, att: best.append(
-                (key, decode_cdr(raw, STRING).data, rmw.decode_attachment(att))))
+                (key, deserialize(raw, STRING).data, rmw.decode_attachment(att))))
             talker.subscribe("/pft/arm1/likelihoods", DIAGNOSTIC,
-                             lambda key, raw, att: diagnostics.append(decode_cdr(raw, DIAGNOSTIC)))
+                             lambda key, raw, att: diagnostics.append(deserialize(raw, DIAGNOSTIC)))
             proc = spawn_pft(tmp_path, "bridge", "drive", "ros2", "--map", str(mapping), "--mode", "client",
                              "--connect", cluster.hub)
             wait_until(lambda: statuses, 30, "bridge status")

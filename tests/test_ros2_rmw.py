@@ -12,7 +12,8 @@ pytest.importorskip("rosbags")
 from drivers.ros2 import rmw                                       # noqa: E402
 from drivers.ros2.bags import pose_stamped                         # noqa: E402
 from drivers.ros2.bridge import Ros2Bridge                         # noqa: E402
-from drivers.ros2.mapping import MessageError, mapping_from_dict, typestore   # noqa: E402
+from drivers.ros2.cdr import MessageError, typestore                # noqa: E402
+from drivers.ros2.mapping import mapping_from_dict                 # noqa: E402
 from drivers.sink import MemorySink                                # noqa: E402
 from services.harness import free_port                             # noqa: E402
 from services.session import ZenohOptions, open_session            # noqa: E402
@@ -117,7 +118,7 @@ def test_the_type_hashes_used_are_the_same_in_later_distributions():
     from rosbags.typesys import Stores, get_typestore
 
     from drivers.ros2.bridge import DIAGNOSTIC, STRING
-    from drivers.ros2.mapping import BOOL, FLOAT64, JOINT_STATE, POSE_STAMPED, TF_MESSAGE
+    from drivers.ros2.cdr import BOOL, FLOAT64, JOINT_STATE, POSE_STAMPED, TF_MESSAGE
     used = (POSE_STAMPED, TF_MESSAGE, JOINT_STATE, BOOL, FLOAT64, STRING, DIAGNOSTIC)
     for store in (Stores.ROS2_IRON, Stores.ROS2_KILTED, Stores.ROS2_LYRICAL):
         other = get_typestore(store)
@@ -125,7 +126,7 @@ def test_the_type_hashes_used_are_the_same_in_later_distributions():
 
 
 def test_a_late_bridge_gets_the_static_transforms_sent_before_it_started(sessions):
-    from drivers.ros2.mapping import TF_MESSAGE
+    from drivers.ros2.cdr import TF_MESSAGE
     a, b = sessions
     T = typestore().types
     talker = rmw.RosNode(b, "tf_pub")

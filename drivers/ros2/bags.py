@@ -17,8 +17,9 @@ import numpy as np
 from pft.recording import load_demos
 from pft.trajectory import Trajectory
 
-from .mapping import (BOOL, FLOAT64, POSE_STAMPED, Assembler, Mapping, MessageError, load_mapping,
-                      mapping_from_dict, typestore)
+from . import cdr
+from .cdr import BOOL, FLOAT64, POSE_STAMPED, MessageError, typestore
+from .mapping import Assembler, Mapping, load_mapping, mapping_from_dict
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 MAPPING_FILE = "pft-mapping.json"   # written into a recording's bag directory: how to read it back
@@ -42,7 +43,9 @@ def read_bag(path: str | Path, mapping: Mapping) -> Trajectory:
             _check_connections(path, conns, topics, mapping)
             for conn, stamp, raw in reader.messages(connections=conns):
                 try:
-                    sample = assembler.feed(conn.topic, reader.deserialize(raw, conn.msgtype), stamp)
+                    msg = (cdr.decode(raw, conn.msgtype) if reader.is2 else
+                           cdr.from_message(reader.deserialize(raw, conn.msgtype), conn.msgtype))
+                    sample = assembler.feed(conn.topic, msg, stamp)
                 except MessageError as exc:
                     raise ValueError(f"{path}: {conn.topic}: {exc}") from None
                 except Exception as exc:   # rosbags' deserializers raise assorted errors on corrupt data

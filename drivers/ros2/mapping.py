@@ -29,21 +29,12 @@ import numpy as np
 from pft.codec import PayloadError, convert
 from pft.sample import Pose, Sample
 
+from .cdr import BOOL, FLOAT64, JOINT_STATE, POSE_STAMPED, TF_MESSAGE, Decoded, MessageError
 from .tf import TfTree, matrix_pose, pose_matrix
 
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-TF_MESSAGE = "tf2_msgs/msg/TFMessage"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-BOOL = "std_msgs/msg/Bool"
-FLOAT64 = "std_msgs/msg/Float64"
 POSE_TYPES = (POSE_STAMPED, TF_MESSAGE, JOINT_STATE)
 C_TYPES = (FLOAT64, JOINT_STATE)
 D_TYPES = (BOOL, JOINT_STATE)
-DISTRO = "jazzy"   # the typestore (message definitions and RIHS01 hashes) of the supported distribution
-
-
-class MessageError(ValueError):
-    """A ROS message that does not decode or does not fit the mapping (counted, never published)."""
 
 
 class Source(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -137,69 +128,46 @@ def load_mapping(path: str | Path) -> Mapping:
     return mapping_from_dict(doc, str(path), path.parent)
 
 
-@lru_cache(maxsize=None)
-def typestore():
-    """The rosbags typestore of :data:`DISTRO` (message definitions, CDR codecs, RIHS01 hashes)."""
-    from rosbags.typesys import Stores, get_typestore
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-def decode_cdr(raw: bytes | memoryview, typename: str) -> Any:
-    """A CDR payload as a rosbags message object; :class:`MessageError` if it does not decode as ``typename``."""
-    try:
-        return typestore().deserialize_cdr(raw, typename)
-    except Exception as exc:   # rosbags raises assorted struct/index/key errors on truncated or foreign data
-        raise MessageError(f"{typename}: payload does not decode as CDR ({type(exc).__name__}: {exc})") from None
-
-
-def ros_pose(pose: Any, where: str) -> tuple[list[float], list[float]]:
-    """``geometry_msgs/Pose`` or ``Transform`` → (p [x, y, z] m, q [w, x, y, z]); a zero/non-finite one rejected."""
-    p = getattr(pose, "position", None) or pose.translation
-    o = getattr(pose, "orientation", None) or pose.rotation
+def ros_pose(pose: tuple[float, ...], where: str) -> tuple[list[float], list[float]]:
+    """``(px, py, pz, qx, qy, qz, qw)`` → (p [x, y, z] m, q [w, x, y, z] normalized); a zero/non-finite one
+    rejected."""
+    x, y, z, qx, qy, qz, qw = pose
+    norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     # plain floats: one pose per message, where small numpy arrays cost more than the arithmetic
-    P, q = [float(p.x), float(p.y), float(p.z)], [float(o.w), float(o.x), float(o.y), float(o.z)]
-    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    if not (norm >= 1e-6 and math.isfinite(norm) and all(map(math.isfinite, P))):
-        raise MessageError(f"{where}: pose must be finite with a non-zero quaternion, got p={P}, q={q}")
-    return P, [v / norm for v in q]
+    if not (norm >= 1e-6 and math.isfinite(norm) and math.isfinite(x + y + z)):
+        raise MessageError(f"{where}: pose must be finite with a non-zero quaternion, got p={[x, y, z]}, "
+                           f"q={[qw, qx, qy, qz]}")
+    return [x, y, z], [qw / norm, qx / norm, qy / norm, qz / norm]
 
 
-def stamp_seconds(msg: Any, fallback_ns: int) -> float:
-    """The header stamp (s) of ``msg`` (the first transform's for a TFMessage), else ``fallback_ns``."""
-    header = getattr(msg, "header", None)
-    if header is None and getattr(msg, "transforms", None):
-        header = msg.transforms[0].header
-    if header is not None and (header.stamp.sec or header.stamp.nanosec):
-        return header.stamp.sec + header.stamp.nanosec * 1e-9
-    return fallback_ns * 1e-9
-
-
-def _joint_positions(msg: Any, where: str) -> dict[str, float]:
-    if len(msg.name) != len(msg.position):
-        raise MessageError(f"{where}: {len(msg.name)} joint names but {len(msg.position)} positions")
-    return dict(zip(msg.name, np.asarray(msg.position, dtype=float).tolist()))
+def _joint_positions(msg: Decoded, where: str) -> dict[str, float]:
+    names, position = msg.value
+    if len(names) != len(position):
+        raise MessageError(f"{where}: {len(names)} joint names but {len(position)} positions")
+    return dict(zip(names, position))
 
 
 class Assembler:
     """ROS messages in, pft :class:`~pft.sample.Sample` out, by a :class:`Mapping`.
 
-    :meth:`feed` takes one decoded message of a mapped topic and returns the sample it completes (a message on
-    the effector's topic once every point and channel has a value) or None. Counters: ``samples``,
-    ``waiting`` (effector messages before everything was seen), ``stale`` (times not increasing).
+    :meth:`feed` takes one :class:`~drivers.ros2.cdr.Decoded` message of a mapped topic and returns the sample
+    it completes (a message on the effector's topic once every point and channel has a value) or None.
+    Counters: ``samples``, ``waiting`` (effector messages before everything was seen), ``stale`` (times not
+    increasing).
     """
 
     def __init__(self, mapping: Mapping) -> None:
         self.mapping = mapping
         self.tf = TfTree()
-        self._poses: dict[str, tuple[list[float], list[float]]] = {}
-        self._joints: dict[str, dict[str, float]] = {}
+        self._poses: dict[str, Pose] = {}   # frozen, so an unchanged object's Pose is shared by samples
         self._C: dict[str, float] = {}
         self._D: dict[str, int] = {}
-        self._last_t = -np.inf
+        self._last_t = -math.inf
         self.samples = self.waiting = self.stale = 0
         self._chains = {s.chain: _load_chain(s.chain) for _, s in mapping.sources() if s.chain}
         self._points = {"effector": mapping.effector, **mapping.objects}
-        self._by_topic: dict[str, list[Callable[[Any], None]]] = {}
+        self._tf_points = [(n, s) for n, s in self._points.items() if s.type == TF_MESSAGE]
+        self._by_topic: dict[str, list[Callable[[Decoded], None]]] = {}
         for name, src in self._points.items():
             self._on(src.topic, self._pose_reader(name, src))
         for name, src in mapping.C.items():
@@ -210,40 +178,41 @@ class Assembler:
             if typ == TF_MESSAGE:
                 self._by_topic.setdefault(topic, []).insert(0, self._tf_reader(topic == mapping.tf_static))
 
-    def _on(self, topic: str, reader: Callable[[Any], None] | None) -> None:
+    def _on(self, topic: str, reader: Callable[[Decoded], None] | None) -> None:
         if reader is not None:
             self._by_topic.setdefault(topic, []).append(reader)
 
-    def _tf_reader(self, static: bool) -> Callable[[Any], None]:
-        def read(msg: Any) -> None:
-            for tr in msg.transforms:
-                p, q = ros_pose(tr.transform, f"tf {tr.header.frame_id}→{tr.child_frame_id}")
+    def _tf_reader(self, static: bool) -> Callable[[Decoded], None]:
+        def read(msg: Decoded) -> None:
+            for parent, child, pose in msg.value:
+                p, q = ros_pose(pose, f"tf {parent}→{child}")
                 try:
-                    self.tf.set(tr.header.frame_id, tr.child_frame_id, pose_matrix(p, q), static=static)
+                    self.tf.set(parent, child, pose_matrix(p, q), static=static)
                 except ValueError as exc:
                     raise MessageError(str(exc)) from None
         return read
 
-    def _pose_reader(self, name: str, src: Source) -> Callable[[Any], None] | None:
+    def _pose_reader(self, name: str, src: Source) -> Callable[[Decoded], None] | None:
+        where = f"{src.topic}.pose"
         if src.type == POSE_STAMPED:
-            def read(msg: Any) -> None:
-                self._poses[name] = ros_pose(msg.pose, f"{src.topic}.pose")
+            def read(msg: Decoded) -> None:
+                self._poses[name] = Pose(*ros_pose(msg.value, where))
             return read
         if src.type == JOINT_STATE:
             chain = self._chains[src.chain]
 
-            def read_joints(msg: Any) -> None:
+            def read_joints(msg: Decoded) -> None:
                 joints = _joint_positions(msg, src.topic)
                 missing = [j for j in chain.names if j not in joints]
                 if missing:
                     raise MessageError(f"{src.topic}: joints {missing} of chain {src.chain} are missing")
                 p, q = chain.pose(np.array([joints[j] for j in chain.names]))
-                self._poses[name] = (p.tolist(), q.tolist())
+                self._poses[name] = Pose(p.tolist(), q.tolist())
             return read_joints
         return None   # tf poses are looked up when a sample is made
 
-    def _channel_reader(self, into: dict, name: str, src: Source, kind: type) -> Callable[[Any], None]:
-        def read(msg: Any) -> None:
+    def _channel_reader(self, into: dict, name: str, src: Source, kind: type) -> Callable[[Decoded], None]:
+        def read(msg: Decoded) -> None:
             if src.type == JOINT_STATE:
                 joints = _joint_positions(msg, src.topic)
                 if src.joint not in joints:
@@ -251,32 +220,34 @@ class Assembler:
                 value = joints[src.joint]
                 into[name] = float(value) if src.above is None else int(value > src.above)
             else:
-                into[name] = kind(msg.data)
+                into[name] = kind(msg.value)
         return read
 
-    def feed(self, topic: str, msg: Any, stamp_ns: int) -> Sample | None:
-        """One decoded message of ``topic`` (``stamp_ns`` its receive/bag time) → the sample it completes."""
+    def feed(self, topic: str, msg: Decoded, stamp_ns: int) -> Sample | None:
+        """One message of ``topic`` (``stamp_ns`` its receive/bag time, used when the header has no stamp) →
+        the sample it completes."""
         for read in self._by_topic.get(topic, ()):
             read(msg)
         eff = self.mapping.effector
         if topic != eff.topic or (eff.type == TF_MESSAGE and not self._moves(msg, eff.frame)):
             return None
-        return self._sample(stamp_seconds(msg, stamp_ns))
+        return self._sample((msg.stamp_ns or stamp_ns) * 1e-9)
 
-    def _moves(self, msg: Any, frame: str) -> bool:
+    def _moves(self, msg: Decoded, frame: str) -> bool:
         """Whether a tf message updates a frame on the path of ``frame`` to its root."""
         path = set(self.tf.ancestors(frame))
-        return any(tr.child_frame_id in path for tr in msg.transforms)
+        return any(child in path for _, child, _ in msg.value)
 
     def _sample(self, t: float) -> Sample | None:
-        poses = {}
-        for name, src in self._points.items():
-            pose = self._tf_pose(src) if src.type == TF_MESSAGE else self._poses.get(name)
-            if pose is None:
-                self.waiting += 1
-                return None
-            poses[name] = pose
-        if len(self._C) < len(self.mapping.C) or len(self._D) < len(self.mapping.D):
+        for name, src in self._tf_points:
+            T = self.tf.lookup(src.parent, src.frame)
+            if T is None:
+                self._poses.pop(name, None)
+            else:
+                p, q = matrix_pose(T)
+                self._poses[name] = Pose(p.tolist(), q.tolist())
+        poses = self._poses
+        if len(poses) < len(self._points) or len(self._C) < len(self.mapping.C) or len(self._D) < len(self.mapping.D):
             self.waiting += 1
             return None
         if t <= self._last_t:
@@ -284,15 +255,7 @@ class Assembler:
             return None
         self._last_t = t
         self.samples += 1
-        eff = poses.pop("effector")
-        return Sample(t, Pose(*eff), {n: Pose(*pq) for n, pq in poses.items()}, dict(self._C), dict(self._D))
-
-    def _tf_pose(self, src: Source) -> tuple[list[float], list[float]] | None:
-        T = self.tf.lookup(src.parent, src.frame)
-        if T is None:
-            return None
-        p, q = matrix_pose(T)
-        return p.tolist(), q.tolist()
+        return Sample(t, poses["effector"], {n: poses[n] for n in self.mapping.objects}, dict(self._C), dict(self._D))
 
 
 @lru_cache(maxsize=None)

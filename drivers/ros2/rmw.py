@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import re
+import struct
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -25,10 +26,12 @@ from zenoh.ext import (CacheConfig, HistoryConfig, Int64, declare_advanced_publi
 
 from pft.codec import PayloadError
 
-from .mapping import MessageError, typestore
+from .cdr import MessageError, typestore
 
 LIVELINESS = "@ros2_lv"
 GID_SIZE = 16
+KEY_CACHE = 64   # distinct data keys a subscription remembers parsed (a topic has one per type and hash)
+_ATTACHMENT = struct.Struct("<qqB16s")   # the usual attachment: the gid's LEB128 length is the one byte 16
 _ROS_NAME = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
 
 
@@ -88,6 +91,9 @@ def encode_attachment(seq: int, stamp_ns: int, gid: bytes) -> bytes:
 
 def decode_attachment(data: Any) -> tuple[int, int, bytes]:
     """``(sequence_number, source_timestamp ns, source_gid)``; :class:`MessageError` if malformed."""
+    if isinstance(data, bytes) and len(data) == _ATTACHMENT.size and data[16] == GID_SIZE:
+        seq, stamp, _, gid = _ATTACHMENT.unpack(data)
+        return seq, stamp, gid
     raw = data if isinstance(data, zenoh.ZBytes) else zenoh.ZBytes(bytes(data))
     try:
         seq, stamp, gid = z_deserialize(tuple[Int64, Int64, bytes], raw)
@@ -198,14 +204,7 @@ class RosNode:
                   transient_local: bool = False) -> None:
         """Subscribe to ``topic`` of any type and hash (the callback checks them); token when ``typename``;
         ``transient_local`` also fetches what transient-local publishers kept (also those that start later)."""
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                key: TopicKey | MessageError = parse_topic_key(sample.key_expr)
-            except MessageError as exc:
-                key = exc
-            att = sample.attachment
-            callback(key, sample.payload.to_bytes(), None if att is None else att.to_bytes())
-
+        on_sample = self.handler(callback)
         key = topic_key(self.domain, topic, None)
         if transient_local:
             self._owned.append(declare_advanced_subscriber(
@@ -217,6 +216,25 @@ class RosNode:
             self._owned.append(self.session.liveliness().declare_token(
                 endpoint_token(self.domain, self.zid, self.nid, next(self.ids), "MS", self.name, topic, typename,
                                depth=depth, transient_local=transient_local, namespace=self.namespace)))
+
+    def handler(self, callback: Callable[[TopicKey | MessageError, bytes, bytes | None], None]
+                ) -> Callable[[zenoh.Sample], None]:
+        """The Zenoh callback that parses a sample's key (each distinct key once) and calls ``callback``."""
+        parsed: dict[str, TopicKey | MessageError] = {}
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            name = str(sample.key_expr)
+            key = parsed.get(name)
+            if key is None:
+                try:
+                    key = parse_topic_key(name)
+                except MessageError as exc:
+                    key = exc
+                if isinstance(key, TopicKey) and len(parsed) < KEY_CACHE:
+                    parsed[name] = key
+            att = sample.attachment
+            callback(key, sample.payload.to_bytes(), None if att is None else att.to_bytes())
+        return on_sample
 
     def close(self) -> None:
         for thing in reversed(self._owned):
