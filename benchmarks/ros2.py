@@ -5,10 +5,12 @@ bridge
     A second process, a client of that peer, runs a simulated rmw_zenoh node publishing
     ``geometry_msgs/msg/PoseStamped`` at ``--rate`` (500 Hz) for ``--duration`` s (10; 3 with ``--quick``),
     interleaved tick by tick with native pft state of another robot, and subscribes to both robots' state.
-    ``bridge callback`` is the bridge's own time per message
-    (attachment, CDR decode, mapping, state encode and put), p50/p99; ``end-to-end`` is wall time from
-    ``put`` to the arrival of the state in that process (same clock); both streams pass the peer, the ROS one
-    through the bridge, so the difference of their figures is the bridge's cost on the way.
+    ``bridge callback`` is the bridge's own time per message: the whole Zenoh callback of the ROS topic's
+    subscription (key, payload and attachment read, CDR decode, mapping, state encode and put), from
+    ``perf_counter_ns`` at its entry to its return, p50/p99, the bridge set up as ``pft drive ros2`` sets it up
+    (``gc.freeze`` after start-up). ``end-to-end`` is wall time from ``put`` to the arrival of the state in
+    that process (same clock); both streams pass the peer, the ROS one through the bridge, so the difference
+    of their figures is the bridge's cost on the way plus the extra hop into and out of Python.
 bags
     ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
     (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
@@ -31,7 +33,7 @@ OVERHEAD_LIMIT_S = 0.3e-3
 BAGS_LIMIT_S = 5.0
 
 
-def _percentiles(x: list[float]) -> tuple[float, float]:
+def _percentiles(x: list[float] | np.ndarray) -> tuple[float, float]:
     a = np.asarray(x, dtype=float)
     return (float(np.percentile(a, 50)), float(np.percentile(a, 99))) if a.size else (float("nan"), float("nan"))
 
@@ -76,6 +78,7 @@ def _streams(endpoint: str, rate: float, n: int, out: str) -> None:
 
 def bridge_run(rate: float, duration: float) -> dict:
     """The bridge here, both streams from another process for ``duration`` s at ``rate`` Hz; seconds."""
+    import gc
     import json
     import subprocess
     import sys
@@ -87,25 +90,33 @@ def bridge_run(rate: float, duration: float) -> dict:
     from services.harness import free_port
     from services.session import ZenohOptions, open_session
 
-    class TimedBridge(Ros2Bridge):
-        def on_message(self, *args) -> None:
-            t0 = time.perf_counter()
-            super().on_message(*args)
-            busy.append(time.perf_counter() - t0)
+    class TimedNode(rmw.RosNode):
+        def handler(self, callback):
+            inner = super().handler(callback)
 
-    busy: list[float] = []
+            def timed(sample) -> None:
+                t0 = time.perf_counter_ns()
+                inner(sample)
+                busy.append(time.perf_counter_ns() - t0)
+            return timed
+
+    busy: list[int] = []
     endpoint, n = f"tcp/127.0.0.1:{free_port()}", int(rate * duration)
     mapping = mapping_from_dict({"robot": "ros2",
                                  "effector": {"topic": "/ee_pose", "type": POSE_STAMPED}})
     with tempfile.TemporaryDirectory() as tmp, open_session(ZenohOptions(listen=(endpoint,))) as session:
         sink = ZenohSink(session, "ros2", "ros2")
-        bridge = TimedBridge(rmw.RosNode(session, "pft_bridge"), mapping, sink)
+        bridge = Ros2Bridge(TimedNode(session, "pft_bridge"), mapping, sink)
+        gc.collect()
+        gc.freeze()
         out = Path(tmp) / "latencies.json"
         subprocess.run([sys.executable, "-m", "benchmarks.ros2", endpoint, str(rate), str(n), str(out)],
                        check=True, timeout=duration + 60.0)
         sink.close()
         arrivals = json.loads(out.read_text())
-    result = {"sent": n, "bridge_busy": _percentiles(busy), "n_busy": len(busy), "counters": bridge.stats()}
+    gc.unfreeze()
+    result = {"sent": n, "bridge_busy": _percentiles(np.asarray(busy) * 1e-9), "n_busy": len(busy),
+              "counters": bridge.stats()}
     for name, lat in arrivals.items():
         result[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
     return result

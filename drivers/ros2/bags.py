@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
 from pft.recording import load_demos
 from pft.trajectory import Trajectory
 
-from . import cdr
+from . import cdr, columns
 from .cdr import BOOL, FLOAT64, POSE_STAMPED, MessageError, typestore
+from .columns import columnar
 from .mapping import Assembler, Mapping, load_mapping, mapping_from_dict
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
@@ -31,29 +32,78 @@ def is_bag(path: str | Path) -> bool:
     return path.suffix in BAG_SUFFIXES or (path / "metadata.yaml").is_file()
 
 
-def read_bag(path: str | Path, mapping: Mapping) -> Trajectory:
-    """One bag → one demonstration; ``ValueError`` naming the bag, the topic and the problem."""
+def read_bag(path: str | Path, mapping: Mapping, *, by_columns: bool = True) -> Trajectory:
+    """One bag → one demonstration; ``ValueError`` naming the bag, the topic and the problem.
+
+    rosbag2 payloads are read by :mod:`.cdr`, column-wise (:mod:`.columns`) where the mapping and the payloads
+    allow it and ``by_columns``; ROS 1 bags through rosbags' decode. Both give the assembler's samples.
+    """
+    path = Path(path)
+    if path.suffix == ".bag":
+        return _read_ros1(path, mapping)
+    from rosbags.rosbag2 import Reader, ReaderError
+
+    topics = mapping.topics()
+    try:
+        with Reader(path) as reader:
+            conns = [c for c in reader.connections if c.topic in topics]
+            _check_connections(path, conns, topics, mapping)
+            if not (by_columns and columnar(mapping)):
+                return _assemble(path, mapping, ((c.topic, c.msgtype, t, raw) for c, t, raw in
+                                                 reader.messages(connections=conns)), cdr.decode)
+            index = {topic: i for i, topic in enumerate(topics)}
+            raws: dict[str, list[bytes]] = {topic: [] for topic in topics}
+            order, stamps = [], []
+            for conn, stamp, raw in reader.messages(connections=conns):
+                raws[conn.topic].append(raw)
+                order.append(index[conn.topic])
+                stamps.append(stamp)
+    except (ReaderError, FileNotFoundError) as exc:
+        raise ValueError(f"{path}: not a readable bag ({exc})") from None
+    try:
+        return columns.trajectory(mapping, np.array(order, dtype=np.intp), np.array(stamps, dtype=np.int64), raws,
+                                  str(path))
+    except columns.Declined:
+        return _assemble(path, mapping, _in_order(order, stamps, raws, topics), cdr.decode)
+
+
+def _in_order(order: list[int], stamps: list[int], raws: dict[str, list[bytes]], topics: dict[str, str]):
+    """The collected messages again one by one: ``(topic, type, stamp, payload)`` in bag order."""
+    names, taken = list(raws), dict.fromkeys(raws, 0)
+    for i, stamp in zip(order, stamps):
+        topic = names[i]
+        yield topic, topics[topic], stamp, raws[topic][taken[topic]]
+        taken[topic] += 1
+
+
+def _read_ros1(path: Path, mapping: Mapping) -> Trajectory:
     from rosbags.highlevel import AnyReader, AnyReaderError
 
-    path, topics = Path(path), mapping.topics()
-    assembler, samples = Assembler(mapping), []
+    topics = mapping.topics()
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:
             conns = [c for c in reader.connections if c.topic in topics]
             _check_connections(path, conns, topics, mapping)
-            for conn, stamp, raw in reader.messages(connections=conns):
-                try:
-                    msg = (cdr.decode(raw, conn.msgtype) if reader.is2 else
-                           cdr.from_message(reader.deserialize(raw, conn.msgtype), conn.msgtype))
-                    sample = assembler.feed(conn.topic, msg, stamp)
-                except MessageError as exc:
-                    raise ValueError(f"{path}: {conn.topic}: {exc}") from None
-                except Exception as exc:   # rosbags' deserializers raise assorted errors on corrupt data
-                    raise ValueError(f"{path}: {conn.topic}: message does not decode ({exc})") from None
-                if sample is not None:
-                    samples.append(sample)
+            return _assemble(path, mapping, ((c.topic, c.msgtype, t, raw) for c, t, raw in
+                                             reader.messages(connections=conns)),
+                             lambda raw, typ: cdr.from_message(reader.deserialize(raw, typ), typ))
     except AnyReaderError as exc:
         raise ValueError(f"{path}: not a readable bag ({exc})") from None
+
+
+def _assemble(path: Path, mapping: Mapping, messages: Iterable[tuple[str, str, int, bytes]],
+              decode: Callable[[bytes, str], cdr.Decoded]) -> Trajectory:
+    """``(topic, type, stamp ns, payload)`` in bag order through the mapping's assembler, one at a time."""
+    assembler, samples = Assembler(mapping), []
+    for topic, typ, stamp, raw in messages:
+        try:
+            sample = assembler.feed(topic, decode(raw, typ), stamp)
+        except MessageError as exc:
+            raise ValueError(f"{path}: {topic}: {exc}") from None
+        except Exception as exc:   # rosbags' deserializers raise assorted errors on corrupt data
+            raise ValueError(f"{path}: {topic}: message does not decode ({exc})") from None
+        if sample is not None:
+            samples.append(sample)
     return _stack(samples, f"{path} samples")
 
 
