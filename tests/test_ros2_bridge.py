@@ -87,7 +87,8 @@ def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
             # the bridge's own node and its topics are announced as rmw_zenoh announces them
             tokens = [rmw.parse_token(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/5/**", timeout=2.0)]
             announced = {(t["kind"], t.get("topic")) for t in tokens if t["node"].startswith("pft_")}
-            assert {("MS", "/arm1/ee_pose"), ("MP", "/pft/arm1/likelihoods"), ("MP", "/pft/arm1/best")} <= announced
+            assert {("MS", "/arm1/ee_pose"), ("MP", "/pft/arm1/likelihoods"), ("MP", "/pft/arm1/best"),
+                    ("MP", "/pft/arm1/offer")} <= announced
 
             t = _play_reach(cluster, pub, states)
             wait_until(lambda: collector.messages and collector.messages[-1].seq >= len(states) - 1, 20,

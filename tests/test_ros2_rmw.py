@@ -154,3 +154,36 @@ def test_a_late_bridge_gets_the_static_transforms_sent_before_it_started(session
     np.testing.assert_allclose(sink.states[-1][1][0], [1.5, 0.0, 0.0])
     assert rmw.endpoint_token(0, "z", 0, 1, "MP", "n", "/tf_static", TF_MESSAGE, depth=1,
                               transient_local=True).endswith("/:1:,1:,:,:,,")
+
+
+def test_offers_become_a_ros_topic_with_attachment_and_token(sessions):
+    from drivers.ros2.bridge import DIAGNOSTIC, RosOutput
+    from drivers.ros2.cdr import deserialize
+    from services import keys, schema
+    a, b = sessions
+    out = RosOutput(a, "arm1")
+    got = []
+    listener = rmw.RosNode(b, "listener")
+    listener.subscribe("/pft/arm1/offer", DIAGNOSTIC, lambda key, raw, att: got.append(
+        (key, deserialize(raw, DIAGNOSTIC), rmw.decode_attachment(att))))
+    assert _wait(lambda: any(t["kind"] == "MP" and t.get("topic") == "/pft/arm1/offer" for t in
+                             map(rmw.parse_token, (r.ok.key_expr for r in b.liveliness().get("@ros2_lv/0/**",
+                                                                                              timeout=1.0)))))
+    time.sleep(0.3)
+    offer = schema.OfferMessage("arm1", 2, 12.5, "pour", True, 0.91, 0.4, 0.35, 17, 12.25)
+    b.put(keys.offer_key("arm1"), schema.encode(offer))
+    b.put(keys.offer_key("arm1"), b'{"v":1,"robot":"arm1"}')   # not an offer: counted, not published
+    b.put(keys.offer_key("arm1"), schema.encode(schema.OfferMessage("arm1", 2, 13.0, "pour", active=False)))
+    assert _wait(lambda: len(got) == 2 and out.bad == 1)
+    (key, status, (seq, stamp, gid)), (_, withdrawn, (seq2, _, _)) = got
+    assert key.typename == DIAGNOSTIC and key.hash == rmw.type_hash(DIAGNOSTIC)
+    assert (seq, seq2, stamp, len(gid)) == (1, 2, 12_500_000_000, 16)
+    values = {kv.key: kv.value for kv in status.values}
+    assert (status.level, status.message, status.name, status.hardware_id) == (0, "pour", "pft/arm1", "arm1")
+    assert values == {"active": "true", "probability": "0.91", "margin": "0.4", "progress": "0.35",
+                      "matched": "17", "since": "12.25", "episode": "2"}
+    assert (withdrawn.level, withdrawn.message, {kv.key: kv.value for kv in withdrawn.values}["active"]) == \
+        (3, "pour", "false")
+    assert out.offers == 2
+    out.close()
+    listener.close()
