@@ -56,13 +56,14 @@ class Ros2Bridge:
         self.counters: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._topics = mapping.topics()
+        self._effector = mapping.effector.topic
         # per topic, what a payload must declare: (type name, RIHS01 hash)
         self._expect = {t: (typ, type_hash(typ)) for t, typ in self._topics.items()}
         for topic, typ in self._topics.items():
             # static transforms are sent once, transient-local: a bridge started later fetches them
             node.subscribe(topic, typ, self.on_message, transient_local=topic == mapping.tf_static)
 
-    def on_message(self, key: TopicKey | cdr.MessageError, payload: bytes, attachment: bytes | None) -> None:
+    def on_message(self, key: TopicKey | cdr.MessageError, payload: bytes, attachment: Any) -> None:
         """One rmw_zenoh sample (see :meth:`RosNode.subscribe`)."""
         with self._lock:
             self.counters["received"] += 1
@@ -77,14 +78,18 @@ class Ros2Bridge:
             self.sink.sample(sample)
             self.counters["published"] += 1
 
-    def _decode(self, key: TopicKey | cdr.MessageError, payload: bytes, attachment: bytes | None) -> Any:
+    def _decode(self, key: TopicKey | cdr.MessageError, payload: bytes, attachment: Any) -> Any:
         expect = None if isinstance(key, cdr.MessageError) else self._expect.get(key.topic)
         if expect is None or key.typename != expect[0] or key.hash != expect[1]:
             self.counters["unknown"] += 1
             log.debug("%s: unexpected type or hash, expected %s", key, expect)
             return None
-        stamp = decode_attachment(attachment)[1] if attachment is not None else time.time_ns()
-        return self.assembler.feed(key.topic, cdr.decode(payload, expect[0]), stamp)
+        msg = cdr.decode(payload, expect[0])
+        # the source timestamp stands in for a header stamp of zero, where a sample is made
+        stamp = 0
+        if not msg.stamp_ns and key.topic == self._effector:
+            stamp = decode_attachment(attachment)[1] if attachment is not None else time.time_ns()
+        return self.assembler.feed(key.topic, msg, stamp)
 
     def stats(self) -> dict[str, int]:
         with self._lock:

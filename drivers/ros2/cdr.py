@@ -30,6 +30,7 @@ CDR_LE = b"\x00\x01\x00\x00"   # encapsulation: plain CDR, little endian, no opt
 
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<iI")        # builtin_interfaces/Time: sec, nanosec
+_STAMP = struct.Struct("<iII")      # a Header at offset 4: sec, nanosec, the frame_id's length with its NUL
 _POSE = struct.Struct("<7d")
 _BOOL = struct.Struct("<?")
 _F64 = struct.Struct("<d")
@@ -75,9 +76,14 @@ def _align8(o: int) -> int:
 
 
 def _pose_stamped(raw: bytes) -> tuple[Any, int]:
-    stamp, _, o = _header(raw, 4)
-    o = _align8(o)
-    return Decoded(stamp, _POSE.unpack_from(raw, o)), o + 56
+    # _header and _align8 written out: this is the bridge's most frequent message
+    sec, nsec, n = _STAMP.unpack_from(raw, 4)
+    end = 16 + n
+    if n == 0 or raw[end - 1] != 0:
+        raise _Declined
+    raw[16:end - 1].decode()   # rosbags rejects a frame_id that is not UTF-8
+    o = 4 + ((end + 3) & ~7)
+    return Decoded(sec * 1_000_000_000 + nsec, _POSE.unpack_from(raw, o)), o + 56
 
 
 def _tf_message(raw: bytes) -> tuple[Any, int]:
@@ -146,7 +152,7 @@ def decode(raw: bytes | memoryview, typename: str) -> Decoded:
     if read is not None and raw[:4] == CDR_LE:
         try:
             out, end = read(raw)
-        except (_Declined, struct.error, UnicodeDecodeError):
+        except (_Declined, struct.error, IndexError, UnicodeDecodeError):
             pass
         else:
             if (len(raw) - end) in (0, 1, 2, 3):   # CDR pads a message to a multiple of 4 bytes

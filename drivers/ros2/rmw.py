@@ -91,6 +91,8 @@ def encode_attachment(seq: int, stamp_ns: int, gid: bytes) -> bytes:
 
 def decode_attachment(data: Any) -> tuple[int, int, bytes]:
     """``(sequence_number, source_timestamp ns, source_gid)``; :class:`MessageError` if malformed."""
+    if isinstance(data, zenoh.ZBytes):
+        data = data.to_bytes()
     if isinstance(data, bytes) and len(data) == _ATTACHMENT.size and data[16] == GID_SIZE:
         seq, stamp, _, gid = _ATTACHMENT.unpack(data)
         return seq, stamp, gid
@@ -181,7 +183,8 @@ class RosNode:
     """A ROS 2 node as rmw_zenoh declares one: a node token, then publishers and subscriptions of its own.
 
     ``callback(key, payload, attachment)`` of :meth:`subscribe` gets the :class:`TopicKey` (parsed, or the
-    :class:`MessageError` a foreign key raised), the CDR bytes and the attachment bytes (None when absent).
+    :class:`MessageError` a foreign key raised), the CDR bytes and the attachment as Zenoh has it (``ZBytes``,
+    None when absent; :func:`decode_attachment` reads it, only when needed).
     """
 
     def __init__(self, session: zenoh.Session, name: str, *, domain: int = 0, namespace: str = "") -> None:
@@ -200,7 +203,7 @@ class RosNode:
         return pub
 
     def subscribe(self, topic: str, typename: str | None,
-                  callback: Callable[[TopicKey | MessageError, bytes, bytes | None], None], depth: int = 10,
+                  callback: Callable[[TopicKey | MessageError, bytes, Any], None], depth: int = 10,
                   transient_local: bool = False) -> None:
         """Subscribe to ``topic`` of any type and hash (the callback checks them); token when ``typename``;
         ``transient_local`` also fetches what transient-local publishers kept (also those that start later)."""
@@ -217,7 +220,7 @@ class RosNode:
                 endpoint_token(self.domain, self.zid, self.nid, next(self.ids), "MS", self.name, topic, typename,
                                depth=depth, transient_local=transient_local, namespace=self.namespace)))
 
-    def handler(self, callback: Callable[[TopicKey | MessageError, bytes, bytes | None], None]
+    def handler(self, callback: Callable[[TopicKey | MessageError, bytes, Any], None]
                 ) -> Callable[[zenoh.Sample], None]:
         """The Zenoh callback that parses a sample's key (each distinct key once) and calls ``callback``."""
         parsed: dict[str, TopicKey | MessageError] = {}
@@ -232,8 +235,7 @@ class RosNode:
                     key = exc
                 if isinstance(key, TopicKey) and len(parsed) < KEY_CACHE:
                     parsed[name] = key
-            att = sample.attachment
-            callback(key, sample.payload.to_bytes(), None if att is None else att.to_bytes())
+            callback(key, sample.payload.to_bytes(), sample.attachment)
         return on_sample
 
     def close(self) -> None:
