@@ -5,7 +5,7 @@
 ``pft drive athlete-sim``    a simulated ATHLETE limb streaming MAVLink 2 over UDP
 ``pft drive athlete-bridge`` MAVLink 2 → ``state`` (joints → tool pose, ATT_POS_MOCAP → objects)
 ``pft drive replay FILE``    a recorded demonstration published as ``state`` at its own rate
-``pft drive ros2 --map M``   ROS 2 topics on rmw_zenoh keys → ``state``; likelihoods → ROS 2 topics
+``pft drive ros2 --map M``   ROS 2 topics on rmw_zenoh keys → ``state``; likelihoods, offers → ROS 2 topics
 """
 
 from __future__ import annotations
@@ -137,12 +137,13 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
 def _add_ros2(sub: argparse._SubParsersAction) -> None:
     from services.session import add_zenoh_args
 
-    p = sub.add_parser("ros2", help="ROS 2 topics (rmw_zenoh keys, CDR) → pft state; likelihoods → ROS 2 topics")
+    p = sub.add_parser("ros2", help="ROS 2 topics (rmw_zenoh keys, CDR) → pft state; "
+                                    "likelihoods, offers → ROS 2 topics")
     add_zenoh_args(p)
     p.add_argument("--map", required=True, metavar="MAPPING",
                    help="mapping file (docs/ros2.md): the topics of the effector, objects and channels")
     p.add_argument("--robot", default=None, help="robot name (default: the mapping's)")
-    p.add_argument("--no-output", action="store_true", help="do not republish likelihoods as ROS 2 topics")
+    p.add_argument("--no-output", action="store_true", help="do not republish likelihoods and offers as ROS 2 topics")
     _finish(p, {"duration": None}, _ros2)
 
 
