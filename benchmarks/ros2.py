@@ -8,9 +8,11 @@ bridge
     ``bridge callback`` is the bridge's own time per message: the whole Zenoh callback of the ROS topic's
     subscription (key, payload and attachment read, CDR decode, mapping, state encode and put), from
     ``perf_counter_ns`` at its entry to its return, p50/p99, the bridge set up as ``pft drive ros2`` sets it up
-    (``gc.freeze`` after start-up). ``end-to-end`` is wall time from ``put`` to the arrival of the state in
-    that process (same clock); both streams pass the peer, the ROS one through the bridge, so the difference
-    of their figures is the bridge's cost on the way plus the extra hop into and out of Python.
+    (``gc.freeze`` after start-up). ``end-to-end`` is wall time from just before a stream's ``put`` to the
+    arrival of its state in that process (one clock). Both streams pass the peer, the ROS one through the
+    bridge; ``end-to-end overhead`` is, per tick, the ROS stream's latency minus the native one's of the same
+    tick (the native state is put first), p50/p99: the bridge's cost on the way, with the hop into and out of
+    Python and back onto the network, and without what the machine's load does to both streams alike.
 bags
     ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
     (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
@@ -40,24 +42,29 @@ def _percentiles(x: list[float] | np.ndarray) -> tuple[float, float]:
 
 def _streams(endpoint: str, rate: float, n: int, out: str) -> None:
     """The other process: a simulated rmw_zenoh talker and a native pft driver tick by tick, and the
-    subscriber of both robots' state; writes the latencies (s) to ``out`` as JSON."""
+    subscriber of both robots' state; writes per stream ``{tick: latency s}`` to ``out`` as JSON, each
+    latency from the wall time just before that stream's ``put`` to the state's arrival here."""
     import json
 
     from drivers.publisher import ZenohSink
     from drivers.ros2 import rmw
     from drivers.ros2.bags import pose_stamped
+    from drivers.ros2.cdr import typestore
     from services import keys, schema
     from services.session import ZenohOptions, open_session
 
-    arrivals: dict[str, list[float]] = {"ros2": [], "native": []}
+    sent: dict[str, dict[float, tuple[int, float]]] = {"ros2": {}, "native": {}}   # state t → (tick, put time)
+    latency: dict[str, dict[int, float]] = {"ros2": {}, "native": {}}
 
     def on_state(robot: str):
         def cb(sample) -> None:
-            arrivals[robot].append(time.time() - schema.decode(sample.payload.to_bytes(), schema.StateMessage).t)
+            now = time.time()
+            tick, put = sent[robot].get(schema.decode(sample.payload.to_bytes(), schema.StateMessage).t, (-1, now))
+            latency[robot][tick] = now - put
         return cb
 
     with open_session(ZenohOptions(mode="client", connect=(endpoint,))) as session:
-        subs = [session.declare_subscriber(keys.state_key(r), on_state(r)) for r in arrivals]
+        subs = [session.declare_subscriber(keys.state_key(r), on_state(r)) for r in latency]
         native = ZenohSink(session, "native", "bench")
         pub = rmw.RosNode(session, "talker").publisher("/ee_pose", POSE_STAMPED)
         time.sleep(1.0)
@@ -67,13 +74,18 @@ def _streams(endpoint: str, rate: float, n: int, out: str) -> None:
             while time.perf_counter() < start + i / rate:
                 time.sleep(0.0002)
             P = P + 1e-4
-            pub.put(pose_stamped(P[0], Q[0], time.time_ns(), "world"))
-            native.state(time.time(), P, Q, ("effector",), {}, {})
+            stamp = time.time_ns()
+            raw = typestore().serialize_cdr(pose_stamped(P[0], Q[0], stamp, "world"), POSE_STAMPED)
+            t_native = time.time()
+            sent["native"][t_native] = (i, time.time())
+            native.state(t_native, P, Q, ("effector",), {}, {})
+            sent["ros2"][stamp * 1e-9] = (i, time.time())
+            pub.put_raw(raw, stamp)
         time.sleep(0.5)
         for sub in subs:
             sub.undeclare()
         native.close()
-    Path(out).write_text(json.dumps(arrivals))
+    Path(out).write_text(json.dumps(latency))
 
 
 def bridge_run(rate: float, duration: float) -> dict:
@@ -113,12 +125,17 @@ def bridge_run(rate: float, duration: float) -> dict:
         subprocess.run([sys.executable, "-m", "benchmarks.ros2", endpoint, str(rate), str(n), str(out)],
                        check=True, timeout=duration + 60.0)
         sink.close()
-        arrivals = json.loads(out.read_text())
+        latency = {name: {int(k): v for k, v in d.items()} for name, d in json.loads(out.read_text()).items()}
     gc.unfreeze()
     result = {"sent": n, "bridge_busy": _percentiles(np.asarray(busy) * 1e-9), "n_busy": len(busy),
               "counters": bridge.stats()}
-    for name, lat in arrivals.items():
-        result[name] = {"received": len(lat), "p50_s": _percentiles(lat)[0], "p99_s": _percentiles(lat)[1]}
+    for name, lat in latency.items():
+        p50, p99 = _percentiles(list(lat.values()))
+        result[name] = {"received": len(lat), "p50_s": p50, "p99_s": p99}
+    ros, native = latency["ros2"], latency["native"]
+    paired = [ros[k] - native[k] for k in ros if k in native and k >= 0]
+    p50, p99 = _percentiles(paired)
+    result["overhead"] = {"pairs": len(paired), "p50_s": p50, "p99_s": p99}
     return result
 
 
@@ -175,6 +192,7 @@ def run(args: argparse.Namespace) -> Report:
     busy50, busy99 = br["bridge_busy"]
     data = {"bridge": {"rate_hz": args.rate, "duration_s": duration, "sent": br["sent"], "callback_p50_s": busy50,
                        "callback_p99_s": busy99, "ros2": br["ros2"], "native": br["native"],
+                       "overhead": br["overhead"],
                        "bridge_counters": br["counters"]},
             "bags": bags}
     t1 = Table(f"state at {args.rate:g} Hz: through the ROS 2 bridge vs native, same run",
@@ -185,7 +203,9 @@ def run(args: argparse.Namespace) -> Report:
     t2 = Table("summary", ["figure", "value", "target"])
     t2.add("bridge callback p50 ms", busy50 * 1e3, "")
     t2.add("bridge callback p99 ms", busy99 * 1e3, f"≤ {OVERHEAD_LIMIT_S * 1e3:g}")
-    t2.add("end-to-end p99 difference ms (ros2 − native)", (br["ros2"]["p99_s"] - br["native"]["p99_s"]) * 1e3, "")
+    ov = br["overhead"]
+    t2.add(f"end-to-end overhead p50 ms (ros2 − native, same tick, {ov['pairs']} pairs)", ov["p50_s"] * 1e3, "")
+    t2.add("end-to-end overhead p99 ms (ros2 − native, same tick)", ov["p99_s"] * 1e3, "")
     t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
            f"≤ {BAGS_LIMIT_S:g} (100 bags)")
     notes = ["the publishing process, the bridge and the subscriber share the machine's cores",
