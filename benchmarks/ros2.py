@@ -7,12 +7,14 @@ bridge
     interleaved tick by tick with native pft state of another robot, and subscribes to both robots' state.
     ``bridge callback`` is the bridge's own time per message: the whole Zenoh callback of the ROS topic's
     subscription (key, payload and attachment read, CDR decode, mapping, state encode and put), from
-    ``perf_counter_ns`` at its entry to its return, p50/p99, the bridge set up as ``pft drive ros2`` sets it up
-    (``gc.freeze`` after start-up). ``end-to-end`` is wall time from just before a stream's ``put`` to the
-    arrival of its state in that process (one clock). Both streams pass the peer, the ROS one through the
-    bridge; ``end-to-end overhead`` is, per tick, the ROS stream's latency minus the native one's of the same
-    tick (the native state is put first), p50/p99: the bridge's cost on the way, with the hop into and out of
-    Python and back onto the network, and without what the machine's load does to both streams alike.
+    ``perf_counter_ns`` at its entry to its return, p50/p99, the bridge set up as ``pft drive ros2`` sets it
+    up (``gc.freeze`` after start-up); ``CPU time`` is the same span in its thread's CPU time (the rest of
+    the wall time the thread waited: for a core, the GIL, a lock). ``end-to-end`` is wall time from just
+    before a stream's ``put`` to the arrival of its state in that process (one clock). Both streams pass the
+    peer, the ROS one through the bridge; ``end-to-end overhead`` is, per tick, the ROS stream's latency minus
+    the native one's of the same tick (the native state is put first), p50/p99: the bridge's cost on the way,
+    with the hop into and out of Python and back onto the network, less what the machine's load does to both
+    streams alike. The notes give the 1-minute load average around the runs.
 bags
     ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
     (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
@@ -22,6 +24,7 @@ bags
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -107,12 +110,14 @@ def bridge_run(rate: float, duration: float) -> dict:
             inner = super().handler(callback)
 
             def timed(sample) -> None:
-                t0 = time.perf_counter_ns()
+                t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
                 inner(sample)
                 busy.append(time.perf_counter_ns() - t0)
+                cpu.append(time.thread_time_ns() - c0)
             return timed
 
     busy: list[int] = []
+    cpu: list[int] = []
     endpoint, n = f"tcp/127.0.0.1:{free_port()}", int(rate * duration)
     mapping = mapping_from_dict({"robot": "ros2",
                                  "effector": {"topic": "/ee_pose", "type": POSE_STAMPED}})
@@ -128,6 +133,7 @@ def bridge_run(rate: float, duration: float) -> dict:
         latency = {name: {int(k): v for k, v in d.items()} for name, d in json.loads(out.read_text()).items()}
     gc.unfreeze()
     result = {"sent": n, "bridge_busy": _percentiles(np.asarray(busy) * 1e-9), "n_busy": len(busy),
+              "bridge_cpu": _percentiles(np.asarray(cpu) * 1e-9),
               "counters": bridge.stats()}
     for name, lat in latency.items():
         p50, p99 = _percentiles(list(lat.values()))
@@ -187,14 +193,19 @@ def bags_run(n_bags: int, n_samples: int) -> dict:
 def run(args: argparse.Namespace) -> Report:
     duration = args.duration if args.duration else (3.0 if args.quick else 10.0)
     n_bags = args.bags if args.bags else (10 if args.quick else 100)
+    load = [os.getloadavg()[0]]
     br = bridge_run(args.rate, duration)
+    load.append(os.getloadavg()[0])
     bags = bags_run(n_bags, args.samples)
+    load.append(os.getloadavg()[0])
     busy50, busy99 = br["bridge_busy"]
+    cpu50, cpu99 = br["bridge_cpu"]
     data = {"bridge": {"rate_hz": args.rate, "duration_s": duration, "sent": br["sent"], "callback_p50_s": busy50,
-                       "callback_p99_s": busy99, "ros2": br["ros2"], "native": br["native"],
+                       "callback_p99_s": busy99, "callback_cpu_p50_s": cpu50, "callback_cpu_p99_s": cpu99,
+                       "ros2": br["ros2"], "native": br["native"],
                        "overhead": br["overhead"],
                        "bridge_counters": br["counters"]},
-            "bags": bags}
+            "bags": bags, "load_average_1min": load}
     t1 = Table(f"state at {args.rate:g} Hz: through the ROS 2 bridge vs native, same run",
                ["stream", "sent", "received", "p50 ms", "p99 ms"])
     for name in ("ros2", "native"):
@@ -203,12 +214,16 @@ def run(args: argparse.Namespace) -> Report:
     t2 = Table("summary", ["figure", "value", "target"])
     t2.add("bridge callback p50 ms", busy50 * 1e3, "")
     t2.add("bridge callback p99 ms", busy99 * 1e3, f"≤ {OVERHEAD_LIMIT_S * 1e3:g}")
+    t2.add("bridge callback CPU time p50 ms (its thread's)", cpu50 * 1e3, "")
+    t2.add("bridge callback CPU time p99 ms", cpu99 * 1e3, "")
     ov = br["overhead"]
     t2.add(f"end-to-end overhead p50 ms (ros2 − native, same tick, {ov['pairs']} pairs)", ov["p50_s"] * 1e3, "")
     t2.add("end-to-end overhead p99 ms (ros2 − native, same tick)", ov["p99_s"] * 1e3, "")
     t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
            f"≤ {BAGS_LIMIT_S:g} (100 bags)")
     notes = ["the publishing process, the bridge and the subscriber share the machine's cores",
+             "1-minute load average before the bridge run, after it, after the bags: "
+             + ", ".join(f"{x:.1f}" for x in load) + f" ({os.cpu_count()} cores)",
              f"bridge counters: {br['counters']}"]
     return Report("ros2", data, [t1, t2], notes)
 
