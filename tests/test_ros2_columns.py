@@ -94,3 +94,21 @@ def test_a_zero_quaternion_is_rejected_by_both(tmp_path):
     for by_columns in (True, False):
         with pytest.raises(ValueError, match=r"/ee.*non-zero quaternion"):
             read_bag(tmp_path / "bag", mapping, by_columns=by_columns)
+
+
+@pytest.mark.parametrize("mode", ["FILE", "MESSAGE", "STORAGE"])
+def test_zstd_compressed_bags_read_the_same(tmp_path, mode):
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode
+    mapping = mapping_from_dict({"effector": {"topic": "/ee", "type": POSE_STAMPED}})
+    writer = Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode[mode], CompressionFormat.ZSTD)
+    P = np.random.default_rng(4).normal(size=(30, 3))
+    with writer:
+        conn = writer.add_connection("/ee", POSE_STAMPED, typestore=typestore())
+        for i, p in enumerate(P):
+            ns = 10**9 + i * 10**7
+            writer.write(conn, ns, typestore().serialize_cdr(pose_stamped(p, np.array([1.0, 0, 0, 0]), ns, "w"),
+                                                             POSE_STAMPED))
+    traj = read_bag(tmp_path / "bag", mapping)
+    np.testing.assert_array_equal(traj.P[:, 0], P)
+    _same(traj, read_bag(tmp_path / "bag", mapping, by_columns=False))
