@@ -82,7 +82,7 @@ def _check_poses(values: np.ndarray, where: str) -> np.ndarray:
     """Normalized ``(n, 4)`` [w, x, y, z]; ``ValueError`` naming the first non-finite or zero pose."""
     x, y, z, qx, qy, qz, qw = values.T
     norm = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    bad = ~((norm >= 1e-6) & np.isfinite(norm) & np.isfinite(x + y + z))
+    bad = ~((norm >= 1e-6) & np.isfinite(norm) & np.isfinite(values[:, :3]).all(axis=1))
     if bad.any():
         i = int(np.argmax(bad))
         raise ValueError(f"{where}: message {i}: pose must be finite with a non-zero quaternion, "

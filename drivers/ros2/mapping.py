@@ -134,7 +134,7 @@ def ros_pose(pose: tuple[float, ...], where: str) -> tuple[list[float], list[flo
     x, y, z, qx, qy, qz, qw = pose
     norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     # plain floats: one pose per message, where small numpy arrays cost more than the arithmetic
-    if not (norm >= 1e-6 and math.isfinite(norm) and math.isfinite(x + y + z)):
+    if not (norm >= 1e-6 and math.isfinite(norm) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise MessageError(f"{where}: pose must be finite with a non-zero quaternion, got p={[x, y, z]}, "
                            f"q={[qw, qx, qy, qz]}")
     return [x, y, z], [qw / norm, qx / norm, qy / norm, qz / norm]
