@@ -18,7 +18,8 @@ bridge
 bags
     ``--bags`` (100; 10 with ``--quick``) rosbag2 mcap files of ``--samples`` (1,000) samples each
     (effector and one object ``PoseStamped``, a gripper ``Bool``), read through a mapping with
-    :func:`drivers.ros2.bags.load_demo_paths`; writing them is not timed.
+    :func:`drivers.ros2.bags.load_demo_paths`, in wall time and in this process' CPU time; writing them is
+    not timed.
 """
 
 from __future__ import annotations
@@ -183,10 +184,10 @@ def bags_run(n_bags: int, n_samples: int) -> dict:
             "effector": {"topic": "/ee_pose", "type": POSE_STAMPED},
             "objects": {"box": {"topic": "/box", "type": POSE_STAMPED}},
             "D": {"gripper": {"topic": "/gripper", "type": "std_msgs/msg/Bool"}}}))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         demos = load_demo_paths(paths, mapping)
-        elapsed = time.perf_counter() - t0
-    return {"bags": n_bags, "samples": n_samples, "read_s": elapsed,
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"bags": n_bags, "samples": n_samples, "read_s": elapsed, "read_cpu_s": cpu,
             "demos": len(demos), "steps": int(sum(d.n_steps for d, _ in demos))}
 
 
@@ -221,6 +222,7 @@ def run(args: argparse.Namespace) -> Report:
     t2.add("end-to-end overhead p99 ms (ros2 − native, same tick)", ov["p99_s"] * 1e3, "")
     t2.add(f"read {bags['bags']} mcap bags × {bags['samples']} samples, s", bags["read_s"],
            f"≤ {BAGS_LIMIT_S:g} (100 bags)")
+    t2.add("  the same, CPU time of this process, s", bags["read_cpu_s"], "")
     notes = ["the publishing process, the bridge and the subscriber share the machine's cores",
              "1-minute load average before the bridge run, after it, after the bags: "
              + ", ".join(f"{x:.1f}" for x in load) + f" ({os.cpu_count()} cores)",
