@@ -12,7 +12,7 @@ pytest.importorskip("rosbags")
 from drivers.ros2 import rmw                                       # noqa: E402
 from drivers.ros2.bags import pose_stamped                         # noqa: E402
 from drivers.ros2.bridge import Ros2Bridge                         # noqa: E402
-from drivers.ros2.cdr import MessageError, typestore                # noqa: E402
+from drivers.ros2.cdr import POSE_STAMPED, MessageError, typestore  # noqa: E402
 from drivers.ros2.mapping import mapping_from_dict                 # noqa: E402
 from drivers.sink import MemorySink                                # noqa: E402
 from services.harness import free_port                             # noqa: E402
@@ -187,3 +187,22 @@ def test_offers_become_a_ros_topic_with_attachment_and_token(sessions):
     assert out.offers == 2
     out.close()
     listener.close()
+
+
+def test_the_attachment_is_read_only_for_a_sample_time_the_header_lacks():
+    class Node:
+        def subscribe(self, *args, **kwargs) -> None:
+            pass
+
+    sink = MemorySink()
+    bridge = Ros2Bridge(Node(), mapping_from_dict({"effector": {"topic": "/ee", "type": POSE_STAMPED}}), sink)
+    key = rmw.TopicKey(0, "/ee", POSE_STAMPED, rmw.type_hash(POSE_STAMPED))
+    def raw(ns: int) -> bytes:
+        msg = pose_stamped(np.zeros(3), np.array([1.0, 0, 0, 0]), ns, "w")
+        return bytes(typestore().serialize_cdr(msg, POSE_STAMPED))
+    good = rmw.encode_attachment(1, 7_000_000_000, bytes(16))
+    bridge.on_message(key, raw(5_000_000_000), b"broken")     # stamped: the attachment is not needed
+    bridge.on_message(key, raw(0), good)                      # unstamped: the source timestamp gives t
+    bridge.on_message(key, raw(0), b"broken")                 # unstamped, unreadable attachment: bad
+    assert [s[0] for s in sink.states] == [5.0, 7.0]
+    assert bridge.stats()["bad"] == 1 and bridge.stats()["published"] == 2
