@@ -14,7 +14,7 @@ pytest.importorskip("rosbags")
 from drivers.ros2 import rmw                                       # noqa: E402
 from drivers.ros2.bags import pose_stamped                         # noqa: E402
 from drivers.ros2.bridge import DIAGNOSTIC, STRING                 # noqa: E402
-from drivers.ros2.mapping import decode_cdr                        # noqa: E402
+from drivers.ros2.cdr import deserialize                          # noqa: E402
 from pft import TaskLibrary, Trajectory                            # noqa: E402
 from services import client, keys, schema                          # noqa: E402
 from services.harness import Collector, LocalCluster, spawn_pft, stop_processes, wait_until   # noqa: E402
@@ -78,16 +78,17 @@ def test_cdr_poses_through_the_bridge_to_the_recognizer_and_back(tmp_path):
             talker = rmw.RosNode(session, "talker", domain=5)
             pub = talker.publisher("/arm1/ee_pose", "geometry_msgs/msg/PoseStamped")
             talker.subscribe("/pft/arm1/best", STRING, lambda key, raw, att: best.append(
-                (key, decode_cdr(raw, STRING).data, rmw.decode_attachment(att))))
+                (key, deserialize(raw, STRING).data, rmw.decode_attachment(att))))
             talker.subscribe("/pft/arm1/likelihoods", DIAGNOSTIC,
-                             lambda key, raw, att: diagnostics.append(decode_cdr(raw, DIAGNOSTIC)))
+                             lambda key, raw, att: diagnostics.append(deserialize(raw, DIAGNOSTIC)))
             proc = spawn_pft(tmp_path, "bridge", "drive", "ros2", "--map", str(mapping), "--mode", "client",
                              "--connect", cluster.hub)
             wait_until(lambda: statuses, 30, "bridge status")
             # the bridge's own node and its topics are announced as rmw_zenoh announces them
             tokens = [rmw.parse_token(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/5/**", timeout=2.0)]
             announced = {(t["kind"], t.get("topic")) for t in tokens if t["node"].startswith("pft_")}
-            assert {("MS", "/arm1/ee_pose"), ("MP", "/pft/arm1/likelihoods"), ("MP", "/pft/arm1/best")} <= announced
+            assert {("MS", "/arm1/ee_pose"), ("MP", "/pft/arm1/likelihoods"), ("MP", "/pft/arm1/best"),
+                    ("MP", "/pft/arm1/offer")} <= announced
 
             t = _play_reach(cluster, pub, states)
             wait_until(lambda: collector.messages and collector.messages[-1].seq >= len(states) - 1, 20,

@@ -12,7 +12,8 @@ pytest.importorskip("rosbags")
 from drivers.ros2 import rmw                                       # noqa: E402
 from drivers.ros2.bags import pose_stamped                         # noqa: E402
 from drivers.ros2.bridge import Ros2Bridge                         # noqa: E402
-from drivers.ros2.mapping import MessageError, mapping_from_dict, typestore   # noqa: E402
+from drivers.ros2.cdr import POSE_STAMPED, MessageError, typestore  # noqa: E402
+from drivers.ros2.mapping import mapping_from_dict                 # noqa: E402
 from drivers.sink import MemorySink                                # noqa: E402
 from services.harness import free_port                             # noqa: E402
 from services.session import ZenohOptions, open_session            # noqa: E402
@@ -117,7 +118,7 @@ def test_the_type_hashes_used_are_the_same_in_later_distributions():
     from rosbags.typesys import Stores, get_typestore
 
     from drivers.ros2.bridge import DIAGNOSTIC, STRING
-    from drivers.ros2.mapping import BOOL, FLOAT64, JOINT_STATE, POSE_STAMPED, TF_MESSAGE
+    from drivers.ros2.cdr import BOOL, FLOAT64, JOINT_STATE, POSE_STAMPED, TF_MESSAGE
     used = (POSE_STAMPED, TF_MESSAGE, JOINT_STATE, BOOL, FLOAT64, STRING, DIAGNOSTIC)
     for store in (Stores.ROS2_IRON, Stores.ROS2_KILTED, Stores.ROS2_LYRICAL):
         other = get_typestore(store)
@@ -125,7 +126,7 @@ def test_the_type_hashes_used_are_the_same_in_later_distributions():
 
 
 def test_a_late_bridge_gets_the_static_transforms_sent_before_it_started(sessions):
-    from drivers.ros2.mapping import TF_MESSAGE
+    from drivers.ros2.cdr import TF_MESSAGE
     a, b = sessions
     T = typestore().types
     talker = rmw.RosNode(b, "tf_pub")
@@ -153,3 +154,55 @@ def test_a_late_bridge_gets_the_static_transforms_sent_before_it_started(session
     np.testing.assert_allclose(sink.states[-1][1][0], [1.5, 0.0, 0.0])
     assert rmw.endpoint_token(0, "z", 0, 1, "MP", "n", "/tf_static", TF_MESSAGE, depth=1,
                               transient_local=True).endswith("/:1:,1:,:,:,,")
+
+
+def test_offers_become_a_ros_topic_with_attachment_and_token(sessions):
+    from drivers.ros2.bridge import DIAGNOSTIC, RosOutput
+    from drivers.ros2.cdr import deserialize
+    from services import keys, schema
+    a, b = sessions
+    out = RosOutput(a, "arm1")
+    got = []
+    listener = rmw.RosNode(b, "listener")
+    listener.subscribe("/pft/arm1/offer", DIAGNOSTIC, lambda key, raw, att: got.append(
+        (key, deserialize(raw, DIAGNOSTIC), rmw.decode_attachment(att))))
+    assert _wait(lambda: any(t["kind"] == "MP" and t.get("topic") == "/pft/arm1/offer" for t in
+                             map(rmw.parse_token, (r.ok.key_expr for r in b.liveliness().get("@ros2_lv/0/**",
+                                                                                              timeout=1.0)))))
+    time.sleep(0.3)
+    offer = schema.OfferMessage("arm1", 2, 12.5, "pour", True, 0.91, 0.4, 0.35, 17, 12.25)
+    b.put(keys.offer_key("arm1"), schema.encode(offer))
+    b.put(keys.offer_key("arm1"), b'{"v":1,"robot":"arm1"}')   # not an offer: counted, not published
+    b.put(keys.offer_key("arm1"), schema.encode(schema.OfferMessage("arm1", 2, 13.0, "pour", active=False)))
+    assert _wait(lambda: len(got) == 2 and out.bad == 1)
+    (key, status, (seq, stamp, gid)), (_, withdrawn, (seq2, _, _)) = got
+    assert key.typename == DIAGNOSTIC and key.hash == rmw.type_hash(DIAGNOSTIC)
+    assert (seq, seq2, stamp, len(gid)) == (1, 2, 12_500_000_000, 16)
+    values = {kv.key: kv.value for kv in status.values}
+    assert (status.level, status.message, status.name, status.hardware_id) == (0, "pour", "pft/arm1", "arm1")
+    assert values == {"active": "true", "probability": "0.91", "margin": "0.4", "progress": "0.35",
+                      "matched": "17", "since": "12.25", "episode": "2"}
+    assert (withdrawn.level, withdrawn.message, {kv.key: kv.value for kv in withdrawn.values}["active"]) == \
+        (3, "pour", "false")
+    assert out.offers == 2
+    out.close()
+    listener.close()
+
+
+def test_the_attachment_is_read_only_for_a_sample_time_the_header_lacks():
+    class Node:
+        def subscribe(self, *args, **kwargs) -> None:
+            pass
+
+    sink = MemorySink()
+    bridge = Ros2Bridge(Node(), mapping_from_dict({"effector": {"topic": "/ee", "type": POSE_STAMPED}}), sink)
+    key = rmw.TopicKey(0, "/ee", POSE_STAMPED, rmw.type_hash(POSE_STAMPED))
+    def raw(ns: int) -> bytes:
+        msg = pose_stamped(np.zeros(3), np.array([1.0, 0, 0, 0]), ns, "w")
+        return bytes(typestore().serialize_cdr(msg, POSE_STAMPED))
+    good = rmw.encode_attachment(1, 7_000_000_000, bytes(16))
+    bridge.on_message(key, raw(5_000_000_000), b"broken")     # stamped: the attachment is not needed
+    bridge.on_message(key, raw(0), good)                      # unstamped: the source timestamp gives t
+    bridge.on_message(key, raw(0), b"broken")                 # unstamped, unreadable attachment: bad
+    assert [s[0] for s in sink.states] == [5.0, 7.0]
+    assert bridge.stats()["bad"] == 1 and bridge.stats()["published"] == 2
