@@ -223,6 +223,13 @@ class Recognizer:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         return self._episode.x + self._stack.origin
 
+    def observed(self, state: State) -> tuple[_kernels.TubeStack, np.ndarray, np.ndarray]:
+        """For a scorer of these tubes of its own (:mod:`pft.plan.online`): the stacked tubes, and
+        ``state``'s observation minus their origin (n_channels,) and discrete slots (n_discrete,) as
+        :meth:`observation` leaves them (the episode's arrays: the next sample overwrites them)."""
+        self.observation(state)
+        return self._stack, self._episode.x, self._episode.slots
+
     def _inputs(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """``state``'s ``P``, ``Q`` as float64 ``(n_points, n_dims)``, ``(n_points, 4)`` arrays (the kernel
         reads row 0) and its channel values into ``self._values``; the bound entry point checks no

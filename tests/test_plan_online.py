@@ -128,8 +128,9 @@ def test_cost_per_sample_is_bounded_however_long_the_plan_runs(library):
     for s in long.states():
         rec.update(s)
         counts.append(rec.n_hypotheses)
-        ages = s.t - rec._rows[..., 0][rec._alive]
-        assert np.all(ages <= np.repeat(rec._upper, rec._alive.sum(axis=1)) + 1e-9)   # the age bound
+        beam = rec._beam
+        ages = s.t - beam.rows[..., 0][beam.alive]
+        assert np.all(ages <= np.repeat(rec._model.upper, beam.alive.sum(axis=1)) + 1e-9)   # the age bound
     assert max(counts) <= n_slots * 4   # the beam bound
     assert max(counts[-n:]) <= max(counts[:n + 1])   # no growth with elapsed time
 

@@ -2,22 +2,34 @@
 
 States are (activity slot s, start time), a slot being one activity of one plan
 (the plans' activities stacked as the tubes of one :class:`pft._kernels.TubeStack`).
-A hypothesis (a *candidate*) is one row ``r`` of its slot: its start, the log
-mass ``entry`` with which the activity was entered (everything before the start),
-and the alignment column of the slot's tube against the samples since the start.
-Its forward log probability after a sample is
+A hypothesis (a *row*) is one row ``r`` of its slot: its start, the log mass
+``entry`` with which the activity was entered (everything before the start), the
+offset of the observed start from the tube's, and the alignment column of the
+slot's tube against the samples since the start. Its forward log probability is
 
     alpha = entry + lam + log S_s(age),   lam = max_n V[n],
 
 ``V[n]`` the log likelihood of the samples since the start under the best
-monotone alignment onto tube steps 0..n ending at n (:func:`_align`; each sample
-scored once by the log density of :func:`pft._kernels._local_terms` and that of
-its age under the step's time statistics), ``S_s`` the
-survival of the slot's duration and ``age`` the seconds since the start. A row
-can end once its alignment is within JUMP steps of the tube's end: the mass
-entering slot s at time t is ``logsumexp_r(entry + end + log(S(age_prev) − S(age)))``
-over the previous slot's rows of the same plan (``end`` = max of V over the last
-JUMP steps after the previous sample): they ended between that sample and this one.
+monotone alignment onto tube steps 0..n ending at n (:func:`_align`), ``S_s`` the
+survival of the slot's duration and ``age`` the seconds since the start.
+
+Observations. A sample is scored once, at its aligned step, by the log density of
+:func:`pft._kernels._local_terms` (the activity recognizer's local terms), the log
+density of its age under the step's time statistics, and the log probability of
+advancing j = 0..JUMP steps since the previous sample (:func:`_jumps`: a Gaussian
+of j around the elapsed time over the tube's step period, so the alignment keeps
+the tube's pace through the slow starts and ends where positions say nothing).
+The first sample of a row is scored against the tube's start region as it is;
+the later ones against the tube moved by the row's start offset, fully at step 0
+and linearly less up to none at the end (:func:`_conditioned`): given where the
+activity began, the rest of its motion is judged by its shape, not again by the
+start's distance to where the tube put it.
+
+Transitions. A row can end once its alignment is within JUMP steps of the tube's
+end: the mass entering slot s at time t is
+``logsumexp_r(entry + end + log(S(age_prev) − S(age)))`` over the previous slot's
+rows of the same plan (``end`` = max of V over the last JUMP steps after the
+previous sample): they ended between that sample and this one.
 
 Bounds: a row older than the slot's ``upper`` age is dropped, and a slot keeps at
 most ``R − 1`` rows (one more row takes the newcomer; the weakest by alpha goes),
@@ -27,13 +39,51 @@ so a sample costs O(slots · R · tube length) however long the plan runs.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from .. import _kernels
 
-NEG = -np.inf
+# rows[s, r, :] fields
+START, ENTRY, LAM, NSTAR, COUNT, ALPHA, END = 0, 1, 2, 3, 4, 5, 6
+N_FIELDS = 7
+JUMP = 3          # tube steps a sample may advance past the previous one's (executions up to JUMP times faster)
+JUMP_SPREAD = 0.5  # tube steps: std of the advance per sample around the elapsed time over the step period
+
+
+class Model(NamedTuple):
+    """The fixed parts of a plan recognizer's HSMM, per slot (``T`` slots)."""
+
+    first: np.ndarray       # (T,) bool: the slot is its plan's first activity
+    upper: np.ndarray       # (T,) seconds: the age bound of a row
+    log_sf: np.ndarray      # (T, n_ages) log survival of the slot's duration on the age grid
+    remaining: np.ndarray   # (T, n_ages) seconds: expected remaining duration on the age grid
+    age_step: float         # seconds between age grid cells
+    step_dt: np.ndarray     # (T,) seconds per tube step
+
+
+class Beam(NamedTuple):
+    """What one :func:`step` leaves for the next (``R`` rows per slot); :func:`new_beam` builds it."""
+
+    alive: np.ndarray      # (T, R) bool
+    rows: np.ndarray       # (T, R, N_FIELDS)
+    cols: np.ndarray       # (T, R, n_max) alignment columns V
+    offsets: np.ndarray    # (T, R, n_dims) observed start minus the tube's start, position units
+    incoming: np.ndarray   # (T,) log mass entering each slot at this sample
+    scratch: np.ndarray    # (d + 5, n_max) the local terms' work space
+    G: np.ndarray          # (n_max,) log densities of the sample at a slot's steps (its tube as is)
+    Gc: np.ndarray         # (n_max,) the same against a row's moved tube
+    lj: np.ndarray         # (JUMP + 1,) log probability of advancing 0..JUMP steps (:func:`_jumps`)
+
+
+def new_beam(tubes: _kernels.TubeStack, rows: int) -> Beam:
+    """An empty beam of ``rows`` rows per slot for ``tubes``."""
+    T, d, n_max = tubes.mean.shape
+    return Beam(np.zeros((T, rows), dtype=np.bool_), np.zeros((T, rows, N_FIELDS)), np.zeros((T, rows, n_max)),
+                np.zeros((T, rows, tubes.n_dims)), np.empty(T), np.empty((d + 5, n_max)), np.empty(n_max),
+                np.empty(n_max), np.empty(JUMP + 1))
 
 
 @njit(cache=True, nogil=True)
@@ -60,22 +110,40 @@ def _log_leave(log_sf, step, a0, a1):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _align(g, N, first, V, age, ta, tb, lt):  # pragma: no cover
-    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] − h_n(age) + max(V_old[n − JUMP .. n])``,
+def _jumps(dt, step_dt, lj):  # pragma: no cover
+    """``lj (JUMP + 1,)``: log probability that a sample ``dt`` seconds after the previous one advances
+    j = 0..JUMP steps of ``step_dt`` seconds, ∝ exp(−½((j − dt/step_dt)/JUMP_SPREAD)²)."""
+    u = dt / step_dt
+    top = -np.inf
+    for j in range(JUMP + 1):
+        lj[j] = -0.5 * ((j - u) / JUMP_SPREAD) ** 2
+        top = max(top, lj[j])
+    z = 0.0
+    for j in range(JUMP + 1):
+        z += math.exp(lj[j] - top)
+    log_z = top + math.log(z)
+    for j in range(JUMP + 1):
+        lj[j] -= log_z
+
+
+@njit(cache=True, nogil=True)
+def _align(g, N, first, V, age, ta, tb, lt, lj):  # pragma: no cover
+    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] − h_n(age) + max_j(V_old[n − j] + lj[j])``,
     the best monotone alignment of the samples since the start onto steps 0..n (each sample at one
-    step, up to JUMP steps ahead of the previous one's); ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t``
+    step, j = 0..JUMP steps ahead of the previous one's); ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t``
     of the step's time statistics (``ta, tb, lt`` as :class:`pft._kernels.TubeStack`'s time_a,
-    time_b, log_t_std). The first column starts at steps 0..JUMP − 1."""
+    time_b, log_t_std). The first column starts at steps n = 0..JUMP − 1, scored ``lj[n + 1]`` as if
+    from a step −1."""
     if first:
         for n in range(N):
             w = age * ta[n] - tb[n]
-            V[n] = g[n] - w * w - lt[n] if n < JUMP else -np.inf
+            V[n] = g[n] - w * w - lt[n] + lj[n + 1] if n < JUMP else -np.inf
         return
     for n in range(N - 1, -1, -1):   # downward: V_old[n − j] is still unwritten
-        best = V[n]
+        best = V[n] + lj[0]
         for j in range(1, JUMP + 1):
-            if n - j >= 0 and V[n - j] > best:
-                best = V[n - j]
+            if n - j >= 0 and V[n - j] + lj[j] > best:
+                best = V[n - j] + lj[j]
         w = age * ta[n] - tb[n]
         V[n] = g[n] - w * w - lt[n] + best
 
@@ -98,18 +166,13 @@ def _score(s, r, age, N, rows, cols, log_sf, step):  # pragma: no cover
     rows[s, r, ALPHA] = rows[s, r, ENTRY] + V[arg] + _interp(log_sf[s], step, age)
 
 
-# rows[s, r, :] fields
-START, ENTRY, LAM, NSTAR, COUNT, ALPHA, END = 0, 1, 2, 3, 4, 5, 6
-N_FIELDS = 7
-JUMP = 3   # tube steps a sample may advance past the previous one's (executions up to JUMP times faster)
-
-
 @njit(cache=True, nogil=True)
-def _incoming(first_act, alive, rows, log_sf, step, t_now, t_prev, started, incoming):  # pragma: no cover
+def _incoming(model, beam, t_now, t_prev, started):  # pragma: no cover
     """The log mass entering every slot at ``t_now`` (from the previous sample's rows)."""
+    alive, rows, incoming = beam.alive, beam.rows, beam.incoming
     T, R = alive.shape
     for s in range(T):
-        if first_act[s]:
+        if model.first[s]:
             incoming[s] = -np.inf if started else 0.0
             continue
         p = s - 1
@@ -117,7 +180,8 @@ def _incoming(first_act, alive, rows, log_sf, step, t_now, t_prev, started, inco
         for r in range(R):
             if alive[p, r]:
                 st = rows[p, r, START]
-                v = rows[p, r, ENTRY] + rows[p, r, END] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
+                v = rows[p, r, ENTRY] + rows[p, r, END] + _log_leave(model.log_sf[p], model.age_step, t_prev - st,
+                                                                     t_now - st)
                 if v > best:
                     best = v
         if best == -np.inf:
@@ -127,19 +191,46 @@ def _incoming(first_act, alive, rows, log_sf, step, t_now, t_prev, started, inco
         for r in range(R):
             if alive[p, r]:
                 st = rows[p, r, START]
-                v = rows[p, r, ENTRY] + rows[p, r, END] + _log_leave(log_sf[p], step, t_prev - st, t_now - st)
+                v = rows[p, r, ENTRY] + rows[p, r, END] + _log_leave(model.log_sf[p], model.age_step, t_prev - st,
+                                                                     t_now - st)
                 acc += math.exp(v - best)
         incoming[s] = best + math.log(acc)
 
 
 @njit(cache=True, nogil=True)
 def _local(tubes, s, x, slots, scratch, G):  # pragma: no cover
-    """The slot's log densities ``G[s]`` at the observation ``x``."""
+    """The slot's log densities ``G (n_max,)`` at the observation ``x``; leaves the deltas and the
+    Mahalanobis terms of :func:`pft._kernels._local_terms` in ``scratch``."""
     d = tubes.mean.shape[1]
     _kernels._local_terms(tubes, s, x, slots, scratch)
     ln = tubes.log_norm[s]
     for n in range(tubes.lengths[s]):
-        G[s, n] = ln[n] - 0.5 * scratch[d + 1, n]
+        G[n] = ln[n] - 0.5 * scratch[d + 1, n]
+
+
+@njit(cache=True, nogil=True)
+def _conditioned(tubes, s, scratch, offset, Gc):  # pragma: no cover
+    """``Gc (n_max,)``: the slot's log densities at the sample with the tube's mean positions moved by
+    ``w_n · offset`` (``w_n`` from 1 at step 0 to 0 at the end), from what :func:`_local` left in
+    ``scratch``: δ' = δ − w_n·offset on the position channels, ``δ'ᵀIδ' = δᵀIδ + Σ I_ij (δ'_iδ'_j − δ_iδ_j)``."""
+    d, nd = tubes.mean.shape[1], tubes.n_dims
+    N = tubes.lengths[s]
+    inv, ln = tubes.inv_packed[s], tubes.log_norm[s]
+    delta, maha = scratch[:d], scratch[d + 1]
+    for n in range(N):
+        w = 1.0 - n / max(N - 1, 1)
+        m = maha[n]
+        p = 0
+        for i in range(d):
+            a0 = delta[i, n]
+            a1 = a0 - w * offset[i] if i < nd else a0
+            for j in range(i, d):
+                if i < nd:   # the packed upper triangle: a pair changes only through a position channel
+                    b0 = delta[j, n]
+                    b1 = b0 - w * offset[j] if j < nd else b0
+                    m += inv[p, n] * (a1 * b1 - a0 * b0)
+                p += 1
+        Gc[n] = ln[n] - 0.5 * m
 
 
 @njit(cache=True, nogil=True)
@@ -164,41 +255,56 @@ def _cap(s, alive, rows):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def step(tubes, x, slots, scratch, G, first_act, upper, log_sf, step_s, t_now, t_prev, started,
-         alive, rows, cols, incoming):  # pragma: no cover
-    """One sample ``x`` (the observation minus origin, :func:`pft._kernels.observe`) at ``t_now``
-    seconds: enter, advance, score, admit and bound the rows of every slot."""
-    T, R = alive.shape
-    _incoming(first_act, alive, rows, log_sf, step_s, t_now, t_prev, started, incoming)
-    for s in range(T):
-        any_alive = False
-        for r in range(R):
-            if alive[s, r] and t_now - rows[s, r, START] > upper[s]:
-                alive[s, r] = False   # older than the duration's upper quantile
-            any_alive = any_alive or alive[s, r]
-        if not any_alive and incoming[s] == -np.inf:
-            continue
-        N = tubes.lengths[s]
-        _local(tubes, s, x, slots, scratch, G)
-        for r in range(R):
-            if alive[s, r]:
-                _align(G[s], N, False, cols[s, r], t_now - rows[s, r, START], tubes.time_a[s], tubes.time_b[s],
-                       tubes.log_t_std[s])
-                rows[s, r, COUNT] += 1.0
-                _score(s, r, t_now - rows[s, r, START], N, rows, cols, log_sf, step_s)
-        if incoming[s] > -np.inf:
-            r = _admit(s, alive)
-            alive[s, r] = True
-            rows[s, r, START], rows[s, r, ENTRY], rows[s, r, COUNT] = t_now, incoming[s], 1.0
-            _align(G[s], N, True, cols[s, r], 0.0, tubes.time_a[s], tubes.time_b[s], tubes.log_t_std[s])
-            _score(s, r, 0.0, N, rows, cols, log_sf, step_s)
-            _cap(s, alive, rows)
+def _enter(tubes, model, beam, s, x, t_now):  # pragma: no cover
+    """A new row of slot ``s`` starting at ``t_now`` with the mass entering it, scored on the tube as is."""
+    r = _admit(s, beam.alive)
+    beam.alive[s, r] = True
+    rows = beam.rows
+    rows[s, r, START], rows[s, r, ENTRY], rows[s, r, COUNT] = t_now, beam.incoming[s], 1.0
+    for i in range(tubes.n_dims):
+        beam.offsets[s, r, i] = x[i] - tubes.mean[s, i, 0]
+    _align(beam.G, tubes.lengths[s], True, beam.cols[s, r], 0.0, tubes.time_a[s], tubes.time_b[s],
+           tubes.log_t_std[s], beam.lj)
+    _score(s, r, 0.0, tubes.lengths[s], rows, beam.cols, model.log_sf, model.age_step)
+    _cap(s, beam.alive, rows)
 
 
 @njit(cache=True, nogil=True)
-def summarize(tubes, alive, rows, remaining, step_s, t_now, out):  # pragma: no cover
+def step(tubes, model, beam, x, slots, t_now, t_prev, started):  # pragma: no cover
+    """One sample ``x`` (the observation minus origin, :func:`pft._kernels.observe`) and its discrete
+    ``slots`` at ``t_now`` seconds (``t_prev`` the previous sample's, ``started`` False on the first):
+    enter, advance, score, admit and bound the rows of every slot."""
+    alive, rows = beam.alive, beam.rows
+    T, R = alive.shape
+    _incoming(model, beam, t_now, t_prev, started)
+    for s in range(T):
+        any_alive = False
+        for r in range(R):
+            if alive[s, r] and t_now - rows[s, r, START] > model.upper[s]:
+                alive[s, r] = False   # older than the duration's upper quantile
+            any_alive = any_alive or alive[s, r]
+        if not any_alive and beam.incoming[s] == -np.inf:
+            continue
+        N = tubes.lengths[s]
+        _jumps(t_now - t_prev if started else model.step_dt[s], model.step_dt[s], beam.lj)
+        _local(tubes, s, x, slots, beam.scratch, beam.G)
+        for r in range(R):
+            if alive[s, r]:
+                age = t_now - rows[s, r, START]
+                _conditioned(tubes, s, beam.scratch, beam.offsets[s, r], beam.Gc)
+                _align(beam.Gc, N, False, beam.cols[s, r], age, tubes.time_a[s], tubes.time_b[s], tubes.log_t_std[s],
+                       beam.lj)
+                rows[s, r, COUNT] += 1.0
+                _score(s, r, age, N, rows, beam.cols, model.log_sf, model.age_step)
+        if beam.incoming[s] > -np.inf:
+            _enter(tubes, model, beam, s, x, t_now)
+
+
+@njit(cache=True, nogil=True)
+def summarize(tubes, model, beam, t_now, out):  # pragma: no cover
     """Per slot into ``out (T, 4)``: log mass (logsumexp of alpha), and under the rows' posterior
     the progress (n* + 1)/N, the expected remaining seconds and the mean log density per sample."""
+    alive, rows = beam.alive, beam.rows
     T, R = alive.shape
     for s in range(T):
         best = -np.inf
@@ -212,9 +318,8 @@ def summarize(tubes, alive, rows, remaining, step_s, t_now, out):  # pragma: no 
         for r in range(R):
             if alive[s, r]:
                 w = math.exp(rows[s, r, ALPHA] - best)
-                n = int(rows[s, r, NSTAR])
                 z += w
-                prog += w * (n + 1.0) / tubes.lengths[s]
-                rem += w * _interp(remaining[s], step_s, t_now - rows[s, r, START])
+                prog += w * (rows[s, r, NSTAR] + 1.0) / tubes.lengths[s]
+                rem += w * _interp(model.remaining[s], model.age_step, t_now - rows[s, r, START])
                 fit += w * rows[s, r, LAM] / rows[s, r, COUNT]
         out[s, 0], out[s, 1], out[s, 2], out[s, 3] = best + math.log(z), prog / z, rem / z, fit / z

@@ -151,18 +151,15 @@ class PlanRecognizer:
             tubes.update({f"{lb}#{i}": t for i, (_, t) in enumerate(pairs)})
             durations.extend(own)
         self._observer = Recognizer.from_tubes(tubes)
-        stack = self._observer._stack
-        T, d, n_max = stack.mean.shape
-        dt = float(np.median([t.duration / max(t.n_steps - 1, 1) for t in tubes.values()]))
-        self._age_step = max(dt, 1e-6) / AGE_STEPS
-        self._log_sf, self._remaining, self._upper = survival_tables(durations, self.kind, self._age_step)
+        step_dt = np.array([max(t.duration / max(t.n_steps - 1, 1), 1e-6) for t in tubes.values()])
+        age_step = float(np.median(step_dt)) / AGE_STEPS
+        log_sf, remaining, upper = survival_tables(durations, self.kind, age_step)
+        first = np.zeros(len(tubes), dtype=np.bool_)
+        first[[s.start for s in self._slices]] = True
+        self._model = _hsmm.Model(first, upper, log_sf, remaining, age_step, step_dt)
         self._means = np.array([dd.mean for dd in durations])
-        self._first = np.zeros(T, dtype=np.bool_)
-        self._first[[s.start for s in self._slices]] = True
-        self._tau_s = self._tau * d / 2.0
-        self._G = np.zeros((T, n_max))
-        self._rows_shape = (T, self.beam + 1)
-        self._cols_shape = (T, self.beam + 1, n_max)
+        self._d = next(iter(tubes.values())).n_channels
+        self._tau_s = self._tau * self._d / 2.0
         self.reset()
 
     def reset(self, initial_state: State | None = None) -> None:
@@ -171,18 +168,15 @@ class PlanRecognizer:
             self._setup(initial_state)
             return
         self._observer.reset()
-        self._alive = np.zeros(self._rows_shape, dtype=np.bool_)
-        self._rows = np.zeros(self._rows_shape + (_hsmm.N_FIELDS,))
-        self._cols = np.zeros(self._cols_shape)
-        self._incoming = np.empty(self._rows_shape[0])
-        self._summary = np.empty((self._rows_shape[0], 4))
+        self._beam = None
+        self._summary = np.empty((len(self._means), 4))
         self._t0 = self._t_prev = None
         self._steps = 0
 
     @property
     def n_hypotheses(self) -> int:
         """Start-time hypotheses alive now (at most activities × beam)."""
-        return int(self._alive.sum())
+        return 0 if self._beam is None else int(self._beam.alive.sum())
 
     def update(self, state: State) -> PlanResult:
         """Take one sample and return the belief over plans."""
@@ -193,13 +187,12 @@ class PlanRecognizer:
             raise ValueError(f"state: time {t} is not finite")
         if self._t_prev is not None and not t > self._t_prev:
             raise ValueError(f"state: time {t} is not after the previous sample's {self._t_prev}")
-        self._observer.observation(state)   # validates the state; leaves x and the discrete slots
-        ep, stack = self._observer._episode, self._observer._stack
-        _hsmm.step(stack, ep.x, ep.slots, ep.scratch, self._G, self._first, self._upper, self._log_sf,
-                   self._age_step, t, t if self._t_prev is None else self._t_prev, self._t_prev is not None,
-                   self._alive, self._rows, self._cols, self._incoming)
-        _hsmm.summarize(stack, self._alive, self._rows, self._remaining, self._age_step, t,
-                        self._summary)
+        stack, x, slots = self._observer.observed(state)   # validates the state
+        if self._beam is None:
+            self._beam = _hsmm.new_beam(stack, self.beam + 1)
+        _hsmm.step(stack, self._model, self._beam, x, slots, t, t if self._t_prev is None else self._t_prev,
+                   self._t_prev is not None)
+        _hsmm.summarize(stack, self._model, self._beam, t, self._summary)
         self._t0 = t if self._t0 is None else self._t0
         self._t_prev = t
         self._steps += 1
