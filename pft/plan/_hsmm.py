@@ -50,7 +50,7 @@ from .. import _kernels
 START, ENTRY, LAM, NSTAR, COUNT, ALPHA, END = 0, 1, 2, 3, 4, 5, 6
 N_FIELDS = 7
 JUMP = 3          # tube steps a sample may advance past the previous one's (executions up to JUMP times faster)
-JUMP_SPREAD = 0.5  # tube steps: std of the advance per sample around the elapsed time over the step period
+JUMP_SPREAD = 0.8  # tube steps: std of the advance per sample around the elapsed time over the step period
 
 
 class Model(NamedTuple):
