@@ -7,6 +7,13 @@ segments). Test trials are generated with other seeds than any training data,
 each in a new random environment, and fed sample by sample from their first
 state. Truth: the generator's own activity boundaries.
 
+Split. With ``--seed S``: activity demonstrations from seeds S + 100 + i (their
+pre-learning environments S + 200 + i), plan training trials from S + 300 + j
+(environments S + 400 + j), test trials from S + 10000 + j, for activity i and
+plan j. The constants of :mod:`pft.plan.online` and :mod:`pft.plan._hsmm` (beam,
+jump spread, the start-conditioned tube) were chosen on the runs of seeds 5 and 6
+(test seeds 10005–10007), never on the default run's test trials (10000, 10001).
+
 Methods, in the same run on the same trials:
 
 - ``pft``: :class:`pft.plan.online.PlanRecognizer`, gamma durations;
@@ -25,6 +32,14 @@ trial (fraction of trials whose most probable plan is the true one),
 the next activity and the first sample since the previous boundary at which
 that activity is reported, absolute: early reports count), ``t_update_s`` (mean
 seconds of one update, wall clock, this process).
+
+Cost (``cost`` in the JSON): seconds per update of one recognizer over three plans
+of five activities (``box_bin_ball_x`` and two copies of it under other labels: 15
+activity slots, as three distinct plans of five would have) on the test trials of
+that plan, each followed by its last pose held for three times its length;
+``t_update_s`` the mean, ``p99_s`` the 99th percentile, and ``late_over_early`` the
+mean of the held tail's last quarter over that of the trials' first quarter
+(flat: about 1).
 """
 
 from __future__ import annotations
@@ -41,6 +56,7 @@ N_TRAIN, N_TEST = 30, 25
 QUICK = dict(n_activity_demos=8, n_envs=10, n_train=12, n_test=4)
 REST_FRACTION = 0.15
 METHODS = ("pft", "hmm_geometric", "restart")
+COST_PLAN, COST_COPIES = "box_bin_ball_x", 3
 FRACTIONS = (25, 50, 100)
 
 
@@ -145,6 +161,45 @@ def evaluate(lib, trials, method: str, rest: float) -> dict:
             "t_update_s": float(np.mean(times))}
 
 
+def _three_plans(lib):
+    """``lib`` with :data:`COST_PLAN` under two more labels, and the three labels."""
+    import dataclasses
+
+    from pft import TaskLibrary
+
+    labels = [COST_PLAN] + [f"{COST_PLAN}_{k}" for k in range(2, COST_COPIES + 1)]
+    copies = [dataclasses.replace(lib[COST_PLAN], label=lb) for lb in labels[1:]]
+    return TaskLibrary(list(lib) + copies), labels
+
+
+def cost(lib, trials) -> dict:
+    """The ``cost`` JSON fields on the test ``trials`` of :data:`COST_PLAN` (see the module docstring)."""
+    from pft.plan.online import PlanRecognizer
+    from pft.trajectory import Trajectory
+
+    big, labels = _three_plans(lib)
+    early, late, spent = [], [], []
+    for trial in trials:
+        traj = trial.traj
+        n = traj.n_steps
+        P = np.concatenate([traj.P, np.repeat(traj.P[-1:], 3 * n, axis=0)])
+        long = Trajectory.from_arrays(np.arange(len(P)) * float(traj.t[1] - traj.t[0]), P, names=traj.names)
+        states = list(long.states())
+        rec = PlanRecognizer(big, states[0], plans=labels)
+        times = np.empty(len(states))
+        for i, st in enumerate(states):
+            t0 = time.perf_counter()
+            rec.update(st)
+            times[i] = time.perf_counter() - t0
+        spent.append(times[1:])   # the first update allocates the beam
+        early.append(times[1:n // 4 + 1])
+        late.append(times[-len(P) // 4:])
+    allt = np.concatenate(spent)
+    return {"plans": len(labels), "activities_per_plan": len(lib[COST_PLAN].subtasks),
+            "t_update_s": float(allt.mean()), "p99_s": float(np.quantile(allt, 0.99)),
+            "late_over_early": float(np.concatenate(late).mean() / np.concatenate(early).mean())}
+
+
 def run(args: argparse.Namespace) -> Report:
     from pft.datasets.plans2d import PLANS, generate_plan
 
@@ -157,17 +212,22 @@ def run(args: argparse.Namespace) -> Report:
                                                                      rng=args.seed + 10_000 + j)]
     rest = _rest_speed(lib)
     results = {m: evaluate(lib, trials, m, rest) for m in METHODS}
+    spend = cost(lib, [t for t in trials if t.plan == COST_PLAN])
     table = Table("Online plan recognition, plans of Table 7.4 (plans2d)",
                   ["method", "activity acc", "plan acc 25%", "plan acc 50%", "plan acc 100%", "delay median s",
                    "delay p90 s", "update s"])
     for m, r in results.items():
         table.add(m, r["activity_accuracy"], *[r["plan_accuracy"][str(f)] for f in FRACTIONS],
                   r["transition_delay_s"]["median"], r["transition_delay_s"]["p90"], r["t_update_s"])
+    costs = Table(f"Cost per update, {spend['plans']} plans of {spend['activities_per_plan']} activities",
+                  ["update mean s", "update p99 s", "late / early"])
+    costs.add(spend["t_update_s"], spend["p99_s"], spend["late_over_early"])
     n_act = {p: len(s) for p, s in PLANS.items()}
     notes = [f"{len(trials)} test trials ({size['n_test']} per plan, seeds {args.seed + 10_000}+), plans trained on "
-             f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+); activities per plan {n_act}; "
-             "world3d has no plans yet."]
-    return Report("plan-recognition", {"results": results}, [table], notes)
+             f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+), activities on demonstrations "
+             f"of seeds {args.seed + 100}+; activities per plan {n_act}; world3d has no plans yet.",
+             "Constants chosen on the runs of --seed 5 and 6 (test seeds 10005-10007), not on these test trials."]
+    return Report("plan-recognition", {"results": results, "cost": spend}, [table, costs], notes)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -176,6 +176,9 @@ def test_bench_document(monkeypatch, library):
         assert set(r["transition_delay_s"]) == {"median", "p90"}
         assert 0.0 <= r["activity_accuracy"] <= 1.0 and r["t_update_s"] > 0
     assert results["pft"]["activity_accuracy"] > 0.8 and results["pft"]["plan_accuracy"]["100"] == 1.0
+    cost = report.data["cost"]
+    assert (cost["plans"], cost["activities_per_plan"]) == (3, 5)
+    assert 0 < cost["t_update_s"] <= cost["p99_s"] and cost["late_over_early"] > 0
 
 
 def test_cli_bench_quick(tmp_path):

@@ -6,13 +6,22 @@ began): staying in activity r is the survival of its gamma duration
 observation likelihood of an activity started at time s is its flow tube's
 (sec. 5.3), generated in the environment predicted at the end of the previous
 activity (:func:`pft.plan_tube.activity_tubes`), for the samples since s: an
-incremental alignment started at s that scores each sample once by the tube's
-log density at its step and by its time since s under the step's time statistics
-(the activity recognizer's local terms,
-:func:`pft._kernels._local_terms`; its DTW path mean is not a likelihood of the
-samples, so hypotheses of different starts could not be compared with it). The
-forward recursion runs in log space in one compiled call per sample
-(:mod:`pft.plan._hsmm`).
+incremental alignment started at s that scores each sample once, at its step, by
+the tube's log density (the activity recognizer's local terms,
+:func:`pft._kernels._local_terms`, on the observation the recognizer's kernel
+makes, :meth:`pft.Recognizer.observed`), its time since s under the step's time
+statistics, and the step's advance against the tube's pace. The first sample is
+scored on the tube's start region; the later ones on the tube moved to where the
+activity was seen to begin. The forward recursion runs in log space in one
+compiled call per sample (:mod:`pft.plan._hsmm`, which says why each term is there).
+
+Why not the activity recognizer's DTW column. Its path mean of log densities is
+not a likelihood of the samples: hypotheses of different start times see
+different numbers of samples and cannot be compared by it. Scored by that mean
+times the samples seen, plus the time density at its n*, in the same HSMM (a row
+per start, each with its own columns from :func:`pft._kernels._column`), the
+tuning runs lost about half their activity accuracy; and it has no place for the
+pace and start terms above.
 
 Bound. A start-time hypothesis of an activity is dropped once it is older than
 :meth:`~pft.plan.durations.Duration.upper` (a margin times the duration's upper

@@ -1,0 +1,59 @@
+"""The plan recognizer's per-sample terms (pft/plan/_hsmm.py) against their definitions."""
+
+import numpy as np
+import pytest
+
+from pft import Recognizer
+from pft.plan import _hsmm
+from pft.trajectory import Trajectory
+from pft.tube import FlowTube
+
+N_STEPS = 12
+
+
+def _tube(rng: np.random.Generator) -> FlowTube:
+    """A planar tube with velocity channels (4 channels) and random full covariances."""
+    mean = np.cumsum(rng.normal(0.0, 0.3, size=(N_STEPS, 4)), axis=0)
+    a = rng.normal(0.0, 0.3, size=(N_STEPS, 4, 4))
+    cov = a @ np.swapaxes(a, 1, 2) + 0.05 * np.eye(4)
+    t = np.arange(N_STEPS) * 0.1
+    return FlowTube.from_moments(mean, cov, t, np.full(N_STEPS, 0.05), n_dims=2, has_orientation=False,
+                                 has_velocity=True, regularized=True)
+
+
+def _observed(tube: FlowTube, position: np.ndarray):
+    rec = Recognizer.from_tubes({"a": tube})
+    state = next(Trajectory.from_arrays(np.array([0.0, 0.1]), np.repeat(position[None, None, :], 2, axis=0)).states())
+    return rec.observed(state)
+
+
+def test_observed_is_the_observation_minus_the_tubes_origin():
+    tube = _tube(np.random.default_rng(0))
+    stack, x, slots = _observed(tube, np.array([0.4, -0.2]))
+    assert np.allclose(x + stack.origin, [0.4, -0.2, 0.0, 0.0])   # the first sample has no velocity yet
+    assert stack.mean.shape == (1, 4, N_STEPS) and slots.shape == (0,)
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.3, -0.5)])
+def test_conditioned_density_is_the_moved_tubes(offset):
+    tube = _tube(np.random.default_rng(1))
+    stack, x, slots = _observed(tube, np.array([0.4, -0.2]))
+    scratch, G, Gc = np.empty((4 + 5, N_STEPS)), np.empty(N_STEPS), np.empty(N_STEPS)
+    _hsmm._local(stack, 0, x, slots, scratch, G)
+    _hsmm._conditioned(stack, 0, scratch, np.array(offset), Gc)
+    w = 1.0 - np.arange(N_STEPS) / (N_STEPS - 1)   # all of the offset at step 0, none at the end
+    moved = np.concatenate([np.asarray(offset), [0.0, 0.0]])
+    x_abs = x + stack.origin
+    want = tube.log_density(x_abs[None, :] - w[:, None] * moved[None, :])
+    assert np.allclose(G, tube.log_density(np.tile(x_abs, (N_STEPS, 1))), rtol=1e-5, atol=1e-4)
+    assert np.allclose(Gc, want, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("pace", [0.5, 1.0, 2.0, 2.6])
+def test_jumps_are_a_normalized_pace(pace):
+    lj = np.empty(_hsmm.JUMP + 1)
+    _hsmm._jumps(pace * 0.1, 0.1, lj)
+    assert np.exp(lj).sum() == pytest.approx(1.0)
+    assert int(np.argmax(lj)) == min(int(round(pace)), _hsmm.JUMP)
+    j = np.arange(_hsmm.JUMP + 1)
+    assert np.allclose(lj - lj[0], -0.5 * (((j - pace) ** 2 - pace ** 2) / _hsmm.JUMP_SPREAD ** 2))
