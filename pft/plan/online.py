@@ -166,7 +166,11 @@ class PlanRecognizer:
         first = np.zeros(len(tubes), dtype=np.bool_)
         first[[s.start for s in self._slices]] = True
         self._model = _hsmm.Model(first, upper, log_sf, remaining, age_step, step_dt)
-        self._means = np.array([dd.mean for dd in durations])
+        means = np.array([dd.mean for dd in durations])
+        # expected seconds of the plan's activities after each one
+        self._after = np.concatenate([np.cumsum(means[sl][::-1])[::-1][1:].tolist() + [0.0] for sl in self._slices])
+        self._starts = np.array([sl.start for sl in self._slices])
+        self._plan_of = np.repeat(np.arange(len(self._slices)), [sl.stop - sl.start for sl in self._slices])
         self._d = next(iter(tubes.values())).n_channels
         self._tau_s = self._tau * self._d / 2.0
         self.reset()
@@ -178,7 +182,7 @@ class PlanRecognizer:
             return
         self._observer.reset()
         self._beam = None
-        self._summary = np.empty((len(self._means), 4))
+        self._summary = np.empty((len(self._after), 4))
         self._t0 = self._t_prev = None
         self._steps = 0
 
@@ -209,28 +213,28 @@ class PlanRecognizer:
 
     def _result(self, elapsed: float) -> PlanResult:
         mass, prog, rem, fit = self._summary.T
-        plan_ll = np.array([np.logaddexp.reduce(mass[s]) for s in self._slices]) + self._log_prior
+        top = np.maximum.reduceat(mass, self._starts)
+        alive = np.isfinite(top)
+        shift = np.where(alive, top, 0.0)[self._plan_of]
+        w = np.exp(mass - shift)   # 0 where a slot has no rows
+        z = np.add.reduceat(w, self._starts)
+        plan_ll = np.where(alive, top + np.log(np.where(z > 0, z, 1.0)), -np.inf) + self._log_prior
+        w = w / np.where(z > 0, z, 1.0)[self._plan_of]
+        expected = elapsed + rem + self._after
+        share = np.where(expected > 0, elapsed / np.maximum(expected, 1e-12), 1.0)
+        progress = np.add.reduceat(w * share, self._starts)
         unknown_ll = self._tau_s * self._steps
-        top = max(float(plan_ll.max()), unknown_ll)
-        z = float(np.exp(plan_ll - top).sum() + np.exp(unknown_ll - top))
-        post = np.exp(plan_ll - top) / z
-        beliefs = {lb: self._belief(lb, s, post[i], mass[s], prog[s], rem[s], fit[s], elapsed)
-                   for i, (lb, s) in enumerate(zip(self.labels, self._slices))}
-        p_unknown = float(np.exp(unknown_ll - top) / z)
+        best_ll = max(float(plan_ll.max()), unknown_ll)
+        post = np.exp(plan_ll - best_ll)
+        p_unknown = float(np.exp(unknown_ll - best_ll))
+        norm = float(post.sum()) + p_unknown
+        post, p_unknown = post / norm, p_unknown / norm
+        beliefs = {}
+        for i, (lb, sl) in enumerate(zip(self.labels, self._slices)):
+            acts = self.activities[lb]
+            k = int(np.argmax(w[sl]))
+            current = acts[k] if alive[i] and fit[sl.start + k] >= self._tau_s else UNKNOWN
+            beliefs[lb] = PlanBelief(float(post[i]), acts, w[sl], prog[sl], rem[sl], float(progress[i]), current,
+                                     acts[k + 1] if k + 1 < len(acts) else None)
         best = UNKNOWN if p_unknown >= post.max() else self.labels[int(np.argmax(post))]
         return PlanResult(elapsed, self._steps, best, p_unknown, beliefs)
-
-    def _belief(self, label: str, sl: slice, p: float, mass: np.ndarray, prog: np.ndarray, rem: np.ndarray,
-                fit: np.ndarray, elapsed: float) -> PlanBelief:
-        acts = self.activities[label]
-        top = float(mass.max())
-        w = np.exp(mass - top) if np.isfinite(top) else np.zeros(len(acts))
-        w = w / w.sum() if w.sum() > 0 else w
-        i = int(np.argmax(w))
-        rest = np.cumsum(self._means[sl][::-1])[::-1]   # expected seconds of the activities from i on
-        after = np.append(rest[1:], 0.0)
-        expected = elapsed + rem + after
-        progress = float(np.sum(w * np.where(expected > 0, elapsed / np.maximum(expected, 1e-12), 1.0)))
-        current = acts[i] if np.isfinite(top) and fit[i] >= self._tau_s else UNKNOWN
-        nxt = acts[i + 1] if i + 1 < len(acts) else None
-        return PlanBelief(float(p), acts, w, prog, rem, progress, current, nxt)
