@@ -128,8 +128,9 @@ def test_cost_per_sample_is_bounded_however_long_the_plan_runs(library):
     for s in long.states():
         rec.update(s)
         counts.append(rec.n_hypotheses)
-        ages = s.t - rec._rows[..., 0][rec._alive]
-        assert np.all(ages <= np.repeat(rec._upper, rec._alive.sum(axis=1)) + 1e-9)   # the age bound
+        beam = rec._beam
+        ages = s.t - beam.rows[..., 0][beam.alive]
+        assert np.all(ages <= np.repeat(rec._model.upper, beam.alive.sum(axis=1)) + 1e-9)   # the age bound
     assert max(counts) <= n_slots * 4   # the beam bound
     assert max(counts[-n:]) <= max(counts[:n + 1])   # no growth with elapsed time
 
@@ -175,6 +176,9 @@ def test_bench_document(monkeypatch, library):
         assert set(r["transition_delay_s"]) == {"median", "p90"}
         assert 0.0 <= r["activity_accuracy"] <= 1.0 and r["t_update_s"] > 0
     assert results["pft"]["activity_accuracy"] > 0.8 and results["pft"]["plan_accuracy"]["100"] == 1.0
+    cost = report.data["cost"]
+    assert (cost["plans"], cost["activities_per_plan"]) == (3, 5)
+    assert 0 < cost["t_update_s"] <= cost["p99_s"] and cost["late_over_early"] > 0
 
 
 def test_cli_bench_quick(tmp_path):

@@ -6,13 +6,22 @@ began): staying in activity r is the survival of its gamma duration
 observation likelihood of an activity started at time s is its flow tube's
 (sec. 5.3), generated in the environment predicted at the end of the previous
 activity (:func:`pft.plan_tube.activity_tubes`), for the samples since s: an
-incremental alignment started at s that scores each sample once by the tube's
-log density at its step and by its time since s under the step's time statistics
-(the activity recognizer's local terms,
-:func:`pft._kernels._local_terms`; its DTW path mean is not a likelihood of the
-samples, so hypotheses of different starts could not be compared with it). The
-forward recursion runs in log space in one compiled call per sample
-(:mod:`pft.plan._hsmm`).
+incremental alignment started at s that scores each sample once, at its step, by
+the tube's log density (the activity recognizer's local terms,
+:func:`pft._kernels._local_terms`, on the observation the recognizer's kernel
+makes, :meth:`pft.Recognizer.observed`), its time since s under the step's time
+statistics, and the step's advance against the tube's pace. The first sample is
+scored on the tube's start region; the later ones on the tube moved to where the
+activity was seen to begin. The forward recursion runs in log space in one
+compiled call per sample (:mod:`pft.plan._hsmm`, which says why each term is there).
+
+Why not the activity recognizer's DTW column. Its path mean of log densities is
+not a likelihood of the samples: hypotheses of different start times see
+different numbers of samples and cannot be compared by it. Scored by that mean
+times the samples seen, plus the time density at its n*, in the same HSMM (a row
+per start, each with its own columns from :func:`pft._kernels._column`), the
+tuning runs lost about half their activity accuracy; and it has no place for the
+pace and start terms above.
 
 Bound. A start-time hypothesis of an activity is dropped once it is older than
 :meth:`~pft.plan.durations.Duration.upper` (a margin times the duration's upper
@@ -151,18 +160,19 @@ class PlanRecognizer:
             tubes.update({f"{lb}#{i}": t for i, (_, t) in enumerate(pairs)})
             durations.extend(own)
         self._observer = Recognizer.from_tubes(tubes)
-        stack = self._observer._stack
-        T, d, n_max = stack.mean.shape
-        dt = float(np.median([t.duration / max(t.n_steps - 1, 1) for t in tubes.values()]))
-        self._age_step = max(dt, 1e-6) / AGE_STEPS
-        self._log_sf, self._remaining, self._upper = survival_tables(durations, self.kind, self._age_step)
-        self._means = np.array([dd.mean for dd in durations])
-        self._first = np.zeros(T, dtype=np.bool_)
-        self._first[[s.start for s in self._slices]] = True
-        self._tau_s = self._tau * d / 2.0
-        self._G = np.zeros((T, n_max))
-        self._rows_shape = (T, self.beam + 1)
-        self._cols_shape = (T, self.beam + 1, n_max)
+        step_dt = np.array([max(t.duration / max(t.n_steps - 1, 1), 1e-6) for t in tubes.values()])
+        age_step = float(np.median(step_dt)) / AGE_STEPS
+        log_sf, remaining, upper = survival_tables(durations, self.kind, age_step)
+        first = np.zeros(len(tubes), dtype=np.bool_)
+        first[[s.start for s in self._slices]] = True
+        self._model = _hsmm.Model(first, upper, log_sf, remaining, age_step, step_dt)
+        means = np.array([dd.mean for dd in durations])
+        # expected seconds of the plan's activities after each one
+        self._after = np.concatenate([np.cumsum(means[sl][::-1])[::-1][1:].tolist() + [0.0] for sl in self._slices])
+        self._starts = np.array([sl.start for sl in self._slices])
+        self._plan_of = np.repeat(np.arange(len(self._slices)), [sl.stop - sl.start for sl in self._slices])
+        self._d = next(iter(tubes.values())).n_channels
+        self._tau_s = self._tau * self._d / 2.0
         self.reset()
 
     def reset(self, initial_state: State | None = None) -> None:
@@ -171,18 +181,15 @@ class PlanRecognizer:
             self._setup(initial_state)
             return
         self._observer.reset()
-        self._alive = np.zeros(self._rows_shape, dtype=np.bool_)
-        self._rows = np.zeros(self._rows_shape + (_hsmm.N_FIELDS,))
-        self._cols = np.zeros(self._cols_shape)
-        self._incoming = np.empty(self._rows_shape[0])
-        self._summary = np.empty((self._rows_shape[0], 4))
+        self._beam = None
+        self._summary = np.empty((len(self._after), 4))
         self._t0 = self._t_prev = None
         self._steps = 0
 
     @property
     def n_hypotheses(self) -> int:
         """Start-time hypotheses alive now (at most activities × beam)."""
-        return int(self._alive.sum())
+        return 0 if self._beam is None else int(self._beam.alive.sum())
 
     def update(self, state: State) -> PlanResult:
         """Take one sample and return the belief over plans."""
@@ -193,13 +200,12 @@ class PlanRecognizer:
             raise ValueError(f"state: time {t} is not finite")
         if self._t_prev is not None and not t > self._t_prev:
             raise ValueError(f"state: time {t} is not after the previous sample's {self._t_prev}")
-        self._observer.observation(state)   # validates the state; leaves x and the discrete slots
-        ep, stack = self._observer._episode, self._observer._stack
-        _hsmm.step(stack, ep.x, ep.slots, ep.scratch, self._G, self._first, self._upper, self._log_sf,
-                   self._age_step, t, t if self._t_prev is None else self._t_prev, self._t_prev is not None,
-                   self._alive, self._rows, self._cols, self._incoming)
-        _hsmm.summarize(stack, self._alive, self._rows, self._remaining, self._age_step, t,
-                        self._summary)
+        stack, x, slots = self._observer.observed(state)   # validates the state
+        if self._beam is None:
+            self._beam = _hsmm.new_beam(stack, self.beam + 1)
+        _hsmm.step(stack, self._model, self._beam, x, slots, t, t if self._t_prev is None else self._t_prev,
+                   self._t_prev is not None)
+        _hsmm.summarize(stack, self._model, self._beam, t, self._summary)
         self._t0 = t if self._t0 is None else self._t0
         self._t_prev = t
         self._steps += 1
@@ -207,28 +213,28 @@ class PlanRecognizer:
 
     def _result(self, elapsed: float) -> PlanResult:
         mass, prog, rem, fit = self._summary.T
-        plan_ll = np.array([np.logaddexp.reduce(mass[s]) for s in self._slices]) + self._log_prior
+        top = np.maximum.reduceat(mass, self._starts)
+        alive = np.isfinite(top)
+        shift = np.where(alive, top, 0.0)[self._plan_of]
+        w = np.exp(mass - shift)   # 0 where a slot has no rows
+        z = np.add.reduceat(w, self._starts)
+        plan_ll = np.where(alive, top + np.log(np.where(z > 0, z, 1.0)), -np.inf) + self._log_prior
+        w = w / np.where(z > 0, z, 1.0)[self._plan_of]
+        expected = elapsed + rem + self._after
+        share = np.where(expected > 0, elapsed / np.maximum(expected, 1e-12), 1.0)
+        progress = np.add.reduceat(w * share, self._starts)
         unknown_ll = self._tau_s * self._steps
-        top = max(float(plan_ll.max()), unknown_ll)
-        z = float(np.exp(plan_ll - top).sum() + np.exp(unknown_ll - top))
-        post = np.exp(plan_ll - top) / z
-        beliefs = {lb: self._belief(lb, s, post[i], mass[s], prog[s], rem[s], fit[s], elapsed)
-                   for i, (lb, s) in enumerate(zip(self.labels, self._slices))}
-        p_unknown = float(np.exp(unknown_ll - top) / z)
+        best_ll = max(float(plan_ll.max()), unknown_ll)
+        post = np.exp(plan_ll - best_ll)
+        p_unknown = float(np.exp(unknown_ll - best_ll))
+        norm = float(post.sum()) + p_unknown
+        post, p_unknown = post / norm, p_unknown / norm
+        beliefs = {}
+        for i, (lb, sl) in enumerate(zip(self.labels, self._slices)):
+            acts = self.activities[lb]
+            k = int(np.argmax(w[sl]))
+            current = acts[k] if alive[i] and fit[sl.start + k] >= self._tau_s else UNKNOWN
+            beliefs[lb] = PlanBelief(float(post[i]), acts, w[sl], prog[sl], rem[sl], float(progress[i]), current,
+                                     acts[k + 1] if k + 1 < len(acts) else None)
         best = UNKNOWN if p_unknown >= post.max() else self.labels[int(np.argmax(post))]
         return PlanResult(elapsed, self._steps, best, p_unknown, beliefs)
-
-    def _belief(self, label: str, sl: slice, p: float, mass: np.ndarray, prog: np.ndarray, rem: np.ndarray,
-                fit: np.ndarray, elapsed: float) -> PlanBelief:
-        acts = self.activities[label]
-        top = float(mass.max())
-        w = np.exp(mass - top) if np.isfinite(top) else np.zeros(len(acts))
-        w = w / w.sum() if w.sum() > 0 else w
-        i = int(np.argmax(w))
-        rest = np.cumsum(self._means[sl][::-1])[::-1]   # expected seconds of the activities from i on
-        after = np.append(rest[1:], 0.0)
-        expected = elapsed + rem + after
-        progress = float(np.sum(w * np.where(expected > 0, elapsed / np.maximum(expected, 1e-12), 1.0)))
-        current = acts[i] if np.isfinite(top) and fit[i] >= self._tau_s else UNKNOWN
-        nxt = acts[i + 1] if i + 1 < len(acts) else None
-        return PlanBelief(float(p), acts, w, prog, rem, progress, current, nxt)
