@@ -13,17 +13,13 @@ its own test from its demonstrations instead (rule ``"pft"``):
   tube of its own environment from the others, run the demonstration through
   the recognizer as it would be seen online, and collect ``(n*, s)`` at
   every sample. A run's level in a bin of matched progress is its median
-  score there; the bin's bar is the lower of the :data:`QUANTILE` quantile
-  over runs of the levels minus :data:`MARGIN` nats and of their median minus
-  :data:`SPREAD` robust standard deviations (1.4826 × the median absolute
-  deviation); the threshold is the lowest bar of the bin and its two
-  neighbours. A fixed margin suits tasks whose runs score alike; where the
-  runs' levels spread over tens of nats (a free start, a long
-  carry), a new execution of the task falls that far below the quantile as
-  often as the held-out ones did, and only a bar in units of that spread
-  keeps it known. The curve follows how far the match has run: early
-  in a tube every motion still fits, later a task must fit as well as its
-  own demonstrations did at that point;
+  score there; the bin's bar is the median over runs of the levels minus a
+  margin that grows linearly with progress, from :data:`MARGIN_START` nats
+  at the start to :data:`MARGIN_END` at the end. Early in a tube a foreign
+  motion's prefix still fits, and only a bar close to the demonstrations'
+  own level rejects it; at the end a new execution of the task has
+  gathered all of its deviations (speed, end pose) into its mean, and it
+  needs the room to stay known;
 - **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n*_ℓ + 1)/N_ℓ) ≥ 0``;
 - **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
   the best task exactly when every task fails its own test.
@@ -33,6 +29,13 @@ calibrations, fewer than :data:`MIN_DEMOS` demonstrations, whose
 leave-one-out tubes say too little about a new execution) is tested as the thesis does:
 ``θ_ℓ = τ/2 − log(#ℓ/#all)`` in every bin. When no task has one, rule
 ``"pft"`` is the thesis' rule; ``rule="thesis"`` forces it.
+
+Choosing the constants. :data:`MARGIN_START`, :data:`MARGIN_END` and
+:data:`N_BINS` were chosen on validation data that holds no test trial of
+``pft bench open-set`` (:mod:`benchmarks.open_set_validation`): world2d
+generated with seeds 1 and 2, world3d with seed 1 (the bench uses seed 0), and LASA's four
+``Multi_Models`` shapes (the bench loads the 26 single ones), each task left
+out of the library in turn, by the bench's three figures.
 
 The default (:data:`DEFAULT_RULE`) is the thesis' rule: on LASA the calibrated
 test still turns some known executions "unknown" (``pft bench open-set`` and
@@ -51,10 +54,9 @@ from ._kernels import bind
 from .trajectory import Trajectory
 from .tube import FlowTube
 
-N_BINS = 10      # matched-progress bins of a threshold curve
-QUANTILE = 0.3   # over runs of a bin's run medians: a run's transient dips and one odd run do not set the bar
-MARGIN = 3.0     # nats below that quantile
-SPREAD = 3.0     # robust standard deviations of the runs' levels below their median
+N_BINS = 10          # matched-progress bins of a threshold curve
+MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
+MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
 DEFAULT_RULE = "thesis"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
@@ -92,13 +94,12 @@ def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
 
 
 def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray], *,
-        n_bins: int = N_BINS, quantile: float = QUANTILE, margin: float = MARGIN,
-        spread: float = SPREAD) -> Calibration:
+        n_bins: int = N_BINS, margin_start: float = MARGIN_START, margin_end: float = MARGIN_END) -> Calibration:
     """The threshold curve from leave-one-out runs: per run ``n_star (n,)`` matched steps, ``lengths`` its
-    tube's steps, ``scores (n,)`` its scores ``s``. A run's level in a bin is the median of its scores
-    there; a bin's bar is the lower of the ``quantile`` over runs of the levels minus ``margin`` and of
-    their median minus ``spread`` robust standard deviations; a bin's threshold is the lowest bar of it
-    and its two neighbours; a bin no run reached takes the nearest reached bin's."""
+    tube's steps, ``scores (n,)`` its scores ``s`` (nats). A run's level in a bin is the median of its
+    scores there; a bin's threshold is the median over runs of the levels minus the margin at the bin's
+    centre p, ``margin_start + (margin_end − margin_start) p``; a bin no run reached takes the nearest
+    reached bin's."""
     if not scores:
         raise ValueError("scores: at least one leave-one-out run is needed")
     levels = np.full((len(scores), n_bins), np.nan)
@@ -111,15 +112,10 @@ def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[n
         for i in np.unique(b):
             levels[r, i] = np.median(s[b == i])
     reached = np.flatnonzero(np.any(np.isfinite(levels), axis=0))
-    lowest = np.full(n_bins, np.inf)
-    seen = levels[:, reached]
-    median = np.nanmedian(seen, axis=0)
-    sigma = 1.4826 * np.nanmedian(np.abs(seen - median), axis=0)
-    lowest[reached] = np.minimum(np.nanquantile(seen, quantile, axis=0) - margin, median - spread * sigma)
-    nearest = reached[np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)]
-    lowest = lowest[nearest]
-    padded = np.concatenate([lowest[:1], lowest, lowest[-1:]])
-    return Calibration(np.min(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0))
+    centre = (np.arange(n_bins) + 0.5) / n_bins
+    bars = np.nanmedian(levels[:, reached], axis=0) - (margin_start + (margin_end - margin_start) * centre[reached])
+    nearest = np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)
+    return Calibration(bars[nearest])
 
 
 @njit(cache=True, nogil=True)

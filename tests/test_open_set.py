@@ -97,10 +97,16 @@ def test_unknown_wins_exactly_when_every_task_fails_its_test():
     assert rule(np.full(3, -np.inf), n_star) == np.inf
 
 
-def test_thresholds_are_the_lowest_quantile_of_a_bin_and_its_neighbours_minus_the_margin():
-    cal = fit([np.array([0, 4, 9])], [10], [np.array([-1.0, -7.0, -2.0])], n_bins=5, quantile=0.0, margin=1.0)
-    # bins 0, 2, 4 reached; 1 and 3 take the nearest reached bin
-    np.testing.assert_allclose(cal.thresholds, [-2.0, -8.0, -8.0, -8.0, -8.0])
+def test_thresholds_are_the_runs_median_level_less_a_margin_growing_with_progress():
+    runs = [np.array([0, 1, 4, 9]), np.array([0, 9]), np.array([0, 9])]
+    scores = [np.array([-1.0, -3.0, -7.0, -2.0]), np.array([-5.0, -4.0]), np.array([-9.0, -6.0])]
+    cal = fit(runs, [10, 10, 10], scores, n_bins=5, margin_start=1.0, margin_end=3.0)
+    # bin of (n* + 1)/N: 0 for n* = 0, 1 for 1, 2 for 4, 4 for 9; bin 0's run levels -1, -5, -9
+    centre = (np.arange(5) + 0.5) / 5
+    margin = 1.0 + 2.0 * centre
+    # bin 3 was not reached: it takes the nearest reached bin's threshold (a tie: the lower bin)
+    np.testing.assert_allclose(cal.thresholds, [-5.0 - margin[0], -3.0 - margin[1], -7.0 - margin[2],
+                                                -7.0 - margin[2], -4.0 - margin[4]])
 
 
 def test_bad_calibrations_and_rules_are_rejected(world):

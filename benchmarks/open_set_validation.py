@@ -1,0 +1,201 @@
+"""The validation protocol that chooses :mod:`pft.open_set`'s constants, apart from the bench's test trials.
+
+Validation data never holds a test trial of ``pft bench open-set``: world2d and
+world3d are generated with seeds 1 and 2 (the bench uses seed 0), and LASA's
+validation is the four ``Multi_Models`` shapes, which the bench does not load
+(demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). Every task is learned
+once per split with its leave-one-out runs kept; every validation trial is
+recognized once over the whole library with the thesis' rule, keeping each
+task's score ``s = ll − log(#ℓ/#all)`` and matched step per sample. A task's
+score does not depend on which other tasks the library holds, so leaving a task
+out is dropping its column: any set of constants is then scored on the three
+figures without re-running the recognizer (:func:`figures`).
+
+Run: ``python -m benchmarks.open_set_validation collect DIR`` then ``... grid DIR``: the constants
+of :func:`grid` ranked by :func:`shortfall`, least first (``collect-test DIR`` collects the bench's own
+data the same way, for diagnosis only).
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from benchmarks import open_set as bench
+
+TAU = -1000.0   # the recognizer's default τ: a task without a calibration takes the thesis' test
+VALIDATION = (("world2d", 1), ("world2d", 2), ("world3d", 1), ("lasa_multi", 0), ("lasa_multi_first", 0))
+
+
+def _lasa_multi(test_first: bool) -> list[bench.Split]:
+    from pft.datasets.lasa import MULTI_SHAPES, load
+    demos = load(MULTI_SHAPES)
+    train, test = (slice(2, None), slice(0, 2)) if test_first else (slice(0, 5), slice(5, None))
+    return [({s: d[train] for s, d in demos.items()}, {s: d[test] for s, d in demos.items()}, {"n_envs": 3})]
+
+
+def _splits(name: str, seed: int) -> list[bench.Split]:
+    if name.startswith("lasa_multi"):
+        return _lasa_multi(name.endswith("first"))
+    return bench.LOADERS[name](False, seed)
+
+
+def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
+    """Per task its leave-one-out runs; per trial ``s (n, T)``, ``n_star (n, T)``; arrays for ``np.savez``."""
+    import pft.open_set as open_set
+    from pft import Recognizer, TaskLibrary
+    train, tests, kwargs = split
+    captured: list[tuple] = []
+    times: list[tuple] = []
+    fit, loo_run = open_set.fit, open_set.loo_run
+    open_set.fit = lambda n_star, lengths, scores, **kw: captured.append((n_star, lengths, scores)) or \
+        fit(n_star, lengths, scores, **kw)
+    open_set.loo_run = lambda label, tube, demo: times.append((label, demo.t - demo.t[0], tube.time_mean[-1])) or \
+        loo_run(label, tube, demo)
+    try:
+        lib = TaskLibrary()
+        for task, demos in train.items():
+            lib.learn_activity(task, demos, rng=seed, **kwargs)
+    finally:
+        open_set.fit, open_set.loo_run = fit, loo_run
+    tasks = list(train)
+    out: dict[str, np.ndarray] = {"tasks": np.array(tasks)}
+    for task, (n_star, lengths, scores) in zip(tasks, captured):
+        out[f"loo_len/{task}"] = np.array(lengths)
+        mine = [(t, T) for label, t, T in times if label == task]
+        for r, (ns, s) in enumerate(zip(n_star, scores)):
+            out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
+            out[f"loo/{task}/{r}/t"], out[f"loo/{task}/{r}/T"] = np.asarray(mine[r][0]), np.asarray(mine[r][1])
+    i = 0
+    for task, trials in tests.items():
+        for traj in trials:
+            rec = Recognizer(lib, traj.initial_state(), rule="thesis")
+            order = [rec.labels.index(t) for t in tasks]
+            res = list(rec.run(traj))
+            counts = lib.counts()
+            offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
+            out[f"trial/{i}/task"] = np.array(task)
+            out[f"trial/{i}/s"] = np.array([r.ll[order] for r in res]) - offset
+            out[f"trial/{i}/n"] = np.array([r.n_star[order] for r in res])
+            out[f"trial/{i}/N"] = np.asarray(res[0].lengths)[order]
+            out[f"trial/{i}/t"] = np.array([r.t for r in res])
+            out[f"trial/{i}/T"] = np.array([rec.tubes[t].time_mean[-1] for t in tasks])
+            i += 1
+    return out
+
+
+def collect(directory: Path, sets=VALIDATION) -> None:
+    directory.mkdir(parents=True, exist_ok=True)
+    for name, seed in sets:
+        for j, split in enumerate(_splits(name, seed)):
+            path = directory / f"{name}_s{seed}_{j}.npz"
+            if not path.exists():
+                print(f"collect {path.name}", file=sys.stderr, flush=True)
+                np.savez(path, **collect_split(split, seed))
+
+
+class Data:
+    """One collected split: leave-one-out runs by task and validation trials."""
+
+    def __init__(self, path: Path) -> None:
+        z = dict(np.load(path, allow_pickle=False))
+        self.name = path.stem
+        self.tasks = [str(t) for t in z["tasks"]]
+        self.loo = {t: [(z[f"loo/{t}/{r}/n"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/s"])
+                        for r in range(len(z[f"loo_len/{t}"]))] for t in self.tasks if f"loo_len/{t}" in z}
+        n = len({k.split("/")[1] for k in z if k.startswith("trial/")})
+        self.trials = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s"], z[f"trial/{i}/n"], z[f"trial/{i}/N"])
+                       for i in range(n)]
+
+
+def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
+    """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split."""
+    import pft.open_set as open_set
+    n_bins = fit_kw.get("n_bins", open_set.N_BINS)
+    table = np.array([open_set.fit(*zip(*data.loo[t]), **fit_kw).thresholds if t in data.loo
+                      else np.full(n_bins, TAU / 2) for t in data.tasks])
+    end, half, known = [], [], []
+    for task, s, n, N in data.trials:
+        b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
+        m = s - table[np.arange(len(N))[None, :], b]
+        k = (len(s) + 1) // 2 - 1
+        own = data.tasks.index(task)
+        for h in range(len(data.tasks)):
+            keep = np.arange(len(data.tasks)) != h
+            passed = np.max(m[:, keep], axis=1) >= 0
+            if h == own:
+                end.append(not passed[-1])
+                half.append(not passed[k])
+            else:
+                top = np.flatnonzero(keep)[np.argmax(s[-1, keep])]
+                known.append(bool(passed[-1] and top == own))
+    return {"unknown_at_end": end, "unknown_at_50": half, "known_acc_at_end": known}
+
+
+def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
+    """The bench's three figures by data set (splits of one data set pooled, as the bench pools them)."""
+    pooled: dict[str, dict[str, list[bool]]] = {}
+    for d in datas:
+        for key, values in outcomes(d, fit_kw).items():
+            pooled.setdefault(d.name.rsplit("_", 1)[0], {}).setdefault(key, []).extend(values)
+    return {name: {k: float(np.mean(v)) for k, v in figs.items()} for name, figs in pooled.items()}
+
+
+def grid() -> Iterator[dict]:
+    """The constants tried: margins at the start and the end of the tube (nats), and bin counts."""
+    for start, end, n_bins in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
+                                                (5, 10, 20)):
+        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins}
+
+
+def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:
+    """How far ``figs`` fall short of the issue's figures, summed over data sets: unknown at the end
+    (0.90) and at 50 % (0.70), and three times the known accuracy's shortfall from 0.99 or from the
+    thesis' rule less one point, whichever is lower. ``lasa_multi``'s known trials are left out: two of
+    its shapes' demonstrations 5-6 start where none of 0-4 does."""
+    total = 0.0
+    for name, f in figs.items():
+        total += max(0.0, 0.9 - f["unknown_at_end"]) + max(0.0, 0.7 - f["unknown_at_50"])
+        if name != "lasa_multi_s0":
+            total += 3.0 * max(0.0, min(0.99, thesis_known[name] - 0.01) - f["known_acc_at_end"])
+    return total
+
+
+def thesis_known(datas: list[Data]) -> dict[str, float]:
+    """``known_acc_at_end`` of the thesis' rule by data set: the best remaining task is the right one."""
+    pooled: dict[str, list[bool]] = {}
+    for d in datas:
+        for task, s, _, _ in d.trials:
+            own = d.tasks.index(task)
+            for h in range(len(d.tasks)):
+                if h != own:
+                    keep = np.flatnonzero(np.arange(len(d.tasks)) != h)
+                    pooled.setdefault(d.name.rsplit("_", 1)[0], []).append(keep[np.argmax(s[-1, keep])] == own)
+    return {name: float(np.mean(v)) for name, v in pooled.items()}
+
+
+def main(argv: list[str]) -> None:
+    directory = Path(argv[1])
+    if argv[0] in ("collect", "collect-test"):
+        collect(directory, VALIDATION if argv[0] == "collect" else
+                (("world2d", 0), ("world3d", 0), ("lasa", 0), ("lasa_first", 0)))
+        return
+    datas = [Data(p) for p in sorted(directory.glob("*.npz"))]
+    known = thesis_known(datas)
+    rows = []
+    for kw in grid():
+        figs = figures(datas, kw)
+        row = " ".join(f"{name}: {f['unknown_at_end']:.2f}/{f['unknown_at_50']:.2f}/{f['known_acc_at_end']:.3f}"
+                       for name, f in figs.items())
+        rows.append((shortfall(figs, known), f"{kw} {row}"))
+    print(f"thesis' rule, known_acc_at_end: {known}")
+    for total, row in sorted(rows)[:10]:
+        print(f"{total:.3f} {row}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
