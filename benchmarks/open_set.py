@@ -7,7 +7,10 @@ test from leave-one-out runs over those training trials only). Then each task
 trials of all tasks are recognized online, one sample at a time, with the
 calibrated rule (``pft``) and with the thesis' rule (``thesis``, τ = −1000)
 by two recognizers over the same library. A task's calibration never sees
-another task, so the held-out task is never used in any calibration.
+another task, so the held-out task is never used in any calibration. The
+calibrated rule's constants (:mod:`pft.open_set`) were chosen on validation
+data that holds none of these test trials (:mod:`benchmarks.open_set_validation`:
+world2d with seeds 1 and 2, world3d with seed 1, LASA's ``Multi_Models`` shapes).
 
 Figures, pooled over the folds: ``unknown_at_end`` and ``unknown_at_50``,
 the fraction of the held-out task's test trials whose top label is "unknown"
@@ -19,14 +22,13 @@ Data sets: ``world2d`` (Table 7.1's three motions in random environments and
 Table 7.2's seven in the static one, each split a library of its own; 15
 training and 10 test trials per motion), ``lasa`` (the 26 single LASA shapes,
 demonstrations 0–4 to train, 5–6 to test; ``lasa_first``: 2–6 to train, 0–1
-to test), ``world3d`` (:mod:`pft.datasets.world3d`, when this
-pft has it).
+to test), ``world3d`` (:mod:`pft.datasets.world3d`'s 17 motions in random
+scenes, one library; 15 training and 10 test trials per motion).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 from typing import Callable
@@ -72,10 +74,7 @@ def _lasa(quick: bool, seed: int, test_first: bool = False) -> list[Split]:
 
 
 def _world3d(quick: bool, seed: int) -> list[Split]:
-    try:
-        world3d = importlib.import_module("pft.datasets.world3d")
-    except ImportError as exc:
-        raise SystemExit(f"--datasets: world3d needs pft.datasets.world3d, which this pft cannot import ({exc})")
+    from pft.datasets import world3d
     motions = tuple(world3d.MOTIONS)[:4] if quick else tuple(world3d.MOTIONS)
     n_train, n_test = (6, 2) if quick else (15, 10)
     seeds = np.random.SeedSequence(seed).spawn(len(motions))
@@ -157,13 +156,15 @@ def run(args: argparse.Namespace) -> Report:
              "known_acc_at_end: the other tasks' test trials labelled right after the last sample.",
              "world2d: 15 training / 10 test trials per motion; Table 7.1's three motions in random environments "
              "and Table 7.2's seven in the static one, each a library of its own; "
-             "lasa: demonstrations 0-4 train, 5-6 test; lasa_first: 2-6 train, 0-1 test."]
+             "lasa: demonstrations 0-4 train, 5-6 test; lasa_first: 2-6 train, 0-1 test; "
+             "world3d: 17 motions in random scenes, 15 training / 10 test trials each.",
+             "The calibrated rule's constants were chosen on validation data apart from these test trials "
+             "(benchmarks/open_set_validation.py: world2d seeds 1-2, world3d seed 1, LASA Multi_Models)."]
     return Report("open-set", {"results": results, "datasets": names, "seed": args.seed}, [table], notes)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("open-set", help="held-out tasks labelled unknown, calibrated rule vs the thesis' rule")
-    p.add_argument("--datasets", default="world2d,lasa",
-                   help=f"comma-separated subset of {','.join(DATASETS)} (world3d needs pft.datasets.world3d)")
+    p.add_argument("--datasets", default=",".join(DATASETS), help=f"comma-separated subset of {','.join(DATASETS)}")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(bench=run)

@@ -54,8 +54,8 @@ from ._kernels import bind
 from .trajectory import Trajectory
 from .tube import FlowTube
 
-N_BINS = 10          # matched-progress bins of a threshold curve
-MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
+N_BINS = 5           # matched-progress bins of a threshold curve
+MARGIN_START = 0.5   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
 DEFAULT_RULE = "thesis"
