@@ -27,10 +27,11 @@ Two documented deviations, both calibrated on the 2-D plan world:
 
 ``rule="calibrated"`` scores "unknown" by the activities' own open-set tests
 instead (:mod:`pft.open_set`, as the recognizer does). The constant stays the
-default: measured on the 2-D plan world (votes over seeds and generator noise
-levels), the two vote about as well at the generator's noise, and the constant
-better when the plan trials are noisier than the library's demonstrations
-(their segments fail the calibrated tests and are voted "unknown").
+default: over 5 seeds and both plans (``python -m benchmarks.plan_vote_rules``)
+the two vote the same sequences at the generator's noise and at twice it, and
+the constant one segment more right when the plan trials are noisier than the
+library's demonstrations (their segments fail the calibrated tests and are
+voted "unknown").
 """
 
 from __future__ import annotations
