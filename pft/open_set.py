@@ -37,9 +37,15 @@ generated with seeds 1 and 2, world3d with seed 1 (the bench uses seed 0), and L
 ``Multi_Models`` shapes (the bench loads the 26 single ones), each task left
 out of the library in turn, by the bench's three figures.
 
-The default (:data:`DEFAULT_RULE`) is the thesis' rule: on LASA the calibrated
-test still turns some known executions "unknown" (``pft bench open-set`` and
-``pft bench lasa`` measure it), so it is opt-in with ``rule="pft"``.
+The default (:data:`DEFAULT_RULE`) is the thesis' rule. As the default, the
+calibrated rule ends some known executions "unknown" in ``pft bench lasa``,
+``static-env --quick`` and ``variable-env --quick`` (README, "unknown"): an
+execution faster than every demonstration (LASA's demonstration 0 of each
+shape) is held back by the tube's time statistics, so its matched step lags
+and its score falls tens of nats below the bar; with a handful of
+demonstrations the bar's median rests on few runs. And the decision margin
+(:mod:`pft.decision`), calibrated against "unknown" as the thesis scores it,
+is then rarely reached. So it is opt-in with ``rule="pft"``.
 """
 
 from __future__ import annotations
