@@ -1,7 +1,7 @@
 """The validation protocol that chooses :mod:`pft.open_set`'s constants, apart from the bench's test trials.
 
-Validation data never holds a test trial of ``pft bench open-set``: world2d and
-world3d are generated with seeds 1 and 2 (the bench uses seed 0), and LASA's
+Validation data never holds a test trial of ``pft bench open-set``: world2d is
+generated with seeds 1 and 2 and world3d with seed 1 (the bench uses seed 0), and LASA's
 validation is the four ``Multi_Models`` shapes, which the bench does not load
 (demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). Every task is learned
 once per split with its leave-one-out runs kept; every validation trial is
@@ -26,8 +26,8 @@ from typing import Iterator
 import numpy as np
 
 from benchmarks import open_set as bench
+from pft.recognize import TAU
 
-TAU = -1000.0   # the recognizer's default τ: a task without a calibration takes the thesis' test
 VALIDATION = (("world2d", 1), ("world2d", 2), ("world3d", 1), ("lasa_multi", 0), ("lasa_multi_first", 0))
 
 
@@ -44,47 +44,46 @@ def _splits(name: str, seed: int) -> list[bench.Split]:
     return bench.LOADERS[name](False, seed)
 
 
-def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
-    """Per task its leave-one-out runs; per trial ``s (n, T)``, ``n_star (n, T)``; arrays for ``np.savez``."""
+def _learn(train: dict, kwargs: dict, seed: int):
+    """The library of ``train`` and, per task in order, the leave-one-out runs its calibration was fit on
+    (taken from :func:`pft.open_set.fit`'s arguments while learning)."""
     import pft.open_set as open_set
-    from pft import Recognizer, TaskLibrary
-    train, tests, kwargs = split
+    from pft import TaskLibrary
     captured: list[tuple] = []
-    times: list[tuple] = []
-    fit, loo_run = open_set.fit, open_set.loo_run
+    fit = open_set.fit
     open_set.fit = lambda n_star, lengths, scores, **kw: captured.append((n_star, lengths, scores)) or \
         fit(n_star, lengths, scores, **kw)
-    open_set.loo_run = lambda label, tube, demo: times.append((label, demo.t - demo.t[0], tube.time_mean[-1])) or \
-        loo_run(label, tube, demo)
     try:
         lib = TaskLibrary()
         for task, demos in train.items():
             lib.learn_activity(task, demos, rng=seed, **kwargs)
     finally:
-        open_set.fit, open_set.loo_run = fit, loo_run
+        open_set.fit = fit
+    return lib, captured
+
+
+def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
+    """Per task its leave-one-out runs; per trial ``s (n, T)``, ``n_star (n, T)``; arrays for ``np.savez``."""
+    from pft import Recognizer
+    train, tests, kwargs = split
+    lib, captured = _learn(train, kwargs, seed)
     tasks = list(train)
     out: dict[str, np.ndarray] = {"tasks": np.array(tasks)}
     for task, (n_star, lengths, scores) in zip(tasks, captured):
         out[f"loo_len/{task}"] = np.array(lengths)
-        mine = [(t, T) for label, t, T in times if label == task]
         for r, (ns, s) in enumerate(zip(n_star, scores)):
             out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
-            out[f"loo/{task}/{r}/t"], out[f"loo/{task}/{r}/T"] = np.asarray(mine[r][0]), np.asarray(mine[r][1])
-    i = 0
-    for task, trials in tests.items():
-        for traj in trials:
-            rec = Recognizer(lib, traj.initial_state(), rule="thesis")
-            order = [rec.labels.index(t) for t in tasks]
-            res = list(rec.run(traj))
-            counts = lib.counts()
-            offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
-            out[f"trial/{i}/task"] = np.array(task)
-            out[f"trial/{i}/s"] = np.array([r.ll[order] for r in res]) - offset
-            out[f"trial/{i}/n"] = np.array([r.n_star[order] for r in res])
-            out[f"trial/{i}/N"] = np.asarray(res[0].lengths)[order]
-            out[f"trial/{i}/t"] = np.array([r.t for r in res])
-            out[f"trial/{i}/T"] = np.array([rec.tubes[t].time_mean[-1] for t in tasks])
-            i += 1
+    counts = lib.counts()
+    offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
+    trials = [(task, traj) for task, trajs in tests.items() for traj in trajs]
+    for i, (task, traj) in enumerate(trials):
+        rec = Recognizer(lib, traj.initial_state(), rule="thesis")
+        order = [rec.labels.index(t) for t in tasks]
+        res = list(rec.run(traj))
+        out[f"trial/{i}/task"] = np.array(task)
+        out[f"trial/{i}/s"] = np.array([r.ll[order] for r in res]) - offset
+        out[f"trial/{i}/n"] = np.array([r.n_star[order] for r in res])
+        out[f"trial/{i}/N"] = np.asarray(res[0].lengths)[order]
     return out
 
 
