@@ -1,20 +1,22 @@
 """The recognizer's compiled update (numba): the one implementation of Alg. 5.1's step.
 
-One call of :func:`step` advances every tube of a recognizer by one observation:
-the observation vector (with its velocity), local distance and log density at
-every tube step, the DTW column with its path statistics, and the matched step
-n*. ``tests/test_recognize.py`` holds it equal to a from-scratch reference.
+One call of :func:`step` advances every tube of a recognizer by one observation: the observation
+vector (with its velocity), local distance and log density at every tube step, the DTW column with
+its path statistics, and the matched step n*. ``tests/test_recognize.py`` holds it equal to a
+from-scratch reference.
 
-Its arguments are grouped: :class:`TubeStack` (the tubes, fixed for an episode),
-:class:`Episode` (the state one call leaves for the next), then the per-call
-input (the state's own positions and quaternions, its channel values, time,
-elapsed time) and output (n*, ll) arrays. ``cache=True`` lets numba keep the
-compiled machine code in ``__pycache__`` beside this file, so a new process
-loads it instead of compiling (the one file numba writes; it holds no data).
+Its state is grouped in :class:`TubeStack` (the tubes, fixed for an episode) and :class:`Episode` (what
+one call leaves for the next); :func:`bind_step` passes their fields to :func:`step` by name. The compiled
+functions take arrays, not the records: numba increfs every array of a record argument on entry to each
+function and cannot prune those atomic operations. ``cache=True`` keeps the machine code in
+``__pycache__`` beside this file, so a new process loads it instead of compiling (the one file numba
+writes; it holds no data).
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from typing import NamedTuple
 
@@ -77,8 +79,7 @@ def new_episode(tubes: TubeStack, capacity: int) -> Episode:
 
 
 def grow_ring(ep: Episode) -> Episode:
-    """``ep`` with its velocity ring doubled, oldest sample first (same dtypes: a bound entry point
-    still fits)."""
+    """``ep`` with its velocity ring doubled, oldest sample first (same dtypes; bind the step again)."""
     head, count = int(ep.counters[HEAD]), int(ep.counters[COUNT])
     order = (head + np.arange(count)) % len(ep.hist_t)
     counters = ep.counters.copy()
@@ -92,53 +93,68 @@ def columns(ep: Episode) -> np.ndarray:
     return ep.acc[(int(ep.counters[COLUMNS]) + 1) % 2]
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})   # fused multiply-adds; no reassociation
+@njit(cache=True, nogil=True)
 def _local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
+    """:func:`_full_terms` of tube ``t`` of ``tubes`` (a record, for callers outside the recognizer's step)."""
+    _full_terms(tubes.mean, tubes.inv_packed, tubes.dist_w, tubes.d_sq, tubes.d_logp, tubes.lengths, tubes.k,
+                tubes.orientation, t, x, slots, scratch)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})   # fused multiply-adds; no reassociation
+def _full_terms(means, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots,
+                scratch):  # pragma: no cover
     """Distance ``cost = √(Σ_i w_i δ_i²)`` (``w = dist_w[t]``) into ``scratch[d + 2]`` and
     ``maha = δᵀ I δ − 2 log p_n`` into ``scratch[d + 1]`` at every step of tube ``t``, δ = x − μ(n)
     (quaternion in the hemisphere of μ(n); the discrete channels' ``slots`` add their distance
-    and log-probability terms)."""
-    mean, k = tubes.mean[t], tubes.k
+    and log-probability terms). The arrays are :class:`TubeStack`'s."""
+    mean = means[t]
     d = mean.shape[0]
-    N = tubes.lengths[t]
+    N = lengths[t]
     delta = scratch[:d]
     sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
     row = scratch[d + 3]   # free until _column writes the time term there
     for n in range(N):
         sq[n] = 0.0
         maha[n] = 0.0
-    if tubes.orientation:
+    if orientation:
         q0, q1, q2, q3 = mean[k], mean[k + 1], mean[k + 2], mean[k + 3]
         x0, x1, x2, x3 = x[k], x[k + 1], x[k + 2], x[k + 3]
         for n in range(N):
             sgn[n] = -1.0 if x0 * q0[n] + x1 * q1[n] + x2 * q2[n] + x3 * q3[n] < 0.0 else 1.0
     for i in range(d):
         xi, m, di = x[i], mean[i], delta[i]
-        if tubes.orientation and k <= i < k + 4:
+        if orientation and k <= i < k + 4:
             for n in range(N):
                 di[n] = xi * sgn[n] - m[n]
         else:
             for n in range(N):
                 di[n] = xi - m[n]
-    _quadratic_forms(tubes.inv_packed[t], tubes.dist_w[t], delta, N, row, maha, sq)
+    _quadratic_forms(inv_packed[t], dist_w[t], delta, N, row, maha, sq)
+    _discrete_terms(d_sq, d_logp, t, N, slots, sq, maha, cost)
+
+
+@njit(cache=True, nogil=True)
+def _discrete_terms(d_sq, d_logp, t, N, slots, sq, maha, cost):  # pragma: no cover
+    """The discrete channels' ``slots`` into ``sq``, ``maha`` at the first ``N`` steps of tube ``t``; cost = √sq."""
     for s in slots:
         for n in range(N):
-            sq[n] += tubes.d_sq[t, s, n]
-            maha[n] -= 2.0 * tubes.d_logp[t, s, n]   # g = G − ½ maha then adds log p_n(v)
+            sq[n] += d_sq[t, s, n]
+            maha[n] -= 2.0 * d_logp[t, s, n]   # g = G − ½ maha then adds log p_n(v)
     for n in range(N):
         cost[n] = math.sqrt(sq[n])
 
 
 @njit(cache=True, nogil=True)
-def _pairwise_local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
-    """:func:`_local_terms` one pass per pair (i ≤ j) of channels, the squared distance in the pass
+def _pairwise_terms(means, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots,
+                    scratch):  # pragma: no cover
+    """:func:`_full_terms` one pass per pair (i ≤ j) of channels, the squared distance in the pass
     that writes δ: for a few channels these short passes over few arrays beat its longer ones."""
-    mean, k, w, inv = tubes.mean[t], tubes.k, tubes.dist_w[t], tubes.inv_packed[t]
+    mean, w, inv = means[t], dist_w[t], inv_packed[t]
     d = mean.shape[0]
-    N = tubes.lengths[t]
+    N = lengths[t]
     delta = scratch[:d]
     sq, maha, cost, sgn = scratch[d], scratch[d + 1], scratch[d + 2], scratch[d + 4]
-    if tubes.orientation:
+    if orientation:
         for n in range(N):
             dot = 0.0
             for i in range(k, k + 4):
@@ -149,7 +165,7 @@ def _pairwise_local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
         maha[n] = 0.0
     for i in range(d):
         xi, wi = x[i], w[i]
-        if tubes.orientation and k <= i < k + 4:
+        if orientation and k <= i < k + 4:
             for n in range(N):
                 v = xi * sgn[n] - mean[i, n]
                 delta[i, n] = v
@@ -165,12 +181,7 @@ def _pairwise_local_terms(tubes, t, x, slots, scratch):  # pragma: no cover
             for n in range(N):
                 maha[n] += inv[p, n] * delta[i, n] * delta[j, n]
             p += 1
-    for s in slots:
-        for n in range(N):
-            sq[n] += tubes.d_sq[t, s, n]
-            maha[n] -= 2.0 * tubes.d_logp[t, s, n]
-    for n in range(N):
-        cost[n] = math.sqrt(sq[n])
+    _discrete_terms(d_sq, d_logp, t, N, slots, sq, maha, cost)
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"})
@@ -213,16 +224,15 @@ def _quadratic_forms(inv, w, delta, N, row, maha, sq):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _column(tubes, t, elapsed, first, old, new, scratch):  # pragma: no cover
+def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, new, scratch):  # pragma: no cover
     """The DTW column ``new = [D, S, L] (3, T, n_max)`` of tube ``t`` from ``old`` and the local terms
     in ``scratch``; writes the log density g over ``scratch[d + 1]`` and the n* time term into
     ``scratch[d + 3]``.
 
     Predecessor order on ties: diagonal, (n, j−1), (n−1, j), as :func:`pft.dtw.backtrack`."""
-    d = tubes.mean.shape[1]
-    N = tubes.lengths[t]
+    d = scratch.shape[0] - 5
     g, cost, r = scratch[d + 1], scratch[d + 2], scratch[d + 3]
-    log_norm, time_a, time_b, log_t_std = tubes.log_norm[t], tubes.time_a[t], tubes.time_b[t], tubes.log_t_std[t]
+    log_norm, time_a, time_b, log_t_std = log_norms[t], time_as[t], time_bs[t], log_t_stds[t]
     for n in range(N):
         g[n] = log_norm[n] - 0.5 * g[n]
         w = elapsed * time_a[n] - time_b[n]
@@ -272,28 +282,29 @@ def _matched_step(N, cost, r):  # pragma: no cover
     return arg
 
 
+
 @njit(cache=True, nogil=True)
-def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
-    """Advance all tubes by the observation ``ep.x``: writes the next DTW column, n* (T,) and
+def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, k,
+            orientation, prior, acc, counters, x, slots, scratch, elapsed, n_star, ll):  # pragma: no cover
+    """Advance all tubes by the observation ``x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
-    returns the index of the largest ll."""
-    col = ep.counters[COLUMNS]
-    old, new = ep.acc[(col + 1) % 2], ep.acc[col % 2]
-    d = tubes.mean.shape[1]
-    T = tubes.mean.shape[0]
+    returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
+    col = counters[COLUMNS]
+    old, new = acc[(col + 1) % 2], acc[col % 2]
+    T, d = mean.shape[0], mean.shape[1]
     for t in range(T):
-        N = tubes.lengths[t]
+        N = lengths[t]
         if d <= PAIRWISE_CHANNELS:
-            _pairwise_local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
+            _pairwise_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
         else:
-            _local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
-        _column(tubes, t, elapsed, col == 0, old, new, ep.scratch)
-        arg = _matched_step(N, ep.scratch[d + 2], ep.scratch[d + 3])
+            _full_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
+        _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch)
+        arg = _matched_step(N, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
-        prior = math.log((arg + 1.0) / N) if tubes.prior == 0 else -ep.scratch[d + 3, arg]
-        ll[t] = new[1, t, arg] / new[2, t, arg] + tubes.log_count[t] + prior
-    ep.counters[COLUMNS] = col + 1
+        p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
+        ll[t] = new[1, t, arg] / new[2, t, arg] + log_count[t] + p
+    counters[COLUMNS] = col + 1
     top = 0
     for t in range(1, T):
         if ll[t] > ll[top]:
@@ -303,21 +314,28 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def observe(tubes, ep, P, Q, values, t):  # pragma: no cover
-    """The observation ``ep.x (d,)`` (minus ``origin``) and ``ep.slots`` of the effector's position
+    """:func:`_observe` on the arrays of ``tubes`` and ``ep`` (for callers outside :func:`step`)."""
+    return _observe(tubes.origin, tubes.n_dims, tubes.k, tubes.n_continuous, tubes.velocity, tubes.orientation,
+                    tubes.d_values, tubes.d_count, tubes.d_offset, tubes.min_dt, tubes.max_speed,
+                    tubes.velocity_time, ep.x, ep.slots, ep.counters, ep.hist_t, ep.hist_p, P, Q, values, t)
+
+
+@njit(cache=True, nogil=True)
+def _observe(origin, n_dims, k, n_c, velocity, orientation, d_values, d_count, d_offset, min_dt,
+             max_speed, velocity_time, x, slots, counters, hist_t, hist_p, P, Q, values, t):  # pragma: no cover
+    """The observation ``x (d,)`` (minus ``origin``) and ``slots`` of the effector's position
     ``P[0] (n_dims,)``, quaternion ``Q[0] (4,)`` and channel values ``values = [C (n_continuous,),
-    D (n_discrete,)]`` at time ``t`` seconds; returns False, recording nothing, if the pose or a
-    continuous channel is not finite.
+    D (n_discrete,)]`` (``n_c`` continuous) at time ``t`` seconds; returns False, recording nothing, if the
+    pose or a continuous channel is not finite. The other arrays are :class:`TubeStack`'s and :class:`Episode`'s.
 
     With velocity channels the velocity is the backward difference × ``velocity_time`` against
     the newest recorded sample at least ``min_dt`` older (0 if none), its norm clipped at
     ``max_speed``. The samples are kept in the episode's ring; the caller grows it before it is full.
     """
-    n_dims, x, origin = tubes.n_dims, ep.x, tubes.origin
-    n_c = tubes.n_continuous
     for i in range(n_dims):
         if not math.isfinite(P[0, i]):
             return False
-    if tubes.orientation:
+    if orientation:
         for i in range(4):
             if not math.isfinite(Q[0, i]):
                 return False
@@ -329,79 +347,87 @@ def observe(tubes, ep, P, Q, values, t):  # pragma: no cover
     c0 = x.shape[0] - n_c
     for i in range(n_c):
         x[c0 + i] = values[i] - origin[c0 + i]
-    for j in range(tubes.d_count.shape[0]):
+    for j in range(d_count.shape[0]):
         v = values[n_c + j]
-        ep.slots[j] = tubes.d_offset[j] + tubes.d_count[j]
-        for u in range(tubes.d_count[j]):
-            if tubes.d_values[j, u] == v:
-                ep.slots[j] = tubes.d_offset[j] + u
-    if tubes.velocity:
-        _velocity(tubes, ep, P, t)
-    if tubes.orientation:
+        slots[j] = d_offset[j] + d_count[j]
+        for u in range(d_count[j]):
+            if d_values[j, u] == v:
+                slots[j] = d_offset[j] + u
+    if velocity:
+        _velocity(origin, n_dims, min_dt, max_speed, velocity_time, x, counters, hist_t, hist_p, P, t)
+    if orientation:
         for i in range(4):
-            x[tubes.k + i] = Q[0, i] - origin[tubes.k + i]
+            x[k + i] = Q[0, i] - origin[k + i]
     return True
 
 
 @njit(cache=True, nogil=True)
-def _velocity(tubes, ep, P, t):  # pragma: no cover
-    """Velocity channels of ``ep.x`` for the effector at ``P[0]`` (see :func:`observe`); records the
+def _velocity(origin, n_dims, min_dt, max_speed, velocity_time, x, counters, hist_t, hist_p, P,
+              t):  # pragma: no cover
+    """Velocity channels of ``x`` for the effector at ``P[0]`` (see :func:`_observe`); records the
     sample in the ring."""
-    n_dims, x, hist_t, hist_p = tubes.n_dims, ep.x, ep.hist_t, ep.hist_p
     cap = hist_t.shape[0]
-    head, count = ep.counters[HEAD], ep.counters[COUNT]
+    head, count = counters[HEAD], counters[COUNT]
     # keep the head the newest sample at least min_dt old: amortized O(1) however fast the stream
-    while count > 1 and t - hist_t[(head + 1) % cap] >= tubes.min_dt:
+    while count > 1 and t - hist_t[(head + 1) % cap] >= min_dt:
         head = (head + 1) % cap
         count -= 1
     speed2 = 0.0
-    old = count > 0 and t - hist_t[head] >= tubes.min_dt
+    old = count > 0 and t - hist_t[head] >= min_dt
     for i in range(n_dims):
-        v = (P[0, i] - hist_p[head, i]) / (t - hist_t[head]) * tubes.velocity_time if old else 0.0
+        v = (P[0, i] - hist_p[head, i]) / (t - hist_t[head]) * velocity_time if old else 0.0
         x[n_dims + i] = v
         speed2 += v * v
     speed = math.sqrt(speed2)
-    if speed > tubes.max_speed:
+    if speed > max_speed:
         for i in range(n_dims):
-            x[n_dims + i] *= tubes.max_speed / speed
+            x[n_dims + i] *= max_speed / speed
     for i in range(n_dims):
-        x[n_dims + i] -= tubes.origin[n_dims + i]
+        x[n_dims + i] -= origin[n_dims + i]
     tail = (head + count) % cap
     hist_t[tail] = t
     for i in range(n_dims):
         hist_p[tail, i] = P[0, i]
-    ep.counters[HEAD], ep.counters[COUNT] = head, count + 1
+    counters[HEAD], counters[COUNT] = head, count + 1
 
 
 @njit(cache=True)
-def step(tubes, ep, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
-    """:func:`observe` then :func:`advance` in one call; returns the index of the largest ll, or −1
-    (nothing changed) if the pose is not finite.
+def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed,
+         velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp,
+         d_sq, prior, x, slots, counters, hist_t, hist_p, acc, scratch, P, Q, values, t, elapsed, n_star,
+         ll):  # pragma: no cover
+    """:func:`_observe` then :func:`advance` on the fields of a :class:`TubeStack` and an :class:`Episode`, named as
+    they are; returns the index of the largest ll, or −1 (nothing changed) if the pose is not finite.
 
     Without ``nogil``: a call takes microseconds, and releasing the GIL for it lets another thread
     take it, after which this one waits a whole switch interval to get it back."""
-    if not observe(tubes, ep, P, Q, values, t):
+    if not _observe(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt,
+                    max_speed, velocity_time, x, slots, counters, hist_t, hist_p, P, Q, values, t):
         return -1
-    return advance(tubes, ep, elapsed, n_star, ll)
+    return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
+                   k, orientation, prior, acc, counters, x, slots, scratch, elapsed, n_star, ll)
+
+
+_FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order
 
 
 def bind(dispatcher, args: tuple):
-    """The compiled entry point of ``dispatcher`` for exactly the types of ``args`` (a numba type
-    stands for itself).
-
-    Calling it skips numba's per-call type dispatch. It does not check types: every later call
-    must pass arguments of the same types as ``args`` (the recognizer builds all of them itself).
-    """
+    """The compiled entry point of ``dispatcher`` for exactly the types of ``args`` (a numba type stands for
+    itself). Calling it skips numba's per-call type dispatch. It does not check types: every later call must
+    pass arguments of the same types as ``args`` (the recognizer builds all of them itself)."""
     from numba import typeof, types
     return dispatcher.compile(tuple(a if isinstance(a, types.Type) else typeof(a) for a in args))
 
 
 def bind_step(tubes: TubeStack, ep: Episode, values: np.ndarray, n_star: np.ndarray, ll: np.ndarray):
-    """The entry point of :func:`step` for these records and arrays, taking the positions and
-    quaternions as float64 2-D arrays of any strides and writability (a state's own ``P``, ``Q``)."""
+    """:func:`bind` of :func:`step` on ``tubes`` and ``ep``, called as ``entry(P, Q, values, t, elapsed, n_star,
+    ll)`` with ``values``, ``n_star``, ``ll`` of these arrays' types and the positions and quaternions as
+    float64 2-D arrays of any strides and writability (a state's own ``P``, ``Q``). Bound to ``ep``'s arrays:
+    bind again for a new episode or a grown ring."""
     from numba import types
+    fixed = tuple(getattr(ep if name in Episode._fields else tubes, name) for name in _FIXED)
     pose = types.Array(types.float64, 2, "A", readonly=True)
-    return bind(step, (tubes, ep, pose, pose, values, 0.0, 0.0, n_star, ll))
+    return functools.partial(bind(step, fixed + (pose, pose, values, 0.0, 0.0, n_star, ll)), *fixed)
 
 
 @njit(cache=True, nogil=True)

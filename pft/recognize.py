@@ -204,6 +204,7 @@ class Recognizer:
         self._fills = tuple((i, kind, name) for i, (kind, name) in enumerate([*(("C", c) for c in C),
                                                                              *(("D", c) for c in D)]))
         self._values = np.zeros(len(self._fills))
+        self._entry = None   # bound to the episode's arrays
         self._t0 = None
         self._steps = 0
         if self._decider is not None:
@@ -239,6 +240,7 @@ class Recognizer:
         if self._episode.counters[_kernels.COUNT] == self._ring_size:
             self._episode = _kernels.grow_ring(self._episode)
             self._ring_size = len(self._episode.hist_t)
+            self._entry = None
         if self._fills:
             self._load_channels(state)
         return P, Q
@@ -263,7 +265,7 @@ class Recognizer:
         n_star, ll = np.empty(T, dtype=np.int64), np.empty(T)
         if self._entry is None:
             self._entry = _kernels.bind_step(self._stack, self._episode, self._values, n_star, ll)
-        top = self._entry(self._stack, self._episode, P, Q, self._values, t, t - t0, n_star, ll)
+        top = self._entry(P, Q, self._values, t, t - t0, n_star, ll)
         if top < 0:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         self._t0 = t0
