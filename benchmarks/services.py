@@ -35,6 +35,9 @@ max_robots_500hz
 callback µs/state
     the recognizer's own ``busy_us`` counter over its ``states`` counter for a run: wall time of
     its state callback (decode, validate, update, encode, put) per sample, CPU contention included.
+callback CPU µs/state
+    the same from ``busy_cpu_us``, the callback thread's CPU time: the figure to compare between
+    runs on a shared machine (waits for a core and other threads' work are not in it).
 learn_request_s
     one ``pft/learn/activity`` request of 30 demonstrations × 100 samples
     (n_envs 100), answered after the library stored it.
@@ -177,7 +180,8 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     return {"sent": int(lat.size), "dropped": int(lat.size - got.size),
             "p50_s": float(np.percentile(got, 50)) if got.size else float("nan"),
             "p99_s": float(np.percentile(got, 99)) if got.size else float("nan"),
-            "achieved_hz": float((n_idle + n) / elapsed), "callback_us": _per_state(before, after, "busy_us")}
+            "achieved_hz": float((n_idle + n) / elapsed), "callback_us": _per_state(before, after, "busy_us"),
+            "callback_cpu_us": _per_state(before, after, "busy_cpu_us")}
 
 
 def _per_state(before: dict, after: dict, counter: str) -> float:
@@ -244,14 +248,17 @@ def run(args: argparse.Namespace) -> Report:
             "config": {"tasks": len(labels), "rate_hz": args.rate, "duration_s": duration,
                        "ramp_duration_s": ramp_duration, "multi_sent": multi["sent"], "multi_p50_s": multi["p50_s"],
                        "single_callback_us": single["callback_us"], "multi_callback_us": multi["callback_us"],
+                       "single_callback_cpu_us": single["callback_cpu_us"],
+                       "multi_callback_cpu_us": multi["callback_cpu_us"],
                        "idle_s": IDLE_S, "cold_start_p99_s": cold["p99_s"], "cold_start_dropped": cold["dropped"]}}
     t1 = Table("state → likelihoods through the recognizer service",
-               ["run", "robots", "sent", "dropped", "p50 ms", "p99 ms", "achieved Hz", "callback µs/state"])
+               ["run", "robots", "sent", "dropped", "p50 ms", "p99 ms", "achieved Hz", "callback µs/state",
+                "callback CPU µs/state"])
     rows = [("single", 1, single), ("multi", args.robots, multi), ("cold start", args.robots, cold)]
     rows += [(f"ramp{' ok' if ok else ' FAIL'}", n, r) for n, r, ok in ramp]
     for name, n, r in rows:
         t1.add(name, n, r["sent"], r["dropped"], r["p50_s"] * 1e3, r["p99_s"] * 1e3, r["achieved_hz"],
-               r["callback_us"])
+               r["callback_us"], r["callback_cpu_us"])
     t2 = Table("summary", ["figure", "value", "target"])
     t2.add("single p50 ms", single["p50_s"] * 1e3, "≤ 2")
     t2.add("single p99 ms", single["p99_s"] * 1e3, "≤ 5")
