@@ -146,7 +146,10 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
         P = np.array([pt.p for pt in points])
         P.setflags(write=False)
         names = (self.effector_name, *order)
-        sizes = {n: tuple(pt.size) for n, pt in zip(names, points) if pt.size is not None}
+        sized = [pt.size for pt in points]
+        # most samples size nothing: one count instead of a dict comprehension over every point
+        sizes = {} if sized.count(None) == len(sized) else \
+            {n: tuple(size) for n, size in zip(names, sized) if size is not None}
         return _state(self.t, P, _quaternions(points), names, self.C, self.D, sizes)
 
     @classmethod
