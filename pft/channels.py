@@ -45,6 +45,7 @@ could not be told apart.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
@@ -123,10 +124,14 @@ class DiscreteChannel:
         hit = np.flatnonzero(self.values == value)
         return int(hit[0]) if hit.size else len(self.values)
 
+    @cached_property
     def sq_distance(self) -> np.ndarray:
-        """``‖e_v − p_n‖²`` (n_steps, V + 1) for every step and observable slot (times w² in the DTW)."""
+        """``‖e_v − p_n‖²`` (n_steps, V + 1) for every step and observable slot (times w² in the DTW); read-only,
+        computed once per channel: every recognizer built on the tube reads it."""
         p = np.exp(self.log_prob)
-        return 1.0 - 2.0 * p + np.sum(p * p, axis=1, keepdims=True)
+        out = 1.0 - 2.0 * p + np.sum(p * p, axis=1, keepdims=True)
+        out.setflags(write=False)
+        return out
 
 
 def evidence_weight(tube: "FlowTube") -> float:
@@ -191,5 +196,5 @@ def stack(tubes: Sequence["FlowTube"], n_max: int) -> dict[str, np.ndarray]:
             rows = np.minimum(np.arange(n_max), tube.n_steps - 1)
             slots = slice(offset[j], offset[j] + len(cols))
             logp[i, slots] = evidence_weight(tube) * ch.log_prob[rows][:, cols].T
-            sq[i, slots] = tube.discrete_weight ** 2 * ch.sq_distance()[rows][:, cols].T
+            sq[i, slots] = tube.discrete_weight ** 2 * ch.sq_distance[rows][:, cols].T
     return dict(d_values=values, d_count=count, d_offset=offset, d_logp=logp, d_sq=sq)
