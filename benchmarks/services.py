@@ -35,9 +35,10 @@ max_robots_500hz
 callback µs/state
     the recognizer's own ``busy_us`` counter over its ``states`` counter for a run: wall time of
     its state callback (decode, validate, update, encode, put) per sample, CPU contention included.
-callback CPU µs/state
-    the same from ``busy_cpu_us``, the callback thread's CPU time: the figure to compare between
-    runs on a shared machine (waits for a core and other threads' work are not in it).
+recognizer CPU µs/state
+    the recognizer process' CPU time (user + system, all its threads: Zenoh's, the callback's,
+    the tube builds) over the run, per state sample it took: the figure to compare between runs
+    on a shared machine, where waits for a core swell the wall time.
 learn_request_s
     one ``pft/learn/activity`` request of 30 demonstrations × 100 samples
     (n_envs 100), answered after the library stored it.
@@ -50,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import tempfile
 import time
 
@@ -142,7 +144,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     for pub in pubs:
         wait_matching(pub)
     receiver = _Receiver(session, robots, n_idle + n)
-    before = cluster.stats("recognizer")
+    before, cpu_before = cluster.stats("recognizer"), process_cpu_s(cluster)
 
     def start_episodes() -> None:
         for r in robots:
@@ -171,7 +173,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     for r in robots:
         session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(r, "stop")))
     _drain(cluster)
-    after = cluster.stats("recognizer")
+    after, cpu_after = cluster.stats("recognizer"), process_cpu_s(cluster)
     receiver.close()
     for pub in pubs:
         pub.undeclare()
@@ -181,7 +183,16 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
             "p50_s": float(np.percentile(got, 50)) if got.size else float("nan"),
             "p99_s": float(np.percentile(got, 99)) if got.size else float("nan"),
             "achieved_hz": float((n_idle + n) / elapsed), "callback_us": _per_state(before, after, "busy_us"),
-            "callback_cpu_us": _per_state(before, after, "busy_cpu_us")}
+            "cpu_us": _per_state({**before, "cpu": cpu_before * 1e6}, {**after, "cpu": cpu_after * 1e6}, "cpu")}
+
+
+def process_cpu_s(cluster) -> float:
+    """CPU seconds (user + system) the cluster's recognizer process has used so far (Linux /proc)."""
+    from services import client
+    pid = client.stats(cluster.session, "recognizer", timeout=2.0)[0]["pid"]
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _per_state(before: dict, after: dict, counter: str) -> float:
@@ -248,17 +259,16 @@ def run(args: argparse.Namespace) -> Report:
             "config": {"tasks": len(labels), "rate_hz": args.rate, "duration_s": duration,
                        "ramp_duration_s": ramp_duration, "multi_sent": multi["sent"], "multi_p50_s": multi["p50_s"],
                        "single_callback_us": single["callback_us"], "multi_callback_us": multi["callback_us"],
-                       "single_callback_cpu_us": single["callback_cpu_us"],
-                       "multi_callback_cpu_us": multi["callback_cpu_us"],
+                       "single_cpu_us": single["cpu_us"], "multi_cpu_us": multi["cpu_us"],
                        "idle_s": IDLE_S, "cold_start_p99_s": cold["p99_s"], "cold_start_dropped": cold["dropped"]}}
     t1 = Table("state → likelihoods through the recognizer service",
                ["run", "robots", "sent", "dropped", "p50 ms", "p99 ms", "achieved Hz", "callback µs/state",
-                "callback CPU µs/state"])
+                "recognizer CPU µs/state"])
     rows = [("single", 1, single), ("multi", args.robots, multi), ("cold start", args.robots, cold)]
     rows += [(f"ramp{' ok' if ok else ' FAIL'}", n, r) for n, r, ok in ramp]
     for name, n, r in rows:
         t1.add(name, n, r["sent"], r["dropped"], r["p50_s"] * 1e3, r["p99_s"] * 1e3, r["achieved_hz"],
-               r["callback_us"], r["callback_cpu_us"])
+               r["callback_us"], r["cpu_us"])
     t2 = Table("summary", ["figure", "value", "target"])
     t2.add("single p50 ms", single["p50_s"] * 1e3, "≤ 2")
     t2.add("single p99 ms", single["p99_s"] * 1e3, "≤ 5")

@@ -60,7 +60,7 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this recognizer; one moved in
 starts an episode at its next sample unless it runs explicit episodes only and its last command was a stop),
 ``reloads``,
-``tasks``, ``busy_us`` (wall time spent on the state samples) and ``busy_cpu_us`` (its CPU time).
+``tasks`` and ``busy_us`` (time spent on the state samples).
 """
 
 from __future__ import annotations
@@ -244,7 +244,7 @@ class RecognizerService:
                 return
 
     def _on_state(self, key: str, sample: zenoh.Sample) -> None:
-        received, cpu = time.perf_counter(), time.thread_time()
+        received = time.perf_counter()
         robot = key.split("/", 3)[2]
         if self.pool is not None and not self.pool.owns(robot):
             return
@@ -277,7 +277,6 @@ class RecognizerService:
             stream.warn("update", "sample %d not recognized: %s", seq, exc)
         # Time spent in this callback, so `pft status` shows how loaded the recognizer is.
         counters["busy_us"] += int((time.perf_counter() - received) * 1e6)
-        counters["busy_cpu_us"] += int((time.thread_time() - cpu) * 1e6)   # without the waits for a core
 
     def _on_episode(self, key: str, sample: zenoh.Sample) -> None:
         robot = key.split("/", 3)[2]
