@@ -79,7 +79,8 @@ class Run:
 
 class PftMethod:
     """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer` under the progress
-    ``prior``; its decision rule is calibrated on :data:`DECISION_FOLDS` folds of the training demonstrations."""
+    ``prior``; its decision rule is calibrated on :data:`DECISION_FOLDS` folds of the training demonstrations and
+    stored in the library."""
 
     def __init__(self, *, n_envs: int, velocity: bool = True, prior: str = "thesis") -> None:
         self.n_envs, self.velocity, self.prior = n_envs, velocity, prior
@@ -93,14 +94,10 @@ class PftMethod:
         return lib
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
-        from pft import Recognizer
-        from pft.decision import calibrate, fold_runs
-        self.lib = self._learn(train, rng)
-
-        def fit(subset):
-            lib = self._learn(subset, rng)
-            return lambda state: Recognizer(lib, state, prior=self.prior)
-        self.rule = calibrate(fold_runs(train, fit, DECISION_FOLDS))
+        from pft.decision import calibrate_library, rule_of
+        self.lib = calibrate_library(self._learn(train, rng), train, lambda subset: self._learn(subset, rng),
+                                     DECISION_FOLDS, prior=self.prior)
+        self.rule = rule_of(self.lib)
         self.rules.append(f"{self.rule.margin:.3g}")
 
     def run(self, traj) -> tuple[list[str], list[float], list[str | None]]:

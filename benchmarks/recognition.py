@@ -13,7 +13,9 @@ truth; PFT's "unknown" counts as wrong), ``pct_time`` (mean over tests of
 the percentage of samples whose top label is the truth), ``acc@25`` ..
 ``acc@100`` (% of tests whose top label is right after 25 .. 100 % of the
 samples), ``t_update_s`` (mean wall time of one online update, seconds). Methods: ``pft`` (TaskLibrary
-+ Recognizer), ``hmm`` (Martin et al., thesis settings 3 states × 6
++ Recognizer), ``pft_time`` (its ``prior="time"``), ``oracle`` (not a recognizer: the bound of
+:mod:`benchmarks.prefix_oracle`, k-NN over fresh demonstrations of every motion in the test's own
+environment), ``hmm`` (Martin et al., thesis settings 3 states × 6
 mixtures), ``hmm_cv`` (state count and covariance floor chosen by
 cross-validation on the training trials), ``gmm`` (Mühlig et al., BIC).
 Baseline features: see :mod:`pft.baselines.hmm` (absolute position +
@@ -39,7 +41,7 @@ import numpy as np
 from benchmarks import earliness
 from benchmarks.report import Report, Table
 
-METHODS = ("pft", "pft_time", "hmm", "hmm_cv", "gmm", "teaser")
+METHODS = ("pft", "pft_time", "hmm", "hmm_cv", "gmm", "teaser", "oracle")
 DECISION_FOLDS = 5   # folds over the training demonstrations that calibrate pft's decision rule
 VARIABLE_MOTIONS = ("to_bin", "left", "to_x")
 N_PHASES = 5  # execution split into quintiles for the where-does-it-fail table
@@ -90,9 +92,10 @@ Scorer = Callable[[object], str | tuple[str, str | None]]
 def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | None = None, prior: str = "thesis",
             notes: list[str] | None = None) -> Callable[[object], Scorer]:
     """One activity per motion (``n_envs`` pre-learned environments: 30 when quick, else pft's default),
-    the progress ``prior``, and the decision rule calibrated on :data:`DECISION_FOLDS` folds of ``train``."""
+    the progress ``prior``, and the decision rule calibrated on :data:`DECISION_FOLDS` folds of ``train``,
+    stored in the library and read back from it as the recognizer service does."""
     from pft import Recognizer, TaskLibrary
-    from pft.decision import calibrate, fold_runs
+    from pft.decision import calibrate_library, rule_of
 
     if n_envs is None and quick:
         n_envs = 30
@@ -104,17 +107,13 @@ def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | No
             lib.learn_activity(motion, demos, rng=seed, **kwargs)
         return lib
 
-    def fit(subset: dict):
-        sub = learn(subset)
-        return lambda state: Recognizer(sub, state, prior=prior)
-
-    lib = learn(train)
-    rule = calibrate(fold_runs(train, fit, DECISION_FOLDS))
+    lib = calibrate_library(learn(train), train, learn, DECISION_FOLDS, prior=prior)
+    rule = rule_of(lib)
     if notes is not None:
         notes.append(f"margin {rule.margin:.3g}, hold {rule.hold:g} s")
 
     def factory(initial_state) -> Scorer:
-        rec = Recognizer(lib, initial_state, prior=prior, decision=rule)
+        rec = Recognizer(lib, initial_state, prior=prior, decision=rule_of(lib))
 
         def step(state) -> tuple[str, str | None]:
             result = rec.update(state)
@@ -177,6 +176,20 @@ def evaluate_teaser(fitted, tests: dict, tally: Tally) -> None:
             tally.add("teaser", Outcome(motion, labels, [per] * len(labels), decided))
 
 
+def evaluate_oracle(tests: dict, env: str, seed: int, tally: Tally) -> None:
+    """The prefix oracle (:mod:`benchmarks.prefix_oracle`, fresh demonstrations of every motion in each
+    test's environment) on every whole test trial; the time per sample is the trial's over its samples."""
+    from benchmarks.prefix_oracle import oracle_labels, references
+
+    draw = references(list(tests), env, np.random.default_rng([seed, 1]))
+    for motion, trials in tests.items():
+        for traj in trials:
+            refs = draw(traj)
+            t0 = time.perf_counter()
+            labels = oracle_labels(traj, refs)
+            tally.add("oracle", Outcome(motion, labels, [(time.perf_counter() - t0) / len(labels)] * len(labels)))
+
+
 def evaluate(method: str, factory: Callable[[object], Scorer], tests: dict, tally: Tally) -> None:
     """Run every test trial online through a fresh scorer of ``factory``; one :class:`Outcome` each."""
     for motion, trials in tests.items():
@@ -199,6 +212,10 @@ def _run_split(train: dict, tests: dict, methods: Iterable[str], seed: int, quic
                tally: Tally, cv_choices: list[str]) -> None:
     for method in methods:
         t0 = time.perf_counter()
+        if method == "oracle":
+            evaluate_oracle(tests, env, seed, tally)
+            log(f"  {method}: tested in {time.perf_counter() - t0:.1f} s")
+            continue
         if method == "teaser":
             fitted = _fit_teaser(train, seed, quick, env)
             t1 = time.perf_counter()

@@ -16,36 +16,21 @@ runs. The test split is never seen.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .library import UNKNOWN
+from .decision_rule import DEFAULT_RULE, HOLD_S, DecisionRule
+from .library import UNKNOWN, TaskLibrary
 
-HOLD_S = 0.2       # seconds a margin must hold: one glitching sample is not a decision
+__all__ = ["DEFAULT_RULE", "HOLD_S", "Decider", "Decision", "DecisionRule", "Run", "calibrate", "calibrate_library",
+           "decide", "fold_runs", "held_margins", "margin", "record", "rule_of", "with_rule"]
+
 SLACK = 1.5        # the calibrated margin times this: the training folds are few
 # log likelihood: folds without a wrong label are no evidence of none at test; a decision needs at least
 # a likelihood ratio of e over every rival
 MIN_MARGIN = 1.0
-
-
-@dataclass(frozen=True)
-class DecisionRule:
-    """Safe once ``margin`` (log likelihood, ≥ 0) has held for ``hold`` seconds (≥ 0)."""
-
-    margin: float
-    hold: float = HOLD_S
-
-    def __post_init__(self) -> None:
-        for name in ("margin", "hold"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-
-
-# for a library no folds calibrated (the services): a margin above what the benchmarks' folds call for
-DEFAULT_RULE = DecisionRule(margin=10.0, hold=0.5)
 
 
 @dataclass(frozen=True)
@@ -173,3 +158,32 @@ def fold_runs(train: Mapping[str, Sequence], fit: Callable[[dict], Callable], fo
                 rec = make(demo.initial_state())
                 runs.append(record(lb, list(rec.run(demo))))
     return runs
+
+
+def with_rule(library: TaskLibrary, rule: DecisionRule) -> TaskLibrary:
+    """``library`` with ``rule`` stored in each of its entries (saved with them, :mod:`pft.entry`)."""
+    if not isinstance(rule, DecisionRule):
+        raise TypeError(f"rule: expected a pft.decision.DecisionRule, got {type(rule).__name__}")
+    return TaskLibrary([replace(entry, decision=rule) for entry in library])
+
+
+def rule_of(library: TaskLibrary) -> DecisionRule:
+    """The rule the entries of ``library`` store, the strictest (largest margin, longest hold) where they
+    differ (entries calibrated with other libraries); :data:`DEFAULT_RULE` if none stores one."""
+    rules = [e.decision for e in library if e.decision is not None]
+    if not rules:
+        return DEFAULT_RULE
+    return DecisionRule(max(r.margin for r in rules), max(r.hold for r in rules))
+
+
+def calibrate_library(library: TaskLibrary, demos: Mapping[str, Sequence], learn: Callable[[dict], TaskLibrary],
+                      folds: int = 5, **recognizer: object) -> TaskLibrary:
+    """``library`` (learned from ``demos``, label → demonstrations) with the rule :func:`calibrate` takes
+    from :func:`fold_runs` stored in its entries; ``learn(subset)`` learns a library of a fold's demos as
+    ``library`` was learned, ``recognizer`` are the keyword arguments of :class:`pft.Recognizer`."""
+    from .recognize import Recognizer   # the recognizer imports this module
+
+    def fit(subset: dict) -> Callable:
+        sub = learn(subset)
+        return lambda state: Recognizer(sub, state, **recognizer)
+    return with_rule(library, calibrate(fold_runs(demos, fit, folds)))

@@ -13,6 +13,10 @@ were pre-learned with the thesis' rotation, so they load with
 ``gravity = None`` and generate the tubes they always did (2-D motions
 ignore gravity either way); learn them again for the gravity-aware default.
 
+An entry may also store the decision rule (:mod:`pft.decision`) calibrated for
+the library it was learned in; the recognizer service uses it, and
+:data:`pft.decision_rule.DEFAULT_RULE` for entries without one.
+
 The file format of entries (:func:`_write_npz`, :func:`_read_npz`, used by
 :class:`pft.library.TaskLibrary` too): one ``.npz`` (numpy arrays, no pickle)
 with a JSON header array ``header`` = ``{"format": "pft-library", "version": 1,
@@ -35,6 +39,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import open_set
+from .decision_rule import DecisionRule
 from .features import MotionVariables
 from .normalize import GRAVITY, Anchors, anchors, channel_maps, check_gravity
 from .trajectory import State
@@ -84,6 +89,8 @@ class TaskEntry:
         (:func:`pft.normalize.position_map`); None: the thesis' minimal rotation
     calibration : open_set.Calibration or None, the task's open-set test learned from its demos
         (None: the thesis' test, see :mod:`pft.open_set`)
+    decision : DecisionRule or None, the decision rule calibrated for the library the entry was
+        learned in (:func:`pft.decision.calibrate_library`; None: not calibrated)
     """
 
     label: str
@@ -98,6 +105,7 @@ class TaskEntry:
     tube_anchors: tuple[Anchors, ...] = ()
     gravity: tuple[float, ...] | None = GRAVITY
     calibration: open_set.Calibration | None = None
+    decision: DecisionRule | None = None
 
     @property
     def is_plan(self) -> bool:
@@ -136,6 +144,8 @@ class TaskEntry:
                 "discrete": [c.name for c in self.tubes[0].discrete] if self.tubes else []}
         if self.calibration is not None:
             meta["calibration"] = self.calibration.to_dict()
+        if self.decision is not None:
+            meta["decision"] = self.decision.to_dict()
         return meta, arrays
 
     @classmethod
@@ -162,7 +172,8 @@ class TaskEntry:
                    np.asarray(arrays[prefix + "env_tube"], np.int64), np.asarray(arrays[prefix + "env_P"], float),
                    int(meta["n_demos"]), tuple(meta.get("subtasks", ())), dict(meta.get("extra", {})),
                    _anchors_from(arrays, prefix, len(tubes)), _gravity_tuple(meta.get("gravity")),
-                   open_set.Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None)
+                   open_set.Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None,
+                   DecisionRule.from_dict(meta["decision"]) if "decision" in meta else None)
 
     def to_bytes(self) -> bytes:
         """This entry as the bytes of an npz file (the library file format with one entry)."""

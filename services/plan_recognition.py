@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 
 from pft import RecognitionResult, Recognizer, State, TaskLibrary
-from pft.decision import DEFAULT_RULE
+from pft.decision import rule_of
 from pft.plan.online import PlanRecognizer, PlanResult
 
 log = logging.getLogger(__name__)
@@ -37,11 +37,12 @@ class WithPlans:
 
 
 def build(library: TaskLibrary, environment: State, tau: float) -> Recognizer | WithPlans | None:
-    """``Recognizer(library, T(0))`` (None for an empty library), with the plans' recognizer when the library
-    holds plans that carry durations (a plan learned before durations existed is logged and skipped)."""
+    """``Recognizer(library, T(0))`` (None for an empty library) deciding by the rule the library's entries
+    store (:func:`pft.decision.rule_of`), with the plans' recognizer when the library holds plans that
+    carry durations (a plan learned before durations existed is logged and skipped)."""
     if not len(library):
         return None
-    recognizer = Recognizer(library, environment, tau=tau, decision=DEFAULT_RULE)
+    recognizer = Recognizer(library, environment, tau=tau, decision=rule_of(library))
     if not any(e.is_plan for e in library):
         return recognizer
     try:

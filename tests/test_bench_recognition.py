@@ -19,7 +19,7 @@ def _check(doc, methods, motions, n_per_motion):
             assert set(row) == {"correct", "n", "pct_time", "acc@25", "acc@50", "acc@75", "acc@100", "t_update_s",
                                 "settle", "decided", "dec_early", "dec_acc", "dec_err"}
             assert 0.0 <= row["settle"] <= 100.0
-            if method in ("hmm", "hmm_cv", "gmm"):
+            if method in ("hmm", "hmm_cv", "gmm", "oracle"):
                 assert row["decided"] is row["dec_early"] is row["dec_acc"] is row["dec_err"] is None
             else:
                 assert 0.0 <= row["dec_err"] <= row["decided"] <= 100.0
@@ -34,7 +34,7 @@ def _check(doc, methods, motions, n_per_motion):
 
 
 @pytest.mark.parametrize("bench, methods, n_per_motion", [
-    ("variable-env", ["pft", "hmm", "hmm_cv", "gmm"], 4),
+    ("variable-env", ["pft", "hmm", "hmm_cv", "gmm", "oracle"], 4),
     ("static-env", ["pft", "hmm", "teaser"], 5),
 ])
 def test_quick_bench_writes_every_field(tmp_path, capsys, bench, methods, n_per_motion):

@@ -98,3 +98,39 @@ def test_the_likelihoods_payload_carries_the_decision():
     assert (msg.safe, msg.decided, msg.decided_t) == (True, "a", 0.4)
     before = decode(enc.encode(*args), LikelihoodsMessage)
     assert (before.safe, before.decided, before.decided_t) == (False, None, None)
+
+
+def test_a_library_stores_its_calibrated_rule_in_its_entries_and_files(tmp_path):
+    from pft.decision import DEFAULT_RULE, calibrate_library, rule_of, with_rule
+    rng = np.random.default_rng(4)
+    train = {"right": _line_demos(np.array([2.0, 0.0]), 4, rng), "up": _line_demos(np.array([0.0, 2.0]), 4, rng)}
+
+    def learn(subset):
+        lib = TaskLibrary()
+        for label, demos in subset.items():
+            lib.learn_activity(label, demos, n_envs=3, rng=0)
+        return lib
+
+    plain = learn(train)
+    assert rule_of(plain) == DEFAULT_RULE   # files learned before the rule was stored
+    lib = calibrate_library(plain, train, learn, folds=2)
+    rule = rule_of(lib)
+    assert rule == calibrate(fold_runs(train, lambda s: (lambda sub: lambda st: Recognizer(sub, st))(learn(s)), 2))
+    assert all(e.decision == rule for e in lib) and all(e.decision is None for e in plain)
+    path = tmp_path / "lib.npz"
+    lib.save(path)
+    assert rule_of(TaskLibrary.load(path)) == rule
+    strict = DecisionRule(margin=rule.margin + 5.0, hold=0.1)
+    mixed = TaskLibrary([lib["right"], with_rule(lib, strict)["up"]])
+    assert rule_of(mixed) == DecisionRule(rule.margin + 5.0, max(rule.hold, 0.1))
+
+
+def test_a_stored_rule_is_validated_when_read():
+    from pft.decision_rule import DecisionRule as Rule
+    assert Rule.from_dict({"margin": 2.0, "hold": 0.3}) == Rule(2.0, 0.3)
+    with pytest.raises(ValueError, match="decision: expected a mapping"):
+        Rule.from_dict({"margin": 2.0})
+    with pytest.raises(ValueError, match="decision.margin"):
+        Rule.from_dict({"margin": float("inf"), "hold": 0.3})
+    with pytest.raises(ValueError, match="decision.hold"):
+        Rule.from_dict({"margin": 1.0, "hold": True})
