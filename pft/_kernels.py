@@ -54,6 +54,7 @@ class TubeStack(NamedTuple):
     max_speed: float         # observed speeds clipped to this (position units)
     velocity_time: float     # seconds: velocity channels are v · velocity_time
     prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
+    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest n* so far
 
 
 class Episode(NamedTuple):
@@ -66,6 +67,7 @@ class Episode(NamedTuple):
     x: np.ndarray          # (d,) the last observation minus origin
     slots: np.ndarray      # (n_discrete,) int64 the last observation's discrete slots
     scratch: np.ndarray    # (d + 5, n_max) work space
+    furthest: np.ndarray   # (T,) int64 the largest n* so far
 
 
 def new_episode(tubes: TubeStack, capacity: int) -> Episode:
@@ -73,7 +75,7 @@ def new_episode(tubes: TubeStack, capacity: int) -> Episode:
     T, d, n_max = tubes.mean.shape
     return Episode(np.zeros((2, 3, T, n_max)), np.zeros(3, dtype=np.int64), np.empty(capacity),
                    np.empty((capacity, tubes.n_dims)), np.empty(d), np.zeros(len(tubes.d_count), dtype=np.int64),
-                   np.empty((d + 5, n_max)))
+                   np.empty((d + 5, n_max)), np.zeros(T, dtype=np.int64))
 
 
 def grow_ring(ep: Episode) -> Episode:
@@ -251,19 +253,19 @@ def _column(tubes, t, elapsed, first, old, new, scratch):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _matched_step(N, cost, r):  # pragma: no cover
-    """n* = argmin over the first ``N`` steps of ``log cost + r``; ``log c_min + r`` bounds it from
+def _matched_step(lo, N, cost, r):  # pragma: no cover
+    """n* = argmin over steps ``lo..N−1`` of ``log cost + r``; ``log c_min + r`` bounds it from
     below, so the log is taken only where that bound can still beat the best so far."""
-    arg = 0
-    c_min = cost[0]
-    for n in range(1, N):
+    arg = lo
+    c_min = cost[lo]
+    for n in range(lo + 1, N):
         if r[n] < r[arg]:
             arg = n
         if cost[n] < c_min:
             c_min = cost[n]
     best = math.log(cost[arg] + 1e-300) + r[arg]
     bound = math.log(c_min + 1e-300)
-    for n in range(N):
+    for n in range(lo, N):
         if bound + r[n] <= best:
             sc = math.log(cost[n] + 1e-300) + r[n]
             if sc < best or (sc == best and n < arg):
@@ -277,7 +279,8 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
     """Advance all tubes by the observation ``ep.x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
-    returns the index of the largest ll."""
+    n* at most ``back · N`` steps before the furthest n* so far (:mod:`pft.progress_prior`); returns
+    the index of the largest ll."""
     col = ep.counters[COLUMNS]
     old, new = ep.acc[(col + 1) % 2], ep.acc[col % 2]
     d = tubes.mean.shape[1]
@@ -289,8 +292,11 @@ def advance(tubes, ep, elapsed, n_star, ll):  # pragma: no cover
         else:
             _local_terms(tubes, t, ep.x, ep.slots, ep.scratch)
         _column(tubes, t, elapsed, col == 0, old, new, ep.scratch)
-        arg = _matched_step(N, ep.scratch[d + 2], ep.scratch[d + 3])
+        lo = 0 if col == 0 or tubes.back >= 1.0 else max(0, ep.furthest[t] - int(tubes.back * N))
+        arg = _matched_step(lo, N, ep.scratch[d + 2], ep.scratch[d + 3])
         n_star[t] = arg
+        if col == 0 or arg > ep.furthest[t]:
+            ep.furthest[t] = arg
         prior = math.log((arg + 1.0) / N) if tubes.prior == 0 else -ep.scratch[d + 3, arg]
         ll[t] = new[1, t, arg] / new[2, t, arg] + tubes.log_count[t] + prior
     ep.counters[COLUMNS] = col + 1

@@ -24,12 +24,31 @@ leave the same start, where the tube with the tightest covariance wins. An earli
 right answer needs discriminative information that the start of these motions does
 not carry; what the recognizer can say early is *how safe* its answer is
 (:mod:`pft.decision`).
+
+Matched progress (``progress``): the thesis takes n* anywhere in the tube at every update
+(``"free"``). In a motion that repeats a loop (anchor the rope left, then right) the
+second loop matches the first as well, n* jumps back to it, and its progress prior drops
+for the right tube while a rival's does not. ``"monotone"`` keeps n* within
+:data:`MONOTONE_BACK` of the tube behind the furthest n* of the episode, as a DTW band would.
 """
 
 from __future__ import annotations
 
+import math
+
 PRIORS = ("thesis", "time")
 DEFAULT_PRIOR = "thesis"
+PROGRESS = ("free", "monotone")
+DEFAULT_PROGRESS = "free"
+MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest (a DTW band's width)
+
+
+def back_share(progress: str) -> float:
+    """The share of a tube's steps n* may fall behind the episode's furthest n* under ``progress``:
+    ``"free"`` (the thesis: n* anywhere in the tube) or ``"monotone"`` (:data:`MONOTONE_BACK`)."""
+    if progress not in PROGRESS:
+        raise ValueError(f"progress: expected one of {', '.join(PROGRESS)}, got {progress!r}")
+    return math.inf if progress == "free" else MONOTONE_BACK
 
 
 def prior_code(prior: str) -> int:

@@ -13,7 +13,8 @@ channels C; and the values of the discrete channels D), one update
    ``w² ‖e_v − p_n‖²`` to ``d_n²`` and ``d · log p_n(v)`` to ``g_n`` for its
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
-   density of the elapsed time under the tube's time statistics (lines 2–6);
+   density of the elapsed time under the tube's time statistics (lines 2–6;
+   with ``progress="monotone"`` n* stays within a band of its furthest, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,
@@ -119,12 +120,14 @@ class Recognizer:
     labels : sequence of str, optional subset of the library's labels
     rule : ``"pft"`` (each task's calibrated test) or ``"thesis"`` (see :mod:`pft.open_set`)
     prior : progress prior, ``"thesis"`` or ``"time"`` (see :mod:`pft.progress_prior`)
+    progress : matched progress, ``"free"`` (the thesis) or ``"monotone"`` (see :mod:`pft.progress_prior`)
     decision : pft.decision.DecisionRule, optional: each result then says whether its best label is safe
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, tau: float = TAU,
                  labels: list[str] | None = None, rule: str = open_set.DEFAULT_RULE,
-                 prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None) -> None:
+                 prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None,
+                 progress: str = progress_prior.DEFAULT_PROGRESS) -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
         if len(library) == 0:
@@ -132,7 +135,7 @@ class Recognizer:
         self._library = library
         self._entry = None
         self.rule = rule
-        self._options(prior, decision)
+        self._options(prior, decision, progress)
         tubes = library.tubes_from_here(initial_state, labels)
         counts = library.counts()
         self._calibrations = [library[lb].calibration for lb in tubes]
@@ -142,7 +145,8 @@ class Recognizer:
     def from_tubes(cls, tubes: Mapping[str, FlowTube], counts: Mapping[str, int] | None = None, *,
                    tau: float = TAU, rule: str = open_set.DEFAULT_RULE,
                    calibrations: Mapping[str, open_set.Calibration] | None = None,
-                   prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None) -> "Recognizer":
+                   prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None,
+                   progress: str = progress_prior.DEFAULT_PROGRESS) -> "Recognizer":
         """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default);
         ``calibrations`` the open-set tests of some labels (the others take the thesis' test)."""
         if not tubes:
@@ -151,7 +155,7 @@ class Recognizer:
         self._library = None
         self._entry = None
         self.rule = rule
-        self._options(prior, decision)
+        self._options(prior, decision, progress)
         calibrations = dict(calibrations or {})
         stray = sorted(set(calibrations) - set(tubes))
         if stray or not all(isinstance(c, open_set.Calibration) for c in calibrations.values()):
@@ -165,9 +169,11 @@ class Recognizer:
         self._setup(dict(tubes), counts, tau)
         return self
 
-    def _options(self, prior: str, decision: DecisionRule | None) -> None:
+    def _options(self, prior: str, decision: DecisionRule | None, progress: str) -> None:
         progress_prior.prior_code(prior)
         self.prior = prior
+        self.progress = progress
+        self._back = progress_prior.back_share(progress)
         self._decider = None if decision is None else Decider(decision)
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
@@ -183,7 +189,7 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)
+        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)._replace(back=self._back)
         self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))

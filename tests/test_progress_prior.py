@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pft import FlowTube, Recognizer, Trajectory
-from pft.progress_prior import PRIORS, prior_code
+from pft.progress_prior import MONOTONE_BACK, PRIORS, back_share, prior_code
 
 
 def _tube(n: int, duration: float, direction: np.ndarray) -> FlowTube:
@@ -58,3 +58,35 @@ def test_an_unknown_prior_is_refused_by_name():
     assert prior_code("thesis") == 0 and prior_code("time") == 1 and PRIORS == ("thesis", "time")
     with pytest.raises(ValueError, match="prior: expected one of thesis, time"):
         Recognizer.from_tubes(_pair(), prior="length")
+
+
+def _loop(s: np.ndarray, lift: float) -> np.ndarray:
+    """Points at shares ``s`` of a path along x twice (0 → 1, back to 0, 0 → 1 again), the second
+    pass ``lift`` above the first."""
+    x = np.interp(s, [0, 1 / 3, 2 / 3, 1], [0.0, 1.0, 0.0, 1.0])
+    return np.column_stack([x, np.where(s > 2 / 3, lift, 0.0)])
+
+
+def _loop_tube(n: int) -> FlowTube:
+    """A tube along :func:`_loop` over 4.5 s, its time std 1 s."""
+    s = np.linspace(0, 1, n)
+    return FlowTube.from_moments(_loop(s, 0.03), np.tile(0.01 * np.eye(2), (n, 1, 1)), s * 4.5, np.full(n, 1.0),
+                                 n_dims=2, has_orientation=False)
+
+
+def test_monotone_progress_keeps_n_star_in_the_second_loop():
+    # the execution's second pass runs over the first pass' points, which match it better than the second's
+    n = 60
+    t = np.arange(45) * 0.1
+    traj = Trajectory.from_arrays(t, _loop(np.linspace(0, 1, 45), 0.0)[:, None, :])
+    free = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}).run(traj)]
+    mono = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress="monotone").run(traj)]
+    band = int(MONOTONE_BACK * n)
+    assert min(np.diff(free)) < -band   # the free n* jumps back to the first pass over the same points
+    assert all(m >= max(mono[:i + 1]) - band for i, m in enumerate(mono)) and mono[-1] >= n - 1 - band
+    assert back_share("free") == np.inf and back_share("monotone") == MONOTONE_BACK
+
+
+def test_an_unknown_progress_is_refused_by_name():
+    with pytest.raises(ValueError, match="progress: expected one of free, monotone"):
+        Recognizer.from_tubes(_pair(), progress="forward")
