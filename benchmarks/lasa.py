@@ -45,7 +45,7 @@ from benchmarks import earliness
 from benchmarks.report import Report, Table
 from pft.datasets.lasa import ENV_SCALE, ENV_TRANSLATION
 
-METHODS = ("pft", "pft_time", "dtw", "euclid", "hmm", "hmm_vel", "teaser")   # also "pft_novel": without velocity
+METHODS = ("pft", "pft_free", "pft_time", "dtw", "euclid", "hmm", "hmm_vel", "teaser")   # also "pft_novel": without velocity
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
@@ -78,12 +78,12 @@ class Run:
 
 
 class PftMethod:
-    """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer` under the progress
-    ``prior``; its decision rule is calibrated on :data:`DECISION_FOLDS` folds of the training demonstrations and
-    stored in the library."""
+    """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer` under the options
+    ``scoring`` (``prior``, ``progress``); its decision rule is calibrated on :data:`DECISION_FOLDS` folds
+    of the training demonstrations and stored in the library."""
 
-    def __init__(self, *, n_envs: int, velocity: bool = True, prior: str = "thesis") -> None:
-        self.n_envs, self.velocity, self.prior = n_envs, velocity, prior
+    def __init__(self, *, n_envs: int, velocity: bool = True, **scoring: str) -> None:
+        self.n_envs, self.velocity, self.scoring = n_envs, velocity, scoring
         self.rules: list[str] = []
 
     def _learn(self, train: Mapping[str, Sequence], rng: np.random.Generator):
@@ -96,13 +96,13 @@ class PftMethod:
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
         from pft.decision import calibrate_library, rule_of
         self.lib = calibrate_library(self._learn(train, rng), train, lambda subset: self._learn(subset, rng),
-                                     DECISION_FOLDS, prior=self.prior)
+                                     DECISION_FOLDS, **self.scoring)
         self.rule = rule_of(self.lib)
         self.rules.append(f"{self.rule.margin:.3g}")
 
     def run(self, traj) -> tuple[list[str], list[float], list[str | None]]:
         from pft import Recognizer
-        rec = Recognizer(self.lib, traj.initial_state(), prior=self.prior, decision=self.rule)
+        rec = Recognizer(self.lib, traj.initial_state(), decision=self.rule, **self.scoring)
         labels, times, decided = [], [], []
         for state in list(traj.states()):
             t0 = time.perf_counter()
@@ -182,6 +182,7 @@ def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean", quick: b
     frame = relative if env == "clean" else initial_frame
     makers = {
         "pft": lambda: PftMethod(n_envs=n_envs),
+        "pft_free": lambda: PftMethod(n_envs=n_envs, progress="free"),
         "pft_time": lambda: PftMethod(n_envs=n_envs, prior="time"),
         "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
         "teaser": lambda: TeaserMethod(frame, TEASER_POINTS[quick]),

@@ -13,7 +13,8 @@ truth; PFT's "unknown" counts as wrong), ``pct_time`` (mean over tests of
 the percentage of samples whose top label is the truth), ``acc@25`` ..
 ``acc@100`` (% of tests whose top label is right after 25 .. 100 % of the
 samples), ``t_update_s`` (mean wall time of one online update, seconds). Methods: ``pft`` (TaskLibrary
-+ Recognizer), ``pft_time`` (its ``prior="time"``), ``oracle`` (not a recognizer: the bound of
++ Recognizer, its defaults), ``pft_free`` (the thesis' scoring: n* anywhere in the tube,
+``progress="free"``), ``pft_time`` (``prior="time"``), ``oracle`` (not a recognizer: the bound of
 :mod:`benchmarks.prefix_oracle`, k-NN over fresh demonstrations of every motion in the test's own
 environment), ``hmm`` (Martin et al., thesis settings 3 states × 6
 mixtures), ``hmm_cv`` (state count and covariance floor chosen by
@@ -34,14 +35,16 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
 from benchmarks import earliness
 from benchmarks.report import Report, Table
 
-METHODS = ("pft", "pft_time", "hmm", "hmm_cv", "gmm", "teaser", "oracle")
+METHODS = ("pft", "pft_free", "pft_time", "hmm", "hmm_cv", "gmm", "teaser", "oracle")
+# the Recognizer options of each pft method: pft's defaults, the thesis' free n*, the time prior
+PFT_SCORING = {"pft": {}, "pft_free": {"progress": "free"}, "pft_time": {"prior": "time"}}
 DECISION_FOLDS = 5   # folds over the training demonstrations that calibrate pft's decision rule
 VARIABLE_MOTIONS = ("to_bin", "left", "to_x")
 N_PHASES = 5  # execution split into quintiles for the where-does-it-fail table
@@ -89,10 +92,10 @@ def log(msg: str) -> None:
 Scorer = Callable[[object], str | tuple[str, str | None]]
 
 
-def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | None = None, prior: str = "thesis",
-            notes: list[str] | None = None) -> Callable[[object], Scorer]:
+def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | None = None,
+            scoring: Mapping[str, str] | None = None, notes: list[str] | None = None) -> Callable[[object], Scorer]:
     """One activity per motion (``n_envs`` pre-learned environments: 30 when quick, else pft's default),
-    the progress ``prior``, and the decision rule calibrated on :data:`DECISION_FOLDS` folds of ``train``,
+    recognized with the Recognizer options ``scoring`` (:data:`PFT_SCORING`), and the decision rule calibrated on :data:`DECISION_FOLDS` folds of ``train``,
     stored in the library and read back from it as the recognizer service does."""
     from pft import Recognizer, TaskLibrary
     from pft.decision import calibrate_library, rule_of
@@ -107,13 +110,14 @@ def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | No
             lib.learn_activity(motion, demos, rng=seed, **kwargs)
         return lib
 
-    lib = calibrate_library(learn(train), train, learn, DECISION_FOLDS, prior=prior)
+    scoring = dict(scoring or {})
+    lib = calibrate_library(learn(train), train, learn, DECISION_FOLDS, **scoring)
     rule = rule_of(lib)
     if notes is not None:
         notes.append(f"margin {rule.margin:.3g}, hold {rule.hold:g} s")
 
     def factory(initial_state) -> Scorer:
-        rec = Recognizer(lib, initial_state, prior=prior, decision=rule_of(lib))
+        rec = Recognizer(lib, initial_state, decision=rule_of(lib), **scoring)
 
         def step(state) -> tuple[str, str | None]:
             result = rec.update(state)
@@ -222,9 +226,8 @@ def _run_split(train: dict, tests: dict, methods: Iterable[str], seed: int, quic
             evaluate_teaser(fitted, tests, tally)
             log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
             continue
-        if method in ("pft", "pft_time"):
-            factory = fit_pft(train, seed, quick, env, prior="time" if method == "pft_time" else "thesis",
-                              notes=tally.rules.setdefault(method, []))
+        if method in PFT_SCORING:
+            factory = fit_pft(train, seed, quick, env, scoring=PFT_SCORING[method], notes=tally.rules.setdefault(method, []))
         elif method == "hmm":
             factory = _fit_hmm(train, seed, quick, env)
         elif method == "hmm_cv":

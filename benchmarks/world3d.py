@@ -11,7 +11,8 @@
     demonstrations per motion.
 
 Methods, in the same run on the same data: ``pft`` (one activity per motion,
-``TaskLibrary.learn_activity`` + ``Recognizer``), ``hmm_vel`` (the HMM of
+``TaskLibrary.learn_activity`` + ``Recognizer``), ``pft_free`` (the same with the thesis'
+free n*, ``progress="free"``), ``hmm_vel`` (the HMM of
 Martin et al., :class:`pft.baselines.hmm.HMMRecognizer`, 3 states × 6
 mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
 :class:`pft.baselines.nearest.DTWNearest`). Baseline features: the effector's
@@ -40,15 +41,16 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from benchmarks.recognition import Scorer, Tally, add_benches, build_report, evaluate, fit_pft, log
+from benchmarks.recognition import PFT_SCORING, Scorer, Tally, add_benches, build_report, evaluate, fit_pft, log
 from benchmarks.report import Report
 
-METHODS = ("pft", "hmm_vel", "dtw")
+METHODS = ("pft", "pft_free", "hmm_vel", "dtw")
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
 GRIPPER_SCALE = 1.0   # the gripper's weight in dtw, in units of a standardized position feature
 SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, normalized per scene by its motion "
                "variables",
+        "pft_free": "as pft",
         "hmm_vel": "effector position from its start and from the objects, velocity, quaternion, gripper",
         "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis"}
 
@@ -104,6 +106,7 @@ def _fit_dtw(train: dict, seed: int, quick: bool, env: str) -> Callable[[object]
 def _run_split(train: dict, tests: dict, methods: Sequence[str], seed: int, quick: bool, env: str,
                n_envs: int | None, tally: Tally) -> None:
     fits = {"pft": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs),
+            "pft_free": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring=PFT_SCORING["pft_free"]),
             "hmm_vel": lambda: _fit_hmm(train, seed, quick, env),
             "dtw": lambda: _fit_dtw(train, seed, quick, env)}
     for method in methods:

@@ -39,7 +39,7 @@ import math
 PRIORS = ("thesis", "time")
 DEFAULT_PRIOR = "thesis"
 PROGRESS = ("free", "monotone")
-DEFAULT_PROGRESS = "free"
+DEFAULT_PROGRESS = "monotone"
 MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest (a DTW band's width)
 
 

@@ -79,7 +79,7 @@ def test_monotone_progress_keeps_n_star_in_the_second_loop():
     n = 60
     t = np.arange(45) * 0.1
     traj = Trajectory.from_arrays(t, _loop(np.linspace(0, 1, 45), 0.0)[:, None, :])
-    free = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}).run(traj)]
+    free = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress="free").run(traj)]
     mono = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress="monotone").run(traj)]
     band = int(MONOTONE_BACK * n)
     assert min(np.diff(free)) < -band   # the free n* jumps back to the first pass over the same points

@@ -9,6 +9,7 @@ from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.channels import DiscreteChannel
 from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
+from pft.progress_prior import PROGRESS, back_share
 from pft.tube import layout
 
 
@@ -56,12 +57,14 @@ def _local(tube, obs, grips, inv):
     return np.sqrt(c2), g
 
 
-def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False):
-    """From scratch at every step: n* by Alg. 5.1 lines 2–6, full DTW, mean log density on the path;
-    ``[(ll, n*)]`` per step, by label. ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
+def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf):
+    """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
+    furthest n* so far), full DTW, mean log density on the path; ``[(ll, n*)]`` per step, by label.
+    ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
+    furthest = {lb: 0 for lb in labels}
     for j in range(len(xs)):
         ll, matched = {}, {}
         for lb in labels:
@@ -70,8 +73,10 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False)
             c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
+            lo = 0 if j == 0 or back >= 1 else max(0, furthest[lb] - int(back * tube.n_steps))
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
-                n_star = int(np.argmin(c[:, j] / p))
+                n_star = lo + int(np.argmin(c[lo:, j] / p[lo:]))
+            furthest[lb] = n_star if j == 0 else max(furthest[lb], n_star)
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
@@ -81,14 +86,16 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False)
     return out
 
 
+@pytest.mark.parametrize("progress", PROGRESS)
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
-def test_online_equals_from_scratch(orientation, velocity, channels):
+def test_online_equals_from_scratch(orientation, velocity, channels, progress):
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
-    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0)
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress)
+    back = back_share(progress)
     ref_tube = tubes["a"]
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
@@ -102,8 +109,8 @@ def test_online_equals_from_scratch(orientation, velocity, channels):
         xs[:, q] /= np.linalg.norm(xs[:, q], axis=1, keepdims=True)
         xs[::4, q] *= -1  # the same orientations with the other sign
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
-    expected = _reference(tubes, counts, xs, times - times[0], -50.0, grips)
-    stored = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True)
+    expected = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back)
+    stored = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back)
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
         state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
