@@ -200,7 +200,7 @@ def test_bench_quick_writes_every_field(tmp_path, bench):
                            "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr
     results = json.loads(out.read_text())["results"]
-    assert set(results) == {"pft", "hmm_vel", "dtw"}
+    assert set(results) == {"pft", "pft_free", "hmm_vel", "dtw"}
     for method, rows in results.items():
         assert "total" in rows
         for motion, r in rows.items():
