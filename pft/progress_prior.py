@@ -22,8 +22,9 @@ moves, because the mean log density of the matched path
 (``S/L``) favours ``left`` by more than the prior's difference: the three motions
 leave the same start, where the tube with the tightest covariance wins. An earlier
 right answer needs discriminative information that the start of these motions does
-not carry; what the recognizer can say early is *how safe* its answer is
-(:mod:`pft.decision`).
+not carry (:mod:`benchmarks.prefix_oracle` estimates how much of their time is ambiguous
+even to a classifier given fresh demonstrations in each test's own environment); what the
+recognizer can say early is *how safe* its answer is (:mod:`pft.decision`).
 
 Matched progress (``progress``): the thesis takes n* anywhere in the tube at every update
 (``"free"``). In a motion that repeats a loop (anchor the rope left, then right) the
