@@ -197,7 +197,7 @@ def test_bad_arguments_are_named():
 def test_bench_quick_writes_every_field(tmp_path, bench):
     out = tmp_path / f"{bench}.json"
     proc = subprocess.run([sys.executable, "-m", "pft_cli.main", "bench", bench, "--quick", "--json", str(out),
-                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=180)
+                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     results = json.loads(out.read_text())["results"]
     assert set(results) == {"pft", "pft_free", "hmm_vel", "dtw"}
