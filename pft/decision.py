@@ -10,7 +10,9 @@ posterior margin as the test.
 ``margin`` is calibrated on training data only: :func:`fold_runs` recognizes every training
 demonstration with a recognizer learned without it (k folds over the demonstrations of each
 label), and :func:`calibrate` takes a margin above every margin a wrong label held in those
-runs. The test split is never seen.
+runs. The test split is never seen. :func:`calibrate_library` does this at learn time and stores
+the rule in the library's entries (:class:`pft.entry.TaskEntry` ``decision``, saved in its files);
+:func:`rule_of` reads it back, :data:`DEFAULT_RULE` for entries saved without one.
 """
 
 from __future__ import annotations
