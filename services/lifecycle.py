@@ -48,12 +48,14 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Protocol, Union
+from typing import TYPE_CHECKING, Callable, NamedTuple, Protocol, Union
 
 import numpy as np
 
 from pft import RecognitionResult, Recognizer, State, TaskLibrary
-from pft.plan.online import PlanResult
+
+if TYPE_CHECKING:  # annotations only: pft.plan is not imported by a recognizer without plans
+    from pft.plan.online import PlanResult
 
 from .episodes import EpisodeRule, EpisodeTracker
 from .schema import EPISODE_COMMANDS

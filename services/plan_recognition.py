@@ -10,10 +10,13 @@ sample is bounded, see :mod:`pft.plan.online`) and the lifecycle publishes its
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 from pft import RecognitionResult, Recognizer, State, TaskLibrary
 from pft.decision import DEFAULT_RULE
-from pft.plan.online import PlanRecognizer, PlanResult
+
+if TYPE_CHECKING:  # pft.plan (scipy.stats) is imported only for a library with plans: a faster service start
+    from pft.plan.online import PlanRecognizer, PlanResult
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +47,7 @@ def build(library: TaskLibrary, environment: State, tau: float) -> Recognizer | 
     recognizer = Recognizer(library, environment, tau=tau, decision=DEFAULT_RULE)
     if not any(e.is_plan for e in library):
         return recognizer
+    from pft.plan.online import PlanRecognizer
     try:
         return WithPlans(recognizer, PlanRecognizer(library, environment))
     except ValueError as exc:

@@ -12,13 +12,14 @@ import zenoh
 
 from pft import RecognitionResult, Recognizer, State, TaskLibrary
 from pft.library import UNKNOWN
-from pft.plan.online import PlanResult
 
 from . import keys, schema
 from .lifecycle import Job, Lifecycle
 from .node import WARN_PERIOD_S
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # pft.plan only in annotations: a recognizer without plans does not import it
+    from pft.plan.online import PlanResult
+
     from .recognizer import RecognizerService
 
 log = logging.getLogger(__name__)

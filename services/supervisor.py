@@ -12,8 +12,9 @@ to ``pft up`` are passed on to the router, which bridges this machine to
 routers elsewhere.
 
 Every child, the router included, that exits while the supervisor runs is
-restarted after a backoff (0.5 s, doubling up to 30 s, back to 0.5 s once it
-has run for 60 s); the services reconnect to a restarted router by
+restarted: at once the first time (a lone recognizer's robots wait for it),
+then after a backoff (0.5 s, doubling up to 30 s; back to an immediate restart
+once it has run for 60 s); the services reconnect to a restarted router by
 themselves. Each child's state, restarts and last error (its exit code and
 the last line of its log) are answered on ``pft/supervisor/{id}``
 (:class:`~services.schema.Supervision`, shown by ``pft status``) and logged.
@@ -44,8 +45,9 @@ from .session import HUB, ZenohOptions, open_session
 
 log = logging.getLogger(__name__)
 
-BACKOFF_S = 0.5
+BACKOFF_S = 0.5            # the delay of the second restart in a row (the first is immediate)
 MAX_BACKOFF_S = 30.0
+POLL_S = 0.02              # how often exited children are looked for: part of every restart's delay
 STABLE_S = 60.0
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 ROUTER_START_S = 10.0       # the router must accept connections within this time at start-up
@@ -62,7 +64,7 @@ class Child:
     process: subprocess.Popen | None = None
     started: float = 0.0
     restarts: int = 0
-    backoff: float = BACKOFF_S
+    backoff: float = 0.0       # the delay before its next restart
     next_start: float = 0.0
     last_error: str = ""
 
@@ -194,7 +196,7 @@ class Supervisor:
             proc = child.process
             if proc is not None and proc.poll() is None:
                 if now - child.started > STABLE_S:
-                    child.backoff = BACKOFF_S
+                    child.backoff = 0.0
                 continue
             if proc is not None:
                 child.last_error = exit_reason(child, proc.returncode)
@@ -202,12 +204,12 @@ class Supervisor:
                             child.backoff)
                 child.process = None
                 child.next_start = now + child.backoff
-                child.backoff = min(child.backoff * 2, MAX_BACKOFF_S)
+                child.backoff = min(max(child.backoff * 2, BACKOFF_S), MAX_BACKOFF_S)
             elif now >= child.next_start:
                 child.restarts += 1
                 self._spawn(child)
 
-    def run(self, period_s: float = 0.1) -> None:
+    def run(self, period_s: float = POLL_S) -> None:
         while not self.stop.wait(period_s):
             self.poll()
 

@@ -46,7 +46,7 @@ def test_a_failing_child_backs_off_and_shows_its_last_error(supervised):
     sup, session, _ = supervised
     broken = sup.children[0]
     wait_until(lambda: broken.restarts >= 2, 10, "two restarts")
-    assert broken.backoff >= 4 * BACKOFF_S   # doubled at each exit
+    assert broken.backoff >= 2 * BACKOFF_S   # the first restart at once, then doubled at each exit
     status = {s.name: s for s in supervision(session).services}
     assert list(status) == ["router", "broken"] and status["router"].state == "running"
     assert status["broken"].restarts >= 2
