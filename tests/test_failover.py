@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from benchmarks.reliability_cluster import failover, kill_recognizer, kill_router, soak
@@ -49,15 +51,20 @@ def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
 
 
 def test_a_member_not_yet_joined_serves_only_when_alone(sessions):
-    alone = Pool(sessions[0], "solo", lambda g, l: None)
+    lost = []
+    alone = Pool(sessions[0], "solo", lambda g, l: lost.extend(l), handover_s=0.3)
     assert alone.owns("r0")
+    assert all(alone.owns(r) for r in ROBOTS)
     alone.join()
     other = Pool(sessions[1], "late", lambda g, l: None)
     wait_until(lambda: other.live() == ("late", "solo"), 5, "the joined member")
     assert not any(other.owns(r) for r in ROBOTS)   # it leaves the robots to the one that serves
     other.join()
     wait_until(lambda: alone.live() == ("late", "solo"), 5, "the join")
-    assert sorted(r for r in ROBOTS if other.owns(r)) == sorted(r for r in ROBOTS if not alone.owns(r))
+    taken = sorted(r for r in ROBOTS if other.owns(r))
+    assert taken and all(alone.owns(r) for r in ROBOTS) and not lost   # the handover: both serve them a while
+    time.sleep(0.35)
+    assert taken == sorted(r for r in ROBOTS if not alone.owns(r)) == sorted(lost)
     alone.leave()
     other.leave()
 
