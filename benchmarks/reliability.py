@@ -2,7 +2,7 @@
 
 Cluster probes (:mod:`benchmarks.reliability_cluster`): ``kill_recognizer``
 (``pft up``'s default of two recognizers sharing the robots, and
-``kill_recognizer_alone``: one, restarted by the supervisor), ``kill_router``,
+``kill_recognizer_alone``: one, taken over by its spare), ``kill_router``,
 ``failover`` (automatic episodes; ``failover_explicit``: started by commands), ``acl`` and ``soak``. Input probes (``fuzz``, ``bomb``,
 ``poison``, ``robot_flood``, ``kill_library``, ``corruption``) come from
 :mod:`benchmarks.reliability_inputs` when that module is present; without it
@@ -23,7 +23,8 @@ INPUT_PROBES = ("fuzz", "bomb", "poison", "robot_flood", "kill_library", "corrup
 CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "failover", "failover_explicit", "acl",
                   "soak")
 TARGETS = {  # (probe, figure) → target, as the issue states them
-    ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "(reported)",
+    ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "≤ 2",
+    ("kill_recognizer_alone", "resume_task_s"): "≤ 2",
     ("kill_router", "resume_s"): "≤ 2", ("failover", "moved_within_s"): "≤ 2",
     ("failover", "unanswered_samples_after_move"): "0", ("failover_explicit", "moved_within_s"): "≤ 2",
     ("failover_explicit", "unanswered_samples_after_move"): "0", ("acl", "unlisted_cn_write_refused"): "yes",

@@ -8,7 +8,9 @@ so once a robot moves its episode runs to the end of the probe and every sample 
 
 kill_recognizer / kill_router
     ``resume_s``: from the kill -9 to the first likelihoods of a sample sent after it (the supervisor
-    restarts the process; the worst robot).
+    restarts the process; the worst robot); ``resume_task_s``: to the first naming the task (a restarted
+    recognizer answers "unknown" until its library is loaded). A lone recognizer is killed once its spare
+    (:mod:`services.supervisor`) is up and idle, as it is in a deployment that has run a few seconds.
 failover
     ``recognizers`` recognizers (``--id rec0`` …) share ``robots`` robots; the owner of the most robots is
     killed. ``moved_within_s``: kill → first answer of each of its robots (the worst);
@@ -37,6 +39,8 @@ import numpy as np
 from benchmarks.services import _templates, resample
 
 REST = ("--rest", "1e9")   # automatic episodes that never end by stillness
+TASK = "left"              # the one task of the probes' library
+_TASK_FIELD = f'"{TASK}":'.encode()
 SETTLE_S = 1.0             # answers still in flight when a probe stops publishing
 
 
@@ -50,7 +54,7 @@ def _store_task(session) -> None:
     from pft.datasets import world2d
     from services import client
     from services.library import task_message
-    entry = TaskLibrary().learn_activity("left", world2d.generate("left", 4, rng=0), n_envs=3, rng=0)
+    entry = TaskLibrary().learn_activity(TASK, world2d.generate(TASK, 4, rng=0), n_envs=3, rng=0)
     client.store_task(session, task_message(entry))
 
 
@@ -58,7 +62,8 @@ class Streams:
     """``robots`` publishing from a thread of this process at ``rate`` Hz; send and answer times per sample.
 
     ``sent[j, k]`` and ``recv[j, k]`` are ``time.perf_counter()`` of robot ``j``'s sample ``k`` (NaN: not
-    yet); a second answer to a sample is counted in :attr:`duplicates`.
+    yet); ``known[j, k]``: of an answer with the library's task in it (not the "unknown" alone of a recognizer
+    whose library is not loaded yet); a second answer to a sample is counted in :attr:`duplicates`.
     """
 
     def __init__(self, session, robots: Sequence[str], rate: float, max_s: float) -> None:
@@ -69,6 +74,7 @@ class Streams:
         n = int(max_s * rate) + 1
         self.sent = np.full((len(robots), n), np.nan)
         self.recv = np.full((len(robots), n), np.nan)
+        self.known = np.full((len(robots), n), np.nan)
         self.duplicates = 0
         self.k = 0
         self._row = {r: j for j, r in enumerate(self.robots)}
@@ -91,6 +97,8 @@ class Streams:
             self.recv[j, k] = now
         else:
             self.duplicates += 1
+        if np.isnan(self.known[j, k]) and _TASK_FIELD in data:
+            self.known[j, k] = now
 
     def _run(self) -> None:
         period, start = 1.0 / self.rate, time.perf_counter()
@@ -127,16 +135,17 @@ class Streams:
                 raise TimeoutError(f"robots {missing} got no likelihoods within {timeout:g} s")
             time.sleep(0.05)
 
-    def resume_s(self, after: float, rows: Sequence[int] | None = None) -> float | None:
-        """Seconds from ``after`` to the first answer of a sample sent after it (the worst of ``rows``, rounded
-        to ms); None when a robot got none before the probe stopped."""
+    def resume_s(self, after: float, rows: Sequence[int] | None = None, known: bool = False) -> float | None:
+        """Seconds from ``after`` to the first answer (``known``: naming the task) of a sample sent after it (the
+        worst of ``rows``, rounded to ms); None when a robot got none before the probe stopped."""
         rows = range(len(self.robots)) if rows is None else rows
+        recv = self.known if known else self.recv
         worst = 0.0
         for j in rows:
-            got = np.flatnonzero((self.sent[j] > after) & np.isfinite(self.recv[j]))
+            got = np.flatnonzero((self.sent[j] > after) & np.isfinite(recv[j]))
             if not got.size:
                 return None
-            worst = max(worst, float(self.recv[j, got[0]] - after))
+            worst = max(worst, float(recv[j, got[0]] - after))
         return round(worst, 3)
 
     def unanswered(self, after: float) -> int:
@@ -151,14 +160,35 @@ class Streams:
 
 
 def _cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
-    """Library + one recognizer per argument list (``--rest`` beyond any probe), under a supervisor."""
+    """Library + one recognizer per argument list (``--rest`` beyond any probe), under a supervisor; a lone
+    recognizer has its spare, as under ``pft up --recognizers 1``."""
     from services.harness import LocalCluster
     from services.supervisor import Child, service_argv
     cluster = LocalCluster(tmp, services=("library",))
     for i, extra in enumerate(recognizers):
         log = open(cluster.tmp / "logs" / f"recognizer{i}.log", "ab")
-        cluster.children.append(Child("recognizer", service_argv("recognizer", cluster.hub, [*REST, *extra]), log))
+        cluster.children.append(Child("recognizer", service_argv("recognizer", cluster.hub, [*REST, *extra]), log,
+                                      standby=len(recognizers) == 1))
     return cluster
+
+
+def _cpu_ticks(pid: int) -> int:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])   # utime + stime
+
+
+def wait_spare(child, timeout: float = 60.0) -> None:
+    """Block until ``child``'s spare is up and idle (its imports done, waiting for the hand-over)."""
+    from services.harness import wait_until
+    wait_until(lambda: child.spare is not None, timeout, f"{child.name}'s spare")
+    deadline = time.monotonic() + timeout
+    while True:
+        ticks = _cpu_ticks(child.spare.pid)
+        time.sleep(0.3)
+        if _cpu_ticks(child.spare.pid) == ticks:
+            return
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{child.name}'s spare still busy after {timeout:g} s")
 
 
 def _kill(child) -> float:
@@ -179,10 +209,13 @@ def kill_probe(target: str, *, recognizers: int = 1, robots: int = 2, rate: floa
         streams.wait_answered()
         time.sleep(before_s)
         victim = cluster.supervisor.router if target == "router" else cluster.child("recognizer")
+        if victim.standby:
+            wait_spare(victim)
         at = _kill(victim)
         time.sleep(after_s)
         streams.stop()
-        return {"resume_s": streams.resume_s(at), "recognizers": recognizers,
+        return {"resume_s": streams.resume_s(at), "resume_task_s": streams.resume_s(at, known=True),
+                "recognizers": recognizers, "spare": victim.standby,
                 "restarts": victim.restarts, "unanswered_after_resume": streams.unanswered(at)}
 
 

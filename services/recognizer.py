@@ -65,6 +65,7 @@ starts an episode at its next sample unless it runs explicit episodes only and i
 
 from __future__ import annotations
 
+import functools
 import gc
 import logging
 import sys
@@ -87,6 +88,7 @@ from .node import WARN_PERIOD_S, Node, reply, run_service
 from .pool import CACHE_MAX, Pool
 from .robot_stream import RobotStream
 from .session import ZenohOptions, options_from_args
+from .supervisor import await_turn
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +97,7 @@ RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause on
 SWEEP_PERIOD_S = 1.0       # how often silent robots are looked for
 
 
+@functools.cache   # once per process: a spare has done it before it was handed over
 def warm_up() -> None:
     """Run one tiny recognition per channel layout so the compiled kernel (numba) is loaded before
     the first live sample; otherwise that sample waits for compilation and a 500 Hz stream backs up."""
@@ -133,7 +136,6 @@ class RecognizerService:
         self._swept = time.perf_counter()
         self._limit_warned = -WARN_PERIOD_S
         warm_up()
-        freeze_heap()
         self.library = TaskLibrary()
         self.revision = -1                       # bumped on every local reload
         self.loaded = threading.Event()          # set after the first successful fetch
@@ -434,6 +436,9 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
     # A thread building tubes holds the GIL for up to the switch interval before the states thread
     # gets it back; a short interval keeps tube builds out of every other stream's latency.
     sys.setswitchinterval(0.001)
+    warm_up()
+    freeze_heap()
+    await_turn()   # a spare of the supervisor waits here, its imports and kernels loaded
     robots = robots or keys.state_key(keys.ANY)
     tau = TAU if tau is None else tau
 

@@ -18,6 +18,11 @@ once it has run for 60 s); the services reconnect to a restarted router by
 themselves. Each child's state, restarts and last error (its exit code and
 the last line of its log) are answered on ``pft/supervisor/{id}``
 (:class:`~services.schema.Supervision`, shown by ``pft status``) and logged.
+A child marked ``standby`` (a recognizer running alone: no other one would
+take its robots) has a spare process beside it, started with
+:data:`STANDBY_ENV` set: it has done its imports and compiled-kernel loading
+and waits in :func:`await_turn`, so the first restart is a line on its stdin,
+not a Python start-up; a new spare is started :data:`SPARE_DELAY_S` later.
 Children run in their own session (a terminal's Ctrl-C reaches only the
 supervisor) and stop by themselves if the supervisor disappears.
 SIGINT/SIGTERM stop every service (SIGTERM, then SIGKILL after ``grace_s``)
@@ -52,6 +57,8 @@ STABLE_S = 60.0
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 ROUTER_START_S = 10.0       # the router must accept connections within this time at start-up
 LAST_ERROR_CHARS = 300
+STANDBY_ENV = "PFT_STANDBY"   # set for a spare: wait in await_turn() until the supervisor hands over
+SPARE_DELAY_S = 3.0        # a new spare starts this long after a child (re)started, not to slow its start-up
 
 
 @dataclass
@@ -67,6 +74,8 @@ class Child:
     backoff: float = 0.0       # the delay before its next restart
     next_start: float = 0.0
     last_error: str = ""
+    standby: bool = False      # keep a spare process ready to take over (the service calls await_turn())
+    spare: subprocess.Popen | None = None
 
     @property
     def pid(self) -> int | None:
@@ -169,7 +178,7 @@ class Supervisor:
     def _on_query(self, query) -> None:
         reply(query, keys.supervisor_key(self.id), schema.encode(self.supervision()))
 
-    def _spawn(self, child: Child) -> None:
+    def _spawn(self, child: Child, spare: bool = False) -> None:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -177,12 +186,18 @@ class Supervisor:
         # small matrix work per message: BLAS thread pools would only spin on the cores the other processes need
         for var in BLAS_THREAD_VARS:
             env.setdefault(var, "1")
+        if spare:
+            env[STANDBY_ENV] = "1"
         out = child.log_file
         # A session of its own: Ctrl-C reaches only the supervisor, which stops the children in order.
-        child.process = subprocess.Popen(child.argv, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                         start_new_session=True)
-        child.started = time.monotonic()
-        log.info("started %s (pid %d)", child.name, child.process.pid)
+        process = subprocess.Popen(child.argv, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                   stdin=subprocess.PIPE if spare else None, start_new_session=True)
+        if spare:
+            child.spare = process
+            log.info("spare %s ready to start (pid %d)", child.name, process.pid)
+            return
+        child.process, child.started = process, time.monotonic()
+        log.info("started %s (pid %d)", child.name, process.pid)
 
     def poll(self) -> None:
         """Restart children that exited (after their backoff); nothing once shutdown has begun."""
@@ -194,9 +209,14 @@ class Supervisor:
         now = time.monotonic()
         for child in self.processes:
             proc = child.process
+            if child.spare is not None and child.spare.poll() is not None:
+                log.warning("spare %s (pid %d) exited with %d", child.name, child.spare.pid, child.spare.returncode)
+                child.spare = None
             if proc is not None and proc.poll() is None:
                 if now - child.started > STABLE_S:
                     child.backoff = 0.0
+                if child.standby and child.spare is None and now - child.started > SPARE_DELAY_S:
+                    self._spawn(child, spare=True)
                 continue
             if proc is not None:
                 child.last_error = exit_reason(child, proc.returncode)
@@ -207,7 +227,8 @@ class Supervisor:
                 child.backoff = min(max(child.backoff * 2, BACKOFF_S), MAX_BACKOFF_S)
             elif now >= child.next_start:
                 child.restarts += 1
-                self._spawn(child)
+                if not _hand_over(child, now):
+                    self._spawn(child)
 
     def run(self, period_s: float = POLL_S) -> None:
         while not self.stop.wait(period_s):
@@ -221,9 +242,37 @@ class Supervisor:
             self._queryable.undeclare()
             self._session.close()
             self._session = None
-        _terminate([c.process for c in self.children], self.grace_s)
+        _terminate([p for c in self.children for p in (c.process, c.spare)], self.grace_s)
         _terminate([self.router.process], self.grace_s)
         log.info("all services stopped")
+
+
+def _hand_over(child: Child, now: float) -> bool:
+    """Make ``child``'s spare the running process (False: it has none ready)."""
+    spare, child.spare = child.spare, None
+    if spare is None:
+        return False
+    try:
+        spare.stdin.write(b"start\n")
+        spare.stdin.close()
+    except OSError:   # it died since the last poll
+        spare.kill()
+        return False
+    child.process, child.started = spare, now
+    log.info("started %s from its spare (pid %d)", child.name, spare.pid)
+    return True
+
+
+def await_turn() -> None:
+    """In a spare (:data:`STANDBY_ENV` set), block until the supervisor hands over; exit if it is gone.
+
+    Call it once the service's imports and warm-up are done and before it opens its session."""
+    if not os.environ.get(STANDBY_ENV):
+        return
+    log.debug("spare: waiting for the supervisor to hand over")   # not a last line to report as an error
+    if not sys.stdin.buffer.readline():
+        raise SystemExit(0)   # the supervisor closed the pipe without handing over (it stopped)
+    log.info("spare: taking over")
 
 
 def _terminate(procs: Sequence[subprocess.Popen | None], grace_s: float) -> None:
@@ -263,7 +312,7 @@ def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = 
                      executor_args: Sequence[str] = (), log_dir: Path | None = None, tls: Path | None = None,
                      recognizers: int = 1) -> list[Child]:
     """library (SQLite under ``data_dir``), learner, ``recognizers`` recognizers (sharing the robots,
-    :mod:`services.pool`) and the executor connected to ``hub``; with ``tls`` (a :mod:`services.certs`
+    :mod:`services.pool`; one alone has a spare) and the executor connected to ``hub``; with ``tls`` (a :mod:`services.certs`
     directory) each is a client with ``tls/{role}.json5``."""
     if recognizers < 1:
         raise ValueError(f"recognizers: expected at least 1, got {recognizers}")
@@ -276,5 +325,7 @@ def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = 
     for name, role, extra in specs:
         log_file = open(log_dir / f"{name}.log", "ab") if log_dir is not None else None
         config = tls / f"{role}.json5" if tls is not None else None
-        children.append(Child(name, service_argv(role, hub, extra, config=config), log_file))
+        # a lone recognizer keeps a spare: no other one would take its robots while it restarts
+        children.append(Child(name, service_argv(role, hub, extra, config=config), log_file,
+                              standby=role == "recognizer" and recognizers == 1))
     return children

@@ -77,12 +77,14 @@ def test_three_recognizers_ten_robots_one_killed(explicit):
     assert result["unanswered_samples_after_move"] == 0
 
 
-@pytest.mark.parametrize("probe", [kill_router, lambda **kw: kill_recognizer(recognizers=2, **kw)],
-                         ids=["router", "recognizer"])
+@pytest.mark.parametrize("probe", [kill_router, lambda **kw: kill_recognizer(recognizers=2, **kw),
+                                   lambda **kw: kill_recognizer(recognizers=1, **kw)],
+                         ids=["router", "recognizer", "lone recognizer"])
 def test_likelihoods_resume_within_two_seconds_of_a_kill(probe):
     result = probe(before_s=1.0, after_s=3.0)
     assert result["restarts"] == 1
     assert result["resume_s"] is not None and result["resume_s"] <= 2.0
+    assert result["resume_task_s"] is not None and result["resume_task_s"] <= 2.0
     assert result["unanswered_after_resume"] == 0
 
 

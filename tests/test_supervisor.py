@@ -13,9 +13,12 @@ import pytest
 from services import client, keys, schema
 from services.harness import free_port, wait_until
 from services.session import ZenohOptions, open_session
+from benchmarks.reliability_cluster import wait_spare
 from services.supervisor import BACKOFF_S, Child, Supervisor, exit_reason
 
 FAILING = "print('library: file is not a database', flush=True); raise SystemExit(3)"
+SERVING = ("import os, time; from services.supervisor import await_turn; await_turn(); "
+           "print('serving', os.getpid(), flush=True); time.sleep(120)")
 
 
 @pytest.fixture
@@ -97,3 +100,29 @@ def test_the_router_must_come_up(tmp_path):
     with pytest.raises(RuntimeError, match="router exited: exit code 1"):
         sup.start()
     sup.shutdown()
+
+
+def test_a_standby_child_is_restarted_from_its_spare(tmp_path):
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    log = open(tmp_path / "svc.log", "ab")
+    child = Child("svc", [sys.executable, "-c", SERVING], log, standby=True)
+    sup = Supervisor([child], listen=(hub,), grace_s=2.0)
+    sup.start()
+    thread = threading.Thread(target=sup.run, daemon=True)
+    thread.start()
+    try:
+        wait_spare(child, timeout=30)
+        spare, first = child.spare.pid, child.process.pid
+        child.process.kill()
+        killed = time.monotonic()
+        wait_until(lambda: child.pid == spare, 2, "the spare's hand-over")
+        took = time.monotonic() - killed
+        wait_until(lambda: f"serving {spare}" in (tmp_path / "svc.log").read_text(), 5, "the spare serving")
+        assert took < 1.0 and child.restarts == 1 and child.last_error == f"killed by signal 9: serving {first}"
+        wait_until(lambda: child.spare is not None, 10, "a new spare")
+        assert child.spare.pid not in (spare, first)
+    finally:
+        sup.shutdown()
+        thread.join(5)
+        log.close()
+    assert child.process.poll() is not None and child.spare.poll() is not None   # spares stop with the rest
