@@ -23,6 +23,10 @@ INPUT_PROBES = ("fuzz", "bomb", "poison", "robot_flood", "kill_library", "corrup
 CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "failover", "failover_explicit", "acl",
                   "soak")
 TARGETS = {  # (probe, figure) → target, as the issue states them
+    ("fuzz", "accepted_invalid"): "0", ("fuzz", "tracebacks"): "0", ("fuzz", "services_alive"): "yes",
+    ("fuzz", "valid_cost_ratio"): "≤ 1.2", ("bomb", "rejected"): "yes", ("poison", "likelihoods_null_after"): "0",
+    ("robot_flood", "valid_cost_ratio"): "≤ 1.2", ("kill_library", "missing"): "0",
+    ("corruption", "served_partial"): "no", ("corruption", "reported"): "yes",
     ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "≤ 2",
     ("kill_recognizer_alone", "resume_task_s"): "≤ 2",
     ("kill_router", "resume_s"): "≤ 2", ("failover", "moved_within_s"): "≤ 2",
@@ -44,7 +48,8 @@ def _cluster_probes(args: argparse.Namespace) -> dict[str, Callable[[], dict]]:
         "failover": lambda: cluster.failover(recognizers=3, robots=args.robots, **window),
         "failover_explicit": lambda: cluster.failover(recognizers=3, robots=args.robots, explicit=True, **window),
         "acl": cluster.acl,
-        "soak": lambda: cluster.soak(robots=args.robots, rate=args.rate, minutes=minutes),
+        "soak": lambda: cluster.soak(robots=args.robots, rate=args.rate, minutes=minutes,
+                                     recognizers=args.soak_recognizers),
     }
 
 
@@ -79,5 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--probes", default="", help=f"comma-separated subset of {', '.join((*INPUT_PROBES, *CLUSTER_PROBES))}")
     p.add_argument("--robots", type=int, default=10, help="robots of the failover and the soak (default 10)")
     p.add_argument("--rate", type=float, default=500.0, help="state rate of the soak per robot, Hz (default 500)")
+    p.add_argument("--soak-recognizers", type=int, default=2, help="recognizers sharing the soak's robots "
+                   "(default 2, as pft up)")
     p.add_argument("--soak-minutes", type=float, default=0.0, help="soak length (default 10, --quick 0.5)")
     p.set_defaults(bench=run)

@@ -10,16 +10,21 @@ fuzz
     bytes, truncated and deeply nested JSON, oversized payloads, wrong types, numbers out of range.
     ``rejected_counted`` is the rise of the services' rejection counters (``bad_*``, ``*_too_large``,
     ``*_too_deep``); ``accepted_invalid`` the queries answered ok plus states taken in; ``tracebacks``
-    the tracebacks in the services' logs; ``valid_p99_s_before``/``after`` a valid robot's
-    state → likelihoods p99 around it (median of ``VALID_RUNS`` episodes of ``VALID_DURATION_S`` s at
-    ``VALID_RATE_HZ``).
+    the tracebacks in the services' logs; a valid robot's cost around it (:func:`_valid_cost`).
 bomb
     a task write whose entry npz unpacks to 1 GiB; the library's peak RSS (VmHWM) rise.
 poison
     an episode with one sample at the coordinate limit and one beyond it; likelihood messages after
     them holding a null.
 robot_flood
-    valid states of 5,000 robot names nobody runs; robots tracked after, a valid robot's p99 around it.
+    valid states of 5,000 robot names nobody runs; robots tracked after, a valid robot's cost around it.
+
+"Valid p99 unchanged" is judged on ``valid_cpu_us_before``/``after``: the CPU time of the recognizer's
+states thread (its ``states_cpu_us`` counter) per state sample, the median of ``VALID_RUNS`` episodes. That is what a probe could have made worse (state kept, caches grown, warnings
+logged), and it does not depend on how much of the shared cores the other processes leave: the
+end-to-end p99 (``valid_p99_s_before``/``after``, reported beside it) does: on a machine shared with other
+work, two of its runs with no probe in between differ by more than the 20 % it is meant to resolve.
+``valid_cost_ratio`` is after over before.
 kill_library
     acknowledged writes while the library is killed with SIGKILL (and restarted by the supervisor);
     acknowledged tasks missing afterwards.
@@ -54,7 +59,7 @@ from benchmarks.services import learn_library, resample, stream
 ENDPOINTS = ("state", "episode", "changed", "task_put", "library_write", "library_read", "learn", "learn_plan")
 VALID_RATE_HZ = 200.0
 VALID_DURATION_S = 4.0
-VALID_RUNS = 3
+VALID_RUNS = 5
 
 
 def _cluster(tmp: Path, services=("library", "learner", "recognizer"), recognizer_args=("--no-auto",)):
@@ -67,13 +72,27 @@ def _valid_traj():
     return resample(world2d.generate("to_bin", 1, rng=5)[0], rate=VALID_RATE_HZ)
 
 
-def _valid_p99(cluster, robot: str = "valid", *, warm_up: bool = False, runs: int = VALID_RUNS) -> float:
-    """A valid robot's state → likelihoods p99, the median over ``runs`` episodes (one p99 swings with the
-    machine's load); ``warm_up`` runs one short episode first (the robot's first declares its publishers)."""
+def _valid_cost(cluster, robot: str = "valid", *, warm_up: bool = False, runs: int = VALID_RUNS) -> dict:
+    """A valid robot's state → likelihoods p99 (s) and the recognizer's CPU per state sample (µs, its states
+    thread's), each the median over ``runs`` episodes; ``warm_up`` runs one short episode first (the robot's
+    first declares its publishers)."""
     if warm_up:
         stream(cluster, [robot], _valid_traj(), duration=1.0, rate=VALID_RATE_HZ, idle_s=0.3)
-    return float(np.median([stream(cluster, [robot], _valid_traj(), duration=VALID_DURATION_S,
-                                   rate=VALID_RATE_HZ, idle_s=0.3)["p99_s"] for _ in range(runs)]))
+    p99, cpu = [], []
+    for _ in range(runs):
+        before = cluster.stats("recognizer")
+        p99.append(stream(cluster, [robot], _valid_traj(), duration=VALID_DURATION_S, rate=VALID_RATE_HZ,
+                          idle_s=0.3)["p99_s"])
+        after = cluster.stats("recognizer")
+        cpu.append((after.get("states_cpu_us", 0) - before.get("states_cpu_us", 0))
+                   / max(1, after.get("states", 0) - before.get("states", 0)))
+    return {"p99_s": float(np.median(p99)), "cpu_us": round(float(np.median(cpu)), 1)}
+
+
+def _cost_figures(before: dict, after: dict) -> dict:
+    return {"valid_p99_s_before": before["p99_s"], "valid_p99_s_after": after["p99_s"],
+            "valid_cpu_us_before": before["cpu_us"], "valid_cpu_us_after": after["cpu_us"],
+            "valid_cost_ratio": round(after["cpu_us"] / before["cpu_us"], 3)}
 
 
 def _rejections(cluster) -> int:
@@ -160,7 +179,7 @@ def fuzz(n: int = 10_000, *, seed: int = 0, tmp: str | Path | None = None) -> di
     with tempfile.TemporaryDirectory(dir=tmp) as d, _cluster(Path(d)) as cluster:
         learn_library(cluster.session, 2, n_demos=6, n_envs=10)
         cluster.wait_tasks(2)
-        p99_before = _valid_p99(cluster, warm_up=True)
+        before = _valid_cost(cluster, warm_up=True)
         rejected0, states0 = _rejections(cluster), cluster.stats("recognizer").get("states", 0)
         sent = accepted = unanswered = 0
         for endpoint, payload in malformed(n, seed):
@@ -180,10 +199,9 @@ def fuzz(n: int = 10_000, *, seed: int = 0, tmp: str | Path | None = None) -> di
         accepted += cluster.stats("recognizer").get("states", 0) - states0
         alive = all(cluster.stats(s) for s in ("library", "learner", "recognizer")) and \
             all(c.restarts == 0 for c in cluster.children)
-        p99_after = _valid_p99(cluster)
         return {"sent": sent + unanswered, "rejected_counted": rejected, "accepted_invalid": accepted,
                 "unanswered": unanswered, "tracebacks": _tracebacks(cluster), "services_alive": alive,
-                "valid_p99_s_before": p99_before, "valid_p99_s_after": p99_after}
+                **_cost_figures(before, _valid_cost(cluster))}
 
 
 # -- decompression bomb --------------------------------------------------------------------------
@@ -267,7 +285,7 @@ def poison(*, tmp: str | Path | None = None) -> dict:
 
 # -- made-up robots --------------------------------------------------------------------------------
 def robot_flood(n_robots: int = 5000, *, settle_s: float = 2.0, tmp: str | Path | None = None) -> dict:
-    """Valid states of ``n_robots`` made-up robots; robots tracked after, a valid robot's p99 before and after."""
+    """Valid states of ``n_robots`` made-up robots; robots tracked after, a valid robot's cost before and after."""
     import msgspec
 
     from services import keys, schema
@@ -275,7 +293,7 @@ def robot_flood(n_robots: int = 5000, *, settle_s: float = 2.0, tmp: str | Path 
     with tempfile.TemporaryDirectory(dir=tmp) as d, _cluster(Path(d)) as cluster:
         learn_library(cluster.session, 2, n_demos=6, n_envs=10)
         cluster.wait_tasks(2)
-        p99_before = _valid_p99(cluster, warm_up=True)
+        before = _valid_cost(cluster, warm_up=True)
         doc = msgspec.to_builtins(schema.StateMessage.from_state("x", 0, traj.state(0), orientation=False))
         for i in range(n_robots):
             robot = f"ghost{i}"
@@ -284,10 +302,8 @@ def robot_flood(n_robots: int = 5000, *, settle_s: float = 2.0, tmp: str | Path 
                 time.sleep(0.02)
         time.sleep(settle_s)
         stats = cluster.stats("recognizer")
-        p99_after = _valid_p99(cluster)
         return {"robots_sent": n_robots, "robots_tracked": stats.get("robots", 0),
-                "robot_limit": stats.get("robot_limit", 0),
-                "valid_p99_s_before": p99_before, "valid_p99_s_after": p99_after}
+                "robot_limit": stats.get("robot_limit", 0), **_cost_figures(before, _valid_cost(cluster))}
 
 
 # -- kill -9 of the library --------------------------------------------------------------------------

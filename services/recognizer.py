@@ -60,7 +60,9 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this recognizer; one moved in
 starts an episode at its next sample unless it runs explicit episodes only and its last command was a stop),
 ``reloads``,
-``tasks`` and ``busy_us`` (time spent on the state samples).
+``tasks``, ``busy_us`` (time spent on the state samples) and ``states_cpu_us`` (CPU time of the thread that
+takes them, read every :data:`CPU_EVERY` samples: unlike ``busy_us`` it does not count the time other
+processes held the core).
 """
 
 from __future__ import annotations
@@ -95,6 +97,7 @@ log = logging.getLogger(__name__)
 QUEUE = 1 << 16             # samples queued for the states thread at most (13 s of ten robots at 500 Hz)
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
 SWEEP_PERIOD_S = 1.0       # how often silent robots are looked for
+CPU_EVERY = 16             # states_cpu_us is read every this many samples (a power of two)
 
 
 @functools.cache   # once per process: a spare has done it before it was handed over
@@ -171,7 +174,11 @@ class RecognizerService:
 
     def _drain(self) -> None:
         """Take the queued state and episode samples in order until the subscription is undeclared."""
+        counters, n = self.node.counters, 0
         for sample in self._samples:
+            n += 1
+            if not n & CPU_EVERY - 1:   # a clock read per sample would cost more than the figure resolves
+                counters["states_cpu_us"] = time.thread_time_ns() // 1000
             key = str(sample.key_expr)
             try:
                 if key.endswith("/state"):
