@@ -20,7 +20,8 @@ soak
     ``robots`` × ``rate`` Hz for ``minutes`` into ``recognizers`` sharing them; ``rss_growth_fraction``: the
     largest growth of a recognizer's resident memory from once its bounded buffers are full
     (:func:`_baseline_s`) to the end (``rss_mb_every_30_s``: their sum meanwhile); ``dropped``: samples sent
-    after a robot's first answer that got none; ``missed_states``: samples that never reached a recognizer's
+    after a robot's first answer that got none, once the recognizers have answered what they had queued
+    (``late_over_1_s``: answers that came more than a second after their sample); ``missed_states``: samples that never reached a recognizer's
     lifecycle (gaps in ``seq``: lost in transport or dropped by a full queue of
     :data:`services.recognizer.QUEUE` samples, the recognizer having fallen behind). ``cpu_us_per_sample``:
     the recognizers' CPU time (every thread) per state sample they took, and ``cores_needed`` that times the
@@ -132,10 +133,17 @@ class Streams:
         self._thread.start()
         return self
 
-    def stop(self) -> None:
+    def stop(self, drain_s: float = 0.0) -> None:
+        """Stop publishing; wait :data:`SETTLE_S` for answers in flight, or with ``drain_s`` until none came
+        for :data:`SETTLE_S` (at most ``drain_s``: a recognizer that fell behind answers its queue late)."""
         self._stop.set()
         self._thread.join()
-        time.sleep(SETTLE_S)
+        deadline = time.perf_counter() + drain_s
+        while True:
+            time.sleep(SETTLE_S)
+            last = np.nanmax(self.recv) if np.isfinite(self.recv).any() else 0.0
+            if time.perf_counter() - last >= SETTLE_S or time.perf_counter() >= deadline:
+                break
         self._sub.undeclare()   # ends _drain
         self._answers.join(timeout=5.0)
         for pub in self._pubs:
@@ -354,7 +362,7 @@ def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, recogn
             series.append(round(sum(_rss_mb(p) for p in pids), 1))
             load.append(os.getloadavg()[0])
         rss1, cpu1, counts1 = [_rss_mb(p) for p in pids], [cpu_ns(p) for p in pids], _recognizer_counts(cluster)
-        streams.stop()
+        streams.stop(drain_s=60.0)
         counters = _recognizer_counts(cluster)
         states = counts1.get("states", 0) - counts0.get("states", 0)
         cpu_us = (sum(cpu1) - sum(cpu0)) / 1e3 / max(1, states)
@@ -363,7 +371,7 @@ def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, recogn
                 "rss_growth_fraction": round(max((b - a) / a for a, b in zip(rss0, rss1)), 4),
                 "dropped": streams.unanswered(start), "sent": int(np.isfinite(streams.sent).sum()),
                 "missed_states": counters.get("missed_states", 0), "failed_state": counters.get("failed_state", 0),
-                "duplicates": streams.duplicates,
+                "duplicates": streams.duplicates, "late_over_1_s": int(np.sum(streams.recv - streams.sent > 1.0)),
                 "cpu_us_per_sample": round(cpu_us, 1), "cores_needed": round(cpu_us * robots * rate / 1e6, 2),
                 "load_average": [round(min(load), 1), round(max(load), 1)],
                 "same_processes": [c.pid for c in cluster.children if c.name == "recognizer"] == pids}

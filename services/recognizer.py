@@ -94,7 +94,9 @@ from .supervisor import await_turn
 
 log = logging.getLogger(__name__)
 
-QUEUE = 1 << 16             # samples queued for the states thread at most (13 s of ten robots at 500 Hz)
+# samples queued for the states thread at most: 3.3 s of ten robots at 500 Hz, older ones are of no use online,
+# and each holds a few hundred bytes in Zenoh's ring, which stay resident once it has filled
+QUEUE = 1 << 14
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
 SWEEP_PERIOD_S = 1.0       # how often silent robots are looked for
 CPU_EVERY = 16             # states_cpu_us is read every this many samples (a power of two)
