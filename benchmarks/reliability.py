@@ -3,8 +3,10 @@
 Cluster probes (:mod:`benchmarks.reliability_cluster`): ``kill_recognizer``
 (``pft up``'s default of two recognizers sharing the robots, and
 ``kill_recognizer_alone``: one, taken over by its spare), ``kill_router``,
-``failover`` (automatic episodes; ``failover_explicit``: started by commands), ``acl`` and ``soak``. Input probes (``fuzz``, ``bomb``,
-``poison``, ``robot_flood``, ``kill_library``, ``corruption``) come from
+``failover`` (automatic episodes; ``failover_explicit``: started by commands),
+``acl`` and ``soak`` (``--soak-recognizers``, two by default as under ``pft
+up``, sharing the robots). Input probes (``fuzz``, ``bomb``, ``poison``,
+``robot_flood``, ``kill_library``, ``corruption``) come from
 :mod:`benchmarks.reliability_inputs` when that module is present; without it
 their keys say so. ``--probes`` picks some; ``--quick`` shortens the soak to
 half a minute and the kill windows.

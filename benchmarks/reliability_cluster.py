@@ -21,8 +21,9 @@ soak
     largest growth of a recognizer's resident memory from once its bounded buffers are full
     (:func:`_baseline_s`) to the end (``rss_mb_every_30_s``: their sum meanwhile); ``dropped``: samples sent
     after a robot's first answer that got none, once the recognizers have answered what they had queued
-    (``late_over_1_s``: answers that came more than a second after their sample); ``missed_states``: samples that never reached a recognizer's
-    lifecycle (gaps in ``seq``: lost in transport or dropped by a full queue of
+    (``late_over_1_s``: answers that came more than a second after their sample); ``missed_states``:
+    samples that never reached a recognizer's lifecycle (gaps in ``seq``: lost in transport or dropped by a
+    full queue of
     :data:`services.recognizer.QUEUE` samples, the recognizer having fallen behind). ``cpu_us_per_sample``:
     the recognizers' CPU time (every thread) per state sample they took, and ``cores_needed`` that times the
     offered rate: above the cores the machine can spare (``load_average``, its range during the soak), the

@@ -18,19 +18,20 @@ poison
     them holding a null.
 robot_flood
     valid states of 5,000 robot names nobody runs; robots tracked after, a valid robot's cost around it.
-
-"Valid p99 unchanged" is judged on ``valid_cpu_us_before``/``after``: the CPU time of the recognizer's
-states thread (its ``states_cpu_us`` counter) per state sample, the median of ``VALID_RUNS`` episodes. That is what a probe could have made worse (state kept, caches grown, warnings
-logged), and it does not depend on how much of the shared cores the other processes leave: the
-end-to-end p99 (``valid_p99_s_before``/``after``, reported beside it) does: on a machine shared with other
-work, two of its runs with no probe in between differ by more than the 20 % it is meant to resolve.
-``valid_cost_ratio`` is after over before.
 kill_library
     acknowledged writes while the library is killed with SIGKILL (and restarted by the supervisor);
     acknowledged tasks missing afterwards.
 corruption
     a library file damaged three ways (random pages, truncated, one entry blob); whether the library
     served anything from it and whether it reported the damage (exit code and stderr line).
+
+"Valid p99 unchanged" is judged on ``valid_cpu_us_before``/``after``: the CPU time of the recognizer's
+states thread (its ``states_cpu_us`` counter) per state sample, the median of ``VALID_RUNS`` episodes.
+That is what a probe could have made worse (state kept, caches grown, warnings logged), and it does not
+depend on how much of the shared cores the other processes leave. The end-to-end p99
+(``valid_p99_s_before``/``after``, reported beside it) does: on a machine shared with other work, two of
+its runs with no probe in between differ by more than the 20 % it is meant to resolve.
+``valid_cost_ratio`` is after over before.
 """
 
 from __future__ import annotations

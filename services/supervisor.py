@@ -194,7 +194,7 @@ class Supervisor:
                                    stdin=subprocess.PIPE if spare else None, start_new_session=True)
         if spare:
             child.spare = process
-            log.info("spare %s ready to start (pid %d)", child.name, process.pid)
+            log.info("started a spare %s (pid %d)", child.name, process.pid)
             return
         child.process, child.started = process, time.monotonic()
         log.info("started %s (pid %d)", child.name, process.pid)
@@ -312,8 +312,8 @@ def default_children(hub: str, data_dir: Path, *, library_args: Sequence[str] = 
                      executor_args: Sequence[str] = (), log_dir: Path | None = None, tls: Path | None = None,
                      recognizers: int = 1) -> list[Child]:
     """library (SQLite under ``data_dir``), learner, ``recognizers`` recognizers (sharing the robots,
-    :mod:`services.pool`; one alone has a spare) and the executor connected to ``hub``; with ``tls`` (a :mod:`services.certs`
-    directory) each is a client with ``tls/{role}.json5``."""
+    :mod:`services.pool`; one alone has a spare) and the executor connected to ``hub``; with ``tls`` (a
+    :mod:`services.certs` directory) each is a client with ``tls/{role}.json5``."""
     if recognizers < 1:
         raise ValueError(f"recognizers: expected at least 1, got {recognizers}")
     specs = [("library", "library", ["--db", str(data_dir / DEFAULT_DB.name), *library_args]),

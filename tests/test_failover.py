@@ -90,6 +90,8 @@ def test_likelihoods_resume_within_two_seconds_of_a_kill(probe):
 
 def test_a_short_soak_drops_nothing():
     result = soak(robots=2, rate=200.0, minutes=0.2)
-    assert result["dropped"] == 0 and result["missed_states"] == 0
-    assert result["same_process"] and result["sent"] >= 2 * 200 * 12 * 0.9
+    assert result["dropped"] == 0 and result["missed_states"] == 0 and result["recognizers"] == 2
+    assert result["same_processes"] and result["sent"] >= 2 * 200 * 12 * 0.9
     assert result["rss_growth_fraction"] < 0.2
+    assert result["cpu_us_per_sample"] > 0 and result["cores_needed"] == pytest.approx(
+        result["cpu_us_per_sample"] * 2 * 200 / 1e6, abs=0.01)

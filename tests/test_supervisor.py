@@ -126,3 +126,11 @@ def test_a_standby_child_is_restarted_from_its_spare(tmp_path):
         thread.join(5)
         log.close()
     assert child.process.poll() is not None and child.spare.poll() is not None   # spares stop with the rest
+
+
+def test_only_a_lone_recognizer_gets_a_spare(tmp_path):
+    from services.supervisor import default_children
+    alone = {c.name: c.standby for c in default_children("tcp/127.0.0.1:1", tmp_path, recognizers=1)}
+    shared = {c.name: c.standby for c in default_children("tcp/127.0.0.1:1", tmp_path, recognizers=2)}
+    assert alone == {"library": False, "learner": False, "recognizer": True, "executor": False}
+    assert not any(shared.values()) and len(shared) == 5
