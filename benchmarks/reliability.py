@@ -19,6 +19,7 @@ import importlib
 from typing import Any, Callable
 
 from benchmarks import reliability_cluster as cluster
+from benchmarks.reliability_soak import soak
 from benchmarks.report import Report, Table
 
 INPUT_PROBES = ("fuzz", "bomb", "poison", "robot_flood", "kill_library", "corruption")
@@ -50,8 +51,8 @@ def _cluster_probes(args: argparse.Namespace) -> dict[str, Callable[[], dict]]:
         "failover": lambda: cluster.failover(recognizers=3, robots=args.robots, **window),
         "failover_explicit": lambda: cluster.failover(recognizers=3, robots=args.robots, explicit=True, **window),
         "acl": cluster.acl,
-        "soak": lambda: cluster.soak(robots=args.robots, rate=args.rate, minutes=minutes,
-                                     recognizers=args.soak_recognizers),
+        "soak": lambda: soak(robots=args.robots, rate=args.rate, minutes=minutes,
+                             recognizers=args.soak_recognizers),
     }
 
 

@@ -1,5 +1,5 @@
 """The process-level probes of `pft bench reliability`: kill -9 of the recognizer and of the router, failover
-between recognizers that share robots, the access rules under mTLS, and a soak.
+between recognizers that share robots, the access rules under mTLS (the soak: :mod:`benchmarks.reliability_soak`).
 
 Every probe runs real processes on loopback (:class:`services.harness.LocalCluster`, or ``pft up --tls`` for
 the access probe) and robots published from this process, each a world2d demonstration looped at ``rate``
@@ -17,17 +17,7 @@ failover
     ``unanswered_samples_after_move``: samples of every robot, sent after its first answer following the
     kill, that got none.
 soak
-    ``robots`` × ``rate`` Hz for ``minutes`` into ``recognizers`` sharing them; ``rss_growth_fraction``: the
-    largest growth of a recognizer's resident memory from once its bounded buffers are full
-    (:func:`_baseline_s`) to the end (``rss_mb_every_30_s``: their sum meanwhile); ``dropped``: samples sent
-    after a robot's first answer that got none, once the recognizers have answered what they had queued
-    (``late_over_1_s``: answers that came more than a second after their sample); ``missed_states``:
-    samples that never reached a recognizer's lifecycle (gaps in ``seq``: lost in transport or dropped by a
-    full queue of
-    :data:`services.recognizer.QUEUE` samples, the recognizer having fallen behind). ``cpu_us_per_sample``:
-    the recognizers' CPU time (every thread) per state sample they took, and ``cores_needed`` that times the
-    offered rate: above the cores the machine can spare (``load_average``, its range during the soak), the
-    recognizers fall behind and drop whatever the code does.
+    see :mod:`benchmarks.reliability_soak`.
 acl
     see :func:`acl`.
 """
@@ -56,7 +46,7 @@ def _trajectory(rate: float):
     return resample(world2d.generate("left", 1, rng=7)[0], rate=rate)
 
 
-def _store_task(session) -> None:
+def store_task(session) -> None:
     from pft import TaskLibrary
     from pft.datasets import world2d
     from services import client
@@ -183,7 +173,7 @@ class Streams:
         return total
 
 
-def _cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
+def probe_cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
     """Library + one recognizer per argument list (``--rest`` beyond any probe), under a supervisor; a lone
     recognizer has its spare, as under ``pft up --recognizers 1``."""
     from services.harness import LocalCluster
@@ -226,8 +216,8 @@ def kill_probe(target: str, *, recognizers: int = 1, robots: int = 2, rate: floa
                after_s: float = 5.0, tmp: str | Path | None = None) -> dict:
     """kill -9 of ``target`` (``recognizer``: the first of ``recognizers``, or ``router``) under load."""
     ids = [("--id", f"rec{i}") for i in range(recognizers)]
-    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch), ids) as cluster:
-        _store_task(cluster.session)
+    with tempfile.TemporaryDirectory() as scratch, probe_cluster(Path(tmp or scratch), ids) as cluster:
+        store_task(cluster.session)
         cluster.wait_tasks(1)
         streams = Streams(cluster.session, [f"k{i}" for i in range(robots)], rate, before_s + after_s + 30).start()
         streams.wait_answered()
@@ -277,9 +267,9 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
     names = [f"f{i}" for i in range(robots)]
     ids = [f"rec{i}" for i in range(recognizers)]
     with tempfile.TemporaryDirectory() as scratch, \
-            _cluster(Path(tmp or scratch), [("--id", i, *(("--no-auto",) if explicit else ())) for i in ids]) \
+            probe_cluster(Path(tmp or scratch), [("--id", i, *(("--no-auto",) if explicit else ())) for i in ids]) \
             as cluster:
-        _store_task(cluster.session)
+        store_task(cluster.session)
         cluster.wait_tasks(1)
         wait_pool(cluster.session, recognizers)
         owners = assign(names, ids)
@@ -297,85 +287,6 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
         return {"recognizers": recognizers, "robots": robots, "explicit_episodes": explicit, "moved": len(moved),
                 "moved_within_s": streams.resume_s(at, moved),
                 "unanswered_samples_after_move": streams.unanswered(at), "duplicates": streams.duplicates}
-
-
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    raise RuntimeError(f"pid {pid}: no VmRSS")
-
-
-def cpu_ns(pid: int) -> int:
-    """CPU time of every thread of process ``pid`` so far, in ns (each thread's ``schedstat``)."""
-    total = 0
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            total += int((task / "schedstat").read_text().split()[0])
-        except (FileNotFoundError, ProcessLookupError):   # a thread that ended meanwhile
-            pass
-    return total
-
-
-def _baseline_s(duration: float, rate: float) -> float:
-    """When the soak's first RSS is read: after a tenth of it, and after each episode's replay history (bounded
-    at :data:`services.lifecycle.MAX_REPLAY` samples) is full, so that bounded growth is not counted."""
-    from services.lifecycle import MAX_REPLAY
-    return min(max(duration / 10, MAX_REPLAY / rate + 10.0), duration / 2)
-
-
-def _recognizer_counts(cluster) -> dict:
-    """Counters summed over every recognizer answering stats."""
-    from services import client
-    total: dict = {}
-    for doc in client.stats(cluster.session, "recognizer", timeout=2.0):
-        for name, value in doc["counters"].items():
-            if isinstance(value, (int, float)):
-                total[name] = total.get(name, 0) + value
-    return total
-
-
-def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, recognizers: int = 2,
-         tmp: str | Path | None = None) -> dict:
-    """``robots`` × ``rate`` Hz for ``minutes`` into ``recognizers`` sharing them (``pft up``'s default of two):
-    memory growth, drops, and the recognizers' CPU per sample (see the module docstring)."""
-    import os
-
-    from services.session import ZenohOptions, open_session
-    duration = minutes * 60.0
-    ids = [("--id", f"rec{i}") for i in range(recognizers)]
-    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch), ids) as cluster, \
-            open_session(ZenohOptions(mode="peer", connect=(cluster.hub,))) as drivers:
-        _store_task(cluster.session)
-        cluster.wait_tasks(1)
-        wait_pool(cluster.session, recognizers)
-        pids = [c.pid for c in cluster.children if c.name == "recognizer"]
-        # the robots publish from a peer session, as drivers do: gossip links it to the recognizers
-        streams = Streams(drivers, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
-        streams.wait_answered()
-        start = time.perf_counter()
-        load = [os.getloadavg()[0]]
-        time.sleep(_baseline_s(duration, rate))
-        rss0, cpu0, counts0 = [_rss_mb(p) for p in pids], [cpu_ns(p) for p in pids], _recognizer_counts(cluster)
-        series = []
-        while (left := duration - (time.perf_counter() - start)) > 0:
-            time.sleep(min(left, 30.0))
-            series.append(round(sum(_rss_mb(p) for p in pids), 1))
-            load.append(os.getloadavg()[0])
-        rss1, cpu1, counts1 = [_rss_mb(p) for p in pids], [cpu_ns(p) for p in pids], _recognizer_counts(cluster)
-        streams.stop(drain_s=60.0)
-        counters = _recognizer_counts(cluster)
-        states = counts1.get("states", 0) - counts0.get("states", 0)
-        cpu_us = (sum(cpu1) - sum(cpu0)) / 1e3 / max(1, states)
-        return {"robots": robots, "minutes": minutes, "rate_hz": rate, "recognizers": recognizers,
-                "rss_mb": [round(sum(rss0), 1), round(sum(rss1), 1)], "rss_mb_every_30_s": series,
-                "rss_growth_fraction": round(max((b - a) / a for a, b in zip(rss0, rss1)), 4),
-                "dropped": streams.unanswered(start), "sent": int(np.isfinite(streams.sent).sum()),
-                "missed_states": counters.get("missed_states", 0), "failed_state": counters.get("failed_state", 0),
-                "duplicates": streams.duplicates, "late_over_1_s": int(np.sum(streams.recv - streams.sent > 1.0)),
-                "cpu_us_per_sample": round(cpu_us, 1), "cores_needed": round(cpu_us * robots * rate / 1e6, 2),
-                "load_average": [round(min(load), 1), round(max(load), 1)],
-                "same_processes": [c.pid for c in cluster.children if c.name == "recognizer"] == pids}
 
 
 def _open(path: Path, timeout: float = 15.0):
@@ -479,7 +390,7 @@ def acl_probes(dep: SecureDeployment) -> dict:
     op, viewer, driver, mallory = (dep.sessions[r] for r in SecureDeployment.ROLES)
     for service in ("library", "learner", "recognizer"):
         client.wait_for(op, service, timeout=30)
-    _store_task(op)                                  # the operator may write the library
+    store_task(op)                                  # the operator may write the library
     rogue = msgspec.structs.replace(task_message(client.get_entries(op, timeout=5.0)[0]), label="mallory")
     mallory_refused = _refused(lambda: client.store_task(mallory, rogue, timeout=2.0))
     mallory.put(keys.task_key("mallory"), b'{"v": 1, "label": "mallory"}')

@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from benchmarks.reliability_cluster import failover, kill_recognizer, kill_router, soak
+from benchmarks.reliability_cluster import failover, kill_recognizer, kill_router
+from benchmarks.reliability_soak import soak
 from services.assignment import assign
 from services.harness import free_port, wait_until
 from services.pool import Pool
