@@ -187,7 +187,7 @@ class Supervisor:
         # small matrix work per message: BLAS thread pools would only spin on the cores the other processes need
         for var in BLAS_THREAD_VARS:
             env.setdefault(var, "1")
-        # glibc gives each of Zenoh's threads its own heap, which a backlog grows and never returns
+        # glibc would give each allocating thread (Zenoh has several) its own heap; one grown by a backlog stays
         env.setdefault("MALLOC_ARENA_MAX", MALLOC_ARENAS)
         if spare:
             env[STANDBY_ENV] = "1"
