@@ -55,7 +55,6 @@ MAX_BACKOFF_S = 30.0
 POLL_S = 0.02              # how often exited children are looked for: part of every restart's delay
 STABLE_S = 60.0
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-MALLOC_ARENAS = "2"        # MALLOC_ARENA_MAX of the children, unless set
 ROUTER_START_S = 10.0       # the router must accept connections within this time at start-up
 LAST_ERROR_CHARS = 300
 STANDBY_ENV = "PFT_STANDBY"   # set for a spare: wait in await_turn() until the supervisor hands over
@@ -187,8 +186,6 @@ class Supervisor:
         # small matrix work per message: BLAS thread pools would only spin on the cores the other processes need
         for var in BLAS_THREAD_VARS:
             env.setdefault(var, "1")
-        # glibc would give each allocating thread (Zenoh has several) its own heap; one grown by a backlog stays
-        env.setdefault("MALLOC_ARENA_MAX", MALLOC_ARENAS)
         if spare:
             env[STANDBY_ENV] = "1"
         out = child.log_file
