@@ -2,9 +2,11 @@
 
 Cluster probes (:mod:`benchmarks.reliability_cluster`): ``kill_recognizer``
 (``pft up``'s default of two recognizers sharing the robots, and
-``kill_recognizer_alone``: one, restarted by the supervisor), ``kill_router``,
-``failover`` (automatic episodes; ``failover_explicit``: started by commands), ``acl`` and ``soak``. Input probes (``fuzz``, ``bomb``,
-``poison``, ``robot_flood``, ``kill_library``, ``corruption``) come from
+``kill_recognizer_alone``: one, taken over by its spare), ``kill_router``,
+``failover`` (automatic episodes; ``failover_explicit``: started by commands),
+``acl`` and ``soak`` (``--soak-recognizers``, two by default as under ``pft
+up``, sharing the robots). Input probes (``fuzz``, ``bomb``, ``poison``,
+``robot_flood``, ``kill_library``, ``corruption``) come from
 :mod:`benchmarks.reliability_inputs` when that module is present; without it
 their keys say so. ``--probes`` picks some; ``--quick`` shortens the soak to
 half a minute and the kill windows.
@@ -17,13 +19,19 @@ import importlib
 from typing import Any, Callable
 
 from benchmarks import reliability_cluster as cluster
+from benchmarks.reliability_soak import soak
 from benchmarks.report import Report, Table
 
 INPUT_PROBES = ("fuzz", "bomb", "poison", "robot_flood", "kill_library", "corruption")
 CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "failover", "failover_explicit", "acl",
                   "soak")
 TARGETS = {  # (probe, figure) → target, as the issue states them
-    ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "(reported)",
+    ("fuzz", "accepted_invalid"): "0", ("fuzz", "tracebacks"): "0", ("fuzz", "services_alive"): "yes",
+    ("fuzz", "valid_cost_ratio"): "≤ 1.2", ("bomb", "rejected"): "yes", ("poison", "likelihoods_null_after"): "0",
+    ("robot_flood", "valid_cost_ratio"): "≤ 1.2", ("kill_library", "missing"): "0",
+    ("corruption", "served_partial"): "no", ("corruption", "reported"): "yes",
+    ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "≤ 2",
+    ("kill_recognizer_alone", "resume_task_s"): "≤ 2",
     ("kill_router", "resume_s"): "≤ 2", ("failover", "moved_within_s"): "≤ 2",
     ("failover", "unanswered_samples_after_move"): "0", ("failover_explicit", "moved_within_s"): "≤ 2",
     ("failover_explicit", "unanswered_samples_after_move"): "0", ("acl", "unlisted_cn_write_refused"): "yes",
@@ -43,7 +51,8 @@ def _cluster_probes(args: argparse.Namespace) -> dict[str, Callable[[], dict]]:
         "failover": lambda: cluster.failover(recognizers=3, robots=args.robots, **window),
         "failover_explicit": lambda: cluster.failover(recognizers=3, robots=args.robots, explicit=True, **window),
         "acl": cluster.acl,
-        "soak": lambda: cluster.soak(robots=args.robots, rate=args.rate, minutes=minutes),
+        "soak": lambda: soak(robots=args.robots, rate=args.rate, minutes=minutes,
+                             recognizers=args.soak_recognizers),
     }
 
 
@@ -78,5 +87,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--probes", default="", help=f"comma-separated subset of {', '.join((*INPUT_PROBES, *CLUSTER_PROBES))}")
     p.add_argument("--robots", type=int, default=10, help="robots of the failover and the soak (default 10)")
     p.add_argument("--rate", type=float, default=500.0, help="state rate of the soak per robot, Hz (default 500)")
+    p.add_argument("--soak-recognizers", type=int, default=2, help="recognizers sharing the soak's robots "
+                   "(default 2, as pft up)")
     p.add_argument("--soak-minutes", type=float, default=0.0, help="soak length (default 10, --quick 0.5)")
     p.set_defaults(bench=run)

@@ -1,5 +1,5 @@
 """The process-level probes of `pft bench reliability`: kill -9 of the recognizer and of the router, failover
-between recognizers that share robots, the access rules under mTLS, and a soak.
+between recognizers that share robots, the access rules under mTLS (the soak: :mod:`benchmarks.reliability_soak`).
 
 Every probe runs real processes on loopback (:class:`services.harness.LocalCluster`, or ``pft up --tls`` for
 the access probe) and robots published from this process, each a world2d demonstration looped at ``rate``
@@ -8,17 +8,16 @@ so once a robot moves its episode runs to the end of the probe and every sample 
 
 kill_recognizer / kill_router
     ``resume_s``: from the kill -9 to the first likelihoods of a sample sent after it (the supervisor
-    restarts the process; the worst robot).
+    restarts the process; the worst robot); ``resume_task_s``: to the first naming the task (a restarted
+    recognizer answers "unknown" until its library is loaded). A lone recognizer is killed once its spare
+    (:mod:`services.supervisor`) is up and idle, as it is in a deployment that has run a few seconds.
 failover
     ``recognizers`` recognizers (``--id rec0`` …) share ``robots`` robots; the owner of the most robots is
     killed. ``moved_within_s``: kill → first answer of each of its robots (the worst);
     ``unanswered_samples_after_move``: samples of every robot, sent after its first answer following the
     kill, that got none.
 soak
-    ``robots`` × ``rate`` Hz for ``minutes``; ``rss_growth_fraction``: the recognizer's resident memory at the
-    end over that once its bounded buffers are full (:func:`_baseline_s`); ``dropped``: samples sent after a
-    robot's first answer that got none; ``missed_states``: of them, dropped by the recognizer's own queue
-    (it fell behind: its ring of :data:`services.recognizer.QUEUE` samples filled up).
+    see :mod:`benchmarks.reliability_soak`.
 acl
     see :func:`acl`.
 """
@@ -37,6 +36,8 @@ import numpy as np
 from benchmarks.services import _templates, resample
 
 REST = ("--rest", "1e9")   # automatic episodes that never end by stillness
+TASK = "left"              # the one task of the probes' library
+_TASK_FIELD = f'"{TASK}":'.encode()
 SETTLE_S = 1.0             # answers still in flight when a probe stops publishing
 
 
@@ -45,12 +46,12 @@ def _trajectory(rate: float):
     return resample(world2d.generate("left", 1, rng=7)[0], rate=rate)
 
 
-def _store_task(session) -> None:
+def store_task(session) -> None:
     from pft import TaskLibrary
     from pft.datasets import world2d
     from services import client
     from services.library import task_message
-    entry = TaskLibrary().learn_activity("left", world2d.generate("left", 4, rng=0), n_envs=3, rng=0)
+    entry = TaskLibrary().learn_activity(TASK, world2d.generate(TASK, 4, rng=0), n_envs=3, rng=0)
     client.store_task(session, task_message(entry))
 
 
@@ -58,7 +59,8 @@ class Streams:
     """``robots`` publishing from a thread of this process at ``rate`` Hz; send and answer times per sample.
 
     ``sent[j, k]`` and ``recv[j, k]`` are ``time.perf_counter()`` of robot ``j``'s sample ``k`` (NaN: not
-    yet); a second answer to a sample is counted in :attr:`duplicates`.
+    yet); ``known[j, k]``: of an answer with the library's task in it (not the "unknown" alone of a recognizer
+    whose library is not loaded yet); a second answer to a sample is counted in :attr:`duplicates`.
     """
 
     def __init__(self, session, robots: Sequence[str], rate: float, max_s: float) -> None:
@@ -69,15 +71,25 @@ class Streams:
         n = int(max_s * rate) + 1
         self.sent = np.full((len(robots), n), np.nan)
         self.recv = np.full((len(robots), n), np.nan)
+        self.known = np.full((len(robots), n), np.nan)
         self.duplicates = 0
         self.k = 0
         self._row = {r: j for j, r in enumerate(self.robots)}
         self._pubs = [session.declare_publisher(keys.state_key(r)) for r in self.robots]
         for pub in self._pubs:
             wait_matching(pub)
-        self._sub = session.declare_subscriber(keys.likelihoods_key(keys.ANY), self._on_answer)
+        # Zenoh's thread only queues the answers (no GIL): a Python callback there, waiting for the GIL behind
+        # the publishing thread, backs up the router's queue to this session until it drops answers
+        import zenoh
+        self._sub = session.declare_subscriber(keys.likelihoods_key(keys.ANY), zenoh.handlers.FifoChannel(1 << 20))
+        self._answers = threading.Thread(target=self._drain, name="answers", daemon=True)
+        self._answers.start()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="robots", daemon=True)
+
+    def _drain(self) -> None:
+        for sample in self._sub:
+            self._on_answer(sample)
 
     def _on_answer(self, sample) -> None:
         now = time.perf_counter()
@@ -91,6 +103,8 @@ class Streams:
             self.recv[j, k] = now
         else:
             self.duplicates += 1
+        if np.isnan(self.known[j, k]) and _TASK_FIELD in data:
+            self.known[j, k] = now
 
     def _run(self) -> None:
         period, start = 1.0 / self.rate, time.perf_counter()
@@ -110,11 +124,19 @@ class Streams:
         self._thread.start()
         return self
 
-    def stop(self) -> None:
+    def stop(self, drain_s: float = 0.0) -> None:
+        """Stop publishing; wait :data:`SETTLE_S` for answers in flight, or with ``drain_s`` until none came
+        for :data:`SETTLE_S` (at most ``drain_s``: a recognizer that fell behind answers its queue late)."""
         self._stop.set()
         self._thread.join()
-        time.sleep(SETTLE_S)
-        self._sub.undeclare()
+        deadline = time.perf_counter() + drain_s
+        while True:
+            time.sleep(SETTLE_S)
+            last = np.nanmax(self.recv) if np.isfinite(self.recv).any() else 0.0
+            if time.perf_counter() - last >= SETTLE_S or time.perf_counter() >= deadline:
+                break
+        self._sub.undeclare()   # ends _drain
+        self._answers.join(timeout=5.0)
         for pub in self._pubs:
             pub.undeclare()
 
@@ -127,16 +149,17 @@ class Streams:
                 raise TimeoutError(f"robots {missing} got no likelihoods within {timeout:g} s")
             time.sleep(0.05)
 
-    def resume_s(self, after: float, rows: Sequence[int] | None = None) -> float | None:
-        """Seconds from ``after`` to the first answer of a sample sent after it (the worst of ``rows``, rounded
-        to ms); None when a robot got none before the probe stopped."""
+    def resume_s(self, after: float, rows: Sequence[int] | None = None, known: bool = False) -> float | None:
+        """Seconds from ``after`` to the first answer (``known``: naming the task) of a sample sent after it (the
+        worst of ``rows``, rounded to ms); None when a robot got none before the probe stopped."""
         rows = range(len(self.robots)) if rows is None else rows
+        recv = self.known if known else self.recv
         worst = 0.0
         for j in rows:
-            got = np.flatnonzero((self.sent[j] > after) & np.isfinite(self.recv[j]))
+            got = np.flatnonzero((self.sent[j] > after) & np.isfinite(recv[j]))
             if not got.size:
                 return None
-            worst = max(worst, float(self.recv[j, got[0]] - after))
+            worst = max(worst, float(recv[j, got[0]] - after))
         return round(worst, 3)
 
     def unanswered(self, after: float) -> int:
@@ -150,15 +173,36 @@ class Streams:
         return total
 
 
-def _cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
-    """Library + one recognizer per argument list (``--rest`` beyond any probe), under a supervisor."""
+def probe_cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
+    """Library + one recognizer per argument list (``--rest`` beyond any probe), under a supervisor; a lone
+    recognizer has its spare, as under ``pft up --recognizers 1``."""
     from services.harness import LocalCluster
     from services.supervisor import Child, service_argv
     cluster = LocalCluster(tmp, services=("library",))
     for i, extra in enumerate(recognizers):
         log = open(cluster.tmp / "logs" / f"recognizer{i}.log", "ab")
-        cluster.children.append(Child("recognizer", service_argv("recognizer", cluster.hub, [*REST, *extra]), log))
+        cluster.children.append(Child("recognizer", service_argv("recognizer", cluster.hub, [*REST, *extra]), log,
+                                      standby=len(recognizers) == 1))
     return cluster
+
+
+def _cpu_ticks(pid: int) -> int:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])   # utime + stime
+
+
+def wait_spare(child, timeout: float = 60.0) -> None:
+    """Block until ``child``'s spare is up and idle (its imports done, waiting for the hand-over)."""
+    from services.harness import wait_until
+    wait_until(lambda: child.spare is not None, timeout, f"{child.name}'s spare")
+    deadline = time.monotonic() + timeout
+    while True:
+        ticks = _cpu_ticks(child.spare.pid)
+        time.sleep(0.3)
+        if _cpu_ticks(child.spare.pid) == ticks:
+            return
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{child.name}'s spare still busy after {timeout:g} s")
 
 
 def _kill(child) -> float:
@@ -172,17 +216,20 @@ def kill_probe(target: str, *, recognizers: int = 1, robots: int = 2, rate: floa
                after_s: float = 5.0, tmp: str | Path | None = None) -> dict:
     """kill -9 of ``target`` (``recognizer``: the first of ``recognizers``, or ``router``) under load."""
     ids = [("--id", f"rec{i}") for i in range(recognizers)]
-    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch), ids) as cluster:
-        _store_task(cluster.session)
+    with tempfile.TemporaryDirectory() as scratch, probe_cluster(Path(tmp or scratch), ids) as cluster:
+        store_task(cluster.session)
         cluster.wait_tasks(1)
         streams = Streams(cluster.session, [f"k{i}" for i in range(robots)], rate, before_s + after_s + 30).start()
         streams.wait_answered()
         time.sleep(before_s)
         victim = cluster.supervisor.router if target == "router" else cluster.child("recognizer")
+        if victim.standby:
+            wait_spare(victim)
         at = _kill(victim)
         time.sleep(after_s)
         streams.stop()
-        return {"resume_s": streams.resume_s(at), "recognizers": recognizers,
+        return {"resume_s": streams.resume_s(at), "resume_task_s": streams.resume_s(at, known=True),
+                "recognizers": recognizers, "spare": victim.standby,
                 "restarts": victim.restarts, "unanswered_after_resume": streams.unanswered(at)}
 
 
@@ -220,9 +267,9 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
     names = [f"f{i}" for i in range(robots)]
     ids = [f"rec{i}" for i in range(recognizers)]
     with tempfile.TemporaryDirectory() as scratch, \
-            _cluster(Path(tmp or scratch), [("--id", i, *(("--no-auto",) if explicit else ())) for i in ids]) \
+            probe_cluster(Path(tmp or scratch), [("--id", i, *(("--no-auto",) if explicit else ())) for i in ids]) \
             as cluster:
-        _store_task(cluster.session)
+        store_task(cluster.session)
         cluster.wait_tasks(1)
         wait_pool(cluster.session, recognizers)
         owners = assign(names, ids)
@@ -240,45 +287,6 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
         return {"recognizers": recognizers, "robots": robots, "explicit_episodes": explicit, "moved": len(moved),
                 "moved_within_s": streams.resume_s(at, moved),
                 "unanswered_samples_after_move": streams.unanswered(at), "duplicates": streams.duplicates}
-
-
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    raise RuntimeError(f"pid {pid}: no VmRSS")
-
-
-def _baseline_s(duration: float, rate: float) -> float:
-    """When the soak's first RSS is read: after a tenth of it, and after each episode's replay history (bounded
-    at :data:`services.lifecycle.MAX_REPLAY` samples) is full, so that bounded growth is not counted."""
-    from services.lifecycle import MAX_REPLAY
-    return min(max(duration / 10, MAX_REPLAY / rate + 10.0), duration / 2)
-
-
-def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, tmp: str | Path | None = None) -> dict:
-    """``robots`` × ``rate`` Hz for ``minutes`` into one recognizer: memory growth and drops."""
-    from services.session import ZenohOptions, open_session
-    duration = minutes * 60.0
-    with tempfile.TemporaryDirectory() as scratch, _cluster(Path(tmp or scratch)) as cluster, \
-            open_session(ZenohOptions(mode="peer", connect=(cluster.hub,))) as drivers:
-        _store_task(cluster.session)
-        cluster.wait_tasks(1)
-        pid = cluster.child("recognizer").pid
-        # the robots publish from a peer session, as drivers do: gossip links it to the recognizer
-        streams = Streams(drivers, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
-        streams.wait_answered()
-        start = time.perf_counter()
-        time.sleep(_baseline_s(duration, rate))
-        rss0 = _rss_mb(pid)
-        time.sleep(max(0.0, duration - (time.perf_counter() - start)))
-        rss1 = _rss_mb(pid)
-        streams.stop()
-        counters = cluster.stats("recognizer")
-        return {"robots": robots, "minutes": minutes, "rate_hz": rate, "rss_mb": [round(rss0, 1), round(rss1, 1)],
-                "rss_growth_fraction": round((rss1 - rss0) / rss0, 4), "dropped": streams.unanswered(start),
-                "sent": int(np.isfinite(streams.sent).sum()), "missed_states": counters.get("missed_states", 0),
-                "same_process": cluster.child("recognizer").pid == pid}
 
 
 def _open(path: Path, timeout: float = 15.0):
@@ -382,7 +390,7 @@ def acl_probes(dep: SecureDeployment) -> dict:
     op, viewer, driver, mallory = (dep.sessions[r] for r in SecureDeployment.ROLES)
     for service in ("library", "learner", "recognizer"):
         client.wait_for(op, service, timeout=30)
-    _store_task(op)                                  # the operator may write the library
+    store_task(op)                                  # the operator may write the library
     rogue = msgspec.structs.replace(task_message(client.get_entries(op, timeout=5.0)[0]), label="mallory")
     mallory_refused = _refused(lambda: client.store_task(mallory, rogue, timeout=2.0))
     mallory.put(keys.task_key("mallory"), b'{"v": 1, "label": "mallory"}')

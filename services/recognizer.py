@@ -60,11 +60,14 @@ Counters (``pft status``, ``pft/stats/recognizer/{id}``): ``states``,
 ``robots_moved_in``/``robots_moved_out`` (robots the pool moved to or from this recognizer; one moved in
 starts an episode at its next sample unless it runs explicit episodes only and its last command was a stop),
 ``reloads``,
-``tasks`` and ``busy_us`` (time spent on the state samples).
+``tasks``, ``busy_us`` (time spent on the state samples) and ``states_cpu_us`` (CPU time of the thread that
+takes them, read every :data:`CPU_EVERY` samples: unlike ``busy_us`` it does not count the time other
+processes held the core).
 """
 
 from __future__ import annotations
 
+import functools
 import gc
 import logging
 import sys
@@ -87,14 +90,19 @@ from .node import WARN_PERIOD_S, Node, reply, run_service
 from .pool import CACHE_MAX, Pool
 from .robot_stream import RobotStream
 from .session import ZenohOptions, options_from_args
+from .supervisor import await_turn
 
 log = logging.getLogger(__name__)
 
-QUEUE = 1 << 16             # samples queued for the states thread at most (13 s of ten robots at 500 Hz)
+# samples queued for the states thread at most: 3.3 s of ten robots at 500 Hz, older ones are of no use online,
+# and each holds a few hundred bytes in Zenoh's ring, which stay resident once it has filled
+QUEUE = 1 << 14
 RELOAD_DEBOUNCE_S = 0.05   # change notices arriving within this window cause one reload
 SWEEP_PERIOD_S = 1.0       # how often silent robots are looked for
+CPU_EVERY = 16             # states_cpu_us is read every this many samples (a power of two)
 
 
+@functools.cache   # once per process: a spare has done it before it was handed over
 def warm_up() -> None:
     """Run one tiny recognition per channel layout so the compiled kernel (numba) is loaded before
     the first live sample; otherwise that sample waits for compilation and a 500 Hz stream backs up."""
@@ -133,7 +141,6 @@ class RecognizerService:
         self._swept = time.perf_counter()
         self._limit_warned = -WARN_PERIOD_S
         warm_up()
-        freeze_heap()
         self.library = TaskLibrary()
         self.revision = -1                       # bumped on every local reload
         self.loaded = threading.Event()          # set after the first successful fetch
@@ -169,7 +176,11 @@ class RecognizerService:
 
     def _drain(self) -> None:
         """Take the queued state and episode samples in order until the subscription is undeclared."""
+        counters, n = self.node.counters, 0
         for sample in self._samples:
+            n += 1
+            if not n & CPU_EVERY - 1:   # a clock read per sample would cost more than the figure resolves
+                counters["states_cpu_us"] = time.thread_time_ns() // 1000
             key = str(sample.key_expr)
             try:
                 if key.endswith("/state"):
@@ -434,6 +445,9 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
     # A thread building tubes holds the GIL for up to the switch interval before the states thread
     # gets it back; a short interval keeps tube builds out of every other stream's latency.
     sys.setswitchinterval(0.001)
+    warm_up()
+    freeze_heap()
+    await_turn()   # a spare of the supervisor waits here, its imports and kernels loaded
     robots = robots or keys.state_key(keys.ANY)
     tau = TAU if tau is None else tau
 

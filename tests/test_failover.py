@@ -3,9 +3,12 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
-from benchmarks.reliability_cluster import failover, kill_recognizer, kill_router, soak
+from benchmarks.reliability_cluster import failover, kill_recognizer, kill_router
+from benchmarks.reliability_soak import soak
 from services.assignment import assign
 from services.harness import free_port, wait_until
 from services.pool import Pool
@@ -49,15 +52,20 @@ def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
 
 
 def test_a_member_not_yet_joined_serves_only_when_alone(sessions):
-    alone = Pool(sessions[0], "solo", lambda g, l: None)
+    lost = []
+    alone = Pool(sessions[0], "solo", lambda g, l: lost.extend(l), handover_s=0.3)
     assert alone.owns("r0")
+    assert all(alone.owns(r) for r in ROBOTS)
     alone.join()
     other = Pool(sessions[1], "late", lambda g, l: None)
     wait_until(lambda: other.live() == ("late", "solo"), 5, "the joined member")
     assert not any(other.owns(r) for r in ROBOTS)   # it leaves the robots to the one that serves
     other.join()
     wait_until(lambda: alone.live() == ("late", "solo"), 5, "the join")
-    assert sorted(r for r in ROBOTS if other.owns(r)) == sorted(r for r in ROBOTS if not alone.owns(r))
+    taken = sorted(r for r in ROBOTS if other.owns(r))
+    assert taken and all(alone.owns(r) for r in ROBOTS) and not lost   # the handover: both serve them a while
+    time.sleep(0.35)
+    assert taken == sorted(r for r in ROBOTS if not alone.owns(r)) == sorted(lost)
     alone.leave()
     other.leave()
 
@@ -70,17 +78,21 @@ def test_three_recognizers_ten_robots_one_killed(explicit):
     assert result["unanswered_samples_after_move"] == 0
 
 
-@pytest.mark.parametrize("probe", [kill_router, lambda **kw: kill_recognizer(recognizers=2, **kw)],
-                         ids=["router", "recognizer"])
+@pytest.mark.parametrize("probe", [kill_router, lambda **kw: kill_recognizer(recognizers=2, **kw),
+                                   lambda **kw: kill_recognizer(recognizers=1, **kw)],
+                         ids=["router", "recognizer", "lone recognizer"])
 def test_likelihoods_resume_within_two_seconds_of_a_kill(probe):
     result = probe(before_s=1.0, after_s=3.0)
     assert result["restarts"] == 1
     assert result["resume_s"] is not None and result["resume_s"] <= 2.0
+    assert result["resume_task_s"] is not None and result["resume_task_s"] <= 2.0
     assert result["unanswered_after_resume"] == 0
 
 
 def test_a_short_soak_drops_nothing():
     result = soak(robots=2, rate=200.0, minutes=0.2)
-    assert result["dropped"] == 0 and result["missed_states"] == 0
-    assert result["same_process"] and result["sent"] >= 2 * 200 * 12 * 0.9
+    assert result["dropped"] == 0 and result["missed_states"] == 0 and result["recognizers"] == 2
+    assert result["same_processes"] and result["sent"] >= 2 * 200 * 12 * 0.9
     assert result["rss_growth_fraction"] < 0.2
+    assert result["cpu_us_per_sample"] > 0 and result["cores_needed"] == pytest.approx(
+        result["cpu_us_per_sample"] * 2 * 200 / 1e6, abs=0.01)

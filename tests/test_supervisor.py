@@ -13,9 +13,12 @@ import pytest
 from services import client, keys, schema
 from services.harness import free_port, wait_until
 from services.session import ZenohOptions, open_session
+from benchmarks.reliability_cluster import wait_spare
 from services.supervisor import BACKOFF_S, Child, Supervisor, exit_reason
 
 FAILING = "print('library: file is not a database', flush=True); raise SystemExit(3)"
+SERVING = ("import os, time; from services.supervisor import await_turn; await_turn(); "
+           "print('serving', os.getpid(), flush=True); time.sleep(120)")
 
 
 @pytest.fixture
@@ -46,7 +49,7 @@ def test_a_failing_child_backs_off_and_shows_its_last_error(supervised):
     sup, session, _ = supervised
     broken = sup.children[0]
     wait_until(lambda: broken.restarts >= 2, 10, "two restarts")
-    assert broken.backoff >= 4 * BACKOFF_S   # doubled at each exit
+    assert broken.backoff >= 2 * BACKOFF_S   # the first restart at once, then doubled at each exit
     status = {s.name: s for s in supervision(session).services}
     assert list(status) == ["router", "broken"] and status["router"].state == "running"
     assert status["broken"].restarts >= 2
@@ -97,3 +100,37 @@ def test_the_router_must_come_up(tmp_path):
     with pytest.raises(RuntimeError, match="router exited: exit code 1"):
         sup.start()
     sup.shutdown()
+
+
+def test_a_standby_child_is_restarted_from_its_spare(tmp_path):
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    log = open(tmp_path / "svc.log", "ab")
+    child = Child("svc", [sys.executable, "-c", SERVING], log, standby=True)
+    sup = Supervisor([child], listen=(hub,), grace_s=2.0)
+    sup.start()
+    thread = threading.Thread(target=sup.run, daemon=True)
+    thread.start()
+    try:
+        wait_spare(child, timeout=30)
+        spare, first = child.spare.pid, child.process.pid
+        child.process.kill()
+        killed = time.monotonic()
+        wait_until(lambda: child.pid == spare, 2, "the spare's hand-over")
+        took = time.monotonic() - killed
+        wait_until(lambda: f"serving {spare}" in (tmp_path / "svc.log").read_text(), 5, "the spare serving")
+        assert took < 1.0 and child.restarts == 1 and child.last_error == f"killed by signal 9: serving {first}"
+        wait_until(lambda: child.spare is not None, 10, "a new spare")
+        assert child.spare.pid not in (spare, first)
+    finally:
+        sup.shutdown()
+        thread.join(5)
+        log.close()
+    assert child.process.poll() is not None and child.spare.poll() is not None   # spares stop with the rest
+
+
+def test_only_a_lone_recognizer_gets_a_spare(tmp_path):
+    from services.supervisor import default_children
+    alone = {c.name: c.standby for c in default_children("tcp/127.0.0.1:1", tmp_path, recognizers=1)}
+    shared = {c.name: c.standby for c in default_children("tcp/127.0.0.1:1", tmp_path, recognizers=2)}
+    assert alone == {"library": False, "learner": False, "recognizer": True, "executor": False}
+    assert not any(shared.values()) and len(shared) == 5
