@@ -30,7 +30,8 @@ Matched progress (``progress``): the thesis takes n* anywhere in the tube at eve
 (``"free"``). In a motion that repeats a loop (anchor the rope left, then right) the
 second loop matches the first as well, n* jumps back to it, and its progress prior drops
 for the right tube while a rival's does not. ``"monotone"`` keeps n* within
-:data:`MONOTONE_BACK` of the tube behind the furthest n* of the episode, as a DTW band would.
+:data:`MONOTONE_BACK` of the tube behind the furthest n* of the episode, as a DTW band would;
+the price is that a forward jump of n* into a later, similar part of the tube is not undone.
 """
 
 from __future__ import annotations
