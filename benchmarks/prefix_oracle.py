@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from pft import _kernels
+from pft import _dtw_kernels
 
 ORACLE_DEMOS = 30   # fresh demonstrations per motion and test environment
 K_NEAREST = 5       # demonstrations whose mean prefix cost scores a motion
@@ -36,7 +36,7 @@ def prefix_costs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     cost over ``y``'s prefixes, divided by the prefix's length (world units per sample)."""
     m, n = len(x), len(y)
     acc = np.empty((m, n))
-    _kernels.dtw_accumulate(np.ascontiguousarray(x, float), np.ascontiguousarray(y, float),
+    _dtw_kernels.dtw_accumulate(np.ascontiguousarray(x, float), np.ascontiguousarray(y, float),
                             np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), -1, acc)
     return acc.min(axis=1) / np.arange(1, m + 1)
 

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from . import _kernels
+from . import _dtw_kernels
 from ._validate import as_float_array, check_finite
 from .geometry import qalign
 
@@ -95,7 +95,7 @@ def accumulate(cost: np.ndarray, lo: np.ndarray | None = None, hi: np.ndarray | 
 def backtrack(acc: np.ndarray) -> np.ndarray:
     """The optimal path ``(p, 2)`` through a cumulative cost matrix ``(m, n)``; ties prefer the diagonal, then
     ``(i, j−1)``. One walk for both kernels (compiled): the hand-computed paths of the tests hold its tie rule."""
-    return _kernels.dtw_backtrack(np.ascontiguousarray(acc, dtype=np.float64))
+    return _dtw_kernels.dtw_backtrack(np.ascontiguousarray(acc, dtype=np.float64))
 
 
 def dtw(x: Any, y: Any, *, window: int | None = None, compiled: bool = True,
@@ -140,7 +140,7 @@ def _banded(x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, compil
     """DTW within per-row bands, compiled (numba) or with the numpy kernels above."""
     if compiled:
         acc = np.empty((x.shape[0], y.shape[0]))
-        _kernels.dtw_accumulate(x, y, lo, hi, -1 if quaternion is None else int(quaternion), acc)
+        _dtw_kernels.dtw_accumulate(x, y, lo, hi, -1 if quaternion is None else int(quaternion), acc)
         return float(acc[-1, -1]), backtrack(acc)
     cost = local_cost(x, y, quaternion)
     full = bool(np.all(lo == 0) and np.all(hi == y.shape[0]))
