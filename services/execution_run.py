@@ -1,8 +1,9 @@
 """One execution on one robot: its setpoints streamed at the controller's rate, the operator's upper hand, its events.
 
 :class:`RobotView` is what the executor knows of a robot (its latest pose and velocity, the recognizer's matched
-steps, the tubes of its episode); :func:`plan_for_request` turns an execute request into a
-:class:`pft.execute.Execution` from that view; :class:`ExecutionRun` streams it on a thread of its own.
+steps, the tubes of its episode); :func:`resolve_request` turns an execute request into what to plan from that
+view, :func:`plan_resolved` plans it (:class:`pft.execute.Execution`), :func:`first_setpoint` gives its first
+sample when that is known before planning; :class:`ExecutionRun` streams it on a thread of its own.
 """
 
 from __future__ import annotations
@@ -10,12 +11,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from pft import State, TaskEntry
-from pft.execute import GRIPPER, Current, Execution, Obstacle, obstacles_from_state, plan_execution, tube_for
+from pft import FlowTube, State, TaskEntry
+from pft.execute import (DEFAULT_LIMITS, GRIPPER, Current, Execution, Obstacle, compliance, obstacles_from_state,
+                         plan_execution, tube_for)
 
 from . import schema
 
@@ -50,9 +53,19 @@ def task_objects(entry: TaskEntry) -> set[str]:
     return {v.name for v in entry.features.relevant() if v.mode.startswith("relEff")}
 
 
-def plan_for_request(view: RobotView, label: str, request: schema.ExecuteRequest, rate_hz: float,
-                     entry: TaskEntry) -> tuple[Execution, int]:
-    """The execution of ``label`` (library ``entry``) for ``request`` from ``view`` and the tube step it starts at.
+@dataclass(frozen=True, eq=False)
+class Resolved:
+    """What an execute request asks for, before planning: the ``tube``, the ``start`` step (None:
+    step 0), the pose it joins from (``current``, with ``start``) and the ``obstacles`` it avoids."""
+
+    tube: FlowTube
+    start: int | None
+    current: Current | None
+    obstacles: tuple[Obstacle, ...]
+
+
+def resolve_request(view: RobotView, label: str, request: schema.ExecuteRequest, entry: TaskEntry) -> Resolved:
+    """``request`` for ``label`` (library ``entry``) against ``view``, ready to plan.
 
     The tube is the recognizer's for the episode (the one its matched steps refer to), regeneralized only when
     the request binds objects or mirrors. Obstacles: the request's, and every sized object of the scene that is
@@ -78,29 +91,66 @@ def plan_for_request(view: RobotView, label: str, request: schema.ExecuteRequest
     spared = task_objects(entry) | set(request.bindings.values())
     obstacles = (*(Obstacle.of(o.p, o.size, name=o.name) for o in request.obstacles),
                  *obstacles_from_state(scene, [n for n in scene.names[1:] if n in scene.sizes and n not in spared]))
-    return plan_execution(tube, rate_hz=rate_hz, start=start, current=current, obstacles=obstacles), int(start or 0)
+    return Resolved(tube, start, current, obstacles)
+
+
+def plan_resolved(resolved: Resolved, rate_hz: float) -> Execution:
+    """:func:`pft.execute.plan_execution` of ``resolved``."""
+    return plan_execution(resolved.tube, rate_hz=rate_hz, start=resolved.start, current=resolved.current,
+                          obstacles=resolved.obstacles)
+
+
+def first_setpoint(resolved: Resolved) -> dict | None:
+    """Sample 0 of ``resolved``'s execution, known before it is planned, or None when it is not.
+
+    A join from the current pose starts at that pose and velocity (:mod:`pft.execute.plan`), with the tube's
+    stiffness at the start step; so when nothing can make the plan refuse (no obstacle), this setpoint can go
+    out while the rest is planned. ``gripper`` is None (left as it is) until the planned samples."""
+    if resolved.current is None or resolved.obstacles or resolved.current.q is None:
+        return None
+    K, kr = compliance.step_stiffness(resolved.tube, resolved.start, DEFAULT_LIMITS)
+    cur = resolved.current
+    return {"t": 0.0, "p": cur.p.tolist(), "q": cur.q.tolist(), "velocity": cur.velocity.tolist(),
+            "stiffness": K.ravel().tolist(), "rotational_stiffness": kr.tolist(), "gripper": None}
+
+
+ROWS_CHUNK = 500   # samples converted to lists at a time, as the stream reaches them
 
 
 class ExecutionRun:
-    """Streams ``execution`` as :class:`~services.schema.CommandMessage` setpoints on ``command`` at its own times."""
+    """Streams ``execution`` as :class:`~services.schema.CommandMessage` setpoints on ``command`` at its own times.
+
+    ``first_sent``: the perf_counter time sample 0 already went out (:func:`first_setpoint`); the stream then
+    keeps that time as its start and goes on from sample 1."""
 
     def __init__(self, robot: str, number: int, label: str, execution: Execution, publish: Publish,
-                 count: Callable[[str], None]) -> None:
+                 count: Callable[[str], None], first_sent: float | None = None) -> None:
         self.robot, self.number, self.label, self.execution = robot, number, label, execution
         self._publish, self._count = publish, count
         self._stop = threading.Event()
         self._finished = threading.Lock()
         self.outcome: str | None = None
-        self.step = 0
+        self.step = 0 if first_sent is None else 1
         self.t0 = 0.0
+        self._first_sent = first_sent
         self._outside_since: float | None = None
-        ex = execution
-        gripper = ex.channels.get(GRIPPER)
-        # lists once: a setpoint is then built without numpy's per-call cost, at the controller's rate
-        self._rows = (ex.t.tolist(), ex.p.tolist(), ex.q.tolist(), ex.velocity.tolist(),
-                      ex.stiffness.reshape(-1, 9).tolist(), ex.rotational_stiffness.tolist(),
-                      None if gripper is None else np.asarray(gripper).astype(int).tolist())
+        self._times = execution.t.tolist()
+        self._chunks: dict[int, tuple] = {}
         self._thread = threading.Thread(target=self._stream, name=f"execute-{robot}", daemon=True)
+
+    def _rows(self, i: int) -> tuple:
+        """The setpoint lists of sample ``i``'s chunk: a setpoint is then built without numpy's per-call cost, and
+        the first goes out without waiting for the whole execution's conversion."""
+        c = i // ROWS_CHUNK
+        rows = self._chunks.get(c)
+        if rows is None:
+            ex, s = self.execution, slice(c * ROWS_CHUNK, (c + 1) * ROWS_CHUNK)
+            gripper = ex.channels.get(GRIPPER)
+            rows = self._chunks[c] = (ex.p[s].tolist(), ex.q[s].tolist(), ex.velocity[s].tolist(),
+                                      ex.stiffness[s].reshape(-1, 9).tolist(), ex.rotational_stiffness[s].tolist(),
+                                      None if gripper is None else np.asarray(gripper[s]).astype(int).tolist())
+            self._chunks.pop(c - 1, None)
+        return rows
 
     @property
     def active(self) -> bool:
@@ -111,7 +161,7 @@ class ExecutionRun:
                                      len(self.execution.t), detail)
 
     def start(self) -> None:
-        self.t0 = time.perf_counter()
+        self.t0 = time.perf_counter() if self._first_sent is None else self._first_sent
         self._publish("execution", schema.encode(self.event("started")))
         self._thread.start()
 
@@ -132,15 +182,17 @@ class ExecutionRun:
         return not self._thread.is_alive()
 
     def _send(self, i: int, mode: str = "track") -> None:
-        t, p, q, v, k, kr, g = self._rows
+        p, q, v, k, kr, g = self._rows(i)
+        j = i % ROWS_CHUNK
         self._publish("command", schema.encode(schema.CommandMessage(
-            self.robot, self.number, i, t[i], p[i], q[i], v[i], k[i], kr[i], None if g is None else g[i], mode)))
+            self.robot, self.number, i, self._times[i], p[j], q[j], v[j], k[j], kr[j], None if g is None else g[j],
+            mode)))
 
     def _stream(self) -> None:
-        times = self._rows[0]   # s since the execution's start (Execution.t begins at 0)
+        times = self._times   # s since the execution's start (Execution.t begins at 0)
         try:
-            for i, due in enumerate(times):
-                delay = self.t0 + due - time.perf_counter()
+            for i in range(self.step, len(times)):
+                delay = self.t0 + times[i] - time.perf_counter()
                 if delay > 0 and self._stop.wait(delay):
                     return
                 if self._stop.is_set():

@@ -34,7 +34,7 @@ from pft.offer import OfferPolicy
 
 from . import client, keys, schema
 from .args import script_args
-from .execution_run import ExecutionRun, RobotView, plan_for_request
+from .execution_run import ExecutionRun, RobotView, first_setpoint, plan_resolved, resolve_request
 from .node import Node, reply, reply_error, run_service
 from .session import ZenohOptions, options_from_args
 
@@ -200,32 +200,54 @@ class ExecutorService:
     def execute(self, robot: str, request: schema.ExecuteRequest, answer: Callable[[Any], None]) -> ExecutionRun:
         """Plan ``request`` for ``robot``, ``answer`` its summary, then stream it (raises ValueError/LookupError).
 
-        A path that cannot clear an obstacle inside the tube is refused, never run outside the tube."""
+        A join from the current pose with no obstacle to refuse it sends its first setpoint (the pose now, the
+        tube's stiffness there) before planning the rest. A path that cannot clear an obstacle inside the tube
+        is refused, never run outside the tube."""
         slot = self.slot(robot)
         label = request.label or slot.offered
         if label is None:
             raise LookupError("no label given and no offer to accept")
         t0 = time.perf_counter()
         self._refresh_tubes(slot)
-        execution, from_step = plan_for_request(slot.view, label, request, self.rate_hz, self.entry(label))
+        resolved = resolve_request(slot.view, label, request, self.entry(label))
+        first = first_setpoint(resolved)
+        number, first_sent = self._next_number(), None
+        if first is not None:
+            self._replace(slot)
+            self.publish(slot, "command", schema.encode(schema.CommandMessage(robot, number, 0, mode="track", **first)))
+            first_sent = time.perf_counter()
+        try:
+            execution = plan_resolved(resolved, self.rate_hz)
+        except Exception:
+            if first_sent is not None:   # the arm must not keep tracking a setpoint nothing follows
+                self.publish(slot, "command", schema.encode(schema.CommandMessage(robot, number, 0, mode="stop",
+                                                                                  **first)))
+            raise
         plan_s = time.perf_counter() - t0
         report = execution.report
         if not report.collision_free:
             raise ValueError(f"no collision-free path inside the tube of {label!r} (clearance "
                              f"{report.min_clearance:.3f} m, Mahalanobis {report.max_mahalanobis:.2f}): not run")
-        if slot.run is not None and slot.run.active:
-            slot.run.finish("cancelled", "replaced by a new execution")
-        with self._lock:
-            self._executions += 1
-            number = self._executions
+        self._replace(slot)
         run = ExecutionRun(robot, number, label, execution, lambda topic, data: self.publish(slot, topic, data),
-                           self.node.count)
+                           self.node.count, first_sent)
         slot.run = run
-        answer(schema.ExecuteReply(robot, number, label, from_step, len(execution), self.rate_hz,
+        run.start()
+        answer(schema.ExecuteReply(robot, number, label, int(resolved.start or 0), len(execution), self.rate_hz,
                                    execution.duration, True, float(report.max_mahalanobis), plan_s))
         self.node.count("executions")
-        run.start()
         return run
+
+    def _next_number(self) -> int:
+        with self._lock:
+            self._executions += 1
+            return self._executions
+
+    @staticmethod
+    def _replace(slot: RobotSlot) -> None:
+        """End the robot's running execution, if any, before a new one commands the arm."""
+        if slot.run is not None and slot.run.active:
+            slot.run.finish("cancelled", "replaced by a new execution")
 
     def _on_cancel(self, query: zenoh.Query) -> None:
         robot = keys.robot_from_key(query.key_expr)

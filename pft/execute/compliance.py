@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import left_matrix, qinv
+from ..tube import FlowTube, layout
 from .limits import ExecutionLimits
 
 SIGMA_STIFF = 0.005          # m, the positional spread that earns k_max
@@ -54,3 +55,16 @@ def rotational_stiffness(spread: np.ndarray | None, n: int, limits: ExecutionLim
     if spread is None:
         return np.full((n, 3), limits.kr_max)
     return np.clip(limits.kr_max * SIGMA_STIFF_ROTATION / spread, limits.kr_min, limits.kr_max)
+
+
+def step_stiffness(tube: FlowTube, step: int, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Translational ``(3, 3)`` N/m and rotational ``(3,)`` N·m/rad stiffness at one tube ``step``: what an
+    execution commands there, without planning it (e.g. its first setpoint)."""
+    if not 0 <= step < tube.n_steps:
+        raise ValueError(f"step: expected a tube step in [0, {tube.n_steps - 1}], got {step!r}")
+    K = translational_stiffness(tube.cov[step:step + 1, :3, :3], limits)[0]
+    if not tube.has_orientation:
+        return K, rotational_stiffness(None, 1, limits)[0]
+    q0 = layout(3, tube.has_velocity, False)[1]
+    spread = angular_spread(tube.orientations[step:step + 1], tube.cov[step:step + 1, q0:q0 + 4, q0:q0 + 4])
+    return K, rotational_stiffness(spread, 1, limits)[0]
