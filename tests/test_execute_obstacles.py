@@ -7,7 +7,8 @@ import pytest
 from execute_scene import tube
 
 from pft.execute import ExecutionLimits, Obstacle, obstacles_from_state, plan_execution
-from pft.execute.obstacles import mahalanobis
+from pft.execute.obstacles import mahalanobis, swept
+from pft.geometry import quat_to_matrix
 from pft.tube import FlowTube
 from pft.trajectory import State
 
@@ -109,3 +110,44 @@ def test_sized_objects_of_the_state_are_obstacles():
         obstacles_from_state(state, ["effector"])
     with pytest.raises(ValueError, match=r"sizes\['cup'\]"):
         State.from_arrays(0.0, [[0, 0, 0], [1, 0, 0]], names=("effector", "cup"), sizes={"cup": [0.1, 0.2]})
+
+
+def _effector_gaps(p: np.ndarray, q: np.ndarray, offsets: np.ndarray, radii: np.ndarray, ob: Obstacle) -> np.ndarray:
+    """Distances ``(T, E)`` m from each effector sphere (centre ``p + R(q) offset``, radius) to ``ob``'s surface;
+    ``q (4,)`` or one per position ``(T, 4)``."""
+    R = quat_to_matrix(np.broadcast_to(q, (len(p), 4)))
+    centres = p[:, None, :] + np.einsum("tij,ej->tei", R, offsets)
+    return ob.distance(centres.reshape(-1, 3))[0].reshape(len(p), -1) - radii
+
+
+def test_swept_obstacles_are_what_the_reference_point_sees_of_the_effectors_bulk():
+    rng = np.random.default_rng(3)
+    q = np.array([np.cos(0.4), 0.3, -0.5, 0.2])
+    q /= np.linalg.norm(q)
+    offsets, radii = rng.normal(0.0, 0.05, size=(4, 3)), np.array([0.01, 0.02, 0.0, 0.03])
+    p = rng.uniform(-0.3, 0.3, size=(300, 3))
+    sphere = Obstacle.of([0.05, -0.02, 0.01], 0.04)
+    seen = swept([sphere], offsets, radii, q)
+    assert len(seen) == 4
+    assert np.allclose(np.min([ob.distance(p)[0] for ob in seen], axis=0),
+                       np.min(_effector_gaps(p, q, offsets, radii, sphere), axis=1))   # exact for a sphere
+    box = Obstacle.of([0.0, 0.1, 0.0], [0.03, 0.05, 0.02], [np.cos(0.3), 0.0, np.sin(0.3), 0.0])
+    grown = np.min([ob.distance(p)[0] for ob in swept([box], offsets, radii, q)], axis=0)
+    assert np.all(grown <= np.min(_effector_gaps(p, q, offsets, radii, box), axis=1) + 1e-12)   # a bound
+    with pytest.raises(ValueError, match="radii"):
+        swept([sphere], offsets, radii[:3], q)
+    with pytest.raises(ValueError, match="radii"):
+        swept([sphere], offsets, -radii, q)
+
+
+def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball, free):
+    i = len(free) // 2
+    side = np.cross(free.velocity[i], [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    offsets = np.outer(np.linspace(-0.02, 0.02, 5), quat_to_matrix(free.q[i]).T @ side)   # a bar across the path
+    radii = np.full(5, 0.005)
+    sphere = Obstacle.of(free.p[i], 0.005)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=swept([sphere], offsets, radii, free.q[i]))
+    assert ex.report.avoided and ex.report.collision_free
+    near = slice(i - 250, i + 250)   # 1 s around the sphere, where the orientation is the one swept with
+    assert np.min(_effector_gaps(ex.p[near], ex.q[near], offsets, radii, sphere)) >= LIMITS.clearance - 2e-3

@@ -18,8 +18,9 @@ each step solves ``H Δ = −∇J`` with ``H`` the smoothness metric plus the tu
 active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's ``solveh_banded``; with the smoothness
 metric this is CHOMP's covariant step, Ratliff et al. 2009), then halves it until J decreases. It
 starts from offsets that push each obstacle's waypoints sideways (away from its centre across the
-path, or along the tube's widest cross direction when the path runs through the centre), so the
-symmetric case does not stall. An obstacle that covers the start or the goal cannot be cleared. The
+path, or along the tube's widest cross direction when the path runs through the centre), every obstacle
+to the same side, so the symmetric case does not stall; it is solved from either side and the offsets that
+clear the obstacles by more (then the cheaper) are kept. An obstacle that covers the start or the goal cannot be cleared. The
 offsets are then a clamped cubic spline in time at the controller's rate; any sample still past the
 bound is pulled back onto it, so the path never leaves the tube, and :func:`feasibility` reports
 whether it still collides (the caller must not run it then).
@@ -45,6 +46,7 @@ W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis uni
 BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
 MAX_ITERATIONS = 50    # Gauss–Newton iterations
 STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
+SIDES = (1.0, -1.0)    # the starting push goes to one side of the obstacles, then to the other: the better wins
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +111,24 @@ def obstacles_from_state(state: State, names: Sequence[str] | None = None) -> tu
             raise ValueError(f"obstacles: {name!r} is {'the effector' if i == 0 else 'an object without a size'}")
         out.append(Obstacle.of(state.P[i], state.sizes[name], state.Q[i], name))
     return tuple(out)
+
+
+def swept(obstacles: Sequence[Obstacle], offsets: np.ndarray, radii: np.ndarray, q: np.ndarray) -> tuple[Obstacle, ...]:
+    """The obstacles as the effector's reference point sees them, when the effector's bulk is spheres of
+    ``radii (E,)`` m centred at ``offsets (E, 3)`` m in its own frame, held at orientation ``q (4,)``
+    [w, x, y, z] (e.g. the tube's where it passes the obstacle).
+
+    Each obstacle becomes E: moved by ``−R(q) offset_i`` and grown by ``radius_i`` (a sphere exactly, a box
+    by its half-extents, which bounds the rounded box), so the point keeping its clearance from them keeps
+    the effector's spheres clear. Raises ValueError on mismatched shapes or a negative radius."""
+    offsets = np.atleast_2d(as_float_array(offsets, "offsets"))
+    radii = np.atleast_1d(as_float_array(radii, "radii"))
+    if offsets.shape != (len(radii), 3) or not np.all(np.isfinite(offsets)) or np.any(~(radii >= 0)):
+        raise ValueError(f"offsets, radii: expected (E, 3) finite offsets and E radii >= 0 in m, got "
+                         f"{offsets.shape} and {radii.tolist()}")
+    shift = offsets @ quat_to_matrix(unit_quaternions(as_float_array(q, "q"), "q")).T
+    return tuple(Obstacle.of(ob.center - d, ob.size + r, ob.q, ob.name) for ob in obstacles
+                 for d, r in zip(shift, radii))
 
 
 def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
@@ -219,11 +239,14 @@ class _Problem:
         return d
 
 
-def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstacle, ...], need: float) -> np.ndarray:
-    """Starting offsets ``(K, 3)``: each obstacle's waypoints pushed sideways by their clearance deficit."""
+def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstacle, ...], need: float,
+          side: float = 1.0) -> np.ndarray:
+    """Starting offsets ``(K, 3)``: each obstacle's waypoints pushed sideways by their clearance deficit, all
+    to one side (``side`` ±1 flips it), so overlapping obstacles (an effector's swept bulk) do not cancel."""
     d0 = np.zeros_like(p)
     speed = np.linalg.norm(v, axis=1, keepdims=True)
     tangent = np.where(speed > 1e-9, v / np.maximum(speed, 1e-12), 0.0)
+    reference = None
     for ob in obstacles:
         dist, _ = ob.distance(p)
         hit = dist < need
@@ -236,9 +259,22 @@ def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstac
             k = np.flatnonzero(hit)[np.argmin(dist[hit])]
             across = np.eye(3) - np.outer(tangent[k], tangent[k])
             u = np.linalg.eigh(across @ cov[k] @ across)[1][:, -1]
-        d0[hit] += (need - dist[hit])[:, None] * (u / np.linalg.norm(u))
+        u = side * u / np.linalg.norm(u) if reference is None else u / np.linalg.norm(u)
+        if reference is not None and u @ reference < 0:   # an eigenvector's sign is arbitrary: keep the side
+            u = -u
+        reference = u if reference is None else reference
+        d0[hit] += (need - dist[hit])[:, None] * u
     d0[0] = d0[-1] = 0.0
     return d0
+
+
+def _best(problem: _Problem, candidates: list[np.ndarray]) -> np.ndarray:
+    """The candidate offsets that clear the obstacles by the most (within the bound), then the cheapest."""
+    def rank(d: np.ndarray) -> tuple[float, float]:
+        pos = problem.p + d
+        gap = min(float(np.min(ob.distance(pos)[0])) for ob in problem.obstacles)
+        return -min(gap, problem.need), problem.terms(d)[0]
+    return min(candidates, key=rank)
 
 
 def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
@@ -257,7 +293,7 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     h = float(t[idx[1]] - t[idx[0]])
     problem = _Problem(p[idx], mean[idx], P, after[idx], p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need,
                        limits.max_mahalanobis - BOUND_SLACK, obstacles)
-    d = problem.solve(_push(p[idx], v[idx], cov[idx], obstacles, need))
+    d = _best(problem, [problem.solve(_push(p[idx], v[idx], cov[idx], obstacles, need, side)) for side in SIDES])
     spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)
