@@ -19,8 +19,9 @@ active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's ``solveh_banded``;
 metric this is CHOMP's covariant step, Ratliff et al. 2009), then halves it until J decreases. It
 starts from offsets that push each obstacle's waypoints sideways (away from its centre across the
 path, or along the tube's widest cross direction when the path runs through the centre), every obstacle
-to the same side, so the symmetric case does not stall; it is solved from either side and the offsets that
-clear the obstacles by more (then the cheaper) are kept. An obstacle that covers the start or the goal cannot be cleared. The
+to the same side, so the symmetric case does not stall; when that falls short of the clearance it is
+solved from the other side too, and the offsets that clear the obstacles by more (then the cheaper) are
+kept. An obstacle that covers the start or the goal cannot be cleared. An effector with a size is spheres about its reference point (:func:`swept`). The
 offsets are then a clamped cubic spline in time at the controller's rate; any sample still past the
 bound is pulled back onto it, so the path never leaves the tube, and :func:`feasibility` reports
 whether it still collides (the caller must not run it then).
@@ -46,7 +47,7 @@ W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis uni
 BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
 MAX_ITERATIONS = 50    # Gauss–Newton iterations
 STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
-SIDES = (1.0, -1.0)    # the starting push goes to one side of the obstacles, then to the other: the better wins
+SIDES = (1.0, -1.0)    # the starting push goes to one side of the obstacles, then, if short, to the other
 
 
 @dataclass(frozen=True, eq=False)
@@ -268,13 +269,19 @@ def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstac
     return d0
 
 
-def _best(problem: _Problem, candidates: list[np.ndarray]) -> np.ndarray:
-    """The candidate offsets that clear the obstacles by the most (within the bound), then the cheapest."""
+def _solve(problem: _Problem, p: np.ndarray, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Offsets ``(K, 3)`` from the starting push to one side; from the other too when that leaves a waypoint
+    short of its clearance, keeping the clearer (then the cheaper)."""
     def rank(d: np.ndarray) -> tuple[float, float]:
-        pos = problem.p + d
-        gap = min(float(np.min(ob.distance(pos)[0])) for ob in problem.obstacles)
+        gap = min(float(np.min(ob.distance(problem.p + d)[0])) for ob in problem.obstacles)
         return -min(gap, problem.need), problem.terms(d)[0]
-    return min(candidates, key=rank)
+    best = None
+    for side in SIDES:
+        d = problem.solve(_push(p, v, cov, problem.obstacles, problem.need, side))
+        best = d if best is None else min((best, d), key=rank)
+        if -rank(best)[0] >= problem.need - STEP_TOLERANCE:
+            break
+    return best
 
 
 def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
@@ -293,7 +300,7 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     h = float(t[idx[1]] - t[idx[0]])
     problem = _Problem(p[idx], mean[idx], P, after[idx], p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need,
                        limits.max_mahalanobis - BOUND_SLACK, obstacles)
-    d = _best(problem, [problem.solve(_push(p[idx], v[idx], cov[idx], obstacles, need, side)) for side in SIDES])
+    d = _solve(problem, p[idx], v[idx], cov[idx])
     spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)
