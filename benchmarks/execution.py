@@ -20,12 +20,16 @@ is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unre
   start ``plan_execution(start=n*, current=...)``. ``max_jump_ratio``: the largest commanded step (from
   the simulated pose on) over the tube's own largest step at 500 Hz.
 * ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path, 25–75 % of the way and at least
-  radius + 3 cm from start and goal; pft (a refused plan counts as a failure in both figures) against
-  movement_primitives' DMP with its obstacle coupling term, run with the same orientation, gripper and
-  stiffness. ``collision_free``: the simulated tool never within the radius of the centre.
+  radius + 3 cm from start and goal. ``pft`` plans around the sphere swept by the WAM's effector bulk
+  (wrist, last link and hand of the MuJoCo model, :func:`wam_effector`), ``pft_tool`` around the sphere
+  alone, both grown by ``TRACKING_ALLOWANCE`` (a refused plan counts as a failure in every figure);
+  movement_primitives' DMP with its obstacle coupling term on the sphere's centre, run with the same
+  orientation, gripper and stiffness. ``collision_free``: no geom of the simulated arm (every link's,
+  the hand's) ever within the sphere, the settling included; ``tool_clear``: the tool point never within it.
 * ``compliance``: the same 10 N push (world +y) while the arm holds the sample of one task where the
   tube is widest along y, then where it is narrowest (stiffness from the execution).
-* ``latency``: through the executor service on loopback; ``plan_s`` a 10 s task with a sphere.
+* ``latency``: through the executor service on loopback: accepting from now (the operator a third of the
+  way), and a request from the start; ``plan_s`` a 10 s task with a sphere.
 
 Trials of ``from_partial`` and ``obstacles`` go round the tasks, ``--n-trials`` in all (default ``--n``).
 """
@@ -39,12 +43,11 @@ from typing import Any, Callable
 import numpy as np
 
 from benchmarks import execution_scene as es
+from benchmarks.execution_obstacles import OBSTACLE_METHODS, SPHERE_RADIUS, run_obstacle, wam_effector
 from benchmarks.report import Report, Table
 
 N_TRAIN = 10
 TEST_SEED = 900_000          # test environments' seeds start here; demonstrations use SeedSequence(--seed)
-SPHERE_RADIUS = 0.02         # m
-SPHERE_CLEAR = 0.03          # m beyond the radius kept from start and goal
 PUSH = 10.0                  # N
 COMPLIANCE_TASK = "ball_to_bin"
 QUICK_TASKS = ("reach", "ball_to_bin")
@@ -124,52 +127,6 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
             "recognized": result.best == scene.motion, "n_star": n_star, "fraction": fraction}
 
 
-def _sphere_on_path(p: np.ndarray, rng: np.random.Generator):
-    """A sphere centre on the path ``p (T, 3)`` between 25 and 75 % of it, clear of start and goal; None if none."""
-    need = SPHERE_RADIUS + SPHERE_CLEAR
-    for _ in range(50):
-        c = p[int(rng.uniform(0.25, 0.75) * (len(p) - 1))]
-        if np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need:
-            return c
-    return None
-
-
-def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre) -> dict[str, Any]:
-    from pft.execute.obstacles import mahalanobis
-    T = min(len(run.p), len(ex_free))
-    error, goal, obj = es.outcome(run, scene, ex_free.p[-1], es.release_pose(ex_free))
-    gap = np.linalg.norm(np.vstack([run.p, run.end]) - centre, axis=1)
-    mean = _tube_position(tube, ex_free)[:T]
-    return {"collision_free": bool(gap.min() > SPHERE_RADIUS), "success": goal and obj,
-            "mahalanobis": float(np.mean(mahalanobis(run.p[:T], mean, ex_free.cov[:T])))}
-
-
-def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator) -> dict[str, Any] | None:
-    """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one)."""
-    from pft.baselines.dmp import dmp_execution
-    from pft.execute import Obstacle, plan_execution
-    tube = entry.tube_for(scene.initial)
-    free = plan_execution(tube, rate_hz=es.RATE)
-    es.check_reachable(free.p[-1], free.q[-1])
-    centre = _sphere_on_path(free.p, rng)
-    if centre is None:
-        return None
-    sphere = Obstacle.of(centre, SPHERE_RADIUS)
-    out = {}
-    ex = plan_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
-    if not ex.report.collision_free:
-        out["pft"] = {"collision_free": False, "success": False, "mahalanobis": float("nan"), "refused": True}
-    else:
-        run = es.track(es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True), ex.setpoints(), scene.held)
-        out["pft"] = {**_obstacle_figures(run, scene, free, tube, centre), "refused": False}
-    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
-    T = min(len(dmp.p), len(free))
-    setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
-    run = es.track(es.rig_at(scene, dmp.p[0], free.q[0], carry_from_start=True), setpoints, scene.held)
-    out["dmp"] = {**_obstacle_figures(run, scene, free, tube, centre), "refused": False}
-    return out
-
-
 def _push_at(scene: es.Scene, ex, i: int, u: np.ndarray, tube, settle=0.5, push=1.5, release=1.5):
     """Deflection (m) under :data:`PUSH` N along ``u`` holding sample ``i``, and Mahalanobis after release."""
     from pft.execute.obstacles import mahalanobis
@@ -228,11 +185,28 @@ def run_athlete(n: int, seed: int) -> dict[str, Any]:
     return athlete.run(n, seed)
 
 
+def _first_command_s(c, robot: str, request, arrivals: list, repeats: int) -> float:
+    """Median seconds from sending ``request`` to the first command message of its execution (``repeats`` runs)."""
+    from services import client
+    from services.harness import wait_until
+    figures = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        reply = client.execute(c.session, robot, request)
+        wait_until(lambda: any(e == reply.execution for _, e in arrivals), 10, "a command")
+        figures.append(min(t for t, e in arrivals if e == reply.execution) - t0)
+        client.cancel(c.session, robot)
+        time.sleep(0.2)
+    return float(np.median(figures))
+
+
 def run_latency(library, label: str, scene: es.Scene, repeats: int) -> dict[str, Any]:
-    """Execute query → first command message, through the executor service on loopback (median of ``repeats``)."""
+    """Execute query → first command message, through the executor service on loopback (median of ``repeats``):
+    accepting ``label`` from now (the operator has done a third of ``scene``'s demonstration), and asking for it
+    from the start."""
     import tempfile
     from services import client, keys, schema
-    from services.harness import LocalCluster, wait_until
+    from services.harness import LocalCluster
     robot, arrivals = "wam1", []
     with tempfile.TemporaryDirectory() as tmp, LocalCluster(tmp, services=("library", "recognizer", "executor")) as c:
         for name in library.labels:
@@ -246,17 +220,13 @@ def run_latency(library, label: str, scene: es.Scene, repeats: int) -> dict[str,
         for i in range(max(scene.demo.n_steps // 3, 2)):
             pub.put(schema.encode(schema.StateMessage.from_state(robot, i, scene.demo.state(i))))
         time.sleep(0.5)
-        figures = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            reply = client.execute(c.session, robot, schema.ExecuteRequest(label, "start"))
-            wait_until(lambda: any(e == reply.execution for _, e in arrivals), 10, "a command")
-            figures.append(min(t for t, e in arrivals if e == reply.execution) - t0)
-            client.cancel(c.session, robot)
-            time.sleep(0.2)
+        out = {"accept_to_first_command_s": _first_command_s(c, robot, schema.ExecuteRequest(label, "now"), arrivals,
+                                                             repeats),
+               "from_start_to_first_command_s": _first_command_s(c, robot, schema.ExecuteRequest(label, "start"),
+                                                                 arrivals, repeats)}
         sub.undeclare()
         pub.undeclare()
-    return {"accept_to_first_command_s": float(np.median(figures)), "repeats": repeats}
+    return {**out, "repeats": repeats}
 
 
 def plan_seconds(repeats: int = 10) -> float:
@@ -343,9 +313,11 @@ def partial_summary(rows: list) -> dict[str, Any]:
 def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
     """``n`` sphere scenes going round ``tasks``, pft and the DMP on each."""
     rng = np.random.default_rng(seed + 2)
+    effector = wam_effector()
     rows = []
     for task, s in _round_robin(tasks, n, 20_000):
-        row = _guarded(lambda: run_obstacle(lib[task], es.make_scene(task, s), rng), failures, f"obstacles {task} seed {s}")
+        row = _guarded(lambda: run_obstacle(lib[task], es.make_scene(task, s), rng, effector), failures,
+                       f"obstacles {task} seed {s}")
         rows.append(row)
         log(f"  obstacles {task}: {row}")
     return obstacle_summary(rows)
@@ -354,10 +326,15 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
 def obstacle_summary(rows: list) -> dict[str, Any]:
     """pft's and the DMP's figures over the sphere scenes ``rows`` (None: skipped)."""
     out = {}
-    for method in ("pft", "dmp"):
+    for method in OBSTACLE_METHODS:
         ok = [r[method] for r in rows if r is not None]
         out[method] = {"n": len(ok), "collision_free": _mean(ok, "collision_free", len(ok)),
                        "success": _mean(ok, "success", len(ok)), "mean_mahalanobis": _mean(ok, "mahalanobis"),
+                       "tool_clear": _mean(ok, "tool_clear", len(ok)),
+                       "hits_by_body": {b: sum(b in r["hit"] for r in ok)
+                                        for b in sorted({b for r in ok for b in r["hit"]})},
+                       "collision_free_and_success": _mean([{"v": r["collision_free"] and r["success"]} for r in ok],
+                                                           "v", len(ok)),
                        "refused": int(sum(r["refused"] for r in ok))}
     out["skipped"] = sum(r is None for r in rows)   # no place for a sphere, or a start IK cannot reach
     return out
@@ -378,12 +355,15 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
     partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %, pft finishes "
                     "from the recognizer's n*", ["n", "success", "max_jump_ratio", "recognized"])
     partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"))
-    obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes",
-                      ["method", "n", "collision_free", "success", "mean_mahalanobis", "refused"])
-    for method in ("pft", "dmp"):
+    obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes; "
+                      "collision_free: no geom of the simulated arm (links, wrist, hand) within the sphere; "
+                      "tool_clear: the tool point outside it; pft plans around the arm's swept bulk, pft_tool "
+                      "around the tool point", ["method", "n", "collision_free", "tool_clear", "success",
+                                                "collision_free_and_success", "mean_mahalanobis", "refused"])
+    for method in OBSTACLE_METHODS:
         r = doc["obstacles"].get(method, {})
-        obstacles.add(method, r.get("n"), r.get("collision_free"), r.get("success"), r.get("mean_mahalanobis"),
-                      r.get("refused"))
+        obstacles.add(method, r.get("n"), r.get("collision_free"), r.get("tool_clear"), r.get("success"),
+                      r.get("collision_free_and_success"), r.get("mean_mahalanobis"), r.get("refused"))
     other = Table("compliance (10 N push along +y, wide vs narrow sample of one tube), athlete, latency",
                   ["figure", "value"])
     for section in ("compliance", "athlete", "latency"):
@@ -417,7 +397,7 @@ def run(args: argparse.Namespace) -> Report:
                            "from_partial": partial_section(lib, tasks, trials, args.seed, failures)
                            if "from_partial" in parts else _skipped("from_partial")}
     doc["obstacles"] = obstacles_section(lib, tasks, trials, args.seed, failures) if "obstacles" in parts else \
-        {m: _skipped("obstacles") for m in ("pft", "dmp")}
+        {m: _skipped("obstacles") for m in OBSTACLE_METHODS}
     task = COMPLIANCE_TASK if COMPLIANCE_TASK in tasks else tasks[0]
     doc["compliance"] = compliance_section(lib[task], task) if "compliance" in parts else _skipped("compliance")
     doc["athlete"] = run_athlete(5 if args.quick else 20, args.seed) if "athlete" in parts else _skipped("athlete")

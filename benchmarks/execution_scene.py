@@ -12,7 +12,7 @@ the tube's end, and the carried object where it belongs.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -113,10 +113,11 @@ def grip_offset(rig, held: str | None) -> np.ndarray | None:
 
 
 def track(rig, setpoints: Iterable[dict], held: str | None = None, settle: float = SETTLE,
-          offset: np.ndarray | None = None) -> Run:
+          offset: np.ndarray | None = None, watch: Callable[[object], None] | None = None) -> Run:
     """Stream ``setpoints`` (:meth:`pft.execute.Execution.setpoint` dicts), one per cycle, then hold the last
     for ``settle`` s; records the simulated tool (see :class:`Run`). ``offset``: a grasp seen before (the
-    operator's), kept if the hand lets go before grasping again."""
+    operator's), kept if the hand lets go before grasping again. ``watch``: called with the physics after
+    every cycle, the settling included (e.g. to measure the arm's clearance)."""
     from drivers.wam.lockstep import PERIOD
     ph = rig.physics
     P, Q, C, last = [], [], [], None
@@ -127,10 +128,15 @@ def track(rig, setpoints: Iterable[dict], held: str | None = None, settle: float
         P.append(p)
         Q.append(q)
         C.append(sp["p"])
+        if watch is not None:
+            watch(ph)
         if held is not None and ph.grasped == held:
             offset = grip_offset(rig, held)
     if last is not None:
-        rig.run(settle, lambda r: _command(r, last))
+        for _ in range(int(round(settle / PERIOD))):
+            rig.run(PERIOD, lambda r: _command(r, last))
+            if watch is not None:
+                watch(ph)
     objects = {name: pose[0] for name, pose in ph.object_poses().items()}
     return Run(np.array(P), np.array(Q), np.array(C, float), ph.tool_pose()[0], ph.grasped, offset, objects)
 

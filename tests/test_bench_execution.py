@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from benchmarks import execution as bench
+from benchmarks import execution_obstacles as eo
 from benchmarks import execution_scene as es
 from pft.execute import plan_execution
 
@@ -37,7 +38,7 @@ def test_quick_run_has_the_issue_13_shape(tmp_path, library, monkeypatch):
     assert set(doc["athlete"]) >= {"n", "success"}
     if doc["athlete"]["n"] == 0:
         assert doc["athlete"]["success"] is None and doc["athlete"]["blocked"]
-    for method in ("pft", "dmp"):
+    for method in eo.OBSTACLE_METHODS:
         assert doc["obstacles"][method]["n"] == 0 and "skipped" in doc["obstacles"][method]
     assert doc["latency"]["skipped"]
     assert TASK in report.tables[0].to_markdown()
@@ -72,7 +73,50 @@ def test_scene_objects_are_bodies_where_the_state_tracks_them():
 
 def test_sphere_is_placed_clear_of_start_and_goal():
     p = np.linspace([0.0, 0.0, 0.0], [0.4, 0.0, 0.0], 401)
-    c = bench._sphere_on_path(p, np.random.default_rng(0))
-    need = bench.SPHERE_RADIUS + bench.SPHERE_CLEAR
+    c = eo._sphere_on_path(p, np.random.default_rng(0))
+    need = eo.SPHERE_RADIUS + eo.SPHERE_CLEAR
     assert 0.1 - 1e-9 <= c[0] <= 0.3 + 1e-9 and np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need
-    assert bench._sphere_on_path(p[:41], np.random.default_rng(0)) is None   # a 4 cm path has no room
+    assert eo._sphere_on_path(p[:41], np.random.default_rng(0)) is None   # a 4 cm path has no room
+
+
+def _arm(q: np.ndarray):
+    from drivers.wam.physics import WamPhysics
+    return WamPhysics(table=False, q0=q)
+
+
+def test_arm_clearance_measures_the_hand_and_the_links():
+    from drivers.wam.kinematics import READY7
+    from drivers.wam.model import HAND_RADIUS
+    from pft.geometry import quat_to_matrix
+    ph = _arm(READY7)
+    geoms = eo._arm_geoms(ph)
+    p, q = ph.tool_pose()
+    inside_hand = p + quat_to_matrix(q) @ [0.0, 0.0, 0.06]
+    assert eo.arm_clearance(ph, inside_hand, geoms) == pytest.approx(-HAND_RADIUS, abs=1e-6)
+    beside = inside_hand + quat_to_matrix(q) @ [HAND_RADIUS + 0.05, 0.0, 0.0]
+    assert 0.0 < eo.arm_clearance(ph, beside, geoms) <= 0.05 + 1e-9
+    elbow = ph.data.xpos[ph.model.body("link4").id]
+    assert eo.arm_clearance(ph, elbow, geoms) < 0.0
+    assert eo.arm_clearance(ph, np.array([5.0, 5.0, 5.0]), geoms) > 4.0
+
+
+@pytest.mark.parametrize("wrist", [(0.0, 0.0, 0.0), (0.8, -0.6, 1.2)])
+def test_the_effector_spheres_cover_the_hand_and_wrist_whatever_the_wrist_joints(wrist):
+    from drivers.wam.kinematics import READY7
+    from drivers.wam.model import HAND_LENGTH, HAND_RADIUS
+    from pft.geometry import quat_to_matrix
+    q = np.array(READY7, float)
+    q[4:] += wrist
+    ph = _arm(q)
+    offsets, radii = eo.wam_effector()
+    p, qt = ph.tool_pose()
+    R = quat_to_matrix(qt)
+    centres = p + offsets @ R.T
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 2 * np.pi, 200)
+    surface = p + np.column_stack([HAND_RADIUS * np.cos(a), HAND_RADIUS * np.sin(a),
+                                   rng.uniform(0.01, HAND_LENGTH, 200)]) @ R.T   # the hand's cylinder wall
+    wrist_centre = ph.data.xpos[ph.model.body("link6").id]
+    gap = np.linalg.norm(surface[:, None, :] - centres[None], axis=2) - radii
+    assert np.all(np.min(gap, axis=1) <= 1e-3)
+    assert np.min(np.linalg.norm(centres - wrist_centre, axis=1) - radii) <= -0.059   # the wrist's sphere is one

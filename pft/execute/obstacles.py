@@ -21,10 +21,11 @@ starts from offsets that push each obstacle's waypoints sideways (away from its 
 path, or along the tube's widest cross direction when the path runs through the centre), every obstacle
 to the same side, so the symmetric case does not stall; when that falls short of the clearance it is
 solved from the other side too, and the offsets that clear the obstacles by more (then the cheaper) are
-kept. An obstacle that covers the start or the goal cannot be cleared. An effector with a size is spheres about its reference point (:func:`swept`). The
-offsets are then a clamped cubic spline in time at the controller's rate; any sample still past the
-bound is pulled back onto it, so the path never leaves the tube, and :func:`feasibility` reports
-whether it still collides (the caller must not run it then).
+kept. An obstacle that covers the start or the goal cannot be cleared. An effector with a size is
+spheres about its reference point (:func:`swept`). The offsets are then a clamped cubic spline in time
+at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
+leaves the tube, and :func:`feasibility` reports whether it still collides (the caller must not run it
+then).
 """
 
 from __future__ import annotations
