@@ -17,7 +17,11 @@ axes) follows the same law from the orientation spread in the effector's frame,
 ``Σ_ω = J Σ_q Jᵀ`` with ``J = 2 L(q̄⁻¹)[1:]`` (the rotation vector of ``q̄⁻¹ q``), per axis.
 
 Limits: the law is per sample, with no look-ahead (a Riccati pass over the horizon would
-stiffen ahead of a narrowing); damping is the driver's (critical for the commanded K).
+stiffen ahead of a narrowing); damping is the driver's (critical for the commanded K). The
+deflection under a push is ``K⁻¹ F``, whose norm is ``‖F‖ √(uᵀ Σ u) / (k_max σ_stiff)`` for a
+push along ``u``: in proportion to the tube's width along the push wherever K is not clipped.
+On an arm, the joints' Coulomb friction holds back part of the push, by a share that depends on
+the posture, so a ratio of deflections there falls somewhat short of the ratio of widths.
 """
 
 from __future__ import annotations
