@@ -36,46 +36,85 @@ def _geom_distance(kind: int, size: np.ndarray, local: np.ndarray) -> float:
     return float(np.hypot(max(radial, 0.0), max(axial, 0.0)) + min(max(radial, axial), 0.0))
 
 
-def _arm_geoms(physics) -> np.ndarray:
-    """The geoms of the simulated arm's links and hand (every one, colliding with the table or not)."""
-    from drivers.wam.model import HAND_BODY, LINK_NAMES
-    m = physics.model
-    arm = {m.body(name).id for name in (*LINK_NAMES, HAND_BODY)}
-    return np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in arm and m.geom_type[g] in (2, 3, 5)])
-
-
-def geom_clearances(physics, centre: np.ndarray, geoms: np.ndarray) -> np.ndarray:
-    """Distances ``(G,)`` m from ``centre (3,)`` to the surface of each of the arm's ``geoms`` now."""
+def _plate_capsule(physics, g: int) -> bool:
+    """Whether geom ``g`` is a capsule with one end at the tool site (the last link, ending at the tool plate)."""
+    from drivers.wam.model import TOOL_SITE
     m, d = physics.model, physics.data
-    return np.array([_geom_distance(int(m.geom_type[g]), m.geom_size[g],
-                                    d.geom_xmat[g].reshape(3, 3).T @ (centre - d.geom_xpos[g])) for g in geoms])
+    if m.geom_type[g] != 3:
+        return False
+    ends = d.geom_xpos[g] + np.outer([-1.0, 1.0], m.geom_size[g][1] * d.geom_xmat[g].reshape(3, 3)[:, 2])
+    return bool(np.min(np.linalg.norm(ends - d.site_xpos[m.site(TOOL_SITE).id], axis=1)) < 1e-6)
 
 
-def arm_clearance(physics, centre: np.ndarray, geoms: np.ndarray) -> float:
+def _arm_geoms(physics) -> tuple[np.ndarray, np.ndarray]:
+    """The arm's bulk: geom ids ``(G,)`` of links 1-7 and the MuJoCo shape ``(G,)`` each is measured as.
+
+    Links 1-4 are the model's colliding class and links 5-7 the wrist; the hand is left out, a visual
+    cylinder placed past the tool point (through a grasped object), not where a gripper's body is. The last
+    link's capsule is measured as the cylinder it rounds, since the wrist ends flat at the tool plate."""
+    from drivers.wam.model import LINK_NAMES
+    m = physics.model
+    arm = {m.body(name).id for name in LINK_NAMES}
+    ids = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in arm and m.geom_type[g] in (2, 3, 5)])
+    return ids, np.array([5 if _plate_capsule(physics, g) else int(m.geom_type[g]) for g in ids])
+
+
+def geom_clearances(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Distances ``(G,)`` m from ``centre (3,)`` to the surface of each of the arm's ``geoms`` (:func:`_arm_geoms`) now."""
+    m, d = physics.model, physics.data
+    return np.array([_geom_distance(int(kind), m.geom_size[g], d.geom_xmat[g].reshape(3, 3).T @ (centre - d.geom_xpos[g]))
+                     for g, kind in zip(*geoms)])
+
+
+def arm_clearance(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarray]) -> float:
     """The smallest distance (m) from ``centre (3,)`` to the surface of the arm's ``geoms`` now."""
     return float(np.min(geom_clearances(physics, centre, geoms)))
+
+
+def _cylinder_spheres(top: np.ndarray, plate: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres ``(E, 3)``, radii ``(E,)`` m) inside a cylinder of radius ``r`` from ``top (3,)`` to its
+    flat end ``plate (3,)`` that cover it near the plate: spheres of radius r on the axis no nearer the plate
+    than r, and a ring of radius-r/3 spheres along the plate's rim."""
+    length = float(np.linalg.norm(plate - top))
+    axis = (plate - top) / length
+    s = np.linspace(0.0, max(length - r, 0.0), max(int(np.ceil(max(length - r, 0.0) / (r / 3))), 0) + 1)
+    rho = r / 3
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    a = np.linspace(0.0, 2 * np.pi, int(np.ceil(2 * np.pi * (r - rho) / rho)), endpoint=False)
+    ring = plate - rho * axis + (r - rho) * (np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2))
+    return np.vstack([top + np.outer(s, axis), ring]), np.concatenate([np.full(len(s), r), np.full(len(a), rho)])
 
 
 def wam_effector() -> tuple[np.ndarray, np.ndarray]:
     """The WAM's effector bulk as spheres in the tool frame: centres ``(E, 3)`` m and radii ``(E,)`` m.
 
-    From the MuJoCo model's geoms that joints 5-7 cannot move relative to the tool (the wrist's sphere, the
-    last link's capsule, the hand's cylinder); a capsule or cylinder becomes spheres of its radius a third of
-    it apart along its axis (ends included, so a cylinder's rim is covered)."""
-    from drivers.wam.model import HAND_BODY as hand, LINK_NAMES as links, TOOL_SITE
+    The wrist's geoms that joints 5-7 cannot move relative to the tool, as :func:`_arm_geoms` measures them:
+    the wrist's sphere, and the last link's capsule as a flat-ended cylinder (:func:`_cylinder_spheres`)."""
+    from drivers.wam.model import LINK_NAMES as links, TOOL_SITE
     from drivers.wam.physics import WamPhysics
     ph = WamPhysics(table=False)
     m, d = ph.model, ph.data
     R, o = d.site_xmat[m.site(TOOL_SITE).id].reshape(3, 3), d.site_xpos[m.site(TOOL_SITE).id]
-    fixed = {m.body(name).id for name in (links[5], links[6], hand)}
+    fixed = {m.body(name).id for name in links[5:]}
     centres, radii = [], []
-    for g in (g for g in range(m.ngeom) if m.geom_bodyid[g] in fixed):
-        r, half = float(m.geom_size[g][0]), float(m.geom_size[g][1]) if m.geom_type[g] in (3, 5) else 0.0
-        axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
-        for s in np.linspace(-half, half, max(int(np.ceil(2 * half / (r / 3))), 0) + 1):
-            centres.append(R.T @ (d.geom_xpos[g] + s * axis - o))
-            radii.append(r)
-    return np.array(centres), np.array(radii)
+    for g, kind in zip(*_arm_geoms(ph)):
+        if m.geom_bodyid[g] not in fixed:
+            continue
+        r, pos = float(m.geom_size[g][0]), d.geom_xpos[g]
+        if kind == 5:
+            half = m.geom_size[g][1] * d.geom_xmat[g].reshape(3, 3)[:, 2]
+            ends = sorted((pos - half, pos + half), key=lambda e: -np.linalg.norm(e - o))
+            c, rr = _cylinder_spheres(ends[0], ends[1], r)
+        else:
+            half = float(m.geom_size[g][1]) if kind == 3 else 0.0
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            s = np.linspace(-half, half, max(int(np.ceil(2 * half / (r / 3))), 0) + 1)
+            c, rr = pos + np.outer(s, axis), np.full(len(s), r)
+        centres.append((c - o) @ R)
+        radii.append(rr)
+    return np.vstack(centres), np.concatenate(radii)
 
 
 def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre, hits: dict[str, float]) -> dict[str, Any]:
@@ -95,11 +134,11 @@ def _tracked(scene: es.Scene, p0, q0, setpoints, centre) -> tuple[es.Run, dict[s
     """:func:`execution_scene.track` from ``p0, q0``, and each arm body's smallest clearance (m) to ``centre``."""
     rig = es.rig_at(scene, p0, q0, carry_from_start=True)
     geoms = _arm_geoms(rig.physics)
-    gap = np.full(len(geoms), np.inf)
+    gap = np.full(len(geoms[0]), np.inf)
     run = es.track(rig, setpoints, scene.held, watch=lambda ph: np.minimum(gap, geom_clearances(ph, centre, geoms),
                                                                            out=gap))
     m = rig.physics.model
-    bodies = [m.body(m.geom_bodyid[g]).name for g in geoms]
+    bodies = [m.body(m.geom_bodyid[g]).name for g in geoms[0]]
     return run, {b: float(min(g for bb, g in zip(bodies, gap) if bb == b)) for b in set(bodies)}
 
 

@@ -84,39 +84,43 @@ def _arm(q: np.ndarray):
     return WamPhysics(table=False, q0=q)
 
 
-def test_arm_clearance_measures_the_hand_and_the_links():
+def test_arm_clearance_measures_the_links_and_the_wrist_not_the_visual_hand():
     from drivers.wam.kinematics import READY7
     from drivers.wam.model import HAND_RADIUS
     from pft.geometry import quat_to_matrix
     ph = _arm(READY7)
     geoms = eo._arm_geoms(ph)
     p, q = ph.tool_pose()
-    inside_hand = p + quat_to_matrix(q) @ [0.0, 0.0, 0.06]
-    assert eo.arm_clearance(ph, inside_hand, geoms) == pytest.approx(-HAND_RADIUS, abs=1e-6)
-    beside = inside_hand + quat_to_matrix(q) @ [HAND_RADIUS + 0.05, 0.0, 0.0]
+    R = quat_to_matrix(q)
+    inside_hand = p + R @ [0.0, 0.0, 0.06]   # the visual hand's axis, past the tool plate
+    assert eo.arm_clearance(ph, inside_hand, geoms) == pytest.approx(0.06, abs=1e-6)   # the plate, flat
+    assert eo.arm_clearance(ph, p + R @ [0.0, 0.0, -0.03], geoms) == pytest.approx(-0.03)   # the last link's middle
+    beside = p + R @ [0.045 + 0.05, 0.0, -0.001]
     assert 0.0 < eo.arm_clearance(ph, beside, geoms) <= 0.05 + 1e-9
+    assert eo.arm_clearance(ph, p + R @ [HAND_RADIUS, 0.0, 0.0], geoms) == pytest.approx(0.0, abs=1e-9)
     elbow = ph.data.xpos[ph.model.body("link4").id]
     assert eo.arm_clearance(ph, elbow, geoms) < 0.0
     assert eo.arm_clearance(ph, np.array([5.0, 5.0, 5.0]), geoms) > 4.0
 
 
 @pytest.mark.parametrize("wrist", [(0.0, 0.0, 0.0), (0.8, -0.6, 1.2)])
-def test_the_effector_spheres_cover_the_hand_and_wrist_whatever_the_wrist_joints(wrist):
+def test_the_effector_spheres_cover_the_wrist_and_stop_at_the_tool_plate_whatever_the_wrist_joints(wrist):
     from drivers.wam.kinematics import READY7
-    from drivers.wam.model import HAND_LENGTH, HAND_RADIUS
     from pft.geometry import quat_to_matrix
     q = np.array(READY7, float)
     q[4:] += wrist
     ph = _arm(q)
+    geoms = eo._arm_geoms(ph)
     offsets, radii = eo.wam_effector()
     p, qt = ph.tool_pose()
     R = quat_to_matrix(qt)
     centres = p + offsets @ R.T
+    assert np.max(offsets[:, 2] + radii) <= 1e-9   # nothing past the tool plate along the tool's z
     rng = np.random.default_rng(0)
-    a = rng.uniform(0, 2 * np.pi, 200)
-    surface = p + np.column_stack([HAND_RADIUS * np.cos(a), HAND_RADIUS * np.sin(a),
-                                   rng.uniform(0.01, HAND_LENGTH, 200)]) @ R.T   # the hand's cylinder wall
+    a, rad = rng.uniform(0, 2 * np.pi, 500), 0.045 * np.sqrt(rng.uniform(0, 1, 500))
+    last_link = p + np.column_stack([rad * np.cos(a), rad * np.sin(a), rng.uniform(-0.06, 0.0, 500)]) @ R.T
+    assert np.all([eo.arm_clearance(ph, x, geoms) <= 1e-9 for x in last_link[:50]])   # the points are the arm's
+    gap = np.linalg.norm(last_link[:, None, :] - centres[None], axis=2) - radii
+    assert np.max(np.min(gap, axis=1)) <= (np.sqrt(2.0) - 1.0) * 0.045 / 3 + 2e-3   # the rim's corner, uncovered
     wrist_centre = ph.data.xpos[ph.model.body("link6").id]
-    gap = np.linalg.norm(surface[:, None, :] - centres[None], axis=2) - radii
-    assert np.all(np.min(gap, axis=1) <= 1e-3)
     assert np.min(np.linalg.norm(centres - wrist_centre, axis=1) - radii) <= -0.059   # the wrist's sphere is one

@@ -7,7 +7,7 @@ import pytest
 from execute_scene import tube
 
 from pft.execute import ExecutionLimits, Obstacle, obstacles_from_state, plan_execution
-from pft.execute.obstacles import mahalanobis, swept
+from pft.execute.obstacles import avoid, clearance, mahalanobis, swept
 from pft.geometry import quat_to_matrix
 from pft.tube import FlowTube
 from pft.trajectory import State
@@ -151,3 +151,21 @@ def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball
     assert ex.report.avoided and ex.report.collision_free
     near = slice(i - 250, i + 250)   # 1 s around the sphere, where the orientation is the one swept with
     assert np.min(_effector_gaps(ex.p[near], ex.q[near], offsets, radii, sphere)) >= LIMITS.clearance - 2e-3
+
+
+@pytest.mark.parametrize("sigma_y, sigma_z, way", [(0.01, 0.02, 2), (0.03, 0.01, 1)])
+def test_a_bulk_above_the_tool_point_passes_over_or_beside_whichever_the_tube_makes_cheaper(sigma_y, sigma_z, way):
+    t = np.linspace(0.0, 4.0, 2001)
+    p = np.column_stack([np.linspace(0.0, 0.4, len(t)), np.zeros((len(t), 2))])   # along x, 10 cm/s
+    cov = np.tile(np.diag([0.02, sigma_y, sigma_z]) ** 2, (len(t), 1, 1))
+    down = np.array([0.0, 1.0, 0.0, 0.0])   # the tool's z points down, so its -z is up
+    offsets = np.array([[0.0, 0.0, -h] for h in (0.0, 0.02, 0.04, 0.06)])   # the tool point and a column above
+    sphere = Obstacle.of([0.2, 0.0, 0.0], 0.01)
+    seen = swept([sphere], offsets, np.array([0.0, 0.01, 0.01, 0.01]), down)
+    p_new, _, changed = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), seen, LIMITS)
+    d = p_new - p
+    k = int(np.argmax(np.linalg.norm(d, axis=1)))
+    assert changed and np.min(clearance(p_new, seen)) >= LIMITS.clearance
+    assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis
+    assert abs(d[k, way]) > 3.0 * abs(d[k, 3 - way])   # over (z) in the deep tube, beside (y) in the wide one
+    assert way == 1 or d[k, 2] > 0.0                   # over, not under: the bulk is above
