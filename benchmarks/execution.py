@@ -21,11 +21,13 @@ is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unre
   the simulated pose on) over the tube's own largest step at 500 Hz.
 * ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path, 25–75 % of the way and at least
   radius + 3 cm from start and goal. ``pft`` plans around the sphere swept by the WAM's effector bulk
-  (wrist, last link and hand of the MuJoCo model, :func:`wam_effector`), ``pft_tool`` around the sphere
+  (the wrist and last link of the MuJoCo model, :func:`wam_effector`), ``pft_tool`` around the sphere
   alone, both grown by ``TRACKING_ALLOWANCE`` (a refused plan counts as a failure in every figure);
   movement_primitives' DMP with its obstacle coupling term on the sphere's centre, run with the same
-  orientation, gripper and stiffness. ``collision_free``: no geom of the simulated arm (every link's,
-  the hand's) ever within the sphere, the settling included; ``tool_clear``: the tool point never within it.
+  orientation, gripper and stiffness. ``collision_free``: no geom of the simulated arm's links 1-7 ever
+  within the sphere, the settling included; the model's hand is left out because it is a visual cylinder
+  placed 1-12 cm past the tool point (through a grasped object), where no gripper's body is, and the last
+  link ends flat at the tool plate. ``tool_clear``: the tool point never within it.
 * ``compliance``: the same 10 N push (world +y) while the arm holds the sample of one task where the
   tube is widest along y, then where it is narrowest (stiffness from the execution).
 * ``latency``: through the executor service on loopback: accepting from now (the operator a third of the

@@ -1,5 +1,8 @@
 """The obstacle part of ``pft bench execution``: a sphere on the nominal path, pft and the DMP around it, the
-simulated arm's clearance (see :mod:`benchmarks.execution`'s protocol)."""
+simulated arm's clearance (see :mod:`benchmarks.execution`'s protocol).
+
+The arm's bulk is its links 1-7 (the model's colliding links and the wrist), not the model's hand: that is a
+visual cylinder placed past the tool point, through a grasped object, where a gripper's body is not."""
 
 from __future__ import annotations
 
