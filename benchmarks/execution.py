@@ -358,7 +358,8 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                     "from the recognizer's n*", ["n", "success", "max_jump_ratio", "recognized"])
     partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes; "
-                      "collision_free: no geom of the simulated arm (links 1-7; not the visual hand past the tool point) within the sphere; "
+                      "collision_free: no geom of the simulated arm (links 1-7; not the visual hand past the tool "
+                      "point) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans around the arm's swept bulk, pft_tool "
                       "around the tool point", ["method", "n", "collision_free", "tool_clear", "success",
                                                 "collision_free_and_success", "mean_mahalanobis", "refused"])

@@ -63,9 +63,11 @@ def _arm_geoms(physics) -> tuple[np.ndarray, np.ndarray]:
 
 
 def geom_clearances(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """Distances ``(G,)`` m from ``centre (3,)`` to the surface of each of the arm's ``geoms`` (:func:`_arm_geoms`) now."""
+    """Distances ``(G,)`` m from ``centre (3,)`` to the surface of each of the arm's ``geoms``
+    (:func:`_arm_geoms`) now."""
     m, d = physics.model, physics.data
-    return np.array([_geom_distance(int(kind), m.geom_size[g], d.geom_xmat[g].reshape(3, 3).T @ (centre - d.geom_xpos[g]))
+    return np.array([_geom_distance(int(kind), m.geom_size[g],
+                                    d.geom_xmat[g].reshape(3, 3).T @ (centre - d.geom_xpos[g]))
                      for g, kind in zip(*geoms)])
 
 
@@ -76,8 +78,9 @@ def arm_clearance(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarr
 
 def _cylinder_spheres(top: np.ndarray, plate: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
     """Spheres (centres ``(E, 3)``, radii ``(E,)`` m) inside a cylinder of radius ``r`` from ``top (3,)`` to its
-    flat end ``plate (3,)`` that cover it near the plate: spheres of radius r on the axis no nearer the plate
-    than r, and a ring of radius-r/3 spheres along the plate's rim."""
+    flat end ``plate (3,)``: spheres of radius r on the axis no nearer the plate than r, and a ring of
+    radius-r/3 spheres along the plate's rim. None reaches past the plate (a pass over an obstacle is not
+    charged for bulk that is not there); the rim's corner is left out by at most (√2 − 1) r/3."""
     length = float(np.linalg.norm(plate - top))
     axis = (plate - top) / length
     s = np.linspace(0.0, max(length - r, 0.0), max(int(np.ceil(max(length - r, 0.0) / (r / 3))), 0) + 1)
