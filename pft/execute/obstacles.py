@@ -306,5 +306,6 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)
     over = after & (m > limits.max_mahalanobis)
-    scale = np.where(over, limits.max_mahalanobis / np.maximum(m, 1e-12), 1.0)[:, None]
+    inside = limits.max_mahalanobis * (1.0 - 1e-9)   # just inside the bound, so rounding cannot put it past
+    scale = np.where(over, inside / np.maximum(m, 1e-12), 1.0)[:, None]
     return mean + (p_new - mean) * scale, v_new, True
