@@ -169,3 +169,16 @@ def test_a_bulk_above_the_tool_point_passes_over_or_beside_whichever_the_tube_ma
     assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis
     assert abs(d[k, way]) > 3.0 * abs(d[k, 3 - way])   # over (z) in the deep tube, beside (y) in the wide one
     assert way == 1 or d[k, 2] > 0.0                   # over, not under: the bulk is above
+
+
+def test_a_path_pulled_back_onto_the_bound_is_not_past_it_by_rounding():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 4.0, 2001)
+    p = np.column_stack([np.linspace(0.0, 0.4, len(t)), np.zeros((len(t), 2))])
+    after = np.ones(len(t), bool)
+    for _ in range(20):
+        a = rng.normal(size=(3, 3)) * 0.01
+        cov = np.tile(a @ a.T + np.eye(3) * 1e-4, (len(t), 1, 1))
+        sphere = Obstacle.of([0.2, 0.0, 0.0], rng.uniform(0.02, 0.05))   # often wider than the tube's bound
+        p_new, _, _ = avoid(t, p, np.gradient(p, t, axis=0), p, cov, after, (sphere,), LIMITS)
+        assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis
