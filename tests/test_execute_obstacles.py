@@ -7,7 +7,8 @@ import pytest
 from execute_scene import tube
 
 from pft.execute import ExecutionLimits, Obstacle, obstacles_from_state, plan_execution
-from pft.execute.obstacles import mahalanobis
+from pft.execute.obstacles import avoid, clearance, mahalanobis, swept
+from pft.geometry import quat_to_matrix
 from pft.tube import FlowTube
 from pft.trajectory import State
 
@@ -109,3 +110,75 @@ def test_sized_objects_of_the_state_are_obstacles():
         obstacles_from_state(state, ["effector"])
     with pytest.raises(ValueError, match=r"sizes\['cup'\]"):
         State.from_arrays(0.0, [[0, 0, 0], [1, 0, 0]], names=("effector", "cup"), sizes={"cup": [0.1, 0.2]})
+
+
+def _effector_gaps(p: np.ndarray, q: np.ndarray, offsets: np.ndarray, radii: np.ndarray, ob: Obstacle) -> np.ndarray:
+    """Distances ``(T, E)`` m from each effector sphere (centre ``p + R(q) offset``, radius) to ``ob``'s surface;
+    ``q (4,)`` or one per position ``(T, 4)``."""
+    R = quat_to_matrix(np.broadcast_to(q, (len(p), 4)))
+    centres = p[:, None, :] + np.einsum("tij,ej->tei", R, offsets)
+    return ob.distance(centres.reshape(-1, 3))[0].reshape(len(p), -1) - radii
+
+
+def test_swept_obstacles_are_what_the_reference_point_sees_of_the_effectors_bulk():
+    rng = np.random.default_rng(3)
+    q = np.array([np.cos(0.4), 0.3, -0.5, 0.2])
+    q /= np.linalg.norm(q)
+    offsets, radii = rng.normal(0.0, 0.05, size=(4, 3)), np.array([0.01, 0.02, 0.0, 0.03])
+    p = rng.uniform(-0.3, 0.3, size=(300, 3))
+    sphere = Obstacle.of([0.05, -0.02, 0.01], 0.04)
+    seen = swept([sphere], offsets, radii, q)
+    assert len(seen) == 4
+    assert np.allclose(np.min([ob.distance(p)[0] for ob in seen], axis=0),
+                       np.min(_effector_gaps(p, q, offsets, radii, sphere), axis=1))   # exact for a sphere
+    box = Obstacle.of([0.0, 0.1, 0.0], [0.03, 0.05, 0.02], [np.cos(0.3), 0.0, np.sin(0.3), 0.0])
+    grown = np.min([ob.distance(p)[0] for ob in swept([box], offsets, radii, q)], axis=0)
+    assert np.all(grown <= np.min(_effector_gaps(p, q, offsets, radii, box), axis=1) + 1e-12)   # a bound
+    with pytest.raises(ValueError, match="radii"):
+        swept([sphere], offsets, radii[:3], q)
+    with pytest.raises(ValueError, match="radii"):
+        swept([sphere], offsets, -radii, q)
+
+
+def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball, free):
+    i = len(free) // 2
+    side = np.cross(free.velocity[i], [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    offsets = np.outer(np.linspace(-0.02, 0.02, 5), quat_to_matrix(free.q[i]).T @ side)   # a bar across the path
+    radii = np.full(5, 0.005)
+    sphere = Obstacle.of(free.p[i], 0.005)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=swept([sphere], offsets, radii, free.q[i]))
+    assert ex.report.avoided and ex.report.collision_free
+    near = slice(i - 250, i + 250)   # 1 s around the sphere, where the orientation is the one swept with
+    assert np.min(_effector_gaps(ex.p[near], ex.q[near], offsets, radii, sphere)) >= LIMITS.clearance - 2e-3
+
+
+@pytest.mark.parametrize("sigma_y, sigma_z, way", [(0.01, 0.02, 2), (0.03, 0.01, 1)])
+def test_a_bulk_above_the_tool_point_passes_over_or_beside_whichever_the_tube_makes_cheaper(sigma_y, sigma_z, way):
+    t = np.linspace(0.0, 4.0, 2001)
+    p = np.column_stack([np.linspace(0.0, 0.4, len(t)), np.zeros((len(t), 2))])   # along x, 10 cm/s
+    cov = np.tile(np.diag([0.02, sigma_y, sigma_z]) ** 2, (len(t), 1, 1))
+    down = np.array([0.0, 1.0, 0.0, 0.0])   # the tool's z points down, so its -z is up
+    offsets = np.array([[0.0, 0.0, -h] for h in (0.0, 0.02, 0.04, 0.06)])   # the tool point and a column above
+    sphere = Obstacle.of([0.2, 0.0, 0.0], 0.01)
+    seen = swept([sphere], offsets, np.array([0.0, 0.01, 0.01, 0.01]), down)
+    p_new, _, changed = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), seen, LIMITS)
+    d = p_new - p
+    k = int(np.argmax(np.linalg.norm(d, axis=1)))
+    assert changed and np.min(clearance(p_new, seen)) >= LIMITS.clearance
+    assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis
+    assert abs(d[k, way]) > 3.0 * abs(d[k, 3 - way])   # over (z) in the deep tube, beside (y) in the wide one
+    assert way == 1 or d[k, 2] > 0.0                   # over, not under: the bulk is above
+
+
+def test_a_path_pulled_back_onto_the_bound_is_not_past_it_by_rounding():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 4.0, 2001)
+    p = np.column_stack([np.linspace(0.0, 0.4, len(t)), np.zeros((len(t), 2))])
+    after = np.ones(len(t), bool)
+    for _ in range(20):
+        a = rng.normal(size=(3, 3)) * 0.01
+        cov = np.tile(a @ a.T + np.eye(3) * 1e-4, (len(t), 1, 1))
+        sphere = Obstacle.of([0.2, 0.0, 0.0], rng.uniform(0.02, 0.05))   # often wider than the tube's bound
+        p_new, _, _ = avoid(t, p, np.gradient(p, t, axis=0), p, cov, after, (sphere,), LIMITS)
+        assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis

@@ -17,7 +17,11 @@ axes) follows the same law from the orientation spread in the effector's frame,
 ``Σ_ω = J Σ_q Jᵀ`` with ``J = 2 L(q̄⁻¹)[1:]`` (the rotation vector of ``q̄⁻¹ q``), per axis.
 
 Limits: the law is per sample, with no look-ahead (a Riccati pass over the horizon would
-stiffen ahead of a narrowing); damping is the driver's (critical for the commanded K).
+stiffen ahead of a narrowing); damping is the driver's (critical for the commanded K). The
+deflection under a push is ``K⁻¹ F``, whose norm is ``‖F‖ √(uᵀ Σ u) / (k_max σ_stiff)`` for a
+push along ``u``: in proportion to the tube's width along the push wherever K is not clipped.
+On an arm, the joints' Coulomb friction holds back part of the push, by a share that depends on
+the posture, so a ratio of deflections there falls somewhat short of the ratio of widths.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import left_matrix, qinv
+from ..tube import FlowTube, layout
 from .limits import ExecutionLimits
 
 SIGMA_STIFF = 0.005          # m, the positional spread that earns k_max
@@ -54,3 +59,16 @@ def rotational_stiffness(spread: np.ndarray | None, n: int, limits: ExecutionLim
     if spread is None:
         return np.full((n, 3), limits.kr_max)
     return np.clip(limits.kr_max * SIGMA_STIFF_ROTATION / spread, limits.kr_min, limits.kr_max)
+
+
+def step_stiffness(tube: FlowTube, step: int, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Translational ``(3, 3)`` N/m and rotational ``(3,)`` N·m/rad stiffness at one tube ``step``: what an
+    execution commands there, without planning it (e.g. its first setpoint)."""
+    if not 0 <= step < tube.n_steps:
+        raise ValueError(f"step: expected a tube step in [0, {tube.n_steps - 1}], got {step!r}")
+    K = translational_stiffness(tube.cov[step:step + 1, :3, :3], limits)[0]
+    if not tube.has_orientation:
+        return K, rotational_stiffness(None, 1, limits)[0]
+    q0 = layout(3, tube.has_velocity, False)[1]
+    spread = angular_spread(tube.orientations[step:step + 1], tube.cov[step:step + 1, q0:q0 + 4, q0:q0 + 4])
+    return K, rotational_stiffness(spread, 1, limits)[0]

@@ -1,0 +1,189 @@
+"""The obstacle part of ``pft bench execution``: a sphere on the nominal path, pft and the DMP around it, the
+simulated arm's clearance (see :mod:`benchmarks.execution`'s protocol).
+
+The arm's bulk is its links 1-7 (the model's colliding links and the wrist), not the model's hand: that is a
+visual cylinder placed past the tool point, through a grasped object, where a gripper's body is not."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from benchmarks import execution_scene as es
+
+SPHERE_RADIUS = 0.02         # m
+SPHERE_CLEAR = 0.03          # m beyond the radius kept from start and goal
+TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for the impedance controller's lag
+OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
+
+
+def _sphere_on_path(p: np.ndarray, rng: np.random.Generator):
+    """A sphere centre on the path ``p (T, 3)`` between 25 and 75 % of it, clear of start and goal; None if none."""
+    need = SPHERE_RADIUS + SPHERE_CLEAR
+    for _ in range(50):
+        c = p[int(rng.uniform(0.25, 0.75) * (len(p) - 1))]
+        if np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need:
+            return c
+    return None
+
+
+def _geom_distance(kind: int, size: np.ndarray, local: np.ndarray) -> float:
+    """Signed distance (m) from a point ``local (3,)`` in a geom's frame to the surface of a MuJoCo sphere (2),
+    capsule (3) or cylinder (5) of ``size``."""
+    if kind == 2:
+        return float(np.linalg.norm(local) - size[0])
+    if kind == 3:
+        return float(np.linalg.norm(local - [0.0, 0.0, np.clip(local[2], -size[1], size[1])]) - size[0])
+    radial, axial = float(np.hypot(local[0], local[1])) - size[0], abs(float(local[2])) - size[1]
+    return float(np.hypot(max(radial, 0.0), max(axial, 0.0)) + min(max(radial, axial), 0.0))
+
+
+def _plate_capsule(physics, g: int) -> bool:
+    """Whether geom ``g`` is a capsule with one end at the tool site (the last link, ending at the tool plate)."""
+    from drivers.wam.model import TOOL_SITE
+    m, d = physics.model, physics.data
+    if m.geom_type[g] != 3:
+        return False
+    ends = d.geom_xpos[g] + np.outer([-1.0, 1.0], m.geom_size[g][1] * d.geom_xmat[g].reshape(3, 3)[:, 2])
+    return bool(np.min(np.linalg.norm(ends - d.site_xpos[m.site(TOOL_SITE).id], axis=1)) < 1e-6)
+
+
+def _arm_geoms(physics) -> tuple[np.ndarray, np.ndarray]:
+    """The arm's bulk: geom ids ``(G,)`` of links 1-7 and the MuJoCo shape ``(G,)`` each is measured as.
+
+    Links 1-4 are the model's colliding class and links 5-7 the wrist; the hand is left out, a visual
+    cylinder placed past the tool point (through a grasped object), not where a gripper's body is. The last
+    link's capsule is measured as the cylinder it rounds, since the wrist ends flat at the tool plate."""
+    from drivers.wam.model import LINK_NAMES
+    m = physics.model
+    arm = {m.body(name).id for name in LINK_NAMES}
+    ids = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in arm and m.geom_type[g] in (2, 3, 5)])
+    return ids, np.array([5 if _plate_capsule(physics, g) else int(m.geom_type[g]) for g in ids])
+
+
+def geom_clearances(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Distances ``(G,)`` m from ``centre (3,)`` to the surface of each of the arm's ``geoms``
+    (:func:`_arm_geoms`) now."""
+    m, d = physics.model, physics.data
+    return np.array([_geom_distance(int(kind), m.geom_size[g],
+                                    d.geom_xmat[g].reshape(3, 3).T @ (centre - d.geom_xpos[g]))
+                     for g, kind in zip(*geoms)])
+
+
+def arm_clearance(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarray]) -> float:
+    """The smallest distance (m) from ``centre (3,)`` to the surface of the arm's ``geoms`` now."""
+    return float(np.min(geom_clearances(physics, centre, geoms)))
+
+
+def _cylinder_spheres(top: np.ndarray, plate: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres ``(E, 3)``, radii ``(E,)`` m) inside a cylinder of radius ``r`` from ``top (3,)`` to its
+    flat end ``plate (3,)``: spheres of radius r on the axis no nearer the plate than r, and a ring of
+    radius-r/3 spheres along the plate's rim. None reaches past the plate (a pass over an obstacle is not
+    charged for bulk that is not there); the rim's corner is left out by at most (√2 − 1) r/3."""
+    length = float(np.linalg.norm(plate - top))
+    axis = (plate - top) / length
+    s = np.linspace(0.0, max(length - r, 0.0), max(int(np.ceil(max(length - r, 0.0) / (r / 3))), 0) + 1)
+    rho = r / 3
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    a = np.linspace(0.0, 2 * np.pi, int(np.ceil(2 * np.pi * (r - rho) / rho)), endpoint=False)
+    ring = plate - rho * axis + (r - rho) * (np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2))
+    return np.vstack([top + np.outer(s, axis), ring]), np.concatenate([np.full(len(s), r), np.full(len(a), rho)])
+
+
+def wam_effector() -> tuple[np.ndarray, np.ndarray]:
+    """The WAM's effector bulk as spheres in the tool frame: centres ``(E, 3)`` m and radii ``(E,)`` m.
+
+    The wrist's geoms that joints 5-7 cannot move relative to the tool, as :func:`_arm_geoms` measures them:
+    the wrist's sphere, and the last link's capsule as a flat-ended cylinder (:func:`_cylinder_spheres`)."""
+    from drivers.wam.model import LINK_NAMES as links, TOOL_SITE
+    from drivers.wam.physics import WamPhysics
+    ph = WamPhysics(table=False)
+    m, d = ph.model, ph.data
+    R, o = d.site_xmat[m.site(TOOL_SITE).id].reshape(3, 3), d.site_xpos[m.site(TOOL_SITE).id]
+    fixed = {m.body(name).id for name in links[5:]}
+    centres, radii = [], []
+    for g, kind in zip(*_arm_geoms(ph)):
+        if m.geom_bodyid[g] not in fixed:
+            continue
+        r, pos = float(m.geom_size[g][0]), d.geom_xpos[g]
+        if kind == 5:
+            half = m.geom_size[g][1] * d.geom_xmat[g].reshape(3, 3)[:, 2]
+            ends = sorted((pos - half, pos + half), key=lambda e: -np.linalg.norm(e - o))
+            c, rr = _cylinder_spheres(ends[0], ends[1], r)
+        else:
+            half = float(m.geom_size[g][1]) if kind == 3 else 0.0
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            s = np.linspace(-half, half, max(int(np.ceil(2 * half / (r / 3))), 0) + 1)
+            c, rr = pos + np.outer(s, axis), np.full(len(s), r)
+        centres.append((c - o) @ R)
+        radii.append(rr)
+    return np.vstack(centres), np.concatenate(radii)
+
+
+def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre, hits: dict[str, float]) -> dict[str, Any]:
+    from pft.execute.obstacles import mahalanobis
+    T = min(len(run.p), len(ex_free))
+    error, goal, obj = es.outcome(run, scene, ex_free.p[-1], es.release_pose(ex_free))
+    gap = np.linalg.norm(np.vstack([run.p, run.end]) - centre, axis=1)
+    mean = ex_free.p[:T]   # from step 0, with no join and no obstacle: the tube's mean
+    arm_gap = min(hits.values())
+    return {"collision_free": bool(arm_gap > SPHERE_RADIUS), "tool_clear": bool(gap.min() > SPHERE_RADIUS),
+            "success": goal and obj, "arm_clearance_m": arm_gap - SPHERE_RADIUS,
+            "hit": sorted(body for body, g in hits.items() if g <= SPHERE_RADIUS),
+            "mahalanobis": float(np.mean(mahalanobis(run.p[:T], mean, ex_free.cov[:T])))}
+
+
+def _tracked(scene: es.Scene, p0, q0, setpoints, centre) -> tuple[es.Run, dict[str, float]]:
+    """:func:`execution_scene.track` from ``p0, q0``, and each arm body's smallest clearance (m) to ``centre``."""
+    rig = es.rig_at(scene, p0, q0, carry_from_start=True)
+    geoms = _arm_geoms(rig.physics)
+    gap = np.full(len(geoms[0]), np.inf)
+    run = es.track(rig, setpoints, scene.held, watch=lambda ph: np.minimum(gap, geom_clearances(ph, centre, geoms),
+                                                                           out=gap))
+    m = rig.physics.model
+    bodies = [m.body(m.geom_bodyid[g]).name for g in geoms[0]]
+    return run, {b: float(min(g for bb, g in zip(bodies, gap) if bb == b)) for b in set(bodies)}
+
+
+def _pft_obstacle(tube, scene: es.Scene, free, centre, seen) -> dict[str, Any]:
+    """pft planned around the obstacles ``seen`` (the sphere as its planner is told of it), run if not refused."""
+    from pft.execute import plan_execution
+    ex = plan_execution(tube, rate_hz=es.RATE, obstacles=seen)
+    if not ex.report.collision_free:
+        return {"collision_free": False, "tool_clear": False, "success": False, "arm_clearance_m": float("nan"),
+                "hit": [], "mahalanobis": float("nan"), "refused": True, "planned_clearance_m": ex.report.min_clearance}
+    run, hits = _tracked(scene, ex.p[0], ex.q[0], ex.setpoints(), centre)
+    return {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
+
+
+def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
+    """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one).
+
+    ``pft`` plans around the sphere swept by the effector's bulk ``effector`` (:func:`wam_effector`) at the
+    tube's orientation where the path passes it, ``pft_tool`` around the sphere alone (the tool point), both
+    grown by :data:`TRACKING_ALLOWANCE`; the DMP's coupling term is given the sphere's centre, the point
+    obstacle it is documented for."""
+    from pft.baselines.dmp import dmp_execution
+    from pft.execute import Obstacle, plan_execution
+    from pft.execute.obstacles import swept
+    tube = entry.tube_for(scene.initial)
+    free = plan_execution(tube, rate_hz=es.RATE)
+    es.check_reachable(free.p[-1], free.q[-1])
+    centre = _sphere_on_path(free.p, rng)
+    if centre is None:
+        return None
+    sphere, q_near = Obstacle.of(centre, SPHERE_RADIUS), free.q[int(np.argmin(np.linalg.norm(free.p - centre, axis=1)))]
+    offsets, radii = effector
+    bulk = swept([sphere], offsets, radii + TRACKING_ALLOWANCE, q_near)
+    point = swept([sphere], np.zeros((1, 3)), [TRACKING_ALLOWANCE], q_near)
+    out = {"pft": _pft_obstacle(tube, scene, free, centre, bulk),
+           "pft_tool": _pft_obstacle(tube, scene, free, centre, point)}
+    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
+    T = min(len(dmp.p), len(free))
+    setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
+    run, hits = _tracked(scene, dmp.p[0], free.q[0], setpoints, centre)
+    out["dmp"] = {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
+    return out
