@@ -64,23 +64,26 @@ def test_calibration_takes_a_margin_above_every_margin_a_wrong_label_held():
     np.testing.assert_array_equal(held_margins(runs[0], 0.25), [-np.inf, 0.4, -np.inf, 0.2, 1.0])
 
 
+def _learn(subset: dict) -> TaskLibrary:
+    lib = TaskLibrary()
+    for label, demos in subset.items():
+        lib.learn_activity(label, demos, n_envs=3, rng=0)
+    return lib
+
+
 def test_fold_runs_calibrate_a_recognizer_that_decides_right_before_the_end():
     rng = np.random.default_rng(3)
     train = {"right": _line_demos(np.array([2.0, 0.0]), 4, rng), "up": _line_demos(np.array([0.0, 2.0]), 4, rng)}
 
     def fit(subset):
-        lib = TaskLibrary()
-        for label, demos in subset.items():
-            lib.learn_activity(label, demos, n_envs=3, rng=0)
+        lib = _learn(subset)
         return lambda state: Recognizer(lib, state)
 
     runs = fold_runs(train, fit, folds=2)
     assert sorted(r.truth for r in runs) == ["right"] * 4 + ["up"] * 4
     rule = calibrate(runs)
     test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
-    lib = TaskLibrary()
-    for label, demos in train.items():
-        lib.learn_activity(label, demos, n_envs=3, rng=0)
+    lib = _learn(train)
     results = list(Recognizer(lib, test.initial_state(), decision=rule).run(test))
     final = results[-1].decision
     assert final.label == "up" and 0 < final.t < results[-1].t
@@ -105,17 +108,11 @@ def test_a_library_stores_its_calibrated_rule_in_its_entries_and_files(tmp_path)
     rng = np.random.default_rng(4)
     train = {"right": _line_demos(np.array([2.0, 0.0]), 4, rng), "up": _line_demos(np.array([0.0, 2.0]), 4, rng)}
 
-    def learn(subset):
-        lib = TaskLibrary()
-        for label, demos in subset.items():
-            lib.learn_activity(label, demos, n_envs=3, rng=0)
-        return lib
-
-    plain = learn(train)
+    plain = _learn(train)
     assert rule_of(plain) == DEFAULT_RULE   # files learned before the rule was stored
-    lib = calibrate_library(plain, train, learn, folds=2)
+    lib = calibrate_library(plain, train, _learn, folds=2)
     rule = rule_of(lib)
-    assert rule == calibrate(fold_runs(train, lambda s: (lambda sub: lambda st: Recognizer(sub, st))(learn(s)), 2))
+    assert rule == calibrate(fold_runs(train, lambda s: (lambda sub: lambda st: Recognizer(sub, st))(_learn(s)), 2))
     assert all(e.decision == rule for e in lib) and all(e.decision is None for e in plain)
     path = tmp_path / "lib.npz"
     lib.save(path)
