@@ -219,7 +219,7 @@ def test_arm_is_drawn_by_ik_from_the_effector_pose():
     assert len(arm) == 1
     points = view.arm.points(p, quat)
     assert points.shape == (chain.n_joints + 2, 3)
-    assert np.allclose(points[0], 0.0) and np.allclose(points[-1], p, atol=1e-3)   # base to the tool
+    assert np.allclose(points[0], chain.base[:3, 3]) and np.allclose(points[-1], p, atol=1e-3)   # mount to the tool
     assert view.arm.points(np.array([3.0, 0.0, 0.0]), quat) is None                 # out of reach: no arm
     with pytest.raises(ValueError, match="arm: expected one of"):
         ArmSolver("pr2")

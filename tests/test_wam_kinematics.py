@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from drivers.dh import link_transforms
-from drivers.wam.kinematics import CTS_MAGNETIC, model, wam4, wam7
+from drivers.wam.kinematics import CTS_MAGNETIC, MOUNT7, model, mount7, wam4, wam7
 
 
 def _rz(t):
@@ -23,9 +23,9 @@ def _trans(x, y, z):
     return T
 
 
-def _reference_fk(rows, q, tool):
-    """A = Rz(θ)·Tz(d)·Tx(a)·Rx(α), composed from elementary matrices, one link at a time."""
-    T = np.eye(4)
+def _reference_fk(rows, q, tool, base=np.eye(4)):
+    """A = Rz(θ)·Tz(d)·Tx(a)·Rx(α), composed from elementary matrices, one link at a time, after ``base``."""
+    T = base
     for (alpha, a, d), theta in zip(rows, q):
         T = T @ _rz(theta) @ _trans(0, 0, d) @ _trans(a, 0, 0) @ _rx(alpha)
     return T @ tool
@@ -35,9 +35,16 @@ WAM7_ROWS = [(-np.pi / 2, 0, 0), (np.pi / 2, 0, 0), (-np.pi / 2, 0.045, 0.55), (
              (-np.pi / 2, 0, 0.30), (np.pi / 2, 0, 0), (0, 0, 0.0609)]
 
 
+def test_the_7dof_arm_stands_on_its_mount():
+    """Poses are in the table frame: the base is MOUNT7 away, axes parallel."""
+    np.testing.assert_allclose(wam7().chain.base, mount7())
+    np.testing.assert_allclose(mount7()[:3, 3], MOUNT7)
+    assert MOUNT7[2] > 0.0                                   # the shoulder above the table top
+
+
 def test_zero_pose_points_straight_up():
     p, q = wam7().chain.pose(np.zeros(7))
-    np.testing.assert_allclose(p, [0, 0, 0.55 + 0.30 + 0.0609], atol=1e-12)
+    np.testing.assert_allclose(p - MOUNT7, [0, 0, 0.55 + 0.30 + 0.0609], atol=1e-12)
     np.testing.assert_allclose(q, [1, 0, 0, 0], atol=1e-12)
     p4, _ = wam4().chain.pose(np.zeros(4))
     np.testing.assert_allclose(p4, [0, 0, 0.55 + 0.36], atol=1e-12)
@@ -46,15 +53,15 @@ def test_zero_pose_points_straight_up():
 def test_shoulder_pitched_forward_lies_along_x():
     # q2 = pi/2 turns the whole (straight) arm from +z onto +x; the ±0.045 elbow offsets cancel.
     p, _ = wam7().chain.pose(np.array([0, np.pi / 2, 0, 0, 0, 0, 0]))
-    np.testing.assert_allclose(p, [0.9109, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(p - MOUNT7, [0.9109, 0, 0], atol=1e-12)
 
 
 def test_base_yaw_rotates_about_z():
     arm = wam7()
     q = np.array([0.0, 0.7, 0.2, 1.1, -0.3, 0.4, 0.5])
-    p0, _ = arm.chain.pose(q)
+    p0 = arm.chain.pose(q)[0] - MOUNT7
     q[0] = 0.9
-    p1, _ = arm.chain.pose(q)
+    p1 = arm.chain.pose(q)[0] - MOUNT7
     c, s = np.cos(0.9), np.sin(0.9)
     np.testing.assert_allclose(p1, [c * p0[0] - s * p0[1], s * p0[0] + c * p0[1], p0[2]], atol=1e-12)
 
@@ -63,7 +70,7 @@ def test_elbow_bent_90_degrees():
     # upper arm up to z = 0.55 with the elbow 0.045 forward; the forearm (0.3609 m) then points
     # along +x, and the -0.045 offset moves down along -z.
     p, _ = wam7().chain.pose(np.array([0, 0, 0, np.pi / 2, 0, 0, 0]))
-    np.testing.assert_allclose(p, [0.045 + 0.3609, 0, 0.55 + 0.045], atol=1e-12)
+    np.testing.assert_allclose(p - MOUNT7, [0.045 + 0.3609, 0, 0.55 + 0.045], atol=1e-12)
 
 
 @pytest.mark.parametrize("dof", [4, 7])
@@ -75,7 +82,7 @@ def test_fk_matches_independent_dh_composition(dof):
     Q = rng.uniform(-np.pi, np.pi, size=(200, dof))
     worst_p, worst_R = 0.0, 0.0
     for q in Q:
-        ref = _reference_fk(rows, q, tool)
+        ref = _reference_fk(rows, q, tool, mount7() if dof == 7 else np.eye(4))
         T = arm.chain.transform(q)
         worst_p = max(worst_p, np.abs(T[:3, 3] - ref[:3, 3]).max())
         worst_R = max(worst_R, np.abs(T[:3, :3] - ref[:3, :3]).max())

@@ -57,7 +57,10 @@ _J2MP7 = np.array([
 _NAMES = ("base_yaw", "base_pitch", "twist", "elbow", "wrist_yaw", "wrist_pitch", "wrist_twist")
 HOME7 = np.array([0.0, -1.9, 0.0, 3.14, 0.0, 0.0, 0.0])
 HOME4 = np.array([0.0, -1.96, 0.0, 3.15])
-READY7 = np.array([0.0, 0.6, 0.0, 2.0, 0.0, 0.55, 0.0])  # tool pointing down, about 0.13 m above the table plane
+READY7 = np.array([0.0, 1.35, 0.0, 2.27, 0.0, -0.47, 0.0])  # on MOUNT7: tool pointing down 0.13 m over the table
+# m: the 7-DOF WAM's base (its shoulder, DH frame 0) in the table frame of pft.datasets.world3d (z up, table top at
+# z = 0, workspace along +x), axes parallel to it: drivers.wam.model documents how it was chosen
+MOUNT7 = np.array([0.1, 0.0, 0.4])
 CTS_MAGNETIC = 4096
 CTS_OPTICAL = 40960
 
@@ -108,9 +111,16 @@ class WamModel:
         return self.joint_from_motor(np.asarray(counts, dtype=float) * (2 * np.pi) / np.asarray(cts, dtype=float))
 
 
+def mount7() -> np.ndarray:
+    """The base's pose in the table frame (4, 4): a translation by :data:`MOUNT7` m."""
+    T = np.eye(4)
+    T[:3, 3] = MOUNT7
+    return T
+
+
 def wam7() -> WamModel:
-    """The 7-DOF WAM with wrist (``wam7w``)."""
-    chain = Chain(_DH7, np.eye(4), _LOWER7, _UPPER7, _NAMES)
+    """The 7-DOF WAM with wrist (``wam7w``) on its mount: poses in the table frame (:func:`mount7`)."""
+    chain = Chain(_DH7, np.eye(4), _LOWER7, _UPPER7, _NAMES, base=mount7())
     return WamModel("wam7", chain, _J2MP7, HOME7)
 
 

@@ -24,7 +24,23 @@ cylinder on the tool plate (about a BarrettHand's mass) that collides with
 nothing, since its fingers are not modelled; a grasp is a weld constraint
 (see :mod:`drivers.wam.physics`).
 
-Scene, in the base frame of :mod:`pft.datasets.world3d` (z up, table top at
+Mount. The arm stands on a pedestal beside the table: its base (the shoulder, DH
+frame 0) is at :data:`~drivers.wam.kinematics.MOUNT7` in the table frame, axes
+parallel to it; the MuJoCo body ``link1`` sits there, and
+:func:`drivers.wam.kinematics.wam7`'s chain carries the same transform as its
+``base``, so every pose the drivers, IK and controller read or take is in the
+table frame, and that transform is the one place world and base frames meet.
+The mount was chosen from the workspace, not from a benchmark: over the
+effector poses of every :mod:`pft.datasets.world3d` motion in scenes of seeds
+1000–1074 (five poses each), the candidate translations were scored by the
+share of motions whose poses IK reaches within the joint limits; raising the
+shoulder 0.3–0.45 m above the table and 0.05–0.1 m toward it scored best, and
+tilting the base did not help. A scene reaches from about 0.2 m to 1 m from
+the base while the WAM's shoulder pitch (±2 rad from vertical) keeps the
+upper arm above about 25° below horizontal, so poses near the base at table
+height, the farthest ones, and tilted pours beside the base stay out of reach.
+
+Scene, in the table frame of :mod:`pft.datasets.world3d` (z up, table top at
 ``z = table_z``, workspace in front along +x): a fixed table and the objects of
 :data:`OBJECT_GEOMS`, placed by name at ``(x, y)`` on the table or at a given
 centre ``(x, y, z)``; the free ones (:data:`FREE_OBJECTS`) can be pushed and
@@ -35,7 +51,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import wam7
+from .kinematics import MOUNT7, wam7
 
 # (alpha, a, d) per joint, libbarrett's rows (the last with its own alpha; the tool plate restores it)
 _ROWS = np.array([
@@ -76,6 +92,7 @@ HAND_MASS, HAND_LENGTH, HAND_RADIUS = 1.2, 0.12, 0.045               # kg, m
 JOINT_NAMES = tuple(f"j{i}" for i in range(1, 8))
 LINK_NAMES = tuple(f"link{i}" for i in range(1, 8))
 COLLIDING_LINKS = 4  # links 1-4 (shoulder to elbow) collide; the forearm, wrist and hand reach the grasp point
+PEDESTAL_DEPTH = 0.75  # m below the table top the (visual) pedestal under the mount reaches: the floor
 TOOL_SITE = "tool"
 HAND_BODY = "hand"
 TIMESTEP = 0.001  # s: two substeps per 500 Hz control cycle
@@ -153,7 +170,7 @@ def _arm_xml() -> str:
     xml = ""
     for i in reversed(range(7)):
         xml = _link_xml(i, _tool_xml() if i == 6 else xml)
-    return f'<body name="{LINK_NAMES[0]}">{xml}</body>'
+    return f'<body name="{LINK_NAMES[0]}" pos="{_f(MOUNT7)}">{xml}</body>'
 
 
 def _objects_xml(objects: dict[str, tuple[float, ...]], table_z: float) -> str:
@@ -194,7 +211,7 @@ def mjcf(objects: dict[str, tuple[float, ...]] | None = None, *, table_z: float 
   </default>
   <worldbody>
     <light pos="0 0 2" dir="0 0 -1"/>
-    <geom name="base" type="cylinder" fromto="0 0 -0.35 0 0 -0.12" size="0.1" contype="0" conaffinity="0"/>
+    <geom name="base" type="cylinder" fromto="{_f(MOUNT7 - [0, 0, MOUNT7[2] + PEDESTAL_DEPTH])} {_f(MOUNT7 - [0, 0, 0.12])}" size="0.1" contype="0" conaffinity="0"/>
     {_arm_xml()}
     {scene}
   </worldbody>

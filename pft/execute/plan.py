@@ -11,7 +11,8 @@ adds to it an error that decays to zero over the join horizon ``H``: with ``u = 
 jumps. ``H = max(limits.blend_time, 1.875 |e₀| / v_peak)``: the decay's peak speed ``1.875 |e₀| / H``
 stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at least
 ``MIN_JOIN_SPEED``). The orientation error's rotation vector decays by the minimum-jerk
-``1 − h₀(u)`` the same way. Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
+``1 − h₀(u)`` the same way. A grasp in mid-motion bends the path onto the object
+(:mod:`pft.execute.grasp`). Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
 stiffness follows the tube (:mod:`pft.execute.compliance`).
 """
 
@@ -27,7 +28,8 @@ from scipy.spatial.transform import Rotation
 from ..geometry import qcontinuous, qmul
 from ..tube import FlowTube
 from . import compliance
-from .execution import Current, Execution, Report
+from .grasp import bend_to_grasp
+from .execution import GRIPPER, Current, Execution, Report
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
 from .obstacles import Obstacle, avoid, feasibility
@@ -46,6 +48,13 @@ def _check(tube: Any, rate_hz: Any, start: Any, limits: Any) -> tuple[float, int
     if not isinstance(limits, ExecutionLimits):
         raise TypeError(f"limits: expected ExecutionLimits, got {type(limits).__name__}")
     return float(rate_hz), int(start or 0), limits
+
+
+def _point(value: Any, name: str) -> np.ndarray:
+    p = np.asarray(value, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: expected a finite position (3,) in m, got {value!r}")
+    return p
 
 
 def join_horizon(nominal: Nominal, t0: float, gap: float, limits: ExecutionLimits) -> float:
@@ -87,13 +96,16 @@ def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
 
 
 def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, current: Any = None,
-                   obstacles: Sequence[Obstacle] = (), limits: ExecutionLimits | None = None) -> Execution:
+                   obstacles: Sequence[Obstacle] = (), limits: ExecutionLimits | None = None,
+                   grasp_at: Any = None) -> Execution:
     """The execution of ``tube`` (a tube already generalized to the current scene, e.g.
     :meth:`pft.TaskEntry.tube_for`) at ``rate_hz`` samples per second.
 
     ``start``: None runs from step 0; a step ``n*`` (the recognizer's matched step) runs the rest of the
     motion from it. ``current`` (:class:`Current`, or a :class:`pft.State` whose effector is at rest):
     the robot's pose now, joined without a jump (module docstring); required with ``start``.
+    ``grasp_at``: the centre (3,) m of the object the gripper closes on (e.g. its position in the state,
+    :func:`pft.execute.grasp.grasp_object`); the path reaches it when the gripper closes.
     ``obstacles``: spheres and boxes the path bends around inside the tube (``report.collision_free`` is
     False when it cannot). Raises ValueError or TypeError naming the argument on bad input.
     """
@@ -109,6 +121,10 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     mean, v = nominal.position(t0 + t)
     q = nominal.orientation(t0 + t, None if cur is None else cur.q)
     p, v, q = _joined(t, mean, v, q, cur, H)
+    steps = nominal.step(t0 + t)
+    channels = nominal.discrete(steps)
+    if grasp_at is not None and GRIPPER in channels:
+        p, v = bend_to_grasp(t, p, v, channels[GRIPPER], _point(grasp_at, "grasp_at"), t_from=H)
     cov = nominal.covariance(t0 + t)
     after = t >= H
     obstacles = tuple(obstacles)
@@ -118,9 +134,8 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided)
-    steps = nominal.step(t0 + t)
     stiffness, rotational = _stiffness(nominal, limits)
-    return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(nominal.discrete(steps)), cov=cov,
+    return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
                      stiffness=nominal.between(stiffness, t0 + t), rotational_stiffness=nominal.between(rotational, t0 + t),
                      tube_step=steps, report=report, rate_hz=rate_hz)
 
