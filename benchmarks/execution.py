@@ -82,8 +82,10 @@ def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     """One execution from step 0 in ``scene``: the figures of one environment."""
     from pft.execute import plan_execution
+    from pft.execute.grasp import grasp_target
     tube = entry.tube_for(scene.initial)
     ex = plan_execution(tube, rate_hz=es.RATE)
+    ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial))
     es.check_reachable(ex.p[-1], ex.q[-1])
     rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True)
     run = es.track(rig, ex.setpoints(), scene.held)

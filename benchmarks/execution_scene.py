@@ -62,13 +62,14 @@ def objects_of(state: State, held: str | None = None, at: np.ndarray | None = No
 def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool = False):
     """A lockstep WAM with ``scene``'s objects, its tool placed by IK at ``p`` (3,) m, ``q`` (4,).
 
-    ``carry_from_start``: the held object starts in the hand, where the test demonstration holds it
-    relative to the tool (the first closed-gripper setpoint welds it)."""
+    ``carry_from_start``: if the test demonstration starts holding its object, the object starts in the
+    hand, where the demonstration holds it relative to the tool (the first closed-gripper setpoint welds
+    it); an object grasped later stays where the scene has it."""
     from drivers.wam.ik import WamIK
     from drivers.wam.lockstep import LockstepRig
     initial = scene.initial
     at = None
-    if carry_from_start and scene.held is not None:
+    if carry_from_start and scene.held is not None and scene.demo.D["gripper"][0] == 1:
         at = np.asarray(p) + initial.P[initial.index(scene.held)] - initial.P[0]
     q0 = WamIK().solve(np.asarray(p, float), np.asarray(q, float))
     return LockstepRig(table=True, hand=True, objects=objects_of(initial, scene.held, at), q0=q0)

@@ -44,7 +44,10 @@ Scene, in the table frame of :mod:`pft.datasets.world3d` (z up, table top at
 ``z = table_z``, workspace in front along +x): a fixed table and the objects of
 :data:`OBJECT_GEOMS`, placed by name at ``(x, y)`` on the table or at a given
 centre ``(x, y, z)``; the free ones (:data:`FREE_OBJECTS`) can be pushed and
-grasped. Arm links collide with the table and the objects, not with each other.
+grasped. Arm links collide with the table and the objects, not with each other; objects collide with
+the table and the arm, not with each other: world3d lays objects out 0.13 m apart by centre with no
+sizes, closer than these bodies' footprints (the bin's is 24 × 20 cm), and bodies that start
+interpenetrating are thrown apart.
 """
 
 from __future__ import annotations
@@ -197,7 +200,7 @@ def mjcf(objects: dict[str, tuple[float, ...]] | None = None, *, table_z: float 
     scene, welds = "", ""
     if table:
         scene = (f'<body name="table" pos="0.65 0 {table_z - 0.02:.6g}">'
-                 '<geom class="object" type="box" size="0.4 0.7 0.02" rgba="0.7 0.6 0.5 1"/></body>'
+                 '<geom class="table" type="box" size="0.4 0.7 0.02" rgba="0.7 0.6 0.5 1"/></body>'
                  + _objects_xml(objects, table_z))
         welds = "".join(f'<weld name="grasp_{n}" body1="{HAND_BODY}" body2="{n}" active="false"/>'
                         for n in objects if n in FREE_OBJECTS)
@@ -207,7 +210,8 @@ def mjcf(objects: dict[str, tuple[float, ...]] | None = None, *, table_z: float 
   <default>
     <default class="link"><geom contype="1" conaffinity="2" rgba="0.85 0.85 0.85 1" density="0"/></default>
     <default class="visual"><geom contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1" density="0"/></default>
-    <default class="object"><geom contype="2" conaffinity="3" friction="1 0.01 0.001"/></default>
+    <default class="object"><geom contype="2" conaffinity="1" friction="1 0.01 0.001"/></default>
+    <default class="table"><geom contype="1" conaffinity="3" friction="1 0.01 0.001"/></default>
   </default>
   <worldbody>
     <light pos="0 0 2" dir="0 0 -1"/>

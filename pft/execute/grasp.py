@@ -5,9 +5,10 @@ grasp in between (``ball_to_bin``: close on the ball, carry it to the bin) lands
 it, which need not be on the object. :func:`bend_to_grasp` adds to the path a displacement
 ``d · w(t)`` with ``d = target − p(t_c)`` at the closing sample ``t_c``::
 
-    w = s((t − t_a) / (t_c − t_a))   for t_a ≤ t < t_c      (0 before t_a: the join, or the start)
-    w = 1                            while the hand stays closed in place
-    w = 1 − s((t − t_h) / (t_e − t_h)) after, to 0 at t_e  (the next opening, or the end)
+    w = s((t − t_a) / (t_c − t_a))   for t_a ≤ t < t_c   (t_a: the join's end, or BEND_TIME before t_c)
+    w = 1                            while the hand stays closed in place, until t_h
+    w = 1 − s((t − t_h) / τ)         after, to 0 at t_h + τ, τ = min(BEND_TIME, t_e − t_h)
+                                     (t_e: the next opening, or the end)
 
 with the minimum-jerk ``s(u) = 10u³ − 15u⁴ + 6u⁵``, so position, velocity and acceleration stay
 continuous and the anchored start and end are untouched. :func:`grasp_object` names the object to close
@@ -22,6 +23,7 @@ from ..trajectory import State
 
 GRASP_REACH = 0.15   # m: an object farther than this from the planned closing point is not the one grasped
 STILL_SPEED = 0.02   # m/s: the hand counts as staying in place below this speed after closing
+BEND_TIME = 0.5      # s at most the bend takes to rise before the closing and to fall after the hand moves on
 
 
 def closing_sample(grip: np.ndarray | None) -> int | None:
@@ -48,10 +50,11 @@ def _smooth(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bend_to_grasp(t: np.ndarray, p: np.ndarray, v: np.ndarray, grip: np.ndarray, target: np.ndarray,
-                  t_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                  t_from: float = 0.0, bend_time: float = BEND_TIME) -> tuple[np.ndarray, np.ndarray]:
     """Positions and velocities ``(T, 3)`` bent so the hand is at ``target (3,)`` m when ``grip (T,)`` closes.
 
-    ``t (T,)`` s, ``p``, ``v (T, 3)`` m, m/s; the bend starts at ``t_from`` s (after a join). Unchanged
+    ``t (T,)`` s, ``p``, ``v (T, 3)`` m, m/s; the bend starts at ``t_from`` s (after a join), or
+    ``bend_time`` s before the closing if later, and falls over at most ``bend_time`` s. Unchanged
     when the gripper never closes after ``t_from``. See the module docstring for the weight."""
     c = closing_sample(grip)
     if c is None or t[c] <= t_from:
@@ -61,12 +64,24 @@ def bend_to_grasp(t: np.ndarray, p: np.ndarray, v: np.ndarray, grip: np.ndarray,
     e = c + int(opens[0]) if len(opens) else len(t) - 1
     moving = np.flatnonzero(np.linalg.norm(v[c:e + 1], axis=1) > STILL_SPEED)
     h = c + int(moving[0]) if len(moving) else e
-    rise, drise = _smooth((t - t_from) / (t[c] - t_from))
+    t_a = max(t_from, t[c] - bend_time)
+    rise, drise = _smooth((t - t_a) / (t[c] - t_a))
     w = np.where(t < t[c], rise, 1.0)
-    dw = np.where(t < t[c], drise / (t[c] - t_from), 0.0)
+    dw = np.where(t < t[c], drise / (t[c] - t_a), 0.0)
     if e > h:
-        fall, dfall = _smooth((t - t[h]) / (t[e] - t[h]))
+        span = min(t[e] - t[h], bend_time)
+        fall, dfall = _smooth((t - t[h]) / span)
         after = t >= t[h]
         w = np.where(after, 1.0 - fall, w)
-        dw = np.where(after, -dfall / (t[e] - t[h]), dw)
+        dw = np.where(after, -dfall / span, dw)
     return p + w[:, None] * d, v + dw[:, None] * d
+
+
+def grasp_target(ex, state: State, reach: float = GRASP_REACH) -> np.ndarray | None:
+    """The centre (3,) m in ``state`` of the object execution ``ex`` closes its gripper on
+    (:func:`grasp_object` at its closing sample), for ``plan_execution(..., grasp_at=...)``; None if none."""
+    c = closing_sample(ex.channels.get("gripper"))
+    if c is None:
+        return None
+    name = grasp_object(state, ex.p[c], reach)
+    return None if name is None else np.asarray(state.P[state.index(name)], float).copy()
