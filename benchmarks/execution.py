@@ -100,9 +100,10 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     from pft import Recognizer
     from pft.datasets.world3d import SAMPLE_PERIOD
     from pft.execute import Current, plan_execution
+    from pft.execute.grasp import grasp_target
     demo = scene.demo
     es.check_reachable(demo.P[-1, 0], demo.Q[-1, 0])
-    rig = es.rig_at(scene, demo.P[0, 0], demo.Q[0, 0])
+    rig = es.rig_at(scene, demo.P[0, 0], demo.Q[0, 0], carry_from_start=True)
     initial = es.sim_state(rig, scene.initial, 0.0)
     rec = Recognizer(library, initial)
     rig.physics.set_operator(es.demo_operator(demo, rig.physics.t))
@@ -115,8 +116,11 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     n_star = int(result.matched[scene.motion])
     p_now, q_now = rig.tool()
     tube = entry.tube_for(initial)
-    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star,
-                        current=Current(p_now, rig.physics.tool_velocity(), q_now))
+    current = Current(p_now, rig.physics.tool_velocity(), q_now)
+    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current)
+    if rig.physics.grasped is None:   # the grasp is still to come: on the object where it is now
+        now = es.sim_state(rig, scene.initial, rig.physics.t)
+        ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, grasp_at=grasp_target(ex, now))
     free = plan_execution(tube, rate_hz=es.RATE)
     own = float(np.max(np.linalg.norm(np.diff(free.p, axis=0), axis=1)))
     steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)

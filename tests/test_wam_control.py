@@ -120,7 +120,6 @@ def test_the_operator_guides_the_compensated_arm_and_the_state_follows():
 
 
 def test_torque_and_velocity_limits_clip():
-    c = WamController(clock=lambda: 0.0)
     far = np.array([1.5, 1.5, 1.5])
     c.command(CommandMessage(robot="wam1", execution=1, seq=0, t=0.0, p=list(far), q=[1.0, 0, 0, 0],
                              stiffness=[5 * MAX_STIFFNESS, 0, 0, 0, 5 * MAX_STIFFNESS, 0, 0, 0, 5 * MAX_STIFFNESS],
@@ -132,7 +131,6 @@ def test_torque_and_velocity_limits_clip():
     assert c.counters["torque_clipped"] == 1 and c.counters["force_clipped"] == 1
     assert np.all(np.linalg.eigvalsh(c.setpoint.K) <= MAX_STIFFNESS + 1e-6)
     # joint 1 turning at 1.2 × its limit: its torque brakes (opposes the motion) whatever the setpoint asks
-    c = WamController(clock=lambda: 0.0)
     q = READY7.copy()
     for k in range(60):
         q = q + np.eye(7)[0] * 1.2 * VELOCITY_LIMIT[0] * c.dt
@@ -147,7 +145,6 @@ def test_torque_and_velocity_limits_clip():
 
 
 def test_a_joint_near_its_limit_is_pushed_back():
-    c = WamController(clock=lambda: 0.0)
     q = READY7.copy()
     q[0] = c.upper[0] - 0.02
     c._kinematics(q)
@@ -211,3 +208,39 @@ def test_setpoints_arrive_from_zenoh():
         time.sleep(0.2)
         sub.undeclare()
     assert len(got) == 1 and got[0].execution == 2 and got[0].p == [0.5, 0.0, 0.2]
+
+
+def _circle_error(rig: Rig, k: float = 500.0, radius: float = 0.08, period: float = 1.5, seconds: float = 3.0):
+    """RMS distance (m) of the tool from a setpoint going round a horizontal circle, its velocity fed forward."""
+    p0, q0 = rig.tool()
+    w = 2 * np.pi / period
+    errors = []
+
+    def command(r: Rig) -> CommandMessage:
+        t = r.clock.now
+        p = p0 + radius * np.array([np.cos(w * t) - 1.0, np.sin(w * t), 0.0])
+        v = radius * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0])
+        r.seq += 1
+        errors.append(np.linalg.norm(r.tool()[0] - p))
+        return CommandMessage(robot=r.robot, execution=1, seq=r.seq, t=t, p=list(p), q=list(q0), velocity=list(v),
+                              stiffness=[k, 0, 0, 0, k, 0, 0, 0, k], rotational_stiffness=[10.0] * 3)
+    rig.run(seconds, command)
+    return float(np.sqrt(np.mean(np.square(errors[len(errors) // 3:]))))
+
+
+def test_the_setpoints_acceleration_is_fed_forward(monkeypatch):
+    """The difference of consecutive setpoints' velocities over their times: a curved path lags less."""
+    import drivers.wam.control as control
+    with_ff = _circle_error(Rig())
+    monkeypatch.setattr(control, "MAX_FEEDFORWARD_ACCEL", 0.0)
+    without = _circle_error(Rig())
+    assert with_ff < 0.8 * without
+    make = lambda t, v, execution=1: CommandMessage(robot="wam1", execution=execution, seq=1, t=t, p=[0.5, 0, 0.3],  # noqa: E731
+                                                    q=[0, 0, 1, 0], velocity=v)
+    monkeypatch.setattr(control, "MAX_FEEDFORWARD_ACCEL", 10.0)
+    first = control._setpoint(make(1.0, [0.0, 0, 0]), 0.0)
+    np.testing.assert_allclose(first.a, 0.0)
+    np.testing.assert_allclose(control._setpoint(make(1.002, [0.004, 0, 0]), 0.0, first).a, [2.0, 0, 0])
+    np.testing.assert_allclose(control._setpoint(make(1.002, [1.0, 0, 0]), 0.0, first).a, [10.0, 0, 0])   # clipped
+    np.testing.assert_allclose(control._setpoint(make(1.5, [0.004, 0, 0]), 0.0, first).a, 0.0)    # too far apart
+    np.testing.assert_allclose(control._setpoint(make(1.002, [0.004, 0, 0], 2), 0.0, first).a, 0.0)  # another execution

@@ -6,12 +6,15 @@ is that computation, on the host's own MuJoCo copy of :mod:`drivers.wam.model`
 (the arm alone)::
 
     τ = Jpᵀ F + Jrᵀ M + g(q) + N (k_n (q_rest − q) − d_n q̇) − d_j q̇
-    F = clip(K (p_d − p) + D (v_d − ṗ), F_MAX)          K: the command's 3 × 3, N/m
+    F = clip(K (p_d − p) + D (v_d − ṗ) + m a_d, F_MAX)  K: the command's 3 × 3, N/m
     M = R diag(k_r) Rᵀ e_r − D_r ω                       e_r: rotation vector to q_d (sign-invariant)
 
 ``g(q)`` is MuJoCo's ``qfrc_bias`` at zero velocity (gravity alone); ``N`` is
 the null space of the tool Jacobian; ``D = 2 ζ √(m K)`` with ``m`` the mean
-translational operational-space inertia; ``q̇`` is a first-order low-pass of
+translational operational-space inertia; ``a_d`` the setpoints' acceleration, the difference of
+consecutive setpoints' velocities of one execution over their times ``t`` (at most
+``FEEDFORWARD_GAP`` s apart, else 0; clipped to ``MAX_FEEDFORWARD_ACCEL``), so a curved path is
+not followed with the lag ``m a / K``; ``q̇`` is a first-order low-pass of
 the position differences (libbarrett's ``joint_velocity_filter``, 180 rad/s).
 
 Modes (``status`` detail ``control.mode``):
@@ -70,22 +73,27 @@ LIMIT_KP = 200.0              # N·m/rad inside the zone
 BRAKE_KD = 5.0                # N·m·s/rad per rad/s over the velocity limit
 VELOCITY_CUTOFF = 180.0       # rad/s, libbarrett's joint_velocity_filter omega_p
 DAMPING_RATIO = 1.0
+FEEDFORWARD_GAP = 0.05        # s: setpoints farther apart give no acceleration feed-forward
+MAX_FEEDFORWARD_ACCEL = 10.0  # m/s², ours
 ROT_DAMPING = 0.2             # N·m·s/rad per √(N·m/rad): 2 √(I k_r) for a wrist inertia I of 0.01 kg·m²
 MODES = ("free", "track", "hold", "estop")
 
 
 @dataclass(frozen=True)
 class Setpoint:
-    """One decoded setpoint: position (3,) m, quaternion (4,), velocity (3,) m/s, K (3, 3) N/m and its square
-    root, k_r (3,) N·m/rad, the execution it belongs to and when it arrived (clock seconds)."""
+    """One decoded setpoint: position (3,) m, quaternion (4,), velocity (3,) m/s, acceleration (3,) m/s², K (3, 3)
+    N/m and its square root, k_r (3,) N·m/rad, the execution it belongs to, its stream time ``t`` s and when it
+    arrived (clock seconds)."""
 
     p: np.ndarray
     q: np.ndarray
     v: np.ndarray
+    a: np.ndarray
     K: np.ndarray
     K_sqrt: np.ndarray
     kr: np.ndarray
     execution: int
+    t: float
     received: float
 
 
@@ -200,7 +208,7 @@ class WamController:
             if self.mode != "hold" or self.hold_reason != "command":
                 self._hold(q, "command")
         else:
-            self.setpoint = _setpoint(msg, received)
+            self.setpoint = _setpoint(msg, received, self.setpoint)
             self.mode, self.hold_reason = "track", ""
 
     def _hold(self, q: np.ndarray, reason: str) -> None:
@@ -236,7 +244,7 @@ class WamController:
         self._mj.mju_mat2Quat(quat, self.data.site_xmat[self._site])
         twist = J @ self._qd
         m = self._translational_mass(J)
-        F = sp.K @ (sp.p - p) + 2 * DAMPING_RATIO * np.sqrt(m) * sp.K_sqrt @ (sp.v - twist[:3])
+        F = sp.K @ (sp.p - p) + 2 * DAMPING_RATIO * np.sqrt(m) * sp.K_sqrt @ (sp.v - twist[:3]) + m * sp.a
         norm = np.linalg.norm(F)
         if norm > F_MAX:
             F *= F_MAX / norm
@@ -282,12 +290,23 @@ class WamController:
                 "torque_nm": np.round(self.tau, 3).tolist()}
 
 
-def _setpoint(msg: CommandMessage, received: float) -> Setpoint:
+def _acceleration(msg: CommandMessage, v: np.ndarray, prev: Setpoint | None) -> np.ndarray:
+    """The feed-forward acceleration (3,) m/s² from the previous setpoint of the same execution (module docstring)."""
+    dt = None if prev is None or prev.execution != msg.execution else msg.t - prev.t
+    if dt is None or not 0.0 < dt <= FEEDFORWARD_GAP:
+        return np.zeros(3)
+    a = (v - prev.v) / dt
+    norm = float(np.linalg.norm(a))
+    return a * (MAX_FEEDFORWARD_ACCEL / norm) if norm > MAX_FEEDFORWARD_ACCEL else a
+
+
+def _setpoint(msg: CommandMessage, received: float, prev: Setpoint | None = None) -> Setpoint:
     K = np.asarray(msg.stiffness, dtype=float).reshape(3, 3)
     w, V = np.linalg.eigh(0.5 * (K + K.T))
     K = (V * np.clip(w, 0.0, MAX_STIFFNESS)) @ V.T
     kr = np.clip(np.asarray(msg.rotational_stiffness, dtype=float), 0.0, MAX_ROT_STIFFNESS)
     q = np.asarray(msg.q, dtype=float)
     K_sqrt = (V * np.sqrt(np.clip(w, 0.0, MAX_STIFFNESS))) @ V.T
-    return Setpoint(np.asarray(msg.p, float), q / np.linalg.norm(q), np.asarray(msg.velocity, float), K, K_sqrt,
-                    kr, msg.execution, received)
+    v = np.asarray(msg.velocity, float)
+    return Setpoint(np.asarray(msg.p, float), q / np.linalg.norm(q), v, _acceleration(msg, v, prev), K, K_sqrt,
+                    kr, msg.execution, float(msg.t), received)
