@@ -3,11 +3,12 @@
 Protocol. Each task of :data:`pft.datasets.world3d.MOTIONS` (the WAM set and the rest) is learned from
 10 demonstrations in random scenes (``pft bench world3d``'s number; seeds from ``--seed``), then run in
 ``--n`` new random environments whose seeds (``TEST_SEED`` + i) no demonstration used, the first test
-demonstration of each giving the scene's initial state. Nothing is tuned on them. The WAM's base is
-world3d's world frame (the table top at z = 0, the workspace in front along +x), unchanged: every start
-is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unreachable``.
+demonstration of each giving the scene's initial state. Nothing is tuned on them. The WAM stands on its
+mount (:data:`drivers.wam.kinematics.MOUNT7` in world3d's table frame, chosen on scene seeds 1000–1074);
+every start is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unreachable``.
 
-* ``tasks``: ``entry.tube_for(initial state)`` → ``plan_execution`` at 500 Hz → one setpoint per
+* ``tasks``: ``entry.tube_for(initial state)`` → ``plan_execution`` at 500 Hz (a grasp in mid-motion
+  bent onto the state's object nearest the closing point, :mod:`pft.execute.grasp`) → one setpoint per
   cycle through :class:`~drivers.wam.lockstep.LockstepRig` (adapter, impedance controller with the
   execution's stiffness, CAN frames, simulator, MuJoCo), scene objects as bodies, a carried object
   welded by the hand. ``success``: the simulated tool, after holding the last setpoint 0.5 s, within
@@ -16,9 +17,13 @@ is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unre
   position at that sample; ``tracking_rms_m``: simulated vs commanded position.
 * ``from_partial``: the operator spring of :mod:`drivers.wam.physics` plays the test demonstration on
   the gravity-compensated arm and lets go at a random 30–60 %; ``pft.Recognizer`` (every task learned)
-  runs on the simulated states at 50 Hz; its matched step n* of the true task and the simulated pose
-  start ``plan_execution(start=n*, current=...)``. ``max_jump_ratio``: the largest commanded step (from
-  the simulated pose on) over the tube's own largest step at 500 Hz.
+  runs on the simulated states at 50 Hz. The take-over is executed for the operator's task, as an
+  operator accepting the offer for the task they are doing (``pft execute ROBOT LABEL --from now``):
+  the recognizer's matched step n* *for that label* and the simulated pose start
+  ``plan_execution(start=n*, current=...)``; ``recognized``, whether the recognizer's own best label
+  at the stop was that task, is reported beside it (issue 17's figure, not this one).
+  ``max_jump_ratio``: the largest commanded step (from the simulated pose on) over the tube's own
+  largest step at 500 Hz.
 * ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path, 25–75 % of the way and at least
   radius + 3 cm from start and goal; pft (a refused plan counts as a failure in both figures) against
   movement_primitives' DMP with its obstacle coupling term, run with the same orientation, gripper and
@@ -370,7 +375,9 @@ def obstacle_summary(rows: list) -> dict[str, Any]:
 
 
 def _protocol(args, tasks) -> str:
-    return (f"execution in MuJoCo through the WAM's CAN protocol (LockstepRig, 500 Hz): {len(tasks)} world3d tasks, "
+    from drivers.wam.kinematics import MOUNT7
+    return (f"execution in MuJoCo through the WAM's CAN protocol (LockstepRig, 500 Hz), the WAM's base at "
+            f"{MOUNT7.tolist()} m in the table frame: {len(tasks)} world3d tasks, "
             f"each learned from {N_TRAIN} demonstrations (seed {args.seed}), run in {args.n} new random environments "
             f"(seeds {TEST_SEED}+, no demonstration's), {args.n_trials or args.n} from_partial and obstacle trials; success = simulated tool within 2 cm of the tube's end after "
             f"{es.SETTLE:g} s and the carried object where it belongs; in tube = Mahalanobis <= 3")
@@ -381,9 +388,11 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
     for task, r in doc["tasks"].items():
         t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"])
     fp = doc["from_partial"]
-    partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %, pft finishes "
-                    "from the recognizer's n*", ["n", "success", "max_jump_ratio", "recognized"])
-    partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"))
+    partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %; pft finishes "
+                    "the operator's task (the offer accepted for that label) from the recognizer's n* for that label; "
+                    "recognized = the recognizer's own best label at the stop was that task (issue 17's figure)",
+                    ["n", "success", "max_jump_ratio", "recognized", "unreachable"])
+    partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes",
                       ["method", "n", "collision_free", "success", "mean_mahalanobis", "refused"])
     for method in ("pft", "dmp"):

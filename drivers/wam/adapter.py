@@ -12,7 +12,7 @@ since it was identified) also polls the hand group; the hand is ``closed``
 
 A CAN bus carries no object poses, so the scene's objects are given to the
 adapter (``objects``: name → position (3,) m and orientation (4,) [w, x, y, z],
-the base frame, as a calibrated table layout or a mocap system would give
+the table frame (drivers.wam.model: the mount), as a calibrated table layout or a mocap system would give
 them) and every state sample carries them after the effector, in that order.
 
 Faults never stop the loop. Error frames, frames of the wrong length,
@@ -84,7 +84,7 @@ class WamAdapter:
     reply_timeout : float, optional
         Seconds to wait for the position replies of one cycle; default 60 % of the period.
     objects : dict name → (p (3,), q (4,) [w, x, y, z]), optional
-        Fixed scene objects published with the effector in every state sample (base frame, m).
+        Fixed scene objects published with the effector in every state sample (table frame, m).
     """
 
     def __init__(self, bus: can.BusABC, model: WamModel, sink: Sink, *, rate: float = 500.0,
