@@ -120,6 +120,7 @@ def test_the_operator_guides_the_compensated_arm_and_the_state_follows():
 
 
 def test_torque_and_velocity_limits_clip():
+    c = WamController(clock=lambda: 0.0)
     far = np.array([1.5, 1.5, 1.5])
     c.command(CommandMessage(robot="wam1", execution=1, seq=0, t=0.0, p=list(far), q=[1.0, 0, 0, 0],
                              stiffness=[5 * MAX_STIFFNESS, 0, 0, 0, 5 * MAX_STIFFNESS, 0, 0, 0, 5 * MAX_STIFFNESS],
@@ -131,6 +132,7 @@ def test_torque_and_velocity_limits_clip():
     assert c.counters["torque_clipped"] == 1 and c.counters["force_clipped"] == 1
     assert np.all(np.linalg.eigvalsh(c.setpoint.K) <= MAX_STIFFNESS + 1e-6)
     # joint 1 turning at 1.2 × its limit: its torque brakes (opposes the motion) whatever the setpoint asks
+    c = WamController(clock=lambda: 0.0)
     q = READY7.copy()
     for k in range(60):
         q = q + np.eye(7)[0] * 1.2 * VELOCITY_LIMIT[0] * c.dt
@@ -145,6 +147,7 @@ def test_torque_and_velocity_limits_clip():
 
 
 def test_a_joint_near_its_limit_is_pushed_back():
+    c = WamController(clock=lambda: 0.0)
     q = READY7.copy()
     q[0] = c.upper[0] - 0.02
     c._kinematics(q)
