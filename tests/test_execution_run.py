@@ -73,3 +73,14 @@ def test_a_stream_after_its_first_setpoint_sends_every_other_sample_once_in_orde
     for m in (sent[0], sent[ROWS_CHUNK], sent[-2]):
         i = m.seq
         assert np.allclose(m.p, ex.p[i]) and np.allclose(m.stiffness, ex.stiffness[i].ravel()) and m.t == ex.t[i]
+
+
+def test_the_executor_closes_a_grasp_still_to_come_on_the_scenes_object(ball):
+    from execute_scene import scene
+    from pft.execute.grasp import closing_sample
+    initial = scene("ball_to_bin")
+    planned = plan_resolved(Resolved(ball, None, None, (), initial), 500.0)
+    c = closing_sample(planned.channels["gripper"])
+    np.testing.assert_allclose(planned.p[c], initial.P[initial.index("ball")], atol=1e-9)
+    as_tube = plan_resolved(Resolved(ball, None, None, ()), 500.0)   # no scene: the grasp where the tube has it
+    assert np.linalg.norm(as_tube.p[c] - planned.p[c]) > 1e-3
