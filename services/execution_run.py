@@ -121,6 +121,7 @@ def first_setpoint(resolved: Resolved) -> dict | None:
 
 
 ROWS_CHUNK = 500   # samples converted to lists at a time, as the stream reaches them
+TRACKING_LAG_S = 0.25   # s the arm may lag its setpoints before a pose away from them counts as the operator's
 
 
 class ExecutionRun:
@@ -212,12 +213,16 @@ class ExecutionRun:
             self.finish("failed", f"{type(exc).__name__}: {exc}")
 
     def operator_pushed(self, state: State, now: float, sigma: float, hold_s: float, floor_m: float) -> bool:
-        """Whether the effector has stayed more than ``sigma`` out of the tube for ``hold_s`` (s) by ``now``."""
+        """Whether the effector has stayed more than ``sigma`` out of the tube for ``hold_s`` (s) by ``now``: away
+        from every sample due over the last :data:`TRACKING_LAG_S`, so an arm that lags its setpoints (a loaded
+        host, a fast segment) is not taken for an operator pushing it."""
         ex = self.execution
         i = ex.sample_at(now - self.t0)
-        d = state.P[0, :3] - ex.p[i]
-        cov = ex.cov[i] + np.eye(3) * floor_m ** 2
-        outside = float(d @ np.linalg.solve(cov, d)) > sigma * sigma
+        j = ex.sample_at(now - self.t0 - TRACKING_LAG_S)
+        d = state.P[0, :3] - ex.p[j:i + 1]
+        cov = ex.cov[j:i + 1] + np.eye(3) * floor_m ** 2
+        maha = np.einsum("ki,ki->k", d, np.linalg.solve(cov, d[..., None])[..., 0])
+        outside = bool(maha.min() > sigma * sigma)
         if not outside:
             self._outside_since = None
             return False

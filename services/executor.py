@@ -7,8 +7,9 @@ Per robot it follows three topics and answers two queries:
 * ``pft/robots/{robot}/tubes`` gives the tubes of the current episode's environment (the recognizer's);
 * ``pft/robots/{robot}/state`` gives the robot's pose, from which an execution joins its tube, and against which
   the operator's upper hand is checked: while an execution runs, a pose more than ``override_sigma`` standard
-  deviations out of the tube (Mahalanobis, covariance floored at ``override_floor_m``) for ``override_hold_s``
-  stops it, and the stop is reported;
+  deviations out of the tube (Mahalanobis, covariance floored at ``override_floor_m``) from every setpoint due over
+  the last ``TRACKING_LAG_S`` (:mod:`services.execution_run`) for ``override_hold_s`` stops it, and the stop is
+  reported;
 * ``get pft/robots/{robot}/execute`` (payload :class:`~services.schema.ExecuteRequest`) plans the execution
   (:func:`pft.execute.plan_execution`), answers its summary, and streams its setpoints on
   ``pft/robots/{robot}/command`` at ``rate_hz``; ``get pft/robots/{robot}/cancel`` stops it;

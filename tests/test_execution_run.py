@@ -84,3 +84,22 @@ def test_the_executor_closes_a_grasp_still_to_come_on_the_scenes_object(ball):
     np.testing.assert_allclose(planned.p[c], initial.P[initial.index("ball")], atol=1e-9)
     as_tube = plan_resolved(Resolved(ball, None, None, ()), 500.0)   # no scene: the grasp where the tube has it
     assert np.linalg.norm(as_tube.p[c] - planned.p[c]) > 1e-3
+
+
+def test_an_arm_that_lags_its_setpoints_is_not_taken_for_the_operator(ball):
+    from pft.trajectory import State
+    from services.execution_run import TRACKING_LAG_S
+    ex = plan_resolved(Resolved(ball, None, None, ()), 500.0)
+    run = ExecutionRun("wam1", 1, "ball_to_bin", ex, lambda topic, data: None, lambda event: None)
+    speed = np.linalg.norm(np.diff(ex.p, axis=0), axis=1) / np.diff(ex.t)
+    i = int(np.argmax(speed))                   # the fastest sample: lagging there is the farthest behind
+    now = ex.t[i]
+
+    def pushed(p, at):
+        state = State(0.0, np.asarray(p, float)[None], ex.q[i][None], names=("effector",))
+        return run.operator_pushed(state, at, 1.0, 0.0, 0.001)
+    behind = ex.p[ex.sample_at(now - 0.8 * TRACKING_LAG_S)]             # on the path, 0.2 s behind
+    d = behind - ex.p[i]
+    assert d @ np.linalg.solve(ex.cov[i] + np.eye(3) * 1e-6, d) > 1.0   # out of the tube at the sample due now
+    assert not pushed(behind, now)
+    assert pushed(ex.p[i] + np.array([0.0, 0.0, 0.2]), now)              # 20 cm off the path: the operator
