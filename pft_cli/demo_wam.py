@@ -47,7 +47,7 @@ def operator_motion(traj, share: float):
     """The operator's joint motion: ready pose → the trajectory's start, a hold, ``share`` of the trajectory by
     IK, a hold there (the operator stops the arm before letting go of it).
 
-    ``traj`` is a world3d demonstration (effector row 0, base frame, m); returns the
+    ``traj`` is a world3d demonstration (effector row 0, table frame, m); returns the
     :class:`~drivers.motion.JointMotion` and the time (s) the operator lets go.
     """
     from drivers.motion import JointMotion
@@ -77,7 +77,7 @@ def learned_end(demos, traj) -> tuple[str, np.ndarray]:
     """The task's end in ``traj``'s scene: the demonstrations' mean effector end in the frame of the object
     nearest to it (at the start: a carried object does not count), placed on that object in ``traj``.
 
-    Returns the object's name and the end (3,), base frame, m.
+    Returns the object's name and the end (3,), table frame, m.
     """
     from pft.geometry import quat_to_matrix
 

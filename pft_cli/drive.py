@@ -81,7 +81,8 @@ def _add_wam(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--watchdog", type=float, default=d["watchdog"],
                    help="with --control: seconds without a fresh setpoint before holding (default %(default)s)")
     p.add_argument("--object", action="append", default=[], metavar="NAME=X,Y,Z[,QW,QX,QY,QZ]",
-                   help="a scene object published in every state sample, base frame, m (repeatable)")
+                   help="a scene object published in every state sample, in the table frame (the WAM on its mount, "
+                        "drivers.wam.kinematics.MOUNT7), m (repeatable)")
     _finish(p, d, _wam)
 
 
