@@ -212,17 +212,22 @@ class ExecutionRun:
             log.exception("%s: execution %d failed", self.robot, self.number)
             self.finish("failed", f"{type(exc).__name__}: {exc}")
 
+    def _away(self, p: np.ndarray, j: int, k: int, sigma: float, floor_m: float) -> bool:
+        """Whether ``p (3,)`` is more than ``sigma`` (Mahalanobis) from every sample ``j..k−1`` (True if none)."""
+        d = p - self.execution.p[j:k]
+        cov = self.execution.cov[j:k] + np.eye(3) * floor_m ** 2
+        maha = np.einsum("ki,ki->k", d, np.linalg.solve(cov, d[..., None])[..., 0])
+        return bool(maha.size == 0 or maha.min() > sigma * sigma)
+
     def operator_pushed(self, state: State, now: float, sigma: float, hold_s: float, floor_m: float) -> bool:
         """Whether the effector has stayed more than ``sigma`` out of the tube for ``hold_s`` (s) by ``now``: away
         from every sample due over the last :data:`TRACKING_LAG_S`, so an arm that lags its setpoints (a loaded
         host, a fast segment) is not taken for an operator pushing it."""
         ex = self.execution
         i = ex.sample_at(now - self.t0)
-        j = ex.sample_at(now - self.t0 - TRACKING_LAG_S)
-        d = state.P[0, :3] - ex.p[j:i + 1]
-        cov = ex.cov[j:i + 1] + np.eye(3) * floor_m ** 2
-        maha = np.einsum("ki,ki->k", d, np.linalg.solve(cov, d[..., None])[..., 0])
-        outside = bool(maha.min() > sigma * sigma)
+        outside = self._away(state.P[0, :3], i, i + 1, sigma, floor_m)   # the common case: on the sample due now
+        if outside:
+            outside = self._away(state.P[0, :3], ex.sample_at(now - self.t0 - TRACKING_LAG_S), i, sigma, floor_m)
         if not outside:
             self._outside_since = None
             return False
