@@ -25,11 +25,12 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .._validate import as_float_array, check_finite, check_shape
 from ..geometry import qcontinuous, qmul
 from ..tube import FlowTube
 from . import compliance
-from .grasp import bend_to_grasp
 from .execution import GRIPPER, Current, Execution, Report
+from .grasp import bend_to_grasp
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
 from .obstacles import Obstacle, avoid, feasibility
@@ -51,9 +52,10 @@ def _check(tube: Any, rate_hz: Any, start: Any, limits: Any) -> tuple[float, int
 
 
 def _point(value: Any, name: str) -> np.ndarray:
-    p = np.asarray(value, dtype=float)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise ValueError(f"{name}: expected a finite position (3,) in m, got {value!r}")
+    """``value`` as a finite position (3,) m; the edge's errors name ``name``."""
+    p = as_float_array(value, name)
+    check_shape(p, (3,), name)
+    check_finite(p, name)
     return p
 
 
