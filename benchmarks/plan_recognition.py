@@ -33,6 +33,13 @@ the next activity and the first sample since the previous boundary at which
 that activity is reported, absolute: early reports count), ``t_update_s`` (mean
 seconds of one update, wall clock, this process).
 
+Where the errors are (``errors`` in the JSON, per method, fractions of all test samples):
+``activity_accuracy_given_plan`` (the true plan's current activity is the true one: what is left
+once the plan is known), ``wrong_plan`` (the most probable plan is not the true one) and
+``wrong_while_still`` (a wrong activity while the effector moved slower since the previous sample
+than the speed at which ``restart`` counts it as moving, twice its rest speed: the pauses and slow
+ends at a boundary, where positions cannot tell one activity's end from the next one's start).
+
 Cost (``cost`` in the JSON): seconds per update of one recognizer over three plans
 of five activities (``box_bin_ball_x`` and two copies of it under other labels: 15
 activity slots, as three distinct plans of five would have) on the test trials of
@@ -76,19 +83,22 @@ def train(seed: int, *, n_activity_demos: int, n_envs: int, n_train: int):
     return lib
 
 
-def _run_hsmm(lib, trial, kind: str) -> tuple[list[str], list[str], float]:
+def _run_hsmm(lib, trial, kind: str) -> tuple[list[str], list[str], float, list[str]]:
+    """Per sample the best plan's current activity and the best plan, seconds per update, and the
+    true plan's current activity (what the activity would be were the plan known)."""
     from pft.plan.online import PlanRecognizer
 
     states = list(trial.traj.states())
     rec = PlanRecognizer(lib, states[0], durations=kind)
-    acts, plans, spent = [], [], 0.0
+    acts, plans, given, spent = [], [], [], 0.0
     for s in states:
         t0 = time.perf_counter()
         r = rec.update(s)
         spent += time.perf_counter() - t0
         plans.append(r.best)
         acts.append(r.plans[r.best].current if r.best in r.plans else r.best)
-    return acts, plans, spent / len(states)
+        given.append(r.plans[trial.plan].current)
+    return acts, plans, spent / len(states), given
 
 
 def _rest_speed(lib) -> float:
@@ -97,7 +107,8 @@ def _rest_speed(lib) -> float:
                                                       / np.maximum(np.diff(t.time_mean), 1e-9)) for t in tubes]))
 
 
-def _run_restart(lib, trial, rest: float) -> tuple[list[str], list[str], float]:
+def _run_restart(lib, trial, rest: float) -> tuple[list[str], list[str], float, list[str]]:
+    """As :func:`_run_hsmm`; its activities do not depend on its plan, so the last list is the first."""
     from pft.datasets.plans2d import PLANS
     from pft.recognize import Recognizer
 
@@ -122,7 +133,7 @@ def _run_restart(lib, trial, rest: float) -> tuple[list[str], list[str], float]:
         acts.append(r.best)
         plans.append(max(counts, key=counts.get))
         prev = s
-    return acts, plans, spent / len(states)
+    return acts, plans, spent / len(states), acts
 
 
 def _delays(acts: list[str], truth: np.ndarray, sequence: tuple[str, ...], t: np.ndarray) -> list[float]:
@@ -135,30 +146,47 @@ def _delays(acts: list[str], truth: np.ndarray, sequence: tuple[str, ...], t: np
     return out
 
 
-def evaluate(lib, trials, method: str, rest: float) -> dict:
-    """The JSON fields of ``method`` over ``trials`` (:class:`pft.datasets.plans2d.PlanTrial`)."""
+def _still(trial, rest: float) -> np.ndarray:
+    """Per sample (n_steps,) bool: the effector slower than ``2 · rest`` since the previous sample
+    (``restart``'s speed of a moving effector)."""
+    P, t = trial.traj.P[:, 0], trial.traj.t
+    speed = np.linalg.norm(np.diff(P, axis=0), axis=1) / np.maximum(np.diff(t), 1e-9)
+    return np.concatenate([[True], speed < 2.0 * rest])
+
+
+def evaluate(lib, trials, method: str, rest: float) -> tuple[dict, dict]:
+    """The JSON fields of ``method`` over ``trials`` (:class:`pft.datasets.plans2d.PlanTrial`), and where
+    its activity errors are (the ``errors`` fields, see the module docstring)."""
     from pft.datasets.plans2d import PLANS
     from pft.plan import step_labels
 
     right, total, delays, times = 0, 0, [], []
     plan_ok = {f: [] for f in FRACTIONS}
+    count = dict(given=0, wrong_plan=0, still=0)
     for trial in trials:
         if method == "restart":
-            acts, plans, dt = _run_restart(lib, trial, rest)
+            acts, plans, dt, given = _run_restart(lib, trial, rest)
         else:
-            acts, plans, dt = _run_hsmm(lib, trial, "gamma" if method == "pft" else "geometric")
+            acts, plans, dt, given = _run_hsmm(lib, trial, "gamma" if method == "pft" else "geometric")
         seq = PLANS[trial.plan]
-        truth = [seq[i] for i in step_labels(trial.truth, trial.traj.n_steps)]
-        right += sum(a == b for a, b in zip(acts, truth))
+        truth = np.array([seq[i] for i in step_labels(trial.truth, trial.traj.n_steps)])
+        ok = np.array(acts) == truth
+        right += int(ok.sum())
         total += len(truth)
+        count["given"] += int((np.array(given) == truth).sum())
+        count["wrong_plan"] += int((np.array(plans) != trial.plan).sum())
+        count["still"] += int((~ok & _still(trial, rest)).sum())
         for f in FRACTIONS:
             plan_ok[f].append(plans[max(int(np.ceil(f / 100 * len(plans))) - 1, 0)] == trial.plan)
         delays += _delays(acts, trial.truth, seq, trial.traj.t)
         times.append(dt)
-    return {"activity_accuracy": right / total,
-            "plan_accuracy": {str(f): float(np.mean(v)) for f, v in plan_ok.items()},
-            "transition_delay_s": {"median": float(np.median(delays)), "p90": float(np.quantile(delays, 0.9))},
-            "t_update_s": float(np.mean(times))}
+    result = {"activity_accuracy": right / total,
+              "plan_accuracy": {str(f): float(np.mean(v)) for f, v in plan_ok.items()},
+              "transition_delay_s": {"median": float(np.median(delays)), "p90": float(np.quantile(delays, 0.9))},
+              "t_update_s": float(np.mean(times))}
+    errors = {"activity_accuracy_given_plan": count["given"] / total, "wrong_plan": count["wrong_plan"] / total,
+              "wrong_while_still": count["still"] / total}
+    return result, errors
 
 
 def _three_plans(lib):
@@ -211,7 +239,9 @@ def run(args: argparse.Namespace) -> Report:
     trials = [t for j, p in enumerate(PLANS) for t in generate_plan(p, size["n_test"], n_keyed=0,
                                                                      rng=args.seed + 10_000 + j)]
     rest = _rest_speed(lib)
-    results = {m: evaluate(lib, trials, m, rest) for m in METHODS}
+    evaluated = {m: evaluate(lib, trials, m, rest) for m in METHODS}
+    results = {m: r for m, (r, _) in evaluated.items()}
+    errors = {m: e for m, (_, e) in evaluated.items()}
     spend = cost(lib, [t for t in trials if t.plan == COST_PLAN])
     table = Table("Online plan recognition, plans of Table 7.4 (plans2d)",
                   ["method", "activity acc", "plan acc 25%", "plan acc 50%", "plan acc 100%", "delay median s",
@@ -222,12 +252,17 @@ def run(args: argparse.Namespace) -> Report:
     costs = Table(f"Cost per update, {spend['plans']} plans of {spend['activities_per_plan']} activities",
                   ["update mean s", "update p99 s", "late / early"])
     costs.add(spend["t_update_s"], spend["p99_s"], spend["late_over_early"])
+    where = Table("Where the activity errors are (fractions of all test samples)",
+                  ["method", "acc given the true plan", "best plan wrong", "wrong while still"])
+    for m, e in errors.items():
+        where.add(m, e["activity_accuracy_given_plan"], e["wrong_plan"], e["wrong_while_still"])
     n_act = {p: len(s) for p, s in PLANS.items()}
     notes = [f"{len(trials)} test trials ({size['n_test']} per plan, seeds {args.seed + 10_000}+), plans trained on "
              f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+), activities on demonstrations "
              f"of seeds {args.seed + 100}+; activities per plan {n_act}; world3d has no plans yet.",
              "Constants chosen on the runs of --seed 5 and 6 (test seeds 10005-10007), not on these test trials."]
-    return Report("plan-recognition", {"results": results, "cost": spend}, [table, costs], notes)
+    return Report("plan-recognition", {"results": results, "errors": errors, "cost": spend}, [table, where, costs],
+                  notes)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

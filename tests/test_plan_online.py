@@ -176,6 +176,12 @@ def test_bench_document(monkeypatch, library):
         assert set(r["transition_delay_s"]) == {"median", "p90"}
         assert 0.0 <= r["activity_accuracy"] <= 1.0 and r["t_update_s"] > 0
     assert results["pft"]["activity_accuracy"] > 0.8 and results["pft"]["plan_accuracy"]["100"] == 1.0
+    errors = report.data["errors"]
+    assert set(errors) == set(bench.METHODS)
+    for m, e in errors.items():
+        assert set(e) == {"activity_accuracy_given_plan", "wrong_plan", "wrong_while_still"}
+        assert e["activity_accuracy_given_plan"] >= results[m]["activity_accuracy"] - e["wrong_plan"]
+        assert 0.0 <= e["wrong_while_still"] <= 1.0 - results[m]["activity_accuracy"]
     cost = report.data["cost"]
     assert (cost["plans"], cost["activities_per_plan"]) == (3, 5)
     assert 0 < cost["t_update_s"] <= cost["p99_s"] and cost["late_over_early"] > 0
