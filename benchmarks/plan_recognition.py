@@ -35,7 +35,8 @@ seconds of one update, wall clock, this process).
 
 Where the errors are (``errors`` in the JSON, per method, fractions of all test samples):
 ``activity_accuracy_given_plan`` (the true plan's current activity is the true one: what is left
-once the plan is known), ``wrong_plan`` (the most probable plan is not the true one) and
+once the plan is known), ``wrong_under_wrong_plan`` (a wrong activity while the most probable plan is
+not the true one) and
 ``wrong_while_still`` (a wrong activity while the effector moved slower since the previous sample
 than the speed at which ``restart`` counts it as moving, twice its rest speed: the pauses and slow
 ends at a boundary, where positions cannot tell one activity's end from the next one's start).
@@ -174,7 +175,7 @@ def evaluate(lib, trials, method: str, rest: float) -> tuple[dict, dict]:
         right += int(ok.sum())
         total += len(truth)
         count["given"] += int((np.array(given) == truth).sum())
-        count["wrong_plan"] += int((np.array(plans) != trial.plan).sum())
+        count["wrong_plan"] += int((~ok & (np.array(plans) != trial.plan)).sum())
         count["still"] += int((~ok & _still(trial, rest)).sum())
         for f in FRACTIONS:
             plan_ok[f].append(plans[max(int(np.ceil(f / 100 * len(plans))) - 1, 0)] == trial.plan)
@@ -184,8 +185,8 @@ def evaluate(lib, trials, method: str, rest: float) -> tuple[dict, dict]:
               "plan_accuracy": {str(f): float(np.mean(v)) for f, v in plan_ok.items()},
               "transition_delay_s": {"median": float(np.median(delays)), "p90": float(np.quantile(delays, 0.9))},
               "t_update_s": float(np.mean(times))}
-    errors = {"activity_accuracy_given_plan": count["given"] / total, "wrong_plan": count["wrong_plan"] / total,
-              "wrong_while_still": count["still"] / total}
+    errors = {"activity_accuracy_given_plan": count["given"] / total,
+              "wrong_under_wrong_plan": count["wrong_plan"] / total, "wrong_while_still": count["still"] / total}
     return result, errors
 
 
@@ -253,9 +254,9 @@ def run(args: argparse.Namespace) -> Report:
                   ["update mean s", "update p99 s", "late / early"])
     costs.add(spend["t_update_s"], spend["p99_s"], spend["late_over_early"])
     where = Table("Where the activity errors are (fractions of all test samples)",
-                  ["method", "acc given the true plan", "best plan wrong", "wrong while still"])
+                  ["method", "acc given the true plan", "wrong under a wrong plan", "wrong while still"])
     for m, e in errors.items():
-        where.add(m, e["activity_accuracy_given_plan"], e["wrong_plan"], e["wrong_while_still"])
+        where.add(m, e["activity_accuracy_given_plan"], e["wrong_under_wrong_plan"], e["wrong_while_still"])
     n_act = {p: len(s) for p, s in PLANS.items()}
     notes = [f"{len(trials)} test trials ({size['n_test']} per plan, seeds {args.seed + 10_000}+), plans trained on "
              f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+), activities on demonstrations "

@@ -179,9 +179,10 @@ def test_bench_document(monkeypatch, library):
     errors = report.data["errors"]
     assert set(errors) == set(bench.METHODS)
     for m, e in errors.items():
-        assert set(e) == {"activity_accuracy_given_plan", "wrong_plan", "wrong_while_still"}
-        assert e["activity_accuracy_given_plan"] >= results[m]["activity_accuracy"] - e["wrong_plan"]
-        assert 0.0 <= e["wrong_while_still"] <= 1.0 - results[m]["activity_accuracy"]
+        assert set(e) == {"activity_accuracy_given_plan", "wrong_under_wrong_plan", "wrong_while_still"}
+        wrong = 1.0 - results[m]["activity_accuracy"]
+        assert e["activity_accuracy_given_plan"] <= results[m]["activity_accuracy"] + e["wrong_under_wrong_plan"] + 1e-12
+        assert 0.0 <= e["wrong_under_wrong_plan"] <= wrong + 1e-12 and 0.0 <= e["wrong_while_still"] <= wrong + 1e-12
     cost = report.data["cost"]
     assert (cost["plans"], cost["activities_per_plan"]) == (3, 5)
     assert 0 < cost["t_update_s"] <= cost["p99_s"] and cost["late_over_early"] > 0
