@@ -77,8 +77,11 @@ def run(args: argparse.Namespace) -> Report:
     table = Table("reliability probes (real processes on loopback)", ["probe", "figure", "value", "target"])
     for name, result in data.items():
         for figure, value in result.items():
-            if not isinstance(value, (list, dict)):
-                table.add(name, figure, value, TARGETS.get((name, figure), ""))
+            rows = value.items() if isinstance(value, dict) else [("", value)]
+            for part, v in rows:   # a dict of figures (the soak's hops) one row each
+                if not isinstance(v, (list, dict)):
+                    label = f"{figure}.{part}" if part else figure
+                    table.add(name, label, v, TARGETS.get((name, label), ""))
     return Report("reliability", data, [table])
 
 

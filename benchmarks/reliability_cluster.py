@@ -66,6 +66,7 @@ class Streams:
     def __init__(self, session, robots: Sequence[str], rate: float, max_s: float) -> None:
         from services import keys
         from services.harness import wait_matching
+        from services.session import declare_publisher
         self.robots, self.rate = list(robots), float(rate)
         self._templates = _templates(_trajectory(rate))
         n = int(max_s * rate) + 1
@@ -75,7 +76,7 @@ class Streams:
         self.duplicates = 0
         self.k = 0
         self._row = {r: j for j, r in enumerate(self.robots)}
-        self._pubs = [session.declare_publisher(keys.state_key(r)) for r in self.robots]
+        self._pubs = [declare_publisher(session, keys.state_key(r)) for r in self.robots]   # as drivers do
         for pub in self._pubs:
             wait_matching(pub)
         # Zenoh's thread only queues the answers (no GIL): a Python callback there, waiting for the GIL behind

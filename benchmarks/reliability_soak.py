@@ -9,6 +9,9 @@ after a robot's first answer that got none, once the recognizers have answered w
 (``late_over_1_s``: answers that came more than a second after their sample); ``missed_states``:
 samples that never reached a recognizer's lifecycle (gaps in ``seq``: lost in transport or dropped by a
 full queue of :data:`services.recognizer.QUEUE` samples, the recognizer having fallen behind).
+``hops``: every sample of the run counted at each hop, so a loss is placed: ``sent`` by the robots,
+``taken`` by the recognizers' states threads (their ``states``), ``answered`` (their ``likelihoods``),
+``answers_received`` back here (:func:`hops`).
 ``cpu_us_per_sample``: the recognizers' CPU time (every thread) per state sample they took, and
 ``cores_needed`` that times the offered rate: above the cores the machine can spare (``load_average``,
 its range during the soak), the recognizers fall behind and drop whatever the code does.
@@ -62,6 +65,17 @@ def _recognizer_counts(cluster) -> dict:
     return total
 
 
+def hops(streams: Streams, before: dict, after: dict) -> dict:
+    """Samples of the whole run at each hop, from the robots to the recognizers and back; ``before`` and
+    ``after`` are :func:`_recognizer_counts` from before the robots started and after their answers came."""
+    def delta(name: str) -> int:
+        return int(after.get(name, 0) - before.get(name, 0))
+    sent, taken, answered = int(np.isfinite(streams.sent).sum()), delta("states"), delta("likelihoods")
+    received = int(np.isfinite(streams.recv).sum()) + streams.duplicates
+    return {"sent": sent, "taken": taken, "answered": answered, "answers_received": received,
+            "lost_to_recognizers": sent - taken, "lost_from_recognizers": answered - received}
+
+
 def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, recognizers: int = 2,
          tmp: str | Path | None = None) -> dict:
     """``robots`` × ``rate`` Hz for ``minutes`` into ``recognizers`` sharing them (``pft up``'s default of two):
@@ -75,6 +89,7 @@ def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, recogn
         cluster.wait_tasks(1)
         wait_pool(cluster.session, recognizers)
         pids = [c.pid for c in cluster.children if c.name == "recognizer"]
+        counts_start = _recognizer_counts(cluster)
         # the robots publish from a peer session, as drivers do: gossip links it to the recognizers
         streams = Streams(drivers, [f"s{i}" for i in range(robots)], rate, duration + 5).start()
         streams.wait_answered()
@@ -96,6 +111,7 @@ def soak(*, robots: int = 10, rate: float = 500.0, minutes: float = 10.0, recogn
                 "rss_mb": [round(sum(rss0), 1), round(sum(rss1), 1)], "rss_mb_every_30_s": series,
                 "rss_growth_fraction": round(max((b - a) / a for a, b in zip(rss0, rss1)), 4),
                 "dropped": streams.unanswered(start), "sent": int(np.isfinite(streams.sent).sum()),
+                "hops": hops(streams, counts_start, counters),
                 "missed_states": counters.get("missed_states", 0), "failed_state": counters.get("failed_state", 0),
                 "duplicates": streams.duplicates, "late_over_1_s": int(np.sum(streams.recv - streams.sent > 1.0)),
                 "cpu_us_per_sample": round(cpu_us, 1), "cores_needed": round(cpu_us * robots * rate / 1e6, 2),

@@ -3,7 +3,8 @@
 :class:`ZenohSink` is the one place drivers touch the transport; adapters
 call ``sink.state(...)`` and ``sink.status(...)``, and tests pass a recording
 sink instead. State goes out on an *express* publisher (no batching), since
-each sample is latency-bound.
+each sample is latency-bound, that waits rather than drops when a link's queue is full
+(:data:`services.session.CONGESTION`): the recognizer owes every sample an answer.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pft import State
 from pft.sample import Sample
 from drivers.sink import RateLimitedLog
 from services import keys, schema
+from services.session import declare_publisher
 
 if TYPE_CHECKING:
     from services.schema.command import CommandMessage
@@ -41,8 +43,8 @@ class ZenohSink:
     def __init__(self, session: zenoh.Session, robot: str, source: str):
         self.robot = keys.check_name(robot, "robot")
         self.source = source
-        self._state = session.declare_publisher(keys.state_key(robot), express=True)
-        self._status = session.declare_publisher(keys.status_key(robot))
+        self._state = declare_publisher(session, keys.state_key(robot), express=True)
+        self._status = declare_publisher(session, keys.status_key(robot))
         self.seq = 0
         self.last_status: tuple[bool, dict[str, Any]] | None = None
 

@@ -62,7 +62,7 @@ def main(path: str | Path, *, options: Any = None, robot: str | None = None, spe
     """The replay process; it waits up to ``wait_subscriber`` seconds for a state subscriber before playing."""
     from pft.recording import load_demo
     from services import keys, schema
-    from services.session import open_session
+    from services.session import declare_publisher, open_session
 
     from .publisher import ZenohSink
 
@@ -70,7 +70,7 @@ def main(path: str | Path, *, options: Any = None, robot: str | None = None, spe
     robot = robot or meta.get("robot") or "replay1"
     with open_session(options) as session:
         sink = ZenohSink(session, robot, "replay")
-        episode = session.declare_publisher(keys.episode_key(robot))
+        episode = declare_publisher(session, keys.episode_key(robot))
 
         def on_pass(command: str, t: float) -> None:
             if episodes:

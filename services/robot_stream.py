@@ -16,6 +16,7 @@ from pft.library import UNKNOWN
 from . import keys, schema
 from .lifecycle import Job, Lifecycle
 from .node import WARN_PERIOD_S
+from .session import declare_publisher
 
 if TYPE_CHECKING:  # pft.plan only in annotations: a recognizer without plans does not import it
     from pft.plan.online import PlanResult
@@ -107,9 +108,9 @@ class RobotStream:
         with self._declaring:   # the states and episode-start threads may both get here first
             if self.publishers is None:
                 session = self._service.node.session
-                self.publishers = (session.declare_publisher(keys.likelihoods_key(self.robot)),
-                                   session.declare_publisher(keys.tubes_key(self.robot)),
-                                   session.declare_publisher(keys.plan_key(self.robot)))
+                self.publishers = (declare_publisher(session, keys.likelihoods_key(self.robot)),
+                                   declare_publisher(session, keys.tubes_key(self.robot)),
+                                   declare_publisher(session, keys.plan_key(self.robot)))
         return self.publishers
 
     def close(self) -> None:

@@ -2,6 +2,12 @@
 
 The embedded default is peer mode listening on loopback with multicast
 scouting off, so nothing leaves the machine unless ``--connect`` says so.
+
+What a publisher does when a link's queue is full is its topic's policy (:data:`CONGESTION`, applied by
+:func:`declare_publisher`; the README's "Topics and congestion" says why each): the recognizer's input
+waits, what it publishes is dropped rather than hold it. Every session's queue holds
+:data:`TX_QUEUE_BATCHES` batches per link, so a receiver's stall of about a second is absorbed before
+either happens.
 """
 
 from __future__ import annotations
@@ -16,6 +22,22 @@ import zenoh
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 # a lost router (restarted by `pft up`) is found again within a fraction of a second, not zenoh's 1-4 s
 RECONNECT = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+# batches (of up to 64 KiB, allocated when needed) queued per link at the data priority: zenoh's 2 hold a
+# 500 Hz fleet for a tenth of a second of a stalled receiver; 16 is the most zenoh's configuration allows
+TX_QUEUE_BATCHES = 16
+_TX_QUEUE = "transport/link/tx/queue/size/data"
+
+BLOCK, DROP = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
+# robot topic → its publishers' congestion control (BLOCK: wait while the link's queue is full, up to
+# zenoh's block/wait_before_close, then the link is closed; DROP: lose the sample after wait_before_drop)
+CONGESTION = {
+    "state": BLOCK,        # every sample is owed an answer: a driver waits rather than lose one
+    "episode": BLOCK,      # a lost start or stop changes what every later sample means
+    "status": DROP,        # the next one says the same
+    "likelihoods": DROP,   # a slow subscriber (a viewer on Wi-Fi) must not hold the recognizer of every robot
+    "plan": DROP,          # as the likelihoods
+    "tubes": DROP,         # a viewer that missed them asks for them (the recognizer answers gets on the key)
+}
 
 
 @dataclass(frozen=True)
@@ -43,6 +65,8 @@ class ZenohOptions:
             conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN]))
         if not (self.config_file and _file_sets(self.config_file, "connect/retry")):
             conf.insert_json5("connect/retry", json.dumps(RECONNECT))
+        if not (self.config_file and _file_sets(self.config_file, _TX_QUEUE)):
+            conf.insert_json5(_TX_QUEUE, json.dumps(TX_QUEUE_BATCHES))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         for key, value in self.extra.items():
             conf.insert_json5(key, json.dumps(value))
@@ -98,6 +122,15 @@ def open_session(options: ZenohOptions | None = None, *, connect: Sequence[str] 
         options = ZenohOptions(options.mode, tuple(connect) or options.connect, tuple(listen) or options.listen,
                                options.config_file, options.multicast, options.extra)
     return zenoh.open(options.to_config())
+
+
+def declare_publisher(session: zenoh.Session, key: str, **options) -> zenoh.Publisher:
+    """A publisher on the robot topic ``key`` (``pft/robots/{robot}/{topic}``) with its topic's congestion
+    control (:data:`CONGESTION`); ``options`` are the other keywords of ``Session.declare_publisher``."""
+    topic = str(key).rpartition("/")[2]
+    if topic not in CONGESTION:
+        raise ValueError(f"key: {key!r} is not one of the robot topics {sorted(CONGESTION)}")
+    return session.declare_publisher(key, congestion_control=CONGESTION[topic], **options)
 
 
 # -- finding each other without multicast -------------------------------------------------
