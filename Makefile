@@ -5,15 +5,20 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 EXTRAS := dev,bench,data,plot,ros2,sim
 
-.PHONY: demo test bench install browser clean
+.PHONY: demo test bench install warm browser clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[$(EXTRAS)]'
+	$(BIN)/pft warm
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# numba's kernels compiled into its on-disk cache, so that no service compiles at its first start
+warm: $(STAMP)
+	$(BIN)/pft warm
 
 # The viewer's screenshot test renders in headless Chromium (Debian package); install it
 # where apt is available and we are root. Elsewhere that one test says why it skips.

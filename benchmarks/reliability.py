@@ -27,8 +27,8 @@ CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "fa
                   "soak")
 TARGETS = {  # (probe, figure) → target, as the issue states them
     ("fuzz", "accepted_invalid"): "0", ("fuzz", "tracebacks"): "0", ("fuzz", "services_alive"): "yes",
-    ("fuzz", "valid_cost_ratio"): "≤ 1.2", ("bomb", "rejected"): "yes", ("poison", "likelihoods_null_after"): "0",
-    ("robot_flood", "valid_cost_ratio"): "≤ 1.2", ("kill_library", "missing"): "0",
+    ("fuzz", "valid_cost_ratio"): "≤ 1.2", ("fuzz", "valid_p99_ratio"): "≤ 1.2", ("bomb", "rejected"): "yes", ("poison", "likelihoods_null_after"): "0",
+    ("robot_flood", "valid_cost_ratio"): "≤ 1.2", ("robot_flood", "valid_p99_ratio"): "≤ 1.2", ("kill_library", "missing"): "0",
     ("corruption", "served_partial"): "no", ("corruption", "reported"): "yes",
     ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "≤ 2",
     ("kill_recognizer_alone", "resume_task_s"): "≤ 2",

@@ -31,7 +31,9 @@ That is what a probe could have made worse (state kept, caches grown, warnings l
 depend on how much of the shared cores the other processes leave. The end-to-end p99
 (``valid_p99_s_before``/``after``, reported beside it) does: on a machine shared with other work, two of
 its runs with no probe in between differ by more than the 20 % it is meant to resolve.
-``valid_cost_ratio`` is after over before.
+``valid_cost_ratio`` is after over before, and ``valid_p99_ratio`` the same for the end-to-end p99 (each
+p99 the median of ``VALID_RUNS`` episodes), both printed: the issue's figure is the second, the first
+says whether a miss of it was the probe's doing.
 """
 
 from __future__ import annotations
@@ -93,7 +95,8 @@ def _valid_cost(cluster, robot: str = "valid", *, warm_up: bool = False, runs: i
 def _cost_figures(before: dict, after: dict) -> dict:
     return {"valid_p99_s_before": before["p99_s"], "valid_p99_s_after": after["p99_s"],
             "valid_cpu_us_before": before["cpu_us"], "valid_cpu_us_after": after["cpu_us"],
-            "valid_cost_ratio": round(after["cpu_us"] / before["cpu_us"], 3)}
+            "valid_cost_ratio": round(after["cpu_us"] / before["cpu_us"], 3),
+            "valid_p99_ratio": round(after["p99_s"] / before["p99_s"], 3)}
 
 
 def _rejections(cluster) -> int:
