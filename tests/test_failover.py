@@ -94,5 +94,8 @@ def test_a_short_soak_drops_nothing():
     assert result["dropped"] == 0 and result["missed_states"] == 0 and result["recognizers"] == 2
     assert result["same_processes"] and result["sent"] >= 2 * 200 * 12 * 0.9
     assert result["rss_growth_fraction"] < 0.2
+    hops = result["hops"]   # every sample counted at each hop, none lost on the way in or back
+    assert hops["sent"] == hops["taken"] >= hops["answered"] == hops["answers_received"] > 0
+    assert hops["lost_to_recognizers"] == hops["lost_from_recognizers"] == 0
     assert result["cpu_us_per_sample"] > 0 and result["cores_needed"] == pytest.approx(
         result["cpu_us_per_sample"] * 2 * 200 / 1e6, abs=0.01)
