@@ -4,10 +4,9 @@ The embedded default is peer mode listening on loopback with multicast
 scouting off, so nothing leaves the machine unless ``--connect`` says so.
 
 What a publisher does when a link's queue is full is its topic's policy (:data:`CONGESTION`, applied by
-:func:`declare_publisher`; the README's "Topics and congestion" says why each): the recognizer's input
+:func:`declare_publisher`; the README's "Congestion" section says why each): the recognizer's input
 waits, what it publishes is dropped rather than hold it. Every session's queue holds
-:data:`TX_QUEUE_BATCHES` batches per link, so a receiver's stall of about a second is absorbed before
-either happens.
+:data:`TX_QUEUE_BATCHES` batches per link, so a receiver's brief stall is absorbed before either happens.
 """
 
 from __future__ import annotations
@@ -22,8 +21,8 @@ import zenoh
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 # a lost router (restarted by `pft up`) is found again within a fraction of a second, not zenoh's 1-4 s
 RECONNECT = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
-# batches (of up to 64 KiB, allocated when needed) queued per link at the data priority: zenoh's 2 hold a
-# 500 Hz fleet for a tenth of a second of a stalled receiver; 16 is the most zenoh's configuration allows
+# batches (of up to 64 KiB, allocated when needed) queued per link at the data priority: a fleet's state
+# fills zenoh's default of 2 within a brief stall of the receiver; 16 is the most zenoh's config allows
 TX_QUEUE_BATCHES = 16
 _TX_QUEUE = "transport/link/tx/queue/size/data"
 
