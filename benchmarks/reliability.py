@@ -27,8 +27,8 @@ CLUSTER_PROBES = ("kill_recognizer", "kill_recognizer_alone", "kill_router", "fa
                   "soak")
 TARGETS = {  # (probe, figure) → target, as the issue states them
     ("fuzz", "accepted_invalid"): "0", ("fuzz", "tracebacks"): "0", ("fuzz", "services_alive"): "yes",
-    ("fuzz", "valid_cost_ratio"): "≤ 1.2", ("bomb", "rejected"): "yes", ("poison", "likelihoods_null_after"): "0",
-    ("robot_flood", "valid_cost_ratio"): "≤ 1.2", ("kill_library", "missing"): "0",
+    ("fuzz", "valid_cost_ratio"): "≤ 1.2", ("fuzz", "valid_p99_ratio"): "≤ 1.2", ("bomb", "rejected"): "yes", ("poison", "likelihoods_null_after"): "0",
+    ("robot_flood", "valid_cost_ratio"): "≤ 1.2", ("robot_flood", "valid_p99_ratio"): "≤ 1.2", ("kill_library", "missing"): "0",
     ("corruption", "served_partial"): "no", ("corruption", "reported"): "yes",
     ("kill_recognizer", "resume_s"): "≤ 2", ("kill_recognizer_alone", "resume_s"): "≤ 2",
     ("kill_recognizer_alone", "resume_task_s"): "≤ 2",
@@ -77,8 +77,11 @@ def run(args: argparse.Namespace) -> Report:
     table = Table("reliability probes (real processes on loopback)", ["probe", "figure", "value", "target"])
     for name, result in data.items():
         for figure, value in result.items():
-            if not isinstance(value, (list, dict)):
-                table.add(name, figure, value, TARGETS.get((name, figure), ""))
+            rows = value.items() if isinstance(value, dict) else [("", value)]
+            for part, v in rows:   # a dict of figures (the soak's hops) one row each
+                if not isinstance(v, (list, dict)):
+                    label = f"{figure}.{part}" if part else figure
+                    table.add(name, label, v, TARGETS.get((name, label), ""))
     return Report("reliability", data, [table])
 
 
