@@ -46,7 +46,9 @@ def test_a_setpoint_is_tracked_over_the_can_protocol():
     p, q = rig.tool()
     assert rig.controller.mode == "track"
     assert np.linalg.norm(p - target) < 3e-3
-    assert np.degrees(2 * np.arccos(min(1.0, abs(float(q @ q0))))) < 2.0
+    # turning the hand about its TCP, 0.18 m past the wrist, moves the shoulder joints, whose friction 10 N·m/rad
+    # holds to a few degrees
+    assert np.degrees(2 * np.arccos(min(1.0, abs(float(q @ q0))))) < 3.0
     _, detail = rig.sink.statuses[-1]
     assert detail["control"]["mode"] == "track" and detail["control"]["execution"] == 1
 

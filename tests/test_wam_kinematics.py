@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from drivers.dh import link_transforms
-from drivers.wam.kinematics import CTS_MAGNETIC, MOUNT7, model, mount7, wam4, wam7
+from drivers.wam.kinematics import CTS_MAGNETIC, MOUNT7, READY7, TCP7, model, mount7, wam4, wam7
 
 
 def _rz(t):
@@ -44,7 +44,7 @@ def test_the_7dof_arm_stands_on_its_mount():
 
 def test_zero_pose_points_straight_up():
     p, q = wam7().chain.pose(np.zeros(7))
-    np.testing.assert_allclose(p - MOUNT7, [0, 0, 0.55 + 0.30 + 0.0609], atol=1e-12)
+    np.testing.assert_allclose(p - MOUNT7, [0, 0, 0.55 + 0.30 + 0.0609 + TCP7], atol=1e-12)   # up to the hand's TCP
     np.testing.assert_allclose(q, [1, 0, 0, 0], atol=1e-12)
     p4, _ = wam4().chain.pose(np.zeros(4))
     np.testing.assert_allclose(p4, [0, 0, 0.55 + 0.36], atol=1e-12)
@@ -53,7 +53,7 @@ def test_zero_pose_points_straight_up():
 def test_shoulder_pitched_forward_lies_along_x():
     # q2 = pi/2 turns the whole (straight) arm from +z onto +x; the ±0.045 elbow offsets cancel.
     p, _ = wam7().chain.pose(np.array([0, np.pi / 2, 0, 0, 0, 0, 0]))
-    np.testing.assert_allclose(p - MOUNT7, [0.9109, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(p - MOUNT7, [0.9109 + TCP7, 0, 0], atol=1e-12)
 
 
 def test_base_yaw_rotates_about_z():
@@ -67,17 +67,17 @@ def test_base_yaw_rotates_about_z():
 
 
 def test_elbow_bent_90_degrees():
-    # upper arm up to z = 0.55 with the elbow 0.045 forward; the forearm (0.3609 m) then points
+    # upper arm up to z = 0.55 with the elbow 0.045 forward; the forearm (0.3609 m) and the hand then point
     # along +x, and the -0.045 offset moves down along -z.
     p, _ = wam7().chain.pose(np.array([0, 0, 0, np.pi / 2, 0, 0, 0]))
-    np.testing.assert_allclose(p - MOUNT7, [0.045 + 0.3609, 0, 0.55 + 0.045], atol=1e-12)
+    np.testing.assert_allclose(p - MOUNT7, [0.045 + 0.3609 + TCP7, 0, 0.55 + 0.045], atol=1e-12)
 
 
 @pytest.mark.parametrize("dof", [4, 7])
 def test_fk_matches_independent_dh_composition(dof):
     arm = model(dof)
     rows = WAM7_ROWS[:dof]
-    tool = _trans(0, 0, 0.36) if dof == 4 else np.eye(4)
+    tool = _trans(0, 0, 0.36) if dof == 4 else _trans(0, 0, TCP7)
     rng = np.random.default_rng(7)
     Q = rng.uniform(-np.pi, np.pi, size=(200, dof))
     worst_p, worst_R = 0.0, 0.0
@@ -100,6 +100,14 @@ def test_pose_quaternion_matches_rotation():
     _, quat = arm.chain.pose(q)
     np.testing.assert_allclose(quat_to_matrix(quat), T[:3, :3], atol=1e-12)
     assert quat[0] >= 0
+
+
+def test_tcp_is_the_barretthand_grasp_point_and_ready_holds_it_over_the_table():
+    assert TCP7 == pytest.approx(0.12)   # jhu-lcsr/barrett_model bhand_grasp_joint
+    p, q = wam7().chain.pose(READY7)
+    from pft.geometry import quat_to_matrix
+    assert quat_to_matrix(q)[2, 2] < -0.99           # the hand points down
+    assert 0.1 < p[2] < 0.2 and 0.3 < p[0] < 0.8      # its grasp point over the table, in front of the base
 
 
 def test_link_transform_shape():

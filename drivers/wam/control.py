@@ -5,13 +5,15 @@ and sends them as packed puck torques every cycle. :meth:`WamController.update`
 is that computation, on the host's own MuJoCo copy of :mod:`drivers.wam.model`
 (the arm alone)::
 
-    τ = Jpᵀ F + Jrᵀ M + g(q) + N (k_n (q_rest − q) − d_n q̇) − d_j q̇
-    F = clip(K (p_d − p) + D (v_d − ṗ) + m a_d, F_MAX)  K: the command's 3 × 3, N/m
+    τ = Jpᵀ F + Jrᵀ M + Jᵀ Λ [a_d; 0] + g(q) + N (k_n (q_rest − q) − d_n q̇) − d_j q̇
+    F = clip(K (p_d − p) + D (v_d − ṗ), F_MAX)         K: the command's 3 × 3, N/m
     M = R diag(k_r) Rᵀ e_r − D_r ω                       e_r: rotation vector to q_d (sign-invariant)
 
 ``g(q)`` is MuJoCo's ``qfrc_bias`` at zero velocity (gravity alone); ``N`` is
 the null space of the tool Jacobian; ``D = 2 ζ √(m K)`` with ``m`` the mean
-translational operational-space inertia; ``a_d`` the setpoints' acceleration, the difference of
+translational operational-space inertia; ``Λ = (J M⁻¹ Jᵀ)⁻¹`` the 6 × 6 one, so the feed-forward
+accelerates the tool point without turning the hand (at a tool point past the wrist a scalar mass
+would turn it); ``a_d`` the setpoints' acceleration, the difference of
 consecutive setpoints' velocities of one execution over their times ``t`` (at most
 ``FEEDFORWARD_GAP`` s apart, else 0; clipped to ``MAX_FEEDFORWARD_ACCEL``), so a curved path is
 not followed with the lag ``m a / K``; ``q̇`` is a first-order low-pass of
@@ -243,8 +245,8 @@ class WamController:
         quat = np.empty(4)
         self._mj.mju_mat2Quat(quat, self.data.site_xmat[self._site])
         twist = J @ self._qd
-        m = self._translational_mass(J)
-        F = sp.K @ (sp.p - p) + 2 * DAMPING_RATIO * np.sqrt(m) * sp.K_sqrt @ (sp.v - twist[:3]) + m * sp.a
+        m, lam = self._operational_inertia(J)
+        F = sp.K @ (sp.p - p) + 2 * DAMPING_RATIO * np.sqrt(m) * sp.K_sqrt @ (sp.v - twist[:3])
         norm = np.linalg.norm(F)
         if norm > F_MAX:
             F *= F_MAX / norm
@@ -252,13 +254,19 @@ class WamController:
         Kr = R @ np.diag(sp.kr) @ R.T
         M = Kr @ rotation_error(sp.q, quat) - ROT_DAMPING * (R @ np.diag(np.sqrt(sp.kr)) @ R.T) @ twist[3:]
         null = np.eye(7) - J.T @ np.linalg.pinv(J).T
-        return J[:3].T @ F + J[3:].T @ M + null @ (NULL_KP * (self.rest - q) - NULL_KD * self._qd)
+        wrench = lam[:, :3] @ sp.a
+        scale = min(1.0, F_MAX / max(float(np.linalg.norm(wrench[:3])), 1e-12))   # bounded near a singular pose
+        feedforward = J.T @ (scale * wrench)
+        return J[:3].T @ F + J[3:].T @ M + feedforward + null @ (NULL_KP * (self.rest - q) - NULL_KD * self._qd)
 
-    def _translational_mass(self, J: np.ndarray) -> float:
+    def _operational_inertia(self, J: np.ndarray) -> tuple[float, np.ndarray]:
+        """The mean translational operational-space mass (kg, clipped) and the 6 × 6 inertia Λ at the tool."""
         self._mj.mj_makeM(self.model, self.data)
         self._mj.mj_fullM(self.model, self._M, self.data.qM)
-        lam_inv = J[:3] @ np.linalg.solve(self._M[:7, :7], J[:3].T)
-        return float(np.clip(3.0 / np.trace(lam_inv), 0.5, 20.0))
+        lam_inv = J @ np.linalg.solve(self._M[:7, :7], J.T)
+        m = float(np.clip(3.0 / np.trace(lam_inv[:3, :3]), 0.5, 20.0))
+        # a little regularization keeps Λ bounded at a singular pose
+        return m, np.linalg.inv(lam_inv + 1e-6 * np.eye(6))
 
     def _safety(self, q: np.ndarray, tau: np.ndarray, gravity: np.ndarray) -> np.ndarray:
         near_low, near_high = q < self.lower + LIMIT_ZONE, q > self.upper - LIMIT_ZONE

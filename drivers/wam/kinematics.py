@@ -15,6 +15,15 @@ plate with alpha = +pi/2; the product is the same transform as alpha = 0 with
 no tool plate, which is what we use. The 4-DOF WAM ends in a tool plate at
 d = 0.36 m.
 
+Tool centre point. The 7-DOF WAM carries a BarrettHand on its tool plate, and
+its tracked, commanded and published pose is the hand's grasp point, the
+centre between the fingertips: :data:`TCP7` along the tool plate's z axis
+(``bhand_grasp_joint``, 0.12 m from the hand's base on the plate, in the
+BarrettHand model of jhu-lcsr/barrett_model ``models/hand.urdf.xacro``; its
+palm surface is 0.08 m out). :func:`wam7`'s chain ends there, and so does the
+MuJoCo ``tool`` site of :mod:`drivers.wam.model`, which IK and the controller
+use, so one constant moves them all.
+
 Transmission: motor angles ``m = j2mp @ q``; puck counts
 ``= m * CTS / (2 pi)`` with CTS = 4096 (magnetic) or 40960 (optical
 encoders). Joint angles are ``inv(j2mp) @ m``. Torques go the other way:
@@ -57,7 +66,8 @@ _J2MP7 = np.array([
 _NAMES = ("base_yaw", "base_pitch", "twist", "elbow", "wrist_yaw", "wrist_pitch", "wrist_twist")
 HOME7 = np.array([0.0, -1.9, 0.0, 3.14, 0.0, 0.0, 0.0])
 HOME4 = np.array([0.0, -1.96, 0.0, 3.15])
-READY7 = np.array([0.0, 1.35, 0.0, 2.27, 0.0, -0.47, 0.0])  # on MOUNT7: tool pointing down 0.13 m over the table
+TCP7 = 0.12  # m from the tool plate along its z axis to the BarrettHand's grasp point (module docstring)
+READY7 = np.array([0.0, 1.10, 0.0, 2.39, 0.0, -0.35, 0.0])  # on MOUNT7: the hand pointing down, its TCP 0.13 m over the table
 # m: the 7-DOF WAM's base (its shoulder, DH frame 0) in the table frame of pft.datasets.world3d (z up, table top at
 # z = 0, workspace along +x), axes parallel to it: drivers.wam.model documents how it was chosen
 MOUNT7 = np.array([0.1, 0.0, 0.4])
@@ -119,8 +129,9 @@ def mount7() -> np.ndarray:
 
 
 def wam7() -> WamModel:
-    """The 7-DOF WAM with wrist (``wam7w``) on its mount: poses in the table frame (:func:`mount7`)."""
-    chain = Chain(_DH7, np.eye(4), _LOWER7, _UPPER7, _NAMES, base=mount7())
+    """The 7-DOF WAM with wrist (``wam7w``) on its mount, ending at the hand's grasp point (:data:`TCP7`): poses in
+    the table frame (:func:`mount7`)."""
+    chain = Chain(_DH7, dh_tool(d=TCP7), _LOWER7, _UPPER7, _NAMES, base=mount7())
     return WamModel("wam7", chain, _J2MP7, HOME7)
 
 

@@ -12,17 +12,25 @@ per-joint ``control_signal_limit`` of ``joint_position_control`` (N·m), which
 Construction: body *i* sits at DH frame *i − 1* and carries joint *i* about
 its z axis; its child is placed at ``Tz(d_i) Tx(a_i) Rx(alpha_i)``, and its
 inertia (given in frame *i*) is moved there too. Link 7 uses libbarrett's
-``alpha = −pi/2`` frame for its inertia; the tool site adds the ``+pi/2``
-tool plate, so the site is the same frame as
-:func:`drivers.wam.kinematics.wam7`'s forward kinematics (held by a test).
+``alpha = −pi/2`` frame for its inertia; the hand body adds the ``+pi/2``
+tool plate, and the tool site on it the grasp point's offset, so the site is
+the same frame as :func:`drivers.wam.kinematics.wam7`'s forward kinematics
+(held by a test).
 
 Ours, not libbarrett's (it publishes no motor dynamics): each joint's
 ``armature`` (the motor rotor reflected through the cable drive), a small
 viscous ``damping`` and Coulomb ``frictionloss`` (the cable drives' friction,
-which is what keeps a gravity-compensated arm still), and the hand: a 1.2 kg
-cylinder on the tool plate (about a BarrettHand's mass) that collides with
-nothing, since its fingers are not modelled; a grasp is a weld constraint
-(see :mod:`drivers.wam.physics`).
+which is what keeps a gravity-compensated arm still), and the hand: a
+BarrettHand of 1.2 kg on the tool plate, as collision shapes between the plate
+and the grasp point :data:`~drivers.wam.kinematics.TCP7` (where the ``tool``
+site is): the palm, a cylinder of :data:`HAND_RADIUS` out to the palm surface
+(:data:`PALM_LENGTH`, jhu-lcsr/barrett_model's ``bhand_palm_surface_joint``),
+and three fingers, capsules of :data:`FINGER_RADIUS` spaced 120° apart at
+:data:`FINGER_SPREAD` from the axis, closed around a grasped object, from the
+palm to the grasp point's plane. The finger joints are not modelled; a grasp
+is a weld constraint (see :mod:`drivers.wam.physics`), so a grasped object
+sits at the tool site. The hand collides with the table, not with the objects
+(an object is grasped between the fingers, inside their capsules' reach).
 
 Mount. The arm stands on a pedestal beside the table: its base (the shoulder, DH
 frame 0) is at :data:`~drivers.wam.kinematics.MOUNT7` in the table frame, axes
@@ -44,7 +52,7 @@ Scene, in the table frame of :mod:`pft.datasets.world3d` (z up, table top at
 ``z = table_z``, workspace in front along +x): a fixed table and the objects of
 :data:`OBJECT_GEOMS`, placed by name at ``(x, y)`` on the table or at a given
 centre ``(x, y, z)``; the free ones (:data:`FREE_OBJECTS`) can be pushed and
-grasped. Arm links collide with the table and the objects, not with each other; objects collide with
+grasped. Arm links collide with the table and the objects, not with each other, the hand with the table; objects collide with
 the table and the arm, not with each other: world3d lays objects out 0.13 m apart by centre with no
 sizes, closer than these bodies' footprints (the bin's is 24 × 20 cm), and bodies that start
 interpenetrating are thrown apart.
@@ -54,7 +62,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import MOUNT7, wam7
+from .kinematics import MOUNT7, TCP7, wam7
 
 # (alpha, a, d) per joint, libbarrett's rows (the last with its own alpha; the tool plate restores it)
 _ROWS = np.array([
@@ -91,7 +99,9 @@ TORQUE_LIMIT = np.array([25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0])  # N·m, joint_
 ARMATURE = np.array([0.35, 0.35, 0.12, 0.12, 0.01, 0.01, 0.004])   # kg·m², ours (reflected rotor inertia)
 DAMPING = np.array([0.5, 0.5, 0.3, 0.3, 0.02, 0.02, 0.01])          # N·m·s/rad, ours
 FRICTION = np.array([0.4, 0.4, 0.2, 0.2, 0.04, 0.04, 0.02])         # N·m, ours (Coulomb)
-HAND_MASS, HAND_LENGTH, HAND_RADIUS = 1.2, 0.12, 0.045               # kg, m
+HAND_MASS = 1.2                     # kg, a BarrettHand BH8-282
+HAND_RADIUS, PALM_LENGTH = 0.045, 0.08   # m: the palm's cylinder, from the tool plate to the palm surface
+FINGER_RADIUS, FINGER_SPREAD = 0.012, 0.05   # m: each finger's capsule; its axis this far from the hand's axis
 JOINT_NAMES = tuple(f"j{i}" for i in range(1, 8))
 LINK_NAMES = tuple(f"link{i}" for i in range(1, 8))
 COLLIDING_LINKS = 4  # links 1-4 (shoulder to elbow) collide; the forearm, wrist and hand reach the grasp point
@@ -157,15 +167,24 @@ def _link_xml(i: int, inner: str) -> str:
             f'{geom}{child}{inner}{"</body>" if i < 6 else ""}')
 
 
+def _fingers_xml() -> str:
+    out = []
+    for angle in (0.0, 2 * np.pi / 3, 4 * np.pi / 3):
+        x, y = FINGER_SPREAD * np.cos(angle), FINGER_SPREAD * np.sin(angle)
+        # the capsule's rounded end touches the grasp point's plane
+        out.append(f'<geom class="hand" type="capsule" fromto="{x:.6g} {y:.6g} {PALM_LENGTH:.6g} {x:.6g} {y:.6g} '
+                   f'{TCP7 - FINGER_RADIUS:.6g}" size="{FINGER_RADIUS}"/>')
+    return "".join(out)
+
+
 def _tool_xml() -> str:
     alpha, a, d = _ROWS[6]
-    # tool frame = Tz(d) Tx(a) Rx(alpha) Rx(toolplate): the same frame as kinematics.wam7's last row (alpha 0)
+    # hand frame = Tz(d) Tx(a) Rx(alpha) Rx(toolplate): the tool plate, kinematics.wam7's last row (alpha 0)
     quat = _quat_x(alpha + TOOLPLATE_ALPHA)
-    return (f'<site name="{TOOL_SITE}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(quat)}" size="0.01"/>'
-            f'<body name="{HAND_BODY}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(quat)}">'
-            f'<inertial pos="0 0 {HAND_LENGTH / 2:.6g}" mass="{HAND_MASS}" diaginertia="0.004 0.004 0.002"/>'
-            f'<geom type="cylinder" fromto="0 0 0.01 0 0 {HAND_LENGTH:.6g}" size="{HAND_RADIUS}" contype="0" '
-            'conaffinity="0" rgba="0.3 0.3 0.3 1"/>'
+    return (f'<body name="{HAND_BODY}" pos="{a:.6g} 0 {d:.6g}" quat="{_f(quat)}">'
+            f'<inertial pos="0 0 {PALM_LENGTH / 2:.6g}" mass="{HAND_MASS}" diaginertia="0.004 0.004 0.002"/>'
+            f'<geom class="hand" type="cylinder" fromto="0 0 0 0 0 {PALM_LENGTH:.6g}" size="{HAND_RADIUS}"/>'
+            f'{_fingers_xml()}<site name="{TOOL_SITE}" pos="0 0 {TCP7:.6g}" size="0.01"/>'
             '</body>')
 
 
@@ -210,8 +229,9 @@ def mjcf(objects: dict[str, tuple[float, ...]] | None = None, *, table_z: float 
   <default>
     <default class="link"><geom contype="1" conaffinity="2" rgba="0.85 0.85 0.85 1" density="0"/></default>
     <default class="visual"><geom contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1" density="0"/></default>
+    <default class="hand"><geom contype="4" conaffinity="0" rgba="0.3 0.3 0.3 1" density="0"/></default>
     <default class="object"><geom contype="2" conaffinity="1" friction="1 0.01 0.001"/></default>
-    <default class="table"><geom contype="1" conaffinity="3" friction="1 0.01 0.001"/></default>
+    <default class="table"><geom contype="1" conaffinity="7" friction="1 0.01 0.001"/></default>
   </default>
   <worldbody>
     <light pos="0 0 2" dir="0 0 -1"/>
