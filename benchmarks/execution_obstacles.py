@@ -1,31 +1,47 @@
 """The obstacle part of ``pft bench execution``: a sphere on the nominal path, pft and the DMP around it, the
 simulated arm's clearance (see :mod:`benchmarks.execution`'s protocol).
 
-The arm's bulk is its links 1-7 (the model's colliding links and the wrist), not the model's hand: that is a
-visual cylinder placed past the tool point, through a grasped object, where a gripper's body is not."""
+The arm's bulk is its links 1-7 (the model's colliding links and the wrist) and the hand (palm and fingers,
+from the tool plate to the grasp point, the tool point every method tracks)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from benchmarks import execution_scene as es
 
 SPHERE_RADIUS = 0.02         # m
-SPHERE_CLEAR = 0.03          # m beyond the radius kept from start and goal
+SPHERE_CLEAR = 0.03          # m between the sphere's surface and the tool point, and the hand, at start and goal
 TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for the impedance controller's lag
 OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
 
 
-def _sphere_on_path(p: np.ndarray, rng: np.random.Generator):
-    """A sphere centre on the path ``p (T, 3)`` between 25 and 75 % of it, clear of start and goal; None if none."""
+def _sphere_on_path(p: np.ndarray, rng: np.random.Generator, clear: Callable[[np.ndarray], bool] = lambda c: True):
+    """A sphere centre on the path ``p (T, 3)`` between 25 and 75 % of it, clear of start and goal (its surface
+    :data:`SPHERE_CLEAR` from the tool point there, and ``clear(centre)``); None if none."""
     need = SPHERE_RADIUS + SPHERE_CLEAR
     for _ in range(50):
         c = p[int(rng.uniform(0.25, 0.75) * (len(p) - 1))]
-        if np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need:
+        if np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need and clear(c):
             return c
     return None
+
+
+def clear_of_the_ends(free, effector: tuple[np.ndarray, np.ndarray]) -> Callable[[np.ndarray], bool]:
+    """Whether a sphere at a centre (3,) m is :data:`SPHERE_CLEAR` from the effector's bulk ``effector``
+    (:func:`wam_effector`) at the start and the goal of the execution ``free``: a sphere the hand touches there
+    cannot be avoided by a run that starts and ends where the tube does."""
+    from pft.execute import Obstacle
+    from pft.execute.obstacles import clearance, swept
+    offsets, radii = effector
+
+    def clear(c: np.ndarray) -> bool:
+        sphere = [Obstacle.of(c, SPHERE_RADIUS)]
+        return all(clearance(free.p[[i]], swept(sphere, offsets, radii, free.q[i]))[0] >= SPHERE_CLEAR
+                   for i in (0, len(free) - 1))
+    return clear
 
 
 def _geom_distance(kind: int, size: np.ndarray, local: np.ndarray) -> float:
@@ -39,27 +55,16 @@ def _geom_distance(kind: int, size: np.ndarray, local: np.ndarray) -> float:
     return float(np.hypot(max(radial, 0.0), max(axial, 0.0)) + min(max(radial, axial), 0.0))
 
 
-def _plate_capsule(physics, g: int) -> bool:
-    """Whether geom ``g`` is a capsule with one end at the tool site (the last link, ending at the tool plate)."""
-    from drivers.wam.model import TOOL_SITE
-    m, d = physics.model, physics.data
-    if m.geom_type[g] != 3:
-        return False
-    ends = d.geom_xpos[g] + np.outer([-1.0, 1.0], m.geom_size[g][1] * d.geom_xmat[g].reshape(3, 3)[:, 2])
-    return bool(np.min(np.linalg.norm(ends - d.site_xpos[m.site(TOOL_SITE).id], axis=1)) < 1e-6)
-
-
 def _arm_geoms(physics) -> tuple[np.ndarray, np.ndarray]:
-    """The arm's bulk: geom ids ``(G,)`` of links 1-7 and the MuJoCo shape ``(G,)`` each is measured as.
+    """The arm's bulk: geom ids ``(G,)`` of links 1-7 and the hand, and the MuJoCo shape ``(G,)`` of each.
 
-    Links 1-4 are the model's colliding class and links 5-7 the wrist; the hand is left out, a visual
-    cylinder placed past the tool point (through a grasped object), not where a gripper's body is. The last
-    link's capsule is measured as the cylinder it rounds, since the wrist ends flat at the tool plate."""
-    from drivers.wam.model import LINK_NAMES
+    Links 1-4 are the model's colliding class, links 5-7 the wrist, and the hand its palm and fingers between
+    the tool plate and the grasp point (the tool site)."""
+    from drivers.wam.model import HAND_BODY, LINK_NAMES
     m = physics.model
-    arm = {m.body(name).id for name in LINK_NAMES}
+    arm = {m.body(name).id for name in LINK_NAMES + (HAND_BODY,)}
     ids = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in arm and m.geom_type[g] in (2, 3, 5)])
-    return ids, np.array([5 if _plate_capsule(physics, g) else int(m.geom_type[g]) for g in ids])
+    return ids, m.geom_type[ids].astype(int)
 
 
 def geom_clearances(physics, centre: np.ndarray, geoms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -96,14 +101,15 @@ def _cylinder_spheres(top: np.ndarray, plate: np.ndarray, r: float) -> tuple[np.
 def wam_effector() -> tuple[np.ndarray, np.ndarray]:
     """The WAM's effector bulk as spheres in the tool frame: centres ``(E, 3)`` m and radii ``(E,)`` m.
 
-    The wrist's geoms that joints 5-7 cannot move relative to the tool, as :func:`_arm_geoms` measures them:
-    the wrist's sphere, and the last link's capsule as a flat-ended cylinder (:func:`_cylinder_spheres`)."""
-    from drivers.wam.model import LINK_NAMES as links, TOOL_SITE
+    The geoms of :func:`_arm_geoms` that joints 5-7 cannot move relative to the tool: the wrist's sphere, the
+    last link's capsule, the fingers' capsules (spheres along their axes) and the palm's cylinder, whose flat
+    end is the palm surface (:func:`_cylinder_spheres`)."""
+    from drivers.wam.model import HAND_BODY, LINK_NAMES as links, TOOL_SITE
     from drivers.wam.physics import WamPhysics
     ph = WamPhysics(table=False)
     m, d = ph.model, ph.data
     R, o = d.site_xmat[m.site(TOOL_SITE).id].reshape(3, 3), d.site_xpos[m.site(TOOL_SITE).id]
-    fixed = {m.body(name).id for name in links[5:]}
+    fixed = {m.body(name).id for name in links[5:] + (HAND_BODY,)}
     centres, radii = [], []
     for g, kind in zip(*_arm_geoms(ph)):
         if m.geom_bodyid[g] not in fixed:
@@ -172,7 +178,7 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     tube = entry.tube_for(scene.initial)
     free = plan_execution(tube, rate_hz=es.RATE)
     es.check_reachable(free.p[-1], free.q[-1])
-    centre = _sphere_on_path(free.p, rng)
+    centre = _sphere_on_path(free.p, rng, clear_of_the_ends(free, effector))
     if centre is None:
         return None
     sphere, q_near = Obstacle.of(centre, SPHERE_RADIUS), free.q[int(np.argmin(np.linalg.norm(free.p - centre, axis=1)))]
