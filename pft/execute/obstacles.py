@@ -270,37 +270,15 @@ def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstac
     return d0
 
 
-def _push_out(p: np.ndarray, v: np.ndarray, obstacles: tuple[Obstacle, ...], need: float) -> np.ndarray:
-    """Starting offsets ``(K, 3)``: each waypoint pushed across the path along the sum of its deficits times the
-    obstacles' outward normals, by its largest deficit; out of a cluster of obstacles (an effector's swept bulk)
-    by the side where it is thinnest."""
-    speed = np.linalg.norm(v, axis=1, keepdims=True)
-    tangent = np.where(speed > 1e-9, v / np.maximum(speed, 1e-12), 0.0)
-    total, deepest = np.zeros_like(p), np.zeros(len(p))
-    for ob in obstacles:
-        dist, n = ob.distance(p)
-        h = np.maximum(need - dist, 0.0)
-        total += h[:, None] * n
-        deepest = np.maximum(deepest, h)
-    across = total - np.sum(total * tangent, axis=1, keepdims=True) * tangent
-    norm = np.linalg.norm(across, axis=1, keepdims=True)
-    d0 = np.where(norm > 1e-12, across / np.maximum(norm, 1e-12), 0.0) * deepest[:, None]
-    d0[0] = d0[-1] = 0.0
-    return d0
-
-
 def _solve(problem: _Problem, p: np.ndarray, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Offsets ``(K, 3)`` from the starting push out of the obstacles (:func:`_push_out`), then, while a waypoint
-    is short of its clearance, from the pushes to one side and to the other, keeping the clearer (then the
-    cheaper)."""
+    """Offsets ``(K, 3)`` from the starting push to one side; from the other too when that leaves a waypoint
+    short of its clearance, keeping the clearer (then the cheaper)."""
     def rank(d: np.ndarray) -> tuple[float, float]:
         gap = min(float(np.min(ob.distance(problem.p + d)[0])) for ob in problem.obstacles)
         return -min(gap, problem.need), problem.terms(d)[0]
-    starts = [lambda: _push_out(p, v, problem.obstacles, problem.need)]
-    starts += [lambda side=side: _push(p, v, cov, problem.obstacles, problem.need, side) for side in SIDES]
     best = None
-    for start in starts:
-        d = problem.solve(start())
+    for side in SIDES:
+        d = problem.solve(_push(p, v, cov, problem.obstacles, problem.need, side))
         best = d if best is None else min((best, d), key=rank)
         if -rank(best)[0] >= problem.need - STEP_TOLERANCE:
             break
