@@ -24,15 +24,16 @@ every start is placed by IK, and a pose IK cannot reach counts as a failure, nam
   at the stop was that task, is reported beside it (issue 17's figure, not this one).
   ``max_jump_ratio``: the largest commanded step (from the simulated pose on) over the tube's own
   largest step at 500 Hz.
-* ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path, 25–75 % of the way and at least
-  radius + 3 cm from start and goal. ``pft`` plans around the sphere swept by the WAM's effector bulk
-  (the wrist and last link of the MuJoCo model, :func:`wam_effector`), ``pft_tool`` around the sphere
-  alone, both grown by ``TRACKING_ALLOWANCE`` (a refused plan counts as a failure in every figure);
-  movement_primitives' DMP with its obstacle coupling term on the sphere's centre, run with the same
-  orientation, gripper and stiffness. ``collision_free``: no geom of the simulated arm's links 1-7 ever
-  within the sphere, the settling included; the model's hand is left out because it is a visual cylinder
-  placed 1-12 cm past the tool point (through a grasped object), where no gripper's body is, and the last
-  link ends flat at the tool plate. ``tool_clear``: the tool point never within it.
+* ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path of the tool point (the hand's grasp
+  point, :data:`drivers.wam.kinematics.TCP7`), 25–75 % of the way, its surface at least 3 cm from the
+  tool point and from the hand's bulk at start and goal (a sphere the hand touches there cannot be
+  avoided by a run that starts and ends where the tube does; such scenes are ``skipped``). ``pft`` plans
+  around the sphere swept by the WAM's effector bulk (wrist, last link, palm and fingers of the MuJoCo
+  model, :func:`wam_effector`), ``pft_tool`` around the sphere alone, both grown by
+  ``TRACKING_ALLOWANCE`` (a refused plan counts as a failure in every figure); movement_primitives' DMP
+  with its obstacle coupling term on the sphere's centre, run with the same tool point, orientation,
+  gripper and stiffness. ``collision_free``: no geom of the simulated arm's links 1-7 and hand ever within
+  the sphere, the settling included. ``tool_clear``: the tool point never within it.
 * ``compliance``: the same 10 N push (world +y) while the arm holds the sample of one task where the
   tube is widest along y, then where it is narrowest (stiffness from the execution).
 * ``latency``: through the executor service on loopback: accepting from now (the operator a third of the
@@ -373,8 +374,7 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                     ["n", "success", "max_jump_ratio", "recognized", "unreachable"])
     partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes; "
-                      "collision_free: no geom of the simulated arm (links 1-7; not the visual hand past the tool "
-                      "point) within the sphere; "
+                      "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans around the arm's swept bulk, pft_tool "
                       "around the tool point", ["method", "n", "collision_free", "tool_clear", "success",
                                                 "collision_free_and_success", "mean_mahalanobis", "refused"])

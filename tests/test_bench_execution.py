@@ -77,6 +77,26 @@ def test_sphere_is_placed_clear_of_start_and_goal():
     need = eo.SPHERE_RADIUS + eo.SPHERE_CLEAR
     assert 0.1 - 1e-9 <= c[0] <= 0.3 + 1e-9 and np.linalg.norm(c - p[0]) >= need and np.linalg.norm(c - p[-1]) >= need
     assert eo._sphere_on_path(p[:41], np.random.default_rng(0)) is None   # a 4 cm path has no room
+    assert eo._sphere_on_path(p, np.random.default_rng(0), lambda c: False) is None
+
+
+class _Path:
+    """An execution's positions ``p`` and orientations ``q`` (the hand pointing down), as the bench reads them."""
+
+    def __init__(self, p: np.ndarray):
+        self.p, self.q = p, np.tile([0.0, 1.0, 0.0, 0.0], (len(p), 1))
+
+    def __len__(self) -> int:
+        return len(self.p)
+
+
+def test_a_sphere_the_hand_touches_at_start_or_goal_is_not_clear_of_the_ends():
+    free = _Path(np.linspace([0.5, 0.0, 0.2], [0.8, 0.0, 0.2], 301))
+    clear = eo.clear_of_the_ends(free, eo.wam_effector())
+    assert clear(np.array([0.5, 0.0, 0.2 - 0.06]))        # below the fingertips: clear
+    assert not clear(np.array([0.5, 0.0, 0.2 + 0.06]))    # in the palm, over the tool point
+    assert not clear(np.array([0.8 + 0.07, 0.0, 0.2]))    # beside the goal, at the fingers
+    assert clear(np.array([0.65, 0.0, 0.2]))              # mid-way: 15 cm from either end
 
 
 def _arm(q: np.ndarray):
@@ -84,28 +104,35 @@ def _arm(q: np.ndarray):
     return WamPhysics(table=False, q0=q)
 
 
-def test_arm_clearance_measures_the_links_and_the_wrist_not_the_visual_hand():
-    from drivers.wam.kinematics import READY7
-    from drivers.wam.model import HAND_RADIUS
+def test_arm_clearance_measures_the_links_the_wrist_and_the_hand():
+    from drivers.wam.kinematics import READY7, TCP7
+    from drivers.wam.model import FINGER_RADIUS, FINGER_SPREAD, PALM_LENGTH
     from pft.geometry import quat_to_matrix
     ph = _arm(READY7)
     geoms = eo._arm_geoms(ph)
     p, q = ph.tool_pose()
     R = quat_to_matrix(q)
-    inside_hand = p + R @ [0.0, 0.0, 0.06]   # the visual hand's axis, past the tool plate
-    assert eo.arm_clearance(ph, inside_hand, geoms) == pytest.approx(0.06, abs=1e-6)   # the plate, flat
-    assert eo.arm_clearance(ph, p + R @ [0.0, 0.0, -0.03], geoms) == pytest.approx(-0.03)   # the last link's middle
-    beside = p + R @ [0.045 + 0.05, 0.0, -0.001]
-    assert 0.0 < eo.arm_clearance(ph, beside, geoms) <= 0.05 + 1e-9
-    assert eo.arm_clearance(ph, p + R @ [HAND_RADIUS, 0.0, 0.0], geoms) == pytest.approx(0.0, abs=1e-9)
+    # the tool point is between the fingertips: clear of the fingers' rounded ends and of the palm
+    between = min(np.hypot(FINGER_SPREAD, FINGER_RADIUS) - FINGER_RADIUS, TCP7 - PALM_LENGTH)
+    assert eo.arm_clearance(ph, p, geoms) == pytest.approx(between, abs=1e-6)
+    assert eo.arm_clearance(ph, p + R @ [FINGER_SPREAD, 0.0, 0.0], geoms) == pytest.approx(0.0, abs=1e-9)   # a tip
+    palm_middle = p + R @ [0.0, 0.0, -(TCP7 - PALM_LENGTH / 2)]
+    assert eo.arm_clearance(ph, palm_middle, geoms) == pytest.approx(-PALM_LENGTH / 2, abs=1e-6)
+    assert eo.arm_clearance(ph, p + R @ [0.0, 0.0, -(TCP7 + 0.03)], geoms) < -0.03   # the last link's middle
     elbow = ph.data.xpos[ph.model.body("link4").id]
     assert eo.arm_clearance(ph, elbow, geoms) < 0.0
     assert eo.arm_clearance(ph, np.array([5.0, 5.0, 5.0]), geoms) > 4.0
 
 
+def _inside_cylinder(rng, n: int, r: float, z0: float, z1: float) -> np.ndarray:
+    a, rad = rng.uniform(0, 2 * np.pi, n), r * np.sqrt(rng.uniform(0, 1, n))
+    return np.column_stack([rad * np.cos(a), rad * np.sin(a), rng.uniform(z0, z1, n)])
+
+
 @pytest.mark.parametrize("wrist", [(0.0, 0.0, 0.0), (0.8, -0.6, 1.2)])
-def test_the_effector_spheres_cover_the_wrist_and_stop_at_the_tool_plate_whatever_the_wrist_joints(wrist):
-    from drivers.wam.kinematics import READY7
+def test_the_effector_spheres_cover_the_wrist_and_the_hand_and_stop_at_the_tool_point_whatever_the_wrist(wrist):
+    from drivers.wam.kinematics import READY7, TCP7
+    from drivers.wam.model import HAND_RADIUS, PALM_LENGTH
     from pft.geometry import quat_to_matrix
     q = np.array(READY7, float)
     q[4:] += wrist
@@ -115,12 +142,13 @@ def test_the_effector_spheres_cover_the_wrist_and_stop_at_the_tool_plate_whateve
     p, qt = ph.tool_pose()
     R = quat_to_matrix(qt)
     centres = p + offsets @ R.T
-    assert np.max(offsets[:, 2] + radii) <= 1e-9   # nothing past the tool plate along the tool's z
+    assert np.max(offsets[:, 2] + radii) <= 1e-9   # nothing past the fingertips' plane along the tool's z
     rng = np.random.default_rng(0)
-    a, rad = rng.uniform(0, 2 * np.pi, 500), 0.045 * np.sqrt(rng.uniform(0, 1, 500))
-    last_link = p + np.column_stack([rad * np.cos(a), rad * np.sin(a), rng.uniform(-0.06, 0.0, 500)]) @ R.T
-    assert np.all([eo.arm_clearance(ph, x, geoms) <= 1e-9 for x in last_link[:50]])   # the points are the arm's
-    gap = np.linalg.norm(last_link[:, None, :] - centres[None], axis=2) - radii
-    assert np.max(np.min(gap, axis=1)) <= (np.sqrt(2.0) - 1.0) * 0.045 / 3 + 2e-3   # the rim's corner, uncovered
+    last_link = _inside_cylinder(rng, 300, 0.045, -TCP7 - 0.06, -TCP7)
+    palm = _inside_cylinder(rng, 300, HAND_RADIUS, -TCP7, -(TCP7 - PALM_LENGTH))
+    points = p + np.vstack([last_link, palm]) @ R.T
+    assert np.all([eo.arm_clearance(ph, x, geoms) <= 1e-9 for x in points[::10]])   # the points are the arm's
+    gap = np.linalg.norm(points[:, None, :] - centres[None], axis=2) - radii
+    assert np.max(np.min(gap, axis=1)) <= (np.sqrt(2.0) - 1.0) * HAND_RADIUS / 3 + 2e-3   # the palm rim's corner
     wrist_centre = ph.data.xpos[ph.model.body("link6").id]
     assert np.min(np.linalg.norm(centres - wrist_centre, axis=1) - radii) <= -0.059   # the wrist's sphere is one
