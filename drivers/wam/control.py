@@ -11,7 +11,7 @@ is that computation, on the host's own MuJoCo copy of :mod:`drivers.wam.model`
 
 ``g(q)`` is MuJoCo's ``qfrc_bias`` at zero velocity (gravity alone); ``N`` is
 the null space of the tool Jacobian; ``D = 2 ζ √(m K)`` with ``m`` the mean
-translational operational-space inertia; ``Λ = (J M⁻¹ Jᵀ)⁻¹`` the 6 × 6 one, so the feed-forward
+translational operational-space inertia; ``Λ = (J M⁻¹ Jᵀ + LAMBDA_DAMPING I)⁻¹`` the 6 × 6 one, so the feed-forward
 accelerates the tool point without turning the hand (at a tool point past the wrist a scalar mass
 would turn it); ``a_d`` the setpoints' acceleration, the difference of
 consecutive setpoints' velocities of one execution over their times ``t`` (at most
@@ -77,6 +77,7 @@ VELOCITY_CUTOFF = 180.0       # rad/s, libbarrett's joint_velocity_filter omega_
 DAMPING_RATIO = 1.0
 FEEDFORWARD_GAP = 0.05        # s: setpoints farther apart give no acceleration feed-forward
 MAX_FEEDFORWARD_ACCEL = 10.0  # m/s², ours
+LAMBDA_DAMPING = 1e-2        # 1/kg and 1/(kg·m²) added to Λ⁻¹: Λ stays under 100 kg and 100 kg·m², ours
 ROT_DAMPING = 0.2             # N·m·s/rad per √(N·m/rad): 2 √(I k_r) for a wrist inertia I of 0.01 kg·m²
 MODES = ("free", "track", "hold", "estop")
 
@@ -265,8 +266,8 @@ class WamController:
         self._mj.mj_fullM(self.model, self._M, self.data.qM)
         lam_inv = J @ np.linalg.solve(self._M[:7, :7], J.T)
         m = float(np.clip(3.0 / np.trace(lam_inv[:3, :3]), 0.5, 20.0))
-        # a little regularization keeps Λ bounded at a singular pose
-        return m, np.linalg.inv(lam_inv + 1e-6 * np.eye(6))
+        # the damped inverse keeps Λ bounded near a singular pose (a wrist pointing the hand straight down)
+        return m, np.linalg.inv(lam_inv + LAMBDA_DAMPING * np.eye(6))
 
     def _safety(self, q: np.ndarray, tau: np.ndarray, gravity: np.ndarray) -> np.ndarray:
         near_low, near_high = q < self.lower + LIMIT_ZONE, q > self.upper - LIMIT_ZONE
