@@ -37,7 +37,7 @@ from . import client, keys, schema
 from .args import script_args
 from .execution_run import ExecutionRun, RobotView, first_setpoint, plan_resolved, resolve_request
 from .node import Node, reply, reply_error, run_service
-from .session import ZenohOptions, options_from_args
+from .session import ZenohOptions, declare_publisher, options_from_args
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +93,7 @@ class ExecutorService:
     def publish(self, slot: RobotSlot, topic: str, payload: bytes) -> None:
         pub = slot.publishers.get(topic)
         if pub is None:
-            pub = slot.publishers[topic] = self.node.session.declare_publisher(keys.robot_key(slot.robot, topic))
+            pub = slot.publishers[topic] = declare_publisher(self.node.session, keys.robot_key(slot.robot, topic))
         pub.put(payload)
 
     def _decoded(self, sample: zenoh.Sample, type_: type, what: str) -> Any | None:

@@ -36,6 +36,9 @@ CONGESTION = {
     "likelihoods": DROP,   # a slow subscriber (a viewer on Wi-Fi) must not hold the recognizer of every robot
     "plan": DROP,          # as the likelihoods
     "tubes": DROP,         # a viewer that missed them asks for them (the recognizer answers gets on the key)
+    "command": BLOCK,      # a lost setpoint is a step in the arm's path: the executor waits rather than skip one
+    "offer": BLOCK,        # one message per offer and its withdrawal: nothing later repeats it
+    "execution": BLOCK,    # an execution's started/done/stopped events, each said once
 }
 
 

@@ -41,6 +41,8 @@ def test_publishers_get_their_topics_policy():
         assert state.congestion_control == zenoh.CongestionControl.BLOCK
         assert likelihoods.congestion_control == zenoh.CongestionControl.DROP
         assert CONGESTION["episode"] == zenoh.CongestionControl.BLOCK
+        command = declare_publisher(session, keys.robot_key("r1", "command"))   # the executor's setpoints
+        assert command.congestion_control == zenoh.CongestionControl.BLOCK
         with pytest.raises(ValueError, match="pft/robots/r1/bogus.*robot topics"):
             declare_publisher(session, keys.robot_key("r1", "bogus"))
 
