@@ -34,6 +34,13 @@ class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
                 check_name(getattr(self, name), f".{name}")
 
 
+class RobotMessage(Message, frozen=True):
+    """Base of the payloads of one robot's topics ``pft/robots/{robot}/…``: ``robot`` first, one key chunk."""
+
+    chunks: ClassVar[tuple[str, ...]] = ("robot",)
+    robot: str
+
+
 def _enc_hook(obj: Any) -> Any:
     if isinstance(obj, TubeArchive):
         return obj.document()

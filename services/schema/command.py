@@ -8,14 +8,14 @@ import msgspec
 
 from pft.sample import check_quaternion
 
-from .base import Count, Message
+from .base import Count, RobotMessage
 
 COMMAND_MODES = ("track", "hold", "stop")
 
 Finite = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]
 
 
-class CommandMessage(Message, frozen=True):
+class CommandMessage(RobotMessage, frozen=True):
     """One Cartesian setpoint for the effector, in the frame of the robot's ``state`` samples.
 
     ``p`` (3,) metres; ``q`` (4,) unit quaternion [w, x, y, z]; ``velocity`` (3,) feed-forward velocity, m/s;
@@ -27,8 +27,6 @@ class CommandMessage(Message, frozen=True):
     """
 
     what: ClassVar[str] = "command"
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     execution: Count
     seq: Count
     t: float

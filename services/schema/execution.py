@@ -6,14 +6,14 @@ from typing import Annotated, ClassVar, Literal
 
 import msgspec
 
-from .base import Count, Message
+from .base import Count, Message, RobotMessage
 
 EXECUTION_EVENTS = ("started", "done", "cancelled", "stopped_by_operator", "failed")
 
 Metres = Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]
 
 
-class OfferMessage(Message, frozen=True):
+class OfferMessage(RobotMessage, frozen=True):
     """An offer to finish a task on ``pft/robots/{robot}/offer``; ``active`` false withdraws it.
 
     ``probability`` the label's posterior, ``margin`` its lead over the second label, ``progress`` 0–1,
@@ -21,8 +21,6 @@ class OfferMessage(Message, frozen=True):
     """
 
     what: ClassVar[str] = "offer"
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     episode: Count
     t: float
     label: str
@@ -65,7 +63,7 @@ class ExecuteRequest(Message, frozen=True, forbid_unknown_fields=True):
     obstacles: list[Obstacle] = []
 
 
-class ExecuteReply(Message, frozen=True):
+class ExecuteReply(RobotMessage, frozen=True):
     """The answer to an execute query: the execution's summary.
 
     ``execution`` numbers it (its setpoints carry it); ``from_step`` the tube step it starts at; ``n_setpoints``
@@ -74,7 +72,6 @@ class ExecuteReply(Message, frozen=True):
     """
 
     what: ClassVar[str] = "execute reply"
-    robot: str
     execution: Count
     label: str
     from_step: Count
@@ -87,7 +84,7 @@ class ExecuteReply(Message, frozen=True):
     ok: bool = True
 
 
-class ExecutionEvent(Message, frozen=True):
+class ExecutionEvent(RobotMessage, frozen=True):
     """What happened to an execution, on ``pft/robots/{robot}/execution``.
 
     ``event``: started, done, cancelled, stopped_by_operator (the operator pushed the arm out of the tube),
@@ -95,8 +92,6 @@ class ExecutionEvent(Message, frozen=True):
     """
 
     what: ClassVar[str] = "execution"
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     execution: Count
     label: str
     event: str

@@ -17,7 +17,7 @@ from pft.sample import MAX_SAMPLE_BYTES, Sample
 from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
-from .base import VERSION, Count, Message, decoder, encode
+from .base import VERSION, Count, Message, RobotMessage, decoder, encode
 
 
 class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
@@ -49,12 +49,10 @@ def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, Stat
     return name, msg.seq, msg.to_state()
 
 
-class StatusMessage(Message, frozen=True):
+class StatusMessage(RobotMessage, frozen=True):
     """Driver health on ``pft/robots/{robot}/status`` (README "status")."""
 
     what: ClassVar[str] = "status"
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     source: str
     t: float
     ok: bool
@@ -83,10 +81,9 @@ class EpisodeMessage(Message, frozen=True):
             raise ValueError(f".command: expected one of {list(EPISODE_COMMANDS)}, got {self.command!r}")
 
 
-class _PerSample(Message, frozen=True):
+class _PerSample(RobotMessage, frozen=True):
     """The fields of every answer to one state sample: where and when it was taken."""
 
-    robot: str
     episode: Count
     seq: Count
     t: float
@@ -131,13 +128,11 @@ class LikelihoodsEncoder:
                                          *((decision.safe, decision.label, decision.t) if decision else ())))
 
 
-class TubesMessage(Message, frozen=True, dict=True):
+class TubesMessage(RobotMessage, frozen=True, dict=True):
     """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes")."""
 
     what: ClassVar[str] = "tubes"
     max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     episode: Count
     sample: Sample = msgspec.field(name="environment")
     archives: dict[str, TubeArchive] = msgspec.field(name="tubes")
