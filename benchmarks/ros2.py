@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.report import Report, Table
+from benchmarks.services import add_stream_args, stream_duration
 from drivers.ros2.cdr import POSE_STAMPED
 
 OVERHEAD_LIMIT_S = 0.3e-3
@@ -192,7 +193,7 @@ def bags_run(n_bags: int, n_samples: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> Report:
-    duration = args.duration if args.duration else (3.0 if args.quick else 10.0)
+    duration = stream_duration(args)
     n_bags = args.bags if args.bags else (10 if args.quick else 100)
     load = [os.getloadavg()[0]]
     br = bridge_run(args.rate, duration)
@@ -232,8 +233,7 @@ def run(args: argparse.Namespace) -> Report:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ros2", help="ROS 2 bridge cost per message beside native state; reading mcap bags")
-    p.add_argument("--rate", type=float, default=500.0, help="messages per second (default 500)")
-    p.add_argument("--duration", type=float, default=0.0, help="seconds of streaming (default 10, --quick 3)")
+    add_stream_args(p, "messages per second", "of streaming", 10.0, 3.0)
     p.add_argument("--bags", type=int, default=0, help="bags to read (default 100, --quick 10)")
     p.add_argument("--samples", type=int, default=1000, help="samples per bag (default 1000)")
     p.set_defaults(bench=run)

@@ -60,6 +60,7 @@ import numpy as np
 from benchmarks.report import Report, Table
 
 RAMP = (1, 2, 4, 6, 8, 10, 12, 16, 20)
+RATE_HZ = 500.0   # a driver's state rate
 IDLE_S = 0.5   # each robot streams at rest this long before its episode starts
 P99_LIMIT_S = 0.020
 
@@ -229,7 +230,7 @@ def run(args: argparse.Namespace) -> Report:
     from pft.datasets import world2d
     from services.harness import LocalCluster
     from services.session import ZenohOptions, open_session
-    duration = args.duration if args.duration else (10.0 if args.quick else 60.0)
+    duration = stream_duration(args)
     ramp_duration = args.ramp_duration if args.ramp_duration else (3.0 if args.quick else 10.0)
     traj = resample(world2d.generate("to_bin", 1, rng=999)[0], rate=args.rate)
     with tempfile.TemporaryDirectory() as tmp, LocalCluster(tmp) as cluster:
@@ -280,11 +281,24 @@ def run(args: argparse.Namespace) -> Report:
     return Report("services", data, [t1, t2], notes)
 
 
+def add_stream_args(p: argparse.ArgumentParser, rate: str, duration: str, full_s: float, quick_s: float) -> None:
+    """``--rate`` (Hz) and ``--duration`` (s; 0 for ``full_s``, ``quick_s`` with ``--quick``: read it with
+    :func:`stream_duration`) of a bench that streams state; ``rate``, ``duration`` say what they set."""
+    p.add_argument("--rate", type=float, default=RATE_HZ, help=f"{rate}, Hz (default {RATE_HZ:g})")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help=f"seconds {duration} (default {full_s:g}, --quick {quick_s:g})")
+    p.set_defaults(stream_s=(full_s, quick_s))
+
+
+def stream_duration(args: argparse.Namespace) -> float:
+    """Seconds of streaming that ``args`` ask for (:func:`add_stream_args`)."""
+    return args.duration if args.duration else args.stream_s[bool(args.quick)]
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("services", help="latency and throughput of the Zenoh services (real processes)")
-    p.add_argument("--rate", type=float, default=500.0, help="state rate per robot, Hz (default 500)")
+    add_stream_args(p, "state rate per robot", "per run", 60.0, 10.0)
     p.add_argument("--robots", type=int, default=10, help="robots of the multi run (default 10)")
     p.add_argument("--tasks", type=int, default=10, help="tasks in the library (default 10)")
-    p.add_argument("--duration", type=float, default=0.0, help="seconds per run (default 60, --quick 10)")
     p.add_argument("--ramp-duration", type=float, default=0.0, help="seconds per ramp step (default 10, --quick 3)")
     p.set_defaults(bench=run)
