@@ -242,6 +242,22 @@ def test_likelihoods_encoder_from_arrays():
     assert back.loglik["stir"] == -math.inf and back.best == "pour" and back.seq == 17 and back.episode == 3
 
 
+@pytest.mark.parametrize("labels", [("pour", "stir", "wipe"), ('say "hi"', "back\\slash", "bell\x07")])
+def test_likelihoods_encoder_writes_the_messages_json(labels):
+    from pft.decision import Decision
+    enc, rng = schema.LikelihoodsEncoder(labels), np.random.default_rng(3)
+    for decision in (None, Decision(False, None, None), Decision(True, labels[1], 0.25)):
+        ll, n_star, lengths = rng.normal(size=3) * 50, rng.integers(0, 20, 3), rng.integers(20, 40, 3)
+        ll[2] = -np.inf
+        data = enc.encode("wam1", 2, 9, 0.5, ll, -7.5, labels[0], n_star, lengths, 1e-4, decision)
+        message = schema.LikelihoodsMessage(
+            "wam1", 2, 9, 0.5, {**dict(zip(labels, ll.tolist())), "unknown": -7.5}, labels[0],
+            dict(zip(labels, ((n_star + 1) / lengths).tolist())), dict(zip(labels, n_star.tolist())), 1e-4,
+            *((decision.safe, decision.label, decision.t) if decision else ()))
+        assert data == schema.encode(message)
+        assert schema.decode(data, schema.LikelihoodsMessage) == message
+
+
 def test_only_state_and_episode_match_the_recognizers_one_subscription():
     # the recognizer takes both through one subscription (one queue keeps their order)
     import zenoh
