@@ -131,10 +131,10 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
     def to_state(self, names: tuple[str, ...] | None = None) -> State:
         """The :class:`State`: ``P (n_points, n_dims)``, ``Q (n_points, 4)`` read-only, points in the order
         of ``names`` (effector first; every object of ``names[1:]`` must be present and no other) or as sent."""
-        objects = self.objects
+        effector, objects = self.effector, self.objects
         if names is None:
             order: tuple[str, ...] = tuple(objects)
-            points = [self.effector, *objects.values()]
+            points = [effector, *objects.values()]
         else:
             order = tuple(names[1:])
             if len(order) != len(objects) or any(n not in objects for n in order):
@@ -142,15 +142,15 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
                 extra = [n for n in objects if n not in order]
                 raise ValueError(f".objects: points {list(objects)} differ from {list(order)} "
                                  f"(missing {missing}, unexpected {extra})")
-            points = [self.effector, *[objects[n] for n in order]]
+            points = [effector, *[objects[n] for n in order]]
         P = np.array([pt.p for pt in points])
         P.setflags(write=False)
-        names = (self.effector_name, *order)
-        sized = [pt.size for pt in points]
-        # most samples size nothing: one count instead of a dict comprehension over every point
-        sizes = {} if sized.count(None) == len(sized) else \
-            {n: tuple(size) for n, size in zip(names, sized) if size is not None}
-        return _state(self.t, P, _quaternions(points), names, self.C, self.D, sizes)
+        names = (effector.name or "effector", *order)
+        n, sized, quats = len(points), [pt.size for pt in points], [pt.q for pt in points]
+        # most samples size nothing and turn nothing: one count each instead of work per point
+        sizes = {} if sized.count(None) == n else {nm: tuple(size) for nm, size in zip(names, sized) if size is not None}
+        Q = _IDENTITIES[n] if quats.count(None) == n and n < len(_IDENTITIES) else _quaternions(quats)
+        return _state(self.t, P, Q, names, self.C, self.D, sizes)
 
     @classmethod
     def from_state(cls, state: State, *, orientation: bool = True) -> "Sample":
@@ -176,11 +176,8 @@ def _state(t: float, P: np.ndarray, Q: np.ndarray, names: tuple[str, ...], C: di
     return state
 
 
-def _quaternions(points: list[Pose]) -> np.ndarray:
-    """``(n_points, 4)`` read-only unit quaternions, identity where a point has none."""
-    quats = [pt.q for pt in points]
-    if quats.count(None) == len(quats) and len(quats) < len(_IDENTITIES):
-        return _IDENTITIES[len(quats)]
+def _quaternions(quats: list[list[float] | None]) -> np.ndarray:
+    """``(n_points, 4)`` read-only unit quaternions of the points' ``q``, identity where a point has none."""
     Q = np.array([[1.0, 0.0, 0.0, 0.0] if q is None else q for q in quats])
     Q /= np.sqrt(np.einsum("ij,ij->i", Q, Q))[:, None]
     Q.setflags(write=False)
