@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -62,10 +63,19 @@ def test_state_minimal_payload_from_any_client():
     assert state.t == 0.0
 
 
+@pytest.mark.parametrize("type_", schema.PAYLOADS, ids=lambda t: t.__name__)
+def test_every_payload_names_itself_in_framing_errors(type_):
+    decoders = [lambda data: schema.decode(data, type_)]
+    if type_ is schema.StateMessage:
+        decoders.append(lambda data: schema.decode_state(data, robot="r1"))
+    for decode in decoders:
+        for data, error in ((b"{nope", ": invalid JSON"), (b"[1, 2]", ": expected a JSON object, got array"),
+                            (b'{"v": 2, "t": 0, "effector": {"p": [1, 2]}}', ".v: unsupported version 2")):
+            with pytest.raises(schema.PayloadError, match="^" + re.escape(type_.what + error)):
+                decode(data)
+
+
 @pytest.mark.parametrize("payload, match", [
-    (b"{nope", r"state: invalid JSON"),
-    (b"[1, 2]", r"state: expected a JSON object"),
-    (b'{"v": 2, "t": 0, "effector": {"p": [1, 2]}}', r"state\.v: unsupported version 2"),
     (b'{"v": 1, "effector": {"p": [1, 2]}}', r"state\.t: missing"),
     (b'{"v": 1, "t": NaN, "effector": {"p": [1, 2]}}', r"state\.t: expected a finite number, got nan"),
     (b'{"v": 1, "t": 0}', r"state\.effector: missing"),
