@@ -51,6 +51,7 @@ class Decision(NamedTuple):
 
 
 _IDLE, _STOP = Decision("idle"), Decision("stop")
+_decision = tuple.__new__   # a NamedTuple's own __new__ is a Python function: the per-sample branch skips it
 
 
 class EpisodeTracker:
@@ -87,7 +88,7 @@ class EpisodeTracker:
             return Decision("start", state, (state,))
         if self.active:
             if self.explicit or not self._still(state):
-                return Decision("continue", None, (state,))
+                return _decision(Decision, ("continue", None, (state,)))
             self.active = False
             return _STOP
         if not self.rule.auto:

@@ -217,7 +217,9 @@ class Lifecycle:
                                seq, state.t, self.last_t)
             return
         self.last_t = state.t
-        self._count_gap(seq)
+        last, self.last_seq = self.last_seq, seq
+        if seq > last + 1 and last >= 0:
+            self._count_gap(seq - last - 1)
         decision = self.tracker.observe(state)
         action = decision.action
         if action == "idle":
@@ -239,15 +241,13 @@ class Lifecycle:
             return
         self._recognize(seq, state.t, feed, received)
 
-    def _count_gap(self, seq: int) -> None:
-        """Count the samples lost upstream (this process fell behind) from the gap in ``seq``."""
-        last, self.last_seq = self.last_seq, seq
-        if last >= 0 and seq > last + 1:
-            gap = seq - last - 1
-            if gap > MAX_SEQ_GAP:
-                self._count("seq_jump")
-            else:
-                self._count("missed_states", gap)
+    def _count_gap(self, gap: int) -> None:
+        """Count the ``gap`` samples missing before this one in ``seq``: lost upstream (this process fell behind),
+        or a restarted or forged stream beyond :data:`MAX_SEQ_GAP`."""
+        if gap > MAX_SEQ_GAP:
+            self._count("seq_jump")
+        else:
+            self._count("missed_states", gap)
 
     def on_command(self, command: str) -> None:
         """An episode command: ``start`` (the next sample is T(0)), ``stop`` or ``reset`` (stop, then start)."""
