@@ -43,7 +43,7 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
 
 def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
     """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none."""
-    msg = codec.decode(data, decoder(StateMessage), "state", MAX_SAMPLE_BYTES)
+    msg = codec.decode(data, _STATE_DECODER, StateMessage.what, MAX_SAMPLE_BYTES)
     name = robot if msg.robot is None else msg.robot
     if name is None:
         raise PayloadError("state.robot: missing")
@@ -61,6 +61,7 @@ class StatusMessage(RobotMessage, frozen=True):
 
 
 MAX_SEQ = 2 ** 53   # a state's sequence number: exact as a float, ages at 500 Hz
+_STATE_DECODER = decoder(StateMessage)   # bound once: the cached lookup hashes the class on every sample
 
 EPISODE_COMMANDS = ("start", "stop", "reset")
 
