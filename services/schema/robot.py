@@ -117,7 +117,8 @@ def _unchecked(struct: type) -> type:
     return msgspec.defstruct(struct.__name__, [(f.name, object) if f.required else (f.name, object, f.default)
                                                for f in fields],
                              rename={f.name: f.encode_name for f in fields}, tag_field=config.tag_field,
-                             tag=config.tag, gc=False)
+                             tag=config.tag, omit_defaults=config.omit_defaults, array_like=config.array_like,
+                             gc=False)
 
 
 _LIKELIHOODS = _unchecked(LikelihoodsMessage)
