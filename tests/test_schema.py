@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -62,10 +63,19 @@ def test_state_minimal_payload_from_any_client():
     assert state.t == 0.0
 
 
+@pytest.mark.parametrize("type_", schema.PAYLOADS, ids=lambda t: t.__name__)
+def test_every_payload_names_itself_in_framing_errors(type_):
+    decoders = [lambda data: schema.decode(data, type_)]
+    if type_ is schema.StateMessage:
+        decoders.append(lambda data: schema.decode_state(data, robot="r1"))
+    for decode in decoders:
+        for data, error in ((b"{nope", ": invalid JSON"), (b"[1, 2]", ": expected a JSON object, got array"),
+                            (b'{"v": 2, "t": 0, "effector": {"p": [1, 2]}}', ".v: unsupported version 2")):
+            with pytest.raises(schema.PayloadError, match="^" + re.escape(type_.what + error)):
+                decode(data)
+
+
 @pytest.mark.parametrize("payload, match", [
-    (b"{nope", r"state: invalid JSON"),
-    (b"[1, 2]", r"state: expected a JSON object"),
-    (b'{"v": 2, "t": 0, "effector": {"p": [1, 2]}}', r"state\.v: unsupported version 2"),
     (b'{"v": 1, "effector": {"p": [1, 2]}}', r"state\.t: missing"),
     (b'{"v": 1, "t": NaN, "effector": {"p": [1, 2]}}', r"state\.t: expected a finite number, got nan"),
     (b'{"v": 1, "t": 0}', r"state\.effector: missing"),
@@ -240,6 +250,22 @@ def test_likelihoods_encoder_from_arrays():
     assert doc["progress"] == {"pour": 0.5, "stir": 0.1} and doc["matched"] == {"pour": 9, "stir": 0}
     back = schema.decode(data, schema.LikelihoodsMessage)
     assert back.loglik["stir"] == -math.inf and back.best == "pour" and back.seq == 17 and back.episode == 3
+
+
+@pytest.mark.parametrize("labels", [("pour", "stir", "wipe"), ('say "hi"', "back\\slash", "bell\x07")])
+def test_likelihoods_encoder_writes_the_messages_json(labels):
+    from pft.decision import Decision
+    enc, rng = schema.LikelihoodsEncoder(labels), np.random.default_rng(3)
+    for decision in (None, Decision(False, None, None), Decision(True, labels[1], 0.25)):
+        ll, n_star, lengths = rng.normal(size=3) * 50, rng.integers(0, 20, 3), rng.integers(20, 40, 3)
+        ll[2] = -np.inf
+        data = enc.encode("wam1", 2, 9, 0.5, ll, -7.5, labels[0], n_star, lengths, 1e-4, decision)
+        message = schema.LikelihoodsMessage(
+            "wam1", 2, 9, 0.5, {**dict(zip(labels, ll.tolist())), "unknown": -7.5}, labels[0],
+            dict(zip(labels, ((n_star + 1) / lengths).tolist())), dict(zip(labels, n_star.tolist())), 1e-4,
+            *((decision.safe, decision.label, decision.t) if decision else ()))
+        assert data == schema.encode(message)
+        assert schema.decode(data, schema.LikelihoodsMessage) == message
 
 
 def test_only_state_and_episode_match_the_recognizers_one_subscription():

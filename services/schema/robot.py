@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Annotated, Any, ClassVar, Mapping
+import re
+from typing import Annotated, Any, Callable, ClassVar, Mapping
 
 import msgspec
 import numpy as np
@@ -17,7 +18,7 @@ from pft.sample import MAX_SAMPLE_BYTES, Sample
 from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
-from .base import VERSION, Count, Message, decoder, encode
+from .base import VERSION, Count, Message, RobotMessage, decoder, encode
 
 
 class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True):
@@ -42,19 +43,17 @@ class StateMessage(Sample, frozen=True, tag_field="v", tag=VERSION, kw_only=True
 
 def decode_state(data: Any, *, robot: str | None = None) -> tuple[str, int, State]:
     """``(robot, seq, State)`` of a state payload, ``robot`` (from the key) where the payload has none."""
-    msg = codec.decode(data, decoder(StateMessage), "state", MAX_SAMPLE_BYTES)
+    msg = codec.decode(data, _STATE_DECODER, StateMessage.what, MAX_SAMPLE_BYTES)
     name = robot if msg.robot is None else msg.robot
     if name is None:
         raise PayloadError("state.robot: missing")
     return name, msg.seq, msg.to_state()
 
 
-class StatusMessage(Message, frozen=True):
+class StatusMessage(RobotMessage, frozen=True):
     """Driver health on ``pft/robots/{robot}/status`` (README "status")."""
 
     what: ClassVar[str] = "status"
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     source: str
     t: float
     ok: bool
@@ -62,6 +61,7 @@ class StatusMessage(Message, frozen=True):
 
 
 MAX_SEQ = 2 ** 53   # a state's sequence number: exact as a float, ages at 500 Hz
+_STATE_DECODER = decoder(StateMessage)   # bound once: the cached lookup hashes the class on every sample
 
 EPISODE_COMMANDS = ("start", "stop", "reset")
 
@@ -83,10 +83,9 @@ class EpisodeMessage(Message, frozen=True):
             raise ValueError(f".command: expected one of {list(EPISODE_COMMANDS)}, got {self.command!r}")
 
 
-class _PerSample(Message, frozen=True):
+class _PerSample(RobotMessage, frozen=True):
     """The fields of every answer to one state sample: where and when it was taken."""
 
-    robot: str
     episode: Count
     seq: Count
     t: float
@@ -111,33 +110,56 @@ class LikelihoodsMessage(_PerSample, frozen=True):
             msgspec.structs.force_setattr(self, "loglik", loglik)
 
 
+def _unchecked(struct: type) -> type:
+    """A Struct of ``struct``'s fields, names and tag that types and checks nothing: it encodes as ``struct`` does,
+    and building one runs no ``__post_init__``."""
+    config, fields = struct.__struct_config__, msgspec.structs.fields(struct)
+    return msgspec.defstruct(struct.__name__, [(f.name, object) if f.required else (f.name, object, f.default)
+                                               for f in fields],
+                             rename={f.name: f.encode_name for f in fields}, tag_field=config.tag_field,
+                             tag=config.tag, omit_defaults=config.omit_defaults, array_like=config.array_like,
+                             gc=False)
+
+
+_LIKELIHOODS = _unchecked(LikelihoodsMessage)
+_UNNAMEABLE = re.compile(r'["\\\x00-\x1f]')   # msgspec takes no field name with these
+
+
+@functools.lru_cache(maxsize=256)
+def _row(keys: tuple[str, ...]) -> Callable[..., Any]:
+    """``row(*values)``: what encodes as the JSON object ``{keys[i]: values[i]}``, a Struct named by ``keys`` (no
+    dict built per sample), or a dict for keys msgspec cannot name a field."""
+    if any(_UNNAMEABLE.search(k) for k in keys):
+        return lambda *values: dict(zip(keys, values))
+    names = [f"f{i}" for i in range(len(keys))]
+    return msgspec.defstruct("Row", names, rename=dict(zip(names, keys)), gc=False)
+
+
 class LikelihoodsEncoder:
-    """Likelihoods payloads of one label order (``labels``, as in the recognizer's arrays), from its arrays."""
+    """Likelihoods payloads of one label order (``labels``, as in the recognizer's arrays), from its arrays: the
+    JSON of the :class:`LikelihoodsMessage` of the same values."""
 
     def __init__(self, labels: tuple[str, ...] | list[str]) -> None:
         self.labels = tuple(labels)
-        self._loglik_keys = (*self.labels, UNKNOWN)
+        self._loglik, self._row = _row((*self.labels, UNKNOWN)), _row(self.labels)
 
     def encode(self, robot: str, episode: int, seq: int, t: float, ll: np.ndarray, unknown: float, best: str,
                n_star: np.ndarray, lengths: np.ndarray, latency_s: float, decision: Decision | None = None) -> bytes:
         """Payload of log likelihoods ``ll``, matched steps ``n_star`` and tube ``lengths``, each ``(n_labels,)``,
         and the ``decision`` state (none: not safe, undecided)."""
-        labels = self.labels
-        matched = n_star.tolist()
+        row, matched = self._row, n_star.tolist()
         # in Python: numpy's per-call overhead on ten numbers costs more than the arithmetic
         progress = [(m + 1) / n for m, n in zip(matched, lengths.tolist())]
-        return encode(LikelihoodsMessage(robot, episode, seq, t, dict(zip(self._loglik_keys, [*ll.tolist(), unknown])),
-                                         best, dict(zip(labels, progress)), dict(zip(labels, matched)), latency_s,
-                                         *((decision.safe, decision.label, decision.t) if decision else ())))
+        return encode(_LIKELIHOODS(robot, episode, seq, t, self._loglik(*ll.tolist(), unknown), best, row(*progress),
+                                   row(*matched), latency_s,
+                                   *((decision.safe, decision.label, decision.t) if decision else ())))
 
 
-class TubesMessage(Message, frozen=True, dict=True):
+class TubesMessage(RobotMessage, frozen=True, dict=True):
     """The tubes of an episode on ``pft/robots/{robot}/tubes`` (README "tubes")."""
 
     what: ClassVar[str] = "tubes"
     max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
-    chunks: ClassVar[tuple[str, ...]] = ("robot",)
-    robot: str
     episode: Count
     sample: Sample = msgspec.field(name="environment")
     archives: dict[str, TubeArchive] = msgspec.field(name="tubes")
