@@ -287,11 +287,12 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
         main.add(name, 100 * r["acc@25"], 100 * r["acc@50"], 100 * r["acc@75"], 100 * r["acc@100"],
                  100 * r["mean_frac_correct"], 1e6 * r["t_update_s"], learn_s[name])
     from pft.baselines.teaser import N_NEIGHBORS
+    from pft.decision import HOLD_PROGRESS, HOLD_S
     keys = ("settle", "decided", "dec_early", "dec_acc", "dec_err")
     early = earliness.table(
-        f"LASA earliness over the held-out demos (%; pft: margin calibrated on {DECISION_FOLDS} folds of the training demos, held "
-        f"0.2 s; teaser: aeon TEASER, {N_NEIGHBORS}-NN Euclidean per point, {TEASER_POINTS[False]} points "
-        f"({TEASER_POINTS[True]} with --quick), the baselines' positions)",
+        f"LASA earliness over the held-out demos (%; pft: margin calibrated on {DECISION_FOLDS} folds of the training "
+        f"demos, held {HOLD_S:g} s and {HOLD_PROGRESS:g} of the tube; teaser: aeon TEASER, {N_NEIGHBORS}-NN Euclidean "
+        f"per point, {TEASER_POINTS[False]} points ({TEASER_POINTS[True]} with --quick), the baselines' positions)",
         {name: {k: None if r[k] is None else 100 * r[k] for k in keys} for name, r in results.items()})
     ref = "pft" if "pft" in shapes else next(iter(shapes))
     worst = sorted(shapes[ref], key=lambda s: shapes[ref][s]["mean_frac_correct"])[:N_WORST]

@@ -114,7 +114,7 @@ def fit_pft(train: dict, seed: int, quick: bool, env: str = "", n_envs: int | No
     lib = calibrate_library(learn(train), train, learn, DECISION_FOLDS, **scoring)
     rule = rule_of(lib)
     if notes is not None:
-        notes.append(f"margin {rule.margin:.3g}, hold {rule.hold:g} s")
+        notes.append(f"margin {rule.margin:.3g}, hold {rule.hold:g} s, {rule.progress:g} of the tube")
 
     def factory(initial_state) -> Scorer:
         rec = Recognizer(lib, initial_state, decision=rule_of(lib), **scoring)
@@ -371,7 +371,9 @@ def build_report(name: str, title: str, methods: list[str], motions: list[str], 
 def earliness_setup() -> str:
     """The decision outputs' configuration, for the earliness table's title."""
     from pft.baselines.teaser import N_TREES
-    return (f"pft: margin calibrated on {DECISION_FOLDS} folds of the training demos, held 0.2 s; teaser: aeon TEASER, "
+    from pft.decision import HOLD_PROGRESS, HOLD_S
+    return (f"pft: margin calibrated on {DECISION_FOLDS} folds of the training demos, held {HOLD_S:g} s and "
+            f"{HOLD_PROGRESS:g} of the tube; teaser: aeon TEASER, "
             f"{N_TREES}-tree time series forest per point, {TEASER_POINTS[False]} points ({TEASER_POINTS[True]} "
             f"with --quick), same demos and HMM features")
 

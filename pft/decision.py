@@ -1,11 +1,14 @@
-"""When the best label is safe to act on: a calibrated log-likelihood margin held over time.
+"""When the best label is safe to act on: a calibrated log-likelihood margin held over time and progress.
 
 Per update the recognizer's best label ℓ has the margin ``m = ll_ℓ − max(ll_other, ll_unknown)``
-(log likelihood units). The label is *safe* once ``m ≥ margin`` has held, with the same best
-label, for at least ``hold`` seconds; the first safe update of an episode is its *decision*
-(label and elapsed time), kept to the end of the episode. This is TEASER's second tier (a
-prediction accepted only once a safety test has agreed for a while) with the recognizer's own
-posterior margin as the test.
+(log likelihood units) and its matched progress ``p = (n*+1)/N``. The label is *safe* once
+``m ≥ margin`` has held, with the same best label, for at least ``hold`` seconds and while ``p``
+advanced by at least ``progress``; the first safe update of an episode is its *decision* (label
+and elapsed time), kept to the end of the episode. This is TEASER's second tier (a prediction
+accepted only once a safety test has agreed for a while) with the recognizer's own posterior
+margin as the test. The hold in progress is what keeps a decision off the first samples: there a
+tight tube start gives a wrong label a margin of tens of nats over a few samples, which a hold in
+seconds alone lets through.
 
 ``margin`` is calibrated on training data only: :func:`fold_runs` recognizes every training
 demonstration with a recognizer learned without it (k folds over the demonstrations of each
@@ -23,10 +26,10 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .decision_rule import DEFAULT_RULE, HOLD_S, DecisionRule
+from .decision_rule import DEFAULT_RULE, HOLD_PROGRESS, HOLD_S, DecisionRule
 from .library import UNKNOWN, TaskLibrary
 
-__all__ = ["DEFAULT_RULE", "HOLD_S", "Decider", "Decision", "DecisionRule", "Run", "calibrate", "calibrate_library",
+__all__ = ["DEFAULT_RULE", "HOLD_PROGRESS", "HOLD_S", "Decider", "Decision", "DecisionRule", "Run", "calibrate", "calibrate_library",
            "decide", "fold_runs", "held_margins", "margin", "record", "rule_of", "with_rule"]
 
 SLACK = 1.5        # the calibrated margin times this: the training folds are few
@@ -68,15 +71,18 @@ class Decider:
         """Start a new episode."""
         self._label: str | None = None
         self._since = math.inf
+        self._from = math.inf
         self.decision = Decision(False, None, None)
 
-    def update(self, t: float, best: str, m: float) -> Decision:
-        """The decision after an update at elapsed ``t`` seconds with best label ``best`` and margin ``m``."""
-        above = best != UNKNOWN and m >= self.rule.margin
+    def update(self, t: float, best: str, m: float, progress: float) -> Decision:
+        """The decision after an update at elapsed ``t`` seconds with best label ``best``, margin ``m``
+        and the best label's matched progress ``progress`` (0..1)."""
+        rule = self.rule
+        above = best != UNKNOWN and m >= rule.margin
         if not above or best != self._label:
-            self._since = t if above else math.inf
+            self._since, self._from = (t, progress) if above else (math.inf, math.inf)
             self._label = best if above else None
-        safe = above and t - self._since >= self.rule.hold
+        safe = above and t - self._since >= rule.hold and progress - self._from >= rule.progress
         d = self.decision
         if safe and d.label is None:
             d = Decision(True, best, t)
@@ -89,57 +95,63 @@ class Decider:
 @dataclass(frozen=True)
 class Run:
     """One recognized demonstration: ``truth``, per update elapsed ``t (n,)`` seconds, ``best``
-    labels and margins ``m (n,)``."""
+    labels, margins ``m (n,)`` and the best label's matched progress ``p (n,)`` (0..1)."""
 
     truth: str
     t: np.ndarray
     best: tuple[str, ...]
     m: np.ndarray
+    p: np.ndarray
 
 
 def decide(run: Run, rule: DecisionRule) -> Decision:
     """The decision at the end of ``run`` under ``rule``."""
     decider = Decider(rule)
-    for t, best, m in zip(run.t.tolist(), run.best, run.m.tolist()):
-        if decider.update(t, best, m).label is not None:
+    for t, best, m, p in zip(run.t.tolist(), run.best, run.m.tolist(), run.p.tolist()):
+        if decider.update(t, best, m, p).label is not None:
             break
     return decider.decision
 
 
-def held_margins(run: Run, hold: float) -> np.ndarray:
-    """Per update of ``run`` the smallest margin over the last ``hold`` seconds if the best label stayed
-    the same through them, else −inf: what the margin test of :class:`Decider` sees (n,)."""
+def held_margins(run: Run, hold: float, progress: float = HOLD_PROGRESS) -> np.ndarray:
+    """Per update of ``run`` the smallest margin since the latest update at least ``hold`` seconds and
+    ``progress`` of matched progress before it, if the best label stayed the same since, else −inf:
+    the largest margin under which :class:`Decider` finds the update safe (exact while progress does
+    not fall back) (n,)."""
     out = np.full(len(run.best), -np.inf)
+    t, p = run.t, run.p
     start = 0
-    for i, (t, b) in enumerate(zip(run.t.tolist(), run.best)):
+    for i, b in enumerate(run.best):
         if i and b != run.best[i - 1]:
             start = i
-        if b == UNKNOWN or t - run.t[start] < hold:
+        if b == UNKNOWN:
             continue
-        lo = start + int(np.searchsorted(run.t[start:i + 1], t - hold, side="right")) - 1
-        out[i] = float(np.min(run.m[max(lo, start):i + 1]))
+        ok = np.flatnonzero((t[start:i + 1] <= t[i] - hold) & (p[start:i + 1] <= p[i] - progress))
+        if len(ok):
+            out[i] = float(np.min(run.m[start + ok[-1]:i + 1]))
     return out
 
 
-def calibrate(runs: Sequence[Run], hold: float = HOLD_S, slack: float = SLACK,
+def calibrate(runs: Sequence[Run], hold: float = HOLD_S, progress: float = HOLD_PROGRESS, slack: float = SLACK,
               floor: float = MIN_MARGIN) -> DecisionRule:
     """The rule whose margin is ``slack`` times the largest margin any wrong best label of ``runs`` held
-    for ``hold`` seconds (before or after a right one: a fold's order of events is no evidence for a
-    test's), and at least ``floor``."""
+    for ``hold`` seconds and ``progress`` (before or after a right one: a fold's order of events is no
+    evidence for a test's), and at least ``floor``."""
     if not runs:
         raise ValueError("runs: at least one calibration run is needed")
     wrong = [float(np.max(h[mask], initial=-np.inf)) for r in runs
-             for h, mask in [(held_margins(r, hold), np.asarray(r.best, dtype=object) != r.truth)]]
+             for h, mask in [(held_margins(r, hold, progress), np.asarray(r.best, dtype=object) != r.truth)]]
     worst = max(wrong)
-    return DecisionRule(float(max(np.nextafter(max(worst, 0.0), np.inf) * slack, floor)), hold)
+    return DecisionRule(float(max(np.nextafter(max(worst, 0.0), np.inf) * slack, floor)), hold, progress)
 
 
 def record(truth: str, results: Sequence) -> Run:
     """A :class:`Run` of ``results``, the :class:`pft.recognize.RecognitionResult` of one demonstration."""
     best = tuple(r.best for r in results)
-    m = np.array([margin(r.ll, r.unknown, r.labels.index(b)) if b != UNKNOWN else -np.inf
-                  for r, b in zip(results, best)])
-    return Run(truth, np.array([r.t for r in results]), best, m)
+    top = [r.labels.index(b) if b != UNKNOWN else int(np.argmax(r.ll)) for r, b in zip(results, best)]
+    m = np.array([margin(r.ll, r.unknown, k) if b != UNKNOWN else -np.inf for r, b, k in zip(results, best, top)])
+    p = np.array([(r.n_star[k] + 1) / r.lengths[k] for r, k in zip(results, top)], dtype=float)
+    return Run(truth, np.array([r.t for r in results]), best, m, p)
 
 
 def fold_runs(train: Mapping[str, Sequence], fit: Callable[[dict], Callable], folds: int = 5) -> list[Run]:
@@ -170,12 +182,12 @@ def with_rule(library: TaskLibrary, rule: DecisionRule) -> TaskLibrary:
 
 
 def rule_of(library: TaskLibrary) -> DecisionRule:
-    """The rule the entries of ``library`` store, the strictest (largest margin, longest hold) where they
+    """The rule the entries of ``library`` store, the strictest (largest margin, longest holds) where they
     differ (entries calibrated with other libraries); :data:`DEFAULT_RULE` if none stores one."""
     rules = [e.decision for e in library if e.decision is not None]
     if not rules:
         return DEFAULT_RULE
-    return DecisionRule(max(r.margin for r in rules), max(r.hold for r in rules))
+    return DecisionRule(max(r.margin for r in rules), max(r.hold for r in rules), max(r.progress for r in rules))
 
 
 def calibrate_library(library: TaskLibrary, demos: Mapping[str, Sequence], learn: Callable[[dict], TaskLibrary],

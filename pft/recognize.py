@@ -286,7 +286,8 @@ class Recognizer:
         unknown = self._unknown(ll, n_star)
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         elapsed = t - t0
-        decision = None if self._decider is None else self._decider.update(elapsed, best, margin(ll, unknown, top))
+        decision = None if self._decider is None else self._decider.update(
+            elapsed, best, margin(ll, unknown, top), float(n_star[top] + 1) / float(self._stack.lengths[top]))
         return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths,
                        decision)
 
