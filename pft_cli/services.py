@@ -1,5 +1,6 @@
 """Service commands: `pft up`, `pft library|learner|recognizer|router`, and the clients
-`pft learn activity`, `pft watch`, `pft status`, `pft tasks`, `pft record`.
+`pft learn activity` (`pft learn plan` and `pft learn calibrate` in their own modules), `pft watch`,
+`pft status`, `pft tasks`, `pft record`.
 
 Without ``--connect``/``--listen`` every command finds the others through the
 hub endpoint ``tcp/127.0.0.1:7447`` (``pft up`` runs a router there; a lone
@@ -79,8 +80,10 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
+    from pft_cli.calibrate import add_learn_calibrate
     from pft_cli.plan import add_demos_args, add_learn_plan
     add_learn_plan(lsub, "plan")
+    add_learn_calibrate(lsub, "calibrate")
     p = lsub.add_parser("activity", help="learn one activity from demonstration files or rosbags")
     p.add_argument("--label", required=True, help="task label")
     add_demos_args(p)

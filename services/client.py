@@ -152,6 +152,12 @@ def learn_plan(session: zenoh.Session, request: schema.LearnPlanRequest, *, time
     return _ask_learner(session, keys.LEARN_PLAN, request, schema.LearnPlanReply, timeout, on_progress)
 
 
+def calibrate(session: zenoh.Session, request: schema.CalibrateRequest, *, timeout: float = 300.0,
+              on_progress: Callable[[schema.ProgressMessage], Any] | None = None) -> schema.CalibrateReply:
+    """Ask the learner to calibrate the library's decision rule from its stored demonstrations."""
+    return _ask_learner(session, keys.LEARN_CALIBRATE, request, schema.CalibrateReply, timeout, on_progress)
+
+
 def _ask_learner(session: zenoh.Session, key: str, request, answer: type, timeout: float,
                  on_progress: Callable[[schema.ProgressMessage], Any] | None):
     """Send ``request`` on ``key`` and decode the ``answer``; progress of ``request.request`` to ``on_progress``."""

@@ -11,6 +11,7 @@
 ``pft/library/changed``             library → recognizers         (ChangeNotice)
 ``pft/learn/activity``              learner queryable             (LearnRequest → LearnReply)
 ``pft/learn/plan``                  learner queryable             (LearnPlanRequest → LearnPlanReply)
+``pft/learn/calibrate``             learner queryable             (CalibrateRequest → CalibrateReply)
 ``pft/learn/progress/{request}``    learner → requester           (ProgressMessage)
 ``pft/alive/{service}/{id}``        liveliness tokens
 ``pft/stats/{service}/{id}``        queryable: counters of one service instance
@@ -38,6 +39,7 @@ WRITE = "pft/library/write"
 LIBRARY_CHANGED = "pft/library/changed"
 LEARN_ACTIVITY = "pft/learn/activity"
 LEARN_PLAN = "pft/learn/plan"
+LEARN_CALIBRATE = "pft/learn/calibrate"
 PROGRESS = "pft/learn/progress"
 ALIVE = "pft/alive"
 STATS = "pft/stats"

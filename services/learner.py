@@ -1,4 +1,5 @@
-"""The learner service: demonstrations in on ``pft/learn/activity`` and ``pft/learn/plan``, entries out to the library.
+"""The learner service: demonstrations in on ``pft/learn/activity`` and ``pft/learn/plan``, entries out to the library;
+``pft/learn/calibrate`` calibrates the library's decision rule.
 
 A request is a get with a JSON payload holding the label and the
 demonstrations in the recording format's per-sample schema. The query
@@ -37,8 +38,22 @@ between never sees a plan whose activities are missing. ``pft.plan`` has no
 progress hook, so progress comes in coarse stages: ``fetch`` (the
 library), ``learn`` (0/1, 1/1) and ``store`` (one step per write).
 
+``pft/learn/calibrate`` (:class:`~services.schema.CalibrateRequest`): the
+worker fetches every entry and the stored demonstrations of every activity,
+runs :func:`pft.decision.calibrate_library` on them (``folds`` folds over each
+activity's demonstrations, each fold's activities relearned with the request's
+``n_envs`` and ``seed``, every held-out demonstration recognized) and writes
+every entry back with the rule, keeping its demonstrations; the recognizers
+reload on the change notices and decide by it. Progress stages: ``fetch``,
+``learn`` (one step per fold) and ``store``. The reply
+(:class:`~services.schema.CalibrateReply`) holds the rule, or ``ok: false``
+naming the problem (no library, no activity with two demonstrations). A
+learn request's write waits while a calibration runs, so no entry learned
+meanwhile is overwritten by its older calibrated copy; an entry learned after a
+calibration stores no rule and needs the next one.
+
 The requester must give the get a timeout long enough for the learning
-(``pft learn activity`` and ``pft learn plan`` use 300 s).
+(``pft learn activity``, ``pft learn plan`` and ``pft learn calibrate`` use 300 s).
 """
 
 from __future__ import annotations
@@ -54,7 +69,8 @@ from typing import Callable, Sequence
 import numpy as np
 import zenoh
 
-from pft import TaskEntry, TaskLibrary
+from pft import Recognizer, TaskEntry, TaskLibrary
+from pft.decision import calibrate, fold_runs, rule_of, with_rule
 from pft.plan import PlanLearning, Proposal, Verdict, learn_plan, split
 from pft.plan.learn import CONFIDENCE_THRESHOLD
 from pft.recording import demos_from_dicts, demos_to_dicts
@@ -115,17 +131,20 @@ class Endpoint:
 
 ACTIVITY = Endpoint(keys.LEARN_ACTIVITY, "learn", schema.LearnRequest, schema.LearnReply)
 PLAN = Endpoint(keys.LEARN_PLAN, "learn_plan", schema.LearnPlanRequest, schema.LearnPlanReply)
+CALIBRATE = Endpoint(keys.LEARN_CALIBRATE, "calibrate", schema.CalibrateRequest, schema.CalibrateReply)
 
 
 class LearnerService:
-    """The ``pft/learn/activity`` and ``pft/learn/plan`` queryables and their worker pool."""
+    """The ``pft/learn/activity``, ``pft/learn/plan`` and ``pft/learn/calibrate`` queryables and their worker pool."""
 
     def __init__(self, node: Node, *, workers: int = DEFAULT_WORKERS) -> None:
         self.node = node
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="learn")
         self._busy = threading.Semaphore(workers * 4)  # bound the queue of waiting requests
+        self._writes = threading.RLock()   # held by a calibration from its fetch to its last write
         self._queryables = [node.session.declare_queryable(e.key, lambda q, e=e, w=work: self._on_query(q, e, w))
-                            for e, work in ((ACTIVITY, self._learn), (PLAN, self._learn_plan))]
+                            for e, work in ((ACTIVITY, self._learn), (PLAN, self._learn_plan),
+                                            (CALIBRATE, self._calibrate))]
 
     def _on_query(self, query: zenoh.Query, endpoint: Endpoint, work: Callable) -> None:
         """Decode and queue one request; every query that is not queued is answered with a named error."""
@@ -235,11 +254,52 @@ class LearnerService:
         self._stage(request, "store", len(writes), len(writes))
         return revision
 
+    # -- the decision rule ---------------------------------------------------------------
+    def _calibrate(self, request: schema.CalibrateRequest, start: float) -> schema.CalibrateReply:
+        with self._writes:
+            self._stage(request, "fetch", 0, 1)
+            library = self._library()
+            demos = {e.label: demos_from_dicts(list(client.get_demos(self.node.session, e.label).demos),
+                                               f"library.{e.label}.demos") for e in library if not e.is_plan}
+            self._stage(request, "fetch", 1, 1)
+            if not any(len(ds) > 1 for ds in demos.values()):
+                raise ValueError("library: calibration needs an activity with at least two stored demonstrations")
+            runs = fold_runs(demos, self._fold_fit(request, demos), request.folds)
+            calibrated = with_rule(library, calibrate(runs))
+            revision = 0
+            for n, entry in enumerate(calibrated):
+                self._stage(request, "store", n, len(calibrated))
+                revision = self._store(entry, []).revision   # no documents: the stored demonstrations stay
+            self._stage(request, "store", len(calibrated), len(calibrated))
+        rule = rule_of(calibrated)
+        self.node.count("calibrated")
+        log.info("calibrated %d entries from %d runs: margin %.3g, hold %g s, %g of the tube (revision %d)",
+                 len(calibrated), len(runs), rule.margin, rule.hold, rule.progress, revision)
+        return schema.CalibrateReply(True, margin=rule.margin, hold=rule.hold, progress=rule.progress,
+                                     labels=tuple(e.label for e in calibrated), runs=len(runs), revision=revision,
+                                     elapsed_s=time.perf_counter() - start)
+
+    def _fold_fit(self, request: schema.CalibrateRequest, demos: dict) -> Callable:
+        """:func:`pft.decision.fold_runs`'s ``fit``: a fold's activities learned as a learn request would."""
+        folds = min(request.folds, max(len(ds) for ds in demos.values()))   # fold_runs skips the empty ones
+        done = [0]
+
+        def fit(subset: dict) -> Callable:
+            sub = TaskLibrary()
+            for label, trajs in subset.items():
+                sub.learn_activity(label, trajs, n_envs=request.n_envs, rng=request.seed)
+            done[0] += 1
+            self._stage(request, "learn", done[0], folds)
+            return lambda state: Recognizer(sub, state)
+        return fit
+
     # -- shared --------------------------------------------------------------------------
     def _store(self, entry: TaskEntry, docs: list[dict]) -> schema.Ack:
-        return client.store_task(self.node.session, task_message(entry, docs), timeout=STORE_TIMEOUT_S)
+        with self._writes:
+            return client.store_task(self.node.session, task_message(entry, docs), timeout=STORE_TIMEOUT_S)
 
-    def _stage(self, request: schema.LearnPlanRequest, stage: str, done: int, total: int) -> None:
+    def _stage(self, request: schema.LearnPlanRequest | schema.CalibrateRequest, stage: str, done: int,
+               total: int) -> None:
         if request.request is not None:
             self.node.session.put(keys.progress_key(request.request),
                                   schema.encode(schema.ProgressMessage(request.request, request.label, done, total,
@@ -266,8 +326,8 @@ class LearnerService:
 def main(options: ZenohOptions | None = None, *, workers: int = DEFAULT_WORKERS, id: str | None = None) -> int:
     """Run the learner service until SIGINT/SIGTERM."""
     return run_service("learner", options, id, lambda node: LearnerService(node, workers=workers),
-                       lambda node: f"learner {node.id} serving {keys.LEARN_ACTIVITY} and {keys.LEARN_PLAN} "
-                                    f"with {workers} workers")
+                       lambda node: f"learner {node.id} serving {keys.LEARN_ACTIVITY}, {keys.LEARN_PLAN} and "
+                                    f"{keys.LEARN_CALIBRATE} with {workers} workers")
 
 
 if __name__ == "__main__":

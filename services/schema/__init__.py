@@ -9,8 +9,8 @@ from .base import VERSION, ErrorReply, Message, Stats, decode, encode
 from .command import COMMAND_MODES, CommandMessage
 from .execution import (EXECUTION_EVENTS, ExecuteReply, ExecuteRequest, ExecutionEvent, Obstacle,
                         OfferMessage)
-from .learn import (PLAN_STATUSES, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest, PlanTrialMessage,
-                    ProgressMessage, Votes)
+from .learn import (PLAN_STATUSES, CalibrateReply, CalibrateRequest, LearnPlanReply, LearnPlanRequest, LearnReply,
+                    LearnRequest, PlanTrialMessage, ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
 from .supervision import SERVICE_STATES, ServiceState, Supervision
 from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
@@ -19,4 +19,4 @@ from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsEncode
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
             LearnPlanReply, Stats, ErrorReply, PlanMessage, OfferMessage, ExecuteRequest, ExecuteReply,
-            ExecutionEvent, CommandMessage, Supervision)
+            ExecutionEvent, CommandMessage, Supervision, CalibrateRequest, CalibrateReply)

@@ -1,4 +1,5 @@
-"""Payloads of the learner: ``pft/learn/activity``, ``pft/learn/plan``, ``pft/learn/progress/{request}``."""
+"""Payloads of the learner: ``pft/learn/activity``, ``pft/learn/plan``, ``pft/learn/calibrate``,
+``pft/learn/progress/{request}``."""
 
 from __future__ import annotations
 
@@ -145,3 +146,37 @@ class LearnPlanReply(Message, frozen=True, omit_defaults=True):
             msgspec.structs.force_setattr(self, "pending", pending)
         elif self.pending != pending:
             raise ValueError(f".pending: {self.pending!r} disagrees with the trials' status ({pending})")
+
+
+MAX_FOLDS = 100    # calibration folds: each relearns the whole library
+Folds = Annotated[int, msgspec.Meta(ge=2, le=MAX_FOLDS)]
+
+
+class CalibrateRequest(Message, frozen=True, omit_defaults=True):
+    """Query payload on ``pft/learn/calibrate``: calibrate the library's decision rule from its stored
+    demonstrations (:func:`pft.decision.calibrate_library`; README "learn calibrate")."""
+
+    what: ClassVar[str] = "calibrate"
+    chunks: ClassVar[tuple[str, ...]] = ("request",)
+    label: ClassVar[str] = "library"   # what the learner's errors and progress name: the whole library
+    folds: Folds = 5
+    n_envs: Envs = 100
+    seed: Count | None = None
+    request: str | None = None
+
+
+class CalibrateReply(Message, frozen=True, omit_defaults=True):
+    """Reply on ``pft/learn/calibrate`` (README "learn calibrate"): the rule stored in every entry; ``ok``
+    false with ``error`` on failure."""
+
+    what: ClassVar[str] = "calibrated"
+    ok: bool
+    label: str = "library"
+    margin: float = 0.0
+    hold: float = 0.0
+    progress: float = 0.0
+    labels: tuple[str, ...] = ()
+    runs: Count = 0
+    revision: Count = 0
+    elapsed_s: float = 0.0
+    error: str = ""

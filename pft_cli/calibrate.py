@@ -1,0 +1,64 @@
+"""`pft learn calibrate`: ask the learner service to calibrate the library's decision rule.
+
+The learner relearns the library's activities on folds of their stored
+demonstrations, recognizes each held-out one and stores in every entry the
+margin no wrong label held (:func:`pft.decision.calibrate_library`); the
+recognizers reload and decide by it. Run it after learning or updating
+activities: an entry learned later stores no rule of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def add_learn_calibrate(subparsers: argparse._SubParsersAction, name: str = "calibrate") -> argparse.ArgumentParser:
+    """Add the calibration command called ``name`` to ``subparsers`` (the ``pft learn`` group)."""
+    from services import client, schema
+    from services.args import defaults
+    from services.session import add_zenoh_args
+
+    d = defaults(schema.CalibrateRequest) | defaults(client.calibrate)
+    p = subparsers.add_parser(name, help="calibrate the library's decision rule from its stored demonstrations")
+    p.add_argument("--folds", type=int, default=d["folds"],
+                   help="folds over each activity's demonstrations (default %(default)s)")
+    p.add_argument("--n-envs", type=int, default=d["n_envs"],
+                   help="environments each fold's activities are pre-learned in (default %(default)s)")
+    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
+    p.add_argument("--timeout", type=float, default=d["timeout"],
+                   help="seconds to wait for the learner (default %(default)s)")
+    add_zenoh_args(p)
+    p.set_defaults(func=_run)
+    return p
+
+
+def _run(args: argparse.Namespace) -> int:
+    import uuid
+
+    from services import client, schema
+    from services.session import open_session, options_from_args, with_hub
+
+    try:
+        request = schema.CalibrateRequest(folds=args.folds, n_envs=args.n_envs, seed=args.seed,
+                                          request=uuid.uuid4().hex[:12])
+    except (ValueError, TypeError) as exc:
+        print(f"pft learn calibrate: {exc}", file=sys.stderr)
+        return 2
+
+    def progress(p: schema.ProgressMessage) -> None:
+        print(f"\r  calibrating: {p.stage} {p.done}/{p.total}   ", end="", flush=True)
+
+    with open_session(with_hub(options_from_args(args), client=True)) as session:
+        client.wait_for(session, "learner", timeout=10.0)
+        start = time.perf_counter()
+        try:
+            reply = client.calibrate(session, request, timeout=args.timeout, on_progress=progress)
+        except client.ServiceError as exc:
+            print(f"\npft learn calibrate: {exc}", file=sys.stderr)
+            return 1
+    print(f"\ncalibrated {len(reply.labels)} entries from {reply.runs} held-out demonstrations in "
+          f"{time.perf_counter() - start:.2f} s (library revision {reply.revision})")
+    print(f"decision rule: margin {reply.margin:.4g} held {reply.hold:g} s and {reply.progress:g} of the tube")
+    return 0
