@@ -20,6 +20,7 @@ SECTIONS = {
     "demos": (schema.DemosMessage, Demo), "ack": (schema.Ack, schema.ErrorReply), "changed": (schema.ChangeNotice,),
     "learn": (schema.LearnRequest, schema.LearnReply, schema.ProgressMessage),
     "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply), "plan": (schema.PlanMessage,),
+    "learn calibrate": (schema.CalibrateRequest, schema.CalibrateReply),
     "offer": (schema.OfferMessage,), "execute": (schema.ExecuteRequest, schema.ExecuteReply),
     "execution": (schema.ExecutionEvent,), "command": (schema.CommandMessage,),
     "supervisor": (schema.Supervision, schema.ServiceState),
