@@ -13,6 +13,8 @@ import argparse
 import sys
 import time
 
+import msgspec
+
 
 def add_learn_calibrate(subparsers: argparse._SubParsersAction, name: str = "calibrate") -> argparse.ArgumentParser:
     """Add the calibration command called ``name`` to ``subparsers`` (the ``pft learn`` group)."""
@@ -35,29 +37,33 @@ def add_learn_calibrate(subparsers: argparse._SubParsersAction, name: str = "cal
 
 
 def _run(args: argparse.Namespace) -> int:
-    import uuid
-
     from services import client, schema
     from services.session import open_session, options_from_args, with_hub
 
-    try:
-        request = schema.CalibrateRequest(folds=args.folds, n_envs=args.n_envs, seed=args.seed,
-                                          request=uuid.uuid4().hex[:12])
-    except (ValueError, TypeError) as exc:
-        print(f"pft learn calibrate: {exc}", file=sys.stderr)
-        return 2
+    request = schema.CalibrateRequest(folds=args.folds, n_envs=args.n_envs, seed=args.seed)   # the learner checks it
+    with open_session(with_hub(options_from_args(args), client=True)) as session:
+        client.wait_for(session, "learner", timeout=10.0)
+        return ask(session, request, args.timeout)
+
+
+def ask(session, request, timeout: float) -> int:
+    """Send ``request`` (a :class:`services.schema.CalibrateRequest`, given a progress id here) and print the
+    rule; 0, or 1 with the learner's error on stderr."""
+    import uuid
+
+    from services import client, schema
+
+    request = msgspec.structs.replace(request, request=uuid.uuid4().hex[:12])
 
     def progress(p: schema.ProgressMessage) -> None:
         print(f"\r  calibrating: {p.stage} {p.done}/{p.total}   ", end="", flush=True)
 
-    with open_session(with_hub(options_from_args(args), client=True)) as session:
-        client.wait_for(session, "learner", timeout=10.0)
-        start = time.perf_counter()
-        try:
-            reply = client.calibrate(session, request, timeout=args.timeout, on_progress=progress)
-        except client.ServiceError as exc:
-            print(f"\npft learn calibrate: {exc}", file=sys.stderr)
-            return 1
+    start = time.perf_counter()
+    try:
+        reply = client.calibrate(session, request, timeout=timeout, on_progress=progress)
+    except client.ServiceError as exc:
+        print(f"\npft learn calibrate: {exc}", file=sys.stderr)
+        return 1
     print(f"\ncalibrated {len(reply.labels)} entries from {reply.runs} held-out demonstrations in "
           f"{time.perf_counter() - start:.2f} s (library revision {reply.revision})")
     print(f"decision rule: margin {reply.margin:.4g} held {reply.hold:g} s and {reply.progress:g} of the tube")

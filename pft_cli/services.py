@@ -91,6 +91,8 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--n-envs", type=int, default=d["n_envs"], help="pre-learned environments (default %(default)s)")
     p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
     p.add_argument("--append", action="store_true", help="learn together with the demos already stored")
+    p.add_argument("--calibrate", action="store_true",
+                   help="then calibrate the library's decision rule (pft learn calibrate, same --n-envs and --seed)")
     p.add_argument("--timeout", type=float, default=d["timeout"],
                    help="seconds to wait for the learner (default %(default)s)")
     add_zenoh_args(p)
@@ -275,6 +277,10 @@ def _learn_activity(args: argparse.Namespace) -> int:
           f"(library revision {reply.revision})")
     print("relevant motion variables: " + (", ".join(reply.relevant) or "none"))
     print(reply.features)
+    if args.calibrate:
+        from pft_cli.calibrate import ask
+        with open_session(_options(args)) as session:
+            return ask(session, schema.CalibrateRequest(n_envs=args.n_envs, seed=args.seed), args.timeout)
     return 0
 
 

@@ -96,3 +96,20 @@ def test_a_library_without_two_demonstrations_of_an_activity_is_an_error_naming_
         assert c.stats("learner").get("failed", 0) >= 1
         with pytest.raises(client.ServiceError, match=r"calibrate\.n_envs"):
             client.query_one(c.session, keys.LEARN_CALIBRATE, b'{"v": 1, "n_envs": 0}', timeout=10)
+
+
+def test_cli_learns_an_activity_then_calibrates_the_library(cluster, tmp_path, capsys):
+    from pft.recording import save_demo
+    from pft_cli.main import main
+    for i, traj in enumerate(world2d.generate("to_x", 4, environment="static", rng=60)):
+        save_demo(tmp_path / f"to_x-{i}.jsonl", traj, label="to_x")
+    argv = ["learn", "activity", "--label", "to_x", "--demos", str(tmp_path), "--n-envs", str(N_ENVS),
+            "--seed", "0", "--calibrate", "-e", cluster.hub]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    rule = rule_of(_library(cluster))
+    assert "calibrated 3 entries from 12 held-out demonstrations" in out
+    assert f"decision rule: margin {rule.margin:.4g} held 0.2 s and 0.15 of the tube" in out
+    assert all(e.decision == rule for e in _library(cluster))
+    assert main(["learn", "calibrate", "--folds", "1", "-e", cluster.hub]) == 1    # the learner names the field
+    assert "calibrate.folds: expected an integer >= 2" in capsys.readouterr().err
