@@ -13,8 +13,6 @@ import argparse
 import sys
 import time
 
-import msgspec
-
 
 def add_learn_calibrate(subparsers: argparse._SubParsersAction, name: str = "calibrate") -> argparse.ArgumentParser:
     """Add the calibration command called ``name`` to ``subparsers`` (the ``pft learn`` group)."""
@@ -50,6 +48,8 @@ def ask(session, request, timeout: float) -> int:
     """Send ``request`` (a :class:`services.schema.CalibrateRequest`, given a progress id here) and print the
     rule; 0, or 1 with the learner's error on stderr."""
     import uuid
+
+    import msgspec
 
     from services import client, schema
 
