@@ -45,7 +45,8 @@ def _service(name: str) -> list[tuple[list[str], list[str]]]:
 WRITES: dict[str, list[tuple[list[str], list[str]]]] = {
     "library": [(PUBLISH, [keys.LIBRARY_CHANGED]), (SERVE, [keys.tasks_all(), f"{keys.WRITE}/**"]),
                 *_service("library")],
-    "learner": [(SERVE, [keys.LEARN_ACTIVITY, keys.LEARN_PLAN]), (PUBLISH, ["pft/learn/progress/**", keys.tasks_all()]),
+    "learner": [(SERVE, [keys.LEARN_ACTIVITY, keys.LEARN_PLAN, keys.LEARN_CALIBRATE]),
+                (PUBLISH, ["pft/learn/progress/**", keys.tasks_all()]),
                 (["query"], [f"{keys.WRITE}/**"]), *_service("learner")],
     "recognizer": [(PUBLISH, [keys.likelihoods_key(keys.ANY), keys.tubes_key(keys.ANY), keys.plan_key(keys.ANY)]),
                    (SERVE, [keys.tubes_key(keys.ANY)]), (["liveliness_token"], ["pft/pool/**"]),
