@@ -13,7 +13,8 @@ seconds alone lets through.
 ``margin`` is calibrated on training data only: :func:`fold_runs` recognizes every training
 demonstration with a recognizer learned without it (k folds over the demonstrations of each
 label), and :func:`calibrate` takes a margin above every margin a wrong label held in those
-runs. The test split is never seen. :func:`calibrate_library` does this at learn time and stores
+runs, over two thirds of the progress hold (a hold as long as the decision's let a margin
+calibrated on few folds through where the folds had seen a wrong label hold part of it). The test split is never seen. :func:`calibrate_library` does this at learn time and stores
 the rule in the library's entries (:class:`pft.entry.TaskEntry` ``decision``, saved in its files);
 :func:`rule_of` reads it back, :data:`DEFAULT_RULE` for entries saved without one.
 """
@@ -29,13 +30,16 @@ import numpy as np
 from .decision_rule import DEFAULT_RULE, HOLD_PROGRESS, HOLD_S, DecisionRule
 from .library import UNKNOWN, TaskLibrary
 
-__all__ = ["DEFAULT_RULE", "HOLD_PROGRESS", "HOLD_S", "Decider", "Decision", "DecisionRule", "Run", "calibrate", "calibrate_library",
+__all__ = ["CALIBRATION_SHARE", "DEFAULT_RULE", "HOLD_PROGRESS", "HOLD_S", "Decider", "Decision", "DecisionRule", "Run", "calibrate", "calibrate_library",
            "decide", "fold_runs", "held_margins", "margin", "record", "rule_of", "with_rule"]
 
 SLACK = 1.5        # the calibrated margin times this: the training folds are few
 # log likelihood: folds without a wrong label are no evidence of none at test; a decision needs at least
 # a likelihood ratio of e over every rival
 MIN_MARGIN = 1.0
+# the margin is calibrated over this share of the progress hold: a wrong label the few folds show holding a
+# margin over part of the hold is evidence of one holding it over all of it at test
+CALIBRATION_SHARE = 2 / 3
 
 
 @dataclass(frozen=True)
@@ -134,13 +138,15 @@ def held_margins(run: Run, hold: float, progress: float = HOLD_PROGRESS) -> np.n
 
 def calibrate(runs: Sequence[Run], hold: float = HOLD_S, progress: float = HOLD_PROGRESS, slack: float = SLACK,
               floor: float = MIN_MARGIN) -> DecisionRule:
-    """The rule whose margin is ``slack`` times the largest margin any wrong best label of ``runs`` held
-    for ``hold`` seconds and ``progress`` (before or after a right one: a fold's order of events is no
-    evidence for a test's), and at least ``floor``."""
+    """The rule holding for ``hold`` seconds and ``progress`` whose margin is ``slack`` times the largest
+    margin any wrong best label of ``runs`` held for ``hold`` seconds and :data:`CALIBRATION_SHARE` of
+    ``progress`` (before or after a right one: a fold's order of events is no evidence for a test's),
+    and at least ``floor``."""
     if not runs:
         raise ValueError("runs: at least one calibration run is needed")
     wrong = [float(np.max(h[mask], initial=-np.inf)) for r in runs
-             for h, mask in [(held_margins(r, hold, progress), np.asarray(r.best, dtype=object) != r.truth)]]
+             for h, mask in [(held_margins(r, hold, CALIBRATION_SHARE * progress),
+                              np.asarray(r.best, dtype=object) != r.truth)]]
     worst = max(wrong)
     return DecisionRule(float(max(np.nextafter(max(worst, 0.0), np.inf) * slack, floor)), hold, progress)
 

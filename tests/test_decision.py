@@ -80,11 +80,18 @@ def test_calibration_holds_over_progress_as_the_decider_does():
     runs = [_run("a", ["b", "b", "b", "a", "a", "a"], [5.0, 3.0, 1.0, 2.0, 2.0, 2.0], dp=0.1)]
     # 0.15 of progress spans two steps: a label is held from its third update on, over its last three
     np.testing.assert_array_equal(held_margins(runs[0], 0.0, 0.15), [-np.inf, -np.inf, 1.0, -np.inf, -np.inf, 2.0])
-    rule = calibrate(runs, hold=0.0, progress=0.15, slack=1.0, floor=0.0)
-    assert rule.margin == pytest.approx(1.0) and rule.progress == 0.15
-    assert decide(runs[0], rule).label == "a"
     below = DecisionRule(margin=0.99, hold=0.0, progress=0.15)
-    assert decide(runs[0], below).label == "b"             # just under the calibrated margin the wrong label is safe
+    assert decide(runs[0], below).label == "b"             # under the held margin the wrong label is safe
+    assert decide(runs[0], DecisionRule(margin=1.01, hold=0.0, progress=0.15)).label == "a"
+
+
+def test_calibration_takes_the_margin_over_part_of_the_progress_hold():
+    from pft.decision import CALIBRATION_SHARE
+    runs = [_run("a", ["b", "b", "b", "a", "a", "a"], [5.0, 3.0, 1.0, 2.0, 2.0, 2.0], dp=0.1)]
+    rule = calibrate(runs, hold=0.0, progress=0.15, slack=1.0, floor=0.0)
+    assert rule.progress == 0.15 and CALIBRATION_SHARE * 0.15 <= 0.1
+    assert rule.margin == pytest.approx(3.0)               # over 0.1 of progress: min(5, 3) at the second update
+    assert decide(runs[0], rule).label is None             # stricter than the margin over the full hold (1.0)
 
 
 def _learn(subset: dict) -> TaskLibrary:
