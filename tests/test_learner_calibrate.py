@@ -77,7 +77,7 @@ def test_calibration_stores_the_rule_in_every_entry_and_the_recognizer_decides_b
 
     cluster.wait_counter("recognizer", "reloads", reloads + 1)
     time.sleep(0.3)   # the last change notice's reload
-    traj = world2d.generate("left", 1, environment="static", rng=79)[0]
+    traj = world2d.generate("left", 1, environment="static", rng=80)[0]
     msgs = _episode(cluster, "cal_robot", traj)
     offline = [r.decision for r in Recognizer(lib, traj.initial_state(), decision=rule).run(traj)]
     assert [(m.decided, m.decided_t) for m in msgs] == [(d.label, d.t) for d in offline]
