@@ -1,5 +1,6 @@
 """Service commands: `pft up`, `pft library|learner|recognizer|router`, and the clients
-`pft learn activity`, `pft watch`, `pft status`, `pft tasks`, `pft record`.
+`pft learn activity` (`pft learn plan` and `pft learn calibrate` in their own modules), `pft watch`,
+`pft status`, `pft tasks`, `pft record`.
 
 Without ``--connect``/``--listen`` every command finds the others through the
 hub endpoint ``tcp/127.0.0.1:7447`` (``pft up`` runs a router there; a lone
@@ -79,8 +80,10 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
 
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
+    from pft_cli.calibrate import add_learn_calibrate
     from pft_cli.plan import add_demos_args, add_learn_plan
     add_learn_plan(lsub, "plan")
+    add_learn_calibrate(lsub, "calibrate")
     p = lsub.add_parser("activity", help="learn one activity from demonstration files or rosbags")
     p.add_argument("--label", required=True, help="task label")
     add_demos_args(p)
@@ -88,6 +91,8 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--n-envs", type=int, default=d["n_envs"], help="pre-learned environments (default %(default)s)")
     p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
     p.add_argument("--append", action="store_true", help="learn together with the demos already stored")
+    p.add_argument("--calibrate", action="store_true",
+                   help="then calibrate the library's decision rule (pft learn calibrate, same --n-envs and --seed)")
     p.add_argument("--timeout", type=float, default=d["timeout"],
                    help="seconds to wait for the learner (default %(default)s)")
     add_zenoh_args(p)
@@ -272,6 +277,10 @@ def _learn_activity(args: argparse.Namespace) -> int:
           f"(library revision {reply.revision})")
     print("relevant motion variables: " + (", ".join(reply.relevant) or "none"))
     print(reply.features)
+    if args.calibrate:
+        from pft_cli.calibrate import ask
+        with open_session(_options(args)) as session:
+            return ask(session, schema.CalibrateRequest(n_envs=args.n_envs, seed=args.seed), args.timeout)
     return 0
 
 
