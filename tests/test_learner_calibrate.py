@@ -11,7 +11,8 @@ from pft import Recognizer, TaskLibrary
 from pft.datasets import world2d
 from pft.decision import DEFAULT_RULE, calibrate, fold_runs, rule_of
 from services import client, keys, schema
-from services.harness import Collector, LocalCluster
+from services.harness import LocalCluster
+from test_services_e2e import run_episode   # start, stream at 500 Hz, collect every answer
 
 TASKS = ("to_bin", "left")
 N_ENVS = 5
@@ -29,18 +30,6 @@ def cluster(tmp_path_factory):
 
 def _library(cluster) -> TaskLibrary:
     return TaskLibrary(client.get_entries(cluster.session))
-
-
-def _episode(cluster, robot: str, traj) -> list[schema.LikelihoodsMessage]:
-    collector = Collector(cluster.session, robot)
-    pub = cluster.publisher(robot)
-    cluster.episode(robot, "start")
-    time.sleep(0.1)
-    cluster.publish_states(robot, traj, publisher=pub, period_s=0.002)
-    msgs = collector.wait(traj.n_steps)
-    pub.undeclare()
-    collector.close()
-    return msgs
 
 
 def test_request_defaults_and_a_bad_request_named_by_field():
@@ -78,7 +67,7 @@ def test_calibration_stores_the_rule_in_every_entry_and_the_recognizer_decides_b
     cluster.wait_counter("recognizer", "reloads", reloads + 1)
     time.sleep(0.3)   # the last change notice's reload
     traj = world2d.generate("left", 1, environment="static", rng=80)[0]
-    msgs = _episode(cluster, "cal_robot", traj)
+    msgs = run_episode(cluster, "cal_robot", traj)
     offline = [r.decision for r in Recognizer(lib, traj.initial_state(), decision=rule).run(traj)]
     assert [(m.decided, m.decided_t) for m in msgs] == [(d.label, d.t) for d in offline]
     uncalibrated = list(Recognizer(lib, traj.initial_state(), decision=DEFAULT_RULE).run(traj))[-1].decision
