@@ -20,15 +20,13 @@ def add_learn_calibrate(subparsers: argparse._SubParsersAction, name: str = "cal
     from services.args import defaults
     from services.session import add_zenoh_args
 
+    from pft_cli.plan import add_learner_args
+
     d = defaults(schema.CalibrateRequest) | defaults(client.calibrate)
     p = subparsers.add_parser(name, help="calibrate the library's decision rule from its stored demonstrations")
     p.add_argument("--folds", type=int, default=d["folds"],
                    help="folds over each activity's demonstrations (default %(default)s)")
-    p.add_argument("--n-envs", type=int, default=d["n_envs"],
-                   help="environments each fold's activities are pre-learned in (default %(default)s)")
-    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
-    p.add_argument("--timeout", type=float, default=d["timeout"],
-                   help="seconds to wait for the learner (default %(default)s)")
+    add_learner_args(p, d, "environments each fold's activities are pre-learned in (default %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=_run)
     return p

@@ -53,13 +53,19 @@ def add_learn_plan(subparsers: argparse._SubParsersAction, name: str = "plan") -
                    help="ask on the terminal about low-confidence segmentations")
     p.add_argument("--threshold", type=float, default=None,
                    help=f"confidence at or above which a segmentation is accepted (default {CONFIDENCE_THRESHOLD})")
-    p.add_argument("--n-envs", type=int, default=d["n_envs"], help="environments new activities are pre-learned in")
-    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
-    p.add_argument("--timeout", type=float, default=d["timeout"],
-                   help="seconds to wait for each answer of the learner service (default %(default)s)")
+    add_learner_args(p, d, "environments new activities are pre-learned in",
+                     "seconds to wait for each answer of the learner service (default %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=_run)
     return p
+
+
+def add_learner_args(p: argparse.ArgumentParser, d: dict, envs_help: str,
+                     timeout_help: str = "seconds to wait for the learner (default %(default)s)") -> None:
+    """``--n-envs``, ``--seed`` and ``--timeout`` of a learner request, defaults ``d`` from its typed signature."""
+    p.add_argument("--n-envs", type=int, default=d["n_envs"], help=envs_help)
+    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
+    p.add_argument("--timeout", type=float, default=d["timeout"], help=timeout_help)
 
 
 def add_demos_args(p: argparse.ArgumentParser, note: str = "") -> None:

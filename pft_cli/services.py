@@ -81,20 +81,17 @@ def _add_clients(subparsers: argparse._SubParsersAction) -> None:
     learn = subparsers.add_parser("learn", help="ask the learner service to learn from demonstrations")
     lsub = learn.add_subparsers(dest="learn_kind", required=True, metavar="KIND")
     from pft_cli.calibrate import add_learn_calibrate
-    from pft_cli.plan import add_demos_args, add_learn_plan
+    from pft_cli.plan import add_demos_args, add_learn_plan, add_learner_args
     add_learn_plan(lsub, "plan")
     add_learn_calibrate(lsub, "calibrate")
     p = lsub.add_parser("activity", help="learn one activity from demonstration files or rosbags")
     p.add_argument("--label", required=True, help="task label")
     add_demos_args(p)
     d = defaults(schema.LearnRequest) | defaults(client.learn_activity)
-    p.add_argument("--n-envs", type=int, default=d["n_envs"], help="pre-learned environments (default %(default)s)")
-    p.add_argument("--seed", type=int, default=d["seed"], help="seed of the pre-learned environments")
+    add_learner_args(p, d, "pre-learned environments (default %(default)s)")
     p.add_argument("--append", action="store_true", help="learn together with the demos already stored")
     p.add_argument("--calibrate", action="store_true",
                    help="then calibrate the library's decision rule (pft learn calibrate, same --n-envs and --seed)")
-    p.add_argument("--timeout", type=float, default=d["timeout"],
-                   help="seconds to wait for the learner (default %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=_learn_activity)
 
