@@ -77,11 +77,10 @@ def learn(tasks: tuple[str, ...], seed: int, quick: bool):
     return lib
 
 
-def _tube_position(tube, ex, start: int = 0) -> np.ndarray:
-    """The tube's mean position ``(T, 3)`` m at each sample of ``ex`` (which starts at tube step ``start``)."""
+def _tube_position(tube, ex) -> np.ndarray:
+    """The tube's mean position ``(T, 3)`` m at each sample of ``ex`` (at the tube time it stands for)."""
     from pft.execute.nominal import Nominal
-    nominal = Nominal.of(tube)
-    return nominal.position(nominal.times[start] + ex.t)[0]
+    return Nominal.of(tube).position(ex.tube_time)[0]
 
 
 def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:

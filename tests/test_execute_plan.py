@@ -3,14 +3,17 @@ the join from the robot's current pose at the recognizer's matched step (no jump
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from execute_scene import tube
 
 from pft.execute import Current, ExecutionLimits, plan_execution
+from pft.execute.compliance import angular_spread
 from pft.execute.nominal import Nominal
-from pft.geometry import qangle
-from pft.tube import FlowTube
+from pft.geometry import qangle, qmul
+from pft.tube import FlowTube, layout
 from services.schema.command import CommandMessage
 
 RATE = 500.0
@@ -51,9 +54,46 @@ def test_orientations_are_unit_sign_continuous_and_on_the_tube(ball):
     assert np.allclose(np.linalg.norm(ex.q, axis=1), 1.0)
     assert np.all(np.sum(ex.q[1:] * ex.q[:-1], axis=1) > 0)
     nominal = Nominal.of(ball)
-    assert np.max(qangle(nominal.orientation(nominal.times), ball.orientations)) < 1e-6
-    i = np.searchsorted(ex.t, nominal.times).clip(0, len(ex) - 1)
-    assert np.max(qangle(ex.q[i], ball.orientations)) < 0.01
+    spread = angular_spread(ball.orientations, nominal.orientation_covariance()).max(axis=1)
+    # where the demonstrations agree on the orientation the path keeps within one spread of the mean
+    assert np.all(qangle(nominal.orientation(nominal.times), ball.orientations) < spread)
+    i = np.searchsorted(ex.tube_time, nominal.times).clip(0, len(ex) - 1)
+    assert np.all(qangle(ex.q[i], ball.orientations) < spread + 0.01)
+
+
+def _turning_speed(q: np.ndarray) -> np.ndarray:
+    """rad/s between consecutive samples of ``q (T, 4)`` at :data:`RATE`."""
+    return qangle(q[1:], q[:-1]) * RATE
+
+
+def test_a_mean_that_turns_faster_than_the_wrist_may_is_slowed_there():
+    home = tube("go_home")   # from any heading to a fixed one: the demonstrators turn the tool fast
+    nominal = Nominal.of(home)
+    limits = ExecutionLimits()
+    assert np.max(nominal.angular_speed(nominal.times)) > 2 * limits.max_angular_speed
+    ex = plan_execution(home, rate_hz=RATE)
+    assert np.max(_turning_speed(ex.q)) <= limits.max_angular_speed * 1.01
+    assert ex.duration > nominal.duration   # slowed where it turns, nowhere hurried
+    assert np.all(np.diff(ex.tube_time) <= 1.0 / RATE + 1e-12) and np.all(np.diff(ex.tube_time) >= 0)
+    assert ex.tube_time[-1] == pytest.approx(nominal.duration)
+    finite = np.diff(ex.p, axis=0) * RATE   # the feed-forward velocity is the slowed path's
+    mid = 0.5 * (ex.velocity[1:] + ex.velocity[:-1])
+    assert np.max(np.linalg.norm(finite - mid, axis=1)) < 0.02 * np.max(np.linalg.norm(ex.velocity, axis=1))
+
+
+def test_a_mean_that_swings_where_the_demonstrations_disagree_is_bridged(ball):
+    # one step's mean turned by 140° about the tool axis, where the orientation spread is wide (0.6 rad)
+    q0 = layout(3, ball.has_velocity, False)[1]
+    k = ball.n_steps // 2
+    mean, cov = ball.mean.copy(), ball.cov.copy()
+    turn = np.array([np.cos(0.7 * np.pi), 0.0, 0.0, np.sin(0.7 * np.pi)])
+    mean[k, q0:q0 + 4] = qmul(ball.orientations[k], turn)
+    cov[k - 10:k + 11, q0:q0 + 4, q0:q0 + 4] += 0.09 * np.eye(4)
+    swung = dataclasses.replace(ball, mean=mean, cov=cov)
+    nominal = Nominal.of(swung)
+    q = nominal.orientation(nominal.times)
+    assert qangle(q[k], ball.orientations[k]) < 0.3   # the swing is not followed
+    assert np.max(_turning_speed(plan_execution(swung, rate_hz=RATE).q)) <= ExecutionLimits().max_angular_speed * 1.01
 
 
 def test_gripper_follows_the_tube_and_setpoints_are_command_messages(ball):

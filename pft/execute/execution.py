@@ -3,7 +3,8 @@
 Every array has one row per controller sample: ``t (T,)`` s since the execution's start, ``p (T, 3)``
 m, ``q (T, 4)`` [w, x, y, z] sign-continuous, ``velocity (T, 3)`` m/s, ``cov (T, 3, 3)`` m² (the tube's
 position covariance there), ``stiffness (T, 3, 3)`` N/m, ``rotational_stiffness (T, 3)`` N·m/rad about
-the effector's axes, ``tube_step (T,)`` the tube step each sample stands for, and each discrete
+the effector's axes, ``tube_step (T,)`` the tube step each sample stands for and ``tube_time (T,)`` s the
+tube's time there (the demonstrations' timing, slowed where the robot cannot follow it), and each discrete
 channel ``(T,)`` int by name. :meth:`Execution.setpoint` gives the fields of one
 ``services.schema.CommandMessage`` (``robot``, ``execution``, ``seq`` and ``mode`` are the caller's).
 """
@@ -88,10 +89,11 @@ class Execution:
     tube_step: np.ndarray
     report: Report
     rate_hz: float
+    tube_time: np.ndarray
 
     def __post_init__(self) -> None:
         arrays = (self.t, self.p, self.q, self.velocity, self.cov, self.stiffness, self.rotational_stiffness,
-                  self.tube_step, *self.channels.values())
+                  self.tube_step, self.tube_time, *self.channels.values())
         for arr in arrays:
             arr.setflags(write=False)
 

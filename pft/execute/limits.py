@@ -1,5 +1,5 @@
 """The limits an execution is planned within (:class:`ExecutionLimits`): stiffness range, join horizon,
-obstacle clearance and the tube's bound. Every default of :mod:`pft.execute` is here."""
+the tool's turning speed, obstacle clearance and the tube's bound. Every default of :mod:`pft.execute` is here."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ class ExecutionLimits:
     kr_min: float = 2.0           # N·m/rad, rotational stiffness where the orientation spread is widest
     kr_max: float = 40.0          # N·m/rad, where it is narrowest
     blend_time: float = 0.5       # s, shortest horizon over which a join from the current pose decays
+    max_angular_speed: float = 1.5  # rad/s the tool may turn at: half a WAM wrist joint's velocity limit
     clearance: float = 0.01       # m, distance kept between the effector's centre and an obstacle's surface
     margin: float = 0.005         # m, the optimizer aims this far beyond ``clearance``
     max_mahalanobis: float = 3.0  # the tube's bound: a planned path stays within this many standard deviations

@@ -1,7 +1,8 @@
 """From a tube to an execution (thesis sec. 4.4): :func:`plan_execution`.
 
-The tube's mean (:mod:`pft.execute.nominal`, the demonstrations' timing) is sampled at the controller's
-rate from step 0, or from the recognizer's matched step ``n*``. A join from the robot's current pose
+The tube's mean (:mod:`pft.execute.nominal`, the demonstrations' timing, slowed where the mean turns
+faster than ``limits.max_angular_speed``: :meth:`~pft.execute.nominal.Nominal.warp`) is sampled at the
+controller's rate from step 0, or from the recognizer's matched step ``n*``. A join from the robot's current pose
 adds to it an error that decays to zero over the join horizon ``H``: with ``u = τ / H``,
 
     e(τ) = e₀ h₀(u) + ė₀ H h₁(u),  h₀ = 1 − 10u³ + 15u⁴ − 6u⁵,  h₁ = u − 6u³ + 8u⁴ − 3u⁵
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import math
 from types import MappingProxyType
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -92,6 +93,23 @@ def _joined(tau: np.ndarray, p: np.ndarray, v: np.ndarray, q: np.ndarray, curren
     return p, v, q
 
 
+def _tube_times(nominal: Nominal, t0: float, H: float, rate_hz: float, limits: ExecutionLimits
+                ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], float]:
+    """The motion's execution time ``rest`` s from tube time ``t0`` s, and two maps of execution times ``(T,)``
+    s: to tube times ``(T,)`` s (:meth:`Nominal.warp`; held at the end after it) and to the pace ``dτ/dt (T,)``
+    (0 after the end, where the tube's end pose holds at rest)."""
+    t_of, grid = nominal.warp(t0, rate_hz, limits.max_angular_speed)
+    rest = float(t_of[-1])
+
+    def tau(t: np.ndarray) -> np.ndarray:
+        return np.interp(t, t_of, grid)
+
+    def pace(t: np.ndarray) -> np.ndarray:
+        w = nominal.angular_speed(tau(t))
+        return np.where(t <= rest, np.minimum(1.0, limits.max_angular_speed / np.maximum(w, 1e-12)), 0.0)
+    return tau, pace, rest
+
+
 def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
     """Sample times ``(T,)`` s every ``1/rate_hz`` from 0 until the motion and the join have both ended."""
     return np.arange(int(math.ceil(max(rest, H) * rate_hz - 1e-9)) + 1) / rate_hz
@@ -119,15 +137,18 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     t0 = float(nominal.times[n0])
     p_tube = nominal.position(np.array([t0]))[0]
     H = 0.0 if cur is None else join_horizon(nominal, t0, float(np.linalg.norm(cur.p - p_tube[0])), limits)
-    t = _times(nominal.duration - t0, H, rate_hz)
-    mean, v = nominal.position(t0 + t)
-    q = nominal.orientation(t0 + t, None if cur is None else cur.q)
+    tau, pace, rest = _tube_times(nominal, t0, H, rate_hz, limits)
+    t = _times(rest, H, rate_hz)
+    tau, pace = tau(t), pace(t)
+    mean, v = nominal.position(tau)
+    v = v * pace[:, None]
+    q = nominal.orientation(tau, None if cur is None else cur.q)
     p, v, q = _joined(t, mean, v, q, cur, H)
-    steps = nominal.step(t0 + t)
+    steps = nominal.step(tau)
     channels = nominal.discrete(steps)
     if grasp_at is not None and GRIPPER in channels:
         p, v = bend_to_grasp(t, p, v, channels[GRIPPER], _point(grasp_at, "grasp_at"), t_from=H)
-    cov = nominal.covariance(t0 + t)
+    cov = nominal.covariance(tau)
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
@@ -138,8 +159,8 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided)
     stiffness, rotational = _stiffness(nominal, limits)
     return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
-                     stiffness=nominal.between(stiffness, t0 + t), rotational_stiffness=nominal.between(rotational, t0 + t),
-                     tube_step=steps, report=report, rate_hz=rate_hz)
+                     stiffness=nominal.between(stiffness, tau), rotational_stiffness=nominal.between(rotational, tau),
+                     tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
 
 
 def _stiffness(nominal: Nominal, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
