@@ -14,7 +14,9 @@ every start is placed by IK, and a pose IK cannot reach counts as a failure, nam
   welded by the hand. ``success``: the simulated tool, after holding the last setpoint 0.5 s, within
   2 cm of the tube's end, and the carried object where it belongs (:func:`execution_scene.outcome`);
   ``in_tube_fraction``: executed samples whose simulated tool is within Mahalanobis 3 of the tube's
-  position at that sample; ``tracking_rms_m``: simulated vs commanded position.
+  position at that sample (the tube's, not the bent path's); ``tracking_rms_m``: simulated vs commanded
+  position; ``refused``: runs whose plan the executor service would not run (its report: a grasp bend
+  onto an object outside the tube leaves it), run here all the same and counted in every figure.
 * ``from_partial``: the operator spring of :mod:`drivers.wam.physics` plays the test demonstration on
   the gravity-compensated arm and lets go at a random 30–60 %; ``pft.Recognizer`` (every task learned)
   runs on the simulated states at 50 Hz. The take-over is executed for the operator's task, as an
@@ -101,6 +103,7 @@ def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     error, goal, obj = es.outcome(run, scene, ex.p[-1], es.release_pose(ex))
     m = _in_tube(run, _tube_position(tube, ex), ex.cov)
     return {"success": goal and obj, "goal": goal, "object": obj, "in_tube": float(np.mean(m <= 3.0)),
+            "refused": not ex.report.collision_free, "grasp_mahalanobis": ex.report.grasp_mahalanobis,
             "goal_error_m": error, "tracking_rms_m": float(np.sqrt(np.mean(np.sum((run.p - run.commanded) ** 2, 1))))}
 
 
@@ -292,7 +295,8 @@ def task_summary(rows: list) -> dict[str, Any]:
     ok = [r for r in rows if r is not None]
     return {"n": n, "success": _mean(ok, "success", n), "in_tube_fraction": _mean(ok, "in_tube"),
             "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
-            "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n)}
+            "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n),
+            "refused": int(sum(r["refused"] for r in ok))}
 
 
 def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
@@ -362,9 +366,11 @@ def _protocol(args, tasks) -> str:
 
 
 def _tables(doc: dict, protocol: str) -> list[Table]:
-    t = Table(protocol, ["task", "n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m", "unreachable"])
+    t = Table(protocol, ["task", "n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m", "unreachable",
+                         "refused"])
     for task, r in doc["tasks"].items():
-        t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"])
+        t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"],
+              r["refused"])
     fp = doc["from_partial"]
     partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %; pft finishes "
                     "the operator's task (the offer accepted for that label) from the recognizer's n* for that label; "

@@ -64,7 +64,9 @@ class Report:
     is not to be run. ``min_clearance`` m, the smallest distance from the effector's centre to an
     obstacle's surface (inf without obstacles). ``max_mahalanobis``: the largest Mahalanobis distance of
     a position to the tube after the join (``join_time`` s, during which the path leaves the current
-    pose for the tube). ``avoided``: whether the path was bent around obstacles.
+    pose for the tube). ``avoided``: whether the path was bent around obstacles. ``grasp_mahalanobis``:
+    the Mahalanobis distance from the tube of the object a grasp in mid-motion closes on (0 without one);
+    above the tube's bound the bend onto it cannot stay inside (:mod:`pft.execute.grasp`).
     """
 
     collision_free: bool
@@ -72,6 +74,7 @@ class Report:
     max_mahalanobis: float
     join_time: float
     avoided: bool = False
+    grasp_mahalanobis: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,14 +5,20 @@ grasp in between (``ball_to_bin``: close on the ball, carry it to the bin) lands
 it, which need not be on the object. :func:`bend_to_grasp` adds to the path a displacement
 ``d · w(t)`` with ``d = target − p(t_c)`` at the closing sample ``t_c``::
 
-    w = s((t − t_a) / (t_c − t_a))   for t_a ≤ t < t_c   (t_a: the join's end, or BEND_TIME before t_c)
+    w = s((t − t_a) / (t_c − t_a))   for t_a ≤ t < t_c   (t_a = max(t_from, t_c − r), t_from the join's end)
     w = 1                            while the hand stays closed in place, until t_h
-    w = 1 − s((t − t_h) / τ)         after, to 0 at t_h + τ, τ = min(BEND_TIME, t_e − t_h)
+    w = 1 − s((t − t_h) / τ)         after, to 0 at t_h + τ, τ = min(f, t_e − t_h)
                                      (t_e: the next opening, or the end)
 
 with the minimum-jerk ``s(u) = 10u³ − 15u⁴ + 6u⁵``, so position, velocity and acceleration stay
-continuous and the anchored start and end are untouched. :func:`grasp_object` names the object to close
-on: the one of the state nearest the hand at the closing sample.
+continuous and the anchored start and end are untouched. The rise ``r`` and fall ``f`` are chosen among
+:data:`BEND_TIMES` against the tube (its mean and covariance per sample): the longest (the gentlest)
+that keeps the bent path within ``max_mahalanobis`` of the tube, else the one that leaves it for the
+fewest samples.
+When the object itself lies outside the tube at the closing no bend stays inside: the plan's report
+then says so (:func:`grasp_mahalanobis`; ``Report.collision_free`` is False and the executor does not
+run it). :func:`grasp_object` names the object to close on: the one of the state nearest the hand at
+the closing sample.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from ..trajectory import State
 
 GRASP_REACH = 0.15   # m: an object farther than this from the planned closing point is not the one grasped
 STILL_SPEED = 0.02   # m/s: the hand counts as staying in place below this speed after closing
-BEND_TIME = 0.5      # s at most the bend takes to rise before the closing and to fall after the hand moves on
+BEND_TIMES = (1.5, 1.0, 0.5, 0.25)   # s the bend may take to rise before the closing and to fall after, gentlest first
 
 
 def closing_sample(grip: np.ndarray | None) -> int | None:
@@ -49,32 +55,74 @@ def _smooth(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u), 30.0 * u * u * (1.0 - u) ** 2
 
 
-def bend_to_grasp(t: np.ndarray, p: np.ndarray, v: np.ndarray, grip: np.ndarray, target: np.ndarray,
-                  t_from: float = 0.0, bend_time: float = BEND_TIME) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and velocities ``(T, 3)`` bent so the hand is at ``target (3,)`` m when ``grip (T,)`` closes.
-
-    ``t (T,)`` s, ``p``, ``v (T, 3)`` m, m/s; the bend starts at ``t_from`` s (after a join), or
-    ``bend_time`` s before the closing if later, and falls over at most ``bend_time`` s. Unchanged
-    when the gripper never closes after ``t_from``. See the module docstring for the weight."""
-    c = closing_sample(grip)
-    if c is None or t[c] <= t_from:
-        return p, v
-    d = np.asarray(target, float) - p[c]
-    opens = np.flatnonzero((grip[c:] != 1))
-    e = c + int(opens[0]) if len(opens) else len(t) - 1
-    moving = np.flatnonzero(np.linalg.norm(v[c:e + 1], axis=1) > STILL_SPEED)
-    h = c + int(moving[0]) if len(moving) else e
-    t_a = max(t_from, t[c] - bend_time)
+def _weight(t: np.ndarray, c: int, h: int, e: int, t_a: float, fall: float) -> tuple[np.ndarray, np.ndarray]:
+    """The bend's weight ``w (T,)`` and ``dw/dt (T,)`` 1/s (module docstring): rising from ``t_a`` to sample
+    ``c``, held to ``h``, falling over ``fall`` s (none if the hand opens at ``h``, sample ``e``)."""
     rise, drise = _smooth((t - t_a) / (t[c] - t_a))
     w = np.where(t < t[c], rise, 1.0)
     dw = np.where(t < t[c], drise / (t[c] - t_a), 0.0)
     if e > h:
-        span = min(t[e] - t[h], bend_time)
-        fall, dfall = _smooth((t - t[h]) / span)
+        span = min(t[e] - t[h], fall)
+        down, ddown = _smooth((t - t[h]) / span)
         after = t >= t[h]
-        w = np.where(after, 1.0 - fall, w)
-        dw = np.where(after, -dfall / span, dw)
+        w = np.where(after, 1.0 - down, w)
+        dw = np.where(after, -ddown / span, dw)
+    return w, dw
+
+
+def _events(t: np.ndarray, v: np.ndarray, grip: np.ndarray, t_from: float) -> tuple[int, int, int] | None:
+    """Samples ``(c, h, e)``: the closing, where the hand moves on, where it opens next (or the last)."""
+    c = closing_sample(grip)
+    if c is None or t[c] <= t_from:
+        return None
+    opens = np.flatnonzero((grip[c:] != 1))
+    e = c + int(opens[0]) if len(opens) else len(t) - 1
+    moving = np.flatnonzero(np.linalg.norm(v[c:e + 1], axis=1) > STILL_SPEED)
+    return c, (c + int(moving[0]) if len(moving) else e), e
+
+
+def bend_to_grasp(t: np.ndarray, p: np.ndarray, v: np.ndarray, grip: np.ndarray, target: np.ndarray,
+                  mean: np.ndarray, cov: np.ndarray, t_from: float = 0.0,
+                  max_mahalanobis: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities ``(T, 3)`` bent so the hand is at ``target (3,)`` m when ``grip (T,)`` closes.
+
+    ``t (T,)`` s, ``p``, ``v (T, 3)`` m, m/s; ``mean (T, 3)`` m and ``cov (T, 3, 3)`` m² the tube at each
+    sample, which the bend keeps within ``max_mahalanobis`` where it can (module docstring); the bend
+    starts at ``t_from`` s at the earliest (after a join). Unchanged when the gripper never closes after
+    ``t_from``."""
+    events = _events(t, v, grip, t_from)
+    if events is None:
+        return p, v
+    c, h, e = events
+    d = np.asarray(target, float) - p[c]
+    after = t >= t_from
+    prec = np.linalg.inv(cov[after])
+    off = (p - mean)[after]
+    a = np.einsum("ti,tij,tj->t", off, prec, off)
+    b = np.einsum("i,tij,tj->t", d, prec, off)
+    dd = np.einsum("i,tij,j->t", d, prec, d)
+    best = None
+    for rise in BEND_TIMES:
+        for fall in BEND_TIMES:
+            w, dw = _weight(t, c, h, e, max(t_from, t[c] - rise), fall)
+            m2 = a + 2 * w[after] * b + w[after] ** 2 * dd
+            out = int(np.sum(m2 > max_mahalanobis ** 2))
+            score = (out, float(np.max(m2)) if out else 0.0)   # samples outside first: a tie keeps the gentler
+            if best is None or score < best[0]:
+                best = (score, w, dw)
+    _, w, dw = best
     return p + w[:, None] * d, v + dw[:, None] * d
+
+
+def grasp_mahalanobis(t: np.ndarray, grip: np.ndarray, target: np.ndarray, mean: np.ndarray, cov: np.ndarray,
+                      t_from: float = 0.0) -> float:
+    """The Mahalanobis distance of ``target (3,)`` m from the tube (``mean (T, 3)``, ``cov (T, 3, 3)``) at the
+    closing of ``grip (T,)`` after ``t_from`` s; 0 without one. Above the tube's bound no bend stays inside."""
+    c = closing_sample(grip)
+    if c is None or t[c] <= t_from:
+        return 0.0
+    e = np.asarray(target, float) - mean[c]
+    return float(np.sqrt(e @ np.linalg.solve(cov[c], e)))
 
 
 def grasp_target(ex, state: State, reach: float = GRASP_REACH) -> np.ndarray | None:

@@ -31,7 +31,7 @@ from ..geometry import qcontinuous, qmul
 from ..tube import FlowTube
 from . import compliance
 from .execution import GRIPPER, Current, Execution, Report
-from .grasp import bend_to_grasp
+from .grasp import bend_to_grasp, grasp_mahalanobis
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
 from .obstacles import Obstacle, avoid, feasibility
@@ -146,9 +146,12 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     p, v, q = _joined(t, mean, v, q, cur, H)
     steps = nominal.step(tau)
     channels = nominal.discrete(steps)
-    if grasp_at is not None and GRIPPER in channels:
-        p, v = bend_to_grasp(t, p, v, channels[GRIPPER], _point(grasp_at, "grasp_at"), t_from=H)
     cov = nominal.covariance(tau)
+    grasp = 0.0
+    if grasp_at is not None and GRIPPER in channels:
+        target = _point(grasp_at, "grasp_at")
+        p, v = bend_to_grasp(t, p, v, channels[GRIPPER], target, mean, cov, H, limits.max_mahalanobis)
+        grasp = grasp_mahalanobis(t, channels[GRIPPER], target, mean, cov, H)
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
@@ -156,7 +159,8 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
         p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits)
     clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
-                    min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided)
+                    min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
+                    grasp_mahalanobis=grasp)
     stiffness, rotational = _stiffness(nominal, limits)
     return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
                      stiffness=nominal.between(stiffness, tau), rotational_stiffness=nominal.between(rotational, tau),
