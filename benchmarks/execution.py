@@ -92,11 +92,12 @@ def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     """One execution from step 0 in ``scene``: the figures of one environment."""
-    from pft.execute import plan_execution
+    from pft.execute import end_target, plan_execution
     from pft.execute.grasp import grasp_target
     tube = entry.tube_for(scene.initial)
-    ex = plan_execution(tube, rate_hz=es.RATE)
-    ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial))
+    goal = end_target(entry, scene.initial)
+    ex = plan_execution(tube, rate_hz=es.RATE, goal=goal)
+    ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
     es.check_reachable(ex.p[-1], ex.q[-1])
     rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True)
     run = es.track(rig, ex.setpoints(), scene.held)
@@ -111,7 +112,7 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     """The operator does ``fraction`` of the test demonstration, pft finishes from the recognizer's n*."""
     from pft import Recognizer
     from pft.datasets.world3d import SAMPLE_PERIOD
-    from pft.execute import Current, plan_execution
+    from pft.execute import Current, end_target, plan_execution
     from pft.execute.grasp import grasp_target
     demo = scene.demo
     es.check_reachable(demo.P[-1, 0], demo.Q[-1, 0])
@@ -129,11 +130,13 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     p_now, q_now = rig.tool()
     tube = entry.tube_for(initial)
     current = Current(p_now, rig.physics.tool_velocity(), q_now)
-    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current)
+    goal = end_target(entry, initial)
+    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, goal=goal)
     if rig.physics.grasped is None:   # the grasp is still to come: on the object where it is now
         now = es.sim_state(rig, scene.initial, rig.physics.t)
-        ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, grasp_at=grasp_target(ex, now))
-    free = plan_execution(tube, rate_hz=es.RATE)
+        ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, grasp_at=grasp_target(ex, now),
+                            goal=goal)
+    free = plan_execution(tube, rate_hz=es.RATE, goal=goal)
     own = float(np.max(np.linalg.norm(np.diff(free.p, axis=0), axis=1)))
     steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)
     run = es.track(rig, ex.setpoints(), scene.held, offset=offset)

@@ -17,8 +17,8 @@ from typing import Callable
 import numpy as np
 
 from pft import FlowTube, State, TaskEntry
-from pft.execute import (DEFAULT_LIMITS, GRIPPER, Current, Execution, Obstacle, compliance, obstacles_from_state,
-                         plan_execution, tube_for)
+from pft.execute import (DEFAULT_LIMITS, GRIPPER, Current, Execution, Obstacle, compliance, end_target,
+                         obstacles_from_state, plan_execution, tube_for)
 from pft.execute.grasp import grasp_target
 
 from . import schema
@@ -57,14 +57,16 @@ def task_objects(entry: TaskEntry) -> set[str]:
 @dataclass(frozen=True, eq=False)
 class Resolved:
     """What an execute request asks for, before planning: the ``tube``, the ``start`` step (None:
-    step 0), the pose it joins from (``current``, with ``start``), the ``obstacles`` it avoids and the
-    ``scene`` whose objects a grasp still to come closes on (None: the grasp as the tube has it)."""
+    step 0), the pose it joins from (``current``, with ``start``), the ``obstacles`` it avoids, the
+    ``scene`` whose objects a grasp still to come closes on (None: the grasp as the tube has it) and the
+    task's end target ``goal`` (:func:`pft.execute.end_target`; None: the tube's end)."""
 
     tube: FlowTube
     start: int | None
     current: Current | None
     obstacles: tuple[Obstacle, ...]
     scene: State | None = None
+    goal: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def resolve_request(view: RobotView, label: str, request: schema.ExecuteRequest, entry: TaskEntry) -> Resolved:
@@ -94,13 +96,15 @@ def resolve_request(view: RobotView, label: str, request: schema.ExecuteRequest,
     spared = task_objects(entry) | set(request.bindings.values())
     obstacles = (*(Obstacle.of(o.p, o.size, name=o.name) for o in request.obstacles),
                  *obstacles_from_state(scene, [n for n in scene.names[1:] if n in scene.sizes and n not in spared]))
-    return Resolved(tube, start, current, obstacles, scene)
+    goal = end_target(entry, tubes.environment, bindings=request.bindings, mirror=request.mirror)
+    return Resolved(tube, start, current, obstacles, scene, goal)
 
 
 def plan_resolved(resolved: Resolved, rate_hz: float) -> Execution:
-    """:func:`pft.execute.plan_execution` of ``resolved``; a grasp still to come is bent onto the scene's
-    object nearest its closing point (:mod:`pft.execute.grasp`), which takes a second plan."""
-    options = dict(rate_hz=rate_hz, start=resolved.start, current=resolved.current, obstacles=resolved.obstacles)
+    """:func:`pft.execute.plan_execution` of ``resolved``, ending on its goal; a grasp still to come is bent
+    onto the scene's object nearest its closing point (:mod:`pft.execute.grasp`), which takes a second plan."""
+    options = dict(rate_hz=rate_hz, start=resolved.start, current=resolved.current, obstacles=resolved.obstacles,
+                   goal=resolved.goal)
     execution = plan_execution(resolved.tube, **options)
     target = None if resolved.scene is None else grasp_target(execution, resolved.scene)
     return execution if target is None else plan_execution(resolved.tube, grasp_at=target, **options)

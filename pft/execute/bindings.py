@@ -20,11 +20,13 @@ from typing import Mapping
 import numpy as np
 
 from ..entry import TaskEntry
+from ..features import heading_rotation
 from ..trajectory import State
 from ..tube import FlowTube, layout, transform
 
 POINT_MIRROR = np.array([1.0, -1.0, 1.0])
 QUATERNION_MIRROR = np.array([1.0, -1.0, 1.0, -1.0])
+GOAL_FLOOR = 1e-3   # m added in quadrature to an end variable's spread: the tracker's own millimetre
 
 
 def bind(state: State, bindings: Mapping[str, str]) -> State:
@@ -81,3 +83,27 @@ def tube_for(entry: TaskEntry, state: State, *, bindings: Mapping[str, str] | No
     if not mirror:
         return entry.tube_for(scene)
     return mirror_tube(entry.tube_for(mirror_state(scene)))
+
+
+def end_target(entry: TaskEntry, state: State, *, bindings: Mapping[str, str] | None = None,
+               mirror: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where activity ``entry`` ends in the scene ``state`` by its motion variables, and how precisely:
+    ``(position (3,) m, covariance (3, 3) m²)`` of the effector-position end variable that fixes the end,
+    in the priority of the tube's anchors (:func:`pft.normalize.anchors`: relEffEnd to an object that
+    stays put, else absEnd); None when no end variable fixes it (e.g. relInit). ``bindings`` and
+    ``mirror`` as in :func:`tube_for`; for :func:`pft.execute.plan_execution`'s ``goal``."""
+    scene = bind(state, bindings) if bindings else state
+    scene = mirror_state(scene) if mirror else scene
+    f = entry.features
+    if (v := f.best("P", "relEffEnd", f.static_points)) is not None:
+        R = np.eye(3) if f.heading_ref is None or f.heading_axis is None else \
+            heading_rotation(f.heading_ref, scene.Q[0], f.heading_axis)
+        p, cov = scene.P[scene.index(v.name)] - R @ v.mean, R @ v.cov @ R.T
+    elif (v := f.best("P", "absEnd")) is not None:
+        p, cov = v.mean.copy(), v.cov.copy()
+    else:
+        return None
+    if mirror:
+        M = np.diag(POINT_MIRROR)
+        p, cov = M @ p, M @ cov @ M
+    return np.asarray(p, float), np.asarray(cov, float) + np.eye(3) * GOAL_FLOOR ** 2

@@ -49,7 +49,7 @@ def grasp_object(state: State, p_close: np.ndarray, reach: float = GRASP_REACH) 
     return state.names[1 + i] if gaps[i] <= reach else None
 
 
-def _smooth(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def min_jerk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-jerk ``s(u)`` and ``ds/du`` for ``u`` clipped to [0, 1]."""
     u = np.clip(u, 0.0, 1.0)
     return u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u), 30.0 * u * u * (1.0 - u) ** 2
@@ -58,12 +58,12 @@ def _smooth(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _weight(t: np.ndarray, c: int, h: int, e: int, t_a: float, fall: float) -> tuple[np.ndarray, np.ndarray]:
     """The bend's weight ``w (T,)`` and ``dw/dt (T,)`` 1/s (module docstring): rising from ``t_a`` to sample
     ``c``, held to ``h``, falling over ``fall`` s (none if the hand opens at ``h``, sample ``e``)."""
-    rise, drise = _smooth((t - t_a) / (t[c] - t_a))
+    rise, drise = min_jerk((t - t_a) / (t[c] - t_a))
     w = np.where(t < t[c], rise, 1.0)
     dw = np.where(t < t[c], drise / (t[c] - t_a), 0.0)
     if e > h:
         span = min(t[e] - t[h], fall)
-        down, ddown = _smooth((t - t[h]) / span)
+        down, ddown = min_jerk((t - t[h]) / span)
         after = t >= t[h]
         w = np.where(after, 1.0 - down, w)
         dw = np.where(after, -ddown / span, dw)

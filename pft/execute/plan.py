@@ -13,7 +13,7 @@ jumps. ``H = max(limits.blend_time, 1.875 |e₀| / v_peak)``: the decay's peak s
 stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at least
 ``MIN_JOIN_SPEED``). The orientation error's rotation vector decays by the minimum-jerk
 ``1 − h₀(u)`` the same way. A grasp in mid-motion bends the path onto the object
-(:mod:`pft.execute.grasp`). Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
+(:mod:`pft.execute.grasp`), and the end onto the task's end target (:mod:`pft.execute.goal`). Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
 stiffness follows the tube (:mod:`pft.execute.compliance`).
 """
 
@@ -31,6 +31,7 @@ from ..geometry import qcontinuous, qmul
 from ..tube import FlowTube
 from . import compliance
 from .execution import GRIPPER, Current, Execution, Report
+from .goal import bend_to_goal, goal_covariance, goal_start
 from .grasp import bend_to_grasp, grasp_mahalanobis
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
@@ -117,7 +118,7 @@ def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
 
 def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, current: Any = None,
                    obstacles: Sequence[Obstacle] = (), limits: ExecutionLimits | None = None,
-                   grasp_at: Any = None) -> Execution:
+                   grasp_at: Any = None, goal: Any = None) -> Execution:
     """The execution of ``tube`` (a tube already generalized to the current scene, e.g.
     :meth:`pft.TaskEntry.tube_for`) at ``rate_hz`` samples per second.
 
@@ -126,6 +127,9 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     the robot's pose now, joined without a jump (module docstring); required with ``start``.
     ``grasp_at``: the centre (3,) m of the object the gripper closes on (e.g. its position in the state,
     :func:`pft.execute.grasp.grasp_object`); the path reaches it when the gripper closes.
+    ``goal``: the task's end target ``(position (3,) m, covariance (3, 3) m²)``, e.g.
+    :func:`pft.execute.bindings.end_target`; the motion ends on it, with the stiffness near the end from
+    its precision (:mod:`pft.execute.goal`).
     ``obstacles``: spheres and boxes the path bends around inside the tube (``report.collision_free`` is
     False when it cannot). Raises ValueError or TypeError naming the argument on bad input.
     """
@@ -152,6 +156,12 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
         target = _point(grasp_at, "grasp_at")
         p, v = bend_to_grasp(t, p, v, channels[GRIPPER], target, mean, cov, H, limits.max_mahalanobis)
         grasp = grasp_mahalanobis(t, channels[GRIPPER], target, mean, cov, H)
+    stiffness_cov = cov
+    if goal is not None:
+        goal_p, goal_cov = _goal(goal)
+        t_a = goal_start(t, channels.get(GRIPPER), rest, H, limits.blend_time)
+        p, v, w = bend_to_goal(t, p, v, goal_p, rest, t_a)
+        stiffness_cov = goal_covariance(cov, goal_cov, w)
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
@@ -161,17 +171,29 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
                     grasp_mahalanobis=grasp)
-    stiffness, rotational = _stiffness(nominal, limits)
     return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
-                     stiffness=nominal.between(stiffness, tau), rotational_stiffness=nominal.between(rotational, tau),
+                     stiffness=compliance.translational_stiffness(stiffness_cov, limits),
+                     rotational_stiffness=nominal.between(_rotational_stiffness(nominal, limits), tau),
                      tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
 
 
-def _stiffness(nominal: Nominal, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Per tube step: translational ``(n_steps, 3, 3)`` N/m and rotational ``(n_steps, 3)`` N·m/rad stiffness
-    (:mod:`pft.execute.compliance`; samples between steps blend them linearly, which keeps K SPD)."""
+def _rotational_stiffness(nominal: Nominal, limits: ExecutionLimits) -> np.ndarray:
+    """Per tube step the rotational stiffness ``(n_steps, 3)`` N·m/rad (:mod:`pft.execute.compliance`; samples
+    between steps blend it linearly)."""
     tube = nominal.tube
     cov_q = nominal.orientation_covariance()
     spread = None if cov_q is None else compliance.angular_spread(tube.orientations, cov_q)
-    return (compliance.translational_stiffness(tube.cov[:, :3, :3], limits),
-            compliance.rotational_stiffness(spread, tube.n_steps, limits))
+    return compliance.rotational_stiffness(spread, tube.n_steps, limits)
+
+
+def _goal(goal: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``goal`` as ``(position (3,) m, covariance (3, 3) m², symmetric positive definite)``."""
+    if not (isinstance(goal, (tuple, list)) and len(goal) == 2):
+        raise ValueError(f"goal: expected (position (3,), covariance (3, 3)), got {type(goal).__name__}")
+    p = _point(goal[0], "goal position")
+    cov = as_float_array(goal[1], "goal covariance")
+    check_shape(cov, (3, 3), "goal covariance")
+    check_finite(cov, "goal covariance")
+    if not (np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)):
+        raise ValueError("goal covariance: expected a symmetric positive definite (3, 3) matrix in m²")
+    return p, cov
