@@ -23,6 +23,7 @@ from pft.trajectory import State, Trajectory
 RATE = 500.0            # Hz, the WAM's control rate: setpoints per second
 SETTLE = 0.5            # s the last setpoint is held before the end pose is read
 GOAL_TOLERANCE = 0.02   # m, issue 13's "within 2 cm of its learned end"
+LIMIT_CLEARANCE = 0.15  # rad kept from a joint limit when placing the arm: past drivers.wam.control.LIMIT_ZONE
 
 
 @dataclass(frozen=True)
@@ -71,8 +72,66 @@ def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool
     at = None
     if carry_from_start and scene.held is not None and scene.demo.D["gripper"][0] == 1:
         at = np.asarray(p) + initial.P[initial.index(scene.held)] - initial.P[0]
-    q0 = WamIK().solve(np.asarray(p, float), np.asarray(q, float))
-    return LockstepRig(table=True, hand=True, objects=objects_of(initial, scene.held, at), q0=q0)
+    objects = objects_of(initial, scene.held, at)
+    first = None
+    for rest in _rests():   # the first posture whose links touch nothing: a start inside an object kicks the arm
+        rig = LockstepRig(table=True, hand=True, objects=objects,
+                          q0=clear_of_limits(WamIK(rest), np.asarray(p, float), np.asarray(q, float)))
+        if not touching(rig.physics):
+            return rig
+        first = first or rig
+    return first
+
+
+def _rests(n: int = 6) -> list[np.ndarray | None]:
+    """Rest postures the IK's null space pulls toward, tried in turn: the default, then the elbow swung about
+    the shoulder–wrist line (joint 3) and the shoulder turned (joint 1) either way."""
+    from drivers.wam.kinematics import READY7
+    out: list[np.ndarray | None] = [None]
+    for k in range(1, n + 1):
+        r = READY7.copy()
+        r[2] += 0.5 * k * (-1) ** k
+        r[0] += 0.2 * k * (-1) ** (k // 2)
+        out.append(r)
+    return out
+
+
+def touching(physics) -> list[str]:
+    """The bodies the arm's links 1-7 touch at the physics' current state, by name."""
+    import mujoco
+    from drivers.wam.model import LINK_NAMES
+    m, d = physics.model, physics.data
+    mujoco.mj_forward(m, d)
+    links = {m.body(n).id for n in LINK_NAMES}
+    out = []
+    for c in d.contact[:d.ncon]:
+        b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+        if (b1 in links) != (b2 in links):
+            out.append(m.body(b2 if b1 in links else b1).name)
+    return out
+
+
+def clear_of_limits(ik, p: np.ndarray, q: np.ndarray, iterations: int = 200) -> np.ndarray:
+    """Joint angles (7,) rad placing the tool at ``p (3,)`` m, ``q (4,)``, moved along the seventh degree of
+    freedom out of the controller's joint-limit zone where the pose allows (``LIMIT_CLEARANCE`` from every
+    limit): an arm placed inside it is pushed back at once, and a light wrist joint kicked that hard trips
+    the velocity fault. ``ik``: a :class:`~drivers.wam.ik.WamIK`; raises its IKError if the pose is out of reach."""
+    from drivers.wam.ik import rotation_error
+    j = ik.solve(p, q)
+    lo, hi = ik.chain.lower + LIMIT_CLEARANCE, ik.chain.upper - LIMIT_CLEARANCE
+    out = j
+    for _ in range(iterations):
+        x, xq, J = ik.pose_jacobian(out)
+        e = np.concatenate([p - x, rotation_error(q, xq)])
+        push = np.maximum(lo - out, 0.0) + np.minimum(hi - out, 0.0)
+        if not push.any() and np.linalg.norm(e[:3]) < ik.tol_p and np.linalg.norm(e[3:]) < ik.tol_r:
+            return out
+        Jp = np.linalg.pinv(J)
+        out = np.clip(out + Jp @ e + (np.eye(7) - Jp @ J) @ (0.5 * push), ik.chain.lower, ik.chain.upper)
+    x, xq, _ = ik.pose_jacobian(out)
+    on_pose = np.linalg.norm(p - x) < ik.tol_p and np.linalg.norm(rotation_error(q, xq)) < ik.tol_r
+    margin = lambda a: float(np.min(np.minimum(a - ik.chain.lower, ik.chain.upper - a)))   # noqa: E731
+    return out if on_pose and margin(out) > margin(j) else j
 
 
 def check_reachable(p: np.ndarray, q: np.ndarray) -> None:
