@@ -24,6 +24,7 @@ RATE = 500.0            # Hz, the WAM's control rate: setpoints per second
 SETTLE = 0.5            # s the last setpoint is held before the end pose is read
 GOAL_TOLERANCE = 0.02   # m, issue 13's "within 2 cm of its learned end"
 LIMIT_CLEARANCE = 0.15  # rad kept from a joint limit when placing the arm: past drivers.wam.control.LIMIT_ZONE
+POSITION_TOLERANCE = 1e-3   # m an IK pose may miss by when its orientation need only be within the tube
 
 
 @dataclass(frozen=True)
@@ -60,13 +61,33 @@ def objects_of(state: State, held: str | None = None, at: np.ndarray | None = No
     return out
 
 
-def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool = False):
+def wam_ik(turn_tolerance: float | None = None, rest: np.ndarray | None = None):
+    """The WAM's IK (:class:`~drivers.wam.ik.WamIK`, null space toward ``rest``); with ``turn_tolerance`` (rad,
+    e.g. :func:`turn_tolerance`) an orientation within that angle of the target's is enough, the position
+    within :data:`POSITION_TOLERANCE`: the arm tracks the orientation compliantly, as the tube allows."""
+    from drivers.wam.ik import WamIK
+    if turn_tolerance is None:
+        return WamIK(rest)
+    return WamIK(rest, tol_p=POSITION_TOLERANCE, tol_r=max(float(turn_tolerance), 1e-3))
+
+
+def turn_tolerance(tube, step: int) -> float:
+    """Three standard deviations (rad) of ``tube``'s orientation at ``step``, about its narrowest axis."""
+    from pft.execute.compliance import angular_spread
+    from pft.execute.nominal import Nominal
+    cov = Nominal.of(tube).orientation_covariance()
+    if cov is None:
+        return 0.0
+    return 3.0 * float(angular_spread(tube.orientations[step:step + 1], cov[step:step + 1]).min())
+
+
+def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool = False,
+           turn: float | None = None):
     """A lockstep WAM with ``scene``'s objects, its tool placed by IK at ``p`` (3,) m, ``q`` (4,).
 
     ``carry_from_start``: if the test demonstration starts holding its object, the object starts in the
     hand, where the demonstration holds it relative to the tool (the first closed-gripper setpoint welds
-    it); an object grasped later stays where the scene has it."""
-    from drivers.wam.ik import WamIK
+    it); an object grasped later stays where the scene has it. ``turn``: :func:`wam_ik`'s ``turn_tolerance``."""
     from drivers.wam.lockstep import LockstepRig
     initial = scene.initial
     at = None
@@ -76,7 +97,7 @@ def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool
     first = None
     for rest in _rests():   # the first posture whose links touch nothing: a start inside an object kicks the arm
         rig = LockstepRig(table=True, hand=True, objects=objects,
-                          q0=clear_of_limits(WamIK(rest), np.asarray(p, float), np.asarray(q, float)))
+                          q0=clear_of_limits(wam_ik(turn, rest), np.asarray(p, float), np.asarray(q, float)))
         if not touching(rig.physics):
             return rig
         first = first or rig
@@ -134,10 +155,10 @@ def clear_of_limits(ik, p: np.ndarray, q: np.ndarray, iterations: int = 200) -> 
     return out if on_pose and margin(out) > margin(j) else j
 
 
-def check_reachable(p: np.ndarray, q: np.ndarray) -> None:
-    """Raise :class:`~drivers.wam.ik.IKError` if IK cannot place the tool at ``p`` (3,) m, ``q`` (4,) (a run's end)."""
-    from drivers.wam.ik import WamIK
-    WamIK().solve(np.asarray(p, float), np.asarray(q, float))
+def check_reachable(p: np.ndarray, q: np.ndarray, turn: float | None = None) -> None:
+    """Raise :class:`~drivers.wam.ik.IKError` if IK cannot place the tool at ``p`` (3,) m, ``q`` (4,) (a run's end);
+    ``turn``: :func:`wam_ik`'s ``turn_tolerance``."""
+    wam_ik(turn).solve(np.asarray(p, float), np.asarray(q, float))
 
 
 @dataclass

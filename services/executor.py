@@ -31,6 +31,7 @@ import numpy as np
 import zenoh
 
 from pft import TaskEntry
+from pft.execute import DEFAULT_LIMITS
 from pft.offer import OfferPolicy
 
 from . import client, keys, schema
@@ -227,8 +228,10 @@ class ExecutorService:
         plan_s = time.perf_counter() - t0
         report = execution.report
         if not report.collision_free:
+            grasp = (f"; the object to grasp lies at Mahalanobis {report.grasp_mahalanobis:.2f} from it"
+                     if report.grasp_mahalanobis > DEFAULT_LIMITS.max_mahalanobis else "")
             raise ValueError(f"no collision-free path inside the tube of {label!r} (clearance "
-                             f"{report.min_clearance:.3f} m, Mahalanobis {report.max_mahalanobis:.2f}): not run")
+                             f"{report.min_clearance:.3f} m, Mahalanobis {report.max_mahalanobis:.2f}{grasp}): not run")
         self._replace(slot)
         run = ExecutionRun(robot, number, label, execution, lambda topic, data: self.publish(slot, topic, data),
                            self.node.count, first_sent)

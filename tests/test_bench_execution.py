@@ -71,6 +71,31 @@ def test_scene_objects_are_bodies_where_the_state_tracks_them():
     assert es.objects_of(scene.initial, "ball", np.array([0.5, 0.0, 0.3]))["ball"] == (0.5, 0.0, 0.3)
 
 
+def test_the_arm_is_placed_clear_of_its_joint_limits_and_of_the_scene():
+    from drivers.wam.control import LIMIT_ZONE
+    from drivers.wam.kinematics import wam7
+    # wind_cable near the base: the first IK posture puts link 4 inside a rope post and the wrist in the limit zone
+    scene = es.make_scene("wind_cable", 910035)
+    p, q = scene.demo.P[0, 0], scene.demo.Q[0, 0]
+    rig = es.rig_at(scene, p, q, carry_from_start=True)
+    assert es.touching(rig.physics) == []
+    j = rig.physics.data.qpos[:7]
+    chain = wam7().chain
+    assert np.min(np.minimum(j - chain.lower, chain.upper - j)) > LIMIT_ZONE
+    np.testing.assert_allclose(rig.tool()[0], p, atol=1e-4)
+    rig.run(0.1)   # no kick: free mode holds without tripping the velocity fault
+    assert rig.controller.mode == "free" and not rig.controller.faults
+
+
+def test_an_orientation_within_the_tubes_spread_is_reach_enough():
+    from drivers.wam.ik import IKError
+    ik = es.wam_ik(np.radians(7.0))
+    assert ik.tol_r == pytest.approx(np.radians(7.0)) and ik.tol_p == es.POSITION_TOLERANCE
+    assert es.wam_ik().tol_p < es.POSITION_TOLERANCE
+    with pytest.raises(IKError):
+        es.check_reachable(np.array([2.0, 0.0, 0.3]), np.array([0.0, 1.0, 0.0, 0.0]), np.radians(7.0))
+
+
 def test_sphere_is_placed_clear_of_start_and_goal():
     p = np.linspace([0.0, 0.0, 0.0], [0.4, 0.0, 0.0], 401)
     c = eo._sphere_on_path(p, np.random.default_rng(0))
