@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from execute_scene import learned, scene, tube
 
-from pft.execute import end_target, mirror_state, plan_execution
+from pft.execute import Current, end_target, mirror_state, plan_execution
 from pft.execute.compliance import translational_stiffness
 from pft.execute.limits import DEFAULT_LIMITS
 from pft.trajectory import State
@@ -75,3 +75,15 @@ def test_a_bad_goal_names_the_field():
         plan_execution(home, rate_hz=RATE, goal=([0.0, 0.0, 0.0], -np.eye(3)))
     with pytest.raises(ValueError, match="goal covariance"):
         plan_execution(home, rate_hz=RATE, goal=([0.0, 0.0, 0.0], np.eye(2)))
+
+
+def test_a_join_longer_than_the_rest_of_the_motion_still_ends_on_the_goal_inside_the_tube():
+    ball, entry, initial = tube("ball_to_bin"), learned("ball_to_bin"), scene("ball_to_bin")
+    goal = end_target(entry, initial)
+    late = int(0.9 * ball.n_steps)   # the recognizer ran ahead: the arm is far behind the matched step
+    current = Current(ball.positions[int(0.3 * ball.n_steps)], np.zeros(3), ball.orientations[late])
+    ex = plan_execution(ball, rate_hz=RATE, start=late, current=current, goal=goal)
+    assert ex.report.join_time > ex.tube_time[-1] - ex.tube_time[0]
+    np.testing.assert_allclose(ex.p[0], current.p, atol=1e-9)
+    np.testing.assert_allclose(ex.p[-1], goal[0], atol=1e-9)
+    assert ex.report.collision_free and ex.report.max_mahalanobis < 3.0

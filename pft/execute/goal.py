@@ -8,13 +8,14 @@ tube's end is also wide along the way it was travelled (the demonstrations reach
 times), so its stiffness there is the least the limits allow and joint friction stops the arm short.
 The task's own end variable (relEffEnd to an object that stays put, else absEnd: the tube's anchor,
 :func:`pft.execute.bindings.end_target`) says where the motion ends, ``p_g``, and how precisely, ``Σ_g``.
-:func:`bend_to_goal` adds to the path ``d · w(t)``, ``d = p_g − p(t_e)`` at the motion's end ``t_e``,
+:func:`bend_to_goal` adds to the path ``d · w(t)``, ``d = p_g − p(t_e)``,
 
     w = s((t − t_a) / (t_e − t_a)),  s(u) = 10u³ − 15u⁴ + 6u⁵  (clipped to [0, 1])
 
-from ``t_a``: the last change of the gripper, or the join's end if later, and at most ``t_e`` minus
-the shortest blend, so position, velocity and acceleration stay continuous, and a grasp before it is
-untouched. :func:`goal_covariance` is the covariance the stiffness is computed from,
+with ``t_e`` the execution's last sample (the motion and any join from the current pose have both
+ended there) and ``t_a`` the last change of the gripper (else the start), at most ``t_e`` minus the
+shortest blend: position, velocity and acceleration stay continuous, the start stays where the join
+leaves from, and a grasp before ``t_a`` is untouched. :func:`goal_covariance` is the covariance the stiffness is computed from,
 ``(Σ⁻¹ + w Σ_g⁻¹)⁻¹``: the goal's information added as the path nears it, at the end the product of
 the two Gaussians (the tube's own covariance still bounds the path).
 """
@@ -33,20 +34,19 @@ def goal_weight(t: np.ndarray, t_end: float, t_a: float) -> tuple[np.ndarray, np
     return w, dw / span
 
 
-def goal_start(t: np.ndarray, grip: np.ndarray | None, t_end: float, t_from: float, blend: float) -> float:
+def goal_start(t: np.ndarray, grip: np.ndarray | None, blend: float) -> float:
     """``t_a`` s (module docstring) for an execution at times ``t (T,)`` with gripper channel ``grip (T,)``."""
     changes = np.flatnonzero(np.diff(grip) != 0) + 1 if grip is not None else np.array([], int)
     t_grip = float(t[changes[-1]]) if len(changes) else 0.0
-    return float(np.clip(max(t_grip, t_from), 0.0, max(t_end - blend, 0.0)))
+    return float(np.clip(t_grip, 0.0, max(t[-1] - blend, 0.0)))
 
 
-def bend_to_goal(t: np.ndarray, p: np.ndarray, v: np.ndarray, goal: np.ndarray, t_end: float, t_a: float
+def bend_to_goal(t: np.ndarray, p: np.ndarray, v: np.ndarray, goal: np.ndarray, t_a: float
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Positions and velocities ``(T, 3)`` m, m/s bent so the motion ends (at ``t_end`` s, held after) on
-    ``goal (3,)`` m, and the weight ``w (T,)``; ``t (T,)`` s, ``p``, ``v (T, 3)``."""
-    e = int(np.searchsorted(t, t_end - 1e-9))
-    d = np.asarray(goal, float) - p[min(e, len(t) - 1)]
-    w, dw = goal_weight(t, t_end, t_a)
+    """Positions and velocities ``(T, 3)`` m, m/s bent so the execution ends (its last sample, where the
+    motion and any join have ended) on ``goal (3,)`` m, and the weight ``w (T,)``; ``t (T,)`` s, ``p``, ``v (T, 3)``."""
+    d = np.asarray(goal, float) - p[-1]
+    w, dw = goal_weight(t, float(t[-1]), t_a)
     return p + w[:, None] * d, v + dw[:, None] * d, w
 
 

@@ -159,8 +159,7 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     stiffness_cov = cov
     if goal is not None:
         goal_p, goal_cov = _goal(goal)
-        t_a = goal_start(t, channels.get(GRIPPER), rest, H, limits.blend_time)
-        p, v, w = bend_to_goal(t, p, v, goal_p, rest, t_a)
+        p, v, w = bend_to_goal(t, p, v, goal_p, goal_start(t, channels.get(GRIPPER), limits.blend_time))
         stiffness_cov = goal_covariance(cov, goal_cov, w)
     after = t >= H
     obstacles = tuple(obstacles)
