@@ -16,8 +16,9 @@ with ``t_e`` the execution's last sample (the motion and any join from the curre
 ended there) and ``t_a`` the last change of the gripper (else the start), at most ``t_e`` minus the
 shortest blend: position, velocity and acceleration stay continuous, the start stays where the join
 leaves from, and a grasp before ``t_a`` is untouched. :func:`goal_covariance` is the covariance the stiffness is computed from,
-``(Σ⁻¹ + w Σ_g⁻¹)⁻¹``: the goal's information added as the path nears it, at the end the product of
-the two Gaussians (the tube's own covariance still bounds the path).
+``(Σ⁻¹ + w_k Σ_g⁻¹)⁻¹``, ``w_k`` the same ``s`` over the last ``blend_time`` only: the goal's
+information added as the arm arrives, at the end the product of the two Gaussians (the tube's own
+covariance still bounds the path); earlier the tube's compliance is the tube's.
 """
 
 from __future__ import annotations
@@ -42,12 +43,12 @@ def goal_start(t: np.ndarray, grip: np.ndarray | None, blend: float) -> float:
 
 
 def bend_to_goal(t: np.ndarray, p: np.ndarray, v: np.ndarray, goal: np.ndarray, t_a: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions and velocities ``(T, 3)`` m, m/s bent so the execution ends (its last sample, where the
-    motion and any join have ended) on ``goal (3,)`` m, and the weight ``w (T,)``; ``t (T,)`` s, ``p``, ``v (T, 3)``."""
+    motion and any join have ended) on ``goal (3,)`` m; ``t (T,)`` s, ``p``, ``v (T, 3)``."""
     d = np.asarray(goal, float) - p[-1]
     w, dw = goal_weight(t, float(t[-1]), t_a)
-    return p + w[:, None] * d, v + dw[:, None] * d, w
+    return p + w[:, None] * d, v + dw[:, None] * d
 
 
 def goal_covariance(cov: np.ndarray, goal_cov: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ from ..geometry import qcontinuous, qmul
 from ..tube import FlowTube
 from . import compliance
 from .execution import GRIPPER, Current, Execution, Report
-from .goal import bend_to_goal, goal_covariance, goal_start
+from .goal import bend_to_goal, goal_covariance, goal_start, goal_weight
 from .grasp import bend_to_grasp, grasp_mahalanobis
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
@@ -159,8 +159,9 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     stiffness_cov = cov
     if goal is not None:
         goal_p, goal_cov = _goal(goal)
-        p, v, w = bend_to_goal(t, p, v, goal_p, goal_start(t, channels.get(GRIPPER), limits.blend_time))
-        stiffness_cov = goal_covariance(cov, goal_cov, w)
+        p, v = bend_to_goal(t, p, v, goal_p, goal_start(t, channels.get(GRIPPER), limits.blend_time))
+        arriving = goal_weight(t, float(t[-1]), float(t[-1]) - limits.blend_time)[0]
+        stiffness_cov = goal_covariance(cov, goal_cov, arriving)
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
