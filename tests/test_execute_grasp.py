@@ -60,7 +60,8 @@ def test_the_bend_keeps_inside_the_tube_where_it_can():
     bent, _ = bend_to_grasp(t, p, v, grip, target, mean, cov)
     np.testing.assert_allclose(bent[400], target)
     assert np.max(mahalanobis(bent, mean, cov)) <= 3.0
-    assert np.max(mahalanobis(bend_to_grasp(t, p, v, grip, target, *_wide(p, 0.03))[0], mean, cov)) > 3.0  # a gentle bend would not
+    gentle = bend_to_grasp(t, p, v, grip, target, *_wide(p, 0.03))[0]   # chosen against a wide tube: 1.5 s
+    assert np.max(mahalanobis(gentle, mean, cov)) > 3.0
     assert grasp_mahalanobis(t, grip, target, mean, cov) == pytest.approx(2.0)
     far = p[400] + [0.0, 0.15, 0.0]                  # 5 sigma off: no bend stays inside, and it is said
     assert grasp_mahalanobis(t, grip, far, mean, cov) == pytest.approx(5.0)

@@ -9,5 +9,5 @@ from .obstacles import Obstacle, obstacles_from_state
 from .plan import plan_execution
 
 __all__ = ["DEFAULT_LIMITS", "GRIPPER", "SIGMA_STIFF", "SIGMA_STIFF_ROTATION", "Current", "Execution",
-           "ExecutionLimits", "Obstacle", "Report", "bind", "end_target", "mirror_quaternion", "mirror_state", "mirror_tube",
-           "obstacles_from_state", "plan_execution", "tube_for"]
+           "ExecutionLimits", "Obstacle", "Report", "bind", "end_target", "mirror_quaternion", "mirror_state",
+           "mirror_tube", "obstacles_from_state", "plan_execution", "tube_for"]

@@ -15,10 +15,10 @@ The task's own end variable (relEffEnd to an object that stays put, else absEnd:
 with ``t_e`` the execution's last sample (the motion and any join from the current pose have both
 ended there) and ``t_a`` the last change of the gripper (else the start), at most ``t_e`` minus the
 shortest blend: position, velocity and acceleration stay continuous, the start stays where the join
-leaves from, and a grasp before ``t_a`` is untouched. :func:`goal_covariance` is the covariance the stiffness is computed from,
-``(Σ⁻¹ + w_k Σ_g⁻¹)⁻¹``, ``w_k`` the same ``s`` over the last ``blend_time`` only: the goal's
-information added as the arm arrives, at the end the product of the two Gaussians (the tube's own
-covariance still bounds the path); earlier the tube's compliance is the tube's.
+leaves from, and a grasp before ``t_a`` is untouched. :func:`goal_covariance` is the covariance
+the stiffness is computed from, ``(Σ⁻¹ + w_k Σ_g⁻¹)⁻¹``, ``w_k`` the same ``s`` over the last
+``blend_time`` only: the goal's information added as the arm arrives, at the end the product of the
+two Gaussians (the tube's own covariance still bounds the path); earlier the compliance is the tube's.
 """
 
 from __future__ import annotations

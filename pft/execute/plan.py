@@ -13,8 +13,9 @@ jumps. ``H = max(limits.blend_time, 1.875 |e₀| / v_peak)``: the decay's peak s
 stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at least
 ``MIN_JOIN_SPEED``). The orientation error's rotation vector decays by the minimum-jerk
 ``1 − h₀(u)`` the same way. A grasp in mid-motion bends the path onto the object
-(:mod:`pft.execute.grasp`), and the end onto the task's end target (:mod:`pft.execute.goal`). Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
-stiffness follows the tube (:mod:`pft.execute.compliance`).
+(:mod:`pft.execute.grasp`), and the end onto the task's end target (:mod:`pft.execute.goal`).
+Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the stiffness follows the tube
+(:mod:`pft.execute.compliance`).
 """
 
 from __future__ import annotations
