@@ -14,7 +14,9 @@ every start is placed by IK, and a pose IK cannot reach counts as a failure, nam
   welded by the hand. ``success``: the simulated tool, after holding the last setpoint 0.5 s, within
   2 cm of the tube's end, and the carried object where it belongs (:func:`execution_scene.outcome`);
   ``in_tube_fraction``: executed samples whose simulated tool is within Mahalanobis 3 of the tube's
-  position at that sample; ``tracking_rms_m``: simulated vs commanded position.
+  position at that sample (the tube's, not the bent path's); ``tracking_rms_m``: simulated vs commanded
+  position; ``refused``: runs whose plan the executor service would not run (its report: a grasp bend
+  onto an object outside the tube leaves it), run here all the same and counted in every figure.
 * ``from_partial``: the operator spring of :mod:`drivers.wam.physics` plays the test demonstration on
   the gravity-compensated arm and lets go at a random 30–60 %; ``pft.Recognizer`` (every task learned)
   runs on the simulated states at 50 Hz. The take-over is executed for the operator's task, as an
@@ -78,11 +80,10 @@ def learn(tasks: tuple[str, ...], seed: int, quick: bool):
     return lib
 
 
-def _tube_position(tube, ex, start: int = 0) -> np.ndarray:
-    """The tube's mean position ``(T, 3)`` m at each sample of ``ex`` (which starts at tube step ``start``)."""
+def _tube_position(tube, ex) -> np.ndarray:
+    """The tube's mean position ``(T, 3)`` m at each sample of ``ex`` (at the tube time it stands for)."""
     from pft.execute.nominal import Nominal
-    nominal = Nominal.of(tube)
-    return nominal.position(nominal.times[start] + ex.t)[0]
+    return Nominal.of(tube).position(ex.tube_time)[0]
 
 
 def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -92,17 +93,19 @@ def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     """One execution from step 0 in ``scene``: the figures of one environment."""
-    from pft.execute import plan_execution
+    from pft.execute import end_target, plan_execution
     from pft.execute.grasp import grasp_target
     tube = entry.tube_for(scene.initial)
-    ex = plan_execution(tube, rate_hz=es.RATE)
-    ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial))
-    es.check_reachable(ex.p[-1], ex.q[-1])
-    rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True)
+    goal = end_target(entry, scene.initial)
+    ex = plan_execution(tube, rate_hz=es.RATE, goal=goal)
+    ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
+    es.check_reachable(ex.p[-1], ex.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
+    rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True, turn=es.turn_tolerance(tube, 0))
     run = es.track(rig, ex.setpoints(), scene.held)
     error, goal, obj = es.outcome(run, scene, ex.p[-1], es.release_pose(ex))
     m = _in_tube(run, _tube_position(tube, ex), ex.cov)
     return {"success": goal and obj, "goal": goal, "object": obj, "in_tube": float(np.mean(m <= 3.0)),
+            "refused": not ex.report.collision_free, "grasp_mahalanobis": ex.report.grasp_mahalanobis,
             "goal_error_m": error, "tracking_rms_m": float(np.sqrt(np.mean(np.sum((run.p - run.commanded) ** 2, 1))))}
 
 
@@ -110,7 +113,7 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     """The operator does ``fraction`` of the test demonstration, pft finishes from the recognizer's n*."""
     from pft import Recognizer
     from pft.datasets.world3d import SAMPLE_PERIOD
-    from pft.execute import Current, plan_execution
+    from pft.execute import Current, end_target, plan_execution
     from pft.execute.grasp import grasp_target
     demo = scene.demo
     es.check_reachable(demo.P[-1, 0], demo.Q[-1, 0])
@@ -128,11 +131,13 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     p_now, q_now = rig.tool()
     tube = entry.tube_for(initial)
     current = Current(p_now, rig.physics.tool_velocity(), q_now)
-    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current)
+    goal = end_target(entry, initial)
+    ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, goal=goal)
     if rig.physics.grasped is None:   # the grasp is still to come: on the object where it is now
         now = es.sim_state(rig, scene.initial, rig.physics.t)
-        ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, grasp_at=grasp_target(ex, now))
-    free = plan_execution(tube, rate_hz=es.RATE)
+        ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, grasp_at=grasp_target(ex, now),
+                            goal=goal)
+    free = plan_execution(tube, rate_hz=es.RATE, goal=goal)
     own = float(np.max(np.linalg.norm(np.diff(free.p, axis=0), axis=1)))
     steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)
     run = es.track(rig, ex.setpoints(), scene.held, offset=offset)
@@ -294,7 +299,8 @@ def task_summary(rows: list) -> dict[str, Any]:
     ok = [r for r in rows if r is not None]
     return {"n": n, "success": _mean(ok, "success", n), "in_tube_fraction": _mean(ok, "in_tube"),
             "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
-            "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n)}
+            "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n),
+            "refused": int(sum(r["refused"] for r in ok))}
 
 
 def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
@@ -364,9 +370,11 @@ def _protocol(args, tasks) -> str:
 
 
 def _tables(doc: dict, protocol: str) -> list[Table]:
-    t = Table(protocol, ["task", "n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m", "unreachable"])
+    t = Table(protocol, ["task", "n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m", "unreachable",
+                         "refused"])
     for task, r in doc["tasks"].items():
-        t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"])
+        t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"],
+              r["refused"])
     fp = doc["from_partial"]
     partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %; pft finishes "
                     "the operator's task (the offer accepted for that label) from the recognizer's n* for that label; "

@@ -1,7 +1,8 @@
 """From a tube to an execution (thesis sec. 4.4): :func:`plan_execution`.
 
-The tube's mean (:mod:`pft.execute.nominal`, the demonstrations' timing) is sampled at the controller's
-rate from step 0, or from the recognizer's matched step ``n*``. A join from the robot's current pose
+The tube's mean (:mod:`pft.execute.nominal`, the demonstrations' timing, slowed where the mean turns
+faster than ``limits.max_angular_speed``: :meth:`~pft.execute.nominal.Nominal.warp`) is sampled at the
+controller's rate from step 0, or from the recognizer's matched step ``n*``. A join from the robot's current pose
 adds to it an error that decays to zero over the join horizon ``H``: with ``u = τ / H``,
 
     e(τ) = e₀ h₀(u) + ė₀ H h₁(u),  h₀ = 1 − 10u³ + 15u⁴ − 6u⁵,  h₁ = u − 6u³ + 8u⁴ − 3u⁵
@@ -12,15 +13,16 @@ jumps. ``H = max(limits.blend_time, 1.875 |e₀| / v_peak)``: the decay's peak s
 stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at least
 ``MIN_JOIN_SPEED``). The orientation error's rotation vector decays by the minimum-jerk
 ``1 − h₀(u)`` the same way. A grasp in mid-motion bends the path onto the object
-(:mod:`pft.execute.grasp`). Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the
-stiffness follows the tube (:mod:`pft.execute.compliance`).
+(:mod:`pft.execute.grasp`), and the end onto the task's end target (:mod:`pft.execute.goal`).
+Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the stiffness follows the tube
+(:mod:`pft.execute.compliance`).
 """
 
 from __future__ import annotations
 
 import math
 from types import MappingProxyType
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -30,7 +32,8 @@ from ..geometry import qcontinuous, qmul
 from ..tube import FlowTube
 from . import compliance
 from .execution import GRIPPER, Current, Execution, Report
-from .grasp import bend_to_grasp
+from .goal import bend_to_goal, goal_covariance, goal_start, goal_weight
+from .grasp import bend_to_grasp, grasp_mahalanobis
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
 from .obstacles import Obstacle, avoid, feasibility
@@ -92,6 +95,23 @@ def _joined(tau: np.ndarray, p: np.ndarray, v: np.ndarray, q: np.ndarray, curren
     return p, v, q
 
 
+def _tube_times(nominal: Nominal, t0: float, H: float, rate_hz: float, limits: ExecutionLimits
+                ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], float]:
+    """The motion's execution time ``rest`` s from tube time ``t0`` s, and two maps of execution times ``(T,)``
+    s: to tube times ``(T,)`` s (:meth:`Nominal.warp`; held at the end after it) and to the pace ``dτ/dt (T,)``
+    (0 after the end, where the tube's end pose holds at rest)."""
+    t_of, grid = nominal.warp(t0, rate_hz, limits.max_angular_speed)
+    rest = float(t_of[-1])
+
+    def tau(t: np.ndarray) -> np.ndarray:
+        return np.interp(t, t_of, grid)
+
+    def pace(t: np.ndarray) -> np.ndarray:
+        w = nominal.angular_speed(tau(t))
+        return np.where(t <= rest, np.minimum(1.0, limits.max_angular_speed / np.maximum(w, 1e-12)), 0.0)
+    return tau, pace, rest
+
+
 def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
     """Sample times ``(T,)`` s every ``1/rate_hz`` from 0 until the motion and the join have both ended."""
     return np.arange(int(math.ceil(max(rest, H) * rate_hz - 1e-9)) + 1) / rate_hz
@@ -99,7 +119,7 @@ def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
 
 def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, current: Any = None,
                    obstacles: Sequence[Obstacle] = (), limits: ExecutionLimits | None = None,
-                   grasp_at: Any = None) -> Execution:
+                   grasp_at: Any = None, goal: Any = None) -> Execution:
     """The execution of ``tube`` (a tube already generalized to the current scene, e.g.
     :meth:`pft.TaskEntry.tube_for`) at ``rate_hz`` samples per second.
 
@@ -108,6 +128,9 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     the robot's pose now, joined without a jump (module docstring); required with ``start``.
     ``grasp_at``: the centre (3,) m of the object the gripper closes on (e.g. its position in the state,
     :func:`pft.execute.grasp.grasp_object`); the path reaches it when the gripper closes.
+    ``goal``: the task's end target ``(position (3,) m, covariance (3, 3) m²)``, e.g.
+    :func:`pft.execute.bindings.end_target`; the motion ends on it, with the stiffness near the end from
+    its precision (:mod:`pft.execute.goal`).
     ``obstacles``: spheres and boxes the path bends around inside the tube (``report.collision_free`` is
     False when it cannot). Raises ValueError or TypeError naming the argument on bad input.
     """
@@ -119,15 +142,27 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     t0 = float(nominal.times[n0])
     p_tube = nominal.position(np.array([t0]))[0]
     H = 0.0 if cur is None else join_horizon(nominal, t0, float(np.linalg.norm(cur.p - p_tube[0])), limits)
-    t = _times(nominal.duration - t0, H, rate_hz)
-    mean, v = nominal.position(t0 + t)
-    q = nominal.orientation(t0 + t, None if cur is None else cur.q)
+    tau, pace, rest = _tube_times(nominal, t0, H, rate_hz, limits)
+    t = _times(rest, H, rate_hz)
+    tau, pace = tau(t), pace(t)
+    mean, v = nominal.position(tau)
+    v = v * pace[:, None]
+    q = nominal.orientation(tau, None if cur is None else cur.q)
     p, v, q = _joined(t, mean, v, q, cur, H)
-    steps = nominal.step(t0 + t)
+    steps = nominal.step(tau)
     channels = nominal.discrete(steps)
+    cov = nominal.covariance(tau)
+    grasp = 0.0
     if grasp_at is not None and GRIPPER in channels:
-        p, v = bend_to_grasp(t, p, v, channels[GRIPPER], _point(grasp_at, "grasp_at"), t_from=H)
-    cov = nominal.covariance(t0 + t)
+        target = _point(grasp_at, "grasp_at")
+        p, v = bend_to_grasp(t, p, v, channels[GRIPPER], target, mean, cov, H, limits.max_mahalanobis)
+        grasp = grasp_mahalanobis(t, channels[GRIPPER], target, mean, cov, H)
+    stiffness_cov = cov
+    if goal is not None:
+        goal_p, goal_cov = _goal(goal)
+        p, v = bend_to_goal(t, p, v, goal_p, goal_start(t, channels.get(GRIPPER), limits.blend_time))
+        arriving = goal_weight(t, float(t[-1]), float(t[-1]) - limits.blend_time)[0]
+        stiffness_cov = goal_covariance(cov, goal_cov, arriving)
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
@@ -135,18 +170,31 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
         p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits)
     clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
-                    min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided)
-    stiffness, rotational = _stiffness(nominal, limits)
+                    min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
+                    grasp_mahalanobis=grasp)
     return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
-                     stiffness=nominal.between(stiffness, t0 + t), rotational_stiffness=nominal.between(rotational, t0 + t),
-                     tube_step=steps, report=report, rate_hz=rate_hz)
+                     stiffness=compliance.translational_stiffness(stiffness_cov, limits),
+                     rotational_stiffness=nominal.between(_rotational_stiffness(nominal, limits), tau),
+                     tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
 
 
-def _stiffness(nominal: Nominal, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Per tube step: translational ``(n_steps, 3, 3)`` N/m and rotational ``(n_steps, 3)`` N·m/rad stiffness
-    (:mod:`pft.execute.compliance`; samples between steps blend them linearly, which keeps K SPD)."""
+def _rotational_stiffness(nominal: Nominal, limits: ExecutionLimits) -> np.ndarray:
+    """Per tube step the rotational stiffness ``(n_steps, 3)`` N·m/rad (:mod:`pft.execute.compliance`; samples
+    between steps blend it linearly)."""
     tube = nominal.tube
     cov_q = nominal.orientation_covariance()
     spread = None if cov_q is None else compliance.angular_spread(tube.orientations, cov_q)
-    return (compliance.translational_stiffness(tube.cov[:, :3, :3], limits),
-            compliance.rotational_stiffness(spread, tube.n_steps, limits))
+    return compliance.rotational_stiffness(spread, tube.n_steps, limits)
+
+
+def _goal(goal: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``goal`` as ``(position (3,) m, covariance (3, 3) m², symmetric positive definite)``."""
+    if not (isinstance(goal, (tuple, list)) and len(goal) == 2):
+        raise ValueError(f"goal: expected (position (3,), covariance (3, 3)), got {type(goal).__name__}")
+    p = _point(goal[0], "goal position")
+    cov = as_float_array(goal[1], "goal covariance")
+    check_shape(cov, (3, 3), "goal covariance")
+    check_finite(cov, "goal covariance")
+    if not (np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)):
+        raise ValueError("goal covariance: expected a symmetric positive definite (3, 3) matrix in m²")
+    return p, cov
