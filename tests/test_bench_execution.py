@@ -74,8 +74,8 @@ def test_scene_objects_are_bodies_where_the_state_tracks_them():
 def test_the_arm_is_placed_clear_of_its_joint_limits_and_of_the_scene():
     from drivers.wam.control import LIMIT_ZONE
     from drivers.wam.kinematics import wam7
-    # wind_cable near the base: the first IK posture puts link 4 inside a rope post and the wrist in the limit zone
-    scene = es.make_scene("wind_cable", 910035)
+    # wind_cable near the base: the first IK posture puts a joint 0.076 rad from its limit, inside the limit zone
+    scene = es.make_scene("wind_cable", 910010)
     p, q = scene.demo.P[0, 0], scene.demo.Q[0, 0]
     rig = es.rig_at(scene, p, q, carry_from_start=True)
     assert es.touching(rig.physics) == []
