@@ -50,40 +50,67 @@ def _learn(train: dict, kwargs: dict, seed: int):
     import pft.open_set as open_set
     from pft import TaskLibrary
     captured: list[tuple] = []
-    fit = open_set.fit
-    open_set.fit = lambda n_star, lengths, scores, **kw: captured.append((n_star, lengths, scores)) or \
-        fit(n_star, lengths, scores, **kw)
+    lag: list[np.ndarray] = []
+    fit, loo_run = open_set.fit, open_set.loo_run
+
+    def run(label, tube, demo):
+        n_star, N, s = loo_run(label, tube, demo)
+        lag.append(_time_term(tube.time_mean, tube.time_std, n_star, np.asarray(demo.t - demo.t[0])))
+        return n_star, N, s
+
+    def fit_kept(n_star, lengths, scores, **kw):
+        captured.append((n_star, lengths, scores, tuple(lag)))
+        lag.clear()
+        return fit(n_star, lengths, scores, **kw)
+    open_set.fit, open_set.loo_run = fit_kept, run
     try:
         lib = TaskLibrary()
         for task, demos in train.items():
             lib.learn_activity(task, demos, rng=seed, **kwargs)
     finally:
-        open_set.fit = fit
+        open_set.fit, open_set.loo_run = fit, loo_run
     return lib, captured
 
 
+def _time_term(time_mean: np.ndarray, time_std: np.ndarray, n_star: np.ndarray, elapsed: np.ndarray) -> np.ndarray:
+    """``(t − μ_t[n])/σ_t[n]`` per sample at the steps ``n_star`` (signed: above 0 when behind the tube)."""
+    return (elapsed - time_mean[n_star]) / time_std[n_star]
+
+
 def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
-    """Per task its leave-one-out runs; per trial ``s (n, T)``, ``n_star (n, T)``; arrays for ``np.savez``."""
+    """Per task its leave-one-out runs; per trial its best cells' scores ``s (n, T)`` and steps ``n (n, T)``
+    (:func:`pft.open_set.best_cells`), ``ll (n, T)`` less the class prior; arrays for ``np.savez``."""
+    import pft.open_set as open_set
     from pft import Recognizer
     train, tests, kwargs = split
     lib, captured = _learn(train, kwargs, seed)
     tasks = list(train)
     out: dict[str, np.ndarray] = {"tasks": np.array(tasks)}
-    for task, (n_star, lengths, scores) in zip(tasks, captured):
+    for task, (n_star, lengths, scores, lags) in zip(tasks, captured):
         out[f"loo_len/{task}"] = np.array(lengths)
-        for r, (ns, s) in enumerate(zip(n_star, scores)):
+        for r, (ns, s, lg) in enumerate(zip(n_star, scores, lags)):
             out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
+            out[f"loo/{task}/{r}/lag"] = lg
     counts = lib.counts()
     offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
     trials = [(task, traj) for task, trajs in tests.items() for traj in trajs]
     for i, (task, traj) in enumerate(trials):
         rec = Recognizer(lib, traj.initial_state(), rule="thesis")
-        order = [rec.labels.index(t) for t in tasks]
-        res = list(rec.run(traj))
+        order = np.array([rec.labels.index(t) for t in tasks])
+        logp = open_set.log_progress(rec._stack.lengths)
+        score, step = np.empty((traj.n_steps, len(order))), np.empty((traj.n_steps, len(order)), dtype=np.int64)
+        ll, t = np.empty_like(score), np.empty(traj.n_steps)
+        for j, state in enumerate(traj.states()):
+            res = rec.update(state)
+            open_set.best_cells(rec.columns, logp, score[j], step[j])
+            ll[j], t[j] = res.ll, res.t
+        N = np.asarray(rec._stack.lengths)[order]
         out[f"trial/{i}/task"] = np.array(task)
-        out[f"trial/{i}/s"] = np.array([r.ll[order] for r in res]) - offset
-        out[f"trial/{i}/n"] = np.array([r.n_star[order] for r in res])
-        out[f"trial/{i}/N"] = np.asarray(res[0].lengths)[order]
+        out[f"trial/{i}/ll"] = ll[:, order] - offset
+        out[f"trial/{i}/s"], out[f"trial/{i}/n"], out[f"trial/{i}/N"] = score[:, order], step[:, order], N
+        out[f"trial/{i}/t"] = t
+        out[f"trial/{i}/lag"] = np.stack([_time_term(rec.tubes[tk].time_mean, rec.tubes[tk].time_std, step[:, k], t)
+                                          for tk, k in zip(tasks, order)], axis=1)
     return out
 
 
@@ -109,6 +136,7 @@ class Data:
         n = len({k.split("/")[1] for k in z if k.startswith("trial/")})
         self.trials = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s"], z[f"trial/{i}/n"], z[f"trial/{i}/N"])
                        for i in range(n)]
+        self.ll = [z[f"trial/{i}/ll"] for i in range(n)]
 
 
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
@@ -118,7 +146,7 @@ def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     table = np.array([open_set.fit(*zip(*data.loo[t]), **fit_kw).thresholds if t in data.loo
                       else np.full(n_bins, TAU / 2) for t in data.tasks])
     end, half, known = [], [], []
-    for task, s, n, N in data.trials:
+    for (task, s, n, N), ll in zip(data.trials, data.ll):
         b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
         m = s - table[np.arange(len(N))[None, :], b]
         k = (len(s) + 1) // 2 - 1
@@ -130,7 +158,7 @@ def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
                 end.append(not passed[-1])
                 half.append(not passed[k])
             else:
-                top = np.flatnonzero(keep)[np.argmax(s[-1, keep])]
+                top = np.flatnonzero(keep)[np.argmax(ll[-1, keep])]
                 known.append(bool(passed[-1] and top == own))
     return {"unknown_at_end": end, "unknown_at_50": half, "known_acc_at_end": known}
 
@@ -168,12 +196,12 @@ def thesis_known(datas: list[Data]) -> dict[str, float]:
     """``known_acc_at_end`` of the thesis' rule by data set: the best remaining task is the right one."""
     pooled: dict[str, list[bool]] = {}
     for d in datas:
-        for task, s, _, _ in d.trials:
+        for (task, _, _, _), ll in zip(d.trials, d.ll):
             own = d.tasks.index(task)
             for h in range(len(d.tasks)):
                 if h != own:
                     keep = np.flatnonzero(np.arange(len(d.tasks)) != h)
-                    pooled.setdefault(d.name.rsplit("_", 1)[0], []).append(keep[np.argmax(s[-1, keep])] == own)
+                    pooled.setdefault(d.name.rsplit("_", 1)[0], []).append(keep[np.argmax(ll[-1, keep])] == own)
     return {name: float(np.mean(v)) for name, v in pooled.items()}
 
 

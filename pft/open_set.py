@@ -125,29 +125,73 @@ def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[n
 
 
 @njit(cache=True, nogil=True)
-def _calibrated(ll, n_star, lengths, offset, table, bins):  # pragma: no cover
-    """``max ll − max_ℓ (ll_ℓ − offset_ℓ − table[ℓ, bin_ℓ])``: above ``max ll`` exactly when every task fails."""
-    progress_bins(n_star, lengths, table.shape[1], bins)
+def best_cells(columns, log_progress, score, step):  # pragma: no cover
+    """Per task t the tube step n maximizing the cell score ``S/L + log((n + 1)/N)`` of the DTW
+    ``columns [D, S, L] (3, T, n_max)``, into ``step (T,)`` (int64) and its score into ``score (T,)``;
+    ``log_progress (T, n_max)`` holds ``log((n + 1)/N)``, −inf on the padding."""
+    S, L = columns[1], columns[2]
+    for t in range(S.shape[0]):
+        best, arg = -np.inf, 0
+        for n in range(S.shape[1]):
+            v = S[t, n] / L[t, n] + log_progress[t, n] if L[t, n] > 0.0 else -np.inf
+            if v > best:
+                best, arg = v, n
+        score[t], step[t] = best, arg
+
+
+def log_progress(lengths: np.ndarray) -> np.ndarray:
+    """``log((n + 1)/N) (T, n_max)`` of tubes of ``lengths (T,)`` steps, −inf past each tube's end."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    n = np.arange(int(lengths.max()))[None, :]
+    with np.errstate(divide="ignore"):
+        return np.where(n < lengths[:, None], np.log((n + 1) / lengths[:, None]), -np.inf)
+
+
+@njit(cache=True, nogil=True)
+def _calibrated(ll, score, step, lengths, table, bins):  # pragma: no cover
+    """``max ll − max_ℓ (score_ℓ − table[ℓ, bin of step_ℓ])``: above ``max ll`` exactly when every task fails."""
+    progress_bins(step, lengths, table.shape[1], bins)
     best, margin = -np.inf, -np.inf
     for i in range(ll.shape[0]):
         best = max(best, ll[i])
-        margin = max(margin, ll[i] - offset[i] - table[i, bins[i]])
+        margin = max(margin, score[i] - table[i, bins[i]])
     if margin == -np.inf:   # every task impossible: unknown wins, not NaN
         return np.inf
     return best - margin
 
 
 def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray,
-                 lengths: np.ndarray) -> Callable[[np.ndarray, np.ndarray], float]:
-    """The function ``(ll (T,), n_star (T,)) -> ll_unknown`` of ``rule`` for T tasks with class priors
-    ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None: thesis test).
-    It takes C-contiguous float64 ``ll`` and int64 ``n_star`` unchecked (it runs once per update)."""
+                 lengths: np.ndarray) -> Callable[..., float]:
+    """The function ``(ll (T,), n_star (T,), columns=None) -> ll_unknown`` of ``rule`` for T tasks with
+    class priors ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None:
+    thesis test). With the DTW ``columns [D, S, L] (3, T, n_max)`` a task is scored at its best cell
+    (:func:`best_cells`); without (a scorer that keeps no columns), at n*: ``ll − log_count``. It takes
+    C-contiguous float64 ``ll``, ``columns`` and int64 ``n_star`` unchecked (it runs once per update)."""
     if rule not in RULES:
         raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
     if not np.isfinite(tau):
         raise ValueError(f"tau: expected a finite threshold, got {tau}")
     if rule == "thesis" or all(c is None for c in calibrations):
-        return lambda ll, n_star: tau - max(ll.tolist())   # numpy's reduction costs more than T floats in Python
+        return lambda ll, n_star, columns=None: tau - max(ll.tolist())   # numpy's reduction costs more than T floats
+    table = _table(tau, calibrations, log_count)
+    offset = np.ascontiguousarray(log_count, dtype=float)
+    lengths = np.ascontiguousarray(lengths, dtype=np.int64)
+    logp = log_progress(lengths)
+    bins, step, score = np.empty(len(calibrations), dtype=np.int64), np.empty(len(calibrations), dtype=np.int64), \
+        np.empty(len(calibrations))
+    entry = bind(_calibrated, (offset, offset, bins, lengths, table, bins))
+    cells = bind(best_cells, (np.empty((3, 1, 1)), logp, score, step))
+
+    def unknown(ll: np.ndarray, n_star: np.ndarray, columns: np.ndarray | None = None) -> float:
+        if columns is None:
+            return entry(ll, ll - offset, n_star, lengths, table, bins)
+        cells(columns, logp, score, step)
+        return entry(ll, score, step, lengths, table, bins)
+    return unknown
+
+
+def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray) -> np.ndarray:
+    """The thresholds ``(T, n_bins)`` by task and bin; a task without a calibration takes the thesis' test."""
     n_bins = max(len(c.thresholds) for c in calibrations if c is not None)
     table = np.empty((len(calibrations), n_bins))
     for i, c in enumerate(calibrations):
@@ -155,18 +199,17 @@ def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | Non
         table[i] = tau / 2.0 - log_count[i] if c is None else \
             np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(c.thresholds)) + 0.5) / len(c.thresholds),
                       c.thresholds)
-    offset = np.ascontiguousarray(log_count, dtype=float)
-    lengths = np.ascontiguousarray(lengths, dtype=np.int64)
-    bins = np.empty(len(calibrations), dtype=np.int64)
-    entry = bind(_calibrated, (offset, bins, lengths, offset, table, bins))
-    return lambda ll, n_star: entry(ll, n_star, lengths, offset, table, bins)
+    return table
 
 
 def loo_run(label: str, tube: FlowTube, demo: Trajectory) -> tuple[np.ndarray, int, np.ndarray]:
-    """``demo`` through a recognizer of ``tube`` alone, as online: its matched steps ``n_star (n,)``, the
-    tube's steps N and the scores ``s (n,)`` (one task: ``ll`` has no class prior)."""
+    """``demo`` through a recognizer of ``tube`` alone, as online: after each sample its best cell's step
+    ``(n,)`` and score ``(n,)`` (:func:`best_cells`), and the tube's steps N."""
     from .recognize import Recognizer   # the recognizer imports this module
     rec = Recognizer.from_tubes({label: tube}, rule="thesis")
-    results = list(rec.run(demo))
-    return (np.array([r.n_star[0] for r in results], dtype=np.int64), tube.n_steps,
-            np.array([r.ll[0] for r in results]))
+    logp = log_progress(np.array([tube.n_steps]))
+    steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
+    for i, state in enumerate(demo.states()):
+        rec.update(state)
+        best_cells(rec.columns, logp, scores[i:i + 1], steps[i:i + 1])
+    return steps, tube.n_steps, scores

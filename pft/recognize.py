@@ -283,7 +283,7 @@ class Recognizer:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         self._t0 = t0
         self._steps += 1
-        unknown = self._unknown(ll, n_star)
+        unknown = self._unknown(ll, n_star, _kernels.columns(self._episode))
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         elapsed = t - t0
         decision = None if self._decider is None else self._decider.update(elapsed, best, margin(ll, unknown, top))
