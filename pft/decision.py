@@ -1,7 +1,8 @@
 """When the best label is safe to act on: a calibrated log-likelihood margin held over time.
 
-Per update the recognizer's best label ℓ has the margin ``m = ll_ℓ − max(ll_other, ll_unknown)``
-(log likelihood units). The label is *safe* once ``m ≥ margin`` has held, with the same best
+Per update the recognizer's best label ℓ has the margin ``m = ll_ℓ − max ll_other`` (log
+likelihood units); "unknown" is no rival here, its own test (:mod:`pft.open_set`) already decides
+whether ℓ is best at all. The label is *safe* once ``m ≥ margin`` has held, with the same best
 label, for at least ``hold`` seconds; the first safe update of an episode is its *decision*
 (label and elapsed time), kept to the end of the episode. This is TEASER's second tier (a
 prediction accepted only once a safety test has agreed for a while) with the recognizer's own
@@ -46,9 +47,10 @@ class Decision:
 
 
 def margin(ll: np.ndarray, unknown: float, top: int) -> float:
-    """``ll[top] − max(other ll, unknown)`` for per-label log likelihoods ``ll (T,)``."""
+    """``ll[top] − max(other ll)`` for per-label log likelihoods ``ll (T,)``, at most ``ll[top] − unknown``
+    when "unknown" beats ``top`` (the calibrated "unknown" sits its open-set margin below a passing task)."""
     best = float(ll[top])
-    rival = unknown
+    rival = -math.inf if unknown <= best else unknown
     for i, v in enumerate(ll.tolist()):
         if i != top and v > rival:
             rival = v

@@ -11,10 +11,11 @@ from pft.library import UNKNOWN
 from test_recognize import _line_demos   # the same straight-line demonstrations
 
 
-def test_margin_is_the_gap_to_the_strongest_rival_unknown_included():
+def test_margin_is_the_gap_to_the_strongest_other_label_unknown_only_when_it_wins():
     ll = np.array([1.0, 3.0, 2.5])
     assert margin(ll, -10.0, 1) == pytest.approx(0.5)
-    assert margin(ll, 2.9, 1) == pytest.approx(0.1)
+    assert margin(ll, 2.9, 1) == pytest.approx(0.5)    # the label passed its open-set test
+    assert margin(ll, 3.4, 1) == pytest.approx(-0.4)
 
 
 def test_safe_only_after_the_margin_held_with_the_same_label():
