@@ -55,7 +55,7 @@ def _learn(train: dict, kwargs: dict, seed: int):
 
     def run(label, tube, demo):
         n_star, N, s = loo_run(label, tube, demo)
-        lag.append(_time_term(tube.time_mean, tube.time_std, n_star, np.asarray(demo.t - demo.t[0])))
+        lag.append(_forward_run(label, tube, demo))
         return n_star, N, s
 
     def fit_kept(n_star, lengths, scores, **kw):
@@ -72,9 +72,17 @@ def _learn(train: dict, kwargs: dict, seed: int):
     return lib, captured
 
 
-def _time_term(time_mean: np.ndarray, time_std: np.ndarray, n_star: np.ndarray, elapsed: np.ndarray) -> np.ndarray:
-    """``(t − μ_t[n])/σ_t[n]`` per sample at the steps ``n_star`` (signed: above 0 when behind the tube)."""
-    return (elapsed - time_mean[n_star]) / time_std[n_star]
+def _forward_run(label, tube, demo) -> tuple[np.ndarray, np.ndarray]:
+    """The best cells at or after n* (diagnosis): steps and scores per sample."""
+    import pft.open_set as open_set
+    from pft import Recognizer
+    rec = Recognizer.from_tubes({label: tube}, rule="thesis")
+    logp = open_set.log_progress(np.array([tube.n_steps]))
+    steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
+    for i, state in enumerate(demo.states()):
+        res = rec.update(state)
+        open_set.best_cells(rec.columns, logp, res.n_star, scores[i:i + 1], steps[i:i + 1])
+    return steps, scores
 
 
 def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
@@ -90,7 +98,7 @@ def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
         out[f"loo_len/{task}"] = np.array(lengths)
         for r, (ns, s, lg) in enumerate(zip(n_star, scores, lags)):
             out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
-            out[f"loo/{task}/{r}/lag"] = lg
+            out[f"loo/{task}/{r}/fn"], out[f"loo/{task}/{r}/fs"] = lg
     counts = lib.counts()
     offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
     trials = [(task, traj) for task, trajs in tests.items() for traj in trajs]
@@ -100,17 +108,19 @@ def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
         logp = open_set.log_progress(rec._stack.lengths)
         score, step = np.empty((traj.n_steps, len(order))), np.empty((traj.n_steps, len(order)), dtype=np.int64)
         ll, t = np.empty_like(score), np.empty(traj.n_steps)
+        fscore, fstep = np.empty_like(score), np.empty_like(step)
+        zero = np.zeros(len(order), dtype=np.int64)
         for j, state in enumerate(traj.states()):
             res = rec.update(state)
-            open_set.best_cells(rec.columns, logp, score[j], step[j])
+            open_set.best_cells(rec.columns, logp, zero, score[j], step[j])
+            open_set.best_cells(rec.columns, logp, res.n_star, fscore[j], fstep[j])
             ll[j], t[j] = res.ll, res.t
         N = np.asarray(rec._stack.lengths)[order]
         out[f"trial/{i}/task"] = np.array(task)
         out[f"trial/{i}/ll"] = ll[:, order] - offset
         out[f"trial/{i}/s"], out[f"trial/{i}/n"], out[f"trial/{i}/N"] = score[:, order], step[:, order], N
         out[f"trial/{i}/t"] = t
-        out[f"trial/{i}/lag"] = np.stack([_time_term(rec.tubes[tk].time_mean, rec.tubes[tk].time_std, step[:, k], t)
-                                          for tk, k in zip(tasks, order)], axis=1)
+        out[f"trial/{i}/fs"], out[f"trial/{i}/fn"] = fscore[:, order], fstep[:, order]
     return out
 
 
@@ -137,16 +147,23 @@ class Data:
         self.trials = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s"], z[f"trial/{i}/n"], z[f"trial/{i}/N"])
                        for i in range(n)]
         self.ll = [z[f"trial/{i}/ll"] for i in range(n)]
+        self.fwd = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/fs"], z[f"trial/{i}/fn"], z[f"trial/{i}/N"])
+                    for i in range(n)]
+        self.loo_fwd = {t: [(z[f"loo/{t}/{r}/fn"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/fs"])
+                            for r in range(len(z[f"loo_len/{t}"]))] for t in self.loo}
 
 
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split."""
     import pft.open_set as open_set
+    fit_kw = dict(fit_kw)
+    forward = fit_kw.pop("forward", False)
     n_bins = fit_kw.get("n_bins", open_set.N_BINS)
-    table = np.array([open_set.fit(*zip(*data.loo[t]), **fit_kw).thresholds if t in data.loo
+    loo = data.loo_fwd if forward else data.loo
+    table = np.array([open_set.fit(*zip(*loo[t]), **fit_kw).thresholds if t in loo
                       else np.full(n_bins, TAU / 2) for t in data.tasks])
     end, half, known = [], [], []
-    for (task, s, n, N), ll in zip(data.trials, data.ll):
+    for (task, s, n, N), ll in zip(data.fwd if forward else data.trials, data.ll):
         b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
         m = s - table[np.arange(len(N))[None, :], b]
         k = (len(s) + 1) // 2 - 1
@@ -174,9 +191,9 @@ def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
 
 def grid() -> Iterator[dict]:
     """The constants tried: margins at the start and the end of the tube (nats), and bin counts."""
-    for start, end, n_bins in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
-                                                (5, 10, 20)):
-        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins}
+    for start, end, n_bins, fwd in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
+                                                     (5, 10, 20), (False, True)):
+        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins, "forward": fwd}
 
 
 def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:

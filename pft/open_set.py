@@ -64,7 +64,7 @@ N_BINS = 5           # matched-progress bins of a threshold curve
 MARGIN_START = 0.5   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
-DEFAULT_RULE = "thesis"
+DEFAULT_RULE = "pft"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 
 
@@ -125,14 +125,14 @@ def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[n
 
 
 @njit(cache=True, nogil=True)
-def best_cells(columns, log_progress, score, step):  # pragma: no cover
-    """Per task t the tube step n maximizing the cell score ``S/L + log((n + 1)/N)`` of the DTW
-    ``columns [D, S, L] (3, T, n_max)``, into ``step (T,)`` (int64) and its score into ``score (T,)``;
+def best_cells(columns, log_progress, lo, score, step):  # pragma: no cover
+    """Per task t the tube step n ≥ ``lo[t]`` maximizing the cell score ``S/L + log((n + 1)/N)`` of the
+    DTW ``columns [D, S, L] (3, T, n_max)``, into ``step (T,)`` (int64) and its score into ``score (T,)``;
     ``log_progress (T, n_max)`` holds ``log((n + 1)/N)``, −inf on the padding."""
     S, L = columns[1], columns[2]
     for t in range(S.shape[0]):
-        best, arg = -np.inf, 0
-        for n in range(S.shape[1]):
+        best, arg = -np.inf, lo[t]
+        for n in range(lo[t], S.shape[1]):
             v = S[t, n] / L[t, n] + log_progress[t, n] if L[t, n] > 0.0 else -np.inf
             if v > best:
                 best, arg = v, n
@@ -180,12 +180,13 @@ def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | Non
     bins, step, score = np.empty(len(calibrations), dtype=np.int64), np.empty(len(calibrations), dtype=np.int64), \
         np.empty(len(calibrations))
     entry = bind(_calibrated, (offset, offset, bins, lengths, table, bins))
-    cells = bind(best_cells, (np.empty((3, 1, 1)), logp, score, step))
+    zero = np.zeros(len(calibrations), dtype=np.int64)
+    cells = bind(best_cells, (np.empty((3, 1, 1)), logp, zero, score, step))
 
     def unknown(ll: np.ndarray, n_star: np.ndarray, columns: np.ndarray | None = None) -> float:
         if columns is None:
             return entry(ll, ll - offset, n_star, lengths, table, bins)
-        cells(columns, logp, score, step)
+        cells(columns, logp, zero, score, step)
         return entry(ll, score, step, lengths, table, bins)
     return unknown
 
@@ -209,7 +210,8 @@ def loo_run(label: str, tube: FlowTube, demo: Trajectory) -> tuple[np.ndarray, i
     rec = Recognizer.from_tubes({label: tube}, rule="thesis")
     logp = log_progress(np.array([tube.n_steps]))
     steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
+    zero = np.zeros(1, dtype=np.int64)
     for i, state in enumerate(demo.states()):
         rec.update(state)
-        best_cells(rec.columns, logp, scores[i:i + 1], steps[i:i + 1])
+        best_cells(rec.columns, logp, zero, scores[i:i + 1], steps[i:i + 1])
     return steps, tube.n_steps, scores

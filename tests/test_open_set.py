@@ -28,8 +28,8 @@ def world():
 
 
 def _last(lib, traj, **kw):
-    """The last result with the calibrated rule (``rule="pft"``, opt-in) unless ``kw`` says otherwise."""
-    return list(Recognizer(lib, traj.initial_state(), **{"rule": "pft", **kw}).run(traj))[-1]
+    """The last result with the calibrated rule (``rule="pft"``, the default) unless ``kw`` says otherwise."""
+    return list(Recognizer(lib, traj.initial_state(), **kw).run(traj))[-1]
 
 
 def test_motions_the_library_does_not_hold_end_as_unknown(world):
@@ -152,9 +152,48 @@ def test_plan_vote_with_calibrated_unknown_finds_the_sequence():
         vote_sequence(lib, keyed, rule="open")
 
 
-def test_the_default_rule_is_the_thesis_rule(world):
+def test_the_default_rule_is_the_calibrated_rule(world):
     lib, tests = world
     traj = tests["cw"][0]
-    got = list(Recognizer(lib, traj.initial_state()).run(traj))[-1]
-    want = _last(lib, traj, rule="thesis")
-    assert got.loglik == want.loglik
+    got = _last(lib, traj)
+    assert got.loglik == _last(lib, traj, rule="pft").loglik
+    assert got.loglik != _last(lib, traj, rule="thesis").loglik
+
+
+def test_a_task_is_scored_at_its_best_cell_from_lo():
+    from pft.open_set import best_cells, log_progress
+    S = np.array([[[-4.0, -3.0, -9.0, 0.0], [-1.0, -6.0, 0.0, 0.0]]])   # (1, T=2, n_max=4) sums
+    L = np.array([[[2.0, 2.0, 3.0, 0.0], [1.0, 3.0, 0.0, 0.0]]])         # counts; 0 past a tube's end
+    columns = np.concatenate([np.zeros_like(S), S, L])
+    lengths = np.array([3, 2], dtype=np.int64)
+    logp = log_progress(lengths)
+    score, step = np.empty(2), np.empty(2, dtype=np.int64)
+    best_cells(columns, logp, np.zeros(2, dtype=np.int64), score, step)
+    cells = [[-2.0 + np.log(1 / 3), -1.5 + np.log(2 / 3), -3.0], [-1.0 + np.log(1 / 2), -2.0]]
+    assert list(step) == [int(np.argmax(cells[0])), int(np.argmax(cells[1]))]
+    np.testing.assert_allclose(score, [max(cells[0]), max(cells[1])])
+    best_cells(columns, logp, np.array([2, 1], dtype=np.int64), score, step)
+    assert list(step) == [2, 1]
+    np.testing.assert_allclose(score, [cells[0][2], cells[1][1]])
+
+
+def test_an_execution_faster_than_every_demonstration_stays_known(world):
+    import dataclasses
+    lib, tests = world
+    for motion in KNOWN:
+        for traj in tests[motion][:3]:
+            fast = dataclasses.replace(traj, t=traj.t[0] + 0.7 * (traj.t - traj.t[0]))
+            assert _last(lib, fast).best == motion
+
+
+def test_the_calibrated_rule_decides_as_the_thesis_rule_on_known_motions(world):
+    from pft.decision import DecisionRule
+    lib, tests = world
+    rule = DecisionRule(margin=5.0, hold=0.5)
+    decided = 0
+    for motion in KNOWN:
+        for traj in tests[motion][:2]:
+            got = _last(lib, traj, decision=rule).decision
+            assert got == _last(lib, traj, decision=rule, rule="thesis").decision
+            decided += got.label == motion
+    assert decided >= 4   # the calibrated "unknown", a few nats below a passing task, does not hold margins down
