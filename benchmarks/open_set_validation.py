@@ -5,8 +5,10 @@ generated with seeds 1 and 2 and world3d with seed 1 (the bench uses seed 0), an
 validation is the four ``Multi_Models`` shapes, which the bench does not load
 (demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). Every task is learned
 once per split with its leave-one-out runs kept; every validation trial is
-recognized once over the whole library with the thesis' rule, keeping each
-task's score ``s = ll − log(#ℓ/#all)`` and matched step per sample. A task's
+recognized once over the whole library with the thesis' rule, keeping per sample
+each task's score and step (its best cell at or after n*, :func:`pft.open_set.best_cells`;
+and, for the grid's ``every_step`` alternative, its best cell over every tube step) and
+its log likelihood less the class prior (for the top label). A task's
 score does not depend on which other tasks the library holds, so leaving a task
 out is dropping its column: any set of constants is then scored on the three
 figures without re-running the recognizer (:func:`figures`).
@@ -50,17 +52,16 @@ def _learn(train: dict, kwargs: dict, seed: int):
     import pft.open_set as open_set
     from pft import TaskLibrary
     captured: list[tuple] = []
-    lag: list[np.ndarray] = []
+    every: list[tuple] = []
     fit, loo_run = open_set.fit, open_set.loo_run
 
     def run(label, tube, demo):
-        n_star, N, s = loo_run(label, tube, demo)
-        lag.append(_forward_run(label, tube, demo))
-        return n_star, N, s
+        every.append(_every_step_run(label, tube, demo))
+        return loo_run(label, tube, demo)
 
     def fit_kept(n_star, lengths, scores, **kw):
-        captured.append((n_star, lengths, scores, tuple(lag)))
-        lag.clear()
+        captured.append((n_star, lengths, scores, tuple(every)))
+        every.clear()
         return fit(n_star, lengths, scores, **kw)
     open_set.fit, open_set.loo_run = fit_kept, run
     try:
@@ -72,16 +73,17 @@ def _learn(train: dict, kwargs: dict, seed: int):
     return lib, captured
 
 
-def _forward_run(label, tube, demo) -> tuple[np.ndarray, np.ndarray]:
-    """The best cells at or after n* (diagnosis): steps and scores per sample."""
+def _every_step_run(label, tube, demo) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pft.open_set.loo_run`'s steps and scores per sample with the best cell searched over every
+    tube step, not only from n* on (the alternative the grid compares)."""
     import pft.open_set as open_set
     from pft import Recognizer
     rec = Recognizer.from_tubes({label: tube}, rule="thesis")
     logp = open_set.log_progress(np.array([tube.n_steps]))
     steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
     for i, state in enumerate(demo.states()):
-        res = rec.update(state)
-        open_set.best_cells(rec.columns, logp, res.n_star, scores[i:i + 1], steps[i:i + 1])
+        rec.update(state)
+        open_set.best_cells(rec.columns, logp, np.zeros(1, dtype=np.int64), scores[i:i + 1], steps[i:i + 1])
     return steps, scores
 
 
@@ -94,11 +96,11 @@ def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
     lib, captured = _learn(train, kwargs, seed)
     tasks = list(train)
     out: dict[str, np.ndarray] = {"tasks": np.array(tasks)}
-    for task, (n_star, lengths, scores, lags) in zip(tasks, captured):
+    for task, (n_star, lengths, scores, every) in zip(tasks, captured):
         out[f"loo_len/{task}"] = np.array(lengths)
-        for r, (ns, s, lg) in enumerate(zip(n_star, scores, lags)):
+        for r, (ns, s, ev) in enumerate(zip(n_star, scores, every)):
             out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
-            out[f"loo/{task}/{r}/fn"], out[f"loo/{task}/{r}/fs"] = lg
+            out[f"loo/{task}/{r}/en"], out[f"loo/{task}/{r}/es"] = ev
     counts = lib.counts()
     offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
     trials = [(task, traj) for task, trajs in tests.items() for traj in trajs]
@@ -107,20 +109,19 @@ def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
         order = np.array([rec.labels.index(t) for t in tasks])
         logp = open_set.log_progress(rec._stack.lengths)
         score, step = np.empty((traj.n_steps, len(order))), np.empty((traj.n_steps, len(order)), dtype=np.int64)
-        ll, t = np.empty_like(score), np.empty(traj.n_steps)
-        fscore, fstep = np.empty_like(score), np.empty_like(step)
+        ll = np.empty_like(score)
+        escore, estep = np.empty_like(score), np.empty_like(step)
         zero = np.zeros(len(order), dtype=np.int64)
         for j, state in enumerate(traj.states()):
             res = rec.update(state)
-            open_set.best_cells(rec.columns, logp, zero, score[j], step[j])
-            open_set.best_cells(rec.columns, logp, res.n_star, fscore[j], fstep[j])
-            ll[j], t[j] = res.ll, res.t
+            open_set.best_cells(rec.columns, logp, res.n_star, score[j], step[j])
+            open_set.best_cells(rec.columns, logp, zero, escore[j], estep[j])
+            ll[j] = res.ll
         N = np.asarray(rec._stack.lengths)[order]
         out[f"trial/{i}/task"] = np.array(task)
         out[f"trial/{i}/ll"] = ll[:, order] - offset
         out[f"trial/{i}/s"], out[f"trial/{i}/n"], out[f"trial/{i}/N"] = score[:, order], step[:, order], N
-        out[f"trial/{i}/t"] = t
-        out[f"trial/{i}/fs"], out[f"trial/{i}/fn"] = fscore[:, order], fstep[:, order]
+        out[f"trial/{i}/es"], out[f"trial/{i}/en"] = escore[:, order], estep[:, order]
     return out
 
 
@@ -147,23 +148,24 @@ class Data:
         self.trials = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s"], z[f"trial/{i}/n"], z[f"trial/{i}/N"])
                        for i in range(n)]
         self.ll = [z[f"trial/{i}/ll"] for i in range(n)]
-        self.fwd = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/fs"], z[f"trial/{i}/fn"], z[f"trial/{i}/N"])
-                    for i in range(n)]
-        self.loo_fwd = {t: [(z[f"loo/{t}/{r}/fn"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/fs"])
-                            for r in range(len(z[f"loo_len/{t}"]))] for t in self.loo}
+        # the same with the best cell searched over every tube step
+        self.every = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/es"], z[f"trial/{i}/en"], z[f"trial/{i}/N"])
+                      for i in range(n)]
+        self.loo_every = {t: [(z[f"loo/{t}/{r}/en"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/es"])
+                              for r in range(len(z[f"loo_len/{t}"]))] for t in self.loo}
 
 
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split."""
     import pft.open_set as open_set
     fit_kw = dict(fit_kw)
-    forward = fit_kw.pop("forward", False)
+    every = fit_kw.pop("every_step", False)
     n_bins = fit_kw.get("n_bins", open_set.N_BINS)
-    loo = data.loo_fwd if forward else data.loo
+    loo = data.loo_every if every else data.loo
     table = np.array([open_set.fit(*zip(*loo[t]), **fit_kw).thresholds if t in loo
                       else np.full(n_bins, TAU / 2) for t in data.tasks])
     end, half, known = [], [], []
-    for (task, s, n, N), ll in zip(data.fwd if forward else data.trials, data.ll):
+    for (task, s, n, N), ll in zip(data.every if every else data.trials, data.ll):
         b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
         m = s - table[np.arange(len(N))[None, :], b]
         k = (len(s) + 1) // 2 - 1
@@ -191,9 +193,9 @@ def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
 
 def grid() -> Iterator[dict]:
     """The constants tried: margins at the start and the end of the tube (nats), and bin counts."""
-    for start, end, n_bins, fwd in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
-                                                     (5, 10, 20), (False, True)):
-        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins, "forward": fwd}
+    for start, end, n_bins, every in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
+                                                       (5, 10, 20), (False, True)):
+        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins, "every_step": every}
 
 
 def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:

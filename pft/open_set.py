@@ -5,14 +5,20 @@ The thesis scores "unknown" as ``ll_unknown = τ − max_ℓ ll_ℓ`` with a fix
 below τ/2, far below what an unrelated motion scores. Here each task learns
 its own test from its demonstrations instead (rule ``"pft"``):
 
-- **score** of task ℓ: ``s_ℓ = ll_ℓ − log(#ℓ/#all)``, the recognizer's log
-  likelihood without the class prior: the mean log density along the DTW
-  path plus the progress prior ``log(n*_ℓ/N_ℓ)``;
+- **score** of task ℓ: its best DTW cell at or after the matched step,
+  ``s_ℓ = max_{n ≥ n*_ℓ} S_n/L_n + log((n + 1)/N_ℓ)`` (:func:`best_cells`): the
+  mean log density along the best path ending at tube step n plus the thesis'
+  progress prior there. Not the recognizer's ll at n* alone: the elapsed time
+  holds n* where the demonstrations were at that time
+  (:mod:`pft.progress_prior`), so an execution faster than all of them (LASA's
+  demonstration 0 of each shape) is matched behind its pose and scores tens
+  of nats below its own path further on. Cells behind n* are not searched:
+  there a motion's prefix fits some early part of almost any tube;
 - **calibration** (at learn time, ``TaskLibrary.learn_activity`` with
   :func:`loo_run` and :func:`fit`): leave one demonstration out, build the
   tube of its own environment from the others, run the demonstration through
-  the recognizer as it would be seen online, and collect ``(n*, s)`` at
-  every sample. A run's level in a bin of matched progress is its median
+  the recognizer as it would be seen online, and collect the best cell's
+  step and score at every sample. A run's level in a bin of progress is its median
   score there; the bin's bar is the median over runs of the levels minus a
   margin that grows linearly with progress, from :data:`MARGIN_START` nats
   at the start to :data:`MARGIN_END` at the end. Early in a tube a foreign
@@ -20,7 +26,7 @@ its own test from its demonstrations instead (rule ``"pft"``):
   own level rejects it; at the end a new execution of the task has
   gathered all of its deviations (speed, end pose) into its mean, and it
   needs the room to stay known;
-- **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n*_ℓ + 1)/N_ℓ) ≥ 0``;
+- **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n_ℓ + 1)/N_ℓ) ≥ 0``, n_ℓ its best cell's step;
 - **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
   the best task exactly when every task fails its own test.
 
@@ -37,15 +43,13 @@ generated with seeds 1 and 2, world3d with seed 1 (the bench uses seed 0), and L
 ``Multi_Models`` shapes (the bench loads the 26 single ones), each task left
 out of the library in turn, by the bench's three figures.
 
-The default (:data:`DEFAULT_RULE`) is the thesis' rule. As the default, the
-calibrated rule ends some known executions "unknown" in ``pft bench lasa``,
-``static-env --quick`` and ``variable-env --quick`` (README, "unknown"): an
-execution faster than every demonstration (LASA's demonstration 0 of each
-shape) is held back by the tube's time statistics, so its matched step lags
-and its score falls tens of nats below the bar; with a handful of
-demonstrations the bar's median rests on few runs. And the decision margin
-(:mod:`pft.decision`), calibrated against "unknown" as the thesis scores it,
-is then rarely reached. So it is opt-in with ``rule="pft"``.
+The default (:data:`DEFAULT_RULE`) is ``"pft"``. Its "unknown" sits the
+best task's margin ``m`` (a few nats) below a passing task, so the decision
+(:func:`pft.decision.margin`) counts "unknown" as a rival only when it wins:
+its own test is this module's.
+
+The plan voter (:mod:`pft.plan.voting`) keeps no DTW columns and calls the
+rule without them: its tasks are scored at n*, at most their best cell's score.
 """
 
 from __future__ import annotations
@@ -60,8 +64,8 @@ from ._kernels import bind
 from .trajectory import Trajectory
 from .tube import FlowTube
 
-N_BINS = 5           # matched-progress bins of a threshold curve
-MARGIN_START = 0.5   # nats below the runs' median level at the start of the tube
+N_BINS = 20          # progress bins of a threshold curve
+MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
 DEFAULT_RULE = "pft"
@@ -164,8 +168,8 @@ def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | Non
                  lengths: np.ndarray) -> Callable[..., float]:
     """The function ``(ll (T,), n_star (T,), columns=None) -> ll_unknown`` of ``rule`` for T tasks with
     class priors ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None:
-    thesis test). With the DTW ``columns [D, S, L] (3, T, n_max)`` a task is scored at its best cell
-    (:func:`best_cells`); without (a scorer that keeps no columns), at n*: ``ll − log_count``. It takes
+    thesis test). With the DTW ``columns [D, S, L] (3, T, n_max)`` a task is scored at its best cell at
+    or after n* (:func:`best_cells`); without (a scorer that keeps no columns), at n*: ``ll − log_count``. It takes
     C-contiguous float64 ``ll``, ``columns`` and int64 ``n_star`` unchecked (it runs once per update)."""
     if rule not in RULES:
         raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
@@ -180,13 +184,12 @@ def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | Non
     bins, step, score = np.empty(len(calibrations), dtype=np.int64), np.empty(len(calibrations), dtype=np.int64), \
         np.empty(len(calibrations))
     entry = bind(_calibrated, (offset, offset, bins, lengths, table, bins))
-    zero = np.zeros(len(calibrations), dtype=np.int64)
-    cells = bind(best_cells, (np.empty((3, 1, 1)), logp, zero, score, step))
+    cells = bind(best_cells, (np.empty((3, 1, 1)), logp, step, score, step))
 
     def unknown(ll: np.ndarray, n_star: np.ndarray, columns: np.ndarray | None = None) -> float:
         if columns is None:
             return entry(ll, ll - offset, n_star, lengths, table, bins)
-        cells(columns, logp, zero, score, step)
+        cells(columns, logp, n_star, score, step)
         return entry(ll, score, step, lengths, table, bins)
     return unknown
 
@@ -204,14 +207,13 @@ def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np
 
 
 def loo_run(label: str, tube: FlowTube, demo: Trajectory) -> tuple[np.ndarray, int, np.ndarray]:
-    """``demo`` through a recognizer of ``tube`` alone, as online: after each sample its best cell's step
-    ``(n,)`` and score ``(n,)`` (:func:`best_cells`), and the tube's steps N."""
+    """``demo`` through a recognizer of ``tube`` alone, as online: after each sample the step ``(n,)`` and
+    score ``(n,)`` of its best cell at or after n* (:func:`best_cells`), and the tube's steps N."""
     from .recognize import Recognizer   # the recognizer imports this module
     rec = Recognizer.from_tubes({label: tube}, rule="thesis")
     logp = log_progress(np.array([tube.n_steps]))
     steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
-    zero = np.zeros(1, dtype=np.int64)
     for i, state in enumerate(demo.states()):
-        rec.update(state)
-        best_cells(rec.columns, logp, zero, scores[i:i + 1], steps[i:i + 1])
+        res = rec.update(state)
+        best_cells(rec.columns, logp, res.n_star, scores[i:i + 1], steps[i:i + 1])
     return steps, tube.n_steps, scores
