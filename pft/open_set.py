@@ -43,10 +43,13 @@ generated with seeds 1 and 2, world3d with seed 1 (the bench uses seed 0), and L
 ``Multi_Models`` shapes (the bench loads the 26 single ones), each task left
 out of the library in turn, by the bench's three figures.
 
-The default (:data:`DEFAULT_RULE`) is ``"pft"``. Its "unknown" sits the
-best task's margin ``m`` (a few nats) below a passing task, so the decision
-(:func:`pft.decision.margin`) counts "unknown" as a rival only when it wins:
-its own test is this module's.
+The default (:data:`DEFAULT_RULE`) is still the thesis' rule: with few
+demonstrations (six in ``tests/test_executor_e2e.py``, ``static-env --quick``)
+the bar's median rests on few leave-one-out runs and a known execution can
+fall below it mid-motion, so no offer is made. With ``rule="pft"`` the
+"unknown" sits the best task's margin ``m`` (a few nats) below a passing
+task, so the decision (:func:`pft.decision.margin`) counts "unknown" as a
+rival only when it wins: its own test is this module's.
 
 The plan voter (:mod:`pft.plan.voting`) keeps no DTW columns and calls the
 rule without them: its tasks are scored at n*, at most their best cell's score.
@@ -68,7 +71,7 @@ N_BINS = 20          # progress bins of a threshold curve
 MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
-DEFAULT_RULE = "pft"
+DEFAULT_RULE = "thesis"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 
 

@@ -28,8 +28,8 @@ def world():
 
 
 def _last(lib, traj, **kw):
-    """The last result with the calibrated rule (``rule="pft"``, the default) unless ``kw`` says otherwise."""
-    return list(Recognizer(lib, traj.initial_state(), **kw).run(traj))[-1]
+    """The last result with the calibrated rule (``rule="pft"``, opt-in) unless ``kw`` says otherwise."""
+    return list(Recognizer(lib, traj.initial_state(), **{"rule": "pft", **kw}).run(traj))[-1]
 
 
 def test_motions_the_library_does_not_hold_end_as_unknown(world):
@@ -152,12 +152,11 @@ def test_plan_vote_with_calibrated_unknown_finds_the_sequence():
         vote_sequence(lib, keyed, rule="open")
 
 
-def test_the_default_rule_is_the_calibrated_rule(world):
+def test_the_default_rule_is_the_thesis_rule(world):
     lib, tests = world
     traj = tests["cw"][0]
-    got = _last(lib, traj)
-    assert got.loglik == _last(lib, traj, rule="pft").loglik
-    assert got.loglik != _last(lib, traj, rule="thesis").loglik
+    got = list(Recognizer(lib, traj.initial_state()).run(traj))[-1]
+    assert got.loglik == _last(lib, traj, rule="thesis").loglik
 
 
 def test_a_task_is_scored_at_its_best_cell_from_lo():
