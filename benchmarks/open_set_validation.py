@@ -5,8 +5,10 @@ generated with seeds 1 and 2 and world3d with seed 1 (the bench uses seed 0), an
 validation is the four ``Multi_Models`` shapes, which the bench does not load
 (demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). Every task is learned
 once per split with its leave-one-out runs kept; every validation trial is
-recognized once over the whole library with the thesis' rule, keeping each
-task's score ``s = ll − log(#ℓ/#all)`` and matched step per sample. A task's
+recognized once over the whole library with the thesis' rule, keeping per sample
+each task's score and step (its best cell at or after n*, :func:`pft.open_set.best_cells`;
+and, for the grid's ``every_step`` alternative, its best cell over every tube step) and
+its log likelihood less the class prior (for the top label). A task's
 score does not depend on which other tasks the library holds, so leaving a task
 out is dropping its column: any set of constants is then scored on the three
 figures without re-running the recognizer (:func:`figures`).
@@ -50,40 +52,76 @@ def _learn(train: dict, kwargs: dict, seed: int):
     import pft.open_set as open_set
     from pft import TaskLibrary
     captured: list[tuple] = []
-    fit = open_set.fit
-    open_set.fit = lambda n_star, lengths, scores, **kw: captured.append((n_star, lengths, scores)) or \
-        fit(n_star, lengths, scores, **kw)
+    every: list[tuple] = []
+    fit, loo_run = open_set.fit, open_set.loo_run
+
+    def run(label, tube, demo):
+        every.append(_every_step_run(label, tube, demo))
+        return loo_run(label, tube, demo)
+
+    def fit_kept(n_star, lengths, scores, **kw):
+        captured.append((n_star, lengths, scores, tuple(every)))
+        every.clear()
+        return fit(n_star, lengths, scores, **kw)
+    open_set.fit, open_set.loo_run = fit_kept, run
     try:
         lib = TaskLibrary()
         for task, demos in train.items():
             lib.learn_activity(task, demos, rng=seed, **kwargs)
     finally:
-        open_set.fit = fit
+        open_set.fit, open_set.loo_run = fit, loo_run
     return lib, captured
 
 
+def _every_step_run(label, tube, demo) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pft.open_set.loo_run`'s steps and scores per sample with the best cell searched over every
+    tube step, not only from n* on (the alternative the grid compares)."""
+    import pft.open_set as open_set
+    from pft import Recognizer
+    rec = Recognizer.from_tubes({label: tube}, rule="thesis")
+    logp = open_set.log_progress(np.array([tube.n_steps]))
+    steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
+    for i, state in enumerate(demo.states()):
+        rec.update(state)
+        open_set.best_cells(rec.columns, logp, np.zeros(1, dtype=np.int64), scores[i:i + 1], steps[i:i + 1])
+    return steps, scores
+
+
 def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
-    """Per task its leave-one-out runs; per trial ``s (n, T)``, ``n_star (n, T)``; arrays for ``np.savez``."""
+    """Per task its leave-one-out runs; per trial its best cells' scores ``s (n, T)`` and steps ``n (n, T)``
+    (:func:`pft.open_set.best_cells`), ``ll (n, T)`` less the class prior; arrays for ``np.savez``."""
+    import pft.open_set as open_set
     from pft import Recognizer
     train, tests, kwargs = split
     lib, captured = _learn(train, kwargs, seed)
     tasks = list(train)
     out: dict[str, np.ndarray] = {"tasks": np.array(tasks)}
-    for task, (n_star, lengths, scores) in zip(tasks, captured):
+    for task, (n_star, lengths, scores, every) in zip(tasks, captured):
         out[f"loo_len/{task}"] = np.array(lengths)
-        for r, (ns, s) in enumerate(zip(n_star, scores)):
+        for r, (ns, s, ev) in enumerate(zip(n_star, scores, every)):
             out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
+            out[f"loo/{task}/{r}/en"], out[f"loo/{task}/{r}/es"] = ev
     counts = lib.counts()
     offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
     trials = [(task, traj) for task, trajs in tests.items() for traj in trajs]
     for i, (task, traj) in enumerate(trials):
         rec = Recognizer(lib, traj.initial_state(), rule="thesis")
-        order = [rec.labels.index(t) for t in tasks]
-        res = list(rec.run(traj))
+        order = np.array([rec.labels.index(t) for t in tasks])
+        logp = open_set.log_progress(rec._stack.lengths)
+        score, step = np.empty((traj.n_steps, len(order))), np.empty((traj.n_steps, len(order)), dtype=np.int64)
+        ll = np.empty_like(score)
+        escore, estep = np.empty_like(score), np.empty_like(step)
+        zero = np.zeros(len(order), dtype=np.int64)
+        for j, state in enumerate(traj.states()):
+            res = rec.update(state)
+            open_set.best_cells(rec.columns, logp, res.n_star, score[j], step[j])
+            open_set.best_cells(rec.columns, logp, zero, escore[j], estep[j])
+            ll[j] = res.ll
+        N = np.asarray(rec._stack.lengths)[order]
         out[f"trial/{i}/task"] = np.array(task)
-        out[f"trial/{i}/s"] = np.array([r.ll[order] for r in res]) - offset
-        out[f"trial/{i}/n"] = np.array([r.n_star[order] for r in res])
-        out[f"trial/{i}/N"] = np.asarray(res[0].lengths)[order]
+        out[f"trial/{i}/ll"] = ll[:, order] - offset
+        out[f"trial/{i}/s"], out[f"trial/{i}/n"], out[f"trial/{i}/N"] = score[:, order], step[:, order], N
+        out[f"trial/{i}/es"], out[f"trial/{i}/en"] = escore[:, order], estep[:, order]
     return out
 
 
@@ -109,16 +147,25 @@ class Data:
         n = len({k.split("/")[1] for k in z if k.startswith("trial/")})
         self.trials = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s"], z[f"trial/{i}/n"], z[f"trial/{i}/N"])
                        for i in range(n)]
+        self.ll = [z[f"trial/{i}/ll"] for i in range(n)]
+        # the same with the best cell searched over every tube step
+        self.every = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/es"], z[f"trial/{i}/en"], z[f"trial/{i}/N"])
+                      for i in range(n)]
+        self.loo_every = {t: [(z[f"loo/{t}/{r}/en"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/es"])
+                              for r in range(len(z[f"loo_len/{t}"]))] for t in self.loo}
 
 
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split."""
     import pft.open_set as open_set
+    fit_kw = dict(fit_kw)
+    every = fit_kw.pop("every_step", False)
     n_bins = fit_kw.get("n_bins", open_set.N_BINS)
-    table = np.array([open_set.fit(*zip(*data.loo[t]), **fit_kw).thresholds if t in data.loo
+    loo = data.loo_every if every else data.loo
+    table = np.array([open_set.fit(*zip(*loo[t]), **fit_kw).thresholds if t in loo
                       else np.full(n_bins, TAU / 2) for t in data.tasks])
     end, half, known = [], [], []
-    for task, s, n, N in data.trials:
+    for (task, s, n, N), ll in zip(data.every if every else data.trials, data.ll):
         b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
         m = s - table[np.arange(len(N))[None, :], b]
         k = (len(s) + 1) // 2 - 1
@@ -130,7 +177,7 @@ def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
                 end.append(not passed[-1])
                 half.append(not passed[k])
             else:
-                top = np.flatnonzero(keep)[np.argmax(s[-1, keep])]
+                top = np.flatnonzero(keep)[np.argmax(ll[-1, keep])]
                 known.append(bool(passed[-1] and top == own))
     return {"unknown_at_end": end, "unknown_at_50": half, "known_acc_at_end": known}
 
@@ -146,9 +193,9 @@ def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
 
 def grid() -> Iterator[dict]:
     """The constants tried: margins at the start and the end of the tube (nats), and bin counts."""
-    for start, end, n_bins in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
-                                                (5, 10, 20)):
-        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins}
+    for start, end, n_bins, every in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
+                                                       (5, 10, 20), (False, True)):
+        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins, "every_step": every}
 
 
 def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:
@@ -168,12 +215,12 @@ def thesis_known(datas: list[Data]) -> dict[str, float]:
     """``known_acc_at_end`` of the thesis' rule by data set: the best remaining task is the right one."""
     pooled: dict[str, list[bool]] = {}
     for d in datas:
-        for task, s, _, _ in d.trials:
+        for (task, _, _, _), ll in zip(d.trials, d.ll):
             own = d.tasks.index(task)
             for h in range(len(d.tasks)):
                 if h != own:
                     keep = np.flatnonzero(np.arange(len(d.tasks)) != h)
-                    pooled.setdefault(d.name.rsplit("_", 1)[0], []).append(keep[np.argmax(s[-1, keep])] == own)
+                    pooled.setdefault(d.name.rsplit("_", 1)[0], []).append(keep[np.argmax(ll[-1, keep])] == own)
     return {name: float(np.mean(v)) for name, v in pooled.items()}
 
 

@@ -1,14 +1,15 @@
 """When the best label is safe to act on: a calibrated log-likelihood margin held over time and progress.
 
-Per update the recognizer's best label ℓ has the margin ``m = ll_ℓ − max(ll_other, ll_unknown)``
-(log likelihood units) and its matched progress ``p = (n*+1)/N``. The label is *safe* once
-``m ≥ margin`` has held, with the same best label, for at least ``hold`` seconds and while ``p``
-advanced by at least ``progress``; the first safe update of an episode is its *decision* (label
-and elapsed time), kept to the end of the episode. This is TEASER's second tier (a prediction
-accepted only once a safety test has agreed for a while) with the recognizer's own posterior
-margin as the test. The hold in progress is what keeps a decision off the first samples: there a
-tight tube start gives a wrong label a margin of tens of nats over a few samples, which a hold in
-seconds alone lets through.
+Per update the recognizer's best label ℓ has the margin ``m = ll_ℓ − max ll_other`` (log
+likelihood units; "unknown" is no rival here unless it beats ℓ, its own test (:mod:`pft.open_set`)
+already decides whether ℓ is best at all) and its matched progress ``p = (n*+1)/N``. The label is
+*safe* once ``m ≥ margin`` has held, with the same best label, for at least ``hold`` seconds and
+while ``p`` advanced by at least ``progress``; the first safe update of an episode is its
+*decision* (label and elapsed time), kept to the end of the episode. This is TEASER's second tier
+(a prediction accepted only once a safety test has agreed for a while) with the recognizer's own
+posterior margin as the test. The hold in progress is what keeps a decision off the first samples:
+there a tight tube start gives a wrong label a margin of tens of nats over a few samples, which a
+hold in seconds alone lets through.
 
 ``margin`` is calibrated on training data only: :func:`fold_runs` recognizes every training
 demonstration with a recognizer learned without it (k folds over the demonstrations of each
@@ -53,9 +54,10 @@ class Decision:
 
 
 def margin(ll: np.ndarray, unknown: float, top: int) -> float:
-    """``ll[top] − max(other ll, unknown)`` for per-label log likelihoods ``ll (T,)``."""
+    """``ll[top] − max(other ll)`` for per-label log likelihoods ``ll (T,)``, at most ``ll[top] − unknown``
+    when "unknown" beats ``top`` (the calibrated "unknown" sits its open-set margin below a passing task)."""
     best = float(ll[top])
-    rival = unknown
+    rival = -math.inf if unknown <= best else unknown
     for i, v in enumerate(ll.tolist()):
         if i != top and v > rival:
             rival = v
