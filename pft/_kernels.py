@@ -57,6 +57,7 @@ class TubeStack(NamedTuple):
     velocity_time: float     # seconds: velocity channels are v · velocity_time
     prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
     back: float = math.inf   # share of a tube's steps n* may fall behind the furthest n* so far
+    pace: float = math.inf   # the matched tube time may advance at most this many times as fast as the clock
 
 
 class Episode(NamedTuple):
@@ -69,7 +70,8 @@ class Episode(NamedTuple):
     x: np.ndarray          # (d,) the last observation minus origin
     slots: np.ndarray      # (n_discrete,) int64 the last observation's discrete slots
     scratch: np.ndarray    # (d + 5, n_max) work space
-    furthest: np.ndarray   # (T,) int64 the largest n* so far
+    furthest: np.ndarray   # (T,) steps: the furthest point, n*'s maximum so far as fast as the pace bound lets it
+    front: np.ndarray      # (T,) steps: furthest minus the pace bound's steps per second × the elapsed time
 
 
 def new_episode(tubes: TubeStack, capacity: int) -> Episode:
@@ -77,7 +79,7 @@ def new_episode(tubes: TubeStack, capacity: int) -> Episode:
     T, d, n_max = tubes.mean.shape
     return Episode(np.zeros((2, 3, T, n_max)), np.zeros(3, dtype=np.int64), np.empty(capacity),
                    np.empty((capacity, tubes.n_dims)), np.empty(d), np.zeros(len(tubes.d_count), dtype=np.int64),
-                   np.empty((d + 5, n_max)), np.zeros(T, dtype=np.int64))
+                   np.empty((d + 5, n_max)), np.zeros(T), np.zeros(T))
 
 
 def grow_ring(ep: Episode) -> Episode:
@@ -263,19 +265,19 @@ def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, 
 
 
 @njit(cache=True, nogil=True)
-def _matched_step(lo, N, cost, r):  # pragma: no cover
-    """n* = argmin over steps ``lo..N−1`` of ``log cost + r``; ``log c_min + r`` bounds it from
+def _matched_step(lo, hi, cost, r):  # pragma: no cover
+    """n* = argmin over steps ``lo..hi−1`` of ``log cost + r``; ``log c_min + r`` bounds it from
     below, so the log is taken only where that bound can still beat the best so far."""
     arg = lo
     c_min = cost[lo]
-    for n in range(lo + 1, N):
+    for n in range(lo + 1, hi):
         if r[n] < r[arg]:
             arg = n
         if cost[n] < c_min:
             c_min = cost[n]
     best = math.log(cost[arg] + 1e-300) + r[arg]
     bound = math.log(c_min + 1e-300)
-    for n in range(lo, N):
+    for n in range(lo, hi):
         if bound + r[n] <= best:
             sc = math.log(cost[n] + 1e-300) + r[n]
             if sc < best or (sc == best and n < arg):
@@ -284,16 +286,32 @@ def _matched_step(lo, N, cost, r):  # pragma: no cover
     return arg
 
 
+@njit(cache=True, nogil=True)
+def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, front):  # pragma: no cover
+    """``furthest[t]`` (steps) toward n* = ``arg`` at most ``pace`` times the tube's mean pace: its mean
+    step period is ``μ_t(N − 1)/(N − 1)``, ``μ_t = b/a`` of its last step (``a_end``, ``b_end``); ``front[t]``
+    keeps ``furthest − pace · elapsed / period`` for the next call. It starts at step 0."""
+    if first:
+        furthest[t] = 0.0
+    rate = pace * (N - 1.0) * a_end / b_end if b_end > 0.0 else math.inf   # steps per second at the bound
+    if rate == math.inf:
+        furthest[t] = max(furthest[t], float(arg))
+        return
+    reach = 0.0 if first else front[t] + rate * elapsed
+    furthest[t] = max(furthest[t], min(float(arg), reach))
+    front[t] = furthest[t] - rate * elapsed
+
 
 @njit(cache=True, nogil=True)
 def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, k,
-            orientation, prior, back, acc, counters, x, slots, scratch, furthest, elapsed, n_star,
+            orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, n_star,
             ll):  # pragma: no cover
     """Advance all tubes by the observation ``x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
-    n* at most ``back · N`` steps before the furthest n* so far (:mod:`pft.progress_prior`); returns
-    the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
+    n* at most ``back · N`` steps before the furthest point so far, which follows n* forward at most
+    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`);
+    returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
     old, new = acc[(col + 1) % 2], acc[col % 2]
     T, d = mean.shape[0], mean.shape[1]
@@ -304,11 +322,10 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         else:
             _full_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
         _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch)
-        lo = 0 if col == 0 or back >= 1.0 else max(0, furthest[t] - int(back * N))
+        lo = 0 if col == 0 or back >= 1.0 else max(0, int(furthest[t]) - int(back * N))
         arg = _matched_step(lo, N, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
-        if col == 0 or arg > furthest[t]:
-            furthest[t] = arg
+        _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
         ll[t] = new[1, t, arg] / new[2, t, arg] + log_count[t] + p
     counters[COLUMNS] = col + 1
@@ -401,8 +418,8 @@ def _velocity(origin, n_dims, min_dt, max_speed, velocity_time, x, counters, his
 @njit(cache=True)
 def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed,
          velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp,
-         d_sq, prior, back, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, P, Q, values, t, elapsed,
-         n_star, ll):  # pragma: no cover
+         d_sq, prior, back, pace, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front, P, Q, values, t,
+         elapsed, n_star, ll):  # pragma: no cover
     """:func:`_observe` then :func:`advance` on the fields of a :class:`TubeStack` and an :class:`Episode`, named as
     they are; returns the index of the largest ll, or −1 (nothing changed) if the pose is not finite.
 
@@ -412,7 +429,8 @@ def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_cou
                     max_speed, velocity_time, x, slots, counters, hist_t, hist_p, P, Q, values, t):
         return -1
     return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
-                   k, orientation, prior, back, acc, counters, x, slots, scratch, furthest, elapsed, n_star, ll)
+                   k, orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, n_star,
+                   ll)
 
 
 _FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order

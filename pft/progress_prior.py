@@ -30,8 +30,12 @@ Matched progress (``progress``): the thesis takes n* anywhere in the tube at eve
 (``"free"``). In a motion that repeats a loop (anchor the rope left, then right) the
 second loop matches the first as well, n* jumps back to it, and its progress prior drops
 for the right tube while a rival's does not. ``"monotone"`` keeps n* within
-:data:`MONOTONE_BACK` of the tube behind the furthest n* of the episode, as a DTW band would;
-the price is that a forward jump of n* into a later, similar part of the tube is not undone.
+:data:`MONOTONE_BACK` of the tube behind the episode's furthest point, as a DTW band would. That
+point follows n*'s maximum, but no faster than :data:`MONOTONE_PACE` times the tube's mean pace
+(its steps over its mean duration), as a DTW's slope constraint would (Sakoe and Chiba): a forward
+jump of n* into a later, similar part of the tube (the second loop while the hand is in the first)
+does not drag the band along with it, so n* can come back; a real advance keeps n* ahead until
+the furthest point has caught up. It starts at the tube's start, where the DTW path does.
 """
 
 from __future__ import annotations
@@ -42,15 +46,22 @@ PRIORS = ("thesis", "time")
 DEFAULT_PRIOR = "thesis"
 PROGRESS = ("free", "monotone")
 DEFAULT_PROGRESS = "monotone"
-MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest (a DTW band's width)
+MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest point (a DTW band's width)
+MONOTONE_PACE = 2.0   # the furthest point's speed bound, in multiples of the tube's mean steps per second
 
 
 def back_share(progress: str) -> float:
-    """The share of a tube's steps n* may fall behind the episode's furthest n* under ``progress``:
+    """The share of a tube's steps n* may fall behind the episode's furthest point under ``progress``:
     ``"free"`` (the thesis: n* anywhere in the tube) or ``"monotone"`` (:data:`MONOTONE_BACK`)."""
     if progress not in PROGRESS:
         raise ValueError(f"progress: expected one of {', '.join(PROGRESS)}, got {progress!r}")
     return math.inf if progress == "free" else MONOTONE_BACK
+
+
+def pace_bound(progress: str) -> float:
+    """How many times the tube's mean steps per second the furthest point may advance under
+    ``progress``: unbounded for ``"free"`` (no band follows it), :data:`MONOTONE_PACE` for ``"monotone"``."""
+    return math.inf if back_share(progress) == math.inf else MONOTONE_PACE
 
 
 def prior_code(prior: str) -> int:

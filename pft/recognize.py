@@ -14,7 +14,8 @@ channels C; and the values of the discrete channels D), one update
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6;
-   with ``progress="monotone"`` n* stays within a band of its furthest, :mod:`pft.progress_prior`);
+   with ``progress="monotone"`` n* stays within a band of its furthest, which advances at a bounded
+   pace, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,
@@ -174,6 +175,7 @@ class Recognizer:
         self.prior = prior
         self.progress = progress
         self._back = progress_prior.back_share(progress)
+        self._pace = progress_prior.pace_bound(progress)
         self._decider = None if decision is None else Decider(decision)
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
@@ -189,7 +191,8 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)._replace(back=self._back)
+        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)._replace(back=self._back,
+                                                                                   pace=self._pace)
         self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pft import FlowTube, Recognizer, Trajectory
-from pft.progress_prior import MONOTONE_BACK, PRIORS, back_share, prior_code
+from pft import FlowTube, Recognizer, Trajectory, progress_prior
+from pft.progress_prior import MONOTONE_BACK, PRIORS, back_share, pace_bound, prior_code
 
 
 def _tube(n: int, duration: float, direction: np.ndarray) -> FlowTube:
@@ -74,17 +74,26 @@ def _loop_tube(n: int) -> FlowTube:
                                  n_dims=2, has_orientation=False)
 
 
-def test_monotone_progress_keeps_n_star_in_the_second_loop():
-    # the execution's second pass runs over the first pass' points, which match it better than the second's
-    n = 60
-    t = np.arange(45) * 0.1
-    traj = Trajectory.from_arrays(t, _loop(np.linspace(0, 1, 45), 0.0)[:, None, :])
-    free = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress="free").run(traj)]
-    mono = [int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress="monotone").run(traj)]
+def _n_stars(progress: str, traj: Trajectory, n: int) -> np.ndarray:
+    return np.array([int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress=progress).run(traj)])
+
+
+def test_monotone_progress_follows_the_passes_in_order(monkeypatch):
+    # the execution's three passes run over the same points: a free n* jumps between them; a monotone n*
+    # whose furthest point could follow it at any pace keeps a forward jump (the second pass while the hand
+    # is in the first); with the pace bound the furthest point does not follow the jump and n* comes back
+    n, samples = 60, 45
+    traj = Trajectory.from_arrays(np.arange(samples) * 0.1, _loop(np.linspace(0, 1, samples), 0.0)[:, None, :])
+    truth = np.arange(samples) * (n - 1) / (samples - 1)
     band = int(MONOTONE_BACK * n)
-    assert min(np.diff(free)) < -band   # the free n* jumps back to the first pass over the same points
-    assert all(m >= max(mono[:i + 1]) - band for i, m in enumerate(mono)) and mono[-1] >= n - 1 - band
+    free, mono = _n_stars("free", traj, n), _n_stars("monotone", traj, n)
+    assert min(np.diff(free[30:])) < -band   # the free n* jumps back to the first pass over the same points
+    assert np.all(np.abs(mono[15:] - truth[15:]) <= 0.15 * n) and mono[-1] >= n - 1 - band
+    monkeypatch.setattr(progress_prior, "MONOTONE_PACE", np.inf)
+    unpaced = _n_stars("monotone", traj, n)
+    assert np.any((unpaced[:15] > n / 2) & (truth[:15] < n / 3))   # the forward jump is kept
     assert back_share("free") == np.inf and back_share("monotone") == MONOTONE_BACK
+    assert pace_bound("free") == np.inf and pace_bound("monotone") == progress_prior.MONOTONE_PACE
 
 
 def test_an_unknown_progress_is_refused_by_name():

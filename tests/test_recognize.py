@@ -9,7 +9,7 @@ from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.channels import DiscreteChannel
 from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
-from pft.progress_prior import PROGRESS, back_share
+from pft import progress_prior
 from pft.tube import layout
 
 
@@ -57,14 +57,17 @@ def _local(tube, obs, grips, inv):
     return np.sqrt(c2), g
 
 
-def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf):
+def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
-    furthest n* so far), full DTW, mean log density on the path; ``[(ll, n*)]`` per step, by label.
+    furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
+    the tube's mean steps per second further than at the last sample), full DTW, mean log density on
+    the path; ``[(ll, n*)]`` per step, by label, and how many times the pace held the furthest point back.
     ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
-    furthest = {lb: 0 for lb in labels}
+    furthest = {lb: 0.0 for lb in labels}
+    held = 0
     for j in range(len(xs)):
         ll, matched = {}, {}
         for lb in labels:
@@ -73,29 +76,34 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
-            lo = 0 if j == 0 or back >= 1 else max(0, furthest[lb] - int(back * tube.n_steps))
+            lo = 0 if j == 0 or back >= 1 else max(0, int(furthest[lb]) - int(back * tube.n_steps))
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
                 n_star = lo + int(np.argmin(c[lo:, j] / p[lo:]))
-            furthest[lb] = n_star if j == 0 else max(furthest[lb], n_star)
+            steps_per_s = pace * (tube.n_steps - 1) / tube.time_mean[-1]
+            reach = furthest[lb] + steps_per_s * (times[j] - times[j - 1]) if j else 0.0 if pace < np.inf else np.inf
+            held += n_star > reach
+            furthest[lb] = max(furthest[lb] if j else 0.0, min(n_star, reach))
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
             matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
         out.append((ll, matched))
-    return out
+    return out, held
 
 
-@pytest.mark.parametrize("progress", PROGRESS)
+@pytest.mark.parametrize("progress, pace", [("free", None), ("monotone", None), ("monotone", 0.4)])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
-def test_online_equals_from_scratch(orientation, velocity, channels, progress):
+def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, monkeypatch):
+    if pace is not None:   # a pace bound that holds n* back in this test's steps
+        monkeypatch.setattr(progress_prior, "MONOTONE_PACE", pace)
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
     rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress)
-    back = back_share(progress)
+    back, bound = progress_prior.back_share(progress), progress_prior.pace_bound(progress)
     ref_tube = tubes["a"]
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
@@ -109,8 +117,10 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress):
         xs[:, q] /= np.linalg.norm(xs[:, q], axis=1, keepdims=True)
         xs[::4, q] *= -1  # the same orientations with the other sign
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
-    expected = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back)
-    stored = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back)
+    expected, held = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound)
+    stored, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
+                           pace=bound)
+    assert held > 0 or pace is None   # the tight bound does hold the furthest point back
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
         state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
