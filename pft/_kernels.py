@@ -57,7 +57,9 @@ class TubeStack(NamedTuple):
     velocity_time: float     # seconds: velocity channels are v · velocity_time
     prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
     back: float = math.inf   # share of a tube's steps n* may fall behind the furthest n* so far
-    pace: float = math.inf   # the matched tube time may advance at most this many times as fast as the clock
+    pace: float = math.inf   # the furthest point's speed bound, in multiples of the tube's mean steps per second
+    rest_speed: float = 0.0  # smoothed speeds below this (velocity channels' units), after a motion, are a rest
+    rest_time: float = math.inf   # seconds: time constant of that smoothing
 
 
 class Episode(NamedTuple):
@@ -72,6 +74,7 @@ class Episode(NamedTuple):
     scratch: np.ndarray    # (d + 5, n_max) work space
     furthest: np.ndarray   # (T,) steps: the furthest point, n*'s maximum so far as fast as the pace bound lets it
     front: np.ndarray      # (T,) steps: furthest minus the pace bound's steps per second × the elapsed time
+    motion: np.ndarray     # (n_dims + 2,) the smoothed velocity, the last sample's time, 1 once the hand has moved
 
 
 def new_episode(tubes: TubeStack, capacity: int) -> Episode:
@@ -79,7 +82,7 @@ def new_episode(tubes: TubeStack, capacity: int) -> Episode:
     T, d, n_max = tubes.mean.shape
     return Episode(np.zeros((2, 3, T, n_max)), np.zeros(3, dtype=np.int64), np.empty(capacity),
                    np.empty((capacity, tubes.n_dims)), np.empty(d), np.zeros(len(tubes.d_count), dtype=np.int64),
-                   np.empty((d + 5, n_max)), np.zeros(T), np.zeros(T))
+                   np.empty((d + 5, n_max)), np.zeros(T), np.zeros(T), np.zeros(tubes.n_dims + 2))
 
 
 def grow_ring(ep: Episode) -> Episode:
@@ -304,7 +307,7 @@ def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, f
 
 @njit(cache=True, nogil=True)
 def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, k,
-            orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, n_star,
+            orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, rest, n_star,
             ll):  # pragma: no cover
     """Advance all tubes by the observation ``x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
@@ -328,6 +331,9 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
         ll[t] = new[1, t, arg] / new[2, t, arg] + log_count[t] + p
+        if rest:   # the motion may be over: a prefix scores no better than the whole tube
+            whole = new[1, t, N - 1] / new[2, t, N - 1] + log_count[t] + (0.0 if prior == 0 else -scratch[d + 3, N - 1])
+            ll[t] = min(ll[t], whole)
     counters[COLUMNS] = col + 1
     top = 0
     for t in range(1, T):
@@ -415,11 +421,26 @@ def _velocity(origin, n_dims, min_dt, max_speed, velocity_time, x, counters, his
     counters[HEAD], counters[COUNT] = head, count + 1
 
 
+@njit(cache=True, nogil=True)
+def _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t):  # pragma: no cover
+    """Whether the hand rests after having moved: the velocity channels of ``x`` smoothed over
+    ``rest_time`` seconds (in ``motion``) below ``rest_speed``, once they have been above twice that."""
+    w = 1.0 if counters[COLUMNS] == 0 else 1.0 - math.exp(-(t - motion[n_dims]) / rest_time)
+    speed2 = 0.0
+    for i in range(n_dims):
+        motion[i] += w * (x[n_dims + i] + origin[n_dims + i] - motion[i])
+        speed2 += motion[i] * motion[i]
+    motion[n_dims] = t
+    if speed2 > 4.0 * rest_speed * rest_speed:
+        motion[n_dims + 1] = 1.0
+    return motion[n_dims + 1] > 0.0 and speed2 < rest_speed * rest_speed
+
+
 @njit(cache=True)
 def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed,
          velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp,
-         d_sq, prior, back, pace, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front, P, Q, values, t,
-         elapsed, n_star, ll):  # pragma: no cover
+         d_sq, prior, back, pace, rest_speed, rest_time, x, slots, counters, hist_t, hist_p, acc, scratch, furthest,
+         front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`_observe` then :func:`advance` on the fields of a :class:`TubeStack` and an :class:`Episode`, named as
     they are; returns the index of the largest ll, or −1 (nothing changed) if the pose is not finite.
 
@@ -428,9 +449,10 @@ def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_cou
     if not _observe(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt,
                     max_speed, velocity_time, x, slots, counters, hist_t, hist_p, P, Q, values, t):
         return -1
+    rest = velocity and rest_speed > 0.0 and _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t)
     return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
-                   k, orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, n_star,
-                   ll)
+                   k, orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, rest,
+                   n_star, ll)
 
 
 _FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order

@@ -36,6 +36,15 @@ point follows n*'s maximum, but no faster than :data:`MONOTONE_PACE` times the t
 jump of n* into a later, similar part of the tube (the second loop while the hand is in the first)
 does not drag the band along with it, so n* can come back; a real advance keeps n* ahead until
 the furthest point has caught up. It starts at the tube's start, where the DTW path does.
+
+Once the motion is over, the thesis scores complete motions. A prefix of a longer tube can explain
+a finished motion as well as the whole of the right one: ``reach`` (the gripper stays open on the
+cup) is ``grasp`` up to its closing. ``"monotone"`` therefore scores no tube above its whole
+length (the DTW column's last cell, progress prior 0) while the hand rests after having moved:
+its velocity, smoothed over :data:`REST_TIME`, below :data:`REST_SHARE` of the fastest speed the
+recognizer admits (:func:`pft.tube_stack.stack_tubes`' ``max_speed``). The tube whose remaining steps
+the resting hand does not match (the closed gripper of ``grasp``) then loses. Pauses in mid-motion
+weigh every tube's remaining steps alike. Tubes without velocity channels have no rest.
 """
 
 from __future__ import annotations
@@ -48,6 +57,8 @@ PROGRESS = ("free", "monotone")
 DEFAULT_PROGRESS = "monotone"
 MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest point (a DTW band's width)
 MONOTONE_PACE = 2.0   # the furthest point's speed bound, in multiples of the tube's mean steps per second
+REST_SHARE = 0.01     # smoothed speed of a resting hand, at most, as a share of the recognizer's max_speed
+REST_TIME = 0.2       # seconds: time constant of the velocity smoothing that detects a rest
 
 
 def back_share(progress: str) -> float:
@@ -62,6 +73,12 @@ def pace_bound(progress: str) -> float:
     """How many times the tube's mean steps per second the furthest point may advance under
     ``progress``: unbounded for ``"free"`` (no band follows it), :data:`MONOTONE_PACE` for ``"monotone"``."""
     return math.inf if back_share(progress) == math.inf else MONOTONE_PACE
+
+
+def rest_share(progress: str) -> float:
+    """The share of the recognizer's ``max_speed`` below which a smoothed speed is a rest that
+    scores whole tubes under ``progress``: none (0) for ``"free"``, :data:`REST_SHARE` for ``"monotone"``."""
+    return 0.0 if back_share(progress) == math.inf else REST_SHARE
 
 
 def prior_code(prior: str) -> int:

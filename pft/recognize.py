@@ -20,7 +20,9 @@ channels C; and the values of the discrete channels D), one update
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,
    ``ll_ℓ = π_ℓ + (1/|w|) Σ_w g``, is read at cell ``n*`` without
-   backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*.
+   backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*. With
+   ``progress="monotone"``, while the hand rests after a motion, no tube scores above its
+   whole length, the column's last cell (:mod:`pft.progress_prior`).
 
 The cost of an update is O(tube length) per task, independent of how long
 the execution has run: all tasks are stacked into padded arrays
@@ -176,6 +178,7 @@ class Recognizer:
         self.progress = progress
         self._back = progress_prior.back_share(progress)
         self._pace = progress_prior.pace_bound(progress)
+        self._rest = progress_prior.rest_share(progress)
         self._decider = None if decision is None else Decider(decision)
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
@@ -191,8 +194,10 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)._replace(back=self._back,
-                                                                                   pace=self._pace)
+        stack = stack_tubes(list(tubes.values()), log_count, self.prior)
+        rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
+        self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
+                                     rest_time=progress_prior.REST_TIME)
         self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))

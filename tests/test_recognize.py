@@ -57,19 +57,28 @@ def _local(tube, obs, grips, inv):
     return np.sqrt(c2), g
 
 
-def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf):
+def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf,
+               rest_speed=0.0):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
     furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
     the tube's mean steps per second further than at the last sample), full DTW, mean log density on
-    the path; ``[(ll, n*)]`` per step, by label, and how many times the pace held the furthest point back.
+    the path; ``[(ll, n*)]`` per step, by label, how many times the pace held the furthest point back
+    and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
+    ``rest_speed``, after having been above twice that, no label scores above its whole tube's DTW.
     ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
     furthest = {lb: 0.0 for lb in labels}
-    held = 0
+    held, rests = 0, 0
+    smooth, moved = np.zeros(3), False
     for j in range(len(xs)):
         ll, matched = {}, {}
+        share = 1.0 if j == 0 else 1.0 - np.exp(-(times[j] - times[j - 1]) / progress_prior.REST_TIME)
+        smooth = smooth + share * (xs[j, 3:6] - smooth) if rest_speed > 0 else smooth
+        moved = moved or np.linalg.norm(smooth) > 2 * rest_speed
+        rest = rest_speed > 0 and moved and np.linalg.norm(smooth) < rest_speed
+        rests += rest
         for lb in labels:
             tube = tubes[lb]
             inv = tube.inv.astype(np.float32).astype(float) if float32_inverse else tube.inv
@@ -86,10 +95,13 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
+            if rest:
+                path = backtrack(accumulate(c))
+                ll[lb] = min(ll[lb], float(np.mean(g[path[:, 0], path[:, 1]])) + np.log(counts[lb] / total))
             matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
         out.append((ll, matched))
-    return out, held
+    return out, held, rests
 
 
 @pytest.mark.parametrize("progress, pace", [("free", None), ("monotone", None), ("monotone", 0.4)])
@@ -97,8 +109,9 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
 def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, monkeypatch):
-    if pace is not None:   # a pace bound that holds n* back in this test's steps
+    if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
         monkeypatch.setattr(progress_prior, "MONOTONE_PACE", pace)
+        monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
@@ -117,10 +130,12 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
         xs[:, q] /= np.linalg.norm(xs[:, q], axis=1, keepdims=True)
         xs[::4, q] *= -1  # the same orientations with the other sign
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
-    expected, held = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound)
-    stored, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
-                           pace=bound)
-    assert held > 0 or pace is None   # the tight bound does hold the furthest point back
+    rest_speed = rec._stack.rest_speed
+    expected, held, rests = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound,
+                                rest_speed=rest_speed)
+    stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
+                           pace=bound, rest_speed=rest_speed)
+    assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
         state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
