@@ -56,10 +56,11 @@ class TubeStack(NamedTuple):
     max_speed: float         # observed speeds clipped to this (position units)
     velocity_time: float     # seconds: velocity channels are v · velocity_time
     prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
-    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest n* so far
+    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest point
     pace: float = math.inf   # the furthest point's speed bound, in multiples of the tube's mean steps per second
     rest_speed: float = 0.0  # smoothed speeds below this (velocity channels' units), after a motion, are a rest
     rest_time: float = math.inf   # seconds: time constant of that smoothing
+    rest_from: float = 0.0   # share of a tube n* must have matched for a rest to score the whole tube
 
 
 class Episode(NamedTuple):
@@ -307,8 +308,8 @@ def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, f
 
 @njit(cache=True, nogil=True)
 def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, k,
-            orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, rest, n_star,
-            ll):  # pragma: no cover
+            orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front, elapsed, rest,
+            n_star, ll):  # pragma: no cover
     """Advance all tubes by the observation ``x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
@@ -331,7 +332,7 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
         ll[t] = new[1, t, arg] / new[2, t, arg] + log_count[t] + p
-        if rest:   # the motion may be over: a prefix scores no better than the whole tube
+        if rest and arg >= rest_from * N:   # the motion may be over: a prefix scores no better than the whole tube
             whole = new[1, t, N - 1] / new[2, t, N - 1] + log_count[t] + (0.0 if prior == 0 else -scratch[d + 3, N - 1])
             ll[t] = min(ll[t], whole)
     counters[COLUMNS] = col + 1
@@ -439,8 +440,8 @@ def _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t):  # 
 @njit(cache=True)
 def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed,
          velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp,
-         d_sq, prior, back, pace, rest_speed, rest_time, x, slots, counters, hist_t, hist_p, acc, scratch, furthest,
-         front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
+         d_sq, prior, back, pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch,
+         furthest, front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`_observe` then :func:`advance` on the fields of a :class:`TubeStack` and an :class:`Episode`, named as
     they are; returns the index of the largest ll, or −1 (nothing changed) if the pose is not finite.
 
@@ -451,8 +452,8 @@ def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_cou
         return -1
     rest = velocity and rest_speed > 0.0 and _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t)
     return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
-                   k, orientation, prior, back, pace, acc, counters, x, slots, scratch, furthest, front, elapsed, rest,
-                   n_star, ll)
+                   k, orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front, elapsed,
+                   rest, n_star, ll)
 
 
 _FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order

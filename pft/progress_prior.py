@@ -39,12 +39,13 @@ the furthest point has caught up. It starts at the tube's start, where the DTW p
 
 Once the motion is over, the thesis scores complete motions. A prefix of a longer tube can explain
 a finished motion as well as the whole of the right one: ``reach`` (the gripper stays open on the
-cup) is ``grasp`` up to its closing. ``"monotone"`` therefore scores no tube above its whole
-length (the DTW column's last cell, progress prior 0) while the hand rests after having moved:
-its velocity, smoothed over :data:`REST_TIME`, below :data:`REST_SHARE` of the fastest speed the
-recognizer admits (:func:`pft.tube_stack.stack_tubes`' ``max_speed``). The tube whose remaining steps
-the resting hand does not match (the closed gripper of ``grasp``) then loses. Pauses in mid-motion
-weigh every tube's remaining steps alike. Tubes without velocity channels have no rest.
+cup) is ``grasp`` up to its closing. ``"monotone"`` therefore scores a tube matched over at least
+:data:`REST_FROM` of its steps no higher than its whole length (the DTW column's last cell,
+progress prior 0) while the hand rests after having moved: its velocity, smoothed over
+:data:`REST_TIME`, below :data:`REST_SHARE` of the fastest speed the recognizer admits
+(:func:`pft.tube_stack.stack_tubes`' ``max_speed``). The tube whose remaining steps the resting
+hand does not match (the closed gripper of ``grasp``) then loses; a pause earlier in a motion leaves
+its tube alone. Tubes without velocity channels have no rest.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind it
 MONOTONE_PACE = 2.0   # the furthest point's speed bound, in multiples of the tube's mean steps per second
 REST_SHARE = 0.01     # smoothed speed of a resting hand, at most, as a share of the recognizer's max_speed
 REST_TIME = 0.2       # seconds: time constant of the velocity smoothing that detects a rest
+REST_FROM = 0.75      # share of its steps a tube's n* must have reached for a rest to score the whole tube
 
 
 def back_share(progress: str) -> float:

@@ -21,8 +21,8 @@ channels C; and the values of the discrete channels D), one update
    of the log densities along its best path, so the likelihood of line 9,
    ``ll_ℓ = π_ℓ + (1/|w|) Σ_w g``, is read at cell ``n*`` without
    backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*. With
-   ``progress="monotone"``, while the hand rests after a motion, no tube scores above its
-   whole length, the column's last cell (:mod:`pft.progress_prior`).
+   ``progress="monotone"``, while the hand rests after a motion, no tube matched near its end
+   scores above its whole length, the column's last cell (:mod:`pft.progress_prior`).
 
 The cost of an update is O(tube length) per task, independent of how long
 the execution has run: all tasks are stacked into padded arrays
@@ -197,7 +197,7 @@ class Recognizer:
         stack = stack_tubes(list(tubes.values()), log_count, self.prior)
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
-                                     rest_time=progress_prior.REST_TIME)
+                                     rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
         self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))

@@ -64,7 +64,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     the tube's mean steps per second further than at the last sample), full DTW, mean log density on
     the path; ``[(ll, n*)]`` per step, by label, how many times the pace held the furthest point back
     and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
-    ``rest_speed``, after having been above twice that, no label scores above its whole tube's DTW.
+    ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
+    later scores above its whole tube's DTW.
     ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
     labels = list(tubes)
     total = sum(counts.values())
@@ -78,7 +79,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
         smooth = smooth + share * (xs[j, 3:6] - smooth) if rest_speed > 0 else smooth
         moved = moved or np.linalg.norm(smooth) > 2 * rest_speed
         rest = rest_speed > 0 and moved and np.linalg.norm(smooth) < rest_speed
-        rests += rest
+        rests += rest   # steps, whatever the labels' n*
         for lb in labels:
             tube = tubes[lb]
             inv = tube.inv.astype(np.float32).astype(float) if float32_inverse else tube.inv
@@ -95,7 +96,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
-            if rest:
+            if rest and n_star >= progress_prior.REST_FROM * tube.n_steps:
                 path = backtrack(accumulate(c))
                 ll[lb] = min(ll[lb], float(np.mean(g[path[:, 0], path[:, 1]])) + np.log(counts[lb] / total))
             matched[lb] = n_star
@@ -112,6 +113,7 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
         monkeypatch.setattr(progress_prior, "MONOTONE_PACE", pace)
         monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
+        monkeypatch.setattr(progress_prior, "REST_FROM", 0.25)
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
