@@ -12,7 +12,8 @@
 
 Methods, in the same run on the same data: ``pft`` (one activity per motion,
 ``TaskLibrary.learn_activity`` + ``Recognizer``), ``pft_free`` (the same with the thesis'
-free n*, ``progress="free"``), ``hmm_vel`` (the HMM of
+free n*, ``progress="free"``), ``pft_paced`` (the same with the furthest point of n* at a bounded
+pace, ``progress="paced"``), ``hmm_vel`` (the HMM of
 Martin et al., :class:`pft.baselines.hmm.HMMRecognizer`, 3 states × 6
 mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
 :class:`pft.baselines.nearest.DTWNearest`). Baseline features: the effector's
@@ -44,13 +45,15 @@ import numpy as np
 from benchmarks.recognition import PFT_SCORING, Scorer, Tally, add_benches, build_report, evaluate, fit_pft, log
 from benchmarks.report import Report
 
-METHODS = ("pft", "pft_free", "hmm_vel", "dtw")
+METHODS = ("pft", "pft_free", "pft_paced", "hmm_vel", "dtw")
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
+TUNED = " (pft's progress and rest constants chosen on seeds 1-2 of both benches)"
 GRIPPER_SCALE = 1.0   # the gripper's weight in dtw, in units of a standardized position feature
 SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, normalized per scene by its motion "
                "variables",
         "pft_free": "as pft",
+        "pft_paced": "as pft",
         "hmm_vel": "effector position from its start and from the objects, velocity, quaternion, gripper",
         "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis"}
 
@@ -107,6 +110,7 @@ def _run_split(train: dict, tests: dict, methods: Sequence[str], seed: int, quic
                n_envs: int | None, tally: Tally) -> None:
     fits = {"pft": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs),
             "pft_free": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring=PFT_SCORING["pft_free"]),
+            "pft_paced": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring={"progress": "paced"}),
             "hmm_vel": lambda: _fit_hmm(train, seed, quick, env),
             "dtw": lambda: _fit_dtw(train, seed, quick, env)}
     for method in methods:
@@ -148,7 +152,7 @@ def run_wam(args: argparse.Namespace) -> Report:
         log(f"wam fold {fold + 1}/{len(folds)}: 5 train / 5 test per motion, noise {args.noise:g}")
         _run_split(train, tests, methods, args.seed + fold, args.quick, "fixed", args.n_envs or 10, tally)
     setup = "Table 7.3 protocol, fixed environment, two 5/5 cross-validations" + (" (quick: 1)" if args.quick else "")
-    return build_report("wam", f"wam: {setup}, noise x{args.noise:g}, seed {args.seed}", methods,
+    return build_report("wam", f"wam: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
                         list(WAM_MOTIONS), tally)
 
 
@@ -166,7 +170,7 @@ def run_world3d(args: argparse.Namespace) -> Report:
     _run_split(train, tests, methods, args.seed, args.quick, "random", args.n_envs or (10 if args.quick else None),
                tally)
     setup = f"{n_train} training / {n_test} test demonstrations per motion, each in its own random scene"
-    return build_report("world3d", f"world3d: {setup}, noise x{args.noise:g}, seed {args.seed}", methods,
+    return build_report("world3d", f"world3d: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
                         motions, tally)
 
 

@@ -30,16 +30,19 @@ Matched progress (``progress``): the thesis takes n* anywhere in the tube at eve
 (``"free"``). In a motion that repeats a loop (anchor the rope left, then right) the
 second loop matches the first as well, n* jumps back to it, and its progress prior drops
 for the right tube while a rival's does not. ``"monotone"`` keeps n* within
-:data:`MONOTONE_BACK` of the tube behind the episode's furthest point, as a DTW band would. That
-point follows n*'s maximum, but no faster than :data:`MONOTONE_PACE` times the tube's mean pace
-(its steps over its mean duration), as a DTW's slope constraint would (Sakoe and Chiba): a forward
-jump of n* into a later, similar part of the tube (the second loop while the hand is in the first)
-does not drag the band along with it, so n* can come back; a real advance keeps n* ahead until
-the furthest point has caught up. It starts at the tube's start, where the DTW path does.
+:data:`MONOTONE_BACK` of the tube behind the episode's furthest point, as a DTW band would; that
+point is n*'s maximum so far. The price is that a forward jump of n* into a later, similar part of
+the tube (the second loop while the hand is in the first) drags the band along and is not undone.
+``"paced"`` lets the furthest point follow n* no faster than :data:`PACE` times the tube's mean pace
+(its steps over its mean duration), as a DTW's slope constraint would (Sakoe and Chiba): such a
+jump does not drag the band, so n* can come back; a real advance keeps n* ahead until the furthest
+point has caught up. It starts at the tube's start, where the DTW path does. ``"monotone"`` is the
+default because on the validation seeds (world3d and wam seeds 1–2) every pace bound tried
+(1.5–8) cost world3d 1–2.6 points at 25 % of the motion and changed wam's % of time by < 0.5.
 
 Once the motion is over, the thesis scores complete motions. A prefix of a longer tube can explain
 a finished motion as well as the whole of the right one: ``reach`` (the gripper stays open on the
-cup) is ``grasp`` up to its closing. ``"monotone"`` therefore scores a tube matched over at least
+cup) is ``grasp`` up to its closing. ``"monotone"`` and ``"paced"`` therefore score a tube matched over at least
 :data:`REST_FROM` of its steps no higher than its whole length (the DTW column's last cell,
 progress prior 0) while the hand rests after having moved: its velocity, smoothed over
 :data:`REST_TIME`, below :data:`REST_SHARE` of the fastest speed the recognizer admits
@@ -54,10 +57,10 @@ import math
 
 PRIORS = ("thesis", "time")
 DEFAULT_PRIOR = "thesis"
-PROGRESS = ("free", "monotone")
+PROGRESS = ("free", "monotone", "paced")
 DEFAULT_PROGRESS = "monotone"
 MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest point (a DTW band's width)
-MONOTONE_PACE = 2.0   # the furthest point's speed bound, in multiples of the tube's mean steps per second
+PACE = 8.0            # "paced": the furthest point's speed bound, in multiples of the tube's mean steps per second
 REST_SHARE = 0.01     # smoothed speed of a resting hand, at most, as a share of the recognizer's max_speed
 REST_TIME = 0.2       # seconds: time constant of the velocity smoothing that detects a rest
 REST_FROM = 0.75      # share of its steps a tube's n* must have reached for a rest to score the whole tube
@@ -65,7 +68,7 @@ REST_FROM = 0.75      # share of its steps a tube's n* must have reached for a r
 
 def back_share(progress: str) -> float:
     """The share of a tube's steps n* may fall behind the episode's furthest point under ``progress``:
-    ``"free"`` (the thesis: n* anywhere in the tube) or ``"monotone"`` (:data:`MONOTONE_BACK`)."""
+    ``"free"`` (the thesis: n* anywhere in the tube), else :data:`MONOTONE_BACK`."""
     if progress not in PROGRESS:
         raise ValueError(f"progress: expected one of {', '.join(PROGRESS)}, got {progress!r}")
     return math.inf if progress == "free" else MONOTONE_BACK
@@ -73,13 +76,14 @@ def back_share(progress: str) -> float:
 
 def pace_bound(progress: str) -> float:
     """How many times the tube's mean steps per second the furthest point may advance under
-    ``progress``: unbounded for ``"free"`` (no band follows it), :data:`MONOTONE_PACE` for ``"monotone"``."""
-    return math.inf if back_share(progress) == math.inf else MONOTONE_PACE
+    ``progress``: :data:`PACE` for ``"paced"``, else unbounded."""
+    back_share(progress)
+    return PACE if progress == "paced" else math.inf
 
 
 def rest_share(progress: str) -> float:
     """The share of the recognizer's ``max_speed`` below which a smoothed speed is a rest that
-    scores whole tubes under ``progress``: none (0) for ``"free"``, :data:`REST_SHARE` for ``"monotone"``."""
+    scores whole tubes under ``progress``: none (0) for ``"free"``, else :data:`REST_SHARE`."""
     return 0.0 if back_share(progress) == math.inf else REST_SHARE
 
 

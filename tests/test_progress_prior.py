@@ -78,22 +78,20 @@ def _n_stars(progress: str, traj: Trajectory, n: int) -> np.ndarray:
     return np.array([int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress=progress).run(traj)])
 
 
-def test_monotone_progress_follows_the_passes_in_order(monkeypatch):
-    # the execution's three passes run over the same points: a free n* jumps between them; a monotone n*
-    # whose furthest point could follow it at any pace keeps a forward jump (the second pass while the hand
+def test_paced_progress_follows_the_passes_in_order():
+    # the execution's three passes run over the same points: a free n* jumps between them; a monotone n*,
+    # whose furthest point follows it at any pace, keeps a forward jump (the second pass while the hand
     # is in the first); with the pace bound the furthest point does not follow the jump and n* comes back
     n, samples = 60, 45
     traj = Trajectory.from_arrays(np.arange(samples) * 0.1, _loop(np.linspace(0, 1, samples), 0.0)[:, None, :])
     truth = np.arange(samples) * (n - 1) / (samples - 1)
     band = int(MONOTONE_BACK * n)
-    free, mono = _n_stars("free", traj, n), _n_stars("monotone", traj, n)
+    free, mono, paced = (_n_stars(p, traj, n) for p in ("free", "monotone", "paced"))
     assert min(np.diff(free[30:])) < -band   # the free n* jumps back to the first pass over the same points
-    assert np.all(np.abs(mono[15:] - truth[15:]) <= 0.15 * n) and mono[-1] >= n - 1 - band
-    monkeypatch.setattr(progress_prior, "MONOTONE_PACE", np.inf)
-    unpaced = _n_stars("monotone", traj, n)
-    assert np.any((unpaced[:15] > n / 2) & (truth[:15] < n / 3))   # the forward jump is kept
-    assert back_share("free") == np.inf and back_share("monotone") == MONOTONE_BACK
-    assert pace_bound("free") == np.inf and pace_bound("monotone") == progress_prior.MONOTONE_PACE
+    assert np.any((mono[:15] > n / 2) & (truth[:15] < n / 3))   # the forward jump is kept
+    assert np.all(np.abs(paced[15:] - truth[15:]) <= 0.15 * n) and paced[-1] >= n - 1 - band
+    assert back_share("free") == np.inf and back_share("monotone") == back_share("paced") == MONOTONE_BACK
+    assert pace_bound("free") == pace_bound("monotone") == np.inf and pace_bound("paced") == progress_prior.PACE
 
 
 def test_an_unknown_progress_is_refused_by_name():

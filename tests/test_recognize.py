@@ -105,13 +105,13 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     return out, held, rests
 
 
-@pytest.mark.parametrize("progress, pace", [("free", None), ("monotone", None), ("monotone", 0.4)])
+@pytest.mark.parametrize("progress, pace", [("free", None), ("monotone", None), ("paced", 0.4)])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
 def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, monkeypatch):
     if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
-        monkeypatch.setattr(progress_prior, "MONOTONE_PACE", pace)
+        monkeypatch.setattr(progress_prior, "PACE", pace)
         monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
         monkeypatch.setattr(progress_prior, "REST_FROM", 0.25)
     rng = np.random.default_rng(3)
