@@ -452,8 +452,8 @@ def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_cou
         return -1
     rest = velocity and rest_speed > 0.0 and _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t)
     return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
-                   k, orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front, elapsed,
-                   rest, n_star, ll)
+                   k, orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front,
+                   elapsed, rest, n_star, ll)
 
 
 _FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order

@@ -75,7 +75,8 @@ def _loop_tube(n: int) -> FlowTube:
 
 
 def _n_stars(progress: str, traj: Trajectory, n: int) -> np.ndarray:
-    return np.array([int(r.n_star[0]) for r in Recognizer.from_tubes({"loop": _loop_tube(n)}, progress=progress).run(traj)])
+    rec = Recognizer.from_tubes({"loop": _loop_tube(n)}, progress=progress)
+    return np.array([int(r.n_star[0]) for r in rec.run(traj)])
 
 
 def test_paced_progress_follows_the_passes_in_order():
