@@ -314,8 +314,9 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
     n* at most ``back · N`` steps before the furthest point so far, which follows n* forward at most
-    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`);
-    returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
+    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
+    hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
+    cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time); returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
     old, new = acc[(col + 1) % 2], acc[col % 2]
     T, d = mean.shape[0], mean.shape[1]
