@@ -38,7 +38,7 @@ the tube (the second loop while the hand is in the first) drags the band along a
 jump does not drag the band, so n* can come back; a real advance keeps n* ahead until the furthest
 point has caught up. It starts at the tube's start, where the DTW path does. ``"monotone"`` is the
 default because on the validation seeds (world3d and wam seeds 1–2) every pace bound tried
-(1.5–8) cost world3d 1–2.6 points at 25 % of the motion and changed wam's % of time by < 0.5.
+lowered world3d's accuracy at 25 % of the motion and left wam's share of time correct as it was.
 
 Once the motion is over, the thesis scores complete motions. A prefix of a longer tube can explain
 a finished motion as well as the whole of the right one: ``reach`` (the gripper stays open on the
