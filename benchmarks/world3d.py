@@ -46,6 +46,7 @@ from benchmarks.recognition import PFT_SCORING, Scorer, Tally, add_benches, buil
 from benchmarks.report import Report
 
 METHODS = ("pft", "pft_free", "pft_paced", "hmm_vel", "dtw")
+DEFAULT_METHODS = ("pft", "pft_free", "hmm_vel", "dtw")   # pft_paced on request (--methods)
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
 TUNED = " (pft's progress and rest constants chosen on seeds 1-2 of both benches)"
@@ -178,4 +179,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_benches(sub, {
         "wam": ("Table 7.3: 5 WAM motions, one environment, 5/5 cross-validation, PFT vs HMM/DTW", run_wam),
         "world3d": ("hybrid 3-D motions, every demo in its own scene, PFT vs HMM/DTW", run_world3d)},
-        METHODS, n_envs=True)
+        DEFAULT_METHODS, n_envs=True)
