@@ -56,7 +56,11 @@ class TubeStack(NamedTuple):
     max_speed: float         # observed speeds clipped to this (position units)
     velocity_time: float     # seconds: velocity channels are v · velocity_time
     prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
-    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest n* so far
+    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest point
+    pace: float = math.inf   # the furthest point's speed bound, in multiples of the tube's mean steps per second
+    rest_speed: float = 0.0  # smoothed speeds below this (velocity channels' units), after a motion, are a rest
+    rest_time: float = math.inf   # seconds: time constant of that smoothing
+    rest_from: float = 0.0   # share of a tube n* must have matched for a rest to score the whole tube
 
 
 class Episode(NamedTuple):
@@ -69,7 +73,9 @@ class Episode(NamedTuple):
     x: np.ndarray          # (d,) the last observation minus origin
     slots: np.ndarray      # (n_discrete,) int64 the last observation's discrete slots
     scratch: np.ndarray    # (d + 5, n_max) work space
-    furthest: np.ndarray   # (T,) int64 the largest n* so far
+    furthest: np.ndarray   # (T,) steps: the furthest point, n*'s maximum so far as fast as the pace bound lets it
+    front: np.ndarray      # (T,) steps: furthest minus the pace bound's steps per second × the elapsed time
+    motion: np.ndarray     # (n_dims + 2,) the smoothed velocity, the last sample's time, 1 once the hand has moved
 
 
 def new_episode(tubes: TubeStack, capacity: int) -> Episode:
@@ -77,7 +83,7 @@ def new_episode(tubes: TubeStack, capacity: int) -> Episode:
     T, d, n_max = tubes.mean.shape
     return Episode(np.zeros((2, 3, T, n_max)), np.zeros(3, dtype=np.int64), np.empty(capacity),
                    np.empty((capacity, tubes.n_dims)), np.empty(d), np.zeros(len(tubes.d_count), dtype=np.int64),
-                   np.empty((d + 5, n_max)), np.zeros(T, dtype=np.int64))
+                   np.empty((d + 5, n_max)), np.zeros(T), np.zeros(T), np.zeros(tubes.n_dims + 2))
 
 
 def grow_ring(ep: Episode) -> Episode:
@@ -263,19 +269,19 @@ def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, 
 
 
 @njit(cache=True, nogil=True)
-def _matched_step(lo, N, cost, r):  # pragma: no cover
-    """n* = argmin over steps ``lo..N−1`` of ``log cost + r``; ``log c_min + r`` bounds it from
+def _matched_step(lo, hi, cost, r):  # pragma: no cover
+    """n* = argmin over steps ``lo..hi−1`` of ``log cost + r``; ``log c_min + r`` bounds it from
     below, so the log is taken only where that bound can still beat the best so far."""
     arg = lo
     c_min = cost[lo]
-    for n in range(lo + 1, N):
+    for n in range(lo + 1, hi):
         if r[n] < r[arg]:
             arg = n
         if cost[n] < c_min:
             c_min = cost[n]
     best = math.log(cost[arg] + 1e-300) + r[arg]
     bound = math.log(c_min + 1e-300)
-    for n in range(lo, N):
+    for n in range(lo, hi):
         if bound + r[n] <= best:
             sc = math.log(cost[n] + 1e-300) + r[n]
             if sc < best or (sc == best and n < arg):
@@ -284,16 +290,33 @@ def _matched_step(lo, N, cost, r):  # pragma: no cover
     return arg
 
 
+@njit(cache=True, nogil=True)
+def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, front):  # pragma: no cover
+    """``furthest[t]`` (steps) toward n* = ``arg`` at most ``pace`` times the tube's mean pace: its mean
+    step period is ``μ_t(N − 1)/(N − 1)``, ``μ_t = b/a`` of its last step (``a_end``, ``b_end``); ``front[t]``
+    keeps ``furthest − pace · elapsed / period`` for the next call. It starts at step 0."""
+    if first:
+        furthest[t] = 0.0
+    rate = pace * (N - 1.0) * a_end / b_end if b_end > 0.0 else math.inf   # steps per second at the bound
+    if rate == math.inf:
+        furthest[t] = max(furthest[t], float(arg))
+        return
+    reach = 0.0 if first else front[t] + rate * elapsed
+    furthest[t] = max(furthest[t], min(float(arg), reach))
+    front[t] = furthest[t] - rate * elapsed
+
 
 @njit(cache=True, nogil=True)
 def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, k,
-            orientation, prior, back, acc, counters, x, slots, scratch, furthest, elapsed, n_star,
-            ll):  # pragma: no cover
+            orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front, elapsed, rest,
+            n_star, ll):  # pragma: no cover
     """Advance all tubes by the observation ``x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
-    n* at most ``back · N`` steps before the furthest n* so far (:mod:`pft.progress_prior`); returns
-    the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
+    n* at most ``back · N`` steps before the furthest point so far, which follows n* forward at most
+    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
+    hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
+    cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time); returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
     old, new = acc[(col + 1) % 2], acc[col % 2]
     T, d = mean.shape[0], mean.shape[1]
@@ -304,13 +327,15 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         else:
             _full_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
         _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch)
-        lo = 0 if col == 0 or back >= 1.0 else max(0, furthest[t] - int(back * N))
+        lo = 0 if col == 0 or back >= 1.0 else max(0, int(furthest[t]) - int(back * N))
         arg = _matched_step(lo, N, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
-        if col == 0 or arg > furthest[t]:
-            furthest[t] = arg
+        _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
         ll[t] = new[1, t, arg] / new[2, t, arg] + log_count[t] + p
+        if rest and arg >= rest_from * N:   # the motion may be over: a prefix scores no better than the whole tube
+            whole = new[1, t, N - 1] / new[2, t, N - 1] + log_count[t] + (0.0 if prior == 0 else -scratch[d + 3, N - 1])
+            ll[t] = min(ll[t], whole)
     counters[COLUMNS] = col + 1
     top = 0
     for t in range(1, T):
@@ -398,11 +423,26 @@ def _velocity(origin, n_dims, min_dt, max_speed, velocity_time, x, counters, his
     counters[HEAD], counters[COUNT] = head, count + 1
 
 
+@njit(cache=True, nogil=True)
+def _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t):  # pragma: no cover
+    """Whether the hand rests after having moved: the velocity channels of ``x`` smoothed over
+    ``rest_time`` seconds (in ``motion``) below ``rest_speed``, once they have been above twice that."""
+    w = 1.0 if counters[COLUMNS] == 0 else 1.0 - math.exp(-(t - motion[n_dims]) / rest_time)
+    speed2 = 0.0
+    for i in range(n_dims):
+        motion[i] += w * (x[n_dims + i] + origin[n_dims + i] - motion[i])
+        speed2 += motion[i] * motion[i]
+    motion[n_dims] = t
+    if speed2 > 4.0 * rest_speed * rest_speed:
+        motion[n_dims + 1] = 1.0
+    return motion[n_dims + 1] > 0.0 and speed2 < rest_speed * rest_speed
+
+
 @njit(cache=True)
 def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed,
          velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp,
-         d_sq, prior, back, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, P, Q, values, t, elapsed,
-         n_star, ll):  # pragma: no cover
+         d_sq, prior, back, pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch,
+         furthest, front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`_observe` then :func:`advance` on the fields of a :class:`TubeStack` and an :class:`Episode`, named as
     they are; returns the index of the largest ll, or −1 (nothing changed) if the pose is not finite.
 
@@ -411,8 +451,10 @@ def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_cou
     if not _observe(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt,
                     max_speed, velocity_time, x, slots, counters, hist_t, hist_p, P, Q, values, t):
         return -1
+    rest = velocity and rest_speed > 0.0 and _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t)
     return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
-                   k, orientation, prior, back, acc, counters, x, slots, scratch, furthest, elapsed, n_star, ll)
+                   k, orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front,
+                   elapsed, rest, n_star, ll)
 
 
 _FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order

@@ -14,12 +14,15 @@ channels C; and the values of the discrete channels D), one update
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6;
-   with ``progress="monotone"`` n* stays within a band of its furthest, :mod:`pft.progress_prior`);
+   with ``progress="monotone"`` n* stays within a band of its furthest, with ``"paced"`` that
+   furthest point advances at a bounded pace, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,
    ``ll_ℓ = π_ℓ + (1/|w|) Σ_w g``, is read at cell ``n*`` without
-   backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*.
+   backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*. With
+   ``progress="monotone"``, while the hand rests after a motion, no tube matched near its end
+   scores above its whole length, the column's last cell (:mod:`pft.progress_prior`).
 
 The cost of an update is O(tube length) per task, independent of how long
 the execution has run: all tasks are stacked into padded arrays
@@ -120,7 +123,7 @@ class Recognizer:
     labels : sequence of str, optional subset of the library's labels
     rule : ``"pft"`` (each task's calibrated test) or ``"thesis"`` (see :mod:`pft.open_set`)
     prior : progress prior, ``"thesis"`` or ``"time"`` (see :mod:`pft.progress_prior`)
-    progress : matched progress, ``"free"`` (the thesis) or ``"monotone"`` (see :mod:`pft.progress_prior`)
+    progress : matched progress, ``"free"`` (the thesis), ``"monotone"`` or ``"paced"`` (see :mod:`pft.progress_prior`)
     decision : pft.decision.DecisionRule, optional: each result then says whether its best label is safe
     """
 
@@ -174,6 +177,8 @@ class Recognizer:
         self.prior = prior
         self.progress = progress
         self._back = progress_prior.back_share(progress)
+        self._pace = progress_prior.pace_bound(progress)
+        self._rest = progress_prior.rest_share(progress)
         self._decider = None if decision is None else Decider(decision)
 
     def _setup(self, tubes: dict[str, FlowTube], counts: Mapping[str, int], tau: float) -> None:
@@ -189,7 +194,10 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        self._stack = stack_tubes(list(tubes.values()), log_count, self.prior)._replace(back=self._back)
+        stack = stack_tubes(list(tubes.values()), log_count, self.prior)
+        rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
+        self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
+                                     rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
         self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
