@@ -134,6 +134,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     episode begins with the first sample). The robots publish from ``session`` (the cluster's
     client session by default)."""
     from services import keys, schema
+    from services.session import declare_publisher
     from services.harness import wait_matching
     templates = _templates(traj)
     n_idle, n = int(idle_s * rate), int(duration * rate)
@@ -141,7 +142,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
     gc.collect()
     gc.freeze()
     session = session or cluster.session
-    pubs = [session.declare_publisher(keys.state_key(r)) for r in robots]
+    pubs = [declare_publisher(session, keys.state_key(r)) for r in robots]
     for pub in pubs:
         wait_matching(pub)
     receiver = _Receiver(session, robots, n_idle + n)

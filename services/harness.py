@@ -24,7 +24,7 @@ import zenoh
 from pft import Trajectory
 
 from . import client, keys, schema
-from .session import ZenohOptions, open_session
+from .session import ZenohOptions, declare_publisher, open_session
 from .supervisor import Child, Supervisor, service_argv
 
 SERVICES = ("library", "learner", "recognizer")
@@ -145,12 +145,12 @@ class LocalCluster:
 
     def publisher(self, robot: str) -> zenoh.Publisher:
         """A state publisher of ``robot`` whose route to the recognizer is established."""
-        pub = self.session.declare_publisher(keys.state_key(robot))
+        pub = declare_publisher(self.session, keys.state_key(robot))
         wait_matching(pub)
         return pub
 
     def episode(self, robot: str, command: str) -> None:
-        pub = self.session.declare_publisher(keys.episode_key(robot))
+        pub = declare_publisher(self.session, keys.episode_key(robot))
         wait_matching(pub)
         pub.put(schema.encode(schema.EpisodeMessage(robot, command)))
         pub.undeclare()

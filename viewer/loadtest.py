@@ -25,7 +25,7 @@ import numpy as np
 from pft import FlowTube, State
 from services import keys, schema
 from services.harness import free_port
-from services.session import ZenohOptions, open_session
+from services.session import ZenohOptions, declare_publisher, open_session
 
 ROBOT = "loadtest"
 
@@ -116,7 +116,7 @@ def _publishers(session, proc: subprocess.Popen, robot: str, log_path: Path, tim
         wait_for(session, "viewer", timeout=timeout)
     except Exception as exc:
         raise RuntimeError(f"{exc}; the viewer's log:\n{log_path.read_text()}") from None
-    pubs = {topic: session.declare_publisher(key) for topic, key in
+    pubs = {topic: declare_publisher(session, key) for topic, key in
             (("tubes", keys.tubes_key(robot)), ("state", keys.state_key(robot)),
              ("likelihoods", keys.likelihoods_key(robot)))}
     deadline = time.monotonic() + timeout
