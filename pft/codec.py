@@ -104,12 +104,35 @@ def _render(segments: list[str | int]) -> str:
     return "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in segments)
 
 
-def _message(text: str, segments: list[str | int], what: str) -> str:
-    """pft's wording of one msgspec error ``text`` at ``segments``."""
+def _members(node: Any) -> list[Any]:
+    """The types ``node`` (a ``msgspec.inspect`` type) may be: unions flattened, ``Meta`` unwrapped."""
+    if isinstance(node, msgspec.inspect.Metadata):
+        return _members(node.type)
+    if isinstance(node, msgspec.inspect.UnionType):
+        return [m for t in node.types for m in _members(t)]
+    return [node]
+
+
+def _allowed(type_: Any, segments: list[str | int]) -> list[Any]:
+    """The values of the ``Literal`` at ``segments`` of ``type_``: msgspec's enum error does not list them."""
+    nodes = _members(msgspec.inspect.type_info(type_))
+    for s in segments:
+        children = [[f.type for f in n.fields if f.encode_name == s] if isinstance(n, msgspec.inspect.StructType)
+                    else [n.value_type] if isinstance(n, msgspec.inspect.DictType)
+                    else [getattr(n, "item_type", None)] for n in nodes]
+        nodes = [m for c in children for t in c if t is not None for m in _members(t)]
+    return [v for n in nodes if isinstance(n, msgspec.inspect.LiteralType) for v in n.values]
+
+
+def _message(text: str, segments: list[str | int], what: str, type_: Any) -> str:
+    """pft's wording of one msgspec error ``text`` at ``segments`` of ``type_``."""
     where = what + _render(segments)
     missing = re.fullmatch(r"Object missing required field `(.+)`", text)
     if missing:
         return f"{where}.{missing[1]}: missing"
+    enum = re.fullmatch(r"Invalid enum value (.+)", text)
+    if enum:
+        return f"{where}: expected one of {_allowed(type_, segments)}, got {enum[1]}"
     if text[:1] in ".[:":
         return where + text
     if segments == ["v"] and text.startswith("Invalid value"):   # "v" is the version tag of every payload
@@ -162,7 +185,7 @@ def _failure(exc: msgspec.ValidationError, doc: Any, type_: type, what: str, dec
             segments = _locate(doc, segments, text, check)
         except (KeyError, IndexError, TypeError):
             pass
-    return PayloadError(_message(text, segments, what))
+    return PayloadError(_message(text, segments, what, type_))
 
 
 def _check_finite(doc: Any, where: str) -> None:

@@ -114,9 +114,9 @@ def plan_reply(result: PlanLearning, *, stored: bool, seed: int, revision: int,
     trials = tuple(schema.PlanTrialMessage(t.trial, tuple(int(k) for k in t.keyframes), float(t.confidence),
                                            t.status, t.method) for t in result.trials)
     fractions = tuple(tuple(float(x) for x in row) for row in result.vote.fractions)
-    return schema.LearnPlanReply(True, result.entry.label, stored, result.vote.sequence, result.sequence,
-                                 result.new_activities, schema.Votes(result.vote.labels, fractions), trials, seed,
-                                 revision, elapsed_s)
+    return schema.LearnPlanReply(stored, result.vote.sequence, result.sequence, result.new_activities,
+                                 schema.Votes(result.vote.labels, fractions), trials, seed, elapsed_s, ok=True,
+                                 label=result.entry.label, revision=revision)
 
 
 @dataclass(frozen=True)
@@ -198,8 +198,8 @@ class LearnerService:
         entry = TaskLibrary().learn_activity(request.label, demos, n_envs=request.n_envs, rng=request.seed,
                                              progress=self._progress(request))
         ack = self._store(entry, docs)
-        out = schema.LearnReply(True, request.label, entry.n_demos, tuple(relevant_names(entry)),
-                                str(entry.features), ack.revision, time.perf_counter() - start)
+        out = schema.LearnReply(entry.n_demos, tuple(relevant_names(entry)), str(entry.features),
+                                time.perf_counter() - start, ok=True, label=request.label, revision=ack.revision)
         self.node.count("learned")
         log.info("learned %r from %d demos in %.2f s (revision %d)", request.label, len(demos),
                  out.elapsed_s, ack.revision)
@@ -275,7 +275,7 @@ class LearnerService:
         self.node.count("calibrated")
         log.info("calibrated %d entries from %d runs: margin %.3g, hold %g s, %g of the tube (revision %d)",
                  len(calibrated), len(runs), rule.margin, rule.hold, rule.progress, revision)
-        return schema.CalibrateReply(True, margin=rule.margin, hold=rule.hold, progress=rule.progress,
+        return schema.CalibrateReply(ok=True, margin=rule.margin, hold=rule.hold, progress=rule.progress,
                                      labels=tuple(e.label for e in calibrated), runs=len(runs), revision=revision,
                                      elapsed_s=time.perf_counter() - start)
 

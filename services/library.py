@@ -148,11 +148,11 @@ class LibraryService:
             raise schema.PayloadError(f"key: a write is a get with a task payload on {keys.WRITE}/{{label}}")
         if "delete" in query.parameters:
             revision = self.delete(label)
-            ack = schema.Ack(revision is not None, label, revision or self.store.revision,
-                             "" if revision is not None else f"no task {label!r}")
+            ack = schema.Ack(ok=revision is not None, label=label, revision=revision or self.store.revision,
+                             error="" if revision is not None else f"no task {label!r}")
         else:
             task = schema.decode(query.payload.to_bytes(), schema.TaskMessage)
-            ack = schema.Ack(True, label, self.write(task, label))
+            ack = schema.Ack(ok=True, label=label, revision=self.write(task, label))
         reply(query, keys.write_key(label), schema.encode(ack))
 
     def _answer_read(self, query: zenoh.Query) -> None:

@@ -35,7 +35,7 @@ Per sample the work is: decode and validate the JSON
 (:func:`services.schema.decode_state`: one typed msgspec decode, whose Structs
 check the meaning too), one
 ``Recognizer.update``, encode straight from the result's arrays
-(:class:`services.schema.LikelihoodsEncoder`, msgspec), put. Zenoh's
+(:class:`services.likelihoods_encoder.LikelihoodsEncoder`, msgspec), put. Zenoh's
 receiving thread only queues the samples (a ring channel, no GIL); all the
 Python work runs on one "states" thread, so Zenoh's own work on the next
 samples overlaps it (with the work in Zenoh's callback, one thread carried

@@ -15,6 +15,7 @@ from pft.library import UNKNOWN
 
 from . import keys, schema
 from .lifecycle import Job, Lifecycle
+from .likelihoods_encoder import LikelihoodsEncoder
 from .node import WARN_PERIOD_S
 from .session import declare_publisher
 
@@ -37,7 +38,7 @@ class RobotStream:
         self._counters = service.node.counters
         self.tubes_message: schema.TubesMessage | None = None   # the latest tubes (episode start, reload)
         self.tubes_json: bytes | None = None                    # ... encoded, once someone needed them
-        self._encoder: schema.LikelihoodsEncoder | None = None
+        self._encoder: LikelihoodsEncoder | None = None
         self.publishers: tuple[zenoh.Publisher, zenoh.Publisher, zenoh.Publisher] | None = None
         self._declaring = threading.Lock()
         self._warned: dict[str, float] = {}
@@ -52,7 +53,7 @@ class RobotStream:
         else:
             encoder = self._encoder
             if encoder is None or encoder.labels is not result.labels:   # a new recognizer (library reload)
-                encoder = self._encoder = schema.LikelihoodsEncoder(result.labels)
+                encoder = self._encoder = LikelihoodsEncoder(result.labels)
             data = encoder.encode(self.robot, episode, seq, t, result.ll, result.unknown, result.best,
                                   result.n_star, result.lengths, time.perf_counter() - received, result.decision)
         (self.publishers or self.declare())[0].put(data)

@@ -124,7 +124,8 @@ def test_fold_runs_calibrate_a_recognizer_that_decides_right_before_the_end():
 
 
 def test_the_likelihoods_payload_carries_the_decision():
-    from services.schema import LikelihoodsEncoder, LikelihoodsMessage, decode
+    from services.likelihoods_encoder import LikelihoodsEncoder
+    from services.schema import LikelihoodsMessage, decode
     from pft.decision import Decision
     enc = LikelihoodsEncoder(("a", "b"))
     args = ("r1", 1, 2, 0.5, np.array([1.0, -1.0]), -5.0, "a", np.array([3, 4]), np.array([10, 10]), 1e-4)

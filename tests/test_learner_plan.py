@@ -49,9 +49,10 @@ def test_request_and_reply_round_trip():
     assert back.keyframes == {4: (30, 70, 110)} and back.accept == (3,)
     assert back.demos[0].D["key"].sum() == 3 and back.demos[4].D["key"].sum() == 0   # keyframes travel in D
     assert json.loads(schema.encode(req))["keyframes"] == {"4": [30, 70, 110]}
-    rep = schema.LearnPlanReply(True, "p", False, ("a", UNKNOWN), ("a", "p.2"), ("p.2",), schema.Votes(("a", UNKNOWN), ((0.75, 0.25), (0.0, 1.0))),
+    rep = schema.LearnPlanReply(False, ("a", UNKNOWN), ("a", "p.2"), ("p.2",), schema.Votes(("a", UNKNOWN), ((0.75, 0.25), (0.0, 1.0))),
                                 (schema.PlanTrialMessage(0, (40,), 1.0, "keyframed"),
-                                 schema.PlanTrialMessage(1, (38,), 0.25, "pending", "motion_variables")), seed=5)
+                                 schema.PlanTrialMessage(1, (38,), 0.25, "pending", "motion_variables")), seed=5,
+                                ok=True, label="p")
     doc = json.loads(schema.encode(rep))
     assert doc["pending"] == [1] and doc["votes"]["fractions"] == [[0.75, 0.25], [0.0, 1.0]]
     again = schema.decode(schema.encode(rep), schema.LearnPlanReply)
@@ -60,7 +61,7 @@ def test_request_and_reply_round_trip():
 
 @pytest.mark.parametrize("change, match", [
     (lambda d: d.update(demos=[]), r"learn_plan\.demos: expected a non-empty list"),
-    (lambda d: d.update(threshold=2), r"learn_plan\.threshold: expected a confidence in \[0, 1\]"),
+    (lambda d: d.update(threshold=2), r"learn_plan\.threshold: expected a number <= 1"),
     (lambda d: d.update(keyframes={"0": [30, 70, 110]}), r"learn_plan\.keyframes\.0: trial 0 carries keyframes"),
     (lambda d: d.update(keyframes={"4": [30, 70]}), r"learn_plan\.keyframes\.4: expected 3 keyframes"),
     (lambda d: d.update(keyframes={"9": [30, 70, 110]}), r"learn_plan\.keyframes\.9: '9' is not a trial index"),

@@ -151,7 +151,7 @@ def test_episode_status_change_ack_progress():
     assert schema.decode(schema.encode(st), schema.StatusMessage) == st
     note = schema.ChangeNotice("pour", "put", 12)
     assert schema.decode(schema.encode(note), schema.ChangeNotice) == note
-    ack = schema.Ack(False, "pour", 3, "nope")
+    ack = schema.Ack(ok=False, label="pour", revision=3, error="nope")
     assert schema.decode(schema.encode(ack), schema.Ack) == ack
     pr = schema.ProgressMessage("r1", "pour", 3, 10)
     assert schema.decode(schema.encode(pr), schema.ProgressMessage) == pr
@@ -172,7 +172,7 @@ def test_task_and_learn_messages():
     doc["demos"][0]["samples"][1]["effector"]["p"] = [1]
     with pytest.raises(schema.PayloadError, match=r"learn\.demos\[0\]\.samples\[1\]\.effector\.p: expected 2 or 3 numbers, got 1"):
         schema.decode(json.dumps(doc).encode(), schema.LearnRequest)
-    reply = schema.LearnReply(True, "pour", 5, ("a.b.c",), "tbl", 2, 0.5)
+    reply = schema.LearnReply(5, ("a.b.c",), "tbl", 0.5, ok=True, label="pour", revision=2)
     assert schema.decode(schema.encode(reply), schema.LearnReply) == reply
 
 
@@ -239,33 +239,6 @@ def test_map_keys_are_named_in_errors():
 def test_state_number_out_of_range_is_a_payload_error():
     with pytest.raises(schema.PayloadError, match=r"state.t: number out of range"):
         schema.decode_state(b'{"v":1,"t":1' + b"0" * 400 + b',"effector":{"p":[1,2]}}', robot="r1")
-
-
-def test_likelihoods_encoder_from_arrays():
-    enc = schema.LikelihoodsEncoder(("pour", "stir"))
-    data = enc.encode("wam1", 3, 17, 12.5, np.array([-12.0, -np.inf]), -30.0, "pour", np.array([9, 0]),
-                      np.array([20, 10]), 0.0004)
-    doc = json.loads(data)
-    assert doc["loglik"] == {"pour": -12.0, "stir": None, "unknown": -30.0}
-    assert doc["progress"] == {"pour": 0.5, "stir": 0.1} and doc["matched"] == {"pour": 9, "stir": 0}
-    back = schema.decode(data, schema.LikelihoodsMessage)
-    assert back.loglik["stir"] == -math.inf and back.best == "pour" and back.seq == 17 and back.episode == 3
-
-
-@pytest.mark.parametrize("labels", [("pour", "stir", "wipe"), ('say "hi"', "back\\slash", "bell\x07")])
-def test_likelihoods_encoder_writes_the_messages_json(labels):
-    from pft.decision import Decision
-    enc, rng = schema.LikelihoodsEncoder(labels), np.random.default_rng(3)
-    for decision in (None, Decision(False, None, None), Decision(True, labels[1], 0.25)):
-        ll, n_star, lengths = rng.normal(size=3) * 50, rng.integers(0, 20, 3), rng.integers(20, 40, 3)
-        ll[2] = -np.inf
-        data = enc.encode("wam1", 2, 9, 0.5, ll, -7.5, labels[0], n_star, lengths, 1e-4, decision)
-        message = schema.LikelihoodsMessage(
-            "wam1", 2, 9, 0.5, {**dict(zip(labels, ll.tolist())), "unknown": -7.5}, labels[0],
-            dict(zip(labels, ((n_star + 1) / lengths).tolist())), dict(zip(labels, n_star.tolist())), 1e-4,
-            *((decision.safe, decision.label, decision.t) if decision else ()))
-        assert data == schema.encode(message)
-        assert schema.decode(data, schema.LikelihoodsMessage) == message
 
 
 def test_only_state_and_episode_match_the_recognizers_one_subscription():

@@ -5,16 +5,14 @@ A bad payload raises :class:`PayloadError` naming the field; README "Topics and 
 
 from pft.codec import PayloadError
 
-from .base import VERSION, ErrorReply, Message, Stats, decode, encode
-from .command import COMMAND_MODES, CommandMessage
-from .execution import (EXECUTION_EVENTS, ExecuteReply, ExecuteRequest, ExecutionEvent, Obstacle,
-                        OfferMessage)
-from .learn import (PLAN_STATUSES, CalibrateReply, CalibrateRequest, LearnPlanReply, LearnPlanRequest, LearnReply,
-                    LearnRequest, PlanTrialMessage, ProgressMessage, Votes)
+from .base import VERSION, ErrorReply, Message, Reply, ServiceState, Stats, Supervision, decode, encode
+from .command import CommandMessage
+from .execution import ExecuteReply, ExecuteRequest, ExecutionEvent, Obstacle, OfferMessage
+from .learn import (CalibrateReply, CalibrateRequest, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest,
+                    PlanTrialMessage, ProgressMessage, Votes)
 from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
-from .supervision import SERVICE_STATES, ServiceState, Supervision
-from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsEncoder, LikelihoodsMessage, PlanMessage,
-                    StateMessage, StatusMessage, TubesMessage, decode_state)
+from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsMessage, PlanMessage, StateMessage,
+                    StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
             DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,

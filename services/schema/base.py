@@ -1,10 +1,10 @@
 """What every payload shares (version tag, :func:`encode`, :func:`decode`, pft's objects in their JSON form, given
-back as cached properties) and the payloads every service answers: its counters and error replies."""
+back as cached properties) and the payloads every service answers: replies, counters, its supervisor's report."""
 
 from __future__ import annotations
 
 import functools
-from typing import Annotated, Any, ClassVar, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgspec
 import numpy as np
@@ -18,6 +18,12 @@ VERSION = 1
 T = TypeVar("T")
 
 Count = Annotated[int, msgspec.Meta(ge=0)]
+Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+
+
+def numbers(n: int, item: Any = float) -> Any:
+    """The type of a list of exactly ``n`` ``item``, its length checked by msgspec."""
+    return Annotated[list[item], msgspec.Meta(min_length=n, max_length=n)]
 
 
 class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
@@ -82,6 +88,25 @@ def decode(data: Any, type_: type[T]) -> T:
                         getattr(type_, "max_bytes", codec.MAX_PAYLOAD_BYTES))
 
 
+class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
+    """The fields of a service's answer to a query: ``ok``, false with ``error`` (a sentence) on failure; ``label``
+    the task it concerns; ``revision`` the library's after it."""
+
+    ok: bool
+    label: str = ""
+    revision: Count = 0
+    error: str = ""
+
+
+class ErrorReply(Message, frozen=True, omit_defaults=True):
+    """The error reply of any query: ``{"v":1,"ok":false,"error","label"}`` (``label`` when there is one)."""
+
+    what: ClassVar[str] = "error"
+    error: str
+    ok: bool = False
+    label: str = ""
+
+
 class Stats(Message, frozen=True):
     """``{"v":1,"service","id","pid","uptime_s","counters":{name: count}}``: one service instance."""
 
@@ -93,10 +118,22 @@ class Stats(Message, frozen=True):
     counters: dict[str, int] = {}
 
 
-class ErrorReply(Message, frozen=True, omit_defaults=True):
-    """The error reply of any query: ``{"v":1,"ok":false,"error","label"}`` (``label`` when there is one)."""
+class ServiceState(msgspec.Struct, frozen=True):
+    """One process a supervisor runs, ``running`` or ``restarting`` (``retry_in_s`` from now)."""
 
-    what: ClassVar[str] = "error"
-    error: str
-    ok: bool = False
-    label: str = ""
+    name: str
+    state: Literal["running", "restarting"]
+    pid: Count = 0
+    restarts: Count = 0
+    last_error: str = ""
+    retry_in_s: float = 0.0
+
+
+class Supervision(Message, frozen=True):
+    """The reply of ``pft/supervisor/{id}`` (README "supervisor"): the router and the services of one ``pft up``,
+    failing ones too."""
+
+    what: ClassVar[str] = "supervisor"
+    id: str
+    pid: Count
+    services: tuple[ServiceState, ...] = ()

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Annotated, ClassVar
+from typing import Annotated, ClassVar, Literal
 
 import msgspec
 
 from pft.sample import check_quaternion
 
-from .base import Count, RobotMessage
+from .base import Count, RobotMessage, numbers
 
-COMMAND_MODES = ("track", "hold", "stop")
-
-Finite = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]
+Vector = numbers(3, Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)])
+Stiffness = numbers(9, Annotated[float, msgspec.Meta(ge=-1e5, le=1e5)])
+AxisStiffness = numbers(3, Annotated[float, msgspec.Meta(ge=0, le=1e3)])
 
 
 class CommandMessage(RobotMessage, frozen=True):
@@ -30,22 +30,17 @@ class CommandMessage(RobotMessage, frozen=True):
     execution: Count
     seq: Count
     t: float
-    p: list[Finite]
+    p: Vector
     q: list[float]
-    velocity: list[Finite] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    stiffness: list[Annotated[float, msgspec.Meta(ge=-1e5, le=1e5)]] = msgspec.field(default_factory=lambda: [0.0] * 9)
-    rotational_stiffness: list[Annotated[float, msgspec.Meta(ge=0, le=1e3)]] = msgspec.field(default_factory=lambda: [0.0] * 3)
+    velocity: Vector = msgspec.field(default_factory=lambda: [0.0] * 3)
+    stiffness: Stiffness = msgspec.field(default_factory=lambda: [0.0] * 9)
+    rotational_stiffness: AxisStiffness = msgspec.field(default_factory=lambda: [0.0] * 3)
     gripper: int | None = None
-    mode: str = "track"
+    mode: Literal["track", "hold", "stop"] = "track"
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name, n in (("p", 3), ("velocity", 3), ("stiffness", 9), ("rotational_stiffness", 3)):
-            if len(getattr(self, name)) != n:
-                raise ValueError(f".{name}: expected {n} numbers, got {len(getattr(self, name))}")
         check_quaternion(self.q, ".q")
         k = self.stiffness
         if any(abs(k[3 * i + j] - k[3 * j + i]) > 1e-6 * (1.0 + abs(k[3 * i + j])) for i in range(3) for j in range(i)):
             raise ValueError(".stiffness: expected a symmetric 3 x 3 matrix (row-major)")
-        if self.mode not in COMMAND_MODES:
-            raise ValueError(f".mode: expected one of {list(COMMAND_MODES)}, got {self.mode!r}")

@@ -6,11 +6,9 @@ from typing import Annotated, ClassVar, Literal
 
 import msgspec
 
-from .base import Count, Message, RobotMessage
+from .base import Count, Message, RobotMessage, numbers
 
-EXECUTION_EVENTS = ("started", "done", "cancelled", "stopped_by_operator", "failed")
-
-Metres = Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]
+Point = numbers(3, Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)])
 
 
 class OfferMessage(RobotMessage, frozen=True):
@@ -35,13 +33,11 @@ class OfferMessage(RobotMessage, frozen=True):
 class Obstacle(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """A sphere (``size`` = [radius]) or a box (``size`` = 3 half-extents) at ``p``, metres."""
 
-    p: list[Metres]
+    p: Point
     size: list[Annotated[float, msgspec.Meta(gt=0, le=100)]]
     name: str = "obstacle"
 
     def __post_init__(self) -> None:
-        if len(self.p) != 3:
-            raise ValueError(f".p: expected 3 numbers, got {len(self.p)}")
         if len(self.size) not in (1, 3):
             raise ValueError(f".size: expected 1 number (sphere radius) or 3 (box half-extents), got {len(self.size)}")
 
@@ -94,13 +90,8 @@ class ExecutionEvent(RobotMessage, frozen=True):
     what: ClassVar[str] = "execution"
     execution: Count
     label: str
-    event: str
+    event: Literal["started", "done", "cancelled", "stopped_by_operator", "failed"]
     t: float
     step: Count = 0
     n_setpoints: Count = 0
     detail: str = ""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.event not in EXECUTION_EVENTS:
-            raise ValueError(f".event: expected one of {list(EXECUTION_EVENTS)}, got {self.event!r}")

@@ -4,14 +4,14 @@
 from __future__ import annotations
 
 import functools
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import msgspec
 
 from pft import Trajectory, codec
 from pft.recording import Demo, demo_of
 
-from .base import Count, Message
+from .base import Count, Fraction, Message, Reply
 
 MAX_ENVS = 10_000   # environments pre-learned per request: beyond, one request would hold a worker for hours
 Envs = Annotated[int, msgspec.Meta(ge=1, le=MAX_ENVS)]
@@ -51,18 +51,14 @@ class LearnRequest(_Learning, frozen=True):
     append: bool = False
 
 
-class LearnReply(Message, frozen=True, omit_defaults=True):
-    """Reply of the learner on ``pft/learn/activity`` (README "learn"); ``ok`` false with ``error`` on failure."""
+class LearnReply(Reply, frozen=True):
+    """Reply of the learner on ``pft/learn/activity`` (README "learn")."""
 
     what: ClassVar[str] = "learned"
-    ok: bool
-    label: str = ""
     n_demos: Count = 0
     relevant: tuple[str, ...] = ()
     features: str = ""
-    revision: Count = 0
     elapsed_s: float = 0.0
-    error: str = ""
 
 
 class ProgressMessage(Message, frozen=True):
@@ -76,39 +72,28 @@ class ProgressMessage(Message, frozen=True):
     stage: str = "learn"
 
 
-PLAN_STATUSES = ("keyframed", "accepted", "validated", "corrected", "pending")
-
-
 class LearnPlanRequest(_Learning, frozen=True):
     """Query payload on ``pft/learn/plan``: learn a plan from its trials (thesis Alg. 6.1; README "learn plan")."""
 
     what: ClassVar[str] = "learn_plan"
-    threshold: float | None = None
+    threshold: Fraction | None = None
     keyframes: dict[int, tuple[int, ...]] = {}
     accept: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.threshold is not None and not 0.0 <= self.threshold <= 1.0:
-            raise ValueError(f".threshold: expected a confidence in [0, 1], got {self.threshold}")
         from pft.plan.corrections import check_corrections   # pft.plan: only the learner needs it
         check_corrections(self.demos, self.keyframes, self.accept)
 
 
 class PlanTrialMessage(msgspec.Struct, frozen=True):
-    """How one trial of a plan was segmented; ``status`` one of :data:`PLAN_STATUSES` (README "learn plan")."""
+    """How one trial of a plan was segmented, with what ``confidence`` (README "learn plan")."""
 
     trial: Count
     keyframes: tuple[int, ...]
-    confidence: float
-    status: str
+    confidence: Fraction
+    status: Literal["keyframed", "accepted", "validated", "corrected", "pending"]
     method: str = ""
-
-    def __post_init__(self) -> None:
-        if self.status not in PLAN_STATUSES:
-            raise ValueError(f".status: expected one of {list(PLAN_STATUSES)}, got {self.status!r}")
-        if not 0.0 <= self.confidence <= 1.0:
-            raise ValueError(f".confidence: expected a value in [0, 1], got {self.confidence}")
 
 
 class Votes(msgspec.Struct, frozen=True):
@@ -122,12 +107,10 @@ class Votes(msgspec.Struct, frozen=True):
             raise ValueError(f".fractions: expected one row of {len(self.labels)} numbers per segment")
 
 
-class LearnPlanReply(Message, frozen=True, omit_defaults=True):
+class LearnPlanReply(Reply, frozen=True):
     """Reply on ``pft/learn/plan`` (README "learn plan"); ``pending``, when not given, is computed from ``trials``."""
 
     what: ClassVar[str] = "learned_plan"
-    ok: bool
-    label: str = ""
     stored: bool = False
     voted: tuple[str, ...] = ()
     sequence: tuple[str, ...] = ()
@@ -135,9 +118,7 @@ class LearnPlanReply(Message, frozen=True, omit_defaults=True):
     votes: Votes = Votes()
     trials: tuple[PlanTrialMessage, ...] = ()
     seed: Count | None = None
-    revision: Count = 0
     elapsed_s: float = 0.0
-    error: str = ""
     pending: list[int] | msgspec.UnsetType = msgspec.UNSET
 
     def __post_init__(self) -> None:
@@ -165,18 +146,14 @@ class CalibrateRequest(Message, frozen=True, omit_defaults=True):
     request: str | None = None
 
 
-class CalibrateReply(Message, frozen=True, omit_defaults=True):
-    """Reply on ``pft/learn/calibrate`` (README "learn calibrate"): the rule stored in every entry; ``ok``
-    false with ``error`` on failure."""
+class CalibrateReply(Reply, frozen=True):
+    """Reply on ``pft/learn/calibrate`` (README "learn calibrate"): the rule stored in every entry."""
 
     what: ClassVar[str] = "calibrated"
-    ok: bool
     label: str = "library"
     margin: float = 0.0
     hold: float = 0.0
     progress: float = 0.0
     labels: tuple[str, ...] = ()
     runs: Count = 0
-    revision: Count = 0
     elapsed_s: float = 0.0
-    error: str = ""

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import msgspec
 
 from pft import Trajectory, codec
 from pft.recording import demos_from_dicts
 
-from .base import Count, Message
+from .base import Count, Message, Reply
 
 
 class TaskMessage(Message, frozen=True, omit_defaults=True):
@@ -42,28 +42,16 @@ class DemosMessage(Message, frozen=True):
         return demos_from_dicts(self.demos, "demos.demos")
 
 
-CHANGE_ACTIONS = ("put", "delete")
-
-
 class ChangeNotice(Message, frozen=True):
     """Published on ``pft/library/changed`` after every committed write (README "changed")."""
 
     what: ClassVar[str] = "changed"
     label: str
-    action: str
+    action: Literal["put", "delete"]
     revision: Count
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.action not in CHANGE_ACTIONS:
-            raise ValueError(f".action: expected 'put' or 'delete', got {self.action!r}")
 
-
-class Ack(Message, frozen=True, omit_defaults=True):
+class Ack(Reply, frozen=True):
     """Reply to a write query: ``{"v":1,"ok":true,"label","revision"}`` or ``{"v":1,"ok":false,"error"}``."""
 
     what: ClassVar[str] = "ack"
-    ok: bool
-    label: str = ""
-    revision: Count = 0
-    error: str = ""
