@@ -35,7 +35,8 @@ def test_first_setpoint_is_the_planned_first_sample(ball):
         assert np.allclose(first[key], planned[key], atol=1e-9), key
     assert abs(abs(np.dot(first["q"], planned["q"])) - 1.0) < 1e-9   # the same rotation (q ~ -q)
     assert first["t"] == planned["t"] == 0.0 and first["gripper"] is None
-    schema.CommandMessage("wam1", 1, 0, **first)   # a valid command as it stands
+    command = schema.CommandMessage("wam1", 1, 0, **first)
+    assert schema.decode(schema.encode(command), schema.CommandMessage) == command   # valid as the driver decodes it
 
 
 def test_no_first_setpoint_before_a_plan_that_could_be_refused(ball):

@@ -17,16 +17,23 @@ MAX_ENVS = 10_000   # environments pre-learned per request: beyond, one request 
 Envs = Annotated[int, msgspec.Meta(ge=1, le=MAX_ENVS)]
 
 
-class _Learning(Message, frozen=True, omit_defaults=True, dict=True):
+class _Request(Message, frozen=True, kw_only=True, omit_defaults=True):
+    """The options of every learner request: ``n_envs`` environments pre-learned per task, the ``seed``, and the
+    ``request`` its progress is published under."""
+
+    chunks: ClassVar[tuple[str, ...]] = ("request",)
+    n_envs: Envs = 100
+    seed: Count | None = None
+    request: str | None = None
+
+
+class _Learning(_Request, frozen=True, dict=True):
     """The fields both learn requests carry (README "learn")."""
 
     chunks: ClassVar[tuple[str, ...]] = ("label", "request")
     max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
     label: str
     documents: tuple[Demo, ...] = msgspec.field(name="demos")
-    n_envs: Envs = 100
-    seed: Count | None = None
-    request: str | None = None
 
     @classmethod
     def of(cls, label: str, demos: tuple[Trajectory, ...] | list[Trajectory], **options: Any) -> Any:
@@ -133,17 +140,13 @@ MAX_FOLDS = 100    # calibration folds: each relearns the whole library
 Folds = Annotated[int, msgspec.Meta(ge=2, le=MAX_FOLDS)]
 
 
-class CalibrateRequest(Message, frozen=True, omit_defaults=True):
+class CalibrateRequest(_Request, frozen=True):
     """Query payload on ``pft/learn/calibrate``: calibrate the library's decision rule from its stored
     demonstrations (:func:`pft.decision.calibrate_library`; README "learn calibrate")."""
 
     what: ClassVar[str] = "calibrate"
-    chunks: ClassVar[tuple[str, ...]] = ("request",)
     label: ClassVar[str] = "library"   # what the learner's errors and progress name: the whole library
     folds: Folds = 5
-    n_envs: Envs = 100
-    seed: Count | None = None
-    request: str | None = None
 
 
 class CalibrateReply(Reply, frozen=True):
