@@ -113,14 +113,20 @@ def _members(node: Any) -> list[Any]:
     return [node]
 
 
+def _children(node: Any, segment: str | int) -> list[Any]:
+    """The types at ``segment`` inside ``node``: a Struct's field, a map's value, a list's item."""
+    if isinstance(node, msgspec.inspect.StructType):
+        return [f.type for f in node.fields if f.encode_name == segment]
+    if isinstance(node, msgspec.inspect.DictType):
+        return [node.value_type]
+    return [node.item_type] if hasattr(node, "item_type") else []
+
+
 def _allowed(type_: Any, segments: list[str | int]) -> list[Any]:
     """The values of the ``Literal`` at ``segments`` of ``type_``: msgspec's enum error does not list them."""
     nodes = _members(msgspec.inspect.type_info(type_))
-    for s in segments:
-        children = [[f.type for f in n.fields if f.encode_name == s] if isinstance(n, msgspec.inspect.StructType)
-                    else [n.value_type] if isinstance(n, msgspec.inspect.DictType)
-                    else [getattr(n, "item_type", None)] for n in nodes]
-        nodes = [m for c in children for t in c if t is not None for m in _members(t)]
+    for segment in segments:
+        nodes = [m for n in nodes for child in _children(n, segment) for m in _members(child)]
     return [v for n in nodes if isinstance(n, msgspec.inspect.LiteralType) for v in n.values]
 
 

@@ -241,6 +241,40 @@ def test_state_number_out_of_range_is_a_payload_error():
         schema.decode_state(b'{"v":1,"t":1' + b"0" * 400 + b',"effector":{"p":[1,2]}}', robot="r1")
 
 
+_VALID = {
+    schema.CommandMessage: {"v": 1, "robot": "a", "execution": 0, "seq": 0, "t": 0, "p": [0, 0, 0], "q": [1, 0, 0, 0]},
+    schema.ExecutionEvent: {"v": 1, "robot": "a", "execution": 0, "label": "x", "event": "done", "t": 0},
+    schema.ChangeNotice: {"v": 1, "label": "a", "action": "put", "revision": 1},
+    schema.Supervision: {"v": 1, "id": "a", "pid": 1, "services": [{"name": "n", "state": "running"}]},
+    schema.LearnPlanReply: {"v": 1, "ok": True, "trials": [{"trial": 0, "keyframes": [], "confidence": 0.5,
+                                                            "status": "pending"}]},
+    schema.ExecuteRequest: {"v": 1, "from": "now", "obstacles": [{"p": [1, 2, 3], "size": [1]}]},
+}
+
+
+@pytest.mark.parametrize("type_, change, match", [
+    (schema.CommandMessage, lambda d: d.update(mode="fly"),
+     r"^command\.mode: expected one of \['hold', 'stop', 'track'\], got 'fly'$"),
+    (schema.CommandMessage, lambda d: d.update(p=[0, 0]), r"^command\.p: expected a list of length >= 3$"),
+    (schema.CommandMessage, lambda d: d.update(stiffness=[0] * 10), r"^command\.stiffness: expected a list of length <= 9"),
+    (schema.CommandMessage, lambda d: d.update(rotational_stiffness=[0, -1, 0]), r"^command\.rotational_stiffness\[1\]: "),
+    (schema.ExecutionEvent, lambda d: d.update(event="boom"), r"^execution\.event: expected one of \[.*'done'.*\], got"),
+    (schema.ChangeNotice, lambda d: d.update(action="x"), r"^changed\.action: expected one of \['delete', 'put'\]"),
+    (schema.Supervision, lambda d: d["services"][0].update(state="dead"), r"^supervisor\.services\[0\]\.state: expected"),
+    (schema.LearnPlanReply, lambda d: d["trials"][0].update(status="meh"), r"^learned_plan\.trials\[0\]\.status: "),
+    (schema.LearnPlanReply, lambda d: d["trials"][0].update(confidence=1.5),
+     r"^learned_plan\.trials\[0\]\.confidence: expected a number <= 1"),
+    (schema.ExecuteRequest, lambda d: d.update({"from": "later"}), r"^execute\.from: expected one of \['now', 'start'\]"),
+    (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(p=[1, 2]), r"^execute\.obstacles\[0\]\.p: expected a list"),
+])
+def test_literals_and_lengths_are_msgspecs_checks_naming_the_field(type_, change, match):
+    doc = json.loads(json.dumps(_VALID[type_]))
+    schema.decode(json.dumps(doc), type_)
+    change(doc)
+    with pytest.raises(schema.PayloadError, match=match):
+        schema.decode(json.dumps(doc), type_)
+
+
 def test_only_state_and_episode_match_the_recognizers_one_subscription():
     # the recognizer takes both through one subscription (one queue keeps their order)
     import zenoh
