@@ -114,9 +114,10 @@ def plan_reply(result: PlanLearning, *, stored: bool, seed: int, revision: int,
     trials = tuple(schema.PlanTrialMessage(t.trial, tuple(int(k) for k in t.keyframes), float(t.confidence),
                                            t.status, t.method) for t in result.trials)
     fractions = tuple(tuple(float(x) for x in row) for row in result.vote.fractions)
-    return schema.LearnPlanReply(stored, result.vote.sequence, result.sequence, result.new_activities,
-                                 schema.Votes(result.vote.labels, fractions), trials, seed, elapsed_s, ok=True,
-                                 label=result.entry.label, revision=revision)
+    return schema.LearnPlanReply(ok=True, label=result.entry.label, stored=stored, voted=result.vote.sequence,
+                                 sequence=result.sequence, new_activities=result.new_activities,
+                                 votes=schema.Votes(result.vote.labels, fractions), trials=trials, seed=seed,
+                                 revision=revision, elapsed_s=elapsed_s)
 
 
 @dataclass(frozen=True)
@@ -177,8 +178,8 @@ class LearnerService:
         except (ValueError, TypeError, KeyError, client.ServiceError) as exc:
             self.node.count("failed")
             log.warning("learning %r failed: %s", request.label, exc)
-            reply(query, endpoint.key, schema.encode(endpoint.reply(False, request.label, error=str(exc),
-                                                      elapsed_s=time.perf_counter() - start)))
+            reply(query, endpoint.key, schema.encode(endpoint.reply(ok=False, label=request.label, error=str(exc),
+                                                                    elapsed_s=time.perf_counter() - start)))
         except Exception as exc:
             self.node.count("failed")
             log.exception("learning %r crashed", request.label)
@@ -198,8 +199,9 @@ class LearnerService:
         entry = TaskLibrary().learn_activity(request.label, demos, n_envs=request.n_envs, rng=request.seed,
                                              progress=self._progress(request))
         ack = self._store(entry, docs)
-        out = schema.LearnReply(entry.n_demos, tuple(relevant_names(entry)), str(entry.features),
-                                time.perf_counter() - start, ok=True, label=request.label, revision=ack.revision)
+        out = schema.LearnReply(ok=True, label=request.label, n_demos=entry.n_demos,
+                                relevant=tuple(relevant_names(entry)), features=str(entry.features),
+                                revision=ack.revision, elapsed_s=time.perf_counter() - start)
         self.node.count("learned")
         log.info("learned %r from %d demos in %.2f s (revision %d)", request.label, len(demos),
                  out.elapsed_s, ack.revision)

@@ -49,10 +49,10 @@ def test_request_and_reply_round_trip():
     assert back.keyframes == {4: (30, 70, 110)} and back.accept == (3,)
     assert back.demos[0].D["key"].sum() == 3 and back.demos[4].D["key"].sum() == 0   # keyframes travel in D
     assert json.loads(schema.encode(req))["keyframes"] == {"4": [30, 70, 110]}
-    rep = schema.LearnPlanReply(False, ("a", UNKNOWN), ("a", "p.2"), ("p.2",), schema.Votes(("a", UNKNOWN), ((0.75, 0.25), (0.0, 1.0))),
-                                (schema.PlanTrialMessage(0, (40,), 1.0, "keyframed"),
-                                 schema.PlanTrialMessage(1, (38,), 0.25, "pending", "motion_variables")), seed=5,
-                                ok=True, label="p")
+    rep = schema.LearnPlanReply(ok=True, label="p", stored=False, voted=("a", UNKNOWN), sequence=("a", "p.2"),
+                                new_activities=("p.2",), votes=schema.Votes(("a", UNKNOWN), ((0.75, 0.25), (0.0, 1.0))),
+                                trials=(schema.PlanTrialMessage(0, (40,), 1.0, "keyframed"),
+                                        schema.PlanTrialMessage(1, (38,), 0.25, "pending", "motion_variables")), seed=5)
     doc = json.loads(schema.encode(rep))
     assert doc["pending"] == [1] and doc["votes"]["fractions"] == [[0.75, 0.25], [0.0, 1.0]]
     again = schema.decode(schema.encode(rep), schema.LearnPlanReply)

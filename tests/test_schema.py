@@ -172,7 +172,8 @@ def test_task_and_learn_messages():
     doc["demos"][0]["samples"][1]["effector"]["p"] = [1]
     with pytest.raises(schema.PayloadError, match=r"learn\.demos\[0\]\.samples\[1\]\.effector\.p: expected 2 or 3 numbers, got 1"):
         schema.decode(json.dumps(doc).encode(), schema.LearnRequest)
-    reply = schema.LearnReply(5, ("a.b.c",), "tbl", 0.5, ok=True, label="pour", revision=2)
+    reply = schema.LearnReply(ok=True, label="pour", n_demos=5, relevant=("a.b.c",), features="tbl", revision=2,
+                              elapsed_s=0.5)
     assert schema.decode(schema.encode(reply), schema.LearnReply) == reply
 
 
