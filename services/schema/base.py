@@ -89,8 +89,8 @@ def decode(data: Any, type_: type[T]) -> T:
 
 
 class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
-    """The fields of a service's answer to a query: ``ok``, false with ``error`` (a sentence) on failure; ``label``
-    the task it concerns; ``revision`` the library's after it."""
+    """The fields of a service's answer to a query: ``ok``, false with ``error`` (a sentence) on failure;
+    ``label`` the task it concerns; ``revision`` the library's after it."""
 
     ok: bool
     label: str = ""
