@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from scipy.spatial.distance import pdist
+
 from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.channels import DiscreteChannel
 from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
-from pft import progress_prior
+from pft import progress_prior, recognize
 from pft.tube import layout
 
 
@@ -36,10 +38,19 @@ def _tube(rng, n, orientation, velocity=False, channels=False):
                                  has_velocity=velocity, continuous=("force",) if channels else (), discrete=discrete)
 
 
-def _local(tube, obs, grips, inv):
+def _scored_covariance(tube):
+    """The covariances (N, d, d) the recognizer scores ``tube`` with: a velocity tube's positions
+    widened by POSITION_SPREAD of its extent, the largest distance between two of its mean positions."""
+    cov = tube.cov.copy()
+    if tube.has_velocity:
+        cov[:, :3, :3] += np.eye(3) * (recognize.POSITION_SPREAD * pdist(tube.mean[:, :3]).max()) ** 2
+    return cov
+
+
+def _local(tube, obs, grips, inv, log_norm):
     """Distance (N, j) and log density (N, j) of observations ``obs (j, d)`` with discrete values
-    ``grips (j,)`` at every tube step with the inverse covariances ``inv (N, d, d)``, written out
-    from the definitions."""
+    ``grips (j,)`` at every tube step with the inverse covariances ``inv (N, d, d)`` and log
+    normalizers ``log_norm (N,)``, written out from the definitions."""
     delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j, d)
     if tube.has_orientation:
         q = slice(layout(3, tube.has_velocity, False)[1], layout(3, tube.has_velocity, False)[1] + 4)
@@ -47,7 +58,7 @@ def _local(tube, obs, grips, inv):
         delta[..., q] = np.where(flip[..., None], -obs[None, :, q], obs[None, :, q]) - tube.mean[:, None, q]
     c0 = tube.n_channels - len(tube.continuous)
     c2 = np.sum(delta[..., :c0] ** 2, axis=2) + np.sum((delta[..., c0:] * tube.channel_scale) ** 2, axis=2)
-    g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, inv, delta)
+    g = log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, inv, delta)
     for ch in tube.discrete:
         slots = [ch.slot(v) for v in grips]
         indicator = np.eye(len(ch.values) + 1)[slots]                  # (j, V + 1)
@@ -82,8 +93,11 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
         rests += rest   # steps, whatever the labels' n*
         for lb in labels:
             tube = tubes[lb]
-            inv = tube.inv.astype(np.float32).astype(float) if float32_inverse else tube.inv
-            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv)
+            cov = _scored_covariance(tube)
+            inv = np.linalg.inv(cov)
+            inv = inv.astype(np.float32).astype(float) if float32_inverse else inv
+            log_norm = -0.5 * np.linalg.slogdet(2 * np.pi * cov)[1]
+            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv, log_norm)
             p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
             p = p / p.max()
             lo = 0 if j == 0 or back >= 1 else max(0, int(furthest[lb]) - int(back * tube.n_steps))
