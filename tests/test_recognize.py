@@ -69,7 +69,7 @@ def _local(tube, obs, grips, inv, log_norm):
 
 
 def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf,
-               rest_speed=0.0):
+               rest_speed=0.0, prior="thesis"):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
     furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
     the tube's mean steps per second further than at the last sample), full DTW, mean log density on
@@ -77,7 +77,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
     ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
     later scores above its whole tube's DTW.
-    ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
+    ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it. ``prior``: the progress prior
+    log((n* + 1)/N) (``"thesis"``) or the elapsed time's log density at n* up to −½ log 2π (``"time"``)."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
@@ -98,8 +99,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             inv = inv.astype(np.float32).astype(float) if float32_inverse else inv
             log_norm = -0.5 * np.linalg.slogdet(2 * np.pi * cov)[1]
             c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv, log_norm)
-            p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
-            p = p / p.max()
+            log_p = -0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2 - np.log(tube.time_std)
+            p = np.exp(log_p) / np.exp(log_p).max()
             lo = 0 if j == 0 or back >= 1 else max(0, int(furthest[lb]) - int(back * tube.n_steps))
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
                 n_star = lo + int(np.argmin(c[lo:, j] / p[lo:]))
@@ -109,21 +110,25 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             furthest[lb] = max(furthest[lb] if j else 0.0, min(n_star, reach))
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
-            ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
+            progress = np.log((n_star + 1) / tube.n_steps) if prior == "thesis" else log_p[n_star]
+            ll[lb] = mean_g + np.log(counts[lb] / total) + progress
             if rest and n_star >= progress_prior.REST_FROM * tube.n_steps:
                 path = backtrack(accumulate(c))
-                ll[lb] = min(ll[lb], float(np.mean(g[path[:, 0], path[:, 1]])) + np.log(counts[lb] / total))
+                whole = 0.0 if prior == "thesis" else log_p[-1]
+                ll[lb] = min(ll[lb], float(np.mean(g[path[:, 0], path[:, 1]])) + np.log(counts[lb] / total) + whole)
             matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
         out.append((ll, matched))
     return out, held, rests
 
 
-@pytest.mark.parametrize("progress, pace", [("free", None), ("monotone", None), ("paced", 0.4)])
+@pytest.mark.parametrize("progress, pace, prior", [("free", None, "thesis"), ("monotone", None, "thesis"),
+                                                  ("paced", 0.4, "thesis"), ("monotone", None, "time"),
+                                                  ("paced", 0.4, "time")])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
-def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, monkeypatch):
+def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, prior, monkeypatch):
     if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
         monkeypatch.setattr(progress_prior, "PACE", pace)
         monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
@@ -131,7 +136,7 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
-    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress)
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress, prior=prior)
     back, bound = progress_prior.back_share(progress), progress_prior.pace_bound(progress)
     ref_tube = tubes["a"]
     n_obs = 30
@@ -148,9 +153,9 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
     rest_speed = rec._stack.rest_speed
     expected, held, rests = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound,
-                                rest_speed=rest_speed)
+                                       rest_speed=rest_speed, prior=prior)
     stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
-                           pace=bound, rest_speed=rest_speed)
+                              pace=bound, rest_speed=rest_speed, prior=prior)
     assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
