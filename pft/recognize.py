@@ -122,7 +122,7 @@ def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndar
     return result
 
 
-def widened(tube: FlowTube, spread: float = POSITION_SPREAD) -> FlowTube:
+def widened(tube: FlowTube, spread: float) -> FlowTube:
     """``tube`` as the recognizer scores it: with velocity channels, ``(spread · extent)²`` (position
     units², :attr:`pft.tube.FlowTube.extent`) added to the variance of each position dimension at
     every step; without, ``tube`` itself."""
@@ -219,7 +219,7 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        stack = stack_tubes([widened(t) for t in tubes.values()], log_count, self.prior)
+        stack = stack_tubes([widened(t, POSITION_SPREAD) for t in tubes.values()], log_count, self.prior)
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
