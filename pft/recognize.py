@@ -29,14 +29,16 @@ the execution has run: all tasks are stacked into padded arrays
 (:func:`pft.tube_stack.stack_tubes`) and updated in one compiled call,
 :func:`pft._kernels.step`, the only implementation of the update.
 
-Position spread (deviation from the thesis): the kernel scores each velocity tube with
-:data:`POSITION_SPREAD` of its extent added to the standard deviation of every position
-dimension, at every step (:func:`widened`). A position error persists from sample to sample
-(a motion drawn a few millimetres off its tube stays off for its first fifth), a velocity error
-does not, so at the tubes' floors the per-sample position densities count one offset over and
-over, and where two tubes share their start the one whose mean start lies nearer decides the
-first samples. Widened, the shape's velocity decides them. Tubes without velocity channels
-have no evidence that is free of the offset and are scored as learned.
+Position spread (deviation from the thesis): the kernel scores velocity tubes with
+``(POSITION_SPREAD · Ē)²`` added to the variance of every position dimension at every step,
+Ē the mean extent of the recognizer's tubes (:func:`scored`). Where a motion is drawn, against
+where its tube is placed, is uncertain by about as much whatever the task, so the spread is one
+for all tubes, in the scene's scale. A position error persists from sample to sample (a motion
+drawn a few millimetres off its tube stays off), a velocity error does not: at the tubes' floors
+the per-sample position densities count one offset over and over, and where two tubes share
+their start the one whose mean start lies nearer decides the first samples. Widened, the
+shape's velocity decides them. Tubes without velocity channels have no evidence free of the
+offset and are scored as learned.
 
 Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``, or with ``prior="time"`` the
 elapsed time's log density at n* in place of the second term (:mod:`pft.progress_prior`). Unknown: each
@@ -60,7 +62,7 @@ from .trajectory import State, Trajectory
 from .tube import FlowTube
 
 TAU = -1000.0
-POSITION_SPREAD = 0.1   # share of a velocity tube's extent added to its positions' std (nested LASA validation)
+POSITION_SPREAD = 0.1   # std added to velocity tubes' positions, as a share of the tubes' mean extent
 HISTORY_CAPACITY = 64   # initial samples of the velocity ring (doubled when a stream needs more)
 _FLOAT = np.dtype(np.float64)
 
@@ -122,15 +124,21 @@ def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndar
     return result
 
 
-def widened(tube: FlowTube, spread: float) -> FlowTube:
-    """``tube`` as the recognizer scores it: with velocity channels, ``(spread · extent)²`` (position
-    units², :attr:`pft.tube.FlowTube.extent`) added to the variance of each position dimension at
-    every step; without, ``tube`` itself."""
-    if not tube.has_velocity or spread == 0.0:
-        return tube
+def scored(tubes: list[FlowTube], spread: float) -> list[FlowTube]:
+    """``tubes`` as the recognizer scores them: velocity tubes with ``(spread · Ē)²`` (position units²)
+    added to the variance of each position dimension at every step, Ē the mean of their
+    :attr:`pft.tube.FlowTube.extent`; tubes without velocity channels as they are."""
+    if spread == 0.0 or not tubes[0].has_velocity:   # the recognizer's tubes share one layout
+        return tubes
+    var = (spread * float(np.mean([t.extent for t in tubes]))) ** 2
+    return [_widened(t, var) for t in tubes]
+
+
+def _widened(tube: FlowTube, var: float) -> FlowTube:
+    """``tube`` with ``var`` added to the variance of each position dimension at every step."""
     cov = np.array(tube.cov)
     dims = np.arange(tube.n_dims)
-    cov[:, dims, dims] += (spread * tube.extent) ** 2
+    cov[:, dims, dims] += var
     return FlowTube.from_moments(tube.mean, cov, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
                                  has_orientation=tube.has_orientation, n_demos=tube.n_demos, regularized=True,
                                  has_velocity=True, continuous=tube.continuous, discrete=tube.discrete,
@@ -219,7 +227,7 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        stack = stack_tubes([widened(t, POSITION_SPREAD) for t in tubes.values()], log_count, self.prior)
+        stack = stack_tubes(scored(list(tubes.values()), POSITION_SPREAD), log_count, self.prior)
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)

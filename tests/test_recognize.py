@@ -38,12 +38,14 @@ def _tube(rng, n, orientation, velocity=False, channels=False):
                                  has_velocity=velocity, continuous=("force",) if channels else (), discrete=discrete)
 
 
-def _scored_covariance(tube):
-    """The covariances (N, d, d) the recognizer scores ``tube`` with: a velocity tube's positions
-    widened by POSITION_SPREAD of its extent, the largest distance between two of its mean positions."""
+def _scored_covariance(tube, tubes):
+    """The covariances (N, d, d) the recognizer scores ``tube`` of ``tubes`` with: a velocity tube's
+    positions widened by POSITION_SPREAD of the tubes' mean extent (the largest distance between two
+    of a tube's mean positions)."""
     cov = tube.cov.copy()
     if tube.has_velocity:
-        cov[:, :3, :3] += np.eye(3) * (recognize.POSITION_SPREAD * pdist(tube.mean[:, :3]).max()) ** 2
+        extent = np.mean([pdist(t.mean[:, :3]).max() for t in tubes.values()])
+        cov[:, :3, :3] += np.eye(3) * (recognize.POSITION_SPREAD * extent) ** 2
     return cov
 
 
@@ -94,7 +96,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
         rests += rest   # steps, whatever the labels' n*
         for lb in labels:
             tube = tubes[lb]
-            cov = _scored_covariance(tube)
+            cov = _scored_covariance(tube, tubes)
             inv = np.linalg.inv(cov)
             inv = inv.astype(np.float32).astype(float) if float32_inverse else inv
             log_norm = -0.5 * np.linalg.slogdet(2 * np.pi * cov)[1]
