@@ -45,7 +45,7 @@ from benchmarks import earliness
 from benchmarks.report import Report, Table
 from pft.datasets.lasa import ENV_SCALE, ENV_TRANSLATION
 
-METHODS = ("pft", "pft_free", "pft_time", "dtw", "euclid", "hmm", "hmm_vel", "teaser")   # also "pft_novel": without velocity
+METHODS = ("pft", "pft_free", "pft_time", "pft_spread", "dtw", "euclid", "hmm", "hmm_vel", "teaser")   # also "pft_novel": without velocity
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
@@ -58,6 +58,8 @@ TEASER_ESTIMATOR = "knn"
 # LASA has one static goal, and every environment selects all six training demos (n_similar ≥ 6), so
 # each shape gets one tube whatever n_envs is; a handful of environments only keeps learning cheap.
 N_ENVS = 6
+# pft_spread's position_spread (pft.recognize): the best spread tried on each fold's training demos, left out one by one
+SPREAD = 0.1
 N_WORST = 6
 ENVS = ("clean", "random")
 ENV_STREAM = 11            # random environments draw from their own stream of the seed
@@ -79,10 +81,10 @@ class Run:
 
 class PftMethod:
     """pft: learn every shape as an activity, recognize with :class:`pft.Recognizer` under the options
-    ``scoring`` (``prior``, ``progress``); its decision rule is calibrated on :data:`DECISION_FOLDS` folds
+    ``scoring`` (``prior``, ``progress``, ``position_spread``); its decision rule is calibrated on :data:`DECISION_FOLDS` folds
     of the training demonstrations and stored in the library."""
 
-    def __init__(self, *, n_envs: int, velocity: bool = True, **scoring: str) -> None:
+    def __init__(self, *, n_envs: int, velocity: bool = True, **scoring: str | float) -> None:
         self.n_envs, self.velocity, self.scoring = n_envs, velocity, scoring
         self.rules: list[str] = []
 
@@ -184,6 +186,7 @@ def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean", quick: b
         "pft": lambda: PftMethod(n_envs=n_envs),
         "pft_free": lambda: PftMethod(n_envs=n_envs, progress="free"),
         "pft_time": lambda: PftMethod(n_envs=n_envs, prior="time"),
+        "pft_spread": lambda: PftMethod(n_envs=n_envs, position_spread=SPREAD),
         "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
         "teaser": lambda: TeaserMethod(frame, TEASER_POINTS[quick]),
         "dtw": lambda: BaselineMethod(lambda rng: DTWNearest(), frame),

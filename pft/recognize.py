@@ -29,16 +29,16 @@ the execution has run: all tasks are stacked into padded arrays
 (:func:`pft.tube_stack.stack_tubes`) and updated in one compiled call,
 :func:`pft._kernels.step`, the only implementation of the update.
 
-Position spread (deviation from the thesis): the kernel scores velocity tubes with
-``(POSITION_SPREAD · Ē)²`` added to the variance of every position dimension at every step,
-Ē the mean extent of the recognizer's tubes (:func:`scored`). Where a motion is drawn, against
-where its tube is placed, is uncertain by about as much whatever the task, so the spread is one
-for all tubes, in the scene's scale. A position error persists from sample to sample (a motion
-drawn a few millimetres off its tube stays off), a velocity error does not: at the tubes' floors
-the per-sample position densities count one offset over and over, and where two tubes share
-their start the one whose mean start lies nearer decides the first samples. Widened, the
-shape's velocity decides them. Tubes without velocity channels have no evidence free of the
-offset and are scored as learned.
+Position spread (on request, ``position_spread=s``; deviation from the thesis): the kernel
+scores velocity tubes with ``(s · Ē)²`` added to the variance of every position dimension at
+every step, Ē the mean extent of the recognizer's tubes (:func:`scored`), one spread for all
+tubes, in the scene's scale. A position error persists from sample to sample (a motion drawn a
+few millimetres off its tube stays off), a velocity error does not: at the tubes' floors the
+per-sample position densities count one offset over and over, and where two tubes share their
+start the one whose mean start lies nearer decides the first samples (LASA's Sharpc and
+CShape). Widened, the shape's velocity decides them. It is not the default: where the start
+position tells the tasks apart (world2d's static environment) it delays the decisions.
+Tubes without velocity channels have no evidence free of the offset and are scored as learned.
 
 Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``, or with ``prior="time"`` the
 elapsed time's log density at n* in place of the second term (:mod:`pft.progress_prior`). Unknown: each
@@ -62,7 +62,6 @@ from .trajectory import State, Trajectory
 from .tube import FlowTube
 
 TAU = -1000.0
-POSITION_SPREAD = 0.1   # std added to velocity tubes' positions, as a share of the tubes' mean extent
 HISTORY_CAPACITY = 64   # initial samples of the velocity ring (doubled when a stream needs more)
 _FLOAT = np.dtype(np.float64)
 
@@ -158,12 +157,14 @@ class Recognizer:
     prior : progress prior, ``"thesis"`` or ``"time"`` (see :mod:`pft.progress_prior`)
     progress : matched progress, ``"free"`` (the thesis), ``"monotone"`` or ``"paced"`` (see :mod:`pft.progress_prior`)
     decision : pft.decision.DecisionRule, optional: each result then says whether its best label is safe
+    position_spread : float ≥ 0, std added to velocity tubes' positions as a share of the tubes' mean
+        extent (0: as learned, the thesis)
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, tau: float = TAU,
                  labels: list[str] | None = None, rule: str = open_set.DEFAULT_RULE,
                  prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None,
-                 progress: str = progress_prior.DEFAULT_PROGRESS) -> None:
+                 progress: str = progress_prior.DEFAULT_PROGRESS, position_spread: float = 0.0) -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"library: expected a TaskLibrary, got {type(library).__name__}")
         if len(library) == 0:
@@ -171,7 +172,7 @@ class Recognizer:
         self._library = library
         self._entry = None
         self.rule = rule
-        self._options(prior, decision, progress)
+        self._options(prior, decision, progress, position_spread)
         tubes = library.tubes_from_here(initial_state, labels)
         counts = library.counts()
         self._calibrations = [library[lb].calibration for lb in tubes]
@@ -182,7 +183,7 @@ class Recognizer:
                    tau: float = TAU, rule: str = open_set.DEFAULT_RULE,
                    calibrations: Mapping[str, open_set.Calibration] | None = None,
                    prior: str = progress_prior.DEFAULT_PRIOR, decision: DecisionRule | None = None,
-                   progress: str = progress_prior.DEFAULT_PROGRESS) -> "Recognizer":
+                   progress: str = progress_prior.DEFAULT_PROGRESS, position_spread: float = 0.0) -> "Recognizer":
         """A recognizer over given tubes; ``counts`` are the training counts #ℓ (equal by default);
         ``calibrations`` the open-set tests of some labels (the others take the thesis' test)."""
         if not tubes:
@@ -191,7 +192,7 @@ class Recognizer:
         self._library = None
         self._entry = None
         self.rule = rule
-        self._options(prior, decision, progress)
+        self._options(prior, decision, progress, position_spread)
         calibrations = dict(calibrations or {})
         stray = sorted(set(calibrations) - set(tubes))
         if stray or not all(isinstance(c, open_set.Calibration) for c in calibrations.values()):
@@ -205,8 +206,11 @@ class Recognizer:
         self._setup(dict(tubes), counts, tau)
         return self
 
-    def _options(self, prior: str, decision: DecisionRule | None, progress: str) -> None:
+    def _options(self, prior: str, decision: DecisionRule | None, progress: str, position_spread: float) -> None:
         progress_prior.prior_code(prior)
+        if not (isinstance(position_spread, (int, float)) and 0.0 <= position_spread < np.inf):
+            raise ValueError(f"position_spread: expected a finite share ≥ 0, got {position_spread!r}")
+        self.position_spread = float(position_spread)
         self.prior = prior
         self.progress = progress
         self._back = progress_prior.back_share(progress)
@@ -227,7 +231,7 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        stack = stack_tubes(scored(list(tubes.values()), POSITION_SPREAD), log_count, self.prior)
+        stack = stack_tubes(scored(list(tubes.values()), self.position_spread), log_count, self.prior)
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)

@@ -11,7 +11,7 @@ from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.channels import DiscreteChannel
 from pft.dtw import accumulate, backtrack
 from pft.geometry import axis_angle, qmul
-from pft import progress_prior, recognize
+from pft import progress_prior
 from pft.tube import layout
 
 
@@ -38,14 +38,14 @@ def _tube(rng, n, orientation, velocity=False, channels=False):
                                  has_velocity=velocity, continuous=("force",) if channels else (), discrete=discrete)
 
 
-def _scored_covariance(tube, tubes):
+def _scored_covariance(tube, tubes, spread):
     """The covariances (N, d, d) the recognizer scores ``tube`` of ``tubes`` with: a velocity tube's
-    positions widened by POSITION_SPREAD of the tubes' mean extent (the largest distance between two
-    of a tube's mean positions)."""
+    positions widened by ``spread`` of the tubes' mean extent (the largest distance between two of a
+    tube's mean positions)."""
     cov = tube.cov.copy()
     if tube.has_velocity:
         extent = np.mean([pdist(t.mean[:, :3]).max() for t in tubes.values()])
-        cov[:, :3, :3] += np.eye(3) * (recognize.POSITION_SPREAD * extent) ** 2
+        cov[:, :3, :3] += np.eye(3) * (spread * extent) ** 2
     return cov
 
 
@@ -71,7 +71,7 @@ def _local(tube, obs, grips, inv, log_norm):
 
 
 def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf,
-               rest_speed=0.0, prior="thesis"):
+               rest_speed=0.0, prior="thesis", spread=0.0):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
     furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
     the tube's mean steps per second further than at the last sample), full DTW, mean log density on
@@ -80,7 +80,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
     later scores above its whole tube's DTW.
     ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it. ``prior``: the progress prior
-    log((n* + 1)/N) (``"thesis"``) or the elapsed time's log density at n* up to −½ log 2π (``"time"``)."""
+    log((n* + 1)/N) (``"thesis"``) or the elapsed time's log density at n* up to −½ log 2π (``"time"``). ``spread``: the recognizer's ``position_spread``."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
@@ -96,7 +96,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
         rests += rest   # steps, whatever the labels' n*
         for lb in labels:
             tube = tubes[lb]
-            cov = _scored_covariance(tube, tubes)
+            cov = _scored_covariance(tube, tubes, spread)
             inv = np.linalg.inv(cov)
             inv = inv.astype(np.float32).astype(float) if float32_inverse else inv
             log_norm = -0.5 * np.linalg.slogdet(2 * np.pi * cov)[1]
@@ -124,13 +124,13 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     return out, held, rests
 
 
-@pytest.mark.parametrize("progress, pace, prior", [("free", None, "thesis"), ("monotone", None, "thesis"),
-                                                  ("paced", 0.4, "thesis"), ("monotone", None, "time"),
-                                                  ("paced", 0.4, "time")])
+@pytest.mark.parametrize("progress, pace, prior, spread", [
+    ("free", None, "thesis", 0.0), ("monotone", None, "thesis", 0.0), ("paced", 0.4, "thesis", 0.0),
+    ("monotone", None, "time", 0.0), ("paced", 0.4, "time", 0.1), ("monotone", None, "thesis", 0.1)])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
-def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, prior, monkeypatch):
+def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, prior, spread, monkeypatch):
     if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
         monkeypatch.setattr(progress_prior, "PACE", pace)
         monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
@@ -138,7 +138,7 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
-    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress, prior=prior)
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress, prior=prior, position_spread=spread)
     back, bound = progress_prior.back_share(progress), progress_prior.pace_bound(progress)
     ref_tube = tubes["a"]
     n_obs = 30
@@ -155,9 +155,9 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
     rest_speed = rec._stack.rest_speed
     expected, held, rests = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound,
-                                       rest_speed=rest_speed, prior=prior)
+                                       rest_speed=rest_speed, prior=prior, spread=spread)
     stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
-                              pace=bound, rest_speed=rest_speed, prior=prior)
+                              pace=bound, rest_speed=rest_speed, prior=prior, spread=spread)
     assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
