@@ -253,10 +253,39 @@ def test_bad_input_is_rejected():
         Recognizer.from_tubes({"a": _tube(rng, 5, False), "b": _tube(rng, 5, True)})
     with pytest.raises(ValueError, match="no tasks"):
         Recognizer(TaskLibrary(), State.from_arrays(0.0, [[0.0, 0.0]]))
+    for spread in (-0.1, float("nan"), float("inf"), "0.1"):
+        with pytest.raises(ValueError, match="position_spread"):
+            Recognizer.from_tubes({"a": _tube(rng, 5, False)}, position_spread=spread)
     tiny = FlowTube.from_moments(np.zeros((2, 3)), np.broadcast_to(1e-40 * np.eye(3), (2, 3, 3)), [0.0, 1.0],
                                  [1.0, 1.0], n_dims=3, has_orientation=False, regularized=True)
     with pytest.raises(ValueError, match="tubes: inverse covariances beyond float32's range"):
         Recognizer.from_tubes({"a": tiny})
+
+
+def test_position_spread_widens_velocity_tubes_only_and_keeps_a_library_recognizer_on_reset():
+    """The spread is one for all tubes (a share of their mean extent), leaves tubes without velocity
+    channels as learned, and a recognizer of a library applies it again to the tubes of a new state."""
+    rng = np.random.default_rng(6)
+    tubes = {"a": _tube(rng, 12, False, velocity=True), "b": _tube(rng, 7, False, velocity=True)}
+    extent = np.mean([t.extent for t in tubes.values()])
+    stack = Recognizer.from_tubes(tubes, position_spread=0.2)._stack
+    plain = Recognizer.from_tubes(tubes)._stack
+    assert np.all(stack.log_norm < plain.log_norm)
+    widened = tubes["b"].cov[0].copy()
+    widened[:3, :3] += np.eye(3) * (0.2 * extent) ** 2
+    assert stack.log_norm[1, 0] == pytest.approx(-0.5 * np.linalg.slogdet(2 * np.pi * widened)[1], rel=1e-12)
+    still = {"a": _tube(rng, 12, False), "b": _tube(rng, 7, False)}
+    assert np.array_equal(Recognizer.from_tubes(still, position_spread=0.2)._stack.log_norm,
+                          Recognizer.from_tubes(still)._stack.log_norm)
+    lib = TaskLibrary()
+    lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 4, rng), n_envs=2, rng=0, velocity=True)
+    lib.learn_activity("up", _line_demos(np.array([0.0, 2.0]), 4, rng), n_envs=2, rng=0, velocity=True)
+    test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
+    rec = Recognizer(lib, test.initial_state(), position_spread=0.1)
+    first = rec._stack.log_norm.copy()
+    rec.reset(test.initial_state())
+    assert rec.position_spread == 0.1 and np.array_equal(rec._stack.log_norm, first)
+    assert not np.array_equal(first, Recognizer(lib, test.initial_state())._stack.log_norm)
 
 
 def test_reset_starts_a_new_episode():
