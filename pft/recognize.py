@@ -39,6 +39,7 @@ start the one whose mean start lies nearer decides the first samples (LASA's Sha
 CShape). Widened, the shape's velocity decides them. It is not the default: where the start
 position tells the tasks apart (world2d's static environment) it delays the decisions.
 Tubes without velocity channels have no evidence free of the offset and are scored as learned.
+The open-set calibrations (rule ``"pft"``) are learned on unwidened tubes.
 
 Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``, or with ``prior="time"`` the
 elapsed time's log density at n* in place of the second term (:mod:`pft.progress_prior`). Unknown: each
