@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from scipy.spatial.distance import pdist
+
 from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.channels import DiscreteChannel
 from pft.dtw import accumulate, backtrack
@@ -36,10 +38,21 @@ def _tube(rng, n, orientation, velocity=False, channels=False):
                                  has_velocity=velocity, continuous=("force",) if channels else (), discrete=discrete)
 
 
-def _local(tube, obs, grips, inv):
+def _scored_covariance(tube, tubes, spread):
+    """The covariances (N, d, d) the recognizer scores ``tube`` of ``tubes`` with: a velocity tube's
+    positions widened by ``spread`` of the tubes' mean extent (the largest distance between two of a
+    tube's mean positions)."""
+    cov = tube.cov.copy()
+    if tube.has_velocity:
+        extent = np.mean([pdist(t.mean[:, :3]).max() for t in tubes.values()])
+        cov[:, :3, :3] += np.eye(3) * (spread * extent) ** 2
+    return cov
+
+
+def _local(tube, obs, grips, inv, log_norm):
     """Distance (N, j) and log density (N, j) of observations ``obs (j, d)`` with discrete values
-    ``grips (j,)`` at every tube step with the inverse covariances ``inv (N, d, d)``, written out
-    from the definitions."""
+    ``grips (j,)`` at every tube step with the inverse covariances ``inv (N, d, d)`` and log
+    normalizers ``log_norm (N,)``, written out from the definitions."""
     delta = obs[None, :, :] - tube.mean[:, None, :]          # (N, j, d)
     if tube.has_orientation:
         q = slice(layout(3, tube.has_velocity, False)[1], layout(3, tube.has_velocity, False)[1] + 4)
@@ -47,7 +60,7 @@ def _local(tube, obs, grips, inv):
         delta[..., q] = np.where(flip[..., None], -obs[None, :, q], obs[None, :, q]) - tube.mean[:, None, q]
     c0 = tube.n_channels - len(tube.continuous)
     c2 = np.sum(delta[..., :c0] ** 2, axis=2) + np.sum((delta[..., c0:] * tube.channel_scale) ** 2, axis=2)
-    g = tube.log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, inv, delta)
+    g = log_norm[:, None] - 0.5 * np.einsum("nji,nik,njk->nj", delta, inv, delta)
     for ch in tube.discrete:
         slots = [ch.slot(v) for v in grips]
         indicator = np.eye(len(ch.values) + 1)[slots]                  # (j, V + 1)
@@ -58,7 +71,7 @@ def _local(tube, obs, grips, inv):
 
 
 def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf,
-               rest_speed=0.0):
+               rest_speed=0.0, prior="thesis", spread=0.0):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
     furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
     the tube's mean steps per second further than at the last sample), full DTW, mean log density on
@@ -66,7 +79,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
     ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
     later scores above its whole tube's DTW.
-    ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it."""
+    ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it. ``prior``: the progress prior
+    log((n* + 1)/N) (``"thesis"``) or the elapsed time's log density at n* up to −½ log 2π (``"time"``). ``spread``: the recognizer's ``position_spread``."""
     labels = list(tubes)
     total = sum(counts.values())
     out = []
@@ -82,10 +96,13 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
         rests += rest   # steps, whatever the labels' n*
         for lb in labels:
             tube = tubes[lb]
-            inv = tube.inv.astype(np.float32).astype(float) if float32_inverse else tube.inv
-            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv)
-            p = np.exp(-0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2) / tube.time_std
-            p = p / p.max()
+            cov = _scored_covariance(tube, tubes, spread)
+            inv = np.linalg.inv(cov)
+            inv = inv.astype(np.float32).astype(float) if float32_inverse else inv
+            log_norm = -0.5 * np.linalg.slogdet(2 * np.pi * cov)[1]
+            c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv, log_norm)
+            log_p = -0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2 - np.log(tube.time_std)
+            p = np.exp(log_p) / np.exp(log_p).max()
             lo = 0 if j == 0 or back >= 1 else max(0, int(furthest[lb]) - int(back * tube.n_steps))
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
                 n_star = lo + int(np.argmin(c[lo:, j] / p[lo:]))
@@ -95,21 +112,25 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             furthest[lb] = max(furthest[lb] if j else 0.0, min(n_star, reach))
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
-            ll[lb] = mean_g + np.log(counts[lb] / total) + np.log((n_star + 1) / tube.n_steps)
+            progress = np.log((n_star + 1) / tube.n_steps) if prior == "thesis" else log_p[n_star]
+            ll[lb] = mean_g + np.log(counts[lb] / total) + progress
             if rest and n_star >= progress_prior.REST_FROM * tube.n_steps:
                 path = backtrack(accumulate(c))
-                ll[lb] = min(ll[lb], float(np.mean(g[path[:, 0], path[:, 1]])) + np.log(counts[lb] / total))
+                whole = 0.0 if prior == "thesis" else log_p[-1]
+                ll[lb] = min(ll[lb], float(np.mean(g[path[:, 0], path[:, 1]])) + np.log(counts[lb] / total) + whole)
             matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
         out.append((ll, matched))
     return out, held, rests
 
 
-@pytest.mark.parametrize("progress, pace", [("free", None), ("monotone", None), ("paced", 0.4)])
+@pytest.mark.parametrize("progress, pace, prior, spread", [
+    ("free", None, "thesis", 0.0), ("monotone", None, "thesis", 0.0), ("paced", 0.4, "thesis", 0.0),
+    ("monotone", None, "time", 0.0), ("paced", 0.4, "time", 0.1), ("monotone", None, "thesis", 0.1)])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
-def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, monkeypatch):
+def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, prior, spread, monkeypatch):
     if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
         monkeypatch.setattr(progress_prior, "PACE", pace)
         monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
@@ -117,7 +138,7 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
-    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress)
+    rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress, prior=prior, position_spread=spread)
     back, bound = progress_prior.back_share(progress), progress_prior.pace_bound(progress)
     ref_tube = tubes["a"]
     n_obs = 30
@@ -134,9 +155,9 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
     rest_speed = rec._stack.rest_speed
     expected, held, rests = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound,
-                                rest_speed=rest_speed)
+                                       rest_speed=rest_speed, prior=prior, spread=spread)
     stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
-                           pace=bound, rest_speed=rest_speed)
+                              pace=bound, rest_speed=rest_speed, prior=prior, spread=spread)
     assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
@@ -232,10 +253,39 @@ def test_bad_input_is_rejected():
         Recognizer.from_tubes({"a": _tube(rng, 5, False), "b": _tube(rng, 5, True)})
     with pytest.raises(ValueError, match="no tasks"):
         Recognizer(TaskLibrary(), State.from_arrays(0.0, [[0.0, 0.0]]))
+    for spread in (-0.1, float("nan"), float("inf"), "0.1"):
+        with pytest.raises(ValueError, match="position_spread"):
+            Recognizer.from_tubes({"a": _tube(rng, 5, False)}, position_spread=spread)
     tiny = FlowTube.from_moments(np.zeros((2, 3)), np.broadcast_to(1e-40 * np.eye(3), (2, 3, 3)), [0.0, 1.0],
                                  [1.0, 1.0], n_dims=3, has_orientation=False, regularized=True)
     with pytest.raises(ValueError, match="tubes: inverse covariances beyond float32's range"):
         Recognizer.from_tubes({"a": tiny})
+
+
+def test_position_spread_widens_velocity_tubes_only_and_keeps_a_library_recognizer_on_reset():
+    """The spread is one for all tubes (a share of their mean extent), leaves tubes without velocity
+    channels as learned, and a recognizer of a library applies it again to the tubes of a new state."""
+    rng = np.random.default_rng(6)
+    tubes = {"a": _tube(rng, 12, False, velocity=True), "b": _tube(rng, 7, False, velocity=True)}
+    extent = np.mean([t.extent for t in tubes.values()])
+    stack = Recognizer.from_tubes(tubes, position_spread=0.2)._stack
+    plain = Recognizer.from_tubes(tubes)._stack
+    assert np.all(stack.log_norm < plain.log_norm)
+    widened = tubes["b"].cov[0].copy()
+    widened[:3, :3] += np.eye(3) * (0.2 * extent) ** 2
+    assert stack.log_norm[1, 0] == pytest.approx(-0.5 * np.linalg.slogdet(2 * np.pi * widened)[1], rel=1e-12)
+    still = {"a": _tube(rng, 12, False), "b": _tube(rng, 7, False)}
+    assert np.array_equal(Recognizer.from_tubes(still, position_spread=0.2)._stack.log_norm,
+                          Recognizer.from_tubes(still)._stack.log_norm)
+    lib = TaskLibrary()
+    lib.learn_activity("right", _line_demos(np.array([2.0, 0.0]), 4, rng), n_envs=2, rng=0, velocity=True)
+    lib.learn_activity("up", _line_demos(np.array([0.0, 2.0]), 4, rng), n_envs=2, rng=0, velocity=True)
+    test = _line_demos(np.array([0.0, 2.0]), 1, rng)[0]
+    rec = Recognizer(lib, test.initial_state(), position_spread=0.1)
+    first = rec._stack.log_norm.copy()
+    rec.reset(test.initial_state())
+    assert rec.position_spread == 0.1 and np.array_equal(rec._stack.log_norm, first)
+    assert not np.array_equal(first, Recognizer(lib, test.initial_state())._stack.log_norm)
 
 
 def test_reset_starts_a_new_episode():
