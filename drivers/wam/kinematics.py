@@ -69,7 +69,8 @@ HOME4 = np.array([0.0, -1.96, 0.0, 3.15])
 TCP7 = 0.12  # m from the tool plate along its z axis to the BarrettHand's grasp point (module docstring)
 READY7 = np.array([0.0, 1.10, 0.0, 2.39, 0.0, -0.35, 0.0])  # on MOUNT7: the hand pointing down, its TCP 0.13 m over the table
 # m: the 7-DOF WAM's base (its shoulder, DH frame 0) in the table frame of pft.datasets.world3d (z up, table top at
-# z = 0, workspace along +x), axes parallel to it: drivers.wam.model documents how it was chosen
+# z = 0, workspace along +x), axes parallel to it: the mount reaching the most mount-choice scenes' poses, kept when
+# re-scored with the polished IK (drivers.wam.model, docs/drivers.md)
 MOUNT7 = np.array([0.1, 0.0, 0.4])
 CTS_MAGNETIC = 4096
 CTS_OPTICAL = 40960
