@@ -162,10 +162,13 @@ class WamIK:
 
     def continue_from(self, p: np.ndarray, quat: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, bool]:
         """Joint angles (7,) descended from ``q0`` alone toward ``p`` (3,) m, ``quat`` (4,), and whether they reach
-        it within the tolerances: the branch of the arm ``q0`` is on, no restart."""
+        it within the tolerances: the branch of the arm ``q0`` is on, no restart (the polish, if on, from where the
+        descent ends)."""
         p, quat = _check_pose(p, quat)
         q, ep, er = self._descend(p, quat, np.clip(self.chain.check_joints(q0, "q0"), self._lo, self._hi))
-        return q, bool(ep < self.tol_p and er < self.tol_r)
+        if not self._within(ep, er) and self.polish:
+            q, ep, er = self._polish(p, quat, q)
+        return q, self._within(ep, er)
 
     def _descend(self, p: np.ndarray, quat: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float, float]:
         lam2 = self.damping ** 2
