@@ -46,3 +46,14 @@ def test_continue_from_stays_on_the_branch_it_starts_on():
     assert not ok
     with pytest.raises(ValueError, match="q0"):
         ik.continue_from(p, quat, np.zeros(6))
+
+
+def test_the_bench_reach_check_follows_one_branch_and_names_what_it_misses():
+    from benchmarks.execution_reach import reach_of
+    chain = wam7().chain
+    qs = READY7 + np.linspace(0.0, 1.0, 4)[:, None] * np.array([0.3, -0.2, 0.2, -0.3, 0.2, 0.2, 0.3])
+    P, Q = chain.pose(qs)
+    turns = np.full(len(qs), 0.05)
+    assert reach_of(P, Q, turns) == {"start": True, "end": True, "along": True, "error": None}
+    out = reach_of(P, Q, turns, offset=np.array([1.5, 0.0, 0.0]))
+    assert not out["start"] and not out["along"] and "unreachable" in out["error"]
