@@ -7,8 +7,9 @@ tolerance the bench allows there (:func:`benchmarks.execution_scene.turn_toleran
 ``reachable`` when IK reaches its start and end pose (the bench's criterion: a run fails as "unreachable"
 when :func:`~benchmarks.execution_scene.rig_at` or :func:`~benchmarks.execution_scene.check_reachable`
 raises); ``along`` when, in addition, IK seeded from the previous pose's joint angles reaches every sampled
-pose in turn, so the whole path is one continuous branch of the arm within its limits, as the impedance
-controller needs. The ``from_partial`` trials' start and end are their test demonstration's first and last
+pose in turn, so the whole path is one continuous branch of the arm within its limits. ``along`` is the
+stricter of the two: the impedance controller follows the path in steps of one cycle, its orientation
+compliant and its null space free, and completes runs whose sparse samples this check cannot chain. The ``from_partial`` trials' start and end are their test demonstration's first and last
 effector pose, at the full tolerance, as the bench places them.
 """
 
