@@ -9,8 +9,9 @@ when :func:`~benchmarks.execution_scene.rig_at` or :func:`~benchmarks.execution_
 raises); ``along`` when, in addition, IK seeded from the previous pose's joint angles reaches every sampled
 pose in turn, so the whole path is one continuous branch of the arm within its limits. ``along`` is the
 stricter of the two: the impedance controller follows the path in steps of one cycle, its orientation
-compliant and its null space free, and completes runs whose sparse samples this check cannot chain. The ``from_partial`` trials' start and end are their test demonstration's first and last
-effector pose, at the full tolerance, as the bench places them.
+compliant and its null space free, and completes runs whose sparse samples this check cannot chain.
+The ``from_partial`` trials' start and end are their test demonstration's first and last effector
+pose, at the full tolerance, as the bench places them.
 """
 
 from __future__ import annotations
@@ -133,7 +134,8 @@ def run(args) -> Report:
     doc["tasks"], failures = tasks_reach(lib, tasks, scene_seeds(args.scenes, n), offset, args.along)
     doc["from_partial"], more = partial_reach(tasks, n, offset) if args.scenes == "test" else ({}, [])
     doc["unreachable"] = failures + more
-    doc["protocol"] = (f"IK only (drivers.wam.ik), the WAM's base at {mount.tolist()} m in the table frame: each task's "
+    doc["protocol"] = (f"IK only (drivers.wam.ik), the WAM's base at {mount.tolist()} m in the table frame: "
+                       f"each task's "
                        f"execution planned as pft bench execution plans it in {n} {args.scenes} scenes; reachable = IK "
                        f"reaches its start and end pose; along = also each of {N_ALONG} poses between, each from the "
                        f"last one's joint angles")

@@ -22,7 +22,9 @@ class ArmSolver:
         from drivers.wam.ik import WamIK
         from drivers.wam.kinematics import READY7, wam7
 
-        self.ik, self.chain, self.q = WamIK(iterations=100, restarts=0), wam7().chain, READY7.copy()
+        # a frame's cost stays bounded: warm-started, no random starts, no polish
+        self.ik = WamIK(iterations=100, restarts=0, polish=False)
+        self.chain, self.q = wam7().chain, READY7.copy()
 
     def points(self, p: np.ndarray, quat: np.ndarray) -> np.ndarray | None:
         """Origins ``(n_joints + 2, 3)`` m of the base, every link frame and the tool for the tool at ``p`` (3,)
