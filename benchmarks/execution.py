@@ -7,16 +7,20 @@ demonstration of each giving the scene's initial state. Nothing is tuned on them
 mount (:data:`drivers.wam.kinematics.MOUNT7` in world3d's table frame, chosen on scene seeds 1000–1074);
 every start is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unreachable``.
 
-* ``tasks``: ``entry.tube_for(initial state)`` → ``plan_execution`` at 500 Hz (a grasp in mid-motion
+* ``tasks``: ``pft.execute.tube_for(entry, initial state)`` (the executor service's call: the tube normalized
+  piecewise at its key steps, :mod:`pft.key_steps`) → ``plan_execution`` at 500 Hz (a grasp in mid-motion
   bent onto the state's object nearest the closing point, :mod:`pft.execute.grasp`) → one setpoint per
   cycle through :class:`~drivers.wam.lockstep.LockstepRig` (adapter, impedance controller with the
   execution's stiffness, CAN frames, simulator, MuJoCo), scene objects as bodies, a carried object
-  welded by the hand. ``success``: the simulated tool, after holding the last setpoint 0.5 s, within
-  2 cm of the tube's end, and the carried object where it belongs (:func:`execution_scene.outcome`);
+  welded by the hand. ``success``: a plan the executor service would run (not ``refused``) whose
+  simulated tool, after holding the last setpoint 0.5 s, is within 2 cm of the tube's end, with the
+  carried object where it belongs (:func:`execution_scene.outcome`; ``physics_success`` the same without
+  the refusal: what the run did in the physics);
   ``in_tube_fraction``: executed samples whose simulated tool is within Mahalanobis 3 of the tube's
   position at that sample (the tube's, not the bent path's); ``tracking_rms_m``: simulated vs commanded
   position; ``refused``: runs whose plan the executor service would not run (its report: a grasp bend
-  onto an object outside the tube leaves it), run here all the same and counted in every figure.
+  onto an object outside the tube leaves it): a task the product does not finish, so a failure in
+  ``success``; they are run all the same for the other figures.
 * ``from_partial``: the operator spring of :mod:`drivers.wam.physics` plays the test demonstration on
   the gravity-compensated arm and lets go at a random 30–60 %; ``pft.Recognizer`` (every task learned)
   runs on the simulated states at 50 Hz. The take-over is executed for the operator's task, as an
@@ -93,9 +97,9 @@ def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     """One execution from step 0 in ``scene``: the figures of one environment."""
-    from pft.execute import end_target, plan_execution
+    from pft.execute import end_target, plan_execution, tube_for
     from pft.execute.grasp import grasp_target
-    tube = entry.tube_for(scene.initial)
+    tube = tube_for(entry, scene.initial)
     goal = end_target(entry, scene.initial)
     ex = plan_execution(tube, rate_hz=es.RATE, goal=goal)
     ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
@@ -104,8 +108,9 @@ def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     run = es.track(rig, ex.setpoints(), scene.held)
     error, goal, obj = es.outcome(run, scene, ex.p[-1], es.release_pose(ex))
     m = _in_tube(run, _tube_position(tube, ex), ex.cov)
-    return {"success": goal and obj, "goal": goal, "object": obj, "in_tube": float(np.mean(m <= 3.0)),
-            "refused": not ex.report.collision_free, "grasp_mahalanobis": ex.report.grasp_mahalanobis,
+    refused = not ex.report.collision_free
+    return {"success": goal and obj and not refused, "physics_success": goal and obj, "goal": goal, "object": obj,
+            "in_tube": float(np.mean(m <= 3.0)), "refused": refused, "grasp_mahalanobis": ex.report.grasp_mahalanobis,
             "goal_error_m": error, "tracking_rms_m": float(np.sqrt(np.mean(np.sum((run.p - run.commanded) ** 2, 1))))}
 
 
@@ -113,7 +118,7 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     """The operator does ``fraction`` of the test demonstration, pft finishes from the recognizer's n*."""
     from pft import Recognizer
     from pft.datasets.world3d import SAMPLE_PERIOD
-    from pft.execute import Current, end_target, plan_execution
+    from pft.execute import Current, end_target, plan_execution, tube_for
     from pft.execute.grasp import grasp_target
     demo = scene.demo
     es.check_reachable(demo.P[-1, 0], demo.Q[-1, 0])
@@ -129,7 +134,7 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     rig.physics.set_operator(None)
     n_star = int(result.matched[scene.motion])
     p_now, q_now = rig.tool()
-    tube = entry.tube_for(initial)
+    tube = tube_for(entry, initial)
     current = Current(p_now, rig.physics.tool_velocity(), q_now)
     goal = end_target(entry, initial)
     ex = plan_execution(tube, rate_hz=es.RATE, start=n_star, current=current, goal=goal)
@@ -179,8 +184,8 @@ def compliance_section(entry, task: str, tries: int = 10) -> dict[str, Any]:
 
 def run_compliance(entry, scene: es.Scene) -> dict[str, Any]:
     """The same push where ``scene``'s tube is widest and narrowest along world y."""
-    from pft.execute import plan_execution
-    tube = entry.tube_for(scene.initial)
+    from pft.execute import plan_execution, tube_for
+    tube = tube_for(entry, scene.initial)
     ex = plan_execution(tube, rate_hz=es.RATE)
     u = np.array([0.0, 1.0, 0.0])
     width = np.sqrt(np.einsum("i,tij,j->t", u, ex.cov, u))
@@ -297,7 +302,8 @@ def task_summary(rows: list) -> dict[str, Any]:
     """One task's figures over its environments ``rows`` (None: a pose IK could not reach)."""
     n = len(rows)
     ok = [r for r in rows if r is not None]
-    return {"n": n, "success": _mean(ok, "success", n), "in_tube_fraction": _mean(ok, "in_tube"),
+    return {"n": n, "success": _mean(ok, "success", n), "physics_success": _mean(ok, "physics_success", n),
+            "in_tube_fraction": _mean(ok, "in_tube"),
             "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
             "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n),
             "refused": int(sum(r["refused"] for r in ok))}
@@ -365,16 +371,18 @@ def _protocol(args, tasks) -> str:
     return (f"execution in MuJoCo through the WAM's CAN protocol (LockstepRig, 500 Hz), the WAM's base at "
             f"{MOUNT7.tolist()} m in the table frame: {len(tasks)} world3d tasks, "
             f"each learned from {N_TRAIN} demonstrations (seed {args.seed}), run in {args.n} new random environments "
-            f"(seeds {TEST_SEED}+, no demonstration's), {args.n_trials or args.n} from_partial and obstacle trials; success = simulated tool within 2 cm of the tube's end after "
-            f"{es.SETTLE:g} s and the carried object where it belongs; in tube = Mahalanobis <= 3")
+            f"(seeds {TEST_SEED}+, no demonstration's), {args.n_trials or args.n} from_partial and obstacle trials; "
+            f"success = a plan the executor would run (refused: a failure) whose simulated tool is within 2 cm of the "
+            f"tube's end after {es.SETTLE:g} s with the carried object where it belongs (physics_success: the same, "
+            f"refusals run anyway); in tube = Mahalanobis <= 3")
 
 
 def _tables(doc: dict, protocol: str) -> list[Table]:
-    t = Table(protocol, ["task", "n", "success", "in_tube_fraction", "goal_error_m", "tracking_rms_m", "unreachable",
-                         "refused"])
+    t = Table(protocol, ["task", "n", "success (refused = failed)", "physics_success", "in_tube_fraction",
+                         "goal_error_m", "tracking_rms_m", "unreachable", "refused"])
     for task, r in doc["tasks"].items():
-        t.add(task, r["n"], r["success"], r["in_tube_fraction"], r["goal_error_m"], r["tracking_rms_m"], r["unreachable"],
-              r["refused"])
+        t.add(task, r["n"], r["success"], r.get("physics_success"), r["in_tube_fraction"], r["goal_error_m"],
+              r["tracking_rms_m"], r["unreachable"], r["refused"])
     fp = doc["from_partial"]
     partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %; pft finishes "
                     "the operator's task (the offer accepted for that label) from the recognizer's n* for that label; "

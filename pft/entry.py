@@ -38,7 +38,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import open_set
+from . import key_steps, open_set
 from .decision_rule import DecisionRule
 from .features import MotionVariables
 from .normalize import GRAVITY, Anchors, anchors, channel_maps, check_gravity
@@ -111,8 +111,9 @@ class TaskEntry:
     def is_plan(self) -> bool:
         return bool(self.subtasks)
 
-    def tube_for(self, state: State) -> FlowTube:
-        """GETPFTSFROMHERE for this activity: the nearest pre-learned tube, normalized to ``state``."""
+    def tube_for(self, state: State, piecewise: bool = False) -> FlowTube:
+        """GETPFTSFROMHERE for this activity: the nearest pre-learned tube, normalized to ``state``; with
+        ``piecewise``, normalized piecewise at its key steps where it has any (:mod:`pft.key_steps`)."""
         if not self.tubes:
             raise ValueError(f"task {self.label!r} has no pre-learned tubes")
         target = anchors(self.features, state)
@@ -121,8 +122,10 @@ class TaskEntry:
         j = int(self.env_tube[i])
         tube = self.tubes[j]
         source = self.tube_anchors[j] if self.tube_anchors else None
-        A, b = channel_maps(tube.positions, tube.orientations, target, source, tube.has_velocity, self.gravity,
-                            tube.extent)
+        maps = key_steps.piecewise_maps(tube, key_steps.from_extra(self.extra), state, self.features, target,
+                                        source, self.gravity) if piecewise else None
+        A, b = maps if maps is not None else channel_maps(tube.positions, tube.orientations, target, source,
+                                                          tube.has_velocity, self.gravity, tube.extent)
         return transform(tube, A, b)
 
     # -- serialization ---------------------------------------------------

@@ -8,7 +8,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import channels, open_set
+from . import channels, key_steps, open_set
 from .entry import TaskEntry, _gravity_tuple, check_label
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .geometry import qcontinuous
@@ -146,8 +146,11 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         fold_done = (lambda k: progress(len(envs) + k, total)) if progress is not None else (lambda k: None)
         calibration = _calibrate(label, prep, features, n_similar, method, radius, velocity, gravity, fold_done)
     env_P = np.stack([np.asarray(e.P, dtype=float) for e in envs])
+    keys = key_steps.key_steps(demos, features)
     return TaskEntry(label, features, tuple(tubes), np.stack(env_keys).reshape(len(envs), -1),
-                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos), tube_anchors=tuple(built_for),
+                     np.asarray(env_tube, dtype=np.int64), env_P, len(demos),
+                     extra={key_steps.EXTRA_KEY: [k.to_dict() for k in keys]} if keys else {},
+                     tube_anchors=tuple(built_for),
                      gravity=gravity, calibration=calibration)
 
 

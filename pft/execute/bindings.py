@@ -77,12 +77,13 @@ def mirror_tube(tube: FlowTube) -> FlowTube:
 
 def tube_for(entry: TaskEntry, state: State, *, bindings: Mapping[str, str] | None = None,
              mirror: bool = False) -> FlowTube:
-    """The tube of activity ``entry`` for the scene ``state``, with objects rebound (:func:`bind`) and
+    """The tube of activity ``entry`` for the scene ``state``, normalized piecewise at its key steps
+    (:mod:`pft.key_steps`: a grasp in mid-motion on its object), with objects rebound (:func:`bind`) and
     for the other arm (``mirror``)."""
     scene = bind(state, bindings) if bindings else state
     if not mirror:
-        return entry.tube_for(scene)
-    return mirror_tube(entry.tube_for(mirror_state(scene)))
+        return entry.tube_for(scene, piecewise=True)
+    return mirror_tube(entry.tube_for(mirror_state(scene), piecewise=True))
 
 
 def end_target(entry: TaskEntry, state: State, *, bindings: Mapping[str, str] | None = None,
