@@ -177,3 +177,12 @@ def test_the_effector_spheres_cover_the_wrist_and_the_hand_and_stop_at_the_tool_
     assert np.max(np.min(gap, axis=1)) <= (np.sqrt(2.0) - 1.0) * HAND_RADIUS / 3 + 2e-3   # the palm rim's corner
     wrist_centre = ph.data.xpos[ph.model.body("link6").id]
     assert np.min(np.linalg.norm(centres - wrist_centre, axis=1) - radii) <= -0.059   # the wrist's sphere is one
+
+
+def test_a_refused_plan_counts_as_a_failure():
+    base = {"goal": True, "object": True, "in_tube": 1.0, "goal_error_m": 0.001, "tracking_rms_m": 0.005}
+    rows = [{**base, "success": True, "physics_success": True, "refused": False},
+            {**base, "success": False, "physics_success": True, "refused": True}, None]
+    summary = bench.task_summary(rows)
+    assert summary["success"] == pytest.approx(1 / 3) and summary["physics_success"] == pytest.approx(2 / 3)
+    assert summary["refused"] == 1 and summary["unreachable"] == 1

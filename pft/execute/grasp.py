@@ -1,8 +1,11 @@
 """A grasp in mid-motion: bend the path so the hand closes where the object is.
 
-A generalized tube anchors the task's start and end to their objects (one similarity map per tube), so a
-grasp in between (``ball_to_bin``: close on the ball, carry it to the bin) lands wherever that map puts
-it, which need not be on the object. :func:`bend_to_grasp` adds to the path a displacement
+A tube normalized with one map (:mod:`pft.normalize`) anchors only the task's start and end, so a grasp in
+between (``ball_to_bin``: close on the ball, carry it to the bin) lands wherever that map puts it, which
+need not be on the object. The executor's tube (:func:`pft.execute.tube_for`) is normalized piecewise at
+the key steps the demonstrations agree on (:mod:`pft.key_steps`), which puts the tube's mean on the
+object at the closing; the bend takes up what remains (the object itself rather than the learned offset
+to it, a tube learned without key steps). :func:`bend_to_grasp` adds to the path a displacement
 ``d · w(t)`` with ``d = target − p(t_c)`` at the closing sample ``t_c``::
 
     w = s((t − t_a) / (t_c − t_a))   for t_a ≤ t < t_c   (t_a = max(t_from, t_c − r), t_from the join's end)
