@@ -198,7 +198,7 @@ def _segment_offsets(maps: list[Similarity], errors: np.ndarray, bounds: list[in
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Per segment and step the translation ``(n_segments, n_steps, 3)`` of its map with its end error drawn in
     over the segment (minimum-jerk in its own time), and that draw's rate ``(n_segments, n_steps, 3)`` per s."""
-    from .execute.grasp import min_jerk
+    from .execute.grasp import min_jerk   # here: pft.execute imports pft.entry, which imports this module
     b = np.empty((len(maps), len(times), 3))
     rate = np.empty_like(b)
     for i, m in enumerate(maps):
@@ -214,7 +214,7 @@ def _blend(A: np.ndarray, b: np.ndarray, maps: list[Similarity], offsets: np.nda
            src: np.ndarray) -> None:
     """Blend, in place, the per-step position maps ``A (n, 3, 3)``, ``b (n, 3)`` across each key step (module
     docstring): the key point's image and the scale interpolated, the rotation slerped."""
-    from .execute.grasp import min_jerk
+    from .execute.grasp import min_jerk   # here: pft.execute imports pft.entry, which imports this module
     for i in range(1, len(bounds) - 1):
         c = bounds[i]
         h = max(1, int(round(BLEND * min(c - bounds[i - 1], bounds[i + 1] - c))))

@@ -14,7 +14,7 @@ from pft.features import identify_motion_variables
 from pft.key_steps import EXTRA_KEY, KeyStep, changes, from_extra, key_steps, piecewise_maps, tube_key_steps
 from pft.normalize import GRAVITY, anchors
 
-SCENES = (1000, 1003, 1008, 1016)   # scenes of no bench; the single map puts the first three closings 2-4σ off the ball
+SCENES = (1000, 1003, 1008, 1016)   # no bench's scenes; the single map puts the first three closings 2-4σ off
 
 
 def _demos(task: str, n: int = 10):
