@@ -29,6 +29,11 @@ blend's own rate of change is not added). Orientations keep the whole motion's m
 (:func:`pft.normalize.orientation_map`). A task without a key step, or a tube whose discrete
 channel does not change as its demonstrations did, keeps the single map.
 
+Who uses it: execution (:func:`pft.execute.tube_for`, the executor service and ``pft bench execution``).
+Recognition (:meth:`pft.entry.TaskEntry.tube_for` by default) keeps the single map: on the validation
+seed of ``pft bench world3d`` the piecewise tubes left every motion recognized as before but the decision
+rule calibrated with them decided fewer motions early.
+
 The alternative, one time-varying warp interpolating the similarities of all key steps over the
 whole motion, would bend the start and end segments as well; the pieces leave a segment that ends
 where the single map already honours its anchors exactly as the thesis maps it.
