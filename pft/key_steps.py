@@ -16,27 +16,31 @@ the point (other than the effector) that stays where it started until then with 
 ``P^b − P^eff`` consistent across the demonstrations (spread under the same ``ε · scale`` threshold as
 :mod:`pft.features`, in the start heading's frame where the task's relEff offsets are). A change
 where the hand stays within ``MIN_SPAN_RATIO`` of the motion's extent of its start or its end is
-dropped: the start and end anchors already place it. :func:`piecewise_maps` then maps each
-segment between anchors (start, key steps, end) with its own similarity
-(:func:`pft.normalize.position_map`: scale, rotation about the vertical, translation), taking the
-tube's own mean at the key step onto the object's position plus the learned offset, so the tube's
-mean at the change is on the object whatever the map of the whole motion would do there. Adjacent
-maps are blended over ``BLEND`` of the shorter segment on each side of the key step (minimum-jerk
-weight; scale and translation of the key point interpolated linearly, rotation by slerp), so the
+dropped: the start and end anchors already place it. The key steps are found at pre-learning
+(:func:`pft.prelearn.prelearn`) and kept in the entry's ``extra``; entries learned without them keep
+the single map. :func:`piecewise_maps` then maps each segment between anchors (start, key steps,
+end) with its own similarity (:func:`pft.normalize.position_map`: scale, rotation about the vertical,
+translation, exact at the segment's first anchor), the tube's own mean at a key step taken onto the
+object's position minus the learned offset. What a rotation about the vertical cannot match at the
+segment's last anchor (two spans that rise differently) is drawn in as a translation over the segment
+(minimum-jerk in its time, its rate added to the velocity channels), so the start, every key step and
+the end land exactly where their anchors say, whatever the map of the whole motion would do between.
+Adjacent maps are blended over ``BLEND`` of the shorter segment on each side of a key step
+(minimum-jerk weight; the key point's image and the scale interpolated, the rotation slerped), so the
 mean has no jump; every per-step map is a similarity with a positive scale, so ``A Σ Aᵀ`` stays
 positive definite. Velocity channels map by each step's linear part, as the single map's do (the
 blend's own rate of change is not added). Orientations keep the whole motion's map
-(:func:`pft.normalize.orientation_map`). A task without a key step, or a tube whose discrete
-channel does not change as its demonstrations did, keeps the single map.
+(:func:`pft.normalize.orientation_map`). A task without a key step, a 2-D tube, or a tube whose
+discrete channel does not change as its demonstrations did, keeps the single map.
 
 Who uses it: execution (:func:`pft.execute.tube_for`, the executor service and ``pft bench execution``).
 Recognition (:meth:`pft.entry.TaskEntry.tube_for` by default) keeps the single map: on the validation
 seed of ``pft bench world3d`` the piecewise tubes left every motion recognized as before but the decision
-rule calibrated with them decided fewer motions early.
+rule, calibrated on the same tubes, decided fewer motions early.
 
-The alternative, one time-varying warp interpolating the similarities of all key steps over the
-whole motion, would bend the start and end segments as well; the pieces leave a segment that ends
-where the single map already honours its anchors exactly as the thesis maps it.
+The alternative, one time-varying warp interpolating the key steps' similarities over the whole
+motion, blends every step between two maps; the pieces keep each segment one similarity and a translation (the shape the
+thesis' normalization gives a motion between two anchors) except near a key step.
 """
 
 from __future__ import annotations
