@@ -97,12 +97,7 @@ def _in_tube(run: es.Run, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def run_task(entry, scene: es.Scene) -> dict[str, Any]:
     """One execution from step 0 in ``scene``: the figures of one environment."""
-    from pft.execute import end_target, plan_execution, tube_for
-    from pft.execute.grasp import grasp_target
-    tube = tube_for(entry, scene.initial)
-    goal = end_target(entry, scene.initial)
-    ex = plan_execution(tube, rate_hz=es.RATE, goal=goal)
-    ex = plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
+    tube, ex = es.plan_for(entry, scene)
     es.check_reachable(ex.p[-1], ex.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
     rig = es.rig_at(scene, ex.p[0], ex.q[0], carry_from_start=True, turn=es.turn_tolerance(tube, 0))
     run = es.track(rig, ex.setpoints(), scene.held)

@@ -1,7 +1,7 @@
 """``pft bench execution --parts reach``: whether the WAM reaches every pose the bench's runs command, by IK only.
 
 Reachability needs no physics. For each task and scene of the ``tasks`` part (``TEST_SEED`` + i) the
-execution is planned exactly as :func:`benchmarks.execution.run_task` plans it (:func:`plan_for`); its tool
+execution is planned exactly as :func:`benchmarks.execution.run_task` plans it (:func:`benchmarks.execution_scene.plan_for`); its tool
 poses are sampled at the start, :data:`N_ALONG` steps in between and the end, each with the orientation
 tolerance the bench allows there (:func:`benchmarks.execution_scene.turn_tolerance`). A scene is
 ``reachable`` when IK reaches its start and end pose (the bench's criterion: a run fails as "unreachable"
@@ -26,20 +26,10 @@ from benchmarks.report import Report, Table
 N_ALONG = 8   # poses sampled between the start and the end of a plan
 
 
-def plan_for(entry, scene: es.Scene):
-    """The execution :func:`benchmarks.execution.run_task` runs in ``scene`` (goal and grasp bend included)."""
-    from pft.execute import end_target, plan_execution
-    from pft.execute.grasp import grasp_target
-    tube = entry.tube_for(scene.initial)
-    goal = end_target(entry, scene.initial)
-    ex = plan_execution(tube, rate_hz=es.RATE, goal=goal)
-    return tube, plan_execution(tube, rate_hz=es.RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
-
-
 def plan_poses(entry, scene: es.Scene, n_along: int = N_ALONG) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tool poses of ``scene``'s execution: positions ``(n_along + 2, 3)`` m, orientations ``(n_along + 2, 4)``
     [w, x, y, z] and orientation tolerances ``(n_along + 2,)`` rad; the first is the start, the last the end."""
-    tube, ex = plan_for(entry, scene)
+    tube, ex = es.plan_for(entry, scene)
     idx = np.unique(np.linspace(0, len(ex) - 1, n_along + 2).round().astype(int))
     steps = np.interp(idx, [0, len(ex) - 1], [0, tube.n_steps - 1]).round().astype(int)
     turns = np.array([es.turn_tolerance(tube, int(s)) for s in steps])

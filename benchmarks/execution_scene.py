@@ -155,6 +155,17 @@ def clear_of_limits(ik, p: np.ndarray, q: np.ndarray, iterations: int = 200) -> 
     return out if on_pose and margin(out) > margin(j) else j
 
 
+def plan_for(entry, scene: Scene):
+    """``(tube, execution)`` that ``pft bench execution`` runs in ``scene`` from step 0: the executor's tube
+    (:func:`pft.execute.tube_for`), drawn onto its learned end, a grasp bent onto the scene's object."""
+    from pft.execute import end_target, plan_execution, tube_for
+    from pft.execute.grasp import grasp_target
+    tube = tube_for(entry, scene.initial)
+    goal = end_target(entry, scene.initial)
+    ex = plan_execution(tube, rate_hz=RATE, goal=goal)
+    return tube, plan_execution(tube, rate_hz=RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
+
+
 def check_reachable(p: np.ndarray, q: np.ndarray, turn: float | None = None) -> None:
     """Raise :class:`~drivers.wam.ik.IKError` if IK cannot place the tool at ``p`` (3,) m, ``q`` (4,) (a run's end);
     ``turn``: :func:`wam_ik`'s ``turn_tolerance``."""
