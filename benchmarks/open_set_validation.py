@@ -48,21 +48,25 @@ def _splits(name: str, seed: int) -> list[bench.Split]:
 
 def _learn(train: dict, kwargs: dict, seed: int):
     """The library of ``train`` and, per task in order, the leave-one-out runs its calibration was fit on
-    (taken from :func:`pft.open_set.fit`'s arguments while learning)."""
+    (taken from :func:`pft.open_set.fit`'s arguments while learning), their channel evidence unsmoothed
+    and their sample times."""
     import pft.open_set as open_set
     from pft import TaskLibrary
     captured: list[tuple] = []
-    every: list[tuple] = []
+    times: list[np.ndarray] = []
+    at_rest: list[tuple] = []
     fit, loo_run = open_set.fit, open_set.loo_run
 
     def run(label, tube, demo):
-        every.append(_every_step_run(label, tube, demo))
-        return loo_run(label, tube, demo)
+        times.append(np.asarray(demo.t - demo.t[0]))
+        at_rest.append(loo_run(label, tube, demo, time_constant=0.0, rest_cell=True))
+        return loo_run(label, tube, demo, time_constant=0.0, rest_cell=False)
 
-    def fit_kept(n_star, lengths, scores, **kw):
-        captured.append((n_star, lengths, scores, tuple(every)))
-        every.clear()
-        return fit(n_star, lengths, scores, **kw)
+    def fit_kept(n_star, lengths, scores, evidence=None, **kw):
+        captured.append((n_star, lengths, scores, evidence, tuple(times), tuple(at_rest)))
+        times.clear()
+        at_rest.clear()
+        return fit(n_star, lengths, scores, evidence, **kw)
     open_set.fit, open_set.loo_run = fit_kept, run
     try:
         lib = TaskLibrary()
@@ -73,34 +77,27 @@ def _learn(train: dict, kwargs: dict, seed: int):
     return lib, captured
 
 
-def _every_step_run(label, tube, demo) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pft.open_set.loo_run`'s steps and scores per sample with the best cell searched over every
-    tube step, not only from n* on (the alternative the grid compares)."""
-    import pft.open_set as open_set
-    from pft import Recognizer
-    rec = Recognizer.from_tubes({label: tube}, rule="thesis")
-    logp = open_set.log_progress(np.array([tube.n_steps]))
-    steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
-    for i, state in enumerate(demo.states()):
-        rec.update(state)
-        open_set.best_cells(rec.columns, logp, np.zeros(1, dtype=np.int64), scores[i:i + 1], steps[i:i + 1])
-    return steps, scores
-
-
 def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
     """Per task its leave-one-out runs; per trial its best cells' scores ``s (n, T)`` and steps ``n (n, T)``
-    (:func:`pft.open_set.best_cells`), ``ll (n, T)`` less the class prior; arrays for ``np.savez``."""
+    (:func:`pft.open_set.best_cells`), ``ll (n, T)`` less the class prior, the channel groups' unsmoothed
+    evidence there ``ev (n, T, G)`` (:mod:`pft.channel_evidence`) and the elapsed times ``t (n,)``; arrays
+    for ``np.savez``."""
+    import pft.channel_evidence as channel_evidence
     import pft.open_set as open_set
     from pft import Recognizer
     train, tests, kwargs = split
     lib, captured = _learn(train, kwargs, seed)
     tasks = list(train)
     out: dict[str, np.ndarray] = {"tasks": np.array(tasks)}
-    for task, (n_star, lengths, scores, every) in zip(tasks, captured):
+    for task, (n_star, lengths, scores, evidence, times, at_rest) in zip(tasks, captured):
         out[f"loo_len/{task}"] = np.array(lengths)
-        for r, (ns, s, ev) in enumerate(zip(n_star, scores, every)):
+        for r, (ns, s, ev, t, rest) in enumerate(zip(n_star, scores, evidence, times, at_rest)):
             out[f"loo/{task}/{r}/n"], out[f"loo/{task}/{r}/s"] = np.asarray(ns), np.asarray(s)
-            out[f"loo/{task}/{r}/en"], out[f"loo/{task}/{r}/es"] = ev
+            out[f"loo/{task}/{r}/ev"] = np.column_stack([ev[g] for g in ev])
+            out[f"loo/{task}/{r}/t"] = t
+            out[f"loo/{task}/{r}/n_r"], out[f"loo/{task}/{r}/s_r"] = rest[0], rest[2]
+            out[f"loo/{task}/{r}/ev_r"] = np.column_stack([rest[3][g] for g in rest[3]])
+        out["groups"] = np.array(list(evidence[0]))
     counts = lib.counts()
     offset = np.log(np.array([counts[t] for t in tasks], dtype=float) / sum(counts.values()))
     trials = [(task, traj) for task, trajs in tests.items() for traj in trajs]
@@ -108,20 +105,30 @@ def collect_split(split: bench.Split, seed: int) -> dict[str, np.ndarray]:
         rec = Recognizer(lib, traj.initial_state(), rule="thesis")
         order = np.array([rec.labels.index(t) for t in tasks])
         logp = open_set.log_progress(rec._stack.lengths)
+        ev = channel_evidence.evidence(list(rec.tubes.values()))
         score, step = np.empty((traj.n_steps, len(order))), np.empty((traj.n_steps, len(order)), dtype=np.int64)
         ll = np.empty_like(score)
-        escore, estep = np.empty_like(score), np.empty_like(step)
-        zero = np.zeros(len(order), dtype=np.int64)
+        local = np.empty((traj.n_steps, len(order), len(ev.names)))
+        score_r, step_r, local_r = np.empty_like(score), np.empty_like(step), np.empty_like(local)
+        st = rec._stack
         for j, state in enumerate(traj.states()):
             res = rec.update(state)
+            ep = rec._episode
             open_set.best_cells(rec.columns, logp, res.n_star, score[j], step[j])
-            open_set.best_cells(rec.columns, logp, zero, escore[j], estep[j])
+            score_r[j], step_r[j] = score[j], step[j]
+            open_set.rest_cells(rec.columns, st.lengths, res.n_star, ep.motion, st.n_dims, st.rest_speed,
+                                st.rest_from, score_r[j], step_r[j])
+            for cell, into in ((step[j], local[j]), (step_r[j], local_r[j])):
+                channel_evidence.local(ev.index, ev.size, ev.discrete, ev.prec, ev.norm, ev.quaternion, ev.k,
+                                       st.mean, st.d_logp, ep.x, ep.slots, cell, into)
             ll[j] = res.ll
         N = np.asarray(rec._stack.lengths)[order]
         out[f"trial/{i}/task"] = np.array(task)
         out[f"trial/{i}/ll"] = ll[:, order] - offset
         out[f"trial/{i}/s"], out[f"trial/{i}/n"], out[f"trial/{i}/N"] = score[:, order], step[:, order], N
-        out[f"trial/{i}/es"], out[f"trial/{i}/en"] = escore[:, order], estep[:, order]
+        out[f"trial/{i}/ev"], out[f"trial/{i}/t"] = local[:, order], np.asarray(traj.t - traj.t[0])
+        out[f"trial/{i}/s_r"], out[f"trial/{i}/n_r"], out[f"trial/{i}/ev_r"] = \
+            score_r[:, order], step_r[:, order], local_r[:, order]
     return out
 
 
@@ -142,44 +149,84 @@ class Data:
         z = dict(np.load(path, allow_pickle=False))
         self.name = path.stem
         self.tasks = [str(t) for t in z["tasks"]]
-        self.loo = {t: [(z[f"loo/{t}/{r}/n"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/s"])
-                        for r in range(len(z[f"loo_len/{t}"]))] for t in self.tasks if f"loo_len/{t}" in z}
+        self.groups = [str(g) for g in z["groups"]]
+        runs = {t: range(len(z[f"loo_len/{t}"])) for t in self.tasks if f"loo_len/{t}" in z}
         n = len({k.split("/")[1] for k in z if k.startswith("trial/")})
-        self.trials = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s"], z[f"trial/{i}/n"], z[f"trial/{i}/N"])
-                       for i in range(n)]
         self.ll = [z[f"trial/{i}/ll"] for i in range(n)]
-        # the same with the best cell searched over every tube step
-        self.every = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/es"], z[f"trial/{i}/en"], z[f"trial/{i}/N"])
-                      for i in range(n)]
-        self.loo_every = {t: [(z[f"loo/{t}/{r}/en"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/es"])
-                              for r in range(len(z[f"loo_len/{t}"]))] for t in self.loo}
+        # by rest_cell: the best cells as found, or with pft.open_set.rest_cells applied
+        self.loo, self.loo_ev, self.trials, self.ev = {}, {}, {}, {}
+        for rest, x in ((False, ""), (True, "_r")):
+            self.loo[rest] = {t: [(z[f"loo/{t}/{r}/n{x}"], int(z[f"loo_len/{t}"][r]), z[f"loo/{t}/{r}/s{x}"])
+                                  for r in rs] for t, rs in runs.items()}
+            self.loo_ev[rest] = {t: [(z[f"loo/{t}/{r}/ev{x}"], z[f"loo/{t}/{r}/t"]) for r in rs] for t, rs in runs.items()}
+            self.trials[rest] = [(str(z[f"trial/{i}/task"]), z[f"trial/{i}/s{x}"], z[f"trial/{i}/n{x}"],
+                                  z[f"trial/{i}/N"]) for i in range(n)]
+            self.ev[rest] = [(z[f"trial/{i}/ev{x}"], z[f"trial/{i}/t"]) for i in range(n)]
+
+
+def smoothed(raw: np.ndarray, t: np.ndarray, time_constant: float) -> np.ndarray:
+    """``raw (n, ...)`` as :func:`pft.channel_evidence.smooth` leaves it after each of the samples at ``t (n,)``."""
+    out = np.array(raw, dtype=float)
+    if time_constant <= 0.0:
+        return out
+    w = 1.0 - np.exp(-np.diff(t) / time_constant)
+    for i in range(1, len(out)):
+        out[i] = out[i - 1] + w[i - 1] * (out[i] - out[i - 1])
+    return out
+
+
+def _tables(data: Data, fit_kw: dict, rest: bool) -> tuple[np.ndarray, np.ndarray, float]:
+    """The score thresholds ``(T, n_bins)`` and channel bars ``(T, G, n_bins)`` of ``fit(**fit_kw)``."""
+    import pft.open_set as open_set
+    fit_kw = dict(fit_kw)
+    tc = fit_kw.pop("time_constant", open_set.TIME_CONSTANT)
+    use = fit_kw.pop("channels", True)
+    fit_kw.pop("rest_cell", None)
+    n_bins = fit_kw.get("n_bins", open_set.N_BINS)
+    table = np.full((len(data.tasks), n_bins), TAU / 2)
+    bars = np.full((len(data.tasks), len(data.groups), n_bins), -np.inf)
+    for i, t in enumerate(data.tasks):
+        if t not in data.loo[rest]:
+            continue
+        evidence = [{g: smoothed(ev, tt, tc)[:, j] for j, g in enumerate(data.groups)}
+                    for ev, tt in data.loo_ev[rest][t]]
+        cal = open_set.fit(*zip(*data.loo[rest][t]), evidence, **fit_kw)
+        table[i] = cal.thresholds
+        if use:
+            bars[i] = [cal.channels[g] for g in data.groups]
+    return table, bars, tc
 
 
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
-    """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split."""
+    """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split
+    (``time_constant``: the evidence's smoothing; ``channels=False``: no channel tests; ``rest_cell``:
+    :func:`pft.open_set.rest_cells` applied or not), and
+    ``known_unknown_late``: a known trial whose top label is "unknown" at some sample past 25 %."""
     import pft.open_set as open_set
-    fit_kw = dict(fit_kw)
-    every = fit_kw.pop("every_step", False)
-    n_bins = fit_kw.get("n_bins", open_set.N_BINS)
-    loo = data.loo_every if every else data.loo
-    table = np.array([open_set.fit(*zip(*loo[t]), **fit_kw).thresholds if t in loo
-                      else np.full(n_bins, TAU / 2) for t in data.tasks])
-    end, half, known = [], [], []
-    for (task, s, n, N), ll in zip(data.every if every else data.trials, data.ll):
+    rest = fit_kw.get("rest_cell", open_set.REST_CELL)
+    table, bars, tc = _tables(data, fit_kw, rest)
+    n_bins = table.shape[1]
+    out: dict[str, list[bool]] = {"unknown_at_end": [], "unknown_at_50": [], "known_acc_at_end": [],
+                                  "known_unknown_late": []}
+    for (task, s, n, N), ll, (ev, t) in zip(data.trials[rest], data.ll, data.ev[rest]):
         b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
-        m = s - table[np.arange(len(N))[None, :], b]
+        cols = np.arange(len(N))[None, :]
+        m = s - table[cols, b]
+        if np.isfinite(bars).any():
+            m = np.minimum(m, np.min(smoothed(ev, t, tc) - bars[cols, :, b], axis=2))
         k = (len(s) + 1) // 2 - 1
         own = data.tasks.index(task)
         for h in range(len(data.tasks)):
             keep = np.arange(len(data.tasks)) != h
             passed = np.max(m[:, keep], axis=1) >= 0
             if h == own:
-                end.append(not passed[-1])
-                half.append(not passed[k])
+                out["unknown_at_end"].append(not passed[-1])
+                out["unknown_at_50"].append(not passed[k])
             else:
                 top = np.flatnonzero(keep)[np.argmax(ll[-1, keep])]
-                known.append(bool(passed[-1] and top == own))
-    return {"unknown_at_end": end, "unknown_at_50": half, "known_acc_at_end": known}
+                out["known_acc_at_end"].append(bool(passed[-1] and top == own))
+                out["known_unknown_late"].append(bool(not np.all(passed[len(s) // 4:])))
+    return out
 
 
 def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
@@ -192,10 +239,12 @@ def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
 
 
 def grid() -> Iterator[dict]:
-    """The constants tried: margins at the start and the end of the tube (nats), and bin counts."""
-    for start, end, n_bins, every in itertools.product((0.0, 0.25, 0.5, 1.0, 2.0), (3.0, 4.0, 5.0, 5.5, 6.0, 7.0),
-                                                       (5, 10, 20), (False, True)):
-        yield {"margin_start": start, "margin_end": end, "n_bins": n_bins, "every_step": every}
+    """The constants tried: the score's margin at the end of the tube (nats) and bin count, the channel
+    bars' margin (nats) and the evidence's time constant (seconds); ``channels=False`` the score alone."""
+    for end, n_bins in itertools.product((4.0, 5.5, 7.0), (10, 20)):
+        yield {"margin_end": end, "n_bins": n_bins, "channels": False}
+        for margin, tc in itertools.product((0.0, 1.0, 2.0, 4.0, 8.0), (0.0, 0.1, 0.25, 0.5, 1.0)):
+            yield {"margin_end": end, "n_bins": n_bins, "channel_margin": margin, "time_constant": tc}
 
 
 def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:
@@ -215,7 +264,7 @@ def thesis_known(datas: list[Data]) -> dict[str, float]:
     """``known_acc_at_end`` of the thesis' rule by data set: the best remaining task is the right one."""
     pooled: dict[str, list[bool]] = {}
     for d in datas:
-        for (task, _, _, _), ll in zip(d.trials, d.ll):
+        for (task, _, _, _), ll in zip(d.trials[False], d.ll):
             own = d.tasks.index(task)
             for h in range(len(d.tasks)):
                 if h != own:
@@ -236,6 +285,7 @@ def main(argv: list[str]) -> None:
     for kw in grid():
         figs = figures(datas, kw)
         row = " ".join(f"{name}: {f['unknown_at_end']:.2f}/{f['unknown_at_50']:.2f}/{f['known_acc_at_end']:.3f}"
+                       f"/{f['known_unknown_late']:.3f}"
                        for name, f in figs.items())
         rows.append((shortfall(figs, known), f"{kw} {row}"))
     print(f"thesis' rule, known_acc_at_end: {known}")

@@ -57,45 +57,63 @@ rule without them: its tasks are scored at n*, at most their best cell's score.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 from numba import njit
 
-from ._kernels import bind
+from . import channel_evidence
+from ._kernels import TubeStack, bind
 from .trajectory import Trajectory
 from .tube import FlowTube
 
 N_BINS = 20          # progress bins of a threshold curve
 MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
+FEW_RUNS = 10        # with fewer leave-one-out runs the bar moves from the levels' median toward their lowest
+FEW_SHARE = 1.0      # by this share of the way
 RULES = ("pft", "thesis")
 DEFAULT_RULE = "thesis"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
+CHANNEL_MARGIN = 2.0   # nats below the lowest leave-one-out evidence of a channel group in a bin
+CHANNEL_QUANTILE = 0.1   # over leave-one-out runs of each one's lowest evidence in a bin
+TIME_CONSTANT = 0.25   # seconds: the channel evidence's exponential mean
+REST_CELL = True       # while the hand rests, a tube matched past its rest share is scored at its last cell
 
 
 @dataclass(frozen=True, eq=False)
 class Calibration:
     """A task's open-set test: ``thresholds (n_bins,)`` on the score ``s`` (nats, the per-step mean log
-    density plus the progress prior) by bin of matched progress ``(n* + 1)/N`` in 0..1."""
+    density plus the progress prior) by bin of matched progress ``(n* + 1)/N`` in 0..1, and per channel
+    group (:mod:`pft.channel_evidence`) ``channels[name] (n_bins,)`` on that group's smoothed evidence (nats)."""
 
     thresholds: np.ndarray
+    channels: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         th = np.asarray(self.thresholds, dtype=float)
         if th.ndim != 1 or th.size < 1 or not np.all(np.isfinite(th)):
             raise ValueError(f"thresholds: expected a non-empty 1-D array of finite values, got {self.thresholds!r}")
         object.__setattr__(self, "thresholds", th)
+        if not isinstance(self.channels, Mapping):
+            raise ValueError(f"channels: expected a mapping of group names to thresholds, got {self.channels!r}")
+        chans = {}
+        for name, bars in self.channels.items():
+            bars = np.asarray(bars, dtype=float)
+            if not isinstance(name, str) or bars.ndim != 1 or bars.size < 1 or not np.all(np.isfinite(bars)):
+                raise ValueError(f"channels[{name!r}]: expected a non-empty 1-D array of finite thresholds, got {bars!r}")
+            chans[name] = bars
+        object.__setattr__(self, "channels", chans)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"thresholds": self.thresholds.tolist()}
+        return {"thresholds": self.thresholds.tolist(), "channels": {k: v.tolist() for k, v in self.channels.items()}}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "Calibration":
         if not isinstance(d, Mapping) or "thresholds" not in d:
             raise ValueError(f"calibration: expected a mapping with 'thresholds', got {d!r}")
-        return cls(np.asarray(d["thresholds"], dtype=float))
+        return cls(np.asarray(d["thresholds"], dtype=float), dict(d.get("channels", {})))
 
 
 @njit(cache=True, nogil=True)
@@ -106,29 +124,57 @@ def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
         out[i] = min(max(b, 0), n_bins - 1)
 
 
-def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray], *,
-        n_bins: int = N_BINS, margin_start: float = MARGIN_START, margin_end: float = MARGIN_END) -> Calibration:
-    """The threshold curve from leave-one-out runs: per run ``n_star (n,)`` matched steps, ``lengths`` its
-    tube's steps, ``scores (n,)`` its scores ``s`` (nats). A run's level in a bin is the median of its
-    scores there; a bin's threshold is the median over runs of the levels minus the margin at the bin's
-    centre p, ``margin_start + (margin_end − margin_start) p``; a bin no run reached takes the nearest
-    reached bin's."""
+def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray],
+        evidence: Sequence[Mapping[str, np.ndarray]] | None = None, *, n_bins: int = N_BINS,
+        margin_start: float = MARGIN_START, margin_end: float = MARGIN_END,
+        few_runs: int = FEW_RUNS, few_share: float = FEW_SHARE, channel_margin: float = CHANNEL_MARGIN,
+        channel_quantile: float = CHANNEL_QUANTILE) -> Calibration:
+    """The test from leave-one-out runs: per run ``n_star (n,)`` best cells' steps, ``lengths`` its
+    tube's steps, ``scores (n,)`` its scores ``s`` (nats) and optionally ``evidence`` its smoothed
+    evidence ``(n,)`` (nats) by channel group. A run's level in a bin is the median of its scores there;
+    a bin's threshold is the median over runs of the levels minus the margin at the bin's centre p,
+    ``margin_start + (margin_end − margin_start) p``; with fewer than ``few_runs`` runs, the lowest of the
+    levels instead of their median (a scene that the other demonstrations do not cover is common then,
+    and a new execution meets one as often). A group's threshold in a bin is the
+    ``channel_quantile`` over runs of each run's lowest evidence there, less ``channel_margin``. A bin no run reached takes the nearest reached bin's."""
     if not scores:
         raise ValueError("scores: at least one leave-one-out run is needed")
-    levels = np.full((len(scores), n_bins), np.nan)
-    for r, (ns, N, s) in enumerate(zip(n_star, lengths, scores)):
-        s = np.asarray(s, dtype=float)
-        if not np.all(np.isfinite(s)):
+    bins = []
+    for ns, N, s in zip(n_star, lengths, scores):
+        if not np.all(np.isfinite(np.asarray(s, dtype=float))):
             raise ValueError("scores: a leave-one-out run has non-finite scores")
         b = np.empty(len(s), dtype=np.int64)
         progress_bins(np.asarray(ns, dtype=np.int64), np.full(len(s), int(N), dtype=np.int64), n_bins, b)
-        for i in np.unique(b):
-            levels[r, i] = np.median(s[b == i])
-    reached = np.flatnonzero(np.any(np.isfinite(levels), axis=0))
+        bins.append(b)
     centre = (np.arange(n_bins) + 0.5) / n_bins
-    bars = np.nanmedian(levels[:, reached], axis=0) - (margin_start + (margin_end - margin_start) * centre[reached])
-    nearest = np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)
-    return Calibration(bars[nearest])
+    margin = margin_start + (margin_end - margin_start) * centre
+    level, nearest = _binned(bins, scores, n_bins, np.median, np.nanmedian)
+    if len(scores) < few_runs:   # the median of a few runs says little about a new execution
+        level = level - few_share * (level - _binned(bins, scores, n_bins, np.median, np.nanmin)[0])
+    bars = level - margin[nearest]
+    channels = {}
+    for name in (evidence[0] if evidence else {}):
+        runs = [np.asarray(e[name], dtype=float) for e in evidence]
+        if not all(np.all(np.isfinite(r)) for r in runs):
+            raise ValueError(f"evidence[{name!r}]: a leave-one-out run has non-finite evidence")
+        q = channel_quantile if len(runs) >= few_runs else 0.0
+        low = _binned(bins, runs, n_bins, np.min, lambda a, axis: np.nanquantile(a, q, axis=axis))[0]
+        channels[name] = low - channel_margin
+    return Calibration(bars, channels)
+
+
+def _binned(bins: list[np.ndarray], values: Sequence[np.ndarray], n_bins: int, within: Callable,
+            across: Callable) -> tuple[np.ndarray, np.ndarray]:
+    """``across`` runs of ``within`` a run's ``values`` by bin ``(n_bins,)``, an empty bin the nearest reached
+    one's, and that bin ``(n_bins,)``."""
+    levels = np.full((len(values), n_bins), np.nan)
+    for r, (b, v) in enumerate(zip(bins, values)):
+        v = np.asarray(v, dtype=float)
+        for i in np.unique(b):
+            levels[r, i] = within(v[b == i])
+    reached = np.flatnonzero(np.any(np.isfinite(levels), axis=0))
+    nearest = reached[np.argmin(np.abs(np.arange(n_bins)[:, None] - reached[None, :]), axis=1)]
+    return across(levels[:, nearest], axis=0), nearest
 
 
 @njit(cache=True, nogil=True)
@@ -146,6 +192,22 @@ def best_cells(columns, log_progress, lo, score, step):  # pragma: no cover
         score[t], step[t] = best, arg
 
 
+@njit(cache=True, nogil=True)
+def rest_cells(columns, lengths, n_star, motion, n_dims, rest_speed, rest_from, score, step):  # pragma: no cover
+    """While the hand rests after moving (the kernel's test, :func:`pft._kernels._at_rest`, on the smoothed
+    velocity it keeps in ``motion``), a task whose n* has reached ``rest_from`` of its tube is scored at its
+    last cell, ``S/L`` of step N − 1 into ``score``/``step``: a motion that stopped must have done all of it."""
+    speed2 = 0.0
+    for i in range(n_dims):
+        speed2 += motion[i] * motion[i]
+    if rest_speed <= 0.0 or motion[n_dims + 1] <= 0.0 or speed2 >= rest_speed * rest_speed:
+        return
+    for t in range(lengths.shape[0]):
+        N = lengths[t]
+        if n_star[t] >= rest_from * N:
+            step[t], score[t] = N - 1, columns[1, t, N - 1] / columns[2, t, N - 1]
+
+
 def log_progress(lengths: np.ndarray) -> np.ndarray:
     """``log((n + 1)/N) (T, n_max)`` of tubes of ``lengths (T,)`` steps, −inf past each tube's end."""
     lengths = np.asarray(lengths, dtype=np.int64)
@@ -155,46 +217,102 @@ def log_progress(lengths: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _calibrated(ll, score, step, lengths, table, bins):  # pragma: no cover
-    """``max ll − max_ℓ (score_ℓ − table[ℓ, bin of step_ℓ])``: above ``max ll`` exactly when every task fails."""
+def _calibrated(ll, score, step, lengths, table, bins, channel):  # pragma: no cover
+    """``max ll − max_ℓ min(score_ℓ − table[ℓ, bin of step_ℓ], channel_ℓ)``: above ``max ll`` exactly when
+    every task fails its score's or a channel group's test (``channel (T,)`` its least group margin)."""
     progress_bins(step, lengths, table.shape[1], bins)
     best, margin = -np.inf, -np.inf
     for i in range(ll.shape[0]):
         best = max(best, ll[i])
-        margin = max(margin, score[i] - table[i, bins[i]])
+        margin = max(margin, min(score[i] - table[i, bins[i]], channel[i]))
     if margin == -np.inf:   # every task impossible: unknown wins, not NaN
         return np.inf
     return best - margin
 
 
+@njit(cache=True, nogil=True)
+def _channel_margins(index, size, discrete, prec, norm, quaternion, k, mean, d_logp, x, slots, step, lengths,
+                     value, state, elapsed, last, time_constant, bars, bins, out):  # pragma: no cover
+    """Per task the least margin ``out (T,)`` of its groups' smoothed evidence over their bars
+    ``bars (T, G, n_bins)`` at the bin of ``step``; the arrays before ``lengths`` are
+    :func:`pft.channel_evidence.local`'s, ``value``/``state (T, G)`` the evidence now and smoothed."""
+    channel_evidence.local(index, size, discrete, prec, norm, quaternion, k, mean, d_logp, x, slots, step, value)
+    channel_evidence.smooth(value, state, elapsed, last, time_constant)
+    progress_bins(step, lengths, bars.shape[2], bins)
+    for t in range(out.shape[0]):
+        m = np.inf
+        for g in range(state.shape[1]):
+            m = min(m, state[t, g] - bars[t, g, bins[t]])
+        out[t] = m
+
+
 def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray,
-                 lengths: np.ndarray) -> Callable[..., float]:
-    """The function ``(ll (T,), n_star (T,), columns=None) -> ll_unknown`` of ``rule`` for T tasks with
-    class priors ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None:
-    thesis test). With the DTW ``columns [D, S, L] (3, T, n_max)`` a task is scored at its best cell at
-    or after n* (:func:`best_cells`); without (a scorer that keeps no columns), at n*: ``ll − log_count``. It takes
-    C-contiguous float64 ``ll``, ``columns`` and int64 ``n_star`` unchecked (it runs once per update)."""
+                 lengths: np.ndarray, stack: TubeStack | None = None,
+                 tubes: Sequence[FlowTube] | None = None) -> Callable[..., float]:
+    """The function ``(ll (T,), n_star (T,), columns=None, episode=None, elapsed=0.0) -> ll_unknown`` of
+    ``rule`` for T tasks with class priors ``log_count (T,)`` and tube steps ``lengths (T,)``;
+    ``calibrations`` one per task (None: thesis test). With the DTW ``columns [D, S, L] (3, T, n_max)`` a
+    task is scored at its best cell at or after n* (:func:`best_cells`); without (a scorer that keeps no
+    columns), at n*: ``ll − log_count``. With the recognizer's ``stack`` and ``tubes`` and, per call, its
+    :class:`pft._kernels.Episode` and the episode's elapsed seconds, the channel groups' tests apply too.
+    It takes C-contiguous float64 ``ll``, ``columns`` and int64 ``n_star`` unchecked (it runs once per update)."""
     if rule not in RULES:
         raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
     if not np.isfinite(tau):
         raise ValueError(f"tau: expected a finite threshold, got {tau}")
     if rule == "thesis" or all(c is None for c in calibrations):
-        return lambda ll, n_star, columns=None: tau - max(ll.tolist())   # numpy's reduction costs more than T floats
+        # numpy's reduction costs more than T floats
+        return lambda ll, n_star, columns=None, episode=None, elapsed=0.0: tau - max(ll.tolist())
     table = _table(tau, calibrations, log_count)
+    T = len(calibrations)
     offset = np.ascontiguousarray(log_count, dtype=float)
     lengths = np.ascontiguousarray(lengths, dtype=np.int64)
     logp = log_progress(lengths)
-    bins, step, score = np.empty(len(calibrations), dtype=np.int64), np.empty(len(calibrations), dtype=np.int64), \
-        np.empty(len(calibrations))
-    entry = bind(_calibrated, (offset, offset, bins, lengths, table, bins))
+    bins, step, score = np.empty(T, dtype=np.int64), np.empty(T, dtype=np.int64), np.empty(T)
+    passing = np.full(T, np.inf)
+    entry = bind(_calibrated, (offset, offset, bins, lengths, table, bins, passing))
     cells = bind(best_cells, (np.empty((3, 1, 1)), logp, step, score, step))
+    channel = None if stack is None or tubes is None else _channel_test(calibrations, stack, tubes, table.shape[1])
+    rest = None if stack is None or not REST_CELL else \
+        bind(rest_cells, (np.empty((3, 1, 1)), lengths, step, stack.origin, 0, 0.0, 0.0, score, step))
 
-    def unknown(ll: np.ndarray, n_star: np.ndarray, columns: np.ndarray | None = None) -> float:
+    def unknown(ll: np.ndarray, n_star: np.ndarray, columns: np.ndarray | None = None, episode: Any = None,
+                elapsed: float = 0.0) -> float:
         if columns is None:
-            return entry(ll, ll - offset, n_star, lengths, table, bins)
+            return entry(ll, ll - offset, n_star, lengths, table, bins, passing)
         cells(columns, logp, n_star, score, step)
-        return entry(ll, score, step, lengths, table, bins)
+        if episode is not None and rest is not None:
+            rest(columns, lengths, n_star, episode.motion, stack.n_dims, stack.rest_speed, stack.rest_from, score, step)
+        if channel is None or episode is None:
+            return entry(ll, score, step, lengths, table, bins, passing)
+        return entry(ll, score, step, lengths, table, bins, channel(episode.x, episode.slots, step, elapsed))
     return unknown
+
+
+def _channel_test(calibrations: Sequence[Calibration | None], stack: TubeStack, tubes: Sequence[FlowTube],
+                  n_bins: int) -> Callable[..., np.ndarray] | None:
+    """``(x, slots, step, elapsed) -> (T,)`` each task's least channel-group margin (+inf where it has no
+    bars), or None when no task has channel bars."""
+    ev = channel_evidence.evidence(tubes)
+    bars = np.full((len(tubes), len(ev.names), n_bins), -np.inf)
+    for i, c in enumerate(calibrations):
+        for g, name in enumerate(ev.names):
+            if c is not None and name in c.channels:
+                th = c.channels[name]
+                bars[i, g] = np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(th)) + 0.5) / len(th), th)
+    if np.all(np.isneginf(bars)):
+        return None
+    T, G = bars.shape[:2]
+    value, state, out = np.zeros((T, G)), np.zeros((T, G)), np.empty(T)
+    bins, last = np.empty(T, dtype=np.int64), np.zeros(1)
+    fixed = (ev.index, ev.size, ev.discrete, ev.prec, ev.norm, ev.quaternion, ev.k, stack.mean, stack.d_logp)
+    entry = bind(_channel_margins, fixed + (stack.origin, bins, bins, stack.lengths, value, state, 0.0, last,
+                                            0.0, bars, bins, out))
+
+    def test(x: np.ndarray, slots: np.ndarray, step: np.ndarray, elapsed: float) -> np.ndarray:
+        entry(*fixed, x, slots, step, stack.lengths, value, state, elapsed, last, TIME_CONSTANT, bars, bins, out)
+        return out
+    return test
 
 
 def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray) -> np.ndarray:
@@ -209,14 +327,29 @@ def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np
     return table
 
 
-def loo_run(label: str, tube: FlowTube, demo: Trajectory) -> tuple[np.ndarray, int, np.ndarray]:
+def loo_run(label: str, tube: FlowTube, demo: Trajectory, time_constant: float = TIME_CONSTANT,
+            rest_cell: bool = REST_CELL) -> tuple[np.ndarray, int, np.ndarray, dict[str, np.ndarray]]:
     """``demo`` through a recognizer of ``tube`` alone, as online: after each sample the step ``(n,)`` and
-    score ``(n,)`` of its best cell at or after n* (:func:`best_cells`), and the tube's steps N."""
+    score ``(n,)`` of its best cell at or after n* (:func:`best_cells`; at rest with ``rest_cell``,
+    :func:`rest_cells`), the tube's steps N, and each channel
+    group's evidence there ``(n,)`` smoothed over ``time_constant`` seconds (:mod:`pft.channel_evidence`)."""
     from .recognize import Recognizer   # the recognizer imports this module
     rec = Recognizer.from_tubes({label: tube}, rule="thesis")
     logp = log_progress(np.array([tube.n_steps]))
+    ev = channel_evidence.evidence([tube])
     steps, scores = np.empty(demo.n_steps, dtype=np.int64), np.empty(demo.n_steps)
-    for i, state in enumerate(demo.states()):
-        res = rec.update(state)
+    value, state, last = np.empty((1, len(ev.names))), np.zeros((1, len(ev.names))), np.zeros(1)
+    out = np.empty((demo.n_steps, len(ev.names)))
+    for i, state_i in enumerate(demo.states()):
+        res = rec.update(state_i)
         best_cells(rec.columns, logp, res.n_star, scores[i:i + 1], steps[i:i + 1])
-    return steps, tube.n_steps, scores
+        if rest_cell:
+            stack = rec._stack
+            rest_cells(rec.columns, stack.lengths, res.n_star, rec._episode.motion, stack.n_dims, stack.rest_speed,
+                       stack.rest_from, scores[i:i + 1], steps[i:i + 1])
+        channel_evidence.local(ev.index, ev.size, ev.discrete, ev.prec, ev.norm, ev.quaternion, ev.k,
+                               rec._stack.mean, rec._stack.d_logp, rec._episode.x, rec._episode.slots,
+                               steps[i:i + 1], value)
+        channel_evidence.smooth(value, state, res.t, last, time_constant)
+        out[i] = state[0]
+    return steps, tube.n_steps, scores, {name: out[:, g].copy() for g, name in enumerate(ev.names)}

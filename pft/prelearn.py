@@ -103,8 +103,7 @@ def _calibrate(label: str, prep: _Prepared, features: MotionVariables, n_similar
         tube = _make_tube(prep, subset, prep.anchors[k], features, method, radius, velocity, gravity)
         runs.append(open_set.loo_run(label, tube, prep.demos[k]))
         progress(k + 1)
-    n_star, lengths, scores = zip(*runs)
-    return open_set.fit(n_star, lengths, scores)
+    return open_set.fit(*zip(*runs))
 
 
 def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, eps: float = EPSILON,

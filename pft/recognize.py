@@ -198,7 +198,8 @@ class Recognizer:
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
-        self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths)
+        self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths,
+                                             self._stack, list(tubes.values()))
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
         self.reset()
@@ -291,9 +292,9 @@ class Recognizer:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         self._t0 = t0
         self._steps += 1
-        unknown = self._unknown(ll, n_star, _kernels.columns(self._episode))
-        best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         elapsed = t - t0
+        unknown = self._unknown(ll, n_star, _kernels.columns(self._episode), self._episode, elapsed)
+        best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         decision = None if self._decider is None else self._decider.update(
             elapsed, best, margin(ll, unknown, top), float(n_star[top] + 1) / float(self._stack.lengths[top]))
         return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths,
