@@ -71,13 +71,11 @@ from .tube import FlowTube
 N_BINS = 20          # progress bins of a threshold curve
 MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
-FEW_RUNS = 10        # with fewer leave-one-out runs the bar moves from the levels' median toward their lowest
-FEW_SHARE = 1.0      # by this share of the way
 RULES = ("pft", "thesis")
 DEFAULT_RULE = "thesis"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
-CHANNEL_MARGIN = 2.0   # nats below the lowest leave-one-out evidence of a channel group in a bin
-CHANNEL_QUANTILE = 0.1   # over leave-one-out runs of each one's lowest evidence in a bin
+CHANNEL_MARGIN = 8.0   # nats below the low leave-one-out evidence of a channel group in a bin
+CHANNEL_QUANTILE = 0.2   # that low: this quantile over the runs of each one's lowest evidence in the bin
 TIME_CONSTANT = 0.25   # seconds: the channel evidence's exponential mean
 REST_CELL = True       # while the hand rests, a tube matched past its rest share is scored at its last cell
 
@@ -127,15 +125,13 @@ def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
 def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray],
         evidence: Sequence[Mapping[str, np.ndarray]] | None = None, *, n_bins: int = N_BINS,
         margin_start: float = MARGIN_START, margin_end: float = MARGIN_END,
-        few_runs: int = FEW_RUNS, few_share: float = FEW_SHARE, channel_margin: float = CHANNEL_MARGIN,
+        channel_margin: float = CHANNEL_MARGIN,
         channel_quantile: float = CHANNEL_QUANTILE) -> Calibration:
     """The test from leave-one-out runs: per run ``n_star (n,)`` best cells' steps, ``lengths`` its
     tube's steps, ``scores (n,)`` its scores ``s`` (nats) and optionally ``evidence`` its smoothed
     evidence ``(n,)`` (nats) by channel group. A run's level in a bin is the median of its scores there;
     a bin's threshold is the median over runs of the levels minus the margin at the bin's centre p,
-    ``margin_start + (margin_end − margin_start) p``; with fewer than ``few_runs`` runs, the lowest of the
-    levels instead of their median (a scene that the other demonstrations do not cover is common then,
-    and a new execution meets one as often). A group's threshold in a bin is the
+    ``margin_start + (margin_end − margin_start) p``. A group's threshold in a bin is the
     ``channel_quantile`` over runs of each run's lowest evidence there, less ``channel_margin``. A bin no run reached takes the nearest reached bin's."""
     if not scores:
         raise ValueError("scores: at least one leave-one-out run is needed")
@@ -149,16 +145,13 @@ def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[n
     centre = (np.arange(n_bins) + 0.5) / n_bins
     margin = margin_start + (margin_end - margin_start) * centre
     level, nearest = _binned(bins, scores, n_bins, np.median, np.nanmedian)
-    if len(scores) < few_runs:   # the median of a few runs says little about a new execution
-        level = level - few_share * (level - _binned(bins, scores, n_bins, np.median, np.nanmin)[0])
     bars = level - margin[nearest]
     channels = {}
     for name in (evidence[0] if evidence else {}):
         runs = [np.asarray(e[name], dtype=float) for e in evidence]
         if not all(np.all(np.isfinite(r)) for r in runs):
             raise ValueError(f"evidence[{name!r}]: a leave-one-out run has non-finite evidence")
-        q = channel_quantile if len(runs) >= few_runs else 0.0
-        low = _binned(bins, runs, n_bins, np.min, lambda a, axis: np.nanquantile(a, q, axis=axis))[0]
+        low = _binned(bins, runs, n_bins, np.min, lambda a, axis: np.nanquantile(a, channel_quantile, axis=axis))[0]
         channels[name] = low - channel_margin
     return Calibration(bars, channels)
 
