@@ -6,9 +6,10 @@ validation is the four ``Multi_Models`` shapes, which the bench does not load
 (demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). Every task is learned
 once per split with its leave-one-out runs kept; every validation trial is
 recognized once over the whole library with the thesis' rule, keeping per sample
-each task's score and step (its best cell at or after n*, :func:`pft.open_set.best_cells`;
-and, for the grid's ``every_step`` alternative, its best cell over every tube step) and
-its log likelihood less the class prior (for the top label). A task's
+each task's score and step (its best cell at or after n*, :func:`pft.open_set.best_cells`,
+and the same with :func:`pft.open_set.rest_cells` applied), each channel group's
+evidence there unsmoothed (:mod:`pft.channel_evidence`; the grid smooths it) and the
+task's log likelihood less the class prior (for the top label). A task's
 score does not depend on which other tasks the library holds, so leaving a task
 out is dropping its column: any set of constants is then scored on the three
 figures without re-running the recognizer (:func:`figures`).
@@ -239,12 +240,16 @@ def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
 
 
 def grid() -> Iterator[dict]:
-    """The constants tried: the score's margin at the end of the tube (nats) and bin count, the channel
-    bars' margin (nats) and the evidence's time constant (seconds); ``channels=False`` the score alone."""
-    for end, n_bins in itertools.product((4.0, 5.5, 7.0), (10, 20)):
-        yield {"margin_end": end, "n_bins": n_bins, "channels": False}
-        for margin, tc in itertools.product((0.0, 1.0, 2.0, 4.0, 8.0), (0.0, 0.1, 0.25, 0.5, 1.0)):
-            yield {"margin_end": end, "n_bins": n_bins, "channel_margin": margin, "time_constant": tc}
+    """The constants tried: without channel tests (``channels=False``) at three score margins at the end of
+    the tube (nats); with them, the channel bars' margin (nats) and quantile, the evidence's time constant
+    (seconds) and the rest cell (:func:`pft.open_set.rest_cells`) on or off; and the score margin again."""
+    for end in (4.5, 5.5, 6.5):
+        yield {"margin_end": end, "channels": False}
+    for margin, q, tc, rest in itertools.product((4.0, 6.0, 8.0, 10.0), (0.1, 0.2, 0.3), (0.1, 0.25, 0.5),
+                                                 (True, False)):
+        yield {"channel_margin": margin, "channel_quantile": q, "time_constant": tc, "rest_cell": rest}
+    for end in (4.5, 6.5):
+        yield {"margin_end": end, "channel_margin": 8.0, "channel_quantile": 0.2, "time_constant": 0.25}
 
 
 def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:

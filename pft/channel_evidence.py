@@ -5,7 +5,8 @@ A tube's channels fall into groups (:func:`channel_groups`): ``position``, ``vel
 channel (``D:<name>``). A group's evidence at tube step n is the log density (nats) of
 the observation's channels in that group alone: the marginal Gaussian of the step's
 covariance for a continuous group (the quaternion in the hemisphere of the step's mean),
-``log p_n(v)`` of the observed value v for a discrete one. The recognizer's ll sums all
+``w · log p_n(v)`` of the observed value v for a discrete one, as it enters the log density
+(w: :func:`pft.channels.evidence_weight`). The recognizer's ll sums all
 channels, so a task that differs from a known one in one channel (a gripper that closes,
 a wrist that tilts) loses a share of its score that a varied execution of the known one
 also loses; a group's own evidence keeps that channel's mismatch whole.
