@@ -3,7 +3,8 @@
 The thesis scores "unknown" as ``ll_unknown = τ − max_ℓ ll_ℓ`` with a fixed
 τ (−1000): "unknown" wins only when the best task's log likelihood falls
 below τ/2, far below what an unrelated motion scores. Here each task learns
-its own test from its demonstrations instead (rule ``"pft"``):
+its own tests from its demonstrations instead (rule ``"pft"``), and a task
+passes only when it passes all of them:
 
 - **score** of task ℓ: its best DTW cell at or after the matched step,
   ``s_ℓ = max_{n ≥ n*_ℓ} S_n/L_n + log((n + 1)/N_ℓ)`` (:func:`best_cells`): the
@@ -13,46 +14,70 @@ its own test from its demonstrations instead (rule ``"pft"``):
   (:mod:`pft.progress_prior`), so an execution faster than all of them (LASA's
   demonstration 0 of each shape) is matched behind its pose and scores tens
   of nats below its own path further on. Cells behind n* are not searched:
-  there a motion's prefix fits some early part of almost any tube;
+  there a motion's prefix fits some early part of almost any tube. While the
+  hand rests after moving, a tube matched past the kernel's rest share is
+  scored at its last cell (:func:`rest_cells`): a motion that stopped must
+  have done all of its task;
+- **channel groups** (:mod:`pft.channel_evidence`): position, velocity,
+  orientation, the continuous channels and each discrete channel, each one's
+  own log density at the best cell, smoothed over :data:`TIME_CONSTANT`.
+  Sec. 5.3 judges the summed log density only, which dilutes a mismatch in one
+  channel among all the others: a grasp seen by the reach tube differs from a
+  reach in its gripper alone, a pour seen by the hold tube in the wrist tilt
+  alone, and the sum loses less to that than a varied execution of the known
+  task loses to its own deviations. A group's evidence keeps the mismatch
+  whole (the gripper's categorical with its floor makes a closed gripper
+  plainly improbable where the tube's demonstrations kept it open);
 - **calibration** (at learn time, ``TaskLibrary.learn_activity`` with
   :func:`loo_run` and :func:`fit`): leave one demonstration out, build the
   tube of its own environment from the others, run the demonstration through
   the recognizer as it would be seen online, and collect the best cell's
-  step and score at every sample. A run's level in a bin of progress is its median
-  score there; the bin's bar is the median over runs of the levels minus a
+  step, score and group evidence at every sample. For the score: a run's level in a bin of
+  progress is its median score there; the bin's bar is the median over runs of the levels minus a
   margin that grows linearly with progress, from :data:`MARGIN_START` nats
   at the start to :data:`MARGIN_END` at the end. Early in a tube a foreign
   motion's prefix still fits, and only a bar close to the demonstrations'
   own level rejects it; at the end a new execution of the task has
   gathered all of its deviations (speed, end pose) into its mean, and it
-  needs the room to stay known;
-- **test**: task ℓ passes when ``m_ℓ = s_ℓ − θ_ℓ(bin of (n_ℓ + 1)/N_ℓ) ≥ 0``, n_ℓ its best cell's step;
+  needs the room to stay known. For a group: a run's level in a bin is its
+  lowest evidence there, and the bar is the :data:`CHANNEL_QUANTILE` of the
+  levels over runs less :data:`CHANNEL_MARGIN`: several groups are tested at
+  every sample, so each bar sits well below its runs (a Bonferroni-style room)
+  and a task that passes its score test keeps passing;
+- **test**: task ℓ's margin is ``m_ℓ = min(s_ℓ − θ_ℓ(b), min_g e_ℓg − θ_ℓg(b))``,
+  b the bin of its best cell's progress ``(n_ℓ + 1)/N_ℓ``, e its smoothed group evidence;
 - **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
-  the best task exactly when every task fails its own test.
+  the best task exactly when every task fails a test of its own.
 
 A task without a calibration (a plan, a library file written before
 calibrations, fewer than :data:`MIN_DEMOS` demonstrations, whose
 leave-one-out tubes say too little about a new execution) is tested as the thesis does:
-``θ_ℓ = τ/2 − log(#ℓ/#all)`` in every bin. When no task has one, rule
+``θ_ℓ = τ/2 − log(#ℓ/#all)`` in every bin; a calibration written before the
+channel bars tests the score alone. When no task has one, rule
 ``"pft"`` is the thesis' rule; ``rule="thesis"`` forces it.
 
-Choosing the constants. :data:`MARGIN_START`, :data:`MARGIN_END` and
-:data:`N_BINS` were chosen on validation data that holds no test trial of
+Choosing the constants. The margins, :data:`N_BINS`, the channel constants, the time constant and
+:data:`REST_CELL` were chosen on validation data that holds no test trial of
 ``pft bench open-set`` (:mod:`benchmarks.open_set_validation`): world2d
 generated with seeds 1 and 2, world3d with seed 1 (the bench uses seed 0), and LASA's four
 ``Multi_Models`` shapes (the bench loads the 26 single ones), each task left
 out of the library in turn, by the bench's three figures.
 
-The default (:data:`DEFAULT_RULE`) is still the thesis' rule: with few
-demonstrations (six in ``tests/test_executor_e2e.py``, ``static-env --quick``)
-the bar's median rests on few leave-one-out runs and a known execution can
-fall below it mid-motion, so no offer is made. With ``rule="pft"`` the
-"unknown" sits the best task's margin ``m`` (a few nats) below a passing
-task, so the decision (:func:`pft.decision.margin`) counts "unknown" as a
-rival only when it wins: its own test is this module's.
+The default (:data:`DEFAULT_RULE`) is still the thesis' rule. With few
+demonstrations in random scenes (six in ``tests/test_executor_e2e.py``) a
+new scene is often one the other demonstrations do not cover: some of the
+leave-one-out runs of its ``ball_to_bin`` score far below the others, a new
+execution does so as often, falls below the bars for stretches of its
+motion, and the offer it needs is withdrawn. Bars set from
+the lowest run instead of the median (for fewer than ten runs) did not fix
+that and cost LASA's validation figures (five demonstrations a shape). With
+``rule="pft"`` the "unknown" sits the best task's margin ``m`` (a few nats)
+below a passing task, so the decision (:func:`pft.decision.margin`) counts
+"unknown" as a rival only when it wins: its own test is this module's.
 
 The plan voter (:mod:`pft.plan.voting`) keeps no DTW columns and calls the
-rule without them: its tasks are scored at n*, at most their best cell's score.
+rule without them: its tasks are scored at n*, at most their best cell's
+score, by the score test alone.
 """
 
 from __future__ import annotations
