@@ -14,7 +14,7 @@ def test_offline_figures_equal_the_benchs_online_figures(tmp_path):
         datas.append(Data(tmp_path / f"world2d_s0_{j}.npz"))
     offline = figures(datas, {})["world2d_s0"]
     online = bench.run_dataset("world2d", True, 0)["pft"]
-    assert offline == pytest.approx(online)
+    assert {k: offline[k] for k in online} == pytest.approx(online)   # with the channel and rest-cell tests
 
 
 def test_shortfall_counts_only_figures_below_their_targets():
