@@ -18,9 +18,8 @@ time constant ``time_constant`` seconds: one sample's noise should not decide).
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
-
 import math
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from numba import njit
