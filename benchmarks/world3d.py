@@ -43,7 +43,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from benchmarks.recognition import PFT_SCORING, Scorer, Tally, add_benches, build_report, evaluate, fit_pft, log
-from benchmarks.report import Report
+from benchmarks.report import Report, Table
 
 METHODS = ("pft", "pft_free", "pft_paced", "hmm_vel", "dtw")
 DEFAULT_METHODS = ("pft", "pft_free", "hmm_vel", "dtw")   # pft_paced on request (--methods)
@@ -122,6 +122,21 @@ def _run_split(train: dict, tests: dict, methods: Sequence[str], seed: int, quic
         log(f"  {method}: trained in {t1 - t0:.1f} s, tested in {time.perf_counter() - t1:.1f} s")
 
 
+def _labels_at_25(name: str, methods: Sequence[str], motions: Sequence[str], tally: Tally) -> Table:
+    """What each motion is taken for after 25 % of its samples (the ``acc@25`` column's misses), per method."""
+    from benchmarks.recognition import _at
+    table = Table(f"{name}: labels after 25 % of the motion (truth -> label: count)", ["method", "truth", "labels"])
+    for method in methods:
+        for motion in motions:
+            counts: dict[str, int] = {}
+            for o in tally.outcomes[method][motion]:
+                label = o.labels[_at(0.25, len(o.labels))]
+                counts[label] = counts.get(label, 0) + 1
+            ranked = sorted(counts.items(), key=lambda kv: -kv[1])
+            table.add(method, motion, ", ".join(f"{k}: {v}" for k, v in ranked))
+    return table
+
+
 def _sees(methods: Sequence[str]) -> str:
     """The note under the tables: what each method observes."""
     return "What each method sees: " + "; ".join(f"`{m}`: {SEES[m]}" for m in methods) + "."
@@ -171,8 +186,10 @@ def run_world3d(args: argparse.Namespace) -> Report:
     _run_split(train, tests, methods, args.seed, args.quick, "random", args.n_envs or (10 if args.quick else None),
                tally)
     setup = f"{n_train} training / {n_test} test demonstrations per motion, each in its own random scene"
-    return build_report("world3d", f"world3d: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
-                        motions, tally)
+    report = build_report("world3d", f"world3d: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
+                          motions, tally)
+    report.tables.append(_labels_at_25("world3d", methods, motions, tally))
+    return report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
