@@ -208,3 +208,6 @@ def test_bench_quick_writes_every_field(tmp_path, bench):
             assert 0 <= r["correct"] <= r["n"] and r["n"] > 0, (method, motion)
             assert r["acc@100"] == pytest.approx(100.0 * r["correct"] / r["n"])
             assert 0.0 <= r["pct_time"] <= 100.0 and r["t_update_s"] > 0.0
+    if bench == "world3d":   # where acc@25 is lost: what each motion is taken for, one row per method and motion
+        text = (tmp_path / "world3d-quick.md").read_text()
+        assert "labels after 25 % of the motion" in text and "| pft | grasp |" in text
