@@ -29,17 +29,8 @@ the execution has run: all tasks are stacked into padded arrays
 (:func:`pft.tube_stack.stack_tubes`) and updated in one compiled call,
 :func:`pft._kernels.step`, the only implementation of the update.
 
-Position spread (on request, ``position_spread=s``; deviation from the thesis): the kernel
-scores velocity tubes with ``(s · Ē)²`` added to the variance of every position dimension at
-every step, Ē the mean extent of the recognizer's tubes (:func:`scored`), one spread for all
-tubes, in the scene's scale. A position error persists from sample to sample (a motion drawn a
-few millimetres off its tube stays off), a velocity error does not: at the tubes' floors the
-per-sample position densities count one offset over and over, and where two tubes share their
-start the one whose mean start lies nearer decides the first samples (LASA's Sharpc and
-CShape). Widened, the shape's velocity decides them. It is not the default: where the start
-position tells the tasks apart (world2d's static environment) it delays the decisions.
-Tubes without velocity channels have no evidence free of the offset and are scored as learned.
-The open-set calibrations (rule ``"pft"``) are learned on unwidened tubes.
+Position spread (on request, ``position_spread``; a deviation from the thesis): velocity tubes
+scored with widened positions, :func:`pft.tube_stack.widened`.
 
 Priors (sec. 5.3): ``π_ℓ = log(#ℓ / #all) + log(n*_ℓ / N_ℓ)``, or with ``prior="time"`` the
 elapsed time's log density at n* in place of the second term (:mod:`pft.progress_prior`). Unknown: each
@@ -49,100 +40,21 @@ task's calibrated open-set test (:mod:`pft.open_set`, rule ``"pft"``), or
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
 from typing import Iterator, Mapping
 
 import numpy as np
 
 from . import _kernels, open_set, progress_prior
-from .tube_stack import stack_tubes
-from .decision import Decider, Decision, DecisionRule, margin
+from .tube_stack import stack_tubes, widened
+from .decision import Decider, DecisionRule, margin
 from .library import UNKNOWN, TaskLibrary
+from .recognition_result import RecognitionResult, fast_result
 from .trajectory import State, Trajectory
 from .tube import FlowTube
 
 TAU = -1000.0
 HISTORY_CAPACITY = 64   # initial samples of the velocity ring (doubled when a stream needs more)
 _FLOAT = np.dtype(np.float64)
-
-
-@dataclass(frozen=True, eq=False)
-class RecognitionResult:
-    """What the recognizer believes after one observation.
-
-    The per-label values are kept as arrays (``labels``, ``ll``, ``n_star``,
-    ``lengths``, in one order) and offered as dicts on first access, so an
-    update does not pay for dicts nobody reads.
-
-    Attributes
-    ----------
-    t : float, elapsed time of the episode, seconds
-    step : int, observations so far in the episode (1 after the first)
-    best : str, the most likely label (possibly ``"unknown"``)
-    loglik : dict, log likelihood of every label and of ``"unknown"``
-    progress : dict, matched progress ``(n* + 1)/N`` in 0..1 of every label's tube
-    matched : dict, the matched tube step ``n*`` (0-based) of every label
-    decision : pft.decision.Decision or None, whether ``best`` is safe to act on and the episode's
-        first safe label and time (None without a decision rule)
-    """
-
-    t: float
-    step: int
-    best: str
-    labels: tuple[str, ...]
-    ll: np.ndarray          # (n_labels,) log likelihoods
-    unknown: float          # log likelihood of "unknown"
-    n_star: np.ndarray      # (n_labels,) matched steps
-    lengths: np.ndarray     # (n_labels,) tube lengths
-    decision: Decision | None = None
-
-    @cached_property
-    def loglik(self) -> dict[str, float]:
-        out = dict(zip(self.labels, self.ll.tolist()))
-        out[UNKNOWN] = self.unknown
-        return out
-
-    @cached_property
-    def progress(self) -> dict[str, float]:
-        return dict(zip(self.labels, ((self.n_star + 1) / self.lengths).tolist()))
-
-    @cached_property
-    def matched(self) -> dict[str, int]:
-        return dict(zip(self.labels, self.n_star.tolist()))
-
-
-def _result(t: float, step: int, best: str, labels: tuple[str, ...], ll: np.ndarray, unknown: float,
-            n_star: np.ndarray, lengths: np.ndarray, decision: Decision | None = None) -> RecognitionResult:
-    """``RecognitionResult(...)`` for the hot path: written straight into the instance's dict, without
-    the per-field ``object.__setattr__`` of a frozen dataclass' ``__init__``."""
-    result = object.__new__(RecognitionResult)
-    fields = result.__dict__
-    fields["t"], fields["step"], fields["best"], fields["labels"] = t, step, best, labels
-    fields["ll"], fields["unknown"], fields["n_star"], fields["lengths"] = ll, unknown, n_star, lengths
-    fields["decision"] = decision
-    return result
-
-
-def scored(tubes: list[FlowTube], spread: float) -> list[FlowTube]:
-    """``tubes`` as the recognizer scores them: velocity tubes with ``(spread · Ē)²`` (position units²)
-    added to the variance of each position dimension at every step, Ē the mean of their
-    :attr:`pft.tube.FlowTube.extent`; tubes without velocity channels as they are."""
-    if spread == 0.0 or not tubes[0].has_velocity:   # the recognizer's tubes share one layout
-        return tubes
-    var = (spread * float(np.mean([t.extent for t in tubes]))) ** 2
-    return [_widened(t, var) for t in tubes]
-
-
-def _widened(tube: FlowTube, var: float) -> FlowTube:
-    """``tube`` with ``var`` added to the variance of each position dimension at every step."""
-    cov = np.array(tube.cov)
-    dims = np.arange(tube.n_dims)
-    cov[:, dims, dims] += var
-    return FlowTube.from_moments(tube.mean, cov, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
-                                 has_orientation=tube.has_orientation, n_demos=tube.n_demos, regularized=True,
-                                 has_velocity=True, continuous=tube.continuous, discrete=tube.discrete,
-                                 channel_range=tube.channel_range)
 
 
 class Recognizer:
@@ -232,7 +144,7 @@ class Recognizer:
         self.tau = float(tau)
         total = float(sum(counts[lb] for lb in self.labels))
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
-        stack = stack_tubes(scored(list(tubes.values()), self.position_spread), log_count, self.prior)
+        stack = stack_tubes(widened(list(tubes.values()), self.position_spread), log_count, self.prior)
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
@@ -335,7 +247,7 @@ class Recognizer:
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         decision = None if self._decider is None else self._decider.update(
             elapsed, best, margin(ll, unknown, top), float(n_star[top] + 1) / float(self._stack.lengths[top]))
-        return _result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths,
+        return fast_result(elapsed, self._steps, best, self._label_tuple, ll, unknown, n_star, self._stack.lengths,
                        decision)
 
     def run(self, traj: Trajectory) -> Iterator[RecognitionResult]:

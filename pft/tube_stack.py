@@ -71,3 +71,33 @@ def stack_tubes(tubes: list[FlowTube], log_count: np.ndarray,
         velocity=bool(first.has_velocity), orientation=bool(first.has_orientation), min_dt=_min_dt(tubes),
         max_speed=float(_max_speed(tubes)), velocity_time=float(VELOCITY_TIME),
         n_continuous=len(first.continuous), prior=progress_prior.prior_code(prior), **channels.stack(tubes, n_max))
+
+
+def widened(tubes: list[FlowTube], spread: float) -> list[FlowTube]:
+    """``tubes`` as the recognizer scores them with ``position_spread`` ``spread`` (a deviation from the
+    thesis, off at 0): velocity tubes with ``(spread · Ē)²`` (position units²) added to the variance of each
+    position dimension at every step, Ē the mean of their :attr:`pft.tube.FlowTube.extent`, one spread for all.
+
+    Why: a position error persists from sample to sample (a motion drawn a few millimetres off its tube stays
+    off), a velocity error does not; at the tubes' floors the position densities count one offset over and
+    over, and where two tubes share their start the one whose mean start lies nearer decides the first samples
+    (LASA's Sharpc and CShape). Widened, the shape's velocity decides them. Not the default: where the start
+    position tells tasks apart (world2d's static environment) it delays the decisions. Tubes without velocity
+    channels have no evidence free of the offset and are returned as learned; the open-set calibrations are
+    learned on unwidened tubes.
+    """
+    if spread == 0.0 or not tubes[0].has_velocity:   # the recognizer's tubes share one layout
+        return tubes
+    var = (spread * float(np.mean([t.extent for t in tubes]))) ** 2
+    return [_widened(t, var) for t in tubes]
+
+
+def _widened(tube: FlowTube, var: float) -> FlowTube:
+    """``tube`` with ``var`` added to the variance of each position dimension at every step."""
+    cov = np.array(tube.cov)
+    dims = np.arange(tube.n_dims)
+    cov[:, dims, dims] += var
+    return FlowTube.from_moments(tube.mean, cov, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
+                                 has_orientation=tube.has_orientation, n_demos=tube.n_demos, regularized=True,
+                                 has_velocity=True, continuous=tube.continuous, discrete=tube.discrete,
+                                 channel_range=tube.channel_range)
