@@ -34,13 +34,12 @@ def clear_of_the_ends(free, effector: tuple[np.ndarray, np.ndarray]) -> Callable
     (:func:`wam_effector`) at the start and the goal of the execution ``free``: a sphere the hand touches there
     cannot be avoided by a run that starts and ends where the tube does."""
     from pft.execute import Obstacle
-    from pft.execute.obstacles import clearance, swept
-    offsets, radii = effector
+    from pft.execute.obstacles import Effector, clearance
+    bulk, ends = Effector.of(*effector), [0, len(free) - 1]
 
     def clear(c: np.ndarray) -> bool:
-        sphere = [Obstacle.of(c, SPHERE_RADIUS)]
-        return all(clearance(free.p[[i]], swept(sphere, offsets, radii, free.q[i]))[0] >= SPHERE_CLEAR
-                   for i in (0, len(free) - 1))
+        return bool(np.min(clearance(free.p[ends], (Obstacle.of(c, SPHERE_RADIUS),), free.q[ends], bulk))
+                    >= SPHERE_CLEAR)
     return clear
 
 
@@ -154,10 +153,11 @@ def _tracked(scene: es.Scene, p0, q0, setpoints, centre) -> tuple[es.Run, dict[s
     return run, {b: float(min(g for bb, g in zip(bodies, gap) if bb == b)) for b in set(bodies)}
 
 
-def _pft_obstacle(tube, scene: es.Scene, free, centre, seen) -> dict[str, Any]:
-    """pft planned around the obstacles ``seen`` (the sphere as its planner is told of it), run if not refused."""
-    from pft.execute import plan_execution
-    ex = plan_execution(tube, rate_hz=es.RATE, obstacles=seen)
+def _pft_obstacle(tube, scene: es.Scene, free, centre, bulk) -> dict[str, Any]:
+    """pft planned around the sphere at ``centre`` with the effector's ``bulk`` (an
+    :class:`pft.execute.obstacles.Effector`), run if not refused."""
+    from pft.execute import Obstacle, plan_execution
+    ex = plan_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)], effector=bulk)
     if not ex.report.collision_free:
         return {"collision_free": False, "tool_clear": False, "success": False, "arm_clearance_m": float("nan"),
                 "hit": [], "mahalanobis": float("nan"), "refused": True, "planned_clearance_m": ex.report.min_clearance}
@@ -168,26 +168,22 @@ def _pft_obstacle(tube, scene: es.Scene, free, centre, seen) -> dict[str, Any]:
 def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
     """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one).
 
-    ``pft`` plans around the sphere swept by the effector's bulk ``effector`` (:func:`wam_effector`) at the
-    tube's orientation where the path passes it, ``pft_tool`` around the sphere alone (the tool point), both
-    grown by :data:`TRACKING_ALLOWANCE`; the DMP's coupling term is given the sphere's centre, the point
-    obstacle it is documented for."""
+    ``pft`` plans with the effector's bulk ``effector`` (:func:`wam_effector`, turned with the planned
+    orientation), ``pft_tool`` with the tool point alone, both grown by :data:`TRACKING_ALLOWANCE`; the DMP's
+    coupling term is given the sphere's centre, the point obstacle it is documented for."""
     from pft.baselines.dmp import dmp_execution
     from pft.execute import Obstacle, plan_execution
-    from pft.execute.obstacles import swept
+    from pft.execute.obstacles import Effector
     tube = entry.tube_for(scene.initial)
     free = plan_execution(tube, rate_hz=es.RATE)
     es.check_reachable(free.p[-1], free.q[-1])
     centre = _sphere_on_path(free.p, rng, clear_of_the_ends(free, effector))
     if centre is None:
         return None
-    sphere, q_near = Obstacle.of(centre, SPHERE_RADIUS), free.q[int(np.argmin(np.linalg.norm(free.p - centre, axis=1)))]
     offsets, radii = effector
-    bulk = swept([sphere], offsets, radii + TRACKING_ALLOWANCE, q_near)
-    point = swept([sphere], np.zeros((1, 3)), [TRACKING_ALLOWANCE], q_near)
-    out = {"pft": _pft_obstacle(tube, scene, free, centre, bulk),
-           "pft_tool": _pft_obstacle(tube, scene, free, centre, point)}
-    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[sphere])
+    out = {"pft": _pft_obstacle(tube, scene, free, centre, Effector.of(offsets, radii + TRACKING_ALLOWANCE)),
+           "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]))}
+    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)])
     T = min(len(dmp.p), len(free))
     setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
     run, hits = _tracked(scene, dmp.p[0], free.q[0], setpoints, centre)

@@ -7,7 +7,7 @@ import pytest
 from execute_scene import tube
 
 from pft.execute import ExecutionLimits, Obstacle, obstacles_from_state, plan_execution
-from pft.execute.obstacles import avoid, clearance, mahalanobis, swept
+from pft.execute.obstacles import PIN_TIME, Effector, avoid, clearance, mahalanobis, pinned_samples
 from pft.geometry import quat_to_matrix
 from pft.tube import FlowTube
 from pft.trajectory import State
@@ -120,24 +120,21 @@ def _effector_gaps(p: np.ndarray, q: np.ndarray, offsets: np.ndarray, radii: np.
     return ob.distance(centres.reshape(-1, 3))[0].reshape(len(p), -1) - radii
 
 
-def test_swept_obstacles_are_what_the_reference_point_sees_of_the_effectors_bulk():
+def test_an_effectors_clearance_is_that_of_its_nearest_sphere_turned_with_the_path():
     rng = np.random.default_rng(3)
-    q = np.array([np.cos(0.4), 0.3, -0.5, 0.2])
-    q /= np.linalg.norm(q)
+    q = rng.normal(size=(300, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
     offsets, radii = rng.normal(0.0, 0.05, size=(4, 3)), np.array([0.01, 0.02, 0.0, 0.03])
     p = rng.uniform(-0.3, 0.3, size=(300, 3))
-    sphere = Obstacle.of([0.05, -0.02, 0.01], 0.04)
-    seen = swept([sphere], offsets, radii, q)
-    assert len(seen) == 4
-    assert np.allclose(np.min([ob.distance(p)[0] for ob in seen], axis=0),
-                       np.min(_effector_gaps(p, q, offsets, radii, sphere), axis=1))   # exact for a sphere
-    box = Obstacle.of([0.0, 0.1, 0.0], [0.03, 0.05, 0.02], [np.cos(0.3), 0.0, np.sin(0.3), 0.0])
-    grown = np.min([ob.distance(p)[0] for ob in swept([box], offsets, radii, q)], axis=0)
-    assert np.all(grown <= np.min(_effector_gaps(p, q, offsets, radii, box), axis=1) + 1e-12)   # a bound
-    with pytest.raises(ValueError, match="radii"):
-        swept([sphere], offsets, radii[:3], q)
-    with pytest.raises(ValueError, match="radii"):
-        swept([sphere], offsets, -radii, q)
+    bulk = Effector.of(offsets, radii)
+    for ob in (Obstacle.of([0.05, -0.02, 0.01], 0.04),
+               Obstacle.of([0.0, 0.1, 0.0], [0.03, 0.05, 0.02], [np.cos(0.3), 0.0, np.sin(0.3), 0.0])):
+        assert np.allclose(clearance(p, (ob,), q, bulk), np.min(_effector_gaps(p, q, offsets, radii, ob), axis=1))
+    assert np.array_equal(clearance(p, (ob,)), ob.distance(p)[0])   # no effector: the point
+    with pytest.raises(ValueError, match="effector.radii"):
+        Effector.of(offsets, radii[:3])
+    with pytest.raises(ValueError, match="effector.radii"):
+        Effector.of(offsets, -radii)
 
 
 def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball, free):
@@ -147,10 +144,10 @@ def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball
     offsets = np.outer(np.linspace(-0.02, 0.02, 5), quat_to_matrix(free.q[i]).T @ side)   # a bar across the path
     radii = np.full(5, 0.005)
     sphere = Obstacle.of(free.p[i], 0.005)
-    ex = plan_execution(ball, rate_hz=RATE, obstacles=swept([sphere], offsets, radii, free.q[i]))
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[sphere], effector=Effector.of(offsets, radii))
     assert ex.report.avoided and ex.report.collision_free
-    near = slice(i - 250, i + 250)   # 1 s around the sphere, where the orientation is the one swept with
-    assert np.min(_effector_gaps(ex.p[near], ex.q[near], offsets, radii, sphere)) >= LIMITS.clearance - 2e-3
+    assert np.min(_effector_gaps(ex.p, ex.q, offsets, radii, sphere)) >= LIMITS.clearance - 1e-3   # every sample
+    assert ex.report.min_clearance == pytest.approx(float(np.min(_effector_gaps(ex.p, ex.q, offsets, radii, sphere))))
 
 
 @pytest.mark.parametrize("sigma_y, sigma_z, way", [(0.01, 0.02, 2), (0.03, 0.01, 1)])
@@ -158,17 +155,46 @@ def test_a_bulk_above_the_tool_point_passes_over_or_beside_whichever_the_tube_ma
     t = np.linspace(0.0, 4.0, 2001)
     p = np.column_stack([np.linspace(0.0, 0.4, len(t)), np.zeros((len(t), 2))])   # along x, 10 cm/s
     cov = np.tile(np.diag([0.02, sigma_y, sigma_z]) ** 2, (len(t), 1, 1))
-    down = np.array([0.0, 1.0, 0.0, 0.0])   # the tool's z points down, so its -z is up
-    offsets = np.array([[0.0, 0.0, -h] for h in (0.0, 0.02, 0.04, 0.06)])   # the tool point and a column above
-    sphere = Obstacle.of([0.2, 0.0, 0.0], 0.01)
-    seen = swept([sphere], offsets, np.array([0.0, 0.01, 0.01, 0.01]), down)
-    p_new, _, changed = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), seen, LIMITS)
+    down = np.tile([0.0, 1.0, 0.0, 0.0], (len(t), 1))   # the tool's z points down, so its -z is up
+    bulk = Effector.of([[0.0, 0.0, -h] for h in (0.0, 0.02, 0.04, 0.06)], [0.0, 0.01, 0.01, 0.01])   # a column above
+    sphere = (Obstacle.of([0.2, 0.0, 0.0], 0.01),)
+    p_new, _, changed = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), sphere, LIMITS,
+                              down, bulk)
     d = p_new - p
     k = int(np.argmax(np.linalg.norm(d, axis=1)))
-    assert changed and np.min(clearance(p_new, seen)) >= LIMITS.clearance
+    assert changed and np.min(clearance(p_new, sphere, down, bulk)) >= LIMITS.clearance
     assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis
     assert abs(d[k, way]) > 3.0 * abs(d[k, 3 - way])   # over (z) in the deep tube, beside (y) in the wide one
     assert way == 1 or d[k, 2] > 0.0                   # over, not under: the bulk is above
+
+
+def test_pinned_samples_are_those_near_a_gripper_change():
+    t = np.arange(1001) / 500.0
+    grip = np.where((t >= 0.5) & (t < 1.5), 1.0, 0.0)
+    pinned = pinned_samples(t, grip)
+    changes = np.array([0.5, 1.5])
+    assert np.array_equal(pinned, np.min(np.abs(t[:, None] - changes), axis=1) <= PIN_TIME + 1e-9)
+    assert not np.any(pinned_samples(t, np.zeros(len(t)))) and not np.any(pinned_samples(t, None))
+
+
+def test_the_path_keeps_its_reference_around_a_gripper_change_and_bends_elsewhere(ball, free):
+    grip = free.channels["gripper"]
+    c = int(np.flatnonzero(np.diff(grip))[0]) + 1          # the grasp
+    pinned = np.abs(free.t - free.t[c]) <= PIN_TIME
+    away = np.min(np.linalg.norm(free.p[:, None] - free.p[pinned][None, ::10], axis=2), axis=1) > 0.04
+    i = c + int(np.flatnonzero(away[c:])[0])                # the first sample after it 4 cm from the pinned ones
+    sphere = Obstacle.of(free.p[i], 0.005)
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[sphere])
+    assert ex.report.avoided and ex.report.collision_free
+    assert np.max(np.linalg.norm(ex.p[pinned] - free.p[pinned], axis=1)) < 1e-3   # the grasp where it was learned
+    assert np.max(np.linalg.norm(ex.p - free.p, axis=1)) > 0.01
+
+
+def test_an_obstacle_at_a_gripper_change_cannot_be_avoided_and_is_reported(ball, free):
+    c = int(np.flatnonzero(np.diff(free.channels["gripper"]))[0]) + 1
+    ex = plan_execution(ball, rate_hz=RATE, obstacles=[Obstacle.of(free.p[c], 0.005)])
+    assert not ex.report.collision_free and ex.report.min_clearance < LIMITS.clearance
+    assert np.linalg.norm(ex.p[c] - free.p[c]) < 1e-3
 
 
 def test_a_path_pulled_back_onto_the_bound_is_not_past_it_by_rounding():

@@ -48,7 +48,10 @@ W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis uni
 BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
 MAX_ITERATIONS = 50    # Gauss–Newton iterations
 STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
-SIDES = (1.0, -1.0)    # the starting push goes to one side of the obstacles, then, if short, to the other
+# starting pushes, tried in turn while the last falls short: away from the obstacle to one side, then the
+# other, then either way along the tube's widest direction across the path
+STARTS = ((1.0, False), (-1.0, False), (1.0, True), (-1.0, True))
+PIN_TIME = 0.25        # s either side of a gripper change where the path keeps its reference
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,29 +118,64 @@ def obstacles_from_state(state: State, names: Sequence[str] | None = None) -> tu
     return tuple(out)
 
 
-def swept(obstacles: Sequence[Obstacle], offsets: np.ndarray, radii: np.ndarray, q: np.ndarray) -> tuple[Obstacle, ...]:
-    """The obstacles as the effector's reference point sees them, when the effector's bulk is spheres of
-    ``radii (E,)`` m centred at ``offsets (E, 3)`` m in its own frame, held at orientation ``q (4,)``
-    [w, x, y, z] (e.g. the tube's where it passes the obstacle).
+@dataclass(frozen=True, eq=False)
+class Effector:
+    """The effector's bulk about its reference point (the point the path is planned for): spheres of
+    ``radii (E,)`` m centred at ``offsets (E, 3)`` m in the effector's frame, which turns with the path's
+    orientation sample by sample."""
 
-    Each obstacle becomes E: moved by ``−R(q) offset_i`` and grown by ``radius_i`` (a sphere exactly, a box
-    by its half-extents, which bounds the rounded box), so the point keeping its clearance from them keeps
-    the effector's spheres clear. Raises ValueError on mismatched shapes or a negative radius."""
-    offsets = np.atleast_2d(as_float_array(offsets, "offsets"))
-    radii = np.atleast_1d(as_float_array(radii, "radii"))
-    if offsets.shape != (len(radii), 3) or not np.all(np.isfinite(offsets)) or np.any(~(radii >= 0)):
-        raise ValueError(f"offsets, radii: expected (E, 3) finite offsets and E radii >= 0 in m, got "
-                         f"{offsets.shape} and {radii.tolist()}")
-    shift = offsets @ quat_to_matrix(unit_quaternions(as_float_array(q, "q"), "q")).T
-    return tuple(Obstacle.of(ob.center - d, ob.size + r, ob.q, ob.name) for ob in obstacles
-                 for d, r in zip(shift, radii))
+    offsets: np.ndarray
+    radii: np.ndarray
+
+    @classmethod
+    def of(cls, offsets: Any, radii: Any) -> "Effector":
+        """Validated constructor; ValueError naming the field on mismatched shapes or a negative radius."""
+        offsets = np.atleast_2d(as_float_array(offsets, "effector.offsets"))
+        radii = np.atleast_1d(as_float_array(radii, "effector.radii"))
+        if len(radii) == 0 or offsets.shape != (len(radii), 3) or not np.all(np.isfinite(offsets)) \
+                or np.any(~(radii >= 0)) or not np.all(np.isfinite(radii)):
+            raise ValueError(f"effector.offsets, effector.radii: expected (E, 3) finite offsets and E >= 1 finite "
+                             f"radii >= 0 in m, got {offsets.shape} and {radii.tolist()}")
+        return cls(offsets, radii)
+
+    def shifts(self, q: np.ndarray) -> np.ndarray:
+        """The spheres' centres ``(T, E, 3)`` m from the reference point, in the world frame, at orientations
+        ``q (T, 4)`` [w, x, y, z]."""
+        return np.einsum("tij,ej->tei", quat_to_matrix(q), self.offsets)
 
 
-def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
-    """Distance ``(T,)`` m from each of ``p (T, 3)`` to the nearest obstacle's surface (inf without any)."""
+POINT = Effector(np.zeros((1, 3)), np.zeros(1))   # the reference point alone
+
+
+def _gaps(ob: Obstacle, x: np.ndarray, shift: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances ``(K, E)`` m from the effector's spheres (reference points ``x (K, 3)``, centres
+    ``shift (K, E, 3)`` from them, ``radii (E,)``) to ``ob``'s surface, and their gradients ``(K, E, 3)``."""
+    K, E = shift.shape[:2]
+    dist, n = ob.distance((x[:, None, :] + shift).reshape(-1, 3))
+    return dist.reshape(K, E) - radii, n.reshape(K, E, 3)
+
+
+def pinned_samples(t: np.ndarray, grip: np.ndarray | None) -> np.ndarray:
+    """Samples ``(T,)`` bool within :data:`PIN_TIME` of a change of the gripper channel ``grip (T,)`` (at
+    times ``t (T,)`` s): there the path keeps its reference, so a grasp or release happens where it was
+    learned."""
+    if grip is None:
+        return np.zeros(len(t), bool)
+    changes = t[1:][np.diff(np.asarray(grip)) != 0]
+    if len(changes) == 0:
+        return np.zeros(len(t), bool)
+    return np.min(np.abs(t[:, None] - changes[None, :]), axis=1) <= PIN_TIME
+
+
+def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...], q: np.ndarray | None = None,
+              effector: Effector | None = None) -> np.ndarray:
+    """Distance ``(T,)`` m from the effector at each of ``p (T, 3)`` (its bulk at orientations ``q (T, 4)``;
+    the point alone without one) to the nearest obstacle's surface (inf without any)."""
+    shift = np.zeros((len(p), 1, 3)) if effector is None else effector.shifts(q)
+    radii = np.zeros(1) if effector is None else effector.radii
     out = np.full(len(p), np.inf)
     for ob in obstacles:
-        out = np.minimum(out, ob.distance(p)[0])
+        out = np.minimum(out, np.min(_gaps(ob, p, shift, radii)[0], axis=1))
     return out
 
 
@@ -148,10 +186,12 @@ def mahalanobis(p: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def feasibility(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-                obstacles: tuple[Obstacle, ...]) -> tuple[float, float]:
-    """(smallest clearance m, largest Mahalanobis distance to the tube over the samples ``after (T,)`` bool)."""
+                obstacles: tuple[Obstacle, ...], q: np.ndarray | None = None,
+                effector: Effector | None = None) -> tuple[float, float]:
+    """(smallest clearance m of the effector, :func:`clearance`; largest Mahalanobis distance to the tube over
+    the samples ``after (T,)`` bool)."""
     m = mahalanobis(p[after], mean[after], cov[after]) if np.any(after) else np.zeros(1)
-    return float(np.min(clearance(p, obstacles))), float(np.max(m))
+    return float(np.min(clearance(p, obstacles, q, effector))), float(np.max(m))
 
 
 def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,18 +204,27 @@ def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.nd
 
 @dataclass(frozen=True, eq=False)
 class _Problem:
-    """The coarse-grid problem over the free waypoints: reference ``p (K, 3)``, tube ``mean (K, 3)``,
-    precisions ``P (K, 3, 3)``, ``after (K,)`` where the bound holds, weights and obstacles."""
+    """The coarse-grid problem: reference ``p (K, 3)``, tube ``mean (K, 3)``, precisions ``P (K, 3, 3)``,
+    ``after (K,)`` where the bound holds, ``free (K,)`` the waypoints that may move (not the ends nor the
+    pinned), the effector's sphere centres ``shift (K, E, 3)`` from the reference point and ``radii (E,)``,
+    weights and obstacles."""
 
     p: np.ndarray
     mean: np.ndarray
     P: np.ndarray
     after: np.ndarray
+    free: np.ndarray
+    shift: np.ndarray
+    radii: np.ndarray
     w_s: float
     w_o: float
     need: float
     bound: float
     obstacles: tuple[Obstacle, ...]
+
+    def gaps(self, d: np.ndarray, ob: Obstacle) -> tuple[np.ndarray, np.ndarray]:
+        """The effector's distances ``(K, E)`` m to ``ob`` and their gradients ``(K, E, 3)`` at offsets ``d``."""
+        return _gaps(ob, self.p + d, self.shift, self.radii)
 
     def terms(self, d: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """J, its gradient ``(K, 3)`` and the Gauss–Newton blocks ``(K, 3, 3)`` of every term but the
@@ -187,14 +236,13 @@ class _Problem:
         g[2:] += self.w_s * a
         g[1:-1] -= 2.0 * self.w_s * a
         g[:-2] += self.w_s * a
-        pos = self.p + d
         for ob in self.obstacles:
-            dist, n = ob.distance(pos)
+            dist, n = self.gaps(d, ob)
             h = np.maximum(self.need - dist, 0.0)
             f += 0.5 * self.w_o * float(np.sum(h * h))
-            g -= (self.w_o * h)[:, None] * n
-            B += (self.w_o * (h > 0))[:, None, None] * n[:, :, None] * n[:, None, :]
-        e = pos - self.mean
+            g -= self.w_o * np.einsum("ke,kei->ki", h, n)
+            B += self.w_o * np.einsum("ke,kei,kej->kij", (h > 0).astype(float), n, n)
+        e = self.p + d - self.mean
         Pe = np.einsum("kij,kj->ki", self.P, e)
         m = np.sqrt(np.maximum(np.sum(e * Pe, axis=1), 1e-24))
         over = np.where(self.after, np.maximum(m - self.bound, 0.0), 0.0)
@@ -204,8 +252,9 @@ class _Problem:
         return f, g, B
 
     def step(self, g: np.ndarray, B: np.ndarray, bands: tuple[np.ndarray, ...]) -> np.ndarray:
-        """The Gauss–Newton step ``(K, 3)`` (0 at the fixed ends): ``H Δ = −g`` with ``H`` the blocks ``B``
-        plus the smoothness, solved banded (waypoint-major, half-bandwidth 6)."""
+        """The Gauss–Newton step ``(K, 3)`` (0 at the fixed ends and the pinned waypoints): ``H Δ = −g`` with
+        ``H`` the blocks ``B`` plus the smoothness, solved banded (waypoint-major, half-bandwidth 6); a
+        pinned waypoint's rows and columns are the identity's, so the others solve their reduced system."""
         Bi, n = B[1:-1], 3 * (len(B) - 2)
         ab = np.zeros((7, n))
         ab[6] = np.einsum("kii->ki", Bi).ravel() + np.repeat(bands[0], 3)
@@ -217,10 +266,14 @@ class _Problem:
         ab[4, 2:] = off2.ravel()[2:]
         ab[3, 3:] = np.repeat(bands[1], 3)
         ab[0, 6:] = np.repeat(bands[2], 3)
+        rhs = -g[1:-1].ravel()
+        fixed = np.repeat(~self.free[1:-1], 3)
+        for k in range(1, 7):
+            ab[6 - k, k:][fixed[k:] | fixed[:-k]] = 0.0
+        ab[6, fixed], rhs[fixed] = 1.0, 0.0
         out = np.zeros_like(g)
-        out[1:-1] = solveh_banded(ab, -g[1:-1].ravel()).reshape(-1, 3)
+        out[1:-1] = solveh_banded(ab, rhs).reshape(-1, 3)
         return out
-
     def solve(self, d: np.ndarray) -> np.ndarray:
         """Offsets ``(K, 3)`` minimizing J from ``d``: Gauss–Newton with a halving line search."""
         bands = _smoothness_bands(len(d), self.w_s)
@@ -241,23 +294,27 @@ class _Problem:
         return d
 
 
-def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstacle, ...], need: float,
-          side: float = 1.0) -> np.ndarray:
-    """Starting offsets ``(K, 3)``: each obstacle's waypoints pushed sideways by their clearance deficit, all
-    to one side (``side`` ±1 flips it), so overlapping obstacles (an effector's swept bulk) do not cancel."""
+def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0, widest: bool = False) -> np.ndarray:
+    """Starting offsets ``(K, 3)``: each obstacle's free waypoints pushed sideways by their clearance deficit
+    (the effector's sphere nearest the obstacle pushed away from its centre across the path, or with
+    ``widest`` along the tube's widest direction across it), all to one side (``side`` ±1 flips it), so
+    overlapping obstacles do not cancel."""
+    p, need = problem.p, problem.need
     d0 = np.zeros_like(p)
     speed = np.linalg.norm(v, axis=1, keepdims=True)
     tangent = np.where(speed > 1e-9, v / np.maximum(speed, 1e-12), 0.0)
     reference = None
-    for ob in obstacles:
-        dist, _ = ob.distance(p)
-        hit = dist < need
+    for ob in problem.obstacles:
+        gaps = problem.gaps(np.zeros_like(p), ob)[0]
+        e = np.argmin(gaps, axis=1)
+        dist = gaps[np.arange(len(p)), e]
+        hit = (dist < need) & problem.free
         if not np.any(hit):
             continue
-        rel = p[hit] - ob.center
+        rel = p[hit] + problem.shift[hit, e[hit]] - ob.center
         lateral = rel - np.sum(rel * tangent[hit], axis=1, keepdims=True) * tangent[hit]
         u = lateral.sum(axis=0)
-        if np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
+        if widest or np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
             k = np.flatnonzero(hit)[np.argmin(dist[hit])]
             across = np.eye(3) - np.outer(tangent[k], tangent[k])
             u = np.linalg.eigh(across @ cov[k] @ across)[1][:, -1]
@@ -266,19 +323,18 @@ def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstac
             u = -u
         reference = u if reference is None else reference
         d0[hit] += (need - dist[hit])[:, None] * u
-    d0[0] = d0[-1] = 0.0
     return d0
 
 
-def _solve(problem: _Problem, p: np.ndarray, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Offsets ``(K, 3)`` from the starting push to one side; from the other too when that leaves a waypoint
-    short of its clearance, keeping the clearer (then the cheaper)."""
+def _solve(problem: _Problem, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Offsets ``(K, 3)`` from the starting pushes of :data:`STARTS` in turn while the best so far leaves a
+    waypoint short of its clearance, keeping the clearer (then the cheaper)."""
     def rank(d: np.ndarray) -> tuple[float, float]:
-        gap = min(float(np.min(ob.distance(problem.p + d)[0])) for ob in problem.obstacles)
+        gap = min(float(np.min(problem.gaps(d, ob)[0])) for ob in problem.obstacles)
         return -min(gap, problem.need), problem.terms(d)[0]
     best = None
-    for side in SIDES:
-        d = problem.solve(_push(p, v, cov, problem.obstacles, problem.need, side))
+    for side, widest in STARTS:
+        d = problem.solve(_push(problem, v, cov, side, widest))
         best = d if best is None else min((best, d), key=rank)
         if -rank(best)[0] >= problem.need - STEP_TOLERANCE:
             break
@@ -286,22 +342,31 @@ def _solve(problem: _Problem, p: np.ndarray, v: np.ndarray, cov: np.ndarray) -> 
 
 
 def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray, bool]:
+          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits, q: np.ndarray | None = None,
+          effector: Effector | None = None, pinned: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Bend the path ``p, v (T, 3)`` (m, m/s at times ``t (T,)`` s) around ``obstacles`` inside the tube
-    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``); returns the new positions and
-    velocities and whether the path was changed (not when it already keeps its clearance)."""
+    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``), keeping the ``effector``'s bulk
+    (at the path's orientations ``q (T, 4)``; the point alone without one) clear and the ``pinned (T,)``
+    samples (:func:`pinned_samples`) on the reference; returns the new positions and velocities and whether
+    the path was changed (not when it already keeps its clearance)."""
     need = limits.clearance + limits.margin
-    if np.min(clearance(p, obstacles)) >= need:
+    effector = POINT if effector is None else effector
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1)) if q is None else q
+    if np.min(clearance(p, obstacles, q, effector)) >= need:
         return p, v, False
     idx = np.unique(np.rint(np.linspace(0, len(t) - 1, min(limits.grid_steps, len(t)))).astype(np.int64))
     if len(idx) < 4:
         return p, v, False
+    free = np.ones(len(idx), bool) if pinned is None else ~pinned[idx]
+    free[[0, -1]] = False
     P = np.linalg.inv(cov[idx])
     p_bar = float(np.median(np.trace(P, axis1=1, axis2=2))) / 3.0
     h = float(t[idx[1]] - t[idx[0]])
-    problem = _Problem(p[idx], mean[idx], P, after[idx], p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need,
-                       limits.max_mahalanobis - BOUND_SLACK, obstacles)
-    d = _solve(problem, p[idx], v[idx], cov[idx])
+    problem = _Problem(p[idx], mean[idx], P, after[idx], free, effector.shifts(q[idx]), effector.radii,
+                       p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need, limits.max_mahalanobis - BOUND_SLACK,
+                       obstacles)
+    d = _solve(problem, v[idx], cov[idx])
     spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)

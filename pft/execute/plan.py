@@ -36,7 +36,7 @@ from .goal import bend_to_goal, goal_covariance, goal_start, goal_weight
 from .grasp import bend_to_grasp, grasp_mahalanobis
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
-from .obstacles import Obstacle, avoid, feasibility
+from .obstacles import Effector, Obstacle, avoid, feasibility, pinned_samples
 
 MIN_JOIN_SPEED = 0.05   # m/s, the slowest a join may close its gap at (tubes that barely move)
 
@@ -119,7 +119,7 @@ def _times(rest: float, H: float, rate_hz: float) -> np.ndarray:
 
 def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, current: Any = None,
                    obstacles: Sequence[Obstacle] = (), limits: ExecutionLimits | None = None,
-                   grasp_at: Any = None, goal: Any = None) -> Execution:
+                   grasp_at: Any = None, goal: Any = None, effector: Effector | None = None) -> Execution:
     """The execution of ``tube`` (a tube already generalized to the current scene, e.g.
     :meth:`pft.TaskEntry.tube_for`) at ``rate_hz`` samples per second.
 
@@ -132,7 +132,9 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     :func:`pft.execute.bindings.end_target`; the motion ends on it, with the stiffness near the end from
     its precision (:mod:`pft.execute.goal`).
     ``obstacles``: spheres and boxes the path bends around inside the tube (``report.collision_free`` is
-    False when it cannot). Raises ValueError or TypeError naming the argument on bad input.
+    False when it cannot), keeping the ``effector``'s bulk clear of them (:class:`~pft.execute.obstacles.Effector`,
+    turned with the planned orientation; the tool point alone without one), and the path on its reference
+    around a gripper change (:func:`~pft.execute.obstacles.pinned_samples`). Raises ValueError or TypeError naming the argument on bad input.
     """
     rate_hz, n0, limits = _check(tube, rate_hz, start, limits)
     if start is not None and current is None:
@@ -167,8 +169,9 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     obstacles = tuple(obstacles)
     avoided = False
     if obstacles:
-        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits)
-    clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles)
+        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits, q, effector,
+                              pinned_samples(t, channels.get(GRIPPER)))
+    clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles, q, effector)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
                     grasp_mahalanobis=grasp)
