@@ -2,7 +2,8 @@
 simulated arm's clearance (see :mod:`benchmarks.execution`'s protocol).
 
 The arm's bulk is its links 1-7 (the model's colliding links and the wrist) and the hand (palm and fingers,
-from the tool plate to the grasp point, the tool point every method tracks)."""
+from the tool plate to the grasp point, the tool point every method tracks). pft plans with the hand, the
+wrist and the forearm (links 4-7) as spheres (:func:`arm_effector`)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ SPHERE_RADIUS = 0.02         # m
 SPHERE_CLEAR = 0.03          # m between the sphere's surface and the tool point, and the hand, at start and goal
 TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for the impedance controller's lag
 OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
+FOREARM = ("link4", "link5")   # the elbow and the forearm, which the wrist's joints move relative to the tool
+FOREARM_POSES = 40             # tube steps (evenly spaced) the forearm is placed at; a step takes the nearest's
 
 
 def _sphere_on_path(p: np.ndarray, rng: np.random.Generator, clear: Callable[[np.ndarray], bool] = lambda c: True):
@@ -35,11 +38,11 @@ def clear_of_the_ends(free, effector: tuple[np.ndarray, np.ndarray]) -> Callable
     cannot be avoided by a run that starts and ends where the tube does."""
     from pft.execute import Obstacle
     from pft.execute.obstacles import Effector, clearance
-    bulk, ends = Effector.of(*effector), [0, len(free) - 1]
+    ends = [0, len(free) - 1]
+    bulk = Effector.of(*effector).at(free.q[ends])
 
     def clear(c: np.ndarray) -> bool:
-        return bool(np.min(clearance(free.p[ends], (Obstacle.of(c, SPHERE_RADIUS),), free.q[ends], bulk))
-                    >= SPHERE_CLEAR)
+        return bool(np.min(clearance(free.p[ends], (Obstacle.of(c, SPHERE_RADIUS),), bulk)) >= SPHERE_CLEAR)
     return clear
 
 
@@ -97,35 +100,79 @@ def _cylinder_spheres(top: np.ndarray, plate: np.ndarray, r: float) -> tuple[np.
     return np.vstack([top + np.outer(s, axis), ring]), np.concatenate([np.full(len(s), r), np.full(len(a), rho)])
 
 
+def _geom_spheres(m, d, g: int, o: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres covering geom ``g`` of the MuJoCo model ``m`` in state ``d``: centres ``(n, 3)`` m in the frame at
+    ``o (3,)``, ``R (3, 3)`` (the tool's), radii ``(n,)`` m. A sphere is itself, a capsule spheres along its axis
+    every third of its radius, a cylinder :func:`_cylinder_spheres` with its flat end the one nearer ``o``."""
+    kind, r, pos = int(m.geom_type[g]), float(m.geom_size[g][0]), d.geom_xpos[g]
+    axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+    if kind == 5:
+        half = m.geom_size[g][1] * axis
+        ends = sorted((pos - half, pos + half), key=lambda e: -np.linalg.norm(e - o))
+        c, rr = _cylinder_spheres(ends[0], ends[1], r)
+    else:
+        half = float(m.geom_size[g][1]) if kind == 3 else 0.0
+        s = np.linspace(-half, half, max(int(np.ceil(2 * half / (r / 3))), 0) + 1)
+        c, rr = pos + np.outer(s, axis), np.full(len(s), r)
+    return (c - o) @ R, rr
+
+
+def _tool_frame(m, d) -> tuple[np.ndarray, np.ndarray]:
+    from drivers.wam.model import TOOL_SITE
+    site = m.site(TOOL_SITE).id
+    return d.site_xpos[site], d.site_xmat[site].reshape(3, 3)
+
+
 def wam_effector() -> tuple[np.ndarray, np.ndarray]:
     """The WAM's effector bulk as spheres in the tool frame: centres ``(E, 3)`` m and radii ``(E,)`` m.
 
     The geoms of :func:`_arm_geoms` that joints 5-7 cannot move relative to the tool: the wrist's sphere, the
     last link's capsule, the fingers' capsules (spheres along their axes) and the palm's cylinder, whose flat
     end is the palm surface (:func:`_cylinder_spheres`)."""
-    from drivers.wam.model import HAND_BODY, LINK_NAMES as links, TOOL_SITE
+    from drivers.wam.model import HAND_BODY, LINK_NAMES as links
     from drivers.wam.physics import WamPhysics
     ph = WamPhysics(table=False)
     m, d = ph.model, ph.data
-    R, o = d.site_xmat[m.site(TOOL_SITE).id].reshape(3, 3), d.site_xpos[m.site(TOOL_SITE).id]
+    o, R = _tool_frame(m, d)
     fixed = {m.body(name).id for name in links[5:] + (HAND_BODY,)}
-    centres, radii = [], []
-    for g, kind in zip(*_arm_geoms(ph)):
-        if m.geom_bodyid[g] not in fixed:
-            continue
-        r, pos = float(m.geom_size[g][0]), d.geom_xpos[g]
-        if kind == 5:
-            half = m.geom_size[g][1] * d.geom_xmat[g].reshape(3, 3)[:, 2]
-            ends = sorted((pos - half, pos + half), key=lambda e: -np.linalg.norm(e - o))
-            c, rr = _cylinder_spheres(ends[0], ends[1], r)
-        else:
-            half = float(m.geom_size[g][1]) if kind == 3 else 0.0
-            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
-            s = np.linspace(-half, half, max(int(np.ceil(2 * half / (r / 3))), 0) + 1)
-            c, rr = pos + np.outer(s, axis), np.full(len(s), r)
-        centres.append((c - o) @ R)
-        radii.append(rr)
-    return np.vstack(centres), np.concatenate(radii)
+    spheres = [_geom_spheres(m, d, g, o, R) for g in _arm_geoms(ph)[0] if m.geom_bodyid[g] in fixed]
+    return np.vstack([c for c, _ in spheres]), np.concatenate([r for _, r in spheres])
+
+
+def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, grow: float):
+    """The bulk pft plans with along the nominal execution ``free``: the hand's rigid spheres ``effector``
+    (:func:`wam_effector`) and the forearm's (:data:`FOREARM`), per tube step, at the IK configuration of the
+    nominal pose at :data:`FOREARM_POSES` of the steps (continued from the posture the run starts in, within
+    1 mm and 1°), every radius grown by ``grow`` m: an :class:`pft.execute.obstacles.Effector`. A pose IK
+    cannot reach from the last posture keeps it."""
+    import mujoco
+    from drivers.wam.ik import IKError, WamIK
+    from drivers.wam.model import JOINT_NAMES
+    from drivers.wam.physics import WamPhysics
+    from pft.execute.obstacles import Effector
+    ph = WamPhysics(table=False)
+    m, d = ph.model, ph.data
+    adr = m.jnt_qposadr[[m.joint(n).id for n in JOINT_NAMES]]
+    forearm = [g for g in _arm_geoms(ph)[0] if m.body(m.geom_bodyid[g]).name in FOREARM]
+    joints = es.clear_of_limits(es.wam_ik(), free.p[0], free.q[0])
+    ik = WamIK(tol_p=1e-3, tol_r=np.radians(1.0), restarts=0)
+    n_steps = int(free.tube_step[-1]) + 1
+    placed = np.unique(np.rint(np.linspace(0, n_steps - 1, min(FOREARM_POSES, n_steps))).astype(np.int64))
+    rows = []
+    for i in np.minimum(np.searchsorted(free.tube_step, placed), len(free) - 1):
+        try:
+            joints = ik.solve(free.p[i], free.q[i], joints)
+        except IKError:
+            pass
+        d.qpos[adr] = joints
+        mujoco.mj_kinematics(m, d)
+        o, R = _tool_frame(m, d)
+        rows.append([_geom_spheres(m, d, g, o, R) for g in forearm])
+    offsets, radii = effector
+    nearest = np.argmin(np.abs(np.arange(n_steps)[:, None] - placed[None, :]), axis=1)
+    moving = np.stack([np.vstack([c for c, _ in row]) for row in rows])[nearest]
+    return Effector.of(np.concatenate([np.broadcast_to(offsets, (n_steps,) + offsets.shape), moving], axis=1),
+                       np.concatenate([radii] + [r for _, r in rows[0]]) + grow)
 
 
 def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre, hits: dict[str, float]) -> dict[str, Any]:
@@ -169,7 +216,8 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one).
 
     ``pft`` plans with the effector's bulk ``effector`` (:func:`wam_effector`, turned with the planned
-    orientation), ``pft_tool`` with the tool point alone, both grown by :data:`TRACKING_ALLOWANCE`; the DMP's
+    orientation) and the forearm at IK configurations along the nominal path (:func:`arm_effector`),
+    ``pft_tool`` with the tool point alone, both grown by :data:`TRACKING_ALLOWANCE`; the DMP's
     coupling term is given the sphere's centre, the point obstacle it is documented for."""
     from pft.baselines.dmp import dmp_execution
     from pft.execute import Obstacle, plan_execution
@@ -180,8 +228,7 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     centre = _sphere_on_path(free.p, rng, clear_of_the_ends(free, effector))
     if centre is None:
         return None
-    offsets, radii = effector
-    out = {"pft": _pft_obstacle(tube, scene, free, centre, Effector.of(offsets, radii + TRACKING_ALLOWANCE)),
+    out = {"pft": _pft_obstacle(tube, scene, free, centre, arm_effector(effector, free, TRACKING_ALLOWANCE)),
            "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]))}
     dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)])
     T = min(len(dmp.p), len(free))

@@ -126,15 +126,24 @@ def test_an_effectors_clearance_is_that_of_its_nearest_sphere_turned_with_the_pa
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     offsets, radii = rng.normal(0.0, 0.05, size=(4, 3)), np.array([0.01, 0.02, 0.0, 0.03])
     p = rng.uniform(-0.3, 0.3, size=(300, 3))
-    bulk = Effector.of(offsets, radii)
+    bulk = Effector.of(offsets, radii).at(q)
+    moved = offsets + np.arange(3)[:, None, None] * np.array([0.0, 0.05, 0.0])   # per step: moved 5 cm each step
+    steps = np.arange(300) // 100
+    per_step = Effector.of(moved, radii).at(q, steps)
     for ob in (Obstacle.of([0.05, -0.02, 0.01], 0.04),
                Obstacle.of([0.0, 0.1, 0.0], [0.03, 0.05, 0.02], [np.cos(0.3), 0.0, np.sin(0.3), 0.0])):
-        assert np.allclose(clearance(p, (ob,), q, bulk), np.min(_effector_gaps(p, q, offsets, radii, ob), axis=1))
+        assert np.allclose(clearance(p, (ob,), bulk), np.min(_effector_gaps(p, q, offsets, radii, ob), axis=1))
+        for k in range(3):
+            at = steps == k
+            assert np.allclose(clearance(p[at], (ob,), (per_step[0][at], radii)),
+                               np.min(_effector_gaps(p[at], q[at], moved[k], radii, ob), axis=1))
     assert np.array_equal(clearance(p, (ob,)), ob.distance(p)[0])   # no effector: the point
     with pytest.raises(ValueError, match="effector.radii"):
         Effector.of(offsets, radii[:3])
     with pytest.raises(ValueError, match="effector.radii"):
         Effector.of(offsets, -radii)
+    with pytest.raises(ValueError, match="steps"):
+        Effector.of(moved, radii).at(q)
 
 
 def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball, free):
@@ -156,13 +165,13 @@ def test_a_bulk_above_the_tool_point_passes_over_or_beside_whichever_the_tube_ma
     p = np.column_stack([np.linspace(0.0, 0.4, len(t)), np.zeros((len(t), 2))])   # along x, 10 cm/s
     cov = np.tile(np.diag([0.02, sigma_y, sigma_z]) ** 2, (len(t), 1, 1))
     down = np.tile([0.0, 1.0, 0.0, 0.0], (len(t), 1))   # the tool's z points down, so its -z is up
-    bulk = Effector.of([[0.0, 0.0, -h] for h in (0.0, 0.02, 0.04, 0.06)], [0.0, 0.01, 0.01, 0.01])   # a column above
+    column = Effector.of([[0.0, 0.0, -h] for h in (0.0, 0.02, 0.04, 0.06)], [0.0, 0.01, 0.01, 0.01])   # above it
+    bulk = column.at(down)
     sphere = (Obstacle.of([0.2, 0.0, 0.0], 0.01),)
-    p_new, _, changed = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), sphere, LIMITS,
-                              down, bulk)
+    p_new, _, changed = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), sphere, LIMITS, bulk)
     d = p_new - p
     k = int(np.argmax(np.linalg.norm(d, axis=1)))
-    assert changed and np.min(clearance(p_new, sphere, down, bulk)) >= LIMITS.clearance
+    assert changed and np.min(clearance(p_new, sphere, bulk)) >= LIMITS.clearance
     assert np.max(mahalanobis(p_new, p, cov)) <= LIMITS.max_mahalanobis
     assert abs(d[k, way]) > 3.0 * abs(d[k, 3 - way])   # over (z) in the deep tube, beside (y) in the wide one
     assert way == 1 or d[k, 2] > 0.0                   # over, not under: the bulk is above

@@ -5,27 +5,30 @@ about the box's own axes, turned by its quaternion ``q``), e.g. objects of the s
 (:func:`obstacles_from_state`). The path ``p(t)`` is bent by offsets ``δ(t)`` from its reference (the
 tube's mean after the join) that minimize, on a coarse grid of ``K`` waypoints ``δ_k`` (at most
 ``limits.grid_steps``, uniform in time, first and last fixed at 0 with zero slope: no jump at the join
-and the task's goal kept),
+and the task's goal kept; those within :data:`PIN_TIME` of a gripper change fixed at 0 too, so a grasp
+or a release happens where it was learned),
 
     J(δ) = ½ Σ_k δ_kᵀ Σ_k⁻¹ δ_k                          the tube's Mahalanobis² (stay deep in the tube)
          + ½ w_s Σ_k ‖δ_{k+1} − 2δ_k + δ_{k−1}‖²         smoothness, w_s = p̄ (SMOOTH_TIME / h)⁴
-         + ½ w_o Σ_k Σ_j max(0, c − d_j(p_k + δ_k))²     the obstacles' potential, c = clearance + margin
+         + ½ w_o Σ_k Σ_j Σ_e max(0, c − d_j(p_k + δ_k + s_ke) + r_e)²   the obstacles' potential
          + ½ w_b Σ_k max(0, m_k − (M − BOUND_SLACK))²    a wall inside the tube's bound M (Mahalanobis)
 
-with ``d_j`` the signed distance to obstacle j's surface, ``p̄`` the median precision of the tube (1/m²)
-and ``h`` the grid's spacing (s). Every term is a sum of squares, so J is minimized by Gauss–Newton:
-each step solves ``H Δ = −∇J`` with ``H`` the smoothness metric plus the tube's precisions plus the
-active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's ``solveh_banded``; with the smoothness
-metric this is CHOMP's covariant step, Ratliff et al. 2009), then halves it until J decreases. It
-starts from offsets that push each obstacle's waypoints sideways (away from its centre across the
-path, or along the tube's widest cross direction when the path runs through the centre), every obstacle
-to the same side, so the symmetric case does not stall; when that falls short of the clearance it is
-solved from the other side too, and the offsets that clear the obstacles by more (then the cheaper) are
-kept. An obstacle that covers the start or the goal cannot be cleared. An effector with a size is
-spheres about its reference point (:func:`swept`). The offsets are then a clamped cubic spline in time
+with ``d_j`` the signed distance to obstacle j's surface, ``c`` = clearance + margin, ``s_ke`` and
+``r_e`` the effector's spheres (:class:`Effector`: their centres from the reference point at waypoint
+k, turned with the path's orientation there, and radii; the point alone, 0 and 0, without one), ``p̄``
+the median precision of the tube (1/m²) and ``h`` the grid's spacing (s). Every term is a sum of
+squares, so J is minimized by Gauss–Newton: each step solves ``H Δ = −∇J`` with ``H`` the smoothness
+metric plus the tube's precisions plus the active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's
+``solveh_banded``; with the smoothness metric this is CHOMP's covariant step, Ratliff et al. 2009), then
+halves it until J decreases. It starts from offsets that push each obstacle's waypoints sideways (away
+from its centre across the path, or along the tube's widest cross direction when the path runs through
+the centre), every obstacle to the same side, so the symmetric case does not stall; while that falls
+short of the clearance it is solved again from the other starts of :data:`STARTS`, and the offsets that
+clear the obstacles by more (then the cheaper) are kept. An obstacle that covers the start, the goal or
+the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
 leaves the tube, and :func:`feasibility` reports whether it still collides (the caller must not run it
-then).
+then). The planned orientation is not changed.
 """
 
 from __future__ import annotations
@@ -121,8 +124,9 @@ def obstacles_from_state(state: State, names: Sequence[str] | None = None) -> tu
 @dataclass(frozen=True, eq=False)
 class Effector:
     """The effector's bulk about its reference point (the point the path is planned for): spheres of
-    ``radii (E,)`` m centred at ``offsets (E, 3)`` m in the effector's frame, which turns with the path's
-    orientation sample by sample."""
+    ``radii (E,)`` m centred at ``offsets`` m in the effector's frame, which turns with the path's
+    orientation sample by sample: ``(E, 3)`` for a rigid bulk, or ``(S, E, 3)`` one row per tube step (a bulk
+    that moves relative to the effector along the motion, e.g. a forearm at the arm's configuration there)."""
 
     offsets: np.ndarray
     radii: np.ndarray
@@ -130,21 +134,32 @@ class Effector:
     @classmethod
     def of(cls, offsets: Any, radii: Any) -> "Effector":
         """Validated constructor; ValueError naming the field on mismatched shapes or a negative radius."""
-        offsets = np.atleast_2d(as_float_array(offsets, "effector.offsets"))
         radii = np.atleast_1d(as_float_array(radii, "effector.radii"))
-        if len(radii) == 0 or offsets.shape != (len(radii), 3) or not np.all(np.isfinite(offsets)) \
-                or np.any(~(radii >= 0)) or not np.all(np.isfinite(radii)):
-            raise ValueError(f"effector.offsets, effector.radii: expected (E, 3) finite offsets and E >= 1 finite "
-                             f"radii >= 0 in m, got {offsets.shape} and {radii.tolist()}")
+        offsets = as_float_array(offsets, "effector.offsets")
+        offsets = offsets.reshape(-1, 3) if offsets.ndim < 2 else offsets
+        if len(radii) == 0 or offsets.ndim not in (2, 3) or offsets.shape[-2:] != (len(radii), 3) \
+                or not np.all(np.isfinite(offsets)) or np.any(~(radii >= 0)) or not np.all(np.isfinite(radii)):
+            raise ValueError(f"effector.offsets, effector.radii: expected (E, 3) or (S, E, 3) finite offsets and "
+                             f"E >= 1 finite radii >= 0 in m, got {offsets.shape} and {radii.tolist()}")
         return cls(offsets, radii)
 
-    def shifts(self, q: np.ndarray) -> np.ndarray:
-        """The spheres' centres ``(T, E, 3)`` m from the reference point, in the world frame, at orientations
-        ``q (T, 4)`` [w, x, y, z]."""
-        return np.einsum("tij,ej->tei", quat_to_matrix(q), self.offsets)
+    def at(self, q: np.ndarray, steps: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The bulk along a path: its spheres' centres ``(T, E, 3)`` m from the reference point, in the world
+        frame, at orientations ``q (T, 4)`` [w, x, y, z] and tube steps ``steps (T,)`` (needed, and clipped to
+        the rows, when the offsets are per step), and their radii ``(E,)`` m."""
+        local = self.offsets
+        if local.ndim == 3:
+            if steps is None:
+                raise ValueError("steps: required for an effector whose offsets are given per tube step")
+            local = local[np.clip(np.asarray(steps, np.int64), 0, len(local) - 1)]
+        R = quat_to_matrix(q)
+        return (np.einsum("tij,tej->tei", R, local) if local.ndim == 3 else np.einsum("tij,ej->tei", R, local)), \
+            self.radii
 
 
-POINT = Effector(np.zeros((1, 3)), np.zeros(1))   # the reference point alone
+def _point(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reference point alone as a bulk along ``n`` samples (see :meth:`Effector.at`)."""
+    return np.zeros((n, 1, 3)), np.zeros(1)
 
 
 def _gaps(ob: Obstacle, x: np.ndarray, shift: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -167,12 +182,11 @@ def pinned_samples(t: np.ndarray, grip: np.ndarray | None) -> np.ndarray:
     return np.min(np.abs(t[:, None] - changes[None, :]), axis=1) <= PIN_TIME
 
 
-def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...], q: np.ndarray | None = None,
-              effector: Effector | None = None) -> np.ndarray:
-    """Distance ``(T,)`` m from the effector at each of ``p (T, 3)`` (its bulk at orientations ``q (T, 4)``;
+def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...],
+              bulk: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Distance ``(T,)`` m from the effector at each of ``p (T, 3)`` (its ``bulk`` there, :meth:`Effector.at`;
     the point alone without one) to the nearest obstacle's surface (inf without any)."""
-    shift = np.zeros((len(p), 1, 3)) if effector is None else effector.shifts(q)
-    radii = np.zeros(1) if effector is None else effector.radii
+    shift, radii = _point(len(p)) if bulk is None else bulk
     out = np.full(len(p), np.inf)
     for ob in obstacles:
         out = np.minimum(out, np.min(_gaps(ob, p, shift, radii)[0], axis=1))
@@ -186,12 +200,12 @@ def mahalanobis(p: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def feasibility(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-                obstacles: tuple[Obstacle, ...], q: np.ndarray | None = None,
-                effector: Effector | None = None) -> tuple[float, float]:
+                obstacles: tuple[Obstacle, ...], bulk: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[float, float]:
     """(smallest clearance m of the effector, :func:`clearance`; largest Mahalanobis distance to the tube over
     the samples ``after (T,)`` bool)."""
     m = mahalanobis(p[after], mean[after], cov[after]) if np.any(after) else np.zeros(1)
-    return float(np.min(clearance(p, obstacles, q, effector))), float(np.max(m))
+    return float(np.min(clearance(p, obstacles, bulk))), float(np.max(m))
 
 
 def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -342,18 +356,17 @@ def _solve(problem: _Problem, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits, q: np.ndarray | None = None,
-          effector: Effector | None = None, pinned: np.ndarray | None = None
+          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits,
+          bulk: tuple[np.ndarray, np.ndarray] | None = None, pinned: np.ndarray | None = None
           ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Bend the path ``p, v (T, 3)`` (m, m/s at times ``t (T,)`` s) around ``obstacles`` inside the tube
-    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``), keeping the ``effector``'s bulk
-    (at the path's orientations ``q (T, 4)``; the point alone without one) clear and the ``pinned (T,)``
+    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``), keeping the effector's ``bulk``
+    (:meth:`Effector.at` along the path; the point alone without one) clear and the ``pinned (T,)``
     samples (:func:`pinned_samples`) on the reference; returns the new positions and velocities and whether
     the path was changed (not when it already keeps its clearance)."""
     need = limits.clearance + limits.margin
-    effector = POINT if effector is None else effector
-    q = np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1)) if q is None else q
-    if np.min(clearance(p, obstacles, q, effector)) >= need:
+    shift, radii = _point(len(t)) if bulk is None else bulk
+    if np.min(clearance(p, obstacles, (shift, radii))) >= need:
         return p, v, False
     idx = np.unique(np.rint(np.linspace(0, len(t) - 1, min(limits.grid_steps, len(t)))).astype(np.int64))
     if len(idx) < 4:
@@ -363,7 +376,7 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     P = np.linalg.inv(cov[idx])
     p_bar = float(np.median(np.trace(P, axis1=1, axis2=2))) / 3.0
     h = float(t[idx[1]] - t[idx[0]])
-    problem = _Problem(p[idx], mean[idx], P, after[idx], free, effector.shifts(q[idx]), effector.radii,
+    problem = _Problem(p[idx], mean[idx], P, after[idx], free, shift[idx], radii,
                        p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need, limits.max_mahalanobis - BOUND_SLACK,
                        obstacles)
     d = _solve(problem, v[idx], cov[idx])

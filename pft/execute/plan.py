@@ -133,12 +133,15 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     its precision (:mod:`pft.execute.goal`).
     ``obstacles``: spheres and boxes the path bends around inside the tube (``report.collision_free`` is
     False when it cannot), keeping the ``effector``'s bulk clear of them (:class:`~pft.execute.obstacles.Effector`,
-    turned with the planned orientation; the tool point alone without one), and the path on its reference
-    around a gripper change (:func:`~pft.execute.obstacles.pinned_samples`). Raises ValueError or TypeError naming the argument on bad input.
+    turned with the planned orientation, per tube step if given so; the tool point alone without one), with
+    the path on its reference around a gripper change (:func:`~pft.execute.obstacles.pinned_samples`).
+    Raises ValueError or TypeError naming the argument on bad input.
     """
     rate_hz, n0, limits = _check(tube, rate_hz, start, limits)
     if start is not None and current is None:
         raise ValueError("current: required when start is given (the pose the join leaves from)")
+    if effector is not None and not isinstance(effector, Effector):
+        raise TypeError(f"effector: expected a pft.execute.obstacles.Effector, got {type(effector).__name__}")
     cur = None if current is None else Current.of(current)
     nominal = Nominal.of(tube)
     t0 = float(nominal.times[n0])
@@ -168,10 +171,11 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     after = t >= H
     obstacles = tuple(obstacles)
     avoided = False
+    bulk = None if effector is None else effector.at(q, steps)
     if obstacles:
-        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits, q, effector,
-                              pinned_samples(t, channels.get(GRIPPER)))
-    clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles, q, effector)
+        pinned = pinned_samples(t, channels.get(GRIPPER))
+        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits, bulk, pinned)
+    clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles, bulk)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
                     grasp_mahalanobis=grasp)
