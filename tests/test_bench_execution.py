@@ -177,3 +177,24 @@ def test_the_effector_spheres_cover_the_wrist_and_the_hand_and_stop_at_the_tool_
     assert np.max(np.min(gap, axis=1)) <= (np.sqrt(2.0) - 1.0) * HAND_RADIUS / 3 + 2e-3   # the palm rim's corner
     wrist_centre = ph.data.xpos[ph.model.body("link6").id]
     assert np.min(np.linalg.norm(centres - wrist_centre, axis=1) - radii) <= -0.059   # the wrist's sphere is one
+
+
+def test_the_forearm_is_placed_by_ik_along_the_path_beside_the_hands_rigid_spheres():
+    from drivers.wam.kinematics import READY7
+    from pft.geometry import quat_to_matrix
+    p0, q0 = _arm(READY7).tool_pose()
+    free = _Path(np.linspace(p0, p0 + [0.0, 0.15, -0.05], 401))
+    free.q = np.tile(q0, (len(free), 1))
+    free.tube_step = np.arange(len(free)) // 4                 # 101 tube steps
+    hand, radii = eo.wam_effector()
+    bulk = eo.arm_effector((hand, radii), free, 0.01)
+    assert bulk.offsets.shape[0] == 101 and bulk.offsets.shape[1] > len(hand)
+    assert np.allclose(bulk.offsets[:, :len(hand)], hand) and np.allclose(bulk.radii[:len(hand)], radii + 0.01)
+    for step in (0, 100):
+        i = int(np.flatnonzero(free.tube_step == step)[0])
+        ph = _arm(es.wam_ik().solve(free.p[i], free.q[i], es.clear_of_limits(es.wam_ik(), p0, q0)))
+        geoms = eo._arm_geoms(ph)
+        centres = free.p[i] + bulk.offsets[step, len(hand):] @ quat_to_matrix(free.q[i]).T
+        gaps = np.array([eo.arm_clearance(ph, c, geoms) for c in centres])
+        assert np.all(gaps <= -(bulk.radii[len(hand):] - 0.01) + 2e-3)   # each sphere inside the forearm's capsule
+    assert np.max(np.abs(bulk.offsets[100, len(hand):] - bulk.offsets[0, len(hand):])) > 0.01   # it moves
