@@ -30,9 +30,11 @@ every start is placed by IK, and a pose IK cannot reach counts as a failure, nam
   point, :data:`drivers.wam.kinematics.TCP7`), 25–75 % of the way, its surface at least 3 cm from the
   tool point and from the hand's bulk at start and goal (a sphere the hand touches there cannot be
   avoided by a run that starts and ends where the tube does; such scenes are ``skipped``). ``pft`` plans
-  around the sphere swept by the WAM's effector bulk (wrist, last link, palm and fingers of the MuJoCo
-  model, :func:`wam_effector`), ``pft_tool`` around the sphere alone, both grown by
-  ``TRACKING_ALLOWANCE`` (a refused plan counts as a failure in every figure); movement_primitives' DMP
+  around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
+  (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
+  4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
+  alone; both grown by ``TRACKING_ALLOWANCE``, with the path kept on its reference around a gripper change
+  (a refused plan counts as a failure in every figure); movement_primitives' DMP
   with its obstacle coupling term on the sphere's centre, run with the same tool point, orientation,
   gripper and stiffness. ``collision_free``: no geom of the simulated arm's links 1-7 and hand ever within
   the sphere, the settling included. ``tool_clear``: the tool point never within it.
@@ -383,8 +385,9 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
     partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
-                      "tool_clear: the tool point outside it; pft plans around the arm's swept bulk, pft_tool "
-                      "around the tool point", ["method", "n", "collision_free", "tool_clear", "success",
+                      "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "
+                      "(links 4-7) along the path, pft_tool with the tool point",
+                      ["method", "n", "collision_free", "tool_clear", "success",
                                                 "collision_free_and_success", "mean_mahalanobis", "refused"])
     for method in OBSTACLE_METHODS:
         r = doc["obstacles"].get(method, {})
