@@ -387,8 +387,8 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "
                       "(links 4-7) along the path, pft_tool with the tool point",
-                      ["method", "n", "collision_free", "tool_clear", "success",
-                                                "collision_free_and_success", "mean_mahalanobis", "refused"])
+                      ["method", "n", "collision_free", "tool_clear", "success", "collision_free_and_success",
+                       "mean_mahalanobis", "refused"])
     for method in OBSTACLE_METHODS:
         r = doc["obstacles"].get(method, {})
         obstacles.add(method, r.get("n"), r.get("collision_free"), r.get("tool_clear"), r.get("success"),
