@@ -139,12 +139,12 @@ def wam_effector() -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([c for c, _ in spheres]), np.concatenate([r for _, r in spheres])
 
 
-def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, grow: float):
+def arm_effector(effector: tuple[np.ndarray, np.ndarray], free):
     """The bulk pft plans with along the nominal execution ``free``: the hand's rigid spheres ``effector``
-    (:func:`wam_effector`) and the forearm's (:data:`FOREARM`), per tube step, at the IK configuration of the
-    nominal pose at :data:`FOREARM_POSES` of the steps (continued from the posture the run starts in, within
-    1 mm and 1°), every radius grown by ``grow`` m: an :class:`pft.execute.obstacles.Effector`. A pose IK
-    cannot reach from the last posture keeps it."""
+    (:func:`wam_effector`, with the radii the caller gives them) and the forearm's (:data:`FOREARM`, their
+    own radii), per tube step, at the IK configuration of the nominal pose at :data:`FOREARM_POSES` of the
+    steps (continued from the posture the run starts in, within 1 mm and 1°): an
+    :class:`pft.execute.obstacles.Effector`. A pose IK cannot reach from the last posture keeps it."""
     import mujoco
     from drivers.wam.ik import IKError, WamIK
     from drivers.wam.model import JOINT_NAMES
@@ -172,7 +172,7 @@ def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, grow: float):
     nearest = np.argmin(np.abs(np.arange(n_steps)[:, None] - placed[None, :]), axis=1)
     moving = np.stack([np.vstack([c for c, _ in row]) for row in rows])[nearest]
     return Effector.of(np.concatenate([np.broadcast_to(offsets, (n_steps,) + offsets.shape), moving], axis=1),
-                       np.concatenate([radii] + [r for _, r in rows[0]]) + grow)
+                       np.concatenate([radii] + [r for _, r in rows[0]]))
 
 
 def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre, hits: dict[str, float]) -> dict[str, Any]:
@@ -217,7 +217,8 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
 
     ``pft`` plans with the effector's bulk ``effector`` (:func:`wam_effector`, turned with the planned
     orientation) and the forearm at IK configurations along the nominal path (:func:`arm_effector`),
-    ``pft_tool`` with the tool point alone, both grown by :data:`TRACKING_ALLOWANCE`; the DMP's
+    ``pft_tool`` with the tool point alone, the hand and the tool point grown by :data:`TRACKING_ALLOWANCE`
+    (the forearm, nearer the shoulder, is planned with the planner's clearance alone); the DMP's
     coupling term is given the sphere's centre, the point obstacle it is documented for."""
     from pft.baselines.dmp import dmp_execution
     from pft.execute import Obstacle, plan_execution
@@ -228,7 +229,8 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     centre = _sphere_on_path(free.p, rng, clear_of_the_ends(free, effector))
     if centre is None:
         return None
-    out = {"pft": _pft_obstacle(tube, scene, free, centre, arm_effector(effector, free, TRACKING_ALLOWANCE)),
+    offsets, radii = effector
+    out = {"pft": _pft_obstacle(tube, scene, free, centre, arm_effector((offsets, radii + TRACKING_ALLOWANCE), free)),
            "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]))}
     dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)])
     T = min(len(dmp.p), len(free))

@@ -187,7 +187,7 @@ def test_the_forearm_is_placed_by_ik_along_the_path_beside_the_hands_rigid_spher
     free.q = np.tile(q0, (len(free), 1))
     free.tube_step = np.arange(len(free)) // 4                 # 101 tube steps
     hand, radii = eo.wam_effector()
-    bulk = eo.arm_effector((hand, radii), free, 0.01)
+    bulk = eo.arm_effector((hand, radii + 0.01), free)
     assert bulk.offsets.shape[0] == 101 and bulk.offsets.shape[1] > len(hand)
     assert np.allclose(bulk.offsets[:, :len(hand)], hand) and np.allclose(bulk.radii[:len(hand)], radii + 0.01)
     for step in (0, 100):
@@ -196,5 +196,5 @@ def test_the_forearm_is_placed_by_ik_along_the_path_beside_the_hands_rigid_spher
         geoms = eo._arm_geoms(ph)
         centres = free.p[i] + bulk.offsets[step, len(hand):] @ quat_to_matrix(free.q[i]).T
         gaps = np.array([eo.arm_clearance(ph, c, geoms) for c in centres])
-        assert np.all(gaps <= -(bulk.radii[len(hand):] - 0.01) + 2e-3)   # each sphere inside the forearm's capsule
+        assert np.all(gaps <= -bulk.radii[len(hand):] + 2e-3)   # each sphere inside the forearm's capsule
     assert np.max(np.abs(bulk.offsets[100, len(hand):] - bulk.offsets[0, len(hand):])) > 0.01   # it moves
