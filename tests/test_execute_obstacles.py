@@ -146,6 +146,11 @@ def test_an_effectors_clearance_is_that_of_its_nearest_sphere_turned_with_the_pa
         Effector.of(moved, radii).at(q)
 
 
+def test_an_effector_that_is_not_one_is_named(ball):
+    with pytest.raises(TypeError, match="effector"):
+        plan_execution(ball, rate_hz=RATE, effector=(np.zeros((1, 3)), np.zeros(1)))
+
+
 def test_an_effectors_bulk_across_the_path_is_cleared_by_every_sphere_of_it(ball, free):
     i = len(free) // 2
     side = np.cross(free.velocity[i], [0.0, 0.0, 1.0])

@@ -140,8 +140,6 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     rate_hz, n0, limits = _check(tube, rate_hz, start, limits)
     if start is not None and current is None:
         raise ValueError("current: required when start is given (the pose the join leaves from)")
-    if effector is not None and not isinstance(effector, Effector):
-        raise TypeError(f"effector: expected a pft.execute.obstacles.Effector, got {type(effector).__name__}")
     cur = None if current is None else Current.of(current)
     nominal = Nominal.of(tube)
     t0 = float(nominal.times[n0])
@@ -169,13 +167,8 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
         arriving = goal_weight(t, float(t[-1]), float(t[-1]) - limits.blend_time)[0]
         stiffness_cov = goal_covariance(cov, goal_cov, arriving)
     after = t >= H
-    obstacles = tuple(obstacles)
-    avoided = False
-    bulk = None if effector is None else effector.at(q, steps)
-    if obstacles:
-        pinned = pinned_samples(t, channels.get(GRIPPER))
-        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits, bulk, pinned)
-    clearance, mahalanobis = feasibility(p, mean, cov, after, obstacles, bulk)
+    p, v, avoided, clearance, mahalanobis = _around(tuple(obstacles), effector, t, p, v, q, steps, mean, cov, after,
+                                                   channels.get(GRIPPER), limits)
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
                     grasp_mahalanobis=grasp)
@@ -183,6 +176,20 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
                      stiffness=compliance.translational_stiffness(stiffness_cov, limits),
                      rotational_stiffness=nominal.between(_rotational_stiffness(nominal, limits), tau),
                      tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
+
+
+def _around(obstacles: tuple[Obstacle, ...], effector: Any, t: np.ndarray, p: np.ndarray, v: np.ndarray,
+            q: np.ndarray, steps: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
+            grip: np.ndarray | None, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray, bool, float, float]:
+    """The path ``p, v`` bent around ``obstacles`` with the ``effector``'s bulk (:mod:`pft.execute.obstacles`),
+    whether it was, and its clearance m and largest Mahalanobis distance after the join (:func:`feasibility`)."""
+    if effector is not None and not isinstance(effector, Effector):
+        raise TypeError(f"effector: expected a pft.execute.obstacles.Effector, got {type(effector).__name__}")
+    bulk = None if effector is None else effector.at(q, steps)
+    avoided = False
+    if obstacles:
+        p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits, bulk, pinned_samples(t, grip))
+    return (p, v, avoided) + feasibility(p, mean, cov, after, obstacles, bulk)
 
 
 def _rotational_stiffness(nominal: Nominal, limits: ExecutionLimits) -> np.ndarray:
