@@ -22,9 +22,9 @@ metric plus the tube's precisions plus the active obstacle and bound terms' ``w 
 ``solveh_banded``; with the smoothness metric this is CHOMP's covariant step, Ratliff et al. 2009), then
 halves it until J decreases. It starts from offsets that push each obstacle's waypoints sideways (away
 from its centre across the path, or along the tube's widest cross direction when the path runs through
-the centre), every obstacle to the same side, so the symmetric case does not stall; when that falls short
-of the clearance it is solved from the other side too, and the offsets that clear the obstacles by more
-(then the cheaper) are kept. An obstacle that covers the start, the goal or
+the centre), every obstacle to the same side, so the symmetric case does not stall; while that falls
+short of the clearance it is solved again from the other starts of :data:`STARTS`, and the offsets that
+clear the obstacles by more (then the cheaper) are kept. An obstacle that covers the start, the goal or
 the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
 leaves the tube, and :func:`feasibility` reports whether it still collides (the caller must not run it
@@ -51,7 +51,9 @@ W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis uni
 BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
 MAX_ITERATIONS = 50    # Gauss–Newton iterations
 STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
-SIDES = (1.0, -1.0)    # the starting push goes to one side of the obstacles, then, if short, to the other
+# starting pushes, tried in turn while the last falls short: away from the obstacle to one side, then the
+# other, then either way along the tube's widest direction across the path
+STARTS = ((1.0, False), (-1.0, False), (1.0, True), (-1.0, True))
 PIN_TIME = 0.25        # s either side of a gripper change where the path keeps its reference
 
 
@@ -306,10 +308,11 @@ class _Problem:
         return d
 
 
-def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0) -> np.ndarray:
+def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0, widest: bool = False) -> np.ndarray:
     """Starting offsets ``(K, 3)``: each obstacle's free waypoints pushed sideways by their clearance deficit
-    (the effector's sphere nearest the obstacle pushed away from its centre across the path), all to one side
-    (``side`` ±1 flips it), so overlapping obstacles do not cancel."""
+    (the effector's sphere nearest the obstacle pushed away from its centre across the path, or with
+    ``widest`` along the tube's widest direction across it), all to one side (``side`` ±1 flips it), so
+    overlapping obstacles do not cancel."""
     p, need = problem.p, problem.need
     d0 = np.zeros_like(p)
     speed = np.linalg.norm(v, axis=1, keepdims=True)
@@ -325,7 +328,7 @@ def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0) 
         rel = p[hit] + problem.shift[hit, e[hit]] - ob.center
         lateral = rel - np.sum(rel * tangent[hit], axis=1, keepdims=True) * tangent[hit]
         u = lateral.sum(axis=0)
-        if np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
+        if widest or np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
             k = np.flatnonzero(hit)[np.argmin(dist[hit])]
             across = np.eye(3) - np.outer(tangent[k], tangent[k])
             u = np.linalg.eigh(across @ cov[k] @ across)[1][:, -1]
@@ -338,14 +341,14 @@ def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0) 
 
 
 def _solve(problem: _Problem, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Offsets ``(K, 3)`` from the starting push to one side; from the other too when that leaves a waypoint
-    short of its clearance, keeping the clearer (then the cheaper)."""
+    """Offsets ``(K, 3)`` from the starting pushes of :data:`STARTS` in turn while the best so far leaves a
+    waypoint short of its clearance, keeping the clearer (then the cheaper)."""
     def rank(d: np.ndarray) -> tuple[float, float]:
         gap = min(float(np.min(problem.gaps(d, ob)[0])) for ob in problem.obstacles)
         return -min(gap, problem.need), problem.terms(d)[0]
     best = None
-    for side in SIDES:
-        d = problem.solve(_push(problem, v, cov, side))
+    for side, widest in STARTS:
+        d = problem.solve(_push(problem, v, cov, side, widest))
         best = d if best is None else min((best, d), key=rank)
         if -rank(best)[0] >= problem.need - STEP_TOLERANCE:
             break
