@@ -23,8 +23,8 @@ metric plus the tube's precisions plus the active obstacle and bound terms' ``w 
 halves it until J decreases. It starts from offsets that push each obstacle's waypoints sideways (away
 from its centre across the path, or along the tube's widest cross direction when the path runs through
 the centre), every obstacle to the same side, so the symmetric case does not stall; while that falls
-short of the clearance it is solved again from the other starts of :data:`STARTS`, and the offsets that
-clear the obstacles by more (then the cheaper) are kept. An obstacle that covers the start, the goal or
+short of the clearance it is solved again from the other starts of :data:`STARTS`, and the path that
+clears the obstacles by more at the controller's rate (then the cheaper) is kept. An obstacle that covers the start, the goal or
 the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
 leaves the tube, and :func:`feasibility` reports whether it still collides (the caller must not run it
@@ -340,21 +340,6 @@ def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0, 
     return d0
 
 
-def _solve(problem: _Problem, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Offsets ``(K, 3)`` from the starting pushes of :data:`STARTS` in turn while the best so far leaves a
-    waypoint short of its clearance, keeping the clearer (then the cheaper)."""
-    def rank(d: np.ndarray) -> tuple[float, float]:
-        gap = min(float(np.min(problem.gaps(d, ob)[0])) for ob in problem.obstacles)
-        return -min(gap, problem.need), problem.terms(d)[0]
-    best = None
-    for side, widest in STARTS:
-        d = problem.solve(_push(problem, v, cov, side, widest))
-        best = d if best is None else min((best, d), key=rank)
-        if -rank(best)[0] >= problem.need - STEP_TOLERANCE:
-            break
-    return best
-
-
 def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
           obstacles: tuple[Obstacle, ...], limits: ExecutionLimits,
           bulk: tuple[np.ndarray, np.ndarray] | None = None, pinned: np.ndarray | None = None
@@ -379,11 +364,25 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     problem = _Problem(p[idx], mean[idx], P, after[idx], free, shift[idx], radii,
                        p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need, limits.max_mahalanobis - BOUND_SLACK,
                        obstacles)
-    d = _solve(problem, v[idx], cov[idx])
+    best = None
+    for side, widest in STARTS:   # ranked at the controller's rate: the clearer, then the cheaper
+        d = problem.solve(_push(problem, v[idx], cov[idx], side, widest))
+        p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
+        key = (-min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need), problem.terms(d)[0])
+        best = (key, p_new, v_new) if best is None or key < best[0] else best
+        if -best[0][0] >= need - STEP_TOLERANCE:
+            break
+    return best[1], best[2], True
+
+
+def _resampled(t: np.ndarray, idx: np.ndarray, d: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray,
+               cov: np.ndarray, after: np.ndarray, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
+    """The path ``p, v (T, 3)`` plus the grid offsets ``d (K, 3)`` at samples ``idx`` as a clamped cubic spline
+    in time ``t (T,)`` s, any sample past the tube's bound (on ``after``) pulled back just inside it."""
     spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)
     over = after & (m > limits.max_mahalanobis)
     inside = limits.max_mahalanobis * (1.0 - 1e-9)   # just inside the bound, so rounding cannot put it past
     scale = np.where(over, inside / np.maximum(m, 1e-12), 1.0)[:, None]
-    return mean + (p_new - mean) * scale, v_new, True
+    return mean + (p_new - mean) * scale, v_new
