@@ -5,27 +5,30 @@ about the box's own axes, turned by its quaternion ``q``), e.g. objects of the s
 (:func:`obstacles_from_state`). The path ``p(t)`` is bent by offsets ``δ(t)`` from its reference (the
 tube's mean after the join) that minimize, on a coarse grid of ``K`` waypoints ``δ_k`` (at most
 ``limits.grid_steps``, uniform in time, first and last fixed at 0 with zero slope: no jump at the join
-and the task's goal kept),
+and the task's goal kept; those within :data:`PIN_TIME` of a gripper change fixed at 0 too, so a grasp
+or a release happens where it was learned),
 
     J(δ) = ½ Σ_k δ_kᵀ Σ_k⁻¹ δ_k                          the tube's Mahalanobis² (stay deep in the tube)
          + ½ w_s Σ_k ‖δ_{k+1} − 2δ_k + δ_{k−1}‖²         smoothness, w_s = p̄ (SMOOTH_TIME / h)⁴
-         + ½ w_o Σ_k Σ_j max(0, c − d_j(p_k + δ_k))²     the obstacles' potential, c = clearance + margin
+         + ½ w_o Σ_k Σ_j Σ_e max(0, c − d_j(p_k + δ_k + s_ke) + r_e)²   the obstacles' potential
          + ½ w_b Σ_k max(0, m_k − (M − BOUND_SLACK))²    a wall inside the tube's bound M (Mahalanobis)
 
-with ``d_j`` the signed distance to obstacle j's surface, ``p̄`` the median precision of the tube (1/m²)
-and ``h`` the grid's spacing (s). Every term is a sum of squares, so J is minimized by Gauss–Newton:
-each step solves ``H Δ = −∇J`` with ``H`` the smoothness metric plus the tube's precisions plus the
-active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's ``solveh_banded``; with the smoothness
-metric this is CHOMP's covariant step, Ratliff et al. 2009), then halves it until J decreases. It
-starts from offsets that push each obstacle's waypoints sideways (away from its centre across the
-path, or along the tube's widest cross direction when the path runs through the centre), every obstacle
-to the same side, so the symmetric case does not stall; when that falls short of the clearance it is
-solved from the other side too, and the offsets that clear the obstacles by more (then the cheaper) are
-kept. An obstacle that covers the start or the goal cannot be cleared. An effector with a size is
-spheres about its reference point (:func:`swept`). The offsets are then a clamped cubic spline in time
+with ``d_j`` the signed distance to obstacle j's surface, ``c`` = clearance + margin, ``s_ke`` and
+``r_e`` the effector's spheres (:class:`Effector`: their centres from the reference point at waypoint
+k, turned with the path's orientation there, and radii; the point alone, 0 and 0, without one), ``p̄``
+the median precision of the tube (1/m²) and ``h`` the grid's spacing (s). Every term is a sum of
+squares, so J is minimized by Gauss–Newton: each step solves ``H Δ = −∇J`` with ``H`` the smoothness
+metric plus the tube's precisions plus the active obstacle and bound terms' ``w JᵀJ`` (banded, scipy's
+``solveh_banded``; with the smoothness metric this is CHOMP's covariant step, Ratliff et al. 2009), then
+halves it until J decreases. It starts from offsets that push each obstacle's waypoints sideways (away
+from its centre across the path, or along the tube's widest cross direction when the path runs through
+the centre), every obstacle to the same side, so the symmetric case does not stall; while that falls
+short of the clearance it is solved again from the other starts of :data:`STARTS`, and the path that
+clears the obstacles by more at the controller's rate (then the cheaper) is kept. An obstacle that covers the start, the goal or
+the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
 leaves the tube, and :func:`feasibility` reports whether it still collides (the caller must not run it
-then).
+then). The planned orientation is not changed.
 """
 
 from __future__ import annotations
@@ -48,7 +51,10 @@ W_BOUND = 1e3          # weight of the wall at the tube's bound (Mahalanobis uni
 BOUND_SLACK = 0.1      # the wall stands this far (Mahalanobis) inside the bound
 MAX_ITERATIONS = 50    # Gauss–Newton iterations
 STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
-SIDES = (1.0, -1.0)    # the starting push goes to one side of the obstacles, then, if short, to the other
+# starting pushes, tried in turn while the last falls short: away from the obstacle to one side, then the
+# other, then either way along the tube's widest direction across the path
+STARTS = ((1.0, False), (-1.0, False), (1.0, True), (-1.0, True))
+PIN_TIME = 0.25        # s either side of a gripper change where the path keeps its reference
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,29 +121,75 @@ def obstacles_from_state(state: State, names: Sequence[str] | None = None) -> tu
     return tuple(out)
 
 
-def swept(obstacles: Sequence[Obstacle], offsets: np.ndarray, radii: np.ndarray, q: np.ndarray) -> tuple[Obstacle, ...]:
-    """The obstacles as the effector's reference point sees them, when the effector's bulk is spheres of
-    ``radii (E,)`` m centred at ``offsets (E, 3)`` m in its own frame, held at orientation ``q (4,)``
-    [w, x, y, z] (e.g. the tube's where it passes the obstacle).
+@dataclass(frozen=True, eq=False)
+class Effector:
+    """The effector's bulk about its reference point (the point the path is planned for): spheres of
+    ``radii (E,)`` m centred at ``offsets`` m in the effector's frame, which turns with the path's
+    orientation sample by sample: ``(E, 3)`` for a rigid bulk, or ``(S, E, 3)`` one row per tube step (a bulk
+    that moves relative to the effector along the motion, e.g. a forearm at the arm's configuration there)."""
 
-    Each obstacle becomes E: moved by ``−R(q) offset_i`` and grown by ``radius_i`` (a sphere exactly, a box
-    by its half-extents, which bounds the rounded box), so the point keeping its clearance from them keeps
-    the effector's spheres clear. Raises ValueError on mismatched shapes or a negative radius."""
-    offsets = np.atleast_2d(as_float_array(offsets, "offsets"))
-    radii = np.atleast_1d(as_float_array(radii, "radii"))
-    if offsets.shape != (len(radii), 3) or not np.all(np.isfinite(offsets)) or np.any(~(radii >= 0)):
-        raise ValueError(f"offsets, radii: expected (E, 3) finite offsets and E radii >= 0 in m, got "
-                         f"{offsets.shape} and {radii.tolist()}")
-    shift = offsets @ quat_to_matrix(unit_quaternions(as_float_array(q, "q"), "q")).T
-    return tuple(Obstacle.of(ob.center - d, ob.size + r, ob.q, ob.name) for ob in obstacles
-                 for d, r in zip(shift, radii))
+    offsets: np.ndarray
+    radii: np.ndarray
+
+    @classmethod
+    def of(cls, offsets: Any, radii: Any) -> "Effector":
+        """Validated constructor; ValueError naming the field on mismatched shapes or a negative radius."""
+        radii = np.atleast_1d(as_float_array(radii, "effector.radii"))
+        offsets = as_float_array(offsets, "effector.offsets")
+        offsets = offsets.reshape(-1, 3) if offsets.ndim < 2 else offsets
+        if len(radii) == 0 or offsets.ndim not in (2, 3) or offsets.shape[-2:] != (len(radii), 3) \
+                or not np.all(np.isfinite(offsets)) or np.any(~(radii >= 0)) or not np.all(np.isfinite(radii)):
+            raise ValueError(f"effector.offsets, effector.radii: expected (E, 3) or (S, E, 3) finite offsets and "
+                             f"E >= 1 finite radii >= 0 in m, got {offsets.shape} and {radii.tolist()}")
+        return cls(offsets, radii)
+
+    def at(self, q: np.ndarray, steps: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The bulk along a path: its spheres' centres ``(T, E, 3)`` m from the reference point, in the world
+        frame, at orientations ``q (T, 4)`` [w, x, y, z] and tube steps ``steps (T,)`` (needed, and clipped to
+        the rows, when the offsets are per step), and their radii ``(E,)`` m."""
+        local = self.offsets
+        if local.ndim == 3:
+            if steps is None:
+                raise ValueError("steps: required for an effector whose offsets are given per tube step")
+            local = local[np.clip(np.asarray(steps, np.int64), 0, len(local) - 1)]
+        R = quat_to_matrix(q)
+        return (np.einsum("tij,tej->tei", R, local) if local.ndim == 3 else np.einsum("tij,ej->tei", R, local)), \
+            self.radii
 
 
-def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
-    """Distance ``(T,)`` m from each of ``p (T, 3)`` to the nearest obstacle's surface (inf without any)."""
+def _point(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reference point alone as a bulk along ``n`` samples (see :meth:`Effector.at`)."""
+    return np.zeros((n, 1, 3)), np.zeros(1)
+
+
+def _gaps(ob: Obstacle, x: np.ndarray, shift: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances ``(K, E)`` m from the effector's spheres (reference points ``x (K, 3)``, centres
+    ``shift (K, E, 3)`` from them, ``radii (E,)``) to ``ob``'s surface, and their gradients ``(K, E, 3)``."""
+    K, E = shift.shape[:2]
+    dist, n = ob.distance((x[:, None, :] + shift).reshape(-1, 3))
+    return dist.reshape(K, E) - radii, n.reshape(K, E, 3)
+
+
+def pinned_samples(t: np.ndarray, grip: np.ndarray | None) -> np.ndarray:
+    """Samples ``(T,)`` bool within :data:`PIN_TIME` of a change of the gripper channel ``grip (T,)`` (at
+    times ``t (T,)`` s): there the path keeps its reference, so a grasp or release happens where it was
+    learned."""
+    if grip is None:
+        return np.zeros(len(t), bool)
+    changes = t[1:][np.diff(np.asarray(grip)) != 0]
+    if len(changes) == 0:
+        return np.zeros(len(t), bool)
+    return np.min(np.abs(t[:, None] - changes[None, :]), axis=1) <= PIN_TIME
+
+
+def clearance(p: np.ndarray, obstacles: tuple[Obstacle, ...],
+              bulk: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Distance ``(T,)`` m from the effector at each of ``p (T, 3)`` (its ``bulk`` there, :meth:`Effector.at`;
+    the point alone without one) to the nearest obstacle's surface (inf without any)."""
+    shift, radii = _point(len(p)) if bulk is None else bulk
     out = np.full(len(p), np.inf)
     for ob in obstacles:
-        out = np.minimum(out, ob.distance(p)[0])
+        out = np.minimum(out, np.min(_gaps(ob, p, shift, radii)[0], axis=1))
     return out
 
 
@@ -148,10 +200,12 @@ def mahalanobis(p: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def feasibility(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-                obstacles: tuple[Obstacle, ...]) -> tuple[float, float]:
-    """(smallest clearance m, largest Mahalanobis distance to the tube over the samples ``after (T,)`` bool)."""
+                obstacles: tuple[Obstacle, ...], bulk: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[float, float]:
+    """(smallest clearance m of the effector, :func:`clearance`; largest Mahalanobis distance to the tube over
+    the samples ``after (T,)`` bool)."""
     m = mahalanobis(p[after], mean[after], cov[after]) if np.any(after) else np.zeros(1)
-    return float(np.min(clearance(p, obstacles))), float(np.max(m))
+    return float(np.min(clearance(p, obstacles, bulk))), float(np.max(m))
 
 
 def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,18 +218,27 @@ def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.nd
 
 @dataclass(frozen=True, eq=False)
 class _Problem:
-    """The coarse-grid problem over the free waypoints: reference ``p (K, 3)``, tube ``mean (K, 3)``,
-    precisions ``P (K, 3, 3)``, ``after (K,)`` where the bound holds, weights and obstacles."""
+    """The coarse-grid problem: reference ``p (K, 3)``, tube ``mean (K, 3)``, precisions ``P (K, 3, 3)``,
+    ``after (K,)`` where the bound holds, ``free (K,)`` the waypoints that may move (not the ends nor the
+    pinned), the effector's sphere centres ``shift (K, E, 3)`` from the reference point and ``radii (E,)``,
+    weights and obstacles."""
 
     p: np.ndarray
     mean: np.ndarray
     P: np.ndarray
     after: np.ndarray
+    free: np.ndarray
+    shift: np.ndarray
+    radii: np.ndarray
     w_s: float
     w_o: float
     need: float
     bound: float
     obstacles: tuple[Obstacle, ...]
+
+    def gaps(self, d: np.ndarray, ob: Obstacle) -> tuple[np.ndarray, np.ndarray]:
+        """The effector's distances ``(K, E)`` m to ``ob`` and their gradients ``(K, E, 3)`` at offsets ``d``."""
+        return _gaps(ob, self.p + d, self.shift, self.radii)
 
     def terms(self, d: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """J, its gradient ``(K, 3)`` and the Gauss–Newton blocks ``(K, 3, 3)`` of every term but the
@@ -187,14 +250,13 @@ class _Problem:
         g[2:] += self.w_s * a
         g[1:-1] -= 2.0 * self.w_s * a
         g[:-2] += self.w_s * a
-        pos = self.p + d
         for ob in self.obstacles:
-            dist, n = ob.distance(pos)
+            dist, n = self.gaps(d, ob)
             h = np.maximum(self.need - dist, 0.0)
             f += 0.5 * self.w_o * float(np.sum(h * h))
-            g -= (self.w_o * h)[:, None] * n
-            B += (self.w_o * (h > 0))[:, None, None] * n[:, :, None] * n[:, None, :]
-        e = pos - self.mean
+            g -= self.w_o * np.einsum("ke,kei->ki", h, n)
+            B += self.w_o * np.einsum("ke,kei,kej->kij", (h > 0).astype(float), n, n)
+        e = self.p + d - self.mean
         Pe = np.einsum("kij,kj->ki", self.P, e)
         m = np.sqrt(np.maximum(np.sum(e * Pe, axis=1), 1e-24))
         over = np.where(self.after, np.maximum(m - self.bound, 0.0), 0.0)
@@ -204,8 +266,9 @@ class _Problem:
         return f, g, B
 
     def step(self, g: np.ndarray, B: np.ndarray, bands: tuple[np.ndarray, ...]) -> np.ndarray:
-        """The Gauss–Newton step ``(K, 3)`` (0 at the fixed ends): ``H Δ = −g`` with ``H`` the blocks ``B``
-        plus the smoothness, solved banded (waypoint-major, half-bandwidth 6)."""
+        """The Gauss–Newton step ``(K, 3)`` (0 at the fixed ends and the pinned waypoints): ``H Δ = −g`` with
+        ``H`` the blocks ``B`` plus the smoothness, solved banded (waypoint-major, half-bandwidth 6); a
+        pinned waypoint's rows and columns are the identity's, so the others solve their reduced system."""
         Bi, n = B[1:-1], 3 * (len(B) - 2)
         ab = np.zeros((7, n))
         ab[6] = np.einsum("kii->ki", Bi).ravel() + np.repeat(bands[0], 3)
@@ -217,10 +280,14 @@ class _Problem:
         ab[4, 2:] = off2.ravel()[2:]
         ab[3, 3:] = np.repeat(bands[1], 3)
         ab[0, 6:] = np.repeat(bands[2], 3)
+        rhs = -g[1:-1].ravel()
+        fixed = np.repeat(~self.free[1:-1], 3)
+        for k in range(1, 7):
+            ab[6 - k, k:][fixed[k:] | fixed[:-k]] = 0.0
+        ab[6, fixed], rhs[fixed] = 1.0, 0.0
         out = np.zeros_like(g)
-        out[1:-1] = solveh_banded(ab, -g[1:-1].ravel()).reshape(-1, 3)
+        out[1:-1] = solveh_banded(ab, rhs).reshape(-1, 3)
         return out
-
     def solve(self, d: np.ndarray) -> np.ndarray:
         """Offsets ``(K, 3)`` minimizing J from ``d``: Gauss–Newton with a halving line search."""
         bands = _smoothness_bands(len(d), self.w_s)
@@ -241,23 +308,27 @@ class _Problem:
         return d
 
 
-def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstacle, ...], need: float,
-          side: float = 1.0) -> np.ndarray:
-    """Starting offsets ``(K, 3)``: each obstacle's waypoints pushed sideways by their clearance deficit, all
-    to one side (``side`` ±1 flips it), so overlapping obstacles (an effector's swept bulk) do not cancel."""
+def _push(problem: _Problem, v: np.ndarray, cov: np.ndarray, side: float = 1.0, widest: bool = False) -> np.ndarray:
+    """Starting offsets ``(K, 3)``: each obstacle's free waypoints pushed sideways by their clearance deficit
+    (the effector's sphere nearest the obstacle pushed away from its centre across the path, or with
+    ``widest`` along the tube's widest direction across it), all to one side (``side`` ±1 flips it), so
+    overlapping obstacles do not cancel."""
+    p, need = problem.p, problem.need
     d0 = np.zeros_like(p)
     speed = np.linalg.norm(v, axis=1, keepdims=True)
     tangent = np.where(speed > 1e-9, v / np.maximum(speed, 1e-12), 0.0)
     reference = None
-    for ob in obstacles:
-        dist, _ = ob.distance(p)
-        hit = dist < need
+    for ob in problem.obstacles:
+        gaps = problem.gaps(np.zeros_like(p), ob)[0]
+        e = np.argmin(gaps, axis=1)
+        dist = gaps[np.arange(len(p)), e]
+        hit = (dist < need) & problem.free
         if not np.any(hit):
             continue
-        rel = p[hit] - ob.center
+        rel = p[hit] + problem.shift[hit, e[hit]] - ob.center
         lateral = rel - np.sum(rel * tangent[hit], axis=1, keepdims=True) * tangent[hit]
         u = lateral.sum(axis=0)
-        if np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
+        if widest or np.linalg.norm(u) < 1e-9 * max(float(np.max(ob.size)), 1e-9):
             k = np.flatnonzero(hit)[np.argmin(dist[hit])]
             across = np.eye(3) - np.outer(tangent[k], tangent[k])
             u = np.linalg.eigh(across @ cov[k] @ across)[1][:, -1]
@@ -266,46 +337,52 @@ def _push(p: np.ndarray, v: np.ndarray, cov: np.ndarray, obstacles: tuple[Obstac
             u = -u
         reference = u if reference is None else reference
         d0[hit] += (need - dist[hit])[:, None] * u
-    d0[0] = d0[-1] = 0.0
     return d0
 
 
-def _solve(problem: _Problem, p: np.ndarray, v: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Offsets ``(K, 3)`` from the starting push to one side; from the other too when that leaves a waypoint
-    short of its clearance, keeping the clearer (then the cheaper)."""
-    def rank(d: np.ndarray) -> tuple[float, float]:
-        gap = min(float(np.min(ob.distance(problem.p + d)[0])) for ob in problem.obstacles)
-        return -min(gap, problem.need), problem.terms(d)[0]
-    best = None
-    for side in SIDES:
-        d = problem.solve(_push(p, v, cov, problem.obstacles, problem.need, side))
-        best = d if best is None else min((best, d), key=rank)
-        if -rank(best)[0] >= problem.need - STEP_TOLERANCE:
-            break
-    return best
-
-
 def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray, bool]:
+          obstacles: tuple[Obstacle, ...], limits: ExecutionLimits,
+          bulk: tuple[np.ndarray, np.ndarray] | None = None, pinned: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Bend the path ``p, v (T, 3)`` (m, m/s at times ``t (T,)`` s) around ``obstacles`` inside the tube
-    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``); returns the new positions and
-    velocities and whether the path was changed (not when it already keeps its clearance)."""
+    ``mean (T, 3)``, ``cov (T, 3, 3)`` (bound on the samples ``after (T,)``), keeping the effector's ``bulk``
+    (:meth:`Effector.at` along the path; the point alone without one) clear and the ``pinned (T,)``
+    samples (:func:`pinned_samples`) on the reference; returns the new positions and velocities and whether
+    the path was changed (not when it already keeps its clearance)."""
     need = limits.clearance + limits.margin
-    if np.min(clearance(p, obstacles)) >= need:
+    shift, radii = _point(len(t)) if bulk is None else bulk
+    if np.min(clearance(p, obstacles, (shift, radii))) >= need:
         return p, v, False
     idx = np.unique(np.rint(np.linspace(0, len(t) - 1, min(limits.grid_steps, len(t)))).astype(np.int64))
     if len(idx) < 4:
         return p, v, False
+    free = np.ones(len(idx), bool) if pinned is None else ~pinned[idx]
+    free[[0, -1]] = False
     P = np.linalg.inv(cov[idx])
     p_bar = float(np.median(np.trace(P, axis1=1, axis2=2))) / 3.0
     h = float(t[idx[1]] - t[idx[0]])
-    problem = _Problem(p[idx], mean[idx], P, after[idx], p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need,
-                       limits.max_mahalanobis - BOUND_SLACK, obstacles)
-    d = _solve(problem, p[idx], v[idx], cov[idx])
+    problem = _Problem(p[idx], mean[idx], P, after[idx], free, shift[idx], radii,
+                       p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need, limits.max_mahalanobis - BOUND_SLACK,
+                       obstacles)
+    best = None
+    for side, widest in STARTS:   # ranked at the controller's rate: the clearer, then the cheaper
+        d = problem.solve(_push(problem, v[idx], cov[idx], side, widest))
+        p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
+        key = (-min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need), problem.terms(d)[0])
+        best = (key, p_new, v_new) if best is None or key < best[0] else best
+        if -best[0][0] >= need - STEP_TOLERANCE:
+            break
+    return best[1], best[2], True
+
+
+def _resampled(t: np.ndarray, idx: np.ndarray, d: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray,
+               cov: np.ndarray, after: np.ndarray, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
+    """The path ``p, v (T, 3)`` plus the grid offsets ``d (K, 3)`` at samples ``idx`` as a clamped cubic spline
+    in time ``t (T,)`` s, any sample past the tube's bound (on ``after``) pulled back just inside it."""
     spline = CubicSpline(t[idx], d, axis=0, bc_type="clamped")
     p_new, v_new = p + spline(t), v + spline(t, 1)
     m = mahalanobis(p_new, mean, cov)
     over = after & (m > limits.max_mahalanobis)
     inside = limits.max_mahalanobis * (1.0 - 1e-9)   # just inside the bound, so rounding cannot put it past
     scale = np.where(over, inside / np.maximum(m, 1e-12), 1.0)[:, None]
-    return mean + (p_new - mean) * scale, v_new, True
+    return mean + (p_new - mean) * scale, v_new
