@@ -32,8 +32,9 @@ every start is placed by IK, and a pose IK cannot reach counts as a failure, nam
   largest step at 500 Hz.
 * ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path of the tool point (the hand's grasp
   point, :data:`drivers.wam.kinematics.TCP7`), 25–75 % of the way, its surface at least 3 cm from the
-  tool point and from the hand's bulk at start and goal (a sphere the hand touches there cannot be
-  avoided by a run that starts and ends where the tube does; such scenes are ``skipped``). ``pft`` plans
+  tool point at start and goal and from the hand's bulk wherever the path is fixed: the start, the goal
+  and every gripper change (a sphere the hand touches there cannot be avoided by a run that starts,
+  grasps, releases and ends where the tube does; such scenes are ``skipped``). ``pft`` plans
   around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
   (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
@@ -386,7 +387,8 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                     "recognized = the recognizer's own best label at the stop was that task (issue 17's figure)",
                     ["n", "success", "max_jump_ratio", "recognized", "unreachable"])
     partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"))
-    obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), same scenes; "
+    obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), 3 cm "
+                      "clear of the hand where the path is fixed (start, goal, gripper changes), same scenes; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "
                       "(links 4-7) along the path, pft_tool with the tool point",

@@ -14,7 +14,7 @@ import numpy as np
 from benchmarks import execution_scene as es
 
 SPHERE_RADIUS = 0.02         # m
-SPHERE_CLEAR = 0.03          # m between the sphere's surface and the tool point, and the hand, at start and goal
+SPHERE_CLEAR = 0.03          # m between the sphere's surface and the tool point, and the hand, where the path is fixed
 TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for the impedance controller's lag
 OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
 FOREARM = ("link4", "link5")   # the elbow and the forearm, which the wrist's joints move relative to the tool
@@ -23,7 +23,7 @@ FOREARM_POSES = 40             # tube steps (evenly spaced) the forearm is place
 
 def _sphere_on_path(p: np.ndarray, rng: np.random.Generator, clear: Callable[[np.ndarray], bool] = lambda c: True):
     """A sphere centre on the path ``p (T, 3)`` between 25 and 75 % of it, clear of start and goal (its surface
-    :data:`SPHERE_CLEAR` from the tool point there, and ``clear(centre)``); None if none."""
+    :data:`SPHERE_CLEAR` from the tool point there) and ``clear(centre)``; None if none."""
     need = SPHERE_RADIUS + SPHERE_CLEAR
     for _ in range(50):
         c = p[int(rng.uniform(0.25, 0.75) * (len(p) - 1))]
@@ -32,13 +32,22 @@ def _sphere_on_path(p: np.ndarray, rng: np.random.Generator, clear: Callable[[np
     return None
 
 
-def clear_of_the_ends(free, effector: tuple[np.ndarray, np.ndarray]) -> Callable[[np.ndarray], bool]:
+def fixed_samples(free) -> list[int]:
+    """The samples of the execution ``free`` where its pose is fixed: the start, the goal and every change of
+    its gripper channel (a grasp or a release moved elsewhere misses its object)."""
+    from pft.execute import GRIPPER
+    grip = getattr(free, "channels", {}).get(GRIPPER)
+    changes = [] if grip is None else (np.flatnonzero(np.diff(np.asarray(grip)) != 0) + 1).tolist()
+    return sorted({0, len(free) - 1, *changes})
+
+
+def clear_of_the_fixed_poses(free, effector: tuple[np.ndarray, np.ndarray]) -> Callable[[np.ndarray], bool]:
     """Whether a sphere at a centre (3,) m is :data:`SPHERE_CLEAR` from the effector's bulk ``effector``
-    (:func:`wam_effector`) at the start and the goal of the execution ``free``: a sphere the hand touches there
-    cannot be avoided by a run that starts and ends where the tube does."""
+    (:func:`wam_effector`) at every :func:`fixed_samples` pose of the execution ``free``: a sphere the hand
+    touches there cannot be avoided by a run that starts, grasps, releases and ends where the tube does."""
     from pft.execute import Obstacle
     from pft.execute.obstacles import Effector, clearance
-    ends = [0, len(free) - 1]
+    ends = fixed_samples(free)
     bulk = Effector.of(*effector).at(free.q[ends])
 
     def clear(c: np.ndarray) -> bool:
@@ -221,12 +230,12 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     (the forearm, nearer the shoulder, is planned with the planner's clearance alone); the DMP's
     coupling term is given the sphere's centre, the point obstacle it is documented for."""
     from pft.baselines.dmp import dmp_execution
-    from pft.execute import Obstacle, plan_execution
+    from pft.execute import Obstacle, plan_execution, tube_for
     from pft.execute.obstacles import Effector
-    tube = entry.tube_for(scene.initial)
+    tube = tube_for(entry, scene.initial)
     free = plan_execution(tube, rate_hz=es.RATE)
     es.check_reachable(free.p[-1], free.q[-1])
-    centre = _sphere_on_path(free.p, rng, clear_of_the_ends(free, effector))
+    centre = _sphere_on_path(free.p, rng, clear_of_the_fixed_poses(free, effector))
     if centre is None:
         return None
     offsets, radii = effector

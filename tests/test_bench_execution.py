@@ -115,13 +115,16 @@ class _Path:
         return len(self.p)
 
 
-def test_a_sphere_the_hand_touches_at_start_or_goal_is_not_clear_of_the_ends():
+def test_a_sphere_the_hand_touches_at_start_goal_or_a_gripper_change_is_not_clear_of_the_fixed_poses():
     free = _Path(np.linspace([0.5, 0.0, 0.2], [0.8, 0.0, 0.2], 301))
-    clear = eo.clear_of_the_ends(free, eo.wam_effector())
+    clear = eo.clear_of_the_fixed_poses(free, eo.wam_effector())
     assert clear(np.array([0.5, 0.0, 0.2 - 0.06]))        # below the fingertips: clear
     assert not clear(np.array([0.5, 0.0, 0.2 + 0.06]))    # in the palm, over the tool point
     assert not clear(np.array([0.8 + 0.07, 0.0, 0.2]))    # beside the goal, at the fingers
     assert clear(np.array([0.65, 0.0, 0.2]))              # mid-way: 15 cm from either end
+    free.channels = {"gripper": (np.arange(301) >= 150).astype(int)}   # the hand closes mid-way
+    assert eo.fixed_samples(free) == [0, 150, 300]
+    assert not eo.clear_of_the_fixed_poses(free, eo.wam_effector())(np.array([0.65, 0.0, 0.2 + 0.06]))
 
 
 def _arm(q: np.ndarray):
