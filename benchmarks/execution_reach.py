@@ -1,4 +1,4 @@
-"""``pft bench execution --parts reach``: whether the WAM reaches every pose the bench's runs command, by IK only.
+"""``pft bench execution-reach``: whether the WAM reaches every pose the bench's runs command, by IK only.
 
 Reachability needs no physics. For each task and scene of the ``tasks`` part (``TEST_SEED`` + i) the
 execution is planned exactly as :func:`benchmarks.execution.run_task` plans it (:func:`benchmarks.execution_scene.plan_for`); its tool
