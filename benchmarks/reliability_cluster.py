@@ -39,6 +39,7 @@ REST = ("--rest", "1e9")   # automatic episodes that never end by stillness
 TASK = "left"              # the one task of the probes' library
 _TASK_FIELD = f'"{TASK}":'.encode()
 SETTLE_S = 1.0             # answers still in flight when a probe stops publishing
+DRAIN_S = 10.0             # at most this long for the answers a recognizer that fell behind still owes
 
 
 def _trajectory(rate: float):
@@ -165,13 +166,18 @@ class Streams:
 
     def unanswered(self, after: float) -> int:
         """Samples sent after each robot's first answer following ``after`` that got no answer."""
-        total = 0
-        for j in range(len(self.robots)):
+        return sum(self.unanswered_by_robot(after).values())
+
+    def unanswered_by_robot(self, after: float) -> dict[str, int]:
+        """:meth:`unanswered` per robot, the robots with none left out (what a failed probe prints)."""
+        counts = {}
+        for j, robot in enumerate(self.robots):
             got = np.flatnonzero((self.sent[j] > after) & np.isfinite(self.recv[j]))
             if got.size:
-                sent = np.isfinite(self.sent[j, got[0]:])
-                total += int((sent & np.isnan(self.recv[j, got[0]:])).sum())
-        return total
+                missing = int((np.isfinite(self.sent[j, got[0]:]) & np.isnan(self.recv[j, got[0]:])).sum())
+                if missing:
+                    counts[robot] = missing
+        return counts
 
 
 def probe_cluster(tmp: Path, recognizers: Sequence[Sequence[str]] = ((),)):
@@ -228,10 +234,11 @@ def kill_probe(target: str, *, recognizers: int = 1, robots: int = 2, rate: floa
             wait_spare(victim)
         at = _kill(victim)
         time.sleep(after_s)
-        streams.stop()
+        streams.stop(drain_s=DRAIN_S)
         return {"resume_s": streams.resume_s(at), "resume_task_s": streams.resume_s(at, known=True),
                 "recognizers": recognizers, "spare": victim.standby,
-                "restarts": victim.restarts, "unanswered_after_resume": streams.unanswered(at)}
+                "restarts": victim.restarts, "unanswered_after_resume": streams.unanswered(at),
+                "unanswered_by_robot": streams.unanswered_by_robot(at)}
 
 
 def kill_recognizer(**kw) -> dict:
@@ -283,11 +290,12 @@ def failover(*, recognizers: int = 3, robots: int = 10, rate: float = 100.0, bef
         time.sleep(before_s)
         at = _kill(victim)
         time.sleep(after_s)
-        streams.stop()
+        streams.stop(drain_s=DRAIN_S)
         moved = [j for j, r in enumerate(names) if owners[r] == victim_id]
         return {"recognizers": recognizers, "robots": robots, "explicit_episodes": explicit, "moved": len(moved),
                 "moved_within_s": streams.resume_s(at, moved),
-                "unanswered_samples_after_move": streams.unanswered(at), "duplicates": streams.duplicates}
+                "unanswered_samples_after_move": streams.unanswered(at),
+                "unanswered_by_robot": streams.unanswered_by_robot(at), "duplicates": streams.duplicates}
 
 
 def _open(path: Path, timeout: float = 15.0):

@@ -98,8 +98,10 @@ class Pool:
         """Whether this member serves ``robot`` now (applies a pending membership change first)."""
         if self._changed:
             self._apply()
-        if self._token is None and len(self.members) > 1:
-            return False   # the others serve until this member can answer; a lone one serves at once
+        if self._token is None:
+            # the others serve until this member can answer; a lone one serves at once, uncached, so that
+            # join() reports its robots as gained (an explicit episode run elsewhere must restart here)
+            return len(self.members) == 1
         if self._releasing:
             self._release()
             if robot in self._releasing:

@@ -54,9 +54,9 @@ def test_pool_members_split_the_robots_and_take_over_from_a_leaver(sessions):
 def test_a_member_not_yet_joined_serves_only_when_alone(sessions):
     lost = []
     alone = Pool(sessions[0], "solo", lambda g, l: lost.extend(l), handover_s=0.3)
-    assert alone.owns("r0")
-    assert all(alone.owns(r) for r in ROBOTS)
+    assert all(alone.owns(r) for r in ROBOTS)   # alone and not joined yet: it serves every robot
     alone.join()
+    assert all(alone.owns(r) for r in ROBOTS)
     other = Pool(sessions[1], "late", lambda g, l: None)
     wait_until(lambda: other.live() == ("late", "solo"), 5, "the joined member")
     assert not any(other.owns(r) for r in ROBOTS)   # it leaves the robots to the one that serves
@@ -70,12 +70,28 @@ def test_a_member_not_yet_joined_serves_only_when_alone(sessions):
     other.leave()
 
 
+def test_a_member_that_served_alone_reports_its_robots_as_gained_when_it_joins_beside_others(sessions):
+    gained = []
+    late = Pool(sessions[0], "late", lambda g, l: gained.extend(g))   # as a restarted recognizer that saw no one
+    assert all(late.owns(r) for r in ROBOTS)
+    others = [Pool(s, f"p{i}", lambda g, l: None) for i, s in enumerate(sessions[1:], 1)]
+    for p in others:
+        p.join()
+    wait_until(lambda: late.live() == ("late", "p1", "p2"), 5, "the others")
+    assert not any(late.owns(r) for r in ROBOTS)   # not joined: the others serve
+    late.join()
+    mine = sorted(r for r in ROBOTS if late.owns(r))
+    assert mine and sorted(gained) == mine   # an explicit episode run elsewhere restarts on each of them
+    for p in (late, *others):
+        p.leave()
+
+
 @pytest.mark.parametrize("explicit", [False, True], ids=["automatic", "explicit"])
 def test_three_recognizers_ten_robots_one_killed(explicit):
     result = failover(recognizers=3, robots=10, before_s=1.5, after_s=3.0, explicit=explicit)
     assert result["moved"] > 0
     assert result["moved_within_s"] is not None and result["moved_within_s"] <= 2.0
-    assert result["unanswered_samples_after_move"] == 0
+    assert result["unanswered_samples_after_move"] == 0, result
 
 
 @pytest.mark.parametrize("probe", [kill_router, lambda **kw: kill_recognizer(recognizers=2, **kw),
@@ -86,7 +102,7 @@ def test_likelihoods_resume_within_two_seconds_of_a_kill(probe):
     assert result["restarts"] == 1
     assert result["resume_s"] is not None and result["resume_s"] <= 2.0
     assert result["resume_task_s"] is not None and result["resume_task_s"] <= 2.0
-    assert result["unanswered_after_resume"] == 0
+    assert result["unanswered_after_resume"] == 0, result
 
 
 def test_a_short_soak_drops_nothing():
