@@ -150,7 +150,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
 
     def start_episodes() -> None:
         for r in robots:
-            session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(r, "start")))
+            session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(robot=r, command="start")))
 
     if not n_idle:
         start_episodes()
@@ -173,7 +173,7 @@ def stream(cluster, robots: list[str], traj, *, duration: float, rate: float, id
             pub.put(payload)
     elapsed = time.perf_counter() - start
     for r in robots:
-        session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(r, "stop")))
+        session.put(keys.episode_key(r), schema.encode(schema.EpisodeMessage(robot=r, command="stop")))
     _drain(cluster)
     after, cpu_after = cluster.stats("recognizer"), process_cpu_s(cluster)
     receiver.close()

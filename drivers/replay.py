@@ -74,7 +74,7 @@ def main(path: str | Path, *, options: Any = None, robot: str | None = None, spe
 
         def on_pass(command: str, t: float) -> None:
             if episodes:
-                episode.put(schema.encode(schema.EpisodeMessage(robot, command, t)))
+                episode.put(schema.encode(schema.EpisodeMessage(robot=robot, command=command, t=t)))
 
         if not sink.wait_for_subscribers(wait_subscriber):
             log.warning("no subscriber to %s after %.1f s; replaying anyway", keys.state_key(robot), wait_subscriber)

@@ -81,19 +81,19 @@ def get_demos(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> s
     return schema.decode(query_one(session, keys.demos_key(label), timeout=timeout), schema.DemosMessage)
 
 
-def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: float = 10.0) -> schema.Ack:
+def store_task(session: zenoh.Session, task: schema.TaskMessage, *, timeout: float = 10.0) -> schema.Reply:
     """Write ``task`` through the library and wait for its acknowledgement (sent after the commit)."""
     data = query_one(session, keys.write_key(task.label), schema.encode(task), timeout=timeout)
-    ack = schema.decode(data, schema.Ack)
+    ack = schema.decode(data, schema.Reply)
     if not ack.ok:
         raise ServiceError(f"library refused {task.label!r}: {ack.error}")
     return ack
 
 
-def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.Ack:
+def delete_task(session: zenoh.Session, label: str, *, timeout: float = 10.0) -> schema.Reply:
     """Remove ``label`` from the library (acknowledged)."""
     data = query_one(session, f"{keys.write_key(label)}?delete=true", b"{}", timeout=timeout)
-    return schema.decode(data, schema.Ack)
+    return schema.decode(data, schema.Reply)
 
 
 def learn_activity(session: zenoh.Session, request: schema.LearnRequest, *, timeout: float = 300.0,

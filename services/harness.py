@@ -152,7 +152,7 @@ class LocalCluster:
     def episode(self, robot: str, command: str) -> None:
         pub = declare_publisher(self.session, keys.episode_key(robot))
         wait_matching(pub)
-        pub.put(schema.encode(schema.EpisodeMessage(robot, command)))
+        pub.put(schema.encode(schema.EpisodeMessage(robot=robot, command=command)))
         pub.undeclare()
 
     def publish_states(self, robot: str, traj: Trajectory, *, period_s: float = 0.0,

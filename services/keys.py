@@ -7,7 +7,7 @@
 ``pft/robots/{robot}/tubes``        recognizer → viewer (+ query) (TubesMessage)
 ``pft/library/tasks/{label}``       library queryable + put       (TaskMessage)
 ``pft/library/tasks/{label}/demos`` library queryable             (DemosMessage)
-``pft/library/write/{label}``       library queryable: acknowledged write of a TaskMessage → Ack
+``pft/library/write/{label}``       library queryable: acknowledged write of a TaskMessage → Reply
 ``pft/library/changed``             library → recognizers         (ChangeNotice)
 ``pft/learn/activity``              learner queryable             (LearnRequest → LearnReply)
 ``pft/learn/plan``                  learner queryable             (LearnPlanRequest → LearnPlanReply)

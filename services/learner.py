@@ -296,7 +296,7 @@ class LearnerService:
         return fit
 
     # -- shared --------------------------------------------------------------------------
-    def _store(self, entry: TaskEntry, docs: list[dict]) -> schema.Ack:
+    def _store(self, entry: TaskEntry, docs: list[dict]) -> schema.Reply:
         with self._writes:
             return client.store_task(self.node.session, task_message(entry, docs), timeout=STORE_TIMEOUT_S)
 

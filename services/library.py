@@ -8,7 +8,7 @@ Reads (a get without payload)
     label that is not stored gets an error reply.
 Writes
     a get with a TaskMessage payload on ``pft/library/write/{label}`` stores it and
-    replies :class:`~services.schema.Ack` only after the SQLite commit (an
+    replies :class:`~services.schema.Reply` only after the SQLite commit (an
     acknowledged write survives SIGKILL); ``?delete=true`` removes the label.
     A plain put on ``pft/library/tasks/{label}`` stores too (no acknowledgement);
     a Zenoh delete there removes. Writes have keys of their own so that access
@@ -148,11 +148,11 @@ class LibraryService:
             raise schema.PayloadError(f"key: a write is a get with a task payload on {keys.WRITE}/{{label}}")
         if "delete" in query.parameters:
             revision = self.delete(label)
-            ack = schema.Ack(ok=revision is not None, label=label, revision=revision or self.store.revision,
+            ack = schema.Reply(ok=revision is not None, label=label, revision=revision or self.store.revision,
                              error="" if revision is not None else f"no task {label!r}")
         else:
             task = schema.decode(query.payload.to_bytes(), schema.TaskMessage)
-            ack = schema.Ack(ok=True, label=label, revision=self.write(task, label))
+            ack = schema.Reply(ok=True, label=label, revision=self.write(task, label))
         reply(query, keys.write_key(label), schema.encode(ack))
 
     def _answer_read(self, query: zenoh.Query) -> None:

@@ -17,7 +17,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 SECTIONS = {
     "state": (schema.StateMessage,), "status": (schema.StatusMessage,), "episode": (schema.EpisodeMessage,),
     "likelihoods": (schema.LikelihoodsMessage,), "tubes": (schema.TubesMessage,), "task": (schema.TaskMessage,),
-    "demos": (schema.DemosMessage, Demo), "ack": (schema.Ack, schema.ErrorReply), "changed": (schema.ChangeNotice,),
+    "demos": (schema.DemosMessage, Demo), "ack": (schema.Reply, schema.ErrorReply), "changed": (schema.ChangeNotice,),
     "learn": (schema.LearnRequest, schema.LearnReply, schema.ProgressMessage),
     "learn plan": (schema.LearnPlanRequest, schema.LearnPlanReply), "plan": (schema.PlanMessage,),
     "learn calibrate": (schema.CalibrateRequest, schema.CalibrateReply),

@@ -30,14 +30,14 @@ def test_recorded_episodes_are_mcap_bags_that_read_back(tmp_path):
         n = 30
         P = np.stack([np.linspace(0, 0.3, n), np.zeros(n), np.full(n, 0.2)], 1)
         for trial in range(2):
-            episodes.put(schema.encode(schema.EpisodeMessage("arm1", "start")))
+            episodes.put(schema.encode(schema.EpisodeMessage(robot="arm1", command="start")))
             time.sleep(0.2)
             for i in range(n):
                 sink.state(10.0 * trial + 0.01 * i, np.stack([P[i], [1.0, 0, 0]]), np.tile([1.0, 0, 0, 0], (2, 1)),
                            ("effector", "box"), {"force": float(i)}, {"gripper": int(i > 10)})
                 time.sleep(0.005)
             time.sleep(0.2)
-            episodes.put(schema.encode(schema.EpisodeMessage("arm1", "stop")))
+            episodes.put(schema.encode(schema.EpisodeMessage(robot="arm1", command="stop")))
             time.sleep(0.3)
         rec.close()
         sink.close()

@@ -142,7 +142,7 @@ def test_tubes_bad_base64():
 
 def test_episode_status_change_ack_progress():
     ep = schema.decode(b'{"v":1,"command":"start"}', schema.EpisodeMessage)
-    assert ep == schema.EpisodeMessage(None, "start", 0.0)
+    assert ep == schema.EpisodeMessage(command="start")
     with pytest.raises(schema.PayloadError, match=r"episode\.command: missing"):
         schema.decode(b'{"v":1,"robot":"a"}', schema.EpisodeMessage)
     with pytest.raises(schema.PayloadError, match=r"episode\.command: expected one of"):
@@ -151,8 +151,8 @@ def test_episode_status_change_ack_progress():
     assert schema.decode(schema.encode(st), schema.StatusMessage) == st
     note = schema.ChangeNotice("pour", "put", 12)
     assert schema.decode(schema.encode(note), schema.ChangeNotice) == note
-    ack = schema.Ack(ok=False, label="pour", revision=3, error="nope")
-    assert schema.decode(schema.encode(ack), schema.Ack) == ack
+    ack = schema.Reply(ok=False, label="pour", revision=3, error="nope")
+    assert schema.decode(schema.encode(ack), schema.Reply) == ack
     pr = schema.ProgressMessage("r1", "pour", 3, 10)
     assert schema.decode(schema.encode(pr), schema.ProgressMessage) == pr
 

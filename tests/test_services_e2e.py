@@ -168,7 +168,7 @@ def test_a_stop_right_after_the_states_does_not_overtake_them(cluster):
     cluster.episode(robot, "start")
     time.sleep(0.1)
     cluster.publish_states(robot, traj, publisher=pub)          # as fast as the session sends
-    stop.put(schema.encode(schema.EpisodeMessage(robot, "stop")))
+    stop.put(schema.encode(schema.EpisodeMessage(robot=robot, command="stop")))
     msgs = collector.wait(traj.n_steps)
     collector.close()
     pub.undeclare()

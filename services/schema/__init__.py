@@ -10,11 +10,11 @@ from .command import CommandMessage
 from .execution import ExecuteReply, ExecuteRequest, ExecutionEvent, Obstacle, OfferMessage
 from .learn import (CalibrateReply, CalibrateRequest, LearnPlanReply, LearnPlanRequest, LearnReply, LearnRequest,
                     PlanTrialMessage, ProgressMessage, Votes)
-from .library import Ack, ChangeNotice, DemosMessage, TaskMessage
+from .library import ChangeNotice, DemosMessage, TaskMessage
 from .robot import (EPISODE_COMMANDS, MAX_SEQ, EpisodeMessage, LikelihoodsMessage, PlanMessage, StateMessage,
                     StatusMessage, TubesMessage, decode_state)
 
 PAYLOADS = (StateMessage, StatusMessage, EpisodeMessage, LikelihoodsMessage, TubesMessage, TaskMessage,
-            DemosMessage, ChangeNotice, Ack, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
+            DemosMessage, ChangeNotice, Reply, LearnRequest, LearnReply, ProgressMessage, LearnPlanRequest,
             LearnPlanReply, Stats, ErrorReply, PlanMessage, OfferMessage, ExecuteRequest, ExecuteReply,
             ExecutionEvent, CommandMessage, Supervision, CalibrateRequest, CalibrateReply)

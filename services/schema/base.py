@@ -89,9 +89,11 @@ def decode(data: Any, type_: type[T]) -> T:
 
 
 class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
-    """The fields of a service's answer to a query: ``ok``, false with ``error`` (a sentence) on failure;
-    ``label`` the task it concerns; ``revision`` the library's after it."""
+    """A service's answer to a query, as is the library's to a write (README "ack"), and the base of the learner's:
+    ``ok``, false with ``error`` (a sentence) on failure; ``label`` the task it concerns; ``revision`` the library's
+    after it."""
 
+    what: ClassVar[str] = "ack"
     ok: bool
     label: str = ""
     revision: Count = 0

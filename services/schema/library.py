@@ -9,7 +9,7 @@ import msgspec
 from pft import Trajectory, codec
 from pft.recording import demos_from_dicts
 
-from .base import Count, Message, Reply
+from .base import Count, Message
 
 
 class TaskMessage(Message, frozen=True, omit_defaults=True):
@@ -49,9 +49,3 @@ class ChangeNotice(Message, frozen=True):
     label: str
     action: Literal["put", "delete"]
     revision: Count
-
-
-class Ack(Reply, frozen=True):
-    """Reply to a write query: ``{"v":1,"ok":true,"label","revision"}`` or ``{"v":1,"ok":false,"error"}``."""
-
-    what: ClassVar[str] = "ack"

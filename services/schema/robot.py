@@ -64,19 +64,14 @@ EpisodeCommand = Literal["start", "stop", "reset"]
 EPISODE_COMMANDS: tuple[str, ...] = get_args(EpisodeCommand)
 
 
-class EpisodeMessage(Message, frozen=True):
+class EpisodeMessage(Message, frozen=True, kw_only=True):
     """An episode command on ``pft/robots/{robot}/episode`` (README "episode")."""
 
     what: ClassVar[str] = "episode"
     chunks: ClassVar[tuple[str, ...]] = ("robot",)
     robot: str | None = None
-    command: EpisodeCommand | msgspec.UnsetType = msgspec.UNSET   # required; UNSET only so that robot can come first
+    command: EpisodeCommand
     t: float = 0.0
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.command is msgspec.UNSET:
-            raise ValueError(".command: missing")
 
 
 class _PerSample(RobotMessage, frozen=True):
