@@ -70,7 +70,8 @@ class Pose(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
     size: Size | None = None
 
 
-def _check_size(size: list[float], where: str) -> None:
+def check_size(size: list[float], where: str) -> None:
+    """ValueError naming ``where`` unless ``size`` is 1 number (a sphere's radius) or 3 (a box's half-extents), m."""
     if len(size) not in (1, 3) or not all(math.isfinite(x) and x > 0 for x in size):
         raise ValueError(f"{where}: expected 1 (sphere radius) or 3 (box half-extents) finite positive numbers "
                          f"in m, got {size}")
@@ -106,14 +107,14 @@ class Sample(msgspec.Struct, frozen=True, gc=False, omit_defaults=True):
         if effector.name == "":
             raise ValueError(".effector.name: expected a non-empty string")
         if effector.size is not None:
-            _check_size(effector.size, ".effector.size")
+            check_size(effector.size, ".effector.size")
         for name, pose in self.objects.items():
             if len(pose.p) != n_dims:
                 raise ValueError(f".objects.{name}.p: expected {n_dims} numbers, got {len(pose.p)}")
             if pose.q is not None:
                 check_quaternion(pose.q, f".objects.{name}.q")
             if pose.size is not None:
-                _check_size(pose.size, f".objects.{name}.size")
+                check_size(pose.size, f".objects.{name}.size")
         if (effector.name or "effector") in self.objects or "" in self.objects:
             raise ValueError(f".objects: duplicate or empty point names in {[self.effector_name, *self.objects]}")
         if "" in self.C or "" in self.D:

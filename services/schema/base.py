@@ -10,6 +10,7 @@ import msgspec
 import numpy as np
 
 from pft import codec
+from pft.sample import Coordinate
 from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
@@ -19,6 +20,7 @@ T = TypeVar("T")
 
 Count = Annotated[int, msgspec.Meta(ge=0)]
 Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Point = Annotated[list[Coordinate], msgspec.Meta(min_length=3, max_length=3)]
 
 
 def numbers(n: int, item: Any = float) -> Any:

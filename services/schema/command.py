@@ -6,11 +6,10 @@ from typing import Annotated, ClassVar, Literal
 
 import msgspec
 
-from pft.sample import check_quaternion
+from pft.sample import Quaternion, check_quaternion
 
-from .base import Count, RobotMessage, numbers
+from .base import Count, Point, RobotMessage, numbers
 
-Vector = numbers(3, Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)])
 Stiffness = numbers(9, Annotated[float, msgspec.Meta(ge=-1e5, le=1e5)])
 AxisStiffness = numbers(3, Annotated[float, msgspec.Meta(ge=0, le=1e3)])
 
@@ -30,9 +29,9 @@ class CommandMessage(RobotMessage, frozen=True):
     execution: Count
     seq: Count
     t: float
-    p: Vector
-    q: list[float]
-    velocity: Vector = msgspec.field(default_factory=lambda: [0.0] * 3)
+    p: Point
+    q: Quaternion
+    velocity: Point = msgspec.field(default_factory=lambda: [0.0] * 3)
     stiffness: Stiffness = msgspec.field(default_factory=lambda: [0.0] * 9)
     rotational_stiffness: AxisStiffness = msgspec.field(default_factory=lambda: [0.0] * 3)
     gripper: int | None = None

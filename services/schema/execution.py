@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Annotated, ClassVar, Literal
+from typing import ClassVar, Literal
 
 import msgspec
 
-from .base import Count, Message, RobotMessage, numbers
+from pft.sample import Size, check_size
 
-Point = numbers(3, Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)])
+from .base import Count, Message, Point, RobotMessage
 
 
 class OfferMessage(RobotMessage, frozen=True):
@@ -34,12 +34,11 @@ class Obstacle(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """A sphere (``size`` = [radius]) or a box (``size`` = 3 half-extents) at ``p``, metres."""
 
     p: Point
-    size: list[Annotated[float, msgspec.Meta(gt=0, le=100)]]
+    size: Size
     name: str = "obstacle"
 
     def __post_init__(self) -> None:
-        if len(self.size) not in (1, 3):
-            raise ValueError(f".size: expected 1 number (sphere radius) or 3 (box half-extents), got {len(self.size)}")
+        check_size(self.size, ".size")
 
 
 class ExecuteRequest(Message, frozen=True, forbid_unknown_fields=True):
