@@ -34,6 +34,7 @@ _TYPE_WORDS = {"float": "a number", "int": "an integer", "str": "a string", "boo
 _REWRITES = [
     (re.compile(r"Expected `([^`]+)`, got `(\w+)`"), lambda m: f"expected {_words(m[1])}, got {m[2]}"),
     (re.compile(r"Expected `str` of length >= 1"), lambda m: "expected a non-empty string"),
+    (re.compile(r"Expected `array` of length >= 1"), lambda m: "expected a non-empty list"),
     (re.compile(r"Expected `(\w+)` (.+)"), lambda m: f"expected {_words(m[1])} {m[2]}"),
     (re.compile(r"Number out of range"), lambda m: "number out of range"),
     (re.compile(r"Invalid base64 encoded string"), lambda m: "invalid base64"),

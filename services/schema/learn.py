@@ -33,7 +33,7 @@ class _Learning(_Request, frozen=True, dict=True):
     chunks: ClassVar[tuple[str, ...]] = ("label", "request")
     max_bytes: ClassVar[int] = codec.MAX_BULK_BYTES
     label: str
-    documents: tuple[Demo, ...] = msgspec.field(name="demos")
+    documents: Annotated[tuple[Demo, ...], msgspec.Meta(min_length=1)] = msgspec.field(name="demos")
 
     @classmethod
     def of(cls, label: str, demos: tuple[Trajectory, ...] | list[Trajectory], **options: Any) -> Any:
@@ -46,8 +46,6 @@ class _Learning(_Request, frozen=True, dict=True):
 
     @functools.cached_property
     def demos(self) -> tuple[Trajectory, ...]:
-        if not self.documents:
-            raise ValueError(".demos: expected a non-empty list of demonstrations")
         return tuple(d.trajectory(f".demos[{i}]") for i, d in enumerate(self.documents))
 
 
