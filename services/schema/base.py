@@ -103,7 +103,7 @@ class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
 
 
 class ErrorReply(Message, frozen=True, omit_defaults=True):
-    """The error reply of any query: ``{"v":1,"ok":false,"error","label"}`` (``label`` when there is one)."""
+    """The error reply of any query: ``{"v":1,"error","label"}`` (``label`` when there is one; ``ok`` false)."""
 
     what: ClassVar[str] = "error"
     error: str
