@@ -269,7 +269,8 @@ _VALID = {
     (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(p=[1, 2]), r"^execute\.obstacles\[0\]\.p: expected a list"),
     (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(size=[1, 2]),
      r"^execute\.obstacles\[0\]\.size: expected 1 \(sphere radius\) or 3 \(box half-extents\)"),
-    (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(size=[-1]), r"^execute\.obstacles\[0\]\.size: expected 1 "),
+    (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(size=[-1]),
+     r"^execute\.obstacles\[0\]\.size: expected 1 .* positive numbers in m, got \[-1\.0\]$"),
 ])
 def test_literals_and_lengths_are_msgspecs_checks_naming_the_field(type_, change, match):
     doc = json.loads(json.dumps(_VALID[type_]))
