@@ -149,7 +149,7 @@ class LibraryService:
         if "delete" in query.parameters:
             revision = self.delete(label)
             ack = schema.Reply(ok=revision is not None, label=label, revision=revision or self.store.revision,
-                             error="" if revision is not None else f"no task {label!r}")
+                               error="" if revision is not None else f"no task {label!r}")
         else:
             task = schema.decode(query.payload.to_bytes(), schema.TaskMessage)
             ack = schema.Reply(ok=True, label=label, revision=self.write(task, label))

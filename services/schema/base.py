@@ -20,12 +20,14 @@ T = TypeVar("T")
 
 Count = Annotated[int, msgspec.Meta(ge=0)]
 Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
-Point = Annotated[list[Coordinate], msgspec.Meta(min_length=3, max_length=3)]
 
 
 def numbers(n: int, item: Any = float) -> Any:
     """The type of a list of exactly ``n`` ``item``, its length checked by msgspec."""
     return Annotated[list[item], msgspec.Meta(min_length=n, max_length=n)]
+
+
+Point = numbers(3, Coordinate)   # x, y, z within pft.sample's bound on coordinates
 
 
 class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
@@ -91,7 +93,7 @@ def decode(data: Any, type_: type[T]) -> T:
 
 
 class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
-    """A service's answer to a query, as is the library's to a write (README "ack"), and the base of the learner's:
+    """A service's answer to a query (the library's to a write as it stands, README "ack"; the learner's add fields):
     ``ok``, false with ``error`` (a sentence) on failure; ``label`` the task it concerns; ``revision`` the library's
     after it."""
 
