@@ -142,7 +142,7 @@ def test_tubes_bad_base64():
 
 def test_episode_status_change_ack_progress():
     ep = schema.decode(b'{"v":1,"command":"start"}', schema.EpisodeMessage)
-    assert ep == schema.EpisodeMessage(None, "start", 0.0)
+    assert ep == schema.EpisodeMessage(command="start")
     with pytest.raises(schema.PayloadError, match=r"episode\.command: missing"):
         schema.decode(b'{"v":1,"robot":"a"}', schema.EpisodeMessage)
     with pytest.raises(schema.PayloadError, match=r"episode\.command: expected one of"):
@@ -151,8 +151,8 @@ def test_episode_status_change_ack_progress():
     assert schema.decode(schema.encode(st), schema.StatusMessage) == st
     note = schema.ChangeNotice("pour", "put", 12)
     assert schema.decode(schema.encode(note), schema.ChangeNotice) == note
-    ack = schema.Ack(ok=False, label="pour", revision=3, error="nope")
-    assert schema.decode(schema.encode(ack), schema.Ack) == ack
+    ack = schema.Reply(ok=False, label="pour", revision=3, error="nope")
+    assert schema.decode(schema.encode(ack), schema.Reply) == ack
     pr = schema.ProgressMessage("r1", "pour", 3, 10)
     assert schema.decode(schema.encode(pr), schema.ProgressMessage) == pr
 
@@ -267,6 +267,10 @@ _VALID = {
      r"^learned_plan\.trials\[0\]\.confidence: expected a number <= 1"),
     (schema.ExecuteRequest, lambda d: d.update({"from": "later"}), r"^execute\.from: expected one of \['now', 'start'\]"),
     (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(p=[1, 2]), r"^execute\.obstacles\[0\]\.p: expected a list"),
+    (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(size=[1, 2]),
+     r"^execute\.obstacles\[0\]\.size: expected 1 \(sphere radius\) or 3 \(box half-extents\)"),
+    (schema.ExecuteRequest, lambda d: d["obstacles"][0].update(size=[-1]),
+     r"^execute\.obstacles\[0\]\.size: expected 1 .* positive numbers in m, got \[-1\.0\]$"),
 ])
 def test_literals_and_lengths_are_msgspecs_checks_naming_the_field(type_, change, match):
     doc = json.loads(json.dumps(_VALID[type_]))

@@ -10,6 +10,7 @@ import msgspec
 import numpy as np
 
 from pft import codec
+from pft.sample import Coordinate
 from pft.tube_archive import TubeArchive
 
 from ..keys import check_name
@@ -24,6 +25,9 @@ Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 def numbers(n: int, item: Any = float) -> Any:
     """The type of a list of exactly ``n`` ``item``, its length checked by msgspec."""
     return Annotated[list[item], msgspec.Meta(min_length=n, max_length=n)]
+
+
+Point = numbers(3, Coordinate)   # x, y, z within pft.sample's bound on coordinates
 
 
 class Message(msgspec.Struct, frozen=True, tag_field="v", tag=VERSION):
@@ -89,9 +93,11 @@ def decode(data: Any, type_: type[T]) -> T:
 
 
 class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
-    """The fields of a service's answer to a query: ``ok``, false with ``error`` (a sentence) on failure;
-    ``label`` the task it concerns; ``revision`` the library's after it."""
+    """A service's answer to a query (the library's to a write as it stands, README "ack"; the learner's add fields):
+    ``ok``, false with ``error`` (a sentence) on failure; ``label`` the task it concerns; ``revision`` the library's
+    after it."""
 
+    what: ClassVar[str] = "ack"
     ok: bool
     label: str = ""
     revision: Count = 0
@@ -99,7 +105,7 @@ class Reply(Message, frozen=True, kw_only=True, omit_defaults=True):
 
 
 class ErrorReply(Message, frozen=True, omit_defaults=True):
-    """The error reply of any query: ``{"v":1,"ok":false,"error","label"}`` (``label`` when there is one)."""
+    """The error reply of any query: ``{"v":1,"error","label"}`` (``label`` when there is one; ``ok`` false)."""
 
     what: ClassVar[str] = "error"
     error: str
