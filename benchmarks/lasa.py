@@ -19,7 +19,10 @@ and scaled to :data:`FRAME_SPAN`), since no baseline can undo the rotation
 and scale of an environment on its own.
 
 Methods: ``pft`` (one activity per shape, ``TaskLibrary.learn_activity``, then
-``Recognizer(lib, held_out.initial_state())`` updated per sample), ``dtw``
+``Recognizer(lib, held_out.initial_state())`` updated per sample; ``pft_time`` with ``prior="time"``,
+``pft_spread`` with ``position_spread`` :data:`SPREAD`, ``pft_time_spread`` with both, ``pft_nested`` with
+the prior and spread of :data:`NESTED_GRID` that score best on each fold's training demos left out in
+turn, :func:`select_scoring`), ``dtw``
 (open-end DTW 1-NN), ``euclid`` (Euclidean 1-NN on index-aligned prefixes),
 ``hmm`` and ``hmm_vel`` (left-to-right Gaussian HMM per shape on positions,
 and on positions + per-step differences); see :mod:`pft.baselines`.
@@ -45,7 +48,8 @@ from benchmarks import earliness
 from benchmarks.report import Report, Table
 from pft.datasets.lasa import ENV_SCALE, ENV_TRANSLATION
 
-METHODS = ("pft", "pft_free", "pft_time", "pft_spread", "dtw", "euclid", "hmm", "hmm_vel", "teaser")   # also "pft_novel": without velocity
+METHODS = ("pft", "pft_free", "pft_time", "pft_spread", "pft_time_spread", "pft_nested", "dtw", "euclid", "hmm",
+           "hmm_vel", "teaser")   # also "pft_novel": without velocity
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
@@ -58,8 +62,11 @@ TEASER_ESTIMATOR = "knn"
 # LASA has one static goal, and every environment selects all six training demos (n_similar ≥ 6), so
 # each shape gets one tube whatever n_envs is; a handful of environments only keeps learning cheap.
 N_ENVS = 6
-# pft_spread's position_spread (pft.recognize): the best spread tried on each fold's training demos, left out one by one
+# pft_spread's and pft_time_spread's position_spread (pft.recognize): the one pft_nested picks on most folds
 SPREAD = 0.1
+# pft_nested's candidates, simplest first (a tie keeps the earlier): progress prior × position spread
+NESTED_GRID = tuple({"prior": prior, "position_spread": spread}
+                    for prior in ("thesis", "time") for spread in (0.0, 0.05, 0.1, 0.15, 0.2))
 N_WORST = 6
 ENVS = ("clean", "random")
 ENV_STREAM = 11            # random environments draw from their own stream of the seed
@@ -88,11 +95,12 @@ class PftMethod:
         self.n_envs, self.velocity, self.scoring = n_envs, velocity, scoring
         self.rules: list[str] = []
 
-    def _learn(self, train: Mapping[str, Sequence], rng: np.random.Generator):
+    def _learn(self, train: Mapping[str, Sequence], rng: np.random.Generator, calibrate: bool = True):
         from pft import TaskLibrary
         lib = TaskLibrary()
         for shape, demos in train.items():
-            lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng, velocity=self.velocity)
+            lib.learn_activity(shape, list(demos), n_envs=self.n_envs, rng=rng, velocity=self.velocity,
+                               calibrate=calibrate)
         return lib
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
@@ -113,6 +121,47 @@ class PftMethod:
             labels.append(res.best)
             decided.append(res.decision.label)
         return labels, times, decided
+
+
+class NestedPftMethod(PftMethod):
+    """pft with the scoring (prior, position spread) of :data:`NESTED_GRID` that scores best on the fold's
+    training demonstrations alone, each left out in turn (:func:`select_scoring`); ``chosen`` keeps each
+    fold's pick."""
+
+    def __init__(self, *, n_envs: int, grid: Sequence[Mapping[str, str | float]] = NESTED_GRID) -> None:
+        super().__init__(n_envs=n_envs)
+        self.grid = grid
+        self.chosen: list[dict] = []
+
+    def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
+        self.scoring = select_scoring(train, lambda subset: self._learn(subset, rng, calibrate=False), self.grid)
+        self.chosen.append(dict(self.scoring))
+        super().fit(train, rng)
+
+
+def frac_correct(predicted: Sequence[str], shape: str) -> float:
+    """The share of ``predicted`` (top labels, one per sample) from :data:`FROM_FRACTION` of the motion on
+    that are ``shape``."""
+    return float(np.mean([p == shape for p in predicted[_step(FROM_FRACTION, len(predicted)):]]))
+
+
+def select_scoring(train: Mapping[str, Sequence], learn: Callable[[dict], object],
+                   grid: Sequence[Mapping[str, str | float]]) -> dict:
+    """The entry of ``grid`` (keyword arguments of :class:`pft.Recognizer`) with the highest mean
+    :func:`frac_correct` when each demonstration number i of ``train`` (shape → demos, equally many) is
+    recognized by the library ``learn`` makes of the others; the first of equals. No test demo is seen."""
+    from pft import Recognizer
+    n_demos = min(len(demos) for demos in train.values())
+    if n_demos < 2 or not grid:
+        raise ValueError(f"train, grid: need two demos per shape and a candidate, got {n_demos} and {len(grid)}")
+    scores = np.zeros(len(grid))
+    for i, inner_train, held_out in splits(train, range(n_demos)):
+        lib = learn(inner_train)
+        for c, scoring in enumerate(grid):
+            for shape, traj in held_out.items():
+                rec = Recognizer(lib, traj.initial_state(), **scoring)
+                scores[c] += frac_correct([rec.update(state).best for state in traj.states()], shape)
+    return dict(grid[int(np.argmax(scores))])
 
 
 class TeaserMethod:
@@ -187,6 +236,8 @@ def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean", quick: b
         "pft_free": lambda: PftMethod(n_envs=n_envs, progress="free"),
         "pft_time": lambda: PftMethod(n_envs=n_envs, prior="time"),
         "pft_spread": lambda: PftMethod(n_envs=n_envs, position_spread=SPREAD),
+        "pft_time_spread": lambda: PftMethod(n_envs=n_envs, prior="time", position_spread=SPREAD),
+        "pft_nested": lambda: NestedPftMethod(n_envs=n_envs),
         "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
         "teaser": lambda: TeaserMethod(frame, TEASER_POINTS[quick]),
         "dtw": lambda: BaselineMethod(lambda rng: DTWNearest(), frame),
@@ -238,8 +289,7 @@ def summarize(runs: Sequence[Run]) -> dict[str, float]:
     out = {}
     for f in FRACTIONS:
         out[f"acc@{round(100 * f)}"] = float(np.mean([_correct(r)[_step(f, len(r.predicted))] for r in runs]))
-    out["mean_frac_correct"] = float(np.mean([_correct(r)[_step(FROM_FRACTION, len(r.predicted)):].mean()
-                                              for r in runs]))
+    out["mean_frac_correct"] = float(np.mean([frac_correct(r.predicted, r.shape) for r in runs]))
     out.update({k: None if v is None else v / 100 for k, v in earliness.summary(
         [r.shape for r in runs], [r.predicted for r in runs], [r.decided for r in runs]).items()})
     times = np.concatenate([r.update_s for r in runs])
@@ -307,6 +357,9 @@ def build_report(runs: Mapping[str, Sequence[Run]], learn_s: Mapping[str, float]
     notes = [f"accuracies and fractions in %; update = median wall time of one update scoring all "
              f"{config['n_shapes']} shapes (one BLAS thread); learn = total over folds; pft pre-learns "
              f"n_envs={config['n_envs']} environments per shape"]
+    for name, picks in config.get("nested_scoring", {}).items():
+        notes.append(f"{name} picked per fold: " + "; ".join(
+            f"{p['prior']} prior, spread {p['position_spread']:g}" for p in picks))
     data = {"results": results, "per_shape": shapes, "learn_s": dict(learn_s), "config": config}
     return Report("lasa" if env == "clean" else f"lasa-{env}", data, [main, early, table], notes)
 
@@ -330,7 +383,8 @@ def run(args: argparse.Namespace) -> Report:
     config = {"shapes": shapes, "n_shapes": len(shapes), "folds": folds, "n_samples": args.n_samples,
               "n_envs": args.n_envs, "seed": args.seed, "env": args.env}
     rules = {name: m.rules for name, m in methods.items() if isinstance(m, PftMethod)}
-    return build_report(runs, learn_s, {**config, "decision_margins": rules})
+    chosen = {name: m.chosen for name, m in methods.items() if isinstance(m, NestedPftMethod)}
+    return build_report(runs, learn_s, {**config, "decision_margins": rules, "nested_scoring": chosen})
 
 
 def register(sub: argparse._SubParsersAction) -> None:
