@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.lasa import FRAME_SPAN, METHODS, Run, initial_frame, make_method, per_shape, relative, summarize
+from benchmarks.lasa import (FRAME_SPAN, METHODS, Run, frac_correct, initial_frame, make_method, per_shape, relative,
+                             select_scoring, summarize)
 from pft.features import identify_motion_variables
 from pft.normalize import anchors
 from pft.baselines.lr_hmm import LeftRightHMM, observations
@@ -241,6 +242,43 @@ def test_summarize_hand_computed():
     assert r["mean_frac_correct"] == pytest.approx((1.0 + 0.5) / 2)
     assert r["t_update_s"] == pytest.approx(2e-5)
     assert per_shape(runs)["A"]["confused_with"] == {"B": 0.25}
+
+
+def test_frac_correct_counts_from_five_percent():
+    # 40 samples: from 5 % is index 1 on; the first sample's miss does not count
+    assert frac_correct(["B"] + ["A"] * 39, "A") == 1.0
+    assert frac_correct(["B", "B"] + ["A"] * 38, "A") == pytest.approx(38 / 39)
+
+
+def test_select_scoring_sees_only_the_training_demos_and_keeps_the_first_of_equals():
+    from pft import TaskLibrary
+    data = lasa.load(["Angle", "Sine"], n_samples=30)
+    train = {s: demos[:3] for s, demos in data.items()}
+    seen = []
+
+    def learn(subset):
+        seen.append({s: [id(d) for d in demos] for s, demos in subset.items()})
+        lib = TaskLibrary()
+        for shape, demos in subset.items():
+            lib.learn_activity(shape, demos, n_envs=2, rng=0, calibrate=False)
+        return lib
+    same = [{"prior": "thesis", "position_spread": 0.0}, {"prior": "thesis"}]   # one scoring, spelled twice
+    assert select_scoring(train, learn, same) == same[0]
+    allowed = {s: {id(d) for d in demos} for s, demos in train.items()}
+    assert len(seen) == 3   # one library per held-out demo number
+    for i, subset in enumerate(seen):
+        for s, ids in subset.items():
+            assert set(ids) == allowed[s] - {id(train[s][i])}
+    picked = select_scoring(train, learn, [{"prior": "time", "position_spread": 0.1}])
+    assert picked == {"prior": "time", "position_spread": 0.1}
+
+
+def test_select_scoring_validates():
+    data = lasa.load(["Angle"], n_samples=30)
+    with pytest.raises(ValueError, match="two demos per shape"):
+        select_scoring({"Angle": data["Angle"][:1]}, lambda subset: None, [{}])
+    with pytest.raises(ValueError, match="a candidate"):
+        select_scoring({"Angle": data["Angle"][:3]}, lambda subset: None, [])
 
 
 @pytest.mark.parametrize("env", ["clean", "random"])
