@@ -27,6 +27,16 @@ turn, :func:`select_scoring`), ``dtw``
 ``hmm`` and ``hmm_vel`` (left-to-right Gaussian HMM per shape on positions,
 and on positions + per-step differences); see :mod:`pft.baselines`.
 
+Why the time prior helps here. Every demonstration is resampled to ``--n-samples`` samples, so every tube
+has the same number of steps N, and the thesis' prior ``log((n* + 1)/N)`` rewards the tube the DTW has
+matched furthest, whatever its demonstrations' timing: early in Angle the slower Trapezoid's n* runs ahead
+of Angle's, and the prior's few tenths of a nat are the whole margin. ``prior="time"`` asks instead whether
+the tube's demonstrations were at n* at this elapsed time (:mod:`pft.progress_prior`), which a slow tube
+matched ahead of its timing is not. The position spread (:func:`pft.tube_stack.widened`) treats the other
+kind of early miss, a start drawn a few millimetres nearer a rival's (CShape and Sharpc), and the two
+combine. Neither is pft's default: on world2d's validation seeds the time prior lowers the share of
+execution time correct of variable-env and static-env, and the spread delays static-env's decisions.
+
 Figures: accuracy of the top label after 25/50/75/100 % of the samples, the
 mean over runs of the fraction of samples (from 5 % on) whose top label is
 right, the worst shapes with what they are taken for, and the median wall
