@@ -144,6 +144,7 @@ class NestedPftMethod(PftMethod):
         self.chosen: list[dict] = []
 
     def fit(self, train: Mapping[str, Sequence], rng: np.random.Generator) -> None:
+        # inner libraries skip the open-set calibration: the thesis' unknown rule, the default, does not read it
         self.scoring = select_scoring(train, lambda subset: self._learn(subset, rng, calibrate=False), self.grid)
         self.chosen.append(dict(self.scoring))
         super().fit(train, rng)
