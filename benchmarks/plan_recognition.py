@@ -30,8 +30,10 @@ current activity is the true one), ``plan_accuracy`` at 25, 50 and 100 % of each
 trial (fraction of trials whose most probable plan is the true one),
 ``transition_delay_s`` (per true boundary, seconds between the first sample of
 the next activity and the first sample since the previous boundary at which
-that activity is reported, absolute: early reports count), ``t_update_s`` (mean
-seconds of one update, wall clock, this process).
+the true plan is the most probable one and that activity its current one,
+absolute: early reports count; the same label reported under another plan is
+that plan's activity, not this transition), ``t_update_s`` (mean seconds of one
+update, wall clock, this process).
 
 Where the errors are (``errors`` in the JSON, per method, fractions of all test samples):
 ``activity_accuracy_given_plan`` (the true plan's current activity is the true one: what is left
@@ -39,7 +41,11 @@ once the plan is known), ``wrong_under_wrong_plan`` (a wrong activity while the 
 not the true one) and
 ``wrong_while_still`` (a wrong activity while the effector moved slower since the previous sample
 than the speed at which ``restart`` counts it as moving, twice its rest speed: the pauses and slow
-ends at a boundary, where positions cannot tell one activity's end from the next one's start).
+ends at a boundary, where positions cannot tell one activity's end from the next one's start),
+and ``transition_delay_any_plan_s`` (the delay counting the next activity's label under any plan:
+``box_to_bin`` is the second activity of one plan and the third of the other, so while the plans
+are still confused at the start of a carry, a report of the other plan's ``box_to_bin`` counts as
+an early report by seconds).
 
 Cost (``cost`` in the JSON): seconds per update of one recognizer over three plans
 of five activities (``box_bin_ball_x`` and two copies of it under other labels: 15
@@ -137,11 +143,15 @@ def _run_restart(lib, trial, rest: float) -> tuple[list[str], list[str], float, 
     return acts, plans, spent / len(states), acts
 
 
-def _delays(acts: list[str], truth: np.ndarray, sequence: tuple[str, ...], t: np.ndarray) -> list[float]:
+def _delays(acts: list[str], truth: np.ndarray, sequence: tuple[str, ...], t: np.ndarray,
+            plans: list[str] | None = None, plan: str | None = None) -> list[float]:
+    """Seconds from each true boundary to the first report, since the previous boundary, of the next
+    activity (absolute); with ``plans`` only a report under the true ``plan`` counts."""
     out, begin = [], 0
     for i, k in enumerate(truth):
         start = int(k)   # a keyframe is the next activity's first sample (pft.plan.step_labels)
-        hit = next((j for j in range(begin, len(acts)) if acts[j] == sequence[i + 1]), None)
+        hit = next((j for j in range(begin, len(acts)) if acts[j] == sequence[i + 1]
+                    and (plans is None or plans[j] == plan)), None)
         out.append(abs(float(t[hit] - t[start])) if hit is not None else float(t[-1] - t[start]))
         begin = start
     return out
@@ -161,7 +171,7 @@ def evaluate(lib, trials, method: str, rest: float) -> tuple[dict, dict]:
     from pft.datasets.plans2d import PLANS
     from pft.plan import step_labels
 
-    right, total, delays, times = 0, 0, [], []
+    right, total, delays, any_plan, times = 0, 0, [], [], []
     plan_ok = {f: [] for f in FRACTIONS}
     count = dict(given=0, wrong_plan=0, still=0)
     for trial in trials:
@@ -179,14 +189,17 @@ def evaluate(lib, trials, method: str, rest: float) -> tuple[dict, dict]:
         count["still"] += int((~ok & _still(trial, rest)).sum())
         for f in FRACTIONS:
             plan_ok[f].append(plans[max(int(np.ceil(f / 100 * len(plans))) - 1, 0)] == trial.plan)
-        delays += _delays(acts, trial.truth, seq, trial.traj.t)
+        delays += _delays(acts, trial.truth, seq, trial.traj.t, plans, trial.plan)
+        any_plan += _delays(acts, trial.truth, seq, trial.traj.t)
         times.append(dt)
     result = {"activity_accuracy": right / total,
               "plan_accuracy": {str(f): float(np.mean(v)) for f, v in plan_ok.items()},
               "transition_delay_s": {"median": float(np.median(delays)), "p90": float(np.quantile(delays, 0.9))},
               "t_update_s": float(np.mean(times))}
     errors = {"activity_accuracy_given_plan": count["given"] / total,
-              "wrong_under_wrong_plan": count["wrong_plan"] / total, "wrong_while_still": count["still"] / total}
+              "wrong_under_wrong_plan": count["wrong_plan"] / total, "wrong_while_still": count["still"] / total,
+              "transition_delay_any_plan_s": {"median": float(np.median(any_plan)),
+                                              "p90": float(np.quantile(any_plan, 0.9))}}
     return result, errors
 
 

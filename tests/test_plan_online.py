@@ -179,13 +179,26 @@ def test_bench_document(monkeypatch, library):
     errors = report.data["errors"]
     assert set(errors) == set(bench.METHODS)
     for m, e in errors.items():
-        assert set(e) == {"activity_accuracy_given_plan", "wrong_under_wrong_plan", "wrong_while_still"}
+        assert set(e) == {"activity_accuracy_given_plan", "wrong_under_wrong_plan", "wrong_while_still",
+                          "transition_delay_any_plan_s"}
+        assert set(e["transition_delay_any_plan_s"]) == {"median", "p90"}
         wrong = 1.0 - results[m]["activity_accuracy"]
         assert e["activity_accuracy_given_plan"] <= results[m]["activity_accuracy"] + e["wrong_under_wrong_plan"] + 1e-12
         assert 0.0 <= e["wrong_under_wrong_plan"] <= wrong + 1e-12 and 0.0 <= e["wrong_while_still"] <= wrong + 1e-12
     cost = report.data["cost"]
     assert (cost["plans"], cost["activities_per_plan"]) == (3, 5)
     assert 0 < cost["t_update_s"] <= cost["p99_s"] and cost["late_over_early"] > 0
+
+
+def test_a_transition_is_seen_only_under_the_true_plan():
+    # box_x_bin: reach_box, box_to_x, box_to_bin; the other plan's box_to_bin is reported from sample 2
+    seq = ("reach_box", "box_to_x", "box_to_bin")
+    acts = ["reach_box", "reach_box", "box_to_bin", "box_to_bin", "box_to_x", "box_to_x", "box_to_x", "box_to_bin"]
+    plans = ["box_x_bin"] * 2 + ["box_bin_ball_x"] * 2 + ["box_x_bin"] * 4
+    t = np.arange(len(acts)) * 0.1
+    truth = np.array([2, 6])
+    assert np.allclose(bench._delays(acts, truth, seq, t, plans, "box_x_bin"), [0.2, 0.1])
+    assert np.allclose(bench._delays(acts, truth, seq, t), [0.2, 0.4])   # the other plan's label, 0.4 s early
 
 
 def test_cli_bench_quick(tmp_path):
