@@ -15,7 +15,8 @@ from pft.library import UNKNOWN
 from pft.plan import step_labels
 from pft.plan.durations import (KEY, MIN_CV, Duration, fit_duration, fit_durations, from_extra, survival_tables,
                                 to_extra)
-from pft.plan.online import PlanRecognizer, plan_durations
+from pft.plan.online import PlanRecognizer, plan_activities, plan_durations
+from pft.plan_tube import activity_tubes
 from pft.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,6 +82,21 @@ def test_learned_plans_carry_durations_through_save_and_load(library, tmp_path):
         assert plan_durations(loaded, plan) == plan_durations(library, plan)
     segmented = [[Trajectory.from_arrays(np.arange(n) * 0.1, np.zeros((n, 1, 2))) for n in (30, 40)]] * 3
     assert [round(d.mean, 6) for d in fit_durations(segmented)] == [2.9, 3.9]
+
+
+def test_durations_and_tube_timing_follow_the_environment(library):
+    plan = "box_bin_ball_x"
+    base = plan_durations(library, plan)
+    assert any(d.length_exponent > 0 for d in base)   # the plan's trials move further, longer
+    for seed in (5, 6):
+        state = next(generate_plan(plan, 1, n_keyed=0, rng=seed)[0].traj.states())
+        pairs, ds = plan_activities(library, plan, state)
+        assert PlanRecognizer(library, state).durations[plan] == ds
+        for (a, tube), (a0, raw), d, b in zip(pairs, activity_tubes(library, library[plan], state), ds, base):
+            assert a == a0 and d == b.at(float(np.linalg.norm(raw.positions[-1] - raw.positions[0])))
+            assert tube.duration == pytest.approx(d.mean)
+            assert np.allclose(tube.time_std, raw.time_std * d.mean / raw.duration)
+            assert np.array_equal(tube.mean, raw.mean)
 
 
 def _runs(labels: list[str], min_len: int = 3) -> list[str]:

@@ -15,6 +15,18 @@ scored on the tube's start region; the later ones on the tube moved to where the
 activity was seen to begin. The forward recursion runs in log space in one
 compiled call per sample (:mod:`pft.plan._hsmm`, which says why each term is there).
 
+Durations in this environment (:func:`plan_activities`). An activity's gamma is
+taken at the displacement of its tube in the predicted environment
+(:meth:`~pft.plan.durations.Duration.at`: a long carry lasts longer), and its
+tube's time statistics are stretched to that gamma's mean (:func:`paced`): the
+tube's own timing comes from the activity's stand-alone demonstrations in other
+environments, the plan's durations from its segmented trials; where they
+disagree (long carries) the survival and the time terms push the recognizer out
+of an activity still under way. The
+tubes then share one covariance floor (:mod:`pft.plan.shared_floor`), so that
+a still hand is not credited to whichever activity has the narrowest floor.
+``hmm_geometric`` in the bench gets the same tubes and the same means.
+
 Why not the activity recognizer's DTW column. Its path mean of log densities is
 not a likelihood of the samples: hypotheses of different start times see
 different numbers of samples and cannot be compared by it. Scored by that mean
@@ -49,14 +61,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
+import dataclasses
+
 import numpy as np
 
 from ..library import UNKNOWN, TaskLibrary
 from ..plan_tube import activity_tubes
 from ..recognize import Recognizer
 from ..trajectory import State
+from ..tube import FlowTube
 from . import _hsmm
 from .durations import KINDS, Duration, from_extra, survival_tables
+from .shared_floor import shared_floor
 from .voting import PLAN_TAU
 
 BEAM = 8          # start-time hypotheses kept per activity
@@ -111,6 +127,27 @@ def plan_durations(library: TaskLibrary, label: str) -> tuple[Duration, ...]:
     return tuple(out)
 
 
+def paced(tube: FlowTube, seconds: float) -> FlowTube:
+    """``tube`` with its time statistics (time_mean, time_std, seconds) stretched to last ``seconds``."""
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"seconds: expected a positive duration, got {seconds!r}")
+    r = float(seconds) / max(tube.duration, 1e-9)
+    return dataclasses.replace(tube, time_mean=tube.time_mean * r, time_std=tube.time_std * r)
+
+
+def plan_activities(library: TaskLibrary, label: str, state: State
+                    ) -> tuple[list[tuple[str, FlowTube]], tuple[Duration, ...]]:
+    """Plan ``label``'s activities from ``state``: (activity, tube) pairs, each tube generated in the
+    environment predicted at the end of the previous one and timed by the activity's duration at
+    the tube's displacement, and those durations (see the module docstring)."""
+    pairs, durations = [], []
+    for (a, tube), d in zip(activity_tubes(library, library[label], state), plan_durations(library, label)):
+        d = d.at(float(np.linalg.norm(tube.positions[-1] - tube.positions[0])))
+        pairs.append((a, paced(tube, d.mean)))
+        durations.append(d)
+    return pairs, tuple(durations)
+
+
 class PlanRecognizer:
     """Online recognition of every plan of ``library`` from ``initial_state``.
 
@@ -123,6 +160,11 @@ class PlanRecognizer:
         memoryless durations of the same means)
     tau : float, the unknown threshold τ on planar tubes (see the module docstring)
     plans : optional subset of the library's plan labels
+
+    Attributes
+    ----------
+    activities : dict, per plan label its activities in order
+    durations : dict, per plan label its activities' gamma durations in this environment
     """
 
     def __init__(self, library: TaskLibrary, initial_state: State, *, beam: int = BEAM,
@@ -151,14 +193,15 @@ class PlanRecognizer:
         self._setup(initial_state)
 
     def _setup(self, state: State) -> None:
-        tubes, durations, self._slices, self.activities = {}, [], [], {}
+        tubes, durations, self._slices, self.activities, self.durations = {}, [], [], {}, {}
         for lb in self.labels:
-            pairs = activity_tubes(self._library, self._library[lb], state)
-            own = plan_durations(self._library, lb)
+            pairs, own = plan_activities(self._library, lb, state)
             self._slices.append(slice(len(durations), len(durations) + len(pairs)))
             self.activities[lb] = tuple(a for a, _ in pairs)
+            self.durations[lb] = own
             tubes.update({f"{lb}#{i}": t for i, (_, t) in enumerate(pairs)})
             durations.extend(own)
+        tubes = shared_floor(tubes)
         self._observer = Recognizer.from_tubes(tubes)
         step_dt = np.array([max(t.duration / max(t.n_steps - 1, 1), 1e-6) for t in tubes.values()])
         age_step = float(np.median(step_dt)) / AGE_STEPS
