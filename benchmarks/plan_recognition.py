@@ -12,7 +12,10 @@ pre-learning environments S + 200 + i), plan training trials from S + 300 + j
 (environments S + 400 + j), test trials from S + 10000 + j, for activity i and
 plan j. The constants of :mod:`pft.plan.online` and :mod:`pft.plan._hsmm` (beam,
 jump spread, the start-conditioned tube) were chosen on the runs of seeds 5 and 6
-(test seeds 10005–10007), never on the default run's test trials (10000, 10001).
+(test seeds 10005–10007), the durations at the tube's displacement, the paced
+tubes and the shared floor's quantile (:mod:`pft.plan.shared_floor`) on seeds 5,
+6 and 7 (25 trials per plan each, test seeds 10005–10008): those are the
+validation split, never the default run's test trials (10000, 10001).
 
 Methods, in the same run on the same trials:
 
@@ -274,7 +277,7 @@ def run(args: argparse.Namespace) -> Report:
     notes = [f"{len(trials)} test trials ({size['n_test']} per plan, seeds {args.seed + 10_000}+), plans trained on "
              f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+), activities on demonstrations "
              f"of seeds {args.seed + 100}+; activities per plan {n_act}; world3d has no plans yet.",
-             "Constants chosen on the runs of --seed 5 and 6 (test seeds 10005-10007), not on these test trials."]
+             "Constants chosen on the runs of --seed 5, 6 and 7 (test seeds 10005-10008), not on these test trials."]
     return Report("plan-recognition", {"results": results, "errors": errors, "cost": spend}, [table, where, costs],
                   notes)
 
