@@ -63,8 +63,8 @@ def test_length_exponent_saved_and_validated():
         Duration.from_dict({"shape": 1.0, "scale": 1.0, "length_exponent": 0.5})
 
 
-def test_shared_floor_raises_the_narrow_tubes_to_the_median_extent():
-    from pft.plan.shared_floor import shared_floor
+def test_shared_floor_raises_the_narrow_tubes_to_a_quantile_of_the_extents():
+    from pft.plan.shared_floor import FLOOR_QUANTILE, shared_floor
     from pft.tube import POSITION_FLOOR, FlowTube
 
     def still_line(length: float) -> FlowTube:   # a motion along x whose spread is all floor
@@ -74,11 +74,27 @@ def test_shared_floor_raises_the_narrow_tubes_to_the_median_extent():
                                      has_orientation=False)
 
     tubes = {"short": still_line(1.0), "mid": still_line(4.0), "long": still_line(8.0)}
-    out = shared_floor(tubes)
+    out = shared_floor(tubes, 0.5)
     sd = {k: float(np.sqrt(t.cov[0, 0, 0])) for k, t in out.items()}
     assert sd["short"] == pytest.approx(POSITION_FLOOR * 4.0) == sd["mid"]
     assert sd["long"] == pytest.approx(POSITION_FLOOR * 8.0)   # a wider floor stays
+    shared = np.quantile([1.0, 4.0, 8.0], FLOOR_QUANTILE)
+    assert np.sqrt(shared_floor(tubes)["short"].cov[0, 1, 1]) == pytest.approx(POSITION_FLOOR * shared)
     assert np.array_equal(out["short"].mean, tubes["short"].mean)
     assert np.array_equal(out["short"].time_std, tubes["short"].time_std)
     with pytest.raises(ValueError, match="q"):
         shared_floor(tubes, 1.5)
+
+
+def test_pooled_gamma_has_the_mixture_mean_and_variance():
+    from pft.plan.durations import pooled
+
+    a, b = Duration(25.0, 0.16), Duration(16.0, 0.3)   # means 4 and 4.8 s
+    d = pooled([a, b], [3.0, 1.0])
+    assert d.mean == pytest.approx(0.75 * 4.0 + 0.25 * 4.8)
+    var = 0.75 * (25 * 0.16 ** 2 + 16.0) + 0.25 * (16 * 0.3 ** 2 + 4.8 ** 2) - d.mean ** 2
+    assert d.shape * d.scale ** 2 == pytest.approx(var)
+    same = pooled([a, a], [1.0, 2.0])
+    assert (same.mean, same.shape) == pytest.approx((a.mean, a.shape))
+    with pytest.raises(ValueError, match="weights"):
+        pooled([a, b], [1.0, 0.0])

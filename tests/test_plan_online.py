@@ -13,9 +13,9 @@ from pft import TaskLibrary
 from pft.datasets.plans2d import PLANS, generate_plan
 from pft.library import UNKNOWN
 from pft.plan import step_labels
-from pft.plan.durations import (KEY, MIN_CV, Duration, fit_duration, fit_durations, from_extra, survival_tables,
-                                to_extra)
-from pft.plan.online import PlanRecognizer, plan_activities, plan_durations
+from pft.plan.durations import (KEY, MIN_CV, Duration, fit_duration, fit_durations, from_extra, pooled,
+                                survival_tables, to_extra)
+from pft.plan.online import PlanRecognizer, plan_activities, plan_durations, pool_prefixes
 from pft.plan_tube import activity_tubes
 from pft.trajectory import Trajectory
 
@@ -91,12 +91,32 @@ def test_durations_and_tube_timing_follow_the_environment(library):
     for seed in (5, 6):
         state = next(generate_plan(plan, 1, n_keyed=0, rng=seed)[0].traj.states())
         pairs, ds = plan_activities(library, plan, state)
-        assert PlanRecognizer(library, state).durations[plan] == ds
+        assert PlanRecognizer(library, state).durations[plan][1:] == ds[1:]   # reach_box: pooled, both begin so
         for (a, tube), (a0, raw), d, b in zip(pairs, activity_tubes(library, library[plan], state), ds, base):
             assert a == a0 and d == b.at(float(np.linalg.norm(raw.positions[-1] - raw.positions[0])))
             assert tube.duration == pytest.approx(d.mean)
             assert np.allclose(tube.time_std, raw.time_std * d.mean / raw.duration)
             assert np.array_equal(tube.mean, raw.mean)
+
+
+def test_pool_prefixes_pools_only_shared_beginnings():
+    d1, d2, d3 = Duration(25.0, 0.16), Duration(16.0, 0.3), Duration(9.0, 0.5)
+    acts = {"p": ("a", "b", "c"), "q": ("a", "b", "d"), "r": ("x", "b")}
+    out = pool_prefixes(acts, {"p": (d1, d2, d3), "q": (d2, d1, d3), "r": (d3, d2)}, {"p": 1.0, "q": 3.0, "r": 1.0})
+    assert out["p"][0] == out["q"][0] == pooled([d1, d2], [1.0, 3.0])
+    assert out["p"][1] == out["q"][1] == pooled([d2, d1], [1.0, 3.0])
+    assert (out["p"][2], out["q"][2], out["r"]) == (d3, d3, (d3, d2))   # after parting, or another beginning
+
+
+def test_plans_are_alike_until_they_part(library):
+    trial = generate_plan("box_x_bin", 1, n_keyed=0, rng=5)[0]
+    states = list(trial.traj.states())
+    rec = PlanRecognizer(library, states[0])
+    a, b = rec.durations["box_bin_ball_x"], rec.durations["box_x_bin"]
+    assert a[0] == b[0] and a[1] != b[1]   # both begin with reach_box
+    for s in states[: trial.truth[0] // 2]:
+        r = rec.update(s)
+    assert r.plans["box_bin_ball_x"].probability == pytest.approx(r.plans["box_x_bin"].probability, rel=1e-9)
 
 
 def _runs(labels: list[str], min_len: int = 3) -> list[str]:

@@ -155,6 +155,21 @@ def fit_durations(segmented: Sequence[Sequence[Trajectory]]) -> tuple[Duration, 
     return tuple(out)
 
 
+def pooled(durations: Sequence[Duration], weights: Sequence[float]) -> Duration:
+    """The gamma with the mean and variance of the mixture of ``durations`` weighted by ``weights``
+    (each taken as it is: the result has no length exponent)."""
+    w = np.asarray(weights, dtype=float)
+    if len(durations) == 0 or w.shape != (len(durations),) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise ValueError(f"weights: expected {len(durations)} positive weights, got {weights!r}")
+    w = w / w.sum()
+    m = np.array([d.mean for d in durations])
+    v = np.array([d.shape * d.scale ** 2 for d in durations])
+    mean = float(w @ m)
+    var = float(w @ (v + m ** 2) - mean ** 2)
+    var = max(var, float(w @ v) * 1e-9)   # rounding of equal members
+    return Duration(mean ** 2 / var, var / mean)
+
+
 def to_extra(durations: Sequence[Duration]) -> list[dict[str, float]]:
     """The JSON form stored under ``extra["durations"]``."""
     return [d.to_dict() for d in durations]

@@ -25,7 +25,10 @@ disagree (long carries) the survival and the time terms push the recognizer out
 of an activity still under way. The
 tubes then share one covariance floor (:mod:`pft.plan.shared_floor`), so that
 a still hand is not credited to whichever activity has the narrowest floor.
-``hmm_geometric`` in the bench gets the same tubes and the same means.
+Plans that begin with the same activities share those activities' durations
+(:func:`pool_prefixes`): until they part, their tubes and scores are the same,
+and the prior alone tells them apart. ``hmm_geometric`` in the bench gets the
+same tubes and the same means.
 
 Why not the activity recognizer's DTW column. Its path mean of log densities is
 not a likelihood of the samples: hypotheses of different start times see
@@ -59,7 +62,7 @@ calibrated on the DTW path mean, not on this per-sample score.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import dataclasses
 
@@ -71,7 +74,7 @@ from ..recognize import Recognizer
 from ..trajectory import State
 from ..tube import FlowTube
 from . import _hsmm
-from .durations import KINDS, Duration, from_extra, survival_tables
+from .durations import KINDS, Duration, from_extra, pooled, survival_tables
 from .shared_floor import shared_floor
 from .voting import PLAN_TAU
 
@@ -148,6 +151,25 @@ def plan_activities(library: TaskLibrary, label: str, state: State
     return pairs, tuple(durations)
 
 
+def pool_prefixes(activities: Mapping[str, tuple[str, ...]], durations: Mapping[str, Sequence[Duration]],
+                  weights: Mapping[str, float]) -> dict[str, tuple[Duration, ...]]:
+    """Per plan its ``durations``, those of an activity that several plans reach through the same
+    activities pooled across them (:func:`~pft.plan.durations.pooled`, by the plans' ``weights``): until
+    the plans part they are one hypothesis, and their own fits of the same durations would tell
+    them apart by fitting noise."""
+    groups: dict[tuple[str, ...], list[tuple[str, int]]] = {}
+    for lb, acts in activities.items():
+        for i in range(len(acts)):
+            groups.setdefault(tuple(acts[:i + 1]), []).append((lb, i))
+    out = {lb: list(ds) for lb, ds in durations.items()}
+    for members in groups.values():
+        if len(members) > 1:
+            d = pooled([durations[lb][i] for lb, i in members], [weights[lb] for lb, _ in members])
+            for lb, i in members:
+                out[lb][i] = d
+    return {lb: tuple(ds) for lb, ds in out.items()}
+
+
 class PlanRecognizer:
     """Online recognition of every plan of ``library`` from ``initial_state``.
 
@@ -193,13 +215,15 @@ class PlanRecognizer:
         self._setup(initial_state)
 
     def _setup(self, state: State) -> None:
-        tubes, durations, self._slices, self.activities, self.durations = {}, [], [], {}, {}
-        for lb in self.labels:
-            pairs, own = plan_activities(self._library, lb, state)
+        per_plan = {lb: plan_activities(self._library, lb, state) for lb in self.labels}
+        self.activities = {lb: tuple(a for a, _ in pairs) for lb, (pairs, _) in per_plan.items()}
+        self.durations = pool_prefixes(self.activities, {lb: own for lb, (_, own) in per_plan.items()},
+                                       dict(zip(self.labels, np.exp(self._log_prior))))
+        tubes, durations, self._slices = {}, [], []
+        for lb, (pairs, _) in per_plan.items():
             self._slices.append(slice(len(durations), len(durations) + len(pairs)))
-            self.activities[lb] = tuple(a for a, _ in pairs)
-            self.durations[lb] = own
-            tubes.update({f"{lb}#{i}": t for i, (_, t) in enumerate(pairs)})
+            own = self.durations[lb]
+            tubes.update({f"{lb}#{i}": paced(t, d.mean) for i, ((_, t), d) in enumerate(zip(pairs, own))})
             durations.extend(own)
         tubes = shared_floor(tubes)
         self._observer = Recognizer.from_tubes(tubes)
