@@ -22,9 +22,9 @@ tube's time statistics are stretched to that gamma's mean (:func:`paced`): the
 tube's own timing comes from the activity's stand-alone demonstrations in other
 environments, the plan's durations from its segmented trials; where they
 disagree (long carries) the survival and the time terms push the recognizer out
-of an activity still under way. The
-tubes then share one covariance floor (:mod:`pft.plan.shared_floor`), so that
-a still hand is not credited to whichever activity has the narrowest floor.
+of an activity still under way. The tubes then share one covariance floor
+(:mod:`pft.plan.shared_floor`), so that a still hand is not credited to
+whichever activity has the narrowest floor.
 Plans that begin with the same activities share those activities' durations
 (:func:`pool_prefixes`): until they part, their tubes and scores are the same,
 and the prior alone tells them apart. ``hmm_geometric`` in the bench gets the
@@ -61,10 +61,8 @@ calibrated on the DTW path mean, not on this per-sample score.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
-
-import dataclasses
 
 import numpy as np
 
@@ -135,7 +133,7 @@ def paced(tube: FlowTube, seconds: float) -> FlowTube:
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds: expected a positive duration, got {seconds!r}")
     r = float(seconds) / max(tube.duration, 1e-9)
-    return dataclasses.replace(tube, time_mean=tube.time_mean * r, time_std=tube.time_std * r)
+    return replace(tube, time_mean=tube.time_mean * r, time_std=tube.time_std * r)
 
 
 def plan_activities(library: TaskLibrary, label: str, state: State
