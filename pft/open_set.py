@@ -43,7 +43,8 @@ passes only when it passes all of them:
   lowest evidence there, and the bar is the :data:`CHANNEL_QUANTILE` of the
   levels over runs less :data:`CHANNEL_MARGIN`: several groups are tested at
   every sample, so each bar sits well below its runs (a Bonferroni-style room)
-  and a task that passes its score test keeps passing;
+  and a task that passes its score test keeps passing (both lowered where they reject
+  their own runs, below);
 - **test**: task ℓ's margin is ``m_ℓ = min(s_ℓ − θ_ℓ(b), min_g e_ℓg − θ_ℓg(b))``,
   b the bin of its best cell's progress ``(n_ℓ + 1)/N_ℓ``, e its smoothed group evidence;
 - **unknown**: ``ll_unknown = max_ℓ ll_ℓ − max_ℓ m_ℓ``, so "unknown" beats
@@ -61,16 +62,29 @@ Choosing the constants. The margins, :data:`N_BINS`, the channel constants, the 
 ``pft bench open-set`` (:mod:`benchmarks.open_set_validation`): world2d
 generated with seeds 1 and 2, world3d with seed 1 (the bench uses seed 0), and LASA's four
 ``Multi_Models`` shapes (the bench loads the 26 single ones), each task left
-out of the library in turn, by the bench's three figures.
+out of the library in turn, by the bench's three figures; :data:`RUN_SHARE`
+and :data:`REJECTED_SHARE` also on world3d and world2d generated with seed 1
+from six demonstrations a task, where they keep the held-out figures.
 
-The default (:data:`DEFAULT_RULE`) is still the thesis' rule. With few
-demonstrations in random scenes (six in ``tests/test_executor_e2e.py``) a
-new scene is often one the other demonstrations do not cover: some of the
-leave-one-out runs of its ``ball_to_bin`` score far below the others, a new
-execution does so as often, falls below the bars for stretches of its
-motion, and the offer it needs is withdrawn. Bars set from
-the lowest run instead of the median (for fewer than ten runs) did not fix
-that and cost LASA's validation figures (five demonstrations a shape). With
+Few demonstrations. The bars above assume the leave-one-out runs are alike,
+each within the margins of the median. With few demonstrations in random
+scenes (six in ``tests/test_executor_e2e.py``) a new scene is often one the
+other demonstrations do not cover: some runs score tens of nats below the
+others for most of the motion, a new execution does so as often, the
+median's bars reject it, and the offer it needs is withdrawn. So :func:`fit`
+checks its bars against the runs they come from: when they reject more than
+:data:`RUN_SHARE` of the runs (a run is rejected when it falls below a bar at
+more than :data:`REJECTED_SHARE` of its samples), every bar is lowered to at
+most the order statistic of the runs that a new execution exchangeable with
+them falls below with probability at most :data:`RUN_SHARE`
+(:func:`order_low`; of six runs, the lowest). On the validation data, bars
+set that way for every task, or in every bin where some runs fall low, cost
+the held-out figures: a varied run of a task and a foreign motion's prefix
+overlap in score, and where the runs agree the median's bars are kept.
+
+The default (:data:`DEFAULT_RULE`) is this rule: with the thesis' τ
+"unknown" wins only far below what an unrelated motion scores, so a
+library's own tests decide. ``rule="thesis"`` keeps sec. 5.3's rule. With
 ``rule="pft"`` the "unknown" sits the best task's margin ``m`` (a few nats)
 below a passing task, so the decision (:func:`pft.decision.margin`) counts
 "unknown" as a rival only when it wins: its own test is this module's.
@@ -97,8 +111,10 @@ N_BINS = 20          # progress bins of a threshold curve
 MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
-DEFAULT_RULE = "thesis"
+DEFAULT_RULE = "pft"   # the thesis' rule on request: rule="thesis"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
+RUN_SHARE = 0.2   # of a task's own leave-one-out runs its bars may reject before they are set by order statistics
+REJECTED_SHARE = 0.8   # a run is rejected when the bars reject more than this share of its samples
 CHANNEL_MARGIN = 8.0   # nats below the low leave-one-out evidence of a channel group in a bin
 CHANNEL_QUANTILE = 0.2   # that low: this quantile over the runs of each one's lowest evidence in the bin
 TIME_CONSTANT = 0.25   # seconds: the channel evidence's exponential mean
@@ -150,14 +166,17 @@ def progress_bins(n_star, lengths, n_bins, out):  # pragma: no cover
 def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[np.ndarray],
         evidence: Sequence[Mapping[str, np.ndarray]] | None = None, *, n_bins: int = N_BINS,
         margin_start: float = MARGIN_START, margin_end: float = MARGIN_END,
-        channel_margin: float = CHANNEL_MARGIN,
-        channel_quantile: float = CHANNEL_QUANTILE) -> Calibration:
+        channel_margin: float = CHANNEL_MARGIN, channel_quantile: float = CHANNEL_QUANTILE,
+        run_share: float = RUN_SHARE, rejected_share: float = REJECTED_SHARE) -> Calibration:
     """The test from leave-one-out runs: per run ``n_star (n,)`` best cells' steps, ``lengths`` its
     tube's steps, ``scores (n,)`` its scores ``s`` (nats) and optionally ``evidence`` its smoothed
     evidence ``(n,)`` (nats) by channel group. A run's level in a bin is the median of its scores there;
     a bin's threshold is the median over runs of the levels minus the margin at the bin's centre p,
     ``margin_start + (margin_end − margin_start) p``. A group's threshold in a bin is the
-    ``channel_quantile`` over runs of each run's lowest evidence there, less ``channel_margin``. A bin no run reached takes the nearest reached bin's."""
+    ``channel_quantile`` over runs of each run's lowest evidence there, less ``channel_margin``. A bin no
+    run reached takes the nearest reached bin's. When these bars reject more than ``run_share`` of the
+    runs (a run rejected: below a bar at more than ``rejected_share`` of its samples), every bar is
+    lowered to at most :func:`order_low` at ``run_share`` of the same per-run values (less the group margin)."""
     if not scores:
         raise ValueError("scores: at least one leave-one-out run is needed")
     bins = []
@@ -170,15 +189,45 @@ def fit(n_star: Sequence[np.ndarray], lengths: Sequence[int], scores: Sequence[n
     centre = (np.arange(n_bins) + 0.5) / n_bins
     margin = margin_start + (margin_end - margin_start) * centre
     level, nearest = _binned(bins, scores, n_bins, np.median, np.nanmedian)
-    bars = level - margin[nearest]
-    channels = {}
+    values = {"": [np.asarray(s, dtype=float) for s in scores]}
+    bars = {"": level - margin[nearest]}
     for name in (evidence[0] if evidence else {}):
-        runs = [np.asarray(e[name], dtype=float) for e in evidence]
-        if not all(np.all(np.isfinite(r)) for r in runs):
+        values[name] = [np.asarray(e[name], dtype=float) for e in evidence]
+        if not all(np.all(np.isfinite(r)) for r in values[name]):
             raise ValueError(f"evidence[{name!r}]: a leave-one-out run has non-finite evidence")
-        low = _binned(bins, runs, n_bins, np.min, lambda a, axis: np.nanquantile(a, channel_quantile, axis=axis))[0]
-        channels[name] = low - channel_margin
-    return Calibration(bars, channels)
+        bars[name] = _binned(bins, values[name], n_bins, np.min,
+                             lambda a, axis: np.nanquantile(a, channel_quantile, axis=axis))[0] - channel_margin
+    if _rejected(bins, values, bars, rejected_share) > run_share * len(bins):
+        for name in bars:
+            within, less = (np.median, 0.0) if name == "" else (np.min, channel_margin)
+            low = _binned(bins, values[name], n_bins, within, lambda a, axis: order_low(a, run_share))[0]
+            bars[name] = np.minimum(bars[name], low - less)
+    score_bars = bars.pop("")
+    return Calibration(score_bars, bars)
+
+
+def _rejected(bins: list[np.ndarray], values: Mapping[str, list[np.ndarray]], bars: Mapping[str, np.ndarray],
+              rejected_share: float) -> int:
+    """The runs that ``bars`` (by name, ``(n_bins,)``) reject: below one of them at more than
+    ``rejected_share`` of the run's samples; ``values`` by name, per run ``(n,)``."""
+    out = []
+    for r, b in enumerate(bins):
+        below = np.zeros(len(b), dtype=bool)
+        for name, bar in bars.items():
+            below |= values[name][r] < bar[b]
+        out.append(np.mean(below) > rejected_share)
+    return int(np.sum(out))
+
+
+def order_low(values: np.ndarray, share: float) -> np.ndarray:
+    """Per column of ``values (K, m)`` (NaN: no value) its k-th smallest of the K' finite values,
+    ``k = max(1, ⌊share · (K' + 1)⌋)``: a new value exchangeable with them falls below it with
+    probability ``k/(K' + 1)``, at most ``share`` once K' ≥ 1/share − 1 (a distribution-free prediction
+    bound from the order statistics)."""
+    ordered = np.sort(values, axis=0)   # NaN last
+    finite = np.sum(np.isfinite(values), axis=0)
+    k = np.maximum(1, np.floor(share * (finite + 1)).astype(np.int64))
+    return ordered[np.minimum(k, np.maximum(finite, 1)) - 1, np.arange(values.shape[1])]
 
 
 def _binned(bins: list[np.ndarray], values: Sequence[np.ndarray], n_bins: int, within: Callable,

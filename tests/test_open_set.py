@@ -28,7 +28,7 @@ def world():
 
 
 def _last(lib, traj, **kw):
-    """The last result with the calibrated rule (``rule="pft"``, opt-in) unless ``kw`` says otherwise."""
+    """The last result with the calibrated rule (``rule="pft"``, the default) unless ``kw`` says otherwise."""
     return list(Recognizer(lib, traj.initial_state(), **{"rule": "pft", **kw}).run(traj))[-1]
 
 
@@ -109,6 +109,26 @@ def test_thresholds_are_the_runs_median_level_less_a_margin_growing_with_progres
                                                 -7.0 - margin[2], -4.0 - margin[4]])
 
 
+def test_bars_that_reject_their_own_runs_fall_to_the_runs_order_statistic():
+    from pft.open_set import order_low
+    n_star = [np.zeros(4, dtype=np.int64)] * 6
+    far = [np.full(4, 10.0)] * 4 + [np.full(4, -20.0), np.full(4, -30.0)]   # two runs far below the rest
+    evidence = [{"position": np.full(4, v)} for v in (0.0, 0.0, 0.0, 0.0, 0.0, -5.0)]
+    kw = dict(n_bins=1, margin_start=1.0, margin_end=1.0, channel_margin=2.0, channel_quantile=0.2,
+              run_share=0.2, rejected_share=0.8)
+    cal = fit(n_star, [10] * 6, far, evidence, **kw)
+    # 2 of 6 runs rejected > 0.2 of them: the lowest of six runs (k = floor(0.2 * 7) = 1) for every bar
+    np.testing.assert_allclose(cal.thresholds, [-30.0])
+    np.testing.assert_allclose(cal.channels["position"], [-5.0 - 2.0])
+    one = [np.full(4, 10.0)] * 5 + [np.full(4, -20.0)]   # 1 of 6 rejected: the median's bars stay
+    cal = fit(n_star, [10] * 6, one, evidence, **kw)
+    np.testing.assert_allclose(cal.thresholds, [10.0 - 1.0])
+    np.testing.assert_allclose(cal.channels["position"], [0.0 - 2.0])
+    values = np.array([[3.0, 1.0], [np.nan, 2.0], [1.0, 5.0], [2.0, 4.0], [5.0, 3.0]])
+    np.testing.assert_allclose(order_low(values, 0.2), [1.0, 1.0])          # k = 1 of 4 and of 5
+    np.testing.assert_allclose(order_low(np.arange(14.0)[:, None], 0.2), [2.0])   # k = 3 of 14
+
+
 def test_bad_calibrations_and_rules_are_rejected(world):
     lib, _ = world
     tube = lib["left"].tubes[0]
@@ -152,11 +172,12 @@ def test_plan_vote_with_calibrated_unknown_finds_the_sequence():
         vote_sequence(lib, keyed, rule="open")
 
 
-def test_the_default_rule_is_the_thesis_rule(world):
+def test_the_default_rule_is_the_calibrated_rule(world):
     lib, tests = world
     traj = tests["cw"][0]
     got = list(Recognizer(lib, traj.initial_state()).run(traj))[-1]
-    assert got.loglik == _last(lib, traj, rule="thesis").loglik
+    assert got.loglik == _last(lib, traj, rule="pft").loglik and got.best == UNKNOWN
+    assert got.loglik != _last(lib, traj, rule="thesis").loglik
 
 
 def test_a_task_is_scored_at_its_best_cell_from_lo():
