@@ -3,7 +3,10 @@
 Validation data never holds a test trial of ``pft bench open-set``: world2d is
 generated with seeds 1 and 2 and world3d with seed 1 (the bench uses seed 0), and LASA's
 validation is the four ``Multi_Models`` shapes, which the bench does not load
-(demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). Every task is learned
+(demonstrations 0-4 train / 5-6 validate, and 2-6 / 0-1). ``world3d_few`` and
+``world2d_few`` (seed 1, a stream of their own) learn each task from six
+demonstrations, as the executor's end-to-end test does: there the
+leave-one-out runs are few and their scenes far apart. Every task is learned
 once per split with its leave-one-out runs kept; every validation trial is
 recognized once over the whole library with the thesis' rule, keeping per sample
 each task's score and step (its best cell at or after n*, :func:`pft.open_set.best_cells`,
@@ -13,6 +16,9 @@ task's log likelihood less the class prior (for the top label). A task's
 score does not depend on which other tasks the library holds, so leaving a task
 out is dropping its column: any set of constants is then scored on the three
 figures without re-running the recognizer (:func:`figures`).
+
+``... offers``: in the executor's setting with six demonstrations a task (:func:`offers`), the known
+task's offers under the thesis' rule, the median's bars alone and the defaults.
 
 Run: ``python -m benchmarks.open_set_validation collect DIR`` then ``... grid DIR``: the constants
 of :func:`grid` ranked by :func:`shortfall`, least first (``collect-test DIR`` collects the bench's own
@@ -31,7 +37,9 @@ import numpy as np
 from benchmarks import open_set as bench
 from pft.recognize import TAU
 
-VALIDATION = (("world2d", 1), ("world2d", 2), ("world3d", 1), ("lasa_multi", 0), ("lasa_multi_first", 0))
+VALIDATION = (("world2d", 1), ("world2d", 2), ("world3d", 1), ("lasa_multi", 0), ("lasa_multi_first", 0),
+              ("world3d_few", 1), ("world2d_few", 1))
+FEW = 6   # demonstrations a task in the ``*_few`` sets, as in tests/test_executor_e2e.py
 
 
 def _lasa_multi(test_first: bool) -> list[bench.Split]:
@@ -41,9 +49,26 @@ def _lasa_multi(test_first: bool) -> list[bench.Split]:
     return [({s: d[train] for s, d in demos.items()}, {s: d[test] for s, d in demos.items()}, {"n_envs": 3})]
 
 
+def _few(name: str, seed: int) -> list[bench.Split]:
+    """:data:`FEW` training trials a motion (world3d's 17, world2d's Table 7.1 three in random environments)
+    and a few test trials, drawn apart from the bench's and the other validation sets' streams."""
+    from pft.datasets import world2d, world3d
+    if name == "world3d_few":
+        motions, n_test = tuple(world3d.MOTIONS), 6
+        draw = lambda m, n, rng: world3d.generate(m, n, rng=rng)   # noqa: E731
+    else:
+        motions, n_test = ("to_bin", "left", "to_x"), 10
+        draw = lambda m, n, rng: world2d.generate(m, n, environment="variable", rng=rng)   # noqa: E731
+    seeds = np.random.SeedSequence([seed, 77]).spawn(len(motions))
+    trials = {m: draw(m, FEW + n_test, np.random.default_rng(s)) for m, s in zip(motions, seeds)}
+    return [({m: t[:FEW] for m, t in trials.items()}, {m: t[FEW:] for m, t in trials.items()}, {"n_envs": 20})]
+
+
 def _splits(name: str, seed: int) -> list[bench.Split]:
     if name.startswith("lasa_multi"):
         return _lasa_multi(name.endswith("first"))
+    if name.endswith("_few"):
+        return _few(name, seed)
     return bench.LOADERS[name](False, seed)
 
 
@@ -242,7 +267,8 @@ def figures(datas: list[Data], fit_kw: dict) -> dict[str, dict[str, float]]:
 def grid() -> Iterator[dict]:
     """The constants tried: without channel tests (``channels=False``) at three score margins at the end of
     the tube (nats); with them, the channel bars' margin (nats) and quantile, the evidence's time constant
-    (seconds) and the rest cell (:func:`pft.open_set.rest_cells`) on or off; and the score margin again."""
+    (seconds) and the rest cell (:func:`pft.open_set.rest_cells`) on or off; the score margin again; and
+    when bars that reject their own runs fall to the runs' order statistic (:func:`pft.open_set.fit`)."""
     for end in (4.5, 5.5, 6.5):
         yield {"margin_end": end, "channels": False}
     for margin, q, tc, rest in itertools.product((4.0, 6.0, 8.0, 10.0), (0.1, 0.2, 0.3), (0.1, 0.25, 0.5),
@@ -250,6 +276,9 @@ def grid() -> Iterator[dict]:
         yield {"channel_margin": margin, "channel_quantile": q, "time_constant": tc, "rest_cell": rest}
     for end in (4.5, 6.5):
         yield {"margin_end": end, "channel_margin": 8.0, "channel_quantile": 0.2, "time_constant": 0.25}
+    for share, rejected in itertools.product((0.2, 0.3), (0.5, 0.6, 0.7, 0.8)):
+        yield {"run_share": share, "rejected_share": rejected}
+    yield {"run_share": 1.0}   # the median's bars whatever they reject
 
 
 def shortfall(figs: dict[str, dict[str, float]], thesis_known: dict[str, float]) -> float:
@@ -278,7 +307,50 @@ def thesis_known(datas: list[Data]) -> dict[str, float]:
     return {name: float(np.mean(v)) for name, v in pooled.items()}
 
 
+OFFER_TASKS = ("reach", "ball_to_bin")   # tests/test_executor_e2e.py's library, drawn here from other seeds
+OFFER_SHARE = 0.45   # of the motion the operator does before the offer is needed, as in that test
+
+
+def offers(library_seed: int, scenes: range, rule: str, fit_kw: dict) -> int:
+    """Of ``ball_to_bin`` executions in ``scenes`` (world3d seeds), how many get an offer within
+    :data:`OFFER_SHARE` of their samples, as the services make it (the recognizer with the library's
+    decision rule, :class:`pft.offer.OfferPolicy`), from a library of :data:`OFFER_TASKS` learned from
+    :data:`FEW` demonstrations each (seeds ``library_seed + i``) with ``fit(**fit_kw)`` calibrations."""
+    import functools
+    import pft.open_set as open_set
+    from pft import Recognizer, TaskLibrary
+    from pft.datasets import world3d
+    from pft.decision import rule_of
+    from pft.offer import OfferPolicy
+    fit, open_set.fit = open_set.fit, functools.partial(open_set.fit, **fit_kw)
+    try:
+        lib = TaskLibrary()
+        for i, task in enumerate(OFFER_TASKS):
+            lib.learn_activity(task, world3d.generate(task, FEW, rng=library_seed + i), n_envs=20, rng=0)
+    finally:
+        open_set.fit = fit
+    made = 0
+    for seed in scenes:
+        motion = world3d.generate(OFFER_TASKS[-1], 1, rng=seed)[0]
+        rec = Recognizer(lib, motion.initial_state(), rule=rule, decision=rule_of(lib))
+        policy = OfferPolicy()
+        for i, state in zip(range(int(OFFER_SHARE * motion.n_steps)), motion.states()):
+            r = rec.update(state)
+            offer = policy.update(r.t, r.loglik, r.progress, r.matched, r.decision.safe)
+            if offer is not None and offer.label == OFFER_TASKS[-1]:
+                made += 1
+                break
+    return made
+
+
 def main(argv: list[str]) -> None:
+    if argv[0] == "offers":
+        scenes = range(3, 23)
+        for library_seed in (20, 30):
+            for rule, kw in (("thesis", {}), ("pft", {"run_share": 1.0}), ("pft", {})):
+                print(f"library seed {library_seed}, rule {rule} {kw or '(defaults)'}: "
+                      f"{offers(library_seed, scenes, rule, kw)} of {len(scenes)} offered", flush=True)
+        return
     directory = Path(argv[1])
     if argv[0] in ("collect", "collect-test"):
         collect(directory, VALIDATION if argv[0] == "collect" else
