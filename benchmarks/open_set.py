@@ -10,7 +10,8 @@ by two recognizers over the same library. A task's calibration never sees
 another task, so the held-out task is never used in any calibration. The
 calibrated rule's constants (:mod:`pft.open_set`) were chosen on validation
 data that holds none of these test trials (:mod:`benchmarks.open_set_validation`:
-world2d with seeds 1 and 2, world3d with seed 1, LASA's ``Multi_Models`` shapes).
+world2d with seeds 1 and 2, world3d with seed 1, LASA's ``Multi_Models`` shapes, and world3d
+and world2d with seed 1 from six demonstrations a task).
 
 Figures, pooled over the folds: ``unknown_at_end`` and ``unknown_at_50``,
 the fraction of the held-out task's test trials whose top label is "unknown"
@@ -159,7 +160,8 @@ def run(args: argparse.Namespace) -> Report:
              "lasa: demonstrations 0-4 train, 5-6 test; lasa_first: 2-6 train, 0-1 test; "
              "world3d: 17 motions in random scenes, 15 training / 10 test trials each.",
              "The calibrated rule's constants were chosen on validation data apart from these test trials "
-             "(benchmarks/open_set_validation.py: world2d seeds 1-2, world3d seed 1, LASA Multi_Models)."]
+             "(benchmarks/open_set_validation.py: world2d seeds 1-2, world3d seed 1, LASA Multi_Models, "
+             "and world3d and world2d seed 1 from six demonstrations a task)."]
     return Report("open-set", {"results": results, "datasets": names, "seed": args.seed}, [table], notes)
 
 
