@@ -50,7 +50,8 @@ def test_learn_status_tasks(cluster, tmp_path):
 
 def test_watch_and_record(cluster, tmp_path):
     cluster.wait_tasks(1)
-    watch = pft("watch", "r9", "--count", "5", "-e", cluster.hub, background=True)
+    # past the motion's first fifth, where the calibrated "unknown" may still lead a one-task library
+    watch = pft("watch", "r9", "--count", "20", "-e", cluster.hub, background=True)
     record = pft("record", "r9", "--label", "to_x", "--out", str(tmp_path), "--no-auto", "--trials", "1",
                  "-e", cluster.hub, background=True)
     try:
