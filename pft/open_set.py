@@ -82,9 +82,11 @@ set that way for every task, or in every bin where some runs fall low, cost
 the held-out figures: a varied run of a task and a foreign motion's prefix
 overlap in score, and where the runs agree the median's bars are kept.
 
-The default (:data:`DEFAULT_RULE`) is this rule: with the thesis' τ
-"unknown" wins only far below what an unrelated motion scores, so a
-library's own tests decide. ``rule="thesis"`` keeps sec. 5.3's rule. With
+The default (:data:`DEFAULT_RULE`) stays sec. 5.3's rule: where every
+trial is of a known task, this rule's "unknown" in the early samples costs
+the recognizer its earliness (the README's "unknown" section gives the
+LASA figures), so it is chosen with ``rule="pft"``. With the thesis' τ
+"unknown" wins only far below what an unrelated motion scores. With
 ``rule="pft"`` the "unknown" sits the best task's margin ``m`` (a few nats)
 below a passing task, so the decision (:func:`pft.decision.margin`) counts
 "unknown" as a rival only when it wins: its own test is this module's.
@@ -111,7 +113,7 @@ N_BINS = 20          # progress bins of a threshold curve
 MARGIN_START = 0.0   # nats below the runs' median level at the start of the tube
 MARGIN_END = 5.5     # nats below it at the end (linear in between)
 RULES = ("pft", "thesis")
-DEFAULT_RULE = "pft"   # the thesis' rule on request: rule="thesis"
+DEFAULT_RULE = "thesis"   # the calibrated rule on request: rule="pft"
 MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 RUN_SHARE = 0.2   # of a task's own leave-one-out runs its bars may reject before they are set by order statistics
 REJECTED_SHARE = 0.8   # a run is rejected when the bars reject more than this share of its samples

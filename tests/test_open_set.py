@@ -28,7 +28,7 @@ def world():
 
 
 def _last(lib, traj, **kw):
-    """The last result with the calibrated rule (``rule="pft"``, the default) unless ``kw`` says otherwise."""
+    """The last result with the calibrated rule (``rule="pft"``) unless ``kw`` says otherwise."""
     return list(Recognizer(lib, traj.initial_state(), **{"rule": "pft", **kw}).run(traj))[-1]
 
 
@@ -172,12 +172,12 @@ def test_plan_vote_with_calibrated_unknown_finds_the_sequence():
         vote_sequence(lib, keyed, rule="open")
 
 
-def test_the_default_rule_is_the_calibrated_rule(world):
+def test_the_default_rule_is_the_thesis_rule(world):
     lib, tests = world
     traj = tests["cw"][0]
     got = list(Recognizer(lib, traj.initial_state()).run(traj))[-1]
-    assert got.loglik == _last(lib, traj, rule="pft").loglik and got.best == UNKNOWN
-    assert got.loglik != _last(lib, traj, rule="thesis").loglik
+    assert got.loglik == _last(lib, traj, rule="thesis").loglik
+    assert got.loglik != _last(lib, traj, rule="pft").loglik and _last(lib, traj).best == UNKNOWN
 
 
 def test_a_task_is_scored_at_its_best_cell_from_lo():
