@@ -4,8 +4,19 @@ Protocol. Each task of :data:`pft.datasets.world3d.MOTIONS` (the WAM set and the
 10 demonstrations in random scenes (``pft bench world3d``'s number; seeds from ``--seed``), then run in
 ``--n`` new random environments whose seeds (``TEST_SEED`` + i) no demonstration used, the first test
 demonstration of each giving the scene's initial state. Nothing is tuned on them. The WAM stands on its
-mount (:data:`drivers.wam.kinematics.MOUNT7` in world3d's table frame, chosen on scene seeds 1000–1074);
-every start is placed by IK, and a pose IK cannot reach counts as a failure, named in ``unreachable``.
+mount (:data:`drivers.wam.kinematics.MOUNT7` in world3d's table frame, chosen on scene seeds 1000–1074).
+
+Scenes the robot can reach: as an engineer places the objects where the arm reaches, a scene is kept only
+if IK places the WAM, at its full tolerance, at every pose its task fixes there (the start, every gripper
+change and the end; :class:`benchmarks.execution_reach.SceneDraw`): of the task done without human
+variability for ``tasks`` and ``obstacles``, of the test demonstration the operator plays for
+``from_partial``. The check looks at the scene alone, before and without any method's plan; the next seed
+is drawn until the part has its scenes, and ``scenes_drawn`` / ``scenes_out_of_reach`` say how many were
+drawn and left out (per task for ``tasks``). Each part draws in its own block of 10 000 seeds (``tasks``
+from ``TEST_SEED``, ``from_partial`` +10 000, ``obstacles`` +20 000, ``compliance`` +30 000, ``latency``
++40 000), far from the mount's (1000–1074) and from the demonstrations' (``SeedSequence(--seed)``). The
+world3d recognition benches keep their scenes as they are. A run whose plan IK cannot reach in a kept
+scene still counts as a failure, named in ``unreachable``.
 
 * ``tasks``: ``pft.execute.tube_for(entry, initial state)`` (the executor service's call: the tube normalized
   piecewise at its key steps, :mod:`pft.key_steps`) → ``plan_execution`` at 500 Hz (a grasp in mid-motion
@@ -61,6 +72,7 @@ import numpy as np
 
 from benchmarks import execution_scene as es
 from benchmarks.execution_obstacles import OBSTACLE_METHODS, SPHERE_RADIUS, run_obstacle, wam_effector
+from benchmarks.execution_reach import SceneDraw
 from benchmarks.report import Report, Table
 
 N_TRAIN = 10
@@ -284,15 +296,18 @@ def _mean(rows: list, key: str, n: int | None = None) -> float | None:
 
 
 def tasks_section(lib, tasks: tuple[str, ...], n: int, failures: list) -> dict[str, dict]:
-    """Figures per task over ``n`` new environments (an unreachable start counts as a failure)."""
+    """Figures per task over ``n`` new environments the WAM reaches (:class:`SceneDraw`; a plan IK cannot reach
+    in one of them counts as a failure)."""
     out = {}
     for task in tasks:
-        rows = []
+        rows, draw = [], SceneDraw(TEST_SEED)
         for i in range(n):
-            row = _guarded(lambda: run_task(lib[task], es.make_scene(task, TEST_SEED + i)), failures, f"{task} env {i}")
+            scene = draw.scene(task)
+            row = _guarded(lambda: run_task(lib[task], scene), failures, f"{task} seed {scene.seed}")
             rows.append(row)
-            log(f"  {task} env {i}: {row}")
-        out[task] = task_summary(rows)
+            log(f"  {task} seed {scene.seed}: {row}")
+        out[task] = {**task_summary(rows), **draw.counts()}
+        failures.extend(f"out of reach, not run: {r}" for r in draw.rejected)
     return out
 
 
@@ -313,16 +328,18 @@ def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
 
 
 def partial_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
-    """``n`` takeovers going round ``tasks``."""
+    """``n`` takeovers going round ``tasks``, each in the next scene whose test demonstration the WAM reaches."""
     rng = np.random.default_rng(seed + 1)
-    rows = []
-    for task, s in _round_robin(tasks, n, 10_000):
-        fraction = float(rng.uniform(0.3, 0.6))
-        row = _guarded(lambda: run_partial(lib, lib[task], es.make_scene(task, s), fraction), failures,
-                       f"from_partial {task} seed {s}")
+    rows, draw = [], SceneDraw(TEST_SEED + 10_000, operator=True)
+    for j in range(n):
+        task = tasks[j % len(tasks)]
+        scene, fraction = draw.scene(task), float(rng.uniform(0.3, 0.6))
+        row = _guarded(lambda: run_partial(lib, lib[task], scene, fraction), failures,
+                       f"from_partial {task} seed {scene.seed}")
         rows.append(row)
-        log(f"  from_partial {task}: {row}")
-    return partial_summary(rows)
+        log(f"  from_partial {task} seed {scene.seed}: {row}")
+    failures.extend(f"out of reach, not run: from_partial {r}" for r in draw.rejected)
+    return {**partial_summary(rows), **draw.counts()}
 
 
 def partial_summary(rows: list) -> dict[str, Any]:
@@ -338,17 +355,22 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
     """``n`` sphere scenes going round ``tasks``, pft and the DMP on each."""
     rng = np.random.default_rng(seed + 2)
     effector = wam_effector()
-    rows = []
-    for task, s in _round_robin(tasks, n, 20_000):
-        row = _guarded(lambda: run_obstacle(lib[task], es.make_scene(task, s), rng, effector), failures,
-                       f"obstacles {task} seed {s}")
+    rows, draw, unreachable = [], SceneDraw(TEST_SEED + 20_000), 0
+    for j in range(n):
+        task = tasks[j % len(tasks)]
+        scene, before = draw.scene(task), len(failures)
+        row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
+                       f"obstacles {task} seed {scene.seed}")
+        unreachable += len(failures) > before
         rows.append(row)
-        log(f"  obstacles {task}: {row}")
-    return obstacle_summary(rows)
+        log(f"  obstacles {task} seed {scene.seed}: {row}")
+    failures.extend(f"out of reach, not run: obstacles {r}" for r in draw.rejected)
+    return {**obstacle_summary(rows, unreachable), **draw.counts()}
 
 
-def obstacle_summary(rows: list) -> dict[str, Any]:
-    """pft's and the DMP's figures over the sphere scenes ``rows`` (None: skipped)."""
+def obstacle_summary(rows: list, unreachable: int = 0) -> dict[str, Any]:
+    """pft's and the DMP's figures over the sphere scenes ``rows`` (None: skipped, or one of the ``unreachable``
+    trials whose plan IK could not reach)."""
     out = {}
     for method in OBSTACLE_METHODS:
         ok = [r[method] for r in rows if r is not None]
@@ -360,7 +382,8 @@ def obstacle_summary(rows: list) -> dict[str, Any]:
                        "collision_free_and_success": _mean([{"v": r["collision_free"] and r["success"]} for r in ok],
                                                            "v", len(ok)),
                        "refused": int(sum(r["refused"] for r in ok))}
-    out["skipped"] = sum(r is None for r in rows)   # no place for a sphere, or a start IK cannot reach
+    out["skipped"] = sum(r is None for r in rows) - unreachable   # no place for a sphere
+    out["unreachable"] = unreachable
     return out
 
 
@@ -369,7 +392,8 @@ def _protocol(args, tasks) -> str:
     return (f"execution in MuJoCo through the WAM's CAN protocol (LockstepRig, 500 Hz), the WAM's base at "
             f"{MOUNT7.tolist()} m in the table frame: {len(tasks)} world3d tasks, "
             f"each learned from {N_TRAIN} demonstrations (seed {args.seed}), run in {args.n} new random environments "
-            f"(seeds {TEST_SEED}+, no demonstration's), {args.n_trials or args.n} from_partial and obstacle trials; "
+            f"(seeds {TEST_SEED}+, no demonstration's; a scene kept only if IK reaches the poses its task fixes: "
+            f"start, gripper changes, end), {args.n_trials or args.n} from_partial and obstacle trials; "
             f"success = a plan the executor would run (refused: a failure) whose simulated tool is within 2 cm of the "
             f"tube's end after {es.SETTLE:g} s with the carried object where it belongs (physics_success: the same, "
             f"refusals run anyway); in tube = Mahalanobis <= 3")
@@ -377,16 +401,19 @@ def _protocol(args, tasks) -> str:
 
 def _tables(doc: dict, protocol: str) -> list[Table]:
     t = Table(protocol, ["task", "n", "success (refused = failed)", "physics_success", "in_tube_fraction",
-                         "goal_error_m", "tracking_rms_m", "unreachable", "refused"])
+                         "goal_error_m", "tracking_rms_m", "unreachable", "refused", "scenes_drawn",
+                         "scenes_out_of_reach"])
     for task, r in doc["tasks"].items():
         t.add(task, r["n"], r["success"], r.get("physics_success"), r["in_tube_fraction"], r["goal_error_m"],
-              r["tracking_rms_m"], r["unreachable"], r["refused"])
+              r["tracking_rms_m"], r["unreachable"], r["refused"], r.get("scenes_drawn"), r.get("scenes_out_of_reach"))
     fp = doc["from_partial"]
     partial = Table("from_partial: the operator (physics spring) plays a test demonstration to 30-60 %; pft finishes "
                     "the operator's task (the offer accepted for that label) from the recognizer's n* for that label; "
                     "recognized = the recognizer's own best label at the stop was that task (issue 17's figure)",
-                    ["n", "success", "max_jump_ratio", "recognized", "unreachable"])
-    partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"))
+                    ["n", "success", "max_jump_ratio", "recognized", "unreachable", "scenes_drawn",
+                     "scenes_out_of_reach"])
+    partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"),
+                fp.get("scenes_drawn"), fp.get("scenes_out_of_reach"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), 3 cm "
                       "clear of the hand where the path is fixed (start, goal, gripper changes), same scenes; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
@@ -400,7 +427,7 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                       r.get("collision_free_and_success"), r.get("mean_mahalanobis"), r.get("refused"))
     other = Table("compliance (10 N push along +y, wide vs narrow sample of one tube), athlete, latency",
                   ["figure", "value"])
-    for section in ("compliance", "athlete", "latency"):
+    for section in ("obstacles", "compliance", "athlete", "latency"):
         for key, value in doc[section].items():
             if not isinstance(value, dict):
                 other.add(f"{section}.{key}", value)

@@ -16,6 +16,7 @@ pose, at the full tolerance, as the bench places them.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -57,6 +58,66 @@ def reach_of(P: np.ndarray, Q: np.ndarray, turns: np.ndarray, offset: np.ndarray
             out["along"], out["error"] = False, f"pose {k} of {len(P)} not reached from pose {k - 1}'s branch"
             break
     return out
+
+
+def task_poses(traj) -> tuple[np.ndarray, np.ndarray]:
+    """The effector poses a task fixes along ``traj`` (a world3d trajectory): its start, every change of its gripper
+    and its end; positions ``(k, 3)`` m, orientations ``(k, 4)`` [w, x, y, z]."""
+    grip = traj.D.get("gripper")
+    changes = [] if grip is None else (np.flatnonzero(np.diff(np.asarray(grip)) != 0) + 1).tolist()
+    idx = sorted({0, traj.n_steps - 1, *changes})
+    return traj.P[idx, 0], traj.Q[idx, 0]
+
+
+def nominal(scene: es.Scene):
+    """The scene's task done without human variability (the noise-free rendering of its world3d plan)."""
+    from pft.datasets import world3d
+    from pft.datasets.handpath import Variability
+    return world3d.demonstrate(scene.motion, scene.env, variability=Variability().scaled(0.0), rng=scene.seed)
+
+
+def out_of_reach(traj) -> str | None:
+    """Why the WAM cannot be placed at one of :func:`task_poses` of ``traj`` by IK at its full tolerance
+    (:func:`benchmarks.execution_scene.wam_ik`), or None if it reaches them all: a check on the scene, made
+    before and without any method's plan."""
+    from drivers.wam.ik import IKError
+    P, Q = task_poses(traj)
+    for k in range(len(P)):
+        try:
+            es.wam_ik().solve(P[k], Q[k])
+        except IKError as exc:
+            return f"task pose {k} of {len(P)}: {exc}"
+    return None
+
+
+SEED_BLOCK = 10_000   # seeds one part of the execution bench may draw: its block is [first, first + SEED_BLOCK)
+
+
+@dataclass
+class SceneDraw:
+    """Test scenes drawn in seed order from ``first``, each kept only if the WAM reaches the poses its task fixes
+    (:func:`out_of_reach`: of the noise-free task, or with ``operator`` of the test demonstration the operator
+    plays); ``drawn`` seeds used so far, ``rejected`` each scene left out, with IK's reason."""
+
+    first: int
+    operator: bool = False
+    drawn: int = 0
+    rejected: list[str] = field(default_factory=list)
+
+    def scene(self, task: str) -> es.Scene:
+        """The next scene of ``task`` the WAM reaches (seeds never leave the part's block)."""
+        while self.drawn < SEED_BLOCK:
+            seed = self.first + self.drawn
+            self.drawn += 1
+            scene = es.make_scene(task, seed)
+            why = out_of_reach(scene.demo if self.operator else nominal(scene))
+            if why is None:
+                return scene
+            self.rejected.append(f"{task} seed {seed}: {why}")
+        raise RuntimeError(f"scenes: no reachable {task} scene left in seeds {self.first}+{SEED_BLOCK}")
+
+    def counts(self) -> dict[str, int]:
+        return {"scenes_drawn": self.drawn, "scenes_out_of_reach": len(self.rejected)}
 
 
 def scene_seeds(which: str, n: int) -> list[int]:
