@@ -45,7 +45,11 @@ scene still counts as a failure, named in ``unreachable``.
   point, :data:`drivers.wam.kinematics.TCP7`), 25–75 % of the way, its surface at least 3 cm from the
   tool point at start and goal and from the hand's bulk wherever the path is fixed: the start, the goal
   and every gripper change (a sphere the hand touches there cannot be avoided by a run that starts,
-  grasps, releases and ends where the tube does; such scenes are ``skipped``). ``pft`` plans
+  grasps, releases and ends where the tube does), and with room in the tube beside it
+  (:func:`benchmarks.execution_obstacles.room_beside`: wherever the nominal path brings pft's planning bulk
+  within the planner's clearance of it, some shift of the bulk inside the tube's 3σ clears it; without
+  that no path inside the tube can pass, whatever the planner). A scene with no such place is counted in
+  ``skipped`` and the next one drawn, so every trial has its sphere. ``pft`` plans
   around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
   (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
@@ -352,28 +356,30 @@ def partial_summary(rows: list) -> dict[str, Any]:
 
 
 def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
-    """``n`` sphere scenes going round ``tasks``, pft and the DMP on each."""
+    """``n`` sphere scenes going round ``tasks``, pft and the DMP on each; a scene with no place for the sphere, or
+    whose plan IK cannot reach, is counted and the next one drawn."""
     rng = np.random.default_rng(seed + 2)
     effector = wam_effector()
-    rows, draw, unreachable = [], SceneDraw(TEST_SEED + 20_000), 0
+    rows, draw, skipped, unreachable = [], SceneDraw(TEST_SEED + 20_000), 0, 0
     for j in range(n):
-        task = tasks[j % len(tasks)]
-        scene, before = draw.scene(task), len(failures)
-        row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
-                       f"obstacles {task} seed {scene.seed}")
-        unreachable += len(failures) > before
+        task, row = tasks[j % len(tasks)], None
+        while row is None:
+            scene, before = draw.scene(task), len(failures)
+            row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
+                           f"obstacles {task} seed {scene.seed}")
+            unreachable += len(failures) > before
+            skipped += row is None and len(failures) == before
+            log(f"  obstacles {task} seed {scene.seed}: {row}")
         rows.append(row)
-        log(f"  obstacles {task} seed {scene.seed}: {row}")
     failures.extend(f"out of reach, not run: obstacles {r}" for r in draw.rejected)
-    return {**obstacle_summary(rows, unreachable), **draw.counts()}
+    return {**obstacle_summary(rows), "skipped": skipped, "unreachable": unreachable, **draw.counts()}
 
 
-def obstacle_summary(rows: list, unreachable: int = 0) -> dict[str, Any]:
-    """pft's and the DMP's figures over the sphere scenes ``rows`` (None: skipped, or one of the ``unreachable``
-    trials whose plan IK could not reach)."""
+def obstacle_summary(rows: list) -> dict[str, Any]:
+    """pft's and the DMP's figures over the sphere scenes ``rows``."""
     out = {}
     for method in OBSTACLE_METHODS:
-        ok = [r[method] for r in rows if r is not None]
+        ok = [r[method] for r in rows]
         out[method] = {"n": len(ok), "collision_free": _mean(ok, "collision_free", len(ok)),
                        "success": _mean(ok, "success", len(ok)), "mean_mahalanobis": _mean(ok, "mahalanobis"),
                        "tool_clear": _mean(ok, "tool_clear", len(ok)),
@@ -382,8 +388,6 @@ def obstacle_summary(rows: list, unreachable: int = 0) -> dict[str, Any]:
                        "collision_free_and_success": _mean([{"v": r["collision_free"] and r["success"]} for r in ok],
                                                            "v", len(ok)),
                        "refused": int(sum(r["refused"] for r in ok))}
-    out["skipped"] = sum(r is None for r in rows) - unreachable   # no place for a sphere
-    out["unreachable"] = unreachable
     return out
 
 
@@ -415,7 +419,8 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
     partial.add(fp.get("n"), fp.get("success"), fp.get("max_jump_ratio"), fp.get("recognized"), fp.get("unreachable"),
                 fp.get("scenes_drawn"), fp.get("scenes_out_of_reach"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), 3 cm "
-                      "clear of the hand where the path is fixed (start, goal, gripper changes), same scenes; "
+                      "clear of the hand where the path is fixed (start, goal, gripper changes), with room in the "
+                      "tube's 3 sigma beside it (room_beside), same scenes; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "
                       "(links 4-7) along the path, pft_tool with the tool point",

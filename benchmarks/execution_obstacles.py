@@ -19,6 +19,8 @@ TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for th
 OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
 FOREARM = ("link4", "link5")   # the elbow and the forearm, which the wrist's joints move relative to the tool
 FOREARM_POSES = 40             # tube steps (evenly spaced) the forearm is placed at; a step takes the nearest's
+ROOM_DIRECTIONS = 200          # directions a shift inside the tube is tried along (evenly over the sphere)
+ROOM_STRIDE = 10               # the room beside a sphere is checked at every tenth sample of the path
 
 
 def _sphere_on_path(p: np.ndarray, rng: np.random.Generator, clear: Callable[[np.ndarray], bool] = lambda c: True):
@@ -53,6 +55,43 @@ def clear_of_the_fixed_poses(free, effector: tuple[np.ndarray, np.ndarray]) -> C
     def clear(c: np.ndarray) -> bool:
         return bool(np.min(clearance(free.p[ends], (Obstacle.of(c, SPHERE_RADIUS),), bulk)) >= SPHERE_CLEAR)
     return clear
+
+
+def _directions(n: int) -> np.ndarray:
+    """``n`` unit vectors ``(n, 3)`` spread evenly over the sphere (a Fibonacci lattice)."""
+    k = np.arange(n) + 0.5
+    z, a = 1.0 - 2.0 * k / n, np.pi * (1.0 + 5.0 ** 0.5) * k
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(a), rho * np.sin(a), z], axis=1)
+
+
+def room_beside(free, bulk) -> Callable[[np.ndarray], bool]:
+    """Whether the tube leaves the effector room to pass a sphere at a centre (3,) m, judged on the scene and
+    the tube alone, before any plan: at every :data:`ROOM_STRIDE`-th sample of the nominal execution ``free``
+    where the bulk ``bulk`` (an :class:`pft.execute.obstacles.Effector`) is within the planner's clearance of
+    the sphere, some shift of the whole effector along one of :data:`ROOM_DIRECTIONS` directions to the tube's
+    bound clears it (none near a gripper change, where the path is pinned). Each sample is shifted on its own:
+    without this room no path inside the tube passes the sphere, whatever the planner; with it, a smooth one
+    may still not."""
+    from pft.execute import GRIPPER, Obstacle
+    from pft.execute.limits import DEFAULT_LIMITS
+    from pft.execute.obstacles import clearance, pinned_samples
+    ks = np.arange(0, len(free), ROOM_STRIDE)
+    shift, radii = bulk.at(free.q[ks], free.tube_step[ks])
+    u = _directions(ROOM_DIRECTIONS)
+    reach = DEFAULT_LIMITS.max_mahalanobis / np.sqrt(np.einsum("ui,kij,uj->ku", u, np.linalg.inv(free.cov[ks]), u))
+    reach[pinned_samples(free.t, free.channels.get(GRIPPER))[ks]] = 0.0
+    need = DEFAULT_LIMITS.clearance
+
+    def room(c: np.ndarray) -> bool:
+        near = clearance(free.p[ks], (Obstacle.of(c, SPHERE_RADIUS),), (shift, radii)) < need
+        if not np.any(near):
+            return True
+        x = free.p[ks][near][:, None, None, :] + reach[near][:, :, None, None] * u[None, :, None, :] \
+            + shift[near][:, None, :, :]
+        gap = np.min(np.linalg.norm(x - c, axis=-1) - radii - SPHERE_RADIUS, axis=2)
+        return bool(np.all(np.max(gap, axis=1) >= need))
+    return room
 
 
 def _geom_distance(kind: int, size: np.ndarray, local: np.ndarray) -> float:
@@ -148,12 +187,13 @@ def wam_effector() -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([c for c, _ in spheres]), np.concatenate([r for _, r in spheres])
 
 
-def arm_effector(effector: tuple[np.ndarray, np.ndarray], free):
+def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, turn: float | None = None):
     """The bulk pft plans with along the nominal execution ``free``: the hand's rigid spheres ``effector``
     (:func:`wam_effector`, with the radii the caller gives them) and the forearm's (:data:`FOREARM`, their
     own radii), per tube step, at the IK configuration of the nominal pose at :data:`FOREARM_POSES` of the
-    steps (continued from the posture the run starts in, within 1 mm and 1°): an
-    :class:`pft.execute.obstacles.Effector`. A pose IK cannot reach from the last posture keeps it."""
+    steps (continued from the posture the run starts in, placed within ``turn`` rad as :func:`execution_scene.rig_at`
+    places it, then within 1 mm and 1°): an :class:`pft.execute.obstacles.Effector`. A pose IK cannot reach
+    from the last posture keeps it."""
     import mujoco
     from drivers.wam.ik import IKError, WamIK
     from drivers.wam.model import JOINT_NAMES
@@ -163,7 +203,7 @@ def arm_effector(effector: tuple[np.ndarray, np.ndarray], free):
     m, d = ph.model, ph.data
     adr = m.jnt_qposadr[[m.joint(n).id for n in JOINT_NAMES]]
     forearm = [g for g in _arm_geoms(ph)[0] if m.body(m.geom_bodyid[g]).name in FOREARM]
-    joints = es.clear_of_limits(es.wam_ik(), free.p[0], free.q[0])
+    joints = es.clear_of_limits(es.wam_ik(turn), free.p[0], free.q[0])
     ik = WamIK(tol_p=1e-3, tol_r=np.radians(1.0), restarts=0)
     n_steps = int(free.tube_step[-1]) + 1
     placed = np.unique(np.rint(np.linspace(0, n_steps - 1, min(FOREARM_POSES, n_steps))).astype(np.int64))
@@ -197,9 +237,10 @@ def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre, hits: dict[str,
             "mahalanobis": float(np.mean(mahalanobis(run.p[:T], mean, ex_free.cov[:T])))}
 
 
-def _tracked(scene: es.Scene, p0, q0, setpoints, centre) -> tuple[es.Run, dict[str, float]]:
-    """:func:`execution_scene.track` from ``p0, q0``, and each arm body's smallest clearance (m) to ``centre``."""
-    rig = es.rig_at(scene, p0, q0, carry_from_start=True)
+def _tracked(scene: es.Scene, p0, q0, setpoints, centre, turn: float) -> tuple[es.Run, dict[str, float]]:
+    """:func:`execution_scene.track` from ``p0, q0`` (within ``turn`` rad, as the tasks part places the arm), and
+    each arm body's smallest clearance (m) to ``centre``."""
+    rig = es.rig_at(scene, p0, q0, carry_from_start=True, turn=turn)
     geoms = _arm_geoms(rig.physics)
     gap = np.full(len(geoms[0]), np.inf)
     run = es.track(rig, setpoints, scene.held, watch=lambda ph: np.minimum(gap, geom_clearances(ph, centre, geoms),
@@ -209,15 +250,15 @@ def _tracked(scene: es.Scene, p0, q0, setpoints, centre) -> tuple[es.Run, dict[s
     return run, {b: float(min(g for bb, g in zip(bodies, gap) if bb == b)) for b in set(bodies)}
 
 
-def _pft_obstacle(tube, scene: es.Scene, free, centre, bulk) -> dict[str, Any]:
+def _pft_obstacle(tube, scene: es.Scene, free, centre, bulk, turn: float) -> dict[str, Any]:
     """pft planned around the sphere at ``centre`` with the effector's ``bulk`` (an
-    :class:`pft.execute.obstacles.Effector`), run if not refused."""
+    :class:`pft.execute.obstacles.Effector`), run if not refused (the arm placed within ``turn`` rad)."""
     from pft.execute import Obstacle, plan_execution
     ex = plan_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)], effector=bulk)
     if not ex.report.collision_free:
         return {"collision_free": False, "tool_clear": False, "success": False, "arm_clearance_m": float("nan"),
                 "hit": [], "mahalanobis": float("nan"), "refused": True, "planned_clearance_m": ex.report.min_clearance}
-    run, hits = _tracked(scene, ex.p[0], ex.q[0], ex.setpoints(), centre)
+    run, hits = _tracked(scene, ex.p[0], ex.q[0], ex.setpoints(), centre, turn)
     return {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
 
 
@@ -234,16 +275,20 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     from pft.execute.obstacles import Effector
     tube = tube_for(entry, scene.initial)
     free = plan_execution(tube, rate_hz=es.RATE)
-    es.check_reachable(free.p[-1], free.q[-1])
-    centre = _sphere_on_path(free.p, rng, clear_of_the_fixed_poses(free, effector))
+    turn = es.turn_tolerance(tube, 0)
+    es.check_reachable(free.p[-1], free.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
+    offsets, radii = effector
+    bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), free, turn)
+    fixed, room = clear_of_the_fixed_poses(free, effector), room_beside(free, bulk)
+    centre = _sphere_on_path(free.p, rng, lambda c: fixed(c) and room(c))
     if centre is None:
         return None
-    offsets, radii = effector
-    out = {"pft": _pft_obstacle(tube, scene, free, centre, arm_effector((offsets, radii + TRACKING_ALLOWANCE), free)),
-           "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]))}
+    out = {"pft": _pft_obstacle(tube, scene, free, centre, bulk, turn),
+           "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]),
+                                     turn)}
     dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)])
     T = min(len(dmp.p), len(free))
     setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
-    run, hits = _tracked(scene, dmp.p[0], free.q[0], setpoints, centre)
+    run, hits = _tracked(scene, dmp.p[0], free.q[0], setpoints, centre, turn)
     out["dmp"] = {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
     return out
