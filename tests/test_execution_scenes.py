@@ -1,0 +1,90 @@
+"""The execution bench's test scenes: kept only where the WAM reaches the poses the task fixes, drawn seed by
+seed in each part's own block; the sphere placed only where the tube leaves the hand room beside it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from execute_scene import tube
+
+from benchmarks import execution as bench
+from benchmarks import execution_scene as es
+from benchmarks.execution_obstacles import SPHERE_RADIUS, room_beside
+from benchmarks.execution_reach import MOUNT_SCENES, MOUNT_SEED, SEED_BLOCK, SceneDraw, nominal, out_of_reach, task_poses
+from pft.execute import plan_execution
+from pft.execute.obstacles import Effector, pinned_samples
+
+
+def test_the_task_poses_are_the_start_every_gripper_change_and_the_end():
+    traj = nominal(es.make_scene("ball_to_bin", bench.TEST_SEED))
+    P, Q = task_poses(traj)
+    grip = traj.D["gripper"]
+    changes = np.flatnonzero(np.diff(grip) != 0) + 1
+    assert len(changes) == 2 and len(P) == len(Q) == 4   # grasp and release
+    assert np.allclose(P, traj.P[[0, *changes, traj.n_steps - 1], 0])
+    assert np.allclose(P[0], traj.P[0, 0]) and np.allclose(Q[-1], traj.Q[-1, 0])
+
+
+def test_the_nominal_task_is_the_scenes_plan_without_human_variability():
+    scene = es.make_scene("move_left", bench.TEST_SEED)
+    a, b = nominal(scene), nominal(scene)
+    assert np.array_equal(a.P, b.P)                      # no noise drawn
+    assert np.linalg.norm(a.P[0, 0] - scene.demo.P[0, 0]) < 0.1   # the same free start as the test demonstration
+
+
+def test_a_scene_is_kept_only_where_ik_reaches_every_pose_its_task_fixes():
+    draw = SceneDraw(bench.TEST_SEED)
+    kept = [draw.scene("pour_done") for _ in range(3)]
+    assert all(out_of_reach(nominal(s)) is None for s in kept)
+    assert draw.drawn == len(kept) + len(draw.rejected) and draw.rejected   # pour_done leaves some scenes out
+    seeds = [s.seed for s in kept] + [int(r.split("seed ")[1].split(":")[0]) for r in draw.rejected]
+    assert sorted(seeds) == list(range(bench.TEST_SEED, bench.TEST_SEED + draw.drawn))
+    first_out = int(draw.rejected[0].split("seed ")[1].split(":")[0])
+    assert out_of_reach(nominal(es.make_scene("pour_done", first_out))) is not None
+    assert draw.counts() == {"scenes_drawn": draw.drawn, "scenes_out_of_reach": len(draw.rejected)}
+
+
+def test_the_operators_scenes_are_checked_on_the_test_demonstration():
+    draw = SceneDraw(bench.TEST_SEED + 10_000, operator=True)
+    scene = draw.scene("ball_to_bin")
+    assert out_of_reach(scene.demo) is None
+
+
+def test_a_draw_never_leaves_its_seed_block():
+    with pytest.raises(RuntimeError, match="no reachable reach scene"):
+        SceneDraw(bench.TEST_SEED, drawn=SEED_BLOCK).scene("reach")
+
+
+def test_the_parts_seed_blocks_stay_clear_of_the_mounts_scenes():
+    assert SEED_BLOCK <= 10_000   # the parts' blocks start 10 000 apart from TEST_SEED
+    assert MOUNT_SEED + MOUNT_SCENES <= bench.TEST_SEED
+
+
+@pytest.fixture(scope="module")
+def free():
+    return plan_execution(tube("ball_to_bin"), rate_hz=es.RATE)
+
+
+def _centre_away_from_the_gripper(free) -> np.ndarray:
+    pinned = pinned_samples(free.t, free.channels["gripper"])
+    k = np.flatnonzero(~pinned[: len(free) * 3 // 4])[-1]
+    return free.p[k]
+
+
+def test_a_sphere_has_room_beside_it_where_the_tube_is_wide_and_none_where_it_is_narrow(free):
+    point = Effector.of(np.zeros((1, 3)), [0.0])
+    c = _centre_away_from_the_gripper(free)
+    width = np.sqrt(np.linalg.eigvalsh(free.cov).max(axis=1))
+    assert 3.0 * width.max() > 2 * SPHERE_RADIUS     # the tube itself is wide enough somewhere
+    assert room_beside(free, point)(c)
+    narrow = dataclasses.replace(free, cov=free.cov * 1e-4)    # 3 sigma well under the sphere's radius
+    assert not room_beside(narrow, point)(c)
+
+
+def test_a_sphere_the_bulk_cannot_get_around_inside_the_tube_has_no_room(free):
+    c = _centre_away_from_the_gripper(free)
+    hand = Effector.of(np.zeros((1, 3)), [0.5])      # far wider than the tube
+    assert not room_beside(free, hand)(c)
+    assert room_beside(free, hand)(c + [0.0, 0.0, 5.0])   # nowhere near the path: nothing to pass
