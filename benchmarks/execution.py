@@ -38,7 +38,9 @@ scene still counts as a failure, named in ``unreachable``.
   operator accepting the offer for the task they are doing (``pft execute ROBOT LABEL --from now``):
   the recognizer's matched step n* *for that label* and the simulated pose start
   ``plan_execution(start=n*, current=...)``; ``recognized``, whether the recognizer's own best label
-  at the stop was that task, is reported beside it (issue 17's figure, not this one).
+  at the stop was that task, is reported beside it (issue 17's figure, not this one). An object the
+  operator has already let go of, with no grasp left in the take-over, must rest where the operator's hand
+  left it (the release is the operator's, not the tube's); otherwise where the tube releases it.
   ``max_jump_ratio``: the largest commanded step (from the simulated pose on) over the tube's own
   largest step at 500 Hz.
 * ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path of the tool point (the hand's grasp
@@ -140,11 +142,14 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     initial = es.sim_state(rig, scene.initial, 0.0)
     rec = Recognizer(library, initial)
     rig.physics.set_operator(es.demo_operator(demo, rig.physics.t))
-    result, offset = rec.update(initial), None
+    result, offset, released = rec.update(initial), None, None
     for k in range(1, max(int(fraction * demo.n_steps), 2)):
+        held_before = rig.physics.grasped
         rig.run(SAMPLE_PERIOD)
         result = rec.update(es.sim_state(rig, scene.initial, k * SAMPLE_PERIOD))
         offset = es.grip_offset(rig, scene.held) if rig.physics.grasped else offset
+        if held_before is not None and rig.physics.grasped is None:   # the operator let go: the object is placed
+            released = rig.tool()
     rig.physics.set_operator(None)
     n_star = int(result.matched[scene.motion])
     p_now, q_now = rig.tool()
@@ -160,9 +165,16 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     own = float(np.max(np.linalg.norm(np.diff(free.p, axis=0), axis=1)))
     steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)
     run = es.track(rig, ex.setpoints(), scene.held, offset=offset)
-    error, goal, obj = es.outcome(run, scene, ex.p[-1], es.release_pose(free))
+    placed = released if released is not None and run.grasped is None and not _grips(ex) else None
+    error, goal, obj = es.outcome(run, scene, ex.p[-1], placed or es.release_pose(free))
     return {"success": goal and obj, "goal_error_m": error, "max_jump_ratio": float(steps.max() / own),
             "recognized": result.best == scene.motion, "n_star": n_star, "fraction": fraction}
+
+
+def _grips(ex) -> bool:
+    """Whether the execution ``ex`` closes the gripper anywhere (a grasp or a hold still to do)."""
+    grip = ex.channels.get("gripper")
+    return grip is not None and bool(np.any(np.asarray(grip) == 1))
 
 
 def _push_at(scene: es.Scene, ex, i: int, u: np.ndarray, tube, settle=0.5, push=1.5, release=1.5):
