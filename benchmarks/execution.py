@@ -51,7 +51,7 @@ scene still counts as a failure, named in ``unreachable``.
   (:func:`benchmarks.execution_obstacles.room_beside`: wherever the nominal path brings pft's planning bulk
   within the planner's clearance of it, some shift of the bulk inside the tube's 3σ clears it; without
   that no path inside the tube can pass, whatever the planner). A scene with no such place is counted in
-  ``skipped`` and the next one drawn, so every trial has its sphere. ``pft`` plans
+  ``skipped`` and the next one drawn, up to 5 per trial. ``pft`` plans
   around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
   (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
@@ -86,6 +86,7 @@ TEST_SEED = 900_000          # test environments' seeds start here; demonstratio
 PUSH = 10.0                  # N
 COMPLIANCE_TASK = "ball_to_bin"
 QUICK_TASKS = ("reach", "ball_to_bin")
+SPHERE_SCENES = 5            # scenes drawn for one obstacle trial before it is given up as skipped
 PARTS = ("tasks", "from_partial", "obstacles", "compliance", "athlete", "latency")
 
 
@@ -368,23 +369,27 @@ def partial_summary(rows: list) -> dict[str, Any]:
 
 
 def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
-    """``n`` sphere scenes going round ``tasks``, pft and the DMP on each; a scene with no place for the sphere, or
-    whose plan IK cannot reach, is counted and the next one drawn."""
+    """``n`` sphere trials going round ``tasks``, pft and the DMP on each; a scene with no place for the sphere, or
+    whose plan IK cannot reach, is counted and the next one drawn, at most :data:`SPHERE_SCENES` per trial (a
+    motion that never leaves the hand's reach of its start, e.g. shake, has no place in any)."""
     rng = np.random.default_rng(seed + 2)
     effector = wam_effector()
     rows, draw, skipped, unreachable = [], SceneDraw(TEST_SEED + 20_000), 0, 0
     for j in range(n):
         task, row = tasks[j % len(tasks)], None
-        while row is None:
+        for _ in range(SPHERE_SCENES):
             scene, before = draw.scene(task), len(failures)
             row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
                            f"obstacles {task} seed {scene.seed}")
             unreachable += len(failures) > before
             skipped += row is None and len(failures) == before
             log(f"  obstacles {task} seed {scene.seed}: {row}")
-        rows.append(row)
+            if row is not None:
+                rows.append(row)
+                break
     failures.extend(f"out of reach, not run: obstacles {r}" for r in draw.rejected)
-    return {**obstacle_summary(rows), "skipped": skipped, "unreachable": unreachable, **draw.counts()}
+    return {**obstacle_summary(rows), "trials": n, "trials_skipped": n - len(rows), "scenes_skipped": skipped,
+            "unreachable": unreachable, **draw.counts()}
 
 
 def obstacle_summary(rows: list) -> dict[str, Any]:

@@ -278,8 +278,11 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     turn = es.turn_tolerance(tube, 0)
     es.check_reachable(free.p[-1], free.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
     offsets, radii = effector
+    fixed = clear_of_the_fixed_poses(free, effector)
+    if _sphere_on_path(free.p, np.random.default_rng(scene.seed), fixed) is None:   # no place, before the IK's cost
+        return None
     bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), free, turn)
-    fixed, room = clear_of_the_fixed_poses(free, effector), room_beside(free, bulk)
+    room = room_beside(free, bulk)
     centre = _sphere_on_path(free.p, rng, lambda c: fixed(c) and room(c))
     if centre is None:
         return None
