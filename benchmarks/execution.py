@@ -166,16 +166,10 @@ def run_partial(library, entry, scene: es.Scene, fraction: float) -> dict[str, A
     own = float(np.max(np.linalg.norm(np.diff(free.p, axis=0), axis=1)))
     steps = np.linalg.norm(np.diff(np.vstack([p_now, ex.p]), axis=0), axis=1)
     run = es.track(rig, ex.setpoints(), scene.held, offset=offset)
-    placed = released if released is not None and run.grasped is None and not _grips(ex) else None
+    placed = released if released is not None and run.grasped is None and not es.closes_gripper(ex) else None
     error, goal, obj = es.outcome(run, scene, ex.p[-1], placed or es.release_pose(free))
     return {"success": goal and obj, "goal_error_m": error, "max_jump_ratio": float(steps.max() / own),
             "recognized": result.best == scene.motion, "n_star": n_star, "fraction": fraction}
-
-
-def _grips(ex) -> bool:
-    """Whether the execution ``ex`` closes the gripper anywhere (a grasp or a hold still to do)."""
-    grip = ex.channels.get("gripper")
-    return grip is not None and bool(np.any(np.asarray(grip) == 1))
 
 
 def _push_at(scene: es.Scene, ex, i: int, u: np.ndarray, tube, settle=0.5, push=1.5, release=1.5):

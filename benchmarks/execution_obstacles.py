@@ -270,8 +270,7 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     ``pft_tool`` with the tool point alone, the hand and the tool point grown by :data:`TRACKING_ALLOWANCE`
     (the forearm, nearer the shoulder, is planned with the planner's clearance alone); the DMP's
     coupling term is given the sphere's centre, the point obstacle it is documented for."""
-    from pft.baselines.dmp import dmp_execution
-    from pft.execute import Obstacle, plan_execution, tube_for
+    from pft.execute import plan_execution, tube_for
     from pft.execute.obstacles import Effector
     tube = tube_for(entry, scene.initial)
     free = plan_execution(tube, rate_hz=es.RATE)
@@ -289,9 +288,16 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     out = {"pft": _pft_obstacle(tube, scene, free, centre, bulk, turn),
            "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]),
                                      turn)}
+    return {**out, "dmp": _dmp_obstacle(tube, scene, free, centre, turn)}
+
+
+def _dmp_obstacle(tube, scene: es.Scene, free, centre, turn: float) -> dict[str, Any]:
+    """movement_primitives' DMP with its coupling term on the sphere at ``centre``, run with ``free``'s
+    orientation, gripper and stiffness."""
+    from pft.baselines.dmp import dmp_execution
+    from pft.execute import Obstacle
     dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)])
     T = min(len(dmp.p), len(free))
     setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
     run, hits = _tracked(scene, dmp.p[0], free.q[0], setpoints, centre, turn)
-    out["dmp"] = {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
-    return out
+    return {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}

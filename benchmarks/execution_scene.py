@@ -242,6 +242,12 @@ def release_pose(ex) -> tuple[np.ndarray, np.ndarray]:
     return ex.p[i], ex.q[i]
 
 
+def closes_gripper(ex) -> bool:
+    """Whether the execution ``ex`` has the gripper closed anywhere (a grasp or a hold still to do)."""
+    grip = ex.channels.get("gripper")
+    return grip is not None and bool(np.any(np.asarray(grip) == 1))
+
+
 def outcome(run: Run, scene: Scene, end_p: np.ndarray, release: tuple[np.ndarray, np.ndarray]
             ) -> tuple[float, bool, bool]:
     """``(goal_error_m, goal_met, object_ok)`` of ``run`` against the tube's end ``end_p (3,)`` m.
