@@ -109,6 +109,24 @@ def test_gripper_follows_the_tube_and_setpoints_are_command_messages(ball):
     assert ex.sample_at(1.0) == int(RATE)
 
 
+def test_a_gripper_change_inside_the_join_waits_for_the_path_to_be_on_the_tube(ball):
+    free = plan_execution(ball, rate_hz=RATE)
+    grip = free.channels["gripper"]
+    change = int(np.flatnonzero(np.diff(grip) != 0)[0]) + 1    # the grasp
+    n = int(free.tube_step[max(change - int(0.1 * RATE), 0)])   # 0.1 s before it
+    nominal = Nominal.of(ball)
+    p_n, v_n = nominal.position(np.array([nominal.times[n]]))
+    ex = plan_execution(ball, rate_hz=RATE, start=n, current=Current(p_n[0] + [0.03, 0.0, 0.0], v_n[0], None))
+    H = ex.report.join_time
+    assert H > 0.1
+    assert np.all(ex.channels["gripper"][ex.t < H] == grip[change - 1])      # not during the join
+    after = ex.t >= H
+    ch = ball.discrete[0]
+    expected = ch.values[np.argmax(ch.log_prob[:, :-1], axis=1)]
+    assert np.array_equal(ex.channels["gripper"][after], expected[ex.tube_step[after]])   # then the tube's
+    assert ex.channels["gripper"][np.argmax(after)] == grip[change]
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.45, 0.6])
 @pytest.mark.parametrize("offset", [[0.0, 0.0, 0.0], [0.03, -0.02, 0.01], [-0.05, 0.04, -0.02]])
 def test_join_from_the_matched_step_has_no_jump(ball, fraction, offset):

@@ -16,6 +16,7 @@ stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at
 (:mod:`pft.execute.grasp`), and the end onto the task's end target (:mod:`pft.execute.goal`).
 Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the stiffness follows the tube
 (:mod:`pft.execute.compliance`).
+A gripper change the tube makes during the join waits for its end (the hand grasps and lets go on the tube).
 """
 
 from __future__ import annotations
@@ -153,7 +154,7 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     q = nominal.orientation(tau, None if cur is None else cur.q)
     p, v, q = _joined(t, mean, v, q, cur, H)
     steps = nominal.step(tau)
-    channels = nominal.discrete(steps)
+    channels = _grip_after_join(nominal.discrete(steps), t, H)
     cov = nominal.covariance(tau)
     grasp = 0.0
     if grasp_at is not None and GRIPPER in channels:
@@ -176,6 +177,17 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
                      stiffness=compliance.translational_stiffness(stiffness_cov, limits),
                      rotational_stiffness=nominal.between(_rotational_stiffness(nominal, limits), tau),
                      tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
+
+
+def _grip_after_join(channels: dict[str, np.ndarray], t: np.ndarray, H: float) -> dict[str, np.ndarray]:
+    """``channels`` with the gripper ``(T,)`` held at its first value during the join (times ``t (T,)`` s before
+    ``H`` s): a grasp or a release the tube makes then waits until the path is on the tube, so the hand lets go
+    or closes where the tube does, not on the way from the robot's pose."""
+    grip = channels.get(GRIPPER)
+    if grip is None or H <= 0.0:
+        return channels
+    held = np.where(t < H, grip[0], grip)
+    return {**channels, GRIPPER: held.astype(grip.dtype)}
 
 
 def _around(obstacles: tuple[Obstacle, ...], effector: Any, t: np.ndarray, p: np.ndarray, v: np.ndarray,
