@@ -23,6 +23,7 @@ import numpy as np
 
 from benchmarks import execution_scene as es
 from benchmarks.report import Report, Table
+from pft.trajectory import Trajectory
 
 N_ALONG = 8   # poses sampled between the start and the end of a plan
 
@@ -60,7 +61,7 @@ def reach_of(P: np.ndarray, Q: np.ndarray, turns: np.ndarray, offset: np.ndarray
     return out
 
 
-def task_poses(traj) -> tuple[np.ndarray, np.ndarray]:
+def task_poses(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     """The effector poses a task fixes along ``traj`` (a world3d trajectory): its start, every change of its gripper
     and its end; positions ``(k, 3)`` m, orientations ``(k, 4)`` [w, x, y, z]."""
     grip = traj.D.get("gripper")
@@ -69,14 +70,14 @@ def task_poses(traj) -> tuple[np.ndarray, np.ndarray]:
     return traj.P[idx, 0], traj.Q[idx, 0]
 
 
-def nominal(scene: es.Scene):
+def nominal(scene: es.Scene) -> Trajectory:
     """The scene's task done without human variability (the noise-free rendering of its world3d plan)."""
     from pft.datasets import world3d
     from pft.datasets.handpath import Variability
     return world3d.demonstrate(scene.motion, scene.env, variability=Variability().scaled(0.0), rng=scene.seed)
 
 
-def out_of_reach(traj) -> str | None:
+def out_of_reach(traj: Trajectory) -> str | None:
     """Why the WAM cannot be placed at one of :func:`task_poses` of ``traj`` by IK at its full tolerance
     (:func:`benchmarks.execution_scene.wam_ik`), or None if it reaches them all: a check on the scene, made
     before and without any method's plan."""
