@@ -31,24 +31,36 @@ def _environment(traj):
     return Environment(box=P[NAMES.index("box")], bin=P[NAMES.index("bin")], ball=P[NAMES.index("ball")])
 
 
-def prefix_costs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def prefix_costs(x: np.ndarray, y: np.ndarray, quaternion: int = -1) -> np.ndarray:
     """Open-end DTW of every prefix of ``x (m, d)`` against ``y (n, d)``: ``(m,)`` the least cumulative
-    cost over ``y``'s prefixes, divided by the prefix's length (world units per sample)."""
+    cost over ``y``'s prefixes, divided by the prefix's length (feature units per sample); channels
+    ``quaternion:quaternion + 4`` sign-invariant (the kernel's), none if ``quaternion < 0``."""
     m, n = len(x), len(y)
     acc = np.empty((m, n))
     _dtw_kernels.dtw_accumulate(np.ascontiguousarray(x, float), np.ascontiguousarray(y, float),
-                            np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), -1, acc)
+                            np.zeros(m, dtype=np.int64), np.full(m, n, dtype=np.int64), quaternion, acc)
     return acc.min(axis=1) / np.arange(1, m + 1)
 
 
-def oracle_labels(test, references: dict[str, list]) -> list[str]:
-    """The oracle's label after every sample of ``test``: the motion (of ``references``, motion →
-    trajectories) whose :data:`K_NEAREST` nearest demonstration prefixes are nearest on average."""
-    x = test.P[:, 0]
+def prefix_scores(x: np.ndarray, references: dict[str, list[np.ndarray]], quaternion: int = -1) -> np.ndarray:
+    """``(n_motions, m)``: after every sample of ``x (m, d)``, the mean cost of the :data:`K_NEAREST`
+    nearest prefixes (:func:`prefix_costs`) of each motion's feature sequences ``(n_k, d)``, in the
+    order of ``references`` (motion → sequences)."""
+    return np.stack([np.sort([prefix_costs(x, r, quaternion) for r in rs], axis=0)[:K_NEAREST].mean(axis=0)
+                     for rs in references.values()])
+
+
+def nearest_labels(x: np.ndarray, references: dict[str, list[np.ndarray]], quaternion: int = -1) -> list[str]:
+    """The label after every sample of ``x (m, d)``: the motion of ``references`` whose
+    :func:`prefix_scores` is least."""
     motions = list(references)
-    score = np.stack([np.sort([prefix_costs(x, r.P[:, 0]) for r in references[m]], axis=0)[:K_NEAREST].mean(axis=0)
-                      for m in motions])
-    return [motions[i] for i in np.argmin(score, axis=0)]
+    return [motions[i] for i in np.argmin(prefix_scores(x, references, quaternion), axis=0)]
+
+
+def oracle_labels(test, references: dict[str, list]) -> list[str]:
+    """The oracle's label after every sample of ``test``: :func:`nearest_labels` on the effector position
+    (``references``: motion → trajectories)."""
+    return nearest_labels(test.P[:, 0], {m: [r.P[:, 0] for r in rs] for m, rs in references.items()})
 
 
 def references(motions: list[str], environment: str, rng: np.random.Generator) -> Callable[[object], dict]:

@@ -16,7 +16,9 @@ free n*, ``progress="free"``), ``pft_paced`` (the same with the furthest point o
 pace, ``progress="paced"``), ``hmm_vel`` (the HMM of
 Martin et al., :class:`pft.baselines.hmm.HMMRecognizer`, 3 states × 6
 mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
-:class:`pft.baselines.nearest.DTWNearest`). Baseline features: the effector's
+:class:`pft.baselines.nearest.DTWNearest`); on request ``oracle`` (not a recognizer: the ceiling
+estimate of :mod:`benchmarks.world3d_oracle`, with a table of the tests it gets right at 25 % and
+pft does not). Baseline features: the effector's
 displacement from its start and its position relative to the initial
 position of the objects the motions refer to (:data:`FRAMES`), world axes,
 as :mod:`benchmarks.recognition` does in variable environments (absolute
@@ -44,9 +46,10 @@ import numpy as np
 
 from benchmarks.recognition import PFT_SCORING, Scorer, Tally, add_benches, build_report, evaluate, fit_pft, log
 from benchmarks.report import Report, Table
+from benchmarks import world3d_oracle
 
-METHODS = ("pft", "pft_free", "pft_paced", "hmm_vel", "dtw")
-DEFAULT_METHODS = ("pft", "pft_free", "hmm_vel", "dtw")   # pft_paced on request (--methods)
+METHODS = ("pft", "pft_free", "pft_paced", "hmm_vel", "dtw", "oracle")
+DEFAULT_METHODS = ("pft", "pft_free", "hmm_vel", "dtw")   # pft_paced and oracle on request (--methods)
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
 TUNED = " (pft's progress and rest constants chosen on seeds 1-2 of both benches)"
@@ -56,7 +59,8 @@ SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, norm
         "pft_free": "as pft",
         "pft_paced": "as pft",
         "hmm_vel": "effector position from its start and from the objects, velocity, quaternion, gripper",
-        "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis"}
+        "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis",
+        "oracle": world3d_oracle.SEES}
 
 
 def _spec(env: str, velocity: bool):
@@ -183,12 +187,21 @@ def run_world3d(args: argparse.Namespace) -> Report:
     tests = {m: d[n_train:] for m, d in data.items()}
     log(f"world3d: {len(motions)} motions, {n_train} train / {n_test} test each, noise {args.noise:g}")
     tally = Tally(notes=[_sees(methods)])
-    _run_split(train, tests, methods, args.seed, args.quick, "random", args.n_envs or (10 if args.quick else None),
-               tally)
+    n_envs = args.n_envs or (10 if args.quick else None)
+    _run_split(train, tests, [m for m in methods if m != "oracle"], args.seed, args.quick, "random", n_envs, tally)
+    if "oracle" in methods:
+        t0 = time.perf_counter()
+        world3d_oracle.evaluate(tests, world3d_oracle.test_scenes(motions, n_train, tests, args.seed, args.noise),
+                                args.seed, args.noise, tally)
+        log(f"  oracle: tested in {time.perf_counter() - t0:.1f} s")
     setup = f"{n_train} training / {n_test} test demonstrations per motion, each in its own random scene"
     report = build_report("world3d", f"world3d: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
                           motions, tally)
     report.tables.append(_labels_at_25("world3d", methods, motions, tally))
+    if "oracle" in methods:
+        report.tables.append(world3d_oracle.table("world3d", methods, motions, report.data["results"]))
+        if "pft" in methods:
+            report.tables.append(world3d_oracle.pft_misses(train, tests, tally, args.seed, n_envs))
     return report
 
 

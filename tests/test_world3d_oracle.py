@@ -1,0 +1,63 @@
+"""The world3d prefix oracle: its features, the replayed scenes of the bench's tests, and on a tiny case
+(two motions alike until the midpoint) ambiguous early and separated late."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks import world3d_oracle as wo
+from benchmarks.prefix_oracle import prefix_costs, prefix_scores
+from pft.datasets import world3d as w
+
+
+def test_features_are_sign_invariant_through_the_kernel():
+    t = w.generate("move_left", 1, rng=0)[0]
+    f = wo.features(t)
+    assert f.shape == (t.n_steps, 8)
+    flipped = f.copy()
+    flipped[:, wo.QUATERNION:wo.QUATERNION + 4] *= -1.0   # −q is the same rotation
+    refs = {"move_left": [f] * 5}
+    np.testing.assert_allclose(prefix_scores(flipped, refs, wo.QUATERNION), 0.0, atol=1e-9)
+    assert np.all(prefix_scores(flipped, refs)[0, 5:] > 1.0)   # without the sign-invariant channels it costs
+
+
+def test_replayed_scenes_are_the_bench_s_and_a_changed_test_is_refused():
+    motions = ["reach", "stir"]
+    seeds = np.random.SeedSequence(3).spawn(len(motions))
+    data = {m: w.generate(m, 4, rng=np.random.default_rng(ss)) for m, ss in zip(motions, seeds)}
+    tests = {m: d[2:] for m, d in data.items()}
+    scenes = wo.test_scenes(motions, 2, tests, 3, 1.0)
+    for m in motions:
+        for traj, scene in zip(tests[m], scenes[m]):
+            P, _ = scene.poses()
+            free = [i for i, name in enumerate(w.OBJECTS) if name != "cup"]   # reach may hold the cup at the end
+            np.testing.assert_array_equal(traj.P[0, 1:][free], P[free])
+    with pytest.raises(ValueError, match=r"tests\['stir'\]"):
+        wo.test_scenes(motions, 2, {"reach": tests["reach"], "stir": tests["stir"][::-1]}, 3, 1.0)
+
+
+def test_motions_that_differ_only_after_the_midpoint_are_ambiguous_early_and_separated_late():
+    # pour_into and hold_over carry the cup beside the bowl alike; only pour_into then tilts it
+    rng = np.random.default_rng(1)
+    scene = w.random_environment(rng)
+    refs = wo.references(["pour_into", "hold_over"], scene, 1.0, rng, n=12)
+    test = w.demonstrate("pour_into", scene, rng=rng)
+    score = dict(zip(refs, prefix_scores(wo.features(test), refs, wo.QUATERNION)))
+    gap = score["hold_over"] - score["pour_into"]   # > 0: the truth is nearer
+    half = test.n_steps // 2
+    # ambiguous: before the midpoint the two motions differ by less than the truth's own demonstrations do
+    own = np.std([prefix_costs(wo.features(test), r, wo.QUATERNION) for r in refs["pour_into"]], axis=0)
+    assert np.abs(gap[:half]).mean() < own[:half].mean()
+    # separated: at the end by far more, and the label is right
+    assert gap[-1] > 4.0 * np.abs(gap[:half]).mean() and gap[-1] > 4.0 * own[:half].mean()
+    assert wo.oracle_labels(test, refs)[-1] == "pour_into"
+
+
+def test_the_oracle_is_right_on_distinct_motions_from_their_start():
+    rng = np.random.default_rng(2)
+    scene = w.random_environment(rng)
+    refs = wo.references(["ball_to_bin", "wind_cable"], scene, 1.0, rng, n=6)
+    test = w.demonstrate("wind_cable", scene, rng=rng)
+    labels = wo.oracle_labels(test, refs)
+    assert len(labels) == test.n_steps and set(labels[test.n_steps // 4:]) == {"wind_cable"}
