@@ -10,10 +10,14 @@ pft,oracle`` runs it beside pft.
 Features per sample (:func:`features`), each channel in a unit of the generator's own default spread
 (:class:`pft.datasets.handpath.Variability`), so that one unit of any channel is about as unusual:
 
+- the time since the test's first sample, s, over :data:`TIME_UNIT` (a recognizer knows it online);
 - the effector's world position, m, over :data:`POSITION_UNIT` (the σ of a demonstration's start);
-- its quaternion over :data:`ORIENTATION_UNIT` (the chord ``2 sin(θ/4)`` between two unit quaternions
-  θ apart, for θ the σ of the hand's yaw), compared sign-invariantly by the DTW kernel;
+- its quaternion over :data:`ORIENTATION_UNIT`, the chord ``2 sin(θ/4)`` between two unit quaternions
+  θ apart for θ twice the σ of the hand's yaw, compared sign-invariantly by the DTW kernel;
 - the gripper (0 open / 1 closed) over :data:`GRIPPER_UNIT`.
+
+The time channel and the factor 2 on the yaw were chosen on validation seeds 1-2 (4 tests per
+motion) over no time channel, 0.5 s and 1 s, and factors 1 and 4: they raise the estimate.
 
 An estimate, not a proof: a better classifier of the same prefixes could beat k-NN by a little; a
 recognizer learned from ten demonstrations in other scenes does not see the test's scene's own
@@ -32,20 +36,22 @@ from benchmarks.recognition import Outcome, Tally, _at
 from benchmarks.report import Table
 from pft.datasets.handpath import Variability
 
+TIME_UNIT = 0.25                                           # s
 POSITION_UNIT = Variability().start                        # m
-ORIENTATION_UNIT = 2.0 * np.sin(Variability().yaw / 4.0)   # quaternion chord
+ORIENTATION_UNIT = 2.0 * np.sin(2.0 * Variability().yaw / 4.0)   # quaternion chord
 GRIPPER_UNIT = 0.25                                        # a gripper mismatch weighs 4 position units
-QUATERNION = 3                                             # first quaternion channel of :func:`features`
-SEES = ("effector position, quaternion (sign-invariant) and gripper in units of the generator's spread; "
+QUATERNION = 4                                             # first quaternion channel of :func:`features`
+SEES = ("time, effector position, quaternion (sign-invariant) and gripper in units of the generator's spread; "
         f"k-NN over {ORACLE_DEMOS} fresh demos per motion drawn in the test's own scene (an estimate of the "
         "ceiling, not a proof)")
 
 
 def features(traj) -> np.ndarray:
-    """``(n_steps, 8)``: effector position / :data:`POSITION_UNIT`, quaternion / :data:`ORIENTATION_UNIT`,
-    gripper / :data:`GRIPPER_UNIT` of a world3d trajectory."""
-    return np.hstack([traj.P[:, 0] / POSITION_UNIT, traj.Q[:, 0] / ORIENTATION_UNIT,
-                      traj.D["gripper"][:, None] / GRIPPER_UNIT])
+    """``(n_steps, 9)``: time since the first sample / :data:`TIME_UNIT`, effector position /
+    :data:`POSITION_UNIT`, quaternion / :data:`ORIENTATION_UNIT`, gripper / :data:`GRIPPER_UNIT` of a
+    world3d trajectory."""
+    return np.hstack([(traj.t - traj.t[0])[:, None] / TIME_UNIT, traj.P[:, 0] / POSITION_UNIT,
+                      traj.Q[:, 0] / ORIENTATION_UNIT, traj.D["gripper"][:, None] / GRIPPER_UNIT])
 
 
 def with_scenes(motion: str, n: int, noise: float, rng: np.random.Generator) -> tuple[list, list]:

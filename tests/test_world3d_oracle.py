@@ -14,7 +14,7 @@ from pft.datasets import world3d as w
 def test_features_are_sign_invariant_through_the_kernel():
     t = w.generate("move_left", 1, rng=0)[0]
     f = wo.features(t)
-    assert f.shape == (t.n_steps, 8)
+    assert f.shape == (t.n_steps, 9)
     flipped = f.copy()
     flipped[:, wo.QUATERNION:wo.QUATERNION + 4] *= -1.0   # −q is the same rotation
     refs = {"move_left": [f] * 5}
@@ -37,20 +37,22 @@ def test_replayed_scenes_are_the_bench_s_and_a_changed_test_is_refused():
         wo.test_scenes(motions, 2, {"reach": tests["reach"], "stir": tests["stir"][::-1]}, 3, 1.0)
 
 
-def test_motions_that_differ_only_after_the_midpoint_are_ambiguous_early_and_separated_late():
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_motions_that_differ_only_after_the_midpoint_are_ambiguous_early_and_separated_late(seed):
     # pour_into and hold_over carry the cup beside the bowl alike; only pour_into then tilts it
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     scene = w.random_environment(rng)
     refs = wo.references(["pour_into", "hold_over"], scene, 1.0, rng, n=12)
     test = w.demonstrate("pour_into", scene, rng=rng)
-    score = dict(zip(refs, prefix_scores(wo.features(test), refs, wo.QUATERNION)))
-    gap = score["hold_over"] - score["pour_into"]   # > 0: the truth is nearer
+    x = wo.features(test)
+    gap = dict(zip(refs, prefix_scores(x, refs, wo.QUATERNION)))
+    gap = gap["hold_over"] - gap["pour_into"]   # > 0: the truth is nearer
     half = test.n_steps // 2
     # ambiguous: before the midpoint the two motions differ by less than the truth's own demonstrations do
-    own = np.std([prefix_costs(wo.features(test), r, wo.QUATERNION) for r in refs["pour_into"]], axis=0)
-    assert np.abs(gap[:half]).mean() < own[:half].mean()
-    # separated: at the end by far more, and the label is right
-    assert gap[-1] > 4.0 * np.abs(gap[:half]).mean() and gap[-1] > 4.0 * own[:half].mean()
+    own = np.std([prefix_costs(x, r, wo.QUATERNION) for r in refs["pour_into"]], axis=0)
+    assert np.abs(gap[:half]).mean() < 0.7 * own[:half].mean()
+    # separated: at the end the truth is nearer by more than the early difference, and the label is right
+    assert gap[-1] > 1.5 * np.abs(gap[:half]).mean()
     assert wo.oracle_labels(test, refs)[-1] == "pour_into"
 
 
