@@ -60,14 +60,18 @@ effector's heading first):
   by a point or absEnd, a weakly consistent start→end shift (relInit)
   subtracted from the end; weakly consistent: spread under ``WEAK_FACTOR``
   thresholds and under the offset's own length (randomly turned offsets
-  average out to less). Demonstrations that start a few millimetres apart
+  average out to less), or, for relEffStart, under the offset's length and
+  ``DOMINANCE`` times less (in thresholds) than every other point's (the one
+  point the demonstrations keep their start near: a stir that starts a few
+  centimetres around the bowl, whatever its small extent makes of the
+  threshold). Demonstrations that start a few millimetres apart
   still say where a motion starts: anchoring such a tube at the effector
   would make its start fit any start (a spiral about a spool would be
   placed wherever a stir above a bowl begins) and, with a fixed end,
   stretch it, scaled by that distance, from wherever the effector is to its
   end. Without a fixed end the weak relEffStart bounds the start rather
   than placing it: the effector's position where it lies within
-  ``WEAK_FACTOR`` thresholds of the anchor (the start is then known better
+  ``WEAK_FACTOR`` thresholds or spreads (the larger) of the anchor (the start is then known better
   from the effector than from a loose offset), else the nearest point of that
   ball. Else the effector's current position;
 - end position: relEffEnd to a point that stays put in every demonstration
@@ -95,6 +99,7 @@ from .trajectory import State
 
 MIN_SPAN_RATIO = 0.2  # start→end distance below this fraction of the motion's extent: translate only
 WEAK_FACTOR = 3.0     # relEffStart or relInit this many thresholds wide still places an unanchored start
+DOMINANCE = 5.0       # a relEffStart this many times tighter (in thresholds) than any other point's is the anchor
 GRAVITY = (0.0, 0.0, 1.0)  # the default vertical of 3-D motions; None: the thesis' minimal rotation
 VERTICAL_RATIO = 0.05  # horizontal part of a start→end vector below this fraction of its length: vertical
 MIN_ROTATION = 0.2    # rad a motion must turn for its end correction to follow its own turning
@@ -141,7 +146,7 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
     elif (v := _weak_rel_eff_start(features, others)) is not None:
         start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
         if end is None:   # no end to stretch to: the effector, unless it is out of the start's spread
-            start = _nearest_within(start, state.P[0], WEAK_FACTOR * v.threshold)
+            start = _nearest_within(start, state.P[0], WEAK_FACTOR * max(v.threshold, v.spread))
     elif end is not None and (ri := _weak_relinit(features)) is not None:
         start = end - ri.mean
     else:
@@ -176,9 +181,20 @@ def _weak(v: MotionVariable | None) -> MotionVariable | None:
 
 def _weak_rel_eff_start(features: MotionVariables, names: list[str]) -> MotionVariable | None:
     """The weakly consistent P relEffStart to one of ``names`` with the smallest spread/threshold
-    ratio, or None."""
-    weak = [v for n in names if (v := _weak(features.get("P", "relEffStart", n))) is not None]
-    return min(weak, key=lambda v: v.spread / v.threshold, default=None)
+    ratio, else the one :data:`DOMINANCE` times tighter than every other's, under its offset's length;
+    or None."""
+    offsets = sorted((v for n in names if (v := features.get("P", "relEffStart", n)) is not None), key=_ratio)
+    weak = [v for v in offsets if _weak(v) is not None]
+    if weak:
+        return weak[0]
+    if len(offsets) > 1 and DOMINANCE * _ratio(offsets[0]) <= _ratio(offsets[1]) \
+            and offsets[0].spread < float(np.linalg.norm(offsets[0].mean)):
+        return offsets[0]
+    return None
+
+
+def _ratio(v: MotionVariable) -> float:
+    return v.spread / v.threshold
 
 
 def _nearest_within(anchor: np.ndarray, p: np.ndarray, radius: float) -> np.ndarray:

@@ -351,7 +351,7 @@ def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
     features = identify_motion_variables(demos)
     v = features.get("P", "relEffStart", "spool")
     assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
-    anchor, radius = np.array([0.5, 0.5]) - v.mean, 3 * v.threshold   # WEAK_FACTOR thresholds
+    anchor, radius = np.array([0.5, 0.5]) - v.mean, 3 * max(v.threshold, v.spread)   # WEAK_FACTOR of the larger
     got = anchors(features, State.from_arrays(0.0, [[3.0, 3.0], [0.5, 0.5]], names=["effector", "spool"]))
     assert got.end is None   # far from the spool: at the edge of the start's spread, towards the effector
     np.testing.assert_allclose(got.start, anchor + radius * (np.array([3.0, 3.0]) - anchor)
@@ -359,3 +359,44 @@ def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
     near = anchor + [0.5 * radius, 0.0]   # within the spread: where the effector is, as without an anchor
     got = anchors(features, State.from_arrays(0.0, [near, [0.5, 0.5]], names=["effector", "spool"]))
     np.testing.assert_allclose(got.start, near)
+
+
+def _circles_about(spread: float, seed: int, n: int = 8) -> list:
+    """Small loops started about (0.04, 0) from a bowl placed at random (start σ ``spread``), with a
+    cup placed at random too."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for _ in range(n):
+        bowl, cup = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        start = bowl + [0.04, 0.0] + rng.normal(0.0, spread, 2)
+        phi = np.linspace(0.0, 2 * np.pi, 24)[:, None]
+        path = start + 0.04 * np.hstack([np.cos(phi) - 1.0, np.sin(phi)])
+        P = np.stack([path, np.broadcast_to(bowl, (24, 2)), np.broadcast_to(cup, (24, 2))], axis=1)
+        demos.append(Trajectory.from_arrays(np.arange(24.0), P, names=["effector", "bowl", "cup"]))
+    return demos
+
+
+def test_a_start_offset_far_tighter_than_any_other_places_a_small_motion():
+    # a stir: its extent is small, so its threshold is, and its start spread is several thresholds; the
+    # bowl is still the one point the demonstrations start near (DOMINANCE times tighter than the cup)
+    from pft.normalize import DOMINANCE, WEAK_FACTOR
+    features = identify_motion_variables(_circles_about(0.012, seed=4))
+    bowl, cup = features.get("P", "relEffStart", "bowl"), features.get("P", "relEffStart", "cup")
+    ratio = bowl.spread / bowl.threshold
+    assert WEAK_FACTOR < ratio and DOMINANCE * ratio < cup.spread / cup.threshold, (ratio, cup.spread / cup.threshold)
+    env = State.from_arrays(0.0, [[3.0, 3.0], [0.5, 0.5], [-0.5, 0.0]], names=["effector", "bowl", "cup"])
+    got = anchors(features, env)
+    anchor = np.array([0.5, 0.5]) - bowl.mean
+    assert np.linalg.norm(got.start - anchor) == pytest.approx(WEAK_FACTOR * bowl.spread)   # pulled to the bowl
+    near = anchor + [bowl.spread, 0.0]   # a start within its spread stays where the effector is
+    got = anchors(features, State.from_arrays(0.0, [near, [0.5, 0.5], [-0.5, 0.0]], names=["effector", "bowl", "cup"]))
+    np.testing.assert_allclose(got.start, near)
+
+
+def test_no_start_offset_dominates_when_the_demonstrations_start_anywhere():
+    from pft.normalize import WEAK_FACTOR
+    features = identify_motion_variables(_circles_about(0.5, seed=5))
+    assert all(v.spread > WEAK_FACTOR * v.threshold for v in features.variables
+               if v.kind == "P" and v.mode == "relEffStart")
+    env = State.from_arrays(0.0, [[3.0, 3.0], [0.5, 0.5], [-0.5, 0.0]], names=["effector", "bowl", "cup"])
+    np.testing.assert_allclose(anchors(features, env).start, [3.0, 3.0])   # at the effector, as in the thesis
