@@ -98,15 +98,19 @@ def oracle_labels(test, refs: dict[str, list[np.ndarray]]) -> list[str]:
     return nearest_labels(features(test), refs, QUATERNION)
 
 
-def evaluate(tests: dict, scenes: dict, seed: int, noise: float, tally: Tally, n: int = ORACLE_DEMOS) -> None:
+def evaluate(tests: dict, scenes: dict, seed: int, noise: float, tally: Tally, n: int = ORACLE_DEMOS,
+             motions: Sequence[str] | None = None) -> None:
     """The oracle on every test (motion → trajectories, ``scenes`` motion → their scenes) into
-    ``tally`` as method ``"oracle"``; the time per sample is the test's (drawing included) over its samples."""
-    rng = np.random.default_rng([seed, 1])
-    motions = list(tests)
-    for motion, trials in tests.items():
-        for traj, scene in zip(trials, scenes[motion]):
+    ``tally`` as method ``"oracle"``, against references of every motion of ``tests``; only the tests of
+    ``motions`` (default all). Each test draws its references from its own seed (``seed``, its motion's
+    index, its own), so a subset gives what the whole run gives on it. The time per sample is the
+    test's (drawing included) over its samples."""
+    every = list(tests)
+    for motion in every if motions is None else motions:
+        for i, (traj, scene) in enumerate(zip(tests[motion], scenes[motion])):
+            rng = np.random.default_rng([seed, 1, every.index(motion), i])
             t0 = time.perf_counter()
-            labels = oracle_labels(traj, references(motions, scene, noise, rng, n))
+            labels = oracle_labels(traj, references(every, scene, noise, rng, n))
             tally.add("oracle", Outcome(motion, labels, [(time.perf_counter() - t0) / len(labels)] * len(labels)))
 
 

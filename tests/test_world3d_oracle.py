@@ -63,3 +63,16 @@ def test_the_oracle_is_right_on_distinct_motions_from_their_start():
     test = w.demonstrate("wind_cable", scene, rng=rng)
     labels = wo.oracle_labels(test, refs)
     assert len(labels) == test.n_steps and set(labels[test.n_steps // 4:]) == {"wind_cable"}
+
+
+def test_a_subset_of_motions_gets_the_labels_the_whole_run_gives_it():
+    from benchmarks.recognition import Tally
+    motions = ["reach", "stir", "move_left"]
+    seeds = np.random.SeedSequence(4).spawn(len(motions))
+    tests = {m: w.generate(m, 3, rng=np.random.default_rng(ss))[1:] for m, ss in zip(motions, seeds)}
+    scenes = wo.test_scenes(motions, 1, tests, 4, 1.0)
+    whole, part = Tally(), Tally()
+    wo.evaluate(tests, scenes, 4, 1.0, whole, n=3)
+    wo.evaluate(tests, scenes, 4, 1.0, part, n=3, motions=["stir"])
+    assert list(part.outcomes["oracle"]) == ["stir"]
+    assert [o.labels for o in part.outcomes["oracle"]["stir"]] == [o.labels for o in whole.outcomes["oracle"]["stir"]]
