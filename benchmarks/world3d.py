@@ -191,7 +191,7 @@ def run_world3d(args: argparse.Namespace) -> Report:
     _run_split(train, tests, [m for m in methods if m != "oracle"], args.seed, args.quick, "random", n_envs, tally)
     if "oracle" in methods:
         t0 = time.perf_counter()
-        world3d_oracle.evaluate(tests, world3d_oracle.test_scenes(motions, n_train, tests, args.seed, args.noise),
+        world3d_oracle.evaluate(tests, world3d_oracle.scenes_of(motions, n_train, tests, args.seed, args.noise),
                                 args.seed, args.noise, tally)
         log(f"  oracle: tested in {time.perf_counter() - t0:.1f} s")
     setup = f"{n_train} training / {n_test} test demonstrations per motion, each in its own random scene"

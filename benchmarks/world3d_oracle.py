@@ -70,7 +70,7 @@ def with_scenes(motion: str, n: int, noise: float, rng: np.random.Generator) -> 
     return trajs, scenes
 
 
-def test_scenes(motions: Sequence[str], n_train: int, tests: dict, seed: int, noise: float) -> dict[str, list]:
+def scenes_of(motions: Sequence[str], n_train: int, tests: dict, seed: int, noise: float) -> dict[str, list]:
     """motion → the scene of each of ``tests[motion]`` (the last of ``n_train + len(tests)`` demonstrations
     seeded as ``pft bench world3d`` seeds them); ValueError if a replayed test differs from the bench's."""
     seeds = np.random.SeedSequence(seed).spawn(len(motions))
@@ -132,9 +132,10 @@ def at_25(outcomes: list[Outcome]) -> list[bool]:
 
 
 def pft_misses(train: dict, tests: dict, tally: Tally, seed: int, n_envs: int | None) -> Table:
-    """The tests the oracle gets right after 25 % of their samples and pft does not: what pft (its
-    defaults, learned from ``train`` as ``fit_pft`` learns it) takes them for there, its log-likelihood
-    margin over the truth (nats) and the matched progress of both tubes."""
+    """The tests the oracle (``tally``'s ``"oracle"`` outcomes) gets right after 25 % of their samples and
+    pft does not: what pft (its defaults, learned from ``train`` as ``fit_pft`` learns it; its decision
+    rule changes no label) takes them for there, its log-likelihood margin over the truth (nats) and the
+    matched progress of both tubes."""
     from pft import Recognizer, TaskLibrary
     lib = TaskLibrary()
     for motion, demos in train.items():
@@ -143,15 +144,14 @@ def pft_misses(train: dict, tests: dict, tally: Tally, seed: int, n_envs: int | 
                 "over the truth in nats, matched progress of both tubes)",
                 ["truth", "test", "pft label", "margin", "progress truth", "progress label"])
     for motion, trials in tests.items():
-        hits = zip(at_25(tally.outcomes["oracle"][motion]), at_25(tally.outcomes["pft"][motion]))
-        for i, (oracle_ok, pft_ok) in enumerate(hits):
-            if not oracle_ok or pft_ok:
+        for i, (traj, oracle_ok) in enumerate(zip(trials, at_25(tally.outcomes["oracle"][motion]))):
+            if not oracle_ok:
                 continue
-            traj = trials[i]
             rec = Recognizer(lib, traj.initial_state())
-            states = list(traj.states())[:_at(0.25, traj.n_steps) + 1]
-            for state in states:
+            for state in list(traj.states())[:_at(0.25, traj.n_steps) + 1]:
                 result = rec.update(state)
+            if result.best == motion:
+                continue
             ll, progress = result.loglik, result.progress
             out.add(motion, i, result.best, ll[result.best] - ll[motion], progress[motion],
                     progress.get(result.best, float("nan")))

@@ -27,14 +27,14 @@ def test_replayed_scenes_are_the_bench_s_and_a_changed_test_is_refused():
     seeds = np.random.SeedSequence(3).spawn(len(motions))
     data = {m: w.generate(m, 4, rng=np.random.default_rng(ss)) for m, ss in zip(motions, seeds)}
     tests = {m: d[2:] for m, d in data.items()}
-    scenes = wo.test_scenes(motions, 2, tests, 3, 1.0)
+    scenes = wo.scenes_of(motions, 2, tests, 3, 1.0)
     for m in motions:
         for traj, scene in zip(tests[m], scenes[m]):
             P, _ = scene.poses()
             free = [i for i, name in enumerate(w.OBJECTS) if name != "cup"]   # reach may hold the cup at the end
             np.testing.assert_array_equal(traj.P[0, 1:][free], P[free])
     with pytest.raises(ValueError, match=r"tests\['stir'\]"):
-        wo.test_scenes(motions, 2, {"reach": tests["reach"], "stir": tests["stir"][::-1]}, 3, 1.0)
+        wo.scenes_of(motions, 2, {"reach": tests["reach"], "stir": tests["stir"][::-1]}, 3, 1.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -70,7 +70,7 @@ def test_a_subset_of_motions_gets_the_labels_the_whole_run_gives_it():
     motions = ["reach", "stir", "move_left"]
     seeds = np.random.SeedSequence(4).spawn(len(motions))
     tests = {m: w.generate(m, 3, rng=np.random.default_rng(ss))[1:] for m, ss in zip(motions, seeds)}
-    scenes = wo.test_scenes(motions, 1, tests, 4, 1.0)
+    scenes = wo.scenes_of(motions, 1, tests, 4, 1.0)
     whole, part = Tally(), Tally()
     wo.evaluate(tests, scenes, 4, 1.0, whole, n=3)
     wo.evaluate(tests, scenes, 4, 1.0, part, n=3, motions=["stir"])
