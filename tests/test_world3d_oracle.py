@@ -76,3 +76,20 @@ def test_a_subset_of_motions_gets_the_labels_the_whole_run_gives_it():
     wo.evaluate(tests, scenes, 4, 1.0, part, n=3, motions=["stir"])
     assert list(part.outcomes["oracle"]) == ["stir"]
     assert [o.labels for o in part.outcomes["oracle"]["stir"]] == [o.labels for o in whole.outcomes["oracle"]["stir"]]
+
+
+def test_the_tables_beside_pft():
+    from benchmarks.recognition import Tally, build_report
+    motions = ["wind_cable", "stir"]
+    seeds = np.random.SeedSequence(6).spawn(len(motions))
+    data = {m: w.generate(m, 5, rng=np.random.default_rng(ss)) for m, ss in zip(motions, seeds)}
+    train, tests = {m: d[:3] for m, d in data.items()}, {m: d[3:] for m, d in data.items()}
+    tally = Tally()
+    wo.evaluate(tests, wo.scenes_of(motions, 3, tests, 6, 1.0), 6, 1.0, tally, n=4)
+    results = build_report("world3d", "t", ["oracle"], motions, tally).data["results"]
+    table = wo.table("world3d", ["oracle"], motions, results)
+    assert [r[0] for r in table.rows] == motions + ["total"] and len(table.columns) == 4
+    misses = wo.pft_misses(train, tests, tally, 6, 10)
+    assert misses.columns[:3] == ["truth", "test", "pft label"]
+    for truth, i, label, margin, *_ in misses.rows:
+        assert label != truth and margin >= 0.0 and wo.at_25([tally.outcomes["oracle"][truth][i]]) == [True]
