@@ -118,6 +118,34 @@ def test_render_loop_keeps_its_rate_and_does_not_catch_up_after_a_slow_frame():
     assert np.all(gaps[3:] > 0.012)
 
 
+def test_render_loop_woken_late_does_not_run_the_next_frame_at_once():
+    calls = []
+
+    class Viewer:
+        stats = LiveViewer("x", Recorder()).stats
+
+        def frame(self):
+            calls.append(time.monotonic())
+
+        def summary(self):
+            return {"render_hz": 0.0, "input_hz": 0.0, "lag_ms_p50": 0.0, "lag_ms_p95": 0.0, "lag_ms_max": 0.0}
+
+    class LateWake(threading.Event):
+        waits = 0
+
+        def wait(self, timeout=None):
+            self.waits += 1
+            if self.waits == 4:
+                time.sleep(0.019)   # the scheduler wakes the loop almost a period (20 ms) late
+            return super().wait(timeout)
+
+    stop = LateWake()
+    threading.Timer(0.3, stop.set).start()
+    render_loop(Viewer(), stop, rate_hz=50.0)
+    gaps = np.diff(calls)
+    assert len(calls) >= 5 and np.all(gaps > 0.012)
+
+
 def test_render_loop_rejects_a_bad_rate():
     from viewer.live import main
     with pytest.raises(ValueError, match="rate_hz: expected a positive rate"):

@@ -251,6 +251,9 @@ def render_loop(viewer: LiveViewer, stop: threading.Event, *, rate_hz: float = D
     viewer.stats.started = time.monotonic()
     next_frame = next_stats = time.monotonic()
     while not stop.is_set():
+        woke = time.monotonic()
+        if woke - next_frame > 0.25 * period:   # woken late: the schedule starts here, no frame follows at once
+            next_frame = woke
         try:
             viewer.frame()
         except Exception:  # a rendering bug must not kill the viewer; the next frame retries
