@@ -95,41 +95,33 @@ def test_frame_skips_bad_state_and_likelihood_payloads(caplog):
     assert viewer.stats.bad == {"state": 1, "likelihoods": 1}
 
 
+class FrameClock:
+    """A viewer for :func:`render_loop` that notes when each frame ran; ``slow`` (s) is spent in its third."""
+
+    def __init__(self, slow: float = 0.0):
+        self.stats, self.calls, self.slow = LiveViewer("x", Recorder()).stats, [], slow
+
+    def frame(self):
+        self.calls.append(time.monotonic())
+        if len(self.calls) == 3:
+            time.sleep(self.slow)
+
+    def summary(self):
+        return {"render_hz": 0.0, "input_hz": 0.0, "lag_ms_p50": 0.0, "lag_ms_p95": 0.0, "lag_ms_max": 0.0}
+
+
 def test_render_loop_keeps_its_rate_and_does_not_catch_up_after_a_slow_frame():
-    calls = []
-
-    class Slow:
-        stats = LiveViewer("x", Recorder()).stats
-
-        def frame(self):
-            calls.append(time.monotonic())
-            if len(calls) == 3:
-                time.sleep(0.1)        # five periods at 50 Hz
-
-        def summary(self):
-            return {"render_hz": 0.0, "input_hz": 0.0, "lag_ms_p50": 0.0, "lag_ms_p95": 0.0, "lag_ms_max": 0.0}
-
+    viewer = FrameClock(slow=0.1)   # five periods at 50 Hz
     stop = threading.Event()
     threading.Timer(0.5, stop.set).start()
-    render_loop(Slow(), stop, rate_hz=50.0)
-    gaps = np.diff(calls)
+    render_loop(viewer, stop, rate_hz=50.0)
+    gaps = np.diff(viewer.calls)
     # ~0.4 s of 50 Hz frames after the slow one (fewer on a loaded machine); no burst of make-up frames.
-    assert 8 <= len(calls) <= 27
+    assert 8 <= len(viewer.calls) <= 27
     assert np.all(gaps[3:] > 0.012)
 
 
 def test_render_loop_woken_late_does_not_run_the_next_frame_at_once():
-    calls = []
-
-    class Viewer:
-        stats = LiveViewer("x", Recorder()).stats
-
-        def frame(self):
-            calls.append(time.monotonic())
-
-        def summary(self):
-            return {"render_hz": 0.0, "input_hz": 0.0, "lag_ms_p50": 0.0, "lag_ms_p95": 0.0, "lag_ms_max": 0.0}
-
     class LateWake(threading.Event):
         waits = 0
 
@@ -139,11 +131,11 @@ def test_render_loop_woken_late_does_not_run_the_next_frame_at_once():
                 time.sleep(0.019)   # the scheduler wakes the loop almost a period (20 ms) late
             return super().wait(timeout)
 
-    stop = LateWake()
+    viewer, stop = FrameClock(), LateWake()
     threading.Timer(0.3, stop.set).start()
-    render_loop(Viewer(), stop, rate_hz=50.0)
-    gaps = np.diff(calls)
-    assert len(calls) >= 5 and np.all(gaps > 0.012)
+    render_loop(viewer, stop, rate_hz=50.0)
+    gaps = np.diff(viewer.calls)
+    assert len(viewer.calls) >= 5 and np.all(gaps > 0.012)
 
 
 def test_render_loop_rejects_a_bad_rate():
