@@ -65,14 +65,14 @@ def _directions(n: int) -> np.ndarray:
     return np.stack([rho * np.cos(a), rho * np.sin(a), z], axis=1)
 
 
-def room_beside(free, bulk) -> Callable[[np.ndarray], bool]:
+def room_beside(free, bulk, mean: np.ndarray | None = None) -> Callable[[np.ndarray], bool]:
     """Whether the tube leaves the effector room to pass a sphere at a centre (3,) m, judged on the scene and
     the tube alone, before any plan: at every :data:`ROOM_STRIDE`-th sample of the nominal execution ``free``
     where the bulk ``bulk`` (an :class:`pft.execute.obstacles.Effector`) is within the planner's clearance of
-    the sphere, some shift of the whole effector along one of :data:`ROOM_DIRECTIONS` directions to the tube's
-    bound clears it (none near a gripper change, where the path is pinned). Each sample is shifted on its own:
-    without this room no path inside the tube passes the sphere, whatever the planner; with it, a smooth one
-    may still not."""
+    the sphere, some shift of the whole effector from the tube's ``mean`` ``(T, 3)`` m there (``free``'s path
+    without one) along one of :data:`ROOM_DIRECTIONS` directions to the tube's bound clears it (none near a
+    gripper change, where the path is pinned). Each sample is shifted on its own: without this room no path
+    inside the tube passes the sphere, whatever the planner; with it, a smooth one may still not."""
     from pft.execute import GRIPPER, Obstacle
     from pft.execute.limits import DEFAULT_LIMITS
     from pft.execute.obstacles import clearance, pinned_samples
@@ -82,12 +82,13 @@ def room_beside(free, bulk) -> Callable[[np.ndarray], bool]:
     reach = DEFAULT_LIMITS.max_mahalanobis / np.sqrt(np.einsum("ui,kij,uj->ku", u, np.linalg.inv(free.cov[ks]), u))
     reach[pinned_samples(free.t, free.channels.get(GRIPPER))[ks]] = 0.0
     need = DEFAULT_LIMITS.clearance
+    centres = (free.p if mean is None else np.asarray(mean))[ks]
 
     def room(c: np.ndarray) -> bool:
         near = clearance(free.p[ks], (Obstacle.of(c, SPHERE_RADIUS),), (shift, radii)) < need
         if not np.any(near):
             return True
-        x = free.p[ks][near][:, None, None, :] + reach[near][:, :, None, None] * u[None, :, None, :] \
+        x = centres[near][:, None, None, :] + reach[near][:, :, None, None] * u[None, :, None, :] \
             + shift[near][:, None, :, :]
         gap = np.min(np.linalg.norm(x - c, axis=-1) - radii - SPHERE_RADIUS, axis=2)
         return bool(np.all(np.max(gap, axis=1) >= need))
@@ -224,17 +225,20 @@ def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, turn: float | No
                        np.concatenate([radii] + [r for _, r in rows[0]]))
 
 
-def _obstacle_figures(run: es.Run, scene, ex_free, tube, centre, hits: dict[str, float]) -> dict[str, Any]:
+def _obstacle_figures(run: es.Run, scene, nominal, tube, centre, hits: dict[str, float]) -> dict[str, Any]:
+    """A run's figures against the plan without the sphere ``nominal``: its end and release pose are the goal,
+    its tube's mean position at each sample what the Mahalanobis distance is taken to."""
+    from pft.execute.nominal import Nominal
     from pft.execute.obstacles import mahalanobis
-    T = min(len(run.p), len(ex_free))
-    error, goal, obj = es.outcome(run, scene, ex_free.p[-1], es.release_pose(ex_free))
+    T = min(len(run.p), len(nominal))
+    error, goal, obj = es.outcome(run, scene, nominal.p[-1], es.release_pose(nominal))
     gap = np.linalg.norm(np.vstack([run.p, run.end]) - centre, axis=1)
-    mean = ex_free.p[:T]   # from step 0, with no join and no obstacle: the tube's mean
+    mean = Nominal.of(tube).position(nominal.tube_time[:T])[0]
     arm_gap = min(hits.values())
     return {"collision_free": bool(arm_gap > SPHERE_RADIUS), "tool_clear": bool(gap.min() > SPHERE_RADIUS),
-            "success": goal and obj, "arm_clearance_m": arm_gap - SPHERE_RADIUS,
-            "hit": sorted(body for body, g in hits.items() if g <= SPHERE_RADIUS),
-            "mahalanobis": float(np.mean(mahalanobis(run.p[:T], mean, ex_free.cov[:T])))}
+            "success": goal and obj, "arm_clearance_m": arm_gap - SPHERE_RADIUS, "goal_error_m": error,
+            "object": obj, "hit": sorted(body for body, g in hits.items() if g <= SPHERE_RADIUS),
+            "mahalanobis": float(np.mean(mahalanobis(run.p[:T], mean, nominal.cov[:T])))}
 
 
 def _tracked(scene: es.Scene, p0, q0, setpoints, centre, turn: float) -> tuple[es.Run, dict[str, float]]:
@@ -250,54 +254,59 @@ def _tracked(scene: es.Scene, p0, q0, setpoints, centre, turn: float) -> tuple[e
     return run, {b: float(min(g for bb, g in zip(bodies, gap) if bb == b)) for b in set(bodies)}
 
 
-def _pft_obstacle(tube, scene: es.Scene, free, centre, bulk, turn: float) -> dict[str, Any]:
-    """pft planned around the sphere at ``centre`` with the effector's ``bulk`` (an
-    :class:`pft.execute.obstacles.Effector`), run if not refused (the arm placed within ``turn`` rad)."""
-    from pft.execute import Obstacle, plan_execution
-    ex = plan_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)], effector=bulk)
+def _pft_obstacle(entry, scene: es.Scene, nominal, centre, bulk, turn: float) -> dict[str, Any]:
+    """pft planned around the sphere at ``centre`` as the executor plans (the goal, a grasp bent onto its object:
+    :func:`execution_scene.plan_for`) with the effector's ``bulk`` (an :class:`pft.execute.obstacles.Effector`),
+    run if not refused (the arm placed within ``turn`` rad); judged against ``nominal``, the plan without it."""
+    from pft.execute import Obstacle
+    tube, ex = es.plan_for(entry, scene, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)], effector=bulk)
     if not ex.report.collision_free:
         return {"collision_free": False, "tool_clear": False, "success": False, "arm_clearance_m": float("nan"),
-                "hit": [], "mahalanobis": float("nan"), "refused": True, "planned_clearance_m": ex.report.min_clearance}
+                "goal_error_m": float("nan"), "object": False, "hit": [], "mahalanobis": float("nan"),
+                "refused": True, "planned_clearance_m": ex.report.min_clearance}
     run, hits = _tracked(scene, ex.p[0], ex.q[0], ex.setpoints(), centre, turn)
-    return {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
+    return {**_obstacle_figures(run, scene, nominal, tube, centre, hits), "refused": False,
+            "planned_clearance_m": ex.report.min_clearance}
 
 
 def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
     """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one).
 
-    ``pft`` plans with the effector's bulk ``effector`` (:func:`wam_effector`, turned with the planned
-    orientation) and the forearm at IK configurations along the nominal path (:func:`arm_effector`),
+    The nominal path is the plan pft runs there without the sphere (:func:`execution_scene.plan_for`, as the
+    tasks part). ``pft`` plans with the effector's bulk ``effector`` (:func:`wam_effector`, turned with the
+    planned orientation) and the forearm at IK configurations along the nominal path (:func:`arm_effector`),
     ``pft_tool`` with the tool point alone, the hand and the tool point grown by :data:`TRACKING_ALLOWANCE`
     (the forearm, nearer the shoulder, is planned with the planner's clearance alone); the DMP's
-    coupling term is given the sphere's centre, the point obstacle it is documented for."""
-    from pft.execute import plan_execution, tube_for
+    coupling term is given the sphere's centre, the point obstacle it is documented for, and its goal the
+    nominal path's end."""
+    from pft.execute.nominal import Nominal
     from pft.execute.obstacles import Effector
-    tube = tube_for(entry, scene.initial)
-    free = plan_execution(tube, rate_hz=es.RATE)
+    tube, nominal = es.plan_for(entry, scene)
     turn = es.turn_tolerance(tube, 0)
-    es.check_reachable(free.p[-1], free.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
+    es.check_reachable(nominal.p[-1], nominal.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
     offsets, radii = effector
-    fixed = clear_of_the_fixed_poses(free, effector)
-    if _sphere_on_path(free.p, np.random.default_rng(scene.seed), fixed) is None:   # no place, before the IK's cost
+    fixed = clear_of_the_fixed_poses(nominal, effector)
+    if _sphere_on_path(nominal.p, np.random.default_rng(scene.seed), fixed) is None:   # no place, before the IK's cost
         return None
-    bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), free, turn)
-    room = room_beside(free, bulk)
-    centre = _sphere_on_path(free.p, rng, lambda c: fixed(c) and room(c))
+    bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), nominal, turn)
+    room = room_beside(nominal, bulk, Nominal.of(tube).position(nominal.tube_time)[0])
+    centre = _sphere_on_path(nominal.p, rng, lambda c: fixed(c) and room(c))
     if centre is None:
         return None
-    out = {"pft": _pft_obstacle(tube, scene, free, centre, bulk, turn),
-           "pft_tool": _pft_obstacle(tube, scene, free, centre, Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]),
-                                     turn)}
-    return {**out, "dmp": _dmp_obstacle(tube, scene, free, centre, turn)}
+    out = {"pft": _pft_obstacle(entry, scene, nominal, centre, bulk, turn),
+           "pft_tool": _pft_obstacle(entry, scene, nominal, centre,
+                                     Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]), turn)}
+    return {**out, "dmp": _dmp_obstacle(tube, scene, nominal, centre, turn), "centre": centre.tolist()}
 
 
-def _dmp_obstacle(tube, scene: es.Scene, free, centre, turn: float) -> dict[str, Any]:
-    """movement_primitives' DMP with its coupling term on the sphere at ``centre``, run with ``free``'s
-    orientation, gripper and stiffness."""
+def _dmp_obstacle(tube, scene: es.Scene, nominal, centre, turn: float) -> dict[str, Any]:
+    """movement_primitives' DMP with its coupling term on the sphere at ``centre`` and its goal ``nominal``'s end,
+    run with ``nominal``'s orientation, gripper and stiffness."""
     from pft.baselines.dmp import dmp_execution
     from pft.execute import Obstacle
-    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)])
-    T = min(len(dmp.p), len(free))
-    setpoints = [{**free.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()} for i in range(T)]
-    run, hits = _tracked(scene, dmp.p[0], free.q[0], setpoints, centre, turn)
-    return {**_obstacle_figures(run, scene, free, tube, centre, hits), "refused": False}
+    dmp = dmp_execution(tube, rate_hz=es.RATE, obstacles=[Obstacle.of(centre, SPHERE_RADIUS)], goal=nominal.p[-1])
+    T = min(len(dmp.p), len(nominal))
+    setpoints = [{**nominal.setpoint(i), "p": dmp.p[i].tolist(), "velocity": dmp.velocity[i].tolist()}
+                 for i in range(T)]
+    run, hits = _tracked(scene, dmp.p[0], nominal.q[0], setpoints, centre, turn)
+    return {**_obstacle_figures(run, scene, nominal, tube, centre, hits), "refused": False}

@@ -155,15 +155,16 @@ def clear_of_limits(ik, p: np.ndarray, q: np.ndarray, iterations: int = 200) -> 
     return out if on_pose and margin(out) > margin(j) else j
 
 
-def plan_for(entry, scene: Scene):
+def plan_for(entry, scene: Scene, **options):
     """``(tube, execution)`` that ``pft bench execution`` runs in ``scene`` from step 0: the executor's tube
-    (:func:`pft.execute.tube_for`), drawn onto its learned end, a grasp bent onto the scene's object."""
+    (:func:`pft.execute.tube_for`), drawn onto its learned end, a grasp bent onto the scene's object.
+    ``options``: more of ``plan_execution``'s (e.g. ``obstacles`` and ``effector``), given to both plans."""
     from pft.execute import end_target, plan_execution, tube_for
     from pft.execute.grasp import grasp_target
     tube = tube_for(entry, scene.initial)
     goal = end_target(entry, scene.initial)
-    ex = plan_execution(tube, rate_hz=RATE, goal=goal)
-    return tube, plan_execution(tube, rate_hz=RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal)
+    ex = plan_execution(tube, rate_hz=RATE, goal=goal, **options)
+    return tube, plan_execution(tube, rate_hz=RATE, grasp_at=grasp_target(ex, scene.initial), goal=goal, **options)
 
 
 def check_reachable(p: np.ndarray, q: np.ndarray, turn: float | None = None) -> None:

@@ -71,3 +71,53 @@ def test_execution_is_stiffer_where_its_tube_is_narrower():
     assert k[narrow] / k[wide] == pytest.approx(min(width[wide] / width[narrow],
                                                    LIMITS.k_max / LIMITS.k_min), rel=0.15)
     assert np.all(ex.rotational_stiffness >= LIMITS.kr_min) and np.all(ex.rotational_stiffness <= LIMITS.kr_max)
+
+
+def test_a_small_gap_to_an_obstacle_adds_its_precision_to_the_tubes():
+    from pft.execute.compliance import clearance_covariance
+    cov = np.tile(0.1 ** 2 * np.eye(3), (4, 1, 1))            # a wide tube: k_min alone
+    gap = np.array([np.inf, 0.09, 0.03, 0.001])               # none, far, near, below the floor
+    out = clearance_covariance(cov, gap, LIMITS)
+    sigma = np.sqrt(np.linalg.eigvalsh(out))
+    expect = 1.0 / np.sqrt(1.0 / 0.1 ** 2 + (LIMITS.max_mahalanobis / np.maximum(gap, LIMITS.clearance)) ** 2)
+    assert np.allclose(sigma, expect[:, None])
+    k = np.linalg.eigvalsh(translational_stiffness(out, LIMITS))[:, 0]
+    assert k[0] == pytest.approx(LIMITS.k_min) and k[0] < k[1] < k[2] and k[3] == pytest.approx(LIMITS.k_max)
+
+
+def test_the_gap_a_close_pass_asks_for_holds_either_side_of_it():
+    from pft.execute.compliance import CLEARANCE_HOLD, held_gap
+    rate = 100.0
+    gap = np.full(301, 0.2)
+    gap[150] = 0.02
+    held = held_gap(gap, rate)
+    half = int(round(CLEARANCE_HOLD * rate))
+    assert np.all(held[150 - half:150 + half + 1] == 0.02)
+    assert np.all(held[:150 - half] == 0.2) and np.all(held[150 + half + 1:] == 0.2)
+
+
+def test_a_close_pass_raises_the_rotational_stiffness_by_the_bulks_reach():
+    from pft.execute.compliance import clearance_rotational_stiffness
+    kr = np.full((3, 3), LIMITS.kr_min)
+    gap = np.array([np.inf, 0.1, 0.01])
+    out = clearance_rotational_stiffness(kr, gap, 0.1, LIMITS)
+    need = LIMITS.kr_max * SIGMA_STIFF_ROTATION * LIMITS.max_mahalanobis * 0.1 / 0.1
+    assert np.allclose(out[0], LIMITS.kr_min) and np.allclose(out[1], need) and np.allclose(out[2], LIMITS.kr_max)
+    assert np.array_equal(clearance_rotational_stiffness(kr, gap, 0.0, LIMITS), kr)   # the point alone cannot turn
+
+
+def test_the_arm_is_stiff_where_it_passes_an_obstacle_and_as_compliant_as_the_tube_away_from_it():
+    from pft.execute import Obstacle
+    from pft.execute.compliance import CLEARANCE_HOLD
+    ball = tube("ball_to_bin")
+    free = plan_execution(ball, rate_hz=100.0)
+    k = int(np.argmax(np.linalg.eigvalsh(free.cov)[:, 0]))     # where the tube is widest
+    sphere = Obstacle.of(free.p[k] + [0.0, 0.0, 0.08], 0.02)
+    ex = plan_execution(ball, rate_hz=100.0, obstacles=[sphere])
+    stiff, plain = np.linalg.eigvalsh(ex.stiffness)[:, 0], np.linalg.eigvalsh(free.stiffness)[:, 0]
+    assert stiff[k] > 1.5 * plain[k] and np.all(stiff >= plain - 1e-6)
+    gap = sphere.distance(ex.p)[0]
+    far = np.flatnonzero(gap > 0.3)
+    assert len(far) and np.all(stiff[far] <= 1.15 * plain[far])   # a gap of 30 cm asks for little
+    assert np.all(ex.rotational_stiffness >= free.rotational_stiffness - 1e-9)
+    assert CLEARANCE_HOLD > 0

@@ -41,3 +41,13 @@ def test_bad_arguments_are_named(ball):
         dmp_execution(ball, rate_hz=-1.0)
     with pytest.raises(ValueError, match="n_weights"):
         dmp_execution(ball, rate_hz=RATE, n_weights=1)
+
+
+def test_the_dmp_ends_on_the_goal_it_is_given(ball):
+    plain = dmp_execution(ball, rate_hz=RATE)
+    goal = plain.p[-1] + [0.03, -0.02, 0.01]
+    moved = dmp_execution(ball, rate_hz=RATE, goal=goal)
+    assert np.linalg.norm(moved.p[-1] - goal) < 0.005
+    assert np.linalg.norm(moved.p[0] - plain.p[0]) < 1e-9
+    with pytest.raises(ValueError, match="goal"):
+        dmp_execution(ball, rate_hz=RATE, goal=[0.0, np.nan, 0.0])

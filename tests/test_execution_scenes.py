@@ -88,3 +88,16 @@ def test_a_sphere_the_bulk_cannot_get_around_inside_the_tube_has_no_room(free):
     hand = Effector.of(np.zeros((1, 3)), [0.5])      # far wider than the tube
     assert not room_beside(free, hand)(c)
     assert room_beside(free, hand)(c + [0.0, 0.0, 5.0])   # nowhere near the path: nothing to pass
+
+
+def test_the_room_is_measured_from_the_tubes_mean_not_from_a_path_bent_off_it(free):
+    point = Effector.of(np.zeros((1, 3)), [0.0])
+    c = _centre_away_from_the_gripper(free)                  # on the tube's mean
+    sigma = 0.02 / 3.0                                       # the bound 2 cm away: short of radius + clearance
+    tube_ = dataclasses.replace(free, cov=np.tile(sigma ** 2 * np.eye(3), (len(free), 1, 1)))
+    k = int(np.argmin(np.linalg.norm(free.p - c, axis=1)))
+    across = np.cross(free.velocity[k], [0.0, 0.0, 1.0] if abs(free.velocity[k][2]) < 0.9 * np.linalg.norm(
+        free.velocity[k]) else [1.0, 0.0, 0.0])
+    bent = dataclasses.replace(tube_, p=free.p + (SPHERE_RADIUS + 0.005) * across / np.linalg.norm(across))  # 5 mm off it
+    assert room_beside(bent, point)(c)                # shifts from the bent path would clear it
+    assert not room_beside(bent, point, free.p)(c)    # no shift inside the tube's bound does

@@ -52,9 +52,11 @@ class _Coupling:
 
 
 def dmp_execution(tube: FlowTube, *, rate_hz: float, obstacles: Sequence[Obstacle] = (),
-                  n_weights: int = N_WEIGHTS, gamma: float = GAMMA, beta: float = BETA) -> DMPPath:
-    """The DMP of ``tube``'s mean, rolled out at ``rate_hz`` from its first to its last position with a
-    coupling term per obstacle. Raises ValueError on a bad rate or weight count."""
+                  n_weights: int = N_WEIGHTS, gamma: float = GAMMA, beta: float = BETA,
+                  goal: np.ndarray | None = None) -> DMPPath:
+    """The DMP of ``tube``'s mean, rolled out at ``rate_hz`` from its first position to ``goal (3,)`` m (the
+    DMP's goal; the mean's last position without one) with a coupling term per obstacle. Raises ValueError
+    on a bad rate, weight count or goal."""
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz: expected a finite positive rate in Hz, got {rate_hz!r}")
     if int(n_weights) != n_weights or n_weights < 2:
@@ -64,7 +66,10 @@ def dmp_execution(tube: FlowTube, *, rate_hz: float, obstacles: Sequence[Obstacl
     Y = nominal.position(T)[0]
     dmp = DMP(n_dims=3, execution_time=nominal.duration, dt=1.0 / rate_hz, n_weights_per_dim=int(n_weights))
     dmp.imitate(T, Y)
-    dmp.configure(start_y=Y[0], goal_y=Y[-1])
+    end = Y[-1] if goal is None else np.asarray(goal, float)
+    if end.shape != (3,) or not np.all(np.isfinite(end)):
+        raise ValueError(f"goal: expected a finite position (3,) m, got {np.shape(goal)}")
+    dmp.configure(start_y=Y[0], goal_y=end)
     coupling = _Coupling([ob.center for ob in obstacles], gamma, beta) if obstacles else None
     t, p = dmp.open_loop(coupling_term=coupling)
     return DMPPath(np.asarray(t), np.asarray(p), np.gradient(np.asarray(p), np.asarray(t), axis=0))

@@ -22,11 +22,30 @@ deflection under a push is ``K⁻¹ F``, whose norm is ``‖F‖ √(uᵀ Σ u) 
 push along ``u``: in proportion to the tube's width along the push wherever K is not clipped.
 On an arm, the joints' Coulomb friction holds back part of the push, by a share that depends on
 the posture, so a ratio of deflections there falls somewhat short of the ratio of widths.
+
+Near an obstacle
+----------------
+Where the path passes an obstacle with a gap ``g`` (m, the effector's clearance there), the arm must
+stay within ``g`` of it at the tube's bound ``M`` (``limits.max_mahalanobis``) standard deviations,
+whatever the tube's width: the gap's information is added to the tube's, as the goal's is
+(:mod:`pft.execute.goal`), and the stiffness is computed from (:func:`clearance_covariance`)
+
+    Σ_g = (Σ⁻¹ + (M / g)² I)⁻¹
+
+with ``g`` floored at ``limits.clearance`` and, at each sample, the smallest gap within
+:data:`CLEARANCE_HOLD` before or after it (:func:`held_gap`): an impedance controller that was
+compliant until the closest pass would still carry the error it built up there. Far from every
+obstacle ``(M / g)²`` vanishes and the compliance is the tube's. A turn of the effector by θ moves its bulk by at most ``L θ`` (``L`` its
+farthest point from the reference point), so the rotational stiffness is at least the law's for the
+spread ``g / (M L)`` (:func:`clearance_rotational_stiffness`). Being stiff only where the gap is
+small keeps the arm compliant elsewhere, and the impedance controller's lag small where it could
+bring the arm into the obstacle.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 
 from ..geometry import left_matrix, qinv
 from ..tube import FlowTube, layout
@@ -34,6 +53,7 @@ from .limits import ExecutionLimits
 
 SIGMA_STIFF = 0.005          # m, the positional spread that earns k_max
 SIGMA_STIFF_ROTATION = 0.05  # rad, the angular spread that earns kr_max
+CLEARANCE_HOLD = 0.5         # s either side of a close pass the stiffness it asks for holds
 
 
 def translational_stiffness(cov: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
@@ -72,3 +92,28 @@ def step_stiffness(tube: FlowTube, step: int, limits: ExecutionLimits) -> tuple[
     q0 = layout(3, tube.has_velocity, False)[1]
     spread = angular_spread(tube.orientations[step:step + 1], tube.cov[step:step + 1, q0:q0 + 4, q0:q0 + 4])
     return K, rotational_stiffness(spread, 1, limits)[0]
+
+
+def clearance_covariance(cov: np.ndarray, gap: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
+    """``(Σ⁻¹ + (M / g)² I)⁻¹ (T, 3, 3)`` m² (module docstring) from position covariances ``cov (T, 3, 3)`` m²
+    and the effector's gaps to the nearest obstacle ``gap (T,)`` m (inf where there is none)."""
+    info = (limits.max_mahalanobis / np.maximum(np.asarray(gap, float), limits.clearance)) ** 2
+    out = np.linalg.inv(np.linalg.inv(cov) + info[:, None, None] * np.eye(3))
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+def clearance_rotational_stiffness(kr: np.ndarray, gap: np.ndarray, reach: float,
+                                   limits: ExecutionLimits) -> np.ndarray:
+    """Rotational stiffness ``(T, 3)`` N·m/rad: ``kr (T, 3)`` raised to at least the law's for the angular spread
+    ``g / (M L)`` at gaps ``gap (T,)`` m, ``L = reach`` m the bulk's farthest point from the reference point."""
+    g = np.maximum(np.asarray(gap, float), limits.clearance)
+    need = np.clip(limits.kr_max * SIGMA_STIFF_ROTATION * limits.max_mahalanobis * reach / g,
+                   limits.kr_min, limits.kr_max)
+    return np.maximum(kr, need[:, None]) if reach > 0 else kr
+
+
+def held_gap(gap: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Per sample ``(T,)`` m the smallest of the gaps ``gap (T,)`` m within :data:`CLEARANCE_HOLD` s of it, for
+    samples ``1 / rate_hz`` s apart."""
+    half = int(round(CLEARANCE_HOLD * rate_hz))
+    return minimum_filter1d(np.asarray(gap, float), size=2 * half + 1, mode="nearest")

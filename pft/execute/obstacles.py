@@ -27,7 +27,7 @@ short of the clearance it is solved again from the other starts of :data:`STARTS
 clears the obstacles by more at the controller's rate (then the cheaper) is kept. An obstacle that covers the start, the goal or
 the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
-leaves the tube, and :func:`feasibility` reports whether it still collides (the caller must not run it
+leaves the tube, and the plan's report says whether it still collides (the caller must not run it
 then). The planned orientation is not changed.
 """
 
@@ -197,15 +197,6 @@ def mahalanobis(p: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Mahalanobis distances ``(T,)`` of positions ``p (T, 3)`` to the tube ``mean (T, 3)``, ``cov (T, 3, 3)``."""
     e = p - mean
     return np.sqrt(np.maximum(np.einsum("ti,ti->t", e, np.linalg.solve(cov, e[..., None])[..., 0]), 0.0))
-
-
-def feasibility(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-                obstacles: tuple[Obstacle, ...], bulk: tuple[np.ndarray, np.ndarray] | None = None
-                ) -> tuple[float, float]:
-    """(smallest clearance m of the effector, :func:`clearance`; largest Mahalanobis distance to the tube over
-    the samples ``after (T,)`` bool)."""
-    m = mahalanobis(p[after], mean[after], cov[after]) if np.any(after) else np.zeros(1)
-    return float(np.min(clearance(p, obstacles, bulk))), float(np.max(m))
 
 
 def _smoothness_bands(K: int, w_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

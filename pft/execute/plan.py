@@ -14,8 +14,8 @@ stays under the tube's own peak speed ``v_peak`` over the rest of the motion (at
 ``MIN_JOIN_SPEED``). The orientation error's rotation vector decays by the minimum-jerk
 ``1 − h₀(u)`` the same way. A grasp in mid-motion bends the path onto the object
 (:mod:`pft.execute.grasp`), and the end onto the task's end target (:mod:`pft.execute.goal`).
-Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the stiffness follows the tube
-(:mod:`pft.execute.compliance`).
+Obstacles then bend the path (:mod:`pft.execute.obstacles`) and the stiffness follows the tube,
+raised where the effector passes an obstacle closely (:mod:`pft.execute.compliance`).
 A gripper change the tube makes during the join waits for its end (the hand grasps and lets go on the tube).
 """
 
@@ -37,7 +37,8 @@ from .goal import bend_to_goal, goal_covariance, goal_start, goal_weight
 from .grasp import bend_to_grasp, grasp_mahalanobis
 from .limits import DEFAULT_LIMITS, ExecutionLimits
 from .nominal import Nominal
-from .obstacles import Effector, Obstacle, avoid, feasibility, pinned_samples
+from .obstacles import Effector, Obstacle, avoid, mahalanobis, pinned_samples
+from .obstacles import clearance as clearance_of
 
 MIN_JOIN_SPEED = 0.05   # m/s, the slowest a join may close its gap at (tubes that barely move)
 
@@ -168,15 +169,20 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
         arriving = goal_weight(t, float(t[-1]), float(t[-1]) - limits.blend_time)[0]
         stiffness_cov = goal_covariance(cov, goal_cov, arriving)
     after = t >= H
-    p, v, avoided, clearance, mahalanobis = _around(tuple(obstacles), effector, t, p, v, q, steps, mean, cov, after,
-                                                   channels.get(GRIPPER), limits)
+    p, v, avoided, gaps, mahalanobis = _around(tuple(obstacles), effector, t, p, v, q, steps, mean, cov, after,
+                                              channels.get(GRIPPER), limits)
+    clearance = float(np.min(gaps))
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
                     grasp_mahalanobis=grasp)
+    kr = nominal.between(_rotational_stiffness(nominal, limits), tau)
+    if obstacles:   # stiff where the gap to an obstacle is small (compliance's "near an obstacle")
+        near = compliance.held_gap(gaps, rate_hz)
+        stiffness_cov = compliance.clearance_covariance(stiffness_cov, near, limits)
+        kr = compliance.clearance_rotational_stiffness(kr, near, _reach(effector), limits)
     return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
                      stiffness=compliance.translational_stiffness(stiffness_cov, limits),
-                     rotational_stiffness=nominal.between(_rotational_stiffness(nominal, limits), tau),
-                     tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
+                     rotational_stiffness=kr, tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
 
 
 def _grip_after_join(channels: dict[str, np.ndarray], t: np.ndarray, H: float) -> dict[str, np.ndarray]:
@@ -192,16 +198,26 @@ def _grip_after_join(channels: dict[str, np.ndarray], t: np.ndarray, H: float) -
 
 def _around(obstacles: tuple[Obstacle, ...], effector: Any, t: np.ndarray, p: np.ndarray, v: np.ndarray,
             q: np.ndarray, steps: np.ndarray, mean: np.ndarray, cov: np.ndarray, after: np.ndarray,
-            grip: np.ndarray | None, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray, bool, float, float]:
+            grip: np.ndarray | None, limits: ExecutionLimits
+            ) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray, float]:
     """The path ``p, v`` bent around ``obstacles`` with the ``effector``'s bulk (:mod:`pft.execute.obstacles`),
-    whether it was, and its clearance m and largest Mahalanobis distance after the join (:func:`feasibility`)."""
+    whether it was, the bulk's clearance ``(T,)`` m per sample (inf without obstacles) and the largest
+    Mahalanobis distance after the join."""
     if effector is not None and not isinstance(effector, Effector):
         raise TypeError(f"effector: expected a pft.execute.obstacles.Effector, got {type(effector).__name__}")
     bulk = None if effector is None else effector.at(q, steps)
     avoided = False
     if obstacles:
         p, v, avoided = avoid(t, p, v, mean, cov, after, obstacles, limits, bulk, pinned_samples(t, grip))
-    return (p, v, avoided) + feasibility(p, mean, cov, after, obstacles, bulk)
+    m = mahalanobis(p[after], mean[after], cov[after]) if np.any(after) else np.zeros(1)
+    return p, v, avoided, clearance_of(p, obstacles, bulk), float(np.max(m))
+
+
+def _reach(effector: Effector | None) -> float:
+    """The farthest point (m) of ``effector``'s bulk from its reference point (0 for the point alone)."""
+    if effector is None:
+        return 0.0
+    return float(np.max(np.linalg.norm(effector.offsets, axis=-1) + effector.radii))
 
 
 def _rotational_stiffness(nominal: Nominal, limits: ExecutionLimits) -> np.ndarray:
