@@ -25,20 +25,21 @@ the posture, so a ratio of deflections there falls somewhat short of the ratio o
 
 Near an obstacle
 ----------------
-Where the path passes an obstacle with a gap ``g`` (m, the effector's clearance there), the arm must
-stay within ``g`` of it at the tube's bound ``M`` (``limits.max_mahalanobis``) standard deviations,
-whatever the tube's width: the gap's information is added to the tube's, as the goal's is
-(:mod:`pft.execute.goal`), and the stiffness is computed from (:func:`clearance_covariance`)
+Where the path passes an obstacle with a gap ``g`` (m, the effector's clearance there), the arm's
+error must stay within ``g`` at the tube's bound ``M`` (``limits.max_mahalanobis``) standard
+deviations, whatever the tube's width: the gap's information is added to the tube's, as the goal's
+is (:mod:`pft.execute.goal`), and the stiffness is computed from (:func:`clearance_covariance`)
 
     Σ_g = (Σ⁻¹ + (M / g)² I)⁻¹
 
 with ``g`` floored at ``limits.clearance`` and, at each sample, the smallest gap within
 :data:`CLEARANCE_HOLD` before or after it (:func:`held_gap`): an impedance controller that was
 compliant until the closest pass would still carry the error it built up there. Far from every
-obstacle ``(M / g)²`` vanishes and the compliance is the tube's. A turn of the effector by θ moves its bulk by at most ``L θ`` (``L`` its
-farthest point from the reference point), so the rotational stiffness is at least the law's for the
-spread ``g / (M L)`` (:func:`clearance_rotational_stiffness`). Being stiff only where the gap is
-small keeps the arm compliant elsewhere, and the impedance controller's lag small where it could
+obstacle ``(M / g)²`` vanishes and the compliance is the tube's. A turn of the effector by θ
+moves its bulk by at most ``L θ`` (``L`` its farthest point from the reference point), so the
+rotational stiffness is at least the law's for the spread ``g / (M L)``
+(:func:`clearance_rotational_stiffness`). Being stiff only where the gap is small keeps the arm
+compliant elsewhere, and the impedance controller's lag small where it could
 bring the arm into the obstacle.
 """
 
