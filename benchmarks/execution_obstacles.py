@@ -7,6 +7,7 @@ wrist and the forearm (links 4-7) as spheres (:func:`arm_effector`)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -269,18 +270,25 @@ def _pft_obstacle(entry, scene: es.Scene, nominal, centre, bulk, turn: float) ->
             "planned_clearance_m": ex.report.min_clearance}
 
 
-def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
-    """pft and the DMP around one sphere on the nominal path of ``scene`` (None: no place for one).
+@dataclass(frozen=True, eq=False)
+class Placed:
+    """A sphere trial's scene: ``tube``, ``nominal`` (the plan pft runs there without the sphere,
+    :func:`execution_scene.plan_for`, as the tasks part), the arm's placement tolerance ``turn`` rad, the bulk
+    pft plans with (``bulk``, an :class:`pft.execute.obstacles.Effector`) and the sphere's ``centre (3,)`` m."""
 
-    The nominal path is the plan pft runs there without the sphere (:func:`execution_scene.plan_for`, as the
-    tasks part). ``pft`` plans with the effector's bulk ``effector`` (:func:`wam_effector`, turned with the
-    planned orientation) and the forearm at IK configurations along the nominal path (:func:`arm_effector`),
-    ``pft_tool`` with the tool point alone, the hand and the tool point grown by :data:`TRACKING_ALLOWANCE`
-    (the forearm, nearer the shoulder, is planned with the planner's clearance alone); the DMP's
-    coupling term is given the sphere's centre, the point obstacle it is documented for, and its goal the
-    nominal path's end."""
+    tube: Any
+    nominal: Any
+    turn: float
+    bulk: Any
+    centre: np.ndarray
+
+
+def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> Placed | None:
+    """The sphere on the nominal path of ``scene`` (module docstring; None: no place for one), with the bulk pft
+    plans with: the effector's ``effector`` (:func:`wam_effector`, turned with the planned orientation) grown
+    by :data:`TRACKING_ALLOWANCE` and the forearm at IK configurations along the nominal path
+    (:func:`arm_effector`; nearer the shoulder, planned with the planner's clearance alone)."""
     from pft.execute.nominal import Nominal
-    from pft.execute.obstacles import Effector
     tube, nominal = es.plan_for(entry, scene)
     turn = es.turn_tolerance(tube, 0)
     es.check_reachable(nominal.p[-1], nominal.q[-1], es.turn_tolerance(tube, tube.n_steps - 1))
@@ -291,12 +299,44 @@ def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), nominal, turn)
     room = room_beside(nominal, bulk, Nominal.of(tube).position(nominal.tube_time)[0])
     centre = _sphere_on_path(nominal.p, rng, lambda c: fixed(c) and room(c))
-    if centre is None:
+    return None if centre is None else Placed(tube, nominal, turn, bulk, centre)
+
+
+def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
+    """pft and the DMP around one sphere on the nominal path of ``scene`` (:func:`place_sphere`; None: no place
+    for one). ``pft`` plans with the bulk :func:`place_sphere` gives, ``pft_tool`` with the tool point alone
+    grown by :data:`TRACKING_ALLOWANCE`; the DMP's coupling term is given the sphere's centre, the point obstacle
+    it is documented for, and its goal the nominal path's end."""
+    from pft.execute.obstacles import Effector
+    placed = place_sphere(entry, scene, rng, effector)
+    if placed is None:
         return None
-    out = {"pft": _pft_obstacle(entry, scene, nominal, centre, bulk, turn),
+    nominal, centre, turn = placed.nominal, placed.centre, placed.turn
+    out = {"pft": _pft_obstacle(entry, scene, nominal, centre, placed.bulk, turn),
            "pft_tool": _pft_obstacle(entry, scene, nominal, centre,
                                      Effector.of(np.zeros((1, 3)), [TRACKING_ALLOWANCE]), turn)}
-    return {**out, "dmp": _dmp_obstacle(tube, scene, nominal, centre, turn), "centre": centre.tolist()}
+    return {**out, "dmp": _dmp_obstacle(placed.tube, scene, nominal, centre, turn), "centre": centre.tolist()}
+
+
+def clearance_loss(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
+    """What :data:`TRACKING_ALLOWANCE` must cover, on one scene: pft planned around the sphere as
+    :func:`run_obstacle` plans it and run in the physics even if refused; ``planned_m``, the smallest clearance
+    of the arm's bulk as modelled (not grown) along the plan, ``simulated_m``, the simulated arm's (the settling
+    included), and ``loss_m`` the first less the second (None: no place for a sphere)."""
+    from pft.execute import Obstacle
+    from pft.execute.obstacles import clearance
+    placed = place_sphere(entry, scene, rng, effector)
+    if placed is None:
+        return None
+    sphere = Obstacle.of(placed.centre, SPHERE_RADIUS)
+    _, ex = es.plan_for(entry, scene, obstacles=[sphere], effector=placed.bulk)
+    bare = arm_effector(effector, placed.nominal, placed.turn)
+    planned = float(np.min(clearance(ex.p, (sphere,), bare.at(ex.q, ex.tube_step))))
+    run, hits = _tracked(scene, ex.p[0], ex.q[0], ex.setpoints(), placed.centre, placed.turn)
+    simulated = min(hits.values()) - SPHERE_RADIUS
+    return {"task": scene.motion, "seed": scene.seed, "refused": not ex.report.collision_free,
+            "planned_m": planned, "simulated_m": simulated, "loss_m": planned - simulated,
+            "closest": min(hits, key=hits.get)}
 
 
 def _dmp_obstacle(tube, scene: es.Scene, nominal, centre, turn: float) -> dict[str, Any]:
@@ -310,3 +350,38 @@ def _dmp_obstacle(tube, scene: es.Scene, nominal, centre, turn: float) -> dict[s
                  for i in range(T)]
     run, hits = _tracked(scene, dmp.p[0], nominal.q[0], setpoints, centre, turn)
     return {**_obstacle_figures(run, scene, nominal, tube, centre, hits), "refused": False}
+
+
+CALIBRATION_SEED = 950_000   # the allowance's scenes: past every block ``pft bench execution`` draws from
+
+
+def calibrate(n: int, seed: int = 0) -> list[dict[str, Any]]:
+    """:func:`clearance_loss` on ``n`` sphere scenes drawn from :data:`CALIBRATION_SEED` as the bench's obstacle
+    part draws its own (going round the tasks, up to ``SPHERE_SCENES`` scenes a trial), none a test scene."""
+    from benchmarks import execution as bench
+    from benchmarks.execution_reach import SceneDraw
+    from drivers.wam.ik import IKError
+    from pft.datasets.world3d import MOTIONS
+    lib, effector = bench.learn(MOTIONS, seed, False), wam_effector()
+    rng, draw, rows = np.random.default_rng(seed + 2), SceneDraw(CALIBRATION_SEED), []
+    for j in range(n):
+        for _ in range(bench.SPHERE_SCENES):
+            scene = draw.scene(MOTIONS[j % len(MOTIONS)])
+            try:
+                row = clearance_loss(lib[scene.motion], scene, rng, effector)
+            except IKError as exc:   # as the bench: counted out, the next scene drawn
+                print(f"unreachable: {scene.motion} seed {scene.seed}: {exc}", flush=True)
+                continue
+            if row is not None:
+                print(row, flush=True)
+                rows.append(row)
+                break
+    return rows
+
+
+if __name__ == "__main__":   # python -m benchmarks.execution_obstacles N: the allowance's calibration on N trials
+    import sys
+    found = calibrate(int(sys.argv[1]) if len(sys.argv) > 1 else 50)
+    loss = [r["loss_m"] for r in found]
+    print(f"{len(found)} scenes: loss of clearance, planned to simulated, max {max(loss):.4f} m, "
+          f"median {float(np.median(loss)):.4f} m; {sum(r['simulated_m'] <= 0 for r in found)} touched the sphere")

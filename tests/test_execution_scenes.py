@@ -101,3 +101,10 @@ def test_the_room_is_measured_from_the_tubes_mean_not_from_a_path_bent_off_it(fr
     bent = dataclasses.replace(tube_, p=free.p + (SPHERE_RADIUS + 0.005) * across / np.linalg.norm(across))  # 5 mm off it
     assert room_beside(bent, point)(c)                # shifts from the bent path would clear it
     assert not room_beside(bent, point, free.p)(c)    # no shift inside the tube's bound does
+
+
+def test_the_allowances_calibration_draws_no_scene_of_the_bench():
+    from benchmarks.execution_obstacles import CALIBRATION_SEED
+    from benchmarks.execution_reach import SEED_BLOCK
+    parts = [bench.TEST_SEED + k * SEED_BLOCK for k in range(5)]   # tasks, from_partial, obstacles, compliance, latency
+    assert all(CALIBRATION_SEED >= first + SEED_BLOCK or CALIBRATION_SEED + SEED_BLOCK <= first for first in parts)
