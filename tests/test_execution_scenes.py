@@ -108,3 +108,18 @@ def test_the_allowances_calibration_draws_no_scene_of_the_bench():
     from benchmarks.execution_reach import SEED_BLOCK
     parts = [bench.TEST_SEED + k * SEED_BLOCK for k in range(5)]   # tasks, from_partial, obstacles, compliance, latency
     assert all(CALIBRATION_SEED >= first + SEED_BLOCK or CALIBRATION_SEED + SEED_BLOCK <= first for first in parts)
+
+
+def test_the_clearance_loss_is_the_planned_clearance_of_the_bulk_less_the_simulated_arms():
+    from execute_scene import learned
+
+    from benchmarks.execution_obstacles import CALIBRATION_SEED, clearance_loss, wam_effector
+    from pft.execute.limits import DEFAULT_LIMITS
+    effector, rng = wam_effector(), np.random.default_rng(0)
+    row = next(r for r in (clearance_loss(learned("reach"), es.make_scene("reach", CALIBRATION_SEED + k), rng,
+                                          effector) for k in range(10)) if r is not None)
+    assert row["task"] == "reach" and row["seed"] >= CALIBRATION_SEED
+    assert row["loss_m"] == pytest.approx(row["planned_m"] - row["simulated_m"])
+    if not row["refused"]:   # the hand planned grown by the allowance, the forearm at the planner's clearance alone
+        assert row["planned_m"] >= DEFAULT_LIMITS.clearance - 1e-3
+    assert np.isfinite(row["simulated_m"]) and isinstance(row["closest"], str)
