@@ -379,9 +379,15 @@ def calibrate(n: int, seed: int = 0) -> list[dict[str, Any]]:
     return rows
 
 
-if __name__ == "__main__":   # python -m benchmarks.execution_obstacles N: the allowance's calibration on N trials
+if __name__ == "__main__":   # python -m benchmarks.execution_obstacles N [JSON]: the allowance's calibration
+    import json
     import sys
     found = calibrate(int(sys.argv[1]) if len(sys.argv) > 1 else 50)
     loss = [r["loss_m"] for r in found]
-    print(f"{len(found)} scenes: loss of clearance, planned to simulated, max {max(loss):.4f} m, "
-          f"median {float(np.median(loss)):.4f} m; {sum(r['simulated_m'] <= 0 for r in found)} touched the sphere")
+    summary = {"scenes": len(found), "allowance_m": TRACKING_ALLOWANCE, "max_loss_m": max(loss),
+               "median_loss_m": float(np.median(loss)), "min_simulated_m": min(r["simulated_m"] for r in found),
+               "refused": sum(r["refused"] for r in found), "rows": found}
+    print({k: v for k, v in summary.items() if k != "rows"})
+    if len(sys.argv) > 2:
+        with open(sys.argv[2], "w") as out:
+            json.dump(summary, out, indent=1)
