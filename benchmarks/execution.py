@@ -44,21 +44,23 @@ scene still counts as a failure, named in ``unreachable``.
   ``max_jump_ratio``: the largest commanded step (from the simulated pose on) over the tube's own
   largest step at 500 Hz.
 * ``obstacles``: a sphere of ``SPHERE_RADIUS`` on the nominal path of the tool point (the hand's grasp
-  point, :data:`drivers.wam.kinematics.TCP7`), 25–75 % of the way, its surface at least 3 cm from the
+  point, :data:`drivers.wam.kinematics.TCP7`; the path is the plan ``tasks`` runs in the scene, drawn onto
+  the learned end, a grasp bent onto its object), 25–75 % of the way, its surface at least 3 cm from the
   tool point at start and goal and from the hand's bulk wherever the path is fixed: the start, the goal
   and every gripper change (a sphere the hand touches there cannot be avoided by a run that starts,
   grasps, releases and ends where the tube does), and with room in the tube beside it
   (:func:`benchmarks.execution_obstacles.room_beside`: wherever the nominal path brings pft's planning bulk
   within the planner's clearance of it, some shift of the bulk inside the tube's 3σ clears it; without
   that no path inside the tube can pass, whatever the planner). A scene with no such place is counted in
-  ``skipped`` and the next one drawn, up to 5 per trial. ``pft`` plans
-  around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
+  ``skipped`` and the next one drawn, up to 5 per trial. ``pft`` plans as ``tasks`` does (the learned
+  end, the grasp bend), around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
   (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
   alone; both grown by ``TRACKING_ALLOWANCE``, with the path kept on its reference around a gripper change
   (a refused plan counts as a failure in every figure); movement_primitives' DMP
-  with its obstacle coupling term on the sphere's centre, run with the same tool point, orientation,
-  gripper and stiffness. ``collision_free``: no geom of the simulated arm's links 1-7 and hand ever within
+  with its obstacle coupling term on the sphere's centre and its goal the nominal path's end, run with
+  the same tool point, orientation, gripper and stiffness. ``success`` as in ``tasks``, against the
+  nominal path's end and release. ``collision_free``: no geom of the simulated arm's links 1-7 and hand ever within
   the sphere, the settling included. ``tool_clear``: the tool point never within it.
 * ``compliance``: the same 10 N push (world +y) while the arm holds the sample of one task where the
   tube is widest along y, then where it is narrowest (stiffness from the execution).
