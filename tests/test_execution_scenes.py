@@ -123,3 +123,19 @@ def test_the_clearance_loss_is_the_planned_clearance_of_the_bulk_less_the_simula
     if not row["refused"]:   # the hand planned grown by the allowance, the forearm at the planner's clearance alone
         assert row["planned_m"] >= DEFAULT_LIMITS.clearance - 1e-3
     assert np.isfinite(row["simulated_m"]) and isinstance(row["closest"], str)
+
+
+def test_the_sphere_trial_plans_as_the_tasks_part_with_the_sphere_added():
+    from execute_scene import learned
+
+    from pft.execute import Obstacle, end_target
+    entry, scene = learned("ball_to_bin"), es.make_scene("ball_to_bin", bench.TEST_SEED)
+    tube, nominal = es.plan_for(entry, scene)
+    k = len(nominal) // 2
+    _, around = es.plan_for(entry, scene, obstacles=[Obstacle.of(nominal.p[k], SPHERE_RADIUS)])
+    goal = end_target(entry, scene.initial)[0]
+    assert around.report.avoided and np.linalg.norm(around.p[-1] - goal) < 1e-6   # the learned end kept
+    assert np.linalg.norm(nominal.p[-1] - goal) < 1e-6 and np.linalg.norm(around.p[k] - nominal.p[k]) > 0.01
+    grip = nominal.channels["gripper"]
+    closing = int(np.flatnonzero(np.diff(grip) > 0)[0]) + 1
+    assert np.linalg.norm(around.p[closing] - nominal.p[closing]) < 1e-3   # the grasp bent onto the same object
