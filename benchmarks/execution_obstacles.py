@@ -3,7 +3,15 @@ simulated arm's clearance (see :mod:`benchmarks.execution`'s protocol).
 
 The arm's bulk is its links 1-7 (the model's colliding links and the wrist) and the hand (palm and fingers,
 from the tool plate to the grasp point, the tool point every method tracks). pft plans with the hand, the
-wrist and the forearm (links 4-7) as spheres (:func:`arm_effector`)."""
+wrist and the forearm (links 4-7) as spheres (:func:`arm_effector`).
+
+The hand's spheres are grown by :data:`TRACKING_ALLOWANCE` for the impedance controller's lag, which
+pft's plan does not model (its tool position, and its orientation turning the hand about the tool
+point). The allowance is checked, not tuned, on scenes no part of the bench draws
+(:data:`CALIBRATION_SEED`, :func:`calibrate`: ``python -m benchmarks.execution_obstacles N JSON``): the
+simulated arm's clearance falls short of the planned clearance of the bulk as modelled by a loss, and a
+plan at the planner's clearance stays clear of the sphere while the allowance plus that clearance
+exceeds the loss. ``benchmarks/results/execution-obstacles-calibration.json`` holds the losses."""
 
 from __future__ import annotations
 
