@@ -53,15 +53,16 @@ scene still counts as a failure, named in ``unreachable``.
   within the planner's clearance of it, some shift of the bulk inside the tube's 3σ clears it; without
   that no path inside the tube can pass, whatever the planner). A scene with no such place is counted in
   ``skipped`` and the next one drawn, up to 5 per trial. ``pft`` plans as ``tasks`` does (the learned
-  end, the grasp bend), around the sphere with the WAM's bulk as spheres: wrist, last link, palm and fingers of the MuJoCo model
+  end, the grasp bend), around the sphere with the WAM's bulk as spheres: wrist, last link, palm and
+  fingers of the MuJoCo model
   (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
   alone; both grown by ``TRACKING_ALLOWANCE``, with the path kept on its reference around a gripper change
   (a refused plan counts as a failure in every figure); movement_primitives' DMP
   with its obstacle coupling term on the sphere's centre and its goal the nominal path's end, run with
   the same tool point, orientation, gripper and stiffness. ``success`` as in ``tasks``, against the
-  nominal path's end and release. ``collision_free``: no geom of the simulated arm's links 1-7 and hand ever within
-  the sphere, the settling included. ``tool_clear``: the tool point never within it.
+  nominal path's end and release. ``collision_free``: no geom of the simulated arm's links 1-7 and hand
+  ever within the sphere, the settling included. ``tool_clear``: the tool point never within it.
 * ``compliance``: the same 10 N push (world +y) while the arm holds the sample of one task where the
   tube is widest along y, then where it is narrowest (stiffness from the execution).
 * ``latency``: through the executor service on loopback: accepting from now (the operator a third of the
