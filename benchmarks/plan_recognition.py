@@ -26,7 +26,11 @@ Methods, in the same run on the same trials:
   the plans' activities) restarted, with tubes generated from the observed
   state, at every detected rest (the effector slower than :data:`REST_FRACTION`
   of the activities' median tube speed after it was faster than twice that);
-  its plan is the one whose activities hold most of the samples' labels so far.
+  its plan is the one whose activities hold most of the samples' labels so far;
+- ``oracle``: an estimate of the ceiling, not a recognizer (:mod:`benchmarks.plan_oracle`): k-NN
+  against fresh trials of every plan drawn by the generator in the test's own scene, causal; its
+  ``t_update_s`` is per sample of that offline labelling, and its ``activity_accuracy_given_plan``
+  the same oracle given only the true plan's fresh trials.
 
 Figures per method: ``activity_accuracy`` (fraction of all test samples whose
 current activity is the true one), ``plan_accuracy`` at 25, 50 and 100 % of each
@@ -72,7 +76,8 @@ N_ACTIVITY_DEMOS, N_ENVS = 20, 30
 N_TRAIN, N_TEST = 30, 25
 QUICK = dict(n_activity_demos=8, n_envs=10, n_train=12, n_test=4)
 REST_FRACTION = 0.15
-METHODS = ("pft", "hmm_geometric", "restart")
+METHODS = ("pft", "hmm_geometric", "restart", "oracle")
+ORACLE_SEED = 20_000   # the oracle's fresh trials: seed + ORACLE_SEED
 COST_PLAN, COST_COPIES = "box_bin_ball_x", 3
 FRACTIONS = (25, 50, 100)
 
@@ -109,6 +114,19 @@ def _run_hsmm(lib, trial, kind: str) -> tuple[list[str], list[str], float, list[
         acts.append(r.plans[r.best].current if r.best in r.plans else r.best)
         given.append(r.plans[trial.plan].current)
     return acts, plans, spent / len(states), given
+
+
+def _run_oracle(trial, rng: np.random.Generator) -> tuple[list[str], list[str], float, list[str]]:
+    """As :func:`_run_hsmm` for :mod:`benchmarks.plan_oracle` (an estimate of the ceiling; its seconds
+    are per sample of its offline labelling, not of an online update)."""
+    from benchmarks.plan_oracle import ORACLE_TRIALS, oracle_labels, references
+
+    t0 = time.perf_counter()
+    refs = references(trial, ORACLE_TRIALS, rng)
+    acts, plans = oracle_labels(trial, refs)
+    spent = (time.perf_counter() - t0) / trial.traj.n_steps
+    given, _ = oracle_labels(trial, [r for r in refs if r[0] == trial.plan])
+    return acts, plans, spent, given
 
 
 def _rest_speed(lib) -> float:
@@ -168,17 +186,21 @@ def _still(trial, rest: float) -> np.ndarray:
     return np.concatenate([[True], speed < 2.0 * rest])
 
 
-def evaluate(lib, trials, method: str, rest: float) -> tuple[dict, dict]:
+def evaluate(lib, trials, method: str, rest: float, seed: int = 0) -> tuple[dict, dict]:
     """The JSON fields of ``method`` over ``trials`` (:class:`pft.datasets.plans2d.PlanTrial`), and where
-    its activity errors are (the ``errors`` fields, see the module docstring)."""
+    its activity errors are (the ``errors`` fields, see the module docstring); ``seed`` + :data:`ORACLE_SEED`
+    seeds the oracle's fresh trials."""
     from pft.datasets.plans2d import PLANS
     from pft.plan import step_labels
 
     right, total, delays, any_plan, times = 0, 0, [], [], []
     plan_ok = {f: [] for f in FRACTIONS}
     count = dict(given=0, wrong_plan=0, still=0)
+    rng = np.random.default_rng(seed + ORACLE_SEED)
     for trial in trials:
-        if method == "restart":
+        if method == "oracle":
+            acts, plans, dt, given = _run_oracle(trial, rng)
+        elif method == "restart":
             acts, plans, dt, given = _run_restart(lib, trial, rest)
         else:
             acts, plans, dt, given = _run_hsmm(lib, trial, "gamma" if method == "pft" else "geometric")
@@ -256,7 +278,7 @@ def run(args: argparse.Namespace) -> Report:
     trials = [t for j, p in enumerate(PLANS) for t in generate_plan(p, size["n_test"], n_keyed=0,
                                                                      rng=args.seed + 10_000 + j)]
     rest = _rest_speed(lib)
-    evaluated = {m: evaluate(lib, trials, m, rest) for m in METHODS}
+    evaluated = {m: evaluate(lib, trials, m, rest, args.seed) for m in METHODS}
     results = {m: r for m, (r, _) in evaluated.items()}
     errors = {m: e for m, (_, e) in evaluated.items()}
     spend = cost(lib, [t for t in trials if t.plan == COST_PLAN])
@@ -277,7 +299,9 @@ def run(args: argparse.Namespace) -> Report:
     notes = [f"{len(trials)} test trials ({size['n_test']} per plan, seeds {args.seed + 10_000}+), plans trained on "
              f"{size['n_train']} keyframed trials each (seeds {args.seed + 300}+), activities on demonstrations "
              f"of seeds {args.seed + 100}+; activities per plan {n_act}; world3d has no plans yet.",
-             "Constants chosen on the runs of --seed 5, 6 and 7 (test seeds 10005-10008), not on these test trials."]
+             "Constants chosen on the runs of --seed 5, 6 and 7 (test seeds 10005-10008), not on these test trials.",
+             "oracle: an estimate of the ceiling (k-NN over fresh trials of every plan in each test's own scene, "
+             "benchmarks/plan_oracle.py), not a recognizer; its update time is offline labelling per sample."]
     return Report("plan-recognition", {"results": results, "errors": errors, "cost": spend}, [table, where, costs],
                   notes)
 
