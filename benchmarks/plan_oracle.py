@@ -5,27 +5,30 @@ trials of *every* plan in the test's own scene (its objects and its effector sta
 sample: the generator's true distribution there, which no recognizer is given), each with its true
 activity labels. After each sample it labels the test (causal: the samples so far only):
 
-- the activity: k-NN over the effector's recent path. The last :data:`WINDOW` samples are compared,
-  sample for sample, with every reference's samples ending at the same time shifted by up to
-  :data:`LAG` samples either way (mean squared distance; each reference at its best shift, held still
-  before its start and after its end); the activity most of the :data:`K_NEAREST` nearest
-  references have at their shifted sample. The window keeps the timing that DTW would throw away:
-  inside a still phase only how long the hand has been still, and how it slowed, say where the
+- the activity: k-NN over the effector's path. The last :data:`WINDOW` samples are compared, sample
+  for sample, with every reference's samples ending at the same time shifted by up to :data:`LAG`
+  samples either way (each reference at its best shift, held still before its start and after its
+  end): the mean squared distance of the two paths each taken relative to its last sample, plus
+  :data:`ANCHOR` times the squared distance of those last samples, plus :data:`HISTORY` times the
+  open-end DTW cost of the whole prefix (:func:`benchmarks.prefix_oracle.prefix_costs`, so that what
+  happened before the window counts). The label is the activity most of the :data:`K_NEAREST`
+  nearest references have at their shifted sample. The window keeps the timing that DTW throws away:
+  inside a still phase only how the hand slowed, and how long it has been still, say where the
   boundary is;
-- the plan: the plan whose :data:`K_NEAREST` nearest references by open-end DTW of the whole prefix
-  are nearest on average (:func:`benchmarks.prefix_oracle.prefix_scores`).
+- the plan: the plan most of the references that voted for that activity belong to (so that the
+  plan and the activity are one reading, as a recognizer's best plan and its current activity are).
 
 What it gets wrong estimates what no recognizer of these trials can tell: an estimate, not a proof (a
 better classifier of the same prefixes could beat k-NN by a little; one learned from demonstrations
-in other scenes does not see this scene's own distribution). Window, shift and k were chosen on the
-validation seeds' test trials (``--seed`` 5 and 6), not on the default run's.
+in other scenes does not see this scene's own distribution). Window, k and the weights were chosen on
+the validation seeds' test trials (``--seed`` 5 and 6), not on the default run's.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.prefix_oracle import prefix_costs, prefix_scores
+from benchmarks.prefix_oracle import prefix_costs
 
 ORACLE_TRIALS = 150  # fresh trials per plan and test scene
 WINDOW = 10          # samples of the recent path compared
@@ -85,18 +88,21 @@ def oracle_labels(trial, refs: list[tuple[str, np.ndarray, np.ndarray]], k: int 
                   ) -> tuple[list[str], list[str]]:
     """Per sample of ``trial`` the oracle's activity and plan (see the module docstring)."""
     x = trial.traj.P[:, 0]
-    plans = sorted({p for p, _, _ in refs})
-    by_plan = {p: [y for q, y, _ in refs if q == p] for p in plans}
-    best = [plans[b] for b in np.argmin(prefix_scores(x, by_plan), axis=0)]
     matched = [window_match(x, y, window, lag, anchor) for _, y, _ in refs]
     past = np.stack([prefix_costs(x, y) for _, y, _ in refs])                    # (n_refs, m)
     cost = np.stack([c for c, _ in matched]) + history * past                    # (n_refs, m)
     label = np.stack([lab[j] for (c, j), (_, _, lab) in zip(matched, refs)])      # (n_refs, m)
+    plan_of = np.array([p for p, _, _ in refs])
     near = np.argsort(cost, axis=0, kind="stable")[:k]
-    acts = []
+    acts, plans = [], []
     for i in range(len(x)):
         votes = label[near[:, i], i]
         names, counts = np.unique(votes, return_counts=True)
         top = set(names[counts == counts.max()])
-        acts.append(str(next(v for v in votes if v in top)))   # a tie goes to the nearest
-    return acts, best
+        act = next(v for v in votes if v in top)   # a tie goes to the nearest
+        voters = plan_of[near[:, i]][votes == act]
+        names, counts = np.unique(voters, return_counts=True)
+        top = set(names[counts == counts.max()])
+        acts.append(str(act))
+        plans.append(str(next(v for v in voters if v in top)))
+    return acts, plans
