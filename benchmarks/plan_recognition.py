@@ -11,11 +11,12 @@ Split. With ``--seed S``: activity demonstrations from seeds S + 100 + i (their
 pre-learning environments S + 200 + i), plan training trials from S + 300 + j
 (environments S + 400 + j), test trials from S + 10000 + j, for activity i and
 plan j. The constants of :mod:`pft.plan.online` and :mod:`pft.plan._hsmm` (beam,
-jump spread, the start-conditioned tube) were chosen on the runs of seeds 5 and 6
+the start-conditioned tube) were chosen on the runs of seeds 5 and 6
 (test seeds 10005–10007), the durations at the tube's displacement, the paced
-tubes and the shared floor's quantile (:mod:`pft.plan.shared_floor`) on seeds 5,
-6 and 7 (25 trials per plan each, test seeds 10005–10008): those are the
-validation split, never the default run's test trials (10000, 10001).
+tubes, the jump spread, the tempo prior, the priced end and the shared floor's
+quantile (:mod:`pft.plan.shared_floor`) on seeds 5, 6 and 7 (25 trials per plan
+each, test seeds 10005–10008): those are the validation split, never the default
+run's test trials (10000, 10001).
 
 Methods, in the same run on the same trials:
 

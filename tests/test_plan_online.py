@@ -150,6 +150,30 @@ def test_trial_recognized_with_its_activity_sequence(library, plan):
     assert belief[-1].next is None and belief[0].next == PLANS[plan][1]
 
 
+def test_the_carries_that_part_after_reach_box_share_their_floor(library):
+    # a still hand at the box, before either carry moves, must not favour one of them by its floor
+    for rng in range(1, 6):
+        trial = generate_plan("box_x_bin", 1, n_keyed=0, rng=rng)[0]
+        tubes = PlanRecognizer(library, next(trial.traj.states()))._observer.tubes
+        floors = [float(np.linalg.eigvalsh(tubes[f"{p}#1"].cov).min()) for p in ("box_bin_ball_x", "box_x_bin")]
+        assert floors[0] == pytest.approx(floors[1], rel=1e-6)
+
+
+def test_hand_overs_are_not_early_on_average(library):
+    # per true boundary, samples from it to the first report of the next activity under the true plan
+    offsets = []
+    for plan in sorted(PLANS):
+        for trial in generate_plan(plan, 4, n_keyed=0, rng=4321):
+            rec = PlanRecognizer(library, next(trial.traj.states()))
+            current = [r.plans[plan].current for r in _run(rec, trial.traj)]
+            begin = 0
+            for i, k in enumerate(trial.truth):
+                hit = next((j for j in range(begin, len(current)) if current[j] == PLANS[plan][i + 1]), len(current))
+                offsets.append(hit - (k + 1))
+                begin = k
+    assert abs(np.median(offsets)) <= 1.0 and abs(np.mean(offsets)) <= 1.5
+
+
 def test_cost_per_sample_is_bounded_however_long_the_plan_runs(library):
     trial = generate_plan("box_bin_ball_x", 1, n_keyed=0, rng=7)[0]
     traj = trial.traj

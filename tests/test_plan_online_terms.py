@@ -57,3 +57,43 @@ def test_jumps_are_a_normalized_pace(pace):
     assert int(np.argmax(lj)) == min(int(round(pace)), _hsmm.JUMP)
     j = np.arange(_hsmm.JUMP + 1)
     assert np.allclose(lj - lj[0], -0.5 * (((j - pace) ** 2 - pace ** 2) / _hsmm.JUMP_SPREAD ** 2))
+
+
+def _model(stack) -> _hsmm.Model:
+    T = stack.mean.shape[0]
+    return _hsmm.Model(np.ones(T, dtype=np.bool_), np.full(T, 10.0), np.zeros((T, 8)), np.zeros((T, 8)), 0.1,
+                       np.full(T, 0.1))
+
+
+def test_ending_pays_the_advance_past_the_last_step():
+    stack, _, _ = _observed(_tube(np.random.default_rng(2)), np.zeros(2))
+    beam = _hsmm.new_beam(stack, 2)
+    V = np.linspace(-3.0, 0.0, N_STEPS)
+    V[N_STEPS - 3] = 1.0   # the best of the last steps, two short of the end
+    beam.cols[0, 0, :N_STEPS] = V
+    beam.rows[0, 0, _hsmm.NSTAR] = -1.0
+    lj = np.empty(_hsmm.JUMP + 1)
+    _hsmm._jumps(0.1, 0.1, lj)
+    _hsmm._score(stack, _model(stack), 0, 0, 0.5, N_STEPS, beam.rows, beam.cols, lj)
+    want = max(V[n] + lj[N_STEPS - n] for n in range(N_STEPS - _hsmm.JUMP, N_STEPS))
+    assert beam.rows[0, 0, _hsmm.END] == pytest.approx(want)
+    assert beam.rows[0, 0, _hsmm.END] < V[N_STEPS - 3]   # two steps short of the end is not free
+
+
+def test_tempo_is_the_time_to_the_matched_step_over_the_tubes():
+    tube = _tube(np.random.default_rng(3))
+    stack, _, _ = _observed(tube, np.zeros(2))
+    beam, model = _hsmm.new_beam(stack, 2), _model(stack)
+    lj = np.zeros(_hsmm.JUMP + 1)
+    n = 6
+    beam.cols[0, 0, :N_STEPS] = -np.abs(np.arange(N_STEPS) - n)   # matched at step n
+    beam.rows[0, 0, _hsmm.NSTAR] = -1.0
+    _hsmm._score(stack, model, 0, 0, 0.9, N_STEPS, beam.rows, beam.cols, lj)   # reached step n at 0.9 s
+    p = _hsmm.TEMPO_PRIOR
+    want = (0.9 + p) / (tube.time_mean[n] + p)
+    assert beam.rows[0, 0, _hsmm.ARRIVE] == pytest.approx(0.9)
+    assert beam.rows[0, 0, _hsmm.TEMPO] == pytest.approx(want, rel=1e-6)
+    # still at step n a second later: the tempo is that of the arrival, so the age over it keeps growing
+    _hsmm._score(stack, model, 0, 0, 1.9, N_STEPS, beam.rows, beam.cols, lj)
+    assert beam.rows[0, 0, _hsmm.ARRIVE] == pytest.approx(0.9)
+    assert beam.rows[0, 0, _hsmm.TEMPO] == pytest.approx(want, rel=1e-6)

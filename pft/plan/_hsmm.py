@@ -19,6 +19,12 @@ density of its age under the step's time statistics, and the log probability of
 advancing j = 0..JUMP steps since the previous sample (:func:`_jumps`: a Gaussian
 of j around the elapsed time over the tube's step period, so the alignment keeps
 the tube's pace through the slow starts and ends where positions say nothing).
+The age in the time density is taken at the row's tempo (:func:`_tempo`): the
+seconds the row took to reach its matched step over the tube's mean time there,
+both plus :data:`TEMPO_PRIOR`, so that an execution slower or faster than the
+tube's pace throughout is judged by its shape, not pushed out of the activity
+before its end (or held in it after) by the absolute age; the absolute age
+stays in the survival, which is where the duration belongs.
 The first sample of a row is scored against the tube's start region as it is;
 the later ones against the tube moved by the row's start offset, fully at step 0
 and linearly less up to none at the end (:func:`_conditioned`): given where the
@@ -28,8 +34,11 @@ start's distance to where the tube put it.
 Transitions. A row can end once its alignment is within JUMP steps of the tube's
 end: the mass entering slot s at time t is
 ``logsumexp_r(entry + end + log(S(age_prev) − S(age)))`` over the previous slot's
-rows of the same plan (``end`` = max of V over the last JUMP steps after the
-previous sample): they ended between that sample and this one.
+rows of the same plan (``end`` = max over the last JUMP steps n of
+``V[n] + lj[N − n]`` after the previous sample, the advance past the last step
+that ending from n takes): they ended between that sample and this one. Without
+that price a row still JUMP steps short of its end would leave as cheaply as one
+at it, and hand its activity over early.
 
 Bounds: a row older than the slot's ``upper`` age is dropped, and a slot keeps at
 most ``R − 1`` rows (one more row takes the newcomer; the weakest by alpha goes),
@@ -47,10 +56,11 @@ from numba import njit
 from .. import _kernels
 
 # rows[s, r, :] fields
-START, ENTRY, LAM, NSTAR, COUNT, ALPHA, END = 0, 1, 2, 3, 4, 5, 6
-N_FIELDS = 7
+START, ENTRY, LAM, NSTAR, COUNT, ALPHA, END, TEMPO, ARRIVE = 0, 1, 2, 3, 4, 5, 6, 7, 8
+N_FIELDS = 9
 JUMP = 3          # tube steps a sample may advance past the previous one's (executions up to JUMP times faster)
-JUMP_SPREAD = 0.8  # tube steps: std of the advance per sample around the elapsed time over the step period
+JUMP_SPREAD = 1.6  # tube steps: std of the advance per sample around the elapsed time over the step period
+TEMPO_PRIOR = 1.0  # seconds added to both sides of a row's tempo (:func:`_tempo`)
 
 
 class Model(NamedTuple):
@@ -149,21 +159,33 @@ def _align(g, N, first, V, age, ta, tb, lt, lj):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _score(s, r, age, N, rows, cols, log_sf, step):  # pragma: no cover
-    """The matched step, lam, end score and alpha of row ``r`` of slot ``s`` after its column."""
+def _tempo(tubes, s, n, arrive):  # pragma: no cover
+    """A row's tempo: the seconds it took to reach its matched step ``n`` (``arrive``) over the tube's
+    mean time there, both plus :data:`TEMPO_PRIOR` seconds (a young row keeps the tube's pace)."""
+    mu = tubes.time_b[s, n] / tubes.time_a[s, n]
+    return (arrive + TEMPO_PRIOR) / (mu + TEMPO_PRIOR)
+
+
+@njit(cache=True, nogil=True)
+def _score(tubes, model, s, r, age, N, rows, cols, lj):  # pragma: no cover
+    """The matched step, lam, end score, tempo and alpha of row ``r`` of slot ``s`` after its column;
+    the end score from step n pays the advance ``lj[N − n]`` past the last step that ending there takes."""
     V = cols[s, r]
     arg = 0
     for n in range(1, N):
         if V[n] > V[arg]:
             arg = n
+    if arg != int(rows[s, r, NSTAR]):
+        rows[s, r, ARRIVE] = age
     rows[s, r, NSTAR] = arg
     rows[s, r, LAM] = V[arg]
-    end = V[N - 1]
-    for n in range(max(N - JUMP, 0), N - 1):   # the next sample could jump past the end from these
-        if V[n] > end:
-            end = V[n]
+    end = -np.inf
+    for n in range(max(N - JUMP, 0), N):   # the next sample jumps past the end from these
+        if V[n] + lj[N - n] > end:
+            end = V[n] + lj[N - n]
     rows[s, r, END] = end
-    rows[s, r, ALPHA] = rows[s, r, ENTRY] + V[arg] + _interp(log_sf[s], step, age)
+    rows[s, r, TEMPO] = _tempo(tubes, s, arg, rows[s, r, ARRIVE])
+    rows[s, r, ALPHA] = rows[s, r, ENTRY] + V[arg] + _interp(model.log_sf[s], model.age_step, age)
 
 
 @njit(cache=True, nogil=True)
@@ -261,11 +283,12 @@ def _enter(tubes, model, beam, s, x, t_now):  # pragma: no cover
     beam.alive[s, r] = True
     rows = beam.rows
     rows[s, r, START], rows[s, r, ENTRY], rows[s, r, COUNT] = t_now, beam.incoming[s], 1.0
+    rows[s, r, NSTAR], rows[s, r, ARRIVE] = -1.0, 0.0
     for i in range(tubes.n_dims):
         beam.offsets[s, r, i] = x[i] - tubes.mean[s, i, 0]
     _align(beam.G, tubes.lengths[s], True, beam.cols[s, r], 0.0, tubes.time_a[s], tubes.time_b[s],
            tubes.log_t_std[s], beam.lj)
-    _score(s, r, 0.0, tubes.lengths[s], rows, beam.cols, model.log_sf, model.age_step)
+    _score(tubes, model, s, r, 0.0, tubes.lengths[s], rows, beam.cols, beam.lj)
     _cap(s, beam.alive, rows)
 
 
@@ -292,10 +315,10 @@ def step(tubes, model, beam, x, slots, t_now, t_prev, started):  # pragma: no co
             if alive[s, r]:
                 age = t_now - rows[s, r, START]
                 _conditioned(tubes, s, beam.scratch, beam.offsets[s, r], beam.Gc)
-                _align(beam.Gc, N, False, beam.cols[s, r], age, tubes.time_a[s], tubes.time_b[s], tubes.log_t_std[s],
-                       beam.lj)
+                _align(beam.Gc, N, False, beam.cols[s, r], age / rows[s, r, TEMPO], tubes.time_a[s], tubes.time_b[s],
+                       tubes.log_t_std[s], beam.lj)
                 rows[s, r, COUNT] += 1.0
-                _score(s, r, age, N, rows, beam.cols, model.log_sf, model.age_step)
+                _score(tubes, model, s, r, age, N, rows, beam.cols, beam.lj)
         if beam.incoming[s] > -np.inf:
             _enter(tubes, model, beam, s, x, t_now)
 

@@ -9,11 +9,11 @@ The plan recognizer adds per-sample densities of different activities: at the
 start of a carry, the short ``box_to_x`` outscored the long ``box_to_bin``
 sample after sample while the hand had not yet moved, and its lead outlasted
 the first part of the motion that tells them apart. Here the narrower floors
-are raised to that of the upper quartile of the compared tubes' extents
-(:data:`FLOOR_QUANTILE`):
-the narrowest floors no longer decide a still phase, and the widest tubes keep
-theirs (raising every floor to the widest one's also blurs the motion that
-tells the activities apart).
+are raised to that of the 90th percentile of the compared tubes' extents
+(:data:`FLOOR_QUANTILE`): the narrower floors no longer decide a still phase,
+and only the widest tubes keep theirs (at the 75th percentile the long carry
+``box_to_bin`` kept a floor about a tenth wider than ``box_to_x``'s, a lead
+for ``box_to_x`` at every still sample before the carry moves).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from ..tube import FlowTube, regularize
 
-FLOOR_QUANTILE = 0.75   # the shared floor is that of this quantile of the tubes' extents
+FLOOR_QUANTILE = 0.9    # the shared floor is that of this quantile of the tubes' extents
 
 
 def shared_floor(tubes: Mapping[str, FlowTube], q: float = FLOOR_QUANTILE) -> dict[str, FlowTube]:
