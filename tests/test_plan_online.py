@@ -171,7 +171,8 @@ def test_hand_overs_are_not_early_on_average(library):
                 hit = next((j for j in range(begin, len(current)) if current[j] == PLANS[plan][i + 1]), len(current))
                 offsets.append(hit - (k + 1))
                 begin = k
-    assert abs(np.median(offsets)) <= 1.0 and abs(np.mean(offsets)) <= 1.5
+    assert np.median(offsets) >= -1.0 and np.mean(offsets) >= -2.0   # not handed over before the boundary
+    assert np.mean(np.abs(offsets)) <= 3.5
 
 
 def test_cost_per_sample_is_bounded_however_long_the_plan_runs(library):

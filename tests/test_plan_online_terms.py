@@ -72,10 +72,10 @@ def test_ending_pays_the_advance_past_the_last_step():
     V[N_STEPS - 3] = 1.0   # the best of the last steps, two short of the end
     beam.cols[0, 0, :N_STEPS] = V
     beam.rows[0, 0, _hsmm.NSTAR] = -1.0
-    lj = np.empty(_hsmm.JUMP + 1)
-    _hsmm._jumps(0.1, 0.1, lj)
-    _hsmm._score(stack, _model(stack), 0, 0, 0.5, N_STEPS, beam.rows, beam.cols, lj)
-    want = max(V[n] + lj[N_STEPS - n] for n in range(N_STEPS - _hsmm.JUMP, N_STEPS))
+    lp = np.empty((N_STEPS, _hsmm.JUMP + 1))
+    _hsmm._paces(stack.time_b[0], stack.time_a[0], N_STEPS, 0.1, 0.1, lp)
+    _hsmm._score(stack, _model(stack), 0, 0, 0.5, N_STEPS, beam.rows, beam.cols, lp)
+    want = max(V[n] + lp[n, N_STEPS - n] for n in range(N_STEPS - _hsmm.JUMP, N_STEPS))
     assert beam.rows[0, 0, _hsmm.END] == pytest.approx(want)
     assert beam.rows[0, 0, _hsmm.END] < V[N_STEPS - 3]   # two steps short of the end is not free
 
@@ -84,16 +84,32 @@ def test_tempo_is_the_time_to_the_matched_step_over_the_tubes():
     tube = _tube(np.random.default_rng(3))
     stack, _, _ = _observed(tube, np.zeros(2))
     beam, model = _hsmm.new_beam(stack, 2), _model(stack)
-    lj = np.zeros(_hsmm.JUMP + 1)
+    lp = np.zeros((N_STEPS, _hsmm.JUMP + 1))
     n = 6
     beam.cols[0, 0, :N_STEPS] = -np.abs(np.arange(N_STEPS) - n)   # matched at step n
     beam.rows[0, 0, _hsmm.NSTAR] = -1.0
-    _hsmm._score(stack, model, 0, 0, 0.9, N_STEPS, beam.rows, beam.cols, lj)   # reached step n at 0.9 s
+    _hsmm._score(stack, model, 0, 0, 0.9, N_STEPS, beam.rows, beam.cols, lp)   # reached step n at 0.9 s
     p = _hsmm.TEMPO_PRIOR
     want = (0.9 + p) / (tube.time_mean[n] + p)
     assert beam.rows[0, 0, _hsmm.ARRIVE] == pytest.approx(0.9)
     assert beam.rows[0, 0, _hsmm.TEMPO] == pytest.approx(want, rel=1e-6)
     # still at step n a second later: the tempo is that of the arrival, so the age over it keeps growing
-    _hsmm._score(stack, model, 0, 0, 1.9, N_STEPS, beam.rows, beam.cols, lj)
+    _hsmm._score(stack, model, 0, 0, 1.9, N_STEPS, beam.rows, beam.cols, lp)
     assert beam.rows[0, 0, _hsmm.ARRIVE] == pytest.approx(0.9)
     assert beam.rows[0, 0, _hsmm.TEMPO] == pytest.approx(want, rel=1e-6)
+
+
+def test_paces_follow_the_tubes_own_step_times():
+    uniform = _tube(np.random.default_rng(4))   # steps 0.1 s apart
+    stack, _, _ = _observed(uniform, np.zeros(2))
+    lp, lj = np.empty((N_STEPS, _hsmm.JUMP + 1)), np.empty(_hsmm.JUMP + 1)
+    _hsmm._jumps(0.1, 0.1, lj)
+    _hsmm._paces(stack.time_b[0], stack.time_a[0], N_STEPS, 0.1, 0.1, lp)
+    assert np.allclose(lp, lj[None, :])   # uniform steps: the pace of the step period everywhere
+    t = np.concatenate([np.arange(6) * 0.04, 0.2 + np.arange(1, N_STEPS - 5) * 0.1])   # dense first steps
+    dense = FlowTube.from_moments(uniform.mean, uniform.cov, t, np.full(N_STEPS, 0.05), n_dims=2,
+                                  has_orientation=False, has_velocity=True, regularized=True)
+    stack, _, _ = _observed(dense, np.zeros(2))
+    _hsmm._paces(stack.time_b[0], stack.time_a[0], N_STEPS, 0.1, 0.1, lp)
+    assert np.allclose(np.exp(lp).sum(axis=1), 1.0)
+    assert np.argmax(lp[0]) == 2 and np.argmax(lp[8]) == 1   # 0.1 s covers two dense steps, one later

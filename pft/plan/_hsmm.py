@@ -16,9 +16,14 @@ survival of the slot's duration and ``age`` the seconds since the start.
 Observations. A sample is scored once, at its aligned step, by the log density of
 :func:`pft._kernels._local_terms` (the activity recognizer's local terms), the log
 density of its age under the step's time statistics, and the log probability of
-advancing j = 0..JUMP steps since the previous sample (:func:`_jumps`: a Gaussian
-of j around the elapsed time over the tube's step period, so the alignment keeps
-the tube's pace through the slow starts and ends where positions say nothing).
+advancing j = 0..JUMP steps since the previous sample (:func:`_paces`: a Gaussian
+of the time the tube's steps take for those j, from their mean times, around the
+elapsed time, so the alignment keeps the tube's own pace, where its steps are
+dense as where they are sparse, through the slow starts and ends where positions
+say nothing; a row's first sample comes from a step −1 at the mean step period,
+:func:`_jumps`). One pace for all steps would let a tube whose still start spans
+many steps hold a still hand there longer than its time statistics say, and lead
+its rivals sample after sample before the hand moves.
 The age in the time density is taken at the row's tempo (:func:`_tempo`): the
 seconds the row took to reach its matched step over the tube's mean time there,
 both plus :data:`TEMPO_PRIOR`, so that an execution slower or faster than the
@@ -35,7 +40,7 @@ Transitions. A row can end once its alignment is within JUMP steps of the tube's
 end: the mass entering slot s at time t is
 ``logsumexp_r(entry + end + log(S(age_prev) − S(age)))`` over the previous slot's
 rows of the same plan (``end`` = max over the last JUMP steps n of
-``V[n] + lj[N − n]`` after the previous sample, the advance past the last step
+``V[n] + lp[n, N − n]`` after the previous sample, the advance past the last step
 that ending from n takes): they ended between that sample and this one. Without
 that price a row still JUMP steps short of its end would leave as cheaply as one
 at it, and hand its activity over early.
@@ -86,6 +91,7 @@ class Beam(NamedTuple):
     G: np.ndarray          # (n_max,) log densities of the sample at a slot's steps (its tube as is)
     Gc: np.ndarray         # (n_max,) the same against a row's moved tube
     lj: np.ndarray         # (JUMP + 1,) log probability of advancing 0..JUMP steps (:func:`_jumps`)
+    lp: np.ndarray         # (n_max, JUMP + 1) the same from each step at the tube's own pace (:func:`_paces`)
 
 
 def new_beam(tubes: _kernels.TubeStack, rows: int) -> Beam:
@@ -93,7 +99,7 @@ def new_beam(tubes: _kernels.TubeStack, rows: int) -> Beam:
     T, d, n_max = tubes.mean.shape
     return Beam(np.zeros((T, rows), dtype=np.bool_), np.zeros((T, rows, N_FIELDS)), np.zeros((T, rows, n_max)),
                 np.zeros((T, rows, tubes.n_dims)), np.empty(T), np.empty((d + 5, n_max)), np.empty(n_max),
-                np.empty(n_max), np.empty(JUMP + 1))
+                np.empty(n_max), np.empty(JUMP + 1), np.empty((n_max, JUMP + 1)))
 
 
 @njit(cache=True, nogil=True)
@@ -137,10 +143,33 @@ def _jumps(dt, step_dt, lj):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _align(g, N, first, V, age, ta, tb, lt, lj):  # pragma: no cover
-    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] − h_n(age) + max_j(V_old[n − j] + lj[j])``,
+def _paces(tb, ta, N, dt, step_dt, lp):  # pragma: no cover
+    """``lp (n_max, JUMP + 1)``: log probability that a sample ``dt`` seconds after the previous one
+    advances j = 0..JUMP steps from step m, ∝ exp(−½((μ_{m+j} − μ_m − dt)/(JUMP_SPREAD·step_dt))²), μ the
+    step's mean time (``tb / ta``), continued past the last step at ``step_dt`` per step."""
+    last = tb[N - 1] / ta[N - 1]
+    for m in range(N):
+        mu_m = tb[m] / ta[m]
+        top = -np.inf
+        for j in range(JUMP + 1):
+            k = m + j
+            mu = tb[k] / ta[k] if k < N else last + (k - N + 1) * step_dt
+            e = (mu - mu_m - dt) / (JUMP_SPREAD * step_dt)
+            lp[m, j] = -0.5 * e * e
+            top = max(top, lp[m, j])
+        z = 0.0
+        for j in range(JUMP + 1):
+            z += math.exp(lp[m, j] - top)
+        log_z = top + math.log(z)
+        for j in range(JUMP + 1):
+            lp[m, j] -= log_z
+
+
+@njit(cache=True, nogil=True)
+def _align(g, N, first, V, age, ta, tb, lt, lj, lp):  # pragma: no cover
+    """The next column ``V (n_max,)`` in place: ``V[n] = g[n] − h_n(age) + max_j(V_old[n − j] + lp[n − j, j])``,
     the best monotone alignment of the samples since the start onto steps 0..n (each sample at one
-    step, j = 0..JUMP steps ahead of the previous one's); ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t``
+    step, j = 0..JUMP steps ahead of the previous one's, :func:`_paces`); ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t``
     of the step's time statistics (``ta, tb, lt`` as :class:`pft._kernels.TubeStack`'s time_a,
     time_b, log_t_std). The first column starts at steps n = 0..JUMP − 1, scored ``lj[n + 1]`` as if
     from a step −1."""
@@ -150,10 +179,10 @@ def _align(g, N, first, V, age, ta, tb, lt, lj):  # pragma: no cover
             V[n] = g[n] - w * w - lt[n] + lj[n + 1] if n < JUMP else -np.inf
         return
     for n in range(N - 1, -1, -1):   # downward: V_old[n − j] is still unwritten
-        best = V[n] + lj[0]
+        best = V[n] + lp[n, 0]
         for j in range(1, JUMP + 1):
-            if n - j >= 0 and V[n - j] + lj[j] > best:
-                best = V[n - j] + lj[j]
+            if n - j >= 0 and V[n - j] + lp[n - j, j] > best:
+                best = V[n - j] + lp[n - j, j]
         w = age * ta[n] - tb[n]
         V[n] = g[n] - w * w - lt[n] + best
 
@@ -167,9 +196,9 @@ def _tempo(tubes, s, n, arrive):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _score(tubes, model, s, r, age, N, rows, cols, lj):  # pragma: no cover
+def _score(tubes, model, s, r, age, N, rows, cols, lp):  # pragma: no cover
     """The matched step, lam, end score, tempo and alpha of row ``r`` of slot ``s`` after its column;
-    the end score from step n pays the advance ``lj[N − n]`` past the last step that ending there takes."""
+    the end score from step n pays the advance ``lp[n, N − n]`` past the last step that ending there takes."""
     V = cols[s, r]
     arg = 0
     for n in range(1, N):
@@ -181,8 +210,8 @@ def _score(tubes, model, s, r, age, N, rows, cols, lj):  # pragma: no cover
     rows[s, r, LAM] = V[arg]
     end = -np.inf
     for n in range(max(N - JUMP, 0), N):   # the next sample jumps past the end from these
-        if V[n] + lj[N - n] > end:
-            end = V[n] + lj[N - n]
+        if V[n] + lp[n, N - n] > end:
+            end = V[n] + lp[n, N - n]
     rows[s, r, END] = end
     rows[s, r, TEMPO] = _tempo(tubes, s, arg, rows[s, r, ARRIVE])
     rows[s, r, ALPHA] = rows[s, r, ENTRY] + V[arg] + _interp(model.log_sf[s], model.age_step, age)
@@ -287,8 +316,8 @@ def _enter(tubes, model, beam, s, x, t_now):  # pragma: no cover
     for i in range(tubes.n_dims):
         beam.offsets[s, r, i] = x[i] - tubes.mean[s, i, 0]
     _align(beam.G, tubes.lengths[s], True, beam.cols[s, r], 0.0, tubes.time_a[s], tubes.time_b[s],
-           tubes.log_t_std[s], beam.lj)
-    _score(tubes, model, s, r, 0.0, tubes.lengths[s], rows, beam.cols, beam.lj)
+           tubes.log_t_std[s], beam.lj, beam.lp)
+    _score(tubes, model, s, r, 0.0, tubes.lengths[s], rows, beam.cols, beam.lp)
     _cap(s, beam.alive, rows)
 
 
@@ -309,16 +338,18 @@ def step(tubes, model, beam, x, slots, t_now, t_prev, started):  # pragma: no co
         if not any_alive and beam.incoming[s] == -np.inf:
             continue
         N = tubes.lengths[s]
-        _jumps(t_now - t_prev if started else model.step_dt[s], model.step_dt[s], beam.lj)
+        dt = t_now - t_prev if started else model.step_dt[s]
+        _jumps(dt, model.step_dt[s], beam.lj)
+        _paces(tubes.time_b[s], tubes.time_a[s], N, dt, model.step_dt[s], beam.lp)
         _local(tubes, s, x, slots, beam.scratch, beam.G)
         for r in range(R):
             if alive[s, r]:
                 age = t_now - rows[s, r, START]
                 _conditioned(tubes, s, beam.scratch, beam.offsets[s, r], beam.Gc)
                 _align(beam.Gc, N, False, beam.cols[s, r], age / rows[s, r, TEMPO], tubes.time_a[s], tubes.time_b[s],
-                       tubes.log_t_std[s], beam.lj)
+                       tubes.log_t_std[s], beam.lj, beam.lp)
                 rows[s, r, COUNT] += 1.0
-                _score(tubes, model, s, r, age, N, rows, beam.cols, beam.lj)
+                _score(tubes, model, s, r, age, N, rows, beam.cols, beam.lp)
         if beam.incoming[s] > -np.inf:
             _enter(tubes, model, beam, s, x, t_now)
 
