@@ -245,7 +245,8 @@ def test_bench_document(monkeypatch, library):
         assert set(e["transition_delay_any_plan_s"]) == {"median", "p90"}
         wrong = 1.0 - results[m]["activity_accuracy"]
         if m != "oracle":   # the oracle's given-plan figure is a second labelling, not its true plan's column
-            assert e["activity_accuracy_given_plan"] <= results[m]["activity_accuracy"] + e["wrong_under_wrong_plan"] + 1e-12
+            given = e["activity_accuracy_given_plan"]
+            assert given <= results[m]["activity_accuracy"] + e["wrong_under_wrong_plan"] + 1e-12
         assert 0.0 <= e["wrong_under_wrong_plan"] <= wrong + 1e-12 and 0.0 <= e["wrong_while_still"] <= wrong + 1e-12
     cost = report.data["cost"]
     assert (cost["plans"], cost["activities_per_plan"]) == (3, 5)

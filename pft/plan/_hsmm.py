@@ -169,10 +169,10 @@ def _paces(tb, ta, N, dt, step_dt, lp):  # pragma: no cover
 def _align(g, N, first, V, age, ta, tb, lt, lj, lp):  # pragma: no cover
     """The next column ``V (n_max,)`` in place: ``V[n] = g[n] − h_n(age) + max_j(V_old[n − j] + lp[n − j, j])``,
     the best monotone alignment of the samples since the start onto steps 0..n (each sample at one
-    step, j = 0..JUMP steps ahead of the previous one's, :func:`_paces`); ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t``
-    of the step's time statistics (``ta, tb, lt`` as :class:`pft._kernels.TubeStack`'s time_a,
-    time_b, log_t_std). The first column starts at steps n = 0..JUMP − 1, scored ``lj[n + 1]`` as if
-    from a step −1."""
+    step, j = 0..JUMP steps ahead of the previous one's, :func:`_paces`);
+    ``h_n(age) = ((age − μ_t)/σ_t)²/2 + log σ_t`` of the step's time statistics (``ta, tb, lt`` as
+    :class:`pft._kernels.TubeStack`'s time_a, time_b, log_t_std; ``age`` at the row's tempo). The
+    first column starts at steps n = 0..JUMP − 1, scored ``lj[n + 1]`` as if from a step −1."""
     if first:
         for n in range(N):
             w = age * ta[n] - tb[n]
