@@ -54,8 +54,7 @@ scene still counts as a failure, named in ``unreachable``.
   that no path inside the tube can pass, whatever the planner). A scene with no such place is counted in
   ``skipped`` and the next one drawn, up to 5 per trial. ``pft`` plans as ``tasks`` does (the learned
   end, the grasp bend), around the sphere with the WAM's bulk as spheres: wrist, last link, palm and
-  fingers of the MuJoCo model
-  (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
+  fingers of the MuJoCo model (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
   alone; both grown by ``TRACKING_ALLOWANCE``, with the path kept on its reference around a gripper change
   (a refused plan counts as a failure in every figure); movement_primitives' DMP

@@ -175,14 +175,22 @@ def plan_execution(tube: FlowTube, *, rate_hz: float, start: int | None = None, 
     report = Report(collision_free=bool(clearance >= limits.clearance and mahalanobis <= limits.max_mahalanobis),
                     min_clearance=clearance, max_mahalanobis=mahalanobis, join_time=H, avoided=avoided,
                     grasp_mahalanobis=grasp)
-    kr = nominal.between(_rotational_stiffness(nominal, limits), tau)
-    if obstacles:   # stiff where the gap to an obstacle is small (compliance's "near an obstacle")
-        near = compliance.held_gap(gaps, rate_hz)
-        stiffness_cov = compliance.clearance_covariance(stiffness_cov, near, limits)
-        kr = compliance.clearance_rotational_stiffness(kr, near, _reach(effector), limits)
-    return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov,
-                     stiffness=compliance.translational_stiffness(stiffness_cov, limits),
+    K, kr = _stiffness(nominal, tau, stiffness_cov, gaps if obstacles else None, effector, rate_hz, limits)
+    return Execution(t=t, p=p, q=q, velocity=v, channels=MappingProxyType(channels), cov=cov, stiffness=K,
                      rotational_stiffness=kr, tube_step=steps, tube_time=tau, report=report, rate_hz=rate_hz)
+
+
+def _stiffness(nominal: Nominal, tau: np.ndarray, cov: np.ndarray, gaps: np.ndarray | None,
+               effector: Effector | None, rate_hz: float, limits: ExecutionLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Translational ``(T, 3, 3)`` N/m and rotational ``(T, 3)`` N·m/rad stiffness at tube times ``tau (T,)`` s
+    from the covariance ``cov (T, 3, 3)`` m² the arm is held to, raised where the bulk's ``gaps (T,)`` m to an
+    obstacle are small (compliance's "near an obstacle"; None: no obstacle)."""
+    kr = nominal.between(_rotational_stiffness(nominal, limits), tau)
+    if gaps is not None:
+        near = compliance.held_gap(gaps, rate_hz)
+        cov = compliance.clearance_covariance(cov, near, limits)
+        kr = compliance.clearance_rotational_stiffness(kr, near, _reach(effector), limits)
+    return compliance.translational_stiffness(cov, limits), kr
 
 
 def _grip_after_join(channels: dict[str, np.ndarray], t: np.ndarray, H: float) -> dict[str, np.ndarray]:
