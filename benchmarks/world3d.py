@@ -17,8 +17,8 @@ pace, ``progress="paced"``), ``hmm_vel`` (the HMM of
 Martin et al., :class:`pft.baselines.hmm.HMMRecognizer`, 3 states × 6
 mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
 :class:`pft.baselines.nearest.DTWNearest`); on request ``oracle`` (not a recognizer: the ceiling
-estimate of :mod:`benchmarks.world3d_oracle`, with a table of the tests it gets right at 25 % and
-pft does not). Baseline features: the effector's
+estimate of :mod:`benchmarks.world3d_oracle`; in world3d with a table of the tests it gets right at 25 %
+and pft does not; in wam its fresh demonstrations are drawn in the one fixed scene). Baseline features: the effector's
 displacement from its start and its position relative to the initial
 position of the objects the motions refer to (:data:`FRAMES`), world axes,
 as :mod:`benchmarks.recognition` does in variable environments (absolute
@@ -159,6 +159,16 @@ def _generate(motions: Sequence[str], n: int, env: str, args: argparse.Namespace
     return {m: generate(m, n, env=env, noise=args.noise, rng=np.random.default_rng(ss)) for m, ss in zip(motions, seeds)}
 
 
+def oracle_fixed(tests: dict, seed: int, noise: float, tally: Tally, n: int = world3d_oracle.ORACLE_DEMOS) -> None:
+    """The prefix oracle on ``tests`` (motion → trajectories) in the one fixed scene they were drawn in:
+    ``n`` fresh demonstrations of every motion of ``tests`` there per test, into ``tally`` as ``"oracle"``."""
+    from pft.datasets.world3d import fixed_environment
+    t0 = time.perf_counter()
+    scenes = {m: [fixed_environment()] * len(trajs) for m, trajs in tests.items()}
+    world3d_oracle.evaluate(tests, scenes, seed, noise, tally, n)
+    log(f"  oracle: tested in {time.perf_counter() - t0:.1f} s")
+
+
 def run_wam(args: argparse.Namespace) -> Report:
     """Table 7.3: 5 motions × 10 demonstrations, one environment, two 5/5 cross-validations."""
     from pft.datasets.world3d import WAM_MOTIONS
@@ -170,10 +180,16 @@ def run_wam(args: argparse.Namespace) -> Report:
         first, second = {m: d[:5] for m, d in data.items()}, {m: d[5:] for m, d in data.items()}
         train, tests = (first, second) if fold == 0 else (second, first)
         log(f"wam fold {fold + 1}/{len(folds)}: 5 train / 5 test per motion, noise {args.noise:g}")
-        _run_split(train, tests, methods, args.seed + fold, args.quick, "fixed", args.n_envs or 10, tally)
+        _run_split(train, tests, [m for m in methods if m != "oracle"], args.seed + fold, args.quick, "fixed",
+                   args.n_envs or 10, tally)
+        if "oracle" in methods:
+            oracle_fixed(tests, args.seed + fold, args.noise, tally)
     setup = "Table 7.3 protocol, fixed environment, two 5/5 cross-validations" + (" (quick: 1)" if args.quick else "")
-    return build_report("wam", f"wam: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
-                        list(WAM_MOTIONS), tally)
+    report = build_report("wam", f"wam: {setup}, noise x{args.noise:g}, seed {args.seed}{TUNED}", methods,
+                          list(WAM_MOTIONS), tally)
+    if "oracle" in methods:
+        report.tables.append(world3d_oracle.table("wam", methods, list(WAM_MOTIONS), report.data["results"]))
+    return report
 
 
 def run_world3d(args: argparse.Namespace) -> Report:

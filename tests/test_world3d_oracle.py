@@ -93,3 +93,18 @@ def test_the_tables_beside_pft():
     assert misses.columns[:3] == ["truth", "test", "pft label"]
     for truth, i, label, margin, *_ in misses.rows:
         assert label != truth and margin >= 0.0 and wo.at_25([tally.outcomes["oracle"][truth][i]]) == [True]
+
+
+def test_the_wam_oracle_draws_in_the_fixed_scene_and_reports_per_motion():
+    from benchmarks.recognition import Tally, build_report
+    from benchmarks.world3d import oracle_fixed
+    motions = ["wind_cable", "unwind_cable"]
+    seeds = np.random.SeedSequence(3).spawn(len(motions))
+    tests = {m: w.generate(m, 2, env="fixed", rng=np.random.default_rng(ss)) for m, ss in zip(motions, seeds)}
+    tally = Tally()
+    oracle_fixed(tests, 3, 1.0, tally, n=3)
+    for m in motions:
+        assert [len(o.labels) for o in tally.outcomes["oracle"][m]] == [t.n_steps for t in tests[m]]
+    results = build_report("wam", "t", ["oracle"], motions, tally).data["results"]["oracle"]
+    assert results["wind_cable"]["n"] == 2 and results["total"]["n"] == 4
+    assert results["total"]["pct_time"] > 80.0   # the two spirals start 5 cm apart: told apart from the start
