@@ -69,8 +69,16 @@ effector's heading first):
   would make its start fit any start (a spiral about a spool would be
   placed wherever a stir above a bowl begins) and, with a fixed end,
   stretch it, scaled by that distance, from wherever the effector is to its
-  end. Without a fixed end the weak relEffStart bounds the start rather
-  than placing it: the effector's position where it lies within
+  end. Without a fixed end, a motion laid out about the point (its
+  demonstrations end about one offset from it, relEffEnd weakly consistent,
+  and tighter than about one shift from their own start, relInit: a spiral
+  about a spool) is placed
+  by the weak relEffStart too, and its demonstrations keep their spread
+  about it; a tube placed at the effector, with every demonstration's start
+  collapsed onto it, would fit any start within that spread better than an
+  anchored rival (an unwind spiral started where a wind spiral starts). A
+  start-relative motion (move left) instead has its start bounded by the
+  weak relEffStart: the effector's position where it lies within
   ``WEAK_FACTOR`` thresholds or spreads (the larger) of the anchor (the start is then known better
   from the effector than from a loose offset), else the nearest point of that
   ball. Else the effector's current position;
@@ -145,7 +153,7 @@ def anchors(features: MotionVariables, state: State) -> Anchors:
         start = v.mean.copy()
     elif (v := _weak_rel_eff_start(features, others)) is not None:
         start = state.P[names.index(v.name)] - features.offset(v, state.Q[0])
-        if end is None:   # no end to stretch to: the effector, unless it is out of the start's spread
+        if end is None and not _laid_out_about(features, v.name):   # a start-relative motion: the effector, in the spread
             start = _nearest_within(start, state.P[0], WEAK_FACTOR * max(v.threshold, v.spread))
     elif end is not None and (ri := _weak_relinit(features)) is not None:
         start = end - ri.mean
@@ -191,6 +199,15 @@ def _weak_rel_eff_start(features: MotionVariables, names: list[str]) -> MotionVa
             and offsets[0].spread < float(np.linalg.norm(offsets[0].mean)):
         return offsets[0]
     return None
+
+
+def _laid_out_about(features: MotionVariables, name: str) -> bool:
+    """The demonstrations end about one offset from point ``name`` (P relEffEnd at least weakly
+    consistent, :func:`_weak`) and closer to it than to one shift from their own start (P relInit):
+    the motion is laid out about the point, not about its start."""
+    end = _weak(features.get("P", "relEffEnd", name))
+    shift = features.get("P", "relInit", features.point_names[0])
+    return end is not None and shift is not None and end.spread < shift.spread
 
 
 def _ratio(v: MotionVariable) -> float:

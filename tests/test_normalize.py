@@ -361,6 +361,30 @@ def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
     np.testing.assert_allclose(got.start, near)
 
 
+def test_a_motion_laid_out_about_a_point_keeps_its_start_there_and_its_demonstrations_their_spread():
+    # strokes about a spool placed at random, from about (0.07, 0) to about (0, 0.25) of it: the ends
+    # scatter about the spool less than about the starts, yet too much to fix an end
+    rng = np.random.default_rng(8)
+    demos = []
+    for _ in range(8):
+        spool = rng.uniform(-1, 1, 2)
+        start = spool + [0.07, 0.0] + rng.normal(0.0, 0.015, 2)
+        end = spool + [0.0, 0.25] + rng.normal(0.0, 0.012, 2)
+        path = start + np.linspace(0.0, 1.0, 12)[:, None] * (end - start)
+        P = np.stack([path, np.broadcast_to(spool, (12, 2))], axis=1)
+        demos.append(Trajectory.from_arrays(np.arange(12.0), P, names=["effector", "spool"]))
+    features = identify_motion_variables(demos)
+    v, end = features.get("P", "relEffStart", "spool"), features.get("P", "relEffEnd", "spool")
+    assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
+    assert end.threshold <= end.spread < features.get("P", "relInit", "effector").spread
+    near = np.array([0.5, 0.5]) - v.mean + [0.5 * v.spread, 0.0]   # within the start's spread
+    got = anchors(features, State.from_arrays(0.0, [near, [0.5, 0.5]], names=["effector", "spool"]))
+    assert got.end is None
+    np.testing.assert_allclose(got.start, np.array([0.5, 0.5]) - v.mean)   # the anchor, not the effector
+    own = [anchors(features, d.initial_state()).start for d in demos]   # each demo's source start: its anchor
+    np.testing.assert_allclose([d.P[0, 1] - s for d, s in zip(demos, own)], np.broadcast_to(v.mean, (8, 2)))
+
+
 def _circles_about(spread: float, seed: int, n: int = 8) -> list:
     """Small loops started about (0.04, 0) from a bowl placed at random (start σ ``spread``), with a
     cup placed at random too."""
