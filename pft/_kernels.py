@@ -232,13 +232,10 @@ def _quadratic_forms(inv, w, delta, N, row, maha, sq):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, new, scratch,
-            open_from):  # pragma: no cover
+def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, new, scratch):  # pragma: no cover
     """The DTW column ``new = [D, S, L] (3, T, n_max)`` of tube ``t`` from ``old`` and the local terms
     in ``scratch``; writes the log density g over ``scratch[d + 1]`` and the n* time term into
-    ``scratch[d + 3]``. Returns the column's open end among steps ``open_from..N−1``: the first step
-    whose best path has the largest mean log density ``S/L``, the prefix of the tube the whole execution
-    so far fits best (−1 if ``open_from ≥ N``).
+    ``scratch[d + 3]``.
 
     Predecessor order on ties: diagonal, (n, j−1), (n−1, j), as :func:`pft.dtw.backtrack`."""
     d = scratch.shape[0] - 5
@@ -255,7 +252,6 @@ def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, 
     else:
         dp, sp, lp = D_old[0] + cost[0], S_old[0] + g[0], L_old[0] + 1.0
     D[0], S[0], L[0] = dp, sp, lp
-    end, s_end, l_end = (0, sp, lp) if open_from <= 0 else (-1, 0.0, 1.0)
     for n in range(1, N):   # the running cell (dp, sp, lp) stays in registers
         if first:
             a, sa, la = dp, sp, lp
@@ -270,9 +266,6 @@ def _column(log_norms, time_as, time_bs, log_t_stds, N, t, elapsed, first, old, 
             la = lp if up else la
         dp, sp, lp = a + cost[n], sa + g[n], la + 1.0
         D[n], S[n], L[n] = dp, sp, lp
-        if n >= open_from and (end < 0 or sp * l_end > s_end * lp):   # S/L larger; L > 0
-            end, s_end, l_end = n, sp, lp
-    return end
 
 
 @njit(cache=True, nogil=True)
@@ -295,6 +288,19 @@ def _matched_step(lo, hi, cost, r):  # pragma: no cover
                 best = sc
                 arg = n
     return arg
+
+
+@njit(cache=True, nogil=True, fastmath={"nnan", "ninf"})   # a max reduction that vectorizes; S, L are finite
+def _open_end(S, L, lo, N):  # pragma: no cover
+    """The open end of the DTW column over steps ``lo..N−1``: the first step whose best path has the
+    largest mean log density ``S[n]/L[n]``, the prefix of the tube the whole execution so far fits best."""
+    best = S[lo] / L[lo]
+    for n in range(lo + 1, N):
+        best = max(best, S[n] / L[n])
+    for n in range(lo, N):
+        if S[n] / L[n] == best:
+            return n
+    return lo
 
 
 @njit(cache=True, nogil=True)
@@ -322,7 +328,7 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
     n* at most ``back · N`` steps before the furthest point so far, which follows n* forward at most
     ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`), and at most
-    ``back · N`` steps from the column's open end in that band (:func:`_column`); while the
+    ``back · N`` steps from the column's open end (:func:`_open_end`) in that band; while the
     hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
     cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time); returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
@@ -334,14 +340,12 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
             _pairwise_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
         else:
             _full_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
-        banded = col > 0 and back < 1.0
-        w = int(back * N) if banded else N
-        lo = max(0, int(furthest[t]) - w) if banded else 0
-        end = _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch,
-                      lo if banded else N)
-        hi = N
-        if banded:   # n* within the band's width of the open end, itself in the band
-            lo, hi = max(lo, end - w), min(N, end + w + 1)
+        _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch)
+        lo, hi = 0, N
+        if col > 0 and back < 1.0:   # n* within the band's width of the open end, itself in the band
+            w = int(back * N)
+            oe = _open_end(new[1, t], new[2, t], max(0, int(furthest[t]) - w), N)
+            lo, hi = max(0, int(furthest[t]) - w, oe - w), min(N, oe + w + 1)
         arg = _matched_step(lo, hi, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
         _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
