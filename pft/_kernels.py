@@ -290,19 +290,6 @@ def _matched_step(lo, hi, cost, r):  # pragma: no cover
     return arg
 
 
-@njit(cache=True, nogil=True, fastmath={"nnan", "ninf"})   # a max reduction that vectorizes; S, L are finite
-def _open_end(S, L, lo, N):  # pragma: no cover
-    """The open end of the DTW column over steps ``lo..N−1``: the first step whose best path has the
-    largest mean log density ``S[n]/L[n]``, the prefix of the tube the whole execution so far fits best."""
-    best = S[lo] / L[lo]
-    for n in range(lo + 1, N):
-        best = max(best, S[n] / L[n])
-    for n in range(lo, N):
-        if S[n] / L[n] == best:
-            return n
-    return lo
-
-
 @njit(cache=True, nogil=True)
 def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, front):  # pragma: no cover
     """``furthest[t]`` (steps) toward n* = ``arg`` at most ``pace`` times the tube's mean pace: its mean
@@ -327,8 +314,7 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
     n* at most ``back · N`` steps before the furthest point so far, which follows n* forward at most
-    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`), and at most
-    ``back · N`` steps from the column's open end (:func:`_open_end`) in that band; while the
+    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
     hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
     cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time); returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
@@ -341,12 +327,8 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         else:
             _full_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
         _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch)
-        lo, hi = 0, N
-        if col > 0 and back < 1.0:   # n* within the band's width of the open end, itself in the band
-            w = int(back * N)
-            oe = _open_end(new[1, t], new[2, t], max(0, int(furthest[t]) - w), N)
-            lo, hi = max(0, int(furthest[t]) - w, oe - w), min(N, oe + w + 1)
-        arg = _matched_step(lo, hi, scratch[d + 2], scratch[d + 3])
+        lo = 0 if col == 0 or back >= 1.0 else max(0, int(furthest[t]) - int(back * N))
+        arg = _matched_step(lo, N, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
         _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]

@@ -31,16 +31,8 @@ Matched progress (``progress``): the thesis takes n* anywhere in the tube at eve
 second loop matches the first as well, n* jumps back to it, and its progress prior drops
 for the right tube while a rival's does not. ``"monotone"`` keeps n* within
 :data:`MONOTONE_BACK` of the tube behind the episode's furthest point, as a DTW band would; that
-point is n*'s maximum so far. After the first sample n* also stays within that width of the DTW
-column's open end in the band: the step whose best path has the largest mean log density, the prefix of
-the tube the whole execution so far fits best. n* is a local choice, and its time term pulls it to where
-the demonstrations were at the elapsed time: in a slow execution (a hand still at the start of a spiral,
-a slow approach) ahead of the hand, in a fast one behind it, so that the tube is scored at a step far from
-the hand while its DTW fits it well. The open end follows the hand; the time term still chooses
-among the steps near it. The price: a rival tube that has not progressed as its timing says (held in
-place while a shake goes up and down) is no longer scored where its timing would put it, so that timing
-discriminates less. The price of the band is that a forward jump of n* into a later, similar part of the
-tube (the second loop while the hand is in the first) drags it along and is not undone.
+point is n*'s maximum so far. The price is that a forward jump of n* into a later, similar part of
+the tube (the second loop while the hand is in the first) drags the band along and is not undone.
 ``"paced"`` lets the furthest point follow n* no faster than :data:`PACE` times the tube's mean pace
 (its steps over its mean duration), as a DTW's slope constraint would (Sakoe and Chiba): such a
 jump does not drag the band, so n* can come back; a real advance keeps n* ahead until the furthest

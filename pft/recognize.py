@@ -14,8 +14,8 @@ channels C; and the values of the discrete channels D), one update
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6;
-   with ``progress="monotone"`` n* stays within a band of its furthest and near the DTW column's
-   open end, with ``"paced"`` that furthest point advances at a bounded pace, :mod:`pft.progress_prior`);
+   with ``progress="monotone"`` n* stays within a band of its furthest, with ``"paced"`` that
+   furthest point advances at a bounded pace, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,

@@ -70,22 +70,13 @@ def _local(tube, obs, grips, inv, log_norm):
     return np.sqrt(c2), g
 
 
-def _open_end(c, g, lo):
-    """Among tube steps ``lo..`` (of local distances ``c`` and log densities ``g``, (N, j)), the offset from
-    ``lo`` of the first whose best DTW path to the last sample has the largest mean log density."""
-    means = [np.mean(g[path[:, 0], path[:, 1]]) for path in (backtrack(accumulate(c[: n + 1]))
-                                                             for n in range(lo, len(c)))]
-    return int(np.argmax(means))
-
-
 def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf,
                rest_speed=0.0, prior="thesis", spread=0.0):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
     furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
-    the tube's mean steps per second further than at the last sample; after the first sample also at
-    most ``back`` of the tube from the open end in that band, :func:`_open_end`), full DTW, mean log
-    density on the path; ``[(ll, n*)]`` per step, by label, how many times the pace held the furthest
-    point back, at how many steps the rest rule applied and how many times the open end moved n*. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
+    the tube's mean steps per second further than at the last sample), full DTW, mean log density on
+    the path; ``[(ll, n*)]`` per step, by label, how many times the pace held the furthest point back
+    and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
     ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
     later scores above its whole tube's DTW.
     ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it. ``prior``: the progress prior
@@ -94,7 +85,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     total = sum(counts.values())
     out = []
     furthest = {lb: 0.0 for lb in labels}
-    held, rests, windowed = 0, 0, 0
+    held, rests = 0, 0
     smooth, moved = np.zeros(3), False
     for j in range(len(xs)):
         ll, matched = {}, {}
@@ -113,15 +104,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             log_p = -0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2 - np.log(tube.time_std)
             p = np.exp(log_p) / np.exp(log_p).max()
             lo = 0 if j == 0 or back >= 1 else max(0, int(furthest[lb]) - int(back * tube.n_steps))
-            hi = tube.n_steps
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
-                free = lo + int(np.argmin(c[lo:, j] / p[lo:]))
-                if j > 0 and back < 1:   # within the band's width of the open end, itself in the band
-                    w = int(back * tube.n_steps)
-                    end = lo + _open_end(c[:, : j + 1], g[:, : j + 1], lo)
-                    lo, hi = max(lo, end - w), min(hi, end + w + 1)
-                n_star = lo + int(np.argmin(c[lo:hi, j] / p[lo:hi]))
-            windowed += n_star != free
+                n_star = lo + int(np.argmin(c[lo:, j] / p[lo:]))
             steps_per_s = pace * (tube.n_steps - 1) / tube.time_mean[-1]
             reach = furthest[lb] + steps_per_s * (times[j] - times[j - 1]) if j else 0.0 if pace < np.inf else np.inf
             held += n_star > reach
@@ -137,7 +121,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
         out.append((ll, matched))
-    return out, held, rests, windowed
+    return out, held, rests
 
 
 @pytest.mark.parametrize("progress, pace, prior, spread", [
@@ -170,12 +154,11 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
         xs[::4, q] *= -1  # the same orientations with the other sign
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
     rest_speed = rec._stack.rest_speed
-    expected, held, rests, windowed = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back,
-                                                 pace=bound, rest_speed=rest_speed, prior=prior, spread=spread)
-    stored, *_ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
+    expected, held, rests = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound,
+                                       rest_speed=rest_speed, prior=prior, spread=spread)
+    stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
                               pace=bound, rest_speed=rest_speed, prior=prior, spread=spread)
     assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
-    assert (windowed > 0) == (progress != "free")   # the open end moves n* in this test
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
         state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
