@@ -69,10 +69,10 @@ effector's heading first):
   would make its start fit any start (a spiral about a spool would be
   placed wherever a stir above a bowl begins) and, with a fixed end,
   stretch it, scaled by that distance, from wherever the effector is to its
-  end. Without a fixed end, a motion laid out about the point (its
+  end. Without a fixed end, a motion that converges on the point (its
   demonstrations end about one offset from it, relEffEnd weakly consistent,
-  and tighter than about one shift from their own start, relInit: a spiral
-  about a spool) is placed
+  tighter than they started about it and than about one shift from their
+  own start, relInit: a spiral about a spool) is placed
   by the weak relEffStart too, and its demonstrations keep their spread
   about it; a tube placed at the effector, with every demonstration's start
   collapsed onto it, would fit any start within that spread better than an
@@ -202,12 +202,15 @@ def _weak_rel_eff_start(features: MotionVariables, names: list[str]) -> MotionVa
 
 
 def _laid_out_about(features: MotionVariables, name: str) -> bool:
-    """The demonstrations end about one offset from point ``name`` (P relEffEnd at least weakly
-    consistent, :func:`_weak`) and closer to it than to one shift from their own start (P relInit):
-    the motion is laid out about the point, not about its start."""
+    """The demonstrations converge on point ``name``: they end about one offset from it (P relEffEnd at
+    least weakly consistent, :func:`_weak`), closer to it than they started (P relEffStart) and than to
+    one shift from their own start (P relInit). A start-relative motion carries its start's scatter to
+    its end instead."""
     end = _weak(features.get("P", "relEffEnd", name))
+    start = features.get("P", "relEffStart", name)
     shift = features.get("P", "relInit", features.point_names[0])
-    return end is not None and shift is not None and end.spread < shift.spread
+    return end is not None and start is not None and shift is not None and end.spread < min(start.spread,
+                                                                                              shift.spread)
 
 
 def _ratio(v: MotionVariable) -> float:

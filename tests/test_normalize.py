@@ -363,7 +363,8 @@ def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
 
 def test_a_motion_laid_out_about_a_point_keeps_its_start_there_and_its_demonstrations_their_spread():
     # strokes about a spool placed at random, from about (0.07, 0) to about (0, 0.25) of it: the ends
-    # scatter about the spool less than about the starts, yet too much to fix an end
+    # scatter about the spool less than the starts did and less than about the starts, yet too much to fix
+    # an end
     rng = np.random.default_rng(8)
     demos = []
     for _ in range(8):
@@ -376,7 +377,7 @@ def test_a_motion_laid_out_about_a_point_keeps_its_start_there_and_its_demonstra
     features = identify_motion_variables(demos)
     v, end = features.get("P", "relEffStart", "spool"), features.get("P", "relEffEnd", "spool")
     assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
-    assert end.threshold <= end.spread < features.get("P", "relInit", "effector").spread
+    assert end.threshold <= end.spread < min(v.spread, features.get("P", "relInit", "effector").spread)
     near = np.array([0.5, 0.5]) - v.mean + [0.5 * v.spread, 0.0]   # within the start's spread
     got = anchors(features, State.from_arrays(0.0, [near, [0.5, 0.5]], names=["effector", "spool"]))
     assert got.end is None
