@@ -226,14 +226,15 @@ def _tables(data: Data, fit_kw: dict, rest: bool) -> tuple[np.ndarray, np.ndarra
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split
     (``time_constant``: the evidence's smoothing; ``channels=False``: no channel tests; ``rest_cell``:
-    :func:`pft.open_set.rest_cells` applied or not), and
-    ``known_unknown_late``: a known trial whose top label is "unknown" at some sample past 25 %."""
+    :func:`pft.open_set.rest_cells` applied or not), ``known_unknown_late``: a known trial whose top label is "unknown" at
+    some sample past 25 %, and ``known_unknown_samples``: per known trial over the whole library, the share
+    of its samples from 5 % on whose top label is "unknown" (the LASA bench's share of samples right loses it)."""
     import pft.open_set as open_set
     rest = fit_kw.get("rest_cell", open_set.REST_CELL)
     table, bars, tc = _tables(data, fit_kw, rest)
     n_bins = table.shape[1]
-    out: dict[str, list[bool]] = {"unknown_at_end": [], "unknown_at_50": [], "known_acc_at_end": [],
-                                  "known_unknown_late": []}
+    out: dict[str, list] = {"unknown_at_end": [], "unknown_at_50": [], "known_acc_at_end": [],
+                            "known_unknown_late": [], "known_unknown_samples": []}
     for (task, s, n, N), ll, (ev, t) in zip(data.trials[rest], data.ll, data.ev[rest]):
         b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
         cols = np.arange(len(N))[None, :]
@@ -242,10 +243,12 @@ def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
             m = np.minimum(m, np.min(smoothed(ev, t, tc) - bars[cols, :, b], axis=2))
         k = (len(s) + 1) // 2 - 1
         own = data.tasks.index(task)
-        for h in range(len(data.tasks)):
+        for h in [*range(len(data.tasks)), None]:
             keep = np.arange(len(data.tasks)) != h
             passed = np.max(m[:, keep], axis=1) >= 0
-            if h == own:
+            if h is None:
+                out["known_unknown_samples"].append(float(np.mean(~passed[int(0.05 * len(s)):])))
+            elif h == own:
                 out["unknown_at_end"].append(not passed[-1])
                 out["unknown_at_50"].append(not passed[k])
             else:
@@ -362,7 +365,7 @@ def main(argv: list[str]) -> None:
     for kw in grid():
         figs = figures(datas, kw)
         row = " ".join(f"{name}: {f['unknown_at_end']:.2f}/{f['unknown_at_50']:.2f}/{f['known_acc_at_end']:.3f}"
-                       f"/{f['known_unknown_late']:.3f}"
+                       f"/{f['known_unknown_late']:.3f}/{f['known_unknown_samples']:.3f}"
                        for name, f in figs.items())
         rows.append((shortfall(figs, known), f"{kw} {row}"))
     print(f"thesis' rule, known_acc_at_end: {known}")
