@@ -105,7 +105,7 @@ import numpy as np
 from numba import njit
 
 from . import channel_evidence
-from ._kernels import TubeStack, bind
+from ._kernels import bind
 from .trajectory import Trajectory
 from .tube import FlowTube
 
@@ -121,6 +121,7 @@ CHANNEL_MARGIN = 8.0   # nats below the low leave-one-out evidence of a channel 
 CHANNEL_QUANTILE = 0.2   # that low: this quantile over the runs of each one's lowest evidence in the bin
 TIME_CONSTANT = 0.25   # seconds: the channel evidence's exponential mean
 REST_CELL = True       # while the hand rests, a tube matched past its rest share is scored at its last cell
+BLOCK = 16   # tube steps best_cells tests at once for a better cell
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,14 +251,23 @@ def _binned(bins: list[np.ndarray], values: Sequence[np.ndarray], n_bins: int, w
 def best_cells(columns, log_progress, lo, score, step):  # pragma: no cover
     """Per task t the tube step n ≥ ``lo[t]`` maximizing the cell score ``S/L + log((n + 1)/N)`` of the
     DTW ``columns [D, S, L] (3, T, n_max)``, into ``step (T,)`` (int64) and its score into ``score (T,)``;
-    ``log_progress (T, n_max)`` holds ``log((n + 1)/N)``, −inf on the padding."""
+    ``log_progress (T, n_max)`` holds ``log((n + 1)/N)``, −inf on the padding (where L is 0 or any)."""
     S, L = columns[1], columns[2]
+    n_max = S.shape[1]
     for t in range(S.shape[0]):
         best, arg = -np.inf, lo[t]
-        for n in range(lo[t], S.shape[1]):
-            v = S[t, n] / L[t, n] + log_progress[t, n] if L[t, n] > 0.0 else -np.inf
-            if v > best:
-                best, arg = v, n
+        s, c, lp = S[t], L[t], log_progress[t]
+        for a in range(lo[t], n_max, BLOCK):
+            b = min(a + BLOCK, n_max)
+            # S/L + lp > best without a division (L > 0; padding gives NaN or +inf on the right), branch-free
+            # over a block: a block rarely holds a better cell
+            hit = False
+            for n in range(a, b):
+                hit |= s[n] > (best - lp[n]) * c[n]
+            if hit:
+                for n in range(a, b):
+                    if s[n] > (best - lp[n]) * c[n]:
+                        best, arg = s[n] / c[n] + lp[n], n
         score[t], step[t] = best, arg
 
 
@@ -299,89 +309,34 @@ def _calibrated(ll, score, step, lengths, table, bins, channel):  # pragma: no c
     return best - margin
 
 
-@njit(cache=True, nogil=True)
-def _channel_margins(index, size, discrete, prec, norm, quaternion, k, mean, d_logp, x, slots, step, lengths,
-                     value, state, elapsed, last, time_constant, bars, bins, out):  # pragma: no cover
-    """Per task the least margin ``out (T,)`` of its groups' smoothed evidence over their bars
-    ``bars (T, G, n_bins)`` at the bin of ``step``; the arrays before ``lengths`` are
-    :func:`pft.channel_evidence.local`'s, ``value``/``state (T, G)`` the evidence now and smoothed."""
-    channel_evidence.local(index, size, discrete, prec, norm, quaternion, k, mean, d_logp, x, slots, step, value)
-    channel_evidence.smooth(value, state, elapsed, last, time_constant)
-    progress_bins(step, lengths, bars.shape[2], bins)
-    for t in range(out.shape[0]):
-        m = np.inf
-        for g in range(state.shape[1]):
-            m = min(m, state[t, g] - bars[t, g, bins[t]])
-        out[t] = m
-
-
 def unknown_rule(rule: str, tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray,
-                 lengths: np.ndarray, stack: TubeStack | None = None,
-                 tubes: Sequence[FlowTube] | None = None) -> Callable[..., float]:
-    """The function ``(ll (T,), n_star (T,), columns=None, episode=None, elapsed=0.0) -> ll_unknown`` of
-    ``rule`` for T tasks with class priors ``log_count (T,)`` and tube steps ``lengths (T,)``;
-    ``calibrations`` one per task (None: thesis test). With the DTW ``columns [D, S, L] (3, T, n_max)`` a
-    task is scored at its best cell at or after n* (:func:`best_cells`); without (a scorer that keeps no
-    columns), at n*: ``ll − log_count``. With the recognizer's ``stack`` and ``tubes`` and, per call, its
-    :class:`pft._kernels.Episode` and the episode's elapsed seconds, the channel groups' tests apply too.
-    It takes C-contiguous float64 ``ll``, ``columns`` and int64 ``n_star`` unchecked (it runs once per update)."""
-    if rule not in RULES:
-        raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
-    if not np.isfinite(tau):
-        raise ValueError(f"tau: expected a finite threshold, got {tau}")
+                 lengths: np.ndarray) -> Callable[[np.ndarray, np.ndarray], float]:
+    """The function ``(ll (T,), n_star (T,)) -> ll_unknown`` of ``rule`` for T tasks with class priors
+    ``log_count (T,)`` and tube steps ``lengths (T,)``; ``calibrations`` one per task (None: thesis test).
+    A task is scored at n*, ``ll − log_count``, by its score test alone: for a scorer that keeps no DTW
+    columns (:mod:`pft.plan.voting`); the recognizer's own rule, with best cells, rest cells and channel
+    groups, runs inside its compiled step (:mod:`pft.unknown_step`). It takes C-contiguous float64 ``ll``
+    and int64 ``n_star`` unchecked."""
+    check_rule(rule, tau)
     if rule == "thesis" or all(c is None for c in calibrations):
         # numpy's reduction costs more than T floats
-        return lambda ll, n_star, columns=None, episode=None, elapsed=0.0: tau - max(ll.tolist())
+        return lambda ll, n_star: tau - max(ll.tolist())
     table = _table(tau, calibrations, log_count)
     T = len(calibrations)
     offset = np.ascontiguousarray(log_count, dtype=float)
     lengths = np.ascontiguousarray(lengths, dtype=np.int64)
-    logp = log_progress(lengths)
-    bins, step, score = np.empty(T, dtype=np.int64), np.empty(T, dtype=np.int64), np.empty(T)
+    bins = np.empty(T, dtype=np.int64)
     passing = np.full(T, np.inf)
     entry = bind(_calibrated, (offset, offset, bins, lengths, table, bins, passing))
-    cells = bind(best_cells, (np.empty((3, 1, 1)), logp, step, score, step))
-    channel = None if stack is None or tubes is None else _channel_test(calibrations, stack, tubes, table.shape[1])
-    rest = None if stack is None or not REST_CELL else \
-        bind(rest_cells, (np.empty((3, 1, 1)), lengths, step, stack.origin, 0, 0.0, 0.0, score, step))
-
-    def unknown(ll: np.ndarray, n_star: np.ndarray, columns: np.ndarray | None = None, episode: Any = None,
-                elapsed: float = 0.0) -> float:
-        if columns is None:
-            return entry(ll, ll - offset, n_star, lengths, table, bins, passing)
-        cells(columns, logp, n_star, score, step)
-        if episode is not None and rest is not None:
-            rest(columns, lengths, n_star, episode.motion, stack.n_dims, stack.rest_speed, stack.rest_from, score, step)
-        if channel is None or episode is None:
-            return entry(ll, score, step, lengths, table, bins, passing)
-        return entry(ll, score, step, lengths, table, bins, channel(episode.x, episode.slots, step, elapsed))
-    return unknown
+    return lambda ll, n_star: entry(ll, ll - offset, n_star, lengths, table, bins, passing)
 
 
-def _channel_test(calibrations: Sequence[Calibration | None], stack: TubeStack, tubes: Sequence[FlowTube],
-                  n_bins: int) -> Callable[..., np.ndarray] | None:
-    """``(x, slots, step, elapsed) -> (T,)`` each task's least channel-group margin (+inf where it has no
-    bars), or None when no task has channel bars."""
-    ev = channel_evidence.evidence(tubes)
-    bars = np.full((len(tubes), len(ev.names), n_bins), -np.inf)
-    for i, c in enumerate(calibrations):
-        for g, name in enumerate(ev.names):
-            if c is not None and name in c.channels:
-                th = c.channels[name]
-                bars[i, g] = np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(th)) + 0.5) / len(th), th)
-    if np.all(np.isneginf(bars)):
-        return None
-    T, G = bars.shape[:2]
-    value, state, out = np.zeros((T, G)), np.zeros((T, G)), np.empty(T)
-    bins, last = np.empty(T, dtype=np.int64), np.zeros(1)
-    fixed = (ev.index, ev.size, ev.discrete, ev.prec, ev.norm, ev.quaternion, ev.k, stack.mean, stack.d_logp)
-    entry = bind(_channel_margins, fixed + (stack.origin, bins, bins, stack.lengths, value, state, 0.0, last,
-                                            0.0, bars, bins, out))
-
-    def test(x: np.ndarray, slots: np.ndarray, step: np.ndarray, elapsed: float) -> np.ndarray:
-        entry(*fixed, x, slots, step, stack.lengths, value, state, elapsed, last, TIME_CONSTANT, bars, bins, out)
-        return out
-    return test
+def check_rule(rule: str, tau: float) -> None:
+    """Raises ValueError naming ``rule`` or ``tau`` when the rule is not one of :data:`RULES` or τ is not finite."""
+    if rule not in RULES:
+        raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
+    if not np.isfinite(tau):
+        raise ValueError(f"tau: expected a finite threshold, got {tau}")
 
 
 def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray) -> np.ndarray:

@@ -44,7 +44,7 @@ from typing import Iterator, Mapping
 
 import numpy as np
 
-from . import _kernels, open_set, progress_prior
+from . import _kernels, open_set, progress_prior, unknown_step
 from .tube_stack import stack_tubes, widened
 from .decision import Decider, DecisionRule, margin
 from .library import UNKNOWN, TaskLibrary
@@ -148,8 +148,11 @@ class Recognizer:
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
         self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
-        self._unknown = open_set.unknown_rule(self.rule, self.tau, self._calibrations, log_count, self._stack.lengths,
-                                             self._stack, list(tubes.values()))
+        open_set.check_rule(self.rule, self.tau)
+        calibrated = self.rule == "pft" and any(c is not None for c in self._calibrations)
+        # the calibrated rule runs inside the compiled step, which leaves ll_unknown in its work array
+        self._rule = unknown_step.rule(self.tau, self._calibrations, log_count, self._stack,
+                                       list(tubes.values())) if calibrated else None
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
         self.reset()
@@ -235,15 +238,18 @@ class Recognizer:
         t0 = t if self._t0 is None else self._t0
         T = len(self._label_tuple)
         n_star, ll = np.empty(T, dtype=np.int64), np.empty(T)
+        rule = self._rule
         if self._entry is None:
-            self._entry = _kernels.bind_step(self._stack, self._episode, self._values, n_star, ll)
+            self._entry = _kernels.bind_step(self._stack, self._episode, self._values, n_star, ll) if rule is None \
+                else unknown_step.bind(rule, self._stack, self._episode, self._values, n_star, ll)
         top = self._entry(P, Q, self._values, t, t - t0, n_star, ll)
         if top < 0:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
         self._t0 = t0
         self._steps += 1
         elapsed = t - t0
-        unknown = self._unknown(ll, n_star, _kernels.columns(self._episode), self._episode, elapsed)
+        # numpy's reduction costs more than T floats
+        unknown = self.tau - max(ll.tolist()) if rule is None else float(rule.work[-1])
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         decision = None if self._decider is None else self._decider.update(
             elapsed, best, margin(ll, unknown, top), float(n_star[top] + 1) / float(self._stack.lengths[top]))

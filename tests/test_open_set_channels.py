@@ -106,3 +106,43 @@ def test_channel_bars_survive_to_dict_and_bad_ones_are_rejected():
     assert Calibration.from_dict({"thresholds": [0.0]}).channels == {}   # a file written before channel bars
     with pytest.raises(ValueError, match="channels"):
         Calibration(np.zeros(3), {"position": np.array([np.inf, 0.0, 0.0])})
+
+
+def _reference_unknown(rec, state, smoothed, last):
+    """ll_unknown of the calibrated rule after ``rec`` took ``state``, from pft.open_set's and
+    pft.channel_evidence's functions called one by one (the compiled step runs them in one call)."""
+    import pft.open_set as open_set
+    res = rec.update(state)
+    stack, ep, tubes = rec._stack, rec._episode, list(rec.tubes.values())
+    T = len(tubes)
+    score, step = np.empty(T), np.empty(T, dtype=np.int64)
+    open_set.best_cells(rec.columns, open_set.log_progress(stack.lengths), res.n_star, score, step)
+    open_set.rest_cells(rec.columns, stack.lengths, res.n_star, ep.motion, stack.n_dims, stack.rest_speed,
+                        stack.rest_from, score, step)
+    ev = channel_evidence.evidence(tubes)
+    value = np.empty((T, len(ev.names)))
+    channel_evidence.local(ev.index, ev.size, ev.discrete, ev.prec, ev.norm, ev.quaternion, ev.k, stack.mean,
+                           stack.d_logp, ep.x, ep.slots, step, value)
+    channel_evidence.smooth(value, smoothed, res.t, last, open_set.TIME_CONSTANT)
+    cals = rec._calibrations
+    table = open_set._table(rec.tau, cals, stack.log_count)
+    n_bins = table.shape[1]
+    b = np.minimum(((step + 1) * n_bins) // stack.lengths, n_bins - 1)
+    margins = [min(score[i] - table[i, b[i]], *(smoothed[i, g] - np.interp(
+        (b[i] + 0.5) / n_bins, (np.arange(len(cals[i].channels[n])) + 0.5) / len(cals[i].channels[n]),
+        cals[i].channels[n]) for g, n in enumerate(ev.names))) for i in range(T)]
+    return res, float(np.max(res.ll) - max(margins))
+
+
+def test_the_compiled_rule_is_the_rule_of_its_parts(twins):
+    entries, tests = twins
+    library = TaskLibrary(list(entries.values()))
+    checked = 0
+    for traj in (tests["grasp"][0], tests["reach"][0]):
+        rec = Recognizer(library, traj.initial_state(), rule="pft")
+        smoothed, last = np.zeros((len(rec.labels), 4)), np.zeros(1)
+        for state in traj.states():
+            res, want = _reference_unknown(rec, state, smoothed, last)
+            assert res.unknown == pytest.approx(want, abs=1e-9)
+            checked += 1
+    assert checked > 100

@@ -1,0 +1,112 @@
+"""The calibrated open-set rule (:mod:`pft.open_set`, rule ``"pft"``) inside the recognizer's compiled update.
+
+With that rule the recognizer calls :func:`step` in place of :func:`pft._kernels.step`: one compiled call
+advances the tubes and then scores "unknown" from the new DTW columns (best cells, rest cells, the channel
+groups' smoothed evidence and each task's bars), so an update crosses into compiled code once, as with
+the thesis' rule. A call pays for each array it is passed (numba unboxes every argument), so the rule's
+arrays are few: :class:`Rule` packs them when the recognizer is set up and :func:`bind` fixes them with
+the step's. The computation is :mod:`pft.open_set`'s and :mod:`pft.channel_evidence`'s own functions;
+``tests/test_open_set.py`` holds this step to them.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from numba import njit
+
+from . import _kernels, channel_evidence, open_set
+from .tube import FlowTube
+
+
+class Rule(NamedTuple):
+    """The calibrated rule's arrays for ``T`` tasks, ``G`` channel groups (0 when no task has channel bars)."""
+
+    log_progress: np.ndarray   # (T, n_max) log((n + 1)/N), −inf past each tube's end
+    prec: np.ndarray           # (T, G, n_max, g_max, g_max) the groups' precisions (pft.channel_evidence.Evidence)
+    norm: np.ndarray           # (T, G, n_max) their Gaussian log normalizers
+    groups: np.ndarray         # (G, g_max + 2) int64: each group's size, discrete channel (−1: none), channels
+    quaternion: int            # the orientation group, −1 without
+    k: int                     # first quaternion channel
+    bars: np.ndarray           # (T, 1 + G, n_bins) the score's thresholds, then each group's (−inf: none)
+    evidence: np.ndarray       # (2, T, G) the groups' evidence now and smoothed
+    cells: np.ndarray          # (2, T) int64 each task's best cell and its progress bin
+    work: np.ndarray           # (2T + 2,) each task's score and least group margin, the last sample's elapsed s, ll_unknown
+    time_constant: float       # seconds: the evidence's exponential mean
+
+
+def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_count: np.ndarray,
+         stack: _kernels.TubeStack, tubes: Sequence[FlowTube]) -> Rule:
+    """The arrays of the calibrated rule for tasks with ``calibrations`` (None: the thesis' test at τ),
+    class priors ``log_count (T,)``, on the recognizer's ``stack`` of ``tubes``."""
+    table = open_set._table(tau, calibrations, log_count)
+    T, n_bins = table.shape
+    ev = channel_evidence.evidence(tubes)
+    bars = np.full((T, len(ev.names), n_bins), -np.inf)
+    centres = (np.arange(n_bins) + 0.5) / n_bins
+    for i, c in enumerate(calibrations):
+        for g, name in enumerate(ev.names):
+            if c is not None and name in c.channels:
+                th = c.channels[name]
+                bars[i, g] = np.interp(centres, (np.arange(len(th)) + 0.5) / len(th), th)
+    used = slice(None) if np.any(np.isfinite(bars)) else slice(0)   # no channel bars: no evidence to compute
+    groups = np.column_stack([ev.size, ev.discrete, ev.index])[used]
+    G = len(groups)
+    return Rule(open_set.log_progress(stack.lengths), np.ascontiguousarray(ev.prec[:, used]),
+                np.ascontiguousarray(ev.norm[:, used]), np.ascontiguousarray(groups, dtype=np.int64),
+                ev.quaternion if G else -1, ev.k, np.ascontiguousarray(np.concatenate([table[:, None], bars[:, used]], 1)),
+                np.zeros((2, T, G)), np.zeros((2, T), dtype=np.int64), np.zeros(2 * T + 2), open_set.TIME_CONSTANT)
+
+
+@njit(cache=True)
+def step(log_progress, prec, norm, groups, quaternion, k, bars, evidence, cells, work, time_constant, origin, n_dims,
+         k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed, velocity_time,
+         mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, prior, back,
+         pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front,
+         motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
+    """:func:`pft._kernels.step` (its arguments from ``origin`` on, ``k_pose`` its ``k``), then ``work[-1]`` =
+    ll_unknown of the calibrated rule, :func:`pft.open_set.unknown_rule`'s with columns and episode; the
+    arguments before ``origin`` are :class:`Rule`'s. Returns the step's index of the largest ll, or −1."""
+    top = _kernels.step(origin, n_dims, k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset,
+                        min_dt, max_speed, velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std,
+                        lengths, log_count, dist_w, d_logp, d_sq, prior, back, pace, rest_speed, rest_time, rest_from,
+                        x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front, motion, P, Q, values, t,
+                        elapsed, n_star, ll)
+    if top < 0:
+        return top
+    T = ll.shape[0]
+    columns = acc[(counters[_kernels.COLUMNS] + 1) % 2]
+    cell, bins, score = cells[0], cells[1], work[:T]
+    open_set.best_cells(columns, log_progress, n_star, score, cell)
+    open_set.rest_cells(columns, lengths, n_star, motion, n_dims, rest_speed, rest_from, score, cell)
+    G = groups.shape[0]
+    if G:
+        channel_evidence.local(groups[:, 2:], groups[:, 0], groups[:, 1], prec, norm, quaternion, k_pose, mean,
+                               d_logp, x, slots, cell, evidence[0])
+        channel_evidence.smooth(evidence[0], evidence[1], elapsed, work[2 * T:2 * T + 1], time_constant)
+    channel = work[T:2 * T]
+    open_set.progress_bins(cell, lengths, bars.shape[2], bins)
+    state = evidence[1]
+    for i in range(T):
+        m = np.inf
+        for g in range(G):
+            m = min(m, state[i, g] - bars[i, 1 + g, bins[i]])
+        channel[i] = m
+    work[2 * T + 1] = open_set._calibrated(ll, score, cell, lengths, bars[:, 0], bins, channel)
+    return top
+
+
+_RULE = Rule._fields
+
+
+def bind(r: Rule, tubes: _kernels.TubeStack, ep: _kernels.Episode, values: np.ndarray, n_star: np.ndarray,
+         ll: np.ndarray):
+    """:func:`step` bound to ``r`` and, as :func:`pft._kernels.bind_step`, to ``tubes`` and ``ep``: called as
+    ``entry(P, Q, values, t, elapsed, n_star, ll)``; ll_unknown is then ``r.work[-1]``."""
+    from numba import types
+    fixed = tuple(getattr(r, name) for name in _RULE) + \
+        tuple(getattr(ep if name in _kernels.Episode._fields else tubes, name) for name in _kernels._FIXED)
+    pose = types.Array(types.float64, 2, "A", readonly=True)
+    return functools.partial(_kernels.bind(step, fixed + (pose, pose, values, 0.0, 0.0, n_star, ll)), *fixed)
