@@ -21,7 +21,8 @@ figures without re-running the recognizer (:func:`figures`).
 task's offers under the thesis' rule, the median's bars alone and the defaults.
 
 Run: ``python -m benchmarks.open_set_validation collect DIR`` then ``... grid DIR``: the constants
-of :func:`grid` ranked by :func:`shortfall`, least first (``collect-test DIR`` collects the bench's own
+of :func:`grid` ranked by :func:`shortfall`, least first (``... defaults DIR``: the figures of
+:mod:`pft.open_set`'s constants alone) (``collect-test DIR`` collects the bench's own
 data the same way, for diagnosis only).
 """
 
@@ -360,6 +361,10 @@ def main(argv: list[str]) -> None:
                 (("world2d", 0), ("world3d", 0), ("lasa", 0), ("lasa_first", 0)))
         return
     datas = [Data(p) for p in sorted(directory.glob("*.npz"))]
+    if argv[0] == "defaults":
+        for name, f in figures(datas, {}).items():
+            print(f"{name}: " + " ".join(f"{k} {v:.4f}" for k, v in f.items()))
+        return
     known = thesis_known(datas)
     rows = []
     for kw in grid():

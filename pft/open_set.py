@@ -253,12 +253,14 @@ def best_cells(columns, log_progress, lo, score, step):  # pragma: no cover
     DTW ``columns [D, S, L] (3, T, n_max)``, into ``step (T,)`` (int64) and its score into ``score (T,)``;
     ``log_progress (T, n_max)`` holds ``log((n + 1)/N)``, −inf on the padding (where L is 0 or any)."""
     S, L = columns[1], columns[2]
-    n_max = S.shape[1]
+    # unsigned steps: numba then checks no negative index, and the block's test runs on vectors
+    n_max, block = np.uint64(S.shape[1]), np.uint64(BLOCK)
     for t in range(S.shape[0]):
         best, arg = -np.inf, lo[t]
         s, c, lp = S[t], L[t], log_progress[t]
-        for a in range(lo[t], n_max, BLOCK):
-            b = min(a + BLOCK, n_max)
+        a = np.uint64(lo[t])
+        while a < n_max:
+            b = min(a + block, n_max)
             # S/L + lp > best without a division (L > 0; padding gives NaN or +inf on the right), branch-free
             # over a block: a block rarely holds a better cell
             hit = False
@@ -267,7 +269,8 @@ def best_cells(columns, log_progress, lo, score, step):  # pragma: no cover
             if hit:
                 for n in range(a, b):
                     if s[n] > (best - lp[n]) * c[n]:
-                        best, arg = s[n] / c[n] + lp[n], n
+                        best, arg = s[n] / c[n] + lp[n], np.int64(n)
+            a = b
         score[t], step[t] = best, arg
 
 

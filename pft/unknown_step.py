@@ -29,7 +29,6 @@ class Rule(NamedTuple):
     norm: np.ndarray           # (T, G, n_max) their Gaussian log normalizers
     groups: np.ndarray         # (G, g_max + 2) int64: each group's size, discrete channel (−1: none), channels
     quaternion: int            # the orientation group, −1 without
-    k: int                     # first quaternion channel
     bars: np.ndarray           # (T, 1 + G, n_bins) the score's thresholds, then each group's (−inf: none)
     evidence: np.ndarray       # (2, T, G) the groups' evidence now and smoothed
     cells: np.ndarray          # (2, T) int64 each task's best cell and its progress bin
@@ -56,19 +55,22 @@ def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_co
     G = len(groups)
     return Rule(open_set.log_progress(stack.lengths), np.ascontiguousarray(ev.prec[:, used]),
                 np.ascontiguousarray(ev.norm[:, used]), np.ascontiguousarray(groups, dtype=np.int64),
-                ev.quaternion if G else -1, ev.k, np.ascontiguousarray(np.concatenate([table[:, None], bars[:, used]], 1)),
+                ev.quaternion if G else -1, np.ascontiguousarray(np.concatenate([table[:, None], bars[:, used]], 1)),
                 np.zeros((2, T, G)), np.zeros((2, T), dtype=np.int64), np.zeros(2 * T + 2), open_set.TIME_CONSTANT)
 
 
 @njit(cache=True)
-def step(log_progress, prec, norm, groups, quaternion, k, bars, evidence, cells, work, time_constant, origin, n_dims,
+def step(log_progress, prec, norm, groups, quaternion, bars, evidence, cells, work, time_constant, origin, n_dims,
          k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed, velocity_time,
          mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, prior, back,
          pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front,
          motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
-    """:func:`pft._kernels.step` (its arguments from ``origin`` on, ``k_pose`` its ``k``), then ``work[-1]`` =
-    ll_unknown of the calibrated rule, :func:`pft.open_set.unknown_rule`'s with columns and episode; the
-    arguments before ``origin`` are :class:`Rule`'s. Returns the step's index of the largest ll, or −1."""
+    """:func:`pft._kernels.step` (its arguments from ``origin`` on, ``k_pose`` its ``k``, the first quaternion
+    channel of the observation and of :class:`pft.channel_evidence.Evidence` alike), then ``work[-1]`` =
+    ll_unknown of the calibrated rule (:mod:`pft.open_set`): each task scored at its best cell at or after n*
+    (its last cell while the hand rests after moving), its channel groups' evidence there smoothed, both
+    against its bars at the cell's progress. The arguments before ``origin`` are :class:`Rule`'s. Returns the
+    step's index of the largest ll, or −1 (nothing changed)."""
     top = _kernels.step(origin, n_dims, k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset,
                         min_dt, max_speed, velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std,
                         lengths, log_count, dist_w, d_logp, d_sq, prior, back, pace, rest_speed, rest_time, rest_from,
