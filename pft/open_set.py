@@ -83,17 +83,23 @@ the held-out figures: a varied run of a task and a foreign motion's prefix
 overlap in score, and where the runs agree the median's bars are kept.
 
 The default (:data:`DEFAULT_RULE`) stays sec. 5.3's rule: where every
-trial is of a known task, this rule's "unknown" in the early samples costs
+trial is of a known task, this rule's "unknown" in some samples costs
 the recognizer its earliness (the README's "unknown" section gives the
-LASA figures), so it is chosen with ``rule="pft"``. With the thesis' τ
+LASA figures), so it is chosen with ``rule="pft"``. Those samples are not
+only a trial's first: a known trial's stretches below its own bars lie
+across its motion, as deep as a held-out motion's at half of its samples, so
+a hold or a smoothing of the margin over time, or bars wider early in an
+episode, spare them only as far as they also spare the held-out motions
+(the validation's ``known_unknown_samples``, :mod:`benchmarks.open_set_validation`). With the thesis' τ
 "unknown" wins only far below what an unrelated motion scores. With
 ``rule="pft"`` the "unknown" sits the best task's margin ``m`` (a few nats)
 below a passing task, so the decision (:func:`pft.decision.margin`) counts
 "unknown" as a rival only when it wins: its own test is this module's.
 
-The plan voter (:mod:`pft.plan.voting`) keeps no DTW columns and calls the
-rule without them: its tasks are scored at n*, at most their best cell's
-score, by the score test alone.
+The recognizer runs the rule inside its compiled update (:mod:`pft.unknown_step`),
+so an update is one call into compiled code under either rule. The plan voter
+(:mod:`pft.plan.voting`) keeps no DTW columns and calls :func:`unknown_rule`:
+its tasks are scored at n*, at most their best cell's score, by the score test alone.
 """
 
 from __future__ import annotations
