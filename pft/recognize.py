@@ -153,6 +153,7 @@ class Recognizer:
         # the calibrated rule runs inside the compiled step, which leaves ll_unknown in its work array
         self._rule = unknown_step.rule(self.tau, self._calibrations, log_count, self._stack,
                                        list(tubes.values())) if calibrated else None
+        self._thesis = open_set.unknown_rule("thesis", self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
         self.reset()
@@ -248,8 +249,7 @@ class Recognizer:
         self._t0 = t0
         self._steps += 1
         elapsed = t - t0
-        # numpy's reduction costs more than T floats
-        unknown = self.tau - max(ll.tolist()) if rule is None else float(rule.work[-1])
+        unknown = self._thesis(ll, n_star) if rule is None else float(rule.work[-1])
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         decision = None if self._decider is None else self._decider.update(
             elapsed, best, margin(ll, unknown, top), float(n_star[top] + 1) / float(self._stack.lengths[top]))
