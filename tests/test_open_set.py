@@ -217,3 +217,22 @@ def test_the_calibrated_rule_decides_as_the_thesis_rule_on_known_motions(world):
             assert got == _last(lib, traj, decision=rule, rule="thesis").decision
             decided += got.label == motion
     assert decided >= 4   # the calibrated "unknown", a few nats below a passing task, does not hold margins down
+
+
+def test_best_cells_finds_the_argmax_of_the_cell_scores_over_blocks_and_padding():
+    from pft.open_set import BLOCK, best_cells, log_progress
+    rng = np.random.default_rng(3)
+    lengths = np.array([3 * BLOCK + 5, BLOCK, 2 * BLOCK - 1, 7], dtype=np.int64)
+    T, n_max = len(lengths), int(lengths.max())
+    S, L = -np.abs(rng.normal(size=(T, n_max))) * 40.0, rng.integers(1, 80, size=(T, n_max)).astype(float)
+    for t, N in enumerate(lengths):
+        S[t, N:], L[t, N:] = 0.0, 0.0   # padding, as the recognizer's columns leave it
+    columns, logp = np.stack([np.zeros_like(S), S, L]), log_progress(lengths)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cell = np.where(L > 0, S / L + logp, -np.inf)
+    for lo in (np.zeros(T, dtype=np.int64), np.minimum(lengths - 1, [BLOCK + 3, 1, BLOCK, 6])):
+        score, step = np.empty(T), np.empty(T, dtype=np.int64)
+        best_cells(columns, logp, lo, score, step)
+        want = [int(lo[t] + np.argmax(cell[t, lo[t]:])) for t in range(T)]
+        assert list(step) == want
+        np.testing.assert_allclose(score, cell[np.arange(T), want])
