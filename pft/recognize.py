@@ -150,7 +150,7 @@ class Recognizer:
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
         open_set.check_rule(self.rule, self.tau)
         calibrated = self.rule == "pft" and any(c is not None for c in self._calibrations)
-        # the calibrated rule runs inside the compiled step, which leaves ll_unknown in its work array
+        # the calibrated rule runs inside the compiled step, which leaves ll_unknown last in its data
         self._rule = unknown_step.rule(self.tau, self._calibrations, log_count, self._stack,
                                        list(tubes.values())) if calibrated else None
         self._thesis = open_set.unknown_rule("thesis", self.tau, self._calibrations, log_count, self._stack.lengths)
@@ -249,7 +249,7 @@ class Recognizer:
         self._t0 = t0
         self._steps += 1
         elapsed = t - t0
-        unknown = self._thesis(ll, n_star) if rule is None else float(rule.work[-1])
+        unknown = self._thesis(ll, n_star) if rule is None else float(rule.data[-1])
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         decision = None if self._decider is None else self._decider.update(
             elapsed, best, margin(ll, unknown, top), float(n_star[top] + 1) / float(self._stack.lengths[top]))

@@ -22,18 +22,24 @@ from .tube import FlowTube
 
 
 class Rule(NamedTuple):
-    """The calibrated rule's arrays for ``T`` tasks, ``G`` channel groups (0 when no task has channel bars)."""
+    """The calibrated rule's arrays for ``T`` tasks and ``G`` channel groups (0 when no task has channel
+    bars), packed into two (:func:`views` unpacks them): ``data`` float64, one after the other,
 
-    log_progress: np.ndarray   # (T, n_max) log((n + 1)/N), −inf past each tube's end
-    prec: np.ndarray           # (T, G, n_max, g_max, g_max) the groups' precisions (pft.channel_evidence.Evidence)
-    norm: np.ndarray           # (T, G, n_max) their Gaussian log normalizers
-    groups: np.ndarray         # (G, g_max + 2) int64: each group's size, discrete channel (−1: none), channels
-    quaternion: int            # the orientation group, −1 without
-    bars: np.ndarray           # (T, 1 + G, n_bins) the score's thresholds, then each group's (−inf: none)
-    evidence: np.ndarray       # (2, T, G) the groups' evidence now and smoothed
-    cells: np.ndarray          # (2, T) int64 each task's best cell and its progress bin
-    work: np.ndarray           # (2T + 2,) each task's score and least group margin, the last sample's elapsed s, ll_unknown
-    time_constant: float       # seconds: the evidence's exponential mean
+    - ``log_progress (T, n_max)``: log((n + 1)/N), −inf past each tube's end;
+    - ``norm (T, G, n_max)`` and ``prec (T, G, n_max, g_max, g_max)``: the groups' Gaussian log normalizers
+      and precisions (:class:`pft.channel_evidence.Evidence`);
+    - ``bars (T, 1 + G, n_bins)``: the score's thresholds, then each group's (−inf: none);
+    - ``evidence (2, T, G)``: the groups' evidence now and smoothed;
+    - ``work (2T + 2,)``: each task's score and least group margin, the last sample's elapsed seconds, and
+      last ll_unknown (so ``data[-1]``);
+
+    ``meta`` int64: ``T, n_max, G, g_max, n_bins`` and the orientation group (−1: none), then ``groups
+    (G, g_max + 2)`` (each group's size, discrete channel or −1, channels) and ``cells (2, T)`` (each task's
+    best cell and its progress bin)."""
+
+    data: np.ndarray
+    meta: np.ndarray
+    time_constant: float   # seconds: the evidence's exponential mean
 
 
 def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_count: np.ndarray,
@@ -52,21 +58,44 @@ def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_co
                 bars[i, g] = np.interp(centres, (np.arange(len(th)) + 0.5) / len(th), th)
     used = slice(None) if np.any(np.isfinite(bars)) else slice(0)   # no channel bars: no evidence to compute
     groups = np.column_stack([ev.size, ev.discrete, ev.index])[used]
-    G = len(groups)
-    return Rule(open_set.log_progress(stack.lengths), np.ascontiguousarray(ev.prec[:, used]),
-                np.ascontiguousarray(ev.norm[:, used]), np.ascontiguousarray(groups, dtype=np.int64),
-                ev.quaternion if G else -1, np.ascontiguousarray(np.concatenate([table[:, None], bars[:, used]], 1)),
-                np.zeros((2, T, G)), np.zeros((2, T), dtype=np.int64), np.zeros(2 * T + 2), open_set.TIME_CONSTANT)
+    G, n_max, g_max = len(groups), stack.mean.shape[2], ev.index.shape[1]
+    data = [open_set.log_progress(stack.lengths), ev.norm[:, used], ev.prec[:, used],
+            np.concatenate([table[:, None], bars[:, used]], 1), np.zeros((2, T, G)), np.zeros(2 * T + 2)]
+    meta = [np.array([T, n_max, G, g_max, n_bins, ev.quaternion if G else -1]), groups, np.zeros((2, T))]
+    return Rule(np.concatenate([np.ravel(a) for a in data]).astype(float),
+                np.concatenate([np.ravel(a) for a in meta]).astype(np.int64), open_set.TIME_CONSTANT)
+
+
+@njit(cache=True, nogil=True)
+def views(data, meta):  # pragma: no cover
+    """The arrays :class:`Rule` packs: ``(log_progress, norm, prec, bars, evidence, work, groups, cells,
+    quaternion)``, views of ``data`` and ``meta``."""
+    T, n_max, G, g, n_bins = meta[0], meta[1], meta[2], meta[3], meta[4]
+    sizes = (T * n_max, T * G * n_max, T * G * n_max * g * g, T * (1 + G) * n_bins, 2 * T * G)
+    o = 0
+    log_progress = data[o:o + sizes[0]].reshape((T, n_max))
+    o += sizes[0]
+    norm = data[o:o + sizes[1]].reshape((T, G, n_max))
+    o += sizes[1]
+    prec = data[o:o + sizes[2]].reshape((T, G, n_max, g, g))
+    o += sizes[2]
+    bars = data[o:o + sizes[3]].reshape((T, 1 + G, n_bins))
+    o += sizes[3]
+    evidence = data[o:o + sizes[4]].reshape((2, T, G))
+    work = data[o + sizes[4]:]
+    groups = meta[6:6 + G * (g + 2)].reshape((G, g + 2))
+    cells = meta[6 + G * (g + 2):].reshape((2, T))
+    return log_progress, norm, prec, bars, evidence, work, groups, cells, meta[5]
 
 
 @njit(cache=True)
-def step(log_progress, prec, norm, groups, quaternion, bars, evidence, cells, work, time_constant, origin, n_dims,
+def step(data, meta, time_constant, origin, n_dims,
          k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed, velocity_time,
          mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, prior, back,
          pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front,
          motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`pft._kernels.step` (its arguments from ``origin`` on, ``k_pose`` its ``k``, the first quaternion
-    channel of the observation and of :class:`pft.channel_evidence.Evidence` alike), then ``work[-1]`` =
+    channel of the observation and of :class:`pft.channel_evidence.Evidence` alike), then ``data[-1]`` =
     ll_unknown of the calibrated rule (:mod:`pft.open_set`): each task scored at its best cell at or after n*
     (its last cell while the hand rests after moving), its channel groups' evidence there smoothed, both
     against its bars at the cell's progress. The arguments before ``origin`` are :class:`Rule`'s. Returns the
@@ -79,6 +108,7 @@ def step(log_progress, prec, norm, groups, quaternion, bars, evidence, cells, wo
     if top < 0:
         return top
     T = ll.shape[0]
+    log_progress, norm, prec, bars, evidence, work, groups, cells, quaternion = views(data, meta)
     columns = acc[(counters[_kernels.COLUMNS] + 1) % 2]
     cell, bins, score = cells[0], cells[1], work[:T]
     open_set.best_cells(columns, log_progress, n_star, score, cell)
@@ -106,7 +136,7 @@ _RULE = Rule._fields
 def bind(r: Rule, tubes: _kernels.TubeStack, ep: _kernels.Episode, values: np.ndarray, n_star: np.ndarray,
          ll: np.ndarray):
     """:func:`step` bound to ``r`` and, as :func:`pft._kernels.bind_step`, to ``tubes`` and ``ep``: called as
-    ``entry(P, Q, values, t, elapsed, n_star, ll)``; ll_unknown is then ``r.work[-1]``."""
+    ``entry(P, Q, values, t, elapsed, n_star, ll)``; ll_unknown is then ``r.data[-1]``."""
     from numba import types
     fixed = tuple(getattr(r, name) for name in _RULE) + \
         tuple(getattr(ep if name in _kernels.Episode._fields else tubes, name) for name in _kernels._FIXED)
