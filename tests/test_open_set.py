@@ -214,7 +214,9 @@ def test_the_calibrated_rule_decides_as_the_thesis_rule_on_known_motions(world):
     for motion in KNOWN:
         for traj in tests[motion][:2]:
             got = _last(lib, traj, decision=rule).decision
-            assert got == _last(lib, traj, decision=rule, rule="thesis").decision
+            want = _last(lib, traj, decision=rule, rule="thesis").decision
+            # the episode's decision; "safe" now may differ where a sample near the end was "unknown"
+            assert (got.label, got.t) == (want.label, want.t)
             decided += got.label == motion
     assert decided >= 4   # the calibrated "unknown", a few nats below a passing task, does not hold margins down
 
