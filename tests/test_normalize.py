@@ -336,19 +336,25 @@ def test_a_weakly_consistent_start_offset_places_the_start_of_a_tube_with_a_fixe
     np.testing.assert_allclose(got.end, [5.0, 0.0], atol=1e-9)
 
 
+def _strokes_about_a_spool(end_of, n: int = 8) -> list[Trajectory]:
+    """``n`` straight 12-sample strokes, each about its own spool placed at random: from about (0.07, 0) of
+    it (spread 0.015) to ``end_of(rng, spool, start)`` (2,)."""
+    rng = np.random.default_rng(8)
+    demos = []
+    for _ in range(n):
+        spool = rng.uniform(-1, 1, 2)
+        start = spool + [0.07, 0.0] + rng.normal(0.0, 0.015, 2)
+        path = start + np.linspace(0.0, 1.0, 12)[:, None] * (end_of(rng, spool, start) - start)
+        P = np.stack([path, np.broadcast_to(spool, (12, 2))], axis=1)
+        demos.append(Trajectory.from_arrays(np.arange(12.0), P, names=["effector", "spool"]))
+    return demos
+
+
 def test_a_weakly_consistent_start_offset_places_a_motion_without_an_end():
     # a stroke about a spool placed at random, started about (0.07, 0) from it (spread 1.5 thresholds),
     # ending nowhere in particular: an effector far from the spool does not carry the start with it
-    rng = np.random.default_rng(8)
-    demos = []
-    for _ in range(8):
-        spool = rng.uniform(-1, 1, 2)
-        start = spool + [0.07, 0.0] + rng.normal(0.0, 0.015, 2)
-        end = start + rng.uniform(-0.3, 0.3, 2)
-        path = start + np.linspace(0.0, 1.0, 12)[:, None] * (end - start)
-        P = np.stack([path, np.broadcast_to(spool, (12, 2))], axis=1)
-        demos.append(Trajectory.from_arrays(np.arange(12.0), P, names=["effector", "spool"]))
-    features = identify_motion_variables(demos)
+    features = identify_motion_variables(
+        _strokes_about_a_spool(lambda rng, spool, start: start + rng.uniform(-0.3, 0.3, 2)))
     v = features.get("P", "relEffStart", "spool")
     assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
     anchor, radius = np.array([0.5, 0.5]) - v.mean, 3 * max(v.threshold, v.spread)   # WEAK_FACTOR of the larger
@@ -365,15 +371,7 @@ def test_a_motion_laid_out_about_a_point_keeps_its_start_there_and_its_demonstra
     # strokes about a spool placed at random, from about (0.07, 0) to about (0, 0.25) of it: the ends
     # scatter about the spool less than the starts did and less than about the starts, yet too much to fix
     # an end
-    rng = np.random.default_rng(8)
-    demos = []
-    for _ in range(8):
-        spool = rng.uniform(-1, 1, 2)
-        start = spool + [0.07, 0.0] + rng.normal(0.0, 0.015, 2)
-        end = spool + [0.0, 0.25] + rng.normal(0.0, 0.012, 2)
-        path = start + np.linspace(0.0, 1.0, 12)[:, None] * (end - start)
-        P = np.stack([path, np.broadcast_to(spool, (12, 2))], axis=1)
-        demos.append(Trajectory.from_arrays(np.arange(12.0), P, names=["effector", "spool"]))
+    demos = _strokes_about_a_spool(lambda rng, spool, start: spool + [0.0, 0.25] + rng.normal(0.0, 0.012, 2))
     features = identify_motion_variables(demos)
     v, end = features.get("P", "relEffStart", "spool"), features.get("P", "relEffEnd", "spool")
     assert v.threshold < v.spread < 3 * v.threshold, (v.spread, v.threshold)
