@@ -6,7 +6,8 @@ groups' smoothed evidence and each task's bars), so an update crosses into compi
 the thesis' rule. A call pays for each array it is passed (numba unboxes every argument), so the rule's
 arrays are few: :class:`Rule` packs them when the recognizer is set up and :func:`bind` fixes them with
 the step's. The computation is :mod:`pft.open_set`'s and :mod:`pft.channel_evidence`'s own functions;
-``tests/test_open_set.py`` holds this step to them.
+``tests/test_open_set_channels.py`` (``test_the_compiled_rule_is_the_rule_of_its_parts``) holds this step
+to them.
 """
 
 from __future__ import annotations

@@ -107,10 +107,10 @@ def clearance_rotational_stiffness(kr: np.ndarray, gap: np.ndarray, reach: float
                                    limits: ExecutionLimits) -> np.ndarray:
     """Rotational stiffness ``(T, 3)`` N·m/rad: ``kr (T, 3)`` raised to at least the law's for the angular spread
     ``g / (M L)`` at gaps ``gap (T,)`` m, ``L = reach`` m the bulk's farthest point from the reference point."""
+    if reach <= 0:
+        return kr
     g = np.maximum(np.asarray(gap, float), limits.clearance)
-    need = np.clip(limits.kr_max * SIGMA_STIFF_ROTATION * limits.max_mahalanobis * reach / g,
-                   limits.kr_min, limits.kr_max)
-    return np.maximum(kr, need[:, None]) if reach > 0 else kr
+    return np.maximum(kr, rotational_stiffness((g / (limits.max_mahalanobis * reach))[:, None], len(g), limits))
 
 
 def held_gap(gap: np.ndarray, rate_hz: float) -> np.ndarray:
