@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import inspect
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -468,12 +468,15 @@ def bind(dispatcher, args: tuple):
     return dispatcher.compile(tuple(a if isinstance(a, types.Type) else typeof(a) for a in args))
 
 
-def bind_step(tubes: TubeStack, ep: Episode, values: np.ndarray, n_star: np.ndarray, ll: np.ndarray):
+def bind_step(tubes: TubeStack, ep: Episode, values: np.ndarray, n_star: np.ndarray, ll: np.ndarray,
+              kernel: Any = None, lead: tuple = ()):
     """:func:`bind` of :func:`step` on ``tubes`` and ``ep``, called as ``entry(P, Q, values, t, elapsed, n_star,
     ll)`` with ``values``, ``n_star``, ``ll`` of these arrays' types and the positions and quaternions as
     float64 2-D arrays of any strides and writability (a state's own ``P``, ``Q``). Bound to ``ep``'s arrays:
-    bind again for a new episode or a grown ring."""
+    bind again for a new episode or a grown ring. ``kernel``: a step taking ``lead`` arguments before
+    :func:`step`'s own (:func:`pft.unknown_step.step`); None: :func:`step`."""
     from numba import types
-    fixed = tuple(getattr(ep if name in Episode._fields else tubes, name) for name in _FIXED)
+    fixed = lead + tuple(getattr(ep if name in Episode._fields else tubes, name) for name in _FIXED)
     pose = types.Array(types.float64, 2, "A", readonly=True)
-    return functools.partial(bind(step, fixed + (pose, pose, values, 0.0, 0.0, n_star, ll)), *fixed)
+    entry = bind(step if kernel is None else kernel, fixed + (pose, pose, values, 0.0, 0.0, n_star, ll))
+    return functools.partial(entry, *fixed)

@@ -12,7 +12,6 @@ to them.
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -138,8 +137,4 @@ def bind(r: Rule, tubes: _kernels.TubeStack, ep: _kernels.Episode, values: np.nd
          ll: np.ndarray):
     """:func:`step` bound to ``r`` and, as :func:`pft._kernels.bind_step`, to ``tubes`` and ``ep``: called as
     ``entry(P, Q, values, t, elapsed, n_star, ll)``; ll_unknown is then ``r.data[-1]``."""
-    from numba import types
-    fixed = tuple(getattr(r, name) for name in _RULE) + \
-        tuple(getattr(ep if name in _kernels.Episode._fields else tubes, name) for name in _kernels._FIXED)
-    pose = types.Array(types.float64, 2, "A", readonly=True)
-    return functools.partial(_kernels.bind(step, fixed + (pose, pose, values, 0.0, 0.0, n_star, ll)), *fixed)
+    return _kernels.bind_step(tubes, ep, values, n_star, ll, kernel=step, lead=tuple(getattr(r, n) for n in _RULE))

@@ -339,7 +339,8 @@ def step(tubes, model, beam, x, slots, t_now, t_prev, started):  # pragma: no co
             continue
         N = tubes.lengths[s]
         dt = t_now - t_prev if started else model.step_dt[s]
-        _jumps(dt, model.step_dt[s], beam.lj)
+        if beam.incoming[s] > -np.inf:   # only a row's first column (:func:`_enter`) reads lj
+            _jumps(dt, model.step_dt[s], beam.lj)
         _paces(tubes.time_b[s], tubes.time_a[s], N, dt, model.step_dt[s], beam.lp)
         _local(tubes, s, x, slots, beam.scratch, beam.G)
         for r in range(R):
