@@ -130,16 +130,19 @@ def _jumps(dt, step_dt, lj):  # pragma: no cover
     """``lj (JUMP + 1,)``: log probability that a sample ``dt`` seconds after the previous one advances
     j = 0..JUMP steps of ``step_dt`` seconds, ∝ exp(−½((j − dt/step_dt)/JUMP_SPREAD)²)."""
     u = dt / step_dt
-    top = -np.inf
     for j in range(JUMP + 1):
         lj[j] = -0.5 * ((j - u) / JUMP_SPREAD) ** 2
-        top = max(top, lj[j])
+    _log_normalize(lj)
+
+
+@njit(cache=True, nogil=True)
+def _log_normalize(row):  # pragma: no cover
+    """``row`` in place minus its log-sum-exp, so that ``exp(row)`` sums to 1."""
+    top = row.max()
     z = 0.0
-    for j in range(JUMP + 1):
-        z += math.exp(lj[j] - top)
-    log_z = top + math.log(z)
-    for j in range(JUMP + 1):
-        lj[j] -= log_z
+    for j in range(row.shape[0]):
+        z += math.exp(row[j] - top)
+    row -= top + math.log(z)
 
 
 @njit(cache=True, nogil=True)
@@ -150,19 +153,12 @@ def _paces(tb, ta, N, dt, step_dt, lp):  # pragma: no cover
     last = tb[N - 1] / ta[N - 1]
     for m in range(N):
         mu_m = tb[m] / ta[m]
-        top = -np.inf
         for j in range(JUMP + 1):
             k = m + j
             mu = tb[k] / ta[k] if k < N else last + (k - N + 1) * step_dt
             e = (mu - mu_m - dt) / (JUMP_SPREAD * step_dt)
             lp[m, j] = -0.5 * e * e
-            top = max(top, lp[m, j])
-        z = 0.0
-        for j in range(JUMP + 1):
-            z += math.exp(lp[m, j] - top)
-        log_z = top + math.log(z)
-        for j in range(JUMP + 1):
-            lp[m, j] -= log_z
+        _log_normalize(lp[m])
 
 
 @njit(cache=True, nogil=True)
