@@ -402,7 +402,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("lasa", help="LASA handwriting: online recognition vs DTW, Euclidean and HMM baselines")
     p.add_argument("--all", action="store_true", help="add the four Multi_Models shapes to the 26 single patterns")
     p.add_argument("--shapes", default="", help="comma-separated shapes instead of the default set")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}, or pft_novel (pft without velocity)")
     p.add_argument("--n-samples", type=int, default=100, help="samples per demonstration after resampling")
     p.add_argument("--n-envs", type=int, default=N_ENVS, help="environments pft pre-learns per shape")
     p.add_argument("--env", choices=ENVS, default="clean",

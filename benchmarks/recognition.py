@@ -379,15 +379,16 @@ def earliness_setup() -> str:
 
 
 def add_benches(sub: argparse._SubParsersAction, benches: dict[str, tuple[str, Callable]],
-                methods: Iterable[str], *, n_envs: bool = False) -> None:
+                methods: Iterable[str], *, choices: Iterable[str] | None = None, n_envs: bool = False) -> None:
     """One sub-command per recognition bench (name → (help, run)), each with ``--noise``, ``--seed``, the
-    subset of ``methods`` and, with ``n_envs``, the environments pft pre-learns."""
+    subset of ``choices`` (default ``methods``) run and, with ``n_envs``, the environments pft pre-learns."""
     methods = ",".join(methods)
+    choices = methods if choices is None else ",".join(choices)
     for name, (text, run) in benches.items():
         p = sub.add_parser(name, help=text)
         p.add_argument("--noise", type=float, default=1.0, help="variability factor of the generator (default 1)")
         p.add_argument("--seed", type=int, default=0, help="seed of data generation and training (default 0)")
-        p.add_argument("--methods", default=methods, help=f"comma-separated subset of {methods}")
+        p.add_argument("--methods", default=methods, help=f"comma-separated subset of {choices} (default {methods})")
         if n_envs:
             p.add_argument("--n-envs", type=int, default=0,
                            help="environments pft pre-learns per motion (0: the bench's default)")

@@ -225,4 +225,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_benches(sub, {
         "wam": ("Table 7.3: 5 WAM motions, one environment, 5/5 cross-validation, PFT vs HMM/DTW", run_wam),
         "world3d": ("hybrid 3-D motions, every demo in its own scene, PFT vs HMM/DTW", run_world3d)},
-        DEFAULT_METHODS, n_envs=True)
+        DEFAULT_METHODS, choices=METHODS, n_envs=True)

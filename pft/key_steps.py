@@ -34,9 +34,8 @@ blend's own rate of change is not added). Orientations keep the whole motion's m
 discrete channel does not change as its demonstrations did, keeps the single map.
 
 Who uses it: execution (:func:`pft.execute.tube_for`, the executor service and ``pft bench execution``).
-Recognition (:meth:`pft.entry.TaskEntry.tube_for` by default) keeps the single map: on the validation
-seed of ``pft bench world3d`` the piecewise tubes left every motion recognized as before but the decision
-rule, calibrated on the same tubes, decided fewer motions early.
+Recognition (:meth:`pft.entry.TaskEntry.tube_for` by default) keeps the single map: on validation scenes
+the piecewise tubes recognized no motion more, and the decision rule calibrated on them decided fewer early.
 
 The alternative, one time-varying warp interpolating the key steps' similarities over the whole
 motion, blends every step between two maps; the pieces keep each segment one similarity and a translation (the shape the

@@ -230,6 +230,7 @@ def _service(args: argparse.Namespace) -> int:
                            id=args.id)
     from services.args import rule_from_args
     return module.main(options, robots=args.robots, rule=rule_from_args(args), tau=args.tau,
+                       unknown_rule=args.unknown_rule,
                        max_robots=args.max_robots, robot_idle_s=args.robot_idle_s, id=args.id)
 
 

@@ -88,6 +88,9 @@ def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
                         help="seconds of silence after which a robot is forgotten (default %(default)s)")
     parser.add_argument("--tau", type=float, default=None,
                         help="threshold τ of the unknown class (default: pft.recognize.TAU)")
+    parser.add_argument("--unknown-rule", default=None,
+                        help="open-set rule of the unknown class: 'thesis' (sec. 5.3, τ − max ll) or 'pft' "
+                             "(calibrated per task from its demonstrations; default: pft.open_set.DEFAULT_RULE)")
     _add_id(parser)
     add_zenoh_args(parser)
 

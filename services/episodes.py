@@ -43,7 +43,7 @@ class EpisodeRule:
 class Decision(NamedTuple):
     """What to do with one sample: ``start`` (with ``environment`` = T(0) and ``feed`` the samples to give
     the new recognizer), ``continue`` (update the running one), ``stop`` or ``idle`` (nothing to do).
-    A named tuple: one is made per sample, and a frozen dataclass costs twice as much to build."""
+    A named tuple: one is made per sample, and a named tuple is the cheapest immutable record to build."""
 
     action: str
     environment: State | None = None

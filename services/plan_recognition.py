@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
-from pft import RecognitionResult, Recognizer, State, TaskLibrary
+from pft import RecognitionResult, Recognizer, State, TaskLibrary, open_set
 from pft.decision import rule_of
 
 if TYPE_CHECKING:  # pft.plan (scipy.stats) is imported only for a library with plans: a faster service start
@@ -39,13 +39,14 @@ class WithPlans:
         return result
 
 
-def build(library: TaskLibrary, environment: State, tau: float) -> Recognizer | WithPlans | None:
-    """``Recognizer(library, T(0))`` (None for an empty library) deciding by the rule the library's entries
-    store (:func:`pft.decision.rule_of`), with the plans' recognizer when the library holds plans that
+def build(library: TaskLibrary, environment: State, tau: float,
+          unknown_rule: str = open_set.DEFAULT_RULE) -> Recognizer | WithPlans | None:
+    """``Recognizer(library, T(0))`` (None for an empty library) with the open-set rule ``unknown_rule``,
+    deciding by the rule the library's entries store (:func:`pft.decision.rule_of`), with the plans' recognizer when the library holds plans that
     carry durations (a plan learned before durations existed is logged and skipped)."""
     if not len(library):
         return None
-    recognizer = Recognizer(library, environment, tau=tau, decision=rule_of(library))
+    recognizer = Recognizer(library, environment, tau=tau, rule=unknown_rule, decision=rule_of(library))
     if not any(e.is_plan for e in library):
         return recognizer
     from pft.plan.online import PlanRecognizer

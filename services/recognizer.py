@@ -38,8 +38,8 @@ check the meaning too), one
 (:class:`services.likelihoods_encoder.LikelihoodsEncoder`, msgspec), put. Zenoh's
 receiving thread only queues the samples (a ring channel, no GIL); all the
 Python work runs on one "states" thread, so Zenoh's own work on the next
-samples overlaps it (with the work in Zenoh's callback, one thread carried
-both and ten robots at 500 Hz were out of reach). ``latency_s`` in the
+samples overlaps it (work in Zenoh's callback would serialize both on one
+thread). ``latency_s`` in the
 likelihoods counts from when that thread takes the sample off the queue.
 A bad sample (invalid JSON, missing field, NaN, out of range, wrong quaternion
 size, wrong dimension) is logged (at most once per reason every
@@ -79,7 +79,7 @@ from typing import Callable
 import numpy as np
 import zenoh
 
-from pft import FlowTube, Recognizer, State, TaskLibrary
+from pft import FlowTube, Recognizer, State, TaskLibrary, open_set
 from pft.recognize import TAU
 
 from . import client, keys, plan_recognition, schema
@@ -119,10 +119,11 @@ def warm_up() -> None:
         rec.update(State(t=0.1, P=state.P, Q=state.Q, names=state.names))
 
 
-def build_recognizer(library: TaskLibrary, environment: State, tau: float) -> Recognizer | None:
+def build_recognizer(library: TaskLibrary, environment: State, tau: float,
+                     unknown_rule: str = open_set.DEFAULT_RULE) -> Recognizer | None:
     """``Recognizer(library, T(0))``, or None for an empty library; with the plans' recognizer beside it
     when the library holds plans (:mod:`services.plan_recognition`)."""
-    return plan_recognition.build(library, environment, tau)
+    return plan_recognition.build(library, environment, tau, unknown_rule)
 
 
 class RecognizerService:
@@ -130,13 +131,14 @@ class RecognizerService:
     :class:`~services.lifecycle.Lifecycle` per robot."""
 
     def __init__(self, node: Node, *, robots: str = keys.state_key(keys.ANY), rule: EpisodeRule = EpisodeRule(),
-                 tau: float = TAU, max_robots: int = DEFAULT_MAX_ROBOTS,
+                 tau: float = TAU, unknown_rule: str = open_set.DEFAULT_RULE, max_robots: int = DEFAULT_MAX_ROBOTS,
                  robot_idle_s: float = DEFAULT_ROBOT_IDLE_S) -> None:
         if not robots.endswith("/state"):
             raise ValueError(f"robots: expected a key expression ending in /state, got {robots!r}")
         if max_robots < 1 or not robot_idle_s > 0:
             raise ValueError(f"max_robots, robot_idle_s: expected >= 1 and > 0, got {max_robots}, {robot_idle_s}")
-        self.node, self.rule, self.tau = node, rule, float(tau)
+        open_set.check_rule(unknown_rule, tau)
+        self.node, self.rule, self.tau, self.unknown_rule = node, rule, float(tau), unknown_rule
         self.max_robots, self.robot_idle_s = int(max_robots), float(robot_idle_s)
         self._swept = time.perf_counter()
         self._limit_warned = -WARN_PERIOD_S
@@ -152,8 +154,7 @@ class RecognizerService:
         self._worker = threading.Thread(target=self._reload_loop, name="library-reload", daemon=True)
         s = node.session
         # States and episode commands come through one subscription and one queue, in the order they
-        # arrived: with two, a "stop" could overtake the last states queued before it (the bench lost
-        # one likelihood per run that way). "$*e" is the chunk of both names, and of no other topic
+        # arrived: with two, a "stop" could overtake the last states queued before it. "$*e" is the chunk of both names, and of no other topic
         # (tests/test_schema.py holds the topics to that). Zenoh's receiving thread only queues
         # (no GIL); this process' Python work runs on the "states" thread, alongside it. A ring, not a
         # FIFO: when full it drops the oldest (missed_states counts them) rather than block Zenoh's
@@ -235,7 +236,7 @@ class RecognizerService:
 
     def build(self, library: TaskLibrary, environment: State) -> Recognizer | None:
         """The tubes of every task for ``environment`` (the lifecycles' builder)."""
-        return build_recognizer(library, environment, self.tau)
+        return build_recognizer(library, environment, self.tau, self.unknown_rule)
 
     def run(self, stream: RobotStream, job: Job | None) -> None:
         """Run a lifecycle's ``job`` and the jobs it leads to on this thread: each build outside the robot's
@@ -438,9 +439,11 @@ def freeze_heap() -> None:
 
 
 def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule: EpisodeRule = EpisodeRule(),
-         tau: float | None = None, max_robots: int = DEFAULT_MAX_ROBOTS, robot_idle_s: float = DEFAULT_ROBOT_IDLE_S,
+         tau: float | None = None, unknown_rule: str | None = None, max_robots: int = DEFAULT_MAX_ROBOTS,
+         robot_idle_s: float = DEFAULT_ROBOT_IDLE_S,
          id: str | None = None, ready: Callable[[RecognizerService], None] | None = None) -> int:
-    """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau`` None: every robot, pft's τ);
+    """Run the recognizer service until SIGINT/SIGTERM (``robots``/``tau``/``unknown_rule`` None: every robot,
+    pft's τ, :data:`pft.open_set.DEFAULT_RULE`);
     ``ready(service)`` is called once the service is declared, before its token is announced."""
     # A thread building tubes holds the GIL for up to the switch interval before the states thread
     # gets it back; a short interval keeps tube builds out of every other stream's latency.
@@ -450,10 +453,11 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
     await_turn()   # a spare of the supervisor waits here, its imports and kernels loaded
     robots = robots or keys.state_key(keys.ANY)
     tau = TAU if tau is None else tau
+    unknown_rule = open_set.DEFAULT_RULE if unknown_rule is None else unknown_rule
 
     def start(node: Node) -> RecognizerService:
-        service = RecognizerService(node, robots=robots, rule=rule, tau=tau, max_robots=max_robots,
-                                    robot_idle_s=robot_idle_s)
+        service = RecognizerService(node, robots=robots, rule=rule, tau=tau, unknown_rule=unknown_rule,
+                                    max_robots=max_robots, robot_idle_s=robot_idle_s)
         if ready is not None:
             ready(service)
         return service
@@ -465,4 +469,5 @@ def main(options: ZenohOptions | None = None, *, robots: str | None = None, rule
 if __name__ == "__main__":
     _a = script_args(add_recognizer_args, __doc__)
     raise SystemExit(main(options_from_args(_a), robots=_a.robots, rule=rule_from_args(_a), tau=_a.tau,
+                          unknown_rule=_a.unknown_rule,
                           max_robots=_a.max_robots, robot_idle_s=_a.robot_idle_s, id=_a.id))

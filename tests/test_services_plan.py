@@ -79,6 +79,18 @@ def test_no_plans_no_plan_messages(library):
     assert effects.plans == [] and len(effects.answers) == trial.traj.n_steps
 
 
+def test_the_service_recognizer_takes_the_open_set_rule_it_is_given(library):
+    from services.recognizer import RecognizerService
+    activities = TaskLibrary(library.activities())
+    state = next(generate_plan("box_x_bin", 1, n_keyed=0, rng=4321)[0].traj.states())
+    assert plan_recognition.build(activities, state, TAU, "pft").rule == "pft"
+    assert plan_recognition.build(activities, state, TAU, "thesis").rule == "thesis"
+    with pytest.raises(ValueError, match="rule: expected one of"):
+        plan_recognition.build(activities, state, TAU, "bogus")
+    with pytest.raises(ValueError, match="rule: expected one of"):   # before the service touches its node
+        RecognizerService(None, unknown_rule="bogus")
+
+
 def test_plans_without_durations_fall_back_to_activities(library):
     plan = library["box_x_bin"]
     old = TaskLibrary(library.activities())

@@ -43,10 +43,9 @@ effector poses of every :mod:`pft.datasets.world3d` motion in scenes of seeds
 1000–1074 (five poses each), the candidate translations were scored by the
 share of motions whose poses IK reaches within the joint limits; raising the
 shoulder 0.3–0.45 m above the table and 0.05–0.1 m toward it scored best, and
-tilting the base did not help; scored again with the tool point at the hand's grasp point, it stays within
-a few motions in a hundred of the best candidate, so it was kept; scored once more with the polished IK
-of :mod:`drivers.wam.ik` on every task's planned start and end (``pft bench execution-reach --scenes mount``),
-higher or closer mounts reach no more, so it is still kept. A scene reaches from about 0.2 m to 1 m from
+tilting the base did not help; with the tool point at the hand's grasp point and with the IK of
+:mod:`drivers.wam.ik` on every task's planned start and end (``pft bench execution-reach --scenes mount``),
+no higher or closer mount reaches more. A scene reaches from about 0.2 m to 1 m from
 the base while the WAM's shoulder pitch (±2 rad from vertical) keeps the
 upper arm above about 25° below horizontal, so poses near the base at table
 height, the farthest ones, and tilted pours beside the base stay out of reach.

@@ -2,7 +2,7 @@
 
 Built on :mod:`pft.datasets.world2d` (same points :data:`~pft.datasets.world2d.NAMES`,
 units, sample period, environments and human-like timing
-:func:`~pft.datasets.world2d.move_along`). The effector now starts empty
+:func:`~pft.datasets.world2d.move_along`). The effector starts empty
 handed at a random place, reaches objects, carries them (a grasped object
 moves rigidly with the effector, at a small random grasp offset), releases
 them and, as in the thesis' user interface, ends each trial with a "done"

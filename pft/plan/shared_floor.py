@@ -11,9 +11,8 @@ sample after sample while the hand had not yet moved, and its lead outlasted
 the first part of the motion that tells them apart. Here the narrower floors
 are raised to that of the 90th percentile of the compared tubes' extents
 (:data:`FLOOR_QUANTILE`): the narrower floors no longer decide a still phase,
-and only the widest tubes keep theirs (at the 75th percentile the long carry
-``box_to_bin`` kept a floor about a tenth wider than ``box_to_x``'s, a lead
-for ``box_to_x`` at every still sample before the carry moves).
+and only the widest tubes keep theirs (a lower quantile leaves the long carry's
+floor wider than the short one's, a lead for the short one at every still sample).
 """
 
 from __future__ import annotations
