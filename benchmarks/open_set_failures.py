@@ -15,7 +15,8 @@ which test fires and by how much:
 far of a background ("filler") log density: the observation's position, velocity and continuous
 channels under one Gaussian per task, the tube's steps pooled (moment matched, its steps weighted
 alike), as keyword spotting scores a word against a model of all speech. ``variants`` scores the rule
-with the task's score less that background (``s − α F``), fit from the leave-one-out runs the same way.
+with the task's score less that background (``s − α F``) and less a time term (``λ z²/2``, z the elapsed
+time's deviation from the tube's time statistics at the best cell), fit from the leave-one-out runs the same way.
 
 Run: ``python -m benchmarks.open_set_failures failures DIR`` on ``open_set_validation collect``'s DIR;
 ``... background DIR OUT`` then ``... variants OUT``.
@@ -135,12 +136,12 @@ def collect_background(directory: Path) -> None:
         self._xs.append(self._episode.x.copy())
         return res
 
-    runs: list[np.ndarray] = []
+    runs: list[tuple] = []
 
     def loo_kept(label, tube, demo, **kw):
         first = len(seen)
         out = loo_run(label, tube, demo, **kw)
-        runs.append(_running_background(seen[first], seen[first]._xs)[:, 0])
+        runs.append((_running_background(seen[first], seen[first]._xs)[:, 0], tube.time_mean, tube.time_std))
         del seen[first:]
         return out
     recognize.Recognizer.update, open_set.loo_run = recording, loo_kept
@@ -153,29 +154,50 @@ def collect_background(directory: Path) -> None:
                 out = validation.collect_split(split, seed)
                 keys = sorted((k for k in out if k.startswith("loo/") and k.endswith("/s")),
                               key=lambda k: (list(out["tasks"]).index(k.split("/")[1]), int(k.split("/")[2])))
-                for k, F in zip(keys, runs[::2]):   # two runs a demonstration: rest cell off and on
-                    out[k[:-1] + "F"] = F
+                for k, (F, tm, ts) in zip(keys, runs[::2]):   # two runs a demonstration: rest cell off and on
+                    out[k[:-1] + "F"], out[k[:-1] + "tm"], out[k[:-1] + "ts"] = F, tm, ts
+                if len(seen) != sum(k.endswith("/task") for k in out):
+                    raise RuntimeError(f"{name}: recorded {len(seen)} recognizers, not one a trial")
                 for i, rec in enumerate(seen):
                     order = np.array([rec.labels.index(t) for t in out["tasks"]])
                     out[f"trial/{i}/F"] = _running_background(rec, rec._xs)[:, order]
+                    tubes = [rec.tubes[t] for t in out["tasks"]]
+                    n_max = max(tube.n_steps for tube in tubes)
+                    out[f"trial/{i}/tm"], out[f"trial/{i}/ts"] = (
+                        np.array([np.pad(getattr(tube, a), (0, n_max - tube.n_steps), mode="edge") for tube in tubes])
+                        for a in ("time_mean", "time_std"))
                 np.savez(directory / f"{name}_s{seed}_{j}.npz", **out)
     finally:
         recognize.Recognizer.update, open_set.loo_run = update, loo_run
 
 
-def less_background(path: Path, alpha: float) -> validation.Data:
-    """The collected file at ``path`` with every score ``s`` replaced by ``s − alpha F``."""
+def rescored(path: Path, alpha: float, lam: float) -> validation.Data:
+    """The collected file at ``path`` with every score ``s`` replaced by ``s − alpha F − lam z²/2``: F the
+    background (:func:`_running_background`), z the elapsed time's deviation from the tube's time statistics
+    at the best cell, ``(t − μ_t(n))/σ_t(n)``."""
     d, z = validation.Data(path), np.load(path)
     for rest in (False, True):
         for t, runs in d.loo[rest].items():
-            d.loo[rest][t] = [(n, N, s - alpha * z[f"loo/{t}/{r}/F"]) for r, (n, N, s) in enumerate(runs)]
-        d.trials[rest] = [(task, s - alpha * z[f"trial/{i}/F"], n, N) for i, (task, s, n, N) in enumerate(d.trials[rest])]
+            d.loo[rest][t] = [(n, N, s - alpha * z[f"loo/{t}/{r}/F"]
+                               - lam * _time_term(z[f"loo/{t}/{r}/t"], z[f"loo/{t}/{r}/tm"][None], z[f"loo/{t}/{r}/ts"][None], n[:, None])[:, 0])
+                              for r, (n, N, s) in enumerate(runs)]
+        d.trials[rest] = [(task, s - alpha * z[f"trial/{i}/F"]
+                           - lam * _time_term(z[f"trial/{i}/t"], z[f"trial/{i}/tm"], z[f"trial/{i}/ts"], n), n, N)
+                          for i, (task, s, n, N) in enumerate(d.trials[rest])]
     return d
 
 
-VARIANTS = ((0.0, {}), (1.0, {}), (0.5, {}), (0.0, {"margin_start": 1.0, "margin_end": 6.5}),
-            (0.0, {"margin_start": 3.0, "margin_end": 8.5}),
-            (0.0, {"margin_start": 6.0, "margin_end": 11.5, "channel_margin": 20.0}))
+def _time_term(t: np.ndarray, mean: np.ndarray, std: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``z²/2 (k, T)`` of elapsed times ``t (k,)`` against per task ``mean, std (T, n_max)`` at steps ``n (k, T)``."""
+    cols = np.arange(mean.shape[0])[None, :]
+    return 0.5 * ((t[:, None] - mean[cols, n]) / std[cols, n]) ** 2
+
+
+# (alpha, lam, fit constants): the background's and the time term's weights, then pft.open_set.fit's
+VARIANTS = ((0.0, 0.0, {}), (1.0, 0.0, {}), (0.5, 0.0, {}), (0.0, 0.5, {}), (0.0, 1.0, {}),
+            (0.0, 0.0, {"margin_start": 1.0, "margin_end": 6.5}), (0.0, 0.0, {"margin_start": 3.0, "margin_end": 8.5}),
+            (0.5, 0.5, {"margin_start": 2.0, "margin_end": 7.5}),
+            (0.0, 0.0, {"margin_start": 6.0, "margin_end": 11.5, "channel_margin": 20.0}))
 
 
 def main(argv: list[str]) -> None:
@@ -186,9 +208,9 @@ def main(argv: list[str]) -> None:
         collect_background(Path(argv[2]))
     elif argv[0] == "variants":
         paths = sorted(Path(argv[1]).glob("*.npz"))
-        for alpha, kw in VARIANTS:
-            figs = validation.figures([less_background(p, alpha) for p in paths], kw)
-            print(f"alpha {alpha} {kw}: " + " ".join(
+        for alpha, lam, kw in VARIANTS:
+            figs = validation.figures([rescored(p, alpha, lam) for p in paths], kw)
+            print(f"alpha {alpha} lam {lam} {kw}: " + " ".join(
                 f"{n}: {f['unknown_at_end']:.2f}/{f['unknown_at_50']:.2f}/{f['known_acc_at_end']:.3f}/"
                 f"{f['known_unknown_samples']:.3f}" for n, f in figs.items()), flush=True)
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from benchmarks import open_set as bench
-from benchmarks.open_set_failures import _running_background, background, failures
+from benchmarks.open_set_failures import _running_background, _time_term, background, failures
 from benchmarks.open_set_validation import Data, collect_split, figures
 from pft import Recognizer
 
@@ -49,3 +49,12 @@ def test_the_background_is_the_tubes_steps_pooled(world2d):
         assert np.linalg.inv(prec) == pytest.approx(total, rel=1e-6, abs=1e-9)
     F = _running_background(rec, xs)
     assert F.shape == (trial.n_steps, len(rec.labels)) and np.all(np.isfinite(F))
+
+
+def test_the_time_term_is_half_the_squared_deviation_at_each_tasks_cell():
+    mean = np.array([[0.0, 1.0, 2.0], [0.0, 2.0, 4.0]])
+    std = np.array([[1.0, 0.5, 1.0], [1.0, 1.0, 2.0]])
+    t, n = np.array([1.0, 3.0]), np.array([[1, 2], [2, 1]])
+    expected = [[0.5 * ((1.0 - 1.0) / 0.5) ** 2, 0.5 * ((1.0 - 4.0) / 2.0) ** 2],
+                [0.5 * ((3.0 - 2.0) / 1.0) ** 2, 0.5 * ((3.0 - 2.0) / 1.0) ** 2]]
+    assert _time_term(t, mean, std, n) == pytest.approx(np.array(expected))
