@@ -92,7 +92,11 @@ only a trial's first: a known trial's stretches below its own bars lie
 across its motion, as deep as a held-out motion's at half of its samples, so
 a hold or a smoothing of the margin over time, or bars wider early in an
 episode, spare them only as far as they also spare the held-out motions
-(the validation's ``known_unknown_samples``, :mod:`benchmarks.open_set_validation`). With the thesis' τ
+(the validation's ``known_unknown_samples``, :mod:`benchmarks.open_set_validation`). The score is what
+fails, not the bars (:mod:`benchmarks.open_set_failures`): most of a known trial's false alarms are at the
+score's bar, a nat or two below it, where the held-out motions caught at half of their samples also sit; a
+background ("filler") model, a time term or a gap to the second best task move along the same trade-off.
+With the thesis' τ
 "unknown" wins only far below what an unrelated motion scores. With
 ``rule="pft"`` the "unknown" sits the best task's margin ``m`` (a few nats)
 below a passing task, so the decision (:func:`pft.decision.margin`) counts
