@@ -312,9 +312,15 @@ def log_progress(lengths: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def _calibrated(ll, score, step, lengths, table, bins, channel):  # pragma: no cover
-    """``max ll − max_ℓ min(score_ℓ − table[ℓ, bin of step_ℓ], channel_ℓ)``: above ``max ll`` exactly when
-    every task fails its score's or a channel group's test (``channel (T,)`` its least group margin)."""
+    """:func:`unknown_of` with ``bins`` the progress bins of ``step`` in tubes of ``lengths`` steps."""
     progress_bins(step, lengths, table.shape[1], bins)
+    return unknown_of(ll, score, table, bins, channel)
+
+
+@njit(cache=True, nogil=True)
+def unknown_of(ll, score, table, bins, channel):  # pragma: no cover
+    """``max ll − max_ℓ min(score_ℓ − table[ℓ, bins_ℓ], channel_ℓ)``: above ``max ll`` exactly when every
+    task fails its score's or a channel group's test (``channel (T,)`` its least group margin)."""
     best, margin = -np.inf, -np.inf
     for i in range(ll.shape[0]):
         best = max(best, ll[i])
@@ -357,13 +363,14 @@ def check_rule(rule: str, tau: float) -> None:
 def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray) -> np.ndarray:
     """The thresholds ``(T, n_bins)`` by task and bin; a task without a calibration takes the thesis' test."""
     n_bins = max(len(c.thresholds) for c in calibrations if c is not None)
-    table = np.empty((len(calibrations), n_bins))
-    for i, c in enumerate(calibrations):
-        # a curve of another bin count is resampled at the bins' centres
-        table[i] = tau / 2.0 - log_count[i] if c is None else \
-            np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(c.thresholds)) + 0.5) / len(c.thresholds),
-                      c.thresholds)
-    return table
+    return np.array([np.full(n_bins, tau / 2.0 - log_count[i]) if c is None else resampled(c.thresholds, n_bins)
+                     for i, c in enumerate(calibrations)])
+
+
+def resampled(curve: np.ndarray, n_bins: int) -> np.ndarray:
+    """A threshold curve ``(m,)`` over m progress bins at the centres of ``n_bins`` bins ``(n_bins,)``
+    (linear between the curve's own centres, its end values beyond them)."""
+    return np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(curve)) + 0.5) / len(curve), curve)
 
 
 def loo_run(label: str, tube: FlowTube, demo: Trajectory, time_constant: float = TIME_CONSTANT,

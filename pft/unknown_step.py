@@ -40,6 +40,7 @@ class Rule(NamedTuple):
     data: np.ndarray
     meta: np.ndarray
     time_constant: float   # seconds: the evidence's exponential mean
+    rest_cell: bool        # :data:`pft.open_set.REST_CELL`: at rest, a tube matched far enough is scored at its last cell
 
 
 def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_count: np.ndarray,
@@ -50,12 +51,10 @@ def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_co
     T, n_bins = table.shape
     ev = channel_evidence.evidence(tubes)
     bars = np.full((T, len(ev.names), n_bins), -np.inf)
-    centres = (np.arange(n_bins) + 0.5) / n_bins
     for i, c in enumerate(calibrations):
         for g, name in enumerate(ev.names):
             if c is not None and name in c.channels:
-                th = c.channels[name]
-                bars[i, g] = np.interp(centres, (np.arange(len(th)) + 0.5) / len(th), th)
+                bars[i, g] = open_set.resampled(c.channels[name], n_bins)
     used = slice(None) if np.any(np.isfinite(bars)) else slice(0)   # no channel bars: no evidence to compute
     groups = np.column_stack([ev.size, ev.discrete, ev.index])[used]
     G, n_max, g_max = len(groups), stack.mean.shape[2], ev.index.shape[1]
@@ -63,7 +62,8 @@ def rule(tau: float, calibrations: Sequence[open_set.Calibration | None], log_co
             np.concatenate([table[:, None], bars[:, used]], 1), np.zeros((2, T, G)), np.zeros(2 * T + 2)]
     meta = [np.array([T, n_max, G, g_max, n_bins, ev.quaternion if G else -1]), groups, np.zeros((2, T))]
     return Rule(np.concatenate([np.ravel(a) for a in data]).astype(float),
-                np.concatenate([np.ravel(a) for a in meta]).astype(np.int64), open_set.TIME_CONSTANT)
+                np.concatenate([np.ravel(a) for a in meta]).astype(np.int64), open_set.TIME_CONSTANT,
+                bool(open_set.REST_CELL))
 
 
 @njit(cache=True, nogil=True)
@@ -89,7 +89,7 @@ def views(data, meta):  # pragma: no cover
 
 
 @njit(cache=True)
-def step(data, meta, time_constant, origin, n_dims,
+def step(data, meta, time_constant, rest_cell, origin, n_dims,
          k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed, velocity_time,
          mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, prior, back,
          pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front,
@@ -97,7 +97,7 @@ def step(data, meta, time_constant, origin, n_dims,
     """:func:`pft._kernels.step` (its arguments from ``origin`` on, ``k_pose`` its ``k``, the first quaternion
     channel of the observation and of :class:`pft.channel_evidence.Evidence` alike), then ``data[-1]`` =
     ll_unknown of the calibrated rule (:mod:`pft.open_set`): each task scored at its best cell at or after n*
-    (its last cell while the hand rests after moving), its channel groups' evidence there smoothed, both
+    (with ``rest_cell``, its last cell while the hand rests after moving), its channel groups' evidence there smoothed, both
     against its bars at the cell's progress. The arguments before ``origin`` are :class:`Rule`'s. Returns the
     step's index of the largest ll, or −1 (nothing changed)."""
     top = _kernels.step(origin, n_dims, k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset,
@@ -112,7 +112,8 @@ def step(data, meta, time_constant, origin, n_dims,
     columns = acc[(counters[_kernels.COLUMNS] + 1) % 2]
     cell, bins, score = cells[0], cells[1], work[:T]
     open_set.best_cells(columns, log_progress, n_star, score, cell)
-    open_set.rest_cells(columns, lengths, n_star, motion, n_dims, rest_speed, rest_from, score, cell)
+    if rest_cell:
+        open_set.rest_cells(columns, lengths, n_star, motion, n_dims, rest_speed, rest_from, score, cell)
     G = groups.shape[0]
     if G:
         channel_evidence.local(groups[:, 2:], groups[:, 0], groups[:, 1], prec, norm, quaternion, k_pose, mean,
@@ -126,7 +127,7 @@ def step(data, meta, time_constant, origin, n_dims,
         for g in range(G):
             m = min(m, state[i, g] - bars[i, 1 + g, bins[i]])
         channel[i] = m
-    work[2 * T + 1] = open_set._calibrated(ll, score, cell, lengths, bars[:, 0], bins, channel)
+    work[2 * T + 1] = open_set.unknown_of(ll, score, bars[:, 0], bins, channel)
     return top
 
 

@@ -108,17 +108,19 @@ def test_channel_bars_survive_to_dict_and_bad_ones_are_rejected():
         Calibration(np.zeros(3), {"position": np.array([np.inf, 0.0, 0.0])})
 
 
-def _reference_unknown(rec, state, smoothed, last):
+def _reference_unknown(rec, state, smoothed, last, rest_cell=True):
     """ll_unknown of the calibrated rule after ``rec`` took ``state``, from pft.open_set's and
-    pft.channel_evidence's functions called one by one (the compiled step runs them in one call)."""
+    pft.channel_evidence's functions called one by one (the compiled step runs them in one call); the
+    rest cells applied with ``rest_cell``."""
     import pft.open_set as open_set
     res = rec.update(state)
     stack, ep, tubes = rec._stack, rec._episode, list(rec.tubes.values())
     T = len(tubes)
     score, step = np.empty(T), np.empty(T, dtype=np.int64)
     open_set.best_cells(rec.columns, open_set.log_progress(stack.lengths), res.n_star, score, step)
-    open_set.rest_cells(rec.columns, stack.lengths, res.n_star, ep.motion, stack.n_dims, stack.rest_speed,
-                        stack.rest_from, score, step)
+    if rest_cell:
+        open_set.rest_cells(rec.columns, stack.lengths, res.n_star, ep.motion, stack.n_dims, stack.rest_speed,
+                            stack.rest_from, score, step)
     ev = channel_evidence.evidence(tubes)
     value = np.empty((T, len(ev.names)))
     channel_evidence.local(ev.index, ev.size, ev.discrete, ev.prec, ev.norm, ev.quaternion, ev.k, stack.mean,
@@ -146,3 +148,21 @@ def test_the_compiled_rule_is_the_rule_of_its_parts(twins):
             assert res.unknown == pytest.approx(want, abs=1e-9)
             checked += 1
     assert checked > 100
+
+
+def test_the_compiled_rule_leaves_the_rest_cells_out_when_the_constant_says_so(twins, monkeypatch):
+    import pft.open_set as open_set
+    entries, tests = twins
+    library = TaskLibrary(list(entries.values()))
+    traj = tests["reach"][0]
+    apart = []
+    for rest_cell in (True, False):
+        monkeypatch.setattr(open_set, "REST_CELL", rest_cell)
+        rec = Recognizer(library, traj.initial_state(), rule="pft")
+        smoothed, last, got = np.zeros((len(rec.labels), 4)), np.zeros(1), []
+        for state in traj.states():
+            res, want = _reference_unknown(rec, state, smoothed, last, rest_cell=rest_cell)
+            assert res.unknown == pytest.approx(want, abs=1e-9)
+            got.append(res.unknown)
+        apart.append(np.array(got))
+    assert not np.allclose(apart[0], apart[1])   # the reach ends at rest: the rest cell moves its score
