@@ -92,7 +92,11 @@ only a trial's first: a known trial's stretches below its own bars lie
 across its motion, as deep as a held-out motion's at half of its samples, so
 a hold or a smoothing of the margin over time, or bars wider early in an
 episode, spare them only as far as they also spare the held-out motions
-(the validation's ``known_unknown_samples``, :mod:`benchmarks.open_set_validation`). With the thesis' τ
+(the validation's ``known_unknown_samples``, :mod:`benchmarks.open_set_validation`). The score is what
+fails, not the bars (:mod:`benchmarks.open_set_failures`): most of a known trial's false alarms are at the
+score's bar, a nat or two below it, where the held-out motions caught at half of their samples also sit; a
+background ("filler") model, a time term or a gap to the second best task move along the same trade-off.
+With the thesis' τ
 "unknown" wins only far below what an unrelated motion scores. With
 ``rule="pft"`` the "unknown" sits the best task's margin ``m`` (a few nats)
 below a passing task, so the decision (:func:`pft.decision.margin`) counts
@@ -308,9 +312,15 @@ def log_progress(lengths: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def _calibrated(ll, score, step, lengths, table, bins, channel):  # pragma: no cover
-    """``max ll − max_ℓ min(score_ℓ − table[ℓ, bin of step_ℓ], channel_ℓ)``: above ``max ll`` exactly when
-    every task fails its score's or a channel group's test (``channel (T,)`` its least group margin)."""
+    """:func:`unknown_of` with ``bins`` the progress bins of ``step`` in tubes of ``lengths`` steps."""
     progress_bins(step, lengths, table.shape[1], bins)
+    return unknown_of(ll, score, table, bins, channel)
+
+
+@njit(cache=True, nogil=True)
+def unknown_of(ll, score, table, bins, channel):  # pragma: no cover
+    """``max ll − max_ℓ min(score_ℓ − table[ℓ, bins_ℓ], channel_ℓ)``: above ``max ll`` exactly when every
+    task fails its score's or a channel group's test (``channel (T,)`` its least group margin)."""
     best, margin = -np.inf, -np.inf
     for i in range(ll.shape[0]):
         best = max(best, ll[i])
@@ -353,13 +363,14 @@ def check_rule(rule: str, tau: float) -> None:
 def _table(tau: float, calibrations: Sequence[Calibration | None], log_count: np.ndarray) -> np.ndarray:
     """The thresholds ``(T, n_bins)`` by task and bin; a task without a calibration takes the thesis' test."""
     n_bins = max(len(c.thresholds) for c in calibrations if c is not None)
-    table = np.empty((len(calibrations), n_bins))
-    for i, c in enumerate(calibrations):
-        # a curve of another bin count is resampled at the bins' centres
-        table[i] = tau / 2.0 - log_count[i] if c is None else \
-            np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(c.thresholds)) + 0.5) / len(c.thresholds),
-                      c.thresholds)
-    return table
+    return np.array([np.full(n_bins, tau / 2.0 - log_count[i]) if c is None else resampled(c.thresholds, n_bins)
+                     for i, c in enumerate(calibrations)])
+
+
+def resampled(curve: np.ndarray, n_bins: int) -> np.ndarray:
+    """A threshold curve ``(m,)`` over m progress bins at the centres of ``n_bins`` bins ``(n_bins,)``
+    (linear between the curve's own centres, its end values beyond them)."""
+    return np.interp((np.arange(n_bins) + 0.5) / n_bins, (np.arange(len(curve)) + 0.5) / len(curve), curve)
 
 
 def loo_run(label: str, tube: FlowTube, demo: Trajectory, time_constant: float = TIME_CONSTANT,
