@@ -59,7 +59,7 @@ from benchmarks.report import Report, Table
 from pft.datasets.lasa import ENV_SCALE, ENV_TRANSLATION
 
 METHODS = ("pft", "pft_free", "pft_time", "pft_spread", "pft_time_spread", "pft_nested", "dtw", "euclid", "hmm",
-           "hmm_vel", "teaser")   # also "pft_novel": without velocity
+           "hmm_vel", "teaser")   # also "pft_novel": without velocity; "pft_open": the calibrated open-set rule
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 FROM_FRACTION = 0.05       # mean_frac_correct counts samples from 5 % of the motion on
 QUICK_SHAPES = ("Angle", "CShape", "Sine")
@@ -250,6 +250,7 @@ def make_method(name: str, *, n_envs: int = N_ENVS, env: str = "clean", quick: b
         "pft_time_spread": lambda: PftMethod(n_envs=n_envs, prior="time", position_spread=SPREAD),
         "pft_nested": lambda: NestedPftMethod(n_envs=n_envs),
         "pft_novel": lambda: PftMethod(n_envs=n_envs, velocity=False),
+        "pft_open": lambda: PftMethod(n_envs=n_envs, rule="pft"),
         "teaser": lambda: TeaserMethod(frame, TEASER_POINTS[quick]),
         "dtw": lambda: BaselineMethod(lambda rng: DTWNearest(), frame),
         "euclid": lambda: BaselineMethod(lambda rng: EuclideanNearest(), frame),
@@ -402,7 +403,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("lasa", help="LASA handwriting: online recognition vs DTW, Euclidean and HMM baselines")
     p.add_argument("--all", action="store_true", help="add the four Multi_Models shapes to the 26 single patterns")
     p.add_argument("--shapes", default="", help="comma-separated shapes instead of the default set")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {','.join(METHODS)}, or pft_novel (pft without velocity)")
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma-separated subset of {','.join(METHODS)}, or pft_novel (pft without velocity), "
+                        "pft_open (pft with the calibrated open-set rule)")
     p.add_argument("--n-samples", type=int, default=100, help="samples per demonstration after resampling")
     p.add_argument("--n-envs", type=int, default=N_ENVS, help="environments pft pre-learns per shape")
     p.add_argument("--env", choices=ENVS, default="clean",

@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _add_processes(subparsers: argparse._SubParsersAction) -> None:
     """`pft up`, one service, `pft router`."""
-    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args
+    from services.args import ADD_ARGS, DEFAULT_DB, add_episode_args, add_unknown_rule_arg
     from services.session import HUB, add_zenoh_args
 
     p = subparsers.add_parser("up", help="start library + learner + recognizer + executor (Ctrl-C stops them all)")
@@ -47,6 +47,7 @@ def _add_processes(subparsers: argparse._SubParsersAction) -> None:
                    help="recognizer processes sharing the robots; one killed, the others take its robots at once "
                         "(default %(default)s)")
     add_episode_args(p)
+    add_unknown_rule_arg(p)
     p.set_defaults(func=_up)
 
     p = subparsers.add_parser("certs", help="create a CA and a certificate per role (and per robot's driver) in DIR")
@@ -146,6 +147,10 @@ def _up_supervisor(args: argparse.Namespace, data: Path, logs: Path | None):
     rec_args = ["--move-threshold", str(args.move_threshold), "--rest", str(args.rest)]
     if args.no_auto:
         rec_args.append("--no-auto")
+    if args.unknown_rule is not None:
+        from pft.open_set import check_rule   # refused here, not by every recognizer child in turn
+        check_rule(args.unknown_rule, 0.0)
+        rec_args += ["--unknown-rule", args.unknown_rule]
     router_log = open(logs / "router.log", "ab") if logs is not None else None
     if not args.tls:
         listen = (args.hub, *args.listen)

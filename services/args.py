@@ -77,6 +77,13 @@ def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
     return EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
 
 
+def add_unknown_rule_arg(parser: argparse.ArgumentParser) -> None:
+    """``--unknown-rule``, the recognizer's open-set rule (``pft recognizer`` and ``pft up``)."""
+    parser.add_argument("--unknown-rule", default=None,
+                        help="open-set rule of the unknown class: 'thesis' (sec. 5.3, τ − max ll) or 'pft' "
+                             "(calibrated per task from its demonstrations; default: pft.open_set.DEFAULT_RULE)")
+
+
 def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", default=None,
                         help="key expression of the state topics to serve (default: every robot's state); "
@@ -88,9 +95,7 @@ def add_recognizer_args(parser: argparse.ArgumentParser) -> None:
                         help="seconds of silence after which a robot is forgotten (default %(default)s)")
     parser.add_argument("--tau", type=float, default=None,
                         help="threshold τ of the unknown class (default: pft.recognize.TAU)")
-    parser.add_argument("--unknown-rule", default=None,
-                        help="open-set rule of the unknown class: 'thesis' (sec. 5.3, τ − max ll) or 'pft' "
-                             "(calibrated per task from its demonstrations; default: pft.open_set.DEFAULT_RULE)")
+    add_unknown_rule_arg(parser)
     _add_id(parser)
     add_zenoh_args(parser)
 

@@ -104,3 +104,17 @@ def test_up_and_router_take_the_shared_zenoh_flags():
     assert parse(["router"]).listen == []          # the shared default list is not mutated by a parse
     with pytest.raises(SystemExit):
         parse(["up", "--mode", "client"])          # a router's flags only: no --mode
+
+
+def test_the_unknown_rule_flag_reaches_the_recognizers_and_a_bad_one_is_refused_at_once(tmp_path):
+    from pft_cli.main import build_parser
+    from pft_cli.services import _up_supervisor
+
+    parse = build_parser().parse_args
+    assert parse(["recognizer", "--unknown-rule", "pft"]).unknown_rule == "pft"
+    assert parse(["up"]).unknown_rule is None        # the recognizer's own default
+    supervisor, _ = _up_supervisor(parse(["up", "--unknown-rule", "pft"]), tmp_path, None)
+    argvs = [c.argv for c in supervisor.children if c.name.startswith("recognizer")]
+    assert argvs and all(a[a.index("--unknown-rule") + 1] == "pft" for a in argvs)
+    with pytest.raises(ValueError, match="rule: expected one of"):
+        _up_supervisor(parse(["up", "--unknown-rule", "bogus"]), tmp_path, None)
