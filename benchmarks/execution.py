@@ -49,10 +49,13 @@ scene still counts as a failure, named in ``unreachable``.
   tool point at start and goal and from the hand's bulk wherever the path is fixed: the start, the goal
   and every gripper change (a sphere the hand touches there cannot be avoided by a run that starts,
   grasps, releases and ends where the tube does), and with room in the tube beside it
-  (:func:`benchmarks.execution_obstacles.room_beside`: wherever the nominal path brings pft's planning bulk
-  within the planner's clearance of it, some shift of the bulk inside the tube's 3σ clears it; without
-  that no path inside the tube can pass, whatever the planner). A scene with no such place is counted in
-  ``skipped`` and the next one drawn, up to 5 per trial. ``pft`` plans as ``tasks`` does (the learned
+  (:func:`benchmarks.execution_obstacles.room_beside`, :func:`pft.execute.room.has_room`: through every
+  stretch where the nominal path brings pft's planning bulk within the planner's clearance of it, a continuous
+  sequence of shifts on a lattice inside the tube's 3σ keeps the bulk clear; without such a witness the
+  passage is absent or too thin to count on). A scene with no such place (judged at its first 10 places
+  clear of the fixed poses) is counted in ``scenes_skipped`` by reason and the next one drawn for the task,
+  up to 5 per trial, then the next task takes the trial: scenes are drawn in seed order until ``--n-trials``
+  have a sphere. ``pft`` plans as ``tasks`` does (the learned
   end, the grasp bend), around the sphere with the WAM's bulk as spheres: wrist, last link, palm and
   fingers of the MuJoCo model (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
   4-5) at IK postures along the nominal path (:func:`arm_effector`); ``pft_tool`` with the tool point
@@ -366,26 +369,37 @@ def partial_summary(rows: list) -> dict[str, Any]:
 
 def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
     """``n`` sphere trials going round ``tasks``, pft and the DMP on each; a scene with no place for the sphere, or
-    whose plan IK cannot reach, is counted and the next one drawn, at most :data:`SPHERE_SCENES` per trial (a
-    motion that never leaves the hand's reach of its start, e.g. shake, has no place in any)."""
+    whose plan IK cannot reach, is counted (``scenes_skipped`` by reason) and the next one drawn for the same
+    task, at most :data:`SPHERE_SCENES` per trial (a motion that never leaves the hand's reach of its start,
+    e.g. shake, has no place in any); a trial given up there is taken by the next task, so the part has ``n``
+    spheres unless every task runs out."""
     rng = np.random.default_rng(seed + 2)
     effector = wam_effector()
-    rows, draw, skipped, unreachable = [], SceneDraw(TEST_SEED + 20_000), 0, 0
-    for j in range(n):
-        task, row = tasks[j % len(tasks)], None
+    rows, draw, skipped, unreachable, j, misses = [], SceneDraw(TEST_SEED + 20_000), {}, 0, 0, 0
+    while len(rows) < n and misses < len(tasks):
+        task, found = tasks[j % len(tasks)], False
+        j += 1
         for _ in range(SPHERE_SCENES):
             scene, before = draw.scene(task), len(failures)
             row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
                            f"obstacles {task} seed {scene.seed}")
             unreachable += len(failures) > before
-            skipped += row is None and len(failures) == before
+            if row is not None and "skipped" in row:
+                skipped[row["skipped"]] = skipped.get(row["skipped"], 0) + 1
             log(f"  obstacles {task} seed {scene.seed}: {row}")
-            if row is not None:
-                rows.append(row)
+            if row is not None and "skipped" not in row:
+                rows.append({**row, "task": task, "seed": scene.seed})
+                found = True
                 break
+        misses = 0 if found else misses + 1
     failures.extend(f"out of reach, not run: obstacles {r}" for r in draw.rejected)
-    return {**obstacle_summary(rows), "trials": n, "trials_skipped": n - len(rows), "scenes_skipped": skipped,
-            "unreachable": unreachable, **draw.counts()}
+    return {**obstacle_summary(rows), "trials": len(rows), "trials_given_up": j - len(rows),
+            "scenes_skipped": sum(skipped.values()),
+            **{f"scenes_skipped: {why}": count for why, count in sorted(skipped.items())},
+            "unreachable": unreachable, **draw.counts(),
+            "not_successful": [{"task": r["task"], "seed": r["seed"], **{m: {k: r[m][k] for k in (
+                "collision_free", "success", "refused", "planned_clearance_m")} for m in ("pft",)}}
+                               for r in rows if not (r["pft"]["collision_free"] and r["pft"]["success"])]}
 
 
 def obstacle_summary(rows: list) -> dict[str, Any]:
@@ -433,7 +447,9 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                 fp.get("scenes_drawn"), fp.get("scenes_out_of_reach"))
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), 3 cm "
                       "clear of the hand where the path is fixed (start, goal, gripper changes), with room in the "
-                      "tube's 3 sigma beside it (room_beside), same scenes; "
+                      "tube's 3 sigma beside it (pft.execute.room.has_room: a continuous clear path on a lattice "
+                      "inside the bound), scenes drawn in seed order (seeds 920000+) until every trial has a "
+                      "sphere, the same scenes for every method; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "
                       "(links 4-7) along the path, pft_tool with the tool point",

@@ -27,9 +27,8 @@ SPHERE_CLEAR = 0.03          # m between the sphere's surface and the tool point
 TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for the impedance controller's lag
 OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
 FOREARM = ("link4", "link5")   # the elbow and the forearm, which the wrist's joints move relative to the tool
+ROOM_TRIES = 10                # places beside which the room is judged before a scene is given up
 FOREARM_POSES = 40             # tube steps (evenly spaced) the forearm is placed at; a step takes the nearest's
-ROOM_DIRECTIONS = 200          # directions a shift inside the tube is tried along (evenly over the sphere)
-ROOM_STRIDE = 10               # the room beside a sphere is checked at every tenth sample of the path
 
 
 def _sphere_on_path(p: np.ndarray, rng: np.random.Generator, clear: Callable[[np.ndarray], bool] = lambda c: True):
@@ -66,41 +65,24 @@ def clear_of_the_fixed_poses(free, effector: tuple[np.ndarray, np.ndarray]) -> C
     return clear
 
 
-def _directions(n: int) -> np.ndarray:
-    """``n`` unit vectors ``(n, 3)`` spread evenly over the sphere (a Fibonacci lattice)."""
-    k = np.arange(n) + 0.5
-    z, a = 1.0 - 2.0 * k / n, np.pi * (1.0 + 5.0 ** 0.5) * k
-    rho = np.sqrt(1.0 - z * z)
-    return np.stack([rho * np.cos(a), rho * np.sin(a), z], axis=1)
-
-
 def room_beside(free, bulk, mean: np.ndarray | None = None) -> Callable[[np.ndarray], bool]:
     """Whether the tube leaves the effector room to pass a sphere at a centre (3,) m, judged on the scene and
-    the tube alone, before any plan: at every :data:`ROOM_STRIDE`-th sample of the nominal execution ``free``
-    where the bulk ``bulk`` (an :class:`pft.execute.obstacles.Effector`) is within the planner's clearance of
-    the sphere, some shift of the whole effector from the tube's ``mean`` ``(T, 3)`` m there (``free``'s path
-    without one) along one of :data:`ROOM_DIRECTIONS` directions to the tube's bound clears it (none near a
-    gripper change, where the path is pinned). Each sample is shifted on its own: without this room no path
-    inside the tube passes the sphere, whatever the planner; with it, a smooth one may still not."""
+    the tube alone, before any plan: :func:`pft.execute.room.has_room` along the nominal execution ``free``
+    (every sample, its orientation and gripper pins) with the bulk ``bulk`` (an
+    :class:`pft.execute.obstacles.Effector`), the tube's ``mean`` ``(T, 3)`` m (``free``'s path without one),
+    the planner's bound and clearance: a continuous sequence of shifts inside the bound that keeps the bulk
+    clear wherever the nominal path does not."""
     from pft.execute import GRIPPER, Obstacle
     from pft.execute.limits import DEFAULT_LIMITS
-    from pft.execute.obstacles import clearance, pinned_samples
-    ks = np.arange(0, len(free), ROOM_STRIDE)
-    shift, radii = bulk.at(free.q[ks], free.tube_step[ks])
-    u = _directions(ROOM_DIRECTIONS)
-    reach = DEFAULT_LIMITS.max_mahalanobis / np.sqrt(np.einsum("ui,kij,uj->ku", u, np.linalg.inv(free.cov[ks]), u))
-    reach[pinned_samples(free.t, free.channels.get(GRIPPER))[ks]] = 0.0
-    need = DEFAULT_LIMITS.clearance
-    centres = (free.p if mean is None else np.asarray(mean))[ks]
+    from pft.execute.obstacles import pinned_samples
+    from pft.execute.room import has_room
+    at = bulk.at(free.q, free.tube_step)
+    pinned = pinned_samples(free.t, free.channels.get(GRIPPER))
+    centres = free.p if mean is None else np.asarray(mean)
 
     def room(c: np.ndarray) -> bool:
-        near = clearance(free.p[ks], (Obstacle.of(c, SPHERE_RADIUS),), (shift, radii)) < need
-        if not np.any(near):
-            return True
-        x = centres[near][:, None, None, :] + reach[near][:, :, None, None] * u[None, :, None, :] \
-            + shift[near][:, None, :, :]
-        gap = np.min(np.linalg.norm(x - c, axis=-1) - radii - SPHERE_RADIUS, axis=2)
-        return bool(np.all(np.max(gap, axis=1) >= need))
+        return has_room(free.p, centres, free.cov, at, (Obstacle.of(c, SPHERE_RADIUS),), pinned,
+                        DEFAULT_LIMITS.max_mahalanobis, DEFAULT_LIMITS.clearance)
     return room
 
 
@@ -291,8 +273,13 @@ class Placed:
     centre: np.ndarray
 
 
-def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> Placed | None:
-    """The sphere on the nominal path of ``scene`` (module docstring; None: no place for one), with the bulk pft
+NO_PLACE = "no place clear of the start, goal and gripper changes"
+NO_ROOM = "no room in the tube beside any place"
+
+
+def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> Placed | str:
+    """The sphere on the nominal path of ``scene`` (module docstring; :data:`NO_PLACE` or :data:`NO_ROOM`: no
+    place for one, and why), with the bulk pft
     plans with: the effector's ``effector`` (:func:`wam_effector`, turned with the planned orientation) grown
     by :data:`TRACKING_ALLOWANCE` and the forearm at IK configurations along the nominal path
     (:func:`arm_effector`; nearer the shoulder, planned with the planner's clearance alone)."""
@@ -303,22 +290,27 @@ def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     offsets, radii = effector
     fixed = clear_of_the_fixed_poses(nominal, effector)
     if _sphere_on_path(nominal.p, np.random.default_rng(scene.seed), fixed) is None:   # no place, before the IK's cost
-        return None
+        return NO_PLACE
     bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), nominal, turn)
     room = room_beside(nominal, bulk, Nominal.of(tube).position(nominal.tube_time)[0])
-    centre = _sphere_on_path(nominal.p, rng, lambda c: fixed(c) and room(c))
-    return None if centre is None else Placed(tube, nominal, turn, bulk, centre)
+    tried = []   # the room is judged at the first ROOM_TRIES places clear of the fixed poses, its cost bounded
+
+    def roomy(c: np.ndarray) -> bool:
+        tried.append(c)
+        return len(tried) <= ROOM_TRIES and room(c)
+    centre = _sphere_on_path(nominal.p, rng, lambda c: fixed(c) and roomy(c))
+    return NO_ROOM if centre is None else Placed(tube, nominal, turn, bulk, centre)
 
 
-def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any] | None:
-    """pft and the DMP around one sphere on the nominal path of ``scene`` (:func:`place_sphere`; None: no place
-    for one). ``pft`` plans with the bulk :func:`place_sphere` gives, ``pft_tool`` with the tool point alone
+def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any]:
+    """pft and the DMP around one sphere on the nominal path of ``scene`` (:func:`place_sphere`; ``{"skipped":
+    why}``: no place for one). ``pft`` plans with the bulk :func:`place_sphere` gives, ``pft_tool`` with the tool point alone
     grown by :data:`TRACKING_ALLOWANCE`; the DMP's coupling term is given the sphere's centre, the point obstacle
     it is documented for, and its goal the nominal path's end."""
     from pft.execute.obstacles import Effector
     placed = place_sphere(entry, scene, rng, effector)
-    if placed is None:
-        return None
+    if isinstance(placed, str):
+        return {"skipped": placed}
     nominal, centre, turn = placed.nominal, placed.centre, placed.turn
     out = {"pft": _pft_obstacle(entry, scene, nominal, centre, placed.bulk, turn),
            "pft_tool": _pft_obstacle(entry, scene, nominal, centre,
@@ -334,7 +326,7 @@ def clearance_loss(entry, scene: es.Scene, rng: np.random.Generator, effector) -
     from pft.execute import Obstacle
     from pft.execute.obstacles import clearance
     placed = place_sphere(entry, scene, rng, effector)
-    if placed is None:
+    if isinstance(placed, str):
         return None
     sphere = Obstacle.of(placed.centre, SPHERE_RADIUS)
     _, ex = es.plan_for(entry, scene, obstacles=[sphere], effector=placed.bulk)

@@ -33,7 +33,7 @@ then). The planned orientation is not changed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -54,6 +54,8 @@ STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
 # starting pushes, tried in turn while the last falls short: away from the obstacle to one side, then the
 # other, then either way along the tube's widest direction across the path
 STARTS = ((1.0, False), (-1.0, False), (1.0, True), (-1.0, True))
+HARDEN = 10.0          # the factor the obstacle and bound weights are raised by while a solution violates them
+HARDENINGS = 2         # times they are raised at most
 PIN_TIME = 0.25        # s either side of a gripper change where the path keeps its reference
 
 
@@ -223,6 +225,7 @@ class _Problem:
     radii: np.ndarray
     w_s: float
     w_o: float
+    w_b: float
     need: float
     bound: float
     obstacles: tuple[Obstacle, ...]
@@ -251,9 +254,9 @@ class _Problem:
         Pe = np.einsum("kij,kj->ki", self.P, e)
         m = np.sqrt(np.maximum(np.sum(e * Pe, axis=1), 1e-24))
         over = np.where(self.after, np.maximum(m - self.bound, 0.0), 0.0)
-        f += 0.5 * W_BOUND * float(np.sum(over * over))
-        g += (W_BOUND * over / m)[:, None] * Pe
-        B += (W_BOUND * (over > 0) / m ** 2)[:, None, None] * Pe[:, :, None] * Pe[:, None, :]
+        f += 0.5 * self.w_b * float(np.sum(over * over))
+        g += (self.w_b * over / m)[:, None] * Pe
+        B += (self.w_b * (over > 0) / m ** 2)[:, None, None] * Pe[:, :, None] * Pe[:, None, :]
         return f, g, B
 
     def step(self, g: np.ndarray, B: np.ndarray, bands: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -279,6 +282,25 @@ class _Problem:
         out = np.zeros_like(g)
         out[1:-1] = solveh_banded(ab, rhs).reshape(-1, 3)
         return out
+    def violates(self, d: np.ndarray, limits: ExecutionLimits) -> bool:
+        """Whether offsets ``d (K, 3)`` put a waypoint past the tube's bound or within the clearance asked."""
+        e = self.p + d - self.mean
+        m = np.sqrt(np.maximum(np.einsum("ki,ki->k", e, np.einsum("kij,kj->ki", self.P, e)), 0.0))
+        gap = min(float(np.min(self.gaps(d, ob)[0])) for ob in self.obstacles)
+        return bool(np.any(self.after & (m > limits.max_mahalanobis)) or gap < limits.clearance)
+
+    def hardened(self, d: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
+        """``d`` re-solved with the obstacle and bound weights raised :data:`HARDEN` fold each time, at most
+        :data:`HARDENINGS` times, while it :meth:`violates` them: the two potentials tend to constraints and
+        smoothness gives way (a penalty method)."""
+        problem = self
+        for _ in range(HARDENINGS):
+            if not problem.violates(d, limits):
+                break
+            problem = replace(problem, w_o=problem.w_o * HARDEN, w_b=problem.w_b * HARDEN)
+            d = problem.solve(d)
+        return d
+
     def solve(self, d: np.ndarray) -> np.ndarray:
         """Offsets ``(K, 3)`` minimizing J from ``d``: Gauss–Newton with a halving line search."""
         bands = _smoothness_bands(len(d), self.w_s)
@@ -353,11 +375,11 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     p_bar = float(np.median(np.trace(P, axis1=1, axis2=2))) / 3.0
     h = float(t[idx[1]] - t[idx[0]])
     problem = _Problem(p[idx], mean[idx], P, after[idx], free, shift[idx], radii,
-                       p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, need, limits.max_mahalanobis - BOUND_SLACK,
+                       p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, W_BOUND, need, limits.max_mahalanobis - BOUND_SLACK,
                        obstacles)
     best = None
     for side, widest in STARTS:   # ranked at the controller's rate: the clearer, then the cheaper
-        d = problem.solve(_push(problem, v[idx], cov[idx], side, widest))
+        d = problem.hardened(problem.solve(_push(problem, v[idx], cov[idx], side, widest)), limits)
         p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
         key = (-min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need), problem.terms(d)[0])
         best = (key, p_new, v_new) if best is None or key < best[0] else best
