@@ -289,17 +289,17 @@ class _Problem:
         gap = min(float(np.min(self.gaps(d, ob)[0])) for ob in self.obstacles)
         return bool(np.any(self.after & (m > limits.max_mahalanobis)) or gap < limits.clearance)
 
-    def hardened(self, d: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
-        """``d`` re-solved with the obstacle and bound weights raised :data:`HARDEN` fold each time, at most
-        :data:`HARDENINGS` times, while it :meth:`violates` them: the two potentials tend to constraints and
-        smoothness gives way (a penalty method)."""
-        problem = self
+    def hardened(self, d: np.ndarray, limits: ExecutionLimits) -> list[np.ndarray]:
+        """``d`` and its re-solutions with the obstacle and bound weights raised :data:`HARDEN` fold each time,
+        at most :data:`HARDENINGS` times, while the last :meth:`violates` them: the two potentials tend to
+        constraints and smoothness gives way (a penalty method); the caller keeps the best at its own rate."""
+        problem, out = self, [d]
         for _ in range(HARDENINGS):
-            if not problem.violates(d, limits):
+            if not problem.violates(out[-1], limits):
                 break
             problem = replace(problem, w_o=problem.w_o * HARDEN, w_b=problem.w_b * HARDEN)
-            d = problem.solve(d)
-        return d
+            out.append(problem.solve(out[-1]))
+        return out
 
     def solve(self, d: np.ndarray) -> np.ndarray:
         """Offsets ``(K, 3)`` minimizing J from ``d``: Gauss–Newton with a halving line search."""
@@ -379,10 +379,10 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
                        obstacles)
     best = None
     for side, widest in STARTS:   # ranked at the controller's rate: the clearer, then the cheaper
-        d = problem.hardened(problem.solve(_push(problem, v[idx], cov[idx], side, widest)), limits)
-        p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
-        key = (-min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need), problem.terms(d)[0])
-        best = (key, p_new, v_new) if best is None or key < best[0] else best
+        for d in problem.hardened(problem.solve(_push(problem, v[idx], cov[idx], side, widest)), limits):
+            p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
+            key = (-min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need), problem.terms(d)[0])
+            best = (key, p_new, v_new) if best is None or key < best[0] else best
         if -best[0][0] >= need - STEP_TOLERANCE:
             break
     return best[1], best[2], True
