@@ -23,8 +23,11 @@ metric plus the tube's precisions plus the active obstacle and bound terms' ``w 
 halves it until J decreases. It starts from offsets that push each obstacle's waypoints sideways (away
 from its centre across the path, or along the tube's widest cross direction when the path runs through
 the centre), every obstacle to the same side, so the symmetric case does not stall; while that falls
-short of the clearance it is solved again from the other starts of :data:`STARTS`, and the path that
-clears the obstacles by more at the controller's rate (then the cheaper) is kept. An obstacle that covers the start, the goal or
+short of the clearance it is solved again from the other starts of :data:`STARTS`. A solution that leaves
+the bound or falls short of the clearance on the grid is solved again with ``w_o`` and ``w_b`` raised
+(:meth:`_Problem.hardened`: a penalty method, the two potentials tending to constraints, smoothness giving
+way), and of every solution the path that clears the obstacles by more at the controller's rate (then the
+cheaper) is kept. An obstacle that covers the start, the goal or
 the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
 leaves the tube, and the plan's report says whether it still collides (the caller must not run it
