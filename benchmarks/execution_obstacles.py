@@ -352,6 +352,60 @@ def _dmp_obstacle(tube, scene: es.Scene, nominal, centre, turn: float) -> dict[s
     return {**_obstacle_figures(run, scene, nominal, tube, centre, hits), "refused": False}
 
 
+def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: list) -> dict[str, Any]:
+    """``n`` sphere trials going round ``tasks``, pft and the DMP on each; a scene with no place for the sphere, or
+    whose plan IK cannot reach, is counted (``scenes_skipped`` by reason) and the next one drawn for the same
+    task, at most ``SPHERE_SCENES`` per trial (a motion that never leaves the hand's reach of its start,
+    e.g. shake, has no place in any); a trial given up there is taken by the next task, so the part has ``n``
+    spheres unless every task runs out."""
+    from benchmarks.execution import SPHERE_SCENES, TEST_SEED, _guarded, log
+    from benchmarks.execution_reach import SceneDraw
+    rng = np.random.default_rng(seed + 2)
+    effector = wam_effector()
+    rows, draw, skipped, unreachable, j, misses = [], SceneDraw(TEST_SEED + 20_000), {}, 0, 0, 0
+    while len(rows) < n and misses < len(tasks):
+        task, found = tasks[j % len(tasks)], False
+        j += 1
+        for _ in range(SPHERE_SCENES):
+            scene, before = draw.scene(task), len(failures)
+            row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
+                           f"obstacles {task} seed {scene.seed}")
+            unreachable += len(failures) > before
+            if row is not None and "skipped" in row:
+                skipped[row["skipped"]] = skipped.get(row["skipped"], 0) + 1
+            log(f"  obstacles {task} seed {scene.seed}: {row}")
+            if row is not None and "skipped" not in row:
+                rows.append({**row, "task": task, "seed": scene.seed})
+                found = True
+                break
+        misses = 0 if found else misses + 1
+    failures.extend(f"out of reach, not run: obstacles {r}" for r in draw.rejected)
+    return {**obstacle_summary(rows), "trials": len(rows), "trials_given_up": j - len(rows),
+            "scenes_skipped": sum(skipped.values()),
+            **{f"scenes_skipped: {why}": count for why, count in sorted(skipped.items())},
+            "unreachable": unreachable, **draw.counts(),
+            "not_successful": [{"task": r["task"], "seed": r["seed"], **{m: {k: r[m][k] for k in (
+                "collision_free", "success", "refused", "planned_clearance_m")} for m in ("pft",)}}
+                               for r in rows if not (r["pft"]["collision_free"] and r["pft"]["success"])]}
+
+
+def obstacle_summary(rows: list) -> dict[str, Any]:
+    """pft's and the DMP's figures over the sphere scenes ``rows``."""
+    from benchmarks.execution import _mean
+    out = {}
+    for method in OBSTACLE_METHODS:
+        ok = [r[method] for r in rows]
+        out[method] = {"n": len(ok), "collision_free": _mean(ok, "collision_free", len(ok)),
+                       "success": _mean(ok, "success", len(ok)), "mean_mahalanobis": _mean(ok, "mahalanobis"),
+                       "tool_clear": _mean(ok, "tool_clear", len(ok)),
+                       "hits_by_body": {b: sum(b in r["hit"] for r in ok)
+                                        for b in sorted({b for r in ok for b in r["hit"]})},
+                       "collision_free_and_success": _mean([{"v": r["collision_free"] and r["success"]} for r in ok],
+                                                           "v", len(ok)),
+                       "refused": int(sum(r["refused"] for r in ok))}
+    return out
+
+
 CALIBRATION_SEED = 950_000   # the allowance's scenes: past every block ``pft bench execution`` draws from
 
 
