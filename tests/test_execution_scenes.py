@@ -139,3 +139,38 @@ def test_the_sphere_trial_plans_as_the_tasks_part_with_the_sphere_added():
     grip = nominal.channels["gripper"]
     closing = int(np.flatnonzero(np.diff(grip) > 0)[0]) + 1
     assert np.linalg.norm(around.p[closing] - nominal.p[closing]) < 1e-3   # the grasp bent onto the same object
+
+
+def test_the_sphere_part_draws_scenes_in_seed_order_until_every_trial_has_a_sphere(monkeypatch):
+    from benchmarks import execution_obstacles as eo
+    from benchmarks import execution_reach
+
+    class Draw:   # every scene reachable, seeds in order from the part's first
+        def __init__(self, first):
+            self.first, self.drawn, self.rejected = first, 0, []
+
+        def scene(self, task):
+            self.drawn += 1
+            return dataclasses.make_dataclass("S", ["motion", "seed"])(task, self.first + self.drawn - 1)
+
+        def counts(self):
+            return {"scenes_drawn": self.drawn, "scenes_out_of_reach": 0}
+
+    figures = {m: {"collision_free": True, "success": True, "refused": False, "planned_clearance_m": 0.02,
+                   "tool_clear": True, "mahalanobis": 0.5, "hit": []} for m in eo.OBSTACLE_METHODS}
+
+    def run(entry, scene, rng, effector):   # "never" has no place; "often" has one in every other scene
+        if scene.motion == "never" or scene.seed % 2:
+            return {"skipped": eo.NO_ROOM if scene.motion == "often" else eo.NO_PLACE}
+        return {**figures, "centre": [0.0, 0.0, 0.0]}
+
+    monkeypatch.setattr(execution_reach, "SceneDraw", Draw)
+    monkeypatch.setattr(eo, "wam_effector", lambda: None)
+    monkeypatch.setattr(eo, "run_obstacle", run)
+    out = eo.obstacles_section({"never": None, "often": None}, ("never", "often"), 4, 0, [])
+    assert out["pft"]["n"] == out["trials"] == 4 and out["pft"]["collision_free"] == 1.0
+    assert out["trials_given_up"] == 4                                   # every turn of "never"
+    assert out[f"scenes_skipped: {eo.NO_PLACE}"] == 4 * bench.SPHERE_SCENES
+    assert out["scenes_drawn"] == out["scenes_skipped"] + 4 and out["not_successful"] == []
+    hopeless = eo.obstacles_section({"never": None}, ("never",), 4, 0, [])   # gives up when every task runs out
+    assert hopeless["trials"] == 0 and hopeless["scenes_drawn"] == bench.SPHERE_SCENES
