@@ -81,3 +81,37 @@ def test_the_planners_path_clears_wherever_the_room_check_finds_room(radius):
     assert _room(cov, sphere)
     p_new = avoid(T, PATH, np.gradient(PATH, T, axis=0), PATH, cov, np.ones(len(T), bool), sphere, LIMITS)[0]
     assert np.min(clearance(p_new, sphere)) >= LIMITS.clearance
+
+
+def _bend_scene(rng: np.random.Generator):
+    """A straight-ish path, a tube wide about one sphere on it (widths, place and size at random)."""
+    n = int(rng.integers(800, 2000))
+    t = np.linspace(0.0, n / 500, n)
+    length = rng.uniform(0.2, 0.6)
+    p = np.column_stack([np.linspace(0.0, length, n), 0.02 * np.sin(np.linspace(0.0, rng.uniform(0, 6), n)),
+                         np.zeros(n)])
+    base, wide, half = rng.uniform(0.002, 0.006), rng.uniform(0.004, 0.02), rng.uniform(0.01, 0.08)
+    x0 = rng.uniform(0.3, 0.7) * length
+    near = np.abs(p[:, 0] - x0) < half
+    cov = np.zeros((n, 3, 3))
+    cov[:, 0, 0] = base ** 2
+    cov[:, 1, 1] = np.where(near, wide, base) ** 2
+    cov[:, 2, 2] = np.where(near, rng.uniform(min(base, wide), max(base, wide)), base) ** 2
+    k = int(np.argmin(np.abs(p[:, 0] - x0)))
+    return t, p, cov, (Obstacle.of(p[k] + rng.normal(0, 0.004, 3), rng.uniform(0.003, 0.02)),)
+
+
+def test_hardening_neither_refuses_a_plan_the_soft_penalties_ran_nor_keeps_a_rougher_one(monkeypatch):
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        t, p, cov, sphere = _bend_scene(rng)
+        plans = {}
+        for hardenings in (0, ob.HARDENINGS):
+            monkeypatch.setattr(ob, "HARDENINGS", hardenings)
+            q = avoid(t, p, np.gradient(p, t, axis=0), p, cov, np.ones(len(t), bool), sphere, LIMITS)[0]
+            acc = np.gradient(np.gradient(q - p, t, axis=0), t, axis=0)
+            plans[hardenings] = (float(np.min(clearance(q, sphere))), float(np.max(np.linalg.norm(acc, axis=1))))
+        (soft_gap, soft_acc), (hard_gap, hard_acc) = plans[0], plans[ob.HARDENINGS]
+        if soft_gap >= LIMITS.clearance:
+            assert hard_gap >= LIMITS.clearance
+            assert hard_acc <= soft_acc * (1 + 1e-9) or hard_gap > soft_gap + ob.CLEARANCE_TIE

@@ -23,11 +23,11 @@ metric plus the tube's precisions plus the active obstacle and bound terms' ``w 
 halves it until J decreases. It starts from offsets that push each obstacle's waypoints sideways (away
 from its centre across the path, or along the tube's widest cross direction when the path runs through
 the centre), every obstacle to the same side, so the symmetric case does not stall; while that falls
-short of the clearance it is solved again from the other starts of :data:`STARTS`. A solution that leaves
-the bound or falls short of the clearance on the grid is solved again with ``w_o`` and ``w_b`` raised
-(:meth:`_Problem.hardened`: a penalty method, the two potentials tending to constraints, smoothness giving
-way), and of every solution the path that clears the obstacles by more at the controller's rate (then the
-cheaper) is kept. An obstacle that covers the start, the goal or
+short of the clearance at the controller's rate it is solved again from the other starts of :data:`STARTS`.
+When none clears, each start's solution is solved again with ``w_o`` and ``w_b`` raised (:meth:`_Problem.harder`:
+a penalty method, the two potentials tending to constraints, smoothness giving way) until one clears. Of every
+solution the path that clears the obstacles by more at the controller's rate is kept, and of paths within
+:data:`CLEARANCE_TIE` of that the cheaper (the smoother). An obstacle that covers the start, the goal or
 the effector at a gripper change cannot be cleared. The offsets are then a clamped cubic spline in time
 at the controller's rate; any sample still past the bound is pulled back onto it, so the path never
 leaves the tube, and the plan's report says whether it still collides (the caller must not run it
@@ -59,6 +59,7 @@ STEP_TOLERANCE = 1e-6  # m, a Gauss–Newton step this small has converged
 STARTS = ((1.0, False), (-1.0, False), (1.0, True), (-1.0, True))
 HARDEN = 10.0          # the factor the obstacle and bound weights are raised by while a solution violates them
 HARDENINGS = 2         # times they are raised at most
+CLEARANCE_TIE = 1e-4   # m: clearances this close rank as equal, so a rougher path is not kept for a hair more
 PIN_TIME = 0.25        # s either side of a gripper change where the path keeps its reference
 
 
@@ -286,24 +287,10 @@ class _Problem:
         out[1:-1] = solveh_banded(ab, rhs).reshape(-1, 3)
         return out
 
-    def violates(self, d: np.ndarray, limits: ExecutionLimits) -> bool:
-        """Whether offsets ``d (K, 3)`` put a waypoint past the tube's bound or within the clearance asked."""
-        e = self.p + d - self.mean
-        m = np.sqrt(np.maximum(np.einsum("ki,ki->k", e, np.einsum("kij,kj->ki", self.P, e)), 0.0))
-        gap = min(float(np.min(self.gaps(d, ob)[0])) for ob in self.obstacles)
-        return bool(np.any(self.after & (m > limits.max_mahalanobis)) or gap < limits.clearance)
-
-    def hardened(self, d: np.ndarray, limits: ExecutionLimits) -> list[np.ndarray]:
-        """``d`` and its re-solutions with the obstacle and bound weights raised :data:`HARDEN` fold each time,
-        at most :data:`HARDENINGS` times, while the last :meth:`violates` them: the two potentials tend to
-        constraints and smoothness gives way (a penalty method); the caller keeps the best at its own rate."""
-        problem, out = self, [d]
-        for _ in range(HARDENINGS):
-            if not problem.violates(out[-1], limits):
-                break
-            problem = replace(problem, w_o=problem.w_o * HARDEN, w_b=problem.w_b * HARDEN)
-            out.append(problem.solve(out[-1]))
-        return out
+    def harder(self) -> "_Problem":
+        """The problem with the obstacle and bound weights raised :data:`HARDEN` fold: the two potentials
+        tend to constraints and smoothness gives way (a penalty method)."""
+        return replace(self, w_o=self.w_o * HARDEN, w_b=self.w_b * HARDEN)
 
     def solve(self, d: np.ndarray) -> np.ndarray:
         """Offsets ``(K, 3)`` minimizing J from ``d``: Gauss–Newton with a halving line search."""
@@ -381,15 +368,38 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
     problem = _Problem(p[idx], mean[idx], P, after[idx], free, shift[idx], radii,
                        p_bar * (SMOOTH_TIME / h) ** 4, W_OBSTACLE * p_bar, W_BOUND, need,
                        limits.max_mahalanobis - BOUND_SLACK, obstacles)
-    best = None
-    for side, widest in STARTS:   # ranked at the controller's rate: the clearer, then the cheaper
-        for d in problem.hardened(problem.solve(_push(problem, v[idx], cov[idx], side, widest)), limits):
-            p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
-            key = (-min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need), problem.terms(d)[0])
-            best = (key, p_new, v_new) if best is None or key < best[0] else best
-        if -best[0][0] >= need - STEP_TOLERANCE:
+    candidates: list[tuple[float, float, np.ndarray, np.ndarray]] = []   # (clearance, J, p, v)
+
+    def clears(d: np.ndarray) -> bool:   # judged at the controller's rate, where the bound bites
+        p_new, v_new = _resampled(t, idx, d, p, v, mean, cov, after, limits)
+        gap = min(float(np.min(clearance(p_new, obstacles, (shift, radii)))), need)
+        candidates.append((gap, problem.terms(d)[0], p_new, v_new))
+        return gap >= need - STEP_TOLERANCE
+
+    soft = [problem.solve(_push(problem, v[idx], cov[idx], side, widest)) for side, widest in STARTS[:1]]
+    for side, widest in STARTS[1:]:
+        if clears(soft[-1]):
             break
-    return best[1], best[2], True
+        soft.append(problem.solve(_push(problem, v[idx], cov[idx], side, widest)))
+    else:
+        if not clears(soft[-1]):
+            _harden(problem, soft, candidates, clears)
+    top = max(c[0] for c in candidates)   # the clearer, then of paths as clear the cheaper (the smoother)
+    _, _, p_best, v_best = min((c for c in candidates if c[0] >= top - CLEARANCE_TIE), key=lambda c: c[1])
+    return p_best, v_best, True
+
+
+def _harden(problem: _Problem, soft: list[np.ndarray], candidates: list, clears) -> None:
+    """When no start clears: each start's solution, the clearest first, solved again under
+    :meth:`_Problem.harder` up to :data:`HARDENINGS` times, until one ``clears``."""
+    order = np.argsort([-c[0] for c in candidates])
+    for d in (soft[i] for i in order):
+        stage = problem
+        for _ in range(HARDENINGS):
+            stage = stage.harder()
+            d = stage.solve(d)
+            if clears(d):
+                return
 
 
 def _resampled(t: np.ndarray, idx: np.ndarray, d: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray,
