@@ -299,7 +299,9 @@ def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
         tried.append(c)
         return len(tried) <= ROOM_TRIES and room(c)
     centre = _sphere_on_path(nominal.p, rng, lambda c: fixed(c) and roomy(c))
-    return NO_ROOM if centre is None else Placed(tube, nominal, turn, bulk, centre)
+    if centre is None:
+        return NO_ROOM if tried else NO_PLACE
+    return Placed(tube, nominal, turn, bulk, centre)
 
 
 def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any]:
@@ -360,7 +362,6 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
     spheres unless every task runs out."""
     from benchmarks.execution import SPHERE_SCENES, TEST_SEED, _guarded, log
     from benchmarks.execution_reach import SceneDraw
-    rng = np.random.default_rng(seed + 2)
     effector = wam_effector()
     rows, draw, skipped, unreachable, j, misses = [], SceneDraw(TEST_SEED + 20_000), {}, 0, 0, 0
     while len(rows) < n and misses < len(tasks):
@@ -368,6 +369,7 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
         j += 1
         for _ in range(SPHERE_SCENES):
             scene, before = draw.scene(task), len(failures)
+            rng = np.random.default_rng((seed + 2, scene.seed))   # a scene's sphere its own: one trial reruns alone
             row = _guarded(lambda: run_obstacle(lib[task], scene, rng, effector), failures,
                            f"obstacles {task} seed {scene.seed}")
             unreachable += len(failures) > before
