@@ -13,7 +13,7 @@ the clearance at every sample while moving from one sample to the next by at mos
 (:data:`NEIGHBOURS` nearest directions, the next scale up or down), followed at every :data:`STRIDE`-th
 sample: a flood fill in time, entered
 anywhere at the stretch's first sample. Such a sequence is a witness that a path inside the bound passes (its
-moves are fast: a lattice step per controller sample); without one the passage is absent or thinner than the
+moves are fast: a lattice step per STRIDE controller samples); without one the passage is absent or thinner than the
 lattice resolves, and a scene rule should not count on it."""
 
 from __future__ import annotations
