@@ -135,14 +135,19 @@ def _jumps(dt, step_dt, lj):  # pragma: no cover
     _log_normalize(lj)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _log_normalize(row):  # pragma: no cover
-    """``row`` in place minus its log-sum-exp, so that ``exp(row)`` sums to 1."""
-    top = row.max()
+    """``row`` in place minus its log-sum-exp, so that ``exp(row)`` sums to 1 (loops: numba's array methods
+    on a row view cost twice as much)."""
+    top = -np.inf
+    for j in range(row.shape[0]):
+        top = max(top, row[j])
     z = 0.0
     for j in range(row.shape[0]):
         z += math.exp(row[j] - top)
-    row -= top + math.log(z)
+    log_z = top + math.log(z)
+    for j in range(row.shape[0]):
+        row[j] -= log_z
 
 
 @njit(cache=True, nogil=True)
