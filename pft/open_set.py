@@ -93,8 +93,8 @@ across its motion, as deep as a held-out motion's at half of its samples, so
 a hold or a smoothing of the margin over time, or bars wider early in an
 episode, spare them only as far as they also spare the held-out motions
 (the validation's ``known_unknown_samples``, :mod:`benchmarks.open_set_validation`). The score is what
-fails, not the bars (:mod:`benchmarks.open_set_failures`): most of a known trial's false alarms are at the
-score's bar, a nat or two below it, where the held-out motions caught at half of their samples also sit; a
+fails, not the bars (:mod:`benchmarks.open_set_failures`): most of a known trial's false alarms are just
+below the score's bar, where the held-out motions caught at half of their samples also sit; a
 background ("filler") model, a time term or a gap to the second best task move along the same trade-off.
 With the thesis' τ
 "unknown" wins only far below what an unrelated motion scores. With
@@ -374,7 +374,7 @@ def resampled(curve: np.ndarray, n_bins: int) -> np.ndarray:
 
 
 def loo_run(label: str, tube: FlowTube, demo: Trajectory, time_constant: float = TIME_CONSTANT,
-            rest_cell: bool = REST_CELL) -> tuple[np.ndarray, int, np.ndarray, dict[str, np.ndarray]]:
+            rest_cell: bool | None = None) -> tuple[np.ndarray, int, np.ndarray, dict[str, np.ndarray]]:
     """``demo`` through a recognizer of ``tube`` alone, as online: after each sample the step ``(n,)`` and
     score ``(n,)`` of its best cell at or after n* (:func:`best_cells`; at rest with ``rest_cell``,
     :func:`rest_cells`), the tube's steps N, and each channel
@@ -389,7 +389,7 @@ def loo_run(label: str, tube: FlowTube, demo: Trajectory, time_constant: float =
     for i, state_i in enumerate(demo.states()):
         res = rec.update(state_i)
         best_cells(rec.columns, logp, res.n_star, scores[i:i + 1], steps[i:i + 1])
-        if rest_cell:
+        if REST_CELL if rest_cell is None else rest_cell:   # read at call time, as the online step reads it
             stack = rec._stack
             rest_cells(rec.columns, stack.lengths, res.n_star, rec._episode.motion, stack.n_dims, stack.rest_speed,
                        stack.rest_from, scores[i:i + 1], steps[i:i + 1])

@@ -148,8 +148,6 @@ def _up_supervisor(args: argparse.Namespace, data: Path, logs: Path | None):
     if args.no_auto:
         rec_args.append("--no-auto")
     if args.unknown_rule is not None:
-        from pft.open_set import check_rule   # refused here, not by every recognizer child in turn
-        check_rule(args.unknown_rule, 0.0)
         rec_args += ["--unknown-rule", args.unknown_rule]
     router_log = open(logs / "router.log", "ab") if logs is not None else None
     if not args.tls:

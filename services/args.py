@@ -77,9 +77,12 @@ def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
     return EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
 
 
+UNKNOWN_RULES = ("pft", "thesis")   # pft.open_set.RULES, spelled here to keep pft out of the CLI (a test holds them equal)
+
+
 def add_unknown_rule_arg(parser: argparse.ArgumentParser) -> None:
     """``--unknown-rule``, the recognizer's open-set rule (``pft recognizer`` and ``pft up``)."""
-    parser.add_argument("--unknown-rule", default=None,
+    parser.add_argument("--unknown-rule", default=None, choices=UNKNOWN_RULES,
                         help="open-set rule of the unknown class: 'thesis' (sec. 5.3, τ − max ll) or 'pft' "
                              "(calibrated per task from its demonstrations; default: pft.open_set.DEFAULT_RULE)")
 

@@ -116,5 +116,9 @@ def test_the_unknown_rule_flag_reaches_the_recognizers_and_a_bad_one_is_refused_
     supervisor, _ = _up_supervisor(parse(["up", "--unknown-rule", "pft"]), tmp_path, None)
     argvs = [c.argv for c in supervisor.children if c.name.startswith("recognizer")]
     assert argvs and all(a[a.index("--unknown-rule") + 1] == "pft" for a in argvs)
-    with pytest.raises(ValueError, match="rule: expected one of"):
-        _up_supervisor(parse(["up", "--unknown-rule", "bogus"]), tmp_path, None)
+    for command in ("up", "recognizer"):   # refused by the parser, before any session or child
+        with pytest.raises(SystemExit):
+            parse([command, "--unknown-rule", "bogus"])
+    from pft.open_set import RULES
+    from services.args import UNKNOWN_RULES
+    assert sorted(UNKNOWN_RULES) == sorted(RULES)

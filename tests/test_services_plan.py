@@ -83,8 +83,12 @@ def test_the_service_recognizer_takes_the_open_set_rule_it_is_given(library):
     from services.recognizer import RecognizerService
     activities = TaskLibrary(library.activities())
     state = next(generate_plan("box_x_bin", 1, n_keyed=0, rng=4321)[0].traj.states())
-    assert plan_recognition.build(activities, state, TAU, "pft").rule == "pft"
-    assert plan_recognition.build(activities, state, TAU, "thesis").rule == "thesis"
+    unknown = {}
+    for rule in ("pft", "thesis"):
+        recognizer = plan_recognition.build(activities, state, TAU, rule)
+        assert recognizer.rule == rule
+        unknown[rule] = recognizer.update(state).loglik["unknown"]
+    assert unknown["pft"] != unknown["thesis"]   # the rule given is the one that scores
     with pytest.raises(ValueError, match="rule: expected one of"):
         plan_recognition.build(activities, state, TAU, "bogus")
     with pytest.raises(ValueError, match="rule: expected one of"):   # before the service touches its node
