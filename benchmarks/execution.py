@@ -91,7 +91,6 @@ TEST_SEED = 900_000          # test environments' seeds start here; demonstratio
 PUSH = 10.0                  # N
 COMPLIANCE_TASK = "ball_to_bin"
 QUICK_TASKS = ("reach", "ball_to_bin")
-SPHERE_SCENES = 5            # scenes drawn for one obstacle trial before it is given up as skipped
 PARTS = ("tasks", "from_partial", "obstacles", "compliance", "athlete", "latency")
 
 
@@ -397,7 +396,8 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
     obstacles = Table(f"obstacles: a {SPHERE_RADIUS * 100:g} cm sphere on the nominal path (25-75 %), 3 cm "
                       "clear of the hand where the path is fixed (start, goal, gripper changes), with room in the "
                       "tube's 3 sigma beside it (pft.execute.room.has_room: a continuous clear path on a lattice "
-                      "inside the bound), scenes drawn in seed order (seeds 920000+) until every trial has a "
+                      f"inside the bound), scenes drawn in seed order (seeds {TEST_SEED + 20_000}+) until every "
+                      "trial has a "
                       "sphere, the same scenes for every method; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "

@@ -28,6 +28,7 @@ TRACKING_ALLOWANCE = 0.02    # m the planned path keeps beyond the sphere for th
 OBSTACLE_METHODS = ("pft", "pft_tool", "dmp")
 FOREARM = ("link4", "link5")   # the elbow and the forearm, which the wrist's joints move relative to the tool
 ROOM_TRIES = 10                # places beside which the room is judged before a scene is given up
+SPHERE_SCENES = 5              # scenes drawn for one obstacle trial before it is given up as skipped
 FOREARM_POSES = 40             # tube steps (evenly spaced) the forearm is placed at; a step takes the nearest's
 
 
@@ -360,7 +361,7 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
     task, at most ``SPHERE_SCENES`` per trial (a motion that never leaves the hand's reach of its start,
     e.g. shake, has no place in any); a trial given up there is taken by the next task, so the part has ``n``
     spheres unless every task runs out."""
-    from benchmarks.execution import SPHERE_SCENES, TEST_SEED, _guarded, log
+    from benchmarks.execution import TEST_SEED, _guarded, log
     from benchmarks.execution_reach import SceneDraw
     effector = wam_effector()
     rows, draw, skipped, unreachable, j, misses = [], SceneDraw(TEST_SEED + 20_000), {}, 0, 0, 0
@@ -386,8 +387,9 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
             "scenes_skipped": sum(skipped.values()),
             **{f"scenes_skipped: {why}": count for why, count in sorted(skipped.items())},
             "unreachable": unreachable, **draw.counts(),
-            "not_successful": [{"task": r["task"], "seed": r["seed"], **{m: {k: r[m][k] for k in (
-                "collision_free", "success", "refused", "planned_clearance_m")} for m in ("pft",)}}
+            "not_successful": [{"task": r["task"], "seed": r["seed"], "centre": r.get("centre"),
+                                "pft": {k: r["pft"][k] for k in ("collision_free", "success", "refused",
+                                                                 "planned_clearance_m")}}
                                for r in rows if not (r["pft"]["collision_free"] and r["pft"]["success"])]}
 
 
@@ -421,7 +423,7 @@ def calibrate(n: int, seed: int = 0) -> list[dict[str, Any]]:
     lib, effector = bench.learn(MOTIONS, seed, False), wam_effector()
     rng, draw, rows = np.random.default_rng(seed + 2), SceneDraw(CALIBRATION_SEED), []
     for j in range(n):
-        for _ in range(bench.SPHERE_SCENES):
+        for _ in range(SPHERE_SCENES):
             scene = draw.scene(MOTIONS[j % len(MOTIONS)])
             try:
                 row = clearance_loss(lib[scene.motion], scene, rng, effector)

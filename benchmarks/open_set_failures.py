@@ -154,6 +154,8 @@ def collect_background(directory: Path) -> None:
                 out = validation.collect_split(split, seed)
                 keys = sorted((k for k in out if k.startswith("loo/") and k.endswith("/s")),
                               key=lambda k: (list(out["tasks"]).index(k.split("/")[1]), int(k.split("/")[2])))
+                if len(runs) != 2 * len(keys):
+                    raise RuntimeError(f"{name}: {len(runs)} leave-one-out runs for {len(keys)} demonstrations")
                 for k, (F, tm, ts) in zip(keys, runs[::2]):   # two runs a demonstration: rest cell off and on
                     out[k[:-1] + "F"], out[k[:-1] + "tm"], out[k[:-1] + "ts"] = F, tm, ts
                 if len(seen) != sum(k.endswith("/task") for k in out):

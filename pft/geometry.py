@@ -254,7 +254,7 @@ def diameter(points: np.ndarray) -> float:
     if len(x) < 2:
         return 0.0
     x = x - x.mean(axis=0)
-    if len(x) <= DIRECT_PAIRS:          # exact over every pair, O(n²) but no hull to build for a tube's few hundred steps
+    if len(x) <= DIRECT_PAIRS:          # exact over every pair: O(n²), no hull to build, for a tube's steps
         sq = np.einsum("ij,ij->i", x, x)
         return float(np.sqrt(max(float(np.max(sq[:, None] + sq[None, :] - 2.0 * (x @ x.T))), 0.0)))
     _, s, vt = np.linalg.svd(x, full_matrices=False)

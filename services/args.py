@@ -77,7 +77,7 @@ def rule_from_args(args: argparse.Namespace) -> EpisodeRule:
     return EpisodeRule(auto=not args.no_auto, move_threshold=args.move_threshold, rest_s=args.rest)
 
 
-UNKNOWN_RULES = ("pft", "thesis")   # pft.open_set.RULES, spelled here to keep pft out of the CLI (a test holds them equal)
+UNKNOWN_RULES = ("pft", "thesis")   # pft.open_set.RULES, kept out of the CLI's imports (a test holds them equal)
 
 
 def add_unknown_rule_arg(parser: argparse.ArgumentParser) -> None:

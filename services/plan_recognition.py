@@ -42,7 +42,8 @@ class WithPlans:
 def build(library: TaskLibrary, environment: State, tau: float,
           unknown_rule: str = open_set.DEFAULT_RULE) -> Recognizer | WithPlans | None:
     """``Recognizer(library, T(0))`` (None for an empty library) with the open-set rule ``unknown_rule``,
-    deciding by the rule the library's entries store (:func:`pft.decision.rule_of`), with the plans' recognizer when the library holds plans that
+    deciding by the rule the library's entries store (:func:`pft.decision.rule_of`),
+    with the plans' recognizer when the library holds plans that
     carry durations (a plan learned before durations existed is logged and skipped)."""
     if not len(library):
         return None

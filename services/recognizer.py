@@ -154,7 +154,8 @@ class RecognizerService:
         self._worker = threading.Thread(target=self._reload_loop, name="library-reload", daemon=True)
         s = node.session
         # States and episode commands come through one subscription and one queue, in the order they
-        # arrived: with two, a "stop" could overtake the last states queued before it. "$*e" is the chunk of both names, and of no other topic
+        # arrived: with two, a "stop" could overtake the last states queued before it.
+        # "$*e" is the chunk of both names, and of no other topic
         # (tests/test_schema.py holds the topics to that). Zenoh's receiving thread only queues
         # (no GIL); this process' Python work runs on the "states" thread, alongside it. A ring, not a
         # FIFO: when full it drops the oldest (missed_states counts them) rather than block Zenoh's

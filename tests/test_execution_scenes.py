@@ -170,7 +170,7 @@ def test_the_sphere_part_draws_scenes_in_seed_order_until_every_trial_has_a_sphe
     out = eo.obstacles_section({"never": None, "often": None}, ("never", "often"), 4, 0, [])
     assert out["pft"]["n"] == out["trials"] == 4 and out["pft"]["collision_free"] == 1.0
     assert out["trials_given_up"] == 4                                   # every turn of "never"
-    assert out[f"scenes_skipped: {eo.NO_PLACE}"] == 4 * bench.SPHERE_SCENES
+    assert out[f"scenes_skipped: {eo.NO_PLACE}"] == 4 * eo.SPHERE_SCENES
     assert out["scenes_drawn"] == out["scenes_skipped"] + 4 and out["not_successful"] == []
     hopeless = eo.obstacles_section({"never": None}, ("never",), 4, 0, [])   # gives up when every task runs out
-    assert hopeless["trials"] == 0 and hopeless["scenes_drawn"] == bench.SPHERE_SCENES
+    assert hopeless["trials"] == 0 and hopeless["scenes_drawn"] == eo.SPHERE_SCENES
