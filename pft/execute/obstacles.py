@@ -376,8 +376,8 @@ def avoid(t: np.ndarray, p: np.ndarray, v: np.ndarray, mean: np.ndarray, cov: np
         candidates.append((gap, problem.terms(d)[0], p_new, v_new))
         return gap >= need - STEP_TOLERANCE
 
-    soft = [problem.solve(_push(problem, v[idx], cov[idx], side, widest)) for side, widest in STARTS[:1]]
-    for side, widest in STARTS[1:]:
+    soft = [problem.solve(_push(problem, v[idx], cov[idx], *STARTS[0]))]
+    for side, widest in STARTS[1:]:   # the next start only while the last falls short
         if clears(soft[-1]):
             break
         soft.append(problem.solve(_push(problem, v[idx], cov[idx], side, widest)))
