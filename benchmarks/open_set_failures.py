@@ -36,16 +36,6 @@ from pft.channel_evidence import channel_groups
 BACKGROUND_GROUPS = ("position", "velocity", "continuous")
 
 
-def _margins(data: validation.Data, fit_kw: dict, rest: bool):
-    """Per trial ``(task, score margin (n, T), group margins (n, T, G), ll (n, T))`` under ``fit(**fit_kw)``."""
-    table, bars, tc = validation._tables(data, fit_kw, rest)
-    n_bins = table.shape[1]
-    for (task, s, n, N), ll, (ev, t) in zip(data.trials[rest], data.ll, data.ev[rest]):
-        b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
-        cols = np.arange(len(N))[None, :]
-        yield task, s - table[cols, b], validation.smoothed(ev, t, tc) - bars[cols, :, b], ll, (n + 1) / N
-
-
 def _charged(data, ms: np.ndarray, mg: np.ndarray, task: int) -> tuple[str, float]:
     """The failing test of ``task`` at one sample (score or a group, the least margin) and its margin."""
     g = int(np.argmin(mg[task]))
@@ -58,7 +48,8 @@ def failures(datas: list[validation.Data], fit_kw: dict) -> dict[str, dict]:
     out: dict[str, dict] = {}
     for d in datas:
         pool = out.setdefault(d.name.rsplit("_", 1)[0], {"known": [], "held": [], "known_samples": 0})
-        for task, ms, mg, ll, progress in _margins(d, fit_kw, open_set.REST_CELL):
+        tables = validation._tables(d, fit_kw, open_set.REST_CELL)
+        for task, ms, mg, ll, progress in validation.margins(d, tables, open_set.REST_CELL):
             own, m = d.tasks.index(task), np.minimum(ms, mg.min(axis=2))
             start = int(0.05 * len(ms))
             pool["known_samples"] += len(ms) - start

@@ -224,6 +224,17 @@ def _tables(data: Data, fit_kw: dict, rest: bool) -> tuple[np.ndarray, np.ndarra
     return table, bars, tc
 
 
+def margins(data: Data, tables: tuple[np.ndarray, np.ndarray, float], rest: bool):
+    """Per trial ``(task, score margins (n, T), channel group margins (n, T, G), ll (n, T), progress (n, T))``
+    against ``tables`` (:func:`_tables`) at each sample's progress bin (``rest``: the rest-cell runs)."""
+    table, bars, tc = tables
+    n_bins = table.shape[1]
+    for (task, s, n, N), ll, (ev, t) in zip(data.trials[rest], data.ll, data.ev[rest]):
+        b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
+        cols = np.arange(len(N))[None, :]
+        yield task, s - table[cols, b], smoothed(ev, t, tc) - bars[cols, :, b], ll, (n + 1) / N
+
+
 def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     """Per figure of the bench, the outcome of each trial and fold with ``fit(**fit_kw)`` on one split
     (``time_constant``: the evidence's smoothing; ``channels=False``: no channel tests; ``rest_cell``:
@@ -232,30 +243,27 @@ def outcomes(data: Data, fit_kw: dict) -> dict[str, list[bool]]:
     of its samples from 5 % on whose top label is "unknown" (the LASA bench's share of samples right loses it)."""
     import pft.open_set as open_set
     rest = fit_kw.get("rest_cell", open_set.REST_CELL)
-    table, bars, tc = _tables(data, fit_kw, rest)
-    n_bins = table.shape[1]
+    tables = _tables(data, fit_kw, rest)
+    channels = bool(np.isfinite(tables[1]).any())
     out: dict[str, list] = {"unknown_at_end": [], "unknown_at_50": [], "known_acc_at_end": [],
                             "known_unknown_late": [], "known_unknown_samples": []}
-    for (task, s, n, N), ll, (ev, t) in zip(data.trials[rest], data.ll, data.ev[rest]):
-        b = np.clip(((n + 1) * n_bins) // N, 0, n_bins - 1)
-        cols = np.arange(len(N))[None, :]
-        m = s - table[cols, b]
-        if np.isfinite(bars).any():
-            m = np.minimum(m, np.min(smoothed(ev, t, tc) - bars[cols, :, b], axis=2))
-        k = (len(s) + 1) // 2 - 1
+    for task, m, groups, ll, _ in margins(data, tables, rest):
+        if channels:
+            m = np.minimum(m, np.min(groups, axis=2))
+        k = (len(m) + 1) // 2 - 1
         own = data.tasks.index(task)
         for h in [*range(len(data.tasks)), None]:
             keep = np.arange(len(data.tasks)) != h
             passed = np.max(m[:, keep], axis=1) >= 0
             if h is None:
-                out["known_unknown_samples"].append(float(np.mean(~passed[int(0.05 * len(s)):])))
+                out["known_unknown_samples"].append(float(np.mean(~passed[int(0.05 * len(m)):])))
             elif h == own:
                 out["unknown_at_end"].append(not passed[-1])
                 out["unknown_at_50"].append(not passed[k])
             else:
                 top = np.flatnonzero(keep)[np.argmax(ll[-1, keep])]
                 out["known_acc_at_end"].append(bool(passed[-1] and top == own))
-                out["known_unknown_late"].append(bool(not np.all(passed[len(s) // 4:])))
+                out["known_unknown_late"].append(bool(not np.all(passed[len(m) // 4:])))
     return out
 
 
