@@ -52,9 +52,10 @@ scene still counts as a failure, named in ``unreachable``.
   (:func:`benchmarks.execution_obstacles.room_beside`, :func:`pft.execute.room.has_room`: through every
   stretch where the nominal path brings pft's planning bulk within the planner's clearance of it, a continuous
   sequence of shifts on a lattice inside the tube's 3σ keeps the bulk clear; without such a witness the
-  passage is absent or too thin to count on). A scene with no such place (judged at its first 10 places
-  clear of the fixed poses) is counted in ``scenes_skipped`` by reason and the next one drawn for the task,
-  up to 5 per trial, then the next task takes the trial: scenes are drawn in seed order until ``--n-trials``
+  passage is absent or too thin to count on). A scene with no such place (judged at its first
+  ``ROOM_TRIES`` places clear of the fixed poses) is counted in ``scenes_skipped`` by reason and the next one
+  drawn for the task, up to ``SPHERE_SCENES`` per trial (both in :mod:`benchmarks.execution_obstacles`), then
+  the next task takes the trial: scenes are drawn in seed order until ``--n-trials``
   have a sphere. ``pft`` plans as ``tasks`` does (the learned
   end, the grasp bend), around the sphere with the WAM's bulk as spheres: wrist, last link, palm and
   fingers of the MuJoCo model (:func:`wam_effector`), turned with the planned orientation sample by sample, and the forearm (links
@@ -397,8 +398,7 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                       "clear of the hand where the path is fixed (start, goal, gripper changes), with room in the "
                       "tube's 3 sigma beside it (pft.execute.room.has_room: a continuous clear path on a lattice "
                       f"inside the bound), scenes drawn in seed order (seeds {TEST_SEED + 20_000}+) until every "
-                      "trial has a "
-                      "sphere, the same scenes for every method; "
+                      "trial has a sphere, the same scenes for every method; "
                       "collision_free: no geom of the simulated arm (links 1-7 and the hand) within the sphere; "
                       "tool_clear: the tool point outside it; pft plans with the bulk of the hand, wrist and forearm "
                       "(links 4-7) along the path, pft_tool with the tool point",
