@@ -95,13 +95,30 @@ def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool
         at = np.asarray(p) + initial.P[initial.index(scene.held)] - initial.P[0]
     objects = objects_of(initial, scene.held, at)
     first = None
-    for rest in _rests():   # the first posture whose links touch nothing: a start inside an object kicks the arm
-        rig = LockstepRig(table=True, hand=True, objects=objects,
-                          q0=clear_of_limits(wam_ik(turn, rest), np.asarray(p, float), np.asarray(q, float)))
-        if not touching(rig.physics):
+    for q0 in postures(np.asarray(p, float), np.asarray(q, float), turn):
+        rig = LockstepRig(table=True, hand=True, objects=objects, q0=q0)
+        if not touching(rig.physics):   # a start inside an object kicks the arm
             return rig
         first = first or rig
     return first
+
+
+def postures(p: np.ndarray, q: np.ndarray, turn: float | None = None) -> list[np.ndarray]:
+    """Joint angles (7,) rad placing the tool at ``p (3,)`` m, ``q (4,)``, one per rest posture of :func:`_rests`
+    IK reaches it from, nearest the WAM's ready posture first: where an engineer leaves the arm, not a branch
+    with the shoulder turned half round against its limits (IK from one rest can land there). Raises the IK's
+    IKError if no rest reaches the pose."""
+    from drivers.wam.ik import IKError
+    from drivers.wam.kinematics import READY7
+    found, error = [], None
+    for rest in _rests():
+        try:
+            found.append(clear_of_limits(wam_ik(turn, rest), p, q))
+        except IKError as exc:
+            error = exc
+    if not found:
+        raise error
+    return sorted(found, key=lambda j: float(np.linalg.norm(j - READY7)))
 
 
 def _rests(n: int = 6) -> list[np.ndarray | None]:

@@ -113,7 +113,8 @@ class TaskEntry:
 
     def tube_for(self, state: State, piecewise: bool = False) -> FlowTube:
         """GETPFTSFROMHERE for this activity: the nearest pre-learned tube, normalized to ``state``; with
-        ``piecewise``, normalized piecewise at its key steps where it has any (:mod:`pft.key_steps`)."""
+        ``piecewise``, normalized piecewise at its key steps where it has any, a 3-D segment's end error drawn
+        in (:func:`pft.key_steps.piecewise_maps`)."""
         if not self.tubes:
             raise ValueError(f"task {self.label!r} has no pre-learned tubes")
         target = anchors(self.features, state)

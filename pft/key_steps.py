@@ -21,17 +21,22 @@ dropped: the start and end anchors already place it. The key steps are found at 
 the single map. :func:`piecewise_maps` then maps each segment between anchors (start, key steps,
 end) with its own similarity (:func:`pft.normalize.position_map`: scale, rotation about the vertical,
 translation, exact at the segment's first anchor), the tube's own mean at a key step taken onto the
-object's position minus the learned offset. What a rotation about the vertical cannot match at the
-segment's last anchor (two spans that rise differently) is drawn in as a translation over the segment
-(minimum-jerk in its time, its rate added to the velocity channels), so the start, every key step and
-the end land exactly where their anchors say, whatever the map of the whole motion would do between.
+object's position minus the learned offset, and its mean at the end onto the end anchor. What a rotation
+about the vertical cannot match at the segment's last anchor (two spans that rise differently; the
+demonstrations, each normalized with one map, end off their anchors by the same) is drawn in as a
+translation over the segment (minimum-jerk in its time, its rate added to the velocity channels), so the
+tube's mean at every key step and at the end lands exactly where the anchors say, whatever the map of the
+whole motion would do between.
 Adjacent maps are blended over ``BLEND`` of the shorter segment on each side of a key step
 (minimum-jerk weight; the key point's image and the scale interpolated, the rotation slerped), so the
 mean has no jump; every per-step map is a similarity with a positive scale, so ``A Σ Aᵀ`` stays
 positive definite. Velocity channels map by each step's linear part, as the single map's do (the
 blend's own rate of change is not added). Orientations keep the whole motion's map
-(:func:`pft.normalize.orientation_map`). A task without a key step, a 2-D tube, or a tube whose
-discrete channel does not change as its demonstrations did, keeps the single map.
+(:func:`pft.normalize.orientation_map`). A 3-D task without a key step (or a tube whose
+discrete channel does not change as its demonstrations did) is one segment: the single map, with the
+end error drawn in the same way where the task has a fixed end, so a scene whose start and end differ in
+height otherwise than the demonstrations' did still ends where its end anchor says. A 2-D tube, and a
+task with neither a key step nor a fixed end, keep the single map.
 
 Who uses it: execution (:func:`pft.execute.tube_for`, the executor service and ``pft bench execution``).
 Recognition (:meth:`pft.entry.TaskEntry.tube_for` by default) keeps the single map: on validation scenes
@@ -185,9 +190,10 @@ def _segment_maps(bounds: list[int], src: np.ndarray, dst: list, positions: np.n
                   target: Anchors, source: Anchors | None, gravity: Any) -> tuple[list[Similarity], np.ndarray]:
     """One similarity per segment between anchors ``src[i] → dst[i]`` (rows: start, key steps, end) at steps
     ``bounds`` (:func:`pft.normalize.position_map`, exact at the segment's first anchor), and the error
-    ``(n_segments, 3)`` it leaves at the segment's last (a rotation about the vertical cannot match the rise of
-    two different spans); a segment with no target end (``dst[-1]`` None) keeps the previous segment's scale
-    and rotation and no error."""
+    ``(n_segments, 3)`` it leaves between the tube's own mean ``positions (n_steps, 3)`` at the segment's last
+    step and its anchor (a rotation about the vertical cannot match the rise of two different spans, and the
+    demonstrations normalized with one map each end off their anchors by theirs); a segment with no target end
+    (``dst[-1]`` None) keeps the previous segment's scale and rotation and no error."""
     maps: list[Similarity] = []
     errors = np.zeros((len(bounds) - 1, 3))
     heading = None if source is None else source.heading
@@ -198,7 +204,7 @@ def _segment_maps(bounds: list[int], src: np.ndarray, dst: list, positions: np.n
         span = Anchors(dst[i], dst[i + 1], target.q_start, None, target.heading)
         maps.append(position_map(src[i], src[i + 1], span, diameter(positions[bounds[i]:bounds[i + 1] + 1]),
                                  gravity, heading))
-        errors[i] = dst[i + 1] - maps[i].apply(src[i + 1])
+        errors[i] = dst[i + 1] - maps[i].apply(positions[bounds[i + 1]])
     return maps, errors
 
 
@@ -240,13 +246,16 @@ def _blend(A: np.ndarray, b: np.ndarray, maps: list[Similarity], offsets: np.nda
 def piecewise_maps(tube, keys: Sequence[KeyStep], state: State, features: MotionVariables, target: Anchors,
                    source: Anchors | None, gravity: Any) -> tuple[np.ndarray, np.ndarray] | None:
     """Per-step affine maps ``A (n_steps, d, d)``, ``b (n_steps, d)`` of ``tube``'s pose vectors into ``state``
-    (as :func:`pft.normalize.channel_maps`), piecewise at ``keys`` (module docstring); None where the single
-    map applies (no key step, a tube whose channel changes otherwise, a 2-D tube)."""
-    keyed = tube_key_steps(tube, keys) if keys and tube.n_dims == 3 else None
-    if not keyed:
+    (as :func:`pft.normalize.channel_maps`), piecewise at ``keys`` (module docstring); without a key step (none
+    learned, or a tube whose channel changes otherwise) one segment, the single map with its end error drawn
+    in; None where the single map applies as it is (a 2-D tube, or no key step and no fixed end)."""
+    if tube.n_dims != 3:
+        return None
+    keyed = (tube_key_steps(tube, keys) if keys else None) or []
+    if not keyed and target.end is None:
         return None
     P = tube.positions
-    k_src, k_dst = _key_points(keyed, tube, state, features)
+    k_src, k_dst = _key_points(keyed, tube, state, features) if keyed else (np.empty((0, 3)), [])
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
     src = np.vstack([start, k_src, end])

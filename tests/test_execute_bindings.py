@@ -61,15 +61,13 @@ def test_a_mirrored_task_reaches_the_same_object_from_the_other_side():
 
 
 def test_binding_another_object_runs_the_task_on_it():
-    # The box of this scene lies at an elevation from the start like the cup's; the gravity-aware
-    # normalization (a turn about the vertical and a scale) cannot tilt a reach toward a much steeper one.
     entry, state = learned("reach"), scene("reach")
     cup, box = state.position("cup"), state.position("box")
     gap = np.linalg.norm(tube_for(entry, state).positions[-1] - cup)
     bound = tube_for(entry, state, bindings={"cup": "box"})
     assert np.linalg.norm(bound.positions[-1] - box) == pytest.approx(gap, abs=0.01)
     assert np.linalg.norm(bound.positions[-1] - cup) > 0.05
-    assert np.allclose(bound.mean, entry.tube_for(bind(state, {"cup": "box"})).mean)
+    assert np.allclose(bound.mean, entry.tube_for(bind(state, {"cup": "box"}), piecewise=True).mean)
 
 
 def test_bind_moves_pose_and_size_and_checks_names():

@@ -174,3 +174,17 @@ def test_the_sphere_part_draws_scenes_in_seed_order_until_every_trial_has_a_sphe
     assert out["scenes_drawn"] == out["scenes_skipped"] + 4 and out["not_successful"] == []
     hopeless = eo.obstacles_section({"never": None}, ("never",), 4, 0, [])   # gives up when every task runs out
     assert hopeless["trials"] == 0 and hopeless["scenes_drawn"] == eo.SPHERE_SCENES
+
+
+def test_the_arm_starts_in_the_posture_nearest_the_ready_one():
+    from drivers.wam.kinematics import READY7
+    from drivers.wam.ik import WamIK
+    scene = es.make_scene("pour_done", 900054)   # far out with the cup tilted: IK from the default rest turns the base
+    p, q = scene.demo.P[0, 0], scene.demo.Q[0, 0]
+    found = es.postures(p, q)
+    assert abs(es.clear_of_limits(WamIK(), p, q)[0]) > 2.0   # the shoulder turned half round, a joint at its clearance
+    assert abs(found[0][0]) < 1.0
+    distance = [float(np.linalg.norm(j - READY7)) for j in found]
+    assert distance == sorted(distance)
+    rig = es.rig_at(scene, p, q, carry_from_start=True)
+    np.testing.assert_allclose(rig.physics.data.qpos[:7], found[0], atol=1e-9)

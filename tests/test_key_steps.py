@@ -79,7 +79,7 @@ def test_the_maps_hit_every_anchor(entry):
     (c, key), = tube_key_steps(tube, keys)
     on = lambda n, x: A[n, :3, :3] @ x + b[n, :3]   # noqa: E731
     np.testing.assert_allclose(on(0, source.start), target.start, atol=1e-9)
-    np.testing.assert_allclose(on(-1, source.end), target.end, atol=1e-9)
+    np.testing.assert_allclose(on(-1, tube.positions[-1]), target.end, atol=1e-9)
     want = state.P[state.index("ball")] - entry.features.offset(key.variable, state.Q[0])
     np.testing.assert_allclose(on(c, tube.positions[c]), want, atol=1e-9)
     s = np.linalg.svd(A[:, :3, :3], compute_uv=False)   # every step a similarity: one positive scale
@@ -87,11 +87,31 @@ def test_the_maps_hit_every_anchor(entry):
     assert np.all(s > 0)
 
 
-def test_a_task_without_key_steps_keeps_the_single_map():
+@pytest.mark.parametrize("motion", ["reach", "pour_into"])
+def test_a_task_without_key_steps_is_one_segment_ending_on_its_anchor(motion):
     lib = TaskLibrary()
-    entry = lib.learn_activity("reach", _demos("reach", 6), n_envs=5, rng=0, calibrate=False)
+    entry = lib.learn_activity(motion, _demos(motion, 6), n_envs=5, rng=0, calibrate=False)
     assert EXTRA_KEY not in entry.extra
-    state = es.make_scene("reach", SCENES[0]).initial
+    for seed in SCENES:
+        state = es.make_scene(motion, seed).initial
+        single, pw = entry.tube_for(state), entry.tube_for(state, piecewise=True)
+        target = anchors(entry.features, state)
+        assert target.end is not None
+        np.testing.assert_allclose(pw.positions[-1], target.end, atol=1e-9)   # the single map misses by the rise
+        np.testing.assert_allclose(pw.positions[0], single.positions[0], atol=1e-12)
+        np.testing.assert_allclose(pw.cov[:, :3, :3], single.cov[:, :3, :3], rtol=1e-9, atol=1e-15)
+        np.testing.assert_array_equal(pw.orientations, single.orientations)
+        drawn = pw.positions - single.positions   # the end error, drawn in as one translation over the motion
+        np.testing.assert_allclose(np.cross(drawn, drawn[-1]), 0.0, atol=1e-12)
+        assert np.all(np.diff(np.linalg.norm(drawn, axis=1)) >= -1e-12)
+
+
+def test_a_2d_tube_keeps_the_single_map():
+    from pft.datasets import world2d
+    lib = TaskLibrary()
+    entry = lib.learn_activity("to_bin", world2d.generate("to_bin", 6, rng=np.random.default_rng(0)),
+                               n_envs=3, rng=0, calibrate=False)
+    state = world2d.generate("to_bin", 1, rng=np.random.default_rng(1))[0].initial_state()
     np.testing.assert_array_equal(entry.tube_for(state, piecewise=True).mean, entry.tube_for(state).mean)
 
 
