@@ -161,7 +161,7 @@ class TaskEntry:
         for j in range(int(meta["n_tubes"])):
             p = f"{prefix}tube{j}/"
             fields = {"mean", "cov", "time_mean", "time_std"}
-            fields |= {f for f in ("channel_range", "onset_noise") if p + f in arrays}   # absent from older files
+            fields |= {"channel_range"} if p + "channel_range" in arrays else set()   # absent from older files
             fields |= {f"discrete_{kind}/{c}" for c in discrete for kind in ("values", "log_prob")}
             missing = sorted(p + f for f in fields if p + f not in arrays)
             if missing:

@@ -8,7 +8,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import channels, key_steps, onset, open_set
+from . import channels, key_steps, open_set
 from .entry import TaskEntry, _gravity_tuple, check_label
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .geometry import qcontinuous
@@ -53,8 +53,7 @@ class _Prepared:
     demos: list[Trajectory]
     anchors: list[Anchors]   # each demonstration's anchors in its own environment
     keys: np.ndarray         # (K, key_dim)
-    times: list[np.ndarray]   # each demonstration's clock from its onset (pft.onset)
-    noise: np.ndarray         # the demonstrations' sensor noise (pft.onset.sensor_noise)
+    times: list[np.ndarray]
     discrete: dict[str, np.ndarray]   # the values of each D channel over all demonstrations
 
 
@@ -86,7 +85,7 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
                                      scale=scale)
     return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation,
                              has_velocity=velocity, continuous=continuous, discrete_values=prep.discrete,
-                             discrete_weight=w, onset_noise=prep.noise)
+                             discrete_weight=w)
 
 
 def _calibrate(label: str, prep: _Prepared, features: MotionVariables, n_similar: int, method: str, radius: int,
@@ -123,10 +122,7 @@ def prelearn(label: str, demos: Sequence[Trajectory], envs: Sequence[State], *, 
         raise ValueError("envs: at least one environment state is needed")
     features = identify_motion_variables(demos, eps=eps, gravity=gravity)
     own = [anchors(features, d.initial_state()) for d in demos]
-    continuous = sorted(demos[0].C)
-    noise = onset.sensor_noise(demos, features.has_orientation, continuous)
-    prep = _Prepared(demos, own, np.stack([a.key() for a in own]),
-                     [onset.clock(d, noise, features.has_orientation, continuous) for d in demos], noise,
+    prep = _Prepared(demos, own, np.stack([a.key() for a in own]), [np.asarray(d.t - d.t[0]) for d in demos],
                      channels.seen_values([d.D for d in demos], sorted(demos[0].D)))
     tubes: list[FlowTube] = []
     built_for: list[Anchors] = []

@@ -13,9 +13,7 @@ channels C; and the values of the discrete channels D), one update
    ``w² ‖e_v − p_n‖²`` to ``d_n²`` and ``d · log p_n(v)`` to ``g_n`` for its
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
-   density of the elapsed time under the tube's time statistics (lines 2–6; the elapsed
-   time is the motion's clock from its onset, 0 until the effector leaves its start, the rule of
-   :mod:`pft.onset` with the largest sensor noise of the tubes, as the tubes' times were taken;
+   density of the elapsed time under the tube's time statistics (lines 2–6;
    with ``progress="monotone"`` n* stays within a band of its furthest, with ``"paced"`` that
    furthest point advances at a bounded pace, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
@@ -46,7 +44,7 @@ from typing import Iterator, Mapping
 
 import numpy as np
 
-from . import _kernels, onset, open_set, progress_prior, unknown_step
+from . import _kernels, open_set, progress_prior, unknown_step
 from .tube_stack import stack_tubes, widened
 from .decision import Decider, DecisionRule, margin
 from .library import UNKNOWN, TaskLibrary
@@ -158,8 +156,6 @@ class Recognizer:
         self._thesis = open_set.unknown_rule("thesis", self.tau, self._calibrations, log_count, self._stack.lengths)
         first = next(iter(tubes.values()))
         self._channels = (first.continuous, tuple(c.name for c in first.discrete))
-        noise = np.max([t.onset_noise for t in tubes.values()], axis=0)
-        self._onset = onset.Tracker(onset.radii(noise, first.n_dims), first.has_orientation, len(first.continuous))
         self.reset()
 
     def reset(self, initial_state: State | None = None) -> None:
@@ -178,7 +174,7 @@ class Recognizer:
                                                                              *(("D", c) for c in D)]))
         self._values = np.zeros(len(self._fills))
         self._entry = None   # bound to the episode's arrays
-        self._onset.reset()
+        self._t0 = None
         self._steps = 0
         if self._decider is not None:
             self._decider.reset()
@@ -240,21 +236,19 @@ class Recognizer:
         """Take one observation and return the posterior log likelihoods."""
         P, Q = self._inputs(state)
         t = float(state.t)
-        clock = self._onset
-        left = clock.onset is None and clock.left(P[0], Q[0], self._values)
-        elapsed = clock.clock(t, left)
+        t0 = t if self._t0 is None else self._t0
         T = len(self._label_tuple)
         n_star, ll = np.empty(T, dtype=np.int64), np.empty(T)
         rule = self._rule
         if self._entry is None:
             self._entry = _kernels.bind_step(self._stack, self._episode, self._values, n_star, ll) if rule is None \
                 else unknown_step.bind(rule, self._stack, self._episode, self._values, n_star, ll)
-        top = self._entry(P, Q, self._values, t, elapsed, n_star, ll)
+        top = self._entry(P, Q, self._values, t, t - t0, n_star, ll)
         if top < 0:
             raise ValueError("state: the effector pose or a continuous channel has non-finite values")
-        if clock.onset is None:
-            clock.record(t, left, P[0], Q[0], self._values)
+        self._t0 = t0
         self._steps += 1
+        elapsed = t - t0
         unknown = self._thesis(ll, n_star) if rule is None else float(rule.data[-1])
         best = UNKNOWN if unknown > ll[top] else self._label_tuple[top]
         decision = None if self._decider is None else self._decider.update(

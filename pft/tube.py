@@ -10,8 +10,7 @@ C of the demonstrations (one each, by name, in their own units; they enter the
 DTW distance scaled by :func:`pft.channels.continuous_scale` of the tube's
 ``channel_range``). ``mean (n_steps, n_channels)``,
 ``cov (n_steps, n_channels, n_channels)``, and per step the time since the
-start of the motion, ``time_mean`` and ``time_std`` (seconds, on the motion's clock from its onset,
-:mod:`pft.onset`; ``onset_noise`` the sensor noise that rule reads). The discrete
+start of the motion, ``time_mean`` and ``time_std`` (seconds). The discrete
 channels D are per-step categoricals aligned by the same DTW, outside the
 Gaussian (:mod:`pft.channels`).
 
@@ -43,7 +42,6 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import channels as _channels
-from . import onset as _onset
 from ._validate import as_float_array, check_finite, check_shape
 from .channels import MIN_CHANNEL_RANGE, DiscreteChannel
 from .geometry import diameter, qalign, qcontinuous, qmean, qnormalize
@@ -120,9 +118,6 @@ class FlowTube:
     discrete : tuple of DiscreteChannel, the D channels' per-step categoricals
     channel_range : ndarray of shape (len(continuous),), each C channel's range across the
         demonstrations (its units): its floor and its DTW factor :attr:`channel_scale`
-    onset_noise : ndarray of shape (2 + len(continuous),), the demonstrations' sensor noise
-        (:func:`pft.onset.sensor_noise`) that starts the recognizer's clock; zeros (the default): the clock
-        starts at the first sample that differs from the start, which with any noise is the second
     """
 
     mean: np.ndarray
@@ -139,17 +134,16 @@ class FlowTube:
     continuous: tuple[str, ...] = ()
     discrete: tuple[DiscreteChannel, ...] = ()
     channel_range: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    onset_noise: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @classmethod
     def from_moments(cls, mean: Any, cov: Any, time_mean: Any, time_std: Any, *, n_dims: int,
                      has_orientation: bool, n_demos: int = 1, regularized: bool = False,
                      has_velocity: bool = False, continuous: tuple[str, ...] = (),
                      discrete: tuple[DiscreteChannel, ...] = (),
-                     channel_range: np.ndarray | None = None, onset_noise: Any = None) -> "FlowTube":
+                     channel_range: np.ndarray | None = None) -> "FlowTube":
         """Validate, regularize (unless ``regularized``) and precompute a tube; ``channel_range``
         (n_continuous,) sets the continuous channels' floors and DTW factors (default: their range
-        over ``mean``); ``onset_noise`` (2 + n_continuous,) the sensor noise of the onset (default zeros).
+        over ``mean``).
 
         Raises
         ------
@@ -181,7 +175,6 @@ class FlowTube:
         for arr, name in ((mean, "mean"), (cov, "cov"), (time_mean, "time_mean"), (time_std, "time_std")):
             check_finite(arr, name)
         channel_range = _channel_range(channel_range, mean[:, d - len(continuous):])
-        onset_noise = _onset.checked_noise(onset_noise, len(continuous))
         if not regularized:
             cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity, channel_range)
             duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
@@ -197,7 +190,7 @@ class FlowTube:
             arr.setflags(write=False)
         return cls(*arrays, n_dims=int(n_dims), has_orientation=bool(has_orientation), n_demos=int(n_demos),
                    has_velocity=bool(has_velocity), continuous=continuous, discrete=tuple(discrete),
-                   channel_range=channel_range, onset_noise=onset_noise)
+                   channel_range=channel_range)
 
     @property
     def n_steps(self) -> int:
@@ -266,7 +259,6 @@ class FlowTube:
             "n_dims": self.n_dims, "has_orientation": self.has_orientation, "n_demos": self.n_demos,
             "has_velocity": self.has_velocity, "continuous": self.continuous,
             "discrete": tuple(c.name for c in self.discrete), "channel_range": np.asarray(self.channel_range),
-            "onset_noise": np.asarray(self.onset_noise),
             **{f"discrete_values/{c.name}": np.asarray(c.values) for c in self.discrete},
             **{f"discrete_log_prob/{c.name}": np.asarray(c.log_prob) for c in self.discrete},
         }
@@ -287,7 +279,7 @@ class FlowTube:
                                 has_velocity=bool(d.get("has_velocity", False)),
                                 continuous=tuple(str(c) for c in np.asarray(d.get("continuous", ()), dtype=str).ravel()),
                                 discrete=discrete, n_demos=int(d.get("n_demos", 1)), regularized=True,
-                                channel_range=d.get("channel_range"), onset_noise=d.get("onset_noise"))
+                                channel_range=d.get("channel_range"))
 
     def __repr__(self) -> str:
         return (f"FlowTube(n_steps={self.n_steps}, n_channels={self.n_channels}, n_dims={self.n_dims}, "
@@ -420,7 +412,7 @@ def backward_velocity(P: np.ndarray, t: np.ndarray) -> np.ndarray:
 def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int, has_orientation: bool,
                       has_velocity: bool = False, continuous: tuple[str, ...] = (),
                       discrete_values: Mapping[str, np.ndarray] | None = None,
-                      discrete_weight: float = 1.0, onset_noise: np.ndarray | None = None) -> FlowTube:
+                      discrete_weight: float = 1.0) -> FlowTube:
     """Per-step mean and covariance of aligned demonstrations (Alg. 4.3 lines 13–15).
 
     ``aligned (K, n_steps, n_channels + Σ V)``, ``aligned_t (K, n_steps)``: the pose channels
@@ -428,7 +420,7 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
     (:func:`pft.channels.encode` of ``discrete_values`` with weight ``discrete_weight``). The
     quaternion channels' mean is the eigenvector mean of each step's samples (sign-invariant, kept
     sign-continuous along the tube) and their covariance is about it, with the samples taken in its
-    hemisphere. ``onset_noise``: see :class:`FlowTube`.
+    hemisphere.
     """
     K = aligned.shape[0]
     d, q0 = layout(n_dims, has_velocity, has_orientation, len(continuous))
@@ -447,7 +439,7 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
     channel_range = np.ptp(pose[..., d - len(continuous):], axis=(0, 1))   # over demos and steps
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=n_dims, has_orientation=has_orientation,
                                  has_velocity=has_velocity, continuous=continuous, discrete=discrete, n_demos=K,
-                                 channel_range=channel_range, onset_noise=onset_noise)
+                                 channel_range=channel_range)
 
 
 def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
@@ -457,8 +449,7 @@ def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
     Means map affinely, covariances as ``A Σ Aᵀ``, and the precomputed terms
     follow without a new factorization: ``Σ'⁻¹ = A⁻ᵀ Σ⁻¹ A⁻¹``, ``W' = W A⁻¹``
     (a whitening matrix, no longer triangular), ``G' = G − log|det A|``. No
-    re-regularization, so the floor scales with the motion. The position noise of the onset scales by
-    ``|det A|^(1/n_dims)`` of the first step's position block (:func:`pft.onset.mapped_noise`).
+    re-regularization, so the floor scales with the motion.
     """
     d, full = A.shape[-1], tube.n_channels
     if d < full:
@@ -474,8 +465,7 @@ def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:
         arr.setflags(write=False)
     out = FlowTube(*arrays, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
                    has_orientation=tube.has_orientation, n_demos=tube.n_demos, has_velocity=tube.has_velocity,
-                   continuous=tube.continuous, discrete=tube.discrete, channel_range=tube.channel_range,
-                   onset_noise=_onset.mapped_noise(tube.onset_noise, A[0, :tube.n_dims, :tube.n_dims]))
+                   continuous=tube.continuous, discrete=tube.discrete, channel_range=tube.channel_range)
     extent = _mapped_extent(tube, A)
     if extent is not None:
         out.__dict__["extent"] = extent   # the cached property's own slot

@@ -100,4 +100,4 @@ def _widened(tube: FlowTube, var: float) -> FlowTube:
     return FlowTube.from_moments(tube.mean, cov, tube.time_mean, tube.time_std, n_dims=tube.n_dims,
                                  has_orientation=tube.has_orientation, n_demos=tube.n_demos, regularized=True,
                                  has_velocity=True, continuous=tube.continuous, discrete=tube.discrete,
-                                 channel_range=tube.channel_range, onset_noise=tube.onset_noise)
+                                 channel_range=tube.channel_range)

@@ -108,7 +108,7 @@ def test_array_round_trip_is_exact():
     tube = line_tube(n=4, cov=cov, time_std=rng.uniform(0.5, 1.0, 4), n_demos=5)
     d = tube.to_arrays()
     assert set(d) == {"mean", "cov", "time_mean", "time_std", "n_dims", "has_orientation", "n_demos", "has_velocity",
-                      "continuous", "discrete", "channel_range", "onset_noise"}
+                      "continuous", "discrete", "channel_range"}
     back = FlowTube.from_arrays(d)
     for name in ("mean", "cov", "inv", "log_norm", "whiten", "time_mean", "time_std"):
         assert np.array_equal(getattr(back, name), getattr(tube, name)), name

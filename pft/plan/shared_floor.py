@@ -41,6 +41,5 @@ def shared_floor(tubes: Mapping[str, FlowTube], q: float = FLOOR_QUANTILE) -> di
         out[label] = FlowTube.from_moments(t.mean, cov, t.time_mean, t.time_std, n_dims=t.n_dims,
                                            has_orientation=t.has_orientation, n_demos=t.n_demos, regularized=True,
                                            has_velocity=t.has_velocity, continuous=t.continuous,
-                                           discrete=t.discrete, channel_range=t.channel_range,
-                                           onset_noise=t.onset_noise)
+                                           discrete=t.discrete, channel_range=t.channel_range)
     return out
