@@ -140,6 +140,7 @@ class ExecutionRun:
         self._publish, self._count = publish, count
         self._stop = threading.Event()
         self._finished = threading.Lock()
+        self._sending = threading.Lock()   # a stop is the last command: no setpoint checked before it goes out after it
         self.outcome: str | None = None
         self.step = 0 if first_sent is None else 1
         self.t0 = 0.0
@@ -181,9 +182,10 @@ class ExecutionRun:
         if not self._finished.acquire(blocking=False):
             return
         self.outcome = outcome
-        self._stop.set()
-        if outcome != "done":
-            self._send(self.step - 1 if self.step else 0, "stop")
+        with self._sending:
+            self._stop.set()
+            if outcome != "done":
+                self._send(self.step - 1 if self.step else 0, "stop")
         self._count(outcome)
         self._publish("execution", schema.encode(self.event(outcome, detail)))
         log.info("%s: execution %d of %s %s %s", self.robot, self.number, self.label, outcome, detail)
@@ -199,6 +201,14 @@ class ExecutionRun:
             self.robot, self.number, i, self._times[i], p[j], q[j], v[j], k[j], kr[j], None if g is None else g[j],
             mode)))
 
+    def _send_unless_stopped(self, i: int, mode: str = "track") -> bool:
+        """:meth:`_send` sample ``i`` unless the execution has ended (False then)."""
+        with self._sending:
+            if self._stop.is_set():
+                return False
+            self._send(i, mode)
+            return True
+
     def _stream(self) -> None:
         times = self._times   # s since the execution's start (Execution.t begins at 0)
         try:
@@ -206,12 +216,11 @@ class ExecutionRun:
                 delay = self.t0 + times[i] - time.perf_counter()
                 if delay > 0 and self._stop.wait(delay):
                     return
-                if self._stop.is_set():
+                if not self._send_unless_stopped(i):
                     return
-                self._send(i)
                 self.step = i + 1
-            self._send(len(times) - 1, "hold")
-            self.finish("done")
+            if self._send_unless_stopped(len(times) - 1, "hold"):
+                self.finish("done")
         except Exception as exc:   # a failed put must end the execution visibly, not kill a thread silently
             log.exception("%s: execution %d failed", self.robot, self.number)
             self.finish("failed", f"{type(exc).__name__}: {exc}")

@@ -76,6 +76,29 @@ def test_a_stream_after_its_first_setpoint_sends_every_other_sample_once_in_orde
         assert np.allclose(m.p, ex.p[i]) and np.allclose(m.stiffness, ex.stiffness[i].ravel()) and m.t == ex.t[i]
 
 
+def test_a_cancel_is_the_last_command_even_while_a_setpoint_is_going_out(ball):
+    import threading
+    ex = plan_resolved(_resolved(ball), 500.0)
+    sent: list[str] = []
+    in_flight = threading.Event()
+
+    def publish(topic: str, data: bytes) -> None:
+        if topic != "command":
+            return
+        mode = schema.decode(data, schema.CommandMessage).mode
+        if mode == "track" and len(sent) == 20:   # the stream has checked for a stop and is sending
+            in_flight.set()
+            time.sleep(0.05)
+        sent.append(mode)
+
+    run = ExecutionRun("wam1", 1, "ball_to_bin", ex, publish, lambda event: None, first_sent=time.perf_counter() - 1e3)
+    run.start()
+    assert in_flight.wait(10.0)
+    run.finish("cancelled", "cancelled on request")
+    assert run.wait(10.0) and run.outcome == "cancelled"
+    assert sent[-1] == "stop" and sent.count("stop") == 1 and "hold" not in sent and len(sent) < len(ex)
+
+
 def test_the_executor_closes_a_grasp_still_to_come_on_the_scenes_object(ball):
     from execute_scene import scene
     from pft.execute.grasp import closing_sample
