@@ -32,6 +32,19 @@ def test_a_sphere_on_the_path_of_a_wide_tube_has_room_and_of_a_narrow_one_none()
     assert _room(_tube(0.01, 0.005, 0.005), (Obstacle.of([0.1, 0.0, 0.5], 0.01),))   # off the path: nothing to pass
 
 
+@pytest.mark.parametrize("field, change", [
+    ("p", lambda a: a["p"][:, :2]), ("cov", lambda a: a["cov"][:-1]), ("mean", lambda a: a["mean"] * np.nan),
+    ("bulk centres", lambda a: (a["bulk"][0][:, :, :2], a["bulk"][1])), ("pinned", lambda a: a["pinned"][1:]),
+    ("bound", lambda a: -1.0)])
+def test_bad_input_is_refused_naming_the_argument(field, change):
+    args = {"p": PATH, "mean": PATH, "cov": _tube(0.01, 0.01, 0.01), "bulk": POINT, "obstacles": (),
+            "pinned": np.zeros(len(T), bool), "bound": 3.0, "need": 0.01}
+    key = {"bulk centres": "bulk"}.get(field, field)
+    args[key] = change(args)
+    with pytest.raises(ValueError, match=field):
+        has_room(**args)
+
+
 def test_a_blocked_sample_where_the_path_is_pinned_has_no_room():
     sphere = (Obstacle.of([0.1, 0.0, 0.0], 0.01),)
     pinned = np.abs(PATH[:, 0] - 0.1) < 0.005

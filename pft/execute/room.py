@@ -77,14 +77,35 @@ def _near(p: np.ndarray, shift: np.ndarray, radii: np.ndarray, obstacles: Sequen
     return near
 
 
+def _checked(p, mean, cov, bulk, pinned, bound: float, need: float) -> tuple[np.ndarray, ...]:
+    """:func:`has_room`'s arrays as float (``pinned`` bool), or ValueError naming the one of the wrong shape or
+    with a non-finite value, or a bound or clearance out of range."""
+    p, mean, cov = (np.asarray(a, dtype=float) for a in (p, mean, cov))
+    shift, radii = (np.asarray(a, dtype=float) for a in bulk)
+    pinned = np.asarray(pinned, dtype=bool)
+    T = p.shape[0] if p.ndim == 2 else None
+    E = radii.shape[0] if radii.ndim == 1 else None
+    for name, a, want, label in (("p", p, (T, 3), "(T, 3)"), ("mean", mean, (T, 3), "(T, 3)"),
+                                 ("cov", cov, (T, 3, 3), "(T, 3, 3)"), ("bulk radii", radii, (E,), "(E,)"),
+                                 ("bulk centres", shift, (T, E, 3), "(T, E, 3)"), ("pinned", pinned, (T,), "(T,)")):
+        if None in want or a.shape != want:
+            raise ValueError(f"{name}: expected shape {label} (T samples of the path, E bulk spheres), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: expected finite values")
+    if not (np.isfinite(bound) and bound > 0) or not (np.isfinite(need) and need >= 0):
+        raise ValueError(f"bound, need: expected a bound > 0 and a clearance >= 0, got {bound!r}, {need!r}")
+    return p, mean, cov, shift, radii, pinned
+
+
 def has_room(p: np.ndarray, mean: np.ndarray, cov: np.ndarray, bulk: tuple[np.ndarray, np.ndarray],
              obstacles: Sequence, pinned: np.ndarray, bound: float, need: float) -> bool:
     """Whether the tube has room (module docstring) for the path ``p (T, 3)`` m, the tube ``mean (T, 3)`` m,
     ``cov (T, 3, 3)`` m², the bulk along it ``bulk`` (centres ``(T, E, 3)`` m from the path's point, radii
     ``(E,)`` m; :meth:`pft.execute.obstacles.Effector.at`), ``pinned (T,)`` samples on the reference, the bound
-    ``bound`` (Mahalanobis) and the clearance ``need`` (m)."""
+    ``bound`` (Mahalanobis) and the clearance ``need`` (m). Raises ValueError naming the argument on bad input."""
     from .obstacles import clearance
-    shift, radii = bulk
+    p, mean, cov, shift, radii, pinned = _checked(p, mean, cov, bulk, pinned, bound, need)
+    bulk = (shift, radii)
     stuck = clearance(p, tuple(obstacles), bulk) < need
     if np.any(stuck & pinned):
         return False
