@@ -180,13 +180,13 @@ def wam_effector() -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([c for c, _ in spheres]), np.concatenate([r for _, r in spheres])
 
 
-def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, turn: float | None = None):
+def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, start: np.ndarray):
     """The bulk pft plans with along the nominal execution ``free``: the hand's rigid spheres ``effector``
     (:func:`wam_effector`, with the radii the caller gives them) and the forearm's (:data:`FOREARM`, their
     own radii), per tube step, at the IK configuration of the nominal pose at :data:`FOREARM_POSES` of the
-    steps (continued from the posture the run starts in, placed within ``turn`` rad as :func:`execution_scene.rig_at`
-    places it, then within 1 mm and 1°): an :class:`pft.execute.obstacles.Effector`. A pose IK cannot reach
-    from the last posture keeps it."""
+    steps (continued from ``start (7,)`` rad, the posture the run starts in, e.g.
+    :func:`execution_scene.start_joints`, then within 1 mm and 1°): an :class:`pft.execute.obstacles.Effector`.
+    A pose IK cannot reach from the last posture keeps it."""
     import mujoco
     from drivers.wam.ik import IKError, WamIK
     from drivers.wam.model import JOINT_NAMES
@@ -196,7 +196,7 @@ def arm_effector(effector: tuple[np.ndarray, np.ndarray], free, turn: float | No
     m, d = ph.model, ph.data
     adr = m.jnt_qposadr[[m.joint(n).id for n in JOINT_NAMES]]
     forearm = [g for g in _arm_geoms(ph)[0] if m.body(m.geom_bodyid[g]).name in FOREARM]
-    joints = es.clear_of_limits(es.wam_ik(turn), free.p[0], free.q[0])
+    joints = np.asarray(start, dtype=float)
     ik = WamIK(tol_p=1e-3, tol_r=np.radians(1.0), restarts=0)
     n_steps = int(free.tube_step[-1]) + 1
     placed = np.unique(np.rint(np.linspace(0, n_steps - 1, min(FOREARM_POSES, n_steps))).astype(np.int64))
@@ -265,13 +265,15 @@ def _pft_obstacle(entry, scene: es.Scene, nominal, centre, bulk, turn: float) ->
 class Placed:
     """A sphere trial's scene: ``tube``, ``nominal`` (the plan pft runs there without the sphere,
     :func:`execution_scene.plan_for`, as the tasks part), the arm's placement tolerance ``turn`` rad, the bulk
-    pft plans with (``bulk``, an :class:`pft.execute.obstacles.Effector`) and the sphere's ``centre (3,)`` m."""
+    pft plans with (``bulk``, an :class:`pft.execute.obstacles.Effector`), the sphere's ``centre (3,)`` m and the
+    joint angles ``start (7,)`` rad the arm starts in."""
 
     tube: Any
     nominal: Any
     turn: float
     bulk: Any
     centre: np.ndarray
+    start: np.ndarray
 
 
 NO_PLACE = "no place clear of the start, goal and gripper changes"
@@ -292,7 +294,8 @@ def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     fixed = clear_of_the_fixed_poses(nominal, effector)
     if _sphere_on_path(nominal.p, np.random.default_rng(scene.seed), fixed) is None:   # no place, before the IK's cost
         return NO_PLACE
-    bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), nominal, turn)
+    start = es.start_joints(scene, nominal.p[0], nominal.q[0], turn)
+    bulk = arm_effector((offsets, radii + TRACKING_ALLOWANCE), nominal, start)
     room = room_beside(nominal, bulk, Nominal.of(tube).position(nominal.tube_time)[0])
     tried = []   # the room is judged at the first ROOM_TRIES places clear of the fixed poses, its cost bounded
 
@@ -302,7 +305,7 @@ def place_sphere(entry, scene: es.Scene, rng: np.random.Generator, effector) -> 
     centre = _sphere_on_path(nominal.p, rng, lambda c: fixed(c) and roomy(c))
     if centre is None:
         return NO_ROOM if tried else NO_PLACE
-    return Placed(tube, nominal, turn, bulk, centre)
+    return Placed(tube, nominal, turn, bulk, centre, start)
 
 
 def run_obstacle(entry, scene: es.Scene, rng: np.random.Generator, effector) -> dict[str, Any]:
@@ -333,7 +336,7 @@ def clearance_loss(entry, scene: es.Scene, rng: np.random.Generator, effector) -
         return None
     sphere = Obstacle.of(placed.centre, SPHERE_RADIUS)
     _, ex = es.plan_for(entry, scene, obstacles=[sphere], effector=placed.bulk)
-    bare = arm_effector(effector, placed.nominal, placed.turn)
+    bare = arm_effector(effector, placed.nominal, placed.start)
     planned = float(np.min(clearance(ex.p, (sphere,), bare.at(ex.q, ex.tube_step))))
     run, hits = _tracked(scene, ex.p[0], ex.q[0], ex.setpoints(), placed.centre, placed.turn)
     simulated = min(hits.values()) - SPHERE_RADIUS

@@ -34,9 +34,10 @@ positive definite. Velocity channels map by each step's linear part, as the sing
 blend's own rate of change is not added). Orientations keep the whole motion's map
 (:func:`pft.normalize.orientation_map`). A 3-D task without a key step (or a tube whose
 discrete channel does not change as its demonstrations did) is one segment: the single map, with the
-end error drawn in the same way where the task has a fixed end, so a scene whose start and end differ in
+end error drawn in the same way where its anchors give an end (a fixed end, or a consistent start-to-end
+shift: :func:`pft.normalize.anchors`), so a scene whose start and end differ in
 height otherwise than the demonstrations' did still ends where its end anchor says. A 2-D tube, and a
-task with neither a key step nor a fixed end, keep the single map.
+task with neither a key step nor an anchored end, keep the single map.
 
 Who uses it: execution (:func:`pft.execute.tube_for`, the executor service and ``pft bench execution``).
 Recognition (:meth:`pft.entry.TaskEntry.tube_for` by default) keeps the single map: on validation scenes
@@ -248,7 +249,7 @@ def piecewise_maps(tube, keys: Sequence[KeyStep], state: State, features: Motion
     """Per-step affine maps ``A (n_steps, d, d)``, ``b (n_steps, d)`` of ``tube``'s pose vectors into ``state``
     (as :func:`pft.normalize.channel_maps`), piecewise at ``keys`` (module docstring); without a key step (none
     learned, or a tube whose channel changes otherwise) one segment, the single map with its end error drawn
-    in; None where the single map applies as it is (a 2-D tube, or no key step and no fixed end)."""
+    in; None where the single map applies as it is (a 2-D tube, or no key step and ``target.end`` None)."""
     if tube.n_dims != 3:
         return None
     keyed = (tube_key_steps(tube, keys) if keys else None) or []

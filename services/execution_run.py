@@ -182,8 +182,8 @@ class ExecutionRun:
         if not self._finished.acquire(blocking=False):
             return
         self.outcome = outcome
+        self._stop.set()   # before the lock: the stream's next check fails, so the stop waits one setpoint at most
         with self._sending:
-            self._stop.set()
             if outcome != "done":
                 self._send(self.step - 1 if self.step else 0, "stop")
         self._count(outcome)

@@ -199,7 +199,7 @@ def test_the_forearm_is_placed_by_ik_along_the_path_beside_the_hands_rigid_spher
     free.q = np.tile(q0, (len(free), 1))
     free.tube_step = np.arange(len(free)) // 4                 # 101 tube steps
     hand, radii = eo.wam_effector()
-    bulk = eo.arm_effector((hand, radii + 0.01), free)
+    bulk = eo.arm_effector((hand, radii + 0.01), free, es.clear_of_limits(es.wam_ik(), p0, q0))
     assert bulk.offsets.shape[0] == 101 and bulk.offsets.shape[1] > len(hand)
     assert np.allclose(bulk.offsets[:, :len(hand)], hand) and np.allclose(bulk.radii[:len(hand)], radii + 0.01)
     for step in (0, 100):

@@ -35,7 +35,8 @@ def test_a_sphere_on_the_path_of_a_wide_tube_has_room_and_of_a_narrow_one_none()
 @pytest.mark.parametrize("field, change", [
     ("p", lambda a: a["p"][:, :2]), ("cov", lambda a: a["cov"][:-1]), ("mean", lambda a: a["mean"] * np.nan),
     ("bulk centres", lambda a: (a["bulk"][0][:, :, :2], a["bulk"][1])), ("pinned", lambda a: a["pinned"][1:]),
-    ("bound", lambda a: -1.0)])
+    ("bound", lambda a: -1.0), ("bound", lambda a: None), ("bulk", lambda a: (a["bulk"][0],)),
+    ("pinned", lambda a: np.full(len(T), 0.5))])
 def test_bad_input_is_refused_naming_the_argument(field, change):
     args = {"p": PATH, "mean": PATH, "cov": _tube(0.01, 0.01, 0.01), "bulk": POINT, "obstacles": (),
             "pinned": np.zeros(len(T), bool), "bound": 3.0, "need": 0.01}

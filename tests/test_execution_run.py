@@ -80,7 +80,7 @@ def test_a_cancel_is_the_last_command_even_while_a_setpoint_is_going_out(ball):
     import threading
     ex = plan_resolved(_resolved(ball), 500.0)
     sent: list[str] = []
-    in_flight = threading.Event()
+    in_flight, cancelling = threading.Event(), threading.Event()
 
     def publish(topic: str, data: bytes) -> None:
         if topic != "command":
@@ -88,12 +88,14 @@ def test_a_cancel_is_the_last_command_even_while_a_setpoint_is_going_out(ball):
         mode = schema.decode(data, schema.CommandMessage).mode
         if mode == "track" and len(sent) == 20:   # the stream has checked for a stop and is sending
             in_flight.set()
-            time.sleep(0.05)
+            assert cancelling.wait(10.0)
+            time.sleep(0.02)                     # the cancel runs meanwhile
         sent.append(mode)
 
     run = ExecutionRun("wam1", 1, "ball_to_bin", ex, publish, lambda event: None, first_sent=time.perf_counter() - 1e3)
     run.start()
     assert in_flight.wait(10.0)
+    cancelling.set()
     run.finish("cancelled", "cancelled on request")
     assert run.wait(10.0) and run.outcome == "cancelled"
     assert sent[-1] == "stop" and sent.count("stop") == 1 and "hold" not in sent and len(sent) < len(ex)

@@ -106,6 +106,15 @@ def test_a_task_without_key_steps_is_one_segment_ending_on_its_anchor(motion):
         assert np.all(np.diff(np.linalg.norm(drawn, axis=1)) >= -1e-12)
 
 
+@pytest.mark.parametrize("motion", ["pour_into", "hold_over"])
+def test_the_executors_tube_ends_on_its_end_target(motion):
+    from pft.execute import end_target
+    entry = TaskLibrary().learn_activity(motion, _demos(motion, 6), n_envs=5, rng=0, calibrate=False)
+    for seed in SCENES:
+        state = es.make_scene(motion, seed).initial
+        np.testing.assert_allclose(tube_for(entry, state).positions[-1], end_target(entry, state)[0], atol=1e-9)
+
+
 def test_a_2d_tube_keeps_the_single_map():
     from pft.datasets import world2d
     lib = TaskLibrary()

@@ -81,8 +81,17 @@ def _checked(p, mean, cov, bulk, pinned, bound: float, need: float) -> tuple[np.
     """:func:`has_room`'s arrays as float (``pinned`` bool), or ValueError naming the one of the wrong shape or
     with a non-finite value, or a bound or clearance out of range."""
     p, mean, cov = (np.asarray(a, dtype=float) for a in (p, mean, cov))
+    if len(bulk) != 2:
+        raise ValueError(f"bulk: expected (centres, radii), got {len(bulk)} items")
     shift, radii = (np.asarray(a, dtype=float) for a in bulk)
-    pinned = np.asarray(pinned, dtype=bool)
+    raw = np.asarray(pinned)
+    if raw.dtype != bool and not np.all(np.isin(raw, (0, 1))):
+        raise ValueError("pinned: expected booleans (or 0 and 1)")
+    pinned = raw.astype(bool)
+    try:
+        bound, need = float(bound), float(need)
+    except (TypeError, ValueError):
+        raise ValueError(f"bound, need: expected numbers, got {bound!r}, {need!r}") from None
     T = p.shape[0] if p.ndim == 2 else None
     E = radii.shape[0] if radii.ndim == 1 else None
     for name, a, want, label in (("p", p, (T, 3), "(T, 3)"), ("mean", mean, (T, 3), "(T, 3)"),
