@@ -320,7 +320,7 @@ def tasks_section(lib, tasks: tuple[str, ...], n: int, failures: list) -> dict[s
         for i in range(n):
             scene = draw.scene(task)
             row = _guarded(lambda: run_task(lib[task], scene), failures, f"{task} seed {scene.seed}")
-            rows.append(row)
+            rows.append(row if row is None else {**row, "seed": scene.seed})
             log(f"  {task} seed {scene.seed}: {row}")
         out[task] = {**task_summary(rows), **draw.counts()}
         failures.extend(f"out of reach, not run: {r}" for r in draw.rejected)
@@ -335,7 +335,9 @@ def task_summary(rows: list) -> dict[str, Any]:
             "in_tube_fraction": _mean(ok, "in_tube"),
             "goal_error_m": _mean(ok, "goal_error_m"), "tracking_rms_m": _mean(ok, "tracking_rms_m"),
             "unreachable": n - len(ok), "goal": _mean(ok, "goal", n), "object": _mean(ok, "object", n),
-            "refused": int(sum(r["refused"] for r in ok))}
+            "refused": int(sum(r["refused"] for r in ok)),
+            "not_successful": [{k: r.get(k) for k in ("seed", "goal_error_m", "object", "refused")}
+                               for r in ok if not r["success"]]}
 
 
 def _round_robin(tasks: tuple[str, ...], n: int, offset: int):
@@ -412,7 +414,7 @@ def _tables(doc: dict, protocol: str) -> list[Table]:
                   ["figure", "value"])
     for section in ("obstacles", "compliance", "athlete", "latency"):
         for key, value in doc[section].items():
-            if not isinstance(value, dict):
+            if not isinstance(value, dict) and key != "trials_run":   # the JSON keeps every trial's seed
                 other.add(f"{section}.{key}", value)
     return [t, partial, obstacles, other]
 

@@ -390,6 +390,8 @@ def obstacles_section(lib, tasks: tuple[str, ...], n: int, seed: int, failures: 
             "scenes_skipped": sum(skipped.values()),
             **{f"scenes_skipped: {why}": count for why, count in sorted(skipped.items())},
             "unreachable": unreachable, **draw.counts(),
+            "trials_run": [{"task": r["task"], "seed": r["seed"], "planned_clearance_m": r["pft"]["planned_clearance_m"]}
+                           for r in rows],
             "not_successful": [{"task": r["task"], "seed": r["seed"], "centre": r.get("centre"),
                                 "pft": {k: r["pft"][k] for k in ("collision_free", "success", "refused",
                                                                  "planned_clearance_m")}}
