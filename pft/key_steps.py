@@ -184,7 +184,7 @@ def _key_points(keyed: list[tuple[int, KeyStep]], tube, state: State, features: 
             raise ValueError(f"state: the task's key step needs point {v.name!r}, the environment has {names}")
         src.append(tube.positions[step])
         dst.append(state.P[names.index(v.name)] - features.offset(v, state.Q[0]))
-    return np.array(src), np.array(dst)
+    return np.array(src).reshape(-1, 3), np.array(dst).reshape(-1, 3)
 
 
 def _segment_maps(bounds: list[int], src: np.ndarray, dst: list, positions: np.ndarray,
@@ -256,7 +256,7 @@ def piecewise_maps(tube, keys: Sequence[KeyStep], state: State, features: Motion
     if not keyed and target.end is None:
         return None
     P = tube.positions
-    k_src, k_dst = _key_points(keyed, tube, state, features) if keyed else (np.empty((0, 3)), [])
+    k_src, k_dst = _key_points(keyed, tube, state, features)
     start = P[0] if source is None else source.start
     end = P[-1] if source is None or source.end is None else source.end
     src = np.vstack([start, k_src, end])
