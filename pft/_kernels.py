@@ -56,7 +56,8 @@ class TubeStack(NamedTuple):
     max_speed: float         # observed speeds clipped to this (position units)
     velocity_time: float     # seconds: velocity channels are v · velocity_time
     prior: int = 0           # progress prior, index in pft.progress_prior.PRIORS: 0 thesis, 1 time
-    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest point
+    back: float = math.inf   # share of a tube's steps n* may fall behind the furthest point (or the open end)
+    by_path: bool = False    # the band trails the DTW column's open end, not n*'s furthest point
     pace: float = math.inf   # the furthest point's speed bound, in multiples of the tube's mean steps per second
     rest_speed: float = 0.0  # smoothed speeds below this (velocity channels' units), after a motion, are a rest
     rest_time: float = math.inf   # seconds: time constant of that smoothing
@@ -291,6 +292,16 @@ def _matched_step(lo, hi, cost, r):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def _open_end(S, L, N):  # pragma: no cover
+    """The step whose best DTW path has the largest mean log density ``S/L`` (L > 0), the first on ties."""
+    best = 0
+    for n in range(1, N):
+        if S[n] * L[best] > S[best] * L[n]:
+            best = n
+    return best
+
+
+@njit(cache=True, nogil=True)
 def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, front):  # pragma: no cover
     """``furthest[t]`` (steps) toward n* = ``arg`` at most ``pace`` times the tube's mean pace: its mean
     step period is ``μ_t(N − 1)/(N − 1)``, ``μ_t = b/a`` of its last step (``a_end``, ``b_end``); ``front[t]``
@@ -308,13 +319,14 @@ def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, f
 
 @njit(cache=True, nogil=True)
 def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, k,
-            orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front, elapsed, rest,
-            n_star, ll):  # pragma: no cover
+            orientation, prior, back, by_path, pace, rest_from, acc, counters, x, slots, scratch, furthest, front,
+            elapsed, rest, n_star, ll):  # pragma: no cover
     """Advance all tubes by the observation ``x``: writes the next DTW column, n* (T,) and
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
-    n* at most ``back · N`` steps before the furthest point so far, which follows n* forward at most
-    ``pace`` times the tube's mean pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
+    n* at most ``back · N`` steps before the column's open end (``by_path``, :func:`_open_end`) or else
+    before the furthest point so far, which follows n* forward at most ``pace`` times the tube's mean
+    pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
     hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
     cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time); returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
@@ -327,7 +339,11 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         else:
             _full_terms(mean, inv_packed, dist_w, d_sq, d_logp, lengths, k, orientation, t, x, slots, scratch)
         _column(log_norm, time_a, time_b, log_t_std, N, t, elapsed, col == 0, old, new, scratch)
-        lo = 0 if col == 0 or back >= 1.0 else max(0, int(furthest[t]) - int(back * N))
+        if col == 0 or back >= 1.0:
+            lo = 0
+        else:
+            anchor = _open_end(new[1, t], new[2, t], N) if by_path else int(furthest[t])
+            lo = max(0, anchor - int(back * N))
         arg = _matched_step(lo, N, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
         _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
@@ -441,8 +457,8 @@ def _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t):  # 
 @njit(cache=True)
 def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed,
          velocity_time, mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp,
-         d_sq, prior, back, pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch,
-         furthest, front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
+         d_sq, prior, back, by_path, pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc,
+         scratch, furthest, front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`_observe` then :func:`advance` on the fields of a :class:`TubeStack` and an :class:`Episode`, named as
     they are; returns the index of the largest ll, or −1 (nothing changed) if the pose is not finite.
 
@@ -453,8 +469,8 @@ def step(origin, n_dims, k, n_continuous, velocity, orientation, d_values, d_cou
         return -1
     rest = velocity and rest_speed > 0.0 and _at_rest(origin, n_dims, rest_speed, rest_time, x, counters, motion, t)
     return advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq,
-                   k, orientation, prior, back, pace, rest_from, acc, counters, x, slots, scratch, furthest, front,
-                   elapsed, rest, n_star, ll)
+                   k, orientation, prior, back, by_path, pace, rest_from, acc, counters, x, slots, scratch, furthest,
+                   front, elapsed, rest, n_star, ll)
 
 
 _FIXED = tuple(inspect.signature(step.py_func).parameters)[:-7]   # the records' fields step takes, in order

@@ -38,11 +38,25 @@ the tube (the second loop while the hand is in the first) drags the band along a
 jump does not drag the band, so n* can come back; a real advance keeps n* ahead until the furthest
 point has caught up. It starts at the tube's start, where the DTW path does. ``"monotone"`` is the
 default because on the validation seeds (world3d and wam seeds 1–2) every pace bound tried
-lowered world3d's accuracy at 25 % of the motion and left wam's share of time correct as it was.
+lowered world3d's accuracy at 25 % of the motion and left wam's share of time correct as it was:
+at 8 times the pace a jump of a third of the tube is caught up with in a few tenths of a second.
+
+``"path"`` anchors the band where the DTW has got to rather than where n* has been: n* is at most
+:data:`MONOTONE_BACK` of the tube behind the column's open end, the step whose best path has the
+largest mean log density (the open-end DTW's match of the execution so far). A path that skips a
+loop to reach a later, similar part of the tube pays for every step it skips, so the open end stays
+with the hand where n* jumps. The case is a figure 8 whose crossing the hand reaches late: in a slow
+anchor_lr test both anchor tubes' n* jumped from the approach to the crossing between their loops,
+94 steps ahead, while the hand was 3 cm short of it, and the monotone band then held anchor_lr's n*
+out of its own first loop for the rest of that loop. Ahead of the open end n* is as free as under
+``"monotone"``, so a tube whose timing says it should be further still meets the hand there. It is
+not the default: on the validation seeds it changed little (``benchmarks/results/wam-findings.md``,
+session 13: wam's share of time +0.4 and +0.9 points, world3d's +0.9 and +0.5, one end lost on
+seed 1 and one won on seed 2), and the decision rule calibrated with it decided fewer of wam's tests.
 
 Once the motion is over, the thesis scores complete motions. A prefix of a longer tube can explain
 a finished motion as well as the whole of the right one: ``reach`` (the gripper stays open on the
-cup) is ``grasp`` up to its closing. ``"monotone"`` and ``"paced"`` therefore score a tube matched over at least
+cup) is ``grasp`` up to its closing. Every progress but ``"free"`` therefore scores a tube matched over at least
 :data:`REST_FROM` of its steps no higher than its whole length (the DTW column's last cell,
 progress prior 0) while the hand rests after having moved: its velocity, smoothed over
 :data:`REST_TIME`, below :data:`REST_SHARE` of the fastest speed the recognizer admits
@@ -57,9 +71,9 @@ import math
 
 PRIORS = ("thesis", "time")
 DEFAULT_PRIOR = "thesis"
-PROGRESS = ("free", "monotone", "paced")
+PROGRESS = ("free", "monotone", "paced", "path")
 DEFAULT_PROGRESS = "monotone"
-MONOTONE_BACK = 0.05  # share of a tube's steps a monotone n* may fall behind its furthest point (a DTW band's width)
+MONOTONE_BACK = 0.05  # share of a tube's steps n* may fall behind its band's anchor (a DTW band's width)
 PACE = 8.0            # "paced": the furthest point's speed bound, in multiples of the tube's mean steps per second
 REST_SHARE = 0.01     # smoothed speed of a resting hand, at most, as a share of the recognizer's max_speed
 REST_TIME = 0.2       # seconds: time constant of the velocity smoothing that detects a rest
@@ -79,6 +93,13 @@ def pace_bound(progress: str) -> float:
     ``progress``: :data:`PACE` for ``"paced"``, else unbounded."""
     back_share(progress)
     return PACE if progress == "paced" else math.inf
+
+
+def by_path(progress: str) -> bool:
+    """Whether the band under ``progress`` trails the DTW column's open end (``"path"``) rather than
+    n*'s furthest point."""
+    back_share(progress)
+    return progress == "path"
 
 
 def rest_share(progress: str) -> float:

@@ -14,14 +14,15 @@ channels C; and the values of the discrete channels D), one update
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6;
-   with ``progress="monotone"`` n* stays within a band of its furthest, with ``"paced"`` that
-   furthest point advances at a bounded pace, :mod:`pft.progress_prior`);
+   with ``progress="monotone"``, the default, n* stays within a band behind its own furthest point,
+   with ``"paced"`` that furthest point advances at a bounded pace, with ``"path"`` the band trails
+   the DTW column's open end, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,
    ``ll_ℓ = π_ℓ + (1/|w|) Σ_w g``, is read at cell ``n*`` without
-   backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*. With
-   ``progress="monotone"``, while the hand rests after a motion, no tube matched near its end
+   backtracking. DTW(PFT(1..n*), T_curr) is exactly the column's cell n*. With any
+   ``progress`` but ``"free"``, while the hand rests after a motion, no tube matched near its end
    scores above its whole length, the column's last cell (:mod:`pft.progress_prior`).
 
 The cost of an update is O(tube length) per task, independent of how long
@@ -68,7 +69,8 @@ class Recognizer:
     labels : sequence of str, optional subset of the library's labels
     rule : ``"pft"`` (each task's calibrated test) or ``"thesis"`` (see :mod:`pft.open_set`)
     prior : progress prior, ``"thesis"`` or ``"time"`` (see :mod:`pft.progress_prior`)
-    progress : matched progress, ``"free"`` (the thesis), ``"monotone"`` or ``"paced"`` (see :mod:`pft.progress_prior`)
+    progress : matched progress, ``"free"`` (the thesis), ``"monotone"``, ``"paced"`` or ``"path"`` (see
+        :mod:`pft.progress_prior`)
     decision : pft.decision.DecisionRule, optional: each result then says whether its best label is safe
     position_spread : float ≥ 0, std added to velocity tubes' positions as a share of the tubes' mean
         extent (0: as learned, the thesis)
@@ -127,6 +129,7 @@ class Recognizer:
         self.prior = prior
         self.progress = progress
         self._back = progress_prior.back_share(progress)
+        self._by_path = progress_prior.by_path(progress)
         self._pace = progress_prior.pace_bound(progress)
         self._rest = progress_prior.rest_share(progress)
         self._decider = None if decision is None else Decider(decision)
@@ -146,7 +149,7 @@ class Recognizer:
         log_count = np.log(np.array([counts[lb] for lb in self.labels], dtype=float) / total)
         stack = stack_tubes(widened(list(tubes.values()), self.position_spread), log_count, self.prior)
         rest_speed = self._rest * stack.max_speed if self._rest and stack.velocity else 0.0
-        self._stack = stack._replace(back=self._back, pace=self._pace, rest_speed=rest_speed,
+        self._stack = stack._replace(back=self._back, by_path=self._by_path, pace=self._pace, rest_speed=rest_speed,
                                      rest_time=progress_prior.REST_TIME, rest_from=progress_prior.REST_FROM)
         open_set.check_rule(self.rule, self.tau)
         calibrated = self.rule == "pft" and any(c is not None for c in self._calibrations)

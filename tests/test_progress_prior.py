@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pft import FlowTube, Recognizer, Trajectory, progress_prior
-from pft.progress_prior import MONOTONE_BACK, PRIORS, back_share, pace_bound, prior_code
+from pft.progress_prior import MONOTONE_BACK, PRIORS, back_share, by_path, pace_bound, prior_code
 
 
 def _tube(n: int, duration: float, direction: np.ndarray) -> FlowTube:
@@ -79,20 +79,26 @@ def _n_stars(progress: str, traj: Trajectory, n: int) -> np.ndarray:
     return np.array([int(r.n_star[0]) for r in rec.run(traj)])
 
 
-def test_paced_progress_follows_the_passes_in_order():
+def test_paced_and_path_progress_follow_the_passes_in_order():
     # the execution's three passes run over the same points: a free n* jumps between them; a monotone n*,
     # whose furthest point follows it at any pace, keeps a forward jump (the second pass while the hand
-    # is in the first); with the pace bound the furthest point does not follow the jump and n* comes back
+    # is in the first); with the pace bound the furthest point does not follow the jump and n* comes back;
+    # with the band at the DTW's open end a jump ahead is undone at the next sample and none goes back
     n, samples = 60, 45
     traj = Trajectory.from_arrays(np.arange(samples) * 0.1, _loop(np.linspace(0, 1, samples), 0.0)[:, None, :])
     truth = np.arange(samples) * (n - 1) / (samples - 1)
     band = int(MONOTONE_BACK * n)
-    free, mono, paced = (_n_stars(p, traj, n) for p in ("free", "monotone", "paced"))
+    free, mono, paced, path = (_n_stars(p, traj, n) for p in ("free", "monotone", "paced", "path"))
     assert min(np.diff(free[30:])) < -band   # the free n* jumps back to the first pass over the same points
     assert np.any((mono[:15] > n / 2) & (truth[:15] < n / 3))   # the forward jump is kept
     assert np.all(np.abs(paced[15:] - truth[15:]) <= 0.15 * n) and paced[-1] >= n - 1 - band
+    ahead = np.flatnonzero(path - truth > band)
+    assert len(ahead) and np.all(np.abs(path[ahead + 1] - truth[ahead + 1]) <= band)
+    assert np.all(np.abs(path[ahead[-1] + 1:] - truth[ahead[-1] + 1:]) <= band + 1)   # then on the passes
     assert back_share("free") == np.inf and back_share("monotone") == back_share("paced") == MONOTONE_BACK
-    assert pace_bound("free") == pace_bound("monotone") == np.inf and pace_bound("paced") == progress_prior.PACE
+    assert back_share("path") == MONOTONE_BACK and by_path("path") and not by_path("monotone")
+    assert pace_bound("free") == pace_bound("monotone") == pace_bound("path") == np.inf
+    assert pace_bound("paced") == progress_prior.PACE
 
 
 def test_an_unknown_progress_is_refused_by_name():

@@ -70,11 +70,21 @@ def _local(tube, obs, grips, inv, log_norm):
     return np.sqrt(c2), g
 
 
+def _open_end(c: np.ndarray, g: np.ndarray) -> int:
+    """The tube step whose best DTW path over local costs ``c (N, j)`` has the largest mean of ``g``."""
+    means = []
+    for n in range(len(c)):
+        path = backtrack(accumulate(c[: n + 1]))
+        means.append(float(np.mean(g[path[:, 0], path[:, 1]])))
+    return int(np.argmax(means))
+
+
 def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False, back=np.inf, pace=np.inf,
-               rest_speed=0.0, prior="thesis", spread=0.0):
+               rest_speed=0.0, prior="thesis", spread=0.0, by_path=False):
     """From scratch at every step: n* by Alg. 5.1 lines 2–6 (at most ``back`` of the tube behind the
     furthest point: step 0 at the first sample, then n*'s maximum so far but at most ``pace`` times
-    the tube's mean steps per second further than at the last sample), full DTW, mean log density on
+    the tube's mean steps per second further than at the last sample; with ``by_path`` behind the
+    column's open end instead), full DTW, mean log density on
     the path; ``[(ll, n*)]`` per step, by label, how many times the pace held the furthest point back
     and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
     ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
@@ -103,7 +113,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             c, g = _local(tube, xs[: j + 1], None if grips is None else grips[: j + 1], inv, log_norm)
             log_p = -0.5 * ((times[j] - tube.time_mean) / tube.time_std) ** 2 - np.log(tube.time_std)
             p = np.exp(log_p) / np.exp(log_p).max()
-            lo = 0 if j == 0 or back >= 1 else max(0, int(furthest[lb]) - int(back * tube.n_steps))
+            anchor = _open_end(c, g) if by_path else int(furthest[lb])
+            lo = 0 if j == 0 or back >= 1 else max(0, anchor - int(back * tube.n_steps))
             with np.errstate(divide="ignore", over="ignore"):   # p underflows to 0 far from the elapsed time: d/p = inf
                 n_star = lo + int(np.argmin(c[lo:, j] / p[lo:]))
             steps_per_s = pace * (tube.n_steps - 1) / tube.time_mean[-1]
@@ -126,7 +137,8 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
 
 @pytest.mark.parametrize("progress, pace, prior, spread", [
     ("free", None, "thesis", 0.0), ("monotone", None, "thesis", 0.0), ("paced", 0.4, "thesis", 0.0),
-    ("monotone", None, "time", 0.0), ("paced", 0.4, "time", 0.1), ("monotone", None, "thesis", 0.1)])
+    ("monotone", None, "time", 0.0), ("paced", 0.4, "time", 0.1), ("monotone", None, "thesis", 0.1),
+    ("path", None, "thesis", 0.0), ("path", None, "time", 0.1)])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
@@ -139,7 +151,8 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
     rec = Recognizer.from_tubes(tubes, counts, tau=-50.0, progress=progress, prior=prior, position_spread=spread)
-    back, bound = progress_prior.back_share(progress), progress_prior.pace_bound(progress)
+    back, bound, by_path = (progress_prior.back_share(progress), progress_prior.pace_bound(progress),
+                            progress_prior.by_path(progress))
     ref_tube = tubes["a"]
     n_obs = 30
     idx = np.minimum(np.arange(n_obs) * ref_tube.n_steps // n_obs, ref_tube.n_steps - 1)
@@ -155,9 +168,9 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
     grips = rng.integers(0, 4, n_obs) if channels else None   # 3 is no tube's value: the "other" slot
     rest_speed = rec._stack.rest_speed
     expected, held, rests = _reference(tubes, counts, xs, times - times[0], -50.0, grips, back=back, pace=bound,
-                                       rest_speed=rest_speed, prior=prior, spread=spread)
+                                       rest_speed=rest_speed, prior=prior, spread=spread, by_path=by_path)
     stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
-                              pace=bound, rest_speed=rest_speed, prior=prior, spread=spread)
+                              pace=bound, rest_speed=rest_speed, prior=prior, spread=spread, by_path=by_path)
     assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
