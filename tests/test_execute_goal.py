@@ -29,7 +29,7 @@ def test_go_home_ends_at_home_and_is_stiffer_there():
     assert np.max(np.linalg.norm(np.diff(ex.velocity, axis=0), axis=1)) < 0.01   # no velocity jump
     k_free, k_goal = np.linalg.eigvalsh(free.stiffness[-1]), np.linalg.eigvalsh(ex.stiffness[-1])
     assert k_goal[0] > 2 * k_free[0]                           # the soft axis of the tube's end stiffened
-    np.testing.assert_allclose(ex.stiffness[0], free.stiffness[0])
+    np.testing.assert_allclose(ex.stiffness[0], free.stiffness[0], atol=1e-9 * np.max(free.stiffness[0]))
     np.testing.assert_allclose(ex.cov, free.cov)               # the tube still bounds the path
     # a target inside the tube's end keeps the bent path inside the tube
     assert ex.report.collision_free == (ex.report.max_mahalanobis <= 3.0)

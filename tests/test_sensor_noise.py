@@ -87,3 +87,13 @@ def test_learned_tubes_do_not_claim_velocities_finer_than_one_noisy_sample():
     velocity_var = np.diagonal(tube.cov, axis1=1, axis2=2)[:, 3:6]
     # the floor's own eigen-clamp can only widen, so every step is at least the sensor's share
     assert np.all(velocity_var >= 0.8 * 2 * sigma ** 2 / DT ** 2)
+
+
+def test_the_estimate_is_the_same_in_a_turned_scene():
+    rng = np.random.default_rng(5)
+    P, t = _circle(200)
+    P = P + rng.normal(0.0, 0.001, P.shape) + np.outer(t, [0.05, 0.0, 0.02])   # a drift along x
+    c, s = np.cos(0.7), np.sin(0.7)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    v = backward_velocity(P, t)
+    assert velocity_noise([v @ turn.T]) == pytest.approx(velocity_noise([v]), rel=1e-12)
