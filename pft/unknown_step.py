@@ -92,8 +92,8 @@ def views(data, meta):  # pragma: no cover
 def step(data, meta, time_constant, rest_cell, origin, n_dims,
          k_pose, n_continuous, velocity, orientation, d_values, d_count, d_offset, min_dt, max_speed, velocity_time,
          mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_count, dist_w, d_logp, d_sq, prior, back,
-         by_path, pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch, furthest, front,
-         motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
+         by_path, pace, rest_speed, rest_time, rest_from, x, slots, counters, hist_t, hist_p, acc, scratch, furthest,
+         front, motion, P, Q, values, t, elapsed, n_star, ll):  # pragma: no cover
     """:func:`pft._kernels.step` (its arguments from ``origin`` on, ``k_pose`` its ``k``, the first quaternion
     channel of the observation and of :class:`pft.channel_evidence.Evidence` alike), then ``data[-1]`` =
     ll_unknown of the calibrated rule (:mod:`pft.open_set`): each task scored at its best cell at or after n*
