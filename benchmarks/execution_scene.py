@@ -105,9 +105,7 @@ def rig_at(scene: Scene, p: np.ndarray, q: np.ndarray, *, carry_from_start: bool
 
 def start_joints(scene: Scene, p: np.ndarray, q: np.ndarray, turn: float | None = None) -> np.ndarray:
     """The joint angles (7,) rad the arm of :func:`rig_at` (carrying from the start) starts in at ``p``, ``q``."""
-    from drivers.wam.model import JOINT_NAMES
-    m, d = (ph := rig_at(scene, p, q, carry_from_start=True, turn=turn).physics).model, ph.data
-    return d.qpos[m.jnt_qposadr[[m.joint(n).id for n in JOINT_NAMES]]].copy()
+    return rig_at(scene, p, q, carry_from_start=True, turn=turn).physics.q()
 
 
 def postures(p: np.ndarray, q: np.ndarray, turn: float | None = None) -> list[np.ndarray]:

@@ -22,6 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .._validate import check_finite, check_shape
+
 DIRECTION_COUNT = 400   # lattice directions, spread evenly over the sphere
 SCALES = tuple(np.linspace(0.0, 1.0, 9)[1:])   # fractions of the bound along a direction
 NEIGHBOURS = 6          # nearest directions a lattice point moves to in one sample
@@ -92,15 +94,13 @@ def _checked(p, mean, cov, bulk, pinned, bound: float, need: float) -> tuple[np.
         bound, need = float(bound), float(need)
     except (TypeError, ValueError):
         raise ValueError(f"bound, need: expected numbers, got {bound!r}, {need!r}") from None
-    T = p.shape[0] if p.ndim == 2 else None
-    E = radii.shape[0] if radii.ndim == 1 else None
-    for name, a, want, label in (("p", p, (T, 3), "(T, 3)"), ("mean", mean, (T, 3), "(T, 3)"),
-                                 ("cov", cov, (T, 3, 3), "(T, 3, 3)"), ("bulk radii", radii, (E,), "(E,)"),
-                                 ("bulk centres", shift, (T, E, 3), "(T, E, 3)"), ("pinned", pinned, (T,), "(T,)")):
-        if None in want or a.shape != want:
-            raise ValueError(f"{name}: expected shape {label} (T samples of the path, E bulk spheres), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name}: expected finite values")
+    check_shape(p, (None, 3), "p")
+    check_shape(radii, (None,), "bulk radii")
+    T, E = p.shape[0], radii.shape[0]   # samples of the path, bulk spheres
+    for name, a, want in (("p", p, (T, 3)), ("mean", mean, (T, 3)), ("cov", cov, (T, 3, 3)),
+                          ("bulk radii", radii, (E,)), ("bulk centres", shift, (T, E, 3)), ("pinned", pinned, (T,))):
+        check_shape(a, want, name)
+        check_finite(a, name)
     if not (np.isfinite(bound) and bound > 0) or not (np.isfinite(need) and need >= 0):
         raise ValueError(f"bound, need: expected a bound > 0 and a clearance >= 0, got {bound!r}, {need!r}")
     return p, mean, cov, shift, radii, pinned
