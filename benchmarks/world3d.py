@@ -13,8 +13,8 @@
 Methods, in the same run on the same data: ``pft`` (one activity per motion,
 ``TaskLibrary.learn_activity`` + ``Recognizer``), ``pft_free`` (the same with the thesis'
 free n*, ``progress="free"``), ``pft_paced`` (the same with the furthest point of n* at a bounded
-pace, ``progress="paced"``), ``pft_path`` (the band behind the DTW column's open end,
-``progress="path"``), ``hmm_vel`` (the HMM of
+pace, ``progress="paced"``), ``pft_monotone`` (the band behind n*'s furthest point,
+``progress="monotone"``; pft's band trails the DTW column's open end), ``hmm_vel`` (the HMM of
 Martin et al., :class:`pft.baselines.hmm.HMMRecognizer`, 3 states × 6
 mixtures, with velocity) and ``dtw`` (open-end DTW 1-NN,
 :class:`pft.baselines.nearest.DTWNearest`); on request ``oracle`` (not a recognizer: the ceiling
@@ -49,8 +49,8 @@ from benchmarks.recognition import PFT_SCORING, Scorer, Tally, add_benches, buil
 from benchmarks.report import Report, Table
 from benchmarks import world3d_oracle
 
-METHODS = ("pft", "pft_free", "pft_paced", "pft_path", "hmm_vel", "dtw", "oracle")
-DEFAULT_METHODS = ("pft", "pft_free", "hmm_vel", "dtw")   # pft_paced, pft_path and oracle on request (--methods)
+METHODS = ("pft", "pft_free", "pft_paced", "pft_monotone", "hmm_vel", "dtw", "oracle")
+DEFAULT_METHODS = ("pft", "pft_free", "hmm_vel", "dtw")   # pft_paced, pft_monotone and oracle on request (--methods)
 FRAMES = ("ball", "bin", "cup", "bowl", "spool", "post_left")   # objects the motions refer to
 QUICK_MOTIONS = ("ball_to_bin", "reach", "grasp", "stir", "stir_cw")
 TUNED = " (pft's progress and rest constants chosen on seeds 1-2 of both benches)"
@@ -59,7 +59,7 @@ SEES = {"pft": "effector pose (position, velocity, quaternion) and gripper, norm
                "variables",
         "pft_free": "as pft",
         "pft_paced": "as pft",
-        "pft_path": "as pft",
+        "pft_monotone": "as pft",
         "hmm_vel": "effector position from its start and from the objects, velocity, quaternion, gripper",
         "dtw": "effector position from its start and from the objects (standardized), gripper, tool axis",
         "oracle": world3d_oracle.SEES}
@@ -118,7 +118,7 @@ def _run_split(train: dict, tests: dict, methods: Sequence[str], seed: int, quic
     fits = {"pft": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs),
             "pft_free": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring=PFT_SCORING["pft_free"]),
             "pft_paced": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring={"progress": "paced"}),
-            "pft_path": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring={"progress": "path"}),
+            "pft_monotone": lambda: fit_pft(train, seed, quick, env, n_envs=n_envs, scoring={"progress": "monotone"}),
             "hmm_vel": lambda: _fit_hmm(train, seed, quick, env),
             "dtw": lambda: _fit_dtw(train, seed, quick, env)}
     for method in methods:

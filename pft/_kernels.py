@@ -302,6 +302,18 @@ def _open_end(S, L, N):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def _log_still_there(w):  # pragma: no cover
+    """``log(2 Φ(−z))`` for ``z = √2 w > 0`` (the elapsed time's z-score at a step), else 0: the log chance
+    that an execution is still at a step ``z`` standard deviations after its demonstrations were."""
+    if w <= 0.0:
+        return 0.0
+    if w < 26.0:   # erfc(26) ≈ 6e-296, still a normal double
+        return math.log(math.erfc(w))
+    u = 1.0 / (2.0 * w * w)   # the asymptotic series of erfc, to its third term
+    return -w * w - math.log(w * math.sqrt(math.pi)) + math.log(1.0 - u + 3.0 * u * u)
+
+
+@njit(cache=True, nogil=True)
 def _advance_furthest(a_end, b_end, N, t, first, arg, pace, elapsed, furthest, front):  # pragma: no cover
     """``furthest[t]`` (steps) toward n* = ``arg`` at most ``pace`` times the tube's mean pace: its mean
     step period is ``μ_t(N − 1)/(N − 1)``, ``μ_t = b/a`` of its last step (``a_end``, ``b_end``); ``front[t]``
@@ -328,7 +340,8 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
     before the furthest point so far, which follows n* forward at most ``pace`` times the tube's mean
     pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
     hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
-    cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time); returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
+    cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time), and a tube with n* before it adds
+    :func:`_log_still_there` of the elapsed time at n*; returns the index of the largest ll. The arrays are :class:`TubeStack`'s and :class:`Episode`'s."""
     col = counters[COLUMNS]
     old, new = acc[(col + 1) % 2], acc[col % 2]
     T, d = mean.shape[0], mean.shape[1]
@@ -348,6 +361,8 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
         n_star[t] = arg
         _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
+        if rest and arg < rest_from * N:   # resting at a step its demonstrations had left by now
+            p += _log_still_there(elapsed * time_a[t, arg] - time_b[t, arg])
         ll[t] = new[1, t, arg] / new[2, t, arg] + log_count[t] + p
         if rest and arg >= rest_from * N:   # the motion may be over: a prefix scores no better than the whole tube
             whole = new[1, t, N - 1] / new[2, t, N - 1] + log_count[t] + (0.0 if prior == 0 else -scratch[d + 3, N - 1])

@@ -15,7 +15,12 @@ hold in seconds alone lets through.
 demonstration with a recognizer learned without it (k folds over the demonstrations of each
 label), and :func:`calibrate` takes a margin above every margin a wrong label held in those
 runs, over two thirds of the progress hold (a hold as long as the decision's let a margin
-calibrated on few folds through where the folds had seen a wrong label hold part of it). The test split is never seen. :func:`calibrate_library` does this at learn time and stores
+calibrated on few folds through where the folds had seen a wrong label hold part of it), times
+:data:`SLACK`. The test split is never seen. A test split holds more runs than the folds, and its
+worst wrong margin lies well past theirs (on static-env up to four times): :data:`SLACK` is the least
+of 1.5, 2, 2.2, 2.4, 2.5, 2.7 and 3 with which the validation seeds (1 and 2 of ``pft bench
+static-env``, ``variable-env``, ``wam`` and ``world3d``) commit wrong on at most one of static-env's 700 tests and on none of the others
+(``benchmarks/results/decision-slack.md``). :func:`calibrate_library` does this at learn time and stores
 the rule in the library's entries (:class:`pft.entry.TaskEntry` ``decision``, saved in its files);
 :func:`rule_of` reads it back, :data:`DEFAULT_RULE` for entries saved without one.
 """
@@ -34,7 +39,7 @@ from .library import UNKNOWN, TaskLibrary
 __all__ = ["CALIBRATION_SHARE", "DEFAULT_RULE", "HOLD_PROGRESS", "HOLD_S", "Decider", "Decision", "DecisionRule", "Run", "calibrate", "calibrate_library",
            "decide", "fold_runs", "held_margins", "margin", "record", "rule_of", "with_rule"]
 
-SLACK = 1.5        # the calibrated margin times this: the training folds are few
+SLACK = 2.5        # the calibrated margin times this: the training folds are few (chosen on validation, below)
 # log likelihood: folds without a wrong label are no evidence of none at test; a decision needs at least
 # a likelihood ratio of e over every rival
 MIN_MARGIN = 1.0

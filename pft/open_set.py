@@ -66,7 +66,9 @@ out of the library in turn, by the bench's three figures; :data:`RUN_SHARE`
 and :data:`REJECTED_SHARE` also on world3d and world2d generated with seed 1
 from six demonstrations a task, where they keep the held-out figures.
 :data:`CHANNEL_MARGIN` and :data:`TIME_CONSTANT` are the grid's least short on
-all of those sets together (of four tied, the one that keeps the quantile and the rest cell).
+all of those sets together (of four tied, the one that keeps the quantile and the rest cell);
+:data:`CHANNEL_QUANTILE` the least short again once the tubes' velocity floor and the recognizer's
+band changed every score (``benchmarks/results/open-set-validation.md``, last section).
 
 Few demonstrations. The bars above assume the leave-one-out runs are alike,
 each within the margins of the median. With few demonstrations in random
@@ -130,7 +132,7 @@ MIN_DEMOS = 5    # demonstrations a task needs for a calibration
 RUN_SHARE = 0.2   # of a task's own leave-one-out runs its bars may reject before they are set by order statistics
 REJECTED_SHARE = 0.8   # a run is rejected when the bars reject more than this share of its samples
 CHANNEL_MARGIN = 10.0   # nats below the low leave-one-out evidence of a channel group in a bin
-CHANNEL_QUANTILE = 0.2   # that low: this quantile over the runs of each one's lowest evidence in the bin
+CHANNEL_QUANTILE = 0.3   # that low: this quantile over the runs of each one's lowest evidence in the bin
 TIME_CONSTANT = 0.1   # seconds: the channel evidence's exponential mean
 REST_CELL = True       # while the hand rests, a tube matched past its rest share is scored at its last cell
 BLOCK = 16   # tube steps best_cells tests at once for a better cell

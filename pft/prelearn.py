@@ -9,6 +9,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from . import channels, key_steps, open_set
+from .sensor_noise import velocity_noise
 from .entry import TaskEntry, _gravity_tuple, check_label
 from .features import EPSILON, MotionVariables, check_demos, identify_motion_variables
 from .geometry import qcontinuous
@@ -62,13 +63,14 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
     """One tube from demonstrations ``subset`` normalized to ``target``: pose, C and D channels
     aligned together (see :mod:`pft.channels` for why D is in the alignment)."""
     continuous = tuple(sorted(prep.demos[0].C))
-    seqs, times = [], []
+    seqs, times, velocities = [], [], []
     for k in subset:
         d = prep.demos[k]
         source = prep.anchors[k]
         parts = [normalize_positions(d.P[:, 0], target, source, gravity)]
         if velocity:
-            parts.append(backward_velocity(parts[0], d.t))
+            velocities.append(backward_velocity(parts[0], d.t))
+            parts.append(velocities[-1])
         if features.has_orientation:
             q = normalize_orientations(qcontinuous(d.Q[:, 0], target.q_start), target, source)
             parts.append(qcontinuous(q, target.q_start))
@@ -85,7 +87,7 @@ def _make_tube(prep: _Prepared, subset: Sequence[int], target: Anchors, features
                                      scale=scale)
     return tube_from_aligned(aligned, aligned_t, n_dims=features.n_dims, has_orientation=features.has_orientation,
                              has_velocity=velocity, continuous=continuous, discrete_values=prep.discrete,
-                             discrete_weight=w)
+                             discrete_weight=w, velocity_noise=velocity_noise(velocities))
 
 
 def _calibrate(label: str, prep: _Prepared, features: MotionVariables, n_similar: int, method: str, radius: int,

@@ -36,26 +36,21 @@ the tube (the second loop while the hand is in the first) drags the band along a
 ``"paced"`` lets the furthest point follow n* no faster than :data:`PACE` times the tube's mean pace
 (its steps over its mean duration), as a DTW's slope constraint would (Sakoe and Chiba): such a
 jump does not drag the band, so n* can come back; a real advance keeps n* ahead until the furthest
-point has caught up. It starts at the tube's start, where the DTW path does. ``"monotone"`` is the
-default because on the validation seeds (world3d and wam seeds 1–2) every pace bound tried
-lowered world3d's accuracy at 25 % of the motion and left wam's share of time correct as it was:
-at 8 times the pace a jump of a third of the tube is caught up with in a few tenths of a second.
+point has caught up. It starts at the tube's start, where the DTW path does. On the validation seeds
+(world3d and wam seeds 1–2) every pace bound tried lowered world3d's accuracy at 25 % of the motion
+and left wam's share of time correct as it was: at 8 times the pace a jump of a third of the tube is
+caught up with in a few tenths of a second.
 
-``"path"`` anchors the band where the DTW has got to rather than where n* has been: n* is at most
-:data:`MONOTONE_BACK` of the tube behind the column's open end, the step whose best path has the
-largest mean log density (the open-end DTW's match of the execution so far). A path that skips a
-loop to reach a later, similar part of the tube pays for every step it skips, so the open end stays
-with the hand where n* jumps. The case is a figure 8 whose crossing the hand reaches late: in a slow
-anchor_lr test both anchor tubes' n* jumped from the approach to the crossing between their loops,
-94 steps ahead, while the hand was 3 cm short of it, and the monotone band then held anchor_lr's n*
-out of its own first loop for the rest of that loop. Ahead of the open end n* is as free as under
-``"monotone"``, so a tube whose timing says it should be further still meets the hand there. It is
-not the default: on the validation seeds it changed little (``benchmarks/results/wam-findings.md``,
-session 13: wam's share of time +0.4 and +0.9 points, world3d's +0.9 and +0.5, one end lost on
-seed 1 and one won on seed 2), variable-env's seed 1 lost 12 points at 25 % of the motion (the
-timing cue of a short tube held ahead), and with tubes whose velocity is floored at the sensor
-noise the decision rule calibrated with it needs a larger margin than with the monotone band (48
-against 42 nats on world3d's seed 1) and so decides fewer tests.
+``"path"`` (the default) anchors the band where the DTW has got to rather than where n* has been: n*
+is at most :data:`MONOTONE_BACK` of the tube behind the column's open end, the step whose best path
+has the largest mean log density (the open-end DTW's match of the execution so far). A path that
+skips a loop to reach a later, similar part of the tube pays for every step it skips, so the open
+end stays with the hand where n* jumps. The case is a figure 8 whose crossing the hand reaches late:
+in a slow anchor_lr test both anchor tubes' n* jumped from the approach to the crossing between
+their loops, 94 steps ahead, while the hand was 3 cm short of it, and the monotone band then held
+anchor_lr's n* out of its own first loop for the rest of that loop. Ahead of the open end n* is as
+free as under ``"monotone"``, so a tube whose timing says it should be further still meets the hand
+there. ``benchmarks/results/wam-findings.md`` (session 13) has the validation.
 
 Once the motion is over, the thesis scores complete motions. A prefix of a longer tube can explain
 a finished motion as well as the whole of the right one: ``reach`` (the gripper stays open on the
@@ -64,8 +59,13 @@ cup) is ``grasp`` up to its closing. Every progress but ``"free"`` therefore sco
 progress prior 0) while the hand rests after having moved: its velocity, smoothed over
 :data:`REST_TIME`, below :data:`REST_SHARE` of the fastest speed the recognizer admits
 (:func:`pft.tube_stack.stack_tubes`' ``max_speed``). The tube whose remaining steps the resting
-hand does not match (the closed gripper of ``grasp``) then loses; a pause earlier in a motion leaves
-its tube alone. Tubes without velocity channels have no rest.
+hand does not match (the closed gripper of ``grasp``) then loses; a pause earlier in a motion is not
+scored as its whole tube. A tube matched before :data:`REST_FROM` while the hand rests, at a step its
+demonstrations were at ``z`` standard deviations of their time earlier (z > 0), also scores the log
+chance that an execution is still there, ``log 2Φ(−z)`` (the survival of a Gaussian time at that
+step, 0 at z ≤ 0): a hand held still beside the bowl for longer than ``pour_into``'s demonstrations
+waited before their tilt is more likely ``hold_over`` done than a pour not yet begun, which the
+thesis' prior, ``log((n* + 1)/N)``, says by 0.3 nats at most and the time only through n*. Tubes without velocity channels have no rest.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ import math
 PRIORS = ("thesis", "time")
 DEFAULT_PRIOR = "thesis"
 PROGRESS = ("free", "monotone", "paced", "path")
-DEFAULT_PROGRESS = "monotone"
+DEFAULT_PROGRESS = "path"
 MONOTONE_BACK = 0.05  # share of a tube's steps n* may fall behind its band's anchor (a DTW band's width)
 PACE = 8.0            # "paced": the furthest point's speed bound, in multiples of the tube's mean steps per second
 REST_SHARE = 0.01     # smoothed speed of a resting hand, at most, as a share of the recognizer's max_speed

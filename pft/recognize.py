@@ -14,9 +14,9 @@ channels C; and the values of the discrete channels D), one update
    observed value v, d the pose channels (:mod:`pft.channels`);
 2. picks the matched step ``n* = argmin_n d_n / p_n`` with ``p_n`` the
    density of the elapsed time under the tube's time statistics (lines 2–6;
-   with ``progress="monotone"``, the default, n* stays within a band behind its own furthest point,
-   with ``"paced"`` that furthest point advances at a bounded pace, with ``"path"`` the band trails
-   the DTW column's open end, :mod:`pft.progress_prior`);
+   with ``progress="path"``, the default, n* stays within a band behind the DTW column's open end,
+   with ``"monotone"`` behind its own furthest point, with ``"paced"`` that furthest point advances
+   at a bounded pace, :mod:`pft.progress_prior`);
 3. advances the DTW between the whole tube and the execution by one column
    (line 8). Each cell keeps, besides its cumulative cost, the sum and count
    of the log densities along its best path, so the likelihood of line 9,

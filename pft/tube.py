@@ -27,7 +27,8 @@ position-only tube that is a clamp of Σ's own eigenvalues at f², keeping its
 eigenvectors, so a wide direction stays as wide as the data says. Time
 standard deviations are floored the same way at ``TIME_FLOOR`` of the mean
 duration. Velocity channels (already in position units through
-``VELOCITY_TIME``) share the position floor. A continuous channel's floor is
+``VELOCITY_TIME``) share the position floor, or one sample's sensor noise where that is larger
+(``velocity_noise``, :mod:`pft.sensor_noise`). A continuous channel's floor is
 ``CHANNEL_FLOOR`` of its range across the aligned demonstrations (across the
 mean's steps for a tube built from moments), at least ``MIN_CHANNEL_RANGE``,
 in the channel's units.
@@ -64,12 +65,15 @@ def layout(n_dims: int, has_velocity: bool, has_orientation: bool, n_continuous:
 
 
 def regularize(cov: np.ndarray, n_dims: int, extent: float, has_velocity: bool = False,
-               channel_range: np.ndarray | None = None) -> np.ndarray:
+               channel_range: np.ndarray | None = None, velocity_noise: float = 0.0) -> np.ndarray:
     """Eigen-clamp covariances ``(n_steps, n_channels, n_channels)`` to the documented floors;
-    ``channel_range (n_continuous,)`` the ranges of the last channels, the continuous ones."""
+    ``channel_range (n_continuous,)`` the ranges of the last channels, the continuous ones;
+    ``velocity_noise`` a variance (position units²) below which no velocity channel's floor lies."""
     n_ch = cov.shape[-1]
     floor = np.full(n_ch, ORIENTATION_FLOOR ** 2)
     floor[:n_dims * (2 if has_velocity else 1)] = (POSITION_FLOOR * max(extent, MIN_EXTENT)) ** 2
+    if has_velocity:
+        floor[n_dims:2 * n_dims] = np.maximum(floor[n_dims:2 * n_dims], velocity_noise)
     if channel_range is not None and len(channel_range):
         floor[n_ch - len(channel_range):] = (CHANNEL_FLOOR * np.maximum(channel_range, MIN_CHANNEL_RANGE)) ** 2
     sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
@@ -140,10 +144,10 @@ class FlowTube:
                      has_orientation: bool, n_demos: int = 1, regularized: bool = False,
                      has_velocity: bool = False, continuous: tuple[str, ...] = (),
                      discrete: tuple[DiscreteChannel, ...] = (),
-                     channel_range: np.ndarray | None = None) -> "FlowTube":
+                     channel_range: np.ndarray | None = None, velocity_noise: float = 0.0) -> "FlowTube":
         """Validate, regularize (unless ``regularized``) and precompute a tube; ``channel_range``
         (n_continuous,) sets the continuous channels' floors and DTW factors (default: their range
-        over ``mean``).
+        over ``mean``); ``velocity_noise`` (position units²) bounds the velocity floor from below.
 
         Raises
         ------
@@ -176,7 +180,9 @@ class FlowTube:
             check_finite(arr, name)
         channel_range = _channel_range(channel_range, mean[:, d - len(continuous):])
         if not regularized:
-            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity, channel_range)
+            if not (np.isfinite(velocity_noise) and velocity_noise >= 0):
+                raise ValueError(f"velocity_noise: expected a finite variance >= 0, got {velocity_noise}")
+            cov = regularize(cov, n_dims, _extent(mean[:, :n_dims]), has_velocity, channel_range, velocity_noise)
             duration = max(float(time_mean[-1] - time_mean[0]), MIN_DURATION)
             time_std = np.maximum(time_std, TIME_FLOOR * duration)
         if np.any(time_std <= 0):
@@ -412,7 +418,7 @@ def backward_velocity(P: np.ndarray, t: np.ndarray) -> np.ndarray:
 def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int, has_orientation: bool,
                       has_velocity: bool = False, continuous: tuple[str, ...] = (),
                       discrete_values: Mapping[str, np.ndarray] | None = None,
-                      discrete_weight: float = 1.0) -> FlowTube:
+                      discrete_weight: float = 1.0, velocity_noise: float = 0.0) -> FlowTube:
     """Per-step mean and covariance of aligned demonstrations (Alg. 4.3 lines 13–15).
 
     ``aligned (K, n_steps, n_channels + Σ V)``, ``aligned_t (K, n_steps)``: the pose channels
@@ -420,7 +426,7 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
     (:func:`pft.channels.encode` of ``discrete_values`` with weight ``discrete_weight``). The
     quaternion channels' mean is the eigenvector mean of each step's samples (sign-invariant, kept
     sign-continuous along the tube) and their covariance is about it, with the samples taken in its
-    hemisphere.
+    hemisphere. ``velocity_noise``: one velocity sample's sensor noise (:mod:`pft.sensor_noise`).
     """
     K = aligned.shape[0]
     d, q0 = layout(n_dims, has_velocity, has_orientation, len(continuous))
@@ -439,7 +445,7 @@ def tube_from_aligned(aligned: np.ndarray, aligned_t: np.ndarray, *, n_dims: int
     channel_range = np.ptp(pose[..., d - len(continuous):], axis=(0, 1))   # over demos and steps
     return FlowTube.from_moments(mean, cov, t_mean, t_std, n_dims=n_dims, has_orientation=has_orientation,
                                  has_velocity=has_velocity, continuous=continuous, discrete=discrete, n_demos=K,
-                                 channel_range=channel_range)
+                                 channel_range=channel_range, velocity_noise=velocity_noise)
 
 
 def transform(tube: FlowTube, A: np.ndarray, b: np.ndarray) -> FlowTube:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from scipy.spatial.distance import pdist
+from scipy.stats import norm
 
 from pft import FlowTube, Recognizer, State, TaskLibrary, Trajectory, _kernels
 from pft.channels import DiscreteChannel
@@ -86,7 +87,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     the tube's mean steps per second further than at the last sample; with ``by_path`` behind the
     column's open end instead), full DTW, mean log density on
     the path; ``[(ll, n*)]`` per step, by label, how many times the pace held the furthest point back
-    and at how many steps the rest rule applied. While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
+    and (at how many steps the rest rule applied, how many times a label was overdue there). While the velocity ``xs[:, 3:6]`` smoothed over REST_TIME is below
     ``rest_speed``, after having been above twice that, no label with n* at REST_FROM of its tube or
     later scores above its whole tube's DTW.
     ``float32_inverse``: Σ⁻¹ rounded to float32, as the kernel stores it. ``prior``: the progress prior
@@ -95,7 +96,7 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
     total = sum(counts.values())
     out = []
     furthest = {lb: 0.0 for lb in labels}
-    held, rests = 0, 0
+    held, rests, overdue = 0, 0, 0
     smooth, moved = np.zeros(3), False
     for j in range(len(xs)):
         ll, matched = {}, {}
@@ -124,6 +125,10 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             path = backtrack(accumulate(c[: n_star + 1]))
             mean_g = float(np.mean(g[path[:, 0], path[:, 1]]))
             progress = np.log((n_star + 1) / tube.n_steps) if prior == "thesis" else log_p[n_star]
+            z = (times[j] - tube.time_mean[n_star]) / tube.time_std[n_star]
+            if rest and n_star < progress_prior.REST_FROM * tube.n_steps and z > 0:   # still there, later than they were
+                progress += np.log(2.0) + norm.logsf(z)
+                overdue += 1
             ll[lb] = mean_g + np.log(counts[lb] / total) + progress
             if rest and n_star >= progress_prior.REST_FROM * tube.n_steps:
                 path = backtrack(accumulate(c))
@@ -132,21 +137,21 @@ def _reference(tubes, counts, xs, times, tau, grips=None, float32_inverse=False,
             matched[lb] = n_star
         ll["unknown"] = tau - max(ll.values())
         out.append((ll, matched))
-    return out, held, rests
+    return out, held, (rests, overdue)
 
 
 @pytest.mark.parametrize("progress, pace, prior, spread", [
     ("free", None, "thesis", 0.0), ("monotone", None, "thesis", 0.0), ("paced", 0.4, "thesis", 0.0),
     ("monotone", None, "time", 0.0), ("paced", 0.4, "time", 0.1), ("monotone", None, "thesis", 0.1),
-    ("path", None, "thesis", 0.0), ("path", None, "time", 0.1)])
+    ("path", None, "thesis", 0.0), ("path", None, "time", 0.1), ("path", np.inf, "thesis", 0.0)])
 @pytest.mark.parametrize("orientation, velocity, channels", [(False, False, False), (True, False, False),
                                                              (False, True, False), (True, True, False),
                                                              (False, False, True), (True, True, True)])
 def test_online_equals_from_scratch(orientation, velocity, channels, progress, pace, prior, spread, monkeypatch):
-    if pace is not None:   # a pace bound that holds n* back in this test's steps, and rests among its speeds
+    if pace is not None:   # a pace bound that holds n* back in this test's steps (if finite), and rests among its speeds
         monkeypatch.setattr(progress_prior, "PACE", pace)
         monkeypatch.setattr(progress_prior, "REST_SHARE", 0.1)
-        monkeypatch.setattr(progress_prior, "REST_FROM", 0.25)
+        monkeypatch.setattr(progress_prior, "REST_FROM", 0.25 if pace < np.inf else 1.0)   # 1: every rest is early
     rng = np.random.default_rng(3)
     tubes = {lb: _tube(rng, n, orientation, velocity, channels) for lb, n in (("a", 17), ("b", 9), ("c", 23))}
     counts = {"a": 3, "b": 1, "c": 2}
@@ -171,7 +176,10 @@ def test_online_equals_from_scratch(orientation, velocity, channels, progress, p
                                        rest_speed=rest_speed, prior=prior, spread=spread, by_path=by_path)
     stored, _, _ = _reference(tubes, counts, xs, times - times[0], -50.0, grips, float32_inverse=True, back=back,
                               pace=bound, rest_speed=rest_speed, prior=prior, spread=spread, by_path=by_path)
-    assert pace is None or (held > 0 and (rests > 0) == velocity)   # the tight bound holds back, the hand rests
+    rest_steps, overdue = rests
+    if pace is not None:   # the tight bound holds back, the hand rests (without a bound at steps left behind)
+        assert (held > 0) == (pace < np.inf) and (rest_steps > 0) == velocity
+        assert pace < np.inf or (overdue > 0) == velocity
     for j in range(n_obs):
         C, D = ({"force": xs[j, -1]}, {"grip": int(grips[j])}) if channels else (None, None)
         state = State.from_arrays(times[j], xs[j, :3][None], xs[j, q][None] if orientation else None, C=C, D=D)
