@@ -2,9 +2,10 @@
 
 Every kernel is ``@njit(cache=True)``; numba writes the machine code beside the module (``__pycache__``),
 or under ``NUMBA_CACHE_DIR`` when that is set. `make demo` and `make test` run this after installing. It
-runs what a deployment's first minutes run: the recognizer's warm-up (one recognition per channel layout)
-and a small world2d task learned and recognized. Plan recognition's kernels compile at a library's first
-plan and are cached from then on.
+runs what a deployment's first minutes run: the recognizer's warm-up (one recognition per channel layout),
+a small world2d task learned (and calibrated, as the learner does) and recognized, and a small plan learned
+and recognized as the recognizer service does. Left out, the plan recognizer's kernels compiled at a fresh
+install's first plan episode, and that robot's samples all waited for it (seconds; tens on a busy machine).
 """
 
 from __future__ import annotations
@@ -26,17 +27,40 @@ def warm() -> float:
     """Compile (or load) the kernels; the seconds it took."""
     from pft import Recognizer, TaskLibrary
     from pft.datasets import world2d
+    from pft.open_set import MIN_DEMOS
     from services.recognizer import warm_up
 
     start = time.perf_counter()
     warm_up()
     library = TaskLibrary()
-    library.learn_activity("left", world2d.generate("left", 4, rng=0), n_envs=2, rng=0)
+    # MIN_DEMOS: enough for the calibration (pft.open_set), whose kernels the learner runs on every task
+    library.learn_activity("left", world2d.generate("left", MIN_DEMOS, rng=0), n_envs=2, rng=0)
     demo = world2d.generate("left", 1, rng=1)[0]
     recognizer = Recognizer(library, demo.state(0))
     for i in range(0, len(demo), max(1, len(demo) // 10)):
         recognizer.update(demo.state(i))
+    warm_plans()
     return time.perf_counter() - start
+
+
+def warm_plans(plan: str = "box_x_bin") -> None:
+    """Learn a small plan of :mod:`pft.datasets.plans2d` and recognize a few samples of it with the recognizer
+    service's builder (activities and plans, :func:`services.recognizer.build_recognizer`)."""
+    from pft import TaskLibrary
+    from pft.datasets.plans2d import PLANS, generate_activity, generate_plan
+    from pft.plan import learn_plan
+    from pft.recognize import TAU
+    from services.recognizer import build_recognizer
+
+    library = TaskLibrary()
+    for i, activity in enumerate(PLANS[plan]):
+        library.learn_activity(activity, generate_activity(activity, 3, rng=i), n_envs=2, rng=0)
+    trials = generate_plan(plan, 3, n_keyed=3, rng=0)   # all keyframed: no vote, no validation asked
+    learn_plan(library, plan, [trial.traj for trial in trials], n_envs=2, rng=0)
+    demo = generate_plan(plan, 1, n_keyed=0, rng=1)[0].traj
+    recognizer = build_recognizer(library, demo.state(0), TAU)
+    for i in range(3):
+        recognizer.update(demo.state(i))
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from pathlib import Path
 
 import pytest
 from numba.core.caching import NullCache
 from numba.core.registry import CPUDispatcher
 
 import pft
+from pft.plan import _hsmm
 from pft_cli import main, warm
 
 
@@ -35,6 +37,8 @@ def test_warm_fills_the_cache_and_says_where(capsys):
     out = capsys.readouterr().out
     where = warm.cache_dir()
     assert str(where) in out and len(list(where.rglob("*.nbi"))) >= 10
+    # the plan recognizer's entry points too: a recognizer's first plan episode would compile them otherwise
+    assert all(Path(k._cache._cache_file._index_path).is_file() for k in (_hsmm.step, _hsmm.summarize))
 
 
 def test_warm_refuses_a_cache_it_cannot_write(tmp_path, monkeypatch):
