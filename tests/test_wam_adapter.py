@@ -183,3 +183,55 @@ def test_scene_objects_follow_the_effector_in_every_state(rig):
 def test_bad_scene_objects_are_named(objects, message):
     with pytest.raises(ValueError, match=message):
         WamAdapter(None, wam7(), MemorySink(), objects=objects)
+
+
+class _LateBus:
+    """The simulator at the far end, answering at once, except that the replies of the pucks in ``late``
+    to the next request are held back: delivered after the following request (``after_next``) or
+    while the adapter sleeps before it. ``recv`` advances the shared clock by its timeout when empty."""
+
+    def __init__(self, sim: WamSimulator, clock) -> None:
+        self.sim, self.clock, self.queue, self.held = sim, clock, [], []
+        self.late: set[int] = set()
+        self.after_next = True
+
+    def send(self, msg: can.Message) -> None:
+        self.queue += self.held if self.after_next else []
+        self.held = []
+        for reply in self.sim.handle(msg):
+            late = codec.decode_bus_id(reply.arbitration_id)[0] in self.late
+            (self.held if late else self.queue).append(reply)
+        self.late = set()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self.queue:
+            return self.queue.pop(0)
+        self.clock.now += timeout or 0.0
+        if not self.after_next:
+            self.queue, self.held = self.held, []   # the late replies come in after the wait
+        return None
+
+
+def test_late_replies_are_not_taken_for_the_next_request():
+    """CAN replies carry no sequence number: a reply that misses its cycle's wait must not stand in for the
+    next request's, or a state mixes joints from two instants. Every published pose is the forward
+    kinematics of the joints at its stamp; the late replies are counted and their cycles left out."""
+    clock = type("Clock", (), {"now": 0.0, "__call__": lambda self: self.now})()
+    arm = wam7()
+    ready = np.array([0.0, 0.6, 0.0, 1.2, 0.0, 0.0, 0.0])
+    swing = JointMotion.from_arrays([0.0, 1.0], [ready, ready + np.linspace(0.5, -0.3, 7)])   # a brisk reach
+    sim = WamSimulator(None, arm, swing, awake=True, hand_pucks=(), clock=clock)
+    bus = _LateBus(sim, clock)
+    sink = MemorySink()
+    adapter = WamAdapter(bus, arm, sink, rate=100.0, hand_pucks=(), clock=clock)
+    adapter.identify(timeout=0.01)
+    for k in range(60):
+        if k in (10, 30):
+            bus.late, bus.after_next = {3, 4}, k == 10
+        adapter.step()
+        clock.now += adapter.period
+    assert adapter.counters["late_replies"] == 4 and adapter.counters["incomplete_cycles"] == 2
+    assert len(sink.states) == 58
+    for t, P, *_ in sink.states:
+        q, _ = sim.motion.at(t)
+        assert np.linalg.norm(P[0] - arm.chain.pose(q)[0]) < 1e-3

@@ -3,7 +3,13 @@
 One cycle (500 Hz by default): send ``GET P`` to the WAM group, collect one
 position frame per puck until every puck has answered or ``reply_timeout``
 passes, convert counts → motor angles → joint angles (``inv(j2mp)``), run
-forward kinematics and hand the effector pose to the sink. Every
+forward kinematics and hand the effector pose to the sink, stamped when the
+request went out (a puck latches its position on the request). CAN frames
+carry no sequence number, so replies are matched to requests by order:
+frames queued when a cycle starts, and a puck's first frame after it missed
+the previous request, answer an earlier request (``late_replies``). A cycle
+in which a puck did not answer its request publishes no state
+(``incomplete_cycles``; the controller still acts on the held readings). Every
 ``hand_every``-th cycle (and every cycle until each hand puck has answered
 since it was identified) also polls the hand group; the hand is ``closed``
 (discrete channel ``gripper`` = 1, the name :mod:`pft.execute` and
@@ -19,8 +25,8 @@ Faults never stop the loop. Error frames, frames of the wrong length,
 unknown pucks and joint angles outside the limits are counted (``counters``)
 and logged at most once a second per kind. A puck that has not answered for
 ``max_stale`` cycles is *missing*: no state is published until it answers
-again (its last reading is used for up to ``max_stale`` cycles), and the
-status says which pucks are missing. Missing pucks are probed every
+again (the controller holds its last reading for up to ``max_stale``
+cycles), and the status says which pucks are missing. Missing pucks are probed every
 ``probe_interval`` seconds and woken again if they report STAT 0.
 
 The sink is any object with ``state(t, P, Q, names, C, D)`` and
@@ -115,7 +121,10 @@ class WamAdapter:
         self.cycle = 0
         self.published = 0
         self._pending: dict[tuple[int, int], int] = {}
-        self._this_cycle: set[int] = set()
+        self._this_cycle: set[int] = set()  # arm pucks that answered this cycle's request
+        self._heard: set[int] = set()       # arm pucks that sent a position frame since the last request
+        self._owed: set[int] = set()        # arm pucks whose next frame answers the previous request
+        self._draining = self._asked = False
         self._missing: tuple[int, ...] = ()
         self._t0 = clock()
         self._last_status = -np.inf
@@ -150,10 +159,10 @@ class WamAdapter:
             return
         try:
             if to == codec.GROUP_POSITION:
-                counts, _ = codec.decode_position(msg.data)
-                self.counts[sender] = counts
+                self.counts[sender], _ = codec.decode_position(msg.data)  # a late reading is still the newest
                 self.last_seen[sender] = self.cycle
-                self._this_cycle.add(sender)
+                if not (sender in self._wanted and self._late(sender)):
+                    self._this_cycle.add(sender)
             else:
                 prop, value = codec.decode_property(msg.data)
                 self._pending[(sender, prop)] = value
@@ -161,16 +170,26 @@ class WamAdapter:
             self.counters["malformed"] += 1
             self._log.warning("malformed", "malformed frame from puck %d: %s", sender, exc)
 
-    def _recv(self, timeout: float) -> None:
+    def _late(self, puck: int) -> bool:
+        """Whether this position frame of an arm ``puck`` answers an earlier request than the last one sent."""
+        self._heard.add(puck)
+        if not (self._draining or puck in self._owed):
+            return False
+        self._owed.discard(puck)
+        self.counters["late_replies"] += 1
+        return True
+
+    def _recv(self, timeout: float) -> bool:
         try:
             msg = self.bus.recv(max(timeout, 0.0))
         except can.CanError as exc:
             self.counters["bus_errors"] += 1
             self._log.warning("bus_error", "CAN receive failed: %s", exc)
             time.sleep(min(max(timeout, 0.0), 0.01))
-            return
+            return False
         if msg is not None:
             self.handle(msg)
+        return msg is not None
 
     def _send(self, to: int, data: bytes) -> bool:
         try:
@@ -241,10 +260,13 @@ class WamAdapter:
     def step(self) -> bool:
         """One poll cycle; returns whether a state was published."""
         self.cycle += 1
-        self._this_cycle = set()
+        self._drain()
+        # a puck silent since the last request still owes its reply to it: that reply comes first
+        self._owed = self._wanted - self._heard if self._asked else set()
+        self._this_cycle, self._heard = set(), set()
         t_poll = self.clock()
         p_id = codec.MOTOR_PROPERTIES_V68["P"]
-        self._send(codec.GROUP_WAM, codec.encode_get(p_id))
+        self._asked = self._send(codec.GROUP_WAM, codec.encode_get(p_id))
         if self.hand and (self.cycle % self.hand_every == 0 or not all(p in self.counts for p in self.hand)):
             self._send(codec.GROUP_HAND, codec.encode_get(p_id))
         deadline = t_poll + self.reply_timeout
@@ -256,6 +278,15 @@ class WamAdapter:
         published = self._publish(t_poll)
         self._publish_status()
         return published
+
+    def _drain(self, limit: int = 256) -> None:
+        # frames that came in between cycles answer the last request (or an older one), never the next
+        self._draining = True
+        try:
+            while limit and self._recv(0.0):
+                limit -= 1
+        finally:
+            self._draining = False
 
     def _publish(self, t_poll: float) -> bool:
         stale = [p for p in self._pucks
@@ -274,8 +305,6 @@ class WamAdapter:
         if any(p not in self.counts for p in self._pucks):
             self._control(None, t_poll)
             return False  # identified but no reading yet: nothing to publish, not missing either
-        if len(self._this_cycle) < len(self._pucks):
-            self.counters["stale_cycles"] += 1  # published with some readings from an earlier cycle
         counts = np.array([self.counts[p] for p in self._pucks], dtype=float)
         q = self.model.joint_from_counts(counts, self._cts)
         if not self.model.chain.within_limits(q, OUT_OF_RANGE_MARGIN).all():
@@ -284,6 +313,9 @@ class WamAdapter:
             self._control(None, t_poll)
             return False
         self._control(q, t_poll)
+        if not self._wanted <= self._this_cycle:
+            self.counters["incomplete_cycles"] += 1  # some readings are from an earlier instant: no consistent state
+            return False
         P, Q = self.model.chain.pose(q)
         D = {}
         if self.hand:
