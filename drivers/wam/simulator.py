@@ -19,7 +19,9 @@ Behaviour of each simulated puck, after libbarrett's firmware model:
   only VERS, ROLE, SN, ID, ERROR and STAT; ``SET STAT 2`` wakes it after
   ``wake_time`` seconds, during which it is silent;
 * ``GET P`` to the puck, the WAM group (0x404), the hand group (0x405, hand
-  pucks) or the whole bus (0x400) is answered on ``(puck << 5) | 0x403``;
+  pucks) or the whole bus (0x400) is answered on ``(puck << 5) | 0x403``
+  with the position when the request arrived (its receive timestamp, so a
+  late-scheduled simulator does not report a later position than a puck would);
 * other GETs are answered on ``(puck << 5) | 0x406``; SETs are applied;
 * packed torques to 0x401 / 0x402 are decoded and stored (and, in physics
   mode, applied to the arm);
@@ -330,11 +332,18 @@ class WamSimulator:
                 continue
             if msg is None:
                 continue
-            for reply in self.handle(msg):
+            for reply in self.handle(msg, self._arrival(msg)):
                 try:
                     self.bus.send(reply)
                 except can.CanError as exc:
                     log.warning("simulator: send failed: %s", exc)
+
+    def _arrival(self, msg: can.Message) -> float:
+        """When ``msg`` reached the bus (clock seconds), from its receive timestamp; now if that is unusable."""
+        # a puck latches its position when the request arrives, not when this process gets round to it
+        now = self.clock()
+        age = time.time() - msg.timestamp
+        return now - age if 0.0 <= age < self.max_lag else now
 
 
 def _frame(arbitration_id: int, data: bytes) -> can.Message:
