@@ -45,6 +45,7 @@ def _write(out: IO[str], kind: str, run: decision.Run) -> None:
 def _recording(out: IO[str]) -> Iterator[None]:
     """While open, every calibration's runs and every pft test run of the benches go to ``out``."""
     import benchmarks.recognition as recognition
+    import benchmarks.world3d  # noqa: F401 - it imports evaluate by name: wrapped below with the module's own
     from pft.recognize import Recognizer
     calibrate, evaluate, update = decision.calibrate, recognition.evaluate, Recognizer.update
     results: list = []
@@ -65,8 +66,13 @@ def _recording(out: IO[str]) -> Iterator[None]:
     def updating(self, state):
         results.append(update(self, state))
         return results[-1]
-    with mock.patch.object(decision, "calibrate", calibrating), mock.patch.object(recognition, "evaluate", evaluating), \
-            mock.patch.object(Recognizer, "update", updating):
+    users = [m for name, m in list(sys.modules.items())
+             if name.startswith("benchmarks.") and getattr(m, "evaluate", None) is evaluate]
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(mock.patch.object(decision, "calibrate", calibrating))
+        stack.enter_context(mock.patch.object(Recognizer, "update", updating))
+        for module in users:
+            stack.enter_context(mock.patch.object(module, "evaluate", evaluating))
         yield
 
 

@@ -32,6 +32,7 @@ def test_recorded_runs_load_back_and_score_as_the_rule_decides(tmp_path):
 
 
 def test_recording_keeps_a_calibration_and_the_test_runs_of_a_bench(tmp_path):
+    import benchmarks.world3d  # noqa: F401 - imported first, as the suite's other tests may: it holds evaluate by name
     from pft_cli.main import main
     with open(tmp_path / "rec.jsonl", "w") as out, decision_slack._recording(out):
         main(["bench", "wam", "--quick", "--methods", "pft", "--seed", "1", "--out", str(tmp_path)])
