@@ -68,21 +68,42 @@ def _observations(tube, n: int, rng: np.random.Generator):
 def time_updates(n_labels: int, tube_len: int, elapsed: int, rng: np.random.Generator, n_timed: int,
                  channels: bool = False):
     """Median and p99 seconds of one update after ``elapsed`` observations."""
-    from pft import Recognizer
     tubes = {f"task{i}": synthetic_tube(tube_len, rng, channels=channels) for i in range(n_labels)}
-    rec = Recognizer.from_tubes(tubes)
     probe = next(iter(tubes.values()))
-    warm = list(_observations(probe, elapsed, rng))
-    timed = list(_observations(probe, n_timed, rng))
+    out = _timed(tubes, list(_observations(probe, elapsed, rng)), list(_observations(probe, n_timed, rng)))
+    return float(np.median(out)), float(np.percentile(out, 99))
+
+
+def progress_ab(rng: np.random.Generator, n_timed: int, rounds: int) -> dict:
+    """The 10 × 300-step channels case with the default progress (the band behind the DTW column's open
+    end) against ``progress="monotone"``, alternating in one process: median seconds and their ratio."""
+    tubes = {f"task{i}": synthetic_tube(300, rng, channels=True) for i in range(10)}
+    probe = next(iter(tubes.values()))
+    warm, timed = list(_observations(probe, 200, rng)), list(_observations(probe, n_timed, rng))
+    got: dict[str, list[float]] = {"default": [], "monotone": []}
+    for r in range(rounds):
+        for name in (("default", "monotone") if r % 2 else ("monotone", "default")):
+            options = {} if name == "default" else {"progress": "monotone"}
+            got[name].append(float(np.median(_timed(tubes, warm, timed, **options))))
+    ratios = np.array(got["default"]) / np.array(got["monotone"])
+    return {"default_s": float(np.median(got["default"])), "monotone_s": float(np.median(got["monotone"])),
+            "ratio": float(np.median(ratios)), "ratio_min": float(ratios.min()), "ratio_max": float(ratios.max()),
+            "rounds": rounds}
+
+
+def _timed(tubes: dict, warm: list, timed: list, **options) -> np.ndarray:
+    """Seconds of each update over ``timed`` by a recognizer of ``tubes`` that has seen ``warm``."""
+    from pft import Recognizer
+    rec = Recognizer.from_tubes(tubes, **options)
     for s in warm:
         rec.update(s)
-    out = np.empty(n_timed)
+    out = np.empty(len(timed))
     clock = time.perf_counter
     for i, s in enumerate(timed):
         t0 = clock()
         rec.update(s)
         out[i] = clock() - t0
-    return float(np.median(out)), float(np.percentile(out, 99))
+    return out
 
 
 def run_recognition(args: argparse.Namespace) -> Report:
@@ -117,7 +138,13 @@ def run_recognition(args: argparse.Namespace) -> Report:
     chan = Table("Recognizer.update with velocity and channels (3-D position + velocity + quaternion + "
                  "1 continuous, 1 discrete)", ["labels", "tube_len", "elapsed", "median_s", "p99_s"])
     chan.add(10, 300, 200, med, p99)
-    return Report("recognition-speed", {"cases": cases, "channels_case": hybrid}, [table, ratio, chan])
+    ab = progress_ab(rng, n_timed, 4 if args.quick else 12)
+    band = Table(f"The channels case, n*'s default band (behind the DTW column's open end) vs progress=\"monotone\", "
+                 f"{ab['rounds']} alternating rounds in this process", ["default median_s", "monotone median_s",
+                                                                        "ratio (median)", "ratio min", "ratio max"])
+    band.add(ab["default_s"], ab["monotone_s"], ab["ratio"], ab["ratio_min"], ab["ratio_max"])
+    return Report("recognition-speed", {"cases": cases, "channels_case": hybrid, "progress_ab": ab},
+                  [table, ratio, chan, band])
 
 
 def _dtw_baseline(rng: np.random.Generator, repeats: int) -> float:
