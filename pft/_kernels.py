@@ -301,7 +301,7 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
     ``ll (T,) = S/L + log_count + prior`` at n*, the prior ``log((n* + 1)/N)`` (thesis) or the
     elapsed time's log density at n* up to a constant, ``−r[n*]`` (time; :mod:`pft.progress_prior`);
     n* at most ``back · N`` steps before the column's open end (``by_path``, :func:`_open_end`) or else
-    before the furthest point so far, which follows n* forward at most ``pace`` times the tube's mean
+    before the furthest point so far (kept only then), which follows n* forward at most ``pace`` times the tube's mean
     pace (:func:`_advance_furthest`, :mod:`pft.progress_prior`); while the
     hand ``rest``s, ll of a tube with n* at ``rest_from · N`` or later is at most its whole tube's, its
     cell N − 1 with prior 0 (thesis) or ``−r[N − 1]`` (time), and a tube with n* before it adds
@@ -323,7 +323,8 @@ def advance(mean, inv_packed, log_norm, time_a, time_b, log_t_std, lengths, log_
             lo = max(0, anchor - int(back * N))
         arg = _matched_step(lo, N, scratch[d + 2], scratch[d + 3])
         n_star[t] = arg
-        _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
+        if not by_path:   # the open-end band never reads the furthest point
+            _advance_furthest(time_a[t, N - 1], time_b[t, N - 1], N, t, col == 0, arg, pace, elapsed, furthest, front)
         p = math.log((arg + 1.0) / N) if prior == 0 else -scratch[d + 3, arg]
         if rest and arg < rest_from * N:   # resting at a step its demonstrations had left by now
             p += _log_still_there(elapsed * time_a[t, arg] - time_b[t, arg])
